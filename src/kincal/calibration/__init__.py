@@ -1,0 +1,27 @@
+"""Identification methods behind one interface, :func:`calibrate`.
+
+Importing this package registers the built-in methods; each lives in its own
+module and registers itself with :func:`~kincal.calibration.base.register_method`.
+"""
+
+from kincal.calibration.base import (
+    CalibrationResult,
+    Problem,
+    available_methods,
+    calibrate,
+    method_function,
+    register_method,
+    resolve_mask,
+)
+
+# Built-in methods (each import registers the methods of one module).
+
+__all__ = [
+    "CalibrationResult",
+    "Problem",
+    "available_methods",
+    "calibrate",
+    "method_function",
+    "register_method",
+    "resolve_mask",
+]

@@ -1,0 +1,74 @@
+"""``kincal fk``: forward kinematics of one configuration."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from kincal.cli import CommandError
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "fk",
+        help="print the base-to-flange transform and the SMR position of one configuration",
+        description="Forward kinematics (I.5) of one joint configuration: prints the 4x4 "
+        "transform from the robot base to the flange and the SMR position, in mm. "
+        "If the robot has a base frame other than the identity, the world (tracker) "
+        "frame values are printed too.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
+    parser.add_argument(
+        "--joints", required=True, metavar="Q1,...,QN",
+        help="comma-separated joint values: rad (or deg with --degrees) for revolute, mm for prismatic joints",
+    )
+    parser.add_argument("--degrees", action="store_true", help="revolute joint values are in degrees")
+    parser.add_argument("--precision", type=int, default=6, help="decimals printed")
+    parser.set_defaults(func=run)
+
+
+def parse_joints(text: str, robot, degrees: bool) -> np.ndarray:
+    """Parse ``"q1,...,qn"`` into joint values (n,) in rad/mm, with clear errors."""
+    parts = [p.strip() for p in text.replace(";", ",").split(",") if p.strip()]
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        raise CommandError(f"--joints must be comma-separated numbers, got {text!r}") from None
+    if values.size != robot.n_joints:
+        raise CommandError(
+            f"--joints has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints"
+        )
+    if not np.all(np.isfinite(values)):
+        raise CommandError(f"--joints has a non-finite value: {text!r}")
+    if degrees:
+        revolute = np.array([t == "R" for t in robot.joint_types])
+        values = np.where(revolute, np.deg2rad(values), values)
+    return values
+
+
+def run(args) -> int:
+    from kincal.kinematics import forward_kinematics
+    from kincal.robot import RobotError, load_robot
+
+    try:
+        robot = load_robot(args.robot)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    q = parse_joints(args.joints, robot, args.degrees)
+    nominal_base = robot.replace(base=np.eye(4))
+    base_T_flange = forward_kinematics(nominal_base, q)[0]
+    p_smr = base_T_flange[:3, :3] @ robot.smr + base_T_flange[:3, 3]
+    fmt = {"float_kind": lambda v: f"{v: .{args.precision}f}"}
+    print(f"robot: {robot.name} ({robot.convention} DH, {robot.n_joints} joints)")
+    print("base_T_flange [mm]:")
+    print(np.array2string(base_T_flange, formatter=fmt))
+    print(f"SMR offset in flange frame [mm]: {np.array2string(robot.smr, formatter=fmt)}")
+    print(f"SMR position in base frame [mm]: {np.array2string(p_smr, formatter=fmt)}")
+    if not np.array_equal(robot.base, np.eye(4)):
+        world = robot.base @ base_T_flange
+        print("world_T_flange [mm]:")
+        print(np.array2string(world, formatter=fmt))
+        print(f"SMR position in world frame [mm]: {np.array2string(world[:3, :3] @ robot.smr + world[:3, 3], formatter=fmt)}")
+    return 0

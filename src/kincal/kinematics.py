@@ -1,0 +1,339 @@
+"""Batched forward kinematics (I.5)/(III.2) and the identification Jacobian (III.7).
+
+Shapes follow one rule: batch dimensions first, object dimensions last.
+
+* joint values ``q``: ``(M, n)`` — M configurations of an n-joint arm; a single
+  configuration ``(n,)`` is promoted to a batch of one, ``(1, n)``;
+* DH deviations ``deviations``: ``(..., 4 n)`` in the order (III.8), any number of
+  leading batch dimensions (parameter sets, particles, sigma points);
+* results: ``(..., M, 4, 4)`` frames, ``(..., M, 3)`` positions,
+  ``(..., M, 3, 4 n)`` Jacobians.
+
+There is one code path.  A frame is carried as its three axis columns and its
+origin, and each link right-multiplies it by elementary rotations and
+translations, written out element-wise so that numpy evaluates all poses and
+all parameter sets at once with no 4x4 matrix products and no Python loop over
+poses (the only loop is over the n links).  Positions, frames and the Jacobian
+all come from :func:`_propagate`.
+
+Units: millimetres and radians.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.robot import Robot, load_robot
+
+#: Largest number of (parameter set x pose) evaluations done in one numpy pass
+#: by :func:`smr_positions`; larger batches are split into chunks of this size
+#: so that memory stays bounded (about 100 bytes per evaluation and array).
+DEFAULT_CHUNK = 1 << 17
+
+
+# ---------------------------------------------------------------------------
+# Input checking
+# ---------------------------------------------------------------------------
+
+
+def check_joints(robot: Robot, q, *, name: str = "q") -> np.ndarray:
+    """Validate joint values and return them as a float array ``(M, n)``.
+
+    Parameters
+    ----------
+    robot : Robot
+        The arm the joint values belong to.
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad for revolute, mm for prismatic joints].
+
+    Raises
+    ------
+    ValueError
+        On a wrong shape, a wrong number of joints, or NaN/infinite entries
+        (the message names the first bad pose and joint).
+    """
+    try:
+        q = np.asarray(q, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an array of numbers") from None
+    if q.ndim == 1:
+        q = q[None, :]
+    if q.ndim != 2:
+        raise ValueError(f"{name} must have shape (M, {robot.n_joints}) or ({robot.n_joints},), got {q.shape}")
+    if q.shape[1] != robot.n_joints:
+        raise ValueError(
+            f"{name} has {q.shape[1]} joint values per configuration but robot "
+            f"{robot.name!r} has {robot.n_joints} joints"
+        )
+    bad = ~np.isfinite(q)
+    if bad.any():
+        pose, joint = np.argwhere(bad)[0]
+        raise ValueError(f"{name} has a non-finite value ({q[pose, joint]}) at pose {pose}, joint {joint + 1}")
+    return q
+
+
+def check_deviations(robot: Robot, deviations, *, name: str = "deviations") -> np.ndarray:
+    """Validate DH deviations and return them as a float array ``(..., 4 n)``.
+
+    ``None`` means no deviation (the nominal robot) and returns zeros ``(4 n,)``.
+    """
+    if deviations is None:
+        return np.zeros(robot.n_parameters)
+    x = np.asarray(deviations, dtype=float)
+    if x.ndim == 0 or x.shape[-1] != robot.n_parameters:
+        raise ValueError(
+            f"{name} must have shape (..., {robot.n_parameters}) for robot {robot.name!r} "
+            f"(order {robot.parameter_names[0]}..{robot.parameter_names[-1]}), got {x.shape}"
+        )
+    if not np.all(np.isfinite(x)):
+        index = np.argwhere(~np.isfinite(x))[0]
+        raise ValueError(
+            f"{name} has a non-finite value for {robot.parameter_names[index[-1]]} at index {tuple(index)}"
+        )
+    return x
+
+
+# ---------------------------------------------------------------------------
+# The one code path
+# ---------------------------------------------------------------------------
+
+
+def _rot_x(y, z, angle):
+    """Right-multiply a frame by RotX(angle): returns the new (y, z) columns."""
+    c, s = np.cos(angle), np.sin(angle)
+    return c * y + s * z, c * z - s * y
+
+
+def _rot_z(x, y, angle):
+    """Right-multiply a frame by RotZ(angle): returns the new (x, y) columns."""
+    c, s = np.cos(angle), np.sin(angle)
+    return c * x + s * y, c * y - s * x
+
+
+def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False):
+    """Carry the base frame through the chain, link by link.
+
+    Parameters
+    ----------
+    robot : Robot
+    q : ndarray, shape (M, n)
+        Checked joint values.
+    deviations : ndarray, shape (..., 4 n)
+        Checked DH deviations.
+    record : bool
+        If true, also return what the Jacobian needs at every link.
+
+    Returns
+    -------
+    frame : tuple of 4 ndarrays, each shape (..., M, 3)
+        Axis columns ``x, y, z`` and origin ``t`` of the last DH frame,
+        expressed in the world frame (robot.base applied).
+    links : list of dict, only if ``record``
+        Per joint: ``x_before``/``t_before`` (frame before the link),
+        ``x_mid``/``t_mid`` and ``z_after``/``t_after`` — the axes about
+        which the four DH parameters of that link act (see
+        :func:`identification_jacobian`).
+    """
+    n = robot.n_joints
+    params = robot.nominal_parameters + deviations  # (..., 4n)
+    batch = params.shape[:-1]
+    alpha, a, d, theta = (params[..., k * n : (k + 1) * n] for k in range(4))
+    # Broadcast shapes: per-link constants (..., 1, 1); joint-dependent (..., M, 1).
+    expand = lambda v: v[..., None, None]  # noqa: E731
+    shape = batch + (q.shape[0], 3)
+    base = robot.base
+    x = np.broadcast_to(base[:3, 0], shape)
+    y = np.broadcast_to(base[:3, 1], shape)
+    z = np.broadcast_to(base[:3, 2], shape)
+    t = np.broadcast_to(base[:3, 3], shape)
+    links = []
+    modified = robot.convention == "modified"
+    for i in range(n):
+        qi = q[:, i][:, None]  # (M, 1)
+        if robot.joint_types[i] == "R":
+            theta_i = expand(theta[..., i]) + qi
+            d_i = expand(d[..., i])
+        else:
+            theta_i = expand(theta[..., i])
+            d_i = expand(d[..., i]) + qi
+        alpha_i, a_i = expand(alpha[..., i]), expand(a[..., i])
+        if modified:
+            # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+            x_before, t_before = x, t
+            t = t + a_i * x
+            y, z = _rot_x(y, z, alpha_i)
+            x, y = _rot_z(x, y, theta_i)
+            t = t + d_i * z
+            if record:
+                links.append(dict(x_before=x_before, t_before=t_before, z_after=z, t_after=t))
+        else:
+            # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
+            z_before, t_before = z, t
+            t = t + d_i * z
+            x, y = _rot_z(x, y, theta_i)
+            t = t + a_i * x
+            y, z = _rot_x(y, z, alpha_i)
+            if record:
+                links.append(dict(z_before=z_before, t_before=t_before, x_after=x, t_after=t))
+    frame = (x, y, z, t)
+    return (frame, links) if record else frame
+
+
+def _tool_point(robot: Robot) -> np.ndarray:
+    """SMR position in the last DH frame, shape (3,) [mm]."""
+    return robot.flange[:3, :3] @ robot.smr + robot.flange[:3, 3]
+
+
+def _point_in_world(frame, point) -> np.ndarray:
+    x, y, z, t = frame
+    return t + point[0] * x + point[1] * y + point[2] * z
+
+
+# ---------------------------------------------------------------------------
+# Public API
+# ---------------------------------------------------------------------------
+
+
+def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> np.ndarray:
+    """Homogeneous transforms of the end effector, (I.5)/(III.2).
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The arm (a :class:`~kincal.robot.Robot`, a built-in name or a robot file).
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad for revolute, mm for prismatic joints].
+    deviations : array_like, shape (..., 4 n), optional
+        DH deviations added to the nominal table, order (III.8) [rad, mm].
+    frame : {"flange", "last"}
+        ``"flange"`` applies ``robot.flange`` after the last DH frame;
+        ``"last"`` returns the last DH frame itself (frame n of (I.5)).
+
+    Returns
+    -------
+    world_T_frame : ndarray, shape (..., M, 4, 4)
+        Transforms from the world frame (``robot.base`` applied; the base
+        frame itself when ``robot.base`` is the identity) to the requested
+        frame, lengths in mm.
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    x_dev = check_deviations(robot, deviations)
+    x, y, z, t = _propagate(robot, q, x_dev)
+    out = np.zeros(x.shape[:-1] + (4, 4))
+    out[..., :3, 0], out[..., :3, 1], out[..., :3, 2], out[..., :3, 3] = x, y, z, t
+    out[..., 3, 3] = 1.0
+    if frame == "flange":
+        if not np.array_equal(robot.flange, np.eye(4)):
+            out = out @ robot.flange
+    elif frame != "last":
+        raise ValueError(f"frame must be 'flange' or 'last', got {frame!r}")
+    return out
+
+
+def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> np.ndarray:
+    """Positions of the SMR (tool point) in the world frame, (III.23).
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The arm; its ``smr`` offset (``Ae``) and ``flange`` and ``base`` frames apply.
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad for revolute, mm for prismatic joints].
+    deviations : array_like, shape (..., 4 n), optional
+        DH deviations, order (III.8) [rad, mm]; leading dimensions are batches
+        of parameter sets (e.g. particles).
+    chunk : int
+        Largest number of (parameter set x pose) evaluations per numpy pass;
+        bigger batches are computed chunk by chunk to bound memory.
+
+    Returns
+    -------
+    positions : ndarray, shape (..., M, 3)
+        SMR positions [mm].
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    x_dev = check_deviations(robot, deviations)
+    point = _tool_point(robot)
+    batch = x_dev.shape[:-1]
+    n_sets = int(np.prod(batch, dtype=np.int64))
+    per_chunk = max(1, chunk // q.shape[0])
+    if n_sets <= per_chunk:
+        return _point_in_world(_propagate(robot, q, x_dev), point)
+    flat = x_dev.reshape(n_sets, robot.n_parameters)
+    out = np.empty((n_sets, q.shape[0], 3))
+    for start in range(0, n_sets, per_chunk):
+        stop = min(start + per_chunk, n_sets)
+        out[start:stop] = _point_in_world(_propagate(robot, q, flat[start:stop]), point)
+    return out.reshape(batch + (q.shape[0], 3))
+
+
+def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
+    """Analytic identification Jacobian of the SMR position, (III.4)–(III.7).
+
+    Derivative of the SMR position (world frame) with respect to the 4 n DH
+    parameters, evaluated at ``nominal + deviations`` — not only at nominal.
+    Each column is the motion of the SMR caused by a small change of one
+    parameter: a DH angle turns the SMR about a frame axis, a DH length
+    translates it along one.  For the modified convention, link i contributes
+
+    * ``dp/dalpha_{i-1} = x_{i-1} × (p − o_{i-1})``,  ``dp/da_{i-1} = x_{i-1}``,
+    * ``dp/dtheta_i = z_i × (p − o_i)``,  ``dp/dd_i = z_i``,
+
+    and for the standard convention
+
+    * ``dp/dtheta_i = z_{i-1} × (p − o_{i-1})``,  ``dp/dd_i = z_{i-1}``,
+    * ``dp/dalpha_i = x_i × (p − o_i)``,  ``dp/da_i = x_i``.
+
+    Stacking the top three rows of the last column of M_P (III.6) for the four
+    parameter families gives exactly these columns, J = [J11 J12 J13 J14] of (III.7).
+
+    Parameters
+    ----------
+    robot : Robot or str
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad, mm].
+    deviations : array_like, shape (..., 4 n), optional
+        Point at which to linearise, as deviations from nominal [rad, mm].
+
+    Returns
+    -------
+    jacobian : ndarray, shape (..., M, 3, 4 n)
+        ``jacobian[..., k, :, j]`` is ∂p_k/∂X_j: mm/rad for angle columns,
+        mm/mm for length columns.
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    x_dev = check_deviations(robot, deviations)
+    frame, links = _propagate(robot, q, x_dev, record=True)
+    p = _point_in_world(frame, _tool_point(robot))
+    n = robot.n_joints
+    jac = np.empty(p.shape[:-1] + (3, 4 * n))
+    for i, link in enumerate(links):
+        if robot.convention == "modified":
+            axis_alpha, origin_alpha = link["x_before"], link["t_before"]
+            axis_theta, origin_theta = link["z_after"], link["t_after"]
+        else:
+            axis_theta, origin_theta = link["z_before"], link["t_before"]
+            axis_alpha, origin_alpha = link["x_after"], link["t_after"]
+        jac[..., :, i] = np.cross(axis_alpha, p - origin_alpha)
+        jac[..., :, n + i] = axis_alpha
+        jac[..., :, 2 * n + i] = axis_theta
+        jac[..., :, 3 * n + i] = np.cross(axis_theta, p - origin_theta)
+    return jac
+
+
+def position_errors(robot, q, deviations) -> np.ndarray:
+    """Position error of the SMR caused by ``deviations``, (III.15).
+
+    ``K(X_N + X) − K(X_N)``: the SMR positions of the deviated arm minus those
+    of the nominal arm.
+
+    Returns
+    -------
+    errors : ndarray, shape (..., M, 3)
+        [mm].
+    """
+    robot = load_robot(robot)
+    return smr_positions(robot, q, deviations) - smr_positions(robot, q)

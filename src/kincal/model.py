@@ -1,0 +1,237 @@
+"""The calibration measurement model: parameters to predicted SMR positions.
+
+:class:`CalibrationModel` binds a robot to a set of joint configurations and
+exposes the map every identification method works with,
+
+    x  ->  p(x) = K(X_N + x)         (predicted SMR positions, (III.23))
+    h(x) = K(X_N + x) − K(X_N)       (position error model, (III.15))
+    J(x) = ∂p/∂x                     (identification Jacobian, (III.7))
+
+where ``x`` is a flat vector of deviations from the robot's nominal values.
+The identified groups are chosen with ``identify``:
+
+``"dh"``
+    the 4 n DH deviations, order (III.8), names ``robot.parameter_names``;
+``"smr"``
+    the SMR offset in the flange frame, ``smr_x, smr_y, smr_z`` [mm];
+``"base"``
+    a world-frame perturbation of the base transform,
+    ``base_x, base_y, base_z`` [mm] and ``base_rx, base_ry, base_rz`` [rad],
+    applied as ``world_T_base' = Trans(t) Rz(rz) Ry(ry) Rx(rx) world_T_base``.
+
+The vector is always ordered dh, smr, base (whichever are present).
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.kinematics import (
+    _point_in_world,
+    _propagate,
+    _tool_point,
+    check_deviations,
+    check_joints,
+    identification_jacobian,
+    smr_positions,
+)
+from kincal.robot import Robot, load_robot
+from kincal.robot_file import rpy_to_matrix
+
+GROUPS = ("dh", "smr", "base")
+SMR_NAMES = ("smr_x", "smr_y", "smr_z")
+BASE_NAMES = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
+
+
+def _rpy_batch(r):
+    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3)."""
+    cr, sr = np.cos(r[..., 0]), np.sin(r[..., 0])
+    cp, sp = np.cos(r[..., 1]), np.sin(r[..., 1])
+    cy, sy = np.cos(r[..., 2]), np.sin(r[..., 2])
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+            np.stack([-sp, cp * sr, cp * cr], -1),
+        ],
+        -2,
+    )
+
+
+class CalibrationModel:
+    """Predicted SMR positions of a robot at fixed joint configurations.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The nominal arm (built-in name or robot file accepted).
+    joints : array_like, shape (M, n)
+        Joint configurations [rad, mm].
+    identify : sequence of {"dh", "smr", "base"}
+        Which parameter groups make up the vector ``x``.
+    """
+
+    def __init__(self, robot, joints, *, identify=("dh",)):
+        self.robot: Robot = load_robot(robot)
+        self.joints = check_joints(self.robot, joints, name="joints")
+        identify = tuple(identify)
+        unknown = [g for g in identify if g not in GROUPS]
+        if unknown or not identify or len(set(identify)) != len(identify):
+            raise ValueError(f"identify must be distinct names from {GROUPS}, got {identify!r}")
+        self.groups = tuple(g for g in GROUPS if g in identify)
+        names: list[str] = []
+        units: list[str] = []
+        self._slices: dict[str, slice] = {}
+        for group in self.groups:
+            start = len(names)
+            if group == "dh":
+                names += self.robot.parameter_names
+                units += self.robot.parameter_units
+            elif group == "smr":
+                names += SMR_NAMES
+                units += ("mm",) * 3
+            else:
+                names += BASE_NAMES
+                units += ("mm",) * 3 + ("rad",) * 3
+            self._slices[group] = slice(start, len(names))
+        self.names: tuple[str, ...] = tuple(names)
+        self.units: tuple[str, ...] = tuple(units)
+        self.nominal_positions = self.positions(np.zeros(self.n_params))
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def n_params(self) -> int:
+        """Length p of the parameter vector."""
+        return len(self.names)
+
+    @property
+    def n_poses(self) -> int:
+        """Number of configurations M."""
+        return self.joints.shape[0]
+
+    def index(self, name: str) -> int:
+        """Index of a parameter name in the vector."""
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise KeyError(f"model has no parameter {name!r}; known: {', '.join(self.names)}") from None
+
+    def group(self, x, name: str):
+        """The part of ``x (..., p)`` that belongs to a group, or None if absent."""
+        part = self._slices.get(name)
+        return None if part is None else np.asarray(x)[..., part]
+
+    def _check(self, x) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.ndim == 0 or x.shape[-1] != self.n_params:
+            raise ValueError(f"parameter vector must have shape (..., {self.n_params}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("parameter vector has non-finite values")
+        return x
+
+    # ------------------------------------------------------------ the model
+    def _split(self, x):
+        n_dh = self.robot.n_parameters
+        dh = self.group(x, "dh")
+        if dh is None:
+            dh = np.zeros(x.shape[:-1] + (n_dh,))
+        smr = self.group(x, "smr")
+        base = self.group(x, "base")
+        return dh, smr, base
+
+    def positions(self, x) -> np.ndarray:
+        """Predicted SMR positions ``K(X_N + x)`` in the world frame.
+
+        Parameters
+        ----------
+        x : array_like, shape (..., p)
+            Deviations from nominal [mm, rad]; leading dimensions are batches.
+
+        Returns
+        -------
+        positions : ndarray, shape (..., M, 3)
+            [mm].
+        """
+        x = self._check(x)
+        dh, smr, base = self._split(x)
+        if smr is None:
+            p = smr_positions(self.robot, self.joints, dh)
+        else:
+            frame = _propagate(self.robot, self.joints, check_deviations(self.robot, dh))
+            flange_r = self.robot.flange[:3, :3]
+            point = _tool_point(self.robot)[..., :] + smr @ flange_r.T  # (..., 3)
+            point = point[..., None, :]  # (..., 1, 3) broadcasts over poses
+            xa, ya, za, t = frame
+            p = t + point[..., 0:1] * xa + point[..., 1:2] * ya + point[..., 2:3] * za
+        if base is not None:
+            rot = _rpy_batch(base[..., 3:])  # (..., 3, 3)
+            p = np.einsum("...ij,...mj->...mi", rot, p) + base[..., None, :3]
+        return p
+
+    def errors(self, x) -> np.ndarray:
+        """Position errors ``h(x) = K(X_N + x) − K(X_N)`` (III.15), shape (..., M, 3) [mm]."""
+        return self.positions(x) - self.nominal_positions
+
+    def jacobian(self, x=None) -> np.ndarray:
+        """Analytic Jacobian ``∂p/∂x`` at ``x``, shape (M, 3, p).
+
+        Parameters
+        ----------
+        x : array_like, shape (p,), optional
+            Linearisation point (deviations); zero (nominal) by default.
+        """
+        x = np.zeros(self.n_params) if x is None else self._check(x)
+        if x.ndim != 1:
+            raise ValueError("jacobian takes one parameter vector of shape (p,)")
+        dh, smr, base = self._split(x)
+        robot = self.robot
+        if smr is not None:
+            robot = robot.replace(smr=robot.smr + smr)
+        blocks = []
+        if "dh" in self.groups or "smr" in self.groups:
+            jac_dh = identification_jacobian(robot, self.joints, dh)
+        if "dh" in self.groups:
+            blocks.append(jac_dh)
+        if "smr" in self.groups:
+            frame = _propagate(robot, self.joints, check_deviations(robot, dh))
+            rot_n = np.stack(frame[:3], axis=-1)  # (M, 3, 3) columns x, y, z
+            blocks.append(rot_n @ robot.flange[:3, :3])
+        if base is None:
+            return np.concatenate(blocks, axis=-1)
+        # Base perturbation acts last: p = R(r) p0 + t.
+        rot = _rpy_batch(base[3:])
+        blocks = [np.einsum("ij,mjk->mik", rot, b) for b in blocks]
+        x0 = x.copy()
+        x0[self._slices["base"]] = 0.0
+        p0 = self.positions(x0)  # (M, 3) before the base perturbation
+        rx, ry, rz = base[3:]
+        r_x = rpy_to_matrix([rx, 0.0, 0.0])
+        r_y = rpy_to_matrix([0.0, ry, 0.0])
+        r_z = rpy_to_matrix([0.0, 0.0, rz])
+        ex, ey, ez = np.eye(3)
+        d_rx = np.cross(ex, p0 @ r_x.T) @ (r_z @ r_y).T
+        d_ry = np.cross(ey, p0 @ (r_y @ r_x).T) @ r_z.T
+        d_rz = np.cross(ez, p0 @ rot.T)
+        d_t = np.broadcast_to(np.eye(3), (self.n_poses, 3, 3))
+        blocks.append(np.concatenate([d_t, np.stack([d_rx, d_ry, d_rz], axis=-1)], axis=-1))
+        return np.concatenate(blocks, axis=-1)
+
+    # --------------------------------------------------------------- robots
+    def robot_at(self, x) -> Robot:
+        """The robot with the deviations ``x (p,)`` applied (III.13): a calibrated model."""
+        x = self._check(x)
+        dh, smr, base = self._split(x)
+        robot = self.robot.with_deviations(dh)
+        if smr is not None:
+            robot = robot.replace(smr=robot.smr + smr)
+        if base is not None:
+            transform = np.eye(4)
+            transform[:3, :3] = rpy_to_matrix(base[3:])
+            transform[:3, 3] = base[:3]
+            robot = robot.replace(base=transform @ robot.base)
+        return robot
+
+    def for_joints(self, joints) -> "CalibrationModel":
+        """The same model (robot and groups) at other joint configurations."""
+        return CalibrationModel(self.robot, joints, identify=self.groups)

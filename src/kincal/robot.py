@@ -1,0 +1,298 @@
+"""Robot descriptions as data: Denavit–Hartenberg tables, joints, frames.
+
+A :class:`Robot` holds everything the kinematic model needs and nothing
+else: the DH convention, the nominal joint table, the joint types and
+limits, the base frame (world/tracker to robot base), the flange frame
+(last DH frame to flange) and the position of the spherically mounted
+retroreflector (SMR) in the flange frame, the offset ``Ae`` of (III.23).
+
+Units inside a :class:`Robot` are millimetres and radians.
+
+Two DH conventions are supported:
+
+``"modified"`` (Craig), the convention of the memoir's Table 2 and (III.1)::
+
+    T_{i-1,i} = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+
+``"standard"`` (distal), the convention of the memoir's (I.3)/(I.4)::
+
+    T_{i-1,i} = RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
+
+Row ``i`` of the joint table holds ``(alpha, a, d, theta_offset)`` for joint
+``i``; in the modified convention ``alpha`` and ``a`` are ``alpha_{i-1}`` and
+``a_{i-1}``.  The deviations identified by calibration form one flat vector in
+the memoir's order (III.8), ``X = [dalpha(n) da(n) dd(n) dtheta(n)]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+CONVENTIONS = ("modified", "standard")
+JOINT_TYPES = ("R", "P")
+#: The four DH quantities in the order of the flat parameter vector (III.8).
+DH_QUANTITIES = ("alpha", "a", "d", "theta")
+
+
+class RobotError(ValueError):
+    """A robot description is invalid or cannot be found."""
+
+
+def _as_transform(value, name: str) -> np.ndarray:
+    matrix = np.asarray(value, dtype=float)
+    if matrix.shape != (4, 4):
+        raise RobotError(f"{name} must be a 4x4 homogeneous transform, got shape {matrix.shape}")
+    if not np.all(np.isfinite(matrix)):
+        raise RobotError(f"{name} contains NaN or infinite values")
+    rotation = matrix[:3, :3]
+    if not np.allclose(rotation @ rotation.T, np.eye(3), atol=1e-9) or np.linalg.det(rotation) < 0:
+        raise RobotError(f"{name} rotation part is not a proper rotation (orthonormal, det +1)")
+    if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0]):
+        raise RobotError(f"{name} last row must be [0, 0, 0, 1], got {matrix[3].tolist()}")
+    return matrix
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A serial arm described by a Denavit–Hartenberg table.
+
+    Parameters
+    ----------
+    name : str
+        Human-readable name, e.g. ``"Kawasaki RS10N"``.
+    convention : {"modified", "standard"}
+        DH convention of ``dh``.
+    dh : array_like, shape (n_joints, 4)
+        Nominal ``(alpha [rad], a [mm], d [mm], theta_offset [rad])`` per joint.
+        For a prismatic joint ``d`` is the offset added to the joint value.
+    joint_types : str or sequence of {"R", "P"}, length n_joints
+        ``"R"`` revolute (joint value adds to theta), ``"P"`` prismatic (joint
+        value adds to d), as in (I.2).
+    joint_limits : array_like, shape (n_joints, 2)
+        ``[lower, upper]`` per joint, rad for revolute, mm for prismatic.
+    base : array_like, shape (4, 4), optional
+        World (tracker) to robot-base transform, ``world_T_base``.  Identity
+        by default.
+    flange : array_like, shape (4, 4), optional
+        Last DH frame to flange, ``frame_n_T_flange``.  Identity by default.
+    smr : array_like, shape (3,), optional
+        SMR (tool point) position in the flange frame [mm], the offset ``Ae``
+        of (III.23).  Zero by default.
+    source : str, optional
+        Where the numbers come from (provenance).
+    notes : dict, optional
+        Free-form provenance notes per field (e.g. ``{"joint_limits": "assumed"}``).
+    """
+
+    name: str
+    convention: str
+    dh: np.ndarray
+    joint_types: tuple[str, ...]
+    joint_limits: np.ndarray
+    base: np.ndarray = field(default_factory=lambda: np.eye(4))
+    flange: np.ndarray = field(default_factory=lambda: np.eye(4))
+    smr: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    source: str = ""
+    notes: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        set_ = lambda key, value: object.__setattr__(self, key, value)  # noqa: E731
+        if self.convention not in CONVENTIONS:
+            raise RobotError(
+                f"robot {self.name!r}: unknown DH convention {self.convention!r} "
+                f"(expected one of {', '.join(CONVENTIONS)})"
+            )
+        dh = np.array(self.dh, dtype=float)
+        if dh.ndim != 2 or dh.shape[1] != 4 or dh.shape[0] < 1:
+            raise RobotError(
+                f"robot {self.name!r}: DH table must have shape (n_joints, 4), got {dh.shape}"
+            )
+        if not np.all(np.isfinite(dh)):
+            row, col = np.argwhere(~np.isfinite(dh))[0]
+            raise RobotError(
+                f"robot {self.name!r}: DH table joint {row + 1} {DH_QUANTITIES[col]} is not finite"
+            )
+        n = dh.shape[0]
+        types = tuple(self.joint_types)
+        if len(types) != n or any(t not in JOINT_TYPES for t in types):
+            raise RobotError(
+                f"robot {self.name!r}: joint_types must be {n} entries of 'R' or 'P', got {types!r}"
+            )
+        limits = np.array(self.joint_limits, dtype=float)
+        if limits.shape != (n, 2):
+            raise RobotError(
+                f"robot {self.name!r}: joint_limits must have shape ({n}, 2), got {limits.shape}"
+            )
+        if np.any(np.isnan(limits)) or np.any(limits[:, 0] > limits[:, 1]):
+            bad = int(np.argmax(np.isnan(limits).any(axis=1) | (limits[:, 0] > limits[:, 1])))
+            raise RobotError(
+                f"robot {self.name!r}: joint {bad + 1} limits {limits[bad].tolist()} "
+                "are not an interval [lower, upper]"
+            )
+        smr = np.array(self.smr, dtype=float)
+        if smr.shape != (3,) or not np.all(np.isfinite(smr)):
+            raise RobotError(f"robot {self.name!r}: smr must be 3 finite numbers [mm], got {self.smr!r}")
+        set_("dh", dh)
+        set_("joint_types", types)
+        set_("joint_limits", limits)
+        set_("base", _as_transform(self.base, f"robot {self.name!r}: base"))
+        set_("flange", _as_transform(self.flange, f"robot {self.name!r}: flange"))
+        set_("smr", smr)
+        set_("notes", dict(self.notes))
+        for array in (self.dh, self.joint_limits, self.base, self.flange, self.smr):
+            array.setflags(write=False)
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def n_joints(self) -> int:
+        """Number of joints ``n``."""
+        return self.dh.shape[0]
+
+    @property
+    def n_parameters(self) -> int:
+        """Number of DH parameters, ``4 n``."""
+        return 4 * self.n_joints
+
+    # ------------------------------------------------------------- parameters
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Canonical names of the flat DH parameter vector, order (III.8).
+
+        Modified DH: ``alpha0..alpha{n-1}, a0..a{n-1}, d1..dn, theta1..thetan``;
+        standard DH: ``alpha1..alphan, a1..an, d1..dn, theta1..thetan``.
+        """
+        n = self.n_joints
+        shift = 0 if self.convention == "modified" else 1
+        names = [f"alpha{i + shift}" for i in range(n)]
+        names += [f"a{i + shift}" for i in range(n)]
+        names += [f"d{i + 1}" for i in range(n)]
+        names += [f"theta{i + 1}" for i in range(n)]
+        return tuple(names)
+
+    @property
+    def parameter_units(self) -> tuple[str, ...]:
+        """Unit of each entry of the parameter vector (``"rad"`` or ``"mm"``)."""
+        n = self.n_joints
+        return ("rad",) * n + ("mm",) * (2 * n) + ("rad",) * n
+
+    @property
+    def nominal_parameters(self) -> np.ndarray:
+        """Nominal DH values as a flat vector, shape (4 n,), order (III.8)."""
+        return self.dh.T.reshape(-1).copy()
+
+    def parameter_index(self, name: str) -> int:
+        """Index of a canonical parameter name in the flat vector.
+
+        Raises
+        ------
+        KeyError
+            If the name is not one of :attr:`parameter_names`.
+        """
+        names = self.parameter_names
+        try:
+            return names.index(name)
+        except ValueError:
+            raise KeyError(
+                f"robot {self.name!r} has no parameter {name!r}; known: {', '.join(names)}"
+            ) from None
+
+    def deviations_from_dict(self, values: dict) -> np.ndarray:
+        """Build a deviation vector (4 n,) from ``{name: value}``; missing names are 0."""
+        x = np.zeros(self.n_parameters)
+        for key, value in values.items():
+            x[self.parameter_index(key)] = float(value)
+        return x
+
+    def deviations_to_dict(self, deviations) -> dict[str, float]:
+        """Return ``{name: value}`` for a deviation vector of shape (4 n,)."""
+        x = np.asarray(deviations, dtype=float)
+        if x.shape != (self.n_parameters,):
+            raise ValueError(f"deviations must have shape ({self.n_parameters},), got {x.shape}")
+        return {name: float(v) for name, v in zip(self.parameter_names, x)}
+
+    # ---------------------------------------------------------------- changes
+    def replace(self, **changes) -> "Robot":
+        """Return a copy with some fields replaced (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def with_deviations(self, deviations, *, name: str | None = None) -> "Robot":
+        """Return the robot whose DH table is nominal plus ``deviations`` (III.13).
+
+        Parameters
+        ----------
+        deviations : array_like, shape (4 n,)
+            DH deviations in the order of :attr:`parameter_names` [rad, mm].
+        name : str, optional
+            Name of the new robot; defaults to ``"<name> (calibrated)"``.
+        """
+        x = np.asarray(deviations, dtype=float)
+        if x.shape != (self.n_parameters,):
+            raise ValueError(f"deviations must have shape ({self.n_parameters},), got {x.shape}")
+        dh = self.dh + x.reshape(4, self.n_joints).T
+        return self.replace(dh=dh, name=name or f"{self.name} (calibrated)")
+
+    def within_limits(self, q) -> np.ndarray:
+        """Boolean mask ``(M,)`` of configurations ``q (M, n)`` inside the joint limits."""
+        q = np.asarray(q, dtype=float)
+        return np.all((q >= self.joint_limits[:, 0]) & (q <= self.joint_limits[:, 1]), axis=-1)
+
+    def __repr__(self) -> str:
+        return (
+            f"Robot(name={self.name!r}, convention={self.convention!r}, "
+            f"n_joints={self.n_joints}, joint_types={''.join(self.joint_types)!r})"
+        )
+
+
+# ---------------------------------------------------------------------------
+# Built-in robots and lookup
+# ---------------------------------------------------------------------------
+
+_BUILTIN_DIR = Path(__file__).with_name("robots")
+
+
+def builtin_robot_names() -> list[str]:
+    """Names of the robots shipped with kincal (``kincal fk NAME``)."""
+    return sorted(p.stem for p in _BUILTIN_DIR.glob("*.toml"))
+
+
+def load_robot(robot) -> Robot:
+    """Return a :class:`Robot` from a built-in name, a robot file, or a Robot.
+
+    Parameters
+    ----------
+    robot : str, os.PathLike or Robot
+        A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`),
+        or the path of a robot file (TOML, see :mod:`kincal.robot_file`).
+
+    Raises
+    ------
+    RobotError
+        If the name is unknown and no such file exists, or the file is malformed.
+    """
+    if isinstance(robot, Robot):
+        return robot
+    from kincal.robot_file import read_robot_file
+
+    text = str(robot)
+    path = Path(text)
+    if path.suffix or path.exists() or "/" in text or "\\" in text:
+        if not path.exists():
+            raise RobotError(f"robot file {text!r} does not exist")
+        return read_robot_file(path)
+    key = text.lower()
+    builtin = _BUILTIN_DIR / f"{key}.toml"
+    if builtin.exists():
+        return read_robot_file(builtin)
+    raise RobotError(
+        f"unknown robot {text!r}: not a built-in name ({', '.join(builtin_robot_names())}) "
+        "and not an existing robot file"
+    )
+
+
+def rs10n() -> Robot:
+    """The Kawasaki RS10N exactly as in the memoir's Table 2 (modified DH)."""
+    return load_robot("rs10n")

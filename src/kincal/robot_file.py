@@ -1,0 +1,291 @@
+"""Robot files: read and write :class:`~kincal.robot.Robot` as TOML.
+
+Schema (``schema = "kincal-robot/1"``)::
+
+    schema = "kincal-robot/1"
+    name = "Kawasaki RS10N"
+    convention = "modified"        # or "standard"
+    length_unit = "mm"             # or "m"
+    angle_unit = "deg"             # or "rad"
+    source = "where the numbers come from"
+
+    [notes]                        # optional provenance per field
+    joint_limits = "assumed: ..."
+
+    [[joints]]                     # one table per joint, base to tip
+    type = "R"                     # "R"/"revolute" or "P"/"prismatic"
+    alpha = 0.0                    # modified: alpha_{i-1}; standard: alpha_i  [angle_unit]
+    a = 0.0                        # modified: a_{i-1};     standard: a_i      [length_unit]
+    d = 0.0                        # [length_unit]
+    theta = 0.0                    # joint-angle offset [angle_unit]
+    limits = [-180.0, 180.0]       # [angle_unit] for R, [length_unit] for P
+
+    [base]                         # world (tracker) -> robot base, optional
+    translation = [0.0, 0.0, 0.0]  # [length_unit]
+    rpy = [0.0, 0.0, 0.0]          # [angle_unit], R = Rz(yaw) Ry(pitch) Rx(roll)
+    # or: matrix = [[...4 rows of 4...]]  (translation column in length_unit)
+
+    [flange]                       # last DH frame -> flange, optional, same keys as [base]
+
+    [smr]                          # SMR / tool point in the flange frame, optional
+    position = [0.0, 0.0, 0.0]     # [length_unit]
+
+Every error names the file and the key (and joint) at fault.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from kincal.robot import Robot, RobotError
+from kincal.units import angle_factor, length_factor
+
+SCHEMA = "kincal-robot/1"
+_TOP_KEYS = {"schema", "name", "convention", "length_unit", "angle_unit", "source", "notes",
+             "joints", "base", "flange", "smr"}
+_JOINT_KEYS = {"type", "alpha", "a", "d", "theta", "limits"}
+_FRAME_KEYS = {"matrix", "translation", "rpy"}
+_TYPE_ALIASES = {"R": "R", "revolute": "R", "P": "P", "prismatic": "P"}
+
+
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """Rotation matrix ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``(roll, pitch, yaw)`` [rad], shape (3, 3)."""
+    roll, pitch, yaw = (float(v) for v in rpy)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise RobotError(f"{where} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise RobotError(f"{where} must be finite, got {value!r}")
+    return float(value)
+
+
+def _vector(value, size: int, where: str) -> np.ndarray:
+    if not isinstance(value, list) or len(value) != size:
+        raise RobotError(f"{where} must be a list of {size} numbers, got {value!r}")
+    return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+
+def _frame(table, where: str, to_mm: float, to_rad: float) -> np.ndarray:
+    if not isinstance(table, dict):
+        raise RobotError(f"{where} must be a table")
+    unknown = set(table) - _FRAME_KEYS
+    if unknown:
+        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_FRAME_KEYS)})")
+    if "matrix" in table:
+        if {"translation", "rpy"} & set(table):
+            raise RobotError(f"{where}: give either 'matrix' or 'translation'/'rpy', not both")
+        rows = table["matrix"]
+        if not isinstance(rows, list) or len(rows) != 4:
+            raise RobotError(f"{where}.matrix must be 4 rows of 4 numbers")
+        matrix = np.array([_vector(r, 4, f"{where}.matrix[{i}]") for i, r in enumerate(rows)])
+        matrix[:3, 3] *= to_mm
+    else:
+        matrix = np.eye(4)
+        if "translation" in table:
+            matrix[:3, 3] = _vector(table["translation"], 3, f"{where}.translation") * to_mm
+        if "rpy" in table:
+            matrix[:3, :3] = rpy_to_matrix(_vector(table["rpy"], 3, f"{where}.rpy") * to_rad)
+    return matrix
+
+
+def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
+    """Build a :class:`Robot` from the parsed contents of a robot file.
+
+    Parameters
+    ----------
+    data : dict
+        Parsed TOML (see the module docstring for the schema).
+    where : str
+        Prefix for error messages, usually the file name.
+    """
+    if not isinstance(data, dict):
+        raise RobotError(f"{where}: a robot file must be a TOML table")
+    unknown = set(data) - _TOP_KEYS
+    if unknown:
+        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
+    schema = data.get("schema", SCHEMA)
+    if schema != SCHEMA:
+        raise RobotError(f"{where}: schema {schema!r} is not supported (expected {SCHEMA!r})")
+    for key in ("name", "convention", "joints"):
+        if key not in data:
+            raise RobotError(f"{where}: missing required key {key!r}")
+    try:
+        to_mm = length_factor(data.get("length_unit", "mm"), where=f"{where}: length_unit: ")
+        to_rad = angle_factor(data.get("angle_unit", "deg"), where=f"{where}: angle_unit: ")
+    except ValueError as exc:
+        raise RobotError(str(exc)) from None
+    joints = data["joints"]
+    if not isinstance(joints, list) or not joints:
+        raise RobotError(f"{where}: 'joints' must be a non-empty array of tables ([[joints]])")
+    dh, types, limits = [], [], []
+    for i, joint in enumerate(joints, start=1):
+        jw = f"{where}: joint {i}"
+        if not isinstance(joint, dict):
+            raise RobotError(f"{jw} must be a table")
+        unknown = set(joint) - _JOINT_KEYS
+        if unknown:
+            raise RobotError(f"{jw}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_JOINT_KEYS)})")
+        kind = joint.get("type", "R")
+        if kind not in _TYPE_ALIASES:
+            raise RobotError(f"{jw}: type {kind!r} is not one of {sorted(_TYPE_ALIASES)}")
+        kind = _TYPE_ALIASES[kind]
+        for key in ("alpha", "a", "d", "limits"):
+            if key not in joint:
+                raise RobotError(f"{jw}: missing required key {key!r}")
+        dh.append(
+            [
+                _number(joint["alpha"], f"{jw} alpha") * to_rad,
+                _number(joint["a"], f"{jw} a") * to_mm,
+                _number(joint["d"], f"{jw} d") * to_mm,
+                _number(joint.get("theta", 0.0), f"{jw} theta") * to_rad,
+            ]
+        )
+        lim = _vector(joint["limits"], 2, f"{jw} limits")
+        if lim[0] > lim[1]:
+            raise RobotError(f"{jw} limits {lim.tolist()} must be [lower, upper]")
+        limits.append(lim * (to_rad if kind == "R" else to_mm))
+        types.append(kind)
+    base = _frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad)
+    flange = _frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad)
+    smr_table = data.get("smr", {})
+    if not isinstance(smr_table, dict) or set(smr_table) - {"position"}:
+        raise RobotError(f"{where}: [smr] must be a table with the single key 'position'")
+    smr = _vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm
+    notes = data.get("notes", {})
+    if not isinstance(notes, dict) or not all(isinstance(v, str) for v in notes.values()):
+        raise RobotError(f"{where}: [notes] must map field names to strings")
+    try:
+        return Robot(
+            name=str(data["name"]),
+            convention=str(data["convention"]),
+            dh=np.array(dh),
+            joint_types=tuple(types),
+            joint_limits=np.array(limits),
+            base=base,
+            flange=flange,
+            smr=smr,
+            source=str(data.get("source", "")),
+            notes=notes,
+        )
+    except RobotError as exc:
+        raise RobotError(f"{where}: {exc}") from None
+
+
+def read_robot_file(path) -> Robot:
+    """Read a robot file (TOML).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to read.
+
+    Raises
+    ------
+    RobotError
+        If the file cannot be read, is not valid TOML, or does not follow the
+        schema; the message names the file and the key at fault.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise RobotError(f"cannot read robot file {str(path)!r}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise RobotError(f"robot file {str(path)!r} is not valid TOML: {exc}") from None
+    return robot_from_dict(data, where=f"robot file {str(path)!r}")
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
+        return f'"{escaped}"'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(float(value))
+
+
+def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
+    """Serialise a robot to the robot-file schema (the inverse of :func:`read_robot_file`).
+
+    Frames are written as full matrices so that a round trip is exact up to the
+    unit conversion (exact for ``angle_unit="rad"``, ``length_unit="mm"``).
+    """
+    to_rad = angle_factor(angle_unit)
+    to_mm = length_factor(length_unit)
+    lines = [
+        "# kincal robot file (schema kincal-robot/1); see the book chapter 'Calibrate your own arm'",
+        f"schema = {_toml_value(SCHEMA)}",
+        f"name = {_toml_value(robot.name)}",
+        f"convention = {_toml_value(robot.convention)}",
+        f"length_unit = {_toml_value(length_unit)}",
+        f"angle_unit = {_toml_value(angle_unit)}",
+        f"source = {_toml_value(robot.source)}",
+    ]
+    if robot.notes:
+        lines += ["", "[notes]"]
+        lines += [f"{key} = {_toml_value(text)}" for key, text in robot.notes.items()]
+    for i in range(robot.n_joints):
+        alpha, a, d, theta = robot.dh[i]
+        kind = robot.joint_types[i]
+        limit_factor = to_rad if kind == "R" else to_mm
+        lines += [
+            "",
+            "[[joints]]",
+            f"type = {_toml_value(kind)}",
+            f"alpha = {_toml_value(alpha / to_rad)}",
+            f"a = {_toml_value(a / to_mm)}",
+            f"d = {_toml_value(d / to_mm)}",
+            f"theta = {_toml_value(theta / to_rad)}",
+            f"limits = {_toml_value(robot.joint_limits[i] / limit_factor)}",
+        ]
+    for key in ("base", "flange"):
+        matrix = np.array(getattr(robot, key), dtype=float)
+        if np.array_equal(matrix, np.eye(4)):
+            continue
+        matrix[:3, 3] /= to_mm
+        lines += ["", f"[{key}]", "matrix = ["]
+        lines += [f"  {_toml_value(row)}," for row in matrix]
+        lines += ["]"]
+    lines += ["", "[smr]", f"position = {_toml_value(robot.smr / to_mm)}", ""]
+    return "\n".join(lines)
+
+
+def write_robot_file(robot: Robot, path, **units) -> Path:
+    """Write ``robot`` to ``path`` atomically (temporary file, then rename).
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+    """
+    path = Path(path)
+    text = robot_to_toml(robot, **units)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
