@@ -8,6 +8,7 @@ Millimetres and radians throughout; batch dimensions first.
 from kincal.kinematics import (
     forward_kinematics,
     identification_jacobian,
+    joint_frames,
     position_errors,
     smr_positions,
 )
@@ -22,6 +23,7 @@ __all__ = [
     "builtin_robot_names",
     "forward_kinematics",
     "identification_jacobian",
+    "joint_frames",
     "load_robot",
     "position_errors",
     "read_robot_file",

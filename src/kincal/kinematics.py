@@ -110,8 +110,23 @@ def _rot_z(x, y, angle):
     return c * x + s * y, c * y - s * x
 
 
+def _last(v):
+    """Components-first (3, ..., M) to the public layout (..., M, 3), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(v, 0, -1))
+
+
+def _cross(u, v):
+    """Cross product of components-first vectors (3, ...)."""
+    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
+
+
 def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False):
     """Carry the base frame through the chain, link by link.
+
+    Vectors are stored components first, ``(3, ..., M)``, so that every
+    element-wise operation runs over the long pose axis (numpy is slow on a
+    trailing axis of length 3); the public functions convert to ``(..., M, 3)``
+    once, at the end (:func:`_last`).
 
     Parameters
     ----------
@@ -125,38 +140,36 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
 
     Returns
     -------
-    frame : tuple of 4 ndarrays, each shape (..., M, 3)
+    frame : tuple of 4 ndarrays, each shape (3, ..., M)
         Axis columns ``x, y, z`` and origin ``t`` of the last DH frame,
         expressed in the world frame (robot.base applied).
     links : list of dict, only if ``record``
-        Per joint: ``x_before``/``t_before`` (frame before the link),
-        ``x_mid``/``t_mid`` and ``z_after``/``t_after`` — the axes about
-        which the four DH parameters of that link act (see
-        :func:`identification_jacobian`).
+        Per joint: ``x_before``/``t_before`` (frame before the link)
+        and ``z_after``/``t_after`` (standard: ``z_before``, ``x_after``) —
+        the axes about which the four DH parameters of that link act (see
+        :func:`identification_jacobian`) — and ``frame_after``, the
+        ``(x, y, z, t)`` columns of frame i.  All shaped (3, ..., M).
     """
     n = robot.n_joints
     params = robot.nominal_parameters + deviations  # (..., 4n)
     batch = params.shape[:-1]
     alpha, a, d, theta = (params[..., k * n : (k + 1) * n] for k in range(4))
-    # Broadcast shapes: per-link constants (..., 1, 1); joint-dependent (..., M, 1).
-    expand = lambda v: v[..., None, None]  # noqa: E731
-    shape = batch + (q.shape[0], 3)
+    m = q.shape[0]
+    shape = (3,) + batch + (m,)
+    column = lambda v: np.broadcast_to(v.reshape((3,) + (1,) * (len(batch) + 1)), shape)  # noqa: E731
     base = robot.base
-    x = np.broadcast_to(base[:3, 0], shape)
-    y = np.broadcast_to(base[:3, 1], shape)
-    z = np.broadcast_to(base[:3, 2], shape)
-    t = np.broadcast_to(base[:3, 3], shape)
+    x, y, z, t = (column(base[:3, k]) for k in range(4))
     links = []
     modified = robot.convention == "modified"
     for i in range(n):
-        qi = q[:, i][:, None]  # (M, 1)
+        qi = q[:, i]  # (M,)
         if robot.joint_types[i] == "R":
-            theta_i = expand(theta[..., i]) + qi
-            d_i = expand(d[..., i])
+            theta_i = theta[..., i, None] + qi  # (..., M)
+            d_i = d[..., i, None]  # (..., 1)
         else:
-            theta_i = expand(theta[..., i])
-            d_i = expand(d[..., i]) + qi
-        alpha_i, a_i = expand(alpha[..., i]), expand(a[..., i])
+            theta_i = theta[..., i, None]
+            d_i = d[..., i, None] + qi
+        alpha_i, a_i = alpha[..., i, None], a[..., i, None]
         if modified:
             # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
             x_before, t_before = x, t
@@ -165,7 +178,8 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             x, y = _rot_z(x, y, theta_i)
             t = t + d_i * z
             if record:
-                links.append(dict(x_before=x_before, t_before=t_before, z_after=z, t_after=t))
+                links.append(dict(x_before=x_before, t_before=t_before, z_after=z, t_after=t,
+                                  frame_after=(x, y, z, t)))
         else:
             # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
             z_before, t_before = z, t
@@ -174,9 +188,19 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             t = t + a_i * x
             y, z = _rot_x(y, z, alpha_i)
             if record:
-                links.append(dict(z_before=z_before, t_before=t_before, x_after=x, t_after=t))
-    frame = (x, y, z, t)
+                links.append(dict(z_before=z_before, t_before=t_before, x_after=x, t_after=t,
+                                  frame_after=(x, y, z, t)))
+    frame = tuple(np.broadcast_to(v, shape) for v in (x, y, z, t))
     return (frame, links) if record else frame
+
+
+def _to_matrix(x, y, z, t) -> np.ndarray:
+    """4x4 transforms (..., M, 4, 4) from components-first columns (3, ..., M)."""
+    out = np.zeros(np.broadcast_shapes(x.shape, t.shape)[1:] + (4, 4))
+    for k, v in enumerate((x, y, z, t)):
+        out[..., :3, k] = np.moveaxis(v, 0, -1)
+    out[..., 3, 3] = 1.0
+    return out
 
 
 def _tool_point(robot: Robot) -> np.ndarray:
@@ -185,8 +209,12 @@ def _tool_point(robot: Robot) -> np.ndarray:
 
 
 def _point_in_world(frame, point) -> np.ndarray:
+    """World position (..., M, 3) of a point given in the last DH frame.
+
+    ``point`` is (3,) or components-first (3, ..., 1) for a per-batch point.
+    """
     x, y, z, t = frame
-    return t + point[0] * x + point[1] * y + point[2] * z
+    return _last(t + point[0] * x + point[1] * y + point[2] * z)
 
 
 # ---------------------------------------------------------------------------
@@ -219,16 +247,39 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
-    x, y, z, t = _propagate(robot, q, x_dev)
-    out = np.zeros(x.shape[:-1] + (4, 4))
-    out[..., :3, 0], out[..., :3, 1], out[..., :3, 2], out[..., :3, 3] = x, y, z, t
-    out[..., 3, 3] = 1.0
+    out = _to_matrix(*_propagate(robot, q, x_dev))
     if frame == "flange":
         if not np.array_equal(robot.flange, np.eye(4)):
             out = out @ robot.flange
     elif frame != "last":
         raise ValueError(f"frame must be 'flange' or 'last', got {frame!r}")
     return out
+
+
+def joint_frames(robot, q, deviations=None) -> np.ndarray:
+    """Every frame of the chain, base frame 0 to last DH frame n.
+
+    Parameters
+    ----------
+    robot : Robot or str
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad, mm].
+    deviations : array_like, shape (..., 4 n), optional
+        DH deviations, order (III.8) [rad, mm].
+
+    Returns
+    -------
+    world_T_frames : ndarray, shape (..., M, n + 1, 4, 4)
+        ``[..., k, :, :]`` is the transform from the world frame to DH frame k
+        (frame 0 is the robot base, i.e. ``robot.base``), lengths in mm.
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    x_dev = check_deviations(robot, deviations)
+    _, links = _propagate(robot, q, x_dev, record=True)
+    frames = [_to_matrix(*link["frame_after"]) for link in links]
+    base = np.broadcast_to(robot.base, frames[0].shape)
+    return np.stack([base] + frames, axis=-3)
 
 
 def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> np.ndarray:
@@ -307,9 +358,11 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
     frame, links = _propagate(robot, q, x_dev, record=True)
-    p = _point_in_world(frame, _tool_point(robot))
+    x, y, z, t = frame
+    point = _tool_point(robot)
+    p = t + point[0] * x + point[1] * y + point[2] * z  # (3, ..., M)
     n = robot.n_joints
-    jac = np.empty(p.shape[:-1] + (3, 4 * n))
+    jac = np.empty(p.shape[1:] + (3, 4 * n))
     for i, link in enumerate(links):
         if robot.convention == "modified":
             axis_alpha, origin_alpha = link["x_before"], link["t_before"]
@@ -317,10 +370,10 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
         else:
             axis_theta, origin_theta = link["z_before"], link["t_before"]
             axis_alpha, origin_alpha = link["x_after"], link["t_after"]
-        jac[..., :, i] = np.cross(axis_alpha, p - origin_alpha)
-        jac[..., :, n + i] = axis_alpha
-        jac[..., :, 2 * n + i] = axis_theta
-        jac[..., :, 3 * n + i] = np.cross(axis_theta, p - origin_theta)
+        jac[..., :, i] = np.moveaxis(_cross(axis_alpha, p - origin_alpha), 0, -1)
+        jac[..., :, n + i] = np.moveaxis(np.broadcast_to(axis_alpha, p.shape), 0, -1)
+        jac[..., :, 2 * n + i] = np.moveaxis(np.broadcast_to(axis_theta, p.shape), 0, -1)
+        jac[..., :, 3 * n + i] = np.moveaxis(_cross(axis_theta, p - origin_theta), 0, -1)
     return jac
 
 

@@ -160,10 +160,8 @@ class CalibrationModel:
         else:
             frame = _propagate(self.robot, self.joints, check_deviations(self.robot, dh))
             flange_r = self.robot.flange[:3, :3]
-            point = _tool_point(self.robot)[..., :] + smr @ flange_r.T  # (..., 3)
-            point = point[..., None, :]  # (..., 1, 3) broadcasts over poses
-            xa, ya, za, t = frame
-            p = t + point[..., 0:1] * xa + point[..., 1:2] * ya + point[..., 2:3] * za
+            point = _tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
+            p = _point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
         if base is not None:
             rot = _rpy_batch(base[..., 3:])  # (..., 3, 3)
             p = np.einsum("...ij,...mj->...mi", rot, p) + base[..., None, :3]
@@ -195,7 +193,7 @@ class CalibrationModel:
             blocks.append(jac_dh)
         if "smr" in self.groups:
             frame = _propagate(robot, self.joints, check_deviations(robot, dh))
-            rot_n = np.stack(frame[:3], axis=-1)  # (M, 3, 3) columns x, y, z
+            rot_n = np.stack([np.moveaxis(v, 0, -1) for v in frame[:3]], axis=-1)  # (M, 3, 3) columns
             blocks.append(rot_n @ robot.flange[:3, :3])
         if base is None:
             return np.concatenate(blocks, axis=-1)

@@ -237,6 +237,8 @@ def reproduce(
     extra_parameters: dict | None = None,
     book: bool = True,
     force: bool = False,
+    notebooks_dir: Path | None = None,
+    book_src: Path | None = None,
     log=print,
 ) -> Path:
     """Execute the notebooks and build the book into a new run folder.
@@ -253,6 +255,8 @@ def reproduce(
         Build the book after the notebooks.
     force : bool
         Replace an existing ``out`` (only after the new run succeeded).
+    notebooks_dir, book_src : path, optional
+        Where the notebooks and the book sources are (default: the repository's).
 
     Returns
     -------
@@ -262,7 +266,7 @@ def reproduce(
     out = Path(out) if out else default_run_dir()
     if out.exists() and not force:
         raise PipelineError(f"output folder {str(out)!r} exists; choose another --out or pass --force")
-    runs = planned_runs()
+    runs = planned_runs(notebooks_dir)
     if only:
         unknown = sorted(set(only) - {r.name for r in runs})
         if unknown:
@@ -287,7 +291,7 @@ def reproduce(
                  "seconds": round(time.perf_counter() - start, 1)}
             )
         if book:
-            assemble_book(partial)
+            assemble_book(partial, book_src=book_src)
             build_book(partial / "book", log=log)
         (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
     except BaseException:

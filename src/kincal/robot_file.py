@@ -166,8 +166,10 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     base = _frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad)
     flange = _frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad)
     smr_table = data.get("smr", {})
-    if not isinstance(smr_table, dict) or set(smr_table) - {"position"}:
+    if not isinstance(smr_table, dict):
         raise RobotError(f"{where}: [smr] must be a table with the single key 'position'")
+    if set(smr_table) - {"position"}:
+        raise RobotError(f"{where}: [smr]: unknown key(s) {sorted(set(smr_table) - {'position'})} (allowed: ['position'])")
     smr = _vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm
     notes = data.get("notes", {})
     if not isinstance(notes, dict) or not all(isinstance(v, str) for v in notes.values()):

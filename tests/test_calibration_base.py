@@ -1,0 +1,65 @@
+"""The common calibration interface (kincal.calibration.base)."""
+
+import numpy as np
+import pytest
+
+import kincal
+from kincal.calibration.base import CalibrationResult, calibrate, register_method, resolve_mask
+from kincal.dataset import Dataset
+from kincal.model import CalibrationModel
+
+RS10N = kincal.rs10n()
+
+
+@register_method("test-gauss-newton-step")
+def _one_gauss_newton_step(problem, *, damping=0.0):
+    """A real (if minimal) method for testing the interface: one damped Gauss-Newton step."""
+    jac = problem.model.jacobian()[..., problem.mask].reshape(-1, problem.mask.sum())
+    residual = problem.residual_at_nominal.reshape(-1)
+    normal = jac.T @ jac + damping * np.eye(jac.shape[1])
+    step = np.linalg.lstsq(normal, jac.T @ residual, rcond=None)[0]
+    return CalibrationResult(
+        method="", names=problem.model.names, units=problem.model.units, estimate=problem.expand(step)
+    )
+
+
+def _dataset(rng, n=30, deviations=None):
+    q = rng.uniform(-2, 2, size=(n, 6))
+    return Dataset(q, kincal.smr_positions(RS10N, q, deviations)[..., :, :], robot="rs10n")
+
+
+def test_calibrate_runs_a_registered_method_and_stamps_the_result():
+    rng = np.random.default_rng(1)
+    truth = np.zeros(24)
+    truth[RS10N.parameter_index("a2")] = 0.01  # a small length deviation: one GN step is exact enough
+    result = calibrate(RS10N, _dataset(rng, deviations=truth), "test-gauss-newton-step", mask=["a2", "d4"])
+    assert result.method == "test-gauss-newton-step"
+    assert result.run_time_s >= 0 and result.groups == ("dh",)
+    assert result.mask.sum() == 2
+    assert result.as_dict()["a2"] == pytest.approx(0.01, abs=1e-8)
+    assert result.as_dict()["theta1"] == 0.0
+    summary = result.summary()
+    assert summary["parameters"][RS10N.parameter_index("a2")]["identified"] is True
+
+
+def test_calibrate_rejects_bad_inputs_before_computing():
+    rng = np.random.default_rng(2)
+    data = _dataset(rng)
+    with pytest.raises(ValueError, match="unknown calibration method 'ekf-magic'"):
+        calibrate(RS10N, data, "ekf-magic")
+    with pytest.raises(ValueError, match="has no option.*dampnig.*damping"):
+        calibrate(RS10N, data, "test-gauss-newton-step", dampnig=1.0)
+    with pytest.raises(ValueError, match="has 5 joint columns but robot 'Kawasaki RS10N' has 6"):
+        calibrate(RS10N, Dataset(np.zeros((10, 5)), np.zeros((10, 3))), "test-gauss-newton-step")
+    with pytest.raises(ValueError, match="non-finite measured positions"):
+        calibrate(RS10N, Dataset(np.zeros((10, 6)), np.full((10, 3), np.nan)), "test-gauss-newton-step")
+
+
+def test_resolve_mask_forms():
+    model = CalibrationModel(RS10N, np.zeros((1, 6)))
+    assert resolve_mask(model, None).all()
+    assert resolve_mask(model, "d2, theta6").sum() == 2
+    with pytest.raises(ValueError, match="selects no parameter"):
+        resolve_mask(model, np.zeros(24, dtype=bool))
+    with pytest.raises(ValueError, match=r"shape \(24,\)"):
+        resolve_mask(model, np.ones(5, dtype=bool))
