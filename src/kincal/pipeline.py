@@ -210,9 +210,9 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None) -> Path:
     book_src = Path(book_src or REPO_ROOT / "book")
     target = run_dir / "book"
     shutil.copytree(book_src, target, ignore=shutil.ignore_patterns("_build", "generated"))
-    shutil.copytree(run_dir / "notebooks", target / "notebooks", dirs_exist_ok=True)
-    if (run_dir / "results").exists():
-        shutil.copytree(run_dir / "results", target / "results", dirs_exist_ok=True)
+    for folder in ("notebooks", "results"):
+        if (run_dir / folder).exists():
+            shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
     return target
 
 
