@@ -219,7 +219,9 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None) -> Path:
 def build_book(book_dir: Path, *, log=print) -> Path:
     """Build the book with Jupyter Book 1 (warnings are errors); return the HTML folder."""
     log("[kincal] building the book ...")
-    command = [sys.executable, "-m", "jupyter_book", "build", str(book_dir), "--warningiserror", "--keep-going"]
+    # Jupyter Book 1 has no ``python -m jupyter_book``; call its CLI in this interpreter.
+    command = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()",
+               "build", str(book_dir), "--warningiserror", "--keep-going"]
     proc = subprocess.run(command, capture_output=True, text=True)
     (book_dir / "build.log").write_text(proc.stdout + proc.stderr, encoding="utf-8")
     if proc.returncode != 0:
@@ -294,12 +296,14 @@ def reproduce(
             assemble_book(partial, book_src=book_src)
             build_book(partial / "book", log=log)
         (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
-    except BaseException:
+    except BaseException as exc:
         failed = out.with_name(out.name + ".failed")
         if failed.exists():
             shutil.rmtree(failed)
         partial.rename(failed)
         log(f"[kincal] run failed; partial outputs kept in {failed}")
+        if isinstance(exc, PipelineError):
+            raise PipelineError(str(exc).replace(str(partial), str(failed))) from exc
         raise
     if out.exists():
         shutil.rmtree(out)
