@@ -136,3 +136,15 @@ def test_robot_validation_errors():
         kincal.Robot("x", "modified", np.zeros((3, 4)), "RRQ", np.zeros((3, 2)))
     with pytest.raises(RobotError, match=r"joint_limits must have shape \(3, 2\)"):
         kincal.Robot("x", "modified", np.zeros((3, 4)), "RRR", np.zeros((2, 2)))
+
+
+def test_ur5_standard_dh_example():
+    """The shipped standard-DH example: UR5 zero pose is the well-known (-817.25, -191.45, -5.491) mm."""
+    from kincal.conventions import to_modified
+
+    ur5 = load_robot("ur5")
+    assert ur5.convention == "standard" and "Universal Robots" in ur5.source
+    flange = kincal.forward_kinematics(ur5, np.zeros(6))[0]
+    np.testing.assert_allclose(flange[:3, 3], [-817.25, -191.45, -5.491], atol=1e-9)
+    q = np.random.default_rng(0).uniform(-3, 3, (20, 6))
+    np.testing.assert_allclose(kincal.smr_positions(to_modified(ur5), q), kincal.smr_positions(ur5, q), atol=1e-9)

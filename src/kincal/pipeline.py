@@ -228,7 +228,7 @@ def build_book(book_dir: Path, *, log=print) -> Path:
         tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-40:])
         raise PipelineError(f"the book build failed (log: {book_dir / 'build.log'}):\n{tail}")
     html = book_dir / "_build" / "html"
-    log(f"[kincal]   book: {html / 'index.html'}")
+    log("[kincal]   book built")
     return html
 
 
@@ -313,5 +313,5 @@ def reproduce(
         if latest.is_symlink():
             latest.unlink()
         os.symlink(out.name, latest)
-    log(f"[kincal] run complete: {out}")
+    log(f"[kincal] run complete: {out}" + (f"; book: {out / 'book' / '_build' / 'html' / 'index.html'}" if book else ""))
     return out

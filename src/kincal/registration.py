@@ -1,0 +1,75 @@
+"""Closed-form point-set registration: where is the robot base in the tracker frame?
+
+A laser tracker measures in its own frame.  Before any DH parameter can be
+identified, the base frame must be known well enough for the (linearised)
+solvers to start close.  Given the nominal SMR positions in the robot base
+frame ``A`` and the measured positions in the tracker frame ``B`` for the same
+configurations, the rigid transform minimising ``Σ w_k |R a_k + t − b_k|²`` has a
+closed form (Arun, Huang & Blostein 1987; Kabsch 1976; Horn 1987): the SVD of the
+weighted cross-covariance, with a sign correction so that ``det R = +1``.
+
+Units: mm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class RegistrationError(ValueError):
+    """The point sets cannot determine a rigid transform."""
+
+
+def register_points(source, target, weights=None) -> np.ndarray:
+    """Rigid transform ``target_T_source`` that best maps ``source`` onto ``target``.
+
+    Parameters
+    ----------
+    source : array_like, shape (M, 3)
+        Points in the source frame (e.g. nominal SMR positions in the robot base frame) [mm].
+    target : array_like, shape (M, 3)
+        The same points measured in the target frame (e.g. the tracker frame) [mm].
+    weights : array_like, shape (M,), optional
+        Non-negative weights (default equal).
+
+    Returns
+    -------
+    target_T_source : ndarray, shape (4, 4)
+        Homogeneous transform with ``target ≈ R source + t``.
+
+    Raises
+    ------
+    RegistrationError
+        Fewer than 3 points, non-finite values, or points (nearly) collinear,
+        which leave a rotation about their line undetermined.
+    """
+    a = np.asarray(source, dtype=float)
+    b = np.asarray(target, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 3 or a.shape != b.shape:
+        raise RegistrationError(f"source and target must both have shape (M, 3), got {a.shape} and {b.shape}")
+    if a.shape[0] < 3:
+        raise RegistrationError(f"at least 3 points are needed to register two frames, got {a.shape[0]}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        raise RegistrationError("source and target must be finite")
+    w = np.ones(a.shape[0]) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (a.shape[0],) or np.any(w < 0) or not np.any(w > 0):
+        raise RegistrationError("weights must be M non-negative numbers, not all zero")
+    w = w / w.sum()
+    mean_a, mean_b = w @ a, w @ b
+    da, db = a - mean_a, b - mean_b
+    spread = np.linalg.svd(da * np.sqrt(w)[:, None], compute_uv=False)
+    if spread[1] <= 1e-9 * max(spread[0], 1.0):
+        raise RegistrationError("the points are (nearly) collinear: the rotation about their line is undetermined")
+    u, _, vt = np.linalg.svd((da * w[:, None]).T @ db)
+    sign = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
+    transform = np.eye(4)
+    transform[:3, :3] = rotation
+    transform[:3, 3] = mean_b - rotation @ mean_a
+    return transform
+
+
+def apply_transform(transform, points) -> np.ndarray:
+    """Apply a homogeneous transform (4, 4) to points (..., 3) [mm]."""
+    transform = np.asarray(transform, dtype=float)
+    return np.asarray(points, dtype=float) @ transform[:3, :3].T + transform[:3, 3]
