@@ -49,6 +49,8 @@ def to_standard(robot: Robot) -> Robot:
     """
     if robot.convention == "standard":
         return robot
+    if robot.hayati:
+        raise ValueError(f"robot {robot.name!r} uses Hayati parameters, which have no standard-DH form")
     alpha, a, d, theta = robot.dh.T
     dh = np.column_stack([np.append(alpha[1:], 0.0), np.append(a[1:], 0.0), d, theta])
     base = robot.base @ _rot_x_trans_x(alpha[0], a[0])

@@ -104,6 +104,12 @@ def _rot_x(y, z, angle):
     return c * y + s * z, c * z - s * y
 
 
+def _rot_y(x, z, angle):
+    """Right-multiply a frame by RotY(angle): returns the new (x, z) columns."""
+    c, s = np.cos(angle), np.sin(angle)
+    return c * x - s * z, s * x + c * z
+
+
 def _rot_z(x, y, angle):
     """Right-multiply a frame by RotZ(angle): returns the new (x, y) columns."""
     c, s = np.cos(angle), np.sin(angle)
@@ -161,16 +167,33 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
     x, y, z, t = (column(base[:3, k]) for k in range(4))
     links = []
     modified = robot.convention == "modified"
+    hayati = robot.hayati_mask
     for i in range(n):
         qi = q[:, i]  # (M,)
-        if robot.joint_types[i] == "R":
+        if hayati[i]:  # the d slot holds beta_{i-1}; d_i is fixed at its table value
+            theta_i = theta[..., i, None] + qi
+            beta_i, d_i = d[..., i, None], robot.dh[i, 2]
+        elif robot.joint_types[i] == "R":
             theta_i = theta[..., i, None] + qi  # (..., M)
             d_i = d[..., i, None]  # (..., 1)
         else:
             theta_i = theta[..., i, None]
             d_i = d[..., i, None] + qi
         alpha_i, a_i = alpha[..., i, None], a[..., i, None]
-        if modified:
+        if modified and hayati[i]:
+            # RotX(alpha_{i-1}) RotY(beta_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+            x_before, t_before = x, t
+            y, z = _rot_x(y, z, alpha_i)
+            y_mid = y
+            x, z = _rot_y(x, z, beta_i)
+            x_a = x
+            t = t + a_i * x
+            x, y = _rot_z(x, y, theta_i)
+            t = t + d_i * z
+            if record:
+                links.append(dict(x_before=x_before, t_before=t_before, x_a=x_a, y_beta=y_mid,
+                                  z_after=z, t_after=t, frame_after=(x, y, z, t)))
+        elif modified:
             # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
             x_before, t_before = x, t
             t = t + a_i * x
@@ -178,7 +201,7 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             x, y = _rot_z(x, y, theta_i)
             t = t + d_i * z
             if record:
-                links.append(dict(x_before=x_before, t_before=t_before, z_after=z, t_after=t,
+                links.append(dict(x_before=x_before, t_before=t_before, x_a=x_before, z_after=z, t_after=t,
                                   frame_after=(x, y, z, t)))
         else:
             # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
@@ -337,6 +360,10 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     * ``dp/dtheta_i = z_{i-1} × (p − o_{i-1})``,  ``dp/dd_i = z_{i-1}``,
     * ``dp/dalpha_i = x_i × (p − o_i)``,  ``dp/da_i = x_i``.
 
+    At a Hayati joint (``robot.hayati``) the d column is
+    ``dp/dbeta_{i-1} = y' × (p − o_{i-1})``, y' the y axis after RotX(alpha_{i-1}),
+    and the a column is the x axis after RotY(beta_{i-1}).
+
     Stacking the top three rows of the last column of M_P (III.6) for the four
     parameter families gives exactly these columns, J = [J11 J12 J13 J14] of (III.7).
 
@@ -365,14 +392,18 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     jac = np.empty(p.shape[1:] + (3, 4 * n))
     for i, link in enumerate(links):
         if robot.convention == "modified":
-            axis_alpha, origin_alpha = link["x_before"], link["t_before"]
+            axis_alpha, origin_alpha, axis_a = link["x_before"], link["t_before"], link["x_a"]
             axis_theta, origin_theta = link["z_after"], link["t_after"]
         else:
             axis_theta, origin_theta = link["z_before"], link["t_before"]
             axis_alpha, origin_alpha = link["x_after"], link["t_after"]
+            axis_a = axis_alpha
         jac[..., :, i] = np.moveaxis(_cross(axis_alpha, p - origin_alpha), 0, -1)
-        jac[..., :, n + i] = np.moveaxis(np.broadcast_to(axis_alpha, p.shape), 0, -1)
-        jac[..., :, 2 * n + i] = np.moveaxis(np.broadcast_to(axis_theta, p.shape), 0, -1)
+        jac[..., :, n + i] = np.moveaxis(np.broadcast_to(axis_a, p.shape), 0, -1)
+        if "y_beta" in link:  # Hayati: the d slot is beta, a rotation about y through o_{i-1}
+            jac[..., :, 2 * n + i] = np.moveaxis(_cross(link["y_beta"], p - origin_alpha), 0, -1)
+        else:
+            jac[..., :, 2 * n + i] = np.moveaxis(np.broadcast_to(axis_theta, p.shape), 0, -1)
         jac[..., :, 3 * n + i] = np.moveaxis(_cross(axis_theta, p - origin_theta), 0, -1)
     return jac
 

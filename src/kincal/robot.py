@@ -86,6 +86,17 @@ class Robot:
         Where the numbers come from (provenance).
     notes : dict, optional
         Free-form provenance notes per field (e.g. ``{"joint_limits": "assumed"}``).
+    hayati : tuple of int, optional
+        Joints ``i`` (1-based, modified convention, revolute) whose link uses
+        Hayati's parallel-axis parameterisation: the link transform becomes
+        ``RotX(alpha_{i-1}) RotY(beta_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)``
+        and the parameter ``beta_{i-1}`` [rad] replaces ``d_i`` in the
+        parameter vector (``d_i`` stays at its table value).  Use it where
+        axes i-1 and i are (nearly) parallel, e.g. joint 3 of the RS10N, where
+        plain DH makes d2 and d3 indistinguishable (Hayati & Mirmirani 1985).
+    beta : array_like, shape (n_joints,), optional
+        Hayati angles ``beta_{i-1}`` per joint [rad]; non-zero only at
+        ``hayati`` joints.  Zero by default.
     """
 
     name: str
@@ -98,6 +109,8 @@ class Robot:
     smr: np.ndarray = field(default_factory=lambda: np.zeros(3))
     source: str = ""
     notes: dict = field(default_factory=dict)
+    hayati: tuple[int, ...] = ()
+    beta: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = lambda key, value: object.__setattr__(self, key, value)  # noqa: E731
@@ -136,6 +149,22 @@ class Robot:
         smr = np.array(self.smr, dtype=float)
         if smr.shape != (3,) or not np.all(np.isfinite(smr)):
             raise RobotError(f"robot {self.name!r}: smr must be 3 finite numbers [mm], got {self.smr!r}")
+        hayati = tuple(sorted(int(i) for i in self.hayati))
+        for i in hayati:
+            if self.convention != "modified":
+                raise RobotError(f"robot {self.name!r}: Hayati parameters need the modified DH convention")
+            if not 2 <= i <= n or types[i - 1] != "R" or hayati.count(i) > 1:
+                raise RobotError(
+                    f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}"
+                )
+        beta = np.zeros(n) if self.beta is None else np.array(self.beta, dtype=float)
+        if beta.shape != (n,) or not np.all(np.isfinite(beta)):
+            raise RobotError(f"robot {self.name!r}: beta must be {n} finite angles [rad], got {self.beta!r}")
+        plain = [i for i in range(n) if (i + 1) not in hayati]
+        if np.any(beta[plain] != 0.0):
+            raise RobotError(f"robot {self.name!r}: beta may be non-zero only at hayati joints {list(hayati)}")
+        set_("hayati", hayati)
+        set_("beta", beta)
         set_("dh", dh)
         set_("joint_types", types)
         set_("joint_limits", limits)
@@ -143,7 +172,7 @@ class Robot:
         set_("flange", _as_transform(self.flange, f"robot {self.name!r}: flange"))
         set_("smr", smr)
         set_("notes", dict(self.notes))
-        for array in (self.dh, self.joint_limits, self.base, self.flange, self.smr):
+        for array in (self.dh, self.joint_limits, self.base, self.flange, self.smr, self.beta):
             array.setflags(write=False)
 
     # ------------------------------------------------------------------ sizes
@@ -164,12 +193,13 @@ class Robot:
 
         Modified DH: ``alpha0..alpha{n-1}, a0..a{n-1}, d1..dn, theta1..thetan``;
         standard DH: ``alpha1..alphan, a1..an, d1..dn, theta1..thetan``.
+        At a Hayati joint i, ``beta{i-1}`` takes the place of ``d{i}``.
         """
         n = self.n_joints
         shift = 0 if self.convention == "modified" else 1
         names = [f"alpha{i + shift}" for i in range(n)]
         names += [f"a{i + shift}" for i in range(n)]
-        names += [f"d{i + 1}" for i in range(n)]
+        names += [f"beta{i}" if i + 1 in self.hayati else f"d{i + 1}" for i in range(n)]
         names += [f"theta{i + 1}" for i in range(n)]
         return tuple(names)
 
@@ -177,12 +207,24 @@ class Robot:
     def parameter_units(self) -> tuple[str, ...]:
         """Unit of each entry of the parameter vector (``"rad"`` or ``"mm"``)."""
         n = self.n_joints
-        return ("rad",) * n + ("mm",) * (2 * n) + ("rad",) * n
+        third = tuple("rad" if i + 1 in self.hayati else "mm" for i in range(n))
+        return ("rad",) * n + ("mm",) * n + third + ("rad",) * n
 
     @property
     def nominal_parameters(self) -> np.ndarray:
-        """Nominal DH values as a flat vector, shape (4 n,), order (III.8)."""
-        return self.dh.T.reshape(-1).copy()
+        """Nominal DH values as a flat vector, shape (4 n,), order (III.8).
+
+        At a Hayati joint the ``d`` slot holds ``beta`` (see :attr:`parameter_names`).
+        """
+        values = self.dh.T.copy()
+        for i in self.hayati:
+            values[2, i - 1] = self.beta[i - 1]
+        return values.reshape(-1)
+
+    @property
+    def hayati_mask(self) -> np.ndarray:
+        """Boolean (n,): which links use Hayati's beta in place of d."""
+        return np.array([i + 1 in self.hayati for i in range(self.n_joints)])
 
     def parameter_index(self, name: str) -> int:
         """Index of a canonical parameter name in the flat vector.
@@ -232,8 +274,11 @@ class Robot:
         x = np.asarray(deviations, dtype=float)
         if x.shape != (self.n_parameters,):
             raise ValueError(f"deviations must have shape ({self.n_parameters},), got {x.shape}")
-        dh = self.dh + x.reshape(4, self.n_joints).T
-        return self.replace(dh=dh, name=name or f"{self.name} (calibrated)")
+        steps = x.reshape(4, self.n_joints).T.copy()
+        hayati = self.hayati_mask
+        beta = self.beta + np.where(hayati, steps[:, 2], 0.0)
+        steps[hayati, 2] = 0.0
+        return self.replace(dh=self.dh + steps, beta=beta, name=name or f"{self.name} (calibrated)")
 
     def within_limits(self, q) -> np.ndarray:
         """Boolean mask ``(M,)`` of configurations ``q (M, n)`` inside the joint limits."""

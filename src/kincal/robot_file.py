@@ -19,6 +19,8 @@ Schema (``schema = "kincal-robot/1"``)::
     d = 0.0                        # [length_unit]
     theta = 0.0                    # joint-angle offset [angle_unit]
     limits = [-180.0, 180.0]       # [angle_unit] for R, [length_unit] for P
+    hayati = false                 # optional: Hayati's beta_{i-1} (about y) replaces d_i
+    beta = 0.0                     # optional, with hayati = true [angle_unit]
 
     [base]                         # world (tracker) -> robot base, optional
     translation = [0.0, 0.0, 0.0]  # [length_unit]
@@ -49,7 +51,7 @@ from kincal.units import angle_factor, length_factor
 SCHEMA = "kincal-robot/1"
 _TOP_KEYS = {"schema", "name", "convention", "length_unit", "angle_unit", "source", "notes",
              "joints", "base", "flange", "smr"}
-_JOINT_KEYS = {"type", "alpha", "a", "d", "theta", "limits"}
+_JOINT_KEYS = {"type", "alpha", "a", "d", "theta", "limits", "hayati", "beta"}
 _FRAME_KEYS = {"matrix", "translation", "rpy"}
 _TYPE_ALIASES = {"R": "R", "revolute": "R", "P": "P", "prismatic": "P"}
 
@@ -135,7 +137,7 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     joints = data["joints"]
     if not isinstance(joints, list) or not joints:
         raise RobotError(f"{where}: 'joints' must be a non-empty array of tables ([[joints]])")
-    dh, types, limits = [], [], []
+    dh, types, limits, hayati, beta = [], [], [], [], []
     for i, joint in enumerate(joints, start=1):
         jw = f"{where}: joint {i}"
         if not isinstance(joint, dict):
@@ -163,6 +165,14 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
             raise RobotError(f"{jw} limits {lim.tolist()} must be [lower, upper]")
         limits.append(lim * (to_rad if kind == "R" else to_mm))
         types.append(kind)
+        flag = joint.get("hayati", False)
+        if not isinstance(flag, bool):
+            raise RobotError(f"{jw}: hayati must be true or false, got {flag!r}")
+        if "beta" in joint and not flag:
+            raise RobotError(f"{jw}: beta is only allowed with hayati = true")
+        if flag:
+            hayati.append(i)
+        beta.append(_number(joint.get("beta", 0.0), f"{jw} beta") * to_rad)
     base = _frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad)
     flange = _frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad)
     smr_table = data.get("smr", {})
@@ -186,6 +196,8 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
             smr=smr,
             source=str(data.get("source", "")),
             notes=notes,
+            hayati=tuple(hayati),
+            beta=np.array(beta),
         )
     except RobotError as exc:
         raise RobotError(f"{where}: {exc}") from None
@@ -260,6 +272,8 @@ def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
             f"theta = {_toml_value(theta / to_rad)}",
             f"limits = {_toml_value(robot.joint_limits[i] / limit_factor)}",
         ]
+        if i + 1 in robot.hayati:
+            lines += ["hayati = true", f"beta = {_toml_value(robot.beta[i] / to_rad)}"]
     for key in ("base", "flange"):
         matrix = np.array(getattr(robot, key), dtype=float)
         if np.array_equal(matrix, np.eye(4)):
