@@ -1,0 +1,319 @@
+"""Figures of an arm: its DH frames (the memoir's Figure 21), workspace samples,
+and the growth of the linearisation error of the error model (III.5)–(III.7).
+
+Every function takes ``ax=None`` and returns the figure; none calls
+``plt.show()``.  Lengths are drawn in mm.  Artists carry a ``gid`` so that
+tests (and readers) can find them: ``"link-i"`` for the i-th link of the DH
+skeleton, ``"frame-i-x|y|z"`` for the axes of frame i, ``"tool"`` and
+``"smr"`` for the SMR offset.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.kinematics import check_deviations, check_joints, forward_kinematics, smr_positions
+from kincal.robot import Robot, load_robot
+
+AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
+
+
+# ---------------------------------------------------------------------------
+# Frames of the whole chain
+# ---------------------------------------------------------------------------
+
+
+def _sub_chain(robot: Robot, k: int) -> Robot:
+    """The first ``k`` links of ``robot``, ending at DH frame k (no flange, no SMR)."""
+    return Robot(
+        name=f"{robot.name} (links 1..{k})",
+        convention=robot.convention,
+        dh=robot.dh[:k],
+        joint_types=robot.joint_types[:k],
+        joint_limits=robot.joint_limits[:k],
+        base=robot.base,
+    )
+
+
+def joint_frames(robot, q, deviations=None) -> np.ndarray:
+    """World transforms of every DH frame of the chain, frames 0 to n, (I.5).
+
+    Frame 0 is the robot base (``robot.base``) and frame k is the last frame of
+    the sub-chain made of links 1..k, so frame n is ``forward_kinematics(...,
+    frame="last")``.  Computed with :func:`kincal.kinematics.forward_kinematics`
+    on the n sub-chains (a loop over links, batched over poses and parameter sets).
+
+    Parameters
+    ----------
+    robot : Robot or str
+    q : array_like, shape (M, n) or (n,)
+        Joint values [rad, mm].
+    deviations : array_like, shape (..., 4 n), optional
+        DH deviations, order (III.8) [rad, mm].
+
+    Returns
+    -------
+    world_T_frames : ndarray, shape (..., M, n + 1, 4, 4)
+        ``[..., m, k]`` is the transform from the world to DH frame k at pose m [mm].
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    x = check_deviations(robot, deviations)
+    n = robot.n_joints
+    groups = x.reshape(x.shape[:-1] + (4, n))  # (..., 4 quantities, n links)
+    frames = [np.broadcast_to(robot.base, x.shape[:-1] + (q.shape[0], 4, 4))]
+    for k in range(1, n + 1):
+        sub_x = groups[..., :k].reshape(x.shape[:-1] + (4 * k,))
+        frames.append(forward_kinematics(_sub_chain(robot, k), q[:, :k], sub_x, frame="last"))
+    return np.stack(frames, axis=-3)
+
+
+# ---------------------------------------------------------------------------
+# The arm in 3D (Figure 21)
+# ---------------------------------------------------------------------------
+
+
+def _new_3d_axes(ax):
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        fig = plt.figure(figsize=(6.4, 5.6))
+        ax = fig.add_subplot(projection="3d")
+    elif getattr(ax, "name", "") != "3d":
+        raise ValueError("ax must be a 3D axes (projection='3d')")
+    return ax.figure, ax
+
+
+def _equal_3d(ax, points: np.ndarray, margin: float = 0.08) -> None:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0) * (1 + margin)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
+def plot_arm(
+    robot,
+    q,
+    deviations=None,
+    *,
+    ax=None,
+    frames: bool = True,
+    frame_scale: float = 120.0,
+    labels: bool = True,
+    smr: bool = True,
+    color: str = "0.25",
+    label: str | None = None,
+    title: str | None = None,
+):
+    """Draw the DH skeleton of an arm at one configuration, with its frames.
+
+    Each link is drawn along its DH segments: for the modified convention
+    ``o_{i-1} → o_{i-1} + a_{i-1} x_{i-1} → o_i`` (TransX then TransZ), for the
+    standard one ``o_{i-1} → o_{i-1} + d_i z_{i-1} → o_i``.  Frame k gets an
+    x (red), y (green), z (blue) triad; the SMR is drawn at its offset ``Ae``
+    (III.23) from the flange.
+
+    Parameters
+    ----------
+    robot : Robot or str
+    q : array_like, shape (n,) or (1, n)
+        One configuration [rad, mm].
+    deviations : array_like, shape (4 n,), optional
+        DH deviations [rad, mm].
+    ax : mpl_toolkits.mplot3d.Axes3D, optional
+        Axes to draw in; a new figure otherwise.
+    frames : bool
+        Draw the n + 1 DH frames (base frame 0 to frame n).
+    frame_scale : float
+        Length of the drawn frame axes [mm].
+    labels : bool
+        Write the frame numbers next to the origins.
+    smr : bool
+        Draw the flange-to-SMR offset and the SMR.
+    color, label, title : str, optional
+        Skeleton colour, legend label, axes title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    robot = load_robot(robot)
+    q = check_joints(robot, q)
+    if q.shape[0] != 1:
+        raise ValueError(f"plot_arm draws one configuration; q has {q.shape[0]}")
+    x = check_deviations(robot, deviations)
+    if x.ndim != 1:
+        raise ValueError(f"plot_arm draws one parameter set; deviations has shape {x.shape}")
+    fig, ax = _new_3d_axes(ax)
+    n = robot.n_joints
+    world = joint_frames(robot, q, x)[0]  # (n+1, 4, 4)
+    params = (robot.nominal_parameters + x).reshape(4, n)  # rows alpha, a, d, theta
+    lengths_a, lengths_d = params[1].copy(), params[2].copy()
+    prismatic = np.array([t == "P" for t in robot.joint_types])
+    lengths_d[prismatic] += q[0, prismatic]
+    points = [world[:, :3, 3]]
+    for i in range(1, n + 1):
+        before, after = world[i - 1], world[i]
+        if robot.convention == "modified":
+            corner = before[:3, 3] + lengths_a[i - 1] * before[:3, 0]
+        else:
+            corner = before[:3, 3] + lengths_d[i - 1] * before[:3, 2]
+        path = np.stack([before[:3, 3], corner, after[:3, 3]])
+        ax.plot(*path.T, color=color, lw=3, solid_capstyle="round", gid=f"link-{i}",
+                label=label if i == 1 else None)
+        points.append(path)
+    ax.scatter(*world[:, :3, 3].T, color=color, s=18, depthshade=False, gid="origins")
+    if frames:
+        for k in range(n + 1):
+            origin = world[k, :3, 3]
+            for j, (name, colour) in enumerate(zip("xyz", AXIS_COLOURS)):
+                tip = origin + frame_scale * world[k, :3, j]
+                ax.plot(*np.stack([origin, tip]).T, color=colour, lw=1.4, gid=f"frame-{k}-{name}")
+            if labels:
+                ax.text(*(origin + 0.25 * frame_scale * (world[k, :3, 0] + world[k, :3, 1])), f"{k}",
+                        fontsize=8, color="0.1", gid=f"frame-{k}-label")
+    if smr:
+        flange = forward_kinematics(robot, q, x)[0]
+        tip = smr_positions(robot, q, x)[0]
+        path = np.stack([world[n, :3, 3], flange[:3, 3], tip])
+        ax.plot(*path.T, color="tab:orange", lw=1.5, ls="--", gid="tool")
+        ax.scatter(*tip, color="tab:orange", s=40, marker="o", depthshade=False, gid="smr")
+        points.append(path)
+    _equal_3d(ax, np.concatenate(points))
+    ax.set_xlabel("x [mm]")
+    ax.set_ylabel("y [mm]")
+    ax.set_zlabel("z [mm]")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Workspace samples
+# ---------------------------------------------------------------------------
+
+
+def plot_workspace(points, *, ax=None, values=None, value_label: str | None = None, s: float = 2.0,
+                   title: str | None = None):
+    """Scatter a workspace sample: top view (x, y) and radial section (r, z).
+
+    Parameters
+    ----------
+    points : array_like, shape (M, 3)
+        Positions in the robot base frame [mm], e.g. SMR positions.
+    ax : sequence of two matplotlib Axes, optional
+        Axes for the top view and the section; a new 1x2 figure otherwise.
+    values : array_like, shape (M,), optional
+        A value per point to colour by (e.g. an error in mm), with a colour bar.
+    value_label : str, optional
+        Colour-bar label (with its unit).
+    s : float
+        Marker size.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    points = np.asarray(points, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must have shape (M, 3), got {points.shape}")
+    if ax is None:
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained")
+    else:
+        axes = list(ax)
+        if len(axes) != 2:
+            raise ValueError("ax must be a pair of axes (top view, radial section)")
+        fig = axes[0].figure
+    radius = np.hypot(points[:, 0], points[:, 1])
+    kw = dict(s=s, linewidths=0, rasterized=True)
+    if values is not None:
+        values = np.asarray(values, dtype=float)
+        if values.shape != (points.shape[0],):
+            raise ValueError(f"values must have shape ({points.shape[0]},), got {values.shape}")
+        kw.update(c=values, cmap="viridis")
+    else:
+        kw.update(color="tab:blue", alpha=0.4)
+    top = axes[0].scatter(points[:, 0], points[:, 1], gid="workspace-top", **kw)
+    axes[1].scatter(radius, points[:, 2], gid="workspace-section", **kw)
+    axes[0].plot([0], [0], "k+", ms=10)
+    axes[1].axvline(0.0, color="k", lw=0.8)
+    axes[0].set(xlabel="x [mm]", ylabel="y [mm]", title="top view", aspect="equal")
+    axes[1].set(xlabel=r"$r = \sqrt{x^2 + y^2}$ [mm]", ylabel="z [mm]", title="radial section", aspect="equal")
+    if values is not None:
+        fig.colorbar(top, ax=axes, label=value_label or "")
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+# ---------------------------------------------------------------------------
+# Linearisation error of the error model
+# ---------------------------------------------------------------------------
+
+
+def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference: float | None = 1.0,
+                             reference_label: str = "Table 3", slope: float | None = 2.0,
+                             noise: float | None = None):
+    """Log-log plot of the neglected higher-order terms against the deviation size.
+
+    Parameters
+    ----------
+    scales : array_like, shape (S,)
+        Deviation scale factors s (the deviations are s times a direction vector).
+    errors : array_like, shape (C, S) or (S,)
+        Linearisation error per curve and scale [mm], e.g. the largest
+        ``|K(X_N + sX) − K(X_N) − J sX|`` over the poses.
+    ax : matplotlib Axes, optional
+    labels : sequence of str, length C, optional
+        Legend labels of the curves.
+    reference : float, optional
+        Scale to mark with a vertical line (1 = the deviations of the memoir's Table 3).
+    reference_label : str
+        Label of that line.
+    slope : float, optional
+        Draw a guide line of this log-log slope through the first curve (2 for
+        a second-order remainder).
+    noise : float, optional
+        Measurement noise standard deviation to mark with a horizontal line [mm].
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    scales = np.asarray(scales, dtype=float)
+    errors = np.atleast_2d(np.asarray(errors, dtype=float))
+    if errors.shape[-1] != scales.shape[0]:
+        raise ValueError(f"errors must have shape (C, {scales.shape[0]}), got {errors.shape}")
+    if np.any(scales <= 0):
+        raise ValueError("scales must be positive (log axis)")
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+    else:
+        fig = ax.figure
+    labels = list(labels) if labels is not None else [None] * errors.shape[0]
+    if len(labels) != errors.shape[0]:
+        raise ValueError(f"labels must have {errors.shape[0]} entries, got {len(labels)}")
+    for k, (curve, lab) in enumerate(zip(errors, labels)):
+        ax.loglog(scales, curve, marker="o", ms=3, lw=1.5, label=lab, gid=f"curve-{k}")
+    if slope is not None:
+        mid = len(scales) // 2
+        anchor = errors[0, mid]
+        guide = anchor * (scales / scales[mid]) ** slope
+        ax.loglog(scales, guide, color="0.5", ls=":", lw=1, label=f"slope {slope:g}", gid="slope")
+    if reference is not None:
+        ax.axvline(reference, color="k", lw=0.8, ls="--", gid="reference")
+        ax.text(reference, 0.02, f" {reference_label}", transform=ax.get_xaxis_transform(), fontsize=8)
+    if noise is not None:
+        ax.axhline(noise, color="tab:red", lw=0.8, ls="--", label=f"noise σ = {noise:g} mm", gid="noise")
+    ax.set_xlabel("deviation scale s")
+    ax.set_ylabel(r"$\max_k \|\Delta p_k - J_k\, s X\|$ [mm]")
+    ax.grid(True, which="both", alpha=0.3)
+    if any(lab is not None for lab in labels) or slope is not None or noise is not None:
+        ax.legend(fontsize=8)
+    return fig
