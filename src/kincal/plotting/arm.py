@@ -222,7 +222,7 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must have shape (M, 3), got {points.shape}")
     if ax is None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained")
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained", width_ratios=(1.0, 0.62))
     else:
         axes = list(ax)
         if len(axes) != 2:
