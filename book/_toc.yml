@@ -1,2 +1,16 @@
+# Table of contents (Jupyter Book 1). Notebooks are listed as notebooks/<name>: the pipeline
+# (kincal reproduce) puts the papermill-executed notebooks in notebooks/ beside these pages.
 format: jb-book
 root: intro
+parts:
+  - caption: The memoir, re-run
+    chapters:
+      - file: notebooks/01_dh_modelling
+      # - file: notebooks/02_kalman_filters
+      # - file: notebooks/03_particle_filters
+      # - file: notebooks/04_rs10n_experiments
+  - caption: Reference
+    chapters:
+      - file: glossary
+      - file: errata
+      - file: bibliography
