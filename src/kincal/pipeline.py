@@ -210,16 +210,18 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None) -> Path:
     book_src = Path(book_src or REPO_ROOT / "book")
     target = run_dir / "book"
     shutil.copytree(book_src, target, ignore=shutil.ignore_patterns("_build", "generated"))
-    shutil.copytree(run_dir / "notebooks", target / "notebooks", dirs_exist_ok=True)
-    if (run_dir / "results").exists():
-        shutil.copytree(run_dir / "results", target / "results", dirs_exist_ok=True)
+    for folder in ("notebooks", "results"):
+        if (run_dir / folder).exists():
+            shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
     return target
 
 
 def build_book(book_dir: Path, *, log=print) -> Path:
     """Build the book with Jupyter Book 1 (warnings are errors); return the HTML folder."""
     log("[kincal] building the book ...")
-    command = [sys.executable, "-m", "jupyter_book", "build", str(book_dir), "--warningiserror", "--keep-going"]
+    # Jupyter Book 1 has no ``python -m jupyter_book``; call its CLI in this interpreter.
+    command = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()",
+               "build", str(book_dir), "--warningiserror", "--keep-going"]
     proc = subprocess.run(command, capture_output=True, text=True)
     (book_dir / "build.log").write_text(proc.stdout + proc.stderr, encoding="utf-8")
     if proc.returncode != 0:
@@ -237,6 +239,8 @@ def reproduce(
     extra_parameters: dict | None = None,
     book: bool = True,
     force: bool = False,
+    notebooks_dir: Path | None = None,
+    book_src: Path | None = None,
     log=print,
 ) -> Path:
     """Execute the notebooks and build the book into a new run folder.
@@ -253,6 +257,8 @@ def reproduce(
         Build the book after the notebooks.
     force : bool
         Replace an existing ``out`` (only after the new run succeeded).
+    notebooks_dir, book_src : path, optional
+        Where the notebooks and the book sources are (default: the repository's).
 
     Returns
     -------
@@ -262,7 +268,7 @@ def reproduce(
     out = Path(out) if out else default_run_dir()
     if out.exists() and not force:
         raise PipelineError(f"output folder {str(out)!r} exists; choose another --out or pass --force")
-    runs = planned_runs()
+    runs = planned_runs(notebooks_dir)
     if only:
         unknown = sorted(set(only) - {r.name for r in runs})
         if unknown:
@@ -287,15 +293,17 @@ def reproduce(
                  "seconds": round(time.perf_counter() - start, 1)}
             )
         if book:
-            assemble_book(partial)
+            assemble_book(partial, book_src=book_src)
             build_book(partial / "book", log=log)
         (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
-    except BaseException:
+    except BaseException as exc:
         failed = out.with_name(out.name + ".failed")
         if failed.exists():
             shutil.rmtree(failed)
         partial.rename(failed)
         log(f"[kincal] run failed; partial outputs kept in {failed}")
+        if isinstance(exc, PipelineError):
+            raise PipelineError(str(exc).replace(str(partial), str(failed))) from exc
         raise
     if out.exists():
         shutil.rmtree(out)
