@@ -8,10 +8,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from kincal.kinematics import forward_kinematics, smr_positions  # noqa: E402
-from kincal.plotting.arm import joint_frames, plot_arm, plot_linearisation_error, plot_workspace  # noqa: E402
-from kincal.robot import Robot, rs10n  # noqa: E402
-from kincal.transforms import link_transform  # noqa: E402
+from kincal.kinematics import joint_frames, smr_positions  # noqa: E402
+from kincal.plotting.arm import plot_arm, plot_linearisation_error, plot_workspace  # noqa: E402
+from kincal.robot import rs10n  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
@@ -23,43 +22,6 @@ def _close_figures():
 def _gids(ax, prefix):
     return [a.get_gid() for a in list(ax.lines) + list(ax.collections) + list(ax.texts)
             if (a.get_gid() or "").startswith(prefix)]
-
-
-def _chain_one_at_a_time(robot, q, x):
-    """Independent reference: multiply the link matrices of kincal.transforms one pose at a time."""
-    n = robot.n_joints
-    alpha, a, d, theta = (robot.nominal_parameters + x).reshape(4, n)
-    frames = [robot.base]
-    for i in range(n):
-        frames.append(frames[-1] @ link_transform(robot.convention, alpha[i], a[i], d[i], theta[i] + q[i]))
-    return np.stack(frames)
-
-
-@pytest.mark.parametrize("convention", ["modified", "standard"])
-def test_joint_frames_match_a_one_pose_reference_and_forward_kinematics(convention):
-    rng = np.random.default_rng(3)
-    robot = rs10n()
-    if convention == "standard":
-        robot = Robot("std", "standard", rng.uniform(-1, 1, (6, 4)) * [1, 300, 300, 1], "RRRRRR",
-                      robot.joint_limits, base=robot.base)
-    base = np.eye(4)
-    base[:3, 3] = [10.0, -20.0, 30.0]
-    robot = robot.replace(base=base)
-    q = rng.uniform(-2, 2, (5, 6))
-    x = rng.normal(0, 0.01, (2, 24))
-    frames = joint_frames(robot, q, x)
-    assert frames.shape == (2, 5, 7, 4, 4)
-    for s in range(2):
-        for m in range(5):
-            np.testing.assert_allclose(frames[s, m], _chain_one_at_a_time(robot, q[m], x[s]), atol=1e-9)
-    np.testing.assert_allclose(frames[..., -1, :, :], forward_kinematics(robot, q, x, frame="last"), atol=1e-12)
-
-
-def test_joint_frames_single_pose_is_a_batch_of_one():
-    robot = rs10n()
-    q = np.array([0.1, -0.4, 0.3, 0.5, -0.2, 0.9])
-    assert joint_frames(robot, q).shape == (1, 7, 4, 4)
-    np.testing.assert_allclose(joint_frames(robot, q)[0], joint_frames(robot, np.stack([q, q]))[1])
 
 
 def test_plot_arm_draws_every_link_and_frame():

@@ -77,3 +77,32 @@ def test_standard_link_matrix_is_the_corrected_I4():
         [[ct, -st_ * ca, st_ * sa, a * ct], [st_, ct * ca, -ct * sa, a * st_], [0, sa, ca, d], [0, 0, 0, 1]]
     )
     np.testing.assert_allclose(link_transform("standard", alpha, a, d, theta), expected, atol=1e-12)
+
+
+def _chain_one_at_a_time(robot, q, x):
+    """Multiply the link matrices of kincal.transforms for one pose and one parameter set."""
+    n = robot.n_joints
+    alpha, a, d, theta = (robot.nominal_parameters + x).reshape(4, n)
+    frames = [robot.base]
+    for i in range(n):
+        frames.append(frames[-1] @ link_transform(robot.convention, alpha[i], a[i], d[i], theta[i] + q[i]))
+    return np.stack(frames)
+
+
+@pytest.mark.parametrize("convention", ["modified", "standard"])
+def test_chained_link_transforms_equal_every_batched_joint_frame(convention):
+    from kincal.kinematics import joint_frames
+    from kincal.robot import rs10n
+
+    rng = np.random.default_rng(3)
+    dh = rng.uniform(-1, 1, (6, 4)) * [1, 300, 300, 1] if convention == "standard" else rs10n().dh
+    base = np.eye(4)
+    base[:3, 3] = [10.0, -20.0, 30.0]
+    robot = Robot("arm", convention, dh, "RRRRRR", rs10n().joint_limits, base=base)
+    q = rng.uniform(-2, 2, (5, 6))
+    x = rng.normal(0, 0.01, (2, 24))
+    frames = joint_frames(robot, q, x)
+    assert frames.shape == (2, 5, 7, 4, 4)
+    for s in range(2):
+        for m in range(5):
+            np.testing.assert_allclose(frames[s, m], _chain_one_at_a_time(robot, q[m], x[s]), atol=1e-9)

@@ -12,60 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.kinematics import check_deviations, check_joints, forward_kinematics, smr_positions
-from kincal.robot import Robot, load_robot
+from kincal.kinematics import check_deviations, check_joints, forward_kinematics, joint_frames, smr_positions
+from kincal.robot import load_robot
+
+__all__ = ["plot_arm", "plot_workspace", "plot_linearisation_error"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
-
-
-# ---------------------------------------------------------------------------
-# Frames of the whole chain
-# ---------------------------------------------------------------------------
-
-
-def _sub_chain(robot: Robot, k: int) -> Robot:
-    """The first ``k`` links of ``robot``, ending at DH frame k (no flange, no SMR)."""
-    return Robot(
-        name=f"{robot.name} (links 1..{k})",
-        convention=robot.convention,
-        dh=robot.dh[:k],
-        joint_types=robot.joint_types[:k],
-        joint_limits=robot.joint_limits[:k],
-        base=robot.base,
-    )
-
-
-def joint_frames(robot, q, deviations=None) -> np.ndarray:
-    """World transforms of every DH frame of the chain, frames 0 to n, (I.5).
-
-    Frame 0 is the robot base (``robot.base``) and frame k is the last frame of
-    the sub-chain made of links 1..k, so frame n is ``forward_kinematics(...,
-    frame="last")``.  Computed with :func:`kincal.kinematics.forward_kinematics`
-    on the n sub-chains (a loop over links, batched over poses and parameter sets).
-
-    Parameters
-    ----------
-    robot : Robot or str
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad, mm].
-    deviations : array_like, shape (..., 4 n), optional
-        DH deviations, order (III.8) [rad, mm].
-
-    Returns
-    -------
-    world_T_frames : ndarray, shape (..., M, n + 1, 4, 4)
-        ``[..., m, k]`` is the transform from the world to DH frame k at pose m [mm].
-    """
-    robot = load_robot(robot)
-    q = check_joints(robot, q)
-    x = check_deviations(robot, deviations)
-    n = robot.n_joints
-    groups = x.reshape(x.shape[:-1] + (4, n))  # (..., 4 quantities, n links)
-    frames = [np.broadcast_to(robot.base, x.shape[:-1] + (q.shape[0], 4, 4))]
-    for k in range(1, n + 1):
-        sub_x = groups[..., :k].reshape(x.shape[:-1] + (4 * k,))
-        frames.append(forward_kinematics(_sub_chain(robot, k), q[:, :k], sub_x, frame="last"))
-    return np.stack(frames, axis=-3)
 
 
 # ---------------------------------------------------------------------------
@@ -148,7 +100,7 @@ def plot_arm(
         raise ValueError(f"plot_arm draws one parameter set; deviations has shape {x.shape}")
     fig, ax = _new_3d_axes(ax)
     n = robot.n_joints
-    world = joint_frames(robot, q, x)[0]  # (n+1, 4, 4)
+    world = joint_frames(robot, q, x)[0]  # (n+1, 4, 4), frames 0..n
     params = (robot.nominal_parameters + x).reshape(4, n)  # rows alpha, a, d, theta
     lengths_a, lengths_d = params[1].copy(), params[2].copy()
     prismatic = np.array([t == "P" for t in robot.joint_types])
