@@ -189,6 +189,12 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
         values["output_dir"] = str(results)
     log(f"[kincal] executing {run.notebook.name} as {run.name} ...")
     start = time.perf_counter()
+    # The kernel must import the same kincal as this process, whatever its working folder:
+    # put this package's source folder (absolute) first on the kernel's PYTHONPATH.
+    previous = os.environ.get("PYTHONPATH")
+    entries = [str(Path(__file__).resolve().parents[1])]
+    entries += [str(Path(p).resolve()) for p in (previous or "").split(os.pathsep) if p]
+    os.environ["PYTHONPATH"] = os.pathsep.join(entries)
     try:
         papermill.execute_notebook(
             str(run.notebook),
@@ -201,6 +207,11 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
         )
     except Exception as exc:  # papermill wraps the cell error
         raise PipelineError(f"notebook {run.notebook.name} (run {run.name}) failed: {exc}") from exc
+    finally:
+        if previous is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = previous
     log(f"[kincal]   done in {time.perf_counter() - start:.1f} s")
     return out_notebook
 
