@@ -4,19 +4,117 @@ A :class:`Dataset` is a laser-tracker campaign: M joint configurations and the
 SMR position measured at each, in the tracker (world) frame.  Simulated
 campaigns also carry the noise-free positions and the true deviations.
 
-Units: joint values in rad (revolute) or mm (prismatic), positions in mm.
+Units inside a :class:`Dataset`: joint values in rad (revolute) or mm
+(prismatic), positions in mm.
+
+File format (``kincal-dataset/1``)
+----------------------------------
+A dataset is stored as a CSV file plus an optional JSON *sidecar*.
+
+**CSV.**  One header line, then one line per configuration (a *data row*;
+data rows are numbered from 1, the header is file line 1, so data row ``r`` is
+file line ``r + 1``).  Every column name carries its unit, so units are never
+guessed:
+
+==========================  ==================================================
+column                      meaning
+==========================  ==================================================
+``q1_deg`` … ``qN_deg``     revolute joint values in degrees, or
+``q1_rad`` … ``qN_rad``     … in radians
+``qK_mm`` / ``qK_m``        prismatic joint K in millimetres / metres
+``x_mm, y_mm, z_mm``        measured SMR position in mm, or ``x_m, y_m, z_m``
+``x_true_mm`` … (optional)  noise-free SMR position (simulations), same unit
+==========================  ==================================================
+
+A file uses *one* angle unit (all revolute joints) and *one* length unit
+(prismatic joints, measured and true positions); mixing is an error.  The
+joint type of a column follows from its unit (angle unit: revolute; length
+unit: prismatic).  Column order is free; :func:`write_dataset` writes joints,
+then positions, then true positions.
+
+Numbers are written with :func:`repr` of the float — the shortest decimal
+that reads back to the same double — so a file in ``rad``/``mm`` round-trips
+**bit-exactly**.  In ``deg`` or ``m`` each value is multiplied by a
+conversion factor on writing and on reading, which costs at most a few units
+in the last place (relative error ≲ 4.5e-16); that is the only loss.
+
+**Sidecar.**  ``<stem>.meta.json`` beside the CSV (``identification.csv`` →
+``identification.meta.json``), optional on reading, always written::
+
+    {
+      "schema": "kincal-dataset/1",
+      "csv": "identification.csv",          # the file it describes
+      "csv_sha256": "…",                    # hash of the CSV bytes written
+      "robot": "Kawasaki RS10N",
+      "joint_types": "RRRRRR",
+      "units": {"angle": "deg", "length": "mm"},   # informative; the header rules
+      "truth": {...} | null,                # e.g. {"deviations": {name: value}}
+      "metadata": {...}                     # tracker, noise, seed, ... (JSON)
+    }
+
+If the CSV has been edited since (hash mismatch) the sidecar is still used but
+a warning says so.  Floats in the sidecar use JSON's shortest round-trip form,
+so truth and metadata round-trip exactly.
+
+Validation on reading
+---------------------
+:func:`read_dataset` raises :class:`DatasetError` naming the file, the data
+row and the column for: an empty file, unknown, duplicate or missing columns,
+mixed units, a wrong field count, non-numeric values, NaN/inf, values
+impossible for the declared unit (see :data:`MAX_ABS_ANGLE_TURNS` and
+:data:`MAX_ABS_LENGTH_MM`), duplicated rows, a joint count or joint type that
+does not match the robot, and fewer distinct configurations than needed to
+identify the parameters (3 equations per configuration).  Joint values
+outside the robot's limits only warn (:class:`DatasetWarning`), naming the
+rows, as do degree columns whose values all look like radians.
 """
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import difflib
+import hashlib
+import io
+import json
+import math
+import os
+import re
+import tempfile
+import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
+
+from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
+
+SCHEMA = "kincal-dataset/1"
+
+#: A joint angle beyond this many full turns is rejected as impossible for
+#: its declared unit (typically degrees written in a ``_rad`` column).  The
+#: widest industrial joint ranges are about ±2 turns (RS10N joint 6: ±1
+#: turn); a robot with wider limits raises the bound to its limits.
+MAX_ABS_ANGLE_TURNS = 2.0
+
+#: A length beyond 100 m is rejected as impossible for its declared unit
+#: (typically millimetres written in an ``_m`` column): laser trackers measure
+#: over tens of metres at most, and arm joints travel far less.
+MAX_ABS_LENGTH_MM = 100_000.0
+
+#: Most rows listed in one warning or error message.
+_MAX_LISTED = 10
+
+_Q_RE = re.compile(r"^q(\d+)_([a-z]+)$")
+_P_RE = re.compile(r"^([xyz])(_true)?_([a-z]+)$")
 
 
 class DatasetError(ValueError):
     """A dataset is inconsistent or a measurement file is malformed."""
+
+
+class DatasetWarning(UserWarning):
+    """Suspicious but legal dataset content (joint-limit violations, unit hints)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -39,6 +137,9 @@ class Dataset:
         Units, tracker, noise model, seed, ... (JSON-serialisable).
     source : str, optional
         Where the data came from (file path), used in error messages.
+    joint_types : str or sequence of {"R", "P"}, optional
+        Type of each joint (decides the unit of its file column); all
+        revolute when omitted.
     """
 
     joints: np.ndarray
@@ -48,6 +149,7 @@ class Dataset:
     truth: dict | None = None
     metadata: dict = field(default_factory=dict)
     source: str = ""
+    joint_types: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         where = f"dataset {self.source!r}: " if self.source else "dataset: "
@@ -70,6 +172,12 @@ class Dataset:
                 )
             object.__setattr__(self, "true_positions", true_positions)
         object.__setattr__(self, "metadata", dict(self.metadata))
+        types = ("R",) * joints.shape[1] if self.joint_types is None else tuple(self.joint_types)
+        if len(types) != joints.shape[1] or any(t not in ("R", "P") for t in types):
+            raise DatasetError(
+                f"{where}joint_types must be {joints.shape[1]} entries of 'R' or 'P', got {self.joint_types!r}"
+            )
+        object.__setattr__(self, "joint_types", types)
 
     def __len__(self) -> int:
         return self.joints.shape[0]
@@ -78,6 +186,11 @@ class Dataset:
     def n_poses(self) -> int:
         """Number of measured configurations M."""
         return self.joints.shape[0]
+
+    @property
+    def n_joints(self) -> int:
+        """Number of joints n."""
+        return self.joints.shape[1]
 
     def subset(self, indices) -> "Dataset":
         """Return the dataset restricted to ``indices`` (array of ints or a boolean mask)."""
@@ -93,3 +206,471 @@ class Dataset:
     def replace(self, **changes) -> "Dataset":
         """Return a copy with some fields replaced."""
         return dataclasses.replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------
+
+
+def sidecar_path(path) -> Path:
+    """The JSON sidecar of a dataset CSV: ``name.csv`` → ``name.meta.json``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.meta.json")
+
+
+def column_names(joint_types, *, angle_unit: str = "deg", length_unit: str = "mm",
+                 true_positions: bool = False) -> list[str]:
+    """CSV header for joints of the given types, e.g. ``q1_deg, …, x_mm, y_mm, z_mm``."""
+    _check_unit(angle_unit, ANGLE_TO_RAD, "angle_unit")
+    _check_unit(length_unit, LENGTH_TO_MM, "length_unit")
+    names = [f"q{k + 1}_{angle_unit if t == 'R' else length_unit}" for k, t in enumerate(joint_types)]
+    names += [f"{axis}_{length_unit}" for axis in "xyz"]
+    if true_positions:
+        names += [f"{axis}_true_{length_unit}" for axis in "xyz"]
+    return names
+
+
+def _check_unit(unit, table, name):
+    if unit not in table:
+        raise ValueError(f"{name} must be one of {', '.join(sorted(table))}, got {unit!r}")
+
+
+def _json_default(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
+
+
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def format_csv(dataset: Dataset, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
+    """The CSV text :func:`write_dataset` writes (header and rows, ``\\n`` line ends)."""
+    header = column_names(dataset.joint_types, angle_unit=angle_unit, length_unit=length_unit,
+                          true_positions=dataset.true_positions is not None)
+    to_rad = ANGLE_TO_RAD[angle_unit]
+    to_mm = LENGTH_TO_MM[length_unit]
+    joint_factor = np.array([to_rad if t == "R" else to_mm for t in dataset.joint_types])
+    blocks = [dataset.joints, dataset.positions]
+    factors = [joint_factor, np.full(3, to_mm)]
+    if dataset.true_positions is not None:
+        blocks.append(dataset.true_positions)
+        factors.append(np.full(3, to_mm))
+    # Divide only where the factor is not 1, so rad/mm values are written untouched.
+    values = np.hstack([b if np.all(f == 1.0) else b / f for b, f in zip(blocks, factors)])
+    lines = [",".join(header)]
+    lines += [",".join(map(repr, row)) for row in values.tolist()]
+    return "\n".join(lines) + "\n"
+
+
+def write_dataset(dataset: Dataset, path, *, angle_unit: str = "deg", length_unit: str = "mm") -> Path:
+    """Write ``dataset`` as a CSV file and its JSON sidecar, atomically.
+
+    Parameters
+    ----------
+    dataset : Dataset
+    path : str or os.PathLike
+        CSV file to write; its sidecar is :func:`sidecar_path` ``(path)``.
+    angle_unit : {"deg", "rad"}
+        Unit of the revolute joint columns.  ``"rad"`` round-trips bit-exactly.
+    length_unit : {"mm", "m"}
+        Unit of prismatic joint and position columns.  ``"mm"`` round-trips
+        bit-exactly.
+
+    Returns
+    -------
+    pathlib.Path
+        The CSV file written.
+
+    Notes
+    -----
+    Each file is written to a temporary file in the target directory and
+    renamed over the target, so a reader never sees a half-written file.  The
+    sidecar is written after the CSV and records the CSV's SHA-256, so a crash
+    between the two renames is detected on reading (as a warning).
+    """
+    if not isinstance(dataset, Dataset):
+        raise TypeError(f"dataset must be a kincal Dataset, got {type(dataset).__name__}")
+    path = Path(path)
+    text = format_csv(dataset, angle_unit=angle_unit, length_unit=length_unit)
+    data = text.encode("utf-8")
+    sidecar = {
+        "schema": SCHEMA,
+        "csv": path.name,
+        "csv_sha256": hashlib.sha256(data).hexdigest(),
+        "robot": dataset.robot,
+        "joint_types": "".join(dataset.joint_types),
+        "units": {"angle": angle_unit, "length": length_unit},
+        "truth": dataset.truth,
+        "metadata": dataset.metadata,
+    }
+    # Serialise before touching the disk so a non-JSON value fails cleanly.
+    try:
+        meta = json.dumps(sidecar, indent=2, sort_keys=False, default=_json_default, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"cannot write {path}: truth/metadata are not JSON-serialisable ({exc})") from None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    _atomic_write_bytes(path, data)
+    _atomic_write_bytes(sidecar_path(path), (meta + "\n").encode("utf-8"))
+    return path
+
+
+# ---------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------
+
+
+def _row_ref(row: int) -> str:
+    return f"data row {row} (file line {row + 1})"
+
+
+def _rows_list(rows) -> str:
+    rows = [int(r) for r in rows]
+    text = ", ".join(str(r) for r in rows[:_MAX_LISTED])
+    if len(rows) > _MAX_LISTED:
+        text += f", … ({len(rows)} rows in all)"
+    return text
+
+
+def _suggest(name: str, known: list[str]) -> str:
+    match = difflib.get_close_matches(name.lower(), known, n=1, cutoff=0.6)
+    return f" (did you mean {match[0]!r}?)" if match else ""
+
+
+def _parse_header(header: list[str], where: str, robot):
+    """Map column names to (kind, index, unit); validate names, duplicates and units."""
+    names = [h.strip() for h in header]
+    seen: dict[str, int] = {}
+    for k, name in enumerate(names):
+        if name in seen:
+            raise DatasetError(f"{where}: duplicate column {name!r} (columns {seen[name] + 1} and {k + 1})")
+        seen[name] = k
+    joints: dict[int, tuple[int, str]] = {}
+    positions: dict[str, tuple[int, str]] = {}
+    true_positions: dict[str, tuple[int, str]] = {}
+    units_known = sorted(ANGLE_TO_RAD) + sorted(LENGTH_TO_MM)
+    n_hint = robot.n_joints if robot is not None else 6
+    examples = column_names("R" * n_hint, angle_unit="deg") + column_names("R" * n_hint, angle_unit="rad")
+    for k, name in enumerate(names):
+        if not name:
+            raise DatasetError(f"{where}: column {k + 1} has an empty name")
+        m = _Q_RE.match(name)
+        if m:
+            number, unit = int(m.group(1)), m.group(2)
+            if unit not in units_known:
+                raise DatasetError(
+                    f"{where}: column {name!r} has unknown unit {unit!r} "
+                    f"(joint columns end in _deg or _rad for revolute, _mm or _m for prismatic joints)"
+                )
+            if number < 1:
+                raise DatasetError(f"{where}: column {name!r}: joints are numbered from 1")
+            if number in joints:
+                other = names[joints[number][0]]
+                raise DatasetError(f"{where}: joint {number} appears twice, as {other!r} and {name!r}")
+            joints[number] = (k, unit)
+            continue
+        m = _P_RE.match(name)
+        if m:
+            axis, true, unit = m.group(1), m.group(2), m.group(3)
+            if unit not in LENGTH_TO_MM:
+                raise DatasetError(
+                    f"{where}: column {name!r} has unknown length unit {unit!r} (use _mm or _m)"
+                )
+            target = true_positions if true else positions
+            if axis in target:
+                other = names[target[axis][0]]
+                raise DatasetError(f"{where}: axis {axis} appears twice, as {other!r} and {name!r}")
+            target[axis] = (k, unit)
+            continue
+        raise DatasetError(
+            f"{where}: unknown column {name!r}{_suggest(name, examples)}; expected q1_<unit>…qN_<unit> "
+            "(deg/rad/mm/m), x_<unit>, y_<unit>, z_<unit> (mm/m) and optionally x_true_<unit>…"
+        )
+    # Completeness.
+    if not joints:
+        raise DatasetError(f"{where}: no joint columns (expected q1_deg… or q1_rad…)")
+    n = max(joints)
+    missing = [f"q{j}" for j in range(1, n + 1) if j not in joints]
+    if missing:
+        raise DatasetError(f"{where}: missing joint column(s) {', '.join(missing)} (joints numbered 1..{n})")
+    if robot is not None and n != robot.n_joints:
+        raise DatasetError(
+            f"{where}: file has {n} joint columns (q1..q{n}) but robot {robot.name!r} has "
+            f"{robot.n_joints} joints"
+        )
+    for label, group, required in (("position", positions, True), ("true position", true_positions, False)):
+        if not group and not required:
+            continue
+        absent = [a for a in "xyz" if a not in group]
+        if absent:
+            suffix = "_true" if label == "true position" else ""
+            raise DatasetError(
+                f"{where}: missing {label} column(s) " + ", ".join(f"{a}{suffix}_<unit>" for a in absent)
+            )
+    # Units: one angle unit, one length unit.
+    angle_units: dict[str, str] = {}
+    for j in sorted(joints):
+        k, u = joints[j]
+        if u in ANGLE_TO_RAD:
+            angle_units.setdefault(u, names[k])
+    length_cols = [(names[k], u) for k, u in joints.values() if u in LENGTH_TO_MM]
+    length_cols += [(names[k], u) for k, u in positions.values()]
+    length_cols += [(names[k], u) for k, u in true_positions.values()]
+    if len(angle_units) > 1:
+        cols = " and ".join(f"{c!r}" for c in angle_units.values())
+        raise DatasetError(f"{where}: mixed angle units ({cols}); use one angle unit for all revolute joints")
+    length_units = {}
+    for col, unit in length_cols:
+        length_units.setdefault(unit, col)
+    if len(length_units) > 1:
+        cols = " and ".join(f"{c!r}" for c in length_units.values())
+        raise DatasetError(f"{where}: mixed length units ({cols}); use one length unit for the whole file")
+    types = tuple("R" if joints[j][1] in ANGLE_TO_RAD else "P" for j in range(1, n + 1))
+    if robot is not None:
+        for j, (t, want) in enumerate(zip(types, robot.joint_types), start=1):
+            if t != want:
+                kind = {"R": "revolute (deg/rad)", "P": "prismatic (mm/m)"}
+                raise DatasetError(
+                    f"{where}: column {names[joints[j][0]]!r} is a {kind[t]} joint but joint {j} of "
+                    f"robot {robot.name!r} is {kind[want]}"
+                )
+    order = [joints[j][0] for j in range(1, n + 1)]
+    order += [positions[a][0] for a in "xyz"]
+    if true_positions:
+        order += [true_positions[a][0] for a in "xyz"]
+    angle_unit = next(iter(angle_units), "deg")
+    length_unit = next(iter(length_units), "mm")
+    return names, order, types, angle_unit, length_unit, bool(true_positions)
+
+
+def _to_float_array(rows: list[list[str]], names: list[str], where: str) -> np.ndarray:
+    """Convert string cells to floats, naming the first bad cell."""
+    try:
+        return np.array(rows, dtype=float)
+    except ValueError:
+        pass
+    for r, row in enumerate(rows, start=1):
+        for c, cell in enumerate(row):
+            try:
+                float(cell)
+            except ValueError:
+                shown = cell if cell else "<empty>"
+                raise DatasetError(
+                    f"{where}: {_row_ref(r)}, column {names[c]!r}: {shown!r} is not a number"
+                ) from None
+    raise DatasetError(f"{where}: cannot convert values to numbers")  # pragma: no cover
+
+
+def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Dataset:
+    """Read and validate a dataset CSV (and its sidecar, if present).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        CSV file in the format of this module's docstring.
+    robot : Robot or str, optional
+        If given, the joint count and types must match it, joint values are
+        checked against its limits (warning) and its name is used when there
+        is no sidecar.
+    n_parameters : int, optional
+        Number of parameters the dataset must be able to identify; the file
+        needs at least ``ceil(n_parameters / 3)`` distinct configurations
+        (3 equations each, as in the memoir's "24 parameters, at least 8
+        measurements").  Defaults to the robot's ``4 n`` DH parameters (or
+        ``4 n`` for the n joints of the file).  Pass 0 to skip the check
+        (e.g. for a small validation set).
+
+    Returns
+    -------
+    Dataset
+        Joint values in rad/mm, positions in mm, ``source`` the path.
+
+    Raises
+    ------
+    DatasetError
+        On any malformed content; the message names the file, the data row
+        (numbered from 1; data row r is file line r + 1) and the column.
+    FileNotFoundError
+        If the file does not exist.
+
+    Warns
+    -----
+    DatasetWarning
+        Joint values outside the robot's limits (rows listed), degree columns
+        whose values are all within ±2π, a sidecar that does not match the
+        CSV.
+    """
+    from kincal.robot import load_robot
+
+    path = Path(path)
+    where = str(path)
+    robot = load_robot(robot) if robot is not None else None
+    if not path.exists():
+        raise FileNotFoundError(f"dataset file {where} does not exist")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise DatasetError(f"{where}: not a UTF-8 text file ({exc})") from None
+    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
+    header = None
+    for header in reader:
+        if header:
+            break
+    if not header:
+        raise DatasetError(f"{where}: empty file (expected a header line such as q1_deg,...,x_mm,y_mm,z_mm)")
+    names, order, types, angle_unit, length_unit, has_true = _parse_header(header, where, robot)
+    width = len(names)
+    rows: list[list[str]] = []
+    for fields in reader:
+        if not fields or (len(fields) == 1 and not fields[0].strip()):
+            rows.append(None)  # type: ignore[arg-type]  # blank line: allowed only at the end
+            continue
+        rows.append([f.strip() for f in fields])
+    while rows and rows[-1] is None:
+        rows.pop()
+    for r, row in enumerate(rows, start=1):
+        if row is None:
+            raise DatasetError(f"{where}: {_row_ref(r)} is blank (blank lines are allowed only at the end)")
+        if len(row) != width:
+            raise DatasetError(
+                f"{where}: {_row_ref(r)} has {len(row)} fields but the header has {width} columns"
+            )
+    if not rows:
+        raise DatasetError(f"{where}: no data rows after the header")
+    values = _to_float_array(rows, names, where)
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DatasetError(
+            f"{where}: {_row_ref(r + 1)}, column {names[c]!r}: {rows[r][c]!r} is not a finite number"
+        )
+    values = values[:, order]
+    ordered = [names[k] for k in order]
+    n = len(types)
+    # Impossible values for the declared unit.
+    to_rad, to_mm = ANGLE_TO_RAD[angle_unit], LENGTH_TO_MM[length_unit]
+    factors = np.array([to_rad if t == "R" else to_mm for t in types] + [to_mm] * (values.shape[1] - n))
+    max_angle = np.full(n, MAX_ABS_ANGLE_TURNS * 2 * math.pi)
+    max_length = np.full(n, MAX_ABS_LENGTH_MM)
+    if robot is not None:
+        reach = np.abs(robot.joint_limits).max(axis=1)
+        max_angle = np.maximum(max_angle, reach)
+        max_length = np.maximum(max_length, reach)
+    bounds = np.concatenate([
+        np.where(np.array(types) == "R", max_angle, max_length),
+        np.full(values.shape[1] - n, MAX_ABS_LENGTH_MM),
+    ])
+    library = values if np.all(factors == 1.0) else values * factors
+    too_big = np.abs(library) > bounds
+    if too_big.any():
+        r, c = np.argwhere(too_big)[0]
+        unit = ordered[c].rsplit("_", 1)[1]
+        if c < n and types[c] == "R":
+            limit = f"{bounds[c] / to_rad:g} {unit} ({bounds[c] / (2 * math.pi):g} turns)"
+            hint = "degrees written in a _rad column?" if unit == "rad" else "check the values"
+        else:
+            limit = f"{bounds[c] / to_mm:g} {unit}"
+            hint = "millimetres written in an _m column?" if unit == "m" else "check the values"
+        raise DatasetError(
+            f"{where}: {_row_ref(r + 1)}, column {ordered[c]!r}: {rows[r][order[c]]} is impossible "
+            f"for the declared unit (|value| > {limit}; {hint})"
+        )
+    joints = library[:, :n]
+    positions = library[:, n : n + 3]
+    true_positions = library[:, n + 3 : n + 6] if has_true else None
+    # Duplicate rows: the same configuration with the same measurement twice.
+    _, first, inverse, counts = np.unique(values, axis=0, return_index=True, return_inverse=True,
+                                          return_counts=True)
+    if np.any(counts > 1):
+        group = int(np.argmax(counts > 1))
+        dup_rows = np.flatnonzero(inverse.reshape(-1) == group) + 1
+        raise DatasetError(
+            f"{where}: duplicate rows: data rows {_rows_list(dup_rows)} are identical "
+            "(a repeated measurement of one configuration must differ in its measured position)"
+        )
+    # Enough distinct configurations to identify the parameters.
+    if n_parameters is None:
+        n_parameters = robot.n_parameters if robot is not None else 4 * n
+    distinct = np.unique(values[:, :n], axis=0).shape[0]
+    needed = math.ceil(n_parameters / 3)
+    if distinct < needed:
+        raise DatasetError(
+            f"{where}: {distinct} distinct configuration(s) but identifying {n_parameters} parameters "
+            f"needs at least {needed} (3 equations per configuration)"
+        )
+    # Warnings: joint limits and degree columns that look like radians.
+    if robot is not None:
+        outside = ~robot.within_limits(joints)
+        if outside.any():
+            rows_out = np.flatnonzero(outside) + 1
+            low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+            cols = sorted({ordered[c] for c in np.flatnonzero(((joints < low) | (joints > high)).any(axis=0))})
+            warnings.warn(
+                f"{where}: data rows {_rows_list(rows_out)} have joint values outside the limits of "
+                f"robot {robot.name!r} (columns {', '.join(cols)})",
+                DatasetWarning, stacklevel=2,
+            )
+    revolute = np.array(types) == "R"
+    if angle_unit == "deg" and revolute.any() and len(values) >= needed:
+        if np.all(np.abs(values[:, :n][:, revolute]) <= 2 * math.pi):
+            warnings.warn(
+                f"{where}: every revolute joint value is within ±6.3 deg; are the _deg columns "
+                "really radians?",
+                DatasetWarning, stacklevel=2,
+            )
+    # Sidecar.
+    robot_name = robot.name if robot is not None else ""
+    truth, metadata = None, {}
+    meta_path = sidecar_path(path)
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise DatasetError(f"{meta_path}: not valid JSON ({exc})") from None
+        if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
+            raise DatasetError(
+                f"{meta_path}: not a {SCHEMA} sidecar (schema {meta.get('schema') if isinstance(meta, dict) else None!r})"
+            )
+        if meta.get("csv_sha256") not in (None, hashlib.sha256(raw).hexdigest()):
+            warnings.warn(
+                f"{meta_path}: describes a different version of {path.name} (the CSV was edited or "
+                "replaced after it was written); its truth and metadata may not match the rows",
+                DatasetWarning, stacklevel=2,
+            )
+        sidecar_types = meta.get("joint_types")
+        if sidecar_types is not None and tuple(sidecar_types) != types:
+            raise DatasetError(
+                f"{meta_path}: joint_types {sidecar_types!r} do not match the CSV columns ({''.join(types)})"
+            )
+        robot_name = robot_name or str(meta.get("robot", ""))
+        if robot is not None and meta.get("robot") not in (None, "", robot.name):
+            warnings.warn(
+                f"{meta_path}: dataset was written for robot {meta.get('robot')!r}, read with {robot.name!r}",
+                DatasetWarning, stacklevel=2,
+            )
+        truth = meta.get("truth")
+        metadata = meta.get("metadata") or {}
+    return Dataset(
+        joints=joints,
+        positions=positions,
+        robot=robot_name,
+        true_positions=true_positions,
+        truth=truth,
+        metadata=metadata,
+        source=where,
+        joint_types=types,
+    )
