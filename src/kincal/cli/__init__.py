@@ -16,6 +16,7 @@ import sys
 COMMANDS = [
     "fk",
     "reproduce",
+    "simulate",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2

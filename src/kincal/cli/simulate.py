@@ -1,0 +1,180 @@
+"""``kincal simulate``: write a simulated laser-tracker campaign to a folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import textwrap
+import tempfile
+from pathlib import Path
+
+from kincal.cli import CommandError, EXIT_FAILURE
+
+CAMPAIGN_SCHEMA = "kincal-campaign/1"
+
+_NOISE_HELP = """\
+noise SPEC (lengths in mm):
+  gaussian:SIGMA          Gaussian, per-axis std SIGMA (the memoir: gaussian:0.01, R = 1e-4 I3)
+  gaussian:SX,SY,SZ       Gaussian with a std per axis
+  student-t:SCALE:NU      Student-t per axis; SCALE is the scale parameter, not the std
+                          (std = SCALE*sqrt(NU/(NU-2)) for NU > 2, infinite otherwise)
+  outliers:SIGMA:F:SOUT   Gaussian SIGMA; a fraction F of the measurements are outliers
+                          with Gaussian std SOUT instead
+  laplace:SIGMA           Laplace per axis with std SIGMA (scale SIGMA/sqrt(2))
+  tracker:A:B[:mpe|sigma] distance-dependent tracker accuracy U = A + B*d, d the tracker-SMR
+                          distance in m (B in mm/m, e.g. tracker:0.015:0.006 = 15 um + 6 um/m);
+                          'mpe' (default): U is a maximum permissible error, sigma = U/2 per axis;
+                          'sigma': sigma = U per axis
+
+coverage (workspace region of the SMR, scaled on the robot's reach R):
+  large   the memoir's "large configuration" (Figure 20): 0.30-0.95 R from the base axis,
+          -0.25..0.75 R in height, within 60 deg of the tracker's azimuth
+  small   the "small configuration" (Figure 19): 0.45-0.65 R out, 0..0.25 R up, within 12 deg
+  full    no restriction
+
+output: DIR/identification.csv, DIR/validation.csv (columns q1_deg..qN_deg, x_mm, y_mm, z_mm,
+x_true_mm, y_true_mm, z_true_mm), their sidecars *.meta.json, and DIR/campaign.json (truth and
+settings). DIR is built in a temporary folder and renamed into place; an existing DIR is
+refused unless --force.
+
+example:
+  kincal simulate rs10n --truth memoir --n-identification 100 --n-validation 100 \\
+      --noise gaussian:0.01 --seed 20240601 --out data/campaigns/rs10n-memoir
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "simulate",
+        help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
+        description=textwrap.fill("Simulate the memoir's laser-tracker campaign (III.3): random joint configurations "
+        "within the joint limits, free of collisions (floor, self, keep-out zone around the base, "
+        "tracker beam) and with the SMR facing the tracker; a true arm (nominal plus true deviations); "
+        "the tracker's noisy measurements of the SMR.", width=92),
+        epilog=_NOISE_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
+    parser.add_argument("--truth", choices=("memoir", "realistic", "none"), default="memoir",
+                        help="true deviations: the memoir's Table 3 EKF+PF column, seeded random "
+                        "manufacturing-size deviations, or none (default: memoir)")
+    parser.add_argument("--n-identification", type=int, default=100, metavar="N",
+                        help="identification configurations (default: 100)")
+    parser.add_argument("--n-validation", type=int, default=100, metavar="M",
+                        help="validation configurations (default: 100)")
+    parser.add_argument("--noise", default="gaussian:0.01", metavar="SPEC",
+                        help="measurement noise model, see below (default: gaussian:0.01)")
+    parser.add_argument("--coverage", choices=("small", "large", "full"), default="large",
+                        help="workspace region of the SMR (default: large)")
+    parser.add_argument("--tracker", metavar="X,Y,Z", default=None,
+                        help="tracker position in the world frame, mm (default: 2 reaches in front of the base)")
+    parser.add_argument("--seed", type=int, required=True, metavar="S", help="random seed (required)")
+    parser.add_argument("--angle-unit", choices=("deg", "rad"), default="deg",
+                        help="unit of the joint columns (default: deg; rad round-trips bit-exactly)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    parser.set_defaults(func=run)
+
+
+def _parse_tracker(text):
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise CommandError(f"--tracker must be three comma-separated numbers (mm), got {text!r}") from None
+    if len(values) != 3:
+        raise CommandError(f"--tracker must be three comma-separated numbers (mm), got {text!r}")
+    return values
+
+
+def write_campaign(out: Path, identification, validation, settings: dict, *, force: bool = False,
+                   angle_unit: str = "deg") -> Path:
+    """Write a campaign folder atomically: build it beside ``out``, then rename.
+
+    With ``force`` an existing ``out`` is replaced (moved aside, then deleted
+    once the new folder is in place).  Raises :class:`CommandError` if ``out``
+    exists without ``force`` or is not a folder.
+    """
+    from kincal.dataset import write_dataset
+
+    out = Path(out)
+    if out.exists() and not force:
+        raise CommandError(f"output folder {out} already exists (use --force to replace it)")
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"output {out} exists and is not a folder")
+    parent = out.parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.partial."))
+    try:
+        write_dataset(identification, tmp / "identification.csv", angle_unit=angle_unit)
+        write_dataset(validation, tmp / "validation.csv", angle_unit=angle_unit)
+        campaign = {
+            "schema": CAMPAIGN_SCHEMA,
+            "robot": identification.robot,
+            "files": {"identification": "identification.csv", "validation": "validation.csv"},
+            "settings": settings,
+            "truth": identification.truth,
+            "metadata": {k: v for k, v in identification.metadata.items() if k != "group"},
+        }
+        (tmp / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n", encoding="utf-8")
+        os.chmod(tmp, 0o755)
+        if out.exists():
+            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.old."))
+            os.replace(out, old / out.name)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def run(args) -> int:
+    from kincal.robot import RobotError, load_robot
+    from kincal.simulation import simulate_campaign
+    from kincal.simulation.configurations import ConfigurationError
+    from kincal.simulation.noise import NoiseSpecError, parse_noise
+
+    if args.out.exists() and not args.force:
+        raise CommandError(f"output folder {args.out} already exists (use --force to replace it)")
+    try:
+        robot = load_robot(args.robot)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        noise = parse_noise(args.noise)
+    except NoiseSpecError as exc:
+        raise CommandError(f"--noise: {exc}") from None
+    for name in ("n_identification", "n_validation"):
+        if getattr(args, name) < 0:
+            raise CommandError(f"--{name.replace('_', '-')} must be non-negative")
+    tracker = _parse_tracker(args.tracker)
+    try:
+        identification, validation = simulate_campaign(
+            robot, truth=args.truth, n_identification=args.n_identification, n_validation=args.n_validation,
+            noise=noise, coverage=args.coverage, tracker_position=tracker, rng=args.seed,
+        )
+    except ConfigurationError as exc:
+        raise CommandError(str(exc), EXIT_FAILURE) from None
+    settings = {
+        "command": "kincal simulate",
+        "robot": args.robot,
+        "truth": args.truth,
+        "n_identification": args.n_identification,
+        "n_validation": args.n_validation,
+        "noise": noise.spec,
+        "coverage": args.coverage,
+        "tracker": tracker,
+        "seed": args.seed,
+        "angle_unit": args.angle_unit,
+    }
+    write_campaign(args.out, identification, validation, settings, force=args.force, angle_unit=args.angle_unit)
+    print(f"wrote {args.out}: {len(identification)} identification + {len(validation)} validation "
+          f"configurations, truth {args.truth}, noise {noise.spec}, seed {args.seed}")
+    return 0
