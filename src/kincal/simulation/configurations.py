@@ -295,17 +295,22 @@ def segment_distances(p0, p1, q0, q1) -> np.ndarray:
     c = np.einsum("...i,...i->...", d1, r)
     b = np.einsum("...i,...i->...", d1, d2)
     tiny = 1e-12
+    point_p, point_q = a <= tiny, e <= tiny
+    a_safe, e_safe = np.where(point_p, 1.0, a), np.where(point_q, 1.0, e)
     denom = a * e - b * b
-    with np.errstate(divide="ignore", invalid="ignore"):
-        # General case: s from the infinite lines, clamped; parallel -> s = 0.
-        s = np.where(denom > tiny * np.maximum(a * e, tiny), np.clip((b * f - c * e) / denom, 0.0, 1.0), 0.0)
-        s = np.where(a <= tiny, 0.0, s)
-        t = np.where(e <= tiny, 0.0, (b * s + f) / np.where(e <= tiny, 1.0, e))
-        # Clamp t and recompute s for the clamped t.
-        t_clamped = np.clip(t, 0.0, 1.0)
-        s_re = np.where(a <= tiny, 0.0, np.clip((b * t_clamped - c) / np.where(a <= tiny, 1.0, a), 0.0, 1.0))
-    s = np.where((t < 0.0) | (t > 1.0), s_re, s)
+    parallel = denom <= tiny * np.maximum(a * e, tiny)
+    # General case: closest points of the infinite lines, s clamped (s = 0 if parallel) ...
+    s = np.where(parallel, 0.0, np.clip((b * f - c * e) / np.where(parallel, 1.0, denom), 0.0, 1.0))
+    t = (b * s + f) / e_safe
+    # ... then t clamped and s recomputed for the clamped t.
+    t_clamped = np.clip(t, 0.0, 1.0)
+    s = np.where(t != t_clamped, np.clip((b * t_clamped - c) / a_safe, 0.0, 1.0), s)
     t = t_clamped
+    # Degenerate segments: a point against a segment, or two points.
+    s = np.where(point_q, np.clip(-c / a_safe, 0.0, 1.0), s)
+    t = np.where(point_q, 0.0, t)
+    s = np.where(point_p, 0.0, s)
+    t = np.where(point_p, np.where(point_q, 0.0, np.clip(f / e_safe, 0.0, 1.0)), t)
     closest = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
     return np.sqrt(np.einsum("...i,...i->...", closest, closest))
 
