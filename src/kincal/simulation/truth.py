@@ -10,7 +10,8 @@ The simulated ("true") arm is the nominal arm plus true deviations
     Δα_{i-1}, Δa_{i-1}, Δd_i, Δθ_i (modified DH), i.e. the canonical names
     ``alpha{i-1}, a{i-1}, d{i}, theta{i}``.  Only defined for a 6-joint
     modified-DH arm (the RS10N).  These deviations are large — up to
-    0.075 rad (4.3°) and 2.4 mm — about 50 times typical manufacturing errors.
+    0.075 rad (4.3°) and 2.4 mm — a median 12 times the ``realistic``
+    standard deviations below (10× for lengths, 15–150× for angles).
 ``realistic``
     Seeded zero-mean Gaussian deviations of typical manufacturing size
     (:data:`REALISTIC_SIGMA`): σ = 0.2 mm on the lengths a and d, 0.5 mrad
