@@ -8,7 +8,7 @@ parts:
       - file: notebooks/01_dh_modelling
       # - file: notebooks/02_kalman_filters
       # - file: notebooks/03_particle_filters
-      # - file: notebooks/04_rs10n_experiments
+      - file: notebooks/04_rs10n_campaign
   - caption: Reference
     chapters:
       - file: glossary
