@@ -158,6 +158,8 @@ class Robot:
                     f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}"
                 )
         beta = np.zeros(n) if self.beta is None else np.array(self.beta, dtype=float)
+        if not hayati and beta.ndim == 1 and not np.any(beta):
+            beta = np.zeros(n)  # no Hayati joints: any all-zero beta (e.g. from a longer arm) is fine
         if beta.shape != (n,) or not np.all(np.isfinite(beta)):
             raise RobotError(f"robot {self.name!r}: beta must be {n} finite angles [rad], got {self.beta!r}")
         plain = [i for i in range(n) if (i + 1) not in hayati]

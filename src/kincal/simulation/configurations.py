@@ -52,7 +52,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal.kinematics import check_joints, forward_kinematics
+from kincal.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.robot import Robot, load_robot
 
 #: Candidates evaluated per numpy pass by :func:`random_configurations`.
@@ -330,21 +330,17 @@ class _Layout:
 def _chain_points(robot: Robot, q: np.ndarray):
     """World points along the chain, shape (M, P, 3), and the last joint each depends on."""
     n = robot.n_joints
-    frames = [np.broadcast_to(robot.base, (q.shape[0], 4, 4))]
-    for k in range(1, n + 1):
-        partial = robot.replace(
-            name=f"{robot.name} (first {k} links)",
-            dh=robot.dh[:k], joint_types=robot.joint_types[:k], joint_limits=robot.joint_limits[:k],
-            flange=np.eye(4), smr=np.zeros(3),
-        )
-        frames.append(forward_kinematics(partial, q[:, :k], frame="last"))
+    all_frames = joint_frames(robot, q)  # (M, n + 1, 4, 4), one batched pass
+    frames = [all_frames[:, k] for k in range(n + 1)]
     dh = robot.dh
     points, depends, labels = [frames[0][:, :3, 3]], [0], ["base"]
     for i in range(1, n + 1):
         before, after = frames[i - 1], frames[i]
         prismatic = robot.joint_types[i - 1] == "P"
         if robot.convention == "modified":
-            corner = before[:, :3, 3] + dh[i - 1, 1] * before[:, :3, 0]
+            # o_i = corner + d_i z_i (exact also for Hayati links, where TransX follows RotY)
+            d = dh[i - 1, 2] + (q[:, i - 1 : i] if prismatic else 0.0)
+            corner = after[:, :3, 3] - d * after[:, :3, 2]
             points += [corner, after[:, :3, 3]]
             depends += [i - 1, i if prismatic else i - 1]
         else:
