@@ -184,6 +184,19 @@ def _tool_point(robot: Robot) -> np.ndarray:
     return robot.flange[:3, :3] @ robot.smr + robot.flange[:3, 3]
 
 
+def _cross_into(out, u, v) -> None:
+    """Write the cross product ``u × v`` (last axis of length 3) into ``out``.
+
+    Same result as ``np.cross`` but without its axis juggling, which dominates
+    the cost on the small arrays of sequential filters.
+    """
+    u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
+    v0, v1, v2 = v[..., 0], v[..., 1], v[..., 2]
+    out[..., 0] = u1 * v2 - u2 * v1
+    out[..., 1] = u2 * v0 - u0 * v2
+    out[..., 2] = u0 * v1 - u1 * v0
+
+
 def _point_in_world(frame, point) -> np.ndarray:
     x, y, z, t = frame
     return t + point[0] * x + point[1] * y + point[2] * z
@@ -306,6 +319,14 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
+    return _positions_and_jacobian(robot, q, x_dev)[1]
+
+
+def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
+    """SMR positions (..., M, 3) and identification Jacobian (..., M, 3, 4 n) in one pass.
+
+    ``q`` and ``x_dev`` must already be checked; see :func:`identification_jacobian`.
+    """
     frame, links = _propagate(robot, q, x_dev, record=True)
     p = _point_in_world(frame, _tool_point(robot))
     n = robot.n_joints
@@ -317,11 +338,11 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
         else:
             axis_theta, origin_theta = link["z_before"], link["t_before"]
             axis_alpha, origin_alpha = link["x_after"], link["t_after"]
-        jac[..., :, i] = np.cross(axis_alpha, p - origin_alpha)
+        _cross_into(jac[..., :, i], axis_alpha, p - origin_alpha)
         jac[..., :, n + i] = axis_alpha
         jac[..., :, 2 * n + i] = axis_theta
-        jac[..., :, 3 * n + i] = np.cross(axis_theta, p - origin_theta)
-    return jac
+        _cross_into(jac[..., :, 3 * n + i], axis_theta, p - origin_theta)
+    return p, jac
 
 
 def position_errors(robot, q, deviations) -> np.ndarray:

@@ -29,6 +29,7 @@ import numpy as np
 
 from kincal.kinematics import (
     _point_in_world,
+    _positions_and_jacobian,
     _propagate,
     _tool_point,
     check_deviations,
@@ -216,6 +217,32 @@ class CalibrationModel:
         d_t = np.broadcast_to(np.eye(3), (self.n_poses, 3, 3))
         blocks.append(np.concatenate([d_t, np.stack([d_rx, d_ry, d_rz], axis=-1)], axis=-1))
         return np.concatenate(blocks, axis=-1)
+
+    def linearise(self, x=None) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and Jacobian at ``x`` together: ``(positions(x), jacobian(x))``.
+
+        One kinematic pass when only the DH group is identified (what
+        sequential filters call once per measurement); otherwise the two
+        separate evaluations.
+
+        Parameters
+        ----------
+        x : array_like, shape (p,), optional
+            Linearisation point (deviations) [mm, rad]; zero by default.
+
+        Returns
+        -------
+        positions : ndarray, shape (M, 3)
+            ``K(X_N + x)`` [mm].
+        jacobian : ndarray, shape (M, 3, p)
+            ``∂p/∂x`` at ``x`` (III.7).
+        """
+        x = np.zeros(self.n_params) if x is None else self._check(x)
+        if x.ndim != 1:
+            raise ValueError("linearise takes one parameter vector of shape (p,)")
+        if self.groups == ("dh",):
+            return _positions_and_jacobian(self.robot, self.joints, x)
+        return self.positions(x), self.jacobian(x)
 
     # --------------------------------------------------------------- robots
     def robot_at(self, x) -> Robot:

@@ -15,6 +15,7 @@ from kincal.calibration.base import (
 )
 
 # Built-in methods (each import registers the methods of one module).
+import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
 
 __all__ = [
     "CalibrationResult",

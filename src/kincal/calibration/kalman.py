@@ -1,0 +1,363 @@
+"""Kalman-filter identification: the memoir's EKF and better-posed variants.
+
+The unknown is the (identified part of the) deviation vector ``x`` — static,
+so the state equation is a random walk ``x_k = x_{k-1} + u_k`` (III.14) with
+``u_k ~ N(0, Q)``, ``Q = 0`` for a truly static state — and each laser-tracker
+measurement is one pose::
+
+    z_k = K(X_N + x)_k + v_k,    v_k ~ N(0, R)     (III.15), (III.23)
+
+Methods (all take ``mask`` through :func:`~kincal.calibration.calibrate`):
+
+``ekf-memoir``
+    Exactly Chapter III: linear model (III.9) ``Y_k = J_k X + E_k`` with the
+    Jacobian at *nominal* and ``Y_k`` the measured minus nominal position;
+    ``P0 = Q = 1e-4 I``, ``R = 1e-4 I3`` (both mixing mm and rad); predict
+    ``P ← P + Q`` then (III.10)–(III.12), one pass.
+``ekf``
+    Relinearised at the current estimate, ``h(x) = K(X_N + x) − K(X_N)``,
+    per-parameter prior scales (mm vs rad), ``Q = 0`` by default, Joseph form.
+``iekf``
+    Iterated EKF: Gauss–Newton iterations inside each update, then further
+    passes over the data linearised at the previous pass's estimate
+    (restarting from the prior, so no measurement counts twice): with
+    ``Q = 0`` the passes are Gauss–Newton on the MAP cost.
+``ukf``
+    Unscented KF (II.24)–(II.38): the 2L+1 sigma points of every update go
+    through one batched forward-kinematics call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.calibration import _common as C
+from kincal.calibration.base import CalibrationResult, Problem, register_method
+from kincal.kalman.linear import check_covariance, kf_update, symmetrise
+from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
+
+__all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
+
+
+def _prior(problem, x0, prior_std, length_std, angle_std, initial_covariance):
+    x = C.initial_state(problem, x0)
+    n = x.size
+    if initial_covariance is not None:
+        P0 = check_covariance(initial_covariance, n, "initial_covariance (P0)")
+    else:
+        std = C.per_parameter(problem, prior_std, "prior_std", length=length_std, angle=angle_std)
+        P0 = np.diag(std**2)
+    return x, P0
+
+
+def _process(problem, process_std, process_covariance):
+    n = int(problem.mask.sum())
+    if process_covariance is not None:
+        return check_covariance(process_covariance, n, "process_covariance (Q)", semidefinite=True)
+    std = C.per_parameter(problem, process_std, "process_std", length=0.0, angle=0.0, allow_zero=True)
+    return np.diag(std**2)
+
+
+def _finish(problem, method, x, P, history, diagnostics, options, jacobian_at=None):
+    """Assemble the result: full vectors, identifiability of the final Jacobian."""
+    x_full = problem.expand(x)
+    diagnostics = dict(diagnostics)
+    ident, info = C.identifiability_diagnostics(problem, problem.model.jacobian())
+    diagnostics["identifiability"] = ident  # structural: at nominal
+    if jacobian_at is None:
+        diagnostics["identifiability_at_estimate"] = C.identifiability_diagnostics(
+            problem, problem.model.jacobian(x_full))[0]
+    diagnostics.update(C.innovation_diagnostics(history["innovation"], history["nis"]))
+    warnings = list(diagnostics.get("warnings", []))
+    if info.deficiency:
+        warnings.append(
+            f"stacked Jacobian has rank {info.rank} < {info.n_params}: unidentifiable "
+            f"direction(s) {', '.join(info.null_directions())} keep their prior (estimate "
+            "and variance) — only the identifiable combinations are learnt from the data"
+        )
+    diagnostics["warnings"] = warnings
+    return CalibrationResult(
+        method=method,
+        names=problem.model.names,
+        units=problem.model.units,
+        estimate=x_full,
+        covariance=C.expand_covariance(problem, P),
+        mask=problem.mask,
+        history=history,
+        diagnostics=diagnostics,
+        options=options,
+    )
+
+
+def _record(history, k, problem, x, P, update):
+    history["estimate"][k, problem.mask] = x
+    history["variance"][k, problem.mask] = np.diag(P)
+    history["innovation"][k] = update.innovation
+    history["nis"][k] = update.nis
+
+
+@register_method("ekf-memoir")
+def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, r: float = 1e-4, joseph: bool = False) -> CalibrationResult:
+    """The memoir's EKF identification, Chapter III, exactly.
+
+    Random-walk state ``X_{k|k-1} = X_{k-1|k-1}``, ``P_{k|k-1} = P_{k-1|k-1} + Q``;
+    measurement model (III.9) ``Y_k = J_k X_k + E_k`` with ``J_k`` the
+    identification Jacobian (III.7) at *nominal* and ``Y_k`` the measured minus
+    nominal SMR position; gain (III.10), update (III.11), covariance (III.12)
+    ``P = (I − K J) P``; one pass over the measurements in file order.
+
+    Parameters
+    ----------
+    problem : Problem
+    p0, q, r : float
+        ``P0 = p0 I``, ``Q = q I``, ``R = r I3`` (memoir: all 1e-4; units mix
+        mm² and rad²: σ = 0.01 rad for angles and 0.01 mm for lengths).
+    joseph : bool
+        Use the Joseph form instead of (III.12) (same in exact arithmetic).
+
+    Notes
+    -----
+    Because ``J_k`` is fixed at nominal this is the linear KF of (III.9); the
+    result is the (regularised, forgetting — Q > 0 on a static state)
+    linearised least-squares solution, with the linearisation bias of (III.7).
+    """
+    for name, value, zero_ok in (("p0", p0, False), ("q", q, True), ("r", r, False)):
+        value = float(value)
+        if not np.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
+            raise ValueError(f"ekf-memoir: {name} must be {'non-negative' if zero_ok else 'positive'}, got {value}")
+    options = dict(p0=float(p0), q=float(q), r=float(r), joseph=bool(joseph))
+    mask = problem.mask
+    n = int(mask.sum())
+    M = problem.model.n_poses
+    J = problem.model.jacobian()  # (M, 3, p) at nominal
+    H_all = J[..., mask]
+    Y = problem.residual_at_nominal  # (M, 3)
+    x = np.zeros(n)
+    P = p0 * np.eye(n)
+    Q = q * np.eye(n)
+    R = r * np.eye(3)
+    history = C.new_history(problem, M)
+    for k in range(M):
+        P = P + Q
+        update = kf_update(x, P, Y[k], H_all[k], R, joseph=joseph)
+        x, P = update.x, update.P
+        _record(history, k, problem, x, P, update)
+    diagnostics = {"convergence": {"passes": 1, "linearisation": "nominal"}}
+    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, jacobian_at="nominal")
+
+
+def _sequential_pass(problem, evaluator, x, P, Q, R, *, iterations=1, tol=1e-10, scale=None, fixed=None, joseph=True):
+    """One filtering pass over every measurement.
+
+    ``fixed`` = (positions (M, 3), jacobian (M, 3, n), x_lin (n,)) linearises
+    every pose at the same point (batched); otherwise each update linearises at
+    the running estimate and, with ``iterations > 1``, iterates Gauss–Newton on
+    the update (the IEKF of Bell & Cathey): ``x_{i+1} = x⁻ + K_i (z − h(x_i) −
+    H_i (x⁻ − x_i))`` until the step, scaled by ``scale``, is below ``tol``.
+    """
+    M = problem.model.n_poses
+    z_all = problem.measured
+    history = C.new_history(problem, M)
+    used = np.zeros(M, dtype=int)
+    for k in range(M):
+        P = P + Q
+        if fixed is not None:
+            p_lin, H_lin, x_lin = fixed
+            update = kf_update(x, P, z_all[k], H_lin[k], R, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
+            used[k] = 1
+        else:
+            x_prior = x
+            x_i = x
+            for i in range(max(1, iterations)):
+                p_i, H_i = evaluator.linearise(k, x_i)
+                update = kf_update(x_prior, P, z_all[k], H_i, R, hx=p_i + H_i @ (x_prior - x_i), joseph=joseph)
+                step = update.x - x_i
+                x_i = update.x
+                used[k] = i + 1
+                if iterations <= 1 or np.max(np.abs(step / scale)) < tol:
+                    break
+        x, P = update.x, update.P
+        _record(history, k, problem, x, P, update)
+    return x, P, history, used
+
+
+def _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance, process_std,
+                    process_covariance, measurement_std, measurement_covariance):
+    x, P0 = _prior(problem, x0, prior_std, length_std, angle_std, initial_covariance)
+    Q = _process(problem, process_std, process_covariance)
+    R = C.measurement_covariance(measurement_std, measurement_covariance)
+    return x, P0, Q, R
+
+
+_COMMON_DOC = """
+    x0 : array (p,) or dict, optional
+        Prior mean of the deviations (nominal, 0, by default).
+    prior_std : float, array or dict, optional
+        Prior standard deviation per parameter [mm or rad]; by default
+        ``length_std`` for mm parameters and ``angle_std`` for rad ones.
+    length_std, angle_std : float
+        Defaults 1 mm and 0.01 rad (loose against manufacturing tolerances).
+    initial_covariance : array (n, n), optional
+        Full P0 of the identified entries (overrides the prior scales); must be
+        positive definite.
+    process_std : float, array or dict
+        Random-walk standard deviation per step (default 0: a static state).
+    process_covariance : array (n, n), optional
+        Full Q (positive semi-definite).
+    measurement_std : float
+        Tracker noise σ [mm], ``R = σ² I3`` (default 0.01 mm, the memoir's R).
+    measurement_covariance : array (3, 3), optional
+        Full R [mm²] (positive definite).
+"""
+
+
+@register_method("ekf")
+def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
+        angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
+        process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+        measurement_covariance=None) -> CalibrationResult:
+    """Extended Kalman filter relinearised at the current estimate.
+
+    Each update uses ``h(x) = K(X_N + x) − K(X_N)`` and its Jacobian at
+    ``X_N + x̂⁻`` (the correct (II.14)–(II.16), Joseph form); one pass.
+
+    Parameters
+    ----------
+    problem : Problem
+    """
+    x, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+                                  process_std, process_covariance, measurement_std, measurement_covariance)
+    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
+                   process_std=process_std, measurement_std=measurement_std,
+                   initial_covariance=initial_covariance is not None,
+                   process_covariance=process_covariance is not None,
+                   measurement_covariance=measurement_covariance is not None)
+    evaluator = C.PoseEvaluator(problem)
+    x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, R)
+    diagnostics = {"convergence": {"passes": 1, "linearisation": "current estimate"}}
+    return _finish(problem, "ekf", x, P, history, diagnostics, options)
+
+
+@register_method("iekf")
+def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
+         angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
+         process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+         measurement_covariance=None, iterations: int = 5, passes: int = 3, tol: float = 1e-8) -> CalibrationResult:
+    """Iterated EKF: Gauss–Newton inside each update, then repeated passes.
+
+    Pass 1 is the EKF with up to ``iterations`` Gauss–Newton iterations per
+    update (linearising at the updated estimate until the step, in units of
+    the prior σ, is below ``tol``).  Each further pass restarts from the prior
+    ``(x0, P0)`` and filters every measurement again, linearised at the
+    previous pass's final estimate (one batched Jacobian for all poses) —
+    restarting means no measurement is counted twice; with ``Q = 0`` each pass
+    is exactly one Gauss–Newton step on the MAP cost
+    ``‖x − x0‖²_{P0⁻¹} + Σ_k ‖z_k − p_k(x)‖²_{R⁻¹}``.  Passes stop early when
+    the change of the final estimate is below ``tol`` prior σ.
+
+    Parameters
+    ----------
+    problem : Problem
+    iterations : int
+        Gauss–Newton iterations per update in pass 1 (1 = plain EKF).
+    passes : int
+        Total passes over the data (1 = no relinearised passes).
+    tol : float
+        Convergence threshold on steps, in prior standard deviations.
+    """
+    iterations, passes = int(iterations), int(passes)
+    if iterations < 1 or passes < 1:
+        raise ValueError(f"iekf: iterations and passes must be >= 1, got {iterations}, {passes}")
+    if not tol > 0:
+        raise ValueError(f"iekf: tol must be positive, got {tol}")
+    x_prior, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+                                        process_std, process_covariance, measurement_std, measurement_covariance)
+    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
+                   process_std=process_std, measurement_std=measurement_std, iterations=iterations,
+                   passes=passes, tol=tol, initial_covariance=initial_covariance is not None,
+                   process_covariance=process_covariance is not None,
+                   measurement_covariance=measurement_covariance is not None)
+    scale = np.sqrt(np.diag(P0))
+    evaluator = C.PoseEvaluator(problem)
+    x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, R, iterations=iterations, tol=tol, scale=scale)
+    pass_estimates = [problem.expand(x)]
+    steps = []
+    converged = passes == 1
+    for _ in range(passes - 1):
+        x_full = problem.expand(x)
+        p_lin, J_lin = problem.model.linearise(x_full)
+        x_new, P, history, _ = _sequential_pass(problem, evaluator, x_prior, P0, Q, R,
+                                                fixed=(p_lin, J_lin[..., problem.mask], x))
+        step = float(np.max(np.abs((x_new - x) / scale)))
+        steps.append(step)
+        x = x_new
+        pass_estimates.append(problem.expand(x))
+        if step < tol:
+            converged = True
+            break
+    history["pass_estimate"] = np.array(pass_estimates)
+    diagnostics = {"convergence": {
+        "passes": len(pass_estimates),
+        "pass_steps_prior_sigma": steps,
+        "converged": bool(converged),
+        "update_iterations_mean": float(used.mean()),
+        "update_iterations_max": int(used.max()),
+        "linearisation": "iterated per update, then previous pass's estimate",
+    }}
+    return _finish(problem, "iekf", x, P, history, diagnostics, options)
+
+
+@register_method("ukf")
+def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
+        angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
+        process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+        measurement_covariance=None, alpha: float = 1.0, beta: float = 2.0, kappa=0.0,
+        joseph: bool = True) -> CalibrationResult:
+    """Unscented Kalman filter (II.24)–(II.38) on the calibration model.
+
+    Per measurement: predict ``P ← P + Q`` (static state, ``f`` = identity so
+    (II.27)–(II.29) reduce to this), redraw the 2L+1 sigma points (II.30)–
+    (II.31), push *all of them through one batched forward-kinematics call*
+    (II.32), then (II.33)–(II.38).  See :mod:`kincal.kalman.ukf` for the
+    weights and for why the Joseph form keeps P positive definite.
+
+    Parameters
+    ----------
+    problem : Problem
+    alpha, beta : float
+        Spread (default 1) and distribution (2, Gaussian) parameters.
+    kappa : float or "memoir"
+        Secondary scaling (default 0); ``"memoir"`` uses ``3 − L``.
+    joseph : bool
+        Joseph-form covariance update (default) or (II.38).
+    """
+    x, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+                                  process_std, process_covariance, measurement_std, measurement_covariance)
+    L = x.size
+    kappa_value = memoir_kappa(L) if kappa == "memoir" else float(kappa)
+    weights = unscented_weights(L, alpha=float(alpha), beta=float(beta), kappa=kappa_value)
+    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
+                   process_std=process_std, measurement_std=measurement_std, alpha=float(alpha),
+                   beta=float(beta), kappa=kappa, kappa_value=kappa_value, lambda_=weights.lam,
+                   joseph=bool(joseph), initial_covariance=initial_covariance is not None,
+                   process_covariance=process_covariance is not None,
+                   measurement_covariance=measurement_covariance is not None)
+    evaluator = C.PoseEvaluator(problem)
+    M = problem.model.n_poses
+    history = C.new_history(problem, M)
+    P = P0
+    for k in range(M):
+        P = P + Q
+        points = sigma_points(x, P, weights.lam)
+        predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
+        update = ukf_update(x, P, problem.measured[k], points, predicted, R, weights, joseph=joseph)
+        x, P = update.x, update.P
+        _record(history, k, problem, x, P, update)
+    diagnostics = {"convergence": {"passes": 1}, "weights": {
+        "W0_mean": float(weights.mean[0]), "W0_covariance": float(weights.covariance[0]),
+        "Wj": float(weights.mean[1]), "lambda": weights.lam}}
+    return _finish(problem, "ukf", x, P, history, diagnostics, options)
+
+
+for _f in (ekf, iekf, ukf):
+    _f.__doc__ = _f.__doc__.replace("    problem : Problem\n", "    problem : Problem\n" + _COMMON_DOC.strip("\n").replace("\n    ", "\n    ") + "\n", 1)

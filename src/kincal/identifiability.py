@@ -1,0 +1,243 @@
+"""Which parameters the measurements can identify: SVD of the stacked Jacobian.
+
+Stack the per-pose identification Jacobians (III.7), ``J (M, 3, p) → (3M, p)``,
+and scale each column, ``J_s = J D`` with ``D = diag(scale)``.  Positions
+are linear in the deviations to first order, ``Δp ≈ J x``; a direction ``x``
+with ``J x = 0`` moves no measured point and cannot be identified from
+position data, whatever the estimator.
+
+Scaling.  mm and rad columns differ by three orders of magnitude, so
+condition numbers and tolerances only mean something on a scaled matrix.
+The default scale is ``1 / ‖J[:, j]‖`` (column equilibration; the condition
+number is then unit-independent; a column whose norm is below 1e-10 of the
+largest is numerically zero and keeps the largest column's scale), or give
+per-parameter scales, e.g. the
+prior standard deviations (then ``J_s`` maps one prior σ of each parameter).
+
+Numerical rank.  A singular value counts if ``s_i > rtol · s_max`` with
+``rtol = 1e-9`` by default.  Structural dependencies (parallel axes) give
+``s_i / s_max`` at rounding level, ~1e-16; genuinely weak but identifiable
+directions of real campaigns stay above ~1e-4, so any rtol between ~1e-12
+and ~1e-6 draws the same line; 1e-9 sits in the middle.
+
+Null-space directions are reported in parameter terms: the null basis
+is rewritten with one pivot parameter per direction (QR with column
+pivoting picks the parameters lying most entirely in the null space), so each
+direction is a short combination led by one parameter, e.g.
+``d2 − d3`` (raising ``d2`` and lowering ``d3`` by the same amount leaves every
+SMR position unchanged: axes 2 and 3 of the RS10N are parallel).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Default relative tolerance on singular values for the numerical rank.
+DEFAULT_RTOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Identifiability:
+    """SVD summary of a stacked identification Jacobian.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names of the columns analysed (p_a).
+    singular_values : ndarray, shape (min(3M, p_a),)
+        Of the scaled Jacobian, descending.
+    rank : int
+        Numerical rank (``s_i > rtol · s_max``).
+    condition_number : float
+        ``s_max / s_min`` over the identifiable part (the first ``rank`` values);
+        ``full_condition_number`` includes the null directions (inf if rank-deficient).
+    null_space : ndarray, shape (p_a − rank, p_a)
+        Unidentifiable directions in parameter units [mm, rad], one pivot
+        parameter per row with entry 1 (see :func:`_sparse_basis`).
+    identifiable_basis : ndarray, shape (rank, p_a)
+        Orthonormal basis (scaled coordinates) of the identifiable subspace.
+    scale : ndarray, shape (p_a,)
+        Column scales used.
+    rtol : float
+    """
+
+    names: tuple
+    singular_values: np.ndarray
+    rank: int
+    condition_number: float
+    full_condition_number: float
+    null_space: np.ndarray
+    identifiable_basis: np.ndarray
+    scale: np.ndarray
+    rtol: float
+
+    @property
+    def n_params(self) -> int:
+        return len(self.names)
+
+    @property
+    def deficiency(self) -> int:
+        """Number of unidentifiable directions, ``p_a − rank``."""
+        return self.n_params - self.rank
+
+    def null_directions(self, *, threshold: float = 1e-6, digits: int = 3) -> list[str]:
+        """Null-space rows as readable combinations, e.g. ``"d2 - d3"``.
+
+        Entries below ``threshold`` (relative to the row's largest) are dropped.
+        """
+        return [format_combination(row, self.names, threshold=threshold, digits=digits) for row in self.null_space]
+
+    def weakest_direction(self, *, threshold: float = 0.05, digits: int = 3) -> str:
+        """The least well determined identifiable direction (smallest kept singular value).
+
+        Unscaled to mm and rad and normalised so its largest entry is 1;
+        entries below ``threshold`` of it are dropped.  Near-parallel axes show
+        up here (e.g. ``d2 - d3`` once a deviation of ``alpha2`` tilts axis 3).
+        """
+        if self.rank == 0:
+            return ""
+        v = self.identifiable_basis[self.rank - 1] * self.scale
+        v = v / v[np.argmax(np.abs(v))]
+        return format_combination(v, self.names, threshold=threshold, digits=digits)
+
+    def as_dict(self) -> dict:
+        """JSON-ready summary."""
+        return {
+            "n_parameters": self.n_params,
+            "rank": int(self.rank),
+            "deficiency": int(self.deficiency),
+            "condition_number": float(self.condition_number),
+            "full_condition_number": float(self.full_condition_number),
+            "singular_values": [float(s) for s in self.singular_values],
+            "unidentifiable_directions": self.null_directions(),
+            "weakest_identifiable_direction": self.weakest_direction(),
+            "rtol": float(self.rtol),
+            "scaling": "column norms" if self._column_norm_scaling else "given",
+        }
+
+    _column_norm_scaling: bool = True
+
+
+def stack(jacobian) -> np.ndarray:
+    """``(M, 3, p)`` → ``(3M, p)`` (rows x, y, z of pose 0, then pose 1...)."""
+    jacobian = np.asarray(jacobian, dtype=float)
+    if jacobian.ndim == 3:
+        return jacobian.reshape(-1, jacobian.shape[-1])
+    if jacobian.ndim != 2:
+        raise ValueError(f"jacobian must have shape (M, 3, p) or (3M, p), got {jacobian.shape}")
+    return jacobian
+
+
+def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Identifiability:
+    """SVD analysis of a stacked identification Jacobian.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (M, 3, p) or (3M, p)
+        Identification Jacobian (III.7) [mm/rad, mm/mm].
+    names : sequence of str, length p
+        Parameter names.
+    scale : array_like, shape (p,), optional
+        Column scales; ``1 / column norm`` by default (see module notes).
+    rtol : float
+        Relative singular-value tolerance for the rank.
+
+    Returns
+    -------
+    Identifiability
+    """
+    J = stack(jacobian)
+    names = tuple(names)
+    p = J.shape[1]
+    if len(names) != p:
+        raise ValueError(f"{len(names)} names for a Jacobian with {p} columns")
+    column_norms = scale is None
+    if scale is None:
+        norms = np.linalg.norm(J, axis=0)
+        # A column at rounding level (e.g. dtheta6 with the SMR on the joint-6
+        # axis) is numerically zero: equilibrating it would blow rounding
+        # noise up to a unit column, so it keeps the largest column's scale.
+        largest = norms.max(initial=0.0)
+        zero = norms <= 1e-10 * largest
+        scale = 1.0 / np.where(zero, largest if largest > 0 else 1.0, norms)
+    scale = np.asarray(scale, dtype=float)
+    if scale.shape != (p,) or not np.all(scale > 0):
+        raise ValueError(f"scale must be {p} positive numbers")
+    Js = J * scale
+    _, s, vt = np.linalg.svd(Js, full_matrices=True)
+    s_max = s[0] if s.size else 0.0
+    rank = int(np.sum(s > rtol * s_max)) if s_max > 0 else 0
+    cond = float(s[0] / s[rank - 1]) if rank else float("inf")
+    full_cond = float(s[0] / s[-1]) if (s.size == p and s[-1] > 0 and rank == p) else float("inf")
+    null_scaled = vt[rank:]  # (p - rank, p), orthonormal in scaled coordinates
+    null = _sparse_basis(null_scaled, scale)
+    return Identifiability(
+        names=names,
+        singular_values=s,
+        rank=rank,
+        condition_number=cond,
+        full_condition_number=full_cond,
+        null_space=null,
+        identifiable_basis=vt[:rank],
+        scale=scale,
+        rtol=float(rtol),
+        _column_norm_scaling=column_norms,
+    )
+
+
+def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Readable basis of a null space: one pivot parameter per direction.
+
+    Pivot columns are chosen by QR with column pivoting on the orthonormal
+    (scaled) basis — the parameters most entirely inside the null space come
+    first, e.g. a lone invisible ``theta6`` — then the basis is transformed so
+    the pivot block is the identity, unscaled to mm and rad, and each row is
+    divided by its pivot entry.  Rows are ordered by pivot column.
+    """
+    import scipy.linalg
+
+    k = null_scaled.shape[0]
+    if k == 0:
+        return np.zeros((0, null_scaled.shape[1]))
+    _, _, piv = scipy.linalg.qr(null_scaled, pivoting=True, mode="economic")
+    pivots = np.sort(piv[:k])
+    B = np.linalg.solve(null_scaled[:, pivots], null_scaled)  # identity on pivot columns
+    B[np.abs(B) < 1e-9] = 0.0
+    X = B * scale  # parameter units [mm, rad]
+    X /= X[np.arange(k), pivots][:, None]
+    first = X[np.arange(k), np.argmax(X != 0, axis=1)]
+    X *= np.sign(first)[:, None]  # first non-zero entry positive: "d2 - d3"
+    return X
+
+
+def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) -> str:
+    """A direction vector as ``"d2 - d3"`` / ``"theta2 + 0.5 alpha1"`` (units implied mm, rad)."""
+    row = np.asarray(row, dtype=float)
+    big = np.abs(row).max()
+    terms = []
+    for value, name in zip(row, names):
+        if big == 0 or abs(value) < threshold * big:
+            continue
+        magnitude = abs(value)
+        coefficient = "" if np.isclose(magnitude, 1.0, rtol=10.0 ** -digits) else f"{magnitude:.{digits}g} "
+        sign = "-" if value < 0 else "+"
+        terms.append((sign, f"{coefficient}{name}"))
+    if not terms:
+        return "0"
+    text = ("-" if terms[0][0] == "-" else "") + terms[0][1]
+    for sign, term in terms[1:]:
+        text += f" {sign} {term}"
+    return text
+
+
+def projector(info: Identifiability) -> np.ndarray:
+    """Projection (p, p) onto the identifiable subspace, along the null space, in parameter units.
+
+    ``P x`` removes from ``x`` its unidentifiable part, orthogonally in the
+    scaled metric: ``P = D V_r V_rᵀ D⁻¹``.
+    """
+    D = info.scale
+    Vr = info.identifiable_basis
+    return (D[:, None] * (Vr.T @ Vr)) / D[None, :]

@@ -1,0 +1,177 @@
+"""Linear and extended Kalman filter steps, (II.1)–(II.16).
+
+The model is
+
+    x_{k+1} = F x_k + w_k,     w_k ~ N(0, Q)           (II.1), (II.3)
+    z_k     = h(x_k) + v_k,    v_k ~ N(0, R)           (II.2), (II.4)
+
+with ``h(x) = H x`` for the linear filter and ``H = ∂h/∂x`` at the prior mean
+for the extended one (II.11).  :func:`kf_update` takes the predicted
+measurement ``h(x⁻)`` explicitly, so the same function is the KF update
+(II.7)–(II.8) and the EKF update (II.14)–(II.16) *in their correct forms*:
+
+    ν = z − h(x⁻)                       innovation ((II.16) prints H x⁻)
+    S = H P⁻ Hᵀ + R                      innovation covariance
+    K = P⁻ Hᵀ S⁻¹                        gain ((II.14) prints a transpose for S⁻¹)
+    x⁺ = x⁻ + K ν
+    P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ   Joseph form of (I − K H) P⁻
+                                          ((II.15) prints (I − H K))
+
+The gain is computed with a Cholesky factorisation of ``S`` (no inverse) and
+the covariance is symmetrised after every step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+
+class KalmanUpdate(NamedTuple):
+    """Result of one measurement update.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Posterior mean.
+    P : ndarray, shape (n, n)
+        Posterior covariance (symmetric).
+    innovation : ndarray, shape (m,)
+        ``z − h(x⁻)``.
+    S : ndarray, shape (m, m)
+        Innovation covariance.
+    nis : float
+        Normalised innovation squared ``νᵀ S⁻¹ ν``; χ²(m) for a consistent filter.
+    K : ndarray, shape (n, m)
+        Kalman gain.
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    innovation: np.ndarray
+    S: np.ndarray
+    nis: float
+    K: np.ndarray
+
+
+def symmetrise(P: np.ndarray) -> np.ndarray:
+    """``(P + Pᵀ) / 2``: removes the rounding asymmetry of a covariance update."""
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def check_covariance(P, n: int, name: str, *, semidefinite: bool = False) -> np.ndarray:
+    """Validate a covariance matrix and return it as a float array ``(n, n)``.
+
+    Parameters
+    ----------
+    P : array_like, shape (n, n)
+    n : int
+        Expected size.
+    name : str
+        Used in error messages (``"R"``, ``"P0"``...).
+    semidefinite : bool
+        Accept positive semi-definite matrices (e.g. ``Q = 0``).
+
+    Raises
+    ------
+    ValueError
+        Wrong shape, non-finite, not symmetric (relative tolerance 1e-9) or
+        not positive (semi-)definite.
+    """
+    P = np.asarray(P, dtype=float)
+    if P.shape != (n, n):
+        raise ValueError(f"{name} must have shape ({n}, {n}), got {P.shape}")
+    if not np.all(np.isfinite(P)):
+        raise ValueError(f"{name} has non-finite entries")
+    scale = max(np.abs(P).max(), np.finfo(float).tiny)
+    if np.abs(P - P.T).max() > 1e-9 * scale:
+        raise ValueError(f"{name} is not symmetric")
+    if semidefinite:
+        lowest = np.linalg.eigvalsh(P).min() if n else 0.0
+        if lowest < -1e-12 * scale:
+            raise ValueError(f"{name} is not positive semi-definite (smallest eigenvalue {lowest:.3g})")
+    else:
+        try:
+            np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            lowest = np.linalg.eigvalsh(P).min()
+            raise ValueError(f"{name} is not positive definite (smallest eigenvalue {lowest:.3g})") from None
+    return P
+
+
+def kf_predict(x, P, F=None, Q=None, u=None, B=None):
+    """Time update (II.1), (II.5): ``x⁻ = F x + B u``, ``P⁻ = F P Fᵀ + Q``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+    P : ndarray, shape (n, n)
+    F : ndarray, shape (n, n), optional
+        State transition (identity — a random walk / static state — if omitted).
+    Q : ndarray, shape (n, n), optional
+        Process-noise covariance (zero if omitted).
+    u : ndarray, shape (k,), optional
+        Control input, with ``B (n, k)``.
+
+    Returns
+    -------
+    x : ndarray, shape (n,)
+    P : ndarray, shape (n, n)
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    if F is not None:
+        x = F @ x
+        P = F @ P @ F.T
+    if u is not None:
+        x = x + B @ u
+    if Q is not None:
+        P = P + Q
+    return x, symmetrise(P)
+
+
+def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
+    """Measurement update of the KF (II.7)–(II.8) and EKF (II.14)–(II.16).
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Prior mean ``x⁻``.
+    P : ndarray, shape (n, n)
+        Prior covariance ``P⁻``.
+    z : ndarray, shape (m,)
+        Measurement.
+    H : ndarray, shape (m, n)
+        Measurement matrix, or the Jacobian ``∂h/∂x`` at ``x⁻`` (II.11).
+    R : ndarray, shape (m, m)
+        Measurement-noise covariance (positive definite).
+    hx : ndarray, shape (m,), optional
+        Predicted measurement ``h(x⁻)``; ``H x⁻`` (linear filter) if omitted.
+    joseph : bool
+        Joseph-form covariance update (default, stays PSD under rounding and
+        is valid for any gain); ``False`` uses the short form ``(I − K H) P⁻``
+        of (III.12), then symmetrises.
+
+    Returns
+    -------
+    KalmanUpdate
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    H = np.asarray(H, dtype=float)
+    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
+    innovation = np.asarray(z, dtype=float) - hx
+    PHt = P @ H.T
+    S = symmetrise(H @ PHt + R)
+    factor = cho_factor(S, lower=True, check_finite=False)
+    K = cho_solve(factor, PHt.T, check_finite=False).T
+    x_new = x + K @ innovation
+    if joseph:
+        A = np.eye(x.size) - K @ H
+        P_new = A @ P @ A.T + K @ R @ K.T
+    else:
+        P_new = P - K @ PHt.T
+    nis = float(innovation @ cho_solve(factor, innovation, check_finite=False))
+    return KalmanUpdate(x_new, symmetrise(P_new), innovation, S, nis, K)

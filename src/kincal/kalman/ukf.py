@@ -1,0 +1,184 @@
+"""The unscented transform and the UKF measurement update, (II.24)–(II.38).
+
+Sigma points ((II.24)–(II.26), redrawn after the prediction in (II.30)–(II.31))::
+
+    χ_0     = x̂
+    χ_j     = x̂ + (√((L + λ) P))_j        j = 1 … L
+    χ_{L+j} = x̂ − (√((L + λ) P))_j        j = 1 … L
+
+2L + 1 points in all — the memoir's "2 (L + 1)" columns and the ``+`` of
+(II.26) are misprints — where ``(√A)_j`` is the j-th column of the lower
+Cholesky factor of ``A``.  Weights::
+
+    λ      = α² (L + κ) − L
+    W0(m)  = λ / (L + λ)
+    W0(c)  = λ / (L + λ) + 1 − α² + β
+    Wj(m)  = Wj(c) = 1 / (2 (L + λ))          j = 1 … 2L
+
+Defaults here: ``α = 1, β = 2, κ = 0`` (λ = 0): W0(m) = 0, W0(c) = 2,
+Wj = 1/(2L), every covariance weight positive so the predicted measurement
+covariance ``P_dd`` is always positive definite, and the points sit at
+``±√L σ`` — for calibration deviations the model is nearly linear over that
+range.  The memoir's choice for parameter estimation, ``κ = 3 − L``
+(:func:`memoir_kappa`, Julier & Uhlmann's fourth-moment match), gives
+``L + λ = 3 α²`` and, for L > 3, a *negative* W0(m); it is available but the
+covariance can then lose definiteness on strongly nonlinear problems.  Small
+α (e.g. 1e-3, Wan & van der Merwe) gives huge weights of both signs and is
+not recommended in double precision for L = 24.
+
+Measurement update ((II.32)–(II.38)) with the gain solved by Cholesky,
+``K = P_xd P_dd⁻¹`` (II.34).  The covariance update (II.38),
+``P⁺ = P⁻ − K P_dd Kᵀ``, is a difference of PSD matrices and can lose
+definiteness through rounding on long runs.  ``joseph=True`` (default)
+instead uses the Joseph form with the statistical linearisation
+``H̃ = P_xdᵀ P⁻⁻¹``:
+
+    P⁺ = (I − K H̃) P⁻ (I − K H̃)ᵀ + K R Kᵀ
+
+a sum of PSD terms (PSD by construction, no jitter).  It equals (II.38)
+exactly when ``h`` is linear, and differs from it by ``K (P_dd − R −
+H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve
+
+from kincal.kalman.linear import KalmanUpdate, symmetrise
+
+
+class UnscentedWeights(NamedTuple):
+    """Sigma-point weights for a state of dimension L.
+
+    Attributes
+    ----------
+    mean : ndarray, shape (2L+1,)
+        W(m).
+    covariance : ndarray, shape (2L+1,)
+        W(c).
+    lam : float
+        λ = α² (L + κ) − L.
+    alpha, beta, kappa : float
+        The parameters used.
+    """
+
+    mean: np.ndarray
+    covariance: np.ndarray
+    lam: float
+    alpha: float
+    beta: float
+    kappa: float
+
+
+def memoir_kappa(L: int) -> float:
+    """κ = 3 − L, the memoir's suggestion for parameter estimation (after (II.26))."""
+    return 3.0 - L
+
+
+def unscented_weights(L: int, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0) -> UnscentedWeights:
+    """Weights of the scaled unscented transform (after (II.26)).
+
+    Parameters
+    ----------
+    L : int
+        State dimension.
+    alpha : float
+        Spread of the points, 0 < α ≤ 1.
+    beta : float
+        Prior knowledge of the distribution; 2 is optimal for a Gaussian.
+    kappa : float
+        Secondary scaling; 0 for state estimation, ``3 − L`` (the memoir) for
+        parameters.
+
+    Raises
+    ------
+    ValueError
+        If ``L + λ ≤ 0`` (the points would be undefined) or α ≤ 0.
+    """
+    if L < 1:
+        raise ValueError(f"state dimension must be at least 1, got {L}")
+    if not alpha > 0:
+        raise ValueError(f"alpha must be positive, got {alpha}")
+    lam = alpha**2 * (L + kappa) - L
+    if not L + lam > 0:
+        raise ValueError(f"L + lambda must be positive (L={L}, alpha={alpha}, kappa={kappa} give {L + lam:.3g})")
+    wm = np.full(2 * L + 1, 1.0 / (2.0 * (L + lam)))
+    wc = wm.copy()
+    wm[0] = lam / (L + lam)
+    wc[0] = lam / (L + lam) + 1.0 - alpha**2 + beta
+    return UnscentedWeights(wm, wc, float(lam), float(alpha), float(beta), float(kappa))
+
+
+def sigma_points(x, P, lam: float) -> np.ndarray:
+    """Sigma points (II.24)–(II.26) / (II.30)–(II.31).
+
+    Parameters
+    ----------
+    x : ndarray, shape (L,)
+        Mean.
+    P : ndarray, shape (L, L)
+        Covariance (positive definite).
+    lam : float
+        λ of :func:`unscented_weights`.
+
+    Returns
+    -------
+    points : ndarray, shape (2L+1, L)
+        ``x``, then ``x + columns of chol((L+λ) P)``, then ``x − columns``.
+    """
+    x = np.asarray(x, dtype=float)
+    L = x.size
+    try:
+        root = np.linalg.cholesky((L + lam) * P)
+    except np.linalg.LinAlgError:
+        raise ValueError("sigma points: covariance is not positive definite") from None
+    return np.concatenate([x[None, :], x + root.T, x - root.T], axis=0)
+
+
+def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
+    """UKF measurement update (II.32)–(II.38).
+
+    Parameters
+    ----------
+    x : ndarray, shape (L,)
+        Prior mean (the sigma points' centre).
+    P : ndarray, shape (L, L)
+        Prior covariance the points were drawn from.
+    z : ndarray, shape (m,)
+        Measurement.
+    points : ndarray, shape (2L+1, L)
+        Sigma points from :func:`sigma_points`.
+    predicted : ndarray, shape (2L+1, m)
+        ``h`` at every sigma point, (II.32).
+    R : ndarray, shape (m, m)
+        Measurement-noise covariance.
+    weights : UnscentedWeights
+    joseph : bool
+        Joseph-form covariance update (see module notes) or (II.38).
+
+    Returns
+    -------
+    KalmanUpdate
+        ``K`` is the gain (II.34), ``S`` is ``P_dd`` (II.35).
+    """
+    wm, wc = weights.mean, weights.covariance
+    d_hat = wm @ predicted  # (II.33)
+    dd = predicted - d_hat
+    dx = points - x
+    P_dd = symmetrise((dd.T * wc) @ dd + R)  # (II.35)
+    P_xd = (dx.T * wc) @ dd  # (II.36)
+    factor = cho_factor(P_dd, lower=True, check_finite=False)
+    K = cho_solve(factor, P_xd.T, check_finite=False).T  # (II.34)
+    innovation = np.asarray(z, dtype=float) - d_hat
+    x_new = x + K @ innovation  # (II.37)
+    if joseph:
+        H = cho_solve(cho_factor(P, lower=True, check_finite=False), P_xd, check_finite=False).T
+        A = np.eye(x.size) - K @ H
+        P_new = A @ P @ A.T + K @ R @ K.T
+    else:
+        P_new = P - K @ P_dd @ K.T  # (II.38)
+    nis = float(innovation @ cho_solve(factor, innovation, check_finite=False))
+    return KalmanUpdate(x_new, symmetrise(P_new), innovation, P_dd, nis, K)
