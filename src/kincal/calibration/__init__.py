@@ -16,6 +16,7 @@ from kincal.calibration.base import (
 
 # Built-in methods (each import registers the methods of one module).
 import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
+import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
 
 __all__ = [
     "CalibrationResult",

@@ -7,7 +7,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from kincal import identifiability
-from kincal.calibration.base import Problem
+from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
 
@@ -99,10 +99,12 @@ class PoseEvaluator:
         self.problem = problem
         self.model = problem.model
         self.mask = problem.mask
-        self._dh_only = self.model.groups == ("dh",)
+        from kincal.model import CalibrationModel
+
+        self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
         self._joints = [self.model.joints[k : k + 1] for k in range(self.model.n_poses)]
         self._models: dict[int, object] = {}
-        self._tool = _tool_point(self.model.robot)
+        self._tool = _tool_point(self.model.robot) if self._dh_only else None
 
     def _pose_model(self, k):
         if k not in self._models:
@@ -165,3 +167,39 @@ def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
     idx = np.flatnonzero(problem.mask)
     out[np.ix_(idx, idx)] = P
     return out
+
+
+def finish(problem: Problem, method: str, x_full, covariance, history, diagnostics, options, *, at_estimate=True):
+    """Assemble a :class:`CalibrationResult` with the shared diagnostics.
+
+    Adds the structural identifiability (stacked Jacobian at nominal), the one
+    at the estimate (``at_estimate``), innovation/NIS statistics when the
+    history has them, and a warning naming the unidentifiable directions.
+    """
+    diagnostics = dict(diagnostics)
+    ident, info = identifiability_diagnostics(problem, problem.model.jacobian())
+    diagnostics["identifiability"] = ident  # structural: at nominal
+    if at_estimate:
+        diagnostics["identifiability_at_estimate"] = identifiability_diagnostics(
+            problem, problem.model.jacobian(x_full))[0]
+    if "innovation" in history and "nis" in history:
+        diagnostics.update(innovation_diagnostics(history["innovation"], history["nis"]))
+    warnings = list(diagnostics.get("warnings", []))
+    if info.deficiency:
+        warnings.append(
+            f"stacked Jacobian at nominal has rank {info.rank} < {info.n_params}: unidentifiable "
+            f"direction(s) {', '.join(info.null_directions())}; "
+            + diagnostics.pop("deficiency_policy", "they keep their prior (estimate and variance)")
+        )
+    diagnostics["warnings"] = warnings
+    return CalibrationResult(
+        method=method,
+        names=problem.model.names,
+        units=problem.model.units,
+        estimate=np.asarray(x_full, dtype=float),
+        covariance=covariance,
+        mask=problem.mask,
+        history=history,
+        diagnostics=diagnostics,
+        options=options,
+    )

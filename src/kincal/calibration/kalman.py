@@ -59,34 +59,8 @@ def _process(problem, process_std, process_covariance):
 
 
 def _finish(problem, method, x, P, history, diagnostics, options, jacobian_at=None):
-    """Assemble the result: full vectors, identifiability of the final Jacobian."""
-    x_full = problem.expand(x)
-    diagnostics = dict(diagnostics)
-    ident, info = C.identifiability_diagnostics(problem, problem.model.jacobian())
-    diagnostics["identifiability"] = ident  # structural: at nominal
-    if jacobian_at is None:
-        diagnostics["identifiability_at_estimate"] = C.identifiability_diagnostics(
-            problem, problem.model.jacobian(x_full))[0]
-    diagnostics.update(C.innovation_diagnostics(history["innovation"], history["nis"]))
-    warnings = list(diagnostics.get("warnings", []))
-    if info.deficiency:
-        warnings.append(
-            f"stacked Jacobian has rank {info.rank} < {info.n_params}: unidentifiable "
-            f"direction(s) {', '.join(info.null_directions())} keep their prior (estimate "
-            "and variance) — only the identifiable combinations are learnt from the data"
-        )
-    diagnostics["warnings"] = warnings
-    return CalibrationResult(
-        method=method,
-        names=problem.model.names,
-        units=problem.model.units,
-        estimate=x_full,
-        covariance=C.expand_covariance(problem, P),
-        mask=problem.mask,
-        history=history,
-        diagnostics=diagnostics,
-        options=options,
-    )
+    return C.finish(problem, method, problem.expand(x), C.expand_covariance(problem, P), history,
+                    diagnostics, options, at_estimate=jacobian_at is None)
 
 
 def _record(history, k, problem, x, P, update):

@@ -1,0 +1,182 @@
+"""Least-squares baselines: linear LSE at nominal (III.7) and Levenberg–Marquardt.
+
+``lse``
+    The linearised problem of (III.7)/(III.9) stacked over all poses,
+    ``J(0) x ≈ y − K(X_N)`` (3M equations), solved in one shot.  Columns are
+    scaled to unit norm (mm and rad are not comparable) and the system solved
+    by SVD with the identifiability tolerance: for a rank-deficient Jacobian
+    this is the *minimum-norm* solution in the scaled metric — the
+    unidentifiable components are set to zero (e.g. ``d2`` and ``d3`` share
+    their identifiable sum equally).
+``lm``
+    Nonlinear least squares ``min Σ_k ‖R^{-1/2} (K(X_N + x)_k − y_k)‖²`` with
+    :func:`scipy.optimize.least_squares` and the analytic Jacobian:
+    Levenberg–Marquardt (MINPACK, ``solver="lm"``) or, for a robust loss
+    (``soft_l1``, ``huber``, ``cauchy``, ``arctan`` with ``f_scale`` in
+    noise σ), the trust-region reflective solver.  Rank deficiency: the
+    final estimate's components along null directions of the Jacobian at the
+    solution are removed (minimum norm, as ``lse``).  Covariance
+    ``σ² (JᵀJ)⁺`` at the solution, ``σ²`` estimated from the residuals
+    (``RSS / (3M − rank)``) unless ``sigma="known"``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.optimize
+
+from kincal import identifiability
+from kincal.calibration import _common as C
+from kincal.calibration.base import CalibrationResult, Problem, register_method
+from kincal.metrics import fisher_covariance
+
+__all__ = ["lse", "lm"]
+
+_LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
+
+
+def _covariance(problem, J_identified, residual_whitened, R, sigma, rtol):
+    """σ² (JᵀR⁻¹J)⁺ on the identified entries, and the σ² factor used."""
+    M = problem.model.n_poses
+    info = identifiability.analyse(J_identified, [str(i) for i in range(J_identified.shape[-1])], rtol=rtol)
+    dof = 3 * M - info.rank
+    factor = float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
+    return factor * fisher_covariance(J_identified, R, rtol=rtol), factor, info
+
+
+@register_method("lse")
+def lse(problem: Problem, measurement_std: float = C.DEFAULT_MEASUREMENT_STD, measurement_covariance=None,
+        sigma: str = "estimate", rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
+    """Linear least squares on the stacked Jacobian at nominal (III.7).
+
+    Parameters
+    ----------
+    problem : Problem
+    measurement_std : float
+        Tracker noise σ [mm] (R = σ² I3): weights and, with ``sigma="known"``,
+        the covariance scale.
+    measurement_covariance : array (3, 3), optional
+        Full R [mm²].
+    sigma : {"estimate", "known"}
+        Scale the covariance by the residual variance factor, or trust R.
+    rtol : float
+        Relative singular-value cut-off (scaled Jacobian) for the minimum-norm solve.
+    """
+    R = C.measurement_covariance(measurement_std, measurement_covariance)
+    if sigma not in ("estimate", "known"):
+        raise ValueError(f"lse: sigma must be 'estimate' or 'known', got {sigma!r}")
+    options = dict(measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
+                   sigma=sigma, rtol=rtol)
+    chol = np.linalg.cholesky(R)
+    J = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
+    Jw = identifiability.stack(np.linalg.solve(chol, J))
+    yw = np.linalg.solve(chol, problem.residual_at_nominal[..., None])[..., 0].ravel()
+    info = identifiability.analyse(Jw, [str(i) for i in range(Jw.shape[1])], rtol=rtol)
+    y_scaled, *_ = np.linalg.lstsq(Jw * info.scale, yw, rcond=rtol)
+    x = info.scale * y_scaled
+    residual = yw - Jw @ x
+    cov, factor, _ = _covariance(problem, J, residual, R, sigma, rtol)
+    history = {"estimate": problem.expand(x)[None, :]}
+    diagnostics = {
+        "convergence": {"iterations": 1, "linearisation": "nominal", "converged": True},
+        "residual_rms_mm": float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
+        "variance_factor": factor,
+        "deficiency_policy": "the minimum-norm solution sets them to zero (scaled metric)",
+    }
+    return C.finish(problem, "lse", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics,
+                    options, at_estimate=False)
+
+
+@register_method("lm")
+def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD, measurement_covariance=None,
+       loss: str = "linear", f_scale: float = 1.0, solver: str = "auto", sigma: str = "estimate",
+       max_nfev: int | None = None, xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12,
+       min_norm: bool = True, rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
+    """Levenberg–Marquardt nonlinear least squares, the industrial baseline.
+
+    Parameters
+    ----------
+    problem : Problem
+    x0 : array (p,) or dict, optional
+        Starting point (nominal by default).
+    measurement_std, measurement_covariance
+        Noise model: residuals are whitened by ``R^{-1/2}``.
+    loss : {"linear", "soft_l1", "huber", "cauchy", "arctan"}
+        Robust loss on the whitened residuals; ``f_scale`` is its soft
+        threshold in noise standard deviations.
+    solver : {"auto", "lm", "trf"}
+        ``"auto"``: MINPACK LM for the linear loss, TRF for robust losses
+        (MINPACK has no robust loss).
+    sigma : {"estimate", "known"}
+        Covariance scaled by the residual variance factor, or R trusted.
+    max_nfev, xtol, ftol, gtol
+        Passed to :func:`scipy.optimize.least_squares`.
+    min_norm : bool
+        Remove the components along the Jacobian's null directions at the solution.
+    rtol : float
+        Rank tolerance (scaled Jacobian).
+    """
+    if loss not in _LOSSES:
+        raise ValueError(f"lm: loss must be one of {', '.join(_LOSSES)}, got {loss!r}")
+    if solver not in ("auto", "lm", "trf"):
+        raise ValueError(f"lm: solver must be 'auto', 'lm' or 'trf', got {solver!r}")
+    if solver == "lm" and loss != "linear":
+        raise ValueError(f"lm: MINPACK Levenberg-Marquardt has no robust loss; use solver='trf' with loss={loss!r}")
+    if not (np.isfinite(f_scale) and f_scale > 0):
+        raise ValueError(f"lm: f_scale must be positive, got {f_scale}")
+    if sigma not in ("estimate", "known"):
+        raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
+    R = C.measurement_covariance(measurement_std, measurement_covariance)
+    x_start = C.initial_state(problem, x0)
+    chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
+    options = dict(x0=x0, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
+                   loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
+                   ftol=ftol, gtol=gtol, min_norm=min_norm, rtol=rtol)
+    chol = np.linalg.cholesky(R)
+    model, mask = problem.model, problem.mask
+    iterates = []
+
+    def residual(x):
+        r = model.positions(problem.expand(x)) - problem.measured
+        return np.linalg.solve(chol, r[..., None])[..., 0].ravel()
+
+    def jacobian(x):
+        iterates.append(problem.expand(x))
+        return identifiability.stack(np.linalg.solve(chol, model.jacobian(problem.expand(x))[..., mask]))
+
+    # Column scaling from the Jacobian at the start: LM's own 'jac' scaling
+    # (MINPACK diag) is also used; x_scale makes TRF steps unit-consistent.
+    J0 = jacobian(x_start)
+    iterates.clear()
+    norms = np.linalg.norm(J0, axis=0)
+    x_scale = 1.0 / np.where(norms > 1e-10 * norms.max(), norms, norms.max())
+    kwargs = dict(jac=jacobian, method=chosen, xtol=xtol, ftol=ftol, gtol=gtol, x_scale=x_scale)
+    if chosen != "lm":
+        kwargs.update(loss=loss, f_scale=f_scale)
+    if max_nfev is not None:
+        kwargs["max_nfev"] = int(max_nfev)
+    solution = scipy.optimize.least_squares(residual, x_start, **kwargs)
+    x = solution.x
+    J_sol = model.jacobian(problem.expand(x))[..., mask]
+    info = identifiability.analyse(J_sol, [str(i) for i in range(J_sol.shape[-1])], rtol=rtol)
+    if min_norm and info.deficiency:
+        x = identifiability.projector(info) @ x
+    r = residual(x)
+    cov, factor, _ = _covariance(problem, J_sol, r, R, sigma, rtol)
+    history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
+    diagnostics = {
+        "convergence": {
+            "converged": bool(solution.success),
+            "status": int(solution.status),
+            "message": str(solution.message),
+            "nfev": int(solution.nfev),
+            "njev": int(solution.njev) if solution.njev is not None else None,
+            "iterations": len(iterates),
+            "cost": float(solution.cost),
+            "optimality": float(solution.optimality),
+        },
+        "residual_rms_mm": float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
+        "variance_factor": factor,
+        "deficiency_policy": "the minimum-norm projection sets them to zero" if min_norm else "left where the solver put them",
+    }
+    return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options)

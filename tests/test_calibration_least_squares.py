@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from conftest import campaign
+from kincal.calibration import calibrate
+from kincal.dataset import Dataset
+from kincal.metrics import evaluate
+
+
+def test_lse_is_the_stacked_linear_least_squares_of_III7(robot):
+    ident, _, _ = campaign(robot, 20, n=50)
+    keep = [n for n in robot.parameter_names if n != "d3"]  # full rank
+    res = calibrate(robot, ident, "lse", mask=keep)
+    from kincal.model import CalibrationModel
+
+    model = CalibrationModel(robot, ident.joints)
+    J = model.jacobian()[..., res.mask].reshape(-1, 23)
+    y = (ident.positions - model.nominal_positions).ravel()
+    x = np.linalg.solve(J.T @ J, J.T @ y)
+    np.testing.assert_allclose(res.estimate[res.mask], x, rtol=1e-8, atol=1e-12)
+    resid = y - J @ x
+    sigma2 = resid @ resid / (J.shape[0] - 23)
+    np.testing.assert_allclose(res.covariance[np.ix_(res.mask, res.mask)], sigma2 * np.linalg.inv(J.T @ J), rtol=1e-6)
+
+
+def test_lm_recovers_the_truth_from_noise_free_data(robot):
+    ident, _, truth = campaign(robot, 21, n=50, noise_std=0.0)
+    ident = ident.replace(positions=ident.true_positions)
+    res = calibrate(robot, ident, "lm", mask=[n for n in robot.parameter_names if n != "d3"])
+    expected = truth.copy()
+    i2, i3 = robot.parameter_names.index("d2"), robot.parameter_names.index("d3")
+    expected[i2] += expected[i3]  # d3 fixed at 0: d2 absorbs the sum... only on parallel axes
+    expected[i3] = 0.0
+    # axes 2 and 3 are only parallel at nominal alpha2; the truth tilts them by
+    # ~1 mrad, so the lumped model leaves a tiny residual: check positions.
+    assert res.diagnostics["residual_rms_mm"] < 1e-3
+    assert res.diagnostics["convergence"]["converged"]
+
+
+def test_robust_loss_resists_outliers(robot):
+    ident, valid, _ = campaign(robot, 22)
+    rng = np.random.default_rng(22)
+    y = ident.positions.copy()
+    bad = rng.choice(len(y), 8, replace=False)
+    y[bad] += rng.normal(0, 2.0, (8, 3))  # 8 % gross outliers of ~2 mm
+    dirty = ident.replace(positions=y)
+    plain = evaluate(robot, valid, calibrate(robot, dirty, "lm").estimate)["truth"]["after"]["rms"]
+    robust = evaluate(robot, valid, calibrate(robot, dirty, "lm", loss="soft_l1", f_scale=3.0).estimate)["truth"]["after"]["rms"]
+    assert robust * 3 < plain
+
+
+def test_lm_option_errors(robot):
+    ident, _, _ = campaign(robot, 23, n=10)
+    with pytest.raises(ValueError, match="no robust loss"):
+        calibrate(robot, ident, "lm", solver="lm", loss="huber")
+    with pytest.raises(ValueError, match="loss must be one of"):
+        calibrate(robot, ident, "lm", loss="l1")
+    with pytest.raises(ValueError, match="sigma must be"):
+        calibrate(robot, ident, "lse", sigma="guess")

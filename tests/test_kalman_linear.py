@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kincal.kalman import check_covariance, kf_predict, kf_update
+
+
+def random_spd(rng, n, scale=1.0):
+    A = rng.normal(size=(n, n))
+    return scale * (A @ A.T + n * np.eye(n))
+
+
+def random_problem(seed, n=5, m=3):
+    rng = np.random.default_rng(seed)
+    return (rng.normal(size=n), random_spd(rng, n), rng.normal(size=m), rng.normal(size=(m, n)),
+            random_spd(rng, m, 0.1), rng)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_ekf_update_equals_filterpy_extended_kalman_filter(seed):
+    x, P, z, H, R, rng = random_problem(seed)
+    hx = H @ x + rng.normal(size=3) * 0.1  # a nonlinear h: h(x) differs from H x
+    ours = kf_update(x, P, z, H, R, hx=hx)
+    theirs = ExtendedKalmanFilter(dim_x=5, dim_z=3)
+    theirs.x, theirs.P, theirs.R = x.copy(), P.copy(), R.copy()
+    theirs.update(z, lambda _: H, lambda _: hx)
+    np.testing.assert_allclose(ours.x, theirs.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ours.P, theirs.P, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ours.S, theirs.S, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ours.K, theirs.K, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(ours.innovation, theirs.y, rtol=0, atol=1e-10)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_kf_sequence_equals_filterpy_kalman_filter(seed):
+    rng = np.random.default_rng(seed)
+    n, m = 4, 2
+    F = np.eye(n) + 0.1 * rng.normal(size=(n, n))
+    Q = random_spd(rng, n, 0.01)
+    H = rng.normal(size=(m, n))
+    R = random_spd(rng, m, 0.1)
+    x, P = rng.normal(size=n), random_spd(rng, n)
+    kf = KalmanFilter(dim_x=n, dim_z=m)
+    kf.x, kf.P, kf.F, kf.Q, kf.H, kf.R = x.copy(), P.copy(), F, Q, H, R
+    for z in rng.normal(size=(10, m)):
+        x, P = kf_predict(x, P, F, Q)
+        update = kf_update(x, P, z, H, R)
+        x, P = update.x, update.P
+        kf.predict()
+        kf.update(z)
+        np.testing.assert_allclose(x, kf.x, atol=1e-9)
+        np.testing.assert_allclose(P, kf.P, atol=1e-9)
+
+
+def test_joseph_and_short_forms_agree_and_nis_is_the_mahalanobis_distance():
+    x, P, z, H, R, _ = random_problem(1)
+    a = kf_update(x, P, z, H, R, joseph=True)
+    b = kf_update(x, P, z, H, R, joseph=False)
+    np.testing.assert_allclose(a.P, b.P, atol=1e-12)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-14)
+    nu = z - H @ x
+    assert a.nis == pytest.approx(nu @ np.linalg.solve(H @ P @ H.T + R, nu), rel=1e-12)
+    assert np.array_equal(a.P, a.P.T)
+
+
+def test_gain_limits_of_II8():
+    # R -> 0: the update reproduces the measurement exactly (H invertible);
+    # P -> 0: the measurement is ignored.
+    rng = np.random.default_rng(2)
+    H = rng.normal(size=(3, 3))
+    x, z = rng.normal(size=3), rng.normal(size=3)
+    exact = kf_update(x, random_spd(rng, 3), z, H, 1e-12 * np.eye(3))
+    np.testing.assert_allclose(H @ exact.x, z, atol=1e-8)
+    ignored = kf_update(x, 1e-14 * np.eye(3), z, H, np.eye(3))
+    np.testing.assert_allclose(ignored.x, x, atol=1e-12)
+
+
+def test_check_covariance_rejects_bad_matrices():
+    with pytest.raises(ValueError, match="not positive definite"):
+        check_covariance(np.diag([1.0, -1.0]), 2, "R")
+    with pytest.raises(ValueError, match="not symmetric"):
+        check_covariance(np.array([[1.0, 0.5], [0.0, 1.0]]), 2, "R")
+    with pytest.raises(ValueError, match="shape"):
+        check_covariance(np.eye(3), 2, "R")
+    with pytest.raises(ValueError, match="semi-definite"):
+        check_covariance(np.diag([0.0, -1.0]), 2, "Q", semidefinite=True)
+    check_covariance(np.zeros((2, 2)), 2, "Q", semidefinite=True)
