@@ -166,7 +166,7 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
     if scale.shape != (p,) or not np.all(scale > 0):
         raise ValueError(f"scale must be {p} positive numbers")
     Js = J * scale
-    _, s, vt = np.linalg.svd(Js, full_matrices=True)
+    _, s, vt = np.linalg.svd(Js, full_matrices=Js.shape[0] < p)  # vt must be (p, p)
     s_max = s[0] if s.size else 0.0
     rank = int(np.sum(s > rtol * s_max)) if s_max > 0 else 0
     cond = float(s[0] / s[rank - 1]) if rank else float("inf")

@@ -1,0 +1,50 @@
+import numpy as np
+import pytest
+
+from conftest import campaign
+from kincal.identifiability import analyse, format_combination, projector
+from kincal.model import CalibrationModel
+
+
+def test_rs10n_parallel_axes_2_and_3(robot):
+    ident, _, _ = campaign(robot, 40, n=60)
+    info = analyse(CalibrationModel(robot, ident.joints).jacobian(), robot.parameter_names)
+    assert info.rank == 23 and info.deficiency == 1
+    assert info.null_directions() == ["d2 - d3"]
+    assert np.isfinite(info.condition_number) and info.full_condition_number == np.inf
+    assert info.singular_values[-1] < 1e-12 * info.singular_values[0]
+
+
+def test_smr_on_the_joint6_axis_makes_theta6_invisible(robot):
+    ident, _, _ = campaign(robot, 41, n=60)
+    on_axis = robot.replace(smr=np.array([0.0, 0.0, 50.0]))
+    info = analyse(CalibrationModel(on_axis, ident.joints).jacobian(), robot.parameter_names)
+    assert "theta6" in info.null_directions()
+    assert "d2 - d3" in info.null_directions()
+
+
+def test_base_and_smr_groups_show_their_dependencies(robot):
+    ident, _, _ = campaign(robot, 42, n=60)
+    model = CalibrationModel(robot, ident.joints, identify=("dh", "smr", "base"))
+    directions = analyse(model.jacobian(), model.names).null_directions()
+    assert "d6 - smr_z" in directions and "d1 - base_z" in directions
+
+
+def test_rank_does_not_depend_on_units_and_null_vectors_are_null(robot):
+    ident, _, _ = campaign(robot, 43, n=30)
+    J = CalibrationModel(robot, ident.joints).jacobian()
+    rng = np.random.default_rng(43)
+    a = analyse(J, robot.parameter_names)
+    b = analyse(J, robot.parameter_names, scale=rng.uniform(0.1, 10, 24))
+    assert a.rank == b.rank
+    np.testing.assert_allclose(J.reshape(-1, 24) @ a.null_space.T, 0, atol=1e-9)
+    Pr = projector(a)
+    np.testing.assert_allclose(Pr @ Pr, Pr, atol=1e-10)
+    np.testing.assert_allclose(Pr @ a.null_space.T, 0, atol=1e-10)
+
+
+def test_format_combination():
+    assert format_combination([0, 1, -1], ["a", "b", "c"]) == "b - c"
+    assert format_combination([-1, 0.5, 0], ["a", "b", "c"]) == "-a + 0.5 b"
+    with pytest.raises(ValueError):
+        analyse(np.zeros((6, 3)), ["a", "b"])
