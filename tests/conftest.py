@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from kincal.kalman.demo import simulate_campaign
 from kincal.robot import rs10n
+from kincal.simulation import simulate_campaign
 
 
 @pytest.fixture(scope="session")
@@ -11,9 +11,9 @@ def robot():
 
 
 def campaign(robot, seed, n=100, noise_std=0.01):
-    """Identification and validation campaigns sharing one set of true deviations."""
-    rng = np.random.default_rng(seed)
-    ident = simulate_campaign(robot, n, rng, noise_std=noise_std)
+    """A ``realistic`` simulated campaign: identification and validation sets and the true deviations."""
+    noise = f"gaussian:{noise_std}" if noise_std > 0 else "none"
+    ident, valid = simulate_campaign(robot, truth="realistic", n_identification=n, n_validation=n,
+                                     noise=noise, rng=np.random.default_rng(seed))
     truth = np.array([ident.truth["deviations"][name] for name in robot.parameter_names])
-    valid = simulate_campaign(robot, n, rng, deviations=truth, noise_std=noise_std)
     return ident, valid, truth

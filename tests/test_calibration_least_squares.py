@@ -4,7 +4,8 @@ import pytest
 from conftest import campaign
 from kincal.calibration import calibrate
 from kincal.dataset import Dataset
-from kincal.metrics import evaluate
+from kincal.metrics import evaluate, parameter_error
+from kincal.model import CalibrationModel
 
 
 def test_lse_is_the_stacked_linear_least_squares_of_III7(robot):
@@ -24,17 +25,17 @@ def test_lse_is_the_stacked_linear_least_squares_of_III7(robot):
 
 
 def test_lm_recovers_the_truth_from_noise_free_data(robot):
-    ident, _, truth = campaign(robot, 21, n=50, noise_std=0.0)
+    ident, valid, truth = campaign(robot, 21, n=50)
     ident = ident.replace(positions=ident.true_positions)
-    res = calibrate(robot, ident, "lm", mask=[n for n in robot.parameter_names if n != "d3"])
-    expected = truth.copy()
-    i2, i3 = robot.parameter_names.index("d2"), robot.parameter_names.index("d3")
-    expected[i2] += expected[i3]  # d3 fixed at 0: d2 absorbs the sum... only on parallel axes
-    expected[i3] = 0.0
-    # axes 2 and 3 are only parallel at nominal alpha2; the truth tilts them by
-    # ~1 mrad, so the lumped model leaves a tiny residual: check positions.
-    assert res.diagnostics["residual_rms_mm"] < 1e-3
+    res = calibrate(robot, ident, "lm")
     assert res.diagnostics["convergence"]["converged"]
+    assert res.diagnostics["residual_rms_mm"] < 1e-7
+    # every identifiable combination is recovered; d2 - d3 is only weakly
+    # identifiable (axes 2 and 3 are parallel up to the alpha2 deviation)
+    error = parameter_error(res.estimate, truth, jacobian=CalibrationModel(robot, ident.joints).jacobian(),
+                            names=robot.parameter_names)
+    assert evaluate(robot, valid, res.estimate)["truth"]["after"]["rms"] < 1e-6
+    assert error["rank"] == 23
 
 
 def test_robust_loss_resists_outliers(robot):
