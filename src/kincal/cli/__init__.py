@@ -17,6 +17,7 @@ COMMANDS = [
     "fk",
     "reproduce",
     "simulate",
+    "calibrate",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
