@@ -190,3 +190,24 @@ def test_bad_options_fail_before_computation(robot):
         calibrate(robot, bad, "ekf")
     with pytest.raises(KeyError, match="no parameter 'd7'"):
         calibrate(robot, ident, "ekf", mask=["d7"])
+
+
+def test_ukf_equals_filterpy_unscented_kalman_filter_on_the_calibration_problem(robot):
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    from kincal.calibration._common import PoseEvaluator
+
+    ident, _, _ = campaign(robot, 9, n=15)
+    ours = calibrate(robot, ident, "ukf", joseph=False)  # (II.38), as filterpy
+    problem = Problem(model=CalibrationModel(robot, ident.joints), measured=ident.positions,
+                      mask=np.ones(24, bool), rng=np.random.default_rng(0))
+    evaluator = PoseEvaluator(problem)
+    prior = np.where(np.array(robot.parameter_units) == "mm", 1.0, 0.01)
+    f = UnscentedKalmanFilter(dim_x=24, dim_z=3, dt=1.0, fx=lambda x, dt: x, hx=None,
+                              points=MerweScaledSigmaPoints(24, alpha=1.0, beta=2.0, kappa=0.0))
+    f.x, f.P, f.R, f.Q = np.zeros(24), np.diag(prior**2), 1e-4 * np.eye(3), np.zeros((24, 24))
+    for k in range(len(ident)):
+        f.predict()
+        f.update(ident.positions[k], hx=lambda x, k=k: evaluator.positions(k, x[None, :])[0])
+        np.testing.assert_allclose(ours.history["estimate"][k], f.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ours.covariance, f.P, rtol=1e-6, atol=1e-14)

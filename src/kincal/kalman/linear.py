@@ -17,7 +17,7 @@ measurement ``h(x⁻)`` explicitly, so the same function is the KF update
     P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ   Joseph form of (I − K H) P⁻
                                           ((II.15) prints (I − H K))
 
-The gain is computed with a Cholesky factorisation of ``S`` (no inverse) and
+The gain is computed by solving with ``S`` (no inverse) and
 the covariance is symmetrised after every step.
 """
 
@@ -26,7 +26,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve
 
 
 class KalmanUpdate(NamedTuple):
@@ -165,13 +164,15 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     innovation = np.asarray(z, dtype=float) - hx
     PHt = P @ H.T
     S = symmetrise(H @ PHt + R)
-    factor = cho_factor(S, lower=True, check_finite=False)
-    K = cho_solve(factor, PHt.T, check_finite=False).T
+    # S is symmetric positive definite whenever R is (checked by the callers);
+    # for the m = 3 systems of calibration numpy's solve has far less call
+    # overhead than a scipy Cholesky factor-and-solve, with the same result.
+    K = np.linalg.solve(S, PHt.T).T
     x_new = x + K @ innovation
     if joseph:
         A = np.eye(x.size) - K @ H
         P_new = A @ P @ A.T + K @ R @ K.T
     else:
         P_new = P - K @ PHt.T
-    nis = float(innovation @ cho_solve(factor, innovation, check_finite=False))
+    nis = float(innovation @ np.linalg.solve(S, innovation))
     return KalmanUpdate(x_new, symmetrise(P_new), innovation, S, nis, K)

@@ -1,0 +1,105 @@
+"""Time every identification method on 100 measurements, and our EKF/UKF beside filterpy's.
+
+Run: ``PYTHONPATH=src python benchmarks/bench_methods.py [--repeat N] [--n 100]``
+
+Problem: the RS10N, a ``realistic`` simulated campaign (kincal.simulation),
+Gaussian noise σ = 0.01 mm, 24 DH parameters.  Times are the best of
+``--repeat`` runs of :func:`kincal.calibration.calibrate` (validation,
+model construction, diagnostics included).  filterpy's
+``ExtendedKalmanFilter`` and ``UnscentedKalmanFilter`` run the same filter
+(same prior, R, Q = 0, same per-pose model evaluations, the UKF compared
+with our ``joseph=False`` since filterpy uses (II.38); filterpy's UKF calls
+``hx`` once per sigma point, as its API requires).  Targets of issue 4: EKF
+under 20 ms, UKF under 50 ms on 100 measurements.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from kincal.calibration import available_methods, calibrate
+from kincal.calibration._common import PoseEvaluator
+from kincal.calibration.base import Problem
+from kincal.metrics import evaluate
+from kincal.model import CalibrationModel
+from kincal.robot import rs10n
+from kincal.simulation import simulate_campaign
+
+
+def best_of(function, repeat):
+    times = []
+    for _ in range(repeat):
+        start = time.perf_counter()
+        out = function()
+        times.append(time.perf_counter() - start)
+    return min(times), out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=100, help="identification measurements")
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+
+    robot = rs10n()
+    ident, valid = simulate_campaign(robot, truth="realistic", n_identification=args.n, n_validation=100,
+                                     noise="gaussian:0.01", rng=np.random.default_rng(args.seed))
+    print(f"RS10N, realistic campaign, {args.n} measurements, sigma 0.01 mm; best of {args.repeat}")
+    print(f"{'method':<12}{'time [ms]':>11}{'val. RMS vs truth [mm]':>25}")
+    methods = [m for m in ("lse", "ekf-memoir", "ekf", "iekf", "ukf", "lm") if m in available_methods()]
+    methods += [m for m in available_methods() if m not in methods]
+    for method in methods:
+        try:
+            seconds, result = best_of(lambda: calibrate(robot, ident, method, rng=0), args.repeat)
+        except Exception as exc:  # another helper's method may need options
+            print(f"{method:<12}{'failed':>11}   {type(exc).__name__}: {exc}")
+            continue
+        rms = evaluate(robot, valid, result.estimate)["truth"]["after"]["rms"]
+        print(f"{method:<12}{1e3 * seconds:>11.1f}{rms:>25.4f}")
+
+    # --- the same filters with filterpy's classes --------------------------------
+    model = CalibrationModel(robot, ident.joints)
+    problem = Problem(model=model, measured=ident.positions, mask=np.ones(24, bool), rng=np.random.default_rng(0))
+    evaluator = PoseEvaluator(problem)
+    prior = np.where(np.array(robot.parameter_units) == "mm", 1.0, 0.01)
+    P0, R = np.diag(prior**2), 1e-4 * np.eye(3)
+
+    def filterpy_ekf():
+        f = ExtendedKalmanFilter(dim_x=24, dim_z=3)
+        f.x, f.P, f.R, f.Q = np.zeros(24), P0.copy(), R, np.zeros((24, 24))
+        for k in range(model.n_poses):
+            f.predict()
+            f.update(ident.positions[k], lambda x, k=k: evaluator.linearise(k, x)[1],
+                     lambda x, k=k: evaluator.linearise(k, x)[0])
+        return f.x
+
+    def filterpy_ukf():
+        points = MerweScaledSigmaPoints(24, alpha=1.0, beta=2.0, kappa=0.0)
+        f = UnscentedKalmanFilter(dim_x=24, dim_z=3, dt=1.0, fx=lambda x, dt: x, hx=None, points=points)
+        f.x, f.P, f.R, f.Q = np.zeros(24), P0.copy(), R, np.zeros((24, 24))
+        for k in range(model.n_poses):
+            f.predict()
+            f.update(ident.positions[k], hx=lambda x, k=k: evaluator.positions(k, x[None, :])[0])
+        return f.x
+
+    t_ekf, x_ekf = best_of(filterpy_ekf, args.repeat)
+    t_ukf, x_ukf = best_of(filterpy_ukf, args.repeat)
+    ours_ekf = calibrate(robot, ident, "ekf")
+    ours_ukf = calibrate(robot, ident, "ukf", joseph=False)  # filterpy uses (II.38), P - K S K^T
+    print()
+    print("filterpy on the same problem (same per-pose kinematics):")
+    print(f"{'filterpy EKF':<18}{1e3 * t_ekf:>9.1f} ms   max |x - ours| = {np.abs(x_ekf - ours_ekf.estimate).max():.2e}")
+    print(f"{'filterpy UKF':<18}{1e3 * t_ukf:>9.1f} ms   max |x - ours| = {np.abs(x_ukf - ours_ukf.estimate).max():.2e}")
+    t_lin, _ = best_of(lambda: [evaluator.linearise(k, np.zeros(24)) for k in range(model.n_poses)], args.repeat)
+    t_pos, _ = best_of(lambda: [evaluator.positions(k, np.zeros((49, 24))) for k in range(model.n_poses)], args.repeat)
+    print(f"kinematics alone: {args.n} one-pose linearisations {1e3 * t_lin:.1f} ms, "
+          f"{args.n} batched 49-sigma-point evaluations {1e3 * t_pos:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
