@@ -14,8 +14,10 @@
     Levenberg–Marquardt (MINPACK, ``solver="lm"``) or, for a robust loss
     (``soft_l1``, ``huber``, ``cauchy``, ``arctan`` with ``f_scale`` in
     noise σ), the trust-region reflective solver.  Rank deficiency: the
-    final estimate's components along null directions of the Jacobian at the
-    solution are removed (minimum norm, as ``lse``).  Covariance
+    search is restricted to the identifiable subspace of the Jacobian at the
+    start point (column-scaled SVD), so structural null directions (``d2 −
+    d3``) stay at their starting value — otherwise the solver drifts along
+    them once the deviations make them weakly identifiable.  Covariance
     ``σ² (JᵀJ)⁺`` at the solution, ``σ²`` estimated from the residuals
     (``RSS / (3M − rank)``) unless ``sigma="known"``.
 """
@@ -112,7 +114,9 @@ def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT
     max_nfev, xtol, ftol, gtol
         Passed to :func:`scipy.optimize.least_squares`.
     min_norm : bool
-        Remove the components along the Jacobian's null directions at the solution.
+        Search only the identifiable subspace of the Jacobian at the start
+        point (structural null directions stay at ``x0``: the minimum-norm
+        solution from nominal); ``False`` searches all parameters.
     rtol : float
         Rank tolerance (scaled Jacobian).
     """
@@ -136,33 +140,48 @@ def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT
     model, mask = problem.model, problem.mask
     iterates = []
 
-    def residual(x):
-        r = model.positions(problem.expand(x)) - problem.measured
+    # Structural null directions (at the start point) are removed from the
+    # search: x = x_start + B y, B spanning the identifiable subspace in the
+    # column-scaled metric.  Without this, LM wanders along directions that are
+    # null at nominal but only *weakly* identifiable once deviations tilt axes
+    # (d2 - d3 with a small alpha2 deviation: condition ~1e7), ending at
+    # d2 = -d3 = tens of metres with unchanged residuals.
+    J_start = model.jacobian(problem.expand(x_start))[..., mask]
+    info0 = identifiability.analyse(J_start, [str(i) for i in range(J_start.shape[-1])], rtol=rtol)
+    if min_norm:
+        B = info0.scale[:, None] * info0.identifiable_basis.T  # (n, r)
+    else:
+        B = np.diag(info0.scale)
+
+    def full(y):
+        return problem.expand(x_start + B @ y)
+
+    def residual(y):
+        r = model.positions(full(y)) - problem.measured
         return np.linalg.solve(chol, r[..., None])[..., 0].ravel()
 
-    def jacobian(x):
-        iterates.append(problem.expand(x))
-        return identifiability.stack(np.linalg.solve(chol, model.jacobian(problem.expand(x))[..., mask]))
+    def jacobian(y):
+        iterates.append(full(y))
+        J = np.linalg.solve(chol, model.jacobian(full(y))[..., mask])
+        return identifiability.stack(J) @ B
 
-    # Column scaling from the Jacobian at the start: LM's own 'jac' scaling
-    # (MINPACK diag) is also used; x_scale makes TRF steps unit-consistent.
-    J0 = jacobian(x_start)
-    iterates.clear()
-    norms = np.linalg.norm(J0, axis=0)
-    x_scale = 1.0 / np.where(norms > 1e-10 * norms.max(), norms, norms.max())
-    kwargs = dict(jac=jacobian, method=chosen, xtol=xtol, ftol=ftol, gtol=gtol, x_scale=x_scale)
+    kwargs = dict(jac=jacobian, method=chosen, xtol=xtol, ftol=ftol, gtol=gtol)
     if chosen != "lm":
         kwargs.update(loss=loss, f_scale=f_scale)
     if max_nfev is not None:
         kwargs["max_nfev"] = int(max_nfev)
-    solution = scipy.optimize.least_squares(residual, x_start, **kwargs)
-    x = solution.x
+    solution = scipy.optimize.least_squares(residual, np.zeros(B.shape[1]), **kwargs)
+    x = x_start + B @ solution.x
     J_sol = model.jacobian(problem.expand(x))[..., mask]
-    info = identifiability.analyse(J_sol, [str(i) for i in range(J_sol.shape[-1])], rtol=rtol)
-    if min_norm and info.deficiency:
-        x = identifiability.projector(info) @ x
-    r = residual(x)
-    cov, factor, _ = _covariance(problem, J_sol, r, R, sigma, rtol)
+    r = residual(solution.x)
+    Jy = identifiability.stack(np.linalg.solve(chol, J_sol)) @ B
+    info_y = identifiability.analyse(Jy, [str(i) for i in range(Jy.shape[1])], rtol=rtol)
+    dof = 3 * problem.model.n_poses - info_y.rank
+    factor = float(np.sum(r**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
+    _, sv, vt = np.linalg.svd(Jy * info_y.scale, full_matrices=False)
+    V = vt[: info_y.rank].T
+    cov_y = info_y.scale[:, None] * ((V / sv[: info_y.rank] ** 2) @ V.T) * info_y.scale[None, :]
+    cov = factor * (B @ cov_y @ B.T)
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
     diagnostics = {
         "convergence": {
@@ -177,6 +196,8 @@ def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT
         },
         "residual_rms_mm": float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
         "variance_factor": factor,
-        "deficiency_policy": "the minimum-norm projection sets them to zero" if min_norm else "left where the solver put them",
+        "search_dimension": int(B.shape[1]),
+        "deficiency_policy": "they are kept at the starting point (search restricted to the identifiable subspace)"
+        if min_norm else "left where the solver put them",
     }
     return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options)
