@@ -6,7 +6,7 @@ parts:
   - caption: The memoir, re-run
     chapters:
       - file: notebooks/01_dh_modelling
-      # - file: notebooks/02_kalman_filters
+      - file: notebooks/02_kalman_filters
       # - file: notebooks/03_particle_filters
       - file: notebooks/04_rs10n_campaign
   - caption: Reference

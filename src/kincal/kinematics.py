@@ -384,6 +384,14 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
+    return _positions_and_jacobian(robot, q, x_dev)[1]
+
+
+def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
+    """SMR positions (..., M, 3) and identification Jacobian (..., M, 3, 4 n) in one pass.
+
+    ``q`` and ``x_dev`` must already be checked; see :func:`identification_jacobian`.
+    """
     frame, links = _propagate(robot, q, x_dev, record=True)
     x, y, z, t = frame
     point = _tool_point(robot)
@@ -405,7 +413,7 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
         else:
             jac[..., :, 2 * n + i] = np.moveaxis(np.broadcast_to(axis_theta, p.shape), 0, -1)
         jac[..., :, 3 * n + i] = np.moveaxis(_cross(axis_theta, p - origin_theta), 0, -1)
-    return jac
+    return _last(p), jac
 
 
 def position_errors(robot, q, deviations) -> np.ndarray:
