@@ -231,6 +231,13 @@ def _tool_point(robot: Robot) -> np.ndarray:
     return robot.flange[:3, :3] @ robot.smr + robot.flange[:3, 3]
 
 
+def _cross_into(out, u, v) -> None:
+    """Write ``u × v`` of components-first vectors (3, ...) into ``out`` (3, ...)."""
+    out[0] = u[1] * v[2] - u[2] * v[1]
+    out[1] = u[2] * v[0] - u[0] * v[2]
+    out[2] = u[0] * v[1] - u[1] * v[0]
+
+
 def _point_in_world(frame, point) -> np.ndarray:
     """World position (..., M, 3) of a point given in the last DH frame.
 
@@ -397,7 +404,8 @@ def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
     point = _tool_point(robot)
     p = t + point[0] * x + point[1] * y + point[2] * z  # (3, ..., M)
     n = robot.n_joints
-    jac = np.empty(p.shape[1:] + (3, 4 * n))
+    # Built components first, (3, ..., M, 4n), so every write runs over the pose axis.
+    jac = np.empty(p.shape + (4 * n,))
     for i, link in enumerate(links):
         if robot.convention == "modified":
             axis_alpha, origin_alpha, axis_a = link["x_before"], link["t_before"], link["x_a"]
@@ -406,14 +414,14 @@ def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
             axis_theta, origin_theta = link["z_before"], link["t_before"]
             axis_alpha, origin_alpha = link["x_after"], link["t_after"]
             axis_a = axis_alpha
-        jac[..., :, i] = np.moveaxis(_cross(axis_alpha, p - origin_alpha), 0, -1)
-        jac[..., :, n + i] = np.moveaxis(np.broadcast_to(axis_a, p.shape), 0, -1)
+        _cross_into(jac[..., i], axis_alpha, p - origin_alpha)
+        jac[..., n + i] = axis_a
         if "y_beta" in link:  # Hayati: the d slot is beta, a rotation about y through o_{i-1}
-            jac[..., :, 2 * n + i] = np.moveaxis(_cross(link["y_beta"], p - origin_alpha), 0, -1)
+            _cross_into(jac[..., 2 * n + i], link["y_beta"], p - origin_alpha)
         else:
-            jac[..., :, 2 * n + i] = np.moveaxis(np.broadcast_to(axis_theta, p.shape), 0, -1)
-        jac[..., :, 3 * n + i] = np.moveaxis(_cross(axis_theta, p - origin_theta), 0, -1)
-    return _last(p), jac
+            jac[..., 2 * n + i] = axis_theta
+        _cross_into(jac[..., 3 * n + i], axis_theta, p - origin_theta)
+    return _last(p), np.ascontiguousarray(np.moveaxis(jac, 0, -2))
 
 
 def position_errors(robot, q, deviations) -> np.ndarray:
