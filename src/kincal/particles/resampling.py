@@ -1,0 +1,253 @@
+"""Resampling schemes and weight bookkeeping for particle methods.
+
+Every resampler is a pure function ``scheme(weights, rng) -> indexes``: given
+normalised weights ``w`` of N particles it returns N ancestor indexes, so that
+``particles[indexes]`` is the resampled cloud (all weights then ``1/N``).  All
+four schemes are *unbiased*: the number of copies ``N_i`` of particle i has
+expectation ``E[N_i] = N w_i``; they differ in the variance of ``N_i``
+(multinomial > residual > stratified; systematic is usually lowest but has no
+general ordering guarantee).  References: Kitagawa (1996) for stratified and
+systematic resampling, Liu & Chen (1998) for residual resampling, Douc, Cappé &
+Moulines (2005) for the comparison.  This is the step the memoir draws in its
+Figure 18.
+
+Randomness comes only from the ``rng`` argument (never the global
+``np.random`` state, unlike ``filterpy.monte_carlo``).  Note that filterpy 2.0's
+``residual_resample`` computes its residuals as ``w - floor(N w)`` instead of
+``N w - floor(N w)``, which biases it; :func:`residual_resample` here is the
+textbook unbiased scheme.
+
+Weights are handled in the log domain: :func:`normalize_log_weights` uses the
+log-sum-exp trick so that likelihoods as sharp as ``sigma = 1e-6 mm`` give
+finite, normalised weights (the best particle then simply takes all the mass).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "RESAMPLERS",
+    "check_weights",
+    "effective_sample_size",
+    "get_resampler",
+    "log_sum_exp",
+    "multinomial_resample",
+    "normalize_log_weights",
+    "residual_resample",
+    "stratified_resample",
+    "systematic_resample",
+]
+
+
+def check_weights(weights) -> np.ndarray:
+    """Validate normalised weights and return them as a float array (N,).
+
+    Raises
+    ------
+    ValueError
+        If the weights are not a non-empty 1-d array of finite, non-negative
+        numbers summing to 1 (to 1e-8).
+    """
+    w = np.asarray(weights, dtype=float)
+    if w.ndim != 1 or w.size == 0:
+        raise ValueError(f"weights must be a non-empty 1-d array, got shape {w.shape}")
+    if not np.all(np.isfinite(w)) or np.any(w < 0):
+        bad = int(np.argmax(~np.isfinite(w) | (w < 0)))
+        raise ValueError(f"weights must be finite and non-negative; weight {bad} is {w[bad]}")
+    total = w.sum()
+    if abs(total - 1.0) > 1e-8:
+        raise ValueError(f"weights must sum to 1, got {total!r} (normalise them first)")
+    return w
+
+
+def _cumulative(w: np.ndarray) -> np.ndarray:
+    """Cumulative sum with the last entry forced to exactly 1 (no round-off overflow)."""
+    c = np.cumsum(w)
+    c[-1] = 1.0
+    return c
+
+
+def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Indexes i with cumulative[i-1] <= u < cumulative[i] (zero-weight particles never chosen)."""
+    return np.searchsorted(cumulative, u, side="right").astype(np.intp)
+
+
+def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
+    """Multinomial resampling: N independent draws from the weights.
+
+    Parameters
+    ----------
+    weights : array_like, shape (N,)
+        Normalised weights.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    indexes : ndarray of int, shape (N,)
+        Ancestor indexes, sorted.  ``counts ~ Multinomial(N, w)``.
+    """
+    w = check_weights(weights)
+    n = w.size
+    return _search(_cumulative(w), np.sort(rng.random(n)))
+
+
+def stratified_resample(weights, rng: np.random.Generator) -> np.ndarray:
+    """Stratified resampling (Kitagawa 1996): one uniform draw in each stratum ``[i/N, (i+1)/N)``.
+
+    Parameters
+    ----------
+    weights : array_like, shape (N,)
+        Normalised weights.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    indexes : ndarray of int, shape (N,)
+        Ancestor indexes, sorted.
+    """
+    w = check_weights(weights)
+    n = w.size
+    u = (np.arange(n) + rng.random(n)) / n
+    return _search(_cumulative(w), u)
+
+
+def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
+    """Systematic resampling (Kitagawa 1996): one uniform offset shared by all N strata.
+
+    The points ``(i + u) / N``, ``u ~ U[0, 1)``, are compared with the
+    cumulative weights; particle i always receives ``floor(N w_i)`` or
+    ``ceil(N w_i)`` copies (the lowest-variance scheme in most cases).
+
+    Parameters
+    ----------
+    weights : array_like, shape (N,)
+        Normalised weights.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    indexes : ndarray of int, shape (N,)
+        Ancestor indexes, sorted.
+    """
+    w = check_weights(weights)
+    n = w.size
+    u = (np.arange(n) + rng.random()) / n
+    return _search(_cumulative(w), u)
+
+
+def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str = "multinomial") -> np.ndarray:
+    """Residual resampling (Liu & Chen 1998), unbiased.
+
+    Particle i first receives ``floor(N w_i)`` copies deterministically; the
+    ``R = N - sum floor(N w_i)`` remaining copies are drawn from the residual
+    weights ``r_i = (N w_i - floor(N w_i)) / R``, so ``E[N_i] = N w_i``.
+
+    Parameters
+    ----------
+    weights : array_like, shape (N,)
+        Normalised weights.
+    rng : numpy.random.Generator
+    residual_scheme : {"multinomial", "stratified", "systematic"}
+        Scheme used for the R residual draws.
+
+    Returns
+    -------
+    indexes : ndarray of int, shape (N,)
+        Ancestor indexes, sorted.
+    """
+    w = check_weights(weights)
+    n = w.size
+    scaled = n * w
+    copies = np.floor(scaled).astype(np.intp)
+    remaining = n - int(copies.sum())
+    if remaining > 0:
+        residual = scaled - copies
+        residual = residual / residual.sum()
+        if residual_scheme == "multinomial":
+            u = np.sort(rng.random(remaining))
+        elif residual_scheme == "stratified":
+            u = (np.arange(remaining) + rng.random(remaining)) / remaining
+        elif residual_scheme == "systematic":
+            u = (np.arange(remaining) + rng.random()) / remaining
+        else:
+            raise ValueError(
+                f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {residual_scheme!r}"
+            )
+        copies = copies + np.bincount(_search(_cumulative(residual), u), minlength=n)
+    return np.repeat(np.arange(n), copies)
+
+
+#: Resampling schemes by name (the ``resampling`` option of the particle methods).
+RESAMPLERS = {
+    "systematic": systematic_resample,
+    "stratified": stratified_resample,
+    "multinomial": multinomial_resample,
+    "residual": residual_resample,
+}
+
+
+def get_resampler(name: str):
+    """The resampling function registered as ``name`` in :data:`RESAMPLERS`."""
+    try:
+        return RESAMPLERS[name]
+    except KeyError:
+        raise ValueError(f"unknown resampling scheme {name!r}; choose from {', '.join(RESAMPLERS)}") from None
+
+
+def effective_sample_size(weights) -> float:
+    """Effective sample size ``1 / sum w_i^2`` of normalised weights (Kong, Liu & Wong 1994).
+
+    Equals N for uniform weights and 1 when one particle carries all the mass.
+    """
+    w = np.asarray(weights, dtype=float)
+    return float(1.0 / np.dot(w, w))
+
+
+def log_sum_exp(log_values, axis=-1) -> np.ndarray:
+    """``log sum exp(log_values)`` along ``axis``, computed stably (max subtracted first).
+
+    ``-inf`` entries are allowed (zero terms); all ``-inf`` gives ``-inf``.
+    """
+    a = np.asarray(log_values, dtype=float)
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
+    return np.squeeze(out, axis=axis)
+
+
+def normalize_log_weights(log_weights) -> tuple[np.ndarray, float]:
+    """Normalised weights from log-weights, with the log-sum-exp trick (III.21).
+
+    Parameters
+    ----------
+    log_weights : array_like, shape (N,)
+        Unnormalised log-weights; ``-inf`` (zero weight) is allowed, NaN and
+        ``+inf`` are not.
+
+    Returns
+    -------
+    weights : ndarray, shape (N,)
+        ``exp(l_i - logsumexp(l))``: finite, non-negative, summing to 1; the
+        largest weight is at least ``1/N``.
+    log_total : float
+        ``log sum_i exp(l_i)``.
+
+    Raises
+    ------
+    ValueError
+        If a log-weight is NaN or ``+inf``, or all are ``-inf`` (zero-sum weights).
+    """
+    lw = np.asarray(log_weights, dtype=float)
+    if lw.ndim != 1 or lw.size == 0:
+        raise ValueError(f"log_weights must be a non-empty 1-d array, got shape {lw.shape}")
+    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+        bad = int(np.argmax(np.isnan(lw) | (lw == np.inf)))
+        raise ValueError(f"log-weight {bad} is {lw[bad]}: likelihood evaluation failed")
+    m = lw.max()
+    if m == -np.inf:
+        raise ValueError("every log-weight is -inf: all particles have zero likelihood")
+    w = np.exp(lw - m)
+    s = w.sum()
+    return w / s, float(m + np.log(s))

@@ -1,0 +1,307 @@
+"""SMC sampler for a static parameter posterior: adaptive tempering with MCMC rejuvenation.
+
+A particle filter for a *fixed* parameter collapses (see
+:mod:`kincal.particles.filter`).  The remedy is to move particles with a
+Markov kernel that leaves the current target invariant after each
+resampling — resample-move (Gilks & Berzuini 2001; Chopin 2002) — and to
+introduce the data gradually, so that no single reweighting kills the cloud.
+This module implements the sampler of Del Moral, Doucet & Jasra (2006) on the
+bridge of distributions
+
+    π_λ(x) ∝ q0(x)^{1−λ} · [p(x) L(x)]^λ,      0 = λ_0 < λ_1 < … < λ_T = 1,
+
+from a Gaussian reference q0 (where the particles start, e.g. the EKF
+estimate) to the posterior ``p(x) L(x)`` (prior p, likelihood L of all the
+measurements).  When q0 is the prior this is plain likelihood tempering,
+π_λ ∝ p L^λ.  Each step:
+
+1. **adaptive temperature** (Jasra, Stephens, Doucet & Tsagaris 2011): the next
+   λ is found by bisection so that the ESS of the incremental weights
+   ``exp((λ_{t+1} − λ_t) ℓ(x))``, ``ℓ = log p + log L − log q0``, equals
+   ``target_ess · N`` (or λ = 1 exactly if that is reached first);
+2. **resample** (systematic by default);
+3. **move**: ``n_moves`` sweeps of random-walk Metropolis targeting π_λ,
+   proposal ``N(x, s² Σ̂)`` with Σ̂ the weighted covariance of the cloud
+   (Chopin 2002) and ``s`` starting at ``2.38/√d`` (Roberts, Gelman & Gilks
+   1997) and adapted towards an acceptance rate of 0.234 between sweeps.
+
+The product of the mean incremental weights estimates the evidence
+``log ∫ p L``.  Because λ grows until the bridge ends at exactly 1.0, the
+final cloud targets the posterior itself, not an approximation of it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from kincal.particles.cloud import Gaussian, robust_cholesky, weighted_mean_cov
+from kincal.particles.resampling import effective_sample_size, get_resampler, normalize_log_weights
+
+__all__ = ["SMCRun", "TemperingWarning", "next_temperature", "smc_sampler"]
+
+#: Acceptance rate the random-walk scale adapts towards (Roberts, Gelman & Gilks 1997).
+TARGET_ACCEPTANCE = 0.234
+
+
+class TemperingWarning(UserWarning):
+    """The tempering schedule did not reach λ = 1 within the allowed steps."""
+
+
+@dataclass(eq=False)
+class SMCRun:
+    """Output of :func:`smc_sampler`.
+
+    Attributes
+    ----------
+    particles : ndarray, shape (N, d)
+        Final cloud (equally weighted after the last resample-move, or
+        weighted if ``final_move=False``).
+    weights : ndarray, shape (N,)
+    temperatures : ndarray, shape (T + 1,)
+        λ_0 = 0, …, λ_T (= 1.0 exactly when ``reached_one``).
+    ess : ndarray, shape (T,)
+        ESS after each reweighting (before resampling).
+    acceptance : ndarray, shape (T,)
+        Mean Metropolis acceptance rate of the moves at each step.
+    scale : ndarray, shape (T,)
+        Random-walk scale s used at the end of each step.
+    mean, variance : ndarray, shape (T, d)
+        Weighted mean and per-dimension variance after each reweighting.
+    log_evidence : float
+        Estimate of log ∫ p(x) L(x) dx (relative to q0 when no prior is given).
+    n_likelihood_evaluations : int
+        Number of particle likelihood evaluations (each covers all measurements).
+    reached_one : bool
+    """
+
+    particles: np.ndarray
+    weights: np.ndarray
+    temperatures: np.ndarray
+    ess: np.ndarray
+    acceptance: np.ndarray
+    scale: np.ndarray
+    mean: np.ndarray
+    variance: np.ndarray
+    log_evidence: float
+    n_likelihood_evaluations: int
+    reached_one: bool
+
+
+def next_temperature(increment_log_weights, current: float, target_ess_fraction: float, *, rtol: float = 1e-10):
+    """Next temperature of adaptive tempering, by bisection on the ESS.
+
+    Parameters
+    ----------
+    increment_log_weights : ndarray, shape (N,)
+        ``ℓ_i`` such that moving from λ to λ + δ multiplies weight i by
+        ``exp(δ ℓ_i)``; the current weights are taken as uniform (the cloud
+        was just resampled).  ``-inf`` entries (zero density) are allowed.
+    current : float
+        λ in [0, 1).
+    target_ess_fraction : float in (0, 1)
+        Wanted ESS / N after the reweighting.
+
+    Returns
+    -------
+    lam : float
+        1.0 exactly if the whole remaining increment keeps the ESS at or above
+        target; otherwise λ + δ with ``ESS(δ) = target`` to relative precision
+        ``rtol`` in δ (δ located first by decades, so increments as small as
+        1e-300 are found — needed for likelihoods with σ = 1e-6 mm).
+    ess_fraction : float
+        ESS / N achieved.
+    """
+    ell = np.asarray(increment_log_weights, dtype=float)
+    n = ell.size
+    if np.any(np.isnan(ell)) or np.any(ell == np.inf):
+        raise ValueError("incremental log-weights contain NaN or +inf")
+    if not 0.0 <= current < 1.0:
+        raise ValueError(f"current temperature must be in [0, 1), got {current}")
+    finite = np.isfinite(ell)
+    if not finite.any():
+        raise ValueError("every particle has zero target density")
+    # Shift for stability; -inf entries get zero weight for any δ > 0.
+    ell = np.where(finite, ell - ell[finite].max(), -np.inf)
+
+    def ess_fraction(delta):
+        with np.errstate(invalid="ignore"):
+            lw = np.where(finite, delta * ell, -np.inf)
+        w, _ = normalize_log_weights(lw)
+        return effective_sample_size(w) / n
+
+    remaining = 1.0 - current
+    top = ess_fraction(remaining)
+    if top >= target_ess_fraction:
+        return 1.0, top
+    hi, lo = remaining, remaining
+    # Locate the crossing to within a decade.
+    while True:
+        lo = lo / 10.0
+        if lo < 1e-300:
+            lo = 0.0
+            break
+        if ess_fraction(lo) >= target_ess_fraction:
+            break
+        hi = lo
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if ess_fraction(mid) >= target_ess_fraction:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo <= rtol * hi:
+            break
+    if lo == 0.0:
+        lo = hi  # cannot keep the target ESS with any positive step; take the smallest found
+    lam = current + lo
+    if lam >= 1.0:
+        return 1.0, ess_fraction(remaining)
+    return lam, ess_fraction(lo)
+
+
+def smc_sampler(
+    log_likelihood: Callable[[np.ndarray], np.ndarray],
+    reference: Gaussian,
+    rng: np.random.Generator,
+    *,
+    n_particles: int = 1000,
+    log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
+    target_ess: float = 0.5,
+    n_moves: int = 5,
+    resampling: str = "systematic",
+    max_steps: int = 500,
+    final_move: bool = True,
+    initial_scale: float | None = None,
+) -> SMCRun:
+    """Sample ``p(x) L(x)`` by tempered SMC from the Gaussian ``reference`` q0.
+
+    Parameters
+    ----------
+    log_likelihood : callable ``(particles (N, d)) -> (N,)``
+        ``log L(x)``, all measurements at once.
+    reference : Gaussian
+        q0, where the particles start (λ = 0).
+    rng : numpy.random.Generator
+        The only source of randomness.
+    n_particles : int
+    log_prior : callable ``(N, d) -> (N,)``, optional
+        ``log p(x)``; None means the prior *is* q0 (pure likelihood tempering).
+    target_ess : float in (0, 1)
+        ESS fraction kept at each tempering step (0.5 is customary).
+    n_moves : int
+        Random-walk Metropolis sweeps after each resampling.
+    resampling : {"systematic", "stratified", "multinomial", "residual"}
+    max_steps : int
+        Bound on tempering steps; a :class:`TemperingWarning` is emitted and
+        ``reached_one`` is False if λ = 1 is not reached.
+    final_move : bool
+        Resample and move once more at λ = 1 (default), so the returned cloud
+        is equally weighted and rejuvenated.
+    initial_scale : float, optional
+        Starting random-walk scale s (default ``2.38/√d``).
+
+    Returns
+    -------
+    SMCRun
+    """
+    if not 0.0 < target_ess < 1.0:
+        raise ValueError(f"target_ess must be in (0, 1), got {target_ess}")
+    n = int(n_particles)
+    if n < 2:
+        raise ValueError(f"n_particles must be at least 2, got {n_particles}")
+    if int(n_moves) < 0 or int(max_steps) < 1:
+        raise ValueError("n_moves must be >= 0 and max_steps >= 1")
+    resample = get_resampler(resampling)
+    d = reference.dim
+    base_scale = 2.38 / np.sqrt(d)
+    scale = base_scale if initial_scale is None else float(initial_scale)
+    n_evals = 0
+
+    def components(x):
+        nonlocal n_evals
+        ll = np.asarray(log_likelihood(x), dtype=float)
+        if ll.shape != (x.shape[0],):
+            raise ValueError(f"log_likelihood returned shape {ll.shape}, expected ({x.shape[0]},)")
+        if np.any(np.isnan(ll)) or np.any(ll == np.inf):
+            raise ValueError("log_likelihood returned NaN or +inf")
+        n_evals += x.shape[0]
+        lq = reference.logpdf(x)
+        # ℓ = log p + log L − log q0: the exponent the temperature multiplies.
+        ell = ll if log_prior is None else ll + np.asarray(log_prior(x), dtype=float) - lq
+        return lq, ell
+
+    x = reference.sample(n, rng)
+    lq, ell = components(x)
+    lam = 0.0
+    temperatures = [0.0]
+    ess_hist, acc_hist, scale_hist, means, variances = [], [], [], [], []
+    log_evidence = 0.0
+    w = np.full(n, 1.0 / n)
+    for _step in range(int(max_steps)):
+        new_lam, _ = next_temperature(ell, lam, target_ess)
+        delta = new_lam - lam
+        with np.errstate(invalid="ignore"):
+            incr = np.where(np.isfinite(ell), delta * ell, -np.inf)
+        w, log_incr = normalize_log_weights(incr - np.log(n))
+        log_evidence += log_incr
+        lam = new_lam
+        temperatures.append(lam)
+        ess_hist.append(effective_sample_size(w))
+        mean, cov = weighted_mean_cov(x, w)
+        means.append(mean)
+        variances.append(np.diag(cov))
+        if lam == 1.0 and not final_move:
+            acc_hist.append(np.nan)
+            scale_hist.append(scale)
+            break
+        # Resample, then move with a π_λ-invariant random-walk Metropolis kernel.
+        idx = resample(w, rng)
+        x, lq, ell = x[idx], lq[idx], ell[idx]
+        w = np.full(n, 1.0 / n)
+        chol = robust_cholesky(cov, name="particle-cloud covariance")
+        log_target = lq + lam * ell
+        rates = []
+        for _move in range(int(n_moves)):
+            proposal = x + scale * (rng.standard_normal((n, d)) @ chol.T)
+            lq_p, ell_p = components(proposal)
+            with np.errstate(invalid="ignore"):
+                log_target_p = np.where(np.isfinite(ell_p), lq_p + lam * ell_p, -np.inf)
+            accept = np.log(rng.random(n)) < log_target_p - log_target
+            x[accept], lq[accept], ell[accept], log_target[accept] = (
+                proposal[accept],
+                lq_p[accept],
+                ell_p[accept],
+                log_target_p[accept],
+            )
+            rate = float(accept.mean())
+            rates.append(rate)
+            scale = float(np.clip(scale * np.exp(rate - TARGET_ACCEPTANCE), 1e-3 * base_scale, 10 * base_scale))
+        acc_hist.append(float(np.mean(rates)) if rates else np.nan)
+        scale_hist.append(scale)
+        if lam == 1.0:
+            break
+    reached_one = lam == 1.0
+    if not reached_one:
+        warnings.warn(
+            f"tempering stopped at λ = {lam:.3g} after {max_steps} steps; the cloud does not target "
+            "the posterior (raise max_steps or n_particles, or start closer to the posterior)",
+            TemperingWarning,
+            stacklevel=2,
+        )
+    return SMCRun(
+        particles=x,
+        weights=w,
+        temperatures=np.asarray(temperatures),
+        ess=np.asarray(ess_hist),
+        acceptance=np.asarray(acc_hist),
+        scale=np.asarray(scale_hist),
+        mean=np.asarray(means),
+        variance=np.asarray(variances),
+        log_evidence=float(log_evidence),
+        n_likelihood_evaluations=int(n_evals),
+        reached_one=bool(reached_one),
+    )
