@@ -15,6 +15,7 @@ from kincal.calibration.base import (
 )
 
 # Built-in methods (each import registers the methods of one module).
+from kincal.calibration import particle  # noqa: F401,E402  pf-memoir, smc, ekf+pf
 
 __all__ = [
     "CalibrationResult",

@@ -82,8 +82,8 @@ class FilterRun:
         return bool(self.collapsed_steps.size)
 
 
-def _noise_factor(process_cov, d: int) -> np.ndarray | None:
-    """Cholesky factor of the random-walk covariance (None for no noise)."""
+def _noise_factor(process_cov, d: int):
+    """Random-walk noise generator factor: None, a std vector (d,) or a Cholesky factor (d, d)."""
     if process_cov is None:
         return None
     q = np.asarray(process_cov, dtype=float)
@@ -94,10 +94,14 @@ def _noise_factor(process_cov, d: int) -> np.ndarray | None:
             raise ValueError(f"process_cov must have {d} variances, got shape {q.shape}")
         if np.any(q < 0) or not np.all(np.isfinite(q)):
             raise ValueError("process_cov variances must be finite and non-negative")
-        return None if not np.any(q) else np.diag(np.sqrt(q))
+        return None if not np.any(q) else np.sqrt(q)
     if q.shape != (d, d):
         raise ValueError(f"process_cov must be a scalar, ({d},) or ({d}, {d}), got {q.shape}")
-    return None if not np.any(q) else robust_cholesky(q, name="process_cov")
+    if not np.any(q):
+        return None
+    if np.count_nonzero(q - np.diag(np.diag(q))) == 0:
+        return _noise_factor(np.diag(q), d)
+    return robust_cholesky(q, name="process_cov")
 
 
 def bootstrap_filter(
@@ -177,7 +181,8 @@ def bootstrap_filter(
     log_evidence = 0.0
     for k in range(n_steps):
         if noise is not None:
-            x = x + rng.standard_normal((n, d)) @ noise.T
+            u = rng.standard_normal((n, d))
+            x = x + (u * noise if noise.ndim == 1 else u @ noise.T)
             ids = np.arange(n)
         ll = np.asarray(log_likelihood(k, x), dtype=float)
         if ll.shape != (n,):

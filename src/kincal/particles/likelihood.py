@@ -63,14 +63,46 @@ def as_covariance3(cov, *, name: str = "R") -> np.ndarray:
     return c
 
 
-def _mahalanobis2(residuals: np.ndarray, chol: np.ndarray) -> np.ndarray:
-    """Squared Mahalanobis norms ``rᵀ R⁻¹ r`` of residuals (..., 3) with ``R = L Lᵀ``."""
+def _whitener(chol: np.ndarray) -> np.ndarray:
+    """``L⁻¹`` for ``R = L Lᵀ`` (3x3, one triangular solve), so that ``rᵀR⁻¹r = |L⁻¹ r|²``."""
+    return solve_triangular(chol, np.eye(3), lower=True)
+
+
+def _mahalanobis2(residuals: np.ndarray, whitener: np.ndarray) -> np.ndarray:
+    """Squared Mahalanobis norms ``rᵀ R⁻¹ r = |L⁻¹ r|²`` of residuals (..., 3)."""
     r = np.asarray(residuals, dtype=float)
     if r.shape[-1:] != (3,):
         raise ValueError(f"residuals must have shape (..., 3) [mm], got {r.shape}")
-    flat = r.reshape(-1, 3)
-    z = solve_triangular(chol, flat.T, lower=True, check_finite=False)  # (3, K)
-    return np.einsum("ik,ik->k", z, z).reshape(r.shape[:-1])
+    z = r.reshape(-1, 3) @ whitener.T  # (K, 3): whitened residuals
+    return np.einsum("ki,ki->k", z, z).reshape(r.shape[:-1])
+
+
+class _Factor:
+    """Cholesky factor, its inverse and log-determinant of a 3x3 covariance, computed once."""
+
+    def __init__(self, cov, name="R"):
+        self.cov = as_covariance3(cov, name=name)
+        chol = cholesky(self.cov, lower=True)
+        self.whitener = _whitener(chol)
+        self.log_det = _log_det(chol)
+
+    def gaussian(self, residuals):
+        d2 = _mahalanobis2(residuals, self.whitener)
+        return -0.5 * d2 - 0.5 * (3.0 * np.log(2.0 * np.pi) + self.log_det)
+
+    def student_t(self, residuals, dof):
+        d2 = _mahalanobis2(residuals, self.whitener)
+        const = gammaln(0.5 * (dof + 3.0)) - gammaln(0.5 * dof) - 1.5 * np.log(dof * np.pi) - 0.5 * self.log_det
+        return const - 0.5 * (dof + 3.0) * np.log1p(d2 / dof)
+
+    def outliers(self, residuals, eps, s):
+        d2 = _mahalanobis2(residuals, self.whitener)
+        base = -0.5 * (3.0 * np.log(2.0 * np.pi) + self.log_det)
+        inlier = base - 0.5 * d2
+        if eps == 0.0:
+            return inlier
+        outlier = base - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+        return np.logaddexp(np.log1p(-eps) + inlier, np.log(eps) + outlier)
 
 
 def _log_det(chol: np.ndarray) -> float:
@@ -92,9 +124,7 @@ def gaussian_log_likelihood(residuals, cov) -> np.ndarray:
     log_density : ndarray, shape (...)
         ``−½ rᵀR⁻¹r − ½ log|2πR|``.
     """
-    chol = cholesky(as_covariance3(cov), lower=True)
-    d2 = _mahalanobis2(residuals, chol)
-    return -0.5 * d2 - 0.5 * (3.0 * np.log(2.0 * np.pi) + _log_det(chol))
+    return _Factor(cov).gaussian(residuals)
 
 
 def student_t_log_likelihood(residuals, scale, dof: float) -> np.ndarray:
@@ -117,10 +147,7 @@ def student_t_log_likelihood(residuals, scale, dof: float) -> np.ndarray:
     dof = float(dof)
     if not dof > 0 or not np.isfinite(dof):
         raise ValueError(f"dof must be a positive finite number, got {dof}")
-    chol = cholesky(as_covariance3(scale, name="scale"), lower=True)
-    d2 = _mahalanobis2(residuals, chol)
-    const = gammaln(0.5 * (dof + 3.0)) - gammaln(0.5 * dof) - 1.5 * np.log(dof * np.pi) - 0.5 * _log_det(chol)
-    return const - 0.5 * (dof + 3.0) * np.log1p(d2 / dof)
+    return _Factor(scale, name="scale").student_t(residuals, dof)
 
 
 def outlier_log_likelihood(residuals, cov, outlier_fraction: float, outlier_scale: float) -> np.ndarray:
@@ -146,12 +173,7 @@ def outlier_log_likelihood(residuals, cov, outlier_fraction: float, outlier_scal
         raise ValueError(f"outlier_fraction must be in [0, 1), got {eps}")
     if not s > 0 or not np.isfinite(s):
         raise ValueError(f"outlier_scale must be positive and finite, got {s}")
-    cov = as_covariance3(cov)
-    inlier = gaussian_log_likelihood(residuals, cov)
-    if eps == 0.0:
-        return inlier
-    outlier = gaussian_log_likelihood(residuals, s * s * cov)
-    return np.logaddexp(np.log1p(-eps) + inlier, np.log(eps) + outlier)
+    return _Factor(cov).outliers(residuals, eps, s)
 
 
 @dataclass(frozen=True, eq=False)
@@ -180,17 +202,25 @@ class PositionLikelihood:
     def __post_init__(self):
         if self.kind not in LIKELIHOODS:
             raise ValueError(f"unknown likelihood {self.kind!r}; choose from {', '.join(LIKELIHOODS)}")
-        object.__setattr__(self, "cov", as_covariance3(self.cov))
-        # Validate the shape parameters now, not at the first evaluation.
-        self(np.zeros(3))
+        factor = _Factor(self.cov)
+        object.__setattr__(self, "cov", factor.cov)
+        object.__setattr__(self, "_factor", factor)
+        dof, eps, s = float(self.dof), float(self.outlier_fraction), float(self.outlier_scale)
+        if self.kind == "student-t" and not (dof > 0 and np.isfinite(dof)):
+            raise ValueError(f"dof must be a positive finite number, got {self.dof}")
+        if self.kind == "outliers":
+            if not 0.0 <= eps < 1.0:
+                raise ValueError(f"outlier_fraction must be in [0, 1), got {eps}")
+            if not (s > 0 and np.isfinite(s)):
+                raise ValueError(f"outlier_scale must be positive and finite, got {s}")
 
     def __call__(self, residuals) -> np.ndarray:
         """Log-density of each residual 3-vector, shape ``residuals.shape[:-1]``."""
         if self.kind == "gaussian":
-            return gaussian_log_likelihood(residuals, self.cov)
+            return self._factor.gaussian(residuals)
         if self.kind == "student-t":
-            return student_t_log_likelihood(residuals, self.cov, self.dof)
-        return outlier_log_likelihood(residuals, self.cov, self.outlier_fraction, self.outlier_scale)
+            return self._factor.student_t(residuals, float(self.dof))
+        return self._factor.outliers(residuals, float(self.outlier_fraction), float(self.outlier_scale))
 
     def describe(self) -> dict:
         """JSON-ready description of the noise model."""

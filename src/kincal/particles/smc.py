@@ -20,10 +20,11 @@ measurements).  When q0 is the prior this is plain likelihood tempering,
    ``exp((λ_{t+1} − λ_t) ℓ(x))``, ``ℓ = log p + log L − log q0``, equals
    ``target_ess · N`` (or λ = 1 exactly if that is reached first);
 2. **resample** (systematic by default);
-3. **move**: ``n_moves`` sweeps of random-walk Metropolis targeting π_λ,
-   proposal ``N(x, s² Σ̂)`` with Σ̂ the weighted covariance of the cloud
-   (Chopin 2002) and ``s`` starting at ``2.38/√d`` (Roberts, Gelman & Gilks
-   1997) and adapted towards an acceptance rate of 0.234 between sweeps.
+3. **move**: Metropolis–Hastings sweeps targeting π_λ until the particles
+   decorrelate from their resampled positions, alternating an independent
+   proposal ``N(μ̂, Σ̂)`` fitted to the weighted cloud (Chopin 2002) and a
+   random walk ``N(x, s² Σ̂)`` with ``s`` starting at ``2.38/√d`` (Roberts,
+   Gelman & Gilks 1997) and adapted towards an acceptance rate of 0.234.
 
 The product of the mean incremental weights estimates the evidence
 ``log ∫ p L``.  Because λ grows until the bridge ends at exactly 1.0, the
@@ -38,7 +39,7 @@ from typing import Callable
 
 import numpy as np
 
-from kincal.particles.cloud import Gaussian, robust_cholesky, weighted_mean_cov
+from kincal.particles.cloud import Gaussian, weighted_mean_cov
 from kincal.particles.resampling import effective_sample_size, get_resampler, normalize_log_weights
 
 __all__ = ["SMCRun", "TemperingWarning", "next_temperature", "smc_sampler"]
@@ -65,10 +66,13 @@ class SMCRun:
         λ_0 = 0, …, λ_T (= 1.0 exactly when ``reached_one``).
     ess : ndarray, shape (T,)
         ESS after each reweighting (before resampling).
-    acceptance : ndarray, shape (T,)
-        Mean Metropolis acceptance rate of the moves at each step.
+    acceptance, acceptance_independent : ndarray, shape (T,)
+        Mean acceptance rate of the random-walk and of the independent
+        moves at each step (NaN where the kernel was not used).
     scale : ndarray, shape (T,)
         Random-walk scale s used at the end of each step.
+    n_sweeps : ndarray of int, shape (T,)
+        Metropolis sweeps done at each step.
     mean, variance : ndarray, shape (T, d)
         Weighted mean and per-dimension variance after each reweighting.
     log_evidence : float
@@ -83,12 +87,30 @@ class SMCRun:
     temperatures: np.ndarray
     ess: np.ndarray
     acceptance: np.ndarray
+    acceptance_independent: np.ndarray
     scale: np.ndarray
+    n_sweeps: np.ndarray
     mean: np.ndarray
     variance: np.ndarray
     log_evidence: float
     n_likelihood_evaluations: int
     reached_one: bool
+
+
+def _mean_correlation(before: np.ndarray, after: np.ndarray) -> float:
+    """Correlation across particles between two clouds, averaged over the d coordinates.
+
+    The average (not the maximum) so that the criterion sits well above the
+    sampling noise of a correlation estimated from N particles (about 1/√N per
+    coordinate, 1/√(N d) for the mean).
+    """
+    a = before - before.mean(axis=0)
+    b = after - after.mean(axis=0)
+    denom = np.sqrt(np.einsum("nd,nd->d", a, a) * np.einsum("nd,nd->d", b, b))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = np.einsum("nd,nd->d", a, b) / denom
+    corr = np.where(denom > 0, corr, 0.0)
+    return float(np.mean(corr))
 
 
 def next_temperature(increment_log_weights, current: float, target_ess_fraction: float, *, rtol: float = 1e-10):
@@ -171,7 +193,10 @@ def smc_sampler(
     n_particles: int = 1000,
     log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
     target_ess: float = 0.5,
-    n_moves: int = 5,
+    n_moves: int = 2,
+    max_moves: int = 50,
+    move_correlation: float = 0.1,
+    kernel: str = "mixed",
     resampling: str = "systematic",
     max_steps: int = 500,
     final_move: bool = True,
@@ -192,8 +217,21 @@ def smc_sampler(
         ``log p(x)``; None means the prior *is* q0 (pure likelihood tempering).
     target_ess : float in (0, 1)
         ESS fraction kept at each tempering step (0.5 is customary).
-    n_moves : int
-        Random-walk Metropolis sweeps after each resampling.
+    n_moves, max_moves : int
+        Least and most random-walk Metropolis sweeps after each resampling.
+        Between the two, sweeps continue until the correlation across
+        particles between the resampled cloud and the moved one, averaged over
+        the coordinates, is at most ``move_correlation`` — the particles have forgotten where they
+        were copied from (a common adaptive rule; cf. Chopin & Papaspiliopoulos
+        2020, ch. 17).
+    move_correlation : float
+        Target correlation (0 to 1) for stopping the sweeps.
+    kernel : {"mixed", "independent", "random-walk"}
+        ``"independent"``: independent Metropolis–Hastings with the Gaussian
+        fitted to the weighted cloud as proposal (Chopin 2002) — excellent when
+        the posterior is near-Gaussian; ``"random-walk"``: random-walk
+        Metropolis ``N(x, s² Σ̂)`` — robust to skewed or heavy-tailed targets;
+        ``"mixed"`` (default): alternate the two, independent first.
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     max_steps : int
         Bound on tempering steps; a :class:`TemperingWarning` is emitted and
@@ -213,8 +251,10 @@ def smc_sampler(
     n = int(n_particles)
     if n < 2:
         raise ValueError(f"n_particles must be at least 2, got {n_particles}")
-    if int(n_moves) < 0 or int(max_steps) < 1:
-        raise ValueError("n_moves must be >= 0 and max_steps >= 1")
+    if int(n_moves) < 0 or int(max_moves) < int(n_moves) or int(max_steps) < 1:
+        raise ValueError("need 0 <= n_moves <= max_moves and max_steps >= 1")
+    if kernel not in ("mixed", "independent", "random-walk"):
+        raise ValueError(f"kernel must be 'mixed', 'independent' or 'random-walk', got {kernel!r}")
     resample = get_resampler(resampling)
     d = reference.dim
     base_scale = 2.38 / np.sqrt(d)
@@ -238,7 +278,7 @@ def smc_sampler(
     lq, ell = components(x)
     lam = 0.0
     temperatures = [0.0]
-    ess_hist, acc_hist, scale_hist, means, variances = [], [], [], [], []
+    ess_hist, acc_hist, acc_ind_hist, scale_hist, sweeps_hist, means, variances = [], [], [], [], [], [], []
     log_evidence = 0.0
     w = np.full(n, 1.0 / n)
     for _step in range(int(max_steps)):
@@ -256,21 +296,32 @@ def smc_sampler(
         variances.append(np.diag(cov))
         if lam == 1.0 and not final_move:
             acc_hist.append(np.nan)
+            acc_ind_hist.append(np.nan)
             scale_hist.append(scale)
+            sweeps_hist.append(0)
             break
-        # Resample, then move with a π_λ-invariant random-walk Metropolis kernel.
+        # Resample, then move with π_λ-invariant Metropolis–Hastings kernels.
         idx = resample(w, rng)
         x, lq, ell = x[idx], lq[idx], ell[idx]
         w = np.full(n, 1.0 / n)
-        chol = robust_cholesky(cov, name="particle-cloud covariance")
+        fit = Gaussian(mean, cov)  # Gaussian fit of the weighted cloud at λ
         log_target = lq + lam * ell
-        rates = []
-        for _move in range(int(n_moves)):
-            proposal = x + scale * (rng.standard_normal((n, d)) @ chol.T)
+        rates, rates_ind = [], []
+        start = x.copy()
+        for sweep in range(int(max_moves)):
+            if sweep >= int(n_moves) and _mean_correlation(start, x) <= move_correlation:
+                break
+            independent = kernel == "independent" or (kernel == "mixed" and sweep % 2 == 0)
+            if independent:
+                proposal = fit.sample(n, rng)
+                log_q_ratio = fit.logpdf(x) - fit.logpdf(proposal)
+            else:
+                proposal = x + scale * (rng.standard_normal((n, d)) @ fit.chol.T)
+                log_q_ratio = 0.0
             lq_p, ell_p = components(proposal)
             with np.errstate(invalid="ignore"):
                 log_target_p = np.where(np.isfinite(ell_p), lq_p + lam * ell_p, -np.inf)
-            accept = np.log(rng.random(n)) < log_target_p - log_target
+            accept = np.log(rng.random(n)) < log_target_p - log_target + log_q_ratio
             x[accept], lq[accept], ell[accept], log_target[accept] = (
                 proposal[accept],
                 lq_p[accept],
@@ -278,8 +329,13 @@ def smc_sampler(
                 log_target_p[accept],
             )
             rate = float(accept.mean())
-            rates.append(rate)
-            scale = float(np.clip(scale * np.exp(rate - TARGET_ACCEPTANCE), 1e-3 * base_scale, 10 * base_scale))
+            if independent:
+                rates_ind.append(rate)
+            else:
+                rates.append(rate)
+                scale = float(np.clip(scale * np.exp(rate - TARGET_ACCEPTANCE), 1e-3 * base_scale, 10 * base_scale))
+        acc_ind_hist.append(float(np.mean(rates_ind)) if rates_ind else np.nan)
+        sweeps_hist.append(len(rates) + len(rates_ind))
         acc_hist.append(float(np.mean(rates)) if rates else np.nan)
         scale_hist.append(scale)
         if lam == 1.0:
@@ -298,7 +354,9 @@ def smc_sampler(
         temperatures=np.asarray(temperatures),
         ess=np.asarray(ess_hist),
         acceptance=np.asarray(acc_hist),
+        acceptance_independent=np.asarray(acc_ind_hist),
         scale=np.asarray(scale_hist),
+        n_sweeps=np.asarray(sweeps_hist, dtype=np.int64),
         mean=np.asarray(means),
         variance=np.asarray(variances),
         log_evidence=float(log_evidence),

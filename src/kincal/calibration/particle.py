@@ -1,0 +1,528 @@
+"""Particle-filter identification: the memoir's PF, a tempered SMC sampler, and EKF+PF.
+
+Three registered methods:
+
+``"pf-memoir"``
+    The memoir's particle filter (III.14)–(III.22), faithfully: particles drawn
+    around an initial estimate (spread from its covariance), random-walk
+    propagation ``U_k``, Gaussian weight (III.20) with ``R = 1e-4 I3``,
+    normalisation (III.21), weighted-mean estimate (III.22), resampling,
+    sequential over the measurements.  It records the ESS and the number of
+    distinct particles at every step and warns when the cloud collapses —
+    which, on a static parameter vector and a σ = 0.01 mm likelihood, it does.
+``"smc"``
+    An SMC sampler of the static posterior (adaptive likelihood tempering with
+    random-walk Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet &
+    Jasra 2006), with a Gaussian, Student-t or Gaussian-with-outliers noise
+    model.  It does not collapse and its cloud is a sample of the posterior.
+``"ekf+pf"``
+    The memoir's pipeline: an EKF method (``"ekf-memoir"`` by default), then a
+    particle method initialised from its estimate and covariance.
+
+Every result carries the posterior mean (``estimate``), covariance and
+per-parameter equal-tailed credible intervals in
+``diagnostics["credible_interval"]`` = ``{"level", "lower", "median",
+"upper"}`` (lists of length p, parameter order; unidentified entries 0).
+
+Parameter vectors follow the model (mm and rad).  Particles live in the
+identified subspace only (``problem.mask``); the others stay at 0.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+
+from kincal.calibration.base import CalibrationResult, Problem, method_function, register_method
+from kincal.kinematics import DEFAULT_CHUNK
+from kincal.particles.cloud import Gaussian, summarize_cloud
+from kincal.particles.filter import bootstrap_filter
+from kincal.particles.likelihood import PositionLikelihood
+from kincal.particles.smc import smc_sampler
+
+__all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", "pf_memoir", "smc"]
+
+#: Default prior standard deviation of a deviation, by unit: the size of the
+#: deviations the memoir reports (Table 3: up to 2.6 mm and 0.09 rad).
+DEFAULT_PRIOR_STD = {"mm": 2.0, "rad": 0.05}
+
+#: The memoir's measurement noise covariance, R = 1e-4 I3 [mm²] (σ = 0.01 mm).
+MEMOIR_R = 1e-4
+
+#: Random-walk covariance of U_k per step.  The memoir does not give it; its
+#: EKF uses Q = 1e-4 I (mm² and rad²), which we take as the faithful default.
+MEMOIR_U = 1e-4
+
+
+class CalibrationTarget:
+    """Log-likelihood of the measurements for clouds of identified parameters.
+
+    Parameters
+    ----------
+    problem : Problem
+    likelihood : PositionLikelihood
+        Noise model of the position residuals.
+    chunk : int
+        Largest number of (particle x pose) evaluations per numpy pass.
+    """
+
+    def __init__(self, problem: Problem, likelihood: PositionLikelihood, *, chunk: int = DEFAULT_CHUNK):
+        self.problem = problem
+        self.likelihood = likelihood
+        self.chunk = int(chunk)
+        self._pose_models: dict[int, object] = {}
+
+    @property
+    def n_poses(self) -> int:
+        return self.problem.model.n_poses
+
+    def _pose_model(self, k: int):
+        model = self._pose_models.get(k)
+        if model is None:
+            model = self.problem.model.for_joints(self.problem.model.joints[k : k + 1])
+            self._pose_models[k] = model
+        return model
+
+    def positions_at(self, k: int, x_identified) -> np.ndarray:
+        """Predicted SMR positions at pose k for a cloud, shape (N, 3) [mm]."""
+        full = self.problem.expand(x_identified)
+        return self._pose_model(int(k)).positions(full)[..., 0, :]
+
+    def log_likelihood_at(self, k: int, x_identified) -> np.ndarray:
+        """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
+        residual = self.problem.measured[int(k)] - self.positions_at(k, x_identified)
+        return self.likelihood(residual)
+
+    def log_likelihood(self, x_identified) -> np.ndarray:
+        """``Σ_k log p(y_k | X^i)`` over all measurements, shape (N,); chunked over particles."""
+        x = np.atleast_2d(np.asarray(x_identified, dtype=float))
+        n = x.shape[0]
+        per_chunk = max(1, self.chunk // self.n_poses)
+        out = np.empty(n)
+        model = self.problem.model
+        for start in range(0, n, per_chunk):
+            stop = min(start + per_chunk, n)
+            predicted = model.positions(self.problem.expand(x[start:stop]))  # (n_chunk, M, 3)
+            out[start:stop] = self.likelihood(self.problem.measured - predicted).sum(axis=-1)
+        return out
+
+
+# ---------------------------------------------------------------------------
+# Option handling
+# ---------------------------------------------------------------------------
+
+
+def _vector(problem: Problem, value, name: str, default: np.ndarray) -> np.ndarray:
+    """A per-parameter vector restricted to the identified entries (p or p_identified given)."""
+    p, mask = problem.model.n_params, problem.mask
+    if value is None:
+        return default
+    v = np.asarray(value, dtype=float)
+    if v.ndim == 0:
+        return np.full(mask.sum(), float(v))
+    if v.shape == (p,):
+        v = v[mask]
+    elif v.shape != (mask.sum(),):
+        raise ValueError(f"{name} must have {p} entries (all parameters) or {mask.sum()} (identified), got {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError(f"{name} has non-finite entries")
+    return v
+
+
+def _matrix(problem: Problem, value, name: str, default: np.ndarray) -> np.ndarray:
+    """A covariance restricted to the identified block: scalar, variances (p or p_id) or matrix."""
+    p, mask = problem.model.n_params, problem.mask
+    if value is None:
+        return default
+    c = np.asarray(value, dtype=float)
+    if c.ndim <= 1:
+        return np.diag(_vector(problem, c, name, None))
+    if c.shape == (p, p):
+        c = c[np.ix_(mask, mask)]
+    elif c.shape != (mask.sum(), mask.sum()):
+        raise ValueError(f"{name} must be ({p}, {p}) or ({mask.sum()}, {mask.sum()}), got {c.shape}")
+    if not np.all(np.isfinite(c)):
+        raise ValueError(f"{name} has non-finite entries")
+    return 0.5 * (c + c.T)
+
+
+def _process_cov(problem: Problem, value):
+    """Random-walk covariance on the identified block, or None for a static filter."""
+    if value is None:
+        return None
+    v = np.asarray(value, dtype=float)
+    if not np.any(v):
+        return None
+    if v.ndim == 0:
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"process_cov must be a non-negative variance, got {float(v)}")
+        return float(v)
+    return _matrix(problem, v, "process_cov", None)
+
+
+def default_prior(problem: Problem) -> Gaussian:
+    """N(0, diag(DEFAULT_PRIOR_STD by unit)²) on the identified parameters."""
+    units = np.asarray(problem.model.units)[problem.mask]
+    std = np.array([DEFAULT_PRIOR_STD[u] for u in units])
+    return Gaussian(np.zeros(std.size), np.diag(std**2))
+
+
+def _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale) -> PositionLikelihood:
+    return PositionLikelihood(
+        kind=likelihood, cov=noise_cov, dof=dof, outlier_fraction=outlier_fraction, outlier_scale=outlier_scale
+    )
+
+
+def _result(problem: Problem, particles, weights, *, credible_level, history, diagnostics, options) -> CalibrationResult:
+    """Common result: posterior mean, covariance and credible intervals of a weighted cloud."""
+    model, mask = problem.model, problem.mask
+    summary = summarize_cloud(particles, weights, credible_level=credible_level)
+    p = model.n_params
+    cov = np.zeros((p, p))
+    cov[np.ix_(mask, mask)] = summary["cov"]
+    diagnostics = dict(diagnostics)
+    diagnostics["credible_interval"] = {
+        "level": summary["level"],
+        "lower": problem.expand(summary["lower"]).tolist(),
+        "median": problem.expand(summary["median"]).tolist(),
+        "upper": problem.expand(summary["upper"]).tolist(),
+    }
+    diagnostics["final_ess"] = summary["ess"]
+    diagnostics["n_particles"] = int(particles.shape[0])
+    return CalibrationResult(
+        method="",
+        names=model.names,
+        units=model.units,
+        estimate=problem.expand(summary["mean"]),
+        covariance=cov,
+        mask=mask.copy(),
+        history=history,
+        diagnostics=diagnostics,
+        options=options,
+    )
+
+
+def _options(frame_locals: dict, exclude=("problem",)) -> dict:
+    return {k: v for k, v in frame_locals.items() if k not in exclude and not k.startswith("_")}
+
+
+# ---------------------------------------------------------------------------
+# Methods
+# ---------------------------------------------------------------------------
+
+
+@register_method("pf-memoir")
+def pf_memoir(
+    problem: Problem,
+    *,
+    n_particles: int = 1000,
+    initial_mean=None,
+    initial_cov=None,
+    initial_scale: float = 1.0,
+    process_cov=MEMOIR_U,
+    noise_cov=MEMOIR_R,
+    resampling: str = "systematic",
+    resample_threshold: float = 1.0,
+    collapse_fraction: float = 0.01,
+    credible_level: float = 0.95,
+    likelihood: str = "gaussian",
+    dof: float = 4.0,
+    outlier_fraction: float = 0.05,
+    outlier_scale: float = 100.0,
+) -> CalibrationResult:
+    """The memoir's particle filter over the measurements, (III.14)–(III.22).
+
+    Particles ``X_0^i ~ N(initial_mean, initial_scale² · initial_cov)``; for each
+    measurement k in order: ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, process_cov)``
+    (III.18); weight (III.20) by the likelihood of the residual
+    ``M_k − Y_k^i = y_k − K(X_N + X_k^i)`` (III.19); normalise (III.21) in log
+    space; estimate ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
+
+    Parameters
+    ----------
+    problem : Problem
+    n_particles : int
+        N (the memoir does not give it).
+    initial_mean : array_like (p,) or (p_identified,), optional
+        Centre of the initial cloud (an EKF estimate in the memoir); default 0.
+    initial_cov : scalar, variances or matrix, optional
+        Covariance of the initial cloud [mm², rad²]; default
+        ``diag(DEFAULT_PRIOR_STD)²`` (2 mm, 0.05 rad).
+    initial_scale : float
+        Multiplies the initial standard deviations.
+    process_cov : scalar, variances (p or p_identified) or matrix
+        Covariance of the random walk ``U_k`` per step [mm², rad²]; the memoir
+        gives none — default ``1e-4`` (its EKF's Q).  0 or None: static filter.
+    noise_cov : scalar, (3,) or (3, 3)
+        R [mm²]; the memoir: ``1e-4 I3``.
+    resampling : {"systematic", "stratified", "multinomial", "residual"}
+    resample_threshold : float in [0, 1]
+        Resample when ESS ≤ threshold · N (1: every step, as the memoir).
+    collapse_fraction : float
+        Collapse warning when at most this fraction of N distinct particles survive.
+    credible_level : float
+        Level of the equal-tailed credible intervals.
+    likelihood : {"gaussian", "student-t", "outliers"}
+        Noise model (the memoir: Gaussian).
+    dof, outlier_fraction, outlier_scale : float
+        Parameters of the Student-t and outlier models.
+
+    Returns
+    -------
+    CalibrationResult
+        ``history``: ``estimate`` and ``variance`` (M, p), ``ess`` (M,),
+        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics``:
+        ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
+        ``min_distinct``, ``log_evidence``, ``credible_interval``.
+    """
+    options = _options(locals())
+    target = CalibrationTarget(problem, _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale))
+    prior = default_prior(problem)
+    mean = _vector(problem, initial_mean, "initial_mean", prior.mean)
+    cov = _matrix(problem, initial_cov, "initial_cov", prior.cov) * float(initial_scale) ** 2
+    start = Gaussian(mean, cov)
+    rng = problem.rng
+    cloud = start.sample(int(n_particles), rng)
+    process = _process_cov(problem, process_cov)
+    run = bootstrap_filter(
+        target.log_likelihood_at,
+        target.n_poses,
+        cloud,
+        rng,
+        process_cov=process,
+        resampling=resampling,
+        resample_threshold=resample_threshold,
+        collapse_fraction=collapse_fraction,
+        warn=True,
+    )
+    steps = run.collapsed_steps
+    history = {
+        "estimate": problem.expand(run.mean),
+        "variance": problem.expand(run.variance),
+        "ess": run.ess,
+        "n_distinct": run.n_distinct,
+        "resampled": run.resampled,
+    }
+    diagnostics = {
+        "collapsed": run.collapsed,
+        "n_collapsed_steps": int(steps.size),
+        "first_collapse_step": int(steps[0]) if steps.size else None,
+        "collapse_threshold": run.collapse_threshold,
+        "min_distinct": int(run.n_distinct.min()),
+        "final_distinct": int(run.n_distinct[-1]),
+        "median_ess": float(np.median(run.ess)),
+        "log_evidence": run.log_evidence,
+        "likelihood": target.likelihood.describe(),
+        "warnings": (
+            [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
+        ),
+    }
+    return _result(
+        problem, run.particles, run.weights, credible_level=credible_level, history=history, diagnostics=diagnostics, options=options
+    )
+
+
+@register_method("smc")
+def smc(
+    problem: Problem,
+    *,
+    n_particles: int = 1000,
+    prior_mean=None,
+    prior_cov=None,
+    initial_mean=None,
+    initial_cov=None,
+    initial_scale: float = 1.0,
+    noise_cov=MEMOIR_R,
+    likelihood: str = "gaussian",
+    dof: float = 4.0,
+    outlier_fraction: float = 0.05,
+    outlier_scale: float = 100.0,
+    target_ess: float = 0.5,
+    n_moves: int = 2,
+    max_moves: int = 50,
+    move_correlation: float = 0.1,
+    kernel: str = "mixed",
+    resampling: str = "systematic",
+    max_steps: int = 500,
+    credible_level: float = 0.95,
+) -> CalibrationResult:
+    """Posterior of the static deviations by tempered SMC (see :mod:`kincal.particles.smc`).
+
+    Target: ``p(x) Π_k p(y_k | x)``, prior ``N(prior_mean, prior_cov)``.  The
+    particles start from the reference ``q0 = N(initial_mean, initial_scale² ·
+    initial_cov)`` (the prior by default; an EKF estimate in ``"ekf+pf"``) and
+    follow the bridge ``q0^{1−λ} (p L)^λ`` to λ = 1 with adaptive steps and
+    random-walk Metropolis moves.  Unlike ``"pf-memoir"`` the data are used once,
+    the parameter stays static and the cloud stays diverse.
+
+    Parameters
+    ----------
+    problem : Problem
+    n_particles : int
+    prior_mean, prior_cov : optional
+        Prior on the identified deviations (vectors/matrices as in
+        ``"pf-memoir"``); default ``N(0, diag(DEFAULT_PRIOR_STD)²)``.
+    initial_mean, initial_cov, initial_scale : optional
+        Reference distribution the particles start from (default: the prior).
+    noise_cov : scalar, (3,) or (3, 3)
+        R [mm²] (covariance, Student-t scale or inlier covariance).
+    likelihood : {"gaussian", "student-t", "outliers"}
+    dof, outlier_fraction, outlier_scale : float
+    target_ess : float
+        ESS fraction kept at each tempering step.
+    n_moves, max_moves : int
+        Least and most Metropolis sweeps per step.
+    move_correlation : float
+        Sweeps stop (between the two bounds) once the moved cloud's correlation
+        with the resampled one, averaged over coordinates, is at most this.
+    kernel : {"mixed", "independent", "random-walk"}
+        Move kernels (see :func:`kincal.particles.smc.smc_sampler`).
+    resampling : {"systematic", "stratified", "multinomial", "residual"}
+    max_steps : int
+        Bound on tempering steps (a warning and ``diagnostics["reached_one"]``
+        False if hit).
+    credible_level : float
+
+    Returns
+    -------
+    CalibrationResult
+        ``history``: ``temperature`` (T+1,), ``ess``, ``acceptance``, ``scale``
+        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics``:
+        ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
+        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``.
+    """
+    options = _options(locals())
+    target = CalibrationTarget(problem, _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale))
+    default = default_prior(problem)
+    prior = Gaussian(
+        _vector(problem, prior_mean, "prior_mean", default.mean), _matrix(problem, prior_cov, "prior_cov", default.cov)
+    )
+    if initial_mean is None and initial_cov is None and float(initial_scale) == 1.0:
+        reference, log_prior = prior, None
+    else:
+        reference = Gaussian(
+            _vector(problem, initial_mean, "initial_mean", prior.mean),
+            _matrix(problem, initial_cov, "initial_cov", prior.cov) * float(initial_scale) ** 2,
+        )
+        log_prior = prior.logpdf
+    run = smc_sampler(
+        target.log_likelihood,
+        reference,
+        problem.rng,
+        n_particles=n_particles,
+        log_prior=log_prior,
+        target_ess=target_ess,
+        n_moves=n_moves,
+        max_moves=max_moves,
+        move_correlation=move_correlation,
+        kernel=kernel,
+        resampling=resampling,
+        max_steps=max_steps,
+    )
+    history = {
+        "temperature": run.temperatures,
+        "ess": run.ess,
+        "acceptance": run.acceptance,
+        "acceptance_independent": run.acceptance_independent,
+        "scale": run.scale,
+        "n_sweeps": run.n_sweeps,
+        "estimate": problem.expand(run.mean),
+        "variance": problem.expand(run.variance),
+    }
+    diagnostics = {
+        "n_steps": int(run.ess.size),
+        "reached_one": run.reached_one,
+        "final_temperature": float(run.temperatures[-1]),
+        "log_evidence": run.log_evidence,
+        "mean_acceptance": _nanmean(run.acceptance),
+        "mean_acceptance_independent": _nanmean(run.acceptance_independent),
+        "n_likelihood_evaluations": run.n_likelihood_evaluations,
+        "likelihood": target.likelihood.describe(),
+        "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
+    }
+    return _result(
+        problem, run.particles, run.weights, credible_level=credible_level, history=history, diagnostics=diagnostics, options=options
+    )
+
+
+def _nanmean(values):
+    values = np.asarray(values, dtype=float)
+    return float(np.nanmean(values)) if np.any(np.isfinite(values)) else None
+
+
+PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
+
+
+@register_method("ekf+pf")
+def ekf_pf(
+    problem: Problem,
+    *,
+    ekf_method: str = "ekf-memoir",
+    ekf_options: dict | None = None,
+    particle_method: str = "pf-memoir",
+    initial_scale: float = 1.0,
+    **particle_options,
+) -> CalibrationResult:
+    """The memoir's pipeline: an EKF, then a particle method started from its result.
+
+    Parameters
+    ----------
+    problem : Problem
+    ekf_method : str
+        Registered Kalman method run first (``"ekf-memoir"``: the memoir's settings).
+    ekf_options : dict, optional
+        Its options.
+    particle_method : {"pf-memoir", "smc"}
+        ``"pf-memoir"`` draws its particles around the EKF estimate and re-runs
+        the same measurements (the memoir's choice: the data are used twice);
+        ``"smc"`` uses the EKF Gaussian as its reference q0 only, so the
+        posterior it samples is ``prior × likelihood``, data used once.
+    initial_scale : float
+        Multiplies the EKF standard deviations for the initial cloud.
+    **particle_options
+        Options of the particle method (not ``initial_mean``/``initial_cov``).
+
+    Returns
+    -------
+    CalibrationResult
+        The particle method's result; ``diagnostics["ekf"]`` holds the EKF
+        estimate, its standard deviations and diagnostics,
+        ``history["ekf_estimate"]`` its estimate (p,).
+    """
+    if particle_method not in PARTICLE_METHODS:
+        raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
+    function = PARTICLE_METHODS[particle_method]
+    allowed = [k for k in inspect.signature(function).parameters if k not in ("problem", "initial_mean", "initial_cov", "initial_scale")]
+    unknown = [k for k in particle_options if k not in allowed]
+    if unknown:
+        raise ValueError(
+            f"particle method {particle_method!r} has no option(s) {', '.join(unknown)}; its options: {', '.join(allowed)}"
+        )
+    ekf = method_function(ekf_method)
+    ekf_options = dict(ekf_options or {})
+    ekf_result = ekf(problem, **ekf_options)
+    if ekf_result.covariance is None:
+        raise ValueError(f"EKF method {ekf_method!r} returned no covariance to spread the particles with")
+    result = function(
+        problem,
+        initial_mean=ekf_result.estimate,
+        initial_cov=ekf_result.covariance,
+        initial_scale=initial_scale,
+        **particle_options,
+    )
+    result.history["ekf_estimate"] = np.asarray(ekf_result.estimate)
+    result.diagnostics["ekf"] = {
+        "method": ekf_method,
+        "estimate": np.asarray(ekf_result.estimate).tolist(),
+        "std": None if ekf_result.std is None else ekf_result.std.tolist(),
+        "diagnostics": ekf_result.diagnostics,
+    }
+    result.options = {
+        "ekf_method": ekf_method,
+        "ekf_options": ekf_options,
+        "particle_method": particle_method,
+        "initial_scale": initial_scale,
+        "particle_options": result.options,
+    }
+    return result
