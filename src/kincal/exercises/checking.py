@@ -1,0 +1,496 @@
+"""Checking a student's function against a reference, with messages a student can act on.
+
+The function name is the contract (as in Tedrake's manipulation exercises): an
+exercise asks for, say, ``craig_link_transform(alpha, a, theta, d)``; its
+checker calls the student's function on seeded inputs, calls the reference on
+the same inputs, and compares the two with tolerances.  When they differ the
+checker says *what was expected, what came back and where they differ*, and
+tries to recognise the usual mistakes:
+
+* ``NotImplementedError`` from the stub → "not implemented yet";
+* another exception → its type and message, and the inputs that caused it;
+* ``None`` returned (a forgotten ``return``), a wrong type (list of lists is
+  fine, a string is not; float indexes where integers are needed);
+* a wrong shape — and, when the result is the transpose of the expected one,
+  "looks transposed";
+* NaN or infinite entries;
+* a value mismatch: the largest difference and the index where it occurs; the
+  whole result off by a constant factor: ``-1`` (sign error), ``180/π ≈ 57.3``
+  or ``π/180`` (degrees vs radians), ``1000`` or ``1/1000`` (mm vs m), 2 or 1/2;
+* exercise-specific mistakes: alternative functions (the standard instead of
+  the modified DH transform, the memoir's misprint …) whose output the
+  student's result matches — see :class:`Mistake`.
+
+:func:`check` returns a :class:`CheckResult` that prints as a short report in
+a notebook (plain text and HTML) and has :meth:`CheckResult.assert_passes`
+for tests and scripts.
+"""
+
+from __future__ import annotations
+
+import copy
+import html
+import inspect
+import math
+import re
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "Case",
+    "CheckResult",
+    "ExerciseFailure",
+    "Mistake",
+    "check",
+    "compare",
+    "describe_value",
+]
+
+#: Constant factors recognised as unit or bookkeeping mistakes, with what they suggest.
+FACTOR_HINTS = (
+    (-1.0, "the sign is flipped everywhere (a sign error: check the order of a subtraction or a cross product)"),
+    (180.0 / math.pi, "it is 180/π ≈ 57.3 times the expected one: degrees where radians are expected"),
+    (math.pi / 180.0, "it is π/180 ≈ 1/57.3 of the expected one: radians converted to degrees twice, "
+                      "or a derivative per degree instead of per radian"),
+    (1000.0, "it is 1000 times the expected one: a unit mix-up (m vs mm, or mm vs µm)"),
+    (1e-3, "it is 1/1000 of the expected one: a unit mix-up (mm vs m)"),
+    (2.0, "it is exactly twice the expected one: a factor 2 too many"),
+    (0.5, "it is exactly half the expected one: a factor 2 missing"),
+)
+
+
+class ExerciseFailure(AssertionError):
+    """Raised by :meth:`CheckResult.assert_passes` when a check fails."""
+
+
+@dataclass(frozen=True)
+class Case:
+    """One set of inputs for the function under test.
+
+    Attributes
+    ----------
+    args : tuple
+        Positional arguments.
+    kwargs : dict
+        Keyword arguments.
+    label : str
+        Short description shown in messages ("random link, seed 3").
+    expected : object, optional
+        Known correct output; when given, the reference is not called.
+    """
+
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    label: str = ""
+    expected: Any = None
+
+    def call(self, function):
+        """Call ``function`` on deep copies of the inputs (so mutations are detectable)."""
+        return function(*copy.deepcopy(self.args), **copy.deepcopy(self.kwargs))
+
+    def signature(self, name: str, parameter_names: Sequence[str] | None = None) -> str:
+        """``name(arg=…, …)`` with the inputs in short form, for messages."""
+        names = list(parameter_names or [])
+        parts = []
+        for k, value in enumerate(self.args):
+            key = names[k] if k < len(names) else None
+            parts.append((f"{key}=" if key else "") + describe_value(value, short=True))
+        parts += [f"{key}={describe_value(value, short=True)}" for key, value in self.kwargs.items()]
+        return f"{name}({', '.join(parts)})"
+
+
+@dataclass(frozen=True)
+class Mistake:
+    """A known wrong answer: if the student's output matches ``function``'s, say ``message``.
+
+    ``function`` takes the same arguments as the function under test.
+    """
+
+    function: Callable
+    message: str
+
+
+@dataclass
+class CheckResult:
+    """Outcome of :func:`check`; prints as a report in a notebook.
+
+    Attributes
+    ----------
+    name : str
+        Name of the function checked.
+    passed : bool
+    n_passed, n_cases : int
+        Cases passed before the first failure, and cases in all.
+    message : str
+        Empty when passed; otherwise what went wrong, student-friendly.
+    kind : str
+        ``"passed"``, ``"not-implemented"``, ``"exception"``, ``"none"``,
+        ``"type"``, ``"shape"``, ``"transpose"``, ``"nan"``, ``"value"``,
+        ``"factor"``, ``"mistake"``, ``"mutation"``, ``"style"``.
+    case : Case or None
+        The failing case: ``your_function(*result.case.args, **result.case.kwargs)``
+        reproduces it.
+    expected, got : object
+        The reference output and the student's output on the failing case.
+    """
+
+    name: str
+    passed: bool
+    n_passed: int
+    n_cases: int
+    message: str = ""
+    kind: str = "passed"
+    case: Case | None = None
+    expected: Any = None
+    got: Any = None
+
+    def __bool__(self) -> bool:
+        return self.passed
+
+    def headline(self) -> str:
+        if self.passed:
+            return f"✓ {self.name}: all {self.n_cases} test cases pass."
+        if self.kind == "not-implemented":
+            return f"✗ {self.name}: not implemented yet."
+        return f"✗ {self.name}: failed test case {self.n_passed + 1} of {self.n_cases}."
+
+    def __str__(self) -> str:
+        return self.headline() + ("" if self.passed else "\n" + self.message)
+
+    def __repr__(self) -> str:
+        return str(self)
+
+    def _repr_html_(self) -> str:
+        colour = "#1a7f37" if self.passed else "#b42318"
+        body = "" if self.passed else f"<pre style='white-space: pre-wrap; margin: 0.3em 0 0 0'>{html.escape(self.message)}</pre>"
+        return (f"<div style='border-left: 4px solid {colour}; padding: 0.3em 0.8em'>"
+                f"<strong style='color: {colour}'>{html.escape(self.headline())}</strong>{body}</div>")
+
+    def assert_passes(self) -> "CheckResult":
+        """Raise :class:`ExerciseFailure` with the report unless the check passed."""
+        if not self.passed:
+            raise ExerciseFailure(str(self))
+        return self
+
+
+# ---------------------------------------------------------------------------
+# Formatting
+# ---------------------------------------------------------------------------
+
+
+def describe_value(value, *, short: bool = False) -> str:
+    """A compact text form of a value: numbers to 6 significant digits, arrays summarised."""
+    if isinstance(value, (bool, np.bool_)):
+        return repr(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.6g}"
+    if isinstance(value, np.ndarray):
+        if short and value.size > 6:
+            return f"array(shape={value.shape}, dtype={value.dtype})"
+        with np.printoptions(precision=6, suppress=False, threshold=30, edgeitems=3, linewidth=100):
+            text = np.array2string(value, separator=", ")
+        return text if value.ndim else text
+    if isinstance(value, tuple) and not short:
+        return "(" + ", ".join(describe_value(v) for v in value) + ("," if len(value) == 1 else "") + ")"
+    if isinstance(value, dict) and not short:
+        return "{" + ", ".join(f"{k!r}: {describe_value(v)}" for k, v in value.items()) + "}"
+    text = repr(value)
+    return text if len(text) <= 80 or not short else text[:77] + "..."
+
+
+def _index(idx) -> str:
+    return "[" + ", ".join(str(int(i)) for i in idx) + "]" if len(idx) else "(scalar)"
+
+
+# ---------------------------------------------------------------------------
+# Comparison
+# ---------------------------------------------------------------------------
+
+
+@dataclass
+class _Diff:
+    kind: str
+    message: str
+
+
+def _as_array(value, what: str):
+    """``np.asarray(value)`` or a :class:`_Diff` explaining why it is not numeric."""
+    if value is None:
+        return _Diff("none", f"{what} is None. Did you forget a `return` statement?")
+    if isinstance(value, (str, bytes, dict, set)):
+        return _Diff("type", f"{what} is a {type(value).__name__} ({describe_value(value, short=True)}); "
+                             "expected numbers (a float or a numpy array).")
+    try:
+        arr = np.asarray(value)
+    except Exception:  # ragged lists and the like
+        return _Diff("type", f"{what} could not be turned into a numpy array: {describe_value(value, short=True)}.")
+    if arr.dtype.kind not in "biuf":
+        return _Diff("type", f"{what} has dtype {arr.dtype} ({type(value).__name__}); expected numbers. "
+                             "Return a numpy array of floats (or of integers for indexes).")
+    return arr
+
+
+def _factor_of(got: np.ndarray, expected: np.ndarray, rtol: float, atol: float):
+    """The constant c with got ≈ c · expected (tolerances scaled), or None."""
+    e2 = float(np.sum(expected * expected))
+    if e2 == 0.0 or not np.all(np.isfinite(got)):
+        return None
+    c = float(np.sum(got * expected)) / e2
+    if np.allclose(got, c * expected, rtol=max(rtol, 1e-6), atol=atol * max(1.0, abs(c))):
+        return c
+    return None
+
+
+def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str = "Your result") -> _Diff | None:
+    """Compare one output with the expected one; ``None`` if they agree, else a diagnosis.
+
+    Handles numbers and arrays, and recursively tuples (an output per entry)
+    and dicts (an output per key).
+    """
+    if isinstance(expected, dict):
+        if not isinstance(got, dict):
+            return _Diff("type", f"{what} should be a dict with keys {sorted(expected)}; got "
+                                 f"{type(got).__name__}: {describe_value(got, short=True)}.")
+        missing = [k for k in expected if k not in got]
+        if missing:
+            return _Diff("type", f"{what} is missing the key(s) {missing} (expected keys: {list(expected)}).")
+        for key, value in expected.items():
+            diff = compare(got[key], value, rtol=rtol, atol=atol, what=f"{what}[{key!r}]")
+            if diff:
+                return diff
+        return None
+    if isinstance(expected, tuple):
+        if not isinstance(got, (tuple, list)) or len(got) != len(expected):
+            n = len(got) if isinstance(got, (tuple, list)) else "one value"
+            return _Diff("type", f"{what} should be a tuple of {len(expected)} values, got "
+                                 f"{n if isinstance(n, str) else f'{n} value(s)'} ({type(got).__name__}).")
+        names = getattr(expected, "_fields", None)
+        for k, (g, e) in enumerate(zip(got, expected)):
+            label = f"{what}, output {k + 1} of {len(expected)}" + (f" ({names[k]})" if names else "")
+            diff = compare(g, e, rtol=rtol, atol=atol, what=label)
+            if diff:
+                return diff
+        return None
+    exp = np.asarray(expected)
+    arr = _as_array(got, what)
+    if isinstance(arr, _Diff):
+        return arr
+    if exp.dtype.kind in "iu" and arr.dtype.kind not in "iu":
+        return _Diff("type", f"{what} has dtype {arr.dtype}, but integer indexes are expected "
+                             f"(numpy cannot index with floats). Convert with `.astype(int)` if the values are right.")
+    if arr.shape != exp.shape:
+        if exp.ndim == 0:
+            return _Diff("shape", f"{what} should be a single number, but it has shape {arr.shape}. "
+                                  "Use float(...) or .item() to return a scalar.")
+        msg = f"{what} has shape {arr.shape}, but shape {exp.shape} is expected."
+        if arr.ndim == 2 and arr.shape == exp.shape[::-1] and np.allclose(arr.T, exp, rtol=rtol, atol=atol):
+            return _Diff("transpose", msg + " It equals the transpose of the expected result: "
+                                            "return its transpose (.T), or check the order of your indexes.")
+        if arr.size == exp.size:
+            msg += f" It has the right number of entries ({exp.size}); check how you build or reshape it."
+        return _Diff("shape", msg)
+    if exp.dtype.kind == "b" or arr.dtype.kind == "b":
+        bad = np.argwhere(arr != exp)
+        if bad.size:
+            i = tuple(bad[0])
+            return _Diff("value", f"{what} differs at index {_index(i)}: expected {exp[i]!r}, got {arr[i]!r}.")
+        return None
+    arr = arr.astype(float)
+    expf = exp.astype(float)
+    bad_finite = ~np.isfinite(arr) & np.isfinite(expf)
+    if bad_finite.any():
+        i = tuple(np.argwhere(bad_finite)[0])
+        return _Diff("nan", f"{what} contains {arr[i]} at index {_index(i)} ({int(bad_finite.sum())} non-finite "
+                            f"entr{'y' if bad_finite.sum() == 1 else 'ies'} in all), where {describe_value(expf[i])} "
+                            "is expected. Look for a division by zero, the log of zero, or exp of a large number "
+                            "(overflow): subtract the largest value before exponentiating.")
+    if np.allclose(arr, expf, rtol=rtol, atol=atol, equal_nan=True):
+        return None
+    if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.allclose(arr.T, expf, rtol=rtol, atol=atol):
+        return _Diff("transpose", f"{what} is the transpose of the expected result. "
+                                  "Swap rows and columns (.T), or check the order of your indexes.")
+    excess = np.abs(arr - expf) - (atol + rtol * np.abs(expf))
+    worst = tuple(np.unravel_index(int(np.nanargmax(excess)), arr.shape)) if arr.ndim else ()
+    n_bad = int(np.sum(excess > 0))
+    where = (f"The largest difference is {abs(arr[worst] - expf[worst]):.6g} at index {_index(worst)}: "
+             f"expected {describe_value(expf[worst])}, got {describe_value(arr[worst])}"
+             if arr.ndim else f"Expected {describe_value(float(expf))}, got {describe_value(float(arr))}"
+                              f" (difference {abs(float(arr) - float(expf)):.6g})")
+    count = f" ({n_bad} of {arr.size} entries are off)" if arr.ndim else ""
+    tolerance = f"Tolerance: |got − expected| ≤ {atol:g} + {rtol:g}·|expected|."
+    c = _factor_of(arr, expf, rtol, atol)
+    if c is not None:
+        for factor, hint in FACTOR_HINTS:
+            if math.isclose(c, factor, rel_tol=1e-4):
+                return _Diff("factor", f"{what} is off: {hint}. {where}.")
+    elif arr.ndim and n_bad < arr.size:
+        # Only some entries are off: are they all off by the same factor (e.g. the lengths in m, not mm)?
+        off = excess > 0
+        if np.all(expf[off] != 0):
+            ratios = arr[off] / expf[off]
+            for factor, hint in FACTOR_HINTS:
+                if np.allclose(ratios, factor, rtol=1e-4):
+                    indexes = ", ".join(_index(i) for i in np.argwhere(off)[:6]) + (" …" if n_bad > 6 else "")
+                    return _Diff("factor", f"{what} is off in {n_bad} of {arr.size} entries ({indexes}), and in "
+                                           f"those {hint}. {where}.")
+    message = f"{what} does not match. {where}{count}. {tolerance}"
+    if c is not None and abs(c) > 0:
+        message += f" Your result is {c:.6g} times the expected one everywhere: a missing constant factor?"
+    return _Diff("value", message)
+
+
+# ---------------------------------------------------------------------------
+# The checker
+# ---------------------------------------------------------------------------
+
+
+_INVERSE_PATTERN = re.compile(r"\b(inv|pinv)\s*\(|\*\*\s*\(?\s*-\s*1\b")
+
+
+def _code_of(function) -> str | None:
+    try:
+        return inspect.getsource(function)
+    except (OSError, TypeError):
+        return None
+
+
+def _strip_comments(source: str) -> str:
+    out = []
+    for line in source.splitlines():
+        out.append(line.split("#", 1)[0])
+    text = "\n".join(out)
+    return re.sub(r'("""|\'\'\')(.*?)\1', "", text, flags=re.S)
+
+
+def _parameter_names(function) -> list[str]:
+    try:
+        return [p.name for p in inspect.signature(function).parameters.values()]
+    except (TypeError, ValueError):
+        return []
+
+
+def _same(a, b) -> bool:
+    """Exact equality of inputs before and after a call (arrays, tuples, dicts, numbers)."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    try:
+        return bool(a == b) or (a != a and b != b)
+    except Exception:
+        return True
+
+
+def check(
+    student_function: Callable,
+    reference: Callable | None,
+    cases: Sequence[Case],
+    *,
+    rtol: float = 1e-9,
+    atol: float = 1e-12,
+    name: str | None = None,
+    mistakes: Sequence[Mistake] = (),
+    forbid_inverse: bool = False,
+    validate: Callable[[Any, Case], str | None] | None = None,
+    hints: dict[str, str] | None = None,
+    parameter_names: Sequence[str] | None = None,
+) -> CheckResult:
+    """Call ``student_function`` on every case and compare it with ``reference``.
+
+    Parameters
+    ----------
+    student_function : callable
+        The student's implementation.
+    reference : callable or None
+        Correct implementation with the same signature; may be None when
+        every case carries its ``expected`` output.
+    cases : sequence of Case
+        Seeded inputs (build them with ``np.random.default_rng(seed)``).
+    rtol, atol : float
+        Tolerances of the comparison, as in :func:`numpy.allclose`.
+    name : str, optional
+        Function name shown in messages (default: the reference's name).
+    mistakes : sequence of Mistake
+        Known wrong answers to recognise (checked after a mismatch).
+    forbid_inverse : bool
+        Fail if the student's source calls ``inv``/``pinv`` or raises to the
+        power −1 (the course asks for a solve or a Cholesky factorisation).
+    validate : callable ``(output, case) -> str | None``, optional
+        Extra requirement on a matching output (e.g. symmetry); returns a
+        failure message or None.
+    hints : dict, optional
+        Extra advice appended to a failure of the given kind
+        (``{"shape": "A homogeneous transform is 4x4 …"}``).
+    parameter_names : sequence of str, optional
+        Argument names shown in messages (default: the reference's, else the
+        student's).
+
+    Returns
+    -------
+    CheckResult
+    """
+    if not callable(student_function):
+        return CheckResult(name or "function", False, 0, len(cases), kind="type",
+                           message=f"The checker needs your function itself, got {type(student_function).__name__}: "
+                                   f"{describe_value(student_function, short=True)}. Pass the function name without "
+                                   "calling it, e.g. check_x(x), not check_x(x()).")
+    name = name or getattr(reference, "__name__", None) or getattr(student_function, "__name__", "function")
+    hints = hints or {}
+    n = len(cases)
+    if parameter_names is None:
+        parameter_names = _parameter_names(reference if reference is not None else student_function)
+
+    def fail(k, kind, message, case=None, expected=None, got=None):
+        if kind in hints:
+            message += "\nHint: " + hints[kind]
+        if case is not None and kind != "not-implemented":
+            message = f"Test case {k + 1} ({case.label or 'seeded input'}): {case.signature(name, parameter_names)}\n" + message
+            own = getattr(student_function, "__name__", name)
+            message += (f"\nTo reproduce: {name if own == '<lambda>' else own}(*result.case.args, "
+                        "**result.case.kwargs) where `result` is what this checker returned.")
+        return CheckResult(name, False, k, n, message=message, kind=kind, case=case, expected=expected, got=got)
+
+    if forbid_inverse:
+        source = _code_of(student_function)
+        if source is not None and _INVERSE_PATTERN.search(_strip_comments(source)):
+            return fail(0, "style", "Your code forms an explicit matrix inverse (inv, pinv or **-1). Solve the linear "
+                                    "system instead: np.linalg.solve(S, B) or scipy.linalg.cho_solve(cho_factor(S), B) "
+                                    "— faster, and accurate when S is ill-conditioned.")
+
+    for k, case in enumerate(cases):
+        expected = case.expected if case.expected is not None else case.call(reference)
+        args, kwargs = copy.deepcopy(case.args), copy.deepcopy(case.kwargs)
+        try:
+            got = student_function(*args, **kwargs)
+        except NotImplementedError:
+            return fail(k, "not-implemented",
+                        f"`{name}` still raises NotImplementedError: it is the stub. Replace the "
+                        "`raise NotImplementedError(...)` line with your implementation, run that cell, "
+                        "then run this check again.", case)
+        except Exception as exc:  # the student's bug, reported with the inputs that caused it
+            return fail(k, "exception", f"Your function raised {type(exc).__name__}: {exc}", case)
+        if not (_same(args, case.args) and _same(kwargs, case.kwargs)):
+            return fail(k, "mutation", "Your function modified one of its input arrays in place. Work on a copy "
+                                       "(x = x.copy()) or build new arrays (x = x + ..., not x += ...).",
+                        case, expected, got)
+        diff = compare(got, expected, rtol=rtol, atol=atol)
+        if diff is not None:
+            for mistake in mistakes:
+                try:
+                    wrong = case.call(mistake.function)
+                except Exception:
+                    continue
+                if compare(got, wrong, rtol=max(rtol, 1e-9), atol=atol) is None:
+                    return fail(k, "mistake", mistake.message + "\n(" + diff.message + ")", case, expected, got)
+            return fail(k, diff.kind, diff.message, case, expected, got)
+        if validate is not None:
+            problem = validate(got, case)
+            if problem:
+                return fail(k, "value", problem, case, expected, got)
+    return CheckResult(name, True, n, n)

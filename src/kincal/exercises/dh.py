@@ -1,0 +1,171 @@
+"""Checkers for the chapter 1 exercises: DH link transforms and the identification Jacobian.
+
+References: :func:`kincal.transforms.link_transform` (products of elementary
+transforms (I.1)) and :func:`kincal.kinematics.identification_jacobian`
+(analytic (III.7), verified against finite differences) — independent of the
+matrices a student writes out.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.registry import exercise
+from kincal.kinematics import identification_jacobian, joint_frames, smr_positions
+from kincal.robot import rs10n
+from kincal.transforms import link_transform, rot, trans
+
+__all__ = ["check_craig_link_transform", "check_jacobian_columns", "check_standard_dh_transform"]
+
+_TRANSFORM_HINTS = {
+    "shape": "A homogeneous transform (I.1) is 4x4: the 3x3 rotation, the translation column, "
+             "and the bottom row [0, 0, 0, 1].",
+}
+
+
+def _link_cases(seed: int, order) -> list[Case]:
+    """Hand-picked and random link parameters; ``order`` maps (alpha, a, theta, d) to the argument tuple."""
+    rng = np.random.default_rng(seed)
+    robot = rs10n()
+    cases = [Case(order(0.0, 0.0, 0.0, 0.0), label="all zero: the identity")]
+    cases.append(Case(order(0.0, 0.0, 0.0, 100.0), label="pure offset d = 100 mm"))
+    cases.append(Case(order(0.0, 0.0, 0.5, 0.0), label="pure joint rotation θ = 0.5 rad"))
+    cases.append(Case(order(-np.pi / 2, 0.0, 0.0, 0.0), label="pure twist α = −π/2"))
+    cases.append(Case(order(0.0, 100.0, 0.0, 0.0), label="pure length a = 100 mm"))
+    for k, (alpha, a, d, _offset) in enumerate(robot.dh):
+        theta = float(rng.uniform(-np.pi, np.pi))
+        cases.append(Case(order(float(alpha), float(a), theta, float(d)), label=f"RS10N link {k + 1}, random θ"))
+    for k in range(4):
+        alpha, theta = rng.uniform(-np.pi, np.pi, size=2)
+        a, d = rng.uniform(-800.0, 800.0, size=2)
+        cases.append(Case(order(float(alpha), float(a), float(theta), float(d)), label=f"random link {k + 1}, seed {seed}"))
+    return cases
+
+
+def _craig_reference(alpha, a, theta, d):
+    return link_transform("modified", alpha, a, d, theta)
+
+
+def _standard_reference(theta, d, a, alpha):
+    return link_transform("standard", alpha, a, d, theta)
+
+
+@exercise("ex-dh-craig-link", 1, "craig_link_transform", "The Craig link transform (III.1)")
+def check_craig_link_transform(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``craig_link_transform(alpha, a, theta, d) -> (4, 4)`` against RotX(α) TransX(a) RotZ(θ) TransZ(d).
+
+    Parameters
+    ----------
+    student_function : callable
+    seed : int
+        Seed of the random link parameters.
+    """
+    mistakes = [
+        Mistake(lambda alpha, a, theta, d: link_transform("standard", alpha, a, d, theta),
+                "You wrote the standard (distal) DH transform of (I.3)/(I.4), RotZ(θ) TransZ(d) TransX(a) RotX(α). "
+                "Craig's modified transform (III.1), the one of Table 2, applies the x-axis motions first: "
+                "RotX(α_{i-1}) TransX(a_{i-1}) RotZ(θ_i) TransZ(d_i)."),
+        Mistake(lambda alpha, a, theta, d: trans(0, 0, d) @ rot("z", theta) @ trans(a, 0, 0) @ rot("x", alpha),
+                "You multiplied the four elementary transforms in reverse order. The product "
+                "RotX(α) TransX(a) RotZ(θ) TransZ(d) is read left to right, each motion about the axes of the frame "
+                "the previous ones produced."),
+        Mistake(lambda alpha, a, theta, d: _craig_reference(-alpha, a, -theta, d),
+                "Your rotations turn the wrong way: the sine terms have the wrong sign. "
+                "Rot(z, θ) has −sin θ in row 1, column 2 (row 0, column 1 in numpy)."),
+        Mistake(lambda alpha, a, theta, d: _craig_reference(theta, a, alpha, d),
+                "You swapped α and θ: α (the twist) turns about x, θ (the joint angle) about z."),
+        Mistake(lambda alpha, a, theta, d: _craig_reference(np.deg2rad(alpha), a, np.deg2rad(theta), d),
+                "You converted the angles from degrees to radians, but they are already in radians "
+                "(everything in kincal is in mm and rad)."),
+    ]
+    cases = _link_cases(seed, lambda alpha, a, theta, d: (alpha, a, theta, d))
+    return check(student_function, _craig_reference, cases, rtol=1e-9, atol=1e-9,
+                 name="craig_link_transform", mistakes=mistakes, hints=_TRANSFORM_HINTS)
+
+
+def _memoir_misprint(theta, d, a, alpha):
+    """(I.4) as printed: α_i where a_i belongs in the translation column."""
+    T = _standard_reference(theta, d, a, alpha)
+    T[0, 3] = alpha * np.cos(theta)
+    T[1, 3] = alpha * np.sin(theta)
+    return T
+
+
+@exercise("ex-dh-standard-link", 1, "standard_dh_transform", "The standard DH link transform (I.4)")
+def check_standard_dh_transform(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``standard_dh_transform(theta, d, a, alpha) -> (4, 4)`` against RotZ(θ) TransZ(d) TransX(a) RotX(α)."""
+    mistakes = [
+        Mistake(_memoir_misprint,
+                "You copied the misprint of the memoir's (I.4): its translation column reads α_i cos θ_i, "
+                "α_i sin θ_i, but the product (I.3) gives a_i cos θ_i, a_i sin θ_i — a length, not an angle."),
+        Mistake(lambda theta, d, a, alpha: link_transform("modified", alpha, a, d, theta),
+                "You wrote Craig's modified transform (III.1). The standard convention (I.3) moves along z first: "
+                "RotZ(θ_i) TransZ(d_i) TransX(a_i) RotX(α_i)."),
+        Mistake(lambda theta, d, a, alpha: rot("x", alpha) @ trans(a, 0, 0) @ trans(0, 0, d) @ rot("z", theta),
+                "You multiplied the four elementary transforms of (I.3) in reverse order."),
+        Mistake(lambda theta, d, a, alpha: _standard_reference(-theta, d, a, -alpha),
+                "Your rotations turn the wrong way: the sine terms have the wrong sign."),
+        Mistake(lambda theta, d, a, alpha: _standard_reference(np.deg2rad(theta), d, a, np.deg2rad(alpha)),
+                "You converted the angles from degrees to radians, but they are already in radians."),
+    ]
+    cases = _link_cases(seed, lambda alpha, a, theta, d: (theta, d, a, alpha))
+    return check(student_function, _standard_reference, cases, rtol=1e-9, atol=1e-9,
+                 name="standard_dh_transform", mistakes=mistakes, hints=_TRANSFORM_HINTS)
+
+
+def _jacobian_cases(seed: int, n_poses: int = 5) -> list[Case]:
+    """RS10N at random poses and small random deviations; expected columns from the package."""
+    rng = np.random.default_rng(seed)
+    robot = rs10n()
+    n = robot.n_joints
+    cases = []
+    for i in range(1, n + 1):
+        low, high = robot.joint_limits.T
+        q = rng.uniform(low, high, size=(n_poses, n))
+        deviations = np.concatenate([rng.normal(0.0, 0.01, n), rng.normal(0.0, 1.0, 2 * n), rng.normal(0.0, 0.01, n)])
+        frames = joint_frames(robot, q, deviations)
+        p = smr_positions(robot, q, deviations)
+        jac = identification_jacobian(robot, q, deviations)
+        expected = (jac[:, :, 3 * n + i - 1], jac[:, :, 2 * n + i - 1])
+        cases.append(Case((frames, p, i), label=f"RS10N, {n_poses} random poses, joint {i}", expected=expected))
+    return cases
+
+
+@exercise("ex-dh-jacobian-column", 1, "jacobian_columns", "Two columns of the identification Jacobian (III.7)")
+def check_jacobian_columns(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``jacobian_columns(frames, p, i) -> (dp_dtheta (M, 3), dp_dd (M, 3))`` against (III.7)."""
+
+    def previous_frame(frames, p, i):
+        z, o = frames[:, i - 1, :3, 2], frames[:, i - 1, :3, 3]
+        return np.cross(z, p - o), z
+
+    def no_lever_arm(frames, p, i):
+        z = frames[:, i, :3, 2]
+        return np.cross(z, p), z
+
+    def alpha_axis(frames, p, i):
+        x, o = frames[:, i - 1, :3, 0], frames[:, i - 1, :3, 3]
+        return np.cross(x, p - o), x
+
+    def swapped(frames, p, i):
+        z, o = frames[:, i, :3, 2], frames[:, i, :3, 3]
+        return z, np.cross(z, p - o)
+
+    mistakes = [
+        Mistake(previous_frame,
+                "You used the axis z_{i-1} and origin of frame i-1: that is the standard-DH column. In the modified "
+                "convention (III.1), θ_i and d_i act about and along z_i, the z axis of frame i = frames[:, i]."),
+        Mistake(no_lever_arm,
+                "∂p/∂θ_i is z_i × (p − o_i): the lever arm runs from the origin o_i of frame i to the SMR, "
+                "not from the world origin."),
+        Mistake(alpha_axis,
+                "You used the x axis of frame i-1: those are the Δα_{i-1} and Δa_{i-1} columns. Δθ_i and Δd_i "
+                "act about and along z_i."),
+        Mistake(swapped, "Your two outputs are swapped: return (dp_dtheta, dp_dd) in that order."),
+    ]
+    hints = {"shape": "Both outputs are (M, 3): one row per pose, the x, y, z components of ∂p in the world frame. "
+                      "frames[:, i, :3, 2] is the (M, 3) array of the z_i axes."}
+    return check(student_function, None, _jacobian_cases(seed), rtol=1e-9, atol=1e-9,
+                 name="jacobian_columns", mistakes=mistakes, hints=hints,
+                 parameter_names=("frames", "p", "i"))
