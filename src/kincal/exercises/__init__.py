@@ -16,7 +16,11 @@ they differ (:mod:`kincal.exercises.checking`).
 
 from kincal.exercises.checking import Case, CheckResult, ExerciseFailure, Mistake, check
 from kincal.exercises.registry import EXERCISES, NOTEBOOKS, Exercise, exercises_for
-from kincal.exercises import dh  # noqa: F401  (registers the chapter 1 exercises)
+# Importing the chapter modules registers their exercises, in book order.
+from kincal.exercises import dh  # noqa: E402,F401
+from kincal.exercises import kalman  # noqa: E402,F401
+from kincal.exercises import particles  # noqa: E402,F401
+from kincal.exercises import experiments  # noqa: E402,F401
 
 __all__ = ["Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
            "exercises_for"]

@@ -245,7 +245,8 @@ def _factor_of(got: np.ndarray, expected: np.ndarray, rtol: float, atol: float):
     return None
 
 
-def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str = "Your result") -> _Diff | None:
+def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str = "Your result",
+            output_names: Sequence[str] | None = None) -> _Diff | None:
     """Compare one output with the expected one; ``None`` if they agree, else a diagnosis.
 
     Handles numbers and arrays, and recursively tuples (an output per entry)
@@ -268,7 +269,7 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
             n = len(got) if isinstance(got, (tuple, list)) else "one value"
             return _Diff("type", f"{what} should be a tuple of {len(expected)} values, got "
                                  f"{n if isinstance(n, str) else f'{n} value(s)'} ({type(got).__name__}).")
-        names = getattr(expected, "_fields", None)
+        names = output_names or getattr(expected, "_fields", None)
         for k, (g, e) in enumerate(zip(got, expected)):
             label = f"{what}, output {k + 1} of {len(expected)}" + (f" ({names[k]})" if names else "")
             diff = compare(g, e, rtol=rtol, atol=atol, what=label)
@@ -400,6 +401,7 @@ def check(
     validate: Callable[[Any, Case], str | None] | None = None,
     hints: dict[str, str] | None = None,
     parameter_names: Sequence[str] | None = None,
+    output_names: Sequence[str] | None = None,
 ) -> CheckResult:
     """Call ``student_function`` on every case and compare it with ``reference``.
 
@@ -430,6 +432,8 @@ def check(
     parameter_names : sequence of str, optional
         Argument names shown in messages (default: the reference's, else the
         student's).
+    output_names : sequence of str, optional
+        Names of the outputs when the function returns a tuple ("Wm", "Wc").
 
     Returns
     -------
@@ -479,14 +483,14 @@ def check(
             return fail(k, "mutation", "Your function modified one of its input arrays in place. Work on a copy "
                                        "(x = x.copy()) or build new arrays (x = x + ..., not x += ...).",
                         case, expected, got)
-        diff = compare(got, expected, rtol=rtol, atol=atol)
+        diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
         if diff is not None:
             for mistake in mistakes:
                 try:
                     wrong = case.call(mistake.function)
                 except Exception:
                     continue
-                if compare(got, wrong, rtol=max(rtol, 1e-9), atol=atol) is None:
+                if compare(got, wrong, rtol=max(rtol, 1e-9), atol=atol, output_names=output_names) is None:
                     return fail(k, "mistake", mistake.message + "\n(" + diff.message + ")", case, expected, got)
             return fail(k, diff.kind, diff.message, case, expected, got)
         if validate is not None:

@@ -167,5 +167,5 @@ def check_jacobian_columns(student_function, *, seed: int = 0) -> CheckResult:
     hints = {"shape": "Both outputs are (M, 3): one row per pose, the x, y, z components of ∂p in the world frame. "
                       "frames[:, i, :3, 2] is the (M, 3) array of the z_i axes."}
     return check(student_function, None, _jacobian_cases(seed), rtol=1e-9, atol=1e-9,
-                 name="jacobian_columns", mistakes=mistakes, hints=hints,
+                 name="jacobian_columns", mistakes=mistakes, hints=hints, output_names=("dp_dtheta", "dp_dd"),
                  parameter_names=("frames", "p", "i"))

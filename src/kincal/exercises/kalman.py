@@ -1,0 +1,185 @@
+"""Checkers for the chapter 2 exercises: Kalman gain, Joseph update, one EKF update, UKF weights.
+
+References: the solutions of :mod:`kincal.exercises.solutions`, which the
+tests cross-check against filterpy (``KalmanFilter.update``, Joseph form;
+``MerweScaledSigmaPoints``) and against :mod:`kincal.kalman` when present.
+Cases are random well-conditioned problems plus the memoir's own: 24 DH
+deviations, P = 1e-4·I24, R = 1e-4·I3 and H the RS10N identification
+Jacobian (III.7) at a random pose.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.exercises import solutions
+from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.registry import exercise
+from kincal.kinematics import identification_jacobian
+from kincal.robot import rs10n
+
+__all__ = ["check_ekf_update", "check_joseph_update", "check_kalman_gain", "check_ukf_weights"]
+
+
+def _spd(rng, n, scale=1.0):
+    """A random symmetric positive-definite matrix (n, n), condition number of order 10."""
+    A = rng.normal(size=(n, n))
+    return scale * (A @ A.T / n + 0.5 * np.eye(n))
+
+
+def _problems(seed: int):
+    """Dicts x, P, z, hx, H, R: random (n, m) problems and the memoir's 24-parameter one."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for n, m in ((1, 1), (2, 1), (4, 3), (6, 3), (5, 5)):
+        x = rng.normal(size=n)
+        P = _spd(rng, n)
+        H = rng.normal(size=(m, n))
+        R = _spd(rng, m, 0.1)
+        hx = H @ x + 0.1 * rng.normal(size=m)  # a nonlinear h: h(x) differs from H x
+        z = hx + rng.normal(size=m)
+        out.append((f"random n={n}, m={m}, seed {seed}", dict(x=x, P=P, z=z, hx=hx, H=H, R=R)))
+    robot = rs10n()
+    low, high = robot.joint_limits.T
+    q = rng.uniform(low, high)
+    H = identification_jacobian(robot, q)[0]  # (3, 24)
+    x = np.zeros(24)
+    hx = rng.normal(0.0, 1.0, 3)  # position error predicted by the current estimate [mm]
+    z = hx + rng.normal(0.0, 0.5, 3)
+    out.append(("memoir: RS10N, P = 1e-4 I24, R = 1e-4 I3", dict(x=x, P=1e-4 * np.eye(24), z=z, hx=hx, H=H,
+                                                                 R=1e-4 * np.eye(3))))
+    return out
+
+
+def _exactly_symmetric(name):
+    def validate(output, case):
+        P = np.asarray(output[1] if isinstance(output, tuple) else output, dtype=float)
+        gap = float(np.max(np.abs(P - P.T)))
+        if gap > 0.0:
+            return (f"Your {name} has the right values but is not exactly symmetric (max |P − Pᵀ| = {gap:.3g}). "
+                    "Rounding makes matrix products slightly asymmetric, and the asymmetry grows over thousands of "
+                    "updates: return 0.5 * (P + P.T).")
+        return None
+
+    return validate
+
+
+@exercise("ex-kalman-gain", 2, "kalman_gain", "The Kalman gain with a solve, not an inverse (III.10)")
+def check_kalman_gain(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``kalman_gain(P, H, R) -> K (n, m)``; the code must not form an inverse."""
+    cases = [Case((p["P"], p["H"], p["R"]), label=label) for label, p in _problems(seed)]
+
+    def without_prior_term(P, H, R):
+        return np.linalg.solve(R, H @ P).T
+
+    def without_P(P, H, R):
+        return np.linalg.solve(H @ P @ H.T + R, H).T
+
+    mistakes = [
+        Mistake(without_prior_term, "You used R alone where the innovation covariance S = H P Hᵀ + R belongs."),
+        Mistake(without_P, "K = P Hᵀ S⁻¹: the factor P is missing in front of Hᵀ."),
+    ]
+    hints = {"shape": "K maps a measurement (m,) to a state correction (n,): its shape is (n, m) = (len(P), len(R))."}
+    return check(student_function, solutions.kalman_gain, cases, rtol=1e-8, atol=1e-12, name="kalman_gain",
+                 mistakes=mistakes, forbid_inverse=True, hints=hints)
+
+
+@exercise("ex-kalman-joseph", 2, "joseph_update", "The Joseph-form covariance update")
+def check_joseph_update(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``joseph_update(P, K, H, R) -> P_new (n, n)`` with optimal *and* perturbed gains."""
+    rng = np.random.default_rng(seed + 1000)
+    cases = []
+    for label, p in _problems(seed):
+        K = solutions.kalman_gain(p["P"], p["H"], p["R"])
+        cases.append(Case((p["P"], K, p["H"], p["R"]), label=label + ", optimal gain"))
+        K_off = K * (1.0 + 0.3 * rng.normal(size=K.shape))
+        cases.append(Case((p["P"], K_off, p["H"], p["R"]), label=label + ", perturbed (suboptimal) gain"))
+
+    def short_form(P, K, H, R):
+        return (np.eye(len(P)) - K @ H) @ P
+
+    def no_noise_term(P, K, H, R):
+        A = np.eye(len(P)) - K @ H
+        return A @ P @ A.T
+
+    mistakes = [
+        Mistake(short_form,
+                "You wrote the short form (III.12), (I − K H) P. It equals the Joseph form only for the optimal "
+                "gain; here the gain is perturbed (as rounding, or a tuned gain, perturbs it). The Joseph form "
+                "(I − K H) P (I − K H)ᵀ + K R Kᵀ is right for any K and stays positive semi-definite."),
+        Mistake(no_noise_term, "The measurement-noise term + K R Kᵀ is missing."),
+    ]
+    return check(student_function, solutions.joseph_update, cases, rtol=1e-8, atol=1e-12, name="joseph_update",
+                 mistakes=mistakes, validate=_exactly_symmetric("covariance"))
+
+
+@exercise("ex-kalman-ekf-update", 2, "ekf_update", "One EKF measurement update (III.10)–(III.12)")
+def check_ekf_update(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``ekf_update(x, P, z, hx, H, R) -> (x_new, P_new)`` (Joseph form, no inverse)."""
+    keys = ("x", "P", "z", "hx", "H", "R")
+    cases = [Case(tuple(p[k] for k in keys), label=label) for label, p in _problems(seed)]
+
+    def linear_prediction(x, P, z, hx, H, R):
+        return solutions.ekf_update(x, P, z, H @ x, H, R)
+
+    def flipped_innovation(x, P, z, hx, H, R):
+        return solutions.ekf_update(x, P, hx - (z - hx), hx, H, R)
+
+    def prior_covariance(x, P, z, hx, H, R):
+        return solutions.ekf_update(x, P, z, hx, H, R)[0], P
+
+    mistakes = [
+        Mistake(linear_prediction,
+                "Your innovation uses H x, as (II.16) prints it. An EKF compares the measurement with the "
+                "nonlinear prediction h(x) — the argument hx — and uses H only for the gain and the covariance."),
+        Mistake(flipped_innovation, "The innovation has the wrong sign: it is z − h(x), measured minus predicted."),
+        Mistake(prior_covariance, "You returned the prior covariance P unchanged: a measurement must shrink it."),
+    ]
+    return check(student_function, solutions.ekf_update, cases, rtol=1e-8, atol=1e-12, name="ekf_update",
+                 mistakes=mistakes, forbid_inverse=True, validate=_exactly_symmetric("P_new"),
+                 output_names=("x_new", "P_new"))
+
+
+@exercise("ex-kalman-ukf-weights", 2, "ukf_weights", "The unscented-transform weights (II.24)–(II.38)")
+def check_ukf_weights(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``ukf_weights(L, alpha, beta, kappa) -> (Wm (2L+1,), Wc (2L+1,))``."""
+    rng = np.random.default_rng(seed)
+    cases = [
+        Case((1, 1.0, 2.0, 0.0), label="L = 1, α = 1, β = 2, κ = 0"),
+        Case((3, 1.0, 2.0, 0.0), label="L = 3, α = 1, β = 2, κ = 0"),
+        Case((2, 0.5, 2.0, 1.0), label="L = 2, α = 0.5, β = 2, κ = 1"),
+        Case((24, 1.0, 2.0, 0.0), label="the memoir's L = 24, κ = 0"),
+        Case((24, 1.0, 2.0, 3.0 - 24), label="the memoir's L = 24, κ = 3 − L (parameter estimation)"),
+        Case((5, 1e-3, 2.0, 0.0), label="L = 5, small α = 1e-3 (Wan & van der Merwe)"),
+    ]
+    for _ in range(3):
+        L = int(rng.integers(1, 30))
+        cases.append(Case((L, float(rng.uniform(0.2, 1.0)), float(rng.uniform(0.0, 3.0)), float(rng.uniform(0.0, 3.0))),
+                          label=f"random L, α, β, κ, seed {seed}"))
+
+    def no_correction(L, alpha, beta, kappa):
+        Wm, _ = solutions.ukf_weights(L, alpha, beta, kappa)
+        return Wm, Wm.copy()
+
+    def swapped(L, alpha, beta, kappa):
+        Wm, Wc = solutions.ukf_weights(L, alpha, beta, kappa)
+        return Wc, Wm
+
+    def lambda_without_minus_L(L, alpha, beta, kappa):
+        lam = alpha**2 * (L + kappa)
+        Wm = np.full(2 * L + 1, 1.0 / (2.0 * (L + lam)))
+        Wc = Wm.copy()
+        Wm[0] = lam / (L + lam)
+        Wc[0] = lam / (L + lam) + 1.0 - alpha**2 + beta
+        return Wm, Wc
+
+    mistakes = [
+        Mistake(no_correction, "Your W0(c) equals W0(m): the covariance weight of the centre point has the extra "
+                               "term 1 − α² + β, W0(c) = λ/(L + λ) + 1 − α² + β."),
+        Mistake(swapped, "Your two outputs are swapped: return (Wm, Wc)."),
+        Mistake(lambda_without_minus_L, "λ = α² (L + κ) − L: the − L is missing."),
+    ]
+    hints = {"shape": "There are 2L + 1 sigma points, so 2L + 1 weights of each kind (the memoir's '2(L + 1)' "
+                      "columns are a misprint)."}
+    return check(student_function, solutions.ukf_weights, cases, rtol=1e-10, atol=1e-12, name="ukf_weights",
+                 mistakes=mistakes, hints=hints, output_names=("Wm", "Wc"))

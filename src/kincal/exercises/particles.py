@@ -1,0 +1,157 @@
+"""Checkers for the chapter 3 exercises: systematic resampling, ESS, one tempering step.
+
+References: :mod:`kincal.particles` — ``systematic_resample(weights, rng)``
+(driven here by a generator stand-in that returns the student's ``u``),
+``effective_sample_size`` with ``normalize_log_weights``, and
+``next_temperature``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.registry import exercise
+from kincal.particles import effective_sample_size, normalize_log_weights
+from kincal.particles import next_temperature as _package_next_temperature
+from kincal.particles import systematic_resample as _package_systematic_resample
+
+__all__ = ["check_ess_from_log_weights", "check_next_temperature", "check_systematic_resample"]
+
+
+class _FixedUniform:
+    """Stands in for a Generator whose single ``random()`` draw is ``u``."""
+
+    def __init__(self, u: float):
+        self.u = float(u)
+
+    def random(self, size=None):
+        return self.u if size is None else np.full(size, self.u)
+
+
+def _systematic_reference(weights, u):
+    return _package_systematic_resample(weights, _FixedUniform(u))
+
+
+@exercise("ex-pf-systematic", 3, "systematic_resample", "Systematic resampling with an explicit uniform draw")
+def check_systematic_resample(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``systematic_resample(weights, u) -> indexes (N,)`` (integers)."""
+    rng = np.random.default_rng(seed)
+    cases = [
+        Case((np.full(4, 0.25), 0.5), label="uniform weights: every particle once"),
+        Case((np.array([0.0, 0.0, 1.0, 0.0]), 0.3), label="all the weight on particle 2"),
+        Case((np.array([0.0, 0.5, 0.5]), 0.0), label="u = 0 and a zero-weight first particle"),
+        Case((np.array([0.1, 0.2, 0.3, 0.4]), 0.99), label="u close to 1"),
+    ]
+    for n in (1, 7, 50, 500):
+        w = rng.dirichlet(np.full(n, 0.5))
+        cases.append(Case((w, float(rng.random())), label=f"N = {n}, random weights, seed {seed}"))
+
+    def counts(weights, u):
+        return np.bincount(_systematic_reference(weights, u), minlength=len(weights))
+
+    def left(weights, u):
+        positions = (np.arange(len(weights)) + u) / len(weights)
+        return np.searchsorted(np.cumsum(weights), positions, side="left")
+
+    def unscaled_offset(weights, u):
+        positions = np.arange(len(weights)) / len(weights) + u
+        return np.searchsorted(np.cumsum(weights), positions, side="right")
+
+    mistakes = [
+        Mistake(counts, "You returned how many copies each particle gets. Return instead the ancestor index of each "
+                        "new particle — e.g. np.repeat(np.arange(N), counts) — so that particles[indexes] resamples."),
+        Mistake(left, "A particle with zero weight was selected: with side='left', searchsorted picks particle i when "
+                      "the position equals cumsum(w)[i]; use side='right' (cumsum(w)[i-1] ≤ position < cumsum(w)[i])."),
+        Mistake(unscaled_offset, "The positions are (k + u) / N: the offset u is divided by N too, so they stay "
+                                 "inside [0, 1)."),
+    ]
+    hints = {"shape": "One index per new particle: as many indexes as weights, N.",
+             "value": "Each position (k + u)/N, k = 0 … N−1, picks the first particle i whose cumulative weight "
+                      "cumsum(w)[i] exceeds it."}
+    return check(student_function, _systematic_reference, cases, rtol=0.0, atol=0.0, name="systematic_resample",
+                 mistakes=mistakes, hints=hints)
+
+
+def _ess_reference(log_weights):
+    return effective_sample_size(normalize_log_weights(log_weights)[0])
+
+
+@exercise("ex-pf-ess", 3, "ess_from_log_weights", "The effective sample size, from log-weights")
+def check_ess_from_log_weights(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``ess_from_log_weights(log_weights) -> float``, including log-weights far below −745."""
+    rng = np.random.default_rng(seed)
+    cases = [
+        Case((np.zeros(10),), label="equal weights: ESS = N"),
+        Case((np.log(np.array([0.7, 0.1, 0.1, 0.1])),), label="normalised weights, in logs"),
+        Case((rng.normal(0.0, 1.0, 20),), label=f"N = 20, log-weights ~ N(0, 1), seed {seed}"),
+        Case((np.array([0.0, -np.inf, -1.0, -2.0]),), label="a zero weight (log-weight −inf)"),
+        Case((rng.normal(0.0, 30.0, 100),), label=f"N = 100, widely spread log-weights (σ = 30), seed {seed}"),
+        Case((-1e4 + rng.normal(0.0, 1.0, 50),), label="log-likelihoods near −1e4: exp underflows to 0"),
+        Case((1e3 + rng.normal(0.0, 1.0, 50),), label="log-weights near +1000: exp overflows to inf"),
+    ]
+
+    def sum_of_squares(log_weights):
+        w = np.exp(log_weights - np.max(log_weights))
+        w = w / w.sum()
+        return float(np.sum(w**2))
+
+    def unnormalised(log_weights):
+        w = np.exp(log_weights - np.max(log_weights))
+        return float(1.0 / np.sum(w**2))
+
+    def fraction(log_weights):
+        return _ess_reference(log_weights) / len(log_weights)
+
+    mistakes = [
+        Mistake(sum_of_squares, "You returned Σ w_i², which is 1/ESS: the ESS is 1 / Σ w_i²."),
+        Mistake(unnormalised, "The weights must be normalised (divided by their sum) before 1 / Σ w_i²."),
+        Mistake(fraction, "You returned ESS / N; return the ESS itself (between 1 and N)."),
+    ]
+    hints = {"nan": "Work in the log domain: w = exp(lw − max(lw)) is at most 1 and at least one entry is exactly 1, "
+                    "so nothing overflows and the sum is never 0; then normalise (the log-sum-exp trick, (III.21))."}
+    return check(student_function, _ess_reference, cases, rtol=1e-9, atol=1e-12, name="ess_from_log_weights",
+                 mistakes=mistakes, hints=hints)
+
+
+def _tempering_reference(log_likelihoods, current, target_ess_fraction):
+    return _package_next_temperature(log_likelihoods, current, target_ess_fraction)[0]
+
+
+@exercise("ex-pf-tempering", 3, "next_temperature", "One adaptive tempering step, by bisection")
+def check_next_temperature(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``next_temperature(log_likelihoods, current, target_ess_fraction) -> float``."""
+    rng = np.random.default_rng(seed)
+
+    def loglik(n, sigma):
+        # Gaussian log-likelihood of 3 residuals per particle, as for one SMR position (III.20).
+        residuals = rng.normal(0.0, 1.0, size=(n, 3)) * sigma
+        return -0.5 * np.sum(residuals**2, axis=1)
+
+    cases = [
+        Case((loglik(200, 0.1), 0.0, 0.5), label="a weak likelihood: the whole step to λ = 1 keeps ESS ≥ N/2"),
+        Case((loglik(200, 3.0), 0.0, 0.5), label="N = 200, moderate likelihood, from λ = 0"),
+        Case((loglik(200, 3.0), 0.4, 0.5), label="the same, from λ = 0.4"),
+        Case((loglik(500, 30.0), 0.0, 0.3), label="N = 500, sharp likelihood, target ESS = 0.3 N"),
+        Case((loglik(500, 300.0), 0.25, 0.8), label="N = 500, very sharp likelihood (small step), target 0.8 N"),
+        Case((loglik(100, 10.0) - 1e5, 0.9, 0.5), label="log-likelihoods near −1e5 (underflow trap)"),
+    ]
+
+    def step_only(log_likelihoods, current, target_ess_fraction):
+        return _tempering_reference(log_likelihoods, current, target_ess_fraction) - current
+
+    mistakes = [
+        Mistake(step_only, "You returned the step δ; return the new temperature current + δ."),
+    ]
+
+    def validate(output, case):
+        current = case.args[1]
+        if not current <= float(output) <= 1.0:
+            return f"The new temperature must lie in [current, 1] = [{current}, 1]; got {output}."
+        return None
+
+    hints = {"value": "Bisect on δ in [0, 1 − current]: the ESS of the weights exp(δ ℓ_i) falls as δ grows. Keep "
+                      "the half where ESS(δ)/N ≥ target as the lower end; stop when the interval is below 1e-12. "
+                      "First test δ = 1 − current: if it keeps the ESS above target, return 1.0 exactly."}
+    return check(student_function, _tempering_reference, cases, rtol=1e-7, atol=1e-9, name="next_temperature",
+                 mistakes=mistakes, validate=validate, hints=hints)
