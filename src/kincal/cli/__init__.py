@@ -16,6 +16,7 @@ import sys
 COMMANDS = [
     "fk",
     "reproduce",
+    "exercises",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2

@@ -1,0 +1,168 @@
+"""Write the student notebooks of ``exercises/`` from the reference solutions.
+
+Usage (from the repository root): ``python -m kincal.exercises.build_notebooks [OUT_DIR]``
+(default ``exercises``).  Each stub has the signature and docstring of its
+solution in :mod:`kincal.exercises.solutions` and raises ``NotImplementedError``;
+the tests check that the committed notebooks match.  Re-run it after editing a
+solution's signature or docstring, then ``python tools/clear_notebooks.py exercises/*.ipynb``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import sys
+import textwrap
+from pathlib import Path
+
+from kincal.exercises import NOTEBOOKS, exercises_for, solutions
+
+def md(text, **meta):
+    return {"cell_type": "markdown", "metadata": meta, "source": textwrap.dedent(text).strip("\n").splitlines(keepends=True)}
+
+def code(text, tags=()):
+    meta = {"tags": list(tags)} if tags else {}
+    return {"cell_type": "code", "execution_count": None, "metadata": meta, "outputs": [],
+            "source": textwrap.dedent(text).strip("\n").splitlines(keepends=True)}
+
+def stub(name: str) -> str:
+    """Source of the stub of exercise function ``name``: the solution's signature and docstring."""
+    f = getattr(solutions, name)
+    sig = inspect.signature(f)
+    doc = inspect.getdoc(f)
+    doc_lines = "\n".join(("    " + l) if l else "" for l in doc.splitlines())
+    return f'def {name}{sig}:\n    """{doc_lines.lstrip()}\n    """\n    raise NotImplementedError("{name}: replace this line with your code")\n'
+
+TITLES = {1: ("Chapter 1 — DH modelling", "01_dh"), 2: ("Chapter 2 — Kalman filters", "02_kalman"),
+          3: ("Chapter 3 — Particle filters", "03_particles"), 4: ("Chapter 4 — The RS10N experiments", "04_experiments")}
+
+PROSE = {
+"craig_link_transform": """Write the modified (Craig) link transform (III.1) of the memoir's Table 2,
+$A_i = \\mathrm{Rot}_x(\\alpha_{i-1})\\,\\mathrm{Trans}_x(a_{i-1})\\,\\mathrm{Rot}_z(\\theta_i)\\,\\mathrm{Trans}_z(d_i)$,
+as one explicit 4×4 matrix (multiply the four elementary transforms out by hand first).""",
+"standard_dh_transform": """Write the standard (distal) link transform (I.3)/(I.4),
+$T = \\mathrm{Rot}_z(\\theta_i)\\,\\mathrm{Trans}_z(d_i)\\,\\mathrm{Trans}_x(a_i)\\,\\mathrm{Rot}_x(\\alpha_i)$.
+Careful: the matrix printed as (I.4) in the memoir has a misprint — find it.""",
+"jacobian_columns": """Build the columns $\\partial p/\\partial\\theta_i$ and $\\partial p/\\partial d_i$ of the
+identification Jacobian (III.7) at M poses, from the DH frames and the SMR positions. Frames of the RS10N:
+`frames = joint_frames(rs10n(), q)`, SMR positions `p = smr_positions(rs10n(), q)` (see the cell after the check).""",
+"kalman_gain": """Compute the Kalman gain (III.10), $K = P H^\\top (H P H^\\top + R)^{-1}$ (the memoir writes J for H), **without** forming an
+inverse: solve a linear system instead (the checker reads your code).""",
+"joseph_update": """Write the Joseph-form covariance update $P^+ = (I - KH)P(I - KH)^\\top + K R K^\\top$, and
+return it exactly symmetric. It must be right for *any* gain $K$, not only the optimal one.""",
+"ekf_update": """One EKF measurement update (III.10)–(III.12): gain, mean, Joseph-form covariance. You may call
+your `kalman_gain` and `joseph_update`. Mind the memoir's (II.16): the innovation is $z - h(\\hat x)$, not $z - H\\hat x$.""",
+"ukf_weights": """The weights of the scaled unscented transform (after (II.26)):
+$\\lambda = \\alpha^2(L+\\kappa) - L$, $W_0^{(m)} = \\lambda/(L+\\lambda)$,
+$W_0^{(c)} = \\lambda/(L+\\lambda) + 1 - \\alpha^2 + \\beta$, $W_j = 1/(2(L+\\lambda))$ for $j = 1 \\dots 2L$.""",
+"systematic_resample": """Systematic resampling (Kitagawa 1996) with the uniform draw `u` passed in, so the result
+is deterministic: positions $(k + u)/N$, $k = 0 \\dots N-1$, compared with the cumulative weights.""",
+"ess_from_log_weights": """The effective sample size $1/\\sum_i w_i^2$ of normalised weights, computed from
+*unnormalised log-weights*. The checker feeds log-likelihoods near $-10^4$ and $+10^3$: `np.exp` alone will not do.""",
+"next_temperature": """One step of adaptive tempering: find by bisection the increment $\\delta$ such that the ESS of
+the weights $\\exp(\\delta\\,\\ell_i)$ is `target_ess_fraction`·N, and return `current + δ` (or exactly 1.0 if the
+whole remaining step keeps the ESS above target). You may call your `ess_from_log_weights` (paste it here).""",
+"delta_e_statistics": """The statistics of the position errors $\\Delta e_k = \\sqrt{\\Delta x^2 + \\Delta y^2 +
+\\Delta z^2}$ (III.24) between predicted and measured SMR positions: mean, RMS, max and standard deviation.""",
+"noise_floor_ratio": """How far is a calibration from the best any unbiased estimator could do? Compute the
+Cramér–Rao noise floor $\\sqrt{\\operatorname{tr}(\\sum_k J^v_k C J^{v\\top}_k)/M_v}$ with
+$C = (\\sum_k J_k^\\top R^{-1} J_k)^{-1}$, and return observed RMS / floor.""",
+}
+
+EXTRA = {
+"jacobian_columns": [code("""
+# Try it on the RS10N (not needed for the check): frames and SMR positions at 3 random poses.
+from kincal.kinematics import identification_jacobian, joint_frames, smr_positions
+from kincal.robot import rs10n
+
+robot = rs10n()
+rng = np.random.default_rng(seed)
+q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(3, 6))
+frames, p = joint_frames(robot, q), smr_positions(robot, q)
+frames.shape, p.shape  # (3, 7, 4, 4), (3, 3)
+""", tags=("open",))],
+"ess_from_log_weights": [],
+}
+
+OPEN4 = [md("""
+## Open part — re-run the experiment with another noise model
+
+The memoir assumes Gaussian tracker noise, σ = 0.01 mm per axis (R = 1e-4·I3 mm²), and claims the particle
+filter copes better than the EKF with "non-Gaussian noise". Test the claim.
+
+1. Re-run the chapter 4 experiment with heavier-tailed noise, for instance Student-t with ν = 3 or a few outliers,
+   from a terminal at the repository root:
+
+   ```
+   kincal run-notebook 04_rs10n_experiments -p noise student-t:0.01:3 -p seed 1 --out runs/ex4-student-t
+   kincal run-notebook 04_rs10n_experiments -p noise outliers:0.01:0.05:1.0 -p seed 1 --out runs/ex4-outliers
+   ```
+
+   (the noise specs are those of `kincal.simulation.parse_noise`), or run the cell below, which does a smaller
+   version of the same thing here, with your `delta_e_statistics`.
+2. Compare Δe after calibration against the **true** and against the **measured** validation positions, for
+   the Gaussian and the heavy-tailed runs, and for at least two seeds.
+3. Explain what you see in a few sentences: which statistic moves (mean, RMS, max)? Does the EKF's estimate get
+   worse, or only the measured Δe? Is the difference between methods larger than the difference between seeds?
+   Use your `noise_floor_ratio` to say how far each run is from the best achievable.
+"""),
+code("""
+# Open part (not run by `kincal exercises check`): a small campaign with another noise model.
+from kincal.calibration import calibrate
+from kincal.model import CalibrationModel
+from kincal.simulation import simulate_campaign
+
+identification, validation = simulate_campaign("rs10n", noise=noise, n_identification=100, n_validation=100, rng=seed)
+result = calibrate("rs10n", identification, method, rng=seed)
+after = CalibrationModel("rs10n", validation.joints).positions(result.estimate)
+print("against the true positions:    ", delta_e_statistics(after, validation.true_positions))
+print("against the measured positions:", delta_e_statistics(after, validation.positions))
+""", tags=("open",)),
+md("""
+*Your explanation here.*
+""")]
+
+def build(out: Path) -> list[Path]:
+    written = []
+    for chapter, nb_name in NOTEBOOKS.items():
+        title, page = TITLES[chapter]
+        exs = exercises_for(chapter)
+        module = exs[0].checker.__module__
+        checkers = ", ".join(e.checker_name for e in exs)
+        params = "seed = 0  # seed of the checkers' random test inputs (any integer)\n"
+        if chapter == 4:
+            params += 'noise = "student-t:0.01:3"  # open part: noise model of the re-run (kincal.simulation.parse_noise)\nmethod = "ekf"  # open part: calibration method\n'
+        cells = [code(params, tags=("parameters",)),
+                 code(f"import numpy as np\n\nfrom {module} import {checkers}\n"),
+                 md(f"""
+    # {title}: exercises
+
+    Fill in each function below — keep its name, it is the contract — run its cell, then run the check cell under it.
+    A check calls your function on seeded test inputs, compares with a reference and tells you what it expected,
+    what came back and where they differ. The statements, hints and solutions are in the book, page
+    *Course exercises → {title}* (`book/exercises/{page}.md`).
+
+    From a terminal you can check the whole notebook at once (save it first):
+    `kincal exercises check exercises/{nb_name}` (or `python -m kincal.exercises check exercises/{nb_name}`).
+    """)]
+        for k, e in enumerate(exs, start=1):
+            cells.append(md(f"## Exercise {chapter}.{k} — {e.title}\n\n{PROSE[e.function]}\n\n(Book: exercise `{e.label}`.)"))
+            cells.append(code(stub(e.function), tags=("exercise",)))
+            cells.append(code(f"{e.checker_name}({e.function}, seed=seed)", tags=("check",)))
+            cells.extend(EXTRA.get(e.function, []))
+        if chapter == 4:
+            cells.extend(OPEN4)
+        for k, cell in enumerate(cells):
+            cell["id"] = f"{chapter}-{k:02d}"
+        nb = {"cells": cells, "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"},
+                                           "language_info": {"name": "python"}},
+              "nbformat": 4, "nbformat_minor": 5}
+        path = out / nb_name
+        path.write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+        written.append(path)
+    return written
+
+
+if __name__ == "__main__":
+    for written_path in build(Path(sys.argv[1] if len(sys.argv) > 1 else "exercises")):
+        print("wrote", written_path)
