@@ -1,0 +1,165 @@
+"""Both directions for every exercise: reference solutions pass, the notebooks' own stubs fail helpfully.
+
+The stubs are taken from the committed student notebooks (``exercises/*.ipynb``):
+the cells tagged ``exercise`` are parsed out of the JSON and executed.
+"""
+
+from __future__ import annotations
+
+import ast
+import inspect
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from kincal.cli import main
+from kincal.exercises import EXERCISES, NOTEBOOKS, ExerciseFailure, exercises_for, solutions
+from kincal.exercises.build_notebooks import build
+from kincal.exercises.notebook import check_file, code_cells, execute_cells, load_notebook
+
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOK_DIR = ROOT / "exercises"
+NAMES = list(EXERCISES)
+
+
+def stub_namespace(chapter: int) -> dict:
+    """Execute the cells tagged ``exercise`` of a chapter's student notebook."""
+    notebook = load_notebook(NOTEBOOK_DIR / NOTEBOOKS[chapter])
+    cells = [(k, source) for k, source, tags in code_cells(notebook) if "exercise" in tags]
+    namespace, errors = execute_cells(cells)
+    assert not errors, errors
+    return namespace
+
+
+def test_every_chapter_has_enough_exercises():
+    counts = {chapter: len(exercises_for(chapter)) for chapter in NOTEBOOKS}
+    assert counts[1] >= 3 and counts[2] >= 3 and counts[3] >= 3 and counts[4] >= 2, counts
+    labels = [e.label for e in EXERCISES.values()]
+    assert len(set(labels)) == len(labels)
+
+
+@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_reference_solution_passes(name, seed):
+    result = EXERCISES[name].checker(getattr(solutions, name), seed=seed)
+    result.assert_passes()
+    assert result.n_passed == result.n_cases >= 4
+    assert "✓" in repr(result) and "✓" in result._repr_html_()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_stub_fails_with_not_implemented_message(name):
+    exercise = EXERCISES[name]
+    stub = stub_namespace(exercise.chapter)[name]
+    result = exercise.checker(stub, seed=0)
+    assert not result.passed
+    assert result.kind == "not-implemented"
+    assert f"✗ {name}: not implemented yet" in str(result)
+    assert "NotImplementedError" in result.message and "Replace the" in result.message
+    with pytest.raises(ExerciseFailure, match="not implemented yet"):
+        result.assert_passes()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_stub_has_the_solution_signature_and_docstring(name):
+    stub = stub_namespace(EXERCISES[name].chapter)[name]
+    reference = getattr(solutions, name)
+    assert inspect.signature(stub) == inspect.signature(reference)
+    assert inspect.getdoc(stub) == inspect.getdoc(reference)
+
+
+@pytest.mark.parametrize("chapter", sorted(NOTEBOOKS))
+def test_notebook_layout(chapter):
+    notebook = load_notebook(NOTEBOOK_DIR / NOTEBOOKS[chapter])
+    cells = code_cells(notebook)
+    first_number, first_source, first_tags = cells[0]
+    assert first_number == 1 and "parameters" in first_tags
+    tree = ast.parse(first_source)
+    assert all(isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) for node in tree.body)
+    assert "seed" in {t.id for node in tree.body for t in node.targets}
+    assert notebook["metadata"]["kernelspec"] == {"name": "python3", "display_name": "Python 3", "language": "python"}
+    sources = {tag: [s for _, s, tags in cells if tag in tags] for tag in ("exercise", "check")}
+    for exercise in exercises_for(chapter):
+        defining = [s for s in sources["exercise"] if f"def {exercise.function}(" in s]
+        assert len(defining) == 1, exercise.function
+        assert f"{exercise.checker_name}({exercise.function}, seed=seed)" in sources["check"]
+    assert all(not c.get("outputs") and c.get("execution_count") is None
+               for c in notebook["cells"] if c["cell_type"] == "code"), "commit notebooks without outputs"
+
+
+def test_notebooks_are_generated_from_the_solutions(tmp_path):
+    for path in build(tmp_path):
+        assert path.read_text(encoding="utf-8") == (NOTEBOOK_DIR / path.name).read_text(encoding="utf-8"), (
+            f"{path.name} is stale: run python -m kincal.exercises.build_notebooks")
+
+
+def test_notebooks_are_clear():
+    completed = subprocess.run([sys.executable, str(ROOT / "tools" / "clear_notebooks.py"), "--check",
+                                *map(str, sorted(NOTEBOOK_DIR.glob("*.ipynb")))], capture_output=True, text=True)
+    assert completed.returncode == 0, completed.stdout
+
+
+def _filled_in(tmp_path, chapter, replace=None) -> Path:
+    """A copy of a student notebook with every stub replaced by its solution's source (or ``replace``)."""
+    notebook = json.loads((NOTEBOOK_DIR / NOTEBOOKS[chapter]).read_text(encoding="utf-8"))
+    for cell in notebook["cells"]:
+        if "exercise" in cell["metadata"].get("tags", []):
+            name = next(e.function for e in exercises_for(chapter) if f"def {e.function}(" in "".join(cell["source"]))
+            source = (replace or {}).get(name) or inspect.getsource(getattr(solutions, name))
+            cell["source"] = source
+    path = tmp_path / NOTEBOOKS[chapter]
+    path.write_text(json.dumps(notebook), encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("chapter", sorted(NOTEBOOKS))
+def test_check_file_on_stub_and_on_filled_in_notebook(tmp_path, chapter):
+    report = check_file(NOTEBOOK_DIR / NOTEBOOKS[chapter])
+    assert not report.passed and not report.errors
+    assert [e.function for e, _ in report.results] == [e.function for e in exercises_for(chapter)]
+    assert all(r.kind == "not-implemented" for _, r in report.results)
+    filled = check_file(_filled_in(tmp_path, chapter), seed=3)
+    assert filled.passed, str(filled)
+
+
+def test_cli_check_exit_codes_and_messages(tmp_path, capsys):
+    assert main(["exercises", "check", str(NOTEBOOK_DIR / NOTEBOOKS[1])]) == 1
+    out = capsys.readouterr().out
+    assert "craig_link_transform: not implemented yet" in out and "0 of 3 exercises pass" in out
+    assert main(["exercises", "check", str(_filled_in(tmp_path, 1))]) == 0
+    assert "3 of 3 exercises pass" in capsys.readouterr().out
+    assert main(["exercises", "check", str(tmp_path / "missing.ipynb")]) == 2
+    assert "no such file" in capsys.readouterr().err
+
+
+def test_cli_check_reads_the_source_for_the_inverse_rule(tmp_path, capsys):
+    inverse = ("def kalman_gain(P, H, R):\n"
+               "    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)\n")
+    path = _filled_in(tmp_path, 2, replace={"kalman_gain": inverse})
+    assert main(["exercises", "check", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "explicit matrix inverse" in out and "3 of 4 exercises pass" in out
+
+
+def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):
+    script = tmp_path / "mine.py"
+    script.write_text("import numpy as np\n" + inspect.getsource(solutions.ukf_weights), encoding="utf-8")
+    assert main(["exercises", "check", str(script)]) == 0
+    assert "ukf_weights: all" in capsys.readouterr().out
+    path = _filled_in(tmp_path, 3, replace={"systematic_resample": "def my_resample(weights, u):\n    return 0\n"})
+    assert main(["exercises", "check", str(path)]) == 1
+    assert "No function named `systematic_resample`" in capsys.readouterr().out
+
+
+def test_cli_list_and_module_entry_point(capsys):
+    assert main(["exercises", "list"]) == 0
+    out = capsys.readouterr().out
+    for exercise in EXERCISES.values():
+        assert exercise.label in out and exercise.function in out
+    completed = subprocess.run([sys.executable, "-m", "kincal.exercises", "list", "--chapter", "3"],
+                               capture_output=True, text=True, cwd=ROOT)
+    assert completed.returncode == 0 and "systematic_resample" in completed.stdout
+    assert "craig_link_transform" not in completed.stdout
