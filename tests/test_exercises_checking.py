@@ -1,0 +1,303 @@
+"""The checkers' diagnoses: each typical mistake gets the message that names it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from kincal.exercises import Case, ExerciseFailure, Mistake, check, solutions as s
+from kincal.exercises.checking import FACTOR_HINTS, compare
+from kincal.exercises.dh import check_craig_link_transform, check_jacobian_columns, check_standard_dh_transform
+from kincal.exercises.experiments import check_delta_e_statistics, check_noise_floor_ratio
+from kincal.exercises.kalman import check_ekf_update, check_joseph_update, check_kalman_gain, check_ukf_weights
+from kincal.exercises.particles import check_ess_from_log_weights, check_next_temperature, check_systematic_resample
+
+
+def failure(result, kind):
+    assert not result.passed, "the mistake went unnoticed"
+    assert result.kind == kind, f"expected a {kind!r} diagnosis, got {result.kind!r}:\n{result}"
+    with pytest.raises(ExerciseFailure):
+        result.assert_passes()
+    return result.message
+
+
+# ----------------------------------------------------------------- generic diagnoses
+
+
+def test_exception_is_reported_with_the_inputs():
+    def broken(alpha, a, theta, d):
+        raise ValueError("oops")
+
+    message = failure(check_craig_link_transform(broken), "exception")
+    assert "raised ValueError: oops" in message
+    assert "craig_link_transform(alpha=0, a=0, theta=0, d=0)" in message
+    assert "To reproduce" in message
+
+
+def test_missing_return():
+    message = failure(check_craig_link_transform(lambda alpha, a, theta, d: None), "none")
+    assert "forget a `return`" in message
+
+
+def test_wrong_type():
+    message = failure(check_ess_from_log_weights(lambda lw: "large"), "type")
+    assert "is a str" in message and "expected numbers" in message
+    not_callable = check_craig_link_transform(np.eye(4))
+    assert not not_callable.passed and "without calling it" in not_callable.message
+
+
+def test_wrong_shape_with_hint():
+    message = failure(check_craig_link_transform(lambda *args: s.craig_link_transform(*args)[:3]), "shape")
+    assert "shape (3, 4)" in message and "shape (4, 4) is expected" in message
+    assert "bottom row [0, 0, 0, 1]" in message
+
+
+def test_scalar_expected_but_array_returned():
+    message = failure(check_ess_from_log_weights(lambda lw: np.array([s.ess_from_log_weights(lw)])), "shape")
+    assert "single number" in message
+
+
+def test_transpose_square_and_rectangular():
+    message = failure(check_craig_link_transform(lambda *args: s.craig_link_transform(*args).T), "transpose")
+    assert "transpose" in message
+    message = failure(check_kalman_gain(lambda P, H, R: np.linalg.solve(H @ P @ H.T + R, H @ P)), "transpose")
+    assert "shape (1, 2), but shape (2, 1) is expected" in message and "equals the transpose" in message
+
+
+def test_nan_points_at_overflow():
+    def naive(log_weights):
+        w = np.exp(log_weights)
+        w = w / w.sum()
+        return 1.0 / np.sum(w**2)
+
+    with np.errstate(all="ignore"):
+        result = check_ess_from_log_weights(naive)
+    message = failure(result, "nan")
+    assert "nan" in message and "non-finite" in message
+    assert "log domain" in message and "underflows" in message  # the case label says why
+    assert result.n_passed >= 3  # the moderate cases passed first
+
+
+def test_value_mismatch_names_the_largest_difference_and_its_index():
+    def one_entry_off(L, alpha, beta, kappa):
+        Wm, Wc = s.ukf_weights(L, alpha, beta, kappa)
+        Wc = Wc.copy()
+        Wc[-1] += 0.01
+        return Wm, Wc
+
+    message = failure(check_ukf_weights(one_entry_off), "value")
+    assert "output 2 of 2 (Wc)" in message
+    assert "largest difference is 0.01 at index [2]" in message
+    assert "1 of 3 entries are off" in message
+
+
+def test_in_place_modification_of_an_input():
+    def mutating(P, K, H, R):
+        P -= K @ H @ P
+        return 0.5 * (P + P.T)
+
+    message = failure(check_joseph_update(mutating), "mutation")
+    assert "modified one of its input arrays in place" in message
+
+
+# ----------------------------------------------------------------- units, signs, factors
+
+
+def test_degrees_vs_radians_in_the_output():
+    def per_degree(frames, p, i):
+        dtheta, dd = s.jacobian_columns(frames, p, i)
+        return np.deg2rad(dtheta), dd
+
+    message = failure(check_jacobian_columns(per_degree), "factor")
+    assert "π/180 ≈ 1/57.3" in message and "output 1 of 2 (dp_dtheta)" in message
+
+    message = failure(check_jacobian_columns(lambda f, p, i: (np.rad2deg(s.jacobian_columns(f, p, i)[0]),
+                                                             s.jacobian_columns(f, p, i)[1])), "factor")
+    assert "180/π ≈ 57.3" in message and "degrees where radians are expected" in message
+
+
+def test_degrees_converted_on_inputs_already_in_radians():
+    message = failure(check_craig_link_transform(
+        lambda alpha, a, theta, d: s.craig_link_transform(np.deg2rad(alpha), a, np.deg2rad(theta), d)), "mistake")
+    assert "already in radians" in message
+
+
+def test_metres_instead_of_millimetres_in_some_entries():
+    message = failure(check_craig_link_transform(
+        lambda alpha, a, theta, d: s.craig_link_transform(alpha, a / 1000, theta, d / 1000)), "factor")
+    assert "1/1000" in message and "mm vs m" in message and "[2, 3]" in message
+
+
+def test_sign_error():
+    message = failure(check_jacobian_columns(lambda f, p, i: (-s.jacobian_columns(f, p, i)[0],
+                                                             s.jacobian_columns(f, p, i)[1])), "factor")
+    assert "sign is flipped" in message
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=arrays(np.float64, st.integers(1, 12), elements=st.floats(0.5, 1e3) | st.floats(-1e3, -0.5)),
+       hint=st.sampled_from(FACTOR_HINTS))
+def test_every_constant_factor_is_recognised(x, hint):
+    factor, text = hint
+    diff = compare(factor * x, x)
+    assert diff is not None and diff.kind == "factor" and text in diff.message
+    assert compare(x.copy(), x) is None
+
+
+# ----------------------------------------------------------------- exercise-specific mistakes
+
+
+def test_standard_instead_of_modified_and_back():
+    message = failure(check_craig_link_transform(
+        lambda alpha, a, theta, d: s.standard_dh_transform(theta, d, a, alpha)), "mistake")
+    assert "standard (distal) DH transform" in message
+    message = failure(check_standard_dh_transform(
+        lambda theta, d, a, alpha: s.craig_link_transform(alpha, a, theta, d)), "mistake")
+    assert "Craig's modified transform" in message
+
+
+def test_memoir_misprint_of_I4():
+    def as_printed(theta, d, a, alpha):
+        T = s.standard_dh_transform(theta, d, a, alpha)
+        T[0, 3], T[1, 3] = alpha * np.cos(theta), alpha * np.sin(theta)
+        return T
+
+    message = failure(check_standard_dh_transform(as_printed), "mistake")
+    assert "misprint of the memoir's (I.4)" in message
+
+
+def test_standard_dh_axis_in_the_jacobian():
+    def previous(frames, p, i):
+        return s.jacobian_columns(frames, p, i - 1)
+
+    message = failure(check_jacobian_columns(previous), "mistake")
+    assert "z_{i-1}" in message
+
+
+def test_inverse_is_refused_but_solve_and_comments_are_fine():
+    def with_inverse(P, H, R):
+        return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)
+
+    message = failure(check_kalman_gain(with_inverse), "style")
+    assert "explicit matrix inverse" in message and "solve" in message
+
+    def with_comment(P, H, R):
+        # not inv(S): a solve
+        return np.linalg.solve(H @ P @ H.T + R, H @ P).T
+
+    check_kalman_gain(with_comment).assert_passes()
+
+
+def test_short_form_is_caught_by_the_perturbed_gain():
+    def short_form(P, K, H, R):
+        return (np.eye(len(P)) - K @ H) @ P
+
+    result = check_joseph_update(short_form)
+    message = failure(result, "mistake")
+    assert "short form (III.12)" in message and "perturbed" in message
+
+
+def test_covariance_must_be_exactly_symmetric():
+    def unsymmetrised(P, K, H, R):
+        A = np.eye(P.shape[0]) - K @ H
+        return A @ P @ A.T + K @ R @ K.T
+
+    message = failure(check_joseph_update(unsymmetrised), "value")
+    assert "not exactly symmetric" in message and "0.5 * (P + P.T)" in message
+
+
+def test_ekf_with_H_x_as_misprinted_in_II16():
+    def linear(x, P, z, hx, H, R):
+        return s.ekf_update(x, P, z, H @ x, H, R)
+
+    message = failure(check_ekf_update(linear), "mistake")
+    assert "(II.16)" in message and "h(x)" in message
+
+
+def test_ukf_weights_misprinted_point_count():
+    def two_l_plus_two(L, alpha, beta, kappa):
+        Wm, Wc = s.ukf_weights(L, alpha, beta, kappa)
+        return np.append(Wm, 0.0), np.append(Wc, 0.0)
+
+    message = failure(check_ukf_weights(two_l_plus_two), "shape")
+    assert "2L + 1" in message and "misprint" in message
+
+
+def test_ukf_missing_covariance_correction():
+    message = failure(check_ukf_weights(lambda L, a, b, k: (s.ukf_weights(L, a, b, k)[0],) * 2), "mistake")
+    assert "1 − α² + β" in message
+
+
+def test_systematic_resampling_mistakes():
+    def counts(weights, u):
+        return np.bincount(s.systematic_resample(weights, u), minlength=len(weights))
+
+    assert "copies" in failure(check_systematic_resample(counts), "mistake")
+
+    def left(weights, u):
+        n = len(weights)
+        return np.searchsorted(np.cumsum(weights), (np.arange(n) + u) / n, side="left")
+
+    assert "zero weight was selected" in failure(check_systematic_resample(left), "mistake")
+    message = failure(check_systematic_resample(lambda w, u: s.systematic_resample(w, u).astype(float)), "type")
+    assert ".astype(int)" in message
+
+
+def test_ess_and_tempering_mistakes():
+    def sum_of_squares(lw):
+        w = np.exp(lw - lw.max())
+        w /= w.sum()
+        return float(np.sum(w**2))
+
+    assert "1/ESS" in failure(check_ess_from_log_weights(sum_of_squares), "mistake")
+
+    def step_only(ell, current, target):
+        return s.next_temperature(ell, current, target) - current
+
+    assert "the step δ" in failure(check_next_temperature(step_only), "mistake")
+
+    def too_far(ell, current, target):
+        return min(1.5, s.next_temperature(ell, current, target) + 0.5)
+
+    result = check_next_temperature(too_far)
+    assert not result.passed
+
+
+def test_experiment_mistakes():
+    def manhattan(predicted, measured):
+        e = np.abs(predicted - measured).sum(axis=-1)
+        return {"mean": e.mean(), "rms": np.sqrt(np.mean(e**2)), "max": e.max(), "std": e.std()}
+
+    assert "Euclidean distance" in failure(check_delta_e_statistics(manhattan), "mistake")
+    message = failure(check_delta_e_statistics(lambda p, m: {"mean": 1.0}), "type")
+    assert "missing the key(s)" in message
+    inverted = failure(check_noise_floor_ratio(lambda o, J, Jv, R: 1.0 / s.noise_floor_ratio(o, J, Jv, R)), "mistake")
+    assert "floor / observed" in inverted
+
+
+# ----------------------------------------------------------------- the result object and check() itself
+
+
+def test_result_prints_in_text_and_html():
+    result = check_craig_link_transform(lambda alpha, a, theta, d: np.eye(4) * 2)
+    text = repr(result)
+    assert text.startswith("✗ craig_link_transform: failed test case 1 of 15.")
+    html = result._repr_html_()
+    assert "<pre" in html and "&lt;" not in text and "craig_link_transform" in html
+    assert result.case is not None and result.case.args == (0.0, 0.0, 0.0, 0.0)
+    assert np.array_equal(result.expected, np.eye(4)) and np.array_equal(result.got, 2 * np.eye(4))
+
+
+def test_check_with_expected_values_and_custom_mistakes():
+    cases = [Case((np.arange(3.0),), label="ramp", expected=np.arange(3.0) ** 2)]
+    check(lambda x: x**2, None, cases).assert_passes()
+    mistake = Mistake(lambda x: 2 * x, "You doubled instead of squaring.")
+    result = check(lambda x: 2 * x, None, cases, name="square", mistakes=[mistake])
+    assert result.kind == "mistake" and "You doubled" in result.message and "square(x=" in result.message
+    tuple_result = check(lambda x: (x, x), None, [Case((1.0,), expected=(1.0, 2.0))], output_names=("a", "b"))
+    assert "output 2 of 2 (b)" in tuple_result.message
+    wrong_count = check(lambda x: (x,), None, [Case((1.0,), expected=(1.0, 2.0))])
+    assert wrong_count.kind == "type" and "tuple of 2 values" in wrong_count.message
