@@ -239,7 +239,9 @@ def systematic_resample(weights, u):
     positions = (np.arange(N) + u) / N
     cumulative = np.cumsum(weights)
     cumulative[-1] = 1.0  # guard against round-off
-    return np.searchsorted(cumulative, positions, side="right")
+    indexes = np.searchsorted(cumulative, positions, side="right")
+    # (N - 1 + u) / N rounds to 1.0 when u is within 2⁻⁵³ of 1: keep the last index in range.
+    return np.minimum(indexes, N - 1)
 
 
 def ess_from_log_weights(log_weights):
