@@ -9,6 +9,13 @@ parts:
       # - file: notebooks/02_kalman_filters
       # - file: notebooks/03_particle_filters
       # - file: notebooks/04_rs10n_experiments
+  - caption: Course exercises
+    chapters:
+      - file: exercises/01_dh
+      - file: exercises/02_kalman
+      - file: exercises/03_particles
+      - file: exercises/04_experiments
+      - file: teachers
   - caption: Reference
     chapters:
       - file: glossary

@@ -163,3 +163,51 @@ def test_cli_list_and_module_entry_point(capsys):
                                capture_output=True, text=True, cwd=ROOT)
     assert completed.returncode == 0 and "systematic_resample" in completed.stdout
     assert "craig_link_transform" not in completed.stdout
+
+
+BOOK = ROOT / "book"
+PAGES = {1: "01_dh.md", 2: "02_kalman.md", 3: "03_particles.md", 4: "04_experiments.md"}
+
+
+def _blocks(text: str, directive: str) -> dict[str, str]:
+    """``{label or argument: body}`` of the colon-fenced ``{directive}`` blocks of a MyST page."""
+    import re
+
+    out = {}
+    for match in re.finditer(r"^:::\{" + directive + r"\}(.*?)\n(.*?)^:::$", text, flags=re.S | re.M):
+        argument, body = match.group(1).strip(), match.group(2)
+        label = re.search(r"^:label: (\S+)", body, flags=re.M)
+        out[label.group(1) if label else argument] = body
+    return out
+
+
+@pytest.mark.parametrize("chapter", sorted(PAGES))
+def test_book_page_has_each_exercise_with_a_dropdown_solution_equal_to_the_reference(chapter):
+    import re
+
+    text = (BOOK / "exercises" / PAGES[chapter]).read_text(encoding="utf-8")
+    exercises, solutions_ = _blocks(text, "exercise"), _blocks(text, "solution")
+    assert list(exercises) == [e.label for e in exercises_for(chapter)]
+    assert set(solutions_) == set(exercises)
+    for exercise in exercises_for(chapter):
+        statement = exercises[exercise.label]
+        assert f"`{exercise.function}(" in statement, "the statement names the function to write"
+        assert f"{exercise.checker_name}({exercise.function}, seed=seed)" in statement, "and how to check it"
+        solution = solutions_[exercise.label]
+        assert ":class: dropdown" in solution
+        code = re.search(r"```python\n(.*?)```", solution, flags=re.S).group(1)
+        assert code == inspect.getsource(getattr(solutions, exercise.function)), (
+            f"the solution of {exercise.label} in the book differs from kincal.exercises.solutions")
+    assert f"exercises/{NOTEBOOKS[chapter]}" in text
+
+
+def test_toc_lists_the_exercise_pages_and_the_teachers_page():
+    toc = (BOOK / "_toc.yml").read_text(encoding="utf-8")
+    part = toc.split("caption: Course exercises", 1)[1]
+    for name in PAGES.values():
+        assert f"file: exercises/{name.removesuffix('.md')}" in part
+    assert "file: teachers" in part
+    teachers = (BOOK / "teachers.md").read_text(encoding="utf-8")
+    assert "kincal exercises check" in teachers and "python -m kincal.exercises check" in teachers
+    for exercise in EXERCISES.values():
+        assert f"`{exercise.function}`" in teachers
