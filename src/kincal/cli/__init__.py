@@ -18,6 +18,7 @@ COMMANDS = [
     "reproduce",
     "simulate",
     "calibrate",
+    "exercises",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
