@@ -71,6 +71,19 @@ def rpy_to_matrix(rpy) -> np.ndarray:
     )
 
 
+def matrix_to_rpy(rotation) -> np.ndarray:
+    """``(roll, pitch, yaw)`` [rad] of a rotation ``Rz(yaw) Ry(pitch) Rx(roll)``, shape (3,).
+
+    The inverse of :func:`rpy_to_matrix` for ``|pitch| < pi/2`` (pitch in
+    ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``).
+    """
+    r = np.asarray(rotation, dtype=float)[:3, :3]
+    pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
+    roll = math.atan2(r[2, 1], r[2, 2])
+    yaw = math.atan2(r[1, 0], r[0, 0])
+    return np.array([roll, pitch, yaw])
+
+
 def _number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise RobotError(f"{where} must be a number, got {value!r}")

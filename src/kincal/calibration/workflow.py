@@ -1,0 +1,676 @@
+"""Calibrate your own arm: tracker frame, tool offset and DH deviations together.
+
+A laser tracker measures in its own frame, the SMR sits in a nest whose
+position on the flange is known to a few millimetres, and the DH table is
+nominal.  :func:`calibrate_arm` is the whole workflow behind
+``kincal calibrate``:
+
+1. **Initial guess of the base frame** (when ``"base"`` is identified): the
+   closed-form registration (:func:`kincal.registration.register_points`) of
+   the nominal SMR positions (robot base frame) onto the measured ones
+   (tracker frame) gives ``tracker_T_base⁰``.  The measurements are expressed
+   in that registered base frame, ``y' = (tracker_T_base⁰)⁻¹ y`` (a rigid map:
+   an isotropic noise covariance is unchanged, a full one is rotated), so the
+   six base parameters of the model are a *small* perturbation of the
+   registered frame, ``base⁰_T_base = Trans(t) Rz(rz) Ry(ry) Rx(rx)`` about the
+   registered base origin, and every solver starts close.  The final frame is
+   the composition ``tracker_T_base = tracker_T_base⁰ · base⁰_T_base``.
+2. **Identifiable set** (:func:`select_parameters`): QR with column pivoting
+   (:func:`scipy.linalg.qr`, ``pivoting=True``) of the column-scaled stacked
+   Jacobian (III.7) at the start point, group by group in a priority order —
+   base frame first, then the SMR offset, then the DH deviations — so a DH
+   parameter whose effect a frame parameter already has is the one fixed
+   (``alpha0, a0, d1, theta1`` of a modified-DH arm merge into the base frame,
+   ``d6`` and ``theta6`` into the SMR offset, ``d3`` into ``d2`` where axes 2
+   and 3 are parallel).  Each fixed parameter keeps its nominal value and is
+   reported with the dependent combination that moves no measured point
+   (e.g. ``theta1 - base_rz``): its deviation is absorbed by the parameters
+   of that combination, which therefore estimate *combinations* of physical
+   deviations, not the physical values alone.
+3. **Identification** with any registered method
+   (:func:`kincal.calibration.calibrate`) on the selected parameters.
+4. **Evaluation**: position errors (III.24) in the tracker frame, on the
+   identification and validation sets, for the nominal arm as given, the
+   nominal arm in the registered frame, and the calibrated arm; the
+   validation noise floor (:func:`kincal.metrics.noise_floor`) of the
+   selected set.
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+
+from kincal import identifiability
+from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask
+from kincal.dataset import Dataset
+from kincal.kinematics import smr_positions
+from kincal.metrics import delta_e, error_statistics, noise_floor
+from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
+from kincal.registration import apply_transform, register_points
+from kincal.robot import Robot, load_robot
+from kincal.robot_file import matrix_to_rpy
+
+__all__ = [
+    "ArmCalibration",
+    "CalibrationFailure",
+    "FixedParameter",
+    "ParameterSelection",
+    "calibrate_arm",
+    "parse_groups",
+    "select_parameters",
+]
+
+#: Order in which groups claim the identifiable directions (first wins).
+DEFAULT_PRIORITY = ("base", "smr", "dh")
+
+#: Accepted spellings of the parameter groups (``--identify base,tool,dh``).
+GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base"}
+
+#: Default prior standard deviations of the frame parameters for the filters
+#: (methods with a ``prior_std`` option): an SMR nest and a registered base
+#: frame are known to millimetres, not to the tenths a DH length deviates by.
+FRAME_PRIOR_STD_MM = 10.0
+
+#: A fixed parameter's combination lists the selected parameters whose
+#: column-scaled coefficient exceeds this fraction of the largest one.
+_COMBINATION_THRESHOLD = 1e-3
+
+
+class CalibrationFailure(RuntimeError):
+    """The identification ran but produced no usable result (non-finite estimate...)."""
+
+
+def parse_groups(groups) -> tuple[str, ...]:
+    """Normalise ``"base,tool,dh"`` or a sequence to model group names, order dh, smr, base.
+
+    ``"tool"`` is an alias of ``"smr"``.
+
+    Raises
+    ------
+    ValueError
+        Unknown or repeated group, or none.
+    """
+    items = [g.strip().lower() for g in groups.split(",")] if isinstance(groups, str) else [str(g).lower() for g in groups]
+    items = [g for g in items if g]
+    unknown = [g for g in items if g not in GROUP_ALIASES]
+    if unknown or not items:
+        raise ValueError(f"unknown parameter group(s) {unknown or items!r}; choose from dh, smr (alias tool), base")
+    mapped = [GROUP_ALIASES[g] for g in items]
+    if len(set(mapped)) != len(mapped):
+        raise ValueError(f"parameter group repeated in {items!r} (tool is smr)")
+    return tuple(g for g in GROUPS if g in mapped)
+
+
+def _priority_order(priority, groups) -> list[str]:
+    """The identified groups in priority order (unlisted groups last, in vector order)."""
+    items = [priority] if isinstance(priority, str) else list(priority or ())
+    if len(items) == 1 and "," in items[0]:
+        items = items[0].split(",")
+    named = []
+    for item in items:
+        key = str(item).strip().lower()
+        if key not in GROUP_ALIASES:
+            raise ValueError(f"unknown group {item!r} in priority; choose from dh, smr (alias tool), base")
+        named.append(GROUP_ALIASES[key])
+    return [g for g in dict.fromkeys(named + list(GROUPS)) if g in groups]
+
+
+# ---------------------------------------------------------------------------
+# Selection of the identifiable parameters
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FixedParameter:
+    """A parameter left at its nominal value, and why.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"merged", "no effect", "excluded"}
+        ``"merged"``: its Jacobian column is a combination of selected ones;
+        ``"no effect"``: it moves no measured point at all; ``"excluded"``:
+        not among the candidates (the user's mask).
+    combination : str
+        Direction ``name − Σ b_i partner_i`` (parameter units mm, rad) that
+        moves no measured point, e.g. ``"theta1 - base_rz"``; empty otherwise.
+    partners : tuple of str
+        The selected parameters that absorb its deviation.
+    residual : float
+        Part of its scaled column outside the span of the selected columns
+        (0 for an exact structural dependency; at most the rank tolerance).
+    """
+
+    name: str
+    kind: str
+    combination: str = ""
+    partners: tuple = ()
+    residual: float = 0.0
+
+    @property
+    def reason(self) -> str:
+        """One sentence for the report."""
+        if self.kind == "excluded":
+            return "not identified (excluded from the candidates by the mask)"
+        if self.kind == "no effect":
+            return "moves no measured point at these poses; fixed at its nominal value"
+        exact = "exactly" if self.residual < 1e-9 else f"up to {self.residual:.1e} (scaled)"
+        return (f"merged into {', '.join(self.partners)}: {self.combination} moves no measured point "
+                f"({exact}), so it is fixed at its nominal value and its deviation is absorbed by them")
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "kind": self.kind, "combination": self.combination,
+                "partners": list(self.partners), "residual": float(self.residual), "reason": self.reason}
+
+
+@dataclass(frozen=True, eq=False)
+class ParameterSelection:
+    """Which parameters are identified (a basis of the identifiable subspace) and which are fixed.
+
+    Attributes
+    ----------
+    names : tuple of str, length p
+    selected : ndarray of bool, shape (p,)
+    fixed : tuple of FixedParameter
+        Every non-selected parameter, in vector order.
+    rank : int
+        SVD rank of the candidates' scaled Jacobian (:func:`kincal.identifiability.analyse`);
+        equals ``selected.sum()`` unless a direction sits at the tolerance.
+    pivots : dict
+        ``{name: |R_kk|}`` of the selected parameters: the part of each scaled
+        column not explained by the parameters selected before it (1 = new
+        direction, small = weakly identifiable).
+    rtol : float
+    """
+
+    names: tuple
+    selected: np.ndarray
+    fixed: tuple
+    rank: int
+    pivots: dict
+    rtol: float
+
+    @property
+    def selected_names(self) -> tuple[str, ...]:
+        return tuple(n for n, s in zip(self.names, self.selected) if s)
+
+    @property
+    def fixed_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fixed)
+
+    def reason(self, name: str) -> str:
+        for f in self.fixed:
+            if f.name == name:
+                return f.reason
+        return "identified"
+
+    def as_dict(self) -> dict:
+        return {
+            "selected": list(self.selected_names),
+            "fixed": [f.as_dict() for f in self.fixed],
+            "rank": int(self.rank),
+            "n_selected": int(self.selected.sum()),
+            "pivots": {k: float(v) for k, v in self.pivots.items()},
+            "rtol": float(self.rtol),
+            "method": "QR with column pivoting of the column-scaled stacked Jacobian, group by group",
+        }
+
+
+def _column_scale(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """1/column norm, and which columns are numerically zero (see identifiability)."""
+    norms = np.linalg.norm(J, axis=0)
+    largest = norms.max(initial=0.0)
+    zero = norms <= 1e-10 * largest
+    return 1.0 / np.where(zero, largest if largest > 0 else 1.0, norms), zero
+
+
+def select_parameters(jacobian, names, *, candidates=None, tiers=None,
+                      rtol: float = identifiability.DEFAULT_RTOL) -> ParameterSelection:
+    """Choose a basis of the identifiable parameters by pivoted QR, tier by tier.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (M, 3, p) or (3M, p)
+        Identification Jacobian (III.7) at the start point [mm/rad, mm/mm].
+    names : sequence of str, length p
+    candidates : array_like of bool, shape (p,), optional
+        Parameters that may be identified (default all).
+    tiers : sequence of sequences of int, optional
+        Column indices in priority order: the columns of tier 1 are selected
+        first (pivoted QR among themselves), then those of tier 2 whose part
+        orthogonal to the columns already selected is above the tolerance,
+        and so on.  Default: one tier, all columns.
+    rtol : float
+        A column is selected while its residual ``|R_kk|`` exceeds
+        ``rtol · s_max`` (s_max the largest singular value of the scaled
+        candidates), the tolerance of :func:`kincal.identifiability.analyse`.
+
+    Returns
+    -------
+    ParameterSelection
+    """
+    J = identifiability.stack(jacobian)
+    names = tuple(names)
+    p = J.shape[1]
+    if len(names) != p:
+        raise ValueError(f"{len(names)} names for a Jacobian with {p} columns")
+    cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)
+    if cand.shape != (p,):
+        raise ValueError(f"candidates must have shape ({p},), got {cand.shape}")
+    tiers = [list(range(p))] if tiers is None else [list(t) for t in tiers]
+    scale, zero = _column_scale(J)
+    Js = J * scale
+    usable = cand & ~zero
+    s_max = float(np.linalg.norm(Js[:, usable], 2)) if usable.any() else 0.0
+    tol = rtol * s_max
+    selected: list[int] = []
+    pivots: dict[str, float] = {}
+    basis = np.zeros((J.shape[0], 0))
+    for tier in tiers:
+        cols = [j for j in tier if usable[j] and j not in selected]
+        if not cols:
+            continue
+        A = Js[:, cols]
+        A = A - basis @ (basis.T @ A)
+        _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(R))
+        k = int(np.sum(diag > tol)) if tol > 0 else 0
+        for i in range(k):
+            selected.append(cols[piv[i]])
+            pivots[names[cols[piv[i]]]] = float(diag[i])
+        if k:
+            basis = np.linalg.qr(Js[:, selected])[0]
+    mask = np.zeros(p, bool)
+    mask[selected] = True
+    rank = identifiability.analyse(J[:, cand], [n for n, c in zip(names, cand) if c], rtol=rtol).rank if cand.any() else 0
+    fixed = []
+    S = np.flatnonzero(mask)
+    for j in range(p):
+        if mask[j]:
+            continue
+        if not cand[j]:
+            fixed.append(FixedParameter(names[j], "excluded"))
+            continue
+        if zero[j] or S.size == 0:
+            fixed.append(FixedParameter(names[j], "no effect"))
+            continue
+        c, *_ = np.linalg.lstsq(Js[:, S], Js[:, j], rcond=None)
+        residual = float(np.linalg.norm(Js[:, j] - Js[:, S] @ c))
+        keep = np.abs(c) > _COMBINATION_THRESHOLD * np.abs(c).max()
+        b = c * scale[S] / scale[j]  # parameter units: x_j has the effect of b x_j on S
+        direction = np.zeros(p)
+        direction[j] = 1.0
+        direction[S[keep]] = -b[keep]
+        direction *= np.sign(direction[np.flatnonzero(direction)[0]])  # "d2 - d3", not "-d2 + d3"
+        combination = identifiability.format_combination(direction, names, threshold=1e-15)
+        fixed.append(FixedParameter(names[j], "merged", combination, tuple(names[i] for i in S[keep]), residual))
+    return ParameterSelection(names=names, selected=mask, fixed=tuple(fixed), rank=int(rank),
+                              pivots=pivots, rtol=float(rtol))
+
+
+# ---------------------------------------------------------------------------
+# The workflow
+# ---------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class ArmCalibration:
+    """Everything :func:`calibrate_arm` found (see its docstring).
+
+    Attributes
+    ----------
+    robot : Robot
+        The nominal arm as given.
+    start_robot : Robot
+        The nominal arm in the registered base frame (the solvers' start), tracker frame.
+    calibrated : Robot
+        The calibrated arm (same name, DH table, SMR offset and base frame
+        updated), tracker frame; write it with :func:`kincal.robot_file.write_robot_file`.
+    result : CalibrationResult
+        Of the identification, in the model's frame (parameters relative to
+        ``start_robot``; base parameters in the registered base frame).
+    selection : ParameterSelection
+    groups : tuple of str
+    registration : dict or None
+        ``tracker_T_base0`` (4, 4) [mm], ``rms_mm`` of the registration residuals.
+    base : dict or None
+        Final ``tracker_T_base`` and its uncertainty (see :meth:`base_frame`).
+    smr : dict or None
+        Final SMR offset [mm] and standard deviations.
+    errors : dict
+        ``{set: {model: {reference: stats}}}`` with set in identification,
+        validation; model in nominal, registered, calibrated; reference in
+        measured, truth (simulations).
+    delta_e : dict
+        ``{set: {model: (M,) array}}`` per-pose Δe against the measurements [mm].
+    noise_floor : dict or None
+        ``measurement_std_mm``, ``rms_vs_truth_mm``, ``rms_vs_measured_mm`` on validation.
+    measurement_std : float
+        σ [mm] used for the noise floor.
+    timings : dict
+        Seconds per stage.
+    """
+
+    robot: Robot
+    start_robot: Robot
+    calibrated: Robot
+    result: CalibrationResult
+    selection: ParameterSelection
+    groups: tuple
+    registration: dict | None
+    base: dict | None
+    smr: dict | None
+    errors: dict
+    delta_e: dict
+    noise_floor: dict | None
+    measurement_std: float
+    identification_source: str = ""
+    validation_source: str | None = None
+    timings: dict = field(default_factory=dict)
+
+    def parameter_rows(self) -> list[dict]:
+        """One row per model parameter: name, unit, status, estimate, std, reason."""
+        std = self.result.std
+        rows = []
+        for i, (name, unit) in enumerate(zip(self.result.names, self.result.units)):
+            identified = bool(self.result.mask[i])
+            fixed = None if identified else next(f for f in self.selection.fixed if f.name == name)
+            rows.append({
+                "name": name,
+                "unit": unit,
+                "status": "identified" if identified else ("merged" if fixed.kind == "merged" else "fixed"),
+                "estimate": float(self.result.estimate[i]),
+                "std": float(std[i]) if (std is not None and identified) else None,
+                "reason": "" if identified else fixed.reason,
+                "merged_into": [] if identified else list(fixed.partners),
+            })
+        return rows
+
+    def summary(self) -> dict:
+        """JSON-ready summary (no per-pose arrays)."""
+        from kincal.calibration.base import _jsonable
+
+        res = self.result.summary()
+        return _jsonable({
+            "schema": "kincal-calibration/2",
+            "robot": self.robot.name,
+            "convention": self.robot.convention,
+            "identification": self.identification_source,
+            "validation": self.validation_source,
+            "method": self.result.method,
+            "options": res["options"],
+            "groups": list(self.groups),
+            "frame_note": ("parameters are deviations from the start robot; base_* are a perturbation of "
+                           "the registered base frame, base0_T_base = Trans(x, y, z) Rz(rz) Ry(ry) Rx(rx)")
+            if self.registration else "parameters are deviations from the robot as given",
+            "registration": None if self.registration is None else {
+                "tracker_T_base0": self.registration["tracker_T_base0"],
+                "rms_mm": self.registration["rms_mm"],
+                "max_mm": self.registration["max_mm"],
+            },
+            "selection": self.selection.as_dict(),
+            "mask": list(self.selection.selected_names),
+            "parameters": self.parameter_rows(),
+            "deviations": {r["name"]: {"estimate": r["estimate"], "std": r["std"], "unit": r["unit"],
+                                       "identified": r["status"] == "identified"} for r in self.parameter_rows()},
+            "base": self.base,
+            "smr": self.smr,
+            "position_errors_mm": self.errors,
+            "noise_floor": self.noise_floor,
+            "diagnostics": res["diagnostics"],
+            "run_time_s": res["run_time_s"],
+            "timings_s": self.timings,
+        })
+
+
+def _stats(predicted, dataset: Dataset) -> dict:
+    out = {"measured": error_statistics(delta_e(predicted, dataset.positions))}
+    if dataset.true_positions is not None:
+        out["truth"] = error_statistics(delta_e(predicted, dataset.true_positions))
+    return out
+
+
+def _rotation_jacobian_std(cov3) -> np.ndarray:
+    return np.sqrt(np.clip(np.diag(cov3), 0.0, None))
+
+
+def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated: Robot,
+                 registration: dict | None) -> dict:
+    """Final tracker_T_base with standard deviations expressed in the tracker frame."""
+    est = result.estimate[model._slices["base"]]
+    cov = None if result.covariance is None else result.covariance[model._slices["base"], model._slices["base"]]
+    T = calibrated.base
+    # Small perturbations of the working frame: dp_tracker = R0 dt, dθ_tracker = R0 dθ (first order).
+    R0 = np.eye(3) if registration is None else registration["tracker_T_base0"][:3, :3]
+    out = {
+        "tracker_T_base": T,
+        "translation_mm": T[:3, 3],
+        "rpy_deg": np.degrees(matrix_to_rpy(T)),
+        "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
+        "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
+        "perturbation_frame": "registered base frame" if registration is not None else "world frame of the robot file",
+    }
+    if cov is not None:
+        out["perturbation_std"] = {n: float(s) for n, s in zip(BASE_NAMES, np.sqrt(np.clip(np.diag(cov), 0, None)))}
+        out["translation_std_mm"] = _rotation_jacobian_std(R0 @ cov[:3, :3] @ R0.T)
+        out["rotation_std_deg"] = np.degrees(_rotation_jacobian_std(R0 @ cov[3:, 3:] @ R0.T))
+        out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
+                           "tracker axes; base parameters merged with DH parameters estimate their combination")
+    return out
+
+
+def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validation: Dataset | None = None,
+                  identify=("dh", "smr", "base"), mask=None, select: bool = True, register: bool = True,
+                  priority=DEFAULT_PRIORITY, rtol: float = identifiability.DEFAULT_RTOL,
+                  rng: np.random.Generator | int | None = None, progress=None, **options) -> ArmCalibration:
+    """Calibrate an arm from tracker measurements: base frame, SMR offset and DH deviations.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The nominal arm (built-in name or robot file); its ``base`` is ignored
+        when the base frame is identified with ``register=True``.
+    identification : Dataset
+        Joint values and measured SMR positions in the tracker frame [rad, mm].
+    method : str
+        Identification method (:func:`kincal.calibration.available_methods`).
+    validation : Dataset, optional
+        Measurements not used for identification: the honest error statistics.
+    identify : str or sequence of {"dh", "smr" (alias "tool"), "base"}
+        Parameter groups.
+    mask : None, bool array (p,) or parameter names
+        Candidate parameters (default all of the groups).
+    select : bool
+        Choose the identifiable set automatically (:func:`select_parameters`);
+        ``False`` hands every candidate to the method (rank-deficient
+        directions are then handled by the method's own policy).
+    register : bool
+        With ``"base"`` in ``identify``: start from the closed-form
+        registration of the nominal positions onto the measured ones.
+    priority : sequence of group names
+        Order in which the groups claim identifiable directions.
+    rtol : float
+        Rank tolerance of the selection.
+    rng : numpy.random.Generator or int, optional
+        For stochastic methods.
+    progress : callable(str), optional
+        Called with a one-line message at the start of every stage.
+    **options
+        Method options (e.g. ``measurement_std=0.01``).  For the filters
+        (methods with a ``prior_std`` option) the SMR and base translation
+        priors default to :data:`FRAME_PRIOR_STD_MM`.
+
+    Returns
+    -------
+    ArmCalibration
+
+    Raises
+    ------
+    ValueError
+        Bad input (unknown group/method/option, data that do not match the robot,
+        degenerate registration), before any identification.
+    CalibrationFailure
+        The method returned a non-finite estimate.
+    """
+    say = progress if progress is not None else (lambda message: None)
+    timings: dict[str, float] = {}
+    clock = time.perf_counter()
+
+    def stage(name):
+        nonlocal clock
+        now = time.perf_counter()
+        if timings:
+            last = next(reversed(timings))
+            timings[last] = now - clock
+        timings[name] = 0.0
+        clock = now
+
+    robot = load_robot(robot)
+    groups = parse_groups(identify)
+    method_function(method)  # unknown method: ValueError before anything runs
+    for data, label in ((identification, "identification"), (validation, "validation")):
+        if data is None:
+            continue
+        if not isinstance(data, Dataset):
+            raise TypeError(f"{label} must be a kincal Dataset, got {type(data).__name__}")
+        if data.joints.shape[1] != robot.n_joints:
+            raise ValueError(f"{label} dataset {data.source!r} has {data.joints.shape[1]} joint columns; "
+                             f"robot {robot.name!r} has {robot.n_joints} joints")
+    order = _priority_order(priority, groups)
+
+    # 1. Initial guess of the base frame.
+    registration = None
+    work_robot = robot
+    work_ident, work_valid = identification, validation
+    if "base" in groups and register:
+        stage("registration")
+        say(f"registration: nominal SMR positions onto {identification.n_poses} measured ones (closed form)")
+        free = robot.replace(base=np.eye(4))
+        nominal = smr_positions(free, identification.joints)
+        T0 = register_points(nominal, identification.positions)
+        residual = delta_e(apply_transform(T0, nominal), identification.positions)
+        registration = {"tracker_T_base0": T0, "rms_mm": float(np.sqrt(np.mean(residual**2))),
+                        "max_mm": float(residual.max())}
+        inverse = np.eye(4)
+        inverse[:3, :3] = T0[:3, :3].T
+        inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+
+        def to_work(data):
+            if data is None:
+                return None
+            true = None if data.true_positions is None else apply_transform(inverse, data.true_positions)
+            return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
+
+        work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
+        if options.get("measurement_covariance") is not None:
+            Rm = np.asarray(options["measurement_covariance"], dtype=float)
+            options["measurement_covariance"] = T0[:3, :3].T @ Rm @ T0[:3, :3]
+
+    # 2. Identifiable set.
+    stage("selection")
+    model = CalibrationModel(work_robot, work_ident.joints, identify=groups)
+    candidates = resolve_mask(model, mask)
+    say(f"selection: {int(candidates.sum())} candidate parameters, pivoted QR of the scaled Jacobian "
+        f"({model.n_poses} poses)")
+    J0 = model.jacobian()
+    if select:
+        tiers = [list(range(model.n_params)[model._slices[g]]) for g in order]
+        selection = select_parameters(J0, model.names, candidates=candidates, tiers=tiers, rtol=rtol)
+    else:
+        fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(model.names, candidates) if not c)
+        selection = ParameterSelection(names=model.names, selected=candidates.copy(), fixed=fixed,
+                                       rank=identifiability.analyse(J0[..., candidates],
+                                                                    [n for n, c in zip(model.names, candidates) if c],
+                                                                    rtol=rtol).rank,
+                                       pivots={}, rtol=float(rtol))
+    if not selection.selected.any():
+        raise ValueError("no identifiable parameter among the candidates")
+    say(f"selection: {int(selection.selected.sum())} identified, {len(selection.fixed)} fixed "
+        f"({', '.join(selection.fixed_names) or 'none'})")
+
+    # 3. Identification.
+    import inspect
+
+    accepted = inspect.signature(method_function(method)).parameters
+    if "prior_std" in accepted and options.get("prior_std") is None and options.get("initial_covariance") is None:
+        frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
+        if frame_names:
+            options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
+    stage("identification")
+    say(f"identification: method {method} on {work_ident.n_poses} measurements, "
+        f"{int(selection.selected.sum())} parameters")
+    result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
+    if not np.all(np.isfinite(result.estimate)):
+        raise CalibrationFailure(f"method {method!r} returned a non-finite estimate")
+    if result.covariance is not None and not np.all(np.isfinite(result.covariance)):
+        raise CalibrationFailure(f"method {method!r} returned a non-finite covariance")
+
+    # 4. The calibrated arm, in the tracker frame.
+    stage("evaluation")
+    say("evaluation: position errors before and after, noise floor")
+    work_calibrated = model.robot_at(result.estimate)
+    base = work_calibrated.base if registration is None else registration["tracker_T_base0"] @ work_calibrated.base
+    note = (f"calibrated by kincal ({method}, groups {', '.join(groups)}) from {identification.source or 'a dataset'}; "
+            f"{len(selection.fixed)} parameter(s) fixed at nominal: {', '.join(selection.fixed_names) or 'none'}")
+    notes = dict(robot.notes)
+    notes["calibration"] = note
+    calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes)
+    start_robot = robot if registration is None else robot.replace(base=registration["tracker_T_base0"])
+
+    errors: dict = {}
+    per_pose: dict = {}
+    for label, data in (("identification", identification), ("validation", validation)):
+        if data is None:
+            continue
+        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
+        if registration is None:
+            models.pop("registered")
+        errors[label] = {}
+        per_pose[label] = {}
+        for key, arm in models.items():
+            predicted = smr_positions(arm, data.joints)
+            errors[label][key] = _stats(predicted, data)
+            per_pose[label][key] = delta_e(predicted, data.positions)
+
+    sigma = options.get("measurement_std")
+    if sigma is None and "r" in options:
+        sigma = math.sqrt(float(options["r"]))
+    if sigma is None:
+        default = accepted.get("measurement_std")
+        sigma = default.default if default is not None and isinstance(default.default, (int, float)) else 0.01
+    sigma = float(sigma)
+    floor = None
+    if validation is not None:
+        sel = selection.selected
+        J = model.jacobian(result.estimate)[..., sel]
+        Jv = model.for_joints(work_valid.joints).jacobian(result.estimate)[..., sel]
+        f = noise_floor(J, Jv, sigma**2 * np.eye(3))
+        floor = {"measurement_std_mm": sigma, "rms_vs_truth_mm": f["rms_vs_truth"],
+                 "rms_vs_measured_mm": f["rms_vs_measured"],
+                 "note": "validation RMS of an efficient estimator of the selected parameters "
+                         "(Fisher information at the estimate, kincal.metrics.noise_floor)"}
+    base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
+    smr_info = None
+    if "smr" in groups:
+        part = model._slices["smr"]
+        std = result.std
+        smr_info = {"nominal_mm": robot.smr, "calibrated_mm": calibrated.smr,
+                    "deviation_mm": result.estimate[part],
+                    "std_mm": None if std is None else std[part]}
+    stage("done")
+    timings.pop("done")
+    return ArmCalibration(
+        robot=robot, start_robot=start_robot, calibrated=calibrated, result=result, selection=selection,
+        groups=groups, registration=registration, base=base_info, smr=smr_info, errors=errors,
+        delta_e=per_pose, noise_floor=floor, measurement_std=sigma,
+        identification_source=str(identification.source or ""),
+        validation_source=None if validation is None else str(validation.source or ""),
+        timings=timings,
+    )
