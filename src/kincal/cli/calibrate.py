@@ -1,68 +1,112 @@
-"""``kincal calibrate``: identify a robot's deviations from a measurement file."""
+"""``kincal calibrate``: calibrate an arm from laser-tracker measurements.
+
+The workflow is :func:`kincal.calibration.workflow.calibrate_arm`; the output
+folder is written by :func:`kincal.calibration.report.write_calibration_folder`
+into a temporary folder renamed at the end (:mod:`kincal.cli._output`).
+"""
 
 from __future__ import annotations
 
 import argparse
-import csv
-import io
 import json
-import os
-import shutil
-import tempfile
+import signal
+import sys
 import textwrap
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import CommandError
+from kincal.cli import EXIT_FAILURE, EXIT_USAGE, CommandError
 
 _EPILOG = """\
+what it does:
+  1. registration (with base in --identify): the closed-form rigid fit of the nominal SMR
+     positions onto the measured ones gives the start of the base frame (tracker -> base);
+  2. selection: QR with column pivoting of the column-scaled identification Jacobian picks a
+     set of identifiable parameters, base frame first, then SMR offset, then DH; the others
+     are fixed at nominal and the report names the combination each one is merged into
+     (e.g. theta1 - base_rz: a theta1 deviation is absorbed by the base frame);
+  3. identification with --method; 4. errors before/after, noise floor; 5. the output folder.
+
 methods:
-  lse         linear least squares on the stacked Jacobian at nominal (III.7), minimum norm
-  lm          Levenberg-Marquardt nonlinear least squares (robust loss: -o loss=soft_l1 -o f_scale=3)
-  ekf-memoir  the memoir's EKF exactly: P0 = Q = 1e-4 I, R = 1e-4 I3, Jacobian at nominal
-  ekf         EKF relinearised at the current estimate, per-parameter prior scales, Q = 0
+  lm          Levenberg-Marquardt nonlinear least squares (default; robust loss: -o loss=soft_l1)
+  lse         linear least squares on the stacked Jacobian at the start (III.7)
+  ekf         EKF relinearised at the current estimate, per-parameter prior scales
   iekf        iterated EKF (Gauss-Newton per update, then relinearised passes)
   ukf         unscented KF (II.24)-(II.38)
+  ekf-memoir  the memoir's EKF exactly (P0 = Q = 1e-4 I, R = 1e-4 I3, Jacobian at the start)
   (and any other registered method, e.g. the particle filters)
 
 method options: -o KEY=VALUE, repeated; VALUE is read as JSON when it parses (numbers, true,
-lists, {"d2": 0.5}), else as a string, e.g. -o measurement_std=0.02 -o kappa=memoir.
+lists, {"d2": 0.5}), else as a string, e.g. -o measurement_std=0.02 (tracker sigma per axis
+[mm], also used for the noise floor; default 0.01).
 
-output: DIR/result.json (deviations by name with std, position errors (III.24) mean/RMS/max in
-mm before and after calibration on the identification and validation sets, method, options,
-diagnostics) and DIR/deviations.csv. DIR is built in a temporary folder and renamed into
-place; an existing DIR is refused unless --force.
+files:
+  ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/1)
+  *.csv             kincal-dataset/1: one row per pose, unit-named columns q1_deg..qN_deg
+                    (or _rad), x_mm, y_mm, z_mm (or _m), measured in the tracker frame;
+                    optional sidecar NAME.meta.json
+output folder DIR:
+  robot.toml        the calibrated robot, same schema: use it again as ROBOT
+  deviations.csv    name, unit, status (identified/merged/fixed), estimate, std [mm, rad]
+  result.json       everything, machine-readable (kincal-calibration/2)
+  report.md         before/after error statistics, base frame, SMR offset, parameters,
+                    fixed/merged parameters and why; figures/delta_e.png, figures/parameters.png
+  DIR is built in a hidden temporary folder next to it and renamed at the end: an
+  interrupted run leaves no DIR; an existing DIR is refused unless --force, and replaced
+  only once the new result is complete. Input files are only read.
 
-example:
-  kincal calibrate rs10n data/campaigns/rs10n-memoir/identification.csv --method ekf \\
-      --validate data/campaigns/rs10n-memoir/validation.csv --out runs/ekf
+exit codes:
+  0    success
+  1    computation failure (the method failed or returned non-finite values), or the
+       output could not be written
+  2    bad input: unknown robot/method/option/parameter, malformed robot or measurement
+       file (the message names the file, row and column), existing DIR without --force
+  130  interrupted (Ctrl-C or SIGTERM); nothing is written
+
+examples:
+  kincal calibrate data/examples/ur5.toml data/examples/ur5-tracker/identification.csv \\
+      --validate data/examples/ur5-tracker/validation.csv --identify base,tool,dh --out runs/ur5
+  kincal calibrate runs/ur5/robot.toml new-campaign.csv --method iekf --out runs/ur5-again
 """
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "calibrate",
-        help="identify the parameter deviations from an identification CSV (EKF, UKF, LM, ...)",
+        help="calibrate an arm (base frame, SMR offset, DH deviations) from tracker measurements",
         description=textwrap.fill(
-            "Identify the geometric deviations of ROBOT from laser-tracker measurements "
-            "(IDENTIFICATION.csv, kincal-dataset/1 format), optionally check them on a validation "
-            "set, and write the result folder.", width=92),
+            "Identify the base frame (tracker to robot base), the SMR/tool offset and the DH "
+            "deviations of ROBOT from laser-tracker measurements (IDENTIFICATION.csv), check them on "
+            "a validation set, and write the calibrated robot file, the deviations with their "
+            "uncertainties, result.json and a report into DIR.", width=92),
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
-    parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path, help="identification measurements")
-    parser.add_argument("--method", required=True, help="identification method (see below)")
-    parser.add_argument("--validate", metavar="VALIDATION.csv", type=Path, help="validation measurements")
-    parser.add_argument("--mask", metavar="NAMES", help="comma-separated parameters to identify (default: all)")
-    parser.add_argument("--identify", default="dh", metavar="GROUPS",
-                        help="parameter groups, comma-separated from dh, smr, base (default: dh)")
+    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (rs10n, ur5) or robot file (TOML)")
+    parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path,
+                        help="identification measurements (kincal-dataset/1 CSV)")
+    parser.add_argument("--method", default="lm", help="identification method (default lm; see below)")
+    parser.add_argument("--validate", metavar="VALIDATION.csv", type=Path,
+                        help="validation measurements, not used for identification (recommended)")
+    parser.add_argument("--identify", default="dh,smr,base", metavar="GROUPS",
+                        help="parameter groups, comma-separated from base, tool (= smr), dh "
+                             "(default dh,smr,base); without base the robot file's base frame is trusted")
+    parser.add_argument("--mask", metavar="NAMES",
+                        help="comma-separated candidate parameters (default: every parameter of the groups)")
+    parser.add_argument("--no-select", dest="select", action="store_false",
+                        help="identify every candidate, without the automatic identifiable-set selection")
+    parser.add_argument("--no-register", dest="register", action="store_false",
+                        help="start the base frame from the robot file instead of the closed-form registration")
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
                         help="method option (repeatable)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the method's random generator")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the method's random generator (default 0)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new result is complete)")
+    parser.add_argument("--no-figures", dest="figures", action="store_false", help="do not draw the PNG figures")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     parser.set_defaults(func=run)
 
 
@@ -81,118 +125,104 @@ def parse_options(items) -> dict:
     return options
 
 
-def _write_outputs(out: Path, files: dict[str, str], force: bool) -> None:
-    """Write ``{name: text}`` into ``out`` atomically (temp folder, then rename)."""
-    out = out.resolve()
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.partial."))
-    try:
-        for name, text in files.items():
-            (tmp / name).write_text(text, encoding="utf-8")
-        if out.exists():
-            if not force:
-                raise CommandError(f"output folder {out} already exists (use --force to replace it)")
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.old."))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+def _input_files(args) -> list[Path]:
+    from kincal.dataset import sidecar_path
+
+    files = []
+    robot = Path(args.robot)
+    if robot.exists():
+        files.append(robot)
+    for path in (args.identification, args.validate):
+        if path is not None:
+            files += [path, sidecar_path(path)]
+    return files
 
 
-def deviations_csv(result) -> str:
-    """``name,unit,estimate,std,identified`` rows, mm and rad."""
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["name", "unit", "estimate", "std", "identified"])
-    std = result.std
-    for i, (name, unit, value) in enumerate(zip(result.names, result.units, result.estimate)):
-        writer.writerow([name, unit, repr(float(value)), "" if std is None else repr(float(std[i])),
-                         int(bool(result.mask[i]))])
-    return buffer.getvalue()
-
-
-def _error_block(evaluation) -> dict:
-    out = {}
-    for reference in ("measured", "truth"):
-        if reference in evaluation:
-            block = evaluation[reference]
-            out[f"vs_{reference}"] = {
-                "before": {k: block["before"][k] for k in ("mean", "rms", "max", "std", "n")},
-                "after": {k: block["after"][k] for k in ("mean", "rms", "max", "std", "n")},
-            }
-    return out
+def _raise_on_sigterm(signum, frame):
+    raise KeyboardInterrupt
 
 
 def run(args) -> int:
-    from kincal.calibration import available_methods, calibrate
-    from kincal.calibration.base import _jsonable
-    from kincal.dataset import read_dataset
-    from kincal.metrics import evaluate, noise_floor
-    from kincal.model import CalibrationModel
+    previous = None
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_on_sigterm)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        previous = None
+    try:
+        return _run(args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args) -> int:
+    from kincal.calibration import available_methods
+    from kincal.calibration.report import write_calibration_folder
+    from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
+    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.dataset import DatasetWarning, read_dataset
+    from kincal.model import BASE_NAMES, SMR_NAMES
     from kincal.robot import RobotError, load_robot
 
+    start = time.perf_counter()
+
+    def progress(message: str) -> None:
+        if not args.quiet:
+            print(f"kincal calibrate: [{time.perf_counter() - start:6.2f} s] {message}", file=sys.stderr, flush=True)
+
     # Everything that can be checked is checked before any computation.
-    if args.out.exists() and not args.force:
-        raise CommandError(f"output folder {args.out} already exists (use --force to replace it)")
+    check_output_folder(args.out, force=args.force, inputs=_input_files(args))
     if args.method not in available_methods():
         raise CommandError(f"unknown method {args.method!r}; available: {', '.join(available_methods())}")
+    try:
+        groups = parse_groups(args.identify)
+    except ValueError as exc:
+        raise CommandError(f"--identify: {exc}") from None
     try:
         robot = load_robot(args.robot)
     except RobotError as exc:
         raise CommandError(str(exc)) from None
     options = parse_options(args.option)
-    identify = tuple(g.strip() for g in args.identify.split(",") if g.strip())
-    identification = read_dataset(args.identification, robot)
-    validation = read_dataset(args.validate, robot, n_parameters=0) if args.validate else None
+    n_parameters = (robot.n_parameters if "dh" in groups else 0) + len(SMR_NAMES) * ("smr" in groups) \
+        + len(BASE_NAMES) * ("base" in groups)
+    progress(f"reading {args.identification}" + (f" and {args.validate}" if args.validate else ""))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DatasetWarning)
+        identification = read_dataset(args.identification, robot, n_parameters=n_parameters)
+        validation = read_dataset(args.validate, robot, n_parameters=0) if args.validate else None
+    for warning in caught:
+        print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     for data in (identification, validation):
         if data is not None and data.robot and data.robot != robot.name:
-            raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r}")
-
-    result = calibrate(robot, identification, args.method, identify=identify, mask=args.mask,
-                       rng=np.random.default_rng(args.seed), **options)
-
-    errors = {"identification": _error_block(evaluate(robot, identification, result.estimate, identify=identify))}
-    floor = None
-    if validation is not None:
-        errors["validation"] = _error_block(evaluate(robot, validation, result.estimate, identify=identify))
-        sigma = float(result.options.get("measurement_std") or 0.01)
-        mask = result.mask
-        J = CalibrationModel(robot, identification.joints, identify=identify).jacobian(result.estimate)[..., mask]
-        Jv = CalibrationModel(robot, validation.joints, identify=identify).jacobian(result.estimate)[..., mask]
-        f = noise_floor(J, Jv, sigma**2 * np.eye(3))
-        floor = {"measurement_std_mm": sigma, "rms_vs_truth_mm": f["rms_vs_truth"],
-                 "rms_vs_measured_mm": f["rms_vs_measured"],
-                 "note": "validation RMS of an efficient estimator, from the Fisher information at the estimate"}
-    summary = result.summary()
-    document = {
-        "schema": "kincal-calibration/1",
-        "robot": robot.name,
-        "identification": str(args.identification),
-        "validation": None if validation is None else str(args.validate),
-        "method": result.method,
-        "options": summary["options"],
-        "groups": list(result.groups),
-        "mask": [n for n, m in zip(result.names, result.mask) if m],
-        "deviations": {p["name"]: {"estimate": p["estimate"], "std": p["std"], "unit": p["unit"],
-                                   "identified": p["identified"]} for p in summary["parameters"]},
-        "position_errors_mm": errors,
-        "noise_floor": floor,
-        "diagnostics": summary["diagnostics"],
-        "run_time_s": result.run_time_s,
-        "seed": args.seed,
-    }
-    text = json.dumps(_jsonable(document), indent=2, allow_nan=False) + "\n"
-    _write_outputs(args.out, {"result.json": text, "deviations.csv": deviations_csv(result)}, args.force)
-    ident = errors["identification"]["vs_measured"]
-    print(f"{result.method}: identification RMS {ident['before']['rms']:.4f} -> {ident['after']['rms']:.4f} mm")
-    if validation is not None:
-        val = errors["validation"]["vs_measured"]
-        print(f"{result.method}: validation RMS {val['before']['rms']:.4f} -> {val['after']['rms']:.4f} mm "
-              f"(noise floor {floor['rms_vs_measured_mm']:.4f} mm)")
-    print(f"wrote {args.out}/result.json and deviations.csv")
+            raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
+                               "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
+    try:
+        arm = calibrate_arm(robot, identification, method=args.method, validation=validation, identify=groups,
+                            mask=args.mask, select=args.select, register=args.register,
+                            rng=np.random.default_rng(args.seed), progress=progress, **options)
+    except (CalibrationFailure, np.linalg.LinAlgError, ArithmeticError) as exc:
+        raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
+    inputs = {"robot": str(args.robot), "identification": str(args.identification),
+              "validation": None if args.validate is None else str(args.validate)}
+    try:
+        with staged_folder(args.out, force=args.force) as tmp:
+            write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures,
+                                     progress=progress)
+    except OSError as exc:
+        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    errors = arm.errors
+    for label in ("identification", "validation"):
+        if label not in errors:
+            continue
+        before = errors[label]["registered" if "registered" in errors[label] else "nominal"]["measured"]["rms"]
+        after = errors[label]["calibrated"]["measured"]["rms"]
+        floor = ""
+        if label == "validation" and arm.noise_floor:
+            floor = f" (noise floor {arm.noise_floor['rms_vs_measured_mm']:.4f} mm)"
+        print(f"{arm.result.method}: {label} RMS {before:.4f} -> {after:.4f} mm{floor}")
+    fixed = arm.selection.fixed_names
+    print(f"{int(arm.selection.selected.sum())} parameters identified, {len(fixed)} fixed or merged"
+          + (f" ({', '.join(fixed)})" if fixed else ""))
+    print(f"wrote {args.out}/ (robot.toml, deviations.csv, result.json, report.md"
+          + (", figures/)" if args.figures else ")"))
     return 0

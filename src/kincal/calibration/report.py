@@ -1,0 +1,270 @@
+"""The result folder of a calibration: robot file, deviations, result.json, Markdown report, figures.
+
+:func:`write_calibration_folder` writes, into a folder it is given (the
+command line gives it a temporary folder that it renames at the end)::
+
+    robot.toml          the calibrated robot (kincal-robot/1, usable again as ROBOT)
+    deviations.csv      name, unit, status, estimate, std, merged_into, reason  [mm, rad]
+    result.json         kincal-calibration/2: everything, machine-readable
+    report.md           the human-readable report
+    figures/delta_e.png, figures/parameters.png
+
+Deterministic for fixed inputs (no dates, figures without metadata).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+
+from kincal.calibration.base import _jsonable
+from kincal.calibration.workflow import ArmCalibration
+from kincal.robot_file import robot_to_toml
+from kincal.units import ANGLE_TO_RAD
+
+FILES = ("robot.toml", "deviations.csv", "result.json", "report.md")
+FIGURES = ("figures/delta_e.png", "figures/parameters.png")
+_DEG = 1.0 / ANGLE_TO_RAD["deg"]
+
+
+def deviations_csv(arm: ArmCalibration) -> str:
+    """``name,unit,status,estimate,std,merged_into,reason`` rows in mm and rad.
+
+    ``status`` is ``identified``, ``merged`` (fixed at nominal, its deviation
+    absorbed by ``merged_into``) or ``fixed``; ``std`` is empty when not identified.
+    """
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(["name", "unit", "status", "estimate", "std", "merged_into", "reason"])
+    for row in arm.parameter_rows():
+        writer.writerow([row["name"], row["unit"], row["status"], repr(row["estimate"]),
+                         "" if row["std"] is None else repr(row["std"]), " ".join(row["merged_into"]), row["reason"]])
+    return buffer.getvalue()
+
+
+def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=None) -> dict:
+    """``result.json`` contents (JSON-ready)."""
+    document = arm.summary()
+    document["inputs"] = _jsonable(inputs or {})
+    document["seed"] = seed
+    from kincal import __version__
+
+    document["kincal_version"] = __version__
+    return document
+
+
+def _fmt(value, digits=4) -> str:
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "–"
+    return f"{value:.{digits}g}"
+
+
+def _display(value, unit):
+    """(value, unit) for display: angles in degrees."""
+    return (value * _DEG, "deg") if unit == "rad" else (value, unit)
+
+
+def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=FIGURES) -> str:
+    """The Markdown report (see the book chapter "Calibrate your own arm", "Reading the report")."""
+    inputs = inputs or {}
+    r = arm.result
+    lines = [f"# Calibration report: {arm.robot.name}", ""]
+    lines += [
+        f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)",
+        f"- identification: `{arm.identification_source}` ({len(arm.delta_e['identification']['calibrated'])} poses)",
+    ]
+    if arm.validation_source is not None:
+        lines.append(f"- validation: `{arm.validation_source}` ({len(arm.delta_e['validation']['calibrated'])} poses)")
+    else:
+        lines.append("- validation: none (the errors below are on the identification poses only, which flatters)")
+    groups = {"dh": "DH deviations", "smr": "SMR (tool) offset", "base": "base frame"}
+    lines += [
+        f"- method: `{r.method}`, groups: {', '.join(groups[g] for g in arm.groups)}",
+        f"- parameters: {int(arm.selection.selected.sum())} identified, {len(arm.selection.fixed)} fixed or merged "
+        f"(of {len(r.names)})",
+        "",
+    ]
+    # Headline.
+    main = "validation" if "validation" in arm.errors else "identification"
+    before_key = "registered" if "registered" in arm.errors[main] else "nominal"
+    before = arm.errors[main][before_key]["measured"]["rms"]
+    after = arm.errors[main]["calibrated"]["measured"]["rms"]
+    lines.append(f"**{main.capitalize()} RMS position error: {_fmt(before)} mm before, {_fmt(after)} mm after "
+                 "calibration**" + (f" (noise floor {_fmt(arm.noise_floor['rms_vs_measured_mm'])} mm)."
+                                   if arm.noise_floor else "."))
+    lines.append("")
+    # Position errors.
+    lines += ["## Position errors (III.24)", "",
+              "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
+              "| set | model | reference | mean | RMS | max |", "|---|---|---|---|---|---|"]
+    labels = {"nominal": "nominal, as given", "registered": "nominal, registered base", "calibrated": "calibrated"}
+    for set_name, block in arm.errors.items():
+        for model, refs in block.items():
+            for ref, stats in refs.items():
+                lines.append(f"| {set_name} | {labels[model]} | {ref} | {_fmt(stats['mean'])} | "
+                             f"{_fmt(stats['rms'])} | {_fmt(stats['max'])} |")
+    lines.append("")
+    if arm.noise_floor:
+        f = arm.noise_floor
+        lines += [f"Noise floor of the identified set (σ = {_fmt(f['measurement_std_mm'])} mm per axis): validation "
+                  f"RMS {_fmt(f['rms_vs_measured_mm'])} mm against measurements, {_fmt(f['rms_vs_truth_mm'])} mm "
+                  "against the true positions. A calibrated RMS near it means the data are explained down to the "
+                  "tracker noise; well above it means a model error (wrong robot file, joint offsets, compliance) "
+                  "or a noise level larger than assumed.", ""]
+    if figures and "figures/delta_e.png" in figures:
+        lines += ["![Δe per pose](figures/delta_e.png)", ""]
+    # Frames.
+    if arm.base is not None:
+        b = arm.base
+        lines += ["## Base frame (tracker → robot base)", ""]
+        if arm.registration is not None:
+            lines += [f"Initial guess: closed-form registration of the nominal SMR positions onto the measured ones, "
+                      f"residual RMS {_fmt(arm.registration['rms_mm'])} mm (max {_fmt(arm.registration['max_mm'])} mm).", ""]
+        t, rpy = b["translation_mm"], b["rpy_deg"]
+        ts, rs = b.get("translation_std_mm"), b.get("rotation_std_deg")
+        lines += ["| | x | y | z |", "|---|---|---|---|",
+                  "| translation [mm] | " + " | ".join(f"{v:.4f}" for v in t) + " |"]
+        if ts is not None:
+            lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in ts) + " |")
+        lines += ["| roll, pitch, yaw [deg] | " + " | ".join(f"{v:.5f}" for v in rpy) + " |"]
+        if rs is not None:
+            lines.append("| σ about tracker x, y, z [deg] | " + " | ".join(_fmt(v, 2) for v in rs) + " |")
+        lines += ["", f"Rotation convention: {b['rpy_convention']}. The base frame absorbs the deviations of the DH "
+                  "parameters merged into it (see below): it is the frame the calibrated DH table needs, which differs "
+                  "from the mechanical base by those deviations.", "", "```", "tracker_T_base ="]
+        lines += ["  [" + ", ".join(f"{v: .9f}" for v in row) + "]" for row in np.asarray(b["tracker_T_base"])]
+        lines += ["```", ""]
+    if arm.smr is not None:
+        s = arm.smr
+        lines += ["## SMR (tool) offset in the flange frame", "", "| | x | y | z |", "|---|---|---|---|",
+                  "| nominal [mm] | " + " | ".join(f"{v:.4f}" for v in s["nominal_mm"]) + " |",
+                  "| calibrated [mm] | " + " | ".join(f"{v:.4f}" for v in s["calibrated_mm"]) + " |"]
+        if s["std_mm"] is not None:
+            lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in s["std_mm"]) + " |")
+        lines.append("")
+    # Parameters.
+    rows = arm.parameter_rows()
+    lines += ["## Identified parameters", "",
+              "Deviations from the start model (the robot file's nominal values; base_* relative to the registered "
+              "frame); σ from the method's covariance.", "",
+              "| parameter | deviation | σ | unit | |", "|---|---|---|---|---|"]
+    for row in rows:
+        if row["status"] != "identified":
+            continue
+        value, unit = _display(row["estimate"], row["unit"])
+        std = None if row["std"] is None else _display(row["std"], row["unit"])[0]
+        ratio = "" if not std else f"{abs(value) / std:.0f} σ"
+        lines.append(f"| {row['name']} | {value:.5g} | {_fmt(std, 2)} | {unit} | {ratio} |")
+    lines.append("")
+    if figures and "figures/parameters.png" in figures:
+        lines += ["![Identified parameters](figures/parameters.png)", ""]
+    lines += ["## Fixed and merged parameters", ""]
+    fixed = arm.selection.fixed
+    if not fixed:
+        lines += ["None: every candidate parameter is identifiable from these poses.", ""]
+    else:
+        lines += ["Chosen by QR with column pivoting of the column-scaled identification Jacobian (III.7) at the "
+                  "start, group by group (base frame first, then the SMR offset, then the DH table). A merged "
+                  "parameter keeps its nominal value; the combination shown moves no measured point, so its "
+                  "deviation is absorbed by the parameters it names — their estimates are combinations.", "",
+                  "| parameter | status | dependent combination (moves no point) | absorbed by |", "|---|---|---|---|"]
+        for f in fixed:
+            status = {"merged": "merged", "no effect": "fixed (no effect)", "excluded": "fixed (excluded)"}[f.kind]
+            lines.append(f"| {f.name} | {status} | {f.combination or '–'} | {', '.join(f.partners) or '–'} |")
+        lines.append("")
+        if arm.selection.rank != int(arm.selection.selected.sum()):
+            lines += [f"Warning: the SVD rank ({arm.selection.rank}) differs from the number selected "
+                      f"({int(arm.selection.selected.sum())}); a direction sits at the rank tolerance.", ""]
+    # Diagnostics.
+    diag = r.diagnostics
+    lines += ["## Method diagnostics", ""]
+    conv = diag.get("convergence")
+    if conv:
+        lines.append("- convergence: " + ", ".join(f"{k} = {v}" for k, v in conv.items() if not isinstance(v, (list, dict))))
+    ident = diag.get("identifiability", {})
+    if ident:
+        lines.append(f"- identified set: rank {ident.get('rank')} of {ident.get('n_parameters')}, "
+                     f"condition number {_fmt(ident.get('condition_number'), 3)} (column-scaled)")
+        weakest = ident.get("weakest_identifiable_direction")
+        if weakest:
+            lines.append(f"- weakest identifiable direction: {weakest}")
+    for warning in diag.get("warnings", []):
+        lines.append(f"- warning: {warning}")
+    lines.append(f"- run time: {r.run_time_s:.3g} s (identification), stages: "
+                 + ", ".join(f"{k} {v:.2g} s" for k, v in arm.timings.items()))
+    lines += ["", "## Files", "",
+              "- `robot.toml`: the calibrated robot, same schema as the input; use it as ROBOT.",
+              "- `deviations.csv`: every parameter with status, estimate and σ [mm, rad].",
+              "- `result.json`: everything above, machine-readable.", ""]
+    return "\n".join(lines)
+
+
+def write_figures(arm: ArmCalibration, folder) -> list[Path]:
+    """Write the two report figures into ``folder/figures`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from kincal.plotting import save_figure
+    from kincal.plotting.calibration import plot_delta_e, plot_parameters
+
+    folder = Path(folder)
+    written = []
+    sets = list(arm.delta_e)
+    fig, axes = plt.subplots(len(sets), 1, figsize=(7.0, 3.0 * len(sets)), squeeze=False)
+    for ax, name in zip(axes[:, 0], sets):
+        floor = arm.noise_floor["rms_vs_measured_mm"] if (name == "validation" and arm.noise_floor) else None
+        plot_delta_e(arm.delta_e[name], noise_floor_mm=floor, title=f"{name} set", ax=ax)
+    fig.tight_layout()
+    written += save_figure(fig, folder / "figures" / "delta_e.png", formats=("png",))
+    plt.close(fig)
+    fig = plot_parameters(arm.parameter_rows())
+    written += save_figure(fig, folder / "figures" / "parameters.png", formats=("png",))
+    plt.close(fig)
+    return written
+
+
+def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None = None, seed=None,
+                             figures: bool = True, progress=None) -> list[Path]:
+    """Write every output file of a calibration into an existing ``folder``.
+
+    Parameters
+    ----------
+    arm : ArmCalibration
+    folder : str or os.PathLike
+        Existing (normally temporary, empty) folder.
+    inputs : dict, optional
+        Input paths recorded in result.json and the report (``robot``,
+        ``identification``, ``validation``).
+    seed : int, optional
+    figures : bool
+        Write the PNG figures (and link them from the report).
+    progress : callable(str), optional
+
+    Returns
+    -------
+    list of pathlib.Path
+        Files written.
+    """
+    say = progress or (lambda message: None)
+    folder = Path(folder)
+    written = []
+    say("writing: robot.toml, deviations.csv, result.json")
+    for name, text in (("robot.toml", robot_to_toml(arm.calibrated)), ("deviations.csv", deviations_csv(arm)),
+                       ("result.json", json.dumps(result_document(arm, inputs=inputs, seed=seed), indent=2,
+                                                  allow_nan=False) + "\n")):
+        (folder / name).write_text(text, encoding="utf-8")
+        written.append(folder / name)
+    if figures:
+        say("writing: figures")
+        written += write_figures(arm, folder)
+    say("writing: report.md")
+    (folder / "report.md").write_text(markdown_report(arm, inputs=inputs, figures=FIGURES if figures else ()),
+                                      encoding="utf-8")
+    written.append(folder / "report.md")
+    return written
