@@ -25,27 +25,36 @@ def small(tmp_path_factory):
 
 
 def test_calibrate_writes_result_and_deviations(small, tmp_path, capsys):
+    """The memoir's case: measurements in the base frame, DH deviations only."""
     out = tmp_path / "run"
-    code = main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "lm",
-                 "--validate", str(small / "validation.csv"), "--out", str(out)])
+    code = main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "lm", "--identify", "dh",
+                 "--validate", str(small / "validation.csv"), "--out", str(out), "--no-figures", "--quiet"])
     assert code == 0
+    assert capsys.readouterr().err == ""  # --quiet: no progress lines
     result = json.loads((out / "result.json").read_text())
-    assert result["method"] == "lm"
+    assert result["method"] == "lm" and result["groups"] == ["dh"]
     assert set(result["deviations"]) >= {"alpha0", "d2", "theta6"}
-    val = result["position_errors_mm"]["validation"]["vs_measured"]
-    assert val["after"]["rms"] < val["before"]["rms"] / 100
-    assert {"mean", "rms", "max"} <= set(val["before"])
-    assert result["diagnostics"]["identifiability"]["unidentifiable_directions"] == ["d2 - d3"]
+    val = result["position_errors_mm"]["validation"]["calibrated"]["measured"]
+    before = result["position_errors_mm"]["validation"]["nominal"]["measured"]
+    assert val["rms"] < before["rms"] / 100
+    assert {"mean", "rms", "max"} <= set(before)
+    # the parallel axes 2 and 3: d3 is merged into d2, so the identified set has full rank
+    (fixed,) = result["selection"]["fixed"]
+    assert fixed["name"] == "d3" and fixed["combination"] == "d2 - d3" and fixed["partners"] == ["d2"]
+    assert result["diagnostics"]["identifiability"]["unidentifiable_directions"] == []
     rows = list(csv.DictReader((out / "deviations.csv").open()))
     assert len(rows) == 24 and rows[0]["name"] == "alpha0"
+    assert rows[13]["name"] == "d2"
     assert float(rows[13]["estimate"]) == pytest.approx(result["deviations"]["d2"]["estimate"])
+    assert rows[14]["status"] == "merged" and rows[14]["std"] == "" and rows[14]["merged_into"] == "d2"
     # refuses an existing folder, replaces it with --force
     assert main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "lse", "--out", str(out)]) == 2
     assert json.loads((out / "result.json").read_text())["method"] == "lm"
-    assert main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "lse",
-                 "--out", str(out), "--force", "--mask", "d2,a1,theta3"]) == 0
+    assert main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "lse", "--identify", "dh",
+                 "--out", str(out), "--force", "--mask", "d2,a1,theta3", "--no-figures"]) == 0
     result = json.loads((out / "result.json").read_text())
     assert result["method"] == "lse" and result["mask"] == ["a1", "d2", "theta3"]
+    assert {f["kind"] for f in result["selection"]["fixed"]} == {"excluded"}
 
 
 def test_bad_input_fails_cleanly_before_writing(small, tmp_path, capsys):

@@ -96,8 +96,9 @@ def test_select_parameters_zero_and_excluded_columns():
 
 @pytest.mark.parametrize("name, expected", [
     ("rs10n", {"alpha0": "alpha0 - base_rx", "a0": "a0 - base_x", "d1": "d1 - base_z",
-               "theta1": "theta1 - base_rz", "d6": "d6 - smr_z"}),
-    ("ur5", {"d1": "d1 - base_z", "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "a6": "a6 - smr_x"}),
+               "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "d3": "d2 - d3"}),
+    ("ur5", {"d1": "d1 - base_z", "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "a6": "a6 - smr_x",
+             "d3": "d2 - d3", "d4": "d2 - d4"}),
 ])
 def test_frame_parameters_claim_the_merged_directions(name, expected):
     nominal, _, ident, _ = tracker_campaign(name, seed=5, n_validation=5)

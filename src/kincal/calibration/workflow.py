@@ -279,6 +279,10 @@ def select_parameters(jacobian, names, *, candidates=None, tiers=None,
             continue
         A = Js[:, cols]
         A = A - basis @ (basis.T @ A)
+        # Exactly equivalent columns (d2, d3 of parallel axes) tie; a relative
+        # bias of 1e-8, far above rounding and far below any real difference,
+        # makes the earlier parameter of the vector win, deterministically.
+        A = A * (1.0 + 1e-8 * np.linspace(1.0, 0.0, len(cols)))
         _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
         diag = np.abs(np.diag(R))
         k = int(np.sum(diag > tol)) if tol > 0 else 0

@@ -185,7 +185,7 @@ def _run(args) -> int:
     options = parse_options(args.option)
     n_parameters = (robot.n_parameters if "dh" in groups else 0) + len(SMR_NAMES) * ("smr" in groups) \
         + len(BASE_NAMES) * ("base" in groups)
-    progress(f"reading {args.identification}" + (f" and {args.validate}" if args.validate else ""))
+    progress(f"reading: {args.identification}" + (f" and {args.validate}" if args.validate else ""))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", DatasetWarning)
         identification = read_dataset(args.identification, robot, n_parameters=n_parameters)
