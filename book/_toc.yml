@@ -9,6 +9,9 @@ parts:
       - file: notebooks/02_kalman_filters
       # - file: notebooks/03_particle_filters
       - file: notebooks/04_rs10n_campaign
+  - caption: Using kincal
+    chapters:
+      - file: own_arm
   - caption: Reference
     chapters:
       - file: glossary
