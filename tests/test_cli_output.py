@@ -1,0 +1,58 @@
+import os
+import subprocess
+import sys
+
+import pytest
+
+from kincal.cli import CommandError
+from kincal.cli._output import check_output_folder, remove_stale_partials, staged_folder
+
+
+def test_staged_folder_appears_only_when_complete(tmp_path):
+    out = tmp_path / "result"
+    with staged_folder(out, force=False) as tmp:
+        (tmp / "a.txt").write_text("a")
+        assert not out.exists() and tmp.parent == tmp_path
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    assert oct(out.stat().st_mode & 0o777) == "0o755"
+    with pytest.raises(CommandError, match="already exists"):
+        with staged_folder(out, force=False):
+            pass
+    with pytest.raises(RuntimeError):
+        with staged_folder(out, force=True) as tmp:
+            (tmp / "b.txt").write_text("b")
+            raise RuntimeError("boom")
+    assert sorted(p.name for p in out.iterdir()) == ["a.txt"]
+    with staged_folder(out, force=True) as tmp:
+        (tmp / "b.txt").write_text("b")
+    assert sorted(p.name for p in out.iterdir()) == ["b.txt"]
+    assert [p.name for p in tmp_path.iterdir()] == ["result"]
+
+
+def test_stale_partials_of_dead_processes_are_removed_only(tmp_path):
+    out = tmp_path / "result"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid_dead = int(dead.stdout)
+    stale = tmp_path / ".result.partial.dead"
+    live = tmp_path / ".result.partial.live"
+    foreign = tmp_path / ".result.partial.foreign"
+    for folder, pid in ((stale, pid_dead), (live, os.getppid()), (foreign, None)):
+        folder.mkdir()
+        if pid is not None:
+            (folder / ".kincal-pid").write_text(f"{pid}\n")
+    assert remove_stale_partials(out) == [stale]
+    assert live.exists() and foreign.exists() and not stale.exists()
+
+
+def test_output_folder_checks(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(CommandError, match="not a folder"):
+        check_output_folder(tmp_path / "file", force=True)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    (inputs / "data.csv").write_text("x")
+    with pytest.raises(CommandError, match="contains the input"):
+        check_output_folder(inputs, force=True, inputs=[inputs / "data.csv"])
+    with pytest.raises(CommandError, match="contains the input"):
+        check_output_folder(tmp_path, force=True, inputs=[inputs / "data.csv"])
+    assert check_output_folder(tmp_path / "new", force=False, inputs=[inputs / "data.csv"]) == tmp_path / "new"
