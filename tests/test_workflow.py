@@ -234,3 +234,18 @@ def test_bad_inputs_raise_before_identification():
                          true_positions=None)
     with pytest.raises(RegistrationError):
         calibrate_arm(nominal, flat)
+
+
+def test_calibrated_robot_file_round_trip(tmp_path):
+    from kincal.robot_file import read_robot_file, write_robot_file
+
+    nominal, _, ident, valid = tracker_campaign("ur5", seed=51, n_validation=10)
+    arm = calibrate_arm(nominal, ident, method="lm", validation=valid)
+    for angle_unit in ("rad", "deg"):
+        back = read_robot_file(write_robot_file(arm.calibrated, tmp_path / f"cal-{angle_unit}.toml",
+                                                angle_unit=angle_unit))
+        compare = np.testing.assert_array_equal if angle_unit == "rad" else (
+            lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12))
+        for name in ("dh", "joint_limits", "base", "flange", "smr"):
+            compare(getattr(back, name), getattr(arm.calibrated, name))
+        assert (back.name, back.convention, back.notes) == (arm.calibrated.name, "standard", arm.calibrated.notes)

@@ -441,7 +441,7 @@ def _stats(predicted, dataset: Dataset) -> dict:
     return out
 
 
-def _rotation_jacobian_std(cov3) -> np.ndarray:
+def _diagonal_std(cov3) -> np.ndarray:
     return np.sqrt(np.clip(np.diag(cov3), 0.0, None))
 
 
@@ -463,8 +463,8 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     }
     if cov is not None:
         out["perturbation_std"] = {n: float(s) for n, s in zip(BASE_NAMES, np.sqrt(np.clip(np.diag(cov), 0, None)))}
-        out["translation_std_mm"] = _rotation_jacobian_std(R0 @ cov[:3, :3] @ R0.T)
-        out["rotation_std_deg"] = np.degrees(_rotation_jacobian_std(R0 @ cov[3:, 3:] @ R0.T))
+        out["translation_std_mm"] = _diagonal_std(R0 @ cov[:3, :3] @ R0.T)
+        out["rotation_std_deg"] = np.degrees(_diagonal_std(R0 @ cov[3:, 3:] @ R0.T))
         out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
                            "tracker axes; base parameters merged with DH parameters estimate their combination")
     return out

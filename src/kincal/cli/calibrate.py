@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import EXIT_FAILURE, EXIT_USAGE, CommandError
+from kincal.cli import EXIT_FAILURE, CommandError
 
 _EPILOG = """\
 what it does:
