@@ -17,6 +17,9 @@ parts:
       - file: exercises/03_particles
       - file: exercises/04_experiments
       - file: teachers
+  - caption: Using kincal
+    chapters:
+      - file: own_arm
   - caption: Reference
     chapters:
       - file: glossary

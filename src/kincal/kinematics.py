@@ -339,7 +339,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     point = _tool_point(robot)
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
-    per_chunk = max(1, chunk // q.shape[0])
+    per_chunk = max(1, chunk // max(q.shape[0], 1))
     if n_sets <= per_chunk:
         return _point_in_world(_propagate(robot, q, x_dev), point)
     flat = x_dev.reshape(n_sets, robot.n_parameters)
