@@ -1,0 +1,497 @@
+"""Observability indices of a pose set and the selection of informative poses.
+
+A pose set with stacked identification Jacobian (III.7) ``J (3m, p)`` is
+judged by the singular values ``σ_1 ≥ … ≥ σ_L`` of ``J`` restricted to the
+*identifiable subspace* and column-scaled (see *Scaling* below).  The indices
+of the calibration literature, all "larger is better":
+
+=====  ==========================================  ==============================================
+name   definition                                  source
+=====  ==========================================  ==============================================
+O1     ``(σ_1 σ_2 … σ_L)^(1/L) / √m``              Borm & Menq (1991), IJRR 10(1):51–63
+                                                    (D-optimality: ``det(JᵀJ)^(1/2L) / √m``)
+O2     ``σ_L / σ_1`` (inverse condition number)    Driels & Pathre (1990), IEEE TRA 6(2):208–216
+O3     ``σ_L`` (minimum singular value)            Nahvi, Hollerbach & Hayward (1994), ICRA,
+                                                    as named in Nahvi & Hollerbach (1996)
+                                                    (E-optimality)
+O4     ``σ_L² / σ_1`` (noise amplification index)  Nahvi & Hollerbach (1996), ICRA, 3647–3654
+O5     ``1 / (1/σ_1 + … + 1/σ_L)``                 Sun & Hollerbach (2008), ICRA, 831–836
+=====  ==========================================  ==============================================
+
+``m`` is the number of poses (Borm & Menq's number of measurement
+configurations) and ``L`` the dimension of the identifiable subspace.  O5:
+Sun & Hollerbach relate their index to A-optimality, whose criterion is
+``trace((JᵀJ)⁻¹) = Σ 1/σ_i²``; the variant implemented here is the one
+stated above, with ``1/σ_i`` (we could not check the paper's text offline;
+the A-optimal form is available as index ``"A"``).  Two further criteria are
+offered because they are what the validation error depends on:
+
+``A``
+    ``1 / sqrt(Σ 1/σ_i²)``: A-optimality, one over the RMS parameter standard
+    deviation (scaled units) per unit noise.
+``V``
+    ``1 / sqrt(trace(G (JᵀJ)⁻¹))`` with ``G`` the mean per-pose information
+    of a reference pose set (the candidate pool): I-optimality, one over the
+    predicted noise floor per unit noise at poses like the pool's — the
+    quantity :func:`kincal.metrics.noise_floor` reports, up to the noise σ.
+
+Scaling.  mm and rad columns are not comparable, so every index is computed
+on ``J D B`` with ``D = diag(scale)`` and ``B (p, L)`` an orthonormal basis
+of the identifiable subspace (scaled coordinates): a :class:`Reduction`.  By
+default both come from a *reference* pose set (the candidate pool, or the
+set itself): ``scale_j = sqrt(M_ref) / ‖J_ref[:, j]‖`` (unit-free: one unit
+of a scaled parameter moves the SMR by 1 mm RMS over the reference poses)
+and ``B`` its identifiable right singular vectors
+(:func:`kincal.identifiability.analyse`, rank tolerance ``rtol = 1e-9``
+relative).  A fixed reduction makes the indices of different pose sets
+comparable; equilibrating each set separately would not.  Pass
+``scale=kincal.identifiability.lever_arm_scale(...)`` for mm-vs-rad scaling
+by a nominal lever arm instead.
+
+Pose selection (:func:`select_poses`).  Per-pose blocks ``A_k = J_k D B``
+(M, 3, L) are computed once.  The information of a set is ``F = Σ A_kᵀ A_k``
+(L, L), ``σ_i² = eig(F)``.  Greedy: add, one at a time, the candidate that
+maximises the index of ``F + A_cᵀ A_c``, evaluated for *all* candidates at
+once — for O1 by the matrix determinant lemma, ``log det(F + AᵀA) = log det F
++ log det(I_3 + A F⁻¹ Aᵀ)`` (one Cholesky of F, batched 3 × 3 determinants);
+for ``A`` and ``V`` by the Woodbury identity; for O2–O5 by batched symmetric
+eigenvalues of the rank-3 updated matrices.  While the set cannot yet
+identify every direction (fewer than ``ceil(L/3)`` poses or ``F`` singular),
+the eigenvalue indices are flat (``σ_L = 0``), so the greedy start maximises
+``log det(F + δ I)`` (D-optimal, δ a tiny ridge) until ``F`` has full rank.
+Exchange (``method="exchange"``): greedy, then DETMAX-style excursions
+(Mitchell 1974): add the best candidate, remove the pose whose removal costs
+least, until the removed pose is the one just added (or the gain is below
+``tol``); each step never lowers the index.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kincal import identifiability
+from kincal.model import CalibrationModel
+
+#: The literature's indices, then the A- and I-optimal criteria.
+INDICES = ("O1", "O2", "O3", "O4", "O5")
+CRITERIA = INDICES + ("A", "V")
+
+
+# --------------------------------------------------------------------------- reduction
+
+@dataclass(frozen=True, eq=False)
+class Reduction:
+    """Column scaling and identifiable basis that every index is computed on.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Parameter names (p).
+    scale : ndarray, shape (p,)
+        Column scales ``D`` [1/(mm per unit of the parameter)].
+    basis : ndarray, shape (p, L)
+        Orthonormal basis of the identifiable subspace in scaled coordinates.
+    reference_information : ndarray, shape (L, L)
+        Mean per-pose information ``G`` of the reference pose set (index ``V``).
+    rtol : float
+        Rank tolerance used.
+    """
+
+    names: tuple
+    scale: np.ndarray
+    basis: np.ndarray
+    reference_information: np.ndarray
+    rtol: float
+
+    @property
+    def rank(self) -> int:
+        """Dimension ``L`` of the identifiable subspace."""
+        return self.basis.shape[1]
+
+    def apply(self, jacobian) -> np.ndarray:
+        """Reduced blocks ``J D B``: (..., 3, p) → (..., 3, L)."""
+        J = np.asarray(jacobian, dtype=float)
+        if J.shape[-1] != self.scale.size:
+            raise ValueError(f"jacobian has {J.shape[-1]} columns, the reduction {self.scale.size}")
+        return (J * self.scale) @ self.basis
+
+
+def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = identifiability.DEFAULT_RTOL) -> Reduction:
+    """Scaling and identifiable subspace from a reference pose set (see module notes).
+
+    Parameters
+    ----------
+    reference_jacobian : array_like, shape (M, 3, p)
+        Identification Jacobian (III.7) at the reference poses (e.g. the candidate pool).
+    names : sequence of str, optional
+    scale : array_like, shape (p,), optional
+        Column scales; default ``sqrt(M) / column norm`` (unit-free, 1 mm RMS
+        per scaled unit over the reference poses).
+    rtol : float
+        Relative singular-value tolerance of the rank.
+    """
+    J = np.asarray(reference_jacobian, dtype=float)
+    if J.ndim != 3 or J.shape[1] != 3:
+        raise ValueError(f"reference_jacobian must have shape (M, 3, p), got {J.shape}")
+    M, _, p = J.shape
+    names = tuple(names) if names is not None else tuple(f"x{i}" for i in range(p))
+    info = identifiability.analyse(J, names, scale=scale, rtol=rtol)
+    s = info.scale * (math.sqrt(M) if scale is None else 1.0)
+    basis = info.identifiable_basis.T.copy()  # (p, L)
+    A = (J * s) @ basis
+    G = np.einsum("kia,kib->ab", A, A) / M
+    return Reduction(names=names, scale=s, basis=basis, reference_information=G, rtol=float(rtol))
+
+
+# --------------------------------------------------------------------------- indices
+
+def indices_from_singular_values(singular_values, n_poses: int, *, reference_information=None,
+                                 basis_eigenvectors=None) -> dict:
+    """O1–O5 (and ``A``) from the singular values of a reduced Jacobian.
+
+    Parameters
+    ----------
+    singular_values : array_like, shape (L,)
+        Of the scaled Jacobian on the identifiable subspace (any order); a
+        rank-deficient set has zeros, giving O2–O5 and ``A`` = 0.
+    n_poses : int
+        ``m`` of O1.
+
+    Returns
+    -------
+    dict
+        ``{"O1": …, "O2": …, "O3": …, "O4": …, "O5": …, "A": …}``.
+    """
+    s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
+    if s.size == 0 or n_poses <= 0:
+        raise ValueError("need at least one singular value and one pose")
+    s_max, s_min = s[0], s[-1]
+    positive = s_min > 0
+    with np.errstate(divide="ignore"):
+        o1 = float(np.exp(np.mean(np.log(s)))) / math.sqrt(n_poses) if positive else 0.0
+    return {
+        "O1": o1,
+        "O2": float(s_min / s_max) if s_max > 0 else 0.0,
+        "O3": float(s_min),
+        "O4": float(s_min**2 / s_max) if s_max > 0 else 0.0,
+        "O5": float(1.0 / np.sum(1.0 / s)) if positive else 0.0,
+        "A": float(1.0 / math.sqrt(np.sum(1.0 / s**2))) if positive else 0.0,
+    }
+
+
+def observability_indices(jacobian, *, reduction_: Reduction | None = None, names=None, scale=None,
+                          rtol: float = identifiability.DEFAULT_RTOL) -> dict:
+    """Observability indices O1–O5, ``A`` and ``V`` of one pose set.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (m, 3, p)
+        Identification Jacobian (III.7) of the pose set [mm/rad, mm/mm].
+    reduction_ : Reduction, optional
+        Scaling and identifiable subspace (e.g. of a candidate pool, so that
+        several sets are comparable); default: from ``jacobian`` itself.
+    names, scale, rtol
+        For the default reduction (:func:`reduction`).
+
+    Returns
+    -------
+    dict
+        The indices, plus ``singular_values`` (L,), ``rank`` of the reduced
+        set (``< L`` means the set leaves an identifiable direction unseen)
+        and ``n_poses``.
+    """
+    J = np.asarray(jacobian, dtype=float)
+    red = reduction_ if reduction_ is not None else reduction(J, names, scale=scale, rtol=rtol)
+    A = red.apply(J)
+    m = A.shape[0]
+    Js = A.reshape(-1, red.rank)
+    s = np.linalg.svd(Js, compute_uv=False)
+    s = np.concatenate([s, np.zeros(red.rank - s.size)])
+    out = indices_from_singular_values(s, m)
+    F = Js.T @ Js
+    out["V"] = float(_v_index(F, red.reference_information))
+    out["singular_values"] = s
+    out["rank"] = int(np.sum(s > red.rtol * s[0])) if s[0] > 0 else 0
+    out["n_poses"] = int(m)
+    return out
+
+
+def _v_index(F, G) -> float:
+    try:
+        L = np.linalg.cholesky(F)
+    except np.linalg.LinAlgError:
+        return 0.0
+    X = np.linalg.solve(L, np.linalg.solve(L, G).T)  # L⁻¹ (L⁻¹ G)ᵀ: trace = trace(F⁻¹ G)
+    return 1.0 / math.sqrt(float(np.trace(X)))
+
+
+def _index_from_eigenvalues(lam, m, index, G=None, F=None):
+    """Index value from eigenvalues ``lam (..., L)`` of information matrices, batched."""
+    lam = np.clip(lam, 0.0, None)
+    s = np.sqrt(lam)
+    s_min, s_max = s.min(axis=-1), s.max(axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if index == "O1":
+            return np.exp(0.5 * np.mean(np.log(lam), axis=-1)) / np.sqrt(m)
+        if index == "O2":
+            return s_min / s_max
+        if index == "O3":
+            return s_min
+        if index == "O4":
+            return s_min**2 / s_max
+        if index == "O5":
+            return np.where(s_min > 0, 1.0 / np.sum(1.0 / s, axis=-1), 0.0)
+        if index == "A":
+            return np.where(s_min > 0, 1.0 / np.sqrt(np.sum(1.0 / lam, axis=-1)), 0.0)
+    raise ValueError(f"unknown index {index!r}")
+
+
+def index_value(F, m: int, index: str, G=None) -> float:
+    """Index of an information matrix ``F (L, L)`` for ``m`` poses (brute force, by eigenvalues)."""
+    _check_index(index)
+    if index == "V":
+        return _v_index(F, G)
+    return float(_index_from_eigenvalues(np.linalg.eigvalsh(F), m, index))
+
+
+def _check_index(index):
+    if index not in CRITERIA:
+        raise ValueError(f"unknown observability index {index!r}; choose one of {', '.join(CRITERIA)}")
+
+
+# --------------------------------------------------------------------------- batched scores
+
+_CHUNK = 1024
+
+
+def candidate_scores(F, blocks, m_new: int, index: str, *, sign: float = 1.0, G=None) -> np.ndarray:
+    """Index of ``F + sign · A_cᵀ A_c`` for every block ``A_c``, vectorised over candidates.
+
+    Parameters
+    ----------
+    F : ndarray, shape (L, L)
+        Current information matrix (positive definite for O1, ``A``, ``V``).
+    blocks : ndarray, shape (M, 3, L)
+        Reduced per-pose Jacobian blocks.
+    m_new : int
+        Number of poses after the update (``m`` of O1).
+    index : str
+        One of :data:`CRITERIA`; for O1 the value returned is ``log O1``
+        (same order, by the determinant lemma), for ``A`` and ``V`` the value
+        (by the Woodbury identity), for O2–O5 the value (batched eigenvalues).
+    sign : {+1, -1}
+        Add (+1) or remove (−1) the block.
+    G : ndarray, shape (L, L), optional
+        Reference information, for ``V``.
+
+    Returns
+    -------
+    ndarray, shape (M,)
+        ``-inf`` where the update leaves ``F`` not positive definite (O1, A, V).
+    """
+    _check_index(index)
+    A = np.asarray(blocks, dtype=float)
+    M, _, L = A.shape
+    out = np.empty(M)
+    if index in ("O1", "A", "V"):
+        try:
+            chol = np.linalg.cholesky(F)
+        except np.linalg.LinAlgError:
+            raise ValueError("information matrix is not positive definite (add a ridge)") from None
+        logdet = 2.0 * np.sum(np.log(np.diag(chol)))
+        # A L⁻ᵀ for all candidates: one L × L solve for L⁻¹, then a
+        # matmul — much faster than a solve with 3M right-hand sides.
+        Linv = np.linalg.solve(chol, np.eye(L))
+        W = A @ Linv.T
+        S = np.eye(3) + sign * np.einsum("kia,kja->kij", W, W)  # I + s A F⁻¹ Aᵀ
+        if index == "O1":
+            sgn, ld = np.linalg.slogdet(S)
+            with np.errstate(invalid="ignore"):
+                val = (logdet + ld) / (2 * L) - 0.5 * math.log(m_new)
+            return np.where(sgn > 0, val, -np.inf)
+        # Woodbury: (F + s AᵀA)⁻¹ = F⁻¹ − s F⁻¹Aᵀ S⁻¹ A F⁻¹.  With U = A F⁻¹ = W L⁻¹:
+        # trace(H (F + s AᵀA)⁻¹) = trace(H F⁻¹) − s trace(S⁻¹ U H Uᵀ),  H = I (A) or G (V).
+        H = np.eye(L) if index == "A" else np.asarray(G, dtype=float)
+        Finv = Linv.T @ Linv
+        base = float(np.trace(H @ Finv))
+        U = A @ Finv  # (M, 3, L)
+        UHU = np.einsum("kia,ab,kjb->kij", U, H, U)
+        sgn = np.linalg.slogdet(S)[0]
+        ok = sgn > 0
+        corr = np.zeros(M)
+        if ok.any():
+            corr[ok] = np.einsum("kii->k", np.linalg.solve(S[ok], UHU[ok]))
+        total = base - sign * corr
+        with np.errstate(divide="ignore", invalid="ignore"):
+            val = 1.0 / np.sqrt(total)
+        return np.where(ok & (total > 0), val, -np.inf)
+    for start in range(0, M, _CHUNK):
+        a = A[start:start + _CHUNK]
+        lam = np.linalg.eigvalsh(F + sign * np.einsum("kia,kib->kab", a, a))
+        out[start:start + _CHUNK] = _index_from_eigenvalues(lam, m_new, index)
+    return out
+
+
+# --------------------------------------------------------------------------- selection
+
+@dataclass(frozen=True, eq=False)
+class PoseSelection:
+    """Result of :func:`select_poses`.
+
+    Attributes
+    ----------
+    indices : ndarray of int, shape (n,)
+        Selected rows of the candidate array, in the order they entered.
+    objective : float
+        The index of the selected set (no ridge), as :func:`observability_indices` computes it.
+    index, method : str
+    history : dict
+        ``"greedy"`` (objective after each greedy step, nan during the ridge
+        start), ``"exchange"`` (objective after each accepted exchange).
+    reduction : Reduction
+        Scaling and identifiable subspace used (from the candidate pool).
+    """
+
+    indices: np.ndarray
+    objective: float
+    index: str
+    method: str
+    history: dict = field(default_factory=dict)
+    reduction: Reduction | None = None
+
+    @property
+    def n_exchanges(self) -> int:
+        return len(self.history.get("exchange", ()))
+
+
+def select_poses(robot, candidates_q, n: int, *, index: str = "O1", method: str = "greedy",
+                 rng: np.random.Generator, identify=("dh",), deviations=None, scale=None,
+                 rtol: float = identifiability.DEFAULT_RTOL, max_exchanges: int | None = None,
+                 tol: float = 1e-12) -> PoseSelection:
+    """Pick the ``n`` most informative poses from a pool of valid candidates.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        Nominal arm.
+    candidates_q : array_like, shape (M, n_joints)
+        Candidate configurations [rad, mm] — already valid (collision-free,
+        facing the tracker: :func:`kincal.simulation.random_configurations`).
+    n : int
+        Number of poses to select (``n ≤ M``; distinct poses).
+    index : {"O1", "O2", "O3", "O4", "O5", "A", "V"}
+        Criterion maximised (module notes).
+    method : {"greedy", "exchange"}
+        Greedy only, or greedy then DETMAX-style exchange.
+    rng : numpy.random.Generator
+        Breaks ties (candidates are visited in a random order).
+    identify : sequence of str
+        Parameter groups (:class:`~kincal.model.CalibrationModel`).
+    deviations : array_like, shape (p,), optional
+        Linearisation point (default nominal).
+    scale, rtol
+        Of the :func:`reduction` built from the whole pool.
+    max_exchanges : int, optional
+        Cap on accepted exchanges (default ``10 n``).
+    tol : float
+        Minimum relative gain for an exchange to be accepted.
+
+    Returns
+    -------
+    PoseSelection
+    """
+    q = np.atleast_2d(np.asarray(candidates_q, dtype=float))
+    model = CalibrationModel(robot, q, identify=identify)
+    J = model.jacobian(deviations)
+    red = reduction(J, model.names, scale=scale, rtol=rtol)
+    return select_from_blocks(red.apply(J), n, index=index, method=method, rng=rng, reduction_=red,
+                              max_exchanges=max_exchanges, tol=tol)
+
+
+def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "greedy", rng: np.random.Generator,
+                       reduction_: Reduction | None = None, G=None, max_exchanges: int | None = None,
+                       tol: float = 1e-12) -> PoseSelection:
+    """:func:`select_poses` on precomputed reduced blocks ``(M, 3, L)``.
+
+    ``G`` (reference information for ``V``) defaults to the reduction's, or
+    to the mean block information of the pool.
+    """
+    _check_index(index)
+    if method not in ("greedy", "exchange"):
+        raise ValueError(f"method must be 'greedy' or 'exchange', got {method!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    A = np.asarray(blocks, dtype=float)
+    if A.ndim != 3 or A.shape[1] != 3:
+        raise ValueError(f"blocks must have shape (M, 3, L), got {A.shape}")
+    M, _, L = A.shape
+    n = int(n)
+    if not 1 <= n <= M:
+        raise ValueError(f"cannot select {n} poses from {M} candidates")
+    info_blocks = np.einsum("kia,kib->kab", A, A)  # (M, L, L)
+    if G is None:
+        G = reduction_.reference_information if reduction_ is not None else info_blocks.mean(axis=0)
+    ridge = 1e-9 * float(np.trace(info_blocks.mean(axis=0))) / L
+    order = rng.permutation(M)  # ties go to the earliest in this random order
+    A, info_blocks = A[order], info_blocks[order]
+    selected = np.zeros(M, bool)
+    chosen: list[int] = []
+    F = np.zeros((L, L))
+    greedy_history = []
+    n_min = math.ceil(L / 3)
+
+    def full_rank(F):
+        lam = np.linalg.eigvalsh(F)
+        return lam[0] > 1e3 * ridge
+
+    for step in range(n):
+        m_new = step + 1
+        start_phase = step < n_min or not full_rank(F)
+        if start_phase:
+            scores = candidate_scores(F + ridge * np.eye(L), A, m_new, "O1")
+        else:
+            scores = candidate_scores(F, A, m_new, index, G=G)
+        scores[selected] = -np.inf
+        best = int(np.argmax(scores))
+        chosen.append(best)
+        selected[best] = True
+        F = F + info_blocks[best]
+        greedy_history.append(np.nan if start_phase else _objective(F, m_new, index, G))
+
+    exchange_history = []
+    if method == "exchange" and n < M:
+        current = _objective(F, n, index, G)
+        limit = 10 * n if max_exchanges is None else int(max_exchanges)
+        while len(exchange_history) < limit:
+            if not full_rank(F):
+                break
+            add_scores = candidate_scores(F, A, n + 1, index, G=G)
+            add_scores[selected] = -np.inf
+            c = int(np.argmax(add_scores))
+            F_plus = F + info_blocks[c]
+            members = np.array(chosen + [c])
+            remove_scores = candidate_scores(F_plus, A[members], n, index, sign=-1.0, G=G)
+            j = int(np.argmax(remove_scores))
+            if j == n:  # removing the pose just added: no exchange improves the set
+                break
+            F_new = F_plus - info_blocks[members[j]]
+            new = _objective(F_new, n, index, G)
+            if not new > current * (1 + tol) + 0.0:
+                break
+            selected[members[j]] = False
+            selected[c] = True
+            chosen[j] = c
+            F, current = F_new, new
+            exchange_history.append(current)
+    objective = _objective(F, n, index, G)
+    indices = order[np.array(chosen)]
+    return PoseSelection(indices=indices, objective=objective, index=index, method=method,
+                         history={"greedy": np.array(greedy_history), "exchange": np.array(exchange_history)},
+                         reduction=reduction_)
+
+
+def _objective(F, m, index, G):
+    return index_value(F, m, index, G)
