@@ -241,3 +241,152 @@ def projector(info: Identifiability) -> np.ndarray:
     D = info.scale
     Vr = info.identifiable_basis
     return (D[:, None] * (Vr.T @ Vr)) / D[None, :]
+
+
+def lever_arm_scale(units, lever_arm: float = 1000.0) -> np.ndarray:
+    """Column scales that measure angles by the displacement they cause at a lever arm.
+
+    One scaled unit is 1 mm for a length and ``1 / lever_arm`` rad for an
+    angle (the rotation that moves a point ``lever_arm`` mm away by 1 mm), so
+    ``J D`` has every column in mm per scaled unit.  An alternative to the
+    default column equilibration of :func:`analyse` when a physical,
+    pose-set-independent scaling is wanted (e.g. the RS10N's reach, ~1 m).
+
+    Parameters
+    ----------
+    units : sequence of {"mm", "rad"}
+        Unit of each parameter (``Robot.parameter_units``, ``CalibrationModel.units``).
+    lever_arm : float
+        Nominal lever arm [mm].
+
+    Returns
+    -------
+    ndarray, shape (p,)
+    """
+    units = np.asarray(units)
+    bad = ~np.isin(units, ("mm", "rad"))
+    if bad.any():
+        raise ValueError(f"unknown parameter unit(s) {sorted(set(units[bad]))}; expected 'mm' or 'rad'")
+    if not (np.isfinite(lever_arm) and lever_arm > 0):
+        raise ValueError(f"lever_arm must be a positive length in mm, got {lever_arm}")
+    return np.where(units == "rad", 1.0 / lever_arm, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class IdentifiableSet:
+    """A minimal identifiable parameter subset, by QR with column pivoting.
+
+    Attributes
+    ----------
+    names : tuple of str
+        All parameter names (p).
+    kept : tuple of str
+        The ``rank`` parameters kept, in pivot order (most independent first).
+    dropped : tuple of str
+        The others: fix them (e.g. at nominal) and the kept ones are identifiable.
+    mask : ndarray of bool, shape (p,)
+        ``True`` for kept parameters (usable as ``calibrate(..., mask=...)``).
+    r_diagonal : ndarray, shape (min(3M, p),)
+        ``|R_kk| / |R_11|`` of the pivoted QR, in pivot order: the kept
+        parameters are the first ``rank``; a sharp drop after them confirms
+        the rank.
+    rank : int
+        Numerical rank from the SVD (same tolerance as :func:`analyse`).
+    rtol : float
+    """
+
+    names: tuple
+    kept: tuple
+    dropped: tuple
+    mask: np.ndarray
+    r_diagonal: np.ndarray
+    rank: int
+    rtol: float
+
+
+def identifiable_subset(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> IdentifiableSet:
+    """Minimal identifiable set: QR with column pivoting of the scaled stacked Jacobian.
+
+    ``scipy.linalg.qr(J D, pivoting=True)`` orders the columns greedily, each
+    the one least explained by those already chosen (Businger & Golub 1965;
+    Golub & Van Loan §5.4.2).  The first ``rank`` pivots are kept, ``rank``
+    being the SVD rank of :func:`analyse` (``s_i > rtol · s_max``, default
+    ``rtol = 1e-9``, same scaling).  With the default column equilibration
+    the choice does not depend on units; a tie between exactly dependent
+    columns (``d2``, ``d3`` on parallel axes) is broken by the pivoting order
+    — the other parameter of the pair is dropped, its effect absorbed by the
+    kept one.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (M, 3, p) or (3M, p)
+    names : sequence of str, length p
+    scale : array_like, shape (p,), optional
+        Column scales (default ``1 / column norm``, see :func:`analyse`).
+    rtol : float
+
+    Returns
+    -------
+    IdentifiableSet
+    """
+    import scipy.linalg
+
+    info = analyse(jacobian, names, scale=scale, rtol=rtol)
+    Js = stack(jacobian) * info.scale
+    _, R, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
+    d = np.abs(np.diag(R))
+    d = d / d[0] if d.size and d[0] > 0 else d
+    kept_idx = piv[: info.rank]
+    mask = np.zeros(info.n_params, bool)
+    mask[kept_idx] = True
+    return IdentifiableSet(
+        names=info.names,
+        kept=tuple(info.names[i] for i in kept_idx),
+        dropped=tuple(info.names[i] for i in piv[info.rank:]),
+        mask=mask,
+        r_diagonal=d,
+        rank=info.rank,
+        rtol=info.rtol,
+    )
+
+
+def null_coordinates(info: Identifiability, x, covariance=None) -> dict:
+    """Components of deviation vectors along the unidentifiable directions.
+
+    Splits ``x = P x + Nᵀ c`` with ``P`` the :func:`projector` (identifiable
+    part, scaled metric) and ``N`` the rows of ``info.null_space`` (pivot
+    entry 1).  For the RS10N's ``d2 - d3`` direction (equal column scales)
+    ``c = (Δd2 − Δd3) / 2``, while ``Δd2 + Δd3`` is identifiable.
+
+    Parameters
+    ----------
+    info : Identifiability
+    x : array_like, shape (..., p)
+        Deviations [mm, rad] (estimates, truth, particles...).
+    covariance : array_like, shape (p, p), optional
+        Covariance of ``x`` (e.g. ``CalibrationResult.covariance``).
+
+    Returns
+    -------
+    dict
+        ``coordinates`` (..., k) in the pivot parameter's unit, ``std`` (k,)
+        if a covariance is given, ``directions`` (k labels).
+    """
+    N = info.null_space
+    k, p = N.shape
+    x = np.asarray(x, dtype=float)
+    if x.shape[-1] != p:
+        raise ValueError(f"x has {x.shape[-1]} entries, the analysis {p} parameters")
+    out = {"directions": info.null_directions()}
+    if k == 0:
+        out["coordinates"] = np.zeros(x.shape[:-1] + (0,))
+        if covariance is not None:
+            out["std"] = np.zeros(0)
+        return out
+    # c = N⁺ᵀ (I − P) x: exact since (I − P) x lies in the row space of N.
+    Lmap = np.linalg.lstsq(N.T, np.eye(p) - projector(info), rcond=None)[0]  # (k, p)
+    out["coordinates"] = x @ Lmap.T
+    if covariance is not None:
+        C = np.asarray(covariance, dtype=float)
+        out["std"] = np.sqrt(np.clip(np.diag(Lmap @ C @ Lmap.T), 0, None))
+    return out
