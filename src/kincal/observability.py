@@ -10,11 +10,11 @@ name   definition                                  source
 =====  ==========================================  ==============================================
 O1     ``(σ_1 σ_2 … σ_L)^(1/L) / √m``              Borm & Menq (1991), IJRR 10(1):51–63
                                                     (D-optimality: ``det(JᵀJ)^(1/2L) / √m``)
-O2     ``σ_L / σ_1`` (inverse condition number)    Driels & Pathre (1990), IEEE TRA 6(2):208–216
-O3     ``σ_L`` (minimum singular value)            Nahvi, Hollerbach & Hayward (1994), ICRA,
+O2     ``σ_L / σ_1`` (inverse condition number)    Driels & Pathre (1990), J. Robotic Systems 7(2)
+O3     ``σ_L`` (minimum singular value)            Nahvi, Hollerbach & Hayward (1994), ICRA 407–412,
                                                     as named in Nahvi & Hollerbach (1996)
                                                     (E-optimality)
-O4     ``σ_L² / σ_1`` (noise amplification index)  Nahvi & Hollerbach (1996), ICRA, 3647–3654
+O4     ``σ_L² / σ_1`` (noise amplification index)  Nahvi & Hollerbach (1996), ICRA, 647–654
 O5     ``1 / (1/σ_1 + … + 1/σ_L)``                 Sun & Hollerbach (2008), ICRA, 831–836
 =====  ==========================================  ==============================================
 
@@ -495,3 +495,154 @@ def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "gree
 
 def _objective(F, m, index, G):
     return index_value(F, m, index, G)
+
+
+# --------------------------------------------------------------------------- validation error vs pose count
+
+def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.random.Generator, n_repeats: int = 3,
+                     index: str = "O1", method: str = "exchange", truth="realistic", noise_std: float = 0.01,
+                     estimators=("lm",), identify=("dh",)) -> list[dict]:
+    """Validation error against the number of poses, for selected and for random poses.
+
+    For each count ``N``: ``N`` poses selected from the pool (:func:`select_poses`,
+    once per count) and ``n_repeats`` independent random draws of ``N`` pool
+    poses.  Each pose set gives
+
+    * the linear-Gaussian floor :func:`kincal.metrics.noise_floor`
+      (``rms_vs_truth`` at the validation poses, σ = ``noise_std``; ``inf``
+      when the set cannot identify every identifiable direction of the pool,
+      e.g. ``3N < 23`` for the RS10N);
+    * for each estimator, a calibration from simulated measurements
+      (true arm = nominal + ``truth``, Gaussian noise σ per axis, redrawn for
+      every repeat) and its validation RMS Δe (III.24) against the noise-free
+      validation positions.
+
+    Parameters
+    ----------
+    robot : Robot or str
+    candidates_q : array_like, shape (M, n_joints)
+        Pool of valid configurations [rad, mm].
+    validation_q : array_like, shape (Mv, n_joints)
+        Validation configurations.
+    counts : sequence of int
+        Pose counts ``N``.
+    rng : numpy.random.Generator
+        Truth (if a preset), random draws, noise, selection ties.
+    n_repeats : int
+        Random draws per count; noise draws per count for the selected set.
+    index, method
+        Of :func:`select_poses`.
+    truth : str or array_like
+        :func:`kincal.simulation.truth.true_deviations` preset or a vector (p,) [mm, rad].
+    noise_std : float
+        Measurement noise σ per axis [mm].
+    estimators : sequence of str
+        Methods of :func:`kincal.calibration.calibrate` (empty: floors only).
+    identify : sequence of str
+
+    Returns
+    -------
+    list of dict
+        One row per (design, N, repeat, estimator): ``design`` ("selected" /
+        "random"), ``n_poses``, ``repeat``, ``floor_mm``, ``estimator``
+        (``"floor"`` for the floor-only row), ``rms_vs_truth_mm``.
+    """
+    from kincal.calibration import calibrate
+    from kincal.dataset import Dataset
+    from kincal.kinematics import smr_positions
+    from kincal.metrics import noise_floor
+    from kincal.robot import load_robot
+    from kincal.simulation.truth import true_deviations
+
+    robot = load_robot(robot)
+    q = np.atleast_2d(np.asarray(candidates_q, dtype=float))
+    qv = np.atleast_2d(np.asarray(validation_q, dtype=float))
+    x_true = true_deviations(robot, truth, rng)
+    model = CalibrationModel(robot, q, identify=identify)
+    J = model.jacobian()
+    Jv = CalibrationModel(robot, qv, identify=identify).jacobian()
+    red = reduction(J, model.names)
+    blocks = red.apply(J)
+    R = noise_std**2 * np.eye(3)
+    true_pool = smr_positions(robot, q, x_true)
+    validation = Dataset(joints=qv, positions=smr_positions(robot, qv, x_true),
+                         true_positions=smr_positions(robot, qv, x_true), robot=robot.name)
+    rows = []
+    for n in counts:
+        n = int(n)
+        chosen = select_from_blocks(blocks, n, index=index, method=method, rng=rng, reduction_=red).indices
+        designs = [("selected", r, chosen) for r in range(n_repeats)]
+        designs += [("random", r, rng.choice(len(q), n, replace=False)) for r in range(n_repeats)]
+        for design, repeat, idx in designs:
+            A = blocks[idx].reshape(-1, red.rank)
+            s = np.linalg.svd(A, compute_uv=False)
+            full = s.size == red.rank and s[-1] > red.rtol * s[0]
+            floor = noise_floor(J[idx], Jv, R)["rms_vs_truth"] if full else float("inf")
+            base = {"design": design, "n_poses": n, "repeat": repeat, "floor_mm": floor}
+            rows.append({**base, "estimator": "floor", "rms_vs_truth_mm": floor})
+            if not estimators:
+                continue
+            measured = true_pool[idx] + rng.normal(scale=noise_std, size=(n, 3))
+            data = Dataset(joints=q[idx], positions=measured, true_positions=true_pool[idx], robot=robot.name)
+            for estimator in estimators:
+                result = calibrate(robot, data, estimator, identify=identify, rng=rng,
+                                   **_noise_option(estimator, noise_std))
+                predicted = CalibrationModel(robot, qv, identify=identify).positions(result.estimate)
+                rms = float(np.sqrt(np.mean(np.sum((predicted - validation.true_positions) ** 2, axis=-1))))
+                rows.append({**base, "estimator": estimator, "rms_vs_truth_mm": rms})
+    return rows
+
+
+def _noise_option(estimator, noise_std):
+    from kincal.calibration.base import method_function
+    import inspect
+
+    parameters = inspect.signature(method_function(estimator)).parameters
+    return {"measurement_std": noise_std} if "measurement_std" in parameters else {}
+
+
+def design_comparison(pool_jacobian, validation_jacobian, n: int, *, rng: np.random.Generator, n_random: int = 20,
+                      method: str = "exchange", noise_std: float = 0.01, criteria=CRITERIA, names=None) -> list[dict]:
+    """Every index and the noise floor of random ``n``-pose sets and of sets selected by each criterion.
+
+    Parameters
+    ----------
+    pool_jacobian : array_like, shape (M, 3, p)
+        Identification Jacobian (III.7) of the candidate pool.
+    validation_jacobian : array_like, shape (Mv, 3, p)
+    n : int
+        Poses per set.
+    rng : numpy.random.Generator
+    n_random : int
+        Random sets drawn (one row each, ``design="random"``).
+    method : {"greedy", "exchange"}
+    noise_std : float
+        σ per axis [mm] of the floor.
+    criteria : sequence of str
+        Criteria to select by (one row each, ``design="selected by <criterion>"``).
+
+    Returns
+    -------
+    list of dict
+        ``design``, the indices of :data:`CRITERIA` (all on the pool's
+        reduction, so comparable), ``floor_mm`` (``rms_vs_truth``).
+    """
+    from kincal.metrics import noise_floor
+
+    J = np.asarray(pool_jacobian, dtype=float)
+    red = reduction(J, names)
+    blocks = red.apply(J)
+    R = noise_std**2 * np.eye(3)
+
+    def row(design, idx):
+        values = observability_indices(J[idx], reduction_=red)
+        out = {"design": design, **{k: values[k] for k in CRITERIA}}
+        out["floor_mm"] = noise_floor(J[idx], validation_jacobian, R)["rms_vs_truth"] if values["rank"] == red.rank \
+            else float("inf")
+        return out
+
+    rows = [row("random", rng.choice(J.shape[0], n, replace=False)) for _ in range(n_random)]
+    for criterion in criteria:
+        sel = select_from_blocks(blocks, n, index=criterion, method=method, rng=rng, reduction_=red)
+        rows.append(row(f"selected by {criterion}", sel.indices))
+    return rows
