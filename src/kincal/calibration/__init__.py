@@ -15,7 +15,9 @@ from kincal.calibration.base import (
 )
 
 # Built-in methods (each import registers the methods of one module).
-from kincal.calibration import particle  # noqa: F401,E402  pf-memoir, smc, ekf+pf
+import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
+import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
+import kincal.calibration.particle  # noqa: E402,F401  pf-memoir, smc, ekf+pf
 
 __all__ = [
     "CalibrationResult",

@@ -16,6 +16,8 @@ import sys
 COMMANDS = [
     "fk",
     "reproduce",
+    "simulate",
+    "calibrate",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
