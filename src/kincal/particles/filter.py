@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from kincal.particles.cloud import robust_cholesky, weighted_mean_cov
+from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
 __all__ = ["FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
@@ -189,8 +189,8 @@ def bootstrap_filter(
             raise ValueError(f"log_likelihood returned shape {ll.shape} at step {k}, expected ({n},)")
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
-        means[k], cov = weighted_mean_cov(x, w)
-        variances[k] = np.diag(cov)
+        means[k] = w @ x  # (III.22)
+        variances[k] = w @ np.square(x - means[k])
         ess[k] = 1.0 / (w @ w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
