@@ -7,7 +7,7 @@ parts:
     chapters:
       - file: notebooks/01_dh_modelling
       - file: notebooks/02_kalman_filters
-      # - file: notebooks/03_particle_filters
+      - file: notebooks/03_particle_filters
       - file: notebooks/04_rs10n_campaign
       # - file: notebooks/04_rs10n_experiments
   - caption: Beyond the memoir
