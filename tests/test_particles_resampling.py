@@ -166,3 +166,25 @@ def test_normalize_log_weights_rejects_bad_input():
         normalize_log_weights(np.array([0.0, np.nan]))
     with pytest.raises(ValueError, match="likelihood evaluation failed"):
         normalize_log_weights(np.array([0.0, np.inf]))
+
+
+class _AlmostOneRng:
+    """A stand-in generator whose uniform draw is the largest double below 1."""
+
+    def random(self, size=None):
+        value = np.nextafter(1.0, 0.0)
+        return value if size is None else np.full(size, value)
+
+    def uniform(self, low=0.0, high=1.0, size=None):
+        return low + (high - low) * self.random(size)
+
+
+@pytest.mark.parametrize("scheme", ["systematic_resample", "stratified_resample"])
+def test_draw_rounding_up_to_one_stays_in_range(scheme):
+    """(N - 1 + u) / N rounds to 1.0 for u = 1 - 2**-53: the index must still be < N (found in review)."""
+    import kincal.particles.resampling as resampling
+
+    for weights in ([0.5, 0.5], [0.2, 0.8, 0.0]):
+        idx = getattr(resampling, scheme)(np.array(weights), _AlmostOneRng())
+        assert idx.max() < len(weights)
+        assert np.all(np.array(weights)[idx] > 0)

@@ -69,7 +69,12 @@ def _cumulative(w: np.ndarray) -> np.ndarray:
 
 
 def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Indexes i with cumulative[i-1] <= u < cumulative[i] (zero-weight particles never chosen)."""
+    """Indexes i with cumulative[i-1] <= u < cumulative[i] (zero-weight particles never chosen).
+
+    ``u`` is clamped below 1: a draw such as ``(N - 1 + u) / N`` can round up to exactly 1.0,
+    which would otherwise return the out-of-range index N.
+    """
+    u = np.minimum(u, np.nextafter(1.0, 0.0))
     return np.searchsorted(cumulative, u, side="right").astype(np.intp)
 
 
