@@ -3,7 +3,6 @@ import pytest
 
 from conftest import campaign
 from kincal.calibration import calibrate
-from kincal.dataset import Dataset
 from kincal.metrics import evaluate, parameter_error
 from kincal.model import CalibrationModel
 

@@ -33,7 +33,7 @@ import numpy as np
 
 from kincal.calibration import _common as C
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.kalman.linear import check_covariance, kf_update, symmetrise
+from kincal.kalman.linear import check_covariance, kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 
 __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]

@@ -4,10 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import shutil
 import textwrap
-import tempfile
 from pathlib import Path
 
 from kincal.cli import CommandError, EXIT_FAILURE
@@ -99,17 +96,10 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
     once the new folder is in place).  Raises :class:`CommandError` if ``out``
     exists without ``force`` or is not a folder.
     """
+    from kincal.cli._output import staged_folder
     from kincal.dataset import write_dataset
 
-    out = Path(out)
-    if out.exists() and not force:
-        raise CommandError(f"output folder {out} already exists (use --force to replace it)")
-    if out.exists() and not out.is_dir():
-        raise CommandError(f"output {out} exists and is not a folder")
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.partial."))
-    try:
+    with staged_folder(out, force=force) as tmp:
         write_dataset(identification, tmp / "identification.csv", angle_unit=angle_unit)
         write_dataset(validation, tmp / "validation.csv", angle_unit=angle_unit)
         campaign = {
@@ -121,17 +111,6 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
             "metadata": {k: v for k, v in identification.metadata.items() if k != "group"},
         }
         (tmp / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n", encoding="utf-8")
-        os.chmod(tmp, 0o755)
-        if out.exists():
-            old = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.old."))
-            os.replace(out, old / out.name)
-            os.replace(tmp, out)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 
