@@ -8,8 +8,12 @@ parts:
       - file: notebooks/01_dh_modelling
       - file: notebooks/02_kalman_filters
       # - file: notebooks/03_particle_filters
-      - file: notebooks/04_rs10n_campaign
-      # - file: notebooks/04_rs10n_experiments
+      - file: rs10n_experiments
+        sections:
+          - file: notebooks/04_rs10n_campaign
+          - file: notebooks/04_rs10n_experiments
+          - file: notebooks/04_rs10n_experiments_student_t
+            title: The experiments under Student-t noise
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh

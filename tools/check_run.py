@@ -19,6 +19,12 @@ from pathlib import Path
 #: Files (relative to the run folder) that the main job must produce.
 REQUIRED: list[str] = [
     "book/_build/html/index.html",
+    # The memoir's Table 3 and Figures 23-24, regenerated (notebooks/04_rs10n_experiments), with
+    # Gaussian noise and again with Student-t noise (notebooks/runs.toml).
+    *[f"results/{run}/{name}" for run in ("04_rs10n_experiments", "04_rs10n_experiments_student_t")
+      for name in ("table3.csv", "figure23.png", "figure24.png", "summary.csv", "metrics.json")],
+    "book/_build/html/notebooks/04_rs10n_experiments.html",
+    "book/_build/html/notebooks/04_rs10n_experiments_student_t.html",
 ]
 
 REMOTE = re.compile(r"""(src|href)=["'](https?:)?//[^"']*(mathjax|jsdelivr|cdnjs|unpkg|googleapis)""", re.I)

@@ -470,9 +470,27 @@ class ExperimentResult:
         c["ekf_improves"] = bool(ekf < before)
         c["ekf_verdict"] = ("improves on the nominal model" if ekf < 0.95 * before else
                             "does not improve on the nominal model")
-        near = c["best_over_floor"] < 1.5
-        c["best_verdict"] = (f"{best} reaches the noise floor (within {100 * (c['best_over_floor'] - 1):+.0f} %)"
-                             if near else f"{best} is the best method but stays {c['best_over_floor']:.1f} times above the noise floor")
+        ratio = c["best_over_floor"]
+        if not math.isfinite(ratio):
+            c["best_verdict"] = f"`{best}` has the smallest validation error (the noise has no finite variance, so no floor)"
+        elif ratio < 1.5:
+            c["best_verdict"] = (f"`{best}` is at the noise floor ({ratio:.2f} × the expected floor; one campaign's "
+                                 "error scatters around that expectation)")
+        else:
+            c["best_verdict"] = f"`{best}` has the smallest validation error but stays {ratio:.1f} × above the noise floor"
+        z = self.identifiable_error(best)
+        c["best_max_abs_z"] = z["max_abs_z"]
+        c["best_rank_z"] = z["rank"]
+        c["best_within_4sigma"] = bool(z["max_abs_z"] is not None and z["max_abs_z"] < 4)
+        c["best_z_verdict"] = (
+            f"within {z['max_abs_z']:.1f} of its stated standard deviations of the truth on each of the "
+            f"{z['rank']} well-identified directions" if c["best_within_4sigma"] else
+            "further from the truth than its stated uncertainty allows on some well-identified direction "
+            f"(largest |error|/σ = {z['max_abs_z']:.1f})" if z["max_abs_z"] is not None else "without a covariance to check")
+        from kincal.simulation import parse_noise
+
+        model = parse_noise(self.config["noise"]).describe()["model"]
+        c["noise_kind"] = "Gaussian" if model in ("gaussian", "tracker") else f"non-Gaussian ({model})"
         pf_res = self.results[MEMOIR_EKF_PF]
         d = pf_res.diagnostics
         if self.config["particle_method"] == "pf-memoir":
@@ -497,12 +515,23 @@ class ExperimentResult:
             diff = {s: (t[f"{prefix}_{s}"] - t[f"{ref}_{s}"]).abs().max() for s in stems}
             c[f"{key}_max_mm"] = float(max(diff[s] for s in mm))
             c[f"{key}_max_rad"] = float(max(diff[s] for s in rad))
+        gap = {s: (t[f"published_ekf_{s}"] - t[f"published_ekfpf_{s}"]).abs().max() for s in stems}
+        c["published_gap_max_mm"] = float(max(gap[s] for s in mm))
+        c["published_gap_max_rad"] = float(max(gap[s] for s in rad))
+        reproduced = c["ekf_vs_published_max_mm"] < 0.05 and c["ekf_vs_published_max_rad"] < 0.005
+        c["ekf_reproduced"] = bool(reproduced)
+        c["ekf_reproduced_verdict"] = ("reproduces the published EKF column" if reproduced else
+                                       "does not reproduce the published EKF column")
         # Identifiability.
         nominal = self.identifiability["nominal"]
         c["rank_nominal"] = int(nominal.rank)
         c["null_directions"] = nominal.null_directions()
         c["null_text"] = ", ".join(f"Δ({d})" for d in c["null_directions"]) or "none"
         c["theta6_visible"] = not any(dir_.strip() == "theta6" for dir_ in c["null_directions"])
+        c["theta6_verdict"] = (
+            "the SMR sits off the joint-6 axis, so Δθ6 moves the measured point and is identified"
+            if c["theta6_visible"] else
+            "the SMR sits on the joint-6 axis, so Δθ6 moves no measured point and cannot be identified")
         c["rank_truth"] = int(self.identifiability["truth"].rank)
         c["weakest_truth"] = self.identifiability["truth"].weakest_direction()
         c["d2_plus_d3_truth"] = float(self.truth[self.names.index("d2")] + self.truth[self.names.index("d3")])
