@@ -87,8 +87,9 @@ MEMOIR_EKF, MEMOIR_EKF_PF = "ekf-memoir", "ekf+pf"
 #: Particle methods the memoir's pipeline can end with (``"ekf+pf"``'s ``particle_method``).
 PARTICLE_METHODS = ("pf-memoir", "smc")
 
-#: Files :func:`write_outputs` writes (figures in PNG and SVG).
-OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json")
+#: Files :func:`write_outputs` writes (figures in PNG and SVG).  All but
+#: ``timings.json`` (wall-clock times) are byte-identical for the same parameters.
+OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "timings.json")
 
 #: The memoir's Table 3, as published.
 PUBLISHED_TABLE3 = Path(__file__).resolve().parents[2] / "data" / "memoir" / "table3.csv"
@@ -496,15 +497,22 @@ class ExperimentResult:
         if self.config["particle_method"] == "pf-memoir":
             c["pf_collapsed"] = bool(d.get("collapsed"))
             c["pf_min_distinct"] = d.get("min_distinct")
+            few = d.get("min_distinct")
             c["pf_verdict"] = (
-                f"its cloud collapses: at most {d.get('min_distinct')} distinct particle(s) of "
-                f"{self.config['n_particles']} survive some step, so its estimate is the EKF estimate plus "
-                "a random walk, not a posterior mean"
-                if d.get("collapsed") else "its cloud stays diverse")
+                f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
+                f"{self.config['n_particles']} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
+                "estimate plus a random walk, not a posterior mean"
+                if d.get("collapsed") else "stays diverse (no step leaves fewer than "
+                f"{self.config['n_particles'] // 100} distinct particles)")
         else:
             c["pf_collapsed"] = False
             c["pf_min_distinct"] = None
-            c["pf_verdict"] = "the tempered SMC sampler keeps a diverse cloud"
+            c["pf_verdict"] = "stays diverse: the tempered SMC sampler moves its particles at every step"
+        better = [(k, self.validation_rms(k)) for k in self.results if k not in (MEMOIR_EKF, MEMOIR_EKF_PF)
+                  and self.validation_rms(k) < 0.95 * ekf]
+        c["improvers_text"] = (
+            "what does reduce it on the same data is " + ", ".join(f"`{k}` ({v:.3g} mm)" for k, v in sorted(better, key=lambda kv: kv[1]))
+            if better else "none of the comparison methods does better than the memoir's EKF on these data")
         # Table 3 against the published values and the truth.
         t = self.table3()
         stems = [f"{s}_{u}" for s, _, u in _QUANTITIES]
@@ -533,7 +541,10 @@ class ExperimentResult:
             if c["theta6_visible"] else
             "the SMR sits on the joint-6 axis, so Δθ6 moves no measured point and cannot be identified")
         c["rank_truth"] = int(self.identifiability["truth"].rank)
-        c["weakest_truth"] = self.identifiability["truth"].weakest_direction()
+        at_truth = self.identifiability["truth"]
+        c["weakest_truth"] = at_truth.weakest_direction()
+        sv = at_truth.singular_values[: at_truth.rank]
+        c["weakest_truth_ratio"] = float(sv[-1] / sv[-2]) if sv.size >= 2 else float("nan")
         c["d2_plus_d3_truth"] = float(self.truth[self.names.index("d2")] + self.truth[self.names.index("d3")])
         ekf_est = self.results[MEMOIR_EKF].estimate
         c["d2_plus_d3_ekf"] = float(ekf_est[self.names.index("d2")] + ekf_est[self.names.index("d3")])
@@ -567,7 +578,7 @@ class ExperimentResult:
         summary = self.summary()
         methods = {}
         for label, res in self.results.items():
-            entry = {"method": res.method, "options": _jsonable(res.options), "run_time_s": float(res.run_time_s),
+            entry = {"method": res.method, "options": _jsonable(res.options),
                      "estimate": dict(zip(self.names, map(float, res.estimate))),
                      "std": None if res.std is None else dict(zip(self.names, map(float, res.std))),
                      "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
@@ -769,7 +780,8 @@ def write_outputs(result: ExperimentResult, output_dir, *, figures: dict | None 
     """Write the run's tables, metrics and figures into ``output_dir``, all or nothing.
 
     Files: ``table3.csv`` (full precision), ``summary.csv``,
-    ``estimates.csv``, ``metrics.json`` and, for each ``{stem: figure}`` of
+    ``estimates.csv``, ``metrics.json``, ``timings.json`` (run times, the
+    only file that differs between identical runs) and, for each ``{stem: figure}`` of
     ``figures``, ``stem.png`` and ``stem.svg`` (through
     :func:`kincal.plotting.save_figure`).  Everything is written to a hidden
     temporary folder inside ``output_dir`` and moved into place at the end.
@@ -794,6 +806,8 @@ def write_outputs(result: ExperimentResult, output_dir, *, figures: dict | None 
         result.table3().to_csv(staging / "table3.csv")
         result.summary().to_csv(staging / "summary.csv")
         result.estimates().to_csv(staging / "estimates.csv")
+        timings = {label: float(res.run_time_s) for label, res in result.results.items()}
+        (staging / "timings.json").write_text(json.dumps({"run_time_s": timings}, indent=2) + "\n", encoding="utf-8")
         (staging / "metrics.json").write_text(json.dumps(result.metrics(), indent=2, sort_keys=True) + "\n",
                                               encoding="utf-8")
         for stem, fig in figures.items():
