@@ -21,6 +21,9 @@ parts:
       - file: exercises/03_particles
       - file: exercises/04_experiments
       - file: teachers
+  - caption: Using kincal
+    chapters:
+      - file: own_arm
   - caption: Reference
     chapters:
       - file: glossary

@@ -209,3 +209,9 @@ def test_bad_deviations_raise_clear_errors():
         identification_jacobian(RS10N, np.zeros(6), bad)
     with pytest.raises(ValueError, match="frame must be"):
         forward_kinematics(RS10N, np.zeros(6), frame="tool")
+
+
+def test_empty_batches():
+    assert smr_positions(RS10N, np.zeros((0, 6))).shape == (0, 3)
+    assert smr_positions(RS10N, np.zeros((0, 6)), np.zeros((4, 24))).shape == (4, 0, 3)
+    assert identification_jacobian(RS10N, np.zeros((0, 6))).shape == (0, 3, 24)
