@@ -8,11 +8,18 @@ parts:
       - file: notebooks/01_dh_modelling
       - file: notebooks/02_kalman_filters
       - file: notebooks/03_particle_filters
-      - file: notebooks/04_rs10n_campaign
-      # - file: notebooks/04_rs10n_experiments
+      - file: rs10n_experiments
+        sections:
+          - file: notebooks/04_rs10n_campaign
+          - file: notebooks/04_rs10n_experiments
+          - file: notebooks/04_rs10n_experiments_student_t
+            title: The experiments under Student-t noise
   - caption: Beyond the memoir
     chapters:
       - file: notebooks/05_identifiability
+  - caption: Using kincal
+    chapters:
+      - file: own_arm
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh
@@ -20,9 +27,6 @@ parts:
       - file: exercises/03_particles
       - file: exercises/04_experiments
       - file: teachers
-  - caption: Using kincal
-    chapters:
-      - file: own_arm
   - caption: Reference
     chapters:
       - file: glossary
