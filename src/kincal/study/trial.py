@@ -1,0 +1,197 @@
+"""Run one Monte Carlo trial: simulate, calibrate, measure against the floor.
+
+:func:`run_trial` never raises for a failing method: the failure is recorded
+(``status = "error"`` and the error text), so one bad trial cannot stop a study.
+Errors in the *specification* or the simulation are not the method's fault and
+are recorded too, with ``stage`` telling which step failed.
+"""
+
+from __future__ import annotations
+
+import time
+import traceback
+import warnings
+
+import numpy as np
+
+from kincal import identifiability
+from kincal.study.spec import START_OPTION, START_STD, TrialSpec, data_seed, method_seed, start_scale, start_seed
+
+#: Record fields holding measured numbers (NaN when the trial failed).
+METRICS = (
+    "val_rms_vs_truth_mm",
+    "val_rms_vs_measured_mm",
+    "val_rms_before_vs_truth_mm",
+    "floor_vs_truth_mm",
+    "floor_vs_measured_mm",
+    "ratio_vs_truth",
+    "ratio_vs_measured",
+    "param_error_identifiable",
+    "param_error_rms_mm",
+    "param_error_rms_rad",
+    "run_time_s",
+)
+
+#: Column order of a study table (spec fields first, then what was measured).
+RECORD_FIELDS = (
+    "noise", "truth", "label", "method", "options", "seed", "n_identification", "n_validation",
+    "coverage", "start", "robot", "schema", "key", "data_seed", "status", "stage", "error",
+) + METRICS + ("rank", "null_directions", "rank_at_truth", "condition_at_truth", "n_warnings", "warnings",
+               "trial_time_s")
+
+#: Fields that depend on the machine, not on the specification.
+TIMING_FIELDS = ("run_time_s", "trial_time_s")
+
+
+def _noise_std(noise, dataset) -> np.ndarray:
+    """Per-pose, per-axis standard deviation of the measurement noise, (M, 3) [mm]."""
+    tracker = (dataset.metadata or {}).get("tracker_position_mm")
+    return noise.std(dataset.true_positions, None if tracker is None else np.asarray(tracker))
+
+
+def campaign_floor(robot, identification, validation, truth_vector, noise) -> dict:
+    """Noise floor (:func:`kincal.metrics.noise_floor`) for a campaign with any noise model.
+
+    The Cramér–Rao floor of the *Gaussian* noise with the model's covariance,
+    per pose (the tracker model's σ grows with the distance): rows of the
+    identification Jacobian are whitened by their σ, and the validation noise
+    enters ``rms_vs_measured`` through its mean variance.  For heavy-tailed
+    noise a robust estimator can go below this floor (it is the floor of the
+    best *linear* estimator for that covariance, not a bound for all).
+
+    Returns
+    -------
+    dict
+        ``rms_vs_truth``, ``rms_vs_measured`` [mm]; ``rank`` and
+        ``null_directions`` (the unidentifiable combinations) of the
+        identification Jacobian at the nominal model — what the design of
+        the campaign allows — and ``rank_at_truth``/``condition_at_truth``
+        (column-scaled) at the true arm, whose small deviations can turn a
+        structural null direction into a barely identifiable one; the
+        Jacobian at the truth ``J`` (the floor's).
+    """
+    from kincal.metrics import noise_floor
+    from kincal.model import CalibrationModel
+
+    J = CalibrationModel(robot, identification.joints).jacobian(truth_vector)
+    Jv = CalibrationModel(robot, validation.joints).jacobian(truth_vector)
+    sigma = _noise_std(noise, identification)  # (M, 3)
+    sigma_v = _noise_std(noise, validation)
+    if not (np.all(np.isfinite(sigma)) and np.all(sigma > 0)):
+        raise ValueError(f"noise model {noise.spec!r} has no finite positive standard deviation: no floor")
+    floor = noise_floor(J / sigma[:, :, None], Jv, np.eye(3), R_validation=np.diag(np.mean(sigma_v**2, axis=0)))
+    names = list(robot.parameter_names)
+    at_truth = identifiability.analyse(J, names=names)
+    J0 = CalibrationModel(robot, identification.joints).jacobian(np.zeros_like(truth_vector))
+    at_nominal = identifiability.analyse(J0, names=names)
+    return {
+        "rms_vs_truth": floor["rms_vs_truth"],
+        "rms_vs_measured": floor["rms_vs_measured"],
+        "rank": int(at_nominal.rank),
+        "null_directions": [identifiability.format_combination(row, names) for row in at_nominal.null_space],
+        "rank_at_truth": int(at_truth.rank),
+        "condition_at_truth": float(at_truth.condition_number),
+        "J": J,
+    }
+
+
+def _nan_record() -> dict:
+    return {name: float("nan") for name in METRICS}
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """Simulate the campaign of ``spec``, calibrate it and measure the result.
+
+    Parameters
+    ----------
+    spec : TrialSpec
+
+    Returns
+    -------
+    dict
+        JSON-ready record: the spec fields, ``key``, ``data_seed``,
+        ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and
+        ``error`` text of a failure, the :data:`METRICS` (validation RMS of Δe
+        (III.24) against the true and the measured positions, the noise floor,
+        their ratios, the parameter error on the identifiable subspace in
+        column-scaled units and the raw RMS errors by unit, the method's run
+        time), ``rank`` and ``null_directions`` of the identification Jacobian
+        (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
+        ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
+    """
+    from kincal.calibration import calibrate
+    from kincal.calibration.compare import true_vector
+    from kincal.metrics import evaluate, parameter_error
+    from kincal.robot import load_robot
+    from kincal.simulation import parse_noise, simulate_campaign
+
+    t0 = time.perf_counter()
+    record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
+              "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [],
+              "rank_at_truth": None, "condition_at_truth": float("nan"),
+              "n_warnings": 0, "warnings": []}
+    stage = "simulate"
+    try:
+        robot = load_robot(spec.robot)
+        noise = parse_noise(spec.noise)
+        identification, validation = simulate_campaign(
+            robot, truth=spec.truth, n_identification=spec.n_identification, n_validation=spec.n_validation,
+            noise=noise, coverage=spec.coverage, rng=data_seed(spec))
+        truth = true_vector(robot, identification)
+        stage = "floor"
+        floor = campaign_floor(robot, identification, validation, truth, noise)
+        record.update(floor_vs_truth_mm=floor["rms_vs_truth"], floor_vs_measured_mm=floor["rms_vs_measured"],
+                      rank=floor["rank"], null_directions=floor["null_directions"],
+                      rank_at_truth=floor["rank_at_truth"], condition_at_truth=floor["condition_at_truth"])
+        stage = "options"
+        options = spec.option_dict
+        scale = start_scale(spec.start)
+        if scale > 0:
+            if spec.method not in START_OPTION:
+                raise ValueError(f"method {spec.method!r} takes no initial value (start={spec.start!r})")
+            units = np.array(robot.parameter_units)
+            std = np.where(units == "mm", START_STD["mm"], START_STD["rad"])
+            options[START_OPTION[spec.method]] = scale * std * np.random.default_rng(start_seed(spec)).standard_normal(std.size)
+        stage = "calibrate"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = calibrate(robot, identification, spec.method, rng=method_seed(spec), **options)
+        messages = sorted({f"{w.category.__name__}: {w.message}" for w in caught})
+        record.update(run_time_s=float(result.run_time_s), n_warnings=len(caught), warnings=messages[:5])
+        stage = "evaluate"
+        if not np.all(np.isfinite(result.estimate)):
+            record.update(status="non-finite", stage=stage, error="the estimate has non-finite entries")
+        else:
+            ev = evaluate(robot, validation, result.estimate)
+            pe = parameter_error(result.estimate, truth, jacobian=floor["J"], names=robot.parameter_names)
+            units = np.array(robot.parameter_units)
+            error = pe["error"]
+            record.update(
+                val_rms_vs_truth_mm=ev["truth"]["after"]["rms"],
+                val_rms_vs_measured_mm=ev["measured"]["after"]["rms"],
+                val_rms_before_vs_truth_mm=ev["truth"]["before"]["rms"],
+                ratio_vs_truth=ev["truth"]["after"]["rms"] / floor["rms_vs_truth"],
+                ratio_vs_measured=ev["measured"]["after"]["rms"] / floor["rms_vs_measured"],
+                param_error_identifiable=pe["identifiable_rms_scaled"],
+                param_error_rms_mm=float(np.sqrt(np.mean(error[units == "mm"] ** 2))),
+                param_error_rms_rad=float(np.sqrt(np.mean(error[units == "rad"] ** 2))),
+            )
+    except Exception as exc:  # a failing trial is a result, not a crash
+        last = traceback.extract_tb(exc.__traceback__)[-1]
+        record.update(status="error", stage=stage,
+                      error=f"{type(exc).__name__}: {exc} ({last.filename.rsplit('/', 1)[-1]}:{last.lineno})")
+    record["trial_time_s"] = time.perf_counter() - t0
+    return _plain(record)
+
+
+def _plain(value):
+    """Numpy scalars/arrays to plain Python (JSON-ready), non-finite floats kept."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value

@@ -1,0 +1,147 @@
+"""Monte Carlo engine: reproducible trials, recorded failures, cache and resume, joblib and Dask."""
+
+import inspect
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from kincal.calibration import method_function
+from kincal.study import TrialCache, run_study, run_trial, trial, without_timings
+from kincal.study.spec import START_OPTION, VARIANTS, data_seed, method_seed, start_seed
+
+TINY = dict(n_identification=12, n_validation=6)
+
+
+def tiny_specs(seeds=(0, 1), labels=("lse", "ekf"), noises=("gaussian", "laplace")):
+    return [trial(n, "realistic", m, seed=s, **TINY) for s in seeds for n in noises for m in labels]
+
+
+class Counter:
+    """A trial function counting executions per key, optionally interrupting after k."""
+
+    def __init__(self, interrupt_after=None):
+        self.calls = []
+        self.interrupt_after = interrupt_after
+
+    def __call__(self, spec):
+        if self.interrupt_after is not None and len(self.calls) >= self.interrupt_after:
+            raise KeyboardInterrupt("simulated interruption")
+        self.calls.append(spec.key())
+        return run_trial(spec)
+
+
+def test_seeded_trial_is_reproducible():
+    spec = trial("student-t", "memoir", "ekf", seed=3, **TINY)
+    a, b = run_trial(spec), run_trial(spec)
+    for record in (a, b):
+        assert record["status"] == "ok", record["error"]
+        record.pop("run_time_s"), record.pop("trial_time_s")
+    assert a == b
+    other = run_trial(spec.replace(seed=4))
+    assert other["val_rms_vs_truth_mm"] != a["val_rms_vs_truth_mm"]
+
+
+def test_methods_of_a_cell_share_the_campaign_and_the_start():
+    specs = [trial("outliers", "realistic", label, seed=2, **TINY) for label in ("lse", "ekf", "lm")]
+    assert len({data_seed(s) for s in specs}) == 1
+    assert len({start_seed(s) for s in specs}) == 1
+    assert len({method_seed(s) for s in specs}) == 3
+    records = [run_trial(s) for s in specs]
+    assert len({r["floor_vs_truth_mm"] for r in records}) == 1
+    assert len({r["val_rms_before_vs_truth_mm"] for r in records}) == 1
+    # a different noise model is a different campaign
+    assert data_seed(specs[0].replace(noise="gaussian:0.01")) != data_seed(specs[0])
+
+
+def test_keys_are_stable_and_distinguish_every_field():
+    spec = trial("gaussian", "realistic", "lm-robust", seed=1, **TINY)
+    assert spec.key() == trial("gaussian", "realistic", "lm-robust", seed=1, **TINY).key()
+    assert json.loads(spec.options) == {"f_scale": 2.0, "loss": "soft_l1"}
+    changed = [spec.replace(seed=2), spec.replace(noise="laplace:0.01"), spec.replace(truth="memoir"),
+               spec.replace(n_identification=13), spec.replace(n_validation=7), spec.replace(start="perturbed:1"),
+               spec.replace(options={"loss": "huber"}), spec.replace(label="lm2"), spec.replace(coverage="small")]
+    assert len({s.key() for s in changed} | {spec.key()}) == len(changed) + 1
+
+
+def test_start_options_exist_in_the_methods():
+    for method, option in START_OPTION.items():
+        assert option in inspect.signature(method_function(method)).parameters, (method, option)
+    for label, (method, _) in VARIANTS.items():
+        method_function(method)  # every variant names a registered method
+
+
+def test_perturbed_start_changes_a_filter_and_is_refused_by_lse():
+    base = trial("gaussian", "memoir", "ekf", seed=0, **TINY)
+    nominal, perturbed = run_trial(base), run_trial(base.replace(start="perturbed:3"))
+    assert nominal["status"] == perturbed["status"] == "ok"
+    assert perturbed["val_rms_vs_truth_mm"] != nominal["val_rms_vs_truth_mm"]
+    refused = run_trial(trial("gaussian", "memoir", "lse", seed=0, start="perturbed:3", **TINY))
+    assert refused["status"] == "error" and "takes no initial value" in refused["error"]
+
+
+def test_failing_method_is_recorded_not_fatal(tmp_path):
+    bad = trial("gaussian", "realistic", "lm", seed=0, options={"loss": "no-such-loss"}, **TINY)
+    specs = tiny_specs(seeds=(0,), noises=("gaussian",)) + [bad]
+    frame = run_study(specs, cache_dir=tmp_path, progress_stream=False)
+    row = frame.set_index("key").loc[bad.key()]
+    assert row["status"] == "error" and row["stage"] == "calibrate"
+    assert "no-such-loss" in row["error"] and np.isnan(row["ratio_vs_truth"])
+    assert (frame.loc[frame.key != bad.key(), "status"] == "ok").all()
+    assert np.isfinite(row["floor_vs_truth_mm"])  # what could be measured before the failure is kept
+
+
+def test_interrupted_study_resumes_to_the_same_results(tmp_path):
+    specs = tiny_specs()
+    reference = run_study(specs, progress_stream=False)  # uninterrupted, no cache
+    first = Counter(interrupt_after=3)
+    with pytest.raises(KeyboardInterrupt):
+        run_study(specs, cache_dir=tmp_path, trial_function=first, progress_stream=False)
+    assert len(TrialCache(tmp_path)) == 3
+    second = Counter()
+    resumed = run_study(specs, cache_dir=tmp_path, trial_function=second, progress_stream=False)
+    executed = first.calls + second.calls
+    assert sorted(executed) == sorted(s.key() for s in specs)  # each trial ran exactly once
+    pd.testing.assert_frame_equal(without_timings(resumed), without_timings(reference))
+    third = Counter()
+    again = run_study(specs, cache_dir=tmp_path, trial_function=third, progress_stream=False)
+    assert third.calls == []
+    pd.testing.assert_frame_equal(again, resumed)  # loaded from the cache, timings included
+
+
+def test_unreadable_cache_entry_is_rerun(tmp_path):
+    specs = tiny_specs(seeds=(0,), noises=("gaussian",))
+    run_study(specs, cache_dir=tmp_path, progress_stream=False)
+    TrialCache(tmp_path).path(specs[0].key()).write_text('{"key": "trunc')
+    counter = Counter()
+    run_study(specs, cache_dir=tmp_path, trial_function=counter, progress_stream=False)
+    assert counter.calls == [specs[0].key()]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_progress_lines(tmp_path):
+    import io
+
+    stream = io.StringIO()
+    run_study(tiny_specs(seeds=(0,)), progress_every=2, progress_stream=stream)
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "study: 4 trials, 0 from the cache, 4 to run"
+    assert [line.split()[1] for line in lines[1:]] == ["2/4", "4/4"]
+
+
+def test_loky_and_two_worker_dask_cluster_give_the_local_results():
+    distributed = pytest.importorskip("distributed")
+    from joblib import parallel_backend
+
+    specs = tiny_specs(seeds=(0,), labels=("lse", "ekf"), noises=("gaussian", "student-t", "tracker"))
+    local = without_timings(run_study(specs, n_jobs=1, progress_stream=False))
+    loky = without_timings(run_study(specs, n_jobs=2, progress_stream=False))
+    pd.testing.assert_frame_equal(loky, local)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        with parallel_backend("dask"):
+            dask = without_timings(run_study(specs, n_jobs=-1, progress_stream=False))
+        workers = client.run(lambda: __import__("os").getpid())
+    assert len(workers) == 2
+    pd.testing.assert_frame_equal(dask, local)
