@@ -68,7 +68,7 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         the campaign allows — and ``rank_at_truth``/``condition_at_truth``
         (column-scaled) at the true arm, whose small deviations can turn a
         structural null direction into a barely identifiable one; the
-        Jacobian at the truth ``J`` (the floor's).
+        Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
     """
     from kincal.metrics import noise_floor
     from kincal.model import CalibrationModel
@@ -92,6 +92,7 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         "rank_at_truth": int(at_truth.rank),
         "condition_at_truth": float(at_truth.condition_number),
         "J": J,
+        "J_nominal": J0,
     }
 
 
@@ -113,8 +114,10 @@ def run_trial(spec: TrialSpec) -> dict:
         ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and
         ``error`` text of a failure, the :data:`METRICS` (validation RMS of Δe
         (III.24) against the true and the measured positions, the noise floor,
-        their ratios, the parameter error on the identifiable subspace in
-        column-scaled units and the raw RMS errors by unit, the method's run
+        their ratios, the parameter error on the subspace identifiable at the
+        nominal model expressed as position effect [mm] (each projected
+        parameter error times the RMS of its Jacobian column; RMS over the
+        parameters), the raw RMS errors by unit, the method's run
         time), ``rank`` and ``null_directions`` of the identification Jacobian
         (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
         ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
@@ -163,7 +166,11 @@ def run_trial(spec: TrialSpec) -> dict:
             record.update(status="non-finite", stage=stage, error="the estimate has non-finite entries")
         else:
             ev = evaluate(robot, validation, result.estimate)
-            pe = parameter_error(result.estimate, truth, jacobian=floor["J"], names=robot.parameter_names)
+            # Identifiable part at the nominal model (the campaign's design; the
+            # d2 - d3 direction is removed), in position units: each parameter's
+            # error times the RMS of its Jacobian column over the 3M rows —
+            # comparable across pose counts and between mm and rad parameters.
+            pe = parameter_error(result.estimate, truth, jacobian=floor["J_nominal"], names=robot.parameter_names)
             units = np.array(robot.parameter_units)
             error = pe["error"]
             record.update(
@@ -172,7 +179,7 @@ def run_trial(spec: TrialSpec) -> dict:
                 val_rms_before_vs_truth_mm=ev["truth"]["before"]["rms"],
                 ratio_vs_truth=ev["truth"]["after"]["rms"] / floor["rms_vs_truth"],
                 ratio_vs_measured=ev["measured"]["after"]["rms"] / floor["rms_vs_measured"],
-                param_error_identifiable=pe["identifiable_rms_scaled"],
+                param_error_identifiable=pe["identifiable_rms_scaled"] / np.sqrt(3 * spec.n_identification),
                 param_error_rms_mm=float(np.sqrt(np.mean(error[units == "mm"] ** 2))),
                 param_error_rms_rad=float(np.sqrt(np.mean(error[units == "rad"] ** 2))),
             )

@@ -1,0 +1,113 @@
+"""Figures of the Monte Carlo study: floor ratios, run times, pose counts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.study.summary import noise_name
+
+
+def _ok(frame, value):
+    ok = frame[frame["status"] == "ok"]
+    return ok[np.isfinite(ok[value].astype(float))]
+
+
+def _order(values):
+    return list(dict.fromkeys(values))
+
+
+def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
+    """Box plots of Δe / floor per method, one panel per (truth preset, noise model), log scale.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        Study table (``main`` sub-study).
+    value : str
+        Metric (default: validation RMS of Δe against the truth over its floor).
+    fig : matplotlib.figure.Figure, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    data = _ok(frame, value).copy()
+    data["noise_model"] = data["noise"].map(noise_name)
+    truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
+    labels = _order(frame["label"])
+    if fig is None:
+        fig = plt.figure(figsize=(2.6 * len(noises) + 1.0, 2.9 * len(truths) + 0.8))
+    axes = fig.subplots(len(truths), len(noises), sharex=True, sharey=True, squeeze=False)
+    for i, truth in enumerate(truths):
+        for j, noise in enumerate(noises):
+            ax = axes[i, j]
+            cell = data[(data["truth"] == truth) & (data["noise_model"] == noise)]
+            values = [cell.loc[cell["label"] == label, value].to_numpy(float) for label in labels]
+            positions = [k for k, v in enumerate(values) if v.size]
+            if positions:
+                ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6,
+                           showfliers=True, flierprops={"markersize": 2})
+            ax.axhline(1.0, color="tab:green", lw=1.0, ls="--")
+            ax.set_yscale("log")
+            ax.set_title(f"{truth} truth, {noise}", fontsize=9)
+            ax.set_xticks(range(len(labels)))
+            ax.set_xticklabels(labels, rotation=70, fontsize=7)
+            if j == 0:
+                ax.set_ylabel("validation Δe RMS / floor")
+    fig.suptitle("Δe against the truth over the noise floor (dashed: the floor)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_run_times(frame, *, ax=None):
+    """Box plots of the calibration run time per method [s], log scale."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        fig, ax = plt.subplots(figsize=(7.0, 3.2))
+    else:
+        fig = ax.figure
+    data = _ok(frame, "run_time_s")
+    labels = _order(frame["label"])
+    values = [data.loc[data["label"] == label, "run_time_s"].to_numpy(float) for label in labels]
+    positions = [k for k, v in enumerate(values) if v.size]
+    if positions:
+        ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6, flierprops={"markersize": 2})
+    ax.set_yscale("log")
+    ax.set_xticks(range(len(labels)))
+    ax.set_xticklabels(labels, rotation=45, fontsize=8)
+    ax.set_ylabel("run time [s]")
+    ax.set_title("Calibration run time per trial (100 poses)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, ylabel="validation Δe RMS vs truth [mm]"):
+    """Median and interquartile band of ``value`` against n_identification, per method; one panel per truth."""
+    import matplotlib.pyplot as plt
+
+    data = _ok(frame, value)
+    truths = _order(frame["truth"])
+    if fig is None:
+        fig = plt.figure(figsize=(4.2 * len(truths), 3.4))
+    axes = fig.subplots(1, len(truths), sharey=True, squeeze=False)[0]
+    for ax, truth in zip(axes, truths):
+        cell = data[data["truth"] == truth]
+        for label in _order(frame["label"]):
+            sel = cell[cell["label"] == label].groupby("n_identification")[value]
+            if not len(sel):
+                continue
+            q = sel.quantile([0.25, 0.5, 0.75]).unstack()
+            line, = ax.plot(q.index, q[0.5], marker="o", ms=3, label=label)
+            ax.fill_between(q.index, q[0.25], q[0.75], color=line.get_color(), alpha=0.15)
+        ax.axvline(8, color="0.4", lw=0.8, ls=":")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("identification poses n")
+        ax.set_title(f"{truth} truth (dotted: n = 8)", fontsize=9)
+    axes[0].set_ylabel(ylabel)
+    axes[-1].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    return fig

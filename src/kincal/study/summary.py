@@ -1,0 +1,110 @@
+"""Tables of a study: floor ratios, failures, run times.
+
+Every function takes the DataFrame of :func:`~kincal.study.engine.run_study`
+(one row per trial) and returns a DataFrame.  Statistics of a metric are
+computed over the successful trials (``status == "ok"``); failures are
+counted separately so a method cannot look good by failing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Short names of the study's noise specs, for table headers.
+def noise_name(spec: str) -> str:
+    """``"student-t:0.01:3"`` → ``"student-t"``."""
+    return str(spec).split(":", 1)[0]
+
+
+def _with_noise_name(frame):
+    frame = frame.copy()
+    frame["noise_model"] = frame["noise"].map(noise_name)
+    return frame
+
+
+def _order(frame, column):
+    """Categories in first-appearance order (the design's order)."""
+    return list(dict.fromkeys(frame[column]))
+
+
+def metric_summary(frame, value: str = "ratio_vs_truth", by=("label", "truth", "noise_model")):
+    """Median, quartiles, IQR and counts of ``value`` per group.
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        A study table.
+    value : str
+        Metric column (default: validation RMS of Δe vs truth over the floor).
+    by : sequence of str
+        Grouping columns (``noise_model`` is the noise spec's model name).
+
+    Returns
+    -------
+    pandas.DataFrame
+        Index ``by``; columns ``median, q25, q75, iqr, n_ok, n_failed``.
+    """
+    import pandas as pd
+
+    frame = _with_noise_name(frame)
+    rows = []
+    for keys, group in frame.groupby(list(by), sort=False):
+        ok = group.loc[group["status"] == "ok", value].astype(float)
+        ok = ok[np.isfinite(ok)]
+        q25, med, q75 = (np.quantile(ok, [0.25, 0.5, 0.75]) if len(ok) else (np.nan,) * 3)
+        rows.append(dict(zip(by, keys if isinstance(keys, tuple) else (keys,)),
+                         median=float(med), q25=float(q25), q75=float(q75), iqr=float(q75 - q25),
+                         n_ok=int(len(ok)), n_failed=int((group["status"] != "ok").sum())))
+    return pd.DataFrame(rows).set_index(list(by))
+
+
+def _format(median, q25, q75, digits=3):
+    if not np.isfinite(median):
+        return "—"
+    return f"{median:.{digits}g} [{q25:.{digits}g}, {q75:.{digits}g}]"
+
+
+def ratio_table(frame, value: str = "ratio_vs_truth", digits: int = 3):
+    """Methods × (truth, noise model): ``"median [q25, q75]"`` of ``value``, for display."""
+    stats = metric_summary(frame, value)
+    frame = _with_noise_name(frame)
+    table = stats.apply(lambda r: _format(r["median"], r["q25"], r["q75"], digits), axis=1).unstack(["truth", "noise_model"])
+    columns = [(t, n) for t in _order(frame, "truth") for n in _order(frame, "noise_model") if (t, n) in table.columns]
+    return table.reindex(index=_order(frame, "label"), columns=columns)
+
+
+def failure_table(frame):
+    """Methods × (truth, noise model): number of trials that did not finish ``"ok"`` (of how many)."""
+    frame = _with_noise_name(frame)
+    failed = (frame["status"] != "ok").groupby([frame["label"], frame["truth"], frame["noise_model"]], sort=False).sum()
+    table = failed.unstack(["truth", "noise_model"]).fillna(0).astype(int)
+    table["total failed"] = table.sum(axis=1)
+    table["trials"] = frame.groupby("label", sort=False).size()
+    return table.reindex(index=_order(frame, "label"))
+
+
+def failure_messages(frame, limit: int = 3):
+    """Distinct failure messages per method (first ``limit``), with their counts."""
+    import pandas as pd
+
+    bad = frame[frame["status"] != "ok"]
+    rows = []
+    for (label, error), group in bad.groupby(["label", "error"], sort=False):
+        rows.append({"label": label, "error": error, "count": int(len(group))})
+    table = pd.DataFrame(rows, columns=["label", "error", "count"])
+    return table.groupby("label", sort=False).head(limit).reset_index(drop=True)
+
+
+def runtime_table(frame):
+    """Per method: median and IQR of the calibration run time [s], and its total [s]."""
+    stats = metric_summary(frame, "run_time_s", by=("label",))
+    total = frame.groupby("label", sort=False)["trial_time_s"].sum()
+    out = stats[["median", "q25", "q75"]].rename(columns=lambda c: f"run time {c} [s]")
+    out["trial time total [s]"] = total
+    return out
+
+
+def pose_table(frame, value: str = "val_rms_vs_truth_mm"):
+    """Methods × n_identification: median ``value`` (pose sub-study)."""
+    stats = metric_summary(frame, value, by=("label", "truth", "n_identification"))
+    return stats["median"].unstack("n_identification")
