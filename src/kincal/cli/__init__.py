@@ -19,6 +19,7 @@ COMMANDS = [
     "simulate",
     "calibrate",
     "exercises",
+    "study",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2

@@ -1,0 +1,92 @@
+"""``kincal study``: the Monte Carlo study of every method, locally or on a Dask cluster."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from pathlib import Path
+
+from kincal.cli import CommandError
+
+_EPILOG = """\
+sizes:
+  ci     2 seeds, noise gaussian/student-t/outliers, both truth presets, every method (SMC with 100
+         particles), pose sweep n = 8..100 and perturbed-start trials: a few minutes on 2 cores
+  full   50 seeds, all five noise models, default particle counts: hours (see the book chapter
+         "Monte Carlo verdicts" for the measured cost)
+
+execution:
+  --jobs N                  joblib loky workers on this machine (-1: all cores)
+  --dask-local N            start a local Dask cluster of N single-threaded worker processes
+  --dask-scheduler ADDRESS  run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786; the workers
+                            need kincal importable (same environment as this client); results come
+                            back to this process, which writes the cache
+
+cache and resume: every finished trial is written at once to CACHE/<key>.json (atomically); a rerun
+with the same --cache loads the finished trials and runs only the missing ones. The key hashes the
+trial's specification, not the code: use a fresh cache after changing a method.
+
+output: OUT/trials.csv (one row per trial), floor_ratio.csv, failures.csv, run_time.csv, poses.csv,
+claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg)
+
+example:
+  kincal study --size ci --jobs 2 --cache runs/study-cache --out runs/study-ci
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "study",
+        help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
+        description=textwrap.fill(
+            "Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth "
+            "preset and seed, calibrated by every method, each measured against the noise floor; "
+            "then the summary tables, the claims table and the memoir's Table 1 revisited.", width=92),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--size", choices=("ci", "full"), default="ci", help="study size (default: ci)")
+    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="local joblib workers (default: 1)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--dask-scheduler", metavar="ADDRESS", help="address of a running Dask scheduler")
+    where.add_argument("--dask-local", type=int, metavar="N", help="start a local Dask cluster of N workers")
+    parser.add_argument("--seeds", type=int, metavar="K", help="replicates per cell (default: the size's)")
+    parser.add_argument("--base-seed", type=int, default=0, metavar="S", help="first replicate (default: 0)")
+    parser.add_argument("--cache", type=Path, required=True, metavar="DIR", help="per-trial cache folder")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for tables and figures")
+    parser.add_argument("--progress-every", type=int, default=20, metavar="N",
+                        help="a progress line on stderr every N finished trials (default: 20)")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from kincal.study.report import run_sized_study, write_outputs
+
+    if args.jobs == 0 or args.jobs < -1:
+        raise CommandError("--jobs must be a positive number of workers or -1 (all cores)")
+    if args.dask_local is not None and args.dask_local < 1:
+        raise CommandError("--dask-local must be at least 1 worker")
+    if args.seeds is not None and args.seeds < 1:
+        raise CommandError("--seeds must be at least 1")
+    if args.base_seed < 0:
+        raise CommandError("--base-seed must be non-negative")
+    if args.out.exists() and not args.out.is_dir():
+        raise CommandError(f"--out {args.out} exists and is not a folder")
+    results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=args.jobs, base_seed=args.base_seed,
+                              dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
+                              progress_every=args.progress_every, seeds=args.seeds)
+    written = write_outputs(results, args.out)
+    timing = results["timing"]
+    frame = results["all"]
+    failed = int((frame["status"] != "ok").sum())
+    print(f"study {args.size}: {timing['trials']} trials ({failed} failed) in {timing['wall_s']:.0f} s wall, "
+          f"{timing['trial_time_s']:.0f} s of trial time, {timing['backend']} with {timing['workers']} workers; "
+          f"wrote {len(written)} files to {args.out}")
+    claims = results.get("claims")
+    if claims is None:
+        from kincal.study.claims import claims_table
+
+        claims = claims_table(results)
+    for _, row in claims.iterrows():
+        print(f"  {row['verdict']:>14}  {row['claim']}")
+    return 0

@@ -1,0 +1,130 @@
+"""Run a sized study and write its tables and figures (used by ``kincal study`` and notebook 06)."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+
+def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: int = 0, dask_scheduler=None,
+                    dask_local: int | None = None, progress_every: int = 20, progress_stream=None, **overrides) -> dict:
+    """Run (or load) the ``size`` study, locally with joblib or on a Dask cluster.
+
+    Parameters
+    ----------
+    size : {"ci", "full"}
+    cache_dir : path
+        Per-trial cache (reruns resume from it).
+    n_jobs : int
+        joblib workers locally (-1: all cores).
+    base_seed : int
+    dask_scheduler : str, optional
+        Address of a running Dask scheduler (``tcp://host:8786``): the trials
+        run on its workers through ``joblib.parallel_backend("dask")``.
+    dask_local : int, optional
+        Start a local Dask cluster with this many single-threaded worker
+        processes instead.
+    progress_every : int
+    progress_stream : file or False, optional
+    **overrides
+        :func:`kincal.study.design.settings` overrides (``seeds``, ``noises``...).
+
+    Returns
+    -------
+    dict
+        The sub-study frames (:func:`~kincal.study.design.run_design`) and
+        ``"timing"``: wall time [s], summed trial time [s], trials, workers,
+        backend.
+    """
+    from kincal.study.design import design, run_design
+
+    sub_studies = design(size, base_seed=base_seed, **overrides)
+    start = time.perf_counter()
+    options = dict(cache_dir=cache_dir, progress_every=progress_every, progress_stream=progress_stream)
+    if dask_scheduler is not None and dask_local is not None:
+        raise ValueError("give either a Dask scheduler address or a local Dask cluster size, not both")
+    if dask_scheduler is not None or dask_local is not None:
+        from distributed import Client, LocalCluster
+        from joblib import parallel_backend
+
+        if dask_local is not None:
+            cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
+                                   dashboard_address=None)
+            client = Client(cluster)
+        else:
+            cluster, client = None, Client(dask_scheduler)
+        try:
+            workers = len(client.scheduler_info()["workers"])
+            with parallel_backend("dask"):
+                out = run_design(sub_studies, n_jobs=-1, **options)
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        backend = f"dask ({dask_scheduler or 'local cluster'})"
+    else:
+        workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
+        out = run_design(sub_studies, n_jobs=n_jobs, **options)
+        backend = "joblib loky" if n_jobs != 1 else "sequential"
+    wall = time.perf_counter() - start
+    frame = out["all"]
+    out["timing"] = {"size": size, "wall_s": wall, "trial_time_s": float(frame["trial_time_s"].sum()),
+                     "trials": int(len(frame)), "workers": workers, "backend": backend}
+    return out
+
+
+def _csv_ready(frame):
+    frame = frame.copy()
+    for name in frame.columns:
+        if frame[name].map(lambda v: isinstance(v, tuple)).any():
+            frame[name] = frame[name].map(lambda v: "; ".join(map(str, v)) if isinstance(v, tuple) else v)
+    return frame
+
+
+def write_outputs(results: dict, out) -> dict:
+    """Tables (CSV and Markdown-free JSON) and figures of a study run into ``out``.
+
+    Writes ``trials.csv`` (every trial), ``floor_ratio.csv``, ``failures.csv``,
+    ``run_time.csv``, ``poses.csv``, ``claims.csv``, ``table1.csv``,
+    ``timing.json`` and the figures ``floor_ratio``, ``run_time``,
+    ``pose_counts`` (png, svg).  Returns ``{name: path}``.
+    """
+    import matplotlib.pyplot as plt
+
+    from kincal.plotting import save_figure
+    from kincal.plotting import study as splot
+    from kincal.study import claims, summary
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    main, poses, start = results["main"], results.get("poses"), results.get("start")
+    tables = {
+        "trials": _csv_ready(results["all"]),
+        "floor_ratio": summary.ratio_table(main),
+        "failures": summary.failure_table(results["all"]),
+        "run_time": summary.runtime_table(results["all"]),
+        "claims": claims.claims_table(results),
+        "table1": claims.table1(main, start),
+    }
+    if poses is not None and len(poses):
+        tables["poses"] = summary.pose_table(poses)
+    written = {}
+    for name, table in tables.items():
+        path = out / f"{name}.csv"
+        tmp = path.with_name(f".{path.name}.tmp")
+        table.to_csv(tmp, index=name not in ("trials", "claims"))
+        os.replace(tmp, path)
+        written[name] = path
+    if "timing" in results:
+        path = out / "timing.json"
+        path.write_text(json.dumps(results["timing"], indent=2) + "\n")
+        written["timing"] = path
+    figures = {"floor_ratio": splot.plot_floor_ratios(main), "run_time": splot.plot_run_times(results["all"])}
+    if poses is not None and len(poses):
+        figures["pose_counts"] = splot.plot_pose_counts(poses)
+    for name, fig in figures.items():
+        written[f"figure_{name}"] = save_figure(fig, out / name)[0]
+        plt.close(fig)
+    return written
