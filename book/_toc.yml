@@ -10,6 +10,9 @@ parts:
       # - file: notebooks/03_particle_filters
       - file: notebooks/04_rs10n_campaign
       # - file: notebooks/04_rs10n_experiments
+  - caption: Beyond the memoir
+    chapters:
+      - file: notebooks/06_monte_carlo
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh

@@ -128,3 +128,21 @@ def write_outputs(results: dict, out) -> dict:
         written[f"figure_{name}"] = save_figure(fig, out / name)[0]
         plt.close(fig)
     return written
+
+
+def validate_notebook_parameters(**parameters) -> None:
+    """Parameter validator of ``notebooks/06_monte_carlo`` (called before it runs)."""
+    from kincal.study.design import SIZES
+
+    size = parameters.get("size", "ci")
+    if size not in SIZES:
+        raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
+    seeds = parameters.get("seeds")
+    if seeds is not None and (int(seeds) != seeds or seeds < 1):
+        raise ValueError(f"seeds must be None (the size's default) or a positive integer, got {seeds!r}")
+    n_jobs = parameters.get("n_jobs", 1)
+    if int(n_jobs) != n_jobs or n_jobs == 0 or n_jobs < -1:
+        raise ValueError(f"n_jobs must be a positive integer or -1 (all cores), got {n_jobs!r}")
+    seed = parameters.get("seed", 0)
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")

@@ -1,0 +1,52 @@
+"""Cost of the Monte Carlo study: measure one replicate of a size, extrapolate to all of it.
+
+Runs every distinct kind of trial of the design once (one seed: every
+sub-study × method × noise × truth × pose count), sequentially and without a
+cache so each time is one trial on one core, then multiplies the mean time of
+each (sub-study, method, n_identification) kind by the number of such trials
+in the whole design.  Prints the measured and the extrapolated times.
+
+    PYTHONPATH=src python benchmarks/bench_study.py --size full [--workers 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import time
+
+from kincal.study.design import all_trials, design, settings
+from kincal.study.engine import run_study
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", choices=("ci", "full"), default="full")
+    parser.add_argument("--workers", type=int, default=2, help="cores the wall time is extrapolated to")
+    args = parser.parse_args(argv)
+    full = design(args.size)
+    one = design(args.size, seeds=1, pose_seeds=1, start_seeds=1)
+    sample = all_trials(one)
+    start = time.perf_counter()
+    frame = run_study(sample, n_jobs=1, progress_every=25)
+    measured = time.perf_counter() - start
+    kind = lambda s: (s.label, s.n_identification, s.start != "nominal")  # noqa: E731
+    mean = frame.assign(kind=[kind(s) for s in sample]).groupby("kind")["trial_time_s"].mean()
+    counts = collections.Counter(kind(s) for s in all_trials(full))
+    total = sum(mean[k] * n for k, n in counts.items())
+    per_method = collections.defaultdict(float)
+    for k, n in counts.items():
+        per_method[k[0]] += mean[k] * n
+    s = settings(args.size)
+    print(f"size {args.size}: {s['seeds']} seeds x {len(s['noises'])} noise models x {len(s['truths'])} truths x "
+          f"{len(s['methods'])} methods + pose sweep ({s['pose_seeds']} seeds) + start study ({s['start_seeds']} seeds)")
+    print(f"measured: {len(sample)} trials (one replicate) in {measured:.0f} s on one core "
+          f"({frame['trial_time_s'].sum():.0f} s of trial time)")
+    print(f"extrapolated: {sum(counts.values())} trials, {total:.0f} s = {total / 3600:.2f} h of trial time; "
+          f"{total / args.workers / 3600:.2f} h wall on {args.workers} cores")
+    for label, seconds in sorted(per_method.items(), key=lambda kv: -kv[1]):
+        print(f"  {label:>11}: {seconds / 3600:6.2f} h")
+
+
+if __name__ == "__main__":
+    main()
