@@ -78,8 +78,8 @@ def failure_table(frame):
     frame = _with_noise_name(frame)
     failed = (frame["status"] != "ok").groupby([frame["label"], frame["truth"], frame["noise_model"]], sort=False).sum()
     table = failed.unstack(["truth", "noise_model"]).fillna(0).astype(int)
-    table["total failed"] = table.sum(axis=1)
-    table["trials"] = frame.groupby("label", sort=False).size()
+    table[("all", "failed")] = table.sum(axis=1)
+    table[("all", "trials")] = frame.groupby("label", sort=False).size()
     return table.reindex(index=_order(frame, "label"))
 
 
