@@ -12,6 +12,7 @@ parts:
       # - file: notebooks/04_rs10n_experiments
   - caption: Beyond the memoir
     chapters:
+      - file: notebooks/05_identifiability
       - file: notebooks/06_monte_carlo
   - caption: Course exercises
     chapters:
@@ -20,6 +21,9 @@ parts:
       - file: exercises/03_particles
       - file: exercises/04_experiments
       - file: teachers
+  - caption: Using kincal
+    chapters:
+      - file: own_arm
   - caption: Reference
     chapters:
       - file: glossary
