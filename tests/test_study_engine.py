@@ -103,11 +103,11 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     resumed = run_study(specs, cache_dir=tmp_path, trial_function=second, progress_stream=False)
     executed = first.calls + second.calls
     assert sorted(executed) == sorted(s.key() for s in specs)  # each trial ran exactly once
-    pd.testing.assert_frame_equal(without_timings(resumed), without_timings(reference))
+    pd.testing.assert_frame_equal(without_timings(resumed), without_timings(reference), check_exact=True)
     third = Counter()
     again = run_study(specs, cache_dir=tmp_path, trial_function=third, progress_stream=False)
     assert third.calls == []
-    pd.testing.assert_frame_equal(again, resumed)  # loaded from the cache, timings included
+    pd.testing.assert_frame_equal(again, resumed, check_exact=True)  # loaded from the cache, timings included
 
 
 def test_unreadable_cache_entry_is_rerun(tmp_path):
@@ -137,11 +137,11 @@ def test_loky_and_two_worker_dask_cluster_give_the_local_results():
     specs = tiny_specs(seeds=(0,), labels=("lse", "ekf"), noises=("gaussian", "student-t", "tracker"))
     local = without_timings(run_study(specs, n_jobs=1, progress_stream=False))
     loky = without_timings(run_study(specs, n_jobs=2, progress_stream=False))
-    pd.testing.assert_frame_equal(loky, local)
+    pd.testing.assert_frame_equal(loky, local, check_exact=True)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, distributed.Client(cluster) as client:
         with parallel_backend("dask"):
             dask = without_timings(run_study(specs, n_jobs=-1, progress_stream=False))
         workers = client.run(lambda: __import__("os").getpid())
     assert len(workers) == 2
-    pd.testing.assert_frame_equal(dask, local)
+    pd.testing.assert_frame_equal(dask, local, check_exact=True)
