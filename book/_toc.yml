@@ -20,6 +20,7 @@ parts:
   - caption: Using kincal
     chapters:
       - file: own_arm
+      - file: notebooks/06_monte_carlo
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh
