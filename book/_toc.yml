@@ -17,10 +17,10 @@ parts:
   - caption: Beyond the memoir
     chapters:
       - file: notebooks/05_identifiability
+      - file: notebooks/06_monte_carlo
   - caption: Using kincal
     chapters:
       - file: own_arm
-      - file: notebooks/06_monte_carlo
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh
