@@ -89,3 +89,18 @@ def test_failing_notebook_keeps_nothing_at_the_target(notebooks, tmp_path):
         reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
     assert not out.exists()
     assert (tmp_path / "runs" / "broken.failed" / "notebooks" / "02_broken.ipynb").exists()
+
+
+def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_path):
+    from kincal.pipeline import tag_for_book
+
+    nb = _notebook(["seed = 1", "seed = 2", "import math"])
+    nb["cells"][1]["metadata"]["tags"] = ["injected-parameters"]
+    nb["cells"].append({"cell_type": "markdown", "id": "title", "metadata": {}, "source": "# Title"})
+    nb["cells"].append({"cell_type": "code", "id": "body", "metadata": {}, "source": "x = 1",
+                        "outputs": [], "execution_count": None})
+    path = tmp_path / "nb.ipynb"
+    path.write_text(json.dumps(nb))
+    tag_for_book(path)
+    tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
+    assert tags == [["parameters", "hide-cell"], ["injected-parameters", "remove-cell"], ["hide-cell"], [], []]

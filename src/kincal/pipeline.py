@@ -216,14 +216,38 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
     return out_notebook
 
 
+def tag_for_book(notebook_path: Path) -> None:
+    """Tidy an executed notebook for reading: the code cells before its title are collapsed.
+
+    The first cell of every chapter is its ``parameters`` cell (papermill needs it first), and
+    imports follow; in the book they would stand above the chapter title.  This hides them
+    behind a toggle (``hide-cell``), and removes papermill's ``injected-parameters`` cell, whose
+    values (e.g. the run folder) are an artefact of the run.  Only cell tags change.
+    """
+    notebook = json.loads(notebook_path.read_text(encoding="utf-8"))
+    for cell in notebook.get("cells", []):
+        if cell.get("cell_type") == "markdown":
+            break
+        tags = cell.setdefault("metadata", {}).setdefault("tags", [])
+        wanted = "remove-cell" if "injected-parameters" in tags else "hide-cell"
+        if wanted not in tags:
+            tags.append(wanted)
+    notebook_path.write_text(json.dumps(notebook, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
+
+
 def assemble_book(run_dir: Path, *, book_src: Path | None = None) -> Path:
-    """Copy the book sources into the run and put the executed notebooks beside them."""
+    """Copy the book sources into the run and put the executed notebooks beside them.
+
+    The copies in the book get :func:`tag_for_book`; ``RUN/notebooks`` keeps papermill's output.
+    """
     book_src = Path(book_src or REPO_ROOT / "book")
     target = run_dir / "book"
     shutil.copytree(book_src, target, ignore=shutil.ignore_patterns("_build", "generated"))
     for folder in ("notebooks", "results"):
         if (run_dir / folder).exists():
             shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
+    for notebook in sorted((target / "notebooks").glob("*.ipynb")):
+        tag_for_book(notebook)
     return target
 
 
