@@ -341,11 +341,24 @@ class ExperimentResult:
         self._table3 = pd.DataFrame(columns, index=index)
         return self._table3.copy()
 
-    def rendered_table3(self, decimals: int = 4):
-        """Table 3 as displayed: rounded to the memoir's 4 decimals, grouped columns."""
+    def rendered_table3(self, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
+        """Table 3 as displayed: rounded to the memoir's 4 decimals, grouped columns.
+
+        Parameters
+        ----------
+        decimals : int
+            Decimals shown (the memoir prints 4).
+        groups : sequence of str
+            Column groups to show, from ``ekf``, ``ekfpf`` (regenerated), ``truth``,
+            ``published_ekf``, ``published_ekfpf``; the book shows the regenerated pair in
+            the memoir's layout and the truth and published columns in a second table.
+        """
         import pandas as pd
 
         t = self.table3()
+        keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in
+                                            ("dalpha_rad", "da_mm", "dd_mm", "dtheta_rad") for g in groups)]
+        t = t[keep]
         groups = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
                   "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}
         quantity = {"dalpha_rad": "Δα [rad]", "da_mm": "Δa [mm]", "dd_mm": "Δd [mm]", "dtheta_rad": "Δθ [rad]"}
