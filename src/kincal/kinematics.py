@@ -162,9 +162,9 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
     alpha, a, d, theta = (params[..., k * n : (k + 1) * n] for k in range(4))
     m = q.shape[0]
     shape = (3,) + batch + (m,)
-    column = lambda v: np.broadcast_to(v.reshape((3,) + (1,) * (len(batch) + 1)), shape)  # noqa: E731
-    base = robot.base
-    x, y, z, t = (column(base[:3, k]) for k in range(4))
+    # The base columns broadcast on first use; no copies of the full shape are made up front.
+    ones = (1,) * (len(batch) + 1)
+    x, y, z, t = (robot.base[:3, k].reshape((3,) + ones) for k in range(4))
     links = []
     modified = robot.convention == "modified"
     hayati = robot.hayati_mask
@@ -213,7 +213,7 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             if record:
                 links.append(dict(z_before=z_before, t_before=t_before, x_after=x, t_after=t,
                                   frame_after=(x, y, z, t)))
-    frame = tuple(np.broadcast_to(v, shape) for v in (x, y, z, t))
+    frame = tuple(v if v.shape == shape else np.broadcast_to(v, shape) for v in (x, y, z, t))
     return (frame, links) if record else frame
 
 
@@ -227,8 +227,8 @@ def _to_matrix(x, y, z, t) -> np.ndarray:
 
 
 def _tool_point(robot: Robot) -> np.ndarray:
-    """SMR position in the last DH frame, shape (3,) [mm]."""
-    return robot.flange[:3, :3] @ robot.smr + robot.flange[:3, 3]
+    """SMR position in the last DH frame, shape (3,) [mm] (cached on the robot)."""
+    return robot.tool_point
 
 
 def _cross_into(out, u, v) -> None:

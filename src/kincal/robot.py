@@ -27,6 +27,7 @@ the memoir's order (III.8), ``X = [dalpha(n) da(n) dd(n) dtheta(n)]``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -176,6 +177,13 @@ class Robot:
         set_("notes", dict(self.notes))
         for array in (self.dh, self.joint_limits, self.base, self.flange, self.smr, self.beta):
             array.setflags(write=False)
+
+    @functools.cached_property
+    def tool_point(self) -> np.ndarray:
+        """SMR position in the last DH frame, ``flange @ smr``, shape (3,) [mm]."""
+        point = self.flange[:3, :3] @ self.smr + self.flange[:3, 3]
+        point.setflags(write=False)
+        return point
 
     # ------------------------------------------------------------------ sizes
     @property
