@@ -586,12 +586,12 @@ class ExperimentResult:
 
     def metrics(self) -> dict:
         """Machine-readable record of the run (JSON-ready)."""
-        from kincal.calibration.base import _jsonable
+        from kincal.jsonable import to_jsonable
 
         summary = self.summary()
         methods = {}
         for label, res in self.results.items():
-            entry = {"method": res.method, "options": _jsonable(res.options),
+            entry = {"method": res.method, "options": to_jsonable(res.options),
                      "estimate": dict(zip(self.names, map(float, res.estimate))),
                      "std": None if res.std is None else dict(zip(self.names, map(float, res.std))),
                      "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
@@ -599,10 +599,10 @@ class ExperimentResult:
             entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
             warnings = res.diagnostics.get("warnings")
             if warnings:
-                entry["warnings"] = _jsonable(warnings)
+                entry["warnings"] = to_jsonable(warnings)
             methods[label] = entry
         conclusions = self.conclusions()
-        return _jsonable({
+        return to_jsonable({
             "schema": "kincal-experiment/1",
             "config": self.config,
             "robot": self.robot.name,

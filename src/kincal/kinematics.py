@@ -121,11 +121,6 @@ def _last(v):
     return np.ascontiguousarray(np.moveaxis(v, 0, -1))
 
 
-def _cross(u, v):
-    """Cross product of components-first vectors (3, ...)."""
-    return np.stack([u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]])
-
-
 def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False):
     """Carry the base frame through the chain, link by link.
 

@@ -20,6 +20,7 @@ from typing import Callable
 import numpy as np
 
 from kincal.dataset import Dataset
+from kincal.jsonable import to_jsonable
 from kincal.model import CalibrationModel
 from kincal.robot import load_robot
 
@@ -158,25 +159,10 @@ class CalibrationResult:
                 }
                 for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))
             ],
-            "diagnostics": _jsonable(self.diagnostics),
-            "options": _jsonable(self.options),
+            "diagnostics": to_jsonable(self.diagnostics),
+            "options": to_jsonable(self.options),
             "run_time_s": float(self.run_time_s),
         }
-
-
-def _jsonable(value):
-    """Convert numpy scalars and arrays inside nested dicts/lists to plain Python."""
-    if isinstance(value, dict):
-        return {str(k): _jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _jsonable(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None if np.isnan(value) else ("inf" if value > 0 else "-inf")
-    return value
 
 
 def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.calibration.base import _jsonable
+from kincal.jsonable import to_jsonable
 from kincal.calibration.workflow import ArmCalibration
 from kincal.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
@@ -49,7 +49,7 @@ def deviations_csv(arm: ArmCalibration) -> str:
 def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=None) -> dict:
     """``result.json`` contents (JSON-ready)."""
     document = arm.summary()
-    document["inputs"] = _jsonable(inputs or {})
+    document["inputs"] = to_jsonable(inputs or {})
     document["seed"] = seed
     from kincal import __version__
 

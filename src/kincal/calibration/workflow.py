@@ -399,10 +399,10 @@ class ArmCalibration:
 
     def summary(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
-        from kincal.calibration.base import _jsonable
+        from kincal.jsonable import to_jsonable
 
         res = self.result.summary()
-        return _jsonable({
+        return to_jsonable({
             "schema": "kincal-calibration/2",
             "robot": self.robot.name,
             "convention": self.robot.convention,

@@ -15,6 +15,7 @@ import warnings
 import numpy as np
 
 from kincal import identifiability
+from kincal.jsonable import to_jsonable
 from kincal.study.spec import START_OPTION, START_STD, TrialSpec, data_seed, method_seed, start_scale, start_seed
 
 #: Record fields holding measured numbers (NaN when the trial failed).
@@ -188,17 +189,4 @@ def run_trial(spec: TrialSpec) -> dict:
         record.update(status="error", stage=stage,
                       error=f"{type(exc).__name__}: {exc} ({last.filename.rsplit('/', 1)[-1]}:{last.lineno})")
     record["trial_time_s"] = time.perf_counter() - t0
-    return _plain(record)
-
-
-def _plain(value):
-    """Numpy scalars/arrays to plain Python (JSON-ready), non-finite floats kept."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+    return to_jsonable(record, nonfinite="keep")
