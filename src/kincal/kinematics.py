@@ -116,12 +116,40 @@ def _rot_z(x, y, angle):
     return c * x + s * y, c * y - s * x
 
 
+def _rot_z_cs(x, y, c, s):
+    """Right-multiply a frame by RotZ given its cosine and sine: the new (x, y) columns."""
+    return c * x + s * y, c * y - s * x
+
+
+def _joint_angle_cos_sin(offset, q_i, addition=None):
+    """cos and sin of ``offset + q_i``, shape (..., M), from ``offset (..., 1)`` and ``q_i (M,)``.
+
+    When both the batch of parameter sets and the poses are many, the angle
+    addition formulas (cos(a+b) = cos a cos b − sin a sin b, …) turn the
+    2 × (sets × poses) transcendental calls into 2 × (sets + poses) and four
+    products: the joint values are shared by every parameter set and the
+    deviations by every pose.  The results agree with ``cos(offset + q_i)`` to
+    a few units in the last place (tested).  For one set or one pose the
+    direct form is used, so those paths (the filters, least squares) are
+    unchanged bit for bit.  ``addition`` forces the choice (so that the
+    chunks of one call all take the same path).
+    """
+    if addition is None:
+        addition = offset.size > 1 and q_i.size > 1
+    if addition:
+        ca, sa = np.cos(offset), np.sin(offset)
+        cb, sb = np.cos(q_i), np.sin(q_i)
+        return ca * cb - sa * sb, sa * cb + ca * sb
+    angle = offset + q_i
+    return np.cos(angle), np.sin(angle)
+
+
 def _last(v):
     """Components-first (3, ..., M) to the public layout (..., M, 3), contiguous."""
     return np.ascontiguousarray(np.moveaxis(v, 0, -1))
 
 
-def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False):
+def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False, addition=None):
     """Carry the base frame through the chain, link by link.
 
     Vectors are stored components first, ``(3, ..., M)``, so that every
@@ -138,6 +166,10 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
         Checked DH deviations.
     record : bool
         If true, also return what the Jacobian needs at every link.
+    addition : bool, optional
+        Joint-angle cosines by the addition formulas (see
+        :func:`_joint_angle_cos_sin`); default: when there are several
+        parameter sets and several poses.
 
     Returns
     -------
@@ -193,7 +225,10 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             x_before, t_before = x, t
             t = t + a_i * x
             y, z = _rot_x(y, z, alpha_i)
-            x, y = _rot_z(x, y, theta_i)
+            if robot.joint_types[i] == "R":
+                x, y = _rot_z_cs(x, y, *_joint_angle_cos_sin(theta[..., i, None], qi, addition))
+            else:
+                x, y = _rot_z(x, y, theta_i)
             t = t + d_i * z
             if record:
                 links.append(dict(x_before=x_before, t_before=t_before, x_a=x_before, z_after=z, t_after=t,
@@ -202,7 +237,10 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
             # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
             z_before, t_before = z, t
             t = t + d_i * z
-            x, y = _rot_z(x, y, theta_i)
+            if robot.joint_types[i] == "R" and not hayati[i]:
+                x, y = _rot_z_cs(x, y, *_joint_angle_cos_sin(theta[..., i, None], qi, addition))
+            else:
+                x, y = _rot_z(x, y, theta_i)
             t = t + a_i * x
             y, z = _rot_x(y, z, alpha_i)
             if record:
@@ -335,13 +373,14 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
+    addition = n_sets > 1 and q.shape[0] > 1  # the same kinematic path for every chunk
     if n_sets <= per_chunk:
-        return _point_in_world(_propagate(robot, q, x_dev), point)
+        return _point_in_world(_propagate(robot, q, x_dev, addition=addition), point)
     flat = x_dev.reshape(n_sets, robot.n_parameters)
     out = np.empty((n_sets, q.shape[0], 3))
     for start in range(0, n_sets, per_chunk):
         stop = min(start + per_chunk, n_sets)
-        out[start:stop] = _point_in_world(_propagate(robot, q, flat[start:stop]), point)
+        out[start:stop] = _point_in_world(_propagate(robot, q, flat[start:stop], addition=addition), point)
     return out.reshape(batch + (q.shape[0], 3))
 
 

@@ -38,6 +38,7 @@ from kincal.calibration.base import CalibrationResult, Problem, method_function,
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
+from kincal.particles.laplace import laplace_approximation
 from kincal.particles.likelihood import PositionLikelihood
 from kincal.particles.smc import smc_sampler
 
@@ -93,6 +94,11 @@ class CalibrationTarget:
         """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
         residual = self.problem.measured[int(k)] - self.positions_at(k, x_identified)
         return self.likelihood(residual)
+
+    def linearise(self, x_identified) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted positions (M, 3) [mm] and Jacobian (M, 3, p_identified) at one identified vector."""
+        positions, jacobian = self.problem.model.linearise(self.problem.expand(x_identified))
+        return positions, jacobian[..., self.problem.mask]
 
     def log_likelihood(self, x_identified) -> np.ndarray:
         """``Σ_k log p(y_k | X^i)`` over all measurements, shape (N,); chunked over particles."""
@@ -339,13 +345,14 @@ def smc(
     outlier_fraction: float = 0.05,
     outlier_scale: float = 100.0,
     target_ess: float = 0.5,
-    n_moves: int = 2,
+    n_moves: int = 1,
     max_moves: int = 50,
     move_correlation: float = 0.1,
     kernel: str = "mixed",
     resampling: str = "systematic",
     max_steps: int = 500,
     credible_level: float = 0.95,
+    start: str = "laplace",
 ) -> CalibrationResult:
     """Posterior of the static deviations by tempered SMC (see :mod:`kincal.particles.smc`).
 
@@ -372,7 +379,9 @@ def smc(
     target_ess : float
         ESS fraction kept at each tempering step.
     n_moves, max_moves : int
-        Least and most Metropolis sweeps per step.
+        Least and most Metropolis sweeps per step (one sweep is enough when
+        the independent moves from the Laplace proposal are accepted ~all the
+        time; more are done until the cloud has decorrelated).
     move_correlation : float
         Sweeps stop (between the two bounds) once the moved cloud's correlation
         with the resampled one, averaged over coordinates, is at most this.
@@ -383,6 +392,15 @@ def smc(
         Bound on tempering steps (a warning and ``diagnostics["reached_one"]``
         False if hit).
     credible_level : float
+    start : {"laplace", "reference"}
+        ``"laplace"`` (default): Gauss–Newton from ``initial_mean`` (the prior
+        mean by default) to the posterior mode, then the reference q0 and the
+        independent-move proposal are the Laplace approximation ``N(x̂, H⁻¹)``
+        (covariance times ``initial_scale²``; ``initial_cov`` is not used) —
+        see :mod:`kincal.particles.laplace`.  ``"reference"``: q0 is
+        ``N(initial_mean, initial_scale² initial_cov)`` (the prior by default)
+        and the independent moves use the cloud's Gaussian fit.  Both sample
+        the same posterior; the Laplace start needs far fewer tempering steps.
 
     Returns
     -------
@@ -398,7 +416,18 @@ def smc(
     prior = Gaussian(
         _vector(problem, prior_mean, "prior_mean", default.mean), _matrix(problem, prior_cov, "prior_cov", default.cov)
     )
-    if initial_mean is None and initial_cov is None and float(initial_scale) == 1.0:
+    if start not in ("laplace", "reference"):
+        raise ValueError(f"start must be 'laplace' or 'reference', got {start!r}")
+    proposal, laplace = None, None
+    if start == "laplace":
+        laplace = laplace_approximation(
+            target.linearise, problem.measured, target.likelihood, prior,
+            _vector(problem, initial_mean, "initial_mean", prior.mean),
+        )
+        proposal = laplace.gaussian
+        reference = Gaussian(laplace.mode, laplace.gaussian.cov * float(initial_scale) ** 2)
+        log_prior = prior.logpdf
+    elif initial_mean is None and initial_cov is None and float(initial_scale) == 1.0:
         reference, log_prior = prior, None
     else:
         reference = Gaussian(
@@ -419,6 +448,7 @@ def smc(
         kernel=kernel,
         resampling=resampling,
         max_steps=max_steps,
+        proposal=proposal,
     )
     history = {
         "temperature": run.temperatures,
@@ -439,6 +469,9 @@ def smc(
         "mean_acceptance_independent": _nanmean(run.acceptance_independent),
         "n_likelihood_evaluations": run.n_likelihood_evaluations,
         "likelihood": target.likelihood.describe(),
+        "start": start,
+        "laplace": None if laplace is None else {
+            "iterations": laplace.iterations, "converged": laplace.converged, "log_posterior": laplace.log_posterior},
         "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
     }
     return _result(

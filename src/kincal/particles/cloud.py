@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky, solve_triangular
+from scipy.linalg import cho_solve, cholesky
 
 __all__ = [
     "Gaussian",
@@ -79,6 +79,10 @@ class Gaussian:
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", 0.5 * (cov + cov.T))
         object.__setattr__(self, "_chol", chol)
+        # L⁻¹, formed once: whitening a cloud is then one matrix product.  (A
+        # scipy triangular solve per call costs more than the product here and,
+        # with a threaded BLAS on a busy machine, up to milliseconds per call.)
+        object.__setattr__(self, "_whitener", np.linalg.solve(chol, np.eye(mean.size)))
         log_det = 2.0 * np.sum(np.log(np.diag(chol)))
         object.__setattr__(self, "_log_norm", -0.5 * (mean.size * np.log(2.0 * np.pi) + log_det))
 
@@ -99,8 +103,8 @@ class Gaussian:
         """Log-density at points (..., d), shape (...)."""
         x = np.asarray(x, dtype=float)
         diff = (x - self.mean).reshape(-1, self.dim)
-        z = solve_triangular(self._chol, diff.T, lower=True, check_finite=False)
-        return (self._log_norm - 0.5 * np.einsum("ik,ik->k", z, z)).reshape(x.shape[:-1])
+        z = diff @ self._whitener.T  # (K, d): L⁻¹ (x − mean) for every point
+        return (self._log_norm - 0.5 * np.einsum("ki,ki->k", z, z)).reshape(x.shape[:-1])
 
     def precision_times(self, v) -> np.ndarray:
         """``cov⁻¹ v`` by Cholesky solve, v (d,) or (d, k)."""

@@ -201,6 +201,7 @@ def smc_sampler(
     max_steps: int = 500,
     final_move: bool = True,
     initial_scale: float | None = None,
+    proposal: Gaussian | None = None,
 ) -> SMCRun:
     """Sample ``p(x) L(x)`` by tempered SMC from the Gaussian ``reference`` q0.
 
@@ -241,6 +242,12 @@ def smc_sampler(
         is equally weighted and rejuvenated.
     initial_scale : float, optional
         Starting random-walk scale s (default ``2.38/√d``).
+    proposal : Gaussian, optional
+        Fixed proposal of the independent Metropolis–Hastings moves (e.g. a
+        Laplace approximation of the posterior, :mod:`kincal.particles.laplace`);
+        default: the Gaussian fitted to the weighted cloud at each step.  Any
+        Gaussian keeps the moves π_λ-invariant; one close to π_λ makes them
+        accept often.
 
     Returns
     -------
@@ -253,6 +260,8 @@ def smc_sampler(
         raise ValueError(f"n_particles must be at least 2, got {n_particles}")
     if int(n_moves) < 0 or int(max_moves) < int(n_moves) or int(max_steps) < 1:
         raise ValueError("need 0 <= n_moves <= max_moves and max_steps >= 1")
+    if proposal is not None and proposal.dim != reference.dim:
+        raise ValueError(f"proposal has dimension {proposal.dim}, the reference {reference.dim}")
     if kernel not in ("mixed", "independent", "random-walk"):
         raise ValueError(f"kernel must be 'mixed', 'independent' or 'random-walk', got {kernel!r}")
     resample = get_resampler(resampling)
@@ -305,6 +314,7 @@ def smc_sampler(
         x, lq, ell = x[idx], lq[idx], ell[idx]
         w = np.full(n, 1.0 / n)
         fit = Gaussian(mean, cov)  # Gaussian fit of the weighted cloud at λ
+        independent_proposal = fit if proposal is None else proposal
         log_target = lq + lam * ell
         rates, rates_ind = [], []
         start = x.copy()
@@ -313,17 +323,17 @@ def smc_sampler(
                 break
             independent = kernel == "independent" or (kernel == "mixed" and sweep % 2 == 0)
             if independent:
-                proposal = fit.sample(n, rng)
-                log_q_ratio = fit.logpdf(x) - fit.logpdf(proposal)
+                candidate = independent_proposal.sample(n, rng)
+                log_q_ratio = independent_proposal.logpdf(x) - independent_proposal.logpdf(candidate)
             else:
-                proposal = x + scale * (rng.standard_normal((n, d)) @ fit.chol.T)
+                candidate = x + scale * (rng.standard_normal((n, d)) @ fit.chol.T)
                 log_q_ratio = 0.0
-            lq_p, ell_p = components(proposal)
+            lq_p, ell_p = components(candidate)
             with np.errstate(invalid="ignore"):
                 log_target_p = np.where(np.isfinite(ell_p), lq_p + lam * ell_p, -np.inf)
             accept = np.log(rng.random(n)) < log_target_p - log_target + log_q_ratio
             x[accept], lq[accept], ell[accept], log_target[accept] = (
-                proposal[accept],
+                candidate[accept],
                 lq_p[accept],
                 ell_p[accept],
                 log_target_p[accept],

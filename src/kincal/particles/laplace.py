@@ -1,0 +1,215 @@
+"""Laplace approximation of a position-measurement posterior: the mode and the curvature there.
+
+The tempered SMC sampler (:mod:`kincal.particles.smc`) may start from any
+Gaussian reference q0 and still targets the exact posterior; how *fast* it
+gets there depends on how close q0 is to it.  The closest cheap Gaussian is
+the Laplace approximation ``N(x̂, H⁻¹)``: x̂ the posterior mode, H the
+(Gauss–Newton) Hessian of the negative log-posterior at x̂,
+
+    −log π(x) = −Σ_k log p(y_k | x) − log p(x) + const,
+    H = Σ_k w_k J_kᵀ R⁻¹ J_k + P0⁻¹,
+
+with ``p(y_k | x)`` a :class:`~kincal.particles.likelihood.PositionLikelihood`
+of the residual ``y_k − p_k(x)``, prior ``N(m0, P0)`` and ``J_k = ∂p_k/∂x``
+(``w_k`` becomes a 3×3 curvature for the Student t, see
+:func:`residual_curvature`).
+
+The mode is found by Gauss–Newton with iteratively reweighted least squares
+(IRLS) for the heavy-tailed noise models: each iteration solves the weighted
+normal equations with weights ``w_k`` that depend on the squared Mahalanobis
+norm ``d_k² = r_kᵀ R⁻¹ r_k`` of the current residuals,
+
+* Gaussian: ``w = 1``;
+* Student t (ν): ``w = (ν + 3)/(ν + d²)``;
+* outlier mixture ``(1−ε) N(0, R) + ε N(0, s² R)``: ``w = ρ + (1 − ρ)/s²``,
+  ρ the posterior probability that the measurement is an inlier (EM);
+
+and a step is kept only if it lowers the exact negative log-posterior (step
+halving otherwise), so the iteration descends monotonically to a local mode.
+The unknowns are scaled by the prior standard deviations (``x = m0 + S z``,
+``P0 = S Sᵀ``) so that the normal matrix ``Sᵀ(Σ w JᵀR⁻¹J)S + I`` is well
+conditioned even though σ = 0.01 mm measurements and a 2 mm prior differ by
+twelve orders of magnitude in precision.  Directions the data do not see keep
+the prior (the ``+ I``), so H is always positive definite.
+
+This is an approximation *used as a proposal*: nothing downstream relies on
+it being accurate — the sampler corrects for the difference exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from kincal.particles.cloud import Gaussian
+from kincal.particles.likelihood import PositionLikelihood
+
+__all__ = ["LaplaceFit", "irls_weights", "laplace_approximation", "residual_curvature"]
+
+
+@dataclass(frozen=True, eq=False)
+class LaplaceFit:
+    """Result of :func:`laplace_approximation`.
+
+    Attributes
+    ----------
+    gaussian : Gaussian
+        ``N(x̂, H⁻¹)`` in the coordinates of ``x`` (d,).
+    mode : ndarray, shape (d,)
+        x̂ [units of x].
+    log_posterior : float
+        Unnormalised log-posterior at the mode (log-likelihood + log-prior).
+    iterations : int
+        Gauss–Newton iterations done.
+    converged : bool
+        The last step was below ``tol`` prior standard deviations.
+    """
+
+    gaussian: Gaussian
+    mode: np.ndarray
+    log_posterior: float
+    iterations: int
+    converged: bool
+
+
+def irls_weights(likelihood: PositionLikelihood, mahalanobis2: np.ndarray) -> np.ndarray:
+    """Per-measurement IRLS weights ``w_k`` of a noise model at squared Mahalanobis norms ``d_k²`` (M,).
+
+    The weight makes ``w_k J_kᵀ R⁻¹ r_k`` the gradient of ``log p(y_k | x)``
+    (Student t, Gaussian) or its EM surrogate (outlier mixture), see the module docstring.
+    """
+    d2 = np.asarray(mahalanobis2, dtype=float)
+    if likelihood.kind == "gaussian":
+        return np.ones_like(d2)
+    if likelihood.kind == "student-t":
+        dof = float(likelihood.dof)
+        return (dof + 3.0) / (dof + d2)
+    eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
+    if eps == 0.0:
+        return np.ones_like(d2)
+    # log of (1−ε) N(r; 0, R) and ε N(r; 0, s²R), common constants dropped.
+    log_in = np.log1p(-eps) - 0.5 * d2
+    log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+    inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+    return inlier + (1.0 - inlier) / (s * s)
+
+
+def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> np.ndarray:
+    """Curvature of ``−log p(y_k | x)`` in the whitened residual, positive semi-definite, (M, 3, 3).
+
+    Gaussian: I.  Student t: the observed Hessian ``w I − 2 w²/(ν+3) r rᵀ``
+    (``w = (ν+3)/(ν+d²)``), whose eigenvalue along r, ``w (ν − d²)/(ν + d²)``,
+    is clipped at 0 for residuals beyond √ν (the density is not log-concave
+    there).  Outlier mixture: likewise ``w I − ρ(1−ρ)(1 − 1/s²)² r rᵀ`` with
+    ρ the inlier probability and w the EM weight (:func:`irls_weights`),
+    clipped at 0 along r.
+    """
+    r = np.asarray(whitened, dtype=float)
+    d2 = np.einsum("mi,mi->m", r, r)
+    w = irls_weights(likelihood, d2)
+    eye = np.broadcast_to(np.eye(3), (r.shape[0], 3, 3))
+    if likelihood.kind == "gaussian" or (likelihood.kind == "outliers" and likelihood.outlier_fraction == 0.0):
+        return eye.copy()
+    if likelihood.kind == "student-t":
+        dof = float(likelihood.dof)
+        along = w * np.maximum(dof - d2, 0.0) / (dof + d2)  # clipped curvature along r
+    else:
+        eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
+        log_in = np.log1p(-eps) - 0.5 * d2
+        log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+        inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+        along = np.maximum(w - inlier * (1.0 - inlier) * (1.0 - 1.0 / (s * s)) ** 2 * d2, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(d2[:, None] > 0, r / np.sqrt(d2)[:, None], 0.0)
+    return w[:, None, None] * eye + (along - w)[:, None, None] * np.einsum("mi,mj->mij", u, u)
+
+
+def laplace_approximation(
+    linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+    measured: np.ndarray,
+    likelihood: PositionLikelihood,
+    prior: Gaussian,
+    x0=None,
+    *,
+    max_iterations: int = 50,
+    tol: float = 1e-9,
+) -> LaplaceFit:
+    """Mode and Gauss–Newton curvature of ``p(x) Π_k p(y_k | x)``.
+
+    Parameters
+    ----------
+    linearise : callable ``x (d,) -> (positions (M, 3), jacobian (M, 3, d))``
+        Predicted positions [mm] and their Jacobian [mm per unit of x].
+    measured : ndarray, shape (M, 3)
+        y_k [mm].
+    likelihood : PositionLikelihood
+        Noise model; its ``cov`` is R [mm²].
+    prior : Gaussian
+        ``N(m0, P0)`` on x (d,).
+    x0 : array_like, shape (d,), optional
+        Start of the iteration (default the prior mean).
+    max_iterations : int
+    tol : float
+        Stop when the largest step is below ``tol`` prior standard deviations.
+
+    Returns
+    -------
+    LaplaceFit
+    """
+    measured = np.asarray(measured, dtype=float)
+    S = prior.chol  # P0 = S Sᵀ
+    whitener = np.linalg.solve(np.linalg.cholesky(likelihood.cov), np.eye(3))  # L_R⁻¹, R = L_R L_Rᵀ
+    d = prior.dim
+    x = prior.mean.copy() if x0 is None else np.asarray(x0, dtype=float).copy()
+    if x.shape != (d,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"x0 must be a finite vector of length {d}, got shape {x.shape}")
+
+    def log_posterior(positions, x):
+        return float(np.sum(likelihood(measured - positions)) + prior.logpdf(x))
+
+    positions, jacobian = linearise(x)
+    current = log_posterior(positions, x)
+    converged = False
+    iterations = 0
+    for iterations in range(1, int(max_iterations) + 1):
+        rw = (measured - positions) @ whitener.T  # (M, 3) whitened residuals
+        w = irls_weights(likelihood, np.einsum("mi,mi->m", rw, rw))
+        Jw = np.einsum("ij,mjk->mik", whitener, jacobian) @ S  # (M, 3, d): whitened, prior-scaled
+        sw = np.sqrt(w)[:, None, None]
+        A = (sw * Jw).reshape(-1, d)
+        z = np.linalg.solve(S, x - prior.mean)  # prior-scaled offset
+        normal = A.T @ A + np.eye(d)
+        gradient = A.T @ (np.sqrt(w)[:, None] * rw).ravel() - z
+        step_z = np.linalg.solve(normal, gradient)  # normal is symmetric positive definite (≥ I)
+        step = S @ step_z
+        accepted = False
+        for _ in range(30):  # halve until the exact log-posterior does not decrease
+            trial = x + step
+            trial_positions, trial_jacobian = linearise(trial)
+            value = log_posterior(trial_positions, trial)
+            if value >= current:
+                accepted = True
+                break
+            step, step_z = 0.5 * step, 0.5 * step_z
+        if not accepted:
+            converged = True  # no ascent direction left at working precision
+            break
+        x, positions, jacobian, current = trial, trial_positions, trial_jacobian, value
+        if np.max(np.abs(step_z)) < tol:
+            converged = True
+            break
+    # Curvature at the mode.
+    rw = (measured - positions) @ whitener.T
+    A = np.einsum("ij,mjk->mik", whitener, jacobian) @ S  # (M, 3, d)
+    curvature = residual_curvature(likelihood, rw)  # (M, 3, 3)
+    normal = np.einsum("mia,mij,mjb->ab", A, curvature, A) + np.eye(d)
+    cov = S @ np.linalg.solve(normal, S.T)
+    return LaplaceFit(
+        gaussian=Gaussian(x, 0.5 * (cov + cov.T)),
+        mode=x,
+        log_posterior=current,
+        iterations=iterations,
+        converged=converged,
+    )
