@@ -146,3 +146,70 @@ def test_evidence_matches_importance_sampling_identity_on_one_step():
     assert list(run.temperatures) == [0.0, 1.0]
     x = prior.sample(2000, np.random.default_rng(8))
     assert run.log_evidence == pytest.approx(logsumexp(problem.log_likelihood(x)) - np.log(2000), rel=1e-12)
+
+
+def test_fixed_wrong_proposal_and_reference_still_give_the_exact_posterior():
+    """A Laplace-like start that is off (shifted 1σ, too narrow) changes the speed, never the target."""
+    problem = _sharp_problem(seed=10)
+    exact_mean, exact_cov = problem.posterior
+    sd = np.sqrt(np.diag(exact_cov))
+    wrong = Gaussian(exact_mean + sd, 0.5 * exact_cov)
+    prior = Gaussian(problem.m0, problem.P0)
+    means, variances = [], []
+    for seed in range(8):
+        run = smc_sampler(problem.log_likelihood, wrong, np.random.default_rng(seed), n_particles=1000,
+                          log_prior=prior.logpdf, proposal=wrong, n_moves=1)
+        assert run.reached_one
+        mean, cov = weighted_mean_cov(run.particles, run.weights)
+        means.append(mean)
+        variances.append(np.diag(cov))
+    means, variances = np.array(means), np.array(variances)
+    for est, exact in ((means, exact_mean), (variances, np.diag(exact_cov))):
+        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
+        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se), (est.mean(axis=0), exact, se)
+    assert np.all(np.abs(variances.mean(axis=0) / np.diag(exact_cov) - 1.0) < 0.15)
+    with pytest.raises(ValueError, match="dimension"):
+        smc_sampler(problem.log_likelihood, prior, np.random.default_rng(0), proposal=Gaussian(np.zeros(3), np.eye(3)))
+
+
+def test_laplace_started_smc_matches_quadrature_on_a_curved_posterior():
+    """A banana-shaped 2-D posterior, where the Laplace Gaussian is wrong: moments equal a grid quadrature's."""
+    rng = np.random.default_rng(12)
+    b, sigma = 1.5, 0.2
+    t = rng.normal(size=(40, 2))
+    x_true = np.array([0.6, -0.2])
+
+    def h(x):  # (N, 2) -> (N, 40): y_k = t_k · (x1, x2 + b x1²)
+        u = np.stack([x[..., 0], x[..., 1] + b * x[..., 0] ** 2], axis=-1)
+        return u @ t.T
+
+    y = h(x_true[None])[0] + sigma * rng.normal(size=40) * 4.0  # weak data: a curved posterior
+    sigma_eff = 4.0 * sigma
+    prior = Gaussian(np.zeros(2), np.eye(2))
+
+    def log_likelihood(x):
+        return -0.5 * np.sum((y - h(x)) ** 2, axis=-1) / sigma_eff**2
+
+    grid = np.linspace(-4, 4, 801)
+    g1, g2 = np.meshgrid(grid, grid, indexing="ij")
+    pts = np.stack([g1.ravel(), g2.ravel()], axis=-1)
+    lp = log_likelihood(pts) + prior.logpdf(pts)
+    w = np.exp(lp - lp.max())
+    w /= w.sum()
+    exact_mean = w @ pts
+    exact_var = w @ (pts - exact_mean) ** 2
+    # A deliberately crude Gaussian start around the grid mode (what a Laplace fit would give).
+    mode = pts[np.argmax(lp)]
+    start = Gaussian(mode, np.diag(exact_var) * 0.5)
+    means, variances = [], []
+    for seed in range(8):
+        run = smc_sampler(log_likelihood, start, np.random.default_rng(seed), n_particles=1000,
+                          log_prior=prior.logpdf, proposal=start, n_moves=1)
+        assert run.reached_one
+        mean, cov = weighted_mean_cov(run.particles, run.weights)
+        means.append(mean)
+        variances.append(np.diag(cov))
+    means, variances = np.array(means), np.array(variances)
+    for est, exact in ((means, exact_mean), (variances, exact_var)):
+        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
+        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se + 0.02 * np.sqrt(exact_var)), (est.mean(0), exact, se)

@@ -1,0 +1,56 @@
+"""The SMC method on simulated RS10N campaigns: lm's accuracy, and the same posterior from either start.
+
+Accuracy only — never time (the machines are shared): the Laplace-started sampler's
+validation RMS is within 1.1x of Levenberg–Marquardt's on the same campaigns, for
+several seeds, alone and after the memoir's EKF.
+"""
+
+import numpy as np
+import pytest
+
+from kincal.calibration import calibrate
+from kincal.metrics import evaluate
+from kincal.robot import rs10n
+from kincal.simulation import simulate_campaign
+
+ROBOT = rs10n()
+
+
+def _campaign(seed, n=100, noise="gaussian:0.01"):
+    return simulate_campaign(ROBOT, truth="realistic", n_identification=n, n_validation=100, noise=noise,
+                             rng=np.random.default_rng(seed))
+
+
+def _rms(valid, result):
+    return evaluate(ROBOT, valid, result.estimate)["truth"]["after"]["rms"]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_smc_validation_rms_within_10_percent_of_lm(seed):
+    ident, valid = _campaign(seed)
+    lm = _rms(valid, calibrate(ROBOT, ident, "lm"))
+    smc = calibrate(ROBOT, ident, "smc", rng=seed)
+    pipeline = calibrate(ROBOT, ident, "ekf+pf", particle_method="smc", rng=seed)
+    for result in (smc, pipeline):
+        d = result.diagnostics
+        assert d["reached_one"] and d["laplace"]["converged"], d
+        assert d["final_ess"] == pytest.approx(d["n_particles"])  # equally weighted after the final move
+        assert _rms(valid, result) <= 1.1 * lm, (_rms(valid, result), lm)
+
+
+def test_laplace_and_prior_starts_sample_the_same_posterior():
+    """Six joint offsets, 20 poses, σ = 0.1 mm: the slow prior-started bridge and the Laplace start agree."""
+    ident, _ = _campaign(5, n=20, noise="gaussian:0.1")
+    mask = [n.startswith("theta") for n in ROBOT.parameter_names]
+    common = dict(mask=mask, noise_cov=0.01, n_particles=1000)
+    runs = {start: [calibrate(ROBOT, ident, "smc", rng=seed, start=start, **common) for seed in range(3)]
+            for start in ("laplace", "reference")}
+    m = np.asarray(mask)
+    means = {k: np.array([r.estimate[m] for r in v]) for k, v in runs.items()}
+    stds = {k: np.array([r.std[m] for r in v]) for k, v in runs.items()}
+    sd = stds["reference"].mean(axis=0)
+    # Posterior means agree to a fraction of a posterior σ (Monte Carlo error of 1000 particles: ~0.03 σ).
+    assert np.all(np.abs(means["laplace"].mean(0) - means["reference"].mean(0)) < 0.15 * sd)
+    np.testing.assert_allclose(stds["laplace"].mean(0), sd, rtol=0.1)
+    assert all(r.diagnostics["n_steps"] > 3 for r in runs["reference"])  # the prior start needs a real bridge
+    assert all(r.diagnostics["n_steps"] <= 2 for r in runs["laplace"])
