@@ -18,6 +18,7 @@ parts:
     chapters:
       - file: notebooks/05_identifiability
       - file: notebooks/06_monte_carlo
+      - file: smc_sampler
   - caption: Using kincal
     chapters:
       - file: own_arm

@@ -15,6 +15,9 @@ Three registered methods:
     random-walk Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet &
     Jasra 2006), with a Gaussian, Student-t or Gaussian-with-outliers noise
     model.  It does not collapse and its cloud is a sample of the posterior.
+    By default it starts from, and proposes with, the Laplace approximation
+    at the posterior mode (:mod:`kincal.particles.laplace`): same target,
+    about two likelihood passes.
 ``"ekf+pf"``
     The memoir's pipeline: an EKF method (``"ekf-memoir"`` by default), then a
     particle method initialised from its estimate and covariance.

@@ -29,6 +29,21 @@ measurements).  When q0 is the prior this is plain likelihood tempering,
 The product of the mean incremental weights estimates the evidence
 ``log ∫ p L``.  Because λ grows until the bridge ends at exactly 1.0, the
 final cloud targets the posterior itself, not an approximation of it.
+
+**Fast start (why it is still exact).**  q0 can be any Gaussian; the closer
+it is to the posterior, the fewer tempering steps the ESS rule needs.  The
+calibration method ``"smc"`` passes the Laplace approximation ``N(x̂, H⁻¹)``
+(:mod:`kincal.particles.laplace`) both as q0 and as the fixed ``proposal`` of
+the independent moves.  Nothing else changes: the weights
+``exp(δ (log p + log L − log q0))`` correct for q0 exactly and q0 drops out at
+λ = 1; an independent Metropolis–Hastings kernel with any fixed proposal is
+π_λ-invariant; the likelihood is never linearised (Gauss–Newton only chooses
+the proposal).  On a near-Gaussian posterior the first reweighting keeps
+ESS ≈ N, λ reaches 1 in one step and the independent moves are almost all
+accepted, so a calibration costs about two likelihood passes instead of
+hundreds.  A poor approximation only costs more steps and sweeps (see
+``n_steps``, ``ess``, ``acceptance_independent``).  Book: "A fast SMC sampler
+that is still exact".
 """
 
 from __future__ import annotations
