@@ -512,8 +512,10 @@ def ekf_pf(
     particle_method : {"pf-memoir", "smc"}
         ``"pf-memoir"`` draws its particles around the EKF estimate and re-runs
         the same measurements (the memoir's choice: the data are used twice);
-        ``"smc"`` uses the EKF Gaussian as its reference q0 only, so the
-        posterior it samples is ``prior × likelihood``, data used once.
+        ``"smc"`` uses the EKF estimate as the start of its Gauss–Newton
+        search for the Laplace reference q0 (with ``start="reference"``: the
+        EKF Gaussian itself as q0) only, so the posterior it samples is
+        ``prior × likelihood``, data used once.
     initial_scale : float
         Multiplies the EKF standard deviations for the initial cloud.
     **particle_options
