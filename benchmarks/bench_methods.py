@@ -19,6 +19,7 @@ import argparse
 import time
 
 import numpy as np
+import scipy.optimize
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from kincal.calibration import available_methods, calibrate
@@ -39,30 +40,14 @@ def best_of(function, repeat):
     return min(times), out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=100, help="identification measurements")
-    parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=1)
-    args = parser.parse_args()
+def campaign(robot, n, seed):
+    """The benchmark campaign: ``n`` identification and 100 validation measurements, σ = 0.01 mm."""
+    return simulate_campaign(robot, truth="realistic", n_identification=n, n_validation=100,
+                             noise="gaussian:0.01", rng=np.random.default_rng(seed))
 
-    robot = rs10n()
-    ident, valid = simulate_campaign(robot, truth="realistic", n_identification=args.n, n_validation=100,
-                                     noise="gaussian:0.01", rng=np.random.default_rng(args.seed))
-    print(f"RS10N, realistic campaign, {args.n} measurements, sigma 0.01 mm; best of {args.repeat}")
-    print(f"{'method':<12}{'time [ms]':>11}{'val. RMS vs truth [mm]':>25}")
-    methods = [m for m in ("lse", "ekf-memoir", "ekf", "iekf", "ukf", "lm") if m in available_methods()]
-    methods += [m for m in available_methods() if m not in methods]
-    for method in methods:
-        try:
-            seconds, result = best_of(lambda: calibrate(robot, ident, method, rng=0), args.repeat)
-        except Exception as exc:  # another helper's method may need options
-            print(f"{method:<12}{'failed':>11}   {type(exc).__name__}: {exc}")
-            continue
-        rms = evaluate(robot, valid, result.estimate)["truth"]["after"]["rms"]
-        print(f"{method:<12}{1e3 * seconds:>11.1f}{rms:>25.4f}")
 
-    # --- the same filters with filterpy's classes --------------------------------
+def filterpy_filters(robot, ident):
+    """filterpy's EKF and UKF on the same problem as ours: ``(ekf(), ukf())`` callables returning x (24,)."""
     model = CalibrationModel(robot, ident.joints)
     problem = Problem(model=model, measured=ident.positions, mask=np.ones(24, bool), rng=np.random.default_rng(0))
     evaluator = PoseEvaluator(problem)
@@ -87,6 +72,53 @@ def main() -> None:
             f.update(ident.positions[k], hx=lambda x, k=k: evaluator.positions(k, x[None, :])[0])
         return f.x
 
+    return filterpy_ekf, filterpy_ukf
+
+
+def scipy_lm(robot, ident):
+    """Plain ``scipy.optimize.least_squares(method="lm")`` on the 24 DH deviations, analytic Jacobian.
+
+    The reference for ``lm``: the same solver and kinematics without kincal's
+    subspace restriction, covariance and diagnostics.  Returns a callable giving x (24,).
+    """
+    model = CalibrationModel(robot, ident.joints)
+
+    def run():
+        solution = scipy.optimize.least_squares(
+            lambda x: (model.positions(x) - ident.positions).ravel() / 0.01, np.zeros(24),
+            jac=lambda x: model.jacobian(x).reshape(-1, 24) / 0.01, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12)
+        return solution.x
+
+    return run
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=100, help="identification measurements")
+    parser.add_argument("--repeat", type=int, default=5)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+
+    robot = rs10n()
+    ident, valid = campaign(robot, args.n, args.seed)
+    print(f"RS10N, realistic campaign, {args.n} measurements, sigma 0.01 mm; best of {args.repeat}")
+    print(f"{'method':<12}{'time [ms]':>11}{'val. RMS vs truth [mm]':>25}")
+    methods = [m for m in ("lse", "ekf-memoir", "ekf", "iekf", "ukf", "lm") if m in available_methods()]
+    methods += [m for m in available_methods() if m not in methods]
+    for method in methods:
+        try:
+            seconds, result = best_of(lambda: calibrate(robot, ident, method, rng=0), args.repeat)
+        except Exception as exc:  # another helper's method may need options
+            print(f"{method:<12}{'failed':>11}   {type(exc).__name__}: {exc}")
+            continue
+        rms = evaluate(robot, valid, result.estimate)["truth"]["after"]["rms"]
+        print(f"{method:<12}{1e3 * seconds:>11.1f}{rms:>25.4f}")
+
+    # --- the same filters with filterpy's classes --------------------------------
+    filterpy_ekf, filterpy_ukf = filterpy_filters(robot, ident)
+    model = CalibrationModel(robot, ident.joints)
+    problem = Problem(model=model, measured=ident.positions, mask=np.ones(24, bool), rng=np.random.default_rng(0))
+    evaluator = PoseEvaluator(problem)
     t_ekf, x_ekf = best_of(filterpy_ekf, args.repeat)
     t_ukf, x_ukf = best_of(filterpy_ukf, args.repeat)
     ours_ekf = calibrate(robot, ident, "ekf")

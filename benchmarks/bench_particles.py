@@ -33,20 +33,20 @@ from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--particles", type=int, default=10_000)
-    parser.add_argument("--poses", type=int, default=100)
-    parser.add_argument("--loop-particles", type=int, default=100, help="particles timed in the one-at-a-time loop")
-    parser.add_argument("--repeats", type=int, default=3, help="batched runs (best time reported)")
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
+def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats=3, seed=0, memory=True) -> dict:
+    """Time the batched bootstrap filter, its kinematics alone and the one-particle loop (extrapolated).
 
+    Returns
+    -------
+    dict
+        ``batched_s`` (best of ``repeats``), ``batched_times_s``, ``fk_s``, ``loop_s`` (extrapolated to
+        ``particles``), ``loop_measured_s``, ``loop_particles``, ``peak_batched_mib``, ``peak_loop_mib``.
+    """
     robot = rs10n()
-    ident, _ = simulate_campaign(robot, truth="realistic", n_identification=args.poses, n_validation=1, rng=args.seed)
+    ident, _ = simulate_campaign(robot, truth="realistic", n_identification=poses, n_validation=1, rng=seed)
     q, measured = ident.joints, ident.positions
     like = PositionLikelihood(cov=1e-4)
-    n, m = args.particles, q.shape[0]
+    n, m = int(particles), q.shape[0]
     start = Gaussian(np.zeros(robot.n_parameters), np.diag(np.where(np.array(robot.parameter_units) == "mm", 0.04, 1e-6)))
 
     def batched(k, x):
@@ -59,7 +59,7 @@ def main(argv=None):
         return out
 
     def run(evaluate, n_particles):
-        rng = np.random.default_rng(args.seed)
+        rng = np.random.default_rng(seed)
         cloud = start.sample(n_particles, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ParticleCollapseWarning)
@@ -67,15 +67,17 @@ def main(argv=None):
 
     run(batched, 100)  # warm-up (imports, caches)
     times = []
-    for _ in range(args.repeats):
+    for _ in range(repeats):
         t0 = time.perf_counter()
         run(batched, n)
         times.append(time.perf_counter() - t0)
     t_batched = min(times)
-    tracemalloc.start()
-    run(batched, n)
-    _, peak_batched = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    peak_batched = np.nan
+    if memory:
+        tracemalloc.start()
+        run(batched, n)
+        _, peak_batched = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
 
     # Kinematics alone (the 10^6 pose evaluations without the filter's bookkeeping).
     x = start.sample(n, np.random.default_rng(1))
@@ -84,16 +86,34 @@ def main(argv=None):
         smr_positions(robot, q[k : k + 1], x)
     t_fk = time.perf_counter() - t0
 
-    n_loop = min(args.loop_particles, n)
+    n_loop = min(loop_particles, n)
     t0 = time.perf_counter()
     run(looped, n_loop)
     t_loop_subset = time.perf_counter() - t0
     t_loop = t_loop_subset * n / n_loop
-    tracemalloc.start()
-    run(looped, n_loop)
-    _, peak_loop = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    peak_loop = np.nan
+    if memory:
+        tracemalloc.start()
+        run(looped, n_loop)
+        _, peak_loop = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+    return dict(particles=n, poses=m, batched_s=t_batched, batched_times_s=times, fk_s=t_fk, loop_s=t_loop,
+                loop_measured_s=t_loop_subset, loop_particles=n_loop, peak_batched_mib=peak_batched / 2**20,
+                peak_loop_mib=peak_loop / 2**20)
 
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--particles", type=int, default=10_000)
+    parser.add_argument("--poses", type=int, default=100)
+    parser.add_argument("--loop-particles", type=int, default=100, help="particles timed in the one-at-a-time loop")
+    parser.add_argument("--repeats", type=int, default=3, help="batched runs (best time reported)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    r = bootstrap_benchmark(args.particles, args.poses, args.loop_particles, args.repeats, args.seed)
+    n, m, n_loop = r["particles"], r["poses"], r["loop_particles"]
+    t_batched, t_fk, t_loop, t_loop_subset = r["batched_s"], r["fk_s"], r["loop_s"], r["loop_measured_s"]
+    peak_batched, peak_loop = r["peak_batched_mib"] * 2**20, r["peak_loop_mib"] * 2**20
     evals = n * m
     print(f"bootstrap filter, RS10N, {n} particles x {m} measurements = {evals:.3g} pose evaluations")
     print(f"  chunk bound: {DEFAULT_CHUNK} evaluations per numpy pass")
