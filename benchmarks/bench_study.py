@@ -19,16 +19,21 @@ from kincal.study.design import all_trials, design, settings
 from kincal.study.engine import run_study
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", choices=("ci", "full"), default="full")
-    parser.add_argument("--workers", type=int, default=2, help="cores the wall time is extrapolated to")
-    args = parser.parse_args(argv)
-    full = design(args.size)
-    one = design(args.size, seeds=1, pose_seeds=1, start_seeds=1)
+def estimate(size: str = "full", workers: int = 2, progress_every: int = 25) -> dict:
+    """Measure one replicate of every trial kind of ``size`` and extrapolate to the whole design.
+
+    Returns
+    -------
+    dict
+        ``size``, ``trials`` (whole design), ``sample_trials``, ``measured_s`` (wall, one core),
+        ``sample_trial_time_s``, ``total_trial_time_s`` (extrapolated), ``wall_s`` (on ``workers``
+        cores, assuming perfect sharing), ``per_method_s`` (extrapolated trial time by method label).
+    """
+    full = design(size)
+    one = design(size, seeds=1, pose_seeds=1, start_seeds=1)
     sample = all_trials(one)
     start = time.perf_counter()
-    frame = run_study(sample, n_jobs=1, progress_every=25)
+    frame = run_study(sample, n_jobs=1, progress_every=progress_every)
     measured = time.perf_counter() - start
     kind = lambda s: (s.label, s.n_identification, s.start != "nominal")  # noqa: E731
     mean = frame.assign(kind=[kind(s) for s in sample]).groupby("kind")["trial_time_s"].mean()
@@ -36,15 +41,27 @@ def main(argv=None):
     total = sum(mean[k] * n for k, n in counts.items())
     per_method = collections.defaultdict(float)
     for k, n in counts.items():
-        per_method[k[0]] += mean[k] * n
+        per_method[k[0]] += float(mean[k] * n)
+    return dict(size=size, trials=sum(counts.values()), sample_trials=len(sample), measured_s=measured,
+                sample_trial_time_s=float(frame["trial_time_s"].sum()), total_trial_time_s=float(total),
+                workers=int(workers), wall_s=float(total / workers), per_method_s=dict(per_method))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", choices=("ci", "full"), default="full")
+    parser.add_argument("--workers", type=int, default=2, help="cores the wall time is extrapolated to")
+    args = parser.parse_args(argv)
+    r = estimate(args.size, args.workers)
     s = settings(args.size)
     print(f"size {args.size}: {s['seeds']} seeds x {len(s['noises'])} noise models x {len(s['truths'])} truths x "
           f"{len(s['methods'])} methods + pose sweep ({s['pose_seeds']} seeds) + start study ({s['start_seeds']} seeds)")
-    print(f"measured: {len(sample)} trials (one replicate) in {measured:.0f} s on one core "
-          f"({frame['trial_time_s'].sum():.0f} s of trial time)")
-    print(f"extrapolated: {sum(counts.values())} trials, {total:.0f} s = {total / 3600:.2f} h of trial time; "
+    print(f"measured: {r['sample_trials']} trials (one replicate) in {r['measured_s']:.0f} s on one core "
+          f"({r['sample_trial_time_s']:.0f} s of trial time)")
+    total = r["total_trial_time_s"]
+    print(f"extrapolated: {r['trials']} trials, {total:.0f} s = {total / 3600:.2f} h of trial time; "
           f"{total / args.workers / 3600:.2f} h wall on {args.workers} cores")
-    for label, seconds in sorted(per_method.items(), key=lambda kv: -kv[1]):
+    for label, seconds in sorted(r["per_method_s"].items(), key=lambda kv: -kv[1]):
         print(f"  {label:>11}: {seconds / 3600:6.2f} h")
 
 
