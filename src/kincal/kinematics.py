@@ -17,13 +17,70 @@ poses (the only loop is over the n links).  Positions, frames and the Jacobian
 all come from :func:`_propagate`.
 
 Units: millimetres and radians.
+
+An optional compiled kernel (numba, :mod:`kincal._kinematics_numba`) computes
+SMR positions and the one-set Jacobian when asked — environment variable
+``KINCAL_KINEMATICS=numba`` or ``with use_kernel("numba"):`` — and numba is
+installed; the numpy path is the reference, the default and the fallback
+(results agree to rounding, not bit for bit).
 """
 
 from __future__ import annotations
 
+import os
+import warnings
+from contextlib import contextmanager
+
 import numpy as np
 
 from kincal.robot import Robot, load_robot
+
+#: Kinematics back-ends: the numpy reference and the optional numba kernel.
+KERNELS = ("numpy", "numba")
+
+
+def _kernel_from_environment() -> str:
+    name = os.environ.get("KINCAL_KINEMATICS", "numpy").strip().lower() or "numpy"
+    if name not in KERNELS:
+        raise ValueError(f"environment variable KINCAL_KINEMATICS must be one of {', '.join(KERNELS)}, got {name!r}")
+    return name
+
+
+_active_kernel = _kernel_from_environment()
+_warned_missing = False
+
+
+def active_kernel() -> str:
+    """Name of the kinematics back-end in use (``"numpy"`` or ``"numba"``)."""
+    return _active_kernel
+
+
+@contextmanager
+def use_kernel(name: str):
+    """Use the ``"numpy"`` or ``"numba"`` kinematics back-end inside a ``with`` block."""
+    global _active_kernel
+    if name not in KERNELS:
+        raise ValueError(f"kernel must be one of {', '.join(KERNELS)}, got {name!r}")
+    previous, _active_kernel = _active_kernel, name
+    try:
+        yield
+    finally:
+        _active_kernel = previous
+
+
+def _compiled(robot: Robot):
+    """The numba kernel module when it is asked for and covers ``robot``, else None (numpy path)."""
+    global _warned_missing
+    if _active_kernel != "numba":
+        return None
+    from kincal import _kinematics_numba as kernel
+
+    if not kernel.AVAILABLE:
+        if not _warned_missing:
+            warnings.warn("KINCAL_KINEMATICS=numba but numba is not installed; using numpy", RuntimeWarning, stacklevel=3)
+            _warned_missing = True
+        return None
+    return kernel if kernel.supports(robot) else None
 
 #: Largest number of (parameter set x pose) evaluations done in one numpy pass
 #: by :func:`smr_positions`; larger batches are split into chunks of this size
@@ -372,6 +429,10 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     point = _tool_point(robot)
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
+    compiled = _compiled(robot)
+    if compiled is not None:
+        params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
+        return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
     addition = n_sets > 1 and q.shape[0] > 1  # the same kinematic path for every chunk
     if n_sets <= per_chunk:
@@ -433,6 +494,9 @@ def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
 
     ``q`` and ``x_dev`` must already be checked; see :func:`identification_jacobian`.
     """
+    compiled = _compiled(robot) if x_dev.ndim == 1 else None
+    if compiled is not None:
+        return compiled.positions_and_jacobian(robot, q, robot.nominal_parameters + x_dev, _tool_point(robot))
     frame, links = _propagate(robot, q, x_dev, record=True)
     x, y, z, t = frame
     point = _tool_point(robot)
