@@ -19,7 +19,8 @@ printed; ratios are of medians, with the range best/worst in brackets):
 * the bootstrap particle filter, 10^4 particles × 100 measurements, beside the
   one-particle loop (extrapolated, from ``bench_particles.py``);
 * positions-only forward kinematics and the identification Jacobian [poses/s]
-  beside the one-pose 4×4 loop (from ``bench_fk.py``);
+  beside the one-pose 4×4 loop (from ``bench_fk.py``) and, where numba is
+  installed, the optional compiled kernel beside the numpy path;
 * cost against the number of poses (10^2–10^5), particles (10^2–10^5; one
   likelihood pass over 100 poses, and one bootstrap step at one pose) and
   joints (2–12, random modified-DH arms, 10^5 poses), drawn in ``--plot``;
@@ -30,6 +31,9 @@ BLAS threads: every matrix here is 3×3 to 24×24, where a threaded BLAS only
 adds synchronisation — on a busy machine, milliseconds per call.  The run
 sets ``--blas-threads`` (default 1; 0 leaves the environment alone) *before*
 numpy is imported, for ours and the references alike, and prints it.
+
+The identification methods use the kinematics back-end ``KINCAL_KINEMATICS``
+selects (numpy by default; run once more with ``KINCAL_KINEMATICS=numba``).
 
 Numbers, never assertions: the machines are shared; compare ratios of one run.
 """
@@ -138,7 +142,8 @@ def methods_section(args, out):
     for method, options, reference in runs:
         label = method + ("" if not options else " " + ",".join(f"{k}={v}" for k, v in options.items()))
         repeat = 1 if options.get("start") == "reference" else args.repeat
-        calibrate(robot, ident, method, rng=0, **options)  # warm-up (caches, imports)
+        if repeat > 1:
+            calibrate(robot, ident, method, rng=0, **options)  # warm-up (caches, imports)
         stats, result = timed(lambda: calibrate(robot, ident, method, rng=0, **options), repeat)
         row = dict(stats, rms_mm=rms(result.estimate), method=method, options=options, reference=reference)
         if "n_likelihood_evaluations" in result.diagnostics:
@@ -208,18 +213,30 @@ def kinematics_section(args, out):
         for start in range(0, size, chunk // 8):
             identification_jacobian(robot, q[start:start + chunk // 8])
 
-    fk, _ = timed(positions, args.repeat)
-    jac, _ = timed(jacobians, args.repeat)
-    rows = {
-        "positions": dict(fk, poses=size, poses_per_s=size / fk["median_s"], loop_poses_per_s=loop_rate,
-                          over_loop=(size / fk["median_s"]) / loop_rate),
-        "jacobian": dict(jac, poses=size, poses_per_s=size / jac["median_s"], loop_poses_per_s=jac_loop_rate,
-                         over_loop=(size / jac["median_s"]) / jac_loop_rate),
-    }
-    print(f"\nKinematics, {size} poses (chunked), {args.repeat} runs")
+    from kincal import _kinematics_numba
+    from kincal.kinematics import use_kernel
+
+    rows = {}
+    kernels = ["numpy"] + (["numba"] if _kinematics_numba.AVAILABLE else [])
+    for kernel in kernels:
+        with use_kernel(kernel):
+            positions(), jacobians()  # warm-up (numba compiles or loads its cache)
+            fk, _ = timed(positions, args.repeat)
+            jac, _ = timed(jacobians, args.repeat)
+        rows[f"positions ({kernel})"] = dict(fk, poses=size, poses_per_s=size / fk["median_s"],
+                                             loop_poses_per_s=loop_rate, over_loop=(size / fk["median_s"]) / loop_rate)
+        rows[f"jacobian ({kernel})"] = dict(jac, poses=size, poses_per_s=size / jac["median_s"],
+                                            loop_poses_per_s=jac_loop_rate,
+                                            over_loop=(size / jac["median_s"]) / jac_loop_rate)
+    if "numba" in kernels:
+        for what in ("positions", "jacobian"):
+            rows[f"{what} (numba)"]["over_numpy"] = ratio(rows[f"{what} (numpy)"], rows[f"{what} (numba)"])
+    print(f"\nKinematics, {size} poses (chunked), {args.repeat} runs; reference: the one-pose loop"
+          + (" and the numpy path" if "numba" in kernels else " (numba not installed)"))
     for name, row in rows.items():
-        print(f"  {name:<10} {row['poses_per_s']:>12,.0f} poses/s (spread {row['spread']:.2f})   one-pose loop "
-              f"{row['loop_poses_per_s']:>10,.0f} poses/s   ratio {row['over_loop']:.0f}x")
+        extra = f"   numba/numpy speed {_fmt_ratio(row['over_numpy'])}" if "over_numpy" in row else ""
+        print(f"  {name:<19} {row['poses_per_s']:>12,.0f} poses/s (spread {row['spread']:.2f})   one-pose loop "
+              f"{row['loop_poses_per_s']:>10,.0f} poses/s   ratio {row['over_loop']:.0f}x{extra}")
     out["kinematics"] = rows
 
 
@@ -334,8 +351,10 @@ def main(argv=None):
         "python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
         "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "blas_threads": args.blas_threads or os.environ.get("OPENBLAS_NUM_THREADS", "default"),
+        "kinematics_kernel": os.environ.get("KINCAL_KINEMATICS", "numpy"),
         "repeat": args.repeat, "quick": args.quick}}
     print(f"bench_all: {args.repeat} runs per figure, BLAS threads {out['environment']['blas_threads']}, "
+          f"kinematics {out['environment']['kinematics_kernel']} (KINCAL_KINEMATICS), "
           f"load average {out['environment']['load_average_1min']}, {os.cpu_count()} CPUs"
           + (" (QUICK sizes)" if args.quick else ""))
     methods_section(args, out)
