@@ -9,7 +9,10 @@ else — and every call when numba is missing — takes the numpy path.
 Each kernel is the scalar version of :func:`kincal.kinematics._propagate`:
 the frame's three axis columns and origin are carried through the links with
 the same elementary right-multiplications in the same order, one pose and one
-parameter set at a time, so the results agree with numpy's to rounding (a few
+parameter set at a time.  The cosines and sines are computed beforehand,
+vectorised, once per parameter set (α, θ offsets) and once per pose (joint
+values), and combined by the addition formulas, so the compiled loop does
+no transcendental call; the results agree with numpy's to rounding (a few
 units in the last place; ``tests/test_kinematics_numba.py``).  They are not
 bit-identical to numpy's (different ``cos``/``sin`` implementations), which
 is why the numpy path stays the default: fixed seeds give identical outputs
@@ -33,16 +36,11 @@ AVAILABLE = numba is not None
 PARALLEL_THRESHOLD = 20_000
 
 
-def _link_step(modified, joint_revolute, alpha, a, d, theta, qv, f):
-    """One DH link applied to the frame f = [x(3), y(3), z(3), t(3)] in place (scalar code)."""
-    if joint_revolute:
-        th = theta + qv
-        dd = d
-    else:
-        th = theta
-        dd = d + qv
-    ca, sa = np.cos(alpha), np.sin(alpha)
-    ct, st = np.cos(th), np.sin(th)
+def _link_step(modified, ca, sa, ct, st, a, dd, f):
+    """One DH link applied to the frame f = [x(3), y(3), z(3), t(3)] in place (scalar code).
+
+    ``ca, sa``: cosine and sine of alpha; ``ct, st``: of the joint angle; ``a``, ``dd``: lengths [mm].
+    """
     if modified:
         # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
         for c in range(3):
@@ -81,32 +79,40 @@ def _start_frame(base, f):
         f[9 + c] = base[c, 3]
 
 
-def _positions_one(params, s, q, k, revolute, modified, base, point, out, f):
+def _joint(trig, s, q, cq, sq, revolute, k, i):
+    """cos, sin of the joint angle and the joint length d of link i, set s, pose k (addition formulas)."""
+    ct0, st0, d0 = trig[s, 2, i], trig[s, 3, i], trig[s, 5, i]
+    if revolute[i]:
+        return ct0 * cq[k, i] - st0 * sq[k, i], st0 * cq[k, i] + ct0 * sq[k, i], d0
+    return ct0, st0, d0 + q[k, i]
+
+
+def _positions_one(trig, s, q, cq, sq, revolute, k, modified, base, point, out, f):
     n = revolute.shape[0]
     _start_frame(base, f)
     for i in range(n):
-        _link_step(modified, revolute[i], params[s, i], params[s, n + i], params[s, 2 * n + i],
-                   params[s, 3 * n + i], q[k, i], f)
+        ct, st, dd = _joint(trig, s, q, cq, sq, revolute, k, i)
+        _link_step(modified, trig[s, 0, i], trig[s, 1, i], ct, st, trig[s, 4, i], dd, f)
     for c in range(3):
         out[s, k, c] = f[9 + c] + point[0] * f[c] + point[1] * f[3 + c] + point[2] * f[6 + c]
 
 
-def _positions_serial(params, q, revolute, modified, base, point, out):
+def _positions_serial(trig, q, cq, sq, revolute, modified, base, point, out):
     f = np.empty(12)
-    for s in range(params.shape[0]):
+    for s in range(trig.shape[0]):
         for k in range(q.shape[0]):
-            _positions_one(params, s, q, k, revolute, modified, base, point, out, f)
+            _positions_one(trig, s, q, cq, sq, revolute, k, modified, base, point, out, f)
 
 
-def _positions_parallel(params, q, revolute, modified, base, point, out):
-    n_sets, m = params.shape[0], q.shape[0]
+def _positions_parallel(trig, q, cq, sq, revolute, modified, base, point, out):
+    n_sets, m = trig.shape[0], q.shape[0]
     for job in numba.prange(n_sets * m):
         f = np.empty(12)
-        _positions_one(params, job // m, q, job % m, revolute, modified, base, point, out, f)
+        _positions_one(trig, job // m, q, cq, sq, revolute, job % m, modified, base, point, out, f)
 
 
-def _jacobian_one(params, q, k, revolute, modified, base, point, pos, jac, f, axes):
-    """Positions (3,) and Jacobian (3, 4n) of one set at pose k; ``axes`` (n, 12) scratch."""
+def _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes):
+    """Positions (3,) and Jacobian (3, 4n) of set 0 at pose k; ``axes`` (n, 12) scratch."""
     n = revolute.shape[0]
     _start_frame(base, f)
     for i in range(n):
@@ -119,8 +125,8 @@ def _jacobian_one(params, q, k, revolute, modified, base, point, pos, jac, f, ax
             for c in range(3):
                 axes[i, c] = f[6 + c]  # z_{i-1}: theta and d
                 axes[i, 3 + c] = f[9 + c]
-        _link_step(modified, revolute[i], params[i], params[n + i], params[2 * n + i], params[3 * n + i],
-                   q[k, i], f)
+        ct, st, dd = _joint(trig, 0, q, cq, sq, revolute, k, i)
+        _link_step(modified, trig[0, 0, i], trig[0, 1, i], ct, st, trig[0, 4, i], dd, f)
         if modified:
             for c in range(3):
                 axes[i, 6 + c] = f[6 + c]  # z_i: theta and d
@@ -154,24 +160,25 @@ def _jacobian_one(params, q, k, revolute, modified, base, point, pos, jac, f, ax
         jac[k, 2, 3 * n + i] = jt[0] * jt[4] - jt[1] * jt[3]
 
 
-def _jacobian_serial(params, q, revolute, modified, base, point, pos, jac):
+def _jacobian_serial(trig, q, cq, sq, revolute, modified, base, point, pos, jac):
     f = np.empty(12)
     axes = np.empty((revolute.shape[0], 12))
     for k in range(q.shape[0]):
-        _jacobian_one(params, q, k, revolute, modified, base, point, pos, jac, f, axes)
+        _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
 
 
-def _jacobian_parallel(params, q, revolute, modified, base, point, pos, jac):
+def _jacobian_parallel(trig, q, cq, sq, revolute, modified, base, point, pos, jac):
     for k in numba.prange(q.shape[0]):
         f = np.empty(12)
         axes = np.empty((revolute.shape[0], 12))
-        _jacobian_one(params, q, k, revolute, modified, base, point, pos, jac, f, axes)
+        _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
 
 
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False)
     _link_step = _jit(_link_step)
     _start_frame = _jit(_start_frame)
+    _joint = _jit(_joint)
     _positions_one = _jit(_positions_one)
     _jacobian_one = _jit(_jacobian_one)
     _positions_serial = _jit(_positions_serial)
@@ -190,25 +197,38 @@ def _chain(robot):
     return revolute, robot.convention == "modified", np.ascontiguousarray(robot.base, dtype=float)
 
 
+def _trig(params, q, revolute):
+    """Per set (S, 6, n): cos α, sin α, cos θ, sin θ, a, d; per pose (M, n): cos q, sin q (1, 0 for prismatic).
+
+    The transcendental functions are evaluated here, vectorised (numpy's SIMD
+    cos/sin), once per set and once per pose; the kernels combine them with
+    the addition formulas, so no (set, pose) pair calls cos or sin.
+    """
+    n = revolute.size
+    params = np.asarray(params, dtype=float).reshape(-1, 4 * n)
+    alpha, a, d, theta = (params[:, k * n:(k + 1) * n] for k in range(4))
+    trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta), a, d], axis=1))
+    qr = np.where(revolute, q, 0.0)
+    return trig, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(np.cos(qr)), np.ascontiguousarray(np.sin(qr))
+
+
 def positions(robot, q, params, point) -> np.ndarray:
     """SMR positions (S, M, 3) [mm] for full DH parameter sets ``params (S, 4n)`` at joints ``q (M, n)``."""
     revolute, modified, base = _chain(robot)
-    params = np.ascontiguousarray(params, dtype=float)
-    q = np.ascontiguousarray(q, dtype=float)
-    out = np.empty((params.shape[0], q.shape[0], 3))
-    kernel = _positions_parallel if params.shape[0] * q.shape[0] >= PARALLEL_THRESHOLD else _positions_serial
-    kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), out)
+    trig, q, cq, sq = _trig(params, q, revolute)
+    out = np.empty((trig.shape[0], q.shape[0], 3))
+    kernel = _positions_parallel if trig.shape[0] * q.shape[0] >= PARALLEL_THRESHOLD else _positions_serial
+    kernel(trig, q, cq, sq, revolute, modified, base, np.ascontiguousarray(point, dtype=float), out)
     return out
 
 
 def positions_and_jacobian(robot, q, params, point):
     """Positions (M, 3) [mm] and Jacobian (M, 3, 4n) of one full parameter set ``params (4n,)``."""
     revolute, modified, base = _chain(robot)
-    q = np.ascontiguousarray(q, dtype=float)
+    trig, q, cq, sq = _trig(params, q, revolute)
     m = q.shape[0]
     pos = np.empty((m, 3))
-    jac = np.empty((m, 3, params.shape[-1]))
+    jac = np.empty((m, 3, 4 * revolute.size))
     kernel = _jacobian_parallel if m * revolute.size * 4 >= PARALLEL_THRESHOLD else _jacobian_serial
-    kernel(np.ascontiguousarray(params, dtype=float), q, revolute, modified, base,
-           np.ascontiguousarray(point, dtype=float), pos, jac)
+    kernel(trig, q, cq, sq, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
