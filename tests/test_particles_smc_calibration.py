@@ -54,3 +54,17 @@ def test_laplace_and_prior_starts_sample_the_same_posterior():
     np.testing.assert_allclose(stds["laplace"].mean(0), sd, rtol=0.1)
     assert all(r.diagnostics["n_steps"] > 3 for r in runs["reference"])  # the prior start needs a real bridge
     assert all(r.diagnostics["n_steps"] <= 2 for r in runs["laplace"])
+
+
+def test_unidentifiable_direction_keeps_the_prior_spread_from_a_narrow_ekf_start():
+    """d2 and d3 (parallel axes) are known only through their sum: each keeps 2 mm / √2 of the 2 mm prior.
+
+    The memoir's EKF covariance is far narrower in that direction; the Laplace start does not inherit it.
+    """
+    ident, _ = _campaign(1)
+    result = calibrate(ROBOT, ident, "ekf+pf", ekf_method="ekf-memoir", particle_method="smc", rng=0)
+    names = list(ROBOT.parameter_names)
+    for name in ("d2", "d3"):
+        assert result.std[names.index(name)] == pytest.approx(2.0 / np.sqrt(2.0), rel=0.1), name
+    ekf_std = np.asarray(result.diagnostics["ekf"]["std"])
+    assert ekf_std[names.index("d2")] < 0.1  # the EKF's own spread there: its 1e-4 prior
