@@ -67,4 +67,4 @@ def test_unidentifiable_direction_keeps_the_prior_spread_from_a_narrow_ekf_start
     for name in ("d2", "d3"):
         assert result.std[names.index(name)] == pytest.approx(2.0 / np.sqrt(2.0), rel=0.1), name
     ekf_std = np.asarray(result.diagnostics["ekf"]["std"])
-    assert ekf_std[names.index("d2")] < 0.1  # the EKF's own spread there: its 1e-4 prior
+    assert ekf_std[names.index("d2")] < 0.2  # the EKF's own spread there: P0 = 1e-4 plus 100 steps of Q = 1e-4
