@@ -44,13 +44,13 @@ def test_numba_positions_and_jacobian_equal_numpy(robot):
         assert K._compiled(robot) is not None
         positions = K.smr_positions(robot, q, devs)
         p, j = K._positions_and_jacobian(robot, q, devs[0, 0])
-        nominal = K.smr_positions(robot, q[0])
+        nominal = K.smr_positions(robot, q[:2])
     assert K.active_kernel() == "numpy"
     np.testing.assert_allclose(positions, reference, rtol=0, atol=1e-9)  # mm
     np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-9)
     np.testing.assert_allclose(j, j_ref, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(nominal, K.smr_positions(robot, q[0]), rtol=0, atol=1e-9)
-    assert nominal.shape == (1, 3)
+    np.testing.assert_allclose(nominal, K.smr_positions(robot, q[:2]), rtol=0, atol=1e-9)
+    assert nominal.shape == (2, 3)
 
 
 def test_hayati_chains_fall_back_to_numpy():

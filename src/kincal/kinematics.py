@@ -429,7 +429,9 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     point = _tool_point(robot)
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
-    compiled = _compiled(robot)
+    # The compiled kernel saves the per-(set, pose) cosines; at one pose numpy already
+    # evaluates one cosine per set, vectorised, so the numpy path is kept there.
+    compiled = _compiled(robot) if q.shape[0] > 1 else None
     if compiled is not None:
         params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
         return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
