@@ -1,0 +1,33 @@
+"""benchmarks/bench_all.py runs end to end (small sizes) and writes every section; bad paths are refused.
+
+Only the structure is checked — never a time (the machines are shared).
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "benchmarks" / "bench_all.py"
+
+
+def test_quick_run_writes_json_and_plot(tmp_path):
+    result = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--repeat", "1", "--json", "out.json",
+                             "--plot", "scaling.png"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-2000:]
+    data = json.loads((tmp_path / "out.json").read_text())
+    assert {"environment", "methods", "bootstrap_pf", "kinematics", "scaling"} <= set(data)
+    rows = data["methods"]["rows"]
+    for label in ("lm", "ekf", "iekf", "ukf", "smc", "ekf+pf particle_method=smc"):
+        assert rows[label]["ratio"]["median"] > 0 and rows[label]["rms_mm"] > 0, label
+    assert set(data["methods"]["references"]) == {"filterpy EKF", "filterpy UKF", "scipy least_squares lm"}
+    assert len(data["scaling"]["particles"]["likelihood_pass_100_poses_s"]) == 3
+    assert (tmp_path / "scaling.png").stat().st_size > 10_000
+    assert "ratio (ours/ref)" in result.stdout
+
+
+def test_missing_output_folder_is_refused(tmp_path):
+    result = subprocess.run([sys.executable, str(SCRIPT), "--json", str(tmp_path / "nope" / "out.json")],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "does not exist" in result.stderr
