@@ -10,10 +10,13 @@
   memoir (III.14)–(III.22), with collapse diagnostics.
 * :mod:`~kincal.particles.smc` — an SMC sampler with adaptive tempering and
   random-walk Metropolis moves (Chopin 2002; Del Moral, Doucet & Jasra 2006).
+* :mod:`~kincal.particles.laplace` — the Laplace approximation (posterior mode
+  and curvature) the SMC sampler starts from and proposes with.
 """
 
 from kincal.particles.cloud import Gaussian, summarize_cloud, weighted_mean_cov, weighted_quantiles
 from kincal.particles.filter import FilterRun, ParticleCollapseWarning, bootstrap_filter
+from kincal.particles.laplace import LaplaceFit, laplace_approximation
 from kincal.particles.likelihood import LIKELIHOODS, PositionLikelihood
 from kincal.particles.resampling import (
     RESAMPLERS,
@@ -32,6 +35,7 @@ __all__ = [
     "FilterRun",
     "Gaussian",
     "LIKELIHOODS",
+    "LaplaceFit",
     "ParticleCollapseWarning",
     "PositionLikelihood",
     "RESAMPLERS",
@@ -40,6 +44,7 @@ __all__ = [
     "bootstrap_filter",
     "effective_sample_size",
     "get_resampler",
+    "laplace_approximation",
     "log_sum_exp",
     "multinomial_resample",
     "next_temperature",
