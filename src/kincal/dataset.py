@@ -24,7 +24,21 @@ column                      meaning
 ``qK_mm`` / ``qK_m``        prismatic joint K in millimetres / metres
 ``x_mm, y_mm, z_mm``        measured SMR position in mm, or ``x_m, y_m, z_m``
 ``x_true_mm`` … (optional)  noise-free SMR position (simulations), same unit
+``sx_mm, sy_mm, sz_mm``     (optional) per-point standard deviation of the
+                            measured position, mm or ``_m``
+``rx_deg, ry_deg, rz_deg``  (optional) measured orientation of the tool
+                            (probe) frame in the tracker frame, roll/pitch/yaw
+                            ``R = Rz(rz) Ry(ry) Rx(rx)`` (the robot files'
+                            ``rpy``), deg or ``_rad``
+``srx_deg … srz_deg``       (optional) per-point standard deviations of the
+                            orientation (small rotations about the tracker
+                            axes), deg or ``_rad``
+``temperature_degc``        (optional) temperature at the measurement [°C]
 ==========================  ==================================================
+
+The optional *full-pose* columns come in complete groups of three (each
+group in one unit); :func:`write_dataset` writes them after the positions in
+the file's angle and length units.
 
 A file uses *one* angle unit (all revolute joints) and *one* length unit
 (prismatic joints, measured and true positions); mixing is an error.  The
@@ -140,6 +154,16 @@ class Dataset:
     joint_types : str or sequence of {"R", "P"}, optional
         Type of each joint (decides the unit of its file column); all
         revolute when omitted.
+    position_std : array_like, shape (M, 3), optional
+        Per-point standard deviations of the measured positions [mm].
+    orientations : array_like, shape (M, 3), optional
+        Measured tool (probe) orientation in the tracker frame, roll, pitch,
+        yaw with ``R = Rz(yaw) Ry(pitch) Rx(roll)`` [rad] (full-pose data).
+    orientation_std : array_like, shape (M, 3), optional
+        Per-point standard deviations of the orientation, small rotations
+        about the tracker axes [rad]; only with ``orientations``.
+    temperature : array_like, shape (M,), optional
+        Temperature at each measurement [°C].
     """
 
     joints: np.ndarray
@@ -150,6 +174,10 @@ class Dataset:
     metadata: dict = field(default_factory=dict)
     source: str = ""
     joint_types: tuple[str, ...] | None = None
+    position_std: np.ndarray | None = None
+    orientations: np.ndarray | None = None
+    orientation_std: np.ndarray | None = None
+    temperature: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         where = f"dataset {self.source!r}: " if self.source else "dataset: "
@@ -178,6 +206,7 @@ class Dataset:
                 f"{where}joint_types must be {joints.shape[1]} entries of 'R' or 'P', got {self.joint_types!r}"
             )
         object.__setattr__(self, "joint_types", types)
+        _check_pose_extras(self, where)
 
     def __len__(self) -> int:
         return self.joints.shape[0]
@@ -201,6 +230,7 @@ class Dataset:
             joints=self.joints[indices],
             positions=self.positions[indices],
             true_positions=true_positions,
+            **_subset_pose_extras(self, indices),
         )
 
     def replace(self, **changes) -> "Dataset":
@@ -272,6 +302,7 @@ def format_csv(dataset: Dataset, *, angle_unit: str = "deg", length_unit: str = 
         factors.append(np.full(3, to_mm))
     # Divide only where the factor is not 1, so rad/mm values are written untouched.
     values = np.hstack([b if np.all(f == 1.0) else b / f for b, f in zip(blocks, factors)])
+    header, values = _append_pose_extras(dataset, header, values, angle_unit, length_unit)
     lines = [",".join(header)]
     lines += [",".join(map(repr, row)) for row in values.tolist()]
     return "\n".join(lines) + "\n"
@@ -368,6 +399,8 @@ def _parse_header(header: list[str], where: str, robot):
     for k, name in enumerate(names):
         if not name:
             raise DatasetError(f"{where}: column {k + 1} has an empty name")
+        if _EXTRA_RE.match(name):
+            continue  # optional full-pose columns: read by _read_pose_extras
         m = _Q_RE.match(name)
         if m:
             number, unit = int(m.group(1)), m.group(2)
@@ -559,6 +592,7 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
         raise DatasetError(
             f"{where}: {_row_ref(r + 1)}, column {names[c]!r}: {rows[r][c]!r} is not a finite number"
         )
+    extras = _read_pose_extras(names, values, rows, where)
     values = values[:, order]
     ordered = [names[k] for k in order]
     n = len(types)
@@ -674,4 +708,129 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
         metadata=metadata,
         source=where,
         joint_types=types,
+        **extras,
     )
+
+
+# ---------------------------------------------------------------------------
+# Optional full-pose columns: per-point std, orientation, temperature
+# ---------------------------------------------------------------------------
+
+_EXTRA_RE = re.compile(r"^(s[xyz]|s?r[xyz])_([a-z]+)$|^temperature_degc$")
+
+#: Optional column groups: attribute, column prefixes, kind of unit.
+_EXTRA_GROUPS = (
+    ("position_std", ("sx", "sy", "sz"), "length"),
+    ("orientations", ("rx", "ry", "rz"), "angle"),
+    ("orientation_std", ("srx", "sry", "srz"), "angle"),
+)
+
+
+def _check_pose_extras(dataset: "Dataset", where: str) -> None:
+    """Validate and store the optional full-pose arrays of a Dataset (shapes, signs)."""
+    m = dataset.joints.shape[0]
+    for attr, shape in (("position_std", (m, 3)), ("orientations", (m, 3)), ("orientation_std", (m, 3)),
+                        ("temperature", (m,))):
+        value = getattr(dataset, attr)
+        if value is None:
+            continue
+        array = np.array(value, dtype=float)
+        if array.shape != shape:
+            raise DatasetError(f"{where}{attr} must have shape {shape}, got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise DatasetError(f"{where}{attr} has non-finite values")
+        if attr.endswith("_std") and np.any(array <= 0):
+            raise DatasetError(f"{where}{attr} must be positive (row {int(np.argmax((array <= 0).any(-1))) + 1})")
+        object.__setattr__(dataset, attr, array)
+    if dataset.orientation_std is not None and dataset.orientations is None:
+        raise DatasetError(f"{where}orientation_std given without orientations")
+
+
+def _subset_pose_extras(dataset: "Dataset", indices) -> dict:
+    """The optional per-pose arrays restricted to ``indices`` (for :meth:`Dataset.subset`)."""
+    return {attr: None if getattr(dataset, attr) is None else getattr(dataset, attr)[indices]
+            for attr in ("position_std", "orientations", "orientation_std", "temperature")}
+
+
+def _read_pose_extras(names: list[str], values: np.ndarray, rows: list[list[str]], where: str) -> dict:
+    """Read the optional full-pose columns of a dataset CSV into library units.
+
+    Parameters
+    ----------
+    names : list of str
+        Header, in file order.
+    values : ndarray, shape (M, n_columns)
+        Every cell as a float (already checked finite), file column order.
+    rows : list of list of str
+        The cells as text (for messages).
+    where : str
+        File name for messages.
+
+    Returns
+    -------
+    dict
+        Keyword arguments of :class:`Dataset`: ``position_std``, ``orientations``,
+        ``orientation_std`` (mm, rad) and ``temperature`` (°C), those present.
+    """
+    found = {}
+    for k, name in enumerate(names):
+        if _EXTRA_RE.match(name):
+            found[name.rsplit("_", 1)[0] if name != "temperature_degc" else "temperature"] = (k, name)
+    out: dict = {}
+    for attr, prefixes, kind in _EXTRA_GROUPS:
+        present = [p for p in prefixes if p in found]
+        if not present:
+            continue
+        missing = [f"{p}_<unit>" for p in prefixes if p not in found]
+        if missing:
+            raise DatasetError(f"{where}: column(s) {', '.join(found[p][1] for p in present)} need "
+                               f"{', '.join(missing)} too (the group {'/'.join(prefixes)} comes complete)")
+        table = LENGTH_TO_MM if kind == "length" else ANGLE_TO_RAD
+        units = {}
+        for p in prefixes:
+            k, name = found[p]
+            unit = name.rsplit("_", 1)[1]
+            if unit not in table:
+                raise DatasetError(f"{where}: column {name!r} has unknown {kind} unit {unit!r} "
+                                   f"(use {' or '.join('_' + u for u in sorted(table))})")
+            units.setdefault(unit, name)
+        if len(units) > 1:
+            raise DatasetError(f"{where}: mixed units in {' and '.join(repr(c) for c in units.values())}; "
+                               "use one unit per column group")
+        unit = next(iter(units))
+        cols = [found[p][0] for p in prefixes]
+        block = values[:, cols] * table[unit] if table[unit] != 1.0 else values[:, cols].copy()
+        bound = MAX_ABS_LENGTH_MM if kind == "length" else MAX_ABS_ANGLE_TURNS * 2 * math.pi
+        bad = (np.abs(block) > bound) | ((block <= 0) if attr.endswith("_std") else False)
+        if np.any(bad):
+            r, c = np.argwhere(bad)[0]
+            why = ("a standard deviation must be positive" if attr.endswith("_std") and block[r, c] <= 0
+                   else "impossible for the declared unit")
+            raise DatasetError(f"{where}: {_row_ref(r + 1)}, column {names[cols[c]]!r}: "
+                               f"{rows[r][cols[c]]} is {why}")
+        out[attr] = block
+    if "orientation_std" in out and "orientations" not in out:
+        raise DatasetError(f"{where}: orientation standard deviations (srx_…) without orientation columns (rx_…)")
+    if "temperature" in found:
+        k, name = found["temperature"]
+        out["temperature"] = values[:, k].copy()
+    return out
+
+
+def _append_pose_extras(dataset: "Dataset", header: list[str], values: np.ndarray, angle_unit: str,
+                        length_unit: str) -> tuple[list[str], np.ndarray]:
+    """Header and values with the optional full-pose columns appended (file units)."""
+    blocks = [values]
+    header = list(header)
+    for attr, prefixes, kind in _EXTRA_GROUPS:
+        block = getattr(dataset, attr)
+        if block is None:
+            continue
+        unit = length_unit if kind == "length" else angle_unit
+        factor = (LENGTH_TO_MM if kind == "length" else ANGLE_TO_RAD)[unit]
+        header += [f"{p}_{unit}" for p in prefixes]
+        blocks.append(block if factor == 1.0 else block / factor)
+    if dataset.temperature is not None:
+        header.append("temperature_degc")
+        blocks.append(dataset.temperature[:, None])
+    return header, (np.hstack(blocks) if len(blocks) > 1 else values)

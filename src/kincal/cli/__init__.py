@@ -20,6 +20,7 @@ COMMANDS = [
     "calibrate",
     "exercises",
     "study",
+    "import_",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
