@@ -360,6 +360,15 @@ class ArmCalibration:
         σ [mm] used for the noise floor.
     timings : dict
         Seconds per stage.
+    full_pose : dict or None
+        When identified from positions and orientations
+        (:func:`kincal.calibration.full_pose.identify_full_pose`): the probe
+        rotation, the variance components, the parameters identifiable only
+        with orientations.
+    orientation_errors : dict or None
+        When the data have orientations: ``{set: {model: stats}}`` of the
+        per-pose orientation error [deg]
+        (:func:`kincal.calibration.full_pose.evaluate_orientations`).
     """
 
     robot: Robot
@@ -378,6 +387,8 @@ class ArmCalibration:
     identification_source: str = ""
     validation_source: str | None = None
     timings: dict = field(default_factory=dict)
+    full_pose: dict | None = None
+    orientation_errors: dict | None = None
 
     def parameter_rows(self) -> list[dict]:
         """One row per model parameter: name, unit, status, estimate, std, reason."""
@@ -431,6 +442,8 @@ class ArmCalibration:
             "diagnostics": res["diagnostics"],
             "run_time_s": res["run_time_s"],
             "timings_s": self.timings,
+            "full_pose": self.full_pose,
+            "orientation_errors_deg": self.orientation_errors,
         })
 
 
@@ -473,7 +486,8 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
 def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validation: Dataset | None = None,
                   identify=("dh", "smr", "base"), mask=None, select: bool = True, register: bool = True,
                   priority=DEFAULT_PRIORITY, rtol: float = identifiability.DEFAULT_RTOL,
-                  rng: np.random.Generator | int | None = None, progress=None, **options) -> ArmCalibration:
+                  rng: np.random.Generator | int | None = None, progress=None, orientation="auto",
+                  **options) -> ArmCalibration:
     """Calibrate an arm from tracker measurements: base frame, SMR offset and DH deviations.
 
     Parameters
@@ -506,6 +520,14 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         For stochastic methods.
     progress : callable(str), optional
         Called with a one-line message at the start of every stage.
+    orientation : {"auto", "on", "off"} or bool
+        Full-pose identification (positions and orientations, weighted by
+        their uncertainties; :mod:`kincal.calibration.full_pose`): ``"auto"``
+        when the identification data have orientations and the method is
+        ``lm``.  Its options are ``measurement_std``, ``orientation_std``
+        [rad] (used where the file has no per-point σ) and
+        ``variance_components``.  Orientation errors are reported whenever
+        the data have orientations.
     **options
         Method options (e.g. ``measurement_std=0.01``).  For the filters
         (methods with a ``prior_std`` option) the SMR and base translation
@@ -548,6 +570,15 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             raise ValueError(f"{label} dataset {data.source!r} has {data.joints.shape[1]} joint columns; "
                              f"robot {robot.name!r} has {robot.n_joints} joints")
     order = _priority_order(priority, groups)
+    from kincal.calibration import full_pose as fp
+
+    use_full_pose = fp.wants_full_pose(orientation, identification, method)
+    if use_full_pose:
+        unknown = [k for k in options if k not in fp.FULL_POSE_OPTIONS]
+        if unknown:
+            raise ValueError(f"full-pose identification has no option(s) {', '.join(unknown)} "
+                             f"(its options: {', '.join(fp.FULL_POSE_OPTIONS)}); use orientation=off for "
+                             "the positions-only methods and their options")
 
     # 1. Initial guess of the base frame.
     registration = None
@@ -594,23 +625,33 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                                                                     [n for n, c in zip(model.names, candidates) if c],
                                                                     rtol=rtol).rank,
                                        pivots={}, rtol=float(rtol))
-    if not selection.selected.any():
+    if use_full_pose:
+        R_work = fp.dataset_rotations(identification, None if registration is None
+                                      else registration["tracker_T_base0"][:3, :3])
+        tiers = [list(range(model.n_params)[model._slices[g]]) for g in order]
+        stage("identification")
+        selection, result, full_pose_info = fp.identify_full_pose(
+            model, work_ident, R_work, candidates, tiers, rtol=rtol, select=select, say=say, **options)
+    elif not selection.selected.any():
         raise ValueError("no identifiable parameter among the candidates")
-    say(f"selection: {int(selection.selected.sum())} identified, {len(selection.fixed)} fixed "
-        f"({', '.join(selection.fixed_names) or 'none'})")
+    if not use_full_pose:
+        full_pose_info = None
+        say(f"selection: {int(selection.selected.sum())} identified, {len(selection.fixed)} fixed "
+            f"({', '.join(selection.fixed_names) or 'none'})")
 
     # 3. Identification.
     import inspect
 
     accepted = inspect.signature(method_function(method)).parameters
-    if "prior_std" in accepted and options.get("prior_std") is None and options.get("initial_covariance") is None:
-        frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
-        if frame_names:
-            options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
-    stage("identification")
-    say(f"identification: method {method} on {work_ident.n_poses} measurements, "
-        f"{int(selection.selected.sum())} parameters")
-    result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
+    if not use_full_pose:
+        if "prior_std" in accepted and options.get("prior_std") is None and options.get("initial_covariance") is None:
+            frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
+            if frame_names:
+                options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
+        stage("identification")
+        say(f"identification: method {method} on {work_ident.n_poses} measurements, "
+            f"{int(selection.selected.sum())} parameters")
+        result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
     if not np.all(np.isfinite(result.estimate)):
         raise CalibrationFailure(f"method {method!r} returned a non-finite estimate")
     if result.covariance is not None and not np.all(np.isfinite(result.covariance)):
@@ -619,7 +660,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     # 4. The calibrated arm, in the tracker frame.
     stage("evaluation")
     say("evaluation: position errors before and after, noise floor")
-    work_calibrated = model.robot_at(result.estimate)
+    x_model = result.estimate[: model.n_params]  # full pose: the tool angles come after
+    work_calibrated = model.robot_at(x_model)
     base = work_calibrated.base if registration is None else registration["tracker_T_base0"] @ work_calibrated.base
     note = (f"calibrated by kincal ({method}, groups {', '.join(groups)}) from {identification.source or 'a dataset'}; "
             f"{len(selection.fixed)} parameter(s) fixed at nominal: {', '.join(selection.fixed_names) or 'none'}")
@@ -652,9 +694,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     sigma = float(sigma)
     floor = None
     if validation is not None:
-        sel = selection.selected
-        J = model.jacobian(result.estimate)[..., sel]
-        Jv = model.for_joints(work_valid.joints).jacobian(result.estimate)[..., sel]
+        sel = selection.selected[: model.n_params]
+        J = model.jacobian(x_model)[..., sel]
+        Jv = model.for_joints(work_valid.joints).jacobian(x_model)[..., sel]
         f = noise_floor(J, Jv, sigma**2 * np.eye(3))
         floor = {"measurement_std_mm": sigma, "rms_vs_truth_mm": f["rms_vs_truth"],
                  "rms_vs_measured_mm": f["rms_vs_measured"],
@@ -668,6 +710,16 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         smr_info = {"nominal_mm": robot.smr, "calibrated_mm": calibrated.smr,
                     "deviation_mm": result.estimate[part],
                     "std_mm": None if std is None else std[part]}
+    orientation_errors = None
+    if identification.orientations is not None:
+        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
+        if registration is None:
+            models.pop("registered")
+        known = None if full_pose_info is None else {"calibrated": full_pose_info["tool_rotation"]}
+        sets = {"identification": identification}
+        if validation is not None and validation.orientations is not None:
+            sets["validation"] = validation
+        orientation_errors = fp.evaluate_orientations(models, sets, "identification", known)
     stage("done")
     timings.pop("done")
     return ArmCalibration(
@@ -676,5 +728,5 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         delta_e=per_pose, noise_floor=floor, measurement_std=sigma,
         identification_source=str(identification.source or ""),
         validation_source=None if validation is None else str(validation.source or ""),
-        timings=timings,
+        timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors,
     )

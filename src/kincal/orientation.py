@@ -1,0 +1,143 @@
+"""Rotations for full-pose (position and orientation) measurements.
+
+Batched SO(3) helpers: roll/pitch/yaw matrices, the logarithm map and its
+left-Jacobian inverse (the derivative of an orientation residual), the
+nearest rotation to a matrix, orientation errors between two batches of
+rotations, and the closed-form fit of a constant tool rotation.
+
+Conventions: rotations ``(..., 3, 3)``; rotation vectors ``(..., 3)`` [rad]
+(axis times angle); roll/pitch/yaw ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (the
+robot files' ``rpy``).  An orientation residual is
+``e = log(R_pred R_meas^T)``, a rotation vector in the world (tracker) frame:
+rotating the measured frame by ``exp(e)`` gives the predicted one.  For a
+world-frame perturbation ``R_pred -> exp([ω]) R_pred`` it changes by
+``J_l(e)^{-1} ω`` to first order (:func:`left_jacobian_inverse`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "angle_between",
+    "fit_constant_rotation",
+    "left_jacobian_inverse",
+    "nearest_rotation",
+    "rotation_exp",
+    "rotation_log",
+    "rpy_matrices",
+    "skew",
+]
+
+
+def rpy_matrices(rpy) -> np.ndarray:
+    """Rotation matrices ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``rpy (..., 3)`` [rad], shape (..., 3, 3)."""
+    r = np.asarray(rpy, dtype=float)
+    cr, sr = np.cos(r[..., 0]), np.sin(r[..., 0])
+    cp, sp = np.cos(r[..., 1]), np.sin(r[..., 1])
+    cy, sy = np.cos(r[..., 2]), np.sin(r[..., 2])
+    return np.stack([
+        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+        np.stack([-sp, cp * sr, cp * cr], -1),
+    ], -2)
+
+
+def skew(v) -> np.ndarray:
+    """Cross-product matrices ``[v]×`` of vectors (..., 3), shape (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    z = np.zeros(v.shape[:-1])
+    return np.stack([
+        np.stack([z, -v[..., 2], v[..., 1]], -1),
+        np.stack([v[..., 2], z, -v[..., 0]], -1),
+        np.stack([-v[..., 1], v[..., 0], z], -1),
+    ], -2)
+
+
+def rotation_exp(w) -> np.ndarray:
+    """Rodrigues' formula: rotation matrices (..., 3, 3) from rotation vectors (..., 3) [rad]."""
+    w = np.asarray(w, dtype=float)
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def rotation_log(R) -> np.ndarray:
+    """Rotation vectors (..., 3) [rad] of rotation matrices (..., 3, 3), angle in [0, π].
+
+    Accurate near the identity (series) and near π (from the symmetric part).
+    """
+    R = np.asarray(R, dtype=float)
+    trace = np.trace(R, axis1=-2, axis2=-1)
+    cos = np.clip((trace - 1.0) / 2.0, -1.0, 1.0)
+    vee = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    sin = 0.5 * np.linalg.norm(vee, axis=-1)
+    theta = np.arctan2(sin, cos)
+    small = theta < 1e-6
+    factor = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, np.sin(theta))))
+    w = factor[..., None] * vee
+    near_pi = theta > np.pi - 1e-4
+    if np.any(near_pi):
+        # R + I = 2 cos²... use the symmetric part: (R + Rᵀ)/2 = cos I + (1 − cos) n nᵀ.
+        Rp = R[near_pi]
+        B = (0.5 * (Rp + np.swapaxes(Rp, -1, -2)) - cos[near_pi][:, None, None] * np.eye(3))
+        B = B / (1.0 - cos[near_pi])[:, None, None]
+        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        n = B[np.arange(len(k)), k] / np.sqrt(np.maximum(B[np.arange(len(k)), k, k], 1e-300))[:, None]
+        sign = np.sign(np.sum(n * vee[near_pi], axis=-1))
+        n = n * np.where(sign == 0, 1.0, sign)[:, None]
+        w[near_pi] = n * theta[near_pi][:, None]
+    return w
+
+
+def left_jacobian_inverse(e) -> np.ndarray:
+    """Inverse left Jacobian of SO(3) at rotation vectors ``e (..., 3)``, shape (..., 3, 3).
+
+    ``log(exp([ω]) exp([e])) = e + J_l(e)^{-1} ω + O(ω²)``.
+    """
+    e = np.asarray(e, dtype=float)
+    theta = np.linalg.norm(e, axis=-1)[..., None, None]
+    K = skew(e)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    coef = np.where(small, 1.0 / 12.0 + theta**2 / 720.0,
+                    (1.0 / safe**2) - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return np.eye(3) - 0.5 * K + coef * (K @ K)
+
+
+def nearest_rotation(M) -> np.ndarray:
+    """The rotation closest (Frobenius) to each matrix ``M (..., 3, 3)`` (SVD, det +1)."""
+    u, _, vt = np.linalg.svd(np.asarray(M, dtype=float))
+    d = np.sign(np.linalg.det(u @ vt))
+    D = np.zeros(u.shape[:-2] + (3,))
+    D[..., :2] = 1.0
+    D[..., 2] = np.where(d == 0, 1.0, d)
+    return (u * D[..., None, :]) @ vt
+
+
+def angle_between(Ra, Rb) -> np.ndarray:
+    """Rotation angle of ``Ra Rbᵀ`` [rad], shape (...,): the orientation error between two frames."""
+    return np.linalg.norm(rotation_log(np.asarray(Ra) @ np.swapaxes(np.asarray(Rb), -1, -2)), axis=-1)
+
+
+def fit_constant_rotation(R_chain, R_measured) -> np.ndarray:
+    """Closed-form tool rotation ``B`` minimising ``Σ_k ‖R_chain_k B − R_measured_k‖_F²``.
+
+    Parameters
+    ----------
+    R_chain : array_like, shape (M, 3, 3)
+        World-to-flange rotations predicted by a model.
+    R_measured : array_like, shape (M, 3, 3)
+        Measured world-to-tool rotations.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        ``B = proj_SO3(Σ_k R_chain_kᵀ R_measured_k)`` (chordal mean).
+    """
+    R_chain = np.asarray(R_chain, dtype=float)
+    return nearest_rotation(np.einsum("mji,mjk->ik", R_chain, np.asarray(R_measured, dtype=float)))
