@@ -376,8 +376,9 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
 
         hints = []
         for c in missing:
-            close = difflib.get_close_matches(c, header, n=1, cutoff=0.6)
-            hints.append(f"{c!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            lower = {h.lower(): h for h in header}
+            close = difflib.get_close_matches(c.lower(), list(lower), n=1, cutoff=0.6)
+            hints.append(f"{c!r}" + (f" (did you mean {lower[close[0]]!r}?)" if close else ""))
         raise ImportFileError(f"{where}: mapped column(s) {', '.join(hints)} not in the header "
                               f"({mapping.source})")
     rows: list[list[str]] = []

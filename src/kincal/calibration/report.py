@@ -117,6 +117,7 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
                   "or a noise level larger than assumed.", ""]
     if figures and "figures/delta_e.png" in figures:
         lines += ["![Δe per pose](figures/delta_e.png)", ""]
+    lines += _orientation_section(arm)
     # Frames.
     if arm.base is not None:
         b = arm.base
@@ -268,3 +269,38 @@ def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None
                                       encoding="utf-8")
     written.append(folder / "report.md")
     return written
+
+
+def _orientation_section(arm: ArmCalibration) -> list[str]:
+    """Orientation errors and the full-pose identification facts (empty without orientations)."""
+    if not getattr(arm, "orientation_errors", None):
+        return []
+    oe = arm.orientation_errors
+    labels = {"nominal": "nominal, as given", "registered": "nominal, registered base", "calibrated": "calibrated"}
+    lines = ["## Orientation errors", "",
+             "Angle between the predicted and the measured probe frame per pose [deg], tracker frame. A model "
+             "whose probe orientation was not identified (positions only) has it fitted in closed form on the "
+             "identification poses: " + "; ".join(f"{labels[k]}: {v}" for k, v in oe["tool_rotation_source"].items())
+             + ".", "", "| set | model | mean | RMS | max |", "|---|---|---|---|---|"]
+    for set_name in ("identification", "validation"):
+        for model, stats in oe.get(set_name, {}).items():
+            lines.append(f"| {set_name} | {labels[model]} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
+                         f"{_fmt(stats['max'])} |")
+    lines.append("")
+    fp = getattr(arm, "full_pose", None)
+    if fp:
+        vc = fp["variance_components"]
+        gained = ", ".join(fp["identifiable_only_with_orientations"]) or "none"
+        lines += ["## Full-pose identification", "",
+                  f"Identified from positions and orientations. Parameters identifiable only with the orientations: "
+                  f"{gained}. Probe frame in the flange frame: rpy "
+                  + ", ".join(f"{v:.4f}" for v in fp["tool_rpy_deg"]) + " deg.",
+                  "",
+                  f"Weights: per-point σ from the file (positions: {fp['per_point_std_from_file']['position']}, "
+                  f"orientations: {fp['per_point_std_from_file']['orientation']}; median "
+                  f"{_fmt(fp['median_point_std']['position_mm'])} mm, "
+                  f"{_fmt(fp['median_point_std']['orientation_deg'])} deg) plus an estimated extra σ per group "
+                  f"(τ = {_fmt(vc['tau_position_mm'])} mm, "
+                  f"{_fmt(vc['tau_orientation_deg']) if vc['tau_orientation_deg'] is not None else '—'} deg): "
+                  "what the geometric model leaves, far above the tracker's own noise.", ""]
+    return lines
