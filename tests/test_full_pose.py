@@ -198,3 +198,59 @@ def test_workflow_options_and_errors():
     assert arm.orientation_errors is None and arm.full_pose is None
     summary = calibrate_arm(nominal, data, identify="base,tool,dh").summary()
     assert summary["full_pose"]["used"] and "validation" not in summary["orientation_errors_deg"]
+
+
+# ------------------------------------------------------------- compliance
+
+
+def test_compliance_jacobians_equal_finite_differences():
+    rng = np.random.default_rng(9)
+    robot = load_robot("ur10")
+    q = rng.uniform(-2, 2, (6, 6))
+    model = CalibrationModel(robot, q, identify=("dh", "smr", "base"))
+    fmodel = FullPoseModel(model, rpy_matrices([0.3, -0.2, 1.0]), compliance_joints=(2, 3, 4))
+    x = rng.normal(0, 1e-2, fmodel.n_params)
+    R_meas = rotation_exp(rng.normal(0, 0.05, (6, 3))) @ fmodel.rotations(x)
+    np.testing.assert_allclose(fmodel.orientation_jacobian(x, R_meas),
+                               _central_differences(lambda v: fmodel.orientation_residuals(v, R_meas), x), atol=1e-7)
+    np.testing.assert_allclose(fmodel.position_jacobian(x), _central_differences(fmodel.positions, x, h=1e-6),
+                               atol=1e-5)
+
+
+def test_gravity_levers_of_a_stretched_arm():
+    robot = load_robot("ur10")
+    from kincal.calibration.full_pose import gravity_levers
+    from kincal.kinematics import forward_kinematics
+
+    # Shoulder at 0: the upper arm and forearm stretch horizontally; the lever of joint 2 is the horizontal
+    # distance from its axis to the flange, in m (sign: a downward weight turns the joint negatively).
+    q = np.zeros((1, 6))
+    flange = forward_kinematics(robot, q)[0, :3, 3]
+    lever = gravity_levers(robot, q, (2,))[0, 0]
+    assert abs(lever) == pytest.approx(np.hypot(flange[0], flange[1]) / 1000.0, abs=0.2)  # flange ~0.16 m off axis
+    assert abs(lever) > 1.0  # reach of the UR10 (612 + 572 mm)
+    q_up = np.array([[0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0]])  # arm pointing up: no torque at joint 2
+    assert abs(gravity_levers(robot, q_up, (2, 3))[0]).max() < 0.2
+
+
+def test_a_simulated_gravity_deflection_is_recovered():
+    from kincal.calibration.full_pose import gravity_levers
+
+    nominal, data, true, tool = _full_pose_campaign(150, 10)
+    k = np.array([2e-3, -1e-3])  # rad/m
+    bent = data.joints.copy()
+    bent[:, [1, 2]] += gravity_levers(true, data.joints, (2, 3)) * k
+    rpy = Rotation.from_matrix(flange_rotations(true, bent) @ tool).as_euler("xyz")
+    measured = Dataset(joints=data.joints, positions=smr_positions(true, bent), orientations=rpy, robot=data.robot)
+    ident, valid = measured.subset(np.arange(100)), measured.subset(np.arange(100, 150))
+    rigid = calibrate_arm(nominal, ident, validation=valid, identify="base,tool,dh", orientation="on")
+    compliant = calibrate_arm(nominal, ident, validation=valid, identify="base,tool,dh,compliance", orientation="on")
+    found = compliant.full_pose["compliance"]["k_rad_per_m"]
+    np.testing.assert_allclose([found["q2"], found["q3"]], k, rtol=1e-3)
+    # The levers are computed with the nominal geometry in the registered frame, not the true arm's:
+    # a 1e-3 relative lever error on ~2 mm of deflection.
+    assert compliant.errors["validation"]["calibrated"]["measured"]["max"] < 1e-2
+    assert rigid.errors["validation"]["calibrated"]["measured"]["rms"] > 100 * \
+        compliant.errors["validation"]["calibrated"]["measured"]["rms"]
+    with pytest.raises(ValueError, match="compliance group is identified by method 'lm' only"):
+        calibrate_arm(nominal, ident, method="ekf", identify="base,tool,dh,compliance")

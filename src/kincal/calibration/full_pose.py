@@ -92,21 +92,36 @@ class FullPoseModel:
         Positions part (groups dh, smr, base); its parameters come first.
     tool_rotation : array_like, shape (3, 3)
         Start value ``R_tool⁰`` of the probe frame in the flange frame.
+    compliance_joints : sequence of int, optional
+        Joints (numbered from 1) with a gravity-compliance parameter (see
+        :func:`gravity_levers`): the model then evaluates the arm at the
+        deflected joints ``q + k_j g_j(q)``.  Needs the ``dh`` group.
 
     Attributes
     ----------
     names, units : tuple of str
-        ``model.names + TOOL_ROTATION_NAMES`` and their units.
+        ``model.names + TOOL_ROTATION_NAMES`` (+ ``compliance_qJ``, rad/m) and their units.
     """
 
-    def __init__(self, model: CalibrationModel, tool_rotation):
+    def __init__(self, model: CalibrationModel, tool_rotation, compliance_joints=()):
+        self._base_model = model
         self.model = model
         self.tool_rotation = np.asarray(tool_rotation, dtype=float)
         if self.tool_rotation.shape != (3, 3):
             raise ValueError(f"tool_rotation must be (3, 3), got {self.tool_rotation.shape}")
-        self.names = tuple(model.names) + TOOL_ROTATION_NAMES
-        self.units = tuple(model.units) + ("rad",) * 3
+        self.compliance_joints = tuple(int(j) for j in compliance_joints)
+        if self.compliance_joints and "dh" not in model.groups:
+            raise ValueError("the compliance group needs the dh group (its Jacobian uses the theta columns)")
+        bad = [j for j in self.compliance_joints if not 1 <= j <= model.robot.n_joints
+               or model.robot.joint_types[j - 1] != "R"]
+        if bad:
+            raise ValueError(f"compliance joints must be revolute joints 1..{model.robot.n_joints}, got {bad}")
+        self.levers = gravity_levers(model.robot, model.joints, self.compliance_joints)  # (M, c) [m]
+        self.names = (tuple(model.names) + TOOL_ROTATION_NAMES
+                      + tuple(f"compliance_q{j}" for j in self.compliance_joints))
+        self.units = tuple(model.units) + ("rad",) * 3 + ("rad/m",) * len(self.compliance_joints)
         self.n_geometric = model.n_params
+        self._cache_key = None
 
     @property
     def n_params(self) -> int:
@@ -120,7 +135,33 @@ class FullPoseModel:
         x = np.asarray(x, dtype=float)
         if x.shape != (self.n_params,):
             raise ValueError(f"full-pose parameter vector must have shape ({self.n_params},), got {x.shape}")
-        return x[: self.n_geometric], x[self.n_geometric:]
+        self._deflect(x[self.n_geometric + 3:])
+        return x[: self.n_geometric], x[self.n_geometric: self.n_geometric + 3]
+
+    def _deflect(self, k) -> None:
+        """Bind ``self.model`` to the joints deflected by the compliance parameters ``k`` [rad/m]."""
+        if not self.compliance_joints:
+            return
+        key = tuple(np.asarray(k, dtype=float).tolist())
+        if key == self._cache_key:
+            return
+        joints = self._base_model.joints.copy()
+        joints[:, [j - 1 for j in self.compliance_joints]] += self.levers * np.asarray(k)
+        self.model = CalibrationModel(self._base_model.robot, joints, identify=self._base_model.groups)
+        self._cache_key = key
+
+    def deflections(self, x) -> np.ndarray:
+        """Joint deflections ``k_j g_j(q)`` (M, c) [rad] at ``x``."""
+        return self.levers * np.asarray(x, dtype=float)[self.n_geometric + 3:]
+
+    def _compliance_columns(self, J, x_geo):
+        """∂/∂k_j = (∂/∂θ_j) g_j(q): a joint deflection acts like a theta offset, scaled by the lever."""
+        if not self.compliance_joints:
+            return J
+        n = self.model.robot.n_joints
+        theta = self.model._slices["dh"].start + 3 * n
+        cols = [J[..., theta + j - 1] * self.levers[:, None, k] for k, j in enumerate(self.compliance_joints)]
+        return np.concatenate([J, np.stack(cols, axis=-1)], axis=-1)
 
     def _base_rotation(self, x_geo):
         base = self.model.group(x_geo, "base")
@@ -128,7 +169,8 @@ class FullPoseModel:
 
     def positions(self, x) -> np.ndarray:
         """Predicted probe positions (M, 3) [mm]."""
-        return self.model.positions(self._parts(x)[0])
+        x_geo = self._parts(x)[0]  # binds self.model to the deflected joints first
+        return self.model.positions(x_geo)
 
     def rotations(self, x) -> np.ndarray:
         """Predicted probe-frame rotations in the world frame, (M, 3, 3)."""
@@ -143,8 +185,10 @@ class FullPoseModel:
 
     def position_jacobian(self, x) -> np.ndarray:
         """``∂p/∂x`` (M, 3, P) [mm/rad, mm/mm]; the tool angles move no point."""
-        J = self.model.jacobian(self._parts(x)[0])
-        return np.concatenate([J, np.zeros(J.shape[:2] + (3,))], axis=-1)
+        x_geo = self._parts(x)[0]
+        J = self.model.jacobian(x_geo)
+        J = np.concatenate([J, np.zeros(J.shape[:2] + (3,))], axis=-1)
+        return self._compliance_columns(J, x_geo)
 
     def angular_jacobian(self, x) -> np.ndarray:
         """World-frame angular-velocity Jacobian ``Ω`` (M, 3, P): ``δR = [Ω δx]× R_pred``.
@@ -159,7 +203,7 @@ class FullPoseModel:
         dh, _, base = model._split(x_geo)
         frame, links = _propagate(robot, model.joints, check_deviations(robot, dh), record=True)
         Rb = self._base_rotation(x_geo)
-        W = np.zeros((m, 3, self.n_params))
+        W = np.zeros((m, 3, self.n_geometric + 3))
         if "dh" in model.groups:
             start = model._slices["dh"].start
             modified = robot.convention == "modified"
@@ -190,7 +234,7 @@ class FullPoseModel:
         W[:, :, k] = P @ (tz @ ty @ np.array([1.0, 0.0, 0.0]))
         W[:, :, k + 1] = P @ (tz @ np.array([0.0, 1.0, 0.0]))
         W[:, :, k + 2] = P @ np.array([0.0, 0.0, 1.0])
-        return W
+        return self._compliance_columns(W[..., : k + 3], x_geo)
 
     def orientation_residuals(self, x, R_measured) -> np.ndarray:
         """``e = log(R_pred R_measᵀ)`` (M, 3) [rad], world frame."""
@@ -200,6 +244,32 @@ class FullPoseModel:
         """``∂e/∂x = J_l(e)^{-1} Ω(x)`` (M, 3, P) [rad/rad, rad/mm]."""
         e = self.orientation_residuals(x, R_measured)
         return left_jacobian_inverse(e) @ self.angular_jacobian(x)
+
+
+def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
+    """Lever ``g_j(q)`` of a unit weight at the flange about each compliant joint's axis, (M, c) [m].
+
+    ``g_j = ((p_flange − o_j) × (−ẑ)) · z_j`` with ``o_j, z_j`` a point on and
+    the direction of joint j's axis and ``ẑ`` the base frame's z axis (up for
+    a floor-mounted arm), lengths in m: the gravity torque about joint j of a
+    load lumped at the flange, per unit weight.  The compliance model is
+    ``δq_j = k_j g_j(q)`` (``k_j`` in rad/m, a stiffness and a weight
+    lumped together) evaluated at the commanded joints: a first-order model of
+    the joint (gearbox) deflection under the arm's own weight.
+    """
+    from kincal.kinematics import joint_frames
+
+    if not compliance_joints:
+        return np.zeros((joints.shape[0], 0))
+    frames = joint_frames(robot, joints)  # (M, n+1, 4, 4), world frame
+    up = robot.base[:3, 2]
+    flange = frames[:, -1, :3, 3]
+    axis_frame = [j - 1 if robot.convention == "standard" else j for j in compliance_joints]
+    out = []
+    for k in axis_frame:
+        origin, axis = frames[:, k, :3, 3], frames[:, k, :3, 2]
+        out.append(np.einsum("mi,mi->m", np.cross(flange - origin, -up), axis) / 1000.0)
+    return np.stack(out, axis=-1)
 
 
 def _variance_component(r2, s2, target) -> float:
@@ -418,7 +488,8 @@ def per_point_std(dataset, *, measurement_std: float, orientation_std: float) ->
 
 
 def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, tiers, *, rtol, select=True,
-                       measurement_std=None, orientation_std=None, variance_components=True, say=None):
+                       measurement_std=None, orientation_std=None, variance_components=True, say=None,
+                       use_orientation=True, compliance_joints=()):
     """Selection and identification from positions and orientations (the workflow's steps 2–3).
 
     Parameters
@@ -441,6 +512,11 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         Assumed σ where the file has no per-point values [mm], [rad].
     variance_components : bool
         Estimate the extra σ per group (module docstring).
+    use_orientation : bool
+        ``False``: positions only (the compliance group needs this solver
+        even without orientations).
+    compliance_joints : sequence of int
+        Joints with a gravity-compliance parameter (:func:`gravity_levers`).
 
     Returns
     -------
@@ -464,16 +540,24 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be positive and finite, got {value}")
     sp, so = per_point_std(dataset, measurement_std=measurement_std, orientation_std=orientation_std)
-    fmodel = FullPoseModel(model, start_tool_rotation(model, rotations))
+    if rotations is None:
+        use_orientation = False
+        rotations = np.broadcast_to(np.eye(3), (dataset.n_poses, 3, 3))
+    tool0 = start_tool_rotation(model, rotations) if use_orientation else np.eye(3)
+    fmodel = FullPoseModel(model, tool0, compliance_joints=compliance_joints)
     p = model.n_params
+    n_c = len(fmodel.compliance_joints)
     x0 = np.zeros(fmodel.n_params)
     Jp = fmodel.position_jacobian(x0)
-    Jo = fmodel.orientation_jacobian(x0, rotations)
     # Rows weighted by the typical per-point σ of each group: the units made commensurate for the rank test.
     sigma_p, sigma_o = float(np.median(sp)), float(np.median(so))
-    stacked = np.concatenate([Jp / sigma_p, Jo / sigma_o], axis=1)  # (M, 6, P)
-    cand = np.concatenate([np.asarray(candidates, bool), np.ones(3, bool)])
-    all_tiers = [list(t) for t in tiers] + [list(range(p, p + 3))]
+    if use_orientation:
+        Jo = fmodel.orientation_jacobian(x0, rotations)
+        stacked = np.concatenate([Jp / sigma_p, Jo / sigma_o], axis=1)  # (M, 6, P)
+    else:
+        stacked = Jp / sigma_p
+    cand = np.concatenate([np.asarray(candidates, bool), np.full(3, bool(use_orientation)), np.ones(n_c, bool)])
+    all_tiers = [list(t) for t in tiers] + [list(range(p, p + 3)), list(range(p + 3, p + 3 + n_c))]
     if select:
         selection = select_parameters(stacked, fmodel.names, candidates=cand, tiers=all_tiers, rtol=rtol)
         positions_only = select_parameters(Jp[..., :p], model.names, candidates=np.asarray(candidates, bool),
@@ -492,15 +576,18 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         raise ValueError("no identifiable parameter among the candidates")
     say(f"selection (full pose): {int(selection.selected.sum())} identified"
         + (f"; identifiable only with orientations: {', '.join(gained)}" if gained else ""))
-    say(f"identification: full-pose Levenberg-Marquardt on {dataset.n_poses} poses (positions and orientations)")
+    say(f"identification: Levenberg-Marquardt on {dataset.n_poses} poses ("
+        + ("positions and orientations" if use_orientation else "positions")
+        + (f", compliance of joints {', '.join(map(str, fmodel.compliance_joints))}" if n_c else "") + ")")
     solved = solve_full_pose(fmodel, dataset.positions, rotations, selection.selected, position_std=sp,
-                             orientation_std=so, variance_components=bool(variance_components))
+                             orientation_std=so, variance_components=bool(variance_components),
+                             use_orientation=use_orientation)
     diagnostics = {
         "convergence": {"converged": solved["converged"], "nfev": solved["nfev"], "rounds": solved["rounds"],
                         "message": solved["message"]},
         "residual_rms_mm": solved["position_rms_mm"],
-        "orientation_residual_rms_deg": math.degrees(solved["orientation_rms_rad"]),
-        "full_pose": True,
+        "orientation_residual_rms_deg": math.degrees(solved["orientation_rms_rad"]) if use_orientation else None,
+        "full_pose": bool(use_orientation),
         "deficiency_policy": "fixed parameters keep their nominal value (pivoted-QR selection on positions "
                              "and orientations)",
     }
@@ -508,7 +595,8 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         method="lm", names=fmodel.names, units=fmodel.units, estimate=solved["estimate"],
         covariance=solved["covariance"], mask=selection.selected.copy(), diagnostics=diagnostics,
         options={"measurement_std": measurement_std, "orientation_std": orientation_std,
-                 "variance_components": bool(variance_components), "full_pose": True},
+                 "variance_components": bool(variance_components), "full_pose": bool(use_orientation),
+                 "compliance_joints": list(fmodel.compliance_joints)},
         groups=model.groups,
     )
     tool = fmodel.tool_rotation_at(solved["estimate"])
@@ -516,8 +604,19 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
 
     T = np.eye(4)
     T[:3, :3] = tool
+    k = solved["estimate"][p + 3:]
+    kstd = np.sqrt(np.clip(np.diag(solved["covariance"])[p + 3:], 0, None))
     info = {
-        "used": True,
+        "used": bool(use_orientation),
+        "compliance": None if not n_c else {
+            "joints": list(fmodel.compliance_joints),
+            "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, k)},
+            "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, kstd)},
+            "max_deflection_deg": {f"q{j}": float(np.degrees(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max()))
+                                   for i, j in enumerate(fmodel.compliance_joints)},
+            "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
+                     "(kincal.calibration.full_pose.gravity_levers); not stored in robot.toml",
+        },
         "tool_rotation": tool,
         "tool_rpy_deg": np.degrees(matrix_to_rpy(T)),
         "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
@@ -529,6 +628,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         "median_point_std": {"position_mm": sigma_p, "orientation_deg": math.degrees(sigma_o)},
         "variance_components": {
             "estimated": bool(variance_components),
+            "position_only": not use_orientation,
             "tau_position_mm": solved["tau_position_mm"],
             "tau_orientation_deg": None if solved["tau_orientation_rad"] is None
             else math.degrees(solved["tau_orientation_rad"]),
@@ -541,7 +641,8 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
     return selection, result, info
 
 
-def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations: dict | None = None) -> dict:
+def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations: dict | None = None,
+                          joints_for=None) -> dict:
     """Orientation errors of several arms on several full-pose datasets.
 
     Parameters
@@ -556,6 +657,8 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
         identify the probe's orientation).
     tool_rotations : dict of str to ndarray (3, 3), optional
         Known tool rotations (the full-pose calibrated arm).
+    joints_for : callable(name, joints) -> joints, optional
+        The joints at which model ``name`` is evaluated (compliance deflection).
 
     Returns
     -------
@@ -566,11 +669,13 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
     from kincal.metrics import error_statistics
 
     tool_rotations = dict(tool_rotations or {})
+    joints_for = joints_for or (lambda name, joints: joints)
     source = {}
     fit = sets[fit_set]
     for name, robot in models.items():
         if name not in tool_rotations:
-            tool_rotations[name] = fit_constant_rotation(flange_rotations(robot, fit.joints), dataset_rotations(fit))
+            tool_rotations[name] = fit_constant_rotation(flange_rotations(robot, joints_for(name, fit.joints)),
+                                                         dataset_rotations(fit))
             source[name] = f"fitted in closed form on the {fit_set} poses"
         else:
             source.setdefault(name, "identified")
@@ -581,6 +686,32 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
         R_meas = dataset_rotations(data)
         out[label] = {}
         for name, robot in models.items():
-            angles = orientation_errors(flange_rotations(robot, data.joints) @ tool_rotations[name], R_meas)
+            angles = orientation_errors(flange_rotations(robot, joints_for(name, data.joints)) @ tool_rotations[name],
+                                        R_meas)
             out[label][name] = error_statistics(np.degrees(angles))
+    return out
+
+
+#: Default compliant joints: the shoulder and elbow, which carry the arm's weight.
+DEFAULT_COMPLIANCE_JOINTS = (2, 3)
+
+
+def calibrated_joints(arm, joints) -> np.ndarray:
+    """Joints at which an :class:`~kincal.calibration.workflow.ArmCalibration`'s calibrated arm is evaluated.
+
+    The commanded joints, deflected by the identified compliance (if any), (M, n) [rad].
+    """
+    return deflected_joints(arm.full_pose, arm.start_robot, joints)
+
+
+def deflected_joints(full_pose_info, start_robot, joints) -> np.ndarray:
+    """Commanded joints (M, n) deflected by the compliance of ``full_pose_info`` (unchanged without one)."""
+    info = full_pose_info.get("compliance") if isinstance(full_pose_info, dict) else None
+    joints = np.asarray(joints, dtype=float)
+    if not info:
+        return joints
+    levers = gravity_levers(start_robot, joints, info["joints"])
+    k = np.array([info["k_rad_per_m"][f"q{j}"] for j in info["joints"]])
+    out = joints.copy()
+    out[:, [j - 1 for j in info["joints"]]] += levers * k
     return out

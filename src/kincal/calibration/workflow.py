@@ -71,7 +71,7 @@ __all__ = [
 DEFAULT_PRIORITY = ("base", "smr", "dh")
 
 #: Accepted spellings of the parameter groups (``--identify base,tool,dh``).
-GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base"}
+GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base", "compliance": "compliance"}
 
 #: Default prior standard deviations of the frame parameters for the filters
 #: (methods with a ``prior_std`` option): an SMR nest and a registered base
@@ -90,7 +90,8 @@ class CalibrationFailure(RuntimeError):
 def parse_groups(groups) -> tuple[str, ...]:
     """Normalise ``"base,tool,dh"`` or a sequence to model group names, order dh, smr, base.
 
-    ``"tool"`` is an alias of ``"smr"``.
+    ``"tool"`` is an alias of ``"smr"``; ``"compliance"`` (gravity-induced
+    joint deflection, :mod:`kincal.calibration.full_pose`) comes last.
 
     Raises
     ------
@@ -105,7 +106,7 @@ def parse_groups(groups) -> tuple[str, ...]:
     mapped = [GROUP_ALIASES[g] for g in items]
     if len(set(mapped)) != len(mapped):
         raise ValueError(f"parameter group repeated in {items!r} (tool is smr)")
-    return tuple(g for g in GROUPS if g in mapped)
+    return tuple(g for g in GROUPS if g in mapped) + (("compliance",) if "compliance" in mapped else ())
 
 
 def _priority_order(priority, groups) -> list[str]:
@@ -560,6 +561,12 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
 
     robot = load_robot(robot)
     groups = parse_groups(identify)
+    compliance = "compliance" in groups
+    groups = tuple(g for g in groups if g != "compliance")
+    if compliance and method != "lm":
+        raise ValueError(f"the compliance group is identified by method 'lm' only, not {method!r}")
+    if compliance and "dh" not in groups:
+        raise ValueError("the compliance group needs the dh group")
     method_function(method)  # unknown method: ValueError before anything runs
     for data, label in ((identification, "identification"), (validation, "validation")):
         if data is None:
@@ -573,7 +580,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     from kincal.calibration import full_pose as fp
 
     use_full_pose = fp.wants_full_pose(orientation, identification, method)
-    if use_full_pose:
+    compliance_joints = tuple(options.pop("compliance_joints", fp.DEFAULT_COMPLIANCE_JOINTS)) if compliance else ()
+    if use_full_pose or compliance:
         unknown = [k for k in options if k not in fp.FULL_POSE_OPTIONS]
         if unknown:
             raise ValueError(f"full-pose identification has no option(s) {', '.join(unknown)} "
@@ -625,16 +633,17 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                                                                     [n for n, c in zip(model.names, candidates) if c],
                                                                     rtol=rtol).rank,
                                        pivots={}, rtol=float(rtol))
-    if use_full_pose:
-        R_work = fp.dataset_rotations(identification, None if registration is None
-                                      else registration["tracker_T_base0"][:3, :3])
+    if use_full_pose or compliance:
+        R_work = None if not use_full_pose else fp.dataset_rotations(
+            identification, None if registration is None else registration["tracker_T_base0"][:3, :3])
         tiers = [list(range(model.n_params)[model._slices[g]]) for g in order]
         stage("identification")
         selection, result, full_pose_info = fp.identify_full_pose(
-            model, work_ident, R_work, candidates, tiers, rtol=rtol, select=select, say=say, **options)
+            model, work_ident, R_work, candidates, tiers, rtol=rtol, select=select, say=say,
+            use_orientation=use_full_pose, compliance_joints=compliance_joints, **options)
     elif not selection.selected.any():
         raise ValueError("no identifiable parameter among the candidates")
-    if not use_full_pose:
+    if not (use_full_pose or compliance):
         full_pose_info = None
         say(f"selection: {int(selection.selected.sum())} identified, {len(selection.fixed)} fixed "
             f"({', '.join(selection.fixed_names) or 'none'})")
@@ -643,7 +652,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     import inspect
 
     accepted = inspect.signature(method_function(method)).parameters
-    if not use_full_pose:
+    if not (use_full_pose or compliance):
         if "prior_std" in accepted and options.get("prior_std") is None and options.get("initial_covariance") is None:
             frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
             if frame_names:
@@ -670,6 +679,10 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes)
     start_robot = robot if registration is None else robot.replace(base=registration["tracker_T_base0"])
 
+    def joints_for(key, joints):
+        """The calibrated arm is evaluated at the joints deflected by its compliance (if identified)."""
+        return fp.deflected_joints(full_pose_info, start_robot, joints) if key == "calibrated" else joints
+
     errors: dict = {}
     per_pose: dict = {}
     for label, data in (("identification", identification), ("validation", validation)):
@@ -681,7 +694,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         errors[label] = {}
         per_pose[label] = {}
         for key, arm in models.items():
-            predicted = smr_positions(arm, data.joints)
+            predicted = smr_positions(arm, joints_for(key, data.joints))
             errors[label][key] = _stats(predicted, data)
             per_pose[label][key] = delta_e(predicted, data.positions)
 
@@ -715,11 +728,11 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
         if registration is None:
             models.pop("registered")
-        known = None if full_pose_info is None else {"calibrated": full_pose_info["tool_rotation"]}
+        known = {"calibrated": full_pose_info["tool_rotation"]} if (full_pose_info or {}).get("used") else None
         sets = {"identification": identification}
         if validation is not None and validation.orientations is not None:
             sets["validation"] = validation
-        orientation_errors = fp.evaluate_orientations(models, sets, "identification", known)
+        orientation_errors = fp.evaluate_orientations(models, sets, "identification", known, joints_for)
     stage("done")
     timings.pop("done")
     return ArmCalibration(
