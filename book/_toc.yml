@@ -21,6 +21,7 @@ parts:
   - caption: Using kincal
     chapters:
       - file: own_arm
+      - file: notebooks/07_ur10_real_arm
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh
