@@ -72,8 +72,11 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
 
     out = {"seed": integer("seed", seed, 0)}
     out["n_identification"] = integer("n_identification", n_identification, 20, 2000)
-    folder = Path(data_dir)
-    if not isinstance(data_dir, str) or not all((folder / f).exists() for f in SERIES_FILES.values()):
+    # Relative to where the notebook runs (notebooks/) or to the current folder.
+    from kincal.pipeline import REPO_ROOT
+
+    folders = [] if not isinstance(data_dir, str) else [Path(data_dir), REPO_ROOT / "notebooks" / data_dir]
+    if not any(all((folder / f).exists() for f in SERIES_FILES.values()) for folder in folders):
         raise ValueError(f"data_dir {data_dir!r} must hold the converted UR10 series "
                          f"({', '.join(SERIES_FILES.values())}); run the command of PROVENANCE.md")
     out["data_dir"] = data_dir
