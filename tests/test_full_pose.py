@@ -254,3 +254,32 @@ def test_a_simulated_gravity_deflection_is_recovered():
         compliant.errors["validation"]["calibrated"]["measured"]["rms"]
     with pytest.raises(ValueError, match="compliance group is identified by method 'lm' only"):
         calibrate_arm(nominal, ident, method="ekf", identify="base,tool,dh,compliance")
+
+
+# ------------------------------------------------------------- the CLI and the report
+
+
+def test_cli_calibrate_reports_orientations_and_full_pose(tmp_path, monkeypatch):
+    import json
+
+    from kincal.cli import main
+    from kincal.dataset import write_dataset
+
+    nominal, data, _, _ = _full_pose_campaign(60, 11, position_noise=0.02, orientation_noise=1e-4)
+    monkeypatch.chdir(tmp_path)
+    write_dataset(data.subset(np.arange(40)), tmp_path / "ident.csv", angle_unit="rad")
+    write_dataset(data.subset(np.arange(40, 60)), tmp_path / "valid.csv", angle_unit="rad")
+    assert main(["calibrate", "ur10", "ident.csv", "--validate", "valid.csv", "--identify", "base,tool,dh,compliance",
+                 "--out", "full", "--no-figures", "-q"]) == 0
+    report = (tmp_path / "full" / "report.md").read_text()
+    for heading in ("## Orientation errors", "## Full-pose identification", "## Gravity compliance"):
+        assert heading in report
+    result = json.loads((tmp_path / "full" / "result.json").read_text())
+    assert result["full_pose"]["used"] and "theta6" in result["full_pose"]["identifiable_only_with_orientations"]
+    assert "compliance_q2" not in result["full_pose"]["identifiable_only_with_orientations"]
+    assert result["orientation_errors_deg"]["validation"]["calibrated"]["rms"] < 0.05
+    assert main(["calibrate", "ur10", "ident.csv", "--validate", "valid.csv", "--identify", "base,tool,dh",
+                 "-o", "orientation=false", "--out", "positions", "--no-figures", "-q"]) == 0
+    positions = json.loads((tmp_path / "positions" / "result.json").read_text())
+    assert positions["full_pose"] is None and positions["orientation_errors_deg"]["validation"]
+    assert "## Full-pose identification" not in (tmp_path / "positions" / "report.md").read_text()

@@ -562,8 +562,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         selection = select_parameters(stacked, fmodel.names, candidates=cand, tiers=all_tiers, rtol=rtol)
         positions_only = select_parameters(Jp[..., :p], model.names, candidates=np.asarray(candidates, bool),
                                            tiers=tiers, rtol=rtol)
-        gained = [n for n in selection.selected_names if n not in positions_only.selected_names
-                  and n not in TOOL_ROTATION_NAMES]
+        gained = [n for n in selection.selected_names if n in model.names and n not in positions_only.selected_names]
     else:
         fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(fmodel.names, cand) if not c)
         selection = ParameterSelection(names=fmodel.names, selected=cand.copy(), fixed=fixed,

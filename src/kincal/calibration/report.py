@@ -118,6 +118,7 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     if figures and "figures/delta_e.png" in figures:
         lines += ["![Δe per pose](figures/delta_e.png)", ""]
     lines += _orientation_section(arm)
+    lines += _compliance_section(arm)
     # Frames.
     if arm.base is not None:
         b = arm.base
@@ -304,3 +305,17 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
                   f"{_fmt(vc['tau_orientation_deg']) if vc['tau_orientation_deg'] is not None else '—'} deg): "
                   "what the geometric model leaves, far above the tracker's own noise.", ""]
     return lines
+
+
+def _compliance_section(arm: ArmCalibration) -> list[str]:
+    """The identified gravity compliance (``--identify …,compliance``), if any."""
+    info = (getattr(arm, "full_pose", None) or {}).get("compliance")
+    if not info:
+        return []
+    rows = [f"| q{j} | {_fmt(info['k_rad_per_m'][f'q{j}'])} | {_fmt(info['k_std_rad_per_m'][f'q{j}'])} | "
+            f"{_fmt(info['max_deflection_deg'][f'q{j}'])} |" for j in info["joints"]]
+    return ["## Gravity compliance", "",
+            "Joint deflection δq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j. "
+            "The errors above evaluate the calibrated arm at the deflected joints; `robot.toml` holds the "
+            "geometric part only.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
+            "|---|---|---|---|", *rows, ""]
