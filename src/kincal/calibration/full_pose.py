@@ -489,7 +489,7 @@ def per_point_std(dataset, *, measurement_std: float, orientation_std: float) ->
 
 def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, tiers, *, rtol, select=True,
                        measurement_std=None, orientation_std=None, variance_components=True, say=None,
-                       use_orientation=True, compliance_joints=()):
+                       use_orientation=True, compliance_joints=(), positions_selection=None):
     """Selection and identification from positions and orientations (the workflow's steps 2–3).
 
     Parameters
@@ -517,6 +517,8 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         even without orientations).
     compliance_joints : sequence of int
         Joints with a gravity-compliance parameter (:func:`gravity_levers`).
+    positions_selection : ParameterSelection, optional
+        The positions-only selection of the same candidates, if already made (else computed).
 
     Returns
     -------
@@ -560,8 +562,8 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
     all_tiers = [list(t) for t in tiers] + [list(range(p, p + 3)), list(range(p + 3, p + 3 + n_c))]
     if select:
         selection = select_parameters(stacked, fmodel.names, candidates=cand, tiers=all_tiers, rtol=rtol)
-        positions_only = select_parameters(Jp[..., :p], model.names, candidates=np.asarray(candidates, bool),
-                                           tiers=tiers, rtol=rtol)
+        positions_only = positions_selection if positions_selection is not None else select_parameters(
+            Jp[..., :p], model.names, candidates=np.asarray(candidates, bool), tiers=tiers, rtol=rtol)
         gained = [n for n in selection.selected_names if n in model.names and n not in positions_only.selected_names]
     else:
         fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(fmodel.names, cand) if not c)

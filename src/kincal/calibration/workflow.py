@@ -35,6 +35,13 @@ nominal.  :func:`calibrate_arm` is the whole workflow behind
    validation noise floor (:func:`kincal.metrics.noise_floor`) of the
    selected set.
 
+**Full pose** (data with orientations, method ``lm``; ``orientation=``):
+steps 2–3 use positions and orientations together, the probe's rotation in
+the flange frame joins the parameters, and the report adds orientation errors
+and the parameters only orientations make identifiable
+(:mod:`kincal.calibration.full_pose`).  The ``compliance`` group (gravity-
+induced joint deflection) takes the same solver, with or without orientations.
+
 Units: mm and rad.
 """
 
@@ -640,7 +647,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         stage("identification")
         selection, result, full_pose_info = fp.identify_full_pose(
             model, work_ident, R_work, candidates, tiers, rtol=rtol, select=select, say=say,
-            use_orientation=use_full_pose, compliance_joints=compliance_joints, **options)
+            use_orientation=use_full_pose, compliance_joints=compliance_joints,
+            positions_selection=selection if select else None, **options)
     elif not selection.selected.any():
         raise ValueError("no identifiable parameter among the candidates")
     if not (use_full_pose or compliance):

@@ -1,0 +1,52 @@
+"""The real-arm chapter's computations (kincal.real_arm): the validator and the residual analysis."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from kincal import real_arm as ra
+from kincal.dataset import Dataset
+from kincal.kinematics import smr_positions
+from kincal.robot import load_robot
+
+
+def test_validator_accepts_the_notebook_defaults_and_names_bad_parameters():
+    params = ra.check_parameters()
+    assert params["pose_counts"] == sorted(params["pose_counts"]) and "lm" in params["methods"]
+    for bad, needle in [({"seed": -1}, "seed"), ({"repeats": 0}, "repeats"), ({"methods": ["lm", "lm"]}, "methods"),
+                        ({"methods": ["ekf"]}, "'lm'"), ({"methods": ["lm", "magic"]}, "methods"),
+                        ({"pose_counts": [5]}, "pose_counts"), ({"data_dir": "/nonexistent"}, "data_dir"),
+                        ({"n_identification": 10}, "n_identification"), ({"knn_neighbours": 1.5}, "knn")]:
+        with pytest.raises(ValueError, match=needle):
+            ra.check_parameters(**bad)
+
+
+def _fake_arm_and_poses(residual_fn, m=1500, seed=0):
+    rng = np.random.default_rng(seed)
+    robot = load_robot("ur10")
+    q = rng.uniform(-np.pi, np.pi, (m, 6))
+    temperature = np.linspace(21.0, 22.0, m) + rng.normal(0, 0.05, m)
+    residual = residual_fn(q, temperature, rng)
+    data = Dataset(joints=q, positions=smr_positions(robot, q) + residual, robot=robot.name,
+                   position_std=np.full((m, 3), 0.01), temperature=temperature)
+    return SimpleNamespace(calibrated=robot, start_robot=robot, full_pose=None), data
+
+
+def test_residual_structure_finds_what_is_there_and_nothing_else():
+    noise = lambda q, t, rng: rng.normal(0, 0.3, (len(q), 3))  # noqa: E731
+    arm, data = _fake_arm_and_poses(noise)
+    s = ra.residual_structure(arm, data)
+    assert abs(s["joint_space"]) < 0.15 and abs(s["time_order"]) < 0.1 and abs(s["temperature"]) < 0.02
+    assert s["noise_share"] == pytest.approx(0.01**2 / 0.3**2, rel=0.1)
+    smooth = lambda q, t, rng: 0.5 * np.stack([np.sin(q[:, 1]), np.cos(q[:, 2]), np.sin(q[:, 1] + q[:, 2])], -1) \
+        + rng.normal(0, 0.05, (len(q), 3))  # noqa: E731
+    arm, data = _fake_arm_and_poses(smooth)
+    assert ra.residual_structure(arm, data)["joint_space"] > 0.5
+    thermal = lambda q, t, rng: np.outer(t - t.mean(), [1.0, -0.5, 0.2]) + rng.normal(0, 0.02, (len(q), 3))  # noqa: E731
+    arm, data = _fake_arm_and_poses(thermal)
+    s = ra.residual_structure(arm, data)
+    assert s["temperature"] > 0.8 and s["time_order"] > 0.5  # temperature rises with time here
+    assert s["lag1_autocorrelation"] > 0.5
