@@ -278,3 +278,21 @@ def test_dataset_rejects_incomplete_or_mixed_full_pose_groups(tmp_path):
                     + "\n")
     with pytest.raises(DatasetError, match=r"data row 1 \(file line 2\), column 'sy_mm'.*must be positive"):
         read_dataset(path, n_parameters=0)
+
+
+@pytest.mark.parametrize("mangle, needle", [
+    (lambda lines: lines[:7] + [lines[7].replace(";", ";x", 15)[: len(lines[7])]] + lines[8:], "data row 7 (file line 8)"),
+    (lambda lines: [lines[0].replace("measurement_y;", "measurement_Y;", 1)] + lines[1:],
+     "'measurement_y' (did you mean 'measurement_Y'?) not in the header"),
+    (lambda lines: [lines[0]] + [line.replace(",", ".") for line in lines[1:]], "decimal point"),
+    (lambda lines: lines[:100] + [lines[100].rsplit(";", 1)[0]] + lines[101:], "data row 100 (file line 101) has 25 fields"),
+])
+def test_a_mangled_ur10_file_is_rejected_with_a_named_error(tmp_path, mangle, needle):
+    lines = SERIES_D.read_text().splitlines()
+    path = tmp_path / "mangled.csv"
+    path.write_text("\n".join(mangle(lines)) + "\n")
+    assert main(["import", str(path), "--mapping", str(MAPPING), "--out", str(tmp_path / "out")]) == 2
+    with pytest.raises(ImportFileError) as info:
+        import_measurements(path, read_mapping(MAPPING))
+    assert str(path) in str(info.value) and needle in str(info.value), str(info.value)
+    assert not (tmp_path / "out").exists()

@@ -351,3 +351,11 @@ def load_robot(robot) -> Robot:
 def rs10n() -> Robot:
     """The Kawasaki RS10N exactly as in the memoir's Table 2 (modified DH)."""
     return load_robot("rs10n")
+
+
+def ur10() -> Robot:
+    """The Universal Robots UR10 (CB3), the manufacturer's standard-DH table (see its ``source``).
+
+    Its probe point is that of the shipped real-arm dataset (``data/real/ur10-landgraf2021``).
+    """
+    return load_robot("ur10")
