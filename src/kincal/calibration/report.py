@@ -288,8 +288,10 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
             lines.append(f"| {set_name} | {labels[model]} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
                          f"{_fmt(stats['max'])} |")
     lines.append("")
+    if oe.get("note"):
+        lines += [f"Note: {oe['note']}.", ""]
     fp = getattr(arm, "full_pose", None)
-    if fp:
+    if fp and fp.get("used"):
         vc = fp["variance_components"]
         gained = ", ".join(fp["identifiable_only_with_orientations"]) or "none"
         lines += ["## Full-pose identification", "",

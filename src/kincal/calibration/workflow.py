@@ -741,6 +741,11 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         if validation is not None and validation.orientations is not None:
             sets["validation"] = validation
         orientation_errors = fp.evaluate_orientations(models, sets, "identification", known, joints_for)
+        if not use_full_pose:
+            why = "orientation=off" if method == "lm" else f"full-pose identification is lm only, not {method}"
+            orientation_errors["note"] = (f"the data have orientations but the identification used positions only "
+                                          f"({why})")
+            say(f"note: {orientation_errors['note']}")
     stage("done")
     timings.pop("done")
     return ArmCalibration(
