@@ -109,7 +109,7 @@ def parse_groups(groups) -> tuple[str, ...]:
     items = [g for g in items if g]
     unknown = [g for g in items if g not in GROUP_ALIASES]
     if unknown or not items:
-        raise ValueError(f"unknown parameter group(s) {unknown or items!r}; choose from dh, smr (alias tool), base")
+        raise ValueError(f"unknown parameter group(s) {unknown or items!r}; choose from dh, smr (alias tool), base, compliance")
     mapped = [GROUP_ALIASES[g] for g in items]
     if len(set(mapped)) != len(mapped):
         raise ValueError(f"parameter group repeated in {items!r} (tool is smr)")
