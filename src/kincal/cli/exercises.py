@@ -1,11 +1,15 @@
-"""``kincal exercises``: list the course exercises and check a student's notebook."""
+"""``kincal exercises``: list the course exercises, check a student's notebook, grade a class."""
 
 from __future__ import annotations
 
 import argparse
+import time
 from pathlib import Path
 
 from kincal.cli import EXIT_FAILURE, CommandError
+
+#: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
+CHAPTERS = [1, 2, 3, 4, 5, 6, 7]
 
 
 def add_parser(subparsers) -> None:
@@ -15,17 +19,42 @@ def add_parser(subparsers) -> None:
         description="Course exercises with automatic checks. 'kincal exercises list' shows every exercise, "
         "its student notebook and the function to write; 'kincal exercises check FILE' executes a student "
         "notebook (cells tagged 'check' and 'open' excepted) or a Python file, and runs the checker of every "
-        "exercise it defines. Exit code 0 when all pass, 1 otherwise.",
+        "exercise it defines. Exit code 0 when all pass, 1 otherwise. 'kincal exercises grade FOLDER --out "
+        "grades.csv' grades a folder of student notebooks, each in its own sandboxed process.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     listing = actions.add_parser("list", help="list the exercises")
-    listing.add_argument("--chapter", type=int, choices=[1, 2, 3, 4], help="only this chapter")
+    listing.add_argument("--chapter", type=int, choices=CHAPTERS, help="only this chapter")
     listing.set_defaults(func=run_list)
     checking = actions.add_parser("check", help="check the functions of a student notebook or Python file")
     checking.add_argument("files", nargs="+", type=Path, metavar="FILE", help=".ipynb notebook or .py file")
     checking.add_argument("--seed", type=int, help="seed of the test inputs (default: the notebook's seed)")
     checking.set_defaults(func=run_check)
+    grading = actions.add_parser(
+        "grade", help="grade a folder of student notebooks (one per student) into a CSV grade sheet",
+        description="Check every notebook (*.ipynb) of FOLDER, one per student (the student is the file name "
+        "without .ipynb). Only the notebooks' definitions (imports, functions, classes, literal constants) are "
+        "executed, never their other cells, each notebook in its own process with a time limit per check and a "
+        "memory limit; a crash, an infinite loop or a huge allocation is reported for that student and the "
+        "others are graded. Writes one row per student and exercise (student, exercise, passed, diagnosis, "
+        "seconds, kind, file, details) to --out and a per-exercise summary to --summary, and prints the summary. "
+        "Exit code 0 when graded (even if students failed), 2 for bad input, 1 if the grader itself failed.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    grading.add_argument("folder", type=Path, metavar="FOLDER", help="folder holding the students' notebooks")
+    grading.add_argument("--out", type=Path, required=True, help="grade sheet to write (CSV)")
+    grading.add_argument("--summary", type=Path,
+                         help="per-exercise summary to write (CSV); default: OUT with '-summary' before the suffix")
+    grading.add_argument("--chapter", type=int, action="append", choices=CHAPTERS,
+                         help="grade this chapter's exercises (repeatable); default: every chapter a notebook attempts")
+    grading.add_argument("--seed", type=int, default=0, help="seed of the test inputs (the same for every student)")
+    grading.add_argument("--time-limit", type=float, default=60.0, help="wall-clock limit of each check [s]")
+    grading.add_argument("--memory-limit", default="2GiB",
+                         help="address-space limit of each checking process (e.g. 1GiB, 512MiB); includes the "
+                              "interpreter and numpy, about 0.3 GiB")
+    grading.add_argument("--jobs", type=int, default=1, help="notebooks checked at once")
+    grading.add_argument("--force", action="store_true", help="replace existing output files")
+    grading.set_defaults(func=run_grade)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
@@ -56,3 +85,72 @@ def run_check(args) -> int:
             print(f"{path}: no exercise functions found (expected one of the names 'kincal exercises list' shows)")
         ok = ok and report.passed
     return 0 if ok else EXIT_FAILURE
+
+
+def _summary_path(out: Path) -> Path:
+    return out.with_name(f"{out.stem}-summary{out.suffix or '.csv'}")
+
+
+def run_grade(args) -> int:
+    from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, find_submissions,
+                                          format_bytes, grade_folder, parse_memory, summarise, write_csv)
+
+    folder = args.folder
+    if not folder.exists():
+        raise CommandError(f"{folder}: no such folder")
+    if not folder.is_dir():
+        raise CommandError(f"{folder}: not a folder (give the folder that holds the students' notebooks)")
+    submissions = find_submissions(folder)
+    if not submissions:
+        raise CommandError(f"{folder}: no notebooks (*.ipynb) to grade")
+    if args.jobs < 1:
+        raise CommandError(f"--jobs must be at least 1, got {args.jobs}")
+    if not args.time_limit > 0:
+        raise CommandError(f"--time-limit must be a positive number of seconds, got {args.time_limit}")
+    try:
+        memory_bytes = parse_memory(args.memory_limit)
+    except ValueError as exc:
+        raise CommandError(f"--memory-limit: {exc}") from None
+    out = args.out
+    summary = args.summary or _summary_path(out)
+    inputs = {p.resolve() for p in submissions}
+    for label, path in (("--out", out), ("--summary", summary)):
+        if path.resolve() in inputs or (path.suffix == ".ipynb" and path.resolve().parent == folder.resolve()):
+            raise CommandError(f"{label} {path} is one of the notebooks to grade; write the grades elsewhere")
+        if path.exists() and not args.force:
+            raise CommandError(f"{label} {path} already exists (use --force to replace it)")
+        if path.is_dir():
+            raise CommandError(f"{label} {path} is a folder; give a file name such as grades.csv")
+        if not path.parent.is_dir():
+            raise CommandError(f"{label} {path}: the folder {path.parent} does not exist")
+    if out.resolve() == summary.resolve():
+        raise CommandError(f"--out and --summary are the same file ({out})")
+
+    print(f"grading {len(submissions)} notebook(s) in {folder} — seed {args.seed}, {args.time_limit:g} s per check, "
+          f"{format_bytes(memory_bytes)} per process, {args.jobs} at once")
+
+    def progress(path, outcome):
+        results = outcome["results"].values()
+        state = (f"unreadable — {outcome['unreadable']}" if outcome["unreadable"] else
+                 f"{sum(r['passed'] for r in results)} of {len(results)} checked exercise(s) pass")
+        print(f"  {path.name}: {state}", flush=True)
+
+    start = time.monotonic()
+    try:
+        rows = grade_folder(folder, chapters=args.chapter, seed=args.seed, time_limit=args.time_limit,
+                            memory_bytes=memory_bytes, jobs=args.jobs, progress=progress)
+    except GradingError as exc:
+        raise CommandError(str(exc), EXIT_FAILURE) from None
+    elapsed = time.monotonic() - start
+    table = summarise(rows)
+    write_csv(out, rows, GRADE_COLUMNS)
+    write_csv(summary, table, SUMMARY_COLUMNS)
+    students = len({r.student for r in rows})
+    print(f"\n{students} student(s), {len(rows)} row(s) in {elapsed:.1f} s. Per exercise:")
+    width = max([len(r["exercise"]) for r in table] + [8])
+    print(f"  {'exercise':{width}s}  passed  most common diagnosis among the failures")
+    for r in table:
+        common = f"{r['most_common_diagnosis']} ({r['most_common_count']})" if r["failed"] else "—"
+        print(f"  {r['exercise']:{width}s}  {r['passed']:>2d}/{r['students']:<3d}  {common}")
+    print(f"wrote {out} and {summary}")
+    return 0

@@ -60,6 +60,39 @@ FACTOR_HINTS = (
     (0.5, "it is exactly half the expected one: a factor 2 missing"),
 )
 
+#: Short names of the factors above, for a grade sheet's diagnosis column.
+FACTOR_NAMES = {
+    -1.0: "sign flipped",
+    180.0 / math.pi: "degrees where radians are expected (x 57.3)",
+    math.pi / 180.0: "radians converted twice, or per degree (x 1/57.3)",
+    1000.0: "unit mix-up (x 1000)",
+    1e-3: "unit mix-up (x 1/1000)",
+    2.0: "a factor 2 too many",
+    0.5: "a factor 2 missing",
+}
+
+#: Short diagnosis of each kind of failure (see :attr:`CheckResult.diagnosis`).
+KIND_NAMES = {
+    "passed": "passed",
+    "not-implemented": "not implemented yet",
+    "exception": "raised an exception",
+    "none": "returned None (missing return?)",
+    "type": "wrong type",
+    "shape": "wrong shape",
+    "transpose": "looks transposed",
+    "nan": "non-finite values (NaN or inf)",
+    "value": "wrong values",
+    "factor": "off by a constant factor",
+    "mistake": "a known mistake",
+    "mutation": "modified an input in place",
+    "style": "formed an explicit inverse",
+    "missing": "function missing",
+    "memory": "out of memory",
+    "timeout": "time limit exceeded",
+    "crash": "crashed",
+    "unreadable": "unreadable notebook",
+}
+
 
 class ExerciseFailure(AssertionError):
     """Raised by :meth:`CheckResult.assert_passes` when a check fails."""
@@ -105,11 +138,14 @@ class Case:
 class Mistake:
     """A known wrong answer: if the student's output matches ``function``'s, say ``message``.
 
-    ``function`` takes the same arguments as the function under test.
+    ``function`` takes the same arguments as the function under test;
+    ``name`` is a short label for grade sheets ("standard DH instead of
+    modified"), by default the first sentence of ``message``.
     """
 
     function: Callable
     message: str
+    name: str = ""
 
 
 @dataclass
@@ -128,12 +164,17 @@ class CheckResult:
     kind : str
         ``"passed"``, ``"not-implemented"``, ``"exception"``, ``"none"``,
         ``"type"``, ``"shape"``, ``"transpose"``, ``"nan"``, ``"value"``,
-        ``"factor"``, ``"mistake"``, ``"mutation"``, ``"style"``.
+        ``"factor"``, ``"mistake"``, ``"mutation"``, ``"style"``, ``"memory"``
+        (a ``MemoryError``); the grader adds ``"missing"``, ``"timeout"``,
+        ``"crash"`` and ``"unreadable"`` (:mod:`kincal.exercises.grading`).
     case : Case or None
         The failing case: ``your_function(*result.case.args, **result.case.kwargs)``
         reproduces it.
     expected, got : object
         The reference output and the student's output on the failing case.
+    detail : str
+        Short specifics of the diagnosis (the mistake's name, the factor, the
+        exception type); see :attr:`diagnosis`.
     """
 
     name: str
@@ -145,6 +186,19 @@ class CheckResult:
     case: Case | None = None
     expected: Any = None
     got: Any = None
+    detail: str = ""
+
+    @property
+    def diagnosis(self) -> str:
+        """One short line for a grade sheet: ``"passed"``, ``"not implemented yet"``,
+        ``"mistake: standard DH instead of modified"``, ``"off by a constant factor: sign flipped"`` …
+
+        Equal mistakes of different students give equal lines, so they can be counted.
+        """
+        text = KIND_NAMES.get(self.kind, self.kind)
+        if self.kind == "mistake" and self.detail:
+            return f"mistake: {self.detail}"
+        return f"{text}: {self.detail}" if self.detail else text
 
     def __bool__(self) -> bool:
         return self.passed
@@ -215,6 +269,7 @@ def _index(idx) -> str:
 class _Diff:
     kind: str
     message: str
+    short: str = ""
 
 
 def _as_array(value, what: str):
@@ -327,7 +382,7 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
     if c is not None:
         for factor, hint in FACTOR_HINTS:
             if math.isclose(c, factor, rel_tol=1e-4):
-                return _Diff("factor", f"{what} is off: {hint}. {where}.")
+                return _Diff("factor", f"{what} is off: {hint}. {where}.", FACTOR_NAMES[factor])
     elif arr.ndim and n_bad < arr.size:
         # Only some entries are off: are they all off by the same factor (e.g. the lengths in m, not mm)?
         off = excess > 0
@@ -337,7 +392,7 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
                 if np.allclose(ratios, factor, rtol=1e-4):
                     indexes = ", ".join(_index(i) for i in np.argwhere(off)[:6]) + (" …" if n_bad > 6 else "")
                     return _Diff("factor", f"{what} is off in {n_bad} of {arr.size} entries ({indexes}), and in "
-                                           f"those {hint}. {where}.")
+                                           f"those {hint}. {where}.", FACTOR_NAMES[factor] + " in some entries")
     message = f"{what} does not match. {where}{count}. {tolerance}"
     if c is not None and abs(c) > 0:
         message += f" Your result is {c:.6g} times the expected one everywhere: a missing constant factor?"
@@ -365,6 +420,12 @@ def _strip_comments(source: str) -> str:
         out.append(line.split("#", 1)[0])
     text = "\n".join(out)
     return re.sub(r'("""|\'\'\')(.*?)\1', "", text, flags=re.S)
+
+
+def _first_sentence(text: str, limit: int = 100) -> str:
+    """The first sentence of a message, at most ``limit`` characters."""
+    sentence = re.split(r"(?<=[.:;])\s", text.strip(), maxsplit=1)[0].rstrip(".:;")
+    return sentence if len(sentence) <= limit else sentence[: limit - 1].rstrip() + "…"
 
 
 def _parameter_names(function) -> list[str]:
@@ -450,7 +511,7 @@ def check(
     if parameter_names is None:
         parameter_names = _parameter_names(reference if reference is not None else student_function)
 
-    def fail(k, kind, message, case=None, expected=None, got=None):
+    def fail(k, kind, message, case=None, expected=None, got=None, detail=""):
         if kind in hints:
             message += "\nHint: " + hints[kind]
         if case is not None and kind != "not-implemented":
@@ -458,7 +519,8 @@ def check(
             own = getattr(student_function, "__name__", name)
             message += (f"\nTo reproduce: {name if own == '<lambda>' else own}(*result.case.args, "
                         "**result.case.kwargs) where `result` is what this checker returned.")
-        return CheckResult(name, False, k, n, message=message, kind=kind, case=case, expected=expected, got=got)
+        return CheckResult(name, False, k, n, message=message, kind=kind, case=case, expected=expected, got=got,
+                           detail=detail)
 
     if forbid_inverse:
         source = _code_of(student_function)
@@ -478,7 +540,9 @@ def check(
                         "`raise NotImplementedError(...)` line with your implementation, run that cell, "
                         "then run this check again.", case)
         except Exception as exc:  # the student's bug, reported with the inputs that caused it
-            return fail(k, "exception", f"Your function raised {type(exc).__name__}: {exc}", case)
+            kind = "memory" if isinstance(exc, MemoryError) else "exception"
+            return fail(k, kind, f"Your function raised {type(exc).__name__}: {exc}", case,
+                        detail=type(exc).__name__)
         if not (_same(args, case.args) and _same(kwargs, case.kwargs)):
             return fail(k, "mutation", "Your function modified one of its input arrays in place. Work on a copy "
                                        "(x = x.copy()) or build new arrays (x = x + ..., not x += ...).",
@@ -491,8 +555,9 @@ def check(
                 except Exception:
                     continue
                 if compare(got, wrong, rtol=max(rtol, 1e-9), atol=atol, output_names=output_names) is None:
-                    return fail(k, "mistake", mistake.message + "\n(" + diff.message + ")", case, expected, got)
-            return fail(k, diff.kind, diff.message, case, expected, got)
+                    return fail(k, "mistake", mistake.message + "\n(" + diff.message + ")", case, expected, got,
+                                detail=mistake.name or _first_sentence(mistake.message))
+            return fail(k, diff.kind, diff.message, case, expected, got, detail=diff.short)
         if validate is not None:
             problem = validate(got, case)
             if problem:
