@@ -411,7 +411,10 @@ def _rows_for(path: Path, outcome: dict, wanted: list[str]) -> list[GradeRow]:
 
 
 def summarise(rows: list[GradeRow]) -> list[dict]:
-    """Per exercise: students, passed, failed, pass rate and the most common diagnosis among the failures."""
+    """Per exercise: students, passed, failed, pass rate and the most common diagnosis among the failures.
+
+    Ties between diagnoses are broken alphabetically, so the summary does not depend on the order of the rows.
+    """
     by_exercise: dict[str, list[GradeRow]] = {}
     for row in rows:
         by_exercise.setdefault(row.exercise, []).append(row)
@@ -419,7 +422,8 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
     for name, group in by_exercise.items():
         n_passed = sum(r.passed for r in group)
         failures = Counter(r.diagnosis for r in group if not r.passed)
-        common, count = failures.most_common(1)[0] if failures else ("", 0)
+        # most frequent first; among equally frequent diagnoses, the alphabetically first (deterministic)
+        common, count = min(failures.items(), key=lambda kv: (-kv[1], kv[0])) if failures else ("", 0)
         exercise = EXERCISES.get(name)
         out.append({"exercise": name, "chapter": exercise.chapter if exercise else "", "students": len(group),
                     "passed": n_passed, "failed": len(group) - n_passed,

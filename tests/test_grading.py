@@ -1,0 +1,261 @@
+"""Grading a class: ``kincal exercises grade FOLDER --out grades.csv``, as a teacher runs it.
+
+The class folder holds a correct, a wrong, a stub, a crashing, a looping, a
+memory-hungry and a malformed submission; every one is graded, with the right
+row, within the limits (10 s and 1 GiB here), and nothing but the notebooks'
+definitions is executed.
+"""
+
+from __future__ import annotations
+
+import csv
+import inspect
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from kincal.cli import main
+from kincal.exercises import NOTEBOOKS, exercises_for, solutions
+from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, parse_memory, summarise
+from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
+
+ROOT = Path(__file__).resolve().parents[1]
+TEMPLATE = ROOT / "exercises" / NOTEBOOKS[1]
+NAMES = [e.function for e in exercises_for(1)]  # craig_link_transform, standard_dh_transform, jacobian_columns
+TIME_LIMIT, MEMORY = 10.0, "1GiB"
+
+
+def submission(path: Path, replace=None, extra_cells=()) -> Path:
+    """The chapter 1 student notebook with every stub replaced by the solution, or by ``replace[name]``.
+
+    ``replace[name] = None`` keeps the stub.
+    """
+    notebook = json.loads(TEMPLATE.read_text(encoding="utf-8"))
+    replace = replace or {}
+    for cell in notebook["cells"]:
+        if "exercise" in cell["metadata"].get("tags", []):
+            name = next(n for n in NAMES if f"def {n}(" in "".join(cell["source"]))
+            if name in replace and replace[name] is None:
+                continue
+            cell["source"] = replace.get(name) or inspect.getsource(getattr(solutions, name))
+    for source in extra_cells:
+        notebook["cells"].append({"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [],
+                                  "source": source})
+    path.write_text(json.dumps(notebook), encoding="utf-8")
+    return path
+
+
+WRONG = ("def craig_link_transform(alpha, a, theta, d):\n"
+         "    import numpy as np\n"
+         "    ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)\n"
+         "    # the standard DH matrix, not Craig's\n"
+         "    return np.array([[ct, -st * ca, st * sa, a * ct], [st, ct * ca, -ct * sa, a * st],\n"
+         "                     [0, sa, ca, d], [0, 0, 0, 1.0]])\n")
+CRASH = ("def standard_dh_transform(theta, d, a, alpha):\n"
+         "    import ctypes\n"
+         "    return ctypes.string_at(0)  # reads address 0: a segmentation fault\n")
+LOOP = ("def craig_link_transform(alpha, a, theta, d):\n"
+        "    while True:\n"
+        "        pass\n")
+HUNGRY = ("def jacobian_columns(frames, p, i):\n"
+          "    import numpy as np\n"
+          "    scratch = np.ones(10**11)  # 800 GB\n"
+          "    return scratch[:3], scratch[:3]\n")
+
+
+@pytest.fixture(scope="module")
+def graded(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("class")
+    side_effect = folder.parent / "side-effect.txt"
+    # Cells a grader must not run: a loop at top level, a file written at top level.
+    noise = ["while True:\n    pass\n", f"open({str(side_effect)!r}, 'w').write('ran')\n", "print('hello')\n"]
+    submission(folder / "ana_correct.ipynb", extra_cells=noise)
+    submission(folder / "ben_wrong.ipynb", {"craig_link_transform": WRONG})
+    submission(folder / "cleo_stub.ipynb", {name: None for name in NAMES})
+    submission(folder / "cid_stub.ipynb", {name: None for name in NAMES})
+    submission(folder / "dan_crash.ipynb", {"standard_dh_transform": CRASH})
+    submission(folder / "eve_loop.ipynb", {"craig_link_transform": LOOP})
+    submission(folder / "fay_memory.ipynb", {"jacobian_columns": HUNGRY})
+    (folder / "gus_malformed.ipynb").write_text("{this is not json", encoding="utf-8")
+    (folder / "hal_not_a_notebook.ipynb").write_text('{"nbformat": 4}', encoding="utf-8")
+    (folder / "readme.txt").write_text("not a submission", encoding="utf-8")
+    rows = grade_folder(folder, time_limit=TIME_LIMIT, memory_bytes=parse_memory(MEMORY), jobs=2)
+    return folder, side_effect, {(r.student, r.exercise): r for r in rows}, rows
+
+
+def test_every_submission_gets_one_row_per_exercise(graded):
+    folder, _, by_key, rows = graded
+    students = [p.stem for p in find_submissions(folder)]
+    assert len(students) == 9 and "readme" not in students
+    assert [(r.student, r.exercise) for r in rows] == [(s, n) for s in students for n in NAMES]
+
+
+def test_correct_submission_passes_and_its_other_cells_never_run(graded):
+    _, side_effect, by_key, _ = graded
+    for name in NAMES:
+        row = by_key["ana_correct", name]
+        assert row.passed and row.kind == "passed" and row.diagnosis == "passed", row
+        assert row.seconds < TIME_LIMIT
+    assert not side_effect.exists(), "a top-level cell of the notebook was executed"
+
+
+def test_wrong_submission_is_diagnosed_by_name(graded):
+    _, _, by_key, _ = graded
+    row = by_key["ben_wrong", "craig_link_transform"]
+    assert not row.passed and row.kind == "mistake"
+    assert row.diagnosis.startswith("mistake: You wrote the standard (distal) DH transform")
+    assert "Test case" in row.details and "To reproduce" in row.details
+    assert by_key["ben_wrong", "standard_dh_transform"].passed and by_key["ben_wrong", "jacobian_columns"].passed
+
+
+def test_stub_is_not_implemented_yet(graded):
+    _, _, by_key, _ = graded
+    for name in NAMES:
+        row = by_key["cid_stub", name]
+        assert not row.passed and row.kind == "not-implemented" and row.diagnosis == "not implemented yet"
+
+
+def test_crash_is_reported_for_that_exercise_and_the_rest_is_graded(graded):
+    _, _, by_key, _ = graded
+    row = by_key["dan_crash", "standard_dh_transform"]
+    assert not row.passed and row.kind == "crash"
+    assert row.diagnosis == "crashed (killed by SIGSEGV (segmentation fault))"
+    assert "standard_dh_transform" in row.details and "dan_crash.ipynb cell" in row.details
+    assert by_key["dan_crash", "craig_link_transform"].passed and by_key["dan_crash", "jacobian_columns"].passed
+
+
+def test_infinite_loop_is_stopped_at_the_time_limit(graded):
+    _, _, by_key, _ = graded
+    row = by_key["eve_loop", "craig_link_transform"]
+    assert not row.passed and row.kind == "timeout" and row.diagnosis == "time limit exceeded (10 s)"
+    assert TIME_LIMIT <= row.seconds < TIME_LIMIT + 30
+    assert by_key["eve_loop", "standard_dh_transform"].passed and by_key["eve_loop", "jacobian_columns"].passed
+
+
+def test_huge_allocation_hits_the_memory_limit(graded):
+    _, _, by_key, _ = graded
+    row = by_key["fay_memory", "jacobian_columns"]
+    assert not row.passed and row.kind == "memory" and row.diagnosis == "memory limit exceeded (1 GiB)"
+    assert "MemoryError" in row.details
+    assert by_key["fay_memory", "craig_link_transform"].passed
+
+
+def test_malformed_files_are_rows_with_a_clear_diagnosis(graded):
+    _, _, by_key, _ = graded
+    for name in NAMES:
+        row = by_key["gus_malformed", name]
+        assert not row.passed and row.kind == "unreadable" and row.diagnosis == "unreadable notebook: not JSON"
+        assert "gus_malformed.ipynb: not JSON" in row.details and "line 1 column 2" in row.details
+        row = by_key["hal_not_a_notebook", name]
+        assert row.diagnosis == "unreadable notebook: JSON but not a notebook" and "no 'cells' list" in row.details
+
+
+def test_summary_counts_passes_and_the_most_common_failure(graded):
+    _, _, _, rows = graded
+    table = {r["exercise"]: r for r in summarise(rows)}
+    craig = table["craig_link_transform"]
+    # passed: correct, crash, memory; failed: wrong, two stubs, loop, two malformed
+    assert (craig["students"], craig["passed"], craig["failed"]) == (9, 3, 6)
+    assert (craig["most_common_diagnosis"], craig["most_common_count"]) == ("not implemented yet", 2)
+    assert table["jacobian_columns"]["passed"] == 4 and table["jacobian_columns"]["pass_rate"] == round(4 / 9, 3)
+
+
+# --------------------------------------------------------------------------- the definitions only
+
+
+def test_only_definitions_are_kept(tmp_path):
+    path = tmp_path / "nb.ipynb"
+    submission(path, extra_cells=["x = compute()\nTOL = 1e-9\nfor i in range(3):\n    print(i)\n",
+                                  "%matplotlib inline\nimport math\ndef helper(v):\n    return math.sqrt(v) + TOL\n",
+                                  "def broken(:\n    pass\n"])
+    definitions = extract_definitions(path)
+    assert {"craig_link_transform", "standard_dh_transform", "jacobian_columns", "helper"} <= definitions.defined_names
+    assert definitions.dropped >= 4  # the check calls, x = compute(), the for loop, ...
+    assert any("syntax error" in w for w in definitions.warnings)
+    namespace, errors = execute_definitions(definitions)
+    assert not errors and "x" not in namespace and namespace["helper"](4.0) == pytest.approx(2.0 + 1e-9)
+    assert inspect.getsource(namespace["helper"]).startswith("def helper")
+
+
+def test_unreadable_files_raise_a_submission_error(tmp_path):
+    binary = tmp_path / "b.ipynb"
+    binary.write_bytes(b"\xff\xfe\x00binary")
+    with pytest.raises(SubmissionError, match="b.ipynb: not a text file") as info:
+        extract_definitions(binary)
+    assert info.value.reason == "not UTF-8 text"
+    listing = tmp_path / "l.ipynb"
+    listing.write_text("[1, 2]", encoding="utf-8")
+    with pytest.raises(SubmissionError, match="not a Jupyter notebook"):
+        extract_definitions(listing)
+
+
+@pytest.mark.parametrize("text, expected", [("1GiB", 1024**3), ("512MiB", 512 * 1024**2), ("2G", 2 * 1024**3),
+                                            ("1500MB", 1_500_000_000), ("4096", 4096)])
+def test_parse_memory(text, expected):
+    assert parse_memory(text) == expected
+
+
+@pytest.mark.parametrize("text", ["lots", "-1GiB", "1XB", ""])
+def test_parse_memory_refuses_nonsense(text):
+    with pytest.raises(ValueError, match="memory limit"):
+        parse_memory(text)
+
+
+# --------------------------------------------------------------------------- the command line
+
+
+def test_cli_from_another_folder_with_relative_paths(tmp_path, monkeypatch, capsys):
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "zoe.ipynb")
+    submission(folder / "yan.ipynb", {"craig_link_transform": WRONG})
+    monkeypatch.chdir(tmp_path)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert main(["exercises", "grade", "class", "--out", "class/grades.csv", "--jobs", "2",
+                 "--time-limit", "30", "--memory-limit", "1GiB"]) == 0
+    out = capsys.readouterr().out
+    assert "grading 2 notebook(s)" in out and "craig_link_transform" in out and "1/2" in out
+    assert "wrote class/grades.csv and class/grades-summary.csv" in out
+    with open(folder / "grades.csv", newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    assert tuple(rows[0]) == GRADE_COLUMNS
+    assert [(r["student"], r["exercise"], r["passed"]) for r in rows] == (
+        [("yan", n, str(n != "craig_link_transform")) for n in NAMES] + [("zoe", n, "True") for n in NAMES])
+    with open(folder / "grades-summary.csv", newline="", encoding="utf-8") as handle:
+        summary = {r["exercise"]: r for r in csv.DictReader(handle)}
+    assert summary["craig_link_transform"]["passed"] == "1" and summary["craig_link_transform"]["failed"] == "1"
+    assert summary["craig_link_transform"]["most_common_diagnosis"].startswith("mistake: You wrote the standard")
+    assert {p.name: p.read_bytes() for p in folder.iterdir() if p.suffix == ".ipynb"} == before
+    assert not [p for p in folder.iterdir() if p.name.startswith(".")], "a temporary file was left behind"
+
+    # an existing output is refused without --force, and left as it was
+    sheet = (folder / "grades.csv").read_bytes()
+    assert main(["exercises", "grade", "class", "--out", "class/grades.csv"]) == 2
+    assert "already exists (use --force" in capsys.readouterr().err
+    assert (folder / "grades.csv").read_bytes() == sheet
+    assert main(["exercises", "grade", "class", "--out", "class/grades.csv", "--force", "--chapter", "1"]) == 0
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("arguments, message", [
+    (["missing", "--out", "g.csv"], "missing: no such folder"),
+    (["empty", "--out", "g.csv"], "no notebooks (*.ipynb) to grade"),
+    (["class", "--out", "class/zoe.ipynb", "--force"], "is one of the notebooks to grade"),
+    (["class", "--out", "class/new.ipynb"], "is one of the notebooks to grade"),
+    (["class", "--out", "nowhere/g.csv"], "does not exist"),
+    (["class", "--out", "g.csv", "--memory-limit", "lots"], "--memory-limit"),
+    (["class", "--out", "g.csv", "--jobs", "0"], "--jobs must be at least 1"),
+    (["class", "--out", "g.csv", "--time-limit", "0"], "--time-limit must be a positive"),
+])
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys, arguments, message):
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "class").mkdir()
+    zoe = submission(tmp_path / "class" / "zoe.ipynb")
+    before = zoe.read_bytes()
+    monkeypatch.chdir(tmp_path)
+    assert main(["exercises", "grade", *arguments]) == 2
+    assert message in capsys.readouterr().err
+    assert zoe.read_bytes() == before
+    assert not (tmp_path / "g.csv").exists() and sorted(os.listdir(tmp_path / "class")) == ["zoe.ipynb"]
