@@ -9,9 +9,16 @@ they differ (:mod:`kincal.exercises.checking`).
 * :mod:`~kincal.exercises.kalman` — chapter 2: gain, Joseph update, EKF update, UKF weights;
 * :mod:`~kincal.exercises.particles` — chapter 3: systematic resampling, ESS, tempering;
 * :mod:`~kincal.exercises.experiments` — chapter 4: Δe statistics, noise-floor ratio;
+* :mod:`~kincal.exercises.identifiability` — chapter 5: null direction, greedy D-optimal poses;
+* :mod:`~kincal.exercises.monte_carlo` — chapter 6: sign test, bootstrap interval;
+* :mod:`~kincal.exercises.real_arm` — calibrating a real arm (own arm, UR10): base registration,
+  identifiable set, alarms;
 * :mod:`~kincal.exercises.solutions` — reference solutions;
 * :mod:`~kincal.exercises.notebook` — running the checks of a student notebook
-  (``kincal exercises check FILE``).
+  (``kincal exercises check FILE``);
+* :mod:`~kincal.exercises.grading` — grading a folder of notebooks
+  (``kincal exercises grade FOLDER``), with :mod:`~kincal.exercises.submission`
+  (the definitions only) and :mod:`~kincal.exercises.sandbox` (the checking process).
 """
 
 from kincal.exercises.checking import Case, CheckResult, ExerciseFailure, Mistake, check
@@ -21,6 +28,9 @@ from kincal.exercises import dh  # noqa: E402,F401
 from kincal.exercises import kalman  # noqa: E402,F401
 from kincal.exercises import particles  # noqa: E402,F401
 from kincal.exercises import experiments  # noqa: E402,F401
+from kincal.exercises import identifiability  # noqa: E402,F401
+from kincal.exercises import monte_carlo  # noqa: E402,F401
+from kincal.exercises import real_arm  # noqa: E402,F401
 
 __all__ = ["Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
            "exercises_for"]

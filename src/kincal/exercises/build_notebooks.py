@@ -34,7 +34,10 @@ def stub(name: str) -> str:
     return f'def {name}{sig}:\n    """{doc_lines.lstrip()}\n    """\n    raise NotImplementedError("{name}: replace this line with your code")\n'
 
 TITLES = {1: ("Chapter 1 — DH modelling", "01_dh"), 2: ("Chapter 2 — Kalman filters", "02_kalman"),
-          3: ("Chapter 3 — Particle filters", "03_particles"), 4: ("Chapter 4 — The RS10N experiments", "04_experiments")}
+          3: ("Chapter 3 — Particle filters", "03_particles"), 4: ("Chapter 4 — The RS10N experiments", "04_experiments"),
+          5: ("Chapter 5 — Identifiability and pose selection", "05_identifiability"),
+          6: ("Chapter 6 — Monte Carlo verdicts", "06_monte_carlo"),
+          7: ("Calibrating a real arm", "07_real_arm")}
 
 PROSE = {
 "craig_link_transform": """Write the modified (Craig) link transform (III.1) of the memoir's Table 2,
@@ -67,6 +70,28 @@ whole remaining step keeps the ESS above target). You may call your `ess_from_lo
 "noise_floor_ratio": """How far is a calibration from the best any unbiased estimator could do? Compute the
 Cramér–Rao noise floor $\\sqrt{\\operatorname{tr}(\\sum_k J^v_k C J^{v\\top}_k)/M_v}$ with
 $C = (\\sum_k J_k^\\top R^{-1} J_k)^{-1}$, and return observed RMS / floor.""",
+"null_direction": """The stacked identification Jacobian (III.7) of the RS10N has rank 23, not 24: one combination
+of deviations moves no measured point. Return that direction as a unit vector $x$ with $Jx = 0$ (either sign), from
+the SVD of the stacked $3M \\times p$ Jacobian. Then name it: which parameters does it mix, and why?""",
+"greedy_d_optimal": """Choose $n$ informative poses among $N$ candidates, greedily: start from $F = \\delta I$, and at
+each step add the candidate $c$ (not yet chosen) that maximises $\\log\\det(F + A_c^\\top A_c)$, then
+$F \\leftarrow F + A_c^\\top A_c$. Return the indexes in the order picked.""",
+"sign_test": """Two methods calibrated the same $n$ simulated campaigns. Is method `a` better (lower validation RMS)?
+Count the pairs where $a_i < b_i$, drop the ties, and return the exact one-sided p-value
+$P(X \\ge n_\\text{lower})$, $X \\sim \\text{Binomial}(n_\\text{decided}, 1/2)$.""",
+"bootstrap_ratio_interval": """How sure is the median ratio $a/b$ of two methods? A percentile bootstrap 95 % interval:
+resample the pairs with replacement (all indexes at once, `default_rng(seed).integers(0, n, size=(n_boot, n))`),
+take the median of $\\log(a/b)$ of each resample, and return exp of the 2.5 % and 97.5 % quantiles.""",
+"register_base": """A laser tracker measures the SMR in its own frame. Find the rigid transform
+${}^{t}T_{b}$ (rotation $R$, $\\det R = +1$, and translation $t$) that best maps the nominal SMR positions in the
+robot base frame onto the measured ones: $\\min \\sum_k |R\\,a_k + t - b_k|^2$ (Kabsch; Horn; Arun et al.).""",
+"identifiable_mask": """Some parameters cannot be told apart from position measurements (`theta1` and a base
+rotation, `d2` and `d3`…). Choose a minimal identifiable set: scale the columns of the stacked Jacobian to unit norm,
+take its numerical rank $r$ (singular values above `rtol`·$s_\\max$), and keep the first $r$ pivots of a QR
+factorisation with column pivoting. Return a boolean mask.""",
+"calibration_alarms": """A calibration report raises alarms a reader must not miss. Implement the four rules of the
+exercise on the RMS $\\sqrt{\\overline{\\Delta e^2}}$ of the errors (strict inequalities): `worse` (after > before),
+`above_floor` (after > 2 × floor), `overfit` (after > 1.5 × identification), `outliers` (max after > 4 × RMS after).""",
 }
 
 EXTRA = {
@@ -82,6 +107,37 @@ frames, p = joint_frames(robot, q), smr_positions(robot, q)
 frames.shape, p.shape  # (3, 7, 4, 4), (3, 3)
 """, tags=("open",))],
 "ess_from_log_weights": [],
+"null_direction": [code("""
+# Name the direction (not needed for the check): the RS10N's Jacobian at 20 random poses.
+from kincal.identifiability import format_combination
+from kincal.kinematics import identification_jacobian
+from kincal.robot import rs10n
+
+robot = rs10n()
+rng = np.random.default_rng(seed)
+q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(20, 6))
+x = null_direction(identification_jacobian(robot, q))
+print(format_combination(x / x[np.argmax(np.abs(x))], robot.parameter_names, threshold=1e-6))
+""", tags=("open",))],
+"calibration_alarms": [code("""
+# Open part (not run by `kincal exercises check`): the shipped UR5 tracker campaign, with your register_base and
+# calibration_alarms. Run from the exercises/ folder of the repository.
+from kincal.calibration.workflow import calibrate_arm
+from kincal.dataset import read_dataset
+from kincal.kinematics import smr_positions
+from kincal.robot import load_robot
+
+robot = load_robot("../data/examples/ur5.toml")
+ident = read_dataset("../data/examples/ur5-tracker/identification.csv", robot, n_parameters=33)
+valid = read_dataset("../data/examples/ur5-tracker/validation.csv", robot, n_parameters=0)
+T = register_base(smr_positions(robot, ident.joints), ident.positions)  # the nominal arm, registered
+before = np.linalg.norm(smr_positions(robot, valid.joints) @ T[:3, :3].T + T[:3, 3] - valid.positions, axis=1)
+arm = calibrate_arm(robot, ident, method="lm", validation=valid, identify=("dh", "smr", "base"))
+after = np.linalg.norm(smr_positions(arm.calibrated, valid.joints) - valid.positions, axis=1)
+in_ident = np.linalg.norm(smr_positions(arm.calibrated, ident.joints) - ident.positions, axis=1)
+print(f"validation RMS: registered nominal {np.sqrt(np.mean(before**2)):.3f} mm, calibrated {np.sqrt(np.mean(after**2)):.4f} mm")
+calibration_alarms(before, after, in_ident, arm.noise_floor["rms_vs_measured_mm"])
+""", tags=("open",))],
 }
 
 OPEN4 = [md("""

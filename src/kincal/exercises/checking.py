@@ -350,6 +350,10 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
             msg += f" It has the right number of entries ({exp.size}); check how you build or reshape it."
         return _Diff("shape", msg)
     if exp.dtype.kind == "b" or arr.dtype.kind == "b":
+        if exp.ndim == 0:  # np.argwhere of a 0-d array has no entries even where it is True
+            if bool(arr) != bool(exp):
+                return _Diff("value", f"{what} is {bool(arr)!r}, but {bool(exp)!r} is expected.")
+            return None
         bad = np.argwhere(arr != exp)
         if bad.size:
             i = tuple(bad[0])
@@ -463,6 +467,7 @@ def check(
     hints: dict[str, str] | None = None,
     parameter_names: Sequence[str] | None = None,
     output_names: Sequence[str] | None = None,
+    accept: Callable[[Any, Any, Case], tuple | None] | None = None,
 ) -> CheckResult:
     """Call ``student_function`` on every case and compare it with ``reference``.
 
@@ -495,6 +500,11 @@ def check(
         student's).
     output_names : sequence of str, optional
         Names of the outputs when the function returns a tuple ("Wm", "Wc").
+    accept : callable ``(output, expected, case) -> None | (kind, message, detail)``, optional
+        Replaces the comparison with the expected output, for exercises with
+        more than one right answer (a null vector of either sign, any valid
+        identifiable set): returns None for an acceptable output, else the
+        failure.  Known mistakes are still recognised first.
 
     Returns
     -------
@@ -547,7 +557,11 @@ def check(
             return fail(k, "mutation", "Your function modified one of its input arrays in place. Work on a copy "
                                        "(x = x.copy()) or build new arrays (x = x + ..., not x += ...).",
                         case, expected, got)
-        diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
+        if accept is not None:
+            problem = accept(got, expected, case)
+            diff = None if problem is None else _Diff(problem[0], problem[1], problem[2] if len(problem) > 2 else "")
+        else:
+            diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
         if diff is not None:
             for mistake in mistakes:
                 try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
-__all__ = ["EXERCISES", "NOTEBOOKS", "Exercise", "exercise", "exercises_for"]
+__all__ = ["BOOK_CHAPTERS", "EXERCISES", "NOTEBOOKS", "Exercise", "exercise", "exercises_for"]
 
 #: Student notebook of each chapter, in the top-level ``exercises/`` folder.
 NOTEBOOKS = {
@@ -18,6 +18,20 @@ NOTEBOOKS = {
     2: "02_kalman_exercises.ipynb",
     3: "03_particle_exercises.ipynb",
     4: "04_experiments_exercises.ipynb",
+    5: "05_identifiability_exercises.ipynb",
+    6: "06_monte_carlo_exercises.ipynb",
+    7: "07_real_arm_exercises.ipynb",
+}
+
+#: Book chapters (``book/_toc.yml`` entries) each exercise chapter goes with; 7 serves two.
+BOOK_CHAPTERS = {
+    1: ("notebooks/01_dh_modelling",),
+    2: ("notebooks/02_kalman_filters",),
+    3: ("notebooks/03_particle_filters",),
+    4: ("rs10n_experiments", "notebooks/04_rs10n_campaign", "notebooks/04_rs10n_experiments"),
+    5: ("notebooks/05_identifiability",),
+    6: ("notebooks/06_monte_carlo",),
+    7: ("own_arm", "notebooks/07_ur10_real_arm"),
 }
 
 
@@ -30,7 +44,8 @@ class Exercise:
     label : str
         Label of the ``{exercise}`` block in the book (``ex-dh-craig-link``).
     chapter : int
-        Companion chapter (1 DH, 2 Kalman, 3 particles, 4 experiments).
+        Companion chapter (1 DH, 2 Kalman, 3 particles, 4 experiments, 5 identifiability,
+        6 Monte Carlo, 7 calibrating a real arm).
     function : str
         Name of the function the student writes — the contract.
     title : str

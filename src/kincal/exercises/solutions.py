@@ -14,10 +14,19 @@ Units: mm and rad.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
+    "bootstrap_ratio_interval",
+    "calibration_alarms",
     "craig_link_transform",
+    "greedy_d_optimal",
+    "identifiable_mask",
+    "null_direction",
+    "register_base",
+    "sign_test",
     "delta_e_statistics",
     "ekf_update",
     "ess_from_log_weights",
@@ -347,3 +356,210 @@ def noise_floor_ratio(observed_rms, J_ident, J_valid, R):
     Jv = J_valid.reshape(-1, p)  # (3 Mv, p)
     mean_square = np.sum(Jv * np.linalg.solve(F, Jv.T).T) / J_valid.shape[0]
     return float(observed_rms / np.sqrt(mean_square))
+
+
+# --------------------------------------------------------------- chapter 5
+
+
+def null_direction(J):
+    """The unidentifiable direction of an identification Jacobian with one null direction.
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, p)
+        Identification Jacobian (III.7) at M poses [mm/mm, mm/rad], of rank p - 1.
+
+    Returns
+    -------
+    x : ndarray, shape (p,)
+        Unit vector with J x = 0 (either sign): a change of the deviations
+        along x moves no measured point.
+    """
+    p = J.shape[-1]
+    _, _, vt = np.linalg.svd(J.reshape(-1, p))  # rows of vt: right singular vectors, descending
+    return vt[-1]
+
+
+def greedy_d_optimal(blocks, n, ridge):
+    """Greedy D-optimal choice of n poses among N candidates.
+
+    Parameters
+    ----------
+    blocks : ndarray, shape (N, 3, L)
+        Per-pose identification Jacobians A_c of the candidate poses
+        (column-scaled, identifiable coordinates).
+    n : int
+        Number of poses to choose, 1 <= n <= N.
+    ridge : float
+        δ > 0: the information starts at F = δ I, so that log det F is
+        finite before the poses determine every direction.
+
+    Returns
+    -------
+    selected : ndarray of int, shape (n,)
+        Candidate indexes in the order they were picked. Each step picks the
+        candidate not yet selected that maximises log det(F + A_cᵀ A_c), then
+        adds its information: F ← F + A_cᵀ A_c.
+    """
+    L = blocks.shape[-1]
+    info = np.einsum("kia,kib->kab", blocks, blocks)  # A_cᵀ A_c, (N, L, L)
+    F = ridge * np.eye(L)
+    selected = []
+    for _ in range(n):
+        _, logdet = np.linalg.slogdet(F + info)  # every candidate at once
+        logdet[selected] = -np.inf  # each pose at most once
+        best = int(np.argmax(logdet))
+        selected.append(best)
+        F = F + info[best]
+    return np.array(selected)
+
+
+# --------------------------------------------------------------- chapter 6
+
+
+def sign_test(a, b):
+    """Exact one-sided sign test of "a is lower than b" on paired trials.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        Paired values of a metric where lower is better (e.g. the validation
+        RMS [mm] of two methods on the same n simulated campaigns).
+
+    Returns
+    -------
+    n_lower : int
+        Pairs with a < b.
+    n_decided : int
+        Pairs with a != b (ties are dropped).
+    p_value : float
+        P(X >= n_lower) for X ~ Binomial(n_decided, 1/2); 1.0 when n_decided = 0.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    n_lower = int(np.sum(a < b))
+    n_decided = int(np.sum(a != b))
+    tail = sum(math.comb(n_decided, k) for k in range(n_lower, n_decided + 1))
+    return n_lower, n_decided, tail / 2**n_decided
+
+
+def bootstrap_ratio_interval(a, b, n_boot, seed):
+    """Percentile bootstrap 95 % interval of the median ratio a/b over paired trials.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        Paired positive values (e.g. validation RMS [mm] of two methods).
+    n_boot : int
+        Number of bootstrap resamples.
+    seed : int
+        Seed: draw all the resampling indexes at once with
+        np.random.default_rng(seed).integers(0, n, size=(n_boot, n)).
+
+    Returns
+    -------
+    low, high : float
+        exp of the 2.5 % and 97.5 % quantiles (np.quantile) of the medians
+        of log(a/b) over the resamples (pairs drawn with replacement).
+    """
+    log_ratio = np.log(np.asarray(a, dtype=float) / np.asarray(b, dtype=float))
+    n = log_ratio.size
+    index = np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
+    medians = np.median(log_ratio[index], axis=1)  # one median per resample
+    low, high = np.exp(np.quantile(medians, [0.025, 0.975]))
+    return float(low), float(high)
+
+
+# --------------------------------------------------------------- chapter 7
+
+
+def register_base(base_points, tracker_points):
+    """Where is the robot base in the tracker frame? Rigid registration (Kabsch, Horn).
+
+    Parameters
+    ----------
+    base_points : ndarray, shape (M, 3)
+        Nominal SMR positions in the robot base frame [mm], M >= 3, not collinear.
+    tracker_points : ndarray, shape (M, 3)
+        The same SMR positions measured by the tracker, in its frame [mm].
+
+    Returns
+    -------
+    tracker_T_base : ndarray, shape (4, 4)
+        The rotation R (det R = +1) and translation t minimising
+        Σ_k |R base_k + t - tracker_k|², as a homogeneous transform.
+    """
+    mean_a, mean_b = base_points.mean(axis=0), tracker_points.mean(axis=0)
+    H = (base_points - mean_a).T @ (tracker_points - mean_b)  # 3x3 cross-covariance
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])  # a rotation, not a reflection
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = mean_b - R @ mean_a
+    return T
+
+
+def identifiable_mask(J, rtol):
+    """A minimal identifiable parameter set, by QR with column pivoting.
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, p)
+        Identification Jacobian (III.7) [mm/mm, mm/rad].
+    rtol : float
+        Rank tolerance: singular values s_i > rtol * s_max of the
+        column-scaled stacked Jacobian count.
+
+    Returns
+    -------
+    keep : ndarray of bool, shape (p,)
+        True for the parameters to identify: as many as the rank, and their
+        columns independent. Scale each column to unit norm first (mm and
+        rad are not comparable), then keep the first `rank` pivots of
+        scipy.linalg.qr(Js, pivoting=True).
+    """
+    import scipy.linalg
+
+    Js = J.reshape(-1, J.shape[-1])
+    Js = Js / np.linalg.norm(Js, axis=0)
+    s = np.linalg.svd(Js, compute_uv=False)
+    rank = int(np.sum(s > rtol * s[0]))
+    _, _, pivots = scipy.linalg.qr(Js, mode="economic", pivoting=True)
+    keep = np.zeros(J.shape[-1], dtype=bool)
+    keep[pivots[:rank]] = True
+    return keep
+
+
+def calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, floor_rms):
+    """The alarms of a calibration report, by the rules of the exercise.
+
+    Parameters
+    ----------
+    delta_e_before : ndarray, shape (Mv,)
+        Validation position errors Δe of the start model [mm].
+    delta_e_after : ndarray, shape (Mv,)
+        Validation position errors of the calibrated model [mm].
+    delta_e_identification : ndarray, shape (M,)
+        Errors of the calibrated model at the identification poses [mm].
+    floor_rms : float
+        Noise floor of the validation RMS [mm].
+
+    Returns
+    -------
+    alarms : dict of bool
+        With RMS(e) = sqrt(mean(e²)) and strict inequalities:
+        "worse": RMS(after) > RMS(before);
+        "above_floor": RMS(after) > 2 floor_rms;
+        "overfit": RMS(after) > 1.5 RMS(identification);
+        "outliers": max(after) > 4 RMS(after).
+    """
+    def rms(e):
+        return np.sqrt(np.mean(np.square(e)))
+
+    after = rms(delta_e_after)
+    return {
+        "worse": bool(after > rms(delta_e_before)),
+        "above_floor": bool(after > 2.0 * floor_rms),
+        "overfit": bool(after > 1.5 * rms(delta_e_identification)),
+        "outliers": bool(np.max(delta_e_after) > 4.0 * after),
+    }

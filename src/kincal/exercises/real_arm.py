@@ -1,0 +1,280 @@
+"""Checkers for the exercises on calibrating a real arm: base registration, the identifiable set, the alarms.
+
+They go with the chapters *Calibrate your own arm* and the real-arm (UR10)
+chapter.  References: :func:`kincal.registration.register_points`
+(Arun–Huang–Blostein / Kabsch with the reflection fix) for the base frame;
+for the identifiable set any answer is accepted that keeps as many
+parameters as the rank of the column-scaled Jacobian with independent
+columns, as :func:`kincal.identifiability.identifiable_subset` does; the alarm
+rules are the exercise's own (stated in the book page and the solution's
+docstring), independent of the alarms of ``kincal calibrate``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.exercises import solutions
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
+from kincal.exercises.registry import exercise
+from kincal.identifiability import format_combination
+from kincal.model import CalibrationModel
+from kincal.registration import register_points
+from kincal.robot import load_robot, rs10n
+
+__all__ = ["check_calibration_alarms", "check_identifiable_mask", "check_register_base"]
+
+
+def _random_rotation(rng) -> np.ndarray:
+    Q, R = np.linalg.qr(rng.normal(size=(3, 3)))
+    Q = Q * np.sign(np.diag(R))
+    return Q if np.linalg.det(Q) > 0 else -Q
+
+
+def _random_configurations(robot, rng, m: int) -> np.ndarray:
+    low, high = robot.joint_limits.T
+    return rng.uniform(low, high, size=(m, robot.n_joints))
+
+
+def _registration_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    cases = []
+
+    def add(base, label, noise=0.0, rotation=None):
+        R = _random_rotation(rng) if rotation is None else rotation
+        t = rng.uniform(-3000.0, 3000.0, 3)
+        tracker = base @ R.T + t + rng.normal(0.0, noise, base.shape) if noise else base @ R.T + t
+        cases.append(Case((base, tracker), label=label))
+
+    add(rng.uniform(-1000, 1000, (3, 3)), "3 points, no noise: the minimum")
+    add(rng.uniform(-1000, 1000, (10, 3)), f"10 points, tracker noise 0.01 mm, seed {seed}", noise=0.01)
+    flat = np.column_stack([rng.uniform(-800, 800, (8, 2)), np.full(8, 400.0)])
+    add(flat, "8 coplanar points (all SMR positions at the same height), no noise")
+    add(np.column_stack([rng.uniform(-800, 800, (12, 2)), np.full(12, -200.0)]), "12 coplanar points, noise 0.02 mm",
+        noise=0.02)
+    add(rng.uniform(-1000, 1000, (6, 3)), "6 points, a rotation of 180° about z",
+        rotation=np.diag([-1.0, -1.0, 1.0]))
+    ur5 = load_robot("ur5")
+    base = CalibrationModel(ur5, _random_configurations(ur5, rng, 30)).positions(np.zeros(4 * ur5.n_joints))
+    add(base, "UR5, nominal SMR positions at 30 random poses, tracker noise 0.01 mm", noise=0.01)
+    return cases
+
+
+def _kabsch_variants():
+    def parts(a, b, centre=True):
+        ma, mb = (a.mean(axis=0), b.mean(axis=0)) if centre else (np.zeros(3), np.zeros(3))
+        U, _, Vt = np.linalg.svd((a - ma).T @ (b - mb))
+        return ma, mb, U, Vt
+
+    def homogeneous(R, t):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        return T
+
+    def no_reflection_fix(a, b):
+        ma, mb, U, Vt = parts(a, b)
+        R = Vt.T @ U.T
+        return homogeneous(R, mb - R @ ma)
+
+    def transposed(a, b):
+        ma, mb, U, Vt = parts(a, b)
+        R = (Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T).T
+        return homogeneous(R, mb - R @ ma)
+
+    def not_centred(a, b):
+        _, _, U, Vt = parts(a, b, centre=False)
+        R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
+        return homogeneous(R, b.mean(axis=0) - R @ a.mean(axis=0))
+
+    def translation_of_means(a, b):
+        T = register_points(a, b)
+        T[:3, 3] = b.mean(axis=0) - a.mean(axis=0)
+        return T
+
+    return [
+        Mistake(no_reflection_fix,
+                "Your matrix V Uᵀ is a reflection (det = −1) on this case, not a rotation. When the points are "
+                "(nearly) coplanar the SVD can return one; multiply by diag(1, 1, sign(det(V Uᵀ))) between V and Uᵀ "
+                "(Kabsch's correction).", name="no reflection fix (det = -1)"),
+        Mistake(lambda a, b: np.linalg.inv(register_points(a, b)),
+                "You returned base_T_tracker, the inverse: the exercise asks for tracker_T_base, which maps base "
+                "coordinates to tracker coordinates (tracker ≈ R base + t).", name="inverse transform"),
+        Mistake(transposed,
+                "Your rotation is the transpose of the right one: with H = Σ (a_k − ā)(b_k − b̄)ᵀ = U S Vᵀ the rotation "
+                "taking a to b is R = V Uᵀ, not U Vᵀ.", name="rotation transposed (U Vᵀ)"),
+        Mistake(not_centred,
+                "You formed the cross-covariance of the raw points. Subtract the centroids first: the rotation is "
+                "estimated from the points' spread about their centres.", name="centroids not subtracted"),
+        Mistake(translation_of_means,
+                "The rotation is right but the translation is not: t = b̄ − R ā, the centroid of the base points "
+                "rotated before subtracting.", name="t = mean(b) - mean(a)"),
+    ]
+
+
+@exercise("ex-arm-register-base", 7, "register_base", "Where is the robot? Registering the base frame")
+def check_register_base(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``register_base(base_points, tracker_points) -> tracker_T_base (4, 4)`` against Kabsch/Horn."""
+
+    def proper(T, case):
+        R = np.asarray(T, dtype=float)[:3, :3]
+        if not np.isclose(np.linalg.det(R), 1.0, atol=1e-6):
+            return f"det of your rotation is {np.linalg.det(R):.6g}; a rotation has det = +1."
+        return None
+
+    hints = {"shape": "Return the 4x4 homogeneous transform: R in [:3, :3], t in [:3, 3], bottom row [0, 0, 0, 1]."}
+    return check(student_function, lambda a, b: register_points(a, b), _registration_cases(seed), rtol=1e-7,
+                 atol=1e-6, name="register_base", mistakes=_kabsch_variants(), validate=proper, hints=hints,
+                 parameter_names=("base_points", "tracker_points"))
+
+
+# --------------------------------------------------------------------------- identifiable set
+
+
+def _scaled_rank(A, rtol):
+    A = A / np.linalg.norm(A, axis=0)
+    s = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(s > rtol * s[0])), A
+
+
+def _mask_cases(seed: int):
+    rng = np.random.default_rng(seed)
+    cases, names = [], {}
+    robot = rs10n()
+    for m, groups, what in ((15, ("dh",), "24 DH deviations"),
+                            (20, ("base", "smr", "dh"), "base frame, SMR offset and DH table, 33 parameters")):
+        model = CalibrationModel(robot, _random_configurations(robot, rng, m), identify=groups)
+        case = Case((model.jacobian(), 1e-9), label=f"RS10N, {m} random poses, {what}")
+        cases.append(case)
+        names[case.label] = model.names
+    ur5 = load_robot("ur5")
+    model = CalibrationModel(ur5, _random_configurations(ur5, rng, 25), identify=("base", "smr", "dh"))
+    case = Case((model.jacobian(), 1e-9), label="UR5 (standard DH), 25 random poses, base + SMR + DH")
+    cases.append(case)
+    names[case.label] = model.names
+    # Independent columns in wildly different units: only a scaled rank sees them all.
+    G = rng.normal(size=(24, 7)) * np.array([1e-7, 1.0, 1e6, 1.0, 1e-3, 1e4, 1.0])
+    G[:, 3] = 2.0 * G[:, 1] - 1e-6 * G[:, 2]  # one dependency
+    case = Case((G.reshape(8, 3, 7), 1e-9), label=f"random, 7 parameters in units from 1e-7 to 1e6, one dependency, seed {seed}")
+    cases.append(case)
+    names[case.label] = tuple(f"x{k}" for k in range(7))
+    return cases, names
+
+
+@exercise("ex-arm-identifiable-set", 7, "identifiable_mask", "Which parameters can be identified? Pivoted QR")
+def check_identifiable_mask(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``identifiable_mask(J, rtol) -> keep (p,) bool``: rank-many parameters, independent columns."""
+    cases, names_of = _mask_cases(seed)
+
+    def accept(got, expected, case):
+        J, rtol = case.args
+        p = J.shape[-1]
+        names = names_of[case.label]
+        diff = compare(got, expected)
+        if diff is None:
+            return None
+        arr = np.asarray(got) if got is not None and not isinstance(got, (str, dict)) else None
+        if arr is None or arr.dtype.kind not in "biu":
+            return diff.kind, diff.message, ""
+        if arr.shape != (p,):
+            return ("shape", f"Your result has shape {arr.shape}; return a boolean mask of shape ({p},), one entry per "
+                             "parameter — not the kept indexes: keep = np.zeros(p, bool); keep[pivots[:rank]] = True.", "")
+        if arr.dtype.kind != "b":
+            if not np.isin(arr, (0, 1)).all():
+                return "type", "Return a boolean mask (True = keep), not indexes or counts.", ""
+            arr = arr.astype(bool)
+        A = J.reshape(-1, p)
+        rank, As = _scaled_rank(A, rtol)
+        k = int(arr.sum())
+        if k != rank:
+            raw = np.linalg.svd(A, compute_uv=False)
+            raw_rank = int(np.sum(raw > rtol * raw[0]))
+            if k == raw_rank and raw_rank != rank:
+                return ("mistake", f"You kept {k} parameters, the rank of the *unscaled* Jacobian; scaled to unit "
+                                   f"columns its rank is {rank}. Columns in mm/mm and mm/rad (or any mixed units) "
+                                   "differ by orders of magnitude: scale each column to unit norm before the SVD and "
+                                   "the QR.", "columns not scaled")
+            if k == p - rank:
+                return ("mistake", f"You kept {k} parameters: the number of *dependent* ones. Keep the first rank = "
+                                   f"{rank} pivots, drop the others.", "kept the dropped set")
+            return ("value", f"You kept {k} parameters, but the column-scaled Jacobian has rank {rank}: keep exactly "
+                             f"{rank} (numerical rank: singular values above rtol · s_max).", "wrong number kept")
+        kept = As[:, arr]
+        s = np.linalg.svd(kept, compute_uv=False)
+        if s[-1] <= rtol * s[0]:
+            _, _, vt = np.linalg.svd(kept)
+            combination = format_combination(vt[-1] / vt[-1][np.argmax(np.abs(vt[-1]))],
+                                             [n for n, keep in zip(names, arr) if keep], threshold=1e-3)
+            return ("mistake", f"You kept {k} parameters, the right number, but their columns are dependent: "
+                               f"{combination} moves no measured point, so these parameters cannot all be "
+                               "identified. Keep the pivots of a QR with column pivoting (scipy.linalg.qr(Js, "
+                               "pivoting=True)), which skips a column the kept ones already explain.",
+                    "dependent parameters kept")
+        return None
+
+    return check(student_function, solutions.identifiable_mask, cases, name="identifiable_mask", accept=accept,
+                 parameter_names=("J", "rtol"))
+
+
+# --------------------------------------------------------------------------- alarms
+
+
+def _rayleigh(rng, n, rms):
+    """n position errors Δe [mm] with the given RMS (3-D Gaussian errors)."""
+    e = np.linalg.norm(rng.normal(size=(n, 3)), axis=1)
+    return e * rms / np.sqrt(np.mean(e**2))
+
+
+def _alarm_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    good = (_rayleigh(rng, 50, 1.2), _rayleigh(rng, 50, 0.021), _rayleigh(rng, 60, 0.019), 0.016)
+    worse = (_rayleigh(rng, 40, 0.3), _rayleigh(rng, 40, 0.45), _rayleigh(rng, 60, 0.4), 0.02)
+    model_error = (_rayleigh(rng, 50, 1.0), _rayleigh(rng, 50, 0.08), _rayleigh(rng, 60, 0.075), 0.015)
+    overfit = (_rayleigh(rng, 30, 0.9), _rayleigh(rng, 30, 0.05), _rayleigh(rng, 9, 0.012), 0.04)
+    outlier_after = _rayleigh(rng, 50, 0.02)
+    outlier_after[17] = 0.3  # a loose nest on one pose
+    outliers = (_rayleigh(rng, 50, 1.1), outlier_after, _rayleigh(rng, 60, 0.02), 0.02)
+    # mean below twice the floor but the RMS above it: the rule is on the RMS
+    spread = np.array([0.005] * 9 + [0.1])
+    mean_vs_rms = (_rayleigh(rng, 10, 0.5), spread, spread.copy(), 0.01)
+    exact = (np.full(4, 0.5), np.full(4, 0.5), np.full(4, 0.5), 0.25)  # equalities: strict rules give no alarm
+    return [Case(good, label="a good calibration"), Case(worse, label="calibration made things worse"),
+            Case(model_error, label="a model error: far above the floor"),
+            Case(overfit, label="9 identification poses: overfitting"),
+            Case(outliers, label="one validation pose 15x off"),
+            Case(mean_vs_rms, label="mean below, RMS above twice the floor"),
+            Case(exact, label="every ratio exactly at its threshold")]
+
+
+@exercise("ex-arm-alarms", 7, "calibration_alarms", "Reading the alarms of a calibration report")
+def check_calibration_alarms(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, floor_rms) -> dict of bool``."""
+
+    def variant(level=np.sqrt, strict=True, outlier_reference=None, overfit_reversed=False):
+        def alarms(before, after, ident, floor):
+            def rms(e):
+                return level(np.mean(np.square(e))) if level is np.sqrt else np.mean(e)
+
+            gt = (lambda x, y: x > y) if strict else (lambda x, y: x >= y)
+            a = rms(after)
+            ref = a if outlier_reference is None else outlier_reference(after)
+            return {"worse": bool(gt(a, rms(before))), "above_floor": bool(gt(a, 2.0 * floor)),
+                    "overfit": bool(gt(rms(ident), 1.5 * a) if overfit_reversed else gt(a, 1.5 * rms(ident))),
+                    "outliers": bool(gt(np.max(after), 4.0 * ref))}
+        return alarms
+
+    mistakes = [
+        Mistake(variant(level=None), "Your rules use the mean of Δe; the report's rules are on the RMS, "
+                                     "sqrt(mean(Δe²)), which large errors weigh more.", name="mean instead of RMS"),
+        Mistake(variant(strict=False), "An alarm fires when a ratio is *above* its threshold (strict >): at exactly "
+                                       "twice the floor, no alarm.", name=">= instead of >"),
+        Mistake(variant(outlier_reference=np.mean), "The outlier rule compares the largest error with 4 × the RMS of "
+                                                    "the validation errors, not with their mean.",
+                name="outliers against the mean"),
+        Mistake(variant(overfit_reversed=True), "Overfitting shows as a validation RMS much *larger* than the "
+                                                "identification RMS (the model fits its own poses, not new ones): "
+                                                "RMS(after) > 1.5 · RMS(identification).", name="overfit rule reversed"),
+    ]
+    hints = {"type": "Return a dict {'worse': bool, 'above_floor': bool, 'overfit': bool, 'outliers': bool}."}
+    return check(student_function, solutions.calibration_alarms, _alarm_cases(seed), name="calibration_alarms",
+                 mistakes=mistakes, hints=hints,
+                 parameter_names=("delta_e_before", "delta_e_after", "delta_e_identification", "floor_rms"))
