@@ -27,6 +27,9 @@ parts:
       - file: exercises/02_kalman
       - file: exercises/03_particles
       - file: exercises/04_experiments
+      - file: exercises/05_identifiability
+      - file: exercises/06_monte_carlo
+      - file: exercises/07_real_arm
       - file: teachers
   - caption: Reference
     chapters:

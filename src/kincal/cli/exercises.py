@@ -64,7 +64,7 @@ def run_list(args) -> int:
     for exercise in EXERCISES.values():
         if args.chapter and exercise.chapter != args.chapter:
             continue
-        print(f"{exercise.label:26s} ch{exercise.chapter}  exercises/{exercise.notebook:32s} "
+        print(f"{exercise.label:26s} ch{exercise.chapter}  exercises/{exercise.notebook:37s} "
               f"{exercise.function}  — {exercise.title}")
     return 0
 

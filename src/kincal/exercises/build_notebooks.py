@@ -189,7 +189,7 @@ def build(out: Path) -> list[Path]:
         if chapter == 4:
             params += 'noise = "student-t:0.01:3"  # open part: noise model of the re-run (kincal.simulation.parse_noise)\nmethod = "ekf"  # open part: calibration method\n'
         cells = [code(params, tags=("parameters",)),
-                 code(f"import numpy as np\n\nfrom {module} import {checkers}\n"),
+                 code(("import math\n" if chapter == 6 else "") + f"import numpy as np\n\nfrom {module} import {checkers}\n"),
                  md(f"""
     # {title}: exercises
 
