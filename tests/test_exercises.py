@@ -37,6 +37,7 @@ def stub_namespace(chapter: int) -> dict:
 def test_every_chapter_has_enough_exercises():
     counts = {chapter: len(exercises_for(chapter)) for chapter in NOTEBOOKS}
     assert counts[1] >= 3 and counts[2] >= 3 and counts[3] >= 3 and counts[4] >= 2, counts
+    assert counts[5] >= 2 and counts[6] >= 2 and counts[7] >= 2, counts
     labels = [e.label for e in EXERCISES.values()]
     assert len(set(labels)) == len(labels)
 
@@ -166,7 +167,8 @@ def test_cli_list_and_module_entry_point(capsys):
 
 
 BOOK = ROOT / "book"
-PAGES = {1: "01_dh.md", 2: "02_kalman.md", 3: "03_particles.md", 4: "04_experiments.md"}
+PAGES = {1: "01_dh.md", 2: "02_kalman.md", 3: "03_particles.md", 4: "04_experiments.md", 5: "05_identifiability.md",
+         6: "06_monte_carlo.md", 7: "07_real_arm.md"}
 
 
 def _blocks(text: str, directive: str) -> dict[str, str]:
@@ -211,3 +213,32 @@ def test_toc_lists_the_exercise_pages_and_the_teachers_page():
     assert "kincal exercises check" in teachers and "python -m kincal.exercises check" in teachers
     for exercise in EXERCISES.values():
         assert f"`{exercise.function}`" in teachers
+
+
+def test_every_chapter_of_the_book_has_at_least_two_checked_exercises():
+    import yaml
+
+    from kincal.exercises import BOOK_CHAPTERS
+
+    toc = yaml.safe_load((BOOK / "_toc.yml").read_text(encoding="utf-8"))
+    chapters = []
+    for part in toc["parts"]:
+        if part["caption"] in ("Course exercises", "Reference"):
+            continue
+        for chapter in part["chapters"]:
+            chapters.append(chapter["file"])
+            chapters += [section["file"] for section in chapter.get("sections", [])]
+    served = {}
+    for exercise_chapter, book_files in BOOK_CHAPTERS.items():
+        for book_file in book_files:
+            served[book_file] = served.get(book_file, 0) + len(exercises_for(exercise_chapter))
+    # the section pages of chapter 4 (a variant of the experiments) share their chapter's exercises
+    missing = [c for c in chapters if served.get(c, served.get(c.rsplit("_student_t", 1)[0], 0)) < 2]
+    assert not missing, f"book chapters with fewer than two checked exercises: {missing}"
+    assert set(NOTEBOOKS) == set(BOOK_CHAPTERS)
+    teachers = (BOOK / "teachers.md").read_text(encoding="utf-8")
+    for book_files in BOOK_CHAPTERS.values():
+        for book_file in book_files:
+            name = book_file.split("/")[-1]
+            assert name in teachers, f"the teachers' page does not map {book_file}"
+    assert "kincal exercises grade" in teachers and "--memory-limit" in teachers and "--time-limit" in teachers

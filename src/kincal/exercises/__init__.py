@@ -22,7 +22,7 @@ they differ (:mod:`kincal.exercises.checking`).
 """
 
 from kincal.exercises.checking import Case, CheckResult, ExerciseFailure, Mistake, check
-from kincal.exercises.registry import EXERCISES, NOTEBOOKS, Exercise, exercises_for
+from kincal.exercises.registry import BOOK_CHAPTERS, EXERCISES, NOTEBOOKS, Exercise, exercises_for
 # Importing the chapter modules registers their exercises, in book order.
 from kincal.exercises import dh  # noqa: E402,F401
 from kincal.exercises import kalman  # noqa: E402,F401
@@ -32,5 +32,5 @@ from kincal.exercises import identifiability  # noqa: E402,F401
 from kincal.exercises import monte_carlo  # noqa: E402,F401
 from kincal.exercises import real_arm  # noqa: E402,F401
 
-__all__ = ["Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
+__all__ = ["BOOK_CHAPTERS", "Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
            "exercises_for"]
