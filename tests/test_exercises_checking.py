@@ -301,3 +301,168 @@ def test_check_with_expected_values_and_custom_mistakes():
     assert "output 2 of 2 (b)" in tuple_result.message
     wrong_count = check(lambda x: (x,), None, [Case((1.0,), expected=(1.0, 2.0))])
     assert wrong_count.kind == "type" and "tuple of 2 values" in wrong_count.message
+
+
+# ----------------------------------------------------------------- chapters 5, 6 and the real arm
+
+
+def test_null_direction_mistakes_and_either_sign():
+    from kincal.exercises.identifiability import check_null_direction
+
+    def svd(J):
+        return np.linalg.svd(J.reshape(-1, J.shape[-1]))
+
+    check_null_direction(lambda J: -s.null_direction(J)).assert_passes()
+    assert "best" in failure(check_null_direction(lambda J: svd(J)[2][0]), "mistake")
+    assert "you took a column" in failure(check_null_direction(lambda J: svd(J)[2][:, -1]), "mistake")
+    result = check_null_direction(lambda J: svd(J)[0][:, -1])  # a left singular vector
+    assert "Stack the poses first" in failure(result, "shape")
+    result = check_null_direction(lambda J: 2.0 * s.null_direction(J))
+    assert "length is 2" in failure(result, "value") and result.diagnosis == "wrong values: not of unit length"
+
+
+def test_greedy_d_optimal_mistakes():
+    from kincal.exercises.identifiability import check_greedy_d_optimal
+
+    def scored_once(blocks, n, ridge):
+        info = np.einsum("kia,kib->kab", blocks, blocks)
+        return np.argsort(-np.linalg.slogdet(ridge * np.eye(blocks.shape[-1]) + info)[1])[:n]
+
+    result = check_greedy_d_optimal(scored_once)
+    assert "re-scores the candidates after each pick" in failure(result, "mistake")
+    assert result.diagnosis == "mistake: scored once, F never updated"
+    biggest = check_greedy_d_optimal(lambda b, n, r: np.argsort(-np.einsum("kij,kij->k", b, b))[:n])
+    assert biggest.diagnosis == "mistake: trace instead of determinant"
+    assert "picked" in failure(check_greedy_d_optimal(lambda b, n, r: np.sort(s.greedy_d_optimal(b, n, r))), "mistake")
+
+
+def test_sign_test_mistakes():
+    import math
+
+    from kincal.exercises.monte_carlo import check_sign_test
+
+    def ties_kept(a, b):
+        k, n = int(np.sum(a < b)), len(a)
+        return k, n, sum(math.comb(n, j) for j in range(k, n + 1)) / 2**n
+
+    result = check_sign_test(ties_kept)
+    assert "drops it" in failure(result, "mistake") and result.diagnosis == "mistake: ties not dropped"
+    result = check_sign_test(lambda a, b: (lambda k, n, p: (k, n, min(1.0, 2 * p)))(*s.sign_test(a, b)))
+    assert not result.passed and result.kind == "mistake"
+    assert "one-sided" in result.message
+
+
+def test_bootstrap_interval_mistakes():
+    from kincal.exercises.monte_carlo import check_bootstrap_ratio_interval
+
+    def percent(a, b, n_boot, seed):
+        log_ratio = np.log(a / b)
+        index = np.random.default_rng(seed).integers(0, a.size, size=(n_boot, a.size))
+        low, high = np.exp(np.percentile(np.median(log_ratio[index], axis=1), [0.025, 0.975]))
+        return low, high
+
+    result = check_bootstrap_ratio_interval(percent)
+    assert "takes percents" in failure(result, "mistake") and result.diagnosis == "mistake: percentile given fractions"
+
+    def no_log(a, b, n_boot, seed):
+        index = np.random.default_rng(seed).integers(0, a.size, size=(n_boot, a.size))
+        low, high = np.quantile(np.median((a / b)[index], axis=1), [0.025, 0.975])
+        return low, high
+
+    assert failure(check_bootstrap_ratio_interval(no_log), "mistake").startswith("Test case 1")
+    assert check_bootstrap_ratio_interval(no_log).diagnosis == "mistake: ratios without the log"
+
+
+def test_register_base_mistakes():
+    from kincal.exercises.real_arm import check_register_base
+
+    def naive(a, b):
+        ma, mb = a.mean(axis=0), b.mean(axis=0)
+        U, _, Vt = np.linalg.svd((a - ma).T @ (b - mb))
+        T = np.eye(4)
+        T[:3, :3] = Vt.T @ U.T
+        T[:3, 3] = mb - T[:3, :3] @ ma
+        return T
+
+    result = check_register_base(naive)
+    assert "reflection" in failure(result, "mistake") and "coplanar" in result.message
+    assert result.diagnosis == "mistake: no reflection fix (det = -1)"
+    inverse = check_register_base(lambda a, b: np.linalg.inv(s.register_base(a, b)))
+    assert inverse.diagnosis == "mistake: inverse transform"
+
+
+def test_identifiable_mask_mistakes_and_any_valid_set():
+    from kincal.exercises.real_arm import check_identifiable_mask
+
+    def other_valid_set(J, rtol):
+        # pivot the columns in reverse order: a different but equally valid set where columns tie
+        keep = s.identifiable_mask(J[..., ::-1], rtol)[::-1]
+        return keep
+
+    check_identifiable_mask(other_valid_set).assert_passes()
+
+    def first_columns(J, rtol):
+        keep = np.zeros(J.shape[-1], bool)
+        keep[: s.identifiable_mask(J, rtol).sum()] = True
+        return keep
+
+    result = check_identifiable_mask(first_columns)
+    message = failure(result, "mistake")
+    assert "moves no measured point" in message and "d2" in message and "d3" in message
+    assert result.diagnosis == "mistake: dependent parameters kept"
+
+    def unscaled(J, rtol):
+        import scipy.linalg
+
+        A = J.reshape(-1, J.shape[-1])
+        sv = np.linalg.svd(A, compute_uv=False)
+        keep = np.zeros(A.shape[1], bool)
+        keep[scipy.linalg.qr(A, pivoting=True)[2][: int(np.sum(sv > rtol * sv[0]))]] = True
+        return keep
+
+    assert check_identifiable_mask(unscaled).diagnosis == "mistake: columns not scaled"
+    assert "not the kept indexes" in failure(
+        check_identifiable_mask(lambda J, r: np.flatnonzero(s.identifiable_mask(J, r))), "shape")
+
+
+def test_calibration_alarms_mistakes():
+    from kincal.exercises.real_arm import check_calibration_alarms
+
+    def mean_rules(before, after, ident, floor):
+        m = np.mean(after)
+        return {"worse": bool(m > np.mean(before)), "above_floor": bool(m > 2 * floor),
+                "overfit": bool(m > 1.5 * np.mean(ident)), "outliers": bool(np.max(after) > 4 * m)}
+
+    result = check_calibration_alarms(mean_rules)
+    assert "RMS" in failure(result, "mistake") and result.diagnosis == "mistake: mean instead of RMS"
+
+    def not_strict(before, after, ident, floor):
+        alarms = s.calibration_alarms(before, after, ident, floor)
+        rms = np.sqrt(np.mean(np.square(after)))
+        return {**alarms, "above_floor": bool(rms >= 2 * floor), "worse": bool(rms >= np.sqrt(np.mean(before**2)))}
+
+    assert check_calibration_alarms(not_strict).diagnosis == "mistake: >= instead of >"
+    message = failure(check_calibration_alarms(lambda *args: {"worse": False}), "type")
+    assert "missing the key(s)" in message
+
+
+def test_scalar_booleans_are_compared():
+    # np.argwhere of a 0-d array has no rows: a True/False mismatch must still be seen
+    assert compare(np.bool_(True), np.bool_(False)) is not None
+    assert compare(True, True) is None
+    assert compare({"a": True}, {"a": False}).kind == "value"
+
+
+def test_diagnosis_is_short_and_names_the_kind():
+    result = check_craig_link_transform(lambda alpha, a, theta, d: s.craig_link_transform(alpha, a, theta, d).T)
+    assert result.diagnosis == "looks transposed"
+    factor = check_jacobian_columns(lambda f, p, i: (np.rad2deg(s.jacobian_columns(f, p, i)[0]),
+                                                     s.jacobian_columns(f, p, i)[1]))
+    assert factor.diagnosis == "off by a constant factor: degrees where radians are expected (x 57.3)"
+    assert check_craig_link_transform(s.craig_link_transform).diagnosis == "passed"
+
+    def boom(*args):
+        raise MemoryError("too big")
+
+    memory = check_craig_link_transform(boom)
+    assert memory.kind == "memory" and memory.diagnosis == "out of memory: MemoryError"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -184,3 +186,132 @@ def test_noise_floor_matches_monte_carlo_least_squares():
     predicted = np.einsum("kip,tp->tki", Jv, errors)
     observed = np.sqrt(np.mean(np.sum(predicted**2, axis=-1)))
     assert s.noise_floor_ratio(observed, J, Jv, sigma**2 * np.eye(3)) == pytest.approx(1.0, abs=0.05)
+
+
+# --------------------------------------------------------------- chapters 5, 6 and the real arm
+
+
+def test_null_direction_is_the_package_null_space_d2_minus_d3():
+    from kincal.identifiability import analyse
+    from kincal.kinematics import identification_jacobian
+
+    rng = np.random.default_rng(22)
+    robot = rs10n()
+    q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(15, 6))
+    J = identification_jacobian(robot, q)
+    x = s.null_direction(J)
+    info = analyse(J, robot.parameter_names)
+    assert info.deficiency == 1 and info.null_directions() == ["d2 - d3"]
+    null = info.null_space[0] / np.linalg.norm(info.null_space[0])
+    assert abs(x @ null) == pytest.approx(1.0, abs=1e-9)
+    names = robot.parameter_names
+    assert abs(x[names.index("d2")]) == pytest.approx(2**-0.5, abs=1e-9)
+    assert x[names.index("d2")] == pytest.approx(-x[names.index("d3")], abs=1e-9)
+    np.testing.assert_allclose(J.reshape(-1, 24) @ x, 0.0, atol=1e-9)
+
+
+def test_greedy_d_optimal_equals_a_determinant_lemma_implementation():
+    from kincal.observability import candidate_scores
+
+    rng = np.random.default_rng(23)
+    blocks = rng.normal(size=(60, 3, 7)) * rng.uniform(0.1, 1.0, 7)
+    ridge, n = 1e-6, 10
+    F, chosen = ridge * np.eye(7), []
+    for step in range(n):
+        scores = candidate_scores(F, blocks, step + 1, "O1")  # log O1: same order as log det(F + AᵀA)
+        scores[chosen] = -np.inf
+        chosen.append(int(np.argmax(scores)))
+        F = F + blocks[chosen[-1]].T @ blocks[chosen[-1]]
+    np.testing.assert_array_equal(s.greedy_d_optimal(blocks, n, ridge), chosen)
+    # each pick maximises the determinant over the remaining candidates
+    first = s.greedy_d_optimal(blocks, 1, ridge)[0]
+    dets = [np.linalg.det(ridge * np.eye(7) + b.T @ b) for b in blocks]
+    assert first == int(np.argmax(dets))
+
+
+def test_sign_test_equals_scipy_binomtest():
+    from scipy.stats import binomtest
+
+    rng = np.random.default_rng(24)
+    for n in (1, 5, 13, 40):
+        a, b = np.round(rng.lognormal(size=n), 1), np.round(rng.lognormal(size=n), 1)
+        n_lower, n_decided, p = s.sign_test(a, b)
+        assert n_lower == int(np.sum(a < b)) and n_decided == int(np.sum(a != b))
+        expected = binomtest(n_lower, n_decided, 0.5, alternative="greater").pvalue if n_decided else 1.0
+        assert p == pytest.approx(expected, rel=1e-12)
+    assert s.sign_test(np.ones(4), np.ones(4)) == (0, 0, 1.0)
+
+
+def test_bootstrap_interval_equals_the_study_claims_compare():
+    from kincal.study.claims import compare
+
+    rng = np.random.default_rng(25)
+    for n, n_boot, seed in ((6, 500, 0), (11, 2000, 3), (40, 1000, 7)):
+        a, b = rng.lognormal(-4, 0.5, n), rng.lognormal(-4, 0.5, n)
+        assert s.bootstrap_ratio_interval(a, b, n_boot, seed) == pytest.approx(compare(a, b, n_boot=n_boot, seed=seed)["ci"],
+                                                                            rel=1e-12)
+    low, high = s.bootstrap_ratio_interval(np.full(9, 2.0), np.ones(9), 200, 0)
+    assert low == pytest.approx(2.0) and high == pytest.approx(2.0)
+
+
+def test_register_base_recovers_a_known_transform_and_equals_the_package():
+    from kincal.registration import register_points
+
+    rng = np.random.default_rng(26)
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    R = Q * np.sign(np.linalg.det(Q))
+    t = np.array([2500.0, -400.0, 120.0])
+    for base in (rng.uniform(-900, 900, (20, 3)), np.column_stack([rng.uniform(-900, 900, (7, 2)), np.zeros(7)])):
+        tracker = base @ R.T + t
+        T = s.register_base(base, tracker)
+        np.testing.assert_allclose(T[:3, :3], R, atol=1e-10)
+        np.testing.assert_allclose(T[:3, 3], t, atol=1e-7)
+        np.testing.assert_allclose(T[3], [0, 0, 0, 1])
+        noisy = tracker + rng.normal(0, 0.05, tracker.shape)
+        np.testing.assert_allclose(s.register_base(base, noisy), register_points(base, noisy), atol=1e-9)
+
+
+def test_identifiable_mask_matches_the_package_selection():
+    from kincal.identifiability import identifiable_subset
+    from kincal.model import CalibrationModel
+
+    rng = np.random.default_rng(27)
+    robot = rs10n()
+    q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(25, 6))
+    model = CalibrationModel(robot, q, identify=("base", "smr", "dh"))
+    J = model.jacobian()
+    keep = s.identifiable_mask(J, 1e-9)
+    subset = identifiable_subset(J, model.names)
+    assert keep.sum() == subset.rank == 26  # 33 candidates, 7 dependent combinations (book: own_arm)
+    kept = J.reshape(-1, 33)[:, keep]
+    kept = kept / np.linalg.norm(kept, axis=0)
+    sv = np.linalg.svd(kept, compute_uv=False)
+    assert sv[-1] > 1e-6 * sv[0]  # the kept columns are independent
+
+
+def test_calibration_alarms_on_hand_made_errors():
+    ok = s.calibration_alarms(np.full(5, 1.0), np.full(5, 0.02), np.full(5, 0.02), 0.015)
+    assert ok == {"worse": False, "above_floor": False, "overfit": False, "outliers": False}
+    spiky = np.r_[np.full(49, 0.01), 1.0]  # RMS 0.1428, max 1.0 > 4 x RMS
+    alarms = s.calibration_alarms(np.full(50, 0.05), spiky, np.full(50, 0.01), 0.01)
+    assert alarms == {"worse": True, "above_floor": True, "overfit": True, "outliers": True}
+
+
+def test_real_arm_chain_on_the_shipped_ur5_campaign():
+    """The numbers the real-arm exercise page quotes: ~3.8 mm registered, ~0.02 mm calibrated, no alarm."""
+    from kincal.calibration.workflow import calibrate_arm
+    from kincal.dataset import read_dataset
+    from kincal.robot import load_robot
+
+    root = Path(__file__).resolve().parents[1] / "data" / "examples"
+    robot = load_robot(root / "ur5.toml")
+    ident = read_dataset(root / "ur5-tracker" / "identification.csv", robot, n_parameters=33)
+    valid = read_dataset(root / "ur5-tracker" / "validation.csv", robot, n_parameters=0)
+    T = s.register_base(smr_positions(robot, ident.joints), ident.positions)
+    before = np.linalg.norm(smr_positions(robot, valid.joints) @ T[:3, :3].T + T[:3, 3] - valid.positions, axis=1)
+    arm = calibrate_arm(robot, ident, method="lm", validation=valid, identify=("dh", "smr", "base"))
+    after = np.linalg.norm(smr_positions(arm.calibrated, valid.joints) - valid.positions, axis=1)
+    in_ident = np.linalg.norm(smr_positions(arm.calibrated, ident.joints) - ident.positions, axis=1)
+    assert 3.0 < np.sqrt(np.mean(before**2)) < 4.5
+    assert 0.015 < np.sqrt(np.mean(after**2)) < 0.03
+    assert not any(s.calibration_alarms(before, after, in_ident, arm.noise_floor["rms_vs_measured_mm"]).values())
