@@ -58,7 +58,6 @@ def serve(request: dict, channel) -> None:
     # Heavy imports before the memory limit, so they are paid once and never fail under it.
     import numpy  # noqa: F401
     import scipy.linalg  # noqa: F401
-    import scipy.stats  # noqa: F401
 
     from kincal.exercises import EXERCISES
     from kincal.exercises.checking import CheckResult
