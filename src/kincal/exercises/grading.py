@@ -6,9 +6,12 @@ submission is checked in its own process (:mod:`kincal.exercises.sandbox`):
 * only the notebook's definitions are executed (imports, functions, classes,
   literal constants — :mod:`kincal.exercises.submission`), never its other
   cells;
-* the process runs in a new session, in an empty temporary working folder,
-  with its address space capped (``RLIMIT_AS``, ``memory_bytes``) and one
-  BLAS thread;
+* the process is forked from a fork server that has imported numpy, scipy,
+  pandas, matplotlib and the checkers once (a check costs a fork, about
+  0.1 s, not an interpreter start and two seconds of imports); it runs in a
+  new session, in an empty temporary working folder, with its address space
+  capped (``RLIMIT_AS``, ``memory_bytes``), files capped at 1 MB and one BLAS
+  thread;
 * each check has a wall-clock limit (``time_limit`` seconds, loading the
   definitions included); when it runs over, the whole process group is
   killed (``SIGKILL``) and the exercise is reported as ``timeout``;
@@ -34,10 +37,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-import selectors
 import signal
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -133,79 +133,106 @@ def _signal_name(returncode: int) -> str:
     return f"exited with code {returncode}"
 
 
+#: Modules the fork server imports once, so that no check pays for them: the checkers, and what student
+#: notebooks import at top level (a notebook's imports are executed; those of an open part too).
+PRELOAD = ("kincal.exercises.sandbox", "scipy.stats", "scipy.optimize", "kincal.calibration.workflow", "kincal.dataset",
+           "kincal.simulation", "pandas", "matplotlib.pyplot")
+
+_FORKSERVER_LOCK = threading.Lock()
+_CONTEXT = None
+
+
+def _context():
+    """The ``forkserver`` multiprocessing context, its server started once with the checkers preloaded."""
+    global _CONTEXT
+    with _FORKSERVER_LOCK:
+        if _CONTEXT is None:
+            import multiprocessing
+            import multiprocessing.forkserver
+
+            context = multiprocessing.get_context("forkserver")
+            context.set_forkserver_preload(list(PRELOAD))
+            server_env = {**_THREAD_ENV, "MPLBACKEND": "Agg"}
+            saved = {name: os.environ.get(name) for name in server_env}
+            os.environ.update(server_env)  # the server imports numpy now: one BLAS thread per check
+            try:
+                multiprocessing.forkserver.ensure_running()
+            except Exception as exc:  # pragma: no cover - an installation problem
+                raise GradingError(f"cannot start the fork server of the checking processes: {exc}") from exc
+            finally:
+                for name, value in saved.items():
+                    if value is None:
+                        os.environ.pop(name, None)
+                    else:
+                        os.environ[name] = value
+            _CONTEXT = context
+    return _CONTEXT
+
+
 class _Worker:
-    """One checking process and its event stream."""
+    """One checking process (forked by the fork server) and its event stream."""
 
     def __init__(self, request: dict):
-        read_fd, write_fd = os.pipe()
+        from kincal.exercises import sandbox
+
+        context = _context()
         self.workdir = tempfile.TemporaryDirectory(prefix="kincal-grade-")
-        env = {**os.environ, **_THREAD_ENV, "PYTHONDONTWRITEBYTECODE": "1", "MPLBACKEND": "Agg"}
+        self.stderr_path = os.path.join(self.workdir.name, ".stderr")
+        self.receiver, sender = context.Pipe(duplex=False)
+        self.process = context.Process(target=sandbox.child_main, daemon=True,
+                                       args=(request, sender, os.path.join(self.workdir.name, "work"),
+                                             self.stderr_path))
+        os.mkdir(os.path.join(self.workdir.name, "work"))
         try:
-            self.process = subprocess.Popen(
-                [sys.executable, "-m", "kincal.exercises.sandbox", str(write_fd)],
-                stdin=subprocess.PIPE, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                pass_fds=(write_fd,), start_new_session=True, cwd=self.workdir.name, env=env)
+            self.process.start()
         except OSError as exc:
-            os.close(read_fd)
-            os.close(write_fd)
             self.workdir.cleanup()
             raise GradingError(f"cannot start the checking process: {exc}") from exc
-        os.close(write_fd)
-        self.channel = read_fd
-        self.buffer = b""
-        self.stderr_tail: deque = deque(maxlen=40)
-        self.stderr_thread = threading.Thread(target=self._drain_stderr, daemon=True)
-        self.stderr_thread.start()
-        try:
-            self.process.stdin.write((json.dumps(request) + "\n").encode())
-            self.process.stdin.close()
-        except OSError:
-            pass  # it died at once; next_event reports it
-
-    def _drain_stderr(self):
-        for line in self.process.stderr:
-            self.stderr_tail.append(line.decode("utf-8", "replace").rstrip()[:300])
+        finally:
+            sender.close()
+        self.stderr_tail: list[str] = []
 
     def next_event(self, deadline: float) -> dict | None:
         """The next event, ``None`` if the process ended first; raises ``TimeoutError`` at ``deadline``."""
-        while b"\n" not in self.buffer:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                raise TimeoutError
-            with selectors.DefaultSelector() as selector:
-                selector.register(self.channel, selectors.EVENT_READ)
-                if not selector.select(remaining):
-                    continue
-            chunk = os.read(self.channel, 65536)
-            if not chunk:
-                return None
-            self.buffer += chunk
-        line, self.buffer = self.buffer.split(b"\n", 1)
+        remaining = deadline - time.monotonic()
+        if remaining <= 0 or not self.receiver.poll(remaining):
+            raise TimeoutError
         try:
-            return json.loads(line)
-        except json.JSONDecodeError:
-            return None  # the student's code wrote on the channel: treat as the end of the stream
+            return json.loads(self.receiver.recv_bytes())
+        except (EOFError, OSError):
+            return None
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            return None  # not one of ours: treat as the end of the stream
+
+    def _killpg(self):
+        pid = self.process.pid
+        if pid is None:
+            return
+        for kill in (lambda: os.killpg(pid, signal.SIGKILL), lambda: os.kill(pid, signal.SIGKILL)):
+            try:
+                kill()
+            except (ProcessLookupError, PermissionError):
+                pass
 
     def kill(self):
         """Kill the whole process group and reap it."""
-        try:
-            os.killpg(self.process.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
+        self._killpg()
         self.close()
 
     def close(self) -> int:
+        self.process.join(timeout=10)
+        if self.process.exitcode is None:
+            self._killpg()
+            self.process.join()
+        self._killpg()  # children the student's code may have left behind in its group
+        returncode = self.process.exitcode
+        self.receiver.close()
         try:
-            returncode = self.process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.killpg(self.process.pid, signal.SIGKILL)
-            returncode = self.process.wait()
-        try:
-            os.killpg(self.process.pid, signal.SIGKILL)  # children the student's code may have left behind
-        except (ProcessLookupError, PermissionError):
-            pass
-        self.stderr_thread.join(timeout=5)
-        os.close(self.channel)
+            with open(self.stderr_path, encoding="utf-8", errors="replace") as handle:
+                self.stderr_tail = [line.rstrip()[:300] for line in deque(handle, maxlen=40)]
+        except OSError:
+            self.stderr_tail = []
+        self.process.close()
         self.workdir.cleanup()
         return returncode
 

@@ -1,24 +1,28 @@
-"""The process that checks one submission, under a memory limit: ``python -m kincal.exercises.sandbox FD``.
+"""The process that checks one submission, under a memory limit.
 
-:mod:`kincal.exercises.grading` starts one such process per submission, in a
-new session (its own process group) and an empty working folder, and kills
-the whole group when a check overruns its wall-clock time limit.  The process
+:mod:`kincal.exercises.grading` starts one such process per submission from a
+*fork server* (:mod:`multiprocessing`, ``forkserver`` start method) that has
+imported numpy, scipy and the checkers once, so a check costs a ``fork``, not
+an interpreter start and a second of imports.  The fork server itself is
+started with one BLAS thread.  The process (:func:`child_main`)
 
-1. reads one JSON request from stdin: ``{"path", "exercises" (list or null:
-   every exercise the file defines), "seed", "memory_bytes", "skip"}``;
-2. imports the checkers, then caps its own address space with
-   ``resource.setrlimit(RLIMIT_AS, memory_bytes)`` (the limit therefore
-   includes the interpreter, numpy and the checkers, about 0.2–0.3 GB), and
-   disables core dumps;
-3. extracts the submission's definitions (:mod:`kincal.exercises.submission`)
-   and executes them;
-4. runs the checker of each exercise in turn.
+1. starts a new session (its own process group, which the grader kills as a
+   whole on a timeout) and moves to an empty temporary folder;
+2. sends stdin and stdout to ``/dev/null`` and stderr to a file capped at
+   1 MB (``RLIMIT_FSIZE``), where :mod:`faulthandler` writes the traceback of
+   a crash;
+3. caps its address space with ``resource.setrlimit(RLIMIT_AS, memory_bytes)``
+   (the limit therefore includes the interpreter, numpy and the checkers,
+   about 0.3 GB) and disables core dumps;
+4. extracts the submission's definitions (:mod:`kincal.exercises.submission`),
+   executes them, and runs the checker of each exercise in turn.
 
-It reports on the pipe ``FD`` (never on stdout, which the student's code may
-print to), one JSON object per line: ``ready``, then ``loaded`` (names found,
-warnings) or ``unreadable`` (message), then ``start``/``result`` for each
-exercise, then ``done``.  A crash, a ``MemoryError`` the interpreter cannot
-survive or an ``os._exit`` ends the stream early; the parent sees it and
+The request is a dict ``{"path", "exercises" (list or None: every exercise the
+file defines), "seed", "memory_bytes", "skip"}``.  Events go to the grader over
+a pipe, one JSON object per message: ``ready``, then ``loaded`` (names found,
+warnings) or ``unreadable`` (message, reason), then ``start``/``result`` for
+each exercise, then ``done``.  A crash, a ``MemoryError`` the interpreter cannot
+survive or an ``os._exit`` ends the stream early; the grader sees it and
 reports the exercise that was running.
 """
 
@@ -28,63 +32,70 @@ import faulthandler
 import json
 import os
 import resource
+import signal
 import sys
 import time
 
+# Imported here so that the fork server loads them once for every check.
+import numpy  # noqa: F401
+import scipy.linalg  # noqa: F401
 
-def _send(stream, event: str, **fields) -> None:
-    stream.write(json.dumps({"event": event, **fields}) + "\n")
-    stream.flush()
+from kincal.exercises import EXERCISES
+from kincal.exercises.checking import CheckResult
+from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
+
+__all__ = ["child_main", "serve"]
+
+#: Largest file the checking process may write (its error output included) [bytes].
+MAX_FILE_BYTES = 1 << 20
 
 
-def _limit_memory(memory_bytes: int | None) -> None:
-    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    if memory_bytes:
-        resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
+class _Channel:
+    """Writes events as JSON messages on a :class:`multiprocessing.connection.Connection`."""
+
+    def __init__(self, connection):
+        self.connection = connection
+
+    def send(self, event: str, **fields) -> None:
+        self.connection.send_bytes(json.dumps({"event": event, **fields}).encode())
+
+
+def _format_bytes(n: int) -> str:
+    from kincal.exercises.grading import format_bytes
+
+    return format_bytes(n)
 
 
 def _result_fields(result, seconds: float, memory_bytes: int | None) -> dict:
     diagnosis = result.diagnosis
     if result.kind == "memory" and memory_bytes:
-        from kincal.exercises.grading import format_bytes
-
-        diagnosis = f"memory limit exceeded ({format_bytes(memory_bytes)})"
+        diagnosis = f"memory limit exceeded ({_format_bytes(memory_bytes)})"
     return {"passed": bool(result.passed), "kind": result.kind, "diagnosis": diagnosis,
             "message": str(result), "seconds": seconds}
 
 
 def serve(request: dict, channel) -> None:
     """Check one submission as the request says, reporting on ``channel`` (see module notes)."""
-    # Heavy imports before the memory limit, so they are paid once and never fail under it.
-    import numpy  # noqa: F401
-    import scipy.linalg  # noqa: F401
-
-    from kincal.exercises import EXERCISES
-    from kincal.exercises.checking import CheckResult
-    from kincal.exercises.grading import format_bytes  # noqa: F401 - imported before the memory limit
-    from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
-
-    _limit_memory(request.get("memory_bytes"))
-    _send(channel, "ready")
+    channel.send("ready")
     seed = int(request.get("seed", 0))
     try:
         definitions = extract_definitions(request["path"])
         namespace, errors = execute_definitions(definitions)
     except SubmissionError as exc:
-        _send(channel, "unreadable", message=str(exc), reason=exc.reason)
+        channel.send("unreadable", message=str(exc), reason=exc.reason)
         return
     except MemoryError:
-        _send(channel, "unreadable", message="reading the file exceeded the memory limit", reason="too large")
+        channel.send("unreadable", message="reading the file exceeded the memory limit", reason="too large")
         return
     found = [name for name in EXERCISES if callable(namespace.get(name))]
-    _send(channel, "loaded", found=found, warnings=definitions.warnings + errors, dropped=definitions.dropped)
+    channel.send("loaded", found=found, warnings=definitions.warnings + errors, dropped=definitions.dropped)
     wanted = request.get("exercises")
     names = found if wanted is None else [name for name in wanted if name in EXERCISES]
     skip = set(request.get("skip", ()))
     for name in names:
         if name in skip:
             continue
-        _send(channel, "start", exercise=name)
+        channel.send("start", exercise=name)
         start = time.perf_counter()
         function = namespace.get(name)
         if not callable(function):
@@ -100,19 +111,29 @@ def serve(request: dict, channel) -> None:
             except BaseException as exc:  # SystemExit, KeyboardInterrupt raised by the student's code
                 result = CheckResult(name, False, 0, 0, kind="exception", detail=type(exc).__name__,
                                      message=f"Your function raised {type(exc).__name__}: {exc}")
-        _send(channel, "result", exercise=name, **_result_fields(result, time.perf_counter() - start, request.get("memory_bytes")))
-    _send(channel, "done")
+        channel.send("result", exercise=name, **_result_fields(result, time.perf_counter() - start,
+                                                                request.get("memory_bytes")))
+    channel.send("done")
 
 
-def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
-    channel = os.fdopen(int(argv[0]), "w", encoding="utf-8", buffering=1)
+def child_main(request: dict, connection, workdir: str, stderr_path: str) -> None:
+    """Entry point of the checking process (see module notes)."""
+    os.setsid()
+    os.chdir(workdir)
+    os.environ["MPLBACKEND"] = "Agg"
+    devnull = os.open(os.devnull, os.O_RDWR)
+    os.dup2(devnull, 0)
+    os.dup2(devnull, 1)
+    err = os.open(stderr_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    os.dup2(err, 2)
+    sys.stderr = open(2, "w", encoding="utf-8", errors="replace", closefd=False, buffering=1)
+    sys.stdout = open(1, "w", encoding="utf-8", errors="replace", closefd=False)
     faulthandler.enable(file=sys.stderr)
-    request = json.loads(sys.stdin.readline())
-    serve(request, channel)
-    channel.close()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails instead of killing the process
+    resource.setrlimit(resource.RLIMIT_FSIZE, (MAX_FILE_BYTES, MAX_FILE_BYTES))
+    resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    memory_bytes = request.get("memory_bytes")
+    if memory_bytes:
+        resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
+    serve(request, _Channel(connection))
+    connection.close()
