@@ -179,6 +179,30 @@ def test_only_definitions_are_kept(tmp_path):
     assert inspect.getsource(namespace["helper"]).startswith("def helper")
 
 
+def test_a_failing_import_does_not_hide_the_functions_after_it(tmp_path):
+    path = tmp_path / "nb.ipynb"
+    submission(path, extra_cells=["import package_that_does_not_exist\ndef helper():\n    return 1\n"])
+    namespace, errors = execute_definitions(extract_definitions(path))
+    assert namespace["helper"]() == 1
+    assert errors == [f"cell {len(json.loads(path.read_text())['cells'])}, line 1 raised ModuleNotFoundError: "
+                      "No module named 'package_that_does_not_exist'"]
+
+
+def test_definitions_that_never_finish_loading_are_stopped(tmp_path):
+    from kincal.exercises.grading import grade_submission
+
+    path = submission(tmp_path / "slow.ipynb", extra_cells=["def forever(f):\n    while True:\n        pass\n\n"
+                                                            "@forever\ndef decorated():\n    pass\n"])
+    outcome = grade_submission(path, time_limit=2.0, memory_bytes=parse_memory(MEMORY))
+    assert outcome["unreadable"].startswith("loading the notebook's definitions took longer than the time limit")
+    folder = tmp_path / "one"
+    folder.mkdir()
+    path.rename(folder / "slow.ipynb")
+    rows = grade_folder(folder, chapters=[1], time_limit=2.0, memory_bytes=parse_memory(MEMORY))
+    assert [(r.exercise, r.kind, r.diagnosis) for r in rows] == [
+        (name, "timeout", "time limit exceeded (2 s) while loading") for name in NAMES]
+
+
 def test_unreadable_files_raise_a_submission_error(tmp_path):
     binary = tmp_path / "b.ipynb"
     binary.write_bytes(b"\xff\xfe\x00binary")

@@ -163,22 +163,25 @@ def extract_definitions(path) -> Definitions:
 def execute_definitions(definitions: Definitions, namespace: dict | None = None) -> tuple[dict, list[str]]:
     """Execute the kept statements, cell by cell, in one namespace.
 
-    A cell whose definitions raise (an import of a missing package, say) is
-    recorded and the others still run.
+    Statements run one at a time: one that raises (an import of a package
+    that is not installed, say) is recorded, and the definitions after it
+    in the same cell still run.
 
     Returns
     -------
     namespace : dict
     errors : list of str
-        ``"cell N raised ImportError: …"`` for each failing cell.
+        ``"cell N, line L raised ImportError: …"`` for each failing statement.
     """
     namespace = {"__name__": "__submission__"} if namespace is None else namespace
     errors = []
     for label, source, module in definitions.cells:
         filename = f"<{definitions.path.name} {label}>"
         linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
-        try:
-            exec(compile(module, filename, "exec"), namespace)  # noqa: S102 - definitions only, sandboxed
-        except Exception as exc:
-            errors.append(f"{label} raised {type(exc).__name__}: {exc}")
+        for node in module.body:
+            try:
+                code = compile(ast.Module(body=[node], type_ignores=[]), filename, "exec")
+                exec(code, namespace)  # noqa: S102 - definitions only, sandboxed
+            except Exception as exc:
+                errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {exc}")
     return namespace, errors
