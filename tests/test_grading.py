@@ -283,3 +283,22 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys,
     assert message in capsys.readouterr().err
     assert zoe.read_bytes() == before
     assert not (tmp_path / "g.csv").exists() and sorted(os.listdir(tmp_path / "class")) == ["zoe.ipynb"]
+
+
+def test_console_script_and_module_entry_point(tmp_path):
+    """The installed ``kincal`` script (its checking processes re-read the script as their main module)."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "zoe.ipynb")
+    script = Path(sys.executable).with_name("kincal")
+    commands = [[sys.executable, "-m", "kincal.exercises", "grade", "class", "--out", "by-module.csv"]]
+    if script.exists():
+        commands.append([str(script), "exercises", "grade", "class", "--out", "by-script.csv"])
+    for command in commands:
+        completed = subprocess.run(command + ["--time-limit", "30"], cwd=tmp_path, capture_output=True, text=True)
+        assert completed.returncode == 0, completed.stderr
+        assert "3 of 3 checked exercise(s) pass" in completed.stdout and "jacobian_columns        1/1" in completed.stdout
+    assert (tmp_path / "by-module.csv").exists() and (tmp_path / "by-module-summary.csv").exists()
