@@ -302,3 +302,24 @@ def test_console_script_and_module_entry_point(tmp_path):
         assert completed.returncode == 0, completed.stderr
         assert "3 of 3 checked exercise(s) pass" in completed.stdout and "jacobian_columns        1/1" in completed.stdout
     assert (tmp_path / "by-module.csv").exists() and (tmp_path / "by-module-summary.csv").exists()
+
+
+def test_a_grading_script_without_main_guard_runs_once(tmp_path):
+    """multiprocessing would re-run the caller's main script in every checking process; the grader prevents it."""
+    import subprocess
+    import sys
+
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "zoe.ipynb")
+    submission(folder / "yan.ipynb", {"craig_link_transform": WRONG})
+    script = tmp_path / "grade.py"
+    script.write_text(
+        "from kincal.exercises.grading import grade_folder\n"
+        "open('runs.log', 'a').write('ran\\n')\n"
+        "rows = grade_folder('class', jobs=2, time_limit=30)\n"
+        "print(sum(r.passed for r in rows), len(rows))\n", encoding="utf-8")
+    completed = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True)
+    assert completed.returncode == 0, completed.stderr
+    assert completed.stdout.split() == ["5", "6"]
+    assert (tmp_path / "runs.log").read_text() == "ran\n"

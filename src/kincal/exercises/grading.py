@@ -39,10 +39,13 @@ import json
 import os
 import signal
 import tempfile
+import sys
 import threading
 import time
+import types
 from collections import Counter, deque
 from concurrent.futures import ThreadPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -142,6 +145,25 @@ _FORKSERVER_LOCK = threading.Lock()
 _CONTEXT = None
 
 
+@contextmanager
+def _main_module_hidden():
+    """Hide the caller's ``__main__`` from :mod:`multiprocessing` while a process starts.
+
+    Otherwise every checking process would re-run the main script of the
+    program that grades (multiprocessing's "main module fix-up"): a teacher's
+    grading script without an ``if __name__ == "__main__":`` guard would run
+    again in each child.  The checking processes need nothing from it.  Call
+    with ``_FORKSERVER_LOCK`` held.
+    """
+    main = sys.modules.get("__main__")
+    sys.modules["__main__"] = types.ModuleType("__main__")  # no __file__, no __spec__: nothing to fix up
+    try:
+        yield
+    finally:
+        if main is not None:
+            sys.modules["__main__"] = main
+
+
 def _context():
     """The ``forkserver`` multiprocessing context, its server started once with the checkers preloaded."""
     global _CONTEXT
@@ -156,7 +178,8 @@ def _context():
             saved = {name: os.environ.get(name) for name in server_env}
             os.environ.update(server_env)  # the server imports numpy now: one BLAS thread per check
             try:
-                multiprocessing.forkserver.ensure_running()
+                with _main_module_hidden():
+                    multiprocessing.forkserver.ensure_running()
             except Exception as exc:  # pragma: no cover - an installation problem
                 raise GradingError(f"cannot start the fork server of the checking processes: {exc}") from exc
             finally:
@@ -184,7 +207,8 @@ class _Worker:
                                              self.stderr_path))
         os.mkdir(os.path.join(self.workdir.name, "work"))
         try:
-            self.process.start()
+            with _FORKSERVER_LOCK, _main_module_hidden():
+                self.process.start()
         except OSError as exc:
             self.workdir.cleanup()
             raise GradingError(f"cannot start the checking process: {exc}") from exc
