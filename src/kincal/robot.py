@@ -321,7 +321,8 @@ def load_robot(robot) -> Robot:
     ----------
     robot : str, os.PathLike or Robot
         A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`),
-        or the path of a robot file (TOML, see :mod:`kincal.robot_file`).
+        or the path of a robot file (TOML, see :mod:`kincal.robot_file`), or of
+        a URDF of a serial arm (``.urdf``, see :func:`kincal.urdf.read_urdf`).
 
     Raises
     ------
@@ -337,6 +338,10 @@ def load_robot(robot) -> Robot:
     if path.suffix or path.exists() or "/" in text or "\\" in text:
         if not path.exists():
             raise RobotError(f"robot file {text!r} does not exist")
+        if path.suffix.lower() == ".urdf":
+            from kincal.urdf import read_urdf
+
+            return read_urdf(path)
         return read_robot_file(path)
     key = text.lower()
     builtin = _BUILTIN_DIR / f"{key}.toml"

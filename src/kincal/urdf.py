@@ -1,0 +1,583 @@
+"""URDF export and import of a serial arm, keeping the (calibrated) geometry exactly.
+
+Export (:func:`robot_to_urdf`, :func:`write_urdf`).  The URDF tree is one chain::
+
+    world --base_joint (fixed, robot.base)--> base_link
+          --joint1 (revolute/prismatic)--> link1 ... --jointN--> linkN
+          --flange_joint (fixed)--> flange --smr_joint (fixed, robot.smr)--> smr
+
+Every movable joint turns (or slides) about its own z axis, ``<axis xyz="0 0 1"/>``,
+and its ``<origin>`` is the constant part of the DH link transform:
+
+modified (Craig), also with Hayati's beta
+    ``RotX(alpha_{i-1}) [RotY(beta_{i-1})] TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)``,
+    then the joint motion ``RotZ(q_i)`` (``TransZ(q_i)`` for a prismatic joint),
+    which commutes with ``TransZ(d_i)``: ``link_i`` *is* DH frame i;
+standard (distal)
+    ``T_i = RotZ(q_i) · C_i`` with ``C_i = RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)``:
+    the motion comes first, so joint i's origin is ``C_{i-1}`` (identity for joint 1) and
+    ``C_n`` goes into ``flange_joint``; ``link_i`` is DH frame i-1 turned by ``q_i``
+    (its z axis is joint axis i, as URDF tools expect).
+
+The URDF joint value is kincal's joint value ``q`` (the DH offset ``theta_i`` is in the
+origin), so joint limits carry over unchanged.  Units: URDF is metres and radians,
+kincal millimetres and radians; every number is written with ``repr`` (the shortest
+decimal that reads back to the same double), so the only loss is the mm → m division,
+a relative 1e-16.  Rotations are written as URDF ``rpy`` (``R = Rz(y) Ry(p) Rx(r)``),
+computed so that the rotation is reproduced to rounding even at pitch = ±90°
+(:func:`matrix_to_rpy_stable`).
+
+Import (:func:`read_urdf`).  Any URDF whose path from the root link to the tip
+(``smr`` if there is such a link, else ``flange``, else the single leaf) is a chain of
+fixed, revolute, continuous and prismatic joints.  The joint *axes* (lines in space at
+q = 0, wherever the file put its link frames and whatever the axis vectors) are
+re-described in the modified DH convention (common normals; Hayati's beta where
+consecutive revolute axes are parallel within 0.01 rad but not exactly), with the
+root link as kincal's world frame, the base frame on joint axis 1, the flange link
+(or the tip) as the flange and the tip as the SMR.  The result is checked: its forward
+kinematics must equal the URDF chain's (:func:`urdf_forward`) on random configurations.
+A kincal export of a modified-DH arm without near-parallel axes reads back to the same
+DH table; other arms read back as the same arm in re-chosen DH frames (same positions
+for every joint value, different-looking numbers, e.g. a standard-DH UR5 comes back in
+the modified convention).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from kincal.robot import Robot, RobotError, load_robot
+from kincal.robot_file import rpy_to_matrix
+from kincal.units import LENGTH_TO_MM
+
+_MM_PER_M = LENGTH_TO_MM["m"]
+
+#: Consecutive revolute axes closer to parallel than this [rad] (but not exactly
+#: parallel) are read with Hayati's beta instead of a far-away common normal.
+NEAR_PARALLEL_RAD = 1e-2
+
+#: Largest difference [mm] between the URDF chain and the DH description
+#: :func:`read_urdf` builds from it, on random configurations.
+READ_TOLERANCE_MM = 1e-6
+
+
+class URDFError(RobotError):
+    """A URDF file cannot be read as a serial arm."""
+
+
+# ---------------------------------------------------------------------------
+# Small transforms
+# ---------------------------------------------------------------------------
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    m = np.eye(4)
+    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
+    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
+    return m
+
+
+def _trans(axis: str, length: float) -> np.ndarray:
+    m = np.eye(4)
+    m["xyz".index(axis), 3] = length
+    return m
+
+
+def matrix_to_rpy_stable(rotation) -> np.ndarray:
+    """URDF ``(roll, pitch, yaw)`` [rad] of a rotation ``Rz(yaw) Ry(pitch) Rx(roll)``.
+
+    Yaw is taken first from the first column, then removed, and pitch and roll are
+    read from the remaining ``Ry(pitch) Rx(roll)`` (the method of Eigen's
+    ``eulerAngles``): every angle comes from entries of order one, so
+    ``rpy_to_matrix(rpy)`` reproduces the rotation to rounding, including at
+    pitch = ±90° where roll and yaw are not separately determined.
+
+    Parameters
+    ----------
+    rotation : array_like, shape (3, 3) or (4, 4)
+
+    Returns
+    -------
+    ndarray, shape (3,)
+    """
+    r = np.asarray(rotation, dtype=float)[:3, :3]
+    yaw = math.atan2(r[1, 0], r[0, 0])
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    rest = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ r  # Rz(-yaw) R = Ry(p) Rx(r)
+    pitch = math.atan2(-rest[2, 0], rest[0, 0])
+    roll = math.atan2(-rest[1, 2], rest[1, 1])
+    return np.array([roll, pitch, yaw])
+
+
+def _origin_element(parent: ET.Element, transform: np.ndarray) -> None:
+    xyz = transform[:3, 3] / _MM_PER_M
+    rpy = matrix_to_rpy_stable(transform)
+    ET.SubElement(parent, "origin", xyz=" ".join(repr(float(v)) for v in xyz),
+                  rpy=" ".join(repr(float(v)) for v in rpy))
+
+
+# ---------------------------------------------------------------------------
+# Export
+# ---------------------------------------------------------------------------
+
+
+def link_origins(robot: Robot) -> tuple[list[np.ndarray], np.ndarray]:
+    """The constant transforms of the URDF chain, in mm.
+
+    Returns
+    -------
+    joint_origins : list of ndarray, each (4, 4)
+        ``<origin>`` of joint i (parent link → joint frame before the motion).
+    flange_origin : ndarray, shape (4, 4)
+        ``<origin>`` of ``flange_joint`` (link n → flange).
+    """
+    n = robot.n_joints
+    alpha, a, d, theta = robot.dh.T
+    if robot.convention == "modified":
+        origins = []
+        for i in range(n):
+            t = _rot("x", alpha[i])
+            if i + 1 in robot.hayati:
+                t = t @ _rot("y", robot.beta[i])
+            origins.append(t @ _trans("x", a[i]) @ _rot("z", theta[i]) @ _trans("z", d[i]))
+        return origins, robot.flange.copy()
+    constant = [_rot("z", theta[i]) @ _trans("z", d[i]) @ _trans("x", a[i]) @ _rot("x", alpha[i]) for i in range(n)]
+    return [np.eye(4)] + constant[:-1], constant[-1] @ robot.flange
+
+
+def robot_to_urdf(robot) -> str:
+    """The URDF text of a robot (see the module notes for the tree).
+
+    Parameters
+    ----------
+    robot : Robot or str
+        Any kincal robot (built-in name, robot file or :class:`~kincal.robot.Robot`).
+
+    Returns
+    -------
+    str
+        UTF-8 XML, lengths in metres, angles in radians.
+    """
+    robot = load_robot(robot)
+    origins, flange = link_origins(robot)
+    root = ET.Element("robot", name=robot.name)
+    root.append(ET.Comment(
+        f" Written by kincal from a {robot.convention}-DH description"
+        + (f" with Hayati joints {list(robot.hayati)}" if robot.hayati else "")
+        + ". Lengths in metres, angles in radians, every number to full double precision. "
+        "Effort and velocity limits are not known to kincal: they are written as 0; "
+        "set them before using this file for motion planning. "))
+    for name in ["world", "base_link"] + [f"link{i + 1}" for i in range(robot.n_joints)] + ["flange", "smr"]:
+        ET.SubElement(root, "link", name=name)
+    joint = ET.SubElement(root, "joint", name="base_joint", type="fixed")
+    _origin_element(joint, robot.base)
+    ET.SubElement(joint, "parent", link="world")
+    ET.SubElement(joint, "child", link="base_link")
+    parent = "base_link"
+    for i in range(robot.n_joints):
+        child = f"link{i + 1}"
+        kind = "revolute" if robot.joint_types[i] == "R" else "prismatic"
+        joint = ET.SubElement(root, "joint", name=f"joint{i + 1}", type=kind)
+        _origin_element(joint, origins[i])
+        ET.SubElement(joint, "parent", link=parent)
+        ET.SubElement(joint, "child", link=child)
+        ET.SubElement(joint, "axis", xyz="0 0 1")
+        lower, upper = robot.joint_limits[i] / (1.0 if kind == "revolute" else _MM_PER_M)
+        ET.SubElement(joint, "limit", lower=repr(float(lower)), upper=repr(float(upper)), effort="0", velocity="0")
+        parent = child
+    joint = ET.SubElement(root, "joint", name="flange_joint", type="fixed")
+    _origin_element(joint, flange)
+    ET.SubElement(joint, "parent", link=parent)
+    ET.SubElement(joint, "child", link="flange")
+    tool = np.eye(4)
+    tool[:3, 3] = robot.smr
+    joint = ET.SubElement(root, "joint", name="smr_joint", type="fixed")
+    _origin_element(joint, tool)
+    ET.SubElement(joint, "parent", link="flange")
+    ET.SubElement(joint, "child", link="smr")
+    ET.indent(root, space="  ")
+    return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def write_urdf(robot, path) -> Path:
+    """Write :func:`robot_to_urdf` to ``path`` atomically (temporary file, then rename)."""
+    path = Path(path)
+    text = robot_to_urdf(robot)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+# ---------------------------------------------------------------------------
+# Import: the chain
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class URDFJoint:
+    """One joint on the root-to-tip path (lengths in mm)."""
+
+    name: str
+    kind: str  # "fixed", "revolute", "continuous", "prismatic"
+    parent: str
+    child: str
+    origin: np.ndarray  # (4, 4), parent link -> joint frame
+    axis: np.ndarray  # (3,), unit, in the joint frame
+    limits: tuple[float, float] | None  # rad or mm
+
+
+@dataclass(frozen=True)
+class URDFChain:
+    """The root-to-tip path of a URDF (see :func:`parse_urdf`)."""
+
+    name: str
+    root: str
+    tip: str
+    flange: str
+    joints: tuple[URDFJoint, ...]
+
+    @property
+    def movable(self) -> tuple[URDFJoint, ...]:
+        return tuple(j for j in self.joints if j.kind != "fixed")
+
+
+def _floats(text, count, where):
+    try:
+        values = [float(v) for v in (text or "").split()]
+    except ValueError:
+        raise URDFError(f"{where} must be {count} numbers, got {text!r}") from None
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise URDFError(f"{where} must be {count} finite numbers, got {text!r}")
+    return np.array(values)
+
+
+def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> URDFChain:
+    """Parse the serial chain of a URDF from its root link to ``tip``.
+
+    Parameters
+    ----------
+    source : str or os.PathLike
+        URDF file path, or the XML text itself (starting with ``<``).
+    tip : str, optional
+        Tip link; default ``smr`` if present, else ``flange``, else the only leaf.
+    where : str, optional
+        Name used in error messages (default: the path).
+
+    Raises
+    ------
+    URDFError
+        Malformed XML, no single root, no path to the tip, unsupported joint types
+        (floating, planar, mimic), or bad numbers; the message names the file and joint.
+    """
+    text = str(source)
+    if text.lstrip().startswith("<"):
+        where = where or "URDF text"
+        xml = text
+    else:
+        where = where or f"URDF file {text!r}"
+        try:
+            xml = Path(text).read_text(encoding="utf-8")
+        except OSError as exc:
+            raise URDFError(f"cannot read {where}: {exc.strerror}") from None
+    try:
+        root = ET.fromstring(xml)
+    except ET.ParseError as exc:
+        raise URDFError(f"{where} is not valid XML: {exc}") from None
+    if root.tag != "robot":
+        raise URDFError(f"{where}: the root element must be <robot>, got <{root.tag}>")
+    links = [link.get("name") for link in root.findall("link")]
+    joints = {}
+    parent_of = {}
+    for element in root.findall("joint"):
+        name = element.get("name") or "?"
+        jw = f"{where}: joint {name!r}"
+        kind = element.get("type")
+        if kind not in ("fixed", "revolute", "continuous", "prismatic", "floating", "planar"):
+            raise URDFError(f"{jw}: unknown type {kind!r}")
+        parent, child = element.find("parent"), element.find("child")
+        if parent is None or child is None:
+            raise URDFError(f"{jw}: needs <parent link=...> and <child link=...>")
+        parent, child = parent.get("link"), child.get("link")
+        origin = np.eye(4)
+        node = element.find("origin")
+        if node is not None:
+            origin[:3, 3] = _floats(node.get("xyz", "0 0 0"), 3, f"{jw} origin xyz") * _MM_PER_M
+            origin[:3, :3] = rpy_to_matrix(_floats(node.get("rpy", "0 0 0"), 3, f"{jw} origin rpy"))
+        node = element.find("axis")
+        axis = np.array([1.0, 0.0, 0.0]) if node is None else _floats(node.get("xyz"), 3, f"{jw} axis xyz")
+        norm = float(np.linalg.norm(axis))
+        if kind != "fixed" and norm < 1e-12:
+            raise URDFError(f"{jw}: axis is the zero vector")
+        limits = None
+        node = element.find("limit")
+        if kind in ("revolute", "prismatic"):
+            if node is None or node.get("lower") is None or node.get("upper") is None:
+                raise URDFError(f"{jw}: a {kind} joint needs <limit lower=... upper=...>")
+            factor = 1.0 if kind == "revolute" else _MM_PER_M
+            lower = _floats(node.get("lower"), 1, f"{jw} limit lower")[0] * factor
+            upper = _floats(node.get("upper"), 1, f"{jw} limit upper")[0] * factor
+            if lower > upper:
+                raise URDFError(f"{jw}: limit lower {lower} > upper {upper}")
+            limits = (lower, upper)
+        elif kind == "continuous":
+            limits = (-2 * math.pi, 2 * math.pi)
+        if element.find("mimic") is not None:
+            raise URDFError(f"{jw}: mimic joints are not part of a serial arm kincal can calibrate")
+        if child in parent_of:
+            raise URDFError(f"{where}: link {child!r} is the child of two joints")
+        joints[child] = URDFJoint(name, kind, parent, child, origin, axis / (norm or 1.0), limits)
+        parent_of[child] = parent
+    roots = [link for link in links if link not in parent_of]
+    if len(roots) != 1:
+        raise URDFError(f"{where}: expected one root link, found {roots or 'none'}")
+    if tip is None:
+        parents = set(parent_of.values())
+        leaves = [link for link in links if link not in parents]
+        tip = "smr" if "smr" in links else "flange" if "flange" in links else (leaves[0] if len(leaves) == 1 else None)
+        if tip is None:
+            raise URDFError(f"{where}: the tree has several leaves ({', '.join(leaves)}); "
+                            "name the tip link 'smr' or 'flange'")
+    if tip not in links:
+        raise URDFError(f"{where}: no link named {tip!r}")
+    path = []
+    link = tip
+    while link != roots[0]:
+        if link not in joints:
+            raise URDFError(f"{where}: link {link!r} is not connected to the root {roots[0]!r}")
+        path.append(joints[link])
+        link = joints[link].parent
+    path.reverse()
+    for joint in path:
+        if joint.kind in ("floating", "planar"):
+            raise URDFError(f"{where}: joint {joint.name!r} is {joint.kind}: not a serial arm joint")
+    names = [j.child for j in path]
+    flange = "flange" if "flange" in names else tip
+    if not any(j.kind != "fixed" for j in path):
+        raise URDFError(f"{where}: no movable joint between {roots[0]!r} and {tip!r}")
+    return URDFChain(name=root.get("name") or "URDF robot", root=roots[0], tip=tip, flange=flange, joints=tuple(path))
+
+
+def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """Rotations (M, 4, 4) about a unit axis (3,) by angles (M,) (Rodrigues)."""
+    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    out = np.broadcast_to(np.eye(4), angle.shape + (4, 4)).copy()
+    out[:, :3, :3] = np.eye(3) + s * k + (1 - c) * (k @ k)
+    return out
+
+
+def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
+    """Root-to-link transforms of a URDF chain, batched, in mm.
+
+    Parameters
+    ----------
+    chain : URDFChain
+    q : array_like, shape (M, n_movable)
+        Joint values [rad, mm] in chain order.
+    link : str, optional
+        Link on the chain (default the tip).
+
+    Returns
+    -------
+    root_T_link : ndarray, shape (M, 4, 4)
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.shape[1] != len(chain.movable):
+        raise ValueError(f"q has {q.shape[1]} values per configuration, the chain {len(chain.movable)} joints")
+    link = link or chain.tip
+    out = np.broadcast_to(np.eye(4), (q.shape[0], 4, 4)).copy()
+    k = 0
+    for joint in chain.joints:
+        out = out @ joint.origin
+        if joint.kind in ("revolute", "continuous"):
+            out = out @ _axis_rotation(joint.axis, q[:, k])
+            k += 1
+        elif joint.kind == "prismatic":
+            step = np.broadcast_to(np.eye(4), out.shape).copy()
+            step[:, :3, 3] = q[:, k, None] * joint.axis
+            out = out @ step
+            k += 1
+        if joint.child == link:
+            return out
+    if link != chain.root:
+        raise ValueError(f"link {link!r} is not on the chain")
+    return out
+
+
+# ---------------------------------------------------------------------------
+# Import: the DH description
+# ---------------------------------------------------------------------------
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _perp(v, axis):
+    """Component of v perpendicular to a unit axis."""
+    return v - (v @ axis) * axis
+
+
+def _link_parameters(before: np.ndarray, after: np.ndarray):
+    """Modified-DH (Hayati) parameters of the link from frame ``before`` to ``after`` (world 4x4)."""
+    r, o = before[:3, :3], before[:3, 3]
+    z = r.T @ after[:3, 2]
+    beta = math.asin(max(-1.0, min(1.0, z[0])))
+    alpha = math.atan2(-z[1], z[2])
+    x_prime = r @ (_rot("x", alpha) @ _rot("y", beta))[:3, 0]
+    step = after[:3, 3] - o
+    a = float(step @ x_prime)
+    d = float(step @ after[:3, 2])
+    x_after = after[:3, 0]
+    theta = math.atan2(float(np.cross(x_prime, x_after) @ after[:3, 2]), float(x_prime @ x_after))
+    return alpha, beta, a, d, theta
+
+
+def _frame(x, z, origin):
+    m = np.eye(4)
+    m[:3, 0], m[:3, 2] = x, z
+    m[:3, 1] = np.cross(z, x)
+    m[:3, 3] = origin
+    return m
+
+
+def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) -> Robot:
+    """Modified-DH :class:`~kincal.robot.Robot` with the same kinematics as a URDF chain.
+
+    See the module notes.  The result is checked against :func:`urdf_forward`
+    (:data:`READ_TOLERANCE_MM`) on 200 configurations drawn within the joint limits.
+    """
+    movable = chain.movable
+    n = len(movable)
+    zero = np.zeros((1, n))
+    # Joint frames at q = 0 (world = root link): points and unit directions of the axes.
+    frames = []
+    for joint in movable:
+        frames.append(urdf_forward(chain, zero, link=joint.child)[0])  # motion at 0: joint frame = child frame
+    parent_frame = urdf_forward(chain, zero, link=movable[0].parent)[0] if movable[0].parent != chain.root else np.eye(4)
+    u = [f[:3, :3] @ j.axis for f, j in zip(frames, movable)]
+    p = [f[:3, 3] for f in frames]
+    types = tuple("R" if j.kind in ("revolute", "continuous") else "P" for j in movable)
+    # Frame 0: z along axis 1, origin the projection of joint 1's parent-link origin on axis 1.
+    o0 = p[0] + ((parent_frame[:3, 3] - p[0]) @ u[0]) * u[0]
+    x0 = _perp(parent_frame[:3, 0], u[0])
+    if np.linalg.norm(x0) < 1e-9:
+        x0 = _perp(parent_frame[:3, 1], u[0])
+    dh_frames = [_frame(_unit(x0), u[0], o0)]
+    for i in range(n):
+        z = u[i]
+        urdf_x = frames[i][:3, 0]
+        if i == n - 1:
+            origin = p[i] + ((frames[i][:3, 3] - p[i]) @ z) * z
+            x = _perp(urdf_x, z)
+            if np.linalg.norm(x) < 1e-9:
+                x = _perp(dh_frames[-1][:3, 0], z)
+            dh_frames.append(_frame(_unit(x), z, origin))
+            break
+        nxt, pn = u[i + 1], p[i + 1]
+        cross = np.cross(z, nxt)
+        if np.linalg.norm(cross) > NEAR_PARALLEL_RAD:  # common normal
+            normal = _unit(cross)
+            w = pn - p[i]
+            lhs = np.column_stack([z, -nxt])
+            t = np.linalg.lstsq(lhs, w - (w @ normal) * normal, rcond=None)[0]
+            origin, x = p[i] + t[0] * z, normal
+        else:  # parallel or nearly: x towards the next axis; origin on this axis
+            origin = p[i] + ((frames[i][:3, 3] - p[i]) @ z) * z
+            x = _perp(pn - origin, z)
+            if np.linalg.norm(x) < 1e-9:  # coincident axes
+                x = _perp(urdf_x, z) if np.linalg.norm(_perp(urdf_x, z)) > 1e-9 else _perp(dh_frames[-1][:3, 0], z)
+            x = _unit(x)
+            y = np.cross(z, x)
+            tilt = math.atan2(-(nxt @ y), nxt @ z)  # alpha of the next link
+            height = (pn - origin) @ z
+            if abs(math.sin(tilt) * height) > 1e-12:  # move the origin level with the next axis point
+                origin = origin + height * z
+        if x @ urdf_x < 0:
+            x = -x
+        dh_frames.append(_frame(x, z, origin))
+    dh, beta, hayati = [], np.zeros(n), []
+    for i in range(n):
+        alpha, b, a, d, theta = _link_parameters(dh_frames[i], dh_frames[i + 1])
+        if abs(b) > 1e-14:
+            if types[i] != "R" or i == 0:
+                raise URDFError(f"{where}: joint {movable[i].name!r}: its axis is nearly parallel to the previous "
+                                "one, which only a revolute joint after the first can describe (Hayati)")
+            hayati.append(i + 1)
+            beta[i] = b
+        dh.append([alpha, a, d, theta])
+    flange_world = urdf_forward(chain, zero, link=chain.flange)[0]
+    tip_world = urdf_forward(chain, zero, link=chain.tip)[0]
+    last = dh_frames[-1]
+    flange = np.linalg.solve(last, flange_world)
+    flange[3] = [0.0, 0.0, 0.0, 1.0]
+    smr = np.linalg.solve(flange_world, tip_world)[:3, 3]
+    base = dh_frames[0]
+    limits = np.array([j.limits for j in movable])
+    robot = Robot(name=chain.name, convention="modified", dh=np.array(dh), joint_types=types,
+                  joint_limits=limits, base=_orthonormalise(base), flange=_orthonormalise(flange), smr=smr,
+                  source=f"read from {where} by kincal.urdf.read_urdf (modified DH re-derived from the joint axes)",
+                  hayati=tuple(hayati), beta=beta)
+    _check_against_chain(robot, chain, where, rng_seed)
+    return robot
+
+
+def _orthonormalise(transform):
+    """Remove rounding from the rotation part (polar decomposition via SVD)."""
+    u, _, vt = np.linalg.svd(transform[:3, :3])
+    out = transform.copy()
+    out[:3, :3] = u @ vt
+    return out
+
+
+def _check_against_chain(robot: Robot, chain: URDFChain, where: str, seed: int) -> None:
+    from kincal.kinematics import smr_positions
+
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(200, robot.n_joints))
+    expected = urdf_forward(chain, q)[:, :3, 3]
+    difference = float(np.abs(smr_positions(robot, q) - expected).max())
+    if not difference <= READ_TOLERANCE_MM:
+        raise URDFError(f"{where}: the DH description differs from the URDF chain by {difference:.3g} mm "
+                        "(please report this file)")
+
+
+def read_urdf(path, *, tip: str | None = None) -> Robot:
+    """Read a URDF of a serial arm as a kincal :class:`~kincal.robot.Robot` (modified DH).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The URDF file.
+    tip : str, optional
+        Tip link (the SMR or tool point); default ``smr``, else ``flange``, else the only leaf.
+
+    Returns
+    -------
+    Robot
+        World frame = the URDF's root link; same SMR position as the URDF's tip for
+        every joint value (checked to :data:`READ_TOLERANCE_MM`).
+
+    Raises
+    ------
+    URDFError
+        See :func:`parse_urdf`; also if the chain cannot be written in DH form.
+    """
+    where = f"URDF file {str(path)!r}"
+    chain = parse_urdf(os.fspath(path), tip=tip, where=where)
+    return chain_to_robot(chain, where=where)
