@@ -64,12 +64,14 @@ def _configurations(robot, rng, m=1000):
     return rng.uniform(low, high, size=(m, robot.n_joints))
 
 
-def _yourdfpy_smr(path, q, names):
+def _yourdfpy_smr(path, q, names, joint_types=None):
+    """SMR positions [mm] by yourdfpy; prismatic joint values go in as metres."""
     model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
     assert list(model.actuated_joint_names) == names
+    to_urdf = np.array([1.0 if t == "R" else 1e-3 for t in (joint_types or "R" * len(names))])
     out = np.empty((q.shape[0], 3))
     for k in range(q.shape[0]):
-        model.update_cfg(dict(zip(names, q[k])))
+        model.update_cfg(dict(zip(names, q[k] * to_urdf)))
         out[k] = model.get_transform("smr", "world")[:3, 3] * 1000.0  # m -> mm
     return out
 
@@ -80,7 +82,7 @@ def test_yourdfpy_gives_kincal_smr_positions(name, tmp_path):
     path = write_urdf(robot, tmp_path / f"{name}.urdf")
     q = _configurations(robot, np.random.default_rng(11))
     expected = smr_positions(robot, q)
-    got = _yourdfpy_smr(path, q, [f"joint{i + 1}" for i in range(robot.n_joints)])
+    got = _yourdfpy_smr(path, q, [f"joint{i + 1}" for i in range(robot.n_joints)], robot.joint_types)
     difference = np.abs(got - expected).max()
     assert difference < TOLERANCE_MM, f"{name}: yourdfpy differs from kincal by {difference:.3g} mm"
 
@@ -151,7 +153,7 @@ def test_prismatic_joint(tmp_path):
                   joint_types="RPR", joint_limits=[[-3, 3], [0, 500], [-3, 3]], smr=[10.0, 5.0, 20.0])
     path = write_urdf(robot, tmp_path / "rpr.urdf")
     q = _configurations(robot, np.random.default_rng(8), m=200)
-    got = _yourdfpy_smr(path, q, ["joint1", "joint2", "joint3"])
+    got = _yourdfpy_smr(path, q, ["joint1", "joint2", "joint3"], "RPR")
     assert np.abs(got - smr_positions(robot, q)).max() < TOLERANCE_MM
     back = read_urdf(path)
     assert np.abs(smr_positions(back, q) - smr_positions(robot, q)).max() < TOLERANCE_MM

@@ -20,6 +20,8 @@ COMMANDS = [
     "calibrate",
     "exercises",
     "study",
+    "export",
+    "compensate",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2

@@ -1,0 +1,199 @@
+"""``kincal compensate``: joints and corrected controller targets from a calibrated arm."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from kincal.cli import EXIT_FAILURE, CommandError
+
+_EPILOG = """\
+what it does, per target (batched over all targets):
+  1. the nominal solution: the joints the controller itself uses (q1_deg.. columns of
+     TARGETS.csv), or damped least squares on the nominal model from --reference, or from
+     the nearest of 4096 seeded configurations;
+  2. the calibrated solution: damped least squares on CALIBRATED_ROBOT from the nominal
+     one (same branch); position targets keep the nominal solution's tool orientation;
+  3. the corrected target: the nominal model's pose at those joints, which the controller
+     must be sent so that the real arm lands on the target.
+The nominal model is placed in the calibrated arm's base frame (the world frame of the
+targets); corrected targets are written in that world frame and in the robot base frame.
+
+TARGETS.csv columns (units in the names): x_mm,y_mm,z_mm (or _m), optional
+rx_deg,ry_deg,rz_deg (or _rad; R = Rz(rz) Ry(ry) Rx(rx)), optional q1_deg..qN_deg (the
+controller's joints), optional name.
+
+output folder DIR:
+  compensated.csv   per target: target, nominal and calibrated joints, corrected target
+                    (world and base frame), correction, residual, flags
+  commands.txt      corrected targets in the robot base frame, one per line: name x y z rx ry rz
+                    (mm, deg), what a nominal controller program steps through
+  joints.txt        the calibrated joints, one target per line (deg; mm for prismatic joints)
+  summary.json      counts, statistics, settings, inputs
+flags: out_of_reach (the calibrated or the nominal arm cannot reach the target),
+outside_limits, branch_change (the calibrated solution left the nominal branch),
+near_singular (reached, but small target errors mean large joint motions).
+
+exit codes: 0 success; 2 bad input (the message names the file, row and column), including
+targets out of reach or outside the joint limits unless --keep-unreachable (then they are
+written with their flags); 1 the output could not be written.
+
+example:
+  kincal compensate runs/my-ur5/robot.toml targets.csv --nominal data/examples/ur5.toml \\
+      --out runs/my-ur5-compensated
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "compensate",
+        help="joints and corrected controller targets that make the calibrated arm reach Cartesian targets",
+        description=textwrap.fill(
+            "For Cartesian targets (tool-point positions or full poses, world frame), compute the joints "
+            "that reach them on the calibrated arm and the corrected targets to send to a controller that "
+            "only knows the nominal model.", width=92),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("calibrated", metavar="CALIBRATED_ROBOT", help="calibrated robot file (e.g. from kincal calibrate) or URDF")
+    parser.add_argument("targets", metavar="TARGETS.csv", type=Path, help="Cartesian targets (see below)")
+    parser.add_argument("--nominal", required=True, metavar="NOMINAL_ROBOT",
+                        help="the controller's nominal model: built-in name, robot file or URDF")
+    parser.add_argument("--reference", metavar="Q1,...,QN",
+                        help="start of the nominal solutions when TARGETS.csv has no joint columns "
+                             "(deg; mm for prismatic joints), e.g. the program's home pose")
+    parser.add_argument("--keep-unreachable", action="store_true",
+                        help="write unreachable targets with their flags instead of failing")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    parser.set_defaults(func=run)
+
+
+def _deg(values, joint_types):
+    return np.where(np.array([t == "R" for t in joint_types]), np.degrees(values), values)
+
+
+def _fmt(value) -> str:
+    return "" if not np.isfinite(value) else repr(float(value))
+
+
+def _flags(result, k) -> list[str]:
+    return [name for name in ("out_of_reach", "outside_limits", "branch_change", "near_singular")
+            if getattr(result, name)[k]]
+
+
+def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
+    """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
+    from kincal.jsonable import to_jsonable
+    from kincal.urdf import matrix_to_rpy_stable
+
+    n = robot.n_joints
+    unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
+    header = ["name", "x_mm", "y_mm", "z_mm"]
+    if result.target_rotation is not None:
+        header += ["rx_deg", "ry_deg", "rz_deg"]
+    header += [f"q{i + 1}_nominal_{unit[i]}" for i in range(n)] + [f"q{i + 1}_{unit[i]}" for i in range(n)]
+    header += ["x_cmd_mm", "y_cmd_mm", "z_cmd_mm", "rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg"]
+    header += ["x_cmd_base_mm", "y_cmd_base_mm", "z_cmd_base_mm", "rx_cmd_base_deg", "ry_cmd_base_deg",
+               "rz_cmd_base_deg"]
+    header += ["correction_mm", "residual_mm", "rotation_residual_deg", "joint_change_deg_or_mm", "status", "flags"]
+    q_nom = _deg(result.q_nominal, robot.joint_types)
+    q_cal = _deg(result.q_calibrated, robot.joint_types)
+    change = np.max(np.abs(q_cal - q_nom), axis=1)
+    lines, commands, joints = [",".join(header)], [], []
+    commands.append("# corrected targets for the nominal controller, robot base frame: name x y z [mm] rx ry rz [deg], "
+                    "R = Rz(rz) Ry(ry) Rx(rx); flagged targets are commented out")
+    joints.append("# calibrated joints per target: name q1 ... qN [deg, mm for prismatic joints]; "
+                  "flagged targets are commented out")
+    for k in range(result.n_targets):
+        usable = bool(result.ok[k])
+        world, base = result.corrected_world[k], result.corrected_base[k]
+        cmd = list(world[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(world)))
+        cmd_base = list(base[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(base)))
+        if not usable:
+            cmd = cmd_base = [np.nan] * 6
+        row = [targets.names[k].replace(",", ";")] + [repr(float(v)) for v in result.target_position[k]]
+        if result.target_rotation is not None:
+            row += [repr(float(v)) for v in np.degrees(matrix_to_rpy_stable(result.target_rotation[k]))]
+        row += [repr(float(v)) for v in q_nom[k]] + [repr(float(v)) for v in q_cal[k]]
+        row += [_fmt(v) for v in cmd + cmd_base]
+        row += [_fmt(result.correction_mm[k]) if usable else "", repr(float(result.residual_mm[k])),
+                repr(float(np.degrees(result.rotation_residual_rad[k]))), repr(float(change[k])),
+                "ok" if usable else "flagged", ";".join(_flags(result, k))]
+        lines.append(",".join(row))
+        prefix = "" if usable else "# " + ";".join(_flags(result, k)) + ": "
+        commands.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in
+                                                                   (list(base[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(base))))))
+        joints.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in q_cal[k]))
+    (folder / "compensated.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    (folder / "commands.txt").write_text("\n".join(commands) + "\n", encoding="utf-8")
+    (folder / "joints.txt").write_text("\n".join(joints) + "\n", encoding="utf-8")
+    summary = {"schema": "kincal-compensation/1", "inputs": inputs, **result.summary()}
+    (folder / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+
+
+def _parse_reference(text, robot):
+    if text is None:
+        return None
+    from kincal.cli.fk import parse_joints
+
+    try:
+        return parse_joints(text, robot, degrees=True)
+    except CommandError as exc:
+        raise CommandError(str(exc).replace("--joints", "--reference")) from None
+
+
+def run(args) -> int:
+    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.compensation import CompensationError, compensate
+    from kincal.robot import RobotError, load_robot
+    from kincal.targets import TargetsError, read_targets
+
+    inputs = [p for p in (Path(args.calibrated), Path(args.nominal), args.targets) if p.exists()]
+    check_output_folder(args.out, force=args.force, inputs=inputs)
+    try:
+        calibrated = load_robot(args.calibrated)
+        nominal = load_robot(args.nominal)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        targets = read_targets(args.targets, calibrated)
+    except TargetsError as exc:
+        raise CommandError(str(exc)) from None
+    reference = _parse_reference(args.reference, nominal)
+    try:
+        result = compensate(calibrated, nominal, targets.positions, target_rotation=targets.rotations,
+                            q_nominal=targets.joints, reference=reference)
+    except CompensationError as exc:
+        raise CommandError(f"{args.targets}: {exc}") from None
+    bad = np.flatnonzero(~result.ok)
+    if bad.size and not args.keep_unreachable:
+        listed = []
+        for k in bad[:10]:
+            why = ", ".join(_flags(result, k))
+            listed.append(f"data row {k + 1} ({targets.names[k]}): {why}, residual {result.residual_mm[k]:.3g} mm")
+        more = f"; ... {bad.size} targets in all" if bad.size > 10 else ""
+        raise CommandError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
+                           f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
+    info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
+            "reference_deg": args.reference}
+    try:
+        with staged_folder(args.out, force=args.force) as tmp:
+            write_outputs(tmp, result, targets, calibrated, info)
+    except OSError as exc:
+        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    s = result.summary()
+    ok = result.ok
+    print(f"{int(ok.sum())} of {len(targets)} targets compensated: correction mean "
+          f"{s['correction_mm']['mean']:.4f} mm, max {s['correction_mm']['max']:.4f} mm; "
+          f"residual on the calibrated arm max {s['residual_mm']['max']:.2e} mm" if ok.any() else
+          f"0 of {len(targets)} targets compensated")
+    flagged = {k: v for k, v in s["flags"].items() if v}
+    if flagged:
+        print("flagged: " + ", ".join(f"{v} {k.replace('_', ' ')}" for k, v in flagged.items()))
+    print(f"wrote {args.out}/ (compensated.csv, commands.txt, joints.txt, summary.json)")
+    return 0

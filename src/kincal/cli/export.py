@@ -1,0 +1,77 @@
+"""``kincal export``: write a (calibrated) robot as URDF, or any robot as a kincal robot file."""
+
+from __future__ import annotations
+
+import argparse
+import textwrap
+from pathlib import Path
+
+from kincal.cli import EXIT_FAILURE, CommandError
+
+_EPILOG = """\
+formats:
+  urdf   world --base_joint--> base_link --joint1..N--> link1..N --flange_joint--> flange
+         --smr_joint--> smr. Every movable joint turns about its own z axis; its origin is
+         the constant part of the DH link (modified, standard or Hayati), so the URDF has
+         exactly the geometry of ROBOT: lengths in metres, angles in radians, full double
+         precision. Joint limits are the robot file's; effort and velocity are written as 0
+         (kincal does not know them).
+  toml   a kincal robot file (schema kincal-robot/1), e.g. from a URDF: ROBOT may be a .urdf,
+         whose joint axes are re-described in modified DH (same positions for every joint
+         value; checked when reading).
+
+The output file is written to a temporary file and renamed; an existing file is replaced
+only with --force, and never if it is ROBOT itself.
+
+examples:
+  kincal export runs/my-ur5/robot.toml --format urdf --out ur5-calibrated.urdf
+  kincal export vendor_arm.urdf --format toml --out vendor_arm.toml
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "export",
+        help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
+        description=textwrap.fill("Export ROBOT (a built-in name, a robot file or a URDF) to another format: "
+                                  "URDF for robot programming and simulation tools, or a kincal robot file.",
+                                  width=92),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("robot", metavar="ROBOT", help="built-in name, robot file (TOML) or URDF")
+    parser.add_argument("--format", choices=("urdf", "toml"), default="urdf", help="output format (default urdf)")
+    parser.add_argument("--out", required=True, type=Path, metavar="FILE", help="output file")
+    parser.add_argument("--force", action="store_true", help="replace FILE if it exists")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from kincal.robot import RobotError, load_robot
+    from kincal.robot_file import write_robot_file
+    from kincal.urdf import write_urdf
+
+    out = Path(args.out)
+    if out.exists() and out.is_dir():
+        raise CommandError(f"output {out} is a folder; give a file name")
+    robot_path = Path(args.robot)
+    if robot_path.exists() and out.exists() and out.resolve() == robot_path.resolve():
+        raise CommandError(f"output {out} is the input robot; choose another --out")
+    if out.exists() and not args.force:
+        raise CommandError(f"output file {out} already exists (use --force to replace it)")
+    if not out.parent.exists():
+        raise CommandError(f"folder {out.parent} of the output does not exist")
+    try:
+        robot = load_robot(args.robot)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        if args.format == "urdf":
+            write_urdf(robot, out)
+        else:
+            write_robot_file(robot, out, angle_unit="rad", length_unit="mm")
+    except OSError as exc:
+        raise CommandError(f"cannot write {out}: {exc}", EXIT_FAILURE) from None
+    extra = f", Hayati joints {list(robot.hayati)}" if robot.hayati else ""
+    print(f"wrote {out}: {robot.name}, {robot.n_joints} joints ({robot.convention} DH{extra}) as {args.format}")
+    return 0

@@ -1,0 +1,462 @@
+"""Compensate Cartesian targets: joints that reach them on the calibrated arm, and the
+corrected targets to send to a controller that only knows the nominal model.
+
+A controller moves the arm by inverse kinematics of its *nominal* model; the real arm
+then misses the target by the calibration's millimetres.  With a calibrated model:
+
+1. **Nominal solution** — the joints ``q_nom`` the controller itself would use: given in
+   the targets file (``q1_deg…``), or found by damped least squares on the nominal arm
+   from the nearest of a seeded sample of configurations (or from ``reference``).
+2. **Calibrated solution** — ``q_cal`` reaching the target on the *calibrated* arm, by
+   damped least squares (Levenberg–Marquardt) started at ``q_nom``: the correction is
+   small (millimetres, tenths of a degree), so the iteration stays on the nominal
+   solution's branch (elbow, wrist, shoulder); a joint change larger than
+   ``branch_tolerance`` is flagged as a branch change.
+3. **Corrected target** — the nominal forward kinematics of ``q_cal``: the pose the
+   nominal controller must be sent so that *its* inverse kinematics returns ``q_cal``
+   and the real arm lands on the target.
+
+Targets are positions of the tool point (the SMR / TCP of the robot files) in the world
+frame of the calibrated arm, or full poses (position and tool orientation, the flange
+orientation at the tool point).  For a position target the orientation of the nominal
+solution is kept (arms with six or more joints), so the corrected command is a full pose
+that the controller reaches with exactly ``q_cal``.  The nominal model is taken in the
+calibrated arm's base frame (the controller's user frame set from the measured base),
+so both live in the same world; corrected targets are given in that world frame and in
+the robot base frame.
+
+Everything is batched over targets: one Jacobian (:func:`kincal.kinematics.joint_frames`,
+analytic columns) and one forward kinematics per iteration for all targets, with a
+damping factor per target (no Python loop over targets).
+
+Units: mm and rad.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from kincal.kinematics import check_joints, joint_frames
+from kincal.robot import Robot, load_robot
+from kincal.simulation.configurations import reach
+
+#: Angular errors are weighted as the displacement they cause at this lever arm [mm].
+LEVER_ARM_MM = 1000.0
+
+#: Converged when the position error is below this [mm] and the rotation below it / lever arm.
+TOLERANCE_MM = 1e-7
+
+#: A target whose best residual stays above this is out of reach [mm].
+REACH_TOLERANCE_MM = 1e-3
+
+#: Near-singular: smallest / largest singular value of the weighted task Jacobian below this.
+SINGULAR_RATIO = 1e-3
+
+#: Largest joint change between the nominal and the calibrated solution before the
+#: calibrated one counts as another branch [rad] (a calibration moves joints by < 1°).
+BRANCH_TOLERANCE_RAD = np.radians(5.0)
+
+
+class CompensationError(ValueError):
+    """Targets that cannot be compensated as asked (shape, values, robots that do not match)."""
+
+
+# ---------------------------------------------------------------------------
+# Kinematics of the tool frame and its joint Jacobian
+# ---------------------------------------------------------------------------
+
+
+def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
+    """World tool frames (flange orientation at the tool point) and their joint Jacobian.
+
+    Parameters
+    ----------
+    robot : Robot
+    q : array_like, shape (M, n)
+        Joint values [rad, mm].
+
+    Returns
+    -------
+    world_T_tool : ndarray, shape (M, 4, 4)
+        Lengths in mm.
+    jacobian : ndarray, shape (M, 6, n)
+        Rows 0–2: d(position)/dq [mm/rad, mm/mm]; rows 3–5: angular velocity
+        (world frame) per unit joint rate [rad/rad, rad/mm].
+    """
+    q = check_joints(robot, q)
+    frames = joint_frames(robot, q)  # (M, n+1, 4, 4): world_T_frame_k
+    last = frames[:, -1]
+    flange = last @ robot.flange
+    tool = flange.copy()
+    tool[:, :3, 3] = flange[:, :3, :3] @ robot.smr + flange[:, :3, 3]
+    point = tool[:, :3, 3]
+    n = robot.n_joints
+    # Joint i moves about (or along) the z axis of DH frame i (modified) or i-1 (standard).
+    index = np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)
+    axis_frames = frames[:, index]  # (M, n, 4, 4)
+    axes, origins = axis_frames[..., :3, 2], axis_frames[..., :3, 3]  # (M, n, 3)
+    revolute = np.array([t == "R" for t in robot.joint_types])
+    linear = np.where(revolute[None, :, None], np.cross(axes, point[:, None, :] - origins), axes)
+    angular = np.where(revolute[None, :, None], axes, 0.0)
+    jacobian = np.concatenate([np.swapaxes(linear, 1, 2), np.swapaxes(angular, 1, 2)], axis=1)
+    return tool, jacobian
+
+
+def _rotation_vectors(rotations) -> np.ndarray:
+    """Rotation vectors (M, 3) [rad] of rotation matrices (M, 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rotations).as_rotvec()
+
+
+def _errors(tool, target_position, target_rotation):
+    """Task errors (M, 6): position [mm], then rotation vector of R_target R_toolᵀ [rad] (or zeros)."""
+    e_p = target_position - tool[:, :3, 3]
+    if target_rotation is None:
+        return np.concatenate([e_p, np.zeros_like(e_p)], axis=1)
+    e_r = _rotation_vectors(target_rotation @ np.swapaxes(tool[:, :3, :3], 1, 2))
+    return np.concatenate([e_p, e_r], axis=1)
+
+
+# ---------------------------------------------------------------------------
+# Damped least squares, batched over targets
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class IKResult:
+    """Batched inverse-kinematics result.
+
+    Attributes
+    ----------
+    q : ndarray, shape (M, n)
+        Joint values [rad, mm].
+    position_residual : ndarray, shape (M,)
+        ``|p_target − p(q)|`` [mm].
+    rotation_residual : ndarray, shape (M,)
+        Angle of ``R_target R(q)ᵀ`` [rad] (0 for position targets).
+    iterations : ndarray of int, shape (M,)
+    converged : ndarray of bool, shape (M,)
+    singular_ratio : ndarray, shape (M,)
+        Smallest / largest singular value of the weighted task Jacobian at ``q``.
+    """
+
+    q: np.ndarray
+    position_residual: np.ndarray
+    rotation_residual: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    singular_ratio: np.ndarray
+
+
+def solve_ik(robot, target_position, q_start, *, target_rotation=None, max_iterations: int = 200,
+             tolerance_mm: float = TOLERANCE_MM, lever_arm: float = LEVER_ARM_MM,
+             within_limits: bool = False) -> IKResult:
+    """Damped least squares (Levenberg–Marquardt) inverse kinematics, batched over targets.
+
+    Minimises ``|e_p|² + lever_arm² |e_R|²`` per target, where ``e_p`` is the tool-point
+    position error and ``e_R`` the rotation vector of ``R_target R(q)ᵀ`` (full-pose
+    targets only).  Each target has its own damping ``λ``: a step that lowers its error
+    is taken and ``λ`` shrinks (Gauss–Newton near the solution, quadratic convergence);
+    one that does not is refused and ``λ`` grows (a shorter, gradient-like step).
+
+    Parameters
+    ----------
+    robot : Robot or str
+    target_position : array_like, shape (M, 3)
+        Tool-point positions in the world frame [mm].
+    q_start : array_like, shape (M, n)
+        Start configurations [rad, mm]; the solution stays on their branch.
+    target_rotation : array_like, shape (M, 3, 3), optional
+        Tool orientations (world frame); position-only if omitted.
+    max_iterations : int
+    tolerance_mm : float
+        Stop when the weighted error is below this [mm].
+    lever_arm : float
+        Weight of the rotation error [mm per rad].
+    within_limits : bool
+        Clip every step to the joint limits (projected steps), for searches that start
+        far from the solution.
+
+    Returns
+    -------
+    IKResult
+    """
+    robot = load_robot(robot)
+    p_target = np.asarray(target_position, dtype=float)
+    q = check_joints(robot, q_start, name="q_start").copy()
+    m = q.shape[0]
+    if p_target.shape != (m, 3):
+        raise CompensationError(f"target positions must have shape ({m}, 3), got {p_target.shape}")
+    r_target = None if target_rotation is None else np.asarray(target_rotation, dtype=float)
+    rows = slice(0, 6) if r_target is not None else slice(0, 3)
+    weights = np.array([1.0, 1.0, 1.0, lever_arm, lever_arm, lever_arm])[rows]
+    tool, jac = tool_frames(robot, q)
+    error = _errors(tool, p_target, r_target)[:, rows] * weights
+    cost = np.einsum("mi,mi->m", error, error)
+    scale = reach(robot)
+    damping = np.full(m, 1e-6 * scale)  # λ [mm per rad]
+    iterations = np.zeros(m, dtype=int)
+    active = np.sqrt(cost) > tolerance_mm
+    for _ in range(max_iterations):
+        if not active.any():
+            break
+        idx = np.flatnonzero(active)
+        J = jac[idx][:, rows] * weights[None, :, None]  # (k, r, n)
+        e = error[idx]
+        # Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e  (minimum-norm step: redundant joints stay where they are)
+        gram = J @ np.swapaxes(J, 1, 2) + (damping[idx] ** 2)[:, None, None] * np.eye(J.shape[1])
+        step = np.einsum("kri,kr->ki", J, np.linalg.solve(gram, e[..., None])[..., 0])
+        q_new = q[idx] + step
+        if within_limits:
+            q_new = np.clip(q_new, robot.joint_limits[:, 0], robot.joint_limits[:, 1])
+        tool_new, jac_new = tool_frames(robot, q_new)
+        err_new = _errors(tool_new, p_target[idx], None if r_target is None else r_target[idx])[:, rows] * weights
+        cost_new = np.einsum("mi,mi->m", err_new, err_new)
+        better = cost_new < cost[idx]
+        take = idx[better]
+        q[take], error[take], cost[take], jac[take] = q_new[better], err_new[better], cost_new[better], jac_new[better]
+        tool[take] = tool_new[better]
+        damping[take] *= 0.3
+        damping[idx[~better]] *= 10.0
+        iterations[idx] += 1
+        stuck = damping > 1e6 * scale
+        active = (np.sqrt(cost) > tolerance_mm) & ~stuck
+    full = _errors(tool, p_target, r_target)
+    J = jac * np.array([1.0, 1.0, 1.0, lever_arm, lever_arm, lever_arm])[None, :, None]
+    s = np.linalg.svd(J[:, rows], compute_uv=False)
+    return IKResult(q=q, position_residual=np.linalg.norm(full[:, :3], axis=1),
+                    rotation_residual=np.linalg.norm(full[:, 3:], axis=1), iterations=iterations,
+                    converged=np.sqrt(cost) <= tolerance_mm,
+                    singular_ratio=s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0))
+
+
+def _wrap_into_limits(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """Revolute joints outside their limits moved by ±2π where that brings them inside."""
+    q = q.copy()
+    low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+    revolute = np.array([t == "R" for t in robot.joint_types])
+    for shift in (2 * np.pi, -2 * np.pi):
+        moved = q + shift
+        fix = revolute & (q < low if shift > 0 else q > high) & (moved >= low) & (moved <= high)
+        q = np.where(fix, moved, q)
+    return q
+
+
+# ---------------------------------------------------------------------------
+# Compensation
+# ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Compensation:
+    """Result of :func:`compensate` (M targets, n joints; mm, rad).
+
+    Attributes
+    ----------
+    target_position : ndarray, shape (M, 3)
+        Targets, world frame [mm].
+    target_rotation : ndarray, shape (M, 3, 3) or None
+        Given tool orientations (None for position targets).
+    q_nominal : ndarray, shape (M, n)
+        The nominal controller's solution [rad, mm].
+    q_calibrated : ndarray, shape (M, n)
+        Joints that reach the target on the calibrated arm [rad, mm].
+    corrected_world : ndarray, shape (M, 4, 4)
+        Pose to send to the nominal controller, world frame [mm]: nominal FK of ``q_calibrated``.
+    corrected_base : ndarray, shape (M, 4, 4)
+        The same in the robot base frame [mm].
+    residual_mm : ndarray, shape (M,)
+        Calibrated arm at ``q_calibrated`` minus target, position [mm].
+    rotation_residual_rad : ndarray, shape (M,)
+    correction_mm : ndarray, shape (M,)
+        ``|corrected − target|`` (position) [mm]: how far the controller's target moves.
+    joint_change : ndarray, shape (M,)
+        ``max_i |q_cal − q_nom|`` [rad or mm].
+    out_of_reach, outside_limits, near_singular, branch_change, nominal_failed : ndarray of bool, shape (M,)
+        Flags (see :func:`compensate`).
+    singular_ratio : ndarray, shape (M,)
+    iterations : ndarray of int, shape (M,)
+    settings : dict
+    """
+
+    target_position: np.ndarray
+    target_rotation: np.ndarray | None
+    q_nominal: np.ndarray
+    q_calibrated: np.ndarray
+    corrected_world: np.ndarray
+    corrected_base: np.ndarray
+    residual_mm: np.ndarray
+    rotation_residual_rad: np.ndarray
+    correction_mm: np.ndarray
+    joint_change: np.ndarray
+    out_of_reach: np.ndarray
+    outside_limits: np.ndarray
+    near_singular: np.ndarray
+    branch_change: np.ndarray
+    nominal_failed: np.ndarray
+    singular_ratio: np.ndarray
+    iterations: np.ndarray
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def n_targets(self) -> int:
+        return self.target_position.shape[0]
+
+    @property
+    def ok(self) -> np.ndarray:
+        """Targets reached on the calibrated arm within limits on the nominal branch, shape (M,)."""
+        return ~(self.out_of_reach | self.outside_limits | self.branch_change | self.nominal_failed)
+
+    def summary(self) -> dict:
+        """JSON-ready counts and statistics."""
+        ok = self.ok
+
+        def stats(values):
+            values = values[ok]
+            if values.size == 0:
+                return None
+            return {"mean": float(values.mean()), "rms": float(np.sqrt(np.mean(values**2))),
+                    "max": float(values.max())}
+
+        return {
+            "n_targets": self.n_targets,
+            "n_compensated": int(ok.sum()),
+            "flags": {name: int(getattr(self, name).sum()) for name in
+                      ("out_of_reach", "outside_limits", "near_singular", "branch_change", "nominal_failed")},
+            "correction_mm": stats(self.correction_mm),
+            "residual_mm": stats(self.residual_mm),
+            "rotation_residual_rad": stats(self.rotation_residual_rad),
+            "joint_change_max": float(self.joint_change[ok].max()) if ok.any() else None,
+            "settings": self.settings,
+        }
+
+
+def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generator, n_samples: int = 4096,
+                        reference=None) -> np.ndarray:
+    """Start configurations for the nominal solution, one per target, shape (M, n).
+
+    With ``reference`` (n,) every target starts there; otherwise each starts at the
+    configuration of a seeded uniform sample within the joint limits whose tool point is
+    nearest to it (one batched distance computation).
+    """
+    p = np.asarray(target_position, dtype=float)
+    if reference is not None:
+        reference = check_joints(robot, reference, name="reference")[0]
+        return np.broadcast_to(reference, (p.shape[0], robot.n_joints)).copy()
+    low = np.maximum(robot.joint_limits[:, 0], -np.pi)
+    high = np.minimum(robot.joint_limits[:, 1], np.pi)
+    samples = rng.uniform(low, high, size=(n_samples, robot.n_joints))
+    tool, _ = tool_frames(robot, samples)
+    points = tool[:, :3, 3]
+    distance = (np.einsum("mi,mi->m", p, p)[:, None] - 2 * p @ points.T
+                + np.einsum("ki,ki->k", points, points)[None, :])
+    return samples[np.argmin(distance, axis=1)]
+
+
+def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_nominal=None, reference=None,
+               rng: np.random.Generator | None = None, branch_tolerance: float = BRANCH_TOLERANCE_RAD,
+               reach_tolerance_mm: float = REACH_TOLERANCE_MM, singular_ratio: float = SINGULAR_RATIO,
+               max_iterations: int = 200) -> Compensation:
+    """Joints and corrected controller targets for Cartesian targets (module notes).
+
+    Parameters
+    ----------
+    calibrated, nominal : Robot or str
+        The calibrated arm (its base frame defines the world frame) and the controller's
+        nominal model (same joints; it is placed in the calibrated base frame).
+    target_position : array_like, shape (M, 3)
+        Tool-point targets in the world frame [mm].
+    target_rotation : array_like, shape (M, 3, 3), optional
+        Tool orientations in the world frame; position targets if omitted.
+    q_nominal : array_like, shape (M, n), optional
+        The controller's own solutions (e.g. from the robot program); refined on the
+        nominal model.  Found from seeds otherwise.
+    reference : array_like, shape (n,), optional
+        Start configuration of every nominal solution when ``q_nominal`` is not given
+        (e.g. the program's home pose: all solutions then on its branch).
+    rng : numpy.random.Generator, optional
+        For the seed sample (default ``default_rng(0)``: fixed, reproducible).
+    branch_tolerance : float
+        Flag ``branch_change`` above this joint change [rad].
+    reach_tolerance_mm : float
+        Flag ``out_of_reach`` where the calibrated residual is above this [mm].
+    singular_ratio : float
+        Flag ``near_singular`` where σ_min/σ_max of the task Jacobian is below this.
+    max_iterations : int
+
+    Returns
+    -------
+    Compensation
+        Flags: ``nominal_failed`` (the nominal model cannot reach the target),
+        ``out_of_reach`` (the calibrated arm cannot), ``outside_limits`` (the calibrated
+        solution leaves the joint limits), ``branch_change`` (it left the nominal
+        branch), ``near_singular`` (reached, but close to a singularity: small target
+        errors mean large joint motions).
+    """
+    calibrated = load_robot(calibrated)
+    nominal = load_robot(nominal)
+    if calibrated.n_joints != nominal.n_joints or calibrated.joint_types != nominal.joint_types:
+        raise CompensationError(f"the calibrated arm {calibrated.name!r} ({''.join(calibrated.joint_types)}) and the "
+                                f"nominal arm {nominal.name!r} ({''.join(nominal.joint_types)}) have different joints")
+    controller = nominal.replace(base=calibrated.base)
+    p = np.asarray(target_position, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or p.shape[0] == 0:
+        raise CompensationError(f"target positions must have shape (M, 3) with M >= 1, got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        row = int(np.argwhere(~np.isfinite(p))[0, 0])
+        raise CompensationError(f"target {row} has a non-finite position")
+    rotation = None if target_rotation is None else np.asarray(target_rotation, dtype=float)
+    if rotation is not None and rotation.shape != (p.shape[0], 3, 3):
+        raise CompensationError(f"target rotations must have shape ({p.shape[0]}, 3, 3), got {rotation.shape}")
+    pose_task = rotation is not None or nominal.n_joints >= 6
+    # 1. The nominal controller's solution.
+    if q_nominal is None:
+        seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), reference=reference)
+        start = solve_ik(controller, p, seeds, max_iterations=max_iterations, within_limits=True)  # position first
+        q_start = start.q
+    else:
+        q_start = check_joints(controller, q_nominal, name="q_nominal")
+        if q_start.shape[0] != p.shape[0]:
+            raise CompensationError(f"q_nominal has {q_start.shape[0]} rows for {p.shape[0]} targets")
+    nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
+    q_nom = _wrap_into_limits(controller, nominal_ik.q)
+    nominal_tool, _ = tool_frames(controller, q_nom)
+    nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
+    if rotation is not None:
+        nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
+    # 2. The calibrated arm, from the nominal solution; position targets keep the nominal orientation.
+    keep_rotation = rotation if rotation is not None else (nominal_tool[:, :3, :3] if pose_task else None)
+    calibrated_ik = solve_ik(calibrated, p, q_nom, target_rotation=keep_rotation, max_iterations=max_iterations)
+    q_cal = calibrated_ik.q
+    # 3. What the nominal controller must be sent.
+    corrected, _ = tool_frames(controller, q_cal)
+    inverse_base = np.linalg.inv(calibrated.base)
+    joint_change = np.abs(q_cal - q_nom).max(axis=1)
+    residual_rot = calibrated_ik.rotation_residual if rotation is not None else np.zeros(p.shape[0])
+    out_of_reach = calibrated_ik.position_residual > reach_tolerance_mm
+    if rotation is not None:
+        out_of_reach |= residual_rot * LEVER_ARM_MM > reach_tolerance_mm
+    settings = {
+        "calibrated": calibrated.name, "nominal": nominal.name,
+        "targets": "poses" if rotation is not None else "positions",
+        "position_targets_keep_nominal_orientation": bool(rotation is None and pose_task),
+        "nominal_solution": "given" if q_nominal is not None else ("from reference" if reference is not None
+                                                                   else "from the nearest of 4096 seeded samples"),
+        "branch_tolerance_rad": float(branch_tolerance), "reach_tolerance_mm": float(reach_tolerance_mm),
+        "singular_ratio": float(singular_ratio), "lever_arm_mm": LEVER_ARM_MM,
+    }
+    return Compensation(
+        target_position=p, target_rotation=rotation, q_nominal=q_nom, q_calibrated=q_cal,
+        corrected_world=corrected, corrected_base=inverse_base @ corrected,
+        residual_mm=calibrated_ik.position_residual, rotation_residual_rad=residual_rot,
+        correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=joint_change,
+        out_of_reach=out_of_reach | nominal_failed,
+        outside_limits=~calibrated.within_limits(q_cal),
+        near_singular=calibrated_ik.singular_ratio < singular_ratio,
+        branch_change=joint_change > branch_tolerance,
+        nominal_failed=nominal_failed,
+        singular_ratio=calibrated_ik.singular_ratio, iterations=calibrated_ik.iterations, settings=settings,
+    )
