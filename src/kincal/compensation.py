@@ -18,9 +18,11 @@ then misses the target by the calibration's millimetres.  With a calibrated mode
 
 Targets are positions of the tool point (the SMR / TCP of the robot files) in the world
 frame of the calibrated arm, or full poses (position and tool orientation, the flange
-orientation at the tool point).  For a position target the orientation of the nominal
-solution is kept (arms with six or more joints), so the corrected command is a full pose
-that the controller reaches with exactly ``q_cal``.  The nominal model is taken in the
+orientation at the tool point).  For a position target the calibrated solution is the
+smallest joint change from the nominal one that reaches the position (damped least
+squares takes minimum-norm steps), so the tool orientation changes only by what the
+calibration requires (hundredths of a degree); the corrected command is still a full
+pose, which a six-axis controller reaches with exactly ``q_cal``.  The nominal model is taken in the
 calibrated arm's base frame (the controller's user frame set from the measured base),
 so both live in the same world; corrected targets are given in that world frame and in
 the robot base frame.
@@ -411,7 +413,6 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     rotation = None if target_rotation is None else np.asarray(target_rotation, dtype=float)
     if rotation is not None and rotation.shape != (p.shape[0], 3, 3):
         raise CompensationError(f"target rotations must have shape ({p.shape[0]}, 3, 3), got {rotation.shape}")
-    pose_task = rotation is not None or nominal.n_joints >= 6
     # 1. The nominal controller's solution.
     if q_nominal is None:
         seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), reference=reference)
@@ -423,13 +424,11 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
             raise CompensationError(f"q_nominal has {q_start.shape[0]} rows for {p.shape[0]} targets")
     nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
     q_nom = _wrap_into_limits(controller, nominal_ik.q)
-    nominal_tool, _ = tool_frames(controller, q_nom)
     nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
     if rotation is not None:
         nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
-    # 2. The calibrated arm, from the nominal solution; position targets keep the nominal orientation.
-    keep_rotation = rotation if rotation is not None else (nominal_tool[:, :3, :3] if pose_task else None)
-    calibrated_ik = solve_ik(calibrated, p, q_nom, target_rotation=keep_rotation, max_iterations=max_iterations)
+    # 2. The calibrated arm, from the nominal solution (minimum-norm steps for position targets).
+    calibrated_ik = solve_ik(calibrated, p, q_nom, target_rotation=rotation, max_iterations=max_iterations)
     q_cal = calibrated_ik.q
     # 3. What the nominal controller must be sent.
     corrected, _ = tool_frames(controller, q_cal)
@@ -442,7 +441,8 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     settings = {
         "calibrated": calibrated.name, "nominal": nominal.name,
         "targets": "poses" if rotation is not None else "positions",
-        "position_targets_keep_nominal_orientation": bool(rotation is None and pose_task),
+        "position_targets": "minimum joint change from the nominal solution (damped least squares); "
+                            "the corrected command is the full nominal pose at the calibrated joints",
         "nominal_solution": "given" if q_nominal is not None else ("from reference" if reference is not None
                                                                    else "from the nearest of 4096 seeded samples"),
         "branch_tolerance_rad": float(branch_tolerance), "reach_tolerance_mm": float(reach_tolerance_mm),
