@@ -20,6 +20,7 @@ COMMANDS = [
     "calibrate",
     "exercises",
     "study",
+    "plan",
     "export",
     "compensate",
 ]

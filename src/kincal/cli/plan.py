@@ -1,0 +1,206 @@
+"""``kincal plan``: propose the poses of a calibration campaign and predict its result."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import textwrap
+from pathlib import Path
+
+import numpy as np
+
+from kincal.cli import EXIT_FAILURE, CommandError
+
+_EPILOG = """\
+what it does:
+  1. a pool of valid configurations (--candidates) from the simulator's sampler: joint limits,
+     floor, self-collision, keep-out zone around the base, SMR facing the tracker, clear beam;
+     and validation poses (--n-validation) from an independent stream;
+  2. the N poses of the pool that minimise the predicted validation error of a calibration of
+     the --identify groups at the assumed tracker --noise (I-optimal selection, greedy then
+     exchanges, kincal.observability);
+  3. the prediction: the noise floor (first-order validation RMS of an efficient estimator,
+     against the true positions) of the plan, of random sets of N pool poses, and the curve of
+     both against N.
+
+workcell FILE (TOML; every key optional, defaults scaled on the robot's reach):
+  tracker_position_mm = [3300.0, 0.0, 0.0]    floor_z_mm = -490.0
+  keepout_radius_mm = 330.0    keepout_top_mm = 160.0    link_radius_mm = 82.0
+  tool_radius_mm = 19.05    acceptance_angle_deg = 30.0    clearance_mm = 0.0
+  line_of_sight = true    coverage = "large"          (or "small", "full")
+--tracker X,Y,Z overrides the file's tracker position (world frame, mm).
+
+output folder DIR:
+  poses.csv             planned poses in measuring order: pose, q1_deg..qN_deg (full precision)
+  poses.txt             the same as a plain list a controller program steps through
+                        (one pose a line: name q1 ... qN, degrees; mm for prismatic joints)
+  validation_poses.csv  validation poses (measure them too), and validation_poses.txt
+  curve.csv             predicted error against the number of poses, planned and random
+  plan.json             settings, prediction, random comparison, parameters, workcell
+  report.md             the same for a reader
+exit codes: 0 success; 2 bad input (robot, workcell file, --tracker, --noise, N too small);
+1 not enough valid configurations in the workcell.
+
+example:
+  kincal plan rs10n --n 30 --tracker 3300,0,0 --seed 1 --out runs/plan-rs10n
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "plan",
+        help="propose N measurement poses for a workcell and predict the calibration error",
+        description=textwrap.fill(
+            "Propose N measurement poses, valid in the workcell and most informative for the parameters "
+            "the chosen groups can identify; predict the validation error after calibration at the assumed "
+            "tracker noise, against random poses, and its curve against N.", width=92),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("robot", metavar="ROBOT", help="built-in name, robot file (TOML) or URDF")
+    parser.add_argument("--n", type=int, required=True, metavar="N", help="number of poses to measure")
+    parser.add_argument("--workcell", type=Path, metavar="FILE", help="workcell file (TOML, see below)")
+    parser.add_argument("--tracker", metavar="X,Y,Z", help="tracker position in the world frame [mm]")
+    parser.add_argument("--identify", default="dh,smr,base", metavar="GROUPS",
+                        help="groups that will be calibrated, as kincal calibrate (default dh,smr,base)")
+    parser.add_argument("--noise", default="gaussian:0.01", metavar="SPEC",
+                        help="assumed tracker noise, as kincal simulate (default gaussian:0.01)")
+    parser.add_argument("--coverage", choices=("small", "large", "full"), default=None,
+                        help="workspace region of the SMR (default: the workcell file's, else large)")
+    parser.add_argument("--candidates", type=int, default=2000, metavar="M", help="candidate pool size (default 2000)")
+    parser.add_argument("--n-validation", type=int, default=100, metavar="MV", help="validation poses (default 100)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    parser.set_defaults(func=run)
+
+
+def _joint_table(joints, robot) -> tuple[list[str], np.ndarray]:
+    unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
+    values = np.where(np.array([t == "R" for t in robot.joint_types]), np.degrees(joints), joints)
+    return [f"q{i + 1}_{unit[i]}" for i in range(robot.n_joints)], values
+
+
+def write_plan(folder: Path, plan, inputs: dict) -> None:
+    """Write the plan's files (see the command's help) into ``folder``."""
+    from kincal.jsonable import to_jsonable
+
+    robot = plan.robot
+    for stem, joints, label in (("poses", plan.joints, "P"), ("validation_poses", plan.validation_joints, "V")):
+        names, values = _joint_table(joints, robot)
+        lines = [",".join(["pose"] + names)]
+        lines += [",".join([f"{label}{k + 1:03d}"] + [repr(float(v)) for v in row]) for k, row in enumerate(values)]
+        (folder / f"{stem}.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        text = [f"# {robot.name}: {len(values)} {'measurement' if label == 'P' else 'validation'} poses, "
+                f"joint values in degrees (mm for prismatic joints), in measuring order"]
+        text += [f"{label}{k + 1:03d} " + " ".join(f"{v:.6f}" for v in row) for k, row in enumerate(values)]
+        (folder / f"{stem}.txt").write_text("\n".join(text) + "\n", encoding="utf-8")
+    curve = ["n_poses,planned_mm,random_median_mm,random_p10_mm,random_p90_mm"]
+    curve += [",".join(repr(float(c[k])) if k != "n_poses" else str(c[k]) for k in
+                       ("n_poses", "planned_mm", "random_median_mm", "random_p10_mm", "random_p90_mm"))
+              for c in plan.curve]
+    (folder / "curve.csv").write_text("\n".join(curve) + "\n", encoding="utf-8")
+    summary = {"schema": "kincal-plan/1", "inputs": inputs, **plan.summary()}
+    (folder / "plan.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    (folder / "report.md").write_text(report_text(plan, inputs), encoding="utf-8")
+
+
+def report_text(plan, inputs: dict) -> str:
+    """The plan as Markdown."""
+    s = plan.summary()
+    pred, rand = s["predicted_validation_error_mm"], s["random_poses_same_count_mm"]
+    lines = [
+        f"# Calibration campaign plan: {plan.robot.name}",
+        "",
+        f"{s['n_poses']} poses to measure (`poses.csv`, `poses.txt`) and {s['n_validation']} validation poses "
+        f"(`validation_poses.csv`), all valid in the workcell (tracker at "
+        f"{', '.join(f'{v:.0f}' for v in plan.workcell.tracker_position)} mm).",
+        f"Groups calibrated: {', '.join(plan.settings['identify'])}; assumed tracker noise `{plan.settings['noise']}`.",
+        "",
+        "## Predicted validation error after calibration",
+        "",
+        "| poses | RMS vs true positions [mm] | RMS vs measured positions [mm] |",
+        "|---|---|---|",
+        f"| planned ({s['n_poses']}) | {pred['rms_vs_truth_mm']:.4f} | {pred['rms_vs_measured_mm']:.4f} |",
+        f"| random, same count (median of {rand['n_sets']} sets; 10-90 %: {rand['p10_mm']:.4f}-{rand['p90_mm']:.4f}) "
+        f"| {rand['median_mm']:.4f} | |",
+        "",
+        "The prediction is the noise floor: the validation RMS an efficient estimator reaches to first order "
+        "(kincal.metrics.noise_floor), assuming the model covers the arm's real errors and the noise is as stated.",
+        "",
+        "## Predicted error against the number of poses",
+        "",
+        "| N | planned [mm] | random, median [mm] |",
+        "|---|---|---|",
+    ]
+    lines += [f"| {c['n_poses']} | {c['planned_mm']:.4f} | {c['random_median_mm']:.4f} |" for c in s["curve"]]
+    lines += ["", f"Identified parameters ({len(s['parameters']['identified'])}): "
+              + ", ".join(s["parameters"]["identified"]), "",
+              f"Fixed or merged (not identifiable from positions): {', '.join(s['parameters']['fixed']) or 'none'}", "",
+              f"Measuring order: nearest neighbour in joint space, {s['joint_travel_deg']:.0f} deg of largest-joint "
+              "travel in all; the moves between poses are not collision-checked.", ""]
+    return "\n".join(lines)
+
+
+def run(args) -> int:
+    from kincal.calibration.workflow import parse_groups
+    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.cli.simulate import _parse_tracker
+    from kincal.planning import PlanError, plan_campaign, read_workcell
+    from kincal.robot import RobotError, load_robot
+    from kincal.simulation.configurations import ConfigurationError, default_workcell
+    from kincal.simulation.noise import NoiseSpecError, parse_noise
+
+    inputs = [p for p in (Path(args.robot), args.workcell) if p is not None and p.exists()]
+    check_output_folder(args.out, force=args.force, inputs=inputs)
+    try:
+        robot = load_robot(args.robot)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        groups = parse_groups(args.identify)
+    except ValueError as exc:
+        raise CommandError(f"--identify: {exc}") from None
+    try:
+        noise = parse_noise(args.noise)
+    except NoiseSpecError as exc:
+        raise CommandError(f"--noise: {exc}") from None
+    for name, value, low in (("--n", args.n, 1), ("--candidates", args.candidates, 1), ("--n-validation", args.n_validation, 1)):
+        if value < low:
+            raise CommandError(f"{name} must be at least {low}, got {value}")
+    coverage = "large"
+    if args.workcell is not None:
+        try:
+            workcell, coverage = read_workcell(args.workcell, robot)
+        except PlanError as exc:
+            raise CommandError(str(exc)) from None
+    else:
+        workcell = default_workcell(robot)
+    tracker = _parse_tracker(args.tracker)
+    if tracker is not None:
+        if not all(math.isfinite(v) for v in tracker):
+            raise CommandError(f"--tracker must be finite numbers, got {args.tracker!r}")
+        workcell = workcell.replace(tracker_position=tracker)
+    coverage = args.coverage or coverage
+    try:
+        plan = plan_campaign(robot, args.n, rng=args.seed, workcell=workcell, coverage=coverage, identify=groups,
+                             noise=noise, n_candidates=args.candidates, n_validation=args.n_validation)
+    except PlanError as exc:
+        raise CommandError(str(exc)) from None
+    except ConfigurationError as exc:
+        raise CommandError(str(exc), EXIT_FAILURE) from None
+    info = {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),
+            "tracker_mm": tracker, "seed": args.seed}
+    try:
+        with staged_folder(args.out, force=args.force) as tmp:
+            write_plan(tmp, plan, info)
+    except OSError as exc:
+        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    s = plan.summary()
+    print(f"{s['n_poses']} poses planned for {robot.name}: predicted validation error "
+          f"{plan.predicted['rms_vs_truth_mm']:.4f} mm RMS vs truth ({plan.predicted['rms_vs_measured_mm']:.4f} mm vs "
+          f"measured) at noise {noise.spec}; {s['n_poses']} random poses: {plan.random['median_mm']:.4f} mm (median "
+          f"of {plan.random['n_sets']})")
+    print(f"wrote {args.out}/ (poses.csv, poses.txt, validation_poses.csv, curve.csv, plan.json, report.md)")
+    return 0
