@@ -21,6 +21,7 @@ parts:
   - caption: Using kincal
     chapters:
       - file: own_arm
+      - file: notebooks/08_shop_floor
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh

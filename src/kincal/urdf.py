@@ -120,8 +120,8 @@ def matrix_to_rpy_stable(rotation) -> np.ndarray:
 def _origin_element(parent: ET.Element, transform: np.ndarray) -> None:
     xyz = transform[:3, 3] / _MM_PER_M
     rpy = matrix_to_rpy_stable(transform)
-    ET.SubElement(parent, "origin", xyz=" ".join(repr(float(v)) for v in xyz),
-                  rpy=" ".join(repr(float(v)) for v in rpy))
+    ET.SubElement(parent, "origin", xyz=" ".join(repr(float(v) + 0.0) for v in xyz),  # + 0.0: no "-0.0"
+                  rpy=" ".join(repr(float(v) + 0.0) for v in rpy))
 
 
 # ---------------------------------------------------------------------------

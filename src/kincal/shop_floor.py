@@ -1,0 +1,186 @@
+"""Helpers of the book chapter "From calibration to the shop floor" (``notebooks/08_shop_floor``).
+
+The chapter runs the real commands (:func:`run_command`, the same code as the ``kincal``
+script) on a simulated arm: plan → measure (simulated here by
+:func:`measure_planned_campaign`) → calibrate → export → compensate, then moves the
+simulated true arm to check what the commands promised (:func:`compensation_check`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import shlex
+from pathlib import Path
+
+import numpy as np
+
+from kincal.dataset import write_dataset
+from kincal.robot import Robot, load_robot
+from kincal.robot_file import rpy_to_matrix
+
+#: Defaults of the notebook's parameters cell.
+DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
+
+
+def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEFAULTS["n_poses"],
+                     noise=DEFAULTS["noise"], n_targets=DEFAULTS["n_targets"]) -> dict:
+    """Validate the chapter's parameters before it runs (notebook metadata ``kincal.validator``).
+
+    Raises
+    ------
+    ValueError
+        Naming the parameter at fault.
+    """
+    from kincal.simulation.noise import parse_noise
+
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    try:
+        arm = load_robot(robot)
+    except ValueError as exc:
+        raise ValueError(f"robot: {exc}") from None
+    if isinstance(n_poses, bool) or not isinstance(n_poses, int) or not 12 <= n_poses <= 500:
+        raise ValueError(f"n_poses must be an integer in 12..500 (enough equations for {arm.name}), got {n_poses!r}")
+    if isinstance(n_targets, bool) or not isinstance(n_targets, int) or not 1 <= n_targets <= 10_000:
+        raise ValueError(f"n_targets must be an integer in 1..10000, got {n_targets!r}")
+    try:
+        parse_noise(noise)
+    except ValueError as exc:
+        raise ValueError(f"noise: {exc}") from None
+    return {"seed": seed, "robot": robot, "n_poses": n_poses, "noise": noise, "n_targets": n_targets}
+
+
+def run_command(command: str) -> str:
+    """Run one ``kincal …`` command line in this process; return what it printed.
+
+    Raises
+    ------
+    RuntimeError
+        If the command exits with a non-zero code (its error message included).
+    """
+    from kincal.cli import main
+
+    words = shlex.split(command)
+    if not words or words[0] != "kincal":
+        raise ValueError(f"not a kincal command: {command!r}")
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(words[1:])
+    if code != 0:
+        raise RuntimeError(f"{command!r} exited with code {code}: {err.getvalue().strip()}")
+    return out.getvalue()
+
+
+def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
+    """The arm as built, for the chapter: realistic DH deviations, an SMR nest 1 mm off,
+    seen from a tracker 3 m away and turned 25° (base frame = tracker_T_base)."""
+    from kincal.simulation.truth import true_deviations
+
+    robot = load_robot(robot)
+    base = np.eye(4)
+    base[:3, :3] = rpy_to_matrix([0.01, -0.02, math.radians(25.0)])
+    base[:3, 3] = [-2800.0, -1200.0, 300.0]
+    arm = robot.with_deviations(true_deviations(robot, "realistic", rng), name=robot.name)
+    return arm.replace(base=base, smr=robot.smr + rng.normal(scale=1.0, size=3))
+
+
+def read_poses(path, robot) -> np.ndarray:
+    """Joint values (M, n) [rad, mm] of a ``poses.csv`` written by ``kincal plan``."""
+    import csv
+
+    robot = load_robot(robot)
+    with open(path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    names = [f"q{i + 1}_{'deg' if t == 'R' else 'mm'}" for i, t in enumerate(robot.joint_types)]
+    values = np.array([[float(row[name]) for name in names] for row in rows])
+    return np.where(np.array([t == "R" for t in robot.joint_types]), np.radians(values), values)
+
+
+def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, rng: np.random.Generator,
+                             nominal_name: str) -> dict:
+    """What the tracker would measure at the planned and validation poses, written as kincal datasets.
+
+    The true arm's base frame makes the measurements tracker-frame positions, as on the shop floor.
+
+    Returns
+    -------
+    dict
+        Paths of ``identification.csv`` and ``validation.csv``.
+    """
+    from kincal.dataset import Dataset
+    from kincal.kinematics import smr_positions
+    from kincal.simulation.noise import parse_noise
+
+    noise_model = parse_noise(noise)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for group, name in (("identification", "poses.csv"), ("validation", "validation_poses.csv")):
+        joints = read_poses(Path(plan_dir) / name, true_arm)
+        true_positions = smr_positions(true_arm, joints)
+        measured = noise_model.sample(rng, true_positions, true_arm.base[:3, 3])
+        data = Dataset(joints=joints, positions=measured, robot=nominal_name, true_positions=true_positions,
+                       metadata={"kind": "simulated", "group": group, "noise": noise_model.describe(),
+                                 "poses": str(Path(plan_dir) / name)}, joint_types=true_arm.joint_types)
+        paths[group] = write_dataset(data, out / f"{group}.csv")
+    return paths
+
+
+def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator) -> Path:
+    """A targets file: ``n`` tool-point positions a nominal program reaches, in the tracker frame.
+
+    The program's own joints (``q1_deg…``) are included, as a robot program stores them.
+    """
+    from kincal.kinematics import smr_positions
+    from kincal.simulation.configurations import random_configurations
+
+    nominal = load_robot(nominal)
+    calibrated = load_robot(calibrated)
+    q = random_configurations(nominal, n, rng)
+    points = smr_positions(nominal.replace(base=calibrated.base), q)
+    header = ["name", "x_mm", "y_mm", "z_mm"] + [f"q{i + 1}_deg" for i in range(nominal.n_joints)]
+    lines = [",".join(header)]
+    lines += [",".join([f"T{k + 1:03d}"] + [repr(float(v)) for v in (*points[k], *np.degrees(q[k]))])
+              for k in range(n)]
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return Path(path)
+
+
+def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) -> dict:
+    """Move the simulated true arm as a nominal controller would, with and without compensation.
+
+    Without: the controller's own joints for the targets (``q1_deg…`` of the targets file).
+    With: the controller's inverse kinematics of the corrected targets
+    (``compensated.csv``), started from its own joints.  The controller's user frame is
+    the calibrated base frame, as ``kincal compensate`` assumes.
+
+    Returns
+    -------
+    dict
+        ``before_mm`` and ``after_mm`` (per target, arrays), and their RMS and max.
+    """
+    import csv
+
+    from scipy.spatial.transform import Rotation
+
+    from kincal.compensation import solve_ik
+    from kincal.kinematics import smr_positions
+
+    nominal = load_robot(nominal)
+    with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:
+        rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
+    n = nominal.n_joints
+    targets = np.array([[float(r[a]) for a in ("x_mm", "y_mm", "z_mm")] for r in rows])
+    q_program = np.radians([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows])
+    command = np.array([[float(r[k]) for k in ("x_cmd_mm", "y_cmd_mm", "z_cmd_mm")] for r in rows])
+    angles = np.radians([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows])
+    rotation = Rotation.from_euler("xyz", angles).as_matrix()  # Rz(rz) Ry(ry) Rx(rx)
+    controller = nominal.replace(base=load_robot(calibrated).base)  # the controller's user frame
+    q_sent = solve_ik(controller, command, q_program, target_rotation=rotation).q
+    before = np.linalg.norm(smr_positions(true_arm, q_program) - targets, axis=1)
+    after = np.linalg.norm(smr_positions(true_arm, q_sent) - targets, axis=1)
+    return {"before_mm": before, "after_mm": after, "n": len(rows),
+            "rms_before_mm": float(np.sqrt(np.mean(before**2))), "max_before_mm": float(before.max()),
+            "rms_after_mm": float(np.sqrt(np.mean(after**2))), "max_after_mm": float(after.max())}
