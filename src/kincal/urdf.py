@@ -34,7 +34,8 @@ q = 0, wherever the file put its link frames and whatever the axis vectors) are
 re-described in the modified DH convention (common normals; Hayati's beta where
 consecutive revolute axes are parallel within 0.01 rad but not exactly), with the
 root link as kincal's world frame, the base frame on joint axis 1, the flange link
-(or the tip) as the flange and the tip as the SMR.  The result is checked: its forward
+(or the tip) as the flange and the tip as the SMR; a ``continuous`` joint gets the limits
+±2π (kincal's samplers need finite limits).  The result is checked: its forward
 kinematics must equal the URDF chain's (:func:`urdf_forward`) on random configurations.
 A kincal export of a modified-DH arm without near-parallel axes reads back to the same
 DH table; other arms read back as the same arm in re-chosen DH frames (same positions
