@@ -23,6 +23,7 @@ parts:
     chapters:
       - file: own_arm
       - file: notebooks/07_ur10_real_arm
+      - file: notebooks/08_shop_floor
   - caption: Course exercises
     chapters:
       - file: exercises/01_dh

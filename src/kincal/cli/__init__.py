@@ -21,6 +21,9 @@ COMMANDS = [
     "exercises",
     "study",
     "import_",
+    "plan",
+    "export",
+    "compensate",
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
