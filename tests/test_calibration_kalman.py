@@ -77,7 +77,7 @@ def test_filters_equal_the_linear_kf_on_a_linear_problem(method):
     P0, Q, R = 2.0 * np.eye(p), 0.01 * np.eye(p), 0.01 * np.eye(3)
     problem = Problem(model=LinearModel(A, c), measured=y, mask=np.ones(p, bool), rng=rng)
     if method == "ekf-memoir":
-        res = method_function(method)(problem, p0=2.0, q=0.01, r=0.01)
+        res = method_function(method)(problem, p0=2.0, q=0.01, measurement_std=0.1)
     else:
         res = method_function(method)(problem, initial_covariance=P0, process_covariance=Q, measurement_std=0.1)
     reference = KalmanFilter(dim_x=p, dim_z=3)  # independent implementation (filterpy)

@@ -90,7 +90,7 @@ def test_tiny_sigma_gives_finite_normalised_weights(campaign):
     robot = rs10n()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ParticleCollapseWarning)
-        res = calibrate(robot, campaign, "pf-memoir", mask=MASK, rng=1, n_particles=300, noise_cov=1e-12)
+        res = calibrate(robot, campaign, "pf-memoir", mask=MASK, rng=1, n_particles=300, measurement_std=1e-6)
     assert np.all(np.isfinite(res.estimate)) and np.all(np.isfinite(res.covariance))
     assert np.all(res.history["ess"] >= 1.0 - 1e-12)
     target = CalibrationTarget(res_problem(robot, campaign), PositionLikelihood(cov=1e-12))

@@ -3,10 +3,14 @@ evaluation, histories and diagnostics.  Private to :mod:`kincal.calibration`."""
 
 from __future__ import annotations
 
+import warnings
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.stats import chi2
 
 from kincal import identifiability
+from kincal.calibration.alarms import result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
@@ -59,6 +63,114 @@ def per_parameter(problem: Problem, value, name: str, *, length=None, angle=None
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class MeasurementNoise:
+    """The measurement noise of every method: one covariance for all poses, or one per pose.
+
+    Attributes
+    ----------
+    covariance : ndarray, shape (3, 3) or (M, 3, 3)
+        R [mm²], shared or per measured point.
+    per_point : bool
+        True when ``covariance`` has one matrix per pose.
+    source : str
+        Where it came from: ``"measurement_std"``, ``"measurement_covariance"``,
+        ``"dataset"`` (per-point uncertainties of the file) or ``"default"``.
+    """
+
+    covariance: np.ndarray
+    per_point: bool
+    source: str
+
+    def at(self, k: int) -> np.ndarray:
+        """R of measurement k, shape (3, 3) [mm²]."""
+        return self.covariance[k] if self.per_point else self.covariance
+
+    @property
+    def cholesky(self) -> np.ndarray:
+        """Lower Cholesky factor(s), shape (3, 3) or (M, 3, 3)."""
+        return np.linalg.cholesky(self.covariance)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Per-axis standard deviations, shape (3,) or (M, 3) [mm]."""
+        return np.sqrt(np.diagonal(self.covariance, axis1=-2, axis2=-1))
+
+    def describe(self) -> dict:
+        """JSON-ready summary (per-point noise summarised by its mean σ)."""
+        std = self.std
+        return {"source": self.source, "per_point": self.per_point,
+                "std_mm": (std.mean(axis=0) if self.per_point else std).tolist()}
+
+
+def measurement_noise(problem: Problem, measurement_std=None, measurement_covariance=None, *,
+                      method: str = "") -> MeasurementNoise:
+    """The one measurement-noise option of every method, checked.
+
+    Parameters
+    ----------
+    problem : Problem
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Standard deviation of the measured positions [mm]: one for every
+        axis, one per axis (tracker frame), or one per point (and axis).
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²] (overrides ``measurement_std``).
+
+    With neither, the dataset's per-point uncertainties are used when it has
+    them (``problem.position_std``), else ``DEFAULT_MEASUREMENT_STD`` (the
+    memoir's R = 1e-4 I3).
+
+    Raises
+    ------
+    ValueError
+        Naming the option: non-numbers, wrong shape, non-positive or non-finite values.
+    """
+    label = f"{method}: " if method else ""
+    M = problem.model.n_poses
+    if measurement_covariance is not None:
+        try:
+            cov = np.asarray(measurement_covariance, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}measurement_covariance must be a 3x3 matrix [mm²], got {measurement_covariance!r}") from None
+        if cov.shape == (3, 3):
+            return MeasurementNoise(check_covariance(cov, 3, "measurement_covariance (R)"), False, "measurement_covariance")
+        if cov.shape == (M, 3, 3):
+            cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+            try:
+                np.linalg.cholesky(cov)
+            except np.linalg.LinAlgError:
+                raise ValueError(f"{label}measurement_covariance must be positive definite at every point") from None
+            return MeasurementNoise(cov, True, "measurement_covariance")
+        raise ValueError(f"{label}measurement_covariance must have shape (3, 3) or ({M}, 3, 3), got {cov.shape}")
+    source = "measurement_std"
+    if measurement_std is None:
+        if problem.position_std is not None:
+            measurement_std, source = problem.position_std, "dataset"
+        else:
+            measurement_std, source = DEFAULT_MEASUREMENT_STD, "default"
+    try:
+        std = np.asarray(measurement_std, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label}measurement_std must be a number [mm] (or 3 per axis, or one per point), "
+                         f"got {measurement_std!r}") from None
+    if std.ndim == 0 or std.shape == (3,):
+        shared = True
+    elif std.shape in ((M,), (M, 3)):
+        shared = False
+        std = std[:, None] * np.ones(3) if std.ndim == 1 else std
+    else:
+        raise ValueError(f"{label}measurement_std must be a scalar, 3 values (x, y, z), {M} values (one per point) "
+                         f"or ({M}, 3), got shape {std.shape}")
+    if not np.all(np.isfinite(std) & (std > 0)):
+        bad = std[~(np.isfinite(std) & (std > 0))].ravel()[0]
+        raise ValueError(f"{label}measurement_std must be positive and finite [mm], got {bad}")
+    variance = np.broadcast_to(std**2, (3,) if shared else (M, 3))
+    cov = np.zeros(variance.shape + (3,))
+    idx = np.arange(3)
+    cov[..., idx, idx] = variance
+    return MeasurementNoise(cov, not shared, source)
+
+
 def measurement_covariance(measurement_std, measurement_covariance) -> np.ndarray:
     """R (3, 3) from a scalar standard deviation [mm] or a full matrix [mm²]."""
     if measurement_covariance is not None:
@@ -67,6 +179,12 @@ def measurement_covariance(measurement_std, measurement_covariance) -> np.ndarra
     if not (np.isfinite(std) and std > 0):
         raise ValueError(f"measurement_std must be positive and finite, got {measurement_std}")
     return std**2 * np.eye(3)
+
+
+def deprecated_option(method: str, old: str, new: str, value, conversion: str):
+    """Warn that ``old`` is deprecated (DeprecationWarning); returns ``value``."""
+    warnings.warn(f"{method}: option {old!r} is deprecated, use {new} ({conversion})", DeprecationWarning, stacklevel=3)
+    return value
 
 
 def initial_state(problem: Problem, x0) -> np.ndarray:
@@ -169,30 +287,39 @@ def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
     return out
 
 
-def finish(problem: Problem, method: str, x_full, covariance, history, diagnostics, options, *, at_estimate=True):
-    """Assemble a :class:`CalibrationResult` with the shared diagnostics.
+def finish(problem: Problem, method: str, x_full, covariance, history, diagnostics, options, *, at_estimate=True,
+           noise: MeasurementNoise | None = None):
+    """Assemble a :class:`CalibrationResult` with the shared diagnostics and alarms: the one finishing path.
 
     Adds the structural identifiability (stacked Jacobian at nominal), the one
-    at the estimate (``at_estimate``), innovation/NIS statistics when the
-    history has them, and a warning naming the unidentifiable directions.
+    at the estimate (``at_estimate``; for a method that linearises at nominal
+    it is recorded as well, under the same key, as the conditioning the
+    estimate sits in), innovation/NIS statistics when the history has them, a
+    warning naming the unidentifiable directions, the noise model, and the
+    self-checks of :mod:`kincal.calibration.alarms` (``result.alarms``).
     """
     diagnostics = dict(diagnostics)
     ident, info = identifiability_diagnostics(problem, problem.model.jacobian())
     diagnostics["identifiability"] = ident  # structural: at nominal
-    if at_estimate:
-        diagnostics["identifiability_at_estimate"] = identifiability_diagnostics(
-            problem, problem.model.jacobian(x_full))[0]
+    diagnostics["identifiability_at_estimate"] = identifiability_diagnostics(
+        problem, problem.model.jacobian(x_full))[0]
+    if not at_estimate:
+        diagnostics["identifiability_at_estimate"]["note"] = "the method linearises at nominal; shown for the alarms"
     if "innovation" in history and "nis" in history:
         diagnostics.update(innovation_diagnostics(history["innovation"], history["nis"]))
-    warnings = list(diagnostics.get("warnings", []))
+    if noise is not None:
+        diagnostics["measurement_noise"] = noise.describe()
+    warnings_ = list(diagnostics.get("warnings", []))
     if info.deficiency:
-        warnings.append(
+        diagnostics["unidentified_directions"] = info.null_directions()
+        warnings_.append(
             f"stacked Jacobian at nominal has rank {info.rank} < {info.n_params}: unidentifiable "
             f"direction(s) {', '.join(info.null_directions())}; "
             + diagnostics.pop("deficiency_policy", "they keep their prior (estimate and variance)")
         )
-    diagnostics["warnings"] = warnings
-    return CalibrationResult(
+    diagnostics.pop("deficiency_policy", None)
+    diagnostics["warnings"] = warnings_
+    result = CalibrationResult(
         method=method,
         names=problem.model.names,
         units=problem.model.units,
@@ -203,3 +330,5 @@ def finish(problem: Problem, method: str, x_full, covariance, history, diagnosti
         diagnostics=diagnostics,
         options=options,
     )
+    result.alarms = result_alarms(problem, result, noise_std=None if noise is None else noise.std)
+    return result

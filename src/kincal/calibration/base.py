@@ -12,7 +12,9 @@ times the run and stamps the result.
 
 from __future__ import annotations
 
+import difflib
 import inspect
+import numbers
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -69,12 +71,17 @@ class Problem:
         Which parameters are identified; the others stay at zero deviation.
     rng : numpy.random.Generator
         The only source of randomness a method may use.
+    position_std : ndarray, shape (M, 3), optional
+        Per-point standard deviations of the measured positions [mm] when
+        the dataset has them (methods use them unless given
+        ``measurement_std`` or ``measurement_covariance``).
     """
 
     model: CalibrationModel
     measured: np.ndarray
     mask: np.ndarray
     rng: np.random.Generator
+    position_std: np.ndarray | None = None
 
     @property
     def residual_at_nominal(self) -> np.ndarray:
@@ -118,6 +125,9 @@ class CalibrationResult:
         The options the method ran with (after defaults).
     run_time_s : float
         Wall-clock time of the run [s].
+    alarms : list of Alarm
+        Failed self-checks (:mod:`kincal.calibration.alarms`): empty for a
+        result that passes every check.
     """
 
     method: str
@@ -131,6 +141,7 @@ class CalibrationResult:
     options: dict = field(default_factory=dict)
     run_time_s: float = float("nan")
     groups: tuple = ("dh",)
+    alarms: list = field(default_factory=list)
 
     @property
     def std(self) -> np.ndarray | None:
@@ -160,9 +171,57 @@ class CalibrationResult:
                 for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))
             ],
             "diagnostics": to_jsonable(self.diagnostics),
+            "alarms": [alarm.as_dict() for alarm in self.alarms],
             "options": to_jsonable(self.options),
             "run_time_s": float(self.run_time_s),
         }
+
+
+#: Option names kept working for old callers, by method: ``{old: new}``.  They
+#: are not listed in help texts or errors; using one gives a DeprecationWarning.
+DEPRECATED_OPTIONS = {
+    "ekf-memoir": {"r": "measurement_std"},
+    "pf-memoir": {"noise_cov": "measurement_std"},
+    "smc": {"noise_cov": "measurement_std"},
+}
+
+
+#: Numeric options that also accept a word (ukf's ``kappa="memoir"``).
+_TEXT_ALLOWED = {"kappa"}
+
+
+def method_options(method: str) -> list[str]:
+    """The option names of a method, in signature order, without deprecated aliases."""
+    function = method_function(method)
+    hidden = set(DEPRECATED_OPTIONS.get(method, ()))
+    return [name for name, p in list(inspect.signature(function).parameters.items())[1:]
+            if p.kind is not p.VAR_KEYWORD and name not in hidden]
+
+
+def check_options(method: str, options: dict) -> None:
+    """Unknown options (with a "did you mean" suggestion) and strings for numeric options.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, before any computation.
+    """
+    function = method_function(method)
+    parameters = dict(list(inspect.signature(function).parameters.items())[1:])
+    accepts_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
+    allowed = method_options(method)
+    known = set(parameters) | set(DEPRECATED_OPTIONS.get(method, ()))
+    for key, value in options.items():
+        if key not in known:
+            if accepts_any:
+                continue
+            match = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+            hint = f" (did you mean {match[0]!r}?)" if match else ""
+            raise ValueError(f"method {method!r} has no option {key!r}{hint}; its options: {', '.join(allowed) or 'none'}")
+        default = parameters[key].default if key in parameters else None
+        numeric = isinstance(default, numbers.Real) and not isinstance(default, bool) and key not in _TEXT_ALLOWED
+        if (numeric or key in ("measurement_std", "measurement_covariance")) and isinstance(value, str):
+            raise ValueError(f"method {method!r}: option {key} must be a number, got {value!r}")
 
 
 def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:
@@ -244,19 +303,18 @@ def calibrate(
         )
     if not np.all(np.isfinite(dataset.positions)):
         raise ValueError(f"{where} has non-finite measured positions")
-    signature = inspect.signature(function)
-    accepts_any = any(p.kind is p.VAR_KEYWORD for p in signature.parameters.values())
-    allowed = [name for name in list(signature.parameters)[1:]]
-    unknown = [key for key in options if key not in allowed]
-    if unknown and not accepts_any:
-        raise ValueError(
-            f"method {method!r} has no option(s) {', '.join(unknown)}; "
-            f"its options: {', '.join(allowed) or 'none'}"
-        )
+    check_options(method, options)
     model = CalibrationModel(robot, dataset.joints, identify=identify)
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng(0 if rng is None else int(rng))
-    problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng)
+    position_std = getattr(dataset, "position_std", None)
+    if position_std is not None:
+        position_std = np.asarray(position_std, dtype=float)
+        if position_std.shape != dataset.positions.shape or not np.all(np.isfinite(position_std) & (position_std > 0)):
+            raise ValueError(f"{where}: per-point position standard deviations must be positive and finite, "
+                             f"shape {dataset.positions.shape}")
+    problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng,
+                      position_std=position_std)
     start = time.perf_counter()
     result = function(problem, **options)
     result.run_time_s = time.perf_counter() - start

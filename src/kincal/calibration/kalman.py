@@ -58,9 +58,9 @@ def _process(problem, process_std, process_covariance):
     return np.diag(std**2)
 
 
-def _finish(problem, method, x, P, history, diagnostics, options, jacobian_at=None):
+def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobian_at=None):
     return C.finish(problem, method, problem.expand(x), C.expand_covariance(problem, P), history,
-                    diagnostics, options, at_estimate=jacobian_at is None)
+                    diagnostics, options, at_estimate=jacobian_at is None, noise=noise)
 
 
 def _record(history, k, problem, x, P, update):
@@ -71,7 +71,8 @@ def _record(history, k, problem, x, P, update):
 
 
 @register_method("ekf-memoir")
-def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, r: float = 1e-4, joseph: bool = False) -> CalibrationResult:
+def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, measurement_std=None, measurement_covariance=None,
+               joseph: bool = False, r: float | None = None) -> CalibrationResult:
     """The memoir's EKF identification, Chapter III, exactly.
 
     Random-walk state ``X_{k|k-1} = X_{k-1|k-1}``, ``P_{k|k-1} = P_{k-1|k-1} + Q``;
@@ -83,11 +84,18 @@ def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, r: float = 1
     Parameters
     ----------
     problem : Problem
-    p0, q, r : float
-        ``P0 = p0 I``, ``Q = q I``, ``R = r I3`` (memoir: all 1e-4; units mix
-        mm² and rad²: σ = 0.01 rad for angles and 0.01 mm for lengths).
+    p0, q : float
+        ``P0 = p0 I``, ``Q = q I`` (memoir: both 1e-4; units mix mm² and
+        rad²: σ = 0.01 rad for angles and 0.01 mm for lengths).
+    measurement_std : float, array (3,) or per point, optional
+        Tracker noise σ [mm], ``R = σ² I3``; default 0.01 mm, the memoir's
+        ``R = 1e-4 I3`` (or the dataset's per-point uncertainties).
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²].
     joseph : bool
         Use the Joseph form instead of (III.12) (same in exact arithmetic).
+    r : float, optional
+        Deprecated: ``R = r I3`` [mm²]; use ``measurement_std = sqrt(r)``.
 
     Notes
     -----
@@ -95,11 +103,18 @@ def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, r: float = 1
     result is the (regularised, forgetting — Q > 0 on a static state)
     linearised least-squares solution, with the linearisation bias of (III.7).
     """
-    for name, value, zero_ok in (("p0", p0, False), ("q", q, True), ("r", r, False)):
+    for name, value, zero_ok in (("p0", p0, False), ("q", q, True)) + ((("r", r, False),) if r is not None else ()):
         value = float(value)
         if not np.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
             raise ValueError(f"ekf-memoir: {name} must be {'non-negative' if zero_ok else 'positive'}, got {value}")
-    options = dict(p0=float(p0), q=float(q), r=float(r), joseph=bool(joseph))
+    if r is not None:
+        if measurement_std is not None or measurement_covariance is not None:
+            raise ValueError("ekf-memoir: give measurement_std (or measurement_covariance), not the deprecated r as well")
+        measurement_std = C.deprecated_option("ekf-memoir", "r", "measurement_std", float(np.sqrt(float(r))),
+                                              "measurement_std = sqrt(r), in mm")
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="ekf-memoir")
+    options = dict(p0=float(p0), q=float(q), measurement_std=measurement_std,
+                   measurement_covariance=measurement_covariance is not None, joseph=bool(joseph))
     mask = problem.mask
     n = int(mask.sum())
     M = problem.model.n_poses
@@ -109,18 +124,17 @@ def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, r: float = 1
     x = np.zeros(n)
     P = p0 * np.eye(n)
     Q = q * np.eye(n)
-    R = r * np.eye(3)
     history = C.new_history(problem, M)
     for k in range(M):
         P = P + Q
-        update = kf_update(x, P, Y[k], H_all[k], R, joseph=joseph)
+        update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
     diagnostics = {"convergence": {"passes": 1, "linearisation": "nominal"}}
-    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, jacobian_at="nominal")
+    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
 
 
-def _sequential_pass(problem, evaluator, x, P, Q, R, *, iterations=1, tol=1e-10, scale=None, fixed=None, joseph=True):
+def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e-10, scale=None, fixed=None, joseph=True):
     """One filtering pass over every measurement.
 
     ``fixed`` = (positions (M, 3), jacobian (M, 3, n), x_lin (n,)) linearises
@@ -137,14 +151,14 @@ def _sequential_pass(problem, evaluator, x, P, Q, R, *, iterations=1, tol=1e-10,
         P = P + Q
         if fixed is not None:
             p_lin, H_lin, x_lin = fixed
-            update = kf_update(x, P, z_all[k], H_lin[k], R, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
+            update = kf_update(x, P, z_all[k], H_lin[k], noise.at(k), hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
             used[k] = 1
         else:
             x_prior = x
             x_i = x
             for i in range(max(1, iterations)):
                 p_i, H_i = evaluator.linearise(k, x_i)
-                update = kf_update(x_prior, P, z_all[k], H_i, R, hx=p_i + H_i @ (x_prior - x_i), joseph=joseph)
+                update = kf_update(x_prior, P, z_all[k], H_i, noise.at(k), hx=p_i + H_i @ (x_prior - x_i), joseph=joseph)
                 step = update.x - x_i
                 x_i = update.x
                 used[k] = i + 1
@@ -159,8 +173,8 @@ def _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covar
                     process_covariance, measurement_std, measurement_covariance):
     x, P0 = _prior(problem, x0, prior_std, length_std, angle_std, initial_covariance)
     Q = _process(problem, process_std, process_covariance)
-    R = C.measurement_covariance(measurement_std, measurement_covariance)
-    return x, P0, Q, R
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance)
+    return x, P0, Q, noise
 
 
 _COMMON_DOC = """
@@ -178,9 +192,10 @@ _COMMON_DOC = """
         Random-walk standard deviation per step (default 0: a static state).
     process_covariance : array (n, n), optional
         Full Q (positive semi-definite).
-    measurement_std : float
-        Tracker noise σ [mm], ``R = σ² I3`` (default 0.01 mm, the memoir's R).
-    measurement_covariance : array (3, 3), optional
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Tracker noise σ [mm], ``R = σ² I3`` or per axis / per point (default:
+        the dataset's per-point uncertainties, else 0.01 mm, the memoir's R).
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²] (positive definite).
 """
 
@@ -188,7 +203,7 @@ _COMMON_DOC = """
 @register_method("ekf")
 def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
         angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-        process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+        process_covariance=None, measurement_std=None,
         measurement_covariance=None) -> CalibrationResult:
     """Extended Kalman filter relinearised at the current estimate.
 
@@ -199,7 +214,7 @@ def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
     ----------
     problem : Problem
     """
-    x, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+    x, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
                                   process_std, process_covariance, measurement_std, measurement_covariance)
     options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
                    process_std=process_std, measurement_std=measurement_std,
@@ -207,15 +222,15 @@ def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
                    process_covariance=process_covariance is not None,
                    measurement_covariance=measurement_covariance is not None)
     evaluator = C.PoseEvaluator(problem)
-    x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, R)
+    x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
     diagnostics = {"convergence": {"passes": 1, "linearisation": "current estimate"}}
-    return _finish(problem, "ekf", x, P, history, diagnostics, options)
+    return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
 
 @register_method("iekf")
 def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
          angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-         process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+         process_covariance=None, measurement_std=None,
          measurement_covariance=None, iterations: int = 5, passes: int = 3, tol: float = 1e-8) -> CalibrationResult:
     """Iterated EKF: Gauss–Newton inside each update, then repeated passes.
 
@@ -244,7 +259,7 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
         raise ValueError(f"iekf: iterations and passes must be >= 1, got {iterations}, {passes}")
     if not tol > 0:
         raise ValueError(f"iekf: tol must be positive, got {tol}")
-    x_prior, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+    x_prior, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
                                         process_std, process_covariance, measurement_std, measurement_covariance)
     options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
                    process_std=process_std, measurement_std=measurement_std, iterations=iterations,
@@ -253,14 +268,14 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
                    measurement_covariance=measurement_covariance is not None)
     scale = np.sqrt(np.diag(P0))
     evaluator = C.PoseEvaluator(problem)
-    x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, R, iterations=iterations, tol=tol, scale=scale)
+    x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise, iterations=iterations, tol=tol, scale=scale)
     pass_estimates = [problem.expand(x)]
     steps = []
     converged = passes == 1
     for _ in range(passes - 1):
         x_full = problem.expand(x)
         p_lin, J_lin = problem.model.linearise(x_full)
-        x_new, P, history, _ = _sequential_pass(problem, evaluator, x_prior, P0, Q, R,
+        x_new, P, history, _ = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise,
                                                 fixed=(p_lin, J_lin[..., problem.mask], x))
         step = float(np.max(np.abs((x_new - x) / scale)))
         steps.append(step)
@@ -278,13 +293,13 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
         "update_iterations_max": int(used.max()),
         "linearisation": "iterated per update, then previous pass's estimate",
     }}
-    return _finish(problem, "iekf", x, P, history, diagnostics, options)
+    return _finish(problem, "iekf", x, P, history, diagnostics, options, noise)
 
 
 @register_method("ukf")
 def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
         angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-        process_covariance=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD,
+        process_covariance=None, measurement_std=None,
         measurement_covariance=None, alpha: float = 1.0, beta: float = 2.0, kappa=0.0,
         joseph: bool = True) -> CalibrationResult:
     """Unscented Kalman filter (II.24)–(II.38) on the calibration model.
@@ -305,7 +320,7 @@ def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
     joseph : bool
         Joseph-form covariance update (default) or (II.38).
     """
-    x, P0, Q, R = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
+    x, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
                                   process_std, process_covariance, measurement_std, measurement_covariance)
     L = x.size
     kappa_value = memoir_kappa(L) if kappa == "memoir" else float(kappa)
@@ -324,13 +339,13 @@ def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
         P = P + Q
         points = sigma_points(x, P, weights.lam)
         predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
-        update = ukf_update(x, P, problem.measured[k], points, predicted, R, weights, joseph=joseph)
+        update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
     diagnostics = {"convergence": {"passes": 1}, "weights": {
         "W0_mean": float(weights.mean[0]), "W0_covariance": float(weights.covariance[0]),
         "Wj": float(weights.mean[1]), "lambda": weights.lam}}
-    return _finish(problem, "ukf", x, P, history, diagnostics, options)
+    return _finish(problem, "ukf", x, P, history, diagnostics, options, noise)
 
 
 for _f in (ekf, iekf, ukf):

@@ -47,29 +47,31 @@ def _covariance(problem, J_identified, residual_whitened, R, sigma, rtol):
 
 
 @register_method("lse")
-def lse(problem: Problem, measurement_std: float = C.DEFAULT_MEASUREMENT_STD, measurement_covariance=None,
+def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
         sigma: str = "estimate", rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
     """Linear least squares on the stacked Jacobian at nominal (III.7).
 
     Parameters
     ----------
     problem : Problem
-    measurement_std : float
-        Tracker noise σ [mm] (R = σ² I3): weights and, with ``sigma="known"``,
-        the covariance scale.
-    measurement_covariance : array (3, 3), optional
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Tracker noise σ [mm] (R = σ² I3, per axis or per point): weights and,
+        with ``sigma="known"``, the covariance scale.  Default: the dataset's
+        per-point uncertainties, else 0.01 mm.
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²].
     sigma : {"estimate", "known"}
         Scale the covariance by the residual variance factor, or trust R.
     rtol : float
         Relative singular-value cut-off (scaled Jacobian) for the minimum-norm solve.
     """
-    R = C.measurement_covariance(measurement_std, measurement_covariance)
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
+    R = noise.covariance
     if sigma not in ("estimate", "known"):
         raise ValueError(f"lse: sigma must be 'estimate' or 'known', got {sigma!r}")
     options = dict(measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
                    sigma=sigma, rtol=rtol)
-    chol = np.linalg.cholesky(R)
+    chol = noise.cholesky
     J = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
     Jw = identifiability.stack(np.linalg.solve(chol, J))
     yw = np.linalg.solve(chol, problem.residual_at_nominal[..., None])[..., 0].ravel()
@@ -86,11 +88,11 @@ def lse(problem: Problem, measurement_std: float = C.DEFAULT_MEASUREMENT_STD, me
         "deficiency_policy": "the minimum-norm solution sets them to zero (scaled metric)",
     }
     return C.finish(problem, "lse", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics,
-                    options, at_estimate=False)
+                    options, at_estimate=False, noise=noise)
 
 
 @register_method("lm")
-def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT_STD, measurement_covariance=None,
+def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=None,
        loss: str = "linear", f_scale: float = 1.0, solver: str = "auto", sigma: str = "estimate",
        max_nfev: int | None = None, xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12,
        min_norm: bool = True, rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
@@ -130,13 +132,13 @@ def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT
         raise ValueError(f"lm: f_scale must be positive, got {f_scale}")
     if sigma not in ("estimate", "known"):
         raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
-    R = C.measurement_covariance(measurement_std, measurement_covariance)
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
     x_start = C.initial_state(problem, x0)
     chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
     options = dict(x0=x0, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
                    loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
                    ftol=ftol, gtol=gtol, min_norm=min_norm, rtol=rtol)
-    chol = np.linalg.cholesky(R)
+    chol = noise.cholesky
     model, mask = problem.model, problem.mask
     iterates = []
 
@@ -200,4 +202,5 @@ def lm(problem: Problem, x0=None, measurement_std: float = C.DEFAULT_MEASUREMENT
         "deficiency_policy": "they are kept at the starting point (search restricted to the identifiable subspace)"
         if min_norm else "left where the solver put them",
     }
-    return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options)
+    return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options,
+                    noise=noise)

@@ -30,15 +30,14 @@ identified subspace only (``problem.mask``); the others stay at 0.
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 
-from kincal.calibration.base import CalibrationResult, Problem, method_function, register_method
+from kincal.calibration import _common as C
+from kincal.calibration.base import CalibrationResult, Problem, check_options, method_function, register_method
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
-from kincal.particles.likelihood import PositionLikelihood
+from kincal.particles.likelihood import PositionLikelihood, as_covariance3
 from kincal.particles.smc import smc_sampler
 
 __all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", "pf_memoir", "smc"]
@@ -65,13 +64,23 @@ class CalibrationTarget:
         Noise model of the position residuals.
     chunk : int
         Largest number of (particle x pose) evaluations per numpy pass.
+    noise : MeasurementNoise, optional
+        Per-point measurement noise: residuals are whitened point by point and
+        ``likelihood`` is then evaluated with a unit covariance
+        (``log p(r | R_k) = log p(L_k⁻¹ r | I) − ½ log |R_k|``).
     """
 
-    def __init__(self, problem: Problem, likelihood: PositionLikelihood, *, chunk: int = DEFAULT_CHUNK):
+    def __init__(self, problem: Problem, likelihood: PositionLikelihood, *, chunk: int = DEFAULT_CHUNK,
+                 noise: C.MeasurementNoise | None = None):
         self.problem = problem
         self.likelihood = likelihood
         self.chunk = int(chunk)
         self._pose_models: dict[int, object] = {}
+        self._whiteners = None
+        if noise is not None and noise.per_point:
+            chol = noise.cholesky  # (M, 3, 3)
+            self._whiteners = np.linalg.inv(chol)
+            self._half_log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # (M,)
 
     @property
     def n_poses(self) -> int:
@@ -92,7 +101,9 @@ class CalibrationTarget:
     def log_likelihood_at(self, k: int, x_identified) -> np.ndarray:
         """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
         residual = self.problem.measured[int(k)] - self.positions_at(k, x_identified)
-        return self.likelihood(residual)
+        if self._whiteners is None:
+            return self.likelihood(residual)
+        return self.likelihood(residual @ self._whiteners[int(k)].T) - self._half_log_det[int(k)]
 
     def log_likelihood(self, x_identified) -> np.ndarray:
         """``Σ_k log p(y_k | X^i)`` over all measurements, shape (N,); chunked over particles."""
@@ -104,7 +115,12 @@ class CalibrationTarget:
         for start in range(0, n, per_chunk):
             stop = min(start + per_chunk, n)
             predicted = model.positions(self.problem.expand(x[start:stop]))  # (n_chunk, M, 3)
-            out[start:stop] = self.likelihood(self.problem.measured - predicted).sum(axis=-1)
+            residual = self.problem.measured - predicted
+            if self._whiteners is None:
+                out[start:stop] = self.likelihood(residual).sum(axis=-1)
+            else:
+                whitened = np.einsum("mij,nmj->nmi", self._whiteners, residual)
+                out[start:stop] = self.likelihood(whitened).sum(axis=-1) - self._half_log_det.sum()
         return out
 
 
@@ -168,14 +184,33 @@ def default_prior(problem: Problem) -> Gaussian:
     return Gaussian(np.zeros(std.size), np.diag(std**2))
 
 
-def _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale) -> PositionLikelihood:
-    return PositionLikelihood(
-        kind=likelihood, cov=noise_cov, dof=dof, outlier_fraction=outlier_fraction, outlier_scale=outlier_scale
-    )
+def _noise(problem: Problem, method: str, measurement_std, measurement_covariance, noise_cov) -> C.MeasurementNoise:
+    """The measurement noise from the common options (``noise_cov``: the deprecated variance form)."""
+    if noise_cov is not None:
+        if measurement_std is not None or measurement_covariance is not None:
+            raise ValueError(f"{method}: give measurement_std (or measurement_covariance), not the deprecated "
+                             "noise_cov as well")
+        measurement_covariance = C.deprecated_option(
+            method, "noise_cov", "measurement_std", as_covariance3(noise_cov, name=f"{method}: noise_cov"),
+            "measurement_std = sqrt(noise_cov) in mm, or measurement_covariance in mm²")
+    return C.measurement_noise(problem, measurement_std, measurement_covariance, method=method)
 
 
-def _result(problem: Problem, particles, weights, *, credible_level, history, diagnostics, options) -> CalibrationResult:
-    """Common result: posterior mean, covariance and credible intervals of a weighted cloud."""
+def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlier_fraction, outlier_scale):
+    """The log-likelihood of the measurements under the chosen noise model."""
+    cov = np.eye(3) if noise.per_point else noise.covariance
+    model = PositionLikelihood(kind=likelihood, cov=cov, dof=dof, outlier_fraction=outlier_fraction,
+                               outlier_scale=outlier_scale)
+    return CalibrationTarget(problem, model, noise=noise)
+
+
+def _result(problem: Problem, method: str, particles, weights, *, credible_level, history, diagnostics, options,
+            noise) -> CalibrationResult:
+    """Common result: posterior mean, covariance and credible intervals of a weighted cloud.
+
+    Goes through the one finishing path (:func:`kincal.calibration._common.finish`):
+    identifiability at nominal and at the estimate, warnings, alarms.
+    """
     model, mask = problem.model, problem.mask
     summary = summarize_cloud(particles, weights, credible_level=credible_level)
     p = model.n_params
@@ -190,17 +225,9 @@ def _result(problem: Problem, particles, weights, *, credible_level, history, di
     }
     diagnostics["final_ess"] = summary["ess"]
     diagnostics["n_particles"] = int(particles.shape[0])
-    return CalibrationResult(
-        method="",
-        names=model.names,
-        units=model.units,
-        estimate=problem.expand(summary["mean"]),
-        covariance=cov,
-        mask=mask.copy(),
-        history=history,
-        diagnostics=diagnostics,
-        options=options,
-    )
+    diagnostics.setdefault("deficiency_policy", "the particles keep their prior spread along them")
+    return C.finish(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
+                    noise=noise)
 
 
 def _options(frame_locals: dict, exclude=("problem",)) -> dict:
@@ -221,7 +248,8 @@ def pf_memoir(
     initial_cov=None,
     initial_scale: float = 1.0,
     process_cov=MEMOIR_U,
-    noise_cov=MEMOIR_R,
+    measurement_std=None,
+    measurement_covariance=None,
     resampling: str = "systematic",
     resample_threshold: float = 1.0,
     collapse_fraction: float = 0.01,
@@ -230,6 +258,7 @@ def pf_memoir(
     dof: float = 4.0,
     outlier_fraction: float = 0.05,
     outlier_scale: float = 100.0,
+    noise_cov=None,
 ) -> CalibrationResult:
     """The memoir's particle filter over the measurements, (III.14)–(III.22).
 
@@ -254,8 +283,13 @@ def pf_memoir(
     process_cov : scalar, variances (p or p_identified) or matrix
         Covariance of the random walk ``U_k`` per step [mm², rad²]; the memoir
         gives none — default ``1e-4`` (its EKF's Q).  0 or None: static filter.
-    noise_cov : scalar, (3,) or (3, 3)
-        R [mm²]; the memoir: ``1e-4 I3``.
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Tracker noise σ [mm] (per axis or per point); default: the dataset's
+        per-point uncertainties, else 0.01 mm — the memoir's ``R = 1e-4 I3``.
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²].
+    noise_cov : optional
+        Deprecated (R as a variance [mm²]); use ``measurement_std``.
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     resample_threshold : float in [0, 1]
         Resample when ESS ≤ threshold · N (1: every step, as the memoir).
@@ -276,8 +310,10 @@ def pf_memoir(
         ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
         ``min_distinct``, ``log_evidence``, ``credible_interval``.
     """
-    options = _options(locals())
-    target = CalibrationTarget(problem, _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale))
+    noise = _noise(problem, "pf-memoir", measurement_std, measurement_covariance, noise_cov)
+    options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
+    options["measurement_covariance"] = measurement_covariance is not None or noise_cov is not None
+    target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
     prior = default_prior(problem)
     mean = _vector(problem, initial_mean, "initial_mean", prior.mean)
     cov = _matrix(problem, initial_cov, "initial_cov", prior.cov) * float(initial_scale) ** 2
@@ -318,9 +354,8 @@ def pf_memoir(
             [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
         ),
     }
-    return _result(
-        problem, run.particles, run.weights, credible_level=credible_level, history=history, diagnostics=diagnostics, options=options
-    )
+    return _result(problem, "pf-memoir", run.particles, run.weights, credible_level=credible_level, history=history,
+                   diagnostics=diagnostics, options=options, noise=noise)
 
 
 @register_method("smc")
@@ -333,7 +368,8 @@ def smc(
     initial_mean=None,
     initial_cov=None,
     initial_scale: float = 1.0,
-    noise_cov=MEMOIR_R,
+    measurement_std=None,
+    measurement_covariance=None,
     likelihood: str = "gaussian",
     dof: float = 4.0,
     outlier_fraction: float = 0.05,
@@ -346,6 +382,7 @@ def smc(
     resampling: str = "systematic",
     max_steps: int = 500,
     credible_level: float = 0.95,
+    noise_cov=None,
 ) -> CalibrationResult:
     """Posterior of the static deviations by tempered SMC (see :mod:`kincal.particles.smc`).
 
@@ -365,8 +402,14 @@ def smc(
         ``"pf-memoir"``); default ``N(0, diag(DEFAULT_PRIOR_STD)²)``.
     initial_mean, initial_cov, initial_scale : optional
         Reference distribution the particles start from (default: the prior).
-    noise_cov : scalar, (3,) or (3, 3)
-        R [mm²] (covariance, Student-t scale or inlier covariance).
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Tracker noise σ [mm] (the Gaussian σ, the Student-t scale or the
+        inlier σ), per axis or per point; default: the dataset's per-point
+        uncertainties, else 0.01 mm.
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²].
+    noise_cov : optional
+        Deprecated (R as a variance [mm²]); use ``measurement_std``.
     likelihood : {"gaussian", "student-t", "outliers"}
     dof, outlier_fraction, outlier_scale : float
     target_ess : float
@@ -392,8 +435,10 @@ def smc(
         ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
         ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``.
     """
-    options = _options(locals())
-    target = CalibrationTarget(problem, _likelihood(likelihood, noise_cov, dof, outlier_fraction, outlier_scale))
+    noise = _noise(problem, "smc", measurement_std, measurement_covariance, noise_cov)
+    options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
+    options["measurement_covariance"] = measurement_covariance is not None or noise_cov is not None
+    target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
     default = default_prior(problem)
     prior = Gaussian(
         _vector(problem, prior_mean, "prior_mean", default.mean), _matrix(problem, prior_cov, "prior_cov", default.cov)
@@ -441,9 +486,8 @@ def smc(
         "likelihood": target.likelihood.describe(),
         "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
     }
-    return _result(
-        problem, run.particles, run.weights, credible_level=credible_level, history=history, diagnostics=diagnostics, options=options
-    )
+    return _result(problem, "smc", run.particles, run.weights, credible_level=credible_level, history=history,
+                   diagnostics=diagnostics, options=options, noise=noise)
 
 
 def _nanmean(values):
@@ -493,14 +537,17 @@ def ekf_pf(
     if particle_method not in PARTICLE_METHODS:
         raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
     function = PARTICLE_METHODS[particle_method]
-    allowed = [k for k in inspect.signature(function).parameters if k not in ("problem", "initial_mean", "initial_cov", "initial_scale")]
-    unknown = [k for k in particle_options if k not in allowed]
-    if unknown:
-        raise ValueError(
-            f"particle method {particle_method!r} has no option(s) {', '.join(unknown)}; its options: {', '.join(allowed)}"
-        )
+    taken = [k for k in particle_options if k in ("initial_mean", "initial_cov", "initial_scale")]
+    if taken:
+        raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
+    check_options(particle_method, particle_options)
     ekf = method_function(ekf_method)
     ekf_options = dict(ekf_options or {})
+    # One measurement-noise option for the whole pipeline: the EKF stage gets it too.
+    for key in ("measurement_std", "measurement_covariance"):
+        if key in particle_options and not ({"measurement_std", "measurement_covariance", "r"} & set(ekf_options)):
+            ekf_options[key] = particle_options[key]
+    check_options(ekf_method, ekf_options)
     ekf_result = ekf(problem, **ekf_options)
     if ekf_result.covariance is None:
         raise ValueError(f"EKF method {ekf_method!r} returned no covariance to spread the particles with")

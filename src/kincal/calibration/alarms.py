@@ -1,0 +1,364 @@
+"""Alarms: every calibration checks its own result.
+
+A calibration that ends worse than it started, a particle cloud that
+collapsed, a solver that stopped at its evaluation limit, a geometry that is
+absurd or a residual far from the noise model is *not* a success, even when
+the method returned numbers.  :func:`result_alarms` checks a
+:class:`~kincal.calibration.base.CalibrationResult` against its
+:class:`~kincal.calibration.base.Problem` (called by the one finishing path
+of every method, so every result carries ``result.alarms``);
+:func:`validation_alarms` adds the checks that need a validation set (the own-arm
+workflow).  ``kincal calibrate`` prints them in its summary, writes them into
+``report.md`` and ``result.json``, and with ``--strict`` exits with code 3.
+
+Every threshold is a named constant of this module; the book's chapter
+"Calibrate your own arm" (section "Alarms") documents them.
+
+Alarm codes
+-----------
+``worse-than-start``
+    The calibrated model fits the identification measurements worse than the
+    starting model (or the validation measurements much worse).
+``particle-collapse``
+    A particle method ended with too few distinct particles or too small an
+    effective sample size: its covariance and credible intervals describe a
+    handful of points, not the posterior.
+``not-converged``
+    The solver stopped before converging (evaluation limit, IEKF passes,
+    SMC tempering that did not reach λ = 1).
+``ill-conditioned``
+    The column-scaled condition number at the estimate is far above the one
+    at the start: the fit moved into a region where parameters trade off.
+``absurd-uncertainty``
+    An identified parameter's standard deviation exceeds a physical bound
+    (no DH length is uncertain by a metre).
+``absurd-geometry``
+    An identified DH deviation exceeds a physical bound.
+``noise-mismatch``
+    The residual standard deviation estimated at the solution is far above
+    (or far below) the measurement noise assumed: the reported uncertainties
+    and the noise floor are wrong by that factor.
+``degenerate-measurements``
+    The measured positions barely move (all identical or zero) or spread at a
+    scale unlike the model's (units): nothing can be identified from them.
+``unidentified-direction``
+    The stacked Jacobian at the start is rank deficient and the method kept
+    the null direction in its vector; its estimate along that direction is
+    not determined by the data, whatever its reported σ.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "ABSURD_ANGLE_DEVIATION_RAD",
+    "ABSURD_ANGLE_STD_RAD",
+    "ABSURD_LENGTH_DEVIATION_MM",
+    "ABSURD_LENGTH_STD_MM",
+    "Alarm",
+    "CONDITION_GROWTH",
+    "DEGENERATE_SPREAD_MM",
+    "MIN_DISTINCT_FRACTION",
+    "MIN_ESS_FRACTION",
+    "NOISE_RATIO_HIGH",
+    "NOISE_RATIO_LOW",
+    "SPREAD_RATIO_BOUNDS",
+    "VALIDATION_WORSE_RATIO",
+    "WORSE_THAN_START_RATIO",
+    "EXIT_ALARM",
+    "alarm_codes",
+    "result_alarms",
+    "validation_alarms",
+]
+
+#: Exit code of ``kincal calibrate --strict`` when any alarm fired.
+EXIT_ALARM = 3
+
+#: Identification RMS after / before above which the calibration made the fit
+#: worse.  Least squares, and the MAP estimate of a filter with a prior, can
+#: never end worse than their start; 1e-3 leaves room for round-off only.
+WORSE_THAN_START_RATIO = 1.001
+
+#: Validation RMS after / before above which the calibrated model predicts new
+#: poses worse than the start.  Calibrating an arm that already matches its
+#: model costs about ``sqrt(1 + p / 3M)`` on validation (5 % for 30 parameters
+#: on 100 poses): 10 % is beyond that.
+VALIDATION_WORSE_RATIO = 1.10
+
+#: A particle cloud with fewer distinct particles than this fraction of N ...
+MIN_DISTINCT_FRACTION = 0.01
+#: ... or a final effective sample size below this fraction of N has collapsed.
+MIN_ESS_FRACTION = 0.01
+
+#: Condition number at the estimate / at the start (column-scaled stacked
+#: Jacobian) above which the estimate sits in an ill-conditioned region.  A
+#: good calibration moves the parameters by a small fraction of their lever
+#: arm and changes the condition number by a few percent.
+CONDITION_GROWTH = 10.0
+
+#: Largest credible standard deviation of an identified length parameter [mm].
+ABSURD_LENGTH_STD_MM = 50.0
+#: Largest credible standard deviation of an identified angle parameter [rad] (about 11°).
+ABSURD_ANGLE_STD_RAD = 0.2
+
+#: Largest credible deviation of a DH length from its nominal value [mm]: a
+#: manufacturing error, not a different arm.
+ABSURD_LENGTH_DEVIATION_MM = 50.0
+#: Largest credible deviation of a DH angle from its nominal value [rad] (about 29°).
+ABSURD_ANGLE_DEVIATION_RAD = 0.5
+
+#: Residual σ estimated at the solution / assumed measurement σ above which
+#: the noise model is wrong (the normalised residual, an NIS per pose, is then
+#: 9 times its expected value of 3).
+NOISE_RATIO_HIGH = 3.0
+#: ... and below which the data are fitted far better than the noise allows
+#: (too few independent measurements, or degenerate ones).
+NOISE_RATIO_LOW = 1.0 / 3.0
+
+#: Measured positions whose RMS distance to their centroid is below this [mm]
+#: do not move: the file holds one point (or zeros).
+DEGENERATE_SPREAD_MM = 1.0
+#: Measured spread / spread of the start model's predictions outside these
+#: bounds: the measurements are not of this arm at this scale (units, file).
+SPREAD_RATIO_BOUNDS = (0.5, 2.0)
+
+
+@dataclass(frozen=True)
+class Alarm:
+    """One failed self-check of a calibration result.
+
+    Attributes
+    ----------
+    code : str
+        Stable identifier (see the module docstring), e.g. ``"particle-collapse"``.
+    message : str
+        One line for a person: what was measured, the threshold, what to do.
+    value : float or None
+        The measured quantity the check compares.
+    threshold : float or None
+        The named constant it was compared with.
+    """
+
+    code: str
+    message: str
+    value: float | None = None
+    threshold: float | None = None
+
+    def as_dict(self) -> dict:
+        """JSON-ready ``{"code", "message", "value", "threshold"}``."""
+        def number(v):
+            return None if v is None or not np.isfinite(v) else float(v)
+
+        return {"code": self.code, "message": self.message, "value": number(self.value),
+                "threshold": number(self.threshold)}
+
+    def __str__(self) -> str:
+        return f"[{self.code}] {self.message}"
+
+
+def alarm_codes(alarms) -> list[str]:
+    """The codes of a list of alarms, in order, without repeats."""
+    seen: list[str] = []
+    for alarm in alarms:
+        if alarm.code not in seen:
+            seen.append(alarm.code)
+    return seen
+
+
+def _rms(residual: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(residual**2, axis=-1))))
+
+
+def _spread(points: np.ndarray) -> float:
+    """RMS distance of points (M, 3) to their centroid [mm]."""
+    return _rms(points - points.mean(axis=0))
+
+
+def measurement_alarms(measured: np.ndarray, predicted: np.ndarray) -> list[Alarm]:
+    """``degenerate-measurements`` from measured (M, 3) and start-model (M, 3) positions [mm]."""
+    spread = _spread(measured)
+    if not spread >= DEGENERATE_SPREAD_MM:
+        return [Alarm("degenerate-measurements",
+                      f"the measured positions do not move: RMS distance to their centroid {spread:.3g} mm "
+                      f"< {DEGENERATE_SPREAD_MM:g} mm (all positions identical or zero?); nothing can be "
+                      "identified from them", spread, DEGENERATE_SPREAD_MM)]
+    model_spread = _spread(predicted)
+    ratio = spread / model_spread if model_spread > 0 else np.inf
+    low, high = SPREAD_RATIO_BOUNDS
+    if not low <= ratio <= high:
+        return [Alarm("degenerate-measurements",
+                      f"the measured positions spread {spread:.4g} mm around their centroid but the start model "
+                      f"predicts {model_spread:.4g} mm (ratio {ratio:.3g}, expected in [{low:g}, {high:g}]): wrong "
+                      "length unit (m in an _mm column?), wrong robot or wrong file", ratio, high if ratio > high else low)]
+    return []
+
+
+def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alarm]:
+    """Self-checks of one identification result (every method, via the finishing path).
+
+    Parameters
+    ----------
+    problem : Problem
+    result : CalibrationResult
+        With ``estimate``, ``covariance`` (or None), ``mask`` and ``diagnostics``
+        (``identifiability``, ``identifiability_at_estimate``, ``convergence``,
+        particle diagnostics) already filled in.
+    noise_std : ndarray, shape (3,) or (M, 3), or None
+        The measurement standard deviation the method assumed [mm].
+
+    Returns
+    -------
+    list of Alarm
+        Empty for a calibration that passes every check.  ``result.diagnostics``
+        gains ``"noise"`` (assumed and estimated σ) as a side effect.
+    """
+    alarms: list[Alarm] = []
+    model, mask = problem.model, problem.mask
+    diag = result.diagnostics
+    start = model.nominal_positions
+    measured = problem.measured
+    alarms += measurement_alarms(measured, start)
+
+    # Worse than the start, on the identification measurements.
+    fitted = model.positions(result.estimate)
+    before, after = _rms(measured - start), _rms(measured - fitted)
+    ratio = after / before if before > 0 else (np.inf if after > 0 else 1.0)
+    if ratio > WORSE_THAN_START_RATIO:
+        alarms.append(Alarm("worse-than-start",
+                            f"identification RMS {before:.4g} mm at the start, {after:.4g} mm after: the calibrated "
+                            f"model fits its own measurements worse (ratio {ratio:.4g} > {WORSE_THAN_START_RATIO:g})",
+                            ratio, WORSE_THAN_START_RATIO))
+
+    # Residual against the noise model.
+    n_identified = int(mask.sum())
+    residual = measured - fitted
+    dof = residual.size - n_identified
+    if noise_std is not None and dof > 0:
+        sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), residual.shape)
+        estimated = float(np.sqrt(np.sum(residual**2) / dof))
+        assumed = float(np.sqrt(np.mean(sigma**2)))
+        normalised = float(np.sum((residual / sigma) ** 2) / residual.shape[0])
+        noise_ratio = estimated / assumed
+        diag["noise"] = {
+            "assumed_std_mm": assumed,
+            "estimated_std_mm": estimated,
+            "ratio": noise_ratio,
+            "normalised_residual_per_pose": normalised,
+            "normalised_residual_expected": 3.0 * dof / residual.size,
+            "note": "estimated = sqrt(RSS / (3M - p)) of the identification residuals at the estimate",
+        }
+        if noise_ratio > NOISE_RATIO_HIGH:
+            alarms.append(Alarm("noise-mismatch",
+                                f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
+                                f"measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}; normalised residual "
+                                f"{normalised:.3g} per pose, expected ≈ 3): reported uncertainties are too small by "
+                                f"that factor; set -o measurement_std={estimated:.2g} if the noise is real, or look for "
+                                "a model error", noise_ratio, NOISE_RATIO_HIGH))
+        elif noise_ratio < NOISE_RATIO_LOW:
+            alarms.append(Alarm("noise-mismatch",
+                                f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
+                                f"measurement σ {assumed:.3g} mm (< {NOISE_RATIO_LOW:.3g}): the data are fitted better "
+                                "than the noise allows (degenerate measurements, or a pessimistic noise level)",
+                                noise_ratio, NOISE_RATIO_LOW))
+
+    # Convergence.
+    conv = diag.get("convergence") or {}
+    if conv.get("converged") is False:
+        detail = conv.get("message") or (f"{conv.get('passes')} passes" if "passes" in conv else "")
+        alarms.append(Alarm("not-converged", f"{result.method or 'the method'} did not converge"
+                            + (f" ({detail})" if detail else "") + "; the estimate is where the solver stopped"))
+    if diag.get("reached_one") is False:
+        alarms.append(Alarm("not-converged", f"SMC tempering stopped at λ = {diag.get('final_temperature'):.3g} < 1: "
+                            "the cloud does not sample the posterior (raise max_steps)",
+                            diag.get("final_temperature"), 1.0))
+
+    # Particle collapse.
+    n_particles = diag.get("n_particles")
+    if n_particles:
+        final_distinct = diag.get("final_distinct")
+        ess = diag.get("final_ess")
+        if final_distinct is not None and final_distinct < MIN_DISTINCT_FRACTION * n_particles:
+            alarms.append(Alarm("particle-collapse",
+                                f"{final_distinct} distinct particles of {n_particles} at the end "
+                                f"(< {MIN_DISTINCT_FRACTION:g} N; collapsed at {diag.get('n_collapsed_steps', '?')} "
+                                "steps): the covariance and credible intervals describe a few points, not the posterior",
+                                final_distinct, MIN_DISTINCT_FRACTION * n_particles))
+        elif ess is not None and ess < MIN_ESS_FRACTION * n_particles:
+            alarms.append(Alarm("particle-collapse",
+                                f"final effective sample size {ess:.3g} of {n_particles} particles "
+                                f"(< {MIN_ESS_FRACTION:g} N)", ess, MIN_ESS_FRACTION * n_particles))
+
+    # Conditioning at the estimate against the start.
+    at_start = (diag.get("identifiability") or {}).get("condition_number")
+    at_estimate = (diag.get("identifiability_at_estimate") or {}).get("condition_number")
+    if at_start and at_estimate and np.isfinite(at_start) and at_start > 0:
+        growth = at_estimate / at_start
+        if not growth <= CONDITION_GROWTH:
+            alarms.append(Alarm("ill-conditioned",
+                                f"condition number {at_estimate:.3g} at the estimate against {at_start:.3g} at the start "
+                                f"(× {growth:.3g} > {CONDITION_GROWTH:g}): the estimate moved where parameters trade "
+                                "off; its geometry is not to be trusted", growth, CONDITION_GROWTH))
+
+    # Physical bounds on σ and on DH deviations.
+    names, units = np.asarray(model.names), np.asarray(model.units)
+    std = result.std
+    if std is not None:
+        bound = np.where(units == "mm", ABSURD_LENGTH_STD_MM, ABSURD_ANGLE_STD_RAD)
+        bad = mask & ~(std <= bound)
+        if bad.any():
+            listed = ", ".join(f"{n} σ {s:.3g} {u}" for n, s, u in zip(names[bad], std[bad], units[bad]))
+            alarms.append(Alarm("absurd-uncertainty",
+                                f"{listed} (bounds {ABSURD_LENGTH_STD_MM:g} mm, {ABSURD_ANGLE_STD_RAD:g} rad): the data do "
+                                "not determine these parameters; the geometry is absurd (fix them, add poses, or check "
+                                "the SMR offset and robot file)", float(np.max(std[bad] / bound[bad])), 1.0))
+    dh = np.zeros(model.n_params, dtype=bool)
+    slices = getattr(model, "_slices", None)
+    if slices is not None and "dh" in slices:
+        dh[slices["dh"]] = True
+    bound = np.where(units == "mm", ABSURD_LENGTH_DEVIATION_MM, ABSURD_ANGLE_DEVIATION_RAD)
+    bad = mask & dh & ~(np.abs(result.estimate) <= bound)
+    if bad.any():
+        listed = ", ".join(f"{n} {v:.4g} {u}" for n, v, u in zip(names[bad], result.estimate[bad], units[bad]))
+        alarms.append(Alarm("absurd-geometry",
+                            f"DH deviation(s) {listed} exceed a manufacturing error (bounds "
+                            f"{ABSURD_LENGTH_DEVIATION_MM:g} mm, {ABSURD_ANGLE_DEVIATION_RAD:g} rad): the fit absorbed "
+                            "something else (wrong SMR offset, wrong robot file, a trade-off between parameters)",
+                            float(np.max(np.abs(result.estimate[bad]) / bound[bad])), 1.0))
+
+    # Structural null directions kept in the identified vector.
+    ident = diag.get("identifiability") or {}
+    if ident.get("rank") is not None and ident.get("n_parameters") and ident["rank"] < ident["n_parameters"] \
+            and result.covariance is not None:
+        directions = diag.get("unidentified_directions") or []
+        alarms.append(Alarm("unidentified-direction",
+                            f"stacked Jacobian at the start has rank {ident['rank']} < {ident['n_parameters']}: "
+                            f"{', '.join(directions) or 'a direction'} is not determined by the data; the estimate "
+                            "along it and the σ reported for its parameters are not measurements (identify a "
+                            "selected set: kincal calibrate selects one automatically, or kincal.identifiability)",
+                            float(ident["n_parameters"] - ident["rank"]), 0.0))
+    return alarms
+
+
+def validation_alarms(errors: dict) -> list[Alarm]:
+    """``worse-than-start`` on the validation set of the own-arm workflow.
+
+    Parameters
+    ----------
+    errors : dict
+        ``ArmCalibration.errors``: ``{set: {model: {"measured": stats}}}``.
+    """
+    block = errors.get("validation")
+    if not block:
+        return []
+    start = block.get("registered", block.get("nominal"))
+    before, after = start["measured"]["rms"], block["calibrated"]["measured"]["rms"]
+    ratio = after / before if before > 0 else np.inf
+    if ratio > VALIDATION_WORSE_RATIO:
+        return [Alarm("worse-than-start",
+                      f"validation RMS {before:.4g} mm at the start, {after:.4g} mm after (ratio {ratio:.4g} > "
+                      f"{VALIDATION_WORSE_RATIO:g}): the calibrated model predicts new poses worse than the start",
+                      ratio, VALIDATION_WORSE_RATIO)]
+    return []
