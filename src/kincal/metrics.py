@@ -162,8 +162,8 @@ def fisher_covariance(jacobian, R, *, rtol: float = identifiability.DEFAULT_RTOL
     ----------
     jacobian : array_like, shape (M, 3, p)
         Identification Jacobian of the identified parameters.
-    R : array_like, shape (3, 3)
-        Measurement-noise covariance [mm²] (positive definite).
+    R : array_like, shape (3, 3) or (M, 3, 3)
+        Measurement-noise covariance [mm²] (positive definite), shared or per point.
     rtol : float
         Relative singular-value tolerance of the whitened, column-scaled
         Jacobian (:mod:`kincal.identifiability`): directions below it are
@@ -196,9 +196,9 @@ def noise_floor(identification_jacobian, validation_jacobian, R, *, R_validation
         At the identification poses (identified parameters only).
     validation_jacobian : array_like, shape (Mv, 3, p)
         At the validation poses.
-    R : array_like, shape (3, 3)
-        Identification measurement-noise covariance [mm²].
-    R_validation : array_like, shape (3, 3), optional
+    R : array_like, shape (3, 3) or (M, 3, 3)
+        Identification measurement-noise covariance [mm²], shared or per point.
+    R_validation : array_like, shape (3, 3) or (Mv, 3, 3), optional
         Validation measurement noise (default ``R``).
 
     Returns
@@ -213,7 +213,7 @@ def noise_floor(identification_jacobian, validation_jacobian, R, *, R_validation
     mean_square = float(np.einsum("kij,jl,kil->", Jv, C, Jv)) / Jv.shape[0]
     return {
         "rms_vs_truth": float(np.sqrt(mean_square)),
-        "rms_vs_measured": float(np.sqrt(mean_square + np.trace(Rv))),
+        "rms_vs_measured": float(np.sqrt(mean_square + np.trace(Rv, axis1=-2, axis2=-1).mean())),
         "covariance": C,
         "parameter_std": np.sqrt(np.clip(np.diag(C), 0, None)),
     }

@@ -68,10 +68,12 @@ __all__ = [
     "SPREAD_RATIO_BOUNDS",
     "VALIDATION_WORSE_RATIO",
     "WORSE_THAN_START_RATIO",
+    "UNCONVERGED_STEP_SIGMA",
     "EXIT_ALARM",
     "alarm_codes",
     "result_alarms",
     "validation_alarms",
+    "data_noise_alarm",
 ]
 
 #: Exit code of ``kincal calibrate --strict`` when any alarm fired.
@@ -87,6 +89,11 @@ WORSE_THAN_START_RATIO = 1.001
 #: model costs about ``sqrt(1 + p / 3M)`` on validation (5 % for 30 parameters
 #: on 100 poses): 10 % is beyond that.
 VALIDATION_WORSE_RATIO = 1.10
+
+#: A solver that stopped before its own tolerance is still flagged ``not-converged``
+#: unless its last step (IEKF: between passes) was below this fraction of the
+#: estimate's standard deviation — a change no one could measure.
+UNCONVERGED_STEP_SIGMA = 0.01
 
 #: A particle cloud with fewer distinct particles than this fraction of N ...
 MIN_DISTINCT_FRACTION = 0.01
@@ -192,7 +199,7 @@ def measurement_alarms(measured: np.ndarray, predicted: np.ndarray) -> list[Alar
         return [Alarm("degenerate-measurements",
                       f"the measured positions spread {spread:.4g} mm around their centroid but the start model "
                       f"predicts {model_spread:.4g} mm (ratio {ratio:.3g}, expected in [{low:g}, {high:g}]): wrong "
-                      "length unit (m in an _mm column?), wrong robot or wrong file", ratio, high if ratio > high else low)]
+                      "length unit (m in an _mm column?), wrong robot, wrong file or a gross outlier", ratio, high if ratio > high else low)]
     return []
 
 
@@ -254,9 +261,10 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
             alarms.append(Alarm("noise-mismatch",
                                 f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
                                 f"measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}; normalised residual "
-                                f"{normalised:.3g} per pose, expected ≈ 3): reported uncertainties are too small by "
-                                f"that factor; set -o measurement_std={estimated:.2g} if the noise is real, or look for "
-                                "a model error", noise_ratio, NOISE_RATIO_HIGH))
+                                f"{normalised:.3g} per pose, expected ≈ 3): the estimate does not explain the data to "
+                                "the noise level (a method that did not fit, a model error, or more noise than "
+                                "assumed); its reported uncertainties are too small by that factor",
+                                noise_ratio, NOISE_RATIO_HIGH))
         elif noise_ratio < NOISE_RATIO_LOW:
             alarms.append(Alarm("noise-mismatch",
                                 f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
@@ -266,7 +274,8 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
 
     # Convergence.
     conv = diag.get("convergence") or {}
-    if conv.get("converged") is False:
+    last_step = conv.get("last_step_posterior_sigma")
+    if conv.get("converged") is False and not (last_step is not None and last_step < UNCONVERGED_STEP_SIGMA):
         detail = conv.get("message") or (f"{conv.get('passes')} passes" if "passes" in conv else "")
         alarms.append(Alarm("not-converged", f"{result.method or 'the method'} did not converge"
                             + (f" ({detail})" if detail else "") + "; the estimate is where the solver stopped"))
@@ -340,6 +349,34 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                             "selected set: kincal calibrate selects one automatically, or kincal.identifiability)",
                             float(ident["n_parameters"] - ident["rank"]), 0.0))
     return alarms
+
+
+def data_noise_alarm(noise: dict) -> Alarm | None:
+    """``noise-mismatch`` of the data themselves: the least-squares residual σ against the assumed σ.
+
+    Parameters
+    ----------
+    noise : dict
+        ``assumed_std_mm`` and ``estimated_std_mm`` (``ArmCalibration.noise``).
+    """
+    assumed, estimated = noise.get("assumed_std_mm"), noise.get("estimated_std_mm")
+    if not assumed or estimated is None or not np.isfinite(estimated):
+        return None
+    ratio = estimated / assumed
+    if ratio > NOISE_RATIO_HIGH:
+        return Alarm("noise-mismatch",
+                     f"the best least-squares fit of the identified parameters leaves a residual σ of {estimated:.3g} mm, "
+                     f"{ratio:.3g} times the assumed measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}): the "
+                     "uncertainties are too small by that factor; if this is the tracker's noise, rerun with "
+                     f"-o measurement_std={estimated:.2g}; else the model misses something (joint offsets, compliance, "
+                     "temperature)", ratio, NOISE_RATIO_HIGH)
+    if ratio < NOISE_RATIO_LOW:
+        return Alarm("noise-mismatch",
+                     f"the least-squares fit leaves a residual σ of {estimated:.3g} mm, {ratio:.3g} times the assumed "
+                     f"σ {assumed:.3g} mm (< {NOISE_RATIO_LOW:.3g}): the measurements are fitted better than their noise "
+                     f"allows (degenerate data, or a pessimistic noise level: -o measurement_std={estimated:.2g})",
+                     ratio, NOISE_RATIO_LOW)
+    return None
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:

@@ -272,6 +272,7 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
     pass_estimates = [problem.expand(x)]
     steps = []
     converged = passes == 1
+    last_step_posterior = None
     for _ in range(passes - 1):
         x_full = problem.expand(x)
         p_lin, J_lin = problem.model.linearise(x_full)
@@ -279,6 +280,7 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
                                                 fixed=(p_lin, J_lin[..., problem.mask], x))
         step = float(np.max(np.abs((x_new - x) / scale)))
         steps.append(step)
+        last_step_posterior = float(np.max(np.abs(x_new - x) / np.sqrt(np.clip(np.diag(P), 1e-300, None))))
         x = x_new
         pass_estimates.append(problem.expand(x))
         if step < tol:
@@ -288,6 +290,7 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
     diagnostics = {"convergence": {
         "passes": len(pass_estimates),
         "pass_steps_prior_sigma": steps,
+        "last_step_posterior_sigma": last_step_posterior,
         "converged": bool(converged),
         "update_iterations_mean": float(used.mean()),
         "update_iterations_max": int(used.max()),

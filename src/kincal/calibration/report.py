@@ -96,7 +96,21 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     lines.append(f"**{main.capitalize()} RMS position error: {_fmt(before)} mm before, {_fmt(after)} mm after "
                  "calibration**" + (f" (noise floor {_fmt(arm.noise_floor['rms_vs_measured_mm'])} mm)."
                                    if arm.noise_floor else "."))
+    if before_key == "registered":
+        lines.append(f"Before, as given (the robot file's base frame): {_fmt(arm.errors[main]['nominal']['measured']['rms'])} mm; "
+                     "after the closed-form registration of the base frame: "
+                     f"{_fmt(before)} mm.")
     lines.append("")
+    lines += alarm_lines(arm)
+    if arm.noise:
+        n = arm.noise
+        source = {"default": "default", "measurement_std": "-o measurement_std", "measurement_covariance":
+                  "-o measurement_covariance", "dataset": "per-point uncertainties of the file"}.get(n["source"], n["source"])
+        lines += ["## Measurement noise", "",
+                  f"Assumed σ {_fmt(n['assumed_std_mm'])} mm per axis ({source}); estimated from the identification "
+                  f"residuals {_fmt(n['estimated_std_mm'])} mm (ratio {_fmt(n['ratio'], 3)}, residual σ of the "
+                  "least-squares fit of the identified parameters, sqrt(RSS / (3M − p))). The noise floor below is "
+                  "computed at the estimated level.", ""]
     # Position errors.
     lines += ["## Position errors (III.24)", "",
               "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
@@ -110,11 +124,12 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     lines.append("")
     if arm.noise_floor:
         f = arm.noise_floor
-        lines += [f"Noise floor of the identified set (σ = {_fmt(f['measurement_std_mm'])} mm per axis): validation "
-                  f"RMS {_fmt(f['rms_vs_measured_mm'])} mm against measurements, {_fmt(f['rms_vs_truth_mm'])} mm "
-                  "against the true positions. A calibrated RMS near it means the data are explained down to the "
-                  "tracker noise; well above it means a model error (wrong robot file, joint offsets, compliance) "
-                  "or a noise level larger than assumed.", ""]
+        lines += [f"Noise floor of the identified set (σ = {_fmt(f['measurement_std_mm'])} mm per axis, estimated): "
+                  f"validation RMS {_fmt(f['rms_vs_measured_mm'])} mm against measurements, {_fmt(f['rms_vs_truth_mm'])} mm "
+                  f"against the true positions (at the assumed σ = {_fmt(f['assumed_std_mm'])} mm: "
+                  f"{_fmt(f['at_assumed']['rms_vs_measured_mm'])} mm). A calibrated RMS near it means the data are "
+                  "explained down to the noise; well above it means a model error (wrong robot file, joint offsets, "
+                  "compliance).", ""]
     if figures and "figures/delta_e.png" in figures:
         lines += ["![Δe per pose](figures/delta_e.png)", ""]
     # Frames.
@@ -201,6 +216,21 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
               "- `deviations.csv`: every parameter with status, estimate and σ [mm, rad].",
               "- `result.json`: everything above, machine-readable.", ""]
     return "\n".join(lines)
+
+
+def alarm_lines(arm: ArmCalibration) -> list[str]:
+    """The report's "Alarms" section (see :mod:`kincal.calibration.alarms`)."""
+    lines = ["## Alarms", ""]
+    if not arm.alarms:
+        lines += ["None: the result passed every self-check (fit not worse than the start, convergence, particle "
+                  "cloud, conditioning, physical bounds on σ and deviations, residual against the noise model, "
+                  "measurement spread).", ""]
+        return lines
+    lines += [f"**{len(arm.alarms)} alarm(s): this calibration is not to be trusted as it stands** "
+              "(`kincal calibrate --strict` exits with code 3).", ""]
+    lines += [f"- **{a.code}**: {a.message}" for a in arm.alarms]
+    lines.append("")
+    return lines
 
 
 def write_figures(arm: ArmCalibration, folder) -> list[Path]:

@@ -40,7 +40,6 @@ Units: mm and rad.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 
@@ -48,6 +47,7 @@ import numpy as np
 import scipy.linalg
 
 from kincal import identifiability
+from kincal.calibration.alarms import data_noise_alarm, validation_alarms
 from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
@@ -355,9 +355,18 @@ class ArmCalibration:
     delta_e : dict
         ``{set: {model: (M,) array}}`` per-pose Δe against the measurements [mm].
     noise_floor : dict or None
-        ``measurement_std_mm``, ``rms_vs_truth_mm``, ``rms_vs_measured_mm`` on validation.
+        ``measurement_std_mm`` (the σ used: the one estimated from the data),
+        ``assumed_std_mm``, ``rms_vs_truth_mm``, ``rms_vs_measured_mm`` on
+        validation, and ``at_assumed`` (the same at the assumed σ).
     measurement_std : float
-        σ [mm] used for the noise floor.
+        σ [mm] used for the noise floor (estimated from the identification residuals).
+    noise : dict
+        ``assumed_std_mm`` (what the method used), ``estimated_std_mm`` (residual
+        σ of the least-squares fit of the selected parameters, ``sqrt(RSS / (3M − p))``),
+        ``ratio``, ``source`` of the assumed value.
+    alarms : list of Alarm
+        Failed self-checks (:mod:`kincal.calibration.alarms`), of the method's
+        result and of the validation set; empty for a good calibration.
     timings : dict
         Seconds per stage.
     """
@@ -375,6 +384,8 @@ class ArmCalibration:
     delta_e: dict
     noise_floor: dict | None
     measurement_std: float
+    noise: dict = field(default_factory=dict)
+    alarms: list = field(default_factory=list)
     identification_source: str = ""
     validation_source: str | None = None
     timings: dict = field(default_factory=dict)
@@ -428,6 +439,8 @@ class ArmCalibration:
             "smr": self.smr,
             "position_errors_mm": self.errors,
             "noise_floor": self.noise_floor,
+            "noise": self.noise,
+            "alarms": [alarm.as_dict() for alarm in self.alarms],
             "diagnostics": res["diagnostics"],
             "run_time_s": res["run_time_s"],
             "timings_s": self.timings,
@@ -468,6 +481,70 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
         out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
                            "tracker axes; base parameters merged with DH parameters estimate their combination")
     return out
+
+
+def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std) -> None:
+    """Express the measurement-noise options in the registered base frame (in place).
+
+    An isotropic σ is the same in every frame; a per-axis or per-point σ is a
+    diagonal covariance in the tracker frame and a full one, ``R0ᵀ C R0``, in
+    the registered frame, so it is handed to the method as
+    ``measurement_covariance``.
+    """
+    cov = options.get("measurement_covariance")
+    std = options.get("measurement_std")
+    if cov is None and std is None and position_std is not None:
+        std = position_std
+    if cov is None and std is not None:
+        try:
+            std = np.asarray(std, dtype=float)
+        except (TypeError, ValueError):
+            return  # the method names the bad option
+        if std.ndim == 0 or np.all(std == std.ravel()[0]):
+            return
+        if std.ndim == 1 and std.shape != (3,):
+            std = std[:, None] * np.ones(3)
+        cov = np.zeros(std.shape + (3,))
+        cov[..., np.arange(3), np.arange(3)] = std**2
+        options.pop("measurement_std", None)
+    if cov is None:
+        return
+    cov = np.asarray(cov, dtype=float)
+    options["measurement_covariance"] = rotation.T @ cov @ rotation
+
+
+def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, groups, selection, options: dict,
+                     method: str) -> dict:
+    """Assumed and estimated measurement σ [mm] (see :attr:`ArmCalibration.noise`).
+
+    The estimate is the residual σ of the least-squares fit of the selected
+    parameters (the method's own result for ``lm`` with the plain loss; else
+    ``lm`` started from the method's estimate, so a failed method does not
+    inflate it), ``sqrt(RSS / (3M − p))``.
+    """
+    from kincal.calibration._common import measurement_noise
+    from kincal.calibration.base import Problem
+
+    model = CalibrationModel(robot, data.joints, identify=groups)
+    problem = Problem(model=model, measured=data.positions, mask=selection.selected, rng=np.random.default_rng(0),
+                      position_std=getattr(data, "position_std", None))
+    noise = measurement_noise(problem, options.get("measurement_std"), options.get("measurement_covariance"))
+    assumed = float(np.sqrt(np.mean(noise.std**2)))
+    fit = result
+    if method != "lm" or options.get("loss", "linear") != "linear":
+        keep = {k: options[k] for k in ("measurement_std", "measurement_covariance") if k in options}
+        try:
+            fit = calibrate(robot, data, "lm", identify=groups, mask=selection.selected, x0=result.estimate, **keep)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+            fit = result
+    residual = data.positions - model.positions(fit.estimate)
+    dof = residual.size - int(selection.selected.sum())
+    estimated = float(np.sqrt(np.sum(residual**2) / dof)) if dof > 0 else float("nan")
+    return {"assumed_std_mm": assumed, "estimated_std_mm": estimated,
+            "ratio": estimated / assumed if np.isfinite(estimated) else None,
+            "source": noise.source, "per_point": noise.per_point,
+            "note": "estimated = sqrt(RSS / (3M - p)) of the least-squares fit of the selected parameters",
+            "covariance": noise.covariance}
 
 
 def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validation: Dataset | None = None,
@@ -573,9 +650,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
 
         work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
-        if options.get("measurement_covariance") is not None:
-            Rm = np.asarray(options["measurement_covariance"], dtype=float)
-            options["measurement_covariance"] = T0[:3, :3].T @ Rm @ T0[:3, :3]
+        _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None))
 
     # 2. Identifiable set.
     stage("selection")
@@ -643,23 +718,32 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             errors[label][key] = _stats(predicted, data)
             per_pose[label][key] = delta_e(predicted, data.positions)
 
-    sigma = options.get("measurement_std")
-    if sigma is None and "r" in options:
-        sigma = math.sqrt(float(options["r"]))
-    if sigma is None:
-        default = accepted.get("measurement_std")
-        sigma = default.default if default is not None and isinstance(default.default, (int, float)) else 0.01
-    sigma = float(sigma)
+    noise = _estimated_noise(result, work_robot, work_ident, groups, selection, options, method)
+    sigma = noise["estimated_std_mm"] if np.isfinite(noise["estimated_std_mm"]) else noise["assumed_std_mm"]
     floor = None
     if validation is not None:
         sel = selection.selected
         J = model.jacobian(result.estimate)[..., sel]
         Jv = model.for_joints(work_valid.joints).jacobian(result.estimate)[..., sel]
-        f = noise_floor(J, Jv, sigma**2 * np.eye(3))
-        floor = {"measurement_std_mm": sigma, "rms_vs_truth_mm": f["rms_vs_truth"],
-                 "rms_vs_measured_mm": f["rms_vs_measured"],
-                 "note": "validation RMS of an efficient estimator of the selected parameters "
-                         "(Fisher information at the estimate, kincal.metrics.noise_floor)"}
+        R_assumed = noise["covariance"]
+        R_used = (sigma / noise["assumed_std_mm"]) ** 2 * R_assumed
+        mean_R = (lambda R: R.mean(axis=0) if R.ndim == 3 else R)
+        f = noise_floor(J, Jv, R_used, R_validation=mean_R(R_used))
+        f_assumed = noise_floor(J, Jv, R_assumed, R_validation=mean_R(R_assumed))
+        floor = {"measurement_std_mm": sigma, "assumed_std_mm": noise["assumed_std_mm"],
+                 "rms_vs_truth_mm": f["rms_vs_truth"], "rms_vs_measured_mm": f["rms_vs_measured"],
+                 "at_assumed": {"rms_vs_truth_mm": f_assumed["rms_vs_truth"],
+                                "rms_vs_measured_mm": f_assumed["rms_vs_measured"]},
+                 "note": "validation RMS of an efficient estimator of the selected parameters at the noise level "
+                         "estimated from the identification residuals (Fisher information at the estimate, "
+                         "kincal.metrics.noise_floor); at_assumed: the same at the assumed noise"}
+    noise.pop("covariance")
+    # The method's residual against the noise and the data's own σ are one question for the user:
+    # the data's alarm (with the σ to use) replaces the method's when both fire.
+    data_alarm = data_noise_alarm(noise)
+    alarms = [a for a in result.alarms if not (data_alarm is not None and a.code == "noise-mismatch"
+                                                and (a.value > 1) == (data_alarm.value > 1))]
+    alarms += ([data_alarm] if data_alarm is not None else []) + validation_alarms(errors)
     base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
     smr_info = None
     if "smr" in groups:
@@ -673,7 +757,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     return ArmCalibration(
         robot=robot, start_robot=start_robot, calibrated=calibrated, result=result, selection=selection,
         groups=groups, registration=registration, base=base_info, smr=smr_info, errors=errors,
-        delta_e=per_pose, noise_floor=floor, measurement_std=sigma,
+        delta_e=per_pose, noise_floor=floor, measurement_std=sigma, noise=noise, alarms=alarms,
         identification_source=str(identification.source or ""),
         validation_source=None if validation is None else str(validation.source or ""),
         timings=timings,

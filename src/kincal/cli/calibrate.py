@@ -28,7 +28,8 @@ what it does:
      set of identifiable parameters, base frame first, then SMR offset, then DH; the others
      are fixed at nominal and the report names the combination each one is merged into
      (e.g. theta1 - base_rz: a theta1 deviation is absorbed by the base frame);
-  3. identification with --method; 4. errors before/after, noise floor; 5. the output folder.
+  3. identification with --method; 4. errors before/after, noise (assumed and estimated from the
+     residuals), noise floor at the estimated level; 5. self-checks (alarms); 6. the output folder.
 
 methods:
   lm          Levenberg-Marquardt nonlinear least squares (default; robust loss: -o loss=soft_l1)
@@ -37,11 +38,22 @@ methods:
   iekf        iterated EKF (Gauss-Newton per update, then relinearised passes)
   ukf         unscented KF (II.24)-(II.38)
   ekf-memoir  the memoir's EKF exactly (P0 = Q = 1e-4 I, R = 1e-4 I3, Jacobian at the start)
-  (and any other registered method, e.g. the particle filters)
+  pf-memoir   the memoir's particle filter (collapses on a static vector: flagged)
+  smc         tempered SMC sampler of the posterior
+  ekf+pf      the memoir's pipeline (ekf-memoir, then pf-memoir)
 
 method options: -o KEY=VALUE, repeated; VALUE is read as JSON when it parses (numbers, true,
-lists, {"d2": 0.5}), else as a string, e.g. -o measurement_std=0.02 (tracker sigma per axis
-[mm], also used for the noise floor; default 0.01).
+lists, {"d2": 0.5}), else as a string. One vocabulary for every method:
+  measurement_std=S         tracker noise sigma [mm]: one value, [SX,SY,SZ] per tracker axis;
+                            default: the file's per-point uncertainties if it has them, else 0.01
+                            (the memoir's R = 1e-4 I3)
+  measurement_covariance=C  full 3x3 R [mm^2] instead
+and each method's own options (an unknown KEY is refused with the list and a suggestion).
+
+alarms (every run checks its own result; printed in the summary, report.md and result.json):
+  worse-than-start, particle-collapse, not-converged, ill-conditioned, absurd-uncertainty,
+  absurd-geometry, noise-mismatch, degenerate-measurements, unidentified-direction.
+  Thresholds: kincal.calibration.alarms (book chapter "Calibrate your own arm", "Alarms").
 
 files:
   ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/1)
@@ -64,6 +76,7 @@ exit codes:
        output could not be written
   2    bad input: unknown robot/method/option/parameter, malformed robot or measurement
        file (the message names the file, row and column), existing DIR without --force
+  3    with --strict: the result raised at least one alarm (DIR is written all the same)
   130  interrupted (Ctrl-C or SIGTERM); nothing is written
 
 examples:
@@ -101,7 +114,11 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--no-register", dest="register", action="store_false",
                         help="start the base frame from the robot file instead of the closed-form registration")
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
-                        help="method option (repeatable)")
+                        help="method option (repeatable), e.g. -o measurement_std=0.05")
+    parser.add_argument("--smr", metavar="X,Y,Z",
+                        help="SMR (tool) offset in the flange frame [mm], replacing the robot file's")
+    parser.add_argument("--strict", action="store_true",
+                        help="exit with code 3 when the result raises any alarm (the output is still written)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the method's random generator (default 0)")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new result is complete)")
@@ -123,6 +140,18 @@ def parse_options(items) -> dict:
         except json.JSONDecodeError:
             options[key] = value
     return options
+
+
+def parse_smr(text: str) -> np.ndarray:
+    """``"X,Y,Z"`` [mm] → array (3,), with a named error."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        raise CommandError(f"--smr must be three comma-separated numbers X,Y,Z in mm, got {text!r}") from None
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise CommandError(f"--smr must be three finite numbers X,Y,Z in mm, got {text!r}")
+    return values
 
 
 def _input_files(args) -> list[Path]:
@@ -157,6 +186,8 @@ def run(args) -> int:
 
 def _run(args) -> int:
     from kincal.calibration import available_methods
+    from kincal.calibration.alarms import EXIT_ALARM
+    from kincal.calibration.base import check_options
     from kincal.calibration.report import write_calibration_folder
     from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
     from kincal.cli._output import check_output_folder, staged_folder
@@ -183,6 +214,12 @@ def _run(args) -> int:
     except RobotError as exc:
         raise CommandError(str(exc)) from None
     options = parse_options(args.option)
+    try:
+        check_options(args.method, options)
+    except ValueError as exc:
+        raise CommandError(f"-o: {exc}") from None
+    if args.smr is not None:
+        robot = robot.replace(smr=parse_smr(args.smr))
     n_parameters = (robot.n_parameters if "dh" in groups else 0) + len(SMR_NAMES) * ("smr" in groups) \
         + len(BASE_NAMES) * ("base" in groups)
     progress(f"reading: {args.identification}" + (f" and {args.validate}" if args.validate else ""))
@@ -197,32 +234,57 @@ def _run(args) -> int:
             raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
                                "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
     try:
-        arm = calibrate_arm(robot, identification, method=args.method, validation=validation, identify=groups,
-                            mask=args.mask, select=args.select, register=args.register,
-                            rng=np.random.default_rng(args.seed), progress=progress, **options)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            arm = calibrate_arm(robot, identification, method=args.method, validation=validation, identify=groups,
+                                mask=args.mask, select=args.select, register=args.register,
+                                rng=np.random.default_rng(args.seed), progress=progress, **options)
     except (CalibrationFailure, np.linalg.LinAlgError, ArithmeticError) as exc:
         raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
+    for warning in caught:  # one line each, no source line
+        print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
-              "validation": None if args.validate is None else str(args.validate)}
+              "validation": None if args.validate is None else str(args.validate),
+              "smr": None if args.smr is None else robot.smr.tolist()}
     try:
         with staged_folder(args.out, force=args.force) as tmp:
             write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures,
                                      progress=progress)
     except OSError as exc:
         raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    print_summary(arm, args.out, figures=args.figures)
+    if args.strict and arm.alarms:
+        print(f"kincal calibrate: --strict: {len(arm.alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
+        return EXIT_ALARM
+    return 0
+
+
+def print_summary(arm, out, *, figures: bool = True) -> None:
+    """The console summary: errors before (as given and registered) and after, noise, alarms."""
     errors = arm.errors
     for label in ("identification", "validation"):
         if label not in errors:
             continue
-        before = errors[label]["registered" if "registered" in errors[label] else "nominal"]["measured"]["rms"]
+        registered = "registered" in errors[label]
+        before = errors[label]["registered" if registered else "nominal"]["measured"]["rms"]
         after = errors[label]["calibrated"]["measured"]["rms"]
+        given = (f" (before: {errors[label]['nominal']['measured']['rms']:.4f} mm as given, {before:.4f} mm after "
+                 "registration)") if registered else " (before: as given)"
         floor = ""
         if label == "validation" and arm.noise_floor:
-            floor = f" (noise floor {arm.noise_floor['rms_vs_measured_mm']:.4f} mm)"
-        print(f"{arm.result.method}: {label} RMS {before:.4f} -> {after:.4f} mm{floor}")
+            floor = f"; noise floor {arm.noise_floor['rms_vs_measured_mm']:.4g} mm"
+        print(f"{arm.result.method}: {label} RMS {before:.4f} -> {after:.4f} mm{given}{floor}")
+    if arm.noise:
+        print(f"noise: assumed sigma {arm.noise['assumed_std_mm']:.4g} mm ({arm.noise['source']}), estimated from the "
+              f"residuals {arm.noise['estimated_std_mm']:.4g} mm")
     fixed = arm.selection.fixed_names
     print(f"{int(arm.selection.selected.sum())} parameters identified, {len(fixed)} fixed or merged"
           + (f" ({', '.join(fixed)})" if fixed else ""))
-    print(f"wrote {args.out}/ (robot.toml, deviations.csv, result.json, report.md"
-          + (", figures/)" if args.figures else ")"))
-    return 0
+    if arm.alarms:
+        for alarm in arm.alarms:
+            print(f"ALARM {alarm}")
+        print(f"{len(arm.alarms)} alarm(s): this calibration is not to be trusted as it stands (see report.md)")
+    else:
+        print("checks: no alarm")
+    print(f"wrote {out}/ (robot.toml, deviations.csv, result.json, report.md"
+          + (", figures/)" if figures else ")"))
