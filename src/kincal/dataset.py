@@ -102,6 +102,13 @@ MAX_ABS_ANGLE_TURNS = 2.0
 #: over tens of metres at most, and arm joints travel far less.
 MAX_ABS_LENGTH_MM = 100_000.0
 
+#: Largest measurement file read [bytes] (about 6 million rows of a 6-joint
+#: campaign): a bigger file is refused with this limit named, before it is
+#: read, so memory stays bounded.  Files are parsed by numpy's C reader into
+#: one float array (about 100 bytes per row in all; a 10^6-row file takes
+#: about 0.2 GB and a few seconds).
+MAX_FILE_BYTES = 1_000_000_000
+
 #: Most rows listed in one warning or error message.
 _MAX_LISTED = 10
 
@@ -475,6 +482,119 @@ def _to_float_array(rows: list[list[str]], names: list[str], where: str) -> np.n
     raise DatasetError(f"{where}: cannot convert values to numbers")  # pragma: no cover
 
 
+def _read_file_bytes(path: Path, what: str) -> bytes:
+    """The bytes of a regular file, or a named error (missing, directory, loop, unreadable, too big)."""
+    where = str(path)
+    if not (path.exists() or path.is_symlink()):
+        raise FileNotFoundError(f"{what} {where} does not exist")
+    try:
+        if path.is_dir():
+            raise DatasetError(f"{where}: is a directory, not a {what}")
+        size = path.stat().st_size
+    except OSError as exc:  # symlink loops, permissions on a parent, ...
+        raise DatasetError(f"{where}: cannot read {what} ({exc.strerror or exc})") from None
+    if size > MAX_FILE_BYTES:
+        raise DatasetError(f"{where}: {size / 1e6:.0f} MB is above the {MAX_FILE_BYTES / 1e6:.0f} MB limit of a "
+                           "measurement file (kincal.dataset.MAX_FILE_BYTES); split the campaign")
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise DatasetError(f"{where}: cannot read {what} ({exc.strerror or exc})") from None
+
+
+class _LazyRows:
+    """String cells of data rows, split from the text only when an error message needs one."""
+
+    def __init__(self, text: str):
+        self._text = text
+        self._lines = None
+
+    def __getitem__(self, r: int) -> list[str]:
+        if self._lines is None:
+            self._lines = [line for line in self._text.splitlines() if line.strip()][1:]
+        return [f.strip() for f in next(csv.reader([self._lines[r]], skipinitialspace=True))]
+
+
+def _fast_values(path: Path, text: str, width: int) -> np.ndarray | None:
+    """All data rows as floats (M, width) by numpy's C reader, or None to take the checking path.
+
+    Only a file without blank lines inside or quotes, whose rows all have ``width``
+    numeric fields, is accepted here (:func:`numpy.loadtxt` reads every value to
+    the same double as ``float``, streaming the file in chunks); anything else
+    goes to the row-by-row reader, which names the culprit.
+    """
+    if '"' in text or "\r" in text and text.count("\r") != text.count("\r\n"):
+        return None
+    end = len(text.rstrip())
+    if _blank_line_before(text, end):
+        return None
+    skip = _header_line(text)
+    n_rows = text.count("\n", 0, end) + 1 - skip
+    if n_rows <= 0:
+        return None
+    try:
+        values = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None,
+                            encoding="utf-8-sig")
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if values.shape != (n_rows, width):
+        return None
+    return values
+
+
+_BLANK_LINE = re.compile(r"\n[ \t\r]*\n")
+
+
+def _blank_line_before(text: str, end: int) -> bool:
+    """Whether a blank (or whitespace-only) line occurs before position ``end`` after the header."""
+    return _BLANK_LINE.search(text, _header_end(text), end) is not None
+
+
+def _header_end(text: str) -> int:
+    """Index just after the header line (blank lines before it allowed)."""
+    position = 0
+    while True:
+        newline = text.find("\n", position)
+        if newline < 0:
+            return len(text)
+        if text[position:newline].strip():
+            return newline
+        position = newline + 1
+
+
+def _row_keys(values: np.ndarray) -> np.ndarray:
+    """One opaque key per row (M,) so that equal rows have equal keys."""
+    rows = np.ascontiguousarray(values + 0.0)  # + 0.0 turns -0.0 into 0.0
+    return rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+
+
+def _header_line(text: str) -> int:
+    """Number of lines up to and including the header (blank lines before it allowed)."""
+    return text.count("\n", 0, _header_end(text)) + 1
+
+
+def _slow_rows(reader, width: int, where: str) -> list[list[str]]:
+    """Data rows as string cells, checking blank lines and field counts (names the row)."""
+    rows: list[list[str]] = []
+    for fields in reader:
+        if not fields or (len(fields) == 1 and not fields[0].strip()):
+            rows.append(None)  # type: ignore[arg-type]  # blank line: allowed only at the end
+            continue
+        rows.append([f.strip() for f in fields])
+    while rows and rows[-1] is None:
+        rows.pop()
+    for r, row in enumerate(rows, start=1):
+        if row is None:
+            raise DatasetError(f"{where}: {_row_ref(r)} is blank (blank lines are allowed only at the end)")
+        if len(row) != width:
+            raise DatasetError(
+                f"{where}: {_row_ref(r)} has {len(row)} fields but the header has {width} columns"
+            )
+    if not rows:
+        raise DatasetError(f"{where}: no data rows after the header")
+    return rows
+
+
 def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Dataset:
     """Read and validate a dataset CSV (and its sidecar, if present).
 
@@ -519,40 +639,29 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     path = Path(path)
     where = str(path)
     robot = load_robot(robot) if robot is not None else None
-    if not path.exists():
-        raise FileNotFoundError(f"dataset file {where} does not exist")
-    raw = path.read_bytes()
+    raw = _read_file_bytes(path, "dataset file")
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise DatasetError(f"{where}: not a UTF-8 text file ({exc})") from None
-    reader = csv.reader(io.StringIO(text, newline=""), skipinitialspace=True)
-    header = None
-    for header in reader:
-        if header:
-            break
+    csv_sha256 = hashlib.sha256(raw).hexdigest()
+    del raw
+    # The header alone is read by csv here: a StringIO of the whole text would hold
+    # it a second time at 4 bytes per character.
+    header = next(csv.reader([text[:_header_end(text)].strip("\r\n")], skipinitialspace=True), [])
+    header = header if any(h.strip() for h in header) else []
     if not header:
         raise DatasetError(f"{where}: empty file (expected a header line such as q1_deg,...,x_mm,y_mm,z_mm)")
     names, order, types, angle_unit, length_unit, has_true = _parse_header(header, where, robot)
     width = len(names)
-    rows: list[list[str]] = []
-    for fields in reader:
-        if not fields or (len(fields) == 1 and not fields[0].strip()):
-            rows.append(None)  # type: ignore[arg-type]  # blank line: allowed only at the end
-            continue
-        rows.append([f.strip() for f in fields])
-    while rows and rows[-1] is None:
-        rows.pop()
-    for r, row in enumerate(rows, start=1):
-        if row is None:
-            raise DatasetError(f"{where}: {_row_ref(r)} is blank (blank lines are allowed only at the end)")
-        if len(row) != width:
-            raise DatasetError(
-                f"{where}: {_row_ref(r)} has {len(row)} fields but the header has {width} columns"
-            )
-    if not rows:
-        raise DatasetError(f"{where}: no data rows after the header")
-    values = _to_float_array(rows, names, where)
+    values = _fast_values(path, text, width)
+    if values is not None:
+        rows = _LazyRows(text)
+    else:
+        reader = csv.reader(io.StringIO(text[_header_end(text):], newline=""), skipinitialspace=True)
+        next(reader, None)  # the rest of the header line (its line end)
+        rows = _slow_rows(reader, width, where)
+        values = _to_float_array(rows, names, where)
     bad = ~np.isfinite(values)
     if bad.any():
         r, c = np.argwhere(bad)[0]
@@ -594,8 +703,9 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     positions = library[:, n : n + 3]
     true_positions = library[:, n + 3 : n + 6] if has_true else None
     # Duplicate rows: the same configuration with the same measurement twice.
-    _, first, inverse, counts = np.unique(values, axis=0, return_index=True, return_inverse=True,
-                                          return_counts=True)
+    # Rows compared as raw bytes (one sort of M items; ``np.unique(axis=0)`` is many times slower).
+    # -0.0 and 0.0 differ as bytes: normalise them first.
+    _, inverse, counts = np.unique(_row_keys(values), return_inverse=True, return_counts=True)
     if np.any(counts > 1):
         group = int(np.argmax(counts > 1))
         dup_rows = np.flatnonzero(inverse.reshape(-1) == group) + 1
@@ -606,7 +716,7 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     # Enough distinct configurations to identify the parameters.
     if n_parameters is None:
         n_parameters = robot.n_parameters if robot is not None else 4 * n
-    distinct = np.unique(values[:, :n], axis=0).shape[0]
+    distinct = np.unique(_row_keys(values[:, :n])).shape[0]
     needed = math.ceil(n_parameters / 3)
     if distinct < needed:
         raise DatasetError(
@@ -637,27 +747,35 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     robot_name = robot.name if robot is not None else ""
     truth, metadata = None, {}
     meta_path = sidecar_path(path)
-    if meta_path.exists():
+    if meta_path.exists() or meta_path.is_symlink():
         try:
-            meta = json.loads(meta_path.read_text(encoding="utf-8"))
+            meta = json.loads(_read_file_bytes(meta_path, "dataset sidecar").decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise DatasetError(f"{meta_path}: not valid JSON ({exc})") from None
         if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
             raise DatasetError(
                 f"{meta_path}: not a {SCHEMA} sidecar (schema {meta.get('schema') if isinstance(meta, dict) else None!r})"
             )
-        if meta.get("csv_sha256") not in (None, hashlib.sha256(raw).hexdigest()):
+        if meta.get("csv_sha256") not in (None, csv_sha256):
             warnings.warn(
                 f"{meta_path}: describes a different version of {path.name} (the CSV was edited or "
                 "replaced after it was written); its truth and metadata may not match the rows",
                 DatasetWarning, stacklevel=2,
             )
+        for key, kinds, label in (("robot", (str,), "a string"), ("joint_types", (str,), "a string such as \"RRRRRR\""),
+                                  ("csv_sha256", (str,), "a string"), ("truth", (dict,), "an object"),
+                                  ("metadata", (dict,), "an object")):
+            if meta.get(key) is not None and not isinstance(meta[key], kinds):
+                raise DatasetError(f"{meta_path}: key {key!r} must be {label}, got {type(meta[key]).__name__} "
+                                   f"{meta[key]!r:.60}")
         sidecar_types = meta.get("joint_types")
         if sidecar_types is not None and tuple(sidecar_types) != types:
             raise DatasetError(
                 f"{meta_path}: joint_types {sidecar_types!r} do not match the CSV columns ({''.join(types)})"
             )
-        robot_name = robot_name or str(meta.get("robot", ""))
+        # The sidecar says which arm was measured: keep it (a caller decides whether a
+        # different robot is acceptable; kincal calibrate refuses it).
+        robot_name = str(meta.get("robot") or robot_name)
         if robot is not None and meta.get("robot") not in (None, "", robot.name):
             warnings.warn(
                 f"{meta_path}: dataset was written for robot {meta.get('robot')!r}, read with {robot.name!r}",
