@@ -232,9 +232,14 @@ def read_robot_file(path) -> Robot:
     """
     path = Path(path)
     try:
+        if path.is_dir():
+            raise RobotError(f"robot file {str(path)!r} is a directory")
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise RobotError(f"cannot read robot file {str(path)!r}: {exc.strerror}") from None
+        raise RobotError(f"cannot read robot file {str(path)!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise RobotError(f"robot file {str(path)!r} is not a UTF-8 text (TOML) file: byte {exc.start} "
+                         f"({exc.object[exc.start:exc.start + 1]!r}) cannot be decoded") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
@@ -25,17 +26,42 @@ def add_parser(subparsers) -> None:
         help="comma-separated joint values: rad (or deg with --degrees) for revolute, mm for prismatic joints",
     )
     parser.add_argument("--degrees", action="store_true", help="revolute joint values are in degrees")
-    parser.add_argument("--precision", type=int, default=6, help="decimals printed")
+    parser.add_argument("--precision", type=_precision, default=6, help="decimals printed (0 to 17)")
     parser.set_defaults(func=run)
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _precision(text: str) -> int:
+    """``--precision``: an integer of decimals from 0 to 17."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 17, got {text!r}") from None
+    if not 0 <= value <= 17:
+        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 17, got {value}")
+    return value
 
 
 def parse_joints(text: str, robot, degrees: bool) -> np.ndarray:
     """Parse ``"q1,...,qn"`` into joint values (n,) in rad/mm, with clear errors."""
-    parts = [p.strip() for p in text.replace(";", ",").split(",") if p.strip()]
+    parts = [p.strip() for p in text.replace(";", ",").split(",")]
+    if parts and not parts[-1] and len(parts) == robot.n_joints + 1:
+        parts = parts[:-1]  # one trailing comma
+    empty = [k + 1 for k, p in enumerate(parts) if not p]
+    if empty:
+        raise CommandError(f"--joints: value {empty[0]} of {text!r} is empty (give every joint a number)")
     try:
         values = np.array([float(p) for p in parts])
     except ValueError:
-        raise CommandError(f"--joints must be comma-separated numbers, got {text!r}") from None
+        bad = next(p for p in parts if not _is_number(p))
+        raise CommandError(f"--joints must be comma-separated numbers, got {bad!r} in {text!r}") from None
     if values.size != robot.n_joints:
         raise CommandError(
             f"--joints has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints"
@@ -57,6 +83,11 @@ def run(args) -> int:
     except RobotError as exc:
         raise CommandError(str(exc)) from None
     q = parse_joints(args.joints, robot, args.degrees)
+    if not robot.within_limits(q[None, :])[0]:
+        low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
+        outside = [k + 1 for k in np.flatnonzero((q < low) | (q > high))]
+        print(f"kincal fk: warning: joint(s) {', '.join(map(str, outside))} outside the limits of robot "
+              f"{robot.name!r}", file=sys.stderr)
     nominal_base = robot.replace(base=np.eye(4))
     base_T_flange = forward_kinematics(nominal_base, q)[0]
     p_smr = base_T_flange[:3, :3] @ robot.smr + base_T_flange[:3, 3]

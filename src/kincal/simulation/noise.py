@@ -46,8 +46,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kincal.dataset import MAX_ABS_LENGTH_MM
+
 #: The memoir's measurement noise: R = 1e-4·I3 mm², σ = 0.01 mm (III.20).
 MEMOIR_SIGMA_MM = 0.01
+
+
+#: Largest |coordinate| a simulated measurement may have [mm]: the bound the
+#: dataset reader enforces (:data:`kincal.dataset.MAX_ABS_LENGTH_MM`), so a
+#: simulated campaign can always be read back.
+MAX_MEASURED_MM = MAX_ABS_LENGTH_MM
 
 
 class NoiseSpecError(ValueError):
@@ -78,7 +86,15 @@ class NoiseModel:
         if not isinstance(rng, np.random.Generator):
             raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         p = _positions(true_positions)
-        return p + self.error(rng, p, tracker_position)
+        measured = p + self.error(rng, p, tracker_position)
+        bad = ~(np.abs(measured) <= MAX_MEASURED_MM)
+        if bad.any():
+            worst = measured[bad].ravel()[0]
+            raise NoiseSpecError(
+                f"noise spec {self.spec!r} produced a measured coordinate of {worst:.6g} mm "
+                f"({int(bad.sum())} of {bad.size} values non-finite or beyond ±{MAX_MEASURED_MM:g} mm, the largest a "
+                "measurement file may hold): the noise is far too large or its tails too heavy (student-t ν → 0)")
+        return measured
 
     def std(self, true_positions, tracker_position=None) -> np.ndarray:
         """Per-axis standard deviation of the error, shape (..., 3) [mm]."""
