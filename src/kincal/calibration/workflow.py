@@ -483,7 +483,7 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     return out
 
 
-def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std) -> None:
+def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std, n_poses: int) -> None:
     """Express the measurement-noise options in the registered base frame (in place).
 
     An isotropic σ is the same in every frame; a per-axis or per-point σ is a
@@ -500,9 +500,9 @@ def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std) -> N
             std = np.asarray(std, dtype=float)
         except (TypeError, ValueError):
             return  # the method names the bad option
-        if std.ndim == 0 or np.all(std == std.ravel()[0]):
-            return
-        if std.ndim == 1 and std.shape != (3,):
+        if std.ndim == 0 or std.shape not in ((3,), (n_poses,), (n_poses, 3)) or np.all(std == std.ravel()[0]):
+            return  # isotropic (the same in every frame) or malformed (the method names it)
+        if std.shape == (n_poses,) and n_poses != 3:
             std = std[:, None] * np.ones(3)
         cov = np.zeros(std.shape + (3,))
         cov[..., np.arange(3), np.arange(3)] = std**2
@@ -650,7 +650,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
 
         work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
-        _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None))
+        _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None),
+                             identification.n_poses)
 
     # 2. Identifiable set.
     stage("selection")

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import textwrap
@@ -167,6 +168,16 @@ def _input_files(args) -> list[Path]:
     return files
 
 
+def _check_input_path(path: Path) -> None:
+    """A named error for an input path that cannot be resolved (symlink loop, permission on a folder)."""
+    try:
+        os.stat(path)
+    except FileNotFoundError:
+        return  # reported by the reader, which says which file is missing
+    except OSError as exc:
+        raise CommandError(f"cannot read {path}: {exc.strerror or exc}") from None
+
+
 def _raise_on_sigterm(signum, frame):
     raise KeyboardInterrupt
 
@@ -202,6 +213,8 @@ def _run(args) -> int:
             print(f"kincal calibrate: [{time.perf_counter() - start:6.2f} s] {message}", file=sys.stderr, flush=True)
 
     # Everything that can be checked is checked before any computation.
+    for path in _input_files(args):
+        _check_input_path(path)
     check_output_folder(args.out, force=args.force, inputs=_input_files(args))
     if args.method not in available_methods():
         raise CommandError(f"unknown method {args.method!r}; available: {', '.join(available_methods())}")
