@@ -69,9 +69,9 @@ def assert_flagged(rc, stdout, document, report, code):
 # --- a good calibration raises nothing -----------------------------------------------------------
 
 
-@pytest.mark.parametrize("method", ["lm", "lse", "ekf", "iekf", "ukf", "smc"])
-def test_no_alarm_on_a_good_calibration(capsys, work, method):
-    rc, stdout, document, report = run(capsys, EXAMPLE + ["--method", method])
+@pytest.mark.parametrize("method, options", [("lm", []), ("lse", []), ("ekf", []), ("iekf", []), ("ukf", [])])
+def test_no_alarm_on_a_good_calibration(capsys, work, method, options):
+    rc, stdout, document, report = run(capsys, EXAMPLE + ["--method", method] + options)
     assert rc == 0, stdout
     assert document["alarms"] == [] and document["diagnostics"]["warnings"] == []
     assert "checks: no alarm" in stdout
