@@ -222,24 +222,23 @@ def method_options(label: str, config: dict) -> dict:
     (σ = 0.01 mm by default) — none is told the true noise model.
     """
     sigma = math.sqrt(config["ekf_r"])
-    ekf = {"p0": config["ekf_p0"], "q": config["ekf_q"], "r": config["ekf_r"]}
+    noise = {"measurement_std": sigma}  # one option for every method
+    ekf = {"p0": config["ekf_p0"], "q": config["ekf_q"], **noise}
     if label == MEMOIR_EKF:
         return ekf
     if label == MEMOIR_EKF_PF:
         options = {"ekf_method": MEMOIR_EKF, "ekf_options": ekf, "particle_method": config["particle_method"],
-                   "n_particles": config["n_particles"], "noise_cov": config["ekf_r"]}
+                   "n_particles": config["n_particles"], **noise}
         if config["particle_method"] == "pf-memoir":
             options["process_cov"] = config["ekf_q"]  # the memoir's U_k: its EKF's Q
         else:
             options["max_moves"] = SMC_MAX_MOVES
         return options
-    if label in ("ekf", "iekf", "ukf", "lse", "lm"):
-        return {"measurement_std": sigma}
     if label == "smc":
-        return {"n_particles": config["smc_particles"], "noise_cov": config["ekf_r"], "max_moves": SMC_MAX_MOVES}
+        return {"n_particles": config["smc_particles"], "max_moves": SMC_MAX_MOVES, **noise}
     if label == "pf-memoir":
-        return {"n_particles": config["n_particles"], "noise_cov": config["ekf_r"], "process_cov": config["ekf_q"]}
-    return {}
+        return {"n_particles": config["n_particles"], "process_cov": config["ekf_q"], **noise}
+    return dict(noise)
 
 
 # ---------------------------------------------------------------------------

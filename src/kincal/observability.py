@@ -594,11 +594,8 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
 
 
 def _noise_option(estimator, noise_std):
-    from kincal.calibration.base import method_function
-    import inspect
-
-    parameters = inspect.signature(method_function(estimator)).parameters
-    return {"measurement_std": noise_std} if "measurement_std" in parameters else {}
+    """The noise level of the study, in the one option every method takes."""
+    return {"measurement_std": noise_std}
 
 
 def design_comparison(pool_jacobian, validation_jacobian, n: int, *, rng: np.random.Generator, n_random: int = 20,
