@@ -282,3 +282,21 @@ def test_particle_likelihood_with_per_point_noise_is_the_product_of_gaussians():
     assert np.allclose(target.log_likelihood(cloud), expected.sum(axis=1), rtol=1e-10)
     for k in (0, 5, 11):
         assert np.allclose(target.log_likelihood_at(k, cloud), expected[:, k], rtol=1e-10)
+
+
+def test_strict_exit_code_from_another_folder(tmp_path):
+    """The real process: relative paths from a scratch folder, exit 3 under --strict, one-line alarms, no traceback."""
+    import subprocess
+    import sys
+
+    shutil.copytree(EXAMPLES / "ur5-tracker", tmp_path / "data")
+    shutil.copy(EXAMPLES / "ur5.toml", tmp_path / "data" / "ur5.toml")
+    command = [sys.executable, "-m", "kincal", "calibrate", "data/ur5.toml", "data/identification.csv",
+               "--method", "ekf-memoir", "--out", "result", "-q", "--no-figures"]
+    done = subprocess.run(command + ["--strict"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == A.EXIT_ALARM, done.stderr
+    assert "ALARM [worse-than-start]" in done.stdout and "Traceback" not in done.stderr
+    assert "--strict" in done.stderr and (tmp_path / "result" / "report.md").exists()
+    done = subprocess.run(command[:-4] + ["--method", "lm", "--out", "good", "--strict", "-q"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "checks: no alarm" in done.stdout, done.stdout + done.stderr
