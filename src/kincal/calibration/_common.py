@@ -171,16 +171,6 @@ def measurement_noise(problem: Problem, measurement_std=None, measurement_covari
     return MeasurementNoise(cov, not shared, source)
 
 
-def measurement_covariance(measurement_std, measurement_covariance) -> np.ndarray:
-    """R (3, 3) from a scalar standard deviation [mm] or a full matrix [mm²]."""
-    if measurement_covariance is not None:
-        return check_covariance(measurement_covariance, 3, "measurement_covariance (R)")
-    std = float(measurement_std)
-    if not (np.isfinite(std) and std > 0):
-        raise ValueError(f"measurement_std must be positive and finite, got {measurement_std}")
-    return std**2 * np.eye(3)
-
-
 def deprecated_option(method: str, old: str, new: str, value, conversion: str):
     """Warn that ``old`` is deprecated (DeprecationWarning); returns ``value``."""
     warnings.warn(f"{method}: option {old!r} is deprecated, use {new} ({conversion})", DeprecationWarning, stacklevel=3)

@@ -46,9 +46,6 @@ __all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", 
 #: deviations the memoir reports (Table 3: up to 2.6 mm and 0.09 rad).
 DEFAULT_PRIOR_STD = {"mm": 2.0, "rad": 0.05}
 
-#: The memoir's measurement noise covariance, R = 1e-4 I3 [mm²] (σ = 0.01 mm).
-MEMOIR_R = 1e-4
-
 #: Random-walk covariance of U_k per step.  The memoir does not give it; its
 #: EKF uses Q = 1e-4 I (mm² and rad²), which we take as the faithful default.
 MEMOIR_U = 1e-4
