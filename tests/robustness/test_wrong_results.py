@@ -144,10 +144,13 @@ def test_noise_mismatch_and_the_estimated_noise(capsys, work):
     assert rc == 0 and document["alarms"] == []
 
 
-@pytest.mark.parametrize("option", ["passes=2", "max_steps=3"])
-def test_not_converged_filters(capsys, work, option):
-    method = "iekf" if option.startswith("passes") else "smc"
-    rc, stdout, document, report = run(capsys, EXAMPLE + ["--method", method, "-o", option])
+@pytest.mark.parametrize("options", [["passes=2"], ["start=reference", "max_steps=3"]])
+def test_not_converged_filters(capsys, work, options):
+    """IEKF stopped after two passes; SMC from the prior stopped before λ = 1 (the Laplace start
+    reaches λ = 1 in one step, so the prior start is what can run out of steps)."""
+    method = "iekf" if options[0].startswith("passes") else "smc"
+    rc, stdout, document, report = run(capsys, EXAMPLE + ["--method", method]
+                                       + [arg for option in options for arg in ("-o", option)])
     assert_flagged(rc, stdout, document, report, "not-converged")
 
 

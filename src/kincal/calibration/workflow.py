@@ -535,32 +535,38 @@ def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std, n_po
 
 
 def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, groups, selection, options: dict,
-                     method: str) -> dict:
+                     method: str, residual_sum_of_squares: float | None = None) -> dict:
     """Assumed and estimated measurement σ [mm] (see :attr:`ArmCalibration.noise`).
 
     The estimate is the residual σ of the least-squares fit of the selected
     parameters (the method's own result for ``lm`` with the plain loss; else
     ``lm`` started from the method's estimate, so a failed method does not
-    inflate it), ``sqrt(RSS / (3M − p))``.
+    inflate it), ``sqrt(RSS / (3M − p))``.  ``residual_sum_of_squares`` [mm²]:
+    the position RSS of a model that the positions-only ``lm`` cannot refit
+    (full pose, compliance), used as it is.
     """
     from kincal.calibration._common import measurement_noise
     from kincal.calibration.base import Problem
 
     model = CalibrationModel(robot, data.joints, identify=groups)
-    problem = Problem(model=model, measured=data.positions, mask=selection.selected, rng=np.random.default_rng(0),
+    problem = Problem(model=model, measured=data.positions, mask=selection.selected[: model.n_params],
+                      rng=np.random.default_rng(0),
                       position_std=getattr(data, "position_std", None))
     noise = measurement_noise(problem, options.get("measurement_std"), options.get("measurement_covariance"))
     assumed = float(np.sqrt(np.mean(noise.std**2)))
     fit = result
-    if method != "lm" or options.get("loss", "linear") != "linear":
+    if residual_sum_of_squares is not None:
+        rss = float(residual_sum_of_squares)
+    elif method != "lm" or options.get("loss", "linear") != "linear":
         keep = {k: options[k] for k in ("measurement_std", "measurement_covariance") if k in options}
         try:
             fit = calibrate(robot, data, "lm", identify=groups, mask=selection.selected, x0=result.estimate, **keep)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             fit = result
-    residual = data.positions - model.positions(fit.estimate)
-    dof = residual.size - int(selection.selected.sum())
-    estimated = float(np.sqrt(np.sum(residual**2) / dof)) if dof > 0 else float("nan")
+    if residual_sum_of_squares is None:
+        rss = float(np.sum((data.positions - model.positions(fit.estimate)) ** 2))
+    dof = data.positions.size - int(selection.selected.sum())
+    estimated = float(np.sqrt(rss / dof)) if dof > 0 else float("nan")
     return {"assumed_std_mm": assumed, "estimated_std_mm": estimated,
             "ratio": estimated / assumed if np.isfinite(estimated) else None,
             "source": noise.source, "per_point": noise.per_point,
@@ -696,8 +702,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
 
         work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
-        _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None),
-                             identification.n_poses)
+        if not (use_full_pose or compliance):  # the full-pose solver weights per axis as in the file
+            _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None),
+                                 identification.n_poses)
 
     # 2. Identifiable set.
     stage("selection")
@@ -782,7 +789,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             errors[label][key] = _stats(predicted, data)
             per_pose[label][key] = delta_e(predicted, data.positions)
 
-    noise = _estimated_noise(result, work_robot, work_ident, groups, selection, options, method)
+    rss = None if full_pose_info is None else float(np.sum(per_pose["identification"]["calibrated"] ** 2))
+    noise = _estimated_noise(result, work_robot, work_ident, groups, selection, options, method,
+                             residual_sum_of_squares=rss)
     sigma = noise["estimated_std_mm"] if np.isfinite(noise["estimated_std_mm"]) else noise["assumed_std_mm"]
     floor = None
     if validation is not None:

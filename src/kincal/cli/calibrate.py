@@ -199,6 +199,7 @@ def _run(args) -> int:
     from kincal.calibration import available_methods
     from kincal.calibration.alarms import EXIT_ALARM
     from kincal.calibration.base import check_options
+    from kincal.calibration.full_pose import FULL_POSE_OPTIONS
     from kincal.calibration.report import write_calibration_folder
     from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
     from kincal.cli._output import check_output_folder, staged_folder
@@ -227,8 +228,10 @@ def _run(args) -> int:
     except RobotError as exc:
         raise CommandError(str(exc)) from None
     options = parse_options(args.option)
+    # options of the workflow itself (full pose, compliance) rather than of the method
+    workflow_only = {"orientation", "compliance_joints", *FULL_POSE_OPTIONS} - {"measurement_std"}
     try:
-        check_options(args.method, options)
+        check_options(args.method, {k: v for k, v in options.items() if k not in workflow_only})
     except ValueError as exc:
         raise CommandError(f"-o: {exc}") from None
     if args.smr is not None:
