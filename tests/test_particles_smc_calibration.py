@@ -42,7 +42,7 @@ def test_laplace_and_prior_starts_sample_the_same_posterior():
     """Six joint offsets, 20 poses, σ = 0.1 mm: the slow prior-started bridge and the Laplace start agree."""
     ident, _ = _campaign(5, n=20, noise="gaussian:0.1")
     mask = [n.startswith("theta") for n in ROBOT.parameter_names]
-    common = dict(mask=mask, noise_cov=0.01, n_particles=1000)
+    common = dict(mask=mask, measurement_std=0.1, n_particles=1000)
     runs = {start: [calibrate(ROBOT, ident, "smc", rng=seed, start=start, **common) for seed in range(3)]
             for start in ("laplace", "reference")}
     m = np.asarray(mask)

@@ -295,10 +295,12 @@ def segment_distances(p0, p1, q0, q1) -> np.ndarray:
     c = np.einsum("...i,...i->...", d1, r)
     b = np.einsum("...i,...i->...", d1, d2)
     tiny = 1e-12
-    point_p, point_q = a <= tiny, e <= tiny
+    # Only an exactly zero-length segment is a point: a short one (even 1e-7 mm) keeps its extent,
+    # and the ratios below stay exact because numerator and denominator scale together.
+    point_p, point_q = a <= np.finfo(float).tiny, e <= np.finfo(float).tiny
     a_safe, e_safe = np.where(point_p, 1.0, a), np.where(point_q, 1.0, e)
     denom = a * e - b * b
-    parallel = denom <= tiny * np.maximum(a * e, tiny)
+    parallel = denom <= tiny * a * e  # relative: sin² of the angle between the segments below 1e-12
     # General case: closest points of the infinite lines, s clamped (s = 0 if parallel) ...
     s = np.where(parallel, 0.0, np.clip((b * f - c * e) / np.where(parallel, 1.0, denom), 0.0, 1.0))
     t = (b * s + f) / e_safe
