@@ -14,7 +14,7 @@ from kincal.simulation import simulate_campaign, true_deviations
 from kincal.simulation.configurations import check_configurations, default_workcell
 from kincal.simulation.truth import REALISTIC_SIGMA, memoir_deviations
 
-DATA = Path(__file__).resolve().parents[1] / "data" / "memoir"
+DATA = Path(__file__).resolve().parents[1] / "src" / "kincal" / "data" / "memoir"
 
 
 def test_memoir_truth_is_table3_ekf_pf_column():

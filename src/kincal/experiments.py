@@ -56,7 +56,6 @@ __all__ = [
     "DEFAULTS",
     "ExperimentResult",
     "OUTPUT_FILES",
-    "PUBLISHED_TABLE3",
     "check_output_dir",
     "check_parameters",
     "published_table3",
@@ -92,7 +91,6 @@ PARTICLE_METHODS = ("pf-memoir", "smc")
 OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "timings.json")
 
 #: The memoir's Table 3, as published.
-PUBLISHED_TABLE3 = Path(__file__).resolve().parents[2] / "data" / "memoir" / "table3.csv"
 
 #: Table 3 quantities: column stem, DH letter, unit.
 _QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), ("dtheta", "theta", "rad"))
@@ -621,10 +619,17 @@ def _finite(value):
 
 
 def published_table3(path=None):
-    """The memoir's Table 3 as published (``data/memoir/table3.csv``), indexed by joint."""
+    """The memoir's Table 3 as published (:func:`kincal.published.table3`), indexed by joint.
+
+    ``path``: another CSV in the same layout instead of the shipped one.
+    """
     import pandas as pd
 
-    path = Path(path or PUBLISHED_TABLE3)
+    from kincal.published import table3
+
+    if path is None:
+        return table3()
+    path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"published Table 3 not found: {path}")
     return pd.read_csv(path, index_col="joint")

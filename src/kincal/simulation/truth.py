@@ -5,7 +5,7 @@ The simulated ("true") arm is the nominal arm plus true deviations
 
 ``memoir``
     The published EKF+PF column of the memoir's Table 3
-    (``data/memoir/table3.csv``), so that a regenerated Table 3 can be
+    (``kincal/data/memoir/table3.csv``, read by :mod:`kincal.published`), so that a regenerated Table 3 can be
     compared with the published one column by column.  Table 3 row i holds
     Δα_{i-1}, Δa_{i-1}, Δd_i, Δθ_i (modified DH), i.e. the canonical names
     ``alpha{i-1}, a{i-1}, d{i}, theta{i}``.  Only defined for a 6-joint
@@ -31,20 +31,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.published import table3_rows
 from kincal.robot import Robot, load_robot
 
 TRUTH_PRESETS = ("memoir", "realistic", "none")
-
-#: The EKF+PF column of the memoir's Table 3, row i = (Δα_{i-1} rad, Δa_{i-1} mm, Δd_i mm, Δθ_i rad),
-#: digit for digit as published (checked against data/memoir/table3.csv by the tests).
-MEMOIR_TABLE3_EKF_PF = (
-    (0.0158, 2.3628, 2.1070, -0.0265),
-    (-0.0379, 1.9798, -1.6832, 0.0175),
-    (-0.0749, 1.9581, 1.0859, 0.0688),
-    (0.0058, -0.8987, 2.2986, 0.045),
-    (-0.0247, -1.7689, -2.0043, 0.0122),
-    (-0.0535, 1.4797, 1.0580, -0.0184),
-)
 
 #: Standard deviations of the ``realistic`` preset per DH quantity (rad or mm).
 REALISTIC_SIGMA = {"alpha": 0.5e-3, "a": 0.2, "d": 0.2, "theta": 1.0e-3}
@@ -59,7 +49,7 @@ def memoir_deviations(robot) -> dict[str, float]:
             f"has {robot.n_joints} joints in the {robot.convention} convention — use 'realistic' or 'none'"
         )
     values = {}
-    for i, (dalpha, da, dd, dtheta) in enumerate(MEMOIR_TABLE3_EKF_PF, start=1):
+    for i, (dalpha, da, dd, dtheta) in enumerate(table3_rows("ekf_pf"), start=1):
         values[f"alpha{i - 1}"] = dalpha
         values[f"a{i - 1}"] = da
         values[f"d{i}"] = dd
