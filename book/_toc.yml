@@ -33,6 +33,7 @@ parts:
       - file: exercises/05_identifiability
       - file: exercises/06_monte_carlo
       - file: exercises/07_real_arm
+      - file: exercises/08_shop_floor
       - file: teachers
   - caption: Reference
     chapters:

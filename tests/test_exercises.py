@@ -37,7 +37,8 @@ def stub_namespace(chapter: int) -> dict:
 def test_every_chapter_has_enough_exercises():
     counts = {chapter: len(exercises_for(chapter)) for chapter in NOTEBOOKS}
     assert counts[1] >= 3 and counts[2] >= 3 and counts[3] >= 3 and counts[4] >= 2, counts
-    assert counts[5] >= 2 and counts[6] >= 2 and counts[7] >= 2, counts
+    assert counts[5] >= 2 and counts[6] >= 2 and counts[7] >= 2 and counts[8] >= 2, counts
+    assert counts[3] >= 4, counts  # with the SMC sampler's independent Metropolis–Hastings move
     labels = [e.label for e in EXERCISES.values()]
     assert len(set(labels)) == len(labels)
 
@@ -168,7 +169,7 @@ def test_cli_list_and_module_entry_point(capsys):
 
 BOOK = ROOT / "book"
 PAGES = {1: "01_dh.md", 2: "02_kalman.md", 3: "03_particles.md", 4: "04_experiments.md", 5: "05_identifiability.md",
-         6: "06_monte_carlo.md", 7: "07_real_arm.md"}
+         6: "06_monte_carlo.md", 7: "07_real_arm.md", 8: "08_shop_floor.md"}
 
 
 def _blocks(text: str, directive: str) -> dict[str, str]:

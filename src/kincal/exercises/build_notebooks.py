@@ -37,7 +37,8 @@ TITLES = {1: ("Chapter 1 — DH modelling", "01_dh"), 2: ("Chapter 2 — Kalman 
           3: ("Chapter 3 — Particle filters", "03_particles"), 4: ("Chapter 4 — The RS10N experiments", "04_experiments"),
           5: ("Chapter 5 — Identifiability and pose selection", "05_identifiability"),
           6: ("Chapter 6 — Monte Carlo verdicts", "06_monte_carlo"),
-          7: ("Calibrating a real arm", "07_real_arm")}
+          7: ("Calibrating a real arm", "07_real_arm"),
+          8: ("Chapter 8 — From calibration to the shop floor", "08_shop_floor")}
 
 PROSE = {
 "craig_link_transform": """Write the modified (Craig) link transform (III.1) of the memoir's Table 2,
@@ -65,6 +66,19 @@ is deterministic: positions $(k + u)/N$, $k = 0 \\dots N-1$, compared with the c
 "next_temperature": """One step of adaptive tempering: find by bisection the increment $\\delta$ such that the ESS of
 the weights $\\exp(\\delta\\,\\ell_i)$ is `target_ess_fraction`·N, and return `current + δ` (or exactly 1.0 if the
 whole remaining step keeps the ESS above target). You may call your `ess_from_log_weights` (paste it here).""",
+"independent_mh_log_acceptance": """The SMC sampler of the book page *A fast SMC sampler* moves its particles with an
+*independent* Metropolis–Hastings kernel: candidates $x' \\sim q = \\mathcal N(\\mu, \\Sigma)$ (the Laplace
+approximation), whatever the current particle $x$. Return, for every particle, the log acceptance probability
+$\\log\\alpha = \\min\\bigl(0,\\ \\log\\pi(x') - \\log\\pi(x) + \\log q(x) - \\log q(x')\\bigr)$, computed in logs
+(the checker feeds log targets near $-10^4$, $+10^3$ and $-\\infty$).""",
+"dls_step": """A controller reaches a Cartesian target by iterating small joint steps. Write one damped-least-squares
+(Levenberg–Marquardt) step for M configurations at once:
+$\\Delta q = J^\\top (J J^\\top + \\lambda^2 I)^{-1} e$, which minimises $|J\\Delta q - e|^2 + \\lambda^2|\\Delta q|^2$
+(no Python loop over configurations: `np.linalg.solve` is batched). The checker includes a singular Jacobian.""",
+"predicted_rms": """Before measuring anything: how good can a calibration from these poses be? Predict the validation
+RMS error of a least-squares calibration with tracker noise σ per axis,
+$\\sqrt{\\sigma^2 \\operatorname{tr}(\\sum_k J^v_k F^+ J^{v\\top}_k)/M_v}$, $F = \\sum_k J_k^\\top J_k$, with the
+pseudo-inverse on the identifiable subspace (the RS10N's $F$ is singular).""",
 "delta_e_statistics": """The statistics of the position errors $\\Delta e_k = \\sqrt{\\Delta x^2 + \\Delta y^2 +
 \\Delta z^2}$ (III.24) between predicted and measured SMR positions: mean, RMS, max and standard deviation.""",
 "noise_floor_ratio": """How far is a calibration from the best any unbiased estimator could do? Compute the

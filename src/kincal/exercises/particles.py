@@ -3,7 +3,9 @@
 References: :mod:`kincal.particles` — ``systematic_resample(weights, rng)``
 (driven here by a generator stand-in that returns the student's ``u``),
 ``effective_sample_size`` with ``normalize_log_weights``, and
-``next_temperature``.
+``next_temperature``; for the independent Metropolis–Hastings acceptance of the
+SMC sampler (:mod:`kincal.particles.smc`), the Gaussian log-density of
+:func:`scipy.stats.multivariate_normal`.
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ from kincal.particles import effective_sample_size, normalize_log_weights
 from kincal.particles import next_temperature as _package_next_temperature
 from kincal.particles import systematic_resample as _package_systematic_resample
 
-__all__ = ["check_ess_from_log_weights", "check_next_temperature", "check_systematic_resample"]
+__all__ = ["check_ess_from_log_weights", "check_independent_mh_log_acceptance", "check_next_temperature",
+           "check_systematic_resample"]
 
 
 class _FixedUniform:
@@ -155,3 +158,99 @@ def check_next_temperature(student_function, *, seed: int = 0) -> CheckResult:
                       "First test δ = 1 − current: if it keeps the ESS above target, return 1.0 exactly."}
     return check(student_function, _tempering_reference, cases, rtol=1e-7, atol=1e-9, name="next_temperature",
                  mistakes=mistakes, validate=validate, hints=hints)
+
+
+def _log_proposal(points, mean, cov):
+    from scipy.stats import multivariate_normal
+
+    return np.atleast_1d(multivariate_normal(mean, cov).logpdf(points))
+
+
+def _independent_mh_reference(x, candidate, log_target_x, log_target_candidate, mean, cov):
+    with np.errstate(invalid="ignore"):
+        log_ratio = (log_target_candidate - log_target_x + _log_proposal(x, mean, cov)
+                     - _log_proposal(candidate, mean, cov))
+    return np.minimum(0.0, log_ratio)
+
+
+def _mh_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    cases = []
+
+    def add(d, n, label, shift=0.0, outside=0, same=False, scales=None):
+        scales = np.ones(d) if scales is None else scales
+        A = rng.normal(size=(d, d))
+        target_cov = (A @ A.T / d + 0.5 * np.eye(d)) * np.outer(scales, scales)
+        target_mean = rng.normal(size=d) * scales
+        chol = np.linalg.cholesky(target_cov)
+        # A Laplace-like proposal: close to the target, not equal (mean off, 30 % wider).
+        mean = target_mean + 0.3 * chol @ rng.normal(size=d)
+        cov = 1.3 * target_cov
+        x = target_mean + rng.normal(size=(n, d)) @ chol.T
+        candidate = x.copy() if same else mean + rng.normal(size=(n, d)) @ np.linalg.cholesky(cov).T
+
+        def log_target(points):
+            z = np.linalg.solve(chol, (points - target_mean).T)
+            # a heavier-than-Gaussian tail, so that the proposal is not exactly the target
+            return shift - 0.5 * np.sum(z**2, axis=0) - 0.05 * np.sum(z**4, axis=0)
+
+        lt_x, lt_c = log_target(x), log_target(candidate)
+        if outside:
+            lt_c[rng.choice(n, outside, replace=False)] = -np.inf
+        cases.append(Case((x, candidate, lt_x, lt_c, mean, cov), label=label))
+
+    add(2, 6, f"d = 2, N = 6, seed {seed}")
+    add(6, 50, "d = 6, N = 50, a log target near −1e4 (the log-likelihood of many SMR positions)", shift=-1e4)
+    add(24, 200, "d = 24 (the RS10N's DH deviations), parameters in mm and rad (scales 1e-4 to 1), N = 200",
+        scales=np.tile([1e-4, 1e-1, 1e-4, 1e-1], 6))
+    add(4, 40, "d = 4, N = 40, 5 candidates outside the support (log target −inf)", outside=5)
+    add(3, 10, "candidate = current particle: always accepted (log α = 0)", same=True)
+    add(5, 30, "d = 5, N = 30, log target near +1000 (exp overflows)", shift=1e3)
+    return cases
+
+
+@exercise("ex-pf-independent-mh", 3, "independent_mh_log_acceptance",
+          "The acceptance of an independent Metropolis–Hastings move (the Laplace proposal)")
+def check_independent_mh_log_acceptance(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candidate, mean, cov)``.
+
+    Reference: the proposal's log-density from :func:`scipy.stats.multivariate_normal`.
+    """
+
+    def random_walk(x, candidate, lt_x, lt_c, mean, cov):
+        with np.errstate(invalid="ignore"):
+            return np.minimum(0.0, lt_c - lt_x)
+
+    def inverted(x, candidate, lt_x, lt_c, mean, cov):
+        with np.errstate(invalid="ignore"):
+            return np.minimum(0.0, lt_c - lt_x + _log_proposal(candidate, mean, cov) - _log_proposal(x, mean, cov))
+
+    def not_capped(x, candidate, lt_x, lt_c, mean, cov):
+        with np.errstate(invalid="ignore"):
+            return lt_c - lt_x + _log_proposal(x, mean, cov) - _log_proposal(candidate, mean, cov)
+
+    def probability(x, candidate, lt_x, lt_c, mean, cov):
+        return np.exp(_independent_mh_reference(x, candidate, lt_x, lt_c, mean, cov))
+
+    mistakes = [
+        Mistake(random_walk, "You used the random-walk ratio π(x')/π(x). That is right for a *symmetric* proposal "
+                             "x' = x + noise; an independent proposal x' ~ q does not cancel: multiply by "
+                             "q(x)/q(x'), i.e. add log q(x) − log q(x').", name="random-walk ratio"),
+        Mistake(inverted, "The proposal ratio is upside down: α = min(1, π(x') q(x) / (π(x) q(x'))) — the density "
+                          "of the *current* particle under q goes in the numerator (it is the probability of "
+                          "proposing the reverse move).", name="proposal ratio inverted"),
+        Mistake(not_capped, "Some of your values are positive: a probability is at most 1, so log α = min(0, log "
+                            "ratio).", name="not capped at 0"),
+        Mistake(probability, "You returned the acceptance probability α; return its log (in [−inf, 0]), which is "
+                             "what np.log(u) < log α compares with.", name="α instead of log α"),
+    ]
+    hints = {"nan": "Stay in logs: exp(−1e4) is 0 and exp(1e3) is inf, so π(x')/π(x) computed from exponentials "
+                    "is 0/0 or inf/inf. Subtract the log targets instead. A candidate with log π = −inf has "
+                    "log α = −inf (never accepted), not NaN.",
+             "exception": "Shapes: x and candidate are (N, d); solve with the Cholesky factor L of cov, "
+                          "z = np.linalg.solve(L, (points − mean).T), then log q = −½ Σ z² over axis 0 (the "
+                          "normalising constant cancels in the ratio).",
+             "shape": "One log acceptance probability per particle: shape (N,)."}
+    return check(student_function, _independent_mh_reference, _mh_cases(seed), rtol=1e-8, atol=1e-7,
+                 name="independent_mh_log_acceptance", mistakes=mistakes, hints=hints,
+                 parameter_names=("x", "candidate", "log_target_x", "log_target_candidate", "mean", "cov"))

@@ -21,17 +21,19 @@ NOTEBOOKS = {
     5: "05_identifiability_exercises.ipynb",
     6: "06_monte_carlo_exercises.ipynb",
     7: "07_real_arm_exercises.ipynb",
+    8: "08_shop_floor_exercises.ipynb",
 }
 
-#: Book chapters (``book/_toc.yml`` entries) each exercise chapter goes with; 7 serves two.
+#: Book chapters (``book/_toc.yml`` entries) each exercise chapter goes with; 3 and 7 serve two.
 BOOK_CHAPTERS = {
     1: ("notebooks/01_dh_modelling",),
     2: ("notebooks/02_kalman_filters",),
-    3: ("notebooks/03_particle_filters",),
+    3: ("notebooks/03_particle_filters", "smc_sampler"),
     4: ("rs10n_experiments", "notebooks/04_rs10n_campaign", "notebooks/04_rs10n_experiments"),
     5: ("notebooks/05_identifiability",),
     6: ("notebooks/06_monte_carlo",),
     7: ("own_arm", "notebooks/07_ur10_real_arm"),
+    8: ("notebooks/08_shop_floor",),
 }
 
 
@@ -45,7 +47,7 @@ class Exercise:
         Label of the ``{exercise}`` block in the book (``ex-dh-craig-link``).
     chapter : int
         Companion chapter (1 DH, 2 Kalman, 3 particles, 4 experiments, 5 identifiability,
-        6 Monte Carlo, 7 calibrating a real arm).
+        6 Monte Carlo, 7 calibrating a real arm, 8 the shop floor).
     function : str
         Name of the function the student writes — the contract.
     title : str

@@ -22,6 +22,9 @@ __all__ = [
     "bootstrap_ratio_interval",
     "calibration_alarms",
     "craig_link_transform",
+    "dls_step",
+    "independent_mh_log_acceptance",
+    "predicted_rms",
     "greedy_d_optimal",
     "identifiable_mask",
     "null_direction",
@@ -309,6 +312,42 @@ def next_temperature(log_likelihoods, current, target_ess_fraction):
     return current + lo
 
 
+def independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candidate, mean, cov):
+    """Log acceptance probability of an independent Metropolis–Hastings move, Gaussian proposal.
+
+    The proposal q = N(mean, cov) (e.g. the Laplace approximation) does not depend on the
+    current particle, so its density does not cancel:
+    log α = min(0, log π(x') − log π(x) + log q(x) − log q(x')).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Current particles.
+    candidate : ndarray, shape (N, d)
+        Candidates x' drawn from q.
+    log_target_x, log_target_candidate : ndarray, shape (N,)
+        Unnormalised log target log π at x and x' (may be near −1e4, or −inf
+        outside the support).
+    mean : ndarray, shape (d,)
+        Mean of the proposal.
+    cov : ndarray, shape (d, d)
+        Covariance of the proposal (positive definite).
+
+    Returns
+    -------
+    log_alpha : ndarray, shape (N,)
+        In [−inf, 0].
+    """
+    L = np.linalg.cholesky(cov)
+
+    def log_q(points):  # Gaussian log-density up to its constant, which cancels in the ratio
+        z = np.linalg.solve(L, (points - mean).T)  # (d, N)
+        return -0.5 * np.sum(z**2, axis=0)
+
+    log_ratio = log_target_candidate - log_target_x + log_q(x) - log_q(candidate)
+    return np.minimum(0.0, log_ratio)
+
+
 # --------------------------------------------------------------- chapter 4
 
 
@@ -563,3 +602,61 @@ def calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, fl
         "overfit": bool(after > 1.5 * rms(delta_e_identification)),
         "outliers": bool(np.max(delta_e_after) > 4.0 * after),
     }
+
+
+# --------------------------------------------------------------- chapter 8
+
+
+def dls_step(J, error, damping):
+    """One damped-least-squares (Levenberg–Marquardt) inverse-kinematics step, batched.
+
+    Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, which minimises |J Δq − e|² + λ² |Δq|².
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, n)
+        Position Jacobians d(tool point)/dq of M configurations [mm/rad].
+    error : ndarray, shape (M, 3)
+        Target minus current tool-point position [mm].
+    damping : float or ndarray, shape (M,)
+        Damping λ [mm/rad], one for all or one per configuration.
+
+    Returns
+    -------
+    step : ndarray, shape (M, n)
+        Joint change Δq [rad] to add to the configurations.
+    """
+    lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+    gram = J @ np.swapaxes(J, 1, 2) + (lam**2)[:, None, None] * np.eye(3)  # (M, 3, 3)
+    y = np.linalg.solve(gram, error[..., None])  # (M, 3, 1)
+    return (np.swapaxes(J, 1, 2) @ y)[..., 0]
+
+
+def predicted_rms(J_id, J_val, sigma):
+    """Predicted validation RMS error of a calibration (the noise floor), from Jacobians.
+
+    sqrt(σ² trace(Σ_k Jv_k F⁺ Jv_kᵀ) / Mv), F = Σ_k J_kᵀ J_k, the pseudo-inverse
+    F⁺ taken on the identifiable subspace (singular values of the stacked
+    identification Jacobian above 1e-9 × the largest).
+
+    Parameters
+    ----------
+    J_id : ndarray, shape (M, 3, p)
+        Identification Jacobian at the M identification poses [mm per parameter unit].
+    J_val : ndarray, shape (Mv, 3, p)
+        Jacobian at the Mv validation poses.
+    sigma : float
+        Measurement noise per axis [mm] (independent, isotropic).
+
+    Returns
+    -------
+    rms : float
+        RMS over the validation poses of |predicted − true position| [mm]
+        of a least-squares calibration.
+    """
+    p = J_id.shape[-1]
+    _, s, Vt = np.linalg.svd(J_id.reshape(-1, p), full_matrices=False)
+    r = int(np.sum(s > 1e-9 * s[0]))
+    A = J_val.reshape(-1, p) @ (Vt[:r].T / s[:r])  # (3 Mv, r): trace(Jv F⁺ Jvᵀ) = |A|²
+    return float(np.sqrt(sigma**2 * np.sum(A**2) / J_val.shape[0]))
+

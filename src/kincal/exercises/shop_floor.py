@@ -1,0 +1,201 @@
+"""Checkers for the shop-floor exercises: one damped-least-squares IK step, the predicted validation error.
+
+They go with the chapter *From calibration to the shop floor*
+(``notebooks/08_shop_floor``).  References, independent of the solutions:
+the damped step from the normal equations of the augmented least-squares
+problem ``[J; λI] Δq ≈ [e; 0]`` (the solution uses the dual form
+``Jᵀ (J Jᵀ + λ² I)⁻¹ e``; the tests also compare with :func:`scipy.linalg.lstsq`),
+on position Jacobians from :func:`kincal.compensation.tool_frames`; the noise
+floor from :func:`kincal.metrics.noise_floor` with ``R = σ² I``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from kincal.compensation import tool_frames
+from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.registry import exercise
+from kincal.kinematics import identification_jacobian
+from kincal.metrics import noise_floor
+from kincal.model import CalibrationModel
+from kincal.robot import load_robot, rs10n
+
+__all__ = ["check_dls_step", "check_predicted_rms"]
+
+
+def _configurations(robot, rng, m: int) -> np.ndarray:
+    low, high = robot.joint_limits.T
+    return rng.uniform(low, high, size=(m, robot.n_joints))
+
+
+def _position_jacobians(robot, rng, m: int) -> np.ndarray:
+    """d(tool point)/dq at m random configurations, shape (m, 3, n) [mm/rad]."""
+    return tool_frames(robot, _configurations(robot, rng, m))[1][:, :3]
+
+
+# --------------------------------------------------------------------------- damped least squares
+
+
+def _dls_reference(J, error, damping):
+    """(JᵀJ + λ² I)⁻¹ Jᵀ e: the normal equations of min |J Δq − e|² + λ² |Δq|²."""
+    n = J.shape[-1]
+    lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+    JT = np.swapaxes(J, 1, 2)
+    normal = JT @ J + (lam**2)[:, None, None] * np.eye(n)
+    return np.linalg.solve(normal, (JT @ error[..., None]))[..., 0]
+
+
+def _dls_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    robot = rs10n()
+    cases = []
+    # Wrist locked: the three positioning joints, a square 3x3 Jacobian.
+    J3 = _position_jacobians(robot, rng, 8)[..., :3]
+    cases.append(Case((J3, rng.normal(0.0, 2.0, (8, 3)), 50.0),
+                      label=f"RS10N, wrist locked (3 joints), 8 configurations, λ = 50 mm/rad, seed {seed}"))
+    J3 = _position_jacobians(robot, rng, 5)[..., :3]
+    cases.append(Case((J3, rng.normal(0.0, 0.5, (5, 3)), 400.0),
+                      label="RS10N, wrist locked, strong damping λ = 400 mm/rad"))
+    # Two identical columns: J Jᵀ and Jᵀ J are singular; only the damping keeps the step finite.
+    J = _position_jacobians(robot, rng, 6)
+    J[:, :, 4] = J[:, :, 3]
+    cases.append(Case((J, rng.normal(0.0, 1.0, (6, 3)), 20.0),
+                      label="6 joints with two parallel joint axes (a singular Jacobian), λ = 20 mm/rad"))
+    J = _position_jacobians(robot, rng, 20)
+    cases.append(Case((J, rng.normal(0.0, 3.0, (20, 3)), rng.uniform(5.0, 300.0, 20)),
+                      label=f"RS10N, 6 joints, 20 configurations, one damping per configuration, seed {seed}"))
+    ur5 = load_robot("ur5")
+    J = _position_jacobians(ur5, rng, 12)
+    cases.append(Case((J, rng.normal(0.0, 1.0, (12, 3)), 150.0), label="UR5, 12 configurations, λ = 150 mm/rad"))
+    return cases
+
+
+@exercise("ex-shop-dls-step", 8, "dls_step", "One damped-least-squares step of inverse kinematics")
+def check_dls_step(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``dls_step(J, error, damping) -> step (M, n)`` against the augmented normal equations."""
+
+    def lam_of(J, damping):
+        return np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+
+    def dual(J, error, squared_damping):
+        gram = J @ np.swapaxes(J, 1, 2) + squared_damping[:, None, None] * np.eye(3)
+        return gram, np.linalg.solve(gram, error[..., None])
+
+    def undamped(J, error, damping):
+        _, y = dual(J, error, np.zeros(J.shape[0]))
+        return (np.swapaxes(J, 1, 2) @ y)[..., 0]
+
+    def damping_not_squared(J, error, damping):
+        _, y = dual(J, error, lam_of(J, damping))
+        return (np.swapaxes(J, 1, 2) @ y)[..., 0]
+
+    def J_instead_of_JT(J, error, damping):
+        _, y = dual(J, error, lam_of(J, damping) ** 2)
+        return (J @ y)[..., 0]
+
+    def gradient_only(J, error, damping):
+        return (np.swapaxes(J, 1, 2) @ error[..., None])[..., 0]
+
+    mistakes = [
+        Mistake(undamped, "Your step is the undamped Gauss–Newton (pseudo-inverse) step Jᵀ (J Jᵀ)⁻¹ e, or "
+                          "(Jᵀ J)⁻¹ Jᵀ e: the damping λ² I is missing. It is what keeps the step short near a "
+                          "singular configuration: Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e.", name="no damping"),
+        Mistake(damping_not_squared, "You added λ I; the damping term is λ² I (λ is in mm/rad like J, so λ² has the "
+                                     "units of J Jᵀ): Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e.", name="damping not squared"),
+        Mistake(J_instead_of_JT, "You multiplied by J where Jᵀ belongs: Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e (J maps joint "
+                                 "changes to positions; Jᵀ brings the solved 3-vector back to joint space). With the "
+                                 "wrist locked J is square, so the shapes did not warn you.", name="J instead of Jᵀ"),
+        Mistake(lambda J, e, lam: -_dls_reference(J, e, lam),
+                "Your step has the wrong sign: error = target − current position, and the step Δq is to be "
+                "*added* to q, so it goes along +Jᵀ(…)⁻¹ e.", name="wrong sign"),
+        Mistake(gradient_only, "You returned Jᵀ e, the gradient (Jacobian-transpose) direction, not the damped "
+                               "least-squares step: solve (J Jᵀ + λ² I) y = e first, then Δq = Jᵀ y.",
+                name="Jᵀ e only"),
+    ]
+    hints = {"shape": "One joint change per configuration and joint: shape (M, n), n the number of columns of J.",
+             "exception": "Shapes: J is (M, 3, n), J @ J.swapaxes(1, 2) is (M, 3, 3); solve it against "
+                          "error[..., None] (M, 3, 1) and multiply by Jᵀ, (M, n, 3). np.linalg.solve is batched "
+                          "over the first axis. If it says 'Singular matrix', the damping is missing.",
+             "value": "Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e minimises |J Δq − e|² + λ² |Δq|²; λ may be one float or one per "
+                      "configuration (broadcast it to shape (M,))."}
+    return check(student_function, _dls_reference, _dls_cases(seed), rtol=1e-8, atol=1e-12, name="dls_step",
+                 mistakes=mistakes, hints=hints, parameter_names=("J", "error", "damping"))
+
+
+# --------------------------------------------------------------------------- predicted validation error
+
+
+def _floor_reference(J_id, J_val, sigma):
+    return noise_floor(J_id, J_val, sigma**2 * np.eye(3))["rms_vs_truth"]
+
+
+def _floor_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    cases = []
+    J = rng.normal(0.0, 50.0, (12, 3, 5))
+    Jv = rng.normal(0.0, 50.0, (8, 3, 5))
+    cases.append(Case((J, Jv, 0.02), label=f"random full-rank Jacobians, M = 12, Mv = 8, p = 5, σ = 0.02 mm, "
+                                           f"seed {seed}"))
+    robot = rs10n()
+    cases.append(Case((identification_jacobian(robot, _configurations(robot, rng, 30)),
+                       identification_jacobian(robot, _configurations(robot, rng, 20)), 0.01),
+                      label="RS10N, 24 DH deviations (rank 23: d2 and d3 cannot be told apart), 30 + 20 random poses, "
+                            "σ = 0.01 mm"))
+    groups = ("base", "smr", "dh")
+    cases.append(Case((CalibrationModel(robot, _configurations(robot, rng, 40), identify=groups).jacobian(),
+                       CalibrationModel(robot, _configurations(robot, rng, 25), identify=groups).jacobian(), 0.015),
+                      label="RS10N, base frame + SMR offset + DH table (33 parameters, rank-deficient), 40 + 25 "
+                            "poses, σ = 0.015 mm"))
+    ur5 = load_robot("ur5")
+    cases.append(Case((CalibrationModel(ur5, _configurations(ur5, rng, 25), identify=("dh",)).jacobian(),
+                       CalibrationModel(ur5, _configurations(ur5, rng, 60), identify=("dh",)).jacobian(), 0.05),
+                      label="UR5 (standard DH), 25 identification and 60 validation poses, σ = 0.05 mm"))
+    return cases
+
+
+@exercise("ex-shop-predicted-rms", 8, "predicted_rms", "How good can the calibration be? The predicted validation error")
+def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``predicted_rms(J_id, J_val, sigma) -> float`` against :func:`kincal.metrics.noise_floor`."""
+
+    def mean_square(J_id, J_val, sigma):
+        return _floor_reference(J_id, J_val, sigma) ** 2
+
+    def no_sigma(J_id, J_val, sigma):
+        return _floor_reference(J_id, J_val, sigma) / sigma
+
+    def sigma_not_squared(J_id, J_val, sigma):
+        return _floor_reference(J_id, J_val, sigma) / np.sqrt(sigma)
+
+    def identification_count(J_id, J_val, sigma):
+        return _floor_reference(J_id, J_val, sigma) * np.sqrt(J_val.shape[0] / J_id.shape[0])
+
+    def identification_poses(J_id, J_val, sigma):
+        return _floor_reference(J_id, J_id, sigma)
+
+    def against_measured(J_id, J_val, sigma):
+        return float(np.sqrt(_floor_reference(J_id, J_val, sigma) ** 2 + 3.0 * sigma**2))
+
+    mistakes = [
+        Mistake(no_sigma, "You forgot the noise: the covariance of the estimate is σ² (Σ Jᵀ J)⁺, so the floor is "
+                          "sqrt(σ² trace(Jv F⁺ Jvᵀ) / Mv).", name="forgot σ²"),
+        Mistake(sigma_not_squared, "σ is a standard deviation [mm]; the covariance of the noise is σ² I [mm²]: "
+                                   "multiply the trace by σ², not σ.", name="σ not squared"),
+        Mistake(identification_count, "You divided the trace by the number of identification poses M; the floor "
+                                      "is a mean over the Mv *validation* poses.", name="divided by M"),
+        Mistake(identification_poses, "You predicted the error at the identification poses (the trace of the "
+                                      "hat matrix, σ² rank / M). The question is the error at *new* poses: use J_val "
+                                      "for Jv.", name="identification poses as validation"),
+        Mistake(against_measured, "You added the measurement noise 3σ² of a validation point: that is the RMS "
+                                  "against *measured* positions. Predict the error against the true positions.",
+                name="against measured positions"),
+        Mistake(mean_square, "You returned the mean square error; the RMS is its square root.", name="no square root"),
+    ]
+    hints = {"exception": "F = Σ J_kᵀ J_k is singular when some parameters cannot be identified (on the RS10N d2 "
+                          "and d3 move the SMR identically): np.linalg.inv or solve fails. Use the SVD of the "
+                          "stacked (3M, p) Jacobian, keep the singular values above 1e-9 × the largest: "
+                          "F⁺ = V_r diag(1/s_r²) V_rᵀ.",
+             "value": "If your value is huge, you inverted a singular F (see the docstring: the pseudo-inverse on "
+                      "the identifiable subspace). Otherwise: trace(Σ_k Jv_k F⁺ Jv_kᵀ) = |Jv_stacked V_r / s_r|²."}
+    return check(student_function, _floor_reference, _floor_cases(seed), rtol=1e-7, atol=1e-12,
+                 name="predicted_rms", mistakes=mistakes, hints=hints, parameter_names=("J_id", "J_val", "sigma"))
