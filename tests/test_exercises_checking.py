@@ -466,3 +466,147 @@ def test_diagnosis_is_short_and_names_the_kind():
 
     memory = check_craig_link_transform(boom)
     assert memory.kind == "memory" and memory.diagnosis == "out of memory: MemoryError"
+
+
+# ----------------------------------------------------------------- the SMC sampler's independent moves
+
+
+def _log_q(points, mean, cov):
+    L = np.linalg.cholesky(cov)
+    z = np.linalg.solve(L, (points - mean).T)
+    return -0.5 * np.sum(z**2, axis=0)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_independent_mh_mistakes(seed):
+    from kincal.exercises.particles import check_independent_mh_log_acceptance as check_mh
+
+    def random_walk(x, c, lx, lc, mean, cov):
+        return np.minimum(0.0, lc - lx)
+
+    def inverted(x, c, lx, lc, mean, cov):
+        return np.minimum(0.0, lc - lx + _log_q(c, mean, cov) - _log_q(x, mean, cov))
+
+    def not_capped(x, c, lx, lc, mean, cov):
+        return lc - lx + _log_q(x, mean, cov) - _log_q(c, mean, cov)
+
+    def probability(x, c, lx, lc, mean, cov):
+        return np.exp(s.independent_mh_log_acceptance(x, c, lx, lc, mean, cov))
+
+    for function, diagnosis, words in ((random_walk, "random-walk ratio", "symmetric"),
+                                       (inverted, "proposal ratio inverted", "upside down"),
+                                       (not_capped, "not capped at 0", "min(0"),
+                                       (probability, "α instead of log α", "return its log")):
+        result = check_mh(function, seed=seed)
+        assert words in failure(result, "mistake"), function.__name__
+        assert result.diagnosis == f"mistake: {diagnosis}"
+
+    def linear_space(x, c, lx, lc, mean, cov):  # no log guard: exp of log targets near −1e4 is 0/0
+        with np.errstate(all="ignore"):
+            ratio = np.exp(lc) * np.exp(_log_q(x, mean, cov)) / (np.exp(lx) * np.exp(_log_q(c, mean, cov)))
+            return np.log(np.minimum(1.0, ratio))
+
+    message = failure(check_mh(linear_space, seed=seed), "nan")
+    assert "Stay in logs" in message and "−1e4" in message
+
+    def full_density_constant(x, c, lx, lc, mean, cov):  # the normalising constant cancels: accepted
+        from scipy.stats import multivariate_normal
+
+        q = multivariate_normal(mean, cov)
+        return np.minimum(0.0, lc - lx + q.logpdf(x) - q.logpdf(c))
+
+    check_mh(full_density_constant, seed=seed).assert_passes()
+
+
+# ----------------------------------------------------------------- chapter 8: the shop floor
+
+
+def _dual(J, e, squared_damping):
+    gram = J @ np.swapaxes(J, 1, 2) + np.reshape(squared_damping, (-1, 1, 1)) * np.eye(3)
+    return np.linalg.solve(gram, e[..., None])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_dls_step_mistakes(seed):
+    from kincal.exercises.shop_floor import check_dls_step
+
+    def lam(J, damping):
+        return np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+
+    def pseudo_inverse(J, e, damping):  # J⁺ e, no damping
+        return np.einsum("kij,kj->ki", np.linalg.pinv(J), e)
+
+    def normal_equations_undamped(J, e, damping):  # (JᵀJ)⁻¹ Jᵀ e, singular for n > 3
+        JT = np.swapaxes(J, 1, 2)
+        return np.linalg.solve(JT @ J, JT @ e[..., None])[..., 0]
+
+    def not_squared(J, e, damping):
+        return (np.swapaxes(J, 1, 2) @ _dual(J, e, lam(J, damping)))[..., 0]
+
+    def J_not_transposed(J, e, damping):
+        return (J @ _dual(J, e, lam(J, damping) ** 2))[..., 0]
+
+    def wrong_sign(J, e, damping):
+        return -s.dls_step(J, e, damping)
+
+    def gradient(J, e, damping):
+        return np.einsum("kij,ki->kj", J, e)
+
+    for function, diagnosis in ((pseudo_inverse, "no damping"), (normal_equations_undamped, "no damping"),
+                                (not_squared, "damping not squared"), (J_not_transposed, "J instead of Jᵀ"),
+                                (wrong_sign, "wrong sign"), (gradient, "Jᵀ e only")):
+        result = check_dls_step(function, seed=seed)
+        failure(result, "mistake")
+        assert result.diagnosis == f"mistake: {diagnosis}", function.__name__
+        assert "λ" in result.message or "sign" in result.message or "Jᵀ" in result.message
+
+    def one_at_a_time(J, e, damping):  # a loop is slow but right: it passes
+        d = lam(J, damping)
+        return np.array([J[k].T @ np.linalg.solve(J[k] @ J[k].T + d[k] ** 2 * np.eye(3), e[k]) for k in range(len(J))])
+
+    check_dls_step(one_at_a_time, seed=seed).assert_passes()
+
+    def scalar_damping_only(J, e, damping):  # a damping array breaks λ² I
+        return (np.swapaxes(J, 1, 2) @ np.linalg.solve(J @ np.swapaxes(J, 1, 2) + damping**2 * np.eye(3),
+                                                        e[..., None]))[..., 0]
+
+    result = check_dls_step(scalar_damping_only, seed=seed)
+    assert not result.passed and result.n_passed == 3  # the case with one damping per configuration
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_predicted_rms_mistakes(seed):
+    from kincal.exercises.shop_floor import check_predicted_rms
+
+    def trace(J_id, J_val):
+        p = J_id.shape[-1]
+        return np.sum(J_val.reshape(-1, p) * (np.linalg.pinv(np.einsum("kip,kiq->pq", J_id, J_id), rcond=1e-12)
+                                              @ J_val.reshape(-1, p).T).T)
+
+    def right(J_id, J_val, sigma):
+        return float(np.sqrt(sigma**2 * trace(J_id, J_val) / J_val.shape[0]))
+
+    check_predicted_rms(right, seed=seed).assert_passes()  # pinv of F with a sensible cut-off is fine too
+    wrong = {
+        "forgot σ²": lambda J, Jv, sigma: float(np.sqrt(trace(J, Jv) / Jv.shape[0])),
+        "σ not squared": lambda J, Jv, sigma: float(np.sqrt(sigma * trace(J, Jv) / Jv.shape[0])),
+        "divided by M": lambda J, Jv, sigma: float(np.sqrt(sigma**2 * trace(J, Jv) / J.shape[0])),
+        "identification poses as validation": lambda J, Jv, sigma: right(J, J, sigma),
+        "against measured positions": lambda J, Jv, sigma: float(np.sqrt(right(J, Jv, sigma) ** 2 + 3 * sigma**2)),
+        "no square root": lambda J, Jv, sigma: right(J, Jv, sigma) ** 2,
+    }
+    for diagnosis, function in wrong.items():
+        result = check_predicted_rms(function, seed=seed)
+        failure(result, "mistake")
+        assert result.diagnosis == f"mistake: {diagnosis}"
+
+    def plain_inverse(J_id, J_val, sigma):  # F is singular on the RS10N
+        p = J_id.shape[-1]
+        F = np.einsum("kip,kiq->pq", J_id, J_id)
+        Jv = J_val.reshape(-1, p)
+        with np.errstate(invalid="ignore"):
+            return float(np.sqrt(sigma**2 * np.sum(Jv * np.linalg.solve(F, Jv.T).T) / J_val.shape[0]))
+
+    result = check_predicted_rms(plain_inverse, seed=seed)
+    assert not result.passed and result.n_passed == 1, result  # the full-rank random case passes
+    assert result.kind in ("exception", "value", "nan") and "singular" in result.message

@@ -315,3 +315,127 @@ def test_real_arm_chain_on_the_shipped_ur5_campaign():
     assert 3.0 < np.sqrt(np.mean(before**2)) < 4.5
     assert 0.015 < np.sqrt(np.mean(after**2)) < 0.03
     assert not any(s.calibration_alarms(before, after, in_ident, arm.noise_floor["rms_vs_measured_mm"]).values())
+
+
+# --------------------------------------------------------------- chapter 3: the SMC sampler's independent moves
+
+
+def test_independent_mh_log_acceptance_equals_the_smc_samplers_formula():
+    from kincal.particles.cloud import Gaussian
+
+    rng = np.random.default_rng(40)
+    d, n = 5, 300
+    proposal = Gaussian(rng.normal(size=d), spd(rng, d))
+    x, candidate = rng.normal(size=(n, d)), proposal.sample(n, rng)
+    lt_x, lt_c = -0.5 * np.sum(x**2, axis=1) - 1e4, -0.5 * np.sum(candidate**2, axis=1) - 1e4
+    # kincal.particles.smc: accept when log u < log π(x') − log π(x) + log q(x) − log q(x')
+    log_ratio = lt_c - lt_x + proposal.logpdf(x) - proposal.logpdf(candidate)
+    got = s.independent_mh_log_acceptance(x, candidate, lt_x, lt_c, proposal.mean, proposal.cov)
+    np.testing.assert_allclose(got, np.minimum(0.0, log_ratio), rtol=1e-10, atol=1e-10)
+    assert np.all(got <= 0.0) and np.any(got < 0.0) and np.any(got == 0.0)
+
+
+def test_independent_mh_chains_sample_the_target_and_the_random_walk_ratio_does_not():
+    # 4000 parallel chains on a 2-D Gaussian target with an offset, wider Gaussian proposal.
+    rng = np.random.default_rng(41)
+    target_mean, target_cov = np.array([1.0, -2.0]), np.array([[1.0, 0.6], [0.6, 2.0]])
+    mean, cov = np.array([0.5, -1.5]), 2.0 * target_cov
+    precision = np.linalg.inv(target_cov)
+
+    def log_target(z):
+        r = z - target_mean
+        return -0.5 * np.einsum("ni,ij,nj->n", r, precision, r)
+
+    def run(log_acceptance):
+        x = rng.multivariate_normal(mean, cov, size=4000)
+        for _ in range(60):
+            candidate = rng.multivariate_normal(mean, cov, size=len(x))
+            accept = np.log(rng.random(len(x))) < log_acceptance(x, candidate, log_target(x), log_target(candidate),
+                                                                 mean, cov)
+            x[accept] = candidate[accept]
+        return x
+
+    x = run(s.independent_mh_log_acceptance)
+    assert np.allclose(x.mean(axis=0), target_mean, atol=0.1)
+    assert np.allclose(np.cov(x.T), target_cov, atol=0.15)
+    # the random-walk ratio for an independent proposal samples π·q, visibly narrower
+    wrong = run(lambda x, c, lx, lc, m, C: np.minimum(0.0, lc - lx))
+    assert np.cov(wrong.T)[1, 1] < 0.8 * target_cov[1, 1]
+
+
+# --------------------------------------------------------------- chapter 8: the shop floor
+
+
+def test_dls_step_equals_scipy_lstsq_of_the_augmented_system():
+    import scipy.linalg
+
+    from kincal.compensation import tool_frames
+
+    robot = rs10n()
+    rng = np.random.default_rng(42)
+    q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(7, 6))
+    J = tool_frames(robot, q)[1][:, :3]
+    e = rng.normal(0.0, 2.0, (7, 3))
+    lam = rng.uniform(1.0, 300.0, 7)
+    step = s.dls_step(J, e, lam)
+    for k in range(7):  # min |J Δq − e|² + λ² |Δq|²  ⇔  lstsq of [J; λI] Δq = [e; 0]
+        A = np.vstack([J[k], lam[k] * np.eye(6)])
+        expected = scipy.linalg.lstsq(A, np.concatenate([e[k], np.zeros(6)]))[0]
+        np.testing.assert_allclose(step[k], expected, rtol=1e-9, atol=1e-14)
+    # the step has no component along the self-motions (null space of J): the minimum-norm step
+    null = np.linalg.svd(J)[2][:, 3:]  # (7, 3, 6)
+    assert np.max(np.abs(np.einsum("kij,kj->ki", null, step))) < 1e-12 * np.max(np.abs(step))
+    # one float damping broadcasts
+    np.testing.assert_allclose(s.dls_step(J, e, 50.0), s.dls_step(J, e, np.full(7, 50.0)))
+
+
+def test_iterated_dls_steps_reach_the_target_like_solve_ik():
+    from kincal.compensation import solve_ik, tool_frames
+
+    robot = rs10n()
+    rng = np.random.default_rng(43)
+    low, high = robot.joint_limits.T
+    q_true = rng.uniform(0.8 * low, 0.8 * high, size=(10, 6))
+    target = tool_frames(robot, q_true)[0][:, :3, 3]
+    q = q_true + rng.normal(0.0, 0.05, q_true.shape)
+    for _ in range(30):
+        tool, jac = tool_frames(robot, q)
+        q = q + s.dls_step(jac[:, :3], target - tool[:, :3, 3], 1e-3)
+    reached = tool_frames(robot, q)[0][:, :3, 3]
+    assert np.max(np.linalg.norm(reached - target, axis=1)) < 1e-8
+    reference = solve_ik(robot, target, q_true + rng.normal(0.0, 0.05, q_true.shape))
+    assert np.all(reference.converged) and np.max(reference.position_residual) < 1e-6
+
+
+def test_predicted_rms_equals_the_planner_prediction():
+    from kincal.model import CalibrationModel
+    from kincal.planning import predicted_error
+
+    robot = rs10n()
+    rng = np.random.default_rng(44)
+    low, high = robot.joint_limits.T
+    q, qv = rng.uniform(low, high, (30, 6)), rng.uniform(low, high, (20, 6))
+    groups = ("dh", "smr", "base")
+    got = s.predicted_rms(CalibrationModel(robot, q, identify=groups).jacobian(),
+                          CalibrationModel(robot, qv, identify=groups).jacobian(), 0.01)
+    assert got == pytest.approx(predicted_error(robot, q, qv, identify=groups, noise="gaussian:0.01")
+                                ["rms_vs_truth_mm"], rel=1e-9)
+
+
+def test_predicted_rms_matches_monte_carlo_minimum_norm_least_squares_on_a_rank_deficient_jacobian():
+    # RS10N DH table: rank 23 of 24. The null direction moves no point, so the minimum-norm
+    # least-squares estimate predicts the validation positions with exactly the predicted RMS.
+    from kincal.kinematics import identification_jacobian
+
+    robot = rs10n()
+    rng = np.random.default_rng(45)
+    low, high = robot.joint_limits.T
+    J = identification_jacobian(robot, rng.uniform(low, high, (25, 6)))
+    Jv = identification_jacobian(robot, rng.uniform(low, high, (15, 6)))
+    sigma, trials = 0.01, 4000
+    noise = rng.normal(0.0, sigma, (trials, J.shape[0] * 3))
+    errors = np.linalg.lstsq(J.reshape(-1, 24), noise.T, rcond=1e-10)[0].T  # (trials, 24)
+    observed = np.sqrt(np.mean(np.sum(np.einsum("kip,tp->tki", Jv, errors) ** 2, axis=-1)))
+    assert s.predicted_rms(J, Jv, sigma) == pytest.approx(observed, rel=0.03)
+    # at the identification poses: σ sqrt(rank / M) (the trace of the hat matrix)
+    assert s.predicted_rms(J, J, sigma) == pytest.approx(sigma * np.sqrt(23 / 25), rel=1e-8)

@@ -195,6 +195,9 @@ def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
                           "and d3 move the SMR identically): np.linalg.inv or solve fails. Use the SVD of the "
                           "stacked (3M, p) Jacobian, keep the singular values above 1e-9 × the largest: "
                           "F⁺ = V_r diag(1/s_r²) V_rᵀ.",
+             "nan": "A NaN from np.sqrt means a negative trace: the inverse of a singular F (some parameters are "
+                    "not identifiable) is numerical garbage. Take the pseudo-inverse on the identifiable subspace "
+                    "(SVD of the stacked Jacobian, singular values above 1e-9 × the largest).",
              "value": "If your value is huge, you inverted a singular F (see the docstring: the pseudo-inverse on "
                       "the identifiable subspace). Otherwise: trace(Σ_k Jv_k F⁺ Jv_kᵀ) = |Jv_stacked V_r / s_r|²."}
     return check(student_function, _floor_reference, _floor_cases(seed), rtol=1e-7, atol=1e-12,
