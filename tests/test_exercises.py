@@ -161,6 +161,11 @@ def test_cli_list_and_module_entry_point(capsys):
     out = capsys.readouterr().out
     for exercise in EXERCISES.values():
         assert exercise.label in out and exercise.function in out
+    from kincal.cli.exercises import CHAPTERS
+
+    assert CHAPTERS == sorted(NOTEBOOKS), "the CLI's --chapter choices must list every exercise chapter"
+    assert main(["exercises", "list", "--chapter", "8"]) == 0
+    assert "dls_step" in capsys.readouterr().out
     completed = subprocess.run([sys.executable, "-m", "kincal.exercises", "list", "--chapter", "3"],
                                capture_output=True, text=True, cwd=ROOT)
     assert completed.returncode == 0 and "systematic_resample" in completed.stdout

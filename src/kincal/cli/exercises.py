@@ -9,7 +9,7 @@ from pathlib import Path
 from kincal.cli import EXIT_FAILURE, CommandError
 
 #: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
-CHAPTERS = [1, 2, 3, 4, 5, 6, 7]
+CHAPTERS = [1, 2, 3, 4, 5, 6, 7, 8]
 
 
 def add_parser(subparsers) -> None:
