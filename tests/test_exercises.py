@@ -37,7 +37,7 @@ def stub_namespace(chapter: int) -> dict:
 def test_every_chapter_has_enough_exercises():
     counts = {chapter: len(exercises_for(chapter)) for chapter in NOTEBOOKS}
     assert counts[1] >= 3 and counts[2] >= 3 and counts[3] >= 3 and counts[4] >= 2, counts
-    assert counts[5] >= 2 and counts[6] >= 2 and counts[7] >= 2 and counts[8] >= 2, counts
+    assert counts[5] >= 2 and counts[6] >= 2 and counts[7] >= 2 and counts[8] >= 3, counts
     assert counts[3] >= 4, counts  # with the SMC sampler's independent Metropolis–Hastings move
     labels = [e.label for e in EXERCISES.values()]
     assert len(set(labels)) == len(labels)

@@ -610,3 +610,65 @@ def test_predicted_rms_mistakes(seed):
     result = check_predicted_rms(plain_inverse, seed=seed)
     assert not result.passed and result.n_passed == 1, result  # the full-rank random case passes
     assert result.kind in ("exception", "value", "nan") and "singular" in result.message
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_corrected_target_mistakes_and_any_valid_solution(seed):
+    from kincal.compensation import tool_frames
+    from kincal.exercises.shop_floor import check_corrected_target
+    from kincal.robot import load_robot
+
+    def arms(robot, deviations):
+        nominal = load_robot(robot)
+        return nominal, nominal.with_deviations(deviations)
+
+    def sent_unchanged(robot, deviations, target, q_nominal):
+        q, _ = s.corrected_target(robot, deviations, target, q_nominal)
+        return q, target.copy()
+
+    def sign_flipped(robot, deviations, target, q_nominal):
+        q, corrected = s.corrected_target(robot, deviations, target, q_nominal)
+        return q, 2 * target - corrected
+
+    def mirror(robot, deviations, target, q_nominal):
+        q, _ = s.corrected_target(robot, deviations, target, q_nominal)
+        return q, 2 * target - tool_frames(arms(robot, deviations)[1], q_nominal)[0][:, :3, 3]
+
+    def no_iteration(robot, deviations, target, q_nominal):
+        return q_nominal.copy(), tool_frames(arms(robot, deviations)[0], q_nominal)[0][:, :3, 3]
+
+    def on_the_nominal_arm(robot, deviations, target, q_nominal):
+        nominal, _ = arms(robot, deviations)
+        q = q_nominal + 1e-3  # moved off, then solved back on the nominal arm
+        for _ in range(50):
+            tool, jac = tool_frames(nominal, q)
+            q = q + s.dls_step(jac[:, :3], target - tool[:, :3, 3], 1e-6)
+        return q, tool_frames(nominal, q)[0][:, :3, 3]
+
+    for function, diagnosis, words in ((sent_unchanged, "target itself", "nominal* tool point"),
+                                       (sign_flipped, "correction sign flipped", "wrong sign"),
+                                       (mirror, "first-order mirror", "first-order"),
+                                       (no_iteration, "no calibrated solution", "Iterate dls_step"),
+                                       (on_the_nominal_arm, "solved on the nominal arm", "*nominal* arm")):
+        result = check_corrected_target(function, seed=seed)
+        assert words in failure(result, "mistake"), function.__name__
+        assert result.diagnosis == f"mistake: {diagnosis}"
+
+    def heavily_damped(robot, deviations, target, q_nominal):
+        # another point of the 3-D solution set (the wrist self-motions): accepted
+        nominal, calibrated = arms(robot, deviations)
+        q = q_nominal.copy()
+        for _ in range(400):
+            tool, jac = tool_frames(calibrated, q)
+            q = q + s.dls_step(jac[:, :3], target - tool[:, :3, 3], 30.0)
+        return q, tool_frames(nominal, q)[0][:, :3, 3]
+
+    check_corrected_target(heavily_damped, seed=seed).assert_passes()
+
+    def shifted(robot, deviations, target, q_nominal):
+        q, corrected = s.corrected_target(robot, deviations, target, q_nominal)
+        return q, corrected + 1e-3
+    message = failure(check_corrected_target(shifted, seed=seed), "value")
+    assert "from the nominal tool point at your q_calibrated" in message
+    message = failure(check_corrected_target(lambda *args: s.corrected_target(*args)[1], seed=seed), "type")
+    assert "tuple (q_calibrated, corrected)" in message

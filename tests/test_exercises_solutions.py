@@ -439,3 +439,29 @@ def test_predicted_rms_matches_monte_carlo_minimum_norm_least_squares_on_a_rank_
     assert s.predicted_rms(J, Jv, sigma) == pytest.approx(observed, rel=0.03)
     # at the identification poses: σ sqrt(rank / M) (the trace of the hat matrix)
     assert s.predicted_rms(J, J, sigma) == pytest.approx(sigma * np.sqrt(23 / 25), rel=1e-8)
+
+
+def test_corrected_target_equals_kincal_compensate():
+    from kincal.compensation import compensate, tool_frames
+    from kincal.robot import load_robot
+
+    rng = np.random.default_rng(46)
+    for name in ("rs10n", "ur5"):
+        robot = load_robot(name)
+        units = np.array(robot.parameter_units)
+        deviations = np.where(units == "rad", rng.normal(0, 1e-3, robot.n_parameters),
+                              rng.normal(0, 0.5, robot.n_parameters))
+        low, high = robot.joint_limits.T
+        q_nominal = rng.uniform(0.6 * low, 0.6 * high, (8, robot.n_joints))
+        target = tool_frames(robot, q_nominal)[0][:, :3, 3]
+        q, corrected = s.corrected_target(name, deviations, target, q_nominal)
+        reference = compensate(robot.with_deviations(deviations), robot, target, q_nominal=q_nominal)
+        ok = reference.ok
+        assert ok.sum() >= 6
+        # both are (nearly) minimum-change solutions from q_nominal: same joints, same corrected targets
+        np.testing.assert_allclose(q[ok], reference.q_calibrated[ok], atol=1e-7)
+        np.testing.assert_allclose(corrected[ok], reference.corrected_world[ok, :3, 3], atol=1e-6)
+        # sending the corrected target to the nominal controller lands the calibrated arm on the target
+        landed = tool_frames(robot.with_deviations(deviations), q)[0][:, :3, 3]
+        assert np.max(np.linalg.norm(landed - target, axis=1)) < 1e-8
+        assert np.min(np.linalg.norm(corrected - target, axis=1)) > 0.1  # a real correction, millimetres

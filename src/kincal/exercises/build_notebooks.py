@@ -79,6 +79,10 @@ $\\Delta q = J^\\top (J J^\\top + \\lambda^2 I)^{-1} e$, which minimises $|J\\De
 RMS error of a least-squares calibration with tracker noise σ per axis,
 $\\sqrt{\\sigma^2 \\operatorname{tr}(\\sum_k J^v_k F^+ J^{v\\top}_k)/M_v}$, $F = \\sum_k J_k^\\top J_k$, with the
 pseudo-inverse on the identifiable subspace (the RS10N's $F$ is singular).""",
+"corrected_target": """The controller only knows the nominal model. For each target, find joints `q_calibrated` that put
+the *calibrated* arm's tool point on the target (iterate your `dls_step` from `q_nominal`, small damping), and return
+them with the corrected target: the *nominal* tool point at `q_calibrated`, which the controller's own inverse
+kinematics turns into `q_calibrated`. It may call your `dls_step` from the cell above.""",
 "delta_e_statistics": """The statistics of the position errors $\\Delta e_k = \\sqrt{\\Delta x^2 + \\Delta y^2 +
 \\Delta z^2}$ (III.24) between predicted and measured SMR positions: mean, RMS, max and standard deviation.""",
 "noise_floor_ratio": """How far is a calibration from the best any unbiased estimator could do? Compute the
@@ -132,6 +136,22 @@ rng = np.random.default_rng(seed)
 q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(20, 6))
 x = null_direction(identification_jacobian(robot, q))
 print(format_combination(x / x[np.argmax(np.abs(x))], robot.parameter_names, threshold=1e-6))
+""", tags=("open",))],
+"corrected_target": [code("""
+# Try it (not needed for the check): how far do the corrected targets move, and does the first-order
+# "mirror" 2 target − p_calibrated(q_nominal) do as well?
+from kincal.compensation import tool_frames
+from kincal.robot import load_robot
+
+robot = load_robot("rs10n")
+rng = np.random.default_rng(seed)
+deviations = np.where(np.array(robot.parameter_units) == "rad", rng.normal(0, 1e-3, 24), rng.normal(0, 0.5, 24))
+q_nominal = rng.uniform(0.7 * robot.joint_limits[:, 0], 0.7 * robot.joint_limits[:, 1], size=(5, 6))
+target = tool_frames(robot, q_nominal)[0][:, :3, 3]
+q_calibrated, corrected = corrected_target("rs10n", deviations, target, q_nominal)
+mirror = 2 * target - tool_frames(robot.with_deviations(deviations), q_nominal)[0][:, :3, 3]
+print("correction [mm]:", np.linalg.norm(corrected - target, axis=1).round(3))
+print("mirror off by [µm]:", (1e3 * np.linalg.norm(mirror - corrected, axis=1)).round(2))
 """, tags=("open",))],
 "calibration_alarms": [code("""
 # Open part (not run by `kincal exercises check`): the shipped UR5 tracker campaign, with your register_base and

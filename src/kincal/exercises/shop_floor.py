@@ -1,4 +1,5 @@
-"""Checkers for the shop-floor exercises: one damped-least-squares IK step, the predicted validation error.
+"""Checkers for the shop-floor exercises: a damped-least-squares IK step, the predicted validation error,
+the corrected controller target.
 
 They go with the chapter *From calibration to the shop floor*
 (``notebooks/08_shop_floor``).  References, independent of the solutions:
@@ -6,14 +7,17 @@ the damped step from the normal equations of the augmented least-squares
 problem ``[J; λI] Δq ≈ [e; 0]`` (the solution uses the dual form
 ``Jᵀ (J Jᵀ + λ² I)⁻¹ e``; the tests also compare with :func:`scipy.linalg.lstsq`),
 on position Jacobians from :func:`kincal.compensation.tool_frames`; the noise
-floor from :func:`kincal.metrics.noise_floor` with ``R = σ² I``.
+floor from :func:`kincal.metrics.noise_floor` with ``R = σ² I``; for the corrected
+target, any calibrated solution that reaches the target on the nominal branch is
+accepted, and its corrected target must be the nominal tool point at it
+(:func:`kincal.compensation.compensate` gives the expected values shown).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from kincal.compensation import tool_frames
+from kincal.compensation import BRANCH_TOLERANCE_RAD, compensate, tool_frames
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 from kincal.kinematics import identification_jacobian
@@ -21,7 +25,7 @@ from kincal.metrics import noise_floor
 from kincal.model import CalibrationModel
 from kincal.robot import load_robot, rs10n
 
-__all__ = ["check_dls_step", "check_predicted_rms"]
+__all__ = ["check_corrected_target", "check_dls_step", "check_predicted_rms"]
 
 
 def _configurations(robot, rng, m: int) -> np.ndarray:
@@ -202,3 +206,125 @@ def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
                       "the identifiable subspace). Otherwise: trace(Σ_k Jv_k F⁺ Jv_kᵀ) = |Jv_stacked V_r / s_r|²."}
     return check(student_function, _floor_reference, _floor_cases(seed), rtol=1e-7, atol=1e-12,
                  name="predicted_rms", mistakes=mistakes, hints=hints, parameter_names=("J_id", "J_val", "sigma"))
+
+
+# --------------------------------------------------------------------------- corrected controller targets
+
+#: A calibrated solution must reach its target to within this [mm] (the checker's tolerance).
+REACH_TOLERANCE_MM = 1e-6
+
+#: ... and the corrected target equal the nominal tool point at it to within this [mm].
+CORRECTED_TOLERANCE_MM = 1e-6
+
+
+def _random_deviations(robot, rng, length_mm: float, angle_rad: float) -> np.ndarray:
+    units = np.array(robot.parameter_units)
+    return np.where(units == "rad", rng.normal(0.0, angle_rad, robot.n_parameters),
+                    rng.normal(0.0, length_mm, robot.n_parameters))
+
+
+def _target_cases(seed: int) -> list[Case]:
+    rng = np.random.default_rng(seed)
+    cases = []
+    for name, m, length, angle, what in (("rs10n", 12, 0.5, 1e-3, "deviations ~0.5 mm and 1 mrad"),
+                                         ("ur5", 10, 0.5, 1e-3, "deviations ~0.5 mm and 1 mrad"),
+                                         ("rs10n", 15, 1.5, 3e-3, "larger deviations, ~1.5 mm and 3 mrad"),
+                                         ("ur5", 12, 1.0, 2e-3, "larger deviations, ~1 mm and 2 mrad")):
+        robot = load_robot(name)
+        low, high = robot.joint_limits.T
+        deviations = _random_deviations(robot, rng, length, angle)
+        # Targets the package compensates without a flag (reached, within limits, on the nominal branch):
+        # near a singularity the correction is not small, and no unique right answer exists.
+        q = rng.uniform(0.7 * low, 0.7 * high, size=(3 * m, robot.n_joints))
+        ok = compensate(robot.with_deviations(deviations), robot, tool_frames(robot, q)[0][:, :3, 3], q_nominal=q).ok
+        q_nominal = q[ok][:m]
+        target = tool_frames(robot, q_nominal)[0][:, :3, 3]
+        cases.append(Case((name, deviations, target, q_nominal),
+                          label=f"{name.upper()}, {len(q_nominal)} targets, {what}, seed {seed}"))
+    return cases
+
+
+def _target_reference(robot, deviations, target, q_nominal):
+    nominal = load_robot(robot)
+    result = compensate(nominal.with_deviations(deviations), nominal, target, q_nominal=q_nominal)
+    return result.q_calibrated, result.corrected_world[:, :3, 3]
+
+
+def _accept_target(got, expected, case):
+    """Any calibrated solution on the nominal branch that reaches the target, with its corrected target."""
+    name, deviations, target, q_nominal = case.args
+    nominal = load_robot(name)
+    calibrated = nominal.with_deviations(deviations)
+    m, n = q_nominal.shape
+    if not isinstance(got, (tuple, list)) or len(got) != 2:
+        return ("type", f"Return a tuple (q_calibrated, corrected), shapes ({m}, {n}) and ({m}, 3); got "
+                        f"{type(got).__name__}.", "not a pair")
+    try:
+        q, corrected = (np.asarray(got[0], dtype=float), np.asarray(got[1], dtype=float))
+    except (TypeError, ValueError):
+        return "type", "q_calibrated and corrected must be numeric arrays.", "not arrays"
+    if q.shape != (m, n) or corrected.shape != (m, 3):
+        return ("shape", f"Your q_calibrated has shape {q.shape} and corrected {corrected.shape}; expected ({m}, {n}) "
+                         f"and ({m}, 3).", "shape")
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(corrected))):
+        return "nan", "Your result has NaN or infinite entries: did the iteration diverge?", "nan"
+    reached = tool_frames(calibrated, q)[0][:, :3, 3]
+    miss = np.linalg.norm(reached - target, axis=1)
+    worst = int(np.argmax(miss))
+    if miss[worst] > REACH_TOLERANCE_MM:
+        if np.allclose(q, q_nominal, atol=1e-12):
+            return ("mistake", "Your q_calibrated is q_nominal: on the *calibrated* arm those joints miss the target by "
+                               f"up to {miss.max():.4g} mm. Iterate dls_step on the calibrated arm "
+                               "(robot.with_deviations(deviations)), from q_nominal, until the error is below 1e-9 mm.",
+                    "no calibrated solution")
+        on_nominal = np.linalg.norm(tool_frames(nominal, q)[0][:, :3, 3] - target, axis=1)
+        if np.max(on_nominal) <= REACH_TOLERANCE_MM:
+            return ("mistake", "Your joints reach the target on the *nominal* arm, not the calibrated one: compute the "
+                               "tool frames and Jacobians of load_robot(robot).with_deviations(deviations) in the "
+                               "iteration.", "solved on the nominal arm")
+        return ("value", f"Your q_calibrated does not reach target {worst} on the calibrated arm: it misses it by "
+                         f"{miss[worst]:.4g} mm (tolerance {REACH_TOLERANCE_MM:g} mm). Iterate dls_step with a small "
+                         "damping until the largest error is below 1e-9 mm.", "target not reached")
+    jump = np.max(np.abs(q - q_nominal))
+    if jump > BRANCH_TOLERANCE_RAD:
+        return ("value", f"Your calibrated solution moves a joint by {np.degrees(jump):.3g}° from the nominal one: "
+                         "another branch (elbow, wrist). A calibration changes joints by tenths of a degree; start the "
+                         "iteration at q_nominal.", "branch change")
+    exact = tool_frames(nominal, q)[0][:, :3, 3]
+    off = np.linalg.norm(corrected - exact, axis=1)
+    if off.max() <= CORRECTED_TOLERANCE_MM:
+        return None
+    close = lambda a: np.max(np.linalg.norm(corrected - a, axis=1)) <= CORRECTED_TOLERANCE_MM  # noqa: E731
+    mirror = 2.0 * target - tool_frames(calibrated, q_nominal)[0][:, :3, 3]
+    if close(target):
+        return ("mistake", "You sent the target itself (or the calibrated tool point, which equals it). The controller "
+                           "only knows the nominal model: send the *nominal* tool point at q_calibrated, so that its "
+                           "own inverse kinematics returns q_calibrated.", "target itself")
+    if close(2.0 * target - exact):
+        return ("mistake", "Your correction has the wrong sign: corrected = target + (nominal tool point at "
+                           "q_calibrated − target) = the nominal tool point at q_calibrated.", "correction sign flipped")
+    if close(mirror):
+        return ("mistake", "You mirrored the error, corrected = 2 target − p_calibrated(q_nominal). That is only the "
+                           f"first-order correction: here it is off by up to {np.max(np.linalg.norm(mirror - exact, axis=1)) * 1e3:.3g} µm, "
+                           "because the nominal and calibrated Jacobians differ. Send the nominal tool point at "
+                           "q_calibrated.", "first-order mirror")
+    k = int(np.argmax(off))
+    return ("value", f"Your corrected target {k} is {off[k]:.4g} mm from the nominal tool point at your q_calibrated "
+                     f"(tolerance {CORRECTED_TOLERANCE_MM:g} mm): corrected = tool point of load_robot(robot) at "
+                     "q_calibrated.", "corrected target wrong")
+
+
+@exercise("ex-shop-corrected-target", 8, "corrected_target", "What to send the controller: the corrected target")
+def check_corrected_target(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``corrected_target(robot, deviations, target, q_nominal) -> (q_calibrated, corrected)``.
+
+    Any calibrated solution reaching the targets near ``q_nominal`` is accepted (position targets leave the
+    three wrist self-motions of a six-axis arm free); its corrected target must be the nominal tool point at it.
+    The reference :func:`kincal.compensation.compensate` is shown for comparison.
+    """
+    hints = {"exception": "load_robot(robot) is the nominal arm, nominal.with_deviations(deviations) the calibrated "
+                          "one; tool_frames(arm, q) returns (frames (M, 4, 4), jacobian (M, 6, n)): the tool point is "
+                          "frames[:, :3, 3], its position Jacobian jacobian[:, :3]."}
+    return check(student_function, _target_reference, _target_cases(seed), name="corrected_target", accept=_accept_target,
+                 hints=hints, parameter_names=("robot", "deviations", "target", "q_nominal"),
+                 output_names=("q_calibrated", "corrected"))

@@ -21,6 +21,7 @@ import numpy as np
 __all__ = [
     "bootstrap_ratio_interval",
     "calibration_alarms",
+    "corrected_target",
     "craig_link_transform",
     "dls_step",
     "independent_mh_log_acceptance",
@@ -659,4 +660,44 @@ def predicted_rms(J_id, J_val, sigma):
     r = int(np.sum(s > 1e-9 * s[0]))
     A = J_val.reshape(-1, p) @ (Vt[:r].T / s[:r])  # (3 Mv, r): trace(Jv F⁺ Jvᵀ) = |A|²
     return float(np.sqrt(sigma**2 * np.sum(A**2) / J_val.shape[0]))
+
+
+def corrected_target(robot, deviations, target, q_nominal):
+    """Joints reaching targets on the calibrated arm, and the target to send a nominal controller.
+
+    Iterates dls_step (small damping) on the calibrated arm from the nominal
+    solution; the corrected target is the nominal tool point at those joints.
+
+    Parameters
+    ----------
+    robot : str
+        Robot name ("rs10n", "ur5"): load_robot(robot) is the nominal arm.
+    deviations : ndarray, shape (4 n,)
+        DH deviations of the calibrated arm [rad, mm]: robot.with_deviations(deviations).
+    target : ndarray, shape (M, 3)
+        Tool-point targets in the base frame [mm].
+    q_nominal : ndarray, shape (M, n)
+        The nominal controller's solution: nominal tool point = target [rad].
+
+    Returns
+    -------
+    q_calibrated : ndarray, shape (M, n)
+        Joints putting the calibrated arm's tool point on the target [rad].
+    corrected : ndarray, shape (M, 3)
+        Nominal tool point at q_calibrated [mm]: what the controller must be sent.
+    """
+    from kincal.compensation import tool_frames
+    from kincal.robot import load_robot
+
+    nominal = load_robot(robot)
+    calibrated = nominal.with_deviations(deviations)
+    q = np.array(q_nominal, dtype=float)
+    for _ in range(50):
+        tool, jacobian = tool_frames(calibrated, q)
+        error = target - tool[:, :3, 3]
+        if np.max(np.abs(error)) < 1e-9:
+            break
+        q = q + dls_step(jacobian[:, :3], error, 1e-6)
+    corrected = tool_frames(nominal, q)[0][:, :3, 3]
+    return q, corrected
 
