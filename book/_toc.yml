@@ -1,5 +1,7 @@
 # Table of contents (Jupyter Book 1). Notebooks are listed as notebooks/<name>: the pipeline
 # (kincal reproduce) puts the papermill-executed notebooks in notebooks/ beside these pages.
+# Extra runs of notebooks/runs.toml are not listed here: the pipeline adds a page for each,
+# after its base notebook, when it assembles the book (kincal.pipeline.generated_toc).
 format: jb-book
 root: intro
 parts:
@@ -12,8 +14,6 @@ parts:
         sections:
           - file: notebooks/04_rs10n_campaign
           - file: notebooks/04_rs10n_experiments
-          - file: notebooks/04_rs10n_experiments_student_t
-            title: The experiments under Student-t noise
   - caption: Beyond the memoir
     chapters:
       - file: notebooks/05_identifiability

@@ -3,11 +3,12 @@
 A *run* is one folder holding everything one execution produced::
 
     RUN/
+      index.html                 what a person opens: parameters, command line, links
       notebooks/<name>.ipynb     executed notebooks (what the book renders)
       results/<name>/            tables, figures and metrics each notebook wrote
       book/                      the book sources assembled for this run
       book/_build/html/          the rendered book
-      run.json                   what ran, with which parameters, how long
+      run.json                   what ran, with which parameters, how long, from where
 
 Which notebooks run: every ``notebooks/*.ipynb`` once with its defaults, plus
 the extra runs listed in ``notebooks/runs.toml`` (the same notebook again with
@@ -16,24 +17,45 @@ other parameters, e.g. a heavy-tailed noise model)::
     [[run]]
     notebook = "04_rs10n_experiments.ipynb"
     name = "04_rs10n_experiments_student_t"
+    title = "The experiments under Student-t noise"
     parameters = { noise = "student-t:0.01:3" }
 
 Every notebook that declares an ``output_dir`` parameter gets
-``RUN/results/<name>``.  A notebook may name a validator in its metadata
-(``"kincal": {"validator": "module:function"}``); it is called with the final
-parameters before anything executes, so a bad value fails at once.
+``RUN/results/<name>`` (a user cannot set it: ``--out`` chooses the run folder).
+A notebook names a validator in its metadata (``"kincal": {"validator":
+"module:function"}``); it is called with the final parameters before anything
+executes, so a bad value fails at once.  Parameters whose name ends in
+``_dir``, ``_path`` or ``_file`` are paths: relative values are taken from the
+folder the command runs in, like ``--out``.
 
-A run never overwrites another: it is built in ``RUN.partial`` and renamed to
-``RUN`` only when everything succeeded; an existing ``RUN`` is refused unless
-``force``.  A failed run is left as ``RUN.failed`` for inspection.
+The book's table of contents is ``book/_toc.yml`` (hand-kept: the chapters and
+pages) plus, generated when the book is assembled, one page per extra run of
+``runs.toml``, placed under its base notebook's chapter with the run's ``title``.
+
+A run that executes only some notebooks (``kincal run-notebook NAME --book``,
+``kincal reproduce --only NAME``) still builds a complete book: the other
+chapters are copied from the last complete run (``runs/latest``, or the
+``latest`` beside the new run) when that run executed the same notebook source
+with the same parameters, and executed again otherwise; ``run.json`` and
+``index.html`` say which.  ``latest`` (a symbolic link beside the run) is moved
+only to a run that is complete: every planned notebook and a built book.
+
+A run never overwrites another, and no run writes into the repository's
+sources or its own inputs (:mod:`kincal.cli._output`): it is built in a hidden
+``.RUN.partial.*`` folder and renamed to ``RUN`` only when everything succeeded;
+an existing ``RUN`` is replaced only with ``force``.  A failed run is left as
+``RUN.failed`` for inspection.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import hashlib
+import html
 import importlib
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -42,12 +64,23 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kincal.errors import InputError
+
 #: The repository root (``src/kincal/pipeline.py`` -> root).
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
+#: Parameter names ending so are paths, resolved against the current folder.
+PATH_SUFFIXES = ("_dir", "_path", "_file")
+
+#: Parameters the pipeline sets itself; a user may not.
+RESERVED_PARAMETERS = ("output_dir",)
 
 class PipelineError(RuntimeError):
     """A notebook run or the book build cannot proceed; the message says why."""
+
+
+class PipelineInputError(PipelineError, InputError):
+    """Bad input to the pipeline (a parameter, ``runs.toml``, the output folder): exit 2."""
 
 
 @dataclass(frozen=True)
@@ -62,11 +95,17 @@ class NotebookRun:
         Name of the executed notebook and of its results folder.
     parameters : dict
         Values papermill injects (``-p``); ``output_dir`` is added by the pipeline.
+    title : str, optional
+        Page title of an extra run (``runs.toml``); None for a chapter's own run.
+    extra : bool
+        Declared in ``runs.toml`` (a page under its base notebook's chapter).
     """
 
     notebook: Path
     name: str
     parameters: dict = field(default_factory=dict)
+    title: str | None = None
+    extra: bool = False
 
 
 def notebook_parameters(path: Path) -> dict:
@@ -83,7 +122,10 @@ def _notebook_validator(path: Path):
     if not target:
         return None
     module, _, function = target.partition(":")
-    return getattr(importlib.import_module(module), function)
+    try:
+        return getattr(importlib.import_module(module), function)
+    except (ImportError, AttributeError) as exc:
+        raise PipelineError(f"{path.name}: validator {target!r} in its metadata cannot be loaded: {exc}") from None
 
 
 def _literal(text: str):
@@ -96,22 +138,44 @@ def _literal(text: str):
         return text
 
 
+def is_path_parameter(name: str) -> bool:
+    """A parameter holding a path (its name ends in ``_dir``, ``_path`` or ``_file``)."""
+    return name.endswith(PATH_SUFFIXES) and name not in RESERVED_PARAMETERS
+
+
+def resolve_path_parameters(parameters: dict, base: Path | None = None) -> dict:
+    """Make the relative string values of path parameters absolute, from ``base`` (default: cwd)."""
+    base = Path(base or Path.cwd())
+    out = {}
+    for name, value in parameters.items():
+        if is_path_parameter(name) and isinstance(value, str) and value and not Path(value).is_absolute():
+            value = str((base / value).absolute())
+        out[name] = value
+    return out
+
+
 def check_run(run: NotebookRun) -> dict:
     """Validate a run's parameters before anything executes; return the merged values.
 
     Raises
     ------
-    PipelineError
+    PipelineInputError
         If the notebook does not exist, a parameter is not declared in its
-        ``parameters`` cell, a value's type differs from the default's, or the
-        notebook's validator rejects the values.
+        ``parameters`` cell or is set by the pipeline (``output_dir``), a value's
+        type differs from the default's (an ``int`` parameter takes only integers),
+        or the notebook's validator rejects the values.
     """
     if not run.notebook.exists():
-        raise PipelineError(f"notebook {str(run.notebook)!r} does not exist")
+        raise PipelineInputError(f"notebook {str(run.notebook)!r} does not exist")
+    reserved = sorted(set(run.parameters) & set(RESERVED_PARAMETERS))
+    if reserved:
+        raise PipelineInputError(
+            f"{run.notebook.name}: parameter {', '.join(reserved)} is set by kincal (RUN/results/{run.name}); "
+            "choose the run folder with --out instead")
     declared = notebook_parameters(run.notebook)
     unknown = sorted(set(run.parameters) - set(declared))
     if unknown:
-        raise PipelineError(
+        raise PipelineInputError(
             f"{run.notebook.name}: unknown parameter(s) {', '.join(unknown)}; "
             f"declared: {', '.join(sorted(declared)) or 'none'}"
         )
@@ -119,24 +183,37 @@ def check_run(run: NotebookRun) -> dict:
     for name, value in run.parameters.items():
         default = merged.get(name)
         if default is not None and not _compatible(default, value):
-            raise PipelineError(
-                f"{run.notebook.name}: parameter {name!r} expects {type(default).__name__} "
+            raise PipelineInputError(
+                f"{run.notebook.name}: parameter {name!r} expects {_type_name(default)} "
                 f"(default {default!r}), got {value!r}"
             )
         merged[name] = value
     validator = _notebook_validator(run.notebook)
     if validator is not None:
         try:
-            validator(**{k: v for k, v in merged.items() if k != "output_dir"})
-        except (ValueError, TypeError, KeyError) as exc:
-            raise PipelineError(f"{run.notebook.name}: invalid parameters: {exc}") from None
+            validator(**{k: v for k, v in merged.items() if k not in RESERVED_PARAMETERS})
+        except (ValueError, TypeError, KeyError, OverflowError) as exc:
+            message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise PipelineInputError(f"{run.notebook.name}: invalid parameters: {message}") from None
     return merged
+
+
+def _type_name(default) -> str:
+    if isinstance(default, bool):
+        return "bool"
+    if isinstance(default, int):
+        return "int (a whole number)"
+    if isinstance(default, float):
+        return "float"
+    return type(default).__name__
 
 
 def _compatible(default, value) -> bool:
     if isinstance(default, bool) or isinstance(value, bool):
         return isinstance(default, bool) and isinstance(value, bool)
-    if isinstance(default, (int, float)):
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, float):
         return isinstance(value, (int, float))
     if isinstance(default, (list, tuple)):
         return isinstance(value, (list, tuple))
@@ -144,23 +221,49 @@ def _compatible(default, value) -> bool:
 
 
 def planned_runs(notebooks_dir: Path | None = None) -> list[NotebookRun]:
-    """Every notebook once with its defaults, then the extra runs of ``runs.toml``."""
-    notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks")
+    """Every notebook once with its defaults, then the extra runs of ``runs.toml``.
+
+    Raises
+    ------
+    PipelineInputError
+        ``runs.toml`` is not valid TOML, an entry lacks ``notebook`` or ``name``, names
+        a missing notebook, has an unknown key or a non-table ``parameters``, or run
+        names repeat.
+    """
+    notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks").absolute()
     runs = [NotebookRun(p, p.stem) for p in sorted(notebooks_dir.glob("*.ipynb"))]
     extra = notebooks_dir / "runs.toml"
     if extra.exists():
         try:
             table = tomllib.loads(extra.read_text(encoding="utf-8"))
-        except tomllib.TOMLDecodeError as exc:
-            raise PipelineError(f"{extra}: not valid TOML: {exc}") from None
-        for i, entry in enumerate(table.get("run", []), start=1):
-            if "notebook" not in entry or "name" not in entry:
-                raise PipelineError(f"{extra}: run {i} needs 'notebook' and 'name'")
-            runs.append(NotebookRun(notebooks_dir / entry["notebook"], entry["name"], dict(entry.get("parameters", {}))))
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise PipelineInputError(f"{extra}: not valid TOML: {exc}") from None
+        entries = table.get("run", [])
+        if not isinstance(entries, list):
+            raise PipelineInputError(f"{extra}: 'run' must be an array of tables ([[run]])")
+        for i, entry in enumerate(entries, start=1):
+            where = f"{extra}: run {i}"
+            if not isinstance(entry, dict) or "notebook" not in entry or "name" not in entry:
+                raise PipelineInputError(f"{where} needs 'notebook' and 'name'")
+            unknown = sorted(set(entry) - {"notebook", "name", "title", "parameters"})
+            if unknown:
+                raise PipelineInputError(f"{where}: unknown key(s) {', '.join(unknown)} "
+                                         "(allowed: notebook, name, title, parameters)")
+            name, parameters = entry["name"], entry.get("parameters", {})
+            if not isinstance(name, str) or not name or "/" in name or name.startswith("."):
+                raise PipelineInputError(f"{where}: name must be a plain file name, got {name!r}")
+            if not isinstance(parameters, dict):
+                raise PipelineInputError(f"{where}: parameters must be a table, got {parameters!r}")
+            if not isinstance(entry.get("title", ""), str):
+                raise PipelineInputError(f"{where}: title must be a string")
+            notebook = notebooks_dir / str(entry["notebook"])
+            if not notebook.is_file():
+                raise PipelineInputError(f"{where}: notebook {entry['notebook']!r} does not exist in {notebooks_dir}")
+            runs.append(NotebookRun(notebook, name, dict(parameters), title=entry.get("title"), extra=True))
     names = [r.name for r in runs]
     duplicates = sorted({n for n in names if names.count(n) > 1})
     if duplicates:
-        raise PipelineError(f"run names must be unique, repeated: {', '.join(duplicates)}")
+        raise PipelineInputError(f"run names must be unique, repeated: {', '.join(duplicates)}")
     return runs
 
 
@@ -176,10 +279,15 @@ def default_run_dir(root: Path | None = None) -> Path:
     return candidate
 
 
-def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=print) -> Path:
-    """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``."""
+def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=print,
+                     progress: bool = False) -> Path:
+    """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``.
+
+    ``progress`` shows papermill's progress bar (one step per cell) on stderr.
+    """
     import papermill
 
+    run_dir = Path(run_dir).absolute()
     out_notebook = run_dir / "notebooks" / f"{run.name}.ipynb"
     out_notebook.parent.mkdir(parents=True, exist_ok=True)
     values = dict(parameters)
@@ -202,7 +310,7 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
             parameters={k: v for k, v in values.items() if k in run.parameters or k == "output_dir"},
             kernel_name="python3",
             cwd=str(run.notebook.parent),
-            progress_bar=False,
+            progress_bar=progress,
             log_output=False,
         )
     except Exception as exc:  # papermill wraps the cell error
@@ -216,17 +324,21 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
     return out_notebook
 
 
-def tag_for_book(notebook_path: Path) -> None:
+def tag_for_book(notebook_path: Path, *, title: str | None = None) -> None:
     """Tidy an executed notebook for reading: the code cells before its title are collapsed.
 
     The first cell of every chapter is its ``parameters`` cell (papermill needs it first), and
     imports follow; in the book they would stand above the chapter title.  This hides them
     behind a toggle (``hide-cell``), and removes papermill's ``injected-parameters`` cell, whose
-    values (e.g. the run folder) are an artefact of the run.  Only cell tags change.
+    values (e.g. the run folder) are an artefact of the run.  With ``title`` (an extra run of
+    ``runs.toml``), the first heading of the first markdown cell becomes ``# title``, so the page
+    does not carry its base notebook's title.  Only cell tags and that heading change.
     """
     notebook = json.loads(notebook_path.read_text(encoding="utf-8"))
     for cell in notebook.get("cells", []):
         if cell.get("cell_type") == "markdown":
+            if title:
+                _retitle(cell, title)
             break
         tags = cell.setdefault("metadata", {}).setdefault("tags", [])
         wanted = "remove-cell" if "injected-parameters" in tags else "hide-cell"
@@ -235,19 +347,108 @@ def tag_for_book(notebook_path: Path) -> None:
     notebook_path.write_text(json.dumps(notebook, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
 
 
-def assemble_book(run_dir: Path, *, book_src: Path | None = None) -> Path:
+def _retitle(cell: dict, title: str) -> None:
+    source = cell.get("source", "")
+    lines = ("".join(source) if isinstance(source, list) else source).split("\n")
+    for i, line in enumerate(lines):
+        if line.startswith("# "):
+            lines[i] = f"# {title}"
+            break
+    else:
+        lines.insert(0, f"# {title}\n")
+    cell["source"] = "\n".join(lines)
+
+
+def _toc_entries(node):
+    """Yield ``(list, index, entry)`` for every entry with a ``file`` in a Jupyter Book toc."""
+    if isinstance(node, dict):
+        for key in ("parts", "chapters", "sections"):
+            children = node.get(key)
+            if isinstance(children, list):
+                for i, child in enumerate(children):
+                    if isinstance(child, dict) and "file" in child:
+                        yield children, i, child
+                    yield from _toc_entries(child)
+
+
+def generated_toc(toc: dict, runs: list[NotebookRun]) -> dict:
+    """The hand-kept ``_toc.yml`` with a page for every extra run, under its base notebook.
+
+    An extra run's page goes right after its base notebook's entry when that entry is a
+    section, or becomes a section of it when the base notebook is a chapter; its title is
+    the run's ``title`` (else its name).  An entry already listing the extra run is replaced.
+
+    Raises
+    ------
+    PipelineInputError
+        An extra run whose base notebook is not in the table of contents.
+    """
+    import copy
+
+    toc = copy.deepcopy(toc)
+    extras = [r for r in runs if r.extra]
+    names = {f"notebooks/{r.name}" for r in extras}
+    for children, _, entry in reversed(list(_toc_entries(toc))):
+        if entry["file"] in names:
+            children.remove(entry)
+    for run in extras:
+        base = f"notebooks/{run.notebook.stem}"
+        found = [(children, i, entry) for children, i, entry in _toc_entries(toc) if entry["file"] == base]
+        if not found:
+            raise PipelineInputError(f"runs.toml: run {run.name!r} is based on {run.notebook.name}, "
+                                     f"which book/_toc.yml does not list (add 'file: {base}')")
+        children, i, entry = found[0]
+        page = {"file": f"notebooks/{run.name}", "title": run.title or run.name}
+        in_chapters = any(children is node.get("chapters") for node in _toc_nodes(toc))
+        if in_chapters:
+            entry.setdefault("sections", []).append(page)
+        else:
+            position = i + 1
+            while position < len(children) and children[position]["file"] in names:
+                position += 1
+            children.insert(position, page)
+    return toc
+
+
+def _toc_nodes(node):
+    if isinstance(node, dict):
+        yield node
+        for key in ("parts", "chapters", "sections"):
+            for child in node.get(key) or []:
+                yield from _toc_nodes(child)
+
+
+def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[NotebookRun] | None = None) -> Path:
     """Copy the book sources into the run and put the executed notebooks beside them.
 
     The copies in the book get :func:`tag_for_book`; ``RUN/notebooks`` keeps papermill's output.
+    With ``runs``, the table of contents gets a page per extra run (:func:`generated_toc`) and
+    every executed notebook must be listed in it.
     """
+    import yaml
+
     book_src = Path(book_src or REPO_ROOT / "book")
     target = run_dir / "book"
     shutil.copytree(book_src, target, ignore=shutil.ignore_patterns("_build", "generated"))
     for folder in ("notebooks", "results"):
         if (run_dir / folder).exists():
             shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
+    titles = {r.name: r.title for r in runs or [] if r.extra}
     for notebook in sorted((target / "notebooks").glob("*.ipynb")):
-        tag_for_book(notebook)
+        tag_for_book(notebook, title=titles.get(notebook.stem))
+    if runs is not None and (target / "_toc.yml").exists():
+        toc = generated_toc(yaml.safe_load((target / "_toc.yml").read_text(encoding="utf-8")), runs)
+        listed = {entry["file"] for _, _, entry in _toc_entries(toc)}
+        missing = sorted(f"notebooks/{p.stem}" for p in (target / "notebooks").glob("*.ipynb")
+                         if f"notebooks/{p.stem}" not in listed)
+        if missing:
+            raise PipelineInputError(f"book/_toc.yml does not list {', '.join(missing)}: add each new "
+                                     "notebook as a chapter or section (extra runs of runs.toml are added "
+                                     "automatically)")
+        header = ("# Generated by kincal.pipeline from book/_toc.yml (hand-kept chapters and pages)\n"
+                  "# and notebooks/runs.toml (one page per extra run). Edit those, not this file.\n")
+        (target / "_toc.yml").write_text(header + yaml.safe_dump(toc, sort_keys=False, allow_unicode=True),
+                                         encoding="utf-8")
     return target
 
 
@@ -262,9 +463,54 @@ def build_book(book_dir: Path, *, log=print) -> Path:
     if proc.returncode != 0:
         tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-40:])
         raise PipelineError(f"the book build failed (log: {book_dir / 'build.log'}):\n{tail}")
-    html = book_dir / "_build" / "html"
+    html_dir = book_dir / "_build" / "html"
     log("[kincal]   book built")
-    return html
+    return html_dir
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (hex)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def is_complete_run(run_dir: Path) -> bool:
+    """A finished run that holds every planned notebook and a built book (its ``run.json`` says so)."""
+    try:
+        record = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return (isinstance(record, dict) and record.get("complete") is True
+            and (Path(run_dir) / "book" / "_build" / "html" / "index.html").is_file())
+
+
+def last_complete_run(*folders: Path) -> Path | None:
+    """The run ``latest`` points to in the first of ``folders`` where it is a complete run."""
+    for folder in folders:
+        latest = Path(folder) / "latest"
+        if latest.is_symlink() or latest.is_dir():
+            target = latest.resolve()
+            if is_complete_run(target):
+                return target
+    return None
+
+
+def _reusable(previous: Path | None, run: NotebookRun, parameters: dict) -> dict | None:
+    """The record of ``run`` in the complete run ``previous`` if it can be copied as is."""
+    if previous is None:
+        return None
+    record = json.loads((previous / "run.json").read_text(encoding="utf-8"))
+    for entry in record.get("runs", []):
+        if entry.get("name") != run.name:
+            continue
+        same_source = entry.get("notebook_sha256") == file_sha256(run.notebook)
+        same_values = entry.get("values") == _jsonable(parameters)
+        executed = (previous / "notebooks" / f"{run.name}.ipynb").is_file()
+        return entry if same_source and same_values and executed else None
+    return None
+
+
+def _jsonable(values: dict) -> dict:
+    return json.loads(json.dumps({k: v for k, v in values.items() if k not in RESERVED_PARAMETERS}, default=str))
 
 
 def reproduce(
@@ -277,15 +523,20 @@ def reproduce(
     notebooks_dir: Path | None = None,
     book_src: Path | None = None,
     log=print,
+    progress: bool = False,
+    command: list[str] | None = None,
 ) -> Path:
     """Execute the notebooks and build the book into a new run folder.
 
     Parameters
     ----------
     out : path, optional
-        Run folder; a fresh ``runs/run-<timestamp>`` by default.
+        Run folder, relative to the current folder; a fresh ``runs/run-<timestamp>`` of the
+        repository by default.
     only : list of str, optional
-        Run names to execute (default: all planned runs).
+        Run names to execute (default: all planned runs).  With ``book``, the other runs
+        are copied from the last complete run when it executed the same notebook with the
+        same parameters, and executed otherwise, so the book is always complete.
     extra_parameters : dict, optional
         ``{run name: {parameter: value}}`` overriding planned parameters.
     book : bool
@@ -294,59 +545,177 @@ def reproduce(
         Replace an existing ``out`` (only after the new run succeeded).
     notebooks_dir, book_src : path, optional
         Where the notebooks and the book sources are (default: the repository's).
+    log : callable
+        Progress messages.
+    progress : bool
+        Papermill's per-cell progress bar on stderr.
+    command : list of str, optional
+        The command line to record (default: ``sys.argv``).
 
     Returns
     -------
     pathlib.Path
-        The finished run folder.
+        The finished run folder (absolute).
+
+    Raises
+    ------
+    PipelineInputError
+        Bad parameters, ``runs.toml`` or output folder (nothing is written).
+    PipelineError
+        A notebook or the book build failed (the partial run is kept as ``RUN.failed``).
     """
-    out = Path(out) if out else default_run_dir()
-    if out.exists() and not force:
-        raise PipelineError(f"output folder {str(out)!r} exists; choose another --out or pass --force")
-    runs = planned_runs(notebooks_dir)
+    from kincal import __version__
+    from kincal.cli import CommandError
+    from kincal.cli._output import check_output_folder, staged_folder
+
+    out = Path(out).absolute() if out else default_run_dir()
+    notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks").absolute()
+    book_src = Path(book_src or REPO_ROOT / "book").absolute()
+    planned = planned_runs(notebooks_dir)
     if only:
-        unknown = sorted(set(only) - {r.name for r in runs})
+        unknown = sorted(set(only) - {r.name for r in planned})
         if unknown:
-            raise PipelineError(f"unknown run(s) {', '.join(unknown)}; planned: {', '.join(r.name for r in runs)}")
-        runs = [r for r in runs if r.name in only]
+            raise PipelineInputError(f"unknown run(s) {', '.join(unknown)}; planned: "
+                                     f"{', '.join(r.name for r in planned)}")
     extra_parameters = extra_parameters or {}
-    runs = [
-        NotebookRun(r.notebook, r.name, {**r.parameters, **extra_parameters.get(r.name, {})}) for r in runs
-    ]
-    checked = [(run, check_run(run)) for run in runs]  # every check before any execution
-    partial = out.with_name(out.name + ".partial")
-    if partial.exists():
-        shutil.rmtree(partial)
-    partial.mkdir(parents=True)
-    record = {"started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "runs": []}
+    planned = [NotebookRun(r.notebook, r.name, {**r.parameters, **extra_parameters.get(r.name, {})},
+                           title=r.title, extra=r.extra) for r in planned]
+    selected = [r for r in planned if not only or r.name in only]
+    chosen = planned if book else selected
+    checked = [(run, check_run(run)) for run in chosen]  # every check before any execution
+    inputs = [notebooks_dir, book_src] + [value for run, values in checked for name, value in values.items()
+                                          if is_path_parameter(name) and isinstance(value, str) and value]
     try:
-        for run, parameters in checked:
-            start = time.perf_counter()
-            execute_notebook(run, parameters, partial, log=log)
-            record["runs"].append(
-                {"name": run.name, "notebook": run.notebook.name, "parameters": run.parameters,
-                 "seconds": round(time.perf_counter() - start, 1)}
-            )
-        if book:
-            assemble_book(partial, book_src=book_src)
-            build_book(partial / "book", log=log)
-        (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
-    except BaseException as exc:
-        failed = out.with_name(out.name + ".failed")
-        if failed.exists():
-            shutil.rmtree(failed)
-        partial.rename(failed)
+        check_output_folder(out, force=force, inputs=inputs)
+    except CommandError as exc:
+        message = str(exc).replace("(use --force to replace it)", "; choose another --out or pass --force")
+        raise PipelineInputError(message) from None
+    previous = last_complete_run(out.parent, REPO_ROOT / "runs") if book and only else None
+    record = {
+        "kincal": __version__,
+        "command": shlex.join(command if command is not None else ["kincal", *sys.argv[1:]]),
+        "cwd": str(Path.cwd()),
+        "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "runs": [],
+    }
+    failed = out.with_name(out.name + ".failed")
+    try:
+        with staged_folder(out, force=force, inputs=inputs, keep_failed=failed) as partial:
+            for run, parameters in checked:
+                entry = {"name": run.name, "notebook": run.notebook.name, "title": run.title,
+                         "parameters": _jsonable(run.parameters), "values": _jsonable(parameters),
+                         "notebook_sha256": file_sha256(run.notebook)}
+                reused = _reusable(previous, run, parameters) if run not in selected else None
+                if reused is not None:
+                    log(f"[kincal] {run.name}: copied from {previous} (same notebook and parameters)")
+                    (partial / "notebooks").mkdir(exist_ok=True)
+                    shutil.copy2(previous / "notebooks" / f"{run.name}.ipynb", partial / "notebooks")
+                    if (previous / "results" / run.name).is_dir():
+                        shutil.copytree(previous / "results" / run.name, partial / "results" / run.name)
+                    entry.update(executed=False, copied_from=str(previous), seconds=reused.get("seconds"))
+                else:
+                    start = time.perf_counter()
+                    execute_notebook(run, parameters, partial, log=log, progress=progress)
+                    entry.update(executed=True, seconds=round(time.perf_counter() - start, 1))
+                record["runs"].append(entry)
+            if book:
+                assemble_book(partial, book_src=book_src, runs=planned)
+                build_book(partial / "book", log=log)
+            record["book"] = book
+            record["complete"] = book and len(record["runs"]) == len(planned)
+            record["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+            (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
+            write_index(partial, record, name=out.name)
+    except CommandError as exc:  # the output folder appeared while running
+        raise PipelineInputError(str(exc)) from None
+    except PipelineError as exc:
         log(f"[kincal] run failed; partial outputs kept in {failed}")
-        if isinstance(exc, PipelineError):
-            raise PipelineError(str(exc).replace(str(partial), str(failed))) from exc
-        raise
-    if out.exists():
-        shutil.rmtree(out)
-    partial.rename(out)
-    latest = out.parent / "latest"
-    if latest.is_symlink() or not latest.exists():
-        if latest.is_symlink():
-            latest.unlink()
-        os.symlink(out.name, latest)
-    log(f"[kincal] run complete: {out}" + (f"; book: {out / 'book' / '_build' / 'html' / 'index.html'}" if book else ""))
+        raise type(exc)(f"{exc} (partial outputs kept in {failed})") from exc
+    if record["complete"]:
+        _point_latest(out)
+    log(f"[kincal] run complete: {out}; open {out / 'index.html'}"
+        + (f"; book: {out / 'book' / '_build' / 'html' / 'index.html'}" if book else ""))
     return out
+
+
+def _point_latest(run_dir: Path) -> None:
+    """Point ``latest`` beside ``run_dir`` at it (never replacing a real file or folder)."""
+    latest = run_dir.parent / "latest"
+    if latest.exists() and not latest.is_symlink():
+        return
+    tmp = run_dir.parent / f".latest.{os.getpid()}"
+    tmp.unlink(missing_ok=True)
+    os.symlink(run_dir.name, tmp)
+    os.replace(tmp, latest)  # atomic: latest always points at a complete run
+
+
+_TABLES = (".csv", ".json", ".md", ".txt", ".toml")
+_FIGURES = (".png", ".svg", ".pdf")
+
+
+def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path:
+    """Write ``RUN/index.html``: the run's command line, parameters and links to its outputs.
+
+    Links are relative, so the page works wherever the run folder is moved.
+    """
+    run_dir = Path(run_dir)
+    esc = html.escape
+    name = name or run_dir.name
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>kincal run {esc(name)}</title>",
+        "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto;padding:0 1em;line-height:1.4}"
+        "code,pre{background:#f4f4f4}pre{padding:.5em;overflow-x:auto}table{border-collapse:collapse}"
+        "td,th{border:1px solid #ccc;padding:.2em .5em;text-align:left;vertical-align:top}"
+        "img{max-width:18em;border:1px solid #ddd;margin:.3em}</style></head><body>",
+        f"<h1>kincal run {esc(name)}</h1>",
+        f"<p>kincal {esc(str(record.get('kincal')))}, started {esc(str(record.get('started')))}, "
+        f"finished {esc(str(record.get('finished')))}.</p>",
+        "<h2>Command line</h2>",
+        f"<pre>cd {esc(shlex.quote(str(record.get('cwd', ''))))}\n{esc(str(record.get('command', '')))}</pre>",
+    ]
+    book_index = run_dir / "book" / "_build" / "html" / "index.html"
+    if record.get("book"):
+        parts.append('<p><a href="book/_build/html/index.html">Open the book of this run</a>'
+                     + ("" if record.get("complete") else " (incomplete)") + "</p>")
+    elif not book_index.exists():
+        parts.append("<p>No book was built for this run (re-run with <code>--book</code>).</p>")
+    parts.append('<p>Everything recorded: <a href="run.json">run.json</a>.</p>')
+    parts.append("<h2>Notebooks</h2><table><tr><th>run</th><th>notebook</th><th>set here</th>"
+                 "<th>how</th><th>seconds</th></tr>")
+    for entry in record.get("runs", []):
+        how = "executed" if entry.get("executed") else f"copied from {esc(str(entry.get('copied_from')))}"
+        parts.append(
+            f"<tr><td><a href=\"#{esc(entry['name'])}\">{esc(entry['name'])}</a></td>"
+            f"<td><a href=\"notebooks/{esc(entry['name'])}.ipynb\">{esc(entry['notebook'])}</a></td>"
+            f"<td><code>{esc(json.dumps(entry.get('parameters', {})))}</code></td><td>{how}</td>"
+            f"<td>{esc(str(entry.get('seconds')))}</td></tr>")
+    parts.append("</table>")
+    for entry in record.get("runs", []):
+        run_name = entry["name"]
+        parts.append(f"<h2 id=\"{esc(run_name)}\">{esc(entry.get('title') or run_name)}</h2>")
+        parts.append("<table><tr><th>parameter</th><th>value</th></tr>" + "".join(
+            f"<tr><td>{esc(k)}</td><td><code>{esc(json.dumps(v))}</code></td></tr>"
+            for k, v in entry.get("values", {}).items()) + "</table>")
+        results = run_dir / "results" / run_name
+        files = sorted(p for p in results.rglob("*") if p.is_file()) if results.is_dir() else []
+        tables = [p for p in files if p.suffix.lower() in _TABLES]
+        figures = [p for p in files if p.suffix.lower() in _FIGURES]
+        others = [p for p in files if p not in tables and p not in figures]
+        for label, group in (("Tables and data", tables), ("Other files", others)):
+            if group:
+                parts.append(f"<p>{label}: " + ", ".join(
+                    f"<a href=\"{esc(p.relative_to(run_dir).as_posix())}\">{esc(p.relative_to(results).as_posix())}</a>"
+                    for p in group) + "</p>")
+        if figures:
+            parts.append("<p>Figures:</p><p>" + "".join(
+                f"<a href=\"{esc(p.relative_to(run_dir).as_posix())}\">"
+                + (f"<img src=\"{esc(p.relative_to(run_dir).as_posix())}\" alt=\"{esc(p.name)}\">"
+                   if p.suffix.lower() in (".png", ".svg") else esc(p.name)) + "</a>"
+                for p in figures) + "</p>")
+        if not files:
+            parts.append("<p>No result files.</p>")
+    parts.append("</body></html>")
+    path = run_dir / "index.html"
+    path.write_text("\n".join(parts) + "\n", encoding="utf-8")
+    return path

@@ -3,13 +3,22 @@
 Each subcommand lives in its own module of this package, which defines
 ``add_parser(subparsers)`` (registering its arguments and ``func``) and the
 function that runs it.  Exit codes: 0 success, 1 a computation or output
-problem, 2 bad usage or bad input (argparse's convention).
+problem or an internal error, 2 bad usage or bad input (argparse's convention),
+130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+
+Bad input is :class:`CommandError` (raised here) or :class:`kincal.errors.InputError`
+and the library's older input-error types (:func:`kincal.errors.input_error_types`):
+one line, exit 2.  Any other exception is an internal error: one line naming its
+type, exit 1; the global ``--debug`` flag shows the traceback instead.  A closed
+pipe on stdout (``kincal ... | head``) ends the command quietly.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 
 #: Subcommand modules, in the order ``kincal --help`` lists them.
@@ -23,6 +32,7 @@ COMMANDS = [
 ]
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
+EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
 
 
 class CommandError(Exception):
@@ -43,31 +53,67 @@ def build_parser() -> argparse.ArgumentParser:
         "(companion to a memoir on the Kawasaki RS10N).",
     )
     parser.add_argument("--version", action="version", version=f"kincal {__version__}")
+    parser.add_argument("--debug", action="store_true",
+                        help="show the full traceback of an internal error (exit 1)")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"kincal.cli.{name}").add_parser(subparsers)
     return parser
 
 
+def _terminate(signum, frame):
+    from kincal.errors import Terminated
+
+    raise Terminated
+
+
 def main(argv=None) -> int:
     """Entry point of the ``kincal`` script; returns the exit code."""
+    from kincal.errors import Terminated, input_error_types
+
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
+    command = f"kincal {args.command}"
+    previous = None
+    try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    except ValueError:  # not the main thread (tests): leave SIGTERM alone
+        previous = None
     try:
         return int(args.func(args) or EXIT_OK)
     except CommandError as exc:
-        print(f"kincal {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except (ValueError, KeyError, FileNotFoundError) as exc:
+    except input_error_types() as exc:
         message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"kincal {args.command}: error: {message}", file=sys.stderr)
+        print(f"{command}: error: {message}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:
+        # The reader went away (``| head``): stop quietly; point stdout at /dev/null so the
+        # interpreter's final flush does not complain again.
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_OK
+    except Terminated:
+        print(f"{command}: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
-        print(f"kincal {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{command}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # an internal error: say so, in one line unless --debug
+        if args.debug:
+            raise
+        print(f"{command}: internal error: {type(exc).__name__}: {exc} "
+              "(a bug in kincal; rerun with --debug for the traceback)", file=sys.stderr)
+        return EXIT_FAILURE
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -2,11 +2,30 @@
 
 from __future__ import annotations
 
-import ast
 import argparse
+import ast
+import sys
 from pathlib import Path
 
-from kincal.cli import CommandError, EXIT_FAILURE
+from kincal.cli import EXIT_FAILURE, CommandError
+
+_RUN_EPILOG = """\
+paths: --out and every path parameter (a name ending in _dir, _path or _file) are taken from the
+folder you run the command in. --out may not be, contain or lie inside the repository's sources
+(notebooks/, src/, book/, data/, tests/...) or an input.
+
+the book: --book (run-notebook) and reproduce --only build a complete book: the chapters not
+executed are copied from the last complete run (runs/latest, or 'latest' beside --out) when it
+executed the same notebook source with the same parameters, and executed again otherwise.
+runs/latest is moved only to a complete run (every notebook and a built book).
+
+output: DIR/index.html (open it: command line, parameters, links to tables and figures),
+DIR/run.json, DIR/notebooks/NAME.ipynb, DIR/results/NAME/, DIR/book/_build/html/index.html.
+DIR is built in a hidden folder beside it and renamed into place when complete; a failed run is
+kept as DIR.failed. Exit codes: 0 done, 1 a notebook or the book failed, 2 bad input (unknown
+or repeated parameter, wrong type, a value the notebook's validator rejects, a refused --out),
+130 interrupted, 143 terminated.
+"""
 
 
 def add_parser(subparsers) -> None:
@@ -16,14 +35,15 @@ def add_parser(subparsers) -> None:
         description="The main job. Executes every notebook in notebooks/ (plus the extra runs of "
         "notebooks/runs.toml) with papermill into a new run folder, regenerating the memoir's "
         "tables and figures, then builds the book (Jupyter Book 1, warnings as errors) from the "
-        "executed notebooks. The run is written to DIR.partial and renamed to DIR at the end; "
-        "runs/latest points to the newest run.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        "executed notebooks.",
+        epilog=_RUN_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
     parser.add_argument("--only", metavar="NAME", action="append", help="execute only this run (repeatable)")
     parser.add_argument("--no-book", action="store_true", help="execute the notebooks but do not build the book")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
     parser.set_defaults(func=run_reproduce)
 
     single = subparsers.add_parser(
@@ -35,14 +55,16 @@ def add_parser(subparsers) -> None:
         "Values are Python literals (numbers, strings, lists); anything else is a string. "
         "Parameters are checked before anything executes. Outputs go to DIR/results/NAME, "
         "the executed notebook to DIR/notebooks/NAME.ipynb.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog=_RUN_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    single.add_argument("name", metavar="NAME", help="notebook name, with or without .ipynb (see notebooks/)")
+    single.add_argument("name", metavar="NAME", help="notebook or runs.toml run name, with or without .ipynb")
     single.add_argument("-p", "--parameter", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"),
-                        help="set a parameter (repeatable)")
+                        help="set a parameter (repeatable, each KEY once)")
     single.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
-    single.add_argument("--book", action="store_true", help="also build the book from this single run")
+    single.add_argument("--book", action="store_true", help="also build the complete book of this run")
     single.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    single.add_argument("-q", "--quiet", action="store_true", help="no progress messages or progress bar")
     single.set_defaults(func=run_single)
 
 
@@ -50,30 +72,60 @@ def parse_value(text: str):
     """A ``-p`` value: a Python literal if it parses as one, else the string itself."""
     try:
         return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
+    except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         return text
 
 
-def run_reproduce(args) -> int:
-    from kincal.pipeline import PipelineError, reproduce
+def parse_parameters(pairs) -> dict:
+    """``-p KEY VALUE`` pairs as a dict; a repeated KEY is a :class:`CommandError` (exit 2)."""
+    parameters: dict = {}
+    for key, value in pairs:
+        if key in parameters:
+            raise CommandError(f"-p {key} given twice ({parameters[key]!r} and {parse_value(value)!r}); "
+                               "give each parameter once")
+        parameters[key] = parse_value(value)
+    return parameters
+
+
+def _log(args):
+    if args.quiet:
+        return lambda *_: None
+    return lambda message: print(message, file=sys.stderr, flush=True)
+
+
+def _run(args, **kwargs) -> int:
+    from kincal.pipeline import PipelineError, PipelineInputError, reproduce
 
     try:
-        reproduce(args.out, only=args.only, book=not args.no_book, force=args.force)
+        out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet,
+                        command=["kincal", *sys.argv[1:]], **kwargs)
+    except PipelineInputError as exc:
+        raise CommandError(str(exc)) from None
     except PipelineError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
+    print(out)
     return 0
+
+
+def run_reproduce(args) -> int:
+    return _run(args, only=args.only, book=not args.no_book)
 
 
 def run_single(args) -> int:
-    from kincal.pipeline import PipelineError, planned_runs, reproduce
+    from kincal.pipeline import PipelineInputError, planned_runs
 
     name = args.name.removesuffix(".ipynb")
-    names = [r.name for r in planned_runs()]
+    try:
+        names = [r.name for r in planned_runs()]
+    except PipelineInputError as exc:
+        raise CommandError(str(exc)) from None
     if name not in names:
         raise CommandError(f"unknown notebook {args.name!r}; available: {', '.join(names)}")
-    parameters = {key: parse_value(value) for key, value in args.parameter}
-    try:
-        reproduce(args.out, only=[name], extra_parameters={name: parameters}, book=args.book, force=args.force)
-    except PipelineError as exc:
-        raise CommandError(str(exc), EXIT_FAILURE) from None
-    return 0
+    parameters = parse_parameters(args.parameter)
+    return _run(args, only=[name], extra_parameters={name: _resolve(parameters)}, book=args.book)
+
+
+def _resolve(parameters: dict) -> dict:
+    from kincal.pipeline import resolve_path_parameters
+
+    return resolve_path_parameters(parameters)
