@@ -110,14 +110,71 @@ def test_interrupted_study_resumes_to_the_same_results(tmp_path):
     pd.testing.assert_frame_equal(again, resumed, check_exact=True)  # loaded from the cache, timings included
 
 
-def test_unreadable_cache_entry_is_rerun(tmp_path):
+@pytest.mark.parametrize("content, complaint", [
+    ('{"key": "trunc', "is not valid JSON"),
+    ("[1, 2, 3]", "not an object"),
+    ('"text"', "not an object"),
+])
+def test_a_broken_cache_record_is_named(tmp_path, content, complaint):
+    from kincal.study.engine import StudyCacheError
+
     specs = tiny_specs(seeds=(0,), noises=("gaussian",))
     run_study(specs, cache_dir=tmp_path, progress_stream=False)
-    TrialCache(tmp_path).path(specs[0].key()).write_text('{"key": "trunc')
+    path = TrialCache(tmp_path).path(specs[0])
+    assert path.exists()
+    path.write_text(content)
+    with pytest.raises(StudyCacheError, match=f"{path.name}.*{complaint}.*delete it"):
+        run_study(specs, cache_dir=tmp_path, progress_stream=False)
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_hand_edited_cache_record_is_detected(tmp_path):
+    import json
+
+    from kincal.study.engine import StudyCacheError
+
+    specs = tiny_specs(seeds=(0,), noises=("gaussian",))
+    run_study(specs, cache_dir=tmp_path, progress_stream=False)
+    path = TrialCache(tmp_path).path(specs[0])
+    record = json.loads(path.read_text())
+    record["val_rms_vs_truth_mm"] = 0.001  # a better result, typed in
+    path.write_text(json.dumps(record))
+    with pytest.raises(StudyCacheError, match="modified after it was written"):
+        run_study(specs, cache_dir=tmp_path, progress_stream=False)
+
+
+def test_the_cache_is_keyed_on_the_code(tmp_path, monkeypatch):
+    import kincal.study.engine as engine
+
+    specs = tiny_specs(seeds=(0,), noises=("gaussian",))
+    run_study(specs, cache_dir=tmp_path, progress_stream=False)
+    assert all(TrialCache(tmp_path).path(s).name == f"{s.key()}-{engine._code(s)}.json" for s in specs)
     counter = Counter()
     run_study(specs, cache_dir=tmp_path, trial_function=counter, progress_stream=False)
-    assert counter.calls == [specs[0].key()]
-    assert not list(tmp_path.glob(".*.tmp"))
+    assert counter.calls == []
+    monkeypatch.setattr(engine, "_code", lambda spec: "edited-method")  # the method's code changed
+    counter = Counter()
+    run_study(specs, cache_dir=tmp_path, trial_function=counter, progress_stream=False)
+    assert sorted(counter.calls) == sorted(s.key() for s in specs)
+
+
+def test_code_fingerprint_follows_the_method_module():
+    from kincal.study.fingerprint import _closure, _PACKAGE_ROOT, code_fingerprint
+
+    lm = {p.name for p in _closure(_PACKAGE_ROOT / "calibration" / "least_squares.py")}
+    assert "least_squares.py" in lm and "kalman.py" not in lm and "base.py" in lm
+    pipeline = {p.name for p in _closure(_PACKAGE_ROOT / "calibration" / "particle.py")}
+    assert "kalman.py" in pipeline  # ekf+pf looks its EKF up by name
+    assert code_fingerprint("lm") != code_fingerprint("ekf")
+    assert code_fingerprint("lm") == code_fingerprint("lm")
+
+
+def test_cache_that_is_a_file_is_named(tmp_path):
+    from kincal.study.engine import StudyCacheError
+
+    (tmp_path / "cache").write_text("x")
+    with pytest.raises(StudyCacheError, match="cache.*is a file"):
+        TrialCache(tmp_path / "cache")
 
 
 def test_progress_lines(tmp_path):

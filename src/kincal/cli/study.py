@@ -23,11 +23,20 @@ execution:
                             back to this process, which writes the cache
 
 cache and resume: every finished trial is written at once to CACHE/<key>.json (atomically); a rerun
-with the same --cache loads the finished trials and runs only the missing ones. The key hashes the
-trial's specification, not the code: use a fresh cache after changing a method.
+with the same --cache loads the finished trials and runs only the missing ones. A record's file name
+is the trial's specification key and a fingerprint of the code it ran (the kincal version and the
+source of the method and of the study machinery): after an upgrade or an edited method its trials
+run again. A record edited by hand, or a file there that is not a trial record, is an error naming
+the file (exit 2).
 
 output: OUT/trials.csv (one row per trial), floor_ratio.csv, failures.csv, run_time.csv, poses.csv,
-claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg)
+claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg). OUT is
+built in a hidden folder beside it and renamed into place when complete; an existing OUT is
+replaced only with --force. OUT may not contain or be inside the cache or the repository's sources.
+
+exit codes: 0 done, 2 bad input (options, --out, --cache, a broken cache record), 1 an internal
+error, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM): finished trials stay in the cache, the
+worker processes are stopped, OUT is untouched.
 
 example:
   kincal study --size ci --jobs 2 --cache runs/study-cache --out runs/study-ci
@@ -54,12 +63,14 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--base-seed", type=int, default=0, metavar="S", help="first replicate (default: 0)")
     parser.add_argument("--cache", type=Path, required=True, metavar="DIR", help="per-trial cache folder")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for tables and figures")
+    parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     parser.add_argument("--progress-every", type=int, default=20, metavar="N",
                         help="a progress line on stderr every N finished trials (default: 20)")
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from kincal.cli._output import check_output_folder, staged_folder
     from kincal.study.report import run_sized_study, write_outputs
 
     if args.jobs == 0 or args.jobs < -1:
@@ -70,12 +81,16 @@ def run(args) -> int:
         raise CommandError("--seeds must be at least 1")
     if args.base_seed < 0:
         raise CommandError("--base-seed must be non-negative")
-    if args.out.exists() and not args.out.is_dir():
-        raise CommandError(f"--out {args.out} exists and is not a folder")
+    if args.progress_every < 1:
+        raise CommandError("--progress-every must be at least 1")
+    if args.cache.exists() and not args.cache.is_dir():
+        raise CommandError(f"--cache {args.cache} is a file, not a folder")
+    check_output_folder(args.out, force=args.force, inputs=[args.cache])
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=args.jobs, base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds)
-    written = write_outputs(results, args.out)
+    with staged_folder(args.out, force=args.force, inputs=[args.cache]) as tmp:
+        written = write_outputs(results, tmp)
     timing = results["timing"]
     frame = results["all"]
     failed = int((frame["status"] != "ok").sum())

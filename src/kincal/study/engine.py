@@ -23,8 +23,16 @@ order; each is written at once to ``cache_dir/<key>.json`` (written to a
 temporary file in the same folder, then renamed: a file is either complete or
 absent).  On a rerun the finished trials are loaded and only the missing ones
 run, so an interrupted study resumes without losing or repeating trials.  The
-key hashes the specification, not the code: clear the cache after changing a
-method.
+file name is the specification's key and the code fingerprint of the method
+(:func:`kincal.study.fingerprint.code_fingerprint`: the kincal version and the
+source the trial runs), so a new version or an edited method runs its trials
+again instead of reusing stale ones.  Every record carries the SHA-256 of its
+own content: a record edited by hand, or a file in the cache that is not a trial
+record, is reported (:class:`StudyCacheError`, naming the file) rather than used.
+
+Workers.  Locally, trials run in loky worker processes that watch their parent:
+if the study process dies (even SIGKILL) they exit within a second; an
+interrupted or failed study shuts them down before returning.
 
 Progress: one line on stderr every ``progress_every`` finished trials (and at
 the end) with counts, elapsed time and a naive remaining-time estimate.
@@ -41,40 +49,101 @@ import time
 from pathlib import Path
 from typing import Callable, Iterable
 
+from kincal.errors import InputError
 from kincal.study.spec import SCHEMA, TrialSpec
 from kincal.study.trial import run_trial
 
 
+class StudyCacheError(InputError):
+    """A file in the study cache is not a valid trial record (the message names it)."""
+
+
+def record_digest(record: dict) -> str:
+    """SHA-256 (hex) of a record's canonical JSON, without its ``content_sha256`` field."""
+    import hashlib
+
+    body = {k: v for k, v in record.items() if k != "content_sha256"}
+    text = json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _code(spec: TrialSpec) -> str:
+    from kincal.study.fingerprint import code_fingerprint
+
+    try:
+        return code_fingerprint(spec.method)
+    except ValueError:  # an unknown method: its trial records the error
+        return "unknown-method"
+
+
 class TrialCache:
-    """One JSON file per finished trial, keyed by :meth:`TrialSpec.key`.
+    """One JSON file per finished trial: ``<spec key>-<code fingerprint>.json``.
 
     Parameters
     ----------
     folder : str or os.PathLike
         Created if missing.
+
+    Raises
+    ------
+    StudyCacheError
+        ``folder`` exists and is not a folder.
     """
 
     def __init__(self, folder):
         self.folder = Path(folder)
+        if self.folder.exists() and not self.folder.is_dir():
+            raise StudyCacheError(f"study cache {self.folder} is a file, not a folder; give a folder to --cache")
         self.folder.mkdir(parents=True, exist_ok=True)
 
-    def path(self, key: str) -> Path:
-        return self.folder / f"{key}.json"
+    def path(self, spec_or_key, code: str | None = None) -> Path:
+        """The file of a spec (or of a key with its code fingerprint)."""
+        if isinstance(spec_or_key, TrialSpec):
+            key, code = spec_or_key.key(), _code(spec_or_key)
+        else:
+            key = spec_or_key
+        return self.folder / (f"{key}-{code}.json" if code else f"{key}.json")
 
     def load(self, spec: TrialSpec) -> dict | None:
-        """The cached record of ``spec``, or None (also for an unreadable or foreign file)."""
-        path = self.path(spec.key())
+        """The cached record of ``spec`` for the current code, or None if there is none.
+
+        Raises
+        ------
+        StudyCacheError
+            The file exists but is not a JSON object, is not the record of ``spec``, or its
+            content does not match its ``content_sha256`` (edited by hand).
+        """
+        path = self.path(spec)
         try:
-            record = json.loads(path.read_text())
-        except (OSError, ValueError):
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
             return None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise StudyCacheError(f"study cache record {path} cannot be read ({exc}); delete it to run "
+                                  "that trial again") from None
+        try:
+            record = json.loads(text)
+        except ValueError as exc:
+            raise StudyCacheError(f"study cache record {path} is not valid JSON ({exc}); delete it to run "
+                                  "that trial again") from None
+        if not isinstance(record, dict):
+            raise StudyCacheError(f"study cache record {path} is not a trial record (a JSON "
+                                  f"{type(record).__name__}, not an object); delete it to run that trial again")
         if record.get("key") != spec.key() or record.get("schema") != SCHEMA:
-            return None
+            raise StudyCacheError(f"study cache record {path} holds another trial (key {record.get('key')!r}, "
+                                  f"schema {record.get('schema')!r}); delete it to run that trial again")
+        if record.get("content_sha256") != record_digest(record):
+            raise StudyCacheError(f"study cache record {path} was modified after it was written (its content "
+                                  "no longer matches its content_sha256); delete it to run that trial again")
         return record
 
-    def store(self, record: dict) -> Path:
-        """Write ``record`` atomically as ``<key>.json``."""
-        target = self.path(record["key"])
+    def store(self, record: dict, code: str | None = None) -> Path:
+        """Write ``record`` atomically, with its ``content_sha256``, under its key and ``code``."""
+        record = dict(record)
+        if code is not None:
+            record["code"] = code
+        record["content_sha256"] = record_digest(record)
+        target = self.path(record["key"], record.get("code"))
         fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{target.stem}.", suffix=".tmp")
         try:
             with os.fdopen(fd, "w") as handle:
@@ -87,6 +156,44 @@ class TrialCache:
 
     def __len__(self) -> int:
         return sum(1 for _ in self.folder.glob("*.json"))
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Worker initializer: exit at once when the study process is gone (even after SIGKILL)."""
+    import threading
+
+    def watch():
+        while True:
+            time.sleep(0.5)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
+
+
+def _local_parallel(function, specs, n_jobs: int):
+    """Yield ``function(spec)`` for every spec, as they finish, from loky worker processes.
+
+    The workers watch this process (:func:`_watch_parent`); when the consumer stops early
+    (an exception, Ctrl-C, SIGTERM) the workers are killed before the exception goes on.
+    """
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    from joblib.externals.loky import get_reusable_executor
+
+    workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
+    executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent,
+                                     initargs=(os.getpid(),), reuse=False)
+    finished = False
+    try:
+        pending = {executor.submit(function, spec) for spec in specs}
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+        finished = True
+    finally:
+        executor.shutdown(wait=True, kill_workers=not finished)
 
 
 class Progress:
@@ -161,17 +268,33 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             records[spec.key()] = record
     progress = Progress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
     if todo:
+        codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
-        else:
+        elif _dask_backend_active():
             results = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
                 delayed(trial_function)(spec) for spec in todo)
-        for record in results:
-            if cache is not None:
-                cache.store(record)
-            records[record["key"]] = record
-            progress.update(record)
+        else:
+            results = _local_parallel(trial_function, todo, n_jobs)
+        try:
+            for record in results:
+                if cache is not None:
+                    cache.store(record, codes.get(record["key"]))
+                records[record["key"]] = record
+                progress.update(record)
+        finally:
+            close = getattr(results, "close", None)
+            if close is not None:
+                close()  # stops the workers if we leave early
     return records_to_frame([records[spec.key()] for spec in unique])
+
+
+def _dask_backend_active() -> bool:
+    """A joblib backend other than the default is active (e.g. ``parallel_backend("dask")``)."""
+    from joblib.parallel import get_active_backend
+
+    backend, _ = get_active_backend()
+    return type(backend).__name__ not in ("LokyBackend", "SequentialBackend", "MultiprocessingBackend")
 
 
 def records_to_frame(records: list[dict]):
@@ -180,7 +303,7 @@ def records_to_frame(records: list[dict]):
 
     rows = []
     for record in records:
-        row = dict(record)
+        row = {k: v for k, v in record.items() if k not in ("code", "content_sha256")}  # cache bookkeeping
         for key, value in row.items():
             if isinstance(value, list):
                 row[key] = tuple(value)

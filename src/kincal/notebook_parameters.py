@@ -1,0 +1,237 @@
+"""Parameter validators of the chapter notebooks (called by the pipeline before a notebook runs).
+
+Each notebook names its validator in its top-level metadata, ``"kincal": {"validator":
+"kincal.notebook_parameters:<function>"}``; :func:`kincal.pipeline.check_run` calls it with the
+final parameters (all of them, defaults included, except ``output_dir``), so a bad value is
+refused at once, naming the parameter, instead of failing in the kernel after minutes.
+
+Every parameter is checked, with bounds that keep memory and time finite: counts are whole
+numbers (``1.5``, ``1e400`` and ``True`` are refused) between a minimum that keeps the problem
+defined and the maximum in :data:`LIMITS`; real numbers are finite and in range; names are one of
+the accepted values; noise specs are parsed.  Validators of notebooks 02, 04 (experiments) and 06
+apply these bounds and then the notebook's own checks (:mod:`kincal.calibration.compare`,
+:mod:`kincal.experiments`, :mod:`kincal.study.report`).
+"""
+
+from __future__ import annotations
+
+import math
+
+from kincal.errors import InputError
+
+#: Upper bounds of the notebooks' counts (memory and time stay bounded: e.g. 10^5 poses of
+#: 24 parameters is a 7.2 M-entry Jacobian, about 58 MB).
+LIMITS = {
+    "poses": 100_000,        # identification / validation / candidate poses
+    "particles": 100_000,    # particles of a filter or sampler
+    "samples": 1_000_000,    # workspace samples (positions only)
+    "steps": 100_000,        # measurements of a toy problem
+    "repeats": 1_000,        # replicates, random sets, seeds
+    "scales": 200,           # points of a sweep
+    "workers": 256,          # parallel workers
+}
+
+
+def integer(name: str, value, low: int, high: int) -> int:
+    """``value`` as an int in ``[low, high]``; a named :class:`InputError` otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InputError(f"{name} must be a whole number between {low:,} and {high:,}, got {value!r}")
+    if not low <= value <= high:
+        raise InputError(f"{name} must be between {low:,} and {high:,}, got {value:,}")
+    return value
+
+
+def real(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
+    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(f"{name} must be a number, got {value!r}")
+    value = float(value)
+    below = value <= low if low_open else value < low
+    if not math.isfinite(value) or below or value > high:
+        bracket = "(" if low_open else "["
+        raise InputError(f"{name} must be a finite number in {bracket}{low:g}, {high:g}], got {value!r}")
+    return value
+
+
+def choice(name: str, value, allowed) -> str:
+    """``value`` if it is one of ``allowed``."""
+    if not isinstance(value, str) or value not in allowed:
+        raise InputError(f"{name} must be one of {', '.join(map(str, allowed))}, got {value!r}")
+    return value
+
+
+def names(name: str, value, allowed, *, minimum: int = 1) -> list:
+    """A list of distinct strings, each one of ``allowed``."""
+    if not isinstance(value, (list, tuple)) or len(value) < minimum:
+        raise InputError(f"{name} must be a list of at least {minimum} of: {', '.join(allowed)}; got {value!r}")
+    for item in value:
+        choice(f"{name} entry", item, allowed)
+    if len(set(value)) != len(value):
+        raise InputError(f"{name} has a repeated entry: {value!r}")
+    return list(value)
+
+
+def noise_spec(name: str, value) -> str:
+    """A noise spec :func:`kincal.simulation.parse_noise` accepts, with finite, bounded numbers."""
+    from kincal.simulation import parse_noise
+
+    if not isinstance(value, str) or len(value) > 200:
+        raise InputError(f"{name} must be a noise spec such as 'gaussian:0.01', got {value!r}")
+    try:
+        spec = parse_noise(value).spec
+    except (ValueError, TypeError, OverflowError) as exc:
+        raise InputError(f"{name}: {exc}") from None
+    for part in value.replace(",", ":").split(":")[1:]:
+        try:
+            number = float(part)
+        except ValueError:
+            continue
+        if not math.isfinite(number) or abs(number) > 1e4 or (number != 0 and abs(number) < 1e-12):
+            raise InputError(f"{name}: every number must be finite, between 1e-12 and 1e4 in size, got {part!r} "
+                             f"in {value!r}")
+    return spec
+
+
+def _methods() -> list[str]:
+    from kincal.calibration import available_methods
+
+    return available_methods()
+
+
+def _seed(value) -> int:
+    return integer("seed", value, 0, 2**63 - 1)
+
+
+def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_min=0.001, scale_max=3.0,
+                 n_scales=15, angle_sigma_rad=0.001, length_sigma_mm=0.1, noise_sigma_mm=0.01) -> None:
+    """Validator of ``notebooks/01_dh_modelling``."""
+    _seed(seed)
+    integer("n_workspace_samples", n_workspace_samples, 1, LIMITS["samples"])
+    if not isinstance(pose_deg, (list, tuple)) or len(pose_deg) != 6:
+        raise InputError(f"pose_deg must be a list of 6 joint angles in degrees, got {pose_deg!r}")
+    for i, angle in enumerate(pose_deg, start=1):
+        real(f"pose_deg[{i}]", angle, -720.0, 720.0)
+    low = real("scale_min", scale_min, 0.0, 1e3, low_open=True)
+    high = real("scale_max", scale_max, 0.0, 1e3, low_open=True)
+    if not low < high:
+        raise InputError(f"scale_min must be below scale_max, got {low!r} and {high!r}")
+    integer("n_scales", n_scales, 2, LIMITS["scales"])
+    real("angle_sigma_rad", angle_sigma_rad, 0.0, 1.0)
+    real("length_sigma_mm", length_sigma_mm, 0.0, 1e3)
+    real("noise_sigma_mm", noise_sigma_mm, 0.0, 1e3)
+
+
+def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
+    """Validator of ``notebooks/02_kalman_filters``."""
+    from kincal.calibration.compare import validate_notebook_parameters
+
+    _seed(seed)
+    integer("n_identification", n_identification, 8, LIMITS["poses"])
+    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    real("noise_sigma", noise_sigma, 0.0, 1e3, low_open=True)
+    names("methods", methods, _methods())
+    validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
+                                 noise_sigma=noise_sigma, methods=methods)
+
+
+def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
+                     noise="gaussian:0.01", smc_ekf_method="ekf", toy_steps=200) -> None:
+    """Validator of ``notebooks/03_particle_filters``."""
+    from kincal.simulation.truth import TRUTH_PRESETS
+
+    _seed(seed)
+    integer("n_particles", n_particles, 10, LIMITS["particles"])
+    integer("n_particles_smc", n_particles_smc, 10, LIMITS["particles"])
+    integer("n_identification", n_identification, 8, 10_000)
+    choice("truth", truth, TRUTH_PRESETS)
+    noise_spec("noise", noise)
+    choice("smc_ekf_method", smc_ekf_method, ("ekf", "ekf-memoir"))
+    integer("toy_steps", toy_steps, 1, LIMITS["steps"])
+
+
+def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise="gaussian:0.01",
+                   coverage="large") -> None:
+    """Validator of ``notebooks/04_rs10n_campaign``."""
+    _seed(seed)
+    integer("n_identification", n_identification, 8, LIMITS["poses"])
+    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    noise_spec("noise", noise)
+    choice("coverage", coverage, ("small", "large", "full"))
+
+
+def rs10n_experiments(**parameters) -> None:
+    """Validator of ``notebooks/04_rs10n_experiments`` (bounds, then :func:`kincal.experiments.check_parameters`)."""
+    from kincal.experiments import check_parameters
+
+    if "seed" in parameters:
+        _seed(parameters["seed"])
+    for name, low in (("n_identification", 8), ("n_validation", 1)):
+        if name in parameters:
+            integer(name, parameters[name], low, LIMITS["poses"])
+    for name in ("n_particles", "smc_particles"):
+        if name in parameters:
+            integer(name, parameters[name], 10, LIMITS["particles"])
+    for name in ("ekf_p0", "ekf_q", "ekf_r"):
+        if name in parameters:
+            real(name, parameters[name], 0.0, 1e6, low_open=name != "ekf_q")
+    if "noise" in parameters:
+        noise_spec("noise", parameters["noise"])
+    if "smr_offset_mm" in parameters:
+        offset = parameters["smr_offset_mm"]
+        if not isinstance(offset, (list, tuple)) or len(offset) != 3:
+            raise InputError(f"smr_offset_mm must be a list of 3 numbers [mm], got {offset!r}")
+        for i, value in enumerate(offset):
+            real(f"smr_offset_mm[{i}]", value, -1e4, 1e4)
+    if "methods" in parameters:
+        names("methods", parameters["methods"], _methods(), minimum=0)
+    check_parameters(**parameters)
+
+
+def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
+                    index="O1", selection_method="exchange", n_compare=24, n_random_sets=30,
+                    estimators=("lm",), methods=("lm",), noise_std=0.01) -> None:
+    """Validator of ``notebooks/05_identifiability``."""
+    from kincal.observability import CRITERIA
+
+    _seed(seed)
+    candidates = integer("n_candidates", n_candidates, 24, LIMITS["poses"])
+    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    if not isinstance(pose_counts, (list, tuple)) or not pose_counts or len(pose_counts) > LIMITS["scales"]:
+        raise InputError(f"pose_counts must be a non-empty list of at most {LIMITS['scales']} pose counts, "
+                         f"got {pose_counts!r}")
+    for i, count in enumerate(pose_counts):
+        integer(f"pose_counts[{i}]", count, 1, candidates)
+    integer("n_repeats", n_repeats, 1, LIMITS["repeats"])
+    choice("index", index, tuple(CRITERIA))
+    choice("selection_method", selection_method, ("greedy", "exchange"))
+    integer("n_compare", n_compare, 1, candidates)
+    integer("n_random_sets", n_random_sets, 1, LIMITS["repeats"])
+    names("estimators", estimators, _methods())
+    names("methods", methods, _methods())
+    real("noise_std", noise_std, 0.0, 1e3, low_open=True)
+
+
+def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None:
+    """Validator of ``notebooks/06_monte_carlo`` (bounds, then :func:`kincal.study.report.validate_notebook_parameters`)."""
+    from kincal.study.report import validate_notebook_parameters
+
+    if seeds is not None:
+        integer("seeds", seeds, 1, LIMITS["repeats"])
+    _seed(seed)
+    if n_jobs != -1:
+        integer("n_jobs", n_jobs, 1, LIMITS["workers"])
+    if cache_dir is not None and (not isinstance(cache_dir, str) or not cache_dir):
+        raise InputError(f"cache_dir must be None or a folder path, got {cache_dir!r}")
+    validate_notebook_parameters(size=size, seeds=seeds, seed=seed, n_jobs=n_jobs, cache_dir=cache_dir)
+
+
+#: Notebook stem -> validator (``module:function``), as written in each notebook's metadata.
+VALIDATORS = {
+    "01_dh_modelling": "kincal.notebook_parameters:dh_modelling",
+    "02_kalman_filters": "kincal.notebook_parameters:kalman_filters",
+    "03_particle_filters": "kincal.notebook_parameters:particle_filters",
+    "04_rs10n_campaign": "kincal.notebook_parameters:rs10n_campaign",
+    "04_rs10n_experiments": "kincal.notebook_parameters:rs10n_experiments",
+    "05_identifiability": "kincal.notebook_parameters:identifiability",
+    "06_monte_carlo": "kincal.notebook_parameters:monte_carlo",
+}
