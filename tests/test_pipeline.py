@@ -69,8 +69,10 @@ def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
     assert any(c.get("metadata", {}).get("tags") == ["injected-parameters"] for c in executed["cells"])
     record = json.loads((out / "run.json").read_text())
     assert [r["name"] for r in record["runs"]] == ["01_tiny", "01_tiny_big"]
-    assert (tmp_path / "runs" / "latest").resolve() == out.resolve()
-    with pytest.raises(PipelineError, match="exists; choose another --out or pass --force"):
+    assert record["complete"] is False  # no book
+    assert not (tmp_path / "runs" / "latest").exists()  # latest only points at complete runs
+    assert (out / "index.html").is_file()
+    with pytest.raises(PipelineError, match="already exists; choose another --out or pass --force"):
         reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
 
 
@@ -104,3 +106,139 @@ def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_pat
     tag_for_book(path)
     tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
     assert tags == [["parameters", "hide-cell"], ["injected-parameters", "remove-cell"], ["hide-cell"], [], []]
+
+
+def _fake_build(book_dir, *, log=print):
+    """Stand-in for the Jupyter Book build: records the toc it was given."""
+    html = book_dir / "_build" / "html"
+    html.mkdir(parents=True)
+    (html / "index.html").write_text((book_dir / "_toc.yml").read_text())
+    return html
+
+
+@pytest.fixture
+def book_src(tmp_path):
+    book = tmp_path / "book"
+    book.mkdir()
+    (book / "_config.yml").write_text("title: tiny\nexecute:\n  execute_notebooks: 'off'\n")
+    (book / "intro.md").write_text("# Tiny\n\nA tiny book.\n")
+    (book / "_toc.yml").write_text("format: jb-book\nroot: intro\nchapters:\n  - file: notebooks/01_tiny\n")
+    return book
+
+
+def test_relative_out_and_path_parameters_resolve_from_the_current_folder(notebooks, tmp_path, monkeypatch):
+    from kincal.pipeline import resolve_path_parameters
+
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    out = reproduce("runs/rel", notebooks_dir=notebooks, only=["01_tiny"], book=False, log=lambda *_: None)
+    assert out == elsewhere / "runs" / "rel"
+    assert json.loads((elsewhere / "runs" / "rel" / "results" / "01_tiny" / "out.json").read_text()) == [1, 3, "a"]
+    assert not (notebooks / "runs").exists() and not list(notebooks.glob("*.partial*"))
+    assert resolve_path_parameters({"cache_dir": "c", "seed": "s", "x_path": "/abs"}) == {
+        "cache_dir": str(elsewhere / "c"), "seed": "s", "x_path": "/abs"}
+
+
+def test_output_dir_cannot_be_set_by_the_user(notebooks):
+    nb = notebooks / "01_tiny.ipynb"
+    with pytest.raises(PipelineError, match="output_dir is set by kincal.*--out"):
+        check_run(NotebookRun(nb, "x", {"output_dir": "/x"}))
+
+
+def test_float_for_an_int_parameter_is_refused(notebooks):
+    nb = notebooks / "01_tiny.ipynb"
+    for value in (3.0, 1e400, True):
+        with pytest.raises(PipelineError, match="'count' expects int"):
+            check_run(NotebookRun(nb, "x", {"count": value}))
+
+
+def test_extra_runs_become_pages_under_their_base_notebook(tmp_path):
+    from kincal.pipeline import generated_toc
+
+    toc = {"format": "jb-book", "root": "intro", "parts": [
+        {"caption": "A", "chapters": [
+            {"file": "notebooks/01_a"},
+            {"file": "page", "sections": [{"file": "notebooks/04_b"}, {"file": "notebooks/04_c"}]}]}]}
+    runs = [NotebookRun(tmp_path / "01_a.ipynb", "01_a"), NotebookRun(tmp_path / "04_b.ipynb", "04_b"),
+            NotebookRun(tmp_path / "04_b.ipynb", "04_b_t", title="B under t", extra=True),
+            NotebookRun(tmp_path / "04_b.ipynb", "04_b_l", extra=True),
+            NotebookRun(tmp_path / "01_a.ipynb", "01_a_x", title="A again", extra=True)]
+    new = generated_toc(toc, runs)
+    chapters = new["parts"][0]["chapters"]
+    assert chapters[0] == {"file": "notebooks/01_a", "sections": [{"file": "notebooks/01_a_x", "title": "A again"}]}
+    assert chapters[1]["sections"] == [{"file": "notebooks/04_b"}, {"file": "notebooks/04_b_t", "title": "B under t"},
+                                       {"file": "notebooks/04_b_l", "title": "04_b_l"}, {"file": "notebooks/04_c"}]
+    assert toc["parts"][0]["chapters"][0] == {"file": "notebooks/01_a"}  # the hand-kept toc is not modified
+    assert generated_toc(new, runs) == new  # a toc already listing them: replaced, not repeated
+    with pytest.raises(PipelineError, match="based on 09_z.ipynb.*does not list"):
+        generated_toc(toc, [NotebookRun(tmp_path / "09_z.ipynb", "z", extra=True)])
+
+
+def test_runs_toml_titles_and_errors(notebooks):
+    (notebooks / "runs.toml").write_text('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "big"\ntitle = "Big"\n')
+    assert planned_runs(notebooks)[1].title == "Big" and planned_runs(notebooks)[1].extra
+    for text, message in (('[[run]]\nnotebook = "nope.ipynb"\nname = "n"\n', "does not exist"),
+                          ('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "n"\ncolour = 1\n', "unknown key"),
+                          ('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "n"\nparameters = 3\n', "must be a table"),
+                          ("[[run]\n", "not valid TOML")):
+        (notebooks / "runs.toml").write_text(text)
+        with pytest.raises(PipelineError, match=message):
+            planned_runs(notebooks)
+
+
+def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_run(
+        notebooks, book_src, tmp_path, monkeypatch):
+    import kincal.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "build_book", _fake_build)
+    runs = tmp_path / "runs"
+    quiet = dict(notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
+    full = reproduce(runs / "full", **quiet)
+    assert (runs / "latest").resolve() == full
+    toc = (full / "book" / "_build" / "html" / "index.html").read_text()
+    assert "notebooks/01_tiny_big" in toc  # the extra run got its page
+    # A single re-run without a book: results, but latest stays on the complete run.
+    alone = reproduce(runs / "alone", only=["01_tiny"], extra_parameters={"01_tiny": {"seed": 7}}, book=False, **quiet)
+    assert json.loads((alone / "run.json").read_text())["complete"] is False
+    assert (runs / "latest").resolve() == full
+    # With the book: the other run is copied (same source and parameters), the book is complete.
+    single = reproduce(runs / "single", only=["01_tiny"], extra_parameters={"01_tiny": {"seed": 7}}, **quiet)
+    record = json.loads((single / "run.json").read_text())
+    how = {r["name"]: (r["executed"], r.get("copied_from")) for r in record["runs"]}
+    assert how == {"01_tiny": (True, None), "01_tiny_big": (False, str(full))}
+    assert json.loads((single / "results" / "01_tiny" / "out.json").read_text()) == [7, 3, "a"]
+    assert json.loads((single / "results" / "01_tiny_big" / "out.json").read_text()) == [1, 30, "a"]
+    assert record["complete"] is True and (runs / "latest").resolve() == single
+    index = (single / "index.html").read_text()
+    assert "results/01_tiny/out.json" in index and "&quot;seed&quot;: 7" in index and "copied from" in index
+    # An edited notebook is not copied: it is executed again.
+    nb = json.loads((notebooks / "01_tiny.ipynb").read_text())
+    nb["cells"][1]["source"] += "\n# edited"
+    (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
+    again = reproduce(runs / "again", only=["01_tiny_big"], **quiet)
+    how = {r["name"]: r["executed"] for r in json.loads((again / "run.json").read_text())["runs"]}
+    assert how == {"01_tiny": True, "01_tiny_big": True}
+
+
+def test_output_inside_the_inputs_or_sources_is_refused(notebooks, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    from kincal.pipeline import REPO_ROOT
+
+    for out in (notebooks, notebooks / "runs", REPO_ROOT / "notebooks", REPO_ROOT / "src" / "x", REPO_ROOT):
+        with pytest.raises(PipelineError, match="contains|inside"):
+            reproduce(out, notebooks_dir=notebooks, force=True, book=False, log=lambda *_: None)
+    assert sorted(p.name for p in notebooks.iterdir()) == ["01_tiny.ipynb", "runs.toml"]
+
+
+def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path):
+    nb = json.loads((notebooks / "01_tiny.ipynb").read_text())
+    nb["cells"].insert(1, {"cell_type": "markdown", "id": "title", "metadata": {}, "source": "# Tiny chapter"})
+    (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
+    (notebooks / "runs.toml").write_text('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "01_tiny_big"\n'
+                                         'title = "The big one"\nparameters = { count = 30 }\n')
+    out = reproduce(tmp_path / "runs" / "book", notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
+    html = out / "book" / "_build" / "html"
+    assert (html / "notebooks" / "01_tiny_big.html").is_file()
+    assert "01_tiny_big" in (html / "notebooks" / "01_tiny.html").read_text()  # in the navigation
+    assert "<h1>The big one" in (html / "notebooks" / "01_tiny_big.html").read_text()  # its own title

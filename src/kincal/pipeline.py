@@ -588,7 +588,7 @@ def reproduce(
     try:
         check_output_folder(out, force=force, inputs=inputs)
     except CommandError as exc:
-        message = str(exc).replace("(use --force to replace it)", "; choose another --out or pass --force")
+        message = str(exc).replace(" (use --force to replace it)", "; choose another --out or pass --force")
         raise PipelineInputError(message) from None
     previous = last_complete_run(out.parent, REPO_ROOT / "runs") if book and only else None
     record = {
