@@ -202,6 +202,8 @@ def _run(args) -> int:
                             rng=np.random.default_rng(args.seed), progress=progress, **options)
     except (CalibrationFailure, np.linalg.LinAlgError, ArithmeticError) as exc:
         raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
+    except (ValueError, KeyError) as exc:  # kincal.calibration rejects bad options, masks and data so: bad input
+        raise CommandError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate)}
     try:
