@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import errno
 import json
 import textwrap
 from pathlib import Path
 
-from kincal.cli import CommandError, EXIT_FAILURE
+from kincal.cli import EXIT_FAILURE, EXIT_USAGE, CommandError
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -173,10 +174,10 @@ def run(args) -> int:
     try:
         write_campaign(args.out, identification, validation, settings, force=args.force,
                        angle_unit=args.angle_unit, inputs=inputs)
-    except PermissionError as exc:
-        raise CommandError(f"cannot write the output folder {args.out}: {exc.strerror} ({exc.filename})") from None
-    except OSError as exc:
-        raise CommandError(f"cannot write the output folder {args.out}: {exc}", EXIT_FAILURE) from None
+    except OSError as exc:  # where the user asked to write is not writable: bad input; anything else: exit 1
+        bad_place = isinstance(exc, (PermissionError, NotADirectoryError, FileExistsError)) or exc.errno == errno.EROFS
+        raise CommandError(f"cannot write the output folder {args.out}: {exc.strerror or exc} ({exc.filename})",
+                           EXIT_USAGE if bad_place else EXIT_FAILURE) from None
     print(f"wrote {args.out}: {len(identification)} identification + {len(validation)} validation "
           f"configurations, truth {args.truth}, noise {noise.spec}, seed {args.seed}")
     return 0
