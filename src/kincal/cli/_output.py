@@ -16,7 +16,7 @@ Every command that writes a folder (``calibrate``, ``simulate``, ``study``,
   is untouched.
 - :func:`replace_folder` is the replacement itself: the old target is moved aside to a
   hidden ``.NAME.old.*`` folder, the new one renamed in, the old one deleted.  SIGINT and
-  SIGTERM are blocked between the two renames, and if the second rename fails the old
+  SIGTERM are held back between the two renames, and if the second rename fails the old
   target is moved back, so the previous result is never lost.  A process killed outright
   (SIGKILL) between the renames leaves the previous result in ``.NAME.old.*``: the next
   command writing to the same target puts it back (:func:`recover_folder`).
@@ -32,6 +32,7 @@ import os
 import shutil
 import signal
 import tempfile
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -181,22 +182,34 @@ def replace_folder(new: Path, out: Path) -> None:
         return
     old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old."))
     (old / _PID_FILE).write_text(f"{os.getpid()}\n")
-    held = {signal.SIGINT, signal.SIGTERM}
-    try:
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, ValueError, OSError):  # pragma: no cover - not POSIX
-        blocked = None
+    pending: list[int] = []
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        # Python runs signal handlers in the main thread, whichever thread the OS signal hit:
+        # swapping the handlers holds SIGINT/SIGTERM back for the two renames.
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda number, frame: pending.append(number))
+    replaced = False
     try:
         _rename(out, old / out.name)
         try:
             _rename(new, out)
+            replaced = True
         except BaseException:
             if not out.exists():
                 _rename(old / out.name, out)
             raise
+    except BaseException:
+        if not (old / out.name).exists():  # the previous result is back in place (or never moved)
+            shutil.rmtree(old, ignore_errors=True)
+        raise
     finally:
-        if blocked is not None:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)  # a held signal is delivered here
+        for signum, handler in previous.items():
+            signal.signal(signum, handler if handler is not None else signal.SIG_DFL)
+        if pending:
+            if replaced:
+                shutil.rmtree(old, ignore_errors=True)
+            signal.raise_signal(pending[0])  # delivered now, to the restored handler
     shutil.rmtree(old, ignore_errors=True)
 
 
