@@ -61,6 +61,7 @@ import subprocess
 import sys
 import time
 import tomllib
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -279,11 +280,31 @@ def default_run_dir(root: Path | None = None) -> Path:
     return candidate
 
 
+@contextmanager
+def _silenced_stderr(silence: bool):
+    """Send this process's stderr (fd 2, which the kernel inherits) to /dev/null while active."""
+    if not silence:
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 2)
+    try:
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=print,
-                     progress: bool = False) -> Path:
+                     progress: bool = False, quiet: bool = False) -> Path:
     """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``.
 
-    ``progress`` shows papermill's progress bar (one step per cell) on stderr.
+    ``progress`` shows papermill's progress bar (one step per cell) on stderr; ``quiet``
+    silences the kernel's own messages too (a failing cell is still reported, by the
+    exception).
     """
     import papermill
 
@@ -304,15 +325,16 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
     entries += [str(Path(p).resolve()) for p in (previous or "").split(os.pathsep) if p]
     os.environ["PYTHONPATH"] = os.pathsep.join(entries)
     try:
-        papermill.execute_notebook(
-            str(run.notebook),
-            str(out_notebook),
-            parameters={k: v for k, v in values.items() if k in run.parameters or k == "output_dir"},
-            kernel_name="python3",
-            cwd=str(run.notebook.parent),
-            progress_bar=progress,
-            log_output=False,
-        )
+        with _silenced_stderr(quiet):
+            papermill.execute_notebook(
+                str(run.notebook),
+                str(out_notebook),
+                parameters={k: v for k, v in values.items() if k in run.parameters or k == "output_dir"},
+                kernel_name="python3",
+                cwd=str(run.notebook.parent),
+                progress_bar=progress,
+                log_output=False,
+            )
     except Exception as exc:  # papermill wraps the cell error
         raise PipelineError(f"notebook {run.notebook.name} (run {run.name}) failed: {exc}") from exc
     finally:
@@ -524,6 +546,7 @@ def reproduce(
     book_src: Path | None = None,
     log=print,
     progress: bool = False,
+    quiet: bool = False,
     command: list[str] | None = None,
 ) -> Path:
     """Execute the notebooks and build the book into a new run folder.
@@ -549,6 +572,8 @@ def reproduce(
         Progress messages.
     progress : bool
         Papermill's per-cell progress bar on stderr.
+    quiet : bool
+        Silence the kernels' messages on stderr as well.
     command : list of str, optional
         The command line to record (default: ``sys.argv``).
 
@@ -615,7 +640,7 @@ def reproduce(
                     entry.update(executed=False, copied_from=str(previous), seconds=reused.get("seconds"))
                 else:
                     start = time.perf_counter()
-                    execute_notebook(run, parameters, partial, log=log, progress=progress)
+                    execute_notebook(run, parameters, partial, log=log, progress=progress, quiet=quiet)
                     entry.update(executed=True, seconds=round(time.perf_counter() - start, 1))
                 record["runs"].append(entry)
             if book:

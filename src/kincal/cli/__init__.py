@@ -96,7 +96,7 @@ def main(argv=None) -> int:
         # interpreter's final flush does not complain again.
         try:
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except (OSError, ValueError):
+        except (OSError, ValueError, AttributeError):
             pass
         return EXIT_OK
     except Terminated:

@@ -97,7 +97,7 @@ def _run(args, **kwargs) -> int:
     from kincal.pipeline import PipelineError, PipelineInputError, reproduce
 
     try:
-        out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet,
+        out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet, quiet=args.quiet,
                         command=["kincal", *sys.argv[1:]], **kwargs)
     except PipelineInputError as exc:
         raise CommandError(str(exc)) from None
