@@ -24,7 +24,7 @@ def documented_command() -> list[str]:
 def test_canonical_campaign_regenerates_byte_identically(tmp_path):
     args = documented_command()
     out = args.index("--out")
-    assert args[out + 1] == "data/campaigns/rs10n-memoir"
+    assert args[out + 1] == "runs/rs10n-memoir"  # then copied into data/ (kincal never writes there)
     args[out + 1] = str(tmp_path / "regen")
     assert main(args) == 0
     committed = sorted(p.name for p in CANONICAL.iterdir())

@@ -56,3 +56,40 @@ def test_output_folder_checks(tmp_path):
     with pytest.raises(CommandError, match="contains the input"):
         check_output_folder(tmp_path, force=True, inputs=[inputs / "data.csv"])
     assert check_output_folder(tmp_path / "new", force=False, inputs=[inputs / "data.csv"]) == tmp_path / "new"
+
+
+def test_output_policy_refuses_sources_cwd_and_input_folders(tmp_path, monkeypatch):
+    from kincal.cli._output import protected_paths, repository_root
+
+    root = repository_root()
+    assert root is not None and (root / "src" / "kincal").is_dir()
+    monkeypatch.chdir(tmp_path)
+    for out in (root, root / "notebooks", root / "data" / "new", root / "src" / "kincal", root.parent):
+        with pytest.raises(CommandError, match="kincal sources"):
+            check_output_folder(out, force=True)
+    assert check_output_folder(root / "runs" / "x", force=False) == root / "runs" / "x"
+    for out in (".", tmp_path, tmp_path.parent):
+        with pytest.raises(CommandError, match="current folder"):
+            check_output_folder(out, force=True)
+    inputs = tmp_path / "inputs"
+    inputs.mkdir()
+    with pytest.raises(CommandError, match="inside the input folder"):
+        check_output_folder(inputs / "out", force=False, inputs=[inputs])
+    link = tmp_path / "link"
+    link.symlink_to(inputs)
+    with pytest.raises(CommandError, match="contains the input"):
+        check_output_folder(link, force=True, inputs=[inputs / "x.csv"])
+    assert all(p.is_absolute() for p in protected_paths())
+
+
+def test_a_previous_result_left_by_a_killed_replacement_is_restored(tmp_path):
+    out = tmp_path / "result"
+    old = tmp_path / ".result.old.abc"
+    (old / "result").mkdir(parents=True)
+    (old / "result" / "a.txt").write_text("previous")
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    (old / ".kincal-pid").write_text(dead.stdout)
+    with pytest.raises(CommandError, match="already exists"):  # restored, then protected as any result
+        with staged_folder(out, force=False):
+            pass
+    assert (out / "a.txt").read_text() == "previous" and sorted(p.name for p in tmp_path.iterdir()) == ["result"]
