@@ -193,6 +193,7 @@ def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_r
 
     monkeypatch.setattr(pipeline, "build_book", _fake_build)
     runs = tmp_path / "runs"
+    monkeypatch.setattr(pipeline, "RUNS_ROOT", runs)
     quiet = dict(notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
     full = reproduce(runs / "full", **quiet)
     assert (runs / "latest").resolve() == full

@@ -34,11 +34,12 @@ pages) plus, generated when the book is assembled, one page per extra run of
 
 A run that executes only some notebooks (``kincal run-notebook NAME --book``,
 ``kincal reproduce --only NAME``) still builds a complete book: the other
-chapters are copied from the last complete run (``runs/latest``, or the
-``latest`` beside the new run) when that run executed the same notebook source
-with the same parameters, and executed again otherwise; ``run.json`` and
-``index.html`` say which.  ``latest`` (a symbolic link beside the run) is moved
-only to a run that is complete: every planned notebook and a built book.
+chapters are copied from the last complete run (the ``latest`` beside the new
+run, else ``runs/latest``) when that run executed the same notebook source with
+the same parameters, and executed again otherwise; ``run.json`` and
+``index.html`` say which.  ``runs/latest`` (a symbolic link) is moved only to a
+run that is complete: every planned notebook and a built book.  Runs written
+outside ``runs/`` move a ``latest`` link only where one already exists.
 
 A run never overwrites another, and no run writes into the repository's
 sources or its own inputs (:mod:`kincal.cli._output`): it is built in a hidden
@@ -69,6 +70,9 @@ from kincal.errors import InputError
 
 #: The repository root (``src/kincal/pipeline.py`` -> root).
 REPO_ROOT = Path(__file__).resolve().parents[2]
+
+#: Where runs go by default; its ``latest`` link points at the newest complete run.
+RUNS_ROOT = REPO_ROOT / "runs"
 
 #: Parameter names ending so are paths, resolved against the current folder.
 PATH_SUFFIXES = ("_dir", "_path", "_file")
@@ -270,7 +274,7 @@ def planned_runs(notebooks_dir: Path | None = None) -> list[NotebookRun]:
 
 def default_run_dir(root: Path | None = None) -> Path:
     """A fresh folder name under ``runs/``: ``runs/run-YYYYmmdd-HHMMSS``."""
-    root = Path(root or REPO_ROOT / "runs")
+    root = Path(root or RUNS_ROOT)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
     candidate = root / f"run-{stamp}"
     k = 1
@@ -615,7 +619,7 @@ def reproduce(
     except CommandError as exc:
         message = str(exc).replace(" (use --force to replace it)", "; choose another --out or pass --force")
         raise PipelineInputError(message) from None
-    previous = last_complete_run(out.parent, REPO_ROOT / "runs") if book and only else None
+    previous = last_complete_run(out.parent, RUNS_ROOT) if book and only else None
     record = {
         "kincal": __version__,
         "command": shlex.join(command if command is not None else ["kincal", *sys.argv[1:]]),
@@ -664,9 +668,14 @@ def reproduce(
 
 
 def _point_latest(run_dir: Path) -> None:
-    """Point ``latest`` beside ``run_dir`` at it (never replacing a real file or folder)."""
+    """Point ``latest`` beside ``run_dir`` at it.
+
+    Only in the default runs folder (:data:`RUNS_ROOT`) or in a folder that already has a
+    ``latest`` link: a run written elsewhere leaves no link behind; a real file or folder
+    named ``latest`` is never replaced.
+    """
     latest = run_dir.parent / "latest"
-    if latest.exists() and not latest.is_symlink():
+    if not latest.is_symlink() and (latest.exists() or run_dir.parent.resolve() != Path(RUNS_ROOT).resolve()):
         return
     tmp = run_dir.parent / f".latest.{os.getpid()}"
     tmp.unlink(missing_ok=True)
