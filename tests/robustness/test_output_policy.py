@@ -115,3 +115,17 @@ def test_relative_paths_resolve_from_where_the_command_runs(tmp_path):
     assert sorted(listing(tmp_path / "camp")) == ["campaign.json", "identification.csv", "identification.meta.json",
                                                   "validation.csv", "validation.meta.json"]
     assert listing(tmp_path) == ["camp"]
+
+
+def test_every_command_with_an_output_folder_uses_the_policy():
+    """A command added later with ``--out`` must write through kincal.cli._output too."""
+    import kincal.cli
+
+    for name in kincal.cli.COMMANDS:
+        path = REPO / "src" / "kincal" / "cli" / f"{name}.py"
+        text = path.read_text()
+        if '"--out"' not in text:
+            continue
+        if name == "reproduce":
+            text = (REPO / "src" / "kincal" / "pipeline.py").read_text()
+        assert "staged_folder(" in text and "inputs=" in text.split("staged_folder(", 1)[1].split(")")[0], name

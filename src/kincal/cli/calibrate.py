@@ -207,7 +207,7 @@ def _run(args) -> int:
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate)}
     try:
-        with staged_folder(args.out, force=args.force) as tmp:
+        with staged_folder(args.out, force=args.force, inputs=_input_files(args)) as tmp:
             write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures,
                                      progress=progress)
     except OSError as exc:
