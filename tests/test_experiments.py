@@ -246,7 +246,8 @@ def test_run_experiment_rejects_unknown_parameters_before_computing():
 
 def test_notebook_declares_the_parameters_and_the_validator():
     nb = json.loads(NOTEBOOK.read_text(encoding="utf-8"))
-    assert nb["metadata"]["kincal"] == {"validator": "kincal.experiments:check_parameters"}
+    # the bounds of kincal.notebook_parameters, then check_parameters
+    assert nb["metadata"]["kincal"] == {"validator": "kincal.notebook_parameters:rs10n_experiments"}
     first = nb["cells"][0]
     assert "parameters" in first["metadata"].get("tags", [])
     tree = ast.parse("".join(first["source"]))

@@ -9,7 +9,7 @@ Every parameter is checked, with bounds that keep memory and time finite: counts
 numbers (``1.5``, ``1e400`` and ``True`` are refused) between a minimum that keeps the problem
 defined and the maximum in :data:`LIMITS`; real numbers are finite and in range; names are one of
 the accepted values; noise specs are parsed.  Validators of notebooks 02, 04 (experiments) and 06
-apply these bounds and then the notebook's own checks (:mod:`kincal.calibration.compare`,
+apply these bounds and the notebook's own checks (:mod:`kincal.calibration.compare`,
 :mod:`kincal.experiments`, :mod:`kincal.study.report`).
 """
 
@@ -129,9 +129,9 @@ def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0
     integer("n_identification", n_identification, 8, LIMITS["poses"])
     integer("n_validation", n_validation, 1, LIMITS["poses"])
     real("noise_sigma", noise_sigma, 0.0, 1e3, low_open=True)
-    names("methods", methods, _methods())
     validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
                                  noise_sigma=noise_sigma, methods=methods)
+    names("methods", methods, _methods())
 
 
 def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
@@ -160,9 +160,10 @@ def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise=
 
 
 def rs10n_experiments(**parameters) -> None:
-    """Validator of ``notebooks/04_rs10n_experiments`` (bounds, then :func:`kincal.experiments.check_parameters`)."""
+    """Validator of ``notebooks/04_rs10n_experiments`` (:func:`kincal.experiments.check_parameters`, then bounds)."""
     from kincal.experiments import check_parameters
 
+    check_parameters(**parameters)  # the notebook's own checks (and messages) first, then the bounds
     if "seed" in parameters:
         _seed(parameters["seed"])
     for name, low in (("n_identification", 8), ("n_validation", 1)):
@@ -184,7 +185,6 @@ def rs10n_experiments(**parameters) -> None:
             real(f"smr_offset_mm[{i}]", value, -1e4, 1e4)
     if "methods" in parameters:
         names("methods", parameters["methods"], _methods(), minimum=0)
-    check_parameters(**parameters)
 
 
 def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
