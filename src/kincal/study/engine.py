@@ -174,9 +174,11 @@ def _watch_parent(parent_pid: int) -> None:
 def _local_parallel(function, specs, n_jobs: int):
     """Yield ``function(spec)`` for every spec, as they finish, from loky worker processes.
 
-    The workers watch this process (:func:`_watch_parent`); when the consumer stops early
-    (an exception, Ctrl-C, SIGTERM) the workers are killed before the exception goes on.
+    At most two trials per worker are in flight.  The workers watch this process
+    (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
+    queued trials are cancelled and the workers killed before the exception goes on.
     """
+    import threading
     from concurrent.futures import FIRST_COMPLETED, wait
 
     from joblib.externals.loky import get_reusable_executor
@@ -184,16 +186,46 @@ def _local_parallel(function, specs, n_jobs: int):
     workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
     executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent,
                                      initargs=(os.getpid(),), reuse=False)
+    todo = iter(specs)
+    pending: set = set()
     finished = False
+
+    def refill():
+        for spec in todo:
+            pending.add(executor.submit(function, spec))
+            if len(pending) >= 2 * workers:
+                break
+
     try:
-        pending = {executor.submit(function, spec) for spec in specs}
+        refill()
         while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            done, rest = wait(pending, return_when=FIRST_COMPLETED)
+            pending.clear()
+            pending.update(rest)
             for future in done:
                 yield future.result()
+            refill()
         finished = True
     finally:
-        executor.shutdown(wait=True, kill_workers=not finished)
+        if finished:
+            executor.shutdown(wait=True)
+        else:
+            for future in pending:
+                future.cancel()
+            # loky's manager thread can trip over the work items a killing shutdown removes
+            # (a KeyError in that thread, harmless): keep it off the user's terminal.
+            previous_hook = threading.excepthook
+
+            def quiet_manager(hook_args):
+                if getattr(hook_args.thread, "name", "") != "ExecutorManagerThread" and \
+                        type(hook_args.thread).__name__ != "_ExecutorManagerThread":
+                    previous_hook(hook_args)
+
+            threading.excepthook = quiet_manager
+            try:
+                executor.shutdown(wait=True, kill_workers=True)
+            finally:
+                threading.excepthook = previous_hook
 
 
 class Progress:
