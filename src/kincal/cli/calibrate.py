@@ -257,13 +257,15 @@ def _run(args) -> int:
                                 rng=np.random.default_rng(args.seed), progress=progress, **options)
     except (CalibrationFailure, np.linalg.LinAlgError, ArithmeticError) as exc:
         raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
+    except (ValueError, KeyError) as exc:  # kincal.calibration rejects bad options, masks and data so: bad input
+        raise CommandError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
     for warning in caught:  # one line each, no source line
         print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate),
               "smr": None if args.smr is None else robot.smr.tolist()}
     try:
-        with staged_folder(args.out, force=args.force) as tmp:
+        with staged_folder(args.out, force=args.force, inputs=_input_files(args)) as tmp:
             write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures,
                                      progress=progress)
     except OSError as exc:
