@@ -234,4 +234,7 @@ VALIDATORS = {
     "04_rs10n_experiments": "kincal.notebook_parameters:rs10n_experiments",
     "05_identifiability": "kincal.notebook_parameters:identifiability",
     "06_monte_carlo": "kincal.notebook_parameters:monte_carlo",
+    # the "Using kincal" chapters keep their validators beside their code
+    "07_ur10_real_arm": "kincal.real_arm:check_parameters",
+    "08_shop_floor": "kincal.shop_floor:check_parameters",
 }
