@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import ast
 import json
+import re
 from pathlib import Path
 
 import pytest
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+ROOT = Path(__file__).resolve().parents[1]
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 KERNELSPEC = {"name": "python3", "display_name": "Python 3", "language": "python"}
 
 
@@ -69,3 +71,34 @@ def test_literal_check_catches_code():
     assert literal_assignments_only("x = np.pi")
     assert literal_assignments_only("a.b = 1")
     assert literal_assignments_only("print(1)")
+
+
+#: C0 controls other than tab, newline and carriage return, DEL and the C1 controls: never meant in a
+#: source (a "\a" in a non-raw string is how a BEL replaced the "\a" of "\approx" once).
+CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+BOOK_SOURCES = sorted((ROOT / "book").rglob("*.md")) + sorted((ROOT / "book").rglob("*.bib")) + sorted((ROOT / "book").rglob("*.yml"))
+
+
+def control_characters(text: str) -> list[str]:
+    """``"line L col C: U+XXXX"`` for every control character in ``text``."""
+    found = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        found += [f"line {number} col {m.start() + 1}: U+{ord(m.group()):04X}" for m in CONTROL.finditer(line)]
+    return found
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_cells_have_no_control_characters(path):
+    problems = [f"cell {i} {p}" for i, cell in enumerate(_load(path)["cells"]) for p in control_characters(_source(cell))]
+    assert not problems, f"{path.name}: " + "; ".join(problems)
+
+
+@pytest.mark.parametrize("path", BOOK_SOURCES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_book_sources_have_no_control_characters(path):
+    problems = control_characters(path.read_text(encoding="utf-8"))
+    assert not problems, f"{path.relative_to(ROOT)}: " + "; ".join(problems)
+
+
+def test_control_character_check_finds_a_bel():
+    assert control_characters("$2/\\sqrt 2 \approx 1.41$") == ["line 1 col 12: U+0007"]
+    assert control_characters("tab\tand\r\nnewline, é, ≈") == []
