@@ -29,8 +29,24 @@ sphinx:
     - sphinx_exercise
   local_extensions:
     local_mathjax: _ext
+    memoir_numbers: _ext
+    kincal_api: _ext
   config:
     bibtex_reference_style: author_year
     nb_merge_streams: true
     suppress_warnings: ["mystnb.unknown_mime_type"]
     html_last_updated_fmt: ""
+    html_context:
+      default_mode: light  # without it the theme logs "invalid theme mode" on a reader's first page
+    autodoc_member_order: bysource
+    autodoc_typehints: description
+    napoleon_google_docstring: false
+    napoleon_use_rtype: false
+    napoleon_use_ivar: true  # "Attributes" sections as fields: autodoc documents the attributes themselves
+    # Memoir equations the book cites (in the glossary, to place a term) that kincal does not implement.
+    memoir_equations_outside_scope:
+      I.11: the inverse geometric model (kincal has no inverse kinematics)
+      I.12: forward differential kinematics, the joint-velocity Jacobian
+      I.13: inverse differential kinematics
+      I.19: the forward dynamic model (calibration here is kinematic)
+      I.20: the inverse dynamic model (calibration here is kinematic)

@@ -31,5 +31,7 @@ parts:
   - caption: Reference
     chapters:
       - file: glossary
+      - file: equations
+      - file: api
       - file: errata
       - file: bibliography

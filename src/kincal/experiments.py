@@ -277,7 +277,7 @@ class ExperimentResult:
         ``"nominal"`` and ``"truth"``: :class:`~kincal.identifiability.Identifiability`
         of the identification Jacobian at nominal and at the true arm.
     linearisation : dict
-        |K(X_N + X) − K(X_N) − J X| over the identification poses at the true
+        ``|K(X_N + X) − K(X_N) − J X|`` over the identification poses at the true
         deviations X [mm]: ``median``, ``max``, ``per_pose`` (M,).
     """
 

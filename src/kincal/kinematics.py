@@ -248,7 +248,7 @@ def _point_in_world(frame, point) -> np.ndarray:
 
 
 def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> np.ndarray:
-    """Homogeneous transforms of the end effector, (I.5)/(III.2).
+    """Homogeneous transforms of the end effector, (I.5)/(III.2): the forward geometric model (I.5)–(I.10).
 
     Parameters
     ----------
@@ -366,6 +366,7 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     ``dp/dbeta_{i-1} = y' × (p − o_{i-1})``, y' the y axis after RotX(alpha_{i-1}),
     and the a column is the x axis after RotY(beta_{i-1}).
 
+    These are the first-order terms E_1 of the expansion (III.5) of the flange pose in the deviations.
     Stacking the top three rows of the last column of M_P (III.6) for the four
     parameter families gives exactly these columns, J = [J11 J12 J13 J14] of (III.7).
 

@@ -1,6 +1,6 @@
 """Linear and extended Kalman filter steps, (II.1)–(II.16).
 
-The model is
+The model is::
 
     x_{k+1} = F x_k + w_k,     w_k ~ N(0, Q)           (II.1), (II.3)
     z_k     = h(x_k) + v_k,    v_k ~ N(0, R)           (II.2), (II.4)
@@ -8,7 +8,8 @@ The model is
 with ``h(x) = H x`` for the linear filter and ``H = ∂h/∂x`` at the prior mean
 for the extended one (II.11).  :func:`kf_update` takes the predicted
 measurement ``h(x⁻)`` explicitly, so the same function is the KF update
-(II.7)–(II.8) and the EKF update (II.14)–(II.16) *in their correct forms*:
+(II.7)–(II.8) and the EKF update (II.10), (II.14)–(II.16) *in their correct forms*
+(the prediction of the state (II.5) and of its covariance (II.6) is :func:`kf_predict`)::
 
     ν = z − h(x⁻)                       innovation ((II.16) prints H x⁻)
     S = H P⁻ Hᵀ + R                      innovation covariance
@@ -101,7 +102,7 @@ def check_covariance(P, n: int, name: str, *, semidefinite: bool = False) -> np.
 
 
 def kf_predict(x, P, F=None, Q=None, u=None, B=None):
-    """Time update (II.1), (II.5): ``x⁻ = F x + B u``, ``P⁻ = F P Fᵀ + Q``.
+    """Time update (II.1), (II.5)–(II.6): ``x⁻ = F x + B u``, ``P⁻ = F P Fᵀ + Q``.
 
     Parameters
     ----------
@@ -132,7 +133,11 @@ def kf_predict(x, P, F=None, Q=None, u=None, B=None):
 
 
 def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
-    """Measurement update of the KF (II.7)–(II.8) and EKF (II.14)–(II.16).
+    """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
+
+    The measurement model is ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4); the updates are the
+    corrected forms of the memoir's (II.14)–(II.16): gain with ``S⁻¹`` (not a transpose),
+    covariance with ``(I − K H)`` ((II.15) prints ``(I − H K)``), innovation ``z − h(x⁻)``.
 
     Parameters
     ----------

@@ -208,7 +208,7 @@ def smc_sampler(
     ----------
     log_likelihood : callable ``(particles (N, d)) -> (N,)``
         ``log L(x)``, all measurements at once.
-    reference : Gaussian
+    reference : ~kincal.particles.cloud.Gaussian
         q0, where the particles start (λ = 0).
     rng : numpy.random.Generator
         The only source of randomness.
