@@ -31,8 +31,10 @@ sphinx:
     local_mathjax: _ext
     memoir_numbers: _ext
     kincal_api: _ext
+    bib_author_year: _ext
   config:
     bibtex_reference_style: author_year
+    bibtex_default_style: authoryear  # book/_ext/bib_author_year.py: "Kalman 1960", not "Kal60"
     nb_merge_streams: true
     suppress_warnings: ["mystnb.unknown_mime_type"]
     html_last_updated_fmt: ""

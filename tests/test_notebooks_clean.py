@@ -102,3 +102,20 @@ def test_book_sources_have_no_control_characters(path):
 def test_control_character_check_finds_a_bel():
     assert control_characters("$2/\\sqrt 2 \approx 1.41$") == ["line 1 col 12: U+0007"]
     assert control_characters("tab\tand\r\nnewline, é, ≈") == []
+
+
+#: Code cells longer than this are folded in the book (shown on demand), so that the prose leads.
+MAX_OPEN_CODE_LINES = 8
+FOLDED = {"hide-input", "hide-cell", "remove-input", "remove-cell"}
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_long_code_cells_are_folded(path):
+    cells = _load(path)["cells"]
+    first_text = next(i for i, c in enumerate(cells) if c["cell_type"] == "markdown")  # the pipeline folds those above
+    open_long = [
+        f"cell {i} ({len(_source(c).splitlines())} lines)" for i, c in enumerate(cells)
+        if i > first_text and c["cell_type"] == "code" and len(_source(c).splitlines()) > MAX_OPEN_CODE_LINES
+        and not FOLDED & set(c.get("metadata", {}).get("tags", []))
+    ]
+    assert not open_long, f"{path.name}: tag hide-input on " + ", ".join(open_long)

@@ -71,3 +71,76 @@ def _metadata(fmt: str) -> dict:
     if fmt in ("svg", "pdf"):
         return {"Date": None, "Creator": None} if fmt == "svg" else {"CreationDate": None, "Creator": None, "Producer": None}
     return {}
+
+
+#: Width of the book's text column in CSS pixels (a figure wider than this is scaled down to it),
+#: and the size of the book's captions: figure text is never smaller than a caption on the page.
+BOOK_COLUMN_PX = 672
+BOOK_CAPTION_PX = 14
+
+
+def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
+    """Scale every text of ``fig`` so that none is smaller than ``min_text_px`` once shown in the book.
+
+    A figure ``W`` inches wide at ``fig.dpi`` is shown ``min(1, column_px / (W dpi))`` times its size,
+    so a text of ``s`` points appears ``s / 72 · min(dpi, column_px / W)`` pixels tall.  If the
+    smallest visible text (titles, labels, tick labels, legends, annotations) would be smaller than
+    ``min_text_px``, every text is scaled by the same factor, so their proportions are kept.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    column_px : float
+        Width available to the figure, CSS pixels.
+    min_text_px : float
+        Smallest text height wanted at the displayed size, CSS pixels.
+
+    Returns
+    -------
+    float
+        The factor applied (1.0 when the text was already large enough).
+    """
+    from matplotlib.text import Text
+
+    width_in = float(fig.get_size_inches()[0])
+    px_per_pt = min(float(fig.dpi), column_px / width_in) / 72.0
+    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+    ticks = [(ax, axis) for ax in fig.axes for axis in (getattr(ax, n, None) for n in ("xaxis", "yaxis", "zaxis")) if axis]
+    sizes = [t.get_fontsize() for t in texts]
+    sizes += [lab.get_fontsize() for _, axis in ticks for lab in axis.get_ticklabels() if lab.get_text().strip()]
+    if not sizes:
+        return 1.0
+    factor = min_text_px / (min(sizes) * px_per_pt)
+    if factor <= 1.0:
+        return 1.0
+    for text in texts:
+        text.set_fontsize(text.get_fontsize() * factor)
+    for ax, axis in ticks:
+        labels = axis.get_ticklabels()
+        size = labels[0].get_fontsize() if labels else 10.0
+        axis.set_tick_params(labelsize=size * factor)
+    return factor
+
+
+def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> None:
+    """Show every matplotlib figure of a notebook with text at least the book's caption size.
+
+    Registers a PNG formatter for figures in the running IPython kernel (it serves both the
+    figures a cell displays and those ``myst_nb.glue`` stores) that calls :func:`enlarge_text`
+    first.  Outside IPython it does nothing.
+    """
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython comes with the book extras
+        return
+    shell = get_ipython()
+    if shell is None:
+        return
+    from IPython.core.pylabtools import print_figure
+    from matplotlib.figure import Figure
+
+    def png(fig):
+        enlarge_text(fig, column_px=column_px, min_text_px=min_text_px)
+        return print_figure(fig, "png", bbox_inches="tight")
+
+    shell.display_formatter.formatters["image/png"].for_type(Figure, png)
