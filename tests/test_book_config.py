@@ -5,6 +5,7 @@ These run without building the book (the build itself is the main job, `kincal r
 
 from __future__ import annotations
 
+import io
 import json
 import re
 import tomllib
@@ -165,3 +166,143 @@ def test_config_renders_without_executing_and_with_local_mathjax(config):
 def test_bibliography_page_lists_the_references():
     text = (BOOK / "bibliography.md").read_text(encoding="utf-8")
     assert "```{bibliography}" in text
+
+
+# --- the memoir's numbering and the equation index (book/_ext/memoir_numbers.py) ---------------------
+
+MEMOIR_LABEL = re.compile(r"\(((?:I|II|III|IV|V|VI|VII)\.\d+)\)")
+
+
+def _book_texts() -> dict[str, str]:
+    """Every text a reader sees: the book's pages and the notebooks' markdown cells."""
+    texts = {str(p.relative_to(ROOT)): p.read_text(encoding="utf-8") for p in sorted(BOOK.rglob("*.md"))}
+    for path in sorted(NOTEBOOKS.glob("*.ipynb")):
+        cells = json.loads(path.read_text(encoding="utf-8"))["cells"]
+        texts[str(path.relative_to(ROOT))] = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "markdown")
+    return texts
+
+
+def _docstring_labels() -> dict[str, set[str]]:
+    """``{label: {qualified names}}`` of the public kincal objects (and modules) whose docstrings cite it."""
+    import importlib
+    import inspect
+    import sys
+
+    sys.path.insert(0, str(BOOK / "_ext"))
+    try:
+        from kincal_api import own_members, public_modules
+    finally:
+        sys.path.pop(0)
+    found: dict[str, set[str]] = {}
+    for module_name in public_modules():
+        module = importlib.import_module(module_name)
+        objects = [(module_name, module)]
+        for name in own_members(module_name):
+            obj = getattr(module, name)
+            objects.append((f"{module_name}.{name}", obj))
+            if inspect.isclass(obj):
+                objects += [(f"{module_name}.{name}.{m}", v) for m, v in vars(obj).items()
+                            if not m.startswith("_") and callable(v)]
+        for qualified, obj in objects:
+            for label in MEMOIR_LABEL.findall(inspect.getdoc(obj) or ""):
+                found.setdefault(label, set()).add(qualified)
+    return found
+
+
+def test_every_memoir_equation_the_book_cites_is_implemented_by_a_documented_function(config):
+    cited = {label: sorted(name for name, text in _book_texts().items() if f"({label})" in text)
+             for text in _book_texts().values() for label in MEMOIR_LABEL.findall(text)}
+    implemented = _docstring_labels()
+    outside = config["sphinx"]["config"]["memoir_equations_outside_scope"]
+    missing = {label: pages for label, pages in cited.items() if label not in implemented and label not in outside}
+    assert not missing, f"labels cited in the book that no kincal docstring cites (equation index row without a function): {missing}"
+    assert not set(outside) & set(implemented), "a label marked outside kincal's scope is implemented after all"
+    assert {"III.7", "III.24", "II.38", "I.1"} <= set(cited) & set(implemented)
+
+
+def test_the_book_displays_memoir_equations_with_labels_not_tags():
+    texts = _book_texts()
+    assert not [name for name, text in texts.items() if "\\tag{" in text], "use $$ ... $$ (III.7): MathJax refuses \\tag in split"
+    chapter1 = texts["notebooks/01_dh_modelling.ipynb"]
+    for label in ("I.1", "I.4", "III.1", "III.7"):
+        assert f"$$ ({label})" in chapter1
+
+
+@pytest.fixture(scope="module")
+def mini_book(tmp_path_factory):
+    """A three-page Sphinx project using the book's extension: a chapter, an API page, the index."""
+    from sphinx.application import Sphinx
+
+    src = tmp_path_factory.mktemp("mini")
+    (src / "mini_module.py").write_text(
+        '"""A module."""\n\n\ndef jacobian():\n    """The identification Jacobian (III.7)."""\n\n\n'
+        'def other():\n    """Nothing cited."""\n', encoding="utf-8")
+    (src / "conf.py").write_text(
+        "import sys\n"
+        f"sys.path[:0] = [{str(BOOK / '_ext')!r}, {str(src)!r}]\n"
+        "extensions = ['sphinx.ext.autodoc', 'sphinx.ext.napoleon', 'memoir_numbers']\n"
+        "numfig = True\nmemoir_equations_outside_scope = {'I.19': 'dynamics'}\n", encoding="utf-8")
+    (src / "index.rst").write_text(
+        "Chapter\n=======\n\n.. toctree::\n\n   api\n   equations\n\n"
+        "Section one\n-----------\n\nThe model (III.7) and the dynamics (I.19), see :eq:`III.7` and :numref:`fig-23`.\n\n"
+        ".. math::\n   :label: III.7\n\n   Y = J X \\\\\n   J \\in R^{3 \\times 24}\n\n"
+        ".. math::\n   :label: own\n\n   a = b\n\n"
+        ".. figure:: pixel.png\n   :name: fig-23\n   :figclass: memoir-figure-23\n\n   Regenerated.\n\n"
+        ".. figure:: pixel.png\n   :name: fig-own\n\n   The companion's.\n\n"
+        ".. figure:: pixel.png\n   :figclass: memoir-table-3\n\n   Regenerated table.\n", encoding="utf-8")
+    (src / "pixel.png").write_bytes(b"\x89PNG\r\n\x1a\n")
+    (src / "api.rst").write_text("API\n===\n\n.. autofunction:: mini_module.jacobian\n\n.. autofunction:: mini_module.other\n",
+                                 encoding="utf-8")
+    (src / "equations.rst").write_text("Equations\n=========\n\n.. memoir-equation-index::\n", encoding="utf-8")
+    out = src / "_build"
+    warnings = io.StringIO()
+    app = Sphinx(str(src), str(src), str(out), str(src / "_doctrees"), "html", status=None, warning=warnings,
+                 freshenv=True)
+    app.build()
+    return out, warnings.getvalue()
+
+
+def test_memoir_items_carry_the_memoirs_numbers_and_the_companions_a_c_series(mini_book):
+    out, warnings = mini_book
+    page = (out / "index.html").read_text(encoding="utf-8")
+    assert "Figure 23" in page and "Table 3" in page and "Figure C.1" in page
+    assert "Fig. 1" not in page and "Figure C.2" not in page  # the memoir items are not counted in the C series
+    assert '<span class="eqno">(III.7)' in page and '<span class="eqno">(C.1)' in page
+    assert "\\tag" not in page and 'href="#equation-iii-7">(III.7)</a>' in page  # {eq} reads (III.7)
+    assert ">Figure 23<" in page  # {numref} to a memoir figure
+    assert "WARNING" not in warnings.replace("WARNING: image file not readable", ""), warnings
+
+
+def test_equation_index_links_label_section_and_function(mini_book):
+    out, _ = mini_book
+    index = (out / "equations.html").read_text(encoding="utf-8")
+    row = index[index.index('id="memoir-equation-iii-7"'):]
+    row = row[: row.index("</tr>")]
+    assert 'href="index.html#equation-iii-7"' in row  # where it is shown
+    assert 'href="index.html#section-one"' in row  # the section that explains it
+    assert 'href="api.html#mini_module.jacobian"' in row and "other" not in row  # the function citing it
+    assert "outside kincal: dynamics" in index
+    chapter = (out / "index.html").read_text(encoding="utf-8")
+    assert 'class="memoir-equation-ref reference internal" href="#equation-iii-7"' in chapter  # text mention is a link
+    assert 'href="equations.html#memoir-equation-i-19"' in chapter  # not shown: to its row of the index
+    api = (out / "api.html").read_text(encoding="utf-8")
+    assert 'href="index.html#equation-iii-7"' in api  # the docstring's label links to the equation
+
+
+def test_a_cited_but_unimplemented_equation_fails_the_build(tmp_path):
+    from sphinx.application import Sphinx
+
+    (tmp_path / "conf.py").write_text(f"import sys\nsys.path.insert(0, {str(BOOK / '_ext')!r})\n"
+                                      "extensions = ['sphinx.ext.autodoc', 'memoir_numbers']\n", encoding="utf-8")
+    (tmp_path / "mod.py").write_text('def f():\n    """Implements (III.7)."""\n', encoding="utf-8")
+    (tmp_path / "index.rst").write_text(
+        f"T\n=\n\n.. toctree::\n\n   eq\n\nUses (III.7) and (III.24).\n\n"
+        f".. autofunction:: mod.f\n", encoding="utf-8")
+    (tmp_path / "eq.rst").write_text("E\n=\n\n.. memoir-equation-index::\n", encoding="utf-8")
+    (tmp_path / "conf.py").write_text((tmp_path / "conf.py").read_text() + f"sys.path.insert(0, {str(tmp_path)!r})\n")
+    warnings = io.StringIO()
+    Sphinx(str(tmp_path), str(tmp_path), str(tmp_path / "_b"), str(tmp_path / "_d"), "html", status=None,
+           warning=warnings, freshenv=True).build()
+    text = warnings.getvalue()
+    assert "(III.24) is cited in the book but no documented kincal function cites it" in text
+    assert "(III.7)" not in text.replace("(III.24)", "")

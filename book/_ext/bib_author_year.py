@@ -10,6 +10,7 @@ field ``shortauthor`` (e.g. ``{OQLF}``).  Select it with ``bibtex_default_style:
 
 from __future__ import annotations
 
+import codecs
 from collections import Counter
 
 from pybtex.plugin import register_plugin
@@ -54,9 +55,10 @@ class AuthorYearLabelStyle(BaseLabelStyle):
 
 
 def _latex_to_text(text: str) -> str:
-    from pybtex.markup import LaTeXParser
+    """``Capp\\'e`` → ``Cappé``, braces dropped (latexcodec comes with pybtex)."""
+    import latexcodec  # noqa: F401  (registers the "ulatex" codec)
 
-    return LaTeXParser(text).parse().render_as("text")
+    return codecs.decode(text, "ulatex").replace("{", "").replace("}", "")
 
 
 class AuthorYearStyle(UnsrtStyle):

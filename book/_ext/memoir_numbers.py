@@ -99,6 +99,8 @@ class MarkMemoirItems(SphinxTransform):
             new = cls(figure.rawsource, *figure.children, **figure.attributes)
             new.source, new.line = figure.source, figure.line
             figure.replace_self(new)
+            for node_id in new["ids"]:  # {numref} looks the target up by id: point it at the new node
+                self.document.ids[node_id] = new
             if not new["ids"]:
                 self.document.set_id(new)  # Sphinx numbers only nodes with an id
             if number is not None:
