@@ -86,7 +86,7 @@ def reports(tmp_path_factory):
     site = tmp_path_factory.mktemp("site")
     mathjax = _mathjax_dir()
     if mathjax is None:
-        pytest.skip("local MathJax (django-static-mathjax, the book extra) is not installed")
+        pytest.fail("local MathJax (django-static-mathjax, in the test and book extras) is not installed")
     shutil.copytree(mathjax, site / "_static" / "_mathjax", ignore=shutil.ignore_patterns("*.map"))
     (site / "pixel.png").write_bytes(PIXEL)
     (site / "index.html").write_text(CLEAN, encoding="utf-8")
