@@ -277,7 +277,7 @@ def test_equation_index_links_label_section_and_function(mini_book):
     out, _ = mini_book
     index = (out / "equations.html").read_text(encoding="utf-8")
     row = index[index.index('id="memoir-equation-iii-7"'):]
-    row = row[: row.index("</tr>")]
+    row = row[: row.index("</dd>")]
     assert 'href="index.html#equation-iii-7"' in row  # where it is shown
     assert 'href="index.html#section-one"' in row  # the section that explains it
     assert 'href="api.html#mini_module.jacobian"' in row and "other" not in row  # the function citing it

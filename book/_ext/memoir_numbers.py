@@ -244,65 +244,63 @@ def resolve(app, doctree, fromdocname) -> None:
 
 
 def _index_table(store, shown, uri, app) -> nodes.Node:
+    """A definition list, one entry per label: where it is shown, the sections using it, its functions."""
     by_label: dict[str, dict[str, dict]] = defaultdict(lambda: {"text": {}, "api": {}})
     titles = app.env.titles
     for docname, mentions in store["mentions"].items():
         for m in mentions:
-            if m["kind"] == "shown":
-                continue
-            key = (docname, m["anchor"])
-            by_label[m["label"]][m["kind"]][key] = m["title"]
+            if m["kind"] != "shown":
+                by_label[m["label"]][m["kind"]][(docname, m["anchor"])] = m["title"]
     for label in shown:
         by_label.setdefault(label, {"text": {}, "api": {}})
-    labels = sorted(by_label, key=label_key)
-    table = nodes.table(classes=["memoir-equation-index"])
-    group = nodes.tgroup(cols=4)
-    table += group
-    for width in (8, 22, 40, 30):
-        group += nodes.colspec(colwidth=width)
-    head = nodes.thead()
-    group += head
-    head += _row([nodes.Text(t) for t in ("Equation", "Shown in", "Explained in", "Implemented by")])
-    body = nodes.tbody()
-    group += body
-    for label in labels:
+    outside = app.config.memoir_equations_outside_scope
+    page_title = lambda docname: titles[docname].astext() if docname in titles else docname  # noqa: E731
+    entries = nodes.definition_list(classes=["memoir-equation-index"])
+    for label in sorted(by_label, key=label_key):
         mentions = by_label[label]
-        first = nodes.paragraph(ids=[anchor(label)])
-        first += nodes.strong("", f"({label})")
-        shown_cell = nodes.paragraph()
+        item = nodes.definition_list_item()
+        item += nodes.term("", "", nodes.strong("", f"({label})"), ids=[anchor(label)])
+        definition = nodes.definition()
+        item += definition
+        where = nodes.paragraph("", "", nodes.emphasis("", "Shown in: "))
         if label in shown:
             docname, node_id = shown[label]
-            shown_cell += nodes.reference("", titles[docname].astext() if docname in titles else docname,
-                                          internal=True, refuri=uri(docname, node_id))
+            where += nodes.reference("", page_title(docname), internal=True, refuri=uri(docname, node_id))
         else:
-            shown_cell += nodes.emphasis("", "not displayed")
-        sections = nodes.paragraph()
-        for i, ((docname, node_id), title) in enumerate(sorted(mentions["text"].items())):
-            if i:
-                sections += nodes.Text("; ")
-            page = titles[docname].astext() if docname in titles else docname
-            text = page if not title or title == page else f"{page} › {title}"
-            sections += nodes.reference("", text, internal=True, refuri=uri(docname, node_id))
-        functions = nodes.paragraph()
-        reason = app.config.memoir_equations_outside_scope.get(label)
-        if reason and not mentions["api"]:
-            functions += nodes.emphasis("", f"outside kincal: {reason}")
-        for i, ((docname, node_id), _) in enumerate(sorted(mentions["api"].items(), key=lambda kv: kv[0][1])):
-            if i:
-                functions += nodes.Text(", ")
-            functions += nodes.reference("", "", nodes.literal("", node_id.removeprefix("module-")), internal=True,
-                                         refuri=uri(docname, node_id))
-        body += _row([first, shown_cell, sections, functions])
-    return nodes.container("", table, classes=["memoir-equation-index-wrapper"])
-
-
-def _row(cells) -> nodes.row:
-    row = nodes.row()
-    for content in cells:
-        entry = nodes.entry()
-        entry += content if not isinstance(content, nodes.Text) else nodes.paragraph("", "", content)
-        row += entry
-    return row
+            where += nodes.Text("not displayed in the book (the memoir prints it)")
+        definition += where
+        pages: dict[str, list] = defaultdict(list)
+        for (docname, node_id), title in sorted(mentions["text"].items()):
+            pages[docname].append((node_id, title))
+        if pages:
+            used = nodes.paragraph("", "", nodes.emphasis("", "Explained or used in: "))
+            for i, (docname, sections) in enumerate(sorted(pages.items(), key=lambda kv: page_title(kv[0]))):
+                if i:
+                    used += nodes.Text("; ")
+                used += nodes.reference("", page_title(docname), internal=True, refuri=uri(docname, sections[0][0]))
+                named = [(node_id, title) for node_id, title in sections if title and title != page_title(docname)]
+                if named:
+                    used += nodes.Text(" (")
+                    for j, (node_id, title) in enumerate(named):
+                        if j:
+                            used += nodes.Text(", ")
+                        used += nodes.reference("", title, internal=True, refuri=uri(docname, node_id))
+                    used += nodes.Text(")")
+            definition += used
+        code = nodes.paragraph("", "", nodes.emphasis("", "Implemented by: "))
+        if mentions["api"]:
+            for i, ((docname, node_id), _) in enumerate(sorted(mentions["api"].items(), key=lambda kv: kv[0][1])):
+                if i:
+                    code += nodes.Text(", ")
+                code += nodes.reference("", "", nodes.literal("", node_id.removeprefix("module-").removeprefix("kincal.")),
+                                        internal=True, refuri=uri(docname, node_id))
+        elif label in outside:
+            code += nodes.Text(f"outside kincal: {outside[label]}")
+        else:
+            code += nodes.Text("no documented function")
+        definition += code
+        entries += item
+    return entries
 
 
 class EquationIndexDirective(Directive):
