@@ -77,6 +77,8 @@ SEEDED = [
                                'Figure 23 regenerated</figcaption></figure>'), "numbering", "memoir's figure 23"),
     ("companion_number.html", page('<figure><figcaption><span class="caption-number">Figure C.7 </span>'
                                    'Table 3 regenerated, in the memoir\'s layout</figcaption></figure>'), "numbering", "Table 3"),
+    ("warning_output.html", page('<div class="cell_output"><div class="output stderr"><pre>/home/me/kincal/particle.py:288: '
+                                 'ParticleCollapseWarning: particle cloud collapsed</pre></div></div>'), "output", "local path"),
     ("equation_number.html", page('<div class="math"><span class="eqno">(12)</span>\\[x\\]</div>', math=True), "numbering", "equation numbered (12)"),
 ]
 

@@ -14,6 +14,8 @@ name unresolvable.  After the page has loaded and MathJax has typeset it, the ch
 * ``control``   a control character in the page text or in the HTML source (a BEL where ``\\a`` was meant);
 * ``overflow``  an element wider than the viewport that is not inside a horizontal scroll container,
   or cut off by a container that hides its overflow;
+* ``output``    a notebook output a reader should not see: a traceback, a raw ``...Warning:`` line,
+  stderr, or a local file path (``/home/...``, ``/tmp/...``, ``site-packages``);
 * ``numbering`` a figure, table or equation numbered in the memoir's series ("Fig. 18", "Table 3",
   "(12)") that does not carry the memoir's number: a regenerated memoir item is marked by the book's
   ``memoir_numbers`` extension (class ``memoir-figure-23``, ``memoir-table-3``) and must show exactly
@@ -56,7 +58,7 @@ CHROMIUM_FLAGS = [
 #: Runs in the page once it has loaded; resolves to ``{kind: [messages]}``.
 PAGE_CHECK_JS = r"""
 (async () => {
-  const found = {mathjax: [], image: [], control: [], overflow: [], numbering: []};
+  const found = {mathjax: [], image: [], control: [], overflow: [], numbering: [], output: []};
   const describe = (el) => {
     let s = el.tagName.toLowerCase();
     if (el.id) s += '#' + el.id;
@@ -131,6 +133,20 @@ PAGE_CHECK_JS = r"""
       }
     }
   }
+  // Outputs: tracebacks, raw warnings, stderr and local paths are for the author, not the reader.
+  for (const el of document.querySelectorAll('.output.traceback, .output.stderr, div.output.error')) {
+    found.output.push('error or stderr output: ' + describe(el));
+  }
+  const localPath = /(^|[\s"'(=])(\/(home|tmp|root|work|Users|var\/folders)\/[^\s"')<]+|[^\s"'(]*site-packages\/[^\s"')<]*)/;
+  const rawWarning = /\b[A-Z]\w*(Warning|Error): /;
+  for (const el of document.querySelectorAll('.cell_output, .output')) {
+    const text = el.innerText || '';
+    const p = text.match(localPath);
+    if (p) found.output.push('local path in an output: ' + p[2].slice(0, 100));
+    const w = text.match(rawWarning);
+    if (w && /Traceback|warn|\.py:\d+/.test(text)) found.output.push('raw warning or error in an output: ' + text.slice(text.indexOf(w[0]), text.indexOf(w[0]) + 100));
+  }
+  found.output = Array.from(new Set(found.output));
   // Numbering: the memoir's series is a plain number; it must be the memoir's own number.
   const memoirStyle = /^\s*(Fig\.|Figure|Table|Tab\.)\s*(\d+)(?![.\d])/;
   const captions = document.querySelectorAll('span.caption-number, figcaption, caption, .caption');
