@@ -136,8 +136,13 @@ def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK
     shell = get_ipython()
     if shell is None:
         return
+    import matplotlib.pyplot as plt
     from IPython.core.pylabtools import print_figure
     from matplotlib.figure import Figure
+
+    # The inline backend registers its own figure formatter when it is first activated (matplotlib
+    # resolves the backend lazily): activate it now, so that ours, registered after, is the one used.
+    plt.switch_backend(plt.get_backend())
 
     def png(fig):
         enlarge_text(fig, column_px=column_px, min_text_px=min_text_px)
