@@ -306,3 +306,25 @@ def test_a_cited_but_unimplemented_equation_fails_the_build(tmp_path):
     text = warnings.getvalue()
     assert "(III.24) is cited in the book but no documented kincal function cites it" in text
     assert "(III.7)" not in text.replace("(III.24)", "")
+
+
+def test_bibliography_labels_are_author_year_clean_and_unique():
+    import sys
+
+    from pybtex.database import parse_file
+
+    sys.path.insert(0, str(BOOK / "_ext"))
+    try:
+        import bib_author_year
+    finally:
+        sys.path.pop(0)
+    entries = sorted(parse_file(str(BOOK / "references.bib")).entries.values(),
+                     key=bib_author_year.AuthorYearSorting().sorting_key)
+    labels = list(bib_author_year.AuthorYearLabelStyle().format_labels(entries))
+    assert len(set(labels)) == len(labels)
+    bad = [label for label in labels if not re.fullmatch(r"[^\W\d][^\\{}$]* (\d{4}|n\.d\.)[a-z]?", label)]
+    assert not bad, bad
+    assert {"Kalman 1960", "Julier & Uhlmann 1997", "Jiang et al. 2018", "Cappé et al. 2007", "Rotella n.d.",
+            "OQLF 2022a"} <= set(labels)
+    titles = [e.fields.get("title", "") for e in entries]
+    assert not [t for t in titles if "$" in t], "math in a title renders raw: write it in Unicode (H∞)"

@@ -4,7 +4,7 @@ sphinxcontrib-bibtex labels the reference list with pybtex's ``alpha`` labels ("
 "Officequebecoisdllfranccaise22a") even when the text cites author-year.  This registers a pybtex
 label style ``authoryear`` — "Kalman 1960", "Julier & Uhlmann 1997", "Jiang et al. 2018", with
 a/b/c for the same authors and year — and a formatting style ``authoryear`` (pybtex's ``unsrt``
-sorted by author, year and title) that uses it.  A corporate author can give a short form in the
+sorted by author, year and title, as read) that uses it.  A corporate author can give a short form in the
 field ``shortauthor`` (e.g. ``{OQLF}``).  Select it with ``bibtex_default_style: authoryear``.
 """
 
@@ -61,13 +61,21 @@ def _latex_to_text(text: str) -> str:
     return codecs.decode(text, "ulatex").replace("{", "").replace("}", "")
 
 
+class AuthorYearSorting(SortingStyle):
+    """pybtex's author-year-title order, on the names as read (no braces, accents decoded)."""
+
+    def sorting_key(self, entry):
+        author, year, title = super().sorting_key(entry)
+        return (_latex_to_text(author).lower(), year, title)
+
+
 class AuthorYearStyle(UnsrtStyle):
     default_label_style = "authoryear"
-    default_sorting_style = "author_year_title"
+    default_sorting_style = "authoryear"
 
 
 def setup(app):
     register_plugin("pybtex.style.labels", "authoryear", AuthorYearLabelStyle)
+    register_plugin("pybtex.style.sorting", "authoryear", AuthorYearSorting)
     register_plugin("pybtex.style.formatting", "authoryear", AuthorYearStyle)
-    assert SortingStyle  # pybtex's author_year_title sorting, used by the style above
     return {"parallel_read_safe": True, "parallel_write_safe": True}
