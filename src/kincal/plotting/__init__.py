@@ -113,12 +113,15 @@ def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float =
     factor = min_text_px / (min(sizes) * px_per_pt)
     if factor <= 1.0:
         return 1.0
+    tick_sizes = [(axis, axis.get_ticklabels()[0].get_fontsize() if axis.get_ticklabels() else 10.0) for _, axis in ticks]
+    tick_labels = {id(lab) for _, axis in ticks for lab in axis.get_ticklabels()}
     for text in texts:
-        text.set_fontsize(text.get_fontsize() * factor)
-    for ax, axis in ticks:
-        labels = axis.get_ticklabels()
-        size = labels[0].get_fontsize() if labels else 10.0
+        if id(text) not in tick_labels:  # tick labels are resized through their axis, once
+            text.set_fontsize(text.get_fontsize() * factor)
+    for axis, size in tick_sizes:
         axis.set_tick_params(labelsize=size * factor)
+    if fig.get_layout_engine() is None:
+        fig.set_layout_engine("constrained")  # make room for the larger text
     return factor
 
 
@@ -140,12 +143,17 @@ def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK
     from IPython.core.pylabtools import print_figure
     from matplotlib.figure import Figure
 
-    # The inline backend registers its own figure formatter when it is first activated (matplotlib
-    # resolves the backend lazily): activate it now, so that ours, registered after, is the one used.
+    # The inline backend registers its own figure formatter when it is activated (matplotlib resolves
+    # the backend lazily) and drops it when code switches backend (``matplotlib.use("Agg")``): activate
+    # it now, register ours after it, and register ours again before every cell.
     plt.switch_backend(plt.get_backend())
 
     def png(fig):
         enlarge_text(fig, column_px=column_px, min_text_px=min_text_px)
         return print_figure(fig, "png", bbox_inches="tight")
 
-    shell.display_formatter.formatters["image/png"].for_type(Figure, png)
+    def register(*_):
+        shell.display_formatter.formatters["image/png"].for_type(Figure, png)
+
+    register()
+    shell.events.register("pre_run_cell", register)

@@ -46,7 +46,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         raise ValueError(f"histories (K, {len(names)}) and truth ({len(names)},) expected, got "
                          f"{ekf.shape}, {pf.shape}, {truth.shape}")
     if fig is None:
-        fig = plt.figure(figsize=(11.0, 7.0))
+        fig = plt.figure(figsize=(9.0, 7.5))
     axes = fig.subplots(2, 2, sharex=True).ravel()
     k1, k2 = ekf.shape[0], pf.shape[0]
     x_ekf = np.arange(1, k1 + 1)
@@ -62,7 +62,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         ax.set_title(f"{title} [{unit}]")
         ax.set_ylabel(f"{title} [{unit}]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, ncol=3, loc="best")
+        ax.legend(fontsize=8, ncol=3, loc="best")
     for ax in axes[2:]:
         ax.set_xlabel("step")
     fig.suptitle(f"EKF over measurements 1–{k1} (solid), then the PF from its result over the {pf_axis} "
@@ -90,7 +90,7 @@ def plot_position_errors(errors: dict, *, floor: dict | None = None, fig=None):
     import matplotlib.pyplot as plt
 
     if fig is None:
-        fig = plt.figure(figsize=(11.0, 4.2))
+        fig = plt.figure(figsize=(9.0, 4.6))
     groups = list(errors)
     axes = np.atleast_1d(fig.subplots(1, len(groups), sharey=True))
     markers = "osD^v<>"
@@ -108,7 +108,7 @@ def plot_position_errors(errors: dict, *, floor: dict | None = None, fig=None):
         ax.set_xlabel(f"{group} pose")
         ax.set_title(f"{group} poses")
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=8, loc="best")
     axes[0].set_ylabel("Δe = ‖predicted − measured‖ [mm]")
     fig.tight_layout()
     return fig
