@@ -35,12 +35,14 @@ def test_enlarge_text_makes_the_smallest_text_caption_sized_at_the_displayed_wid
         ax.set_xlabel("x [mm]", fontsize=9)
         ax.tick_params(labelsize=8)
         ax.legend(fontsize=7)
+    fig.suptitle("a long figure title " * 6)
     factor = enlarge_text(fig, column_px=672, min_text_px=14)
-    px_per_pt = min(100, 672 / 11.0) / 72
-    legend = axes[0].get_legend().get_texts()[0].get_fontsize()
-    assert factor > 1 and abs(legend * px_per_pt - 14) < 1e-9  # the smallest text is now exactly 14 px
-    assert axes[0].xaxis.label.get_fontsize() == 9 * factor  # the others keep their proportions
     fig.canvas.draw()
+    shown_in = max(11.0, fig.get_tightbbox(fig.canvas.get_renderer()).width)
+    px_per_pt = min(100, 672 / shown_in) / 72
+    legend = axes[0].get_legend().get_texts()[0].get_fontsize()
+    assert factor > 1 and legend * px_per_pt >= 14 - 1e-6  # the smallest text is at least 14 px as shown
+    assert abs(axes[0].xaxis.label.get_fontsize() - 9 * factor) < 1e-9  # the others keep their proportions
     assert abs(axes[0].get_xticklabels()[0].get_fontsize() - 8 * factor) < 1e-9
     assert enlarge_text(fig, column_px=672, min_text_px=14) == 1.0  # already large enough: unchanged
     plt.close(fig)

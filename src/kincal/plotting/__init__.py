@@ -82,10 +82,12 @@ BOOK_CAPTION_PX = 14
 def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
     """Scale every text of ``fig`` so that none is smaller than ``min_text_px`` once shown in the book.
 
-    A figure ``W`` inches wide at ``fig.dpi`` is shown ``min(1, column_px / (W dpi))`` times its size,
+    A figure whose tight bounding box is ``W`` inches wide at ``fig.dpi`` is shown
+    ``min(1, column_px / (W dpi))`` times its size,
     so a text of ``s`` points appears ``s / 72 · min(dpi, column_px / W)`` pixels tall.  If the
     smallest visible text (titles, labels, tick labels, legends, annotations) would be smaller than
-    ``min_text_px``, every text is scaled by the same factor, so their proportions are kept.
+    ``min_text_px``, every text is scaled by the same factor, so their proportions are kept; figure
+    titles wrap, and the width is measured again after each scaling (at most three passes).
 
     Parameters
     ----------
@@ -98,31 +100,37 @@ def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float =
     Returns
     -------
     float
-        The factor applied (1.0 when the text was already large enough).
+        The total factor applied (1.0 when the text was already large enough).
     """
     from matplotlib.text import Text
 
-    width_in = float(fig.get_size_inches()[0])
-    px_per_pt = min(float(fig.dpi), column_px / width_in) / 72.0
-    texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
-    ticks = [(ax, axis) for ax in fig.axes for axis in (getattr(ax, n, None) for n in ("xaxis", "yaxis", "zaxis")) if axis]
-    sizes = [t.get_fontsize() for t in texts]
-    sizes += [lab.get_fontsize() for _, axis in ticks for lab in axis.get_ticklabels() if lab.get_text().strip()]
-    if not sizes:
-        return 1.0
-    factor = min_text_px / (min(sizes) * px_per_pt)
-    if factor <= 1.0:
-        return 1.0
-    tick_sizes = [(axis, axis.get_ticklabels()[0].get_fontsize() if axis.get_ticklabels() else 10.0) for _, axis in ticks]
-    tick_labels = {id(lab) for _, axis in ticks for lab in axis.get_ticklabels()}
-    for text in texts:
-        if id(text) not in tick_labels:  # tick labels are resized through their axis, once
-            text.set_fontsize(text.get_fontsize() * factor)
-    for axis, size in tick_sizes:
-        axis.set_tick_params(labelsize=size * factor)
-    if fig.get_layout_engine() is None:
-        fig.set_layout_engine("constrained")  # make room for the larger text
-    return factor
+    for text in fig.texts:  # figure-level texts (suptitles) wrap to the figure instead of widening it
+        text.set_wrap(True)
+    total = 1.0
+    for _ in range(3):  # the shown width is the tight bounding box's, which grows with the text: iterate
+        fig.canvas.draw()
+        width_in = max(float(fig.get_size_inches()[0]), fig.get_tightbbox(fig.canvas.get_renderer()).width)
+        px_per_pt = min(float(fig.dpi), column_px / width_in) / 72.0
+        texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+        ticks = [axis for ax in fig.axes for axis in (getattr(ax, n, None) for n in ("xaxis", "yaxis", "zaxis")) if axis]
+        tick_labels = {id(lab) for axis in ticks for lab in axis.get_ticklabels()}
+        sizes = [t.get_fontsize() for t in texts]
+        if not sizes:
+            return total
+        factor = min_text_px / (min(sizes) * px_per_pt)
+        if factor <= 1.0 + 1e-6:
+            return total
+        factor *= 1.02  # a little margin so that the next pass converges from above
+        tick_sizes = [(axis, axis.get_ticklabels()[0].get_fontsize() if axis.get_ticklabels() else 10.0) for axis in ticks]
+        for text in texts:
+            if id(text) not in tick_labels:  # tick labels are resized through their axis, once
+                text.set_fontsize(text.get_fontsize() * factor)
+        for axis, size in tick_sizes:
+            axis.set_tick_params(labelsize=size * factor)
+        if fig.get_layout_engine() is None:
+            fig.set_layout_engine("constrained")  # make room for the larger text
+        total *= factor
+    return total
 
 
 def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> None:
