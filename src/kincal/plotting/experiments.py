@@ -65,8 +65,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         ax.legend(fontsize=8, ncol=3, loc="best")
     for ax in axes[2:]:
         ax.set_xlabel("step")
-    fig.suptitle(f"EKF over measurements 1–{k1} (solid), then the PF from its result over the {pf_axis} "
-                 "(dashed); dotted: the true deviations", fontsize=9)
+    # Line styles (solid EKF, dashed PF, dotted truth) are explained in the caption: no suptitle to crowd the panels.
     fig.tight_layout()
     return fig
 
