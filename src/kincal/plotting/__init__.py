@@ -32,6 +32,8 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
 
     Notes
     -----
+    Files get the permissions of any file the process creates (``0o666`` less
+    the umask), like the CSV and JSON files beside them.
     Raster output is deterministic for fixed inputs; SVG output has its
     random ids fixed (``svg.hashsalt``) and no date, so reruns are identical.
     """
@@ -47,6 +49,7 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
         try:
             with matplotlib.rc_context({"svg.hashsalt": "kincal"}):
                 fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_metadata(fmt))
+            os.chmod(tmp, _file_mode())  # mkstemp makes 0600; a figure is as readable as a CSV
             os.replace(tmp, target)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
@@ -55,9 +58,110 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
     return written
 
 
+def _file_mode() -> int:
+    """The mode ``open()`` gives a new file: ``0o666`` less the process umask."""
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
 def _metadata(fmt: str) -> dict:
     if fmt == "png":
         return {"Software": None}
     if fmt in ("svg", "pdf"):
         return {"Date": None, "Creator": None} if fmt == "svg" else {"CreationDate": None, "Creator": None, "Producer": None}
     return {}
+
+
+#: Width of the book's text column in CSS pixels (a figure wider than this is scaled down to it),
+#: and the size of the book's captions: figure text is never smaller than a caption on the page.
+BOOK_COLUMN_PX = 672
+BOOK_CAPTION_PX = 14
+
+
+def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
+    """Scale every text of ``fig`` so that none is smaller than ``min_text_px`` once shown in the book.
+
+    A figure whose tight bounding box is ``W`` inches wide at ``fig.dpi`` is shown
+    ``min(1, column_px / (W dpi))`` times its size,
+    so a text of ``s`` points appears ``s / 72 · min(dpi, column_px / W)`` pixels tall.  If the
+    smallest visible text (titles, labels, tick labels, legends, annotations) would be smaller than
+    ``min_text_px``, every text is scaled by the same factor, so their proportions are kept; figure
+    titles wrap, and the width is measured again after each scaling (at most three passes).
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    column_px : float
+        Width available to the figure, CSS pixels.
+    min_text_px : float
+        Smallest text height wanted at the displayed size, CSS pixels.
+
+    Returns
+    -------
+    float
+        The total factor applied (1.0 when the text was already large enough).
+    """
+    from matplotlib.text import Text
+
+    for text in fig.texts:  # figure-level texts (suptitles) wrap to the figure instead of widening it
+        text.set_wrap(True)
+    total = 1.0
+    for _ in range(3):  # the shown width is the tight bounding box's, which grows with the text: iterate
+        fig.canvas.draw()
+        width_in = max(float(fig.get_size_inches()[0]), fig.get_tightbbox(fig.canvas.get_renderer()).width)
+        px_per_pt = min(float(fig.dpi), column_px / width_in) / 72.0
+        texts = [t for t in fig.findobj(Text) if t.get_visible() and t.get_text().strip()]
+        ticks = [axis for ax in fig.axes for axis in (getattr(ax, n, None) for n in ("xaxis", "yaxis", "zaxis")) if axis]
+        tick_labels = {id(lab) for axis in ticks for lab in axis.get_ticklabels()}
+        sizes = [t.get_fontsize() for t in texts]
+        if not sizes:
+            return total
+        factor = min_text_px / (min(sizes) * px_per_pt)
+        if factor <= 1.0 + 1e-6:
+            return total
+        factor *= 1.02  # a little margin so that the next pass converges from above
+        tick_sizes = [(axis, axis.get_ticklabels()[0].get_fontsize() if axis.get_ticklabels() else 10.0) for axis in ticks]
+        for text in texts:
+            if id(text) not in tick_labels:  # tick labels are resized through their axis, once
+                text.set_fontsize(text.get_fontsize() * factor)
+        for axis, size in tick_sizes:
+            axis.set_tick_params(labelsize=size * factor)
+        if fig.get_layout_engine() is None:
+            fig.set_layout_engine("constrained")  # make room for the larger text
+        total *= factor
+    return total
+
+
+def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> None:
+    """Show every matplotlib figure of a notebook with text at least the book's caption size.
+
+    Registers a PNG formatter for figures in the running IPython kernel (it serves both the
+    figures a cell displays and those ``myst_nb.glue`` stores) that calls :func:`enlarge_text`
+    first.  Outside IPython it does nothing.
+    """
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython comes with the book extras
+        return
+    shell = get_ipython()
+    if shell is None:
+        return
+    import matplotlib.pyplot as plt
+    from IPython.core.pylabtools import print_figure
+    from matplotlib.figure import Figure
+
+    # The inline backend registers its own figure formatter when it is activated (matplotlib resolves
+    # the backend lazily) and drops it when code switches backend (``matplotlib.use("Agg")``): activate
+    # it now, register ours after it, and register ours again before every cell.
+    plt.switch_backend(plt.get_backend())
+
+    def png(fig):
+        enlarge_text(fig, column_px=column_px, min_text_px=min_text_px)
+        return print_figure(fig, "png", bbox_inches="tight")
+
+    def register(*_):
+        shell.display_formatter.formatters["image/png"].for_type(Figure, png)
+
+    register()
+    shell.events.register("pre_run_cell", register)
