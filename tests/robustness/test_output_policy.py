@@ -128,4 +128,30 @@ def test_every_command_with_an_output_folder_uses_the_policy():
             continue
         if name == "reproduce":
             text = (REPO / "src" / "kincal" / "pipeline.py").read_text()
+        if "check_output_file(" in text:  # a one-file output (export, exercises grade): the file policy
+            assert "inputs=" in text.split("check_output_file(", 1)[1].split(")")[0], name
+            continue
         assert "staged_folder(" in text and "inputs=" in text.split("staged_folder(", 1)[1].split(")")[0], name
+
+
+def test_one_file_outputs_follow_the_file_policy(arm, tmp_path):
+    """export and exercises grade write one file: never over an input, never into the sources."""
+    before, sources = tree_hash(arm), tree_hash(*SOURCES)
+    cases = [
+        (["export", "d/ur5.toml", "--format", "toml", "--out", "d/ur5.toml", "--force"], "is the input d/ur5.toml"),
+        (["export", "d/ur5.toml", "--format", "urdf", "--out", str(REPO / "src" / "arm.urdf")], "kincal sources"),
+        (["export", "d/ur5.toml", "--format", "urdf", "--out", "d"], "is a folder"),
+        (["export", "d/ur5.toml", "--format", "urdf", "--out", "missing/arm.urdf"], "does not exist"),
+        (["exercises", "grade", str(REPO / "exercises"), "--out", str(REPO / "exercises" / "grades.csv")],
+         "kincal sources"),
+    ]
+    for args, culprit in cases:
+        assert_clean_error(kincal(*args, cwd=tmp_path), 2, culprit)
+    (tmp_path / "arm.urdf").write_text("old\n")
+    assert_clean_error(kincal("export", "d/ur5.toml", "--format", "urdf", "--out", "arm.urdf", cwd=tmp_path), 2,
+                       "already exists")
+    assert (tmp_path / "arm.urdf").read_text() == "old\n"
+    assert tree_hash(arm) == before and tree_hash(*SOURCES) == sources
+    proc = kincal("export", "d/ur5.toml", "--format", "urdf", "--out", "arm.urdf", "--force", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert (tmp_path / "arm.urdf").read_text().lstrip().startswith("<?xml")

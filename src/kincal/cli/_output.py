@@ -257,3 +257,34 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
         else:
             shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def check_output_file(out, *, force: bool, inputs=(), label: str = "output") -> Path:
+    """The same policy for a command whose output is one file (``export``, ``exercises grade``).
+
+    Refused (exit 2, naming the file): a folder; an existing file without ``force``; a file
+    whose folder does not exist; one of the command's inputs (symbolic links followed); a
+    file inside the repository's sources.  A file beside its inputs is allowed.
+
+    Returns
+    -------
+    pathlib.Path
+        ``out`` as an absolute path.
+    """
+    out = Path(out).absolute()
+    target = out.resolve()
+    if out.is_dir():
+        raise CommandError(f"{label} {out} is a folder; give a file name", EXIT_USAGE)
+    if not out.parent.is_dir():
+        raise CommandError(f"{label} {out}: the folder {out.parent} does not exist", EXIT_USAGE)
+    for path in inputs:
+        if path is not None and Path(path).absolute().resolve() == target:
+            raise CommandError(f"{label} {out} is the input {path}; choose another name", EXIT_USAGE)
+    if out.exists() and not force:
+        raise CommandError(f"{label} file {out} already exists (use --force to replace it)", EXIT_USAGE)
+    for source in protected_paths()[1:]:
+        if _within(target, source):
+            raise CommandError(f"{label} {out} is inside the kincal sources ({source}); "
+                               "write it elsewhere, e.g. under runs/", EXIT_USAGE)
+    return out
+

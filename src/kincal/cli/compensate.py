@@ -182,7 +182,7 @@ def run(args) -> int:
     info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
             "reference_deg": args.reference}
     try:
-        with staged_folder(args.out, force=args.force) as tmp:
+        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
             write_outputs(tmp, result, targets, calibrated, info)
     except OSError as exc:
         raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None

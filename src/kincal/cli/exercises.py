@@ -92,6 +92,7 @@ def _summary_path(out: Path) -> Path:
 
 
 def run_grade(args) -> int:
+    from kincal.cli._output import check_output_file
     from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, find_submissions,
                                           format_bytes, grade_folder, parse_memory, summarise, write_csv)
 
@@ -117,12 +118,7 @@ def run_grade(args) -> int:
     for label, path in (("--out", out), ("--summary", summary)):
         if path.resolve() in inputs or (path.suffix == ".ipynb" and path.resolve().parent == folder.resolve()):
             raise CommandError(f"{label} {path} is one of the notebooks to grade; write the grades elsewhere")
-        if path.exists() and not args.force:
-            raise CommandError(f"{label} {path} already exists (use --force to replace it)")
-        if path.is_dir():
-            raise CommandError(f"{label} {path} is a folder; give a file name such as grades.csv")
-        if not path.parent.is_dir():
-            raise CommandError(f"{label} {path}: the folder {path.parent} does not exist")
+        check_output_file(path, force=args.force, inputs=inputs, label=label)
     if out.resolve() == summary.resolve():
         raise CommandError(f"--out and --summary are the same file ({out})")
 

@@ -51,21 +51,17 @@ def run(args) -> int:
     from kincal.robot_file import write_robot_file
     from kincal.urdf import write_urdf
 
-    out = Path(args.out)
-    if out.exists() and out.is_dir():
-        raise CommandError(f"output {out} is a folder; give a file name")
+    from kincal.cli._output import check_output_file
+
     robot_path = Path(args.robot)
-    if robot_path.exists() and out.exists() and out.resolve() == robot_path.resolve():
-        raise CommandError(f"output {out} is the input robot; choose another --out")
-    if out.exists() and not args.force:
-        raise CommandError(f"output file {out} already exists (use --force to replace it)")
-    if not out.parent.exists():
-        raise CommandError(f"folder {out.parent} of the output does not exist")
+    inputs = [robot_path] if robot_path.exists() else []
+    check_output_file(args.out, force=args.force, inputs=inputs)
     try:
         robot = load_robot(args.robot)
     except RobotError as exc:
         raise CommandError(str(exc)) from None
-    try:
+    out = Path(args.out)
+    try:  # both writers write a temporary file beside OUT and rename it: OUT is complete or untouched
         if args.format == "urdf":
             write_urdf(robot, out)
         else:

@@ -97,7 +97,7 @@ def run(args) -> int:
     datasets = []
     for path in args.files:  # read and check everything before writing anything
         datasets.append(import_measurements(path, mapping, robot=args.robot))
-    with staged_folder(args.out, force=args.force) as tmp:
+    with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
             dataset.metadata["import"]["source_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")

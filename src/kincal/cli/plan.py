@@ -193,7 +193,7 @@ def run(args) -> int:
     info = {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),
             "tracker_mm": tracker, "seed": args.seed}
     try:
-        with staged_folder(args.out, force=args.force) as tmp:
+        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
             write_plan(tmp, plan, info)
     except OSError as exc:
         raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
