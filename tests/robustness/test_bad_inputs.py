@@ -212,6 +212,10 @@ def test_bad_measurement_std_is_named(capsys, work, value):
     run_bad(capsys, work, CALIBRATE + ["-o", f"measurement_std={value}"], names=["measurement_std"])
 
 
+def test_calibrate_negative_seed_is_named(capsys, work):
+    run_bad(capsys, work, CALIBRATE + ["--seed", "-1"], names=["--seed", "-1"])
+
+
 def test_fk_empty_joint_field(capsys, work):
     run_bad(capsys, work, ["fk", "rs10n", "--joints", "0,,0,0,0,0,0"], names=["--joints", "value 2", "empty"], out=None)
 

@@ -474,7 +474,7 @@ def wants_full_pose(orientation, dataset, method: str) -> bool:
 
 
 def dataset_rotations(dataset, frame_rotation=None) -> np.ndarray:
-    """Measured probe rotations (M, 3, 3) of a full-pose dataset, optionally pre-multiplied by ``frame_rotation``ᵀ."""
+    """Measured probe rotations (M, 3, 3) of a full-pose dataset, optionally pre-multiplied by the transpose of ``frame_rotation``."""
     R = rpy_matrices(dataset.orientations)
     return R if frame_rotation is None else np.einsum("ji,mjk->mik", frame_rotation, R)
 

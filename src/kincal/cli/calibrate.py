@@ -214,6 +214,8 @@ def _run(args) -> int:
             print(f"kincal calibrate: [{time.perf_counter() - start:6.2f} s] {message}", file=sys.stderr, flush=True)
 
     # Everything that can be checked is checked before any computation.
+    if args.seed < 0:
+        raise CommandError(f"--seed must be a non-negative integer, got {args.seed}")
     for path in _input_files(args):
         _check_input_path(path)
     check_output_folder(args.out, force=args.force, inputs=_input_files(args))

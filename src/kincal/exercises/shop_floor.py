@@ -42,7 +42,7 @@ def _position_jacobians(robot, rng, m: int) -> np.ndarray:
 
 
 def _dls_reference(J, error, damping):
-    """(JᵀJ + λ² I)⁻¹ Jᵀ e: the normal equations of min |J Δq − e|² + λ² |Δq|²."""
+    """(JᵀJ + λ² I)⁻¹ Jᵀ e: the normal equations of min ‖J Δq − e‖² + λ² ‖Δq‖²."""
     n = J.shape[-1]
     lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
     JT = np.swapaxes(J, 1, 2)
@@ -121,7 +121,7 @@ def check_dls_step(student_function, *, seed: int = 0) -> CheckResult:
              "exception": "Shapes: J is (M, 3, n), J @ J.swapaxes(1, 2) is (M, 3, 3); solve it against "
                           "error[..., None] (M, 3, 1) and multiply by Jᵀ, (M, n, 3). np.linalg.solve is batched "
                           "over the first axis. If it says 'Singular matrix', the damping is missing.",
-             "value": "Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e minimises |J Δq − e|² + λ² |Δq|²; λ may be one float or one per "
+             "value": "Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e minimises ‖J Δq − e‖² + λ² ‖Δq‖²; λ may be one float or one per "
                       "configuration (broadcast it to shape (M,))."}
     return check(student_function, _dls_reference, _dls_cases(seed), rtol=1e-8, atol=1e-12, name="dls_step",
                  mistakes=mistakes, hints=hints, parameter_names=("J", "error", "damping"))

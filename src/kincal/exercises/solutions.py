@@ -526,7 +526,7 @@ def register_base(base_points, tracker_points):
     -------
     tracker_T_base : ndarray, shape (4, 4)
         The rotation R (det R = +1) and translation t minimising
-        Σ_k |R base_k + t - tracker_k|², as a homogeneous transform.
+        Σ_k ‖R base_k + t - tracker_k‖², as a homogeneous transform.
     """
     mean_a, mean_b = base_points.mean(axis=0), tracker_points.mean(axis=0)
     H = (base_points - mean_a).T @ (tracker_points - mean_b)  # 3x3 cross-covariance
@@ -611,7 +611,7 @@ def calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, fl
 def dls_step(J, error, damping):
     """One damped-least-squares (Levenberg–Marquardt) inverse-kinematics step, batched.
 
-    Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, which minimises |J Δq − e|² + λ² |Δq|².
+    Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, which minimises ‖J Δq − e‖² + λ² ‖Δq‖².
 
     Parameters
     ----------
@@ -652,7 +652,7 @@ def predicted_rms(J_id, J_val, sigma):
     Returns
     -------
     rms : float
-        RMS over the validation poses of |predicted − true position| [mm]
+        RMS over the validation poses of ‖predicted − true position‖ [mm]
         of a least-squares calibration.
     """
     p = J_id.shape[-1]

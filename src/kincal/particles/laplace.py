@@ -55,7 +55,7 @@ class LaplaceFit:
 
     Attributes
     ----------
-    gaussian : Gaussian
+    gaussian : ~kincal.particles.cloud.Gaussian
         ``N(x̂, H⁻¹)`` in the coordinates of ``x`` (d,).
     mode : ndarray, shape (d,)
         x̂ [units of x].
@@ -146,7 +146,7 @@ def laplace_approximation(
         y_k [mm].
     likelihood : PositionLikelihood
         Noise model; its ``cov`` is R [mm²].
-    prior : Gaussian
+    prior : ~kincal.particles.cloud.Gaussian
         ``N(m0, P0)`` on x (d,).
     x0 : array_like, shape (d,), optional
         Start of the iteration (default the prior mean).

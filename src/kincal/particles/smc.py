@@ -257,7 +257,7 @@ def smc_sampler(
         is equally weighted and rejuvenated.
     initial_scale : float, optional
         Starting random-walk scale s (default ``2.38/√d``).
-    proposal : Gaussian, optional
+    proposal : ~kincal.particles.cloud.Gaussian, optional
         Fixed proposal of the independent Metropolis–Hastings moves (e.g. a
         Laplace approximation of the posterior, :mod:`kincal.particles.laplace`);
         default: the Gaussian fitted to the weighted cloud at each step.  Any
