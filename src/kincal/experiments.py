@@ -95,10 +95,9 @@ OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "t
 #: Table 3 quantities: column stem, DH letter, unit.
 _QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), ("dtheta", "theta", "rad"))
 
-#: Largest number of Metropolis sweeps per tempering step of ``smc`` here: the
-#: posterior of 100 poses at σ = 0.01 mm is reached in ~65 tempering steps;
-#: 5 sweeps per step keep the sampler's validation error at the noise floor
-#: (measured: within 2 % of 50 sweeps) at a tenth of the cost.
+#: Largest number of Metropolis sweeps per tempering step of ``smc`` here (an upper bound:
+#: from its Laplace start the sampler reaches λ = 1 in one or a few steps, with independent
+#: moves accepted almost always, so the bound rarely binds).
 SMC_MAX_MOVES = 5
 
 
