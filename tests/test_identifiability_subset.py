@@ -1,5 +1,7 @@
 """Minimal identifiable sets (QR with column pivoting), lever-arm scaling, null-space coordinates."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -87,3 +89,35 @@ def test_null_coordinates_of_d2_and_d3(robot, poses):
     assert std[0] == pytest.approx(np.sqrt(C[i2, i2] + C[i3, i3]) / 2, rel=1e-9)
     with pytest.raises(ValueError, match="x has 3 entries"):
         null_coordinates(info, np.zeros(3))
+
+
+@pytest.mark.parametrize("robot_name", ["rs10n", "ur5", "ur10"])
+def test_calibrate_and_chapter_5_select_the_same_parameters(robot_name):
+    """One selector (issue 12): the own-arm workflow (kincal calibrate, kincal plan) and chapter 5's
+    identifiable_subset keep the same parameters on the same data, ties (d2/d3) included."""
+    from kincal.calibration.workflow import select_parameters
+    from kincal.model import CalibrationModel
+    from kincal.robot import load_robot
+    from kincal.simulation.configurations import random_configurations
+
+    robot = load_robot(robot_name)
+    q = random_configurations(robot, 60, np.random.default_rng(4))
+    for groups in (("dh",), ("dh", "smr", "base")):
+        model = CalibrationModel(robot, q, identify=groups)
+        J = model.jacobian()
+        chapter5 = identifiable_subset(J, model.names)
+        workflow = select_parameters(J, model.names)
+        assert np.array_equal(chapter5.mask, workflow.selected), (robot_name, groups)
+        assert chapter5.rank == int(workflow.selected.sum())
+
+
+def test_there_is_one_pivoted_qr_selector():
+    """The QR with column pivoting that chooses parameters lives in one function (the course's
+    reference solutions in kincal/exercises re-implement it on purpose, for students)."""
+    import re
+
+    src = Path(__file__).resolve().parents[1] / "src" / "kincal"
+    call = re.compile(r"qr\([^)]*pivoting=True")
+    users = sorted(str(p.relative_to(src)) for p in src.rglob("*.py")
+                   if "exercises" not in p.parts and call.search(p.read_text()))
+    assert users == ["identifiability.py"], users

@@ -155,13 +155,7 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
         raise ValueError(f"{len(names)} names for a Jacobian with {p} columns")
     column_norms = scale is None
     if scale is None:
-        norms = np.linalg.norm(J, axis=0)
-        # A column at rounding level (e.g. dtheta6 with the SMR on the joint-6
-        # axis) is numerically zero: equilibrating it would blow rounding
-        # noise up to a unit column, so it keeps the largest column's scale.
-        largest = norms.max(initial=0.0)
-        zero = norms <= 1e-10 * largest
-        scale = 1.0 / np.where(zero, largest if largest > 0 else 1.0, norms)
+        scale, _ = column_scale(J)
     scale = np.asarray(scale, dtype=float)
     if scale.shape != (p,) or not np.all(scale > 0):
         raise ValueError(f"scale must be {p} positive numbers")
@@ -291,7 +285,8 @@ class IdentifiableSet:
         parameters are the first ``rank``; a sharp drop after them confirms
         the rank.
     rank : int
-        Numerical rank from the SVD (same tolerance as :func:`analyse`).
+        Number of kept parameters (equal to the SVD rank of :func:`analyse` unless a
+        singular value sits at the tolerance).
     rtol : float
     """
 
@@ -304,18 +299,106 @@ class IdentifiableSet:
     rtol: float
 
 
+def column_scale(J) -> tuple[np.ndarray, np.ndarray]:
+    """Column equilibration of a stacked Jacobian: ``1 / column norm``, and the zero columns.
+
+    A column at rounding level (e.g. dtheta6 with the SMR on the joint-6 axis)
+    is numerically zero (norm ≤ 1e-10 × the largest): equilibrating it would
+    blow rounding noise up to a unit column, so it keeps the largest column's
+    scale and is reported in ``zero``.
+
+    Parameters
+    ----------
+    J : ndarray, shape (3M, p)
+
+    Returns
+    -------
+    scale : ndarray, shape (p,)
+    zero : ndarray of bool, shape (p,)
+    """
+    norms = np.linalg.norm(J, axis=0)
+    largest = norms.max(initial=0.0)
+    zero = norms <= 1e-10 * largest
+    return 1.0 / np.where(zero, largest if largest > 0 else 1.0, norms), zero
+
+
+def pivoted_selection(jacobian, *, candidates=None, tiers=None, scale=None,
+                      rtol: float = DEFAULT_RTOL) -> tuple[list[int], list[float]]:
+    """The identifiable-set selector: QR with column pivoting, tier by tier.
+
+    The one rule every caller uses (``kincal calibrate``, :func:`identifiable_subset`
+    of chapter 5, the study and ``kincal plan`` through
+    :func:`kincal.calibration.workflow.select_parameters`).  The columns of the
+    scaled Jacobian ``J D`` are taken greedily, each the one least explained by
+    those already chosen (Businger & Golub 1965; Golub & Van Loan §5.4.2), while
+    its residual ``|R_kk|`` exceeds ``rtol · s_max`` (``s_max`` the largest
+    singular value of the scaled candidate columns, the tolerance of
+    :func:`analyse`).  With tiers, the columns of tier 1 compete first, then
+    the parts of tier 2's columns orthogonal to those selected, and so on.
+    Exactly equivalent columns (``d2``, ``d3`` on parallel axes) tie; a relative
+    bias of 1e-8 — far above rounding, far below any real difference — makes
+    the earlier column win, deterministically.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (M, 3, p) or (3M, p)
+    candidates : array_like of bool, shape (p,), optional
+        Columns that may be selected (default all).
+    tiers : sequence of sequences of int, optional
+        Column indices in priority order (default one tier, all columns).
+    scale : array_like, shape (p,), optional
+        Column scales (default :func:`column_scale`).
+    rtol : float
+
+    Returns
+    -------
+    selected : list of int
+        Column indices in the order they were chosen.
+    residuals : list of float
+        ``|R_kk|`` of each chosen column (scaled units).
+    """
+    import scipy.linalg
+
+    J = stack(jacobian)
+    p = J.shape[1]
+    cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)
+    if cand.shape != (p,):
+        raise ValueError(f"candidates must have shape ({p},), got {cand.shape}")
+    default_scale, zero = column_scale(J)  # numerically zero columns are never selected
+    scale = default_scale if scale is None else np.asarray(scale, dtype=float)
+    Js = J * scale
+    usable = cand & ~zero
+    s_max = float(np.linalg.norm(Js[:, usable], 2)) if usable.any() else 0.0
+    tol = rtol * s_max
+    selected: list[int] = []
+    residuals: list[float] = []
+    basis = np.zeros((J.shape[0], 0))
+    for tier in ([list(range(p))] if tiers is None else [list(t) for t in tiers]):
+        cols = [j for j in tier if usable[j] and j not in selected]
+        if not cols:
+            continue
+        A = Js[:, cols]
+        A = A - basis @ (basis.T @ A)
+        A = A * (1.0 + 1e-8 * np.linspace(1.0, 0.0, len(cols)))
+        _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
+        diag = np.abs(np.diag(R))
+        k = int(np.sum(diag > tol)) if s_max > 0 else 0  # rtol = 0: every non-zero column, in pivot order
+        selected += [cols[piv[i]] for i in range(k)]
+        residuals += [float(diag[i]) for i in range(k)]
+        if k:
+            basis = np.linalg.qr(Js[:, selected])[0]
+    return selected, residuals
+
+
 def identifiable_subset(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> IdentifiableSet:
     """Minimal identifiable set: QR with column pivoting of the scaled stacked Jacobian.
 
-    ``scipy.linalg.qr(J D, pivoting=True)`` orders the columns greedily, each
-    the one least explained by those already chosen (Businger & Golub 1965;
-    Golub & Van Loan §5.4.2).  The first ``rank`` pivots are kept, ``rank``
-    being the SVD rank of :func:`analyse` (``s_i > rtol · s_max``, default
-    ``rtol = 1e-9``, same scaling).  With the default column equilibration
-    the choice does not depend on units; a tie between exactly dependent
-    columns (``d2``, ``d3`` on parallel axes) is broken by the pivoting order
-    — the other parameter of the pair is dropped, its effect absorbed by the
-    kept one.
+    The selector is :func:`pivoted_selection` (the one that ``kincal calibrate``
+    uses): columns are taken greedily while ``|R_kk| > rtol · s_max``.  With the
+    default column equilibration the choice does not depend on units; a tie
+    between exactly dependent columns (``d2``, ``d3`` on parallel axes) goes to
+    the earlier parameter — the other one is dropped, its effect absorbed by
+    the kept one.
 
     Parameters
     ----------
@@ -329,23 +412,23 @@ def identifiable_subset(jacobian, names, *, scale=None, rtol: float = DEFAULT_RT
     -------
     IdentifiableSet
     """
-    import scipy.linalg
-
     info = analyse(jacobian, names, scale=scale, rtol=rtol)
-    Js = stack(jacobian) * info.scale
-    _, R, piv = scipy.linalg.qr(Js, mode="economic", pivoting=True)
-    d = np.abs(np.diag(R))
+    kept_idx, _ = pivoted_selection(jacobian, scale=info.scale, rtol=rtol)
+    # The same QR run to the end (rtol = 0; one tier, so the same pivots): the whole R diagonal.
+    order, residuals = pivoted_selection(jacobian, scale=info.scale, rtol=0.0)
+    dropped_idx = [i for i in order if i not in kept_idx] + [i for i in range(info.n_params) if i not in order]
+    d = np.zeros(min(stack(jacobian).shape))
+    d[: len(residuals)] = residuals
     d = d / d[0] if d.size and d[0] > 0 else d
-    kept_idx = piv[: info.rank]
     mask = np.zeros(info.n_params, bool)
     mask[kept_idx] = True
     return IdentifiableSet(
         names=info.names,
         kept=tuple(info.names[i] for i in kept_idx),
-        dropped=tuple(info.names[i] for i in piv[info.rank:]),
+        dropped=tuple(info.names[i] for i in dropped_idx),
         mask=mask,
         r_diagonal=d,
-        rank=info.rank,
+        rank=len(kept_idx),
         rtol=info.rtol,
     )
 

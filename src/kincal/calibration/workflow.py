@@ -51,7 +51,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg
 
 from kincal import identifiability
 from kincal.calibration.alarms import data_noise_alarm, validation_alarms
@@ -231,14 +230,6 @@ class ParameterSelection:
         }
 
 
-def _column_scale(J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """1/column norm, and which columns are numerically zero (see identifiability)."""
-    norms = np.linalg.norm(J, axis=0)
-    largest = norms.max(initial=0.0)
-    zero = norms <= 1e-10 * largest
-    return 1.0 / np.where(zero, largest if largest > 0 else 1.0, norms), zero
-
-
 def select_parameters(jacobian, names, *, candidates=None, tiers=None,
                       rtol: float = identifiability.DEFAULT_RTOL) -> ParameterSelection:
     """Choose a basis of the identifiable parameters by pivoted QR, tier by tier.
@@ -272,33 +263,10 @@ def select_parameters(jacobian, names, *, candidates=None, tiers=None,
     cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)
     if cand.shape != (p,):
         raise ValueError(f"candidates must have shape ({p},), got {cand.shape}")
-    tiers = [list(range(p))] if tiers is None else [list(t) for t in tiers]
-    scale, zero = _column_scale(J)
+    scale, zero = identifiability.column_scale(J)
     Js = J * scale
-    usable = cand & ~zero
-    s_max = float(np.linalg.norm(Js[:, usable], 2)) if usable.any() else 0.0
-    tol = rtol * s_max
-    selected: list[int] = []
-    pivots: dict[str, float] = {}
-    basis = np.zeros((J.shape[0], 0))
-    for tier in tiers:
-        cols = [j for j in tier if usable[j] and j not in selected]
-        if not cols:
-            continue
-        A = Js[:, cols]
-        A = A - basis @ (basis.T @ A)
-        # Exactly equivalent columns (d2, d3 of parallel axes) tie; a relative
-        # bias of 1e-8, far above rounding and far below any real difference,
-        # makes the earlier parameter of the vector win, deterministically.
-        A = A * (1.0 + 1e-8 * np.linspace(1.0, 0.0, len(cols)))
-        _, R, piv = scipy.linalg.qr(A, mode="economic", pivoting=True)
-        diag = np.abs(np.diag(R))
-        k = int(np.sum(diag > tol)) if tol > 0 else 0
-        for i in range(k):
-            selected.append(cols[piv[i]])
-            pivots[names[cols[piv[i]]]] = float(diag[i])
-        if k:
-            basis = np.linalg.qr(Js[:, selected])[0]
+    selected, residuals = identifiability.pivoted_selection(J, candidates=cand, tiers=tiers, scale=scale, rtol=rtol)
+    pivots = {names[j]: r for j, r in zip(selected, residuals)}
     mask = np.zeros(p, bool)
     mask[selected] = True
     rank = identifiability.analyse(J[:, cand], [n for n, c in zip(names, cand) if c], rtol=rtol).rank if cand.any() else 0
