@@ -13,7 +13,6 @@ import hashlib
 import io
 import json
 import os
-import shutil
 import warnings
 from pathlib import Path
 
@@ -37,16 +36,6 @@ def _hashes(folder: Path) -> dict:
         elif path.is_file():
             out[str(path)] = hashlib.sha256(path.read_bytes()).hexdigest()
     return out
-
-
-@pytest.fixture
-def work(tmp_path, monkeypatch):
-    """A scratch folder holding a copy of the UR5 example, as the current directory."""
-    shutil.copy(EXAMPLES / "ur5.toml", tmp_path / "ur5.toml")
-    for name in ("identification.csv", "identification.meta.json", "validation.csv", "validation.meta.json"):
-        shutil.copy(EXAMPLES / "ur5-tracker" / name, tmp_path / name)
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
 
 
 def run_bad(capsys, work: Path, argv, *, names, code=2, out="out"):

@@ -29,15 +29,6 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "examples"
 EXAMPLE = ["ur5.toml", "identification.csv", "--validate", "validation.csv"]
 
 
-@pytest.fixture
-def work(tmp_path, monkeypatch):
-    shutil.copy(EXAMPLES / "ur5.toml", tmp_path / "ur5.toml")
-    for name in ("identification.csv", "identification.meta.json", "validation.csv", "validation.meta.json"):
-        shutil.copy(EXAMPLES / "ur5-tracker" / name, tmp_path / name)
-    monkeypatch.chdir(tmp_path)
-    return tmp_path
-
-
 def run(capsys, argv, *, strict=True):
     """Run ``kincal calibrate``; returns (exit code, stdout, result.json, report.md)."""
     out = Path("out")

@@ -1,0 +1,18 @@
+"""Shared fixture of the robustness suite: a user's scratch folder with the UR5 example."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "examples"
+
+
+@pytest.fixture
+def work(tmp_path, monkeypatch):
+    """A scratch folder holding a copy of the UR5 example, as the current directory."""
+    shutil.copy(EXAMPLES / "ur5.toml", tmp_path / "ur5.toml")
+    for name in ("identification.csv", "identification.meta.json", "validation.csv", "validation.meta.json"):
+        shutil.copy(EXAMPLES / "ur5-tracker" / name, tmp_path / name)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
