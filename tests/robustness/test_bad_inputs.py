@@ -25,7 +25,7 @@ import kincal.dataset as dataset_module
 from kincal.cli import main
 from kincal.dataset import Dataset, DatasetError, read_dataset, sidecar_path, write_dataset
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "examples"
+from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
 
 
 def _hashes(folder: Path) -> dict:

@@ -25,7 +25,7 @@ from kincal.cli import main
 from kincal.robot import load_robot
 from kincal.simulation import simulate_campaign
 
-EXAMPLES = Path(__file__).resolve().parents[2] / "data" / "examples"
+from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
 EXAMPLE = ["ur5.toml", "identification.csv", "--validate", "validation.csv"]
 
 

@@ -1,4 +1,4 @@
-"""Shared fixture of the robustness suite: a user's scratch folder with the UR5 example."""
+"""The robustness suite's scratch-folder fixture (imported by the test modules: a conftest.py here would shadow tests/conftest.py, which other test modules import by name)."""
 
 import shutil
 from pathlib import Path
