@@ -23,26 +23,32 @@ def _evidence(problem):
     return log_py + 0.5 * Hs.shape[0] * np.log(2 * np.pi * problem.sigma**2)
 
 
+def _assert_within_5_standard_errors(runs, exact_mean, exact_cov):
+    """Weighted mean and variance of each seeded run; their averages within 5 standard errors of the exact ones."""
+    moments = [weighted_mean_cov(run.particles, run.weights) for run in runs]
+    means = np.array([mean for mean, _ in moments])
+    variances = np.array([np.diag(cov) for _, cov in moments])
+    for est, exact in ((means, exact_mean), (variances, np.diag(exact_cov))):
+        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
+        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se), (est.mean(axis=0), exact, se)
+    return means, variances
+
+
 @pytest.mark.parametrize("kernel", ["mixed", "random-walk"])
 def test_smc_matches_exact_posterior_where_the_filter_collapses(kernel):
     """Mean and variance within 5 standard errors over 8 seeded replications, and a small MC error."""
     problem = _sharp_problem()
     exact_mean, exact_cov = problem.posterior
     prior = Gaussian(problem.m0, problem.P0)
-    means, variances = [], []
+    runs = []
     n_particles = 1000 if kernel == "mixed" else 500  # the random walk needs more sweeps: keep the test fast
     for seed in range(8):
         run = smc_sampler(
             problem.log_likelihood, prior, np.random.default_rng(seed), n_particles=n_particles, kernel=kernel
         )
         assert run.reached_one
-        mean, cov = weighted_mean_cov(run.particles, run.weights)
-        means.append(mean)
-        variances.append(np.diag(cov))
-    means, variances = np.array(means), np.array(variances)
-    for est, exact in ((means, exact_mean), (variances, np.diag(exact_cov))):
-        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
-        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se), (est.mean(axis=0), exact, se)
+        runs.append(run)
+    means, variances = _assert_within_5_standard_errors(runs, exact_mean, exact_cov)
     sd = np.sqrt(np.diag(exact_cov))
     assert np.all(means.std(axis=0) < 0.15 * sd)
     assert np.all(np.abs(variances / np.diag(exact_cov) - 1.0) < 0.35)
@@ -155,18 +161,13 @@ def test_fixed_wrong_proposal_and_reference_still_give_the_exact_posterior():
     sd = np.sqrt(np.diag(exact_cov))
     wrong = Gaussian(exact_mean + sd, 0.5 * exact_cov)
     prior = Gaussian(problem.m0, problem.P0)
-    means, variances = [], []
+    runs = []
     for seed in range(8):
         run = smc_sampler(problem.log_likelihood, wrong, np.random.default_rng(seed), n_particles=1000,
                           log_prior=prior.logpdf, proposal=wrong, n_moves=1)
         assert run.reached_one
-        mean, cov = weighted_mean_cov(run.particles, run.weights)
-        means.append(mean)
-        variances.append(np.diag(cov))
-    means, variances = np.array(means), np.array(variances)
-    for est, exact in ((means, exact_mean), (variances, np.diag(exact_cov))):
-        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
-        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se), (est.mean(axis=0), exact, se)
+        runs.append(run)
+    _, variances = _assert_within_5_standard_errors(runs, exact_mean, exact_cov)
     assert np.all(np.abs(variances.mean(axis=0) / np.diag(exact_cov) - 1.0) < 0.15)
     with pytest.raises(ValueError, match="dimension"):
         smc_sampler(problem.log_likelihood, prior, np.random.default_rng(0), proposal=Gaussian(np.zeros(3), np.eye(3)))
