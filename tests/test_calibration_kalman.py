@@ -6,6 +6,7 @@ from filterpy.kalman import KalmanFilter
 
 from kincal.calibration import calibrate, method_function
 from kincal.calibration.base import Problem
+from kincal.calibration.spec import DEFAULT_PRIOR_STD
 from kincal.dataset import Dataset
 from kincal.metrics import evaluate, noise_floor
 from kincal.model import CalibrationModel
@@ -25,7 +26,7 @@ def linear_dataset(robot, seed, n=40, noise=0.01):
 
 def test_ekf_memoir_with_q0_is_the_closed_form_linear_bayes_solution(robot):
     data, J, _ = linear_dataset(robot, 10)
-    res = calibrate(robot, data, "ekf-memoir", q=0.0, joseph=True)
+    res = calibrate(robot, data, "ekf-memoir", process_std=0.0, joseph=True)
     # Information form: (P0^-1 + sum J^T R^-1 J) x = sum J^T R^-1 y
     y = data.positions - CalibrationModel(robot, data.joints).nominal_positions
     Js = J.reshape(-1, 24)
@@ -77,9 +78,9 @@ def test_filters_equal_the_linear_kf_on_a_linear_problem(method):
     P0, Q, R = 2.0 * np.eye(p), 0.01 * np.eye(p), 0.01 * np.eye(3)
     problem = Problem(model=LinearModel(A, c), measured=y, mask=np.ones(p, bool), rng=rng)
     if method == "ekf-memoir":
-        res = method_function(method)(problem, p0=2.0, q=0.01, measurement_std=0.1)
+        res = method_function(method)(problem, prior_covariance=2.0, process_covariance=0.01, measurement_std=0.1)
     else:
-        res = method_function(method)(problem, initial_covariance=P0, process_covariance=Q, measurement_std=0.1)
+        res = method_function(method)(problem, prior_covariance=P0, process_covariance=Q, measurement_std=0.1)
     reference = KalmanFilter(dim_x=p, dim_z=3)  # independent implementation (filterpy)
     reference.x, reference.P, reference.Q, reference.R = np.zeros(p), P0.copy(), Q, R
     for k in range(M):
@@ -129,7 +130,9 @@ def test_history_and_diagnostics(robot, method):
 
 def test_ukf_memoir_kappa(robot):
     ident, valid, _ = campaign(robot, 5, n=40)
-    res = calibrate(robot, ident, "ukf", kappa="memoir")
+    # the former default prior (1 mm, 0.01 rad): with the wider default (2 mm, 0.05 rad) the
+    # negative-weight sigma points of kappa = 3 - L spread further and this campaign gains only ~70x
+    res = calibrate(robot, ident, "ukf", kappa="memoir", prior_std={"mm": 1.0, "rad": 0.01})
     w = res.diagnostics["weights"]
     assert res.options["kappa_value"] == -21
     assert w["lambda"] == pytest.approx(3 - 24)  # L + lambda = 3 (alpha = 1)
@@ -157,7 +160,7 @@ def test_mask_fixes_unidentified_parameters_at_zero(robot, method):
 def test_filters_keep_the_prior_along_the_unidentifiable_direction(robot):
     ident, _, _ = campaign(robot, 7, n=60)
     i2, i3 = robot.parameter_names.index("d2"), robot.parameter_names.index("d3")
-    res = calibrate(robot, ident, "ekf-memoir", joseph=True, q=0.0)  # Jacobian at nominal: exact null direction
+    res = calibrate(robot, ident, "ekf-memoir", joseph=True, process_std=0.0)  # Jacobian at nominal: exact null direction
     v = np.zeros(24)
     v[[i2, i3]] = [1, -1]
     v /= np.sqrt(2)
@@ -176,13 +179,13 @@ def test_bad_options_fail_before_computation(robot):
     with pytest.raises(ValueError, match="not positive definite"):
         calibrate(robot, ident, "ekf", measurement_covariance=np.diag([1e-4, 1e-4, -1e-4]))
     with pytest.raises(ValueError, match="not positive definite"):
-        calibrate(robot, ident, "ukf", initial_covariance=-np.eye(24))
+        calibrate(robot, ident, "ukf", prior_covariance=-np.eye(24))
     with pytest.raises(ValueError, match="semi-definite"):
         calibrate(robot, ident, "iekf", process_covariance=-np.eye(24))
     with pytest.raises(ValueError, match="prior_std for d2"):
         calibrate(robot, ident, "ekf", prior_std={"d2": -1.0})
-    with pytest.raises(ValueError, match="p0 must be positive"):
-        calibrate(robot, ident, "ekf-memoir", p0=0.0)
+    with pytest.raises(ValueError, match="prior_covariance variances must be positive"):
+        calibrate(robot, ident, "ekf-memoir", prior_covariance=0.0)
     with pytest.raises(ValueError, match="L \\+ lambda"):
         calibrate(robot, ident, "ukf", kappa=-30)
     bad = Dataset(ident.joints[:, :5], ident.positions)
@@ -202,7 +205,7 @@ def test_ukf_equals_filterpy_unscented_kalman_filter_on_the_calibration_problem(
     problem = Problem(model=CalibrationModel(robot, ident.joints), measured=ident.positions,
                       mask=np.ones(24, bool), rng=np.random.default_rng(0))
     evaluator = PoseEvaluator(problem)
-    prior = np.where(np.array(robot.parameter_units) == "mm", 1.0, 0.01)
+    prior = np.where(np.array(robot.parameter_units) == "mm", DEFAULT_PRIOR_STD["mm"], DEFAULT_PRIOR_STD["rad"])
     f = UnscentedKalmanFilter(dim_x=24, dim_z=3, dt=1.0, fx=lambda x, dt: x, hx=None,
                               points=MerweScaledSigmaPoints(24, alpha=1.0, beta=2.0, kappa=0.0))
     f.x, f.P, f.R, f.Q = np.zeros(24), np.diag(prior**2), 1e-4 * np.eye(3), np.zeros((24, 24))

@@ -48,7 +48,7 @@ def test_smc_matches_the_laplace_posterior(campaign):
     robot = rs10n()
     mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
     sd = np.sqrt(np.diag(cov))
-    res = calibrate(robot, campaign, "smc", mask=MASK, rng=0, n_particles=2000, initial_mean=mean, initial_cov=4 * cov)
+    res = calibrate(robot, campaign, "smc", mask=MASK, rng=0, n_particles=2000, start=mean, reference_covariance=4 * cov)
     assert res.diagnostics["reached_one"] and res.history["temperature"][-1] == 1.0
     # Monte Carlo tolerance: N_eff ≥ N/5 after the moves -> SE ≤ sd/20; 4 SE.
     assert np.all(np.abs(res.estimate[idx] - mean) <= 0.2 * sd), (res.estimate[idx] - mean) / sd
@@ -68,7 +68,7 @@ def test_static_pf_memoir_matches_the_laplace_posterior_when_started_close(campa
     mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
     sd = np.sqrt(np.diag(cov))
     res = calibrate(
-        robot, campaign, "pf-memoir", mask=MASK, rng=0, n_particles=4000, initial_mean=mean, initial_cov=4 * cov, process_cov=0
+        robot, campaign, "pf-memoir", mask=MASK, rng=0, n_particles=4000, start=mean, prior_covariance=4 * cov, process_std=0
     )
     assert not res.diagnostics["collapsed"]
     assert np.all(np.abs(res.estimate[idx] - mean) <= 0.2 * sd)
@@ -154,8 +154,8 @@ def test_bad_options_fail_before_computing(campaign):
         calibrate(robot, campaign, "smc", bogus=1)
     with pytest.raises(ValueError, match="unknown likelihood"):
         calibrate(robot, campaign, "smc", likelihood="cauchy")
-    with pytest.raises(ValueError, match="initial_mean"):
-        calibrate(robot, campaign, "pf-memoir", mask=MASK, initial_mean=np.zeros(5))
+    with pytest.raises(ValueError, match="start must be finite with 24"):
+        calibrate(robot, campaign, "pf-memoir", mask=MASK, start=np.zeros(5))
 
 
 @pytest.mark.parametrize("likelihood", ["student-t", "outliers"])
@@ -163,7 +163,7 @@ def test_non_gaussian_likelihoods_run(campaign, likelihood):
     robot = rs10n()
     mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
     res = calibrate(
-        robot, campaign, "smc", mask=MASK, rng=0, n_particles=300, likelihood=likelihood, initial_mean=mean, initial_cov=4 * cov
+        robot, campaign, "smc", mask=MASK, rng=0, n_particles=300, likelihood=likelihood, start=mean, reference_covariance=4 * cov
     )
     assert res.diagnostics["reached_one"] and res.diagnostics["likelihood"]["kind"] == likelihood
     assert np.all(np.abs(res.estimate[idx] - mean) < 3 * np.sqrt(np.diag(cov)))

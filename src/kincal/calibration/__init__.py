@@ -13,6 +13,7 @@ from kincal.calibration.base import (
     register_method,
     resolve_mask,
 )
+from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 
 # Built-in methods (each import registers the methods of one module).
 import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
@@ -20,6 +21,9 @@ import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
 import kincal.calibration.particle  # noqa: E402,F401  pf-memoir, smc, ekf+pf
 
 __all__ = [
+    "DEFAULT_PRIOR_STD",
+    "IdentificationSpec",
+    "MEMOIR",
     "CalibrationResult",
     "Problem",
     "available_methods",

@@ -12,15 +12,14 @@ from scipy.stats import chi2
 from kincal import identifiability
 from kincal.calibration.alarms import result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
+from kincal.calibration.spec import DEFAULT_PRIOR_STD
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
 
-#: Default prior standard deviations of the per-parameter scaled filters:
-#: generous against manufacturing tolerances (~0.1–1 mm, ~1 mrad) so the data
-#: dominate every identifiable direction, yet finite so the unidentifiable ones
-#: stay put (they keep their prior value and variance).
-DEFAULT_LENGTH_STD = 1.0  # mm
-DEFAULT_ANGLE_STD = 0.01  # rad
+#: The one default prior σ of every method with a prior, by unit (see
+#: :data:`kincal.calibration.spec.DEFAULT_PRIOR_STD`).
+DEFAULT_LENGTH_STD = DEFAULT_PRIOR_STD["mm"]  # mm
+DEFAULT_ANGLE_STD = DEFAULT_PRIOR_STD["rad"]  # rad
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
 
 
@@ -29,16 +28,22 @@ def per_parameter(problem: Problem, value, name: str, *, length=None, angle=None
 
     ``value`` may be None (use ``length`` for mm and ``angle`` for rad
     parameters), a scalar, an array of length p or p_identified, or a dict
-    ``{name: value}`` (missing names fall back to ``length``/``angle``).
+    ``{"mm": .., "rad": .., name: ..}`` (unit keys replace ``length``/``angle``,
+    name keys set one parameter; missing ones fall back to ``length``/``angle``).
     """
     model = problem.model
     units = np.array(model.units)
+    if isinstance(value, dict):
+        length = float(value["mm"]) if "mm" in value else length
+        angle = float(value["rad"]) if "rad" in value else angle
     default = np.where(units == "mm", np.nan if length is None else length, np.nan if angle is None else angle)
     if value is None:
         full = default.astype(float)
     elif isinstance(value, dict):
         full = default.astype(float)
         for key, v in value.items():
+            if key in ("mm", "rad"):
+                continue
             full[model.index(str(key))] = float(v)
     else:
         array = np.asarray(value, dtype=float)
@@ -177,9 +182,15 @@ def deprecated_option(method: str, old: str, new: str, value, conversion: str):
     return value
 
 
-def initial_state(problem: Problem, x0) -> np.ndarray:
-    """Identified entries of the initial estimate (zeros = nominal by default)."""
+def initial_state(problem: Problem, x0, name: str = "start", default=None) -> np.ndarray:
+    """Identified entries of a parameter vector (``start``, ``prior_mean``), shape (n,) [mm, rad].
+
+    ``x0`` may be None (``default``, else zeros = nominal), an array of length
+    p or n, or a dict ``{name: value}`` (the others 0).
+    """
     if x0 is None:
+        if default is not None:
+            return np.asarray(default, dtype=float)
         return np.zeros(int(problem.mask.sum()))
     if isinstance(x0, dict):
         full = np.zeros(problem.model.n_params)
@@ -187,11 +198,64 @@ def initial_state(problem: Problem, x0) -> np.ndarray:
             full[problem.model.index(str(key))] = float(v)
         x0 = full
     x0 = np.asarray(x0, dtype=float)
+    if x0.ndim == 0:
+        x0 = np.full(int(problem.mask.sum()), float(x0))
     if x0.shape == (problem.model.n_params,):
         x0 = x0[problem.mask]
     if x0.shape != (int(problem.mask.sum()),) or not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0 must be finite with {problem.model.n_params} (or identified-only) entries")
+        raise ValueError(f"{name} must be finite with {problem.model.n_params} (or {int(problem.mask.sum())} identified) entries")
     return x0
+
+
+def covariance_option(problem: Problem, std, covariance, name: str, *, default=None, semidefinite=False,
+                      default_matrix=None) -> np.ndarray:
+    """A covariance of the identified entries from a σ option or a covariance option, shape (n, n).
+
+    Parameters
+    ----------
+    problem : Problem
+    std : float, dict or array, optional
+        σ per parameter (``prior_std``, ``process_std``; see :func:`per_parameter`).
+    covariance : float, array (p,) / (n,) or matrix (p, p) / (n, n), optional
+        Variance times I, variances, or a full matrix (``{name}_covariance``).
+    name : str
+        ``"prior"`` or ``"process"``: the option names in messages.
+    default : dict {"mm", "rad"} or float, optional
+        σ when neither is given.
+    semidefinite : bool
+        Accept zero variances (process noise).
+    default_matrix : ndarray (n, n), optional
+        Used as is when neither option is given (a reference distribution).
+    """
+    n = int(problem.mask.sum())
+    label = f"{name}_covariance"
+    if covariance is not None:
+        c = np.asarray(covariance, dtype=float)
+        if c.ndim == 0:
+            c = float(c) * np.eye(n)
+        elif c.ndim == 1:
+            c = np.diag(_restrict(problem, c, label))
+        elif c.shape == (problem.model.n_params,) * 2 and n != problem.model.n_params:
+            c = c[np.ix_(problem.mask, problem.mask)]
+        P = check_covariance(c, n, label, semidefinite=semidefinite)
+        return 0.5 * (P + P.T)
+    if std is None and default_matrix is not None:
+        return default_matrix
+    if default is not None:
+        length, angle = (default["mm"], default["rad"]) if isinstance(default, dict) else (default, default)
+    else:
+        length, angle = (0.0, 0.0) if semidefinite else (None, None)
+    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle, allow_zero=semidefinite)
+    return np.diag(sigma**2)
+
+
+def _restrict(problem: Problem, v: np.ndarray, name: str) -> np.ndarray:
+    p, mask = problem.model.n_params, problem.mask
+    if v.shape == (p,):
+        return v[mask]
+    if v.shape != (int(mask.sum()),):
+        raise ValueError(f"{name} must have {p} entries (all parameters) or {int(mask.sum())} (identified), got {v.shape}")
+    return v
 
 
 class PoseEvaluator:

@@ -8,6 +8,15 @@ Every method is a function registered under a name::
 and is called through :func:`calibrate`, which validates its inputs before any
 computation, builds the :class:`Problem` (model, measurements, mask, rng),
 times the run and stamps the result.
+
+The options of every method are the fields of
+:class:`~kincal.calibration.spec.IdentificationSpec` (measurement noise,
+prior, process noise, start) under the same names, plus the method's own
+extras.  A method's signature declares the fields it uses; a field set for a
+method that does not use it is recorded in ``result.options["not_used"]``
+(see :mod:`kincal.calibration.spec`).  Old option names still work, with a
+:class:`DeprecationWarning`, through the aliases a method declares
+(:class:`Alias`, :data:`DEPRECATED_OPTIONS`).
 """
 
 from __future__ import annotations
@@ -16,11 +25,13 @@ import difflib
 import inspect
 import numbers
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
 
+from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
 from kincal.dataset import Dataset
 from kincal.jsonable import to_jsonable
 from kincal.model import CalibrationModel
@@ -29,13 +40,81 @@ from kincal.robot import load_robot
 _METHODS: dict[str, Callable] = {}
 
 
-def register_method(name: str):
-    """Decorator registering ``function(problem, **options) -> CalibrationResult`` as ``name``."""
+def _same(value, options):
+    return value
+
+
+def _always(value):
+    return True
+
+
+@dataclass(frozen=True)
+class Alias:
+    """A deprecated option name and its exact conversion to the current vocabulary.
+
+    Attributes
+    ----------
+    new : str
+        The option it becomes.
+    how : str
+        The conversion, for the warning (``"prior_std = sqrt(p0)"``).
+    convert : callable ``(value, options) -> value``
+        The new option's value (``options``: the other options given, e.g. to
+        merge ``length_std`` into a ``prior_std`` dict).
+    applies : callable ``value -> bool``
+        Whether a value given under the old name is the old option (smc's
+        ``start="laplace"`` is, an array ``start`` is not).
+    merges : bool
+        The new option may also be given: ``convert`` combines them.
+    """
+
+    new: str
+    how: str
+    convert: Callable = _same
+    applies: Callable = _always
+    merges: bool = False
+
+
+#: Option names kept working for old callers, by method: ``{old: Alias}``.  They
+#: are not listed in help texts or errors; using one gives a DeprecationWarning.
+#: Filled by :func:`register_method`.
+DEPRECATED_OPTIONS: dict[str, dict[str, Alias]] = {}
+
+#: Why a method does not use a field it was given, by method: ``{field: reason}``
+#: (filled by :func:`register_method`; a generic reason otherwise).
+_NOT_USED: dict[str, dict[str, str]] = {}
+
+_GENERIC_REASON = {
+    "start": "it takes no initial guess",
+    "prior_mean": "it has no prior mean",
+    "prior_std": "it has no prior",
+    "prior_covariance": "it has no prior",
+    "process_std": "its state is static (no process noise)",
+    "process_covariance": "its state is static (no process noise)",
+    "measurement_std": "it has no measurement-noise model",
+    "measurement_covariance": "it has no measurement-noise model",
+}
+
+
+def register_method(name: str, *, deprecated: dict | None = None, not_used: dict | None = None):
+    """Decorator registering ``function(problem, **options) -> CalibrationResult`` as ``name``.
+
+    Parameters
+    ----------
+    name : str
+    deprecated : dict of str to Alias, optional
+        Old option names of the method and their conversion.
+    not_used : dict of str to str, optional
+        Why the method does not use a spec field absent from its signature
+        (recorded with the field in ``result.options["not_used"]``).
+    """
 
     def decorator(function):
         if name in _METHODS and _METHODS[name] is not function:
             raise ValueError(f"calibration method {name!r} is registered twice")
         _METHODS[name] = function
+        DEPRECATED_OPTIONS[name] = dict(deprecated or {})
+        _NOT_USED[name] = dict(not_used or {})
         function.method_name = name
         return function
 
@@ -177,40 +256,49 @@ class CalibrationResult:
         }
 
 
-#: Option names kept working for old callers, by method: ``{old: new}``.  They
-#: are not listed in help texts or errors; using one gives a DeprecationWarning.
-DEPRECATED_OPTIONS = {
-    "ekf-memoir": {"r": "measurement_std"},
-    "pf-memoir": {"noise_cov": "measurement_std"},
-    "smc": {"noise_cov": "measurement_std"},
-}
-
-
 #: Numeric options that also accept a word (ukf's ``kappa="memoir"``).
 _TEXT_ALLOWED = {"kappa"}
 
 
+def _parameters(method: str) -> dict:
+    return dict(list(inspect.signature(method_function(method)).parameters.items())[1:])
+
+
 def method_options(method: str) -> list[str]:
-    """The option names of a method, in signature order, without deprecated aliases."""
-    function = method_function(method)
-    hidden = set(DEPRECATED_OPTIONS.get(method, ()))
-    return [name for name, p in list(inspect.signature(function).parameters.items())[1:]
-            if p.kind is not p.VAR_KEYWORD and name not in hidden]
+    """The option names of a method (the spec fields it uses and its extras), in signature order."""
+    return [name for name, p in _parameters(method).items() if p.kind is not p.VAR_KEYWORD]
+
+
+def uses_field(method: str, field_name: str) -> bool:
+    """Whether ``method`` uses the :class:`~kincal.calibration.spec.IdentificationSpec` field ``field_name``.
+
+    The method's declaration decides: the fields it uses are in its signature.
+    """
+    if field_name not in SPEC_FIELDS:
+        raise ValueError(f"{field_name!r} is not a spec field; fields: {', '.join(SPEC_FIELDS)}")
+    return field_name in method_options(method)
+
+
+def extra_options(method: str) -> list[str]:
+    """The method's own options: its signature without the spec fields."""
+    return [name for name in method_options(method) if name not in SPEC_FIELDS]
 
 
 def check_options(method: str, options: dict) -> None:
     """Unknown options (with a "did you mean" suggestion) and strings for numeric options.
+
+    Every spec field is accepted by every method (see :func:`resolve_options`
+    for what happens to one the method does not use).
 
     Raises
     ------
     ValueError
         Naming the option, before any computation.
     """
-    function = method_function(method)
-    parameters = dict(list(inspect.signature(function).parameters.items())[1:])
+    parameters = _parameters(method)
     accepts_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
-    allowed = method_options(method)
-    known = set(parameters) | set(DEPRECATED_OPTIONS.get(method, ()))
+    allowed = list(dict.fromkeys(list(SPEC_FIELDS) + extra_options(method)))
+    known = set(parameters) | set(DEPRECATED_OPTIONS.get(method, ())) | set(SPEC_FIELDS)
     for key, value in options.items():
         if key not in known:
             if accepts_any:
@@ -222,6 +310,81 @@ def check_options(method: str, options: dict) -> None:
         numeric = isinstance(default, numbers.Real) and not isinstance(default, bool) and key not in _TEXT_ALLOWED
         if (numeric or key in ("measurement_std", "measurement_covariance")) and isinstance(value, str):
             raise ValueError(f"method {method!r}: option {key} must be a number, got {value!r}")
+
+
+def translate_options(method: str, options: dict) -> dict:
+    """Options with the method's deprecated names converted (a DeprecationWarning each).
+
+    Raises
+    ------
+    ValueError
+        An old name given together with its new one.
+    """
+    aliases = DEPRECATED_OPTIONS.get(method, {})
+    old = [k for k in options if k in aliases and aliases[k].applies(options[k])]
+    if not old:
+        return dict(options)
+    out = {k: v for k, v in options.items() if k not in old}
+    for key in old:
+        alias = aliases[key]
+        if alias.new in out and out[alias.new] is not None and not alias.merges:
+            raise ValueError(f"{method}: give {alias.new}, not the deprecated {key} as well")
+        warnings.warn(f"{method}: option {key!r} is deprecated, use {alias.new} ({alias.how})", DeprecationWarning,
+                      stacklevel=4)
+        out[alias.new] = alias.convert(options[key], out)
+    return out
+
+
+def resolve_options(method: str, options: dict, spec: IdentificationSpec | None = None) -> tuple[dict, dict]:
+    """The keyword arguments of a method, and the spec fields it does not use.
+
+    Deprecated names are converted (:func:`translate_options`), the spec's
+    fields merged in, the fields validated
+    (:class:`~kincal.calibration.spec.IdentificationSpec`) and the options
+    checked (:func:`check_options`).  A field that is set but not in the
+    method's signature is left out and returned with the reason; a process
+    noise of 0 (static) asks nothing of a static method and is left out
+    silently.
+
+    Returns
+    -------
+    kwargs : dict
+    not_used : dict of str to str
+        ``{field: reason}``.
+    """
+    options = spec_options(spec, translate_options(method, options))
+    IdentificationSpec(**{k: v for k, v in options.items() if k in SPEC_FIELDS})
+    check_options(method, options)
+    accepted = set(method_options(method))
+    kwargs, not_used = {}, {}
+    for key, value in options.items():
+        if key in SPEC_FIELDS and key not in accepted:
+            if value is not None and not is_trivial(key, value):
+                not_used[key] = _NOT_USED.get(method, {}).get(key, _GENERIC_REASON[key])
+            continue
+        kwargs[key] = value
+    return kwargs, not_used
+
+
+def call_method(method: str, problem: Problem, options: dict, spec: IdentificationSpec | None = None):
+    """Run a registered method on a built problem with the common option handling.
+
+    ``result.options["not_used"]`` records the fields the method was given
+    but does not use (``{field: reason}``).
+    """
+    kwargs, not_used = resolve_options(method, options, spec)
+    result = method_function(method)(problem, **kwargs)
+    result.options = dict(result.options)
+    result.options["not_used"] = {**result.options.get("not_used", {}), **not_used}
+    return result
+
+
+def not_used_note(method: str, not_used: dict) -> str | None:
+    """One line naming the fields a method did not use, or None."""
+    if not not_used:
+        return None
+    parts = [f"{key} ({reason})" for key, reason in not_used.items()]
+    return f"{method} does not use " + "; ".join(parts)
 
 
 def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:
@@ -259,6 +422,7 @@ def calibrate(
     identify=("dh",),
     mask=None,
     rng: np.random.Generator | int | None = None,
+    spec: IdentificationSpec | None = None,
     **options,
 ) -> CalibrationResult:
     """Identify the deviations of ``robot`` from a measurement dataset.
@@ -278,8 +442,14 @@ def calibrate(
     rng : numpy.random.Generator or int, optional
         Randomness for stochastic methods; an int seeds a new generator.
         Defaults to ``np.random.default_rng(0)`` so runs are reproducible.
+    spec : IdentificationSpec, optional
+        Measurement noise, prior, process noise and start in the one
+        vocabulary of every method (the same fields may be given as options
+        instead, not both).
     **options
-        Method options (see each method's docstring).
+        Spec fields and the method's own options (see each method's
+        docstring).  Fields the method does not use are recorded in
+        ``result.options["not_used"]``.
 
     Returns
     -------
@@ -303,7 +473,7 @@ def calibrate(
         )
     if not np.all(np.isfinite(dataset.positions)):
         raise ValueError(f"{where} has non-finite measured positions")
-    check_options(method, options)
+    kwargs, not_used = resolve_options(method, options, spec)
     model = CalibrationModel(robot, dataset.joints, identify=identify)
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng(0 if rng is None else int(rng))
@@ -316,7 +486,9 @@ def calibrate(
     problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng,
                       position_std=position_std)
     start = time.perf_counter()
-    result = function(problem, **options)
+    result = function(problem, **kwargs)
+    result.options = dict(result.options)
+    result.options["not_used"] = {**result.options.get("not_used", {}), **not_used}
     result.run_time_s = time.perf_counter() - start
     result.method = method
     result.groups = model.groups

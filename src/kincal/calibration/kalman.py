@@ -32,30 +32,79 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import _common as C
-from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.kalman.linear import check_covariance, kf_update
+from kincal.calibration.base import Alias, CalibrationResult, Problem, register_method
+from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
+from kincal.kalman.linear import kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 
 __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
 
 
-def _prior(problem, x0, prior_std, length_std, angle_std, initial_covariance):
-    x = C.initial_state(problem, x0)
-    n = x.size
-    if initial_covariance is not None:
-        P0 = check_covariance(initial_covariance, n, "initial_covariance (P0)")
-    else:
-        std = C.per_parameter(problem, prior_std, "prior_std", length=length_std, angle=angle_std)
-        P0 = np.diag(std**2)
-    return x, P0
+def _unit_into_prior(unit):
+    """Conversion of the deprecated ``length_std``/``angle_std`` into a ``prior_std`` dict."""
+
+    def convert(value, options):
+        prior = options.get("prior_std")
+        if prior is None:
+            return {unit: value}
+        if isinstance(prior, dict):
+            return {**prior, unit: value}
+        return prior  # a scalar or array prior_std already set every parameter
+
+    return convert
 
 
-def _process(problem, process_std, process_covariance):
-    n = int(problem.mask.sum())
-    if process_covariance is not None:
-        return check_covariance(process_covariance, n, "process_covariance (Q)", semidefinite=True)
-    std = C.per_parameter(problem, process_std, "process_std", length=0.0, angle=0.0, allow_zero=True)
-    return np.diag(std**2)
+def _positive_variance(name):
+    def convert(value, options):
+        value = float(value)
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"ekf-memoir: {name} must be positive, got {value}")
+        return float(np.sqrt(value))
+
+    return convert
+
+
+#: Deprecated names of the relinearised filters' options.
+_FILTER_ALIASES = {
+    "x0": Alias("start", "start = x0"),
+    "length_std": Alias("prior_std", 'prior_std = {"mm": length_std}', _unit_into_prior("mm"), merges=True),
+    "angle_std": Alias("prior_std", 'prior_std = {"rad": angle_std}', _unit_into_prior("rad"), merges=True),
+    "initial_covariance": Alias("prior_covariance", "prior_covariance = initial_covariance"),
+}
+
+#: Deprecated names of ekf-memoir's options (variances); p0 and q become the
+#: covariance forms, exactly (no square root then square).
+_MEMOIR_ALIASES = {
+    "p0": Alias("prior_covariance", "prior_std = sqrt(p0), i.e. prior_covariance = p0"),
+    "q": Alias("process_covariance", "process_std = sqrt(q), i.e. process_covariance = q"),
+    "r": Alias("measurement_std", "measurement_std = sqrt(r), in mm", _positive_variance("r")),
+}
+
+_NOT_USED_MEMOIR = {"start": "it linearises at nominal and starts there, as (III.9)",
+                    "prior_mean": "its prior is centred at nominal"}
+_NOT_USED_FILTER = {"prior_mean": "a Kalman filter's prior is centred at its start"}
+
+
+def _filter_options(problem, method, start, prior_std, prior_covariance, process_std, process_covariance,
+                    measurement_std, measurement_covariance, *, defaults=None):
+    """Initial state, P0, Q, the measurement noise and the options record of a Kalman method.
+
+    ``defaults`` (an :class:`~kincal.calibration.spec.IdentificationSpec`)
+    gives the prior and process σ when neither form is set (ekf-memoir:
+    :data:`~kincal.calibration.spec.MEMOIR`); otherwise
+    :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` and a static state.
+    """
+    x = C.initial_state(problem, start)
+    prior_default = DEFAULT_PRIOR_STD if defaults is None else defaults.prior_std
+    process_default = None if defaults is None else defaults.process_std
+    P0 = C.covariance_option(problem, prior_std, prior_covariance, "prior", default=prior_default)
+    Q = C.covariance_option(problem, process_std, process_covariance, "process", default=process_default,
+                            semidefinite=True)
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method=method)
+    options = dict(start=start, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
+                   process_covariance=process_covariance, measurement_std=measurement_std,
+                   measurement_covariance=measurement_covariance is not None)
+    return x, P0, Q, noise, options
 
 
 def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobian_at=None):
@@ -70,23 +119,27 @@ def _record(history, k, problem, x, P, update):
     history["nis"][k] = update.nis
 
 
-@register_method("ekf-memoir")
-def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, measurement_std=None, measurement_covariance=None,
-               joseph: bool = False, r: float | None = None) -> CalibrationResult:
+@register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR)
+def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_std=None, process_covariance=None,
+               measurement_std=None, measurement_covariance=None, joseph: bool = False) -> CalibrationResult:
     """The memoir's EKF identification, Chapter III, exactly.
 
     Random-walk state ``X_{k|k-1} = X_{k-1|k-1}``, ``P_{k|k-1} = P_{k-1|k-1} + Q``;
     measurement model (III.9) ``Y_k = J_k X_k + E_k`` with ``J_k`` the
     identification Jacobian (III.7) at *nominal* and ``Y_k`` the measured minus
     nominal SMR position; gain (III.10), update (III.11), covariance (III.12)
-    ``P = (I − K J) P``; one pass over the measurements in file order.
+    ``P = (I − K J) P``; one pass over the measurements in file order, from
+    nominal (no ``start``).
 
     Parameters
     ----------
     problem : Problem
-    p0, q : float
-        ``P0 = p0 I``, ``Q = q I`` (memoir: both 1e-4; units mix mm² and
-        rad²: σ = 0.01 rad for angles and 0.01 mm for lengths).
+    prior_std, prior_covariance : optional
+        P0 (see :class:`~kincal.calibration.spec.IdentificationSpec`); default
+        :data:`~kincal.calibration.spec.MEMOIR`: σ = 0.01 for every parameter,
+        ``P0 = 1e-4 I`` (mm² and rad² mixed, as the memoir).
+    process_std, process_covariance : optional
+        Q; default σ = 0.01 per step, ``Q = 1e-4 I`` (the memoir's).
     measurement_std : float, array (3,) or per point, optional
         Tracker noise σ [mm], ``R = σ² I3``; default 0.01 mm, the memoir's
         ``R = 1e-4 I3`` (or the dataset's per-point uncertainties).
@@ -94,36 +147,26 @@ def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, measurement_
         Full R [mm²].
     joseph : bool
         Use the Joseph form instead of (III.12) (same in exact arithmetic).
-    r : float, optional
-        Deprecated: ``R = r I3`` [mm²]; use ``measurement_std = sqrt(r)``.
 
     Notes
     -----
     Because ``J_k`` is fixed at nominal this is the linear KF of (III.9); the
     result is the (regularised, forgetting — Q > 0 on a static state)
     linearised least-squares solution, with the linearisation bias of (III.7).
+    The old options ``p0``, ``q`` (variances) and ``r`` still work (deprecated):
+    ``prior_std = sqrt(p0)``, ``process_std = sqrt(q)``, ``measurement_std = sqrt(r)``.
     """
-    for name, value, zero_ok in (("p0", p0, False), ("q", q, True)) + ((("r", r, False),) if r is not None else ()):
-        value = float(value)
-        if not np.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
-            raise ValueError(f"ekf-memoir: {name} must be {'non-negative' if zero_ok else 'positive'}, got {value}")
-    if r is not None:
-        if measurement_std is not None or measurement_covariance is not None:
-            raise ValueError("ekf-memoir: give measurement_std (or measurement_covariance), not the deprecated r as well")
-        measurement_std = C.deprecated_option("ekf-memoir", "r", "measurement_std", float(np.sqrt(float(r))),
-                                              "measurement_std = sqrt(r), in mm")
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="ekf-memoir")
-    options = dict(p0=float(p0), q=float(q), measurement_std=measurement_std,
-                   measurement_covariance=measurement_covariance is not None, joseph=bool(joseph))
+    x, P, Q, noise, options = _filter_options(problem, "ekf-memoir", None, prior_std, prior_covariance, process_std,
+                                              process_covariance, measurement_std, measurement_covariance,
+                                              defaults=MEMOIR)
+    del options["start"]
+    options["joseph"] = bool(joseph)
     mask = problem.mask
     n = int(mask.sum())
     M = problem.model.n_poses
     J = problem.model.jacobian()  # (M, 3, p) at nominal
     H_all = J[..., mask]
     Y = problem.residual_at_nominal  # (M, 3)
-    x = np.zeros(n)
-    P = p0 * np.eye(n)
-    Q = q * np.eye(n)
     history = C.new_history(problem, M)
     for k in range(M):
         P = P + Q
@@ -169,29 +212,18 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     return x, P, history, used
 
 
-def _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance, process_std,
-                    process_covariance, measurement_std, measurement_covariance):
-    x, P0 = _prior(problem, x0, prior_std, length_std, angle_std, initial_covariance)
-    Q = _process(problem, process_std, process_covariance)
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance)
-    return x, P0, Q, noise
-
-
 _COMMON_DOC = """
-    x0 : array (p,) or dict, optional
-        Prior mean of the deviations (nominal, 0, by default).
-    prior_std : float, array or dict, optional
-        Prior standard deviation per parameter [mm or rad]; by default
-        ``length_std`` for mm parameters and ``angle_std`` for rad ones.
-    length_std, angle_std : float
-        Defaults 1 mm and 0.01 rad (loose against manufacturing tolerances).
-    initial_covariance : array (n, n), optional
-        Full P0 of the identified entries (overrides the prior scales); must be
-        positive definite.
-    process_std : float, array or dict
-        Random-walk standard deviation per step (default 0: a static state).
-    process_covariance : array (n, n), optional
-        Full Q (positive semi-definite).
+    start : array (p,) or dict, optional
+        Initial state and centre of the prior [mm, rad] (nominal, 0, by default).
+    prior_std : float, {"mm": .., "rad": ..}, {name: ..} or array, optional
+        Prior σ per parameter [mm or rad]; default
+        :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` (2 mm, 0.05 rad).
+    prior_covariance : float, variances or matrix (p, p) / (n, n), optional
+        Full P0 instead (positive definite).
+    process_std : float, dict or array, optional
+        Random-walk σ per step (default 0: a static state).
+    process_covariance : float, variances or matrix, optional
+        Full Q instead (positive semi-definite).
     measurement_std : float, array (3,), (M,) or (M, 3), optional
         Tracker noise σ [mm], ``R = σ² I3`` or per axis / per point (default:
         the dataset's per-point uncertainties, else 0.01 mm, the memoir's R).
@@ -199,12 +231,9 @@ _COMMON_DOC = """
         Full R [mm²] (positive definite).
 """
 
-
-@register_method("ekf")
-def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
-        angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-        process_covariance=None, measurement_std=None,
-        measurement_covariance=None) -> CalibrationResult:
+@register_method("ekf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
+        process_covariance=None, measurement_std=None, measurement_covariance=None) -> CalibrationResult:
     """Extended Kalman filter relinearised at the current estimate.
 
     Each update uses ``h(x) = K(X_N + x) − K(X_N)`` and its Jacobian at
@@ -214,34 +243,27 @@ def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
     ----------
     problem : Problem
     """
-    x, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
-                                  process_std, process_covariance, measurement_std, measurement_covariance)
-    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
-                   process_std=process_std, measurement_std=measurement_std,
-                   initial_covariance=initial_covariance is not None,
-                   process_covariance=process_covariance is not None,
-                   measurement_covariance=measurement_covariance is not None)
+    x, P0, Q, noise, options = _filter_options(problem, "ekf", start, prior_std, prior_covariance, process_std,
+                                               process_covariance, measurement_std, measurement_covariance)
     evaluator = C.PoseEvaluator(problem)
     x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
     diagnostics = {"convergence": {"passes": 1, "linearisation": "current estimate"}}
     return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
 
-@register_method("iekf")
-def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
-         angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-         process_covariance=None, measurement_std=None,
-         measurement_covariance=None, iterations: int = 5, passes: int = 3, tol: float = 1e-8) -> CalibrationResult:
+@register_method("iekf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
+         process_covariance=None, measurement_std=None, measurement_covariance=None, iterations: int = 5, passes: int = 3, tol: float = 1e-8) -> CalibrationResult:
     """Iterated EKF: Gauss–Newton inside each update, then repeated passes.
 
     Pass 1 is the EKF with up to ``iterations`` Gauss–Newton iterations per
     update (linearising at the updated estimate until the step, in units of
     the prior σ, is below ``tol``).  Each further pass restarts from the prior
-    ``(x0, P0)`` and filters every measurement again, linearised at the
+    ``(start, P0)`` and filters every measurement again, linearised at the
     previous pass's final estimate (one batched Jacobian for all poses) —
     restarting means no measurement is counted twice; with ``Q = 0`` each pass
     is exactly one Gauss–Newton step on the MAP cost
-    ``‖x − x0‖²_{P0⁻¹} + Σ_k ‖z_k − p_k(x)‖²_{R⁻¹}``.  Passes stop early when
+    ``‖x − start‖²_{P0⁻¹} + Σ_k ‖z_k − p_k(x)‖²_{R⁻¹}``.  Passes stop early when
     the change of the final estimate is below ``tol`` prior σ.
 
     Parameters
@@ -259,13 +281,10 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
         raise ValueError(f"iekf: iterations and passes must be >= 1, got {iterations}, {passes}")
     if not tol > 0:
         raise ValueError(f"iekf: tol must be positive, got {tol}")
-    x_prior, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
-                                        process_std, process_covariance, measurement_std, measurement_covariance)
-    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
-                   process_std=process_std, measurement_std=measurement_std, iterations=iterations,
-                   passes=passes, tol=tol, initial_covariance=initial_covariance is not None,
-                   process_covariance=process_covariance is not None,
-                   measurement_covariance=measurement_covariance is not None)
+    x_prior, P0, Q, noise, options = _filter_options(problem, "iekf", start, prior_std, prior_covariance,
+                                                     process_std, process_covariance, measurement_std,
+                                                     measurement_covariance)
+    options.update(iterations=iterations, passes=passes, tol=tol)
     scale = np.sqrt(np.diag(P0))
     evaluator = C.PoseEvaluator(problem)
     x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise, iterations=iterations, tol=tol, scale=scale)
@@ -299,11 +318,9 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
     return _finish(problem, "iekf", x, P, history, diagnostics, options, noise)
 
 
-@register_method("ukf")
-def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT_LENGTH_STD,
-        angle_std: float = C.DEFAULT_ANGLE_STD, initial_covariance=None, process_std=0.0,
-        process_covariance=None, measurement_std=None,
-        measurement_covariance=None, alpha: float = 1.0, beta: float = 2.0, kappa=0.0,
+@register_method("ukf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
+        process_covariance=None, measurement_std=None, measurement_covariance=None, alpha: float = 1.0, beta: float = 2.0, kappa=0.0,
         joseph: bool = True) -> CalibrationResult:
     """Unscented Kalman filter (II.24)–(II.38) on the calibration model.
 
@@ -323,17 +340,13 @@ def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
     joseph : bool
         Joseph-form covariance update (default) or (II.38).
     """
-    x, P0, Q, noise = _filter_options(problem, x0, prior_std, length_std, angle_std, initial_covariance,
-                                  process_std, process_covariance, measurement_std, measurement_covariance)
+    x, P0, Q, noise, options = _filter_options(problem, "ukf", start, prior_std, prior_covariance, process_std,
+                                               process_covariance, measurement_std, measurement_covariance)
     L = x.size
     kappa_value = memoir_kappa(L) if kappa == "memoir" else float(kappa)
     weights = unscented_weights(L, alpha=float(alpha), beta=float(beta), kappa=kappa_value)
-    options = dict(x0=x0, prior_std=prior_std, length_std=length_std, angle_std=angle_std,
-                   process_std=process_std, measurement_std=measurement_std, alpha=float(alpha),
-                   beta=float(beta), kappa=kappa, kappa_value=kappa_value, lambda_=weights.lam,
-                   joseph=bool(joseph), initial_covariance=initial_covariance is not None,
-                   process_covariance=process_covariance is not None,
-                   measurement_covariance=measurement_covariance is not None)
+    options.update(alpha=float(alpha), beta=float(beta), kappa=kappa, kappa_value=kappa_value, lambda_=weights.lam,
+                   joseph=bool(joseph))
     evaluator = C.PoseEvaluator(problem)
     M = problem.model.n_poses
     history = C.new_history(problem, M)

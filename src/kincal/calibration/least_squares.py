@@ -29,7 +29,7 @@ import scipy.optimize
 
 from kincal import identifiability
 from kincal.calibration import _common as C
-from kincal.calibration.base import CalibrationResult, Problem, register_method
+from kincal.calibration.base import Alias, CalibrationResult, Problem, register_method
 from kincal.metrics import fisher_covariance
 
 __all__ = ["lse", "lm"]
@@ -46,7 +46,10 @@ def _covariance(problem, J_identified, residual_whitened, R, sigma, rtol):
     return factor * fisher_covariance(J_identified, R, rtol=rtol), factor, info
 
 
-@register_method("lse")
+@register_method("lse", not_used={
+    "start": "it linearises at nominal (III.7)", "prior_mean": "least squares has no prior",
+    "prior_std": "least squares has no prior", "prior_covariance": "least squares has no prior",
+    "process_std": "least squares has no process noise", "process_covariance": "least squares has no process noise"})
 def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
         sigma: str = "estimate", rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
     """Linear least squares on the stacked Jacobian at nominal (III.7).
@@ -91,8 +94,11 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
                     options, at_estimate=False, noise=noise)
 
 
-@register_method("lm")
-def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=None,
+@register_method("lm", deprecated={"x0": Alias("start", "start = x0")}, not_used={
+    "prior_mean": "least squares has no prior", "prior_std": "least squares has no prior",
+    "prior_covariance": "least squares has no prior", "process_std": "least squares has no process noise",
+    "process_covariance": "least squares has no process noise"})
+def lm(problem: Problem, start=None, measurement_std=None, measurement_covariance=None,
        loss: str = "linear", f_scale: float = 1.0, solver: str = "auto", sigma: str = "estimate",
        max_nfev: int | None = None, xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12,
        min_norm: bool = True, rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
@@ -101,8 +107,8 @@ def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=N
     Parameters
     ----------
     problem : Problem
-    x0 : array (p,) or dict, optional
-        Starting point (nominal by default).
+    start : array (p,) or dict, optional
+        Starting point [mm, rad] (nominal by default).
     measurement_std, measurement_covariance
         Noise model: residuals are whitened by ``R^{-1/2}``.
     loss : {"linear", "soft_l1", "huber", "cauchy", "arctan"}
@@ -117,7 +123,7 @@ def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=N
         Passed to :func:`scipy.optimize.least_squares`.
     min_norm : bool
         Search only the identifiable subspace of the Jacobian at the start
-        point (structural null directions stay at ``x0``: the minimum-norm
+        point (structural null directions stay at ``start``: the minimum-norm
         solution from nominal); ``False`` searches all parameters.
     rtol : float
         Rank tolerance (scaled Jacobian).
@@ -133,9 +139,9 @@ def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=N
     if sigma not in ("estimate", "known"):
         raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
     noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
-    x_start = C.initial_state(problem, x0)
+    x_start = C.initial_state(problem, start)
     chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
-    options = dict(x0=x0, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
+    options = dict(start=start, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
                    loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
                    ftol=ftol, gtol=gtol, min_norm=min_norm, rtol=rtol)
     chol = noise.cholesky

@@ -36,7 +36,9 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import _common as C
-from kincal.calibration.base import CalibrationResult, Problem, check_options, method_function, register_method
+from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, register_method, resolve_options,
+                                    translate_options)
+from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
@@ -46,13 +48,10 @@ from kincal.particles.smc import smc_sampler
 
 __all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", "pf_memoir", "smc"]
 
-#: Default prior standard deviation of a deviation, by unit: the size of the
-#: deviations the memoir reports (Table 3: up to 2.6 mm and 0.09 rad).
-DEFAULT_PRIOR_STD = {"mm": 2.0, "rad": 0.05}
-
 #: Random-walk covariance of U_k per step.  The memoir does not give it; its
-#: EKF uses Q = 1e-4 I (mm² and rad²), which we take as the faithful default.
-MEMOIR_U = 1e-4
+#: EKF uses Q = 1e-4 I (mm² and rad²), which we take as the faithful default:
+#: ``process_std`` = :data:`~kincal.calibration.spec.MEMOIR` ``.process_std`` (0.01).
+MEMOIR_U = MEMOIR.process_std**2
 
 
 class CalibrationTarget:
@@ -135,54 +134,6 @@ class CalibrationTarget:
 # ---------------------------------------------------------------------------
 
 
-def _vector(problem: Problem, value, name: str, default: np.ndarray) -> np.ndarray:
-    """A per-parameter vector restricted to the identified entries (p or p_identified given)."""
-    p, mask = problem.model.n_params, problem.mask
-    if value is None:
-        return default
-    v = np.asarray(value, dtype=float)
-    if v.ndim == 0:
-        return np.full(mask.sum(), float(v))
-    if v.shape == (p,):
-        v = v[mask]
-    elif v.shape != (mask.sum(),):
-        raise ValueError(f"{name} must have {p} entries (all parameters) or {mask.sum()} (identified), got {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ValueError(f"{name} has non-finite entries")
-    return v
-
-
-def _matrix(problem: Problem, value, name: str, default: np.ndarray) -> np.ndarray:
-    """A covariance restricted to the identified block: scalar, variances (p or p_id) or matrix."""
-    p, mask = problem.model.n_params, problem.mask
-    if value is None:
-        return default
-    c = np.asarray(value, dtype=float)
-    if c.ndim <= 1:
-        return np.diag(_vector(problem, c, name, None))
-    if c.shape == (p, p):
-        c = c[np.ix_(mask, mask)]
-    elif c.shape != (mask.sum(), mask.sum()):
-        raise ValueError(f"{name} must be ({p}, {p}) or ({mask.sum()}, {mask.sum()}), got {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ValueError(f"{name} has non-finite entries")
-    return 0.5 * (c + c.T)
-
-
-def _process_cov(problem: Problem, value):
-    """Random-walk covariance on the identified block, or None for a static filter."""
-    if value is None:
-        return None
-    v = np.asarray(value, dtype=float)
-    if not np.any(v):
-        return None
-    if v.ndim == 0:
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"process_cov must be a non-negative variance, got {float(v)}")
-        return float(v)
-    return _matrix(problem, v, "process_cov", None)
-
-
 def default_prior(problem: Problem) -> Gaussian:
     """N(0, diag(DEFAULT_PRIOR_STD by unit)²) on the identified parameters."""
     units = np.asarray(problem.model.units)[problem.mask]
@@ -190,16 +141,45 @@ def default_prior(problem: Problem) -> Gaussian:
     return Gaussian(np.zeros(std.size), np.diag(std**2))
 
 
-def _noise(problem: Problem, method: str, measurement_std, measurement_covariance, noise_cov) -> C.MeasurementNoise:
-    """The measurement noise from the common options (``noise_cov``: the deprecated variance form)."""
-    if noise_cov is not None:
-        if measurement_std is not None or measurement_covariance is not None:
-            raise ValueError(f"{method}: give measurement_std (or measurement_covariance), not the deprecated "
-                             "noise_cov as well")
-        measurement_covariance = C.deprecated_option(
-            method, "noise_cov", "measurement_std", as_covariance3(noise_cov, name=f"{method}: noise_cov"),
-            "measurement_std = sqrt(noise_cov) in mm, or measurement_covariance in mm²")
-    return C.measurement_noise(problem, measurement_std, measurement_covariance, method=method)
+def _prior_covariance(problem: Problem, prior_std, prior_covariance) -> np.ndarray:
+    """The prior covariance of the identified entries (n, n), default diag(DEFAULT_PRIOR_STD)²."""
+    return C.covariance_option(problem, prior_std, prior_covariance, "prior", default=DEFAULT_PRIOR_STD,
+                               semidefinite=True)
+
+
+def _noise_covariance(method):
+    def convert(value, options):
+        return as_covariance3(value, name=f"{method}: noise_cov")
+
+    return convert
+
+
+def _not_string(value):
+    return not isinstance(value, str)
+
+
+def _is_string(value):
+    return isinstance(value, str)
+
+
+def _aliases(method: str) -> dict:
+    """Deprecated option names of a particle method and their exact conversions."""
+    out = {
+        "initial_mean": Alias("start", "start = initial_mean", applies=_not_string),
+        "noise_cov": Alias("measurement_covariance",
+                           "measurement_std = sqrt(noise_cov) in mm, or measurement_covariance in mm²",
+                           _noise_covariance(method)),
+    }
+    if method == "pf-memoir":
+        out["initial_cov"] = Alias("prior_covariance", "prior_covariance = initial_cov: the initial cloud")
+        out["process_cov"] = Alias("process_covariance", "process_std = sqrt(process_cov), i.e. "
+                                   "process_covariance = process_cov")
+    else:
+        out["initial_cov"] = Alias("reference_covariance", "reference_covariance = initial_cov")
+        out["prior_cov"] = Alias("prior_covariance", "prior_covariance = prior_cov")
+        out["start"] = Alias("initialisation", 'initialisation = start ("laplace" or "reference")',
+                             applies=_is_string)
+    return out
 
 
 def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlier_fraction, outlier_scale):
@@ -245,15 +225,18 @@ def _options(frame_locals: dict, exclude=("problem",)) -> dict:
 # ---------------------------------------------------------------------------
 
 
-@register_method("pf-memoir")
+@register_method("pf-memoir", deprecated=_aliases("pf-memoir"), not_used={
+    "prior_mean": "its initial cloud is centred at start"})
 def pf_memoir(
     problem: Problem,
     *,
     n_particles: int = 1000,
-    initial_mean=None,
-    initial_cov=None,
+    start=None,
+    prior_std=None,
+    prior_covariance=None,
     initial_scale: float = 1.0,
-    process_cov=MEMOIR_U,
+    process_std=None,
+    process_covariance=None,
     measurement_std=None,
     measurement_covariance=None,
     resampling: str = "systematic",
@@ -264,12 +247,12 @@ def pf_memoir(
     dof: float = 4.0,
     outlier_fraction: float = 0.05,
     outlier_scale: float = 100.0,
-    noise_cov=None,
 ) -> CalibrationResult:
     """The memoir's particle filter over the measurements, (III.14)–(III.22).
 
-    Particles ``X_0^i ~ N(initial_mean, initial_scale² · initial_cov)``; for each
-    measurement k in order: ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, process_cov)``
+    Particles ``X_0^i ~ N(start, initial_scale² · P0)`` (P0 the prior
+    covariance); for each measurement k in order: ``X_k^i = X_{k−1}^i + U_k^i``,
+    ``U ~ N(0, Q)`` (Q from the process noise)
     (III.18); weight (III.20) by the likelihood of the residual
     ``M_k − Y_k^i = y_k − K(X_N + X_k^i)`` (III.19); normalise (III.21) in log
     space; estimate ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
@@ -279,23 +262,22 @@ def pf_memoir(
     problem : Problem
     n_particles : int
         N (the memoir does not give it).
-    initial_mean : array_like (p,) or (p_identified,), optional
+    start : array_like (p,) or (p_identified,), or dict, optional
         Centre of the initial cloud (an EKF estimate in the memoir); default 0.
-    initial_cov : scalar, variances or matrix, optional
-        Covariance of the initial cloud [mm², rad²]; default
-        ``diag(DEFAULT_PRIOR_STD)²`` (2 mm, 0.05 rad).
+    prior_std, prior_covariance : optional
+        Spread of the initial cloud (see
+        :class:`~kincal.calibration.spec.IdentificationSpec`); default
+        :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` (2 mm, 0.05 rad).
     initial_scale : float
         Multiplies the initial standard deviations.
-    process_cov : scalar, variances (p or p_identified) or matrix
-        Covariance of the random walk ``U_k`` per step [mm², rad²]; the memoir
-        gives none — default ``1e-4`` (its EKF's Q).  0 or None: static filter.
+    process_std, process_covariance : optional
+        The random walk ``U_k`` per step [mm, rad]; the memoir gives none —
+        default σ = 0.01 (its EKF's Q = 1e-4 I).  0: a static filter.
     measurement_std : float, array (3,), (M,) or (M, 3), optional
         Tracker noise σ [mm] (per axis or per point); default: the dataset's
         per-point uncertainties, else 0.01 mm — the memoir's ``R = 1e-4 I3``.
     measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²].
-    noise_cov : optional
-        Deprecated (R as a variance [mm²]); use ``measurement_std``.
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     resample_threshold : float in [0, 1]
         Resample when ESS ≤ threshold · N (1: every step, as the memoir).
@@ -316,17 +298,16 @@ def pf_memoir(
         ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
         ``min_distinct``, ``log_evidence``, ``credible_interval``.
     """
-    noise = _noise(problem, "pf-memoir", measurement_std, measurement_covariance, noise_cov)
-    options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
-    options["measurement_covariance"] = measurement_covariance is not None or noise_cov is not None
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
+    options = _options(locals(), exclude=("problem", "noise"))
+    options["measurement_covariance"] = measurement_covariance is not None
     target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
-    prior = default_prior(problem)
-    mean = _vector(problem, initial_mean, "initial_mean", prior.mean)
-    cov = _matrix(problem, initial_cov, "initial_cov", prior.cov) * float(initial_scale) ** 2
-    start = Gaussian(mean, cov)
+    mean = C.initial_state(problem, start)
+    cov = _prior_covariance(problem, prior_std, prior_covariance) * float(initial_scale) ** 2
     rng = problem.rng
-    cloud = start.sample(int(n_particles), rng)
-    process = _process_cov(problem, process_cov)
+    cloud = Gaussian(mean, cov).sample(int(n_particles), rng)
+    process = C.covariance_option(problem, process_std, process_covariance, "process", default=MEMOIR.process_std,
+                                  semidefinite=True)
     run = bootstrap_filter(
         target.log_likelihood_at,
         target.n_poses,
@@ -364,15 +345,17 @@ def pf_memoir(
                    diagnostics=diagnostics, options=options, noise=noise)
 
 
-@register_method("smc")
+@register_method("smc", deprecated=_aliases("smc"), not_used={
+    "process_std": "it samples the static posterior", "process_covariance": "it samples the static posterior"})
 def smc(
     problem: Problem,
     *,
     n_particles: int = 1000,
     prior_mean=None,
-    prior_cov=None,
-    initial_mean=None,
-    initial_cov=None,
+    prior_std=None,
+    prior_covariance=None,
+    start=None,
+    reference_covariance=None,
     initial_scale: float = 1.0,
     measurement_std=None,
     measurement_covariance=None,
@@ -388,14 +371,13 @@ def smc(
     resampling: str = "systematic",
     max_steps: int = 500,
     credible_level: float = 0.95,
-    start: str = "laplace",
-    noise_cov=None,
+    initialisation: str = "laplace",
 ) -> CalibrationResult:
     """Posterior of the static deviations by tempered SMC (see :mod:`kincal.particles.smc`).
 
-    Target: ``p(x) Π_k p(y_k | x)``, prior ``N(prior_mean, prior_cov)``.  The
-    particles start from the reference ``q0 = N(initial_mean, initial_scale² ·
-    initial_cov)`` (the prior by default; an EKF estimate in ``"ekf+pf"``) and
+    Target: ``p(x) Π_k p(y_k | x)``, prior ``N(prior_mean, P0)``.  The
+    particles start from the reference ``q0 = N(start, initial_scale² ·
+    reference_covariance)`` (the prior by default; an EKF estimate in ``"ekf+pf"``) and
     follow the bridge ``q0^{1−λ} (p L)^λ`` to λ = 1 with adaptive steps and
     random-walk Metropolis moves.  Unlike ``"pf-memoir"`` the data are used once,
     the parameter stays static and the cloud stays diverse.
@@ -404,19 +386,25 @@ def smc(
     ----------
     problem : Problem
     n_particles : int
-    prior_mean, prior_cov : optional
-        Prior on the identified deviations (vectors/matrices as in
-        ``"pf-memoir"``); default ``N(0, diag(DEFAULT_PRIOR_STD)²)``.
-    initial_mean, initial_cov, initial_scale : optional
-        Reference distribution the particles start from (default: the prior).
+    prior_mean, prior_std, prior_covariance : optional
+        Prior on the identified deviations (see
+        :class:`~kincal.calibration.spec.IdentificationSpec`); default
+        ``N(0, diag(DEFAULT_PRIOR_STD)²)`` (2 mm, 0.05 rad).
+    start : array (p,) or (n,), or dict, optional
+        Where the Gauss–Newton search of the Laplace start begins, or the
+        centre of the reference q0 (``initialisation="reference"``); default
+        ``prior_mean``.
+    reference_covariance : scalar, variances or matrix, optional
+        Covariance of the reference q0 with ``initialisation="reference"``
+        (default: the prior's).
+    initial_scale : float
+        Multiplies the reference standard deviations.
     measurement_std : float, array (3,), (M,) or (M, 3), optional
         Tracker noise σ [mm] (the Gaussian σ, the Student-t scale or the
         inlier σ), per axis or per point; default: the dataset's per-point
         uncertainties, else 0.01 mm.
     measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²].
-    noise_cov : optional
-        Deprecated (R as a variance [mm²]); use ``measurement_std``.
     likelihood : {"gaussian", "student-t", "outliers"}
     dof, outlier_fraction, outlier_scale : float
     target_ess : float
@@ -435,13 +423,13 @@ def smc(
         Bound on tempering steps (a warning and ``diagnostics["reached_one"]``
         False if hit).
     credible_level : float
-    start : {"laplace", "reference"}
-        ``"laplace"`` (default): Gauss–Newton from ``initial_mean`` (the prior
+    initialisation : {"laplace", "reference"}
+        ``"laplace"`` (default): Gauss–Newton from ``start`` (the prior
         mean by default) to the posterior mode, then the reference q0 and the
         independent-move proposal are the Laplace approximation ``N(x̂, H⁻¹)``
-        (covariance times ``initial_scale²``; ``initial_cov`` is not used) —
-        see :mod:`kincal.particles.laplace`.  ``"reference"``: q0 is
-        ``N(initial_mean, initial_scale² initial_cov)`` (the prior by default)
+        (covariance times ``initial_scale²``; ``reference_covariance`` is not
+        used) — see :mod:`kincal.particles.laplace`.  ``"reference"``: q0 is
+        ``N(start, initial_scale² reference_covariance)`` (the prior by default)
         and the independent moves use the cloud's Gaussian fit.  Both sample
         the same posterior; the Laplace start needs far fewer tempering steps.
 
@@ -453,32 +441,27 @@ def smc(
         ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
         ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``.
     """
-    noise = _noise(problem, "smc", measurement_std, measurement_covariance, noise_cov)
-    options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
-    options["measurement_covariance"] = measurement_covariance is not None or noise_cov is not None
+    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
+    options = _options(locals(), exclude=("problem", "noise"))
+    options["measurement_covariance"] = measurement_covariance is not None
     target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
-    default = default_prior(problem)
-    prior = Gaussian(
-        _vector(problem, prior_mean, "prior_mean", default.mean), _matrix(problem, prior_cov, "prior_cov", default.cov)
-    )
-    if start not in ("laplace", "reference"):
-        raise ValueError(f"start must be 'laplace' or 'reference', got {start!r}")
+    prior = Gaussian(C.initial_state(problem, prior_mean, "prior_mean"),
+                     _prior_covariance(problem, prior_std, prior_covariance))
+    if initialisation not in ("laplace", "reference"):
+        raise ValueError(f"initialisation must be 'laplace' or 'reference', got {initialisation!r}")
+    x_start = C.initial_state(problem, start, default=prior.mean)
     proposal, laplace = None, None
-    if start == "laplace":
-        laplace = laplace_approximation(
-            target.linearise, problem.measured, target.likelihood, prior,
-            _vector(problem, initial_mean, "initial_mean", prior.mean),
-        )
+    if initialisation == "laplace":
+        laplace = laplace_approximation(target.linearise, problem.measured, target.likelihood, prior, x_start)
         proposal = laplace.gaussian
         reference = Gaussian(laplace.mode, laplace.gaussian.cov * float(initial_scale) ** 2)
         log_prior = prior.logpdf
-    elif initial_mean is None and initial_cov is None and float(initial_scale) == 1.0:
+    elif start is None and reference_covariance is None and float(initial_scale) == 1.0:
         reference, log_prior = prior, None
     else:
-        reference = Gaussian(
-            _vector(problem, initial_mean, "initial_mean", prior.mean),
-            _matrix(problem, initial_cov, "initial_cov", prior.cov) * float(initial_scale) ** 2,
-        )
+        cov = C.covariance_option(problem, None, reference_covariance, "reference", semidefinite=True,
+                                  default_matrix=prior.cov)
+        reference = Gaussian(x_start, cov * float(initial_scale) ** 2)
         log_prior = prior.logpdf
     run = smc_sampler(
         target.log_likelihood,
@@ -514,7 +497,7 @@ def smc(
         "mean_acceptance_independent": _nanmean(run.acceptance_independent),
         "n_likelihood_evaluations": run.n_likelihood_evaluations,
         "likelihood": target.likelihood.describe(),
-        "start": start,
+        "start": initialisation,
         "laplace": None if laplace is None else {
             "iterations": laplace.iterations, "converged": laplace.converged, "log_posterior": laplace.log_posterior},
         "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
@@ -531,7 +514,16 @@ def _nanmean(values):
 PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
 
 
-@register_method("ekf+pf")
+#: The spec fields in groups: a group set in ``ekf_options`` is not overridden.
+_GROUPS = {
+    "measurement": ("measurement_std", "measurement_covariance"),
+    "prior": ("prior_mean", "prior_std", "prior_covariance"),
+    "process": ("process_std", "process_covariance"),
+}
+
+
+@register_method("ekf+pf", not_used={
+    "start": "its particle stage starts from the EKF result (a start for the EKF stage goes in ekf_options)"})
 def ekf_pf(
     problem: Problem,
     *,
@@ -539,6 +531,13 @@ def ekf_pf(
     ekf_options: dict | None = None,
     particle_method: str = "pf-memoir",
     initial_scale: float = 1.0,
+    prior_mean=None,
+    prior_std=None,
+    prior_covariance=None,
+    process_std=None,
+    process_covariance=None,
+    measurement_std=None,
+    measurement_covariance=None,
     **particle_options,
 ) -> CalibrationResult:
     """The memoir's pipeline: an EKF, then a particle method started from its result.
@@ -549,50 +548,63 @@ def ekf_pf(
     ekf_method : str
         Registered Kalman method run first (``"ekf-memoir"``: the memoir's settings).
     ekf_options : dict, optional
-        Its options.
+        Its options; a group of spec fields set here (measurement noise,
+        prior or process noise) replaces that group of the pipeline's own.
     particle_method : {"pf-memoir", "smc"}
-        ``"pf-memoir"`` draws its particles around the EKF estimate and re-runs
+        ``"pf-memoir"`` draws its particles around the EKF estimate
+        (``N(estimate, initial_scale² · EKF covariance)``) and re-runs
         the same measurements (the memoir's choice: the data are used twice);
         ``"smc"`` uses the EKF estimate as the start of its Gauss–Newton
-        search for the Laplace reference q0 (with ``start="reference"``: the
-        EKF Gaussian itself as q0) only, so the posterior it samples is
-        ``prior × likelihood``, data used once.
+        search for the Laplace reference q0 (with
+        ``initialisation="reference"``: the EKF Gaussian itself as q0) only,
+        so the posterior it samples is ``prior × likelihood``, data used once.
     initial_scale : float
         Multiplies the EKF standard deviations for the initial cloud.
+    prior_mean, prior_std, prior_covariance, process_std, process_covariance, measurement_std, measurement_covariance
+        The spec fields (:class:`~kincal.calibration.spec.IdentificationSpec`):
+        each goes to the EKF stage where that method uses it; the measurement
+        noise also to the particle stage, the prior also to an ``smc`` stage
+        (the posterior's prior) and the process noise to a ``pf-memoir``
+        stage (its random walk).
     **particle_options
-        Options of the particle method (not ``initial_mean``/``initial_cov``).
+        The particle method's own options (not ``start``, ``prior_covariance``
+        or ``reference_covariance``: they come from the EKF stage).
 
     Returns
     -------
     CalibrationResult
         The particle method's result; ``diagnostics["ekf"]`` holds the EKF
         estimate, its standard deviations and diagnostics,
-        ``history["ekf_estimate"]`` its estimate (p,).
+        ``history["ekf_estimate"]`` its estimate (p,); ``options["not_used"]``
+        the fields neither stage used.
     """
     if particle_method not in PARTICLE_METHODS:
         raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
-    function = PARTICLE_METHODS[particle_method]
-    taken = [k for k in particle_options if k in ("initial_mean", "initial_cov", "initial_scale")]
+    given = {k: v for k, v in dict(
+        prior_mean=prior_mean, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
+        process_covariance=process_covariance, measurement_std=measurement_std,
+        measurement_covariance=measurement_covariance).items() if v is not None}
+    taken = [k for k in particle_options if k in ("initial_mean", "initial_cov", "initial_scale", "start",
+                                                  "reference_covariance")]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
-    check_options(particle_method, particle_options)
-    ekf = method_function(ekf_method)
-    ekf_options = dict(ekf_options or {})
-    # One measurement-noise option for the whole pipeline: the EKF stage gets it too.
-    for key in ("measurement_std", "measurement_covariance"):
-        if key in particle_options and not ({"measurement_std", "measurement_covariance", "r"} & set(ekf_options)):
-            ekf_options[key] = particle_options[key]
-    check_options(ekf_method, ekf_options)
-    ekf_result = ekf(problem, **ekf_options)
+    ekf_options = translate_options(ekf_method, dict(ekf_options or {}))
+    for group in _GROUPS.values():
+        if not set(group) & set(ekf_options):
+            ekf_options.update({k: given[k] for k in group if k in given})
+    stage = dict(particle_options)
+    stage_groups = ("measurement", "prior") if particle_method == "smc" else ("measurement", "process")
+    stage.update({k: given[k] for g in stage_groups for k in _GROUPS[g] if k in given})
+    resolve_options(ekf_method, ekf_options)  # both stages checked before any computation
+    resolve_options(particle_method, stage)
+    ekf_result = call_method(ekf_method, problem, ekf_options)
     if ekf_result.covariance is None:
         raise ValueError(f"EKF method {ekf_method!r} returned no covariance to spread the particles with")
-    result = function(
-        problem,
-        initial_mean=ekf_result.estimate,
-        initial_cov=ekf_result.covariance,
-        initial_scale=initial_scale,
-        **particle_options,
-    )
+    spread = "reference_covariance" if particle_method == "smc" else "prior_covariance"
+    stage.update({"start": ekf_result.estimate, spread: ekf_result.covariance})
+    result = call_method(particle_method, problem, {**stage, "initial_scale": initial_scale})
+    stage.pop("start")
+    stage.pop(spread)
     result.history["ekf_estimate"] = np.asarray(ekf_result.estimate)
     result.diagnostics["ekf"] = {
         "method": ekf_method,
@@ -600,11 +612,15 @@ def ekf_pf(
         "std": None if ekf_result.std is None else ekf_result.std.tolist(),
         "diagnostics": ekf_result.diagnostics,
     }
+    used = {k for k in given if k in ekf_options and k not in ekf_result.options["not_used"]}
+    used |= {k for k in given if k in stage and k not in result.options["not_used"]}
+    not_used = {k: f"neither {ekf_method} nor {particle_method} uses it" for k in given if k not in used}
     result.options = {
         "ekf_method": ekf_method,
-        "ekf_options": ekf_options,
+        "ekf_options": {**ekf_options, "not_used": ekf_result.options["not_used"]},
         "particle_method": particle_method,
         "initial_scale": initial_scale,
         "particle_options": result.options,
+        "not_used": not_used,
     }
     return result

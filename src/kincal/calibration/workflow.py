@@ -54,7 +54,8 @@ import numpy as np
 
 from kincal import identifiability
 from kincal.calibration.alarms import data_noise_alarm, validation_alarms
-from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask
+from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask, uses_field
+from kincal.calibration.spec import spec_options
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
@@ -79,8 +80,8 @@ DEFAULT_PRIORITY = ("base", "smr", "dh")
 #: Accepted spellings of the parameter groups (``--identify base,tool,dh``).
 GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base", "compliance": "compliance"}
 
-#: Default prior standard deviations of the frame parameters for the filters
-#: (methods with a ``prior_std`` option): an SMR nest and a registered base
+#: Default prior standard deviations of the frame parameters for the methods
+#: that use a prior (``prior_std`` in their signature): an SMR nest and a registered base
 #: frame are known to millimetres, not to the tenths a DH length deviates by.
 FRAME_PRIOR_STD_MM = 10.0
 
@@ -528,7 +529,7 @@ def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, gro
     elif method != "lm" or options.get("loss", "linear") != "linear":
         keep = {k: options[k] for k in ("measurement_std", "measurement_covariance") if k in options}
         try:
-            fit = calibrate(robot, data, "lm", identify=groups, mask=selection.selected, x0=result.estimate, **keep)
+            fit = calibrate(robot, data, "lm", identify=groups, mask=selection.selected, start=result.estimate, **keep)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError):
             fit = result
     if residual_sum_of_squares is None:
@@ -588,9 +589,10 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         ``variance_components``.  Orientation errors are reported whenever
         the data have orientations.
     **options
-        Method options (e.g. ``measurement_std=0.01``).  For the filters
-        (methods with a ``prior_std`` option) the SMR and base translation
-        priors default to :data:`FRAME_PRIOR_STD_MM`.
+        Spec fields (:class:`~kincal.calibration.spec.IdentificationSpec`,
+        or ``spec=`` one) and method options (e.g. ``measurement_std=0.01``).
+        For the methods that use a prior (``prior_std`` in their signature)
+        the SMR and base translation priors default to :data:`FRAME_PRIOR_STD_MM`.
 
     Returns
     -------
@@ -626,6 +628,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     if compliance and "dh" not in groups:
         raise ValueError("the compliance group needs the dh group")
     method_function(method)  # unknown method: ValueError before anything runs
+    options = spec_options(options.pop("spec", None), options)  # one flat set of options
     for data, label in ((identification, "identification"), (validation, "validation")):
         if data is None:
             continue
@@ -708,11 +711,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             f"({', '.join(selection.fixed_names) or 'none'})")
 
     # 3. Identification.
-    import inspect
-
-    accepted = inspect.signature(method_function(method)).parameters
     if not (use_full_pose or compliance):
-        if "prior_std" in accepted and options.get("prior_std") is None and options.get("initial_covariance") is None:
+        if uses_field(method, "prior_std") and options.get("prior_std") is None \
+                and options.get("prior_covariance") is None:
             frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
             if frame_names:
                 options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
