@@ -7,9 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from kincal.calibration import method_function
+from kincal.calibration import available_methods, method_function
+from kincal.calibration.base import uses_field
 from kincal.study import TrialCache, run_study, run_trial, trial, without_timings
-from kincal.study.spec import START_OPTION, VARIANTS, data_seed, method_seed, start_seed
+from kincal.study.spec import VARIANTS, data_seed, method_seed, start_seed
 
 TINY = dict(n_identification=12, n_validation=6)
 
@@ -66,8 +67,11 @@ def test_keys_are_stable_and_distinguish_every_field():
 
 
 def test_start_options_exist_in_the_methods():
-    for method, option in START_OPTION.items():
-        assert option in inspect.signature(method_function(method)).parameters, (method, option)
+    # which methods take a start comes from their declarations (the spec field in the signature)
+    startable = {m for m in available_methods() if uses_field(m, "start")}
+    assert startable == {"ekf", "iekf", "ukf", "lm", "pf-memoir", "smc"}
+    for method in startable:
+        assert "start" in inspect.signature(method_function(method)).parameters
     for label, (method, _) in VARIANTS.items():
         method_function(method)  # every variant names a registered method
 

@@ -214,28 +214,32 @@ def _method_rng(seed: int, label: str) -> np.random.Generator:
 def method_options(label: str, config: dict) -> dict:
     """Options passed to :func:`~kincal.calibration.calibrate` for one method of the experiment.
 
-    The memoir's pipeline uses its settings (P0, Q, R, particle count); every
-    other method assumes the same Gaussian tracker noise R = ``ekf_r`` I3
-    (σ = 0.01 mm by default) — none is told the true noise model.
+    One :class:`~kincal.calibration.spec.IdentificationSpec` vocabulary for
+    every method.  Every method assumes the same Gaussian tracker noise
+    R = ``ekf_r`` I3 (σ = 0.01 mm by default) — none is told the true noise
+    model.  The memoir's pipeline runs with the memoir's settings
+    (:data:`~kincal.calibration.spec.MEMOIR` with the configured P0 = ``ekf_p0`` I
+    and Q = ``ekf_q`` I: σ = 0.01 by default), and ``pf-memoir``'s random walk
+    U_k is that Q; every other method keeps the one default prior and a
+    static state.  Particle counts (and smc's Metropolis bound) go to the
+    methods that declare them.
     """
-    sigma = math.sqrt(config["ekf_r"])
-    noise = {"measurement_std": sigma}  # one option for every method
-    ekf = {"p0": config["ekf_p0"], "q": config["ekf_q"], **noise}
-    if label == MEMOIR_EKF:
-        return ekf
+    from kincal.calibration.base import method_options as declared
+    from kincal.calibration.spec import IdentificationSpec
+
+    common = IdentificationSpec(measurement_std=math.sqrt(config["ekf_r"]))
+    memoir = common.replace(prior_std=math.sqrt(config["ekf_p0"]), process_std=math.sqrt(config["ekf_q"]))
+    spec = {MEMOIR_EKF: memoir, MEMOIR_EKF_PF: memoir,
+            "pf-memoir": common.replace(process_std=memoir.process_std)}.get(label, common)
+    options = {"spec": spec}
+    particle = config["particle_method"] if label == MEMOIR_EKF_PF else label
     if label == MEMOIR_EKF_PF:
-        options = {"ekf_method": MEMOIR_EKF, "ekf_options": ekf, "particle_method": config["particle_method"],
-                   "n_particles": config["n_particles"], **noise}
-        if config["particle_method"] == "pf-memoir":
-            options["process_cov"] = config["ekf_q"]  # the memoir's U_k: its EKF's Q
-        else:
-            options["max_moves"] = SMC_MAX_MOVES
-        return options
-    if label == "smc":
-        return {"n_particles": config["smc_particles"], "max_moves": SMC_MAX_MOVES, **noise}
-    if label == "pf-memoir":
-        return {"n_particles": config["n_particles"], "process_cov": config["ekf_q"], **noise}
-    return dict(noise)
+        options["particle_method"] = particle
+    if "n_particles" in declared(particle):
+        options["n_particles"] = config["smc_particles" if label == "smc" else "n_particles"]
+    if "max_moves" in declared(particle):
+        options["max_moves"] = SMC_MAX_MOVES
+    return options
 
 
 # ---------------------------------------------------------------------------

@@ -36,8 +36,8 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import _common as C
-from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, register_method, resolve_options,
-                                    translate_options)
+from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, method_function,
+                                    register_method, resolve_options, translate_options)
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
@@ -562,10 +562,11 @@ def ekf_pf(
         Multiplies the EKF standard deviations for the initial cloud.
     prior_mean, prior_std, prior_covariance, process_std, process_covariance, measurement_std, measurement_covariance
         The spec fields (:class:`~kincal.calibration.spec.IdentificationSpec`):
-        each goes to the EKF stage where that method uses it; the measurement
-        noise also to the particle stage, the prior also to an ``smc`` stage
-        (the posterior's prior) and the process noise to a ``pf-memoir``
-        stage (its random walk).
+        each goes to the EKF stage where that method uses it (the prior is
+        the EKF's P0); the measurement noise also to the particle stage and
+        the process noise to a ``pf-memoir`` stage (its random walk ``U_k``).
+        An ``smc`` stage samples ``prior × likelihood`` with the default prior
+        (:data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD`).
     **particle_options
         The particle method's own options (not ``start``, ``prior_covariance``
         or ``reference_covariance``: they come from the EKF stage).
@@ -588,12 +589,13 @@ def ekf_pf(
                                                   "reference_covariance")]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
+    method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
     ekf_options = translate_options(ekf_method, dict(ekf_options or {}))
     for group in _GROUPS.values():
         if not set(group) & set(ekf_options):
             ekf_options.update({k: given[k] for k in group if k in given})
     stage = dict(particle_options)
-    stage_groups = ("measurement", "prior") if particle_method == "smc" else ("measurement", "process")
+    stage_groups = ("measurement",) if particle_method == "smc" else ("measurement", "process")
     stage.update({k: given[k] for g in stage_groups for k in _GROUPS[g] if k in given})
     resolve_options(ekf_method, ekf_options)  # both stages checked before any computation
     resolve_options(particle_method, stage)

@@ -29,10 +29,10 @@ Semantics, per family:
   distribution); by default ``start = prior_mean``.  Static: no process noise.
 * ``lm``: ``start`` is the starting point; no prior, no process noise.
 * ``lse``: linearised at nominal; only the measurement noise.
-* ``ekf+pf``: every field goes to the EKF stage where that method uses it;
-  the measurement noise to both stages, the prior also to an ``smc`` stage
-  and the process noise to a ``pf-memoir`` stage; the particle stage starts
-  from the EKF result.
+* ``ekf+pf``: every field goes to the EKF stage where that method uses it
+  (the prior is the EKF's P0); the measurement noise to both stages and the
+  process noise to a ``pf-memoir`` stage; the particle stage starts from the
+  EKF result (an ``smc`` stage keeps the default prior).
 """
 
 from __future__ import annotations

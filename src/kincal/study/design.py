@@ -35,7 +35,8 @@ Sizes
 
 from __future__ import annotations
 
-from kincal.study.spec import NOISE_MODELS, START_OPTION, TRUTHS, VARIANTS, TrialSpec, trial
+from kincal.calibration.base import uses_field
+from kincal.study.spec import NOISE_MODELS, TRUTHS, VARIANTS, TrialSpec, trial
 
 #: Method variants in table order.
 METHODS = tuple(VARIANTS)
@@ -121,7 +122,7 @@ def design(size: str = "ci", *, base_seed: int = 0, **overrides) -> dict[str, li
     poses = [make("gaussian", t, m, seed, n_identification=k)
              for seed in range(base_seed, base_seed + int(s["pose_seeds"]))
              for t in s["truths"] for k in s["pose_counts"] for m in s["pose_methods"]]
-    startable = [m for m in s["methods"] if VARIANTS[m][0] in START_OPTION]
+    startable = [m for m in s["methods"] if uses_field(VARIANTS[m][0], "start")]  # the methods' declarations
     start = [make("gaussian", t, m, seed, n_identification=s["n_identification"], start=s["start"])
              for seed in range(base_seed, base_seed + int(s["start_seeds"]))
              for t in s["truths"] for m in startable]

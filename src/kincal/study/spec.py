@@ -29,9 +29,11 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 
+from kincal.calibration.spec import DEFAULT_PRIOR_STD
+
 #: Version of the trial record; part of every key, so changing what a trial
 #: records invalidates old cache entries instead of mixing them in.
-SCHEMA = "kincal-study-trial/1"
+SCHEMA = "kincal-study-trial/2"  # 2: one default prior (2 mm, 0.05 rad) and START_STD
 
 #: The noise models of the study (:func:`kincal.simulation.parse_noise` specs).
 #: σ = 0.01 mm is the memoir's R = 1e-4 I3; the Student-t has 3 degrees of
@@ -66,22 +68,14 @@ VARIANTS = {
     "ekf+pf": ("ekf+pf", {}),
 }
 
-#: The option through which each registered method takes an initial value
-#: (checked against the methods' signatures in the tests).  ``lse`` and
-#: ``ekf-memoir`` linearise at the nominal model by construction, and
-#: ``ekf+pf`` starts from its own EKF: none of them takes one.
-START_OPTION = {
-    "ekf": "x0",
-    "iekf": "x0",
-    "ukf": "x0",
-    "lm": "x0",
-    "pf-memoir": "initial_mean",
-    "smc": "initial_mean",
-}
-
 #: Standard deviations of a perturbed start, per unit, times S in
-#: ``"perturbed:S"``: the Kalman methods' default prior (1 mm, 0.01 rad).
-START_STD = {"mm": 1.0, "rad": 0.01}
+#: ``"perturbed:S"``: the one default prior of the methods
+#: (:data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD`, 2 mm, 0.05 rad).  The
+#: perturbed value goes to the ``start`` of every method that declares one
+#: (:func:`~kincal.calibration.base.uses_field`): ``lse`` and ``ekf-memoir``
+#: linearise at the nominal model by construction, and ``ekf+pf`` starts
+#: its particles from its own EKF, so none of them takes one.
+START_STD = dict(DEFAULT_PRIOR_STD)
 
 
 def _canonical(value):

@@ -16,7 +16,7 @@ import numpy as np
 
 from kincal import identifiability
 from kincal.jsonable import to_jsonable
-from kincal.study.spec import START_OPTION, START_STD, TrialSpec, data_seed, method_seed, start_scale, start_seed
+from kincal.study.spec import START_STD, TrialSpec, data_seed, method_seed, start_scale, start_seed
 
 #: Record fields holding measured numbers (NaN when the trial failed).
 METRICS = (
@@ -124,6 +124,7 @@ def run_trial(spec: TrialSpec) -> dict:
         ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
     """
     from kincal.calibration import calibrate
+    from kincal.calibration.base import uses_field
     from kincal.calibration.compare import true_vector
     from kincal.metrics import evaluate, parameter_error
     from kincal.robot import load_robot
@@ -151,11 +152,11 @@ def run_trial(spec: TrialSpec) -> dict:
         options = spec.option_dict
         scale = start_scale(spec.start)
         if scale > 0:
-            if spec.method not in START_OPTION:
+            if not uses_field(spec.method, "start"):
                 raise ValueError(f"method {spec.method!r} takes no initial value (start={spec.start!r})")
             units = np.array(robot.parameter_units)
             std = np.where(units == "mm", START_STD["mm"], START_STD["rad"])
-            options[START_OPTION[spec.method]] = scale * std * np.random.default_rng(start_seed(spec)).standard_normal(std.size)
+            options["start"] = scale * std * np.random.default_rng(start_seed(spec)).standard_normal(std.size)
         stage = "calibrate"
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
