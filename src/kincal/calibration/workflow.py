@@ -55,7 +55,7 @@ import numpy as np
 from kincal import identifiability
 from kincal.calibration.alarms import data_noise_alarm, validation_alarms
 from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask, uses_field
-from kincal.calibration.spec import spec_options
+from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
@@ -642,7 +642,13 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
 
     use_full_pose = fp.wants_full_pose(orientation, identification, method)
     compliance_joints = tuple(options.pop("compliance_joints", fp.DEFAULT_COMPLIANCE_JOINTS)) if compliance else ()
+    full_pose_not_used = {}
     if use_full_pose or compliance:
+        # the spec fields full-pose least squares has no use for: recorded, not refused
+        for key in [k for k in options if k in SPEC_FIELDS and k not in fp.FULL_POSE_OPTIONS]:
+            value = options.pop(key)
+            if value is not None and not is_trivial(key, value):
+                full_pose_not_used[key] = "full-pose least squares has no prior, start or process noise"
         unknown = [k for k in options if k not in fp.FULL_POSE_OPTIONS]
         if unknown:
             raise ValueError(f"full-pose identification has no option(s) {', '.join(unknown)} "
@@ -721,6 +727,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         say(f"identification: method {method} on {work_ident.n_poses} measurements, "
             f"{int(selection.selected.sum())} parameters")
         result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
+    if full_pose_not_used:
+        result.options = {**result.options, "not_used": {**result.options.get("not_used", {}), **full_pose_not_used}}
     if not np.all(np.isfinite(result.estimate)):
         raise CalibrationFailure(f"method {method!r} returned a non-finite estimate")
     if result.covariance is not None and not np.all(np.isfinite(result.covariance)):

@@ -44,12 +44,24 @@ methods:
   ekf+pf      the memoir's pipeline (ekf-memoir, then pf-memoir)
 
 method options: -o KEY=VALUE, repeated; VALUE is read as JSON when it parses (numbers, true,
-lists, {"d2": 0.5}), else as a string. One vocabulary for every method:
+lists, {"d2": 0.5}), else as a string. One vocabulary for every method (kincal.calibration.spec):
   measurement_std=S         tracker noise sigma [mm]: one value, [SX,SY,SZ] per tracker axis;
                             default: the file's per-point uncertainties if it has them, else 0.01
                             (the memoir's R = 1e-4 I3)
   measurement_covariance=C  full 3x3 R [mm^2] instead
-and each method's own options (an unknown KEY is refused with the list and a suggestion).
+  prior_std=S               prior sigma per parameter [mm or rad]: one value, {"mm": 2, "rad": 0.05},
+                            {"d2": 0.5} (others default) or a list; default 2 mm / 0.05 rad
+                            (ekf-memoir: 0.01, the memoir's P0 = 1e-4 I); SMR and base translations
+                            10 mm
+  prior_covariance=C        the prior covariance instead (a variance, variances or a matrix)
+  prior_mean=X              centre of the prior (smc; the filters centre theirs at start)
+  process_std=S             random-walk sigma per step, same forms (default 0: static; ekf-memoir
+                            and pf-memoir 0.01, the memoir's Q = 1e-4 I)
+  process_covariance=C      the random-walk covariance instead
+  start=X                   initial guess (list or {"d2": 0.1}) for ekf, iekf, ukf, lm, pf-memoir, smc
+and each method's own options (an unknown KEY is refused with the list and a suggestion). A field
+the method does not use (a prior for lm, a process noise for smc) is not an error: a note line
+says so and result.json records it (options.not_used).
 
 alarms (every run checks its own result; printed in the summary, report.md and result.json):
   worse-than-start, particle-collapse, not-converged, ill-conditioned, absurd-uncertainty,
@@ -115,7 +127,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--no-register", dest="register", action="store_false",
                         help="start the base frame from the robot file instead of the closed-form registration")
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
-                        help="method option (repeatable), e.g. -o measurement_std=0.05")
+                        help="method option or spec field (repeatable), e.g. -o measurement_std=0.05, "
+                             "-o prior_std=1.0")
     parser.add_argument("--smr", metavar="X,Y,Z",
                         help="SMR (tool) offset in the flange frame [mm], replacing the robot file's")
     parser.add_argument("--strict", action="store_true",
@@ -198,7 +211,7 @@ def run(args) -> int:
 def _run(args) -> int:
     from kincal.calibration import available_methods
     from kincal.calibration.alarms import EXIT_ALARM
-    from kincal.calibration.base import check_options
+    from kincal.calibration.base import check_options, not_used_note
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
     from kincal.calibration.report import write_calibration_folder
     from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
@@ -263,6 +276,9 @@ def _run(args) -> int:
         raise CommandError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
     for warning in caught:  # one line each, no source line
         print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
+    note = not_used_note(args.method, arm.result.options.get("not_used", {}))
+    if note:
+        print(f"kincal calibrate: note: {note}", file=sys.stderr)
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate),
               "smr": None if args.smr is None else robot.smr.tolist()}
