@@ -96,7 +96,8 @@ _GENERIC_REASON = {
 }
 
 
-def register_method(name: str, *, deprecated: dict | None = None, not_used: dict | None = None):
+def register_method(name: str, *, deprecated: dict | None = None, not_used: dict | None = None,
+                    defaults: IdentificationSpec | None = None):
     """Decorator registering ``function(problem, **options) -> CalibrationResult`` as ``name``.
 
     Parameters
@@ -107,6 +108,10 @@ def register_method(name: str, *, deprecated: dict | None = None, not_used: dict
     not_used : dict of str to str, optional
         Why the method does not use a spec field absent from its signature
         (recorded with the field in ``result.options["not_used"]``).
+    defaults : IdentificationSpec, optional
+        The method's defaults where they are not the common ones (the one
+        default prior, a static state): ``ekf-memoir``'s are
+        :data:`~kincal.calibration.spec.MEMOIR`.
     """
 
     def decorator(function):
@@ -116,6 +121,7 @@ def register_method(name: str, *, deprecated: dict | None = None, not_used: dict
         DEPRECATED_OPTIONS[name] = dict(deprecated or {})
         _NOT_USED[name] = dict(not_used or {})
         function.method_name = name
+        function.spec_defaults = defaults if defaults is not None else IdentificationSpec()
         return function
 
     return decorator
@@ -277,6 +283,11 @@ def uses_field(method: str, field_name: str) -> bool:
     if field_name not in SPEC_FIELDS:
         raise ValueError(f"{field_name!r} is not a spec field; fields: {', '.join(SPEC_FIELDS)}")
     return field_name in method_options(method)
+
+
+def method_defaults(method: str) -> IdentificationSpec:
+    """The spec fields a method defaults differently from the common defaults (empty for most)."""
+    return method_function(method).spec_defaults
 
 
 def extra_options(method: str) -> list[str]:

@@ -119,7 +119,7 @@ def _record(history, k, problem, x, P, update):
     history["nis"][k] = update.nis
 
 
-@register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR)
+@register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR, defaults=MEMOIR)
 def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_std=None, process_covariance=None,
                measurement_std=None, measurement_covariance=None, joseph: bool = False) -> CalibrationResult:
     """The memoir's EKF identification, Chapter III, exactly.

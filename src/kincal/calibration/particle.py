@@ -38,7 +38,7 @@ import numpy as np
 from kincal.calibration import _common as C
 from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, method_function,
                                     register_method, resolve_options, translate_options)
-from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
+from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
@@ -225,8 +225,8 @@ def _options(frame_locals: dict, exclude=("problem",)) -> dict:
 # ---------------------------------------------------------------------------
 
 
-@register_method("pf-memoir", deprecated=_aliases("pf-memoir"), not_used={
-    "prior_mean": "its initial cloud is centred at start"})
+@register_method("pf-memoir", deprecated=_aliases("pf-memoir"), defaults=IdentificationSpec(process_std=MEMOIR.process_std),
+                 not_used={"prior_mean": "its initial cloud is centred at start"})
 def pf_memoir(
     problem: Problem,
     *,
@@ -522,7 +522,7 @@ _GROUPS = {
 }
 
 
-@register_method("ekf+pf", not_used={
+@register_method("ekf+pf", defaults=MEMOIR, not_used={
     "start": "its particle stage starts from the EKF result (a start for the EKF stage goes in ekf_options)"})
 def ekf_pf(
     problem: Problem,

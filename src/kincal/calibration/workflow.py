@@ -54,7 +54,8 @@ import numpy as np
 
 from kincal import identifiability
 from kincal.calibration.alarms import data_noise_alarm, validation_alarms
-from kincal.calibration.base import CalibrationResult, calibrate, method_function, resolve_mask, uses_field
+from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
+                                    uses_field)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
@@ -81,7 +82,8 @@ DEFAULT_PRIORITY = ("base", "smr", "dh")
 GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base", "compliance": "compliance"}
 
 #: Default prior standard deviations of the frame parameters for the methods
-#: that use a prior (``prior_std`` in their signature): an SMR nest and a registered base
+#: that use the one default prior (``prior_std`` in their signature, not
+#: ``ekf-memoir``'s or ``ekf+pf``'s memoir settings): an SMR nest and a registered base
 #: frame are known to millimetres, not to the tenths a DH length deviates by.
 FRAME_PRIOR_STD_MM = 10.0
 
@@ -718,8 +720,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
 
     # 3. Identification.
     if not (use_full_pose or compliance):
-        if uses_field(method, "prior_std") and options.get("prior_std") is None \
-                and options.get("prior_covariance") is None:
+        # (not for a method with its own prior, ekf-memoir's MEMOIR: its P0 is the memoir's tuning)
+        if uses_field(method, "prior_std") and method_defaults(method).prior_std is None \
+                and options.get("prior_std") is None and options.get("prior_covariance") is None:
             frame_names = [n for n in model.names if n in SMR_NAMES or n in BASE_NAMES[:3]]
             if frame_names:
                 options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
