@@ -448,7 +448,8 @@ def smc(
     prior = Gaussian(C.initial_state(problem, prior_mean, "prior_mean"),
                      _prior_covariance(problem, prior_std, prior_covariance))
     if initialisation not in ("laplace", "reference"):
-        raise ValueError(f"initialisation must be 'laplace' or 'reference', got {initialisation!r}")
+        raise ValueError(f"smc: initialisation (formerly start) must be 'laplace' or 'reference', "
+                         f"got {initialisation!r}")
     x_start = C.initial_state(problem, start, default=prior.mean)
     proposal, laplace = None, None
     if initialisation == "laplace":
