@@ -1,27 +1,30 @@
 """Validation RMS (vs truth) of ekf/iekf/ukf/smc under the two candidate default priors.
 
 Usage: python benchmarks/prior_default.py [n_seeds]
-Candidates: "kalman" = 1 mm / 0.01 rad (old Kalman default), "particle" = 2 mm / 0.05 rad (old particle default).
-Gaussian noise 0.01 mm, 100 identification + 100 validation poses, truths memoir and realistic.
+Candidates: "kalman" = 1 mm / 0.01 rad (the former Kalman default), "particle" = 2 mm / 0.05 rad
+(the former particle default, now kincal.calibration.DEFAULT_PRIOR_STD for every method).
+Gaussian noise 0.01 mm, 100 identification + 100 validation poses (kincal.study trials, seeds 0..n-1),
+truths memoir and realistic; prints the validation RMS against the noise-free positions [mm].
+
+Result (4 seeds, 2026-12-16; mean):
+    memoir    ekf   0.2660 | 0.3208     realistic ekf   0.0056 | 0.0056
+    memoir    iekf  0.0048 | 0.0048     realistic iekf  0.0056 | 0.0056
+    memoir    ukf   0.1631 | 0.0224     realistic ukf   0.0057 | 0.0062
+    memoir    smc   0.0049 | 0.0049     realistic smc   0.0055 | 0.0055
 """
 import sys
 import numpy as np
-from kincal.robot import load_robot
 from kincal.study.spec import trial
 from kincal.study.trial import run_trial
 
 CANDIDATES = {"kalman": {"mm": 1.0, "rad": 0.01}, "particle": {"mm": 2.0, "rad": 0.05}}
-units = np.array(load_robot("rs10n").parameter_units)
 n_seeds = int(sys.argv[1]) if len(sys.argv) > 1 else 4
 for truth in ("memoir", "realistic"):
     for method in ("ekf", "iekf", "ukf", "smc"):
         row = []
         for name, std in CANDIDATES.items():
-            sd = np.where(units == "mm", std["mm"], std["rad"])
-            if method == "smc":
-                options = {"prior_cov": (sd**2).tolist(), "n_particles": 200, "max_moves": 10}
-            else:
-                options = {"prior_std": sd.tolist()}
+            # one vocabulary: the same prior_std for a Kalman filter and for smc
+            options = {"prior_std": std, **({"n_particles": 200, "max_moves": 10} if method == "smc" else {})}
             vals = []
             for seed in range(n_seeds):
                 rec = run_trial(trial("gaussian", truth, method, seed=seed, options=options))

@@ -215,7 +215,7 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
 _COMMON_DOC = """
     start : array (p,) or dict, optional
         Initial state and centre of the prior [mm, rad] (nominal, 0, by default).
-    prior_std : float, {"mm": .., "rad": ..}, {name: ..} or array, optional
+    prior_std : float, dict or array, optional
         Prior σ per parameter [mm or rad]; default
         :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` (2 mm, 0.05 rad).
     prior_covariance : float, variances or matrix (p, p) / (n, n), optional
