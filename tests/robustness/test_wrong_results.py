@@ -9,6 +9,7 @@ summary, ``result.json`` and ``report.md``, and exit code 3 with ``--strict``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 import warnings
@@ -21,6 +22,7 @@ import pytest
 from kincal.calibration import alarms as A
 from kincal.calibration import calibrate
 from kincal.calibration.base import CalibrationResult
+from kincal.calibration.diagnostics import Diagnostics
 from kincal.cli import main
 from kincal.robot import load_robot
 from kincal.simulation import simulate_campaign
@@ -171,7 +173,7 @@ def _crafted(std=None, estimate=None):
     covariance = good.covariance if std is None else np.diag(std**2)
     result = CalibrationResult(method="lm", names=good.names, units=good.units,
                                estimate=good.estimate if estimate is None else estimate, covariance=covariance,
-                               mask=good.mask, diagnostics=dict(good.diagnostics))
+                               mask=good.mask, diagnostics=good.diagnostics)
     return problem, good, result
 
 
@@ -196,7 +198,8 @@ def test_absurd_geometry_and_ill_conditioning():
     _, _, bad = _crafted(estimate=estimate)
     from kincal.calibration._common import identifiability_diagnostics
 
-    bad.diagnostics["identifiability_at_estimate"] = identifiability_diagnostics(problem, problem.model.jacobian(estimate))[0]
+    bad.diagnostics = dataclasses.replace(
+        bad.diagnostics, identifiability_at_estimate=identifiability_diagnostics(problem, problem.model.jacobian(estimate)))
     found = A.alarm_codes(A.result_alarms(problem, bad, noise_std=np.full(3, 0.01)))
     assert "absurd-geometry" in found and "worse-than-start" in found
 
@@ -204,14 +207,18 @@ def test_absurd_geometry_and_ill_conditioning():
 def test_ill_conditioned_estimate():
     """An estimate where two axes become parallel: the condition number explodes."""
     problem, good, _ = _crafted()
-    at_start = good.diagnostics["identifiability"]["condition_number"]
+    ident = good.diagnostics.identifiability
+    at_start = ident.condition_number
+
+    def at_estimate(condition_number):
+        return Diagnostics(identifiability=ident,
+                           identifiability_at_estimate=dataclasses.replace(ident, condition_number=condition_number))
+
     result = CalibrationResult(method="x", names=good.names, units=good.units, estimate=good.estimate,
-                               covariance=good.covariance, mask=good.mask,
-                               diagnostics={"identifiability": {"condition_number": at_start},
-                                            "identifiability_at_estimate": {"condition_number": 500 * at_start}})
+                               covariance=good.covariance, mask=good.mask, diagnostics=at_estimate(500 * at_start))
     found = [a for a in A.result_alarms(problem, result, noise_std=None) if a.code == "ill-conditioned"]
     assert found and found[0].value == pytest.approx(500)
-    result.diagnostics["identifiability_at_estimate"]["condition_number"] = 1.05 * at_start
+    result.diagnostics = at_estimate(1.05 * at_start)
     assert "ill-conditioned" not in A.alarm_codes(A.result_alarms(problem, result, noise_std=None))
 
 
@@ -248,7 +255,7 @@ def test_per_point_uncertainties_are_used():
             reference = calibrate("ur5", data, method, identify=("dh",), mask=clean.mask, **options)
             weighted = calibrate("ur5", bad, method, identify=("dh",), mask=clean.mask, measurement_std=std, **options)
             plain = calibrate("ur5", bad, method, identify=("dh",), mask=clean.mask, **options)
-        assert weighted.diagnostics["measurement_noise"]["per_point"] is True
+        assert weighted.diagnostics.measurement_noise.per_point is True
         shift = np.linalg.norm(weighted.estimate - reference.estimate)
         assert shift < 0.5 * np.linalg.norm(plain.estimate - reference.estimate), method
 

@@ -10,7 +10,8 @@ import numpy as np
 from scipy.stats import chi2
 
 from kincal import identifiability
-from kincal.calibration.alarms import result_alarms
+from kincal.calibration import diagnostics as D
+from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
@@ -248,24 +249,23 @@ def new_history(problem: Problem, n: int) -> dict:
     }
 
 
-def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> dict:
-    """Innovation and NIS statistics; a consistent filter has NIS ~ χ²(m), mean m."""
+def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> D.InnovationStatistics:
+    """Innovation (K, 3) [mm] and NIS (K,) statistics; a consistent filter has NIS ~ χ²(m), mean m."""
     low, high = chi2.ppf([0.025, 0.975], m)
-    return {
-        "innovation_rms_mm": float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
-        "innovation_mean_mm": innovation.mean(axis=0),
-        "nis_mean": float(nis.mean()),
-        "nis_expected": float(m),
-        "nis_fraction_in_95": float(np.mean((nis >= low) & (nis <= high))),
-        "nis_95_bounds": [float(low), float(high)],
-    }
+    return D.InnovationStatistics(
+        innovation_rms_mm=float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
+        innovation_mean_mm=innovation.mean(axis=0),
+        nis_mean=float(nis.mean()),
+        nis_expected=float(m),
+        nis_fraction_in_95=float(np.mean((nis >= low) & (nis <= high))),
+        nis_95_bounds=(float(low), float(high)),
+    )
 
 
-def identifiability_diagnostics(problem: Problem, jacobian: np.ndarray) -> tuple[dict, identifiability.Identifiability]:
+def identifiability_diagnostics(problem: Problem, jacobian: np.ndarray) -> identifiability.Identifiability:
     """SVD summary of the stacked Jacobian (M, 3, p) restricted to the identified columns."""
     names = [n for n, m in zip(problem.model.names, problem.mask) if m]
-    info = identifiability.analyse(jacobian[..., problem.mask], names)
-    return info.as_dict(), info
+    return identifiability.analyse(jacobian[..., problem.mask], names)
 
 
 def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
@@ -277,48 +277,55 @@ def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
     return out
 
 
-def finish(problem: Problem, method: str, x_full, covariance, history, diagnostics, options, *, at_estimate=True,
-           noise: MeasurementNoise | None = None):
+def finish(problem: Problem, method: str, x_full, covariance, history, diagnostics: D.MethodDiagnostics, options, *,
+           at_estimate=True, noise: MeasurementNoise | None = None, warnings=(), deficiency_policy: str | None = None):
     """Assemble a :class:`CalibrationResult` with the shared diagnostics and alarms: the one finishing path.
 
-    Adds the structural identifiability (stacked Jacobian at nominal), the one
-    at the estimate (``at_estimate``; for a method that linearises at nominal
-    it is recorded as well, under the same key, as the conditioning the
-    estimate sits in), innovation/NIS statistics when the history has them, a
-    warning naming the unidentifiable directions, the noise model, and the
-    self-checks of :mod:`kincal.calibration.alarms` (``result.alarms``).
+    ``diagnostics`` is the method's family part
+    (:mod:`kincal.calibration.diagnostics`); this adds the common part: the
+    structural identifiability (stacked Jacobian at nominal), the one at the
+    estimate (``at_estimate`` False: the method linearises at nominal, and it is
+    recorded with a note as the conditioning the estimate sits in),
+    innovation/NIS statistics when the history has them, the noise model and
+    the residual check against it, the method's ``warnings`` and one naming
+    the unidentifiable directions with ``deficiency_policy`` (what the method
+    does with them), and the self-checks of :mod:`kincal.calibration.alarms`
+    (``result.alarms``).
     """
-    diagnostics = dict(diagnostics)
-    ident, info = identifiability_diagnostics(problem, problem.model.jacobian())
-    diagnostics["identifiability"] = ident  # structural: at nominal
-    diagnostics["identifiability_at_estimate"] = identifiability_diagnostics(
-        problem, problem.model.jacobian(x_full))[0]
-    if not at_estimate:
-        diagnostics["identifiability_at_estimate"]["note"] = "the method linearises at nominal; shown for the alarms"
-    if "innovation" in history and "nis" in history:
-        diagnostics.update(innovation_diagnostics(history["innovation"], history["nis"]))
-    if noise is not None:
-        diagnostics["measurement_noise"] = noise.describe()
-    warnings_ = list(diagnostics.get("warnings", []))
+    info = identifiability_diagnostics(problem, problem.model.jacobian())  # structural: at nominal
+    warnings_ = list(warnings)
     if info.deficiency:
-        diagnostics["unidentified_directions"] = info.null_directions()
         warnings_.append(
             f"stacked Jacobian at nominal has rank {info.rank} < {info.n_params}: unidentifiable "
             f"direction(s) {', '.join(info.null_directions())}; "
-            + diagnostics.pop("deficiency_policy", "they keep their prior (estimate and variance)")
+            + (deficiency_policy or "they keep their prior (estimate and variance)")
         )
-    diagnostics.pop("deficiency_policy", None)
-    diagnostics["warnings"] = warnings_
+    noise_std = None if noise is None else noise.std
+    estimate = np.asarray(x_full, dtype=float)
+    described = None if noise is None else noise.describe()
+    typed = D.Diagnostics(
+        family=diagnostics,
+        identifiability=info,
+        identifiability_at_estimate=identifiability_diagnostics(problem, problem.model.jacobian(x_full)),
+        at_estimate_note=None if at_estimate else "the method linearises at nominal; shown for the alarms",
+        innovation=innovation_diagnostics(history["innovation"], history["nis"])
+        if "innovation" in history and "nis" in history else None,
+        measurement_noise=None if described is None else D.NoiseDescription(
+            source=described["source"], per_point=described["per_point"], std_mm=np.asarray(described["std_mm"])),
+        noise=noise_check(problem, estimate, noise_std),
+        unidentified_directions=tuple(info.null_directions()) if info.deficiency else (),
+        warnings=tuple(warnings_),
+    )
     result = CalibrationResult(
         method=method,
         names=problem.model.names,
         units=problem.model.units,
-        estimate=np.asarray(x_full, dtype=float),
+        estimate=estimate,
         covariance=covariance,
         mask=problem.mask,
         history=history,
-        diagnostics=diagnostics,
+        diagnostics=typed,
         options=options,
     )
-    result.alarms = result_alarms(problem, result, noise_std=None if noise is None else noise.std)
+    result.alarms = result_alarms(problem, result, noise_std=noise_std)
     return result

@@ -53,6 +53,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kincal.calibration.diagnostics import (
+    FullPoseConvergence,
+    IteratedConvergence,
+    LinearSolveConvergence,
+    NoiseCheck,
+    ParticleFilterDiagnostics,
+    SMCDiagnostics,
+    SolverConvergence,
+)
+
 __all__ = [
     "ABSURD_ANGLE_DEVIATION_RAD",
     "ABSURD_ANGLE_STD_RAD",
@@ -71,6 +81,7 @@ __all__ = [
     "UNCONVERGED_STEP_SIGMA",
     "EXIT_ALARM",
     "alarm_codes",
+    "noise_check",
     "result_alarms",
     "validation_alarms",
     "data_noise_alarm",
@@ -203,6 +214,30 @@ def measurement_alarms(measured: np.ndarray, predicted: np.ndarray) -> list[Alar
     return []
 
 
+def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None) -> NoiseCheck | None:
+    """The identification residuals at ``estimate`` (p,) against the assumed noise σ, (3,) or (M, 3) [mm].
+
+    Returns
+    -------
+    NoiseCheck or None
+        None without a noise model or without residual degrees of freedom.
+    """
+    residual = problem.measured - problem.model.positions(estimate)
+    dof = residual.size - int(problem.mask.sum())
+    if noise_std is None or dof <= 0:
+        return None
+    sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), residual.shape)
+    estimated = float(np.sqrt(np.sum(residual**2) / dof))
+    assumed = float(np.sqrt(np.mean(sigma**2)))
+    return NoiseCheck(
+        assumed_std_mm=assumed,
+        estimated_std_mm=estimated,
+        ratio=estimated / assumed,
+        normalised_residual_per_pose=float(np.sum((residual / sigma) ** 2) / residual.shape[0]),
+        normalised_residual_expected=3.0 * dof / residual.size,
+    )
+
+
 def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alarm]:
     """Self-checks of one identification result (every method, via the finishing path).
 
@@ -210,21 +245,24 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
     ----------
     problem : Problem
     result : CalibrationResult
-        With ``estimate``, ``covariance`` (or None), ``mask`` and ``diagnostics``
-        (``identifiability``, ``identifiability_at_estimate``, ``convergence``,
-        particle diagnostics) already filled in.
+        With ``estimate``, ``covariance`` (or None), ``mask`` and typed
+        ``diagnostics`` (:class:`~kincal.calibration.diagnostics.Diagnostics`:
+        identifiability at nominal and at the estimate, the family part with
+        its convergence or particle statistics) already filled in.
     noise_std : ndarray, shape (3,) or (M, 3), or None
         The measurement standard deviation the method assumed [mm].
 
     Returns
     -------
     list of Alarm
-        Empty for a calibration that passes every check.  ``result.diagnostics``
-        gains ``"noise"`` (assumed and estimated σ) as a side effect.
+        Empty for a calibration that passes every check.  (The residual check
+        against the noise is :func:`noise_check`, recorded by the finishing
+        path as ``result.diagnostics.noise``.)
     """
     alarms: list[Alarm] = []
     model, mask = problem.model, problem.mask
     diag = result.diagnostics
+    family = diag.family
     start = model.nominal_positions
     measured = problem.measured
     alarms += measurement_alarms(measured, start)
@@ -240,30 +278,16 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                             ratio, WORSE_THAN_START_RATIO))
 
     # Residual against the noise model.
-    n_identified = int(mask.sum())
-    residual = measured - fitted
-    dof = residual.size - n_identified
-    if noise_std is not None and dof > 0:
-        sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), residual.shape)
-        estimated = float(np.sqrt(np.sum(residual**2) / dof))
-        assumed = float(np.sqrt(np.mean(sigma**2)))
-        normalised = float(np.sum((residual / sigma) ** 2) / residual.shape[0])
-        noise_ratio = estimated / assumed
-        diag["noise"] = {
-            "assumed_std_mm": assumed,
-            "estimated_std_mm": estimated,
-            "ratio": noise_ratio,
-            "normalised_residual_per_pose": normalised,
-            "normalised_residual_expected": 3.0 * dof / residual.size,
-            "note": "estimated = sqrt(RSS / (3M - p)) of the identification residuals at the estimate",
-        }
+    check = noise_check(problem, result.estimate, noise_std)
+    if check is not None:
+        estimated, assumed, noise_ratio = check.estimated_std_mm, check.assumed_std_mm, check.ratio
         if noise_ratio > NOISE_RATIO_HIGH:
             alarms.append(Alarm("noise-mismatch",
                                 f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
                                 f"measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}; normalised residual "
-                                f"{normalised:.3g} per pose, expected ≈ 3): the estimate does not explain the data to "
-                                "the noise level (a method that did not fit, a model error, or more noise than "
-                                "assumed); its reported uncertainties are too small by that factor",
+                                f"{check.normalised_residual_per_pose:.3g} per pose, expected ≈ 3): the estimate does "
+                                "not explain the data to the noise level (a method that did not fit, a model error, or "
+                                "more noise than assumed); its reported uncertainties are too small by that factor",
                                 noise_ratio, NOISE_RATIO_HIGH))
         elif noise_ratio < NOISE_RATIO_LOW:
             alarms.append(Alarm("noise-mismatch",
@@ -273,26 +297,32 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                                 noise_ratio, NOISE_RATIO_LOW))
 
     # Convergence.
-    conv = diag.get("convergence") or {}
-    last_step = conv.get("last_step_posterior_sigma")
-    if conv.get("converged") is False and not (last_step is not None and last_step < UNCONVERGED_STEP_SIGMA):
-        detail = conv.get("message") or (f"{conv.get('passes')} passes" if "passes" in conv else "")
+    conv = diag.convergence
+    failed, detail = False, ""
+    if isinstance(conv, IteratedConvergence):
+        last_step = conv.last_step_posterior_sigma
+        failed = not conv.converged and not (last_step is not None and last_step < UNCONVERGED_STEP_SIGMA)
+        detail = f"{conv.passes} passes"
+    elif isinstance(conv, (SolverConvergence, FullPoseConvergence, LinearSolveConvergence)):
+        failed = not conv.converged
+        detail = "" if isinstance(conv, LinearSolveConvergence) else (conv.message or "")
+    if failed:
         alarms.append(Alarm("not-converged", f"{result.method or 'the method'} did not converge"
                             + (f" ({detail})" if detail else "") + "; the estimate is where the solver stopped"))
-    if diag.get("reached_one") is False:
-        alarms.append(Alarm("not-converged", f"SMC tempering stopped at λ = {diag.get('final_temperature'):.3g} < 1: "
+    if isinstance(family, SMCDiagnostics) and not family.reached_one:
+        alarms.append(Alarm("not-converged", f"SMC tempering stopped at λ = {family.final_temperature:.3g} < 1: "
                             "the cloud does not sample the posterior (raise max_steps)",
-                            diag.get("final_temperature"), 1.0))
+                            family.final_temperature, 1.0))
 
     # Particle collapse.
-    n_particles = diag.get("n_particles")
-    if n_particles:
-        final_distinct = diag.get("final_distinct")
-        ess = diag.get("final_ess")
+    if isinstance(family, (ParticleFilterDiagnostics, SMCDiagnostics)) and family.n_particles:
+        n_particles = family.n_particles
+        final_distinct = family.final_distinct if isinstance(family, ParticleFilterDiagnostics) else None
+        ess = family.final_ess
         if final_distinct is not None and final_distinct < MIN_DISTINCT_FRACTION * n_particles:
             alarms.append(Alarm("particle-collapse",
                                 f"{final_distinct} distinct particles of {n_particles} at the end "
-                                f"(< {MIN_DISTINCT_FRACTION:g} N; collapsed at {diag.get('n_collapsed_steps', '?')} "
+                                f"(< {MIN_DISTINCT_FRACTION:g} N; collapsed at {family.n_collapsed_steps} "
                                 "steps): the covariance and credible intervals describe a few points, not the posterior",
                                 final_distinct, MIN_DISTINCT_FRACTION * n_particles))
         elif ess is not None and ess < MIN_ESS_FRACTION * n_particles:
@@ -301,8 +331,9 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                                 f"(< {MIN_ESS_FRACTION:g} N)", ess, MIN_ESS_FRACTION * n_particles))
 
     # Conditioning at the estimate against the start.
-    at_start = (diag.get("identifiability") or {}).get("condition_number")
-    at_estimate = (diag.get("identifiability_at_estimate") or {}).get("condition_number")
+    ident, ident_estimate = diag.identifiability, diag.identifiability_at_estimate
+    at_start = None if ident is None else ident.condition_number
+    at_estimate = None if ident_estimate is None else ident_estimate.condition_number
     if at_start and at_estimate and np.isfinite(at_start) and at_start > 0:
         growth = at_estimate / at_start
         if not growth <= CONDITION_GROWTH:
@@ -338,16 +369,14 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                             float(np.max(np.abs(result.estimate[bad]) / bound[bad])), 1.0))
 
     # Structural null directions kept in the identified vector.
-    ident = diag.get("identifiability") or {}
-    if ident.get("rank") is not None and ident.get("n_parameters") and ident["rank"] < ident["n_parameters"] \
-            and result.covariance is not None:
-        directions = diag.get("unidentified_directions") or []
+    if ident is not None and ident.n_params and ident.rank < ident.n_params and result.covariance is not None:
+        directions = diag.unidentified_directions
         alarms.append(Alarm("unidentified-direction",
-                            f"stacked Jacobian at the start has rank {ident['rank']} < {ident['n_parameters']}: "
+                            f"stacked Jacobian at the start has rank {ident.rank} < {ident.n_params}: "
                             f"{', '.join(directions) or 'a direction'} is not determined by the data; the estimate "
                             "along it and the σ reported for its parameters are not measurements (identify a "
                             "selected set: kincal calibrate selects one automatically, or kincal.identifiability)",
-                            float(ident["n_parameters"] - ident["rank"]), 0.0))
+                            float(ident.n_params - ident.rank), 0.0))
     return alarms
 
 

@@ -21,6 +21,7 @@ from typing import Callable
 
 import numpy as np
 
+from kincal.calibration.diagnostics import Diagnostics
 from kincal.dataset import Dataset
 from kincal.jsonable import to_jsonable
 from kincal.model import CalibrationModel
@@ -118,9 +119,11 @@ class CalibrationResult:
     history : dict of str to ndarray
         Per measurement or per iteration, e.g. ``"estimate"`` (K, p) and
         ``"variance"`` (K, p).
-    diagnostics : dict
-        Innovation/NIS statistics, Jacobian rank and condition, unidentifiable
-        directions, convergence, warnings... (JSON-serialisable values).
+    diagnostics : ~kincal.calibration.diagnostics.Diagnostics
+        Typed: identifiability at nominal and at the estimate, noise model,
+        innovation/NIS statistics, unidentifiable directions, warnings, and
+        the method-family part (convergence, particle statistics...); its
+        ``as_dict()`` is what ``summary()`` and ``result.json`` hold.
     options : dict
         The options the method ran with (after defaults).
     run_time_s : float
@@ -137,11 +140,16 @@ class CalibrationResult:
     covariance: np.ndarray | None = None
     mask: np.ndarray | None = None
     history: dict = field(default_factory=dict)
-    diagnostics: dict = field(default_factory=dict)
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
     options: dict = field(default_factory=dict)
     run_time_s: float = float("nan")
     groups: tuple = ("dh",)
     alarms: list = field(default_factory=list)
+
+    def __post_init__(self):
+        if not isinstance(self.diagnostics, Diagnostics):
+            raise TypeError("CalibrationResult.diagnostics must be a kincal.calibration.diagnostics.Diagnostics, "
+                            f"got {type(self.diagnostics).__name__}")
 
     @property
     def std(self) -> np.ndarray | None:
@@ -170,7 +178,7 @@ class CalibrationResult:
                 }
                 for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))
             ],
-            "diagnostics": to_jsonable(self.diagnostics),
+            "diagnostics": to_jsonable(self.diagnostics.as_dict()),
             "alarms": [alarm.as_dict() for alarm in self.alarms],
             "options": to_jsonable(self.options),
             "run_time_s": float(self.run_time_s),

@@ -63,7 +63,8 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
         if truth is not None:
             pe = parameter_error(res.estimate, truth, jacobian=J, names=robot.parameter_names)
             row["identifiable_param_error_scaled"] = pe["identifiable_rms_scaled"]
-        row["nis_mean"] = res.diagnostics.get("nis_mean", np.nan)
+        innovation = res.diagnostics.innovation
+        row["nis_mean"] = np.nan if innovation is None else innovation.nis_mean
         rows.append(row)
     return results, pd.DataFrame(rows).set_index("run"), floor
 

@@ -532,6 +532,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         orientations, per-point weighting facts.
     """
     from kincal.calibration import _common as C
+    from kincal.calibration import diagnostics as D
     from kincal.calibration.base import CalibrationResult
     from kincal.calibration.workflow import FixedParameter, ParameterSelection, select_parameters
 
@@ -583,15 +584,15 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
     solved = solve_full_pose(fmodel, dataset.positions, rotations, selection.selected, position_std=sp,
                              orientation_std=so, variance_components=bool(variance_components),
                              use_orientation=use_orientation)
-    diagnostics = {
-        "convergence": {"converged": solved["converged"], "nfev": solved["nfev"], "rounds": solved["rounds"],
-                        "message": solved["message"]},
-        "residual_rms_mm": solved["position_rms_mm"],
-        "orientation_residual_rms_deg": math.degrees(solved["orientation_rms_rad"]) if use_orientation else None,
-        "full_pose": bool(use_orientation),
-        "deficiency_policy": "fixed parameters keep their nominal value (pivoted-QR selection on positions "
-                             "and orientations)",
-    }
+    diagnostics = D.Diagnostics(family=D.FullPoseDiagnostics(
+        convergence=D.FullPoseConvergence(converged=bool(solved["converged"]), nfev=int(solved["nfev"]),
+                                          rounds=int(solved["rounds"]), message=solved["message"]),
+        residual_rms_mm=solved["position_rms_mm"],
+        orientation_residual_rms_deg=math.degrees(solved["orientation_rms_rad"]) if use_orientation else None,
+        full_pose=bool(use_orientation),
+        deficiency_policy="fixed parameters keep their nominal value (pivoted-QR selection on positions "
+                          "and orientations)",
+    ))
     result = CalibrationResult(
         method="lm", names=fmodel.names, units=fmodel.units, estimate=solved["estimate"],
         covariance=solved["covariance"], mask=selection.selected.copy(), diagnostics=diagnostics,

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import _common as C
+from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.kalman.linear import check_covariance, kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
@@ -130,7 +131,7 @@ def ekf_memoir(problem: Problem, p0: float = 1e-4, q: float = 1e-4, measurement_
         update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
-    diagnostics = {"convergence": {"passes": 1, "linearisation": "nominal"}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
     return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
 
 
@@ -223,7 +224,7 @@ def ekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
                    measurement_covariance=measurement_covariance is not None)
     evaluator = C.PoseEvaluator(problem)
     x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
-    diagnostics = {"convergence": {"passes": 1, "linearisation": "current estimate"}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="current estimate"))
     return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
 
@@ -287,15 +288,15 @@ def iekf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAUL
             converged = True
             break
     history["pass_estimate"] = np.array(pass_estimates)
-    diagnostics = {"convergence": {
-        "passes": len(pass_estimates),
-        "pass_steps_prior_sigma": steps,
-        "last_step_posterior_sigma": last_step_posterior,
-        "converged": bool(converged),
-        "update_iterations_mean": float(used.mean()),
-        "update_iterations_max": int(used.max()),
-        "linearisation": "iterated per update, then previous pass's estimate",
-    }}
+    diagnostics = D.KalmanDiagnostics(D.IteratedConvergence(
+        passes=len(pass_estimates),
+        pass_steps_prior_sigma=tuple(steps),
+        last_step_posterior_sigma=last_step_posterior,
+        converged=bool(converged),
+        update_iterations_mean=float(used.mean()),
+        update_iterations_max=int(used.max()),
+        linearisation="iterated per update, then previous pass's estimate",
+    ))
     return _finish(problem, "iekf", x, P, history, diagnostics, options, noise)
 
 
@@ -345,9 +346,9 @@ def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
         update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
-    diagnostics = {"convergence": {"passes": 1}, "weights": {
-        "W0_mean": float(weights.mean[0]), "W0_covariance": float(weights.covariance[0]),
-        "Wj": float(weights.mean[1]), "lambda": weights.lam}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1), weights=D.UnscentedWeights(
+        w0_mean=float(weights.mean[0]), w0_covariance=float(weights.covariance[0]),
+        wj=float(weights.mean[1]), lam=float(weights.lam)))
     return _finish(problem, "ukf", x, P, history, diagnostics, options, noise)
 
 

@@ -29,6 +29,7 @@ import scipy.optimize
 
 from kincal import identifiability
 from kincal.calibration import _common as C
+from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.metrics import fisher_covariance
 
@@ -81,14 +82,14 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     residual = yw - Jw @ x
     cov, factor, _ = _covariance(problem, J, residual, R, sigma, rtol)
     history = {"estimate": problem.expand(x)[None, :]}
-    diagnostics = {
-        "convergence": {"iterations": 1, "linearisation": "nominal", "converged": True},
-        "residual_rms_mm": float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
-        "variance_factor": factor,
-        "deficiency_policy": "the minimum-norm solution sets them to zero (scaled metric)",
-    }
+    diagnostics = D.LeastSquaresDiagnostics(
+        convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
+        residual_rms_mm=float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
+        variance_factor=factor,
+    )
+    policy = "the minimum-norm solution sets them to zero (scaled metric)"
     return C.finish(problem, "lse", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics,
-                    options, at_estimate=False, noise=noise)
+                    options, at_estimate=False, noise=noise, deficiency_policy=policy)
 
 
 @register_method("lm")
@@ -185,22 +186,22 @@ def lm(problem: Problem, x0=None, measurement_std=None, measurement_covariance=N
     cov_y = info_y.scale[:, None] * ((V / sv[: info_y.rank] ** 2) @ V.T) * info_y.scale[None, :]
     cov = factor * (B @ cov_y @ B.T)
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
-    diagnostics = {
-        "convergence": {
-            "converged": bool(solution.success),
-            "status": int(solution.status),
-            "message": str(solution.message),
-            "nfev": int(solution.nfev),
-            "njev": int(solution.njev) if solution.njev is not None else None,
-            "iterations": len(iterates),
-            "cost": float(solution.cost),
-            "optimality": float(solution.optimality),
-        },
-        "residual_rms_mm": float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
-        "variance_factor": factor,
-        "search_dimension": int(B.shape[1]),
-        "deficiency_policy": "they are kept at the starting point (search restricted to the identifiable subspace)"
-        if min_norm else "left where the solver put them",
-    }
+    diagnostics = D.LeastSquaresDiagnostics(
+        convergence=D.SolverConvergence(
+            converged=bool(solution.success),
+            status=int(solution.status),
+            message=str(solution.message),
+            nfev=int(solution.nfev),
+            njev=int(solution.njev) if solution.njev is not None else None,
+            iterations=len(iterates),
+            cost=float(solution.cost),
+            optimality=float(solution.optimality),
+        ),
+        residual_rms_mm=float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
+        variance_factor=factor,
+        search_dimension=int(B.shape[1]),
+    )
+    policy = ("they are kept at the starting point (search restricted to the identifiable subspace)"
+              if min_norm else "left where the solver put them")
     return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options,
-                    noise=noise)
+                    noise=noise, deficiency_policy=policy)

@@ -33,9 +33,12 @@ identified subspace only (``problem.mask``); the others stay at 0.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from kincal.calibration import _common as C
+from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, check_options, method_function, register_method
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
@@ -211,10 +214,14 @@ def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlie
 
 
 def _result(problem: Problem, method: str, particles, weights, *, credible_level, history, diagnostics, options,
-            noise) -> CalibrationResult:
+            noise, warnings=()) -> CalibrationResult:
     """Common result: posterior mean, covariance and credible intervals of a weighted cloud.
 
-    Goes through the one finishing path (:func:`kincal.calibration._common.finish`):
+    ``diagnostics`` is the method's family part
+    (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics` or
+    :class:`~kincal.calibration.diagnostics.SMCDiagnostics`); the cloud
+    summary (credible intervals, final ESS, N) is added here.  Goes through the
+    one finishing path (:func:`kincal.calibration._common.finish`):
     identifiability at nominal and at the estimate, warnings, alarms.
     """
     model, mask = problem.model, problem.mask
@@ -222,18 +229,20 @@ def _result(problem: Problem, method: str, particles, weights, *, credible_level
     p = model.n_params
     cov = np.zeros((p, p))
     cov[np.ix_(mask, mask)] = summary["cov"]
-    diagnostics = dict(diagnostics)
-    diagnostics["credible_interval"] = {
-        "level": summary["level"],
-        "lower": problem.expand(summary["lower"]).tolist(),
-        "median": problem.expand(summary["median"]).tolist(),
-        "upper": problem.expand(summary["upper"]).tolist(),
-    }
-    diagnostics["final_ess"] = summary["ess"]
-    diagnostics["n_particles"] = int(particles.shape[0])
-    diagnostics.setdefault("deficiency_policy", "the particles keep their prior spread along them")
+    diagnostics = dataclasses.replace(
+        diagnostics,
+        credible_interval=D.CredibleInterval(
+            level=float(summary["level"]),
+            lower=problem.expand(summary["lower"]),
+            median=problem.expand(summary["median"]),
+            upper=problem.expand(summary["upper"]),
+        ),
+        final_ess=float(summary["ess"]),
+        n_particles=int(particles.shape[0]),
+    )
     return C.finish(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
-                    noise=noise)
+                    noise=noise, warnings=warnings,
+                    deficiency_policy="the particles keep their prior spread along them")
 
 
 def _options(frame_locals: dict, exclude=("problem",)) -> dict:
@@ -346,22 +355,20 @@ def pf_memoir(
         "n_distinct": run.n_distinct,
         "resampled": run.resampled,
     }
-    diagnostics = {
-        "collapsed": run.collapsed,
-        "n_collapsed_steps": int(steps.size),
-        "first_collapse_step": int(steps[0]) if steps.size else None,
-        "collapse_threshold": run.collapse_threshold,
-        "min_distinct": int(run.n_distinct.min()),
-        "final_distinct": int(run.n_distinct[-1]),
-        "median_ess": float(np.median(run.ess)),
-        "log_evidence": run.log_evidence,
-        "likelihood": target.likelihood.describe(),
-        "warnings": (
-            [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
-        ),
-    }
+    diagnostics = D.ParticleFilterDiagnostics(
+        collapsed=bool(run.collapsed),
+        n_collapsed_steps=int(steps.size),
+        first_collapse_step=int(steps[0]) if steps.size else None,
+        collapse_threshold=int(run.collapse_threshold),
+        min_distinct=int(run.n_distinct.min()),
+        final_distinct=int(run.n_distinct[-1]),
+        median_ess=float(np.median(run.ess)),
+        log_evidence=float(run.log_evidence),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
+    )
+    method_warnings = [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
     return _result(problem, "pf-memoir", run.particles, run.weights, credible_level=credible_level, history=history,
-                   diagnostics=diagnostics, options=options, noise=noise)
+                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
 @register_method("smc")
@@ -505,22 +512,23 @@ def smc(
         "estimate": problem.expand(run.mean),
         "variance": problem.expand(run.variance),
     }
-    diagnostics = {
-        "n_steps": int(run.ess.size),
-        "reached_one": run.reached_one,
-        "final_temperature": float(run.temperatures[-1]),
-        "log_evidence": run.log_evidence,
-        "mean_acceptance": _nanmean(run.acceptance),
-        "mean_acceptance_independent": _nanmean(run.acceptance_independent),
-        "n_likelihood_evaluations": run.n_likelihood_evaluations,
-        "likelihood": target.likelihood.describe(),
-        "start": start,
-        "laplace": None if laplace is None else {
-            "iterations": laplace.iterations, "converged": laplace.converged, "log_posterior": laplace.log_posterior},
-        "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
-    }
+    diagnostics = D.SMCDiagnostics(
+        n_steps=int(run.ess.size),
+        reached_one=bool(run.reached_one),
+        final_temperature=float(run.temperatures[-1]),
+        log_evidence=float(run.log_evidence),
+        mean_acceptance=_nanmean(run.acceptance),
+        mean_acceptance_independent=_nanmean(run.acceptance_independent),
+        n_likelihood_evaluations=int(run.n_likelihood_evaluations),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
+        start=start,
+        laplace=None if laplace is None else D.LaplaceStart(
+            iterations=int(laplace.iterations), converged=bool(laplace.converged),
+            log_posterior=float(laplace.log_posterior)),
+    )
+    method_warnings = [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"]
     return _result(problem, "smc", run.particles, run.weights, credible_level=credible_level, history=history,
-                   diagnostics=diagnostics, options=options, noise=noise)
+                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
 def _nanmean(values):
@@ -594,12 +602,12 @@ def ekf_pf(
         **particle_options,
     )
     result.history["ekf_estimate"] = np.asarray(ekf_result.estimate)
-    result.diagnostics["ekf"] = {
-        "method": ekf_method,
-        "estimate": np.asarray(ekf_result.estimate).tolist(),
-        "std": None if ekf_result.std is None else ekf_result.std.tolist(),
-        "diagnostics": ekf_result.diagnostics,
-    }
+    result.diagnostics = dataclasses.replace(result.diagnostics, ekf=D.EKFStage(
+        method=ekf_method,
+        estimate=np.asarray(ekf_result.estimate, dtype=float),
+        std=ekf_result.std,
+        diagnostics=ekf_result.diagnostics,
+    ))
     result.options = {
         "ekf_method": ekf_method,
         "ekf_options": ekf_options,

@@ -199,17 +199,18 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     # Diagnostics.
     diag = r.diagnostics
     lines += ["## Method diagnostics", ""]
-    conv = diag.get("convergence")
-    if conv:
-        lines.append("- convergence: " + ", ".join(f"{k} = {v}" for k, v in conv.items() if not isinstance(v, (list, dict))))
-    ident = diag.get("identifiability", {})
-    if ident:
-        lines.append(f"- identified set: rank {ident.get('rank')} of {ident.get('n_parameters')}, "
-                     f"condition number {_fmt(ident.get('condition_number'), 3)} (column-scaled)")
-        weakest = ident.get("weakest_identifiable_direction")
+    conv = diag.convergence
+    if conv is not None:
+        lines.append("- convergence: " + ", ".join(f"{k} = {v}" for k, v in conv.as_dict().items()
+                                                   if not isinstance(v, (list, dict))))
+    ident = diag.identifiability
+    if ident is not None:
+        lines.append(f"- identified set: rank {ident.rank} of {ident.n_params}, "
+                     f"condition number {_fmt(ident.condition_number, 3)} (column-scaled)")
+        weakest = ident.weakest_direction()
         if weakest:
             lines.append(f"- weakest identifiable direction: {weakest}")
-    for warning in diag.get("warnings", []):
+    for warning in diag.warnings:
         lines.append(f"- warning: {warning}")
     lines.append(f"- run time: {r.run_time_s:.3g} s (identification), stages: "
                  + ", ".join(f"{k} {v:.2g} s" for k, v in arm.timings.items()))
