@@ -26,7 +26,9 @@ JSON.  :meth:`Diagnostics.as_dict` (alias ``to_dict``) gives the nested dict
 written under ``"diagnostics"`` in ``result.json``: the family part's keys sit
 at the top level next to the common ones (``"identifiability"``,
 ``"nis_mean"``, ``"collapsed"``, ``"n_steps"``...), as before the
-diagnostics were typed.  Arrays become lists.
+diagnostics were typed.  Arrays become lists.  Every part has the same
+``as_dict()``/``to_dict()``: its fields, under the names of ``result.json``
+(:class:`UnscentedWeights` keeps ``W0_mean``, ``Wj``, ``lambda``).
 
 Mapping access.  For old callers ``result.diagnostics["nis_mean"]`` reads the
 same key of :meth:`Diagnostics.as_dict` (a fresh copy: read-only).  A key no
@@ -34,6 +36,14 @@ diagnostics type has raises :class:`KeyError` naming the known keys, also
 through ``get``; ``get(key, default)`` returns ``default`` only for a known key
 this result does not have (``"median_ess"`` of an SMC result).  New code reads
 attributes: ``result.diagnostics.family.median_ess``.
+
+Changes from the untyped dicts.  ``result.json`` keeps every key and value of
+the registered methods.  Through mapping access ``"innovation_mean_mm"`` is a
+list (it was an array).  The full-pose result gains ``"warnings"`` (empty).
+``CalibrationResult`` refuses a plain dict as ``diagnostics``, and the
+``noise-mismatch`` check no longer writes ``"noise"`` into the result as a
+side effect of :func:`~kincal.calibration.alarms.result_alarms` (the finishing
+path records :func:`~kincal.calibration.alarms.noise_check`).
 """
 
 from __future__ import annotations

@@ -24,8 +24,10 @@ Three registered methods:
 
 Every result carries the posterior mean (``estimate``), covariance and
 per-parameter equal-tailed credible intervals in
-``diagnostics["credible_interval"]`` = ``{"level", "lower", "median",
-"upper"}`` (lists of length p, parameter order; unidentified entries 0).
+``diagnostics.family.credible_interval``
+(:class:`~kincal.calibration.diagnostics.CredibleInterval`: ``level``,
+``lower``, ``median``, ``upper``, arrays of length p in parameter order;
+unidentified entries 0).
 
 Parameter vectors follow the model (mm and rad).  Particles live in the
 identified subspace only (``problem.mask``); the others stay at 0.
@@ -321,9 +323,10 @@ def pf_memoir(
     -------
     CalibrationResult
         ``history``: ``estimate`` and ``variance`` (M, p), ``ess`` (M,),
-        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics``:
+        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics.family``
+        (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics`):
         ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
-        ``min_distinct``, ``log_evidence``, ``credible_interval``.
+        ``min_distinct``, ``log_evidence``, ``credible_interval``...
     """
     noise = _noise(problem, "pf-memoir", measurement_std, measurement_covariance, noise_cov)
     options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
@@ -456,9 +459,10 @@ def smc(
     -------
     CalibrationResult
         ``history``: ``temperature`` (T+1,), ``ess``, ``acceptance``, ``scale``
-        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics``:
+        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics.family``
+        (:class:`~kincal.calibration.diagnostics.SMCDiagnostics`):
         ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
-        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``.
+        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``...
     """
     noise = _noise(problem, "smc", measurement_std, measurement_covariance, noise_cov)
     options = _options(locals(), exclude=("problem", "noise", "noise_cov"))
@@ -573,7 +577,8 @@ def ekf_pf(
     Returns
     -------
     CalibrationResult
-        The particle method's result; ``diagnostics["ekf"]`` holds the EKF
+        The particle method's result; ``diagnostics.ekf``
+        (:class:`~kincal.calibration.diagnostics.EKFStage`) holds the EKF
         estimate, its standard deviations and diagnostics,
         ``history["ekf_estimate"]`` its estimate (p,).
     """
