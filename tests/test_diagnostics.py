@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincal.calibration import available_methods, calibrate
+from kincal.calibration import available_methods, calibrate, method_function
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.full_pose import flange_rotations
@@ -58,7 +58,8 @@ def _keys(value):
 
 
 def test_every_registered_method_is_covered():
-    assert {key.split("/")[0] for key in RUNS} == set(available_methods())
+    built_in = {m for m in available_methods() if method_function(m).__module__.startswith("kincal.")}  # not tests'
+    assert {key.split("/")[0] for key in RUNS} == built_in
     assert set(RUNS) == set(KEYS) - {"_comment"}
 
 
