@@ -28,6 +28,7 @@ from kincal.experiments import (
     run_experiment,
     write_outputs,
 )
+from kincal.particles import ParticleCollapseWarning
 from kincal.simulation.truth import memoir_deviations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -43,8 +44,8 @@ RTOL, ATOL = 1e-9, 1e-12
 
 
 def _run(**parameters):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the memoir's PF warns that its cloud collapses
+    with warnings.catch_warnings():  # the memoir's PF warns that its cloud collapses; nothing else is expected
+        warnings.filterwarnings("ignore", message="particle cloud collapsed", category=ParticleCollapseWarning)
         return run_experiment(**parameters)
 
 

@@ -29,7 +29,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.calibration.workflow import calibrate_arm
-from kincal.dataset import Dataset, read_dataset
+from kincal.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.particles import ParticleCollapseWarning
 
 __all__ = [
     "SERIES_FILES",
@@ -100,7 +101,7 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
 def load_series(data_dir) -> dict[str, Dataset]:
     """The three converted series ``{"A", "C", "D"}`` (joint-limit warnings silenced: none apply)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+        warnings.filterwarnings("ignore", message=r".*joint values outside the limits", category=DatasetWarning)
         return {name: read_dataset(Path(data_dir) / file, "ur10") for name, file in SERIES_FILES.items()}
 
 
@@ -128,7 +129,8 @@ def _row(label, arm, elapsed, **extra) -> dict:
 def _run(robot, ident, valid, **kwargs):
     start = time.perf_counter()
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the memoir's PF warns that its cloud collapses; the table shows it
+        # the memoir's PF warns that its cloud collapses; the table shows it
+        warnings.filterwarnings("ignore", message="particle cloud collapsed", category=ParticleCollapseWarning)
         arm = calibrate_arm(robot, ident, validation=valid, **kwargs)
     return arm, time.perf_counter() - start
 

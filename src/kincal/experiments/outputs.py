@@ -1,0 +1,154 @@
+"""Writing an experiment's results: the output-folder policy, ``metrics.json`` and the files.
+
+A run never overwrites another run's results: :func:`write_outputs` refuses a
+folder that already holds a result unless it was produced with exactly the same
+parameters, and writes into a hidden temporary folder first, moved into place at
+the end, so an error leaves no half-written result.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+__all__ = ["OUTPUT_FILES", "check_output_dir", "metrics", "write_outputs"]
+
+#: Files :func:`write_outputs` writes (figures in PNG and SVG).  All but
+#: ``timings.json`` (wall-clock times) are byte-identical for the same parameters.
+OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "timings.json")
+
+
+def metrics(result) -> dict:
+    """Machine-readable record of ``result`` (an :class:`~kincal.experiments.ExperimentResult`), JSON-ready."""
+    from kincal.jsonable import to_jsonable
+
+    summary = result.summary()
+    methods = {}
+    for label, res in result.results.items():
+        entry = {"method": res.method, "options": to_jsonable(res.options),
+                 "estimate": dict(zip(result.names, map(float, res.estimate))),
+                 "std": None if res.std is None else dict(zip(result.names, map(float, res.std))),
+                 "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
+        ie = result.identifiable_error(label)
+        entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
+        warnings = res.diagnostics.get("warnings")
+        if warnings:
+            entry["warnings"] = to_jsonable(warnings)
+        methods[label] = entry
+    conclusions = result.conclusions()
+    return to_jsonable({
+        "schema": "kincal-experiment/1",
+        "config": result.config,
+        "robot": result.robot.name,
+        "truth": dict(zip(result.names, map(float, result.truth))),
+        "noise_floor_mm": result.floor,
+        "delta_e_before_mm": {k: _finite(v) for k, v in summary.loc["before"].items()},
+        "methods": methods,
+        "identifiability": {k: v.as_dict() for k, v in result.identifiability.items()},
+        "linearisation_error_mm": {"median": float(result.linearisation["median"]), "max": float(result.linearisation["max"])},
+        "conclusions": {k: (v if not isinstance(v, float) else _finite(v)) for k, v in conclusions.items()},
+    })
+
+
+def _finite(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _previous_config(folder: Path):
+    metrics = folder / "metrics.json"
+    if not metrics.exists():
+        return None
+    try:
+        return json.loads(metrics.read_text(encoding="utf-8")).get("config")
+    except (OSError, ValueError):
+        return "unreadable"
+
+
+def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure23", "figure24")) -> Path:
+    """Refuse an output folder that holds another run's results; return it as a Path.
+
+    Accepted: a folder that does not exist or holds none of this
+    experiment's output files (the pipeline's fresh ``RUN/results/<name>``),
+    or one whose ``metrics.json`` records exactly ``config`` (a rerun with
+    the same parameters regenerates the same files).  Anything else raises
+    ``FileExistsError`` naming the folder and the files, before any computation.
+
+    Parameters
+    ----------
+    output_dir : str or os.PathLike
+    config : dict, optional
+        The normalised parameters of the run about to write
+        (:func:`check_parameters`); ``None`` accepts only a folder without results.
+    figures : sequence of str
+        Figure stems (PNG and SVG) the run writes.
+    """
+    folder = Path(output_dir)
+    if folder.exists() and not folder.is_dir():
+        raise FileExistsError(f"output_dir {str(folder)!r} is a file, not a folder")
+    names = list(OUTPUT_FILES) + [f"{f}.{ext}" for f in figures for ext in ("png", "svg")]
+    present = [n for n in names if (folder / n).exists()]
+    if not present:
+        return folder
+    previous = _previous_config(folder)
+    if config is not None and previous == json.loads(json.dumps(config)):
+        return folder
+    reason = ("made with other parameters" if isinstance(previous, dict) else
+              "whose parameters are unknown" if previous is None else "with an unreadable metrics.json")
+    raise FileExistsError(
+        f"output_dir {str(folder)!r} already holds a result {reason} ({', '.join(present)}); "
+        "a run never overwrites another run's results: choose a new output_dir (kincal run-notebook "
+        "gives each run its own folder) or delete that one"
+    )
+
+
+def write_outputs(result, output_dir, *, figures: dict | None = None) -> list[Path]:
+    """Write the run's tables, metrics and figures into ``output_dir``, all or nothing.
+
+    ``result`` is an :class:`~kincal.experiments.ExperimentResult`.
+
+    Files: ``table3.csv`` (full precision), ``summary.csv``,
+    ``estimates.csv``, ``metrics.json``, ``timings.json`` (run times, the
+    only file that differs between identical runs) and, for each ``{stem: figure}`` of
+    ``figures``, ``stem.png`` and ``stem.svg`` (through
+    :func:`kincal.plotting.save_figure`).  Everything is written to a hidden
+    temporary folder inside ``output_dir`` and moved into place at the end.
+
+    Returns
+    -------
+    list of pathlib.Path
+        Files written.
+
+    Raises
+    ------
+    FileExistsError
+        See :func:`check_output_dir`.
+    """
+    from kincal.plotting import save_figure
+
+    figures = dict(figures or {})
+    folder = check_output_dir(output_dir, result.config, figures=tuple(figures))
+    folder.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=folder, prefix=".writing-"))
+    try:
+        result.table3().to_csv(staging / "table3.csv")
+        result.summary().to_csv(staging / "summary.csv")
+        result.estimates().to_csv(staging / "estimates.csv")
+        timings = {label: float(res.run_time_s) for label, res in result.results.items()}
+        (staging / "timings.json").write_text(json.dumps({"run_time_s": timings}, indent=2) + "\n", encoding="utf-8")
+        (staging / "metrics.json").write_text(json.dumps(result.metrics(), indent=2, sort_keys=True) + "\n",
+                                              encoding="utf-8")
+        for stem, fig in figures.items():
+            save_figure(fig, staging / stem)
+        written = []
+        for path in sorted(staging.iterdir()):
+            target = folder / path.name
+            os.replace(path, target)
+            written.append(target)
+        return written
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)

@@ -1,0 +1,25 @@
+"""Gluing a dict of computed values into a book page (``myst_nb.glue``), as the chapters' prose reads them."""
+
+from __future__ import annotations
+
+__all__ = ["glue_values"]
+
+
+def glue_values(values: dict) -> None:
+    """Glue every entry of ``values``: text as Markdown (for ``{glue:md}``), numbers as numbers.
+
+    Parameters
+    ----------
+    values : dict of str to object
+        ``str`` values are glued as :class:`IPython.display.Markdown`; ``bool``,
+        ``int``, ``float`` and ``None`` as they are (for ``{glue:text}``); anything
+        else (lists, arrays) is skipped: the page cannot show it inline.
+    """
+    from IPython.display import Markdown
+    from myst_nb import glue
+
+    for key, value in values.items():
+        if isinstance(value, str):
+            glue(key, Markdown(value), display=False)
+        elif isinstance(value, (bool, int, float)) or value is None:
+            glue(key, value, display=False)
