@@ -8,6 +8,7 @@ from hypothesis import strategies as st
 from kincal import observability as ob
 from kincal.metrics import noise_floor
 from kincal.model import CalibrationModel
+from kincal.robot import rs10n
 from kincal.simulation.configurations import random_configurations
 
 
@@ -162,3 +163,40 @@ def test_selector_input_errors(robot, pool):
         ob.select_poses(robot, q, 5, method="anneal", rng=np.random.default_rng(0))
     with pytest.raises(TypeError, match="rng must be a numpy.random.Generator"):
         ob.select_poses(robot, q, 5, rng=0)
+
+
+# --------------------------------------------------------------------------- the pose-count experiment (chapter 5)
+
+
+def test_pose_count_curve_rows_and_floors():
+    from kincal.experiments import pose_count_curve
+
+    robot = rs10n()
+    rng = np.random.default_rng(3)
+    pool = random_configurations(robot, 120, rng)
+    qv = random_configurations(robot, 20, rng)
+    rows = pose_count_curve(robot, pool, qv, [6, 12], rng=np.random.default_rng(4), n_repeats=2, estimators=("lm",))
+    assert len(rows) == 2 * 2 * 2 * 2  # counts x designs x repeats x (floor, lm)
+    assert {r["design"] for r in rows} == {"selected", "random"} and {r["estimator"] for r in rows} == {"floor", "lm"}
+    six = [r for r in rows if r["n_poses"] == 6]
+    assert all(math.isinf(r["floor_mm"]) for r in six)  # 18 equations, 23 identifiable directions
+    twelve = [r for r in rows if r["n_poses"] == 12 and r["estimator"] == "lm"]
+    assert all(0 < r["rms_vs_truth_mm"] < 1.0 and math.isfinite(r["floor_mm"]) for r in twelve)
+    again = pose_count_curve(robot, pool, qv, [6, 12], rng=np.random.default_rng(4), n_repeats=2, estimators=("lm",))
+    assert again == rows  # seeded: identical
+
+
+def test_pose_count_summaries():
+    from kincal.experiments.pose_count import first_at_or_below, median_table, random_equivalent
+
+    rows = [{"design": d, "n_poses": n, "repeat": r, "estimator": "floor", "rms_vs_truth_mm": v, "floor_mm": v}
+            for d, values in (("selected", {8: [0.02, 0.04], 16: [0.01, 0.01]}), ("random", {8: [np.inf, 0.2], 16: [0.03, 0.05]}))
+            for n, vs in values.items() for r, v in enumerate(vs)]
+    table = median_table(rows)
+    floors = table.xs("floor", axis=1, level="estimator")
+    assert floors.loc[8, "selected"] == pytest.approx(30.0) and floors.loc[8, "random"] == pytest.approx(200.0)  # inf left out
+    assert floors.loc[16, "random"] == pytest.approx(40.0)
+    assert random_equivalent(floors, 8) == "> 16"  # no random count reaches 30 µm
+    assert random_equivalent(floors.assign(random=[200.0, 25.0]), 8) == 16
+    assert first_at_or_below(floors, "selected", 30.0) == 8
+    assert first_at_or_below(floors, "random", 10.0) == "more than 16"

@@ -15,7 +15,7 @@ import csv
 import io
 from importlib import resources
 
-__all__ = ["memoir_file", "table3_rows", "table3"]
+__all__ = ["memoir_file", "table3_deviations", "table3_rows", "table3"]
 
 #: Column prefixes of Table 3's two methods.
 TABLE3_METHODS = ("ekf", "ekf_pf")
@@ -41,6 +41,27 @@ def table3_rows(method: str = "ekf_pf") -> tuple[tuple[float, float, float, floa
     text = memoir_file("table3.csv").read_text(encoding="utf-8")
     keys = [f"{method}_{q}" for q in ("dalpha_rad", "da_mm", "dd_mm", "dtheta_rad")]
     return tuple(tuple(float(row[k]) for k in keys) for row in csv.DictReader(io.StringIO(text)))
+
+
+def table3_deviations(method: str = "ekf_pf") -> dict[str, float]:
+    """One method's column of Table 3 by parameter name: ``alpha0``–``alpha5``, ``a0``–``a5``
+    [rad, mm], ``d1``–``d6`` [mm], ``theta1``–``theta6`` [rad] (the names of
+    :attr:`kincal.robot.Robot.parameter_names` for the RS10N).
+
+    Parameters
+    ----------
+    method : {"ekf", "ekf_pf"}
+
+    Examples
+    --------
+    >>> from kincal.robot import rs10n
+    >>> rs10n().deviations_from_dict(table3_deviations("ekf")).shape
+    (24,)
+    """
+    values = {}
+    for i, (dalpha, da, dd, dtheta) in enumerate(table3_rows(method), start=1):
+        values.update({f"alpha{i - 1}": dalpha, f"a{i - 1}": da, f"d{i}": dd, f"theta{i}": dtheta})
+    return values
 
 
 def table3():

@@ -19,7 +19,8 @@ def true_vector(robot, dataset) -> np.ndarray | None:
     return np.array([truth[name] for name in robot.parameter_names])
 
 
-def compare_methods(robot, identification, validation, runs: dict, *, measurement_std: float = 0.01, rng=0):
+def compare_methods(robot, identification, validation, runs: dict, *, measurement_std: float = 0.01, rng=0,
+                    diagnostics=()):
     """Calibrate with every entry of ``runs`` and summarise.
 
     Parameters
@@ -31,13 +32,19 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
         Label → how to run it.
     measurement_std : float
         σ used for the noise floor [mm].
+    rng : int or numpy.random.Generator
+        Passed to every :func:`~kincal.calibration.calibrate` call.
+    diagnostics : sequence of str
+        Keys of each result's ``diagnostics`` to add as columns of the table
+        (NaN where a method does not report one), e.g. ``("min_distinct", "n_steps")``.
 
     Returns
     -------
     results : dict of str to CalibrationResult
     table : pandas.DataFrame
         One row per run: time, validation RMS/max against truth and measured,
-        ratio to the floor, parameter RMS error on the identifiable subspace.
+        ratio to the floor, parameter RMS error on the identifiable subspace,
+        mean NIS, then the requested ``diagnostics``.
     floor : dict
         :func:`~kincal.metrics.noise_floor` at the true deviations.
     """
@@ -64,6 +71,7 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
             pe = parameter_error(res.estimate, truth, jacobian=J, names=robot.parameter_names)
             row["identifiable_param_error_scaled"] = pe["identifiable_rms_scaled"]
         row["nis_mean"] = res.diagnostics.get("nis_mean", np.nan)
+        row.update({key: res.diagnostics.get(key, np.nan) for key in diagnostics})
         rows.append(row)
     return results, pd.DataFrame(rows).set_index("run"), floor
 

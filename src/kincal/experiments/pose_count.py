@@ -18,7 +18,7 @@ from kincal.model import CalibrationModel
 from kincal.observability import reduction, select_from_blocks
 from kincal.robot import load_robot
 
-__all__ = ["pose_count_curve"]
+__all__ = ["first_at_or_below", "median_table", "pose_count_curve", "random_equivalent"]
 
 
 def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.random.Generator, n_repeats: int = 3,
@@ -108,3 +108,66 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
                 rms = float(np.sqrt(np.mean(np.sum((predicted - validation.true_positions) ** 2, axis=-1))))
                 rows.append({**base, "estimator": estimator, "rms_vs_truth_mm": rms})
     return rows
+
+
+def median_table(rows):
+    """Median validation RMS [µm] over repeats: rows ``n_poses``, columns (``design``, ``estimator``).
+
+    Parameters
+    ----------
+    rows : list of dict or pandas.DataFrame
+        From :func:`pose_count_curve`; ``inf`` floors (sets that cannot identify
+        every direction) are left out of the medians.
+
+    Returns
+    -------
+    pandas.DataFrame
+        ``1000 × median(rms_vs_truth_mm)`` per (``n_poses``, ``design``, ``estimator``),
+        the estimator ``"floor"`` holding the noise floor.
+    """
+    import pandas as pd
+
+    curve = pd.DataFrame(rows)
+    return (1000 * curve.replace([np.inf], np.nan).groupby(["n_poses", "design", "estimator"])["rms_vs_truth_mm"]
+            .median()).unstack(["design", "estimator"])
+
+
+def random_equivalent(floors, n: int):
+    """The fewest random poses whose floor is at most the floor of ``n`` selected poses.
+
+    Parameters
+    ----------
+    floors : pandas.DataFrame
+        Floors per pose count (index) with columns ``"selected"`` and ``"random"``
+        (``median_table(rows).xs("floor", axis=1, level="estimator")``), any one unit.
+    n : int
+        A pose count of ``floors``' index.
+
+    Returns
+    -------
+    int or str
+        The pose count, or ``"> N"`` (N the largest count) when no random count reaches it.
+    """
+    target = floors.loc[n, "selected"]
+    better = floors.index[floors["random"] <= target]
+    return int(better.min()) if len(better) else f"> {floors.index.max()}"
+
+
+def first_at_or_below(floors, design: str, level: float):
+    """The fewest poses of ``design`` (a column of ``floors``) whose floor is at most ``level``.
+
+    Parameters
+    ----------
+    floors : pandas.DataFrame
+        As in :func:`random_equivalent`.
+    design : {"selected", "random"}
+    level : float
+        In the unit of ``floors``.
+
+    Returns
+    -------
+    int or str
+        The pose count, or ``"more than N"`` (N the largest count) when none reaches it.
+    """
+    ok = floors.index[floors[design] <= level]
+    return int(ok.min()) if len(ok) else f"more than {floors.index.max()}"

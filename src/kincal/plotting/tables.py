@@ -109,3 +109,28 @@ def readable(frame, *, digits: int = 4, caption: str | None = None, headers: dic
     if not index:
         styler = styler.hide(axis="index")
     return styler
+
+
+def dh_table(robot):
+    """The DH table of ``robot`` as the memoir prints Table 2: angles in degrees, lengths in mm.
+
+    Parameters
+    ----------
+    robot : kincal.robot.Robot
+        Modified DH (headers ``alpha_{i-1}``, ``a_{i-1}``) or standard DH (``alpha_i``, ``a_i``).
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per joint (index ``i`` from 1): twist [deg], length [mm], ``d_i`` [mm] and
+        the θ offset [deg].
+    """
+    import pandas as pd
+
+    from kincal.units import angle_factor
+
+    deg = angle_factor("deg")
+    cols = ["alpha_{i-1} (deg)", "a_{i-1} (mm)"] if robot.convention == "modified" else ["alpha_i (deg)", "a_i (mm)"]
+    return pd.DataFrame({cols[0]: robot.dh[:, 0] / deg, cols[1]: robot.dh[:, 1], "d_i (mm)": robot.dh[:, 2],
+                         "theta offset (deg)": robot.dh[:, 3] / deg},
+                        index=pd.Index(range(1, robot.n_joints + 1), name="i"))
