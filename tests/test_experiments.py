@@ -356,3 +356,46 @@ def test_cli_run_notebook_fails_cleanly(tmp_path, capsys):
     code = main(["run-notebook", "04_rs10n_experiments", "-p", "n_validation", "-1", "--out", str(out)])
     assert code != 0 and "n_validation must be at least 1" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- wording: named thresholds
+
+
+def test_every_threshold_is_listed_and_documented():
+    import inspect
+
+    from kincal.experiments import wording
+
+    listed = {name: value for name, value, _ in wording.THRESHOLDS}
+    constants = {n: getattr(wording, n) for n in wording.__all__ if n.isupper() and isinstance(getattr(wording, n), float)}
+    assert listed == constants
+    source = inspect.getsource(wording)
+    for name in listed:  # a "#:" comment (what it means, why that value) right above each definition
+        assert "#: " in source.split(f"\n{name} = ")[0].rsplit("\n\n", 1)[-1], name
+    table = wording.thresholds_table()
+    assert list(table["constant"]) == list(listed) and list(table["value"]) == list(listed.values())
+
+
+def test_the_verdicts_follow_the_named_thresholds(default, monkeypatch):
+    from kincal.experiments import wording
+
+    c = default.conclusions()
+    ratio = c["ekfpf_over_ekf"]
+    monkeypatch.setattr(wording, "CLAIM_IMPROVES_RATIO", ratio * 1.01)
+    monkeypatch.setattr(wording, "CLAIM_WORSE_RATIO", ratio * 1.02)
+    assert default.conclusions()["claim_verdict"].startswith("holds")
+    monkeypatch.setattr(wording, "CLAIM_IMPROVES_RATIO", ratio * 0.5)
+    monkeypatch.setattr(wording, "CLAIM_WORSE_RATIO", ratio * 0.9)
+    assert default.conclusions()["claim_verdict"].startswith("fails")
+    monkeypatch.setattr(wording, "Z_WITHIN", 0.0)
+    assert not default.conclusions()["best_within_4sigma"]
+
+
+def test_page_values_name_the_canonical_campaign():
+    from kincal.experiments.wording import PAGE_TITLE, page_values
+
+    canonical = page_values(check_parameters(**DEFAULTS))
+    assert canonical["page_title"] == PAGE_TITLE and "rs10n-memoir" in canonical["canonical_text"]
+    assert canonical["smr_text"] == "(30, 20, 50)" and canonical["noise_spec"] == "`gaussian:0.01`"
+    other = page_values(check_parameters(**{**DEFAULTS, "seed": 7, "noise": "laplace:0.01"}))
+    assert other["canonical_text"] == "" and other["page_title"].endswith("with laplace:0.01 noise")

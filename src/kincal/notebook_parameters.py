@@ -160,7 +160,7 @@ def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise=
 
 
 def rs10n_experiments(**parameters) -> None:
-    """Validator of ``notebooks/04_rs10n_experiments`` (:func:`kincal.experiments.check_parameters`, then bounds)."""
+    """Validator of ``notebooks/04_rs10n_experiments`` (:func:`kincal.experiments.parameters.check_parameters`, then bounds)."""
     from kincal.experiments import check_parameters
 
     check_parameters(**parameters)  # the notebook's own checks (and messages) first, then the bounds

@@ -23,7 +23,7 @@ OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "t
 
 
 def metrics(result) -> dict:
-    """Machine-readable record of ``result`` (an :class:`~kincal.experiments.ExperimentResult`), JSON-ready."""
+    """Machine-readable record of ``result`` (an :class:`~kincal.experiments.result.ExperimentResult`), JSON-ready."""
     from kincal.jsonable import to_jsonable
 
     summary = result.summary()
@@ -83,7 +83,7 @@ def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure
     output_dir : str or os.PathLike
     config : dict, optional
         The normalised parameters of the run about to write
-        (:func:`check_parameters`); ``None`` accepts only a folder without results.
+        (:func:`~kincal.experiments.parameters.check_parameters`); ``None`` accepts only a folder without results.
     figures : sequence of str
         Figure stems (PNG and SVG) the run writes.
     """
@@ -109,7 +109,7 @@ def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure
 def write_outputs(result, output_dir, *, figures: dict | None = None) -> list[Path]:
     """Write the run's tables, metrics and figures into ``output_dir``, all or nothing.
 
-    ``result`` is an :class:`~kincal.experiments.ExperimentResult`.
+    ``result`` is an :class:`~kincal.experiments.result.ExperimentResult`.
 
     Files: ``table3.csv`` (full precision), ``summary.csv``,
     ``estimates.csv``, ``metrics.json``, ``timings.json`` (run times, the

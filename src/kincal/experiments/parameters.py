@@ -77,7 +77,7 @@ def check_parameters(
     """Validate the parameters of ``notebooks/04_rs10n_experiments`` before anything runs.
 
     The pipeline calls it (notebook metadata ``kincal.validator``) with the
-    final parameters; :func:`run_experiment` calls it too.  Cheap: no
+    final parameters; :func:`~kincal.experiments.run.run_experiment` calls it too.  Cheap: no
     simulation, no calibration.
 
     Returns

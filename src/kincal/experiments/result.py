@@ -23,7 +23,7 @@ class ExperimentResult:
     Attributes
     ----------
     config : dict
-        Normalised parameters (:func:`check_parameters`).
+        Normalised parameters (:func:`~kincal.experiments.parameters.check_parameters`).
     robot : Robot
         Nominal RS10N with the configured SMR offset.
     identification, validation : Dataset

@@ -31,7 +31,7 @@ def run_experiment(**parameters) -> ExperimentResult:
     Parameters
     ----------
     **parameters
-        Those of :data:`DEFAULTS` (missing ones take their default):
+        Those of :data:`~kincal.experiments.parameters.DEFAULTS` (missing ones take their default):
         ``seed``; ``truth`` preset; ``n_identification``, ``n_validation``;
         ``noise`` spec (:func:`~kincal.simulation.parse_noise`);
         ``smr_offset_mm`` (3,) [mm]; ``ekf_p0``, ``ekf_q``, ``ekf_r`` (the
@@ -46,7 +46,7 @@ def run_experiment(**parameters) -> ExperimentResult:
     Raises
     ------
     ValueError
-        From :func:`check_parameters`, before any computation.
+        From :func:`~kincal.experiments.parameters.check_parameters`, before any computation.
     """
     from kincal.simulation import parse_noise, simulate_campaign
     from kincal.simulation.configurations import default_workcell

@@ -1,6 +1,6 @@
 """The tables of an experiment: Table 3 (memoir layout), the estimates and the Δe summary.
 
-Functions of an :class:`~kincal.experiments.ExperimentResult`; its methods
+Functions of an :class:`~kincal.experiments.result.ExperimentResult`; its methods
 ``table3``, ``rendered_table3``, ``estimates`` and ``summary`` call them.
 """
 

@@ -1,6 +1,6 @@
 """The conclusions of chapter 4, in words chosen from the numbers, and the thresholds that choose them.
 
-:func:`conclusions` turns an :class:`~kincal.experiments.ExperimentResult` into
+:func:`conclusions` turns an :class:`~kincal.experiments.result.ExperimentResult` into
 the numbers and sentence fragments the chapter's prose glues in
 (``notebooks/04_rs10n_experiments``), so the text stays true when the
 parameters change.  Every comparison that picks a sentence uses one of the
@@ -120,7 +120,7 @@ def conclusions(result) -> dict:
 
     Parameters
     ----------
-    result : kincal.experiments.ExperimentResult
+    result : kincal.experiments.result.ExperimentResult
 
     Returns
     -------
@@ -293,7 +293,7 @@ def page_values(config: dict) -> dict:
     Parameters
     ----------
     config : dict
-        Normalised parameters (:func:`~kincal.experiments.check_parameters`).
+        Normalised parameters (:func:`~kincal.experiments.parameters.check_parameters`).
 
     Returns
     -------

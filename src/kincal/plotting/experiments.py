@@ -114,7 +114,7 @@ def plot_position_errors(errors: dict, *, floor: dict | None = None, fig=None):
 
 
 def figure23(result, *, fig=None):
-    """Figure 23 of an :class:`~kincal.experiments.ExperimentResult`: EKF then EKF+PF histories."""
+    """Figure 23 of an :class:`~kincal.experiments.result.ExperimentResult`: EKF then EKF+PF histories."""
     from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
 
     ekf = result.results[MEMOIR_EKF].history["estimate"]
@@ -124,7 +124,7 @@ def figure23(result, *, fig=None):
 
 
 def figure24(result, *, labels=None, reference: str = "measured", fig=None):
-    """Figure 24 of an :class:`~kincal.experiments.ExperimentResult`: Δe per pose.
+    """Figure 24 of an :class:`~kincal.experiments.result.ExperimentResult`: Δe per pose.
 
     Parameters
     ----------

@@ -52,7 +52,7 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
     Parameters
     ----------
     rows : pandas.DataFrame or list of dict
-        From :func:`kincal.experiments.pose_count_curve`.
+        From :func:`kincal.experiments.pose_count.pose_count_curve`.
     noise_std : float, optional
         Measurement σ per axis [mm]; draws the per-point noise RMS ``σ√3``.
     ax : matplotlib.axes.Axes, optional

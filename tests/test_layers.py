@@ -1,0 +1,179 @@
+"""The layers a newcomer can see (issue #12), checked on the source.
+
+1. The estimator layer (the kinematics, the error model, the filters, the calibration methods and
+   the identifiability/observability mathematics) knows nothing of the experiments, the study,
+   the pipeline, the command line or the notebooks' helpers: no module of it imports one of
+   those, directly or through another kincal module, at module level or inside a function.
+2. Notebook code cells are short calls into kincal: a function defined in a notebook is a helper
+   that belongs in kincal with a test, so no code cell longer than :data:`MAX_CELL_LINES_WITH_DEF`
+   lines defines one.
+
+The import graph is read with :mod:`ast`, so nothing is imported to check it.
+"""
+
+from __future__ import annotations
+
+import ast
+import json
+from functools import cache
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / "src"
+
+#: The estimator layer.
+ESTIMATORS = ("kincal.kinematics", "kincal.model", "kincal.kalman", "kincal.particles", "kincal.calibration",
+              "kincal.identifiability", "kincal.observability")
+
+#: What calls the estimators and must never be called by them.
+CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.cli", "kincal.exercises",
+           "kincal.real_arm", "kincal.shop_floor")
+
+#: A code cell of at most this many lines may define a small function; a longer one may not.  The
+#: same limit as ``tests/test_notebooks_clean.py``'s MAX_OPEN_CODE_LINES: a cell the book shows open.
+MAX_CELL_LINES_WITH_DEF = 8
+
+#: Notebooks that still define functions in long cells, outside this change's reach (other helpers
+#: edit them this session).  Each entry must still be a violation, so the list cannot go stale.
+KNOWN_NOTEBOOK_DEFS = {
+    "06_monte_carlo.ipynb": "median_ratio",
+    "07_ur10_real_arm.ipynb": "glue_all (kincal.plotting.glue.glue_values does it)",
+    "08_shop_floor.ipynb": "run",
+}
+
+
+def _within(name: str, packages) -> bool:
+    return any(name == p or name.startswith(p + ".") for p in packages)
+
+
+@cache
+def _module_path(name: str) -> Path | None:
+    base = SRC.joinpath(*name.split("."))
+    for path in (base.with_suffix(".py"), base / "__init__.py"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _modules_under(package: str) -> list[str]:
+    path = _module_path(package)
+    if path is None:
+        raise AssertionError(f"{package} not found under {SRC}")
+    if path.name != "__init__.py":
+        return [package]
+    return sorted(
+        ".".join(p.relative_to(SRC).with_suffix("").parts).removesuffix(".__init__")
+        for p in path.parent.rglob("*.py")
+    )
+
+
+@cache
+def kincal_imports(module: str) -> frozenset[str]:
+    """kincal modules that ``module`` imports anywhere in its source (module level or in a function)."""
+    path = _module_path(module)
+    if path is None:
+        return frozenset()
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".")
+                base = ".".join(parts[: len(parts) - node.level + 1] + ([node.module] if node.module else []))
+            else:
+                base = node.module or ""
+            found.add(base)
+            found.update(f"{base}.{alias.name}" for alias in node.names if _module_path(f"{base}.{alias.name}"))
+    return frozenset(name for name in found if _within(name, ("kincal",)) and _module_path(name))
+
+
+def import_chain(start: str, forbidden) -> list[str] | None:
+    """The shortest chain of kincal imports from ``start`` to a module of ``forbidden``, or None."""
+    parents, frontier = {start: None}, [start]
+    while frontier:
+        following = []
+        for module in frontier:
+            for imported in sorted(kincal_imports(module)):
+                if imported in parents:
+                    continue
+                parents[imported] = module
+                if _within(imported, forbidden):
+                    chain = [imported]
+                    while parents[chain[-1]] is not None:
+                        chain.append(parents[chain[-1]])
+                    return chain[::-1]
+                following.append(imported)
+        frontier = following
+    return None
+
+
+ESTIMATOR_MODULES = [m for package in ESTIMATORS for m in _modules_under(package)]
+
+
+@pytest.mark.parametrize("module", ESTIMATOR_MODULES)
+def test_estimators_know_nothing_of_experiments(module):
+    chain = import_chain(module, CALLERS)
+    assert chain is None, f"the estimator module {module} reaches a calling layer: {' -> '.join(chain)}"
+
+
+def test_observability_is_mathematics():
+    """Observability indices and pose selection run no calibration and simulate nothing
+    (the experiment that does, pose_count_curve, is kincal.experiments.pose_count)."""
+    allowed = {"kincal", "kincal.identifiability", "kincal.metrics", "kincal.model"}
+    assert kincal_imports("kincal.observability") <= allowed, sorted(kincal_imports("kincal.observability") - allowed)
+
+
+def test_the_import_graph_sees_imports():
+    assert "kincal.observability" in kincal_imports("kincal.experiments.pose_count")
+    assert "kincal.experiments.parameters" in kincal_imports("kincal.experiments.methods")
+    chain = import_chain("kincal.experiments.run", ("kincal.kalman",))
+    assert chain and chain[0] == "kincal.experiments.run" and chain[-1].startswith("kincal.kalman")
+    assert len(ESTIMATOR_MODULES) > 10
+
+
+# ---------------------------------------------------------------- notebooks: short calls into kincal
+
+
+NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
+
+
+def long_cells_defining_functions(path: Path) -> list[str]:
+    """``"cell i (n lines): name, ..."`` for each code cell over the limit that defines a function or class."""
+    found = []
+    for i, cell in enumerate(json.loads(path.read_text(encoding="utf-8"))["cells"]):
+        if cell["cell_type"] != "code":
+            continue
+        source = "".join(cell["source"]) if isinstance(cell["source"], list) else cell["source"]
+        lines = len(source.splitlines())
+        if lines <= MAX_CELL_LINES_WITH_DEF:
+            continue
+        try:
+            tree = ast.parse(source)
+        except SyntaxError:  # IPython magics: not ours to judge here
+            continue
+        names = [n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+        if names:
+            found.append(f"cell {i} ({lines} lines): {', '.join(names)}")
+    return found
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.name)
+def test_notebook_cells_are_short_calls_into_kincal(path):
+    found = long_cells_defining_functions(path)
+    if path.name in KNOWN_NOTEBOOK_DEFS:
+        assert found, f"{path.name} no longer defines functions in long cells: remove it from KNOWN_NOTEBOOK_DEFS"
+        pytest.xfail(f"{path.name} still defines {KNOWN_NOTEBOOK_DEFS[path.name]} in a long cell (issue #12)")
+    assert not found, (f"{path.name}: code cells longer than {MAX_CELL_LINES_WITH_DEF} lines define functions "
+                       f"({'; '.join(found)}); move them into kincal, with a test")
+
+
+def test_the_cell_check_finds_a_helper(tmp_path):
+    cell = {"cell_type": "code", "source": ["x = 1\n"] * 8 + ["def helper():\n", "    return 2\n"], "metadata": {}}
+    short = {"cell_type": "code", "source": ["def f():\n", "    return 1\n"], "metadata": {}}
+    path = tmp_path / "nb.ipynb"
+    path.write_text(json.dumps({"cells": [short, cell]}), encoding="utf-8")
+    assert long_cells_defining_functions(path) == ["cell 1 (10 lines): helper"]
