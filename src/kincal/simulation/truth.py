@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.published import table3_rows
+from kincal.published import table3_deviations
 from kincal.robot import Robot, load_robot
 
 TRUTH_PRESETS = ("memoir", "realistic", "none")
@@ -48,12 +48,7 @@ def memoir_deviations(robot) -> dict[str, float]:
             f"the 'memoir' truth is the RS10N's Table 3 (6 joints, modified DH); robot {robot.name!r} "
             f"has {robot.n_joints} joints in the {robot.convention} convention — use 'realistic' or 'none'"
         )
-    values = {}
-    for i, (dalpha, da, dd, dtheta) in enumerate(table3_rows("ekf_pf"), start=1):
-        values[f"alpha{i - 1}"] = dalpha
-        values[f"a{i - 1}"] = da
-        values[f"d{i}"] = dd
-        values[f"theta{i}"] = dtheta
+    values = table3_deviations("ekf_pf")
     return {name: values[name] for name in robot.parameter_names}
 
 
