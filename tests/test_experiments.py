@@ -366,7 +366,7 @@ def test_every_threshold_is_listed_and_documented():
 
     from kincal.experiments import wording
 
-    listed = {name: value for name, value, _ in wording.THRESHOLDS}
+    listed = {name: value for name, value, _, _ in wording.THRESHOLDS}
     constants = {n: getattr(wording, n) for n in wording.__all__ if n.isupper() and isinstance(getattr(wording, n), float)}
     assert listed == constants
     source = inspect.getsource(wording)
@@ -374,6 +374,7 @@ def test_every_threshold_is_listed_and_documented():
         assert "#: " in source.split(f"\n{name} = ")[0].rsplit("\n\n", 1)[-1], name
     table = wording.thresholds_table()
     assert list(table["constant"]) == list(listed) and list(table["value"]) == list(listed.values())
+    assert table["meaning"].str.len().min() > 20 and table["why"].str.len().min() > 20
 
 
 def test_the_verdicts_follow_the_named_thresholds(default, monkeypatch):

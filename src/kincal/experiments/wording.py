@@ -53,8 +53,8 @@ EKF_IMPROVES_RATIO = 0.95
 #: The best method is said to be *at the noise floor* when its validation RMS Δe
 #: (against the true positions) is below this multiple of the expected floor.  The floor
 #: is an expectation over campaigns; one campaign's mean square error is roughly a χ²
-#: with as many degrees of freedom as identified directions (23 for the RS10N), so its RMS
-#: scatters by about ±15 % (one σ): 1.5 is more than three such σ above the floor.
+#: with at most as many degrees of freedom as identified directions (23 for the RS10N), so
+#: its RMS scatters by 1/√(2·23) ≈ 15 % (one σ) or more: 1.5 is about three such σ above.
 ABOVE_FLOOR_RATIO = 1.5
 
 #: An estimate is *within its stated uncertainty* of the truth when every one of its
@@ -85,34 +85,44 @@ REPRODUCED_MAX_MM = 0.05
 #: about 5 mm at 1 m reach: a looser test than the length one.
 REPRODUCED_MAX_RAD = 0.005
 
-#: Every threshold: name, value, meaning (for :func:`thresholds_table` and the book).
+#: Every threshold: name, value, meaning, why that value (for :func:`thresholds_table` and the book).
 THRESHOLDS = (
     ("CLAIM_IMPROVES_RATIO", CLAIM_IMPROVES_RATIO,
-     "EKF+PF validation RMS below this × the EKF's: the particle filter improves on the EKF"),
+     "EKF+PF validation RMS below this × the EKF's: the particle filter improves on the EKF",
+     "a change under 5 % is no improvement worth a claim; the memoir claims a clear one"),
     ("CLAIM_WORSE_RATIO", CLAIM_WORSE_RATIO,
-     "EKF+PF validation RMS above this × the EKF's: it makes the EKF worse (between the two: unchanged)"),
+     "EKF+PF validation RMS above this × the EKF's: it makes the EKF worse (between the two: unchanged)",
+     "the same 5 % band, on the other side"),
     ("EKF_IMPROVES_RATIO", EKF_IMPROVES_RATIO,
-     "EKF validation RMS below this × the nominal model's: the EKF improves on the nominal model"),
+     "EKF validation RMS below this × the nominal model's: the EKF improves on the nominal model",
+     "the same 5 % margin as the claim"),
     ("ABOVE_FLOOR_RATIO", ABOVE_FLOOR_RATIO,
-     "best validation RMS below this × the noise floor: the best method is at the floor"),
+     "best validation RMS below this × the noise floor: the best method is at the floor",
+     "one campaign's RMS scatters by 15 % (one σ) or more around the expected floor; 1.5 is about 3 σ"),
     ("Z_WITHIN", Z_WITHIN,
-     "largest |estimate − truth| / σ over the well-identified directions below this: within its uncertainty"),
+     "largest |estimate − truth| / σ over the well-identified directions below this: within its uncertainty",
+     "23 consistent standard normal errors exceed 4 together with probability ≈ 0.15 %"),
     ("PRIOR_TOO_NARROW_SIGMAS", PRIOR_TOO_NARROW_SIGMAS,
-     "largest true length deviation beyond this many prior σ: the memoir's prior is too narrow"),
+     "largest true length deviation beyond this many prior σ: the memoir's prior is too narrow",
+     "a Gaussian prior puts 6e-7 of its mass beyond 5 σ"),
     ("LINEARISATION_NOISE_RATIO", LINEARISATION_NOISE_RATIO,
-     "median linearisation error above this × the tracker σ: the linearisation at nominal matters"),
+     "median linearisation error above this × the tracker σ: the linearisation at nominal matters",
+     "beyond 3 σ (probability 0.3 %) the model error is no longer hidden in the noise"),
     ("REPRODUCED_MAX_MM", REPRODUCED_MAX_MM,
-     "largest length difference [mm] from the published EKF column for it to count as reproduced"),
+     "largest length difference [mm] from the published EKF column for it to count as reproduced",
+     "5 × the tracker σ; the memoir's random draws are unpublished, so its digits cannot be matched"),
     ("REPRODUCED_MAX_RAD", REPRODUCED_MAX_RAD,
-     "largest angle difference [rad] from the published EKF column for it to count as reproduced"),
+     "largest angle difference [rad] from the published EKF column for it to count as reproduced",
+     "0.29°, about 5 mm at 1 m reach: a looser test than the length one"),
 )
 
 
 def thresholds_table():
-    """The thresholds of the conclusions, one row each (``constant``, ``value``, ``meaning``): a DataFrame."""
+    """The thresholds of the conclusions, one row each (``constant``, ``value``, ``meaning``, ``why``): a DataFrame."""
     import pandas as pd
 
-    return pd.DataFrame([{"constant": name, "value": value, "meaning": meaning} for name, value, meaning in THRESHOLDS])
+    return pd.DataFrame([{"constant": name, "value": value, "meaning": meaning, "why": why}
+                         for name, value, meaning, why in THRESHOLDS])
 
 
 def conclusions(result) -> dict:
