@@ -63,6 +63,10 @@ Exchange (``method="exchange"``): greedy, then DETMAX-style excursions
 (Mitchell 1974): add the best candidate, remove the pose whose removal costs
 least, until the removed pose is the one just added (or the gain is below
 ``tol``); each step never lowers the index.
+
+This module is mathematics only: it simulates nothing and runs no calibration.  The
+experiment that calibrates at growing pose counts (chapter 5) is
+:func:`kincal.experiments.pose_count.pose_count_curve`.
 """
 
 from __future__ import annotations
