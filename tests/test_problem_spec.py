@@ -6,13 +6,17 @@ import warnings
 import numpy as np
 import pytest
 
-from kincal.calibration import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, available_methods, calibrate
+from kincal.calibration import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, available_methods, calibrate,
+                                method_function)
 from kincal.calibration.base import DEPRECATED_OPTIONS, extra_options, method_options, uses_field
 from kincal.calibration.spec import SPEC_FIELDS
 from kincal.cli import main
 from kincal.dataset import write_dataset
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
+
+#: The registered methods of kincal itself (other tests register their own).
+BUILT_IN = [m for m in available_methods() if method_function(m).__module__.startswith("kincal.")]
 
 #: Small options so every method runs in about a second.
 SMALL = {"pf-memoir": {"n_particles": 200}, "smc": {"n_particles": 100, "max_moves": 5},
@@ -36,7 +40,7 @@ def run(robot, ident, method, **options):
 SPEC = IdentificationSpec(measurement_std=0.01, prior_std={"mm": 2.0, "rad": 0.05}, start=np.zeros(24))
 
 
-@pytest.mark.parametrize("method", available_methods())
+@pytest.mark.parametrize("method", BUILT_IN)
 def test_every_method_runs_the_same_spec_and_returns_the_common_fields(problem, method):
     robot, ident, _ = problem
     res = run(robot, ident, method, spec=SPEC)
@@ -61,12 +65,13 @@ def test_every_method_runs_the_same_spec_and_returns_the_common_fields(problem, 
 
 
 def test_which_method_uses_which_field_comes_from_its_declaration():
-    starts = {m for m in available_methods() if uses_field(m, "start")}
+    assert len(BUILT_IN) == 9
+    starts = {m for m in BUILT_IN if uses_field(m, "start")}
     assert starts == {"ekf", "iekf", "ukf", "lm", "pf-memoir", "smc"}
-    priors = {m for m in available_methods() if uses_field(m, "prior_std")}
+    priors = {m for m in BUILT_IN if uses_field(m, "prior_std")}
     assert priors == {"ekf", "iekf", "ukf", "ekf-memoir", "pf-memoir", "smc", "ekf+pf"}
     assert not uses_field("smc", "process_std") and uses_field("pf-memoir", "process_std")
-    for method in available_methods():
+    for method in BUILT_IN:
         assert not set(extra_options(method)) & set(SPEC_FIELDS)
         assert uses_field(method, "measurement_std")
     assert "n_particles" in extra_options("smc") and "kappa" in extra_options("ukf") and "loss" in extra_options("lm")

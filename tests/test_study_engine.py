@@ -68,7 +68,7 @@ def test_keys_are_stable_and_distinguish_every_field():
 
 def test_start_options_exist_in_the_methods():
     # which methods take a start comes from their declarations (the spec field in the signature)
-    startable = {m for m in available_methods() if uses_field(m, "start")}
+    startable = {m for m in available_methods() if uses_field(m, "start") and method_function(m).__module__.startswith("kincal.")}
     assert startable == {"ekf", "iekf", "ukf", "lm", "pf-memoir", "smc"}
     for method in startable:
         assert "start" in inspect.signature(method_function(method)).parameters

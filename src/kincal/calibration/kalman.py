@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import _common as C
+from kincal.calibration import diagnostics as D
 from kincal.calibration.base import Alias, CalibrationResult, Problem, register_method
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
 from kincal.kalman.linear import kf_update
@@ -173,7 +174,7 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
         update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
-    diagnostics = {"convergence": {"passes": 1, "linearisation": "nominal"}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
     return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
 
 
@@ -247,7 +248,7 @@ def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
                                                process_covariance, measurement_std, measurement_covariance)
     evaluator = C.PoseEvaluator(problem)
     x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
-    diagnostics = {"convergence": {"passes": 1, "linearisation": "current estimate"}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="current estimate"))
     return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
 
@@ -306,15 +307,15 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
             converged = True
             break
     history["pass_estimate"] = np.array(pass_estimates)
-    diagnostics = {"convergence": {
-        "passes": len(pass_estimates),
-        "pass_steps_prior_sigma": steps,
-        "last_step_posterior_sigma": last_step_posterior,
-        "converged": bool(converged),
-        "update_iterations_mean": float(used.mean()),
-        "update_iterations_max": int(used.max()),
-        "linearisation": "iterated per update, then previous pass's estimate",
-    }}
+    diagnostics = D.KalmanDiagnostics(D.IteratedConvergence(
+        passes=len(pass_estimates),
+        pass_steps_prior_sigma=tuple(steps),
+        last_step_posterior_sigma=last_step_posterior,
+        converged=bool(converged),
+        update_iterations_mean=float(used.mean()),
+        update_iterations_max=int(used.max()),
+        linearisation="iterated per update, then previous pass's estimate",
+    ))
     return _finish(problem, "iekf", x, P, history, diagnostics, options, noise)
 
 
@@ -358,9 +359,9 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
         update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
-    diagnostics = {"convergence": {"passes": 1}, "weights": {
-        "W0_mean": float(weights.mean[0]), "W0_covariance": float(weights.covariance[0]),
-        "Wj": float(weights.mean[1]), "lambda": weights.lam}}
+    diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1), weights=D.UnscentedWeights(
+        w0_mean=float(weights.mean[0]), w0_covariance=float(weights.covariance[0]),
+        wj=float(weights.mean[1]), lam=float(weights.lam)))
     return _finish(problem, "ukf", x, P, history, diagnostics, options, noise)
 
 

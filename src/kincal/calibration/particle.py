@@ -24,8 +24,10 @@ Three registered methods:
 
 Every result carries the posterior mean (``estimate``), covariance and
 per-parameter equal-tailed credible intervals in
-``diagnostics["credible_interval"]`` = ``{"level", "lower", "median",
-"upper"}`` (lists of length p, parameter order; unidentified entries 0).
+``diagnostics.family.credible_interval``
+(:class:`~kincal.calibration.diagnostics.CredibleInterval`: ``level``,
+``lower``, ``median``, ``upper``, arrays of length p in parameter order;
+unidentified entries 0).
 
 Parameter vectors follow the model (mm and rad).  Particles live in the
 identified subspace only (``problem.mask``); the others stay at 0.
@@ -33,9 +35,12 @@ identified subspace only (``problem.mask``); the others stay at 0.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from kincal.calibration import _common as C
+from kincal.calibration import diagnostics as D
 from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, method_function,
                                     register_method, resolve_options, translate_options)
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
@@ -191,10 +196,14 @@ def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlie
 
 
 def _result(problem: Problem, method: str, particles, weights, *, credible_level, history, diagnostics, options,
-            noise) -> CalibrationResult:
+            noise, warnings=()) -> CalibrationResult:
     """Common result: posterior mean, covariance and credible intervals of a weighted cloud.
 
-    Goes through the one finishing path (:func:`kincal.calibration._common.finish`):
+    ``diagnostics`` is the method's family part
+    (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics` or
+    :class:`~kincal.calibration.diagnostics.SMCDiagnostics`); the cloud
+    summary (credible intervals, final ESS, N) is added here.  Goes through the
+    one finishing path (:func:`kincal.calibration._common.finish`):
     identifiability at nominal and at the estimate, warnings, alarms.
     """
     model, mask = problem.model, problem.mask
@@ -202,18 +211,20 @@ def _result(problem: Problem, method: str, particles, weights, *, credible_level
     p = model.n_params
     cov = np.zeros((p, p))
     cov[np.ix_(mask, mask)] = summary["cov"]
-    diagnostics = dict(diagnostics)
-    diagnostics["credible_interval"] = {
-        "level": summary["level"],
-        "lower": problem.expand(summary["lower"]).tolist(),
-        "median": problem.expand(summary["median"]).tolist(),
-        "upper": problem.expand(summary["upper"]).tolist(),
-    }
-    diagnostics["final_ess"] = summary["ess"]
-    diagnostics["n_particles"] = int(particles.shape[0])
-    diagnostics.setdefault("deficiency_policy", "the particles keep their prior spread along them")
+    diagnostics = dataclasses.replace(
+        diagnostics,
+        credible_interval=D.CredibleInterval(
+            level=float(summary["level"]),
+            lower=problem.expand(summary["lower"]),
+            median=problem.expand(summary["median"]),
+            upper=problem.expand(summary["upper"]),
+        ),
+        final_ess=float(summary["ess"]),
+        n_particles=int(particles.shape[0]),
+    )
     return C.finish(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
-                    noise=noise)
+                    noise=noise, warnings=warnings,
+                    deficiency_policy="the particles keep their prior spread along them")
 
 
 def _options(frame_locals: dict, exclude=("problem",)) -> dict:
@@ -294,9 +305,10 @@ def pf_memoir(
     -------
     CalibrationResult
         ``history``: ``estimate`` and ``variance`` (M, p), ``ess`` (M,),
-        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics``:
+        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics.family``
+        (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics`):
         ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
-        ``min_distinct``, ``log_evidence``, ``credible_interval``.
+        ``min_distinct``, ``log_evidence``, ``credible_interval``...
     """
     noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
     options = _options(locals(), exclude=("problem", "noise"))
@@ -327,22 +339,20 @@ def pf_memoir(
         "n_distinct": run.n_distinct,
         "resampled": run.resampled,
     }
-    diagnostics = {
-        "collapsed": run.collapsed,
-        "n_collapsed_steps": int(steps.size),
-        "first_collapse_step": int(steps[0]) if steps.size else None,
-        "collapse_threshold": run.collapse_threshold,
-        "min_distinct": int(run.n_distinct.min()),
-        "final_distinct": int(run.n_distinct[-1]),
-        "median_ess": float(np.median(run.ess)),
-        "log_evidence": run.log_evidence,
-        "likelihood": target.likelihood.describe(),
-        "warnings": (
-            [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
-        ),
-    }
+    diagnostics = D.ParticleFilterDiagnostics(
+        collapsed=bool(run.collapsed),
+        n_collapsed_steps=int(steps.size),
+        first_collapse_step=int(steps[0]) if steps.size else None,
+        collapse_threshold=int(run.collapse_threshold),
+        min_distinct=int(run.n_distinct.min()),
+        final_distinct=int(run.n_distinct[-1]),
+        median_ess=float(np.median(run.ess)),
+        log_evidence=float(run.log_evidence),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
+    )
+    method_warnings = [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
     return _result(problem, "pf-memoir", run.particles, run.weights, credible_level=credible_level, history=history,
-                   diagnostics=diagnostics, options=options, noise=noise)
+                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
 @register_method("smc", deprecated=_aliases("smc"), not_used={
@@ -437,9 +447,10 @@ def smc(
     -------
     CalibrationResult
         ``history``: ``temperature`` (T+1,), ``ess``, ``acceptance``, ``scale``
-        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics``:
+        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics.family``
+        (:class:`~kincal.calibration.diagnostics.SMCDiagnostics`):
         ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
-        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``.
+        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``...
     """
     noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
     options = _options(locals(), exclude=("problem", "noise"))
@@ -489,22 +500,23 @@ def smc(
         "estimate": problem.expand(run.mean),
         "variance": problem.expand(run.variance),
     }
-    diagnostics = {
-        "n_steps": int(run.ess.size),
-        "reached_one": run.reached_one,
-        "final_temperature": float(run.temperatures[-1]),
-        "log_evidence": run.log_evidence,
-        "mean_acceptance": _nanmean(run.acceptance),
-        "mean_acceptance_independent": _nanmean(run.acceptance_independent),
-        "n_likelihood_evaluations": run.n_likelihood_evaluations,
-        "likelihood": target.likelihood.describe(),
-        "start": initialisation,
-        "laplace": None if laplace is None else {
-            "iterations": laplace.iterations, "converged": laplace.converged, "log_posterior": laplace.log_posterior},
-        "warnings": [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"],
-    }
+    diagnostics = D.SMCDiagnostics(
+        n_steps=int(run.ess.size),
+        reached_one=bool(run.reached_one),
+        final_temperature=float(run.temperatures[-1]),
+        log_evidence=float(run.log_evidence),
+        mean_acceptance=_nanmean(run.acceptance),
+        mean_acceptance_independent=_nanmean(run.acceptance_independent),
+        n_likelihood_evaluations=int(run.n_likelihood_evaluations),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
+        start=initialisation,
+        laplace=None if laplace is None else D.LaplaceStart(
+            iterations=int(laplace.iterations), converged=bool(laplace.converged),
+            log_posterior=float(laplace.log_posterior)),
+    )
+    method_warnings = [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"]
     return _result(problem, "smc", run.particles, run.weights, credible_level=credible_level, history=history,
-                   diagnostics=diagnostics, options=options, noise=noise)
+                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
 def _nanmean(values):
@@ -575,7 +587,8 @@ def ekf_pf(
     Returns
     -------
     CalibrationResult
-        The particle method's result; ``diagnostics["ekf"]`` holds the EKF
+        The particle method's result; ``diagnostics.ekf``
+        (:class:`~kincal.calibration.diagnostics.EKFStage`) holds the EKF
         estimate, its standard deviations and diagnostics,
         ``history["ekf_estimate"]`` its estimate (p,); ``options["not_used"]``
         the fields neither stage used.
@@ -609,12 +622,12 @@ def ekf_pf(
     stage.pop("start")
     stage.pop(spread)
     result.history["ekf_estimate"] = np.asarray(ekf_result.estimate)
-    result.diagnostics["ekf"] = {
-        "method": ekf_method,
-        "estimate": np.asarray(ekf_result.estimate).tolist(),
-        "std": None if ekf_result.std is None else ekf_result.std.tolist(),
-        "diagnostics": ekf_result.diagnostics,
-    }
+    result.diagnostics = dataclasses.replace(result.diagnostics, ekf=D.EKFStage(
+        method=ekf_method,
+        estimate=np.asarray(ekf_result.estimate, dtype=float),
+        std=ekf_result.std,
+        diagnostics=ekf_result.diagnostics,
+    ))
     used = {k for k in given if k in ekf_options and k not in ekf_result.options["not_used"]}
     used |= {k for k in given if k in stage and k not in result.options["not_used"]}
     not_used = {k: f"neither {ekf_method} nor {particle_method} uses it" for k in given if k not in used}
