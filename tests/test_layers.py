@@ -39,8 +39,6 @@ MAX_CELL_LINES_WITH_DEF = 8
 #: edit them this session).  Each entry must still be a violation, so the list cannot go stale.
 KNOWN_NOTEBOOK_DEFS = {
     "06_monte_carlo.ipynb": "median_ratio",
-    "07_ur10_real_arm.ipynb": "glue_all (kincal.plotting.glue.glue_values does it)",
-    "08_shop_floor.ipynb": "run",
 }
 
 

@@ -32,9 +32,9 @@ def test_smc_validation_rms_within_10_percent_of_lm(seed):
     smc = calibrate(ROBOT, ident, "smc", rng=seed)
     pipeline = calibrate(ROBOT, ident, "ekf+pf", particle_method="smc", rng=seed)
     for result in (smc, pipeline):
-        d = result.diagnostics
-        assert d["reached_one"] and d["laplace"]["converged"], d
-        assert d["final_ess"] == pytest.approx(d["n_particles"])  # equally weighted after the final move
+        d = result.diagnostics.family
+        assert d.reached_one and d.laplace.converged, d
+        assert d.final_ess == pytest.approx(d.n_particles)  # equally weighted after the final move
         assert _rms(valid, result) <= 1.1 * lm, (_rms(valid, result), lm)
 
 
@@ -52,8 +52,8 @@ def test_laplace_and_prior_starts_sample_the_same_posterior():
     # Posterior means agree to a fraction of a posterior σ (Monte Carlo error of 1000 particles: ~0.03 σ).
     assert np.all(np.abs(means["laplace"].mean(0) - means["reference"].mean(0)) < 0.15 * sd)
     np.testing.assert_allclose(stds["laplace"].mean(0), sd, rtol=0.1)
-    assert all(r.diagnostics["n_steps"] > 3 for r in runs["reference"])  # the prior start needs a real bridge
-    assert all(r.diagnostics["n_steps"] <= 2 for r in runs["laplace"])
+    assert all(r.diagnostics.family.n_steps > 3 for r in runs["reference"])  # the prior start needs a real bridge
+    assert all(r.diagnostics.family.n_steps <= 2 for r in runs["laplace"])
 
 
 def test_unidentifiable_direction_keeps_the_prior_spread_from_a_narrow_ekf_start():
@@ -66,5 +66,5 @@ def test_unidentifiable_direction_keeps_the_prior_spread_from_a_narrow_ekf_start
     names = list(ROBOT.parameter_names)
     for name in ("d2", "d3"):
         assert result.std[names.index(name)] == pytest.approx(2.0 / np.sqrt(2.0), rel=0.1), name
-    ekf_std = np.asarray(result.diagnostics["ekf"]["std"])
+    ekf_std = result.diagnostics.ekf.std
     assert ekf_std[names.index("d2")] < 0.2  # the EKF's own spread there: P0 = 1e-4 plus 100 steps of Q = 1e-4

@@ -50,3 +50,40 @@ def test_residual_structure_finds_what_is_there_and_nothing_else():
     s = ra.residual_structure(arm, data)
     assert s["temperature"] > 0.8 and s["time_order"] > 0.5  # temperature rises with time here
     assert s["lag1_autocorrelation"] > 0.5
+
+
+def test_full_pose_numbers_reads_the_full_pose_record():
+    full_pose = {"identifiable_only_with_orientations": ["theta6", "tool_rz"],
+                 "variance_components": {"tau_position_mm": 0.03, "tau_orientation_deg": 0.01},
+                 "median_point_std": {"position_mm": 0.02}}
+    assert ra.full_pose_numbers(full_pose) == {"gained": "`theta6`, `tool_rz`", "tau_p": 0.03, "tau_o": 0.01,
+                                               "median_sp": 0.02}
+    full_pose["identifiable_only_with_orientations"] = []
+    assert ra.full_pose_numbers(full_pose)["gained"] == "none"
+
+
+def test_full_pose_rows_picks_the_two_lm_rows_in_order():
+    def row(model, mean):
+        return {"model": model, "validation mean [mm]": mean, "validation RMS [mm]": 2 * mean,
+                "validation max [mm]": 3 * mean, "orientation mean [deg]": 0.1, "orientation RMS [deg]": 0.2,
+                "identification RMS [mm]": 9.0, "time [s]": 1.0}
+    rows = [row("lse", 1.0), row("lm, full pose", 0.4), row("lm", 0.5)]
+    out = ra.full_pose_rows(rows)
+    assert [r["model"] for r in out] == ["lm", "lm, full pose"]
+    assert all(tuple(r) == ra.FULL_POSE_COLUMNS for r in out) and out[1]["validation max [mm]"] == pytest.approx(1.2)
+    with pytest.raises(KeyError, match="'lm, full pose'"):
+        ra.full_pose_rows(rows[2:])
+
+
+def test_compliance_numbers_and_table():
+    compliance = {"rigid_mean": 0.5, "rigid_rms": 0.6, "compliant_mean": 0.3, "compliant_rms": 0.35,
+                  "rigid_orient": 0.02, "compliant_orient": 0.015, "k": {"q2": 1e-3, "q3": 2e-4},
+                  "k_std": {"q2": 1e-4, "q3": 1e-4}, "z_scores": {"q2": 10.0, "q3": 2.0},
+                  "max_deflection_deg": {"q2": 0.05, "q3": 0.01}}
+    assert ra.compliance_numbers(compliance) == {"rigid_mean": 0.5, "compliant_mean": 0.3, "rigid_orient": 0.02,
+                                                 "compliant_orient": 0.015, "k2": 1e-3, "k2_z": 10.0, "k3_z": 2.0,
+                                                 "deflection2": 0.05}
+    table = ra.compliance_table(compliance)
+    assert table == {"rigid": {"validation mean [mm]": 0.5, "validation RMS [mm]": 0.6, "orientation mean [deg]": 0.02},
+                     "with compliance": {"validation mean [mm]": 0.3, "validation RMS [mm]": 0.35,
+                                         "orientation mean [deg]": 0.015}}

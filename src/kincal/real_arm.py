@@ -33,9 +33,14 @@ from kincal.dataset import Dataset, DatasetWarning, read_dataset
 from kincal.particles import ParticleCollapseWarning
 
 __all__ = [
+    "FULL_POSE_COLUMNS",
     "SERIES_FILES",
     "check_parameters",
+    "compliance_numbers",
+    "compliance_table",
     "error_vs_poses",
+    "full_pose_numbers",
+    "full_pose_rows",
     "load_series",
     "method_table",
     "residual_structure",
@@ -352,6 +357,102 @@ def compliance_comparison(ident: Dataset, valid: Dataset) -> dict:
         "z_scores": {j: info["k_rad_per_m"][j] / info["k_std_rad_per_m"][j] for j in info["k_rad_per_m"]},
         "arm": compliant,
     }
+
+
+def full_pose_numbers(full_pose: dict) -> dict:
+    """The full-pose fit's numbers the chapter quotes, from ``arm.full_pose``.
+
+    Parameters
+    ----------
+    full_pose : dict
+        ``arm.full_pose`` of an :class:`~kincal.calibration.workflow.ArmCalibration`
+        identified with orientations (``orientation="on"``).
+
+    Returns
+    -------
+    dict
+        ``"gained"``: Markdown list of the parameters identifiable only with
+        orientations (``"none"`` if there are none); ``"tau_p"`` [mm] and
+        ``"tau_o"`` [deg]: the fitted variance components; ``"median_sp"``: the
+        median per-point position σ [mm].
+    """
+    return {"gained": ", ".join(f"`{n}`" for n in full_pose["identifiable_only_with_orientations"]) or "none",
+            "tau_p": full_pose["variance_components"]["tau_position_mm"],
+            "tau_o": full_pose["variance_components"]["tau_orientation_deg"],
+            "median_sp": full_pose["median_point_std"]["position_mm"]}
+
+
+#: Columns of the chapter's positions-only versus full-pose table.
+FULL_POSE_COLUMNS = ("model", "validation mean [mm]", "validation RMS [mm]", "validation max [mm]",
+                     "orientation mean [deg]", "orientation RMS [deg]")
+
+
+def full_pose_rows(method_rows) -> list[dict]:
+    """The ``lm`` rows of :func:`method_table`, positions only then full pose, in :data:`FULL_POSE_COLUMNS`.
+
+    Parameters
+    ----------
+    method_rows : list of dict
+        Rows of :func:`method_table` (they hold ``"lm"`` and ``"lm, full pose"``).
+
+    Returns
+    -------
+    list of dict
+        Two rows; errors in mm and deg.
+
+    Raises
+    ------
+    KeyError
+        If ``method_rows`` lacks one of the two ``lm`` rows.
+    """
+    by = {r["model"]: r for r in method_rows}
+    missing = [m for m in ("lm", "lm, full pose") if m not in by]
+    if missing:
+        raise KeyError(f"method_rows has no row {', '.join(map(repr, missing))} (models: {', '.join(by)})")
+    return [{k: by[m][k] for k in FULL_POSE_COLUMNS} for m in ("lm", "lm, full pose")]
+
+
+def compliance_numbers(compliance: dict) -> dict:
+    """The numbers of :func:`compliance_comparison` the chapter quotes inline.
+
+    Parameters
+    ----------
+    compliance : dict
+        The output of :func:`compliance_comparison`.
+
+    Returns
+    -------
+    dict
+        ``"rigid_mean"``, ``"compliant_mean"`` [mm]; ``"rigid_orient"``,
+        ``"compliant_orient"`` [deg]; ``"k2"`` [rad/m]: joint 2's compliance
+        and ``"k2_z"``, ``"k3_z"`` its and joint 3's z-scores (k / σ_k);
+        ``"deflection2"`` [deg]: joint 2's largest deflection.
+    """
+    out = {k: compliance[k] for k in ("rigid_mean", "compliant_mean", "rigid_orient", "compliant_orient")}
+    out.update({"k2": compliance["k"]["q2"], "k2_z": compliance["z_scores"]["q2"],
+                "k3_z": compliance["z_scores"]["q3"], "deflection2": compliance["max_deflection_deg"]["q2"]})
+    return out
+
+
+def compliance_table(compliance: dict) -> dict:
+    """Rigid against compliant validation errors, as columns of a table.
+
+    Parameters
+    ----------
+    compliance : dict
+        The output of :func:`compliance_comparison`.
+
+    Returns
+    -------
+    dict of str to dict
+        ``{"rigid": {...}, "with compliance": {...}}``, each with
+        ``"validation mean [mm]"``, ``"validation RMS [mm]"`` and
+        ``"orientation mean [deg]"`` (``pandas.DataFrame`` of it is the table).
+    """
+    rows = ("validation mean [mm]", "validation RMS [mm]", "orientation mean [deg]")
+    return {"rigid": dict(zip(rows, (compliance["rigid_mean"], compliance["rigid_rms"], compliance["rigid_orient"]))),
+            "with compliance": dict(zip(rows, (compliance["compliant_mean"], compliance["compliant_rms"],
+                                               compliance["compliant_orient"])))}
 
 
 def rounded(rows, digits: int = 4):

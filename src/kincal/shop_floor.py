@@ -1,7 +1,7 @@
 """Helpers of the book chapter "From calibration to the shop floor" (``notebooks/08_shop_floor``).
 
 The chapter runs the real commands (:func:`run_command`, the same code as the ``kincal``
-script) on a simulated arm: plan → measure (simulated here by
+script; :func:`show_command` prints one with its output) on a simulated arm: plan → measure (simulated here by
 :func:`measure_planned_campaign`) → calibrate → export → compensate, then moves the
 simulated true arm to check what the commands promised (:func:`compensation_check`).
 """
@@ -71,6 +71,26 @@ def run_command(command: str) -> str:
     if code != 0:
         raise RuntimeError(f"{command!r} exited with code {code}: {err.getvalue().strip()}")
     return out.getvalue()
+
+
+def show_command(command: str) -> None:
+    """Print ``command`` as typed at a prompt (``$ kincal …``), run it, and print what it printed.
+
+    The chapter's cells call this so the page shows each command next to its output.
+
+    Parameters
+    ----------
+    command : str
+        One ``kincal …`` command line, run by :func:`run_command` (the same code as the script).
+
+    Raises
+    ------
+    ValueError
+        If ``command`` does not start with ``kincal``.
+    RuntimeError
+        If the command exits with a non-zero code (its error message included).
+    """
+    print("$ " + command + "\n" + run_command(command))
 
 
 def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
@@ -184,3 +204,67 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
     return {"before_mm": before, "after_mm": after, "n": len(rows),
             "rms_before_mm": float(np.sqrt(np.mean(before**2))), "max_before_mm": float(before.max()),
             "rms_after_mm": float(np.sqrt(np.mean(after**2))), "max_after_mm": float(after.max())}
+
+
+def _read_json(path, what: str) -> dict:
+    import json
+
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file (the {what} writes it)") from None
+
+
+def predicted_and_realised(plan_file, result_file) -> dict:
+    """Validation RMS that ``kincal plan`` predicted against what ``kincal calibrate`` realised.
+
+    Parameters
+    ----------
+    plan_file : path-like
+        ``plan.json`` written by ``kincal plan``.
+    result_file : path-like
+        ``result.json`` written by ``kincal calibrate`` with ``--validate``.
+
+    Returns
+    -------
+    dict of str to float
+        RMS position errors [mm] on the validation poses, labelled for the
+        chapter's table: predicted and realised, against the true positions
+        (simulation only) and against the measured ones, and the nominal arm in
+        the registered frame.
+    """
+    plan = _read_json(plan_file, "kincal plan command")["predicted_validation_error_mm"]
+    validation = _read_json(result_file, "kincal calibrate command")["position_errors_mm"]["validation"]
+    return {
+        "predicted by kincal plan (vs truth)": plan["rms_vs_truth_mm"],
+        "realised, vs true positions (simulation only)": validation["calibrated"]["truth"]["rms"],
+        "predicted by kincal plan (vs measured)": plan["rms_vs_measured_mm"],
+        "realised, vs measured positions": validation["calibrated"]["measured"]["rms"],
+        "nominal arm in the registered frame, vs measured": validation["registered"]["measured"]["rms"],
+    }
+
+
+def compensation_table(check: dict, result_file) -> dict:
+    """RMS and max errors without and with compensation, next to the calibration's noise floor.
+
+    Parameters
+    ----------
+    check : dict
+        The output of :func:`compensation_check`.
+    result_file : path-like
+        ``result.json`` of ``kincal calibrate`` (its ``noise_floor`` against the truth).
+
+    Returns
+    -------
+    dict of str to dict
+        ``{"RMS [mm]": {...}, "max [mm]": {...}}``, rows "without compensation",
+        "with compensation" and "calibration noise floor (vs truth)" (its max is
+        None: the floor is an RMS); ``pandas.DataFrame`` of it is the table.
+    """
+    floor = _read_json(result_file, "kincal calibrate command")["noise_floor"]["rms_vs_truth_mm"]
+    return {
+        "RMS [mm]": {"without compensation": check["rms_before_mm"], "with compensation": check["rms_after_mm"],
+                     "calibration noise floor (vs truth)": floor},
+        "max [mm]": {"without compensation": check["max_before_mm"], "with compensation": check["max_after_mm"],
+                     "calibration noise floor (vs truth)": None},
+    }

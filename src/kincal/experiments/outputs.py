@@ -35,7 +35,7 @@ def metrics(result) -> dict:
                  "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
         ie = result.identifiable_error(label)
         entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
-        warnings = res.diagnostics.get("warnings")
+        warnings = res.diagnostics.warnings
         if warnings:
             entry["warnings"] = to_jsonable(warnings)
         methods[label] = entry

@@ -200,18 +200,18 @@ def conclusions(result) -> dict:
 def _particle_filter(result) -> dict:
     """Whether the EKF+PF pipeline's particle cloud collapsed (``pf_*``)."""
     c = {}
-    d = result.results[MEMOIR_EKF_PF].diagnostics
+    d = result.results[MEMOIR_EKF_PF].diagnostics.family
     n_particles = result.config["n_particles"]
     if result.config["particle_method"] == "pf-memoir":
-        c["pf_collapsed"] = bool(d.get("collapsed"))
-        c["pf_min_distinct"] = d.get("min_distinct")
-        few = d.get("min_distinct")
+        c["pf_collapsed"] = bool(d.collapsed)
+        c["pf_min_distinct"] = d.min_distinct
+        few = d.min_distinct
         # n // 100: the filter's collapse threshold (kincal.particles.bootstrap_filter, collapse_fraction 0.01)
         c["pf_verdict"] = (
             f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
             f"{n_particles} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
             "estimate plus a random walk, not a posterior mean"
-            if d.get("collapsed") else "stays diverse (no step leaves fewer than "
+            if d.collapsed else "stays diverse (no step leaves fewer than "
             f"{n_particles // 100} distinct particles)")
     else:
         c["pf_collapsed"] = False
