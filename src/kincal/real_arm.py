@@ -388,7 +388,7 @@ FULL_POSE_COLUMNS = ("model", "validation mean [mm]", "validation RMS [mm]", "va
 
 
 def full_pose_rows(method_rows) -> list[dict]:
-    """The ``lm`` rows of :func:`method_table`, positions only then full pose, in :data:`FULL_POSE_COLUMNS`.
+    """The ``lm`` rows of :func:`method_table`, positions only then full pose, in ``FULL_POSE_COLUMNS``.
 
     Parameters
     ----------
