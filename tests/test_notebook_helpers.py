@@ -77,8 +77,10 @@ def test_compare_methods_adds_the_requested_diagnostics():
     robot = rs10n()
     ident, valid = simulate_campaign(robot, truth="realistic", n_identification=20, n_validation=5, rng=3)
     runs = {"lm": ("lm", {}), "ekf": ("ekf", {})}
-    results, table, _ = compare_methods(robot, ident, valid, runs, rng=0, diagnostics=("nis_mean", "absent_key"))
-    assert list(table.index) == ["lm", "ekf"] and table["absent_key"].isna().all()
+    results, table, _ = compare_methods(robot, ident, valid, runs, rng=0, diagnostics=("nis_mean", "n_steps"))
+    assert list(table.index) == ["lm", "ekf"] and table["n_steps"].isna().all()  # an SMC key: NaN for both
     plain = compare_methods(robot, ident, valid, runs, rng=0)[1]
-    assert "absent_key" not in plain.columns
+    assert "n_steps" not in plain.columns
+    with pytest.raises(ValueError, match="'absent_key' is not a diagnostics key"):
+        compare_methods(robot, ident, valid, runs, rng=0, diagnostics=("nis_mean", "absent_key"))
     np.testing.assert_array_equal(plain["val_rms_vs_truth_mm"], table["val_rms_vs_truth_mm"])

@@ -35,8 +35,10 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
     rng : int or numpy.random.Generator
         Passed to every :func:`~kincal.calibration.calibrate` call.
     diagnostics : sequence of str
-        Keys of each result's ``diagnostics`` to add as columns of the table
-        (NaN where a method does not report one), e.g. ``("min_distinct", "n_steps")``.
+        Keys of each result's ``diagnostics`` (the keys of ``result.json``,
+        :func:`kincal.calibration.diagnostics.known_keys`) to add as columns of
+        the table (NaN where a method does not report one), e.g.
+        ``("min_distinct", "n_steps")``.
 
     Returns
     -------
@@ -47,9 +49,20 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
         mean NIS, then the requested ``diagnostics``.
     floor : dict
         :func:`~kincal.metrics.noise_floor` at the true deviations.
+
+    Raises
+    ------
+    ValueError
+        If a key of ``diagnostics`` is none of any method's (checked before anything runs).
     """
     import pandas as pd
 
+    from kincal.calibration.diagnostics import known_keys
+
+    unknown = [key for key in diagnostics if key not in known_keys()]
+    if unknown:
+        raise ValueError(f"diagnostics: {', '.join(map(repr, unknown))} is not a diagnostics key of any method; "
+                         f"known keys: {', '.join(sorted(known_keys()))}")
     robot = load_robot(robot)
     truth = true_vector(robot, identification)
     at = truth if truth is not None else np.zeros(robot.n_parameters)
