@@ -13,7 +13,11 @@ the shipped data (``data/real/ur10-landgraf2021/converted``, see its
 - :func:`transfer_table` — a calibration carried to another series of the
   same tracker set-up, and to another set-up after re-fitting only the base frame;
 - :func:`residual_structure` — what the validation residual is made of:
-  tracker noise, temperature, time order, joint-space structure.
+  tracker noise, temperature, time order, joint-space structure;
+- :func:`full_pose_numbers`, :func:`full_pose_rows` — what orientations add to
+  ``lm`` (the quoted numbers and the two-row table);
+- :func:`compliance_comparison` — ``lm`` full pose with and without joint
+  compliance, read by :func:`compliance_numbers` and :func:`compliance_table`.
 
 Units: mm, rad (deg in tables where said).  Every function takes the seed it
 uses; nothing here reads the clock.

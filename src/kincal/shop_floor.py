@@ -1,9 +1,10 @@
 """Helpers of the book chapter "From calibration to the shop floor" (``notebooks/08_shop_floor``).
 
 The chapter runs the real commands (:func:`run_command`, the same code as the ``kincal``
-script; :func:`show_command` prints one with its output) on a simulated arm: plan → measure (simulated here by
-:func:`measure_planned_campaign`) → calibrate → export → compensate, then moves the
-simulated true arm to check what the commands promised (:func:`compensation_check`).
+script; :func:`show_command` prints one with its output) on a simulated arm: plan →
+measure (simulated here by :func:`measure_planned_campaign`) → calibrate → export →
+compensate, then moves the simulated true arm to check what the commands promised
+(:func:`compensation_check`, :func:`compensation_table`).
 """
 
 from __future__ import annotations
@@ -74,9 +75,10 @@ def run_command(command: str) -> str:
 
 
 def show_command(command: str) -> None:
-    """Print ``command`` as typed at a prompt (``$ kincal …``), run it, and print what it printed.
+    """Run ``command``, then print it as typed at a prompt (``$ kincal …``) followed by what it printed.
 
     The chapter's cells call this so the page shows each command next to its output.
+    A failing command prints nothing: the error says what went wrong.
 
     Parameters
     ----------
