@@ -111,6 +111,30 @@ def test_calibrate_and_chapter_5_select_the_same_parameters(robot_name):
         assert chapter5.rank == int(workflow.selected.sum())
 
 
+@pytest.mark.parametrize("robot_name", ["rs10n", "ur5", "ur10"])
+def test_the_study_records_the_set_calibrate_and_chapter_5_keep(robot_name):
+    """The Monte Carlo study (its trial records) names the parameters the same selector leaves out, on
+    the same campaign (issue 12: the CLI, chapter 5 and the study select the same set)."""
+    from kincal.calibration.workflow import select_parameters
+    from kincal.model import CalibrationModel
+    from kincal.robot import load_robot
+    from kincal.simulation import parse_noise, simulate_campaign
+    from kincal.study.trial import campaign_floor
+
+    robot = load_robot(robot_name)
+    noise = parse_noise("gaussian:0.01")
+    identification, validation = simulate_campaign(robot, truth="none", n_identification=40, n_validation=10,
+                                                   noise=noise, rng=5)
+    names = list(robot.parameter_names)
+    floor = campaign_floor(robot, identification, validation, np.zeros(len(names)), noise)
+    J = CalibrationModel(robot, identification.joints).jacobian()
+    cli = select_parameters(J, names)
+    chapter5 = identifiable_subset(J, names)
+    left_out = [n for n, kept in zip(names, cli.selected) if not kept]
+    assert floor["fixed_parameters"] == left_out == [n for n, k in zip(names, chapter5.mask) if not k]
+    assert len(left_out) == len(names) - floor["rank"]
+
+
 def test_there_is_one_pivoted_qr_selector():
     """The QR with column pivoting that chooses parameters lives in one function (the course's
     reference solutions in kincal/exercises re-implement it on purpose, for students)."""

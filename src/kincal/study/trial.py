@@ -37,7 +37,7 @@ METRICS = (
 RECORD_FIELDS = (
     "noise", "truth", "label", "method", "options", "seed", "n_identification", "n_validation",
     "coverage", "start", "robot", "schema", "key", "data_seed", "status", "stage", "error",
-) + METRICS + ("rank", "null_directions", "rank_at_truth", "condition_at_truth", "n_warnings", "warnings",
+) + METRICS + ("rank", "null_directions", "fixed_parameters", "rank_at_truth", "condition_at_truth", "n_warnings", "warnings",
                "trial_time_s")
 
 #: Fields that depend on the machine, not on the specification.
@@ -66,7 +66,10 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         ``rms_vs_truth``, ``rms_vs_measured`` [mm]; ``rank`` and
         ``null_directions`` (the unidentifiable combinations) of the
         identification Jacobian at the nominal model — what the design of
-        the campaign allows — and ``rank_at_truth``/``condition_at_truth``
+        the campaign allows —, ``fixed_parameters``: the parameters that the
+        one identifiable-set selector
+        (:func:`kincal.identifiability.identifiable_subset`, the one
+        ``kincal calibrate`` and chapter 5 use) leaves out on this campaign, and ``rank_at_truth``/``condition_at_truth``
         (column-scaled) at the true arm, whose small deviations can turn a
         structural null direction into a barely identifiable one; the
         Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
@@ -90,6 +93,8 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         "rms_vs_measured": floor["rms_vs_measured"],
         "rank": int(at_nominal.rank),
         "null_directions": [identifiability.format_combination(row, names) for row in at_nominal.null_space],
+        "fixed_parameters": [n for n, kept in zip(names, identifiability.identifiable_subset(J0, names).mask)
+                             if not kept],
         "rank_at_truth": int(at_truth.rank),
         "condition_at_truth": float(at_truth.condition_number),
         "J": J,
@@ -119,7 +124,7 @@ def run_trial(spec: TrialSpec) -> dict:
         nominal model expressed as position effect [mm] (each projected
         parameter error times the RMS of its Jacobian column; RMS over the
         parameters), the raw RMS errors by unit, the method's run
-        time), ``rank`` and ``null_directions`` of the identification Jacobian
+        time), ``rank``, ``null_directions`` and ``fixed_parameters`` of the identification Jacobian
         (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
         ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
     """
@@ -132,7 +137,7 @@ def run_trial(spec: TrialSpec) -> dict:
 
     t0 = time.perf_counter()
     record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
-              "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [],
+              "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [], "fixed_parameters": [],
               "rank_at_truth": None, "condition_at_truth": float("nan"),
               "n_warnings": 0, "warnings": []}
     stage = "simulate"
@@ -147,6 +152,7 @@ def run_trial(spec: TrialSpec) -> dict:
         floor = campaign_floor(robot, identification, validation, truth, noise)
         record.update(floor_vs_truth_mm=floor["rms_vs_truth"], floor_vs_measured_mm=floor["rms_vs_measured"],
                       rank=floor["rank"], null_directions=floor["null_directions"],
+                      fixed_parameters=floor["fixed_parameters"],
                       rank_at_truth=floor["rank_at_truth"], condition_at_truth=floor["condition_at_truth"])
         stage = "options"
         options = spec.option_dict
