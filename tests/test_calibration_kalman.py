@@ -133,10 +133,10 @@ def test_ukf_memoir_kappa(robot):
     # the former default prior (1 mm, 0.01 rad): with the wider default (2 mm, 0.05 rad) the
     # negative-weight sigma points of kappa = 3 - L spread further and this campaign gains only ~70x
     res = calibrate(robot, ident, "ukf", kappa="memoir", prior_std={"mm": 1.0, "rad": 0.01})
-    w = res.diagnostics["weights"]
+    w = res.diagnostics.family.weights
     assert res.options["kappa_value"] == -21
-    assert w["lambda"] == pytest.approx(3 - 24)  # L + lambda = 3 (alpha = 1)
-    assert w["W0_mean"] == pytest.approx(-7.0) and w["Wj"] == pytest.approx(1 / 6)
+    assert w.lam == pytest.approx(3 - 24)  # L + lambda = 3 (alpha = 1)
+    assert w.w0_mean == pytest.approx(-7.0) and w.wj == pytest.approx(1 / 6)
     np.linalg.cholesky(res.covariance)
     ev = evaluate(robot, valid, res.estimate)["truth"]
     assert ev["after"]["rms"] * 100 < ev["before"]["rms"]
@@ -153,8 +153,8 @@ def test_mask_fixes_unidentified_parameters_at_zero(robot, method):
         assert not res.mask[i]
         assert np.all(res.covariance[i] == 0) and np.all(res.covariance[:, i] == 0)
         assert np.all(res.history["estimate"][:, i] == 0)
-    assert res.diagnostics["identifiability"]["rank"] == 21  # d2 - d3 removed with d3
-    assert res.diagnostics["identifiability"]["unidentifiable_directions"] == []
+    assert res.diagnostics.identifiability.rank == 21  # d2 - d3 removed with d3
+    assert res.diagnostics.identifiability.null_directions() == []
 
 
 def test_filters_keep_the_prior_along_the_unidentifiable_direction(robot):

@@ -27,8 +27,8 @@ def test_lm_recovers_the_truth_from_noise_free_data(robot):
     ident, valid, truth = campaign(robot, 21, n=50)
     ident = ident.replace(positions=ident.true_positions)
     res = calibrate(robot, ident, "lm")
-    assert res.diagnostics["convergence"]["converged"]
-    assert res.diagnostics["residual_rms_mm"] < 1e-7
+    assert res.diagnostics.family.convergence.converged
+    assert res.diagnostics.family.residual_rms_mm < 1e-7
     # every identifiable combination is recovered; d2 - d3 is only weakly
     # identifiable (axes 2 and 3 are parallel up to the alpha2 deviation)
     error = parameter_error(res.estimate, truth, jacobian=CalibrationModel(robot, ident.joints).jacobian(),

@@ -49,15 +49,15 @@ def test_smc_matches_the_laplace_posterior(campaign):
     mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
     sd = np.sqrt(np.diag(cov))
     res = calibrate(robot, campaign, "smc", mask=MASK, rng=0, n_particles=2000, start=mean, reference_covariance=4 * cov)
-    assert res.diagnostics["reached_one"] and res.history["temperature"][-1] == 1.0
+    assert res.diagnostics.family.reached_one and res.history["temperature"][-1] == 1.0
     # Monte Carlo tolerance: N_eff ≥ N/5 after the moves -> SE ≤ sd/20; 4 SE.
     assert np.all(np.abs(res.estimate[idx] - mean) <= 0.2 * sd), (res.estimate[idx] - mean) / sd
     np.testing.assert_allclose(res.std[idx] / sd, 1.0, atol=0.28)
     others = np.setdiff1d(np.arange(24), idx)
     assert np.all(res.estimate[others] == 0) and np.all(res.covariance[others] == 0)
-    ci = res.diagnostics["credible_interval"]
-    assert ci["level"] == 0.95
-    lo, hi = np.array(ci["lower"])[idx], np.array(ci["upper"])[idx]
+    ci = res.diagnostics.family.credible_interval
+    assert ci.level == 0.95
+    lo, hi = np.array(ci.lower)[idx], np.array(ci.upper)[idx]
     np.testing.assert_allclose((hi - lo) / (2 * 1.959964 * sd), 1.0, atol=0.3)
     json.dumps(res.summary())  # JSON-ready
 
@@ -70,7 +70,7 @@ def test_static_pf_memoir_matches_the_laplace_posterior_when_started_close(campa
     res = calibrate(
         robot, campaign, "pf-memoir", mask=MASK, rng=0, n_particles=4000, start=mean, prior_covariance=4 * cov, process_std=0
     )
-    assert not res.diagnostics["collapsed"]
+    assert not res.diagnostics.family.collapsed
     assert np.all(np.abs(res.estimate[idx] - mean) <= 0.2 * sd)
     np.testing.assert_allclose(res.std[idx] / sd, 1.0, atol=0.3)
     assert res.history["ess"].shape == (30,) and res.history["n_distinct"].shape == (30,)
@@ -131,16 +131,16 @@ def test_ekf_pf_starts_from_the_ekf(campaign):
     robot = rs10n()
     ekf = calibrate(robot, campaign, "ekf", mask=MASK)
     res = calibrate(robot, campaign, "ekf+pf", mask=MASK, rng=0, ekf_method="ekf", particle_method="smc", n_particles=500)
-    assert res.diagnostics["ekf"]["method"] == "ekf"
+    assert res.diagnostics.ekf.method == "ekf"
     np.testing.assert_array_equal(res.history["ekf_estimate"], ekf.estimate)
     assert res.options["particle_method"] == "smc"
-    assert res.diagnostics["reached_one"]
+    assert res.diagnostics.family.reached_one
     sd = ekf.std[ekf.mask]
     # Same data, same Gaussian noise: the EKF and the posterior mean agree to a fraction of a standard deviation.
     assert np.all(np.abs(res.estimate[ekf.mask] - ekf.estimate[ekf.mask]) < 0.5 * sd)
     with pytest.warns(ParticleCollapseWarning):
         memoir = calibrate(robot, campaign, "ekf+pf", mask=MASK, rng=0, n_particles=200)
-    assert memoir.diagnostics["ekf"]["method"] == "ekf-memoir"
+    assert memoir.diagnostics.ekf.method == "ekf-memoir"
     json.dumps(memoir.summary())
 
 
@@ -165,5 +165,5 @@ def test_non_gaussian_likelihoods_run(campaign, likelihood):
     res = calibrate(
         robot, campaign, "smc", mask=MASK, rng=0, n_particles=300, likelihood=likelihood, start=mean, reference_covariance=4 * cov
     )
-    assert res.diagnostics["reached_one"] and res.diagnostics["likelihood"]["kind"] == likelihood
+    assert res.diagnostics.family.reached_one and res.diagnostics.family.likelihood.kind == likelihood
     assert np.all(np.abs(res.estimate[idx] - mean) < 3 * np.sqrt(np.diag(cov)))

@@ -430,7 +430,7 @@ def smc(
         Move kernels (see :func:`kincal.particles.smc.smc_sampler`).
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     max_steps : int
-        Bound on tempering steps (a warning and ``diagnostics["reached_one"]``
+        Bound on tempering steps (a warning and ``diagnostics.family.reached_one``
         False if hit).
     credible_level : float
     initialisation : {"laplace", "reference"}
