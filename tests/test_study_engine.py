@@ -177,14 +177,25 @@ def test_cache_that_is_a_file_is_named(tmp_path):
         TrialCache(tmp_path / "cache")
 
 
-def test_progress_lines(tmp_path):
+def test_progress_lines_are_log_messages(caplog):
+    import logging
+
+    with caplog.at_level(logging.INFO, logger="kincal"):
+        run_study(tiny_specs(seeds=(0,)), progress_every=2, progress_stream=False)
+    lines = [r.getMessage() for r in caplog.records if r.name == "kincal.study.engine"]
+    assert lines[0] == "study: 4 trials, 0 from the cache, 4 to run"
+    assert [line.split()[1] for line in lines[1:]] == ["2/4", "4/4"]
+
+
+def test_progress_bar_goes_to_the_given_stream_and_the_library_is_silent_by_default(capfd):
     import io
 
     stream = io.StringIO()
-    run_study(tiny_specs(seeds=(0,)), progress_every=2, progress_stream=stream)
-    lines = stream.getvalue().splitlines()
-    assert lines[0] == "study: 4 trials, 0 from the cache, 4 to run"
-    assert [line.split()[1] for line in lines[1:]] == ["2/4", "4/4"]
+    run_study(tiny_specs(seeds=(0,)), progress_stream=stream)
+    assert "4/4" in stream.getvalue() and "trial" in stream.getvalue()  # tqdm's bar, in trials
+    run_study(tiny_specs(seeds=(0,)))  # default: a bar only on a terminal (pytest's stderr is not one)
+    captured = capfd.readouterr()
+    assert captured.err == "" and captured.out == ""
 
 
 def test_loky_and_two_worker_dask_cluster_give_the_local_results():

@@ -3,7 +3,14 @@
 The reproducible companion to a Master's memoir on the calibration of a
 Kawasaki RS10N with an extended Kalman filter followed by a particle filter.
 Millimetres and radians throughout; batch dimensions first.
+
+Messages go through :mod:`logging` (loggers named after the modules, under
+``kincal``); the library installs no handler but a :class:`logging.NullHandler`,
+so it is silent unless the application configures logging (the ``kincal``
+command shows INFO and above on stderr).
 """
+
+import logging as _logging
 
 from kincal.kinematics import (
     forward_kinematics,
@@ -16,6 +23,8 @@ from kincal.robot import Robot, RobotError, builtin_robot_names, load_robot, rs1
 from kincal.robot_file import read_robot_file, write_robot_file
 
 __version__ = "0.1.0"
+
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
 __all__ = [
     "Robot",

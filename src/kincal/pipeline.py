@@ -55,6 +55,7 @@ import hashlib
 import html
 import importlib
 import json
+import logging
 import os
 import shlex
 import shutil
@@ -67,6 +68,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kincal.errors import InputError
+
+logger = logging.getLogger(__name__)
 
 #: The repository root (``src/kincal/pipeline.py`` -> root).
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -302,15 +305,18 @@ def _silenced_stderr(silence: bool):
         os.close(devnull)
 
 
-def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=print,
+def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=None,
                      progress: bool = False, quiet: bool = False) -> Path:
     """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``.
 
-    ``progress`` shows papermill's progress bar (one step per cell) on stderr; ``quiet``
-    silences the kernel's own messages too (a failing cell is still reported, by the
-    exception).
+    ``progress`` shows papermill's progress bar (one step per cell, tqdm) on stderr when
+    stderr is a terminal; ``quiet`` silences the kernel's own messages too (a failing
+    cell is still reported, by the exception).  ``log`` takes the progress messages
+    (default: this module's logger, INFO).
     """
-    import papermill
+    import papermill  # heavy (nbclient, jupyter_client): only when a notebook runs
+
+    log = log or logger.info
 
     run_dir = Path(run_dir).absolute()
     out_notebook = run_dir / "notebooks" / f"{run.name}.ipynb"
@@ -336,7 +342,8 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=p
                 parameters={k: v for k, v in values.items() if k in run.parameters or k == "output_dir"},
                 kernel_name="python3",
                 cwd=str(run.notebook.parent),
-                progress_bar=progress,
+                # tqdm's disable=None: no bar when stderr is not a terminal (logs, CI)
+                progress_bar={"disable": None, "desc": run.name} if progress else False,
                 log_output=False,
             )
     except Exception as exc:  # papermill wraps the cell error
@@ -478,8 +485,12 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
     return target
 
 
-def build_book(book_dir: Path, *, log=print) -> Path:
-    """Build the book with Jupyter Book 1 (warnings are errors); return the HTML folder."""
+def build_book(book_dir: Path, *, log=None) -> Path:
+    """Build the book with Jupyter Book 1 (warnings are errors); return the HTML folder.
+
+    ``log`` takes the progress messages (default: this module's logger, INFO).
+    """
+    log = log or logger.info
     log("[kincal] building the book ...")
     # Jupyter Book 1 has no ``python -m jupyter_book``; call its CLI in this interpreter.
     command = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()",
@@ -548,7 +559,7 @@ def reproduce(
     force: bool = False,
     notebooks_dir: Path | None = None,
     book_src: Path | None = None,
-    log=print,
+    log=None,
     progress: bool = False,
     quiet: bool = False,
     command: list[str] | None = None,
@@ -572,10 +583,11 @@ def reproduce(
         Replace an existing ``out`` (only after the new run succeeded).
     notebooks_dir, book_src : path, optional
         Where the notebooks and the book sources are (default: the repository's).
-    log : callable
-        Progress messages.
+    log : callable, optional
+        Takes the progress messages (default: this module's logger, INFO; silent
+        unless the application shows ``kincal`` log messages, as the CLI does).
     progress : bool
-        Papermill's per-cell progress bar on stderr.
+        Papermill's per-cell progress bar on stderr (only when stderr is a terminal).
     quiet : bool
         Silence the kernels' messages on stderr as well.
     command : list of str, optional
@@ -597,6 +609,7 @@ def reproduce(
     from kincal.cli import CommandError
     from kincal.cli._output import check_output_folder, staged_folder
 
+    log = log or logger.info
     out = Path(out).absolute() if out else default_run_dir()
     notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks").absolute()
     book_src = Path(book_src or REPO_ROOT / "book").absolute()

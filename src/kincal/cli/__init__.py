@@ -11,12 +11,19 @@ and the library's older input-error types (:func:`kincal.errors.input_error_type
 one line, exit 2.  Any other exception is an internal error: one line naming its
 type, exit 1; the global ``--debug`` flag shows the traceback instead.  A closed
 pipe on stdout (``kincal ... | head``) ends the command quietly.
+
+Messages: the library logs through :mod:`logging` (``kincal.*`` loggers) and installs
+no handler; :func:`main` installs one on stderr for the run, showing INFO and above,
+``-v/--verbose`` adds DEBUG, ``-q/--quiet`` keeps only warnings and errors and turns
+the progress bars off (as the subcommands' own ``-q`` does).  Progress bars are also
+off when stderr is not a terminal.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import os
 import signal
 import sys
@@ -59,10 +66,66 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"kincal {__version__}")
     parser.add_argument("--debug", action="store_true",
                         help="show the full traceback of an internal error (exit 1)")
+    # dest differs from the subcommands' own -q (whose default would overwrite this one)
+    parser.add_argument("-q", "--quiet", dest="global_quiet", action="store_true",
+                        help="only warnings and errors on stderr, no progress bars")
+    parser.add_argument("-v", "--verbose", action="count", default=0,
+                        help="also debug messages on stderr")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"kincal.cli.{name}").add_parser(subparsers)
     return parser
+
+
+class _CommandFormatter(logging.Formatter):
+    """``kincal CMD: message``, with ``warning:``/``error:`` before the message when it is one."""
+
+    def __init__(self, command: str):
+        super().__init__()
+        self.command = command
+
+    def format(self, record: logging.LogRecord) -> str:
+        message = super().format(record)
+        if record.levelno >= logging.WARNING:
+            return f"{self.command}: {record.levelname.lower()}: {message}"
+        return f"{self.command}: {message}"
+
+
+def configure_logging(command: str, *, quiet: bool = False, verbose: int = 0, stream=None) -> logging.Handler:
+    """Show the ``kincal`` loggers' messages on ``stream`` (default stderr); return the handler.
+
+    Parameters
+    ----------
+    command : str
+        Prefix of every line (``"kincal calibrate"``).
+    quiet : bool
+        WARNING and above only.
+    verbose : int
+        1 or more: DEBUG and above (``quiet`` wins).
+    stream : file, optional
+        Default :data:`sys.stderr` at the time of each message (so pytest's capture sees it).
+    """
+    handler = logging.StreamHandler(stream) if stream is not None else _StderrHandler()
+    handler.setFormatter(_CommandFormatter(command))
+    logger = logging.getLogger("kincal")
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
+    return handler
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A stream handler writing to whatever :data:`sys.stderr` is when a message comes."""
+
+    def __init__(self):
+        super().__init__(sys.stderr)
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
 
 
 def _terminate(signum, frame):
@@ -81,6 +144,11 @@ def main(argv=None) -> int:
         parser.print_help()
         return EXIT_USAGE
     command = f"kincal {args.command}"
+    if args.global_quiet:  # kincal -q CMD is kincal CMD -q, for the commands that have one
+        args.quiet = True
+    logger = logging.getLogger("kincal")
+    level = logger.level
+    handler = configure_logging(command, quiet=bool(getattr(args, "quiet", False)), verbose=args.verbose)
     previous = None
     try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
         previous = signal.signal(signal.SIGTERM, _terminate)
@@ -116,6 +184,8 @@ def main(argv=None) -> int:
               "(a bug in kincal; rerun with --debug for the traceback)", file=sys.stderr)
         return EXIT_FAILURE
     finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 

@@ -28,6 +28,7 @@ to the same target once that process is gone.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import signal
@@ -37,6 +38,8 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from kincal.cli import EXIT_USAGE, CommandError
+
+logger = logging.getLogger(__name__)
 
 _PID_FILE = ".kincal-pid"
 
@@ -95,6 +98,7 @@ def remove_stale_partials(out: Path) -> list[Path]:
         if pid != os.getpid() and not _alive(pid):
             shutil.rmtree(candidate, ignore_errors=True)
             removed.append(candidate)
+            logger.info("removed %s, the unfinished output of process %d (no longer running)", candidate, pid)
     return removed
 
 
@@ -115,6 +119,10 @@ def recover_folder(out) -> Path | None:
         if kept.is_dir() and not out.exists():
             _rename(kept, out)
             restored = out
+            logger.warning("restored the previous %s from %s (process %d was killed while replacing it)",
+                           out, old.name, pid)
+        else:
+            logger.debug("removed %s, left by process %d after it replaced %s", old, pid, out)
         shutil.rmtree(old, ignore_errors=True)
     return restored
 

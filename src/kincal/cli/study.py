@@ -65,7 +65,8 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for tables and figures")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
     parser.add_argument("--progress-every", type=int, default=20, metavar="N",
-                        help="a progress line on stderr every N finished trials (default: 20)")
+                        help="a progress line on stderr every N finished trials when stderr is not a "
+                             "terminal (a terminal gets a progress bar; default: 20)")
     parser.set_defaults(func=run)
 
 
@@ -88,7 +89,8 @@ def run(args) -> int:
     check_output_folder(args.out, force=args.force, inputs=[args.cache])
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=args.jobs, base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
-                              progress_every=args.progress_every, seeds=args.seeds)
+                              progress_every=args.progress_every, seeds=args.seeds,
+                              progress_stream=False if getattr(args, "quiet", False) else None)
     with staged_folder(args.out, force=args.force, inputs=[args.cache]) as tmp:
         written = write_outputs(results, tmp)
     timing = results["timing"]

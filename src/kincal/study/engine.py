@@ -34,13 +34,17 @@ Workers.  Locally, trials run in loky worker processes that watch their parent:
 if the study process dies (even SIGKILL) they exit within a second; an
 interrupted or failed study shuts them down before returning.
 
-Progress: one line on stderr every ``progress_every`` finished trials (and at
-the end) with counts, elapsed time and a naive remaining-time estimate.
+Progress: a tqdm bar of finished trials on stderr when it is a terminal, and
+log lines (INFO, :mod:`logging`) at the start, every ``progress_every`` finished
+trials while no bar is shown, and at the end, with counts, elapsed time and a
+naive remaining-time estimate.  The library installs no log handler: the
+``kincal study`` command shows the lines, a bare library call does not.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import sys
@@ -52,6 +56,8 @@ from typing import Callable, Iterable
 from kincal.errors import InputError
 from kincal.study.spec import SCHEMA, TrialSpec
 from kincal.study.trial import run_trial
+
+logger = logging.getLogger(__name__)
 
 
 class StudyCacheError(InputError):
@@ -228,32 +234,54 @@ def _local_parallel(function, specs, n_jobs: int):
                 threading.excepthook = previous_hook
 
 
-class Progress:
-    """Progress lines on a stream: every ``every`` trials and at the end."""
+class _StudyProgress:
+    """A tqdm bar of finished trials plus log lines (INFO) at the start, every ``every`` trials and at the end.
+
+    The bar goes to ``stream``: stderr by default, only when it is a terminal;
+    an explicit stream always gets it; ``False``: no bar.  The periodic log
+    lines are written only while no bar is shown (a log file or CI gets lines,
+    a terminal the bar); the first and last always.
+    """
 
     def __init__(self, total: int, cached: int, *, every: int = 10, stream=None, label: str = "study"):
+        from tqdm import tqdm
+
         self.total, self.cached, self.every = int(total), int(cached), max(1, int(every))
-        self.stream = sys.stderr if stream is None else stream
         self.label = label
         self.done = 0
         self.failed = 0
         self.start = time.perf_counter()
-        todo = self.total - self.cached
-        self._line(f"{self.total} trials, {self.cached} from the cache, {todo} to run")
+        logger.info("%s: %d trials, %d from the cache, %d to run", label, self.total, self.cached, self.todo)
+        if stream is False:
+            file, disable = sys.stderr, True
+        elif stream is None:
+            file, disable = sys.stderr, None  # tqdm: off when the stream is not a terminal
+        else:
+            file, disable = stream, False
+        self.bar = tqdm(total=self.total, initial=self.cached, desc=label, unit="trial", file=file,
+                        disable=disable, dynamic_ncols=True)
 
-    def _line(self, text: str) -> None:
-        if self.stream is not False:
-            print(f"{self.label}: {text}", file=self.stream, flush=True)
+    @property
+    def todo(self) -> int:
+        return self.total - self.cached
 
     def update(self, record: dict) -> None:
         self.done += 1
         self.failed += record.get("status") != "ok"
-        todo = self.total - self.cached
-        if self.done % self.every == 0 or self.done == todo:
+        self.bar.update(1)
+        if self.failed:
+            self.bar.set_postfix(failed=self.failed, refresh=False)
+        last = self.done == self.todo
+        if last:
+            self.bar.close()
+        if last or (self.bar.disable and self.done % self.every == 0):
             elapsed = time.perf_counter() - self.start
-            left = elapsed / self.done * (todo - self.done)
-            self._line(f"{self.cached + self.done}/{self.total} done ({self.failed} failed), "
-                       f"{elapsed:.0f} s elapsed, ~{left:.0f} s left")
+            left = elapsed / self.done * (self.todo - self.done)
+            logger.info("%s: %d/%d done (%d failed), %.0f s elapsed, ~%.0f s left", self.label,
+                        self.cached + self.done, self.total, self.failed, elapsed, left)
+
+    def close(self) -> None:
+        self.bar.close()
 
 
 def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, progress_every: int = 10,
@@ -271,14 +299,16 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         joblib workers (``-1``: all cores; with the Dask backend active, the
         cluster's workers are used whatever this is, unless 1).
     progress_every : int
-        A progress line every this many finished trials.
+        A progress log line (INFO, logger ``kincal.study.engine``) every this
+        many finished trials, when no progress bar is shown.
     progress_stream : file, optional
-        Where progress goes (default stderr; ``False`` for none).
+        Where the tqdm progress bar goes: default stderr when it is a
+        terminal (else none); a given file always; ``False`` for none.
     trial_function : callable
         ``spec -> record``; :func:`~kincal.study.trial.run_trial` (tests count
         executions through it).
     label : str
-        Prefix of the progress lines.
+        Prefix of the progress bar and lines.
 
     Returns
     -------
@@ -298,7 +328,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             todo.append(spec)
         else:
             records[spec.key()] = record
-    progress = Progress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
+    progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
     if todo:
         codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
         if n_jobs == 1:
@@ -315,9 +345,11 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
                 records[record["key"]] = record
                 progress.update(record)
         finally:
+            progress.close()
             close = getattr(results, "close", None)
             if close is not None:
                 close()  # stops the workers if we leave early
+    progress.close()
     return records_to_frame([records[spec.key()] for spec in unique])
 
 

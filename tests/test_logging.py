@@ -1,0 +1,95 @@
+"""Library messages go through :mod:`logging`: silent by default, shown by the ``kincal`` command."""
+
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+
+import pytest
+
+from kincal.cli import main
+from kincal.cli._output import recover_folder
+
+SIMULATE = ["simulate", "rs10n", "--n-identification", "6", "--n-validation", "3", "--seed", "1"]
+
+
+def _dead_pid() -> int:
+    proc = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True,
+                          check=True)
+    return int(proc.stdout)
+
+
+def _left_by_a_killed_replacement(out):
+    """The state a SIGKILL between the two renames of a replacement leaves: the previous result in .OUT.old.*."""
+    old = out.parent / f".{out.name}.old.x"
+    (old / out.name).mkdir(parents=True)
+    (old / out.name / "result.txt").write_text("old")
+    (old / ".kincal-pid").write_text(f"{_dead_pid()}\n")
+    return old
+
+
+def _left_by_a_killed_run(out):
+    partial = out.parent / f".{out.name}.partial.x"
+    partial.mkdir()
+    (partial / ".kincal-pid").write_text(f"{_dead_pid()}\n")
+    return partial
+
+
+def test_the_library_installs_no_handler_but_a_null_one():
+    handlers = logging.getLogger("kincal").handlers
+    assert handlers and all(isinstance(h, logging.NullHandler) for h in handlers)
+
+
+def test_the_library_is_silent_by_default(tmp_path, capfd):
+    out = tmp_path / "out"
+    _left_by_a_killed_replacement(out)
+    assert recover_folder(out) == out
+    captured = capfd.readouterr()
+    assert captured.out == "" and captured.err == ""
+
+
+def test_the_library_logs_the_recovery(tmp_path, caplog):
+    out = tmp_path / "out"
+    _left_by_a_killed_replacement(out)
+    with caplog.at_level(logging.WARNING, logger="kincal"):
+        recover_folder(out)
+    assert [r.levelname for r in caplog.records] == ["WARNING"]
+    assert "restored the previous" in caplog.records[0].getMessage()
+
+
+@pytest.mark.parametrize("quiet", [[], ["-q"]])
+def test_the_command_shows_warnings_even_when_quiet(tmp_path, capsys, quiet):
+    out = tmp_path / "camp"
+    _left_by_a_killed_replacement(out)
+    assert main(quiet + SIMULATE + ["--out", str(out), "--force"]) == 0
+    err = capsys.readouterr().err
+    assert f"kincal simulate: warning: restored the previous {out}" in err
+    assert logging.getLogger("kincal").handlers == [h for h in logging.getLogger("kincal").handlers
+                                                    if isinstance(h, logging.NullHandler)]  # removed after the run
+
+
+def test_the_command_shows_info_unless_quiet_and_debug_with_verbose(tmp_path, capsys):
+    out = tmp_path / "camp"
+    partial = _left_by_a_killed_run(out)
+    assert main(SIMULATE + ["--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert f"kincal simulate: removed {partial}, the unfinished output of process" in err
+    assert "debug" not in err.lower()
+
+    _left_by_a_killed_run(out)
+    assert main(["-q"] + SIMULATE + ["--out", str(out), "--force"]) == 0
+    assert "removed" not in capsys.readouterr().err
+
+    _left_by_a_killed_replacement(out)  # out exists: the stale copy is only deleted (a debug line)
+    assert main(["-v"] + SIMULATE + ["--out", str(out), "--force"]) == 0
+    assert f"kincal simulate: removed {out.parent / '.camp.old.x'}, left by process" in capsys.readouterr().err
+
+
+def test_global_quiet_reaches_a_command_of_its_own_quiet_flag():
+    from kincal.cli import build_parser
+
+    args = build_parser().parse_args(["-q", "reproduce"])
+    assert args.global_quiet and not args.quiet  # main() sets args.quiet from it
+    args = build_parser().parse_args(["reproduce", "-q"])
+    assert args.quiet and not args.global_quiet
