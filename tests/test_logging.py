@@ -93,3 +93,33 @@ def test_global_quiet_reaches_a_command_of_its_own_quiet_flag():
     assert args.global_quiet and not args.quiet  # main() sets args.quiet from it
     args = build_parser().parse_args(["reproduce", "-q"])
     assert args.quiet and not args.global_quiet
+
+
+def test_smc_progress_is_silent_by_default_and_reported_inside_report_progress(capfd):
+    import io
+
+    import numpy as np
+
+    from kincal.particles.cloud import Gaussian
+    from kincal.particles.smc import smc_sampler
+    from kincal.progress import report_progress, tqdm_progress
+
+    def log_likelihood(x):
+        return -0.5 * np.sum((x - 1.0) ** 2, axis=1) / 0.1**2
+
+    reference = Gaussian(np.zeros(2), np.eye(2))
+    quiet = smc_sampler(log_likelihood, reference, np.random.default_rng(3), n_particles=200)
+    assert capfd.readouterr().err == ""
+    steps = []
+    with report_progress(lambda task: (lambda step, lam: steps.append((task, step, lam)))):
+        seen = smc_sampler(log_likelihood, reference, np.random.default_rng(3), n_particles=200)
+    np.testing.assert_array_equal(seen.particles, quiet.particles)  # reporting changes nothing
+    assert [s[1] for s in steps] == list(range(1, len(seen.temperatures)))
+    assert steps[-1][0] == "smc" and steps[-1][2] == 1.0
+    stream = io.StringIO()
+    with report_progress(tqdm_progress(file=stream, disable=False)):
+        smc_sampler(log_likelihood, reference, np.random.default_rng(3), n_particles=200)
+    assert "smc tempering" in stream.getvalue() and "100%" in stream.getvalue()
+    with report_progress(tqdm_progress()):  # pytest's stderr is not a terminal: no bar
+        smc_sampler(log_likelihood, reference, np.random.default_rng(3), n_particles=200)
+    assert capfd.readouterr().err == ""

@@ -137,6 +137,7 @@ def _terminate(signum, frame):
 def main(argv=None) -> int:
     """Entry point of the ``kincal`` script; returns the exit code."""
     from kincal.errors import Terminated, input_error_types
+    from kincal.progress import report_progress, tqdm_progress
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -146,16 +147,18 @@ def main(argv=None) -> int:
     command = f"kincal {args.command}"
     if args.global_quiet:  # kincal -q CMD is kincal CMD -q, for the commands that have one
         args.quiet = True
+    quiet = bool(getattr(args, "quiet", False))
     logger = logging.getLogger("kincal")
     level = logger.level
-    handler = configure_logging(command, quiet=bool(getattr(args, "quiet", False)), verbose=args.verbose)
+    handler = configure_logging(command, quiet=quiet, verbose=args.verbose)
     previous = None
     try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread (tests): leave SIGTERM alone
         previous = None
     try:
-        return int(args.func(args) or EXIT_OK)
+        with report_progress(None if quiet else tqdm_progress()):  # bars only on a terminal
+            return int(args.func(args) or EXIT_OK)
     except CommandError as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return exc.exit_code

@@ -56,6 +56,7 @@ import numpy as np
 
 from kincal.particles.cloud import Gaussian, weighted_mean_cov
 from kincal.particles.resampling import effective_sample_size, get_resampler, normalize_log_weights
+from kincal.progress import current_progress
 
 __all__ = ["SMCRun", "TemperingWarning", "next_temperature", "smc_sampler"]
 
@@ -217,6 +218,7 @@ def smc_sampler(
     final_move: bool = True,
     initial_scale: float | None = None,
     proposal: Gaussian | None = None,
+    progress: Callable[[int, float], None] | None = None,
 ) -> SMCRun:
     """Sample ``p(x) L(x)`` by tempered SMC from the Gaussian ``reference`` q0.
 
@@ -263,6 +265,11 @@ def smc_sampler(
         default: the Gaussian fitted to the weighted cloud at each step.  Any
         Gaussian keeps the moves π_λ-invariant; one close to π_λ makes them
         accept often.
+    progress : callable ``(step, temperature) -> None``, optional
+        Called after each tempering step with the step number and λ.  Default:
+        :func:`kincal.progress.current_progress` (nothing, unless the caller
+        runs inside :func:`kincal.progress.report_progress`, as the ``kincal``
+        command does).
 
     Returns
     -------
@@ -305,6 +312,7 @@ def smc_sampler(
     ess_hist, acc_hist, acc_ind_hist, scale_hist, sweeps_hist, means, variances = [], [], [], [], [], [], []
     log_evidence = 0.0
     w = np.full(n, 1.0 / n)
+    progress = current_progress("smc") if progress is None else progress
     for _step in range(int(max_steps)):
         new_lam, _ = next_temperature(ell, lam, target_ess)
         delta = new_lam - lam
@@ -314,6 +322,8 @@ def smc_sampler(
         log_evidence += log_incr
         lam = new_lam
         temperatures.append(lam)
+        if progress is not None:
+            progress(len(temperatures) - 1, lam)
         ess_hist.append(effective_sample_size(w))
         mean, cov = weighted_mean_cov(x, w)
         means.append(mean)

@@ -54,6 +54,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from kincal.errors import InputError
+from kincal.progress import report_progress
 from kincal.study.spec import SCHEMA, TrialSpec
 from kincal.study.trial import run_trial
 
@@ -339,11 +340,12 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         else:
             results = _local_parallel(trial_function, todo, n_jobs)
         try:
-            for record in results:
-                if cache is not None:
-                    cache.store(record, codes.get(record["key"]))
-                records[record["key"]] = record
-                progress.update(record)
+            with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
+                for record in results:
+                    if cache is not None:
+                        cache.store(record, codes.get(record["key"]))
+                    records[record["key"]] = record
+                    progress.update(record)
         finally:
             progress.close()
             close = getattr(results, "close", None)
