@@ -101,7 +101,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
+from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
 SCHEMA = "kincal-dataset/1"
 
@@ -299,9 +299,8 @@ def format_csv(dataset: Dataset, *, angle_unit: str = "deg", length_unit: str = 
     """The CSV text :func:`write_dataset` writes (header and rows, ``\\n`` line ends)."""
     header = column_names(dataset.joint_types, angle_unit=angle_unit, length_unit=length_unit,
                           true_positions=dataset.true_positions is not None)
-    to_rad = ANGLE_TO_RAD[angle_unit]
     to_mm = LENGTH_TO_MM[length_unit]
-    joint_factor = np.array([to_rad if t == "R" else to_mm for t in dataset.joint_types])
+    joint_factor = joint_factors(dataset.joint_types, angle_unit, length_unit)
     blocks = [dataset.joints, dataset.positions]
     factors = [joint_factor, np.full(3, to_mm)]
     if dataset.true_positions is not None:
@@ -707,7 +706,7 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     n = len(types)
     # Impossible values for the declared unit.
     to_rad, to_mm = ANGLE_TO_RAD[angle_unit], LENGTH_TO_MM[length_unit]
-    factors = np.array([to_rad if t == "R" else to_mm for t in types] + [to_mm] * (values.shape[1] - n))
+    factors = np.concatenate([joint_factors(types, angle_unit, length_unit), np.full(values.shape[1] - n, to_mm)])
     max_angle = np.full(n, MAX_ABS_ANGLE_TURNS * 2 * math.pi)
     max_length = np.full(n, MAX_ABS_LENGTH_MM)
     if robot is not None:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cho_solve, cholesky
+from scipy.linalg import cholesky
 
 __all__ = [
     "Gaussian",
@@ -105,10 +105,6 @@ class Gaussian:
         diff = (x - self.mean).reshape(-1, self.dim)
         z = diff @ self._whitener.T  # (K, d): L⁻¹ (x − mean) for every point
         return (self._log_norm - 0.5 * np.einsum("ki,ki->k", z, z)).reshape(x.shape[:-1])
-
-    def precision_times(self, v) -> np.ndarray:
-        """``cov⁻¹ v`` by Cholesky solve, v (d,) or (d, k)."""
-        return cho_solve((self._chol, True), v)
 
 
 def weighted_mean_cov(particles, weights) -> tuple[np.ndarray, np.ndarray]:

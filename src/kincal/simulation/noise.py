@@ -306,11 +306,6 @@ SPEC_HELP = {
 }
 
 
-def noise_spec_help() -> str:
-    """One line per model, for ``--help``."""
-    return "; ".join(f"{name}:{args} ({text})" for name, (args, text) in SPEC_HELP.items())
-
-
 def _number(text: str, what: str, spec: str) -> float:
     try:
         value = float(text)

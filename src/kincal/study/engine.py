@@ -45,7 +45,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import os
 import sys
 import tempfile
@@ -394,9 +393,3 @@ def without_timings(frame):
 
     return frame.drop(columns=[c for c in TIMING_FIELDS if c in frame.columns])
 
-
-def estimate_duration(frame, n_workers: int = 2) -> dict:
-    """Total trial time [s] of a study frame and its wall time on ``n_workers``."""
-    total = float(frame["trial_time_s"].sum())
-    return {"cpu_s": total, "n_workers": n_workers, "wall_s": total / max(1, n_workers),
-            "trials": int(len(frame)), "per_trial_s": total / max(1, len(frame)) if len(frame) else math.nan}
