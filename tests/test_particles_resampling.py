@@ -10,7 +10,6 @@ from kincal.particles.resampling import (
     RESAMPLERS,
     effective_sample_size,
     get_resampler,
-    log_sum_exp,
     normalize_log_weights,
     residual_resample,
 )
@@ -140,12 +139,6 @@ def test_effective_sample_size_limits():
     assert 1.0 <= effective_sample_size(w) <= 50
 
 
-def test_log_sum_exp_matches_scipy():
-    a = np.random.default_rng(2).normal(scale=300.0, size=(4, 100))
-    np.testing.assert_allclose(log_sum_exp(a, axis=1), logsumexp(a, axis=1), rtol=1e-12)
-    assert log_sum_exp(np.array([-np.inf, -np.inf])) == -np.inf
-
-
 def test_normalize_log_weights_survives_sharp_likelihoods():
     """σ = 1e-6 mm and mm-sized residuals give log-weights of order −1e12: still finite weights."""
     rng = np.random.default_rng(4)
@@ -188,3 +181,11 @@ def test_draw_rounding_up_to_one_stays_in_range(scheme):
         idx = getattr(resampling, scheme)(np.array(weights), _AlmostOneRng())
         assert idx.max() < len(weights)
         assert np.all(np.array(weights)[idx] > 0)
+
+
+def test_normalize_log_weights_total_is_scipy_logsumexp():
+    lw = np.random.default_rng(2).normal(scale=300.0, size=100)
+    lw[3] = -np.inf
+    w, total = normalize_log_weights(lw)
+    assert total == pytest.approx(logsumexp(lw), rel=1e-12)
+    np.testing.assert_allclose(w, np.exp(lw - logsumexp(lw)), rtol=1e-12, atol=1e-300)

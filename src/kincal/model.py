@@ -26,6 +26,7 @@ Units: mm and rad.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kincal.kinematics import (
     _point_in_world,
@@ -46,18 +47,9 @@ BASE_NAMES = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
 
 
 def _rpy_batch(r):
-    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3)."""
-    cr, sr = np.cos(r[..., 0]), np.sin(r[..., 0])
-    cp, sp = np.cos(r[..., 1]), np.sin(r[..., 1])
-    cy, sy = np.cos(r[..., 2]), np.sin(r[..., 2])
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-            np.stack([-sp, cp * sr, cp * cr], -1),
-        ],
-        -2,
-    )
+    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3) (``r`` (..., 3) [rad])."""
+    r = np.asarray(r, dtype=float)
+    return Rotation.from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
 
 
 class CalibrationModel:

@@ -14,6 +14,7 @@ Units: mm.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 
 class RegistrationError(ValueError):
@@ -60,9 +61,8 @@ def register_points(source, target, weights=None) -> np.ndarray:
     spread = np.linalg.svd(da * np.sqrt(w)[:, None], compute_uv=False)
     if spread[1] <= 1e-9 * max(spread[0], 1.0):
         raise RegistrationError("the points are (nearly) collinear: the rotation about their line is undetermined")
-    u, _, vt = np.linalg.svd((da * w[:, None]).T @ db)
-    sign = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    rotation = vt.T @ np.diag([1.0, 1.0, sign]) @ u.T
+    # Kabsch: the SVD of the weighted cross-covariance, det R = +1 (a reflection is never returned)
+    rotation = Rotation.align_vectors(db, da, weights=w)[0].as_matrix()
     transform = np.eye(4)
     transform[:3, :3] = rotation
     transform[:3, 3] = mean_b - rotation @ mean_a

@@ -41,9 +41,11 @@ import math
 import os
 import tempfile
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kincal.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
@@ -57,30 +59,27 @@ _TYPE_ALIASES = {"R": "R", "revolute": "R", "P": "P", "prismatic": "P"}
 
 
 def rpy_to_matrix(rpy) -> np.ndarray:
-    """Rotation matrix ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``(roll, pitch, yaw)`` [rad], shape (3, 3)."""
+    """Rotation matrix ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``(roll, pitch, yaw)`` [rad], shape (3, 3).
+
+    Extrinsic x-y-z Euler angles (:meth:`scipy.spatial.transform.Rotation.from_euler` ``"xyz"``).
+    """
     roll, pitch, yaw = (float(v) for v in rpy)
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+    return Rotation.from_euler("xyz", [roll, pitch, yaw]).as_matrix()
 
 
 def matrix_to_rpy(rotation) -> np.ndarray:
     """``(roll, pitch, yaw)`` [rad] of a rotation ``Rz(yaw) Ry(pitch) Rx(roll)``, shape (3,).
 
-    The inverse of :func:`rpy_to_matrix` for ``|pitch| < pi/2`` (pitch in
-    ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``).
+    The inverse of :func:`rpy_to_matrix` for ‖pitch‖ < π/2 (pitch in
+    ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``); the rotation part of a
+    4×4 transform is accepted.  At ‖pitch‖ = π/2 (gimbal lock) only roll − yaw
+    or roll + yaw is determined: yaw is set to 0 (see
+    :func:`kincal.urdf.matrix_to_rpy_stable` for a round-trip-safe variant).
     """
     r = np.asarray(rotation, dtype=float)[:3, :3]
-    pitch = math.atan2(-r[2, 0], math.hypot(r[0, 0], r[1, 0]))
-    roll = math.atan2(r[2, 1], r[2, 2])
-    yaw = math.atan2(r[1, 0], r[0, 0])
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Gimbal lock detected", UserWarning)
+        roll, pitch, yaw = Rotation.from_matrix(r).as_euler("xyz")
     return np.array([roll, pitch, yaw])
 
 

@@ -20,6 +20,7 @@ textbook unbiased scheme.
 Weights are handled in the log domain: :func:`normalize_log_weights` uses the
 log-sum-exp trick so that likelihoods as sharp as ``sigma = 1e-6 mm`` give
 finite, normalised weights (the best particle then simply takes all the mass).
+A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
 """
 
 from __future__ import annotations
@@ -31,7 +32,6 @@ __all__ = [
     "check_weights",
     "effective_sample_size",
     "get_resampler",
-    "log_sum_exp",
     "multinomial_resample",
     "normalize_log_weights",
     "residual_resample",
@@ -207,19 +207,6 @@ def effective_sample_size(weights) -> float:
     """
     w = np.asarray(weights, dtype=float)
     return float(1.0 / np.dot(w, w))
-
-
-def log_sum_exp(log_values, axis=-1) -> np.ndarray:
-    """``log sum exp(log_values)`` along ``axis``, computed stably (max subtracted first).
-
-    ``-inf`` entries are allowed (zero terms); all ``-inf`` gives ``-inf``.
-    """
-    a = np.asarray(log_values, dtype=float)
-    m = np.max(a, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m
-    return np.squeeze(out, axis=axis)
 
 
 def normalize_log_weights(log_weights) -> tuple[np.ndarray, float]:

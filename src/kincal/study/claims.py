@@ -6,8 +6,8 @@ Paired comparisons.  Two methods of a cell see the same campaign (same data
 seed), so they are compared pair by pair: for pairs ``(a_i, b_i)`` of a
 positive metric (lower is better) :func:`compare` reports the median of
 ``a_i / b_i``, an exact one-sided sign test for "a lower than b" and for "a
-higher than b" (ties dropped), and a seeded bootstrap 95 % interval of the
-median ratio.  Outcome at level ``alpha`` (default 0.05):
+higher than b" (ties dropped), and a seeded percentile bootstrap 95 % interval
+of the median ratio (:func:`scipy.stats.bootstrap`).  Outcome at level ``alpha`` (default 0.05):
 
 - ``"better"``: ``p_lower < alpha`` and median ratio < 1;
 - ``"worse"``: ``p_higher < alpha`` and median ratio > 1;
@@ -47,9 +47,9 @@ def compare(a, b, *, alpha: float = ALPHA, n_boot: int = 2000, seed: int = 0) ->
         Paired values (e.g. validation RMS [mm] of two methods on the same campaigns).
     alpha : float
     n_boot : int
-        Bootstrap resamples of the median ratio.
+        Bootstrap resamples of the median ratio (percentile method, :func:`scipy.stats.bootstrap`).
     seed : int
-        Seed of the bootstrap generator.
+        Seed of the bootstrap's :func:`numpy.random.default_rng`.
 
     Returns
     -------
@@ -57,7 +57,7 @@ def compare(a, b, *, alpha: float = ALPHA, n_boot: int = 2000, seed: int = 0) ->
         ``n``, ``n_lower`` (pairs with a < b), ``median_ratio``, ``ci`` (2,),
         ``p_lower``, ``p_higher``, ``outcome``.
     """
-    from scipy.stats import binomtest
+    from scipy.stats import binomtest, bootstrap
 
     a, b = np.asarray(a, float), np.asarray(b, float)
     keep = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
@@ -69,9 +69,13 @@ def compare(a, b, *, alpha: float = ALPHA, n_boot: int = 2000, seed: int = 0) ->
         return {**out, "outcome": "too few"}
     log_ratio = np.log(a / b)
     out["median_ratio"] = float(np.exp(np.median(log_ratio)))
-    rng = np.random.default_rng(seed)
-    boot = np.median(log_ratio[rng.integers(0, n, size=(n_boot, n))], axis=1)
-    out["ci"] = tuple(float(v) for v in np.exp(np.quantile(boot, [0.025, 0.975])))
+    if n == 1:  # every resample is the one pair
+        out["ci"] = (out["median_ratio"],) * 2
+    else:
+        interval = bootstrap((log_ratio,), np.median, n_resamples=n_boot, method="percentile",
+                             confidence_level=0.95, vectorized=True, rng=np.random.default_rng(seed))
+        low, high = interval.confidence_interval
+        out["ci"] = (float(np.exp(low)), float(np.exp(high)))
     lower, higher = int(np.sum(a < b)), int(np.sum(a > b))
     decided = lower + higher
     if decided:
