@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from kincal.kinematics import _point_in_world, _propagate, _tool_point, smr_positions
+from kincal.kinematics import point_in_world, propagate_frames, smr_positions, tool_point
 from kincal.robot import rs10n
 
 
@@ -11,9 +11,9 @@ def test_addition_formulas_equal_direct_cosines():
     rng = np.random.default_rng(11)
     q = rng.uniform(-np.pi, np.pi, size=(17, 6))
     devs = rng.normal(scale=0.05, size=(9, 24))
-    point = _tool_point(robot)
-    direct = _point_in_world(_propagate(robot, q, devs, addition=False), point)
-    added = _point_in_world(_propagate(robot, q, devs, addition=True), point)
+    point = tool_point(robot)
+    direct = point_in_world(propagate_frames(robot, q, devs, addition=False), point)
+    added = point_in_world(propagate_frames(robot, q, devs, addition=True), point)
     np.testing.assert_allclose(added, direct, rtol=0, atol=1e-10)  # mm, on ~1000 mm positions
     # The public call (addition path for many sets x many poses) equals one set at a time (direct path).
     batched = smr_positions(robot, q, devs)

@@ -38,12 +38,12 @@ def test_numba_positions_and_jacobian_equal_numpy(robot):
     q = rng.uniform(-2.5, 2.5, size=(31, n))
     devs = rng.normal(scale=0.02, size=(2, 5, 4 * n))
     reference = K.smr_positions(robot, q, devs)
-    p_ref, j_ref = K._positions_and_jacobian(robot, q, devs[0, 0])
+    p_ref, j_ref = K.positions_and_jacobian(robot, q, devs[0, 0])
     with K.use_kernel("numba"):
         assert K.active_kernel() == "numba"
         assert K._compiled(robot) is not None
         positions = K.smr_positions(robot, q, devs)
-        p, j = K._positions_and_jacobian(robot, q, devs[0, 0])
+        p, j = K.positions_and_jacobian(robot, q, devs[0, 0])
         nominal = K.smr_positions(robot, q[:2])
     assert K.active_kernel() == "numpy"
     np.testing.assert_allclose(positions, reference, rtol=0, atol=1e-9)  # mm

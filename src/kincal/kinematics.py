@@ -14,7 +14,7 @@ origin, and each link right-multiplies it by elementary rotations and
 translations, written out element-wise so that numpy evaluates all poses and
 all parameter sets at once with no 4x4 matrix products and no Python loop over
 poses (the only loop is over the n links).  Positions, frames and the Jacobian
-all come from :func:`_propagate`.
+all come from :func:`propagate_frames`.
 
 Units: millimetres and radians.
 
@@ -206,7 +206,7 @@ def _last(v):
     return np.ascontiguousarray(np.moveaxis(v, 0, -1))
 
 
-def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False, addition=None):
+def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False, addition=None):
     """Carry the base frame through the chain, link by link.
 
     Vectors are stored components first, ``(3, ..., M)``, so that every
@@ -316,7 +316,7 @@ def _to_matrix(x, y, z, t) -> np.ndarray:
     return out
 
 
-def _tool_point(robot: Robot) -> np.ndarray:
+def tool_point(robot: Robot) -> np.ndarray:
     """SMR position in the last DH frame, shape (3,) [mm] (cached on the robot)."""
     return robot.tool_point
 
@@ -328,7 +328,7 @@ def _cross_into(out, u, v) -> None:
     out[2] = u[0] * v[1] - u[1] * v[0]
 
 
-def _point_in_world(frame, point) -> np.ndarray:
+def point_in_world(frame, point) -> np.ndarray:
     """World position (..., M, 3) of a point given in the last DH frame.
 
     ``point`` is (3,) or components-first (3, ..., 1) for a per-batch point.
@@ -492,7 +492,7 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     return _positions_and_jacobian(robot, q, x_dev)[1]
 
 
-def _positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
+def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
     """SMR positions (..., M, 3) and identification Jacobian (..., M, 3, 4 n) in one pass.
 
     ``q`` and ``x_dev`` must already be checked; see :func:`identification_jacobian`.
@@ -538,3 +538,10 @@ def position_errors(robot, q, deviations) -> np.ndarray:
     """
     robot = load_robot(robot)
     return smr_positions(robot, q, deviations) - smr_positions(robot, q)
+
+
+# The former private names, which this module's function bodies still call.
+_propagate = propagate_frames
+_positions_and_jacobian = positions_and_jacobian
+_point_in_world = point_in_world
+_tool_point = tool_point

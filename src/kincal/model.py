@@ -29,14 +29,14 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kincal.kinematics import (
-    _point_in_world,
-    _positions_and_jacobian,
-    _propagate,
-    _tool_point,
     check_deviations,
     check_joints,
     identification_jacobian,
+    point_in_world,
+    positions_and_jacobian,
+    propagate_frames,
     smr_positions,
+    tool_point,
 )
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
@@ -151,10 +151,10 @@ class CalibrationModel:
         if smr is None:
             p = smr_positions(self.robot, self.joints, dh)
         else:
-            frame = _propagate(self.robot, self.joints, check_deviations(self.robot, dh))
+            frame = propagate_frames(self.robot, self.joints, check_deviations(self.robot, dh))
             flange_r = self.robot.flange[:3, :3]
-            point = _tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
-            p = _point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
+            point = tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
+            p = point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
         if base is not None:
             rot = _rpy_batch(base[..., 3:])  # (..., 3, 3)
             p = np.einsum("...ij,...mj->...mi", rot, p) + base[..., None, :3]
@@ -185,7 +185,7 @@ class CalibrationModel:
         if "dh" in self.groups:
             blocks.append(jac_dh)
         if "smr" in self.groups:
-            frame = _propagate(robot, self.joints, check_deviations(robot, dh))
+            frame = propagate_frames(robot, self.joints, check_deviations(robot, dh))
             rot_n = np.stack([np.moveaxis(v, 0, -1) for v in frame[:3]], axis=-1)  # (M, 3, 3) columns
             blocks.append(rot_n @ robot.flange[:3, :3])
         if base is None:
@@ -231,7 +231,7 @@ class CalibrationModel:
         if x.ndim != 1:
             raise ValueError("linearise takes one parameter vector of shape (p,)")
         if self.groups == ("dh",):
-            return _positions_and_jacobian(self.robot, self.joints, x)
+            return positions_and_jacobian(self.robot, self.joints, x)
         return self.positions(x), self.jacobian(x)
 
     # --------------------------------------------------------------- robots

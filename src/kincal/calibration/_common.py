@@ -13,7 +13,10 @@ from kincal import identifiability
 from kincal.calibration.alarms import result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
+from kincal.kinematics import point_in_world as _point_in_world
+from kincal.kinematics import positions_and_jacobian as _positions_and_jacobian
+from kincal.kinematics import propagate_frames as _propagate
+from kincal.kinematics import tool_point as _tool_point
 
 #: Default prior standard deviations of the per-parameter scaled filters:
 #: generous against manufacturing tolerances (~0.1–1 mm, ~1 mrad) so the data

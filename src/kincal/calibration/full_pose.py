@@ -39,7 +39,8 @@ import numpy as np
 import scipy.optimize
 
 from kincal import identifiability
-from kincal.kinematics import _propagate, check_deviations
+from kincal.kinematics import check_deviations
+from kincal.kinematics import propagate_frames as _propagate
 from kincal.model import CalibrationModel
 from kincal.orientation import (
     angle_between,

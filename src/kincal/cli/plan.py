@@ -146,7 +146,7 @@ def report_text(plan, inputs: dict) -> str:
 def run(args) -> int:
     from kincal.calibration.workflow import parse_groups
     from kincal.cli._output import check_output_folder, staged_folder
-    from kincal.cli.simulate import _parse_tracker
+    from kincal.cli.simulate import parse_tracker
     from kincal.planning import PlanError, plan_campaign, read_workcell
     from kincal.robot import RobotError, load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
@@ -177,7 +177,7 @@ def run(args) -> int:
             raise CommandError(str(exc)) from None
     else:
         workcell = default_workcell(robot)
-    tracker = _parse_tracker(args.tracker)
+    tracker = parse_tracker(args.tracker)
     if tracker is not None:
         if not all(math.isfinite(v) for v in tracker):
             raise CommandError(f"--tracker must be finite numbers, got {args.tracker!r}")

@@ -85,7 +85,8 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def _parse_tracker(text):
+def parse_tracker(text):
+    """``--tracker X,Y,Z`` [mm] as a list of three floats (None stays None); a :class:`CommandError` otherwise."""
     if text is None:
         return None
     parts = [p.strip() for p in text.split(",")]
@@ -151,7 +152,7 @@ def run(args) -> int:
         raise CommandError(f"--n-identification + --n-validation = {args.n_identification + args.n_validation:,} "
                            f"configurations is above the limit of {MAX_CONFIGURATIONS:,}; simulate several "
                            "campaigns with different --seed instead")
-    tracker = _parse_tracker(args.tracker)
+    tracker = parse_tracker(args.tracker)
     try:
         identification, validation = simulate_campaign(
             robot, truth=args.truth, n_identification=args.n_identification, n_validation=args.n_validation,
