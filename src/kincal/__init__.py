@@ -12,6 +12,9 @@ command shows INFO and above on stderr).
 
 import logging as _logging
 
+# Before the submodules, so that any of them can import it at module level.
+__version__ = "0.1.0"
+
 from kincal.kinematics import (
     forward_kinematics,
     identification_jacobian,
@@ -21,8 +24,6 @@ from kincal.kinematics import (
 )
 from kincal.robot import Robot, RobotError, builtin_robot_names, load_robot, rs10n
 from kincal.robot_file import read_robot_file, write_robot_file
-
-__version__ = "0.1.0"
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 

@@ -101,6 +101,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
 SCHEMA = "kincal-dataset/1"
@@ -666,8 +667,6 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
         whose values are all within ±2π, a sidecar that does not match the
         CSV.
     """
-    from kincal.robot import load_robot
-
     path = Path(path)
     where = str(path)
     robot = load_robot(robot) if robot is not None else None

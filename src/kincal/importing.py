@@ -65,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, Dataset, DatasetError
+from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 __all__ = ["ImportFileError", "ImportMapping", "import_measurements", "read_mapping", "euler_to_rpy"]
@@ -337,8 +338,6 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
         declared unit, a joint count that does not match the robot.
     FileNotFoundError
     """
-    from kincal.robot import load_robot
-
     path = Path(path)
     where = str(path)
     if not path.exists():

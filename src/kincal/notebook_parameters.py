@@ -11,6 +11,10 @@ defined and the maximum in :data:`LIMITS`; real numbers are finite and in range;
 the accepted values; noise specs are parsed.  Validators of notebooks 02, 04 (experiments) and 06
 apply these bounds and the notebook's own checks (:mod:`kincal.calibration.compare`,
 :mod:`kincal.experiments`, :mod:`kincal.study.report`).
+
+The validators import the chapter modules they need when they are called: the pipeline
+imports this module to check every notebook, and checking one notebook should not load
+what every other chapter needs (calibration methods, the experiments, the study).
 """
 
 from __future__ import annotations

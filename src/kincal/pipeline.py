@@ -67,6 +67,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kincal import __version__
+from kincal.cli import CommandError
+from kincal.cli._output import check_output_folder, staged_folder
 from kincal.errors import InputError
 
 logger = logging.getLogger(__name__)
@@ -605,10 +608,6 @@ def reproduce(
     PipelineError
         A notebook or the book build failed (the partial run is kept as ``RUN.failed``).
     """
-    from kincal import __version__
-    from kincal.cli import CommandError
-    from kincal.cli._output import check_output_folder, staged_folder
-
     log = log or logger.info
     out = Path(out).absolute() if out else default_run_dir()
     notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks").absolute()

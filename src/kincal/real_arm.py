@@ -28,8 +28,12 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal.calibration.full_pose import deflected_joints
 from kincal.calibration.workflow import calibrate_arm
 from kincal.dataset import Dataset, read_dataset
+from kincal.kinematics import smr_positions
+from kincal.metrics import delta_e, error_statistics
+from kincal.pipeline import REPO_ROOT
 
 __all__ = [
     "SERIES_FILES",
@@ -73,7 +77,6 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
     out = {"seed": integer("seed", seed, 0)}
     out["n_identification"] = integer("n_identification", n_identification, 20, 2000)
     # Relative to where the notebook runs (notebooks/) or to the current folder.
-    from kincal.pipeline import REPO_ROOT
 
     folders = [] if not isinstance(data_dir, str) else [Path(data_dir), REPO_ROOT / "notebooks" / data_dir]
     if not any(all((folder / f).exists() for f in SERIES_FILES.values()) for folder in folders):
@@ -197,9 +200,6 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
     # A and D are said to share a tracker placement: try the calibrated arm as it is.
     for source, target in (("A", "D"), ("D", "A")):
         robot = own[source].calibrated
-        from kincal.kinematics import smr_positions
-        from kincal.metrics import delta_e, error_statistics
-
         stats = error_statistics(delta_e(smr_positions(robot, series[target].joints), series[target].positions))
         gap = np.linalg.inv(own[source].calibrated.base) @ own[target].calibrated.base
         rows.append({"calibrated on": f"{source} ({n_identification} poses)", "evaluated on": f"{target} (all poses)",
@@ -249,9 +249,6 @@ def residual_structure(arm, valid: Dataset, *, neighbours: int = 10, window: int
         sines and cosines of the joint angles, itself excluded); ``lag1_autocorrelation``
         of the residual in measurement order; ``temperature_range_degC``.
     """
-    from kincal.calibration.full_pose import deflected_joints
-    from kincal.kinematics import smr_positions
-
     joints = deflected_joints(arm.full_pose, arm.start_robot, valid.joints)
     residual = valid.positions - smr_positions(arm.calibrated, joints)  # (M, 3) [mm]
     m = residual.shape[0]

@@ -331,7 +331,7 @@ def load_robot(robot) -> Robot:
     """
     if isinstance(robot, Robot):
         return robot
-    from kincal.robot_file import read_robot_file
+    from kincal.robot_file import read_robot_file  # here: robot_file imports Robot from this module
 
     text = str(robot)
     path = Path(text)
@@ -339,7 +339,7 @@ def load_robot(robot) -> Robot:
         if not path.exists():
             raise RobotError(f"robot file {text!r} does not exist")
         if path.suffix.lower() == ".urdf":
-            from kincal.urdf import read_urdf
+            from kincal.urdf import read_urdf  # here: urdf imports Robot from this module
 
             return read_urdf(path)
         return read_robot_file(path)

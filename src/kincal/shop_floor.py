@@ -16,9 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.dataset import write_dataset
+from kincal.cli import main
+from kincal.compensation import solve_ik
+from kincal.dataset import Dataset, write_dataset
+from kincal.kinematics import smr_positions
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
+from kincal.simulation.configurations import random_configurations
+from kincal.simulation.noise import parse_noise
+from kincal.simulation.truth import true_deviations
 
 #: Defaults of the notebook's parameters cell.
 DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
@@ -33,8 +39,6 @@ def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEF
     ValueError
         Naming the parameter at fault.
     """
-    from kincal.simulation.noise import parse_noise
-
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     try:
@@ -60,8 +64,6 @@ def run_command(command: str) -> str:
     RuntimeError
         If the command exits with a non-zero code (its error message included).
     """
-    from kincal.cli import main
-
     words = shlex.split(command)
     if not words or words[0] != "kincal":
         raise ValueError(f"not a kincal command: {command!r}")
@@ -76,8 +78,6 @@ def run_command(command: str) -> str:
 def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
     """The arm as built, for the chapter: realistic DH deviations, an SMR nest 1 mm off,
     seen from a tracker 3 m away and turned 25° (base frame = tracker_T_base)."""
-    from kincal.simulation.truth import true_deviations
-
     robot = load_robot(robot)
     base = np.eye(4)
     base[:3, :3] = rpy_to_matrix([0.01, -0.02, math.radians(25.0)])
@@ -109,10 +109,6 @@ def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, 
     dict
         Paths of ``identification.csv`` and ``validation.csv``.
     """
-    from kincal.dataset import Dataset
-    from kincal.kinematics import smr_positions
-    from kincal.simulation.noise import parse_noise
-
     noise_model = parse_noise(noise)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -133,9 +129,6 @@ def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator
 
     The program's own joints (``q1_deg…``) are included, as a robot program stores them.
     """
-    from kincal.kinematics import smr_positions
-    from kincal.simulation.configurations import random_configurations
-
     nominal = load_robot(nominal)
     calibrated = load_robot(calibrated)
     q = random_configurations(nominal, n, rng)
@@ -164,9 +157,6 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
     import csv
 
     from scipy.spatial.transform import Rotation
-
-    from kincal.compensation import solve_ik
-    from kincal.kinematics import smr_positions
 
     nominal = load_robot(nominal)
     with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:

@@ -54,6 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal.kinematics import smr_positions
 from kincal.robot import Robot, RobotError, load_robot
 from kincal.robot_file import rpy_to_matrix
 from kincal.units import LENGTH_TO_MM
@@ -547,8 +548,6 @@ def _orthonormalise(transform):
 
 
 def _check_against_chain(robot: Robot, chain: URDFChain, where: str, seed: int) -> None:
-    from kincal.kinematics import smr_positions
-
     rng = np.random.default_rng(seed)
     q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(200, robot.n_joints))
     expected = urdf_forward(chain, q)[:, :3, 3]

@@ -44,7 +44,8 @@ def register_method(name: str):
 
 def available_methods() -> list[str]:
     """Names accepted by :func:`calibrate` and ``kincal calibrate --method``."""
-    import kincal.calibration  # noqa: F401  (registers the built-in methods)
+    # The built-in methods are registered: kincal.calibration (whose __init__ imports them) is
+    # always initialised before this submodule can be used.
 
     return sorted(_METHODS)
 

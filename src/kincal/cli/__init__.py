@@ -12,6 +12,10 @@ one line, exit 2.  Any other exception is an internal error: one line naming its
 type, exit 1; the global ``--debug`` flag shows the traceback instead.  A closed
 pipe on stdout (``kincal ... | head``) ends the command quietly.
 
+Subcommand modules import the library inside their ``run`` functions, not at module
+level: :func:`build_parser` imports every one of them, and ``kincal --help`` or a usage
+error should not wait for scipy, pandas, matplotlib and the calibration methods to load.
+
 Messages: the library logs through :mod:`logging` (``kincal.*`` loggers) and installs
 no handler; :func:`main` installs one on stderr for the run, showing INFO and above,
 ``-v/--verbose`` adds DEBUG, ``-q/--quiet`` keeps only warnings and errors and turns

@@ -196,6 +196,7 @@ class _Worker:
     """One checking process (forked by the fork server) and its event stream."""
 
     def __init__(self, request: dict):
+        # here: sandbox imports this module, and loads numpy and scipy for the fork server
         from kincal.exercises import sandbox
 
         context = _context()

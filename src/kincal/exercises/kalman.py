@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions
+from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 from kincal.kinematics import identification_jacobian

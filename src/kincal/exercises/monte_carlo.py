@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from kincal.exercises import solutions
+from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions
+from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
 from kincal.exercises.registry import exercise
 from kincal.identifiability import format_combination

@@ -42,6 +42,7 @@ import scipy.linalg  # noqa: F401
 
 from kincal.exercises import EXERCISES
 from kincal.exercises.checking import CheckResult
+from kincal.exercises.grading import format_bytes
 from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
 
 __all__ = ["child_main", "serve"]
@@ -61,8 +62,6 @@ class _Channel:
 
 
 def _format_bytes(n: int) -> str:
-    from kincal.exercises.grading import format_bytes
-
     return format_bytes(n)
 
 

@@ -9,6 +9,9 @@ independent implementations from the package where one exists
 :mod:`kincal.particles`); otherwise with these solutions, which the tests
 cross-check against filterpy and the package.
 
+A solution that needs another kincal module imports it inside the function: each is
+shown, and run, alone.
+
 Units: mm and rad.
 """
 

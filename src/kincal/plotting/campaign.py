@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from kincal.robot import load_robot
+from kincal.simulation.configurations import link_segments
 
 
 def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_000, span: float = 0.06, ax=None):
@@ -51,8 +52,6 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
 
 
 def _arm_polyline(robot, q):
-    from kincal.simulation.configurations import link_segments
-
     starts, ends, _ = link_segments(robot, np.atleast_2d(q))
     return np.vstack([starts[0], ends[0, -1:]]), starts[0], ends[0]
 

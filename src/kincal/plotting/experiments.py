@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
+
 #: Panels of Figure 23: DH letter, title, unit.
 PANELS = (("alpha", "Δα", "rad"), ("a", "Δa", "mm"), ("d", "Δd", "mm"), ("theta", "Δθ", "rad"))
 
@@ -115,8 +117,6 @@ def plot_position_errors(errors: dict, *, floor: dict | None = None, fig=None):
 
 def figure23(result, *, fig=None):
     """Figure 23 of an :class:`~kincal.experiments.ExperimentResult`: EKF then EKF+PF histories."""
-    from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
-
     ekf = result.results[MEMOIR_EKF].history["estimate"]
     pf = result.results[MEMOIR_EKF_PF].history["estimate"]
     axis = "measurements again" if result.config["particle_method"] == "pf-memoir" else "tempering steps"
@@ -135,8 +135,6 @@ def figure24(result, *, labels=None, reference: str = "measured", fig=None):
     reference : {"measured", "truth"}
         Δe against the measured (default, what a tracker shows) or noise-free positions.
     """
-    from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
-
     if labels is None:
         labels = [MEMOIR_EKF, MEMOIR_EKF_PF]
         best = result.best_method()

@@ -54,8 +54,9 @@ from typing import Callable, Iterable
 
 from kincal.errors import InputError
 from kincal.progress import report_progress
+from kincal.study.fingerprint import code_fingerprint
 from kincal.study.spec import SCHEMA, TrialSpec
-from kincal.study.trial import run_trial
+from kincal.study.trial import RECORD_FIELDS, TIMING_FIELDS, run_trial
 
 logger = logging.getLogger(__name__)
 
@@ -74,8 +75,6 @@ def record_digest(record: dict) -> str:
 
 
 def _code(spec: TrialSpec) -> str:
-    from kincal.study.fingerprint import code_fingerprint
-
     try:
         return code_fingerprint(spec.method)
     except ValueError:  # an unknown method: its trial records the error
@@ -373,7 +372,6 @@ def records_to_frame(records: list[dict]):
             if isinstance(value, list):
                 row[key] = tuple(value)
         rows.append(row)
-    from kincal.study.trial import RECORD_FIELDS
 
     frame = pd.DataFrame(rows)
     known = [c for c in RECORD_FIELDS if c in frame.columns]
@@ -389,7 +387,5 @@ def records_to_frame(records: list[dict]):
 
 def without_timings(frame):
     """The frame without the machine-dependent columns (for comparisons)."""
-    from kincal.study.trial import TIMING_FIELDS
-
     return frame.drop(columns=[c for c in TIMING_FIELDS if c in frame.columns])
 

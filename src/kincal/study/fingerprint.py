@@ -18,6 +18,9 @@ import inspect
 from functools import lru_cache
 from pathlib import Path
 
+from kincal import __version__
+from kincal.calibration.base import method_function
+
 _PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # src/kincal
 
 
@@ -97,9 +100,6 @@ def code_fingerprint(method: str) -> str:
     method : str
         A registered calibration method (e.g. ``"lm"``).
     """
-    from kincal import __version__
-    from kincal.calibration.base import method_function
-
     method_file = Path(inspect.getsourcefile(method_function(method))).resolve()
     files = _closure(method_file) | _closure(_PACKAGE_ROOT / "study" / "trial.py")
     digest = hashlib.sha256(f"kincal {__version__}\n".encode())

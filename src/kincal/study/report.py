@@ -7,6 +7,9 @@ import os
 import time
 from pathlib import Path
 
+from kincal.study import claims, summary
+from kincal.study.design import SIZES, design, run_design
+
 
 def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: int = 0, dask_scheduler=None,
                     dask_local: int | None = None, progress_every: int = 20, progress_stream=None, **overrides) -> dict:
@@ -38,8 +41,6 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         ``"timing"``: wall time [s], summed trial time [s], trials, workers,
         backend.
     """
-    from kincal.study.design import design, run_design
-
     sub_studies = design(size, base_seed=base_seed, **overrides)
     start = time.perf_counter()
     options = dict(cache_dir=cache_dir, progress_every=progress_every, progress_stream=progress_stream)
@@ -95,7 +96,6 @@ def write_outputs(results: dict, out) -> dict:
 
     from kincal.plotting import save_figure
     from kincal.plotting import study as splot
-    from kincal.study import claims, summary
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,8 +132,6 @@ def write_outputs(results: dict, out) -> dict:
 
 def validate_notebook_parameters(**parameters) -> None:
     """Parameter validator of ``notebooks/06_monte_carlo`` (called before it runs)."""
-    from kincal.study.design import SIZES
-
     size = parameters.get("size", "ci")
     if size not in SIZES:
         raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
