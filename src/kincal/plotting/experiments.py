@@ -66,7 +66,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=3, loc="best")
     for ax in axes[2:]:
-        ax.set_xlabel("step")
+        ax.set_xlabel(f"step (EKF measurements, then PF {pf_axis})")
     # Line styles (solid EKF, dashed PF, dotted truth) are explained in the caption: no suptitle to crowd the panels.
     fig.tight_layout()
     return fig
