@@ -123,3 +123,22 @@ def test_smc_progress_is_silent_by_default_and_reported_inside_report_progress(c
     with report_progress(tqdm_progress()):  # pytest's stderr is not a terminal: no bar
         smc_sampler(log_likelihood, reference, np.random.default_rng(3), n_particles=200)
     assert capfd.readouterr().err == ""
+
+
+@pytest.mark.parametrize("quiet, expected", [([], None), (["-q"], False)])
+def test_study_command_draws_its_bar_unless_quiet(tmp_path, monkeypatch, quiet, expected):
+    import kincal.study.report as report
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake_run_sized_study(size, **options):
+        seen.update(options)
+        raise Stop
+
+    monkeypatch.setattr(report, "run_sized_study", fake_run_sized_study)
+    with pytest.raises(Stop):
+        main(quiet + ["--debug", "study", "--cache", str(tmp_path / "cache"), "--out", str(tmp_path / "out")])
+    assert seen["progress_stream"] is expected  # None: a bar when stderr is a terminal
