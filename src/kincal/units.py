@@ -16,6 +16,13 @@ LENGTH_TO_MM = {"mm": 1.0, "m": 1000.0}
 ANGLE_TO_RAD = {"rad": 1.0, "deg": np.pi / 180.0}
 
 
+def _factor(table: dict, kind: str, unit: str, where: str) -> float:
+    try:
+        return table[unit]
+    except KeyError:
+        raise ValueError(f"{where}unknown {kind} unit {unit!r} (known: {', '.join(sorted(table))})") from None
+
+
 def length_factor(unit: str, *, where: str = "") -> float:
     """Return the factor that converts a length in ``unit`` to millimetres.
 
@@ -31,11 +38,7 @@ def length_factor(unit: str, *, where: str = "") -> float:
     ValueError
         If the unit is not a known length unit.
     """
-    try:
-        return LENGTH_TO_MM[unit]
-    except KeyError:
-        known = ", ".join(sorted(LENGTH_TO_MM))
-        raise ValueError(f"{where}unknown length unit {unit!r} (known: {known})") from None
+    return _factor(LENGTH_TO_MM, "length", unit, where)
 
 
 def angle_factor(unit: str, *, where: str = "") -> float:
@@ -53,11 +56,7 @@ def angle_factor(unit: str, *, where: str = "") -> float:
     ValueError
         If the unit is not a known angle unit.
     """
-    try:
-        return ANGLE_TO_RAD[unit]
-    except KeyError:
-        known = ", ".join(sorted(ANGLE_TO_RAD))
-        raise ValueError(f"{where}unknown angle unit {unit!r} (known: {known})") from None
+    return _factor(ANGLE_TO_RAD, "angle", unit, where)
 
 
 def joint_factors(joint_types, angle_unit: str, length_unit: str) -> np.ndarray:
