@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from pathlib import Path
 
 from kincal.study import claims, summary
 from kincal.study.design import SIZES, design, run_design
+
+logger = logging.getLogger(__name__)
 
 
 def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: int = 0, dask_scheduler=None,
@@ -51,13 +54,16 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         from joblib import parallel_backend
 
         if dask_local is not None:
+            logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
             cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
         else:
+            logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
             cluster, client = None, Client(dask_scheduler)
         try:
             workers = len(client.scheduler_info()["workers"])
+            logger.info("%d Dask workers", workers)
             with parallel_backend("dask"):
                 out = run_design(sub_studies, n_jobs=-1, **options)
         finally:
