@@ -26,16 +26,17 @@ Units: mm and rad.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kincal.kinematics import (
-    _point_in_world,
-    _positions_and_jacobian,
-    _propagate,
-    _tool_point,
     check_deviations,
     check_joints,
     identification_jacobian,
+    point_in_world,
+    positions_and_jacobian,
+    propagate_frames,
     smr_positions,
+    tool_point,
 )
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
@@ -46,18 +47,9 @@ BASE_NAMES = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
 
 
 def _rpy_batch(r):
-    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3)."""
-    cr, sr = np.cos(r[..., 0]), np.sin(r[..., 0])
-    cp, sp = np.cos(r[..., 1]), np.sin(r[..., 1])
-    cy, sy = np.cos(r[..., 2]), np.sin(r[..., 2])
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-            np.stack([-sp, cp * sr, cp * cr], -1),
-        ],
-        -2,
-    )
+    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3) (``r`` (..., 3) [rad])."""
+    r = np.asarray(r, dtype=float)
+    return Rotation.from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
 
 
 class CalibrationModel:
@@ -159,10 +151,10 @@ class CalibrationModel:
         if smr is None:
             p = smr_positions(self.robot, self.joints, dh)
         else:
-            frame = _propagate(self.robot, self.joints, check_deviations(self.robot, dh))
+            frame = propagate_frames(self.robot, self.joints, check_deviations(self.robot, dh))
             flange_r = self.robot.flange[:3, :3]
-            point = _tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
-            p = _point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
+            point = tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
+            p = point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
         if base is not None:
             rot = _rpy_batch(base[..., 3:])  # (..., 3, 3)
             p = np.einsum("...ij,...mj->...mi", rot, p) + base[..., None, :3]
@@ -193,7 +185,7 @@ class CalibrationModel:
         if "dh" in self.groups:
             blocks.append(jac_dh)
         if "smr" in self.groups:
-            frame = _propagate(robot, self.joints, check_deviations(robot, dh))
+            frame = propagate_frames(robot, self.joints, check_deviations(robot, dh))
             rot_n = np.stack([np.moveaxis(v, 0, -1) for v in frame[:3]], axis=-1)  # (M, 3, 3) columns
             blocks.append(rot_n @ robot.flange[:3, :3])
         if base is None:
@@ -239,7 +231,7 @@ class CalibrationModel:
         if x.ndim != 1:
             raise ValueError("linearise takes one parameter vector of shape (p,)")
         if self.groups == ("dh",):
-            return _positions_and_jacobian(self.robot, self.joints, x)
+            return positions_and_jacobian(self.robot, self.joints, x)
         return self.positions(x), self.jacobian(x)
 
     # --------------------------------------------------------------- robots

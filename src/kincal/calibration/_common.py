@@ -15,7 +15,10 @@ from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.calibration.spec import DEFAULT_PRIOR_STD
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
+from kincal.kinematics import point_in_world as _point_in_world
+from kincal.kinematics import positions_and_jacobian as _positions_and_jacobian
+from kincal.kinematics import propagate_frames as _propagate
+from kincal.kinematics import tool_point as _tool_point
 
 #: The one default prior σ of every method with a prior, by unit (see
 #: :data:`kincal.calibration.spec.DEFAULT_PRIOR_STD`).

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
+
 #: Panels of Figure 23: DH letter, title, unit.
 PANELS = (("alpha", "Δα", "rad"), ("a", "Δa", "mm"), ("d", "Δd", "mm"), ("theta", "Δθ", "rad"))
 
@@ -64,7 +66,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=3, loc="best")
     for ax in axes[2:]:
-        ax.set_xlabel("step")
+        ax.set_xlabel(f"step (EKF measurements, then PF {pf_axis})")
     # Line styles (solid EKF, dashed PF, dotted truth) are explained in the caption: no suptitle to crowd the panels.
     fig.tight_layout()
     return fig
@@ -115,8 +117,6 @@ def plot_position_errors(errors: dict, *, floor: dict | None = None, fig=None):
 
 def figure23(result, *, fig=None):
     """Figure 23 of an :class:`~kincal.experiments.result.ExperimentResult`: EKF then EKF+PF histories."""
-    from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
-
     ekf = result.results[MEMOIR_EKF].history["estimate"]
     pf = result.results[MEMOIR_EKF_PF].history["estimate"]
     axis = "measurements again" if result.config["particle_method"] == "pf-memoir" else "tempering steps"
@@ -135,8 +135,6 @@ def figure24(result, *, labels=None, reference: str = "measured", fig=None):
     reference : {"measured", "truth"}
         Δe against the measured (default, what a tracker shows) or noise-free positions.
     """
-    from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
-
     if labels is None:
         labels = [MEMOIR_EKF, MEMOIR_EKF_PF]
         best = result.best_method()

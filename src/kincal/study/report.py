@@ -3,9 +3,15 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import time
 from pathlib import Path
+
+from kincal.study import claims, summary
+from kincal.study.design import SIZES, design, run_design
+
+logger = logging.getLogger(__name__)
 
 
 def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: int = 0, dask_scheduler=None,
@@ -38,8 +44,6 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         ``"timing"``: wall time [s], summed trial time [s], trials, workers,
         backend.
     """
-    from kincal.study.design import design, run_design
-
     sub_studies = design(size, base_seed=base_seed, **overrides)
     start = time.perf_counter()
     options = dict(cache_dir=cache_dir, progress_every=progress_every, progress_stream=progress_stream)
@@ -50,13 +54,16 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         from joblib import parallel_backend
 
         if dask_local is not None:
+            logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
             cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
                                    dashboard_address=None)
             client = Client(cluster)
         else:
+            logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
             cluster, client = None, Client(dask_scheduler)
         try:
             workers = len(client.scheduler_info()["workers"])
+            logger.info("%d Dask workers", workers)
             with parallel_backend("dask"):
                 out = run_design(sub_studies, n_jobs=-1, **options)
         finally:
@@ -95,7 +102,6 @@ def write_outputs(results: dict, out) -> dict:
 
     from kincal.plotting import save_figure
     from kincal.plotting import study as splot
-    from kincal.study import claims, summary
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,8 +138,6 @@ def write_outputs(results: dict, out) -> dict:
 
 def validate_notebook_parameters(**parameters) -> None:
     """Parameter validator of ``notebooks/06_monte_carlo`` (called before it runs)."""
-    from kincal.study.design import SIZES
-
     size = parameters.get("size", "ci")
     if size not in SIZES:
         raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
