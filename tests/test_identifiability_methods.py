@@ -38,8 +38,8 @@ def test_pseudo_inverse_covariances_report_zero_variance_on_the_null_direction(r
 @pytest.mark.parametrize("method", ["ekf", "iekf", "ukf"])
 def test_filters_keep_their_prior_std_on_the_null_direction(robot, setup, method):
     ident, _, info = setup
-    prior = 1.0  # mm, the default length_std
-    result = calibrate(robot, ident, method, length_std=prior)
+    prior = 1.0  # mm, a prior σ on the lengths (d2, d3)
+    result = calibrate(robot, ident, method, prior_std={"mm": prior})
     std = null_coordinates(info, result.estimate, result.covariance)["std"][0]
     assert std == pytest.approx(prior / np.sqrt(2), rel=0.02)  # (d2 - d3)/2 of two independent priors
 

@@ -87,5 +87,5 @@ def test_mode_of_the_calibration_posterior_has_zero_gradient():
 def test_smc_start_option_is_checked():
     robot = rs10n()
     ident, _ = simulate_campaign(robot, truth="realistic", n_identification=10, n_validation=1, rng=1)
-    with pytest.raises(ValueError, match="start"):
-        calibrate(robot, ident, "smc", start="mode", n_particles=50)
+    with pytest.raises(ValueError, match="initialisation"):
+        calibrate(robot, ident, "smc", initialisation="mode", n_particles=50)

@@ -43,7 +43,7 @@ def test_laplace_and_prior_starts_sample_the_same_posterior():
     ident, _ = _campaign(5, n=20, noise="gaussian:0.1")
     mask = [n.startswith("theta") for n in ROBOT.parameter_names]
     common = dict(mask=mask, measurement_std=0.1, n_particles=1000)
-    runs = {start: [calibrate(ROBOT, ident, "smc", rng=seed, start=start, **common) for seed in range(3)]
+    runs = {start: [calibrate(ROBOT, ident, "smc", rng=seed, initialisation=start, **common) for seed in range(3)]
             for start in ("laplace", "reference")}
     m = np.asarray(mask)
     means = {k: np.array([r.estimate[m] for r in v]) for k, v in runs.items()}
