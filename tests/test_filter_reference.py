@@ -1,0 +1,86 @@
+"""The Kalman filters' estimates stay what they were before the speed work of issue 18.
+
+``tests/data/filter_reference.json`` holds, for a few fixed problems (RS10N
+modified DH, the UR5's standard DH, a Hayati joint, per-point noise, a masked
+parameter set, the ``smr``/``base`` groups), the final estimate, the final
+variances and the NIS history of ``ekf``, ``iekf``, ``ukf`` and
+``ekf-memoir``, recorded with the code as it was before the per-measurement
+paths were specialised.  The faster paths must reproduce them to rounding
+(relative 1e-10 of each quantity's scale), not bit for bit: they evaluate the
+same formulas in another order.
+
+Regenerate (only where a documented fix changes a number)::
+
+    PYTHONPATH=src python tests/test_filter_reference.py
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kincal.calibration import calibrate
+from kincal.robot import load_robot, rs10n
+from kincal.simulation import simulate_campaign
+
+DATA = Path(__file__).parent / "data" / "filter_reference.json"
+METHODS = ("ekf", "iekf", "ukf", "ekf-memoir")
+
+
+def _cases():
+    """name -> (robot, dataset, calibrate keyword arguments, methods)."""
+    robot = rs10n()
+    ident, _ = simulate_campaign(robot, truth="realistic", n_identification=100, n_validation=1,
+                                 noise="gaussian:0.01", rng=np.random.default_rng(1))
+    small, _ = simulate_campaign(robot, truth="realistic", n_identification=30, n_validation=1,
+                                 noise="gaussian:0.01", rng=np.random.default_rng(2))
+    ur5 = load_robot("ur5")
+    ur5_data, _ = simulate_campaign(ur5, truth="realistic", n_identification=40, n_validation=1,
+                                    noise="gaussian:0.01", rng=np.random.default_rng(3))
+    hayati = robot.replace(hayati=(3,))
+    hayati_data, _ = simulate_campaign(hayati, truth="realistic", n_identification=40, n_validation=1,
+                                       noise="gaussian:0.01", rng=np.random.default_rng(4))
+    per_point = np.random.default_rng(5).uniform(0.005, 0.02, size=30)
+    masked = [n for n in robot.parameter_names if n not in ("d2", "d3", "theta1")]
+    return {
+        "rs10n-100": (robot, ident, {}, METHODS),
+        "rs10n-per-point-noise": (robot, small, {"measurement_std": per_point}, ("ekf", "iekf", "ukf")),
+        "rs10n-masked": (robot, small, {"mask": masked}, ("ekf", "iekf", "ukf")),
+        "rs10n-smr-base": (robot, ident, {"identify": ("dh", "smr", "base")}, ("ekf", "iekf", "ukf")),
+        "ur5-standard": (ur5, ur5_data, {}, ("ekf", "iekf", "ukf")),
+        "rs10n-hayati": (hayati, hayati_data, {}, ("ekf", "iekf", "ukf")),
+    }
+
+
+def _run(robot, dataset, kwargs, method) -> dict:
+    result = calibrate(robot, dataset, method, rng=0, **kwargs)
+    return {"estimate": result.estimate.tolist(), "variance": np.diag(result.covariance).tolist(),
+            "nis": np.asarray(result.history["nis"]).tolist()}
+
+
+def _reference() -> dict:
+    return json.loads(DATA.read_text())
+
+
+CASES = [(case, method) for case, (_, _, _, methods) in _cases().items() for method in methods]
+
+
+@pytest.mark.parametrize("case, method", CASES, ids=[f"{c}-{m}" for c, m in CASES])
+def test_filter_matches_the_recorded_reference(case, method):
+    robot, dataset, kwargs, _ = _cases()[case]
+    expected = _reference()[case][method]
+    got = _run(robot, dataset, kwargs, method)
+    for key in ("estimate", "variance", "nis"):
+        want, have = np.asarray(expected[key]), np.asarray(got[key])
+        scale = max(np.abs(want).max(), 1e-300)
+        np.testing.assert_allclose(have, want, rtol=1e-10, atol=1e-10 * scale, err_msg=f"{case} {method} {key}")
+
+
+if __name__ == "__main__":  # regenerate the reference file
+    out = {case: {m: _run(robot, data, kwargs, m) for m in methods}
+           for case, (robot, data, kwargs, methods) in _cases().items()}
+    DATA.write_text(json.dumps(out, indent=1) + "\n")
+    print(f"wrote {DATA}")
