@@ -27,6 +27,7 @@ installed; the numpy path is the reference, the default and the fallback
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from contextlib import contextmanager
@@ -538,3 +539,160 @@ def position_errors(robot, q, deviations) -> np.ndarray:
     """
     robot = load_robot(robot)
     return smr_positions(robot, q, deviations) - smr_positions(robot, q)
+
+
+# ---------------------------------------------------------------------------
+# One pose, one parameter set: the sequential filters' evaluation
+# ---------------------------------------------------------------------------
+
+
+class ScalarChain:
+    """SMR position and identification Jacobian at one pose for one parameter set, in Python floats.
+
+    The sequential filters (``ekf``, ``iekf``) linearise one pose at a time at
+    a moving point.  On a batch of one pose the numpy path's cost is its call
+    overhead (about a hundred ufunc calls on arrays of three numbers), so this
+    class evaluates the same chain as :func:`_propagate` — the same elementary
+    right-multiplications, in the same order — on Python floats, and the
+    Jacobian columns of :func:`identification_jacobian` from the recorded axes.
+    Results agree with the numpy path to rounding (``math.cos`` against
+    ``numpy.cos``: a unit or two in the last place; ``tests/test_kinematics.py``).
+
+    Parameters
+    ----------
+    robot : Robot
+        Any DH chain except a Hayati joint in the standard convention (for
+        which :attr:`supported` is false and callers use the batched path).
+    """
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.n = robot.n_joints
+        self.modified = robot.convention == "modified"
+        self.revolute = [t == "R" for t in robot.joint_types]
+        self.hayati = [bool(h) for h in robot.hayati_mask]
+        self.supported = self.modified or not any(self.hayati)
+        self.fixed_d = [float(v) for v in robot.dh[:, 2]]
+        self.base = [[float(robot.base[r, c]) for r in range(3)] for c in range(4)]  # columns x, y, z, t
+        self.point = [float(v) for v in robot.tool_point]
+        self.nominal = robot.nominal_parameters
+
+    def position_and_jacobian(self, q, deviations):
+        """Position (3,) [mm] and Jacobian (3, 4 n) at joints ``q (n,)`` and ``deviations (4 n,)``.
+
+        Inputs must be checked (finite, right sizes); the Jacobian is
+        ∂p/∂X of (III.7) at ``nominal + deviations`` (mm/rad, mm/mm).
+        """
+        n = self.n
+        params = (self.nominal + deviations).tolist()
+        q = q.tolist()
+        cos, sin = math.cos, math.sin
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (t0, t1, t2) = self.base
+        modified = self.modified
+        axes = []  # per link: (axis_alpha, origin_alpha, axis_a, axis_d or None, axis_theta, origin_theta)
+        for i in range(n):
+            alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+            qi = q[i]
+            ca, sa = cos(alpha), sin(alpha)
+            if self.hayati[i]:
+                angle, beta, d_i = theta + qi, d, self.fixed_d[i]
+            elif self.revolute[i]:
+                angle, d_i = theta + qi, d
+            else:
+                angle, d_i = theta, d + qi
+            ct, st = cos(angle), sin(angle)
+            if modified:
+                xb, tb = (x0, x1, x2), (t0, t1, t2)
+                y_beta = None
+                if self.hayati[i]:
+                    # RotX(alpha) RotY(beta) TransX(a) RotZ(theta) TransZ(d)
+                    y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                              ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                    y_beta = (y0, y1, y2)
+                    cb, sb = cos(beta), sin(beta)
+                    x0, x1, x2, z0, z1, z2 = (cb * x0 - sb * z0, cb * x1 - sb * z1, cb * x2 - sb * z2,
+                                              sb * x0 + cb * z0, sb * x1 + cb * z1, sb * x2 + cb * z2)
+                    x_a = (x0, x1, x2)
+                    t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                else:
+                    # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+                    x_a = xb
+                    t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                    y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                              ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
+                                          ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
+                t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
+                axes.append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
+            else:
+                # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
+                zb, tb = (z0, z1, z2), (t0, t1, t2)
+                t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
+                x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
+                                          ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
+                t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                          ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                x_after = (x0, x1, x2)
+                axes.append((x_after, (t0, t1, t2), x_after, None, zb, tb))
+        u0, u1, u2 = self.point
+        p0 = t0 + u0 * x0 + u1 * y0 + u2 * z0
+        p1 = t1 + u0 * x1 + u1 * y1 + u2 * z1
+        p2 = t2 + u0 * x2 + u1 * y2 + u2 * z2
+        r0, r1, r2 = [0.0] * (4 * n), [0.0] * (4 * n), [0.0] * (4 * n)
+        for i, (ax, oa, xa, yb, az, oz) in enumerate(axes):
+            v0, v1, v2 = p0 - oa[0], p1 - oa[1], p2 - oa[2]
+            r0[i], r1[i], r2[i] = ax[1] * v2 - ax[2] * v1, ax[2] * v0 - ax[0] * v2, ax[0] * v1 - ax[1] * v0
+            r0[n + i], r1[n + i], r2[n + i] = xa
+            if yb is not None:  # Hayati: the d slot is beta, a rotation about y' through o_{i-1}
+                j = 2 * n + i
+                r0[j], r1[j], r2[j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
+            else:
+                r0[2 * n + i], r1[2 * n + i], r2[2 * n + i] = az
+            w0, w1, w2 = p0 - oz[0], p1 - oz[1], p2 - oz[2]
+            j = 3 * n + i
+            r0[j], r1[j], r2[j] = az[1] * w2 - az[2] * w1, az[2] * w0 - az[0] * w2, az[0] * w1 - az[1] * w0
+        return np.array((p0, p1, p2)), np.array((r0, r1, r2))
+
+
+def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -> np.ndarray | None:
+    """SMR positions (B, 3) [mm] of B full parameter sets ``params (B, 4 n)`` at one pose ``q_row (n,)``.
+
+    For a few dozen sets at one pose (the UKF's sigma points) the element-wise
+    path of :func:`_propagate` costs about twenty numpy calls per link on
+    arrays of a few dozen numbers; here every link's 4x4 transform is built for
+    all sets and links at once and the chain is n batched 4x4 products.
+    Agrees with :func:`smr_positions` to rounding.  Returns None for a chain
+    with a Hayati joint (callers use the element-wise path).
+    """
+    if np.any(robot.hayati_mask):
+        return None
+    n = robot.n_joints
+    params = np.asarray(params, dtype=float)
+    alpha, a, d, theta = params[:, :n], params[:, n:2 * n], params[:, 2 * n:3 * n], params[:, 3 * n:]
+    revolute = _revolute(robot)
+    theta = np.where(revolute, theta + q_row, theta)
+    d = np.where(revolute, d, d + q_row)
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    links = np.zeros(params.shape[:1] + (n, 4, 4))
+    links[..., 3, 3] = 1.0
+    if robot.convention == "modified":
+        # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+        links[..., 0, 0], links[..., 0, 1], links[..., 0, 3] = ct, -st, a
+        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = ca * st, ca * ct, -sa, -sa * d
+        links[..., 2, 0], links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa * st, sa * ct, ca, ca * d
+    else:
+        # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
+        links[..., 0, 0], links[..., 0, 1], links[..., 0, 2], links[..., 0, 3] = ct, -st * ca, st * sa, a * ct
+        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = st, ct * ca, -ct * sa, a * st
+        links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa, ca, d
+    frame = robot.base @ links[:, 0]
+    for i in range(1, n):
+        frame = frame @ links[:, i]
+    point = _tool_point(robot)
+    return frame[:, :3, :3] @ point + frame[:, :3, 3]
+
+
+def _revolute(robot: Robot) -> np.ndarray:
+    """Boolean (n,): which joints are revolute."""
+    return np.array([t == "R" for t in robot.joint_types])

@@ -13,6 +13,7 @@ from kincal import identifiability
 from kincal.calibration.alarms import result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
+from kincal.kinematics import ScalarChain, link_matrix_positions
 from kincal.kinematics import _point_in_world, _positions_and_jacobian, _propagate, _tool_point
 
 #: Default prior standard deviations of the per-parameter scaled filters:
@@ -213,6 +214,14 @@ class PoseEvaluator:
         self._joints = [self.model.joints[k : k + 1] for k in range(self.model.n_poses)]
         self._models: dict[int, object] = {}
         self._tool = _tool_point(self.model.robot) if self._dh_only else None
+        # One pose, one parameter set: Python floats beat numpy's (and the compiled kernel's) call
+        # overhead; the same chain in the same operation order (kinematics.ScalarChain).
+        chain = ScalarChain(self.model.robot) if self._dh_only else None
+        self._scalar = chain if chain is not None and chain.supported else None
+        self._q_rows = list(self.model.joints)
+        self._all = bool(np.all(self.mask))
+        self._hayati = bool(np.any(self.model.robot.hayati_mask)) if self._dh_only else True
+        self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
 
     def _pose_model(self, k):
         if k not in self._models:
@@ -221,7 +230,13 @@ class PoseEvaluator:
 
     def linearise(self, k: int, x_identified):
         """Position (3,) [mm] and Jacobian (3, p_identified) at pose k."""
-        x = self.problem.expand(x_identified)
+        if self._all:
+            x = np.asarray(x_identified, dtype=float)
+        else:
+            x = self.problem.expand(x_identified)
+        if self._scalar is not None:
+            p, J = self._scalar.position_and_jacobian(self._q_rows[k], x)
+            return p, (J if self._all else J[:, self.mask])
         if self._dh_only:
             p, J = _positions_and_jacobian(self.model.robot, self._joints[k], x)
         else:
@@ -230,7 +245,11 @@ class PoseEvaluator:
 
     def positions(self, k: int, X_identified) -> np.ndarray:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
-        X = self.problem.expand(X_identified)
+        X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
+        if self._dh_only and X.ndim == 2 and X.shape[0] <= 256 and not self._hayati:
+            # A few dozen sets (the UKF's sigma points): batched 4x4 link products beat the
+            # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
+            return link_matrix_positions(self.model.robot, self._q_rows[k], self._nominal + X)
         if self._dh_only:
             p = _point_in_world(_propagate(self.model.robot, self._joints[k], X), self._tool)
         else:

@@ -33,7 +33,7 @@ import numpy as np
 
 from kincal.calibration import _common as C
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.kalman.linear import check_covariance, kf_update
+from kincal.kalman.linear import check_covariance, kf_covariance, kf_gain, kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 
 __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
@@ -147,23 +147,30 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     z_all = problem.measured
     history = C.new_history(problem, M)
     used = np.zeros(M, dtype=int)
+    static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     for k in range(M):
-        P = P + Q
+        if not static:
+            P = P + Q
+        R_k = noise.at(k)
         if fixed is not None:
             p_lin, H_lin, x_lin = fixed
-            update = kf_update(x, P, z_all[k], H_lin[k], noise.at(k), hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
+            update = kf_update(x, P, z_all[k], H_lin[k], R_k, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
             used[k] = 1
         else:
             x_prior = x
             x_i = x
             for i in range(max(1, iterations)):
                 p_i, H_i = evaluator.linearise(k, x_i)
-                update = kf_update(x_prior, P, z_all[k], H_i, noise.at(k), hx=p_i + H_i @ (x_prior - x_i), joseph=joseph)
-                step = update.x - x_i
-                x_i = update.x
+                # At the first iteration x_i is x_prior and h(x_i) + H (x_prior − x_i) is h(x_i) exactly.
+                hx = p_i if x_i is x_prior else p_i + H_i @ (x_prior - x_i)
+                # Only the last iteration's covariance is kept: the others stop at the gain.
+                gain = kf_gain(x_prior, P, z_all[k], H_i, R_k, hx=hx)
+                step = gain.x - x_i
+                x_i = gain.x
                 used[k] = i + 1
-                if iterations <= 1 or np.max(np.abs(step / scale)) < tol:
+                if iterations <= 1 or i == iterations - 1 or np.max(np.abs(step / scale)) < tol:
                     break
+            update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
         x, P = update.x, update.P
         _record(history, k, problem, x, P, update)
     return x, P, history, used

@@ -18,8 +18,8 @@ measurement ``h(x⁻)`` explicitly, so the same function is the KF update
     P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ   Joseph form of (I − K H) P⁻
                                           ((II.15) prints (I − H K))
 
-The gain is computed by solving with ``S`` (no inverse) and
-the covariance is symmetrised after every step.
+For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, and
+serves the gain and the NIS; the covariance is symmetrised after every step.
 """
 
 from __future__ import annotations
@@ -162,22 +162,105 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     -------
     KalmanUpdate
     """
+    gain = kf_gain(x, P, z, H, R, hx)
+    return kf_covariance(gain, P, H, R, joseph=joseph)
+
+
+class KalmanGain(NamedTuple):
+    """The first half of a measurement update (:func:`kf_gain`): everything but the covariance.
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        Posterior mean ``x⁻ + K ν``.
+    innovation : ndarray, shape (m,)
+    S : ndarray, shape (m, m)
+        Innovation covariance (symmetrised).
+    S_inv : ndarray, shape (m, m)
+    K : ndarray, shape (n, m)
+    PHt : ndarray, shape (n, m)
+        ``P⁻ Hᵀ``.
+    """
+
+    x: np.ndarray
+    innovation: np.ndarray
+    S: np.ndarray
+    S_inv: np.ndarray
+    K: np.ndarray
+    PHt: np.ndarray
+
+
+def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
+    """Gain and posterior mean of :func:`kf_update`, without the covariance update.
+
+    An iterated filter needs only the mean of its intermediate iterations;
+    :func:`kf_covariance` completes the update of the last one.  Same
+    parameters as :func:`kf_update`.
+    """
     x = np.asarray(x, dtype=float)
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
     innovation = np.asarray(z, dtype=float) - hx
     PHt = P @ H.T
-    S = symmetrise(H @ PHt + R)
-    # S is symmetric positive definite whenever R is (checked by the callers);
-    # for the m = 3 systems of calibration numpy's solve has far less call
-    # overhead than a scipy Cholesky factor-and-solve, with the same result.
-    K = np.linalg.solve(S, PHt.T).T
-    x_new = x + K @ innovation
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    # S is symmetric positive definite whenever R is (checked by the callers).  For the m = 3
+    # systems of calibration every numpy call costs microseconds of overhead for a few flops:
+    # S⁻¹ is formed once (closed form for 3x3) and serves the gain and the NIS.
+    S_inv = inverse_spd3(S) if S.shape == (3, 3) else np.linalg.inv(S)
+    K = PHt @ S_inv
+    return KalmanGain(x + K @ innovation, innovation, S, S_inv, K, PHt)
+
+
+def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
+    """Complete a :func:`kf_gain` into the :class:`KalmanUpdate` of :func:`kf_update`.
+
+    Parameters
+    ----------
+    gain : KalmanGain
+    P, H, R : ndarray
+        The prior covariance, measurement matrix and noise covariance ``gain`` was computed with.
+    joseph : bool
+        Joseph form (default) or the short form ``(I − K H) P⁻``.
+    """
+    P = np.asarray(P, dtype=float)
+    H = np.asarray(H, dtype=float)
+    K = gain.K
     if joseph:
-        A = np.eye(x.size) - K @ H
+        A = identity_matrix(P.shape[0]) - K @ H
         P_new = A @ P @ A.T + K @ R @ K.T
     else:
-        P_new = P - K @ PHt.T
-    nis = float(innovation @ np.linalg.solve(S, innovation))
-    return KalmanUpdate(x_new, symmetrise(P_new), innovation, S, nis, K)
+        P_new = P - K @ gain.PHt.T
+    innovation = gain.innovation
+    nis = float(innovation @ gain.S_inv @ innovation)
+    return KalmanUpdate(gain.x, 0.5 * (P_new + P_new.T), innovation, gain.S, nis, K)
+
+
+_IDENTITY_CACHE: dict[int, np.ndarray] = {}
+
+
+def identity_matrix(n: int) -> np.ndarray:
+    """A read-only identity matrix (n, n), made once per size."""
+    eye = _IDENTITY_CACHE.get(n)
+    if eye is None:
+        eye = np.eye(n)
+        eye.setflags(write=False)
+        _IDENTITY_CACHE[n] = eye
+    return eye
+
+
+def inverse_spd3(S: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive-definite 3x3 matrix, by its adjugate (Python floats).
+
+    For the innovation covariances of calibration (condition numbers up to
+    about 1e6) this agrees with an LU solve to rounding, at a tenth of the cost.
+    """
+    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
+    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
+    det = a * A + b * B + c * C
+    if not det > 0.0:  # not positive definite (or NaN): the general routine says so
+        return np.linalg.inv(S)
+    E, F, I = a * i - c * c, b * c - a * f, a * e - b * b
+    r = 1.0 / det
+    return np.array(((A * r, B * r, C * r), (B * r, E * r, F * r), (C * r, F * r, I * r)))

@@ -26,8 +26,8 @@ covariance can then lose definiteness on strongly nonlinear problems.  Small
 α (e.g. 1e-3, Wan & van der Merwe) gives huge weights of both signs and is
 not recommended in double precision for L = 24.
 
-Measurement update ((II.32)–(II.38)) with the gain solved by Cholesky,
-``K = P_xd P_dd⁻¹`` (II.34).  The covariance update (II.38),
+Measurement update ((II.32)–(II.38)) with the gain ``K = P_xd P_dd⁻¹`` (II.34)
+(closed-form 3x3 inverse for a position, Cholesky otherwise).  The covariance update (II.38),
 ``P⁺ = P⁻ − K P_dd Kᵀ``, is a difference of PSD matrices and can lose
 definiteness through rounding on long runs.  ``joseph=True`` (default)
 instead uses the Joseph form with the statistical linearisation
@@ -47,7 +47,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from kincal.kalman.linear import KalmanUpdate, symmetrise
+from kincal.kalman.linear import KalmanUpdate, identity_matrix, inverse_spd3
 
 
 class UnscentedWeights(NamedTuple):
@@ -168,17 +168,24 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     d_hat = wm @ predicted  # (II.33)
     dd = predicted - d_hat
     dx = points - x
-    P_dd = symmetrise((dd.T * wc) @ dd + R)  # (II.35)
+    ddw = dd.T * wc
+    P_dd = ddw @ dd + R  # (II.35)
+    P_dd = 0.5 * (P_dd + P_dd.T)
     P_xd = (dx.T * wc) @ dd  # (II.36)
-    factor = cho_factor(P_dd, lower=True, check_finite=False)
-    K = cho_solve(factor, P_xd.T, check_finite=False).T  # (II.34)
+    if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse, one numpy call instead of a factor-and-solve
+        P_dd_inv = inverse_spd3(P_dd)
+        K = P_xd @ P_dd_inv  # (II.34)
+    else:
+        factor = cho_factor(P_dd, lower=True, check_finite=False)
+        P_dd_inv = cho_solve(factor, np.eye(P_dd.shape[0]), check_finite=False)
+        K = cho_solve(factor, P_xd.T, check_finite=False).T  # (II.34)
     innovation = np.asarray(z, dtype=float) - d_hat
     x_new = x + K @ innovation  # (II.37)
     if joseph:
         H = cho_solve(cho_factor(P, lower=True, check_finite=False), P_xd, check_finite=False).T
-        A = np.eye(x.size) - K @ H
+        A = identity_matrix(x.size) - K @ H
         P_new = A @ P @ A.T + K @ R @ K.T
     else:
         P_new = P - K @ P_dd @ K.T  # (II.38)
-    nis = float(innovation @ cho_solve(factor, innovation, check_finite=False))
-    return KalmanUpdate(x_new, symmetrise(P_new), innovation, P_dd, nis, K)
+    nis = float(innovation @ P_dd_inv @ innovation)
+    return KalmanUpdate(x_new, 0.5 * (P_new + P_new.T), innovation, P_dd, nis, K)
