@@ -671,8 +671,11 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
     params = np.asarray(params, dtype=float)
     alpha, a, d, theta = params[:, :n], params[:, n:2 * n], params[:, 2 * n:3 * n], params[:, 3 * n:]
     revolute = _revolute(robot)
-    theta = np.where(revolute, theta + q_row, theta)
-    d = np.where(revolute, d, d + q_row)
+    if revolute.all():
+        theta = theta + q_row
+    else:
+        theta = np.where(revolute, theta + q_row, theta)
+        d = np.where(revolute, d, d + q_row)
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
     links = np.zeros(params.shape[:1] + (n, 4, 4))
     links[..., 3, 3] = 1.0

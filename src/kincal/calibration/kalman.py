@@ -148,6 +148,7 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     history = C.new_history(problem, M)
     used = np.zeros(M, dtype=int)
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
+    estimates, variances = np.empty((M, x.size)), np.empty((M, x.size))
     for k in range(M):
         if not static:
             P = P + Q
@@ -172,7 +173,11 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
                     break
             update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
         x, P = update.x, update.P
-        _record(history, k, problem, x, P, update)
+        estimates[k], variances[k] = x, P.diagonal()
+        history["innovation"][k] = update.innovation
+        history["nis"][k] = update.nis
+    history["estimate"][:, problem.mask] = estimates  # the per-step records of _record, in one go
+    history["variance"][:, problem.mask] = variances
     return x, P, history, used
 
 
@@ -345,13 +350,20 @@ def ukf(problem: Problem, x0=None, prior_std=None, length_std: float = C.DEFAULT
     M = problem.model.n_poses
     history = C.new_history(problem, M)
     P = P0
+    static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
+    estimates, variances = np.empty((M, L)), np.empty((M, L))
     for k in range(M):
-        P = P + Q
+        if not static:
+            P = P + Q
         points = sigma_points(x, P, weights.lam)
         predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
         update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
         x, P = update.x, update.P
-        _record(history, k, problem, x, P, update)
+        estimates[k], variances[k] = x, P.diagonal()
+        history["innovation"][k] = update.innovation
+        history["nis"][k] = update.nis
+    history["estimate"][:, problem.mask] = estimates  # the per-step records of _record, in one go
+    history["variance"][:, problem.mask] = variances
     diagnostics = {"convergence": {"passes": 1}, "weights": {
         "W0_mean": float(weights.mean[0]), "W0_covariance": float(weights.covariance[0]),
         "Wj": float(weights.mean[1]), "lambda": weights.lam}}
