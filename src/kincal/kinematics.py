@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import warnings
 from contextlib import contextmanager
 
@@ -82,6 +83,10 @@ def _compiled(robot: Robot):
             _warned_missing = True
         return None
     return kernel if kernel.supports(robot) else None
+
+#: From this many parameter sets at one pose, :func:`smr_positions` takes
+#: :func:`positions_at_one_pose` (bit for bit the same positions, reused buffers).
+ONE_POSE_SETS = 64
 
 #: Largest number of (parameter set x pose) evaluations done in one numpy pass
 #: by :func:`smr_positions`; larger batches are split into chunks of this size
@@ -437,6 +442,14 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
         params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
         return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
+    if q.shape[0] == 1 and n_sets >= ONE_POSE_SETS and not np.any(robot.hayati_mask):
+        # Many sets at one pose (the bootstrap filter): the same operations into reused buffers.
+        flat = x_dev.reshape(n_sets, robot.n_parameters)
+        out = np.empty((n_sets, 3))
+        for start in range(0, n_sets, per_chunk):
+            stop = min(start + per_chunk, n_sets)
+            out[start:stop] = positions_at_one_pose(robot, q[0], flat[start:stop])
+        return out.reshape(batch + (1, 3))
     addition = n_sets > 1 and q.shape[0] > 1  # the same kinematic path for every chunk
     if n_sets <= per_chunk:
         return _point_in_world(_propagate(robot, q, x_dev, addition=addition), point)
@@ -699,3 +712,90 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
 def _revolute(robot: Robot) -> np.ndarray:
     """Boolean (n,): which joints are revolute."""
     return np.array([t == "R" for t in robot.joint_types])
+
+
+def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarray) -> np.ndarray | None:
+    """SMR positions (B, 3) [mm] of many parameter sets ``deviations (B, 4 n)`` at one pose ``q_row (n,)``.
+
+    The bootstrap particle filter's kinematics: every particle at the pose of
+    the current measurement.  The same element-wise operations as
+    :func:`_propagate` followed by :func:`_point_in_world`, in the same order
+    and on the same values — so bit for bit the same positions — but written
+    into a few per-thread ``(3, B)`` buffers reused from call to call, with
+    the 4 n transcendental calls made at once on ``(n, B)`` arrays (for 10^4
+    particles a fresh temporary is a 240 kB block that the allocator returns
+    to the system and faults in again on every call).  Returns None for a
+    chain with a Hayati joint (callers use :func:`_propagate`).
+    """
+    if np.any(robot.hayati_mask):
+        return None
+    n = robot.n_joints
+    deviations = np.asarray(deviations, dtype=float)
+    b = deviations.shape[0]
+    work = _workspace(b, n)
+    params = np.add(robot.nominal_parameters[:, None], deviations.T, out=work["params"])  # (4n, B), as in _propagate
+    alpha, a, d, theta = (params[k * n:(k + 1) * n] for k in range(4))  # (n, B) each
+    revolute = _revolute(robot)
+    angle = work["angle"]
+    np.add(theta, np.where(revolute, q_row, 0.0)[:, None], out=angle)  # theta_i + q_i (revolute)
+    angle[~revolute] = theta[~revolute]  # prismatic: the table angle alone
+    # All transcendental calls at once: cos and sin of every twist and joint angle, (n, B) each.
+    ca, sa = np.cos(alpha, out=work["ca"]), np.sin(alpha, out=work["sa"])
+    ct, st = np.cos(angle, out=work["ct"]), np.sin(angle, out=work["st"])
+    frame = work["frame"]  # x, y, z, t columns, components first (3, B) each
+    for k in range(4):
+        frame[k] = robot.base[:3, k, None]
+    x, y, z, t = frame
+    t1, t2, t3 = work["tmp"]
+    modified = robot.convention == "modified"
+
+    def translate(length, axis):  # t = t + length * axis
+        np.multiply(length, axis, out=t1)
+        np.add(t, t1, out=t)
+
+    def rotate(u, v, cos, sin):  # (u, v) = (cos u + sin v, cos v − sin u), in place
+        np.multiply(cos, u, out=t1)
+        np.multiply(sin, v, out=t2)
+        np.multiply(cos, v, out=t3)
+        np.multiply(sin, u, out=v)
+        np.subtract(t3, v, out=v)
+        np.add(t1, t2, out=u)
+
+    for i in range(n):
+        d_i = d[i] if robot.joint_types[i] == "R" else d[i] + q_row[i]
+        if modified:
+            # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+            translate(a[i], x)
+            rotate(y, z, ca[i], sa[i])
+            rotate(x, y, ct[i], st[i])
+            translate(d_i, z)
+        else:
+            # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
+            translate(d_i, z)
+            rotate(x, y, ct[i], st[i])
+            translate(a[i], x)
+            rotate(y, z, ca[i], sa[i])
+    point = _tool_point(robot)
+    out = t + point[0] * x
+    out += point[1] * y
+    out += point[2] * z
+    return np.ascontiguousarray(out.T)
+
+
+_WORKSPACES = threading.local()
+
+
+def _workspace(b: int, n: int) -> dict:
+    """Per-thread scratch buffers of :func:`positions_at_one_pose` for B sets of an n-joint arm.
+
+    Reused from call to call: the particle filter calls it once per
+    measurement with the same sizes, and fresh multi-megabyte temporaries cost
+    page faults on every call.  Thread-local, so threads never share them.
+    """
+    cache = getattr(_WORKSPACES, "buffers", None)
+    if cache is None or cache["key"] != (b, n):
+        cache = {"key": (b, n), "params": np.empty((4 * n, b)), "angle": np.empty((n, b)),
+                 "ca": np.empty((n, b)), "sa": np.empty((n, b)), "ct": np.empty((n, b)), "st": np.empty((n, b)),
+                 "frame": np.empty((4, 3, b)), "tmp": np.empty((3, 3, b))}
+        _WORKSPACES.buffers = cache
+    return cache

@@ -179,10 +179,16 @@ def bootstrap_filter(
     n_distinct = np.empty(n_steps, dtype=np.int64)
     resampled = np.zeros(n_steps, dtype=bool)
     log_evidence = 0.0
+    u = np.empty((n, d)) if noise is not None else None  # reused: same draws, no fresh megabytes per step
+    scratch = np.empty((n, d))
     for k in range(n_steps):
         if noise is not None:
-            u = rng.standard_normal((n, d))
-            x = x + (u * noise if noise.ndim == 1 else u @ noise.T)
+            rng.standard_normal(out=u)
+            if noise.ndim == 1:
+                np.multiply(u, noise, out=u)
+                x = x + u
+            else:
+                x = x + u @ noise.T
             ids = np.arange(n)
         ll = np.asarray(log_likelihood(k, x), dtype=float)
         if ll.shape != (n,):
@@ -190,7 +196,8 @@ def bootstrap_filter(
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
         means[k] = w @ x  # (III.22)
-        variances[k] = w @ np.square(x - means[k])
+        np.subtract(x, means[k], out=scratch)
+        variances[k] = w @ np.square(scratch, out=scratch)
         ess[k] = 1.0 / (w @ w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
