@@ -4,6 +4,7 @@ Run::
 
     PYTHONPATH=src python benchmarks/bench_all.py [--repeat 5] [--json out.json] [--plot scaling.png]
                                                   [--blas-threads 1] [--quick] [--smc-reference] [--study]
+                                                  [--dask] [--run-json runs/NAME/run.json]
 
 What is measured (each figure ``--repeat`` times; median, best and spread are
 printed; ratios are of medians, with the range best/worst in brackets):
@@ -25,7 +26,13 @@ printed; ratios are of medians, with the range best/worst in brackets):
   likelihood pass over 100 poses, and one bootstrap step at one pose) and
   joints (2–12, random modified-DH arms, 10^5 poses), drawn in ``--plot``;
 * with ``--study``: the full Monte Carlo study's time, extrapolated from one
-  replicate by ``bench_study.py``'s method (a few minutes of one core).
+  replicate by ``bench_study.py``'s method (a few minutes of one core);
+* with ``--dask``: the trials of a study size (``--dask-size``, default ``ci``)
+  on a local Dask cluster of one and of two workers, measured, and the speed-up;
+* with ``--run-json runs/NAME/run.json``: the notebook seconds of that
+  ``kincal reproduce`` run;
+* last, every goal of issue 18 beside this run's figure and the ratio
+  (``goals`` in the JSON; a goal whose section did not run says so).
 
 BLAS threads: every matrix here is 3×3 to 24×24, where a threaded BLAS only
 adds synchronisation — on a busy machine, milliseconds per call.  The run
@@ -60,10 +67,17 @@ def _parse(argv):
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not the issue's figures)")
     parser.add_argument("--smc-reference", action="store_true", help="also time smc with start='reference'")
     parser.add_argument("--study", action="store_true", help="extrapolate the full study's time (minutes)")
+    parser.add_argument("--dask", action="store_true",
+                        help="measure a study on a local Dask cluster of 1 and of 2 workers (minutes)")
+    parser.add_argument("--dask-size", choices=("ci", "full"), default="ci", help="study size of --dask")
+    parser.add_argument("--run-json", type=Path, default=None,
+                        help="run.json of a `kincal reproduce` run: report its notebook seconds")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     if args.repeat < 1:
         parser.error("--repeat must be at least 1")
+    if args.run_json is not None and not args.run_json.is_file():
+        parser.error(f"--run-json {args.run_json} is not a file")
     for path in (args.json, args.plot):
         if path is not None and not path.parent.exists():
             parser.error(f"folder {path.parent} does not exist")
@@ -341,6 +355,66 @@ def study_section(args, out):
     out["study"] = r
 
 
+def dask_section(args, out):
+    import bench_study
+
+    r = bench_study.dask_speedup(args.dask_size, workers=(1, 2))
+    print(f"\nDask, local cluster, {r['trials']} trials of size {args.dask_size}: "
+          + ", ".join(f"{n} worker(s) {t:.1f} s" for n, t in r["wall_s"].items()) + f"; speed-up {r['speedup']:.2f}x")
+    out["dask"] = r
+
+
+def reproduce_section(args, out):
+    """Notebook seconds of a ``kincal reproduce`` run, from its ``run.json``."""
+    record = json.loads(args.run_json.read_text())
+    runs = [{"name": r["name"], "seconds": float(r.get("seconds") or 0.0), "executed": bool(r.get("executed"))}
+            for r in record.get("runs", [])]
+    total = sum(r["seconds"] for r in runs if r["executed"])
+    print(f"\nkincal reproduce ({args.run_json}): notebooks {total:.1f} s in all; "
+          + ", ".join(f"{r['name']} {r['seconds']:.1f}" for r in sorted(runs, key=lambda r: -r["seconds"])[:4]))
+    out["reproduce"] = {"run_json": str(args.run_json), "notebooks_s": total, "runs": runs,
+                        "command": record.get("command"), "started": record.get("started")}
+
+
+#: The goals of issue 18: (label, where in the JSON, goal, "max" (at most) or "min" (at least), unit).
+GOALS = [
+    ("lm, 100 measurements", ("methods", "rows", "lm", "median_s"), 0.010, "max", "s"),
+    ("ekf, 100 measurements", ("methods", "rows", "ekf", "median_s"), 0.005, "max", "s"),
+    ("iekf, 100 measurements", ("methods", "rows", "iekf", "median_s"), 0.020, "max", "s"),
+    ("ukf, 100 measurements", ("methods", "rows", "ukf", "median_s"), 0.010, "max", "s"),
+    ("smc, 100 measurements", ("methods", "rows", "smc", "median_s"), 1.0, "max", "s"),
+    ("ekf+pf (smc), 100 measurements", ("methods", "rows", "ekf+pf particle_method=smc", "median_s"), 1.0, "max", "s"),
+    ("smc validation RMS / lm's", ("methods", "rows", "smc", "rms_ratio_to_lm"), 1.1, "max", ""),
+    ("bootstrap PF 10^4 x 100", ("bootstrap_pf", "median_s"), 0.3, "max", "s"),
+    ("positions FK (numpy)", ("kinematics", "positions (numpy)", "poses_per_s"), 1e7, "min", "poses/s"),
+    ("positions FK (numba)", ("kinematics", "positions (numba)", "poses_per_s"), 1e7, "min", "poses/s"),
+    ("Jacobian (numpy)", ("kinematics", "jacobian (numpy)", "poses_per_s"), 1e7, "min", "poses/s"),
+    ("Jacobian (numba)", ("kinematics", "jacobian (numba)", "poses_per_s"), 1e7, "min", "poses/s"),
+    ("Dask 2 workers / 1 worker", ("dask", "speedup"), 1.8, "min", "x"),
+    ("full study wall (extrapolated)", ("study", "wall_s"), 1800.0, "max", "s"),
+    ("kincal reproduce notebooks", ("reproduce", "notebooks_s"), 90.0, "max", "s"),
+]
+
+
+def goals_table(out) -> list[dict]:
+    """Every goal of issue 18 beside the figure of this run and the ratio figure/goal; printed and returned."""
+    rows = []
+    print("\nGoals of issue 18 (this run; ratio = figure / goal; met: at most / at least the goal)")
+    print(f"  {'figure':<34}{'this run':>14}{'goal':>12}  {'ratio':>7}  met")
+    for label, path, goal, kind, unit in GOALS:
+        value = out
+        for key in path:
+            value = value.get(key) if isinstance(value, dict) else None
+        if value is None:
+            print(f"  {label:<34}{'not run':>14}{goal:>12.4g}  {'':>7}  -")
+            continue
+        met = value <= goal if kind == "max" else value >= goal
+        rows.append({"figure": label, "value": float(value), "goal": goal, "kind": kind, "unit": unit,
+                     "ratio": float(value) / goal, "met": bool(met)})
+        print(f"  {label:<34}{value:>14.4g}{goal:>12.4g}  {value / goal:>7.3g}  {'yes' if met else 'NO'} {unit}")
+    return rows
+
+
 def main(argv=None):
     args = _parse(argv)
     _set_blas_threads(args.blas_threads)
@@ -363,6 +437,11 @@ def main(argv=None):
     scaling_section(args, out)
     if args.study:
         study_section(args, out)
+    if args.dask:
+        dask_section(args, out)
+    if args.run_json is not None:
+        reproduce_section(args, out)
+    out["goals"] = goals_table(out)
     out["environment"]["load_average_1min_end"] = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     if args.plot is not None:
         plot_scaling(out["scaling"], args.plot)

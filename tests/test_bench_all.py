@@ -13,8 +13,12 @@ SCRIPT = ROOT / "benchmarks" / "bench_all.py"
 
 
 def test_quick_run_writes_json_and_plot(tmp_path):
+    (tmp_path / "run.json").write_text(json.dumps({"command": "kincal reproduce", "runs": [
+        {"name": "01_dh_modelling", "executed": True, "seconds": 7.5},
+        {"name": "06_monte_carlo", "executed": False, "seconds": 0.0}]}))
     result = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--repeat", "1", "--json", "out.json",
-                             "--plot", "scaling.png"], cwd=tmp_path, capture_output=True, text=True, timeout=900)
+                             "--plot", "scaling.png", "--run-json", "run.json"], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-2000:]
     data = json.loads((tmp_path / "out.json").read_text())
     assert {"environment", "methods", "bootstrap_pf", "kinematics", "scaling"} <= set(data)
@@ -25,6 +29,10 @@ def test_quick_run_writes_json_and_plot(tmp_path):
     assert len(data["scaling"]["particles"]["likelihood_pass_100_poses_s"]) == 3
     assert (tmp_path / "scaling.png").stat().st_size > 10_000
     assert "ratio (ours/ref)" in result.stdout
+    goals = {row["figure"]: row for row in data["goals"]}
+    assert goals["ekf, 100 measurements"]["goal"] == 0.005 and goals["ekf, 100 measurements"]["ratio"] > 0
+    assert goals["kincal reproduce notebooks"]["value"] == 7.5  # executed notebooks only
+    assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 18" in result.stdout
 
 
 def test_missing_output_folder_is_refused(tmp_path):

@@ -202,3 +202,18 @@ def test_loky_and_two_worker_dask_cluster_give_the_local_results():
         workers = client.run(lambda: __import__("os").getpid())
     assert len(workers) == 2
     pd.testing.assert_frame_equal(dask, local, check_exact=True)
+
+
+def test_cluster_tasks_hold_every_trial_once_in_bounded_mixed_batches():
+    from kincal.study.engine import MAX_TRIALS_PER_TASK, TASKS_PER_WORKER, trial_batches
+
+    for count in (0, 1, 7, 100, 278, 7700):
+        specs = list(range(count))
+        for workers in (1, 2, 8):
+            batches = trial_batches(specs, workers)
+            assert sorted(s for batch in batches for s in batch) == specs
+            assert all(1 <= len(batch) <= MAX_TRIALS_PER_TASK for batch in batches)
+            if count >= TASKS_PER_WORKER * workers:
+                assert len(batches) >= min(TASKS_PER_WORKER * workers, count)
+    batches = trial_batches(list(range(40)), 2)  # size 5, strided: each batch spans the design
+    assert batches[0] == [0, 8, 16, 24, 32]

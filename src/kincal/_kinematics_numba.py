@@ -104,11 +104,31 @@ def _positions_serial(trig, q, cq, sq, revolute, modified, base, point, out):
             _positions_one(trig, s, q, cq, sq, revolute, k, modified, base, point, out, f)
 
 
+#: (set, pose) evaluations per parallel block: the scratch frame is allocated once per block, not per pose.
+BLOCK = 512
+
+
 def _positions_parallel(trig, q, cq, sq, revolute, modified, base, point, out):
     n_sets, m = trig.shape[0], q.shape[0]
-    for job in numba.prange(n_sets * m):
+    total = n_sets * m
+    for block in numba.prange((total + BLOCK - 1) // BLOCK):
         f = np.empty(12)
-        _positions_one(trig, job // m, q, cq, sq, revolute, job % m, modified, base, point, out, f)
+        for job in range(block * BLOCK, min(total, (block + 1) * BLOCK)):
+            _positions_one(trig, job // m, q, cq, sq, revolute, job % m, modified, base, point, out, f)
+
+
+def _pose_trig_parallel(q, revolute, cq, sq):
+    """cos and sin of the revolute joint values (1 and 0 for prismatic joints), poses in parallel."""
+    m, n = q.shape
+    for block in numba.prange((m + BLOCK - 1) // BLOCK):
+        for k in range(block * BLOCK, min(m, (block + 1) * BLOCK)):
+            for i in range(n):
+                if revolute[i]:
+                    cq[k, i] = np.cos(q[k, i])
+                    sq[k, i] = np.sin(q[k, i])
+                else:
+                    cq[k, i] = 1.0
+                    sq[k, i] = 0.0
 
 
 def _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes):
@@ -168,10 +188,12 @@ def _jacobian_serial(trig, q, cq, sq, revolute, modified, base, point, pos, jac)
 
 
 def _jacobian_parallel(trig, q, cq, sq, revolute, modified, base, point, pos, jac):
-    for k in numba.prange(q.shape[0]):
+    m = q.shape[0]
+    for block in numba.prange((m + BLOCK - 1) // BLOCK):
         f = np.empty(12)
         axes = np.empty((revolute.shape[0], 12))
-        _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
+        for k in range(block * BLOCK, min(m, (block + 1) * BLOCK)):
+            _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
 
 
 if AVAILABLE:
@@ -185,6 +207,7 @@ if AVAILABLE:
     _jacobian_serial = _jit(_jacobian_serial)
     _positions_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_positions_parallel)
     _jacobian_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_jacobian_parallel)
+    _pose_trig_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_pose_trig_parallel)
 
 
 def supports(robot) -> bool:
@@ -208,8 +231,13 @@ def _trig(params, q, revolute):
     params = np.asarray(params, dtype=float).reshape(-1, 4 * n)
     alpha, a, d, theta = (params[:, k * n:(k + 1) * n] for k in range(4))
     trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta), a, d], axis=1))
+    q = np.ascontiguousarray(q, dtype=float)
+    if q.size >= PARALLEL_THRESHOLD:  # the per-pose cosines on every core (numpy's are one-threaded)
+        cq, sq = np.empty_like(q), np.empty_like(q)
+        _pose_trig_parallel(q, revolute, cq, sq)
+        return trig, q, cq, sq
     qr = np.where(revolute, q, 0.0)
-    return trig, np.ascontiguousarray(q, dtype=float), np.ascontiguousarray(np.cos(qr)), np.ascontiguousarray(np.sin(qr))
+    return trig, q, np.ascontiguousarray(np.cos(qr)), np.ascontiguousarray(np.sin(qr))
 
 
 def positions(robot, q, params, point) -> np.ndarray:

@@ -13,7 +13,11 @@ call — in particular Dask's, which runs the same trials on a cluster::
         table = run_study(specs, cache_dir="cache")
 
 (``kincal study --dask-scheduler ADDRESS`` does this; ``--dask-local N`` starts
-a local cluster of N worker processes.)  The workers need ``kincal`` and its
+a local cluster of N worker processes.)  On a cluster each task runs several
+trials (:func:`trial_batches`: up to :data:`MAX_TRIALS_PER_TASK`, at least
+:data:`TASKS_PER_WORKER` tasks per worker where the count allows), since one
+trial is too short for a cluster's per-task cost; the records still reach the
+cache one by one as their task finishes.  The workers need ``kincal`` and its
 dependencies importable — the same environment as the client.  Each trial
 depends on its specification only (seeds derived from it), so the backend and
 the number of workers change nothing but the timings.
@@ -304,8 +308,10 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
         elif _dask_backend_active():
-            results = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
-                delayed(trial_function)(spec) for spec in todo)
+            # Several trials per task: one trial (~0.1 s) is too short for a cluster's per-task cost.
+            batches = trial_batches(todo, _dask_workers(n_jobs))
+            results = _flatten(Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
+                delayed(run_trial_batch)(trial_function, batch) for batch in batches))
         else:
             results = _local_parallel(trial_function, todo, n_jobs)
         try:
@@ -319,6 +325,59 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             if close is not None:
                 close()  # stops the workers if we leave early
     return records_to_frame([records[spec.key()] for spec in unique])
+
+
+#: Most trials sent to a cluster worker in one task (about 1–2 s of work: the task costs of a
+#: Dask cluster, milliseconds each, are then amortised, and an interrupted study loses little).
+MAX_TRIALS_PER_TASK = 16
+
+#: Tasks per worker at least, where the trial count allows: the last tasks of a study leave
+#: workers idle, so smaller tasks at the end balance the load.
+TASKS_PER_WORKER = 4
+
+
+def trial_batches(specs: list, workers: int) -> list[list]:
+    """Split ``specs`` into tasks of several trials for a cluster of ``workers`` workers.
+
+    The batch size is ``len(specs) / (TASKS_PER_WORKER * workers)``, between 1
+    and :data:`MAX_TRIALS_PER_TASK`.  Batches are strided (batch j holds
+    trials j, j + n_batches, …) so that each mixes the kinds of trial of the
+    design (methods of very different costs come in runs) and the tasks cost
+    about the same.  Every spec is in exactly one batch.
+    """
+    specs = list(specs)
+    if not specs:
+        return []
+    size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * max(1, int(workers)))))
+    n_batches = math.ceil(len(specs) / size)
+    return [specs[j::n_batches] for j in range(n_batches)]
+
+
+def run_trial_batch(function: Callable[[TrialSpec], dict], specs: list) -> list[dict]:
+    """Run ``function`` on every spec of one task, in order: their records."""
+    return [function(spec) for spec in specs]
+
+
+def _flatten(batches):
+    """Records one by one from a generator of record lists; closing it closes ``batches`` (stops the workers)."""
+    try:
+        for records in batches:
+            yield from records
+    finally:
+        close = getattr(batches, "close", None)
+        if close is not None:
+            close()
+
+
+def _dask_workers(n_jobs: int) -> int:
+    """Worker slots of the active joblib backend (the cluster's threads for Dask)."""
+    from joblib.parallel import get_active_backend
+
+    backend, _ = get_active_backend()
+    try:
+        return max(1, int(backend.effective_n_jobs(n_jobs)))
+    except Exception:  # a backend that cannot tell: assume two
+        return 2
 
 
 def _dask_backend_active() -> bool:
