@@ -105,3 +105,18 @@ def test_positions_at_one_pose_chunks_and_reuses_its_buffers_safely():
     other = smr_positions(robot, q, x[::-1].copy())  # the buffers are rewritten by another call
     assert np.array_equal(first, _point_in_world(_propagate(robot, q, x), robot.tool_point))
     assert np.array_equal(other[::-1], first)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_one_set_at_many_poses_is_bit_for_bit_the_general_path(name, monkeypatch):
+    import kincal.kinematics as kinematics
+
+    robot = ROBOTS[name]
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-3, 3, (300, robot.n_joints))
+    x = rng.normal(scale=0.01, size=robot.n_parameters)
+    fast = [kinematics._propagate(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
+    monkeypatch.setattr(kinematics, "ONE_SET_POSES", 10**9)  # the general path
+    slow = [kinematics._propagate(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
+    assert all(np.array_equal(a, b) for a, b in zip(fast[0], slow[0]))
+    assert np.array_equal(fast[1], slow[1]) and np.array_equal(fast[2], slow[2])

@@ -246,6 +246,9 @@ def _propagate(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: b
         :func:`identification_jacobian`) — and ``frame_after``, the
         ``(x, y, z, t)`` columns of frame i.  All shaped (3, ..., M).
     """
+    if not record and deviations.ndim == 1 and addition is not True and q.shape[0] >= ONE_SET_POSES \
+            and not np.any(robot.hayati_mask):
+        return _propagate_one_set(robot, q, deviations)
     n = robot.n_joints
     params = robot.nominal_parameters + deviations  # (..., 4n)
     batch = params.shape[:-1]
@@ -782,20 +785,87 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
     return np.ascontiguousarray(out.T)
 
 
+def _propagate_one_set(robot: Robot, q: np.ndarray, deviations: np.ndarray):
+    """:func:`_propagate` (no record) for one parameter set at many poses, into reused buffers.
+
+    The same element-wise operations on the same values in the same order —
+    bit for bit the frames of the general path — with the temporaries in
+    per-thread buffers instead of a fresh array per operation.  Returns the
+    frame ``(x, y, z, t)``, each (3, M), freshly allocated (callers keep it).
+    """
+    n = robot.n_joints
+    params = robot.nominal_parameters + deviations  # (4n,)
+    m = q.shape[0]
+    work = _workspace(m, 0)
+    frame = np.empty((4, 3, m))
+    for k in range(4):
+        frame[k] = robot.base[:3, k, None]
+    x, y, z, t = frame
+    t1, t2, t3 = work["tmp"]
+    c, s_, angle = work["cs"]
+    modified = robot.convention == "modified"
+
+    def translate(length, axis):  # t = t + length * axis
+        np.multiply(length, axis, out=t1)
+        np.add(t, t1, out=t)
+
+    def rotate(u, v, cos, sin):  # (u, v) = (cos u + sin v, cos v − sin u), in place
+        np.multiply(cos, u, out=t1)
+        np.multiply(sin, v, out=t2)
+        np.multiply(cos, v, out=t3)
+        np.multiply(sin, u, out=v)
+        np.subtract(t3, v, out=v)
+        np.add(t1, t2, out=u)
+
+    for i in range(n):
+        alpha_i, a_i = params[i : i + 1], params[n + i : n + i + 1]  # (1,), as alpha[..., i, None]
+        d_i, theta_i = params[2 * n + i : 2 * n + i + 1], params[3 * n + i : 3 * n + i + 1]
+        revolute = robot.joint_types[i] == "R"
+        if revolute:
+            np.add(theta_i, q[:, i], out=angle)
+            ct, st = np.cos(angle, out=c), np.sin(angle, out=s_)
+        else:
+            ct, st = np.cos(theta_i), np.sin(theta_i)
+            d_i = d_i + q[:, i]
+        ca, sa = np.cos(alpha_i), np.sin(alpha_i)
+        if modified:
+            translate(a_i, x)
+            rotate(y, z, ca, sa)
+            rotate(x, y, ct, st)
+            translate(d_i, z)
+        else:
+            translate(d_i, z)
+            rotate(x, y, ct, st)
+            translate(a_i, x)
+            rotate(y, z, ca, sa)
+    return x, y, z, t
+
+
+#: From this many poses, one parameter set takes :func:`_propagate_one_set` (bit for bit the same).
+ONE_SET_POSES = 64
+
 _WORKSPACES = threading.local()
 
 
 def _workspace(b: int, n: int) -> dict:
-    """Per-thread scratch buffers of :func:`positions_at_one_pose` for B sets of an n-joint arm.
+    """Per-thread scratch buffers of :func:`positions_at_one_pose` (B sets of an n-joint arm) and of
+    :func:`_propagate_one_set` (B poses, ``n = 0``).
 
     Reused from call to call: the particle filter calls it once per
     measurement with the same sizes, and fresh multi-megabyte temporaries cost
     page faults on every call.  Thread-local, so threads never share them.
     """
-    cache = getattr(_WORKSPACES, "buffers", None)
+    caches = getattr(_WORKSPACES, "buffers", None)
+    if caches is None:
+        caches = _WORKSPACES.buffers = {}
+    kind = "sets" if n else "poses"  # the two callers keep a workspace each
+    cache = caches.get(kind)
     if cache is None or cache["key"] != (b, n):
-        cache = {"key": (b, n), "params": np.empty((4 * n, b)), "angle": np.empty((n, b)),
-                 "ca": np.empty((n, b)), "sa": np.empty((n, b)), "ct": np.empty((n, b)), "st": np.empty((n, b)),
-                 "frame": np.empty((4, 3, b)), "tmp": np.empty((3, 3, b))}
-        _WORKSPACES.buffers = cache
+        cache = {"key": (b, n), "tmp": np.empty((3, 3, b))}
+        if n:
+            cache.update(params=np.empty((4 * n, b)), angle=np.empty((n, b)), ca=np.empty((n, b)),
+                         sa=np.empty((n, b)), ct=np.empty((n, b)), st=np.empty((n, b)), frame=np.empty((4, 3, b)))
+        else:
+            cache["cs"] = np.empty((3, b))
+        caches[kind] = cache
     return cache
