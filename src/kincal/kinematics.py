@@ -16,6 +16,13 @@ all parameter sets at once with no 4x4 matrix products and no Python loop over
 poses (the only loop is over the n links).  Positions, frames and the Jacobian
 all come from :func:`_propagate`.
 
+Three specialised paths serve the per-measurement methods, each tested against
+it (``tests/test_kinematics_fast_paths.py``): :class:`ScalarChain` (one pose,
+one set, Python floats: the EKF/IEKF updates), :func:`link_matrix_positions`
+(a few dozen sets at one pose: the UKF's sigma points, to rounding) and
+:func:`positions_at_one_pose` / ``_propagate_one_set`` (many sets at one pose,
+one set at many poses: the same operations into reused buffers, bit for bit).
+
 Units: millimetres and radians.
 
 An optional compiled kernel (numba, :mod:`kincal._kinematics_numba`) computes
@@ -572,7 +579,7 @@ class ScalarChain:
     right-multiplications, in the same order — on Python floats, and the
     Jacobian columns of :func:`identification_jacobian` from the recorded axes.
     Results agree with the numpy path to rounding (``math.cos`` against
-    ``numpy.cos``: a unit or two in the last place; ``tests/test_kinematics.py``).
+    ``numpy.cos``: a unit or two in the last place at most; ``tests/test_kinematics_fast_paths.py``).
 
     Parameters
     ----------
@@ -748,41 +755,29 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
     frame = work["frame"]  # x, y, z, t columns, components first (3, B) each
     for k in range(4):
         frame[k] = robot.base[:3, k, None]
-    x, y, z, t = frame
-    t1, t2, t3 = work["tmp"]
-    modified = robot.convention == "modified"
-
-    def translate(length, axis):  # t = t + length * axis
-        np.multiply(length, axis, out=t1)
-        np.add(t, t1, out=t)
-
-    def rotate(u, v, cos, sin):  # (u, v) = (cos u + sin v, cos v − sin u), in place
-        np.multiply(cos, u, out=t1)
-        np.multiply(sin, v, out=t2)
-        np.multiply(cos, v, out=t3)
-        np.multiply(sin, u, out=v)
-        np.subtract(t3, v, out=v)
-        np.add(t1, t2, out=u)
-
-    for i in range(n):
-        d_i = d[i] if robot.joint_types[i] == "R" else d[i] + q_row[i]
-        if modified:
-            # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
-            translate(a[i], x)
-            rotate(y, z, ca[i], sa[i])
-            rotate(x, y, ct[i], st[i])
-            translate(d_i, z)
-        else:
-            # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
-            translate(d_i, z)
-            rotate(x, y, ct[i], st[i])
-            translate(a[i], x)
-            rotate(y, z, ca[i], sa[i])
+    d_links = [d[i] if robot.joint_types[i] == "R" else d[i] + q_row[i] for i in range(n)]
+    x, y, z, t = _chain_into(robot.convention == "modified", frame, work["tmp"], a, d_links, ca, sa, ct, st)
     point = _tool_point(robot)
     out = t + point[0] * x
     out += point[1] * y
     out += point[2] * z
     return np.ascontiguousarray(out.T)
+
+
+def _translate_into(t, length, axis, tmp) -> None:
+    """``t = t + length * axis`` in place (the operations of :func:`_propagate`); ``tmp`` is scratch."""
+    np.multiply(length, axis, out=tmp)
+    np.add(t, tmp, out=t)
+
+
+def _rotate_into(u, v, cos, sin, t1, t2, t3) -> None:
+    """``(u, v) = (cos u + sin v, cos v − sin u)`` in place, as :func:`_rot_z_cs`/:func:`_rot_x`; t1–t3 scratch."""
+    np.multiply(cos, u, out=t1)
+    np.multiply(sin, v, out=t2)
+    np.multiply(cos, v, out=t3)
+    np.multiply(sin, u, out=v)
+    np.subtract(t3, v, out=v)
+    np.add(t1, t2, out=u)
 
 
 def _propagate_one_set(robot: Robot, q: np.ndarray, deviations: np.ndarray):
@@ -796,48 +791,52 @@ def _propagate_one_set(robot: Robot, q: np.ndarray, deviations: np.ndarray):
     n = robot.n_joints
     params = robot.nominal_parameters + deviations  # (4n,)
     m = q.shape[0]
-    work = _workspace(m, 0)
+    work = _workspace(m, n, kind="poses")
     frame = np.empty((4, 3, m))
     for k in range(4):
         frame[k] = robot.base[:3, k, None]
-    x, y, z, t = frame
-    t1, t2, t3 = work["tmp"]
-    c, s_, angle = work["cs"]
-    modified = robot.convention == "modified"
-
-    def translate(length, axis):  # t = t + length * axis
-        np.multiply(length, axis, out=t1)
-        np.add(t, t1, out=t)
-
-    def rotate(u, v, cos, sin):  # (u, v) = (cos u + sin v, cos v − sin u), in place
-        np.multiply(cos, u, out=t1)
-        np.multiply(sin, v, out=t2)
-        np.multiply(cos, v, out=t3)
-        np.multiply(sin, u, out=v)
-        np.subtract(t3, v, out=v)
-        np.add(t1, t2, out=u)
-
+    a, d, ca, sa, ct, st = [], [], [], [], [], []
     for i in range(n):
         alpha_i, a_i = params[i : i + 1], params[n + i : n + i + 1]  # (1,), as alpha[..., i, None]
         d_i, theta_i = params[2 * n + i : 2 * n + i + 1], params[3 * n + i : 3 * n + i + 1]
-        revolute = robot.joint_types[i] == "R"
-        if revolute:
-            np.add(theta_i, q[:, i], out=angle)
-            ct, st = np.cos(angle, out=c), np.sin(angle, out=s_)
+        if robot.joint_types[i] == "R":
+            angle = np.add(theta_i, q[:, i], out=work["angle"][i])
+            ct.append(np.cos(angle, out=work["ct"][i]))
+            st.append(np.sin(angle, out=work["st"][i]))
         else:
-            ct, st = np.cos(theta_i), np.sin(theta_i)
+            ct.append(np.cos(theta_i))
+            st.append(np.sin(theta_i))
             d_i = d_i + q[:, i]
-        ca, sa = np.cos(alpha_i), np.sin(alpha_i)
+        a.append(a_i)
+        d.append(d_i)
+        ca.append(np.cos(alpha_i))
+        sa.append(np.sin(alpha_i))
+    return _chain_into(robot.convention == "modified", frame, work["tmp"], a, d, ca, sa, ct, st)
+
+
+def _chain_into(modified: bool, frame, tmp, a, d, ca, sa, ct, st):
+    """Carry ``frame`` (4, 3, B) — x, y, z, t columns — through the links in place; returns its four columns.
+
+    Per link i: lengths ``a[i]``, ``d[i]`` and the cosines and sines of the twist
+    (``ca[i]``, ``sa[i]``) and of the joint angle (``ct[i]``, ``st[i]``), each a
+    scalar-like (1,) or a (B,) array; ``tmp`` (3, 3, B) is scratch.  The
+    operations and their order are those of :func:`_propagate`.
+    """
+    x, y, z, t = frame
+    t1, t2, t3 = tmp
+    for i in range(len(a)):
         if modified:
-            translate(a_i, x)
-            rotate(y, z, ca, sa)
-            rotate(x, y, ct, st)
-            translate(d_i, z)
+            # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+            _translate_into(t, a[i], x, t1)
+            _rotate_into(y, z, ca[i], sa[i], t1, t2, t3)
+            _rotate_into(x, y, ct[i], st[i], t1, t2, t3)
+            _translate_into(t, d[i], z, t1)
         else:
-            translate(d_i, z)
-            rotate(x, y, ct, st)
-            translate(a_i, x)
-            rotate(y, z, ca, sa)
+            # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
+            _translate_into(t, d[i], z, t1)
+            _rotate_into(x, y, ct[i], st[i], t1, t2, t3)
+            _translate_into(t, a[i], x, t1)
+            _rotate_into(y, z, ca[i], sa[i], t1, t2, t3)
     return x, y, z, t
 
 
@@ -847,9 +846,9 @@ ONE_SET_POSES = 64
 _WORKSPACES = threading.local()
 
 
-def _workspace(b: int, n: int) -> dict:
-    """Per-thread scratch buffers of :func:`positions_at_one_pose` (B sets of an n-joint arm) and of
-    :func:`_propagate_one_set` (B poses, ``n = 0``).
+def _workspace(b: int, n: int, *, kind: str = "sets") -> dict:
+    """Per-thread scratch buffers of :func:`positions_at_one_pose` (``kind="sets"``: B sets of an
+    n-joint arm) and of :func:`_propagate_one_set` (``kind="poses"``: B poses).
 
     Reused from call to call: the particle filter calls it once per
     measurement with the same sizes, and fresh multi-megabyte temporaries cost
@@ -858,14 +857,13 @@ def _workspace(b: int, n: int) -> dict:
     caches = getattr(_WORKSPACES, "buffers", None)
     if caches is None:
         caches = _WORKSPACES.buffers = {}
-    kind = "sets" if n else "poses"  # the two callers keep a workspace each
-    cache = caches.get(kind)
+    cache = caches.get(kind)  # the two callers keep a workspace each
     if cache is None or cache["key"] != (b, n):
-        cache = {"key": (b, n), "tmp": np.empty((3, 3, b))}
-        if n:
-            cache.update(params=np.empty((4 * n, b)), angle=np.empty((n, b)), ca=np.empty((n, b)),
-                         sa=np.empty((n, b)), ct=np.empty((n, b)), st=np.empty((n, b)), frame=np.empty((4, 3, b)))
-        else:
-            cache["cs"] = np.empty((3, b))
+        cache = {"key": (b, n), "tmp": np.empty((3, 3, b)), "angle": np.empty((n, b)),
+                 "ct": np.empty((n, b)), "st": np.empty((n, b))}
+        if kind == "sets":
+            cache.update(params=np.empty((4 * n, b)), ca=np.empty((n, b)), sa=np.empty((n, b)),
+                         frame=np.empty((4, 3, b)))
+        caches[kind] = cache
         caches[kind] = cache
     return cache
