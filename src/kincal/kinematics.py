@@ -16,6 +16,13 @@ all parameter sets at once with no 4x4 matrix products and no Python loop over
 poses (the only loop is over the n links).  Positions, frames and the Jacobian
 all come from :func:`propagate_frames`.
 
+Three specialised paths serve the per-measurement methods, each tested against
+it (``tests/test_kinematics_fast_paths.py``): :class:`ScalarChain` (one pose,
+one set, Python floats: the EKF/IEKF updates), :func:`link_matrix_positions`
+(a few dozen sets at one pose: the UKF's sigma points, to rounding) and
+:func:`positions_at_one_pose` / ``_propagate_one_set`` (many sets at one pose,
+one set at many poses: the same operations into reused buffers, bit for bit).
+
 Units: millimetres and radians.
 
 An optional compiled kernel (numba, :mod:`kincal._kinematics_numba`) computes
@@ -27,7 +34,9 @@ installed; the numpy path is the reference, the default and the fallback
 
 from __future__ import annotations
 
+import math
 import os
+import threading
 import warnings
 from contextlib import contextmanager
 
@@ -81,6 +90,10 @@ def _compiled(robot: Robot):
             _warned_missing = True
         return None
     return kernel if kernel.supports(robot) else None
+
+#: From this many parameter sets at one pose, :func:`smr_positions` takes
+#: :func:`positions_at_one_pose` (bit for bit the same positions, reused buffers).
+ONE_POSE_SETS = 64
 
 #: Largest number of (parameter set x pose) evaluations done in one numpy pass
 #: by :func:`smr_positions`; larger batches are split into chunks of this size
@@ -240,6 +253,9 @@ def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, rec
         :func:`identification_jacobian`) — and ``frame_after``, the
         ``(x, y, z, t)`` columns of frame i.  All shaped (3, ..., M).
     """
+    if not record and deviations.ndim == 1 and addition is not True and q.shape[0] >= ONE_SET_POSES \
+            and not np.any(robot.hayati_mask):
+        return _propagate_one_set(robot, q, deviations)
     n = robot.n_joints
     params = robot.nominal_parameters + deviations  # (..., 4n)
     batch = params.shape[:-1]
@@ -436,6 +452,14 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
         params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
         return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
+    if q.shape[0] == 1 and n_sets >= ONE_POSE_SETS and not np.any(robot.hayati_mask):
+        # Many sets at one pose (the bootstrap filter): the same operations into reused buffers.
+        flat = x_dev.reshape(n_sets, robot.n_parameters)
+        out = np.empty((n_sets, 3))
+        for start in range(0, n_sets, per_chunk):
+            stop = min(start + per_chunk, n_sets)
+            out[start:stop] = positions_at_one_pose(robot, q[0], flat[start:stop])
+        return out.reshape(batch + (1, 3))
     addition = n_sets > 1 and q.shape[0] > 1  # the same kinematic path for every chunk
     if n_sets <= per_chunk:
         return _point_in_world(_propagate(robot, q, x_dev, addition=addition), point)
@@ -538,6 +562,310 @@ def position_errors(robot, q, deviations) -> np.ndarray:
     """
     robot = load_robot(robot)
     return smr_positions(robot, q, deviations) - smr_positions(robot, q)
+
+
+# ---------------------------------------------------------------------------
+# One pose, one parameter set: the sequential filters' evaluation
+# ---------------------------------------------------------------------------
+
+
+class ScalarChain:
+    """SMR position and identification Jacobian at one pose for one parameter set, in Python floats.
+
+    The sequential filters (``ekf``, ``iekf``) linearise one pose at a time at
+    a moving point.  On a batch of one pose the numpy path's cost is its call
+    overhead (about a hundred ufunc calls on arrays of three numbers), so this
+    class evaluates the same chain as :func:`_propagate` — the same elementary
+    right-multiplications, in the same order — on Python floats, and the
+    Jacobian columns of :func:`identification_jacobian` from the recorded axes.
+    Results agree with the numpy path to rounding (``math.cos`` against
+    ``numpy.cos``: a unit or two in the last place at most; ``tests/test_kinematics_fast_paths.py``).
+
+    Parameters
+    ----------
+    robot : Robot
+        Any DH chain except a Hayati joint in the standard convention (for
+        which :attr:`supported` is false and callers use the batched path).
+    """
+
+    def __init__(self, robot: Robot):
+        self.robot = robot
+        self.n = robot.n_joints
+        self.modified = robot.convention == "modified"
+        self.revolute = [t == "R" for t in robot.joint_types]
+        self.hayati = [bool(h) for h in robot.hayati_mask]
+        self.supported = self.modified or not any(self.hayati)
+        self.fixed_d = [float(v) for v in robot.dh[:, 2]]
+        self.base = [[float(robot.base[r, c]) for r in range(3)] for c in range(4)]  # columns x, y, z, t
+        self.point = [float(v) for v in robot.tool_point]
+        self.nominal = robot.nominal_parameters
+
+    def position_and_jacobian(self, q, deviations):
+        """Position (3,) [mm] and Jacobian (3, 4 n) at joints ``q (n,)`` and ``deviations (4 n,)``.
+
+        Inputs must be checked (finite, right sizes); the Jacobian is
+        ∂p/∂X of (III.7) at ``nominal + deviations`` (mm/rad, mm/mm).
+        """
+        n = self.n
+        params = (self.nominal + deviations).tolist()
+        q = q.tolist()
+        cos, sin = math.cos, math.sin
+        (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (t0, t1, t2) = self.base
+        modified = self.modified
+        axes = []  # per link: (axis_alpha, origin_alpha, axis_a, axis_d or None, axis_theta, origin_theta)
+        for i in range(n):
+            alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+            qi = q[i]
+            ca, sa = cos(alpha), sin(alpha)
+            if self.hayati[i]:
+                angle, beta, d_i = theta + qi, d, self.fixed_d[i]
+            elif self.revolute[i]:
+                angle, d_i = theta + qi, d
+            else:
+                angle, d_i = theta, d + qi
+            ct, st = cos(angle), sin(angle)
+            if modified:
+                xb, tb = (x0, x1, x2), (t0, t1, t2)
+                y_beta = None
+                if self.hayati[i]:
+                    # RotX(alpha) RotY(beta) TransX(a) RotZ(theta) TransZ(d)
+                    y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                              ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                    y_beta = (y0, y1, y2)
+                    cb, sb = cos(beta), sin(beta)
+                    x0, x1, x2, z0, z1, z2 = (cb * x0 - sb * z0, cb * x1 - sb * z1, cb * x2 - sb * z2,
+                                              sb * x0 + cb * z0, sb * x1 + cb * z1, sb * x2 + cb * z2)
+                    x_a = (x0, x1, x2)
+                    t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                else:
+                    # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+                    x_a = xb
+                    t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                    y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                              ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
+                                          ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
+                t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
+                axes.append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
+            else:
+                # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
+                zb, tb = (z0, z1, z2), (t0, t1, t2)
+                t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
+                x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
+                                          ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
+                t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
+                                          ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
+                x_after = (x0, x1, x2)
+                axes.append((x_after, (t0, t1, t2), x_after, None, zb, tb))
+        u0, u1, u2 = self.point
+        p0 = t0 + u0 * x0 + u1 * y0 + u2 * z0
+        p1 = t1 + u0 * x1 + u1 * y1 + u2 * z1
+        p2 = t2 + u0 * x2 + u1 * y2 + u2 * z2
+        r0, r1, r2 = [0.0] * (4 * n), [0.0] * (4 * n), [0.0] * (4 * n)
+        for i, (ax, oa, xa, yb, az, oz) in enumerate(axes):
+            v0, v1, v2 = p0 - oa[0], p1 - oa[1], p2 - oa[2]
+            r0[i], r1[i], r2[i] = ax[1] * v2 - ax[2] * v1, ax[2] * v0 - ax[0] * v2, ax[0] * v1 - ax[1] * v0
+            r0[n + i], r1[n + i], r2[n + i] = xa
+            if yb is not None:  # Hayati: the d slot is beta, a rotation about y' through o_{i-1}
+                j = 2 * n + i
+                r0[j], r1[j], r2[j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
+            else:
+                r0[2 * n + i], r1[2 * n + i], r2[2 * n + i] = az
+            w0, w1, w2 = p0 - oz[0], p1 - oz[1], p2 - oz[2]
+            j = 3 * n + i
+            r0[j], r1[j], r2[j] = az[1] * w2 - az[2] * w1, az[2] * w0 - az[0] * w2, az[0] * w1 - az[1] * w0
+        return np.array((p0, p1, p2)), np.array((r0, r1, r2))
+
+
+def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -> np.ndarray | None:
+    """SMR positions (B, 3) [mm] of B full parameter sets ``params (B, 4 n)`` at one pose ``q_row (n,)``.
+
+    For a few dozen sets at one pose (the UKF's sigma points) the element-wise
+    path of :func:`_propagate` costs about twenty numpy calls per link on
+    arrays of a few dozen numbers; here every link's 4x4 transform is built for
+    all sets and links at once and the chain is n batched 4x4 products.
+    Agrees with :func:`smr_positions` to rounding.  Returns None for a chain
+    with a Hayati joint (callers use the element-wise path).
+    """
+    if np.any(robot.hayati_mask):
+        return None
+    n = robot.n_joints
+    params = np.asarray(params, dtype=float)
+    alpha, a, d, theta = params[:, :n], params[:, n:2 * n], params[:, 2 * n:3 * n], params[:, 3 * n:]
+    revolute = _revolute(robot)
+    if revolute.all():
+        theta = theta + q_row
+    else:
+        theta = np.where(revolute, theta + q_row, theta)
+        d = np.where(revolute, d, d + q_row)
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    links = np.zeros(params.shape[:1] + (n, 4, 4))
+    links[..., 3, 3] = 1.0
+    if robot.convention == "modified":
+        # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+        links[..., 0, 0], links[..., 0, 1], links[..., 0, 3] = ct, -st, a
+        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = ca * st, ca * ct, -sa, -sa * d
+        links[..., 2, 0], links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa * st, sa * ct, ca, ca * d
+    else:
+        # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
+        links[..., 0, 0], links[..., 0, 1], links[..., 0, 2], links[..., 0, 3] = ct, -st * ca, st * sa, a * ct
+        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = st, ct * ca, -ct * sa, a * st
+        links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa, ca, d
+    frame = robot.base @ links[:, 0]
+    for i in range(1, n):
+        frame = frame @ links[:, i]
+    point = _tool_point(robot)
+    return frame[:, :3, :3] @ point + frame[:, :3, 3]
+
+
+def _revolute(robot: Robot) -> np.ndarray:
+    """Boolean (n,): which joints are revolute."""
+    return np.array([t == "R" for t in robot.joint_types])
+
+
+def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarray) -> np.ndarray | None:
+    """SMR positions (B, 3) [mm] of many parameter sets ``deviations (B, 4 n)`` at one pose ``q_row (n,)``.
+
+    The bootstrap particle filter's kinematics: every particle at the pose of
+    the current measurement.  The same element-wise operations as
+    :func:`_propagate` followed by :func:`_point_in_world`, in the same order
+    and on the same values — so bit for bit the same positions — but written
+    into a few per-thread ``(3, B)`` buffers reused from call to call, with
+    the 4 n transcendental calls made at once on ``(n, B)`` arrays (for 10^4
+    particles a fresh temporary is a 240 kB block that the allocator returns
+    to the system and faults in again on every call).  Returns None for a
+    chain with a Hayati joint (callers use :func:`_propagate`).
+    """
+    if np.any(robot.hayati_mask):
+        return None
+    n = robot.n_joints
+    deviations = np.asarray(deviations, dtype=float)
+    b = deviations.shape[0]
+    work = _workspace(b, n)
+    params = np.add(robot.nominal_parameters[:, None], deviations.T, out=work["params"])  # (4n, B), as in _propagate
+    alpha, a, d, theta = (params[k * n:(k + 1) * n] for k in range(4))  # (n, B) each
+    revolute = _revolute(robot)
+    angle = work["angle"]
+    np.add(theta, np.where(revolute, q_row, 0.0)[:, None], out=angle)  # theta_i + q_i (revolute)
+    angle[~revolute] = theta[~revolute]  # prismatic: the table angle alone
+    # All transcendental calls at once: cos and sin of every twist and joint angle, (n, B) each.
+    ca, sa = np.cos(alpha, out=work["ca"]), np.sin(alpha, out=work["sa"])
+    ct, st = np.cos(angle, out=work["ct"]), np.sin(angle, out=work["st"])
+    frame = work["frame"]  # x, y, z, t columns, components first (3, B) each
+    for k in range(4):
+        frame[k] = robot.base[:3, k, None]
+    d_links = [d[i] if robot.joint_types[i] == "R" else d[i] + q_row[i] for i in range(n)]
+    x, y, z, t = _chain_into(robot.convention == "modified", frame, work["tmp"], a, d_links, ca, sa, ct, st)
+    point = _tool_point(robot)
+    out = t + point[0] * x
+    out += point[1] * y
+    out += point[2] * z
+    return np.ascontiguousarray(out.T)
+
+
+def _translate_into(t, length, axis, tmp) -> None:
+    """``t = t + length * axis`` in place (the operations of :func:`_propagate`); ``tmp`` is scratch."""
+    np.multiply(length, axis, out=tmp)
+    np.add(t, tmp, out=t)
+
+
+def _rotate_into(u, v, cos, sin, t1, t2, t3) -> None:
+    """``(u, v) = (cos u + sin v, cos v − sin u)`` in place, as :func:`_rot_z_cs`/:func:`_rot_x`; t1–t3 scratch."""
+    np.multiply(cos, u, out=t1)
+    np.multiply(sin, v, out=t2)
+    np.multiply(cos, v, out=t3)
+    np.multiply(sin, u, out=v)
+    np.subtract(t3, v, out=v)
+    np.add(t1, t2, out=u)
+
+
+def _propagate_one_set(robot: Robot, q: np.ndarray, deviations: np.ndarray):
+    """:func:`_propagate` (no record) for one parameter set at many poses, into reused buffers.
+
+    The same element-wise operations on the same values in the same order —
+    bit for bit the frames of the general path — with the temporaries in
+    per-thread buffers instead of a fresh array per operation.  Returns the
+    frame ``(x, y, z, t)``, each (3, M), freshly allocated (callers keep it).
+    """
+    n = robot.n_joints
+    params = robot.nominal_parameters + deviations  # (4n,)
+    m = q.shape[0]
+    work = _workspace(m, n, kind="poses")
+    frame = np.empty((4, 3, m))
+    for k in range(4):
+        frame[k] = robot.base[:3, k, None]
+    a, d, ca, sa, ct, st = [], [], [], [], [], []
+    for i in range(n):
+        alpha_i, a_i = params[i : i + 1], params[n + i : n + i + 1]  # (1,), as alpha[..., i, None]
+        d_i, theta_i = params[2 * n + i : 2 * n + i + 1], params[3 * n + i : 3 * n + i + 1]
+        if robot.joint_types[i] == "R":
+            angle = np.add(theta_i, q[:, i], out=work["angle"][i])
+            ct.append(np.cos(angle, out=work["ct"][i]))
+            st.append(np.sin(angle, out=work["st"][i]))
+        else:
+            ct.append(np.cos(theta_i))
+            st.append(np.sin(theta_i))
+            d_i = d_i + q[:, i]
+        a.append(a_i)
+        d.append(d_i)
+        ca.append(np.cos(alpha_i))
+        sa.append(np.sin(alpha_i))
+    return _chain_into(robot.convention == "modified", frame, work["tmp"], a, d, ca, sa, ct, st)
+
+
+def _chain_into(modified: bool, frame, tmp, a, d, ca, sa, ct, st):
+    """Carry ``frame`` (4, 3, B) — x, y, z, t columns — through the links in place; returns its four columns.
+
+    Per link i: lengths ``a[i]``, ``d[i]`` and the cosines and sines of the twist
+    (``ca[i]``, ``sa[i]``) and of the joint angle (``ct[i]``, ``st[i]``), each a
+    scalar-like (1,) or a (B,) array; ``tmp`` (3, 3, B) is scratch.  The
+    operations and their order are those of :func:`_propagate`.
+    """
+    x, y, z, t = frame
+    t1, t2, t3 = tmp
+    for i in range(len(a)):
+        if modified:
+            # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
+            _translate_into(t, a[i], x, t1)
+            _rotate_into(y, z, ca[i], sa[i], t1, t2, t3)
+            _rotate_into(x, y, ct[i], st[i], t1, t2, t3)
+            _translate_into(t, d[i], z, t1)
+        else:
+            # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
+            _translate_into(t, d[i], z, t1)
+            _rotate_into(x, y, ct[i], st[i], t1, t2, t3)
+            _translate_into(t, a[i], x, t1)
+            _rotate_into(y, z, ca[i], sa[i], t1, t2, t3)
+    return x, y, z, t
+
+
+#: From this many poses, one parameter set takes :func:`_propagate_one_set` (bit for bit the same).
+ONE_SET_POSES = 64
+
+_WORKSPACES = threading.local()
+
+
+def _workspace(b: int, n: int, *, kind: str = "sets") -> dict:
+    """Per-thread scratch buffers of :func:`positions_at_one_pose` (``kind="sets"``: B sets of an
+    n-joint arm) and of :func:`_propagate_one_set` (``kind="poses"``: B poses).
+
+    Reused from call to call: the particle filter calls it once per
+    measurement with the same sizes, and fresh multi-megabyte temporaries cost
+    page faults on every call.  Thread-local, so threads never share them.
+    """
+    caches = getattr(_WORKSPACES, "buffers", None)
+    if caches is None:
+        caches = _WORKSPACES.buffers = {}
+    cache = caches.get(kind)  # the two callers keep a workspace each
+    if cache is None or cache["key"] != (b, n):
+        cache = {"key": (b, n), "tmp": np.empty((3, 3, b)), "angle": np.empty((n, b)),
+                 "ct": np.empty((n, b)), "st": np.empty((n, b))}
+        if kind == "sets":
+            cache.update(params=np.empty((4 * n, b)), ca=np.empty((n, b)), sa=np.empty((n, b)),
+                         frame=np.empty((4, 3, b)))
+        caches[kind] = cache
+    return cache
 
 
 # The former private names, which this module's function bodies still call.
