@@ -243,3 +243,70 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
     assert (html / "notebooks" / "01_tiny_big.html").is_file()
     assert "01_tiny_big" in (html / "notebooks" / "01_tiny.html").read_text()  # in the navigation
     assert "<h1>The big one" in (html / "notebooks" / "01_tiny_big.html").read_text()  # its own title
+
+
+def _outputs(run_dir):
+    """What a run computed: its result files and the executed cells' sources and outputs.
+
+    Papermill's injected-parameters cell is left out: it names the run's (staging) folder.
+    """
+    files = {p.relative_to(run_dir).as_posix(): p.read_bytes()
+             for p in sorted((run_dir / "results").rglob("*")) if p.is_file()}
+    cells = {p.stem: [(c["source"], c.get("outputs")) for c in json.loads(p.read_text())["cells"]
+                      if "injected-parameters" not in c["metadata"].get("tags", [])]
+             for p in sorted((run_dir / "notebooks").glob("*.ipynb"))}
+    return files, cells
+
+
+def test_jobs_change_nothing_but_the_timings(notebooks, tmp_path):
+    nb = json.loads((notebooks / "01_tiny.ipynb").read_text())
+    nb["cells"].append({"cell_type": "code", "id": "shown", "metadata": {}, "execution_count": None,
+                        "outputs": [], "source": "print(seed * count, label)\nsorted({label: count}.items())"})
+    (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
+    (notebooks / "02_other.ipynb").write_text(json.dumps(_notebook(
+        ['output_dir = "scratch"', "import pathlib\npathlib.Path(output_dir, 'x.txt').write_text('x')\nprint('two')"])))
+    one = reproduce(tmp_path / "runs" / "one", notebooks_dir=notebooks, book=False, jobs=1, log=lambda *_: None)
+    two = reproduce(tmp_path / "runs" / "two", notebooks_dir=notebooks, book=False, jobs=2, log=lambda *_: None)
+    assert _outputs(one) == _outputs(two)
+    assert len(_outputs(two)[0]) == 3 and len(_outputs(two)[1]) == 3
+    records = [json.loads((run / "run.json").read_text()) for run in (one, two)]
+    assert [r["jobs"] for r in records] == [1, 2]
+    assert [e["name"] for e in records[1]["runs"]] == ["01_tiny", "02_other", "01_tiny_big"]  # planned order
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_failing_notebook_is_reported_by_name_and_the_others_are_kept(notebooks, tmp_path, jobs):
+    (notebooks / "02_broken.ipynb").write_text(json.dumps(_notebook(["x = 1", "raise RuntimeError('boom')"])))
+    (notebooks / "03_broken_too.ipynb").write_text(json.dumps(_notebook(["y = 1", "1 / 0"])))
+    out = tmp_path / "runs" / "broken"
+    with pytest.raises(PipelineError) as caught:
+        reproduce(out, notebooks_dir=notebooks, book=False, jobs=jobs, log=lambda *_: None)
+    message = str(caught.value)
+    assert "2 of 4 notebooks failed (02_broken, 03_broken_too)" in message
+    assert "RuntimeError" in message and "boom" in message and "ZeroDivisionError" in message
+    assert not out.exists()
+    kept = tmp_path / "runs" / "broken.failed"
+    assert json.loads((kept / "results" / "01_tiny" / "out.json").read_text()) == [1, 3, "a"]
+    assert json.loads((kept / "results" / "01_tiny_big" / "out.json").read_text()) == [1, 30, "a"]
+    record = json.loads((kept / "run.json").read_text())
+    assert record["complete"] is False
+    assert {e["name"]: "error" in e for e in record["runs"]} == {
+        "01_tiny": False, "02_broken": True, "03_broken_too": True, "01_tiny_big": False}
+
+
+def test_longest_first_uses_the_recorded_times_and_keeps_unknown_runs_ahead(notebooks):
+    from kincal.pipeline import longest_first
+
+    runs = [(NotebookRun(notebooks / "01_tiny.ipynb", name), {}) for name in ("a", "b", "c", "d")]
+    order = longest_first(runs, {"a": 1.0, "b": 30.0, "d": 5.0})
+    assert [run.name for run, _ in order] == ["c", "b", "d", "a"]
+    assert [run.name for run, _ in longest_first(runs, {})] == ["a", "b", "c", "d"]
+
+
+@pytest.mark.parametrize("jobs", [0, -1, 1.5, True])
+def test_bad_jobs_is_refused_before_anything_runs(notebooks, tmp_path, jobs):
+    from kincal.pipeline import PipelineInputError
+
+    with pytest.raises(PipelineInputError, match="jobs must be a whole number of at least 1"):
+        reproduce(tmp_path / "runs" / "x", notebooks_dir=notebooks, book=False, jobs=jobs, log=lambda *_: None)
+    assert not (tmp_path / "runs").exists()

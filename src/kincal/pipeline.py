@@ -71,6 +71,7 @@ from kincal import __version__
 from kincal.cli import CommandError
 from kincal.cli._output import check_output_folder, staged_folder
 from kincal.errors import InputError
+from kincal.notebook_jobs import check_jobs, default_jobs, execute_all
 
 logger = logging.getLogger(__name__)
 
@@ -549,6 +550,34 @@ def _reusable(previous: Path | None, run: NotebookRun, parameters: dict) -> dict
     return None
 
 
+def _recorded_seconds(run_dir: Path | None) -> dict:
+    """``{run name: seconds}`` of the notebooks a complete run executed (empty without one)."""
+    if run_dir is None:
+        return {}
+    record = json.loads((Path(run_dir) / "run.json").read_text(encoding="utf-8"))
+    return {entry["name"]: float(entry["seconds"]) for entry in record.get("runs", [])
+            if isinstance(entry, dict) and isinstance(entry.get("seconds"), (int, float)) and "name" in entry}
+
+
+def longest_first(items: list, seconds: dict) -> list:
+    """``(run, parameters)`` items, the longest by ``seconds`` first; unknown ones keep their place ahead.
+
+    Runs without a recorded time (new notebooks, or no earlier run) come first in their planned
+    order, as they might be long; the others follow by decreasing recorded time.  The order
+    changes only when each notebook starts, never what it computes.
+    """
+    unknown = [item for item in items if item[0].name not in seconds]
+    known = sorted((item for item in items if item[0].name in seconds), key=lambda item: -seconds[item[0].name])
+    return unknown + known
+
+
+def _failure_message(errors: list, executed: int) -> str:
+    if len(errors) == 1:
+        return errors[0][1]
+    names = ", ".join(name for name, _ in errors)
+    return f"{len(errors)} of {executed} notebooks failed ({names}):\n\n" + "\n\n".join(text for _, text in errors)
+
+
 def _jsonable(values: dict) -> dict:
     return json.loads(json.dumps({k: v for k, v in values.items() if k not in RESERVED_PARAMETERS}, default=str))
 
@@ -566,6 +595,7 @@ def reproduce(
     progress: bool = False,
     quiet: bool = False,
     command: list[str] | None = None,
+    jobs: int | None = None,
 ) -> Path:
     """Execute the notebooks and build the book into a new run folder.
 
@@ -595,6 +625,12 @@ def reproduce(
         Silence the kernels' messages on stderr as well.
     command : list of str, optional
         The command line to record (default: ``sys.argv``).
+    jobs : int, optional
+        Notebooks executed at once, each in its own worker process
+        (:mod:`kincal.notebook_jobs`; default :func:`~kincal.notebook_jobs.default_jobs`,
+        ``min(2, cores)``); the longest (by the last complete run's times) start first.
+        The outputs do not depend on it.  A failing notebook does not stop the others:
+        all are executed, then every failure is reported, by chapter.
 
     Returns
     -------
@@ -606,9 +642,14 @@ def reproduce(
     PipelineInputError
         Bad parameters, ``runs.toml`` or output folder (nothing is written).
     PipelineError
-        A notebook or the book build failed (the partial run is kept as ``RUN.failed``).
+        A notebook or the book build failed (the partial run is kept as ``RUN.failed``,
+        with the other notebooks' outputs and a ``run.json`` naming the failures).
     """
     log = log or logger.info
+    try:
+        jobs = default_jobs() if jobs is None else check_jobs(jobs)
+    except ValueError as exc:
+        raise PipelineInputError(str(exc)) from None
     out = Path(out).absolute() if out else default_run_dir()
     notebooks_dir = Path(notebooks_dir or REPO_ROOT / "notebooks").absolute()
     book_src = Path(book_src or REPO_ROOT / "book").absolute()
@@ -639,9 +680,11 @@ def reproduce(
         "started": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "runs": [],
     }
+    record["jobs"] = jobs
     failed = out.with_name(out.name + ".failed")
     try:
         with staged_folder(out, force=force, inputs=inputs, keep_failed=failed) as partial:
+            to_execute = []
             for run, parameters in checked:
                 entry = {"name": run.name, "notebook": run.notebook.name, "title": run.title,
                          "parameters": _jsonable(run.parameters), "values": _jsonable(parameters),
@@ -655,10 +698,24 @@ def reproduce(
                         shutil.copytree(previous / "results" / run.name, partial / "results" / run.name)
                     entry.update(executed=False, copied_from=str(previous), seconds=reused.get("seconds"))
                 else:
-                    start = time.perf_counter()
-                    execute_notebook(run, parameters, partial, log=log, progress=progress, quiet=quiet)
-                    entry.update(executed=True, seconds=round(time.perf_counter() - start, 1))
+                    to_execute.append((run, parameters))
                 record["runs"].append(entry)
+            expected = _recorded_seconds(last_complete_run(out.parent, RUNS_ROOT))
+            outcomes = execute_all(longest_first(to_execute, expected), partial, jobs=jobs, log=log,
+                                   progress=progress, quiet=quiet)
+            for entry in record["runs"]:
+                if entry["name"] in outcomes:
+                    outcome = outcomes[entry["name"]]
+                    entry.update(executed=True, seconds=outcome.seconds)
+                    if outcome.error is not None:
+                        entry["error"] = outcome.error
+            errors = [(name, outcome.error) for name, outcome in outcomes.items() if outcome.error is not None]
+            if errors:
+                record.update(book=False, complete=False,
+                              finished=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
+                (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
+                write_index(partial, record, name=out.name)
+                raise PipelineError(_failure_message(errors, len(outcomes)))
             if book:
                 assemble_book(partial, book_src=book_src, runs=planned)
                 build_book(partial / "book", log=log)

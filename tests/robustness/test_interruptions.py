@@ -5,8 +5,11 @@
   leaves it in ``.NAME.old.*`` and the next command puts it back.
 - SIGINT / SIGTERM of ``simulate``: exit 130 / 143 with a message, nothing written.
 - SIGTERM / SIGKILL of ``study --jobs 2``: no worker process is left.
+- SIGINT (to the process group, as Ctrl-C) / SIGTERM of the main job with ``jobs=2``, while two
+  notebooks execute: no worker or kernel process is left, no output or staging folder.
 """
 
+import json
 import os
 import signal
 import subprocess
@@ -155,3 +158,61 @@ def test_a_stopped_study_leaves_no_worker_process(tmp_path, signum):
     assert left == [], f"processes left after {signal.Signals(signum).name}: {left}"
     assert not (tmp_path / "out").exists()
     assert not [n for n in listing(tmp_path) if n.startswith(".out.")]
+
+
+_SLOW_NOTEBOOK_JOB = """
+import signal, sys
+from kincal.errors import Terminated
+
+def terminate(*_):
+    raise Terminated
+
+signal.signal(signal.SIGTERM, terminate)
+from kincal.pipeline import reproduce
+try:
+    reproduce(sys.argv[1], notebooks_dir=sys.argv[2], book=False, jobs=int(sys.argv[3]), quiet=True, log=lambda *_: None)
+except KeyboardInterrupt as exc:
+    print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
+    sys.exit(143 if isinstance(exc, Terminated) else 130)
+"""
+
+
+def _slow_notebook(path):
+    cells = ['output_dir = "scratch"',
+             "import pathlib, time\npathlib.Path(output_dir, 'started').write_text('')\ntime.sleep(300)"]
+    path.write_text(json.dumps({
+        "cells": [{"cell_type": "code", "id": f"c{i}", "metadata": {"tags": ["parameters"]} if i == 0 else {},
+                   "source": src, "outputs": [], "execution_count": None} for i, src in enumerate(cells)],
+        "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}},
+        "nbformat": 4, "nbformat_minor": 5}))
+
+
+@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stopped_parallel_main_job_leaves_no_process_and_no_output(tmp_path, signum, code):
+    pytest.importorskip("psutil")
+    notebooks = tmp_path / "notebooks"
+    notebooks.mkdir()
+    for name in ("01_slow", "02_slow", "03_slow"):
+        _slow_notebook(notebooks / f"{name}.ipynb")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    proc = subprocess.Popen([sys.executable, "-c", _SLOW_NOTEBOOK_JOB, str(runs / "out"), str(notebooks), "2"],
+                            cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.time() + 180
+    while time.time() < deadline and len(list(runs.glob(".out.partial.*/results/*/started"))) < 2:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.5)
+    assert len(list(runs.glob(".out.partial.*/results/*/started"))) == 2, "two notebooks never ran at once"
+    processes = _children(proc.pid)  # the two workers and their kernels
+    assert len(processes) >= 4, processes
+    if signum == signal.SIGINT:
+        os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole foreground group
+    else:
+        proc.send_signal(signal.SIGTERM)  # the main process only
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err, err
+    left = _wait_gone(processes, timeout=15)
+    assert left == [], f"processes left after {signal.Signals(signum).name}: {left}"
+    assert listing(runs) == []  # no output, no staging folder, no .failed

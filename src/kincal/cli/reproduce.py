@@ -22,7 +22,14 @@ runs/latest is moved only to a complete run (every notebook and a built book).
 output: DIR/index.html (open it: command line, parameters, links to tables and figures),
 DIR/run.json, DIR/notebooks/NAME.ipynb, DIR/results/NAME/, DIR/book/_build/html/index.html.
 DIR is built in a hidden folder beside it and renamed into place when complete; a failed run is
-kept as DIR.failed. Exit codes: 0 done, 1 a notebook or the book failed, 2 bad input (unknown
+kept as DIR.failed, with the outputs of the notebooks that succeeded (a failing notebook does not
+stop the others; every failure is reported by chapter).
+
+parallel: --jobs N executes N notebooks at once, each in its own process with its own kernel,
+the longest first (by the last complete run's times); without a terminal progress bar when N > 1.
+The outputs do not depend on N.
+
+exit codes: 0 done, 1 a notebook or the book failed, 2 bad input (unknown
 or repeated parameter, wrong type, a value the notebook's validator rejects, a refused --out),
 130 interrupted, 143 terminated.
 """
@@ -43,6 +50,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--only", metavar="NAME", action="append", help="execute only this run (repeatable)")
     parser.add_argument("--no-book", action="store_true", help="execute the notebooks but do not build the book")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    _add_jobs(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
     parser.set_defaults(func=run_reproduce)
 
@@ -64,8 +72,15 @@ def add_parser(subparsers) -> None:
     single.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
     single.add_argument("--book", action="store_true", help="also build the complete book of this run")
     single.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    _add_jobs(single)
     single.add_argument("-q", "--quiet", action="store_true", help="no progress messages or progress bar")
     single.set_defaults(func=run_single)
+
+
+def _add_jobs(parser) -> None:
+    parser.add_argument("--jobs", type=int, metavar="N",
+                        help="notebooks executed at once, each in its own process (default: min(2, cores)); "
+                        "the outputs are the same for any N")
 
 
 def parse_value(text: str):
@@ -96,9 +111,11 @@ def _log(args):
 def _run(args, **kwargs) -> int:
     from kincal.pipeline import PipelineError, PipelineInputError, reproduce
 
+    if args.jobs is not None and args.jobs < 1:
+        raise CommandError(f"--jobs must be at least 1, got {args.jobs}")
     try:
         out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet, quiet=args.quiet,
-                        command=["kincal", *sys.argv[1:]], **kwargs)
+                        command=["kincal", *sys.argv[1:]], jobs=args.jobs, **kwargs)
     except PipelineInputError as exc:
         raise CommandError(str(exc)) from None
     except PipelineError as exc:
