@@ -232,3 +232,76 @@ def test_cluster_tasks_hold_every_trial_once_in_bounded_mixed_batches():
                 assert len(batches) >= min(TASKS_PER_WORKER * workers, count)
     batches = trial_batches(list(range(40)), 2)  # size 5, strided: each batch spans the design
     assert batches[0] == [0, 8, 16, 24, 32]
+
+
+def _every_kind_of_trial():
+    """Every method variant on shared campaigns, a perturbed start and a smaller pose count (tiny sizes)."""
+    cheap = {"smc": {"n_particles": 60, "max_moves": 3}, "pf-memoir": {"n_particles": 200},
+             "ekf+pf": {"n_particles": 200}}
+    specs = [trial(noise, "realistic", label, seed=seed, options=cheap.get(label), **TINY)
+             for seed in (0, 1) for noise in ("gaussian", "outliers") for label in VARIANTS]
+    specs += [trial("gaussian", "realistic", label, seed=0, start="perturbed:2", options=cheap.get(label), **TINY)
+              for label in ("ekf", "lm", "smc")]
+    specs += [trial("gaussian", "realistic", label, seed=0, n_identification=8, n_validation=6)
+              for label in ("lse", "ekf")]
+    return specs
+
+
+def test_the_campaign_cache_changes_no_record():
+    import functools
+
+    from kincal.study.trial import clear_campaign_cache
+
+    specs = _every_kind_of_trial()
+    clear_campaign_cache()
+    afresh = run_study(specs, progress_stream=False, trial_function=functools.partial(run_trial, reuse_campaign=False))
+    cached = run_study(specs, progress_stream=False)
+    assert (cached["status"] == "ok").all(), cached.loc[cached.status != "ok", "error"].tolist()
+    pd.testing.assert_frame_equal(without_timings(cached), without_timings(afresh), check_exact=True)
+    in_workers = run_study(specs, n_jobs=2, progress_stream=False)
+    pd.testing.assert_frame_equal(without_timings(in_workers), without_timings(afresh), check_exact=True)
+
+
+def test_a_method_cannot_change_the_campaign_the_next_one_sees(monkeypatch):
+    import kincal.calibration as calibration
+    from kincal.study.trial import clear_campaign_cache
+
+    spec = trial("gaussian", "realistic", "lse", seed=5, **TINY)
+    clear_campaign_cache()
+    reference = run_trial(spec, reuse_campaign=False)
+    real = calibration.calibrate
+
+    def vandal(robot, dataset, method, **options):
+        dataset.positions[...] += 1.0  # a method writing into its input
+        return real(robot, dataset, method, **options)
+
+    monkeypatch.setattr(calibration, "calibrate", vandal)
+    run_trial(spec.replace(label="lse-again"))
+    monkeypatch.setattr(calibration, "calibrate", real)
+    again = run_trial(spec)
+    for record in (reference, again):
+        record.pop("run_time_s"), record.pop("trial_time_s")
+    assert again == reference
+
+
+def test_trials_of_a_campaign_run_together_and_share_a_cluster_task():
+    from kincal.study.design import all_trials, design
+    from kincal.study.engine import MAX_TRIALS_PER_TASK, by_campaign, trial_batches
+    from kincal.study.spec import campaign_key
+
+    specs = all_trials(design("ci"))
+    ordered = by_campaign(specs)
+    assert sorted(s.key() for s in ordered) == sorted(s.key() for s in specs)
+    keys = [campaign_key(s) for s in ordered]
+    assert 1 + sum(a != b for a, b in zip(keys, keys[1:])) == len(set(keys))  # each campaign in one run
+    assert len(set(keys)) < len(specs) / 4  # the methods of a cell (and its perturbed starts) share one campaign
+    for workers in (1, 2, 8):
+        batches = trial_batches(ordered, workers, group=campaign_key)
+        assert sorted(s.key() for b in batches for s in b) == sorted(s.key() for s in specs)
+        assert all(1 <= len(b) <= MAX_TRIALS_PER_TASK for b in batches)
+        homes = {}
+        for j, batch in enumerate(batches):
+            for spec in batch:
+                homes.setdefault(campaign_key(spec), set()).add(j)
+        # a campaign is split only where it holds more trials than a task may
+        assert all(len(h) == 1 or keys.count(k) > MAX_TRIALS_PER_TASK for k, h in homes.items())

@@ -48,6 +48,7 @@ naive remaining-time estimate.  The library installs no log handler: the
 from __future__ import annotations
 
 import json
+import math
 import logging
 import os
 import sys
@@ -59,7 +60,7 @@ from typing import Callable, Iterable
 from kincal.errors import InputError
 from kincal.progress import report_progress
 from kincal.study.fingerprint import code_fingerprint
-from kincal.study.spec import SCHEMA, TrialSpec
+from kincal.study.spec import SCHEMA, TrialSpec, campaign_key
 from kincal.study.trial import RECORD_FIELDS, TIMING_FIELDS, run_trial
 
 logger = logging.getLogger(__name__)
@@ -332,13 +333,14 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         else:
             records[spec.key()] = record
     progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
+    todo = by_campaign(todo)  # the trials of a campaign one after the other: its simulation is reused
     if todo:
         codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
         elif _dask_backend_active():
             # Several trials per task: one trial (~0.1 s) is too short for a cluster's per-task cost.
-            batches = trial_batches(todo, _dask_workers(n_jobs))
+            batches = trial_batches(todo, _dask_workers(n_jobs), group=campaign_key)
             results = _flatten(Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
                 delayed(run_trial_batch)(trial_function, batch) for batch in batches))
         else:
@@ -368,21 +370,53 @@ MAX_TRIALS_PER_TASK = 16
 TASKS_PER_WORKER = 4
 
 
-def trial_batches(specs: list, workers: int) -> list[list]:
+def by_campaign(specs: list) -> list:
+    """``specs`` with the trials of each campaign (:func:`~kincal.study.spec.campaign_key`) together.
+
+    Campaigns in the order of their first trial, trials of a campaign in their given
+    order.  Only the run order changes (:func:`run_study` returns the table in the order
+    of its input): each worker then simulates a campaign once for all its methods
+    (:data:`kincal.study.trial.CAMPAIGN_CACHE_SIZE`).
+    """
+    groups: dict = {}
+    for spec in specs:
+        groups.setdefault(campaign_key(spec), []).append(spec)
+    return [spec for group in groups.values() for spec in group]
+
+
+def trial_batches(specs: list, workers: int, group: Callable | None = None) -> list[list]:
     """Split ``specs`` into tasks of several trials for a cluster of ``workers`` workers.
 
     The batch size is ``len(specs) / (TASKS_PER_WORKER * workers)``, between 1
-    and :data:`MAX_TRIALS_PER_TASK`.  Batches are strided (batch j holds
-    trials j, j + n_batches, …) so that each mixes the kinds of trial of the
-    design (methods of very different costs come in runs) and the tasks cost
-    about the same.  Every spec is in exactly one batch.
+    and :data:`MAX_TRIALS_PER_TASK`.  Without ``group``, batches are strided
+    (batch j holds trials j, j + n_batches, …) so that each mixes the kinds of
+    trial of the design (methods of very different costs come in runs) and the
+    tasks cost about the same.  With ``group`` (``spec -> key``, e.g.
+    :func:`~kincal.study.spec.campaign_key`), the specs of one key stay together
+    in one batch (in pieces of at most :data:`MAX_TRIALS_PER_TASK`), so a worker
+    simulates each campaign once; consecutive groups fill a batch up to the batch
+    size (a campaign holds every method, so its cost is already a mix).  Every
+    spec is in exactly one batch.
     """
     specs = list(specs)
     if not specs:
         return []
     size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * max(1, int(workers)))))
-    n_batches = math.ceil(len(specs) / size)
-    return [specs[j::n_batches] for j in range(n_batches)]
+    if group is None:
+        n_batches = math.ceil(len(specs) / size)
+        return [specs[j::n_batches] for j in range(n_batches)]
+    groups: dict = {}
+    for spec in specs:
+        groups.setdefault(group(spec), []).append(spec)
+    batches: list[list] = []
+    for members in groups.values():
+        for start in range(0, len(members), MAX_TRIALS_PER_TASK):
+            piece = members[start:start + MAX_TRIALS_PER_TASK]
+            if batches and len(batches[-1]) + len(piece) <= size:
+                batches[-1].extend(piece)
+            else:
+                batches.append(list(piece))
+    return batches
 
 
 def run_trial_batch(function: Callable[[TrialSpec], dict], specs: list) -> list[dict]:

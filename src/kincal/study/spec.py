@@ -219,6 +219,17 @@ def data_seed(spec: TrialSpec) -> int:
     return _hash_int("data", spec.seed, spec.noise, spec.truth, spec.coverage, spec.robot)
 
 
+def campaign_key(spec: TrialSpec) -> tuple:
+    """Everything that determines a trial's simulated campaign (and its noise floor).
+
+    ``(robot, truth, noise, n_identification, n_validation, coverage, data seed)``: trials
+    with equal keys calibrate the same measurements (the methods of a cell, and the
+    perturbed-start trials of a Gaussian cell).
+    """
+    return (spec.robot, spec.truth, spec.noise, int(spec.n_identification), int(spec.n_validation),
+            spec.coverage, data_seed(spec))
+
+
 def method_seed(spec: TrialSpec) -> int:
     """Seed of the method's generator, from the data seed and the method label."""
     return _hash_int("method", data_seed(spec), spec.label)

@@ -4,10 +4,18 @@
 (``status = "error"`` and the error text), so one bad trial cannot stop a study.
 Errors in the *specification* or the simulation are not the method's fault and
 are recorded too, with ``stage`` telling which step failed.
+
+The methods of a cell calibrate the same campaign: each process keeps the last
+:data:`CAMPAIGN_CACHE_SIZE` simulated campaigns and their noise floors
+(:func:`~kincal.study.spec.campaign_key` names one), and every trial gets its own
+copy, so a method cannot change what the next one sees.  The records are the same
+with and without it (``run_trial(spec, reuse_campaign=False)``), the timings aside.
 """
 
 from __future__ import annotations
 
+import copy
+import functools
 import time
 import traceback
 import warnings
@@ -16,7 +24,12 @@ import numpy as np
 
 from kincal import identifiability
 from kincal.jsonable import to_jsonable
-from kincal.study.spec import START_STD, TrialSpec, data_seed, method_seed, start_scale, start_seed
+from kincal.study.spec import (START_STD, TrialSpec, campaign_key, data_seed, method_seed, start_scale,
+                               start_seed)
+
+#: Simulated campaigns (with their floors) kept per process: the run order of a study puts
+#: the trials of one campaign together (:func:`kincal.study.engine.run_study`).
+CAMPAIGN_CACHE_SIZE = 8
 
 #: Record fields holding measured numbers (NaN when the trial failed).
 METRICS = (
@@ -102,16 +115,59 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
     }
 
 
+def _simulate(key: tuple):
+    """Simulate the campaign of ``key`` (:func:`~kincal.study.spec.campaign_key`).
+
+    Returns
+    -------
+    tuple
+        Identification and validation :class:`~kincal.dataset.Dataset`, the true parameter vector (24,).
+    """
+    from kincal.calibration.compare import true_vector
+    from kincal.robot import load_robot
+    from kincal.simulation import parse_noise, simulate_campaign
+
+    robot_name, truth, noise, n_identification, n_validation, coverage, seed = key
+    robot = load_robot(robot_name)
+    identification, validation = simulate_campaign(
+        robot, truth=truth, n_identification=n_identification, n_validation=n_validation,
+        noise=parse_noise(noise), coverage=coverage, rng=seed)
+    return identification, validation, true_vector(robot, identification)
+
+
+def _floor(key: tuple) -> dict:
+    """:func:`campaign_floor` of the campaign of ``key``."""
+    from kincal.robot import load_robot
+    from kincal.simulation import parse_noise
+
+    identification, validation, truth = _cached_simulate(key)
+    return campaign_floor(load_robot(key[0]), identification, validation, truth, parse_noise(key[2]))
+
+
+_cached_simulate = functools.lru_cache(maxsize=CAMPAIGN_CACHE_SIZE)(_simulate)
+_cached_floor = functools.lru_cache(maxsize=CAMPAIGN_CACHE_SIZE)(_floor)
+
+
+def clear_campaign_cache() -> None:
+    """Forget the campaigns this process kept (:data:`CAMPAIGN_CACHE_SIZE`)."""
+    _cached_simulate.cache_clear()
+    _cached_floor.cache_clear()
+
+
 def _nan_record() -> dict:
     return {name: float("nan") for name in METRICS}
 
 
-def run_trial(spec: TrialSpec) -> dict:
+def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     """Simulate the campaign of ``spec``, calibrate it and measure the result.
 
     Parameters
     ----------
     spec : TrialSpec
+    reuse_campaign : bool
+        Take the campaign and its floor from this process's cache of recent campaigns
+        (a private copy) when a trial of the same campaign ran here; ``False``: always
+        simulate it afresh.  The record is the same either way, timings aside.
 
     Returns
     -------
@@ -130,10 +186,9 @@ def run_trial(spec: TrialSpec) -> dict:
     """
     from kincal.calibration import calibrate
     from kincal.calibration.base import uses_field
-    from kincal.calibration.compare import true_vector
     from kincal.metrics import evaluate, parameter_error
     from kincal.robot import load_robot
-    from kincal.simulation import parse_noise, simulate_campaign
+    from kincal.simulation import parse_noise
 
     t0 = time.perf_counter()
     record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
@@ -143,13 +198,16 @@ def run_trial(spec: TrialSpec) -> dict:
     stage = "simulate"
     try:
         robot = load_robot(spec.robot)
-        noise = parse_noise(spec.noise)
-        identification, validation = simulate_campaign(
-            robot, truth=spec.truth, n_identification=spec.n_identification, n_validation=spec.n_validation,
-            noise=noise, coverage=spec.coverage, rng=data_seed(spec))
-        truth = true_vector(robot, identification)
+        key = campaign_key(spec)
+        if reuse_campaign:  # a private copy: a method may not change what the next trial sees
+            identification, validation, truth = copy.deepcopy(_cached_simulate(key))
+        else:
+            identification, validation, truth = _simulate(key)
         stage = "floor"
-        floor = campaign_floor(robot, identification, validation, truth, noise)
+        if reuse_campaign:
+            floor = copy.deepcopy(_cached_floor(key))
+        else:
+            floor = campaign_floor(robot, identification, validation, truth, parse_noise(spec.noise))
         record.update(floor_vs_truth_mm=floor["rms_vs_truth"], floor_vs_measured_mm=floor["rms_vs_measured"],
                       rank=floor["rank"], null_directions=floor["null_directions"],
                       fixed_parameters=floor["fixed_parameters"],
