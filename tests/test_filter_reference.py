@@ -57,7 +57,14 @@ def _cases():
     }
 
 
+#: The prior the reference was recorded with: the filters' default before the one default prior of
+#: issue 12 (2 mm, 0.05 rad).  Pinned here so the file stays a check of the speed work alone.
+RECORDED_PRIOR = {"mm": 1.0, "rad": 0.01}
+
+
 def _run(robot, dataset, kwargs, method) -> dict:
+    if method != "ekf-memoir":  # the memoir's EKF has its own settings (MEMOIR), unchanged
+        kwargs = {"prior_std": RECORDED_PRIOR, **kwargs}
     result = calibrate(robot, dataset, method, rng=0, **kwargs)
     return {"estimate": result.estimate.tolist(), "variance": np.diag(result.covariance).tolist(),
             "nis": np.asarray(result.history["nis"]).tolist()}
@@ -71,12 +78,18 @@ CASES = [(case, method) for case, (_, _, _, methods) in _cases().items() for met
 
 
 def _rounding_sensitivity(robot, dataset, kwargs, method, got) -> dict:
-    """How far each quantity moves when R changes by one part in 1e15 — the problem's own
+    """How far each quantity moves when R changes at the rounding level — the problem's own
     amplification of rounding.  Rank-deficient problems (the UR5, the ``smr``/``base`` groups)
-    and the UKF amplify it by up to 1e8; reordering the same arithmetic moves them as far."""
-    perturbed = dict(kwargs, measurement_std=np.asarray(kwargs.get("measurement_std", 0.01)) * (1 + 1e-15))
-    other = _run(robot, dataset, perturbed, method)
-    return {key: float(np.abs(np.asarray(other[key]) - np.asarray(got[key])).max()) for key in got}
+    and the UKF amplify it by up to 1e8; reordering the same arithmetic moves them as far.  One
+    perturbation samples that amplification once; the largest of three (R times 1 + 1e-15,
+    1 − 1e-15, 1 + 3e-15) is a steadier estimate of it."""
+    base = np.asarray(kwargs.get("measurement_std", 0.01))
+    out = {key: 0.0 for key in got}
+    for factor in (1 + 1e-15, 1 - 1e-15, 1 + 3e-15):
+        other = _run(robot, dataset, dict(kwargs, measurement_std=base * factor), method)
+        for key in got:
+            out[key] = max(out[key], float(np.abs(np.asarray(other[key]) - np.asarray(got[key])).max()))
+    return out
 
 
 @pytest.mark.parametrize("case, method", CASES, ids=[f"{c}-{m}" for c, m in CASES])

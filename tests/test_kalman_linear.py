@@ -89,3 +89,42 @@ def test_check_covariance_rejects_bad_matrices():
     with pytest.raises(ValueError, match="semi-definite"):
         check_covariance(np.diag([0.0, -1.0]), 2, "Q", semidefinite=True)
     check_covariance(np.zeros((2, 2)), 2, "Q", semidefinite=True)
+
+
+@pytest.mark.parametrize("log_condition", [0, 3, 6, 9, 12])
+def test_closed_form_3x3_inverse_is_as_accurate_as_lapack(log_condition):
+    """inverse_spd3 (the filters' S⁻¹) against numpy's LU inverse on SPD matrices up to cond 1e12:
+    the same backward error (‖S X − I‖), so no accuracy is traded for speed."""
+    from kincal.kalman.linear import inverse_spd3
+
+    rng = np.random.default_rng(log_condition)
+    for _ in range(50):
+        Q, _ = np.linalg.qr(rng.standard_normal((3, 3)))
+        values = np.logspace(0, -log_condition, 3) * 10.0 ** rng.uniform(-4, 4)
+        S = (Q * values) @ Q.T
+        S = 0.5 * (S + S.T)
+        ours, lapack = inverse_spd3(S), np.linalg.inv(S)
+        residual = np.linalg.norm(S @ ours - np.eye(3))
+        assert residual <= max(10 * np.linalg.norm(S @ lapack - np.eye(3)), 1e-12 * 10.0**log_condition)
+        np.testing.assert_allclose(ours, ours.T, rtol=0, atol=0)
+
+
+def test_memoir_short_covariance_update_keeps_the_tiny_variances_positive():
+    """The memoir's EKF, (III.12) P = (I − K J) P, on a campaign where θ2's posterior variance is
+    ~4e-10 rad² beside ~1e-3 mm² lengths: the short form must not turn it negative (an adjugate
+    3x3 inverse did), and it agrees with the Joseph form to rounding in each variance's own scale."""
+    from kincal.calibration import calibrate
+    from kincal.robot import load_robot
+    from kincal.simulation import simulate_campaign
+
+    robot = load_robot("rs10n")
+    truth = {"a1": 0.3, "a2": -0.2, "d4": 0.25, "theta2": 1e-3}
+    ident, _ = simulate_campaign(robot, truth=truth, n_identification=30, n_validation=1, rng=3)
+    mask = list(truth)
+    short = calibrate(robot, ident, "ekf-memoir", mask=mask)
+    joseph = calibrate(robot, ident, "ekf-memoir", mask=mask, joseph=True)
+    m = short.mask
+    P, PJ = short.covariance[np.ix_(m, m)], joseph.covariance[np.ix_(m, m)]
+    np.testing.assert_allclose(np.diag(P), np.diag(PJ), rtol=1e-4)
+    d = np.sqrt(np.diag(PJ))
+    assert np.linalg.eigvalsh(P / np.outer(d, d)).min() > 0

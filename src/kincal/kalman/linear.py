@@ -24,6 +24,8 @@ serves the gain and the NIS; the covariance is symmetrised after every step.
 
 from __future__ import annotations
 
+import math
+
 from typing import NamedTuple
 
 import numpy as np
@@ -251,16 +253,40 @@ def identity_matrix(n: int) -> np.ndarray:
 
 
 def inverse_spd3(S: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive-definite 3x3 matrix, by its adjugate (Python floats).
+    """Inverse of a symmetric positive-definite 3x3 matrix through its Cholesky factor (Python floats).
 
-    For the innovation covariances of calibration (condition numbers up to
-    about 1e6) this agrees with an LU solve to rounding, at a tenth of the cost.
+    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: the operations of LAPACK's ``potrf`` then
+    ``potri``, written out for 3x3, so backward stable like them.  (The
+    adjugate formula is not: on the ill-conditioned innovation covariances of
+    a converged filter — σ = 0.01 mm against prior spreads of millimetres —
+    its cancellations made the memoir's short covariance update (III.12)
+    return a negative variance.)  A matrix that is not positive definite (or
+    NaN) goes to :func:`numpy.linalg.inv`, which says so or returns what it can.
     """
     (a, b, c), (_, e, f), (_, _, i) = S.tolist()
-    A, B, C = e * i - f * f, c * f - b * i, b * f - c * e
-    det = a * A + b * B + c * C
-    if not det > 0.0:  # not positive definite (or NaN): the general routine says so
+    if not a > 0.0:
         return np.linalg.inv(S)
-    E, F, I = a * i - c * c, b * c - a * f, a * e - b * b
-    r = 1.0 / det
-    return np.array(((A * r, B * r, C * r), (B * r, E * r, F * r), (C * r, F * r, I * r)))
+    l11 = math.sqrt(a)
+    l21, l31 = b / l11, c / l11
+    d2 = e - l21 * l21
+    if not d2 > 0.0:
+        return np.linalg.inv(S)
+    l22 = math.sqrt(d2)
+    l32 = (f - l21 * l31) / l22
+    d3 = i - l31 * l31 - l32 * l32
+    if not d3 > 0.0:
+        return np.linalg.inv(S)
+    l33 = math.sqrt(d3)
+    # M = L⁻¹ (lower triangular)
+    m11, m22, m33 = 1.0 / l11, 1.0 / l22, 1.0 / l33
+    m21 = -l21 * m11 * m22
+    m32 = -l32 * m22 * m33
+    m31 = -(l31 * m11 + l32 * m21) * m33
+    # S⁻¹ = Mᵀ M
+    s11 = m11 * m11 + m21 * m21 + m31 * m31
+    s21 = m22 * m21 + m32 * m31
+    s31 = m33 * m31
+    s22 = m22 * m22 + m32 * m32
+    s32 = m33 * m32
+    s33 = m33 * m33
+    return np.array(((s11, s21, s31), (s21, s22, s32), (s31, s32, s33)))
