@@ -48,6 +48,7 @@ naive remaining-time estimate.  The library installs no log handler: the
 from __future__ import annotations
 
 import json
+import math
 import logging
 import os
 import sys
