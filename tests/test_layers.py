@@ -37,9 +37,7 @@ MAX_CELL_LINES_WITH_DEF = 8
 
 #: Notebooks that still define functions in long cells, outside this change's reach (other helpers
 #: edit them this session).  Each entry must still be a violation, so the list cannot go stale.
-KNOWN_NOTEBOOK_DEFS = {
-    "06_monte_carlo.ipynb": "median_ratio",
-}
+KNOWN_NOTEBOOK_DEFS: dict[str, str] = {}
 
 
 def _within(name: str, packages) -> bool:

@@ -175,3 +175,22 @@ def test_claims_table_and_table1():
     assert float(t1.loc["ekf", "start sensitivity (perturbed/nominal)"]) == pytest.approx(2.0)
     assert t1.loc["ekf-memoir", "start sensitivity (perturbed/nominal)"].startswith("n/a")
     assert float(t1.loc["lm", "robustness (non-Gaussian/Gaussian)"]) == pytest.approx(1.0, rel=0.1)
+
+
+def test_median_ratio_and_warned_percent_read_the_successful_trials_of_one_method():
+    from kincal.study.summary import median_ratio, warned_percent
+
+    table = pd.DataFrame({
+        "label": ["pf-memoir", "pf-memoir", "pf-memoir", "pf-memoir", "lm"],
+        "noise": ["gaussian:0.01", "gaussian:0.01", "gaussian:0.01", "student-t:0.01:3", "gaussian:0.01"],
+        "status": ["ok", "ok", "error", "ok", "ok"],
+        "ratio_vs_truth": [1.0, 3.0, 100.0, 7.0, 2.0],
+        "warnings": [("ParticleCollapseWarning: cloud collapse",), (), (), ("collapse",), ()],
+    })
+    assert median_ratio(table, "pf-memoir") == 2.0  # the failed trial and the Student-t one left out
+    assert median_ratio(table, "pf-memoir", noise=None) == 3.0
+    assert median_ratio(table, "pf-memoir", noise="student-t") == 7.0
+    assert np.isnan(median_ratio(table, "smc"))
+    assert warned_percent(table, "pf-memoir", "collapse") == 50.0
+    assert warned_percent(table, "lm", "collapse") == 0.0
+    assert np.isnan(warned_percent(table, "smc", "collapse"))

@@ -108,3 +108,51 @@ def pose_table(frame, value: str = "val_rms_vs_truth_mm"):
     """Methods × n_identification: median ``value`` (pose sub-study)."""
     stats = metric_summary(frame, value, by=("label", "truth", "n_identification"))
     return stats["median"].unstack("n_identification")
+
+
+def median_ratio(frame, label: str, *, noise: str | None = "gaussian", value: str = "ratio_vs_truth") -> float:
+    """Median of ``value`` over the successful trials of one method (NaN when there are none).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        A study table (e.g. the ``main`` sub-study).
+    label : str
+        Method variant (``"ekf-memoir"``...).
+    noise : str or None
+        Noise model name (:func:`noise_name`: ``"gaussian"``, ``"student-t"``...); None: every model.
+    value : str
+        Metric column (default: validation RMS of Δe vs truth over the noise floor, dimensionless).
+
+    Returns
+    -------
+    float
+    """
+    selected = (frame["label"] == label) & (frame["status"] == "ok")
+    if noise is not None:
+        selected &= frame["noise"].map(noise_name) == noise
+    values = frame.loc[selected, value]
+    return float(values.median()) if len(values) else float("nan")
+
+
+def warned_percent(frame, label: str, word: str) -> float:
+    """Percentage of the trials of method ``label`` that raised a warning containing ``word`` (NaN if none ran).
+
+    Parameters
+    ----------
+    frame : pandas.DataFrame
+        A study table; its ``warnings`` column holds each trial's warning texts.
+    label : str
+        Method variant.
+    word : str
+        Text looked for in the warnings (e.g. ``"collapse"``, the particle filter's).
+
+    Returns
+    -------
+    float
+        In percent [%].
+    """
+    warnings = frame.loc[frame["label"] == label, "warnings"]
+    if not len(warnings):
+        return float("nan")
+    return 100.0 * float(warnings.map(lambda texts: any(word in text for text in texts)).mean())
