@@ -91,6 +91,7 @@ class CalibrationModel:
         self.names: tuple[str, ...] = tuple(names)
         self.units: tuple[str, ...] = tuple(units)
         self.nominal_positions = self.positions(np.zeros(self.n_params))
+        self._nominal_jacobian: np.ndarray | None = None
 
     # ----------------------------------------------------------------- sizes
     @property
@@ -170,9 +171,16 @@ class CalibrationModel:
         Parameters
         ----------
         x : array_like, shape (p,), optional
-            Linearisation point (deviations); zero (nominal) by default.
+            Linearisation point (deviations); zero (nominal) by default, computed once per
+            model and returned as a fresh copy.
         """
-        x = np.zeros(self.n_params) if x is None else self._check(x)
+        if x is None:  # at nominal: computed once per model (its poses do not change), a copy each time
+            if self._nominal_jacobian is None:
+                self._nominal_jacobian = self._jacobian(np.zeros(self.n_params))
+            return self._nominal_jacobian.copy()
+        return self._jacobian(self._check(x))
+
+    def _jacobian(self, x: np.ndarray) -> np.ndarray:
         if x.ndim != 1:
             raise ValueError("jacobian takes one parameter vector of shape (p,)")
         dh, smr, base = self._split(x)

@@ -222,9 +222,11 @@ def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None) -> 
     NoiseCheck or None
         None without a noise model or without residual degrees of freedom.
     """
+    if noise_std is None:
+        return None
     residual = problem.measured - problem.model.positions(estimate)
     dof = residual.size - int(problem.mask.sum())
-    if noise_std is None or dof <= 0:
+    if dof <= 0:
         return None
     sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), residual.shape)
     estimated = float(np.sqrt(np.sum(residual**2) / dof))
@@ -257,7 +259,7 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
     list of Alarm
         Empty for a calibration that passes every check.  (The residual check
         against the noise is :func:`noise_check`, recorded by the finishing
-        path as ``result.diagnostics.noise``.)
+        path as ``result.diagnostics.noise``, and reused here when it is there.)
     """
     alarms: list[Alarm] = []
     model, mask = problem.model, problem.mask
@@ -278,7 +280,9 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
                             ratio, WORSE_THAN_START_RATIO))
 
     # Residual against the noise model.
-    check = noise_check(problem, result.estimate, noise_std)
+    check = diag.noise  # the finishing path's noise_check(problem, result.estimate, noise_std)
+    if check is None:
+        check = noise_check(problem, result.estimate, noise_std)
     if check is not None:
         estimated, assumed, noise_ratio = check.estimated_std_mm, check.assumed_std_mm, check.ratio
         if noise_ratio > NOISE_RATIO_HIGH:
