@@ -294,13 +294,19 @@ def test_a_failing_notebook_is_reported_by_name_and_the_others_are_kept(notebook
         "01_tiny": False, "02_broken": True, "03_broken_too": True, "01_tiny_big": False}
 
 
-def test_longest_first_uses_the_recorded_times_and_keeps_unknown_runs_ahead(notebooks):
-    from kincal.pipeline import longest_first
+def test_longest_first_uses_the_recorded_times_then_the_hints(notebooks):
+    from kincal.pipeline import expected_seconds, longest_first
 
-    runs = [(NotebookRun(notebooks / "01_tiny.ipynb", name), {}) for name in ("a", "b", "c", "d")]
+    runs = [(NotebookRun(notebooks / "01_tiny.ipynb", name), {}) for name in ("a", "b", "c", "d", "e")]
     order = longest_first(runs, {"a": 1.0, "b": 30.0, "d": 5.0})
-    assert [run.name for run, _ in order] == ["c", "b", "d", "a"]
-    assert [run.name for run, _ in longest_first(runs, {})] == ["a", "b", "c", "d"]
+    assert [run.name for run, _ in order] == ["b", "d", "a", "c", "e"]  # unknown ones last, in planned order
+    assert [run.name for run, _ in longest_first(runs, {})] == ["a", "b", "c", "d", "e"]
+    nb = json.loads((notebooks / "01_tiny.ipynb").read_text())
+    assert expected_seconds(runs[0][0], {}) is None
+    nb["metadata"]["kincal"]["expected_seconds"] = 40
+    (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
+    assert expected_seconds(runs[0][0], {}) == 40.0
+    assert expected_seconds(runs[0][0], {"a": 3.5}) == 3.5  # the last complete run's time wins
 
 
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True])

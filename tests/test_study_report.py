@@ -24,6 +24,23 @@ def test_full_design_is_the_complete_grid():
     assert all(t.start == "perturbed:2" for t in full["start"])
 
 
+def test_book_design_is_the_full_grid_with_fewer_seeds():
+    import argparse
+
+    from kincal.cli.study import add_parser
+
+    book, full = design("book"), design("full")
+    for name in ("main", "poses", "start"):
+        assert {(t.noise, t.truth, t.label, t.options, t.n_identification, t.start) for t in book[name]} == \
+            {(t.noise, t.truth, t.label, t.options, t.n_identification, t.start) for t in full[name]}
+        assert set(book[name]) <= set(full[name])  # the same trials as full's first seeds (shared cache)
+        assert len({t.seed for t in book[name]}) == SIZES["book"]["seeds"]
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers())
+    sizes = next(a for a in parser._subparsers._group_actions[0].choices["study"]._actions if a.dest == "size")
+    assert tuple(sizes.choices) == tuple(SIZES)  # kincal study offers every size
+
+
 def test_ci_design_keeps_every_method():
     ci = design("ci")
     assert {t.label for t in ci["main"]} == set(VARIANTS)

@@ -41,6 +41,10 @@ the same parameters, and executed again otherwise; ``run.json`` and
 run that is complete: every planned notebook and a built book.  Runs written
 outside ``runs/`` move a ``latest`` link only where one already exists.
 
+Several notebooks can execute at once (``jobs``, :mod:`kincal.notebook_jobs`), the longest
+first: by their times in the last complete run, else by the ``"expected_seconds"`` hint in
+their ``"kincal"`` metadata (the long chapters have one).
+
 A run never overwrites another, and no run writes into the repository's
 sources or its own inputs (:mod:`kincal.cli._output`): it is built in a hidden
 ``.RUN.partial.*`` folder and renamed to ``RUN`` only when everything succeeded;
@@ -559,16 +563,27 @@ def _recorded_seconds(run_dir: Path | None) -> dict:
             if isinstance(entry, dict) and isinstance(entry.get("seconds"), (int, float)) and "name" in entry}
 
 
-def longest_first(items: list, seconds: dict) -> list:
-    """``(run, parameters)`` items, the longest by ``seconds`` first; unknown ones keep their place ahead.
+def expected_seconds(run: NotebookRun, recorded: dict) -> float | None:
+    """How long ``run`` should take [s]: its time in the last complete run, else its notebook's hint.
 
-    Runs without a recorded time (new notebooks, or no earlier run) come first in their planned
-    order, as they might be long; the others follow by decreasing recorded time.  The order
-    changes only when each notebook starts, never what it computes.
+    The hint is ``"expected_seconds"`` in the notebook's ``"kincal"`` metadata (the long chapters
+    declare one, so that a fresh checkout, without an earlier run, also starts them first).
     """
-    unknown = [item for item in items if item[0].name not in seconds]
+    if run.name in recorded:
+        return recorded[run.name]
+    meta = json.loads(run.notebook.read_text(encoding="utf-8")).get("metadata", {}).get("kincal", {})
+    hint = meta.get("expected_seconds")
+    return float(hint) if isinstance(hint, (int, float)) and not isinstance(hint, bool) else None
+
+
+def longest_first(items: list, seconds: dict) -> list:
+    """``(run, parameters)`` items, the longest by ``seconds`` (``{run name: s}``) first.
+
+    Runs without an expected time follow, in their planned order.  The order changes only when
+    each notebook starts, never what it computes.
+    """
     known = sorted((item for item in items if item[0].name in seconds), key=lambda item: -seconds[item[0].name])
-    return unknown + known
+    return known + [item for item in items if item[0].name not in seconds]
 
 
 def _failure_message(errors: list, executed: int) -> str:
@@ -628,7 +643,8 @@ def reproduce(
     jobs : int, optional
         Notebooks executed at once, each in its own worker process
         (:mod:`kincal.notebook_jobs`; default :func:`~kincal.notebook_jobs.default_jobs`,
-        ``min(2, cores)``); the longest (by the last complete run's times) start first.
+        ``min(2, cores)``); the longest start first (:func:`expected_seconds`: the last
+        complete run's times, else the notebooks' hints).
         The outputs do not depend on it.  A failing notebook does not stop the others:
         all are executed, then every failure is reported, by chapter.
 
@@ -700,7 +716,9 @@ def reproduce(
                 else:
                     to_execute.append((run, parameters))
                 record["runs"].append(entry)
-            expected = _recorded_seconds(last_complete_run(out.parent, RUNS_ROOT))
+            recorded = _recorded_seconds(last_complete_run(out.parent, RUNS_ROOT))
+            expected = {run.name: seconds for run, _ in to_execute
+                        if (seconds := expected_seconds(run, recorded)) is not None}
             outcomes = execute_all(longest_first(to_execute, expected), partial, jobs=jobs, log=log,
                                    progress=progress, quiet=quiet)
             for entry in record["runs"]:

@@ -26,7 +26,7 @@ kept as DIR.failed, with the outputs of the notebooks that succeeded (a failing 
 stop the others; every failure is reported by chapter).
 
 parallel: --jobs N executes N notebooks at once, each in its own process with its own kernel,
-the longest first (by the last complete run's times); without a terminal progress bar when N > 1.
+the longest first (by the last complete run's times, else the notebooks' hints); without a terminal progress bar when N > 1.
 The outputs do not depend on N.
 
 exit codes: 0 done, 1 a notebook or the book failed, 2 bad input (unknown

@@ -12,7 +12,8 @@ _EPILOG = """\
 sizes:
   ci     2 seeds, noise gaussian/student-t/outliers, both truth presets, every method (SMC with 100
          particles), pose sweep n = 8..100 and perturbed-start trials: a few minutes on 2 cores
-  full   50 seeds, all five noise models, default particle counts: hours (see the book chapter
+  book   the full grid with 5 seeds in every sub-study: the default of the book's chapter 6
+  full   50 seeds, all five noise models, default particle counts (see the book chapter
          "Monte Carlo verdicts" for the measured cost)
 
 execution:
@@ -54,7 +55,8 @@ def add_parser(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--size", choices=("ci", "full"), default="ci", help="study size (default: ci)")
+    parser.add_argument("--size", choices=("ci", "book", "full"), default="ci",
+                        help="study size (default: ci)")
     parser.add_argument("--jobs", type=int, default=1, metavar="N", help="local joblib workers (default: 1)")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--dask-scheduler", metavar="ADDRESS", help="address of a running Dask scheduler")

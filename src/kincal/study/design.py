@@ -28,6 +28,11 @@ Sizes
     (the cost of a trial is dominated by it: ~10 s against < 1 s for every
     other method); the pose sweep with 3 seeds.  Finishes in a few minutes
     on two cores (measured: see the notebook and ``kincal study --size ci``).
+``book``
+    The book's chapter 6: the ``full`` grid (every noise model, every method
+    with its default particle counts) with :data:`BOOK_SEEDS` seeds in each
+    sub-study, sized so that the whole main job (``kincal reproduce``) stays
+    within a few minutes on two cores.
 ``full``
     50 seeds, every noise model, every method with its default particle
     counts (1000), pose sweep and start study with 50 seeds.
@@ -76,6 +81,14 @@ SIZES = {
 }
 
 
+#: Seeds of every sub-study of the ``book`` size (chapter 6's default).
+BOOK_SEEDS = 5
+
+SIZES = {"ci": SIZES["ci"],
+         "book": {**SIZES["full"], "seeds": BOOK_SEEDS, "pose_seeds": BOOK_SEEDS, "start_seeds": BOOK_SEEDS},
+         "full": SIZES["full"]}
+
+
 def settings(size: str = "ci", **overrides) -> dict:
     """The settings of a size, with overrides (e.g. ``seeds=3``); a clear error for unknown keys."""
     if size not in SIZES:
@@ -98,7 +111,7 @@ def design(size: str = "ci", *, base_seed: int = 0, **overrides) -> dict[str, li
 
     Parameters
     ----------
-    size : {"ci", "full"}
+    size : {"ci", "book", "full"}
     base_seed : int
         Replicates are ``base_seed, base_seed + 1, ...``.
     **overrides

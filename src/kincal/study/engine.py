@@ -16,7 +16,8 @@ call — in particular Dask's, which runs the same trials on a cluster::
 a local cluster of N worker processes.)  On a cluster each task runs several
 trials (:func:`trial_batches`: up to :data:`MAX_TRIALS_PER_TASK`, at least
 :data:`TASKS_PER_WORKER` tasks per worker where the count allows), since one
-trial is too short for a cluster's per-task cost; the records still reach the
+trial is too short for a cluster's per-task cost, and the trials of one campaign
+go to the same task (:func:`by_campaign`: each worker simulates a campaign once); the records still reach the
 cache one by one as their task finishes.  The workers need ``kincal`` and its
 dependencies importable — the same environment as the client.  Each trial
 depends on its specification only (seeds derived from it), so the backend and

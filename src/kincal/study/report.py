@@ -20,7 +20,7 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
 
     Parameters
     ----------
-    size : {"ci", "full"}
+    size : {"ci", "book", "full"}
     cache_dir : path
         Per-trial cache (reruns resume from it).
     n_jobs : int
