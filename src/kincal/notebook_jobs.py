@@ -5,7 +5,10 @@ time is its kernel starting and importing the scientific stack: with two cores, 
 notebooks executing side by side finish sooner than one after the other.  Each
 notebook runs in a fresh worker process (``spawn``) that calls
 :func:`kincal.pipeline.execute_notebook`, i.e. papermill with its own kernel, exactly as
-a one-at-a-time run does: the executed notebooks and their results are the same.
+a one-at-a-time run does: the executed notebooks and their results are the same.  Their
+kernels run the numerical libraries on one thread each (:data:`_THREAD_VARIABLES`, unless the
+user set them): two kernels each running a two-thread OpenBLAS on two cores slow each other
+down several times over.
 
 :func:`execute_all` starts the notebooks in the order it is given (the pipeline gives
 the longest first, so that the longest does not start last) and at most ``jobs`` at a
@@ -37,6 +40,11 @@ from pathlib import Path
 
 #: The signals that stop a run (Ctrl-C, ``kill``).
 _STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+#: Thread counts of the numerical libraries, set to 1 in the kernels of notebooks running side by
+#: side: OpenBLAS's threads of two kernels on two cores otherwise fight over them (measured: the
+#: real-arm chapter 16 s alone, 64–114 s beside chapter 6).
+_THREAD_VARIABLES = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 #: Seconds a worker is given to shut its kernel down after SIGTERM before it is killed.
 STOP_SECONDS = 10.0
@@ -209,6 +217,8 @@ def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)  # a signal held back arrives here
         _watch_parent(parent_pid)
+        for name in _THREAD_VARIABLES:  # the kernel inherits them; a user's own setting is kept
+            os.environ.setdefault(name, "1")
         from kincal.pipeline import execute_notebook
 
         execute_notebook(run, parameters, Path(run_dir), log=lambda *_: None, progress=False, quiet=quiet)

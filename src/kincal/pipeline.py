@@ -727,7 +727,7 @@ def reproduce(
                     entry.update(executed=True, seconds=outcome.seconds)
                     if outcome.error is not None:
                         entry["error"] = outcome.error
-            errors = [(name, outcome.error) for name, outcome in outcomes.items() if outcome.error is not None]
+            errors = [(entry["name"], entry["error"]) for entry in record["runs"] if "error" in entry]  # planned order
             if errors:
                 record.update(book=False, complete=False,
                               finished=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
