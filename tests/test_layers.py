@@ -28,8 +28,8 @@ ESTIMATORS = ("kincal.kinematics", "kincal.model", "kincal.kalman", "kincal.part
               "kincal.identifiability", "kincal.observability")
 
 #: What calls the estimators and must never be called by them.
-CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.cli", "kincal.exercises",
-           "kincal.real_arm", "kincal.shop_floor")
+CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.notebook_jobs", "kincal.cli",
+           "kincal.exercises", "kincal.real_arm", "kincal.shop_floor")
 
 #: A code cell of at most this many lines may define a small function; a longer one may not.  The
 #: same limit as ``tests/test_notebooks_clean.py``'s MAX_OPEN_CODE_LINES: a cell the book shows open.
