@@ -152,8 +152,7 @@ def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = ident
 
 # --------------------------------------------------------------------------- indices
 
-def indices_from_singular_values(singular_values, n_poses: int, *, reference_information=None,
-                                 basis_eigenvectors=None) -> dict:
+def indices_from_singular_values(singular_values, n_poses: int) -> dict:
     """O1–O5 (and ``A``) from the singular values of a reduced Jacobian.
 
     Parameters

@@ -699,14 +699,6 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
 DEFAULT_COMPLIANCE_JOINTS = (2, 3)
 
 
-def calibrated_joints(arm, joints) -> np.ndarray:
-    """Joints at which an :class:`~kincal.calibration.workflow.ArmCalibration`'s calibrated arm is evaluated.
-
-    The commanded joints, deflected by the identified compliance (if any), (M, n) [rad].
-    """
-    return deflected_joints(arm.full_pose, arm.start_robot, joints)
-
-
 def deflected_joints(full_pose_info, start_robot, joints) -> np.ndarray:
     """Commanded joints (M, n) deflected by the compliance of ``full_pose_info`` (unchanged without one)."""
     info = full_pose_info.get("compliance") if isinstance(full_pose_info, dict) else None

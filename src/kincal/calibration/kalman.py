@@ -113,11 +113,27 @@ def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobia
                     diagnostics, options, at_estimate=jacobian_at is None, noise=noise)
 
 
-def _record(history, k, problem, x, P, update):
-    history["estimate"][k, problem.mask] = x
-    history["variance"][k, problem.mask] = np.diag(P)
-    history["innovation"][k] = update.innovation
-    history["nis"][k] = update.nis
+class _Steps:
+    """Per-measurement records of a filtering pass, kept in (M, n) arrays and written into the
+    (M, p) history once at the end (unidentified entries stay 0)."""
+
+    def __init__(self, problem, n: int):
+        M = problem.model.n_poses
+        self.problem = problem
+        self.history = C.new_history(problem, M)
+        self.estimates, self.variances = np.empty((M, n)), np.empty((M, n))
+
+    def record(self, k: int, update) -> None:
+        """Step k: the posterior mean and variances, the innovation and its NIS."""
+        self.estimates[k], self.variances[k] = update.x, update.P.diagonal()
+        self.history["innovation"][k] = update.innovation
+        self.history["nis"][k] = update.nis
+
+    def finished(self) -> dict:
+        """The history dict of the pass."""
+        self.history["estimate"][:, self.problem.mask] = self.estimates
+        self.history["variance"][:, self.problem.mask] = self.variances
+        return self.history
 
 
 @register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR, defaults=MEMOIR)
@@ -168,12 +184,13 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     J = problem.model.jacobian()  # (M, 3, p) at nominal
     H_all = J[..., mask]
     Y = problem.residual_at_nominal  # (M, 3)
-    history = C.new_history(problem, M)
+    steps = _Steps(problem, n)
     for k in range(M):
         P = P + Q
         update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
         x, P = update.x, update.P
-        _record(history, k, problem, x, P, update)
+        steps.record(k, update)
+    history = steps.finished()
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
     return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
 
@@ -189,10 +206,9 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     """
     M = problem.model.n_poses
     z_all = problem.measured
-    history = C.new_history(problem, M)
     used = np.zeros(M, dtype=int)
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
-    estimates, variances = np.empty((M, x.size)), np.empty((M, x.size))
+    steps = _Steps(problem, x.size)
     for k in range(M):
         if not static:
             P = P + Q
@@ -217,11 +233,8 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
                     break
             update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
         x, P = update.x, update.P
-        estimates[k], variances[k] = x, P.diagonal()
-        history["innovation"][k] = update.innovation
-        history["nis"][k] = update.nis
-    history["estimate"][:, problem.mask] = estimates  # the per-step records of _record, in one go
-    history["variance"][:, problem.mask] = variances
+        steps.record(k, update)
+    history = steps.finished()
     return x, P, history, used
 
 
@@ -362,10 +375,9 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
                    joseph=bool(joseph))
     evaluator = C.PoseEvaluator(problem)
     M = problem.model.n_poses
-    history = C.new_history(problem, M)
     P = P0
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
-    estimates, variances = np.empty((M, L)), np.empty((M, L))
+    steps = _Steps(problem, L)
     for k in range(M):
         if not static:
             P = P + Q
@@ -373,11 +385,8 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
         predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
         update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
         x, P = update.x, update.P
-        estimates[k], variances[k] = x, P.diagonal()
-        history["innovation"][k] = update.innovation
-        history["nis"][k] = update.nis
-    history["estimate"][:, problem.mask] = estimates  # the per-step records of _record, in one go
-    history["variance"][:, problem.mask] = variances
+        steps.record(k, update)
+    history = steps.finished()
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1), weights=D.UnscentedWeights(
         w0_mean=float(weights.mean[0]), w0_covariance=float(weights.covariance[0]),
         wj=float(weights.mean[1]), lam=float(weights.lam)))
