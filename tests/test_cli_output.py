@@ -65,7 +65,10 @@ def test_output_policy_refuses_sources_cwd_and_input_folders(tmp_path, monkeypat
     assert root is not None and (root / "src" / "kincal").is_dir()
     monkeypatch.chdir(tmp_path)
     for out in (root, root / "notebooks", root / "data" / "new", root / "src" / "kincal", root.parent):
-        with pytest.raises(CommandError, match="kincal sources"):
+        # A checkout cloned into /tmp has /tmp as root.parent, which is also a parent of the current
+        # folder (tmp_path): refused for that reason first, just as rightly.
+        reason = "kincal sources|current folder" if tmp_path.is_relative_to(out) else "kincal sources"
+        with pytest.raises(CommandError, match=reason):
             check_output_folder(out, force=True)
     assert check_output_folder(root / "runs" / "x", force=False) == root / "runs" / "x"
     for out in (".", tmp_path, tmp_path.parent):
