@@ -305,3 +305,16 @@ def test_trials_of_a_campaign_run_together_and_share_a_cluster_task():
                 homes.setdefault(campaign_key(spec), set()).add(j)
         # a campaign is split only where it holds more trials than a task may
         assert all(len(h) == 1 or keys.count(k) > MAX_TRIALS_PER_TASK for k, h in homes.items())
+
+
+def test_chapter_6_states_the_perturbed_start_the_study_uses():
+    """The chapter's description of the ``start`` sub-study quotes START_STD (it once kept the
+    Kalman filters' former prior after the one default prior of issue 12 replaced it)."""
+    import json
+    from pathlib import Path
+
+    from kincal.study.spec import START_STD
+
+    notebook = json.loads((Path(__file__).parents[1] / "notebooks" / "06_monte_carlo.ipynb").read_text())
+    prose = "".join("".join(c["source"]) for c in notebook["cells"] if c["cell_type"] == "markdown")
+    assert f"({START_STD['mm']:g} mm, {START_STD['rad']:g} rad) standard deviations per parameter" in prose

@@ -13,7 +13,6 @@ from kincal import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
-from kincal.calibration.spec import DEFAULT_PRIOR_STD
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import ScalarChain, link_matrix_positions
 from kincal.kinematics import point_in_world as _point_in_world
@@ -21,10 +20,6 @@ from kincal.kinematics import positions_and_jacobian as _positions_and_jacobian
 from kincal.kinematics import propagate_frames as _propagate
 from kincal.kinematics import tool_point as _tool_point
 
-#: The one default prior σ of every method with a prior, by unit (see
-#: :data:`kincal.calibration.spec.DEFAULT_PRIOR_STD`).
-DEFAULT_LENGTH_STD = DEFAULT_PRIOR_STD["mm"]  # mm
-DEFAULT_ANGLE_STD = DEFAULT_PRIOR_STD["rad"]  # rad
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
 
 

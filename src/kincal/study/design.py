@@ -13,8 +13,8 @@ are run once: same spec, same key):
     stabilise the estimates?
 ``start``
     the methods that take an initial value, started from a perturbed value
-    (``"perturbed:2"``: 2 × (1 mm, 0.01 rad) standard deviations per
-    parameter) on Gaussian noise; paired with the ``main`` trials started
+    (``"perturbed:2"``: 2 × (2 mm, 0.05 rad) standard deviations per
+    parameter, twice the one default prior: :data:`~kincal.study.spec.START_STD`) on Gaussian noise; paired with the ``main`` trials started
     at the nominal model.
 
 Sizes
