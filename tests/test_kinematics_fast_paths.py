@@ -15,8 +15,8 @@ import pytest
 
 from kincal.kinematics import (
     ScalarChain,
-    _point_in_world,
-    _propagate,
+    point_in_world,
+    propagate_frames,
     identification_jacobian,
     link_matrix_positions,
     positions_at_one_pose,
@@ -90,7 +90,7 @@ def test_positions_at_one_pose_are_bit_for_bit_the_elementwise_path(name):
     q = rng.uniform(-3, 3, (1, robot.n_joints))
     for shape in ((200,), (7, 30)):
         x = rng.normal(scale=0.01, size=shape + (robot.n_parameters,))
-        reference = _point_in_world(_propagate(robot, q, x), robot.tool_point)
+        reference = point_in_world(propagate_frames(robot, q, x), robot.tool_point)
         assert np.array_equal(smr_positions(robot, q, x), reference)
         flat = x.reshape(-1, robot.n_parameters)
         assert np.array_equal(positions_at_one_pose(robot, q[0], flat), reference.reshape(-1, 3))
@@ -103,7 +103,7 @@ def test_positions_at_one_pose_chunks_and_reuses_its_buffers_safely():
     x = rng.normal(scale=0.01, size=(1000, 24))
     first = smr_positions(robot, q, x, chunk=300)  # four chunks of the same buffers
     other = smr_positions(robot, q, x[::-1].copy())  # the buffers are rewritten by another call
-    assert np.array_equal(first, _point_in_world(_propagate(robot, q, x), robot.tool_point))
+    assert np.array_equal(first, point_in_world(propagate_frames(robot, q, x), robot.tool_point))
     assert np.array_equal(other[::-1], first)
 
 
@@ -115,8 +115,8 @@ def test_one_set_at_many_poses_is_bit_for_bit_the_general_path(name, monkeypatch
     rng = np.random.default_rng(5)
     q = rng.uniform(-3, 3, (300, robot.n_joints))
     x = rng.normal(scale=0.01, size=robot.n_parameters)
-    fast = [kinematics._propagate(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
+    fast = [kinematics.propagate_frames(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
     monkeypatch.setattr(kinematics, "ONE_SET_POSES", 10**9)  # the general path
-    slow = [kinematics._propagate(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
+    slow = [kinematics.propagate_frames(robot, q, x), kinematics.forward_kinematics(robot, q, x), smr_positions(robot, q, x)]
     assert all(np.array_equal(a, b) for a, b in zip(fast[0], slow[0]))
     assert np.array_equal(fast[1], slow[1]) and np.array_equal(fast[2], slow[2])

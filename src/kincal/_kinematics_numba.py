@@ -6,7 +6,7 @@ when numba imports, and only for the chains they cover: DH links, revolute or
 prismatic joints, modified or standard convention, no Hayati joint.  Anything
 else — and every call when numba is missing — takes the numpy path.
 
-Each kernel is the scalar version of :func:`kincal.kinematics._propagate`:
+Each kernel is the scalar version of :func:`kincal.kinematics.propagate_frames`:
 the frame's three axis columns and origin are carried through the links with
 the same elementary right-multiplications in the same order, one pose and one
 parameter set at a time.  The cosines and sines are computed beforehand,

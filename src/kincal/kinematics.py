@@ -383,7 +383,7 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
-    out = _to_matrix(*_propagate(robot, q, x_dev))
+    out = _to_matrix(*propagate_frames(robot, q, x_dev))
     if frame == "flange":
         if not np.array_equal(robot.flange, np.eye(4)):
             out = out @ robot.flange
@@ -412,7 +412,7 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
-    _, links = _propagate(robot, q, x_dev, record=True)
+    _, links = propagate_frames(robot, q, x_dev, record=True)
     frames = [_to_matrix(*link["frame_after"]) for link in links]
     base = np.broadcast_to(robot.base, frames[0].shape)
     return np.stack([base] + frames, axis=-3)
@@ -442,7 +442,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
-    point = _tool_point(robot)
+    point = tool_point(robot)
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
     # The compiled kernel saves the per-(set, pose) cosines; at one pose numpy already
@@ -462,12 +462,12 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
         return out.reshape(batch + (1, 3))
     addition = n_sets > 1 and q.shape[0] > 1  # the same kinematic path for every chunk
     if n_sets <= per_chunk:
-        return _point_in_world(_propagate(robot, q, x_dev, addition=addition), point)
+        return point_in_world(propagate_frames(robot, q, x_dev, addition=addition), point)
     flat = x_dev.reshape(n_sets, robot.n_parameters)
     out = np.empty((n_sets, q.shape[0], 3))
     for start in range(0, n_sets, per_chunk):
         stop = min(start + per_chunk, n_sets)
-        out[start:stop] = _point_in_world(_propagate(robot, q, flat[start:stop], addition=addition), point)
+        out[start:stop] = point_in_world(propagate_frames(robot, q, flat[start:stop], addition=addition), point)
     return out.reshape(batch + (q.shape[0], 3))
 
 
@@ -513,7 +513,7 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     robot = load_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
-    return _positions_and_jacobian(robot, q, x_dev)[1]
+    return positions_and_jacobian(robot, q, x_dev)[1]
 
 
 def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
@@ -523,10 +523,10 @@ def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
     """
     compiled = _compiled(robot) if x_dev.ndim == 1 else None
     if compiled is not None:
-        return compiled.positions_and_jacobian(robot, q, robot.nominal_parameters + x_dev, _tool_point(robot))
-    frame, links = _propagate(robot, q, x_dev, record=True)
+        return compiled.positions_and_jacobian(robot, q, robot.nominal_parameters + x_dev, tool_point(robot))
+    frame, links = propagate_frames(robot, q, x_dev, record=True)
     x, y, z, t = frame
-    point = _tool_point(robot)
+    point = tool_point(robot)
     p = t + point[0] * x + point[1] * y + point[2] * z  # (3, ..., M)
     n = robot.n_joints
     # Built components first, (3, ..., M, 4n), so every write runs over the pose axis.
@@ -575,7 +575,7 @@ class ScalarChain:
     The sequential filters (``ekf``, ``iekf``) linearise one pose at a time at
     a moving point.  On a batch of one pose the numpy path's cost is its call
     overhead (about a hundred ufunc calls on arrays of three numbers), so this
-    class evaluates the same chain as :func:`_propagate` — the same elementary
+    class evaluates the same chain as :func:`propagate_frames` — the same elementary
     right-multiplications, in the same order — on Python floats, and the
     Jacobian columns of :func:`identification_jacobian` from the recorded axes.
     Results agree with the numpy path to rounding (``math.cos`` against
@@ -682,7 +682,7 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
     """SMR positions (B, 3) [mm] of B full parameter sets ``params (B, 4 n)`` at one pose ``q_row (n,)``.
 
     For a few dozen sets at one pose (the UKF's sigma points) the element-wise
-    path of :func:`_propagate` costs about twenty numpy calls per link on
+    path of :func:`propagate_frames` costs about twenty numpy calls per link on
     arrays of a few dozen numbers; here every link's 4x4 transform is built for
     all sets and links at once and the chain is n batched 4x4 products.
     Agrees with :func:`smr_positions` to rounding.  Returns None for a chain
@@ -715,7 +715,7 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
     frame = robot.base @ links[:, 0]
     for i in range(1, n):
         frame = frame @ links[:, i]
-    point = _tool_point(robot)
+    point = tool_point(robot)
     return frame[:, :3, :3] @ point + frame[:, :3, 3]
 
 
@@ -729,13 +729,13 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
 
     The bootstrap particle filter's kinematics: every particle at the pose of
     the current measurement.  The same element-wise operations as
-    :func:`_propagate` followed by :func:`_point_in_world`, in the same order
+    :func:`propagate_frames` followed by :func:`point_in_world`, in the same order
     and on the same values — so bit for bit the same positions — but written
     into a few per-thread ``(3, B)`` buffers reused from call to call, with
     the 4 n transcendental calls made at once on ``(n, B)`` arrays (for 10^4
     particles a fresh temporary is a 240 kB block that the allocator returns
     to the system and faults in again on every call).  Returns None for a
-    chain with a Hayati joint (callers use :func:`_propagate`).
+    chain with a Hayati joint (callers use :func:`propagate_frames`).
     """
     if np.any(robot.hayati_mask):
         return None
@@ -743,7 +743,7 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
     deviations = np.asarray(deviations, dtype=float)
     b = deviations.shape[0]
     work = _workspace(b, n)
-    params = np.add(robot.nominal_parameters[:, None], deviations.T, out=work["params"])  # (4n, B), as in _propagate
+    params = np.add(robot.nominal_parameters[:, None], deviations.T, out=work["params"])  # (4n, B), as in propagate_frames
     alpha, a, d, theta = (params[k * n:(k + 1) * n] for k in range(4))  # (n, B) each
     revolute = _revolute(robot)
     angle = work["angle"]
@@ -757,7 +757,7 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
         frame[k] = robot.base[:3, k, None]
     d_links = [d[i] if robot.joint_types[i] == "R" else d[i] + q_row[i] for i in range(n)]
     x, y, z, t = _chain_into(robot.convention == "modified", frame, work["tmp"], a, d_links, ca, sa, ct, st)
-    point = _tool_point(robot)
+    point = tool_point(robot)
     out = t + point[0] * x
     out += point[1] * y
     out += point[2] * z
@@ -765,7 +765,7 @@ def positions_at_one_pose(robot: Robot, q_row: np.ndarray, deviations: np.ndarra
 
 
 def _translate_into(t, length, axis, tmp) -> None:
-    """``t = t + length * axis`` in place (the operations of :func:`_propagate`); ``tmp`` is scratch."""
+    """``t = t + length * axis`` in place (the operations of :func:`propagate_frames`); ``tmp`` is scratch."""
     np.multiply(length, axis, out=tmp)
     np.add(t, tmp, out=t)
 
@@ -781,7 +781,7 @@ def _rotate_into(u, v, cos, sin, t1, t2, t3) -> None:
 
 
 def _propagate_one_set(robot: Robot, q: np.ndarray, deviations: np.ndarray):
-    """:func:`_propagate` (no record) for one parameter set at many poses, into reused buffers.
+    """:func:`propagate_frames` (no record) for one parameter set at many poses, into reused buffers.
 
     The same element-wise operations on the same values in the same order —
     bit for bit the frames of the general path — with the temporaries in
@@ -820,7 +820,7 @@ def _chain_into(modified: bool, frame, tmp, a, d, ca, sa, ct, st):
     Per link i: lengths ``a[i]``, ``d[i]`` and the cosines and sines of the twist
     (``ca[i]``, ``sa[i]``) and of the joint angle (``ct[i]``, ``st[i]``), each a
     scalar-like (1,) or a (B,) array; ``tmp`` (3, 3, B) is scratch.  The
-    operations and their order are those of :func:`_propagate`.
+    operations and their order are those of :func:`propagate_frames`.
     """
     x, y, z, t = frame
     t1, t2, t3 = tmp
@@ -867,9 +867,3 @@ def _workspace(b: int, n: int, *, kind: str = "sets") -> dict:
         caches[kind] = cache
     return cache
 
-
-# The former private names, which this module's function bodies still call.
-_propagate = propagate_frames
-_positions_and_jacobian = positions_and_jacobian
-_point_in_world = point_in_world
-_tool_point = tool_point

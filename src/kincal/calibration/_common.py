@@ -15,10 +15,7 @@ from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
 from kincal.kinematics import ScalarChain, link_matrix_positions
-from kincal.kinematics import point_in_world as _point_in_world
-from kincal.kinematics import positions_and_jacobian as _positions_and_jacobian
-from kincal.kinematics import propagate_frames as _propagate
-from kincal.kinematics import tool_point as _tool_point
+from kincal.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
 
@@ -276,7 +273,7 @@ class PoseEvaluator:
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
         self._joints = [self.model.joints[k : k + 1] for k in range(self.model.n_poses)]
         self._models: dict[int, object] = {}
-        self._tool = _tool_point(self.model.robot) if self._dh_only else None
+        self._tool = tool_point(self.model.robot) if self._dh_only else None
         # One pose, one parameter set: Python floats beat numpy's (and the compiled kernel's) call
         # overhead; the same chain in the same operation order (kinematics.ScalarChain).
         chain = ScalarChain(self.model.robot) if self._dh_only else None
@@ -301,7 +298,7 @@ class PoseEvaluator:
             p, J = self._scalar.position_and_jacobian(self._q_rows[k], x)
             return p, (J if self._all else J[:, self.mask])
         if self._dh_only:
-            p, J = _positions_and_jacobian(self.model.robot, self._joints[k], x)
+            p, J = positions_and_jacobian(self.model.robot, self._joints[k], x)
         else:
             p, J = self._pose_model(k).linearise(x)
         return p[0], J[0][:, self.mask]
@@ -314,7 +311,7 @@ class PoseEvaluator:
             # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
             return link_matrix_positions(self.model.robot, self._q_rows[k], self._nominal + X)
         if self._dh_only:
-            p = _point_in_world(_propagate(self.model.robot, self._joints[k], X), self._tool)
+            p = point_in_world(propagate_frames(self.model.robot, self._joints[k], X), self._tool)
         else:
             p = self._pose_model(k).positions(X)
         return p[..., 0, :]

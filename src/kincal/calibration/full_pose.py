@@ -40,7 +40,7 @@ import scipy.optimize
 
 from kincal import identifiability
 from kincal.kinematics import check_deviations
-from kincal.kinematics import propagate_frames as _propagate
+from kincal.kinematics import propagate_frames
 from kincal.model import CalibrationModel
 from kincal.orientation import (
     angle_between,
@@ -73,7 +73,7 @@ def _columns(v, m):
 def flange_rotations(robot, joints, dh=None) -> np.ndarray:
     """World-to-flange rotations (M, 3, 3) of ``robot`` (base and flange frames applied)."""
     dh = np.zeros(robot.n_parameters) if dh is None else dh
-    x, y, z, _ = _propagate(robot, joints, check_deviations(robot, dh))
+    x, y, z, _ = propagate_frames(robot, joints, check_deviations(robot, dh))
     m = joints.shape[0]
     R = np.stack([_columns(x, m), _columns(y, m), _columns(z, m)], axis=-1)
     return R @ robot.flange[:3, :3]
@@ -202,7 +202,7 @@ class FullPoseModel:
         model, robot = self.model, self.model.robot
         m, n = model.n_poses, robot.n_joints
         dh, _, base = model._split(x_geo)
-        frame, links = _propagate(robot, model.joints, check_deviations(robot, dh), record=True)
+        frame, links = propagate_frames(robot, model.joints, check_deviations(robot, dh), record=True)
         Rb = self._base_rotation(x_geo)
         W = np.zeros((m, 3, self.n_geometric + 3))
         if "dh" in model.groups:
