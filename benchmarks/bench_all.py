@@ -69,7 +69,9 @@ def _parse(argv):
     parser.add_argument("--study", action="store_true", help="extrapolate the full study's time (minutes)")
     parser.add_argument("--dask", action="store_true",
                         help="measure a study on a local Dask cluster of 1 and of 2 workers (minutes)")
-    parser.add_argument("--dask-size", choices=("ci", "full"), default="ci", help="study size of --dask")
+    parser.add_argument("--dask-size", choices=("ci", "book", "full"), default="book", help="study size of --dask")
+    parser.add_argument("--dask-repeat", type=int, default=2,
+                        help="alternating 1- and 2-worker runs of --dask (medians)")
     parser.add_argument("--run-json", type=Path, default=None,
                         help="run.json of a `kincal reproduce` run: report its notebook seconds")
     parser.add_argument("--seed", type=int, default=1)
@@ -358,9 +360,10 @@ def study_section(args, out):
 def dask_section(args, out):
     import bench_study
 
-    r = bench_study.dask_speedup(args.dask_size, workers=(1, 2))
+    r = bench_study.dask_speedup(args.dask_size, workers=(1, 2), repeat=args.dask_repeat)
     print(f"\nDask, local cluster, {r['trials']} trials of size {args.dask_size}: "
-          + ", ".join(f"{n} worker(s) {t:.1f} s" for n, t in r["wall_s"].items()) + f"; speed-up {r['speedup']:.2f}x")
+          + ", ".join(f"{n} worker(s) {t:.1f} s (runs {', '.join(f'{x:.1f}' for x in r['walls_s'][n])})"
+                     for n, t in r["wall_s"].items()) + f"; speed-up of the medians {r['speedup']:.2f}x")
     out["dask"] = r
 
 

@@ -8,6 +8,7 @@ in the whole design.  Prints the measured and the extrapolated times.
 
     PYTHONPATH=src python benchmarks/bench_study.py --size full [--workers 2]
     PYTHONPATH=src python benchmarks/bench_study.py --size ci --dask   # 1 vs 2 Dask workers, measured
+    PYTHONPATH=src python benchmarks/bench_study.py --size book --dask --repeat 3   # alternating, medians
 """
 
 from __future__ import annotations
@@ -55,43 +56,51 @@ def _warm(module="kincal.study.trial"):
     return True
 
 
-def dask_speedup(size: str = "ci", workers=(1, 2), seeds: int | None = None) -> dict:
+def dask_speedup(size: str = "ci", workers=(1, 2), seeds: int | None = None, repeat: int = 1) -> dict:
     """Wall time of the trials of ``size`` on a local Dask cluster of each worker count, no cache.
 
     Each cluster is started and its workers import kincal before the clock
     starts (cluster start-up is not the study's cost); the same trials run on
-    every cluster.  Returns ``{"trials", "size", "wall_s": {workers: s}, "speedup": wall(1) / wall(max)}``
-    (``speedup`` only when 1 is among ``workers``).
+    every cluster.  With ``repeat`` > 1 the worker counts alternate
+    (1, 2, 1, 2, …) so that a slow spell of the shared machine weighs on both,
+    and the medians are compared.  Returns ``{"trials", "size", "wall_s":
+    {workers: median s}, "walls_s": {workers: [s, …]}, "speedup": wall(1) /
+    wall(max)}`` (``speedup`` only when 1 is among ``workers``).
     """
+    import statistics
+
     from distributed import Client, LocalCluster
     from joblib import parallel_backend
 
     overrides = {} if seeds is None else {"seeds": seeds}
     specs = all_trials(design(size, **overrides))
-    walls = {}
-    for n in workers:
-        with LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-                Client(cluster) as client:
-            client.run(_warm)
-            with parallel_backend("dask"):
-                start = time.perf_counter()
-                run_study(specs, n_jobs=-1, progress_stream=False)
-                walls[int(n)] = time.perf_counter() - start
-    out = {"size": size, "trials": len(specs), "wall_s": walls}
-    if 1 in walls:
-        out["speedup"] = walls[1] / walls[max(walls)]
+    walls: dict[int, list[float]] = {int(n): [] for n in workers}
+    for _ in range(max(1, int(repeat))):
+        for n in workers:
+            with LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+                    Client(cluster) as client:
+                client.run(_warm)
+                with parallel_backend("dask"):
+                    start = time.perf_counter()
+                    run_study(specs, n_jobs=-1, progress_stream=False)
+                    walls[int(n)].append(time.perf_counter() - start)
+    medians = {n: statistics.median(t) for n, t in walls.items()}
+    out = {"size": size, "trials": len(specs), "wall_s": medians, "walls_s": walls}
+    if 1 in medians:
+        out["speedup"] = medians[1] / medians[max(medians)]
     return out
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", choices=("ci", "full"), default="full")
+    parser.add_argument("--size", choices=("ci", "book", "full"), default="full")
     parser.add_argument("--workers", type=int, default=2, help="cores the wall time is extrapolated to")
     parser.add_argument("--dask", action="store_true",
                         help="instead: run the trials of --size on a local Dask cluster of 1 and of --workers workers")
+    parser.add_argument("--repeat", type=int, default=1, help="with --dask: alternating runs per worker count (medians)")
     args = parser.parse_args(argv)
     if args.dask:
-        r = dask_speedup(args.size, workers=(1, args.workers))
+        r = dask_speedup(args.size, workers=(1, args.workers), repeat=args.repeat)
         print(f"size {args.size}, {r['trials']} trials on a local Dask cluster: "
               + ", ".join(f"{n} worker(s) {t:.1f} s" for n, t in r["wall_s"].items())
               + f"; speed-up {r['speedup']:.2f}x")
