@@ -78,3 +78,78 @@ def test_bad_kernel_names_are_refused():
     result = subprocess.run([sys.executable, "-c", "import kincal.kinematics"], capture_output=True, text=True,
                             env={"KINCAL_KINEMATICS": "fortran", "PATH": ""})
     assert result.returncode != 0 and "KINCAL_KINEMATICS must be one of numpy, numba" in result.stderr
+
+
+def _numpy_positions(robot, q, params):
+    """The numpy reference for full parameter sets, nan allowed (no input check)."""
+    deviations = np.asarray(params) - robot.nominal_parameters
+    return K.point_in_world(K.propagate_frames(robot, np.asarray(q, dtype=float), deviations), K.tool_point(robot))
+
+
+@pytest.mark.parametrize("robot", _arms(), ids=lambda r: r.name)
+@pytest.mark.parametrize("n_sets, n_poses", [(600, 1), (600, 3), (1, 700), (3, 300), (2, 5000), (1, 9000)])
+def test_numba_block_layouts_equal_numpy(robot, n_sets, n_poses):
+    """Lanes along sets (few poses) and along poses, several blocks, serial and parallel kernels."""
+    from kincal import _kinematics_numba as numba_kernel
+
+    rng = np.random.default_rng(n_sets * 7 + n_poses)
+    n = robot.n_joints
+    q = rng.uniform(-3.0, 3.0, size=(n_poses, n))
+    params = robot.nominal_parameters + rng.normal(scale=0.02, size=(n_sets, 4 * n))
+    got = numba_kernel.positions(robot, q, params, K.tool_point(robot))
+    assert got.shape == (n_sets, n_poses, 3)
+    np.testing.assert_allclose(got, _numpy_positions(robot, q, params), rtol=0, atol=1e-9)
+    if n_sets == 1:
+        p, j = numba_kernel.positions_and_jacobian(robot, q, params[0], K.tool_point(robot))
+        p_ref, j_ref = K.positions_and_jacobian(robot, q, params[0] - robot.nominal_parameters)
+        np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(j, j_ref, rtol=1e-12, atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", _arms()[::2], ids=lambda r: r.name)
+def test_numba_angles_beyond_the_fast_sincos_bound_use_libm(robot):
+    """A pose with a joint angle of 3e5 rad: its block takes the C library's cos/sin, still equal to numpy."""
+    from kincal import _fast_trig
+
+    rng = np.random.default_rng(11)
+    q = rng.uniform(-3.0, 3.0, size=(600, robot.n_joints))
+    q[300, 0] = 3.0 * _fast_trig.BOUND
+    devs = rng.normal(scale=0.01, size=(400, robot.n_parameters))
+    with K.use_kernel("numba"):
+        p, j = K.positions_and_jacobian(robot, q, np.zeros(robot.n_parameters))
+        positions = K.smr_positions(robot, q)
+        sets = K.smr_positions(robot, q[300], devs)  # one pose: numpy sums the angles too
+    p_ref, j_ref = K.positions_and_jacobian(robot, q, np.zeros(robot.n_parameters))
+    np.testing.assert_allclose(positions, p_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(p, p_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(j, j_ref, rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(sets, K.smr_positions(robot, q[300], devs), rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("robot", _arms(), ids=lambda r: r.name)
+def test_numba_nan_and_inf_propagate_as_in_numpy(robot):
+    from kincal import _kinematics_numba as numba_kernel
+
+    rng = np.random.default_rng(5)
+    n = robot.n_joints
+    point = K.tool_point(robot)
+    q = rng.uniform(-3.0, 3.0, size=(400, n))
+    q[7, 1], q[300, n - 1] = np.nan, np.inf
+    params = robot.nominal_parameters + rng.normal(scale=0.02, size=(500, 4 * n))
+    params[3, 0], params[450, 3 * n + 2], params[451, n + 1] = np.nan, -np.inf, np.inf
+    for qq, pp in ((q, params[:1]), (q[:2], params), (q[7:8], params[:300])):
+        with np.errstate(invalid="ignore"):
+            reference = _numpy_positions(robot, qq, pp)
+        got = numba_kernel.positions(robot, qq, pp, point)
+        # inf may surface as inf or nan depending on the order of the products; finiteness must match.
+        np.testing.assert_array_equal(np.isfinite(got), np.isfinite(reference))
+        finite = np.isfinite(reference)
+        assert (~finite).any()
+        np.testing.assert_allclose(got[finite], reference[finite], rtol=0, atol=1e-9)
+    p, j = numba_kernel.positions_and_jacobian(robot, q, params[0], point)
+    with np.errstate(invalid="ignore"):
+        p_ref, j_ref = K.positions_and_jacobian(robot, q, params[0] - robot.nominal_parameters)
+    assert not np.isfinite(p[[7, 300]]).any() and np.isfinite(np.delete(p, [7, 300], axis=0)).all()
+    np.testing.assert_array_equal(np.isfinite(p), np.isfinite(p_ref))
+    np.testing.assert_array_equal(np.isfinite(j), np.isfinite(j_ref))
+    np.testing.assert_allclose(j[np.isfinite(j_ref)], j_ref[np.isfinite(j_ref)], rtol=1e-12, atol=1e-9)

@@ -6,24 +6,44 @@ when numba imports, and only for the chains they cover: DH links, revolute or
 prismatic joints, modified or standard convention, no Hayati joint.  Anything
 else — and every call when numba is missing — takes the numpy path.
 
-Each kernel is the scalar version of :func:`kincal.kinematics.propagate_frames`:
-the frame's three axis columns and origin are carried through the links with
-the same elementary right-multiplications in the same order, one pose and one
-parameter set at a time.  The cosines and sines are computed beforehand,
-vectorised, once per parameter set (α, θ offsets) and once per pose (joint
-values), and combined by the addition formulas, so the compiled loop does
-no transcendental call; the results agree with numpy's to rounding (a few
-units in the last place; ``tests/test_kinematics_numba.py``).  They are not
-bit-identical to numpy's (different ``cos``/``sin`` implementations), which
-is why the numpy path stays the default: fixed seeds give identical outputs
-on every machine whether or not numba is installed.
+The work is cut into blocks of :data:`BLOCK` *lanes*; a lane is one
+(parameter set, pose) evaluation, and the lanes of a block run along the poses
+of one set (many poses: the benchmarks, least squares) or along the sets at one
+pose (many sets at few poses: the particle filters).  Each block is computed
+structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
+
+1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
+2. cos and sin of every angle with :func:`kincal._fast_trig.sincos`, a
+   branch-free fdlibm-derived sincos (within 1 ulp; ~1 ns a value against
+   ~15 ns for the C library's scalar ``cos``) — or, for a block holding an
+   angle that is not finite or exceeds :data:`kincal._fast_trig.BOUND`, the C
+   library's ``cos``/``sin`` for that whole block (nan and inf then propagate
+   exactly as on the numpy path);
+3. positions: the links applied right to left to the tool point,
+   ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
+   the Jacobian: the frame (axes and origin) carried left to right as in
+   :func:`kincal.kinematics.propagate_frames`, the axes and origins each
+   parameter acts about recorded, then the columns of
+   :func:`kincal.kinematics.identification_jacobian`.
+
+Every joint cosine is ``cos(θ_i + q_i)`` of the summed angle, as on the numpy
+path for one set or one pose.  The results agree with numpy's to rounding (a
+few units in the last place; ``tests/test_kinematics_numba.py``), not bit for
+bit (other cos/sin, other order of the products), which is why the numpy path
+stays the default: fixed seeds give identical outputs on every machine whether
+or not numba is installed.  No ``fastmath`` (it would change results and break
+the error-free steps of the sincos).
 
 Units: mm and rad.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+from kincal import _fast_trig
 
 try:  # optional dependency
     import numba
@@ -32,182 +52,286 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 
 AVAILABLE = numba is not None
 
-#: Below this many (set × pose) evaluations the serial kernel is used (threads cost more than they save).
-PARALLEL_THRESHOLD = 20_000
+#: Lanes (set × pose evaluations) per block: the scratch arrays of a block stay in the L1/L2 cache.
+BLOCK = 256
+
+#: Below this many (set × pose) evaluations the serial kernels are used (threads cost more than they save).
+PARALLEL_THRESHOLD = 4096
+
+_BOUND = _fast_trig.BOUND
+_sincos = _fast_trig.sincos
+
+# Planes of a block's scratch array ``work (8, n, BLOCK)``.
+_ANG, _ALPHA, _CT, _CA, _ST, _SA, _A, _D = range(8)
 
 
-def _link_step(modified, ca, sa, ct, st, a, dd, f):
-    """One DH link applied to the frame f = [x(3), y(3), z(3), t(3)] in place (scalar code).
+def _sincos_scalar(x):
+    """(cos x, sin x) of one value: the fast sincos in its range, else the C library."""
+    if abs(x) <= _BOUND:
+        return _sincos(x)
+    return math.cos(x), math.sin(x)
 
-    ``ca, sa``: cosine and sine of alpha; ``ct, st``: of the joint angle; ``a``, ``dd``: lengths [mm].
+
+def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
+    """Fill the block's angles, twists and lengths; lane j is (set s0 + j·ds, pose k0 + j·dk).
+
+    With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
+    sines are computed here once and broadcast; otherwise the twists are
+    stored in plane ``_ALPHA`` for :func:`_trig`.  Returns whether every angle
+    to take the cosine of is finite and within the fast sincos' bound.
     """
-    if modified:
-        # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
-        for c in range(3):
-            f[9 + c] = f[9 + c] + a * f[c]
-        for c in range(3):
-            y, z = f[3 + c], f[6 + c]
-            f[3 + c] = ca * y + sa * z
-            f[6 + c] = ca * z - sa * y
-        for c in range(3):
-            x, y = f[c], f[3 + c]
-            f[c] = ct * x + st * y
-            f[3 + c] = ct * y - st * x
-        for c in range(3):
-            f[9 + c] = f[9 + c] + dd * f[6 + c]
-    else:
-        # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
-        for c in range(3):
-            f[9 + c] = f[9 + c] + dd * f[6 + c]
-        for c in range(3):
-            x, y = f[c], f[3 + c]
-            f[c] = ct * x + st * y
-            f[3 + c] = ct * y - st * x
-        for c in range(3):
-            f[9 + c] = f[9 + c] + a * f[c]
-        for c in range(3):
-            y, z = f[3 + c], f[6 + c]
-            f[3 + c] = ca * y + sa * z
-            f[6 + c] = ca * z - sa * y
-
-
-def _start_frame(base, f):
-    for c in range(3):
-        f[c] = base[c, 0]
-        f[3 + c] = base[c, 1]
-        f[6 + c] = base[c, 2]
-        f[9 + c] = base[c, 3]
-
-
-def _joint(trig, s, q, cq, sq, revolute, k, i):
-    """cos, sin of the joint angle and the joint length d of link i, set s, pose k (addition formulas)."""
-    ct0, st0, d0 = trig[s, 2, i], trig[s, 3, i], trig[s, 5, i]
-    if revolute[i]:
-        return ct0 * cq[k, i] - st0 * sq[k, i], st0 * cq[k, i] + ct0 * sq[k, i], d0
-    return ct0, st0, d0 + q[k, i]
-
-
-def _positions_one(trig, s, q, cq, sq, revolute, k, modified, base, point, out, f):
     n = revolute.shape[0]
-    _start_frame(base, f)
+    ok = True
     for i in range(n):
-        ct, st, dd = _joint(trig, s, q, cq, sq, revolute, k, i)
-        _link_step(modified, trig[s, 0, i], trig[s, 1, i], ct, st, trig[s, 4, i], dd, f)
-    for c in range(3):
-        out[s, k, c] = f[9 + c] + point[0] * f[c] + point[1] * f[3 + c] + point[2] * f[6 + c]
-
-
-def _positions_serial(trig, q, cq, sq, revolute, modified, base, point, out):
-    f = np.empty(12)
-    for s in range(trig.shape[0]):
-        for k in range(q.shape[0]):
-            _positions_one(trig, s, q, cq, sq, revolute, k, modified, base, point, out, f)
-
-
-#: (set, pose) evaluations per parallel block: the scratch frame is allocated once per block, not per pose.
-BLOCK = 512
-
-
-def _positions_parallel(trig, q, cq, sq, revolute, modified, base, point, out):
-    n_sets, m = trig.shape[0], q.shape[0]
-    total = n_sets * m
-    for block in numba.prange((total + BLOCK - 1) // BLOCK):
-        f = np.empty(12)
-        for job in range(block * BLOCK, min(total, (block + 1) * BLOCK)):
-            _positions_one(trig, job // m, q, cq, sq, revolute, job % m, modified, base, point, out, f)
-
-
-def _pose_trig_parallel(q, revolute, cq, sq):
-    """cos and sin of the revolute joint values (1 and 0 for prismatic joints), poses in parallel."""
-    m, n = q.shape
-    for block in numba.prange((m + BLOCK - 1) // BLOCK):
-        for k in range(block * BLOCK, min(m, (block + 1) * BLOCK)):
-            for i in range(n):
+        if ds == 0:
+            ca, sa = _sincos_scalar(params[s0, i])
+            a, d, theta = params[s0, n + i], params[s0, 2 * n + i], params[s0, 3 * n + i]
+            ok &= abs(theta) <= _BOUND
+            for j in range(count):
+                work[i, _CA, j] = ca
+                work[i, _SA, j] = sa
+                work[i, _A, j] = a
+            if revolute[i]:
+                for j in range(count):
+                    x = theta + q[k0 + j * dk, i]
+                    work[i, _ANG, j] = x
+                    ok &= abs(x) <= _BOUND
+                    work[i, _D, j] = d
+            else:
+                for j in range(count):
+                    work[i, _ANG, j] = theta
+                    work[i, _D, j] = d + q[k0 + j * dk, i]
+        else:
+            qi = q[k0, i]
+            for j in range(count):
+                s = s0 + j * ds
+                alpha = params[s, i]
+                work[i, _ALPHA, j] = alpha
+                ok &= abs(alpha) <= _BOUND
+                work[i, _A, j] = params[s, n + i]
                 if revolute[i]:
-                    cq[k, i] = np.cos(q[k, i])
-                    sq[k, i] = np.sin(q[k, i])
+                    x = params[s, 3 * n + i] + qi
+                    work[i, _D, j] = params[s, 2 * n + i]
                 else:
-                    cq[k, i] = 1.0
-                    sq[k, i] = 0.0
+                    x = params[s, 3 * n + i]
+                    work[i, _D, j] = params[s, 2 * n + i] + qi
+                work[i, _ANG, j] = x
+                ok &= abs(x) <= _BOUND
+    return ok
 
 
-def _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes):
-    """Positions (3,) and Jacobian (3, 4n) of set 0 at pose k; ``axes`` (n, 12) scratch."""
+def _trig_plane(work, src, dst_c, dst_s, count, fast):
+    """``work[dst_c], work[dst_s] = cos, sin of work[src]`` over the block's lanes."""
+    n = work.shape[0]
+    if fast:
+        for i in range(n):
+            for j in range(count):
+                work[i, dst_c, j], work[i, dst_s, j] = _sincos(work[i, src, j])
+    else:
+        for i in range(n):
+            for j in range(count):
+                x = work[i, src, j]
+                work[i, dst_c, j] = math.cos(x)
+                work[i, dst_s, j] = math.sin(x)
+
+
+def _trig(work, count, fast, lanes_are_sets):
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
+    if lanes_are_sets:
+        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
+
+
+def _point_chain(work, modified, point, count, p):
+    """``p (3, BLOCK) = T_1 ⋯ T_n · point`` in the last link's base frame, links applied right to left."""
+    n = work.shape[0]
+    for j in range(count):
+        p[0, j] = point[0]
+        p[1, j] = point[1]
+        p[2, j] = point[2]
+    for i in range(n - 1, -1, -1):
+        if modified:
+            # RotX(alpha) TransX(a) RotZ(theta) TransZ(d) applied to p
+            for j in range(count):
+                ct, st, ca, sa = work[i, _CT, j], work[i, _ST, j], work[i, _CA, j], work[i, _SA, j]
+                x, y, z = p[0, j], p[1, j], p[2, j] + work[i, _D, j]
+                x, y = ct * x - st * y + work[i, _A, j], st * x + ct * y
+                p[0, j] = x
+                p[1, j] = ca * y - sa * z
+                p[2, j] = sa * y + ca * z
+        else:
+            # RotZ(theta) TransZ(d) TransX(a) RotX(alpha) applied to p
+            for j in range(count):
+                ct, st, ca, sa = work[i, _CT, j], work[i, _ST, j], work[i, _CA, j], work[i, _SA, j]
+                x, y, z = p[0, j] + work[i, _A, j], p[1, j], p[2, j]
+                y, z = ca * y - sa * z, sa * y + ca * z + work[i, _D, j]
+                p[0, j] = ct * x - st * y
+                p[1, j] = st * x + ct * y
+                p[2, j] = z
+
+
+def _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count):
+    """One block of lanes into ``out (S·M, 3)`` (row s·M + k)."""
     n = revolute.shape[0]
-    _start_frame(base, f)
-    for i in range(n):
-        # Axis/origin pairs the four parameters of link i act about (see identification_jacobian).
-        if modified:
-            for c in range(3):
-                axes[i, c] = f[c]  # x_{i-1}: alpha and a
-                axes[i, 3 + c] = f[9 + c]  # o_{i-1}
-        else:
-            for c in range(3):
-                axes[i, c] = f[6 + c]  # z_{i-1}: theta and d
-                axes[i, 3 + c] = f[9 + c]
-        ct, st, dd = _joint(trig, 0, q, cq, sq, revolute, k, i)
-        _link_step(modified, trig[0, 0, i], trig[0, 1, i], ct, st, trig[0, 4, i], dd, f)
-        if modified:
-            for c in range(3):
-                axes[i, 6 + c] = f[6 + c]  # z_i: theta and d
-                axes[i, 9 + c] = f[9 + c]  # o_i
-        else:
-            for c in range(3):
-                axes[i, 6 + c] = f[c]  # x_i: alpha and a
-                axes[i, 9 + c] = f[9 + c]
-    p = np.empty(3)
-    for c in range(3):
-        p[c] = f[9 + c] + point[0] * f[c] + point[1] * f[3 + c] + point[2] * f[6 + c]
-        pos[k, c] = p[c]
-    for i in range(n):
-        u0, u1, u2 = axes[i, 0], axes[i, 1], axes[i, 2]
-        r0, r1, r2 = p[0] - axes[i, 3], p[1] - axes[i, 4], p[2] - axes[i, 5]
-        v0, v1, v2 = axes[i, 6], axes[i, 7], axes[i, 8]
-        s0, s1, s2 = p[0] - axes[i, 9], p[1] - axes[i, 10], p[2] - axes[i, 11]
-        if modified:
-            ja, jl_a, jl_d, jt = (u0, u1, u2, r0, r1, r2), (u0, u1, u2), (v0, v1, v2), (v0, v1, v2, s0, s1, s2)
-        else:
-            jt, jl_d, jl_a, ja = (u0, u1, u2, r0, r1, r2), (u0, u1, u2), (v0, v1, v2), (v0, v1, v2, s0, s1, s2)
-        # alpha column: axis × (p − origin); a: axis; d: axis; theta: axis × (p − origin)
-        jac[k, 0, i] = ja[1] * ja[5] - ja[2] * ja[4]
-        jac[k, 1, i] = ja[2] * ja[3] - ja[0] * ja[5]
-        jac[k, 2, i] = ja[0] * ja[4] - ja[1] * ja[3]
-        for c in range(3):
-            jac[k, c, n + i] = jl_a[c]
-            jac[k, c, 2 * n + i] = jl_d[c]
-        jac[k, 0, 3 * n + i] = jt[1] * jt[5] - jt[2] * jt[4]
-        jac[k, 1, 3 * n + i] = jt[2] * jt[3] - jt[0] * jt[5]
-        jac[k, 2, 3 * n + i] = jt[0] * jt[4] - jt[1] * jt[3]
-
-
-def _jacobian_serial(trig, q, cq, sq, revolute, modified, base, point, pos, jac):
-    f = np.empty(12)
-    axes = np.empty((revolute.shape[0], 12))
-    for k in range(q.shape[0]):
-        _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
-
-
-def _jacobian_parallel(trig, q, cq, sq, revolute, modified, base, point, pos, jac):
+    work = np.empty((n, 8, BLOCK))
+    p = np.empty((3, BLOCK))
+    fast = _gather(params, q, revolute, s0, k0, ds, dk, count, work)
+    _trig(work, count, fast, ds != 0)
+    _point_chain(work, modified, point, count, p)
     m = q.shape[0]
-    for block in numba.prange((m + BLOCK - 1) // BLOCK):
-        f = np.empty(12)
-        axes = np.empty((revolute.shape[0], 12))
-        for k in range(block * BLOCK, min(m, (block + 1) * BLOCK)):
-            _jacobian_one(trig, q, cq, sq, revolute, k, modified, base, point, pos, jac, f, axes)
+    row0, stride = s0 * m + k0, ds * m + dk
+    for j in range(count):
+        x, y, z = p[0, j], p[1, j], p[2, j]
+        r = row0 + j * stride
+        for c in range(3):
+            out[r, c] = base[c, 3] + base[c, 0] * x + base[c, 1] * y + base[c, 2] * z
+
+
+def _block_origin(b, lanes_are_sets, n_sets, m):
+    """Block b's first lane (s0, k0), steps (ds, dk) and lane count."""
+    if lanes_are_sets:  # blocks pose-major: pose k, sets [s0, s0 + BLOCK)
+        per = (n_sets + BLOCK - 1) // BLOCK
+        k0, s0 = b // per, (b % per) * BLOCK
+        return s0, k0, 1, 0, min(BLOCK, n_sets - s0)
+    per = (m + BLOCK - 1) // BLOCK
+    s0, k0 = b // per, (b % per) * BLOCK
+    return s0, k0, 0, 1, min(BLOCK, m - k0)
+
+
+def _positions_serial(params, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
+    for b in range(n_blocks):
+        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, params.shape[0], q.shape[0])
+        _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
+
+
+def _positions_parallel(params, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
+    for b in numba.prange(n_blocks):
+        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, params.shape[0], q.shape[0])
+        _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
+
+
+def _frame_chain(work, modified, base, count, fr):
+    """Frames ``fr (n + 1, 12, BLOCK)``: fr[0] the base, fr[i + 1] the frame after link i, left to right.
+
+    Rows 0–2, 3–5, 6–8, 9–11: the x, y, z axes and the origin t, in the world
+    frame; the same elementary right-multiplications in the same order as
+    :func:`kincal.kinematics.propagate_frames`.
+    """
+    n = work.shape[0]
+    for c in range(12):
+        v = base[c % 3, c // 3]
+        for j in range(count):
+            fr[0, c, j] = v
+    for i in range(n):
+        # One loop over the lanes per link, components written out: LLVM vectorises it.
+        for j in range(count):
+            ct, st, ca, sa = work[i, _CT, j], work[i, _ST, j], work[i, _CA, j], work[i, _SA, j]
+            a, d = work[i, _A, j], work[i, _D, j]
+            x0, x1, x2 = fr[i, 0, j], fr[i, 1, j], fr[i, 2, j]
+            y0, y1, y2 = fr[i, 3, j], fr[i, 4, j], fr[i, 5, j]
+            z0, z1, z2 = fr[i, 6, j], fr[i, 7, j], fr[i, 8, j]
+            t0, t1, t2 = fr[i, 9, j], fr[i, 10, j], fr[i, 11, j]
+            if modified:
+                # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
+                t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
+                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
+                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
+                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
+                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
+            else:
+                # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
+                t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
+                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
+                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
+                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
+                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
+                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+            fr[i + 1, 0, j], fr[i + 1, 1, j], fr[i + 1, 2, j] = x0, x1, x2
+            fr[i + 1, 3, j], fr[i + 1, 4, j], fr[i + 1, 5, j] = y0, y1, y2
+            fr[i + 1, 6, j], fr[i + 1, 7, j], fr[i + 1, 8, j] = z0, z1, z2
+            fr[i + 1, 9, j], fr[i + 1, 10, j], fr[i + 1, 11, j] = t0, t1, t2
+
+
+#: Poses per block of the Jacobian kernel (its output, 72 numbers a pose, is written pose by pose).
+JACOBIAN_BLOCK = 64
+
+
+def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, count):
+    """Positions and Jacobian of set 0 at poses [k0, k0 + count), count ≤ :data:`JACOBIAN_BLOCK`."""
+    n = revolute.shape[0]
+    work = np.empty((n, 8, JACOBIAN_BLOCK))
+    fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
+    p = np.empty((3, JACOBIAN_BLOCK))
+    fast = _gather(params, q, revolute, 0, k0, 0, 1, count, work)
+    _trig(work, count, fast, False)
+    _frame_chain(work, modified, base, count, fr)
+    for c in range(3):
+        for j in range(count):
+            p[c, j] = fr[n, 9 + c, j] + point[0] * fr[n, c, j] + point[1] * fr[n, 3 + c, j] + point[2] * fr[n, 6 + c, j]
+    # Axis u and origin o before link i (rows of fr[i]), axis v and origin after it (fr[i + 1]):
+    # modified — alpha: x_{i-1} × (p − o_{i-1}), a: x_{i-1}, d: z_i, theta: z_i × (p − o_i);
+    # standard — theta: z_{i-1} × (p − o_{i-1}), d: z_{i-1}, a: x_i, alpha: x_i × (p − o_i).
+    u_row, v_row = (0, 6) if modified else (6, 0)
+    first_rot, first_len = (0, n) if modified else (3 * n, 2 * n)
+    second_rot, second_len = (3 * n, 2 * n) if modified else (0, n)
+    for j in range(count):
+        k = k0 + j
+        p0, p1, p2 = p[0, j], p[1, j], p[2, j]
+        pos[k, 0], pos[k, 1], pos[k, 2] = p0, p1, p2
+        for i in range(n):
+            u0, u1, u2 = fr[i, u_row, j], fr[i, u_row + 1, j], fr[i, u_row + 2, j]
+            r0, r1, r2 = p0 - fr[i, 9, j], p1 - fr[i, 10, j], p2 - fr[i, 11, j]
+            v0, v1, v2 = fr[i + 1, v_row, j], fr[i + 1, v_row + 1, j], fr[i + 1, v_row + 2, j]
+            s0, s1, s2 = p0 - fr[i + 1, 9, j], p1 - fr[i + 1, 10, j], p2 - fr[i + 1, 11, j]
+            jac[k, 0, first_rot + i] = u1 * r2 - u2 * r1
+            jac[k, 1, first_rot + i] = u2 * r0 - u0 * r2
+            jac[k, 2, first_rot + i] = u0 * r1 - u1 * r0
+            jac[k, 0, first_len + i] = u0
+            jac[k, 1, first_len + i] = u1
+            jac[k, 2, first_len + i] = u2
+            jac[k, 0, second_len + i] = v0
+            jac[k, 1, second_len + i] = v1
+            jac[k, 2, second_len + i] = v2
+            jac[k, 0, second_rot + i] = v1 * s2 - v2 * s1
+            jac[k, 1, second_rot + i] = v2 * s0 - v0 * s2
+            jac[k, 2, second_rot + i] = v0 * s1 - v1 * s0
+
+
+def _jacobian_serial(params, q, revolute, modified, base, point, pos, jac):
+    m, b_size = q.shape[0], JACOBIAN_BLOCK
+    for b in range((m + b_size - 1) // b_size):
+        _jacobian_block(params, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
+
+
+def _jacobian_parallel(params, q, revolute, modified, base, point, pos, jac):
+    m, b_size = q.shape[0], JACOBIAN_BLOCK
+    for b in numba.prange((m + b_size - 1) // b_size):
+        _jacobian_block(params, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
 
 
 if AVAILABLE:
+    _inline = numba.njit(cache=True, fastmath=False, inline="always")
+    _sincos_scalar = _inline(_sincos_scalar)
+    _block_origin = _inline(_block_origin)
+    # Inlined into the block functions, where the scratch arrays are allocated with a constant
+    # trailing shape: LLVM then sees the lane loops' strides and vectorises them.
+    _gather = _inline(_gather)
+    _trig_plane = _inline(_trig_plane)
+    _trig = _inline(_trig)
+    _point_chain = _inline(_point_chain)
+    _frame_chain = _inline(_frame_chain)
     _jit = numba.njit(cache=True, fastmath=False)
-    _link_step = _jit(_link_step)
-    _start_frame = _jit(_start_frame)
-    _joint = _jit(_joint)
-    _positions_one = _jit(_positions_one)
-    _jacobian_one = _jit(_jacobian_one)
+    _positions_block = _jit(_positions_block)
+    _jacobian_block = _jit(_jacobian_block)
     _positions_serial = _jit(_positions_serial)
     _jacobian_serial = _jit(_jacobian_serial)
-    _positions_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_positions_parallel)
-    _jacobian_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_jacobian_parallel)
-    _pose_trig_parallel = numba.njit(cache=True, fastmath=False, parallel=True)(_pose_trig_parallel)
+    _parallel = numba.njit(cache=True, fastmath=False, parallel=True)
+    _positions_parallel = _parallel(_positions_parallel)
+    _jacobian_parallel = _parallel(_jacobian_parallel)
 
 
 def supports(robot) -> bool:
@@ -220,43 +344,67 @@ def _chain(robot):
     return revolute, robot.convention == "modified", np.ascontiguousarray(robot.base, dtype=float)
 
 
-def _trig(params, q, revolute):
-    """Per set (S, 6, n): cos α, sin α, cos θ, sin θ, a, d; per pose (M, n): cos q, sin q (1, 0 for prismatic).
-
-    The transcendental functions are evaluated here, vectorised (numpy's SIMD
-    cos/sin), once per set and once per pose; the kernels combine them with
-    the addition formulas, so no (set, pose) pair calls cos or sin.
-    """
-    n = revolute.size
-    params = np.asarray(params, dtype=float).reshape(-1, 4 * n)
-    alpha, a, d, theta = (params[:, k * n:(k + 1) * n] for k in range(4))
-    trig = np.ascontiguousarray(np.stack([np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta), a, d], axis=1))
-    q = np.ascontiguousarray(q, dtype=float)
-    if q.size >= PARALLEL_THRESHOLD:  # the per-pose cosines on every core (numpy's are one-threaded)
-        cq, sq = np.empty_like(q), np.empty_like(q)
-        _pose_trig_parallel(q, revolute, cq, sq)
-        return trig, q, cq, sq
-    qr = np.where(revolute, q, 0.0)
-    return trig, q, np.ascontiguousarray(np.cos(qr)), np.ascontiguousarray(np.sin(qr))
-
-
 def positions(robot, q, params, point) -> np.ndarray:
-    """SMR positions (S, M, 3) [mm] for full DH parameter sets ``params (S, 4n)`` at joints ``q (M, n)``."""
+    """SMR positions for full DH parameter sets at many joint configurations.
+
+    Parameters
+    ----------
+    robot : Robot
+        A chain :func:`supports` covers.
+    q : array_like, shape (M, n)
+        Joint values [rad, mm].
+    params : array_like, shape (S, 4 n) or (4 n,)
+        Full DH parameters (nominal + deviations), order (III.8) [rad, mm].
+    point : array_like, shape (3,)
+        Tool point in the last DH frame [mm] (:func:`kincal.kinematics.tool_point`).
+
+    Returns
+    -------
+    positions : ndarray, shape (S, M, 3)
+        World positions [mm].
+    """
     revolute, modified, base = _chain(robot)
-    trig, q, cq, sq = _trig(params, q, revolute)
-    out = np.empty((trig.shape[0], q.shape[0], 3))
-    kernel = _positions_parallel if trig.shape[0] * q.shape[0] >= PARALLEL_THRESHOLD else _positions_serial
-    kernel(trig, q, cq, sq, revolute, modified, base, np.ascontiguousarray(point, dtype=float), out)
+    q = np.ascontiguousarray(q, dtype=float)
+    params = np.ascontiguousarray(np.asarray(params, dtype=float).reshape(-1, 4 * revolute.size))
+    n_sets, m = params.shape[0], q.shape[0]
+    out = np.empty((n_sets, m, 3))
+    if n_sets == 0 or m == 0:
+        return out
+    lanes_are_sets = m < n_sets and m < BLOCK
+    n_blocks = m * -(-n_sets // BLOCK) if lanes_are_sets else n_sets * -(-m // BLOCK)
+    kernel = _positions_parallel if n_sets * m >= PARALLEL_THRESHOLD and n_blocks > 1 else _positions_serial
+    kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float),
+           out.reshape(n_sets * m, 3), lanes_are_sets, n_blocks)
     return out
 
 
 def positions_and_jacobian(robot, q, params, point):
-    """Positions (M, 3) [mm] and Jacobian (M, 3, 4n) of one full parameter set ``params (4n,)``."""
+    """Positions and identification Jacobian of one full parameter set at many poses.
+
+    Parameters
+    ----------
+    robot : Robot
+        A chain :func:`supports` covers.
+    q : array_like, shape (M, n)
+        Joint values [rad, mm].
+    params : array_like, shape (4 n,)
+        Full DH parameters (nominal + deviations) [rad, mm].
+    point : array_like, shape (3,)
+        Tool point in the last DH frame [mm].
+
+    Returns
+    -------
+    positions : ndarray, shape (M, 3)
+        World positions [mm].
+    jacobian : ndarray, shape (M, 3, 4 n)
+        ∂p/∂X, columns ordered as ``params`` [mm/rad, mm/mm].
+    """
     revolute, modified, base = _chain(robot)
-    trig, q, cq, sq = _trig(params, q, revolute)
+    q = np.ascontiguousarray(q, dtype=float)
+    params = np.ascontiguousarray(np.asarray(params, dtype=float).reshape(1, 4 * revolute.size))
     m = q.shape[0]
     pos = np.empty((m, 3))
     jac = np.empty((m, 3, 4 * revolute.size))
-    kernel = _jacobian_parallel if m * revolute.size * 4 >= PARALLEL_THRESHOLD else _jacobian_serial
-    kernel(trig, q, cq, sq, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
+    kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 8 and m > BLOCK else _jacobian_serial
+    kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
