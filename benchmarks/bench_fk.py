@@ -1,12 +1,20 @@
 """Benchmark: positions-only forward kinematics, batched vs one pose at a time.
 
-Run:  python benchmarks/bench_fk.py [--sizes 10000 100000 1000000] [--loop-poses 2000]
+Run:  python benchmarks/bench_fk.py [--sizes 10000 100000 1000000] [--loop-poses 2000] [--numba] [--repeat 5]
 
 Prints poses per second for the batched path (`kincal.smr_positions`, chunked so
 memory stays bounded) and for a plain one-pose-at-a-time loop of 4x4 matrix
 products (III.1), measured in the same run, their ratio, and the peak memory
 the batched call allocated (tracemalloc).  Numbers, not assertions: the
 machines are shared and noisy.
+
+``--numba`` adds the breakdown of the compiled kernel (``use_kernel("numba")``):
+cos+sin per value (the kernel's branch-free sincos against numpy's), then per
+pose the trigonometry's share (6 sincos a pose on the 6-joint arm) against
+the whole serial kernel and the parallel call, for positions (chunks of
+131072, as in ``bench_all.py``), the Jacobian (chunks of 16384) and 10^4
+parameter sets at one pose (the bootstrap filter); medians of ``--repeat`` runs,
+and the CPU time of the serial kernels (less sensitive to other processes).
 """
 
 from __future__ import annotations
@@ -50,11 +58,72 @@ def best_of(function, repeat):
     return best
 
 
+def _median(function, repeat, clock=time.perf_counter):
+    times = []
+    for _ in range(repeat):
+        start = clock()
+        function()
+        times.append(clock() - start)
+    return float(np.median(times))
+
+
+def numba_breakdown(robot, rng, repeat) -> None:
+    """Trig against chain for the compiled kernels (see the module docstring)."""
+    from kincal import _fast_trig
+    from kincal import _kinematics_numba as kernel
+    from kincal.kinematics import identification_jacobian, tool_point, use_kernel
+
+    if not kernel.AVAILABLE:
+        print("numba is not installed: no breakdown")
+        return
+    x = rng.uniform(-np.pi, np.pi, 6 * (1 << 14))
+    c, s = np.empty_like(x), np.empty_like(x)
+    _fast_trig.sincos_into(x, c, s)
+    fast = _median(lambda: _fast_trig.sincos_into(x, c, s), repeat * 4, time.thread_time) / x.size
+    libm = _median(lambda: (np.cos(x, out=c), np.sin(x, out=s)), repeat * 4, time.thread_time) / x.size
+    print(f"\nnumba kernel: cos+sin of one value {fast * 1e9:.2f} ns (kernel's sincos, one thread) "
+          f"vs {libm * 1e9:.2f} ns (numpy cos + sin)")
+    revolute, modified, base = kernel._chain(robot)
+    point = tool_point(robot)
+    params = robot.nominal_parameters.reshape(1, -1)
+    print(f"{'case':>34} {'trig ns/pose':>12} {'serial ns/pose':>14} {'serial CPU':>10} {'call M/s':>9}")
+    for name, m, jacobian in (("positions, 131072 poses", 1 << 17, False), ("jacobian, 16384 poses", 1 << 14, True)):
+        q = rng.uniform(-np.pi, np.pi, size=(m, robot.n_joints))
+        pos, jac, out = np.empty((m, 3)), np.empty((m, 3, robot.n_parameters)), np.empty((m, 3))
+        n_blocks = -(-m // kernel.BLOCK)
+        if jacobian:
+            def serial():
+                kernel._jacobian_serial(params, q, revolute, modified, base, point, pos, jac)
+
+            def call():
+                identification_jacobian(robot, q)
+        else:
+            def serial():
+                kernel._positions_serial(params, q, revolute, modified, base, point, out, False, n_blocks)
+
+            def call():
+                kincal.smr_positions(robot, q)
+        with use_kernel("numba"):
+            serial(), call()  # compile or load the cache
+            wall = _median(serial, repeat) / m
+            cpu = _median(serial, repeat, time.thread_time) / m
+            rate = m / _median(call, repeat)
+        print(f"{name:>34} {6 * fast * 1e9:>12.1f} {wall * 1e9:>14.1f} {cpu * 1e9:>10.1f} {rate / 1e6:>9.2f}")
+    sets = robot.nominal_parameters + rng.normal(scale=1e-3, size=(10_000, robot.n_parameters))
+    q1 = rng.uniform(-np.pi, np.pi, size=(1, robot.n_joints))
+    kernel.positions(robot, q1, sets, point)
+    per_call = _median(lambda: kernel.positions(robot, q1, sets, point), repeat * 4)
+    print(f"{'10^4 sets at one pose':>34} {12 * fast * 1e9:>12.1f} {'':>14} {'':>10} "
+          f"{sets.shape[0] / per_call / 1e6:>9.2f}   ({per_call * 1e6:.0f} us a call; trig and M/s per set)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     parser.add_argument("--loop-poses", type=int, default=2000, help="poses timed for the loop (rate extrapolates)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--numba", action="store_true", help="also the compiled kernel's trig/chain breakdown")
+    parser.add_argument("--repeat", type=int, default=5, help="runs per median in the --numba breakdown")
     args = parser.parse_args()
     robot = kincal.rs10n()
     rng = np.random.default_rng(args.seed)
@@ -82,6 +151,8 @@ def main() -> None:
         tracemalloc.stop()
         rate = size / seconds
         print(f"{size:>10,} {rate:>16,.0f} {rate / loop_rate:>13.0f}x {peak:>9.1f}")
+    if args.numba:
+        numba_breakdown(robot, rng, args.repeat)
 
 
 if __name__ == "__main__":

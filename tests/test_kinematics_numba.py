@@ -87,7 +87,7 @@ def _numpy_positions(robot, q, params):
 
 
 @pytest.mark.parametrize("robot", _arms(), ids=lambda r: r.name)
-@pytest.mark.parametrize("n_sets, n_poses", [(600, 1), (600, 3), (1, 700), (3, 300), (2, 5000), (1, 9000)])
+@pytest.mark.parametrize("n_sets, n_poses", [(200, 1), (600, 1), (600, 3), (1, 200), (1, 700), (3, 300), (2, 5000), (1, 9000)])
 def test_numba_block_layouts_equal_numpy(robot, n_sets, n_poses):
     """Lanes along sets (few poses) and along poses, several blocks, serial and parallel kernels."""
     from kincal import _kinematics_numba as numba_kernel

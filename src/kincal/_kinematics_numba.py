@@ -14,17 +14,28 @@ structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
 
 1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
 2. cos and sin of every angle with :func:`kincal._fast_trig.sincos`, a
-   branch-free fdlibm-derived sincos (within 1 ulp; ~1 ns a value against
-   ~15 ns for the C library's scalar ``cos``) — or, for a block holding an
-   angle that is not finite or exceeds :data:`kincal._fast_trig.BOUND`, the C
-   library's ``cos``/``sin`` for that whole block (nan and inf then propagate
-   exactly as on the numpy path);
+   branch-free fdlibm-derived sincos (within 1 ulp; vectorised, ~3.5 ns for
+   both of one value on one core of the 2-core Xeon, against ~30 ns for
+   numpy's ``cos`` and ``sin``, which call the C library one value at a
+   time) — or, for a block holding an angle that is not finite or exceeds
+   :data:`kincal._fast_trig.BOUND`, the C library's ``cos``/``sin`` for that
+   whole block.  nan and inf propagate: an output is non-finite exactly where
+   the numpy path's is (inf may come out as nan, the products being taken in
+   another order);
 3. positions: the links applied right to left to the tool point,
    ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
    the Jacobian: the frame (axes and origin) carried left to right as in
    :func:`kincal.kinematics.propagate_frames`, the axes and origins each
    parameter acts about recorded, then the columns of
-   :func:`kincal.kinematics.identification_jacobian`.
+   :func:`kincal.kinematics.identification_jacobian`, written pose by pose
+   (blocks of :data:`JACOBIAN_BLOCK` poses).
+
+The per-block helpers are inlined (``inline="always"``) into the functions
+that allocate the scratch arrays, so LLVM sees their constant trailing
+shape, can tell the rows apart and vectorises the lane loops (4 doubles a
+``ymm`` instruction); the trigonometry is then about two thirds of the
+positions kernel and a quarter of the Jacobian's (``benchmarks/bench_fk.py
+--numba``).
 
 Every joint cosine is ``cos(θ_i + q_i)`` of the summed angle, as on the numpy
 path for one set or one pose.  The results agree with numpy's to rounding (a
@@ -55,13 +66,15 @@ AVAILABLE = numba is not None
 #: Lanes (set × pose evaluations) per block: the scratch arrays of a block stay in the L1/L2 cache.
 BLOCK = 256
 
-#: Below this many (set × pose) evaluations the serial kernels are used (threads cost more than they save).
-PARALLEL_THRESHOLD = 4096
+#: Below this many (set × pose) evaluations the serial kernels are used (threads cost more than they
+#: save): measured on 2 cores, the parallel kernels win from 2 blocks of positions (512 lanes) and
+#: from 4 blocks of the Jacobian (256 poses), the fork/join costing ~5–10 µs.
+PARALLEL_THRESHOLD = 512
 
 _BOUND = _fast_trig.BOUND
 _sincos = _fast_trig.sincos
 
-# Planes of a block's scratch array ``work (8, n, BLOCK)``.
+# Planes of a block's scratch array ``work (n, 8, BLOCK)``.
 _ANG, _ALPHA, _CT, _CA, _ST, _SA, _A, _D = range(8)
 
 
@@ -405,6 +418,6 @@ def positions_and_jacobian(robot, q, params, point):
     m = q.shape[0]
     pos = np.empty((m, 3))
     jac = np.empty((m, 3, 4 * revolute.size))
-    kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 8 and m > BLOCK else _jacobian_serial
+    kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 2 else _jacobian_serial
     kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
