@@ -235,10 +235,11 @@ def _frame_chain(work, modified, base, count, fr):
         for j in range(count):
             fr[0, c, j] = v
     for i in range(n):
+        # The lanes are the poses of one set: twist and length a are the same in every lane.
+        ca, sa, a = work[i, _CA, 0], work[i, _SA, 0], work[i, _A, 0]
         # One loop over the lanes per link, components written out: LLVM vectorises it.
         for j in range(count):
-            ct, st, ca, sa = work[i, _CT, j], work[i, _ST, j], work[i, _CA, j], work[i, _SA, j]
-            a, d = work[i, _A, j], work[i, _D, j]
+            ct, st, d = work[i, _CT, j], work[i, _ST, j], work[i, _D, j]
             x0, x1, x2 = fr[i, 0, j], fr[i, 1, j], fr[i, 2, j]
             y0, y1, y2 = fr[i, 3, j], fr[i, 4, j], fr[i, 5, j]
             z0, z1, z2 = fr[i, 6, j], fr[i, 7, j], fr[i, 8, j]
@@ -270,7 +271,7 @@ def _frame_chain(work, modified, base, count, fr):
 
 
 #: Poses per block of the Jacobian kernel (its output, 72 numbers a pose, is written pose by pose).
-JACOBIAN_BLOCK = 64
+JACOBIAN_BLOCK = 32
 
 
 def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, count):
