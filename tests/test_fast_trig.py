@@ -1,4 +1,4 @@
-"""The branch-free sincos of the numba kernels: within 1 ulp of the true values and of numpy's (skipped without numba)."""
+"""The numba kernels' branch-free sincos: within 1 ulp of the true values and of numpy's (skipped without numba)."""
 
 import numpy as np
 import pytest

@@ -10,13 +10,14 @@ fdlibm's polynomials on [−π/4, π/4]; the quadrant picks the result by
 arithmetic selects.
 
 Accuracy (``tests/test_fast_trig.py``): for ‖x‖ ≤ :data:`BOUND` the results
-are within 1 ulp of the correctly rounded value (measured against the 80-bit
+are within 1 ulp of the exact value (at most 0.78 ulp measured against the 80-bit
 ``long double`` ``sinl``/``cosl`` over random values in several ranges and
 over the doubles nearest the multiples of π/2 up to the bound), and agree with
-numpy's ``np.sin``/``np.cos`` to 1 ulp.  Beyond the bound the products
-``n × (π/2 part)`` are no longer exact and the reduction loses accuracy, so
-callers check ‖x‖ ≤ :data:`BOUND` (false for nan) over a batch and use the
-C library for a batch that fails (:func:`sincos_into`).  nan and ±inf give nan
+numpy's ``np.sin``/``np.cos`` to 1 ulp.  The bound is a conservative,
+tested one: the products ``n × (π/2 part)`` stay exact up to n < 2^21
+(‖x‖ ≈ 3.3e6), beyond which the reduction loses accuracy.  Callers check
+‖x‖ ≤ :data:`BOUND` (false for nan) over a batch and use the C library for a
+batch that fails (:func:`sincos_into`; the kinematics kernels check per block).  nan and ±inf give nan
 on either path, as the C library does.
 
 Constants: ``invpio2``, ``pio2_1``, ``pio2_2``, ``pio2_3``, ``pio2_3t`` from

@@ -149,6 +149,7 @@ def _trig_plane(work, src, dst_c, dst_s, count, fast):
 
 
 def _trig(work, count, fast, lanes_are_sets):
+    """Joint-angle cosines and sines; also the twists' when every lane has its own set."""
     _trig_plane(work, _ANG, _CT, _ST, count, fast)
     if lanes_are_sets:
         _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
