@@ -232,27 +232,47 @@ def kinematics_section(args, out):
     from kincal import _kinematics_numba
     from kincal.kinematics import use_kernel
 
+    n_sets = 2000 if args.quick else 10_000
+    sets = rng.normal(0.0, 0.01, size=(n_sets, robot.n_parameters))
+
+    def sets_at_one_pose():  # the bootstrap filter's call: many parameter sets at one pose
+        for k in range(10):
+            smr_positions(robot, q[k:k + 1], sets)
+
     rows = {}
     kernels = ["numpy"] + (["numba"] if _kinematics_numba.AVAILABLE else [])
     for kernel in kernels:
         with use_kernel(kernel):
-            positions(), jacobians()  # warm-up (numba compiles or loads its cache)
+            t0 = time.perf_counter()
+            positions(), jacobians(), sets_at_one_pose()  # warm-up (numba compiles or loads its cache)
+            warm_up = time.perf_counter() - t0
             fk, _ = timed(positions, args.repeat)
             jac, _ = timed(jacobians, args.repeat)
+            one, _ = timed(sets_at_one_pose, args.repeat)
         rows[f"positions ({kernel})"] = dict(fk, poses=size, poses_per_s=size / fk["median_s"],
+                                             best_poses_per_s=size / fk["best_s"], warm_up_s=warm_up,
                                              loop_poses_per_s=loop_rate, over_loop=(size / fk["median_s"]) / loop_rate)
         rows[f"jacobian ({kernel})"] = dict(jac, poses=size, poses_per_s=size / jac["median_s"],
+                                            best_poses_per_s=size / jac["best_s"],
                                             loop_poses_per_s=jac_loop_rate,
                                             over_loop=(size / jac["median_s"]) / jac_loop_rate)
+        rows[f"sets at one pose ({kernel})"] = dict(one, poses=10 * n_sets, poses_per_s=10 * n_sets / one["median_s"],
+                                                    best_poses_per_s=10 * n_sets / one["best_s"],
+                                                    loop_poses_per_s=loop_rate,
+                                                    over_loop=(10 * n_sets / one["median_s"]) / loop_rate)
     if "numba" in kernels:
-        for what in ("positions", "jacobian"):
+        for what in ("positions", "jacobian", "sets at one pose"):
             rows[f"{what} (numba)"]["over_numpy"] = ratio(rows[f"{what} (numpy)"], rows[f"{what} (numba)"])
-    print(f"\nKinematics, {size} poses (chunked), {args.repeat} runs; reference: the one-pose loop"
-          + (" and the numpy path" if "numba" in kernels else " (numba not installed)"))
+    print(f"\nKinematics, {size} poses (chunked), {n_sets} parameter sets at one pose x 10, {args.repeat} runs; "
+          "reference: the one-pose loop" + (" and the numpy path" if "numba" in kernels else " (numba not installed)"))
     for name, row in rows.items():
         extra = f"   numba/numpy speed {_fmt_ratio(row['over_numpy'])}" if "over_numpy" in row else ""
-        print(f"  {name:<19} {row['poses_per_s']:>12,.0f} poses/s (spread {row['spread']:.2f})   one-pose loop "
-              f"{row['loop_poses_per_s']:>10,.0f} poses/s   ratio {row['over_loop']:.0f}x{extra}")
+        print(f"  {name:<24} {row['poses_per_s']:>12,.0f} evaluations/s median, {row['best_poses_per_s']:>12,.0f} best"
+              f" (spread {row['spread']:.2f})   one-pose loop {row['loop_poses_per_s']:>10,.0f} /s   "
+              f"ratio {row['over_loop']:.0f}x{extra}")
+    for kernel in kernels:
+        print(f"  first calls ({kernel}): {rows[f'positions ({kernel})']['warm_up_s']:.2f} s"
+              + (" (compiles, or loads numba's cache)" if kernel == "numba" else ""))
     out["kinematics"] = rows
 
 
