@@ -2,11 +2,16 @@
 
 Runs the memoir's bootstrap filter (:func:`kincal.particles.bootstrap_filter`,
 Gaussian weight (III.20), random walk U, systematic resampling) on a simulated
-RS10N campaign twice in the same process:
+RS10N campaign in the same process:
 
 * **batched** — at measurement k the positions of all N particles at pose k
   come from one call ``smr_positions(robot, q[k:k+1], particles (N, 24))``
-  (chunked by ``kinematics.DEFAULT_CHUNK`` evaluations to bound memory);
+  (chunked by ``kinematics.DEFAULT_CHUNK`` evaluations to bound memory); the
+  default configuration: numpy kinematics, ``draws="generator"``;
+* **fast** — the same filter with the compiled kinematics
+  (``use_kernel("numba")``) and the counter-based random walk
+  (``draws="counter"``); timed interleaved with *batched* (one run of each per
+  repeat) so that both see the same machine load; skipped without numba;
 * **loop** — the same filter with the positions computed one particle at a
   time (``smr_positions(robot, q[k:k+1], particles[i])``).  The loop is timed
   on a subset of the particles and extrapolated linearly to N (its cost is
@@ -16,6 +21,7 @@ Prints wall time, peak traced memory (tracemalloc, numpy buffers included) and
 the speed-up.  Usage::
 
     PYTHONPATH=src python benchmarks/bench_particles.py [--particles 10000] [--poses 100] [--loop-particles 100]
+        [--repeats 3] [--no-fast]
 """
 
 from __future__ import annotations
@@ -27,20 +33,24 @@ import warnings
 
 import numpy as np
 
-from kincal.kinematics import DEFAULT_CHUNK, smr_positions
+from kincal import _kinematics_numba
+from kincal.kinematics import DEFAULT_CHUNK, smr_positions, use_kernel
 from kincal.particles import Gaussian, ParticleCollapseWarning, PositionLikelihood, bootstrap_filter
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
 
 
-def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats=3, seed=0, memory=True) -> dict:
+def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats=3, seed=0, memory=True,
+                        fast=True) -> dict:
     """Time the batched bootstrap filter, its kinematics alone and the one-particle loop (extrapolated).
 
     Returns
     -------
     dict
         ``batched_s`` (best of ``repeats``), ``batched_times_s``, ``fk_s``, ``loop_s`` (extrapolated to
-        ``particles``), ``loop_measured_s``, ``loop_particles``, ``peak_batched_mib``, ``peak_loop_mib``.
+        ``particles``), ``loop_measured_s``, ``loop_particles``, ``peak_batched_mib``, ``peak_loop_mib``;
+        with ``fast`` and numba installed also ``fast_s`` (best), ``fast_times_s`` and ``fast_fk_s``
+        (compiled kinematics, ``draws="counter"``; ``None`` without numba) and ``fast_configuration``.
     """
     robot = rs10n()
     ident, _ = simulate_campaign(robot, truth="realistic", n_identification=poses, n_validation=1, rng=seed)
@@ -58,19 +68,30 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
             out[i] = like(measured[k] - smr_positions(robot, q[k : k + 1], x[i])[0])
         return out
 
-    def run(evaluate, n_particles):
+    def run(evaluate, n_particles, draws="generator"):
         rng = np.random.default_rng(seed)
         cloud = start.sample(n_particles, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ParticleCollapseWarning)
-            return bootstrap_filter(evaluate, m, cloud, rng, process_cov=1e-8)
+            return bootstrap_filter(evaluate, m, cloud, rng, process_cov=1e-8, draws=draws)
 
+    def run_fast(n_particles):
+        with use_kernel("numba"):
+            return run(batched, n_particles, draws="counter")
+
+    fast = bool(fast) and _kinematics_numba.AVAILABLE
     run(batched, 100)  # warm-up (imports, caches)
-    times = []
-    for _ in range(repeats):
+    if fast:
+        run_fast(100)  # warm-up (compilation or the on-disk cache)
+    times, fast_times = [], []
+    for _ in range(repeats):  # interleaved: both configurations see the same machine load
         t0 = time.perf_counter()
         run(batched, n)
         times.append(time.perf_counter() - t0)
+        if fast:
+            t0 = time.perf_counter()
+            run_fast(n)
+            fast_times.append(time.perf_counter() - t0)
     t_batched = min(times)
     peak_batched = np.nan
     if memory:
@@ -85,6 +106,13 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
     for k in range(m):
         smr_positions(robot, q[k : k + 1], x)
     t_fk = time.perf_counter() - t0
+    t_fast_fk = None
+    if fast:
+        with use_kernel("numba"):
+            t0 = time.perf_counter()
+            for k in range(m):
+                smr_positions(robot, q[k : k + 1], x)
+            t_fast_fk = time.perf_counter() - t0
 
     n_loop = min(loop_particles, n)
     t0 = time.perf_counter()
@@ -99,7 +127,9 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
         tracemalloc.stop()
     return dict(particles=n, poses=m, batched_s=t_batched, batched_times_s=times, fk_s=t_fk, loop_s=t_loop,
                 loop_measured_s=t_loop_subset, loop_particles=n_loop, peak_batched_mib=peak_batched / 2**20,
-                peak_loop_mib=peak_loop / 2**20)
+                peak_loop_mib=peak_loop / 2**20, fast_s=min(fast_times) if fast else None,
+                fast_times_s=fast_times if fast else None, fast_fk_s=t_fast_fk,
+                fast_configuration='use_kernel("numba"), bootstrap_filter(..., draws="counter")' if fast else None)
 
 
 def main(argv=None):
@@ -109,8 +139,10 @@ def main(argv=None):
     parser.add_argument("--loop-particles", type=int, default=100, help="particles timed in the one-at-a-time loop")
     parser.add_argument("--repeats", type=int, default=3, help="batched runs (best time reported)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--no-fast", action="store_true", help="skip the compiled-kernel, counter-draws configuration")
     args = parser.parse_args(argv)
-    r = bootstrap_benchmark(args.particles, args.poses, args.loop_particles, args.repeats, args.seed)
+    r = bootstrap_benchmark(args.particles, args.poses, args.loop_particles, args.repeats, args.seed,
+                            fast=not args.no_fast)
     n, m, n_loop = r["particles"], r["poses"], r["loop_particles"]
     t_batched, t_fk, t_loop, t_loop_subset = r["batched_s"], r["fk_s"], r["loop_s"], r["loop_measured_s"]
     peak_batched, peak_loop = r["peak_batched_mib"] * 2**20, r["peak_loop_mib"] * 2**20
@@ -120,6 +152,13 @@ def main(argv=None):
     print(f"  batched : {t_batched:8.3f} s  (best of {args.repeats}; {1e6 * t_batched / evals:.2f} us/evaluation)"
           f"   peak traced memory {peak_batched / 2**20:7.1f} MiB")
     print(f"            of which forward kinematics alone: {t_fk:.3f} s")
+    print(f"            all runs: {', '.join(f'{t:.3f}' for t in r['batched_times_s'])} s")
+    if r["fast_s"] is not None:
+        print(f"  fast    : {r['fast_s']:8.3f} s  (best of {args.repeats}; {r['fast_configuration']})")
+        print(f"            of which forward kinematics alone: {r['fast_fk_s']:.3f} s")
+        print(f"            all runs: {', '.join(f'{t:.3f}' for t in r['fast_times_s'])} s")
+    else:
+        print("  fast    : skipped (numba not installed, or --no-fast)")
     print(f"  loop    : {t_loop:8.1f} s  EXTRAPOLATED from {n_loop} particles ({t_loop_subset:.2f} s measured) x {n / n_loop:g}"
           f"   peak traced memory {peak_loop / 2**20:7.1f} MiB (for {n_loop} particles)")
     print(f"  speed-up: {t_loop / t_batched:8.0f} x   (targets: batched < 2 s, speed-up >= 50 x)")

@@ -107,3 +107,66 @@ def test_tiny_noise_gives_finite_normalised_weights():
         run = _run(problem, 2, n=500)
     assert np.all(np.isfinite(run.weights)) and run.weights.sum() == pytest.approx(1.0)
     assert np.all(np.isfinite(run.mean)) and np.isfinite(run.log_evidence)
+
+
+def _kalman_random_walk(problem, q):
+    """Exact filtering posterior of x_k = x_{k−1} + u_k, u ~ N(0, q I), y_k = H_k x_k + v_k: mean and cov (K, d[, d])."""
+    m, p = problem.m0.copy(), problem.P0.copy()
+    means, covs = [], []
+    for h, y in zip(problem.H, problem.y):
+        p = p + q * np.eye(m.size)
+        s = h @ p @ h.T + problem.sigma**2 * np.eye(h.shape[0])
+        gain = p @ h.T @ np.linalg.inv(s)
+        m = m + gain @ (y - h @ m)
+        p = p - gain @ h @ p
+        means.append(m)
+        covs.append(p)
+    return np.array(means), np.array(covs)
+
+
+@pytest.mark.parametrize("draws", ["generator", "counter"])
+def test_random_walk_filter_matches_the_kalman_filter(draws):
+    """With U ≠ 0 the filter targets the Kalman filter's exact posterior of the drifting state.
+
+    Mean and variance after the last measurement, over 12 seeded replications: the
+    replication mean within 5 standard errors of the exact value, the per-run Monte
+    Carlo error small against the posterior spread — for both noise streams.
+    """
+    problem = LinearGaussian.make(np.random.default_rng(13), d=2, n_steps=10, sigma=0.5)
+    exact_mean, exact_cov = _kalman_random_walk(problem, 0.05)
+    means, variances = [], []
+    for seed in range(12):
+        run = _run(problem, seed, process_cov=0.05, draws=draws, warn=False)
+        means.append(run.mean[-1])
+        variances.append(run.variance[-1])
+    means, variances = np.array(means), np.array(variances)
+    for est, exact in ((means, exact_mean[-1]), (variances, np.diag(exact_cov[-1]))):
+        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
+        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se + 1e-12), (est.mean(axis=0), exact, se)
+    assert np.all(means.std(axis=0) < 0.15 * np.sqrt(np.diag(exact_cov[-1])))
+
+
+def test_counter_draws_full_covariance_and_static_filter():
+    """A full process covariance takes the draws through its Cholesky factor; with U = 0 draws changes nothing."""
+    problem = LinearGaussian.make(np.random.default_rng(14), d=3, n_steps=8, sigma=0.4)
+    cov = np.array([[0.04, 0.01, 0.0], [0.01, 0.03, 0.005], [0.0, 0.005, 0.02]])
+    a = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
+    b = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
+    np.testing.assert_array_equal(a.mean, b.mean)
+    assert np.all(np.isfinite(a.variance)) and not np.array_equal(a.mean, _run(problem, 3, n=400, process_cov=cov).mean)
+    static = [_run(problem, 4, n=300, draws=draws, warn=False) for draws in ("generator", "counter")]
+    np.testing.assert_array_equal(static[0].mean, static[1].mean)
+    with pytest.raises(ValueError, match="unknown draws"):
+        _run(problem, 0, n=10, draws="philox")
+
+
+def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
+    """The numpy reference stream (used when numba is missing) gives the compiled kernel's run bit for bit."""
+    from kincal.particles import _draws
+
+    problem = LinearGaussian.make(np.random.default_rng(15), d=4, n_steps=12, sigma=0.3)
+    compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    monkeypatch.setattr(_draws, "AVAILABLE", False)
+    fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    for name in ("particles", "weights", "mean", "variance", "ess", "n_distinct"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)

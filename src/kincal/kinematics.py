@@ -445,9 +445,9 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     point = tool_point(robot)
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
-    # The compiled kernel saves the per-(set, pose) cosines; at one pose numpy already
-    # evaluates one cosine per set, vectorised, so the numpy path is kept there.
-    compiled = _compiled(robot) if q.shape[0] > 1 else None
+    # The compiled kernel: many poses, or many sets at one pose (the bootstrap filter's
+    # step); one set at one pose stays on numpy (the kernel's call overhead dominates).
+    compiled = _compiled(robot) if q.shape[0] > 1 or n_sets >= ONE_POSE_SETS else None
     if compiled is not None:
         params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
         return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))

@@ -26,10 +26,14 @@ from typing import Callable
 
 import numpy as np
 
+from kincal.particles import _draws
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
-__all__ = ["FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
+__all__ = ["DRAWS", "FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
+
+#: Sources of the random-walk noise (the ``draws`` option of :func:`bootstrap_filter`).
+DRAWS = ("generator", "counter")
 
 
 class ParticleCollapseWarning(UserWarning):
@@ -115,6 +119,7 @@ def bootstrap_filter(
     resample_threshold: float = 1.0,
     collapse_fraction: float = 0.01,
     warn: bool = True,
+    draws: str = "generator",
 ) -> FilterRun:
     """Run the memoir's sequential particle filter over ``n_steps`` measurements.
 
@@ -132,7 +137,9 @@ def bootstrap_filter(
     Parameters
     ----------
     log_likelihood : callable ``(k, particles (N, d)) -> (N,)``
-        Log-likelihood of measurement k for every particle.
+        Log-likelihood of measurement k for every particle.  The particles
+        array belongs to the filter, which updates it in place at the next
+        steps: copy it to keep it.
     n_steps : int
         Number of measurements K.
     initial_particles : ndarray, shape (N, d)
@@ -151,6 +158,24 @@ def bootstrap_filter(
         particles survive its resampling, or its ESS is that low.
     warn : bool
         Emit a :class:`ParticleCollapseWarning` if any step collapsed.
+    draws : {"generator", "counter"}
+        Source of the random-walk noise ``U`` (resampling always uses ``rng``):
+
+        * ``"generator"`` (default) — ``rng.standard_normal``, one (N, d)
+          block per step: the stream of earlier kincal versions, so fixed
+          seeds give the same numbers as before;
+        * ``"counter"`` — a counter-based stream (SplitMix64 words, ziggurat
+          normals; :mod:`kincal.particles._draws`) keyed by one 64-bit word
+          drawn from ``rng`` at the start: coordinate j of particle i at step
+          k is element ``(k N + i) d + j``.  With numba installed it is
+          computed by a compiled kernel and added to the particles in place
+          (0.6 ms a step for N = 10⁴, d = 24, against 2.5–3.3 ms for
+          ``"generator"``); without numba, by the numpy reference
+          implementation (the same numbers, slower).  The same seed gives the
+          same run whatever the number of threads, but a different run from
+          ``"generator"`` (another sample of the same filter).  The
+          benchmark's fast configuration pairs it with the compiled
+          kinematics, ``kincal.kinematics.use_kernel("numba")``.
 
     Returns
     -------
@@ -168,7 +193,12 @@ def bootstrap_filter(
     if not 0.0 <= resample_threshold <= 1.0:
         raise ValueError(f"resample_threshold must be in [0, 1], got {resample_threshold}")
     resample = get_resampler(resampling)
+    if draws not in DRAWS:
+        raise ValueError(f"unknown draws {draws!r}; choose from {', '.join(DRAWS)}")
     noise = _noise_factor(process_cov, d)
+    if noise is not None and draws == "counter":
+        _draws.check_range(0, n_steps * n * d)
+        key = int(rng.integers(0, 2**64, dtype=np.uint64))  # the stream's key: rng stays the only randomness
     threshold = max(1, int(np.floor(collapse_fraction * n)))
 
     log_w = np.full(n, -np.log(n))
@@ -181,14 +211,21 @@ def bootstrap_filter(
     log_evidence = 0.0
     u = np.empty((n, d)) if noise is not None else None  # reused: same draws, no fresh megabytes per step
     scratch = np.empty((n, d))
+    spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
     for k in range(n_steps):
         if noise is not None:
-            rng.standard_normal(out=u)
-            if noise.ndim == 1:
-                np.multiply(u, noise, out=u)
-                x = x + u
+            if draws == "counter" and noise.ndim == 1:
+                _draws.add_scaled_normals(x, noise, key, k * n * d)  # in place, no (N, d) draw buffer
             else:
-                x = x + u @ noise.T
+                if draws == "counter":
+                    u[...] = _draws.normals(key, k * n * d, n * d).reshape(n, d)
+                else:
+                    rng.standard_normal(out=u)
+                if noise.ndim == 1:
+                    np.multiply(u, noise, out=u)
+                    np.add(x, u, out=x)  # x is the filter's own array (a copy or a gathered cloud)
+                else:
+                    np.add(x, u @ noise.T, out=x)
             ids = np.arange(n)
         ll = np.asarray(log_likelihood(k, x), dtype=float)
         if ll.shape != (n,):
@@ -205,7 +242,9 @@ def bootstrap_filter(
             n_distinct[k] = np.count_nonzero(np.bincount(ids[idx], minlength=n))
             if k == n_steps - 1:
                 break  # keep the weighted cloud: it summarises the posterior with less noise
-            x, ids = x[idx], ids[idx]
+            np.take(x, idx, axis=0, out=spare)
+            x, spare = spare, x
+            ids = ids[idx]
             log_w = np.full(n, -np.log(n))
         else:
             with np.errstate(divide="ignore"):
