@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from kincal.particles import _draws
+from kincal.particles import _draws, _moments
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
@@ -174,6 +174,8 @@ def bootstrap_filter(
           implementation (the same numbers, slower).  The same seed gives the
           same run whatever the number of threads, but a different run from
           ``"generator"`` (another sample of the same filter).  The
+          weighted mean and variance are then also computed by a compiled
+          loop (:mod:`kincal.particles._moments`; equal to rounding).  The
           benchmark's fast configuration pairs it with the compiled
           kinematics, ``kincal.kinematics.use_kernel("numba")``.
 
@@ -232,9 +234,10 @@ def bootstrap_filter(
             raise ValueError(f"log_likelihood returned shape {ll.shape} at step {k}, expected ({n},)")
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
-        means[k] = w @ x  # (III.22)
-        np.subtract(x, means[k], out=scratch)
-        variances[k] = w @ np.square(scratch, out=scratch)
+        if draws == "counter":  # the fast configuration: one compiled pass, equal to rounding
+            _moments.weighted_moments(x, w, means[k], variances[k])  # (III.22)
+        else:
+            _moments.weighted_moments_numpy(x, w, means[k], variances[k], scratch)  # (III.22)
         ess[k] = 1.0 / (w @ w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
@@ -242,7 +245,7 @@ def bootstrap_filter(
             n_distinct[k] = np.count_nonzero(np.bincount(ids[idx], minlength=n))
             if k == n_steps - 1:
                 break  # keep the weighted cloud: it summarises the posterior with less noise
-            np.take(x, idx, axis=0, out=spare)
+            np.take(x, idx, axis=0, out=spare, mode="clip")  # idx is in range; "raise" would buffer out
             x, spare = spare, x
             ids = ids[idx]
             log_w = np.full(n, -np.log(n))
