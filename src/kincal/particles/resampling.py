@@ -27,6 +27,11 @@ from __future__ import annotations
 
 import numpy as np
 
+try:  # numba is optional: it only speeds up the search below (same indexes)
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is missing
+    numba = None
+
 __all__ = [
     "RESAMPLERS",
     "check_weights",
@@ -75,7 +80,29 @@ def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
     which would otherwise return the out-of-range index N.
     """
     u = np.minimum(u, np.nextafter(1.0, 0.0))
+    if _merge is not None and u.size:
+        out = np.empty(u.size, dtype=np.intp)
+        if _merge(cumulative, u, out):  # sorted u: one linear merge, the same indexes as searchsorted
+            return out
     return np.searchsorted(cumulative, u, side="right").astype(np.intp)
+
+
+def _merge_kernel(cumulative, u, out):
+    """``out[i] = searchsorted(cumulative, u[i], side="right")`` by one merge; False if u is not sorted."""
+    j, n = 0, cumulative.size
+    previous = u[0]
+    for i in range(u.size):
+        v = u[i]
+        if v < previous:
+            return False
+        previous = v
+        while j < n and cumulative[j] <= v:
+            j += 1
+        out[i] = j
+    return True
+
+
+_merge = numba.njit(cache=True)(_merge_kernel) if numba is not None else None
 
 
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
