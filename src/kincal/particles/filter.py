@@ -165,7 +165,7 @@ def bootstrap_filter(
           block per step: the stream of earlier kincal versions, so fixed
           seeds give the same numbers as before;
         * ``"counter"`` — a counter-based stream (SplitMix64 words, ziggurat
-          normals; :mod:`kincal.particles._draws`) keyed by one 64-bit word
+          normals; ``kincal.particles._draws``) keyed by one 64-bit word
           drawn from ``rng`` at the start: coordinate j of particle i at step
           k is element ``(k N + i) d + j``.  With numba installed it is
           computed by a compiled kernel and added to the particles in place
@@ -175,7 +175,7 @@ def bootstrap_filter(
           same run whatever the number of threads, but a different run from
           ``"generator"`` (another sample of the same filter).  The
           weighted mean and variance are then also computed by a compiled
-          loop (:mod:`kincal.particles._moments`; equal to rounding).  The
+          loop (``kincal.particles._moments``; equal to rounding).  The
           benchmark's fast configuration pairs it with the compiled
           kinematics, ``kincal.kinematics.use_kernel("numba")``.
 
