@@ -176,3 +176,23 @@ def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
     # The summaries come from a compiled loop or from numpy: the same numbers to rounding.
     np.testing.assert_allclose(compiled.mean, fallback.mean, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(compiled.variance, fallback.variance, rtol=1e-10, atol=1e-18)
+
+
+@pytest.mark.parametrize("threshold", [1.0, 0.5])
+def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, threshold):
+    """Resampling and the next random-walk step in one pass give the numbers of a gather then a step."""
+    from kincal.particles import _draws
+
+    problem = LinearGaussian.make(np.random.default_rng(16), d=3, n_steps=15, sigma=0.3)
+    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold, warn=False)
+    fused = _run(problem, 8, **kw)
+
+    def separate(x, rows, out, scale, key, start):
+        np.take(x, rows, axis=0, out=out)
+        _draws.add_scaled_normals(out, scale, key, start)
+
+    monkeypatch.setattr(_draws, "gather_add_scaled_normals", separate)
+    reference = _run(problem, 8, **kw)
+    assert 0 < reference.resampled.sum() <= 15
+    for name in ("particles", "weights", "mean", "variance", "ess", "n_distinct", "resampled"):
+        np.testing.assert_array_equal(getattr(fused, name), getattr(reference, name), err_msg=name)

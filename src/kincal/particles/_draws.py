@@ -38,7 +38,8 @@ try:  # numba is an optional dependency
 except ImportError:  # pragma: no cover - exercised where numba is missing
     numba = None
 
-__all__ = ["AVAILABLE", "MAX_ELEMENTS", "add_scaled_normals", "check_range", "normals", "normals_reference", "splitmix64"]
+__all__ = ["AVAILABLE", "MAX_ELEMENTS", "add_scaled_normals", "check_range", "gather_add_scaled_normals", "normals",
+           "normals_reference", "splitmix64"]
 
 AVAILABLE = numba is not None
 
@@ -238,6 +239,18 @@ def _add_scaled_kernel(x, scale, key, key2, start, ki, wi, fi):
             x[i, j] += scale[j] * z
 
 
+def _gather_add_kernel(x, rows, out, scale, key, key2, start, ki, wi, fi):
+    n, d = out.shape
+    for i in range(n):
+        src = rows[i]
+        row = start + np.uint64(i) * np.uint64(d)
+        for j in range(d):
+            e = row + np.uint64(j)
+            idx, rabs, signed = _decode(_word(key, e))
+            z = signed * wi[idx] if rabs < ki[idx] else _normal(key, key2, e, ki, wi, fi)
+            out[i, j] = x[src, j] + scale[j] * z
+
+
 def _fill_kernel(out, key, key2, start, ki, wi, fi):
     for i in range(out.size):
         e = start + np.uint64(i)
@@ -254,6 +267,7 @@ if AVAILABLE:
     _normal = _jit(_normal)
     _add_scaled_kernel = _jit(_add_scaled_kernel)
     _fill_kernel = _jit(_fill_kernel)
+    _gather_add_kernel = _jit(_gather_add_kernel)
 
 
 def normals(key: int, start: int, size: int) -> np.ndarray:
@@ -288,3 +302,32 @@ def add_scaled_normals(x: np.ndarray, scale: np.ndarray, key: int, start: int) -
         return
     _add_scaled_kernel(x, np.ascontiguousarray(scale, dtype=float), np.uint64(key), _retry_key(key),
                          np.uint64(start), _KI, _WI, _FI)
+
+
+def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, scale: np.ndarray, key: int,
+                              start: int) -> None:
+    """``out[i, j] = x[rows[i], j] + scale[j] · z[start + i·d + j]``: a resampled cloud, already propagated.
+
+    One pass for the bootstrap filter's resampling (gather) and next random-walk
+    step; the same numbers as ``out = x[rows]`` followed by
+    :func:`add_scaled_normals` on ``out``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d), float64
+        Particles before resampling.
+    rows : ndarray of int, shape (N,)
+        Ancestor indexes, in ``[0, N)``.
+    out : ndarray, shape (N, d), float64, C-contiguous, not ``x``
+        Receives the resampled, propagated cloud.
+    scale, key, start
+        As in :func:`add_scaled_normals`.
+    """
+    n, d = out.shape
+    check_range(int(start), n * d)
+    if not AVAILABLE or not out.flags.c_contiguous:
+        np.take(x, rows, axis=0, out=out, mode="clip")
+        out += scale * normals_reference(key, start, n * d).reshape(n, d)
+        return
+    _gather_add_kernel(x, np.ascontiguousarray(rows, dtype=np.intp), out, np.ascontiguousarray(scale, dtype=float),
+                       np.uint64(key), _retry_key(key), np.uint64(start), _KI, _WI, _FI)

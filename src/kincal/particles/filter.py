@@ -211,13 +211,18 @@ def bootstrap_filter(
     n_distinct = np.empty(n_steps, dtype=np.int64)
     resampled = np.zeros(n_steps, dtype=bool)
     log_evidence = 0.0
-    u = np.empty((n, d)) if noise is not None else None  # reused: same draws, no fresh megabytes per step
-    scratch = np.empty((n, d))
+    fused = noise is not None and draws == "counter" and noise.ndim == 1  # compiled, in place, no draw buffer
+    # Reused buffers: the same draws, no fresh megabytes per step.
+    u = np.empty((n, d)) if noise is not None and not fused else None
+    scratch = np.empty((n, d)) if draws != "counter" else None
     spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
+    moved = False  # x was resampled and propagated in one pass at the end of the previous step
     for k in range(n_steps):
         if noise is not None:
-            if draws == "counter" and noise.ndim == 1:
-                _draws.add_scaled_normals(x, noise, key, k * n * d)  # in place, no (N, d) draw buffer
+            if moved:
+                moved = False
+            elif fused:
+                _draws.add_scaled_normals(x, noise, key, k * n * d)
             else:
                 if draws == "counter":
                     u[...] = _draws.normals(key, k * n * d, n * d).reshape(n, d)
@@ -245,7 +250,11 @@ def bootstrap_filter(
             n_distinct[k] = np.count_nonzero(np.bincount(ids[idx], minlength=n))
             if k == n_steps - 1:
                 break  # keep the weighted cloud: it summarises the posterior with less noise
-            np.take(x, idx, axis=0, out=spare, mode="clip")  # idx is in range; "raise" would buffer out
+            if fused:  # resampling and the next step's random walk in one pass (the same numbers)
+                _draws.gather_add_scaled_normals(x, idx, spare, noise, key, (k + 1) * n * d)
+                moved = True
+            else:
+                np.take(x, idx, axis=0, out=spare, mode="clip")  # idx is in range; "raise" would buffer out
             x, spare = spare, x
             ids = ids[idx]
             log_w = np.full(n, -np.log(n))

@@ -261,10 +261,10 @@ def normalize_log_weights(log_weights) -> tuple[np.ndarray, float]:
     lw = np.asarray(log_weights, dtype=float)
     if lw.ndim != 1 or lw.size == 0:
         raise ValueError(f"log_weights must be a non-empty 1-d array, got shape {lw.shape}")
-    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+    m = lw.max()  # NaN if any log-weight is NaN, else +inf if any is +inf: one pass checks both
+    if np.isnan(m) or m == np.inf:
         bad = int(np.argmax(np.isnan(lw) | (lw == np.inf)))
         raise ValueError(f"log-weight {bad} is {lw[bad]}: likelihood evaluation failed")
-    m = lw.max()
     if m == -np.inf:
         raise ValueError("every log-weight is -inf: all particles have zero likelihood")
     w = np.exp(lw - m)
