@@ -449,7 +449,8 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     # step); one set at one pose stays on numpy (the kernel's call overhead dominates).
     compiled = _compiled(robot) if q.shape[0] > 1 or n_sets >= ONE_POSE_SETS else None
     if compiled is not None:
-        params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
+        params = _params_buffer(n_sets, robot.n_parameters)  # reused: a fresh (S, 4n) block faults in every call
+        np.add(robot.nominal_parameters, x_dev.reshape(n_sets, robot.n_parameters), out=params)
         return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
     if q.shape[0] == 1 and n_sets >= ONE_POSE_SETS and not np.any(robot.hayati_mask):
@@ -844,6 +845,19 @@ def _chain_into(modified: bool, frame, tmp, a, d, ca, sa, ct, st):
 ONE_SET_POSES = 64
 
 _WORKSPACES = threading.local()
+
+
+def _params_buffer(s: int, p: int) -> np.ndarray:
+    """A per-thread (s, p) buffer for the full parameter sets :func:`smr_positions` hands the compiled kernel.
+
+    Reused while the size stays the same (the particle filter: every step), so the
+    kernel's input is not a fresh multi-megabyte block each call; the kernel only
+    reads it.  Thread-local, so threads never share it.
+    """
+    buffer = getattr(_WORKSPACES, "params", None)
+    if buffer is None or buffer.shape != (s, p):
+        buffer = _WORKSPACES.params = np.empty((s, p))
+    return buffer
 
 
 def _workspace(b: int, n: int, *, kind: str = "sets") -> dict:
