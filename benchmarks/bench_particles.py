@@ -7,7 +7,8 @@ RS10N campaign in the same process:
 * **batched** — at measurement k the positions of all N particles at pose k
   come from one call ``smr_positions(robot, q[k:k+1], particles (N, 24))``
   (chunked by ``kinematics.DEFAULT_CHUNK`` evaluations to bound memory); the
-  default configuration: numpy kinematics, ``draws="generator"``;
+  default configuration: the kinematics back-end in use (``KINCAL_KINEMATICS``,
+  numpy unless set) and ``draws="generator"``;
 * **fast** — the same filter with the compiled kinematics
   (``use_kernel("numba")``) and the counter-based random walk
   (``draws="counter"``); timed interleaved with *batched* (one run of each per

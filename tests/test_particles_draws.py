@@ -86,6 +86,14 @@ def test_kolmogorov_smirnov_against_the_normal(sample):
         assert stats.kstest(z[:50_000], "norm").pvalue > 1e-3, key  # also a small block
 
 
+def test_histogram_matches_the_normal_density(sample):
+    """A chi-square over 362 cells 0.025 wide (±4.5, plus both tails): wedge or layer errors would show."""
+    edges = np.concatenate([[-np.inf], np.linspace(-4.5, 4.5, 361), [np.inf]])
+    p = np.diff(stats.norm.cdf(edges))
+    for key, z in sample.items():
+        assert stats.chisquare(np.histogram(z, edges)[0], p * z.size).pvalue > 1e-3, key
+
+
 def test_tails_have_normal_frequencies(sample):
     """Beyond 2, 3, r (the ziggurat's tail), 4 and 4.5 σ: binomial counts within 5 standard deviations."""
     for key, z in sample.items():
