@@ -14,8 +14,9 @@ def _run(problem, seed, n=2000, **kw):
     return bootstrap_filter(problem.log_likelihood_at, problem.y.shape[0], cloud, rng, **kw)
 
 
+@pytest.mark.parametrize("draws", ["generator", "counter"])
 @pytest.mark.parametrize("resampling", ["systematic", "stratified", "multinomial", "residual"])
-def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling):
+def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling, draws):
     """Few weak measurements: the filter (U = 0) is unbiased for the exact posterior.
 
     Tolerance from 12 independent seeded replications: the replication mean
@@ -26,7 +27,7 @@ def test_static_filter_matches_exact_posterior_when_information_is_modest(resamp
     exact_mean, exact_cov = problem.posterior
     means, variances = [], []
     for seed in range(12):
-        run = _run(problem, seed, resampling=resampling)
+        run = _run(problem, seed, resampling=resampling, draws=draws)
         mean, cov = weighted_mean_cov(run.particles, run.weights)
         means.append(mean)
         variances.append(np.diag(cov))
