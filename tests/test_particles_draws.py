@@ -129,3 +129,13 @@ def test_no_correlation_between_neighbours_steps_particles_or_keys(sample):
     words = D.splitmix64(7, np.arange(1_000_000))
     counts = np.bincount((words & np.uint64(0xFF)).astype(np.intp), minlength=256)
     assert stats.chisquare(counts).pvalue > 1e-3
+
+
+def test_importing_the_particle_package_does_not_import_numba():
+    """numba (about 0.15 s to import) is loaded at the first compiled call only."""
+    import subprocess
+    import sys
+
+    code = "import sys, kincal.particles, kincal.particles._draws; assert 'numba' not in sys.modules, 'numba imported'"
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-2000:]

@@ -195,8 +195,8 @@ def test_compiled_search_gives_the_searchsorted_indexes(monkeypatch):
     """The merge used when numba is installed returns numpy's searchsorted indexes exactly."""
     from kincal.particles import resampling as R
 
-    if R._merge is None:
-        pytest.skip("numba not installed")
+    numba = pytest.importorskip("numba")  # imported: the compiled merge is then used
+    assert numba is not None and R._merge() is not None
     rng = np.random.default_rng(21)
     for n in (1, 2, 17, 5000):
         w = rng.dirichlet(np.full(n, 0.3))
@@ -210,7 +210,7 @@ def test_compiled_search_gives_the_searchsorted_indexes(monkeypatch):
             np.testing.assert_array_equal(R._search(c, u), expected)  # unsorted u: the searchsorted fallback
         for scheme in R.RESAMPLERS.values():
             compiled = scheme(w, np.random.default_rng(n))
-            monkeypatch.setattr(R, "_merge", None)
+            monkeypatch.setattr(R, "_merge", lambda: None)
             reference = scheme(w, np.random.default_rng(n))
             monkeypatch.undo()
             np.testing.assert_array_equal(compiled, reference)

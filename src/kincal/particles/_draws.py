@@ -33,15 +33,13 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # numba is an optional dependency
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    numba = None
+import importlib.util
 
 __all__ = ["AVAILABLE", "MAX_ELEMENTS", "add_scaled_normals", "check_range", "gather_add_scaled_normals", "normals",
            "normals_reference", "splitmix64"]
 
-AVAILABLE = numba is not None
+#: numba is installed (an optional dependency, imported and compiled at the first compiled call only).
+AVAILABLE = importlib.util.find_spec("numba") is not None
 
 #: Elements per stream: the retry counter ``e · 2¹⁶ + a`` must fit 64 bits.
 MAX_ELEMENTS = 1 << 47
@@ -258,16 +256,26 @@ def _fill_kernel(out, key, key2, start, ki, wi, fi):
         out[i] = signed * wi[idx] if rabs < ki[idx] else _normal(key, key2, e, ki, wi, fi)
 
 
-if AVAILABLE:
-    _jit = numba.njit(cache=True, fastmath=False)
-    _mix = _jit(_mix)
-    _word = _jit(_word)
-    _uniform = _jit(_uniform)
-    _decode = _jit(_decode)
-    _normal = _jit(_normal)
-    _add_scaled_kernel = _jit(_add_scaled_kernel)
-    _fill_kernel = _jit(_fill_kernel)
-    _gather_add_kernel = _jit(_gather_add_kernel)
+_COMPILED = {}
+
+
+def _kernel(name: str):
+    """The compiled kernel ``name``; the first call imports numba and compiles (or loads) all of them.
+
+    Deferred so that importing kincal.particles does not import numba (about 0.15 s).
+    The helpers are replaced by their compiled versions in this module's namespace
+    first: the kernels call them through these globals.
+    """
+    if not _COMPILED:
+        import numba
+
+        jit = numba.njit(cache=True, fastmath=False)
+        space = globals()
+        for helper in ("_mix", "_word", "_uniform", "_decode", "_normal"):
+            space[helper] = jit(space[helper])
+        for kernel in ("_add_scaled_kernel", "_fill_kernel", "_gather_add_kernel"):
+            _COMPILED[kernel] = jit(space[kernel])
+    return _COMPILED[name]
 
 
 def normals(key: int, start: int, size: int) -> np.ndarray:
@@ -277,7 +285,7 @@ def normals(key: int, start: int, size: int) -> np.ndarray:
     if not AVAILABLE:
         return normals_reference(key, start, size)
     out = np.empty(size)
-    _fill_kernel(out, np.uint64(key), _retry_key(key), np.uint64(start), _KI, _WI, _FI)
+    _kernel("_fill_kernel")(out, np.uint64(key), _retry_key(key), np.uint64(start), _KI, _WI, _FI)
     return out
 
 
@@ -300,7 +308,7 @@ def add_scaled_normals(x: np.ndarray, scale: np.ndarray, key: int, start: int) -
     if not AVAILABLE or not x.flags.c_contiguous:
         x += scale * normals_reference(key, start, n * d).reshape(n, d)
         return
-    _add_scaled_kernel(x, np.ascontiguousarray(scale, dtype=float), np.uint64(key), _retry_key(key),
+    _kernel("_add_scaled_kernel")(x, np.ascontiguousarray(scale, dtype=float), np.uint64(key), _retry_key(key),
                          np.uint64(start), _KI, _WI, _FI)
 
 
@@ -329,5 +337,5 @@ def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, 
         np.take(x, rows, axis=0, out=out, mode="clip")
         out += scale * normals_reference(key, start, n * d).reshape(n, d)
         return
-    _gather_add_kernel(x, np.ascontiguousarray(rows, dtype=np.intp), out, np.ascontiguousarray(scale, dtype=float),
+    _kernel("_gather_add_kernel")(x, np.ascontiguousarray(rows, dtype=np.intp), out, np.ascontiguousarray(scale, dtype=float),
                        np.uint64(key), _retry_key(key), np.uint64(start), _KI, _WI, _FI)

@@ -12,14 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-try:  # numba is an optional dependency
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    numba = None
+import importlib.util
 
 __all__ = ["AVAILABLE", "weighted_moments", "weighted_moments_numpy"]
 
-AVAILABLE = numba is not None
+#: numba is installed (optional; imported and compiled at the first call of :func:`weighted_moments`).
+AVAILABLE = importlib.util.find_spec("numba") is not None
 
 
 def weighted_moments_numpy(x: np.ndarray, w: np.ndarray, mean: np.ndarray, var: np.ndarray, scratch=None) -> None:
@@ -46,8 +44,15 @@ def _kernel(x, w, mean, var):
             var[j] += wi * (t * t)
 
 
-if AVAILABLE:
-    _kernel = numba.njit(cache=True, fastmath=False)(_kernel)
+_COMPILED = []
+
+
+def _compiled_kernel():
+    if not _COMPILED:  # deferred: importing kincal.particles does not import numba
+        import numba
+
+        _COMPILED.append(numba.njit(cache=True, fastmath=False)(_kernel))
+    return _COMPILED[0]
 
 
 def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, var: np.ndarray) -> None:
@@ -65,4 +70,4 @@ def weighted_moments(x: np.ndarray, w: np.ndarray, mean: np.ndarray, var: np.nda
     if not AVAILABLE:
         weighted_moments_numpy(x, w, mean, var)
         return
-    _kernel(x, w, mean, var)
+    _compiled_kernel()(x, w, mean, var)

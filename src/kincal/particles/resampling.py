@@ -25,12 +25,9 @@ A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
 
 from __future__ import annotations
 
-import numpy as np
+import sys
 
-try:  # numba is optional: it only speeds up the search below (same indexes)
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is missing
-    numba = None
+import numpy as np
 
 __all__ = [
     "RESAMPLERS",
@@ -80,9 +77,10 @@ def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
     which would otherwise return the out-of-range index N.
     """
     u = np.minimum(u, np.nextafter(1.0, 0.0))
-    if _merge is not None and u.size:
+    merge = _merge()
+    if merge is not None and u.size:
         out = np.empty(u.size, dtype=np.intp)
-        if _merge(cumulative, u, out):  # sorted u: one linear merge, the same indexes as searchsorted
+        if merge(cumulative, u, out):  # sorted u: one linear merge, the same indexes as searchsorted
             return out
     return np.searchsorted(cumulative, u, side="right").astype(np.intp)
 
@@ -102,7 +100,20 @@ def _merge_kernel(cumulative, u, out):
     return True
 
 
-_merge = numba.njit(cache=True)(_merge_kernel) if numba is not None else None
+_MERGE = []
+
+
+def _merge():
+    """The compiled merge when numba is already imported (the compiled kinematics or draws are in use), else None.
+
+    Opportunistic: the indexes are those of searchsorted either way, so only the
+    speed depends on it, and a process that never uses numba never pays its import.
+    """
+    if not _MERGE:
+        if "numba" not in sys.modules:
+            return None
+        _MERGE.append(sys.modules["numba"].njit(cache=True)(_merge_kernel))
+    return _MERGE[0]
 
 
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
