@@ -185,7 +185,8 @@ def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, t
     from kincal.particles import _draws
 
     problem = LinearGaussian.make(np.random.default_rng(16), d=3, n_steps=15, sigma=0.3)
-    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold, warn=False)
+    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold,
+              warn=False)
     fused = _run(problem, 8, **kw)
 
     def separate(x, rows, out, scale, key, start):

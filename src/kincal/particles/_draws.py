@@ -11,29 +11,30 @@ whatever the number of threads:
 * **normal** — the 256-layer ziggurat of Marsaglia & Tsang (2000) in the
   layout numpy's ``Generator.standard_normal`` uses: 8 low bits choose the
   layer, the next bit the sign, the next 52 bits the abscissa (independent
-  bits, Doornik 2005).  About 1.2 % of words fall outside their layer's
+  bits, Doornik 2005).  About 1.5 % of words fall outside their layer's
   rectangle; the wedge or tail test then needs more words, taken from a
   second SplitMix64 stream keyed ``mix(s ^ 0xD1B54A32D192ED03)`` at counter
   ``e · 2¹⁶ + a`` (attempt a = 1, 2, …), again a function of (s, e) only.
 
 Two implementations: :func:`normals_reference` (numpy, vectorised: the
 reference and the fallback when numba is missing) and numba kernels
-(:func:`normals`, and :func:`add_scaled_normals`, which adds the scaled draws
-to the particles in place).  The kernels run on one thread: about 0.6 ms for
-2.4·10⁵ normals, against 2.5–3.3 ms for ``Generator.standard_normal``; on two
-threads a quiet machine saves another 0.3 ms, but on a machine shared with
-other jobs the parallel loop's barrier waits for a descheduled thread and one
-call took 5–8 ms (measured on the project's two-core machine).  The two agree bit for bit on the words
-and, in the tests, on the normals (both evaluate the same IEEE operations;
-only ``exp``/``log1p`` in the rare wedge and tail tests come from different
-libraries).
+(:func:`normals`; :func:`add_scaled_normals`, which adds the scaled draws to
+the particles in place; :func:`gather_add_scaled_normals`, which also gathers
+a resampled cloud).  The kernels run on one thread: about 0.6 ms for 2.4·10⁵
+normals, against 2.5–3.3 ms for ``Generator.standard_normal``; on two threads
+a quiet machine saved another 0.3 ms, but on a machine shared with other jobs
+the parallel loop's barrier waited for a descheduled thread and one call took
+5–8 ms (measured on the project's two-core machine).  The two implementations
+agree bit for bit on the words and, in the tests, on the normals (both
+evaluate the same IEEE operations; only ``exp``/``log1p`` in the rare wedge
+and tail tests come from different libraries).
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 import importlib.util
+
+import numpy as np
 
 __all__ = ["AVAILABLE", "MAX_ELEMENTS", "add_scaled_normals", "check_range", "gather_add_scaled_normals", "normals",
            "normals_reference", "splitmix64"]
@@ -337,5 +338,6 @@ def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, 
         np.take(x, rows, axis=0, out=out, mode="clip")
         out += scale * normals_reference(key, start, n * d).reshape(n, d)
         return
-    _kernel("_gather_add_kernel")(x, np.ascontiguousarray(rows, dtype=np.intp), out, np.ascontiguousarray(scale, dtype=float),
-                       np.uint64(key), _retry_key(key), np.uint64(start), _KI, _WI, _FI)
+    rows = np.ascontiguousarray(rows, dtype=np.intp)
+    _kernel("_gather_add_kernel")(x, rows, out, np.ascontiguousarray(scale, dtype=float), np.uint64(key),
+                                  _retry_key(key), np.uint64(start), _KI, _WI, _FI)
