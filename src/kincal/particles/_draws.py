@@ -310,7 +310,7 @@ def add_scaled_normals(x: np.ndarray, scale: np.ndarray, key: int, start: int) -
         x += scale * normals_reference(key, start, n * d).reshape(n, d)
         return
     _kernel("_add_scaled_kernel")(x, np.ascontiguousarray(scale, dtype=float), np.uint64(key), _retry_key(key),
-                         np.uint64(start), _KI, _WI, _FI)
+                                  np.uint64(start), _KI, _WI, _FI)
 
 
 def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, scale: np.ndarray, key: int,
