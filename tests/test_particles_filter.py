@@ -14,8 +14,9 @@ def _run(problem, seed, n=2000, **kw):
     return bootstrap_filter(problem.log_likelihood_at, problem.y.shape[0], cloud, rng, **kw)
 
 
+@pytest.mark.parametrize("draws", ["generator", "counter"])
 @pytest.mark.parametrize("resampling", ["systematic", "stratified", "multinomial", "residual"])
-def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling):
+def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling, draws):
     """Few weak measurements: the filter (U = 0) is unbiased for the exact posterior.
 
     Tolerance from 12 independent seeded replications: the replication mean
@@ -26,7 +27,7 @@ def test_static_filter_matches_exact_posterior_when_information_is_modest(resamp
     exact_mean, exact_cov = problem.posterior
     means, variances = [], []
     for seed in range(12):
-        run = _run(problem, seed, resampling=resampling)
+        run = _run(problem, seed, resampling=resampling, draws=draws)
         mean, cov = weighted_mean_cov(run.particles, run.weights)
         means.append(mean)
         variances.append(np.diag(cov))
@@ -107,3 +108,93 @@ def test_tiny_noise_gives_finite_normalised_weights():
         run = _run(problem, 2, n=500)
     assert np.all(np.isfinite(run.weights)) and run.weights.sum() == pytest.approx(1.0)
     assert np.all(np.isfinite(run.mean)) and np.isfinite(run.log_evidence)
+
+
+def _kalman_random_walk(problem, q):
+    """Exact filtering posterior of x_k = x_{k−1} + u_k, u ~ N(0, q I), y_k = H_k x_k + v_k: mean and cov (K, d[, d])."""
+    m, p = problem.m0.copy(), problem.P0.copy()
+    means, covs = [], []
+    for h, y in zip(problem.H, problem.y):
+        p = p + q * np.eye(m.size)
+        s = h @ p @ h.T + problem.sigma**2 * np.eye(h.shape[0])
+        gain = p @ h.T @ np.linalg.inv(s)
+        m = m + gain @ (y - h @ m)
+        p = p - gain @ h @ p
+        means.append(m)
+        covs.append(p)
+    return np.array(means), np.array(covs)
+
+
+@pytest.mark.parametrize("draws", ["generator", "counter"])
+def test_random_walk_filter_matches_the_kalman_filter(draws):
+    """With U ≠ 0 the filter targets the Kalman filter's exact posterior of the drifting state.
+
+    Mean and variance after the last measurement, over 12 seeded replications: the
+    replication mean within 5 standard errors of the exact value, the per-run Monte
+    Carlo error small against the posterior spread — for both noise streams.
+    """
+    problem = LinearGaussian.make(np.random.default_rng(13), d=2, n_steps=10, sigma=0.5)
+    exact_mean, exact_cov = _kalman_random_walk(problem, 0.05)
+    means, variances = [], []
+    for seed in range(12):
+        run = _run(problem, seed, process_cov=0.05, draws=draws, warn=False)
+        means.append(run.mean[-1])
+        variances.append(run.variance[-1])
+    means, variances = np.array(means), np.array(variances)
+    for est, exact in ((means, exact_mean[-1]), (variances, np.diag(exact_cov[-1]))):
+        se = est.std(axis=0, ddof=1) / np.sqrt(len(est))
+        assert np.all(np.abs(est.mean(axis=0) - exact) <= 5 * se + 1e-12), (est.mean(axis=0), exact, se)
+    assert np.all(means.std(axis=0) < 0.15 * np.sqrt(np.diag(exact_cov[-1])))
+
+
+def test_counter_draws_full_covariance_and_static_filter():
+    """A full process covariance takes the draws through its Cholesky factor; with U = 0 the cloud is the same."""
+    problem = LinearGaussian.make(np.random.default_rng(14), d=3, n_steps=8, sigma=0.4)
+    cov = np.array([[0.04, 0.01, 0.0], [0.01, 0.03, 0.005], [0.0, 0.005, 0.02]])
+    a = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
+    b = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
+    np.testing.assert_array_equal(a.mean, b.mean)
+    assert np.all(np.isfinite(a.variance)) and not np.array_equal(a.mean, _run(problem, 3, n=400, process_cov=cov).mean)
+    static = [_run(problem, 4, n=300, draws=draws, warn=False) for draws in ("generator", "counter")]
+    np.testing.assert_array_equal(static[0].particles, static[1].particles)
+    np.testing.assert_array_equal(static[0].weights, static[1].weights)
+    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)  # compiled summaries
+    with pytest.raises(ValueError, match="unknown draws"):
+        _run(problem, 0, n=10, draws="philox")
+
+
+def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
+    """The numpy reference stream (used when numba is missing) gives the compiled kernel's run bit for bit."""
+    from kincal.particles import _draws, _moments
+
+    problem = LinearGaussian.make(np.random.default_rng(15), d=4, n_steps=12, sigma=0.3)
+    compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    monkeypatch.setattr(_draws, "AVAILABLE", False)
+    monkeypatch.setattr(_moments, "AVAILABLE", False)
+    fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    for name in ("particles", "weights", "ess", "n_distinct"):
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
+    # The summaries come from a compiled loop or from numpy: the same numbers to rounding.
+    np.testing.assert_allclose(compiled.mean, fallback.mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(compiled.variance, fallback.variance, rtol=1e-10, atol=1e-18)
+
+
+@pytest.mark.parametrize("threshold", [1.0, 0.5])
+def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, threshold):
+    """Resampling and the next random-walk step in one pass give the numbers of a gather then a step."""
+    from kincal.particles import _draws
+
+    problem = LinearGaussian.make(np.random.default_rng(16), d=3, n_steps=15, sigma=0.3)
+    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold,
+              warn=False)
+    fused = _run(problem, 8, **kw)
+
+    def separate(x, rows, out, scale, key, start):
+        np.take(x, rows, axis=0, out=out)
+        _draws.add_scaled_normals(out, scale, key, start)
+
+    monkeypatch.setattr(_draws, "gather_add_scaled_normals", separate)
+    reference = _run(problem, 8, **kw)
+    assert 0 < reference.resampled.sum() <= 15
+    for name in ("particles", "weights", "mean", "variance", "ess", "n_distinct", "resampled"):
+        np.testing.assert_array_equal(getattr(fused, name), getattr(reference, name), err_msg=name)

@@ -25,6 +25,8 @@ A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
 
 from __future__ import annotations
 
+import sys
+
 import numpy as np
 
 __all__ = [
@@ -75,7 +77,43 @@ def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
     which would otherwise return the out-of-range index N.
     """
     u = np.minimum(u, np.nextafter(1.0, 0.0))
+    merge = _merge()
+    if merge is not None and u.size:
+        out = np.empty(u.size, dtype=np.intp)
+        if merge(cumulative, u, out):  # sorted u: one linear merge, the same indexes as searchsorted
+            return out
     return np.searchsorted(cumulative, u, side="right").astype(np.intp)
+
+
+def _merge_kernel(cumulative, u, out):
+    """``out[i] = searchsorted(cumulative, u[i], side="right")`` by one merge; False if u is not sorted."""
+    j, n = 0, cumulative.size
+    previous = u[0]
+    for i in range(u.size):
+        v = u[i]
+        if v < previous:
+            return False
+        previous = v
+        while j < n and cumulative[j] <= v:
+            j += 1
+        out[i] = j
+    return True
+
+
+_MERGE = []
+
+
+def _merge():
+    """The compiled merge when numba is already imported (the compiled kinematics or draws are in use), else None.
+
+    Opportunistic: the indexes are those of searchsorted either way, so only the
+    speed depends on it, and a process that never uses numba never pays its import.
+    """
+    if not _MERGE:
+        if "numba" not in sys.modules:
+            return None
+        _MERGE.append(sys.modules["numba"].njit(cache=True)(_merge_kernel))
+    return _MERGE[0]
 
 
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
@@ -234,10 +272,10 @@ def normalize_log_weights(log_weights) -> tuple[np.ndarray, float]:
     lw = np.asarray(log_weights, dtype=float)
     if lw.ndim != 1 or lw.size == 0:
         raise ValueError(f"log_weights must be a non-empty 1-d array, got shape {lw.shape}")
-    if np.any(np.isnan(lw)) or np.any(lw == np.inf):
+    m = lw.max()  # NaN if any log-weight is NaN, else +inf if any is +inf: one pass checks both
+    if np.isnan(m) or m == np.inf:
         bad = int(np.argmax(np.isnan(lw) | (lw == np.inf)))
         raise ValueError(f"log-weight {bad} is {lw[bad]}: likelihood evaluation failed")
-    m = lw.max()
     if m == -np.inf:
         raise ValueError("every log-weight is -inf: all particles have zero likelihood")
     w = np.exp(lw - m)
