@@ -83,7 +83,7 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
     fast = bool(fast) and _kinematics_numba.AVAILABLE
     run(batched, 100)  # warm-up (imports, caches)
     if fast:
-        run_fast(100)  # warm-up (compilation or the on-disk cache)
+        run_fast(1000)  # warm-up (compilation or the on-disk cache; above the kernels' parallel threshold, so the parallel ones too)
     times, fast_times = [], []
     for _ in range(repeats):  # interleaved: both configurations see the same machine load
         t0 = time.perf_counter()

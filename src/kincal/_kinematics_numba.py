@@ -51,10 +51,18 @@ Units: mm and rad.
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
-from kincal import _fast_trig
+#: OpenMP's threads (numba's default threading layer) spin after each parallel call by default,
+#: taking the second core from the serial numpy work between calls: on 2 cores that made the
+#: bootstrap filter's fast configuration 2.7x slower (0.81 s against 0.29 s; benchmarks/bench_particles.py).
+#: Passive waiting is set unless the user chose a policy; it is read when the OpenMP runtime
+#: loads, at the first parallel call.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from kincal import _fast_trig  # noqa: E402
 
 try:  # optional dependency
     import numba
