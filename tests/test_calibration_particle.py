@@ -167,3 +167,22 @@ def test_non_gaussian_likelihoods_run(campaign, likelihood):
     )
     assert res.diagnostics.family.reached_one and res.diagnostics.family.likelihood.kind == likelihood
     assert np.all(np.abs(res.estimate[idx] - mean) < 3 * np.sqrt(np.diag(cov)))
+
+
+def test_pf_memoir_counter_draws_sample_the_same_filter(campaign):
+    """draws="counter" (the fast stream) through calibrate: the same filter as the generator's, repeatable."""
+    robot = rs10n()
+    mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
+    sd = np.sqrt(np.diag(cov))
+    common = dict(mask=MASK, n_particles=4000, start=mean, prior_covariance=4 * cov, process_std=(0.02 * sd).tolist())
+    runs = {draws: calibrate(robot, campaign, "pf-memoir", rng=0, draws=draws, **common)
+            for draws in ("generator", "counter")}
+    for draws, res in runs.items():
+        assert res.options["draws"] == draws
+        assert not res.diagnostics.family.collapsed
+        assert np.all(np.abs(res.estimate[idx] - mean) <= 0.25 * sd), (draws, (res.estimate[idx] - mean) / sd)
+    assert not np.array_equal(runs["generator"].estimate, runs["counter"].estimate)  # another sample
+    again = calibrate(robot, campaign, "pf-memoir", rng=0, draws="counter", **common)
+    np.testing.assert_array_equal(again.estimate, runs["counter"].estimate)
+    with pytest.raises(ValueError, match="draws"):
+        calibrate(robot, campaign, "pf-memoir", rng=0, draws="fast", **common)

@@ -258,6 +258,7 @@ def pf_memoir(
     dof: float = 4.0,
     outlier_fraction: float = 0.05,
     outlier_scale: float = 100.0,
+    draws: str = "generator",
 ) -> CalibrationResult:
     """The memoir's particle filter over the measurements, (III.14)–(III.22).
 
@@ -300,6 +301,12 @@ def pf_memoir(
         Noise model (the memoir: Gaussian).
     dof, outlier_fraction, outlier_scale : float
         Parameters of the Student-t and outlier models.
+    draws : {"generator", "counter"}
+        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`):
+        ``"generator"`` (default) the problem's generator, as earlier versions;
+        ``"counter"`` the counter-based stream, several times cheaper for large N
+        (another sample of the same filter; with ``KINCAL_KINEMATICS=numba`` the
+        benchmark's fast configuration).
 
     Returns
     -------
@@ -330,6 +337,7 @@ def pf_memoir(
         resample_threshold=resample_threshold,
         collapse_fraction=collapse_fraction,
         warn=True,
+        draws=draws,
     )
     steps = run.collapsed_steps
     history = {
