@@ -48,3 +48,47 @@ def test_format_combination():
     assert format_combination([-1, 0.5, 0], ["a", "b", "c"]) == "-a + 0.5 b"
     with pytest.raises(ValueError):
         analyse(np.zeros((6, 3)), ["a", "b"])
+
+
+def _direct_svd_analysis(J, names):
+    """analyse() as it was before the QR reduction: the SVD of the whole stacked (3M, p) matrix."""
+    import kincal.identifiability as I
+
+    original = I._singular_values_and_vectors
+
+    def direct(Js):
+        _, s, vt = np.linalg.svd(Js, full_matrices=Js.shape[0] < Js.shape[1])
+        return s, vt
+
+    I._singular_values_and_vectors = direct
+    try:
+        return analyse(J, names)
+    finally:
+        I._singular_values_and_vectors = original
+
+
+@pytest.mark.parametrize("case", ["rs10n-100", "rs10n-13-poses", "rs10n-smr-on-axis", "dh-smr-base", "ur5",
+                                  "rs10n-estimate", "rs10n-4-poses"])
+def test_svd_of_the_r_factor_reports_what_the_full_svd_reports(robot, case):
+    """The tall-matrix shortcut (SVD of the QR factor R instead of the (3M, p) matrix): the same
+    singular values to rounding, the same rank, null directions and weakest direction."""
+    from kincal.robot import load_robot
+
+    n = {"rs10n-13-poses": 13, "rs10n-4-poses": 4}.get(case, 100)
+    model_robot = {"rs10n-smr-on-axis": robot.replace(smr=np.array([0.0, 0.0, 50.0])),
+                   "ur5": load_robot("ur5")}.get(case, robot)
+    ident, _, truth = campaign(model_robot if case == "ur5" else robot, 44, n=n)
+    model = CalibrationModel(model_robot, ident.joints,
+                             identify=("dh", "smr", "base") if case == "dh-smr-base" else ("dh",))
+    J = model.jacobian(np.pad(truth, (0, model.n_params - truth.size)) if case == "rs10n-estimate" else None)
+    fast, direct = analyse(J, model.names), _direct_svd_analysis(J, model.names)
+    s, s_ref = fast.singular_values, direct.singular_values
+    assert s.shape == s_ref.shape
+    np.testing.assert_allclose(s, s_ref, rtol=0, atol=1e-13 * s_ref[0])
+    assert fast.rank == direct.rank and fast.deficiency == direct.deficiency
+    assert fast.null_directions() == direct.null_directions()
+    assert fast.weakest_direction() == direct.weakest_direction()
+    np.testing.assert_allclose(fast.condition_number, direct.condition_number, rtol=1e-9)
+    np.testing.assert_allclose(fast.null_space, direct.null_space, rtol=0, atol=1e-9)
+    # The identifiable subspace (sign-free): the same projector.
+    np.testing.assert_allclose(projector(fast), projector(direct), rtol=0, atol=1e-9)

@@ -160,7 +160,7 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
     if scale.shape != (p,) or not np.all(scale > 0):
         raise ValueError(f"scale must be {p} positive numbers")
     Js = J * scale
-    _, s, vt = np.linalg.svd(Js, full_matrices=Js.shape[0] < p)  # vt must be (p, p)
+    s, vt = _singular_values_and_vectors(Js)
     s_max = s[0] if s.size else 0.0
     rank = int(np.sum(s > rtol * s_max)) if s_max > 0 else 0
     cond = float(s[0] / s[rank - 1]) if rank else float("inf")
@@ -179,6 +179,26 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
         rtol=float(rtol),
         _column_norm_scaling=column_norms,
     )
+
+
+def _singular_values_and_vectors(Js: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values (min(r, p),) and right singular vectors (p, p) of ``Js (r, p)``.
+
+    A tall matrix (r ≥ 2 p: every campaign of more than a few poses) is first
+    reduced to its triangular QR factor ``R (p, p)``, ``Js = Q R``, and ``R``
+    is decomposed: ``Js`` and ``R`` have the same singular values and right
+    singular vectors (Q has orthonormal columns), and this is the first step
+    LAPACK's ``gesdd`` itself takes on a tall matrix — without forming the
+    (r, p) left factor it would return and this function does not need
+    (tests/test_identifiability.py checks the two agree to rounding and give
+    the same rank and null directions).
+    """
+    r, p = Js.shape
+    if r >= 2 * p:
+        _, s, vt = np.linalg.svd(np.linalg.qr(Js, mode="r"))
+    else:
+        _, s, vt = np.linalg.svd(Js, full_matrices=r < p)  # vt must be (p, p)
+    return s, vt
 
 
 def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:

@@ -7,7 +7,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from kincal import identifiability
 from kincal.calibration import diagnostics as D
@@ -329,7 +329,9 @@ def new_history(problem: Problem, n: int) -> dict:
 
 def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> D.InnovationStatistics:
     """Innovation (K, 3) [mm] and NIS (K,) statistics; a consistent filter has NIS ~ χ²(m), mean m."""
-    low, high = chi2.ppf([0.025, 0.975], m)
+    # The 2.5 % and 97.5 % quantiles of χ²(m): scipy.stats.chi2.ppf's own formula, without its
+    # argument handling (a tenth of a millisecond per call, more than the statistics themselves).
+    low, high = 2.0 * gammaincinv(0.5 * m, np.array([0.025, 0.975]))
     return D.InnovationStatistics(
         innovation_rms_mm=float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
         innovation_mean_mm=innovation.mean(axis=0),
@@ -371,27 +373,32 @@ def finish(problem: Problem, method: str, x_full, covariance, history, diagnosti
     (``result.alarms``).
     """
     info = identifiability_diagnostics(problem, problem.model.jacobian())  # structural: at nominal
+    null_directions = tuple(info.null_directions()) if info.deficiency else ()
     warnings_ = list(warnings)
     if info.deficiency:
         warnings_.append(
             f"stacked Jacobian at nominal has rank {info.rank} < {info.n_params}: unidentifiable "
-            f"direction(s) {', '.join(info.null_directions())}; "
+            f"direction(s) {', '.join(null_directions)}; "
             + (deficiency_policy or "they keep their prior (estimate and variance)")
         )
     noise_std = None if noise is None else noise.std
     estimate = np.asarray(x_full, dtype=float)
+    # Positions and Jacobian at the estimate in one kinematic pass (the same values as
+    # model.positions and model.jacobian): the residual check, the alarms and the identifiability
+    # at the estimate all use them.
+    fitted, jacobian_at_estimate = problem.model.linearise(estimate)
     described = None if noise is None else noise.describe()
     typed = D.Diagnostics(
         family=diagnostics,
         identifiability=info,
-        identifiability_at_estimate=identifiability_diagnostics(problem, problem.model.jacobian(x_full)),
+        identifiability_at_estimate=identifiability_diagnostics(problem, jacobian_at_estimate),
         at_estimate_note=None if at_estimate else "the method linearises at nominal; shown for the alarms",
         innovation=innovation_diagnostics(history["innovation"], history["nis"])
         if "innovation" in history and "nis" in history else None,
         measurement_noise=None if described is None else D.NoiseDescription(
             source=described["source"], per_point=described["per_point"], std_mm=np.asarray(described["std_mm"])),
-        noise=noise_check(problem, estimate, noise_std),
-        unidentified_directions=tuple(info.null_directions()) if info.deficiency else (),
+        noise=noise_check(problem, estimate, noise_std, fitted=fitted),
+        unidentified_directions=null_directions,
         warnings=tuple(warnings_),
     )
     result = CalibrationResult(
@@ -405,5 +412,5 @@ def finish(problem: Problem, method: str, x_full, covariance, history, diagnosti
         diagnostics=typed,
         options=options,
     )
-    result.alarms = result_alarms(problem, result, noise_std=noise_std)
+    result.alarms = result_alarms(problem, result, noise_std=noise_std, fitted=fitted)
     return result

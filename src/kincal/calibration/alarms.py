@@ -214,8 +214,11 @@ def measurement_alarms(measured: np.ndarray, predicted: np.ndarray) -> list[Alar
     return []
 
 
-def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None) -> NoiseCheck | None:
+def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None, *,
+                fitted: np.ndarray | None = None) -> NoiseCheck | None:
     """The identification residuals at ``estimate`` (p,) against the assumed noise σ, (3,) or (M, 3) [mm].
+
+    ``fitted`` (M, 3) [mm], if given, is ``problem.model.positions(estimate)`` already computed.
 
     Returns
     -------
@@ -224,7 +227,7 @@ def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None) -> 
     """
     if noise_std is None:
         return None
-    residual = problem.measured - problem.model.positions(estimate)
+    residual = problem.measured - (problem.model.positions(estimate) if fitted is None else fitted)
     dof = residual.size - int(problem.mask.sum())
     if dof <= 0:
         return None
@@ -240,7 +243,7 @@ def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None) -> 
     )
 
 
-def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alarm]:
+def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.ndarray | None = None) -> list[Alarm]:
     """Self-checks of one identification result (every method, via the finishing path).
 
     Parameters
@@ -253,6 +256,8 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
         its convergence or particle statistics) already filled in.
     noise_std : ndarray, shape (3,) or (M, 3), or None
         The measurement standard deviation the method assumed [mm].
+    fitted : ndarray, shape (M, 3), optional
+        ``problem.model.positions(result.estimate)`` [mm] when the caller has it.
 
     Returns
     -------
@@ -270,7 +275,8 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None) -> list[Alar
     alarms += measurement_alarms(measured, start)
 
     # Worse than the start, on the identification measurements.
-    fitted = model.positions(result.estimate)
+    if fitted is None:
+        fitted = model.positions(result.estimate)
     before, after = _rms(measured - start), _rms(measured - fitted)
     ratio = after / before if before > 0 else (np.inf if after > 0 else 1.0)
     if ratio > WORSE_THAN_START_RATIO:
