@@ -114,26 +114,30 @@ def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobia
 
 
 class _Steps:
-    """Per-measurement records of a filtering pass, kept in (M, n) arrays and written into the
-    (M, p) history once at the end (unidentified entries stay 0)."""
+    """Per-measurement records of a filtering pass, kept in lists and written into the (M, p)
+    history once at the end (unidentified entries stay 0)."""
 
     def __init__(self, problem, n: int):
-        M = problem.model.n_poses
         self.problem = problem
-        self.history = C.new_history(problem, M)
-        self.estimates, self.variances = np.empty((M, n)), np.empty((M, n))
+        self.estimates, self.variances, self.innovations, self.nis = [], [], [], []
 
     def record(self, k: int, update) -> None:
-        """Step k: the posterior mean and variances, the innovation and its NIS."""
-        self.estimates[k], self.variances[k] = update.x, update.P.diagonal()
-        self.history["innovation"][k] = update.innovation
-        self.history["nis"][k] = update.nis
+        """Step k (steps come in order 0, 1, ...): the posterior mean and variances, the innovation and its NIS."""
+        self.estimates.append(update.x)
+        self.variances.append(update.P.diagonal())
+        self.innovations.append(update.innovation)
+        self.nis.append(update.nis)
 
     def finished(self) -> dict:
         """The history dict of the pass."""
-        self.history["estimate"][:, self.problem.mask] = self.estimates
-        self.history["variance"][:, self.problem.mask] = self.variances
-        return self.history
+        history = C.new_history(self.problem, self.problem.model.n_poses)
+        mask = self.problem.mask
+        if self.estimates:
+            history["estimate"][:, mask] = self.estimates
+            history["variance"][:, mask] = self.variances
+            history["innovation"][:] = self.innovations
+            history["nis"][:] = self.nis
+        return history
 
 
 @register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR, defaults=MEMOIR)
@@ -209,6 +213,17 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     used = np.zeros(M, dtype=int)
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     steps = _Steps(problem, x.size)
+    if fixed is None and iterations <= 1:  # the plain EKF: one linearisation at the prior mean per update
+        linearise, record, at = evaluator.linearise, steps.record, noise.at
+        for k in range(M):
+            if not static:
+                P = P + Q
+            p_k, H_k = linearise(k, x)
+            update = kf_update(x, P, z_all[k], H_k, at(k), hx=p_k, joseph=joseph)
+            x, P = update.x, update.P
+            record(k, update)
+        used[:] = 1
+        return x, P, steps.finished(), used
     for k in range(M):
         if not static:
             P = P + Q

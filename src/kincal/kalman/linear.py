@@ -164,8 +164,26 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     -------
     KalmanUpdate
     """
-    gain = kf_gain(x, P, z, H, R, hx)
-    return kf_covariance(gain, P, H, R, joseph=joseph)
+    # kf_gain then kf_covariance, written out in one function (the same operations in the same
+    # order, so the same numbers): a sequential filter makes a hundred of these small updates,
+    # and the intermediate records and argument conversions cost a few microseconds each.
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    H = np.asarray(H, dtype=float)
+    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
+    innovation = np.asarray(z, dtype=float) - hx
+    PHt = P @ H.T
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    S_inv = inverse_spd3(S) if S.shape == (3, 3) else np.linalg.inv(S)
+    K = PHt @ S_inv
+    if joseph:
+        A = identity_matrix(P.shape[0]) - K @ H
+        P_new = A @ P @ A.T + K @ R @ K.T
+    else:
+        P_new = P - K @ PHt.T
+    nis = float(innovation @ S_inv @ innovation)
+    return KalmanUpdate(x + K @ innovation, 0.5 * (P_new + P_new.T), innovation, S, nis, K)
 
 
 class KalmanGain(NamedTuple):
