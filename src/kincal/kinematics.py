@@ -611,23 +611,18 @@ class ScalarChain:
         q = q.tolist()
         cos, sin = math.cos, math.sin
         (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (t0, t1, t2) = self.base
-        modified = self.modified
-        axes = []  # per link: (axis_alpha, origin_alpha, axis_a, axis_d or None, axis_theta, origin_theta)
-        for i in range(n):
-            alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
-            qi = q[i]
-            ca, sa = cos(alpha), sin(alpha)
-            if self.hayati[i]:
-                angle, beta, d_i = theta + qi, d, self.fixed_d[i]
-            elif self.revolute[i]:
-                angle, d_i = theta + qi, d
-            else:
-                angle, d_i = theta, d + qi
-            ct, st = cos(angle), sin(angle)
-            if modified:
+        # Per link: (axis_alpha, origin_alpha, axis_a, axis_beta or None, axis_theta, origin_theta).
+        axes = []
+        append = axes.append
+        hayati, revolute, fixed_d = self.hayati, self.revolute, self.fixed_d
+        if self.modified:
+            for i in range(n):
+                alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+                ca, sa = cos(alpha), sin(alpha)
                 xb, tb = (x0, x1, x2), (t0, t1, t2)
-                y_beta = None
-                if self.hayati[i]:
+                if hayati[i]:
+                    angle, beta, d_i = theta + q[i], d, fixed_d[i]
+                    ct, st = cos(angle), sin(angle)
                     # RotX(alpha) RotY(beta) TransX(a) RotZ(theta) TransZ(d)
                     y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                               ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
@@ -638,16 +633,29 @@ class ScalarChain:
                     x_a = (x0, x1, x2)
                     t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
                 else:
+                    if revolute[i]:
+                        angle, d_i = theta + q[i], d
+                    else:
+                        angle, d_i = theta, d + q[i]
+                    ct, st = cos(angle), sin(angle)
                     # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
-                    x_a = xb
+                    y_beta, x_a = None, xb
                     t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
                     y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                               ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
                 x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
                                           ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
                 t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
-                axes.append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
-            else:
+                append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
+        else:
+            for i in range(n):
+                alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+                ca, sa = cos(alpha), sin(alpha)
+                if revolute[i]:
+                    angle, d_i = theta + q[i], d
+                else:
+                    angle, d_i = theta, d + q[i]
+                ct, st = cos(angle), sin(angle)
                 # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
                 zb, tb = (z0, z1, z2), (t0, t1, t2)
                 t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
@@ -657,25 +665,28 @@ class ScalarChain:
                 y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                           ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
                 x_after = (x0, x1, x2)
-                axes.append((x_after, (t0, t1, t2), x_after, None, zb, tb))
+                append((x_after, (t0, t1, t2), x_after, None, zb, tb))
         u0, u1, u2 = self.point
         p0 = t0 + u0 * x0 + u1 * y0 + u2 * z0
         p1 = t1 + u0 * x1 + u1 * y1 + u2 * z1
         p2 = t2 + u0 * x2 + u1 * y2 + u2 * z2
-        r0, r1, r2 = [0.0] * (4 * n), [0.0] * (4 * n), [0.0] * (4 * n)
-        for i, (ax, oa, xa, yb, az, oz) in enumerate(axes):
+        # The Jacobian row by row in one flat list: row r, column j at r * 4 n + j (one conversion).
+        m = 4 * n
+        r = [0.0] * (3 * m)
+        for i, ((e0, e1, e2), oa, xa, yb, (g0, g1, g2), oz) in enumerate(axes):
             v0, v1, v2 = p0 - oa[0], p1 - oa[1], p2 - oa[2]
-            r0[i], r1[i], r2[i] = ax[1] * v2 - ax[2] * v1, ax[2] * v0 - ax[0] * v2, ax[0] * v1 - ax[1] * v0
-            r0[n + i], r1[n + i], r2[n + i] = xa
+            r[i], r[m + i], r[2 * m + i] = e1 * v2 - e2 * v1, e2 * v0 - e0 * v2, e0 * v1 - e1 * v0
+            j = n + i
+            r[j], r[m + j], r[2 * m + j] = xa
+            j += n
             if yb is not None:  # Hayati: the d slot is beta, a rotation about y' through o_{i-1}
-                j = 2 * n + i
-                r0[j], r1[j], r2[j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
+                r[j], r[m + j], r[2 * m + j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
             else:
-                r0[2 * n + i], r1[2 * n + i], r2[2 * n + i] = az
+                r[j], r[m + j], r[2 * m + j] = g0, g1, g2
             w0, w1, w2 = p0 - oz[0], p1 - oz[1], p2 - oz[2]
-            j = 3 * n + i
-            r0[j], r1[j], r2[j] = az[1] * w2 - az[2] * w1, az[2] * w0 - az[0] * w2, az[0] * w1 - az[1] * w0
-        return np.array((p0, p1, p2)), np.array((r0, r1, r2))
+            j += n
+            r[j], r[m + j], r[2 * m + j] = g1 * w2 - g2 * w1, g2 * w0 - g0 * w2, g0 * w1 - g1 * w0
+        return np.array((p0, p1, p2)), np.fromiter(r, float, 3 * m).reshape(3, m)
 
 
 def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -> np.ndarray | None:
