@@ -695,37 +695,45 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
     For a few dozen sets at one pose (the UKF's sigma points) the element-wise
     path of :func:`propagate_frames` costs about twenty numpy calls per link on
     arrays of a few dozen numbers; here every link's 4x4 transform is built for
-    all sets and links at once and the chain is n batched 4x4 products.
-    Agrees with :func:`smr_positions` to rounding.  Returns None for a chain
-    with a Hayati joint (callers use the element-wise path).
+    all sets and links at once (one array of the sixteen entries) and the chain
+    is n batched 4x4 products.  Agrees with :func:`smr_positions` to rounding.
+    Returns None for a chain with a Hayati joint (callers use the element-wise path).
     """
-    if np.any(robot.hayati_mask):
-        return None
     n = robot.n_joints
+    hayati = robot.hayati
+    if any(i + 1 in hayati for i in range(n)):  # robot.hayati_mask.any(), without building the mask
+        return None
     params = np.asarray(params, dtype=float)
-    alpha, a, d, theta = params[:, :n], params[:, n:2 * n], params[:, 2 * n:3 * n], params[:, 3 * n:]
-    revolute = _revolute(robot)
-    if revolute.all():
-        theta = theta + q_row
+    b = params.shape[0]
+    # Parameters first, (4 n, B): every slice below is contiguous, which numpy's vectorised
+    # cos and sin need (on strided slices they take twice as long; same values).
+    by_parameter = np.ascontiguousarray(params.T)
+    alpha, a, d, theta = by_parameter[:n], by_parameter[n:2 * n], by_parameter[2 * n:3 * n], by_parameter[3 * n:]
+    q_column = np.asarray(q_row, dtype=float)[:, None]
+    if all(t == "R" for t in robot.joint_types):
+        theta = theta + q_column
     else:
-        theta = np.where(revolute, theta + q_row, theta)
-        d = np.where(revolute, d, d + q_row)
+        revolute = _revolute(robot)[:, None]
+        theta = np.where(revolute, theta + q_column, theta)
+        d = np.where(revolute, d, d + q_column)
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    links = np.zeros(params.shape[:1] + (n, 4, 4))
-    links[..., 3, 3] = 1.0
+    zero, one = np.zeros((n, b)), np.ones((n, b))
     if robot.convention == "modified":
         # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
-        links[..., 0, 0], links[..., 0, 1], links[..., 0, 3] = ct, -st, a
-        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = ca * st, ca * ct, -sa, -sa * d
-        links[..., 2, 0], links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa * st, sa * ct, ca, ca * d
+        entries = (ct, -st, zero, a,
+                   ca * st, ca * ct, -sa, -sa * d,
+                   sa * st, sa * ct, ca, ca * d,
+                   zero, zero, zero, one)
     else:
         # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
-        links[..., 0, 0], links[..., 0, 1], links[..., 0, 2], links[..., 0, 3] = ct, -st * ca, st * sa, a * ct
-        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = st, ct * ca, -ct * sa, a * st
-        links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa, ca, d
-    frame = robot.base @ links[:, 0]
+        entries = (ct, -st * ca, st * sa, a * ct,
+                   st, ct * ca, -ct * sa, a * st,
+                   zero, sa, ca, d,
+                   zero, zero, zero, one)
+    links = np.array(entries).transpose(1, 2, 0).reshape(n, b, 4, 4)  # (n, B, 4, 4): one copy, links contiguous
+    frame = robot.base @ links[0]
     for i in range(1, n):
-        frame = frame @ links[:, i]
+        frame = frame @ links[i]
     point = tool_point(robot)
     return frame[:, :3, :3] @ point + frame[:, :3, 3]
 

@@ -46,6 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
 from kincal.kalman.linear import KalmanUpdate, identity_matrix, inverse_spd3
 
@@ -182,10 +183,32 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     innovation = np.asarray(z, dtype=float) - d_hat
     x_new = x + K @ innovation  # (II.37)
     if joseph:
-        H = cho_solve(cho_factor(P, lower=True, check_finite=False), P_xd, check_finite=False).T
+        H = _solve_spd(P, P_xd).T
         A = identity_matrix(x.size) - K @ H
         P_new = A @ P @ A.T + K @ R @ K.T
     else:
         P_new = P - K @ P_dd @ K.T  # (II.38)
     nis = float(innovation @ P_dd_inv @ innovation)
     return KalmanUpdate(x_new, 0.5 * (P_new + P_new.T), innovation, P_dd, nis, K)
+
+
+def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)``.
+
+    LAPACK's ``dpotrf`` then ``dpotrs`` called directly: what
+    ``cho_solve(cho_factor(P, lower=True), B)`` calls, the same numbers,
+    without the wrappers' checks and routine look-ups (most of their cost for
+    a 24x24 system made once per measurement).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If ``P`` is not positive definite.
+    """
+    factor, info = dpotrf(np.asarray(P, dtype=float), lower=1, clean=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor of the covariance is not positive definite")
+    solution, info = dpotrs(factor, np.asarray(B, dtype=float), lower=1)
+    if info != 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK dpotrs")
+    return solution
