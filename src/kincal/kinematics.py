@@ -705,18 +705,20 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
         return None
     params = np.asarray(params, dtype=float)
     b = params.shape[0]
-    # Parameters first, (4 n, B): every slice below is contiguous, which numpy's vectorised
-    # cos and sin need (on strided slices they take twice as long; same values).
-    by_parameter = np.ascontiguousarray(params.T)
-    alpha, a, d, theta = by_parameter[:n], by_parameter[n:2 * n], by_parameter[2 * n:3 * n], by_parameter[3 * n:]
+    # Parameters first, (4 n, B), in the order alpha, theta, a, d: every slice below is
+    # contiguous, which numpy's vectorised cos and sin need (on strided slices they take twice as
+    # long; same values), and the 2 n angles take one cos and one sin call.
+    by_parameter = params.T[_ANGLES_FIRST[n]]
+    angles, a, d = by_parameter[:2 * n], by_parameter[2 * n:3 * n], by_parameter[3 * n:]
     q_column = np.asarray(q_row, dtype=float)[:, None]
     if all(t == "R" for t in robot.joint_types):
-        theta = theta + q_column
+        angles[n:] += q_column  # theta + q, on this call's own copy
     else:
         revolute = _revolute(robot)[:, None]
-        theta = np.where(revolute, theta + q_column, theta)
+        angles[n:] = np.where(revolute, angles[n:] + q_column, angles[n:])
         d = np.where(revolute, d, d + q_column)
-    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    cosines, sines = np.cos(angles), np.sin(angles)
+    ca, ct, sa, st = cosines[:n], cosines[n:], sines[:n], sines[n:]
     zero, one = np.zeros((n, b)), np.ones((n, b))
     if robot.convention == "modified":
         # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
@@ -731,11 +733,30 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
                    zero, sa, ca, d,
                    zero, zero, zero, one)
     links = np.array(entries).transpose(1, 2, 0).reshape(n, b, 4, 4)  # (n, B, 4, 4): one copy, links contiguous
-    frame = robot.base @ links[0]
+    # I @ L is L exactly (finite entries): an identity base, the usual case, costs no product.
+    frame = links[0] if _is_identity(robot.base) else robot.base @ links[0]
     for i in range(1, n):
         frame = frame @ links[i]
     point = tool_point(robot)
     return frame[:, :3, :3] @ point + frame[:, :3, 3]
+
+
+class _AnglesFirst(dict):
+    """n -> row order (4 n,) of the parameter vector: alpha, theta, a, d (made once per n)."""
+
+    def __missing__(self, n: int) -> np.ndarray:
+        order = np.concatenate([np.arange(n), np.arange(3 * n, 4 * n), np.arange(n, 3 * n)])
+        order.setflags(write=False)
+        self[n] = order
+        return order
+
+
+_ANGLES_FIRST = _AnglesFirst()
+
+
+def _is_identity(matrix: np.ndarray) -> bool:
+    """True if ``matrix`` is exactly the 4x4 identity."""
+    return matrix.tolist() == [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 
 
 def _revolute(robot: Robot) -> np.ndarray:

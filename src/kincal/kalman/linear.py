@@ -174,16 +174,20 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     innovation = np.asarray(z, dtype=float) - hx
     PHt = P @ H.T
     S = H @ PHt + R
-    S = 0.5 * (S + S.T)
-    S_inv = inverse_spd3(S) if S.shape == (3, 3) else np.linalg.inv(S)
+    if S.shape == (3, 3):
+        S, S_inv = symmetrise_and_invert3(S)
+    else:
+        S = 0.5 * (S + S.T)
+        S_inv = np.linalg.inv(S)
     K = PHt @ S_inv
     if joseph:
         A = identity_matrix(P.shape[0]) - K @ H
-        P_new = A @ P @ A.T + K @ R @ K.T
+        P_new = A @ P @ A.T
+        P_new += K @ R @ K.T
     else:
         P_new = P - K @ PHt.T
     nis = float(innovation @ S_inv @ innovation)
-    return KalmanUpdate(x + K @ innovation, 0.5 * (P_new + P_new.T), innovation, S, nis, K)
+    return KalmanUpdate(x + K @ innovation, symmetrise_in_place(P_new), innovation, S, nis, K)
 
 
 class KalmanGain(NamedTuple):
@@ -270,30 +274,55 @@ def identity_matrix(n: int) -> np.ndarray:
     return eye
 
 
-def inverse_spd3(S: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive-definite 3x3 matrix through its Cholesky factor (Python floats).
+def symmetrise_in_place(P: np.ndarray) -> np.ndarray:
+    """``P ← (P + Pᵀ) / 2`` in place (a fresh result of an update), returned.
 
-    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: the operations of LAPACK's ``potrf`` then
-    ``potri``, written out for 3x3, so backward stable like them.  (The
-    adjugate formula is not: on the ill-conditioned innovation covariances of
-    a converged filter — σ = 0.01 mm against prior spreads of millimetres —
-    its cancellations made the memoir's short covariance update (III.12)
-    return a negative variance.)  A matrix that is not positive definite (or
-    NaN) goes to :func:`numpy.linalg.inv`, which says so or returns what it can.
+    The same values as :func:`symmetrise` (numpy buffers the overlapping
+    transposed operand), without two temporaries.
     """
-    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
+    P += P.T
+    P *= 0.5
+    return P
+
+
+def symmetrise_and_invert3(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(S + Sᵀ) / 2`` and its inverse for a 3x3 ``S``, in Python floats.
+
+    The same values as ``symmetrise(S)`` then :func:`inverse_spd3` (the same
+    operations on the same numbers), with one conversion each way instead of
+    five numpy calls.
+
+    Returns
+    -------
+    S_sym : ndarray, shape (3, 3)
+    S_inv : ndarray, shape (3, 3)
+    """
+    (a, b, c), (d, e, f), (g, h, i) = S.tolist()
+    b = 0.5 * (b + d)
+    c = 0.5 * (c + g)
+    f = 0.5 * (f + h)
+    a, e, i = 0.5 * (a + a), 0.5 * (e + e), 0.5 * (i + i)
+    rows = ((a, b, c), (b, e, f), (c, f, i))
+    S_sym = np.array(rows)
+    inverse = _inverse_spd3_floats(a, b, c, e, f, i)
+    return S_sym, (np.linalg.inv(S_sym) if inverse is None else np.array(inverse))
+
+
+def _inverse_spd3_floats(a, b, c, e, f, i):
+    """The Cholesky-based inverse of :func:`inverse_spd3` on the six entries of a symmetric 3x3
+    (upper triangle, row by row); None when a pivot is not positive (or NaN)."""
     if not a > 0.0:
-        return np.linalg.inv(S)
+        return None
     l11 = math.sqrt(a)
     l21, l31 = b / l11, c / l11
     d2 = e - l21 * l21
     if not d2 > 0.0:
-        return np.linalg.inv(S)
+        return None
     l22 = math.sqrt(d2)
     l32 = (f - l21 * l31) / l22
     d3 = i - l31 * l31 - l32 * l32
     if not d3 > 0.0:
-        return np.linalg.inv(S)
+        return None
     l33 = math.sqrt(d3)
     # M = L⁻¹ (lower triangular)
     m11, m22, m33 = 1.0 / l11, 1.0 / l22, 1.0 / l33
@@ -307,4 +336,20 @@ def inverse_spd3(S: np.ndarray) -> np.ndarray:
     s22 = m22 * m22 + m32 * m32
     s32 = m33 * m32
     s33 = m33 * m33
-    return np.array(((s11, s21, s31), (s21, s22, s32), (s31, s32, s33)))
+    return ((s11, s21, s31), (s21, s22, s32), (s31, s32, s33))
+
+
+def inverse_spd3(S: np.ndarray) -> np.ndarray:
+    """Inverse of a symmetric positive-definite 3x3 matrix through its Cholesky factor (Python floats).
+
+    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: the operations of LAPACK's ``potrf`` then
+    ``potri``, written out for 3x3, so backward stable like them.  (The
+    adjugate formula is not: on the ill-conditioned innovation covariances of
+    a converged filter — σ = 0.01 mm against prior spreads of millimetres —
+    its cancellations made the memoir's short covariance update (III.12)
+    return a negative variance.)  A matrix that is not positive definite (or
+    NaN) goes to :func:`numpy.linalg.inv`, which says so or returns what it can.
+    """
+    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
+    inverse = _inverse_spd3_floats(a, b, c, e, f, i)
+    return np.linalg.inv(S) if inverse is None else np.array(inverse)

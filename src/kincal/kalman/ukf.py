@@ -48,7 +48,7 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf, dpotrs
 
-from kincal.kalman.linear import KalmanUpdate, identity_matrix, inverse_spd3
+from kincal.kalman.linear import KalmanUpdate, identity_matrix, symmetrise_and_invert3, symmetrise_in_place
 
 
 class UnscentedWeights(NamedTuple):
@@ -171,12 +171,12 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     dx = points - x
     ddw = dd.T * wc
     P_dd = ddw @ dd + R  # (II.35)
-    P_dd = 0.5 * (P_dd + P_dd.T)
     P_xd = (dx.T * wc) @ dd  # (II.36)
-    if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse, one numpy call instead of a factor-and-solve
-        P_dd_inv = inverse_spd3(P_dd)
+    if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse in floats instead of a factor-and-solve
+        P_dd, P_dd_inv = symmetrise_and_invert3(P_dd)
         K = P_xd @ P_dd_inv  # (II.34)
     else:
+        P_dd = 0.5 * (P_dd + P_dd.T)
         factor = cho_factor(P_dd, lower=True, check_finite=False)
         P_dd_inv = cho_solve(factor, np.eye(P_dd.shape[0]), check_finite=False)
         K = cho_solve(factor, P_xd.T, check_finite=False).T  # (II.34)
@@ -185,11 +185,12 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     if joseph:
         H = _solve_spd(P, P_xd).T
         A = identity_matrix(x.size) - K @ H
-        P_new = A @ P @ A.T + K @ R @ K.T
+        P_new = A @ P @ A.T
+        P_new += K @ R @ K.T
     else:
         P_new = P - K @ P_dd @ K.T  # (II.38)
     nis = float(innovation @ P_dd_inv @ innovation)
-    return KalmanUpdate(x_new, 0.5 * (P_new + P_new.T), innovation, P_dd, nis, K)
+    return KalmanUpdate(x_new, symmetrise_in_place(P_new), innovation, P_dd, nis, K)
 
 
 def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
