@@ -271,7 +271,6 @@ class PoseEvaluator:
         from kincal.model import CalibrationModel
 
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
-        self._joints = [self.model.joints[k : k + 1] for k in range(self.model.n_poses)]
         self._models: dict[int, object] = {}
         self._tool = tool_point(self.model.robot) if self._dh_only else None
         # One pose, one parameter set: Python floats beat numpy's (and the compiled kernel's) call
@@ -282,10 +281,15 @@ class PoseEvaluator:
         self._all = bool(np.all(self.mask))
         self._hayati = bool(np.any(self.model.robot.hayati_mask)) if self._dh_only else True
         self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
+        self._link_matrices = self._dh_only and not self._hayati  # positions: link_matrix_positions
+
+    def _pose_joints(self, k: int) -> np.ndarray:
+        """Joints of pose k as a batch of one, shape (1, n)."""
+        return self.model.joints[k : k + 1]
 
     def _pose_model(self, k):
         if k not in self._models:
-            self._models[k] = self.model.for_joints(self._joints[k])
+            self._models[k] = self.model.for_joints(self._pose_joints(k))
         return self._models[k]
 
     def linearise(self, k: int, x_identified):
@@ -298,7 +302,7 @@ class PoseEvaluator:
             p, J = self._scalar.position_and_jacobian(self._q_rows[k], x)
             return p, (J if self._all else J[:, self.mask])
         if self._dh_only:
-            p, J = positions_and_jacobian(self.model.robot, self._joints[k], x)
+            p, J = positions_and_jacobian(self.model.robot, self._pose_joints(k), x)
         else:
             p, J = self._pose_model(k).linearise(x)
         return p[0], J[0][:, self.mask]
@@ -306,12 +310,12 @@ class PoseEvaluator:
     def positions(self, k: int, X_identified) -> np.ndarray:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
         X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
-        if self._dh_only and X.ndim == 2 and X.shape[0] <= 256 and not self._hayati:
+        if self._link_matrices and X.ndim == 2 and X.shape[0] <= 256:
             # A few dozen sets (the UKF's sigma points): batched 4x4 link products beat the
             # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
             return link_matrix_positions(self.model.robot, self._q_rows[k], self._nominal + X)
         if self._dh_only:
-            p = point_in_world(propagate_frames(self.model.robot, self._joints[k], X), self._tool)
+            p = point_in_world(propagate_frames(self.model.robot, self._pose_joints(k), X), self._tool)
         else:
             p = self._pose_model(k).positions(X)
         return p[..., 0, :]
@@ -351,6 +355,8 @@ def identifiability_diagnostics(problem: Problem, jacobian: np.ndarray) -> ident
 def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
     """Full (p, p) covariance with zero rows/columns for the fixed parameters."""
     p = problem.model.n_params
+    if P.shape == (p, p):  # every parameter identified
+        return np.array(P, dtype=float)
     out = np.zeros((p, p))
     idx = np.flatnonzero(problem.mask)
     out[np.ix_(idx, idx)] = P

@@ -136,7 +136,13 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
         root = np.linalg.cholesky((L + lam) * P)
     except np.linalg.LinAlgError:
         raise ValueError("sigma points: covariance is not positive definite") from None
-    return np.concatenate([x[None, :], x + root.T, x - root.T], axis=0)
+    # Column-major, the layout np.concatenate gave the points from the transposed factor (the
+    # products that take them depend on it at the rounding level): the same numbers as before.
+    points = np.empty((2 * L + 1, L), order="F")
+    points[0] = x
+    np.add(x, root.T, out=points[1 : L + 1])
+    np.subtract(x, root.T, out=points[L + 1 :])
+    return points
 
 
 def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
