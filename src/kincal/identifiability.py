@@ -235,7 +235,9 @@ def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) 
         if big == 0 or abs(value) < threshold * big:
             continue
         magnitude = abs(value)
-        coefficient = "" if np.isclose(magnitude, 1.0, rtol=10.0 ** -digits) else f"{magnitude:.{digits}g} "
+        # np.isclose(magnitude, 1.0, rtol=10**-digits) on one number, without its array machinery
+        # (|a − b| ≤ atol + rtol |b| with numpy's default atol = 1e-8; False for NaN and inf alike).
+        coefficient = "" if abs(magnitude - 1.0) <= 1e-08 + 10.0 ** -digits * 1.0 else f"{magnitude:.{digits}g} "
         sign = "-" if value < 0 else "+"
         terms.append((sign, f"{coefficient}{name}"))
     if not terms:
