@@ -164,30 +164,13 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     -------
     KalmanUpdate
     """
-    # kf_gain then kf_covariance, written out in one function (the same operations in the same
-    # order, so the same numbers): a sequential filter makes a hundred of these small updates,
-    # and the intermediate records and argument conversions cost a few microseconds each.
     x = np.asarray(x, dtype=float)
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    innovation = np.asarray(z, dtype=float) - hx
-    PHt = P @ H.T
-    S = H @ PHt + R
-    if S.shape == (3, 3):
-        S, S_inv = symmetrise_and_invert3(S)
-    else:
-        S = 0.5 * (S + S.T)
-        S_inv = np.linalg.inv(S)
-    K = PHt @ S_inv
-    if joseph:
-        A = identity_matrix(P.shape[0]) - K @ H
-        P_new = A @ P @ A.T
-        P_new += K @ R @ K.T
-    else:
-        P_new = P - K @ PHt.T
+    x_new, innovation, S, S_inv, K, PHt = _gain(x, P, np.asarray(z, dtype=float), H, R, hx)
     nis = float(innovation @ S_inv @ innovation)
-    return KalmanUpdate(x + K @ innovation, symmetrise_in_place(P_new), innovation, S, nis, K)
+    return KalmanUpdate(x_new, _covariance(P, H, R, K, PHt, joseph), innovation, S, nis, K)
 
 
 class KalmanGain(NamedTuple):
@@ -225,16 +208,39 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    innovation = np.asarray(z, dtype=float) - hx
+    return KalmanGain(*_gain(x, P, np.asarray(z, dtype=float), H, R, hx))
+
+
+def _gain(x, P, z, H, R, hx):
+    """The arithmetic of :func:`kf_gain` on float arrays: ``(x⁺, ν, S, S⁻¹, K, P Hᵀ)``.
+
+    :func:`kf_update` and :func:`kf_gain` share it (a sequential filter makes a
+    hundred of these small updates, so the records and conversions are made once).
+    """
+    innovation = z - hx
     PHt = P @ H.T
     S = H @ PHt + R
-    S = 0.5 * (S + S.T)
     # S is symmetric positive definite whenever R is (checked by the callers).  For the m = 3
     # systems of calibration every numpy call costs microseconds of overhead for a few flops:
     # S⁻¹ is formed once (closed form for 3x3) and serves the gain and the NIS.
-    S_inv = inverse_spd3(S) if S.shape == (3, 3) else np.linalg.inv(S)
+    if S.shape == (3, 3):
+        S, S_inv = symmetrise_and_invert3(S)
+    else:
+        S = 0.5 * (S + S.T)
+        S_inv = np.linalg.inv(S)
     K = PHt @ S_inv
-    return KalmanGain(x + K @ innovation, innovation, S, S_inv, K, PHt)
+    return x + K @ innovation, innovation, S, S_inv, K, PHt
+
+
+def _covariance(P, H, R, K, PHt, joseph: bool) -> np.ndarray:
+    """The covariance update of :func:`kf_covariance` (Joseph or short form), symmetrised."""
+    if joseph:
+        A = identity_matrix(P.shape[0]) - K @ H
+        P_new = A @ P @ A.T
+        P_new += K @ R @ K.T
+    else:
+        P_new = P - K @ PHt.T
+    return symmetrise_in_place(P_new)
 
 
 def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
@@ -250,15 +256,9 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
     """
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
-    K = gain.K
-    if joseph:
-        A = identity_matrix(P.shape[0]) - K @ H
-        P_new = A @ P @ A.T + K @ R @ K.T
-    else:
-        P_new = P - K @ gain.PHt.T
     innovation = gain.innovation
     nis = float(innovation @ gain.S_inv @ innovation)
-    return KalmanUpdate(gain.x, 0.5 * (P_new + P_new.T), innovation, gain.S, nis, K)
+    return KalmanUpdate(gain.x, _covariance(P, H, R, gain.K, gain.PHt, joseph), innovation, gain.S, nis, gain.K)
 
 
 _IDENTITY_CACHE: dict[int, np.ndarray] = {}
