@@ -1,6 +1,7 @@
 """Time every identification method on 100 measurements, and our EKF/UKF beside filterpy's.
 
-Run: ``PYTHONPATH=src python benchmarks/bench_methods.py [--repeat N] [--n 100]``
+Run: ``PYTHONPATH=src python benchmarks/bench_methods.py [--repeat N] [--n 100] [--breakdown]``
+(``--breakdown``: only the per-update and finishing costs of ``ekf`` and ``ukf``, :func:`stage_breakdown`).
 
 Problem: the RS10N, a ``realistic`` simulated campaign (kincal.simulation),
 Gaussian noise σ = 0.01 mm, 24 DH parameters.  Times are the best of
@@ -92,15 +93,80 @@ def scipy_lm(robot, ident):
     return run
 
 
+def stage_breakdown(robot, ident, repeat: int = 5) -> dict:
+    """Where the time of ``ekf`` and ``ukf`` goes: per-update pieces and the finishing path [µs].
+
+    Each piece is timed alone (best of ``repeat`` loops) on the benchmark's
+    problem: one pose's linearisation (:class:`~kincal.kinematics.ScalarChain`),
+    one EKF update, the sigma points, their 49 positions at one pose, one UKF
+    update, and the finishing path (:func:`kincal.calibration._common.finish`:
+    Jacobians at nominal — on a fresh model, as every ``calibrate`` call builds one —
+    and at the estimate, two identifiability analyses, the alarms).
+    """
+    import timeit
+
+    from kincal.calibration import _common as common
+    from kincal.kalman.linear import kf_update
+    from kincal.kalman.ukf import sigma_points, ukf_update, unscented_weights
+
+    model = CalibrationModel(robot, ident.joints)
+    problem = Problem(model=model, measured=ident.positions, mask=np.ones(24, bool), rng=np.random.default_rng(0))
+    evaluator = PoseEvaluator(problem)
+    x = calibrate(robot, ident, "ekf", rng=0).estimate
+    P = np.diag(np.where(np.array(robot.parameter_units) == "mm", 1.0, 0.01) ** 2)
+    R, z = 1e-4 * np.eye(3), ident.positions[0]
+    weights = unscented_weights(24)
+    p, H = evaluator.linearise(0, x)
+    points = sigma_points(x, P, weights.lam)
+    predicted = evaluator.positions(0, points)
+    captured = {}
+
+    def spy(*args, **kwargs):
+        captured["call"] = (args, kwargs)
+        return finish(*args, **kwargs)
+
+    finish = common.finish
+    common.finish = spy
+    try:
+        calibrate(robot, ident, "ekf", rng=0)
+    finally:
+        common.finish = finish
+    args, kwargs = captured["call"]
+
+    def fresh_finish():
+        args[0].model._nominal_jacobian = None  # a new model's first call, as in calibrate
+        finish(*args, **kwargs)
+
+    pieces = {
+        "ekf: linearise one pose": lambda: evaluator.linearise(0, x),
+        "ekf: kf_update": lambda: kf_update(x, P, z, H, R, hx=p),
+        "ukf: sigma_points": lambda: sigma_points(x, P, weights.lam),
+        "ukf: 49 positions at one pose": lambda: evaluator.positions(0, points),
+        "ukf: ukf_update": lambda: ukf_update(x, P, z, points, predicted, R, weights),
+        "finish (fresh model)": fresh_finish,
+    }
+    out = {}
+    for name, function in pieces.items():
+        number = 20 if name.startswith("finish") else 500
+        out[name] = 1e6 * min(timeit.repeat(function, number=number, repeat=repeat)) / number
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--n", type=int, default=100, help="identification measurements")
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--breakdown", action="store_true", help="only the per-update and finishing costs of ekf/ukf")
     args = parser.parse_args()
 
     robot = rs10n()
     ident, valid = campaign(robot, args.n, args.seed)
+    if args.breakdown:
+        print(f"RS10N, {args.n} measurements: cost of the pieces of ekf and ukf (best of {args.repeat})")
+        for name, us in stage_breakdown(robot, ident, args.repeat).items():
+            print(f"  {name:<32}{us:>9.1f} µs")
+        return
     print(f"RS10N, realistic campaign, {args.n} measurements, sigma 0.01 mm; best of {args.repeat}")
     print(f"{'method':<12}{'time [ms]':>11}{'val. RMS vs truth [mm]':>25}")
     methods = [m for m in ("lse", "ekf-memoir", "ekf", "iekf", "ukf", "lm") if m in available_methods()]

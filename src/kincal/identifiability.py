@@ -210,13 +210,10 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     the pivot block is the identity, unscaled to mm and rad, and each row is
     divided by its pivot entry.  Rows are ordered by pivot column.
     """
-    import scipy.linalg
-
     k = null_scaled.shape[0]
     if k == 0:
         return np.zeros((0, null_scaled.shape[1]))
-    _, _, piv = scipy.linalg.qr(null_scaled, pivoting=True, mode="economic")
-    pivots = np.sort(piv[:k])
+    pivots = np.sort(_pivoted_qr_order(null_scaled)[:k])
     B = np.linalg.solve(null_scaled[:, pivots], null_scaled)  # identity on pivot columns
     B[np.abs(B) < 1e-9] = 0.0
     X = B * scale  # parameter units [mm, rad]
@@ -224,6 +221,23 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     first = X[np.arange(k), np.argmax(X != 0, axis=1)]
     X *= np.sign(first)[:, None]  # first non-zero entry positive: "d2 - d3"
     return X
+
+
+def _pivoted_qr_order(a: np.ndarray) -> np.ndarray:
+    """Column order (0-based) of the QR factorisation with column pivoting of ``a (r, p)``.
+
+    LAPACK's ``dgeqp3`` with its optimal workspace, called as
+    ``scipy.linalg.qr(a, pivoting=True)`` calls it (so the same order), without
+    that function's checks and factor assembly (most of its cost on a null-space basis of a few rows).
+    """
+    from scipy.linalg.lapack import dgeqp3
+
+    a = np.asarray(a, dtype=float)
+    query = dgeqp3(a, lwork=-1)
+    _, jpvt, _, _, info = dgeqp3(a, lwork=query[-2][0].real.astype(np.int_))
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK dgeqp3")
+    return jpvt - 1
 
 
 def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) -> str:
