@@ -277,10 +277,11 @@ def identity_matrix(n: int) -> np.ndarray:
 def symmetrise_in_place(P: np.ndarray) -> np.ndarray:
     """``P ← (P + Pᵀ) / 2`` in place (a fresh result of an update), returned.
 
-    The same values as :func:`symmetrise` (numpy buffers the overlapping
-    transposed operand), without two temporaries.
+    The same values as :func:`symmetrise`, with one temporary (a contiguous
+    copy of ``Pᵀ``: adding the overlapping transposed view in place makes numpy
+    buffer it element by element, slower than the copy).
     """
-    P += P.T
+    P += P.T.copy()
     P *= 0.5
     return P
 
