@@ -128,3 +128,29 @@ def test_memoir_short_covariance_update_keeps_the_tiny_variances_positive():
     np.testing.assert_allclose(np.diag(P), np.diag(PJ), rtol=1e-4)
     d = np.sqrt(np.diag(PJ))
     assert np.linalg.eigvalsh(P / np.outer(d, d)).min() > 0
+
+
+def test_the_fast_update_helpers_give_the_formulas_bit_for_bit():
+    """Issue 18's helpers are the same operations as the plain formulas: symmetrise_and_invert3 is
+    symmetrise then inverse_spd3, symmetrise_in_place is symmetrise, kf_update is kf_gain then
+    kf_covariance — equal bit for bit (np.array_equal), including a non-symmetric input."""
+    from kincal.kalman.linear import (inverse_spd3, kf_covariance, kf_gain, symmetrise, symmetrise_and_invert3,
+                                      symmetrise_in_place)
+
+    rng = np.random.default_rng(18)
+    for _ in range(200):
+        S = random_spd(rng, 3, 10.0 ** rng.uniform(-6, 3)) + 1e-12 * rng.normal(size=(3, 3))  # slightly asymmetric
+        S_sym, S_inv = symmetrise_and_invert3(S)
+        assert np.array_equal(S_sym, symmetrise(S)) and np.array_equal(S_inv, inverse_spd3(symmetrise(S)))
+        P = rng.normal(size=(24, 24))
+        assert np.array_equal(symmetrise_in_place(P.copy()), symmetrise(P))
+    for seed in range(20):
+        x, P, z, H, R, rng = random_problem(seed, n=24)
+        hx = H @ x + rng.normal(size=3) * 0.1
+        for joseph in (True, False):
+            fused = kf_update(x, P, z, H, R, hx=hx, joseph=joseph)
+            split = kf_covariance(kf_gain(x, P, z, H, R, hx=hx), P, H, R, joseph=joseph)
+            for a, b in zip(fused, split):
+                assert np.array_equal(a, b)
+    bad = np.diag([1.0, -1.0, 1.0])  # not positive definite: numpy's inverse, as inverse_spd3
+    assert np.array_equal(symmetrise_and_invert3(bad)[1], inverse_spd3(bad))
