@@ -133,8 +133,9 @@ class _Steps:
         history = C.new_history(self.problem, self.problem.model.n_poses)
         mask = self.problem.mask
         if self.estimates:
-            history["estimate"][:, mask] = self.estimates
-            history["variance"][:, mask] = self.variances
+            columns = slice(None) if mask.all() else mask  # a plain copy when every parameter is identified
+            history["estimate"][:, columns] = self.estimates
+            history["variance"][:, columns] = self.variances
             history["innovation"][:] = self.innovations
             history["nis"][:] = self.nis
         return history
