@@ -160,7 +160,7 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
     if scale.shape != (p,) or not np.all(scale > 0):
         raise ValueError(f"scale must be {p} positive numbers")
     Js = J * scale
-    _, s, vt = np.linalg.svd(Js, full_matrices=Js.shape[0] < p)  # vt must be (p, p)
+    s, vt = _singular_values_and_vectors(Js)
     s_max = s[0] if s.size else 0.0
     rank = int(np.sum(s > rtol * s_max)) if s_max > 0 else 0
     cond = float(s[0] / s[rank - 1]) if rank else float("inf")
@@ -181,6 +181,26 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
     )
 
 
+def _singular_values_and_vectors(Js: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Singular values (min(r, p),) and right singular vectors (p, p) of ``Js (r, p)``.
+
+    A tall matrix (r ≥ 2 p: every campaign of more than a few poses) is first
+    reduced to its triangular QR factor ``R (p, p)``, ``Js = Q R``, and ``R``
+    is decomposed: ``Js`` and ``R`` have the same singular values and right
+    singular vectors (Q has orthonormal columns), and this is the first step
+    LAPACK's ``gesdd`` itself takes on a tall matrix — without forming the
+    (r, p) left factor it would return and this function does not need
+    (tests/test_identifiability.py checks the two agree to rounding and give
+    the same rank and null directions).
+    """
+    r, p = Js.shape
+    if r >= 2 * p:
+        _, s, vt = np.linalg.svd(np.linalg.qr(Js, mode="r"))
+    else:
+        _, s, vt = np.linalg.svd(Js, full_matrices=r < p)  # vt must be (p, p)
+    return s, vt
+
+
 def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     """Readable basis of a null space: one pivot parameter per direction.
 
@@ -190,13 +210,10 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     the pivot block is the identity, unscaled to mm and rad, and each row is
     divided by its pivot entry.  Rows are ordered by pivot column.
     """
-    import scipy.linalg
-
     k = null_scaled.shape[0]
     if k == 0:
         return np.zeros((0, null_scaled.shape[1]))
-    _, _, piv = scipy.linalg.qr(null_scaled, pivoting=True, mode="economic")
-    pivots = np.sort(piv[:k])
+    pivots = np.sort(_pivoted_qr_order(null_scaled)[:k])
     B = np.linalg.solve(null_scaled[:, pivots], null_scaled)  # identity on pivot columns
     B[np.abs(B) < 1e-9] = 0.0
     X = B * scale  # parameter units [mm, rad]
@@ -204,6 +221,23 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     first = X[np.arange(k), np.argmax(X != 0, axis=1)]
     X *= np.sign(first)[:, None]  # first non-zero entry positive: "d2 - d3"
     return X
+
+
+def _pivoted_qr_order(a: np.ndarray) -> np.ndarray:
+    """Column order (0-based) of the QR factorisation with column pivoting of ``a (r, p)``.
+
+    LAPACK's ``dgeqp3`` with its optimal workspace, called as
+    ``scipy.linalg.qr(a, pivoting=True)`` calls it (so the same order), without
+    that function's checks and factor assembly (most of its cost on a null-space basis of a few rows).
+    """
+    from scipy.linalg.lapack import dgeqp3
+
+    a = np.asarray(a, dtype=float)
+    query = dgeqp3(a, lwork=-1)
+    _, jpvt, _, _, info = dgeqp3(a, lwork=query[-2][0].real.astype(np.int_))
+    if info < 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK dgeqp3")
+    return jpvt - 1
 
 
 def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) -> str:
@@ -215,7 +249,9 @@ def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) 
         if big == 0 or abs(value) < threshold * big:
             continue
         magnitude = abs(value)
-        coefficient = "" if np.isclose(magnitude, 1.0, rtol=10.0 ** -digits) else f"{magnitude:.{digits}g} "
+        # np.isclose(magnitude, 1.0, rtol=10**-digits) on one number, without its array machinery
+        # (|a − b| ≤ atol + rtol |b| with numpy's default atol = 1e-8; False for NaN and inf alike).
+        coefficient = "" if abs(magnitude - 1.0) <= 1e-08 + 10.0 ** -digits * 1.0 else f"{magnitude:.{digits}g} "
         sign = "-" if value < 0 else "+"
         terms.append((sign, f"{coefficient}{name}"))
     if not terms:

@@ -612,23 +612,18 @@ class ScalarChain:
         q = q.tolist()
         cos, sin = math.cos, math.sin
         (x0, x1, x2), (y0, y1, y2), (z0, z1, z2), (t0, t1, t2) = self.base
-        modified = self.modified
-        axes = []  # per link: (axis_alpha, origin_alpha, axis_a, axis_d or None, axis_theta, origin_theta)
-        for i in range(n):
-            alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
-            qi = q[i]
-            ca, sa = cos(alpha), sin(alpha)
-            if self.hayati[i]:
-                angle, beta, d_i = theta + qi, d, self.fixed_d[i]
-            elif self.revolute[i]:
-                angle, d_i = theta + qi, d
-            else:
-                angle, d_i = theta, d + qi
-            ct, st = cos(angle), sin(angle)
-            if modified:
+        # Per link: (axis_alpha, origin_alpha, axis_a, axis_beta or None, axis_theta, origin_theta).
+        axes = []
+        append = axes.append
+        hayati, revolute, fixed_d = self.hayati, self.revolute, self.fixed_d
+        if self.modified:
+            for i in range(n):
+                alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+                ca, sa = cos(alpha), sin(alpha)
                 xb, tb = (x0, x1, x2), (t0, t1, t2)
-                y_beta = None
-                if self.hayati[i]:
+                if hayati[i]:
+                    angle, beta, d_i = theta + q[i], d, fixed_d[i]
+                    ct, st = cos(angle), sin(angle)
                     # RotX(alpha) RotY(beta) TransX(a) RotZ(theta) TransZ(d)
                     y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                               ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
@@ -639,16 +634,29 @@ class ScalarChain:
                     x_a = (x0, x1, x2)
                     t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
                 else:
+                    if revolute[i]:
+                        angle, d_i = theta + q[i], d
+                    else:
+                        angle, d_i = theta, d + q[i]
+                    ct, st = cos(angle), sin(angle)
                     # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
-                    x_a = xb
+                    y_beta, x_a = None, xb
                     t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
                     y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                               ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
                 x0, x1, x2, y0, y1, y2 = (ct * x0 + st * y0, ct * x1 + st * y1, ct * x2 + st * y2,
                                           ct * y0 - st * x0, ct * y1 - st * x1, ct * y2 - st * x2)
                 t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
-                axes.append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
-            else:
+                append((xb, tb, x_a, y_beta, (z0, z1, z2), (t0, t1, t2)))
+        else:
+            for i in range(n):
+                alpha, a, d, theta = params[i], params[n + i], params[2 * n + i], params[3 * n + i]
+                ca, sa = cos(alpha), sin(alpha)
+                if revolute[i]:
+                    angle, d_i = theta + q[i], d
+                else:
+                    angle, d_i = theta, d + q[i]
+                ct, st = cos(angle), sin(angle)
                 # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
                 zb, tb = (z0, z1, z2), (t0, t1, t2)
                 t0, t1, t2 = t0 + d_i * z0, t1 + d_i * z1, t2 + d_i * z2
@@ -658,25 +666,28 @@ class ScalarChain:
                 y0, y1, y2, z0, z1, z2 = (ca * y0 + sa * z0, ca * y1 + sa * z1, ca * y2 + sa * z2,
                                           ca * z0 - sa * y0, ca * z1 - sa * y1, ca * z2 - sa * y2)
                 x_after = (x0, x1, x2)
-                axes.append((x_after, (t0, t1, t2), x_after, None, zb, tb))
+                append((x_after, (t0, t1, t2), x_after, None, zb, tb))
         u0, u1, u2 = self.point
         p0 = t0 + u0 * x0 + u1 * y0 + u2 * z0
         p1 = t1 + u0 * x1 + u1 * y1 + u2 * z1
         p2 = t2 + u0 * x2 + u1 * y2 + u2 * z2
-        r0, r1, r2 = [0.0] * (4 * n), [0.0] * (4 * n), [0.0] * (4 * n)
-        for i, (ax, oa, xa, yb, az, oz) in enumerate(axes):
+        # The Jacobian row by row in one flat list: row r, column j at r * 4 n + j (one conversion).
+        m = 4 * n
+        r = [0.0] * (3 * m)
+        for i, ((e0, e1, e2), oa, xa, yb, (g0, g1, g2), oz) in enumerate(axes):
             v0, v1, v2 = p0 - oa[0], p1 - oa[1], p2 - oa[2]
-            r0[i], r1[i], r2[i] = ax[1] * v2 - ax[2] * v1, ax[2] * v0 - ax[0] * v2, ax[0] * v1 - ax[1] * v0
-            r0[n + i], r1[n + i], r2[n + i] = xa
+            r[i], r[m + i], r[2 * m + i] = e1 * v2 - e2 * v1, e2 * v0 - e0 * v2, e0 * v1 - e1 * v0
+            j = n + i
+            r[j], r[m + j], r[2 * m + j] = xa
+            j += n
             if yb is not None:  # Hayati: the d slot is beta, a rotation about y' through o_{i-1}
-                j = 2 * n + i
-                r0[j], r1[j], r2[j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
+                r[j], r[m + j], r[2 * m + j] = yb[1] * v2 - yb[2] * v1, yb[2] * v0 - yb[0] * v2, yb[0] * v1 - yb[1] * v0
             else:
-                r0[2 * n + i], r1[2 * n + i], r2[2 * n + i] = az
+                r[j], r[m + j], r[2 * m + j] = g0, g1, g2
             w0, w1, w2 = p0 - oz[0], p1 - oz[1], p2 - oz[2]
-            j = 3 * n + i
-            r0[j], r1[j], r2[j] = az[1] * w2 - az[2] * w1, az[2] * w0 - az[0] * w2, az[0] * w1 - az[1] * w0
-        return np.array((p0, p1, p2)), np.array((r0, r1, r2))
+            j += n
+            r[j], r[m + j], r[2 * m + j] = g1 * w2 - g2 * w1, g2 * w0 - g0 * w2, g0 * w1 - g1 * w0
+        return np.array((p0, p1, p2)), np.fromiter(r, float, 3 * m).reshape(3, m)
 
 
 def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -> np.ndarray | None:
@@ -685,39 +696,68 @@ def link_matrix_positions(robot: Robot, q_row: np.ndarray, params: np.ndarray) -
     For a few dozen sets at one pose (the UKF's sigma points) the element-wise
     path of :func:`propagate_frames` costs about twenty numpy calls per link on
     arrays of a few dozen numbers; here every link's 4x4 transform is built for
-    all sets and links at once and the chain is n batched 4x4 products.
-    Agrees with :func:`smr_positions` to rounding.  Returns None for a chain
-    with a Hayati joint (callers use the element-wise path).
+    all sets and links at once (one array of the sixteen entries) and the chain
+    is n batched 4x4 products.  Agrees with :func:`smr_positions` to rounding.
+    Returns None for a chain with a Hayati joint (callers use the element-wise path).
     """
-    if np.any(robot.hayati_mask):
-        return None
     n = robot.n_joints
+    hayati = robot.hayati
+    if any(i + 1 in hayati for i in range(n)):  # robot.hayati_mask.any(), without building the mask
+        return None
     params = np.asarray(params, dtype=float)
-    alpha, a, d, theta = params[:, :n], params[:, n:2 * n], params[:, 2 * n:3 * n], params[:, 3 * n:]
-    revolute = _revolute(robot)
-    if revolute.all():
-        theta = theta + q_row
+    b = params.shape[0]
+    # Parameters first, (4 n, B), in the order alpha, theta, a, d: every slice below is
+    # contiguous, which numpy's vectorised cos and sin need (on strided slices they take twice as
+    # long; same values), and the 2 n angles take one cos and one sin call.
+    by_parameter = params.T[_ANGLES_FIRST[n]]
+    angles, a, d = by_parameter[:2 * n], by_parameter[2 * n:3 * n], by_parameter[3 * n:]
+    q_column = np.asarray(q_row, dtype=float)[:, None]
+    if all(t == "R" for t in robot.joint_types):
+        angles[n:] += q_column  # theta + q, on this call's own copy
     else:
-        theta = np.where(revolute, theta + q_row, theta)
-        d = np.where(revolute, d, d + q_row)
-    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    links = np.zeros(params.shape[:1] + (n, 4, 4))
-    links[..., 3, 3] = 1.0
+        revolute = _revolute(robot)[:, None]
+        angles[n:] = np.where(revolute, angles[n:] + q_column, angles[n:])
+        d = np.where(revolute, d, d + q_column)
+    cosines, sines = np.cos(angles), np.sin(angles)
+    ca, ct, sa, st = cosines[:n], cosines[n:], sines[:n], sines[n:]
+    zero, one = np.zeros((n, b)), np.ones((n, b))
     if robot.convention == "modified":
         # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
-        links[..., 0, 0], links[..., 0, 1], links[..., 0, 3] = ct, -st, a
-        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = ca * st, ca * ct, -sa, -sa * d
-        links[..., 2, 0], links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa * st, sa * ct, ca, ca * d
+        entries = (ct, -st, zero, a,
+                   ca * st, ca * ct, -sa, -sa * d,
+                   sa * st, sa * ct, ca, ca * d,
+                   zero, zero, zero, one)
     else:
         # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
-        links[..., 0, 0], links[..., 0, 1], links[..., 0, 2], links[..., 0, 3] = ct, -st * ca, st * sa, a * ct
-        links[..., 1, 0], links[..., 1, 1], links[..., 1, 2], links[..., 1, 3] = st, ct * ca, -ct * sa, a * st
-        links[..., 2, 1], links[..., 2, 2], links[..., 2, 3] = sa, ca, d
-    frame = robot.base @ links[:, 0]
+        entries = (ct, -st * ca, st * sa, a * ct,
+                   st, ct * ca, -ct * sa, a * st,
+                   zero, sa, ca, d,
+                   zero, zero, zero, one)
+    links = np.array(entries).transpose(1, 2, 0).reshape(n, b, 4, 4)  # (n, B, 4, 4): one copy, links contiguous
+    # I @ L is L exactly (finite entries): an identity base, the usual case, costs no product.
+    frame = links[0] if _is_identity(robot.base) else robot.base @ links[0]
     for i in range(1, n):
-        frame = frame @ links[:, i]
+        frame = frame @ links[i]
     point = tool_point(robot)
     return frame[:, :3, :3] @ point + frame[:, :3, 3]
+
+
+class _AnglesFirst(dict):
+    """n -> row order (4 n,) of the parameter vector: alpha, theta, a, d (made once per n)."""
+
+    def __missing__(self, n: int) -> np.ndarray:
+        order = np.concatenate([np.arange(n), np.arange(3 * n, 4 * n), np.arange(n, 3 * n)])
+        order.setflags(write=False)
+        self[n] = order
+        return order
+
+
+_ANGLES_FIRST = _AnglesFirst()
+
+
+def _is_identity(matrix: np.ndarray) -> bool:
+    """True if ``matrix`` is exactly the 4x4 identity."""
+    return matrix.tolist() == [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 
 
 def _revolute(robot: Robot) -> np.ndarray:

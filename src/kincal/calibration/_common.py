@@ -7,7 +7,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from kincal import identifiability
 from kincal.calibration import diagnostics as D
@@ -271,7 +271,6 @@ class PoseEvaluator:
         from kincal.model import CalibrationModel
 
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
-        self._joints = [self.model.joints[k : k + 1] for k in range(self.model.n_poses)]
         self._models: dict[int, object] = {}
         self._tool = tool_point(self.model.robot) if self._dh_only else None
         # One pose, one parameter set: Python floats beat numpy's (and the compiled kernel's) call
@@ -282,10 +281,15 @@ class PoseEvaluator:
         self._all = bool(np.all(self.mask))
         self._hayati = bool(np.any(self.model.robot.hayati_mask)) if self._dh_only else True
         self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
+        self._link_matrices = self._dh_only and not self._hayati  # positions: link_matrix_positions
+
+    def _pose_joints(self, k: int) -> np.ndarray:
+        """Joints of pose k as a batch of one, shape (1, n)."""
+        return self.model.joints[k : k + 1]
 
     def _pose_model(self, k):
         if k not in self._models:
-            self._models[k] = self.model.for_joints(self._joints[k])
+            self._models[k] = self.model.for_joints(self._pose_joints(k))
         return self._models[k]
 
     def linearise(self, k: int, x_identified):
@@ -298,7 +302,7 @@ class PoseEvaluator:
             p, J = self._scalar.position_and_jacobian(self._q_rows[k], x)
             return p, (J if self._all else J[:, self.mask])
         if self._dh_only:
-            p, J = positions_and_jacobian(self.model.robot, self._joints[k], x)
+            p, J = positions_and_jacobian(self.model.robot, self._pose_joints(k), x)
         else:
             p, J = self._pose_model(k).linearise(x)
         return p[0], J[0][:, self.mask]
@@ -306,12 +310,12 @@ class PoseEvaluator:
     def positions(self, k: int, X_identified) -> np.ndarray:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
         X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
-        if self._dh_only and X.ndim == 2 and X.shape[0] <= 256 and not self._hayati:
+        if self._link_matrices and X.ndim == 2 and X.shape[0] <= 256:
             # A few dozen sets (the UKF's sigma points): batched 4x4 link products beat the
             # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
             return link_matrix_positions(self.model.robot, self._q_rows[k], self._nominal + X)
         if self._dh_only:
-            p = point_in_world(propagate_frames(self.model.robot, self._joints[k], X), self._tool)
+            p = point_in_world(propagate_frames(self.model.robot, self._pose_joints(k), X), self._tool)
         else:
             p = self._pose_model(k).positions(X)
         return p[..., 0, :]
@@ -329,7 +333,9 @@ def new_history(problem: Problem, n: int) -> dict:
 
 def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> D.InnovationStatistics:
     """Innovation (K, 3) [mm] and NIS (K,) statistics; a consistent filter has NIS ~ χ²(m), mean m."""
-    low, high = chi2.ppf([0.025, 0.975], m)
+    # The 2.5 % and 97.5 % quantiles of χ²(m): scipy.stats.chi2.ppf's own formula, without its
+    # argument handling (a tenth of a millisecond per call, more than the statistics themselves).
+    low, high = 2.0 * gammaincinv(0.5 * m, np.array([0.025, 0.975]))
     return D.InnovationStatistics(
         innovation_rms_mm=float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
         innovation_mean_mm=innovation.mean(axis=0),
@@ -349,6 +355,8 @@ def identifiability_diagnostics(problem: Problem, jacobian: np.ndarray) -> ident
 def expand_covariance(problem: Problem, P: np.ndarray) -> np.ndarray:
     """Full (p, p) covariance with zero rows/columns for the fixed parameters."""
     p = problem.model.n_params
+    if P.shape == (p, p):  # every parameter identified
+        return np.array(P, dtype=float)
     out = np.zeros((p, p))
     idx = np.flatnonzero(problem.mask)
     out[np.ix_(idx, idx)] = P
@@ -371,27 +379,32 @@ def finish(problem: Problem, method: str, x_full, covariance, history, diagnosti
     (``result.alarms``).
     """
     info = identifiability_diagnostics(problem, problem.model.jacobian())  # structural: at nominal
+    null_directions = tuple(info.null_directions()) if info.deficiency else ()
     warnings_ = list(warnings)
     if info.deficiency:
         warnings_.append(
             f"stacked Jacobian at nominal has rank {info.rank} < {info.n_params}: unidentifiable "
-            f"direction(s) {', '.join(info.null_directions())}; "
+            f"direction(s) {', '.join(null_directions)}; "
             + (deficiency_policy or "they keep their prior (estimate and variance)")
         )
     noise_std = None if noise is None else noise.std
     estimate = np.asarray(x_full, dtype=float)
+    # Positions and Jacobian at the estimate in one kinematic pass (the same values as
+    # model.positions and model.jacobian): the residual check, the alarms and the identifiability
+    # at the estimate all use them.
+    fitted, jacobian_at_estimate = problem.model.linearise(estimate)
     described = None if noise is None else noise.describe()
     typed = D.Diagnostics(
         family=diagnostics,
         identifiability=info,
-        identifiability_at_estimate=identifiability_diagnostics(problem, problem.model.jacobian(x_full)),
+        identifiability_at_estimate=identifiability_diagnostics(problem, jacobian_at_estimate),
         at_estimate_note=None if at_estimate else "the method linearises at nominal; shown for the alarms",
         innovation=innovation_diagnostics(history["innovation"], history["nis"])
         if "innovation" in history and "nis" in history else None,
         measurement_noise=None if described is None else D.NoiseDescription(
             source=described["source"], per_point=described["per_point"], std_mm=np.asarray(described["std_mm"])),
-        noise=noise_check(problem, estimate, noise_std),
-        unidentified_directions=tuple(info.null_directions()) if info.deficiency else (),
+        noise=noise_check(problem, estimate, noise_std, fitted=fitted),
+        unidentified_directions=null_directions,
         warnings=tuple(warnings_),
     )
     result = CalibrationResult(
@@ -405,5 +418,5 @@ def finish(problem: Problem, method: str, x_full, covariance, history, diagnosti
         diagnostics=typed,
         options=options,
     )
-    result.alarms = result_alarms(problem, result, noise_std=noise_std)
+    result.alarms = result_alarms(problem, result, noise_std=noise_std, fitted=fitted)
     return result

@@ -46,8 +46,9 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
+from scipy.linalg.lapack import dpotrf, dpotrs
 
-from kincal.kalman.linear import KalmanUpdate, identity_matrix, inverse_spd3
+from kincal.kalman.linear import KalmanUpdate, identity_matrix, symmetrise_and_invert3, symmetrise_in_place
 
 
 class UnscentedWeights(NamedTuple):
@@ -135,7 +136,13 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
         root = np.linalg.cholesky((L + lam) * P)
     except np.linalg.LinAlgError:
         raise ValueError("sigma points: covariance is not positive definite") from None
-    return np.concatenate([x[None, :], x + root.T, x - root.T], axis=0)
+    # Column-major, the layout np.concatenate gave the points from the transposed factor (the
+    # products that take them depend on it at the rounding level): the same numbers as before.
+    points = np.empty((2 * L + 1, L), order="F")
+    points[0] = x
+    np.add(x, root.T, out=points[1 : L + 1])
+    np.subtract(x, root.T, out=points[L + 1 :])
+    return points
 
 
 def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
@@ -170,22 +177,45 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     dx = points - x
     ddw = dd.T * wc
     P_dd = ddw @ dd + R  # (II.35)
-    P_dd = 0.5 * (P_dd + P_dd.T)
     P_xd = (dx.T * wc) @ dd  # (II.36)
-    if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse, one numpy call instead of a factor-and-solve
-        P_dd_inv = inverse_spd3(P_dd)
+    if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse in floats instead of a factor-and-solve
+        P_dd, P_dd_inv = symmetrise_and_invert3(P_dd)
         K = P_xd @ P_dd_inv  # (II.34)
     else:
+        P_dd = 0.5 * (P_dd + P_dd.T)
         factor = cho_factor(P_dd, lower=True, check_finite=False)
         P_dd_inv = cho_solve(factor, np.eye(P_dd.shape[0]), check_finite=False)
         K = cho_solve(factor, P_xd.T, check_finite=False).T  # (II.34)
     innovation = np.asarray(z, dtype=float) - d_hat
     x_new = x + K @ innovation  # (II.37)
     if joseph:
-        H = cho_solve(cho_factor(P, lower=True, check_finite=False), P_xd, check_finite=False).T
+        H = _solve_spd(P, P_xd).T
         A = identity_matrix(x.size) - K @ H
-        P_new = A @ P @ A.T + K @ R @ K.T
+        P_new = A @ P @ A.T
+        P_new += K @ R @ K.T
     else:
         P_new = P - K @ P_dd @ K.T  # (II.38)
     nis = float(innovation @ P_dd_inv @ innovation)
-    return KalmanUpdate(x_new, 0.5 * (P_new + P_new.T), innovation, P_dd, nis, K)
+    return KalmanUpdate(x_new, symmetrise_in_place(P_new), innovation, P_dd, nis, K)
+
+
+def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)``.
+
+    LAPACK's ``dpotrf`` then ``dpotrs`` called directly: what
+    ``cho_solve(cho_factor(P, lower=True), B)`` calls, the same numbers,
+    without the wrappers' checks and routine look-ups (most of their cost for
+    a 24x24 system made once per measurement).
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        If ``P`` is not positive definite.
+    """
+    factor, info = dpotrf(np.asarray(P, dtype=float), lower=1, clean=0)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"{info}-th leading minor of the covariance is not positive definite")
+    solution, info = dpotrs(factor, np.asarray(B, dtype=float), lower=1)
+    if info != 0:
+        raise ValueError(f"illegal value in argument {-info} of LAPACK dpotrs")
+    return solution
