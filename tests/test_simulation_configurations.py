@@ -62,6 +62,11 @@ def test_segment_distance_special_cases():
     assert segment_distances(y, y, -x, x) == pytest.approx(1.0)  # point and segment
     batch = segment_distances(np.zeros((4, 2, 3)), np.ones((4, 2, 3)), o + 5 * y, x + 5 * y)
     assert batch.shape == (4, 2)
+    # Nearly anti-parallel segments meeting at an end (found by Hypothesis: 6e-8 was returned).
+    assert segment_distances(o, y, y, np.array([0.0, 0.0, 5.960464477539063e-08])) == 0.0
+    assert segment_distances(o, 2 * x, x, 3 * x + 1e-9 * y) == pytest.approx(0.0, abs=1e-12)  # overlapping
+    # Parallel, side by side, one past the other's end: the end-to-end gap.
+    assert segment_distances(o, x, 2 * x + y, 3 * x + y) == pytest.approx(math.sqrt(2.0))
 
 
 # -------------------------------------------- a planar arm with known geometry

@@ -314,7 +314,28 @@ def segment_distances(p0, p1, q0, q1) -> np.ndarray:
     s = np.where(point_p, 0.0, s)
     t = np.where(point_p, np.where(point_q, 0.0, np.clip(f / e_safe, 0.0, 1.0)), t)
     closest = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
-    return np.sqrt(np.einsum("...i,...i->...", closest, closest))
+    distance = np.sqrt(np.einsum("...i,...i->...", closest, closest))
+    # (Near-)parallel segments: s = 0 above picks one end of [p0, p1], which is not the closest
+    # point when the segments overlap or share the other end (e.g. 6e-8 mm reported for two
+    # segments meeting at an end).  Their smallest distance is reached at an end point of one of
+    # them, so the four end-point-to-segment distances are taken too, where parallel only.
+    if np.any(parallel & ~point_p & ~point_q):
+        where = parallel & ~point_p & ~point_q
+        ends = [_point_segment_distance(p0[where], q0[where], q1[where]),
+                _point_segment_distance(p1[where], q0[where], q1[where]),
+                _point_segment_distance(q0[where], p0[where], p1[where]),
+                _point_segment_distance(q1[where], p0[where], p1[where])]
+        distance = np.array(distance, copy=True)
+        distance[where] = np.minimum(distance[where], np.min(ends, axis=0))
+    return distance
+
+
+def _point_segment_distance(x, a, b) -> np.ndarray:
+    """Distance from points ``x`` to segments ``[a, b]`` (non-degenerate), all (K, 3) [mm]: (K,)."""
+    d = b - a
+    u = np.clip(np.einsum("ki,ki->k", x - a, d) / np.einsum("ki,ki->k", d, d), 0.0, 1.0)
+    gap = x - (a + u[:, None] * d)
+    return np.sqrt(np.einsum("ki,ki->k", gap, gap))
 
 
 @dataclass(frozen=True)
