@@ -431,3 +431,145 @@ def positions_and_jacobian(robot, q, params, point):
     kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 2 else _jacobian_serial
     kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
+
+
+# ---------------------------------------------------------------------------
+# One pose, one parameter set: the sequential filters' linearisation
+# ---------------------------------------------------------------------------
+
+
+def _pose_position_jacobian(x, q, chain, columns, pos, out):
+    """Position ``pos (3,)`` and Jacobian columns ``out (3, len(columns))`` at one pose for one set.
+
+    ``chain`` is :func:`_pose_chain`'s packing of the robot; the parameters are
+    its nominal ones with ``x[c]`` added at ``columns[c]`` (the identified
+    deviations).  The frame chain and the columns are the expressions of
+    :func:`_frame_chain` and :func:`_jacobian_block` on scalars.
+    """
+    n = q.shape[0]
+    m = 4 * n
+    params = chain[:m].copy()
+    for c in range(columns.shape[0]):
+        params[columns[c]] += x[c]
+    modified = chain[m + 15 + n] != 0.0
+    fr = np.empty((n + 1, 12))
+    for c in range(12):
+        fr[0, c] = chain[m + c]
+    for i in range(n):
+        ca, sa = _sincos_scalar(params[i])
+        a, d, theta = params[n + i], params[2 * n + i], params[3 * n + i]
+        if chain[m + 15 + i] != 0.0:  # revolute
+            angle = theta + q[i]
+        else:
+            angle = theta
+            d = d + q[i]
+        ct, st = _sincos_scalar(angle)
+        x0, x1, x2 = fr[i, 0], fr[i, 1], fr[i, 2]
+        y0, y1, y2 = fr[i, 3], fr[i, 4], fr[i, 5]
+        z0, z1, z2 = fr[i, 6], fr[i, 7], fr[i, 8]
+        t0, t1, t2 = fr[i, 9], fr[i, 10], fr[i, 11]
+        if modified:
+            t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+            y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
+            y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
+            y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+            x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
+            x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
+            x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+            t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
+        else:
+            t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
+            x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
+            x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
+            x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+            t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
+            y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
+            y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
+            y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+        fr[i + 1, 0], fr[i + 1, 1], fr[i + 1, 2] = x0, x1, x2
+        fr[i + 1, 3], fr[i + 1, 4], fr[i + 1, 5] = y0, y1, y2
+        fr[i + 1, 6], fr[i + 1, 7], fr[i + 1, 8] = z0, z1, z2
+        fr[i + 1, 9], fr[i + 1, 10], fr[i + 1, 11] = t0, t1, t2
+    u0, u1, u2 = chain[m + 12], chain[m + 13], chain[m + 14]
+    for c in range(3):
+        pos[c] = fr[n, 9 + c] + u0 * fr[n, c] + u1 * fr[n, 3 + c] + u2 * fr[n, 6 + c]
+    p0, p1, p2 = pos[0], pos[1], pos[2]
+    jac = np.empty((3, m))
+    u_row, v_row = (0, 6) if modified else (6, 0)
+    first_rot, first_len = (0, n) if modified else (3 * n, 2 * n)
+    second_rot, second_len = (3 * n, 2 * n) if modified else (0, n)
+    for i in range(n):
+        u0, u1, u2 = fr[i, u_row], fr[i, u_row + 1], fr[i, u_row + 2]
+        r0, r1, r2 = p0 - fr[i, 9], p1 - fr[i, 10], p2 - fr[i, 11]
+        v0, v1, v2 = fr[i + 1, v_row], fr[i + 1, v_row + 1], fr[i + 1, v_row + 2]
+        s0, s1, s2 = p0 - fr[i + 1, 9], p1 - fr[i + 1, 10], p2 - fr[i + 1, 11]
+        jac[0, first_rot + i] = u1 * r2 - u2 * r1
+        jac[1, first_rot + i] = u2 * r0 - u0 * r2
+        jac[2, first_rot + i] = u0 * r1 - u1 * r0
+        jac[0, first_len + i] = u0
+        jac[1, first_len + i] = u1
+        jac[2, first_len + i] = u2
+        jac[0, second_len + i] = v0
+        jac[1, second_len + i] = v1
+        jac[2, second_len + i] = v2
+        jac[0, second_rot + i] = v1 * s2 - v2 * s1
+        jac[1, second_rot + i] = v2 * s0 - v0 * s2
+        jac[2, second_rot + i] = v0 * s1 - v1 * s0
+    for r in range(3):
+        for c in range(columns.shape[0]):
+            out[r, c] = jac[r, columns[c]]
+
+
+if AVAILABLE:
+    _pose_position_jacobian = _jit(_pose_position_jacobian)
+
+
+def _pose_chain(robot) -> np.ndarray:
+    """The robot packed into one float array for :func:`_pose_position_jacobian` (one argument, not six).
+
+    Layout, n joints: nominal DH parameters (4 n, order (III.8)); the base
+    frame's x, y, z axes and origin (12); the tool point (3); 1.0 for a
+    revolute joint, 0.0 for a prismatic one (n); 1.0 for the modified
+    convention, 0.0 for the standard one (1).
+    """
+    revolute, modified, base = _chain(robot)
+    return np.concatenate([np.asarray(robot.nominal_parameters, dtype=float), base[:3, :4].T.ravel(),
+                           np.asarray(robot.tool_point, dtype=float), revolute.astype(float), [float(modified)]])
+
+
+class PoseLinearisation:
+    """Position and Jacobian of the identified columns at one pose for one parameter set, compiled.
+
+    The sequential filters (``ekf``, ``iekf``) make one such call per update.
+    The chain is packed once here and the outputs are allocated in Python, so
+    a call costs the compiled function's dispatch (about 0.5 µs for its six
+    array arguments; returning arrays from numba would add about 0.35 µs
+    each) and the work (a few tenths of a µs for six links).  Agrees with
+    :func:`positions_and_jacobian` to rounding (the same expressions; the fast
+    sincos per angle rather than per block of poses).
+
+    Parameters
+    ----------
+    robot : Robot
+        A chain :func:`supports` covers.
+    columns : array_like of int, shape (p_identified,)
+        Indices in the full parameter vector (III.8) of the identified entries.
+    """
+
+    def __init__(self, robot, columns):
+        self.chain = _pose_chain(robot)
+        self.columns = np.ascontiguousarray(columns, dtype=np.int64)
+        self.n_joints = int(robot.n_joints)
+        if self.columns.ndim != 1 or np.any((self.columns < 0) | (self.columns >= 4 * self.n_joints)):
+            raise ValueError(f"columns must be indices of the {4 * self.n_joints} DH parameters, got {columns!r}")
+
+    def __call__(self, q, x):
+        """Position (3,) [mm] and Jacobian (3, p_identified) at joints ``q (n,)``, identified deviations ``x``.
+
+        ``q`` and ``x`` must be float64 arrays of shapes (n,) and (p_identified,):
+        unchecked (the compiled code does not check bounds), the caller's job.
+        """
+        pos = np.empty(3)
+        jac = np.empty((3, self.columns.size))
+        _pose_position_jacobian(x, q, self.chain, self.columns, pos, jac)
+        return pos, jac

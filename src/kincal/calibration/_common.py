@@ -14,7 +14,7 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import ScalarChain, link_matrix_positions
+from kincal.kinematics import ScalarChain, active_kernel, link_matrix_positions
 from kincal.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
@@ -282,6 +282,15 @@ class PoseEvaluator:
         self._hayati = bool(np.any(self.model.robot.hayati_mask)) if self._dh_only else True
         self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
         self._link_matrices = self._dh_only and not self._hayati  # positions: link_matrix_positions
+        # The compiled kernel, when selected and covering the chain: one compiled call per linearisation
+        # with the chain packed once (kincal._kinematics_numba.PoseLinearisation), decided here once.
+        self._compiled = None
+        if self._dh_only and active_kernel() == "numba":
+            from kincal import _kinematics_numba as kernel
+
+            if kernel.supports(self.model.robot):
+                self._compiled = kernel.PoseLinearisation(self.model.robot, np.flatnonzero(self.mask))
+                self._x_shape = (int(np.count_nonzero(self.mask)),)
 
     def _pose_joints(self, k: int) -> np.ndarray:
         """Joints of pose k as a batch of one, shape (1, n)."""
@@ -294,6 +303,10 @@ class PoseEvaluator:
 
     def linearise(self, k: int, x_identified):
         """Position (3,) [mm] and Jacobian (3, p_identified) at pose k."""
+        if self._compiled is not None:
+            x = np.asarray(x_identified, dtype=float)
+            if x.shape == self._x_shape:  # else the numpy path below raises
+                return self._compiled(self._q_rows[k], x)
         if self._all:
             x = np.asarray(x_identified, dtype=float)
         else:

@@ -20,6 +20,12 @@ measurement ``h(x⁻)`` explicitly, so the same function is the KF update
 
 For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, and
 serves the gain and the NIS; the covariance is symmetrised after every step.
+
+When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
+:func:`kincal.kinematics.use_kernel`) and numba imports, :func:`kf_update`,
+:func:`kf_gain` and :func:`kf_covariance` do the arithmetic of an m = 3 update
+in one compiled call (:mod:`kincal.kalman._linear_numba`: the same formulas,
+agreeing to rounding); this numpy code stays the default and the reference.
 """
 
 from __future__ import annotations
@@ -29,6 +35,27 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+
+from kincal.kinematics import active_kernel
+
+
+_KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
+
+
+def _compiled():
+    """The compiled m = 3 update kernels when the numba back-end is selected and imports, else None."""
+    if active_kernel() != "numba":
+        return None
+    if not _KERNEL:
+        from kincal.kalman import _linear_numba as kernel
+
+        _KERNEL.append(kernel if kernel.AVAILABLE else None)
+    return _KERNEL[0]
+
+
+def _ndims_fit(x, P, z, H, R, hx) -> bool:
+    """Whether the arrays are vectors and matrices as an update's (the compiled kernels check the sizes)."""
+    return x.ndim == z.ndim == hx.ndim == 1 and P.ndim == H.ndim == R.ndim == 2
 
 
 class KalmanUpdate(NamedTuple):
@@ -168,7 +195,17 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    x_new, innovation, S, S_inv, K, PHt = _gain(x, P, np.asarray(z, dtype=float), H, R, hx)
+    z = np.asarray(z, dtype=float)
+    kernel = _compiled()
+    if kernel is not None:
+        R = np.asarray(R, dtype=float)
+        if _ndims_fit(x, P, z, H, R, hx):
+            n = x.shape[0]
+            x_new, P_new, innovation, S, K = np.empty(n), np.empty((n, n)), np.empty(3), np.empty((3, 3)), np.empty((n, 3))
+            ok, nis = kernel.update(x, P, z, H, R, hx, bool(joseph), x_new, P_new, innovation, S, K)
+            if ok:  # else the shapes do not fit or S is not positive definite: the numpy path below says
+                return KalmanUpdate(x_new, P_new, innovation, S, nis, K)
+    x_new, innovation, S, S_inv, K, PHt = _gain(x, P, z, H, R, hx)
     nis = float(innovation @ S_inv @ innovation)
     return KalmanUpdate(x_new, _covariance(P, H, R, K, PHt, joseph), innovation, S, nis, K)
 
@@ -208,7 +245,17 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    return KalmanGain(*_gain(x, P, np.asarray(z, dtype=float), H, R, hx))
+    z = np.asarray(z, dtype=float)
+    kernel = _compiled()
+    if kernel is not None:
+        R = np.asarray(R, dtype=float)
+        if _ndims_fit(x, P, z, H, R, hx):
+            n = x.shape[0]
+            out = KalmanGain(np.empty(n), np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((n, 3)),
+                             np.empty((n, 3)))
+            if kernel.gain(x, P, z, H, R, hx, *out):
+                return out
+    return KalmanGain(*_gain(x, P, z, H, R, hx))
 
 
 def _gain(x, P, z, H, R, hx):
@@ -257,6 +304,14 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     innovation = gain.innovation
+    kernel = _compiled()
+    if kernel is not None:
+        R = np.asarray(R, dtype=float)
+        if P.ndim == H.ndim == R.ndim == 2:
+            P_new = np.empty(P.shape)
+            ok, nis = kernel.covariance(P, H, R, gain.K, gain.PHt, innovation, gain.S_inv, bool(joseph), P_new)
+            if ok:
+                return KalmanUpdate(gain.x, P_new, innovation, gain.S, nis, gain.K)
     nis = float(innovation @ gain.S_inv @ innovation)
     return KalmanUpdate(gain.x, _covariance(P, H, R, gain.K, gain.PHt, joseph), innovation, gain.S, nis, gain.K)
 
