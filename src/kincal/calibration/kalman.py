@@ -245,7 +245,8 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
                 step = gain.x - x_i
                 x_i = gain.x
                 used[k] = i + 1
-                if iterations <= 1 or i == iterations - 1 or np.max(np.abs(step / scale)) < tol:
+                # (the array's max method: the same value as np.max, without its dispatch, ~1 µs an iteration)
+                if iterations <= 1 or i == iterations - 1 or np.abs(step / scale).max() < tol:
                     break
             update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
         x, P = update.x, update.P
