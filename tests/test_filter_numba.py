@@ -1,8 +1,9 @@
 """The Kalman filters' fast configuration (compiled kinematics and updates) equals the numpy reference.
 
 Under ``use_kernel("numba")`` the sequential filters linearise one pose with
-:class:`kincal._kinematics_numba.PoseLinearisation` and update with
-:mod:`kincal.kalman._linear_numba`: the same formulas in another order, so the
+:class:`kincal._kinematics_numba.PoseLinearisation` (DH-only models of chains the
+kernel covers; the Hayati chain and the ``smr``/``base`` groups keep the numpy
+linearisation) and update with :mod:`kincal.kalman._linear_numba` (every m = 3 update): the same formulas in another order, so the
 results agree with the numpy path to rounding, not bit for bit.  The
 tolerance is that of ``tests/test_filter_reference.py``: 1e-10 of each
 quantity's scale, or ten times the change a rounding-level change of R (one
@@ -54,7 +55,8 @@ def _cases():
         "rs10n-per-point-noise": (robot, _campaign(robot, 30, 2),
                                   {"measurement_std": np.random.default_rng(5).uniform(0.005, 0.02, size=30)},
                                   ("ekf", "iekf")),
-        "ur5-standard": (load_robot("ur5"), _campaign(load_robot("ur5"), 40, 3), {}, ("ekf", "iekf")),
+        "rs10n-smr-base": (robot, _campaign(robot, 100, 1), {"identify": ("dh", "smr", "base")}, ("ekf", "iekf")),
+        "ur5-standard": (load_robot("ur5"), _campaign(load_robot("ur5"), 40, 3), {}, ("ekf", "iekf", "ekf-memoir")),
         "rs10n-hayati": (robot.replace(hayati=(3,)), _campaign(robot.replace(hayati=(3,)), 40, 4), {},
                          ("ekf", "iekf")),
     }
