@@ -45,6 +45,13 @@ stays the default: fixed seeds give identical outputs on every machine whether
 or not numba is installed.  No ``fastmath`` (it would change results and break
 the error-free steps of the sincos).
 
+For the sequential filters (``ekf``, ``iekf``), which linearise one pose for
+one parameter set per update, :class:`PoseLinearisation` holds the chain
+packed into one array and calls a scalar version of the same frame chain and
+Jacobian columns (:func:`_pose_position_jacobian`, ~1.4 µs a call against
+~12 µs for :class:`kincal.kinematics.ScalarChain`); the block kernels' call
+overhead (scratch arrays, threads, dispatch) would dominate one pose.
+
 Units: mm and rad.
 """
 
