@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from kincal.calibration import calibrate
+from kincal.kinematics import use_kernel
 from kincal.robot import load_robot, rs10n
 from kincal.simulation import simulate_campaign
 
@@ -92,14 +93,29 @@ def _rounding_sensitivity(robot, dataset, kwargs, method, got) -> dict:
     return out
 
 
+def _numba_available() -> bool:
+    from kincal import _kinematics_numba
+
+    return _kinematics_numba.AVAILABLE
+
+
+KERNELS = [pytest.param("numpy"), pytest.param("numba", marks=pytest.mark.skipif(
+    not _numba_available(), reason="numba is not installed (the optional compiled kinematics)"))]
+
+
+@pytest.mark.parametrize("kernel", KERNELS)
 @pytest.mark.parametrize("case, method", CASES, ids=[f"{c}-{m}" for c, m in CASES])
-def test_filter_matches_the_recorded_reference(case, method):
+def test_filter_matches_the_recorded_reference(case, method, kernel):
     """Equal to rounding: 1e-10 of each quantity's scale, or ten times its sensitivity to a
-    rounding-level change of R where the problem amplifies rounding more than that."""
+    rounding-level change of R where the problem amplifies rounding more than that.
+
+    With ``kernel="numba"`` the whole run, sensitivity included, uses the compiled kinematics
+    (``KINCAL_KINEMATICS=numba``, the fast configuration): it must reproduce the same reference."""
     robot, dataset, kwargs, _ = _cases()[case]
     expected = _reference()[case][method]
-    got = _run(robot, dataset, kwargs, method)
-    sensitivity = _rounding_sensitivity(robot, dataset, kwargs, method, got)
+    with use_kernel(kernel):
+        got = _run(robot, dataset, kwargs, method)
+        sensitivity = _rounding_sensitivity(robot, dataset, kwargs, method, got)
     for key in ("estimate", "variance", "nis"):
         want, have = np.asarray(expected[key]), np.asarray(got[key])
         scale = max(np.abs(want).max(), 1e-300)

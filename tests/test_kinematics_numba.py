@@ -41,7 +41,7 @@ def test_numba_positions_and_jacobian_equal_numpy(robot):
     p_ref, j_ref = K.positions_and_jacobian(robot, q, devs[0, 0])
     with K.use_kernel("numba"):
         assert K.active_kernel() == "numba"
-        assert K._compiled(robot) is not None
+        assert K.compiled_kernel(robot) is not None
         positions = K.smr_positions(robot, q, devs)
         p, j = K.positions_and_jacobian(robot, q, devs[0, 0])
         nominal = K.smr_positions(robot, q[:2])
@@ -56,7 +56,7 @@ def test_numba_positions_and_jacobian_equal_numpy(robot):
 def test_hayati_chains_fall_back_to_numpy():
     robot = rs10n().replace(hayati=(3,))
     with K.use_kernel("numba"):
-        assert K._compiled(robot) is None
+        assert K.compiled_kernel(robot) is None
         q = np.zeros((2, 6))
         np.testing.assert_array_equal(K.smr_positions(robot, q), K.smr_positions(robot, q))
 

@@ -77,7 +77,7 @@ def use_kernel(name: str):
         _active_kernel = previous
 
 
-def _compiled(robot: Robot):
+def compiled_kernel(robot: Robot):
     """The numba kernel module when it is asked for and covers ``robot``, else None (numpy path)."""
     global _warned_missing
     if _active_kernel != "numba":
@@ -447,7 +447,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     n_sets = int(np.prod(batch, dtype=np.int64))
     # The compiled kernel: many poses, or many sets at one pose (the bootstrap filter's
     # step); one set at one pose stays on numpy (the kernel's call overhead dominates).
-    compiled = _compiled(robot) if q.shape[0] > 1 or n_sets >= ONE_POSE_SETS else None
+    compiled = compiled_kernel(robot) if q.shape[0] > 1 or n_sets >= ONE_POSE_SETS else None
     if compiled is not None:
         params = _params_buffer(n_sets, robot.n_parameters)  # reused: a fresh (S, 4n) block faults in every call
         np.add(robot.nominal_parameters, x_dev.reshape(n_sets, robot.n_parameters), out=params)
@@ -522,7 +522,7 @@ def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
 
     ``q`` and ``x_dev`` must already be checked; see :func:`identification_jacobian`.
     """
-    compiled = _compiled(robot) if x_dev.ndim == 1 else None
+    compiled = compiled_kernel(robot) if x_dev.ndim == 1 else None
     if compiled is not None:
         return compiled.positions_and_jacobian(robot, q, robot.nominal_parameters + x_dev, tool_point(robot))
     frame, links = propagate_frames(robot, q, x_dev, record=True)

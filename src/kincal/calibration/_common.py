@@ -14,7 +14,7 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import ScalarChain, link_matrix_positions
+from kincal.kinematics import ScalarChain, compiled_kernel, link_matrix_positions
 from kincal.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
@@ -307,9 +307,25 @@ class PoseEvaluator:
             p, J = self._pose_model(k).linearise(x)
         return p[0], J[0][:, self.mask]
 
+    def _compiled_positions(self):
+        """The compiled kinematics module for batches at one pose, or None (numpy path).
+
+        Decided at the first call and kept for this evaluator (one calibration):
+        the DH-only model of a chain the kernel covers, with the kernel selected
+        (:func:`kincal.kinematics.use_kernel`, ``KINCAL_KINEMATICS``).
+        """
+        if not hasattr(self, "_compiled_module"):
+            self._compiled_module = compiled_kernel(self.model.robot) if self._link_matrices else None
+        return self._compiled_module
+
     def positions(self, k: int, X_identified) -> np.ndarray:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
         X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
+        compiled = self._compiled_positions()
+        if compiled is not None and X.ndim == 2:
+            # The compiled kernel when selected (KINCAL_KINEMATICS=numba): the UKF's sigma points in
+            # one call, reproduces the recorded filter references to rounding (tests/test_filter_reference.py).
+            return compiled.positions(self.model.robot, self._q_rows[k][None, :], self._nominal + X, self._tool)[:, 0, :]
         if self._link_matrices and X.ndim == 2 and X.shape[0] <= 256:
             # A few dozen sets (the UKF's sigma points): batched 4x4 link products beat the
             # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
