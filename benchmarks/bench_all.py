@@ -151,17 +151,29 @@ def methods_section(args, out):
             ("ekf+pf", {"particle_method": "smc"}, "lm")]
     if args.smc_reference:
         runs.append(("smc", {"start": "reference"}, "lm"))
+    from kincal import _kinematics_numba
+    from kincal.kinematics import active_kernel, use_kernel
+
     rows = {}
-    print(f"\nIdentification methods, RS10N, {n} measurements, sigma 0.01 mm, {args.repeat} runs each")
-    print(f"{'method':<28}{'median ms':>10}{'best ms':>9}{'spread':>8}{'RMS mm':>9}   {'reference':<24}"
+    default = active_kernel()
+    # The default kinematics, then (numba installed, default numpy) the fast configuration: the same
+    # methods with the compiled kernel, rows labelled "[numba]".
+    kernels = [default] + (["numba"] if default == "numpy" and _kinematics_numba.AVAILABLE else [])
+    print(f"\nIdentification methods, RS10N, {n} measurements, sigma 0.01 mm, {args.repeat} runs each; "
+          f"kinematics: {' then '.join(kernels)}")
+    print(f"{'method':<34}{'median ms':>10}{'best ms':>9}{'spread':>8}{'RMS mm':>9}   {'reference':<24}"
           f"{'ref ms':>9}  {'ratio (ours/ref)':<26}{'RMS/lm':>7}")
-    for method, options, reference in runs:
+    runs = [(m, o, r, k) for k in kernels for m, o, r in runs if k == default or o.get("start") != "reference"]
+    for method, options, reference, kernel in runs:
         label = method + ("" if not options else " " + ",".join(f"{k}={v}" for k, v in options.items()))
+        label += "" if kernel == default else f" [{kernel}]"
         repeat = 1 if options.get("start") == "reference" else args.repeat
-        if repeat > 1:
-            calibrate(robot, ident, method, rng=0, **options)  # warm-up (caches, imports)
-        stats, result = timed(lambda: calibrate(robot, ident, method, rng=0, **options), repeat)
-        row = dict(stats, rms_mm=rms(result.estimate), method=method, options=options, reference=reference)
+        with use_kernel(kernel):
+            if repeat > 1:
+                calibrate(robot, ident, method, rng=0, **options)  # warm-up (caches, imports, compilation)
+            stats, result = timed(lambda: calibrate(robot, ident, method, rng=0, **options), repeat)
+        row = dict(stats, rms_mm=rms(result.estimate), method=method, options=options, reference=reference,
+                   kinematics=kernel)
         if "n_likelihood_evaluations" in result.diagnostics:
             row["likelihood_evaluations"] = result.diagnostics["n_likelihood_evaluations"]
             row["tempering_steps"] = result.diagnostics["n_steps"]
@@ -169,7 +181,7 @@ def methods_section(args, out):
         ref = rows["lm"] if reference == "lm" else refs[reference]
         row["ratio"] = ratio(stats, ref)
         row["rms_ratio_to_lm"] = row["rms_mm"] / rows["lm"]["rms_mm"]
-        print(f"{label:<28}{1e3 * stats['median_s']:>10.1f}{1e3 * stats['best_s']:>9.1f}{stats['spread']:>8.2f}"
+        print(f"{label:<34}{1e3 * stats['median_s']:>10.1f}{1e3 * stats['best_s']:>9.1f}{stats['spread']:>8.2f}"
               f"{row['rms_mm']:>9.4f}   {reference:<24}{1e3 * ref['median_s']:>9.1f}  {_fmt_ratio(row['ratio']):<26}"
               f"{row['rms_ratio_to_lm']:>7.3f}")
     for name, ref in refs.items():
@@ -413,6 +425,10 @@ GOALS = [
     ("ekf, 100 measurements", ("methods", "rows", "ekf", "median_s"), 0.005, "max", "s"),
     ("iekf, 100 measurements", ("methods", "rows", "iekf", "median_s"), 0.020, "max", "s"),
     ("ukf, 100 measurements", ("methods", "rows", "ukf", "median_s"), 0.010, "max", "s"),
+    ("lm, fast (numba)", ("methods", "rows", "lm [numba]", "median_s"), 0.010, "max", "s"),
+    ("ekf, fast (numba)", ("methods", "rows", "ekf [numba]", "median_s"), 0.005, "max", "s"),
+    ("iekf, fast (numba)", ("methods", "rows", "iekf [numba]", "median_s"), 0.020, "max", "s"),
+    ("ukf, fast (numba)", ("methods", "rows", "ukf [numba]", "median_s"), 0.010, "max", "s"),
     ("smc, 100 measurements", ("methods", "rows", "smc", "median_s"), 1.0, "max", "s"),
     ("ekf+pf (smc), 100 measurements", ("methods", "rows", "ekf+pf particle_method=smc", "median_s"), 1.0, "max", "s"),
     ("smc validation RMS / lm's", ("methods", "rows", "smc", "rms_ratio_to_lm"), 1.1, "max", ""),
