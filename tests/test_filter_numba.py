@@ -1,9 +1,11 @@
 """The Kalman filters' fast configuration (compiled kinematics and updates) equals the numpy reference.
 
-Under ``use_kernel("numba")`` the sequential filters linearise one pose with
-:class:`kincal._kinematics_numba.PoseLinearisation` (DH-only models of chains the
-kernel covers; the Hayati chain and the ``smr``/``base`` groups keep the numpy
-linearisation) and update with :mod:`kincal.kalman._linear_numba` (every m = 3 update): the same formulas in another order, so the
+Under ``use_kernel("numba")`` the sequential filters of a DH-only model of a
+chain the kernel covers linearise one pose with
+:class:`kincal._kinematics_numba.PoseLinearisation` and update with
+:mod:`kincal.kalman._linear_numba` (the Hayati chain and the ``smr``/``base``
+groups keep the numpy linearisation and updates; only ``finish``'s batched
+Jacobians are compiled there): the same formulas in another order, so the
 results agree with the numpy path to rounding, not bit for bit.  The
 tolerance is that of ``tests/test_filter_reference.py``: 1e-10 of each
 quantity's scale, or ten times the change a rounding-level change of R (one
@@ -133,7 +135,7 @@ def test_compiled_linearise_equals_numpy(robot):
         reference = PoseEvaluator(problem)
         with K.use_kernel("numba"):
             fast = PoseEvaluator(problem)
-        assert fast._compiled is not None and reference._compiled is None
+        assert fast._compiled_linearisation is not None and reference._compiled_linearisation is None
         for k in range(7):
             p_ref, j_ref = reference.linearise(k, x)
             p, j = fast.linearise(k, x)
@@ -149,7 +151,7 @@ def test_unsupported_chain_keeps_the_numpy_linearisation():
     x = np.full(24, 1e-3)
     with K.use_kernel("numba"):
         fast = PoseEvaluator(problem)
-    assert fast._compiled is None
+    assert fast._compiled_linearisation is None
     for k in range(5):
         for a, b in zip(fast.linearise(k, x), PoseEvaluator(problem).linearise(k, x)):
             np.testing.assert_array_equal(a, b)
@@ -187,6 +189,14 @@ def test_compiled_updates_equal_numpy(joseph):
 
 def test_compiled_updates_fall_back_to_numpy():
     x, P, z, H, R, hx = _update_problem(4, 3)
+    with K.use_kernel("numba"):
+        refused = L.kf_update(x, P, z, H, R, hx=hx, compiled=False)  # the numpy reference, bit for bit
+        gain = L.kf_gain(x, P, z, H, R, hx=hx, compiled=False)
+        completed = L.kf_covariance(gain, P, H, R, compiled=False)
+    for a, b in zip(refused + completed, L.kf_update(x, P, z, H, R, hx=hx) * 2):
+        np.testing.assert_array_equal(a, b)
+    forced = L.kf_update(x, P, z, H, R, hx=hx, compiled=True)  # numba imports: the compiled update
+    np.testing.assert_allclose(forced.P, refused.P, rtol=1e-9, atol=1e-12 * np.abs(refused.P).max())
     with K.use_kernel("numba"):
         with pytest.raises(ValueError):  # wrong sizes: numpy's own error, nothing written out of bounds
             L.kf_update(x, P[:3, :3], z, H, R, hx=hx)

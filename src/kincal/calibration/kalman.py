@@ -189,10 +189,11 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     J = problem.model.jacobian()  # (M, 3, p) at nominal
     H_all = J[..., mask]
     Y = problem.residual_at_nominal  # (M, 3)
+    compiled = C.PoseEvaluator(problem).compiled  # the fast configuration: compiled updates too
     steps = _Steps(problem, n)
     for k in range(M):
         P = P + Q
-        update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
+        update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph, compiled=compiled)
         x, P = update.x, update.P
         steps.record(k, update)
     history = steps.finished()
@@ -208,19 +209,22 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     the running estimate and, with ``iterations > 1``, iterates Gauss–Newton on
     the update (the IEKF of Bell & Cathey): ``x_{i+1} = x⁻ + K_i (z − h(x_i) −
     H_i (x⁻ − x_i))`` until the step, scaled by ``scale``, is below ``tol``.
+    The updates are compiled when the evaluator's linearisation is
+    (``evaluator.compiled``: the fast configuration), numpy's otherwise.
     """
     M = problem.model.n_poses
     z_all = problem.measured
     used = np.zeros(M, dtype=int)
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     steps = _Steps(problem, x.size)
+    compiled = evaluator.compiled
     if fixed is None and iterations <= 1:  # the plain EKF: one linearisation at the prior mean per update
         linearise, record, at = evaluator.linearise, steps.record, noise.at
         for k in range(M):
             if not static:
                 P = P + Q
             p_k, H_k = linearise(k, x)
-            update = kf_update(x, P, z_all[k], H_k, at(k), hx=p_k, joseph=joseph)
+            update = kf_update(x, P, z_all[k], H_k, at(k), hx=p_k, joseph=joseph, compiled=compiled)
             x, P = update.x, update.P
             record(k, update)
         used[:] = 1
@@ -231,7 +235,8 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
         R_k = noise.at(k)
         if fixed is not None:
             p_lin, H_lin, x_lin = fixed
-            update = kf_update(x, P, z_all[k], H_lin[k], R_k, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
+            update = kf_update(x, P, z_all[k], H_lin[k], R_k, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph,
+                               compiled=compiled)
             used[k] = 1
         else:
             x_prior = x
@@ -241,14 +246,14 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
                 # At the first iteration x_i is x_prior and h(x_i) + H (x_prior − x_i) is h(x_i) exactly.
                 hx = p_i if x_i is x_prior else p_i + H_i @ (x_prior - x_i)
                 # Only the last iteration's covariance is kept: the others stop at the gain.
-                gain = kf_gain(x_prior, P, z_all[k], H_i, R_k, hx=hx)
+                gain = kf_gain(x_prior, P, z_all[k], H_i, R_k, hx=hx, compiled=compiled)
                 step = gain.x - x_i
                 x_i = gain.x
                 used[k] = i + 1
                 # (the array's max method: the same value as np.max, without its dispatch, ~1 µs an iteration)
                 if iterations <= 1 or i == iterations - 1 or np.abs(step / scale).max() < tol:
                     break
-            update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
+            update = kf_covariance(gain, P, H_i, R_k, joseph=joseph, compiled=compiled)
         x, P = update.x, update.P
         steps.record(k, update)
     history = steps.finished()

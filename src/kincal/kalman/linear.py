@@ -42,9 +42,10 @@ from kincal.kinematics import active_kernel
 _KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
 
 
-def _compiled():
-    """The compiled m = 3 update kernels when the numba back-end is selected and imports, else None."""
-    if active_kernel() != "numba":
+def _compiled(compiled=None):
+    """The compiled m = 3 update kernels when asked (``compiled`` None: when the numba back-end is
+    selected) and numba imports, else None."""
+    if compiled is False or (compiled is None and active_kernel() != "numba"):
         return None
     if not _KERNEL:
         from kincal.kalman import _linear_numba as kernel
@@ -161,7 +162,7 @@ def kf_predict(x, P, F=None, Q=None, u=None, B=None):
     return x, symmetrise(P)
 
 
-def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
+def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | None = None) -> KalmanUpdate:
     """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
 
     The measurement model is ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4); the updates are the
@@ -186,6 +187,12 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
         Joseph-form covariance update (default, stays PSD under rounding and
         is valid for any gain); ``False`` uses the short form ``(I − K H) P⁻``
         of (III.12), then symmetrises.
+    compiled : bool, optional
+        Whether an m = 3 update may take the compiled kernels
+        (:mod:`kincal.kalman._linear_numba`, the same formulas, to rounding):
+        None (default) when the numba back-end is selected
+        (``KINCAL_KINEMATICS=numba``, :func:`kincal.kinematics.use_kernel`),
+        False never (the numpy reference), True whenever numba imports.
 
     Returns
     -------
@@ -196,7 +203,7 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
     z = np.asarray(z, dtype=float)
-    kernel = _compiled()
+    kernel = _compiled(compiled)
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -234,7 +241,7 @@ class KalmanGain(NamedTuple):
     PHt: np.ndarray
 
 
-def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
+def kf_gain(x, P, z, H, R, hx=None, *, compiled: bool | None = None) -> KalmanGain:
     """Gain and posterior mean of :func:`kf_update`, without the covariance update.
 
     An iterated filter needs only the mean of its intermediate iterations;
@@ -246,7 +253,7 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     H = np.asarray(H, dtype=float)
     hx = H @ x if hx is None else np.asarray(hx, dtype=float)
     z = np.asarray(z, dtype=float)
-    kernel = _compiled()
+    kernel = _compiled(compiled)
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -290,7 +297,7 @@ def _covariance(P, H, R, K, PHt, joseph: bool) -> np.ndarray:
     return symmetrise_in_place(P_new)
 
 
-def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
+def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True, compiled: bool | None = None) -> KalmanUpdate:
     """Complete a :func:`kf_gain` into the :class:`KalmanUpdate` of :func:`kf_update`.
 
     Parameters
@@ -300,11 +307,13 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
         The prior covariance, measurement matrix and noise covariance ``gain`` was computed with.
     joseph : bool
         Joseph form (default) or the short form ``(I − K H) P⁻``.
+    compiled : bool, optional
+        As in :func:`kf_update`.
     """
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     innovation = gain.innovation
-    kernel = _compiled()
+    kernel = _compiled(compiled)
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if P.ndim == H.ndim == R.ndim == 2:
