@@ -413,9 +413,13 @@ def reproduce_section(args, out):
     runs = [{"name": r["name"], "seconds": float(r.get("seconds") or 0.0), "executed": bool(r.get("executed"))}
             for r in record.get("runs", [])]
     total = sum(r["seconds"] for r in runs if r["executed"])
-    print(f"\nkincal reproduce ({args.run_json}): notebooks {total:.1f} s in all; "
+    wall = record.get("notebooks_wall_s")  # recorded since issue 18; older runs: the sum (one job)
+    jobs = record.get("jobs", 1)
+    print(f"\nkincal reproduce ({args.run_json}, {jobs} job(s)): notebooks {total:.1f} s summed"
+          + (f", {wall:.1f} s wall" if wall is not None else "") + "; "
           + ", ".join(f"{r['name']} {r['seconds']:.1f}" for r in sorted(runs, key=lambda r: -r["seconds"])[:4]))
-    out["reproduce"] = {"run_json": str(args.run_json), "notebooks_s": total, "runs": runs,
+    out["reproduce"] = {"run_json": str(args.run_json), "notebooks_summed_s": total,
+                        "notebooks_s": float(wall) if wall is not None else total, "jobs": jobs, "runs": runs,
                         "command": record.get("command"), "started": record.get("started")}
 
 
@@ -440,7 +444,7 @@ GOALS = [
     ("Jacobian (numba)", ("kinematics", "jacobian (numba)", "poses_per_s"), 1e7, "min", "poses/s"),
     ("Dask 2 workers / 1 worker", ("dask", "speedup"), 1.8, "min", "x"),
     ("full study wall (extrapolated)", ("study", "wall_s"), 1800.0, "max", "s"),
-    ("kincal reproduce notebooks", ("reproduce", "notebooks_s"), 90.0, "max", "s"),
+    ("kincal reproduce notebooks (wall)", ("reproduce", "notebooks_s"), 90.0, "max", "s"),
 ]
 
 

@@ -13,7 +13,7 @@ SCRIPT = ROOT / "benchmarks" / "bench_all.py"
 
 
 def test_quick_run_writes_json_and_plot(tmp_path):
-    (tmp_path / "run.json").write_text(json.dumps({"command": "kincal reproduce", "runs": [
+    (tmp_path / "run.json").write_text(json.dumps({"command": "kincal reproduce", "jobs": 2, "notebooks_wall_s": 5.0, "runs": [
         {"name": "01_dh_modelling", "executed": True, "seconds": 7.5},
         {"name": "06_monte_carlo", "executed": False, "seconds": 0.0}]}))
     result = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--repeat", "1", "--json", "out.json",
@@ -31,7 +31,8 @@ def test_quick_run_writes_json_and_plot(tmp_path):
     assert "ratio (ours/ref)" in result.stdout
     goals = {row["figure"]: row for row in data["goals"]}
     assert goals["ekf, 100 measurements"]["goal"] == 0.005 and goals["ekf, 100 measurements"]["ratio"] > 0
-    assert goals["kincal reproduce notebooks"]["value"] == 7.5  # executed notebooks only
+    assert goals["kincal reproduce notebooks (wall)"]["value"] == 5.0  # the notebook phase's wall time
+    assert data["reproduce"]["notebooks_summed_s"] == 7.5  # executed notebooks only
     assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 18" in result.stdout
 
 

@@ -271,6 +271,8 @@ def test_jobs_change_nothing_but_the_timings(notebooks, tmp_path):
     assert len(_outputs(two)[0]) == 3 and len(_outputs(two)[1]) == 3
     records = [json.loads((run / "run.json").read_text()) for run in (one, two)]
     assert [r["jobs"] for r in records] == [1, 2]
+    for r in records:  # the notebook phase's wall time: positive, at most the notebooks' summed seconds + overhead
+        assert 0 < r["notebooks_wall_s"] <= sum(e["seconds"] for e in r["runs"]) + 60
     assert [e["name"] for e in records[1]["runs"]] == ["01_tiny", "02_other", "01_tiny_big"]  # planned order
 
 

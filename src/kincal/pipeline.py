@@ -719,8 +719,11 @@ def reproduce(
             recorded = _recorded_seconds(last_complete_run(out.parent, RUNS_ROOT))
             expected = {run.name: seconds for run, _ in to_execute
                         if (seconds := expected_seconds(run, recorded)) is not None}
+            notebooks_start = time.perf_counter()
             outcomes = execute_all(longest_first(to_execute, expected), partial, jobs=jobs, log=log,
                                    progress=progress, quiet=quiet)
+            # Wall time of the notebook phase (with jobs > 1 less than the sum of the notebooks' seconds).
+            record["notebooks_wall_s"] = round(time.perf_counter() - notebooks_start, 1)
             for entry in record["runs"]:
                 if entry["name"] in outcomes:
                     outcome = outcomes[entry["name"]]
