@@ -63,6 +63,7 @@ def _parse(argv):
     parser.add_argument("--repeat", type=int, default=5, help="runs of every figure (median, best, spread)")
     parser.add_argument("--json", type=Path, default=None, help="write every figure here (JSON)")
     parser.add_argument("--plot", type=Path, default=None, help="cost-scaling figure (PNG)")
+    parser.add_argument("--markdown", type=Path, default=None, help="the goals table as Markdown (README, book)")
     parser.add_argument("--blas-threads", type=int, default=1, help="BLAS threads (0: leave the environment alone)")
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not the issue's figures)")
     parser.add_argument("--smc-reference", action="store_true", help="also time smc with start='reference'")
@@ -80,7 +81,7 @@ def _parse(argv):
         parser.error("--repeat must be at least 1")
     if args.run_json is not None and not args.run_json.is_file():
         parser.error(f"--run-json {args.run_json} is not a file")
-    for path in (args.json, args.plot):
+    for path in (args.json, args.plot, args.markdown):
         if path is not None and not path.parent.exists():
             parser.error(f"folder {path.parent} does not exist")
     return args
@@ -467,6 +468,26 @@ def goals_table(out) -> list[dict]:
     return rows
 
 
+def _human(value: float, unit: str) -> str:
+    if unit == "s":
+        return f"{value * 1e3:.1f} ms" if value < 1 else f"{value:.1f} s"
+    if unit == "poses/s":
+        return f"{value / 1e6:.1f} M/s"
+    if unit == "x":
+        return f"{value:.2f}x"
+    return f"{value:.3g}"
+
+
+def goals_markdown(rows: list[dict]) -> str:
+    """The goals table (:func:`goals_table`'s rows) as a Markdown table, for the README and the book."""
+    lines = ["| figure | this run | goal | met |", "|---|---|---|---|"]
+    for row in rows:
+        bound = "≤" if row["kind"] == "max" else "≥"
+        lines.append(f"| {row['figure']} | {_human(row['value'], row['unit'])} | {bound} "
+                     f"{_human(row['goal'], row['unit'])} | {'yes' if row['met'] else '**no**'} |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv=None):
     args = _parse(argv)
     _set_blas_threads(args.blas_threads)
@@ -498,6 +519,9 @@ def main(argv=None):
     if args.plot is not None:
         plot_scaling(out["scaling"], args.plot)
         print(f"\nwrote {args.plot}")
+    if args.markdown is not None:
+        args.markdown.write_text(goals_markdown(out["goals"]), encoding="utf-8")
+        print(f"wrote {args.markdown}")
     if args.json is not None:
         from kincal.jsonable import to_jsonable
 

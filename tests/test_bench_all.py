@@ -17,7 +17,7 @@ def test_quick_run_writes_json_and_plot(tmp_path):
         {"name": "01_dh_modelling", "executed": True, "seconds": 7.5},
         {"name": "06_monte_carlo", "executed": False, "seconds": 0.0}]}))
     result = subprocess.run([sys.executable, str(SCRIPT), "--quick", "--repeat", "1", "--json", "out.json",
-                             "--plot", "scaling.png", "--run-json", "run.json"], cwd=tmp_path, capture_output=True,
+                             "--plot", "scaling.png", "--run-json", "run.json", "--markdown", "goals.md"], cwd=tmp_path, capture_output=True,
                             text=True, timeout=900)
     assert result.returncode == 0, result.stderr[-2000:]
     data = json.loads((tmp_path / "out.json").read_text())
@@ -34,6 +34,9 @@ def test_quick_run_writes_json_and_plot(tmp_path):
     assert goals["kincal reproduce notebooks (wall)"]["value"] == 5.0  # the notebook phase's wall time
     assert data["reproduce"]["notebooks_summed_s"] == 7.5  # executed notebooks only
     assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 18" in result.stdout
+    table = (tmp_path / "goals.md").read_text().splitlines()
+    assert table[0] == "| figure | this run | goal | met |" and len(table) == 2 + len(goals)
+    assert any(line.startswith("| ekf, 100 measurements | ") and "≤ 5.0 ms" in line for line in table)
 
 
 def test_missing_output_folder_is_refused(tmp_path):
