@@ -400,12 +400,14 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     P = P0
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     steps = _Steps(problem, L)
+    compiled = evaluator.compiled  # the fast configuration: compiled sigma points and updates too
     for k in range(M):
         if not static:
             P = P + Q
-        points = sigma_points(x, P, weights.lam)
+        points = sigma_points(x, P, weights.lam, compiled=compiled)
         predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
-        update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
+        update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph,
+                            compiled=compiled)
         x, P = update.x, update.P
         steps.record(k, update)
     history = steps.finished()

@@ -38,6 +38,12 @@ instead uses the Joseph form with the statistical linearisation
 a sum of PSD terms (PSD by construction, no jitter).  It equals (II.38)
 exactly when ``h`` is linear, and differs from it by ``K (P_dd − R −
 H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
+
+When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
+:func:`kincal.kinematics.use_kernel`) and numba imports, :func:`sigma_points`
+and :func:`ukf_update` (for a position, m = 3) do their arithmetic in one
+compiled call each (:mod:`kincal.kalman._ukf_numba`: the same formulas,
+agreeing to rounding); this numpy code stays the default and the reference.
 """
 
 from __future__ import annotations
@@ -49,6 +55,21 @@ from scipy.linalg import cho_factor, cho_solve
 from scipy.linalg.lapack import dpotrf, dpotrs
 
 from kincal.kalman.linear import KalmanUpdate, identity_matrix, symmetrise_and_invert3, symmetrise_in_place
+from kincal.kinematics import active_kernel
+
+_KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
+
+
+def _compiled(compiled=None):
+    """The compiled UKF kernels when asked (``compiled`` None: when the numba back-end is selected)
+    and numba imports, else None."""
+    if compiled is False or (compiled is None and active_kernel() != "numba"):
+        return None
+    if not _KERNEL:
+        from kincal.kalman import _ukf_numba as kernel
+
+        _KERNEL.append(kernel if kernel.AVAILABLE else None)
+    return _KERNEL[0]
 
 
 class UnscentedWeights(NamedTuple):
@@ -113,7 +134,7 @@ def unscented_weights(L: int, alpha: float = 1.0, beta: float = 2.0, kappa: floa
     return UnscentedWeights(wm, wc, float(lam), float(alpha), float(beta), float(kappa))
 
 
-def sigma_points(x, P, lam: float) -> np.ndarray:
+def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarray:
     """Sigma points (II.24)–(II.26) / (II.30)–(II.31).
 
     Parameters
@@ -124,14 +145,32 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
         Covariance (positive definite).
     lam : float
         λ of :func:`unscented_weights`.
+    compiled : bool, optional
+        Whether the compiled kernel (:mod:`kincal.kalman._ukf_numba`, the same
+        formulas, to rounding) may compute them: None (default) when the numba
+        back-end is selected, False never (the numpy reference), True whenever
+        numba imports.
 
     Returns
     -------
     points : ndarray, shape (2L+1, L)
         ``x``, then ``x + columns of chol((L+λ) P)``, then ``x − columns``.
+
+    Raises
+    ------
+    ValueError
+        If ``P`` is not positive definite.
     """
     x = np.asarray(x, dtype=float)
     L = x.size
+    kernel = _compiled(compiled)
+    if kernel is not None and x.ndim == 1:
+        P = np.asarray(P, dtype=float)
+        if P.ndim == 2:
+            points = np.empty((2 * L + 1, L))
+            if kernel.sigma_points(x, P, float(lam), points):
+                return points
+            # else the shapes do not fit or (L + λ) P is not positive definite: the numpy path says
     try:
         root = np.linalg.cholesky((L + lam) * P)
     except np.linalg.LinAlgError:
@@ -145,7 +184,8 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
     return points
 
 
-def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
+def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True,
+               compiled: bool | None = None) -> KalmanUpdate:
     """UKF measurement update (II.32)–(II.38).
 
     Parameters
@@ -165,6 +205,11 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     weights : UnscentedWeights
     joseph : bool
         Joseph-form covariance update (see module notes) or (II.38).
+    compiled : bool, optional
+        Whether an m = 3 update may take the compiled kernel
+        (:mod:`kincal.kalman._ukf_numba`, the same formulas, to rounding):
+        None (default) when the numba back-end is selected, False never (the
+        numpy reference), True whenever numba imports.
 
     Returns
     -------
@@ -172,6 +217,15 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
         ``K`` is the gain (II.34), ``S`` is ``P_dd`` (II.35).
     """
     wm, wc = weights.mean, weights.covariance
+    kernel = _compiled(compiled)
+    if kernel is not None:
+        arrays = [np.asarray(a, dtype=float) for a in (x, P, z, points, predicted, R, wm, wc)]
+        if [a.ndim for a in arrays] == [1, 2, 1, 2, 2, 2, 1, 1]:
+            n = arrays[0].shape[0]
+            x_new, P_new, innovation, S, K = np.empty(n), np.empty((n, n)), np.empty(3), np.empty((3, 3)), np.empty((n, 3))
+            ok, nis = kernel.update(*arrays, bool(joseph), x_new, P_new, innovation, S, K)
+            if ok:  # else the shapes do not fit or a factor failed: the numpy path below says
+                return KalmanUpdate(x_new, P_new, innovation, S, nis, K)
     d_hat = wm @ predicted  # (II.33)
     dd = predicted - d_hat
     dx = points - x
