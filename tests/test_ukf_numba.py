@@ -143,3 +143,17 @@ def test_hayati_chain_stays_on_numpy(monkeypatch):
     with use_kernel("numba"):
         calibrate(hayati, data, "ukf", rng=0)
     assert calls == {"sigma": 0, "update": 0}
+
+
+@pytest.mark.parametrize("options", [{"joseph": False}, {"kappa": "memoir"}, {"process_std": 1e-6}],
+                         ids=["II.38", "memoir-kappa", "process-noise"])
+def test_whole_runs_equal_numpy_to_rounding(campaign, options):
+    slow = calibrate(rs10n(), campaign, "ukf", rng=0, **options)
+    with use_kernel("numba"):
+        fast = calibrate(rs10n(), campaign, "ukf", rng=0, **options)
+    # to rounding, relative to each quantity's scale (the memoir's κ, a negative W0, amplifies rounding
+    # about as much as the compiled kinematics alone does: ~3e-11 of the covariance's scale)
+    np.testing.assert_allclose(fast.estimate, slow.estimate, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(fast.covariance, slow.covariance, rtol=0, atol=1e-9 * np.abs(slow.covariance).max())
+    np.testing.assert_allclose(fast.history["nis"], slow.history["nis"], rtol=0,
+                               atol=1e-8 * np.abs(slow.history["nis"]).max())
