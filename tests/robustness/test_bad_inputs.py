@@ -235,6 +235,9 @@ def test_simulate_refuses_noise_that_makes_an_unreadable_file(capsys, work, spec
 # --- deprecated noise names still work, with one warning, and mean the same ---------------------
 
 
+# pf-memoir with the memoir's random walk on 200 particles collapses (expected; checked elsewhere): only its
+# option names are under test here.
+@pytest.mark.filterwarnings("ignore:particle cloud collapsed")
 @pytest.mark.parametrize("method, old, value, new", [
     ("ekf-memoir", "r", 1e-4, 0.01),
     ("pf-memoir", "noise_cov", 4e-4, 0.02),
