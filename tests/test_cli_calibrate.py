@@ -33,6 +33,7 @@ def test_calibrate_writes_result_and_deviations(small, tmp_path, capsys):
     assert capsys.readouterr().err == ""  # --quiet: no progress lines
     result = json.loads((out / "result.json").read_text())
     assert result["method"] == "lm" and result["groups"] == ["dh"]
+    assert result["kinematics_kernel"] == "numpy"  # the default back-end, recorded
     assert set(result["deviations"]) >= {"alpha0", "d2", "theta6"}
     val = result["position_errors_mm"]["validation"]["calibrated"]["measured"]
     before = result["position_errors_mm"]["validation"]["nominal"]["measured"]
@@ -70,3 +71,17 @@ def test_bad_input_fails_cleanly_before_writing(small, tmp_path, capsys):
     assert main(["calibrate", "rs10n", str(small / "missing.csv"), "--method", "ekf", "--out", str(out)]) == 2
     assert not out.exists()
     assert not any(p.name.startswith(".never") for p in tmp_path.iterdir())
+
+
+def test_result_records_the_compiled_kernel_when_it_ran(small, tmp_path, monkeypatch):
+    from kincal import _kinematics_numba
+
+    if not _kinematics_numba.AVAILABLE:
+        pytest.skip("numba is not installed")
+    from kincal.kinematics import use_kernel
+
+    with use_kernel("numba"):
+        code = main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "ekf", "--identify", "dh",
+                     "--out", str(tmp_path / "fast"), "--no-figures", "--quiet"])
+    assert code == 0
+    assert json.loads((tmp_path / "fast" / "result.json").read_text())["kinematics_kernel"] == "numba"

@@ -54,6 +54,10 @@ def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=Non
     from kincal import __version__
 
     document["kincal_version"] = __version__
+    from kincal.kinematics import compiled_kernel
+
+    # The kinematics back-end the run used (KINCAL_KINEMATICS): the two agree to rounding, not bit for bit.
+    document["kinematics_kernel"] = "numba" if compiled_kernel(arm.robot) is not None else "numpy"
     return document
 
 
