@@ -403,8 +403,9 @@ def dask_section(args, out):
 
     r = bench_study.dask_speedup(args.dask_size, workers=(1, 2), repeat=args.dask_repeat)
     print(f"\nDask, local cluster, {r['trials']} trials of size {args.dask_size}: "
-          + ", ".join(f"{n} worker(s) {t:.1f} s (runs {', '.join(f'{x:.1f}' for x in r['walls_s'][n])})"
-                     for n, t in r["wall_s"].items()) + f"; speed-up of the medians {r['speedup']:.2f}x")
+          + ", ".join(f"{n} worker(s) {t:.1f} s (runs {', '.join(f'{x:.1f}' for x in r['walls_s'][n])}; "
+                      f"trials' summed time {r['trial_time_s'][n]:.1f} s)"
+                      for n, t in r["wall_s"].items()) + f"; speed-up of the medians {r['speedup']:.2f}x")
     out["dask"] = r
 
 

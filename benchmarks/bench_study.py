@@ -75,6 +75,7 @@ def dask_speedup(size: str = "ci", workers=(1, 2), seeds: int | None = None, rep
     overrides = {} if seeds is None else {"seeds": seeds}
     specs = all_trials(design(size, **overrides))
     walls: dict[int, list[float]] = {int(n): [] for n in workers}
+    trial_time: dict[int, list[float]] = {int(n): [] for n in workers}
     for _ in range(max(1, int(repeat))):
         for n in workers:
             with LocalCluster(n_workers=int(n), threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
@@ -82,10 +83,14 @@ def dask_speedup(size: str = "ci", workers=(1, 2), seeds: int | None = None, rep
                 client.run(_warm)
                 with parallel_backend("dask"):
                     start = time.perf_counter()
-                    run_study(specs, n_jobs=-1, progress_stream=False)
+                    frame = run_study(specs, n_jobs=-1, progress_stream=False)
                     walls[int(n)].append(time.perf_counter() - start)
+                trial_time[int(n)].append(float(frame["trial_time_s"].sum()))
     medians = {n: statistics.median(t) for n, t in walls.items()}
-    out = {"size": size, "trials": len(specs), "wall_s": medians, "walls_s": walls}
+    # The trials' own summed time per worker count: if it grows with the workers, the cores slow each
+    # other (shared caches, memory bandwidth, a VM's vCPUs) and no scheduler can give a linear speed-up.
+    out = {"size": size, "trials": len(specs), "wall_s": medians, "walls_s": walls,
+           "trial_time_s": {n: statistics.median(t) for n, t in trial_time.items()}}
     if 1 in medians:
         out["speedup"] = medians[1] / medians[max(medians)]
     return out
@@ -102,7 +107,8 @@ def main(argv=None):
     if args.dask:
         r = dask_speedup(args.size, workers=(1, args.workers), repeat=args.repeat)
         print(f"size {args.size}, {r['trials']} trials on a local Dask cluster: "
-              + ", ".join(f"{n} worker(s) {t:.1f} s" for n, t in r["wall_s"].items())
+              + ", ".join(f"{n} worker(s) {t:.1f} s (trials' summed time {r['trial_time_s'][n]:.1f} s)"
+                          for n, t in r["wall_s"].items())
               + f"; speed-up {r['speedup']:.2f}x")
         return
     r = estimate(args.size, args.workers)
