@@ -3,7 +3,7 @@
 Under ``use_kernel("numba")`` the sequential filters of a DH-only model of a
 chain the kernel covers linearise one pose with
 :class:`kincal._kinematics_numba.PoseLinearisation` and update with
-:mod:`kincal.kalman._linear_numba` (the Hayati chain and the ``smr``/``base``
+:mod:`kincal.kalman._numba` (the Hayati chain and the ``smr``/``base``
 groups keep the numpy linearisation and updates; only ``finish``'s batched
 Jacobians are compiled there): the same formulas in another order, so the
 results agree with the numpy path to rounding, not bit for bit.  The

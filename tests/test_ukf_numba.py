@@ -1,4 +1,4 @@
-"""The compiled sigma points and UKF update (kincal.kalman._ukf_numba) against the numpy reference.
+"""The compiled sigma points and UKF update (kincal.kalman._numba) against the numpy reference.
 
 ``tests/test_filter_reference.py`` checks that whole ``ukf`` runs under ``use_kernel("numba")``
 reproduce the recorded references; this checks the pieces to rounding, the fallbacks, and that
@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 
 from kincal.calibration import calibrate
-from kincal.kalman import _ukf_numba
+from kincal.kalman import _numba
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 from kincal.kinematics import use_kernel
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
 
-pytestmark = pytest.mark.skipif(not _ukf_numba.AVAILABLE, reason="numba is not installed")
+pytestmark = pytest.mark.skipif(not _numba.AVAILABLE, reason="numba is not installed")
 
 
 def _spd(rng, n, scale=1.0):
@@ -108,7 +108,7 @@ def campaign():
 
 def _counting(monkeypatch):
     calls = {"sigma": 0, "update": 0}
-    sigma, update = _ukf_numba.sigma_points, _ukf_numba.update
+    sigma, update = _numba.ukf_sigma_points, _numba.ukf_update
 
     def counted_sigma(*args):
         calls["sigma"] += 1
@@ -118,8 +118,8 @@ def _counting(monkeypatch):
         calls["update"] += 1
         return update(*args)
 
-    monkeypatch.setattr(_ukf_numba, "sigma_points", counted_sigma)
-    monkeypatch.setattr(_ukf_numba, "update", counted_update)
+    monkeypatch.setattr(_numba, "ukf_sigma_points", counted_sigma)
+    monkeypatch.setattr(_numba, "ukf_update", counted_update)
     return calls
 
 

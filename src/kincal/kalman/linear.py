@@ -24,7 +24,7 @@ serves the gain and the NIS; the covariance is symmetrised after every step.
 When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
 :func:`kincal.kinematics.use_kernel`) and numba imports, :func:`kf_update`,
 :func:`kf_gain` and :func:`kf_covariance` do the arithmetic of an m = 3 update
-in one compiled call (:mod:`kincal.kalman._linear_numba`: the same formulas,
+in one compiled call (:mod:`kincal.kalman._numba`: the same formulas,
 agreeing to rounding); this numpy code stays the default and the reference.
 """
 
@@ -48,7 +48,7 @@ def _compiled(compiled=None):
     if compiled is False or (compiled is None and active_kernel() != "numba"):
         return None
     if not _KERNEL:
-        from kincal.kalman import _linear_numba as kernel
+        from kincal.kalman import _numba as kernel
 
         _KERNEL.append(kernel if kernel.AVAILABLE else None)
     return _KERNEL[0]
@@ -162,6 +162,15 @@ def kf_predict(x, P, F=None, Q=None, u=None, B=None):
     return x, symmetrise(P)
 
 
+def _as_arrays(x, P, z, H, hx):
+    """The update's inputs as float arrays; ``hx`` defaults to ``H x`` (the linear measurement)."""
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    H = np.asarray(H, dtype=float)
+    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
+    return x, P, np.asarray(z, dtype=float), H, hx
+
+
 def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | None = None) -> KalmanUpdate:
     """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
 
@@ -189,7 +198,7 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | N
         of (III.12), then symmetrises.
     compiled : bool, optional
         Whether an m = 3 update may take the compiled kernels
-        (:mod:`kincal.kalman._linear_numba`, the same formulas, to rounding):
+        (:mod:`kincal.kalman._numba`, the same formulas, to rounding):
         None (default) when the numba back-end is selected
         (``KINCAL_KINEMATICS=numba``, :func:`kincal.kinematics.use_kernel`),
         False never (the numpy reference), True whenever numba imports.
@@ -198,11 +207,7 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | N
     -------
     KalmanUpdate
     """
-    x = np.asarray(x, dtype=float)
-    P = np.asarray(P, dtype=float)
-    H = np.asarray(H, dtype=float)
-    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    z = np.asarray(z, dtype=float)
+    x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
     kernel = _compiled(compiled)
     if kernel is not None:
         R = np.asarray(R, dtype=float)
@@ -248,11 +253,7 @@ def kf_gain(x, P, z, H, R, hx=None, *, compiled: bool | None = None) -> KalmanGa
     :func:`kf_covariance` completes the update of the last one.  Same
     parameters as :func:`kf_update`.
     """
-    x = np.asarray(x, dtype=float)
-    P = np.asarray(P, dtype=float)
-    H = np.asarray(H, dtype=float)
-    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    z = np.asarray(z, dtype=float)
+    x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
     kernel = _compiled(compiled)
     if kernel is not None:
         R = np.asarray(R, dtype=float)

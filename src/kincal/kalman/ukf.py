@@ -42,7 +42,7 @@ H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
 When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
 :func:`kincal.kinematics.use_kernel`) and numba imports, :func:`sigma_points`
 and :func:`ukf_update` (for a position, m = 3) do their arithmetic in one
-compiled call each (:mod:`kincal.kalman._ukf_numba`: the same formulas,
+compiled call each (:mod:`kincal.kalman._numba`: the same formulas,
 agreeing to rounding); this numpy code stays the default and the reference.
 """
 
@@ -66,7 +66,7 @@ def _compiled(compiled=None):
     if compiled is False or (compiled is None and active_kernel() != "numba"):
         return None
     if not _KERNEL:
-        from kincal.kalman import _ukf_numba as kernel
+        from kincal.kalman import _numba as kernel
 
         _KERNEL.append(kernel if kernel.AVAILABLE else None)
     return _KERNEL[0]
@@ -146,7 +146,7 @@ def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarra
     lam : float
         λ of :func:`unscented_weights`.
     compiled : bool, optional
-        Whether the compiled kernel (:mod:`kincal.kalman._ukf_numba`, the same
+        Whether the compiled kernel (:mod:`kincal.kalman._numba`, the same
         formulas, to rounding) may compute them: None (default) when the numba
         back-end is selected, False never (the numpy reference), True whenever
         numba imports.
@@ -168,7 +168,7 @@ def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarra
         P = np.asarray(P, dtype=float)
         if P.ndim == 2:
             points = np.empty((2 * L + 1, L))
-            if kernel.sigma_points(x, P, float(lam), points):
+            if kernel.ukf_sigma_points(x, P, float(lam), points):
                 return points
             # else the shapes do not fit or (L + λ) P is not positive definite: the numpy path says
     try:
@@ -207,7 +207,7 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
         Joseph-form covariance update (see module notes) or (II.38).
     compiled : bool, optional
         Whether an m = 3 update may take the compiled kernel
-        (:mod:`kincal.kalman._ukf_numba`, the same formulas, to rounding):
+        (:mod:`kincal.kalman._numba`, the same formulas, to rounding):
         None (default) when the numba back-end is selected, False never (the
         numpy reference), True whenever numba imports.
 
@@ -223,7 +223,7 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
         if [a.ndim for a in arrays] == [1, 2, 1, 2, 2, 2, 1, 1]:
             n = arrays[0].shape[0]
             x_new, P_new, innovation, S, K = np.empty(n), np.empty((n, n)), np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-            ok, nis = kernel.update(*arrays, bool(joseph), x_new, P_new, innovation, S, K)
+            ok, nis = kernel.ukf_update(*arrays, bool(joseph), x_new, P_new, innovation, S, K)
             if ok:  # else the shapes do not fit or a factor failed: the numpy path below says
                 return KalmanUpdate(x_new, P_new, innovation, S, nis, K)
     d_hat = wm @ predicted  # (II.33)
