@@ -166,10 +166,12 @@ def next_temperature(increment_log_weights, current: float, target_ess_fraction:
     ell = np.where(finite, ell - ell[finite].max(), -np.inf)
 
     def ess_fraction(delta):
+        # ESS = (sum u)^2 / sum u^2 of the unnormalised weights u = exp(δ ℓ), ℓ <= 0: no division
+        # per weight, so equal weights (u = 1, integer sums) give exactly 1 on any BLAS kernel.
         with np.errstate(invalid="ignore"):
-            lw = np.where(finite, delta * ell, -np.inf)
-        w, _ = normalize_log_weights(lw)
-        return effective_sample_size(w) / n
+            u = np.exp(np.where(finite, delta * ell, -np.inf))
+        total = u.sum()
+        return float(total * total / np.dot(u, u)) / n
 
     remaining = 1.0 - current
     top = ess_fraction(remaining)
