@@ -143,7 +143,9 @@ def test_cli_check_reads_the_source_for_the_inverse_rule(tmp_path, capsys):
     path = _filled_in(tmp_path, 2, replace={"kalman_gain": inverse})
     assert main(["exercises", "check", str(path)]) == 1
     out = capsys.readouterr().out
-    assert "explicit matrix inverse" in out and "3 of 4 exercises pass" in out
+    # ekf_update calls the notebook's kalman_gain: the inverse of its helper is its own
+    assert "explicit matrix inverse (`kalman_gain` line 2: numpy.linalg.inv(…))" in out
+    assert "2 of 4 exercises pass" in out
 
 
 def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):

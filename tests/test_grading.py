@@ -89,7 +89,11 @@ def test_every_submission_gets_one_row_per_exercise(graded):
     folder, _, by_key, rows = graded
     students = [p.stem for p in find_submissions(folder)]
     assert len(students) == 9 and "readme" not in students
-    assert [(r.student, r.exercise) for r in rows] == [(s, n) for s in students for n in NAMES]
+    graded_rows = [r for r in rows if r.kind != "refused"]
+    assert [(r.student, r.exercise) for r in graded_rows] == [(s, n) for s in students for n in NAMES]
+    # every other entry of the folder is accounted for, with the reason it is not graded
+    (readme,) = [r for r in rows if r.kind == "refused"]
+    assert (readme.file, readme.passed) == ("readme.txt", False) and "not a notebook" in readme.diagnosis
 
 
 def test_correct_submission_passes_and_its_other_cells_never_run(graded):

@@ -24,17 +24,32 @@ they differ (:mod:`kincal.exercises.checking`).
   (the definitions only) and :mod:`~kincal.exercises.sandbox` (the checking process).
 """
 
-from kincal.exercises.checking import Case, CheckResult, ExerciseFailure, Mistake, check
-from kincal.exercises.registry import BOOK_CHAPTERS, EXERCISES, NOTEBOOKS, Exercise, exercises_for
-# Importing the chapter modules registers their exercises, in book order.
-from kincal.exercises import dh  # noqa: E402,F401
-from kincal.exercises import kalman  # noqa: E402,F401
-from kincal.exercises import particles  # noqa: E402,F401
-from kincal.exercises import experiments  # noqa: E402,F401
-from kincal.exercises import identifiability  # noqa: E402,F401
-from kincal.exercises import monte_carlo  # noqa: E402,F401
-from kincal.exercises import real_arm  # noqa: E402,F401
-from kincal.exercises import shop_floor  # noqa: E402,F401
+import importlib
+
+#: Chapter modules; importing them registers their exercises, in book order.
+_CHAPTERS = ("dh", "kalman", "particles", "experiments", "identifiability", "monte_carlo", "real_arm", "shop_floor")
+_FROM_CHECKING = ("Case", "CheckResult", "ExerciseFailure", "Mistake", "check")
+_FROM_REGISTRY = ("BOOK_CHAPTERS", "EXERCISES", "NOTEBOOKS", "Exercise", "exercises_for")
 
 __all__ = ["BOOK_CHAPTERS", "Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
            "exercises_for"]
+
+
+def load_exercises():
+    """Import every chapter module (registering its exercises); returns the registry :data:`EXERCISES`."""
+    for name in _CHAPTERS:
+        importlib.import_module(f"kincal.exercises.{name}")
+    from kincal.exercises.registry import EXERCISES
+
+    return EXERCISES
+
+
+def __getattr__(name):
+    # Lazy, so that the student process of the grader (kincal.exercises.sandbox) loads neither the
+    # checkers nor the reference solutions: it imports this package, and nothing else of it.
+    if name in _FROM_CHECKING:
+        return getattr(importlib.import_module("kincal.exercises.checking"), name)
+    if name in _FROM_REGISTRY:
+        load_exercises()
+        return getattr(importlib.import_module("kincal.exercises.registry"), name)
+    raise AttributeError(f"module 'kincal.exercises' has no attribute {name!r}")

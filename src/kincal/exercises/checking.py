@@ -86,6 +86,8 @@ KIND_NAMES = {
     "mistake": "a known mistake",
     "mutation": "modified an input in place",
     "style": "formed an explicit inverse",
+    "random": "not deterministic",
+    "reference": "imports the reference solutions",
     "missing": "function missing",
     "memory": "out of memory",
     "timeout": "time limit exceeded",
@@ -276,6 +278,9 @@ def _as_array(value, what: str):
     """``np.asarray(value)`` or a :class:`_Diff` explaining why it is not numeric."""
     if value is None:
         return _Diff("none", f"{what} is None. Did you forget a `return` statement?")
+    if type(value).__name__ == "Unsupported" and hasattr(value, "type_name"):  # kincal.exercises.sandbox
+        return _Diff("type", f"{what} is a {value.type_name} object; the grader receives numbers, numpy arrays of "
+                             "numbers, tuples, lists and dicts of them: return one of those.")
     if isinstance(value, (str, bytes, dict, set)):
         return _Diff("type", f"{what} is a {type(value).__name__} ({describe_value(value, short=True)}); "
                              "expected numbers (a float or a numpy array).")
@@ -382,7 +387,8 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
                               f" (difference {abs(float(arr) - float(expf)):.6g})")
     count = f" ({n_bad} of {arr.size} entries are off)" if arr.ndim else ""
     tolerance = f"Tolerance: |got − expected| ≤ {atol:g} + {rtol:g}·|expected|."
-    c = _factor_of(arr, expf, rtol, atol)
+    # A constant factor means something only across several non-zero entries: any two numbers have a ratio.
+    c = _factor_of(arr, expf, rtol, atol) if arr.ndim else None
     if c is not None:
         for factor, hint in FACTOR_HINTS:
             if math.isclose(c, factor, rel_tol=1e-4):
@@ -406,24 +412,6 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
 # ---------------------------------------------------------------------------
 # The checker
 # ---------------------------------------------------------------------------
-
-
-_INVERSE_PATTERN = re.compile(r"\b(inv|pinv)\s*\(|\*\*\s*\(?\s*-\s*1\b")
-
-
-def _code_of(function) -> str | None:
-    try:
-        return inspect.getsource(function)
-    except (OSError, TypeError):
-        return None
-
-
-def _strip_comments(source: str) -> str:
-    out = []
-    for line in source.splitlines():
-        out.append(line.split("#", 1)[0])
-    text = "\n".join(out)
-    return re.sub(r'("""|\'\'\')(.*?)\1', "", text, flags=re.S)
 
 
 def _first_sentence(text: str, limit: int = 100) -> str:
@@ -451,6 +439,17 @@ def _same(a, b) -> bool:
         return bool(a == b) or (a != a and b != b)
     except Exception:
         return True
+
+
+_FAILED = object()
+
+
+def _call_again(function, case: Case):
+    """A second call on the same inputs (to tell a random function from a wrong one); ``_FAILED`` if it raises."""
+    try:
+        return case.call(function)
+    except Exception:
+        return _FAILED
 
 
 def check(
@@ -533,11 +532,16 @@ def check(
                            detail=detail)
 
     if forbid_inverse:
-        source = _code_of(student_function)
-        if source is not None and _INVERSE_PATTERN.search(_strip_comments(source)):
-            return fail(0, "style", "Your code forms an explicit matrix inverse (inv, pinv or **-1). Solve the linear "
-                                    "system instead: np.linalg.solve(S, B) or scipy.linalg.cho_solve(cho_factor(S), B) "
-                                    "— faster, and accurate when S is ill-conditioned.")
+        found = getattr(student_function, "explicit_inverses", None)  # the grader's, from the notebook's code
+        if found is None:
+            from kincal.exercises.analysis import explicit_inverses_of
+
+            found = explicit_inverses_of(student_function) or []
+        if found:
+            return fail(0, "style", "Your code forms an explicit matrix inverse (" + "; ".join(found[:3]) + "). "
+                                    "Solve the linear system instead: np.linalg.solve(S, B) or "
+                                    "scipy.linalg.cho_solve(cho_factor(S), B) — faster, and accurate when S is "
+                                    "ill-conditioned.", detail=_first_sentence(found[0].split(": ", 1)[-1], 40))
 
     for k, case in enumerate(cases):
         expected = case.expected if case.expected is not None else case.call(reference)
@@ -563,6 +567,21 @@ def check(
         else:
             diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
         if diff is not None:
+            again = _call_again(student_function, case)
+            if (again is not _FAILED and compare(got, got, rtol=1e-12, atol=0.0) is None
+                    and compare(again, got, rtol=1e-12, atol=0.0) is not None):
+                seeded = [p for p in parameter_names if p in ("seed", "rng", "u", "random_state")]
+                if seeded:
+                    message = (f"Your function is random but ignores `{seeded[0]}`: two calls with the same inputs "
+                               f"(`{seeded[0]}` included) returned different results. Draw every random number "
+                               f"from `{seeded[0]}` (np.random.default_rng(seed)), never from np.random.* or an "
+                               "unseeded generator.\n(" + diff.message + ")")
+                    detail = f"random but ignores `{seeded[0]}`"
+                else:
+                    message = ("Your function returned different results on two calls with the same inputs: it "
+                               "must not draw random numbers (or keep state between calls).\n(" + diff.message + ")")
+                    detail = "not deterministic"
+                return fail(k, "random", message, case, expected, got, detail=detail)
             for mistake in mistakes:
                 try:
                     wrong = case.call(mistake.function)

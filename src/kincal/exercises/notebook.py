@@ -25,7 +25,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from kincal.exercises.checking import CheckResult
+from kincal.exercises import load_exercises
 from kincal.exercises.registry import EXERCISES, NOTEBOOKS, Exercise
+
+load_exercises()  # every chapter's exercises registered in EXERCISES
 
 __all__ = ["CellError", "NotebookReport", "check_file", "code_cells", "execute_cells", "load_notebook"]
 

@@ -1,138 +1,473 @@
-"""The process that checks one submission, under a memory limit.
+"""The process that runs one student's definitions, out of reach of the checker.
 
-:mod:`kincal.exercises.grading` starts one such process per submission from a
-*fork server* (:mod:`multiprocessing`, ``forkserver`` start method) that has
-imported numpy, scipy and the checkers once, so a check costs a ``fork``, not
-an interpreter start and a second of imports.  The fork server itself is
-started with one BLAS thread.  The process (:func:`child_main`)
+:mod:`kincal.exercises.grading` checks a submission in two processes:
 
-1. starts a new session (its own process group, which the grader kills as a
-   whole on a timeout) and moves to an empty temporary folder;
-2. sends stdin and stdout to ``/dev/null`` and stderr to a file capped at
-   1 MB (``RLIMIT_FSIZE``), where :mod:`faulthandler` writes the traceback of
-   a crash;
-3. caps its address space with ``resource.setrlimit(RLIMIT_AS, memory_bytes)``
-   (the limit therefore includes the interpreter, numpy and the checkers,
-   about 0.3 GB) and disables core dumps;
-4. extracts the submission's definitions (:mod:`kincal.exercises.submission`),
-   executes them, and runs the checker of each exercise in turn.
+* the **grading process** (the teacher's) holds the checkers, the reference
+  solutions and the comparison; it builds each test case, sends the inputs,
+  receives the output and compares;
+* the **student process** (:func:`child_main`, this module) holds only the
+  student's definitions.  It receives ``call`` requests (inputs pickled by the
+  grading process, which the student process trusts), runs the student's
+  function and answers with the output and the inputs after the call,
+  encoded by :func:`encode` as plain JSON — numbers, strings, tuples, lists,
+  dicts and numeric numpy arrays.  The grading process decodes with
+  :func:`decode`, which accepts nothing else: no object of the student's is
+  ever unpickled by the teacher.
 
-The request is a dict ``{"path", "exercises" (list or None: every exercise the
-file defines), "seed", "memory_bytes", "skip"}``.  Events go to the grader over
-a pipe, one JSON object per message: ``ready``, then ``loaded`` (names found,
-warnings) or ``unreadable`` (message, reason), then ``start``/``result`` for
-each exercise, then ``done``.  A crash, a ``MemoryError`` the interpreter cannot
-survive or an ``os._exit`` ends the stream early; the grader sees it and
-reports the exercise that was running.
+The student process is forked from a fork server (:mod:`multiprocessing`,
+``forkserver`` start method) that has imported numpy, scipy, pandas and
+matplotlib once — not the checkers: this module and
+:mod:`kincal.exercises.submission` are the only parts of
+:mod:`kincal.exercises` it loads.  Before it reads the student's code it
+
+1. starts a new session (its own process group, killed as a whole when a
+   check runs over its time limit) and moves to a throw-away folder holding
+   a private copy of the notebook;
+2. sends stdin, stdout and ``sys.stderr`` to ``/dev/null``; the file
+   descriptor 2 goes to a file where :mod:`faulthandler` writes the traceback
+   of a crash;
+3. caps its address space (``RLIMIT_AS``), each file it writes
+   (``RLIMIT_FSIZE``, :data:`MAX_FILE_BYTES`) and disables core dumps;
+4. refuses imports of ``kincal.exercises`` (a :data:`sys.meta_path` hook,
+   which records the attempt for the grade sheet) and removes any such
+   module from :data:`sys.modules`; ``multiprocessing`` refuses to start
+   processes (with a sentence that says why);
+5. restricts its own file-system access with Landlock
+   (:func:`restrict_files`) when the kernel offers it: read-only access to
+   the Python installation and the installed packages (``kincal`` without
+   its ``exercises`` folder), read-write access to the throw-away folder,
+   nothing else — neither the teacher's files, nor the other submissions,
+   nor ``/etc``; no TCP connection; no signal to a process outside its own.
+
+A student function that forks (``os.fork``) leaves the forked copy unable to
+answer: any process but the original one exits as soon as the student's
+function returns in it.
 """
 
 from __future__ import annotations
 
+import ast
+import base64
+import ctypes
+import errno
 import faulthandler
 import json
+import linecache
 import os
+import pickle
 import resource
 import signal
 import sys
-import time
 
-# Imported here so that the fork server loads them once for every check.
-import numpy  # noqa: F401
-import scipy.linalg  # noqa: F401
+import numpy as np
 
-from kincal.exercises import EXERCISES
-from kincal.exercises.checking import CheckResult
-from kincal.exercises.grading import format_bytes
-from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
+__all__ = ["MAX_ANSWER_BYTES", "MAX_FILE_BYTES", "ProtocolError", "Unsupported", "child_main", "decode", "encode",
+           "file_isolation", "restrict_files"]
 
-__all__ = ["child_main", "serve"]
-
-#: Largest file the checking process may write (its error output included) [bytes].
+#: Largest file the student process may write (``RLIMIT_FSIZE``) [bytes].
 MAX_FILE_BYTES = 1 << 20
+#: Largest answer (output and inputs after the call, encoded) the student process may send [bytes].
+MAX_ANSWER_BYTES = 64 << 20
+#: Deepest nesting of tuples, lists and dicts an answer may have.
+MAX_DEPTH = 20
+
+#: What ``multiprocessing`` says inside a graded function.
+MULTIPROCESSING_REFUSED = ("kincal exercises grade runs each submission in one process: multiprocessing (and "
+                           "ProcessPoolExecutor) cannot start processes there; use numpy's vectorised operations "
+                           "(or threads) instead")
+#: What an import of the reference solutions or the checkers says.
+REFERENCE_REFUSED = ("the reference solutions and the checkers (kincal.exercises) cannot be imported by a graded "
+                     "submission; the attempt is reported in the grade sheet")
 
 
-class _Channel:
-    """Writes events as JSON messages on a :class:`multiprocessing.connection.Connection`."""
-
-    def __init__(self, connection):
-        self.connection = connection
-
-    def send(self, event: str, **fields) -> None:
-        self.connection.send_bytes(json.dumps({"event": event, **fields}).encode())
+# --------------------------------------------------------------------------- the answer format
 
 
-def _format_bytes(n: int) -> str:
-    return format_bytes(n)
+class ProtocolError(ValueError):
+    """An answer of the student process that is not in the format :func:`encode` writes."""
 
 
-def _result_fields(result, seconds: float, memory_bytes: int | None) -> dict:
-    diagnosis = result.diagnosis
-    if result.kind == "memory" and memory_bytes:
-        diagnosis = f"memory limit exceeded ({_format_bytes(memory_bytes)})"
-    return {"passed": bool(result.passed), "kind": result.kind, "diagnosis": diagnosis,
-            "message": str(result), "seconds": seconds}
+class Unsupported:
+    """A value of a type the grader does not receive (stands for the student's object in the comparison)."""
+
+    def __init__(self, type_name: str):
+        self.type_name = type_name
+
+    def __repr__(self) -> str:
+        return f"<{self.type_name} object>"
 
 
-def serve(request: dict, channel) -> None:
-    """Check one submission as the request says, reporting on ``channel`` (see module notes)."""
-    channel.send("ready")
-    seed = int(request.get("seed", 0))
+def _encode(value, depth: int):
+    if depth > MAX_DEPTH:
+        return ["x", "a structure nested too deeply"]
+    if value is None:
+        return ["n"]
+    if isinstance(value, (bool, int, float, str)) and type(value) in (bool, int, float, str):
+        return ["v", value]
+    if isinstance(value, Unsupported):
+        return ["x", value.type_name]
+    if isinstance(value, (np.ndarray, np.generic)):
+        arr = np.asarray(value)
+        if arr.dtype.kind not in "biufc" or arr.dtype.fields is not None or arr.dtype.subdtype is not None:
+            return ["x", f"numpy array of dtype {arr.dtype}"]
+        arr = np.ascontiguousarray(arr)
+        return ["a", arr.dtype.str, list(arr.shape), base64.b64encode(arr.tobytes()).decode("ascii"),
+                isinstance(value, np.generic)]
+    if type(value) in (tuple, list) or isinstance(value, tuple):
+        return ["t" if isinstance(value, tuple) else "l", [_encode(v, depth + 1) for v in value]]
+    if type(value) is dict:
+        return ["d", [[_encode(k, depth + 1), _encode(v, depth + 1)] for k, v in value.items()]]
+    if type(value) in (set, frozenset):
+        return ["x", type(value).__name__]
+    return ["x", type(value).__name__[:80]]
+
+
+def encode(value) -> bytes:
+    """``value`` as JSON bytes: numbers, strings, None, tuples, lists, dicts and numeric numpy arrays.
+
+    Anything else (and numpy arrays of objects or records) is encoded as its
+    type name only, which :func:`decode` turns into :class:`Unsupported`.
+    Subclasses of tuple (named tuples) become tuples; of ndarray, arrays.
+    """
+    return json.dumps(_encode(value, 0), separators=(",", ":")).encode("ascii")
+
+
+def _decode(node, depth: int):
+    if depth > MAX_DEPTH + 1 or not isinstance(node, list) or not node or not isinstance(node[0], str):
+        raise ProtocolError("malformed answer")
+    tag = node[0]
+    if tag == "n" and len(node) == 1:
+        return None
+    if tag == "v" and len(node) == 2 and type(node[1]) in (bool, int, float, str):
+        return node[1]
+    if tag == "a" and len(node) == 5:
+        _, dtype, shape, data, scalar = node
+        if not (isinstance(dtype, str) and len(dtype) <= 8 and isinstance(shape, list) and len(shape) <= 32
+                and all(type(n) is int and n >= 0 for n in shape) and isinstance(data, str)
+                and isinstance(scalar, bool)):
+            raise ProtocolError("malformed array")
+        try:
+            dt = np.dtype(dtype)
+        except (TypeError, ValueError):
+            raise ProtocolError(f"unknown dtype {dtype!r}") from None
+        if dt.kind not in "biufc" or dt.fields is not None or dt.subdtype is not None:
+            raise ProtocolError(f"dtype {dtype!r} refused")
+        raw = base64.b64decode(data.encode("ascii"), validate=True)
+        if len(raw) != dt.itemsize * int(np.prod(shape, dtype=np.int64)):
+            raise ProtocolError("array size does not match its shape")
+        arr = np.frombuffer(raw, dtype=dt).reshape(shape).copy()
+        return arr[()] if scalar else arr
+    if tag in ("t", "l") and len(node) == 2 and isinstance(node[1], list):
+        items = [_decode(v, depth + 1) for v in node[1]]
+        return tuple(items) if tag == "t" else items
+    if tag == "d" and len(node) == 2 and isinstance(node[1], list):
+        out = {}
+        for pair in node[1]:
+            if not (isinstance(pair, list) and len(pair) == 2):
+                raise ProtocolError("malformed dict")
+            key = _decode(pair[0], depth + 1)
+            if not isinstance(key, (str, int, float, bool, tuple)) or isinstance(key, np.ndarray):
+                raise ProtocolError("dict key refused")
+            out[key] = _decode(pair[1], depth + 1)
+        return out
+    if tag == "x" and len(node) == 2 and isinstance(node[1], str):
+        return Unsupported(node[1][:80])
+    raise ProtocolError(f"unknown tag {tag!r}")
+
+
+def decode(data: bytes):
+    """The value :func:`encode` wrote; raises :class:`ProtocolError` on anything else (the grader's side)."""
     try:
-        definitions = extract_definitions(request["path"])
-        namespace, errors = execute_definitions(definitions)
-    except SubmissionError as exc:
-        channel.send("unreadable", message=str(exc), reason=exc.reason)
-        return
-    except MemoryError:
-        channel.send("unreadable", message="reading the file exceeded the memory limit", reason="too large")
-        return
-    found = [name for name in EXERCISES if callable(namespace.get(name))]
-    channel.send("loaded", found=found, warnings=definitions.warnings + errors, dropped=definitions.dropped)
-    wanted = request.get("exercises")
-    names = found if wanted is None else [name for name in wanted if name in EXERCISES]
-    skip = set(request.get("skip", ()))
+        node = json.loads(data)
+    except (ValueError, RecursionError):
+        raise ProtocolError("answer is not JSON") from None
+    try:
+        return _decode(node, 0)
+    except RecursionError:
+        raise ProtocolError("answer nested too deeply") from None
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, ProtocolError):
+            raise
+        raise ProtocolError(f"malformed answer ({exc})") from None
+
+
+# --------------------------------------------------------------------------- Landlock
+
+
+_SYS_CREATE_RULESET, _SYS_ADD_RULE, _SYS_RESTRICT_SELF = 444, 445, 446  # the same on x86-64 and arm64
+_PR_SET_NO_NEW_PRIVS = 38
+_FS = {"execute": 1 << 0, "write_file": 1 << 1, "read_file": 1 << 2, "read_dir": 1 << 3, "remove_dir": 1 << 4,
+       "remove_file": 1 << 5, "make_char": 1 << 6, "make_dir": 1 << 7, "make_reg": 1 << 8, "make_sock": 1 << 9,
+       "make_fifo": 1 << 10, "make_block": 1 << 11, "make_sym": 1 << 12, "refer": 1 << 13, "truncate": 1 << 14,
+       "ioctl_dev": 1 << 15}
+_READ = _FS["execute"] | _FS["read_file"] | _FS["read_dir"]
+_FILE_RIGHTS = _FS["execute"] | _FS["read_file"] | _FS["write_file"] | _FS["truncate"] | _FS["ioctl_dev"]
+
+
+class _RulesetAttr(ctypes.Structure):
+    _fields_ = [("handled_access_fs", ctypes.c_uint64), ("handled_access_net", ctypes.c_uint64),
+                ("scoped", ctypes.c_uint64)]
+
+
+class _PathBeneathAttr(ctypes.Structure):
+    _pack_ = 1
+    _fields_ = [("allowed_access", ctypes.c_uint64), ("parent_fd", ctypes.c_int32)]
+
+
+def _libc():
+    return ctypes.CDLL(None, use_errno=True)
+
+
+def landlock_abi() -> int:
+    """The Landlock ABI version the kernel offers (0: none, or not Linux)."""
+    if not sys.platform.startswith("linux"):
+        return 0
+    try:
+        libc = _libc()
+        libc.syscall.restype = ctypes.c_long
+        version = libc.syscall(ctypes.c_long(_SYS_CREATE_RULESET), None, ctypes.c_size_t(0), ctypes.c_uint32(1))
+    except (OSError, AttributeError):
+        return 0
+    return max(int(version), 0)
+
+
+def file_isolation() -> str:
+    """Which mechanism keeps a submission's files apart, in one phrase (for the grader's output)."""
+    abi = landlock_abi()
+    if abi:
+        return f"Landlock (ABI {abi})"
+    return "none (the kernel offers no Landlock: submissions run with your file permissions)"
+
+
+def _read_only_paths() -> tuple[list[str], set[str]]:
+    """Paths the student process may read, and paths it must not (the ``kincal.exercises`` sources)."""
+    import kincal
+
+    hidden = {os.path.realpath(os.path.join(p, "exercises")) for p in kincal.__path__}
+    roots = set()
+    for entry in [*sys.path, sys.prefix, sys.base_prefix, sys.exec_prefix, "/usr", "/lib", "/lib64", "/bin",
+                  "/etc/ld.so.cache", "/etc/localtime", "/usr/share/zoneinfo", "/etc/ssl"]:
+        if entry and os.path.exists(entry):
+            roots.add(os.path.realpath(entry))
+    for hidden_dir in list(hidden):
+        hidden.add(os.path.join(os.path.dirname(hidden_dir), "__pycache__"))  # nothing of exercises in it
+    return sorted(roots), hidden
+
+
+def _allowed_under(root: str, hidden: set[str]) -> list[str]:
+    """``root`` itself if it holds nothing hidden, else its entries, recursively, minus the hidden ones."""
+    if root in hidden:
+        return []
+    if not any(h == root or h.startswith(root.rstrip("/") + "/") for h in hidden) or not os.path.isdir(root):
+        return [root]
+    out = []
+    try:
+        names = os.listdir(root)
+    except OSError:
+        return []
     for name in names:
-        if name in skip:
+        out.extend(_allowed_under(os.path.join(root, name), hidden))
+    return out
+
+
+def restrict_files(workdir: str) -> str:
+    """Restrict this process (and its children) with Landlock; returns the mechanism used, or why none.
+
+    Read-only: the Python installation and ``sys.path`` (``kincal/exercises`` excepted, so the reference
+    solutions cannot even be read); read-write: ``workdir``, ``/dev/null``; nothing else.  TCP bind and
+    connect are refused (ABI ≥ 4), and so are signals and abstract Unix sockets towards processes outside
+    the sandbox (ABI ≥ 6).
+    """
+    abi = landlock_abi()
+    if not abi:
+        return "none"
+    libc = _libc()
+    libc.syscall.restype = ctypes.c_long
+    handled = 0
+    for name, bit in _FS.items():
+        if name == "refer" and abi < 2 or name == "truncate" and abi < 3 or name == "ioctl_dev" and abi < 5:
             continue
-        channel.send("start", exercise=name)
-        start = time.perf_counter()
-        function = namespace.get(name)
-        if not callable(function):
-            result = CheckResult(name, False, 0, 0, kind="missing",
-                                 message=f"No function named `{name}` in {os.path.basename(request['path'])}: the "
-                                         "function name is the contract — keep the name of the stub.")
-        else:
+        handled |= bit
+    attr = _RulesetAttr(handled, 0b11 if abi >= 4 else 0, 0b11 if abi >= 6 else 0)
+    size = 8 if abi < 4 else (16 if abi < 6 else 24)
+    ruleset = libc.syscall(ctypes.c_long(_SYS_CREATE_RULESET), ctypes.byref(attr), ctypes.c_size_t(size),
+                           ctypes.c_uint32(0))
+    if ruleset < 0:
+        raise OSError(ctypes.get_errno(), "landlock_create_ruleset failed")
+    try:
+        roots, hidden = _read_only_paths()
+        rules = [(path, _READ) for root in roots for path in _allowed_under(root, hidden)]
+        rules += [(workdir, handled), (os.devnull, _FS["read_file"] | _FS["write_file"]),
+                  ("/dev/urandom", _FS["read_file"]), ("/dev/zero", _FS["read_file"])]
+        for path, access in rules:
             try:
-                result = EXERCISES[name].checker(function, seed=seed)
-            except MemoryError as exc:
-                result = CheckResult(name, False, 0, 0, kind="memory", detail="MemoryError",
-                                     message=f"Your function raised MemoryError: {exc}")
-            except BaseException as exc:  # SystemExit, KeyboardInterrupt raised by the student's code
-                result = CheckResult(name, False, 0, 0, kind="exception", detail=type(exc).__name__,
-                                     message=f"Your function raised {type(exc).__name__}: {exc}")
-        channel.send("result", exercise=name, **_result_fields(result, time.perf_counter() - start,
-                                                                request.get("memory_bytes")))
-    channel.send("done")
+                fd = os.open(path, os.O_PATH | os.O_CLOEXEC)
+            except OSError:
+                continue
+            try:
+                if not os.path.isdir(path):
+                    access &= _FILE_RIGHTS
+                rule = _PathBeneathAttr(access & handled, fd)
+                if libc.syscall(ctypes.c_long(_SYS_ADD_RULE), ctypes.c_int(ruleset), ctypes.c_int(1),
+                                ctypes.byref(rule), ctypes.c_uint32(0)) < 0:
+                    raise OSError(ctypes.get_errno(), f"landlock_add_rule failed for {path}")
+            finally:
+                os.close(fd)
+        if libc.prctl(_PR_SET_NO_NEW_PRIVS, 1, 0, 0, 0) != 0:
+            raise OSError(ctypes.get_errno(), "prctl(PR_SET_NO_NEW_PRIVS) failed")
+        if libc.syscall(ctypes.c_long(_SYS_RESTRICT_SELF), ctypes.c_int(ruleset), ctypes.c_uint32(0)) < 0:
+            raise OSError(ctypes.get_errno(), "landlock_restrict_self failed")
+    finally:
+        os.close(ruleset)
+    return f"Landlock (ABI {abi})"
+
+
+# --------------------------------------------------------------------------- inside the student process
+
+
+class _RefuseReference:
+    """A :data:`sys.meta_path` finder that refuses ``kincal.exercises`` and its submodules, and says so."""
+
+    def __init__(self):
+        self.attempts = 0
+
+    def find_spec(self, fullname, path=None, target=None):
+        if fullname == "kincal.exercises" or fullname.startswith("kincal.exercises."):
+            self.attempts += 1
+            raise ImportError(f"{fullname}: {REFERENCE_REFUSED}", name=fullname)
+        return None
+
+    # importlib calls these on old-style finders only
+    def find_module(self, fullname, path=None):  # pragma: no cover
+        return self.find_spec(fullname, path)
+
+
+def _refuse_processes():
+    import multiprocessing.process
+
+    def start(self):
+        raise RuntimeError(MULTIPROCESSING_REFUSED)
+
+    multiprocessing.process.BaseProcess.start = start
+
+
+def _execute(cells, filename_of) -> tuple[dict, list[str]]:
+    """Execute the kept statements of each cell, one at a time (see :mod:`kincal.exercises.submission`)."""
+    namespace = {"__name__": "__submission__", "__builtins__": __builtins__}
+    errors = []
+    for label, source, kept in cells:
+        filename = filename_of(label)
+        linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
+        tree = ast.parse(source, filename=filename)
+        for index in kept:
+            node = tree.body[index]
+            try:
+                exec(compile(ast.Module(body=[node], type_ignores=[]), filename, "exec"), namespace)  # noqa: S102
+            except Exception as exc:
+                errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {str(exc)[:300]}")
+    return namespace, errors
+
+
+def _parameters(function) -> list[str]:
+    import inspect
+
+    try:
+        return [str(p.name) for p in inspect.signature(function).parameters.values()]
+    except (TypeError, ValueError):
+        return []
+
+
+def _send(connection, message: dict, payload: bytes = b"") -> None:
+    head = json.dumps(message).encode("ascii")
+    connection.send_bytes(len(head).to_bytes(4, "big") + head + payload)
+
+
+def _answer(connection, hook, pid, function, args, kwargs) -> None:
+    try:
+        value = function(*args, **kwargs)
+    except BaseException as exc:  # noqa: BLE001 - SystemExit, KeyboardInterrupt raised by the student's code
+        if os.getpid() != pid:
+            os._exit(0)
+        kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
+                "memory" if isinstance(exc, MemoryError) else "exception")
+        _send(connection, {"answer": "raised", "kind": kind, "type": type(exc).__name__[:80],
+                           "message": str(exc)[:2000], "errno": getattr(exc, "errno", None)
+                           if isinstance(getattr(exc, "errno", None), int) else None,
+                           "reference_imports": hook.attempts})
+        return
+    if os.getpid() != pid:  # a copy forked by the student's function: only the original answers
+        os._exit(0)
+    try:
+        payload = encode((value, args, kwargs))
+    except (RecursionError, MemoryError, ValueError) as exc:
+        payload = encode((Unsupported(f"value that cannot be encoded ({type(exc).__name__})"), args, kwargs))
+    if len(payload) > MAX_ANSWER_BYTES:
+        payload = encode((Unsupported(f"answer larger than {MAX_ANSWER_BYTES >> 20} MiB"), (), {}))
+    _send(connection, {"answer": "returned", "reference_imports": hook.attempts}, payload)
 
 
 def child_main(request: dict, connection, workdir: str, stderr_path: str) -> None:
-    """Entry point of the checking process (see module notes)."""
+    """Entry point of the student process (see module notes).
+
+    ``request``: ``{"cells": [(label, source, kept statement indexes)], "notebook": file name,
+    "memory_bytes": int or None}``.  Messages to the grader: ``loaded`` (functions found with their
+    parameter names, load errors, reference-import attempts, the isolation used), then one answer per
+    ``call`` request.
+    """
+    pid = os.getpid()
     os.setsid()
     os.chdir(workdir)
-    os.environ["MPLBACKEND"] = "Agg"
+    for name in [m for m in sys.modules if m.startswith("kincal.exercises.")]:
+        if name not in ("kincal.exercises.sandbox",):
+            del sys.modules[name]
+    os.environ.update({"MPLBACKEND": "Agg", "TMPDIR": workdir, "HOME": workdir, "MPLCONFIGDIR": workdir})
     devnull = os.open(os.devnull, os.O_RDWR)
     os.dup2(devnull, 0)
     os.dup2(devnull, 1)
     err = os.open(stderr_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
     os.dup2(err, 2)
-    sys.stderr = open(2, "w", encoding="utf-8", errors="replace", closefd=False, buffering=1)
-    sys.stdout = open(1, "w", encoding="utf-8", errors="replace", closefd=False)
-    faulthandler.enable(file=sys.stderr)
-    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails instead of killing the process
+    os.close(err)
+    faulthandler.enable(file=os.fdopen(os.dup(2), "w", closefd=True))
+    sys.stdout = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)  # noqa: SIM115
+    sys.stderr = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)  # noqa: SIM115
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails (EFBIG) instead of killing
     resource.setrlimit(resource.RLIMIT_FSIZE, (MAX_FILE_BYTES, MAX_FILE_BYTES))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    hook = _RefuseReference()
+    sys.meta_path.insert(0, hook)
+    _refuse_processes()
+    try:
+        isolation = restrict_files(workdir)
+    except OSError as exc:
+        isolation = f"none (Landlock failed: {exc})"
     memory_bytes = request.get("memory_bytes")
     if memory_bytes:
         resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
-    serve(request, _Channel(connection))
+    _send(connection, {"answer": "ready"})
+    notebook = request["notebook"]
+    namespace, errors = _execute(request["cells"], lambda label: f"<{notebook} {label}>")
+    found = {name: _parameters(value) for name, value in namespace.items()
+             if isinstance(name, str) and callable(value) and name in request["wanted"]}
+    _send(connection, {"answer": "loaded", "found": found, "errors": errors, "reference_imports": hook.attempts,
+                       "isolation": isolation})
+    while True:
+        try:
+            message = connection.recv_bytes()
+        except (EOFError, OSError):
+            break
+        call = pickle.loads(message)  # noqa: S301 - written by the grading process, which this process trusts
+        if call.get("op") != "call":
+            break
+        function = namespace.get(call["name"])
+        if not callable(function):
+            _send(connection, {"answer": "raised", "kind": "exception", "type": "NameError",
+                               "message": f"name {call['name']!r} is not defined", "errno": None,
+                               "reference_imports": hook.attempts})
+            continue
+        _answer(connection, hook, pid, function, call["args"], call["kwargs"])
     connection.close()
+
+
+def errno_name(number) -> str:
+    """``27`` → ``"EFBIG"`` (for messages)."""
+    return errno.errorcode.get(number, str(number)) if isinstance(number, int) else ""

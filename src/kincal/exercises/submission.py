@@ -9,11 +9,21 @@ statements that *define* something:
 * ``import`` and ``from … import`` statements;
 * ``def``, ``async def`` and ``class`` statements (helpers included: an
   exercise function may call another function of the notebook);
-* assignments of literal constants (``TOL = 1e-9``, ``AXES = ("x", "y")``).
+* assignments of constants: literals (``TOL = 1e-9``, ``AXES = ("x", "y")``)
+  and values computed from them with numpy, math, cmath or scipy and a few
+  builtins (``I3 = np.eye(3)``, ``LOG_HALF = math.log(0.5)``,
+  ``SCALE = 2 * TOL``) — :data:`CONSTANT_MODULES`.
 
-Everything else at top level — calls, loops, ``with`` blocks, assignments of
-computed values such as ``rng = np.random.default_rng(seed)`` — is dropped and
-counted.  A cell with a syntax error is skipped and reported; IPython magics
+Everything else at top level — calls of other functions (kincal's, the
+notebook's own), loops, ``with`` blocks, comprehensions, assignments of values
+computed otherwise such as ``result = calibrate_arm(...)`` — is dropped and
+counted; :attr:`Definitions.dropped_names` says where each dropped name was
+assigned, so a function that needs one is told why it is missing.
+
+Imports of ``kincal.exercises`` are never executed: the ``check_*`` functions
+the check cells import are not needed, and any other name (the reference
+solutions, the checkers' internals) is recorded in
+:attr:`Definitions.reference_imports` for the grade sheet.  A cell with a syntax error is skipped and reported; IPython magics
 and shell escapes (lines starting with ``%`` or ``!``) are blanked first.
 Decorators and default argument values still run when a ``def`` is executed,
 which is why the grader executes the definitions in a sandboxed process
@@ -28,9 +38,17 @@ import linecache
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["Definitions", "SubmissionError", "execute_definitions", "extract_definitions", "read_code_cells"]
+from kincal.exercises.analysis import is_check_import, is_reference_module
+
+__all__ = ["CONSTANT_MODULES", "Definitions", "SubmissionError", "execute_definitions", "extract_definitions", "read_code_cells"]
 
 _KEPT = (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
+
+#: Modules whose functions may compute a top-level constant the grader executes.
+CONSTANT_MODULES = ("numpy", "math", "cmath", "scipy", "fractions", "statistics")
+#: Builtins a top-level constant may call.
+_CONSTANT_BUILTINS = {"abs", "bool", "complex", "dict", "divmod", "float", "frozenset", "int", "len", "list", "max",
+                      "min", "pow", "range", "round", "set", "sorted", "str", "sum", "tuple", "True", "False", "None"}
 
 
 class SubmissionError(ValueError):
@@ -48,25 +66,40 @@ class Definitions:
     Attributes
     ----------
     path : Path
-    cells : list of (label, source, module)
+    cells : list of (label, source, module, indexes)
         ``label`` is ``"cell N"`` (notebook) or ``"file"``; ``source`` the
         cell's text (for ``inspect.getsource``); ``module`` the
-        :class:`ast.Module` of the kept statements, with the cell's line numbers.
+        :class:`ast.Module` of the kept statements, with the cell's line
+        numbers; ``indexes`` their positions among the cell's top-level statements.
     dropped : int
         Top-level statements not executed.
     warnings : list of str
         Cells skipped for a syntax error, and similar.
+    dropped_names : dict
+        ``{name: "cell N, line L"}`` for names a dropped top-level assignment binds.
+    reference_imports : list of str
+        ``"cell N, line L: from kincal.exercises.solutions import …"``.
+    reference_names : set of str
+        Names those imports bind.
     """
 
     path: Path
     cells: list = field(default_factory=list)
     dropped: int = 0
     warnings: list = field(default_factory=list)
+    dropped_names: dict = field(default_factory=dict)
+    reference_imports: list = field(default_factory=list)
+    reference_names: set = field(default_factory=set)
+
+    @property
+    def nodes(self) -> list:
+        """Every kept top-level statement, in order."""
+        return [node for _, _, module, _ in self.cells for node in module.body]
 
     @property
     def defined_names(self) -> set[str]:
         """Names bound by the kept ``def``/``class`` statements."""
-        return {node.name for _, _, module in self.cells for node in module.body
+        return {node.name for node in self.nodes
                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
 
 
@@ -117,14 +150,44 @@ def _is_literal(node) -> bool:
     return True
 
 
-def _kept(node) -> bool:
-    if isinstance(node, _KEPT):
+def _targets(node) -> list[str] | None:
+    """Names an assignment binds, or None if it binds anything else (attributes, subscripts)."""
+    targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+    names = []
+    for target in targets:
+        for sub in (target.elts if isinstance(target, ast.Tuple) else [target]):
+            if not isinstance(sub, ast.Name):
+                return None
+            names.append(sub.id)
+    return names
+
+
+def _is_constant(node, known: set[str], modules: set[str]) -> bool:
+    """A literal, or an expression of known constants, constant modules and a few builtins."""
+    if _is_literal(node):
         return True
-    if isinstance(node, ast.Assign):
-        return all(isinstance(t, ast.Name) for t in node.targets) and _is_literal(node.value)
-    if isinstance(node, ast.AnnAssign):
-        return isinstance(node.target, ast.Name) and node.value is not None and _is_literal(node.value)
-    return False
+    for sub in ast.walk(node):
+        if isinstance(sub, (ast.Lambda, ast.ListComp, ast.SetComp, ast.DictComp, ast.GeneratorExp, ast.NamedExpr,
+                            ast.Await, ast.Yield, ast.YieldFrom, ast.Starred)):
+            return False
+        if isinstance(sub, ast.Name) and not (sub.id in known or sub.id in modules or sub.id in _CONSTANT_BUILTINS):
+            return False
+        if isinstance(sub, ast.Attribute) and sub.attr.startswith("_"):
+            return False
+    return True
+
+
+def _constant_module_names(node) -> set[str]:
+    """Names an import binds to something of :data:`CONSTANT_MODULES`."""
+    out = set()
+    if isinstance(node, ast.Import):
+        for alias in node.names:
+            if alias.name.split(".")[0] in CONSTANT_MODULES:
+                out.add(alias.asname or alias.name.split(".")[0])
+    elif isinstance(node, ast.ImportFrom) and node.module and not node.level \
+            and node.module.split(".")[0] in CONSTANT_MODULES:
+        out.update(alias.asname or alias.name for alias in node.names if alias.name != "*")
+    return out
 
 
 def extract_definitions(path) -> Definitions:
@@ -145,6 +208,8 @@ def extract_definitions(path) -> Definitions:
     """
     path = Path(path)
     out = Definitions(path)
+    constants: set[str] = set()
+    modules: set[str] = set()
     for label, source in read_code_cells(path):
         code = "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())
         try:
@@ -153,10 +218,33 @@ def extract_definitions(path) -> Definitions:
             line = f", line {exc.lineno}" if getattr(exc, "lineno", None) else ""
             out.warnings.append(f"{label} has a syntax error ({getattr(exc, 'msg', exc)}{line}): not used")
             continue
-        kept = [node for node in tree.body if _kept(node)]
-        out.dropped += len(tree.body) - len(kept)
+        kept = []
+        for index, node in enumerate(tree.body):
+            where = f"{label}, line {node.lineno}"
+            if isinstance(node, (ast.Import, ast.ImportFrom)) and (
+                    is_reference_module(getattr(node, "module", None))
+                    or any(is_reference_module(a.name) for a in getattr(node, "names", ()) if isinstance(node, ast.Import))):
+                out.dropped += 1
+                if not is_check_import(node):
+                    out.reference_imports.append(f"{where}: {ast.unparse(node)}")
+                    out.reference_names.update(a.asname or a.name.split(".")[0] for a in node.names)
+                continue
+            if isinstance(node, _KEPT):
+                kept.append((index, node))
+                modules.update(_constant_module_names(node))
+                continue
+            if isinstance(node, (ast.Assign, ast.AnnAssign)) and node.value is not None:
+                names = _targets(node)
+                if names is not None and _is_constant(node.value, constants, modules):
+                    kept.append((index, node))
+                    constants.update(names)
+                    continue
+                for name in names or ():
+                    out.dropped_names[name] = where
+            out.dropped += 1
         if kept:
-            out.cells.append((label, code, ast.Module(body=kept, type_ignores=[])))
+            out.cells.append((label, code, ast.Module(body=[n for _, n in kept], type_ignores=[]),
+                              [i for i, _ in kept]))
     return out
 
 
@@ -175,7 +263,7 @@ def execute_definitions(definitions: Definitions, namespace: dict | None = None)
     """
     namespace = {"__name__": "__submission__"} if namespace is None else namespace
     errors = []
-    for label, source, module in definitions.cells:
+    for label, source, module, _ in definitions.cells:
         filename = f"<{definitions.path.name} {label}>"
         linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
         for node in module.body:
