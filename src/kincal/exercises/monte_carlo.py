@@ -88,7 +88,10 @@ def check_sign_test(student_function, *, seed: int = 0) -> CheckResult:
 def _bootstrap_cases(seed: int) -> list[Case]:
     rng = np.random.default_rng(seed)
     cases = []
-    for n, effect, n_boot in ((10, -0.2, 500), (7, 0.1, 1000), (20, -0.5, 2000), (31, 0.0, 800)):
+    # Even n and n_boot with 0.025 (n_boot - 1) not an integer: the medians of the resamples take many values, so
+    # sorting and indexing instead of np.quantile (which interpolates) is off at every seed.
+    for n, effect, n_boot in ((10, -0.2, 500), (7, 0.1, 1000), (20, -0.5, 2000), (31, 0.0, 800), (40, -0.1, 999),
+                              (120, 0.2, 1499), (200, 0.0, 1999)):
         a, b = _paired_trials(rng, n, effect, decimals=6)
         cases.append(Case((a, b, n_boot, int(rng.integers(0, 1000))),
                           label=f"{n} paired trials, {n_boot} resamples, seed {seed}"))

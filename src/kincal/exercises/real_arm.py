@@ -157,6 +157,15 @@ def _mask_cases(seed: int):
     case = Case((G.reshape(8, 3, 7), 1e-9), label=f"random, 7 parameters in units from 1e-7 to 1e6, one dependency, seed {seed}")
     cases.append(case)
     names[case.label] = tuple(f"x{k}" for k in range(7))
+    # rtol is the caller's: one near-dependency (scaled singular value about 1e-5 of the largest) kept at
+    # rtol = 1e-8, dropped at rtol = 1e-3, so an answer that ignores rtol fails one of the two.
+    H = rng.normal(size=(30, 6))
+    H[:, 5] = H[:, 0] + 1e-5 * np.linalg.norm(H[:, 0]) * rng.normal(size=30) / np.sqrt(30)
+    for rtol in (1e-8, 1e-3):
+        case = Case((H.reshape(10, 3, 6), rtol), label=f"random, 6 parameters, one near-dependency, rtol = {rtol:g}, "
+                                                      f"seed {seed}")
+        cases.append(case)
+        names[case.label] = tuple(f"y{k}" for k in range(6))
     return cases, names
 
 
