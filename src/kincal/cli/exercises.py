@@ -8,6 +8,9 @@ from pathlib import Path
 
 from kincal.cli import EXIT_FAILURE, CommandError
 
+#: Exit code of ``kincal exercises check`` when an exercise fails (its checks ran; the student's answer is wrong).
+EXIT_EXERCISE_FAILED = 3
+
 #: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
 CHAPTERS = [1, 2, 3, 4, 5, 6, 7, 8]
 
@@ -19,27 +22,38 @@ def add_parser(subparsers) -> None:
         description="Course exercises with automatic checks. 'kincal exercises list' shows every exercise, "
         "its student notebook and the function to write; 'kincal exercises check FILE' executes a student "
         "notebook (cells tagged 'check' and 'open' excepted) or a Python file, and runs the checker of every "
-        "exercise it defines. Exit code 0 when all pass, 1 otherwise. 'kincal exercises grade FOLDER --out "
-        "grades.csv' grades a folder of student notebooks, each in its own sandboxed process.",
+        "exercise it defines. Exit code 0 when all pass, 3 when an exercise fails, 2 for bad input. 'kincal "
+        "exercises grade FOLDER --out grades.csv' grades a folder of student notebooks, each in its own process "
+        "(see 'kincal exercises grade --help' for what that process can and cannot reach).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
     listing = actions.add_parser("list", help="list the exercises")
     listing.add_argument("--chapter", type=int, choices=CHAPTERS, help="only this chapter")
     listing.set_defaults(func=run_list)
-    checking = actions.add_parser("check", help="check the functions of a student notebook or Python file")
+    checking = actions.add_parser(
+        "check", help="check the functions of a student notebook or Python file",
+        description="Execute a student notebook (cells tagged 'check' and 'open' excepted) or a Python file, in this "
+        "process, and run the checker of every exercise it defines. Exit code 0 when all pass, 3 when an exercise "
+        "fails (a wrong answer, not an error of the command), 2 for bad input (no such file, not a notebook).")
     checking.add_argument("files", nargs="+", type=Path, metavar="FILE", help=".ipynb notebook or .py file")
     checking.add_argument("--seed", type=int, help="seed of the test inputs (default: the notebook's seed)")
     checking.set_defaults(func=run_check)
     grading = actions.add_parser(
         "grade", help="grade a folder of student notebooks (one per student) into a CSV grade sheet",
-        description="Check every notebook (*.ipynb) of FOLDER, one per student (the student is the file name "
-        "without .ipynb). Only the notebooks' definitions (imports, functions, classes, literal constants) are "
-        "executed, never their other cells, each notebook in its own process with a time limit per check and a "
-        "memory limit; a crash, an infinite loop or a huge allocation is reported for that student and the "
-        "others are graded. Writes one row per student and exercise (student, exercise, passed, diagnosis, "
-        "seconds, kind, file, details) to --out and a per-exercise summary to --summary, and prints the summary. "
-        "Exit code 0 when graded (even if students failed), 2 for bad input, 1 if the grader itself failed.",
+        description="Grade every notebook (*.ipynb, any case) of FOLDER, one per student (the student is the file "
+        "name without its suffix); every other entry (a file that is not a notebook, a folder, a symbolic link, a "
+        "FIFO) gets one row saying why it is not graded. Each notebook is first copied; only the copy's "
+        "definitions (imports, functions, classes, constants of literals, numpy, math and scipy) are executed, "
+        "never its other cells, in a process of its own: a time limit per exercise, a memory limit, files it "
+        "writes capped at 1 MiB, and — with Landlock (Linux >= 5.13) — no access to any file but the Python "
+        "installation and its own throw-away folder (the grader prints which isolation it uses; without Landlock "
+        "the definitions run with your file permissions). The checkers and the reference solutions stay in the "
+        "grading process and cannot be imported from a submission; an attempt is reported. Each exercise is "
+        "checked at --seeds seeds. Writes one row per student and exercise (student, exercise, passed, "
+        "diagnosis, seconds, kind, file, details) to --out and a per-exercise summary to --summary, and prints "
+        "the summary. Exit code 0 when graded (even if students failed), 2 for bad input, 1 if the grader itself "
+        "failed.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     grading.add_argument("folder", type=Path, metavar="FOLDER", help="folder holding the students' notebooks")
     grading.add_argument("--out", type=Path, required=True, help="grade sheet to write (CSV)")
@@ -47,8 +61,11 @@ def add_parser(subparsers) -> None:
                          help="per-exercise summary to write (CSV); default: OUT with '-summary' before the suffix")
     grading.add_argument("--chapter", type=int, action="append", choices=CHAPTERS,
                          help="grade this chapter's exercises (repeatable); default: every chapter a notebook attempts")
-    grading.add_argument("--seed", type=int, default=0, help="seed of the test inputs (the same for every student)")
-    grading.add_argument("--time-limit", type=float, default=60.0, help="wall-clock limit of each check [s]")
+    grading.add_argument("--seed", type=int, default=0, help="first seed of the test inputs (the same for every student)")
+    grading.add_argument("--seeds", type=int, default=3,
+                         help="seeds each exercise is checked at (SEED, SEED+1, ...): a seed-lucky answer fails")
+    grading.add_argument("--time-limit", type=float, default=60.0,
+                         help="wall-clock limit of the student's code for each exercise, all seeds together [s]")
     grading.add_argument("--memory-limit", default="2GiB",
                          help="address-space limit of each checking process (e.g. 1GiB, 512MiB); includes the "
                               "interpreter and numpy, about 0.3 GiB")
@@ -84,7 +101,25 @@ def run_check(args) -> int:
         if not report.results:
             print(f"{path}: no exercise functions found (expected one of the names 'kincal exercises list' shows)")
         ok = ok and report.passed
-    return 0 if ok else EXIT_FAILURE
+    return 0 if ok else EXIT_EXERCISE_FAILED
+
+
+def _refuse_special(path: Path, label: str) -> None:
+    """Refuse to replace anything but a regular file (a link, a FIFO, a device): exit 2, naming it."""
+    import os
+    import stat
+
+    try:
+        mode = os.lstat(path).st_mode
+    except FileNotFoundError:
+        return
+    except OSError as exc:
+        raise CommandError(f"{label} {path}: {exc.strerror}") from None
+    if stat.S_ISLNK(mode):
+        raise CommandError(f"{label} {path} is a symbolic link; the grade sheet replaces only a regular file")
+    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
+        raise CommandError(f"{label} {path} is a special file (FIFO, socket or device); write the grades to a "
+                           "regular file")
 
 
 def _summary_path(out: Path) -> Path:
@@ -93,17 +128,21 @@ def _summary_path(out: Path) -> Path:
 
 def run_grade(args) -> int:
     from kincal.cli._output import check_output_file
-    from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, find_submissions,
-                                          format_bytes, grade_folder, parse_memory, summarise, write_csv)
+    from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, format_bytes, grade_folder,
+                                          parse_memory, summarise, survey_folder, write_csv)
+    from kincal.exercises.sandbox import file_isolation
 
     folder = args.folder
     if not folder.exists():
         raise CommandError(f"{folder}: no such folder")
     if not folder.is_dir():
         raise CommandError(f"{folder}: not a folder (give the folder that holds the students' notebooks)")
-    submissions = find_submissions(folder)
+    entries = survey_folder(folder)
+    submissions = [path for path, refused in entries if refused is None]
     if not submissions:
         raise CommandError(f"{folder}: no notebooks (*.ipynb) to grade")
+    if args.seeds < 1:
+        raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
     if args.jobs < 1:
         raise CommandError(f"--jobs must be at least 1, got {args.jobs}")
     if not args.time_limit > 0:
@@ -118,12 +157,16 @@ def run_grade(args) -> int:
     for label, path in (("--out", out), ("--summary", summary)):
         if path.resolve() in inputs or (path.suffix == ".ipynb" and path.resolve().parent == folder.resolve()):
             raise CommandError(f"{label} {path} is one of the notebooks to grade; write the grades elsewhere")
+        _refuse_special(path, label)
         check_output_file(path, force=args.force, inputs=inputs, label=label)
     if out.resolve() == summary.resolve():
         raise CommandError(f"--out and --summary are the same file ({out})")
 
-    print(f"grading {len(submissions)} notebook(s) in {folder} — seed {args.seed}, {args.time_limit:g} s per check, "
-          f"{format_bytes(memory_bytes)} per process, {args.jobs} at once")
+    refused = len(entries) - len(submissions)
+    print(f"grading {len(submissions)} notebook(s) in {folder}"
+          + (f" ({refused} other entr{'y' if refused == 1 else 'ies'} not graded, one row each)" if refused else "")
+          + f" — seeds {args.seed}..{args.seed + args.seeds - 1}, {args.time_limit:g} s per exercise, "
+          f"{format_bytes(memory_bytes)} per process, {args.jobs} at once; file isolation: {file_isolation()}")
 
     def progress(path, outcome):
         results = outcome["results"].values()
@@ -133,7 +176,7 @@ def run_grade(args) -> int:
 
     start = time.monotonic()
     try:
-        rows = grade_folder(folder, chapters=args.chapter, seed=args.seed, time_limit=args.time_limit,
+        rows = grade_folder(folder, chapters=args.chapter, seed=args.seed, seeds=args.seeds, time_limit=args.time_limit,
                             memory_bytes=memory_bytes, jobs=args.jobs, progress=progress)
     except GradingError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
@@ -141,7 +184,7 @@ def run_grade(args) -> int:
     table = summarise(rows)
     write_csv(out, rows, GRADE_COLUMNS)
     write_csv(summary, table, SUMMARY_COLUMNS)
-    students = len({r.student for r in rows})
+    students = len({r.file for r in rows if r.kind != "refused"})
     print(f"\n{students} student(s), {len(rows)} row(s) in {elapsed:.1f} s. Per exercise:")
     width = max([len(r["exercise"]) for r in table] + [8])
     print(f"  {'exercise':{width}s}  passed  most common diagnosis among the failures")
