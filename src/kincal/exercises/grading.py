@@ -34,6 +34,7 @@ summary; :func:`write_csv` writes a table atomically (temporary file, then
 
 from __future__ import annotations
 
+import builtins
 import csv
 import errno
 import inspect
@@ -261,7 +262,8 @@ def _context():
 
             context = multiprocessing.get_context("forkserver")
             context.set_forkserver_preload(list(PRELOAD))
-            server_env = {**_THREAD_ENV, "MPLBACKEND": "Agg"}
+            # one malloc arena per thread would reserve 64 MiB of address space each (RLIMIT_AS)
+            server_env = {**_THREAD_ENV, "MPLBACKEND": "Agg", "MALLOC_ARENA_MAX": "2"}
             saved = {name: os.environ.get(name) for name in server_env}
             os.environ.update(server_env)  # the server imports numpy now: one BLAS thread per check
             try:
@@ -300,6 +302,12 @@ def _student_exception(kind: str, type_name: str, message: str) -> BaseException
     if kind == "memory":
         return MemoryError(message)
     name = type_name if type_name.isidentifier() else "Exception"
+    builtin = getattr(builtins, name, None)
+    if isinstance(builtin, type) and issubclass(builtin, Exception):
+        try:
+            return builtin(message)  # NameError, ValueError …: the checkers' diagnoses know them
+        except TypeError:  # UnicodeDecodeError and the like need more arguments
+            pass
     cls = _EXCEPTION_TYPES.setdefault(name, type(name, (Exception,), {"__module__": "submission"}))
     return cls(message)
 
@@ -604,6 +612,8 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
         found = {name: [str(p) for p in params if isinstance(p, str)] for name, params in loaded["found"].items()
                  if name in exercises_by_name and isinstance(params, list)}
         imported = {name for name in definitions.reference_names if name in exercises_by_name}
+        if worker.reference_imports:  # an attempt while loading: the functions defined are all suspect
+            imported |= {name for name in definitions.defined_names if name in exercises_by_name}
         for name in imported:  # `from kincal.exercises.solutions import sign_test`: graded as such
             found.setdefault(name, [])
         out["found"] = [name for name in exercises_by_name if name in found]
@@ -668,7 +678,12 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
                                f"The process checking `{name}` died: {worker.crash_text(path.name)}")
                     continue
                 seconds = time.monotonic() - begin
-                if box[0].reference_imports > before:
+                # A fresh process for the next exercise: whatever this one left behind (a forked child, a
+                # thread, a patched module, memory) cannot touch it.
+                attempted = box[0].reference_imports > before
+                box[0].close()
+                box[0] = None
+                if attempted:
                     record(name, False, "reference", KIND_NAMES["reference"], seconds,
                            "Refused: the function tried to import kincal.exercises (the reference solutions or the "
                            "checkers) while it was checked.")

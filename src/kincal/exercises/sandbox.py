@@ -110,8 +110,7 @@ def _encode(value, depth: int):
         arr = np.asarray(value)
         if arr.dtype.kind not in "biufc" or arr.dtype.fields is not None or arr.dtype.subdtype is not None:
             return ["x", f"numpy array of dtype {arr.dtype}"]
-        arr = np.ascontiguousarray(arr)
-        return ["a", arr.dtype.str, list(arr.shape), base64.b64encode(arr.tobytes()).decode("ascii"),
+        return ["a", arr.dtype.str, list(arr.shape), base64.b64encode(arr.tobytes(order="C")).decode("ascii"),
                 isinstance(value, np.generic)]
     if type(value) in (tuple, list) or isinstance(value, tuple):
         return ["t" if isinstance(value, tuple) else "l", [_encode(v, depth + 1) for v in value]]
@@ -343,12 +342,15 @@ class _RefuseReference:
 
 
 def _refuse_processes():
+    """``multiprocessing`` processes, pools, queues and locks raise :data:`MULTIPROCESSING_REFUSED`."""
     import multiprocessing.process
+    import multiprocessing.synchronize
 
-    def start(self):
+    def refuse(*args, **kwargs):
         raise RuntimeError(MULTIPROCESSING_REFUSED)
 
-    multiprocessing.process.BaseProcess.start = start
+    multiprocessing.process.BaseProcess.start = refuse
+    multiprocessing.synchronize.SemLock.__init__ = refuse  # Pool, Queue, Lock … (before any process starts)
 
 
 def _execute(cells, filename_of) -> tuple[dict, list[str]]:
@@ -433,6 +435,9 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails (EFBIG) instead of killing
     resource.setrlimit(resource.RLIMIT_FSIZE, (MAX_FILE_BYTES, MAX_FILE_BYTES))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
+    import threading
+
+    threading.stack_size(4 << 20)  # threads a function leaves behind cost 4 MiB of address space each, not 8
     hook = _RefuseReference()
     sys.meta_path.insert(0, hook)
     _refuse_processes()
