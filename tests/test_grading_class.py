@@ -274,6 +274,14 @@ CORRECT = {
             T[:3, 3] = ct - R @ cb
             return T
         """,
+        """
+        from scipy.spatial.transform import Rotation
+        def register_base(base_points, tracker_points):
+            cb, ct = np.mean(base_points, axis=0), np.mean(tracker_points, axis=0)
+            rotation, _ = Rotation.align_vectors(tracker_points - ct, base_points - cb)
+            R = rotation.as_matrix()
+            return np.block([[R, (ct - R @ cb)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
+        """,
     ],
     "calibration_alarms": [
         """
@@ -283,6 +291,14 @@ CORRECT = {
             return {"worse": bool(after > rms(delta_e_before)), "above_floor": bool(after > 2 * floor_rms),
                     "overfit": bool(after > 1.5 * rms(delta_e_identification)),
                     "outliers": bool(np.max(delta_e_after) > 4 * after)}
+        """,
+        """
+        def calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, floor_rms):
+            def rms(e):
+                return math.sqrt(float(np.mean(np.asarray(e, dtype=float) ** 2)))
+            r = rms(delta_e_after)
+            return dict(worse=r > rms(delta_e_before), above_floor=r > 2.0 * floor_rms,
+                        overfit=r > 1.5 * rms(delta_e_identification), outliers=float(max(delta_e_after)) > 4.0 * r)
         """,
     ],
     "identifiable_mask": [
@@ -297,6 +313,16 @@ CORRECT = {
             keep[piv[:r]] = True
             return keep
         """,
+        """
+        from scipy.linalg import qr
+        def identifiable_mask(J, rtol):
+            p = J.shape[-1]
+            Js = J.reshape(-1, p)
+            Js = Js / np.sqrt(np.sum(Js ** 2, axis=0))
+            rank = np.linalg.matrix_rank(Js, tol=rtol * np.linalg.norm(Js, 2))
+            pivots = qr(Js, pivoting=True)[2]
+            return np.isin(np.arange(p), pivots[:rank])
+        """,
     ],
     "dls_step": [
         """
@@ -306,11 +332,127 @@ CORRECT = {
             y = np.linalg.solve(A, error[..., None])
             return (np.swapaxes(J, 1, 2) @ y)[..., 0]
         """,
+        """
+        def dls_step(J, error, damping):
+            M, _, n = J.shape
+            lam2 = np.broadcast_to(np.square(damping), (M,))
+            Jt = J.transpose(0, 2, 1)
+            A = Jt @ J + lam2[:, None, None] * np.eye(n)
+            return np.linalg.solve(A, (Jt @ error[:, :, None]))[:, :, 0]
+        """,
+    ],
+    "next_temperature": [
+        """
+        def next_temperature(log_likelihoods, current, target_ess_fraction):
+            l = np.asarray(log_likelihoods, dtype=float)
+            def frac(delta):
+                lw = delta * l
+                w = np.exp(lw - lw.max())
+                return w.sum() ** 2 / (w @ w) / l.size
+            lo, hi = 0.0, 1.0 - current
+            if frac(hi) >= target_ess_fraction:
+                return 1.0
+            while hi - lo > 1e-14:
+                mid = 0.5 * (lo + hi)
+                if frac(mid) >= target_ess_fraction:
+                    lo = mid
+                else:
+                    hi = mid
+            return current + 0.5 * (lo + hi)
+        """,
+        """
+        from scipy.special import logsumexp
+        def _ess_fraction(lw):
+            return float(np.exp(2 * logsumexp(lw) - logsumexp(2 * lw))) / lw.size
+        def next_temperature(log_likelihoods, current, target_ess_fraction):
+            step = 1.0 - current
+            if _ess_fraction(step * log_likelihoods) >= target_ess_fraction:
+                return 1.0
+            a, b = 0.0, step
+            for _ in range(200):
+                m = (a + b) / 2
+                a, b = (m, b) if _ess_fraction(m * log_likelihoods) >= target_ess_fraction else (a, m)
+            return current + (a + b) / 2
+        """,
+    ],
+    "independent_mh_log_acceptance": [
+        """
+        def independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candidate, mean, cov):
+            c = scipy.linalg.cho_factor(cov, lower=True)
+            def log_q(y):
+                d = y - mean
+                return -0.5 * np.sum(d * scipy.linalg.cho_solve(c, d.T).T, axis=1)
+            with np.errstate(invalid="ignore"):
+                r = log_target_candidate - log_target_x + log_q(x) - log_q(candidate)
+            return np.minimum(0.0, r)
+        """,
+        """
+        from scipy.stats import multivariate_normal
+        def independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candidate, mean, cov):
+            q = multivariate_normal(mean=mean, cov=cov)
+            with np.errstate(invalid="ignore"):
+                r = (log_target_candidate - log_target_x) + (q.logpdf(x) - q.logpdf(candidate))
+            return np.minimum(0.0, np.atleast_1d(r))
+        """,
+    ],
+    "greedy_d_optimal": [
+        """
+        def greedy_d_optimal(blocks, n, ridge):
+            N, _, L = blocks.shape
+            info = np.einsum("nki,nkj->nij", blocks, blocks)
+            F = ridge * np.eye(L)
+            chosen = []
+            for _ in range(n):
+                score = np.linalg.slogdet(F + info)[1]
+                score[chosen] = -np.inf
+                c = int(np.argmax(score))
+                chosen.append(c)
+                F = F + info[c]
+            return np.array(chosen, dtype=int)
+        """,
+    ],
+    "predicted_rms": [
+        """
+        def predicted_rms(J_id, J_val, sigma):
+            p = J_id.shape[-1]
+            _, s, Vt = np.linalg.svd(J_id.reshape(-1, p), full_matrices=False)
+            keep = s > 1e-9 * s[0]
+            B = J_val.reshape(-1, p) @ Vt[keep].T / s[keep]
+            return float(sigma * np.sqrt(np.sum(B ** 2) / J_val.shape[0]))
+        """,
+        """
+        def predicted_rms(J_id, J_val, sigma):
+            p = J_id.shape[-1]
+            _, s, Vt = np.linalg.svd(J_id.reshape(-1, p), full_matrices=False)
+            r = int(np.count_nonzero(s > 1e-9 * s.max()))
+            V = Vt[:r].T
+            F_plus = V @ np.diag(s[:r] ** -2.0) @ V.T
+            total = sum(np.trace(Jv @ F_plus @ Jv.T) for Jv in J_val)
+            return math.sqrt(sigma ** 2 * total / len(J_val))
+        """,
     ],
 }
 
 #: Wrong answers: the usual mistakes, with the diagnosis each must get.
 WRONG = {
+    "joseph_update": ("""
+        def joseph_update(P, K, H, R):
+            return P - K @ H @ P
+        """, None),
+    "register_base": ("""
+        def register_base(base_points, tracker_points):
+            cb, ct = base_points.mean(axis=0), tracker_points.mean(axis=0)
+            U, _, Vt = np.linalg.svd((base_points - cb).T @ (tracker_points - ct))
+            R = U @ Vt
+            T = np.eye(4); T[:3, :3] = R; T[:3, 3] = ct - R @ cb
+            return T
+        """, None),
+    "dls_step": ("""
+        def dls_step(J, error, damping):
+            lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+            A = J @ np.swapaxes(J, 1, 2) + lam[:, None, None] * np.eye(3)
+            return (np.swapaxes(J, 1, 2) @ np.linalg.solve(A, error[..., None]))[..., 0]
+        """, None),
     "craig_link_transform": ("""
         def craig_link_transform(alpha, a, theta, d):
             ct, st, ca, sa = np.cos(theta), np.sin(theta), np.cos(alpha), np.sin(alpha)
