@@ -250,3 +250,31 @@ def test_every_chapter_of_the_book_has_at_least_two_checked_exercises():
             name = book_file.split("/")[-1]
             assert name in teachers, f"the teachers' page does not map {book_file}"
     assert "kincal exercises grade" in teachers and "--memory-limit" in teachers and "--time-limit" in teachers
+
+
+def test_every_tolerance_a_check_uses_is_stated(monkeypatch):
+    """The rtol and atol each checker passes to `check` appear in the statement's "How it is checked"."""
+    import importlib
+
+    from kincal.exercises import checking
+    from kincal.exercises.build_notebooks import CHECKED
+
+    used = {}
+    original = checking.check
+
+    def spy(student_function, reference, cases, **options):
+        used[options.get("name")] = (options.get("rtol", 1e-9), options.get("atol", 1e-12), options.get("accept"))
+        return original(student_function, reference, cases, **options)
+
+    for module in {e.checker.__module__ for e in EXERCISES.values()}:
+        monkeypatch.setattr(importlib.import_module(module), "check", spy)
+    for name, exercise in EXERCISES.items():
+        exercise.checker(getattr(solutions, name), seed=0)
+    assert set(used) == set(EXERCISES) == set(CHECKED)
+    for name, (rtol, atol, accept) in used.items():
+        text = CHECKED[name]
+        if accept is None and "exactly" not in text:
+            short = {key: f"{value:g}".replace("e-0", "e-") for key, value in (("rtol", rtol), ("atol", atol))}
+            assert f"rtol = {short['rtol']}" in text and f"atol = {short['atol']}" in text, (name, rtol, atol, text)
+    nb = json.loads((NOTEBOOK_DIR / NOTEBOOKS[8]).read_text(encoding="utf-8"))
+    assert any("within 1e-6 mm" in "".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown")
