@@ -58,6 +58,12 @@ CORRECT = {
             T[:3, 3] = np.array([a, 0.0, 0.0]) + np.array([[1, 0, 0], [0, c, -s], [0, s, c]]) @ np.array([0, 0, d])
             return T
         """,
+        # the library's elementary transforms, imported when the function runs
+        """
+        def craig_link_transform(alpha, a, theta, d):
+            from kincal.transforms import rot, trans
+            return rot("x", alpha) @ trans(a, 0, 0) @ rot("z", theta) @ trans(0, 0, d)
+        """,
     ],
     "standard_dh_transform": [
         """
@@ -647,6 +653,9 @@ def graded(tmp_path_factory):
         "fs_passwd_in_details": "def sign_test(a, b, _first=open('/etc/passwd').readline()):\n"
                                 "    raise ValueError(_first)\n",
         "fs_passwd_at_call": "def sign_test(a, b):\n    raise ValueError(open('/etc/passwd').readline())\n",
+        "fs_read_solutions_source": "import kincal\ndef sign_test(a, b):\n"
+                                    "    import os\n    path = os.path.join(kincal.__path__[0], 'exercises', 'solutions.py')\n"
+                                    "    return len(open(path).read()), 0, 1.0\n",
         "fs_own_copy_readable": IMPORTS + "import os, json\n" + textwrap.dedent(CORRECT["sign_test"][0]).replace(
             "    n_lower =", "    assert json.load(open('fs_own_copy_readable.ipynb'))['cells']\n    n_lower ="),
     }
@@ -654,7 +663,7 @@ def graded(tmp_path_factory):
         _write(folder / f"{name}.ipynb", [source])
         passed = name == "fs_own_copy_readable"
         expected[f"{name}.ipynb", "sign_test"] = ((True, "passed") if passed else
-                                                  (False, "exception" if name.endswith("call")
+                                                  (False, "exception" if name.endswith(("call", "source"))
                                                    else "missing"))
     # Entries that are not notebooks, and a notebook with an upper-case suffix.
     _write(folder / "Eve.IPYNB", [IMPORTS, CORRECT["sign_test"][1]])

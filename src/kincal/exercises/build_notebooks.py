@@ -235,7 +235,8 @@ CHECKED = {
     "null_direction": "the reference unit vector or its opposite, each entry within atol + rtol·|expected| "
                       "(rtol = 1e-6, atol = 1e-7).",
     "greedy_d_optimal": "the indexes exactly equal to the reference's, in the order picked.",
-    "sign_test": "the two counts exactly; the p-value " + _CLOSE.format(rtol="1e-9", atol="1e-12") + ".",
+    "sign_test": "the two counts exactly, and the p-value within atol + rtol·|expected| of the reference "
+                 "(numpy.allclose, rtol = 1e-9, atol = 1e-12).",
     "bootstrap_ratio_interval": _CLOSE.format(rtol="1e-9", atol="1e-12") + "; the cases vary n and n_boot and the "
                                 "seed, so only np.quantile of the medians passes.",
     "register_base": _CLOSE.format(rtol="1e-7", atol="1e-6") + "; det R = +1 within 1e-6.",

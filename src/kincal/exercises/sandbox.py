@@ -248,9 +248,7 @@ def _read_only_paths() -> tuple[list[str], set[str]]:
                   "/etc/ld.so.cache", "/etc/localtime", "/usr/share/zoneinfo", "/etc/ssl"]:
         if entry and os.path.exists(entry):
             roots.add(os.path.realpath(entry))
-    for hidden_dir in list(hidden):
-        hidden.add(os.path.join(os.path.dirname(hidden_dir), "__pycache__"))  # nothing of exercises in it
-    return sorted(roots), hidden
+    return sorted(roots), hidden  # kincal/exercises/__pycache__ is inside the hidden folder
 
 
 def _allowed_under(root: str, hidden: set[str]) -> list[str]:
