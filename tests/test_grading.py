@@ -9,6 +9,7 @@ definitions is executed.
 from __future__ import annotations
 
 import csv
+import math
 import inspect
 import json
 import os
@@ -327,3 +328,149 @@ def test_a_grading_script_without_main_guard_runs_once(tmp_path):
     assert completed.returncode == 0, completed.stderr
     assert completed.stdout.split() == ["5", "6"]
     assert (tmp_path / "runs.log").read_text() == "ran\n"
+
+
+# --------------------------------------------------------------------------- rules read on meaning
+
+
+@pytest.mark.parametrize("source", [
+    "import numpy as np\ndef f(S):\n    return np.linalg.inv(S)\n",
+    "from numpy.linalg import inv as invert\ndef f(S):\n    return invert(S)\n",
+    "import numpy.linalg as la\ndef f(S):\n    return la.pinv(S)\n",
+    "from scipy import linalg\ndef f(S):\n    return linalg.inv(S)\n",
+    "import scipy.linalg\ndef f(S):\n    return scipy.linalg.pinvh(S)\n",
+    "from numpy.linalg import matrix_power\ndef f(S):\n    return matrix_power(S, -1)\n",
+    "import numpy as np\ndef f(S):\n    return np.linalg.matrix_power(S, n=-2)\n",
+    "def f(S):\n    return S ** -1\n",
+    "import numpy as np\ndef f(S):\n    return np.matrix(S).I\n",
+    "import numpy as np\ndef f(S):\n    return np.linalg.solve(S, np.eye(len(S)))\n",
+    "import scipy.linalg as sl\ndef f(S):\n    return sl.cho_solve(sl.cho_factor(S), np.identity(3))\n",
+    "import numpy as np\ndef f(S):\n    return getattr(np.linalg, 'inv')(S)\n",
+    "import numpy as np\ndef _helper(S):\n    return np.linalg.inv(S)\ndef f(S):\n    return _helper(S) @ S\n",
+])
+def test_an_explicit_inverse_is_found_however_it_is_spelled(source):
+    import ast
+
+    from kincal.exercises.analysis import explicit_inverses
+
+    assert explicit_inverses("f", ast.parse(source).body)
+
+
+@pytest.mark.parametrize("source", [
+    "import numpy as np\ndef f(S, B):\n    return np.linalg.solve(S, B)\n",
+    "import scipy.linalg as sl\ndef f(S, B):\n    return sl.cho_solve(sl.cho_factor(S), B)\n",
+    "import numpy as np\ndef inverse_free(S):\n    return S @ S\ndef f(S):\n    return inverse_free(S) ** 2\n",
+])
+def test_a_solve_is_not_an_inverse(source):
+    import ast
+
+    from kincal.exercises.analysis import explicit_inverses
+
+    assert explicit_inverses("f", ast.parse(source).body) == []
+
+
+def test_imports_of_the_reference_are_found_in_the_code(tmp_path):
+    import ast
+
+    from kincal.exercises.analysis import reference_uses
+
+    path = submission(tmp_path / "nb.ipynb", extra_cells=[
+        "from kincal.exercises.solutions import craig_link_transform as mine\n"
+        "import kincal\n"
+        "def helper():\n    return kincal.exercises\n"
+        "def standard_dh_transform(theta, d, a, alpha):\n    return helper()\n"])
+    definitions = extract_definitions(path)
+    assert definitions.reference_names == {"mine"}
+    assert any("kincal.exercises.solutions" in r for r in definitions.reference_imports)
+    # the template's own `from kincal.exercises.dh import check_…` is not an offence
+    assert not any("check_craig_link_transform" in r for r in definitions.reference_imports)
+    assert reference_uses("standard_dh_transform", definitions.nodes, definitions.reference_names)
+    assert not reference_uses("jacobian_columns", definitions.nodes, definitions.reference_names)
+    assert isinstance(ast.parse("x = 1").body[0], ast.Assign)
+
+
+def test_computed_constants_are_kept_and_calls_of_other_code_are_not(tmp_path):
+    path = submission(tmp_path / "nb.ipynb", extra_cells=[
+        "import math\nimport numpy as np\nfrom kincal.robot import rs10n\n"
+        "I3 = np.eye(3)\nLOG_HALF = math.log(0.5)\nTWICE = 2 * LOG_HALF\nROBOT = rs10n()\nrows = [i for i in range(3)]\n"])
+    definitions = extract_definitions(path)
+    namespace, errors = execute_definitions(definitions)
+    assert not errors
+    assert namespace["I3"].shape == (3, 3) and namespace["TWICE"] == pytest.approx(2 * math.log(0.5))
+    assert "ROBOT" not in namespace and "rows" not in namespace
+    assert set(definitions.dropped_names) >= {"ROBOT", "rows"}
+
+
+# --------------------------------------------------------------------------- what comes back from a submission
+
+
+@pytest.mark.parametrize("payload", [
+    b'["a","|O8",[1],"AAAAAAAAAAA=",false]',       # an object array
+    b'["a","<f8",[2],"AAAAAAAA+D8=",false]',       # wrong size for its shape
+    b'["p","cos\\nsystem\\n"]',                    # an unknown tag
+    b"\x80\x04\x95",                               # a pickle
+    b'["d",[[["a","<f8",[1],"AAAAAAAA+D8=",false],["n"]]]]',  # an array as a dict key
+])
+def test_answers_other_than_plain_values_are_refused(payload):
+    from kincal.exercises.sandbox import ProtocolError, decode
+
+    with pytest.raises(ProtocolError):
+        decode(payload)
+
+
+def test_plain_values_round_trip():
+    import numpy as np
+
+    from kincal.exercises.sandbox import Unsupported, decode, encode
+
+    value = ({"mean": np.float64(1.5), 3: [np.arange(6).reshape(2, 3), None, True]}, "text", 2**70,
+             np.array([[1 + 2j]]), object())
+    back = decode(encode(value))
+    assert isinstance(back, tuple) and back[0]["mean"] == 1.5 and np.asarray(back[0]["mean"]).shape == ()
+    assert np.array_equal(back[0][3][0], np.arange(6).reshape(2, 3)) and back[0][3][1:] == [None, True]
+    assert back[1:4] == ("text", 2**70, back[3]) and back[3].dtype == complex
+    assert isinstance(back[4], Unsupported) and back[4].type_name == "object"
+
+
+# --------------------------------------------------------------------------- the folder and the grade sheet
+
+
+def test_every_entry_of_a_folder_is_surveyed(tmp_path):
+    from kincal.exercises.grading import survey_folder
+
+    submission(tmp_path / "Eve.IPYNB")
+    (tmp_path / "notes.txt").write_text("x")
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "dangling.ipynb").symlink_to(tmp_path / "none.ipynb")
+    os.mkfifo(tmp_path / "pipe.ipynb")
+    (tmp_path / ".ipynb_checkpoints").mkdir()
+    reasons = {path.name: reason for path, reason in survey_folder(tmp_path)}
+    assert reasons["Eve.IPYNB"] is None
+    assert "not a notebook" in reasons["notes.txt"] and "folder" in reasons["sub"]
+    assert "symbolic link" in reasons["dangling.ipynb"] and "FIFO" in reasons["pipe.ipynb"]
+    assert ".ipynb_checkpoints" not in reasons
+
+
+@pytest.mark.parametrize("kind", ["symlink", "fifo"])
+def test_the_grade_sheet_replaces_only_a_regular_file(tmp_path, capsys, kind):
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "ana.ipynb")
+    out = tmp_path / "grades.csv"
+    if kind == "symlink":
+        target = tmp_path / "precious.txt"
+        target.write_text("keep")
+        out.symlink_to(target)
+    else:
+        os.mkfifo(out)
+    assert main(["exercises", "grade", str(folder), "--out", str(out), "--force"]) == 2
+    assert ("symbolic link" if kind == "symlink" else "special file") in capsys.readouterr().err
+    if kind == "symlink":
+        assert (tmp_path / "precious.txt").read_text() == "keep"
+
+
+def test_the_isolation_in_use_is_named():
+    from kincal.exercises.sandbox import file_isolation, landlock_abi
+
+    text = file_isolation()
+    assert text.startswith("Landlock (ABI") if landlock_abi() else text.startswith("none")
