@@ -83,6 +83,25 @@ CORRECT = {
             return rz(theta) @ tr(0, d) @ tr(a, 0) @ rx(alpha)
         """,
     ],
+    "jacobian_columns": [
+        """
+        def jacobian_columns(frames, p, i):
+            z = frames[:, i, :3, 2]
+            origin = frames[:, i, :3, 3]
+            return np.cross(z, p - origin), z.copy()
+        """,
+        """
+        def jacobian_columns(frames, p, i):
+            out_t, out_d = np.empty_like(p), np.empty_like(p)
+            for k in range(len(p)):
+                axis = frames[k, i][:3, :3] @ np.array([0.0, 0.0, 1.0])
+                r = p[k] - frames[k, i][:3, 3]
+                out_t[k] = [axis[1] * r[2] - axis[2] * r[1], axis[2] * r[0] - axis[0] * r[2],
+                            axis[0] * r[1] - axis[1] * r[0]]
+                out_d[k] = axis
+            return out_t, out_d
+        """,
+    ],
     "kalman_gain": [
         """
         def kalman_gain(P, H, R):
@@ -345,6 +364,39 @@ CORRECT = {
             Jt = J.transpose(0, 2, 1)
             A = Jt @ J + lam2[:, None, None] * np.eye(n)
             return np.linalg.solve(A, (Jt @ error[:, :, None]))[:, :, 0]
+        """,
+    ],
+    "corrected_target": [
+        """
+        from kincal.compensation import tool_frames
+        from kincal.robot import load_robot
+        def corrected_target(robot, deviations, target, q_nominal):
+            nominal = load_robot(robot)
+            calibrated = nominal.with_deviations(deviations)
+            q = np.array(q_nominal, dtype=float)
+            for _ in range(60):
+                T, J = tool_frames(calibrated, q)
+                e = target - T[:, :3, 3]
+                if np.max(np.linalg.norm(e, axis=1)) < 1e-10:
+                    break
+                Jp = J[:, :3]
+                A = Jp @ Jp.transpose(0, 2, 1) + 1e-6 * np.eye(3)
+                q = q + (Jp.transpose(0, 2, 1) @ np.linalg.solve(A, e[..., None]))[..., 0]
+            return q, tool_frames(nominal, q)[0][:, :3, 3]
+        """,
+        """
+        def corrected_target(robot, deviations, target, q_nominal):
+            import kincal.compensation as comp
+            import kincal.robot as kr
+            arm = kr.load_robot(robot)
+            real = arm.with_deviations(deviations)
+            q = q_nominal.copy()
+            for _ in range(40):
+                frames, jac = comp.tool_frames(real, q)
+                err = target - frames[:, :3, 3]
+                step = np.stack([np.linalg.lstsq(jac[k, :3], err[k], rcond=None)[0] for k in range(len(q))])
+                q = q + step
+            return q, comp.tool_frames(arm, q)[0][:, :3, 3]
         """,
     ],
     "next_temperature": [

@@ -567,9 +567,11 @@ def check(
         else:
             diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
         if diff is not None:
-            again = _call_again(student_function, case)
-            if (again is not _FAILED and compare(got, got, rtol=1e-12, atol=0.0) is None
-                    and compare(again, got, rtol=1e-12, atol=0.0) is not None):
+            # Two more calls on the same inputs: a random function rarely repeats itself three times
+            # (a coarse output — the quantile of a few medians — can repeat once by chance).
+            if compare(got, got, rtol=1e-12, atol=0.0) is None and any(
+                    again is not _FAILED and compare(again, got, rtol=1e-12, atol=0.0) is not None
+                    for again in (_call_again(student_function, case) for _ in range(2))):
                 seeded = [p for p in parameter_names if p in ("seed", "rng", "u", "random_state")]
                 if seeded:
                     message = (f"Your function is random but ignores `{seeded[0]}`: two calls with the same inputs "
