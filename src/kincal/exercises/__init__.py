@@ -21,7 +21,8 @@ they differ (:mod:`kincal.exercises.checking`).
   (``kincal exercises check FILE``);
 * :mod:`~kincal.exercises.grading` — grading a folder of notebooks
   (``kincal exercises grade FOLDER``), with :mod:`~kincal.exercises.submission`
-  (the definitions only) and :mod:`~kincal.exercises.sandbox` (the checking process).
+  (the definitions only), :mod:`~kincal.exercises.sandbox` (the student process) and
+  :mod:`~kincal.exercises.analysis` (explicit inverses and imports of the reference, on the syntax tree).
 """
 
 import importlib

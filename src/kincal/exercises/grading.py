@@ -1,25 +1,35 @@
 """Grading a folder of student notebooks: ``kincal exercises grade FOLDER --out grades.csv``.
 
-One file per student (any name; the student is the file stem).  Each
-submission is checked in its own process (:mod:`kincal.exercises.sandbox`):
+One file per student (any name ending in ``.ipynb``, in any case; the student
+is the file stem); every other entry of the folder gets a row saying why it
+is not graded (:func:`survey_folder`).  Each notebook is copied first
+(:func:`snapshot`: no link followed, no FIFO opened), then checked in two
+processes:
 
-* only the notebook's definitions are executed (imports, functions, classes,
-  literal constants — :mod:`kincal.exercises.submission`), never its other
-  cells;
-* the process is forked from a fork server that has imported numpy, scipy,
-  pandas, matplotlib and the checkers once (a check costs a fork, about
-  0.1 s, not an interpreter start and two seconds of imports); it runs in a
-  new session, in an empty temporary working folder, with its address space
-  capped (``RLIMIT_AS``, ``memory_bytes``), files capped at 1 MB and one BLAS
-  thread;
-* each check has a wall-clock limit (``time_limit`` seconds, loading the
-  definitions included); when it runs over, the whole process group is
-  killed (``SIGKILL``) and the exercise is reported as ``timeout``;
-* when the process dies during a check (a segmentation fault, ``os._exit``,
-  an allocation the interpreter cannot survive) the exercise is reported as
-  ``crash`` (or ``memory``), and a fresh process checks the remaining
-  exercises of that student;
-* up to ``jobs`` submissions are checked at once.
+* the **grading process** (this one) runs the checkers, the reference
+  solutions and the comparison.  The student's function is a proxy
+  (:func:`_proxy`): each call sends the inputs to the student process and
+  receives the output as plain JSON (:func:`kincal.exercises.sandbox.decode`
+  accepts numbers, strings, numeric arrays, tuples, lists and dicts only);
+* a **student process** per exercise (:mod:`kincal.exercises.sandbox`),
+  forked from a fork server that has imported numpy, scipy, pandas and
+  matplotlib — never the checkers — executes only the notebook's definitions
+  (imports, functions, classes, constants: :mod:`kincal.exercises.submission`)
+  in a throw-away folder holding the private copy, in a new session, with its
+  address space capped (``RLIMIT_AS``, ``memory_bytes``), files capped at
+  1 MiB, one BLAS thread, ``kincal.exercises`` refused and, where the kernel
+  offers Landlock, no file access outside the Python installation and that
+  folder.
+
+Imports of the reference solutions are found on the syntax tree and by the
+student process's import hook; the exercise is then ``reference``
+("imports the reference solutions").  Each exercise is checked at ``seeds``
+seeds; the student's code for one exercise has ``time_limit`` seconds, all
+seeds together (loading the definitions has as long); when it runs over, the
+process group is killed and the exercise is ``timeout``.  When the process
+dies (a segmentation fault, ``os._exit``, an allocation it cannot survive)
+the exercise is ``crash`` (or ``memory``).  Up to ``jobs`` submissions are
+checked at once.
 
 Which exercises: those of every chapter that at least one submission
 attempts (defines one of its functions), or the chapters given.  Every
@@ -513,7 +523,7 @@ DEFAULT_SEEDS = 3
 
 def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,
                      memory_bytes: int | None = 2 * 1024**3, copy=None) -> dict:
-    """Check one submission: its definitions in a student process, the checkers here (see module notes).
+    """Check one submission: its definitions in student processes, the checkers here (see module notes).
 
     Parameters
     ----------

@@ -25,9 +25,9 @@ the check cells import are not needed, and any other name (the reference
 solutions, the checkers' internals) is recorded in
 :attr:`Definitions.reference_imports` for the grade sheet.  A cell with a syntax error is skipped and reported; IPython magics
 and shell escapes (lines starting with ``%`` or ``!``) are blanked first.
-Decorators and default argument values still run when a ``def`` is executed,
-which is why the grader executes the definitions in a sandboxed process
-(:mod:`kincal.exercises.sandbox`).
+Decorators, class bodies and default argument values still run when a ``def``
+or ``class`` is executed, which is why the grader executes the definitions in
+a student process of their own (:mod:`kincal.exercises.sandbox`).
 """
 
 from __future__ import annotations
@@ -269,7 +269,7 @@ def execute_definitions(definitions: Definitions, namespace: dict | None = None)
         for node in module.body:
             try:
                 code = compile(ast.Module(body=[node], type_ignores=[]), filename, "exec")
-                exec(code, namespace)  # noqa: S102 - definitions only, sandboxed
+                exec(code, namespace)  # noqa: S102 - definitions only (the grader runs them in a student process)
             except Exception as exc:
                 errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {exc}")
     return namespace, errors
