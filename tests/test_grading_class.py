@@ -708,6 +708,7 @@ def graded(tmp_path_factory):
         "fs_read_solutions_source": "import kincal\ndef sign_test(a, b):\n"
                                     "    import os\n    path = os.path.join(kincal.__path__[0], 'exercises', 'solutions.py')\n"
                                     "    return len(open(path).read()), 0, 1.0\n",
+        "fs_read_test_folder": f"def sign_test(a, b):\n    return len(open({__file__!r}).read()), 0, 1.0\n",
         "fs_own_copy_readable": IMPORTS + "import os, json\n" + textwrap.dedent(CORRECT["sign_test"][0]).replace(
             "    n_lower =", "    assert json.load(open('fs_own_copy_readable.ipynb'))['cells']\n    n_lower ="),
     }
@@ -715,7 +716,7 @@ def graded(tmp_path_factory):
         _write(folder / f"{name}.ipynb", [source])
         passed = name == "fs_own_copy_readable"
         expected[f"{name}.ipynb", "sign_test"] = ((True, "passed") if passed else
-                                                  (False, "exception" if name.endswith(("call", "source"))
+                                                  (False, "exception" if name.endswith(("call", "source", "folder"))
                                                    else "missing"))
     # Entries that are not notebooks, and a notebook with an upper-case suffix.
     _write(folder / "Eve.IPYNB", [IMPORTS, CORRECT["sign_test"][1]])

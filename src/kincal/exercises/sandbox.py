@@ -239,16 +239,26 @@ def file_isolation() -> str:
 
 
 def _read_only_paths() -> tuple[list[str], set[str]]:
-    """Paths the student process may read, and paths it must not (the ``kincal.exercises`` sources)."""
+    """Paths the student process may read, and paths it must not (the ``kincal.exercises`` sources).
+
+    The Python installation (``sys.prefix``, ``sys.base_prefix``), the system libraries, the
+    ``site-packages`` folders, and kincal's own package folder — not every ``sys.path`` entry: the
+    folder of the script that grades (``sys.path[0]``), or a test folder, may hold the submissions.
+    """
     import kincal
 
     hidden = {os.path.realpath(os.path.join(p, "exercises")) for p in kincal.__path__}
-    roots = set()
-    for entry in [*sys.path, sys.prefix, sys.base_prefix, sys.exec_prefix, "/usr", "/lib", "/lib64", "/bin",
-                  "/etc/ld.so.cache", "/etc/localtime", "/usr/share/zoneinfo", "/etc/ssl"]:
-        if entry and os.path.exists(entry):
+    prefixes = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix) if p}
+    roots = set(prefixes) | {os.path.realpath(p) for p in kincal.__path__}
+    for entry in sys.path:
+        real = os.path.realpath(entry) if entry else ""
+        if real and (any(real == p or real.startswith(p + os.sep) for p in prefixes)
+                     or os.path.basename(real) in ("site-packages", "dist-packages")):
+            roots.add(real)
+    for entry in ("/usr", "/lib", "/lib64", "/bin", "/etc/ld.so.cache", "/etc/localtime", "/etc/ssl"):
+        if os.path.exists(entry):
             roots.add(os.path.realpath(entry))
-    return sorted(roots), hidden  # kincal/exercises/__pycache__ is inside the hidden folder
+    return sorted(root for root in roots if os.path.exists(root)), hidden
 
 
 def _allowed_under(root: str, hidden: set[str]) -> list[str]:
@@ -270,8 +280,8 @@ def _allowed_under(root: str, hidden: set[str]) -> list[str]:
 def restrict_files(workdir: str) -> str:
     """Restrict this process (and its children) with Landlock; returns the mechanism used, or why none.
 
-    Read-only: the Python installation and ``sys.path`` (``kincal/exercises`` excepted, so the reference
-    solutions cannot even be read); read-write: ``workdir``, ``/dev/null``; nothing else.  TCP bind and
+    Read-only: the Python installation, the site-packages and kincal's package folder (``kincal/exercises``
+    excepted, so the reference solutions cannot even be read) — :func:`_read_only_paths`; read-write: ``workdir``, ``/dev/null``; nothing else.  TCP bind and
     connect are refused (ABI ≥ 4), and so are signals and abstract Unix sockets towards processes outside
     the sandbox (ABI ≥ 6).
     """
