@@ -474,3 +474,25 @@ def test_the_isolation_in_use_is_named():
 
     text = file_isolation()
     assert text.startswith("Landlock (ABI") if landlock_abi() else text.startswith("none")
+
+
+def test_require_isolation_refuses_a_kernel_without_landlock(tmp_path, monkeypatch, capsys):
+    from kincal.exercises import sandbox
+
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "ana.ipynb")
+    monkeypatch.setattr(sandbox, "landlock_abi", lambda: 0)
+    assert main(["exercises", "grade", str(folder), "--out", str(tmp_path / "g.csv"), "--require-isolation"]) == 2
+    assert "file isolation is none" in capsys.readouterr().err and not (tmp_path / "g.csv").exists()
+
+
+@pytest.mark.skipif(not __import__("kincal.exercises.sandbox").exercises.sandbox.landlock_abi(),
+                    reason="the kernel offers no Landlock")
+def test_require_isolation_grades_where_landlock_works(tmp_path):
+    folder = tmp_path / "class"
+    folder.mkdir()
+    submission(folder / "ana.ipynb")
+    rows = grade_folder(folder, chapters=[1], seeds=1, time_limit=TIME_LIMIT, memory_bytes=parse_memory(MEMORY),
+                        require_isolation=True)
+    assert [r.passed for r in rows] == [True, True, True]

@@ -70,6 +70,9 @@ def add_parser(subparsers) -> None:
                          help="address-space limit of each checking process (e.g. 1GiB, 512MiB); includes the "
                               "interpreter and numpy, about 0.3 GiB")
     grading.add_argument("--jobs", type=int, default=1, help="notebooks checked at once")
+    grading.add_argument("--require-isolation", action="store_true",
+                         help="refuse to grade (exit 2, or 1 if it fails later) unless the kernel offers Landlock, so "
+                              "that no submission runs with your file permissions")
     grading.add_argument("--force", action="store_true", help="replace existing output files")
     grading.set_defaults(func=run_grade)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
@@ -141,6 +144,9 @@ def run_grade(args) -> int:
     submissions = [path for path, refused in entries if refused is None]
     if not submissions:
         raise CommandError(f"{folder}: no notebooks (*.ipynb) to grade")
+    if args.require_isolation and not file_isolation().startswith("Landlock"):
+        raise CommandError(f"--require-isolation: file isolation is {file_isolation()}; grade in a throw-away "
+                           "container or virtual machine instead, or without --require-isolation")
     if args.seeds < 1:
         raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
     if args.jobs < 1:
@@ -177,7 +183,8 @@ def run_grade(args) -> int:
     start = time.monotonic()
     try:
         rows = grade_folder(folder, chapters=args.chapter, seed=args.seed, seeds=args.seeds, time_limit=args.time_limit,
-                            memory_bytes=memory_bytes, jobs=args.jobs, progress=progress)
+                            memory_bytes=memory_bytes, jobs=args.jobs, progress=progress,
+                            require_isolation=args.require_isolation)
     except GradingError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
     elapsed = time.monotonic() - start

@@ -522,7 +522,7 @@ DEFAULT_SEEDS = 3
 
 
 def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,
-                     memory_bytes: int | None = 2 * 1024**3, copy=None) -> dict:
+                     memory_bytes: int | None = 2 * 1024**3, copy=None, require_isolation: bool = False) -> dict:
     """Check one submission: its definitions in student processes, the checkers here (see module notes).
 
     Parameters
@@ -542,6 +542,9 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
         Address-space limit of the student process [bytes].
     copy : str or Path, optional
         A private copy of the notebook already taken (:func:`snapshot`); default: taken now.
+    require_isolation : bool
+        Refuse to run anything of the submission unless the student process restricted its file
+        access with Landlock (:class:`GradingError` otherwise).
 
     Returns
     -------
@@ -554,7 +557,8 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
     Raises
     ------
     GradingError
-        The checking process could not start (an installation problem, not the student's).
+        The checking process could not start (an installation problem, not the student's), or
+        ``require_isolation`` and no isolation.
     """
     from kincal.exercises.submission import SubmissionError, extract_definitions
 
@@ -593,6 +597,12 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
                 head, _ = worker.receive(time.monotonic() + max(time_limit, 60.0))
                 if head["answer"] != "ready":
                     raise EOFError
+                isolation = str(head.get("isolation", ""))
+                if require_isolation and not isolation.startswith("Landlock"):
+                    worker.close(kill=True)
+                    raise GradingError(f"the student process for {path.name} could not restrict its file access "
+                                       f"({isolation or 'no answer'}), and isolation is required: nothing of the "
+                                       "submission was run")
                 head, _ = worker.receive(time.monotonic() + time_limit)
             except TimeoutError:
                 worker.close(kill=True)
@@ -716,7 +726,8 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
 
 
 def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,
-                 memory_bytes: int | None = 2 * 1024**3, jobs: int = 1, progress=None) -> list[GradeRow]:
+                 memory_bytes: int | None = 2 * 1024**3, jobs: int = 1, progress=None,
+                 require_isolation: bool = False) -> list[GradeRow]:
     """Grade every entry of ``folder``; one :class:`GradeRow` per student and exercise.
 
     Every notebook is first copied (:func:`snapshot`), so that no submission
@@ -728,7 +739,7 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
     folder : str or Path
     chapters : iterable of int, optional
         Exercises of these chapters; default the chapters any submission attempts.
-    seed, seeds, time_limit, memory_bytes
+    seed, seeds, time_limit, memory_bytes, require_isolation
         As in :func:`grade_submission`.
     jobs : int
         Submissions checked at once.
@@ -765,7 +776,8 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
 
         def one(path):
             return path, grade_submission(path, wanted, seed=seed, seeds=seeds, time_limit=time_limit,
-                                          memory_bytes=memory_bytes, copy=copied[path])
+                                          memory_bytes=memory_bytes, copy=copied[path],
+                                          require_isolation=require_isolation)
 
         with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
             futures = [pool.submit(one, path) for path in copied]

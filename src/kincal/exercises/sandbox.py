@@ -456,7 +456,7 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     memory_bytes = request.get("memory_bytes")
     if memory_bytes:
         resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
-    _send(connection, {"answer": "ready"})
+    _send(connection, {"answer": "ready", "isolation": isolation})  # before any of the student's code runs
     notebook = request["notebook"]
     namespace, errors = _execute(request["cells"], lambda label: f"<{notebook} {label}>")
     found = {name: _parameters(value) for name, value in namespace.items()
