@@ -168,9 +168,10 @@ def reference_uses(name: str, module_nodes, reference_names: set[str]) -> list[s
         local = {**bindings, **import_bindings(node.body)}
         for sub in ast.walk(node):
             line = getattr(sub, "lineno", "?")
-            if isinstance(sub, ast.ImportFrom) and is_reference_module(sub.module) and not is_check_import(sub):
-                found.append(f"`{node.name}` line {line}: {ast.unparse(sub)}")
-            elif isinstance(sub, ast.Import) and any(is_reference_module(a.name) for a in sub.names):
+            imports_reference = (
+                (isinstance(sub, ast.ImportFrom) and is_reference_module(sub.module) and not is_check_import(sub))
+                or (isinstance(sub, ast.Import) and any(is_reference_module(a.name) for a in sub.names)))
+            if imports_reference:
                 found.append(f"`{node.name}` line {line}: {ast.unparse(sub)}")
             elif isinstance(sub, ast.Name) and sub.id in reference_names:
                 found.append(f"`{node.name}` line {line}: uses `{sub.id}`, imported from kincal.exercises")

@@ -342,7 +342,6 @@ class _RefuseReference:
         if fullname == "kincal.exercises" or fullname.startswith("kincal.exercises."):
             self.attempts += 1
             raise ImportError(f"{fullname}: {REFERENCE_REFUSED}", name=fullname)
-        return None
 
     # importlib calls these on old-style finders only
     def find_module(self, fullname, path=None):  # pragma: no cover
@@ -372,7 +371,7 @@ def _execute(cells, filename_of) -> tuple[dict, list[str]]:
         for index in kept:
             node = tree.body[index]
             try:
-                exec(compile(ast.Module(body=[node], type_ignores=[]), filename, "exec"), namespace)  # noqa: S102
+                exec(compile(ast.Module(body=[node], type_ignores=[]), filename, "exec"), namespace)
             except Exception as exc:
                 errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {str(exc)[:300]}")
     return namespace, errors
@@ -395,7 +394,7 @@ def _send(connection, message: dict, payload: bytes = b"") -> None:
 def _answer(connection, hook, pid, function, args, kwargs) -> None:
     try:
         value = function(*args, **kwargs)
-    except BaseException as exc:  # noqa: BLE001 - SystemExit, KeyboardInterrupt raised by the student's code
+    except BaseException as exc:  # SystemExit and KeyboardInterrupt raised by the student's code too
         if os.getpid() != pid:
             os._exit(0)
         kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
@@ -438,8 +437,8 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     os.dup2(err, 2)
     os.close(err)
     faulthandler.enable(file=os.fdopen(os.dup(2), "w", closefd=True))
-    sys.stdout = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)  # noqa: SIM115
-    sys.stderr = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)  # noqa: SIM115
+    sys.stdout = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)
+    sys.stderr = open(devnull, "w", encoding="utf-8", errors="replace", closefd=False)
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails (EFBIG) instead of killing
     resource.setrlimit(resource.RLIMIT_FSIZE, (MAX_FILE_BYTES, MAX_FILE_BYTES))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
@@ -468,7 +467,7 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
             message = connection.recv_bytes()
         except (EOFError, OSError):
             break
-        call = pickle.loads(message)  # noqa: S301 - written by the grading process, which this process trusts
+        call = pickle.loads(message)
         if call.get("op") != "call":
             break
         function = namespace.get(call["name"])
