@@ -473,7 +473,7 @@ def test_the_isolation_in_use_is_named():
     from kincal.exercises.sandbox import file_isolation, landlock_abi
 
     text = file_isolation()
-    assert text.startswith("Landlock (ABI") if landlock_abi() else text.startswith("none")
+    assert text.startswith("Landlock (ABI") if landlock_abi() else text.startswith("no Landlock")
 
 
 def test_require_isolation_refuses_a_kernel_without_landlock(tmp_path, monkeypatch, capsys):
@@ -484,7 +484,7 @@ def test_require_isolation_refuses_a_kernel_without_landlock(tmp_path, monkeypat
     submission(folder / "ana.ipynb")
     monkeypatch.setattr(sandbox, "landlock_abi", lambda: 0)
     assert main(["exercises", "grade", str(folder), "--out", str(tmp_path / "g.csv"), "--require-isolation"]) == 2
-    assert "file isolation is none" in capsys.readouterr().err and not (tmp_path / "g.csv").exists()
+    assert "file isolation is no Landlock" in capsys.readouterr().err and not (tmp_path / "g.csv").exists()
 
 
 @pytest.mark.skipif(not __import__("kincal.exercises.sandbox").exercises.sandbox.landlock_abi(),
@@ -496,3 +496,40 @@ def test_require_isolation_grades_where_landlock_works(tmp_path):
     rows = grade_folder(folder, chapters=[1], seeds=1, time_limit=TIME_LIMIT, memory_bytes=parse_memory(MEMORY),
                         require_isolation=True)
     assert [r.passed for r in rows] == [True, True, True]
+
+
+def test_without_landlock_a_mount_namespace_makes_the_files_read_only(tmp_path):
+    """The fallback, run in a process of its own: only the throw-away folder is writable, the hidden ones empty."""
+    import subprocess
+    import sys
+
+    hidden = tmp_path / "class"
+    (hidden / "work").mkdir(parents=True)
+    (hidden / "other.ipynb").write_text("someone else's")
+    workdir = hidden / "work"
+    script = (
+        "import os, sys\n"
+        "from kincal.exercises.sandbox import restrict_files_namespace\n"
+        "try:\n"
+        f"    print(restrict_files_namespace({str(workdir)!r}, [{str(hidden)!r}]))\n"
+        "except OSError as exc:\n"
+        "    print('unavailable', exc); sys.exit(0)\n"
+        f"open(os.path.join({str(workdir)!r}, 'mine'), 'w').write('x')\n"
+        f"print('visible', sorted(os.listdir({str(hidden)!r})))\n"
+        f"for path in ({str(tmp_path / 'outside')!r}, {str(hidden / 'other.ipynb')!r}):\n"
+        "    try:\n"
+        "        open(path, 'w').write('x'); print('wrote', path)\n"
+        "    except OSError as exc:\n"
+        "        print('refused', exc.strerror)\n"
+        "import kincal\n"
+        "print('exercises', os.listdir(os.path.join(kincal.__path__[0], 'exercises')))\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "PYTHONPATH": str(ROOT / "src"), "OPENBLAS_NUM_THREADS": "1",
+                              "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"},  # unshare needs one thread
+                         check=True).stdout
+    if out.startswith("unavailable"):
+        pytest.skip(out)
+    assert out.startswith("user and mount namespace")
+    assert "visible ['work']" in out and "wrote" not in out and out.count("refused") == 2
+    assert "exercises []" in out
+    assert (workdir / "mine").read_text() == "x" and (hidden / "other.ipynb").read_text() == "someone else's"

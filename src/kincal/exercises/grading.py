@@ -522,7 +522,8 @@ DEFAULT_SEEDS = 3
 
 
 def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,
-                     memory_bytes: int | None = 2 * 1024**3, copy=None, require_isolation: bool = False) -> dict:
+                     memory_bytes: int | None = 2 * 1024**3, copy=None, require_isolation: bool = False,
+                     hidden=(), parent=None) -> dict:
     """Check one submission: its definitions in student processes, the checkers here (see module notes).
 
     Parameters
@@ -545,6 +546,11 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
     require_isolation : bool
         Refuse to run anything of the submission unless the student process restricted its file
         access with Landlock (:class:`GradingError` otherwise).
+    hidden : sequence of str, optional
+        Folders covered in the student process where it falls back on a mount namespace (without
+        Landlock); the notebook's own folder always is.
+    parent : str, optional
+        Folder in which the throw-away folder is made (default: the system's temporary folder).
 
     Returns
     -------
@@ -567,7 +573,7 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
     limit_text = f"{time_limit:g} s"
     memory_text = format_bytes(memory_bytes) if memory_bytes else "no limit"
     out = {"found": None, "unreadable": None, "warnings": [], "results": {}, "isolation": ""}
-    with tempfile.TemporaryDirectory(prefix="kincal-grade-") as workdir:
+    with tempfile.TemporaryDirectory(prefix="kincal-grade-", dir=parent) as workdir:
         os.mkdir(os.path.join(workdir, "work"))
         private = Path(workdir, "work", path.name)
         try:
@@ -586,7 +592,8 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
             return out
         wanted = list(exercises_by_name) if exercises is None else [n for n in exercises if n in exercises_by_name]
         request = {"cells": [(label, source, indexes) for label, source, _, indexes in definitions.cells],
-                   "notebook": path.name, "memory_bytes": memory_bytes, "wanted": wanted}
+                   "notebook": path.name, "memory_bytes": memory_bytes, "wanted": wanted,
+                   "hidden": [str(path.parent), *map(str, hidden)]}
         out["warnings"] = list(definitions.warnings)
         if definitions.reference_imports:
             out["warnings"].append("imports of kincal.exercises not executed: " + "; ".join(definitions.reference_imports))
@@ -777,7 +784,7 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
         def one(path):
             return path, grade_submission(path, wanted, seed=seed, seeds=seeds, time_limit=time_limit,
                                           memory_bytes=memory_bytes, copy=copied[path],
-                                          require_isolation=require_isolation)
+                                          require_isolation=require_isolation, hidden=[copies], parent=copies)
 
         with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:
             futures = [pool.submit(one, path) for path in copied]

@@ -38,6 +38,10 @@ matplotlib once — not the checkers: this module and
    its ``exercises`` folder), read-write access to the throw-away folder,
    nothing else — neither the teacher's files, nor the other submissions,
    nor ``/etc``; no TCP connection; no signal to a process outside its own.
+   Without Landlock it tries a user and mount namespace
+   (:func:`restrict_files_namespace`): every mount read-only but the
+   throw-away folder, ``kincal/exercises``, the graded folder and the other
+   submissions' folders covered; files stay readable.
 
 A student function that forks (``os.fork``) leaves the forked copy unable to
 answer: any process but the original one exits as soon as the student's
@@ -62,7 +66,7 @@ import sys
 import numpy as np
 
 __all__ = ["MAX_ANSWER_BYTES", "MAX_FILE_BYTES", "ProtocolError", "Unsupported", "child_main", "decode", "encode",
-           "file_isolation", "restrict_files"]
+           "file_isolation", "restrict_files", "restrict_files_namespace"]
 
 #: Largest file the student process may write (``RLIMIT_FSIZE``) [bytes].
 MAX_FILE_BYTES = 1 << 20
@@ -235,7 +239,8 @@ def file_isolation() -> str:
     abi = landlock_abi()
     if abi:
         return f"Landlock (ABI {abi})"
-    return "none (the kernel offers no Landlock: submissions run with your file permissions)"
+    return ("no Landlock on this kernel: a user and mount namespace makes the file system read-only where the kernel "
+            "allows it (files stay readable with your permissions), else none")
 
 
 def _read_only_paths() -> tuple[list[str], set[str]]:
@@ -275,6 +280,71 @@ def _allowed_under(root: str, hidden: set[str]) -> list[str]:
     for name in names:
         out.extend(_allowed_under(os.path.join(root, name), hidden))
     return out
+
+
+_CLONE_NEWUSER, _CLONE_NEWNS = 0x10000000, 0x00020000
+_MS = {"rdonly": 1, "nosuid": 2, "nodev": 4, "noexec": 8, "remount": 32, "noatime": 1024, "nodiratime": 2048,
+       "bind": 4096, "rec": 16384, "private": 1 << 18, "relatime": 1 << 21}
+
+
+def _mount(libc, source, target, fstype, flags, data=None) -> None:
+    encode = (lambda text: None if text is None else text.encode())  # noqa: E731
+    if libc.mount(encode(source), encode(target), encode(fstype), ctypes.c_ulong(flags), encode(data)) != 0:
+        number = ctypes.get_errno()
+        raise OSError(number, f"mount {target}: {os.strerror(number)}")
+
+
+def restrict_files_namespace(workdir: str, hidden=()) -> str:
+    """Without Landlock: a user and mount namespace where every mount is read-only but ``workdir``.
+
+    ``hidden`` folders (and ``kincal/exercises``) are covered by an empty read-only tmpfs; a hidden
+    folder that contains ``workdir`` keeps ``workdir`` visible at its place.  Files stay *readable*
+    with the teacher's permissions (``/etc/passwd`` included): only writing is prevented.
+
+    Raises
+    ------
+    OSError
+        The kernel refuses unprivileged user namespaces (``unshare``), or a mount fails.
+    """
+    libc = _libc()
+    uid, gid = os.getuid(), os.getgid()
+    workdir = os.path.realpath(workdir)
+    if libc.unshare(_CLONE_NEWUSER | _CLONE_NEWNS) != 0:
+        number = ctypes.get_errno()
+        raise OSError(number, f"unshare(CLONE_NEWUSER | CLONE_NEWNS): {os.strerror(number)}")
+    for name, text in (("setgroups", "deny"), ("uid_map", f"{uid} {uid} 1"), ("gid_map", f"{gid} {gid} 1")):
+        with open(f"/proc/self/{name}", "w", encoding="ascii") as handle:
+            handle.write(text)
+    _mount(libc, None, "/", None, _MS["rec"] | _MS["private"])
+    import kincal
+
+    covered = sorted({os.path.realpath(h) for h in hidden} | {os.path.realpath(os.path.join(p, "exercises"))
+                                                            for p in kincal.__path__})
+    # workdir as a mount of its own, parked outside the folders to cover, moved back afterwards
+    parked = os.path.join("/tmp", f".kincal-parked-{os.getpid()}")  # not under a covered folder
+    os.mkdir(parked, 0o700)
+    _mount(libc, workdir, parked, None, _MS["bind"] | _MS["rec"])
+    for folder in covered:
+        if os.path.isdir(folder):
+            _mount(libc, "tmpfs", folder, "tmpfs", _MS["nosuid"] | _MS["nodev"], "size=64k,mode=755")
+    os.makedirs(workdir, exist_ok=True)  # inside a cover: an empty place for it
+    _mount(libc, parked, workdir, None, 8192)  # MS_MOVE
+    os.rmdir(parked)
+    with open("/proc/self/mountinfo", encoding="utf-8") as handle:
+        mounts = [(line.split()[4].encode().decode("unicode_escape"), line.split()[5].split(",")) for line in handle]
+    for point, options in mounts:
+        if point == workdir:
+            continue
+        flags = _MS["remount"] | _MS["bind"] | _MS["rdonly"]
+        for option in ("nosuid", "nodev", "noexec", "noatime", "nodiratime", "relatime"):
+            if option in options:
+                flags |= _MS[option]
+        try:
+            _mount(libc, None, point, None, flags)
+        except OSError:
+            if point == "/":
+                raise
+    return "user and mount namespace (read-only file system; files stay readable)"
 
 
 def restrict_files(workdir: str) -> str:
@@ -452,6 +522,11 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
         isolation = restrict_files(workdir)
     except OSError as exc:
         isolation = f"none (Landlock failed: {exc})"
+    if isolation.startswith("none"):
+        try:
+            isolation = restrict_files_namespace(workdir, request.get("hidden", ()))
+        except OSError as exc:
+            isolation += f"; no user namespace either ({exc})"
     memory_bytes = request.get("memory_bytes")
     if memory_bytes:
         resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
