@@ -128,7 +128,7 @@ def test_check_file_on_stub_and_on_filled_in_notebook(tmp_path, chapter):
 
 
 def test_cli_check_exit_codes_and_messages(tmp_path, capsys):
-    assert main(["exercises", "check", str(NOTEBOOK_DIR / NOTEBOOKS[1])]) == 1
+    assert main(["exercises", "check", str(NOTEBOOK_DIR / NOTEBOOKS[1])]) == 3  # an exercise fails: exit 3
     out = capsys.readouterr().out
     assert "craig_link_transform: not implemented yet" in out and "0 of 3 exercises pass" in out
     assert main(["exercises", "check", str(_filled_in(tmp_path, 1))]) == 0
@@ -141,9 +141,11 @@ def test_cli_check_reads_the_source_for_the_inverse_rule(tmp_path, capsys):
     inverse = ("def kalman_gain(P, H, R):\n"
                "    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)\n")
     path = _filled_in(tmp_path, 2, replace={"kalman_gain": inverse})
-    assert main(["exercises", "check", str(path)]) == 1
+    assert main(["exercises", "check", str(path)]) == 3
     out = capsys.readouterr().out
-    assert "explicit matrix inverse" in out and "3 of 4 exercises pass" in out
+    # ekf_update calls the notebook's kalman_gain: the inverse of its helper is its own
+    assert "explicit matrix inverse (`kalman_gain` line 2: numpy.linalg.inv(…))" in out
+    assert "2 of 4 exercises pass" in out
 
 
 def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):
@@ -152,7 +154,7 @@ def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):
     assert main(["exercises", "check", str(script)]) == 0
     assert "ukf_weights: all" in capsys.readouterr().out
     path = _filled_in(tmp_path, 3, replace={"systematic_resample": "def my_resample(weights, u):\n    return 0\n"})
-    assert main(["exercises", "check", str(path)]) == 1
+    assert main(["exercises", "check", str(path)]) == 3
     assert "No function named `systematic_resample`" in capsys.readouterr().out
 
 
@@ -248,3 +250,31 @@ def test_every_chapter_of_the_book_has_at_least_two_checked_exercises():
             name = book_file.split("/")[-1]
             assert name in teachers, f"the teachers' page does not map {book_file}"
     assert "kincal exercises grade" in teachers and "--memory-limit" in teachers and "--time-limit" in teachers
+
+
+def test_every_tolerance_a_check_uses_is_stated(monkeypatch):
+    """The rtol and atol each checker passes to `check` appear in the statement's "How it is checked"."""
+    import importlib
+
+    from kincal.exercises import checking
+    from kincal.exercises.build_notebooks import CHECKED
+
+    used = {}
+    original = checking.check
+
+    def spy(student_function, reference, cases, **options):
+        used[options.get("name")] = (options.get("rtol", 1e-9), options.get("atol", 1e-12), options.get("accept"))
+        return original(student_function, reference, cases, **options)
+
+    for module in {e.checker.__module__ for e in EXERCISES.values()}:
+        monkeypatch.setattr(importlib.import_module(module), "check", spy)
+    for name, exercise in EXERCISES.items():
+        exercise.checker(getattr(solutions, name), seed=0)
+    assert set(used) == set(EXERCISES) == set(CHECKED)
+    for name, (rtol, atol, accept) in used.items():
+        text = CHECKED[name]
+        if accept is None and "exactly" not in text:
+            short = {key: f"{value:g}".replace("e-0", "e-") for key, value in (("rtol", rtol), ("atol", atol))}
+            assert f"rtol = {short['rtol']}" in text and f"atol = {short['atol']}" in text, (name, rtol, atol, text)
+    nb = json.loads((NOTEBOOK_DIR / NOTEBOOKS[8]).read_text(encoding="utf-8"))
+    assert any("within 1e-6 mm" in "".join(c["source"]) for c in nb["cells"] if c["cell_type"] == "markdown")
