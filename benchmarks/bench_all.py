@@ -1,4 +1,4 @@
-"""Every performance figure of issue 18 beside its reference, in one run, as ratios; JSON and a scaling plot.
+"""Every performance figure of issues 18 and 28 beside its reference, in one run, as ratios; JSON and a scaling plot.
 
 Run::
 
@@ -20,8 +20,9 @@ printed; ratios are of medians, with the range best/worst in brackets):
 * the bootstrap particle filter, 10^4 particles × 100 measurements, beside the
   one-particle loop (extrapolated, from ``bench_particles.py``);
 * positions-only forward kinematics and the identification Jacobian [poses/s]
-  beside the one-pose 4×4 loop (from ``bench_fk.py``) and, where numba is
-  installed, the optional compiled kernel beside the numpy path;
+  beside the one-pose 4×4 loop (from ``bench_fk.py``), the compiled kernel
+  beside the numpy reference, and the first compiled calls of a fresh
+  process (numba's on-disk cache);
 * cost against the number of poses (10^2–10^5), particles (10^2–10^5; one
   likelihood pass over 100 poses, and one bootstrap step at one pose) and
   joints (2–12, random modified-DH arms, 10^5 poses), drawn in ``--plot``;
@@ -31,7 +32,7 @@ printed; ratios are of medians, with the range best/worst in brackets):
   on a local Dask cluster of one and of two workers, measured, and the speed-up;
 * with ``--run-json runs/NAME/run.json``: the notebook seconds of that
   ``kincal reproduce`` run;
-* last, every goal of issue 18 beside this run's figure and the ratio
+* last, every goal of issue 28 beside this run's figure and the ratio
   (``goals`` in the JSON; a goal whose section did not run says so).
 
 BLAS threads: every matrix here is 3×3 to 24×24, where a threaded BLAS only
@@ -39,8 +40,9 @@ adds synchronisation — on a busy machine, milliseconds per call.  The run
 sets ``--blas-threads`` (default 1; 0 leaves the environment alone) *before*
 numpy is imported, for ours and the references alike, and prints it.
 
-The identification methods use the kinematics back-end ``KINCAL_KINEMATICS``
-selects (numpy by default; run once more with ``KINCAL_KINEMATICS=numba``).
+The identification methods use the default kernel (the compiled one;
+``KINCAL_KINEMATICS=numpy`` runs them on the numpy reference); the kinematics
+rows time both kernels in the same run.
 
 Numbers, never assertions: the machines are shared; compare ratios of one run.
 """
@@ -152,14 +154,11 @@ def methods_section(args, out):
             ("ekf+pf", {"particle_method": "smc"}, "lm")]
     if args.smc_reference:
         runs.append(("smc", {"start": "reference"}, "lm"))
-    from kincal import _kinematics_numba
     from kincal.kinematics import active_kernel, use_kernel
 
     rows = {}
     default = active_kernel()
-    # The default kinematics, then (numba installed, default numpy) the fast configuration: the same
-    # methods with the compiled kernel, rows labelled "[numba]".
-    kernels = [default] + (["numba"] if default == "numpy" and _kinematics_numba.AVAILABLE else [])
+    kernels = [default]  # the default path (the compiled kernel; KINCAL_KINEMATICS=numpy for the reference)
     print(f"\nIdentification methods, RS10N, {n} measurements, sigma 0.01 mm, {args.repeat} runs each; "
           f"kinematics: {' then '.join(kernels)}")
     print(f"{'method':<34}{'median ms':>10}{'best ms':>9}{'spread':>8}{'RMS mm':>9}   {'reference':<24}"
@@ -292,9 +291,42 @@ def kinematics_section(args, out):
               f" (spread {row['spread']:.2f})   one-pose loop {row['loop_poses_per_s']:>10,.0f} /s   "
               f"ratio {row['over_loop']:.0f}x{extra}")
     for kernel in kernels:
-        print(f"  first calls ({kernel}): {rows[f'positions ({kernel})']['warm_up_s']:.2f} s"
+        print(f"  first calls in this run ({kernel}): {rows[f'positions ({kernel})']['warm_up_s']:.2f} s"
               + (" (compiles, or loads numba's cache)" if kernel == "numba" else ""))
+    rows["first_call_s"] = first_call_seconds()
+    print(f"  first call in a fresh process (numba's on-disk cache; positions, Jacobian, one ekf and one ukf): "
+          f"{rows['first_call_s']:.2f} s")
     out["kinematics"] = rows
+
+
+_FIRST_CALL = """
+import time
+import numpy as np
+import kincal
+from kincal.calibration import calibrate
+from kincal.simulation import simulate_campaign
+robot = kincal.rs10n()
+ident, _ = simulate_campaign(robot, truth="realistic", n_identification=3, n_validation=1, rng=0)
+q = np.zeros((600, 6))
+t0 = time.perf_counter()
+kincal.smr_positions(robot, q), kincal.smr_positions(robot, q[:1], np.zeros((600, 24)))
+kincal.identification_jacobian(robot, q)
+calibrate(robot, ident, "ekf", rng=0), calibrate(robot, ident, "ukf", rng=0)
+print(time.perf_counter() - t0)
+"""
+
+
+def first_call_seconds() -> float:
+    """Seconds of the first compiled calls in a fresh process (imports excluded): the on-disk cache's load.
+
+    Run twice; the second is reported (the first may compile and write the cache).
+    """
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    for _ in range(2):
+        result = subprocess.run([sys.executable, "-c", _FIRST_CALL], capture_output=True, text=True, env=env, check=True)
+    return float(result.stdout.split()[-1])
 
 
 def _random_arm(n_joints, rng):
@@ -425,35 +457,30 @@ def reproduce_section(args, out):
                         "command": record.get("command"), "started": record.get("started")}
 
 
-#: The goals of issue 18: (label, where in the JSON, goal, "max" (at most) or "min" (at least), unit).
+#: The goals of issue 28 (default path: the compiled kernel): (label, where in the JSON, goal,
+#: "max" (at most) or "min" (at least), unit).
 GOALS = [
     ("lm, 100 measurements", ("methods", "rows", "lm", "median_s"), 0.010, "max", "s"),
-    ("ekf, 100 measurements", ("methods", "rows", "ekf", "median_s"), 0.005, "max", "s"),
-    ("iekf, 100 measurements", ("methods", "rows", "iekf", "median_s"), 0.020, "max", "s"),
-    ("ukf, 100 measurements", ("methods", "rows", "ukf", "median_s"), 0.010, "max", "s"),
-    ("lm, fast (numba)", ("methods", "rows", "lm [numba]", "median_s"), 0.010, "max", "s"),
-    ("ekf, fast (numba)", ("methods", "rows", "ekf [numba]", "median_s"), 0.005, "max", "s"),
-    ("iekf, fast (numba)", ("methods", "rows", "iekf [numba]", "median_s"), 0.020, "max", "s"),
-    ("ukf, fast (numba)", ("methods", "rows", "ukf [numba]", "median_s"), 0.010, "max", "s"),
-    ("smc, 100 measurements", ("methods", "rows", "smc", "median_s"), 1.0, "max", "s"),
-    ("ekf+pf (smc), 100 measurements", ("methods", "rows", "ekf+pf particle_method=smc", "median_s"), 1.0, "max", "s"),
+    ("ekf, 100 measurements", ("methods", "rows", "ekf", "median_s"), 0.004, "max", "s"),
+    ("iekf, 100 measurements", ("methods", "rows", "iekf", "median_s"), 0.015, "max", "s"),
+    ("ukf, 100 measurements", ("methods", "rows", "ukf", "median_s"), 0.008, "max", "s"),
+    ("smc, 100 measurements", ("methods", "rows", "smc", "median_s"), 0.050, "max", "s"),
     ("smc validation RMS / lm's", ("methods", "rows", "smc", "rms_ratio_to_lm"), 1.1, "max", ""),
-    ("bootstrap PF 10^4 x 100", ("bootstrap_pf", "median_s"), 0.3, "max", "s"),
-    ("bootstrap PF 10^4 x 100, fast", ("bootstrap_pf", "fast", "median_s"), 0.3, "max", "s"),
-    ("positions FK (numpy)", ("kinematics", "positions (numpy)", "poses_per_s"), 1e7, "min", "poses/s"),
-    ("positions FK (numba)", ("kinematics", "positions (numba)", "poses_per_s"), 1e7, "min", "poses/s"),
-    ("Jacobian (numpy)", ("kinematics", "jacobian (numpy)", "poses_per_s"), 1e7, "min", "poses/s"),
-    ("Jacobian (numba)", ("kinematics", "jacobian (numba)", "poses_per_s"), 1e7, "min", "poses/s"),
+    ("bootstrap PF 10^4 x 100", ("bootstrap_pf", "median_s"), 0.25, "max", "s"),
+    ("bootstrap PF 10^4 x 100, counter draws", ("bootstrap_pf", "fast", "median_s"), 0.25, "max", "s"),
+    ("positions FK", ("kinematics", "positions (numba)", "poses_per_s"), 1.5e7, "min", "poses/s"),
+    ("Jacobian", ("kinematics", "jacobian (numba)", "poses_per_s"), 1.2e7, "min", "poses/s"),
+    ("first call (cache load)", ("kinematics", "first_call_s"), 1.0, "max", "s"),
     ("Dask 2 workers / 1 worker", ("dask", "speedup"), 1.8, "min", "x"),
-    ("full study wall (extrapolated)", ("study", "wall_s"), 1800.0, "max", "s"),
+    ("full study wall (extrapolated)", ("study", "wall_s"), 120.0, "max", "s"),
     ("kincal reproduce notebooks (wall)", ("reproduce", "notebooks_s"), 90.0, "max", "s"),
 ]
 
 
 def goals_table(out) -> list[dict]:
-    """Every goal of issue 18 beside the figure of this run and the ratio figure/goal; printed and returned."""
+    """Every goal of issue 28 beside the figure of this run and the ratio figure/goal; printed and returned."""
     rows = []
-    print("\nGoals of issue 18 (this run; ratio = figure / goal; met: at most / at least the goal)")
+    print("\nGoals of issue 28 (this run; ratio = figure / goal; met: at most / at least the goal)")
     print(f"  {'figure':<34}{'this run':>14}{'goal':>12}  {'ratio':>7}  met")
     for label, path, goal, kind, unit in GOALS:
         value = out
@@ -499,7 +526,7 @@ def main(argv=None):
         "python": platform.python_version(), "numpy": np.__version__, "machine": platform.machine(),
         "cpu_count": os.cpu_count(), "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
         "blas_threads": args.blas_threads or os.environ.get("OPENBLAS_NUM_THREADS", "default"),
-        "kinematics_kernel": os.environ.get("KINCAL_KINEMATICS", "numpy"),
+        "kinematics_kernel": os.environ.get("KINCAL_KINEMATICS", "default"),
         "repeat": args.repeat, "quick": args.quick}}
     print(f"bench_all: {args.repeat} runs per figure, BLAS threads {out['environment']['blas_threads']}, "
           f"kinematics {out['environment']['kinematics_kernel']} (KINCAL_KINEMATICS), "

@@ -97,7 +97,7 @@ def stage_breakdown(robot, ident, repeat: int = 5) -> dict:
     """Where the time of ``ekf`` and ``ukf`` goes: per-update pieces and the finishing path [µs].
 
     Each piece is timed alone (best of ``repeat`` loops) on the benchmark's
-    problem: one pose's linearisation (:class:`~kincal.kinematics.ScalarChain`),
+    problem: one pose's linearisation (:class:`~kincal.calibration._common.PoseEvaluator`),
     one EKF update, the sigma points, their 49 positions at one pose, one UKF
     update, and the finishing path (:func:`kincal.calibration._common.finish`:
     Jacobians at nominal — on a fresh model, as every ``calibrate`` call builds one —

@@ -7,12 +7,11 @@ RS10N campaign in the same process:
 * **batched** — at measurement k the positions of all N particles at pose k
   come from one call ``smr_positions(robot, q[k:k+1], particles (N, 24))``
   (chunked by ``kinematics.DEFAULT_CHUNK`` evaluations to bound memory); the
-  default configuration: the kinematics back-end in use (``KINCAL_KINEMATICS``,
-  numpy unless set) and ``draws="generator"``;
-* **fast** — the same filter with the compiled kinematics
-  (``use_kernel("numba")``) and the counter-based random walk
+  default configuration: the default kernel (compiled; ``KINCAL_KINEMATICS=numpy``
+  for the reference) and ``draws="generator"``;
+* **fast** — the same filter with the counter-based random walk
   (``draws="counter"``); timed interleaved with *batched* (one run of each per
-  repeat) so that both see the same machine load; skipped without numba;
+  repeat) so that both see the same machine load;
 * **loop** — the same filter with the positions computed one particle at a
   time (``smr_positions(robot, q[k:k+1], particles[i])``).  The loop is timed
   on a subset of the particles and extrapolated linearly to N (its cost is
@@ -34,8 +33,7 @@ import warnings
 
 import numpy as np
 
-from kincal import _kinematics_numba
-from kincal.kinematics import DEFAULT_CHUNK, smr_positions, use_kernel
+from kincal.kinematics import DEFAULT_CHUNK, smr_positions
 from kincal.particles import Gaussian, ParticleCollapseWarning, PositionLikelihood, bootstrap_filter
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
@@ -77,10 +75,9 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
             return bootstrap_filter(evaluate, m, cloud, rng, process_cov=1e-8, draws=draws)
 
     def run_fast(n_particles):
-        with use_kernel("numba"):
-            return run(batched, n_particles, draws="counter")
+        return run(batched, n_particles, draws="counter")
 
-    fast = bool(fast) and _kinematics_numba.AVAILABLE
+    fast = bool(fast)
     run(batched, 100)  # warm-up (imports, caches)
     if fast:
         run_fast(1000)  # warm-up (compilation or the on-disk cache; above the kernels' parallel threshold, so the parallel ones too)
@@ -107,13 +104,7 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
     for k in range(m):
         smr_positions(robot, q[k : k + 1], x)
     t_fk = time.perf_counter() - t0
-    t_fast_fk = None
-    if fast:
-        with use_kernel("numba"):
-            t0 = time.perf_counter()
-            for k in range(m):
-                smr_positions(robot, q[k : k + 1], x)
-            t_fast_fk = time.perf_counter() - t0
+    t_fast_fk = t_fk if fast else None  # the same kinematics (the default kernel)
 
     n_loop = min(loop_particles, n)
     t0 = time.perf_counter()
@@ -130,7 +121,7 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
                 loop_measured_s=t_loop_subset, loop_particles=n_loop, peak_batched_mib=peak_batched / 2**20,
                 peak_loop_mib=peak_loop / 2**20, fast_s=min(fast_times) if fast else None,
                 fast_times_s=fast_times if fast else None, fast_fk_s=t_fast_fk,
-                fast_configuration='use_kernel("numba"), bootstrap_filter(..., draws="counter")' if fast else None)
+                fast_configuration='bootstrap_filter(..., draws="counter")' if fast else None)
 
 
 def main(argv=None):

@@ -30,13 +30,14 @@ def test_quick_run_writes_json_and_plot(tmp_path):
     assert (tmp_path / "scaling.png").stat().st_size > 10_000
     assert "ratio (ours/ref)" in result.stdout
     goals = {row["figure"]: row for row in data["goals"]}
-    assert goals["ekf, 100 measurements"]["goal"] == 0.005 and goals["ekf, 100 measurements"]["ratio"] > 0
+    assert goals["ekf, 100 measurements"]["goal"] == 0.004 and goals["ekf, 100 measurements"]["ratio"] > 0
+    assert 0 < goals["first call (cache load)"]["value"] < 60
     assert goals["kincal reproduce notebooks (wall)"]["value"] == 5.0  # the notebook phase's wall time
     assert data["reproduce"]["notebooks_summed_s"] == 7.5  # executed notebooks only
-    assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 18" in result.stdout
+    assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 28" in result.stdout
     table = (tmp_path / "goals.md").read_text().splitlines()
     assert table[0] == "| figure | this run | goal | met |" and len(table) == 2 + len(goals)
-    assert any(line.startswith("| ekf, 100 measurements | ") and "≤ 5.0 ms" in line for line in table)
+    assert any(line.startswith("| ekf, 100 measurements | ") and "≤ 4.0 ms" in line for line in table)
 
 
 def test_missing_output_folder_is_refused(tmp_path):

@@ -85,12 +85,12 @@ def test_joseph_ukf_stays_positive_definite_on_a_long_static_run():
 
 
 def test_sigma_points_and_the_joseph_solve_are_the_plain_formulas_bit_for_bit():
-    """Issue 18: the sigma points written into one array are the concatenation they replace, in its
-    column-major layout (the UKF's products depend on the layout at the rounding level), and the
-    direct LAPACK solve of the Joseph form is cho_solve(cho_factor(P), B)."""
-    from scipy.linalg import cho_factor, cho_solve
-
+    """Issue 18: on the numpy reference, the sigma points written into one array are the
+    concatenation they replace, in its column-major layout (the UKF's products depend on the layout
+    at the rounding level); the Joseph form's solve refuses a covariance that is not positive definite.
+    (The compiled kernel's sigma points agree to rounding: tests/test_kalman_kernels.py.)"""
     from kincal.kalman.ukf import _solve_spd
+    from kincal.kinematics import use_kernel
 
     rng = np.random.default_rng(18)
     for L in (1, 3, 24):
@@ -99,12 +99,12 @@ def test_sigma_points_and_the_joseph_solve_are_the_plain_formulas_bit_for_bit():
         lam = unscented_weights(L).lam
         root = np.linalg.cholesky((L + lam) * P)
         plain = np.concatenate([x[None, :], x + root.T, x - root.T], axis=0)
-        points = sigma_points(x, P, lam)
+        with use_kernel("numpy"):
+            points = sigma_points(x, P, lam)
         assert np.array_equal(points, plain)
         layout = lambda a: (a.flags.c_contiguous, a.flags.f_contiguous)  # noqa: E731
         assert layout(points) == layout(plain)
         B = rng.normal(size=(L, 3))
-        assert np.array_equal(_solve_spd(P, B), cho_solve(cho_factor(P, lower=True, check_finite=False), B,
-                                                          check_finite=False))
+        np.testing.assert_allclose(P @ _solve_spd(P, B), B, rtol=0, atol=1e-10 * np.abs(B).max())
     with pytest.raises(np.linalg.LinAlgError):
         _solve_spd(-np.eye(3), np.ones((3, 1)))

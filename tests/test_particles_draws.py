@@ -44,22 +44,24 @@ def test_ziggurat_tables_are_marsaglia_tsang_256_layers():
 
 
 @pytest.mark.skipif(not D.AVAILABLE, reason="numba not installed")
-def test_compiled_kernels_equal_the_numpy_reference_bit_for_bit():
+def test_compiled_kernels_equal_the_numpy_reference():
+    """To 1e-14 relative: the same IEEE operations, but the rare wedge and tail tests call the
+    C library's exp/log1p in the kernel and numpy's in the reference (a unit in the last place)."""
     key, start, size = 2**64 - 17, 10**9 + 3, 300_000
     reference = D.normals_reference(key, start, size)
     assert np.count_nonzero(np.abs(reference) > D._R) > 10  # the tail branch is exercised
-    np.testing.assert_array_equal(D.normals(key, start, size), reference)
+    np.testing.assert_allclose(D.normals(key, start, size), reference, rtol=1e-14, atol=0)
     x = np.random.default_rng(0).standard_normal((size // 30, 30))
     expected = x + np.linspace(0.1, 3.0, 30) * reference.reshape(-1, 30)
     D.add_scaled_normals(x, np.linspace(0.1, 3.0, 30), key, start)
-    np.testing.assert_array_equal(x, expected)
+    np.testing.assert_allclose(x, expected, rtol=1e-14, atol=1e-14)
 
 
 def test_any_block_of_the_stream_is_the_same_numbers():
     whole = D.normals(99, 500, 20_000)
     parts = np.concatenate([D.normals(99, 500, 7_001), D.normals(99, 7_501, 12_998), D.normals(99, 20_499, 1)])
     np.testing.assert_array_equal(whole, parts)
-    np.testing.assert_array_equal(D.normals_reference(99, 500, 20_000), whole)
+    np.testing.assert_allclose(D.normals_reference(99, 500, 20_000), whole, rtol=1e-14, atol=0)
     with pytest.raises(ValueError, match="exceed the stream"):
         D.normals(1, D.MAX_ELEMENTS - 5, 10)
 

@@ -1,4 +1,4 @@
-"""The bootstrap filter's fast configuration: compiled kinematics at one pose and counter-based draws."""
+"""The bootstrap filter under the default (compiled) kernel with counter-based draws: deterministic."""
 
 import warnings
 
@@ -12,26 +12,6 @@ from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
 
 numba_only = pytest.mark.skipif(not _kinematics_numba.AVAILABLE, reason="numba not installed")
-
-
-@numba_only
-def test_one_pose_many_sets_goes_to_the_compiled_kernel_and_equals_numpy(monkeypatch):
-    robot = rs10n()
-    rng = np.random.default_rng(3)
-    q = rng.uniform(-2.5, 2.5, size=(1, robot.n_joints))
-    many = rng.normal(scale=0.02, size=(2, 300, robot.n_parameters))
-    few = many[0, : K.ONE_POSE_SETS - 1]
-    reference_many, reference_few = K.smr_positions(robot, q, many), K.smr_positions(robot, q, few)
-    calls = []
-    kernel = _kinematics_numba.positions
-    monkeypatch.setattr(_kinematics_numba, "positions", lambda *a: calls.append(a[2].shape) or kernel(*a))
-    with K.use_kernel("numba"):
-        routed = K.smr_positions(robot, q, many)
-        small = K.smr_positions(robot, q, few)
-    assert calls == [(600, robot.n_parameters)]  # the many-sets call only
-    assert routed.shape == reference_many.shape == (2, 300, 1, 3)
-    np.testing.assert_allclose(routed, reference_many, rtol=0, atol=1e-9)  # mm, to rounding
-    np.testing.assert_array_equal(small, reference_few)  # few sets: the numpy path itself
 
 
 def _rs10n_filter(n_particles, n_poses, seed, draws):

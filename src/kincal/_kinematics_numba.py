@@ -1,10 +1,10 @@
-"""Optional compiled kernels (numba) for the two hot kinematic calls; numpy stays the reference.
+"""The compiled kinematics kernel (numba): SMR positions and the one-set identification Jacobian.
 
-:mod:`kincal.kinematics` uses these only when asked (environment variable
-``KINCAL_KINEMATICS=numba`` or :func:`kincal.kinematics.use_kernel`), only
-when numba imports, and only for the chains they cover: DH links, revolute or
-prismatic joints, modified or standard convention, no Hayati joint.  Anything
-else — and every call when numba is missing — takes the numpy path.
+The default kernel of :mod:`kincal.kinematics` wherever numba imports (a core
+dependency); ``KINCAL_KINEMATICS=numpy`` or ``use_kernel("numpy")`` selects the
+numpy reference instead.  It covers DH chains with revolute or prismatic
+joints, modified or standard convention, and no Hayati joint; anything else
+takes the numpy reference.
 
 The work is cut into blocks of :data:`BLOCK` *lanes*; a lane is one
 (parameter set, pose) evaluation, and the lanes of a block run along the poses
@@ -13,44 +13,30 @@ pose (many sets at few poses: the particle filters).  Each block is computed
 structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
 
 1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
-2. cos and sin of every angle with :func:`kincal._fast_trig.sincos`, a
-   branch-free fdlibm-derived sincos (within 1 ulp; vectorised, ~3.5 ns for
-   both of one value on one core of the 2-core Xeon, against ~30 ns for
-   numpy's ``cos`` and ``sin``, which call the C library one value at a
-   time) — or, for a block holding an angle that is not finite or exceeds
-   :data:`kincal._fast_trig.BOUND`, the C library's ``cos``/``sin`` for that
-   whole block.  nan and inf propagate: an output is non-finite exactly where
-   the numpy path's is (inf may come out as nan, the products being taken in
-   another order);
+2. cos and sin of every angle (the C library's, as numpy's; nan and inf
+   propagate: an output is non-finite exactly where the numpy path's is, inf
+   possibly as nan, the products being taken in another order);
 3. positions: the links applied right to left to the tool point,
    ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
    the Jacobian: the frame (axes and origin) carried left to right as in
-   :func:`kincal.kinematics.propagate_frames`, the axes and origins each
-   parameter acts about recorded, then the columns of
+   :func:`kincal.kinematics.propagate_frames` (:func:`_frame_chain`, the one
+   compiled link step), the axes and origins each parameter acts about
+   recorded, then the columns of
    :func:`kincal.kinematics.identification_jacobian`, written pose by pose
    (blocks of :data:`JACOBIAN_BLOCK` poses).
 
 The per-block helpers are inlined (``inline="always"``) into the functions
 that allocate the scratch arrays, so LLVM sees their constant trailing
-shape, can tell the rows apart and vectorises the lane loops (4 doubles a
-``ymm`` instruction); the trigonometry is then about two thirds of the
-positions kernel and a quarter of the Jacobian's (``benchmarks/bench_fk.py
---numba``).
+shape, can tell the rows apart and vectorises the lane loops.
 
-Every joint cosine is ``cos(θ_i + q_i)`` of the summed angle, as on the numpy
-path for one set or one pose.  The results agree with numpy's to rounding (a
-few units in the last place; ``tests/test_kinematics_numba.py``), not bit for
-bit (other cos/sin, other order of the products), which is why the numpy path
-stays the default: fixed seeds give identical outputs on every machine whether
-or not numba is installed.  No ``fastmath`` (it would change results and break
-the error-free steps of the sincos).
+The results agree with the numpy reference to rounding (a few units in the
+last place; ``tests/test_kinematics_kernels.py``), not bit for bit (another
+cos/sin, another order of the products); run to run they are identical (no
+``fastmath``, no reduction whose order depends on the threads).
 
 For the sequential filters (``ekf``, ``iekf``), which linearise one pose for
-one parameter set per update, :class:`PoseLinearisation` holds the chain
-packed into one array and calls a scalar version of the same frame chain and
-Jacobian columns (:func:`_pose_position_jacobian`, ~1.4 µs a call against
-~12 µs for :class:`kincal.kinematics.ScalarChain`); the block kernels' call
-overhead (scratch arrays, threads, dispatch) would dominate one pose.
+one parameter set per update, :class:`PoseLinearisation` makes the chain's
+arrays once and calls the Jacobian block on one pose.
 
 Units: mm and rad.
 """
@@ -62,14 +48,12 @@ import os
 
 import numpy as np
 
-#: OpenMP's threads (numba's default threading layer) spin after each parallel call by default,
-#: taking the second core from the serial numpy work between calls: on 2 cores that made the
-#: bootstrap filter's fast configuration 2.7x slower (0.81 s against 0.29 s; benchmarks/bench_particles.py).
-#: Passive waiting is set unless the user chose a policy; it is read when the OpenMP runtime
-#: loads, at the first parallel call.
+#: OpenMP's threads (numba's threading layer here: no TBB) spin after each parallel call by default,
+#: taking the second core from the serial numpy work between calls.  Measured (environment.md):
+#: the bootstrap filter 10^4 x 100 took 9.0 and 11.1 s without it against 6.6 and 7.8 s with it
+#: (interleaved runs, a 2-core machine at load 10-18), and 0.81 against 0.29 s on a quiet one.
+#: Passive waiting is set unless the user chose a policy; OpenMP reads it at the first parallel call.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-
-from kincal import _fast_trig  # noqa: E402
 
 try:  # optional dependency
     import numba
@@ -86,18 +70,8 @@ BLOCK = 256
 #: from 4 blocks of the Jacobian (256 poses), the fork/join costing ~5–10 µs.
 PARALLEL_THRESHOLD = 512
 
-_BOUND = _fast_trig.BOUND
-_sincos = _fast_trig.sincos
-
 # Planes of a block's scratch array ``work (n, 8, BLOCK)``.
 _ANG, _ALPHA, _CT, _CA, _ST, _SA, _A, _D = range(8)
-
-
-def _sincos_scalar(x):
-    """(cos x, sin x) of one value: the fast sincos in its range, else the C library."""
-    if abs(x) <= _BOUND:
-        return _sincos(x)
-    return math.cos(x), math.sin(x)
 
 
 def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
@@ -105,25 +79,21 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
-    stored in plane ``_ALPHA`` for :func:`_trig`.  Returns whether every angle
-    to take the cosine of is finite and within the fast sincos' bound.
+    stored in plane ``_ALPHA`` for :func:`_trig`.
     """
     n = revolute.shape[0]
-    ok = True
     for i in range(n):
         if ds == 0:
-            ca, sa = _sincos_scalar(params[s0, i])
+            alpha = params[s0, i]
+            ca, sa = math.cos(alpha), math.sin(alpha)
             a, d, theta = params[s0, n + i], params[s0, 2 * n + i], params[s0, 3 * n + i]
-            ok &= abs(theta) <= _BOUND
             for j in range(count):
                 work[i, _CA, j] = ca
                 work[i, _SA, j] = sa
                 work[i, _A, j] = a
             if revolute[i]:
                 for j in range(count):
-                    x = theta + q[k0 + j * dk, i]
-                    work[i, _ANG, j] = x
-                    ok &= abs(x) <= _BOUND
+                    work[i, _ANG, j] = theta + q[k0 + j * dk, i]
                     work[i, _D, j] = d
             else:
                 for j in range(count):
@@ -133,41 +103,31 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
             qi = q[k0, i]
             for j in range(count):
                 s = s0 + j * ds
-                alpha = params[s, i]
-                work[i, _ALPHA, j] = alpha
-                ok &= abs(alpha) <= _BOUND
+                work[i, _ALPHA, j] = params[s, i]
                 work[i, _A, j] = params[s, n + i]
                 if revolute[i]:
-                    x = params[s, 3 * n + i] + qi
+                    work[i, _ANG, j] = params[s, 3 * n + i] + qi
                     work[i, _D, j] = params[s, 2 * n + i]
                 else:
-                    x = params[s, 3 * n + i]
+                    work[i, _ANG, j] = params[s, 3 * n + i]
                     work[i, _D, j] = params[s, 2 * n + i] + qi
-                work[i, _ANG, j] = x
-                ok &= abs(x) <= _BOUND
-    return ok
 
 
-def _trig_plane(work, src, dst_c, dst_s, count, fast):
-    """``work[dst_c], work[dst_s] = cos, sin of work[src]`` over the block's lanes."""
+def _trig_plane(work, src, dst_c, dst_s, count):
+    """``work[dst_c], work[dst_s] = cos, sin of work[src]`` over the block's lanes (the C library's)."""
     n = work.shape[0]
-    if fast:
-        for i in range(n):
-            for j in range(count):
-                work[i, dst_c, j], work[i, dst_s, j] = _sincos(work[i, src, j])
-    else:
-        for i in range(n):
-            for j in range(count):
-                x = work[i, src, j]
-                work[i, dst_c, j] = math.cos(x)
-                work[i, dst_s, j] = math.sin(x)
+    for i in range(n):
+        for j in range(count):
+            x = work[i, src, j]
+            work[i, dst_c, j] = math.cos(x)
+            work[i, dst_s, j] = math.sin(x)
 
 
-def _trig(work, count, fast, lanes_are_sets):
+def _trig(work, count, lanes_are_sets):
     """Joint-angle cosines and sines; also the twists' when every lane has its own set."""
-    _trig_plane(work, _ANG, _CT, _ST, count, fast)
+    _trig_plane(work, _ANG, _CT, _ST, count)
     if lanes_are_sets:
-        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
+        _trig_plane(work, _ALPHA, _CA, _SA, count)
 
 
 def _point_chain(work, modified, point, count, p):
@@ -203,8 +163,8 @@ def _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds
     n = revolute.shape[0]
     work = np.empty((n, 8, BLOCK))
     p = np.empty((3, BLOCK))
-    fast = _gather(params, q, revolute, s0, k0, ds, dk, count, work)
-    _trig(work, count, fast, ds != 0)
+    _gather(params, q, revolute, s0, k0, ds, dk, count, work)
+    _trig(work, count, ds != 0)
     _point_chain(work, modified, point, count, p)
     m = q.shape[0]
     row0, stride = s0 * m + k0, ds * m + dk
@@ -296,8 +256,8 @@ def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, co
     work = np.empty((n, 8, JACOBIAN_BLOCK))
     fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
     p = np.empty((3, JACOBIAN_BLOCK))
-    fast = _gather(params, q, revolute, 0, k0, 0, 1, count, work)
-    _trig(work, count, fast, False)
+    _gather(params, q, revolute, 0, k0, 0, 1, count, work)
+    _trig(work, count, False)
     _frame_chain(work, modified, base, count, fr)
     for c in range(3):
         for j in range(count):
@@ -345,7 +305,6 @@ def _jacobian_parallel(params, q, revolute, modified, base, point, pos, jac):
 
 if AVAILABLE:
     _inline = numba.njit(cache=True, fastmath=False, inline="always")
-    _sincos_scalar = _inline(_sincos_scalar)
     _block_origin = _inline(_block_origin)
     # Inlined into the block functions, where the scratch arrays are allocated with a constant
     # trailing shape: LLVM then sees the lane loops' strides and vectorises them.
@@ -445,115 +404,36 @@ def positions_and_jacobian(robot, q, params, point):
 # ---------------------------------------------------------------------------
 
 
-def _pose_position_jacobian(x, q, chain, columns, pos, out):
-    """Position ``pos (3,)`` and Jacobian columns ``out (3, len(columns))`` at one pose for one set.
+def _pose_position_jacobian(x, q, nominal, columns, revolute, modified, base, point, pos, out):
+    """Position ``pos (3,)`` and Jacobian columns ``out (3, len(columns))`` at one pose ``q (n,)`` for one set.
 
-    ``chain`` is :func:`_pose_chain`'s packing of the robot; the parameters are
-    its nominal ones with ``x[c]`` added at ``columns[c]`` (the identified
-    deviations).  The frame chain and the columns are the expressions of
-    :func:`_frame_chain` and :func:`_jacobian_block` on scalars.
+    The parameters are ``nominal (4 n,)`` with ``x[c]`` added at ``columns[c]``
+    (the identified deviations); the work is :func:`_jacobian_block`'s on a
+    block of one pose.
     """
     n = q.shape[0]
-    m = 4 * n
-    params = chain[:m].copy()
+    params = nominal.copy().reshape(1, 4 * n)
     for c in range(columns.shape[0]):
-        params[columns[c]] += x[c]
-    modified = chain[m + 15 + n] != 0.0
-    fr = np.empty((n + 1, 12))
-    for c in range(12):
-        fr[0, c] = chain[m + c]
-    for i in range(n):
-        ca, sa = _sincos_scalar(params[i])
-        a, d, theta = params[n + i], params[2 * n + i], params[3 * n + i]
-        if chain[m + 15 + i] != 0.0:  # revolute
-            angle = theta + q[i]
-        else:
-            angle = theta
-            d = d + q[i]
-        ct, st = _sincos_scalar(angle)
-        x0, x1, x2 = fr[i, 0], fr[i, 1], fr[i, 2]
-        y0, y1, y2 = fr[i, 3], fr[i, 4], fr[i, 5]
-        z0, z1, z2 = fr[i, 6], fr[i, 7], fr[i, 8]
-        t0, t1, t2 = fr[i, 9], fr[i, 10], fr[i, 11]
-        if modified:
-            t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-            y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-            y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-            y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
-            x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-            x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-            x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
-            t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
-        else:
-            t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
-            x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-            x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-            x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
-            t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-            y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-            y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-            y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
-        fr[i + 1, 0], fr[i + 1, 1], fr[i + 1, 2] = x0, x1, x2
-        fr[i + 1, 3], fr[i + 1, 4], fr[i + 1, 5] = y0, y1, y2
-        fr[i + 1, 6], fr[i + 1, 7], fr[i + 1, 8] = z0, z1, z2
-        fr[i + 1, 9], fr[i + 1, 10], fr[i + 1, 11] = t0, t1, t2
-    u0, u1, u2 = chain[m + 12], chain[m + 13], chain[m + 14]
-    for c in range(3):
-        pos[c] = fr[n, 9 + c] + u0 * fr[n, c] + u1 * fr[n, 3 + c] + u2 * fr[n, 6 + c]
-    p0, p1, p2 = pos[0], pos[1], pos[2]
-    jac = np.empty((3, m))
-    u_row, v_row = (0, 6) if modified else (6, 0)
-    first_rot, first_len = (0, n) if modified else (3 * n, 2 * n)
-    second_rot, second_len = (3 * n, 2 * n) if modified else (0, n)
-    for i in range(n):
-        u0, u1, u2 = fr[i, u_row], fr[i, u_row + 1], fr[i, u_row + 2]
-        r0, r1, r2 = p0 - fr[i, 9], p1 - fr[i, 10], p2 - fr[i, 11]
-        v0, v1, v2 = fr[i + 1, v_row], fr[i + 1, v_row + 1], fr[i + 1, v_row + 2]
-        s0, s1, s2 = p0 - fr[i + 1, 9], p1 - fr[i + 1, 10], p2 - fr[i + 1, 11]
-        jac[0, first_rot + i] = u1 * r2 - u2 * r1
-        jac[1, first_rot + i] = u2 * r0 - u0 * r2
-        jac[2, first_rot + i] = u0 * r1 - u1 * r0
-        jac[0, first_len + i] = u0
-        jac[1, first_len + i] = u1
-        jac[2, first_len + i] = u2
-        jac[0, second_len + i] = v0
-        jac[1, second_len + i] = v1
-        jac[2, second_len + i] = v2
-        jac[0, second_rot + i] = v1 * s2 - v2 * s1
-        jac[1, second_rot + i] = v2 * s0 - v0 * s2
-        jac[2, second_rot + i] = v0 * s1 - v1 * s0
+        params[0, columns[c]] += x[c]
+    jac = np.empty((1, 3, 4 * n))
+    _jacobian_block(params, q.reshape(1, n), revolute, modified, base, point, pos.reshape(1, 3), jac, 0, 1)
     for r in range(3):
         for c in range(columns.shape[0]):
-            out[r, c] = jac[r, columns[c]]
+            out[r, c] = jac[0, r, columns[c]]
 
 
 if AVAILABLE:
     _pose_position_jacobian = _jit(_pose_position_jacobian)
 
 
-def _pose_chain(robot) -> np.ndarray:
-    """The robot packed into one float array for :func:`_pose_position_jacobian` (one argument, not six).
-
-    Layout, n joints: nominal DH parameters (4 n, order (III.8)); the base
-    frame's x, y, z axes and origin (12); the tool point (3); 1.0 for a
-    revolute joint, 0.0 for a prismatic one (n); 1.0 for the modified
-    convention, 0.0 for the standard one (1).
-    """
-    revolute, modified, base = _chain(robot)
-    return np.concatenate([np.asarray(robot.nominal_parameters, dtype=float), base[:3, :4].T.ravel(),
-                           np.asarray(robot.tool_point, dtype=float), revolute.astype(float), [float(modified)]])
-
-
 class PoseLinearisation:
     """Position and Jacobian of the identified columns at one pose for one parameter set, compiled.
 
     The sequential filters (``ekf``, ``iekf``) make one such call per update.
-    The chain is packed once here and the outputs are allocated in Python, so
-    a call costs the compiled function's dispatch (about 0.5 µs for its six
-    array arguments; returning arrays from numba would add about 0.35 µs
-    each) and the work (a few tenths of a µs for six links).  Agrees with
-    :func:`positions_and_jacobian` to rounding (the same expressions; the fast
-    sincos per angle rather than per block of poses).
+    The chain's arrays are made once here and the outputs are allocated in
+    Python, so a call costs the compiled function's dispatch and the work of
+    :func:`positions_and_jacobian` on one pose (the same function,
+    :func:`_jacobian_block`), without its per-call argument handling.
 
     Parameters
     ----------
@@ -564,7 +444,9 @@ class PoseLinearisation:
     """
 
     def __init__(self, robot, columns):
-        self.chain = _pose_chain(robot)
+        self.revolute, self.modified, self.base = _chain(robot)
+        self.nominal = np.ascontiguousarray(robot.nominal_parameters, dtype=float)
+        self.point = np.ascontiguousarray(robot.tool_point, dtype=float)
         self.columns = np.ascontiguousarray(columns, dtype=np.int64)
         self.n_joints = int(robot.n_joints)
         if self.columns.ndim != 1 or np.any((self.columns < 0) | (self.columns >= 4 * self.n_joints)):
@@ -578,5 +460,6 @@ class PoseLinearisation:
         """
         pos = np.empty(3)
         jac = np.empty((3, self.columns.size))
-        _pose_position_jacobian(x, q, self.chain, self.columns, pos, jac)
+        _pose_position_jacobian(x, q, self.nominal, self.columns, self.revolute, self.modified, self.base,
+                                self.point, pos, jac)
         return pos, jac

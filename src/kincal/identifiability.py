@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 #: Default relative tolerance on singular values for the numerical rank.
 DEFAULT_RTOL = 1e-9
@@ -224,20 +225,8 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
 
 
 def _pivoted_qr_order(a: np.ndarray) -> np.ndarray:
-    """Column order (0-based) of the QR factorisation with column pivoting of ``a (r, p)``.
-
-    LAPACK's ``dgeqp3`` with its optimal workspace, called as
-    ``scipy.linalg.qr(a, pivoting=True)`` calls it (so the same order), without
-    that function's checks and factor assembly (most of its cost on a null-space basis of a few rows).
-    """
-    from scipy.linalg.lapack import dgeqp3
-
-    a = np.asarray(a, dtype=float)
-    query = dgeqp3(a, lwork=-1)
-    _, jpvt, _, _, info = dgeqp3(a, lwork=query[-2][0].real.astype(np.int_))
-    if info < 0:
-        raise ValueError(f"illegal value in argument {-info} of LAPACK dgeqp3")
-    return jpvt - 1
+    """Column order (0-based) of the QR factorisation with column pivoting of ``a (r, p)``."""
+    return scipy.linalg.qr(np.asarray(a, dtype=float), mode="r", pivoting=True, check_finite=False)[1]
 
 
 def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) -> str:

@@ -3,6 +3,8 @@ evaluation, histories and diagnostics.  Private to :mod:`kincal.calibration`."""
 
 from __future__ import annotations
 
+import contextlib
+
 import warnings
 from dataclasses import dataclass
 
@@ -14,7 +16,7 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import ScalarChain, compiled_kernel, link_matrix_positions
+from kincal.kinematics import compiled_kernel, use_kernel
 from kincal.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
@@ -273,24 +275,25 @@ class PoseEvaluator:
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
         self._models: dict[int, object] = {}
         self._tool = tool_point(self.model.robot) if self._dh_only else None
-        # One pose, one parameter set: Python floats beat numpy's (and the compiled kernel's) call
-        # overhead; the same chain in the same operation order (kinematics.ScalarChain).
-        chain = ScalarChain(self.model.robot) if self._dh_only else None
-        self._scalar = chain if chain is not None and chain.supported else None
         self._q_rows = list(self.model.joints)
         self._all = bool(np.all(self.mask))
-        self._hayati = bool(np.any(self.model.robot.hayati_mask)) if self._dh_only else True
         self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
-        self._link_matrices = self._dh_only and not self._hayati  # positions: link_matrix_positions
-        # The compiled kernel, when selected and covering the chain: one compiled call per linearisation
-        # with the chain packed once (kincal._kinematics_numba.PoseLinearisation), decided here once.
-        kernel = compiled_kernel(self.model.robot) if self._dh_only else None
-        self._compiled_linearisation = (None if kernel is None
-                                        else kernel.PoseLinearisation(self.model.robot, np.flatnonzero(self.mask)))
+        # The compiled kernel, when in use and covering the chain, decided here once (one calibration):
+        # one compiled call per linearisation (kincal._kinematics_numba.PoseLinearisation) and per batch.
+        self._kernel = compiled_kernel(self.model.robot) if self._dh_only else None
+        self._compiled_linearisation = (None if self._kernel is None
+                                        else self._kernel.PoseLinearisation(self.model.robot, np.flatnonzero(self.mask)))
         self._x_shape = (int(np.count_nonzero(self.mask)),)
-        #: Whether this is the fast configuration (compiled linearisation): the filters then also take the
-        #: compiled Kalman updates, else the numpy ones (kincal.kalman.linear.kf_update's ``compiled``).
-        self.compiled = self._compiled_linearisation is not None
+
+    def kernel(self):
+        """Context of the filter's updates: one kernel for the whole calibration, decided here once.
+
+        The compiled kernel (the default) where it covers this problem's
+        kinematics (the DH-only model of a chain without a Hayati joint); else
+        the numpy reference throughout, Kalman updates included, so that the
+        filter runs one kernel, not a mix.
+        """
+        return contextlib.nullcontext() if self._kernel is not None else use_kernel("numpy")
 
     def _pose_joints(self, k: int) -> np.ndarray:
         """Joints of pose k as a batch of one, shape (1, n)."""
@@ -311,38 +314,17 @@ class PoseEvaluator:
             x = np.asarray(x_identified, dtype=float)
         else:
             x = self.problem.expand(x_identified)
-        if self._scalar is not None:
-            p, J = self._scalar.position_and_jacobian(self._q_rows[k], x)
-            return p, (J if self._all else J[:, self.mask])
         if self._dh_only:
             p, J = positions_and_jacobian(self.model.robot, self._pose_joints(k), x)
         else:
             p, J = self._pose_model(k).linearise(x)
         return p[0], J[0][:, self.mask]
 
-    def _compiled_positions(self):
-        """The compiled kinematics module for batches at one pose, or None (numpy path).
-
-        Decided at the first call and kept for this evaluator (one calibration):
-        the DH-only model of a chain the kernel covers, with the kernel selected
-        (:func:`kincal.kinematics.use_kernel`, ``KINCAL_KINEMATICS``).
-        """
-        if not hasattr(self, "_compiled_module"):
-            self._compiled_module = compiled_kernel(self.model.robot) if self._link_matrices else None
-        return self._compiled_module
-
     def positions(self, k: int, X_identified) -> np.ndarray:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
         X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
-        compiled = self._compiled_positions()
-        if compiled is not None and X.ndim == 2:
-            # The compiled kernel when selected (KINCAL_KINEMATICS=numba): the UKF's sigma points in
-            # one call, reproduces the recorded filter references to rounding (tests/test_filter_reference.py).
-            return compiled.positions(self.model.robot, self._q_rows[k][None, :], self._nominal + X, self._tool)[:, 0, :]
-        if self._link_matrices and X.ndim == 2 and X.shape[0] <= 256:
-            # A few dozen sets (the UKF's sigma points): batched 4x4 link products beat the
-            # element-wise path's per-link call overhead (kinematics.link_matrix_positions).
-            return link_matrix_positions(self.model.robot, self._q_rows[k], self._nominal + X)
+        if self._kernel is not None and X.ndim == 2:  # the UKF's sigma points in one compiled call
+            return self._kernel.positions(self.model.robot, self._q_rows[k][None, :], self._nominal + X, self._tool)[:, 0, :]
         if self._dh_only:
             p = point_in_world(propagate_frames(self.model.robot, self._pose_joints(k), X), self._tool)
         else:

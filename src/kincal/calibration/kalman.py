@@ -189,13 +189,13 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     J = problem.model.jacobian()  # (M, 3, p) at nominal
     H_all = J[..., mask]
     Y = problem.residual_at_nominal  # (M, 3)
-    compiled = C.PoseEvaluator(problem).compiled  # the fast configuration: compiled updates too
     steps = _Steps(problem, n)
-    for k in range(M):
-        P = P + Q
-        update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph, compiled=compiled)
-        x, P = update.x, update.P
-        steps.record(k, update)
+    with C.PoseEvaluator(problem).kernel():
+        for k in range(M):
+            P = P + Q
+            update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
+            x, P = update.x, update.P
+            steps.record(k, update)
     history = steps.finished()
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
     return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
@@ -209,22 +209,19 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     the running estimate and, with ``iterations > 1``, iterates Gauss–Newton on
     the update (the IEKF of Bell & Cathey): ``x_{i+1} = x⁻ + K_i (z − h(x_i) −
     H_i (x⁻ − x_i))`` until the step, scaled by ``scale``, is below ``tol``.
-    The updates are compiled when the evaluator's linearisation is
-    (``evaluator.compiled``: the fast configuration), numpy's otherwise.
     """
     M = problem.model.n_poses
     z_all = problem.measured
     used = np.zeros(M, dtype=int)
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     steps = _Steps(problem, x.size)
-    compiled = evaluator.compiled
     if fixed is None and iterations <= 1:  # the plain EKF: one linearisation at the prior mean per update
         linearise, record, at = evaluator.linearise, steps.record, noise.at
         for k in range(M):
             if not static:
                 P = P + Q
             p_k, H_k = linearise(k, x)
-            update = kf_update(x, P, z_all[k], H_k, at(k), hx=p_k, joseph=joseph, compiled=compiled)
+            update = kf_update(x, P, z_all[k], H_k, at(k), hx=p_k, joseph=joseph)
             x, P = update.x, update.P
             record(k, update)
         used[:] = 1
@@ -235,8 +232,7 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
         R_k = noise.at(k)
         if fixed is not None:
             p_lin, H_lin, x_lin = fixed
-            update = kf_update(x, P, z_all[k], H_lin[k], R_k, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph,
-                               compiled=compiled)
+            update = kf_update(x, P, z_all[k], H_lin[k], R_k, hx=p_lin[k] + H_lin[k] @ (x - x_lin), joseph=joseph)
             used[k] = 1
         else:
             x_prior = x
@@ -246,14 +242,14 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
                 # At the first iteration x_i is x_prior and h(x_i) + H (x_prior − x_i) is h(x_i) exactly.
                 hx = p_i if x_i is x_prior else p_i + H_i @ (x_prior - x_i)
                 # Only the last iteration's covariance is kept: the others stop at the gain.
-                gain = kf_gain(x_prior, P, z_all[k], H_i, R_k, hx=hx, compiled=compiled)
+                gain = kf_gain(x_prior, P, z_all[k], H_i, R_k, hx=hx)
                 step = gain.x - x_i
                 x_i = gain.x
                 used[k] = i + 1
                 # (the array's max method: the same value as np.max, without its dispatch, ~1 µs an iteration)
                 if iterations <= 1 or i == iterations - 1 or np.abs(step / scale).max() < tol:
                     break
-            update = kf_covariance(gain, P, H_i, R_k, joseph=joseph, compiled=compiled)
+            update = kf_covariance(gain, P, H_i, R_k, joseph=joseph)
         x, P = update.x, update.P
         steps.record(k, update)
     history = steps.finished()
@@ -294,7 +290,8 @@ def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     x, P0, Q, noise, options = _filter_options(problem, "ekf", start, prior_std, prior_covariance, process_std,
                                                process_covariance, measurement_std, measurement_covariance)
     evaluator = C.PoseEvaluator(problem)
-    x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
+    with evaluator.kernel():
+        x, P, history, used = _sequential_pass(problem, evaluator, x, P0, Q, noise)
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="current estimate"))
     return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
@@ -335,7 +332,9 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
     options.update(iterations=iterations, passes=passes, tol=tol)
     scale = np.sqrt(np.diag(P0))
     evaluator = C.PoseEvaluator(problem)
-    x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise, iterations=iterations, tol=tol, scale=scale)
+    with evaluator.kernel():
+        x, P, history, used = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise, iterations=iterations, tol=tol,
+                                               scale=scale)
     pass_estimates = [problem.expand(x)]
     steps = []
     converged = passes == 1
@@ -343,8 +342,9 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
     for _ in range(passes - 1):
         x_full = problem.expand(x)
         p_lin, J_lin = problem.model.linearise(x_full)
-        x_new, P, history, _ = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise,
-                                                fixed=(p_lin, J_lin[..., problem.mask], x))
+        with evaluator.kernel():
+            x_new, P, history, _ = _sequential_pass(problem, evaluator, x_prior, P0, Q, noise,
+                                                    fixed=(p_lin, J_lin[..., problem.mask], x))
         step = float(np.max(np.abs((x_new - x) / scale)))
         steps.append(step)
         last_step_posterior = float(np.max(np.abs(x_new - x) / np.sqrt(np.clip(np.diag(P), 1e-300, None))))
@@ -400,16 +400,15 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     P = P0
     static = not np.any(Q)  # P + 0 is P: skip the addition (bit for bit the same)
     steps = _Steps(problem, L)
-    compiled = evaluator.compiled  # the fast configuration: compiled sigma points and updates too
-    for k in range(M):
-        if not static:
-            P = P + Q
-        points = sigma_points(x, P, weights.lam, compiled=compiled)
-        predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
-        update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph,
-                            compiled=compiled)
-        x, P = update.x, update.P
-        steps.record(k, update)
+    with evaluator.kernel():
+        for k in range(M):
+            if not static:
+                P = P + Q
+            points = sigma_points(x, P, weights.lam)
+            predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
+            update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
+            x, P = update.x, update.P
+            steps.record(k, update)
     history = steps.finished()
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1), weights=D.UnscentedWeights(
         w0_mean=float(weights.mean[0]), w0_covariance=float(weights.covariance[0]),

@@ -305,8 +305,7 @@ def pf_memoir(
         Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`):
         ``"generator"`` (default) the problem's generator, as earlier versions;
         ``"counter"`` the counter-based stream, several times cheaper for large N
-        (another sample of the same filter; with ``KINCAL_KINEMATICS=numba`` the
-        benchmark's fast configuration).
+        (another sample of the same filter).
 
     Returns
     -------

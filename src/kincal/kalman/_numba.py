@@ -1,11 +1,11 @@
-"""Optional compiled (numba) Kalman measurement updates for m = 3: the EKF's and the UKF's.
+"""Compiled (numba) Kalman measurement updates for m = 3: the EKF's and the UKF's.
 
 :mod:`kincal.kalman.linear` (:func:`~kincal.kalman.linear.kf_update`,
 :func:`~kincal.kalman.linear.kf_gain`, :func:`~kincal.kalman.linear.kf_covariance`)
 and :mod:`kincal.kalman.ukf` (:func:`~kincal.kalman.ukf.sigma_points`,
-:func:`~kincal.kalman.ukf.ukf_update`) stay the reference; they call these when
-the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
-:func:`kincal.kinematics.use_kernel`), numba imports, the measurement has three
+:func:`~kincal.kalman.ukf.ukf_update`) are the reference; they call these under
+the compiled kernel (the default where numba imports; ``KINCAL_KINEMATICS`` and
+:func:`kincal.kinematics.use_kernel` choose), the measurement has three
 components and the arrays are float64 of matching shapes.  A sequential filter
 makes a hundred of these small updates (n = 24 parameters): on the numpy path
 each costs 20–50 µs, mostly the call overhead of a dozen or two small numpy and

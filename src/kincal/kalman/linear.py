@@ -21,11 +21,11 @@ measurement ``h(x⁻)`` explicitly, so the same function is the KF update
 For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, and
 serves the gain and the NIS; the covariance is symmetrised after every step.
 
-When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
-:func:`kincal.kinematics.use_kernel`) and numba imports, :func:`kf_update`,
-:func:`kf_gain` and :func:`kf_covariance` do the arithmetic of an m = 3 update
-in one compiled call (:mod:`kincal.kalman._numba`: the same formulas,
-agreeing to rounding); this numpy code stays the default and the reference.
+Under the compiled kernel (the default where numba imports; see
+:mod:`kincal.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
+:func:`kf_update`, :func:`kf_gain` and :func:`kf_covariance` do the arithmetic
+of an m = 3 update in one compiled call (:mod:`kincal.kalman._numba`: the same
+formulas, agreeing to rounding); this numpy code is the reference.
 """
 
 from __future__ import annotations
@@ -42,10 +42,9 @@ from kincal.kinematics import active_kernel
 _KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
 
 
-def _compiled(compiled=None):
-    """The compiled m = 3 update kernels when asked (``compiled`` None: when the numba back-end is
-    selected) and numba imports, else None."""
-    if compiled is False or (compiled is None and active_kernel() != "numba"):
+def _compiled():
+    """The compiled m = 3 update kernels when the compiled kernel is in use, else None."""
+    if active_kernel() != "numba":
         return None
     if not _KERNEL:
         from kincal.kalman import _numba as kernel
@@ -171,7 +170,7 @@ def _as_arrays(x, P, z, H, hx):
     return x, P, np.asarray(z, dtype=float), H, hx
 
 
-def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | None = None) -> KalmanUpdate:
+def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
 
     The measurement model is ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4); the updates are the
@@ -196,19 +195,13 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True, compiled: bool | N
         Joseph-form covariance update (default, stays PSD under rounding and
         is valid for any gain); ``False`` uses the short form ``(I − K H) P⁻``
         of (III.12), then symmetrises.
-    compiled : bool, optional
-        Whether an m = 3 update may take the compiled kernels
-        (:mod:`kincal.kalman._numba`, the same formulas, to rounding):
-        None (default) when the numba back-end is selected
-        (``KINCAL_KINEMATICS=numba``, :func:`kincal.kinematics.use_kernel`),
-        False never (the numpy reference), True whenever numba imports.
 
     Returns
     -------
     KalmanUpdate
     """
     x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
-    kernel = _compiled(compiled)
+    kernel = _compiled()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -246,7 +239,7 @@ class KalmanGain(NamedTuple):
     PHt: np.ndarray
 
 
-def kf_gain(x, P, z, H, R, hx=None, *, compiled: bool | None = None) -> KalmanGain:
+def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     """Gain and posterior mean of :func:`kf_update`, without the covariance update.
 
     An iterated filter needs only the mean of its intermediate iterations;
@@ -254,7 +247,7 @@ def kf_gain(x, P, z, H, R, hx=None, *, compiled: bool | None = None) -> KalmanGa
     parameters as :func:`kf_update`.
     """
     x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
-    kernel = _compiled(compiled)
+    kernel = _compiled()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -298,7 +291,7 @@ def _covariance(P, H, R, K, PHt, joseph: bool) -> np.ndarray:
     return symmetrise_in_place(P_new)
 
 
-def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True, compiled: bool | None = None) -> KalmanUpdate:
+def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
     """Complete a :func:`kf_gain` into the :class:`KalmanUpdate` of :func:`kf_update`.
 
     Parameters
@@ -308,13 +301,11 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True, compiled: b
         The prior covariance, measurement matrix and noise covariance ``gain`` was computed with.
     joseph : bool
         Joseph form (default) or the short form ``(I − K H) P⁻``.
-    compiled : bool, optional
-        As in :func:`kf_update`.
     """
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     innovation = gain.innovation
-    kernel = _compiled(compiled)
+    kernel = _compiled()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if P.ndim == H.ndim == R.ndim == 2:

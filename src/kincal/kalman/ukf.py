@@ -39,11 +39,11 @@ a sum of PSD terms (PSD by construction, no jitter).  It equals (II.38)
 exactly when ``h`` is linear, and differs from it by ``K (P_dd − R −
 H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
 
-When the compiled kinematics is selected (``KINCAL_KINEMATICS=numba`` or
-:func:`kincal.kinematics.use_kernel`) and numba imports, :func:`sigma_points`
-and :func:`ukf_update` (for a position, m = 3) do their arithmetic in one
-compiled call each (:mod:`kincal.kalman._numba`: the same formulas,
-agreeing to rounding); this numpy code stays the default and the reference.
+Under the compiled kernel (the default where numba imports; see
+:mod:`kincal.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
+:func:`sigma_points` and :func:`ukf_update` (for a position, m = 3) do their
+arithmetic in one compiled call each (:mod:`kincal.kalman._numba`: the same
+formulas, agreeing to rounding); this numpy code is the reference.
 """
 
 from __future__ import annotations
@@ -52,7 +52,6 @@ from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
-from scipy.linalg.lapack import dpotrf, dpotrs
 
 from kincal.kalman.linear import KalmanUpdate, identity_matrix, symmetrise_and_invert3, symmetrise_in_place
 from kincal.kinematics import active_kernel
@@ -60,10 +59,9 @@ from kincal.kinematics import active_kernel
 _KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
 
 
-def _compiled(compiled=None):
-    """The compiled UKF kernels when asked (``compiled`` None: when the numba back-end is selected)
-    and numba imports, else None."""
-    if compiled is False or (compiled is None and active_kernel() != "numba"):
+def _compiled():
+    """The compiled UKF kernels when the compiled kernel is in use, else None."""
+    if active_kernel() != "numba":
         return None
     if not _KERNEL:
         from kincal.kalman import _numba as kernel
@@ -134,7 +132,7 @@ def unscented_weights(L: int, alpha: float = 1.0, beta: float = 2.0, kappa: floa
     return UnscentedWeights(wm, wc, float(lam), float(alpha), float(beta), float(kappa))
 
 
-def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarray:
+def sigma_points(x, P, lam: float) -> np.ndarray:
     """Sigma points (II.24)–(II.26) / (II.30)–(II.31).
 
     Parameters
@@ -145,11 +143,6 @@ def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarra
         Covariance (positive definite).
     lam : float
         λ of :func:`unscented_weights`.
-    compiled : bool, optional
-        Whether the compiled kernel (:mod:`kincal.kalman._numba`, the same
-        formulas, to rounding) may compute them: None (default) when the numba
-        back-end is selected, False never (the numpy reference), True whenever
-        numba imports.
 
     Returns
     -------
@@ -163,7 +156,7 @@ def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarra
     """
     x = np.asarray(x, dtype=float)
     L = x.size
-    kernel = _compiled(compiled)
+    kernel = _compiled()
     if kernel is not None and x.ndim == 1:
         P = np.asarray(P, dtype=float)
         if P.ndim == 2:
@@ -184,8 +177,7 @@ def sigma_points(x, P, lam: float, *, compiled: bool | None = None) -> np.ndarra
     return points
 
 
-def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True,
-               compiled: bool | None = None) -> KalmanUpdate:
+def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
     """UKF measurement update (II.32)–(II.38).
 
     Parameters
@@ -205,11 +197,6 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     weights : UnscentedWeights
     joseph : bool
         Joseph-form covariance update (see module notes) or (II.38).
-    compiled : bool, optional
-        Whether an m = 3 update may take the compiled kernel
-        (:mod:`kincal.kalman._numba`, the same formulas, to rounding):
-        None (default) when the numba back-end is selected, False never (the
-        numpy reference), True whenever numba imports.
 
     Returns
     -------
@@ -217,7 +204,7 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
         ``K`` is the gain (II.34), ``S`` is ``P_dd`` (II.35).
     """
     wm, wc = weights.mean, weights.covariance
-    kernel = _compiled(compiled)
+    kernel = _compiled()
     if kernel is not None:
         arrays = [np.asarray(a, dtype=float) for a in (x, P, z, points, predicted, R, wm, wc)]
         if [a.ndim for a in arrays] == [1, 2, 1, 2, 2, 2, 1, 1]:
@@ -254,22 +241,11 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
 
 
 def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)``.
-
-    LAPACK's ``dpotrf`` then ``dpotrs`` called directly: what
-    ``cho_solve(cho_factor(P, lower=True), B)`` calls, the same numbers,
-    without the wrappers' checks and routine look-ups (most of their cost for
-    a 24x24 system made once per measurement).
+    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)`` (Cholesky).
 
     Raises
     ------
     numpy.linalg.LinAlgError
         If ``P`` is not positive definite.
     """
-    factor, info = dpotrf(np.asarray(P, dtype=float), lower=1, clean=0)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"{info}-th leading minor of the covariance is not positive definite")
-    solution, info = dpotrs(factor, np.asarray(B, dtype=float), lower=1)
-    if info != 0:
-        raise ValueError(f"illegal value in argument {-info} of LAPACK dpotrs")
-    return solution
+    return cho_solve(cho_factor(P, lower=True, check_finite=False), B, check_finite=False)

@@ -1,11 +1,11 @@
-"""Weighted mean and per-dimension variance of a particle cloud in one compiled call (numba, optional).
+"""Weighted mean and per-dimension variance of a particle cloud in one compiled call (numba).
 
-The fast configuration of :func:`kincal.particles.bootstrap_filter`
-(``draws="counter"``) records its summaries (III.22) with
-:func:`weighted_moments`: the same two-pass formulas as the default numpy path
-(``m = Σ w_i x_i``, ``v = Σ w_i (x_i − m)²``) without its two (N, d)
-temporaries — equal to rounding (sums in another order), not bit for bit.
-Without numba it is the numpy computation itself.
+:func:`kincal.particles.bootstrap_filter` records its summaries (III.22) with
+:func:`weighted_moments` under the compiled kernel (the default,
+:mod:`kincal.kinematics`): the same two-pass formulas as the numpy reference
+:func:`weighted_moments_numpy` (``m = Σ w_i x_i``, ``v = Σ w_i (x_i − m)²``)
+without its (N, d) temporary — equal to rounding (sums in another order), not
+bit for bit.  Without numba it is the numpy computation itself.
 """
 
 from __future__ import annotations

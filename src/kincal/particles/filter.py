@@ -26,6 +26,7 @@ from typing import Callable
 
 import numpy as np
 
+from kincal.kinematics import active_kernel
 from kincal.particles import _draws, _moments
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
@@ -173,11 +174,11 @@ def bootstrap_filter(
           ``"generator"``); without numba, by the numpy reference
           implementation (the same numbers, slower).  The same seed gives the
           same run whatever the number of threads, but a different run from
-          ``"generator"`` (another sample of the same filter).  The
-          weighted mean and variance are then also computed by a compiled
-          loop (``kincal.particles._moments``; equal to rounding).  The
-          benchmark's fast configuration pairs it with the compiled
-          kinematics, ``kincal.kinematics.use_kernel("numba")``.
+          ``"generator"`` (another sample of the same filter).
+
+        Under the compiled kernel (the default; :mod:`kincal.kinematics`) the
+        weighted mean and variance are computed by a compiled loop
+        (``kincal.particles._moments``; equal to rounding).
 
     Returns
     -------
@@ -214,7 +215,8 @@ def bootstrap_filter(
     fused = noise is not None and draws == "counter" and noise.ndim == 1  # compiled, in place, no draw buffer
     # Reused buffers: the same draws, no fresh megabytes per step.
     u = np.empty((n, d)) if noise is not None and not fused else None
-    scratch = np.empty((n, d)) if draws != "counter" else None
+    compiled_moments = active_kernel() == "numba"  # the kernel chosen once (kincal.kinematics.use_kernel)
+    scratch = None if compiled_moments else np.empty((n, d))
     spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
     moved = False  # x was resampled and propagated in one pass at the end of the previous step
     for k in range(n_steps):
@@ -239,7 +241,7 @@ def bootstrap_filter(
             raise ValueError(f"log_likelihood returned shape {ll.shape} at step {k}, expected ({n},)")
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
-        if draws == "counter":  # the fast configuration: one compiled pass, equal to rounding
+        if compiled_moments:  # one compiled pass, equal to rounding
             _moments.weighted_moments(x, w, means[k], variances[k])  # (III.22)
         else:
             _moments.weighted_moments_numpy(x, w, means[k], variances[k], scratch)  # (III.22)
