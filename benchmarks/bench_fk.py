@@ -10,8 +10,8 @@ machines are shared and noisy.
 
 The batched rows use the default kernel (the compiled one; ``KINCAL_KINEMATICS=numpy``
 for the numpy reference).  ``--numba`` adds the breakdown of the compiled kernel:
-cos+sin per value (the C library's, as the kernel calls them), then per
-pose the trigonometry's share (6 cos+sin a pose on the 6-joint arm) against
+cos+sin per value (the kernel's branch-free sincos against numpy's), then per
+pose the trigonometry's share (6 sincos a pose on the 6-joint arm) against
 the whole serial kernel and the parallel call, for positions (chunks of
 131072, as in ``bench_all.py``), the Jacobian (chunks of 16384) and 10^4
 parameter sets at one pose (the bootstrap filter); medians of ``--repeat`` runs,
@@ -70,27 +70,19 @@ def _median(function, repeat, clock=time.perf_counter):
 
 def numba_breakdown(robot, rng, repeat) -> None:
     """Trig against chain for the compiled kernels (see the module docstring)."""
-    import math
-
-    import numba
-
+    from kincal import _fast_trig
     from kincal import _kinematics_numba as kernel
     from kincal.kinematics import identification_jacobian, tool_point, use_kernel
 
     if not kernel.AVAILABLE:
         print("numba is not installed: no breakdown")
         return
-    @numba.njit
-    def sincos_into(x, c, s):
-        for i in range(x.size):
-            c[i], s[i] = math.cos(x[i]), math.sin(x[i])
-
     x = rng.uniform(-np.pi, np.pi, 6 * (1 << 14))
     c, s = np.empty_like(x), np.empty_like(x)
-    sincos_into(x, c, s)
-    fast = _median(lambda: sincos_into(x, c, s), repeat * 4, time.thread_time) / x.size
+    _fast_trig.sincos_into(x, c, s)
+    fast = _median(lambda: _fast_trig.sincos_into(x, c, s), repeat * 4, time.thread_time) / x.size
     libm = _median(lambda: (np.cos(x, out=c), np.sin(x, out=s)), repeat * 4, time.thread_time) / x.size
-    print(f"\nnumba kernel: cos+sin of one value {fast * 1e9:.2f} ns (compiled loop, one thread) "
+    print(f"\nnumba kernel: cos+sin of one value {fast * 1e9:.2f} ns (kernel's sincos, one thread) "
           f"vs {libm * 1e9:.2f} ns (numpy cos + sin)")
     revolute, modified, base = kernel._chain(robot)
     point = tool_point(robot)

@@ -33,7 +33,7 @@ def test_calibrate_writes_result_and_deviations(small, tmp_path, capsys):
     assert capsys.readouterr().err == ""  # --quiet: no progress lines
     result = json.loads((out / "result.json").read_text())
     assert result["method"] == "lm" and result["groups"] == ["dh"]
-    assert result["kinematics_kernel"] == "numpy"  # the default back-end, recorded
+    assert result["kinematics_kernel"] == "numba"  # the default kernel (compiled), recorded
     assert set(result["deviations"]) >= {"alpha0", "d2", "theta6"}
     val = result["position_errors_mm"]["validation"]["calibrated"]["measured"]
     before = result["position_errors_mm"]["validation"]["nominal"]["measured"]
@@ -73,15 +73,11 @@ def test_bad_input_fails_cleanly_before_writing(small, tmp_path, capsys):
     assert not any(p.name.startswith(".never") for p in tmp_path.iterdir())
 
 
-def test_result_records_the_compiled_kernel_when_it_ran(small, tmp_path, monkeypatch):
-    from kincal import _kinematics_numba
-
-    if not _kinematics_numba.AVAILABLE:
-        pytest.skip("numba is not installed")
+def test_result_records_the_numpy_reference_when_it_ran(small, tmp_path, monkeypatch):
     from kincal.kinematics import use_kernel
 
-    with use_kernel("numba"):
+    with use_kernel("numpy"):
         code = main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "ekf", "--identify", "dh",
-                     "--out", str(tmp_path / "fast"), "--no-figures", "--quiet"])
+                     "--out", str(tmp_path / "reference"), "--no-figures", "--quiet"])
     assert code == 0
-    assert json.loads((tmp_path / "fast" / "result.json").read_text())["kinematics_kernel"] == "numba"
+    assert json.loads((tmp_path / "reference" / "result.json").read_text())["kinematics_kernel"] == "numpy"

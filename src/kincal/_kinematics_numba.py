@@ -13,9 +13,14 @@ pose (many sets at few poses: the particle filters).  Each block is computed
 structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
 
 1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
-2. cos and sin of every angle (the C library's, as numpy's; nan and inf
-   propagate: an output is non-finite exactly where the numpy path's is, inf
-   possibly as nan, the products being taken in another order);
+2. cos and sin of every angle with :func:`kincal._fast_trig.sincos`, a
+   branch-free fdlibm-derived sincos (within 1 ulp; vectorised: 2-3 times the
+   kernels' speed with the C library's one-value-at-a-time ``cos``/``sin``,
+   measured in ``environment.md``), or, for a block holding an angle that is
+   not finite or exceeds :data:`kincal._fast_trig.BOUND`, the C library's
+   ``cos``/``sin`` for that whole block.  nan and inf propagate: an output is
+   non-finite exactly where the numpy path's is (inf may come out as nan, the
+   products being taken in another order);
 3. positions: the links applied right to left to the tool point,
    ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
    the Jacobian: the frame (axes and origin) carried left to right as in
@@ -55,6 +60,8 @@ import numpy as np
 #: Passive waiting is set unless the user chose a policy; OpenMP reads it at the first parallel call.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from kincal import _fast_trig  # noqa: E402
+
 try:  # optional dependency
     import numba
 except ImportError:  # pragma: no cover - exercised where numba is absent
@@ -70,8 +77,18 @@ BLOCK = 256
 #: from 4 blocks of the Jacobian (256 poses), the fork/join costing ~5–10 µs.
 PARALLEL_THRESHOLD = 512
 
+_BOUND = _fast_trig.BOUND
+_sincos = _fast_trig.sincos
+
 # Planes of a block's scratch array ``work (n, 8, BLOCK)``.
 _ANG, _ALPHA, _CT, _CA, _ST, _SA, _A, _D = range(8)
+
+
+def _sincos_scalar(x):
+    """(cos x, sin x) of one value: the fast sincos in its range, else the C library."""
+    if abs(x) <= _BOUND:
+        return _sincos(x)
+    return math.cos(x), math.sin(x)
 
 
 def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
@@ -79,21 +96,25 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
-    stored in plane ``_ALPHA`` for :func:`_trig`.
+    stored in plane ``_ALPHA`` for :func:`_trig`.  Returns whether every angle
+    to take the cosine of is finite and within the fast sincos' bound.
     """
     n = revolute.shape[0]
+    ok = True
     for i in range(n):
         if ds == 0:
-            alpha = params[s0, i]
-            ca, sa = math.cos(alpha), math.sin(alpha)
+            ca, sa = _sincos_scalar(params[s0, i])
             a, d, theta = params[s0, n + i], params[s0, 2 * n + i], params[s0, 3 * n + i]
+            ok &= abs(theta) <= _BOUND
             for j in range(count):
                 work[i, _CA, j] = ca
                 work[i, _SA, j] = sa
                 work[i, _A, j] = a
             if revolute[i]:
                 for j in range(count):
-                    work[i, _ANG, j] = theta + q[k0 + j * dk, i]
+                    x = theta + q[k0 + j * dk, i]
+                    work[i, _ANG, j] = x
+                    ok &= abs(x) <= _BOUND
                     work[i, _D, j] = d
             else:
                 for j in range(count):
@@ -103,31 +124,41 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
             qi = q[k0, i]
             for j in range(count):
                 s = s0 + j * ds
-                work[i, _ALPHA, j] = params[s, i]
+                alpha = params[s, i]
+                work[i, _ALPHA, j] = alpha
+                ok &= abs(alpha) <= _BOUND
                 work[i, _A, j] = params[s, n + i]
                 if revolute[i]:
-                    work[i, _ANG, j] = params[s, 3 * n + i] + qi
+                    x = params[s, 3 * n + i] + qi
                     work[i, _D, j] = params[s, 2 * n + i]
                 else:
-                    work[i, _ANG, j] = params[s, 3 * n + i]
+                    x = params[s, 3 * n + i]
                     work[i, _D, j] = params[s, 2 * n + i] + qi
+                work[i, _ANG, j] = x
+                ok &= abs(x) <= _BOUND
+    return ok
 
 
-def _trig_plane(work, src, dst_c, dst_s, count):
-    """``work[dst_c], work[dst_s] = cos, sin of work[src]`` over the block's lanes (the C library's)."""
+def _trig_plane(work, src, dst_c, dst_s, count, fast):
+    """``work[dst_c], work[dst_s] = cos, sin of work[src]`` over the block's lanes."""
     n = work.shape[0]
-    for i in range(n):
-        for j in range(count):
-            x = work[i, src, j]
-            work[i, dst_c, j] = math.cos(x)
-            work[i, dst_s, j] = math.sin(x)
+    if fast:
+        for i in range(n):
+            for j in range(count):
+                work[i, dst_c, j], work[i, dst_s, j] = _sincos(work[i, src, j])
+    else:
+        for i in range(n):
+            for j in range(count):
+                x = work[i, src, j]
+                work[i, dst_c, j] = math.cos(x)
+                work[i, dst_s, j] = math.sin(x)
 
 
-def _trig(work, count, lanes_are_sets):
+def _trig(work, count, fast, lanes_are_sets):
     """Joint-angle cosines and sines; also the twists' when every lane has its own set."""
-    _trig_plane(work, _ANG, _CT, _ST, count)
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
     if lanes_are_sets:
-        _trig_plane(work, _ALPHA, _CA, _SA, count)
+        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
 
 
 def _point_chain(work, modified, point, count, p):
@@ -163,8 +194,8 @@ def _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds
     n = revolute.shape[0]
     work = np.empty((n, 8, BLOCK))
     p = np.empty((3, BLOCK))
-    _gather(params, q, revolute, s0, k0, ds, dk, count, work)
-    _trig(work, count, ds != 0)
+    fast = _gather(params, q, revolute, s0, k0, ds, dk, count, work)
+    _trig(work, count, fast, ds != 0)
     _point_chain(work, modified, point, count, p)
     m = q.shape[0]
     row0, stride = s0 * m + k0, ds * m + dk
@@ -256,8 +287,8 @@ def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, co
     work = np.empty((n, 8, JACOBIAN_BLOCK))
     fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
     p = np.empty((3, JACOBIAN_BLOCK))
-    _gather(params, q, revolute, 0, k0, 0, 1, count, work)
-    _trig(work, count, False)
+    fast = _gather(params, q, revolute, 0, k0, 0, 1, count, work)
+    _trig(work, count, fast, False)
     _frame_chain(work, modified, base, count, fr)
     for c in range(3):
         for j in range(count):
@@ -305,6 +336,7 @@ def _jacobian_parallel(params, q, revolute, modified, base, point, pos, jac):
 
 if AVAILABLE:
     _inline = numba.njit(cache=True, fastmath=False, inline="always")
+    _sincos_scalar = _inline(_sincos_scalar)
     _block_origin = _inline(_block_origin)
     # Inlined into the block functions, where the scratch arrays are allocated with a constant
     # trailing shape: LLVM then sees the lane loops' strides and vectorises them.
