@@ -86,7 +86,7 @@ def numba_breakdown(robot, rng, repeat) -> None:
           f"vs {libm * 1e9:.2f} ns (numpy cos + sin)")
     revolute, modified, base = kernel._chain(robot)
     point = tool_point(robot)
-    params = robot.nominal_parameters.reshape(1, -1)
+    nominal, params = robot.nominal_parameters, np.zeros((1, robot.n_parameters))  # deviations
     print(f"{'case':>34} {'trig ns/pose':>12} {'serial ns/pose':>14} {'serial CPU':>10} {'call M/s':>9}")
     for name, m, jacobian in (("positions, 131072 poses", 1 << 17, False), ("jacobian, 16384 poses", 1 << 14, True)):
         q = rng.uniform(-np.pi, np.pi, size=(m, robot.n_joints))
@@ -94,13 +94,13 @@ def numba_breakdown(robot, rng, repeat) -> None:
         n_blocks = -(-m // kernel.BLOCK)
         if jacobian:
             def serial():
-                kernel._jacobian_serial(params, q, revolute, modified, base, point, pos, jac)
+                kernel._jacobian_serial(nominal, params, q, revolute, modified, base, point, pos, jac)
 
             def call():
                 identification_jacobian(robot, q)
         else:
             def serial():
-                kernel._positions_serial(params, q, revolute, modified, base, point, out, False, n_blocks)
+                kernel._positions_serial(nominal, params, q, revolute, modified, base, point, out, False, n_blocks)
 
             def call():
                 kincal.smr_positions(robot, q)
@@ -110,7 +110,7 @@ def numba_breakdown(robot, rng, repeat) -> None:
             cpu = _median(serial, repeat, time.thread_time) / m
             rate = m / _median(call, repeat)
         print(f"{name:>34} {6 * fast * 1e9:>12.1f} {wall * 1e9:>14.1f} {cpu * 1e9:>10.1f} {rate / 1e6:>9.2f}")
-    sets = robot.nominal_parameters + rng.normal(scale=1e-3, size=(10_000, robot.n_parameters))
+    sets = rng.normal(scale=1e-3, size=(10_000, robot.n_parameters))  # deviations
     q1 = rng.uniform(-np.pi, np.pi, size=(1, robot.n_joints))
     kernel.positions(robot, q1, sets, point)
     per_call = _median(lambda: kernel.positions(robot, q1, sets, point), repeat * 4)

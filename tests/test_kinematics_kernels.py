@@ -47,9 +47,8 @@ def _arms():
 ARMS = _arms()
 
 
-def _reference_positions(robot, q, params):
-    """The numpy reference for full parameter sets (S, 4 n) at poses (M, n), nan allowed (no input check)."""
-    deviations = np.asarray(params) - robot.nominal_parameters
+def _reference_positions(robot, q, deviations):
+    """The numpy reference for parameter sets (S, 4 n) at poses (M, n), nan allowed (no input check)."""
     return K.point_in_world(K.propagate_frames(robot, np.asarray(q, dtype=float), deviations), K.tool_point(robot))
 
 
@@ -116,14 +115,14 @@ def test_block_layouts_equal_the_reference(robot, n_sets, n_poses):
     rng = np.random.default_rng(n_sets * 7 + n_poses)
     n = robot.n_joints
     q = rng.uniform(-3.0, 3.0, size=(n_poses, n))
-    params = robot.nominal_parameters + rng.normal(scale=0.02, size=(n_sets, 4 * n))
-    got = N.positions(robot, q, params, K.tool_point(robot))
+    devs = rng.normal(scale=0.02, size=(n_sets, 4 * n))
+    got = N.positions(robot, q, devs, K.tool_point(robot))
     assert got.shape == (n_sets, n_poses, 3)
-    np.testing.assert_allclose(got, _reference_positions(robot, q, params), rtol=0, atol=POSITION_ATOL)
+    np.testing.assert_allclose(got, _reference_positions(robot, q, devs), rtol=0, atol=POSITION_ATOL)
     if n_sets == 1:
-        p, j = N.positions_and_jacobian(robot, q, params[0], K.tool_point(robot))
+        p, j = N.positions_and_jacobian(robot, q, devs[0], K.tool_point(robot))
         with K.use_kernel("numpy"):
-            p_ref, j_ref = K.positions_and_jacobian(robot, q, params[0] - robot.nominal_parameters)
+            p_ref, j_ref = K.positions_and_jacobian(robot, q, devs[0])
         np.testing.assert_allclose(p, p_ref, rtol=0, atol=POSITION_ATOL)
         np.testing.assert_allclose(j, j_ref, **JACOBIAN_TOL)
 
@@ -148,7 +147,7 @@ def test_nan_and_inf_propagate_as_in_the_reference(robot):
     point = K.tool_point(robot)
     q = rng.uniform(-3.0, 3.0, size=(400, n))
     q[7, 1], q[300, n - 1] = np.nan, np.inf
-    params = robot.nominal_parameters + rng.normal(scale=0.02, size=(500, 4 * n))
+    params = rng.normal(scale=0.02, size=(500, 4 * n))  # deviations
     params[3, 0], params[450, 3 * n + 2], params[451, n + 1] = np.nan, -np.inf, np.inf
     for qq, pp in ((q, params[:1]), (q[:2], params), (q[7:8], params[:300])):
         with np.errstate(invalid="ignore"):
@@ -161,7 +160,7 @@ def test_nan_and_inf_propagate_as_in_the_reference(robot):
         np.testing.assert_allclose(got[finite], reference[finite], rtol=0, atol=POSITION_ATOL)
     p, j = N.positions_and_jacobian(robot, q, params[0], point)
     with np.errstate(invalid="ignore"), K.use_kernel("numpy"):
-        p_ref, j_ref = K.positions_and_jacobian(robot, q, params[0] - robot.nominal_parameters)
+        p_ref, j_ref = K.positions_and_jacobian(robot, q, params[0])
     assert not np.isfinite(p[[7, 300]]).any() and np.isfinite(np.delete(p, [7, 300], axis=0)).all()
     np.testing.assert_array_equal(np.isfinite(p), np.isfinite(p_ref))
     np.testing.assert_array_equal(np.isfinite(j), np.isfinite(j_ref))

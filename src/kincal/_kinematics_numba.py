@@ -91,8 +91,11 @@ def _sincos_scalar(x):
     return math.cos(x), math.sin(x)
 
 
-def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
+def _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work):
     """Fill the block's angles, twists and lengths; lane j is (set s0 + j·ds, pose k0 + j·dk).
+
+    The parameters of set s are ``nominal + devs[s]`` (added here, as
+    :func:`kincal.kinematics.propagate_frames` adds them: the same values).
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
@@ -103,8 +106,9 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
     ok = True
     for i in range(n):
         if ds == 0:
-            ca, sa = _sincos_scalar(params[s0, i])
-            a, d, theta = params[s0, n + i], params[s0, 2 * n + i], params[s0, 3 * n + i]
+            ca, sa = _sincos_scalar(nominal[i] + devs[s0, i])
+            a, d = nominal[n + i] + devs[s0, n + i], nominal[2 * n + i] + devs[s0, 2 * n + i]
+            theta = nominal[3 * n + i] + devs[s0, 3 * n + i]
             ok &= abs(theta) <= _BOUND
             for j in range(count):
                 work[i, _CA, j] = ca
@@ -124,16 +128,16 @@ def _gather(params, q, revolute, s0, k0, ds, dk, count, work):
             qi = q[k0, i]
             for j in range(count):
                 s = s0 + j * ds
-                alpha = params[s, i]
+                alpha = nominal[i] + devs[s, i]
                 work[i, _ALPHA, j] = alpha
                 ok &= abs(alpha) <= _BOUND
-                work[i, _A, j] = params[s, n + i]
+                work[i, _A, j] = nominal[n + i] + devs[s, n + i]
                 if revolute[i]:
-                    x = params[s, 3 * n + i] + qi
-                    work[i, _D, j] = params[s, 2 * n + i]
+                    x = (nominal[3 * n + i] + devs[s, 3 * n + i]) + qi
+                    work[i, _D, j] = nominal[2 * n + i] + devs[s, 2 * n + i]
                 else:
-                    x = params[s, 3 * n + i]
-                    work[i, _D, j] = params[s, 2 * n + i] + qi
+                    x = nominal[3 * n + i] + devs[s, 3 * n + i]
+                    work[i, _D, j] = (nominal[2 * n + i] + devs[s, 2 * n + i]) + qi
                 work[i, _ANG, j] = x
                 ok &= abs(x) <= _BOUND
     return ok
@@ -189,12 +193,12 @@ def _point_chain(work, modified, point, count, p):
                 p[2, j] = z
 
 
-def _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count):
+def _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0, k0, ds, dk, count):
     """One block of lanes into ``out (S·M, 3)`` (row s·M + k)."""
     n = revolute.shape[0]
     work = np.empty((n, 8, BLOCK))
     p = np.empty((3, BLOCK))
-    fast = _gather(params, q, revolute, s0, k0, ds, dk, count, work)
+    fast = _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work)
     _trig(work, count, fast, ds != 0)
     _point_chain(work, modified, point, count, p)
     m = q.shape[0]
@@ -217,16 +221,16 @@ def _block_origin(b, lanes_are_sets, n_sets, m):
     return s0, k0, 0, 1, min(BLOCK, m - k0)
 
 
-def _positions_serial(params, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
+def _positions_serial(nominal, devs, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
     for b in range(n_blocks):
-        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, params.shape[0], q.shape[0])
-        _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
+        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, devs.shape[0], q.shape[0])
+        _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
 
 
-def _positions_parallel(params, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
+def _positions_parallel(nominal, devs, q, revolute, modified, base, point, out, lanes_are_sets, n_blocks):
     for b in numba.prange(n_blocks):
-        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, params.shape[0], q.shape[0])
-        _positions_block(params, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
+        s0, k0, ds, dk, count = _block_origin(b, lanes_are_sets, devs.shape[0], q.shape[0])
+        _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
 
 
 def _frame_chain(work, modified, base, count, fr):
@@ -281,13 +285,13 @@ def _frame_chain(work, modified, base, count, fr):
 JACOBIAN_BLOCK = 32
 
 
-def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, count):
+def _jacobian_block(nominal, devs, q, revolute, modified, base, point, pos, jac, k0, count):
     """Positions and Jacobian of set 0 at poses [k0, k0 + count), count ≤ :data:`JACOBIAN_BLOCK`."""
     n = revolute.shape[0]
     work = np.empty((n, 8, JACOBIAN_BLOCK))
     fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
     p = np.empty((3, JACOBIAN_BLOCK))
-    fast = _gather(params, q, revolute, 0, k0, 0, 1, count, work)
+    fast = _gather(nominal, devs, q, revolute, 0, k0, 0, 1, count, work)
     _trig(work, count, fast, False)
     _frame_chain(work, modified, base, count, fr)
     for c in range(3):
@@ -322,16 +326,16 @@ def _jacobian_block(params, q, revolute, modified, base, point, pos, jac, k0, co
             jac[k, 2, second_rot + i] = v0 * s1 - v1 * s0
 
 
-def _jacobian_serial(params, q, revolute, modified, base, point, pos, jac):
+def _jacobian_serial(nominal, devs, q, revolute, modified, base, point, pos, jac):
     m, b_size = q.shape[0], JACOBIAN_BLOCK
     for b in range((m + b_size - 1) // b_size):
-        _jacobian_block(params, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
+        _jacobian_block(nominal, devs, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
 
 
-def _jacobian_parallel(params, q, revolute, modified, base, point, pos, jac):
+def _jacobian_parallel(nominal, devs, q, revolute, modified, base, point, pos, jac):
     m, b_size = q.shape[0], JACOBIAN_BLOCK
     for b in numba.prange((m + b_size - 1) // b_size):
-        _jacobian_block(params, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
+        _jacobian_block(nominal, devs, q, revolute, modified, base, point, pos, jac, b * b_size, min(b_size, m - b * b_size))
 
 
 if AVAILABLE:
@@ -365,8 +369,8 @@ def _chain(robot):
     return revolute, robot.convention == "modified", np.ascontiguousarray(robot.base, dtype=float)
 
 
-def positions(robot, q, params, point) -> np.ndarray:
-    """SMR positions for full DH parameter sets at many joint configurations.
+def positions(robot, q, deviations, point) -> np.ndarray:
+    """SMR positions for DH parameter sets at many joint configurations.
 
     Parameters
     ----------
@@ -374,8 +378,9 @@ def positions(robot, q, params, point) -> np.ndarray:
         A chain :func:`supports` covers.
     q : array_like, shape (M, n)
         Joint values [rad, mm].
-    params : array_like, shape (S, 4 n) or (4 n,)
-        Full DH parameters (nominal + deviations), order (III.8) [rad, mm].
+    deviations : array_like, shape (S, 4 n) or (4 n,)
+        DH deviations from ``robot.nominal_parameters``, order (III.8) [rad, mm]
+        (added inside the kernel: no (S, 4 n) temporary).
     point : array_like, shape (3,)
         Tool point in the last DH frame [mm] (:func:`kincal.kinematics.tool_point`).
 
@@ -386,21 +391,21 @@ def positions(robot, q, params, point) -> np.ndarray:
     """
     revolute, modified, base = _chain(robot)
     q = np.ascontiguousarray(q, dtype=float)
-    params = np.ascontiguousarray(np.asarray(params, dtype=float).reshape(-1, 4 * revolute.size))
-    n_sets, m = params.shape[0], q.shape[0]
+    devs = np.ascontiguousarray(np.asarray(deviations, dtype=float).reshape(-1, 4 * revolute.size))
+    n_sets, m = devs.shape[0], q.shape[0]
     out = np.empty((n_sets, m, 3))
     if n_sets == 0 or m == 0:
         return out
     lanes_are_sets = m < n_sets and m < BLOCK
     n_blocks = m * -(-n_sets // BLOCK) if lanes_are_sets else n_sets * -(-m // BLOCK)
     kernel = _positions_parallel if n_sets * m >= PARALLEL_THRESHOLD and n_blocks > 1 else _positions_serial
-    kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float),
+    kernel(_nominal(robot), devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float),
            out.reshape(n_sets * m, 3), lanes_are_sets, n_blocks)
     return out
 
 
-def positions_and_jacobian(robot, q, params, point):
-    """Positions and identification Jacobian of one full parameter set at many poses.
+def positions_and_jacobian(robot, q, deviations, point):
+    """Positions and identification Jacobian of one parameter set at many poses.
 
     Parameters
     ----------
@@ -408,8 +413,8 @@ def positions_and_jacobian(robot, q, params, point):
         A chain :func:`supports` covers.
     q : array_like, shape (M, n)
         Joint values [rad, mm].
-    params : array_like, shape (4 n,)
-        Full DH parameters (nominal + deviations) [rad, mm].
+    deviations : array_like, shape (4 n,)
+        DH deviations from ``robot.nominal_parameters`` [rad, mm].
     point : array_like, shape (3,)
         Tool point in the last DH frame [mm].
 
@@ -418,17 +423,21 @@ def positions_and_jacobian(robot, q, params, point):
     positions : ndarray, shape (M, 3)
         World positions [mm].
     jacobian : ndarray, shape (M, 3, 4 n)
-        ∂p/∂X, columns ordered as ``params`` [mm/rad, mm/mm].
+        ∂p/∂X, columns in the order (III.8) [mm/rad, mm/mm].
     """
     revolute, modified, base = _chain(robot)
     q = np.ascontiguousarray(q, dtype=float)
-    params = np.ascontiguousarray(np.asarray(params, dtype=float).reshape(1, 4 * revolute.size))
+    devs = np.ascontiguousarray(np.asarray(deviations, dtype=float).reshape(1, 4 * revolute.size))
     m = q.shape[0]
     pos = np.empty((m, 3))
     jac = np.empty((m, 3, 4 * revolute.size))
     kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 2 else _jacobian_serial
-    kernel(params, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
+    kernel(_nominal(robot), devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
+
+
+def _nominal(robot) -> np.ndarray:
+    return np.ascontiguousarray(robot.nominal_parameters, dtype=float)
 
 
 # ---------------------------------------------------------------------------
@@ -444,11 +453,11 @@ def _pose_position_jacobian(x, q, nominal, columns, revolute, modified, base, po
     block of one pose.
     """
     n = q.shape[0]
-    params = nominal.copy().reshape(1, 4 * n)
+    devs = np.zeros((1, 4 * n))
     for c in range(columns.shape[0]):
-        params[0, columns[c]] += x[c]
+        devs[0, columns[c]] = x[c]
     jac = np.empty((1, 3, 4 * n))
-    _jacobian_block(params, q.reshape(1, n), revolute, modified, base, point, pos.reshape(1, 3), jac, 0, 1)
+    _jacobian_block(nominal, devs, q.reshape(1, n), revolute, modified, base, point, pos.reshape(1, 3), jac, 0, 1)
     for r in range(3):
         for c in range(columns.shape[0]):
             out[r, c] = jac[0, r, columns[c]]

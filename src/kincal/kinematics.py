@@ -166,7 +166,9 @@ def check_deviations(robot: Robot, deviations, *, name: str = "deviations") -> n
             f"{name} must have shape (..., {robot.n_parameters}) for robot {robot.name!r} "
             f"(order {robot.parameter_names[0]}..{robot.parameter_names[-1]}), got {x.shape}"
         )
-    if not np.all(np.isfinite(x)):
+    # The sum is finite when every entry is (nan and inf propagate; an overflow of finite entries only
+    # sends it to the exact check): one pass without a boolean temporary, for 10^4 particles a call.
+    if not np.isfinite(x.sum()) and not np.all(np.isfinite(x)):
         index = np.argwhere(~np.isfinite(x))[0]
         raise ValueError(
             f"{name} has a non-finite value for {robot.parameter_names[index[-1]]} at index {tuple(index)}"
@@ -418,8 +420,8 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     n_sets = int(np.prod(batch, dtype=np.int64))
     compiled = compiled_kernel(robot)
     if compiled is not None:
-        params = robot.nominal_parameters + x_dev.reshape(n_sets, robot.n_parameters)
-        return compiled.positions(robot, q, params, point).reshape(batch + (q.shape[0], 3))
+        return compiled.positions(robot, q, x_dev.reshape(n_sets, robot.n_parameters), point).reshape(
+            batch + (q.shape[0], 3))
     per_chunk = max(1, chunk // max(q.shape[0], 1))
     if n_sets <= per_chunk:
         return point_in_world(propagate_frames(robot, q, x_dev), point)
@@ -483,7 +485,7 @@ def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
     """
     compiled = compiled_kernel(robot) if x_dev.ndim == 1 else None
     if compiled is not None:
-        return compiled.positions_and_jacobian(robot, q, robot.nominal_parameters + x_dev, tool_point(robot))
+        return compiled.positions_and_jacobian(robot, q, x_dev, tool_point(robot))
     frame, links = propagate_frames(robot, q, x_dev, record=True)
     x, y, z, t = frame
     point = tool_point(robot)

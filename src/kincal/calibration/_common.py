@@ -277,7 +277,6 @@ class PoseEvaluator:
         self._tool = tool_point(self.model.robot) if self._dh_only else None
         self._q_rows = list(self.model.joints)
         self._all = bool(np.all(self.mask))
-        self._nominal = self.model.robot.nominal_parameters if self._dh_only else None
         # The compiled kernel, when in use and covering the chain, decided here once (one calibration):
         # one compiled call per linearisation (kincal._kinematics_numba.PoseLinearisation) and per batch.
         self._kernel = compiled_kernel(self.model.robot) if self._dh_only else None
@@ -324,7 +323,7 @@ class PoseEvaluator:
         """Positions (B, 3) [mm] at pose k for a batch (B, p_identified): one kinematic call."""
         X = np.asarray(X_identified, dtype=float) if self._all else self.problem.expand(X_identified)
         if self._kernel is not None and X.ndim == 2:  # the UKF's sigma points in one compiled call
-            return self._kernel.positions(self.model.robot, self._q_rows[k][None, :], self._nominal + X, self._tool)[:, 0, :]
+            return self._kernel.positions(self.model.robot, self._q_rows[k][None, :], X, self._tool)[:, 0, :]
         if self._dh_only:
             p = point_in_world(propagate_frames(self.model.robot, self._pose_joints(k), X), self._tool)
         else:
