@@ -166,9 +166,7 @@ def check_deviations(robot: Robot, deviations, *, name: str = "deviations") -> n
             f"{name} must have shape (..., {robot.n_parameters}) for robot {robot.name!r} "
             f"(order {robot.parameter_names[0]}..{robot.parameter_names[-1]}), got {x.shape}"
         )
-    # The sum is finite when every entry is (nan and inf propagate; an overflow of finite entries only
-    # sends it to the exact check): one pass without a boolean temporary, for 10^4 particles a call.
-    if not np.isfinite(x.sum()) and not np.all(np.isfinite(x)):
+    if not np.all(np.isfinite(x)):
         index = np.argwhere(~np.isfinite(x))[0]
         raise ValueError(
             f"{name} has a non-finite value for {robot.parameter_names[index[-1]]} at index {tuple(index)}"
