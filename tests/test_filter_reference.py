@@ -100,7 +100,7 @@ def _numba_available() -> bool:
 
 
 KERNELS = [pytest.param("numpy"), pytest.param("numba", marks=pytest.mark.skipif(
-    not _numba_available(), reason="numba is not installed (the optional compiled kinematics)"))]
+    not _numba_available(), reason="numba is not installed (the compiled kernel, a core dependency)"))]
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -109,8 +109,9 @@ def test_filter_matches_the_recorded_reference(case, method, kernel):
     """Equal to rounding: 1e-10 of each quantity's scale, or ten times its sensitivity to a
     rounding-level change of R where the problem amplifies rounding more than that.
 
-    With ``kernel="numba"`` the whole run, sensitivity included, uses the compiled kinematics
-    (``KINCAL_KINEMATICS=numba``, the fast configuration): it must reproduce the same reference."""
+    With ``kernel="numba"`` (the default) the whole run, sensitivity included, uses the compiled
+    kernel where it covers the problem (the numpy reference elsewhere, ``PoseEvaluator.kernel``):
+    it must reproduce the same reference, recorded on numpy."""
     robot, dataset, kwargs, _ = _cases()[case]
     expected = _reference()[case][method]
     with use_kernel(kernel):
