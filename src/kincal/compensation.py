@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kincal.compliance import actual_joints
 from kincal.kinematics import check_joints, joint_frames
 from kincal.robot import Robot, load_robot
 from kincal.simulation.configurations import reach
@@ -86,9 +87,15 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     jacobian : ndarray, shape (M, 6, n)
         Rows 0–2: d(position)/dq [mm/rad, mm/mm]; rows 3–5: angular velocity
         (world frame) per unit joint rate [rad/rad, rad/mm].
+
+    A robot with a gravity compliance (``robot.compliance``) is evaluated at the
+    joints it reaches, ``q + k g(q)`` (:func:`kincal.compliance.actual_joints`); the
+    Jacobian is taken at those joints, leaving out ``k ∂g/∂q`` (~1e-4 of the
+    identity), which the damped least squares of :func:`solve_ik` absorbs: its
+    residual is evaluated exactly.
     """
     q = check_joints(robot, q)
-    frames = joint_frames(robot, q)  # (M, n+1, 4, 4): world_T_frame_k
+    frames = joint_frames(robot, actual_joints(robot, q))  # (M, n+1, 4, 4): world_T_frame_k
     last = frames[:, -1]
     flange = last @ robot.flange
     tool = flange.copy()

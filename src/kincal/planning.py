@@ -41,6 +41,7 @@ import numpy as np
 
 from kincal import observability
 from kincal.calibration.workflow import DEFAULT_PRIORITY, parse_groups, select_parameters
+from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import noise_floor
@@ -446,7 +447,7 @@ def simulate_measurements(robot, joints, *, deviations=None, smr_offset=None, no
     workcell = workcell or default_workcell(robot)
     x = np.zeros(robot.n_parameters) if deviations is None else np.asarray(deviations, dtype=float)
     true_arm = robot if smr_offset is None else robot.replace(smr=robot.smr + np.asarray(smr_offset, dtype=float))
-    true_positions = smr_positions(true_arm, joints, x)
+    true_positions = smr_positions(true_arm, actual_joints(true_arm, joints), x)  # the compliance, if any
     measured = noise_model.sample(rng, true_positions, workcell.tracker_position)
     truth = {"deviations": robot.deviations_to_dict(x),
              "smr_mm": true_arm.smr.tolist()}

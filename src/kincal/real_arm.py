@@ -32,8 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.calibration.full_pose import deflected_joints
 from kincal.calibration.workflow import calibrate_arm
+from kincal.compliance import actual_joints
 from kincal.dataset import Dataset, DatasetWarning, read_dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics
@@ -260,7 +260,7 @@ def residual_structure(arm, valid: Dataset, *, neighbours: int = 10, window: int
         sines and cosines of the joint angles, itself excluded); ``lag1_autocorrelation``
         of the residual in measurement order; ``temperature_range_degC``.
     """
-    joints = deflected_joints(arm.full_pose, arm.start_robot, valid.joints)
+    joints = actual_joints(arm.calibrated, valid.joints)
     residual = valid.positions - smr_positions(arm.calibrated, joints)  # (M, 3) [mm]
     m = residual.shape[0]
     centred = residual - residual.mean(axis=0)

@@ -98,6 +98,11 @@ class Robot:
     beta : array_like, shape (n_joints,), optional
         Hayati angles ``beta_{i-1}`` per joint [rad]; non-zero only at
         ``hayati`` joints.  Zero by default.
+    compliance : dict of int to float, optional
+        Gravity compliance ``{joint: k_j}`` [rad/m] of revolute joints
+        (numbered from 1): the arm commanded to ``q`` reaches
+        ``q_j + k_j g_j(q)`` (:func:`kincal.compliance.actual_joints`).
+        Empty (a rigid arm) by default.
     """
 
     name: str
@@ -112,6 +117,7 @@ class Robot:
     notes: dict = field(default_factory=dict)
     hayati: tuple[int, ...] = ()
     beta: np.ndarray | None = None
+    compliance: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = lambda key, value: object.__setattr__(self, key, value)  # noqa: E731
@@ -175,6 +181,16 @@ class Robot:
         set_("flange", _as_transform(self.flange, f"robot {self.name!r}: flange"))
         set_("smr", smr)
         set_("notes", dict(self.notes))
+        compliance = {}
+        for joint, k in dict(self.compliance).items():
+            if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 1 <= joint <= n \
+                    or types[joint - 1] != "R":
+                raise RobotError(f"robot {self.name!r}: compliance joint {joint!r} must be a revolute joint in 1..{n}")
+            if isinstance(k, bool) or not isinstance(k, (int, float, np.number)) or not np.isfinite(float(k)):
+                raise RobotError(f"robot {self.name!r}: compliance of joint {joint} must be a finite number "
+                                 f"[rad/m], got {k!r}")
+            compliance[int(joint)] = float(k)
+        set_("compliance", dict(sorted(compliance.items())))
         for array in (self.dh, self.joint_limits, self.base, self.flange, self.smr, self.beta):
             array.setflags(write=False)
 

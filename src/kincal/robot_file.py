@@ -1,8 +1,8 @@
 """Robot files: read and write :class:`~kincal.robot.Robot` as TOML.
 
-Schema (``schema = "kincal-robot/1"``)::
+Schema (``schema = "kincal-robot/2"``)::
 
-    schema = "kincal-robot/1"
+    schema = "kincal-robot/2"
     name = "Kawasaki RS10N"
     convention = "modified"        # or "standard"
     length_unit = "mm"             # or "m"
@@ -32,6 +32,21 @@ Schema (``schema = "kincal-robot/1"``)::
     [smr]                          # SMR / tool point in the flange frame, optional
     position = [0.0, 0.0, 0.0]     # [length_unit]
 
+    [compliance]                   # gravity compliance, optional (kincal.compliance)
+    model = "gravity-lever"        # q_j -> q_j + k_j g_j(q), g_j the lever [m] of a unit weight at the flange
+    joints = [2, 3]                # revolute joints, numbered from 1
+    k_rad_per_m = [1e-4, 5e-5]     # [rad/m], whatever length_unit and angle_unit say
+
+Version 2 added ``[compliance]``: a calibration that identifies the
+``compliance`` group writes it, and every command that evaluates a robot
+(``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.
+
+Strings (``name``, ``source``, ``[notes]`` keys and values) may not hold
+control characters (``source`` and the note texts may hold tabs and
+newlines): the reader refuses them with the field named.  The writer
+(:func:`robot_to_toml`) goes through :mod:`tomli_w`, so every robot the reader
+accepts is written and read back equal (exactly with ``angle_unit="rad"``).
+
 Every error names the file and the key (and joint) at fault.
 """
 
@@ -41,18 +56,23 @@ import math
 import os
 import tempfile
 import tomllib
+import unicodedata
 import warnings
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 from scipy.spatial.transform import Rotation
 
 from kincal.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
 
-SCHEMA = "kincal-robot/1"
+SCHEMA = "kincal-robot/2"
+#: The one compliance model a robot file holds (:mod:`kincal.compliance`).
+COMPLIANCE_MODEL = "gravity-lever"
 _TOP_KEYS = {"schema", "name", "convention", "length_unit", "angle_unit", "source", "notes",
-             "joints", "base", "flange", "smr"}
+             "joints", "base", "flange", "smr", "compliance"}
+_COMPLIANCE_KEYS = {"model", "joints", "k_rad_per_m"}
 _JOINT_KEYS = {"type", "alpha", "a", "d", "theta", "limits", "hayati", "beta"}
 _FRAME_KEYS = {"matrix", "translation", "rpy"}
 _TYPE_ALIASES = {"R": "R", "revolute": "R", "P": "P", "prismatic": "P"}
@@ -95,6 +115,43 @@ def _vector(value, size: int, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != size:
         raise RobotError(f"{where} must be a list of {size} numbers, got {value!r}")
     return np.array([_number(v, f"{where}[{i}]") for i, v in enumerate(value)])
+
+
+def check_text(value, where: str, *, multiline: bool = False) -> str:
+    """A string field of a robot without control characters (tab and newline allowed where ``multiline``).
+
+    Raises
+    ------
+    RobotError
+        Naming ``where``, the character and its position.
+    """
+    if not isinstance(value, str):
+        raise RobotError(f"{where} must be a string, got {value!r}")
+    allowed = "\t\n" if multiline else ""
+    for k, char in enumerate(value):
+        if unicodedata.category(char) in ("Cc", "Zl", "Zp") and char not in allowed:
+            raise RobotError(f"{where} contains the control character {char!r} at position {k}: "
+                             "not allowed in a robot file" + (" (tab and newline are)" if multiline else ""))
+    return value
+
+
+def _compliance(table, where: str, n_joints: int) -> dict:
+    if not isinstance(table, dict):
+        raise RobotError(f"{where} must be a table")
+    unknown = set(table) - _COMPLIANCE_KEYS
+    if unknown:
+        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_COMPLIANCE_KEYS)})")
+    missing = sorted(_COMPLIANCE_KEYS - set(table))
+    if missing:
+        raise RobotError(f"{where}: missing key(s) {missing}")
+    if table["model"] != COMPLIANCE_MODEL:
+        raise RobotError(f"{where}: model {table['model']!r} is not supported (expected {COMPLIANCE_MODEL!r})")
+    joints, k = table["joints"], table["k_rad_per_m"]
+    if not isinstance(joints, list) or not all(isinstance(j, int) and not isinstance(j, bool) for j in joints) \
+            or len(set(joints)) != len(joints):
+        raise RobotError(f"{where}.joints must be a list of distinct joint numbers (1..{n_joints}), got {joints!r}")
+    values = _vector(k, len(joints), f"{where}.k_rad_per_m")
+    return dict(zip(joints, values.tolist()))
 
 
 def _frame(table, where: str, to_mm: float, to_rad: float) -> np.ndarray:
@@ -194,22 +251,30 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
         raise RobotError(f"{where}: [smr]: unknown key(s) {sorted(set(smr_table) - {'position'})} (allowed: ['position'])")
     smr = _vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm
     notes = data.get("notes", {})
-    if not isinstance(notes, dict) or not all(isinstance(v, str) for v in notes.values()):
+    if not isinstance(notes, dict):
         raise RobotError(f"{where}: [notes] must map field names to strings")
+    for key, text in notes.items():
+        check_text(key, f"{where}: [notes] key {key!r}")
+        check_text(text, f"{where}: [notes] {key}", multiline=True)
+    name = check_text(data["name"], f"{where}: name")
+    source = check_text(data.get("source", ""), f"{where}: source", multiline=True)
+    convention = check_text(data["convention"], f"{where}: convention")
+    compliance = _compliance(data["compliance"], f"{where}: [compliance]", len(joints)) if "compliance" in data else {}
     try:
         return Robot(
-            name=str(data["name"]),
-            convention=str(data["convention"]),
+            name=name,
+            convention=convention,
             dh=np.array(dh),
             joint_types=tuple(types),
             joint_limits=np.array(limits),
             base=base,
             flange=flange,
             smr=smr,
-            source=str(data.get("source", "")),
+            source=source,
             notes=notes,
             hayati=tuple(hayati),
             beta=np.array(beta),
+            compliance=compliance,
         )
     except RobotError as exc:
         raise RobotError(f"{where}: {exc}") from None
@@ -246,61 +311,51 @@ def read_robot_file(path) -> Robot:
     return robot_from_dict(data, where=f"robot file {str(path)!r}")
 
 
-def _toml_value(value) -> str:
-    if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n")
-        return f'"{escaped}"'
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(float(value))
+def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> dict:
+    """The robot-file table of ``robot`` (the inverse of :func:`robot_from_dict`).
 
-
-def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
-    """Serialise a robot to the robot-file schema (the inverse of :func:`read_robot_file`).
-
-    Frames are written as full matrices so that a round trip is exact up to the
+    Frames are written as full matrices, so a round trip is exact up to the
     unit conversion (exact for ``angle_unit="rad"``, ``length_unit="mm"``).
     """
     to_rad = angle_factor(angle_unit)
     to_mm = length_factor(length_unit)
-    lines = [
-        "# kincal robot file (schema kincal-robot/1); see the book chapter 'Calibrate your own arm'",
-        f"schema = {_toml_value(SCHEMA)}",
-        f"name = {_toml_value(robot.name)}",
-        f"convention = {_toml_value(robot.convention)}",
-        f"length_unit = {_toml_value(length_unit)}",
-        f"angle_unit = {_toml_value(angle_unit)}",
-        f"source = {_toml_value(robot.source)}",
-    ]
+    floats = lambda values: [float(v) for v in values]
+    data = {"schema": SCHEMA, "name": robot.name, "convention": robot.convention, "length_unit": length_unit,
+            "angle_unit": angle_unit, "source": robot.source}
     if robot.notes:
-        lines += ["", "[notes]"]
-        lines += [f"{key} = {_toml_value(text)}" for key, text in robot.notes.items()]
+        data["notes"] = dict(robot.notes)
+    joints = []
     for i in range(robot.n_joints):
         alpha, a, d, theta = robot.dh[i]
         kind = robot.joint_types[i]
-        limit_factor = to_rad if kind == "R" else to_mm
-        lines += [
-            "",
-            "[[joints]]",
-            f"type = {_toml_value(kind)}",
-            f"alpha = {_toml_value(alpha / to_rad)}",
-            f"a = {_toml_value(a / to_mm)}",
-            f"d = {_toml_value(d / to_mm)}",
-            f"theta = {_toml_value(theta / to_rad)}",
-            f"limits = {_toml_value(robot.joint_limits[i] / limit_factor)}",
-        ]
+        joint = {"type": kind, "alpha": float(alpha / to_rad), "a": float(a / to_mm), "d": float(d / to_mm),
+                 "theta": float(theta / to_rad),
+                 "limits": floats(robot.joint_limits[i] / (to_rad if kind == "R" else to_mm))}
         if i + 1 in robot.hayati:
-            lines += ["hayati = true", f"beta = {_toml_value(robot.beta[i] / to_rad)}"]
+            joint.update(hayati=True, beta=float(robot.beta[i] / to_rad))
+        joints.append(joint)
+    data["joints"] = joints
     for key in ("base", "flange"):
         matrix = np.array(getattr(robot, key), dtype=float)
         if np.array_equal(matrix, np.eye(4)):
             continue
         matrix[:3, 3] /= to_mm
-        lines += ["", f"[{key}]", "matrix = ["]
-        lines += [f"  {_toml_value(row)}," for row in matrix]
-        lines += ["]"]
-    lines += ["", "[smr]", f"position = {_toml_value(robot.smr / to_mm)}", ""]
-    return "\n".join(lines)
+        data[key] = {"matrix": [floats(row) for row in matrix]}
+    data["smr"] = {"position": floats(robot.smr / to_mm)}
+    if robot.compliance:
+        data["compliance"] = {"model": COMPLIANCE_MODEL, "joints": list(robot.compliance),
+                              "k_rad_per_m": floats(robot.compliance.values())}
+    return data
+
+
+def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
+    """Serialise a robot to the robot-file schema (the inverse of :func:`read_robot_file`), with :mod:`tomli_w`.
+
+    Every robot is written so that it reads back equal (strings escaped by the
+    TOML writer, floats in shortest round-trip form); see :func:`robot_to_dict`.
+    """
+    return (f"# kincal robot file (schema {SCHEMA}); see the book chapter 'Calibrate your own arm'\n"
+            + tomli_w.dumps(robot_to_dict(robot, angle_unit=angle_unit, length_unit=length_unit)))
 
 
 def write_robot_file(robot: Robot, path, **units) -> Path:

@@ -56,7 +56,7 @@ import numpy as np
 
 from kincal.kinematics import smr_positions
 from kincal.robot import Robot, RobotError, load_robot
-from kincal.robot_file import rpy_to_matrix
+from kincal.robot_file import check_text, rpy_to_matrix
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -207,6 +207,20 @@ def robot_to_urdf(robot) -> str:
     ET.SubElement(joint, "child", link="smr")
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def urdf_omissions(robot) -> list[str]:
+    """What of ``robot`` a URDF cannot hold, one sentence each (empty: the URDF is the whole model).
+
+    URDF describes rigid links: a robot's gravity compliance (``robot.compliance``,
+    :mod:`kincal.compliance`) has no place in it.
+    """
+    robot = load_robot(robot)
+    if not robot.compliance:
+        return []
+    terms = ", ".join(f"joint {j}: k = {k:.6g} rad/m" for j, k in robot.compliance.items())
+    return [f"the gravity compliance ({terms}; q_j -> q_j + k_j g_j(q)): URDF has rigid links only, so the URDF "
+            "alone predicts the arm as if it were rigid"]
 
 
 def write_urdf(robot, path) -> Path:
@@ -531,6 +545,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     smr = np.linalg.solve(flange_world, tip_world)[:3, 3]
     base = dh_frames[0]
     limits = np.array([j.limits for j in movable])
+    check_text(chain.name, f"{where}: robot name")
     robot = Robot(name=chain.name, convention="modified", dh=np.array(dh), joint_types=types,
                   joint_limits=limits, base=_orthonormalise(base), flange=_orthonormalise(flange), smr=smr,
                   source=f"read from {where} by kincal.urdf.read_urdf (modified DH re-derived from the joint axes)",

@@ -34,11 +34,13 @@ Units: mm and rad.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import scipy.optimize
 
 from kincal import identifiability
+from kincal.compliance import gravity_levers
 from kincal.kinematics import check_deviations
 from kincal.kinematics import propagate_frames
 from kincal.model import CalibrationModel
@@ -95,7 +97,7 @@ class FullPoseModel:
         Start value ``R_tool⁰`` of the probe frame in the flange frame.
     compliance_joints : sequence of int, optional
         Joints (numbered from 1) with a gravity-compliance parameter (see
-        :func:`gravity_levers`): the model then evaluates the arm at the
+        :func:`kincal.compliance.gravity_levers`): the model then evaluates the arm at the
         deflected joints ``q + k_j g_j(q)``.  Needs the ``dh`` group.
 
     Attributes
@@ -245,32 +247,6 @@ class FullPoseModel:
         """``∂e/∂x = J_l(e)^{-1} Ω(x)`` (M, 3, P) [rad/rad, rad/mm]."""
         e = self.orientation_residuals(x, R_measured)
         return left_jacobian_inverse(e) @ self.angular_jacobian(x)
-
-
-def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
-    """Lever ``g_j(q)`` of a unit weight at the flange about each compliant joint's axis, (M, c) [m].
-
-    ``g_j = ((p_flange − o_j) × (−ẑ)) · z_j`` with ``o_j, z_j`` a point on and
-    the direction of joint j's axis and ``ẑ`` the base frame's z axis (up for
-    a floor-mounted arm), lengths in m: the gravity torque about joint j of a
-    load lumped at the flange, per unit weight.  The compliance model is
-    ``δq_j = k_j g_j(q)`` (``k_j`` in rad/m, a stiffness and a weight
-    lumped together) evaluated at the commanded joints: a first-order model of
-    the joint (gearbox) deflection under the arm's own weight.
-    """
-    from kincal.kinematics import joint_frames
-
-    if not compliance_joints:
-        return np.zeros((joints.shape[0], 0))
-    frames = joint_frames(robot, joints)  # (M, n+1, 4, 4), world frame
-    up = robot.base[:3, 2]
-    flange = frames[:, -1, :3, 3]
-    axis_frame = [j - 1 if robot.convention == "standard" else j for j in compliance_joints]
-    out = []
-    for k in axis_frame:
-        origin, axis = frames[:, k, :3, 3], frames[:, k, :3, 2]
-        out.append(np.einsum("mi,mi->m", np.cross(flange - origin, -up), axis) / 1000.0)
-    return np.stack(out, axis=-1)
 
 
 def _variance_component(r2, s2, target) -> float:
@@ -517,7 +493,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         ``False``: positions only (the compliance group needs this solver
         even without orientations).
     compliance_joints : sequence of int
-        Joints with a gravity-compliance parameter (:func:`gravity_levers`).
+        Joints with a gravity-compliance parameter (:func:`kincal.compliance.gravity_levers`).
     positions_selection : ParameterSelection, optional
         The positions-only selection of the same candidates, if already made (else computed).
 
@@ -582,6 +558,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
     say(f"identification: Levenberg-Marquardt on {dataset.n_poses} poses ("
         + ("positions and orientations" if use_orientation else "positions")
         + (f", compliance of joints {', '.join(map(str, fmodel.compliance_joints))}" if n_c else "") + ")")
+    started = time.perf_counter()
     solved = solve_full_pose(fmodel, dataset.positions, rotations, selection.selected, position_std=sp,
                              orientation_std=so, variance_components=bool(variance_components),
                              use_orientation=use_orientation)
@@ -600,7 +577,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         options={"measurement_std": measurement_std, "orientation_std": orientation_std,
                  "variance_components": bool(variance_components), "full_pose": bool(use_orientation),
                  "compliance_joints": list(fmodel.compliance_joints)},
-        groups=model.groups,
+        groups=model.groups, run_time_s=time.perf_counter() - started,
     )
     tool = fmodel.tool_rotation_at(solved["estimate"])
     from kincal.robot_file import matrix_to_rpy
@@ -618,7 +595,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
             "max_deflection_deg": {f"q{j}": float(np.degrees(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max()))
                                    for i, j in enumerate(fmodel.compliance_joints)},
             "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
-                     "(kincal.calibration.full_pose.gravity_levers); not stored in robot.toml",
+                     "(kincal.compliance); stored in robot.toml ([compliance]) and applied by every command",
         },
         "tool_rotation": tool,
         "tool_rpy_deg": np.degrees(matrix_to_rpy(T)),
@@ -697,16 +674,3 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
 
 #: Default compliant joints: the shoulder and elbow, which carry the arm's weight.
 DEFAULT_COMPLIANCE_JOINTS = (2, 3)
-
-
-def deflected_joints(full_pose_info, start_robot, joints) -> np.ndarray:
-    """Commanded joints (M, n) deflected by the compliance of ``full_pose_info`` (unchanged without one)."""
-    info = full_pose_info.get("compliance") if isinstance(full_pose_info, dict) else None
-    joints = np.asarray(joints, dtype=float)
-    if not info:
-        return joints
-    levers = gravity_levers(start_robot, joints, info["joints"])
-    k = np.array([info["k_rad_per_m"][f"q{j}"] for j in info["joints"]])
-    out = joints.copy()
-    out[:, [j - 1 for j in info["joints"]]] += levers * k
-    return out

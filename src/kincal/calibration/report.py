@@ -3,7 +3,7 @@
 :func:`write_calibration_folder` writes, into a folder it is given (the
 command line gives it a temporary folder that it renames at the end)::
 
-    robot.toml          the calibrated robot (kincal-robot/1, usable again as ROBOT)
+    robot.toml          the calibrated robot (kincal-robot/2, usable again as ROBOT)
     deviations.csv      name, unit, status, estimate, std, merged_into, reason  [mm, rad]
     result.json         kincal-calibration/2: everything, machine-readable
     report.md           the human-readable report
@@ -354,5 +354,6 @@ def _compliance_section(arm: ArmCalibration) -> list[str]:
     return ["## Gravity compliance", "",
             "Joint deflection δq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j. "
             "The errors above evaluate the calibrated arm at the deflected joints; `robot.toml` holds the "
-            "geometric part only.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
+            "compliance too (`[compliance]`), and every command that reads it (`fk`, `simulate`, `plan`, "
+            "`compensate`, `validate`) applies it.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
             "|---|---|---|---|", *rows, ""]

@@ -57,6 +57,7 @@ from kincal.calibration.alarms import data_noise_alarm, validation_alarms
 from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
+from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
@@ -657,15 +658,23 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                              f"(its options: {', '.join(fp.FULL_POSE_OPTIONS)}); use orientation=off for "
                              "the positions-only methods and their options")
 
+    # A robot file's compliance: re-identified from zero with the compliance group, else kept as it is
+    # (the solvers see the rigid arm at the joints the compliant arm reaches).
+    kept_compliance = {} if compliance else dict(robot.compliance)
+    rigid = robot.replace(compliance={})
+
+    def reached(data):
+        return data if data is None or not kept_compliance else data.replace(joints=actual_joints(robot, data.joints))
+
     # 1. Initial guess of the base frame.
     registration = None
-    work_robot = robot
-    work_ident, work_valid = identification, validation
+    work_robot = rigid
+    work_ident, work_valid = reached(identification), reached(validation)
     if "base" in groups and register:
         stage("registration")
         say(f"registration: nominal SMR positions onto {identification.n_poses} measured ones (closed form)")
-        free = robot.replace(base=np.eye(4))
-        nominal = smr_positions(free, identification.joints)
+        free = rigid.replace(base=np.eye(4))
+        nominal = smr_positions(free, work_ident.joints)
         T0 = register_points(nominal, identification.positions)
         residual = delta_e(apply_transform(T0, nominal), identification.positions)
         registration = {"tracker_T_base0": T0, "rms_mm": float(np.sqrt(np.mean(residual**2))),
@@ -680,7 +689,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             true = None if data.true_positions is None else apply_transform(inverse, data.true_positions)
             return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
 
-        work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
+        work_robot, work_ident, work_valid = free, to_work(work_ident), to_work(work_valid)
         if not (use_full_pose or compliance):  # the full-pose solver weights per axis as in the file
             _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None),
                                  identification.n_poses)
@@ -747,21 +756,24 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             f"{len(selection.fixed)} parameter(s) fixed at nominal: {', '.join(selection.fixed_names) or 'none'}")
     notes = dict(robot.notes)
     notes["calibration"] = note
-    calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes)
+    identified_compliance = (full_pose_info or {}).get("compliance")
+    if identified_compliance:
+        kept_compliance = {j: identified_compliance["k_rad_per_m"][f"q{j}"] for j in identified_compliance["joints"]}
+    calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes, compliance=kept_compliance)
     start_robot = robot if registration is None else robot.replace(base=registration["tracker_T_base0"])
+    models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
+    if registration is None:
+        models.pop("registered")
 
     def joints_for(key, joints):
-        """The calibrated arm is evaluated at the joints deflected by its compliance (if identified)."""
-        return fp.deflected_joints(full_pose_info, start_robot, joints) if key == "calibrated" else joints
+        """Every arm is evaluated at the joints it reaches (its compliance, if any: :mod:`kincal.compliance`)."""
+        return actual_joints(models[key], joints)
 
     errors: dict = {}
     per_pose: dict = {}
     for label, data in (("identification", identification), ("validation", validation)):
         if data is None:
             continue
-        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
-        if registration is None:
-            models.pop("registered")
         errors[label] = {}
         per_pose[label] = {}
         for key, arm in models.items():
@@ -807,9 +819,6 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                     "std_mm": None if std is None else std[part]}
     orientation_errors = None
     if identification.orientations is not None:
-        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
-        if registration is None:
-            models.pop("registered")
         known = {"calibrated": full_pose_info["tool_rotation"]} if (full_pose_info or {}).get("used") else None
         sets = {"identification": identification}
         if validation is not None and validation.orientations is not None:

@@ -69,7 +69,7 @@ alarms (every run checks its own result; printed in the summary, report.md and r
   Thresholds: kincal.calibration.alarms (book chapter "Calibrate your own arm", "Alarms").
 
 files:
-  ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/1)
+  ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/2)
   *.csv             kincal-dataset/1: one row per pose, unit-named columns q1_deg..qN_deg
                     (or _rad), x_mm, y_mm, z_mm (or _m), measured in the tracker frame;
                     optional sidecar NAME.meta.json

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import textwrap
 from pathlib import Path
 
@@ -16,9 +17,13 @@ formats:
          exactly the geometry of ROBOT: lengths in metres, angles in radians, full double
          precision. Joint limits are the robot file's; effort and velocity are written as 0
          (kincal does not know them).
-  toml   a kincal robot file (schema kincal-robot/1), e.g. from a URDF: ROBOT may be a .urdf,
+  toml   a kincal robot file (schema kincal-robot/2), e.g. from a URDF: ROBOT may be a .urdf,
          whose joint axes are re-described in modified DH (same positions for every joint
          value; checked when reading).
+
+URDF holds rigid links only: a robot with a gravity compliance (robot file [compliance], from
+calibrate --identify ...,compliance) is exported with a warning on stderr, and the complete
+model is written beside the URDF as FILE.kincal.toml (a kincal robot file: use it as ROBOT).
 
 The output file is written to a temporary file and renamed; an existing file is replaced
 only with --force, and never if it is ROBOT itself.
@@ -49,7 +54,7 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from kincal.robot import RobotError, load_robot
     from kincal.robot_file import write_robot_file
-    from kincal.urdf import write_urdf
+    from kincal.urdf import urdf_omissions, write_urdf
 
     from kincal.cli._output import check_output_file
 
@@ -61,13 +66,22 @@ def run(args) -> int:
     except RobotError as exc:
         raise CommandError(str(exc)) from None
     out = Path(args.out)
+    omissions = urdf_omissions(robot) if args.format == "urdf" else []
+    sidecar = out.with_name(out.name + ".kincal.toml")
+    if omissions:
+        check_output_file(sidecar, force=args.force, inputs=inputs)
     try:  # both writers write a temporary file beside OUT and rename it: OUT is complete or untouched
         if args.format == "urdf":
             write_urdf(robot, out)
+            if omissions:
+                write_robot_file(robot, sidecar, angle_unit="rad", length_unit="mm")
         else:
             write_robot_file(robot, out, angle_unit="rad", length_unit="mm")
     except OSError as exc:
         raise CommandError(f"cannot write {out}: {exc}", EXIT_FAILURE) from None
+    for omission in omissions:
+        print(f"kincal export: warning: {out} does not hold {omission}; the complete model is in {sidecar}",
+              file=sys.stderr)
     extra = f", Hayati joints {list(robot.hayati)}" if robot.hayati else ""
     print(f"wrote {out}: {robot.name}, {robot.n_joints} joints ({robot.convention} DH{extra}) as {args.format}")
     return 0

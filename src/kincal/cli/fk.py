@@ -17,7 +17,8 @@ def add_parser(subparsers) -> None:
         description="Forward kinematics (I.5) of one joint configuration: prints the 4x4 "
         "transform from the robot base to the flange and the SMR position, in mm. "
         "If the robot has a base frame other than the identity, the world (tracker) "
-        "frame values are printed too.",
+        "frame values are printed too. A robot file with a gravity compliance ([compliance]) is "
+        "evaluated at the joints it reaches (commanded + deflection).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
@@ -75,6 +76,7 @@ def parse_joints(text: str, robot, degrees: bool) -> np.ndarray:
 
 
 def run(args) -> int:
+    from kincal.compliance import actual_joints
     from kincal.kinematics import forward_kinematics
     from kincal.robot import RobotError, load_robot
 
@@ -89,10 +91,15 @@ def run(args) -> int:
         print(f"kincal fk: warning: joint(s) {', '.join(map(str, outside))} outside the limits of robot "
               f"{robot.name!r}", file=sys.stderr)
     nominal_base = robot.replace(base=np.eye(4))
-    base_T_flange = forward_kinematics(nominal_base, q)[0]
+    reached = actual_joints(robot, q)  # the gravity compliance of the robot file, if any
+    base_T_flange = forward_kinematics(nominal_base, reached)[0]
     p_smr = base_T_flange[:3, :3] @ robot.smr + base_T_flange[:3, 3]
     fmt = {"float_kind": lambda v: f"{v: .{args.precision}f}"}
     print(f"robot: {robot.name} ({robot.convention} DH, {robot.n_joints} joints)")
+    if robot.compliance:
+        shown = np.degrees(reached - q)
+        print("gravity compliance: joints reached = commanded + deflection [deg]: "
+              + ", ".join(f"q{j} {shown[j - 1]:+.{args.precision}f}" for j in robot.compliance))
     print("base_T_flange [mm]:")
     print(np.array2string(base_T_flange, formatter=fmt))
     print(f"SMR offset in flange frame [mm]: {np.array2string(robot.smr, formatter=fmt)}")

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.robot import load_robot
@@ -99,7 +100,7 @@ def simulate_campaign(robot, *, truth="memoir", n_identification: int = 100, n_v
     for group, n, cov in (("identification", int(n_identification), cov_id),
                           ("validation", int(n_validation), cov_val)):
         q = random_configurations(robot, n, streams[f"{group}_configurations"], workcell=workcell, coverage=cov)
-        true_positions = smr_positions(robot, q, deviations)
+        true_positions = smr_positions(robot, actual_joints(robot, q), deviations)  # the compliance, if any
         measured = noise_model.sample(streams[f"{group}_noise"], true_positions, workcell.tracker_position)
         metadata = {
             "kind": "simulated",
