@@ -73,3 +73,44 @@ def apply_transform(transform, points) -> np.ndarray:
     """Apply a homogeneous transform (4, 4) to points (..., 3) [mm]."""
     transform = np.asarray(transform, dtype=float)
     return np.asarray(points, dtype=float) @ transform[:3, :3].T + transform[:3, 3]
+
+
+def rigid_offset(predicted, measured) -> dict:
+    """How far the best rigid fit of ``predicted`` onto ``measured`` is from the identity.
+
+    A model in the right frame needs no rigid correction: its best rigid fit
+    (:func:`register_points`, closed form) barely moves it and barely lowers the
+    residual.  Data from another tracker placement (or a base frame that is
+    off) need one: the fit moves the points and the residual drops.
+
+    Parameters
+    ----------
+    predicted : array_like, shape (M, 3)
+        The model's SMR positions in the world (tracker) frame [mm].
+    measured : array_like, shape (M, 3)
+        The measured ones [mm].
+
+    Returns
+    -------
+    dict
+        ``measured_T_predicted`` (4, 4); ``shift_mm``: displacement of the
+        centroid of the predicted points by that transform; ``rotation_deg``:
+        its rotation angle; ``rms_mm`` and ``rms_after_fit_mm``: RMS of the
+        Δe before and after the fit; ``ratio``: after / before.
+
+    Raises
+    ------
+    RegistrationError
+        As :func:`register_points`.
+    """
+    a = np.asarray(predicted, dtype=float)
+    b = np.asarray(measured, dtype=float)
+    transform = register_points(a, b)
+    centroid = a.mean(axis=0)
+    before = float(np.sqrt(np.mean(np.sum((a - b) ** 2, axis=1))))
+    after = float(np.sqrt(np.mean(np.sum((apply_transform(transform, a) - b) ** 2, axis=1))))
+    return {"measured_T_predicted": transform,
+            "shift_mm": float(np.linalg.norm(apply_transform(transform, centroid) - centroid)),
+            "rotation_deg": float(np.degrees(Rotation.from_matrix(transform[:3, :3]).magnitude())),
+            "rms_mm": before, "rms_after_fit_mm": after,
+            "ratio": after / before if before > 0 else 1.0}

@@ -45,6 +45,17 @@ Alarm codes
     The stacked Jacobian at the start is rank deficient and the method kept
     the null direction in its vector; its estimate along that direction is
     not determined by the data, whatever its reported σ.
+``frame-mismatch``
+    The best rigid fit (closed form, :func:`kincal.registration.rigid_offset`)
+    of the model's predictions onto a data set lowers their residual far below
+    the unfitted one: the data were measured in another frame (another tracker
+    placement) than the model's base frame.  The alarm names the offset and
+    the command that re-fits only the base frame (``kincal validate ROBOT
+    DATA.csv --identify base``).
+``validation-error``
+    The validation error is far above the identification residual and the
+    noise floor: the calibrated model does not predict new poses as well as
+    the data allow (another arm, another frame, shuffled or mis-scaled files).
 """
 
 from __future__ import annotations
@@ -71,11 +82,13 @@ __all__ = [
     "Alarm",
     "CONDITION_GROWTH",
     "DEGENERATE_SPREAD_MM",
+    "FRAME_RESIDUAL_RATIO",
     "MIN_DISTINCT_FRACTION",
     "MIN_ESS_FRACTION",
     "NOISE_RATIO_HIGH",
     "NOISE_RATIO_LOW",
     "SPREAD_RATIO_BOUNDS",
+    "VALIDATION_ERROR_RATIO",
     "VALIDATION_WORSE_RATIO",
     "WORSE_THAN_START_RATIO",
     "UNCONVERGED_STEP_SIGMA",
@@ -84,7 +97,9 @@ __all__ = [
     "noise_check",
     "result_alarms",
     "validation_alarms",
+    "validation_error_alarm",
     "data_noise_alarm",
+    "frame_alarm",
 ]
 
 #: Exit code of ``kincal calibrate --strict`` when any alarm fired.
@@ -416,6 +431,66 @@ def data_noise_alarm(noise: dict) -> Alarm | None:
                      f"allows (degenerate data, or a pessimistic noise level: -o measurement_std={estimated:.2g})",
                      ratio, NOISE_RATIO_LOW)
     return None
+
+
+#: frame-mismatch: a rigid fit that leaves less than this fraction of the residual RMS.
+FRAME_RESIDUAL_RATIO = 0.7
+
+#: validation-error: a validation RMS above this multiple of the larger of the identification
+#: RMS and the noise floor.
+VALIDATION_ERROR_RATIO = 3.0
+
+
+def frame_alarm(offset: dict, *, data: str, command: str) -> Alarm | None:
+    """``frame-mismatch`` from :func:`kincal.registration.rigid_offset` of one data set.
+
+    Parameters
+    ----------
+    offset : dict
+        ``rms_mm``, ``rms_after_fit_mm``, ``ratio``, ``shift_mm``, ``rotation_deg``.
+    data : str
+        What the data set is (for the message), e.g. ``"validation set D.csv"``.
+    command : str
+        The command that re-fits the base frame, named in the message.
+    """
+    ratio = offset["ratio"]
+    if not ratio < FRAME_RESIDUAL_RATIO:
+        return None
+    return Alarm("frame-mismatch",
+                 f"the {data} is in another frame than the model's base: a rigid fit (a shift of "
+                 f"{offset['shift_mm']:.4g} mm at the poses' centroid and a rotation of {offset['rotation_deg']:.4g} deg) "
+                 f"lowers its RMS from {offset['rms_mm']:.4g} to {offset['rms_after_fit_mm']:.4g} mm (ratio "
+                 f"{ratio:.3g} < {FRAME_RESIDUAL_RATIO:g}); if the tracker (or the arm) was moved, re-fit the base "
+                 f"frame only: {command}", ratio, FRAME_RESIDUAL_RATIO)
+
+
+def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None:
+    """``validation-error``: validation RMS against the identification RMS and the noise floor.
+
+    Parameters
+    ----------
+    errors : dict
+        ``ArmCalibration.errors`` (``identification`` and ``validation``).
+    floor_mm : float or None
+        Noise floor of the validation RMS [mm] (``rms_vs_measured_mm``).
+    """
+    if "validation" not in errors or "identification" not in errors:
+        return None
+    valid = errors["validation"]["calibrated"]["measured"]["rms"]
+    ident = errors["identification"]["calibrated"]["measured"]["rms"]
+    reference = max(ident, floor_mm or 0.0)
+    ratio = valid / reference if reference > 0 else np.inf
+    if not ratio > VALIDATION_ERROR_RATIO:
+        return None
+    return Alarm("validation-error",
+                 f"validation RMS {valid:.4g} mm against an identification RMS of {ident:.4g} mm and a noise floor "
+                 f"of {_floor_text(floor_mm)} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
+                 "does not predict the validation poses as the data allow (another arm or frame, rows out of order, "
+                 "a unit or scale error in one file)", ratio, VALIDATION_ERROR_RATIO)
+
+
+def _floor_text(floor_mm) -> str:
+    return "—" if floor_mm is None else f"{floor_mm:.4g} mm"
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:

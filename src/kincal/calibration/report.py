@@ -357,3 +357,70 @@ def _compliance_section(arm: ArmCalibration) -> list[str]:
             "compliance too (`[compliance]`), and every command that reads it (`fk`, `simulate`, `plan`, "
             "`compensate`, `validate`) applies it.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
             "|---|---|---|---|", *rows, ""]
+
+
+# ---------------------------------------------------------------------------
+# kincal validate: a saved robot on measurements
+# ---------------------------------------------------------------------------
+
+
+def validation_report(check, *, inputs: dict | None = None) -> str:
+    """``report.md`` of ``kincal validate`` (an :class:`~kincal.calibration.workflow.ArmValidation`)."""
+    inputs = inputs or {}
+    block = check.errors["validation"]
+    labels = {"calibrated": "robot as saved", "base_refitted": "base frame re-fitted to these data"}
+    lines = [f"# Validation of {check.robot.name}", "",
+             f"- robot: `{inputs.get('robot', check.robot.name)}`"
+             + (f", gravity compliance of joints {', '.join(map(str, check.robot.compliance))} applied"
+                if check.robot.compliance else ""),
+             f"- measurements: `{check.source}` ({block['calibrated']['measured']['n']} poses)",
+             f"- re-fitted: {', '.join(check.groups) or 'nothing (the robot as saved)'}", "",
+             "## Position errors", "", "Δe = |predicted − measured| per pose [mm], tracker frame.", "",
+             "| model | mean | RMS | max |", "|---|---|---|---|"]
+    for key, stats in block.items():
+        m = stats["measured"]
+        lines.append(f"| {labels.get(key, key)} | {_fmt(m['mean'])} | {_fmt(m['rms'])} | {_fmt(m['max'])} |")
+    f = check.frame
+    lines += ["", "## Frame check", "",
+              f"The best rigid fit of the saved robot's predictions onto these data shifts them by "
+              f"{_fmt(f['shift_mm'])} mm (at their centroid) and turns them by {_fmt(f['rotation_deg'])} deg; "
+              f"it takes the RMS from {_fmt(f['rms_mm'])} to {_fmt(f['rms_after_fit_mm'])} mm (ratio "
+              f"{_fmt(f['ratio'], 3)}). A ratio far below 1 means the data are in another frame than the "
+              "robot's base (tracker moved): `--identify base` re-fits it.", ""]
+    if check.base is not None:
+        b = check.base
+        lines += ["## Re-fitted base frame", "",
+                  f"- translation [mm]: {', '.join(_fmt(v) for v in b['translation_mm'])}",
+                  f"- rpy [deg]: {', '.join(_fmt(v) for v in b['rpy_deg'])} ({b['rpy_convention']})",
+                  f"- change from the saved base: {_fmt(b['shift_at_centroid_mm'])} mm at the poses' centroid, "
+                  f"{_fmt(b['rotation_change_deg'])} deg", ""]
+    if check.orientation_errors:
+        lines += ["## Orientation errors", "", check.orientation_errors["note"] + ".", "",
+                  "| model | mean [deg] | RMS [deg] | max [deg] |", "|---|---|---|---|"]
+        for key, stats in check.orientation_errors["validation"].items():
+            lines.append(f"| {labels.get(key, key)} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
+                         f"{_fmt(stats['max'])} |")
+        lines.append("")
+    lines += ["## Alarms", ""]
+    if check.alarms:
+        lines += [f"- **{a.code}**: {a.message}" for a in check.alarms]
+    else:
+        lines.append("None (frame check, measurement spread).")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def write_validation_folder(check, folder, *, inputs: dict | None = None) -> list[Path]:
+    """Write ``result.json`` and ``report.md`` of ``kincal validate`` into ``folder`` (which exists)."""
+    folder = Path(folder)
+    document = check.summary()
+    document["inputs"] = to_jsonable(inputs or {})
+    from kincal import __version__
+
+    document["kincal_version"] = __version__
+    written = []
+    for name, text in (("result.json", json.dumps(document, indent=2, allow_nan=False) + "\n"),
+                       ("report.md", validation_report(check, inputs=inputs))):
+        (folder / name).write_text(text, encoding="utf-8")
+        written.append(folder / name)
+    return written

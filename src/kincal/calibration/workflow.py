@@ -53,7 +53,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal import identifiability
-from kincal.calibration.alarms import data_noise_alarm, validation_alarms
+from kincal.calibration.alarms import (data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
+                                      validation_error_alarm)
 from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
@@ -62,18 +63,20 @@ from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
 from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
-from kincal.registration import apply_transform, register_points
+from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import matrix_to_rpy
 
 __all__ = [
     "ArmCalibration",
+    "ArmValidation",
     "CalibrationFailure",
     "FixedParameter",
     "ParameterSelection",
     "calibrate_arm",
     "parse_groups",
     "select_parameters",
+    "validate_arm",
 ]
 
 #: Order in which groups claim the identifiable directions (first wins).
@@ -358,6 +361,12 @@ class ArmCalibration:
         When the data have orientations: ``{set: {model: stats}}`` of the
         per-pose orientation error [deg]
         (:func:`kincal.calibration.full_pose.evaluate_orientations`).
+    frames : dict
+        ``{"validation": offset}``: the best rigid fit of the calibrated
+        arm's predictions onto the validation measurements
+        (:func:`kincal.registration.rigid_offset`: ``shift_mm``,
+        ``rotation_deg``, ``rms_mm``, ``rms_after_fit_mm``, ``ratio``), the
+        ``frame-mismatch`` alarm's evidence.
     """
 
     robot: Robot
@@ -380,6 +389,7 @@ class ArmCalibration:
     timings: dict = field(default_factory=dict)
     full_pose: dict | None = None
     orientation_errors: dict | None = None
+    frames: dict = field(default_factory=dict)
 
     def parameter_rows(self) -> list[dict]:
         """One row per model parameter: name, unit, status, estimate, std, reason."""
@@ -437,7 +447,19 @@ class ArmCalibration:
             "timings_s": self.timings,
             "full_pose": self.full_pose,
             "orientation_errors_deg": self.orientation_errors,
+            "frame_check": self.frames,
         })
+
+
+def _frame_check(predicted, measured) -> dict:
+    """:func:`kincal.registration.rigid_offset` without its matrix (JSON-ready); ratio 1 when undetermined."""
+    try:
+        offset = rigid_offset(predicted, measured)
+    except RegistrationError as exc:
+        return {"note": f"no rigid fit: {exc}", "ratio": 1.0, "shift_mm": float("nan"), "rotation_deg": float("nan"),
+                "rms_mm": float("nan"), "rms_after_fit_mm": float("nan")}
+    offset.pop("measured_T_predicted")
+    return offset
 
 
 def _stats(predicted, dataset: Dataset) -> dict:
@@ -809,6 +831,15 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     alarms = [a for a in result.alarms if not (data_alarm is not None and a.code == "noise-mismatch"
                                                 and (a.value > 1) == (data_alarm.value > 1))]
     alarms += ([data_alarm] if data_alarm is not None else []) + validation_alarms(errors)
+    frames = {}
+    if validation is not None:
+        frames["validation"] = _frame_check(smr_positions(calibrated, joints_for("calibrated", validation.joints)),
+                                            validation.positions)
+        frame = frame_alarm(frames["validation"], data=f"validation set {validation.source or ''}".strip(),
+                            command=f"kincal validate DIR/robot.toml {validation.source or 'VALIDATION.csv'} "
+                                    "--identify base --out DIR2")
+        alarm = validation_error_alarm(errors, None if floor is None else floor["rms_vs_measured_mm"])
+        alarms += [a for a in (frame, alarm) if a is not None]
     base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
     smr_info = None
     if "smr" in groups:
@@ -837,5 +868,154 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         delta_e=per_pose, noise_floor=floor, measurement_std=sigma, noise=noise, alarms=alarms,
         identification_source=str(identification.source or ""),
         validation_source=None if validation is None else str(validation.source or ""),
-        timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors,
+        timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors, frames=frames,
     )
+
+
+# ---------------------------------------------------------------------------
+# Validation of a saved robot (kincal validate)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class ArmValidation:
+    """What :func:`validate_arm` found.
+
+    Attributes
+    ----------
+    robot : Robot
+        The saved robot as read (its compliance included).
+    evaluated : Robot
+        The robot evaluated: ``robot`` itself, or with its base frame re-fitted.
+    groups : tuple of str
+        ``()`` or ``("base",)``.
+    source : str
+        The measurement file.
+    errors : dict
+        ``{"validation": {model: {reference: stats}}}``, the block of
+        :attr:`ArmCalibration.errors`; model ``calibrated`` (the robot as saved)
+        and, with ``--identify base``, ``base_refitted``.
+    delta_e : dict
+        ``{"validation": {model: (M,) array}}`` [mm].
+    frame : dict
+        The best rigid fit of the saved robot's predictions onto the data
+        (:func:`kincal.registration.rigid_offset`, without its matrix).
+    base : dict or None
+        With ``--identify base``: the re-fitted ``tracker_T_base`` (4, 4),
+        its translation [mm] and rpy [deg], and the change from the saved one.
+    orientation_errors : dict or None
+        When the data have orientations (the probe rotation in the flange
+        frame fitted in closed form on these poses: a robot file holds no probe
+        rotation).
+    alarms : list of Alarm
+    """
+
+    robot: Robot
+    evaluated: Robot
+    groups: tuple
+    source: str
+    errors: dict
+    delta_e: dict
+    frame: dict
+    base: dict | None = None
+    orientation_errors: dict | None = None
+    alarms: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """JSON-ready summary (no per-pose arrays)."""
+        from kincal.jsonable import to_jsonable
+
+        return to_jsonable({
+            "schema": "kincal-validation/1",
+            "robot": self.robot.name,
+            "validation": self.source,
+            "groups": list(self.groups),
+            "compliance": {f"q{j}": k for j, k in self.robot.compliance.items()},
+            "position_errors_mm": self.errors,
+            "frame_check": self.frame,
+            "base": self.base,
+            "orientation_errors_deg": self.orientation_errors,
+            "alarms": [alarm.as_dict() for alarm in self.alarms],
+        })
+
+
+def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT") -> ArmValidation:
+    """Evaluate a saved (calibrated) robot on measurements, optionally re-fitting only its base frame.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The robot, as written by ``kincal calibrate`` (its compliance is applied:
+        :func:`kincal.compliance.actual_joints`).
+    data : Dataset
+        Joints and measured SMR positions in the tracker frame [rad, mm].
+    identify : str or sequence, ``()`` or ``("base",)``
+        ``"base"``: re-fit the base frame (tracker to robot base) to these data, for
+        another tracker placement: the closed-form rigid fit
+        (:func:`kincal.registration.register_points`) of the robot's SMR positions
+        in its base frame onto the measurements, which is the least-squares base
+        frame exactly (the six base parameters move every point rigidly).
+    robot_label : str
+        How the robot is named in the alarm's command (the file the user gave).
+
+    Returns
+    -------
+    ArmValidation
+
+    Raises
+    ------
+    ValueError
+        A group other than base, data that do not match the robot, a degenerate rigid fit.
+    """
+    robot = load_robot(robot)
+    groups = parse_groups(identify) if (identify if isinstance(identify, str) else tuple(identify)) else ()
+    if set(groups) - {"base"}:
+        raise ValueError(f"validate re-fits the base frame only (--identify base), not {', '.join(groups)}")
+    if not isinstance(data, Dataset):
+        raise TypeError(f"data must be a kincal Dataset, got {type(data).__name__}")
+    if data.joints.shape[1] != robot.n_joints:
+        raise ValueError(f"dataset {data.source!r} has {data.joints.shape[1]} joint columns; "
+                         f"robot {robot.name!r} has {robot.n_joints} joints")
+    reached = actual_joints(robot, data.joints)
+    predicted = smr_positions(robot, reached)
+    models = {"calibrated": robot}
+    base = None
+    frame = _frame_check(predicted, data.positions)
+    if groups:
+        local = smr_positions(robot.replace(base=np.eye(4)), reached)
+        try:
+            T = register_points(local, data.positions)
+        except RegistrationError as exc:
+            raise ValueError(f"dataset {data.source!r}: cannot re-fit the base frame: {exc}") from None
+        models["base_refitted"] = robot.replace(base=T)
+        change = T @ np.linalg.inv(robot.base)
+        centroid = predicted.mean(axis=0)
+        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": np.degrees(matrix_to_rpy(T)),
+                "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
+                "saved_tracker_T_base": robot.base,
+                "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),
+                "rotation_change_deg": frame["rotation_deg"],
+                "method": "closed-form rigid fit (Kabsch) of the robot's SMR positions in its base frame onto the "
+                          "measurements: the least-squares base frame"}
+    errors, per_pose = {"validation": {}}, {"validation": {}}
+    for key, arm in models.items():
+        p = predicted if key == "calibrated" else smr_positions(arm, reached)
+        errors["validation"][key] = _stats(p, data)
+        per_pose["validation"][key] = delta_e(p, data.positions)
+    alarms = measurement_alarms(data.positions, predicted)
+    if not groups:
+        alarm = frame_alarm(frame, data=f"data set {data.source or ''}".strip(),
+                            command=f"kincal validate {robot_label} {data.source or 'DATA.csv'} --identify base "
+                                    "--out DIR")
+        alarms += [alarm] if alarm is not None else []
+    orientation_errors = None
+    if data.orientations is not None:
+        from kincal.calibration import full_pose as fp
+
+        orientation_errors = fp.evaluate_orientations(models, {"validation": data}, "validation",
+                                                      joints_for=lambda name, joints: actual_joints(robot, joints))
+        orientation_errors["note"] = ("a robot file holds no probe rotation: it is fitted in closed form on these "
+                                      "poses, so the orientation errors are a lower bound")
+    return ArmValidation(robot=robot, evaluated=models.get("base_refitted", robot), groups=groups,
+                         source=str(data.source or ""), errors=errors, delta_e=per_pose, frame=frame, base=base,
+                         orientation_errors=orientation_errors, alarms=alarms)

@@ -38,6 +38,7 @@ COMMANDS = [
     "reproduce",
     "simulate",
     "calibrate",
+    "validate",
     "exercises",
     "study",
     "import_",

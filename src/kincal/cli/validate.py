@@ -1,0 +1,113 @@
+"""``kincal validate``: evaluate a saved (calibrated) robot on measurements.
+
+The library function is :func:`kincal.calibration.workflow.validate_arm`; the
+folder is written by :func:`kincal.calibration.report.write_validation_folder`
+into a temporary folder renamed at the end (:mod:`kincal.cli._output`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import textwrap
+import warnings
+from pathlib import Path
+
+from kincal.cli import CommandError
+
+_EPILOG = """\
+what it does:
+  predicts every pose of DATA.csv with ROBOT exactly as saved (DH table, base frame, SMR
+  offset, and the gravity compliance of a robot file written by calibrate --identify
+  ...,compliance) and writes the same position_errors_mm block as calibrate (mean, RMS, max
+  of |predicted - measured| per pose). With --identify base the base frame (tracker -> robot
+  base) is re-fitted to DATA.csv first, by the closed-form rigid fit that is its least-squares
+  value: the command for a new tracker placement. Orientation errors too when the data have
+  orientations (the probe rotation fitted in closed form on these poses).
+
+alarms:
+  frame-mismatch   the best rigid fit of the predictions onto the data lowers their RMS
+                   below 0.7 of the unfitted one: the data are in another frame than the
+                   robot's base (the message names the shift, the rotation and the command
+                   that re-fits the base)
+  degenerate-measurements   the data do not move, or spread unlike the robot (units)
+
+output folder DIR:
+  result.json   kincal-validation/1: position_errors_mm, frame_check, base (re-fitted), alarms
+  report.md     the same, for reading
+
+exit codes: 0 success, 1 output could not be written, 2 bad input, 3 with --strict and an alarm
+
+examples:
+  kincal validate runs/ur10-C/robot.toml data/real/ur10-landgraf2021/converted/measurements_iso_cubes.csv \\
+      --identify base --out runs/ur10-C-on-D
+"""
+
+
+def add_parser(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "validate",
+        help="evaluate a saved (calibrated) robot on measurements, optionally re-fitting its base frame",
+        description=textwrap.fill(
+            "Evaluate ROBOT (a robot file written by kincal calibrate, or any robot) on the measurements "
+            "DATA.csv without calibrating again; with --identify base, re-fit only the base frame (another "
+            "tracker placement). Writes result.json and report.md into DIR.", width=92),
+        epilog=_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("robot", metavar="ROBOT", help="robot file (TOML) or built-in name")
+    parser.add_argument("data", metavar="DATA.csv", type=Path, help="measurements (kincal-dataset/1 CSV)")
+    parser.add_argument("--identify", default="", metavar="base",
+                        help="re-fit the base frame to DATA.csv first (only 'base' is accepted)")
+    parser.add_argument("--strict", action="store_true", help="exit with code 3 when an alarm fires (DIR is written)")
+    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
+    parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new one is complete)")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from kincal.calibration.alarms import EXIT_ALARM
+    from kincal.calibration.report import write_validation_folder
+    from kincal.calibration.workflow import validate_arm
+    from kincal.cli import EXIT_FAILURE
+    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.dataset import DatasetWarning, read_dataset, sidecar_path
+    from kincal.robot import RobotError, load_robot
+
+    inputs = [args.data, sidecar_path(args.data)] + ([Path(args.robot)] if Path(args.robot).exists() else [])
+    check_output_folder(args.out, force=args.force, inputs=inputs)
+    try:
+        robot = load_robot(args.robot)
+    except RobotError as exc:
+        raise CommandError(str(exc)) from None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", DatasetWarning)
+        data = read_dataset(args.data, robot, n_parameters=0)
+    for warning in caught:
+        print(f"kincal validate: warning: {warning.message}", file=sys.stderr)
+    try:
+        check = validate_arm(robot, data, identify=args.identify, robot_label=str(args.robot))
+    except ValueError as exc:
+        raise CommandError(f"{exc}") from None
+    record = {"robot": str(args.robot), "data": str(args.data), "identify": args.identify or None}
+    try:
+        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
+            write_validation_folder(check, tmp, inputs=record)
+    except OSError as exc:
+        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    for key, stats in check.errors["validation"].items():
+        m = stats["measured"]
+        label = "as saved" if key == "calibrated" else "base re-fitted"
+        print(f"{check.robot.name} on {check.source} ({label}): mean {m['mean']:.4f} mm, RMS {m['rms']:.4f} mm, "
+              f"max {m['max']:.4f} mm")
+    if check.base is not None:
+        print(f"base frame re-fitted: {check.base['shift_at_centroid_mm']:.4g} mm, "
+              f"{check.base['rotation_change_deg']:.4g} deg from the saved one")
+    for alarm in check.alarms:
+        print(f"ALARM {alarm}")
+    print("checks: no alarm" if not check.alarms else f"{len(check.alarms)} alarm(s) (see report.md)")
+    print(f"wrote {args.out}/ (result.json, report.md)")
+    if args.strict and check.alarms:
+        print(f"kincal validate: --strict: {len(check.alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
+        return EXIT_ALARM
+    return 0

@@ -1,0 +1,57 @@
+"""The real UR10 (data/real/ur10-landgraf2021): the written robot of a compliance run evaluated by
+``validate`` equals the run's own validation; the frame alarm fires on series D validated with an arm
+calibrated on series C (another tracker set-up), and not on a series validated against itself."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kincal.calibration.workflow import calibrate_arm, validate_arm
+from kincal.robot_file import read_robot_file, robot_to_toml
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_ur10 import series  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def c_compliant():
+    data = series("C")
+    order = np.random.default_rng(0).permutation(data.n_poses)
+    ident, valid = data.subset(np.sort(order[:200])), data.subset(np.sort(order[200:]))
+    arm = calibrate_arm("ur10", ident, validation=valid, identify="base,tool,dh,compliance", orientation="off")
+    return arm, valid
+
+
+def test_compliance_run_written_robot_validates_as_the_run(c_compliant, tmp_path):
+    arm, valid = c_compliant
+    path = tmp_path / "robot.toml"
+    path.write_text(robot_to_toml(arm.calibrated), encoding="utf-8")
+    saved = read_robot_file(path)
+    assert set(saved.compliance) == {2, 3}
+    own = arm.errors["validation"]["calibrated"]["measured"]
+    fresh = validate_arm(saved, valid).errors["validation"]["calibrated"]["measured"]
+    for stat in ("mean", "rms", "max"):
+        assert fresh[stat] == pytest.approx(own[stat], rel=1e-10)
+    # without the compliance the same geometry predicts worse: the file holds what was fitted
+    rigid = validate_arm(saved.replace(compliance={}), valid).errors["validation"]["calibrated"]["measured"]
+    assert rigid["mean"] > own["mean"] * 1.05
+
+
+def test_frame_alarm_on_series_d_not_on_series_c_against_itself(c_compliant):
+    arm, valid = c_compliant
+    itself = validate_arm(arm.calibrated, valid)
+    assert itself.alarms == [] and itself.frame["ratio"] > 0.95
+    assert "frame-mismatch" not in [a.code for a in arm.alarms]
+    other = validate_arm(arm.calibrated, series("D"), robot_label="runs/c/robot.toml")
+    codes = [a.code for a in other.alarms]
+    assert "frame-mismatch" in codes
+    message = next(a.message for a in other.alarms if a.code == "frame-mismatch")
+    assert "kincal validate runs/c/robot.toml" in message and "--identify base" in message
+    refit = validate_arm(arm.calibrated, series("D"), identify="base")
+    assert refit.alarms == []
+    assert refit.errors["validation"]["base_refitted"]["measured"]["rms"] < 1.5  # mm, from metres
+
