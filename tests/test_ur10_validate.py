@@ -14,7 +14,7 @@ from kincal.calibration.workflow import calibrate_arm, validate_arm
 from kincal.robot_file import read_robot_file, robot_to_toml
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_ur10 import series  # noqa: E402
+from test_ur10 import series
 
 
 @pytest.fixture(scope="module")
@@ -55,3 +55,17 @@ def test_frame_alarm_on_series_d_not_on_series_c_against_itself(c_compliant):
     assert refit.alarms == []
     assert refit.errors["validation"]["base_refitted"]["measured"]["rms"] < 1.5  # mm, from metres
 
+
+
+def test_readme_ur10_example_passes_strict_and_names_the_files_sigma(tmp_path, capsys):
+    """The README's UR10 example (the imported series C, with the tracker's σ columns) under --strict: the
+    residual is far above the tracker's σ, but lm scales its covariance, so that is reported, not an alarm."""
+    from kincal.cli import main
+
+    data = Path(__file__).resolve().parents[1] / "data/real/ur10-landgraf2021/converted/measurements_random_poses.csv"
+    code = main(["calibrate", "ur10", str(data), "--identify", "base,tool,dh", "--out", str(tmp_path / "cal"),
+                 "--strict", "-q", "--no-figures"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert "the file's per-point σ" in out and "measurement_covariance" not in out
+    assert "the covariance is scaled to the estimate" in out

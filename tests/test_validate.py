@@ -14,12 +14,11 @@ from kincal.calibration.workflow import calibrate_arm, validate_arm
 from kincal.cli import main
 from kincal.compliance import actual_joints
 from kincal.dataset import write_dataset
-from kincal.kinematics import smr_positions
 from kincal.robot import load_robot
 from kincal.robot_file import read_robot_file, robot_to_toml
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_workflow import tracker_campaign  # noqa: E402
+from test_workflow import tracker_campaign
 
 #: A compliant truth for the simulated campaigns [rad/m] (deflections of a few hundredths of a degree).
 TRUE_COMPLIANCE = {2: 4e-4, 3: 2e-4}
@@ -27,7 +26,7 @@ TRUE_COMPLIANCE = {2: 4e-4, 3: 2e-4}
 
 @pytest.fixture(scope="module")
 def campaign():
-    nominal, true_arm, ident, valid = tracker_campaign("ur5", seed=7, n_identification=60, n_validation=40)
+    nominal, _, ident, valid = tracker_campaign("ur5", seed=7, n_identification=60, n_validation=40)
     return nominal, ident, valid
 
 
@@ -114,7 +113,7 @@ def _cli(tmp_path, args):
 
 
 def test_cli_validate_writes_the_calibrate_block_and_alarms_under_strict(campaign, tmp_path, capsys):
-    nominal, ident, valid = campaign
+    _, ident, valid = campaign
     for data, name in ((ident, "ident"), (valid, "valid")):
         write_dataset(data, tmp_path / f"{name}.csv")
     assert _cli(tmp_path, ["calibrate", "ur5", tmp_path / "ident.csv", "--validate", tmp_path / "valid.csv",
@@ -141,7 +140,7 @@ def test_cli_validate_writes_the_calibrate_block_and_alarms_under_strict(campaig
 
 @pytest.mark.parametrize("corruption", ["shuffled", "scaled"])
 def test_a_corrupted_validation_set_raises_validation_error_and_exits_3(campaign, tmp_path, corruption, capsys):
-    nominal, ident, valid = campaign
+    _, ident, valid = campaign
     positions = valid.positions.copy()
     if corruption == "shuffled":
         positions = positions[np.random.default_rng(0).permutation(len(positions))]

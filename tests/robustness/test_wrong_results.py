@@ -126,12 +126,20 @@ def test_noise_mismatch_and_the_estimated_noise(capsys, work):
 
     write_dataset(ident, "i.csv")
     write_dataset(valid, "v.csv")
-    rc, stdout, document, report = run(capsys, ["ur5", "i.csv", "--validate", "v.csv", "--identify", "dh"])
+    # A filter weighs the data with the σ it is given: 10x the noise assumed is an alarm with the σ to use.
+    rc, stdout, document, report = run(capsys, ["ur5", "i.csv", "--validate", "v.csv", "--identify", "dh",
+                                                "--method", "ekf"])
     assert_flagged(rc, stdout, document, report, "noise-mismatch")
     assert "measurement_std=0.1" in stdout
+    assert "the identified geometry stands" in stdout  # an alarm on the uncertainties, not on the geometry
+    # Least squares scales its covariance by the residual variance (issue 26): the σ is estimated and reported,
+    # with that consequence, and is no alarm; the noise floor is at the estimated level.
+    rc, stdout, document, report = run(capsys, ["ur5", "i.csv", "--validate", "v.csv", "--identify", "dh"])
+    assert rc == 0 and "noise-mismatch" not in codes(document), stdout
     assert document["noise"]["estimated_std_mm"] == pytest.approx(0.1, rel=0.2)
     assert document["noise_floor"]["measurement_std_mm"] == document["noise"]["estimated_std_mm"]
-    assert "Assumed σ 0.01 mm" in report
+    assert "Assumed σ 0.01 mm" in report and "scales its covariance by the residual variance" in report
+    assert "the covariance is scaled to the estimate" in stdout
     rc, stdout, document, _ = run(capsys, ["ur5", "i.csv", "--validate", "v.csv", "--identify", "dh",
                                            "-o", "measurement_std=0.1"])
     assert rc == 0 and document["alarms"] == []

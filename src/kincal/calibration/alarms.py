@@ -94,6 +94,7 @@ __all__ = [
     "UNCONVERGED_STEP_SIGMA",
     "EXIT_ALARM",
     "alarm_codes",
+    "verdict",
     "noise_check",
     "result_alarms",
     "validation_alarms",
@@ -190,6 +191,20 @@ class Alarm:
 
     def __str__(self) -> str:
         return f"[{self.code}] {self.message}"
+
+
+#: Alarms that question the reported uncertainties only, not the identified geometry.
+UNCERTAINTY_ALARMS = ("noise-mismatch",)
+
+
+def verdict(alarms) -> str:
+    """One sentence on what a list of alarms means for the calibration (empty list: "")."""
+    if not alarms:
+        return ""
+    if any(a.code not in UNCERTAINTY_ALARMS for a in alarms):
+        return f"{len(alarms)} alarm(s): this calibration is not to be trusted as it stands"
+    return (f"{len(alarms)} alarm(s) on the reported uncertainties only: the identified geometry stands, "
+            "its σ's are off by the factor named")
 
 
 def alarm_codes(alarms) -> list[str]:

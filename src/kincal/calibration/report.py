@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.jsonable import to_jsonable
-from kincal.calibration.workflow import ArmCalibration
+from kincal.calibration.alarms import verdict
+from kincal.calibration.workflow import ArmCalibration, noise_source_label
 from kincal.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
 
@@ -108,13 +109,14 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     lines += alarm_lines(arm)
     if arm.noise:
         n = arm.noise
-        source = {"default": "default", "measurement_std": "-o measurement_std", "measurement_covariance":
-                  "-o measurement_covariance", "dataset": "per-point uncertainties of the file"}.get(n["source"], n["source"])
+        source = noise_source_label(n["source"])
         lines += ["## Measurement noise", "",
                   f"Assumed σ {_fmt(n['assumed_std_mm'])} mm per axis ({source}); estimated from the identification "
                   f"residuals {_fmt(n['estimated_std_mm'])} mm (ratio {_fmt(n['ratio'], 3)}, residual σ of the "
                   "least-squares fit of the identified parameters, sqrt(RSS / (3M − p))). The noise floor below is "
                   "computed at the estimated level.", ""]
+        if n.get("consequence"):
+            lines += [n["consequence"], ""]
     # Position errors.
     lines += ["## Position errors (III.24)", "",
               "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
@@ -233,8 +235,7 @@ def alarm_lines(arm: ArmCalibration) -> list[str]:
                   "cloud, conditioning, physical bounds on σ and deviations, residual against the noise model, "
                   "measurement spread).", ""]
         return lines
-    lines += [f"**{len(arm.alarms)} alarm(s): this calibration is not to be trusted as it stands** "
-              "(`kincal calibrate --strict` exits with code 3).", ""]
+    lines += [f"**{verdict(arm.alarms)}** (`kincal calibrate --strict` exits with code 3).", ""]
     lines += [f"- **{a.code}**: {a.message}" for a in arm.alarms]
     lines.append("")
     return lines

@@ -528,6 +528,34 @@ def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std, n_po
     options["measurement_covariance"] = rotation.T @ cov @ rotation
 
 
+_NOISE_SOURCE_LABELS = {"default": "no σ given (neither -o measurement_std nor per-point σ in the file)",
+                        "measurement_std": "-o measurement_std", "measurement_covariance": "-o measurement_covariance",
+                        "dataset": "the file's per-point σ"}
+
+
+def noise_source_label(source: str) -> str:
+    """Where the assumed measurement σ came from, for a person (``ArmCalibration.noise["source"]``)."""
+    return _NOISE_SOURCE_LABELS.get(source, source)
+
+
+def _covariance_scaled(method: str, options: dict, full_pose_info) -> bool:
+    """Whether the method's covariance is scaled by the residual variance (least squares, ``sigma="estimate"``,
+    or the full-pose solver with its variance components): its estimate and σ's do not hang on the σ assumed."""
+    if full_pose_info is not None:
+        return bool(options.get("variance_components", True))
+    return method in ("lm", "lse") and options.get("sigma", "estimate") == "estimate"
+
+
+def _scaled_noise_note(method: str, noise: dict, full_pose_info) -> str:
+    how = ("the full-pose solver adds an estimated model-error σ (τ) to every point's σ" if full_pose_info is not None
+           else f"{method} scales its covariance by the residual variance")
+    return (f"σ estimated from the residuals: {noise['estimated_std_mm']:.3g} mm against {noise['assumed_std_mm']:.3g} mm "
+            f"assumed ({noise_source_label(noise['source'])}); {how}, so the estimate, its reported σ's and the noise "
+            "floor hold at the estimated level whatever was assumed (the assumed σ only weighs the poses against "
+            "each other). A residual far above the tracker's noise is what the geometric model leaves (joint "
+            "offsets, compliance, temperature), not a failed fit.")
+
+
 def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, groups, selection, options: dict,
                      method: str, residual_sum_of_squares: float | None = None) -> dict:
     """Assumed and estimated measurement σ [mm] (see :attr:`ArmCalibration.noise`).
@@ -654,6 +682,13 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         raise ValueError("the compliance group needs the dh group")
     method_function(method)  # unknown method: ValueError before anything runs
     options = spec_options(options.pop("spec", None), options)  # one flat set of options
+    # Where the σ comes from, before the registration re-expresses a file's per-point σ as a covariance option.
+    if options.get("measurement_covariance") is not None:
+        noise_source = "measurement_covariance"
+    elif options.get("measurement_std") is not None:
+        noise_source = "measurement_std"
+    else:
+        noise_source = "dataset" if getattr(identification, "position_std", None) is not None else "default"
     for data, label in ((identification, "identification"), (validation, "validation")):
         if data is None:
             continue
@@ -827,10 +862,20 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     noise.pop("covariance")
     # The method's residual against the noise and the data's own σ are one question for the user:
     # the data's alarm (with the σ to use) replaces the method's when both fire.
+    noise["source"] = noise_source
     data_alarm = data_noise_alarm(noise)
     alarms = [a for a in result.alarms if not (data_alarm is not None and a.code == "noise-mismatch"
                                                 and (a.value > 1) == (data_alarm.value > 1))]
     alarms += ([data_alarm] if data_alarm is not None else []) + validation_alarms(errors)
+    if _covariance_scaled(method, result.options, full_pose_info):
+        # Least squares scales its covariance by the residual variance: a residual above the σ assumed changes
+        # neither the estimate nor the reported σ's; it is reported, not an alarm.
+        high = [a for a in alarms if a.code == "noise-mismatch" and a.value is not None and a.value > 1]
+        alarms = [a for a in alarms if a not in high]
+        noise["consequence"] = _scaled_noise_note(method, noise, full_pose_info) if high or noise_source == "default" \
+            else None
+    else:
+        noise["consequence"] = None
     frames = {}
     if validation is not None:
         frames["validation"] = _frame_check(smr_positions(calibrated, joints_for("calibrated", validation.joints)),

@@ -297,6 +297,9 @@ def _run(args) -> int:
 
 def print_summary(arm, out, *, figures: bool = True) -> None:
     """The console summary: errors before (as given and registered) and after, noise, alarms."""
+    from kincal.calibration.alarms import verdict
+    from kincal.calibration.workflow import noise_source_label
+
     errors = arm.errors
     for label in ("identification", "validation"):
         if label not in errors:
@@ -311,15 +314,16 @@ def print_summary(arm, out, *, figures: bool = True) -> None:
             floor = f"; noise floor {arm.noise_floor['rms_vs_measured_mm']:.4g} mm"
         print(f"{arm.result.method}: {label} RMS {before:.4f} -> {after:.4f} mm{given}{floor}")
     if arm.noise:
-        print(f"noise: assumed sigma {arm.noise['assumed_std_mm']:.4g} mm ({arm.noise['source']}), estimated from the "
-              f"residuals {arm.noise['estimated_std_mm']:.4g} mm")
+        print(f"noise: assumed sigma {arm.noise['assumed_std_mm']:.4g} mm ({noise_source_label(arm.noise['source'])}), "
+              f"estimated from the residuals {arm.noise['estimated_std_mm']:.4g} mm"
+              + ("; the covariance is scaled to the estimate" if arm.noise.get("consequence") else ""))
     fixed = arm.selection.fixed_names
     print(f"{int(arm.selection.selected.sum())} parameters identified, {len(fixed)} fixed or merged"
           + (f" ({', '.join(fixed)})" if fixed else ""))
     if arm.alarms:
         for alarm in arm.alarms:
             print(f"ALARM {alarm}")
-        print(f"{len(arm.alarms)} alarm(s): this calibration is not to be trusted as it stands (see report.md)")
+        print(f"{verdict(arm.alarms)} (see report.md)")
     else:
         print("checks: no alarm")
     print(f"wrote {out}/ (robot.toml, deviations.csv, result.json, report.md"
