@@ -69,3 +69,23 @@ def test_readme_ur10_example_passes_strict_and_names_the_files_sigma(tmp_path, c
     assert code == 0, out
     assert "the file's per-point σ" in out and "measurement_covariance" not in out
     assert "the covariance is scaled to the estimate" in out
+
+
+def test_positions_only_lm_with_the_files_sigma_is_no_worse_than_without():
+    """σ_point ⊕ τ (τ the model error estimated from the residuals): the tracker's per-point σ can only help.
+    The tracker's σ alone (given as -o measurement_std) weighs the poses by a noise 14x below the model's
+    error and validates worse: what the file's σ did before."""
+    data = series("C")
+    order = np.random.default_rng(0).permutation(data.n_poses)
+    ident, valid = data.subset(np.sort(order[:200])), data.subset(np.sort(order[200:]))
+
+    def mean(d, **options):
+        arm = calibrate_arm("ur10", d, validation=valid, identify="base,tool,dh", orientation="off", **options)
+        return arm, arm.errors["validation"]["calibrated"]["measured"]["mean"]
+
+    arm, with_sigma = mean(ident)
+    _, without = mean(ident.replace(position_std=None, orientation_std=None))
+    _, sigma_alone = mean(ident, measurement_std=ident.position_std)
+    assert with_sigma <= without * (1 + 1e-3)
+    assert sigma_alone > without * 1.01  # the test can fail: weighting by the tracker's σ alone loses
+    assert arm.noise["model_error_std_mm"] > 10 * np.median(ident.position_std)

@@ -556,6 +556,48 @@ def _scaled_noise_note(method: str, noise: dict, full_pose_info) -> str:
             "offsets, compliance, temperature), not a failed fit.")
 
 
+def _model_error_std(robot: Robot, data: Dataset, groups, mask, position_std, rotation, *, rounds: int = 10,
+                     tol: float = 1e-3) -> float:
+    """Model-error σ τ [mm] added to the file's per-point σ: ``Σ r²/(σ_k² + τ²) = 3M − p`` at the ``lm`` fit.
+
+    The variance-component estimate of the full-pose path
+    (:mod:`kincal.calibration.full_pose`) for positions: ``lm`` with weights
+    ``1 / (σ_k² + τ²)``, τ re-estimated from its residuals until it settles.
+
+    Parameters
+    ----------
+    robot, data
+        The working robot and data (registered base frame when ``rotation`` is given).
+    groups, mask
+        The identified groups and the selected parameters.
+    position_std : ndarray, shape (M, 3)
+        The file's σ per tracker axis [mm].
+    rotation : ndarray, shape (3, 3) or None
+        Tracker-to-working rotation ``R0`` of the registration (σ is per tracker axis).
+    """
+    from kincal.calibration.full_pose import _variance_component
+
+    model = CalibrationModel(robot, data.joints, identify=groups)
+    s2 = np.asarray(position_std, dtype=float) ** 2
+    dof = data.positions.size - int(np.sum(mask))
+    tau2 = 0.0
+    for _ in range(rounds):
+        std = np.sqrt(s2 + tau2)
+        options: dict = {}
+        if rotation is not None:
+            _noise_to_work_frame(options, rotation, std, data.n_poses)
+        fit = calibrate(robot, data.replace(position_std=std), "lm", identify=groups, mask=mask, **options)
+        r = data.positions - model.positions(fit.estimate)
+        if rotation is not None:
+            r = r @ rotation.T  # back to the tracker axes, where σ is diagonal
+        new = _variance_component((r ** 2).ravel(), s2.ravel(), dof)
+        settled = abs(np.sqrt(new) - np.sqrt(tau2)) <= tol * max(np.sqrt(new), 1e-300)
+        tau2 = new
+        if settled:
+            break
+    return float(np.sqrt(tau2))
+
+
 def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, groups, selection, options: dict,
                      method: str, residual_sum_of_squares: float | None = None) -> dict:
     """Assumed and estimated measurement σ [mm] (see :attr:`ArmCalibration.noise`).
@@ -793,9 +835,24 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             if frame_names:
                 options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
         stage("identification")
+        noise_options = dict(options)  # the σ as given (the noise report compares the residual with it)
+        if noise_source == "dataset":
+            # The file's σ is the tracker's; the model leaves more. Weigh each point by σ ⊕ τ, τ estimated.
+            rotation = None if registration is None else registration["tracker_T_base0"][:3, :3]
+            model_error = _model_error_std(work_robot, work_ident, groups, selection.selected,
+                                           identification.position_std, rotation)
+            say(f"weights: the file's per-point σ plus a model-error σ τ = {model_error:.3g} mm estimated from the "
+                "residuals")
+            combined = np.sqrt(identification.position_std ** 2 + model_error ** 2)
+            options.pop("measurement_covariance", None)
+            work_ident = work_ident.replace(position_std=combined)
+            if rotation is not None:
+                _noise_to_work_frame(options, rotation, combined, identification.n_poses)
         say(f"identification: method {method} on {work_ident.n_poses} measurements, "
             f"{int(selection.selected.sum())} parameters")
         result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
+    else:
+        noise_options = options
     if full_pose_not_used:
         result.options = {**result.options, "not_used": {**result.options.get("not_used", {}), **full_pose_not_used}}
     if not np.all(np.isfinite(result.estimate)):
@@ -839,8 +896,13 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             per_pose[label][key] = delta_e(predicted, data.positions)
 
     rss = None if full_pose_info is None else float(np.sum(per_pose["identification"]["calibrated"] ** 2))
-    noise = _estimated_noise(result, work_robot, work_ident, groups, selection, options, method,
-                             residual_sum_of_squares=rss)
+    noise = _estimated_noise(result, work_robot,
+                             work_ident.replace(position_std=getattr(identification, "position_std", None)), groups,
+                             selection, noise_options, method, residual_sum_of_squares=rss)
+    if noise_source == "dataset" and not (use_full_pose or compliance):
+        noise["model_error_std_mm"] = model_error
+        noise["weights"] = ("each point weighted by sqrt(σ_point² + τ²), σ_point the file's, τ the model-error σ "
+                            "estimated from the residuals (Σ r²/(σ² + τ²) = 3M − p, refitted until τ settles)")
     sigma = noise["estimated_std_mm"] if np.isfinite(noise["estimated_std_mm"]) else noise["assumed_std_mm"]
     floor = None
     if validation is not None:
