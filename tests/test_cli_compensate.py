@@ -148,7 +148,7 @@ def test_pose_targets_and_given_joints(workdir, calibrated, capsys):
     ok = [r for r in rows if r["status"] == "ok"]
     assert len(ok) >= 9 and all(float(r["rotation_residual_deg"]) < 1e-6 for r in ok)
     flagged = [r for r in rows if r["status"] != "ok"]
-    assert all(r["flags"] for r in flagged)  # e.g. branch_change near a wrist singularity
+    assert all(r["flags"] for r in flagged)  # e.g. configuration_change near a wrist singularity
 
 
 def test_reference_option_is_checked(workdir, calibrated, capsys):

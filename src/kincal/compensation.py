@@ -6,12 +6,15 @@ then misses the target by the calibration's millimetres.  With a calibrated mode
 
 1. **Nominal solution** — the joints ``q_nom`` the controller itself would use: given in
    the targets file (``q1_deg…``), or found by damped least squares on the nominal arm
-   from the nearest of a seeded sample of configurations (or from ``reference``).
+   within the joint limits from the nearest few of a seeded sample of configurations, the
+   best start kept (reached, within limits, away from singularities) (or from ``reference``).
 2. **Calibrated solution** — ``q_cal`` reaching the target on the *calibrated* arm, by
    damped least squares (Levenberg–Marquardt) started at ``q_nom``: the correction is
-   small (millimetres, tenths of a degree), so the iteration stays on the nominal
-   solution's branch (elbow, wrist, shoulder); a joint change larger than
-   ``branch_tolerance`` is flagged as a branch change.
+   small (millimetres, tenths of a degree), so the iteration stays in the nominal
+   solution's configuration (shoulder, elbow, wrist: :func:`arm_configuration`, computed
+   from the nominal arm's geometry); where it does not, ``configuration_change`` is
+   flagged: a controller that keeps the program's configuration would reach the mirror
+   solution.  The joint motion ``max |q_cal − q_nom|`` is reported, not flagged.
 3. **Corrected target** — the nominal forward kinematics of ``q_cal``: the pose the
    nominal controller must be sent so that *its* inverse kinematics returns ``q_cal``
    and the real arm lands on the target.
@@ -57,9 +60,15 @@ REACH_TOLERANCE_MM = 1e-3
 #: Near-singular: smallest / largest singular value of the weighted task Jacobian below this.
 SINGULAR_RATIO = 1e-3
 
-#: Largest joint change between the nominal and the calibrated solution before the
-#: calibrated one counts as another branch [rad] (a calibration moves joints by < 1°).
-BRANCH_TOLERANCE_RAD = np.radians(5.0)
+#: Nominal solutions tried per position target (nearest seeds), the best kept.
+N_STARTS = 8
+
+#: The configuration indicators (:func:`arm_configuration`).
+CONFIGURATION_NAMES = ("shoulder", "elbow", "wrist")
+
+
+#: The per-target flags, in the order of the CSV's ``flags`` column and of ``summary.json``.
+FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
 
 
 class CompensationError(ValueError):
@@ -111,6 +120,71 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     angular = np.where(revolute[None, :, None], axes, 0.0)
     jacobian = np.concatenate([np.swapaxes(linear, 1, 2), np.swapaxes(angular, 1, 2)], axis=1)
     return tool, jacobian
+
+
+def arm_configuration(robot: Robot, q) -> np.ndarray | None:
+    """Shoulder, elbow and wrist configuration of a 6R arm, from its geometry, shape (M, 3), values ±1 (0 on a boundary).
+
+    The arm's inverse kinematics has up to eight solutions for one pose; these
+    three signs tell them apart, each one changing exactly at its singularity:
+
+    shoulder
+        ``sign((c − o1) · (z1 × z2))``: the wrist point ``c`` in front of or behind
+        the plane of axes 1 and 2 (changes where ``c`` crosses it: the shoulder singularity);
+    elbow
+        ``sign(((o3 − o2) × (c − o2)) · z2)``: the elbow above or below the line from
+        axis 2 to the wrist point (changes with the arm stretched or folded);
+    wrist
+        ``sign((z4 × z6) · z5)``: the side of axis 4 that axis 6 lies on (changes where
+        axes 4 and 6 align: the wrist singularity).
+
+    ``z_i``, ``o_i`` are the direction of joint axis i and a point on it (world frame),
+    ``c`` the point of axis 4 nearest to axis 5 (the wrist centre of a spherical wrist;
+    on a UR-type arm the point where axes 4 and 5 meet).
+
+    Parameters
+    ----------
+    robot : Robot
+        Six revolute joints with axes 2 and 3 parallel (RS10N, UR); else there is no
+        such configuration and None is returned.
+    q : array_like, shape (M, 6)
+        Joint values [rad].
+
+    Returns
+    -------
+    ndarray of int, shape (M, 3), or None
+    """
+    if robot.n_joints != 6 or robot.joint_types != ("R",) * 6:
+        return None
+    q = check_joints(robot, q)
+    frames = joint_frames(robot, actual_joints(robot, q))
+    index = np.arange(1, 7) if robot.convention == "modified" else np.arange(6)
+    axis_frames = frames[:, index]  # (M, 6, 4, 4)
+    axes, points = axis_frames[..., :3, 2], axis_frames[..., :3, 3]  # (M, 6, 3)
+    z = [axes[:, i] for i in range(6)]
+    o = [points[:, i] for i in range(6)]
+    dot = lambda a, b: np.einsum("mi,mi->m", a, b)  # noqa: E731
+    if np.any(np.abs(np.abs(dot(z[1], z[2])) - 1.0) > 1e-6) or np.any(np.abs(dot(z[3], z[4])) > 1.0 - 1e-6):
+        return None
+    # c: the point o4 + s z4 nearest to the line (o5, z5)
+    b, w0 = dot(z[3], z[4]), o[3] - o[4]
+    s = (b * dot(z[4], w0) - dot(z[3], w0)) / (1.0 - b**2)
+    c = o[3] + s[:, None] * z[3]
+    shoulder = np.sign(dot(c - o[0], np.cross(z[0], z[1])))
+    elbow = np.sign(dot(np.cross(o[2] - o[1], c - o[1]), z[1]))
+    wrist = np.sign(dot(np.cross(z[3], z[5]), z[4]))
+    return np.stack([shoulder, elbow, wrist], axis=-1).astype(int)
+
+
+def configuration_change(robot: Robot, q_from, q_to) -> np.ndarray:
+    """Whether ``q_to`` lies in another configuration (:func:`arm_configuration`) than ``q_from``, shape (M,).
+
+    All False for an arm without such configurations (not 6R with axes 2 and 3 parallel).
+    """
+    before, after = arm_configuration(robot, q_from), arm_configuration(robot, q_to)
+    if before is None:
+        return np.zeros(np.asarray(q_from).shape[0], dtype=bool)
+    return np.any(before != after, axis=-1)
 
 
 def _rotation_vectors(rotations) -> np.ndarray:
@@ -283,8 +357,8 @@ class Compensation:
     correction_mm : ndarray, shape (M,)
         ``|corrected − target|`` (position) [mm]: how far the controller's target moves.
     joint_change : ndarray, shape (M,)
-        ``max_i |q_cal − q_nom|`` [rad or mm].
-    out_of_reach, outside_limits, near_singular, branch_change, nominal_failed : ndarray of bool, shape (M,)
+        ``max_i |q_cal − q_nom|`` [rad or mm]: the joint motion, reported, never a flag by itself.
+    out_of_reach, outside_limits, near_singular, configuration_change, nominal_failed : ndarray of bool, shape (M,)
         Flags (see :func:`compensate`).
     singular_ratio : ndarray, shape (M,)
     iterations : ndarray of int, shape (M,)
@@ -304,7 +378,7 @@ class Compensation:
     out_of_reach: np.ndarray
     outside_limits: np.ndarray
     near_singular: np.ndarray
-    branch_change: np.ndarray
+    configuration_change: np.ndarray
     nominal_failed: np.ndarray
     singular_ratio: np.ndarray
     iterations: np.ndarray
@@ -316,8 +390,8 @@ class Compensation:
 
     @property
     def ok(self) -> np.ndarray:
-        """Targets reached on the calibrated arm within limits on the nominal branch, shape (M,)."""
-        return ~(self.out_of_reach | self.outside_limits | self.branch_change | self.nominal_failed)
+        """Targets reached on the calibrated arm within limits in the program's configuration, shape (M,)."""
+        return ~(self.out_of_reach | self.outside_limits | self.configuration_change | self.nominal_failed)
 
     def summary(self) -> dict:
         """JSON-ready counts and statistics."""
@@ -334,7 +408,7 @@ class Compensation:
             "n_targets": self.n_targets,
             "n_compensated": int(ok.sum()),
             "flags": {name: int(getattr(self, name).sum()) for name in
-                      ("out_of_reach", "outside_limits", "near_singular", "branch_change", "nominal_failed")},
+                      FLAGS},
             "correction_mm": stats(self.correction_mm),
             "residual_mm": stats(self.residual_mm),
             "rotation_residual_rad": stats(self.rotation_residual_rad),
@@ -344,17 +418,17 @@ class Compensation:
 
 
 def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generator, n_samples: int = 4096,
-                        reference=None) -> np.ndarray:
-    """Start configurations for the nominal solution, one per target, shape (M, n).
+                        reference=None, n_starts: int = 1) -> np.ndarray:
+    """Start configurations for the nominal solution, ``n_starts`` per target, shape (M, n_starts, n).
 
-    With ``reference`` (n,) every target starts there; otherwise each starts at the
-    configuration of a seeded uniform sample within the joint limits whose tool point is
-    nearest to it (one batched distance computation).
+    With ``reference`` (n,) every target starts there (once); otherwise each starts at the
+    ``n_starts`` configurations of a seeded uniform sample within the joint limits whose tool
+    points are nearest to it (one batched distance computation).
     """
     p = np.asarray(target_position, dtype=float)
     if reference is not None:
         reference = check_joints(robot, reference, name="reference")[0]
-        return np.broadcast_to(reference, (p.shape[0], robot.n_joints)).copy()
+        return np.broadcast_to(reference, (p.shape[0], 1, robot.n_joints)).copy()
     low = np.maximum(robot.joint_limits[:, 0], -np.pi)
     high = np.minimum(robot.joint_limits[:, 1], np.pi)
     samples = rng.uniform(low, high, size=(n_samples, robot.n_joints))
@@ -362,13 +436,37 @@ def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generat
     points = tool[:, :3, 3]
     distance = (np.einsum("mi,mi->m", p, p)[:, None] - 2 * p @ points.T
                 + np.einsum("ki,ki->k", points, points)[None, :])
-    return samples[np.argmin(distance, axis=1)]
+    k = min(int(n_starts), n_samples)
+    nearest = np.argpartition(distance, k - 1, axis=1)[:, :k] if k < n_samples else np.argsort(distance, axis=1)
+    order = np.take_along_axis(distance, nearest, axis=1).argsort(axis=1)
+    return samples[np.take_along_axis(nearest, order, axis=1)]
+
+
+def _nominal_search(controller: Robot, p, seeds, *, max_iterations, reach_tolerance_mm) -> np.ndarray:
+    """The best nominal solution per target from several starts (M, K, n), shape (M, n).
+
+    Reached and within the joint limits first; among those, the most regular one: the
+    largest σ_min/σ_max of the full-pose (6-row) tool Jacobian, so the solution keeps away
+    from every configuration boundary (shoulder, elbow and wrist singularities), which a
+    position target's 3-row Jacobian does not see; else the smallest residual.
+    """
+    m, k, n = seeds.shape
+    ik = solve_ik(controller, np.repeat(p, k, axis=0), seeds.reshape(m * k, n), max_iterations=max_iterations,
+                  within_limits=True)
+    q = _wrap_into_limits(controller, ik.q)
+    good = (ik.position_residual <= reach_tolerance_mm) & controller.within_limits(q)
+    _, jac = tool_frames(controller, q)
+    sv = np.linalg.svd(jac * np.array([1.0, 1.0, 1.0, LEVER_ARM_MM, LEVER_ARM_MM, LEVER_ARM_MM])[None, :, None],
+                       compute_uv=False)
+    regularity = sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0)  # in [0, 1]
+    score = np.where(good, -regularity, 1.0 + np.minimum(ik.position_residual, 1e9) / 1e9).reshape(m, k)
+    best = np.argmin(score, axis=1)
+    return q.reshape(m, k, n)[np.arange(m), best]
 
 
 def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_nominal=None, reference=None,
-               rng: np.random.Generator | None = None, branch_tolerance: float = BRANCH_TOLERANCE_RAD,
-               reach_tolerance_mm: float = REACH_TOLERANCE_MM, singular_ratio: float = SINGULAR_RATIO,
-               max_iterations: int = 200) -> Compensation:
+               rng: np.random.Generator | None = None, reach_tolerance_mm: float = REACH_TOLERANCE_MM,
+               singular_ratio: float = SINGULAR_RATIO, max_iterations: int = 200) -> Compensation:
     """Joints and corrected controller targets for Cartesian targets (module notes).
 
     Parameters
@@ -388,8 +486,6 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
         (e.g. the program's home pose: all solutions then on its branch).
     rng : numpy.random.Generator, optional
         For the seed sample (default ``default_rng(0)``: fixed, reproducible).
-    branch_tolerance : float
-        Flag ``branch_change`` above this joint change [rad].
     reach_tolerance_mm : float
         Flag ``out_of_reach`` where the calibrated residual is above this [mm].
     singular_ratio : float
@@ -401,8 +497,10 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     Compensation
         Flags: ``nominal_failed`` (the nominal model cannot reach the target),
         ``out_of_reach`` (the calibrated arm cannot), ``outside_limits`` (the calibrated
-        solution leaves the joint limits), ``branch_change`` (it left the nominal
-        branch), ``near_singular`` (reached, but close to a singularity: small target
+        solution leaves the joint limits), ``configuration_change`` (the calibrated joints
+        lie in another shoulder/elbow/wrist configuration than the program's,
+        :func:`arm_configuration` of the nominal arm; a large joint motion alone is
+        reported as ``joint_change``, never flagged), ``near_singular`` (reached, but close to a singularity: small target
         errors mean large joint motions).
     """
     calibrated = load_robot(calibrated)
@@ -421,10 +519,11 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     if rotation is not None and rotation.shape != (p.shape[0], 3, 3):
         raise CompensationError(f"target rotations must have shape ({p.shape[0]}, 3, 3), got {rotation.shape}")
     # 1. The nominal controller's solution.
-    if q_nominal is None:
-        seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), reference=reference)
-        start = solve_ik(controller, p, seeds, max_iterations=max_iterations, within_limits=True)  # position first
-        q_start = start.q
+    if q_nominal is None:  # position first, from several seeds (one with a reference): the best in-limit regular one
+        seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), reference=reference,
+                                    n_starts=N_STARTS)
+        q_start = _nominal_search(controller, p, seeds, max_iterations=max_iterations,
+                                  reach_tolerance_mm=reach_tolerance_mm)
     else:
         q_start = check_joints(controller, q_nominal, name="q_nominal")
         if q_start.shape[0] != p.shape[0]:
@@ -450,9 +549,14 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
         "targets": "poses" if rotation is not None else "positions",
         "position_targets": "minimum joint change from the nominal solution (damped least squares); "
                             "the corrected command is the full nominal pose at the calibrated joints",
-        "nominal_solution": "given" if q_nominal is not None else ("from reference" if reference is not None
-                                                                   else "from the nearest of 4096 seeded samples"),
-        "branch_tolerance_rad": float(branch_tolerance), "reach_tolerance_mm": float(reach_tolerance_mm),
+        "nominal_solution": "given" if q_nominal is not None else (
+            "from reference" if reference is not None else
+            f"the most regular of the solutions from the {N_STARTS} nearest of 4096 seeded samples that reach the "
+            "target within the joint limits"),
+        "configuration": "shoulder, elbow, wrist signs of the nominal arm (kincal.compensation.arm_configuration)"
+        if arm_configuration(controller, q_nom[:1]) is not None else "not defined for this arm (not 6R with axes 2 "
+        "and 3 parallel): configuration_change is never flagged",
+        "reach_tolerance_mm": float(reach_tolerance_mm),
         "singular_ratio": float(singular_ratio), "lever_arm_mm": LEVER_ARM_MM,
     }
     return Compensation(
@@ -463,7 +567,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
         out_of_reach=out_of_reach | nominal_failed,
         outside_limits=~calibrated.within_limits(q_cal),
         near_singular=calibrated_ik.singular_ratio < singular_ratio,
-        branch_change=joint_change > branch_tolerance,
+        configuration_change=configuration_change(controller, q_nom, q_cal),
         nominal_failed=nominal_failed,
         singular_ratio=calibrated_ik.singular_ratio, iterations=calibrated_ik.iterations, settings=settings,
     )

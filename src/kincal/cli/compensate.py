@@ -17,7 +17,7 @@ what it does, per target (batched over all targets):
      TARGETS.csv), or damped least squares on the nominal model from --reference, or from
      the nearest of 4096 seeded configurations;
   2. the calibrated solution: damped least squares on CALIBRATED_ROBOT from the nominal
-     one (same branch); position targets keep the nominal solution's tool orientation;
+     one (same configuration); position targets keep the nominal solution's tool orientation;
   3. the corrected target: the nominal model's pose at those joints, which the controller
      must be sent so that the real arm lands on the target.
 The nominal model is placed in the calibrated arm's base frame (the world frame of the
@@ -34,9 +34,16 @@ output folder DIR:
                     (mm, deg), what a nominal controller program steps through
   joints.txt        the calibrated joints, one target per line (deg; mm for prismatic joints)
   summary.json      counts, statistics, settings, inputs
-flags: out_of_reach (the calibrated or the nominal arm cannot reach the target),
-outside_limits, branch_change (the calibrated solution left the nominal branch),
-near_singular (reached, but small target errors mean large joint motions).
+flags (each counted in summary.json, each named in the CSV's flags column):
+  out_of_reach          the calibrated or the nominal arm cannot reach the target
+  outside_limits        the calibrated joints leave the joint limits
+  configuration_change  the calibrated joints lie in another shoulder/elbow/wrist
+                        configuration than the program's (from the nominal arm's geometry;
+                        a controller keeping the program's configuration would reach the
+                        mirror solution); the joint motion itself is the column
+                        joint_change_deg_or_mm, never a flag
+  near_singular         reached, but small target errors mean large joint motions
+  nominal_failed        the nominal model cannot reach the target (also out_of_reach)
 
 exit codes: 0 success; 2 bad input (the message names the file, row and column), including
 targets out of reach or outside the joint limits unless --keep-unreachable (then they are
@@ -82,8 +89,9 @@ def _fmt(value) -> str:
 
 
 def _flags(result, k) -> list[str]:
-    return [name for name in ("out_of_reach", "outside_limits", "branch_change", "near_singular")
-            if getattr(result, name)[k]]
+    from kincal.compensation import FLAGS
+
+    return [name for name in FLAGS if getattr(result, name)[k]]
 
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.compensation import BRANCH_TOLERANCE_RAD, compensate, tool_frames
+from kincal.compensation import compensate, configuration_change, tool_frames
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 from kincal.kinematics import identification_jacobian
@@ -286,9 +286,9 @@ def _accept_target(got, expected, case):
                          f"{miss[worst]:.4g} mm (tolerance {REACH_TOLERANCE_MM:g} mm). Iterate dls_step with a small "
                          "damping until the largest error is below 1e-9 mm.", "target not reached")
     jump = np.max(np.abs(q - q_nominal))
-    if jump > BRANCH_TOLERANCE_RAD:
-        return ("value", f"Your calibrated solution moves a joint by {np.degrees(jump):.3g}° from the nominal one: "
-                         "another branch (elbow, wrist). A calibration changes joints by tenths of a degree; start the "
+    if configuration_change(nominal, q_nominal, q).any():
+        return ("value", f"Your calibrated solution moves a joint by {np.degrees(jump):.3g}° from the nominal one, "
+                         "into another configuration (shoulder, elbow, wrist). A calibration changes joints by tenths of a degree; start the "
                          "iteration at q_nominal.", "branch change")
     exact = tool_frames(nominal, q)[0][:, :3, 3]
     off = np.linalg.norm(corrected - exact, axis=1)
