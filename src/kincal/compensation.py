@@ -442,26 +442,43 @@ def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generat
     return samples[np.take_along_axis(nearest, order, axis=1)]
 
 
-def _nominal_search(controller: Robot, p, seeds, *, max_iterations, reach_tolerance_mm) -> np.ndarray:
-    """The best nominal solution per target from several starts (M, K, n), shape (M, n).
+def _nominal_candidates(controller: Robot, p, seeds, *, max_iterations) -> tuple[np.ndarray, np.ndarray]:
+    """Nominal solutions of position targets from several starts, (M, K, n), and their preference (M, K).
 
-    Reached and within the joint limits first; among those, the most regular one: the
-    largest σ_min/σ_max of the full-pose (6-row) tool Jacobian, so the solution keeps away
-    from every configuration boundary (shoulder, elbow and wrist singularities), which a
-    position target's 3-row Jacobian does not see; else the smallest residual.
+    The preference is the regularity σ_min/σ_max of the full-pose (6-row) tool Jacobian
+    (in [0, 1], larger is better): it keeps the choice away from every configuration
+    boundary (shoulder, elbow and wrist singularities), which a position target's 3-row
+    Jacobian does not see.  Each step is kept within the joint limits.
     """
     m, k, n = seeds.shape
     ik = solve_ik(controller, np.repeat(p, k, axis=0), seeds.reshape(m * k, n), max_iterations=max_iterations,
                   within_limits=True)
     q = _wrap_into_limits(controller, ik.q)
-    good = (ik.position_residual <= reach_tolerance_mm) & controller.within_limits(q)
     _, jac = tool_frames(controller, q)
     sv = np.linalg.svd(jac * np.array([1.0, 1.0, 1.0, LEVER_ARM_MM, LEVER_ARM_MM, LEVER_ARM_MM])[None, :, None],
                        compute_uv=False)
-    regularity = sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0)  # in [0, 1]
-    score = np.where(good, -regularity, 1.0 + np.minimum(ik.position_residual, 1e9) / 1e9).reshape(m, k)
-    best = np.argmin(score, axis=1)
-    return q.reshape(m, k, n)[np.arange(m), best]
+    regularity = sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0)
+    return q.reshape(m, k, n), regularity.reshape(m, k)
+
+
+def _solve(controller: Robot, calibrated: Robot, p, rotation, q_start, *, max_iterations, reach_tolerance_mm):
+    """Steps 1 (refined nominal solution) and 2 (calibrated solution) for a batch; a dict of (M, ...) arrays."""
+    nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
+    q_nom = _wrap_into_limits(controller, nominal_ik.q)
+    nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
+    if rotation is not None:
+        nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
+    # the calibrated arm, from the nominal solution (minimum-norm steps for position targets)
+    ik = solve_ik(calibrated, p, q_nom, target_rotation=rotation, max_iterations=max_iterations)
+    residual_rot = ik.rotation_residual if rotation is not None else np.zeros(p.shape[0])
+    out_of_reach = ik.position_residual > reach_tolerance_mm
+    if rotation is not None:
+        out_of_reach |= residual_rot * LEVER_ARM_MM > reach_tolerance_mm
+    return {"q_nominal": q_nom, "q_calibrated": ik.q, "nominal_failed": nominal_failed,
+            "out_of_reach": out_of_reach | nominal_failed, "outside_limits": ~calibrated.within_limits(ik.q),
+            "configuration_change": configuration_change(controller, q_nom, ik.q),
+            "residual_mm": ik.position_residual, "rotation_residual_rad": residual_rot,
+            "singular_ratio": ik.singular_ratio, "iterations": ik.iterations}
 
 
 def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_nominal=None, reference=None,
@@ -518,32 +535,35 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     rotation = None if target_rotation is None else np.asarray(target_rotation, dtype=float)
     if rotation is not None and rotation.shape != (p.shape[0], 3, 3):
         raise CompensationError(f"target rotations must have shape ({p.shape[0]}, 3, 3), got {rotation.shape}")
-    # 1. The nominal controller's solution.
-    if q_nominal is None:  # position first, from several seeds (one with a reference): the best in-limit regular one
-        seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), reference=reference,
-                                    n_starts=N_STARTS)
-        q_start = _nominal_search(controller, p, seeds, max_iterations=max_iterations,
-                                  reach_tolerance_mm=reach_tolerance_mm)
+    # 1.-2. The nominal controller's solution and the calibrated one.
+    options = dict(max_iterations=max_iterations, reach_tolerance_mm=reach_tolerance_mm)
+    if q_nominal is None and reference is None:
+        # Position targets from several seeds: every candidate is carried through, and per target the first
+        # compensated one (reached by both arms, within limits, same configuration) of largest regularity is kept.
+        seeds = seed_configurations(controller, p, rng=rng or np.random.default_rng(0), n_starts=N_STARTS)
+        candidates, regularity = _nominal_candidates(controller, p, seeds, max_iterations=max_iterations)
+        m, k, n = candidates.shape
+        batch = _solve(controller, calibrated, np.repeat(p, k, axis=0),
+                       None if rotation is None else np.repeat(rotation, k, axis=0),
+                       candidates.reshape(m * k, n), **options)
+        refused = (batch["out_of_reach"] | batch["outside_limits"] | batch["configuration_change"]).reshape(m, k)
+        score = np.where(refused, 2.0 + np.minimum(batch["residual_mm"].reshape(m, k), 1e9) / 1e9, 1.0 - regularity)
+        rows = np.arange(m) * k + np.argmin(score, axis=1)
+        solved = {key: value[rows] for key, value in batch.items()}
     else:
-        q_start = check_joints(controller, q_nominal, name="q_nominal")
-        if q_start.shape[0] != p.shape[0]:
-            raise CompensationError(f"q_nominal has {q_start.shape[0]} rows for {p.shape[0]} targets")
-    nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
-    q_nom = _wrap_into_limits(controller, nominal_ik.q)
-    nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
-    # 2. The calibrated arm, from the nominal solution (minimum-norm steps for position targets).
-    calibrated_ik = solve_ik(calibrated, p, q_nom, target_rotation=rotation, max_iterations=max_iterations)
-    q_cal = calibrated_ik.q
+        if q_nominal is None:
+            q_start = seed_configurations(controller, p, rng=np.random.default_rng(0), reference=reference)[:, 0]
+            q_start = solve_ik(controller, p, q_start, max_iterations=max_iterations, within_limits=True).q
+        else:
+            q_start = check_joints(controller, q_nominal, name="q_nominal")
+            if q_start.shape[0] != p.shape[0]:
+                raise CompensationError(f"q_nominal has {q_start.shape[0]} rows for {p.shape[0]} targets")
+        solved = _solve(controller, calibrated, p, rotation, q_start, **options)
+    q_nom, q_cal = solved["q_nominal"], solved["q_calibrated"]
     # 3. What the nominal controller must be sent.
     corrected, _ = tool_frames(controller, q_cal)
     inverse_base = np.linalg.inv(calibrated.base)
     joint_change = np.abs(q_cal - q_nom).max(axis=1)
-    residual_rot = calibrated_ik.rotation_residual if rotation is not None else np.zeros(p.shape[0])
-    out_of_reach = calibrated_ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        out_of_reach |= residual_rot * LEVER_ARM_MM > reach_tolerance_mm
     settings = {
         "calibrated": calibrated.name, "nominal": nominal.name,
         "targets": "poses" if rotation is not None else "positions",
@@ -551,8 +571,8 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
                             "the corrected command is the full nominal pose at the calibrated joints",
         "nominal_solution": "given" if q_nominal is not None else (
             "from reference" if reference is not None else
-            f"the most regular of the solutions from the {N_STARTS} nearest of 4096 seeded samples that reach the "
-            "target within the joint limits"),
+            f"from the {N_STARTS} nearest of 4096 seeded samples (steps within the joint limits), the most regular "
+            "(full-pose Jacobian) of those that compensate without a flag"),
         "configuration": "shoulder, elbow, wrist signs of the nominal arm (kincal.compensation.arm_configuration)"
         if arm_configuration(controller, q_nom[:1]) is not None else "not defined for this arm (not 6R with axes 2 "
         "and 3 parallel): configuration_change is never flagged",
@@ -562,12 +582,10 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     return Compensation(
         target_position=p, target_rotation=rotation, q_nominal=q_nom, q_calibrated=q_cal,
         corrected_world=corrected, corrected_base=inverse_base @ corrected,
-        residual_mm=calibrated_ik.position_residual, rotation_residual_rad=residual_rot,
+        residual_mm=solved["residual_mm"], rotation_residual_rad=solved["rotation_residual_rad"],
         correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=joint_change,
-        out_of_reach=out_of_reach | nominal_failed,
-        outside_limits=~calibrated.within_limits(q_cal),
-        near_singular=calibrated_ik.singular_ratio < singular_ratio,
-        configuration_change=configuration_change(controller, q_nom, q_cal),
-        nominal_failed=nominal_failed,
-        singular_ratio=calibrated_ik.singular_ratio, iterations=calibrated_ik.iterations, settings=settings,
+        out_of_reach=solved["out_of_reach"], outside_limits=solved["outside_limits"],
+        near_singular=solved["singular_ratio"] < singular_ratio,
+        configuration_change=solved["configuration_change"], nominal_failed=solved["nominal_failed"],
+        singular_ratio=solved["singular_ratio"], iterations=solved["iterations"], settings=settings,
     )
