@@ -141,6 +141,16 @@ def test_help_is_complete():
                  "robot.toml", "deviations.csv", "result.json", "report.md"):
         assert item in text
     assert "tool (= smr)" in flat
+    from kincal.robot import builtin_robot_names
+
+    robots = flat.split("ROBOT built-in robot name")[1].split("or robot file")[0]
+    for name in builtin_robot_names():  # every built-in robot and every group is listed
+        assert name in robots, name
+    groups = flat.split("--identify GROUPS parameter groups")[1][:200]
+    for group in ("base", "tool", "dh", "compliance"):
+        assert group in groups, group
+    for code in ("frame-mismatch", "validation-error"):
+        assert code in flat
 
 
 def _corrupt(path, old, new):

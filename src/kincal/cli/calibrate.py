@@ -65,16 +65,21 @@ says so and result.json records it (options.not_used).
 
 alarms (every run checks its own result; printed in the summary, report.md and result.json):
   worse-than-start, particle-collapse, not-converged, ill-conditioned, absurd-uncertainty,
-  absurd-geometry, noise-mismatch, degenerate-measurements, unidentified-direction.
+  absurd-geometry, noise-mismatch, degenerate-measurements, unidentified-direction,
+  frame-mismatch (the validation set is in another frame: kincal validate ... --identify base),
+  validation-error (validation RMS far above the identification RMS and the noise floor).
+  Where the least-squares covariance is scaled by the residual variance (lm, lse, full pose), a
+  residual above the assumed sigma is reported with the estimated sigma, not an alarm.
   Thresholds: kincal.calibration.alarms (book chapter "Calibrate your own arm", "Alarms").
 
 files:
-  ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/2)
+  ROBOT             built-in name (rs10n, ur5, ur10) or robot file (TOML, schema kincal-robot/2)
   *.csv             kincal-dataset/1: one row per pose, unit-named columns q1_deg..qN_deg
                     (or _rad), x_mm, y_mm, z_mm (or _m), measured in the tracker frame;
                     optional sidecar NAME.meta.json
 output folder DIR:
-  robot.toml        the calibrated robot, same schema: use it again as ROBOT
+  robot.toml        the calibrated robot, same schema, the compliance included: use it again as
+                    ROBOT, or check it on new measurements with kincal validate
   deviations.csv    name, unit, status (identified/merged/fixed), estimate, std [mm, rad]
   result.json       everything, machine-readable (kincal-calibration/2)
   report.md         before/after error statistics, base frame, SMR offset, parameters,
@@ -111,15 +116,16 @@ def add_parser(subparsers) -> None:
         epilog=_EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (rs10n, ur5) or robot file (TOML)")
+    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (rs10n, ur5, ur10) or robot file (TOML)")
     parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path,
                         help="identification measurements (kincal-dataset/1 CSV)")
     parser.add_argument("--method", default="lm", help="identification method (default lm; see below)")
     parser.add_argument("--validate", metavar="VALIDATION.csv", type=Path,
                         help="validation measurements, not used for identification (recommended)")
     parser.add_argument("--identify", default="dh,smr,base", metavar="GROUPS",
-                        help="parameter groups, comma-separated from base, tool (= smr), dh "
-                             "(default dh,smr,base); without base the robot file's base frame is trusted")
+                        help="parameter groups, comma-separated from base, tool (= smr), dh, compliance "
+                             "(gravity deflection of joints 2 and 3, lm only, with dh) (default dh,smr,base); "
+                             "without base the robot file's base frame is trusted")
     parser.add_argument("--mask", metavar="NAMES",
                         help="comma-separated candidate parameters (default: every parameter of the groups)")
     parser.add_argument("--no-select", dest="select", action="store_false",
