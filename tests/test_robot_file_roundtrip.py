@@ -117,3 +117,38 @@ def test_compliance_table_is_checked(tmp_path):
         (tmp_path / "bad.toml").write_text(bad)
         with pytest.raises(RobotError, match=message):
             read_robot_file(tmp_path / "bad.toml")
+
+
+def test_urdf_name_with_a_control_character_is_refused(tmp_path):
+    from kincal.urdf import robot_to_urdf
+
+    text = robot_to_urdf(load_robot("ur5")).replace('<robot name="Universal Robots UR5"', '<robot name="UR5&#13;"')
+    path = tmp_path / "arm.urdf"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(RobotError, match=r"robot name.*control character '\\r'"):
+        load_robot(path)
+
+
+def test_export_urdf_of_a_compliant_robot_says_what_urdf_cannot_hold(tmp_path, capsys):
+    from kincal.cli import main
+
+    robot = load_robot("ur10").replace(compliance={2: 1e-4})
+    source = write_robot_file(robot, tmp_path / "arm.toml")
+    assert main(["export", str(source), "--format", "urdf", "--out", str(tmp_path / "arm.urdf")]) == 0
+    err = capsys.readouterr().err
+    assert "gravity compliance" in err and "arm.urdf.kincal.toml" in err
+    assert read_robot_file(tmp_path / "arm.urdf.kincal.toml").compliance == {2: 1e-4}
+    # a rigid robot: no warning, no sidecar
+    assert main(["export", "ur10", "--format", "urdf", "--out", str(tmp_path / "rigid.urdf")]) == 0
+    assert "warning" not in capsys.readouterr().err and not (tmp_path / "rigid.urdf.kincal.toml").exists()
+
+
+def test_fk_applies_the_compliance(tmp_path, capsys):
+    from kincal.cli import main
+
+    path = write_robot_file(load_robot("ur10").replace(compliance={2: 1e-3}), tmp_path / "arm.toml")
+    assert main(["fk", str(path), "--joints", "0,-90,0,0,0,0", "--degrees"]) == 0
+    compliant = capsys.readouterr().out
+    assert main(["fk", "ur10", "--joints", "0,-90,0,0,0,0", "--degrees"]) == 0
+    rigid = capsys.readouterr().out
+    assert "gravity compliance" in compliant and compliant.splitlines()[-1] != rigid.splitlines()[-1]

@@ -836,7 +836,8 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                 options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
         stage("identification")
         noise_options = dict(options)  # the σ as given (the noise report compares the residual with it)
-        if noise_source == "dataset":
+        weigh_model_error = noise_source == "dataset" and method_defaults(method).measurement_std is None
+        if weigh_model_error:  # (not for a method with its own noise setting: the memoir's R is the memoir's)
             # The file's σ is the tracker's; the model leaves more. Weigh each point by σ ⊕ τ, τ estimated.
             rotation = None if registration is None else registration["tracker_T_base0"][:3, :3]
             model_error = _model_error_std(work_robot, work_ident, groups, selection.selected,
@@ -852,7 +853,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             f"{int(selection.selected.sum())} parameters")
         result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
     else:
-        noise_options = options
+        noise_options, weigh_model_error = options, False
     if full_pose_not_used:
         result.options = {**result.options, "not_used": {**result.options.get("not_used", {}), **full_pose_not_used}}
     if not np.all(np.isfinite(result.estimate)):
@@ -899,7 +900,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     noise = _estimated_noise(result, work_robot,
                              work_ident.replace(position_std=getattr(identification, "position_std", None)), groups,
                              selection, noise_options, method, residual_sum_of_squares=rss)
-    if noise_source == "dataset" and not (use_full_pose or compliance):
+    if not (use_full_pose or compliance) and weigh_model_error:
         noise["model_error_std_mm"] = model_error
         noise["weights"] = ("each point weighted by sqrt(σ_point² + τ²), σ_point the file's, τ the model-error σ "
                             "estimated from the residuals (Σ r²/(σ² + τ²) = 3M − p, refitted until τ settles)")
