@@ -152,3 +152,16 @@ def test_a_corrupted_validation_set_raises_validation_error_and_exits_3(campaign
                            "--out", tmp_path / "run", "--no-figures", "-q", "--strict"])
     out = capsys.readouterr().out
     assert code == 3 and "validation-error" in out, out
+
+
+def test_identification_in_another_frame_than_the_trusted_base_raises_frame_mismatch(campaign):
+    nominal, ident, valid = campaign
+    true_base = tracker_campaign("ur5", seed=7)[1].base
+    right = calibrate_arm(nominal.replace(base=true_base), ident, identify="tool,dh")
+    assert "frame-mismatch" not in [a.code for a in right.alarms]
+    assert right.frames["identification"]["ratio"] > 0.5  # the nominal's own DH errors: a rigid fit removes some
+    shifted = true_base.copy()
+    shifted[:3, 3] += [20.0, -10.0, 5.0]  # the robot file's base 23 mm off
+    wrong = calibrate_arm(nominal.replace(base=shifted), ident, identify="tool,dh")
+    alarm = next(a for a in wrong.alarms if a.code == "frame-mismatch")
+    assert "--identify base,dh,tool" in alarm.message

@@ -83,6 +83,7 @@ __all__ = [
     "CONDITION_GROWTH",
     "DEGENERATE_SPREAD_MM",
     "FRAME_RESIDUAL_RATIO",
+    "FRAME_START_RATIO",
     "MIN_DISTINCT_FRACTION",
     "MIN_ESS_FRACTION",
     "NOISE_RATIO_HIGH",
@@ -456,7 +457,13 @@ FRAME_RESIDUAL_RATIO = 0.7
 VALIDATION_ERROR_RATIO = 3.0
 
 
-def frame_alarm(offset: dict, *, data: str, command: str) -> Alarm | None:
+#: frame-mismatch of the identification data against the robot file's base frame when it is not identified:
+#: the start model carries its own DH errors, part of which a rigid fit removes (ratios 0.61-0.86 on simulated
+#: UR5 campaigns in the right frame, 0.09-0.21 with the base 5 mm off), so the bound is lower.
+FRAME_START_RATIO = 0.3
+
+
+def frame_alarm(offset: dict, *, data: str, command: str, threshold: float = FRAME_RESIDUAL_RATIO) -> Alarm | None:
     """``frame-mismatch`` from :func:`kincal.registration.rigid_offset` of one data set.
 
     Parameters
@@ -469,14 +476,14 @@ def frame_alarm(offset: dict, *, data: str, command: str) -> Alarm | None:
         The command that re-fits the base frame, named in the message.
     """
     ratio = offset["ratio"]
-    if not ratio < FRAME_RESIDUAL_RATIO:
+    if not ratio < threshold:
         return None
     return Alarm("frame-mismatch",
                  f"the {data} is in another frame than the model's base: a rigid fit (a shift of "
                  f"{offset['shift_mm']:.4g} mm at the poses' centroid and a rotation of {offset['rotation_deg']:.4g} deg) "
                  f"lowers its RMS from {offset['rms_mm']:.4g} to {offset['rms_after_fit_mm']:.4g} mm (ratio "
-                 f"{ratio:.3g} < {FRAME_RESIDUAL_RATIO:g}); if the tracker (or the arm) was moved, re-fit the base "
-                 f"frame only: {command}", ratio, FRAME_RESIDUAL_RATIO)
+                 f"{ratio:.3g} < {threshold:g}); if the tracker (or the arm) was moved, re-fit the base "
+                 f"frame: {command}", ratio, threshold)
 
 
 def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None:

@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal import identifiability
-from kincal.calibration.alarms import (data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
+from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
                                       validation_error_alarm)
 from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
@@ -362,8 +362,9 @@ class ArmCalibration:
         per-pose orientation error [deg]
         (:func:`kincal.calibration.full_pose.evaluate_orientations`).
     frames : dict
-        ``{"validation": offset}``: the best rigid fit of the calibrated
-        arm's predictions onto the validation measurements
+        ``{"validation": offset}`` (and ``"identification"`` when the base
+        frame is not identified): the best rigid fit of the calibrated arm's
+        predictions onto the measurements
         (:func:`kincal.registration.rigid_offset`: ``shift_mm``,
         ``rotation_deg``, ``rms_mm``, ``rms_after_fit_mm``, ``ratio``), the
         ``frame-mismatch`` alarm's evidence.
@@ -948,6 +949,16 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                                     "--identify base --out DIR2")
         alarm = validation_error_alarm(errors, None if floor is None else floor["rms_vs_measured_mm"])
         alarms += [a for a in (frame, alarm) if a is not None]
+    if "base" not in groups:
+        # The robot file's base frame is trusted: do the identification data agree? The start model (its DH
+        # errors included) against a rigid fit of itself; the fitted model would absorb part of a frame offset.
+        frames["identification"] = _frame_check(smr_positions(robot, actual_joints(robot, identification.joints)),
+                                                identification.positions)
+        frame = frame_alarm(frames["identification"], threshold=FRAME_START_RATIO,
+                            data=f"identification set {identification.source or ''}".strip(),
+                            command="identify the base frame too (kincal calibrate ... --identify base,"
+                                    + ",".join(g if g != "smr" else "tool" for g in groups) + ")")
+        alarms += [frame] if frame is not None else []
     base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
     smr_info = None
     if "smr" in groups:
