@@ -162,7 +162,8 @@ def whitened_jacobian(robot, joints, *, identify, noise, workcell: Workcell) -> 
         ``J_k / σ_k`` [1/rad, 1/mm]: rows in units of the noise.
     names : tuple of str
     """
-    model = CalibrationModel(robot, joints, identify=identify)
+    # a compliant arm: the rigid model at the joints it reaches (as the calibration sees it)
+    model = CalibrationModel(robot.replace(compliance={}), actual_joints(robot, joints), identify=identify)
     sigma = noise.std(model.nominal_positions, workcell.tracker_position)  # (M, 3) [mm]
     if not np.all(np.isfinite(sigma)) or np.any(sigma <= 0):
         raise PlanError(f"noise {noise.spec}: the prediction needs a finite, positive standard deviation")
