@@ -136,6 +136,9 @@ def test_cli_validate_writes_the_calibrate_block_and_alarms_under_strict(campaig
                            "--identify", "base", "--out", tmp_path / "moved-refit"]) == 0
     assert _cli(tmp_path, ["validate", tmp_path / "run" / "robot.toml", tmp_path / "moved.csv",
                            "--identify", "dh", "--out", tmp_path / "bad"]) == 2
+    assert _cli(tmp_path, ["validate", "rs10n", tmp_path / "valid.csv", "--out", tmp_path / "other-arm"]) == 2
+    assert "was measured on" in capsys.readouterr().err
+    assert not (tmp_path / "other-arm").exists()
 
 
 @pytest.mark.parametrize("corruption", ["shuffled", "scaled"])

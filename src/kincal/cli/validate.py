@@ -85,6 +85,9 @@ def run(args) -> int:
         data = read_dataset(args.data, robot, n_parameters=0)
     for warning in caught:
         print(f"kincal validate: warning: {warning.message}", file=sys.stderr)
+    if data.robot and data.robot != robot.name:
+        raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
+                           "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
     try:
         check = validate_arm(robot, data, identify=args.identify, robot_label=str(args.robot))
     except ValueError as exc:
