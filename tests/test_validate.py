@@ -158,7 +158,7 @@ def test_a_corrupted_validation_set_raises_validation_error_and_exits_3(campaign
 
 
 def test_identification_in_another_frame_than_the_trusted_base_raises_frame_mismatch(campaign):
-    nominal, ident, valid = campaign
+    nominal, ident, _ = campaign
     true_base = tracker_campaign("ur5", seed=7)[1].base
     right = calibrate_arm(nominal.replace(base=true_base), ident, identify="tool,dh")
     assert "frame-mismatch" not in [a.code for a in right.alarms]

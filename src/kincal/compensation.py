@@ -163,7 +163,9 @@ def arm_configuration(robot: Robot, q) -> np.ndarray | None:
     axes, points = axis_frames[..., :3, 2], axis_frames[..., :3, 3]  # (M, 6, 3)
     z = [axes[:, i] for i in range(6)]
     o = [points[:, i] for i in range(6)]
-    dot = lambda a, b: np.einsum("mi,mi->m", a, b)  # noqa: E731
+    def dot(a, b):
+        return np.einsum("mi,mi->m", a, b)
+
     if np.any(np.abs(np.abs(dot(z[1], z[2])) - 1.0) > 1e-6) or np.any(np.abs(dot(z[3], z[4])) > 1.0 - 1e-6):
         return None
     # c: the point o4 + s z4 nearest to the line (o5, z5)
@@ -536,7 +538,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     if rotation is not None and rotation.shape != (p.shape[0], 3, 3):
         raise CompensationError(f"target rotations must have shape ({p.shape[0]}, 3, 3), got {rotation.shape}")
     # 1.-2. The nominal controller's solution and the calibrated one.
-    options = dict(max_iterations=max_iterations, reach_tolerance_mm=reach_tolerance_mm)
+    options = {"max_iterations": max_iterations, "reach_tolerance_mm": reach_tolerance_mm}
     if q_nominal is None and reference is None:
         # Position targets from several seeds: every candidate is carried through, and per target the first
         # compensated one (reached by both arms, within limits, same configuration) of largest regularity is kept.

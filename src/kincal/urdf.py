@@ -219,8 +219,8 @@ def urdf_omissions(robot) -> list[str]:
     if not robot.compliance:
         return []
     terms = ", ".join(f"joint {j}: k = {k:.6g} rad/m" for j, k in robot.compliance.items())
-    return [f"the gravity compliance ({terms}; q_j -> q_j + k_j g_j(q)): URDF has rigid links only, so the URDF "
-            "alone predicts the arm as if it were rigid"]
+    return [(f"the gravity compliance ({terms}; q_j -> q_j + k_j g_j(q)): URDF has rigid links only, so the URDF "
+             "alone predicts the arm as if it were rigid")]
 
 
 def write_urdf(robot, path) -> Path:

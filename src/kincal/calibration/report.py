@@ -21,9 +21,9 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.jsonable import to_jsonable
 from kincal.calibration.alarms import verdict
 from kincal.calibration.workflow import ArmCalibration, noise_source_label
+from kincal.jsonable import to_jsonable
 from kincal.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
 
