@@ -168,3 +168,10 @@ def test_identification_in_another_frame_than_the_trusted_base_raises_frame_mism
     wrong = calibrate_arm(nominal.replace(base=shifted), ident, identify="tool,dh")
     alarm = next(a for a in wrong.alarms if a.code == "frame-mismatch")
     assert "--identify base,dh,tool" in alarm.message
+
+
+@pytest.mark.parametrize("groups", ["base,tool,dh,compliance", "base,tool,dh"])
+def test_run_time_is_measured_on_every_path(campaign, groups):
+    _, ident, valid = campaign
+    arm = calibrate_arm("ur5", ident, validation=valid, identify=groups)
+    assert np.isfinite(arm.result.run_time_s) and arm.result.run_time_s > 0  # the full-pose path printed nan
