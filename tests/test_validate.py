@@ -175,3 +175,22 @@ def test_run_time_is_measured_on_every_path(campaign, groups):
     _, ident, valid = campaign
     arm = calibrate_arm("ur5", ident, validation=valid, identify=groups)
     assert np.isfinite(arm.result.run_time_s) and arm.result.run_time_s > 0  # the full-pose path printed nan
+
+
+def test_base_refit_by_calibrate_equals_validate_for_a_compliant_robot(tmp_path):
+    """A compliant robot file re-used as ROBOT with --identify base keeps its compliance, and calibrate's base
+    re-fit (lm) lands where validate's closed form does."""
+    nominal, true_arm, _, _ = tracker_campaign("ur5", seed=4)
+    from kincal.simulation import simulate_campaign
+
+    truth = true_arm.replace(compliance=TRUE_COMPLIANCE)
+    ident, valid = simulate_campaign(truth, truth="realistic", n_identification=80, n_validation=40,
+                                     tracker_position=[0.0, 0.0, 0.0], rng=4)
+    arm = calibrate_arm(nominal, ident, validation=valid, identify="base,tool,dh,compliance")
+    saved = _afresh(arm.calibrated, tmp_path, "c")
+    again = calibrate_arm(saved, valid, identify="base")
+    assert again.calibrated.compliance == saved.compliance
+    closed = validate_arm(saved, valid, identify="base")
+    assert again.errors["identification"]["calibrated"]["measured"]["rms"] == pytest.approx(
+        closed.errors["validation"]["base_refitted"]["measured"]["rms"], rel=1e-6)
+    np.testing.assert_allclose(again.calibrated.base, closed.evaluated.base, atol=1e-6)
