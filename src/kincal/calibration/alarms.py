@@ -45,6 +45,17 @@ Alarm codes
     The stacked Jacobian at the start is rank deficient and the method kept
     the null direction in its vector; its estimate along that direction is
     not determined by the data, whatever its reported σ.
+``frame-mismatch``
+    The best rigid fit (closed form, :func:`kincal.registration.rigid_offset`)
+    of the model's predictions onto a data set lowers their residual far below
+    the unfitted one: the data were measured in another frame (another tracker
+    placement) than the model's base frame.  The alarm names the offset and
+    the command that re-fits only the base frame (``kincal validate ROBOT
+    DATA.csv --identify base``).
+``validation-error``
+    The validation error is far above the identification residual and the
+    noise floor: the calibrated model does not predict new poses as well as
+    the data allow (another arm, another frame, shuffled or mis-scaled files).
 """
 
 from __future__ import annotations
@@ -71,20 +82,26 @@ __all__ = [
     "Alarm",
     "CONDITION_GROWTH",
     "DEGENERATE_SPREAD_MM",
+    "FRAME_RESIDUAL_RATIO",
+    "FRAME_START_RATIO",
     "MIN_DISTINCT_FRACTION",
     "MIN_ESS_FRACTION",
     "NOISE_RATIO_HIGH",
     "NOISE_RATIO_LOW",
     "SPREAD_RATIO_BOUNDS",
+    "VALIDATION_ERROR_RATIO",
     "VALIDATION_WORSE_RATIO",
     "WORSE_THAN_START_RATIO",
     "UNCONVERGED_STEP_SIGMA",
     "EXIT_ALARM",
     "alarm_codes",
+    "verdict",
     "noise_check",
     "result_alarms",
     "validation_alarms",
+    "validation_error_alarm",
     "data_noise_alarm",
+    "frame_alarm",
 ]
 
 #: Exit code of ``kincal calibrate --strict`` when any alarm fired.
@@ -175,6 +192,20 @@ class Alarm:
 
     def __str__(self) -> str:
         return f"[{self.code}] {self.message}"
+
+
+#: Alarms that question the reported uncertainties only, not the identified geometry.
+UNCERTAINTY_ALARMS = ("noise-mismatch",)
+
+
+def verdict(alarms) -> str:
+    """One sentence on what a list of alarms means for the calibration (empty list: "")."""
+    if not alarms:
+        return ""
+    if any(a.code not in UNCERTAINTY_ALARMS for a in alarms):
+        return f"{len(alarms)} alarm(s): this calibration is not to be trusted as it stands"
+    return (f"{len(alarms)} alarm(s) on the reported uncertainties only: the identified geometry stands, "
+            "its σ's are off by the factor named")
 
 
 def alarm_codes(alarms) -> list[str]:
@@ -416,6 +447,72 @@ def data_noise_alarm(noise: dict) -> Alarm | None:
                      f"allows (degenerate data, or a pessimistic noise level: -o measurement_std={estimated:.2g})",
                      ratio, NOISE_RATIO_LOW)
     return None
+
+
+#: frame-mismatch: a rigid fit that leaves less than this fraction of the residual RMS.
+FRAME_RESIDUAL_RATIO = 0.7
+
+#: validation-error: a validation RMS above this multiple of the larger of the identification
+#: RMS and the noise floor.
+VALIDATION_ERROR_RATIO = 3.0
+
+
+#: frame-mismatch of the identification data against the robot file's base frame when it is not identified:
+#: the start model carries its own DH errors, part of which a rigid fit removes (ratios 0.61-0.86 on simulated
+#: UR5 campaigns in the right frame, 0.09-0.21 with the base 5 mm off), so the bound is lower.
+FRAME_START_RATIO = 0.3
+
+
+def frame_alarm(offset: dict, *, data: str, command: str, threshold: float = FRAME_RESIDUAL_RATIO) -> Alarm | None:
+    """``frame-mismatch`` from :func:`kincal.registration.rigid_offset` of one data set.
+
+    Parameters
+    ----------
+    offset : dict
+        ``rms_mm``, ``rms_after_fit_mm``, ``ratio``, ``shift_mm``, ``rotation_deg``.
+    data : str
+        What the data set is (for the message), e.g. ``"validation set D.csv"``.
+    command : str
+        The command that re-fits the base frame, named in the message.
+    """
+    ratio = offset["ratio"]
+    if not ratio < threshold:
+        return None
+    return Alarm("frame-mismatch",
+                 f"the {data} is in another frame than the model's base: a rigid fit (a shift of "
+                 f"{offset['shift_mm']:.4g} mm at the poses' centroid and a rotation of {offset['rotation_deg']:.4g} deg) "
+                 f"lowers its RMS from {offset['rms_mm']:.4g} to {offset['rms_after_fit_mm']:.4g} mm (ratio "
+                 f"{ratio:.3g} < {threshold:g}); if the tracker (or the arm) was moved, re-fit the base "
+                 f"frame: {command}", ratio, threshold)
+
+
+def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None:
+    """``validation-error``: validation RMS against the identification RMS and the noise floor.
+
+    Parameters
+    ----------
+    errors : dict
+        ``ArmCalibration.errors`` (``identification`` and ``validation``).
+    floor_mm : float or None
+        Noise floor of the validation RMS [mm] (``rms_vs_measured_mm``).
+    """
+    if "validation" not in errors or "identification" not in errors:
+        return None
+    valid = errors["validation"]["calibrated"]["measured"]["rms"]
+    ident = errors["identification"]["calibrated"]["measured"]["rms"]
+    reference = max(ident, floor_mm or 0.0)
+    ratio = valid / reference if reference > 0 else np.inf
+    if not ratio > VALIDATION_ERROR_RATIO:
+        return None
+    return Alarm("validation-error",
+                 f"validation RMS {valid:.4g} mm against an identification RMS of {ident:.4g} mm and a noise floor "
+                 f"of {_floor_text(floor_mm)} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
+                 "does not predict the validation poses as the data allow (another arm or frame, rows out of order, "
+                 "a unit or scale error in one file)", ratio, VALIDATION_ERROR_RATIO)
+
+
+def _floor_text(floor_mm) -> str:
+    return "—" if floor_mm is None else f"{floor_mm:.4g} mm"
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:

@@ -53,26 +53,30 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal import identifiability
-from kincal.calibration.alarms import data_noise_alarm, validation_alarms
+from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
+                                      validation_error_alarm)
 from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
+from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
 from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
-from kincal.registration import apply_transform, register_points
+from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import matrix_to_rpy
 
 __all__ = [
     "ArmCalibration",
+    "ArmValidation",
     "CalibrationFailure",
     "FixedParameter",
     "ParameterSelection",
     "calibrate_arm",
     "parse_groups",
     "select_parameters",
+    "validate_arm",
 ]
 
 #: Order in which groups claim the identifiable directions (first wins).
@@ -357,6 +361,13 @@ class ArmCalibration:
         When the data have orientations: ``{set: {model: stats}}`` of the
         per-pose orientation error [deg]
         (:func:`kincal.calibration.full_pose.evaluate_orientations`).
+    frames : dict
+        ``{"validation": offset}`` (and ``"identification"`` when the base
+        frame is not identified): the best rigid fit of the calibrated arm's
+        predictions onto the measurements
+        (:func:`kincal.registration.rigid_offset`: ``shift_mm``,
+        ``rotation_deg``, ``rms_mm``, ``rms_after_fit_mm``, ``ratio``), the
+        ``frame-mismatch`` alarm's evidence.
     """
 
     robot: Robot
@@ -379,6 +390,7 @@ class ArmCalibration:
     timings: dict = field(default_factory=dict)
     full_pose: dict | None = None
     orientation_errors: dict | None = None
+    frames: dict = field(default_factory=dict)
 
     def parameter_rows(self) -> list[dict]:
         """One row per model parameter: name, unit, status, estimate, std, reason."""
@@ -436,7 +448,19 @@ class ArmCalibration:
             "timings_s": self.timings,
             "full_pose": self.full_pose,
             "orientation_errors_deg": self.orientation_errors,
+            "frame_check": self.frames,
         })
+
+
+def _frame_check(predicted, measured) -> dict:
+    """:func:`kincal.registration.rigid_offset` without its matrix (JSON-ready); ratio 1 when undetermined."""
+    try:
+        offset = rigid_offset(predicted, measured)
+    except RegistrationError as exc:
+        return {"note": f"no rigid fit: {exc}", "ratio": 1.0, "shift_mm": float("nan"), "rotation_deg": float("nan"),
+                "rms_mm": float("nan"), "rms_after_fit_mm": float("nan")}
+    offset.pop("measured_T_predicted")
+    return offset
 
 
 def _stats(predicted, dataset: Dataset) -> dict:
@@ -503,6 +527,76 @@ def _noise_to_work_frame(options: dict, rotation: np.ndarray, position_std, n_po
         return
     cov = np.asarray(cov, dtype=float)
     options["measurement_covariance"] = rotation.T @ cov @ rotation
+
+
+_NOISE_SOURCE_LABELS = {"default": "no σ given (neither -o measurement_std nor per-point σ in the file)",
+                        "measurement_std": "-o measurement_std", "measurement_covariance": "-o measurement_covariance",
+                        "dataset": "the file's per-point σ"}
+
+
+def noise_source_label(source: str) -> str:
+    """Where the assumed measurement σ came from, for a person (``ArmCalibration.noise["source"]``)."""
+    return _NOISE_SOURCE_LABELS.get(source, source)
+
+
+def _covariance_scaled(method: str, options: dict, full_pose_info) -> bool:
+    """Whether the method's covariance is scaled by the residual variance (least squares, ``sigma="estimate"``,
+    or the full-pose solver with its variance components): its estimate and σ's do not hang on the σ assumed."""
+    if full_pose_info is not None:
+        return bool(options.get("variance_components", True))
+    return method in ("lm", "lse") and options.get("sigma", "estimate") == "estimate"
+
+
+def _scaled_noise_note(method: str, noise: dict, full_pose_info) -> str:
+    how = ("the full-pose solver adds an estimated model-error σ (τ) to every point's σ" if full_pose_info is not None
+           else f"{method} scales its covariance by the residual variance")
+    return (f"σ estimated from the residuals: {noise['estimated_std_mm']:.3g} mm against {noise['assumed_std_mm']:.3g} mm "
+            f"assumed ({noise_source_label(noise['source'])}); {how}, so the estimate, its reported σ's and the noise "
+            "floor hold at the estimated level whatever was assumed (the assumed σ only weighs the poses against "
+            "each other). A residual far above the tracker's noise is what the geometric model leaves (joint "
+            "offsets, compliance, temperature), not a failed fit.")
+
+
+def _model_error_std(robot: Robot, data: Dataset, groups, mask, position_std, rotation, *, rounds: int = 10,
+                     tol: float = 1e-3) -> float:
+    """Model-error σ τ [mm] added to the file's per-point σ: ``Σ r²/(σ_k² + τ²) = 3M − p`` at the ``lm`` fit.
+
+    The variance-component estimate of the full-pose path
+    (:mod:`kincal.calibration.full_pose`) for positions: ``lm`` with weights
+    ``1 / (σ_k² + τ²)``, τ re-estimated from its residuals until it settles.
+
+    Parameters
+    ----------
+    robot, data
+        The working robot and data (registered base frame when ``rotation`` is given).
+    groups, mask
+        The identified groups and the selected parameters.
+    position_std : ndarray, shape (M, 3)
+        The file's σ per tracker axis [mm].
+    rotation : ndarray, shape (3, 3) or None
+        Tracker-to-working rotation ``R0`` of the registration (σ is per tracker axis).
+    """
+    from kincal.calibration.full_pose import _variance_component
+
+    model = CalibrationModel(robot, data.joints, identify=groups)
+    s2 = np.asarray(position_std, dtype=float) ** 2
+    dof = data.positions.size - int(np.sum(mask))
+    tau2 = 0.0
+    for _ in range(rounds):
+        std = np.sqrt(s2 + tau2)
+        options: dict = {}
+        if rotation is not None:
+            _noise_to_work_frame(options, rotation, std, data.n_poses)
+        fit = calibrate(robot, data.replace(position_std=std), "lm", identify=groups, mask=mask, **options)
+        r = data.positions - model.positions(fit.estimate)
+        if rotation is not None:
+            r = r @ rotation.T  # back to the tracker axes, where σ is diagonal
+        new = _variance_component((r ** 2).ravel(), s2.ravel(), dof)
+        settled = abs(np.sqrt(new) - np.sqrt(tau2)) <= tol * max(np.sqrt(new), 1e-300)
+        tau2 = new
+        if settled:
+            break
+    return float(np.sqrt(tau2))
 
 
 def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, groups, selection, options: dict,
@@ -631,6 +725,13 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         raise ValueError("the compliance group needs the dh group")
     method_function(method)  # unknown method: ValueError before anything runs
     options = spec_options(options.pop("spec", None), options)  # one flat set of options
+    # Where the σ comes from, before the registration re-expresses a file's per-point σ as a covariance option.
+    if options.get("measurement_covariance") is not None:
+        noise_source = "measurement_covariance"
+    elif options.get("measurement_std") is not None:
+        noise_source = "measurement_std"
+    else:
+        noise_source = "dataset" if getattr(identification, "position_std", None) is not None else "default"
     for data, label in ((identification, "identification"), (validation, "validation")):
         if data is None:
             continue
@@ -657,15 +758,23 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                              f"(its options: {', '.join(fp.FULL_POSE_OPTIONS)}); use orientation=off for "
                              "the positions-only methods and their options")
 
+    # A robot file's compliance: re-identified from zero with the compliance group, else kept as it is
+    # (the solvers see the rigid arm at the joints the compliant arm reaches).
+    kept_compliance = {} if compliance else dict(robot.compliance)
+    rigid = robot.replace(compliance={})
+
+    def reached(data):
+        return data if data is None or not kept_compliance else data.replace(joints=actual_joints(robot, data.joints))
+
     # 1. Initial guess of the base frame.
     registration = None
-    work_robot = robot
-    work_ident, work_valid = identification, validation
+    work_robot = rigid
+    work_ident, work_valid = reached(identification), reached(validation)
     if "base" in groups and register:
         stage("registration")
         say(f"registration: nominal SMR positions onto {identification.n_poses} measured ones (closed form)")
-        free = robot.replace(base=np.eye(4))
-        nominal = smr_positions(free, identification.joints)
+        free = rigid.replace(base=np.eye(4))
+        nominal = smr_positions(free, work_ident.joints)
         T0 = register_points(nominal, identification.positions)
         residual = delta_e(apply_transform(T0, nominal), identification.positions)
         registration = {"tracker_T_base0": T0, "rms_mm": float(np.sqrt(np.mean(residual**2))),
@@ -680,7 +789,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             true = None if data.true_positions is None else apply_transform(inverse, data.true_positions)
             return data.replace(positions=apply_transform(inverse, data.positions), true_positions=true)
 
-        work_robot, work_ident, work_valid = free, to_work(identification), to_work(validation)
+        work_robot, work_ident, work_valid = free, to_work(work_ident), to_work(work_valid)
         if not (use_full_pose or compliance):  # the full-pose solver weights per axis as in the file
             _noise_to_work_frame(options, T0[:3, :3], getattr(identification, "position_std", None),
                                  identification.n_poses)
@@ -727,9 +836,25 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             if frame_names:
                 options["prior_std"] = {n: FRAME_PRIOR_STD_MM for n in frame_names}
         stage("identification")
+        noise_options = dict(options)  # the σ as given (the noise report compares the residual with it)
+        weigh_model_error = noise_source == "dataset" and method_defaults(method).measurement_std is None
+        if weigh_model_error:  # (not for a method with its own noise setting: the memoir's R is the memoir's)
+            # The file's σ is the tracker's; the model leaves more. Weigh each point by σ ⊕ τ, τ estimated.
+            rotation = None if registration is None else registration["tracker_T_base0"][:3, :3]
+            model_error = _model_error_std(work_robot, work_ident, groups, selection.selected,
+                                           identification.position_std, rotation)
+            say(f"weights: the file's per-point σ plus a model-error σ τ = {model_error:.3g} mm estimated from the "
+                "residuals")
+            combined = np.sqrt(identification.position_std ** 2 + model_error ** 2)
+            options.pop("measurement_covariance", None)
+            work_ident = work_ident.replace(position_std=combined)
+            if rotation is not None:
+                _noise_to_work_frame(options, rotation, combined, identification.n_poses)
         say(f"identification: method {method} on {work_ident.n_poses} measurements, "
             f"{int(selection.selected.sum())} parameters")
         result = calibrate(work_robot, work_ident, method, identify=groups, mask=selection.selected, rng=rng, **options)
+    else:
+        noise_options, weigh_model_error = options, False
     if full_pose_not_used:
         result.options = {**result.options, "not_used": {**result.options.get("not_used", {}), **full_pose_not_used}}
     if not np.all(np.isfinite(result.estimate)):
@@ -747,21 +872,24 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             f"{len(selection.fixed)} parameter(s) fixed at nominal: {', '.join(selection.fixed_names) or 'none'}")
     notes = dict(robot.notes)
     notes["calibration"] = note
-    calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes)
+    identified_compliance = (full_pose_info or {}).get("compliance")
+    if identified_compliance:
+        kept_compliance = {j: identified_compliance["k_rad_per_m"][f"q{j}"] for j in identified_compliance["joints"]}
+    calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes, compliance=kept_compliance)
     start_robot = robot if registration is None else robot.replace(base=registration["tracker_T_base0"])
+    models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
+    if registration is None:
+        models.pop("registered")
 
     def joints_for(key, joints):
-        """The calibrated arm is evaluated at the joints deflected by its compliance (if identified)."""
-        return fp.deflected_joints(full_pose_info, start_robot, joints) if key == "calibrated" else joints
+        """Every arm is evaluated at the joints it reaches (its compliance, if any: :mod:`kincal.compliance`)."""
+        return actual_joints(models[key], joints)
 
     errors: dict = {}
     per_pose: dict = {}
     for label, data in (("identification", identification), ("validation", validation)):
         if data is None:
             continue
-        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
-        if registration is None:
-            models.pop("registered")
         errors[label] = {}
         per_pose[label] = {}
         for key, arm in models.items():
@@ -770,8 +898,13 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
             per_pose[label][key] = delta_e(predicted, data.positions)
 
     rss = None if full_pose_info is None else float(np.sum(per_pose["identification"]["calibrated"] ** 2))
-    noise = _estimated_noise(result, work_robot, work_ident, groups, selection, options, method,
-                             residual_sum_of_squares=rss)
+    noise = _estimated_noise(result, work_robot,
+                             work_ident.replace(position_std=getattr(identification, "position_std", None)), groups,
+                             selection, noise_options, method, residual_sum_of_squares=rss)
+    if not (use_full_pose or compliance) and weigh_model_error:
+        noise["model_error_std_mm"] = model_error
+        noise["weights"] = ("each point weighted by sqrt(σ_point² + τ²), σ_point the file's, τ the model-error σ "
+                            "estimated from the residuals (Σ r²/(σ² + τ²) = 3M − p, refitted until τ settles)")
     sigma = noise["estimated_std_mm"] if np.isfinite(noise["estimated_std_mm"]) else noise["assumed_std_mm"]
     floor = None
     if validation is not None:
@@ -793,10 +926,39 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     noise.pop("covariance")
     # The method's residual against the noise and the data's own σ are one question for the user:
     # the data's alarm (with the σ to use) replaces the method's when both fire.
+    noise["source"] = noise_source
     data_alarm = data_noise_alarm(noise)
     alarms = [a for a in result.alarms if not (data_alarm is not None and a.code == "noise-mismatch"
                                                 and (a.value > 1) == (data_alarm.value > 1))]
     alarms += ([data_alarm] if data_alarm is not None else []) + validation_alarms(errors)
+    if _covariance_scaled(method, result.options, full_pose_info):
+        # Least squares scales its covariance by the residual variance: a residual above the σ assumed changes
+        # neither the estimate nor the reported σ's; it is reported, not an alarm.
+        high = [a for a in alarms if a.code == "noise-mismatch" and a.value is not None and a.value > 1]
+        alarms = [a for a in alarms if a not in high]
+        noise["consequence"] = _scaled_noise_note(method, noise, full_pose_info) if high or noise_source == "default" \
+            else None
+    else:
+        noise["consequence"] = None
+    frames = {}
+    if validation is not None:
+        frames["validation"] = _frame_check(smr_positions(calibrated, joints_for("calibrated", validation.joints)),
+                                            validation.positions)
+        frame = frame_alarm(frames["validation"], data=f"validation set {validation.source or ''}".strip(),
+                            command=f"kincal validate DIR/robot.toml {validation.source or 'VALIDATION.csv'} "
+                                    "--identify base --out DIR2")
+        alarm = validation_error_alarm(errors, None if floor is None else floor["rms_vs_measured_mm"])
+        alarms += [a for a in (frame, alarm) if a is not None]
+    if "base" not in groups:
+        # The robot file's base frame is trusted: do the identification data agree? The start model (its DH
+        # errors included) against a rigid fit of itself; the fitted model would absorb part of a frame offset.
+        frames["identification"] = _frame_check(smr_positions(robot, actual_joints(robot, identification.joints)),
+                                                identification.positions)
+        frame = frame_alarm(frames["identification"], threshold=FRAME_START_RATIO,
+                            data=f"identification set {identification.source or ''}".strip(),
+                            command="identify the base frame too (kincal calibrate ... --identify base,"
+                                    + ",".join(g if g != "smr" else "tool" for g in groups) + ")")
+        alarms += [frame] if frame is not None else []
     base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
     smr_info = None
     if "smr" in groups:
@@ -807,9 +969,6 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                     "std_mm": None if std is None else std[part]}
     orientation_errors = None
     if identification.orientations is not None:
-        models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
-        if registration is None:
-            models.pop("registered")
         known = {"calibrated": full_pose_info["tool_rotation"]} if (full_pose_info or {}).get("used") else None
         sets = {"identification": identification}
         if validation is not None and validation.orientations is not None:
@@ -828,5 +987,154 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         delta_e=per_pose, noise_floor=floor, measurement_std=sigma, noise=noise, alarms=alarms,
         identification_source=str(identification.source or ""),
         validation_source=None if validation is None else str(validation.source or ""),
-        timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors,
+        timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors, frames=frames,
     )
+
+
+# ---------------------------------------------------------------------------
+# Validation of a saved robot (kincal validate)
+# ---------------------------------------------------------------------------
+
+
+@dataclass(eq=False)
+class ArmValidation:
+    """What :func:`validate_arm` found.
+
+    Attributes
+    ----------
+    robot : Robot
+        The saved robot as read (its compliance included).
+    evaluated : Robot
+        The robot evaluated: ``robot`` itself, or with its base frame re-fitted.
+    groups : tuple of str
+        ``()`` or ``("base",)``.
+    source : str
+        The measurement file.
+    errors : dict
+        ``{"validation": {model: {reference: stats}}}``, the block of
+        :attr:`ArmCalibration.errors`; model ``calibrated`` (the robot as saved)
+        and, with ``--identify base``, ``base_refitted``.
+    delta_e : dict
+        ``{"validation": {model: (M,) array}}`` [mm].
+    frame : dict
+        The best rigid fit of the saved robot's predictions onto the data
+        (:func:`kincal.registration.rigid_offset`, without its matrix).
+    base : dict or None
+        With ``--identify base``: the re-fitted ``tracker_T_base`` (4, 4),
+        its translation [mm] and rpy [deg], and the change from the saved one.
+    orientation_errors : dict or None
+        When the data have orientations (the probe rotation in the flange
+        frame fitted in closed form on these poses: a robot file holds no probe
+        rotation).
+    alarms : list of Alarm
+    """
+
+    robot: Robot
+    evaluated: Robot
+    groups: tuple
+    source: str
+    errors: dict
+    delta_e: dict
+    frame: dict
+    base: dict | None = None
+    orientation_errors: dict | None = None
+    alarms: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        """JSON-ready summary (no per-pose arrays)."""
+        from kincal.jsonable import to_jsonable
+
+        return to_jsonable({
+            "schema": "kincal-validation/1",
+            "robot": self.robot.name,
+            "validation": self.source,
+            "groups": list(self.groups),
+            "compliance": {f"q{j}": k for j, k in self.robot.compliance.items()},
+            "position_errors_mm": self.errors,
+            "frame_check": self.frame,
+            "base": self.base,
+            "orientation_errors_deg": self.orientation_errors,
+            "alarms": [alarm.as_dict() for alarm in self.alarms],
+        })
+
+
+def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT") -> ArmValidation:
+    """Evaluate a saved (calibrated) robot on measurements, optionally re-fitting only its base frame.
+
+    Parameters
+    ----------
+    robot : Robot or str
+        The robot, as written by ``kincal calibrate`` (its compliance is applied:
+        :func:`kincal.compliance.actual_joints`).
+    data : Dataset
+        Joints and measured SMR positions in the tracker frame [rad, mm].
+    identify : str or sequence, ``()`` or ``("base",)``
+        ``"base"``: re-fit the base frame (tracker to robot base) to these data, for
+        another tracker placement: the closed-form rigid fit
+        (:func:`kincal.registration.register_points`) of the robot's SMR positions
+        in its base frame onto the measurements, which is the least-squares base
+        frame exactly (the six base parameters move every point rigidly).
+    robot_label : str
+        How the robot is named in the alarm's command (the file the user gave).
+
+    Returns
+    -------
+    ArmValidation
+
+    Raises
+    ------
+    ValueError
+        A group other than base, data that do not match the robot, a degenerate rigid fit.
+    """
+    robot = load_robot(robot)
+    groups = parse_groups(identify) if (identify if isinstance(identify, str) else tuple(identify)) else ()
+    if set(groups) - {"base"}:
+        raise ValueError(f"validate re-fits the base frame only (--identify base), not {', '.join(groups)}")
+    if not isinstance(data, Dataset):
+        raise TypeError(f"data must be a kincal Dataset, got {type(data).__name__}")
+    if data.joints.shape[1] != robot.n_joints:
+        raise ValueError(f"dataset {data.source!r} has {data.joints.shape[1]} joint columns; "
+                         f"robot {robot.name!r} has {robot.n_joints} joints")
+    reached = actual_joints(robot, data.joints)
+    predicted = smr_positions(robot, reached)
+    models = {"calibrated": robot}
+    base = None
+    frame = _frame_check(predicted, data.positions)
+    if groups:
+        local = smr_positions(robot.replace(base=np.eye(4)), reached)
+        try:
+            T = register_points(local, data.positions)
+        except RegistrationError as exc:
+            raise ValueError(f"dataset {data.source!r}: cannot re-fit the base frame: {exc}") from None
+        models["base_refitted"] = robot.replace(base=T)
+        change = T @ np.linalg.inv(robot.base)
+        centroid = predicted.mean(axis=0)
+        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": np.degrees(matrix_to_rpy(T)),
+                "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
+                "saved_tracker_T_base": robot.base,
+                "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),
+                "rotation_change_deg": frame["rotation_deg"],
+                "method": "closed-form rigid fit (Kabsch) of the robot's SMR positions in its base frame onto the "
+                          "measurements: the least-squares base frame"}
+    errors, per_pose = {"validation": {}}, {"validation": {}}
+    for key, arm in models.items():
+        p = predicted if key == "calibrated" else smr_positions(arm, reached)
+        errors["validation"][key] = _stats(p, data)
+        per_pose["validation"][key] = delta_e(p, data.positions)
+    alarms = measurement_alarms(data.positions, predicted)
+    if not groups:
+        alarm = frame_alarm(frame, data=f"data set {data.source or ''}".strip(),
+                            command=f"kincal validate {robot_label} {data.source or 'DATA.csv'} --identify base "
+                                    "--out DIR")
+        alarms += [alarm] if alarm is not None else []
+    orientation_errors = None
+    if data.orientations is not None:
+        from kincal.calibration import full_pose as fp
+
+        orientation_errors = fp.evaluate_orientations(models, {"validation": data}, "validation",
+                                                      joints_for=lambda name, joints: actual_joints(robot, joints))
+        orientation_errors["note"] = ("a robot file holds no probe rotation: it is fitted in closed form on these "
+                                      "poses, so the orientation errors are a lower bound")
+    return ArmValidation(robot=robot, evaluated=models.get("base_refitted", robot), groups=groups,
+                         source=str(data.source or ""), errors=errors, delta_e=per_pose, frame=frame, base=base,
+                         orientation_errors=orientation_errors, alarms=alarms)
