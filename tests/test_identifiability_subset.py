@@ -95,7 +95,7 @@ def test_null_coordinates_of_d2_and_d3(robot, poses):
 def test_calibrate_and_chapter_5_select_the_same_parameters(robot_name):
     """One selector (issue 12): the own-arm workflow (kincal calibrate, kincal plan) and chapter 5's
     identifiable_subset keep the same parameters on the same data, ties (d2/d3) included."""
-    from kincal.calibration.workflow import select_parameters
+    from kincal.calibration.selection import select_parameters
     from kincal.model import CalibrationModel
     from kincal.robot import load_robot
     from kincal.simulation.configurations import random_configurations
@@ -115,7 +115,7 @@ def test_calibrate_and_chapter_5_select_the_same_parameters(robot_name):
 def test_the_study_records_the_set_calibrate_and_chapter_5_keep(robot_name):
     """The Monte Carlo study (its trial records) names the parameters the same selector leaves out, on
     the same campaign (issue 12: the CLI, chapter 5 and the study select the same set)."""
-    from kincal.calibration.workflow import select_parameters
+    from kincal.calibration.selection import select_parameters
     from kincal.model import CalibrationModel
     from kincal.robot import load_robot
     from kincal.simulation import parse_noise, simulate_campaign

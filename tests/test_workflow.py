@@ -5,12 +5,8 @@ import pytest
 import scipy.optimize
 from scipy.stats import chi2
 
-from kincal.calibration.workflow import (
-    FixedParameter,
-    calibrate_arm,
-    parse_groups,
-    select_parameters,
-)
+from kincal.calibration.selection import FixedParameter, parse_groups, select_parameters
+from kincal.calibration.workflow import calibrate_arm
 from kincal.identifiability import analyse
 from kincal.kinematics import smr_positions
 from kincal.model import CalibrationModel

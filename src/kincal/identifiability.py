@@ -353,7 +353,7 @@ def pivoted_selection(jacobian, *, candidates=None, tiers=None, scale=None,
 
     The one rule every caller uses (``kincal calibrate``, :func:`identifiable_subset`
     of chapter 5, the study and ``kincal plan`` through
-    :func:`kincal.calibration.workflow.select_parameters`).  The columns of the
+    :func:`kincal.calibration.selection.select_parameters`).  The columns of the
     scaled Jacobian ``J D`` are taken greedily, each the one least explained by
     those already chosen (Businger & Golub 1965; Golub & Van Loan §5.4.2), while
     its residual ``|R_kk|`` exceeds ``rtol · s_max`` (``s_max`` the largest

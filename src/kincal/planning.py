@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal import observability
-from kincal.calibration.workflow import DEFAULT_PRIORITY, parse_groups, select_parameters
+from kincal.calibration.selection import DEFAULT_PRIORITY, parse_groups, select_parameters
 from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions

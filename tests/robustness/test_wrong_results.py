@@ -169,7 +169,7 @@ def test_unidentified_direction_kept_by_a_kalman_filter():
 def _crafted(std=None, estimate=None):
     """A good lm result on a UR5 campaign (DH and SMR, identifiable set), with its covariance or estimate replaced."""
     from kincal.calibration.base import Problem
-    from kincal.calibration.workflow import select_parameters
+    from kincal.calibration.selection import select_parameters
     from kincal.model import CalibrationModel
 
     data, _ = simulate_campaign("ur5", truth="realistic", n_identification=40, n_validation=1, rng=5)

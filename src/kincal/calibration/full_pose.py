@@ -249,7 +249,7 @@ class FullPoseModel:
         return left_jacobian_inverse(e) @ self.angular_jacobian(x)
 
 
-def _variance_component(r2, s2, target) -> float:
+def variance_component(r2, s2, target) -> float:
     """τ² ≥ 0 with ``Σ r²/(s² + τ²) = target`` (0 if already below), by bisection."""
     if target <= 0 or np.sum(r2 / s2) <= target:
         return 0.0
@@ -363,11 +363,11 @@ def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotation
             break
         rp2 = (fmodel.positions(x) - y_pos) ** 2
         share = dof / n_obs
-        new_p2 = _variance_component(rp2.ravel(), sp2.ravel(), share * rp2.size)
+        new_p2 = variance_component(rp2.ravel(), sp2.ravel(), share * rp2.size)
         new_o2 = 0.0
         if use_orientation:
             ro2 = fmodel.orientation_residuals(x, R_meas) ** 2
-            new_o2 = _variance_component(ro2.ravel(), so2.ravel(), share * ro2.size)
+            new_o2 = variance_component(ro2.ravel(), so2.ravel(), share * ro2.size)
         change = max(abs(math.sqrt(new_p2) - math.sqrt(tau_p2)) / max(math.sqrt(new_p2), 1e-300),
                      abs(math.sqrt(new_o2) - math.sqrt(tau_o2)) / max(math.sqrt(new_o2), 1e-300) if use_orientation else 0.0)
         tau_p2, tau_o2 = new_p2, new_o2
@@ -511,7 +511,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
     from kincal.calibration import _common as C
     from kincal.calibration import diagnostics as D
     from kincal.calibration.base import CalibrationResult
-    from kincal.calibration.workflow import FixedParameter, ParameterSelection, select_parameters
+    from kincal.calibration.selection import FixedParameter, ParameterSelection, select_parameters
 
     say = say or (lambda message: None)
     measurement_std = C.DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)

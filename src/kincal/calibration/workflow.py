@@ -15,7 +15,7 @@ nominal.  :func:`calibrate_arm` is the whole workflow behind
    registered frame, ``base⁰_T_base = Trans(t) Rz(rz) Ry(ry) Rx(rx)`` about the
    registered base origin, and every solver starts close.  The final frame is
    the composition ``tracker_T_base = tracker_T_base⁰ · base⁰_T_base``.
-2. **Identifiable set** (:func:`select_parameters`): QR with column pivoting
+2. **Identifiable set** (:func:`~kincal.calibration.selection.select_parameters`): QR with column pivoting
    (:func:`scipy.linalg.qr`, ``pivoting=True``) of the column-scaled stacked
    Jacobian (III.7) at the start point, group by group in a priority order —
    base frame first, then the SMR offset, then the DH deviations — so a DH
@@ -55,8 +55,12 @@ import numpy as np
 from kincal import identifiability
 from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
                                       validation_error_alarm)
-from kincal.calibration.base import (CalibrationResult, calibrate, method_defaults, method_function, resolve_mask,
+from kincal.calibration import full_pose as fp
+from kincal.calibration._common import measurement_noise
+from kincal.calibration.base import (CalibrationResult, Problem, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
+from kincal.calibration.selection import (DEFAULT_PRIORITY, FixedParameter, ParameterSelection, parse_groups,
+                                         priority_order, select_parameters)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
@@ -71,19 +75,9 @@ __all__ = [
     "ArmCalibration",
     "ArmValidation",
     "CalibrationFailure",
-    "FixedParameter",
-    "ParameterSelection",
     "calibrate_arm",
-    "parse_groups",
-    "select_parameters",
     "validate_arm",
 ]
-
-#: Order in which groups claim the identifiable directions (first wins).
-DEFAULT_PRIORITY = ("base", "smr", "dh")
-
-#: Accepted spellings of the parameter groups (``--identify base,tool,dh``).
-GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base", "compliance": "compliance"}
 
 #: Default prior standard deviations of the frame parameters for the methods
 #: that use the one default prior (``prior_std`` in their signature, not
@@ -91,215 +85,8 @@ GROUP_ALIASES = {"dh": "dh", "smr": "smr", "tool": "smr", "base": "base", "compl
 #: frame are known to millimetres, not to the tenths a DH length deviates by.
 FRAME_PRIOR_STD_MM = 10.0
 
-#: A fixed parameter's combination lists the selected parameters whose
-#: column-scaled coefficient exceeds this fraction of the largest one.
-_COMBINATION_THRESHOLD = 1e-3
-
-
 class CalibrationFailure(RuntimeError):
     """The identification ran but produced no usable result (non-finite estimate...)."""
-
-
-def parse_groups(groups) -> tuple[str, ...]:
-    """Normalise ``"base,tool,dh"`` or a sequence to model group names, order dh, smr, base.
-
-    ``"tool"`` is an alias of ``"smr"``; ``"compliance"`` (gravity-induced
-    joint deflection, :mod:`kincal.calibration.full_pose`) comes last.
-
-    Raises
-    ------
-    ValueError
-        Unknown or repeated group, or none.
-    """
-    items = [g.strip().lower() for g in groups.split(",")] if isinstance(groups, str) else [str(g).lower() for g in groups]
-    items = [g for g in items if g]
-    unknown = [g for g in items if g not in GROUP_ALIASES]
-    if unknown or not items:
-        raise ValueError(f"unknown parameter group(s) {unknown or items!r}; choose from dh, smr (alias tool), base, compliance")
-    mapped = [GROUP_ALIASES[g] for g in items]
-    if len(set(mapped)) != len(mapped):
-        raise ValueError(f"parameter group repeated in {items!r} (tool is smr)")
-    return tuple(g for g in GROUPS if g in mapped) + (("compliance",) if "compliance" in mapped else ())
-
-
-def _priority_order(priority, groups) -> list[str]:
-    """The identified groups in priority order (unlisted groups last, in vector order)."""
-    items = [priority] if isinstance(priority, str) else list(priority or ())
-    if len(items) == 1 and "," in items[0]:
-        items = items[0].split(",")
-    named = []
-    for item in items:
-        key = str(item).strip().lower()
-        if key not in GROUP_ALIASES:
-            raise ValueError(f"unknown group {item!r} in priority; choose from dh, smr (alias tool), base")
-        named.append(GROUP_ALIASES[key])
-    return [g for g in dict.fromkeys(named + list(GROUPS)) if g in groups]
-
-
-# ---------------------------------------------------------------------------
-# Selection of the identifiable parameters
-# ---------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FixedParameter:
-    """A parameter left at its nominal value, and why.
-
-    Attributes
-    ----------
-    name : str
-    kind : {"merged", "no effect", "excluded"}
-        ``"merged"``: its Jacobian column is a combination of selected ones;
-        ``"no effect"``: it moves no measured point at all; ``"excluded"``:
-        not among the candidates (the user's mask).
-    combination : str
-        Direction ``name − Σ b_i partner_i`` (parameter units mm, rad) that
-        moves no measured point, e.g. ``"theta1 - base_rz"``; empty otherwise.
-    partners : tuple of str
-        The selected parameters that absorb its deviation.
-    residual : float
-        Part of its scaled column outside the span of the selected columns
-        (0 for an exact structural dependency; at most the rank tolerance).
-    """
-
-    name: str
-    kind: str
-    combination: str = ""
-    partners: tuple = ()
-    residual: float = 0.0
-
-    @property
-    def reason(self) -> str:
-        """One sentence for the report."""
-        if self.kind == "excluded":
-            return "not identified (excluded from the candidates by the mask)"
-        if self.kind == "no effect":
-            return "moves no measured point at these poses; fixed at its nominal value"
-        exact = "exactly" if self.residual < 1e-9 else f"up to {self.residual:.1e} (scaled)"
-        return (f"merged into {', '.join(self.partners)}: {self.combination} moves no measured point "
-                f"({exact}), so it is fixed at its nominal value and its deviation is absorbed by them")
-
-    def as_dict(self) -> dict:
-        return {"name": self.name, "kind": self.kind, "combination": self.combination,
-                "partners": list(self.partners), "residual": float(self.residual), "reason": self.reason}
-
-
-@dataclass(frozen=True, eq=False)
-class ParameterSelection:
-    """Which parameters are identified (a basis of the identifiable subspace) and which are fixed.
-
-    Attributes
-    ----------
-    names : tuple of str, length p
-    selected : ndarray of bool, shape (p,)
-    fixed : tuple of FixedParameter
-        Every non-selected parameter, in vector order.
-    rank : int
-        SVD rank of the candidates' scaled Jacobian (:func:`kincal.identifiability.analyse`);
-        equals ``selected.sum()`` unless a direction sits at the tolerance.
-    pivots : dict
-        ``{name: |R_kk|}`` of the selected parameters: the part of each scaled
-        column not explained by the parameters selected before it (1 = new
-        direction, small = weakly identifiable).
-    rtol : float
-    """
-
-    names: tuple
-    selected: np.ndarray
-    fixed: tuple
-    rank: int
-    pivots: dict
-    rtol: float
-
-    @property
-    def selected_names(self) -> tuple[str, ...]:
-        return tuple(n for n, s in zip(self.names, self.selected) if s)
-
-    @property
-    def fixed_names(self) -> tuple[str, ...]:
-        return tuple(f.name for f in self.fixed)
-
-    def reason(self, name: str) -> str:
-        for f in self.fixed:
-            if f.name == name:
-                return f.reason
-        return "identified"
-
-    def as_dict(self) -> dict:
-        return {
-            "selected": list(self.selected_names),
-            "fixed": [f.as_dict() for f in self.fixed],
-            "rank": int(self.rank),
-            "n_selected": int(self.selected.sum()),
-            "pivots": {k: float(v) for k, v in self.pivots.items()},
-            "rtol": float(self.rtol),
-            "method": "QR with column pivoting of the column-scaled stacked Jacobian, group by group",
-        }
-
-
-def select_parameters(jacobian, names, *, candidates=None, tiers=None,
-                      rtol: float = identifiability.DEFAULT_RTOL) -> ParameterSelection:
-    """Choose a basis of the identifiable parameters by pivoted QR, tier by tier.
-
-    Parameters
-    ----------
-    jacobian : array_like, shape (M, 3, p) or (3M, p)
-        Identification Jacobian (III.7) at the start point [mm/rad, mm/mm].
-    names : sequence of str, length p
-    candidates : array_like of bool, shape (p,), optional
-        Parameters that may be identified (default all).
-    tiers : sequence of sequences of int, optional
-        Column indices in priority order: the columns of tier 1 are selected
-        first (pivoted QR among themselves), then those of tier 2 whose part
-        orthogonal to the columns already selected is above the tolerance,
-        and so on.  Default: one tier, all columns.
-    rtol : float
-        A column is selected while its residual ``|R_kk|`` exceeds
-        ``rtol · s_max`` (s_max the largest singular value of the scaled
-        candidates), the tolerance of :func:`kincal.identifiability.analyse`.
-
-    Returns
-    -------
-    ParameterSelection
-    """
-    J = identifiability.stack(jacobian)
-    names = tuple(names)
-    p = J.shape[1]
-    if len(names) != p:
-        raise ValueError(f"{len(names)} names for a Jacobian with {p} columns")
-    cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)
-    if cand.shape != (p,):
-        raise ValueError(f"candidates must have shape ({p},), got {cand.shape}")
-    scale, zero = identifiability.column_scale(J)
-    Js = J * scale
-    selected, residuals = identifiability.pivoted_selection(J, candidates=cand, tiers=tiers, scale=scale, rtol=rtol)
-    pivots = {names[j]: r for j, r in zip(selected, residuals)}
-    mask = np.zeros(p, bool)
-    mask[selected] = True
-    rank = identifiability.analyse(J[:, cand], [n for n, c in zip(names, cand) if c], rtol=rtol).rank if cand.any() else 0
-    fixed = []
-    S = np.flatnonzero(mask)
-    for j in range(p):
-        if mask[j]:
-            continue
-        if not cand[j]:
-            fixed.append(FixedParameter(names[j], "excluded"))
-            continue
-        if zero[j] or S.size == 0:
-            fixed.append(FixedParameter(names[j], "no effect"))
-            continue
-        c, *_ = np.linalg.lstsq(Js[:, S], Js[:, j], rcond=None)
-        residual = float(np.linalg.norm(Js[:, j] - Js[:, S] @ c))
-        keep = np.abs(c) > _COMBINATION_THRESHOLD * np.abs(c).max()
-        b = c * scale[S] / scale[j]  # parameter units: x_j has the effect of b x_j on S
-        direction = np.zeros(p)
-        direction[j] = 1.0
-        direction[S[keep]] = -b[keep]
-        direction *= np.sign(direction[np.flatnonzero(direction)[0]])  # "d2 - d3", not "-d2 + d3"
-        combination = identifiability.format_combination(direction, names, threshold=1e-15)
-        fixed.append(FixedParameter(names[j], "merged", combination, tuple(names[i] for i in S[keep]), residual))
-    return ParameterSelection(names=names, selected=mask, fixed=tuple(fixed), rank=int(rank),
-                              pivots=pivots, rtol=float(rtol))
 
 
 # ---------------------------------------------------------------------------
@@ -576,7 +363,6 @@ def _model_error_std(robot: Robot, data: Dataset, groups, mask, position_std, ro
     rotation : ndarray, shape (3, 3) or None
         Tracker-to-working rotation ``R0`` of the registration (σ is per tracker axis).
     """
-    from kincal.calibration.full_pose import _variance_component
 
     model = CalibrationModel(robot, data.joints, identify=groups)
     s2 = np.asarray(position_std, dtype=float) ** 2
@@ -591,7 +377,7 @@ def _model_error_std(robot: Robot, data: Dataset, groups, mask, position_std, ro
         r = data.positions - model.positions(fit.estimate)
         if rotation is not None:
             r = r @ rotation.T  # back to the tracker axes, where σ is diagonal
-        new = _variance_component((r ** 2).ravel(), s2.ravel(), dof)
+        new = fp.variance_component((r ** 2).ravel(), s2.ravel(), dof)
         settled = abs(np.sqrt(new) - np.sqrt(tau2)) <= tol * max(np.sqrt(new), 1e-300)
         tau2 = new
         if settled:
@@ -610,8 +396,6 @@ def _estimated_noise(result: CalibrationResult, robot: Robot, data: Dataset, gro
     the position RSS of a model that the positions-only ``lm`` cannot refit
     (full pose, compliance), used as it is.
     """
-    from kincal.calibration._common import measurement_noise
-    from kincal.calibration.base import Problem
 
     model = CalibrationModel(robot, data.joints, identify=groups)
     problem = Problem(model=model, measured=data.positions, mask=selection.selected[: model.n_params],
@@ -662,7 +446,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     mask : None, bool array (p,) or parameter names
         Candidate parameters (default all of the groups).
     select : bool
-        Choose the identifiable set automatically (:func:`select_parameters`);
+        Choose the identifiable set automatically (:func:`~kincal.calibration.selection.select_parameters`);
         ``False`` hands every candidate to the method (rank-deficient
         directions are then handled by the method's own policy).
     register : bool
@@ -740,8 +524,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         if data.joints.shape[1] != robot.n_joints:
             raise ValueError(f"{label} dataset {data.source!r} has {data.joints.shape[1]} joint columns; "
                              f"robot {robot.name!r} has {robot.n_joints} joints")
-    order = _priority_order(priority, groups)
-    from kincal.calibration import full_pose as fp
+    order = priority_order(priority, groups)
 
     use_full_pose = fp.wants_full_pose(orientation, identification, method)
     compliance_joints = tuple(options.pop("compliance_joints", fp.DEFAULT_COMPLIANCE_JOINTS)) if compliance else ()
@@ -1129,8 +912,7 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
         alarms += [alarm] if alarm is not None else []
     orientation_errors = None
     if data.orientations is not None:
-        from kincal.calibration import full_pose as fp
-
+    
         orientation_errors = fp.evaluate_orientations(models, {"validation": data}, "validation",
                                                       joints_for=lambda name, joints: actual_joints(robot, joints))
         orientation_errors["note"] = ("a robot file holds no probe rotation: it is fitted in closed form on these "
