@@ -207,6 +207,19 @@ def test_the_filters_pose_evaluator_equals_the_reference(robot):
             fast.linearise(0, np.zeros(x.size + 1))
 
 
+def test_one_pose_kernel_takes_strided_joints(robot):
+    """A row of a column-major joint table (strided, as a dataset read column by column gives) is fine."""
+    q = np.asfortranarray(np.random.default_rng(3).uniform(-2, 2, size=(5, robot.n_joints)))
+    assert not q[1].flags.c_contiguous
+    columns = np.arange(4 * robot.n_joints)
+    x = np.random.default_rng(4).normal(scale=0.01, size=columns.size)
+    linearisation = N.PoseLinearisation(robot, columns)
+    pos, jac = linearisation(q[1], x)
+    pos_c, jac_c = linearisation(np.ascontiguousarray(q[1]), x)
+    np.testing.assert_array_equal(pos, pos_c)  # the same compiled code on the same numbers
+    np.testing.assert_array_equal(jac, jac_c)
+
+
 def test_calibrations_equal_the_reference_and_repeat_exactly():
     """Whole runs to rounding of the numpy reference; the same seed gives the same numbers run to run."""
     robot = rs10n()

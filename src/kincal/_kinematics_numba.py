@@ -456,8 +456,11 @@ def _pose_position_jacobian(x, q, nominal, columns, revolute, modified, base, po
     devs = np.zeros((1, 4 * n))
     for c in range(columns.shape[0]):
         devs[0, columns[c]] = x[c]
+    joints = np.empty((1, n))  # a copy: ``q`` may be a strided row (e.g. of a column-sliced table)
+    for j in range(n):
+        joints[0, j] = q[j]
     jac = np.empty((1, 3, 4 * n))
-    _jacobian_block(nominal, devs, q.reshape(1, n), revolute, modified, base, point, pos.reshape(1, 3), jac, 0, 1)
+    _jacobian_block(nominal, devs, joints, revolute, modified, base, point, pos.reshape(1, 3), jac, 0, 1)
     for r in range(3):
         for c in range(columns.shape[0]):
             out[r, c] = jac[0, r, columns[c]]

@@ -75,7 +75,8 @@ class CalibrationModel:
         self.groups = tuple(g for g in GROUPS if g in identify)
         names: list[str] = []
         units: list[str] = []
-        self._slices: dict[str, slice] = {}
+        #: Where each group sits in the parameter vector: ``x[..., slices["base"]]``.
+        self.slices: dict[str, slice] = {}
         for group in self.groups:
             start = len(names)
             if group == "dh":
@@ -87,7 +88,7 @@ class CalibrationModel:
             else:
                 names += BASE_NAMES
                 units += ("mm",) * 3 + ("rad",) * 3
-            self._slices[group] = slice(start, len(names))
+            self.slices[group] = slice(start, len(names))
         self.names: tuple[str, ...] = tuple(names)
         self.units: tuple[str, ...] = tuple(units)
         self.nominal_positions = self.positions(np.zeros(self.n_params))
@@ -113,7 +114,7 @@ class CalibrationModel:
 
     def group(self, x, name: str):
         """The part of ``x (..., p)`` that belongs to a group, or None if absent."""
-        part = self._slices.get(name)
+        part = self.slices.get(name)
         return None if part is None else np.asarray(x)[..., part]
 
     def _check(self, x) -> np.ndarray:
@@ -125,7 +126,11 @@ class CalibrationModel:
         return x
 
     # ------------------------------------------------------------ the model
-    def _split(self, x):
+    def split(self, x):
+        """The DH, SMR and base parts of ``x (..., p)``: ``(dh (..., n_dh), smr (..., 3) or None, base (..., 6) or None)``.
+
+        A model that does not identify the DH group gets zero DH deviations.
+        """
         n_dh = self.robot.n_parameters
         dh = self.group(x, "dh")
         if dh is None:
@@ -148,7 +153,7 @@ class CalibrationModel:
             [mm].
         """
         x = self._check(x)
-        dh, smr, base = self._split(x)
+        dh, smr, base = self.split(x)
         if smr is None:
             p = smr_positions(self.robot, self.joints, dh)
         else:
@@ -183,7 +188,7 @@ class CalibrationModel:
     def _jacobian(self, x: np.ndarray) -> np.ndarray:
         if x.ndim != 1:
             raise ValueError("jacobian takes one parameter vector of shape (p,)")
-        dh, smr, base = self._split(x)
+        dh, smr, base = self.split(x)
         robot = self.robot
         if smr is not None:
             robot = robot.replace(smr=robot.smr + smr)
@@ -202,7 +207,7 @@ class CalibrationModel:
         rot = _rpy_batch(base[3:])
         blocks = [np.einsum("ij,mjk->mik", rot, b) for b in blocks]
         x0 = x.copy()
-        x0[self._slices["base"]] = 0.0
+        x0[self.slices["base"]] = 0.0
         p0 = self.positions(x0)  # (M, 3) before the base perturbation
         rx, ry, rz = base[3:]
         r_x = rpy_to_matrix([rx, 0.0, 0.0])
@@ -246,7 +251,7 @@ class CalibrationModel:
     def robot_at(self, x) -> Robot:
         """The robot with the deviations ``x (p,)`` applied (III.13): a calibrated model."""
         x = self._check(x)
-        dh, smr, base = self._split(x)
+        dh, smr, base = self.split(x)
         robot = self.robot.with_deviations(dh)
         if smr is not None:
             robot = robot.replace(smr=robot.smr + smr)

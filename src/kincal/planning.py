@@ -405,7 +405,7 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
                       "random_median_mm": float(np.median(floors)), "random_p10_mm": float(np.percentile(floors, 10)),
                       "random_p90_mm": float(np.percentile(floors, 90))})
     planned_model = CalibrationModel(robot, joints, identify=groups)
-    tiers = [list(range(planned_model.n_params))[planned_model._slices[g]] for g in DEFAULT_PRIORITY if g in groups]
+    tiers = [list(range(planned_model.n_params))[planned_model.slices[g]] for g in DEFAULT_PRIORITY if g in groups]
     selection = select_parameters(planned_model.jacobian(), names, tiers=tiers)
     steps = np.abs(np.diff(joints, axis=0)).max(axis=1) if n > 1 else np.zeros(0)
     settings = {"seed": seed, "n_candidates": int(n_candidates), "n_validation": int(n_validation),

@@ -174,7 +174,7 @@ def _crafted(std=None, estimate=None):
 
     data, _ = simulate_campaign("ur5", truth="realistic", n_identification=40, n_validation=1, rng=5)
     model = CalibrationModel(load_robot("ur5"), data.joints, identify=("dh", "smr"))
-    tiers = [list(range(model.n_params)[model._slices[g]]) for g in ("smr", "dh")]  # SMR first, as kincal calibrate
+    tiers = [list(range(model.n_params)[model.slices[g]]) for g in ("smr", "dh")]  # SMR first, as kincal calibrate
     mask = select_parameters(model.jacobian(), model.names, tiers=tiers).selected
     good = calibrate("ur5", data, "lm", identify=("dh", "smr"), mask=mask)
     problem = Problem(model=model, measured=data.positions, mask=good.mask, rng=np.random.default_rng(0))

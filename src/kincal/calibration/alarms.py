@@ -396,7 +396,7 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.n
                                 "not determine these parameters; the geometry is absurd (fix them, add poses, or check "
                                 "the SMR offset and robot file)", float(np.max(std[bad] / bound[bad])), 1.0))
     dh = np.zeros(model.n_params, dtype=bool)
-    slices = getattr(model, "_slices", None)
+    slices = getattr(model, "slices", None)
     if slices is not None and "dh" in slices:
         dh[slices["dh"]] = True
     bound = np.where(units == "mm", ABSURD_LENGTH_DEVIATION_MM, ABSURD_ANGLE_DEVIATION_RAD)

@@ -162,7 +162,7 @@ class FullPoseModel:
         if not self.compliance_joints:
             return J
         n = self.model.robot.n_joints
-        theta = self.model._slices["dh"].start + 3 * n
+        theta = self.model.slices["dh"].start + 3 * n
         cols = [J[..., theta + j - 1] * self.levers[:, None, k] for k, j in enumerate(self.compliance_joints)]
         return np.concatenate([J, np.stack(cols, axis=-1)], axis=-1)
 
@@ -178,7 +178,7 @@ class FullPoseModel:
     def rotations(self, x) -> np.ndarray:
         """Predicted probe-frame rotations in the world frame, (M, 3, 3)."""
         x_geo, x_tool = self._parts(x)
-        dh, _, _ = self.model._split(x_geo)
+        dh, _, _ = self.model.split(x_geo)
         R = flange_rotations(self.model.robot, self.model.joints, dh)
         return self._base_rotation(x_geo) @ R @ self.tool_rotation @ rpy_matrices(x_tool)
 
@@ -203,12 +203,12 @@ class FullPoseModel:
         x_geo, x_tool = self._parts(x)
         model, robot = self.model, self.model.robot
         m, n = model.n_poses, robot.n_joints
-        dh, _, base = model._split(x_geo)
+        dh, _, base = model.split(x_geo)
         frame, links = propagate_frames(robot, model.joints, check_deviations(robot, dh), record=True)
         Rb = self._base_rotation(x_geo)
         W = np.zeros((m, 3, self.n_geometric + 3))
         if "dh" in model.groups:
-            start = model._slices["dh"].start
+            start = model.slices["dh"].start
             modified = robot.convention == "modified"
             for i, link in enumerate(links):
                 if modified:
@@ -221,7 +221,7 @@ class FullPoseModel:
                     W[:, :, start + 3 * n + i] = _columns(link["z_before"], m)
             W = np.einsum("ij,mjp->mip", Rb, W)
         if base is not None:
-            s = model._slices["base"]
+            s = model.slices["base"]
             rx, ry, rz = base[3:]
             Rz = rpy_matrices([0.0, 0.0, rz])
             Ry = rpy_matrices([0.0, ry, 0.0])

@@ -264,8 +264,8 @@ def _diagonal_std(cov3) -> np.ndarray:
 def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated: Robot,
                  registration: dict | None) -> dict:
     """Final tracker_T_base with standard deviations expressed in the tracker frame."""
-    est = result.estimate[model._slices["base"]]
-    cov = None if result.covariance is None else result.covariance[model._slices["base"], model._slices["base"]]
+    est = result.estimate[model.slices["base"]]
+    cov = None if result.covariance is None else result.covariance[model.slices["base"], model.slices["base"]]
     T = calibrated.base
     # Small perturbations of the working frame: dp_tracker = R0 dt, dθ_tracker = R0 dθ (first order).
     R0 = np.eye(3) if registration is None else registration["tracker_T_base0"][:3, :3]
@@ -585,7 +585,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         f"({model.n_poses} poses)")
     J0 = model.jacobian()
     if select:
-        tiers = [list(range(model.n_params)[model._slices[g]]) for g in order]
+        tiers = [list(range(model.n_params)[model.slices[g]]) for g in order]
         selection = select_parameters(J0, model.names, candidates=candidates, tiers=tiers, rtol=rtol)
     else:
         fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(model.names, candidates) if not c)
@@ -597,7 +597,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     if use_full_pose or compliance:
         R_work = None if not use_full_pose else fp.dataset_rotations(
             identification, None if registration is None else registration["tracker_T_base0"][:3, :3])
-        tiers = [list(range(model.n_params)[model._slices[g]]) for g in order]
+        tiers = [list(range(model.n_params)[model.slices[g]]) for g in order]
         stage("identification")
         selection, result, full_pose_info = fp.identify_full_pose(
             model, work_ident, R_work, candidates, tiers, rtol=rtol, select=select, say=say,
@@ -745,7 +745,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     base_info = _base_report(result, model, calibrated, registration) if "base" in groups else None
     smr_info = None
     if "smr" in groups:
-        part = model._slices["smr"]
+        part = model.slices["smr"]
         std = result.std
         smr_info = {"nominal_mm": robot.smr, "calibrated_mm": calibrated.smr,
                     "deviation_mm": result.estimate[part],
