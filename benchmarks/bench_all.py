@@ -175,9 +175,10 @@ def methods_section(args, out):
             stats, result = timed(lambda: calibrate(robot, ident, method, rng=0, **options), repeat)
         row = dict(stats, rms_mm=rms(result.estimate), method=method, options=options, reference=reference,
                    kinematics=kernel)
-        if "n_likelihood_evaluations" in result.diagnostics:
-            row["likelihood_evaluations"] = result.diagnostics["n_likelihood_evaluations"]
-            row["tempering_steps"] = result.diagnostics["n_steps"]
+        reported = result.diagnostics.as_dict()
+        if "n_likelihood_evaluations" in reported:
+            row["likelihood_evaluations"] = reported["n_likelihood_evaluations"]
+            row["tempering_steps"] = reported["n_steps"]
         rows[label] = row
         ref = rows["lm"] if reference == "lm" else refs[reference]
         row["ratio"] = ratio(stats, ref)

@@ -94,7 +94,7 @@ def test_end_to_end_writes_a_reusable_result(campaign, tmp_path, capsys):
     assert rms == pytest.approx(val["calibrated"]["measured"]["rms"], rel=1e-6)
     assert np.linalg.norm(robot.base[:3, 3] - _true_base()[:3, 3]) < 5.0
     # ... is usable as ROBOT by kincal fk ...
-    assert main(["fk", str(out / "robot.toml"), "--joints", "0,0.1,0.2,0,0.3,0"]) == 0
+    assert main(["fk", str(out / "robot.toml"), "--joints", "0,0.1,0.2,0,0.3,0", "--angle-unit", "rad"]) == 0
     assert "world" in capsys.readouterr().out.lower()
     # ... and by a second calibration, which starts at the noise floor and stays there
     again = tmp_path / "again"

@@ -14,17 +14,17 @@ REFERENCE = json.loads((Path(__file__).parent / "data" / "rs10n_fk_roboticstoolb
 def test_fk_prints_transform_and_smr(capsys):
     case = REFERENCE["cases"][1]
     joints = ",".join(repr(v) for v in case["q_rad"])
-    assert main(["fk", "rs10n", "--joints", joints, "--precision", "9"]) == 0
+    assert main(["fk", "rs10n", "--joints", joints, "--angle-unit", "rad", "--precision", "9"]) == 0
     out = capsys.readouterr().out
     printed = [float(v) for v in out.split("SMR position in base frame [mm]:")[1].strip(" []\n").split()]
     np.testing.assert_allclose(printed, case["p_smr_for_tool_30_20_50_mm"], atol=1e-8)
     assert f"{case['T_base_flange'][2][3]:.9f}" in out
 
 
-def test_fk_degrees(capsys):
+def test_fk_degrees_by_default(capsys):
     from kincal import forward_kinematics, rs10n
 
-    assert main(["fk", "rs10n", "--joints", "10,-90,30,0,45,0", "--degrees", "--precision", "9"]) == 0
+    assert main(["fk", "rs10n", "--joints", "10,-90,30,0,45,0", "--precision", "9"]) == 0
     out = capsys.readouterr().out
     T = forward_kinematics(rs10n(), np.deg2rad([10, -90, 30, 0, 45, 0]))[0]
     for value in T[:3, 3]:
@@ -35,8 +35,8 @@ def test_fk_degrees(capsys):
     "argv, message",
     [
         (["fk", "rs10n", "--joints", "0,0,0"], "has 3 values but robot"),
-        (["fk", "rs10n", "--joints", "0,0,x,0,0,0"], "comma-separated numbers"),
-        (["fk", "rs10n", "--joints", "0,0,nan,0,0,0"], "non-finite"),
+        (["fk", "rs10n", "--joints", "0,0,x,0,0,0"], "--joints: value 3 must be a number"),
+        (["fk", "rs10n", "--joints", "0,0,nan,0,0,0"], "--joints: value 3 must be a finite number"),
         (["fk", "nosuchrobot", "--joints", "0"], "unknown robot 'nosuchrobot'"),
     ],
 )

@@ -51,7 +51,7 @@ def test_plan_writes_the_folder(workdir, capsys):
 
 
 @pytest.mark.parametrize("extra, match", [
-    (["--tracker", "1,2"], "--tracker must be three"),
+    (["--tracker", "1,2"], "--tracker: must be 3 comma-separated numbers"),
     (["--noise", "gauss:1"], "--noise"),
     (["--identify", "dh,elbow"], "--identify"),
     (["--workcell", "missing.toml"], "cannot read workcell file"),

@@ -71,8 +71,7 @@ def test_rad_output_reads_back_exactly(tmp_path):
 
 
 def test_help_documents_every_noise_spec(capsys):
-    with pytest.raises(SystemExit):
-        main(["simulate", "--help"])
+    assert main(["simulate", "--help"]) == 0
     text = capsys.readouterr().out
     for spec in ("gaussian:SIGMA", "student-t:SCALE:NU", "outliers:SIGMA:F:SOUT", "laplace:SIGMA",
                  "tracker:A:B", "--force", "--coverage"):

@@ -103,22 +103,21 @@ def test_json_keys_are_unchanged(results, key):
     result = results[key]
     document = json.loads(json.dumps(result.summary()))
     assert _keys(document["diagnostics"]) == KEYS[key]
-    assert document["diagnostics"] == to_jsonable(result.diagnostics.to_dict())
+    assert document["diagnostics"] == to_jsonable(result.diagnostics.as_dict())
 
 
-def test_mapping_access_by_the_old_keys_is_read_only_and_strict(results):
+def test_the_dict_is_a_copy_of_the_typed_attributes_and_there_is_no_mapping_access(results):
+    from kincal.calibration.diagnostics import known_keys
+
     d = results["smc"].diagnostics
-    assert d["n_steps"] == d.family.n_steps and d["identifiability"]["rank"] == 23
-    assert d["credible_interval"]["level"] == 0.95 and "n_steps" in d and dict(d) == d.as_dict()
-    d["identifiability"]["rank"] = 0  # a copy: the typed object is unchanged
-    assert d.identifiability.rank == 23 and d["identifiability"]["rank"] == 23
-    with pytest.raises(KeyError, match="not a diagnostics key"):
-        d["n_step"]
-    with pytest.raises(KeyError, match="not a diagnostics key"):
-        d.get("n_step")
-    with pytest.raises(KeyError, match="have no 'median_ess'"):
-        d["median_ess"]  # a pf-memoir key
-    assert d.get("median_ess", np.nan) is np.nan and d.get("nis_mean") is None
+    plain = d.as_dict()
+    assert plain["n_steps"] == d.family.n_steps and plain["identifiability"]["rank"] == 23
+    assert plain["credible_interval"]["level"] == 0.95 and set(plain) <= known_keys()
+    plain["identifiability"]["rank"] = 0  # a copy: the typed object is unchanged
+    assert d.identifiability.rank == 23 and d.as_dict()["identifiability"]["rank"] == 23
+    assert "median_ess" in known_keys() and "median_ess" not in plain  # a pf-memoir key
+    with pytest.raises(TypeError):
+        d["n_steps"]  # one way to read diagnostics: attributes, or the dict of as_dict()
     with pytest.raises(dataclasses.FrozenInstanceError):
         d.warnings = ()
 

@@ -8,7 +8,7 @@ import pytest
 
 from kincal.calibration import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, available_methods, calibrate,
                                 method_function)
-from kincal.calibration.base import DEPRECATED_OPTIONS, extra_options, method_options, uses_field
+from kincal.calibration.base import extra_options, method_options, uses_field
 from kincal.calibration.spec import SPEC_FIELDS
 from kincal.cli import main
 from kincal.dataset import write_dataset
@@ -55,7 +55,7 @@ def test_every_method_runs_the_same_spec_and_returns_the_common_fields(problem, 
         assert np.linalg.eigvalsh(0.5 * (res.covariance + res.covariance.T)).min() >= -1e-9 * scale
     assert "estimate" in res.history and res.history["estimate"].shape[-1] == p
     for key in ("identifiability", "identifiability_at_estimate", "measurement_noise", "warnings"):
-        assert key in res.diagnostics, key
+        assert key in res.diagnostics.as_dict(), key
     assert isinstance(res.alarms, list)
     # the spec is recorded: what the method used under its name, what it did not in not_used
     not_used = res.options["not_used"]
@@ -117,39 +117,21 @@ def test_one_default_prior_for_every_method(problem):
                                   run(robot, ident, "ekf", prior_covariance=array**2).estimate)
 
 
-X0 = 0.001 * np.arange(24)
-#: (method, old options, the same in the current vocabulary)
-ALIASES = [
-    ("ekf-memoir", {"p0": 2.0, "q": 0.01, "r": 4e-4},
-     {"prior_covariance": 2.0, "process_covariance": 0.01, "measurement_std": 0.02}),
-    ("ekf", {"x0": X0, "length_std": 1.0, "angle_std": 0.01}, {"start": X0, "prior_std": {"mm": 1.0, "rad": 0.01}}),
-    ("iekf", {"initial_covariance": 0.5 * np.eye(24)}, {"prior_covariance": 0.5}),
-    ("ukf", {"length_std": 1.5}, {"prior_std": {"mm": 1.5}}),
-    ("lm", {"x0": X0}, {"start": X0}),
-    ("pf-memoir", {"initial_mean": X0, "initial_cov": 1e-4, "process_cov": 4e-6, "noise_cov": 4e-4},
-     {"start": X0, "prior_covariance": 1e-4, "process_covariance": 4e-6, "measurement_covariance": 4e-4 * np.eye(3)}),
-    ("smc", {"prior_cov": 0.01, "initial_mean": X0, "start": "reference", "initial_cov": 0.01},
-     {"prior_covariance": 0.01, "start": X0, "initialisation": "reference", "reference_covariance": 0.01}),
-    ("smc", {"noise_cov": 1e-4}, {"measurement_std": 0.01}),
-    ("ekf+pf", {"ekf_options": {"p0": 1e-4, "q": 1e-4}, "process_cov": 1e-4}, {"spec": MEMOIR}),
-]
+#: (method, an option name of the untyped versions): the aliases are gone (0.1.0 was never released),
+#: each old name is an unknown option, refused before any computation.
+OLD_NAMES = [("ekf-memoir", "p0"), ("ekf-memoir", "r"), ("ekf", "x0"), ("ekf", "length_std"),
+             ("iekf", "initial_covariance"), ("ukf", "angle_std"), ("lm", "x0"), ("pf-memoir", "noise_cov"),
+             ("pf-memoir", "initial_mean"), ("smc", "prior_cov"), ("smc", "initial_cov")]
 
 
-@pytest.mark.filterwarnings("ignore:particle cloud collapsed")
-@pytest.mark.parametrize("method, old, new", ALIASES, ids=[f"{m}-{'-'.join(o)}" for m, o, _ in ALIASES])
-def test_deprecated_names_warn_and_give_identical_estimates(problem, method, old, new):
+@pytest.mark.parametrize("method, old", OLD_NAMES, ids=[f"{m}-{o}" for m, o in OLD_NAMES])
+def test_old_option_names_are_unknown_options(problem, method, old):
+    from kincal.errors import InputError
+
     robot, ident, _ = problem
-    with pytest.warns(DeprecationWarning, match="deprecated"):
-        before = calibrate(robot, ident, method, rng=1, **{**SMALL.get(method, {}), **old})
-    after = run(robot, ident, method, **new)
-    np.testing.assert_array_equal(before.estimate, after.estimate)
-    assert not set(DEPRECATED_OPTIONS[method]) - {"start"} & set(method_options(method))  # hidden from the options
-
-
-def test_old_and_new_name_together_is_an_error(problem):
-    robot, ident, _ = problem
-    with pytest.raises(ValueError, match="give start, not the deprecated x0 as well"):
-        calibrate(robot, ident, "ekf", x0=X0, start=X0)
+    with pytest.raises(InputError, match=f"method '{method}' has no option '{old}'"):
+        calibrate(robot, ident, method, rng=1, **{**SMALL.get(method, {}), old: 0.01})
+    assert old not in method_options(method)
 
 
 def test_unknown_option_suggests_the_spec_field(problem):

@@ -72,7 +72,7 @@ def test_sized_run_writes_tables_and_figures(tmp_path):
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["study", "--jobs", "0", "--cache", "c", "--out", "o"], "--jobs"),
+    (["study", "--jobs", "-1", "--cache", "c", "--out", "o"], "--jobs"),  # 0 is one per core
     (["study", "--dask-local", "0", "--cache", "c", "--out", "o"], "--dask-local"),
     (["study", "--seeds", "0", "--cache", "c", "--out", "o"], "--seeds"),
 ])
@@ -84,8 +84,7 @@ def test_cli_rejects_bad_options(argv, message, capsys, tmp_path, monkeypatch):
 
 
 def test_cli_dask_options_are_exclusive(capsys):
-    with pytest.raises(SystemExit):
-        cli_main(["study", "--dask-local", "2", "--dask-scheduler", "tcp://x:1", "--cache", "c", "--out", "o"])
+    assert cli_main(["study", "--dask-local", "2", "--dask-scheduler", "tcp://x:1", "--cache", "c", "--out", "o"]) == 2
     assert "not allowed with" in capsys.readouterr().err
 
 

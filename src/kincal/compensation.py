@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from kincal.errors import InputError
 from kincal.kinematics import check_joints, joint_frames
 from kincal.robot import Robot, load_robot
 from kincal.simulation.configurations import reach
@@ -61,7 +62,7 @@ SINGULAR_RATIO = 1e-3
 BRANCH_TOLERANCE_RAD = np.radians(5.0)
 
 
-class CompensationError(ValueError):
+class CompensationError(InputError):
     """Targets that cannot be compensated as asked (shape, values, robots that do not match)."""
 
 

@@ -101,6 +101,7 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal.errors import InputError, MissingFileError
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
@@ -131,7 +132,7 @@ _Q_RE = re.compile(r"^q(\d+)_([a-z]+)$")
 _P_RE = re.compile(r"^([xyz])(_true)?_([a-z]+)$")
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A dataset is inconsistent or a measurement file is malformed."""
 
 
@@ -519,7 +520,7 @@ def _read_file_bytes(path: Path, what: str) -> bytes:
     """The bytes of a regular file, or a named error (missing, directory, loop, unreadable, too big)."""
     where = str(path)
     if not (path.exists() or path.is_symlink()):
-        raise FileNotFoundError(f"{what} {where} does not exist")
+        raise MissingFileError(f"{what} {where} does not exist")
     try:
         if path.is_dir():
             raise DatasetError(f"{where}: is a directory, not a {what}")

@@ -65,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, Dataset, DatasetError
+from kincal.errors import MissingFileError
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
@@ -235,7 +236,7 @@ def read_mapping(path) -> ImportMapping:
     path = Path(path)
     where = str(path)
     if not path.exists():
-        raise FileNotFoundError(f"mapping file {where} does not exist")
+        raise MissingFileError(f"mapping file {where} does not exist")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -341,7 +342,7 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     path = Path(path)
     where = str(path)
     if not path.exists():
-        raise FileNotFoundError(f"measurement file {where} does not exist")
+        raise MissingFileError(f"measurement file {where} does not exist")
     robot_ref = robot if robot is not None else (mapping.robot or None)
     robot_obj = load_robot(robot_ref) if robot_ref is not None else None
     try:

@@ -41,9 +41,6 @@ import numpy as np
 from kincal import identifiability
 from kincal.model import CalibrationModel
 
-#: Statistics reported for a set of position errors.
-STATISTICS = ("mean", "rms", "max", "std")
-
 
 def delta_e(predicted, reference) -> np.ndarray:
     """Position error (III.24) per pose, ``sqrt(Δx² + Δy² + Δz²)``.

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 
-from kincal.errors import InputError
+from kincal.errors import InputError, check_integer
 
 #: Upper bounds of the notebooks' counts (memory and time stay bounded: e.g. 10^5 poses of
 #: 24 parameters is a 7.2 M-entry Jacobian, about 58 MB).
@@ -34,15 +34,6 @@ LIMITS = {
     "scales": 200,           # points of a sweep
     "workers": 256,          # parallel workers
 }
-
-
-def integer(name: str, value, low: int, high: int) -> int:
-    """``value`` as an int in ``[low, high]``; a named :class:`InputError` otherwise."""
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise InputError(f"{name} must be a whole number between {low:,} and {high:,}, got {value!r}")
-    if not low <= value <= high:
-        raise InputError(f"{name} must be between {low:,} and {high:,}, got {value:,}")
-    return value
 
 
 def real(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
@@ -103,14 +94,14 @@ def _methods() -> list[str]:
 
 
 def _seed(value) -> int:
-    return integer("seed", value, 0, 2**63 - 1)
+    return check_integer("seed", value, 0, 2**63 - 1)
 
 
 def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_min=0.001, scale_max=3.0,
                  n_scales=15, angle_sigma_rad=0.001, length_sigma_mm=0.1, noise_sigma_mm=0.01) -> None:
     """Validator of ``notebooks/01_dh_modelling``."""
     _seed(seed)
-    integer("n_workspace_samples", n_workspace_samples, 1, LIMITS["samples"])
+    check_integer("n_workspace_samples", n_workspace_samples, 1, LIMITS["samples"])
     if not isinstance(pose_deg, (list, tuple)) or len(pose_deg) != 6:
         raise InputError(f"pose_deg must be a list of 6 joint angles in degrees, got {pose_deg!r}")
     for i, angle in enumerate(pose_deg, start=1):
@@ -119,7 +110,7 @@ def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_
     high = real("scale_max", scale_max, 0.0, 1e3, low_open=True)
     if not low < high:
         raise InputError(f"scale_min must be below scale_max, got {low!r} and {high!r}")
-    integer("n_scales", n_scales, 2, LIMITS["scales"])
+    check_integer("n_scales", n_scales, 2, LIMITS["scales"])
     real("angle_sigma_rad", angle_sigma_rad, 0.0, 1.0)
     real("length_sigma_mm", length_sigma_mm, 0.0, 1e3)
     real("noise_sigma_mm", noise_sigma_mm, 0.0, 1e3)
@@ -130,8 +121,8 @@ def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0
     from kincal.calibration.compare import validate_notebook_parameters
 
     _seed(seed)
-    integer("n_identification", n_identification, 8, LIMITS["poses"])
-    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    check_integer("n_identification", n_identification, 8, LIMITS["poses"])
+    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
     real("noise_sigma", noise_sigma, 0.0, 1e3, low_open=True)
     validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
                                  noise_sigma=noise_sigma, methods=methods)
@@ -144,21 +135,21 @@ def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identif
     from kincal.simulation.truth import TRUTH_PRESETS
 
     _seed(seed)
-    integer("n_particles", n_particles, 10, LIMITS["particles"])
-    integer("n_particles_smc", n_particles_smc, 10, LIMITS["particles"])
-    integer("n_identification", n_identification, 8, 10_000)
+    check_integer("n_particles", n_particles, 10, LIMITS["particles"])
+    check_integer("n_particles_smc", n_particles_smc, 10, LIMITS["particles"])
+    check_integer("n_identification", n_identification, 8, 10_000)
     choice("truth", truth, TRUTH_PRESETS)
     noise_spec("noise", noise)
     choice("smc_ekf_method", smc_ekf_method, ("ekf", "ekf-memoir"))
-    integer("toy_steps", toy_steps, 1, LIMITS["steps"])
+    check_integer("toy_steps", toy_steps, 1, LIMITS["steps"])
 
 
 def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise="gaussian:0.01",
                    coverage="large") -> None:
     """Validator of ``notebooks/04_rs10n_campaign``."""
     _seed(seed)
-    integer("n_identification", n_identification, 8, LIMITS["poses"])
-    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    check_integer("n_identification", n_identification, 8, LIMITS["poses"])
+    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
     noise_spec("noise", noise)
     choice("coverage", coverage, ("small", "large", "full"))
 
@@ -172,10 +163,10 @@ def rs10n_experiments(**parameters) -> None:
         _seed(parameters["seed"])
     for name, low in (("n_identification", 8), ("n_validation", 1)):
         if name in parameters:
-            integer(name, parameters[name], low, LIMITS["poses"])
+            check_integer(name, parameters[name], low, LIMITS["poses"])
     for name in ("n_particles", "smc_particles"):
         if name in parameters:
-            integer(name, parameters[name], 10, LIMITS["particles"])
+            check_integer(name, parameters[name], 10, LIMITS["particles"])
     for name in ("ekf_p0", "ekf_q", "ekf_r"):
         if name in parameters:
             real(name, parameters[name], 0.0, 1e6, low_open=name != "ekf_q")
@@ -198,18 +189,18 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
     from kincal.observability import CRITERIA
 
     _seed(seed)
-    candidates = integer("n_candidates", n_candidates, 24, LIMITS["poses"])
-    integer("n_validation", n_validation, 1, LIMITS["poses"])
+    candidates = check_integer("n_candidates", n_candidates, 24, LIMITS["poses"])
+    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
     if not isinstance(pose_counts, (list, tuple)) or not pose_counts or len(pose_counts) > LIMITS["scales"]:
         raise InputError(f"pose_counts must be a non-empty list of at most {LIMITS['scales']} pose counts, "
                          f"got {pose_counts!r}")
     for i, count in enumerate(pose_counts):
-        integer(f"pose_counts[{i}]", count, 1, candidates)
-    integer("n_repeats", n_repeats, 1, LIMITS["repeats"])
+        check_integer(f"pose_counts[{i}]", count, 1, candidates)
+    check_integer("n_repeats", n_repeats, 1, LIMITS["repeats"])
     choice("index", index, tuple(CRITERIA))
     choice("selection_method", selection_method, ("greedy", "exchange"))
-    integer("n_compare", n_compare, 1, candidates)
-    integer("n_random_sets", n_random_sets, 1, LIMITS["repeats"])
+    check_integer("n_compare", n_compare, 1, candidates)
+    check_integer("n_random_sets", n_random_sets, 1, LIMITS["repeats"])
     names("estimators", estimators, _methods())
     names("methods", methods, _methods())
     real("noise_std", noise_std, 0.0, 1e3, low_open=True)
@@ -220,10 +211,10 @@ def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None
     from kincal.study.report import validate_notebook_parameters
 
     if seeds is not None:
-        integer("seeds", seeds, 1, LIMITS["repeats"])
+        check_integer("seeds", seeds, 1, LIMITS["repeats"])
     _seed(seed)
     if n_jobs != -1:
-        integer("n_jobs", n_jobs, 1, LIMITS["workers"])
+        check_integer("n_jobs", n_jobs, 1, LIMITS["workers"])
     if cache_dir is not None and (not isinstance(cache_dir, str) or not cache_dir):
         raise InputError(f"cache_dir must be None or a folder path, got {cache_dir!r}")
     validate_notebook_parameters(size=size, seeds=seeds, seed=seed, n_jobs=n_jobs, cache_dir=cache_dir)

@@ -42,6 +42,7 @@ import numpy as np
 from kincal import observability
 from kincal.calibration.workflow import DEFAULT_PRIORITY, parse_groups, select_parameters
 from kincal.dataset import Dataset
+from kincal.errors import InputError
 from kincal.kinematics import smr_positions
 from kincal.metrics import noise_floor
 from kincal.model import CalibrationModel
@@ -58,7 +59,7 @@ from kincal.simulation.noise import parse_noise
 STREAMS = ("candidates", "validation", "selection", "random_sets")
 
 
-class PlanError(ValueError):
+class PlanError(InputError):
     """A plan cannot be made as asked (bad settings, too few poses for the parameters)."""
 
 

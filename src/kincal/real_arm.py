@@ -56,9 +56,8 @@ __all__ = [
     "transfer_table",
 ]
 
-#: Converted file of each series (and its tracker set-up: A and D share one, C another).
+#: Converted file of each series.
 SERIES_FILES = {"A": "measurements_grid.csv", "C": "measurements_random_poses.csv", "D": "measurements_iso_cubes.csv"}
-SETUP = {"A": 1, "C": 2, "D": 1}
 
 #: The dataset README's plain geometric figure on series C (200 random poses): mean/RMS/max [mm].
 README_FIGURE_MM = {"mean": 0.45, "rms": 0.50, "max": 1.7}

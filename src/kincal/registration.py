@@ -16,8 +16,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from kincal.errors import InputError
 
-class RegistrationError(ValueError):
+
+class RegistrationError(InputError):
     """The point sets cannot determine a rigid transform."""
 
 

@@ -33,13 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal.errors import InputError
+
 CONVENTIONS = ("modified", "standard")
 JOINT_TYPES = ("R", "P")
 #: The four DH quantities in the order of the flat parameter vector (III.8).
 DH_QUANTITIES = ("alpha", "a", "d", "theta")
 
 
-class RobotError(ValueError):
+class RobotError(InputError):
     """A robot description is invalid or cannot be found."""
 
 

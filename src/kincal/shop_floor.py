@@ -20,6 +20,7 @@ import numpy as np
 from kincal.cli import main
 from kincal.compensation import solve_ik
 from kincal.dataset import Dataset, write_dataset
+from kincal.errors import MissingFileError
 from kincal.kinematics import smr_positions
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
@@ -204,7 +205,7 @@ def _read_json(path, what: str) -> dict:
     try:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no such file (the {what} writes it)") from None
+        raise MissingFileError(f"{path}: no such file (the {what} writes it)") from None
 
 
 def predicted_and_realised(plan_file, result_file) -> dict:

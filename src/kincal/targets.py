@@ -28,8 +28,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from scipy.spatial.transform import Rotation
+
+from kincal.errors import InputError
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 _POSITION = re.compile(r"^([xyz])_([a-z]+)$")
@@ -37,7 +38,7 @@ _ROTATION = re.compile(r"^(r[xyz])_([a-z]+)$")
 _JOINT = re.compile(r"^q(\d+)_([a-z]+)$")
 
 
-class TargetsError(ValueError):
+class TargetsError(InputError):
     """A targets file is malformed; the message names the file, row and column."""
 
 

@@ -210,15 +210,13 @@ def test_fk_empty_joint_field(capsys, work):
 
 
 def test_fk_negative_precision(capsys, work):
-    with pytest.raises(SystemExit) as info:
-        main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--precision", "-3"])
-    assert info.value.code == 2
+    assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--precision", "-3"]) == 2
     err = capsys.readouterr().err
     assert "--precision" in err and "-3" in err and "Traceback" not in err
 
 
 def test_fk_warns_for_joints_outside_their_limits(capsys):
-    assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,9"]) == 0
+    assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,9", "--angle-unit", "rad"]) == 0
     err = capsys.readouterr().err
     assert "joint(s) 6 outside the limits" in err
 
@@ -232,29 +230,3 @@ def test_simulate_refuses_noise_that_makes_an_unreadable_file(capsys, work, spec
             names=[spec.split(":")[0], "noise spec"])
 
 
-# --- deprecated noise names still work, with one warning, and mean the same ---------------------
-
-
-# pf-memoir with the memoir's random walk on 200 particles collapses (expected; checked elsewhere): only its
-# option names are under test here.
-@pytest.mark.filterwarnings("ignore:particle cloud collapsed")
-@pytest.mark.parametrize("method, old, value, new", [
-    ("ekf-memoir", "r", 1e-4, 0.01),
-    ("pf-memoir", "noise_cov", 4e-4, 0.02),
-    ("smc", "noise_cov", 4e-4, 0.02),
-])
-def test_deprecated_noise_option_names(method, old, value, new):
-    from kincal.calibration import calibrate
-    from kincal.simulation import simulate_campaign
-
-    data, _ = simulate_campaign("ur5", truth="realistic", n_identification=20, n_validation=1, rng=3)
-    mask = ["a2", "a3", "d2", "d5"]
-    kwargs = {"n_particles": 200} if method != "ekf-memoir" else {}
-    if method == "smc":
-        kwargs["max_moves"] = 2
-    with pytest.warns(DeprecationWarning, match=f"option '{old}' is deprecated"):
-        old_result = calibrate("ur5", data, method, identify=("dh",), mask=mask, rng=1, **kwargs, **{old: value})
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", DeprecationWarning)
-        new_result = calibrate("ur5", data, method, identify=("dh",), mask=mask, rng=1, **kwargs, measurement_std=new)
-    assert np.allclose(old_result.estimate, new_result.estimate, rtol=1e-9, atol=1e-12)

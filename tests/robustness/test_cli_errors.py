@@ -43,14 +43,46 @@ def test_a_library_value_error_is_not_reported_as_bad_input(monkeypatch, capsys)
 def test_input_error_types_are_exit_2(monkeypatch, capsys):
     import kincal.cli.fk as fk
     from kincal.dataset import DatasetError
-    from kincal.errors import InputError
+    from kincal.errors import InputError, MissingFileError
     from kincal.robot import RobotError
 
     for error in (InputError("bad parameter x"), DatasetError("file.csv, row 3: bad"), RobotError("arm.toml: bad"),
-                  FileNotFoundError("no such file: a.csv")):
+                  MissingFileError("no such file: a.csv")):
         monkeypatch.setattr(fk, "run", lambda args, error=error: (_ for _ in ()).throw(error))
         assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0"]) == 2
         assert f"error: {error}" in capsys.readouterr().err
+
+
+def test_every_bad_input_error_type_is_an_input_error():
+    """The CLI catches InputError once: each library error type meaning "bad input" must subclass it."""
+    from kincal.compensation import CompensationError
+    from kincal.dataset import DatasetError
+    from kincal.errors import InputError, MissingFileError
+    from kincal.importing import ImportFileError
+    from kincal.pipeline import PipelineInputError
+    from kincal.planning import PlanError
+    from kincal.registration import RegistrationError
+    from kincal.robot import RobotError
+    from kincal.simulation.noise import NoiseSpecError
+    from kincal.study.engine import StudyCacheError
+    from kincal.targets import TargetsError
+    from kincal.urdf import URDFError
+
+    for error in (CompensationError, DatasetError, ImportFileError, MissingFileError, NoiseSpecError, PipelineInputError,
+                  PlanError, RegistrationError, RobotError, StudyCacheError, TargetsError, URDFError):
+        assert issubclass(error, InputError), error
+    assert issubclass(MissingFileError, FileNotFoundError)
+    import kincal.errors
+
+    assert not hasattr(kincal.errors, "input_error_types")
+
+
+def test_a_file_not_found_inside_the_library_is_an_internal_error(monkeypatch, capsys):
+    import kincal.cli.fk as fk
+
+    monkeypatch.setattr(fk, "run", lambda args: (_ for _ in ()).throw(FileNotFoundError("package data missing")))
+    assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0"]) == 1
+    assert "internal error: FileNotFoundError" in capsys.readouterr().err
 
 
 def test_a_closed_pipe_ends_quietly_in_process(monkeypatch, capsys):

@@ -3,7 +3,6 @@ evaluation, histories and diagnostics.  Private to :mod:`kincal.calibration`."""
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -171,12 +170,6 @@ def measurement_noise(problem: Problem, measurement_std=None, measurement_covari
     idx = np.arange(3)
     cov[..., idx, idx] = variance
     return MeasurementNoise(cov, not shared, source)
-
-
-def deprecated_option(method: str, old: str, new: str, value, conversion: str):
-    """Warn that ``old`` is deprecated (DeprecationWarning); returns ``value``."""
-    warnings.warn(f"{method}: option {old!r} is deprecated, use {new} ({conversion})", DeprecationWarning, stacklevel=3)
-    return value
 
 
 def initial_state(problem: Problem, x0, name: str = "start", default=None) -> np.ndarray:

@@ -14,9 +14,9 @@ The options of every method are the fields of
 prior, process noise, start) under the same names, plus the method's own
 extras.  A method's signature declares the fields it uses; a field set for a
 method that does not use it is recorded in ``result.options["not_used"]``
-(see :mod:`kincal.calibration.spec`).  Old option names still work, with a
-:class:`DeprecationWarning`, through the aliases a method declares
-(:class:`Alias`, :data:`DEPRECATED_OPTIONS`).
+(see :mod:`kincal.calibration.spec`).  Options are checked for name, type
+and range before any computation (:func:`check_options`): a bad one is an
+:class:`~kincal.errors.InputError` naming the method and the option.
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ import difflib
 import inspect
 import numbers
 import time
-import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -34,52 +33,13 @@ import numpy as np
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
 from kincal.dataset import Dataset
+from kincal.errors import InputError, check_integer
 from kincal.jsonable import to_jsonable
 from kincal.model import CalibrationModel
 from kincal.robot import load_robot
 
 _METHODS: dict[str, Callable] = {}
 
-
-def _same(value, options):
-    return value
-
-
-def _always(value):
-    return True
-
-
-@dataclass(frozen=True)
-class Alias:
-    """A deprecated option name and its exact conversion to the current vocabulary.
-
-    Attributes
-    ----------
-    new : str
-        The option it becomes.
-    how : str
-        The conversion, for the warning (``"prior_std = sqrt(p0)"``).
-    convert : callable ``(value, options) -> value``
-        The new option's value (``options``: the other options given, e.g. to
-        merge ``length_std`` into a ``prior_std`` dict).
-    applies : callable ``value -> bool``
-        Whether a value given under the old name is the old option (smc's
-        ``start="laplace"`` is, an array ``start`` is not).
-    merges : bool
-        The new option may also be given: ``convert`` combines them.
-    """
-
-    new: str
-    how: str
-    convert: Callable = _same
-    applies: Callable = _always
-    merges: bool = False
-
-
-#: Option names kept working for old callers, by method: ``{old: Alias}``.  They
-#: are not listed in help texts or errors; using one gives a DeprecationWarning.
-#: Filled by :func:`register_method`.
-DEPRECATED_OPTIONS: dict[str, dict[str, Alias]] = {}
 
 #: Why a method does not use a field it was given, by method: ``{field: reason}``
 #: (filled by :func:`register_method`; a generic reason otherwise).
@@ -97,15 +57,12 @@ _GENERIC_REASON = {
 }
 
 
-def register_method(name: str, *, deprecated: dict | None = None, not_used: dict | None = None,
-                    defaults: IdentificationSpec | None = None):
+def register_method(name: str, *, not_used: dict | None = None, defaults: IdentificationSpec | None = None):
     """Decorator registering ``function(problem, **options) -> CalibrationResult`` as ``name``.
 
     Parameters
     ----------
     name : str
-    deprecated : dict of str to Alias, optional
-        Old option names of the method and their conversion.
     not_used : dict of str to str, optional
         Why the method does not use a spec field absent from its signature
         (recorded with the field in ``result.options["not_used"]``).
@@ -119,7 +76,6 @@ def register_method(name: str, *, deprecated: dict | None = None, not_used: dict
         if name in _METHODS and _METHODS[name] is not function:
             raise ValueError(f"calibration method {name!r} is registered twice")
         _METHODS[name] = function
-        DEPRECATED_OPTIONS[name] = dict(deprecated or {})
         _NOT_USED[name] = dict(not_used or {})
         function.method_name = name
         function.spec_defaults = defaults if defaults is not None else IdentificationSpec()
@@ -274,6 +230,63 @@ class CalibrationResult:
 #: Numeric options that also accept a word (ukf's ``kappa="memoir"``).
 _TEXT_ALLOWED = {"kappa"}
 
+#: Ranges of the methods' numeric options, by name: ``(low, high, low_open)`` (None: unbounded).
+#: Every option with a numeric default is also checked for type: a whole number for an int
+#: default (``true``, ``2.5`` and ``1e9`` are refused), a finite number for a float default.
+OPTION_RANGES = {
+    "n_particles": (2, None, False), "iterations": (1, None, False), "passes": (1, None, False),
+    "n_moves": (1, None, False), "max_moves": (1, None, False), "max_steps": (1, None, False),
+    "max_nfev": (1, None, False), "xtol": (0.0, None, True), "ftol": (0.0, None, True), "gtol": (0.0, None, True),
+    "tol": (0.0, None, True), "rtol": (0.0, None, True), "f_scale": (0.0, None, True),
+    "initial_scale": (0.0, None, True), "credible_level": (0.0, 1.0, True), "resample_threshold": (0.0, 1.0, False),
+    "collapse_fraction": (0.0, 1.0, False), "target_ess": (0.0, 1.0, True), "move_correlation": (0.0, 1.0, False),
+    "dof": (0.0, None, True), "outlier_fraction": (0.0, 1.0, False), "outlier_scale": (0.0, None, True),
+    "alpha": (0.0, None, True),
+}
+
+#: Bytes a particle method holds per particle and identified parameter (the cloud, its resampled
+#: copy, the moves' proposals and the chunked predictions, float64): the memory check of n_particles.
+_BYTES_PER_PARTICLE_PARAMETER = 8 * 8
+
+
+def _memory_bytes() -> int | None:
+    import os
+
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+        return None
+
+
+def check_particle_memory(method: str, n_particles: int, n_parameters: int) -> None:
+    """Refuse a cloud that cannot fit in this machine's memory, naming n_particles and both sizes."""
+    need = n_particles * max(n_parameters, 1) * _BYTES_PER_PARTICLE_PARAMETER
+    have = _memory_bytes()
+    if have is not None and need > have / 2:
+        raise InputError(f"method {method!r}: n_particles={n_particles:,} needs about {need / 1e9:.3g} GB for "
+                         f"{n_parameters} parameters, more than half of this machine's {have / 1e9:.3g} GB of memory; "
+                         "use fewer particles")
+
+
+def _check_value(method: str, key: str, value, default) -> None:
+    """The type and range of one option whose default is a number or a bool."""
+    label = f"method {method!r}: option {key}"
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise InputError(f"{label} must be true or false, got {value!r}")
+        return
+    low, high, low_open = OPTION_RANGES.get(key, (None, None, False))
+    if isinstance(default, numbers.Integral) or key in ("n_particles", "max_nfev"):
+        check_integer(label, value, low, high)
+        return
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value):
+        raise InputError(f"{label} must be a finite number, got {value!r}")
+    below = low is not None and (value <= low if low_open else value < low)
+    if below or (high is not None and value > high):
+        bracket = "(" if low_open else "["
+        raise InputError(f"{label} must be in {bracket}{'-inf' if low is None else f'{low:g}'}, "
+                         f"{'inf' if high is None else f'{high:g}'}], got {value!r}")
+
 
 def _parameters(method: str) -> dict:
     return dict(list(inspect.signature(method_function(method)).parameters.items())[1:])
@@ -305,61 +318,53 @@ def extra_options(method: str) -> list[str]:
 
 
 def check_options(method: str, options: dict) -> None:
-    """Unknown options (with a "did you mean" suggestion) and strings for numeric options.
+    """Every option named, typed and in range, before any computation.
 
-    Every spec field is accepted by every method (see :func:`resolve_options`
-    for what happens to one the method does not use).
+    Unknown options are refused with a "did you mean" suggestion; an option with a numeric or
+    boolean default is checked for type and range (:data:`OPTION_RANGES`); a spec field for its
+    form (:class:`~kincal.calibration.spec.IdentificationSpec`: a σ is a number, positive, finite,
+    not a bool; ``measurement_std`` and ``measurement_covariance`` are not both given).  Every spec
+    field is accepted by every method (see :func:`resolve_options` for what happens to one the
+    method does not use).
 
     Raises
     ------
-    ValueError
-        Naming the option, before any computation.
+    InputError
+        Naming the method and the option.
     """
     parameters = _parameters(method)
     accepts_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
     allowed = list(dict.fromkeys(list(SPEC_FIELDS) + extra_options(method)))
-    known = set(parameters) | set(DEPRECATED_OPTIONS.get(method, ())) | set(SPEC_FIELDS)
+    known = set(parameters) | set(SPEC_FIELDS)
     for key, value in options.items():
         if key not in known:
             if accepts_any:
                 continue
-            match = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
-            hint = f" (did you mean {match[0]!r}?)" if match else ""
-            raise ValueError(f"method {method!r} has no option {key!r}{hint}; its options: {', '.join(allowed) or 'none'}")
-        default = parameters[key].default if key in parameters else None
-        numeric = isinstance(default, numbers.Real) and not isinstance(default, bool) and key not in _TEXT_ALLOWED
-        if (numeric or key in ("measurement_std", "measurement_covariance")) and isinstance(value, str):
-            raise ValueError(f"method {method!r}: option {key} must be a number, got {value!r}")
+            raise InputError(unknown_option_message(method, key, allowed))
+        if key in SPEC_FIELDS:
+            continue
+        default = parameters[key].default
+        if value is None or (key in _TEXT_ALLOWED and isinstance(value, str)):
+            continue
+        if isinstance(default, (bool, numbers.Real)) or key in OPTION_RANGES:
+            _check_value(method, key, value, default)
+    try:
+        IdentificationSpec(**{k: v for k, v in options.items() if k in SPEC_FIELDS})
+    except InputError as exc:
+        raise InputError(f"method {method!r}: {exc}") from None
 
 
-def translate_options(method: str, options: dict) -> dict:
-    """Options with the method's deprecated names converted (a DeprecationWarning each).
-
-    Raises
-    ------
-    ValueError
-        An old name given together with its new one.
-    """
-    aliases = DEPRECATED_OPTIONS.get(method, {})
-    old = [k for k in options if k in aliases and aliases[k].applies(options[k])]
-    if not old:
-        return dict(options)
-    out = {k: v for k, v in options.items() if k not in old}
-    for key in old:
-        alias = aliases[key]
-        if alias.new in out and out[alias.new] is not None and not alias.merges:
-            raise ValueError(f"{method}: give {alias.new}, not the deprecated {key} as well")
-        warnings.warn(f"{method}: option {key!r} is deprecated, use {alias.new} ({alias.how})", DeprecationWarning,
-                      stacklevel=4)
-        out[alias.new] = alias.convert(options[key], out)
-    return out
+def unknown_option_message(method: str, key: str, allowed) -> str:
+    """``method 'X' has no option 'k' (did you mean ...?); its options: ...``."""
+    match = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
+    hint = f" (did you mean {match[0]!r}?)" if match else ""
+    return f"method {method!r} has no option {key!r}{hint}; its options: {', '.join(allowed) or 'none'}"
 
 
 def resolve_options(method: str, options: dict, spec: IdentificationSpec | None = None) -> tuple[dict, dict]:
     """The keyword arguments of a method, and the spec fields it does not use.
 
-    Deprecated names are converted (:func:`translate_options`), the spec's
-    fields merged in, the fields validated
+    The spec's fields are merged in, the fields validated
     (:class:`~kincal.calibration.spec.IdentificationSpec`) and the options
     checked (:func:`check_options`).  A field that is set but not in the
     method's signature is left out and returned with the reason; a process
@@ -372,8 +377,7 @@ def resolve_options(method: str, options: dict, spec: IdentificationSpec | None 
     not_used : dict of str to str
         ``{field: reason}``.
     """
-    options = spec_options(spec, translate_options(method, options))
-    IdentificationSpec(**{k: v for k, v in options.items() if k in SPEC_FIELDS})
+    options = spec_options(spec, options)
     check_options(method, options)
     accepted = set(method_options(method))
     kwargs, not_used = {}, {}

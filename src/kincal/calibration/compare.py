@@ -85,7 +85,8 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
             row["identifiable_param_error_scaled"] = pe["identifiable_rms_scaled"]
         innovation = res.diagnostics.innovation
         row["nis_mean"] = np.nan if innovation is None else innovation.nis_mean
-        row.update({key: res.diagnostics.get(key, np.nan) for key in diagnostics})
+        reported = res.diagnostics.as_dict()
+        row.update({key: reported.get(key, np.nan) for key in diagnostics})
         rows.append(row)
     return results, pd.DataFrame(rows).set_index("run"), floor
 

@@ -22,23 +22,19 @@ The method-family part (``Diagnostics.family``) is one of
 :class:`SMCDiagnostics` (``smc``; ``ekf+pf`` with ``particle_method="smc"``) or
 :class:`FullPoseDiagnostics` (the own-arm workflow's full-pose solver).
 
-JSON.  :meth:`Diagnostics.as_dict` (alias ``to_dict``) gives the nested dict
+JSON.  :meth:`Diagnostics.as_dict` gives the nested dict
 written under ``"diagnostics"`` in ``result.json``: the family part's keys sit
 at the top level next to the common ones (``"identifiability"``,
 ``"nis_mean"``, ``"collapsed"``, ``"n_steps"``...), as before the
 diagnostics were typed.  Arrays become lists.  Every part has the same
-``as_dict()``/``to_dict()``: its fields, under the names of ``result.json``
-(:class:`UnscentedWeights` keeps ``W0_mean``, ``Wj``, ``lambda``).
-
-Mapping access.  For old callers ``result.diagnostics["nis_mean"]`` reads the
-same key of :meth:`Diagnostics.as_dict` (a fresh copy: read-only).  A key no
-diagnostics type has raises :class:`KeyError` naming the known keys, also
-through ``get``; ``get(key, default)`` returns ``default`` only for a known key
-this result does not have (``"median_ess"`` of an SMC result).  New code reads
-attributes: ``result.diagnostics.family.median_ess``.
+``as_dict()``: its fields, under the names of ``result.json``
+(:class:`UnscentedWeights` keeps ``W0_mean``, ``Wj``, ``lambda``).  Code reads
+attributes (``result.diagnostics.family.median_ess``) or the dict
+(``result.diagnostics.as_dict()["n_steps"]``); :func:`known_keys` lists every key
+a method can report.
 
 Changes from the untyped dicts.  ``result.json`` keeps every key and value of
-the registered methods.  Through mapping access ``"innovation_mean_mm"`` is a
+the registered methods.  In the dict ``"innovation_mean_mm"`` is a
 list (it was an array).  The full-pose result gains ``"warnings"`` (empty).
 ``CalibrationResult`` refuses a plain dict as ``diagnostics``, and the
 ``noise-mismatch`` check no longer writes ``"noise"`` into the result as a
@@ -110,10 +106,6 @@ class _Record:
                 continue
             out[self._KEYS.get(f.name, f.name)] = _plain(value)
         return out
-
-    def to_dict(self) -> dict:
-        """Same as :meth:`as_dict`."""
-        return self.as_dict()
 
     @classmethod
     def _keys(cls) -> set:
@@ -669,48 +661,6 @@ class Diagnostics:
         if self.ekf is not None:
             out["ekf"] = self.ekf.as_dict()
         return out
-
-    def to_dict(self) -> dict:
-        """Same as :meth:`as_dict`."""
-        return self.as_dict()
-
-    # Read-only mapping access by the keys of as_dict (for old callers).
-
-    def _missing(self, key) -> KeyError:
-        present = sorted(self.as_dict())
-        if key in known_keys():
-            kind = type(self.family).__name__ if self.family is not None else "hand-made"
-            return KeyError(f"these diagnostics ({kind}) have no {key!r}; they have: {', '.join(present)}")
-        return KeyError(f"{key!r} is not a diagnostics key (kincal.calibration.diagnostics); this result has: "
-                        f"{', '.join(present)}")
-
-    def __getitem__(self, key):
-        out = self.as_dict()
-        if key not in out:
-            raise self._missing(key)
-        return out[key]
-
-    def get(self, key, default=None):
-        """``self[key]``, or ``default`` for a known key this result lacks; KeyError for an unknown key."""
-        out = self.as_dict()
-        if key in out:
-            return out[key]
-        if key not in known_keys():
-            raise self._missing(key)
-        return default
-
-    def __contains__(self, key) -> bool:
-        return key in self.as_dict()
-
-    def keys(self):
-        """The keys of :meth:`as_dict`."""
-        return self.as_dict().keys()
-
-    def __iter__(self):
-        return iter(self.as_dict())
-
-    def __len__(self) -> int:
-        return len(self.as_dict())
 
 
 _COMMON_KEYS = frozenset({"identifiability", "identifiability_at_estimate", "measurement_noise", "noise",

@@ -33,53 +33,13 @@ import numpy as np
 
 from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
-from kincal.calibration.base import Alias, CalibrationResult, Problem, register_method
+from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR
-from kincal.kalman.linear import check_covariance, kf_covariance, kf_gain, kf_update
+from kincal.kalman.linear import kf_covariance, kf_gain, kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 
 __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
 
-
-def _unit_into_prior(unit):
-    """Conversion of the deprecated ``length_std``/``angle_std`` into a ``prior_std`` dict."""
-
-    def convert(value, options):
-        prior = options.get("prior_std")
-        if prior is None:
-            return {unit: value}
-        if isinstance(prior, dict):
-            return {**prior, unit: value}
-        return prior  # a scalar or array prior_std already set every parameter
-
-    return convert
-
-
-def _positive_variance(name):
-    def convert(value, options):
-        value = float(value)
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"ekf-memoir: {name} must be positive, got {value}")
-        return float(np.sqrt(value))
-
-    return convert
-
-
-#: Deprecated names of the relinearised filters' options.
-_FILTER_ALIASES = {
-    "x0": Alias("start", "start = x0"),
-    "length_std": Alias("prior_std", 'prior_std = {"mm": length_std}', _unit_into_prior("mm"), merges=True),
-    "angle_std": Alias("prior_std", 'prior_std = {"rad": angle_std}', _unit_into_prior("rad"), merges=True),
-    "initial_covariance": Alias("prior_covariance", "prior_covariance = initial_covariance"),
-}
-
-#: Deprecated names of ekf-memoir's options (variances); p0 and q become the
-#: covariance forms, exactly (no square root then square).
-_MEMOIR_ALIASES = {
-    "p0": Alias("prior_covariance", "prior_std = sqrt(p0), i.e. prior_covariance = p0"),
-    "q": Alias("process_covariance", "process_std = sqrt(q), i.e. process_covariance = q"),
-    "r": Alias("measurement_std", "measurement_std = sqrt(r), in mm", _positive_variance("r")),
-}
 
 _NOT_USED_MEMOIR = {"start": "it linearises at nominal and starts there, as (III.9)",
                     "prior_mean": "its prior is centred at nominal"}
@@ -141,7 +101,7 @@ class _Steps:
         return history
 
 
-@register_method("ekf-memoir", deprecated=_MEMOIR_ALIASES, not_used=_NOT_USED_MEMOIR, defaults=MEMOIR)
+@register_method("ekf-memoir", not_used=_NOT_USED_MEMOIR, defaults=MEMOIR)
 def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_std=None, process_covariance=None,
                measurement_std=None, measurement_covariance=None, joseph: bool = False) -> CalibrationResult:
     """The memoir's EKF identification, Chapter III, exactly.
@@ -175,8 +135,6 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     Because ``J_k`` is fixed at nominal this is the linear KF of (III.9); the
     result is the (regularised, forgetting — Q > 0 on a static state)
     linearised least-squares solution, with the linearisation bias of (III.7).
-    The old options ``p0``, ``q`` (variances) and ``r`` still work (deprecated):
-    ``prior_std = sqrt(p0)``, ``process_std = sqrt(q)``, ``measurement_std = sqrt(r)``.
     """
     x, P, Q, noise, options = _filter_options(problem, "ekf-memoir", None, prior_std, prior_covariance, process_std,
                                               process_covariance, measurement_std, measurement_covariance,
@@ -279,7 +237,7 @@ _COMMON_DOC = """
         Full R [mm²] (positive definite).
 """
 
-@register_method("ekf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+@register_method("ekf", not_used=_NOT_USED_FILTER)
 def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
         process_covariance=None, measurement_std=None, measurement_covariance=None) -> CalibrationResult:
     """Extended Kalman filter relinearised at the current estimate.
@@ -299,7 +257,7 @@ def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     return _finish(problem, "ekf", x, P, history, diagnostics, options, noise)
 
 
-@register_method("iekf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+@register_method("iekf", not_used=_NOT_USED_FILTER)
 def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
          process_covariance=None, measurement_std=None, measurement_covariance=None, iterations: int = 5, passes: int = 3, tol: float = 1e-8) -> CalibrationResult:
     """Iterated EKF: Gauss–Newton inside each update, then repeated passes.
@@ -366,7 +324,7 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
     return _finish(problem, "iekf", x, P, history, diagnostics, options, noise)
 
 
-@register_method("ukf", deprecated=_FILTER_ALIASES, not_used=_NOT_USED_FILTER)
+@register_method("ukf", not_used=_NOT_USED_FILTER)
 def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, process_std=None,
         process_covariance=None, measurement_std=None, measurement_covariance=None, alpha: float = 1.0, beta: float = 2.0, kappa=0.0,
         joseph: bool = True) -> CalibrationResult:

@@ -30,7 +30,7 @@ import scipy.optimize
 from kincal import identifiability
 from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
-from kincal.calibration.base import Alias, CalibrationResult, Problem, register_method
+from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.metrics import fisher_covariance
 
 __all__ = ["lse", "lm"]
@@ -95,7 +95,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
                     options, at_estimate=False, noise=noise, deficiency_policy=policy)
 
 
-@register_method("lm", deprecated={"x0": Alias("start", "start = x0")}, not_used={
+@register_method("lm", not_used={
     "prior_mean": "least squares has no prior", "prior_std": "least squares has no prior",
     "prior_covariance": "least squares has no prior", "process_std": "least squares has no process noise",
     "process_covariance": "least squares has no process noise"})

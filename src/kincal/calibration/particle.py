@@ -41,23 +41,18 @@ import numpy as np
 
 from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
-from kincal.calibration.base import (Alias, CalibrationResult, Problem, call_method, method_function,
-                                    register_method, resolve_options, translate_options)
+from kincal.calibration.base import (CalibrationResult, Problem, call_method, check_particle_memory, method_function,
+                                    method_options, register_method, resolve_options, unknown_option_message)
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
+from kincal.errors import InputError
 from kincal.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
 from kincal.particles.laplace import laplace_approximation
-from kincal.particles.likelihood import PositionLikelihood, as_covariance3
+from kincal.particles.likelihood import PositionLikelihood
 from kincal.particles.smc import smc_sampler
 
 __all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", "pf_memoir", "smc"]
-
-#: Random-walk covariance of U_k per step.  The memoir does not give it; its
-#: EKF uses Q = 1e-4 I (mm² and rad²), which we take as the faithful default:
-#: ``process_std`` = :data:`~kincal.calibration.spec.MEMOIR` ``.process_std`` (0.01).
-MEMOIR_U = MEMOIR.process_std**2
-
 
 class CalibrationTarget:
     """Log-likelihood of the measurements for clouds of identified parameters.
@@ -152,41 +147,6 @@ def _prior_covariance(problem: Problem, prior_std, prior_covariance) -> np.ndarr
                                semidefinite=True)
 
 
-def _noise_covariance(method):
-    def convert(value, options):
-        return as_covariance3(value, name=f"{method}: noise_cov")
-
-    return convert
-
-
-def _not_string(value):
-    return not isinstance(value, str)
-
-
-def _is_string(value):
-    return isinstance(value, str)
-
-
-def _aliases(method: str) -> dict:
-    """Deprecated option names of a particle method and their exact conversions."""
-    out = {
-        "initial_mean": Alias("start", "start = initial_mean", applies=_not_string),
-        "noise_cov": Alias("measurement_covariance",
-                           "measurement_std = sqrt(noise_cov) in mm, or measurement_covariance in mm²",
-                           _noise_covariance(method)),
-    }
-    if method == "pf-memoir":
-        out["initial_cov"] = Alias("prior_covariance", "prior_covariance = initial_cov: the initial cloud")
-        out["process_cov"] = Alias("process_covariance", "process_std = sqrt(process_cov), i.e. "
-                                   "process_covariance = process_cov")
-    else:
-        out["initial_cov"] = Alias("reference_covariance", "reference_covariance = initial_cov")
-        out["prior_cov"] = Alias("prior_covariance", "prior_covariance = prior_cov")
-        out["start"] = Alias("initialisation", 'initialisation = start ("laplace" or "reference")',
-                             applies=_is_string)
-    return out
-
-
 def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlier_fraction, outlier_scale):
     """The log-likelihood of the measurements under the chosen noise model."""
     cov = np.eye(3) if noise.per_point else noise.covariance
@@ -236,7 +196,7 @@ def _options(frame_locals: dict, exclude=("problem",)) -> dict:
 # ---------------------------------------------------------------------------
 
 
-@register_method("pf-memoir", deprecated=_aliases("pf-memoir"), defaults=IdentificationSpec(process_std=MEMOIR.process_std),
+@register_method("pf-memoir", defaults=IdentificationSpec(process_std=MEMOIR.process_std),
                  not_used={"prior_mean": "its initial cloud is centred at start"})
 def pf_memoir(
     problem: Problem,
@@ -317,6 +277,7 @@ def pf_memoir(
         ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
         ``min_distinct``, ``log_evidence``, ``credible_interval``...
     """
+    check_particle_memory("pf-memoir", n_particles, int(problem.mask.sum()))
     noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
     options = _options(locals(), exclude=("problem", "noise"))
     options["measurement_covariance"] = measurement_covariance is not None
@@ -363,7 +324,7 @@ def pf_memoir(
                    diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
-@register_method("smc", deprecated=_aliases("smc"), not_used={
+@register_method("smc", not_used={
     "process_std": "it samples the static posterior", "process_covariance": "it samples the static posterior"})
 def smc(
     problem: Problem,
@@ -460,6 +421,7 @@ def smc(
         ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
         ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``...
     """
+    check_particle_memory("smc", n_particles, int(problem.mask.sum()))
     noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
     options = _options(locals(), exclude=("problem", "noise"))
     options["measurement_covariance"] = measurement_covariance is not None
@@ -612,7 +574,12 @@ def ekf_pf(
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
-    ekf_options = translate_options(ekf_method, dict(ekf_options or {}))
+    own = [name for name in method_options("ekf+pf") if name != "particle_method"]
+    allowed = list(dict.fromkeys(own + [k for k in method_options(particle_method) if k not in taken]))
+    for key in particle_options:  # named for ekf+pf, the method the user called, not for its particle stage
+        if key not in allowed:
+            raise InputError(unknown_option_message("ekf+pf", key, allowed))
+    ekf_options = dict(ekf_options or {})
     for group in _GROUPS.values():
         if not set(group) & set(ekf_options):
             ekf_options.update({k: given[k] for k in group if k in given})

@@ -26,7 +26,6 @@ from kincal.calibration.workflow import ArmCalibration
 from kincal.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
 
-FILES = ("robot.toml", "deviations.csv", "result.json", "report.md")
 FIGURES = ("figures/delta_e.png", "figures/parameters.png")
 _DEG = 1.0 / ANGLE_TO_RAD["deg"]
 

@@ -42,6 +42,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from kincal.errors import InputError
+
 __all__ = ["DEFAULT_PRIOR_STD", "IdentificationSpec", "MEMOIR", "SPEC_FIELDS", "spec_options"]
 
 #: The default prior standard deviation of a deviation, by unit, for every
@@ -55,7 +57,9 @@ __all__ = ["DEFAULT_PRIOR_STD", "IdentificationSpec", "MEMOIR", "SPEC_FIELDS", "
 #: (0.163 → 0.022 mm, mean of 4 seeds).
 DEFAULT_PRIOR_STD = {"mm": 2.0, "rad": 0.05}
 
-_UNITS = ("mm", "rad")
+#: Range of a tracker noise σ [mm] (1 nm to 10 m): outside it, R = σ² I3 under- or overflows the
+#: filters' arithmetic (σ = 1e-300 mm gives R = 0, σ = 1e300 mm gives R = inf) and no instrument is meant.
+MEASUREMENT_STD_RANGE = (1e-6, 1e4)
 
 
 def _is_number(value) -> bool:
@@ -67,20 +71,22 @@ def _check_std(name: str, value, *, allow_zero: bool, max_ndim: int = 1) -> None
     if value is None:
         return
     if isinstance(value, str):
-        raise ValueError(f"{name} must be a number, a dict or an array of standard deviations, got {value!r}")
+        raise InputError(f"{name} must be a number, a dict or an array of standard deviations, got {value!r}")
     items = value.items() if isinstance(value, dict) else [(None, value)]
     for key, item in items:
         label = name if key is None else f"{name} for {key}"
         try:
             array = np.asarray(item, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"{label} must hold numbers, got {item!r}") from None
+            raise InputError(f"{label} must hold numbers, got {item!r}") from None
+        if np.asarray(item).dtype == bool:
+            raise InputError(f"{label} must hold numbers, got {item!r}")
         if array.ndim > max_ndim or (key is not None and array.ndim):
-            raise ValueError(f"{label} must be a scalar, a dict of scalars or a 1-D array, got shape {array.shape}")
+            raise InputError(f"{label} must be a scalar, a dict of scalars or a 1-D array, got shape {array.shape}")
         ok = np.isfinite(array) & ((array >= 0) if allow_zero else (array > 0))
         if not np.all(ok):
             bad = array[~ok].ravel()[0] if array.ndim else float(array)
-            raise ValueError(f"{label} must be {'non-negative' if allow_zero else 'positive'} and finite, got {bad}")
+            raise InputError(f"{label} must be {'non-negative' if allow_zero else 'positive'} and finite, got {bad}")
 
 
 def _check_covariance(name: str, value, *, semidefinite: bool, square_only: bool = False) -> None:
@@ -90,15 +96,15 @@ def _check_covariance(name: str, value, *, semidefinite: bool, square_only: bool
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a variance, variances or a covariance matrix, got {value!r}") from None
+        raise InputError(f"{name} must be a variance, variances or a covariance matrix, got {value!r}") from None
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} has non-finite entries")
+        raise InputError(f"{name} has non-finite entries")
     if array.ndim == 2 and array.shape[0] != array.shape[1]:
-        raise ValueError(f"{name} must be a square matrix, got shape {array.shape}")
+        raise InputError(f"{name} must be a square matrix, got shape {array.shape}")
     if array.ndim > 2 and not square_only:
-        raise ValueError(f"{name} must be a scalar, a vector of variances or a matrix, got shape {array.shape}")
+        raise InputError(f"{name} must be a scalar, a vector of variances or a matrix, got shape {array.shape}")
     if array.ndim <= 1 and np.any(array < 0 if semidefinite else array <= 0):
-        raise ValueError(f"{name} variances must be {'non-negative' if semidefinite else 'positive'}")
+        raise InputError(f"{name} variances must be {'non-negative' if semidefinite else 'positive'}")
 
 
 @dataclass(frozen=True)
@@ -159,8 +165,15 @@ class IdentificationSpec:
 
     def __post_init__(self):
         if isinstance(self.measurement_std, dict):
-            raise ValueError("measurement_std must be a number [mm], 3 per axis or one per point, not a dict")
+            raise InputError("measurement_std must be a number [mm], 3 per axis or one per point, not a dict")
         _check_std("measurement_std", self.measurement_std, allow_zero=False, max_ndim=2)
+        if self.measurement_std is not None:
+            low, high = MEASUREMENT_STD_RANGE
+            array = np.asarray(self.measurement_std, dtype=float)
+            if np.any((array < low) | (array > high)):
+                bad = array[(array < low) | (array > high)].ravel()[0]
+                raise InputError(f"measurement_std must be between {low:g} and {high:g} mm (a tracker's noise "
+                                 f"sigma), got {bad:g}")
         if self.measurement_covariance is not None:
             _check_covariance("measurement_covariance", self.measurement_covariance, semidefinite=False,
                               square_only=True)
@@ -173,18 +186,18 @@ class IdentificationSpec:
             if value is None:
                 continue
             if isinstance(value, str):
-                raise ValueError(f"{name} must be an array or a dict of parameter values, got {value!r}")
+                raise InputError(f"{name} must be an array or a dict of parameter values, got {value!r}")
             items = value.values() if isinstance(value, dict) else [value]
             for item in items:
                 try:
                     array = np.asarray(item, dtype=float)
                 except (TypeError, ValueError):
-                    raise ValueError(f"{name} must hold numbers, got {item!r}") from None
+                    raise InputError(f"{name} must hold numbers, got {item!r}") from None
                 if array.ndim > 1 or not np.all(np.isfinite(array)):
-                    raise ValueError(f"{name} must be a finite vector of parameter values")
-        for kind in ("prior", "process"):
+                    raise InputError(f"{name} must be a finite vector of parameter values")
+        for kind in ("measurement", "prior", "process"):
             if getattr(self, f"{kind}_std") is not None and getattr(self, f"{kind}_covariance") is not None:
-                raise ValueError(f"give {kind}_std or {kind}_covariance, not both")
+                raise InputError(f"give {kind}_std or {kind}_covariance, not both")
 
     def options(self) -> dict:
         """The fields that are set, as keyword options ``{name: value}``."""
@@ -231,15 +244,5 @@ def spec_options(spec: IdentificationSpec | None, options: dict) -> dict:
     given = spec.options()
     both = sorted(set(given) & set(options))
     if both:
-        raise ValueError(f"{', '.join(both)} given both in spec and as an option")
+        raise InputError(f"{', '.join(both)} given both in spec and as an option")
     return {**given, **options}
-
-
-def unit_std(units, value: dict | float) -> np.ndarray:
-    """σ per parameter from ``{"mm": .., "rad": ..}`` (or a scalar) and the parameter units, shape (p,)."""
-    units = np.asarray(units)
-    if not isinstance(value, dict):
-        return np.full(units.shape, float(value))
-    return np.where(units == "mm", float(value["mm"]), float(value["rad"]))
-
-

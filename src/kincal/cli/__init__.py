@@ -2,15 +2,18 @@
 
 Each subcommand lives in its own module of this package, which defines
 ``add_parser(subparsers)`` (registering its arguments and ``func``) and the
-function that runs it.  Exit codes: 0 success, 1 a computation or output
+function that runs it; the arguments they share (ROBOT, numbers and comma lists,
+``--seed``, ``--jobs``, ``--angle-unit``) and the exit codes are defined once, in
+:mod:`kincal.cli.arguments`.  Exit codes: 0 success, 1 a computation or output
 problem or an internal error, 2 bad usage or bad input (argparse's convention),
+3 alarms under ``calibrate --strict``, 4 a failing ``exercises check``,
 130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
 
-Bad input is :class:`CommandError` (raised here) or :class:`kincal.errors.InputError`
-and the library's older input-error types (:func:`kincal.errors.input_error_types`):
-one line, exit 2.  Any other exception is an internal error: one line naming its
-type, exit 1; the global ``--debug`` flag shows the traceback instead.  A closed
-pipe on stdout (``kincal ... | head``) ends the command quietly.
+Bad input is :class:`kincal.errors.InputError`, which every bad-input error of the
+library subclasses: one line, exit 2.  :class:`CommandError` is a failure the
+command reports with its own exit code.  Any other exception is an internal error:
+one line naming its type, exit 1; the global ``--debug`` flag shows the traceback
+instead.  A closed pipe on stdout (``kincal ... | head``) ends the command quietly.
 
 Subcommand modules import the library inside their ``run`` functions, not at module
 level: :func:`build_parser` imports every one of them, and ``kincal --help`` or a usage
@@ -19,8 +22,8 @@ error should not wait for scipy, pandas, matplotlib and the calibration methods 
 Messages: the library logs through :mod:`logging` (``kincal.*`` loggers) and installs
 no handler; :func:`main` installs one on stderr for the run, showing INFO and above,
 ``-v/--verbose`` adds DEBUG, ``-q/--quiet`` keeps only warnings and errors and turns
-the progress bars off (as the subcommands' own ``-q`` does).  Progress bars are also
-off when stderr is not a terminal.
+the progress bars off.  Both are global options (``kincal -q calibrate ...``).
+Progress bars are also off when stderr is not a terminal.
 """
 
 from __future__ import annotations
@@ -31,6 +34,18 @@ import logging
 import os
 import signal
 import sys
+
+from kincal.cli.arguments import (
+    EXIT_ALARM,
+    EXIT_CHECK_FAILED,
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    exit_codes_help,
+    join_negative_values,
+)
 
 #: Subcommand modules, in the order ``kincal --help`` lists them.
 COMMANDS = [
@@ -46,12 +61,13 @@ COMMANDS = [
     "compensate",
 ]
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE = 0, 1, 2
-EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
+
+__all__ = ["EXIT_ALARM", "EXIT_CHECK_FAILED", "EXIT_FAILURE", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_TERMINATED",
+           "EXIT_USAGE", "CommandError", "build_parser", "configure_logging", "main"]
 
 
 class CommandError(Exception):
-    """A failure a subcommand reports as one clear line, with an exit code."""
+    """A failure a subcommand reports as one clear line, with its exit code (bad input is InputError)."""
 
     def __init__(self, message: str, exit_code: int = EXIT_USAGE):
         super().__init__(message)
@@ -66,12 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog="kincal",
         description="Kinematic calibration of serial arms with Kalman and particle filters "
         "(companion to a memoir on the Kawasaki RS10N).",
+        epilog=exit_codes_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"kincal {__version__}")
     parser.add_argument("--debug", action="store_true",
                         help="show the full traceback of an internal error (exit 1)")
-    # dest differs from the subcommands' own -q (whose default would overwrite this one)
-    parser.add_argument("-q", "--quiet", dest="global_quiet", action="store_true",
+    parser.add_argument("-q", "--quiet", action="store_true",
                         help="only warnings and errors on stderr, no progress bars")
     parser.add_argument("-v", "--verbose", action="count", default=0,
                         help="also debug messages on stderr")
@@ -140,18 +157,19 @@ def _terminate(signum, frame):
 
 def main(argv=None) -> int:
     """Entry point of the ``kincal`` script; returns the exit code."""
-    from kincal.errors import Terminated, input_error_types
+    from kincal.errors import InputError, Terminated
     from kincal.progress import report_progress, tqdm_progress
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+    except SystemExit as exc:  # --help, --version (0) or a usage error argparse has printed (2)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     if not getattr(args, "func", None):
         parser.print_help()
         return EXIT_USAGE
     command = f"kincal {args.command}"
-    if args.global_quiet:  # kincal -q CMD is kincal CMD -q, for the commands that have one
-        args.quiet = True
-    quiet = bool(getattr(args, "quiet", False))
+    quiet = args.quiet
     logger = logging.getLogger("kincal")
     level = logger.level
     handler = configure_logging(command, quiet=quiet, verbose=args.verbose)
@@ -166,9 +184,8 @@ def main(argv=None) -> int:
     except CommandError as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except input_error_types() as exc:
-        message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"{command}: error: {message}", file=sys.stderr)
+    except InputError as exc:
+        print(f"{command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:
         # The reader went away (``| head``): stop quietly; point stdout at /dev/null so the

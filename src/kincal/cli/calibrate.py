@@ -8,9 +8,7 @@ into a temporary folder renamed at the end (:mod:`kincal.cli._output`).
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import signal
 import sys
 import textwrap
 import time
@@ -19,7 +17,21 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import EXIT_FAILURE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_ALARM,
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_number_list,
+    add_robot,
+    add_seed,
+    exit_codes_help,
+    groups,
+)
+from kincal.errors import InputError
 
 _EPILOG = """\
 what it does:
@@ -69,7 +81,7 @@ alarms (every run checks its own result; printed in the summary, report.md and r
   Thresholds: kincal.calibration.alarms (book chapter "Calibrate your own arm", "Alarms").
 
 files:
-  ROBOT             built-in name (rs10n, ur5) or robot file (TOML, schema kincal-robot/1)
+  ROBOT             built-in name (rs10n, ur5, ur10), robot file (TOML, schema kincal-robot/1) or URDF
   *.csv             kincal-dataset/1: one row per pose, unit-named columns q1_deg..qN_deg
                     (or _rad), x_mm, y_mm, z_mm (or _m), measured in the tracker frame;
                     optional sidecar NAME.meta.json
@@ -82,15 +94,6 @@ output folder DIR:
   DIR is built in a hidden temporary folder next to it and renamed at the end: an
   interrupted run leaves no DIR; an existing DIR is refused unless --force, and replaced
   only once the new result is complete. Input files are only read.
-
-exit codes:
-  0    success
-  1    computation failure (the method failed or returned non-finite values), or the
-       output could not be written
-  2    bad input: unknown robot/method/option/parameter, malformed robot or measurement
-       file (the message names the file, row and column), existing DIR without --force
-  3    with --strict: the result raised at least one alarm (DIR is written all the same)
-  130  interrupted (Ctrl-C or SIGTERM); nothing is written
 
 examples:
   kincal calibrate data/examples/ur5.toml data/examples/ur5-tracker/identification.csv \\
@@ -108,16 +111,17 @@ def add_parser(subparsers) -> None:
             "deviations of ROBOT from laser-tracker measurements (IDENTIFICATION.csv), check them on "
             "a validation set, and write the calibrated robot file, the deviations with their "
             "uncertainties, result.json and a report into DIR.", width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED,
+                                                 EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (rs10n, ur5) or robot file (TOML)")
+    add_robot(parser)
     parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path,
                         help="identification measurements (kincal-dataset/1 CSV)")
     parser.add_argument("--method", default="lm", help="identification method (default lm; see below)")
     parser.add_argument("--validate", metavar="VALIDATION.csv", type=Path,
                         help="validation measurements, not used for identification (recommended)")
-    parser.add_argument("--identify", default="dh,smr,base", metavar="GROUPS",
+    parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
                         help="parameter groups, comma-separated from base, tool (= smr), dh "
                              "(default dh,smr,base); without base the robot file's base frame is trusted")
     parser.add_argument("--mask", metavar="NAMES",
@@ -129,52 +133,22 @@ def add_parser(subparsers) -> None:
     parser.add_argument("-o", "--option", action="append", default=[], metavar="KEY=VALUE",
                         help="method option or spec field (repeatable), e.g. -o measurement_std=0.05, "
                              "-o prior_std=1.0")
-    parser.add_argument("--smr", metavar="X,Y,Z",
-                        help="SMR (tool) offset in the flange frame [mm], replacing the robot file's")
+    add_number_list(parser, "--smr", n=3, metavar="X,Y,Z",
+                    help="SMR (tool) offset in the flange frame [mm], replacing the robot file's")
     parser.add_argument("--strict", action="store_true",
                         help="exit with code 3 when the result raises any alarm (the output is still written)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the method's random generator (default 0)")
+    add_seed(parser, "seed of the method's random generator")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new result is complete)")
     parser.add_argument("--no-figures", dest="figures", action="store_false", help="do not draw the PNG figures")
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress lines on stderr")
     parser.set_defaults(func=run)
 
 
-def parse_options(items) -> dict:
-    """``["k=v", ...]`` → dict, values parsed as JSON when possible."""
-    options = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep or not key.isidentifier():
-            raise CommandError(f"--option must be KEY=VALUE, got {item!r}")
-        try:
-            options[key] = json.loads(value)
-        except json.JSONDecodeError:
-            options[key] = value
-    return options
-
-
-def parse_smr(text: str) -> np.ndarray:
-    """``"X,Y,Z"`` [mm] → array (3,), with a named error."""
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        values = np.array([float(p) for p in parts])
-    except ValueError:
-        raise CommandError(f"--smr must be three comma-separated numbers X,Y,Z in mm, got {text!r}") from None
-    if values.shape != (3,) or not np.all(np.isfinite(values)):
-        raise CommandError(f"--smr must be three finite numbers X,Y,Z in mm, got {text!r}")
-    return values
-
-
 def _input_files(args) -> list[Path]:
+    from kincal.cli.arguments import robot_inputs
     from kincal.dataset import sidecar_path
 
-    files = []
-    robot = Path(args.robot)
-    if robot.exists():
-        files.append(robot)
+    files = robot_inputs(args.robot)
     for path in (args.identification, args.validate):
         if path is not None:
             files += [path, sidecar_path(path)]
@@ -188,37 +162,20 @@ def _check_input_path(path: Path) -> None:
     except FileNotFoundError:
         return  # reported by the reader, which says which file is missing
     except OSError as exc:
-        raise CommandError(f"cannot read {path}: {exc.strerror or exc}") from None
-
-
-def _raise_on_sigterm(signum, frame):
-    raise KeyboardInterrupt
+        raise InputError(f"cannot read {path}: {exc.strerror or exc}") from None
 
 
 def run(args) -> int:
-    previous = None
-    try:
-        previous = signal.signal(signal.SIGTERM, _raise_on_sigterm)
-    except ValueError:  # not the main thread: leave SIGTERM alone
-        previous = None
-    try:
-        return _run(args)
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
-
-
-def _run(args) -> int:
     from kincal.calibration import available_methods
-    from kincal.calibration.alarms import EXIT_ALARM
     from kincal.calibration.base import check_options, not_used_note
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
     from kincal.calibration.report import write_calibration_folder
-    from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
+    from kincal.calibration.workflow import CalibrationFailure, calibrate_arm
     from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.cli.arguments import parse_options
     from kincal.dataset import DatasetWarning, read_dataset
     from kincal.model import BASE_NAMES, SMR_NAMES
-    from kincal.robot import RobotError, load_robot
+    from kincal.robot import load_robot
 
     start = time.perf_counter()
 
@@ -227,30 +184,19 @@ def _run(args) -> int:
             print(f"kincal calibrate: [{time.perf_counter() - start:6.2f} s] {message}", file=sys.stderr, flush=True)
 
     # Everything that can be checked is checked before any computation.
-    if args.seed < 0:
-        raise CommandError(f"--seed must be a non-negative integer, got {args.seed}")
     for path in _input_files(args):
         _check_input_path(path)
     check_output_folder(args.out, force=args.force, inputs=_input_files(args))
     if args.method not in available_methods():
-        raise CommandError(f"unknown method {args.method!r}; available: {', '.join(available_methods())}")
-    try:
-        groups = parse_groups(args.identify)
-    except ValueError as exc:
-        raise CommandError(f"--identify: {exc}") from None
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
+        raise InputError(f"--method: unknown method {args.method!r}; available: {', '.join(available_methods())}")
+    groups = args.identify
+    robot = load_robot(args.robot)
     options = parse_options(args.option)
     # options of the workflow itself (full pose, compliance) rather than of the method
     workflow_only = {"orientation", "compliance_joints", *FULL_POSE_OPTIONS} - {"measurement_std"}
-    try:
-        check_options(args.method, {k: v for k, v in options.items() if k not in workflow_only})
-    except ValueError as exc:
-        raise CommandError(f"-o: {exc}") from None
+    check_options(args.method, {k: v for k, v in options.items() if k not in workflow_only})
     if args.smr is not None:
-        robot = robot.replace(smr=parse_smr(args.smr))
+        robot = robot.replace(smr=np.array(args.smr))
     n_parameters = (robot.n_parameters if "dh" in groups else 0) + len(SMR_NAMES) * ("smr" in groups) \
         + len(BASE_NAMES) * ("base" in groups)
     progress(f"reading: {args.identification}" + (f" and {args.validate}" if args.validate else ""))
@@ -262,8 +208,8 @@ def _run(args) -> int:
         print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     for data in (identification, validation):
         if data is not None and data.robot and data.robot != robot.name:
-            raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
-                               "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
+            raise InputError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
+                             "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -273,7 +219,7 @@ def _run(args) -> int:
     except (CalibrationFailure, np.linalg.LinAlgError, ArithmeticError) as exc:
         raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
     except (ValueError, KeyError) as exc:  # kincal.calibration rejects bad options, masks and data so: bad input
-        raise CommandError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
+        raise InputError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
     for warning in caught:  # one line each, no source line
         print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     note = not_used_note(args.method, arm.result.options.get("not_used", {}))

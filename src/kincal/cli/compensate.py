@@ -9,7 +9,19 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import EXIT_FAILURE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    ROBOT_HELP,
+    add_number_list,
+    add_robot,
+    exit_codes_help,
+)
+from kincal.errors import InputError
 
 _EPILOG = """\
 what it does, per target (batched over all targets):
@@ -38,9 +50,8 @@ flags: out_of_reach (the calibrated or the nominal arm cannot reach the target),
 outside_limits, branch_change (the calibrated solution left the nominal branch),
 near_singular (reached, but small target errors mean large joint motions).
 
-exit codes: 0 success; 2 bad input (the message names the file, row and column), including
-targets out of reach or outside the joint limits unless --keep-unreachable (then they are
-written with their flags); 1 the output could not be written.
+targets out of reach or outside the joint limits are bad input (exit 2) unless --keep-unreachable
+(then they are written with their flags).
 
 example:
   kincal compensate runs/my-ur5/robot.toml targets.csv --nominal data/examples/ur5.toml \\
@@ -56,14 +67,15 @@ def add_parser(subparsers) -> None:
             "For Cartesian targets (tool-point positions or full poses, world frame), compute the joints "
             "that reach them on the calibrated arm and the corrected targets to send to a controller that "
             "only knows the nominal model.", width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("calibrated", metavar="CALIBRATED_ROBOT", help="calibrated robot file (e.g. from kincal calibrate) or URDF")
+    add_robot(parser, "calibrated", "CALIBRATED_ROBOT", "the calibrated arm: " + ROBOT_HELP
+              + " (e.g. DIR/robot.toml of kincal calibrate)")
     parser.add_argument("targets", metavar="TARGETS.csv", type=Path, help="Cartesian targets (see below)")
     parser.add_argument("--nominal", required=True, metavar="NOMINAL_ROBOT",
-                        help="the controller's nominal model: built-in name, robot file or URDF")
-    parser.add_argument("--reference", metavar="Q1,...,QN",
+                        help="the controller's nominal model: " + ROBOT_HELP)
+    add_number_list(parser, "--reference", metavar="Q1,...,QN",
                         help="start of the nominal solutions when TARGETS.csv has no joint columns "
                              "(deg; mm for prismatic joints), e.g. the program's home pose")
     parser.add_argument("--keep-unreachable", action="store_true",
@@ -136,40 +148,30 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     (folder / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
 
 
-def _parse_reference(text, robot):
-    if text is None:
-        return None
-    from kincal.cli.fk import parse_joints
-
-    try:
-        return parse_joints(text, robot, degrees=True)
-    except CommandError as exc:
-        raise CommandError(str(exc).replace("--joints", "--reference")) from None
-
-
 def run(args) -> int:
     from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.cli.arguments import robot_inputs
+    from kincal.cli.fk import joint_values
     from kincal.compensation import CompensationError, compensate
-    from kincal.robot import RobotError, load_robot
-    from kincal.targets import TargetsError, read_targets
+    from kincal.robot import load_robot
+    from kincal.targets import read_targets
 
-    inputs = [p for p in (Path(args.calibrated), Path(args.nominal), args.targets) if p.exists()]
+    inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
     check_output_folder(args.out, force=args.force, inputs=inputs)
-    try:
-        calibrated = load_robot(args.calibrated)
-        nominal = load_robot(args.nominal)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    try:
-        targets = read_targets(args.targets, calibrated)
-    except TargetsError as exc:
-        raise CommandError(str(exc)) from None
-    reference = _parse_reference(args.reference, nominal)
+    calibrated = load_robot(args.calibrated)
+    nominal = load_robot(args.nominal)
+    targets = read_targets(args.targets, calibrated)
+    reference = None
+    if args.reference is not None:
+        try:
+            reference = joint_values(args.reference, nominal, "deg")
+        except InputError as exc:
+            raise InputError(str(exc).replace("--joints", "--reference")) from None
     try:
         result = compensate(calibrated, nominal, targets.positions, target_rotation=targets.rotations,
                             q_nominal=targets.joints, reference=reference)
     except CompensationError as exc:
-        raise CommandError(f"{args.targets}: {exc}") from None
+        raise InputError(f"{args.targets}: {exc}") from None
     bad = np.flatnonzero(~result.ok)
     if bad.size and not args.keep_unreachable:
         listed = []
@@ -177,7 +179,7 @@ def run(args) -> int:
             why = ", ".join(_flags(result, k))
             listed.append(f"data row {k + 1} ({targets.names[k]}): {why}, residual {result.residual_mm[k]:.3g} mm")
         more = f"; ... {bad.size} targets in all" if bad.size > 10 else ""
-        raise CommandError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
+        raise InputError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
                            f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
     info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
             "reference_deg": args.reference}

@@ -6,7 +6,16 @@ import argparse
 import textwrap
 from pathlib import Path
 
-from kincal.cli import EXIT_FAILURE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_robot,
+    exit_codes_help,
+)
 
 _EPILOG = """\
 formats:
@@ -36,10 +45,10 @@ def add_parser(subparsers) -> None:
         description=textwrap.fill("Export ROBOT (a built-in name, a robot file or a URDF) to another format: "
                                   "URDF for robot programming and simulation tools, or a kincal robot file.",
                                   width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in name, robot file (TOML) or URDF")
+    add_robot(parser)
     parser.add_argument("--format", choices=("urdf", "toml"), default="urdf", help="output format (default urdf)")
     parser.add_argument("--out", required=True, type=Path, metavar="FILE", help="output file")
     parser.add_argument("--force", action="store_true", help="replace FILE if it exists")
@@ -47,11 +56,10 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from kincal.cli._output import check_output_file
     from kincal.robot import RobotError, load_robot
     from kincal.robot_file import write_robot_file
     from kincal.urdf import write_urdf
-
-    from kincal.cli._output import check_output_file
 
     robot_path = Path(args.robot)
     inputs = [robot_path] if robot_path.exists() else []

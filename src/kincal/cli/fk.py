@@ -7,7 +7,17 @@ import sys
 
 import numpy as np
 
-from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    EXIT_USAGE,
+    add_angle_unit,
+    add_number_list,
+    add_robot,
+    exit_codes_help,
+    integer,
+)
+from kincal.errors import InputError
 
 
 def add_parser(subparsers) -> None:
@@ -18,71 +28,35 @@ def add_parser(subparsers) -> None:
         "transform from the robot base to the flange and the SMR position, in mm. "
         "If the robot has a base frame other than the identity, the world (tracker) "
         "frame values are printed too.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog="example:\n  kincal fk rs10n --joints -20,-50,10,0,30,0\n\n"
+        + exit_codes_help(EXIT_OK, EXIT_USAGE, EXIT_FAILURE),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
-    parser.add_argument(
-        "--joints", required=True, metavar="Q1,...,QN",
-        help="comma-separated joint values: rad (or deg with --degrees) for revolute, mm for prismatic joints",
-    )
-    parser.add_argument("--degrees", action="store_true", help="revolute joint values are in degrees")
-    parser.add_argument("--precision", type=_precision, default=6, help="decimals printed (0 to 17)")
+    add_robot(parser)
+    add_number_list(parser, "--joints", required=True, metavar="Q1,...,QN",
+                    help="comma-separated joint values, in --angle-unit for revolute joints and mm for "
+                    "prismatic ones (a leading minus sign is fine)")
+    add_angle_unit(parser, "unit of the revolute joint values")
+    parser.add_argument("--precision", type=integer(0, 17), default=6, help="decimals printed, 0 to 17 (default 6)")
     parser.set_defaults(func=run)
 
 
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
+def joint_values(values, robot, angle_unit: str) -> np.ndarray:
+    """``--joints`` values (n,) in rad/mm, checked against the robot's joint count."""
+    from kincal.units import joint_factors
 
-
-def _precision(text: str) -> int:
-    """``--precision``: an integer of decimals from 0 to 17."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 17, got {text!r}") from None
-    if not 0 <= value <= 17:
-        raise argparse.ArgumentTypeError(f"must be an integer from 0 to 17, got {value}")
-    return value
-
-
-def parse_joints(text: str, robot, degrees: bool) -> np.ndarray:
-    """Parse ``"q1,...,qn"`` into joint values (n,) in rad/mm, with clear errors."""
-    parts = [p.strip() for p in text.replace(";", ",").split(",")]
-    if parts and not parts[-1] and len(parts) == robot.n_joints + 1:
-        parts = parts[:-1]  # one trailing comma
-    empty = [k + 1 for k, p in enumerate(parts) if not p]
-    if empty:
-        raise CommandError(f"--joints: value {empty[0]} of {text!r} is empty (give every joint a number)")
-    try:
-        values = np.array([float(p) for p in parts])
-    except ValueError:
-        bad = next(p for p in parts if not _is_number(p))
-        raise CommandError(f"--joints must be comma-separated numbers, got {bad!r} in {text!r}") from None
+    values = np.asarray(values, dtype=float)
     if values.size != robot.n_joints:
-        raise CommandError(
-            f"--joints has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints"
-        )
-    if not np.all(np.isfinite(values)):
-        raise CommandError(f"--joints has a non-finite value: {text!r}")
-    if degrees:
-        revolute = np.array([t == "R" for t in robot.joint_types])
-        values = np.where(revolute, np.deg2rad(values), values)
-    return values
+        raise InputError(f"--joints has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints")
+    return values * joint_factors(robot.joint_types, angle_unit, "mm")
 
 
 def run(args) -> int:
     from kincal.kinematics import forward_kinematics
-    from kincal.robot import RobotError, load_robot
+    from kincal.robot import load_robot
 
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    q = parse_joints(args.joints, robot, args.degrees)
+    robot = load_robot(args.robot)
+    q = joint_values(args.joints, robot, args.angle_unit)
     if not robot.within_limits(q[None, :])[0]:
         low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
         outside = [k + 1 for k in np.flatnonzero((q < low) | (q > high))]

@@ -4,13 +4,26 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import textwrap
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import EXIT_FAILURE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_number_list,
+    add_robot,
+    add_seed,
+    exit_codes_help,
+    groups,
+    integer,
+    noise_spec,
+)
 
 _EPILOG = """\
 what it does:
@@ -39,8 +52,7 @@ output folder DIR:
   curve.csv             predicted error against the number of poses, planned and random
   plan.json             settings, prediction, random comparison, parameters, workcell
   report.md             the same for a reader
-exit codes: 0 success; 2 bad input (robot, workcell file, --tracker, --noise, N too small);
-1 not enough valid configurations in the workcell.
+exit code 1: not enough valid configurations in the workcell.
 
 example:
   kincal plan rs10n --n 30 --tracker 3300,0,0 --seed 1 --out runs/plan-rs10n
@@ -55,22 +67,24 @@ def add_parser(subparsers) -> None:
             "Propose N measurement poses, valid in the workcell and most informative for the parameters "
             "the chosen groups can identify; predict the validation error after calibration at the assumed "
             "tracker noise, against random poses, and its curve against N.", width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in name, robot file (TOML) or URDF")
-    parser.add_argument("--n", type=int, required=True, metavar="N", help="number of poses to measure")
+    add_robot(parser)
+    parser.add_argument("--n", type=integer(1, 100_000), required=True, metavar="N", help="number of poses to measure")
     parser.add_argument("--workcell", type=Path, metavar="FILE", help="workcell file (TOML, see below)")
-    parser.add_argument("--tracker", metavar="X,Y,Z", help="tracker position in the world frame [mm]")
-    parser.add_argument("--identify", default="dh,smr,base", metavar="GROUPS",
+    add_number_list(parser, "--tracker", n=3, metavar="X,Y,Z", help="tracker position in the world frame [mm]")
+    parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
                         help="groups that will be calibrated, as kincal calibrate (default dh,smr,base)")
-    parser.add_argument("--noise", default="gaussian:0.01", metavar="SPEC",
+    parser.add_argument("--noise", type=noise_spec, default="gaussian:0.01", metavar="SPEC",
                         help="assumed tracker noise, as kincal simulate (default gaussian:0.01)")
     parser.add_argument("--coverage", choices=("small", "large", "full"), default=None,
                         help="workspace region of the SMR (default: the workcell file's, else large)")
-    parser.add_argument("--candidates", type=int, default=2000, metavar="M", help="candidate pool size (default 2000)")
-    parser.add_argument("--n-validation", type=int, default=100, metavar="MV", help="validation poses (default 100)")
-    parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    parser.add_argument("--candidates", type=integer(1, 1_000_000), default=2000, metavar="M",
+                        help="candidate pool size (default 2000)")
+    parser.add_argument("--n-validation", type=integer(1, 100_000), default=100, metavar="MV",
+                        help="validation poses (default 100)")
+    add_seed(parser, "seed of the candidate and validation poses")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
     parser.set_defaults(func=run)
@@ -144,50 +158,28 @@ def report_text(plan, inputs: dict) -> str:
 
 
 def run(args) -> int:
-    from kincal.calibration.workflow import parse_groups
     from kincal.cli._output import check_output_folder, staged_folder
-    from kincal.cli.simulate import parse_tracker
-    from kincal.planning import PlanError, plan_campaign, read_workcell
-    from kincal.robot import RobotError, load_robot
+    from kincal.cli.arguments import robot_inputs
+    from kincal.planning import plan_campaign, read_workcell
+    from kincal.robot import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
-    from kincal.simulation.noise import NoiseSpecError, parse_noise
 
-    inputs = [p for p in (Path(args.robot), args.workcell) if p is not None and p.exists()]
+    inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]
     check_output_folder(args.out, force=args.force, inputs=inputs)
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    try:
-        groups = parse_groups(args.identify)
-    except ValueError as exc:
-        raise CommandError(f"--identify: {exc}") from None
-    try:
-        noise = parse_noise(args.noise)
-    except NoiseSpecError as exc:
-        raise CommandError(f"--noise: {exc}") from None
-    for name, value, low in (("--n", args.n, 1), ("--candidates", args.candidates, 1), ("--n-validation", args.n_validation, 1)):
-        if value < low:
-            raise CommandError(f"{name} must be at least {low}, got {value}")
+    robot = load_robot(args.robot)
+    noise = args.noise
     coverage = "large"
     if args.workcell is not None:
-        try:
-            workcell, coverage = read_workcell(args.workcell, robot)
-        except PlanError as exc:
-            raise CommandError(str(exc)) from None
+        workcell, coverage = read_workcell(args.workcell, robot)
     else:
         workcell = default_workcell(robot)
-    tracker = parse_tracker(args.tracker)
+    tracker = args.tracker
     if tracker is not None:
-        if not all(math.isfinite(v) for v in tracker):
-            raise CommandError(f"--tracker must be finite numbers, got {args.tracker!r}")
         workcell = workcell.replace(tracker_position=tracker)
     coverage = args.coverage or coverage
     try:
-        plan = plan_campaign(robot, args.n, rng=args.seed, workcell=workcell, coverage=coverage, identify=groups,
+        plan = plan_campaign(robot, args.n, rng=args.seed, workcell=workcell, coverage=coverage, identify=args.identify,
                              noise=noise, n_candidates=args.candidates, n_validation=args.n_validation)
-    except PlanError as exc:
-        raise CommandError(str(exc)) from None
     except ConfigurationError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
     info = {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),

@@ -7,7 +7,20 @@ import ast
 import sys
 from pathlib import Path
 
-from kincal.cli import EXIT_FAILURE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_jobs,
+    exit_codes_help,
+    resolve_jobs,
+)
+from kincal.errors import InputError
+
+_EXIT_CODES = exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
 
 _RUN_EPILOG = """\
 paths: --out and every path parameter (a name ending in _dir, _path or _file) are taken from the
@@ -29,9 +42,8 @@ parallel: --jobs N executes N notebooks at once, each in its own process with it
 the longest first (by the last complete run's times, else the notebooks' hints); without a terminal progress bar when N > 1.
 The outputs do not depend on N.
 
-exit codes: 0 done, 1 a notebook or the book failed, 2 bad input (unknown
-or repeated parameter, wrong type, a value the notebook's validator rejects, a refused --out),
-130 interrupted, 143 terminated.
+bad input (exit 2): an unknown or repeated parameter, a wrong type, a value the notebook's
+validator rejects, a refused --out; a notebook or the book that fails is exit 1.
 """
 
 
@@ -43,7 +55,7 @@ def add_parser(subparsers) -> None:
         "notebooks/runs.toml) with papermill into a new run folder, regenerating the memoir's "
         "tables and figures, then builds the book (Jupyter Book 1, warnings as errors) from the "
         "executed notebooks.",
-        epilog=_RUN_EPILOG,
+        epilog=_RUN_EPILOG + "\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
@@ -51,7 +63,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--no-book", action="store_true", help="execute the notebooks but do not build the book")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
     _add_jobs(parser)
-    parser.add_argument("-q", "--quiet", action="store_true", help="no progress messages")
     parser.set_defaults(func=run_reproduce)
 
     single = subparsers.add_parser(
@@ -63,7 +74,7 @@ def add_parser(subparsers) -> None:
         "Values are Python literals (numbers, strings, lists); anything else is a string. "
         "Parameters are checked before anything executes. Outputs go to DIR/results/NAME, "
         "the executed notebook to DIR/notebooks/NAME.ipynb.",
-        epilog=_RUN_EPILOG,
+        epilog=_RUN_EPILOG + "\n" + _EXIT_CODES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     single.add_argument("name", metavar="NAME", help="notebook or runs.toml run name, with or without .ipynb")
@@ -73,14 +84,11 @@ def add_parser(subparsers) -> None:
     single.add_argument("--book", action="store_true", help="also build the complete book of this run")
     single.add_argument("--force", action="store_true", help="replace DIR if it exists")
     _add_jobs(single)
-    single.add_argument("-q", "--quiet", action="store_true", help="no progress messages or progress bar")
     single.set_defaults(func=run_single)
 
 
 def _add_jobs(parser) -> None:
-    parser.add_argument("--jobs", type=int, metavar="N",
-                        help="notebooks executed at once, each in its own process (default: min(2, cores)); "
-                        "the outputs are the same for any N")
+    add_jobs(parser, "notebooks executed at once, each in its own process; the outputs are the same for any N")
 
 
 def parse_value(text: str):
@@ -92,11 +100,11 @@ def parse_value(text: str):
 
 
 def parse_parameters(pairs) -> dict:
-    """``-p KEY VALUE`` pairs as a dict; a repeated KEY is a :class:`CommandError` (exit 2)."""
+    """``-p KEY VALUE`` pairs as a dict; a repeated KEY is an :class:`InputError` (exit 2)."""
     parameters: dict = {}
     for key, value in pairs:
         if key in parameters:
-            raise CommandError(f"-p {key} given twice ({parameters[key]!r} and {parse_value(value)!r}); "
+            raise InputError(f"-p {key} given twice ({parameters[key]!r} and {parse_value(value)!r}); "
                                "give each parameter once")
         parameters[key] = parse_value(value)
     return parameters
@@ -111,13 +119,11 @@ def _log(args):
 def _run(args, **kwargs) -> int:
     from kincal.pipeline import PipelineError, PipelineInputError, reproduce
 
-    if args.jobs is not None and args.jobs < 1:
-        raise CommandError(f"--jobs must be at least 1, got {args.jobs}")
     try:
         out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet, quiet=args.quiet,
-                        command=["kincal", *sys.argv[1:]], jobs=args.jobs, **kwargs)
-    except PipelineInputError as exc:
-        raise CommandError(str(exc)) from None
+                        command=["kincal", *sys.argv[1:]], jobs=resolve_jobs(args.jobs), **kwargs)
+    except PipelineInputError:
+        raise
     except PipelineError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
     print(out)
@@ -129,15 +135,12 @@ def run_reproduce(args) -> int:
 
 
 def run_single(args) -> int:
-    from kincal.pipeline import PipelineInputError, planned_runs
+    from kincal.pipeline import planned_runs
 
     name = args.name.removesuffix(".ipynb")
-    try:
-        names = [r.name for r in planned_runs()]
-    except PipelineInputError as exc:
-        raise CommandError(str(exc)) from None
+    names = [r.name for r in planned_runs()]
     if name not in names:
-        raise CommandError(f"unknown notebook {args.name!r}; available: {', '.join(names)}")
+        raise InputError(f"unknown notebook {args.name!r}; available: {', '.join(names)}")
     parameters = parse_parameters(args.parameter)
     return _run(args, only=[name], extra_parameters={name: _resolve(parameters)}, book=args.book)
 

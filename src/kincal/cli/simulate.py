@@ -8,7 +8,21 @@ import json
 import textwrap
 from pathlib import Path
 
-from kincal.cli import EXIT_FAILURE, EXIT_USAGE, CommandError
+from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_angle_unit,
+    add_number_list,
+    add_robot,
+    add_seed,
+    exit_codes_help,
+    integer,
+    noise_spec,
+)
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -43,9 +57,6 @@ refused unless --force; DIR may not contain its robot file or be inside the repo
 limits: at most MAX_CONFIGURATIONS configurations in all (--n-identification + --n-validation),
 so that memory and time stay bounded.
 
-exit codes: 0 written, 1 no valid configuration found, 2 bad input (options, robot file, --out,
-an output folder that cannot be written), 130 interrupted, 143 terminated (nothing is written).
-
 example:
   kincal simulate rs10n --truth memoir --n-identification 100 --n-validation 100 \\
       --noise gaussian:0.01 --seed 20240601 --out runs/rs10n-memoir
@@ -60,43 +71,29 @@ def add_parser(subparsers) -> None:
         "within the joint limits, free of collisions (floor, self, keep-out zone around the base, "
         "tracker beam) and with the SMR facing the tracker; a true arm (nominal plus true deviations); "
         "the tracker's noisy measurements of the SMR.", width=92),
-        epilog=_NOISE_HELP.replace("MAX_CONFIGURATIONS", f"{MAX_CONFIGURATIONS:,}"),
+        epilog=_NOISE_HELP.replace("MAX_CONFIGURATIONS", f"{MAX_CONFIGURATIONS:,}") + "\n"
+        + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("robot", metavar="ROBOT", help="built-in robot name (e.g. rs10n) or robot file (TOML)")
+    add_robot(parser)
     parser.add_argument("--truth", choices=("memoir", "realistic", "none"), default="memoir",
                         help="true deviations: the memoir's Table 3 EKF+PF column, seeded random "
                         "manufacturing-size deviations, or none (default: memoir)")
-    parser.add_argument("--n-identification", type=int, default=100, metavar="N",
-                        help="identification configurations (default: 100)")
-    parser.add_argument("--n-validation", type=int, default=100, metavar="M",
+    parser.add_argument("--n-identification", type=integer(1), default=100, metavar="N",
+                        help="identification configurations, at least 1 (default: 100)")
+    parser.add_argument("--n-validation", type=integer(0), default=100, metavar="M",
                         help="validation configurations (default: 100)")
-    parser.add_argument("--noise", default="gaussian:0.01", metavar="SPEC",
+    parser.add_argument("--noise", type=noise_spec, default="gaussian:0.01", metavar="SPEC",
                         help="measurement noise model, see below (default: gaussian:0.01)")
     parser.add_argument("--coverage", choices=("small", "large", "full"), default="large",
                         help="workspace region of the SMR (default: large)")
-    parser.add_argument("--tracker", metavar="X,Y,Z", default=None,
-                        help="tracker position in the world frame, mm (default: 2 reaches in front of the base)")
-    parser.add_argument("--seed", type=int, required=True, metavar="S", help="random seed (required)")
-    parser.add_argument("--angle-unit", choices=("deg", "rad"), default="deg",
-                        help="unit of the joint columns (default: deg; rad round-trips bit-exactly)")
+    add_number_list(parser, "--tracker", n=3, metavar="X,Y,Z", default=None,
+                    help="tracker position in the world frame, mm (default: 2 reaches in front of the base)")
+    add_seed(parser, "seed of the configurations, truth and noise")
+    add_angle_unit(parser, "unit of the joint columns written (rad round-trips bit-exactly)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
     parser.set_defaults(func=run)
-
-
-def parse_tracker(text):
-    """``--tracker X,Y,Z`` [mm] as a list of three floats (None stays None); a :class:`CommandError` otherwise."""
-    if text is None:
-        return None
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        values = [float(p) for p in parts]
-    except ValueError:
-        raise CommandError(f"--tracker must be three comma-separated numbers (mm), got {text!r}") from None
-    if len(values) != 3:
-        raise CommandError(f"--tracker must be three comma-separated numbers (mm), got {text!r}")
-    return values
 
 
 def write_campaign(out: Path, identification, validation, settings: dict, *, force: bool = False,
@@ -126,33 +123,22 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
 
 
 def run(args) -> int:
-    from kincal.robot import RobotError, load_robot
+    from kincal.cli._output import check_output_folder
+    from kincal.cli.arguments import robot_inputs
+    from kincal.errors import InputError
+    from kincal.robot import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
-    from kincal.simulation.noise import NoiseSpecError, parse_noise
 
-    from kincal.cli._output import check_output_folder
-
-    inputs = [args.robot] if Path(args.robot).exists() else []
+    inputs = robot_inputs(args.robot)
     check_output_folder(args.out, force=args.force, inputs=inputs)
-    if args.seed < 0:
-        raise CommandError(f"--seed must be a non-negative integer, got {args.seed}")
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    try:
-        noise = parse_noise(args.noise)
-    except NoiseSpecError as exc:
-        raise CommandError(f"--noise: {exc}") from None
-    for name in ("n_identification", "n_validation"):
-        if getattr(args, name) < 0:
-            raise CommandError(f"--{name.replace('_', '-')} must be non-negative")
+    robot = load_robot(args.robot)
+    noise = args.noise
     if args.n_identification + args.n_validation > MAX_CONFIGURATIONS:
-        raise CommandError(f"--n-identification + --n-validation = {args.n_identification + args.n_validation:,} "
-                           f"configurations is above the limit of {MAX_CONFIGURATIONS:,}; simulate several "
-                           "campaigns with different --seed instead")
-    tracker = parse_tracker(args.tracker)
+        raise InputError(f"--n-identification + --n-validation = {args.n_identification + args.n_validation:,} "
+                         f"configurations is above the limit of {MAX_CONFIGURATIONS:,}; simulate several "
+                         "campaigns with different --seed instead")
+    tracker = args.tracker
     try:
         identification, validation = simulate_campaign(
             robot, truth=args.truth, n_identification=args.n_identification, n_validation=args.n_validation,

@@ -6,7 +6,18 @@ import argparse
 import textwrap
 from pathlib import Path
 
-from kincal.cli import CommandError
+from kincal.cli.arguments import (
+    EXIT_FAILURE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    EXIT_USAGE,
+    add_jobs,
+    exit_codes_help,
+    integer,
+    resolve_jobs,
+)
+from kincal.errors import InputError
 
 _EPILOG = """\
 sizes:
@@ -35,10 +46,6 @@ claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.
 built in a hidden folder beside it and renamed into place when complete; an existing OUT is
 replaced only with --force. OUT may not contain or be inside the cache or the repository's sources.
 
-exit codes: 0 done, 2 bad input (options, --out, --cache, a broken cache record), 1 an internal
-error, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM): finished trials stay in the cache, the
-worker processes are stopped, OUT is untouched.
-
 example:
   kincal study --size ci --jobs 2 --cache runs/study-cache --out runs/study-ci
 """
@@ -52,21 +59,23 @@ def add_parser(subparsers) -> None:
             "Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth "
             "preset and seed, calibrated by every method, each measured against the noise floor; "
             "then the summary tables, the claims table and the memoir's Table 1 revisited.", width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
+        + "(on 130 and 143 the finished trials stay in the cache, the workers are stopped, OUT is untouched)\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--size", choices=("ci", "book", "full"), default="ci",
                         help="study size (default: ci)")
-    parser.add_argument("--jobs", type=int, default=1, metavar="N", help="local joblib workers (default: 1)")
+    add_jobs(parser, "local joblib workers")
     where = parser.add_mutually_exclusive_group()
     where.add_argument("--dask-scheduler", metavar="ADDRESS", help="address of a running Dask scheduler")
-    where.add_argument("--dask-local", type=int, metavar="N", help="start a local Dask cluster of N workers")
-    parser.add_argument("--seeds", type=int, metavar="K", help="replicates per cell (default: the size's)")
-    parser.add_argument("--base-seed", type=int, default=0, metavar="S", help="first replicate (default: 0)")
+    where.add_argument("--dask-local", type=integer(1, 4096), metavar="N", help="start a local Dask cluster of N workers")
+    parser.add_argument("--seeds", type=integer(1, 10_000), metavar="K", help="replicates per cell (default: the size's)")
+    parser.add_argument("--base-seed", type=integer(0, 2**63 - 1), default=0, metavar="S",
+                        help="first replicate (default: 0)")
     parser.add_argument("--cache", type=Path, required=True, metavar="DIR", help="per-trial cache folder")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for tables and figures")
     parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    parser.add_argument("--progress-every", type=int, default=20, metavar="N",
+    parser.add_argument("--progress-every", type=integer(1), default=20, metavar="N",
                         help="a progress line on stderr every N finished trials when stderr is not a "
                              "terminal (a terminal gets a progress bar; default: 20)")
     parser.set_defaults(func=run)
@@ -76,20 +85,10 @@ def run(args) -> int:
     from kincal.cli._output import check_output_folder, staged_folder
     from kincal.study.report import run_sized_study, write_outputs
 
-    if args.jobs == 0 or args.jobs < -1:
-        raise CommandError("--jobs must be a positive number of workers or -1 (all cores)")
-    if args.dask_local is not None and args.dask_local < 1:
-        raise CommandError("--dask-local must be at least 1 worker")
-    if args.seeds is not None and args.seeds < 1:
-        raise CommandError("--seeds must be at least 1")
-    if args.base_seed < 0:
-        raise CommandError("--base-seed must be non-negative")
-    if args.progress_every < 1:
-        raise CommandError("--progress-every must be at least 1")
     if args.cache.exists() and not args.cache.is_dir():
-        raise CommandError(f"--cache {args.cache} is a file, not a folder")
+        raise InputError(f"--cache {args.cache} is a file, not a folder")
     check_output_folder(args.out, force=args.force, inputs=[args.cache])
-    results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=args.jobs, base_seed=args.base_seed,
+    results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,
                               progress_stream=False if getattr(args, "quiet", False) else None)

@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kincal.errors import InputError
 from kincal.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.robot import Robot, load_robot
 
@@ -107,7 +108,7 @@ class Workcell:
     def __post_init__(self) -> None:
         tracker = np.array(self.tracker_position, dtype=float)
         if tracker.shape != (3,) or not np.all(np.isfinite(tracker)):
-            raise ValueError(f"tracker_position must be 3 finite numbers [mm], got {self.tracker_position!r}")
+            raise InputError(f"tracker_position must be 3 finite numbers [mm], got {self.tracker_position!r}")
         object.__setattr__(self, "tracker_position", tracker)
         for name in ("keepout_radius", "link_radius", "tool_radius", "clearance"):
             value = float(getattr(self, name))
@@ -220,8 +221,8 @@ class Coverage:
         """JSON-ready description (mm, deg)."""
         return {
             "name": self.name,
-            "radius_mm": [float(v) for v in self.radius],
-            "height_mm": [float(v) for v in self.height],
+            "radius_mm": [float(v) if math.isfinite(v) else None for v in self.radius],  # None: unbounded
+            "height_mm": [float(v) if math.isfinite(v) else None for v in self.height],
             "azimuth_halfwidth_deg": math.degrees(self.azimuth_halfwidth),
         }
 

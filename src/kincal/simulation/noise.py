@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kincal.dataset import MAX_ABS_LENGTH_MM
+from kincal.errors import InputError
 
 #: The memoir's measurement noise: R = 1e-4·I3 mm², σ = 0.01 mm (III.20).
 MEMOIR_SIGMA_MM = 0.01
@@ -58,7 +59,7 @@ MEMOIR_SIGMA_MM = 0.01
 MAX_MEASURED_MM = MAX_ABS_LENGTH_MM
 
 
-class NoiseSpecError(ValueError):
+class NoiseSpecError(InputError):
     """A noise spec string cannot be parsed."""
 
 

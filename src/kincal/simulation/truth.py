@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.errors import InputError
 from kincal.published import table3_deviations
 from kincal.robot import Robot, load_robot
 
@@ -44,9 +45,10 @@ def memoir_deviations(robot) -> dict[str, float]:
     """The ``memoir`` preset as ``{canonical name: value}`` (rad, mm)."""
     robot = load_robot(robot)
     if robot.convention != "modified" or robot.n_joints != 6:
-        raise ValueError(
+        raise InputError(
             f"the 'memoir' truth is the RS10N's Table 3 (6 joints, modified DH); robot {robot.name!r} "
-            f"has {robot.n_joints} joints in the {robot.convention} convention — use 'realistic' or 'none'"
+            f"has {robot.n_joints} joints in the {robot.convention} convention "
+            "— use 'realistic' (--truth realistic) or 'none'"
         )
     values = table3_deviations("ekf_pf")
     return {name: values[name] for name in robot.parameter_names}

@@ -1,0 +1,327 @@
+"""The command line's one argument vocabulary: exit codes, ROBOT, numbers, lists, seeds, jobs, units.
+
+Every subcommand builds its arguments from this module, so the same thing is spelt, parsed and
+checked the same way in every command:
+
+- ``ROBOT`` is a positional argument everywhere: a built-in name (``rs10n``, ``ur5``, ``ur10``),
+  a robot file (TOML) or a URDF.  A built-in name wins over a file or folder of the same name in
+  the current folder (write ``./ur5`` for the file); :func:`robot_inputs` says which files a
+  command reads.
+- Numbers are parsed by one strict parser (:func:`parse_number`): ASCII digits only (no ``_``
+  separator, no Arabic-Indic or full-width digits), finite.  Comma lists (``--joints``,
+  ``--tracker``, ``--smr``) accept negative numbers (``--joints -20,-50,0,0,0,0``:
+  :func:`join_negative_values` keeps argparse from taking ``-20,...`` for an option).
+- Integers go through :func:`kincal.errors.check_integer`, the library's one integer check.
+- ``--seed S``: the seed of the command's random generator, a whole number from 0, default 0.
+- ``--jobs N``: processes at once, a whole number from 1, or 0 for one per CPU core; default 1.
+- ``--angle-unit deg|rad``: the unit of every joint angle a command reads or writes; default deg.
+- ``-q/--quiet`` and ``-v/--verbose`` are options of ``kincal`` itself, defined once; they may be
+  written before or after the command (``kincal -q calibrate ...`` or ``kincal calibrate ... -q``).
+
+A type function raises :class:`argparse.ArgumentTypeError`, which argparse reports with the option's
+name and exit code 2; checks that need more than one argument raise :class:`kincal.errors.InputError`
+(also exit 2).  This module imports no numerical library: ``kincal --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+
+from kincal.errors import InputError, check_integer
+
+# ---------------------------------------------------------------------------
+# Exit codes: the one list
+# ---------------------------------------------------------------------------
+
+EXIT_OK = 0
+EXIT_FAILURE = 1
+EXIT_USAGE = 2
+EXIT_ALARM = 3
+EXIT_CHECK_FAILED = 4
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+#: Every exit code of ``kincal``, with its meaning (``kincal --help`` and the README list them).
+EXIT_CODES = {
+    EXIT_OK: "success",
+    EXIT_FAILURE: "a computation failed (no valid configuration, a method or notebook failed), the output "
+                  "could not be written, or an internal error (a bug: one line, --debug for the traceback)",
+    EXIT_USAGE: "bad input: an option, argument, robot, file or parameter (the message names it)",
+    EXIT_ALARM: "calibrate --strict: the result raised at least one alarm (the output is written all the same)",
+    EXIT_CHECK_FAILED: "exercises check: at least one exercise check failed",
+    EXIT_INTERRUPTED: "interrupted (Ctrl-C): nothing half-written is left",
+    EXIT_TERMINATED: "terminated (SIGTERM): as for an interruption",
+}
+
+
+def exit_codes_help(*codes: int) -> str:
+    """The ``exit codes:`` section of a command's help, for ``codes`` (default: every code)."""
+    import textwrap
+
+    lines = ["exit codes:"]
+    for code in codes or EXIT_CODES:
+        lines += textwrap.wrap(EXIT_CODES[code], width=92, initial_indent=f"  {code:<4d} ", subsequent_indent=" " * 7)
+    return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------------------
+# Numbers
+# ---------------------------------------------------------------------------
+
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_INTEGER = re.compile(r"[+-]?[0-9]+")
+
+
+def parse_number(text: str, name: str) -> float:
+    """``text`` as a finite float, or an :class:`InputError` naming ``name``.
+
+    Strict: optional sign, ASCII digits, one decimal point, optional exponent.  ``17_97.06``,
+    ``١٢`` (Arabic-Indic), ``１２`` (full-width), ``0x10``, ``nan``, ``inf`` and values that
+    overflow (``1e999``) are refused; Python's :func:`float` accepts all but the last two.
+    """
+    s = str(text).strip()
+    if not _NUMBER.fullmatch(s):
+        if s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
+            raise InputError(f"{name} must be a finite number, got {text!r}")
+        raise InputError(f"{name} must be a number (digits 0-9, a decimal point, an optional exponent), "
+                         f"got {text!r}")
+    value = float(s)
+    if not math.isfinite(value):
+        raise InputError(f"{name} must be a finite number, got {text!r} (too large)")
+    return value
+
+
+def parse_integer(text: str, name: str, low: int | None = None, high: int | None = None) -> int:
+    """``text`` as an int in ``[low, high]`` (ASCII digits, optional sign), or a named :class:`InputError`."""
+    s = str(text).strip()
+    if not _INTEGER.fullmatch(s):
+        check_integer(name, text, low, high)  # the message of the one integer check
+    return check_integer(name, int(s), low, high)
+
+
+def parse_number_list(text: str, name: str = "", n: int | None = None) -> list[float]:
+    """``"X,Y,Z"`` as a list of finite floats (of length ``n`` if given), or a named :class:`InputError`.
+
+    ``name`` (``"--tracker"``) starts the message; argparse types leave it empty, argparse names the option.
+    """
+    prefix = f"{name}: " if name else ""
+    parts = [p.strip() for p in str(text).split(",")]
+    if n is not None and len(parts) == n + 1 and not parts[-1]:
+        parts = parts[:-1]  # one trailing comma
+    for k, part in enumerate(parts):
+        if not part:
+            raise InputError(f"{prefix}value {k + 1} of {text!r} is empty (give every value a number)")
+    values = [parse_number(p, f"{prefix}value {k + 1} of {text!r}") for k, p in enumerate(parts)]
+    if n is not None and len(values) != n:
+        raise InputError(f"{prefix}must be {n} comma-separated numbers, got {len(values)} in {text!r}")
+    return values
+
+
+def _argparse_type(function, name: str):
+    """A type function for argparse: ``function(text)``, its :class:`InputError` as an ArgumentTypeError."""
+    def convert(text):
+        try:
+            return function(text)
+        except InputError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = name
+    return convert
+
+
+def integer(low: int | None = None, high: int | None = None):
+    """An argparse type: a whole number in ``[low, high]``."""
+    return _argparse_type(lambda text: parse_integer(text, "the value", low, high), "integer")
+
+
+def number(low: float | None = None, high: float | None = None, *, low_open: bool = False):
+    """An argparse type: a finite number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    def convert(text):
+        value = parse_number(text, "the value")
+        below = low is not None and (value <= low if low_open else value < low)
+        if below or (high is not None and value > high):
+            bracket = "(" if low_open else "["
+            raise InputError(f"must be a finite number in {bracket}{'-inf' if low is None else f'{low:g}'}, "
+                             f"{'inf' if high is None else f'{high:g}'}], got {text!r}")
+        return value
+
+    return _argparse_type(convert, "number")
+
+
+#: Option strings whose value is a comma list of numbers (see :func:`join_negative_values`).
+_LIST_OPTIONS: set[str] = set()
+
+
+def number_list(n: int | None = None):
+    """An argparse type: comma-separated finite numbers (``n`` of them if given)."""
+    return _argparse_type(lambda text: parse_number_list(text, "", n), "number list")
+
+
+def add_number_list(parser, *flags: str, n: int | None = None, **kwargs):
+    """Add an option whose value is a comma list of numbers; a leading minus sign is accepted."""
+    _LIST_OPTIONS.update(flags)
+    return parser.add_argument(*flags, type=number_list(n), **kwargs)
+
+
+#: The global options that may also be written after the command (``kincal calibrate ... -q``).
+GLOBAL_FLAGS = ("-q", "--quiet", "-v", "-vv", "--verbose")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """The command line as argparse should see it: comma lists joined, global flags first.
+
+    ``["--joints", "-20,-50"]`` becomes ``["--joints=-20,-50"]`` for the comma-list options:
+    argparse takes a value starting with ``-`` for an option unless it is a single negative
+    number, and joining the option and its value with ``=`` is argparse's own way round it.
+    ``-q/--quiet`` and ``-v/--verbose`` are options of ``kincal`` itself, defined once; written
+    after the command they are moved before it.
+    """
+    out: list[str] = []
+    flags: list[str] = []
+    k = 0
+    while k < len(argv):
+        token = argv[k]
+        if token == "--":
+            out += argv[k:]
+            break
+        if token in _LIST_OPTIONS and k + 1 < len(argv) and re.match(r"-[0-9.]", argv[k + 1]):
+            out.append(f"{token}={argv[k + 1]}")
+            k += 2
+            continue
+        (flags if token in GLOBAL_FLAGS else out).append(token)
+        k += 1
+    return flags + out
+
+
+_MEMORY_UNITS = {"": 1, "b": 1, "k": 1024, "kib": 1024, "kb": 1000, "m": 1024**2, "mib": 1024**2, "mb": 1000**2,
+                 "g": 1024**3, "gib": 1024**3, "gb": 1000**3, "t": 1024**4, "tib": 1024**4, "tb": 1000**4}
+
+
+def parse_memory(text: str, name: str = "--memory-limit", low: int = 64 * 1024**2) -> int:
+    """``"2GiB"``, ``"512MiB"``, ``"1500MB"`` or a number of bytes → bytes, at least ``low``.
+
+    ``low`` (64 MiB by default) is below what an interpreter with numpy needs, so a limit under it
+    would fail every check; it is refused here with the number.
+    """
+    s = str(text).strip()
+    m = re.fullmatch(r"([0-9.eE+-]+)\s*([A-Za-z]*)", s)
+    if not m or m.group(2).lower() not in _MEMORY_UNITS:
+        raise InputError(f"{name} must be a size such as 2GiB, 512MiB or 1500MB, got {text!r}")
+    size = parse_number(m.group(1), name) * _MEMORY_UNITS[m.group(2).lower()]
+    if size < low:
+        raise InputError(f"{name} must be at least {low // 1024**2} MiB (the interpreter and numpy alone need "
+                         f"more), got {text!r}")
+    return int(size)
+
+
+#: argparse types for ``kincal exercises grade``: ``--time-limit`` seconds (finite, positive, at most a day)
+#: and ``--memory-limit`` bytes.
+seconds = number(0.0, 86_400.0, low_open=True)
+memory_size = _argparse_type(parse_memory, "size")
+
+
+def _noise(text: str):
+    from kincal.simulation.noise import parse_noise
+
+    return parse_noise(text)
+
+
+def _groups(text: str) -> tuple[str, ...]:
+    from kincal.calibration.workflow import parse_groups
+
+    try:
+        return parse_groups(text)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
+#: argparse type of ``--identify GROUPS`` (calibrate, plan): the group names, in model order.
+groups = _argparse_type(_groups, "groups")
+
+#: argparse type of ``--noise SPEC`` (simulate, plan): a :class:`kincal.simulation.noise.NoiseModel`.
+noise_spec = _argparse_type(_noise, "noise spec")
+
+
+# ---------------------------------------------------------------------------
+# The shared arguments
+# ---------------------------------------------------------------------------
+
+BUILTIN_ROBOTS = ("rs10n", "ur5", "ur10")
+ROBOT_HELP = "built-in name (rs10n, ur5, ur10), robot file (TOML) or URDF"
+
+
+def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = ROBOT_HELP):
+    """The positional ROBOT argument."""
+    return parser.add_argument(dest, metavar=metavar, help=help)
+
+
+def robot_inputs(*robots) -> list:
+    """The files among ROBOT arguments (a built-in name reads no file), as :class:`~pathlib.Path`."""
+    from pathlib import Path
+
+    return [Path(r) for r in robots if r is not None and str(r).lower() not in BUILTIN_ROBOTS and Path(r).exists()]
+
+
+def add_seed(parser, help: str = "seed of the random generator"):
+    """``--seed S``: a whole number from 0, default 0."""
+    return parser.add_argument("--seed", type=integer(0, 2**63 - 1), default=0, metavar="S",
+                               help=f"{help} (a whole number from 0; default 0)")
+
+
+def add_jobs(parser, help: str = "processes at once"):
+    """``--jobs N``: a whole number from 1, or 0 for one per CPU core; default 1."""
+    return parser.add_argument("--jobs", type=integer(0, 4096), default=1, metavar="N",
+                               help=f"{help} (0: one per CPU core; default 1)")
+
+
+def resolve_jobs(jobs: int) -> int:
+    """``--jobs`` as a number of processes: 0 is the number of CPU cores."""
+    return jobs if jobs else (os.cpu_count() or 1)
+
+
+def add_angle_unit(parser, help: str = "unit of the joint angles"):
+    """``--angle-unit deg|rad``: default deg."""
+    return parser.add_argument("--angle-unit", choices=("deg", "rad"), default="deg",
+                               help=f"{help} (default deg; mm for prismatic joints in both)")
+
+
+def parse_options(items) -> dict:
+    """``-o KEY=VALUE`` items → dict; a value is JSON when it parses, else a string.
+
+    A repeated KEY, a KEY that is not a name, or a value nested deeper than 32 levels is an
+    :class:`InputError` naming the item.
+    """
+    import json
+
+    options: dict = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not sep or not key.isidentifier():
+            raise InputError(f"-o must be KEY=VALUE, got {item!r}")
+        if key in options:
+            raise InputError(f"-o {key} given twice; give each option once")
+        if _nesting(value) > 32:
+            raise InputError(f"-o {key}: the value is nested more than 32 levels deep")
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        if isinstance(parsed, float) and not math.isfinite(parsed):  # json reads NaN, Infinity
+            raise InputError(f"-o {key} must be finite, got {value!r}")
+        options[key] = parsed
+    return options
+
+
+def _nesting(text: str) -> int:
+    depth = deepest = 0
+    for char in text:
+        if char in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif char in "]}":
+            depth -= 1
+    return deepest
