@@ -16,7 +16,7 @@ printed; ratios are of medians, with the range best/worst in brackets):
   (from ``bench_methods.py``), ``smc`` and ``ekf+pf`` (with ``smc``) beside
   ``lm``; validation RMS against the truth beside ``lm``'s;
   ``--smc-reference`` also times the former prior-started sampler
-  (``start="reference"``, tens of seconds) in the same run;
+  (``initialisation="reference"``, tens of seconds) in the same run;
 * the bootstrap particle filter, 10^4 particles × 100 measurements, beside the
   one-particle loop (extrapolated, from ``bench_particles.py``);
 * positions-only forward kinematics and the identification Jacobian [poses/s]
@@ -66,7 +66,7 @@ def _parse(argv):
     parser.add_argument("--markdown", type=Path, default=None, help="the goals table as Markdown (README, book)")
     parser.add_argument("--blas-threads", type=int, default=1, help="BLAS threads (0: leave the environment alone)")
     parser.add_argument("--quick", action="store_true", help="small sizes (a smoke run, not the issue's figures)")
-    parser.add_argument("--smc-reference", action="store_true", help="also time smc with start='reference'")
+    parser.add_argument("--smc-reference", action="store_true", help="also time smc with initialisation='reference'")
     parser.add_argument("--study", action="store_true", help="extrapolate the full study's time (minutes)")
     parser.add_argument("--dask", action="store_true",
                         help="measure a study on a local Dask cluster of 1 and of 2 workers (minutes)")
@@ -151,7 +151,7 @@ def methods_section(args, out):
             ("ukf", {}, "filterpy UKF"), ("ekf-memoir", {}, "filterpy EKF"), ("smc", {}, "lm"),
             ("ekf+pf", {"particle_method": "smc"}, "lm")]
     if args.smc_reference:
-        runs.append(("smc", {"start": "reference"}, "lm"))
+        runs.append(("smc", {"initialisation": "reference"}, "lm"))
     from kincal import _kinematics_numba
     from kincal.kinematics import active_kernel, use_kernel
 
@@ -168,7 +168,7 @@ def methods_section(args, out):
     for method, options, reference, kernel in runs:
         label = method + ("" if not options else " " + ",".join(f"{k}={v}" for k, v in options.items()))
         label += "" if kernel == default else f" [{kernel}]"
-        repeat = 1 if options.get("start") == "reference" else args.repeat
+        repeat = 1 if options.get("initialisation") == "reference" else args.repeat
         with use_kernel(kernel):
             if repeat > 1:
                 calibrate(robot, ident, method, rng=0, **options)  # warm-up (caches, imports, compilation)
@@ -190,8 +190,8 @@ def methods_section(args, out):
         print(f"  reference {name:<24} median {1e3 * ref['median_s']:.1f} ms, spread {ref['spread']:.2f}, "
               f"RMS {ref['rms_mm']:.4f} mm")
     out["methods"] = {"n_measurements": n, "rows": rows, "references": refs}
-    if "smc start=reference" in rows:
-        r = ratio(rows["smc start=reference"], rows["smc"])
+    if "smc initialisation=reference" in rows:
+        r = ratio(rows["smc initialisation=reference"], rows["smc"])
         print(f"  smc: prior-started / Laplace-started = {_fmt_ratio(r)}")
         out["methods"]["smc_speedup_over_reference_start"] = r
     del np

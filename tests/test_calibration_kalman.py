@@ -119,7 +119,7 @@ def test_history_and_diagnostics(robot, method):
     assert res.history["variance"].shape == (30, 24)
     np.testing.assert_array_equal(res.history["estimate"][-1], res.estimate)
     assert np.all(np.diff(res.history["variance"][:, 0]) <= 1e-15) or method == "ekf-memoir"
-    d = res.diagnostics
+    d = res.diagnostics.as_dict()
     assert d["identifiability"]["rank"] == 23
     assert d["identifiability"]["unidentifiable_directions"] == ["d2 - d3"]
     assert 0 <= d["nis_fraction_in_95"] <= 1

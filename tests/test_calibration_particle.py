@@ -80,7 +80,7 @@ def test_pf_memoir_as_published_collapses(campaign):
     """The memoir's settings (U = Q = 1e-4, R = 1e-4 I3) on all 24 parameters collapse at once."""
     with pytest.warns(ParticleCollapseWarning):
         res = calibrate(rs10n(), campaign, "pf-memoir", rng=0, n_particles=500)
-    d = res.diagnostics
+    d = res.diagnostics.as_dict()
     assert d["collapsed"] and d["min_distinct"] <= 5 and d["median_ess"] < 5
     assert np.all(np.isfinite(res.estimate))
 

@@ -135,9 +135,10 @@ def test_help_is_complete():
     text = done.stdout
     flat = " ".join(text.split())
     for option in ("--method", "--validate", "--identify", "--mask", "--no-select", "--no-register", "--option",
-                   "--seed", "--out", "--force", "--no-figures", "--quiet"):
+                   "--seed", "--out", "--force", "--no-figures"):
         assert option in text
-    for item in ("exit codes:", "0    success", "1    computation failure", "2    bad input", "130  interrupted",
+    for item in ("exit codes:", "0    success", "1    a computation failed", "2    bad input", "3    calibrate --strict",
+                 "130  interrupted", "143  terminated",
                  "robot.toml", "deviations.csv", "result.json", "report.md"):
         assert item in text
     assert "tool (= smr)" in flat
@@ -310,6 +311,6 @@ def test_killed_process_leaves_no_output(campaign, tmp_path, how):
         assert len(_leftovers(tmp_path)) == 1  # a kill -9 cannot clean up; the next run does
         assert main(_args(campaign, out, "--no-figures", "-q")) == 0
         assert _leftovers(tmp_path) == [] and (out / "robot.toml").exists()
-    else:
-        assert code == 130
+    else:  # SIGTERM is 143 in every command (issue 23), Ctrl-C 130
+        assert code == (143 if how == signal.SIGTERM else 130)
         assert _leftovers(tmp_path) == []

@@ -96,17 +96,17 @@ def test_cli_import_from_another_folder_with_relative_paths(tmp_path, monkeypatc
     shutil.copy(SERIES_D, work / "cubes.csv")
     shutil.copy(MAPPING, work / "map.toml")
     monkeypatch.chdir(work)
-    assert main(["import", "cubes.csv", "--mapping", "map.toml", "--out", "out"]) == 0
+    assert main(["import", "ur10", "cubes.csv", "--mapping", "map.toml", "--out", "out"]) == 0
     data = read_dataset("out/cubes.csv", "ur10")
     assert data.n_poses == 632 and data.orientations is not None and data.orientation_std is not None
     assert (work / "out" / "cubes.meta.json").exists()
     # The same again: refused without --force, nothing changed.
     before = (work / "out" / "cubes.csv").read_bytes()
-    assert main(["import", "cubes.csv", "--mapping", "map.toml", "--out", "out"]) == 2
+    assert main(["import", "ur10", "cubes.csv", "--mapping", "map.toml", "--out", "out"]) == 2
     assert "already exists" in capsys.readouterr().err
     assert (work / "out" / "cubes.csv").read_bytes() == before
     # Never into a folder that holds the input.
-    assert main(["import", "out/cubes.csv", "--mapping", "map.toml", "--out", "out", "--force"]) == 2
+    assert main(["import", "ur10", "out/cubes.csv", "--mapping", "map.toml", "--out", "out", "--force"]) == 2
     assert "contains the input" in capsys.readouterr().err
     assert (work / "out" / "cubes.csv").read_bytes() == before
 
@@ -114,9 +114,8 @@ def test_cli_import_from_another_folder_with_relative_paths(tmp_path, monkeypatc
 def test_cli_import_with_options_only(tmp_path, monkeypatch):
     path = tracker_file(tmp_path)
     monkeypatch.chdir(tmp_path)
-    args = ["import", path.name, "--delimiter", ";", "--decimal", ",", "--joints", "j1,j2,j3,j4,j5,j6",
-            "--joint-unit", "rad", "--position", "px,py,pz", "--position-std", "sx,sy,sz", "--robot", "ur10",
-            "--out", "o"]
+    args = ["import", "ur10", path.name, "--delimiter", ";", "--decimal", ",", "--joints", "j1,j2,j3,j4,j5,j6",
+            "--joint-unit", "rad", "--position", "px,py,pz", "--position-std", "sx,sy,sz", "--out", "o"]
     assert main(args) == 0
     data = read_dataset("o/export.csv", "ur10", n_parameters=0)
     assert data.position_std is not None and data.orientations is None
@@ -125,7 +124,7 @@ def test_cli_import_with_options_only(tmp_path, monkeypatch):
 
 def test_cli_import_without_mapping_needs_the_columns(tmp_path, capsys):
     path = tracker_file(tmp_path)
-    assert main(["import", str(path), "--out", str(tmp_path / "o")]) == 2
+    assert main(["import", "ur10", str(path), "--out", str(tmp_path / "o")]) == 2
     assert "--joints" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
 
@@ -199,7 +198,7 @@ def test_cli_malformed_input_exits_2_and_writes_nothing(tmp_path, capsys):
     path = tracker_file(tmp_path, edit=_swap(3, ";", ";abc;"))
     good = tracker_file(tmp_path, name="good.csv", seed=2)
     out = tmp_path / "out"
-    args = ["import", str(good), str(path), "--delimiter", ";", "--decimal", ",", "--joints", "j1,j2,j3,j4,j5,j6",
+    args = ["import", "ur10", str(good), str(path), "--delimiter", ";", "--decimal", ",", "--joints", "j1,j2,j3,j4,j5,j6",
             "--joint-unit", "rad", "--position", "px,py,pz", "--out", str(out)]
     assert main(args) == 2
     err = capsys.readouterr().err
@@ -291,7 +290,7 @@ def test_a_mangled_ur10_file_is_rejected_with_a_named_error(tmp_path, mangle, ne
     lines = SERIES_D.read_text().splitlines()
     path = tmp_path / "mangled.csv"
     path.write_text("\n".join(mangle(lines)) + "\n")
-    assert main(["import", str(path), "--mapping", str(MAPPING), "--out", str(tmp_path / "out")]) == 2
+    assert main(["import", "ur10", str(path), "--mapping", str(MAPPING), "--out", str(tmp_path / "out")]) == 2
     with pytest.raises(ImportFileError) as info:
         import_measurements(path, read_mapping(MAPPING))
     assert str(path) in str(info.value) and needle in str(info.value), str(info.value)

@@ -86,13 +86,15 @@ def test_the_command_shows_info_unless_quiet_and_debug_with_verbose(tmp_path, ca
     assert f"kincal simulate: removed {out.parent / '.camp.old.x'}, left by process" in capsys.readouterr().err
 
 
-def test_global_quiet_reaches_a_command_of_its_own_quiet_flag():
+def test_quiet_is_one_global_option_written_before_or_after_the_command():
     from kincal.cli import build_parser
+    from kincal.cli.arguments import join_negative_values
 
-    args = build_parser().parse_args(["-q", "reproduce"])
-    assert args.global_quiet and not args.quiet  # main() sets args.quiet from it
-    args = build_parser().parse_args(["reproduce", "-q"])
-    assert args.quiet and not args.global_quiet
+    parser = build_parser()
+    for argv in (["-q", "reproduce"], ["reproduce", "-q"], ["reproduce", "--quiet"]):
+        assert parser.parse_args(join_negative_values(argv)).quiet
+    assert not parser.parse_args(["reproduce"]).quiet
+    assert parser.parse_args(join_negative_values(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "-v"])).verbose == 1
 
 
 def test_smc_progress_is_silent_by_default_and_reported_inside_report_progress(capfd):

@@ -322,7 +322,8 @@ def load_robot(robot) -> Robot:
     Parameters
     ----------
     robot : str, os.PathLike or Robot
-        A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`),
+        A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`;
+        it wins over a file or folder of the same name: write ``./rs10n`` for the file),
         or the path of a robot file (TOML, see :mod:`kincal.robot_file`), or of
         a URDF of a serial arm (``.urdf``, see :func:`kincal.urdf.read_urdf`).
 
@@ -337,7 +338,11 @@ def load_robot(robot) -> Robot:
 
     text = str(robot)
     path = Path(text)
-    if path.suffix or path.exists() or "/" in text or "\\" in text:
+    builtin = _BUILTIN_DIR / f"{text.lower()}.toml"
+    bare = not (path.suffix or "/" in text or "\\" in text)
+    if bare and builtin.exists():  # a built-in name wins over a file or folder of that name: ./ur5 is the file
+        return read_robot_file(builtin)
+    if not bare or path.exists():
         if not path.exists():
             raise RobotError(f"robot file {text!r} does not exist")
         if path.suffix.lower() == ".urdf":
@@ -345,10 +350,6 @@ def load_robot(robot) -> Robot:
 
             return read_urdf(path)
         return read_robot_file(path)
-    key = text.lower()
-    builtin = _BUILTIN_DIR / f"{key}.toml"
-    if builtin.exists():
-        return read_robot_file(builtin)
     raise RobotError(
         f"unknown robot {text!r}: not a built-in name ({', '.join(builtin_robot_names())}) "
         "and not an existing robot file"

@@ -137,7 +137,7 @@ def test_noise_mismatch_and_the_estimated_noise(capsys, work):
     assert rc == 0 and document["alarms"] == []
 
 
-@pytest.mark.parametrize("options", [["passes=2"], ["start=reference", "max_steps=3"]])
+@pytest.mark.parametrize("options", [["passes=2"], ["initialisation=reference", "max_steps=3"]])
 def test_not_converged_filters(capsys, work, options):
     """IEKF stopped after two passes; SMC from the prior stopped before λ = 1 (the Laplace start
     reaches λ = 1 in one step, so the prior start is what can run out of steps)."""

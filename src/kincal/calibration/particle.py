@@ -575,7 +575,8 @@ def ekf_pf(
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
     own = [name for name in method_options("ekf+pf") if name != "particle_method"]
-    allowed = list(dict.fromkeys(own + [k for k in method_options(particle_method) if k not in taken]))
+    from_ekf = ("start", "reference_covariance")
+    allowed = list(dict.fromkeys(own + [k for k in method_options(particle_method) if k not in from_ekf]))
     for key in particle_options:  # named for ekf+pf, the method the user called, not for its particle stage
         if key not in allowed:
             raise InputError(unknown_option_message("ekf+pf", key, allowed))

@@ -8,7 +8,9 @@ import textwrap
 import warnings
 from pathlib import Path
 
-from kincal.cli import CommandError
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
+                                  add_robot, exit_codes_help)
+from kincal.errors import InputError
 
 _EPILOG = """\
 A mapping file (TOML, schema kincal-import/1; see kincal.importing) says how to read the
@@ -22,8 +24,10 @@ temperature_degc. Joints in rad and lengths in mm round-trip bit-exactly. DIR is
 temporary folder and renamed into place; an existing DIR is replaced only with --force, and
 never when it holds an input.
 
+ROBOT wins over the mapping file's robot key (a different one is refused).
+
 example (the UR10 data shipped with kincal):
-  kincal import data/real/ur10-landgraf2021/source/Series_*/measurements_*.csv \\
+  kincal import ur10 data/real/ur10-landgraf2021/source/Series_*/measurements_*.csv \\
       --mapping data/real/ur10-landgraf2021/mapping.toml --out data/real/ur10-landgraf2021/converted
 """
 
@@ -37,12 +41,12 @@ def add_parser(subparsers) -> None:
                                   "(any delimiter, decimal comma, own column names, rad/deg, m/mm, optional "
                                   "per-point standard deviations and orientations) and write them as kincal "
                                   "datasets.", width=92),
-        epilog=_EPILOG,
+        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    add_robot(parser, help=ROBOT_HELP + "; the joints are checked against it")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="measurement file(s) to convert")
     parser.add_argument("--mapping", type=Path, metavar="MAP.toml", help="mapping file (kincal-import/1)")
-    parser.add_argument("--robot", metavar="ROBOT", help="robot the joints are checked against (built-in name or file)")
     parser.add_argument("--delimiter", metavar="C", help="field delimiter, one character ('\\t' for tab)")
     parser.add_argument("--decimal", choices=(".", ","), help="decimal separator")
     parser.add_argument("--joints", metavar="C1,...,Cn", help="joint columns, q1 to qn")
@@ -78,7 +82,7 @@ def build_mapping(args):
     absent = [flag for flag, key in (("--joints", "joint_columns"), ("--joint-unit", "joint_unit"),
                                      ("--position", "position_columns")) if overrides[key] is None]
     if absent:
-        raise CommandError(f"without --mapping, give {', '.join(absent)}")
+        raise InputError(f"without --mapping, give {', '.join(absent)}")
     return ImportMapping(**{k: v for k, v in overrides.items() if v is not None}, source="command line")
 
 
@@ -87,12 +91,19 @@ def run(args) -> int:
     from kincal.dataset import read_dataset, write_dataset
     from kincal.importing import import_measurements
 
+    from kincal.cli.arguments import robot_inputs
+    from kincal.robot import load_robot
+
     mapping = build_mapping(args)
+    robot = load_robot(args.robot)
+    if mapping.robot and load_robot(mapping.robot).name != robot.name:
+        raise InputError(f"ROBOT {args.robot!r} is {robot.name!r} but the mapping file {str(args.mapping)!r} is for "
+                         f"{mapping.robot!r}; give the mapping's robot or another mapping")
     stems = [f.stem for f in args.files]
     repeated = sorted({s for s in stems if stems.count(s) > 1})
     if repeated:
-        raise CommandError(f"input files share the name(s) {', '.join(repeated)}; convert them into separate --out folders")
-    inputs = list(args.files) + ([args.mapping] if args.mapping else [])
+        raise InputError(f"input files share the name(s) {', '.join(repeated)}; convert them into separate --out folders")
+    inputs = list(args.files) + ([args.mapping] if args.mapping else []) + robot_inputs(args.robot)
     check_output_folder(args.out, force=args.force, inputs=inputs)
     datasets = []
     for path in args.files:  # read and check everything before writing anything
