@@ -164,7 +164,7 @@ def methods_section(args, out):
           f"kinematics: {' then '.join(kernels)}")
     print(f"{'method':<34}{'median ms':>10}{'best ms':>9}{'spread':>8}{'RMS mm':>9}   {'reference':<24}"
           f"{'ref ms':>9}  {'ratio (ours/ref)':<26}{'RMS/lm':>7}")
-    runs = [(m, o, r, k) for k in kernels for m, o, r in runs if k == default or o.get("start") != "reference"]
+    runs = [(m, o, r, k) for k in kernels for m, o, r in runs if k == default or o.get("initialisation") != "reference"]
     for method, options, reference, kernel in runs:
         label = method + ("" if not options else " " + ",".join(f"{k}={v}" for k, v in options.items()))
         label += "" if kernel == default else f" [{kernel}]"
