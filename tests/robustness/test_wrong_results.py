@@ -24,6 +24,7 @@ from kincal.calibration import calibrate
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.cli import main
+from kincal.cli.arguments import EXIT_ALARM
 from kincal.robot import load_robot
 from kincal.simulation import simulate_campaign
 
@@ -51,7 +52,7 @@ def codes(document) -> list[str]:
 
 
 def assert_flagged(rc, stdout, document, report, code):
-    assert rc == A.EXIT_ALARM
+    assert rc == EXIT_ALARM
     assert code in codes(document)
     assert f"ALARM [{code}]" in stdout
     assert f"**{code}**" in report
@@ -295,7 +296,7 @@ def test_strict_exit_code_from_another_folder(tmp_path):
     command = [sys.executable, "-m", "kincal", "calibrate", "data/ur5.toml", "data/identification.csv",
                "--method", "ekf-memoir", "--out", "result", "-q", "--no-figures"]
     done = subprocess.run(command + ["--strict"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert done.returncode == A.EXIT_ALARM, done.stderr
+    assert done.returncode == EXIT_ALARM, done.stderr
     assert "ALARM [worse-than-start]" in done.stdout and "Traceback" not in done.stderr
     assert "--strict" in done.stderr and (tmp_path / "result" / "report.md").exists()
     done = subprocess.run(command[:-4] + ["--method", "lm", "--out", "good", "--strict", "-q"], cwd=tmp_path,

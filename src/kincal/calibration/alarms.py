@@ -79,7 +79,6 @@ __all__ = [
     "VALIDATION_WORSE_RATIO",
     "WORSE_THAN_START_RATIO",
     "UNCONVERGED_STEP_SIGMA",
-    "EXIT_ALARM",
     "alarm_codes",
     "noise_check",
     "result_alarms",
@@ -87,8 +86,6 @@ __all__ = [
     "data_noise_alarm",
 ]
 
-#: Exit code of ``kincal calibrate --strict`` when any alarm fired.
-EXIT_ALARM = 3
 
 #: Identification RMS after / before above which the calibration made the fit
 #: worse.  Least squares, and the MAP estimate of a filter with a prior, can

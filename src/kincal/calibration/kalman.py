@@ -41,6 +41,15 @@ from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_
 __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
 
 
+#: The IEKF has converged when the change still to come, extrapolated from its last two pass steps at
+#: their rate (``s_k r / (1 − r)``, ``r = s_k / s_{k−1} < 1/2``: a bound for Gauss–Newton's
+#: faster-than-linear convergence), is below this many posterior σ.  Measured (``iekf`` with the
+#: default 3 passes against 10, RS10N memoir and realistic, UR5 and UR10 realistic, 4 seeds each, 100
+#: poses): the estimate after 3 passes is within 6e-4 posterior σ of the converged one in all 16 cases
+#: and the extrapolation bounds that change by 2.7e-2 σ at most, while the last step itself reaches
+#: 2.9 σ (UR10) and the former test (step < ``tol`` = 1e-8 prior σ) failed on 12 of the 16.
+REMAINING_POSTERIOR_SIGMA = 0.05
+
 _NOT_USED_MEMOIR = {"start": "it linearises at nominal and starts there, as (III.9)",
                     "prior_mean": "its prior is centred at nominal"}
 _NOT_USED_FILTER = {"prior_mean": "a Kalman filter's prior is centred at its start"}
@@ -270,7 +279,12 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
     restarting means no measurement is counted twice; with ``Q = 0`` each pass
     is exactly one Gauss–Newton step on the MAP cost
     ``‖x − start‖²_{P0⁻¹} + Σ_k ‖z_k − p_k(x)‖²_{R⁻¹}``.  Passes stop early when
-    the change of the final estimate is below ``tol`` prior σ.
+    the change of the final estimate is below ``tol`` prior σ.  The result is
+    flagged converged then, or when the change still to come, extrapolated
+    from the last two pass steps, is below :data:`REMAINING_POSTERIOR_SIGMA`
+    posterior σ (Gauss–Newton converges faster than linearly: three passes
+    usually leave a last step of a posterior σ or so, after which the estimate
+    no longer moves).
 
     Parameters
     ----------
@@ -311,6 +325,9 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
         if step < tol:
             converged = True
             break
+    if not converged and len(steps) >= 2 and steps[-2] > 0 and steps[-1] / steps[-2] < 0.5:
+        rate = steps[-1] / steps[-2]
+        converged = last_step_posterior * rate / (1 - rate) < REMAINING_POSTERIOR_SIGMA
     history["pass_estimate"] = np.array(pass_estimates)
     diagnostics = D.KalmanDiagnostics(D.IteratedConvergence(
         passes=len(pass_estimates),
