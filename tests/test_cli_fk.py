@@ -35,8 +35,8 @@ def test_fk_degrees_by_default(capsys):
     "argv, message",
     [
         (["fk", "rs10n", "--joints", "0,0,0"], "has 3 values but robot"),
-        (["fk", "rs10n", "--joints", "0,0,x,0,0,0"], "--joints: value 3 must be a number"),
-        (["fk", "rs10n", "--joints", "0,0,nan,0,0,0"], "--joints: value 3 must be a finite number"),
+        (["fk", "rs10n", "--joints", "0,0,x,0,0,0"], "--joints: value 3 of '0,0,x,0,0,0' must be a number"),
+        (["fk", "rs10n", "--joints", "0,0,nan,0,0,0"], "--joints: value 3 of '0,0,nan,0,0,0' must be a finite number"),
         (["fk", "nosuchrobot", "--joints", "0"], "unknown robot 'nosuchrobot'"),
     ],
 )
