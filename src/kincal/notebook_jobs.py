@@ -84,10 +84,10 @@ def default_jobs() -> int:
 
 
 def check_jobs(jobs) -> int:
-    """``jobs`` as a positive int; a :class:`ValueError` naming it otherwise."""
-    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
-        raise ValueError(f"jobs must be a whole number of at least 1, got {jobs!r}")
-    return jobs
+    """``jobs`` as a positive int; an :class:`~kincal.errors.InputError` naming it otherwise."""
+    from kincal.errors import check_integer
+
+    return check_integer("jobs", jobs, 1)
 
 
 def execute_all(items, run_dir: Path, *, jobs: int = 1, log=None, progress: bool = False,

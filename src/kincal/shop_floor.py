@@ -20,7 +20,7 @@ import numpy as np
 from kincal.cli import main
 from kincal.compensation import solve_ik
 from kincal.dataset import Dataset, write_dataset
-from kincal.errors import MissingFileError
+from kincal.errors import MissingFileError, check_integer
 from kincal.kinematics import smr_positions
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
@@ -41,16 +41,13 @@ def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEF
     ValueError
         Naming the parameter at fault.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    check_integer("seed", seed, 0)
     try:
         arm = load_robot(robot)
     except ValueError as exc:
         raise ValueError(f"robot: {exc}") from None
-    if isinstance(n_poses, bool) or not isinstance(n_poses, int) or not 12 <= n_poses <= 500:
-        raise ValueError(f"n_poses must be an integer in 12..500 (enough equations for {arm.name}), got {n_poses!r}")
-    if isinstance(n_targets, bool) or not isinstance(n_targets, int) or not 1 <= n_targets <= 10_000:
-        raise ValueError(f"n_targets must be an integer in 1..10000, got {n_targets!r}")
+    check_integer(f"n_poses (enough equations for {arm.name})", n_poses, 12, 500)
+    check_integer("n_targets", n_targets, 1, 10_000)
     try:
         parse_noise(noise)
     except ValueError as exc:
