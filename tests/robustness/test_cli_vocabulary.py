@@ -350,3 +350,27 @@ def test_a_good_iekf_calibration_is_converged(capsys, work):
     assert "not-converged" not in [a.code for a in iekf.alarms]
     stopped = calibrate("ur5", data, "iekf", rng=0, passes=2)  # one relinearised pass: no rate to extrapolate
     assert not stopped.diagnostics.family.convergence.converged
+
+
+# --- the other number readers of the command line: -p and -o -------------------------------------------
+
+
+@pytest.mark.parametrize("text", ["1_0", "[1_0, 2]", "1e999", "(0.5, 2_5)"])
+def test_a_run_notebook_number_is_read_strictly(text):
+    from kincal.cli.reproduce import parse_parameters
+
+    with pytest.raises(InputError, match="-p seed must be"):
+        parse_parameters([("seed", text)])
+
+
+def test_run_notebook_values_still_read_as_literals():
+    from kincal.cli.reproduce import parse_parameters
+
+    assert parse_parameters([("a", "7"), ("b", "[0.5, -2e3]"), ("c", "student-t:0.01:3"), ("d", "['x_1 y', 2]")]) \
+        == {"a": 7, "b": [0.5, -2000.0], "c": "student-t:0.01:3", "d": ["x_1 y", 2]}
+
+
+def test_a_deeply_nested_option_is_refused_by_name():
+    with pytest.raises(InputError, match="-o start: the value is nested more than 32 levels"):
+        A.parse_options(["start=" + "[" * 100_000 + "]" * 100_000])
+    assert A.parse_options(["prior_std={\"mm\": 2}", "n-particles=50"]) == {"prior_std": {"mm": 2}, "n_particles": 50}

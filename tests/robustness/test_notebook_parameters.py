@@ -67,7 +67,7 @@ def test_bad_parameters_are_refused_naming_them(name, parameters, words):
 
 @pytest.mark.parametrize("args, words", [
     (["-p", "n_identification", "100000000"], ["n_identification", "100,000"]),
-    (["-p", "n_identification", "1e400"], ["n_identification", "int"]),
+    (["-p", "n_identification", "1e400"], ["n_identification", "finite number", "1e400"]),  # the strict number reader
     (["-p", "noise", "laplace:x"], ["noise", "laplace:x"]),
     (["-p", "seed", "7", "-p", "seed", "8"], ["-p seed given twice"]),
     (["-p", "output_dir", "/x"], ["output_dir is set by kincal", "--out"]),

@@ -35,17 +35,8 @@ import os
 import signal
 import sys
 
-from kincal.cli.arguments import (
-    EXIT_ALARM,
-    EXIT_CHECK_FAILED,
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    exit_codes_help,
-    join_negative_values,
-)
+from kincal.cli.arguments import (EXIT_ALARM, EXIT_CHECK_FAILED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
+                                  EXIT_TERMINATED, EXIT_USAGE, exit_codes_help, join_negative_values)
 
 #: Subcommand modules, in the order ``kincal --help`` lists them.
 COMMANDS = [

@@ -18,19 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_ALARM,
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_number_list,
-    add_robot,
-    add_seed,
-    exit_codes_help,
-    groups,
-)
+from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
+                                  add_number_list, add_robot, add_seed, exit_codes_help, groups)
 from kincal.errors import InputError
 
 _EPILOG = """\

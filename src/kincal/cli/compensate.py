@@ -10,17 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    ROBOT_HELP,
-    add_number_list,
-    add_robot,
-    exit_codes_help,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
+                                  add_number_list, add_robot, exit_codes_help)
 from kincal.errors import InputError
 
 _EPILOG = """\

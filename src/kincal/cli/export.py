@@ -7,15 +7,8 @@ import textwrap
 from pathlib import Path
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_robot,
-    exit_codes_help,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_robot,
+                                  exit_codes_help)
 
 _EPILOG = """\
 formats:

@@ -7,16 +7,8 @@ import sys
 
 import numpy as np
 
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_OK,
-    EXIT_USAGE,
-    add_angle_unit,
-    add_number_list,
-    add_robot,
-    exit_codes_help,
-    integer,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, add_angle_unit, add_number_list, add_robot,
+                                  exit_codes_help, integer)
 from kincal.errors import InputError
 
 

@@ -10,20 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_number_list,
-    add_robot,
-    add_seed,
-    exit_codes_help,
-    groups,
-    integer,
-    noise_spec,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
+                                  add_number_list, add_robot, add_seed, exit_codes_help, groups, integer, noise_spec)
 
 _EPILOG = """\
 what it does:

@@ -4,20 +4,13 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 import sys
 from pathlib import Path
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_jobs,
-    exit_codes_help,
-    resolve_jobs,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_jobs,
+                                  exit_codes_help, parse_number, resolve_jobs)
 from kincal.errors import InputError
 
 _EXIT_CODES = exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
@@ -91,12 +84,21 @@ def _add_jobs(parser) -> None:
     add_jobs(parser, "notebooks executed at once, each in its own process; the outputs are the same for any N")
 
 
-def parse_value(text: str):
-    """A ``-p`` value: a Python literal if it parses as one, else the string itself."""
+def parse_value(text: str, key: str = "VALUE"):
+    """A ``-p`` value: a Python literal if it parses as one, else the string itself.
+
+    A number is read as the command line's other numbers are (:func:`kincal.cli.arguments.parse_number`):
+    Python's ``1_0`` (ten) or a non-finite float is refused, naming the parameter.
+    """
     try:
-        return ast.literal_eval(text)
+        value = ast.literal_eval(text)
     except (ValueError, SyntaxError, TypeError, MemoryError, RecursionError):
         return text
+    if isinstance(value, (int, float, list, tuple)) and not isinstance(value, bool):
+        unquoted = re.sub(r"'[^']*'|\"[^\"]*\"", "''", text)
+        for number in re.findall(r"(?<![\w.])[0-9][0-9_]*(?:\.[0-9_]*)?(?:[eE][+-]?[0-9_]+)?", unquoted):
+            parse_number(number, f"-p {key}")  # every number of the literal as written
+    return value
 
 
 def parse_parameters(pairs) -> dict:
@@ -104,9 +106,9 @@ def parse_parameters(pairs) -> dict:
     parameters: dict = {}
     for key, value in pairs:
         if key in parameters:
-            raise InputError(f"-p {key} given twice ({parameters[key]!r} and {parse_value(value)!r}); "
+            raise InputError(f"-p {key} given twice ({parameters[key]!r} and {value!r}); "
                                "give each parameter once")
-        parameters[key] = parse_value(value)
+        parameters[key] = parse_value(value, key)
     return parameters
 
 

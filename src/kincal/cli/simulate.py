@@ -9,20 +9,9 @@ import textwrap
 from pathlib import Path
 
 from kincal.cli import CommandError
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_angle_unit,
-    add_number_list,
-    add_robot,
-    add_seed,
-    exit_codes_help,
-    integer,
-    noise_spec,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
+                                  add_angle_unit, add_number_list, add_robot, add_seed, exit_codes_help, integer,
+                                  noise_spec)
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 

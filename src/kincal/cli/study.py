@@ -6,17 +6,8 @@ import argparse
 import textwrap
 from pathlib import Path
 
-from kincal.cli.arguments import (
-    EXIT_FAILURE,
-    EXIT_INTERRUPTED,
-    EXIT_OK,
-    EXIT_TERMINATED,
-    EXIT_USAGE,
-    add_jobs,
-    exit_codes_help,
-    integer,
-    resolve_jobs,
-)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_jobs,
+                                  exit_codes_help, integer, resolve_jobs)
 from kincal.errors import InputError
 
 _EPILOG = """\
