@@ -14,7 +14,8 @@ checked the same way in every command:
 - Integers go through :func:`kincal.errors.check_integer`, the library's one integer check.
 - ``--seed S``: the seed of the command's random generator, a whole number from 0, default 0.
 - ``--jobs N``: processes at once, a whole number from 1, or 0 for one per CPU core; default 1.
-- ``--angle-unit deg|rad``: the unit of every joint angle a command reads or writes; default deg.
+- ``--angle-unit deg|rad``: the unit of joint angles given on the command line (``fk --joints``,
+  ``compensate --reference``) and of the joint columns ``simulate`` writes; default deg.
 - ``-q/--quiet`` and ``-v/--verbose`` are options of ``kincal`` itself, defined once; they may be
   written before or after the command (``kincal -q calibrate ...`` or ``kincal calibrate ... -q``).
 

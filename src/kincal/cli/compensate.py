@@ -11,7 +11,7 @@ import numpy as np
 
 from kincal.cli import CommandError
 from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
-                                  add_number_list, add_robot, exit_codes_help)
+                                  add_angle_unit, add_number_list, add_robot, exit_codes_help)
 from kincal.errors import InputError
 
 _EPILOG = """\
@@ -67,8 +67,9 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--nominal", required=True, metavar="NOMINAL_ROBOT",
                         help="the controller's nominal model: " + ROBOT_HELP)
     add_number_list(parser, "--reference", metavar="Q1,...,QN",
-                        help="start of the nominal solutions when TARGETS.csv has no joint columns "
-                             "(deg; mm for prismatic joints), e.g. the program's home pose")
+                    help="start of the nominal solutions when TARGETS.csv has no joint columns "
+                         "(in --angle-unit; mm for prismatic joints), e.g. the program's home pose")
+    add_angle_unit(parser, "unit of the revolute joints of --reference")
     parser.add_argument("--keep-unreachable", action="store_true",
                         help="write unreachable targets with their flags instead of failing")
     parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
@@ -155,7 +156,7 @@ def run(args) -> int:
     reference = None
     if args.reference is not None:
         try:
-            reference = joint_values(args.reference, nominal, "deg")
+            reference = joint_values(args.reference, nominal, args.angle_unit)
         except InputError as exc:
             raise InputError(str(exc).replace("--joints", "--reference")) from None
     try:
@@ -173,7 +174,7 @@ def run(args) -> int:
         raise InputError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
                            f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
     info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
-            "reference_deg": args.reference}
+            "reference_deg": None if reference is None else _deg(reference, nominal.joint_types).tolist()}
     try:
         with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
             write_outputs(tmp, result, targets, calibrated, info)
