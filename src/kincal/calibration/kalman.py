@@ -47,7 +47,8 @@ __all__ = ["ekf", "ekf_memoir", "iekf", "ukf"]
 #: default 3 passes against 10, RS10N memoir and realistic, UR5 and UR10 realistic, 4 seeds each, 100
 #: poses): the estimate after 3 passes is within 6e-4 posterior σ of the converged one in all 16 cases
 #: and the extrapolation bounds that change by 2.7e-2 σ at most, while the last step itself reaches
-#: 2.9 σ (UR10) and the former test (step < ``tol`` = 1e-8 prior σ) failed on 12 of the 16.
+#: 2.9 σ (UR10) and the former test (step < ``tol`` = 1e-8 prior σ) failed on 13 of the 16
+#: (``benchmarks/iekf_convergence.py``).
 REMAINING_POSTERIOR_SIGMA = 0.05
 
 _NOT_USED_MEMOIR = {"start": "it linearises at nominal and starts there, as (III.9)",
