@@ -374,3 +374,19 @@ def test_a_deeply_nested_option_is_refused_by_name():
     with pytest.raises(InputError, match="-o start: the value is nested more than 32 levels"):
         A.parse_options(["start=" + "[" * 100_000 + "]" * 100_000])
     assert A.parse_options(["prior_std={\"mm\": 2}", "n-particles=50"]) == {"prior_std": {"mm": 2}, "n_particles": 50}
+
+
+def test_a_repeated_row_in_import_names_the_input_not_the_staging_copy(capsys, tmp_path, monkeypatch):
+    from kincal.kinematics import smr_positions
+    from kincal.robot import load_robot
+
+    monkeypatch.chdir(tmp_path)
+    q = np.random.default_rng(1).uniform(-1, 1, (30, 6))
+    q[5] = q[4]
+    rows = np.hstack([q, smr_positions(load_robot("ur10"), q)])
+    (tmp_path / "dup.csv").write_text("j1,j2,j3,j4,j5,j6,px,py,pz\n"
+                                      + "".join(",".join(repr(float(v)) for v in row) + "\n" for row in rows))
+    err = _error(capsys, ["import", "ur10", "dup.csv", "--joints", "j1,j2,j3,j4,j5,j6", "--joint-unit", "rad",
+                          "--position", "px,py,pz", "--out", "o"])
+    assert "dup.csv: duplicate rows: data rows 5, 6" in err and ".partial" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dup.csv"]

@@ -88,7 +88,7 @@ def build_mapping(args):
 
 def run(args) -> int:
     from kincal.cli._output import check_output_folder, staged_folder
-    from kincal.dataset import read_dataset, write_dataset
+    from kincal.dataset import DatasetError, read_dataset, write_dataset
     from kincal.importing import import_measurements
 
     from kincal.cli.arguments import robot_inputs
@@ -114,7 +114,11 @@ def run(args) -> int:
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # joint-limit warnings were the reader's business
-                read_dataset(target, n_parameters=0)  # what was written reads back
+                try:  # what was written reads back; a refusal names the input, not the hidden staging copy
+                    read_dataset(target, n_parameters=0)
+                except DatasetError as exc:
+                    raise InputError(f"{path}: " + str(exc).replace(f"{target}: ", "").replace(str(target), str(path))
+                                     ) from None
             extras = [k for k in ("position_std", "orientations", "orientation_std", "temperature")
                       if getattr(dataset, k) is not None]
             print(f"{path} -> {args.out / target.name}: {dataset.n_poses} rows, {dataset.n_joints} joints"
