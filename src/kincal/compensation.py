@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal.compliance import actual_joints
+from kincal.errors import InputError
 from kincal.kinematics import check_joints, joint_frames
 from kincal.robot import Robot, load_robot
 from kincal.simulation.configurations import reach
@@ -71,7 +72,7 @@ CONFIGURATION_NAMES = ("shoulder", "elbow", "wrist")
 FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
 
 
-class CompensationError(ValueError):
+class CompensationError(InputError):
     """Targets that cannot be compensated as asked (shape, values, robots that do not match)."""
 
 

@@ -93,7 +93,6 @@ __all__ = [
     "VALIDATION_WORSE_RATIO",
     "WORSE_THAN_START_RATIO",
     "UNCONVERGED_STEP_SIGMA",
-    "EXIT_ALARM",
     "alarm_codes",
     "verdict",
     "noise_check",
@@ -104,8 +103,6 @@ __all__ = [
     "frame_alarm",
 ]
 
-#: Exit code of ``kincal calibrate --strict`` when any alarm fired.
-EXIT_ALARM = 3
 
 #: Identification RMS after / before above which the calibration made the fit
 #: worse.  Least squares, and the MAP estimate of a filter with a prior, can
