@@ -28,6 +28,6 @@ def test_canonical_campaign_regenerates_byte_identically(tmp_path):
     args[out + 1] = str(tmp_path / "regen")
     assert main(args) == 0
     committed = sorted(p.name for p in CANONICAL.iterdir())
-    assert committed == sorted(p.name for p in (tmp_path / "regen").iterdir())
+    assert committed == sorted(p.name for p in (tmp_path / "regen").iterdir() if p.name != ".kincal-output.json")
     for name in committed:
         assert (tmp_path / "regen" / name).read_bytes() == (CANONICAL / name).read_bytes(), name

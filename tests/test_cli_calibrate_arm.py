@@ -14,6 +14,7 @@ import pytest
 
 from kincal.cli import main
 from kincal.dataset import read_dataset, sidecar_path, write_dataset
+from kincal.io.output import MARKER, write_marker
 from kincal.kinematics import smr_positions
 from kincal.robot import load_robot
 from kincal.robot_file import read_robot_file, rpy_to_matrix, write_robot_file
@@ -65,7 +66,7 @@ def test_end_to_end_writes_a_reusable_result(campaign, tmp_path, capsys):
     stages = [line.split("] ", 1)[1].split(":")[0] for line in captured.err.splitlines() if "] " in line]
     assert stages[:2] == ["reading", "registration"] and "identification" in stages and "writing" in stages
     assert "validation RMS" in captured.out and "fixed or merged" in captured.out
-    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file()) == [".kincal-output.json",
         "deviations.csv", "figures/delta_e.png", "figures/parameters.png", "report.md", "result.json", "robot.toml"]
     assert _hashes(campaign) == before  # inputs are only read
     result = json.loads((out / "result.json").read_text())
@@ -227,9 +228,10 @@ def test_force_replaces_only_a_complete_result(campaign, tmp_path, capsys, monke
     out = tmp_path / "cal"
     out.mkdir()
     (out / "previous.txt").write_text("an earlier result")
+    write_marker(out)  # of kincal's: --force replaces only kincal's own folders
     assert main(_args(campaign, out, "--no-figures", "-q")) == 2
     assert "already exists" in capsys.readouterr().err
-    assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "previous.txt"]
     # --force, but the run is interrupted while writing: the earlier result survives intact
     import kincal.calibration.report as report
 
@@ -238,12 +240,13 @@ def test_force_replaces_only_a_complete_result(campaign, tmp_path, capsys, monke
 
     monkeypatch.setattr(report, "markdown_report", interrupted)
     assert main(_args(campaign, out, "--force", "--no-figures", "-q")) == 130
-    assert sorted(p.name for p in out.iterdir()) == ["previous.txt"]
+    assert sorted(p.name for p in out.iterdir()) == [MARKER, "previous.txt"]
     assert _leftovers(tmp_path) == []
     monkeypatch.undo()
     # --force and a complete run: replaced
     assert main(_args(campaign, out, "--force", "--no-figures", "-q")) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["deviations.csv", "report.md", "result.json", "robot.toml"]
+    assert sorted(p.name for p in out.iterdir()) == [".kincal-output.json", "deviations.csv", "report.md",
+                                                     "result.json", "robot.toml"]
     assert _leftovers(tmp_path) == []
 
 

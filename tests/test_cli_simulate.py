@@ -16,7 +16,7 @@ ARGS = ["simulate", "rs10n", "--n-identification", "12", "--n-validation", "9", 
 def test_writes_the_campaign_folder(tmp_path, capsys):
     out = tmp_path / "camp"
     assert main(ARGS + ["--out", str(out)]) == 0
-    assert sorted(p.name for p in out.iterdir()) == [
+    assert sorted(p.name for p in out.iterdir()) == [".kincal-output.json",
         "campaign.json", "identification.csv", "identification.meta.json", "validation.csv", "validation.meta.json"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["camp"]  # no temporary folder left
     ident = read_dataset(out / "identification.csv", "rs10n")

@@ -19,7 +19,7 @@ from kincal.calibration.full_pose import flange_rotations
 from kincal.calibration.workflow import calibrate_arm
 from kincal.dataset import Dataset
 from kincal.identifiability import Identifiability
-from kincal.jsonable import to_jsonable
+from kincal.io.json import to_jsonable
 from kincal.kinematics import smr_positions
 from kincal.robot import load_robot, rs10n
 from kincal.simulation import simulate_campaign

@@ -4,7 +4,11 @@
    the identifiability/observability mathematics) knows nothing of the experiments, the study,
    the pipeline, the command line or the notebooks' helpers: no module of it imports one of
    those, directly or through another kincal module, at module level or inside a function.
-2. Notebook code cells are short calls into kincal: a function defined in a notebook is a helper
+2. The I/O layer (:mod:`kincal.io`: reading inputs, atomic writers, JSON, CSV, the output policy)
+   imports nothing of kincal but :mod:`kincal.errors` (and the version), so every layer may use
+   it; nothing below the command line imports :mod:`kincal.cli` (the pipeline included): only
+   the interfaces that run kincal commands do.
+3. Notebook code cells are short calls into kincal: a function defined in a notebook is a helper
    that belongs in kincal with a test, so no code cell longer than :data:`MAX_CELL_LINES_WITH_DEF`
    lines defines one.
 
@@ -129,6 +133,30 @@ def test_the_import_graph_sees_imports():
     chain = import_chain("kincal.experiments.run", ("kincal.kalman",))
     assert chain and chain[0] == "kincal.experiments.run" and chain[-1].startswith("kincal.kalman")
     assert len(ESTIMATOR_MODULES) > 10
+
+
+# ---------------------------------------------------------------- the I/O layer; nothing below the CLI imports it
+
+#: Modules that run kincal commands (the command line itself, its entry points, chapter 8's helper that
+#: shows a command and its output): the only ones allowed to import kincal.cli.
+INTERFACES = ("kincal.cli", "kincal.__main__", "kincal.exercises.__main__", "kincal.shop_floor")
+
+
+@pytest.mark.parametrize("module", _modules_under("kincal.io"))
+def test_the_io_layer_imports_only_the_errors(module):
+    outside = {m for m in kincal_imports(module) if not _within(m, ("kincal.io",))} - {"kincal", "kincal.errors"}
+    assert not outside, f"{module} imports {sorted(outside)}: the I/O layer must stay below every other layer"
+    assert import_chain(module, ("kincal.cli", "kincal.pipeline")) is None
+
+
+@pytest.mark.parametrize("module", [m for m in _modules_under("kincal") if not _within(m, INTERFACES)])
+def test_nothing_below_the_cli_imports_it(module):
+    chain = import_chain(module, ("kincal.cli",))
+    assert chain is None, f"{module} reaches the command line: {' -> '.join(chain)}"
+
+
+def test_the_cli_check_sees_a_cli_import():
+    assert import_chain("kincal.shop_floor", ("kincal.cli",)) == ["kincal.shop_floor", "kincal.cli"]
 
 
 # ---------------------------------------------------------------- notebooks: short calls into kincal

@@ -9,7 +9,7 @@ import sys
 import pytest
 
 from kincal.cli import main
-from kincal.cli._output import recover_folder
+from kincal.io.output import recover_folder, write_marker
 
 SIMULATE = ["simulate", "rs10n", "--n-identification", "6", "--n-validation", "3", "--seed", "1"]
 
@@ -25,6 +25,7 @@ def _left_by_a_killed_replacement(out):
     old = out.parent / f".{out.name}.old.x"
     (old / out.name).mkdir(parents=True)
     (old / out.name / "result.txt").write_text("old")
+    write_marker(old / out.name)
     (old / ".kincal-pid").write_text(f"{_dead_pid()}\n")
     return old
 

@@ -85,22 +85,23 @@ rows, as do degree columns whose values all look like radians.
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import difflib
 import hashlib
-import io
 import json
 import math
-import os
 import re
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from kincal.errors import InputError
+from kincal.io.csv import format_csv as format_table
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import InputFileError, atomic_write, read_input
+from kincal.io.json import read_json, to_jsonable
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
@@ -131,7 +132,7 @@ _Q_RE = re.compile(r"^q(\d+)_([a-z]+)$")
 _P_RE = re.compile(r"^([xyz])(_true)?_([a-z]+)$")
 
 
-class DatasetError(ValueError):
+class DatasetError(InputError):
     """A dataset is inconsistent or a measurement file is malformed."""
 
 
@@ -274,28 +275,6 @@ def _check_unit(unit, table, name):
         raise ValueError(f"{name} must be one of {', '.join(sorted(table))}, got {unit!r}")
 
 
-def _json_default(value):
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, Path):
-        return str(value)
-    raise TypeError(f"{type(value).__name__} is not JSON-serialisable")
-
-
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a dataset is an ordinary readable file
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def format_csv(dataset: Dataset, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
     """The CSV text :func:`write_dataset` writes (header and rows, ``\\n`` line ends)."""
     header = column_names(dataset.joint_types, angle_unit=angle_unit, length_unit=length_unit,
@@ -310,9 +289,7 @@ def format_csv(dataset: Dataset, *, angle_unit: str = "deg", length_unit: str = 
     # Divide only where the factor is not 1, so rad/mm values are written untouched.
     values = np.hstack([b if np.all(f == 1.0) else b / f for b, f in zip(blocks, factors)])
     header, values = _append_pose_extras(dataset, header, values, angle_unit, length_unit)
-    lines = [",".join(header)]
-    lines += [",".join(map(repr, row)) for row in values.tolist()]
-    return "\n".join(lines) + "\n"
+    return format_table(header, values.tolist())
 
 
 def write_dataset(dataset: Dataset, path, *, angle_unit: str = "deg", length_unit: str = "mm") -> Path:
@@ -358,12 +335,12 @@ def write_dataset(dataset: Dataset, path, *, angle_unit: str = "deg", length_uni
     }
     # Serialise before touching the disk so a non-JSON value fails cleanly.
     try:
-        meta = json.dumps(sidecar, indent=2, sort_keys=False, default=_json_default, allow_nan=False)
+        meta = json.dumps(to_jsonable(sidecar, nonfinite="keep"), indent=2, sort_keys=False, allow_nan=False)
     except (TypeError, ValueError) as exc:
         raise DatasetError(f"cannot write {path}: truth/metadata are not JSON-serialisable ({exc})") from None
     path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_write_bytes(path, data)
-    _atomic_write_bytes(sidecar_path(path), (meta + "\n").encode("utf-8"))
+    atomic_write(path, data)
+    atomic_write(sidecar_path(path), meta + "\n")
     return path
 
 
@@ -516,39 +493,29 @@ def _to_float_array(rows: list[list[str]], names: list[str], where: str) -> np.n
 
 
 def _read_file_bytes(path: Path, what: str) -> bytes:
-    """The bytes of a regular file, or a named error (missing, directory, loop, unreadable, too big)."""
-    where = str(path)
-    if not (path.exists() or path.is_symlink()):
-        raise FileNotFoundError(f"{what} {where} does not exist")
+    """The bytes of a regular file, read once (:func:`kincal.io.files.read_input`, limit :data:`MAX_FILE_BYTES`)."""
     try:
-        if path.is_dir():
-            raise DatasetError(f"{where}: is a directory, not a {what}")
-        size = path.stat().st_size
-    except OSError as exc:  # symlink loops, permissions on a parent, ...
-        raise DatasetError(f"{where}: cannot read {what} ({exc.strerror or exc})") from None
-    if size > MAX_FILE_BYTES:
-        raise DatasetError(f"{where}: {size / 1e6:.0f} MB is above the {MAX_FILE_BYTES / 1e6:.0f} MB limit of a "
-                           "measurement file (kincal.dataset.MAX_FILE_BYTES); split the campaign")
-    try:
-        return path.read_bytes()
-    except OSError as exc:
-        raise DatasetError(f"{where}: cannot read {what} ({exc.strerror or exc})") from None
+        return read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+    except InputFileError as exc:
+        raise DatasetError(str(exc)) from None
 
 
 class _LazyRows:
     """String cells of data rows, split from the text only when an error message needs one."""
 
-    def __init__(self, text: str):
+    def __init__(self, text: str, where: str):
         self._text = text
+        self._where = where
         self._lines = None
 
     def __getitem__(self, r: int) -> list[str]:
         if self._lines is None:
             self._lines = [line for line in self._text.splitlines() if line.strip()][1:]
-        return [f.strip() for f in next(csv.reader([self._lines[r]], skipinitialspace=True))]
+        return [f.strip() for f in next(csv_rows([self._lines[r]], self._where, first_line=_header_line(self._text) + r + 1,
+                                                 skipinitialspace=True))]
 
 
-def _fast_values(path: Path, text: str, width: int) -> np.ndarray | None:
+def _fast_values(text: str, width: int) -> np.ndarray | None:
     """All data rows as floats (M, width) by numpy's C reader, or None to take the checking path.
 
     Only a file without blank lines inside or quotes, whose rows all have ``width``
@@ -566,13 +533,23 @@ def _fast_values(path: Path, text: str, width: int) -> np.ndarray | None:
     if n_rows <= 0:
         return None
     try:
-        values = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None,
-                            encoding="utf-8-sig")
+        # The text already read, never the file again (it may have changed since).
+        values = np.loadtxt(_lines(text), delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None)
     except (ValueError, UnicodeDecodeError):
         return None
     if values.shape != (n_rows, width):
         return None
     return values
+
+
+def _lines(text: str, chunk: int = 1 << 20):
+    """The lines of ``text`` (``\n`` or ``\r\n`` ends), split a chunk at a time so memory stays bounded."""
+    start, n = 0, len(text)
+    while start < n:
+        end = text.find("\n", min(start + chunk, n))
+        end = n if end < 0 else end + 1
+        yield from text[start:end].replace("\r\n", "\n").split("\n")[: -1 if text[end - 1] == "\n" else None]
+        start = end
 
 
 _BLANK_LINE = re.compile(r"\n[ \t\r]*\n")
@@ -677,19 +654,24 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
         raise DatasetError(f"{where}: not a UTF-8 text file ({exc})") from None
     csv_sha256 = hashlib.sha256(raw).hexdigest()
     del raw
+    if not text.strip():
+        raise DatasetError(f"{where}: empty file (expected a header line such as q1_deg,...,x_mm,y_mm,z_mm)")
+    if text.count("\r") != text.count("\r\n"):
+        raise DatasetError(f"{where}: lines end with a bare carriage return (\\r, old Mac line ends); save the file "
+                           "with \\n or \\r\\n line ends")
     # The header alone is read by csv here: a StringIO of the whole text would hold
     # it a second time at 4 bytes per character.
-    header = next(csv.reader([text[:_header_end(text)].strip("\r\n")], skipinitialspace=True), [])
+    header = next(csv_rows([text[:_header_end(text)].strip("\r\n")], where, skipinitialspace=True), [])
     header = header if any(h.strip() for h in header) else []
     if not header:
         raise DatasetError(f"{where}: empty file (expected a header line such as q1_deg,...,x_mm,y_mm,z_mm)")
     names, order, types, angle_unit, length_unit, has_true = _parse_header(header, where, robot)
     width = len(names)
-    values = _fast_values(path, text, width)
+    values = _fast_values(text, width)
     if values is not None:
-        rows = _LazyRows(text)
+        rows = _LazyRows(text, where)
     else:
-        reader = csv.reader(io.StringIO(text[_header_end(text):], newline=""), skipinitialspace=True)
+        reader = csv_rows(text[_header_end(text):], where, first_line=_header_line(text), skipinitialspace=True)
         next(reader, None)  # the rest of the header line (its line end)
         rows = _slow_rows(reader, width, where)
         values = _to_float_array(rows, names, where)
@@ -781,9 +763,9 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     meta_path = sidecar_path(path)
     if meta_path.exists() or meta_path.is_symlink():
         try:
-            meta = json.loads(_read_file_bytes(meta_path, "dataset sidecar").decode("utf-8"))
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise DatasetError(f"{meta_path}: not valid JSON ({exc})") from None
+            meta = read_json(meta_path, "dataset sidecar")
+        except InputFileError as exc:
+            raise DatasetError(str(exc)) from None
         if not isinstance(meta, dict) or meta.get("schema") != SCHEMA:
             raise DatasetError(
                 f"{meta_path}: not a {SCHEMA} sidecar (schema {meta.get('schema') if isinstance(meta, dict) else None!r})"

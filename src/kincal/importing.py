@@ -55,8 +55,6 @@ from 1; data row r is file line r + 1) and the column, or the mapping key.
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -64,7 +62,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, Dataset, DatasetError
+from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import InputFileError, read_input
+from kincal.io.json import read_toml
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
@@ -223,6 +224,14 @@ def _unit(unit, table, where: str) -> None:
         raise ImportFileError(f"{where} must be one of {', '.join(sorted(table))}, got {unit!r}")
 
 
+def _named_errors(rows):
+    """``rows`` with the io layer's CSV errors (a cell too long, ...) as :class:`ImportFileError`."""
+    try:
+        yield from rows
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
+
+
 def read_mapping(path) -> ImportMapping:
     """Read an import mapping (TOML, schema ``kincal-import/1``).
 
@@ -234,11 +243,11 @@ def read_mapping(path) -> ImportMapping:
     """
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise FileNotFoundError(f"mapping file {where} does not exist")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        data = read_toml(path, "mapping file")
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
+    except tomllib.TOMLDecodeError as exc:
         raise ImportFileError(f"{where}: not a valid TOML file ({exc})") from None
     if data.get("schema") != SCHEMA:
         raise ImportFileError(f"{where}: schema must be {SCHEMA!r}, got {data.get('schema')!r}")
@@ -340,15 +349,18 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     """
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise FileNotFoundError(f"measurement file {where} does not exist")
+    try:
+        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
     robot_ref = robot if robot is not None else (mapping.robot or None)
     robot_obj = load_robot(robot_ref) if robot_ref is not None else None
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        text = path.read_bytes().decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=mapping.delimiter)
+        text = raw.decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
+    del raw
+    reader = _named_errors(csv_rows(text, where, delimiter=mapping.delimiter))
     header = next((h for h in reader if h and any(c.strip() for c in h)), None)
     if header is None:
         raise ImportFileError(f"{where}: empty file (expected a header line)")

@@ -46,7 +46,7 @@ first: by their times in the last complete run, else by the ``"expected_seconds"
 their ``"kincal"`` metadata (the long chapters have one).
 
 A run never overwrites another, and no run writes into the repository's
-sources or its own inputs (:mod:`kincal.cli._output`): it is built in a hidden
+sources or its own inputs (:mod:`kincal.io.output`): it is built in a hidden
 ``.RUN.partial.*`` folder and renamed to ``RUN`` only when everything succeeded;
 an existing ``RUN`` is replaced only with ``force``.  A failed run is left as
 ``RUN.failed`` for inspection.
@@ -72,8 +72,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kincal import __version__
-from kincal.cli import CommandError
-from kincal.cli._output import check_output_folder, staged_folder
+from kincal.io.files import atomic_symlink, atomic_write
+from kincal.io.json import to_jsonable
+from kincal.io.output import OutputError, check_failed_folder, check_output_folder, check_work_folder, staged_folder
 from kincal.errors import InputError
 from kincal.notebook_jobs import check_jobs, default_jobs, execute_all
 
@@ -157,6 +158,25 @@ def _literal(text: str):
 def is_path_parameter(name: str) -> bool:
     """A parameter holding a path (its name ends in ``_dir``, ``_path`` or ``_file``)."""
     return name.endswith(PATH_SUFFIXES) and name not in RESERVED_PARAMETERS
+
+
+def is_written_parameter(name: str) -> bool:
+    """A path parameter the notebook writes into (``cache_dir``, ``*_cache_dir``, ``out_*``/``output_*`` paths)."""
+    return is_path_parameter(name) and (name == "cache_dir" or name.endswith("_cache_dir")
+                                        or name.startswith(("out_", "output_")))
+
+
+def check_written_parameters(checked, inputs=()) -> None:
+    """Apply the output policy (:func:`kincal.io.output.check_work_folder`) to every written path parameter.
+
+    A ``cache_dir`` in the sources, the current folder or a folder kincal did not make is refused
+    (:class:`~kincal.io.output.OutputError`) before anything runs, as ``--out`` is.
+    """
+    for run, values in checked:
+        for name, value in values.items():
+            if is_written_parameter(name) and isinstance(value, str) and value:
+                others = [path for path in inputs if path != value]
+                check_work_folder(value, inputs=others, label=f"{run.notebook.name}: parameter {name}")
 
 
 def resolve_path_parameters(parameters: dict, base: Path | None = None) -> dict:
@@ -594,7 +614,7 @@ def _failure_message(errors: list, executed: int) -> str:
 
 
 def _jsonable(values: dict) -> dict:
-    return json.loads(json.dumps({k: v for k, v in values.items() if k not in RESERVED_PARAMETERS}, default=str))
+    return to_jsonable({k: v for k, v in values.items() if k not in RESERVED_PARAMETERS}, nonfinite="keep")
 
 
 def reproduce(
@@ -683,9 +703,12 @@ def reproduce(
     checked = [(run, check_run(run)) for run in chosen]  # every check before any execution
     inputs = [notebooks_dir, book_src] + [value for run, values in checked for name, value in values.items()
                                           if is_path_parameter(name) and isinstance(value, str) and value]
+    failed = out.with_name(out.name + ".failed")
     try:
         check_output_folder(out, force=force, inputs=inputs)
-    except CommandError as exc:
+        check_failed_folder(failed)
+        check_written_parameters(checked, inputs)
+    except OutputError as exc:
         message = str(exc).replace(" (use --force to replace it)", "; choose another --out or pass --force")
         raise PipelineInputError(message) from None
     previous = last_complete_run(out.parent, RUNS_ROOT) if book and only else None
@@ -697,7 +720,6 @@ def reproduce(
         "runs": [],
     }
     record["jobs"] = jobs
-    failed = out.with_name(out.name + ".failed")
     try:
         with staged_folder(out, force=force, inputs=inputs, keep_failed=failed) as partial:
             to_execute = []
@@ -734,7 +756,7 @@ def reproduce(
             if errors:
                 record.update(book=False, complete=False,
                               finished=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
-                (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
+                atomic_write(partial / "run.json", json.dumps(to_jsonable(record, nonfinite="keep"), indent=2, default=str) + "\n")
                 write_index(partial, record, name=out.name)
                 raise PipelineError(_failure_message(errors, len(outcomes)))
             if book:
@@ -743,9 +765,9 @@ def reproduce(
             record["book"] = book
             record["complete"] = book and len(record["runs"]) == len(planned)
             record["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            (partial / "run.json").write_text(json.dumps(record, indent=2, default=str) + "\n", encoding="utf-8")
+            atomic_write(partial / "run.json", json.dumps(to_jsonable(record, nonfinite="keep"), indent=2, default=str) + "\n")
             write_index(partial, record, name=out.name)
-    except CommandError as exc:  # the output folder appeared while running
+    except OutputError as exc:  # the output folder appeared while running
         raise PipelineInputError(str(exc)) from None
     except PipelineError as exc:
         log(f"[kincal] run failed; partial outputs kept in {failed}")
@@ -767,10 +789,7 @@ def _point_latest(run_dir: Path) -> None:
     latest = run_dir.parent / "latest"
     if not latest.is_symlink() and (latest.exists() or run_dir.parent.resolve() != Path(RUNS_ROOT).resolve()):
         return
-    tmp = run_dir.parent / f".latest.{os.getpid()}"
-    tmp.unlink(missing_ok=True)
-    os.symlink(run_dir.name, tmp)
-    os.replace(tmp, latest)  # atomic: latest always points at a complete run
+    atomic_symlink(run_dir.name, latest)  # one rename: latest always points at a complete run
 
 
 _TABLES = (".csv", ".json", ".md", ".txt", ".toml")

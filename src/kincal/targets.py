@@ -21,7 +21,6 @@ cells, NaN or infinite values, joint columns that do not match the robot.
 
 from __future__ import annotations
 
-import csv
 import difflib
 import re
 from dataclasses import dataclass
@@ -30,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from scipy.spatial.transform import Rotation
+from kincal.errors import InputError
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import MAX_CONFIG_BYTES, InputFileError, read_input
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 _POSITION = re.compile(r"^([xyz])_([a-z]+)$")
@@ -37,7 +39,7 @@ _ROTATION = re.compile(r"^(r[xyz])_([a-z]+)$")
 _JOINT = re.compile(r"^q(\d+)_([a-z]+)$")
 
 
-class TargetsError(ValueError):
+class TargetsError(InputError):
     """A targets file is malformed; the message names the file, row and column."""
 
 
@@ -87,12 +89,17 @@ def read_targets(path, robot=None) -> Targets:
     path = Path(path)
     where = f"targets file {str(path)!r}"
     try:
-        with path.open(newline="", encoding="utf-8") as handle:
-            rows = list(csv.reader(handle))
-    except OSError as exc:
-        raise TargetsError(f"cannot read {where}: {exc.strerror}") from None
+        raw = read_input(path, "targets file", limit=MAX_CONFIG_BYTES, limit_name="kincal.io.files.MAX_CONFIG_BYTES")
+    except InputFileError as exc:
+        raise TargetsError(str(exc)) from None
+    try:
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         raise TargetsError(f"{where} is not a UTF-8 text file") from None
+    try:
+        rows = list(csv_rows(text, where))
+    except InputFileError as exc:
+        raise TargetsError(str(exc)) from None
     rows = [r for r in rows if any(cell.strip() for cell in r)]
     if not rows:
         raise TargetsError(f"{where} is empty (expected a header x_mm,y_mm,z_mm[,rx_deg,ry_deg,rz_deg][,q1_deg...])")

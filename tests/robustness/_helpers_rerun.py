@@ -30,8 +30,8 @@ def tree_hash(*roots) -> dict:
 
 
 def listing(folder) -> list[str]:
-    """Names in ``folder``, hidden ones included."""
-    return sorted(os.listdir(folder))
+    """Names in ``folder``, hidden ones included, but the marker of a folder kincal wrote (``.kincal-output.json``)."""
+    return sorted(name for name in os.listdir(folder) if name != ".kincal-output.json")
 
 
 def assert_clean_error(proc, code: int, *culprits: str) -> None:

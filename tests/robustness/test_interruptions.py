@@ -20,13 +20,15 @@ import pytest
 
 from _helpers_rerun import listing, tree_hash
 
-import kincal.cli._output as output
-from kincal.cli._output import recover_folder, replace_folder, staged_folder
+import kincal.io.output as output
+from kincal.io.output import recover_folder, replace_folder, staged_folder, write_marker
 
 
 def _result(folder, text):
+    """A previous result of kincal (with its marker: --force replaces only kincal's folders)."""
     folder.mkdir()
     (folder / "result.txt").write_text(text)
+    write_marker(folder)
 
 
 @pytest.mark.parametrize("failing_call", [1, 2])
@@ -81,7 +83,7 @@ def test_a_kill_between_the_renames_is_recovered_by_the_next_run(tmp_path):
     """State a SIGKILL after the first rename leaves: OUT missing, the previous result in .OUT.old.*."""
     out = tmp_path / "out"
     script = f"""
-import os, pathlib, kincal.cli._output as o
+import os, pathlib, kincal.io.output as o
 out = pathlib.Path({str(out)!r}); out.mkdir(); (out / "result.txt").write_text("old")
 new = out.parent / "new"; new.mkdir(); (new / "result.txt").write_text("new")
 real = os.replace
@@ -109,6 +111,7 @@ def _start(args, cwd):
 def test_simulate_stopped_by_a_signal_writes_nothing(tmp_path, signum, code, word):
     (tmp_path / "camp").mkdir()
     (tmp_path / "camp" / "old.txt").write_text("previous campaign")
+    write_marker(tmp_path / "camp")  # a previous campaign of kincal's
     before = tree_hash(tmp_path)
     proc = _start(["simulate", "rs10n", "--n-identification", "99000", "--n-validation", "1", "--seed", "1",
                    "--out", "camp", "--force"], tmp_path)

@@ -11,6 +11,8 @@ import pytest
 
 from _helpers_rerun import REPO, assert_clean_error, kincal, listing, tree_hash
 
+from kincal.io.output import write_marker
+
 SOURCES = [REPO / name for name in ("notebooks", "src", "book", "data", "tests")]
 
 
@@ -102,6 +104,7 @@ def test_study_writes_through_a_staged_folder(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     (tmp_path / "S").mkdir()
     (tmp_path / "S" / "old.csv").write_text("old")
+    write_marker(tmp_path / "S")  # a previous study output
     assert main(["study", "--cache", "c", "--out", "S", "--force"]) == 1
     assert seen["out"].name.startswith(".S.partial.")  # written beside S, not into it
     assert listing(tmp_path / "S") == ["old.csv"] and listing(tmp_path) == ["S"]
@@ -118,7 +121,7 @@ def test_relative_paths_resolve_from_where_the_command_runs(tmp_path):
 
 
 def test_every_command_with_an_output_folder_uses_the_policy():
-    """A command added later with ``--out`` must write through kincal.cli._output too."""
+    """A command added later with ``--out`` must write through kincal.io.output too."""
     import kincal.cli
 
     for name in kincal.cli.COMMANDS:

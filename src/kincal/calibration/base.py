@@ -34,7 +34,7 @@ import numpy as np
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
 from kincal.dataset import Dataset
-from kincal.jsonable import to_jsonable
+from kincal.io.json import to_jsonable
 from kincal.model import CalibrationModel
 from kincal.robot import load_robot
 

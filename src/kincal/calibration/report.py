@@ -14,14 +14,14 @@ Deterministic for fixed inputs (no dates, figures without metadata).
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 from pathlib import Path
 
 import numpy as np
 
-from kincal.jsonable import to_jsonable
+from kincal.io.csv import format_csv
+from kincal.io.files import atomic_write
+from kincal.io.json import to_jsonable
 from kincal.calibration.workflow import ArmCalibration
 from kincal.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
@@ -37,13 +37,10 @@ def deviations_csv(arm: ArmCalibration) -> str:
     ``status`` is ``identified``, ``merged`` (fixed at nominal, its deviation
     absorbed by ``merged_into``) or ``fixed``; ``std`` is empty when not identified.
     """
-    buffer = io.StringIO()
-    writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(["name", "unit", "status", "estimate", "std", "merged_into", "reason"])
-    for row in arm.parameter_rows():
-        writer.writerow([row["name"], row["unit"], row["status"], repr(row["estimate"]),
-                         "" if row["std"] is None else repr(row["std"]), " ".join(row["merged_into"]), row["reason"]])
-    return buffer.getvalue()
+    return format_csv(["name", "unit", "status", "estimate", "std", "merged_into", "reason"],
+                      ([row["name"], row["unit"], row["status"], repr(row["estimate"]),
+                        "" if row["std"] is None else repr(row["std"]), " ".join(row["merged_into"]), row["reason"]]
+                       for row in arm.parameter_rows()))
 
 
 def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=None) -> dict:
@@ -295,14 +292,13 @@ def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None
     for name, text in (("robot.toml", robot_to_toml(arm.calibrated)), ("deviations.csv", deviations_csv(arm)),
                        ("result.json", json.dumps(result_document(arm, inputs=inputs, seed=seed), indent=2,
                                                   allow_nan=False) + "\n")):
-        (folder / name).write_text(text, encoding="utf-8")
+        atomic_write(folder / name, text)
         written.append(folder / name)
     if figures:
         say("writing: figures")
         written += write_figures(arm, folder)
     say("writing: report.md")
-    (folder / "report.md").write_text(markdown_report(arm, inputs=inputs, figures=FIGURES if figures else ()),
-                                      encoding="utf-8")
+    atomic_write(folder / "report.md", markdown_report(arm, inputs=inputs, figures=FIGURES if figures else ()))
     written.append(folder / "report.md")
     return written
 

@@ -400,7 +400,7 @@ class ArmCalibration:
 
     def summary(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
-        from kincal.jsonable import to_jsonable
+        from kincal.io.json import to_jsonable
 
         res = self.result.summary()
         return to_jsonable({

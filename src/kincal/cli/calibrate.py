@@ -2,7 +2,7 @@
 
 The workflow is :func:`kincal.calibration.workflow.calibrate_arm`; the output
 folder is written by :func:`kincal.calibration.report.write_calibration_folder`
-into a temporary folder renamed at the end (:mod:`kincal.cli._output`).
+into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 """
 
 from __future__ import annotations
@@ -215,7 +215,7 @@ def _run(args) -> int:
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
     from kincal.calibration.report import write_calibration_folder
     from kincal.calibration.workflow import CalibrationFailure, calibrate_arm, parse_groups
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.dataset import DatasetWarning, read_dataset
     from kincal.model import BASE_NAMES, SMR_NAMES
     from kincal.robot import RobotError, load_robot

@@ -88,7 +88,7 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
-    from kincal.jsonable import to_jsonable
+    from kincal.io.json import to_jsonable
     from kincal.urdf import matrix_to_rpy_stable
 
     n = robot.n_joints
@@ -148,7 +148,7 @@ def _parse_reference(text, robot):
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.compensation import CompensationError, compensate
     from kincal.robot import RobotError, load_robot
     from kincal.targets import TargetsError, read_targets

@@ -92,7 +92,7 @@ def _summary_path(out: Path) -> Path:
 
 
 def run_grade(args) -> int:
-    from kincal.cli._output import check_output_file
+    from kincal.io.output import check_output_file
     from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, find_submissions,
                                           format_bytes, grade_folder, parse_memory, summarise, write_csv)
 

@@ -51,7 +51,7 @@ def run(args) -> int:
     from kincal.robot_file import write_robot_file
     from kincal.urdf import write_urdf
 
-    from kincal.cli._output import check_output_file
+    from kincal.io.output import check_output_file
 
     robot_path = Path(args.robot)
     inputs = [robot_path] if robot_path.exists() else []

@@ -83,7 +83,7 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.dataset import read_dataset, write_dataset
     from kincal.importing import import_measurements
 

@@ -84,7 +84,7 @@ def _joint_table(joints, robot) -> tuple[list[str], np.ndarray]:
 
 def write_plan(folder: Path, plan, inputs: dict) -> None:
     """Write the plan's files (see the command's help) into ``folder``."""
-    from kincal.jsonable import to_jsonable
+    from kincal.io.json import to_jsonable
 
     robot = plan.robot
     for stem, joints, label in (("poses", plan.joints, "P"), ("validation_poses", plan.validation_joints, "V")):
@@ -145,7 +145,7 @@ def report_text(plan, inputs: dict) -> str:
 
 def run(args) -> int:
     from kincal.calibration.workflow import parse_groups
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.cli.simulate import parse_tracker
     from kincal.planning import PlanError, plan_campaign, read_workcell
     from kincal.robot import RobotError, load_robot

@@ -107,7 +107,7 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
     once the new folder is in place).  Raises :class:`CommandError` if ``out``
     exists without ``force`` or is not a folder.
     """
-    from kincal.cli._output import staged_folder
+    from kincal.io.output import staged_folder
     from kincal.dataset import write_dataset
 
     with staged_folder(out, force=force, inputs=inputs) as tmp:
@@ -131,7 +131,7 @@ def run(args) -> int:
     from kincal.simulation.configurations import ConfigurationError
     from kincal.simulation.noise import NoiseSpecError, parse_noise
 
-    from kincal.cli._output import check_output_folder
+    from kincal.io.output import check_output_folder
 
     inputs = [args.robot] if Path(args.robot).exists() else []
     check_output_folder(args.out, force=args.force, inputs=inputs)

@@ -73,7 +73,7 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, check_work_folder, staged_folder
     from kincal.study.report import run_sized_study, write_outputs
 
     if args.jobs == 0 or args.jobs < -1:
@@ -86,9 +86,8 @@ def run(args) -> int:
         raise CommandError("--base-seed must be non-negative")
     if args.progress_every < 1:
         raise CommandError("--progress-every must be at least 1")
-    if args.cache.exists() and not args.cache.is_dir():
-        raise CommandError(f"--cache {args.cache} is a file, not a folder")
     check_output_folder(args.out, force=args.force, inputs=[args.cache])
+    check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=args.jobs, base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,

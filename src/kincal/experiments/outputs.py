@@ -24,7 +24,7 @@ OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "t
 
 def metrics(result) -> dict:
     """Machine-readable record of ``result`` (an :class:`~kincal.experiments.result.ExperimentResult`), JSON-ready."""
-    from kincal.jsonable import to_jsonable
+    from kincal.io.json import to_jsonable
 
     summary = result.summary()
     methods = {}

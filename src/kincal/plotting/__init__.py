@@ -7,9 +7,9 @@ Figures are written to disk only through :func:`save_figure`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
+
+from kincal.io.files import atomic_open
 
 
 def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Path]:
@@ -32,8 +32,9 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
 
     Notes
     -----
-    Files get the permissions of any file the process creates (``0o666`` less
-    the umask), like the CSV and JSON files beside them.
+    Each file is written atomically (:func:`kincal.io.files.atomic_open`) and gets
+    the permissions of any file the process creates (``0o666`` less the umask),
+    like the CSV and JSON files beside them.
     Raster output is deterministic for fixed inputs; SVG output has its
     random ids fixed (``svg.hashsalt``) and no date, so reruns are identical.
     """
@@ -44,25 +45,10 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
     written = []
     for fmt in formats:
         target = path.with_suffix(f".{fmt}")
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".{fmt}")
-        os.close(fd)
-        try:
-            with matplotlib.rc_context({"svg.hashsalt": "kincal"}):
-                fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_metadata(fmt))
-            os.chmod(tmp, _file_mode())  # mkstemp makes 0600; a figure is as readable as a CSV
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_open(target, "wb") as handle, matplotlib.rc_context({"svg.hashsalt": "kincal"}):
+            fig.savefig(handle, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_metadata(fmt))
         written.append(target)
     return written
-
-
-def _file_mode() -> int:
-    """The mode ``open()`` gives a new file: ``0o666`` less the process umask."""
-    umask = os.umask(0o022)
-    os.umask(umask)
-    return 0o666 & ~umask
 
 
 def _metadata(fmt: str) -> dict:

@@ -53,12 +53,13 @@ import math
 import logging
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 from typing import Callable, Iterable
 
 from kincal.errors import InputError
+from kincal.io.files import atomic_write
+from kincal.io.output import MARKER, write_marker
 from kincal.progress import report_progress
 from kincal.study.fingerprint import code_fingerprint
 from kincal.study.spec import SCHEMA, TrialSpec, campaign_key
@@ -106,6 +107,8 @@ class TrialCache:
         if self.folder.exists() and not self.folder.is_dir():
             raise StudyCacheError(f"study cache {self.folder} is a file, not a folder; give a folder to --cache")
         self.folder.mkdir(parents=True, exist_ok=True)
+        if not (self.folder / MARKER).exists() and not any(self.folder.iterdir()):
+            write_marker(self.folder)  # a folder kincal made: a later --cache or --force recognises it
 
     def path(self, spec_or_key, code: str | None = None) -> Path:
         """The file of a spec (or of a key with its code fingerprint)."""
@@ -155,18 +158,11 @@ class TrialCache:
             record["code"] = code
         record["content_sha256"] = record_digest(record)
         target = self.path(record["key"], record.get("code"))
-        fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=f".{target.stem}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w") as handle:
-                json.dump(record, handle, sort_keys=True, allow_nan=True)
-            os.replace(tmp, target)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        atomic_write(target, json.dumps(record, sort_keys=True, allow_nan=True))
         return target
 
     def __len__(self) -> int:
-        return sum(1 for _ in self.folder.glob("*.json"))
+        return sum(1 for path in self.folder.glob("*.json") if not path.name.startswith("."))
 
 
 def _watch_parent(parent_pid: int) -> None:

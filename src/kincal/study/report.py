@@ -8,6 +8,7 @@ import os
 import time
 from pathlib import Path
 
+from kincal.io.files import atomic_open, atomic_write
 from kincal.study import claims, summary
 from kincal.study.design import SIZES, design, run_design
 
@@ -119,13 +120,12 @@ def write_outputs(results: dict, out) -> dict:
     written = {}
     for name, table in tables.items():
         path = out / f"{name}.csv"
-        tmp = path.with_name(f".{path.name}.tmp")
-        table.to_csv(tmp, index=name not in ("trials", "claims"))
-        os.replace(tmp, path)
+        with atomic_open(path, newline="") as handle:
+            table.to_csv(handle, index=name not in ("trials", "claims"), lineterminator="\n")
         written[name] = path
     if "timing" in results:
         path = out / "timing.json"
-        path.write_text(json.dumps(results["timing"], indent=2) + "\n")
+        atomic_write(path, json.dumps(results["timing"], indent=2) + "\n")
         written["timing"] = path
     figures = {"floor_ratio": splot.plot_floor_ratios(main), "run_time": splot.plot_run_times(results["all"])}
     if poses is not None and len(poses):

@@ -23,7 +23,7 @@ import warnings
 import numpy as np
 
 from kincal import identifiability
-from kincal.jsonable import to_jsonable
+from kincal.io.json import to_jsonable
 from kincal.study.spec import (START_STD, TrialSpec, campaign_key, data_seed, method_seed, start_scale,
                                start_seed)
 
