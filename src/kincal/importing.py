@@ -55,6 +55,7 @@ from 1; data row r is file line r + 1) and the column, or the mapping key.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -359,6 +360,7 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
         text = raw.decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
+    source_sha256 = hashlib.sha256(raw).hexdigest()  # of the bytes read, not of a second read
     del raw
     reader = _named_errors(csv_rows(text, where, delimiter=mapping.delimiter))
     header = next((h for h in reader if h and any(c.strip() for c in h)), None)
@@ -485,7 +487,8 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     metadata["import"] = {"source_file": path.name, "rows": len(rows), "mapping": mapping.as_dict(),
                           "ignored_columns": ignored,
                           "orientation_frame": None if mapping.orientation_columns is None else
-                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx"}
+                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx",
+                          "source_sha256": source_sha256}
     return Dataset(
         joints=arrays["joints"], positions=arrays["positions"],
         robot=robot_obj.name if robot_obj is not None else "",

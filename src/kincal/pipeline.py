@@ -73,7 +73,7 @@ from pathlib import Path
 
 from kincal import __version__
 from kincal.io.files import atomic_symlink, atomic_write
-from kincal.io.json import to_jsonable
+from kincal.io.json import read_toml, to_jsonable
 from kincal.io.output import OutputError, check_failed_folder, check_output_folder, check_work_folder, staged_folder
 from kincal.errors import InputError
 from kincal.notebook_jobs import check_jobs, default_jobs, execute_all
@@ -271,8 +271,8 @@ def planned_runs(notebooks_dir: Path | None = None) -> list[NotebookRun]:
     extra = notebooks_dir / "runs.toml"
     if extra.exists():
         try:
-            table = tomllib.loads(extra.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            table = read_toml(extra, "runs file")
+        except (tomllib.TOMLDecodeError, InputError) as exc:
             raise PipelineInputError(f"{extra}: not valid TOML: {exc}") from None
         entries = table.get("run", [])
         if not isinstance(entries, list):
@@ -756,7 +756,7 @@ def reproduce(
             if errors:
                 record.update(book=False, complete=False,
                               finished=_dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"))
-                atomic_write(partial / "run.json", json.dumps(to_jsonable(record, nonfinite="keep"), indent=2, default=str) + "\n")
+                atomic_write(partial / "run.json", json.dumps(record, indent=2, default=str) + "\n")
                 write_index(partial, record, name=out.name)
                 raise PipelineError(_failure_message(errors, len(outcomes)))
             if book:
@@ -765,7 +765,7 @@ def reproduce(
             record["book"] = book
             record["complete"] = book and len(record["runs"]) == len(planned)
             record["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            atomic_write(partial / "run.json", json.dumps(to_jsonable(record, nonfinite="keep"), indent=2, default=str) + "\n")
+            atomic_write(partial / "run.json", json.dumps(record, indent=2, default=str) + "\n")
             write_index(partial, record, name=out.name)
     except OutputError as exc:  # the output folder appeared while running
         raise PipelineInputError(str(exc)) from None

@@ -42,6 +42,8 @@ import numpy as np
 from kincal import observability
 from kincal.calibration.workflow import DEFAULT_PRIORITY, parse_groups, select_parameters
 from kincal.dataset import Dataset
+from kincal.errors import InputError
+from kincal.io.json import read_toml
 from kincal.kinematics import smr_positions
 from kincal.metrics import noise_floor
 from kincal.model import CalibrationModel
@@ -101,9 +103,11 @@ def read_workcell(path, robot) -> tuple[Workcell, str]:
     path = Path(path)
     where = f"workcell file {str(path)!r}"
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PlanError(f"cannot read {where}: {exc.strerror}") from None
+        data = read_toml(path, "workcell file")
+    except FileNotFoundError:
+        raise PlanError(f"cannot read {where}: no such file") from None
+    except InputError as exc:  # a special file, too big or too deep, not UTF-8
+        raise PlanError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise PlanError(f"{where} is not valid TOML: {exc}") from None
     unknown = set(data) - set(_WORKCELL_KEYS) - {"coverage"}

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import textwrap
 import warnings
 from pathlib import Path
@@ -99,7 +98,6 @@ def run(args) -> int:
         datasets.append(import_measurements(path, mapping, robot=args.robot))
     with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
-            dataset.metadata["import"]["source_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # joint-limit warnings were the reader's business

@@ -58,7 +58,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from kincal.errors import InputError
-from kincal.io.files import atomic_write
+from kincal.io.files import InputFileError, atomic_write, read_text
 from kincal.io.output import MARKER, write_marker
 from kincal.progress import report_progress
 from kincal.study.fingerprint import code_fingerprint
@@ -129,10 +129,10 @@ class TrialCache:
         """
         path = self.path(spec)
         try:
-            text = path.read_text(encoding="utf-8")
+            text = read_text(path, "study cache record")  # once, a regular file only
         except FileNotFoundError:
             return None
-        except (OSError, UnicodeDecodeError) as exc:
+        except InputFileError as exc:
             raise StudyCacheError(f"study cache record {path} cannot be read ({exc}); delete it to run "
                                   "that trial again") from None
         try:
