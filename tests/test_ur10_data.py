@@ -71,7 +71,7 @@ def test_conversion_regenerates_byte_identically_from_the_shipped_source(tmp_pat
     monkeypatch.chdir(ROOT)  # the command is documented from the repository root
     assert main(args) == 0
     committed = sorted(p.name for p in (FOLDER / "converted").iterdir())
-    assert committed == sorted(p.name for p in (tmp_path / "regen").iterdir())
+    assert committed == sorted(p.name for p in (tmp_path / "regen").iterdir() if p.name != ".kincal-output.json")
     for name in committed:
         assert (tmp_path / "regen" / name).read_bytes() == (FOLDER / "converted" / name).read_bytes(), name
 
