@@ -322,3 +322,13 @@ def test_work_folders_follow_the_policy(tmp_path, monkeypatch):
 
 def test_refusals_are_input_errors():
     assert issubclass(OutputError, InputError) and issubclass(InputFileError, InputError)
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o027])
+def test_staged_folders_get_the_mode_of_any_new_folder(tmp_path, umask, mask):
+    umask(mask)
+    with staged_folder(tmp_path / "out", force=False) as tmp:
+        (tmp / "a.txt").write_text("a")
+    plain = tmp_path / "plain"
+    plain.mkdir()  # what mkdir gives
+    assert stat.S_IMODE((tmp_path / "out").stat().st_mode) == stat.S_IMODE(plain.stat().st_mode) == 0o777 & ~mask

@@ -43,6 +43,7 @@ import datetime as _dt
 import json
 import logging
 import os
+import secrets
 import shutil
 import signal
 import sys
@@ -349,13 +350,12 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
     recover_folder(out)
     if out.exists() and not force:  # a previous result was just recovered
         raise OutputError(f"output folder {out} already exists (use --force to replace it)")
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{out.name}.partial."))
+    tmp = _new_folder(parent, f".{out.name}.partial.")
     try:
         (tmp / _PID_FILE).write_text(f"{os.getpid()}\n")
         write_marker(tmp)
         yield tmp
         (tmp / _PID_FILE).unlink()
-        os.chmod(tmp, 0o755)  # mkdtemp creates 0700
         if out.exists() and not force:
             raise OutputError(f"output folder {out} appeared while running (use --force to replace it)")
         if out.exists() and not is_kincal_folder(out):
@@ -368,7 +368,6 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
             if failed.exists():
                 shutil.rmtree(failed)
             (tmp / _PID_FILE).unlink(missing_ok=True)
-            os.chmod(tmp, 0o755)
             _rename(tmp, failed)
         else:
             if failed is not None and tmp.exists() and isinstance(exc, Exception):
@@ -376,6 +375,17 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
                                "are not kept", failed)
             shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _new_folder(parent: Path, prefix: str) -> Path:
+    """A new folder ``parent/prefix<random>``, mode ``0o777`` less the umask (as any new folder)."""
+    while True:
+        path = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            path.mkdir(0o777)  # the kernel applies the umask
+            return path
+        except FileExistsError:  # pragma: no cover - 32 random bits taken
+            continue
 
 
 def check_failed_folder(failed) -> Path:
