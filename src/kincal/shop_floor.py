@@ -20,6 +20,8 @@ import numpy as np
 from kincal.cli import main
 from kincal.compensation import solve_ik
 from kincal.dataset import Dataset, write_dataset
+from kincal.io.csv import write_csv
+from kincal.io.json import read_json
 from kincal.kinematics import smr_positions
 from kincal.robot import Robot, load_robot
 from kincal.robot_file import rpy_to_matrix
@@ -156,10 +158,8 @@ def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator
     q = random_configurations(nominal, n, rng)
     points = smr_positions(nominal.replace(base=calibrated.base), q)
     header = ["name", "x_mm", "y_mm", "z_mm"] + [f"q{i + 1}_deg" for i in range(nominal.n_joints)]
-    lines = [",".join(header)]
-    lines += [",".join([f"T{k + 1:03d}"] + [repr(float(v)) for v in (*points[k], *np.degrees(q[k]))])
-              for k in range(n)]
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_csv(path, header, ([f"T{k + 1:03d}"] + [float(v) for v in (*points[k], *np.degrees(q[k]))]
+                             for k in range(n)))
     return Path(path)
 
 
@@ -199,10 +199,8 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
 
 
 def _read_json(path, what: str) -> dict:
-    import json
-
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        return read_json(path, what)
     except FileNotFoundError:
         raise FileNotFoundError(f"{path}: no such file (the {what} writes it)") from None
 
