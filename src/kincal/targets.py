@@ -90,7 +90,7 @@ def read_targets(path, robot=None) -> Targets:
     where = f"targets file {str(path)!r}"
     try:
         raw = read_input(path, "targets file", limit=MAX_CONFIG_BYTES, limit_name="kincal.io.files.MAX_CONFIG_BYTES")
-    except InputFileError as exc:
+    except (InputFileError, FileNotFoundError) as exc:
         raise TargetsError(str(exc)) from None
     try:
         text = raw.decode("utf-8-sig")

@@ -21,7 +21,6 @@ any other program's new file gets (no umask is read or changed).
 
 from __future__ import annotations
 
-import errno
 import os
 import secrets
 import stat
@@ -89,7 +88,7 @@ def read_input(path, what: str = "input file", *, limit: int = MAX_INPUT_BYTES,
         fd = os.open(where, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | getattr(os, "O_NOCTTY", 0))
     except FileNotFoundError:
         dangling = " (a symbolic link to a missing file)" if os.path.islink(where) else ""
-        raise FileNotFoundError(errno.ENOENT, f"{what} {where} does not exist{dangling}") from None
+        raise FileNotFoundError(f"{what} {where} does not exist{dangling}") from None
     except IsADirectoryError:
         raise InputFileError(f"{where}: is a directory, not a {what}") from None
     except OSError as exc:  # permissions, symbolic link loops, a socket (ENXIO), ...
