@@ -131,6 +131,9 @@ def test_every_command_with_an_output_folder_uses_the_policy():
             continue
         if name == "reproduce":
             text = (REPO / "src" / "kincal" / "pipeline.py").read_text()
+            assert "check_written_parameters(" in text  # cache_dir and the other written path parameters
+        if '"--cache"' in text:  # a folder the command keeps and adds to: the same policy
+            assert "check_work_folder(" in text, name
         if "check_output_file(" in text:  # a one-file output (export, exercises grade): the file policy
             assert "inputs=" in text.split("check_output_file(", 1)[1].split(")")[0], name
             continue
