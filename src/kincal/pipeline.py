@@ -74,7 +74,8 @@ from pathlib import Path
 from kincal import __version__
 from kincal.io.files import atomic_symlink, atomic_write
 from kincal.io.json import read_toml, to_jsonable
-from kincal.io.output import OutputError, check_failed_folder, check_output_folder, check_work_folder, staged_folder
+from kincal.io.output import (MARKER, OutputError, check_failed_folder, check_output_folder, check_work_folder,
+                              staged_folder)
 from kincal.errors import InputError
 from kincal.notebook_jobs import check_jobs, default_jobs, execute_all
 
@@ -841,7 +842,7 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
             f"<tr><td>{esc(k)}</td><td><code>{esc(json.dumps(v))}</code></td></tr>"
             for k, v in entry.get("values", {}).items()) + "</table>")
         results = run_dir / "results" / run_name
-        files = sorted(p for p in results.rglob("*") if p.is_file()) if results.is_dir() else []
+        files = sorted(p for p in results.rglob("*") if p.is_file() and p.name != MARKER) if results.is_dir() else []
         tables = [p for p in files if p.suffix.lower() in _TABLES]
         figures = [p for p in files if p.suffix.lower() in _FIGURES]
         others = [p for p in files if p not in tables and p not in figures]
