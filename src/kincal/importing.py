@@ -55,8 +55,7 @@ from 1; data row r is file line r + 1) and the column, or the mapping key.
 
 from __future__ import annotations
 
-import csv
-import io
+import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -64,8 +63,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, Dataset, DatasetError
+from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
 from kincal.errors import MissingFileError
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import InputFileError, read_input
+from kincal.io.json import read_toml
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
@@ -224,6 +226,14 @@ def _unit(unit, table, where: str) -> None:
         raise ImportFileError(f"{where} must be one of {', '.join(sorted(table))}, got {unit!r}")
 
 
+def _named_errors(rows):
+    """``rows`` with the io layer's CSV errors (a cell too long, ...) as :class:`ImportFileError`."""
+    try:
+        yield from rows
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
+
+
 def read_mapping(path) -> ImportMapping:
     """Read an import mapping (TOML, schema ``kincal-import/1``).
 
@@ -235,11 +245,11 @@ def read_mapping(path) -> ImportMapping:
     """
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise MissingFileError(f"mapping file {where} does not exist")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        data = read_toml(path, "mapping file")
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
+    except tomllib.TOMLDecodeError as exc:
         raise ImportFileError(f"{where}: not a valid TOML file ({exc})") from None
     if data.get("schema") != SCHEMA:
         raise ImportFileError(f"{where}: schema must be {SCHEMA!r}, got {data.get('schema')!r}")
@@ -341,15 +351,19 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     """
     path = Path(path)
     where = str(path)
-    if not path.exists():
-        raise MissingFileError(f"measurement file {where} does not exist")
+    try:
+        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+    except InputFileError as exc:
+        raise ImportFileError(str(exc)) from None
     robot_ref = robot if robot is not None else (mapping.robot or None)
     robot_obj = load_robot(robot_ref) if robot_ref is not None else None
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        text = path.read_bytes().decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
-    reader = csv.reader(io.StringIO(text, newline=""), delimiter=mapping.delimiter)
+        text = raw.decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
+    source_sha256 = hashlib.sha256(raw).hexdigest()  # of the bytes read, not of a second read
+    del raw
+    reader = _named_errors(csv_rows(text, where, delimiter=mapping.delimiter))
     header = next((h for h in reader if h and any(c.strip() for c in h)), None)
     if header is None:
         raise ImportFileError(f"{where}: empty file (expected a header line)")
@@ -474,7 +488,8 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     metadata["import"] = {"source_file": path.name, "rows": len(rows), "mapping": mapping.as_dict(),
                           "ignored_columns": ignored,
                           "orientation_frame": None if mapping.orientation_columns is None else
-                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx"}
+                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx",
+                          "source_sha256": source_sha256}
     return Dataset(
         joints=arrays["joints"], positions=arrays["positions"],
         robot=robot_obj.name if robot_obj is not None else "",

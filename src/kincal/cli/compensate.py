@@ -100,7 +100,7 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
-    from kincal.jsonable import to_jsonable
+    from kincal.io.json import to_jsonable
     from kincal.urdf import matrix_to_rpy_stable
 
     n = robot.n_joints
@@ -149,9 +149,9 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder, staged_folder
     from kincal.cli.arguments import robot_inputs
     from kincal.cli.fk import joint_values
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.compensation import CompensationError, compensate
     from kincal.robot import load_robot
     from kincal.targets import read_targets

@@ -131,10 +131,10 @@ def _summary_path(out: Path) -> Path:
 
 
 def run_grade(args) -> int:
-    from kincal.cli._output import check_output_file
     from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, format_bytes, grade_folder,
                                           parse_memory, summarise, survey_folder, write_csv)
     from kincal.exercises.sandbox import file_isolation
+    from kincal.io.output import check_output_file
 
     folder = args.folder
     if not folder.exists():

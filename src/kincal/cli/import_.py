@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import hashlib
 import textwrap
 import warnings
 from pathlib import Path
@@ -87,8 +86,8 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder, staged_folder
     from kincal.dataset import DatasetError, read_dataset, write_dataset
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.importing import import_measurements
 
     from kincal.cli.arguments import robot_inputs
@@ -110,7 +109,6 @@ def run(args) -> int:
         datasets.append(import_measurements(path, mapping, robot=args.robot))
     with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
-            dataset.metadata["import"]["source_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # joint-limit warnings were the reader's business

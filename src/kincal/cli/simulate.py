@@ -93,7 +93,7 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
     once the new folder is in place).  Raises :class:`CommandError` if ``out``
     exists without ``force`` or is not a folder.
     """
-    from kincal.cli._output import staged_folder
+    from kincal.io.output import staged_folder
     from kincal.dataset import write_dataset
 
     with staged_folder(out, force=force, inputs=inputs) as tmp:
@@ -118,6 +118,8 @@ def run(args) -> int:
     from kincal.robot import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
+
+    from kincal.io.output import check_output_folder
 
     inputs = robot_inputs(args.robot)
     check_output_folder(args.out, force=args.force, inputs=inputs)
