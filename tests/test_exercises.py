@@ -128,7 +128,7 @@ def test_check_file_on_stub_and_on_filled_in_notebook(tmp_path, chapter):
 
 
 def test_cli_check_exit_codes_and_messages(tmp_path, capsys):
-    assert main(["exercises", "check", str(NOTEBOOK_DIR / NOTEBOOKS[1])]) == 3  # an exercise fails: exit 3
+    assert main(["exercises", "check", str(NOTEBOOK_DIR / NOTEBOOKS[1])]) == 4  # an exercise fails: exit 4
     out = capsys.readouterr().out
     assert "craig_link_transform: not implemented yet" in out and "0 of 3 exercises pass" in out
     assert main(["exercises", "check", str(_filled_in(tmp_path, 1))]) == 0
@@ -141,7 +141,7 @@ def test_cli_check_reads_the_source_for_the_inverse_rule(tmp_path, capsys):
     inverse = ("def kalman_gain(P, H, R):\n"
                "    return P @ H.T @ np.linalg.inv(H @ P @ H.T + R)\n")
     path = _filled_in(tmp_path, 2, replace={"kalman_gain": inverse})
-    assert main(["exercises", "check", str(path)]) == 3
+    assert main(["exercises", "check", str(path)]) == 4
     out = capsys.readouterr().out
     # ekf_update calls the notebook's kalman_gain: the inverse of its helper is its own
     assert "explicit matrix inverse (`kalman_gain` line 2: numpy.linalg.inv(…))" in out
@@ -154,7 +154,7 @@ def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):
     assert main(["exercises", "check", str(script)]) == 0
     assert "ukf_weights: all" in capsys.readouterr().out
     path = _filled_in(tmp_path, 3, replace={"systematic_resample": "def my_resample(weights, u):\n    return 0\n"})
-    assert main(["exercises", "check", str(path)]) == 3
+    assert main(["exercises", "check", str(path)]) == 4
     assert "No function named `systematic_resample`" in capsys.readouterr().out
 
 

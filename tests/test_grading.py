@@ -19,7 +19,9 @@ import pytest
 
 from kincal.cli import main
 from kincal.exercises import NOTEBOOKS, exercises_for, solutions
-from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, parse_memory, summarise
+from kincal.cli.arguments import parse_memory
+from kincal.errors import InputError
+from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, summarise
 from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -221,14 +223,14 @@ def test_unreadable_files_raise_a_submission_error(tmp_path):
 
 
 @pytest.mark.parametrize("text, expected", [("1GiB", 1024**3), ("512MiB", 512 * 1024**2), ("2G", 2 * 1024**3),
-                                            ("1500MB", 1_500_000_000), ("4096", 4096)])
+                                            ("1500MB", 1_500_000_000), ("67108864", 64 * 1024**2)])
 def test_parse_memory(text, expected):
     assert parse_memory(text) == expected
 
 
-@pytest.mark.parametrize("text", ["lots", "-1GiB", "1XB", ""])
+@pytest.mark.parametrize("text", ["lots", "-1GiB", "1XB", "", "4096", "10MiB", "nanGiB"])
 def test_parse_memory_refuses_nonsense(text):
-    with pytest.raises(ValueError, match="memory limit"):
+    with pytest.raises(InputError, match="memory-limit"):
         parse_memory(text)
 
 
@@ -275,8 +277,10 @@ def test_cli_from_another_folder_with_relative_paths(tmp_path, monkeypatch, caps
     (["class", "--out", "class/new.ipynb"], "is one of the notebooks to grade"),
     (["class", "--out", "nowhere/g.csv"], "does not exist"),
     (["class", "--out", "g.csv", "--memory-limit", "lots"], "--memory-limit"),
-    (["class", "--out", "g.csv", "--jobs", "0"], "--jobs must be at least 1"),
-    (["class", "--out", "g.csv", "--time-limit", "0"], "--time-limit must be a positive"),
+    (["class", "--out", "g.csv", "--jobs", "-1"], "--jobs: the value must be a whole number"),
+    (["class", "--out", "g.csv", "--time-limit", "0"], "--time-limit: must be a finite number in (0, 86400]"),
+    (["class", "--out", "g.csv", "--time-limit", "inf"], "--time-limit: the value must be a finite number"),
+    (["class", "--out", "g.csv", "--memory-limit", "10MiB"], "--memory-limit must be at least 64 MiB"),
 ])
 def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, monkeypatch, capsys, arguments, message):
     (tmp_path / "empty").mkdir()
@@ -464,7 +468,7 @@ def test_the_grade_sheet_replaces_only_a_regular_file(tmp_path, capsys, kind):
     else:
         os.mkfifo(out)
     assert main(["exercises", "grade", str(folder), "--out", str(out), "--force"]) == 2
-    assert ("symbolic link" if kind == "symlink" else "special file") in capsys.readouterr().err
+    assert ("symbolic link" if kind == "symlink" else "FIFO") in capsys.readouterr().err
     if kind == "symlink":
         assert (tmp_path / "precious.txt").read_text() == "keep"
 

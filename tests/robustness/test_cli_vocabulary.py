@@ -168,7 +168,7 @@ def test_seed_jobs_and_angle_unit_mean_the_same_everywhere():
                 with pytest.raises(argparse.ArgumentTypeError):
                     action.type("-1")
             elif flag == "--jobs":
-                assert action.default == 1 and action.type("0") == 0, name
+                assert action.default == 0 and action.type("0") == 0, name
             else:
                 assert action.default == "deg" and action.choices == ("deg", "rad"), name
     assert all(seen.values()), seen

@@ -13,7 +13,7 @@ checked the same way in every command:
   :func:`join_negative_values` keeps argparse from taking ``-20,...`` for an option).
 - Integers go through :func:`kincal.errors.check_integer`, the library's one integer check.
 - ``--seed S``: the seed of the command's random generator, a whole number from 0, default 0.
-- ``--jobs N``: processes at once, a whole number from 1, or 0 for one per CPU core; default 1.
+- ``--jobs N``: processes at once, a whole number from 1, or 0 (the default) for one per CPU core.
 - ``--angle-unit deg|rad``: the unit of joint angles given on the command line (``fk --joints``,
   ``compensate --reference``) and of the joint columns ``simulate`` writes; default deg.
 - ``-q/--quiet`` and ``-v/--verbose`` are options of ``kincal`` itself, defined once; they may be
@@ -273,9 +273,9 @@ def add_seed(parser, help: str = "seed of the random generator"):
 
 
 def add_jobs(parser, help: str = "processes at once"):
-    """``--jobs N``: a whole number from 1, or 0 for one per CPU core; default 1."""
-    return parser.add_argument("--jobs", type=integer(0, 4096), default=1, metavar="N",
-                               help=f"{help} (0: one per CPU core; default 1)")
+    """``--jobs N``: a whole number from 1, or 0 (the default) for one per CPU core."""
+    return parser.add_argument("--jobs", type=integer(0, 4096), default=0, metavar="N",
+                               help=f"{help} (default 0: one per CPU core)")
 
 
 def resolve_jobs(jobs: int) -> int:

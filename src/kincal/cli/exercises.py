@@ -7,9 +7,8 @@ import time
 from pathlib import Path
 
 from kincal.cli import EXIT_FAILURE, CommandError
-
-#: Exit code of ``kincal exercises check`` when an exercise fails (its checks ran; the student's answer is wrong).
-EXIT_EXERCISE_FAILED = 3
+from kincal.cli.arguments import (EXIT_CHECK_FAILED, add_jobs, add_seed, integer, memory_size, resolve_jobs,
+                                  seconds)
 
 #: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
 CHAPTERS = [1, 2, 3, 4, 5, 6, 7, 8]
@@ -22,7 +21,7 @@ def add_parser(subparsers) -> None:
         description="Course exercises with automatic checks. 'kincal exercises list' shows every exercise, "
         "its student notebook and the function to write; 'kincal exercises check FILE' executes a student "
         "notebook (cells tagged 'check' and 'open' excepted) or a Python file, and runs the checker of every "
-        "exercise it defines. Exit code 0 when all pass, 3 when an exercise fails, 2 for bad input. 'kincal "
+        "exercise it defines. Exit code 0 when all pass, 4 when an exercise fails, 2 for bad input. 'kincal "
         "exercises grade FOLDER --out grades.csv' grades a folder of student notebooks, each in its own process "
         "(see 'kincal exercises grade --help' for what that process can and cannot reach).",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
@@ -34,10 +33,11 @@ def add_parser(subparsers) -> None:
     checking = actions.add_parser(
         "check", help="check the functions of a student notebook or Python file",
         description="Execute a student notebook (cells tagged 'check' and 'open' excepted) or a Python file, in this "
-        "process, and run the checker of every exercise it defines. Exit code 0 when all pass, 3 when an exercise "
+        "process, and run the checker of every exercise it defines. Exit code 0 when all pass, 4 when an exercise "
         "fails (a wrong answer, not an error of the command), 2 for bad input (no such file, not a notebook).")
     checking.add_argument("files", nargs="+", type=Path, metavar="FILE", help=".ipynb notebook or .py file")
-    checking.add_argument("--seed", type=int, help="seed of the test inputs (default: the notebook's seed)")
+    checking.add_argument("--seed", type=integer(0, 2**63 - 1), metavar="S",
+                          help="seed of the test inputs (a whole number from 0; default: the notebook's seed)")
     checking.set_defaults(func=run_check)
     grading = actions.add_parser(
         "grade", help="grade a folder of student notebooks (one per student) into a CSV grade sheet",
@@ -62,15 +62,15 @@ def add_parser(subparsers) -> None:
                          help="per-exercise summary to write (CSV); default: OUT with '-summary' before the suffix")
     grading.add_argument("--chapter", type=int, action="append", choices=CHAPTERS,
                          help="grade this chapter's exercises (repeatable); default: every chapter a notebook attempts")
-    grading.add_argument("--seed", type=int, default=0, help="first seed of the test inputs (the same for every student)")
-    grading.add_argument("--seeds", type=int, default=3,
+    add_seed(grading, help="first seed of the test inputs (the same for every student)")
+    grading.add_argument("--seeds", type=integer(1, 1000), default=3,
                          help="seeds each exercise is checked at (SEED, SEED+1, ...): a seed-lucky answer fails")
-    grading.add_argument("--time-limit", type=float, default=60.0,
+    grading.add_argument("--time-limit", type=seconds, default=60.0,
                          help="wall-clock limit of the student's code for each exercise, all seeds together [s]")
-    grading.add_argument("--memory-limit", default="2GiB",
+    grading.add_argument("--memory-limit", type=memory_size, default="2GiB",
                          help="address-space limit of each checking process (e.g. 1GiB, 512MiB); includes the "
                               "interpreter and numpy, about 0.3 GiB")
-    grading.add_argument("--jobs", type=int, default=1, help="notebooks checked at once")
+    add_jobs(grading, help="notebooks checked at once")
     grading.add_argument("--require-isolation", action="store_true",
                          help="refuse to grade (exit 2, or 1 if it fails later) unless the kernel offers Landlock, so "
                               "that no submission runs with your file permissions")
@@ -105,25 +105,7 @@ def run_check(args) -> int:
         if not report.results:
             print(f"{path}: no exercise functions found (expected one of the names 'kincal exercises list' shows)")
         ok = ok and report.passed
-    return 0 if ok else EXIT_EXERCISE_FAILED
-
-
-def _refuse_special(path: Path, label: str) -> None:
-    """Refuse to replace anything but a regular file (a link, a FIFO, a device): exit 2, naming it."""
-    import os
-    import stat
-
-    try:
-        mode = os.lstat(path).st_mode
-    except FileNotFoundError:
-        return
-    except OSError as exc:
-        raise CommandError(f"{label} {path}: {exc.strerror}") from None
-    if stat.S_ISLNK(mode):
-        raise CommandError(f"{label} {path} is a symbolic link; the grade sheet replaces only a regular file")
-    if not stat.S_ISREG(mode) and not stat.S_ISDIR(mode):
-        raise CommandError(f"{label} {path} is a special file (FIFO, socket or device); write the grades to a "
-                           "regular file")
+    return 0 if ok else EXIT_CHECK_FAILED
 
 
 def _summary_path(out: Path) -> Path:
@@ -132,7 +114,7 @@ def _summary_path(out: Path) -> Path:
 
 def run_grade(args) -> int:
     from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, format_bytes, grade_folder,
-                                          parse_memory, summarise, survey_folder, write_csv)
+                                          summarise, survey_folder, write_csv)
     from kincal.exercises.sandbox import file_isolation
     from kincal.io.output import check_output_file
 
@@ -148,23 +130,14 @@ def run_grade(args) -> int:
     if args.require_isolation and not file_isolation().startswith("Landlock"):
         raise CommandError(f"--require-isolation: file isolation is {file_isolation()}; grade in a throw-away "
                            "container or virtual machine instead, or without --require-isolation")
-    if args.seeds < 1:
-        raise CommandError(f"--seeds must be at least 1, got {args.seeds}")
-    if args.jobs < 1:
-        raise CommandError(f"--jobs must be at least 1, got {args.jobs}")
-    if not args.time_limit > 0:
-        raise CommandError(f"--time-limit must be a positive number of seconds, got {args.time_limit}")
-    try:
-        memory_bytes = parse_memory(args.memory_limit)
-    except ValueError as exc:
-        raise CommandError(f"--memory-limit: {exc}") from None
+    jobs = resolve_jobs(args.jobs)
+    memory_bytes = args.memory_limit
     out = args.out
     summary = args.summary or _summary_path(out)
     inputs = {p.resolve() for p in submissions}
     for label, path in (("--out", out), ("--summary", summary)):
         if path.resolve() in inputs or (path.suffix == ".ipynb" and path.resolve().parent == folder.resolve()):
             raise CommandError(f"{label} {path} is one of the notebooks to grade; write the grades elsewhere")
-        _refuse_special(path, label)
         check_output_file(path, force=args.force, inputs=inputs, label=label)
     if out.resolve() == summary.resolve():
         raise CommandError(f"--out and --summary are the same file ({out})")
@@ -173,7 +146,7 @@ def run_grade(args) -> int:
     print(f"grading {len(submissions)} notebook(s) in {folder}"
           + (f" ({refused} other entr{'y' if refused == 1 else 'ies'} not graded, one row each)" if refused else "")
           + f" — seeds {args.seed}..{args.seed + args.seeds - 1}, {args.time_limit:g} s per exercise, "
-          f"{format_bytes(memory_bytes)} per process, {args.jobs} at once; file isolation: {file_isolation()}")
+          f"{format_bytes(memory_bytes)} per process, {jobs} at once; file isolation: {file_isolation()}")
 
     def progress(path, outcome):
         results = outcome["results"].values()
@@ -184,7 +157,7 @@ def run_grade(args) -> int:
     start = time.monotonic()
     try:
         rows = grade_folder(folder, chapters=args.chapter, seed=args.seed, seeds=args.seeds, time_limit=args.time_limit,
-                            memory_bytes=memory_bytes, jobs=args.jobs, progress=progress,
+                            memory_bytes=memory_bytes, jobs=jobs, progress=progress,
                             require_isolation=args.require_isolation)
     except GradingError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None

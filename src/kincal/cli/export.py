@@ -54,10 +54,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_file
+    from kincal.io.output import check_output_file
     from kincal.robot import RobotError, load_robot
     from kincal.robot_file import write_robot_file
-    from kincal.io.output import check_output_file
     from kincal.urdf import urdf_omissions, write_urdf
 
     robot_path = Path(args.robot)

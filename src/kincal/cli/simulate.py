@@ -112,14 +112,12 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
 
 
 def run(args) -> int:
-    from kincal.cli._output import check_output_folder
     from kincal.cli.arguments import robot_inputs
     from kincal.errors import InputError
+    from kincal.io.output import check_output_folder
     from kincal.robot import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
-
-    from kincal.io.output import check_output_folder
 
     inputs = robot_inputs(args.robot)
     check_output_folder(args.out, force=args.force, inputs=inputs)

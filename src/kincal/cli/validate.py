@@ -2,7 +2,7 @@
 
 The library function is :func:`kincal.calibration.workflow.validate_arm`; the
 folder is written by :func:`kincal.calibration.report.write_validation_folder`
-into a temporary folder renamed at the end (:mod:`kincal.cli._output`).
+into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 """
 
 from __future__ import annotations
@@ -66,11 +66,11 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.calibration.alarms import EXIT_ALARM
+    from kincal.cli.arguments import EXIT_ALARM
     from kincal.calibration.report import write_validation_folder
     from kincal.calibration.workflow import validate_arm
     from kincal.cli import EXIT_FAILURE
-    from kincal.cli._output import check_output_folder, staged_folder
+    from kincal.io.output import check_output_folder, staged_folder
     from kincal.dataset import DatasetWarning, read_dataset, sidecar_path
     from kincal.robot import RobotError, load_robot
 

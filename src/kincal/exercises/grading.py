@@ -73,7 +73,7 @@ from kincal.exercises.analysis import explicit_inverses, reference_uses
 from kincal.exercises.checking import KIND_NAMES
 
 __all__ = ["GRADE_COLUMNS", "SUMMARY_COLUMNS", "GradeRow", "GradingError", "find_submissions", "format_bytes",
-           "grade_folder", "grade_submission", "parse_memory", "summarise", "write_csv"]
+           "grade_folder", "grade_submission", "summarise", "write_csv"]
 
 #: Columns of the grade sheet.
 GRADE_COLUMNS = ("student", "exercise", "passed", "diagnosis", "seconds", "kind", "file", "details")
@@ -102,28 +102,6 @@ class GradeRow:
     kind: str
     file: str
     details: str = ""
-
-
-def parse_memory(text: str) -> int:
-    """``"1GiB"``, ``"512MiB"``, ``"2G"``, ``"1500MB"`` or bytes → bytes.
-
-    Raises
-    ------
-    ValueError
-        Unknown unit, or a non-positive size.
-    """
-    units = {"": 1, "b": 1, "k": 1024, "kib": 1024, "kb": 1000, "m": 1024**2, "mib": 1024**2, "mb": 1000**2,
-             "g": 1024**3, "gib": 1024**3, "gb": 1000**3, "t": 1024**4, "tib": 1024**4, "tb": 1000**4}
-    s = str(text).strip().lower().replace(" ", "")
-    number = s.rstrip("kmgtib")
-    unit = s[len(number):]
-    try:
-        value = float(number)
-    except ValueError:
-        value = float("nan")
-    if unit not in units or not value > 0:
-        raise ValueError(f"memory limit {text!r}: expected a size such as 1GiB, 512MiB or 2G")
-    return int(value * units[unit])
 
 
 def format_bytes(n: int) -> str:

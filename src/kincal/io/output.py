@@ -404,7 +404,7 @@ def check_output_file(out, *, force: bool, inputs=(), label: str = "output") -> 
     """The policy of a command whose output is one file (``export --out``, ``exercises grade --out``).
 
     Refused (:class:`OutputError`, exit 2, naming the file): a folder; an existing path that
-    is not a regular file (a FIFO, a device, a socket), even with ``force``; a dangling
+    is not a regular file (a FIFO, a device, a socket, a symbolic link), even with ``force``; a dangling
     symbolic link; an existing file without ``force``; a file whose folder does not exist;
     one of the command's inputs (symbolic links followed); a file inside the repository's
     sources.  A file beside its inputs is allowed.
@@ -418,6 +418,9 @@ def check_output_file(out, *, force: bool, inputs=(), label: str = "output") -> 
     if out.is_symlink() and not out.exists():
         raise OutputError(f"{label} {out} is a symbolic link to a missing file ({os.readlink(out)}); "
                           "remove the link or give another name")
+    if out.is_symlink():
+        raise OutputError(f"{label} {out} is a symbolic link (to {os.readlink(out)}); kincal replaces only regular "
+                          "files, even with --force: give the file's own name")
     target = out.resolve()
     if out.is_dir():
         raise OutputError(f"{label} {out} is a folder; give a file name")
