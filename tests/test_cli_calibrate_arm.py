@@ -15,8 +15,9 @@ import pytest
 from kincal.cli import main
 from kincal.dataset import read_dataset, sidecar_path, write_dataset
 from kincal.kinematics import smr_positions
+from kincal.orientation import rpy_to_matrix
 from kincal.robot import load_robot
-from kincal.robot_file import read_robot_file, rpy_to_matrix, write_robot_file
+from kincal.robot_file import read_robot_file, write_robot_file
 from kincal.simulation import simulate_campaign
 
 SRC = Path(__file__).resolve().parents[1] / "src"

@@ -26,7 +26,7 @@ from kincal.orientation import (
     left_jacobian_inverse,
     rotation_exp,
     rotation_log,
-    rpy_matrices,
+    rpy_to_matrix,
 )
 from kincal.robot import load_robot, rs10n
 
@@ -55,7 +55,7 @@ def test_rotation_log_inverts_exp_including_tiny_angles_and_near_pi():
     back = rotation_exp(rotation_log(R))
     np.testing.assert_allclose(back, R, atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(rotation_log(R), axis=-1), angles, atol=1e-9)
-    np.testing.assert_allclose(rpy_matrices([0.1, -0.2, 0.3]), Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix(),
+    np.testing.assert_allclose(rpy_to_matrix([0.1, -0.2, 0.3]), Rotation.from_euler("xyz", [0.1, -0.2, 0.3]).as_matrix(),
                                atol=1e-15)
 
 
@@ -84,7 +84,7 @@ def test_orientation_and_position_jacobians_equal_finite_differences(robot):
     rng = np.random.default_rng(3)
     q = rng.uniform(-2, 2, (6, robot.n_joints))
     model = CalibrationModel(robot, q, identify=("dh", "smr", "base"))
-    fmodel = FullPoseModel(model, rpy_matrices([0.3, -0.2, 1.0]))
+    fmodel = FullPoseModel(model, rpy_to_matrix([0.3, -0.2, 1.0]))
     x = rng.normal(0, 1e-2, fmodel.n_params)
     R_meas = rotation_exp(rng.normal(0, 0.05, (6, 3))) @ fmodel.rotations(x)
     analytic = fmodel.orientation_jacobian(x, R_meas)
@@ -117,10 +117,10 @@ def _full_pose_campaign(n, seed, *, position_noise=0.0, orientation_noise=0.0, f
     deviations[:24] = np.concatenate([rng.normal(0, 1e-3, 6), rng.normal(0, 0.3, 6), rng.normal(0, 0.3, 6),
                                       rng.normal(0, 1e-3, 6)])
     base = np.eye(4)
-    base[:3, :3] = rpy_matrices([0.02, -0.01, 2.1])
+    base[:3, :3] = rpy_to_matrix([0.02, -0.01, 2.1])
     base[:3, 3] = [2500.0, -800.0, -300.0]
     true = nominal.with_deviations(deviations).replace(base=base, smr=nominal.smr + np.array([0.4, -0.3, 0.6]))
-    tool = rpy_matrices([0.001, -0.002, -1.5708])
+    tool = rpy_to_matrix([0.001, -0.002, -1.5708])
     q = rng.uniform(-np.pi, np.pi, (n, 6))
     positions = smr_positions(true, q) + rng.normal(0, position_noise, (n, 3)) if position_noise else smr_positions(true, q)
     R = flange_rotations(true, q) @ tool
@@ -208,7 +208,7 @@ def test_compliance_jacobians_equal_finite_differences():
     robot = load_robot("ur10")
     q = rng.uniform(-2, 2, (6, 6))
     model = CalibrationModel(robot, q, identify=("dh", "smr", "base"))
-    fmodel = FullPoseModel(model, rpy_matrices([0.3, -0.2, 1.0]), compliance_joints=(2, 3, 4))
+    fmodel = FullPoseModel(model, rpy_to_matrix([0.3, -0.2, 1.0]), compliance_joints=(2, 3, 4))
     x = rng.normal(0, 1e-2, fmodel.n_params)
     R_meas = rotation_exp(rng.normal(0, 0.05, (6, 3))) @ fmodel.rotations(x)
     np.testing.assert_allclose(fmodel.orientation_jacobian(x, R_meas),

@@ -13,7 +13,7 @@ import pytest
 from kincal.cli import main
 from kincal.dataset import Dataset, DatasetError, read_dataset, write_dataset
 from kincal.importing import ImportFileError, ImportMapping, euler_to_rpy, import_measurements, read_mapping
-from kincal.orientation import rpy_matrices
+from kincal.orientation import rpy_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 UR10 = ROOT / "data" / "real" / "ur10-landgraf2021"
@@ -85,7 +85,7 @@ def test_euler_conversion_keeps_the_rotation():
     from scipy.spatial.transform import Rotation
 
     for convention in ("XYZ", "zyx", "ZYZ"):
-        np.testing.assert_allclose(rpy_matrices(euler_to_rpy(angles, convention)),
+        np.testing.assert_allclose(rpy_to_matrix(euler_to_rpy(angles, convention)),
                                    Rotation.from_euler(convention, angles).as_matrix(), atol=1e-13)
     np.testing.assert_array_equal(euler_to_rpy(angles, "xyz"), angles)
 

@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kincal
+from kincal.orientation import rpy_to_matrix
 from kincal.registration import RegistrationError, apply_transform, register_points
-from kincal.robot_file import rpy_to_matrix
 
 
 def _transform(rpy, t):

@@ -1,6 +1,6 @@
 """The scipy calls that replaced hand-written code give the hand-written numbers.
 
-Roll-pitch-yaw angles both ways and batched (``scipy.spatial.transform.Rotation``), the
+Roll-pitch-yaw matrices, batched (``scipy.spatial.transform.Rotation``), and the angles back, the
 Kabsch registration (``Rotation.align_vectors``) and the bootstrap interval of the study
 claims (``scipy.stats.bootstrap``) against the implementations they replaced, kept here
 as the references.
@@ -14,9 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
-from kincal.model import _rpy_batch
+from kincal.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.registration import register_points
-from kincal.robot_file import matrix_to_rpy, rpy_to_matrix
 from kincal.study.claims import compare
 
 
@@ -67,8 +66,8 @@ def test_rpy_both_ways_and_batched_match_the_closed_forms():
         np.testing.assert_allclose(matrix_to_rpy(rotation), rpy, rtol=0, atol=1e-12)
     batch = ANGLES.reshape(5, 100, 3)
     expected = np.array([_old_rpy_to_matrix(r) for r in ANGLES]).reshape(5, 100, 3, 3)
-    np.testing.assert_allclose(_rpy_batch(batch), expected, rtol=0, atol=1e-15)
-    assert _rpy_batch(ANGLES[0]).shape == (3, 3)
+    np.testing.assert_allclose(rpy_to_matrix(batch), expected, rtol=0, atol=1e-15)
+    assert rpy_to_matrix(ANGLES[0]).shape == (3, 3)
 
 
 def test_matrix_to_rpy_takes_a_transform_and_is_quiet_at_gimbal_lock():

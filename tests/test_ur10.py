@@ -12,7 +12,7 @@ import pytest
 from kincal.calibration.workflow import calibrate_arm
 from kincal.dataset import read_dataset
 from kincal.kinematics import forward_kinematics
-from kincal.orientation import angle_between, rpy_matrices
+from kincal.orientation import angle_between, rpy_to_matrix
 from kincal.robot import builtin_robot_names, load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,7 +58,7 @@ def test_nominal_model_reproduces_the_commanded_goal_poses():
     distance = np.linalg.norm(tcp - goal_xyz, axis=1)
     assert distance.mean() < 0.1 and distance.max() < 0.5  # mm (the Goal columns are rounded)
     # Orientation: the goal frame is the flange frame turned by one constant rotation.
-    relative = np.swapaxes(base_link @ T[:, :3, :3], 1, 2) @ rpy_matrices(goal_rpy)
+    relative = np.swapaxes(base_link @ T[:, :3, :3], 1, 2) @ rpy_to_matrix(goal_rpy)
     assert np.degrees(angle_between(relative, relative[:1])).max() < 0.1
 
 

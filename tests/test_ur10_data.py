@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from kincal.cli import main
 from kincal.dataset import read_dataset
-from kincal.orientation import rpy_matrices
+from kincal.orientation import rpy_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER = ROOT / "data" / "real" / "ur10-landgraf2021"
@@ -97,6 +97,6 @@ def test_converted_values_equal_an_independent_reading_of_the_source(series):
                                    rtol=1e-15)
     expected = Rotation.from_euler("XYZ", np.stack([col[f"measurement_r{a}"] for a in "xyz"], -1),
                                    degrees=True).as_matrix()
-    np.testing.assert_allclose(rpy_matrices(data.orientations), expected, atol=1e-13)
+    np.testing.assert_allclose(rpy_to_matrix(data.orientations), expected, atol=1e-13)
     assert data.n_poses == len(values)
     assert data.robot == "Universal Robots UR10"

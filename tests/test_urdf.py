@@ -9,11 +9,10 @@ import pytest
 import yourdfpy
 
 from kincal.kinematics import forward_kinematics, smr_positions
+from kincal.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.robot import Robot, load_robot
-from kincal.robot_file import rpy_to_matrix
 from kincal.urdf import (
     URDFError,
-    matrix_to_rpy_stable,
     parse_urdf,
     read_urdf,
     robot_to_urdf,
@@ -204,7 +203,7 @@ def test_several_leaves_need_a_tip(tmp_path):
                                  (0.0, math.pi / 2 - 1e-9, 0.5)])
 def test_rpy_reproduces_the_rotation_at_gimbal_lock(rpy):
     rotation = rpy_to_matrix(rpy)
-    np.testing.assert_allclose(rpy_to_matrix(matrix_to_rpy_stable(rotation)), rotation, atol=2e-16 * 8)
+    np.testing.assert_allclose(rpy_to_matrix(matrix_to_rpy(rotation)), rotation, atol=2e-16 * 8)
 
 
 @pytest.mark.parametrize("text, match", [

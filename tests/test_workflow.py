@@ -16,7 +16,7 @@ from kincal.kinematics import smr_positions
 from kincal.model import CalibrationModel
 from kincal.registration import RegistrationError, apply_transform
 from kincal.robot import load_robot
-from kincal.robot_file import matrix_to_rpy, rpy_to_matrix
+from kincal.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.simulation import simulate_campaign
 
 #: The unknown tracker_T_base: 2.5 m away, turned 120° about z and a few degrees about x and y.

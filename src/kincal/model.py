@@ -26,7 +26,6 @@ Units: mm and rad.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from kincal.kinematics import (
     check_deviations,
@@ -38,18 +37,12 @@ from kincal.kinematics import (
     smr_positions,
     tool_point,
 )
+from kincal.orientation import rpy_to_matrix
 from kincal.robot import Robot, load_robot
-from kincal.robot_file import rpy_to_matrix
 
 GROUPS = ("dh", "smr", "base")
 SMR_NAMES = ("smr_x", "smr_y", "smr_z")
 BASE_NAMES = ("base_x", "base_y", "base_z", "base_rx", "base_ry", "base_rz")
-
-
-def _rpy_batch(r):
-    """Rotation matrices Rz(r[...,2]) Ry(r[...,1]) Rx(r[...,0]), shape (..., 3, 3) (``r`` (..., 3) [rad])."""
-    r = np.asarray(r, dtype=float)
-    return Rotation.from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
 
 
 class CalibrationModel:
@@ -157,7 +150,7 @@ class CalibrationModel:
             point = tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
             p = point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
         if base is not None:
-            rot = _rpy_batch(base[..., 3:])  # (..., 3, 3)
+            rot = rpy_to_matrix(base[..., 3:])  # (..., 3, 3)
             p = np.einsum("...ij,...mj->...mi", rot, p) + base[..., None, :3]
         return p
 
@@ -199,7 +192,7 @@ class CalibrationModel:
         if base is None:
             return np.concatenate(blocks, axis=-1)
         # Base perturbation acts last: p = R(r) p0 + t.
-        rot = _rpy_batch(base[3:])
+        rot = rpy_to_matrix(base[3:])
         blocks = [np.einsum("ij,mjk->mik", rot, b) for b in blocks]
         x0 = x.copy()
         x0[self._slices["base"]] = 0.0

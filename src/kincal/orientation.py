@@ -1,6 +1,7 @@
 """Rotations for full-pose (position and orientation) measurements.
 
-Batched SO(3) helpers: roll/pitch/yaw matrices, the logarithm map and its
+Batched SO(3) helpers: roll/pitch/yaw both ways (the only implementation in
+kincal), Rodrigues' formula, the logarithm map and its
 left-Jacobian inverse (the derivative of an orientation residual), the
 nearest rotation to a matrix, orientation errors between two batches of
 rotations, and the closed-form fit of a constant tool rotation.
@@ -17,30 +18,73 @@ world-frame perturbation ``R_pred -> exp([ω]) R_pred`` it changes by
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 __all__ = [
     "angle_between",
     "fit_constant_rotation",
     "left_jacobian_inverse",
+    "matrix_to_rpy",
     "nearest_rotation",
     "rotation_exp",
     "rotation_log",
-    "rpy_matrices",
+    "rpy_to_matrix",
     "skew",
 ]
 
 
-def rpy_matrices(rpy) -> np.ndarray:
-    """Rotation matrices ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``rpy (..., 3)`` [rad], shape (..., 3, 3)."""
+def rpy_to_matrix(rpy) -> np.ndarray:
+    """Rotation matrices ``Rz(yaw) Ry(pitch) Rx(roll)`` from roll/pitch/yaw angles.
+
+    Extrinsic x-y-z Euler angles (:meth:`scipy.spatial.transform.Rotation.from_euler` ``"xyz"``).
+
+    Parameters
+    ----------
+    rpy : array_like, shape (..., 3)
+        ``(roll, pitch, yaw)`` [rad].
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3)
+    """
     r = np.asarray(rpy, dtype=float)
-    cr, sr = np.cos(r[..., 0]), np.sin(r[..., 0])
-    cp, sp = np.cos(r[..., 1]), np.sin(r[..., 1])
-    cy, sy = np.cos(r[..., 2]), np.sin(r[..., 2])
-    return np.stack([
-        np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
-        np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
-        np.stack([-sp, cp * sr, cp * cr], -1),
-    ], -2)
+    if r.shape[-1:] != (3,):
+        raise ValueError(f"rpy must have shape (..., 3), got {r.shape}")
+    return Rotation.from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
+
+
+def matrix_to_rpy(rotation) -> np.ndarray:
+    """``(roll, pitch, yaw)`` [rad] of rotations ``Rz(yaw) Ry(pitch) Rx(roll)``, round-trip safe.
+
+    Yaw is taken first from the first column, then removed, and pitch and roll
+    are read from the remaining ``Ry(pitch) Rx(roll)`` (the method of Eigen's
+    ``eulerAngles``): every angle comes from entries of order one, so
+    :func:`rpy_to_matrix` reproduces the rotation to rounding, including at and
+    near pitch = ±π/2 where roll and yaw are not separately determined.
+    Written out rather than through ``Rotation.as_euler("xyz")``, whose angles
+    reproduce a rotation only to ~2e-7 within 1e-8 rad of gimbal lock (and warn
+    there).  Pitch is in ``[-π/2, π/2]``, roll and yaw in ``[-π, π]``: for
+    ‖pitch‖ < π/2 these are the unique angles, the ones ``as_euler`` gives.
+
+    Parameters
+    ----------
+    rotation : array_like, shape (..., 3, 3) or (..., 4, 4)
+        Rotations, or transforms whose rotation part is used.
+
+    Returns
+    -------
+    ndarray, shape (..., 3)
+    """
+    r = np.asarray(rotation, dtype=float)
+    if r.ndim < 2 or r.shape[-2:] not in ((3, 3), (4, 4)):
+        raise ValueError(f"rotation must have shape (..., 3, 3) or (..., 4, 4), got {r.shape}")
+    r = r[..., :3, :3]
+    yaw = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    cy, sy = np.cos(yaw), np.sin(yaw)
+    # rest = Rz(-yaw) R = Ry(pitch) Rx(roll): its entries (0, 0), (1, 1), (1, 2).
+    pitch = np.arctan2(-r[..., 2, 0], cy * r[..., 0, 0] + sy * r[..., 1, 0])
+    roll = np.arctan2(-(cy * r[..., 1, 2] - sy * r[..., 0, 2]), cy * r[..., 1, 1] - sy * r[..., 0, 1])
+    return np.stack([roll, pitch, yaw], -1)
 
 
 def skew(v) -> np.ndarray:
@@ -55,15 +99,15 @@ def skew(v) -> np.ndarray:
 
 
 def rotation_exp(w) -> np.ndarray:
-    """Rodrigues' formula: rotation matrices (..., 3, 3) from rotation vectors (..., 3) [rad]."""
+    """Rotation matrices (..., 3, 3) of rotation vectors ``w (..., 3)`` [rad] (Rodrigues' formula).
+
+    Through :meth:`scipy.spatial.transform.Rotation.from_rotvec`; a rotation by
+    angles ``θ (M,)`` about a unit axis ``n (3,)`` is ``rotation_exp(θ[:, None] * n)``.
+    """
     w = np.asarray(w, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    return np.eye(3) + a * K + b * (K @ K)
+    if w.shape[-1:] != (3,):
+        raise ValueError(f"rotation vectors must have shape (..., 3), got {w.shape}")
+    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
 
 
 def rotation_log(R) -> np.ndarray:

@@ -57,13 +57,12 @@ import os
 import tempfile
 import tomllib
 import unicodedata
-import warnings
 from pathlib import Path
 
 import numpy as np
 import tomli_w
-from scipy.spatial.transform import Rotation
 
+from kincal.orientation import rpy_to_matrix
 from kincal.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
 
@@ -76,31 +75,6 @@ _COMPLIANCE_KEYS = {"model", "joints", "k_rad_per_m"}
 _JOINT_KEYS = {"type", "alpha", "a", "d", "theta", "limits", "hayati", "beta"}
 _FRAME_KEYS = {"matrix", "translation", "rpy"}
 _TYPE_ALIASES = {"R": "R", "revolute": "R", "P": "P", "prismatic": "P"}
-
-
-def rpy_to_matrix(rpy) -> np.ndarray:
-    """Rotation matrix ``Rz(yaw) Ry(pitch) Rx(roll)`` from ``(roll, pitch, yaw)`` [rad], shape (3, 3).
-
-    Extrinsic x-y-z Euler angles (:meth:`scipy.spatial.transform.Rotation.from_euler` ``"xyz"``).
-    """
-    roll, pitch, yaw = (float(v) for v in rpy)
-    return Rotation.from_euler("xyz", [roll, pitch, yaw]).as_matrix()
-
-
-def matrix_to_rpy(rotation) -> np.ndarray:
-    """``(roll, pitch, yaw)`` [rad] of a rotation ``Rz(yaw) Ry(pitch) Rx(roll)``, shape (3,).
-
-    The inverse of :func:`rpy_to_matrix` for ‖pitch‖ < π/2 (pitch in
-    ``[-pi/2, pi/2]``, roll and yaw in ``(-pi, pi]``); the rotation part of a
-    4×4 transform is accepted.  At ‖pitch‖ = π/2 (gimbal lock) only roll − yaw
-    or roll + yaw is determined: yaw is set to 0 (see
-    :func:`kincal.urdf.matrix_to_rpy_stable` for a round-trip-safe variant).
-    """
-    r = np.asarray(rotation, dtype=float)[:3, :3]
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", "Gimbal lock detected", UserWarning)
-        roll, pitch, yaw = Rotation.from_matrix(r).as_euler("xyz")
-    return np.array([roll, pitch, yaw])
 
 
 def _number(value, where: str) -> float:

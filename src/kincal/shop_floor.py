@@ -21,8 +21,8 @@ from kincal.cli import main
 from kincal.compensation import solve_ik
 from kincal.dataset import Dataset, write_dataset
 from kincal.kinematics import smr_positions
+from kincal.orientation import rpy_to_matrix
 from kincal.robot import Robot, load_robot
-from kincal.robot_file import rpy_to_matrix
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
@@ -178,8 +178,6 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
     """
     import csv
 
-    from scipy.spatial.transform import Rotation
-
     nominal = load_robot(nominal)
     with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
@@ -188,7 +186,7 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
     q_program = np.radians([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows])
     command = np.array([[float(r[k]) for k in ("x_cmd_mm", "y_cmd_mm", "z_cmd_mm")] for r in rows])
     angles = np.radians([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows])
-    rotation = Rotation.from_euler("xyz", angles).as_matrix()  # Rz(rz) Ry(ry) Rx(rx)
+    rotation = rpy_to_matrix(angles)
     controller = nominal.replace(base=load_robot(calibrated).base)  # the controller's user frame
     q_sent = solve_ik(controller, command, q_program, target_rotation=rotation).q
     before = np.linalg.norm(smr_positions(true_arm, q_program) - targets, axis=1)

@@ -25,7 +25,7 @@ kincal millimetres and radians; every number is written with ``repr`` (the short
 decimal that reads back to the same double), so the only loss is the mm → m division,
 a relative 1e-16.  Rotations are written as URDF ``rpy`` (``R = Rz(y) Ry(p) Rx(r)``),
 computed so that the rotation is reproduced to rounding even at pitch = ±90°
-(:func:`matrix_to_rpy_stable`).
+(:func:`kincal.orientation.matrix_to_rpy`).
 
 Import (:func:`read_urdf`).  Any URDF whose path from the root link to the tip
 (``smr`` if there is such a link, else ``flange``, else the single leaf) is a chain of
@@ -55,8 +55,9 @@ from pathlib import Path
 import numpy as np
 
 from kincal.kinematics import smr_positions
+from kincal.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
 from kincal.robot import Robot, RobotError, load_robot
-from kincal.robot_file import check_text, rpy_to_matrix
+from kincal.robot_file import check_text
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -93,35 +94,9 @@ def _trans(axis: str, length: float) -> np.ndarray:
     return m
 
 
-def matrix_to_rpy_stable(rotation) -> np.ndarray:
-    """URDF ``(roll, pitch, yaw)`` [rad] of a rotation ``Rz(yaw) Ry(pitch) Rx(roll)``.
-
-    Yaw is taken first from the first column, then removed, and pitch and roll are
-    read from the remaining ``Ry(pitch) Rx(roll)`` (the method of Eigen's
-    ``eulerAngles``): every angle comes from entries of order one, so
-    ``rpy_to_matrix(rpy)`` reproduces the rotation to rounding, including at
-    pitch = ±90° where roll and yaw are not separately determined.
-
-    Parameters
-    ----------
-    rotation : array_like, shape (3, 3) or (4, 4)
-
-    Returns
-    -------
-    ndarray, shape (3,)
-    """
-    r = np.asarray(rotation, dtype=float)[:3, :3]
-    yaw = math.atan2(r[1, 0], r[0, 0])
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    rest = np.array([[cy, sy, 0.0], [-sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ r  # Rz(-yaw) R = Ry(p) Rx(r)
-    pitch = math.atan2(-rest[2, 0], rest[0, 0])
-    roll = math.atan2(-rest[1, 2], rest[1, 1])
-    return np.array([roll, pitch, yaw])
-
-
 def _origin_element(parent: ET.Element, transform: np.ndarray) -> None:
     xyz = transform[:3, 3] / _MM_PER_M
-    rpy = matrix_to_rpy_stable(transform)
+    rpy = matrix_to_rpy(transform)
     ET.SubElement(parent, "origin", xyz=" ".join(repr(float(v) + 0.0) for v in xyz),  # + 0.0: no "-0.0"
                   rpy=" ".join(repr(float(v) + 0.0) for v in rpy))
 
@@ -388,15 +363,6 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
     return URDFChain(name=root.get("name") or "URDF robot", root=roots[0], tip=tip, flange=flange, joints=tuple(path))
 
 
-def _axis_rotation(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """Rotations (M, 4, 4) about a unit axis (3,) by angles (M,) (Rodrigues)."""
-    k = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
-    out = np.broadcast_to(np.eye(4), angle.shape + (4, 4)).copy()
-    out[:, :3, :3] = np.eye(3) + s * k + (1 - c) * (k @ k)
-    return out
-
-
 def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
     """Root-to-link transforms of a URDF chain, batched, in mm.
 
@@ -421,7 +387,9 @@ def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
     for joint in chain.joints:
         out = out @ joint.origin
         if joint.kind in ("revolute", "continuous"):
-            out = out @ _axis_rotation(joint.axis, q[:, k])
+            turn = np.broadcast_to(np.eye(4), out.shape).copy()
+            turn[:, :3, :3] = rotation_exp(q[:, k, None] * joint.axis)  # joint.axis is a unit vector
+            out = out @ turn
             k += 1
         elif joint.kind == "prismatic":
             step = np.broadcast_to(np.eye(4), out.shape).copy()
@@ -596,3 +564,8 @@ def read_urdf(path, *, tip: str | None = None) -> Robot:
     where = f"URDF file {str(path)!r}"
     chain = parse_urdf(os.fspath(path), tip=tip, where=where)
     return chain_to_robot(chain, where=where)
+
+
+#: The name :mod:`kincal.cli.compensate` imports (being edited in another branch):
+#: delete this line once it imports :func:`kincal.orientation.matrix_to_rpy`.
+matrix_to_rpy_stable = matrix_to_rpy

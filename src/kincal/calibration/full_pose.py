@@ -48,8 +48,9 @@ from kincal.orientation import (
     angle_between,
     fit_constant_rotation,
     left_jacobian_inverse,
+    matrix_to_rpy,
     rotation_log,
-    rpy_matrices,
+    rpy_to_matrix,
 )
 
 __all__ = [
@@ -168,7 +169,7 @@ class FullPoseModel:
 
     def _base_rotation(self, x_geo):
         base = self.model.group(x_geo, "base")
-        return np.eye(3) if base is None else rpy_matrices(base[3:])
+        return np.eye(3) if base is None else rpy_to_matrix(base[3:])
 
     def positions(self, x) -> np.ndarray:
         """Predicted probe positions (M, 3) [mm]."""
@@ -180,11 +181,11 @@ class FullPoseModel:
         x_geo, x_tool = self._parts(x)
         dh, _, _ = self.model._split(x_geo)
         R = flange_rotations(self.model.robot, self.model.joints, dh)
-        return self._base_rotation(x_geo) @ R @ self.tool_rotation @ rpy_matrices(x_tool)
+        return self._base_rotation(x_geo) @ R @ self.tool_rotation @ rpy_to_matrix(x_tool)
 
     def tool_rotation_at(self, x) -> np.ndarray:
         """The probe frame's rotation in the flange frame at ``x``, (3, 3)."""
-        return self.tool_rotation @ rpy_matrices(self._parts(x)[1])
+        return self.tool_rotation @ rpy_to_matrix(self._parts(x)[1])
 
     def position_jacobian(self, x) -> np.ndarray:
         """``∂p/∂x`` (M, 3, P) [mm/rad, mm/mm]; the tool angles move no point."""
@@ -223,16 +224,16 @@ class FullPoseModel:
         if base is not None:
             s = model._slices["base"]
             rx, ry, rz = base[3:]
-            Rz = rpy_matrices([0.0, 0.0, rz])
-            Ry = rpy_matrices([0.0, ry, 0.0])
+            Rz = rpy_to_matrix([0.0, 0.0, rz])
+            Ry = rpy_to_matrix([0.0, ry, 0.0])
             W[:, :, s.start + 3] = Rz @ Ry @ np.array([1.0, 0.0, 0.0])
             W[:, :, s.start + 4] = Rz @ np.array([0.0, 1.0, 0.0])
             W[:, :, s.start + 5] = np.array([0.0, 0.0, 1.0])
         x, y, z, _ = frame
         R_last = np.stack([_columns(x, m), _columns(y, m), _columns(z, m)], axis=-1)
         P = Rb @ R_last @ robot.flange[:3, :3] @ self.tool_rotation  # (M, 3, 3)
-        tz = rpy_matrices([0.0, 0.0, x_tool[2]])
-        ty = rpy_matrices([0.0, x_tool[1], 0.0])
+        tz = rpy_to_matrix([0.0, 0.0, x_tool[2]])
+        ty = rpy_to_matrix([0.0, x_tool[1], 0.0])
         k = self.n_geometric
         W[:, :, k] = P @ (tz @ ty @ np.array([1.0, 0.0, 0.0]))
         W[:, :, k + 1] = P @ (tz @ np.array([0.0, 1.0, 0.0]))
@@ -452,7 +453,7 @@ def wants_full_pose(orientation, dataset, method: str) -> bool:
 
 def dataset_rotations(dataset, frame_rotation=None) -> np.ndarray:
     """Measured probe rotations (M, 3, 3) of a full-pose dataset, optionally pre-multiplied by the transpose of ``frame_rotation``."""
-    R = rpy_matrices(dataset.orientations)
+    R = rpy_to_matrix(dataset.orientations)
     return R if frame_rotation is None else np.einsum("ji,mjk->mik", frame_rotation, R)
 
 
@@ -580,8 +581,6 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         groups=model.groups, run_time_s=time.perf_counter() - started,
     )
     tool = fmodel.tool_rotation_at(solved["estimate"])
-    from kincal.robot_file import matrix_to_rpy
-
     T = np.eye(4)
     T[:3, :3] = tool
     k = solved["estimate"][p + 3:]

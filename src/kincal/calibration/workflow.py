@@ -64,8 +64,8 @@ from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
 from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
 from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
+from kincal.orientation import matrix_to_rpy
 from kincal.robot import Robot, load_robot
-from kincal.robot_file import matrix_to_rpy
 
 __all__ = [
     "ArmCalibration",
