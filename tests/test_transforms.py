@@ -106,3 +106,23 @@ def test_chained_link_transforms_equal_every_batched_joint_frame(convention):
     for s in range(2):
         for m in range(5):
             np.testing.assert_allclose(frames[s, m], _chain_one_at_a_time(robot, q[m], x[s]), atol=1e-9)
+
+
+def test_invert_transform_is_the_rigid_inverse_batched():
+    from scipy.spatial.transform import Rotation
+
+    from kincal.transforms import invert_transform
+
+    rng = np.random.default_rng(11)
+    T = np.broadcast_to(np.eye(4), (5, 7, 4, 4)).copy()
+    T[..., :3, :3] = Rotation.random(35, random_state=rng).as_matrix().reshape(5, 7, 3, 3)
+    T[..., :3, 3] = rng.uniform(-3000.0, 3000.0, (5, 7, 3))  # mm
+    inverse = invert_transform(T)
+    assert inverse.shape == T.shape
+    np.testing.assert_allclose(inverse, np.linalg.inv(T), rtol=0, atol=1e-9)  # translations ~1e3 mm
+    np.testing.assert_allclose(inverse @ T, np.broadcast_to(np.eye(4), T.shape), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(inverse[..., 3, :], np.broadcast_to([0.0, 0.0, 0.0, 1.0], (5, 7, 4)))
+    np.testing.assert_array_equal(inverse[..., :3, :3], np.swapaxes(T[..., :3, :3], -1, -2))
+    np.testing.assert_allclose(invert_transform(T[2, 3]), inverse[2, 3], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="shape"):
+        invert_transform(np.eye(3))

@@ -47,6 +47,7 @@ from kincal.compliance import actual_joints
 from kincal.kinematics import check_joints, joint_frames
 from kincal.robot import Robot, load_robot
 from kincal.simulation.configurations import reach
+from kincal.transforms import invert_transform
 
 #: Angular errors are weighted as the displacement they cause at this lever arm [mm].
 LEVER_ARM_MM = 1000.0
@@ -564,7 +565,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     q_nom, q_cal = solved["q_nominal"], solved["q_calibrated"]
     # 3. What the nominal controller must be sent.
     corrected, _ = tool_frames(controller, q_cal)
-    inverse_base = np.linalg.inv(calibrated.base)
+    inverse_base = invert_transform(calibrated.base)
     joint_change = np.abs(q_cal - q_nom).max(axis=1)
     settings = {
         "calibrated": calibrated.name, "nominal": nominal.name,

@@ -39,6 +39,7 @@ from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics
 from kincal.particles import ParticleCollapseWarning
 from kincal.pipeline import REPO_ROOT
+from kincal.transforms import invert_transform
 
 __all__ = [
     "FULL_POSE_COLUMNS",
@@ -212,7 +213,7 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
     for source, target in (("A", "D"), ("D", "A")):
         robot = own[source].calibrated
         stats = error_statistics(delta_e(smr_positions(robot, series[target].joints), series[target].positions))
-        gap = np.linalg.inv(own[source].calibrated.base) @ own[target].calibrated.base
+        gap = invert_transform(own[source].calibrated.base) @ own[target].calibrated.base
         rows.append({"calibrated on": f"{source} ({n_identification} poses)", "evaluated on": f"{target} (all poses)",
                      "how": "as calibrated (one tracker frame assumed)", "mean_mm": stats["mean"],
                      "rms_mm": stats["rms"], "max_mm": stats["max"],

@@ -1,4 +1,4 @@
-"""Elementary homogeneous transforms (I.1): Rot(X|Y|Z, θ), Trans(a, b, c), DH links.
+"""Elementary homogeneous transforms (I.1): Rot(X|Y|Z, θ), Trans(a, b, c), DH links, inverses.
 
 These are the building blocks the memoir writes its models with, batched over
 leading dimensions: an angle array of shape ``(...)`` gives transforms of shape
@@ -64,6 +64,32 @@ def trans(a=0.0, b=0.0, c=0.0) -> np.ndarray:
     out = np.zeros(a.shape + (4, 4))
     out[..., [0, 1, 2, 3], [0, 1, 2, 3]] = 1.0
     out[..., 0, 3], out[..., 1, 3], out[..., 2, 3] = a, b, c
+    return out
+
+
+def invert_transform(transform) -> np.ndarray:
+    """Inverse of rigid homogeneous transforms: ``[R t; 0 1]⁻¹ = [Rᵀ −Rᵀt; 0 1]``.
+
+    Exact in its last row and, unlike ``np.linalg.inv``, with a rotation block
+    that is exactly the transpose (orthogonal to the rounding of ``R``).
+
+    Parameters
+    ----------
+    transform : array_like, shape (..., 4, 4)
+        Rigid transforms (rotation block a rotation matrix; not checked).
+
+    Returns
+    -------
+    inverse : ndarray, shape (..., 4, 4)
+    """
+    T = np.asarray(transform, dtype=float)
+    if T.ndim < 2 or T.shape[-2:] != (4, 4):
+        raise ValueError(f"transform must have shape (..., 4, 4), got {T.shape}")
+    rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    out = np.zeros(T.shape)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", rt, T[..., :3, 3])
+    out[..., 3, 3] = 1.0
     return out
 
 

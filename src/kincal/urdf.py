@@ -58,6 +58,7 @@ from kincal.kinematics import smr_positions
 from kincal.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
 from kincal.robot import Robot, RobotError, load_robot
 from kincal.robot_file import check_text
+from kincal.transforms import invert_transform
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -508,9 +509,8 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     flange_world = urdf_forward(chain, zero, link=chain.flange)[0]
     tip_world = urdf_forward(chain, zero, link=chain.tip)[0]
     last = dh_frames[-1]
-    flange = np.linalg.solve(last, flange_world)
-    flange[3] = [0.0, 0.0, 0.0, 1.0]
-    smr = np.linalg.solve(flange_world, tip_world)[:3, 3]
+    flange = invert_transform(last) @ flange_world
+    smr = (invert_transform(flange_world) @ tip_world)[:3, 3]
     base = dh_frames[0]
     limits = np.array([j.limits for j in movable])
     check_text(chain.name, f"{where}: robot name")

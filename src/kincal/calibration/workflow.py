@@ -66,6 +66,7 @@ from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
 from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
 from kincal.orientation import matrix_to_rpy
 from kincal.robot import Robot, load_robot
+from kincal.transforms import invert_transform
 
 __all__ = [
     "ArmCalibration",
@@ -779,9 +780,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         residual = delta_e(apply_transform(T0, nominal), identification.positions)
         registration = {"tracker_T_base0": T0, "rms_mm": float(np.sqrt(np.mean(residual**2))),
                         "max_mm": float(residual.max())}
-        inverse = np.eye(4)
-        inverse[:3, :3] = T0[:3, :3].T
-        inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+        inverse = invert_transform(T0)
 
         def to_work(data):
             if data is None:
@@ -1107,7 +1106,7 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
         except RegistrationError as exc:
             raise ValueError(f"dataset {data.source!r}: cannot re-fit the base frame: {exc}") from None
         models["base_refitted"] = robot.replace(base=T)
-        change = T @ np.linalg.inv(robot.base)
+        change = T @ invert_transform(robot.base)
         centroid = predicted.mean(axis=0)
         base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": np.degrees(matrix_to_rpy(T)),
                 "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",

@@ -21,6 +21,7 @@ from kincal.identifiability import format_combination
 from kincal.model import CalibrationModel
 from kincal.registration import register_points
 from kincal.robot import load_robot, rs10n
+from kincal.transforms import invert_transform
 
 __all__ = ["check_calibration_alarms", "check_identifiable_mask", "check_register_base"]
 
@@ -96,7 +97,7 @@ def _kabsch_variants():
                 "Your matrix V Uᵀ is a reflection (det = −1) on this case, not a rotation. When the points are "
                 "(nearly) coplanar the SVD can return one; multiply by diag(1, 1, sign(det(V Uᵀ))) between V and Uᵀ "
                 "(Kabsch's correction).", name="no reflection fix (det = -1)"),
-        Mistake(lambda a, b: np.linalg.inv(register_points(a, b)),
+        Mistake(lambda a, b: invert_transform(register_points(a, b)),
                 "You returned base_T_tracker, the inverse: the exercise asks for tracker_T_base, which maps base "
                 "coordinates to tracker coordinates (tracker ≈ R base + t).", name="inverse transform"),
         Mistake(transposed,
