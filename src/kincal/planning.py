@@ -54,6 +54,9 @@ from kincal.simulation.configurations import (
     random_configurations,
 )
 from kincal.simulation.noise import parse_noise
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 #: Child random streams of a plan, in spawn order.
 STREAMS = ("candidates", "validation", "selection", "random_sets")
@@ -74,7 +77,7 @@ _WORKCELL_KEYS = {
     "keepout_top_mm": ("keepout_top", 1.0),
     "link_radius_mm": ("link_radius", 1.0),
     "tool_radius_mm": ("tool_radius", 1.0),
-    "acceptance_angle_deg": ("acceptance_angle", math.pi / 180.0),
+    "acceptance_angle_deg": ("acceptance_angle", _RAD_PER_DEG),
     "clearance_mm": ("clearance", 1.0),
     "line_of_sight": ("line_of_sight", None),
 }
@@ -269,7 +272,7 @@ class CampaignPlan:
                                                if math.isfinite(self.random["median_mm"]) else math.inf),
             "curve": self.curve,
             "parameters": self.parameters,
-            "joint_travel_deg": math.degrees(self.joint_travel),
+            "joint_travel_deg": self.joint_travel / _RAD_PER_DEG,
             "workcell": self.workcell.describe(),
             "settings": self.settings,
         }

@@ -40,6 +40,9 @@ from kincal.metrics import delta_e, error_statistics
 from kincal.particles import ParticleCollapseWarning
 from kincal.pipeline import REPO_ROOT
 from kincal.transforms import invert_transform
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = [
     "FULL_POSE_COLUMNS",
@@ -218,7 +221,7 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
                      "how": "as calibrated (one tracker frame assumed)", "mean_mm": stats["mean"],
                      "rms_mm": stats["rms"], "max_mm": stats["max"],
                      "base gap [mm]": float(np.linalg.norm(gap[:3, 3])),
-                     "base gap [deg]": float(np.degrees(np.arccos(np.clip((np.trace(gap[:3, :3]) - 1) / 2, -1, 1))))})
+                     "base gap [deg]": float(np.arccos(np.clip((np.trace(gap[:3, :3]) - 1) / 2, -1, 1)) / _RAD_PER_DEG)})
     # Another frame: only the base frame is re-fitted, on a few poses of the target series.
     for source, target in (("A", "D"), ("D", "A"), ("C", "A"), ("C", "D"), ("A", "C"), ("D", "C")):
         arm = _refit_base(own[source].calibrated, series[target], transfer_poses, seed)

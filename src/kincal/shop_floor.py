@@ -26,6 +26,9 @@ from kincal.robot import Robot, load_robot
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
+from kincal.units import angle_factor, joint_factors
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 #: Defaults of the notebook's parameters cell.
 DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
@@ -117,7 +120,7 @@ def read_poses(path, robot) -> np.ndarray:
         rows = list(csv.DictReader(handle))
     names = [f"q{i + 1}_{'deg' if t == 'R' else 'mm'}" for i, t in enumerate(robot.joint_types)]
     values = np.array([[float(row[name]) for name in names] for row in rows])
-    return np.where(np.array([t == "R" for t in robot.joint_types]), np.radians(values), values)
+    return values * joint_factors(robot.joint_types, "deg", "mm")
 
 
 def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, rng: np.random.Generator,
@@ -157,7 +160,7 @@ def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator
     points = smr_positions(nominal.replace(base=calibrated.base), q)
     header = ["name", "x_mm", "y_mm", "z_mm"] + [f"q{i + 1}_deg" for i in range(nominal.n_joints)]
     lines = [",".join(header)]
-    lines += [",".join([f"T{k + 1:03d}"] + [repr(float(v)) for v in (*points[k], *np.degrees(q[k]))])
+    lines += [",".join([f"T{k + 1:03d}"] + [repr(float(v)) for v in (*points[k], *(q[k] / _RAD_PER_DEG))])
               for k in range(n)]
     Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
     return Path(path)
@@ -183,9 +186,9 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
         rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
     n = nominal.n_joints
     targets = np.array([[float(r[a]) for a in ("x_mm", "y_mm", "z_mm")] for r in rows])
-    q_program = np.radians([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows])
+    q_program = np.asarray([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows]) * _RAD_PER_DEG
     command = np.array([[float(r[k]) for k in ("x_cmd_mm", "y_cmd_mm", "z_cmd_mm")] for r in rows])
-    angles = np.radians([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows])
+    angles = np.asarray([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows]) * _RAD_PER_DEG
     rotation = rpy_to_matrix(angles)
     controller = nominal.replace(base=load_robot(calibrated).base)  # the controller's user frame
     q_sent = solve_ik(controller, command, q_program, target_rotation=rotation).q

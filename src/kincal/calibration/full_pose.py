@@ -52,6 +52,9 @@ from kincal.orientation import (
     rotation_log,
     rpy_to_matrix,
 )
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = [
     "TOOL_ROTATION_NAMES",
@@ -567,7 +570,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         convergence=D.FullPoseConvergence(converged=bool(solved["converged"]), nfev=int(solved["nfev"]),
                                           rounds=int(solved["rounds"]), message=solved["message"]),
         residual_rms_mm=solved["position_rms_mm"],
-        orientation_residual_rms_deg=math.degrees(solved["orientation_rms_rad"]) if use_orientation else None,
+        orientation_residual_rms_deg=solved["orientation_rms_rad"] / _RAD_PER_DEG if use_orientation else None,
         full_pose=bool(use_orientation),
         deficiency_policy="fixed parameters keep their nominal value (pivoted-QR selection on positions "
                           "and orientations)",
@@ -591,26 +594,26 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
             "joints": list(fmodel.compliance_joints),
             "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, k)},
             "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, kstd)},
-            "max_deflection_deg": {f"q{j}": float(np.degrees(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max()))
+            "max_deflection_deg": {f"q{j}": float(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max() / _RAD_PER_DEG)
                                    for i, j in enumerate(fmodel.compliance_joints)},
             "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
                      "(kincal.compliance); stored in robot.toml ([compliance]) and applied by every command",
         },
         "tool_rotation": tool,
-        "tool_rpy_deg": np.degrees(matrix_to_rpy(T)),
+        "tool_rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
         "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
         "identifiable_only_with_orientations": gained,
         "positions_only_selection": None if positions_only is None else list(positions_only.selected_names),
         "per_point_std_from_file": {"position": dataset.position_std is not None,
                                     "orientation": dataset.orientation_std is not None},
-        "assumed_std": {"position_mm": measurement_std, "orientation_deg": math.degrees(orientation_std)},
-        "median_point_std": {"position_mm": sigma_p, "orientation_deg": math.degrees(sigma_o)},
+        "assumed_std": {"position_mm": measurement_std, "orientation_deg": orientation_std / _RAD_PER_DEG},
+        "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG},
         "variance_components": {
             "estimated": bool(variance_components),
             "position_only": not use_orientation,
             "tau_position_mm": solved["tau_position_mm"],
             "tau_orientation_deg": None if solved["tau_orientation_rad"] is None
-            else math.degrees(solved["tau_orientation_rad"]),
+            else solved["tau_orientation_rad"] / _RAD_PER_DEG,
             "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
                     "from the residuals; it weighs positions [mm] against orientations [rad]",
         },
@@ -667,7 +670,7 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
         for name, robot in models.items():
             angles = orientation_errors(flange_rotations(robot, joints_for(name, data.joints)) @ tool_rotations[name],
                                         R_meas)
-            out[label][name] = error_statistics(np.degrees(angles))
+            out[label][name] = error_statistics(angles / _RAD_PER_DEG)
     return out
 
 

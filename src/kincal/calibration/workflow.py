@@ -67,6 +67,9 @@ from kincal.registration import RegistrationError, apply_transform, register_poi
 from kincal.orientation import matrix_to_rpy
 from kincal.robot import Robot, load_robot
 from kincal.transforms import invert_transform
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = [
     "ArmCalibration",
@@ -486,7 +489,7 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     out = {
         "tracker_T_base": T,
         "translation_mm": T[:3, 3],
-        "rpy_deg": np.degrees(matrix_to_rpy(T)),
+        "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
         "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
         "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
         "perturbation_frame": "registered base frame" if registration is not None else "world frame of the robot file",
@@ -494,7 +497,7 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     if cov is not None:
         out["perturbation_std"] = {n: float(s) for n, s in zip(BASE_NAMES, np.sqrt(np.clip(np.diag(cov), 0, None)))}
         out["translation_std_mm"] = _diagonal_std(R0 @ cov[:3, :3] @ R0.T)
-        out["rotation_std_deg"] = np.degrees(_diagonal_std(R0 @ cov[3:, 3:] @ R0.T))
+        out["rotation_std_deg"] = _diagonal_std(R0 @ cov[3:, 3:] @ R0.T) / _RAD_PER_DEG
         out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
                            "tracker axes; base parameters merged with DH parameters estimate their combination")
     return out
@@ -1108,7 +1111,7 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
         models["base_refitted"] = robot.replace(base=T)
         change = T @ invert_transform(robot.base)
         centroid = predicted.mean(axis=0)
-        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": np.degrees(matrix_to_rpy(T)),
+        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
                 "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
                 "saved_tracker_T_base": robot.base,
                 "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),

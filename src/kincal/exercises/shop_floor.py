@@ -24,6 +24,9 @@ from kincal.kinematics import identification_jacobian
 from kincal.metrics import noise_floor
 from kincal.model import CalibrationModel
 from kincal.robot import load_robot, rs10n
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = ["check_corrected_target", "check_dls_step", "check_predicted_rms"]
 
@@ -287,7 +290,7 @@ def _accept_target(got, expected, case):
                          "damping until the largest error is below 1e-9 mm.", "target not reached")
     jump = np.max(np.abs(q - q_nominal))
     if configuration_change(nominal, q_nominal, q).any():
-        return ("value", f"Your calibrated solution moves a joint by {np.degrees(jump):.3g}° from the nominal one, "
+        return ("value", f"Your calibrated solution moves a joint by {jump / _RAD_PER_DEG:.3g}° from the nominal one, "
                          "into another configuration (shoulder, elbow, wrist). A calibration changes joints by tenths of a degree; start the "
                          "iteration at q_nominal.", "branch change")
     exact = tool_frames(nominal, q)[0][:, :3, 3]

@@ -54,6 +54,9 @@ import numpy as np
 
 from kincal.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.robot import Robot, load_robot
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 #: Candidates evaluated per numpy pass by :func:`random_configurations`.
 DEFAULT_BATCH = 8192
@@ -129,7 +132,7 @@ class Workcell:
             "keepout_top_mm": float(self.keepout_top),
             "link_radius_mm": float(self.link_radius),
             "tool_radius_mm": float(self.tool_radius),
-            "acceptance_angle_deg": math.degrees(self.acceptance_angle),
+            "acceptance_angle_deg": self.acceptance_angle / _RAD_PER_DEG,
             "clearance_mm": float(self.clearance),
             "line_of_sight": bool(self.line_of_sight),
         }
@@ -222,7 +225,7 @@ class Coverage:
             "name": self.name,
             "radius_mm": [float(v) for v in self.radius],
             "height_mm": [float(v) for v in self.height],
-            "azimuth_halfwidth_deg": math.degrees(self.azimuth_halfwidth),
+            "azimuth_halfwidth_deg": self.azimuth_halfwidth / _RAD_PER_DEG,
         }
 
 
@@ -260,7 +263,7 @@ def coverage_region(robot, coverage) -> Coverage:
     r = reach(robot)
     (r0, r1), (z0, z1), azimuth = COVERAGE_PRESETS[coverage]
     return Coverage(coverage, radius=(r0 * r, r1 * r), height=(z0 * r, z1 * r),
-                    azimuth_halfwidth=math.radians(azimuth))
+                    azimuth_halfwidth=azimuth * _RAD_PER_DEG)
 
 
 # ---------------------------------------------------------------------------
