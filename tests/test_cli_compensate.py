@@ -132,7 +132,7 @@ def test_pose_targets_and_given_joints(workdir, calibrated, capsys):
     nominal = load_robot(ROOT / "data/examples/ur5.toml")
     cal = load_robot(calibrated)
     from kincal.compensation import tool_frames
-    from kincal.urdf import matrix_to_rpy_stable
+    from kincal.orientation import matrix_to_rpy
 
     q = random_configurations(nominal, 10, np.random.default_rng(2))
     tool, _ = tool_frames(nominal.replace(base=cal.base), q)
@@ -140,7 +140,7 @@ def test_pose_targets_and_given_joints(workdir, calibrated, capsys):
         writer = csv.writer(handle)
         writer.writerow(["x_mm", "y_mm", "z_mm", "rx_deg", "ry_deg", "rz_deg"] + [f"q{i}_deg" for i in range(1, 7)])
         for k in range(10):
-            rpy = np.degrees(matrix_to_rpy_stable(tool[k]))
+            rpy = np.degrees(matrix_to_rpy(tool[k]))
             writer.writerow([repr(float(v)) for v in [*tool[k, :3, 3], *rpy, *np.degrees(q[k])]])
     assert main(["compensate", str(calibrated), "poses.csv", "--nominal", str(ROOT / "data/examples/ur5.toml"),
                  "--out", "comp", "--keep-unreachable"]) == 0

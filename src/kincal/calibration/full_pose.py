@@ -48,9 +48,13 @@ from kincal.orientation import (
     angle_between,
     fit_constant_rotation,
     left_jacobian_inverse,
+    matrix_to_rpy,
     rotation_log,
-    rpy_matrices,
+    rpy_to_matrix,
 )
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = [
     "TOOL_ROTATION_NAMES",
@@ -168,7 +172,7 @@ class FullPoseModel:
 
     def _base_rotation(self, x_geo):
         base = self.model.group(x_geo, "base")
-        return np.eye(3) if base is None else rpy_matrices(base[3:])
+        return np.eye(3) if base is None else rpy_to_matrix(base[3:])
 
     def positions(self, x) -> np.ndarray:
         """Predicted probe positions (M, 3) [mm]."""
@@ -180,11 +184,11 @@ class FullPoseModel:
         x_geo, x_tool = self._parts(x)
         dh, _, _ = self.model.split(x_geo)
         R = flange_rotations(self.model.robot, self.model.joints, dh)
-        return self._base_rotation(x_geo) @ R @ self.tool_rotation @ rpy_matrices(x_tool)
+        return self._base_rotation(x_geo) @ R @ self.tool_rotation @ rpy_to_matrix(x_tool)
 
     def tool_rotation_at(self, x) -> np.ndarray:
         """The probe frame's rotation in the flange frame at ``x``, (3, 3)."""
-        return self.tool_rotation @ rpy_matrices(self._parts(x)[1])
+        return self.tool_rotation @ rpy_to_matrix(self._parts(x)[1])
 
     def position_jacobian(self, x) -> np.ndarray:
         """``∂p/∂x`` (M, 3, P) [mm/rad, mm/mm]; the tool angles move no point."""
@@ -223,16 +227,16 @@ class FullPoseModel:
         if base is not None:
             s = model.slices["base"]
             rx, ry, rz = base[3:]
-            Rz = rpy_matrices([0.0, 0.0, rz])
-            Ry = rpy_matrices([0.0, ry, 0.0])
+            Rz = rpy_to_matrix([0.0, 0.0, rz])
+            Ry = rpy_to_matrix([0.0, ry, 0.0])
             W[:, :, s.start + 3] = Rz @ Ry @ np.array([1.0, 0.0, 0.0])
             W[:, :, s.start + 4] = Rz @ np.array([0.0, 1.0, 0.0])
             W[:, :, s.start + 5] = np.array([0.0, 0.0, 1.0])
         x, y, z, _ = frame
         R_last = np.stack([_columns(x, m), _columns(y, m), _columns(z, m)], axis=-1)
         P = Rb @ R_last @ robot.flange[:3, :3] @ self.tool_rotation  # (M, 3, 3)
-        tz = rpy_matrices([0.0, 0.0, x_tool[2]])
-        ty = rpy_matrices([0.0, x_tool[1], 0.0])
+        tz = rpy_to_matrix([0.0, 0.0, x_tool[2]])
+        ty = rpy_to_matrix([0.0, x_tool[1], 0.0])
         k = self.n_geometric
         W[:, :, k] = P @ (tz @ ty @ np.array([1.0, 0.0, 0.0]))
         W[:, :, k + 1] = P @ (tz @ np.array([0.0, 1.0, 0.0]))
@@ -452,7 +456,7 @@ def wants_full_pose(orientation, dataset, method: str) -> bool:
 
 def dataset_rotations(dataset, frame_rotation=None) -> np.ndarray:
     """Measured probe rotations (M, 3, 3) of a full-pose dataset, optionally pre-multiplied by the transpose of ``frame_rotation``."""
-    R = rpy_matrices(dataset.orientations)
+    R = rpy_to_matrix(dataset.orientations)
     return R if frame_rotation is None else np.einsum("ji,mjk->mik", frame_rotation, R)
 
 
@@ -566,7 +570,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         convergence=D.FullPoseConvergence(converged=bool(solved["converged"]), nfev=int(solved["nfev"]),
                                           rounds=int(solved["rounds"]), message=solved["message"]),
         residual_rms_mm=solved["position_rms_mm"],
-        orientation_residual_rms_deg=math.degrees(solved["orientation_rms_rad"]) if use_orientation else None,
+        orientation_residual_rms_deg=solved["orientation_rms_rad"] / _RAD_PER_DEG if use_orientation else None,
         full_pose=bool(use_orientation),
         deficiency_policy="fixed parameters keep their nominal value (pivoted-QR selection on positions "
                           "and orientations)",
@@ -580,8 +584,6 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         groups=model.groups, run_time_s=time.perf_counter() - started,
     )
     tool = fmodel.tool_rotation_at(solved["estimate"])
-    from kincal.robot_file import matrix_to_rpy
-
     T = np.eye(4)
     T[:3, :3] = tool
     k = solved["estimate"][p + 3:]
@@ -592,26 +594,26 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
             "joints": list(fmodel.compliance_joints),
             "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, k)},
             "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, kstd)},
-            "max_deflection_deg": {f"q{j}": float(np.degrees(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max()))
+            "max_deflection_deg": {f"q{j}": float(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max() / _RAD_PER_DEG)
                                    for i, j in enumerate(fmodel.compliance_joints)},
             "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
                      "(kincal.compliance); stored in robot.toml ([compliance]) and applied by every command",
         },
         "tool_rotation": tool,
-        "tool_rpy_deg": np.degrees(matrix_to_rpy(T)),
+        "tool_rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
         "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
         "identifiable_only_with_orientations": gained,
         "positions_only_selection": None if positions_only is None else list(positions_only.selected_names),
         "per_point_std_from_file": {"position": dataset.position_std is not None,
                                     "orientation": dataset.orientation_std is not None},
-        "assumed_std": {"position_mm": measurement_std, "orientation_deg": math.degrees(orientation_std)},
-        "median_point_std": {"position_mm": sigma_p, "orientation_deg": math.degrees(sigma_o)},
+        "assumed_std": {"position_mm": measurement_std, "orientation_deg": orientation_std / _RAD_PER_DEG},
+        "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG},
         "variance_components": {
             "estimated": bool(variance_components),
             "position_only": not use_orientation,
             "tau_position_mm": solved["tau_position_mm"],
             "tau_orientation_deg": None if solved["tau_orientation_rad"] is None
-            else math.degrees(solved["tau_orientation_rad"]),
+            else solved["tau_orientation_rad"] / _RAD_PER_DEG,
             "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
                     "from the residuals; it weighs positions [mm] against orientations [rad]",
         },
@@ -668,7 +670,7 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
         for name, robot in models.items():
             angles = orientation_errors(flange_rotations(robot, joints_for(name, data.joints)) @ tool_rotations[name],
                                         R_meas)
-            out[label][name] = error_statistics(np.degrees(angles))
+            out[label][name] = error_statistics(angles / _RAD_PER_DEG)
     return out
 
 

@@ -68,8 +68,12 @@ from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
 from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
 from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
+from kincal.orientation import matrix_to_rpy
 from kincal.robot import Robot, load_robot
-from kincal.robot_file import matrix_to_rpy
+from kincal.transforms import invert_transform
+from kincal.units import angle_factor
+
+_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = [
     "ArmCalibration",
@@ -272,7 +276,7 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     out = {
         "tracker_T_base": T,
         "translation_mm": T[:3, 3],
-        "rpy_deg": np.degrees(matrix_to_rpy(T)),
+        "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
         "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
         "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
         "perturbation_frame": "registered base frame" if registration is not None else "world frame of the robot file",
@@ -280,7 +284,7 @@ def _base_report(result: CalibrationResult, model: CalibrationModel, calibrated:
     if cov is not None:
         out["perturbation_std"] = {n: float(s) for n, s in zip(BASE_NAMES, np.sqrt(np.clip(np.diag(cov), 0, None)))}
         out["translation_std_mm"] = _diagonal_std(R0 @ cov[:3, :3] @ R0.T)
-        out["rotation_std_deg"] = np.degrees(_diagonal_std(R0 @ cov[3:, 3:] @ R0.T))
+        out["rotation_std_deg"] = _diagonal_std(R0 @ cov[3:, 3:] @ R0.T) / _RAD_PER_DEG
         out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
                            "tracker axes; base parameters merged with DH parameters estimate their combination")
     return out
@@ -562,9 +566,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         residual = delta_e(apply_transform(T0, nominal), identification.positions)
         registration = {"tracker_T_base0": T0, "rms_mm": float(np.sqrt(np.mean(residual**2))),
                         "max_mm": float(residual.max())}
-        inverse = np.eye(4)
-        inverse[:3, :3] = T0[:3, :3].T
-        inverse[:3, 3] = -T0[:3, :3].T @ T0[:3, 3]
+        inverse = invert_transform(T0)
 
         def to_work(data):
             if data is None:
@@ -890,9 +892,9 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
         except RegistrationError as exc:
             raise ValueError(f"dataset {data.source!r}: cannot re-fit the base frame: {exc}") from None
         models["base_refitted"] = robot.replace(base=T)
-        change = T @ np.linalg.inv(robot.base)
+        change = T @ invert_transform(robot.base)
         centroid = predicted.mean(axis=0)
-        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": np.degrees(matrix_to_rpy(T)),
+        base = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
                 "rpy_convention": "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)",
                 "saved_tracker_T_base": robot.base,
                 "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),

@@ -101,7 +101,7 @@ def _flags(result, k) -> list[str]:
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
     from kincal.io.json import to_jsonable
-    from kincal.urdf import matrix_to_rpy_stable
+    from kincal.orientation import matrix_to_rpy
 
     n = robot.n_joints
     unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
@@ -124,13 +124,13 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     for k in range(result.n_targets):
         usable = bool(result.ok[k])
         world, base = result.corrected_world[k], result.corrected_base[k]
-        cmd = list(world[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(world)))
-        cmd_base = list(base[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(base)))
+        cmd = list(world[:3, 3]) + list(np.degrees(matrix_to_rpy(world)))
+        cmd_base = list(base[:3, 3]) + list(np.degrees(matrix_to_rpy(base)))
         if not usable:
             cmd = cmd_base = [np.nan] * 6
         row = [targets.names[k].replace(",", ";")] + [repr(float(v)) for v in result.target_position[k]]
         if result.target_rotation is not None:
-            row += [repr(float(v)) for v in np.degrees(matrix_to_rpy_stable(result.target_rotation[k]))]
+            row += [repr(float(v)) for v in np.degrees(matrix_to_rpy(result.target_rotation[k]))]
         row += [repr(float(v)) for v in q_nom[k]] + [repr(float(v)) for v in q_cal[k]]
         row += [_fmt(v) for v in cmd + cmd_base]
         row += [_fmt(result.correction_mm[k]) if usable else "", repr(float(result.residual_mm[k])),
@@ -139,7 +139,7 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
         lines.append(",".join(row))
         prefix = "" if usable else "# " + ";".join(_flags(result, k)) + ": "
         commands.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in
-                                                                   (list(base[:3, 3]) + list(np.degrees(matrix_to_rpy_stable(base))))))
+                                                                   (list(base[:3, 3]) + list(np.degrees(matrix_to_rpy(base))))))
         joints.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in q_cal[k]))
     (folder / "compensated.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     (folder / "commands.txt").write_text("\n".join(commands) + "\n", encoding="utf-8")
