@@ -418,9 +418,6 @@ def check_output_file(out, *, force: bool, inputs=(), label: str = "output") -> 
     if out.is_symlink() and not out.exists():
         raise OutputError(f"{label} {out} is a symbolic link to a missing file ({os.readlink(out)}); "
                           "remove the link or give another name")
-    if out.is_symlink():
-        raise OutputError(f"{label} {out} is a symbolic link (to {os.readlink(out)}); kincal replaces only regular "
-                          "files, even with --force: give the file's own name")
     target = out.resolve()
     if out.is_dir():
         raise OutputError(f"{label} {out} is a folder; give a file name")
@@ -433,6 +430,9 @@ def check_output_file(out, *, force: bool, inputs=(), label: str = "output") -> 
     for path in inputs:
         if path is not None and Path(path).absolute().resolve() == target:
             raise OutputError(f"{label} {out} is the input {path}; choose another name")
+    if out.is_symlink():
+        raise OutputError(f"{label} {out} is a symbolic link (to {os.readlink(out)}); kincal replaces only regular "
+                          "files, even with --force: give the file's own name")
     if out.exists() and not force:
         raise OutputError(f"{label} file {out} already exists (use --force to replace it)")
     for source in protected_paths()[1:]:
