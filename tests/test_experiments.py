@@ -22,6 +22,8 @@ from kincal.dataset import read_dataset
 from kincal.experiments import (
     DEFAULTS,
     OUTPUT_FILES,
+    MEMOIR_EKF,
+    MEMOIR_EKF_PF,
     check_output_dir,
     check_parameters,
     published_table3,
@@ -305,8 +307,10 @@ def test_figures_have_the_memoir_layout(default):
     assert len(axes) == 4 and [a.get_title() for a in axes] == ["Δα [rad]", "Δa [mm]", "Δd [mm]", "Δθ [rad]"]
     # per panel: 6 joints x (EKF, PF, truth) lines + the EKF/PF separator
     assert all(len(a.get_lines()) == 6 * 3 + 1 for a in axes)
-    fig = figure24(default)
-    assert [a.get_title() for a in fig.get_axes()] == ["identification poses", "validation poses"]
+    fig = figure24(default)  # the memoir's one panel: the measured positions, before, EKF, EKF+PF
+    (ax,) = fig.get_axes()
+    assert [line.get_label().split(" (")[0] for line in ax.get_lines()][:3] == ["before", MEMOIR_EKF, MEMOIR_EKF_PF]
+    assert len(ax.get_lines()[0].get_xdata()) == default.config["n_identification"]
     with pytest.raises(ValueError, match="histories"):
         plot_deviation_histories(np.zeros((3, 24)), np.zeros((3, 23)), np.zeros(24), default.names)
     plt.close("all")

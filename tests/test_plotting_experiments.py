@@ -16,6 +16,7 @@ def test_the_step_axis_names_the_particle_filters_steps():
     names = ["alpha0", "a0", "d1", "theta1"]
     fig = plot_deviation_histories(np.zeros((5, 4)), np.zeros((3, 4)), np.zeros(4), names, pf_axis="tempering steps")
     try:
-        assert [ax.get_xlabel() for ax in fig.axes[2:]] == ["step (EKF measurements, then PF tempering steps)"] * 2
+        assert fig.get_supxlabel() == "step: EKF measurements 1–5, then PF tempering steps"  # one label, shared
+        assert [ax.get_xlabel() for ax in fig.axes] == [""] * 4
     finally:
         plt.close(fig)

@@ -73,10 +73,7 @@ def _metadata(fmt: str) -> dict:
     return {}
 
 
-#: Width of the book's text column in CSS pixels (a figure wider than this is scaled down to it),
-#: and the size of the book's captions: figure text is never smaller than a caption on the page.
-BOOK_COLUMN_PX = 672
-BOOK_CAPTION_PX = 14
+from kincal.plotting.style import BOOK_CAPTION_PX, BOOK_COLUMN_PX
 
 
 def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
@@ -134,12 +131,17 @@ def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float =
 
 
 def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> None:
-    """Show every matplotlib figure of a notebook with text at least the book's caption size.
+    """Draw every matplotlib figure of a notebook in the book's style (:mod:`kincal.plotting.style`).
 
-    Registers a PNG formatter for figures in the running IPython kernel (it serves both the
-    figures a cell displays and those ``myst_nb.glue`` stores) that calls :func:`enlarge_text`
-    first.  Outside IPython it does nothing.
+    Makes the style matplotlib's default, and registers a PNG formatter for figures in the running
+    IPython kernel (it serves both the figures a cell displays and those ``myst_nb.glue`` stores)
+    that applies :func:`kincal.plotting.style.finish` (readable log axes) and then
+    :func:`enlarge_text` (a no-op for a figure made in the style: a guard for any other).  Outside
+    IPython it only sets the style.
     """
+    from kincal.plotting import style
+
+    style.use()
     try:
         from IPython import get_ipython
     except ImportError:  # pragma: no cover - IPython comes with the book extras
@@ -157,6 +159,7 @@ def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK
     plt.switch_backend(plt.get_backend())
 
     def png(fig):
+        style.finish(fig)
         enlarge_text(fig, column_px=column_px, min_text_px=min_text_px)
         return print_figure(fig, "png", bbox_inches="tight")
 

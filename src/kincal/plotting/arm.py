@@ -12,10 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.kinematics import check_deviations, check_joints, forward_kinematics, joint_frames, smr_positions
+from kincal.kinematics import (
+    check_deviations,
+    check_joints,
+    forward_kinematics,
+    joint_frames,
+    smr_positions,
+)
+from kincal.plotting.style import column
 from kincal.robot import load_robot
 
-__all__ = ["plot_arm", "plot_workspace", "plot_linearisation_error"]
+__all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
@@ -29,7 +36,7 @@ def _new_3d_axes(ax):
     import matplotlib.pyplot as plt
 
     if ax is None:
-        fig = plt.figure(figsize=(6.4, 5.6))
+        fig = plt.figure(figsize=column(5.6 / 6.4), layout="constrained")
         ax = fig.add_subplot(projection="3d")
     elif getattr(ax, "name", "") != "3d":
         raise ValueError("ax must be a 3D axes (projection='3d')")
@@ -124,8 +131,7 @@ def plot_arm(
                 tip = origin + frame_scale * world[k, :3, j]
                 ax.plot(*np.stack([origin, tip]).T, color=colour, lw=1.4, gid=f"frame-{k}-{name}")
             if labels:
-                ax.text(*(origin + 0.25 * frame_scale * (world[k, :3, 0] + world[k, :3, 1])), f"{k}",
-                        fontsize=8, color="0.1", gid=f"frame-{k}-label")
+                ax.text(*(origin + 0.25 * frame_scale * (world[k, :3, 0] + world[k, :3, 1])), f"{k}", color="0.1", gid=f"frame-{k}-label")
     if smr:
         flange = forward_kinematics(robot, q, x)[0]
         tip = smr_positions(robot, q, x)[0]
@@ -174,7 +180,7 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must have shape (M, 3), got {points.shape}")
     if ax is None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4.4), layout="constrained", width_ratios=(1.0, 0.62))
+        fig, axes = plt.subplots(1, 2, figsize=column(4.4 / 10), layout="constrained", width_ratios=(1.0, 0.62))
     else:
         axes = list(ax)
         if len(axes) != 2:
@@ -245,7 +251,7 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
     if np.any(scales <= 0):
         raise ValueError("scales must be positive (log axis)")
     if ax is None:
-        fig, ax = plt.subplots(figsize=(6.4, 4.4), layout="constrained")
+        fig, ax = plt.subplots(figsize=column(4.4 / 6.4), layout="constrained")
     else:
         fig = ax.figure
     labels = list(labels) if labels is not None else [None] * errors.shape[0]
@@ -260,12 +266,12 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
         ax.loglog(scales, guide, color="0.5", ls=":", lw=1, label=f"slope {slope:g}", gid="slope")
     if reference is not None:
         ax.axvline(reference, color="k", lw=0.8, ls="--", gid="reference")
-        ax.text(reference, 0.02, f" {reference_label}", transform=ax.get_xaxis_transform(), fontsize=8)
+        ax.text(reference, 0.02, f" {reference_label}", transform=ax.get_xaxis_transform())
     if noise is not None:
         ax.axhline(noise, color="tab:red", lw=0.8, ls="--", label=f"noise σ = {noise:g} mm", gid="noise")
     ax.set_xlabel("deviation scale s")
     ax.set_ylabel(r"$\max_k \|\Delta p_k - J_k\, s X\|$ [mm]")
     ax.grid(True, which="both", alpha=0.3)
     if any(lab is not None for lab in labels) or slope is not None or noise is not None:
-        ax.legend(fontsize=8)
+        ax.legend()
     return fig

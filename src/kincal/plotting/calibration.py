@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.plotting.style import column
 from kincal.units import ANGLE_TO_RAD
 
 #: Labels of the models compared in the Δe figure.
@@ -34,7 +35,7 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     import matplotlib.pyplot as plt
 
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7.0, 3.2))
+        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
     else:
         fig = ax.figure
     before = "registered" if "registered" in delta_e else "nominal"
@@ -51,7 +52,7 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     ax.set_ylabel("Δe [mm]")
     if title:
         ax.set_title(title)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(loc="best")
     ax.grid(True, which="both", alpha=0.3)
     return fig
 
@@ -80,7 +81,7 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
     angles = [r for r in shown if r["unit"] == "rad"]
     height = 0.9 + 0.22 * max(len(lengths), len(angles), 1)
     if fig is None:
-        fig = plt.figure(figsize=(8.0, height))
+        fig = plt.figure(figsize=column(height / 8.0), layout="constrained")
     axes = fig.subplots(1, 2)
     to_deg = 1.0 / ANGLE_TO_RAD["deg"]
     for ax, group, factor, unit in ((axes[0], lengths, 1.0, "mm"), (axes[1], angles, to_deg, "deg")):
@@ -92,9 +93,8 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
         err = np.array([np.nan if r["std"] is None else r["std"] for r in group]) * factor * n_sigma
         ax.errorbar(value, y, xerr=np.nan_to_num(err), fmt="o", ms=3.5, capsize=2.5, lw=1.0)
         ax.axvline(0.0, color="0.5", lw=0.8)
-        ax.set_yticks(y, [r["name"] for r in group], fontsize=8)
+        ax.set_yticks(y, [r["name"] for r in group])
         ax.set_xlabel(f"deviation [{unit}] (± {n_sigma:g} σ)")
         ax.grid(True, axis="x", alpha=0.3)
-    fig.suptitle("Identified parameters (deviations from the start model)", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle("Identified parameters (deviations from the start model)")
     return fig

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from kincal.plotting.style import column
 from kincal.robot import load_robot
 from kincal.simulation.configurations import link_segments
 
@@ -31,7 +32,7 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
     import matplotlib.pyplot as plt
 
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7.0, 4.0))
+        fig, ax = plt.subplots(figsize=column(4.0 / 7.0), layout="constrained")
     else:
         fig = ax.figure
     tracker = np.array([3000.0, 0.0, 0.0])
@@ -46,7 +47,7 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
     ax.set_xlabel("measurement error along x [mm]")
     ax.set_ylabel("density [1/mm]")
     ax.set_xlim(-span, span)
-    ax.legend(fontsize=8, loc="lower center")
+    ax.legend(loc="lower center")
     ax.grid(alpha=0.3)
     return fig
 
@@ -82,7 +83,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     robot = load_robot(robot)
     rows = len(campaigns)
     if fig is None:
-        fig = plt.figure(figsize=(10.0, 4.2 * rows))
+        fig = plt.figure(figsize=column(4.2 * rows / 10.0), layout="constrained")
     axes = fig.subplots(rows, 2, squeeze=False)
     if arm_q is None:
         arm_q = np.zeros(robot.n_joints)
@@ -103,17 +104,16 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
             ax.grid(alpha=0.3)
         top.add_patch(Circle((0, 0), workcell.keepout_radius, fill=False, hatch="//", color="0.5", label="keep-out"))
         top.annotate("to tracker", xy=(1200 * direction[0], 1200 * direction[1]), xytext=(0, 0),
-                     arrowprops=dict(arrowstyle="->", color="C3"), color="C3", fontsize=8)
+                     arrowprops=dict(arrowstyle="->", color="C3"), color="C3")
         side.add_patch(Rectangle((-workcell.keepout_radius, workcell.floor_z), 2 * workcell.keepout_radius,
                                  workcell.keepout_top - workcell.floor_z, fill=False, hatch="//", color="0.5"))
         side.axhline(workcell.floor_z, color="0.3", linewidth=1)
-        side.text(0.02, 0.02, "floor", transform=side.transAxes, fontsize=8)
+        side.text(0.02, 0.02, "floor", transform=side.transAxes)
         top.set_title(f"{label} coverage — top view")
         side.set_title(f"{label} coverage — side view")
         top.set_xlabel("x [mm]")
         top.set_ylabel("y [mm]")
         side.set_xlabel("x [mm]")
         side.set_ylabel("z [mm]")
-        top.legend(fontsize=7, loc="upper left")
-    fig.tight_layout()
+        top.legend(loc="upper left")
     return fig

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.identifiability import DEFAULT_RTOL
+from kincal.plotting.style import column
 
 
 def _axes(ax, figsize):
     import matplotlib.pyplot as plt
 
     if ax is None:
-        fig, ax = plt.subplots(figsize=figsize)
+        fig, ax = plt.subplots(figsize=column(figsize[1] / figsize[0]), layout="constrained")
     else:
         fig = ax.figure
     return fig, ax
@@ -42,7 +43,7 @@ def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
     ax.set_xlabel("singular value index i")
     ax.set_ylabel(r"$\sigma_i / \sigma_1$ (column-scaled)")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend()
     return fig
 
 
@@ -81,13 +82,13 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
         ax.axhline(1000 * noise_std * np.sqrt(3), color="k", linewidth=0.8, linestyle=":",
                    label=r"tracker noise per point, $\sigma\sqrt{3}$")
     ax.axvline(8, color="grey", linewidth=0.8, linestyle="--")
-    ax.text(8, 0.02, " 8 (memoir's bound)", color="grey", fontsize=8, transform=ax.get_xaxis_transform(), va="bottom")
+    ax.text(8, 0.02, " 8 (memoir's bound)", color="grey", transform=ax.get_xaxis_transform(), va="bottom")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("number of identification poses N")
     ax.set_ylabel("validation RMS Δe vs truth [µm]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, ncol=2, loc="upper right")
+    ax.legend(ncol=2, loc="upper right")
     return fig
 
 
@@ -123,5 +124,5 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     ax.set_yscale("log")
     ax.set_ylabel("index / median over random sets")
     ax.grid(alpha=0.3, which="both", axis="y")
-    ax.legend(fontsize=7, ncol=2)
+    ax.legend(ncol=2)
     return fig

@@ -10,10 +10,12 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
+from kincal.plotting.style import column
+
 
 def _axes(ax, **subplot):
     if ax is None:
-        fig, ax = plt.subplots(**subplot)
+        fig, ax = plt.subplots(layout="constrained", **subplot)
         return fig, ax
     return ax.figure, ax
 
@@ -30,7 +32,7 @@ def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
 
 def plot_constant_velocity(demo: dict, ax=None):
     """KF on the constant-velocity example: truth, measurements, estimate ± 2σ."""
-    fig, ax = _axes(ax, figsize=(7, 3.5))
+    fig, ax = _axes(ax, figsize=column(3.5 / 7))
     t = demo["time"]
     ax.plot(t, demo["z"], ".", color="0.6", label="measurements $z_k$")
     ax.plot(t, demo["truth"][:, 0], "k-", lw=1, label="true position")
@@ -39,14 +41,14 @@ def plot_constant_velocity(demo: dict, ax=None):
     ax.fill_between(t, est - 2 * std, est + 2 * std, color="C0", alpha=0.2, label=r"$\pm 2\sigma$")
     ax.set_xlabel("time step k")
     ax.set_ylabel("position [m]")
-    ax.legend(loc="upper left", fontsize="small")
+    ax.legend(loc="upper left")
     return fig
 
 
 def plot_unscented_transform(demo: dict, axes=None):
     """Sigma points before and after the nonlinear map, with EKF, UT and Monte Carlo ellipses."""
     if axes is None:
-        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        fig, axes = plt.subplots(1, 2, figsize=column(4 / 10), layout="constrained")
     fig = axes[0].figure
     left, right = axes
     pts = demo["points"]
@@ -54,7 +56,7 @@ def plot_unscented_transform(demo: dict, axes=None):
     left.scatter(pts[:, 1], pts[:, 0], c="C3", zorder=3, label="sigma points")
     covariance_ellipse(demo["prior_mean"][::-1], demo["prior_cov"][::-1, ::-1], left, color="k", label="prior 2σ")
     for p, weight in zip(pts, w):
-        left.annotate(f"{weight:.2f}", (p[1], p[0]), textcoords="offset points", xytext=(4, 4), fontsize="x-small")
+        left.annotate(f"{weight:.2f}", (p[1], p[0]), textcoords="offset points", xytext=(4, 4))
     left.set_xlabel("bearing [rad]")
     left.set_ylabel("range [m]")
     left.set_title("(range, bearing) with weights $W^{(m)}$")
@@ -68,7 +70,7 @@ def plot_unscented_transform(demo: dict, axes=None):
     right.set_xlabel("x [m]")
     right.set_ylabel("y [m]")
     right.set_aspect("equal", adjustable="datalim")
-    right.legend(fontsize="x-small", loc="lower center")
+    right.legend(loc="lower center")
     right.set_title("after the map")
     return fig
 
@@ -87,7 +89,7 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
     """
     names = list(names)
     if fig is None:
-        fig = plt.figure(figsize=(10, 2.6 * ((len(names) + 1) // 2)))
+        fig = plt.figure(figsize=column(2.6 * ((len(names) + 1) // 2) / 10), layout="constrained")
     axes = fig.subplots((len(names) + 1) // 2, 2, squeeze=False).ravel()
     for ax, name in zip(axes, names):
         for i, (label, res) in enumerate(results.items()):
@@ -101,13 +103,12 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
         unit = "mrad" if results[next(iter(results))].units[j] == "rad" else "mm"
         if truth is not None and name in truth:
             ax.axhline(truth[name] * (1e3 if unit == "mrad" else 1.0), color="k", ls="--", lw=1, label="truth")
-        ax.set_title(name, fontsize="small")
+        ax.set_title(name)
         ax.set_ylabel(f"deviation [{unit}]")
         ax.set_xlabel("measurement k")
     for ax in axes[len(names):]:
         ax.set_visible(False)
-    axes[0].legend(fontsize="x-small")
-    fig.tight_layout()
+    axes[0].legend()
     return fig
 
 
@@ -121,7 +122,7 @@ def plot_position_errors(errors: dict, *, floor=None, ax=None):
     floor : float, optional
         Noise-floor RMS [mm], drawn as a horizontal line.
     """
-    fig, ax = _axes(ax, figsize=(9, 3.5))
+    fig, ax = _axes(ax, figsize=column(3.5 / 9))
     for i, (label, e) in enumerate(errors.items()):
         ax.plot(np.arange(1, len(e) + 1), e, ".-", lw=0.7, ms=3, color=f"C{i}",
                 label=f"{label} (RMS {np.sqrt(np.mean(np.square(e))):.4f} mm)")
@@ -130,13 +131,13 @@ def plot_position_errors(errors: dict, *, floor=None, ax=None):
     ax.set_yscale("log")
     ax.set_xlabel("validation pose")
     ax.set_ylabel(r"$\Delta e$ [mm]")
-    ax.legend(fontsize="x-small", ncol=2)
+    ax.legend(ncol=2)
     return fig
 
 
 def plot_std_history(results: dict, name: str, ax=None):
     """Posterior standard deviation of one parameter after each measurement (log scale)."""
-    fig, ax = _axes(ax, figsize=(6, 3.5))
+    fig, ax = _axes(ax, figsize=column(3.5 / 6))
     for i, (label, res) in enumerate(results.items()):
         j = res.names.index(name)
         factor = 1e3 if res.units[j] == "rad" else 1.0
@@ -146,5 +147,5 @@ def plot_std_history(results: dict, name: str, ax=None):
     ax.set_yscale("log")
     ax.set_xlabel("measurement k")
     ax.set_ylabel(f"posterior σ of {name} [{unit}]")
-    ax.legend(fontsize="small")
+    ax.legend()
     return fig

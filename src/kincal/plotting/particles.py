@@ -9,6 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.particles.resampling import RESAMPLERS
+from kincal.plotting.style import column
 
 __all__ = [
     "plot_credible_intervals",
@@ -23,7 +24,7 @@ _SCHEME_COLOURS = {"multinomial": "C0", "stratified": "C1", "systematic": "C2", 
 
 def _axes(ax, **kw):
     if ax is None:
-        fig, ax = plt.subplots(**kw)
+        fig, ax = plt.subplots(layout="constrained", **kw)
         return fig, ax
     return ax.figure, ax
 
@@ -39,7 +40,7 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
     densities : dict label -> ndarray (G,)
         Curves to draw (e.g. proposal, exact posterior), in the x units.
     """
-    fig, ax = _axes(ax, figsize=(7, 3.2))
+    fig, ax = _axes(ax, figsize=column(3.2 / 7))
     w = np.exp(log_weights - np.max(log_weights))
     w /= w.sum()
     scale = max(d.max() for d in densities.values()) / w.max()
@@ -48,7 +49,7 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
         ax.plot(density_grid, d, color=f"C{i}", lw=2, label=label)
     ax.set_xlabel("x")
     ax.set_ylabel("density")
-    ax.legend(frameon=False, fontsize=8)
+    ax.legend(frameon=False)
     return fig
 
 
@@ -65,7 +66,7 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
     w = np.asarray(weights, dtype=float)
     n = w.size
     if axes is None:
-        fig, axes = plt.subplots(len(schemes) + 1, 1, figsize=(7.5, 1.25 * (len(schemes) + 1) + 0.6), sharex=False)
+        fig, axes = plt.subplots(len(schemes) + 1, 1, figsize=column((1.25 * (len(schemes) + 1) + 0.6) / 7.5), sharex=False, layout="constrained")
     else:
         fig = axes[0].figure
     top = axes[0]
@@ -73,8 +74,8 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
     top.plot(np.arange(n), np.full(n, 1 / n), "k:", lw=1, label="1/N")
     top.set_ylabel("weight")
     top.set_xticks(np.arange(n))
-    top.set_title("weighted particles before resampling", fontsize=9)
-    top.legend(frameon=False, fontsize=8)
+    top.set_title("weighted particles before resampling")
+    top.legend(frameon=False)
     edges = np.r_[0.0, np.cumsum(w)]
     for ax, scheme in zip(axes[1:], schemes):
         colour = _SCHEME_COLOURS.get(scheme, "C4")
@@ -97,15 +98,14 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
         else:
             counts = np.bincount(RESAMPLERS["residual"](w, draw), minlength=n)
         for i in range(n):
-            ax.text(0.5 * (edges[i] + edges[i + 1]), 0.42, str(counts[i]), ha="center", va="bottom", fontsize=8)
+            ax.text(0.5 * (edges[i] + edges[i + 1]), 0.42, str(counts[i]), ha="center", va="bottom")
         ax.set_xlim(0, 1)
         ax.set_ylim(-0.4, 0.75)
         ax.set_yticks([])
         label = scheme if u is not None else "residual: floor(N w) copies + draws on the rest"
-        ax.set_ylabel(scheme[:5] + ".", rotation=0, ha="right", va="center", fontsize=8)
-        ax.set_title(label, fontsize=8, loc="left")
+        ax.set_ylabel(scheme[:5] + ".", rotation=0, ha="right", va="center")
+        ax.set_title(label, loc="left")
     axes[-1].set_xlabel("cumulative weight (numbers: copies of each particle)")
-    fig.tight_layout()
     return fig
 
 
@@ -118,7 +118,7 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
     n_particles : int
     """
     if axes is None:
-        fig, axes = plt.subplots(1, len(what), figsize=(4.2 * len(what), 3.2), squeeze=False)
+        fig, axes = plt.subplots(1, len(what), figsize=column(3.2 / (4.2 * len(what))), squeeze=False, layout="constrained")
         axes = axes[0]
     else:
         fig = axes[0].figure
@@ -131,15 +131,14 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
         ax.set_yscale("log")
         ax.set_ylim(0.8, 1.5 * n_particles)
         ax.set_xlabel("measurement k")
-        ax.set_title(titles.get(key, key), fontsize=9)
-    axes[0].legend(frameon=False, fontsize=8)
-    fig.tight_layout()
+        ax.set_title(titles.get(key, key))
+    axes[0].legend(frameon=False)
     return fig
 
 
 def plot_tempering(temperatures, ess, n_particles: int, *, ax=None):
     """The adaptive tempering schedule λ_t and the ESS kept at each step."""
-    fig, ax = _axes(ax, figsize=(5, 3.2))
+    fig, ax = _axes(ax, figsize=column(3.2 / 5))
     t = np.arange(len(temperatures))
     ax.step(t, temperatures, where="post", color="C0", label="temperature λ")
     ax.set_xlabel("tempering step")
@@ -149,7 +148,6 @@ def plot_tempering(temperatures, ess, n_particles: int, *, ax=None):
     twin.plot(t[1:], np.asarray(ess) / n_particles, "o", color="C1", ms=4, label="ESS / N")
     twin.set_ylim(0, 1.05)
     twin.set_ylabel("ESS / N", color="C1")
-    fig.tight_layout()
     return fig
 
 
@@ -166,7 +164,7 @@ def plot_credible_intervals(results: dict, names, truth=None, *, scale=None, uni
         Divides the errors (e.g. the posterior standard deviation) for a common axis.
     """
     p = len(names)
-    fig, ax = _axes(ax, figsize=(max(6, 0.45 * p + 2), 3.6))
+    fig, ax = _axes(ax, figsize=column(3.6 / max(6, 0.45 * p + 2)))
     ref = np.zeros(p) if truth is None else np.asarray(truth, dtype=float)
     s = np.ones(p) if scale is None else np.asarray(scale, dtype=float)
     k = len(results)
@@ -178,13 +176,12 @@ def plot_credible_intervals(results: dict, names, truth=None, *, scale=None, uni
         ax.errorbar(x, e, yerr=[e - lower, upper - e], fmt="o", ms=3, lw=1, capsize=2, color=f"C{i}", label=label)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(np.arange(p))
-    ax.set_xticklabels(names, rotation=60, fontsize=8)
+    ax.set_xticklabels(names, rotation=60)
     ylabel = "estimate − truth" if truth is not None else "estimate"
     if scale is not None:
         ylabel += " (in posterior σ)"
     elif units:
         ylabel += f" [{units}]"
     ax.set_ylabel(ylabel)
-    ax.legend(frameon=False, fontsize=8)
-    fig.tight_layout()
+    ax.legend(frameon=False)
     return fig

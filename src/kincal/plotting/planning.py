@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.plotting.style import column
+
 
 def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
     """Predicted validation error against the number of poses, planned and random.
@@ -26,7 +28,7 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
 
     frame = pd.DataFrame(curve)
     if ax is None:
-        fig, ax = plt.subplots(figsize=(6.5, 3.6))
+        fig, ax = plt.subplots(figsize=column(3.6 / 6.5), layout="constrained")
     else:
         fig = ax.figure
     n = frame["n_poses"].to_numpy()
@@ -41,7 +43,7 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
     ax.set_xlabel("number of measured poses N")
     ax.set_ylabel("predicted validation RMS vs truth [µm]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    ax.legend()
     ax.set_xticks(np.unique(n)[:: max(1, len(np.unique(n)) // 6)])
     ax.get_xaxis().set_major_formatter(plt.ScalarFormatter())
     return fig

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.plotting.style import column
+
 
 def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     """Validation mean position error [mm] against the number of identification poses.
@@ -23,7 +25,7 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     import matplotlib.pyplot as plt
 
     if ax is None:
-        _, ax = plt.subplots(figsize=(6.0, 3.4))
+        _, ax = plt.subplots(figsize=column(3.4 / 6.0), layout="constrained")
     for label, marker in (("positions only", "o"), ("full pose", "s")):
         sub = [r for r in rows if r["data"] == label]
         counts = sorted({r["poses"] for r in sub})
@@ -37,6 +39,6 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     ax.set_xscale("log")
     ax.set_xlabel("identification poses (series C, random)")
     ax.set_ylabel("validation mean position error [mm]")
-    ax.legend(fontsize=8)
+    ax.legend()
     ax.grid(True, which="both", alpha=0.3)
     return ax.figure

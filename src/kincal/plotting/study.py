@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.plotting.style import column
 from kincal.study.summary import noise_name
 
 
@@ -38,7 +39,7 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
     truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
     labels = _order(frame["label"])
     if fig is None:
-        fig = plt.figure(figsize=(2.6 * len(noises) + 1.0, 2.9 * len(truths) + 0.8))
+        fig = plt.figure(figsize=column((2.9 * len(truths) + 0.8) / (2.6 * len(noises) + 1.0)), layout="constrained")
     axes = fig.subplots(len(truths), len(noises), sharex=True, sharey=True, squeeze=False)
     for i, truth in enumerate(truths):
         for j, noise in enumerate(noises):
@@ -51,13 +52,12 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
                            showfliers=True, flierprops={"markersize": 2})
             ax.axhline(1.0, color="tab:green", lw=1.0, ls="--")
             ax.set_yscale("log")
-            ax.set_title(f"{truth} truth, {noise}", fontsize=9)
+            ax.set_title(f"{truth} truth, {noise}")
             ax.set_xticks(range(len(labels)))
-            ax.set_xticklabels(labels, rotation=70, fontsize=7)
+            ax.set_xticklabels(labels, rotation=70)
             if j == 0:
                 ax.set_ylabel("validation Δe RMS / floor")
-    fig.suptitle("Δe against the truth over the noise floor (dashed: the floor)", fontsize=10)
-    fig.tight_layout()
+    fig.suptitle("Δe against the truth over the noise floor (dashed: the floor)")
     return fig
 
 
@@ -66,7 +66,7 @@ def plot_run_times(frame, *, ax=None):
     import matplotlib.pyplot as plt
 
     if ax is None:
-        fig, ax = plt.subplots(figsize=(7.0, 3.2))
+        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
     else:
         fig = ax.figure
     data = _ok(frame, "run_time_s")
@@ -77,10 +77,9 @@ def plot_run_times(frame, *, ax=None):
         ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6, flierprops={"markersize": 2})
     ax.set_yscale("log")
     ax.set_xticks(range(len(labels)))
-    ax.set_xticklabels(labels, rotation=45, fontsize=8)
+    ax.set_xticklabels(labels, rotation=45)
     ax.set_ylabel("run time [s]")
-    ax.set_title("Calibration run time per trial (100 poses)", fontsize=10)
-    fig.tight_layout()
+    ax.set_title("Calibration run time per trial (100 poses)")
     return fig
 
 
@@ -91,7 +90,7 @@ def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, yla
     data = _ok(frame, value)
     truths = _order(frame["truth"])
     if fig is None:
-        fig = plt.figure(figsize=(4.2 * len(truths), 3.4))
+        fig = plt.figure(figsize=column(0.62), layout="constrained")
     axes = fig.subplots(1, len(truths), sharey=True, squeeze=False)[0]
     for ax, truth in zip(axes, truths):
         cell = data[data["truth"] == truth]
@@ -106,8 +105,7 @@ def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, yla
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("identification poses n")
-        ax.set_title(f"{truth} truth (dotted: n = 8)", fontsize=9)
+        ax.set_title(f"{truth} truth (dotted: n = 8)")
     axes[0].set_ylabel(ylabel)
-    axes[-1].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
+    axes[-1].legend(loc="upper right")
     return fig

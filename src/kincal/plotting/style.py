@@ -1,0 +1,177 @@
+"""The book's one figure style: figures drawn at the width of the text column, text at caption size.
+
+A figure of the book is shown at ``min(1, column / width)`` of its pixel width, so text drawn at
+``s`` points on a figure ``COLUMN_IN`` inches wide at ``DPI`` appears ``s / 72 · DPI`` pixels tall:
+with :data:`FONT_PT` every text is at least the book's caption size (14 px) *without* being scaled
+afterwards, and the layout (constrained) is computed for the text the reader sees.
+
+Every plotting function of :mod:`kincal.plotting` makes its figure with :func:`figure` (or accepts
+an ``ax``/``fig`` from one), and never sets a font size of its own.  :func:`finish` is what the book
+applies to every figure before showing it: log axes lose the minor tick labels that run into one
+another (``3×10¹4×10¹``) and keep readable major ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Width of the book's text column in CSS pixels (a wider figure is scaled down to it) and the size
+#: of the book's captions: figure text is never smaller than a caption on the page.
+BOOK_COLUMN_PX = 672
+BOOK_CAPTION_PX = 14
+#: Resolution figures are drawn and shown at (pixels per inch).
+DPI = 100
+#: Figure width: exactly the column.
+COLUMN_IN = BOOK_COLUMN_PX / DPI
+#: One text size for everything (titles, labels, ticks, legends): 10.5 pt at 100 dpi is 14.6 px.
+FONT_PT = 10.5
+
+#: Matplotlib settings of the style (applied by :func:`use`).
+RC = {
+    "figure.dpi": DPI,
+    "figure.figsize": (COLUMN_IN, 0.6 * COLUMN_IN),
+    "figure.constrained_layout.use": True,
+    "font.size": FONT_PT,
+    "axes.titlesize": FONT_PT,
+    "axes.labelsize": FONT_PT,
+    "xtick.labelsize": FONT_PT,
+    "ytick.labelsize": FONT_PT,
+    "legend.fontsize": FONT_PT,
+    "legend.title_fontsize": FONT_PT,
+    "figure.titlesize": FONT_PT,
+    "figure.labelsize": FONT_PT,
+    "legend.framealpha": 0.85,
+    "legend.borderaxespad": 0.3,
+    "legend.handlelength": 1.6,
+    "legend.columnspacing": 1.0,
+    "axes.grid": True,
+    "grid.alpha": 0.3,
+    "lines.markersize": 4.0,
+}
+
+
+def use() -> None:
+    """Make the book's style matplotlib's default for this process (idempotent)."""
+    import matplotlib
+
+    matplotlib.rcParams.update(RC)
+
+
+def column(height: float) -> tuple[float, float]:
+    """A ``figsize`` of the column's width and ``height`` × that width (inches)."""
+    return (COLUMN_IN, float(height) * COLUMN_IN)
+
+
+def figure(height: float = 0.6, *, nrows: int = 1, ncols: int = 1, **subplots):
+    """A figure of the column's width and ``height`` × that width, with constrained layout.
+
+    Parameters
+    ----------
+    height : float
+        Height as a fraction of the column width.
+    nrows, ncols : int
+        Panels; ``0`` for no axes (the caller adds its own, e.g. a 3-D axes).
+    **subplots
+        Passed to :meth:`matplotlib.figure.Figure.subplots` (``sharex``, ``width_ratios``...).
+
+    Returns
+    -------
+    (Figure, Axes or ndarray of Axes or None)
+    """
+    import matplotlib.pyplot as plt
+
+    use()
+    fig = plt.figure(figsize=column(height), dpi=DPI, layout="constrained")
+    if nrows == 0 or ncols == 0:
+        return fig, None
+    return fig, fig.subplots(nrows, ncols, **subplots)
+
+
+def _plain(value, _pos=None) -> str:
+    return f"{value:g}" if 1e-3 <= abs(value) < 1e5 else f"{value:.0e}".replace("e-0", "e-").replace("e+0", "e")
+
+
+def tidy_log_axis(axis) -> None:
+    """Label a log axis with readable, non-overlapping ticks.
+
+    Minor ticks keep their marks but lose their labels.  When the view spans less than two
+    decades, the major ticks are 1, 2 and 5 times the powers of ten, written plainly (``20``, ``50``),
+    so a short axis still has labels.
+    """
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    if axis.get_scale() != "log":
+        return
+    low, high = sorted(axis.get_view_interval())
+    if not (np.isfinite(low) and np.isfinite(high)) or low <= 0:
+        return
+    axis.set_minor_formatter(NullFormatter())
+    if np.log10(high / low) < 2.0:
+        axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(_plain)
+
+
+def finish(fig):
+    """What the book does to every figure before showing it: tidy log axes.  Returns ``fig``."""
+    for ax in fig.axes:
+        for name in ("xaxis", "yaxis"):
+            tidy_log_axis(getattr(ax, name))
+    return fig
+
+
+def overlapping_texts(fig, *, pad: float = 0.5) -> list[str]:
+    """Every pair of visible texts of ``fig`` that overlap, and every text that leaves the canvas.
+
+    Draws the figure and compares the window extents of its texts (titles, axis labels, tick
+    labels, legend entries, annotations).  Two texts touching by less than ``pad`` pixels do not count.
+    Tick labels and texts of 3-D axes are left out (mplot3d places them only while drawing).
+
+    Returns
+    -------
+    list of str
+        One line per problem, empty when the figure is clean.
+    """
+    from matplotlib.text import Text
+
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    canvas = fig.bbox
+    tick_texts, drawn = set(), set()
+    for ax in fig.axes:
+        for name in ("xaxis", "yaxis", "zaxis"):
+            axis = getattr(ax, name, None)
+            if axis is None:
+                continue
+            for tick in list(axis.majorTicks) + list(axis.minorTicks):
+                tick_texts.update((id(tick.label1), id(tick.label2)))
+            if not axis.get_visible() or ax.name == "3d":
+                continue  # a twin's hidden axis; 3-D tick labels are placed by mplot3d while it draws
+            for tick in axis._update_ticks():  # the ticks matplotlib draws: those inside the view
+                drawn.update((id(tick.label1), id(tick.label2)))
+    fig.canvas.draw()  # again: finding the drawn ticks moved their labels back to data positions (3-D axes)
+    texts = []
+    for text in fig.findobj(Text):
+        if not text.get_visible() or not text.get_text().strip() or text.get_alpha() == 0:
+            continue
+        if type(text).__name__ == "Text3D":
+            continue  # placed by mplot3d only while it draws: no extent to compare afterwards
+        if id(text) in tick_texts and id(text) not in drawn:
+            continue  # a spare tick of the axis, not drawn
+        if text.axes is not None and not text.axes.get_visible():
+            continue
+        box = text.get_window_extent(renderer)
+        if box.width <= 0 or box.height <= 0:
+            continue
+        texts.append((text, box))
+    problems = []
+    for text, box in texts:
+        if box.x0 < canvas.x0 - pad or box.y0 < canvas.y0 - pad or box.x1 > canvas.x1 + pad or box.y1 > canvas.y1 + pad:
+            problems.append(f"text {text.get_text()!r} leaves the canvas ({box.x0:.0f}, {box.y0:.0f}, "
+                            f"{box.x1:.0f}, {box.y1:.0f} in 0, 0, {canvas.x1:.0f}, {canvas.y1:.0f})")
+    for i, (a, box_a) in enumerate(texts):
+        for b, box_b in texts[i + 1:]:
+            width = min(box_a.x1, box_b.x1) - max(box_a.x0, box_b.x0)
+            height = min(box_a.y1, box_b.y1) - max(box_a.y0, box_b.y0)
+            if width > pad and height > pad:
+                problems.append(f"texts {a.get_text()!r} and {b.get_text()!r} overlap")
+    return problems
