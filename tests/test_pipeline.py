@@ -93,10 +93,11 @@ def test_failing_notebook_keeps_nothing_at_the_target(notebooks, tmp_path):
     assert (tmp_path / "runs" / "broken.failed" / "notebooks" / "02_broken.ipynb").exists()
 
 
-def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_path):
+def test_tag_for_book_puts_one_hidden_setup_cell_with_the_values_used_under_the_title(tmp_path):
     from kincal.pipeline import tag_for_book
 
-    nb = _notebook(["seed = 1", "seed = 2", "import math"])
+    nb = _notebook(['seed = 1  # the seed\nnoise = "gaussian:0.01"\noutput_dir = "scratch"',
+                    'seed = 2\noutput_dir = "/tmp/run/results"', "import math"])
     nb["cells"][1]["metadata"]["tags"] = ["injected-parameters"]
     nb["cells"].append({"cell_type": "markdown", "id": "title", "metadata": {}, "source": "# Title"})
     nb["cells"].append({"cell_type": "code", "id": "body", "metadata": {}, "source": "x = 1",
@@ -104,8 +105,30 @@ def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_pat
     path = tmp_path / "nb.ipynb"
     path.write_text(json.dumps(nb))
     tag_for_book(path)
-    tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
-    assert tags == [["parameters", "hide-cell"], ["injected-parameters", "remove-cell"], ["hide-cell"], [], []]
+    cells = json.loads(path.read_text())["cells"]
+    assert [c["cell_type"] for c in cells] == ["markdown", "code", "code"]  # the title first, one box under it
+    assert [c["metadata"].get("tags", []) for c in cells] == [[], ["hide-cell"], []]
+    setup = cells[1]["source"]
+    # the value this run used (injected), the comment kept; the run folder stays the default; then the imports
+    assert setup == 'seed = 2  # the seed\nnoise = "gaussian:0.01"\noutput_dir = "scratch"\n\nimport math'
+
+
+def test_an_extra_runs_page_captions_the_memoirs_items_as_counterparts(tmp_path):
+    from kincal.pipeline import tag_for_book
+
+    nb = _notebook(["seed = 1"])
+    caption = "```{glue:figure} fig23\n:figclass: memoir-figure-23\n\nRegenerated: the deviations.\n```\n"
+    table = "```{glue:figure} table3\n:figclass: memoir-table-3\n\nRegenerated, in the memoir's layout.\n```\n"
+    nb["cells"] += [{"cell_type": "markdown", "id": "t", "metadata": {}, "source": "# Base title\n\n" + caption},
+                    {"cell_type": "markdown", "id": "u", "metadata": {}, "source": table}]
+    path = tmp_path / "nb.ipynb"
+    path.write_text(json.dumps(nb))
+    tag_for_book(path, title="Under Student-t noise")
+    text = "".join(c["source"] for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "markdown")
+    assert "memoir-figure-23" not in text and "memoir-table-3" not in text
+    assert ":figclass: companion-figure\n\nThe counterpart of the memoir's Figure 23 on this page's run." in text
+    assert ":figclass: companion-table\n\nThe counterpart of the memoir's Table 3 on this page's run." in text
+    assert text.startswith("# Under Student-t noise")
 
 
 def _fake_build(book_dir, *, log=print):

@@ -61,6 +61,7 @@ import importlib
 import json
 import logging
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -366,31 +367,105 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
 
 
 def tag_for_book(notebook_path: Path, *, title: str | None = None) -> None:
-    """Tidy an executed notebook for reading: the code cells before its title are collapsed.
+    """Tidy an executed notebook for reading: one collapsed box of set-up code, under the title.
 
     The first cell of every chapter is its ``parameters`` cell (papermill needs it first), and
-    imports follow; in the book they would stand above the chapter title.  This hides them
-    behind a toggle (``hide-cell``), and removes papermill's ``injected-parameters`` cell, whose
-    values (e.g. the run folder) are an artefact of the run.  With ``title`` (an extra run of
-    ``runs.toml``), the first heading of the first markdown cell becomes ``# title``, so the page
-    does not carry its base notebook's title.  Only cell tags and that heading change.
+    imports follow; in the book they would stand above the chapter title as so many boxes.  They
+    become one cell, collapsed (``hide-cell``), placed after the first markdown cell (the title and
+    its introduction): the parameters with the values this run used (papermill's
+    ``injected-parameters`` cell overrides the defaults; path parameters keep their defaults, the run
+    folder being an artefact of the run), then the imports.  With ``title`` (an extra run of
+    ``runs.toml``), the first heading of the first markdown cell becomes ``# title``, and the
+    memoir's items regenerated on the page are captioned as the companion's own, each saying which
+    memoir item it is the counterpart of (:func:`_as_counterparts`): each memoir number appears once
+    in the book, on its base page.
     """
     notebook = json.loads(notebook_path.read_text(encoding="utf-8"))
-    for cell in notebook.get("cells", []):
-        if cell.get("cell_type") == "markdown":
-            if title:
+    cells = notebook.get("cells", [])
+    first_markdown = next((i for i, c in enumerate(cells) if c.get("cell_type") == "markdown"), None)
+    if first_markdown:
+        setup, rest = cells[:first_markdown], cells[first_markdown:]
+        injected = {}
+        for cell in setup:
+            if "injected-parameters" in cell.get("metadata", {}).get("tags", []):
+                injected.update(_assignments(_source(cell)))
+        parts, outputs = [], []
+        for cell in setup:
+            tags = cell.get("metadata", {}).get("tags", [])
+            if "injected-parameters" in tags:
+                continue
+            text = _source(cell)
+            if "parameters" in tags:
+                text = _with_values(text, {k: v for k, v in injected.items()
+                                           if not (is_path_parameter(k) or k in RESERVED_PARAMETERS)})
+            parts.append(text.rstrip("\n"))
+            outputs.extend(cell.get("outputs", []))
+        merged = {"cell_type": "code", "execution_count": None, "id": setup[0].get("id", "setup"),
+                  "metadata": {"tags": ["hide-cell"]}, "outputs": outputs,
+                  "source": "\n\n".join(parts)}
+        cells[:] = [rest[0], merged, *rest[1:]]
+    if title:
+        for cell in cells:
+            if cell.get("cell_type") == "markdown":
                 _retitle(cell, title)
-            break
-        tags = cell.setdefault("metadata", {}).setdefault("tags", [])
-        wanted = "remove-cell" if "injected-parameters" in tags else "hide-cell"
-        if wanted not in tags:
-            tags.append(wanted)
+                break
+        for cell in cells:
+            if cell.get("cell_type") == "markdown":
+                cell["source"] = _as_counterparts(_source(cell))
     notebook_path.write_text(json.dumps(notebook, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
 
 
-def _retitle(cell: dict, title: str) -> None:
+def _source(cell: dict) -> str:
     source = cell.get("source", "")
-    lines = ("".join(source) if isinstance(source, list) else source).split("\n")
+    return "".join(source) if isinstance(source, list) else source
+
+
+def _assignments(code: str) -> dict:
+    """``{name: source of its value}`` of the top-level assignments of ``code``."""
+    import ast
+
+    out = {}
+    for node in ast.parse(code).body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            out[node.targets[0].id] = ast.get_source_segment(code, node.value)
+    return out
+
+
+def _with_values(code: str, values: dict) -> str:
+    """The parameters cell ``code`` with the value of each name in ``values`` replaced (comments kept)."""
+    import ast
+
+    lines = code.split("\n")
+    for node in ast.parse(code).body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+                and node.targets[0].id in values and node.lineno == node.end_lineno):
+            line = lines[node.lineno - 1]
+            start, end = node.value.col_offset, node.value.end_col_offset
+            lines[node.lineno - 1] = line[:start] + values[node.targets[0].id] + line[end:]
+    return "\n".join(lines)
+
+
+#: A regenerated memoir item in a page's Markdown: its ``:figclass:`` line and the caption after it.
+_MEMOIR_ITEM = re.compile(r":figclass: memoir-(figure|table)-(\d+)\n(\s*\n)")
+
+
+def _as_counterparts(markdown: str) -> str:
+    """Captions of the memoir's regenerated items as the companion's own (an extra run's page).
+
+    ``:figclass: memoir-figure-23`` becomes ``companion-figure`` (numbered "Figure C.n") and
+    ``memoir-table-3`` ``companion-table`` ("Table C.n"); each caption then starts by naming the
+    memoir item it is the counterpart of.
+    """
+    def counterpart(match):
+        kind, number, blank = match.group(1), match.group(2), match.group(3)
+        return (f":figclass: companion-{kind}\n{blank}The counterpart of the memoir's {kind.capitalize()} {number} "
+                "on this page's run. ")
+
+    return _MEMOIR_ITEM.sub(counterpart, markdown)
+
+
+def _retitle(cell: dict, title: str) -> None:
+    lines = _source(cell).split("\n")
     for i, line in enumerate(lines):
         if line.startswith("# "):
             lines[i] = f"# {title}"
@@ -474,6 +549,7 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
     for folder in ("notebooks", "results"):
         if (run_dir / folder).exists():
             shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
+    _write_substitutions(target / "_config.yml")
     titles = {r.name: r.title for r in runs or [] if r.extra}
     for notebook in sorted((target / "notebooks").glob("*.ipynb")):
         tag_for_book(notebook, title=titles.get(notebook.stem))
@@ -491,6 +567,20 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
         (target / "_toc.yml").write_text(header + yaml.safe_dump(toc, sort_keys=False, allow_unicode=True),
                                          encoding="utf-8")
     return target
+
+
+def _write_substitutions(config: Path) -> None:
+    """Put the numbers the Markdown pages state (:func:`kincal.plotting.glue.book_substitutions`) in the book's config."""
+    import yaml
+
+    from kincal.plotting.glue import book_substitutions
+
+    if not config.exists():
+        return
+    data = yaml.safe_load(config.read_text(encoding="utf-8")) or {}
+    data.setdefault("parse", {}).setdefault("myst_substitutions", {}).update(book_substitutions())
+    config.write_text("# Generated by kincal.pipeline from book/_config.yml, with the computed substitutions.\n"
+                      + yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
 
 
 def build_book(book_dir: Path, *, log=None) -> Path:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["glue_values"]
+__all__ = ["book_substitutions", "glue_values"]
 
 
 def glue_values(values: dict) -> None:
@@ -23,3 +23,20 @@ def glue_values(values: dict) -> None:
             glue(key, Markdown(value), display=False)
         elif isinstance(value, (bool, int, float)) or value is None:
             glue(key, value, display=False)
+
+
+def book_substitutions() -> dict:
+    """Numbers the book's Markdown pages state, computed (``{{ name }}`` in a page, MyST substitutions).
+
+    The pipeline writes them into the built book's ``_config.yml`` (``parse.myst_substitutions``):
+    a count such as the number of exercises is never typed in the prose.
+
+    Returns
+    -------
+    dict of str to str
+        ``n_exercises`` (registered in :mod:`kincal.exercises`) and ``n_exercise_chapters``.
+    """
+    from kincal.exercises import EXERCISES  # importing the package registers every exercise
+
+    return {"n_exercises": str(len(EXERCISES)),
+            "n_exercise_chapters": str(len({e.chapter for e in EXERCISES.values()}))}

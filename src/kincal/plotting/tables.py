@@ -4,7 +4,8 @@ The library's tables keep machine names (``val_rms_vs_truth_mm``) and full preci
 CSV files and code want.  :func:`readable` turns one into what a reader wants, without changing
 the numbers: headers in words with the unit in brackets (``validation RMS vs truth [mm]``), floats
 to four significant digits (``29.999999999999996`` reads ``30``), integers as integers, missing
-values as a dash.
+values as a dash with a note of why, negative numbers with a true minus sign.  Every table the book
+shows goes through it.
 """
 
 from __future__ import annotations
@@ -50,30 +51,60 @@ def header(name) -> str:
     return " ".join(spelled) + unit
 
 
-def number(value, digits: int = 4) -> str:
-    """One cell as text: floats to ``digits`` significant digits, integers whole, missing values "–"."""
+#: What a missing value (NaN, None) reads in a table; the table's note says why it is missing.
+MISSING = "—"
+#: The minus sign of a negative number in a table (U+2212: as wide as "+", never a hyphen).
+MINUS = "\u2212"
+
+
+def number(value, digits: int = 4, *, decimals: int | None = None) -> str:
+    """One cell as text.
+
+    Floats to ``digits`` significant digits (or ``decimals`` fixed decimals), whole floats and
+    integers as integers (``2573.000000`` reads ``2573``), a negative zero as ``0``, negative numbers
+    with a true minus sign, missing values (None, NaN) as :data:`MISSING`.
+    """
     if value is None:
-        return "–"
+        return MISSING
     if isinstance(value, (bool, np.bool_)):
         return "yes" if value else "no"
     if isinstance(value, (int, np.integer)):
-        return str(int(value))
+        return str(int(value)).replace("-", MINUS)
     if isinstance(value, (float, np.floating)):
+        value = float(value)
         if math.isnan(value):
-            return "–"
+            return MISSING
         if math.isinf(value):
-            return "∞" if value > 0 else "−∞"
-        if value == int(value) and abs(value) < 1e7:
-            return str(int(value))
-        return f"{value:.{digits}g}"
+            return "∞" if value > 0 else MINUS + "∞"
+        if decimals is not None:
+            text = f"{value:.{decimals}f}"
+        elif value == int(value) and abs(value) < 1e7:
+            text = str(int(value))
+        else:
+            text = f"{value:.{digits}g}"
+        if text.lstrip("-").strip("0.") == "":  # -0, -0.0000: rounded to zero
+            text = text.lstrip("-")
+        return text.replace("-", MINUS) if text.startswith("-") or "e-" in text else text
     if isinstance(value, (list, tuple, np.ndarray)):
-        return "(" + ", ".join(number(v, digits) for v in np.asarray(value).ravel().tolist()) + ")"
+        return "(" + ", ".join(number(v, digits, decimals=decimals) for v in np.asarray(value).ravel().tolist()) + ")"
     return str(value)
 
 
-def readable(frame, *, digits: int = 4, caption: str | None = None, headers: dict | None = None,
-             index: bool = True):
-    """A pandas ``Styler`` of ``frame`` for the book: readable headers, ``digits`` significant digits.
+def _missing(frame) -> bool:
+    import pandas as pd
+
+    return bool(frame.map(lambda v: v is None or (isinstance(v, float) and math.isnan(v))).to_numpy().any()) \
+        if isinstance(frame, pd.DataFrame) else False
+
+
+def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: str | None = None,
+             headers: dict | None = None, index: bool | None = None, missing: str | None = None):
+    """A pandas ``Styler`` of ``frame`` for the book: the only way the book shows a table.
+
+    Headers in words with units (:func:`header`), numbers right-aligned to ``digits``
+    significant digits (or ``decimals`` decimals), missing values as "—" with a note of why
+    under the table, text left-aligned; a table wider than the column scrolls in its box with its
+    first column frozen (``book/_static/kincal.css``).
 
     Parameters
     ----------
@@ -81,34 +112,56 @@ def readable(frame, *, digits: int = 4, caption: str | None = None, headers: dic
         The table; a Series is shown as one column.  Its values are not changed.
     digits : int
         Significant digits of floats.
+    decimals : int, optional
+        Fixed decimals instead (e.g. the memoir's four decimals of Table 3).
     caption : str, optional
         Table caption.
     headers : dict, optional
         ``{column name: header}`` overriding the automatic headers of :func:`header`.
-    index : bool
-        Show the index (``False`` hides it).
+    index : bool, optional
+        Show the index; by default shown unless it is a bare ``0..n-1`` range, which means nothing.
+    missing : str, optional
+        Why some cells are empty (shown as "— : {missing}" under the table); default
+        "not applicable" when a cell is missing.
 
     Returns
     -------
     pandas.io.formats.style.Styler
-        With the class ``kincal-table``; the book's output boxes scroll horizontally when a table is
-        wider than the page.
+        With the class ``kincal-table``.
     """
     import pandas as pd
 
     if isinstance(frame, pd.Series):
         frame = frame.to_frame()
+    if index is None:
+        index = not (isinstance(frame.index, pd.RangeIndex) and frame.index.name is None)
     headers = headers or {}
     shown = frame.copy()
-    shown.columns = [headers.get(c, header(c)) for c in frame.columns]
+    if isinstance(shown.columns, pd.MultiIndex):
+        shown.columns = pd.MultiIndex.from_tuples([tuple(headers.get(part, header(part)) for part in c) for c in frame.columns])
+    else:
+        shown.columns = [headers.get(c, header(c)) for c in frame.columns]
     shown.index = shown.index.set_names([headers.get(n, header(n)) if n is not None else None for n in shown.index.names])
-    styler = shown.style.format(lambda v: number(v, digits)).set_table_attributes('class="kincal-table"')
+    styler = shown.style.format(lambda v: number(v, digits, decimals=decimals)).set_table_attributes('class="kincal-table"')
     styler = styler.format_index(lambda v: number(v, digits) if isinstance(v, (float, np.floating)) else str(v), axis=0)
+    text_columns = [c for c, (_, column) in zip(shown.columns, frame.items())
+                    if not pd.api.types.is_numeric_dtype(column) or pd.api.types.is_bool_dtype(column)
+                    or not all(isinstance(v, (int, float, np.number, type(None))) for v in column)]
+    if text_columns:
+        styler = styler.set_properties(subset=text_columns, **{"text-align": "left"})
+    note = missing or ("not applicable" if _missing(frame) else None)
+    if note and _missing(frame):
+        caption = f"{caption + ' ' if caption else ''}({MISSING}: {note})"
     if caption:
         styler = styler.set_caption(caption)
     if not index:
         styler = styler.hide(axis="index")
     return styler
+
+
+def clean(array, decimals: int = 4):
+    """``array`` rounded to ``decimals`` for printing, with no negative zero (``-0.``)."""
+    return np.round(np.asarray(array, dtype=float), decimals) + 0.0
 
 
 def dh_table(robot):
