@@ -13,13 +13,13 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
 
-from kincal.plotting import enlarge_text, style  # noqa: E402
-from kincal.plotting.style import overlapping_texts  # noqa: E402
+from kincal.plotting import enlarge_text, style
+from kincal.plotting.style import overlapping_texts
 
 RNG_SEED = 20240601
 
@@ -60,8 +60,18 @@ def _study_frame(rng):
 def _figures(campaign, filters):
     """(name, function making the figure) of every figure a chapter shows."""
     from kincal.kalman.examples import constant_velocity, polar_to_cartesian
-    from kincal.plotting import arm, calibration, campaign as pcampaign, experiments, identifiability, kalman
-    from kincal.plotting import particles, planning, real_arm, study
+    from kincal.plotting import (
+        arm,
+        calibration,
+        experiments,
+        identifiability,
+        kalman,
+        particles,
+        planning,
+        real_arm,
+        study,
+    )
+    from kincal.plotting import campaign as pcampaign
     from kincal.simulation import default_workcell, parse_noise
 
     robot, ident, valid = campaign

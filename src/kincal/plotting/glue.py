@@ -36,7 +36,9 @@ def book_substitutions() -> dict:
     dict of str to str
         ``n_exercises`` (registered in :mod:`kincal.exercises`) and ``n_exercise_chapters``.
     """
-    from kincal.exercises import EXERCISES  # importing the package registers every exercise
+    from kincal.exercises import (
+        EXERCISES,  # importing the package registers every exercise
+    )
 
     return {"n_exercises": str(len(EXERCISES)),
             "n_exercise_chapters": str(len({e.chapter for e in EXERCISES.values()}))}
