@@ -76,6 +76,32 @@ def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
         reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
 
 
+def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(notebooks, tmp_path, capfd):
+    from kincal.pipeline import kernel_config
+
+    config = kernel_config(tmp_path / "sockets")
+    assert config.KernelManager.transport == "ipc" and config.KernelManager.ip == str(tmp_path / "sockets" / "kernel")
+    reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False, log=lambda *_: None)
+    err = capfd.readouterr().err
+    assert "without encryption" not in err and "IPKernelApp" not in err  # was printed once per notebook
+
+
+def test_the_run_index_links_a_folder_of_many_files_once(tmp_path):
+    from kincal.pipeline import BULKY_FOLDER_FILES, write_index
+
+    results = tmp_path / "results" / "06_study"
+    (results / "cache").mkdir(parents=True)
+    for i in range(BULKY_FOLDER_FILES + 5):
+        (results / "cache" / f"trial-{i}.json").write_text("{}")
+    (results / "few").mkdir()
+    (results / "few" / "one.csv").write_text("a\n")
+    (results / "table.csv").write_text("a\n")
+    page = write_index(tmp_path, {"runs": [{"name": "06_study", "notebook": "06.ipynb"}]}).read_text()
+    assert "trial-" not in page
+    assert '<a href="results/06_study/cache/">cache/</a> (25 files)' in page
+    assert "few/one.csv" in page and "table.csv" in page  # small folders and files: one link each
+
+
 def test_invalid_parameters_leave_no_folder(notebooks, tmp_path):
     out = tmp_path / "runs" / "bad"
     with pytest.raises(PipelineError, match="count must be >= 0"):

@@ -66,6 +66,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 from contextlib import contextmanager
@@ -314,6 +315,19 @@ def _silenced_stderr(silence: bool):
         os.close(devnull)
 
 
+def kernel_config(folder) -> "traitlets.config.Config":
+    """The notebook kernels' transport: local sockets (IPC) in ``folder``, not TCP on the loopback.
+
+    A kernel on TCP is reachable by any local user, and ipykernel says so on every start
+    ("Kernel is running over TCP without encryption"); IPC sockets are files of this user's
+    (``folder`` is made by :func:`tempfile.mkdtemp`, mode 0700), so nothing is exposed and nothing
+    is printed.  Passed to papermill's client (nbclient), which gives it to the kernel manager.
+    """
+    from traitlets.config import Config
+
+    return Config({"KernelManager": {"transport": "ipc", "ip": str(Path(folder) / "kernel")}})
+
+
 def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=None,
                      progress: bool = False, quiet: bool = False) -> Path:
     """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``.
@@ -343,6 +357,7 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
     entries = [str(Path(__file__).resolve().parents[1])]
     entries += [str(Path(p).resolve()) for p in (previous or "").split(os.pathsep) if p]
     os.environ["PYTHONPATH"] = os.pathsep.join(entries)
+    sockets = tempfile.mkdtemp(prefix="kincal-kernel-")
     try:
         with _silenced_stderr(quiet):
             papermill.execute_notebook(
@@ -354,10 +369,12 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
                 # tqdm's disable=None: no bar when stderr is not a terminal (logs, CI)
                 progress_bar={"disable": None, "desc": run.name} if progress else False,
                 log_output=False,
+                config=kernel_config(sockets),
             )
     except Exception as exc:  # papermill wraps the cell error
         raise PipelineError(f"notebook {run.notebook.name} (run {run.name}) failed: {exc}") from exc
     finally:
+        shutil.rmtree(sockets, ignore_errors=True)
         if previous is None:
             os.environ.pop("PYTHONPATH", None)
         else:
@@ -867,10 +884,25 @@ _TABLES = (".csv", ".json", ".md", ".txt", ".toml")
 _FIGURES = (".png", ".svg", ".pdf")
 
 
+#: A folder of a run's results holding more files than this is linked once (e.g. the study's cache).
+BULKY_FOLDER_FILES = 20
+
+
+def _bulky_folders(results: Path, files: list[Path]) -> dict[Path, int]:
+    """``{folder: number of files}`` of the top-level folders of ``results`` with more than :data:`BULKY_FOLDER_FILES`."""
+    counts: dict[Path, int] = {}
+    for path in files:
+        relative = path.relative_to(results)
+        if len(relative.parts) > 1:
+            counts[results / relative.parts[0]] = counts.get(results / relative.parts[0], 0) + 1
+    return {folder: n for folder, n in counts.items() if n > BULKY_FOLDER_FILES}
+
+
 def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path:
     """Write ``RUN/index.html``: the run's command line, parameters and links to its outputs.
 
-    Links are relative, so the page works wherever the run folder is moved.
+    Links are relative, so the page works wherever the run folder is moved.  A results folder of
+    many files (the study's cache) is one link with its file count.
     """
     run_dir = Path(run_dir)
     esc = html.escape
@@ -913,6 +945,8 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
             for k, v in entry.get("values", {}).items()) + "</table>")
         results = run_dir / "results" / run_name
         files = sorted(p for p in results.rglob("*") if p.is_file()) if results.is_dir() else []
+        bulky = _bulky_folders(results, files)
+        files = [p for p in files if not any(folder in p.parents for folder in bulky)]
         tables = [p for p in files if p.suffix.lower() in _TABLES]
         figures = [p for p in files if p.suffix.lower() in _FIGURES]
         others = [p for p in files if p not in tables and p not in figures]
@@ -927,7 +961,11 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
                 + (f"<img src=\"{esc(p.relative_to(run_dir).as_posix())}\" alt=\"{esc(p.name)}\">"
                    if p.suffix.lower() in (".png", ".svg") else esc(p.name)) + "</a>"
                 for p in figures) + "</p>")
-        if not files:
+        if bulky:
+            parts.append("<p>Folders: " + ", ".join(
+                f"<a href=\"{esc(folder.relative_to(run_dir).as_posix())}/\">{esc(folder.relative_to(results).as_posix())}/</a>"
+                f" ({count} files)" for folder, count in bulky.items()) + "</p>")
+        if not files and not bulky:
             parts.append("<p>No result files.</p>")
     parts.append("</body></html>")
     path = run_dir / "index.html"
