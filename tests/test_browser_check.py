@@ -50,7 +50,10 @@ CLEAN = page(
     '<p>An equation <span class="math notranslate nohighlight">\\(x^2 \\approx 1.41\\)</span>.</p>'
     '<div class="math notranslate nohighlight"><span class="eqno">(III.7)</span>\\[Y = J X\\]</div>'
     '<img src="pixel.png" alt="a pixel">'
-    '<div style="overflow-x:auto; max-width:600px"><table style="width:3000px"><tr><td>wide, but scrolls</td></tr></table></div>'
+    '<div style="overflow-x:auto; max-width:600px"><pre style="width:3000px">a wide listing, but it scrolls</pre></div>'
+    '<table><thead><tr><th></th><th>mean [mm]</th></tr></thead><tbody><tr><th>ekf</th><td>—</td></tr>'
+    '<tr><th>lm</th><td>0.012</td></tr></tbody></table>'
+    '<div class="cell_output"><div class="output text_plain"><pre>unidentifiable at nominal: d2 - d3</pre></div></div>'
     '<figure class="memoir-table-3"><figcaption><span class="caption-number">Table 3 </span>regenerated</figcaption></figure>'
     '<figure><figcaption><span class="caption-number">Figure C.4 </span>the companion\'s own</figcaption></figure>'
     '<table><caption>Table C.2: the companion\'s own table</caption><tr><td>1</td></tr></table>',
@@ -79,6 +82,16 @@ SEEDED = [
                                    'Table 3 regenerated, in the memoir\'s layout</figcaption></figure>'), "numbering", "Table 3"),
     ("warning_output.html", page('<div class="cell_output"><div class="output stderr"><pre>/home/me/kincal/particle.py:288: '
                                  'ParticleCollapseWarning: particle cloud collapsed</pre></div></div>'), "output", "local path"),
+    ("wide_table.html", page('<div style="overflow-x:auto"><table style="width:3000px"><tr><td>wide, in a scroll box</td></tr>'
+                             '</table></div>'), "table", "wider than the"),
+    ("nan_cells.html", page('<table><tr><th>mean [mm]</th></tr><tr><td>NaN</td></tr><tr><td>None</td></tr></table>'),
+     "table", 'read "NaN"'),
+    ("bare_index.html", page('<table><thead><tr><th></th><th>model</th></tr></thead><tbody><tr><th>0</th><td>a</td></tr>'
+                             '<tr><th>1</th><td>b</td></tr><tr><th>2</th><td>c</td></tr></tbody></table>'), "table", "bare 0..2 index"),
+    ("raw_dict.html", page('<div class="cell_output"><div class="output text_plain"><pre>{\'ekf\': \'0.61 s\', \'lm\': \'0.02 s\'}'
+                           '</pre></div></div>'), "output", "raw dict or list"),
+    ("raw_list.html", page('<div class="cell_output"><div class="output text_plain"><pre>[\'d2 - d3\']</pre></div></div>'),
+     "output", "raw dict or list"),
     ("equation_number.html", page('<div class="math"><span class="eqno">(12)</span>\\[x\\]</div>', math=True), "numbering", "equation numbered (12)"),
 ]
 
@@ -119,6 +132,18 @@ def test_seeded_pages_have_no_unrelated_problems(reports):
                "remote_script.html": {"network", "console"}, "image.html": {"image", "console"}}
     for name, _, kind, _ in SEEDED:
         assert set(reports[0][name].problems) <= allowed.get(name, {kind}), (name, reports[0][name].problems)
+
+
+def test_a_memoir_number_captioned_on_two_pages_is_reported_on_the_second(tmp_path):
+    figure = ('<figure class="memoir-figure-23"><figcaption><span class="caption-number">Figure 23 </span>'
+              'Regenerated</figcaption></figure>')
+    counterpart = ('<figure class="companion-figure"><figcaption><span class="caption-number">Figure C.3 </span>'
+                   "The counterpart of the memoir's Figure 23</figcaption></figure>")
+    for name, body in (("a.html", figure), ("b.html", figure), ("c.html", counterpart)):
+        (tmp_path / name).write_text(page(body), encoding="utf-8")
+    found = {r.page: r for r in browser_check.run(tmp_path, screenshots=None, width=1000, height=700)}
+    assert "numbering" not in found["a.html"].problems and "numbering" not in found["c.html"].problems
+    assert any("figure 23 is captioned 2 times" in m for m in found["b.html"].problems["numbering"])
 
 
 def test_the_command_line_exits_1_on_a_defect_and_saves_screenshots(tmp_path):

@@ -1,6 +1,8 @@
 """The main job's plumbing (kincal.pipeline): planning, checking and executing notebook runs."""
 
 import json
+import shutil
+import subprocess
 import textwrap
 
 import pytest
@@ -241,6 +243,7 @@ def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_r
     import kincal.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "build_book", _fake_build)
+    monkeypatch.setattr(pipeline, "build_pdf", lambda book_dir, run_dir, log=None: None)  # printed in the real build below
     runs = tmp_path / "runs"
     monkeypatch.setattr(pipeline, "RUNS_ROOT", runs)
     quiet = dict(notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
@@ -292,6 +295,31 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
     assert (html / "notebooks" / "01_tiny_big.html").is_file()
     assert "01_tiny_big" in (html / "notebooks" / "01_tiny.html").read_text()  # in the navigation
     assert "<h1>The big one" in (html / "notebooks" / "01_tiny_big.html").read_text()  # its own title
+    # The whole book as one PDF beside it, with a table of contents, linked from the run's index.
+    from kincal.pipeline import find_chromium
+
+    if find_chromium() is None:
+        pytest.skip("no chromium: the PDF is skipped (an error in CI)")
+    pdf = out / "book.pdf"
+    assert pdf.read_bytes().startswith(b"%PDF") and json.loads((out / "run.json").read_text())["pdf"] == "book.pdf"
+    assert '<a href="book.pdf">' in (out / "index.html").read_text()
+    single = (out / "book" / "_build" / "singlehtml" / "index.html").read_text()
+    assert 'class="kincal-pdf-contents"' in single and "The big one" in single and "Tiny chapter" in single
+    if shutil.which("pdftotext"):
+        text = subprocess.run(["pdftotext", str(pdf), "-"], capture_output=True, text=True, check=True).stdout
+        assert "Contents" in text and "The big one" in text and "Tiny chapter" in text
+
+
+def test_printable_contents_lists_every_page_after_the_first_title():
+    from kincal.pipeline import printable_contents
+
+    page = ('<section id="tiny"><h1>Tiny<a class="headerlink" href="#tiny">#</a></h1><p>intro</p></section>'
+            '<section id="one"><h1>Chapter <em>1</em><a class="headerlink" href="#one">#</a></h1></section>'
+            '<section id="two"><h1>Two<a class="headerlink" href="#two">#</a></h1></section>')
+    text, titles = printable_contents(page)
+    assert titles == ["Tiny", "Chapter 1", "Two"]
+    assert text.index("kincal-pdf-contents") < text.index('<section id="one">')
+    assert '<li><a href="#one">Chapter 1</a></li><li><a href="#two">Two</a></li>' in text
 
 
 def _outputs(run_dir):

@@ -16,6 +16,10 @@ name unresolvable.  After the page has loaded and MathJax has typeset it, the ch
   or cut off by a container that hides its overflow;
 * ``output``    a notebook output a reader should not see: a traceback, a raw ``...Warning:`` line,
   stderr, or a local file path (``/home/...``, ``/tmp/...``, ``site-packages``);
+* ``table``     a table wider than the text column (in a scroll box or not), a cell reading ``NaN``/``None``,
+  a bare ``0..n-1`` index column;
+* ``output`` also: a raw Python dict or list shown as an output;
+* ``numbering`` a memoir number captioned twice in the book (on two pages, or twice on one);
 * ``numbering`` a figure, table or equation numbered in the memoir's series ("Fig. 18", "Table 3",
   "(12)") that does not carry the memoir's number: a regenerated memoir item is marked by the book's
   ``memoir_numbers`` extension (class ``memoir-figure-23``, ``memoir-table-3``) and must show exactly
@@ -58,7 +62,7 @@ CHROMIUM_FLAGS = [
 #: Runs in the page once it has loaded; resolves to ``{kind: [messages]}``.
 PAGE_CHECK_JS = r"""
 (async () => {
-  const found = {mathjax: [], image: [], control: [], overflow: [], numbering: [], output: []};
+  const found = {mathjax: [], image: [], control: [], overflow: [], numbering: [], output: [], table: [], memoir: []};
   const describe = (el) => {
     let s = el.tagName.toLowerCase();
     if (el.id) s += '#' + el.id;
@@ -146,7 +150,30 @@ PAGE_CHECK_JS = r"""
     const w = text.match(rawWarning);
     if (w && /Traceback|warn|\.py:\d+/.test(text)) found.output.push('raw warning or error in an output: ' + text.slice(text.indexOf(w[0]), text.indexOf(w[0]) + 100));
   }
+  // Raw Python values: a dict or a list printed as the repr a reader cannot use.
+  const rawValue = /^\s*(\{\s*['"][^'"]*['"]\s*:|\[\s*['"]|\{\s*\}|\[\s*\])[\s\S]*[\]}]\s*$/;
+  for (const el of document.querySelectorAll('.cell_output .output pre, .cell_output .output.text_plain, .cell_output .text_plain')) {
+    const text = (el.textContent || '').trim();
+    if (rawValue.test(text)) found.output.push('raw dict or list output: ' + text.replace(/\s+/g, ' ').slice(0, 80));
+  }
   found.output = Array.from(new Set(found.output));
+  // Tables: no wider than the text column (a scroll box does not make a table readable), no NaN/None
+  // cells, no bare 0..n-1 index.
+  for (const table of document.querySelectorAll('table')) {
+    if (table.closest('nav, .bd-sidebar-primary, .bd-sidebar-secondary, .highlight, mjx-container')) continue;
+    const cs = getComputedStyle(table);
+    if (cs.display === 'none' || cs.visibility === 'hidden') continue;
+    const column = table.closest('article, [role=main], main') || document.body;
+    const width = table.scrollWidth, room = column.clientWidth;
+    if (width > room + 1) found.table.push(`table wider than the ${room}px column (${width}px): ${describe(table)}`);
+    const missing = Array.from(table.querySelectorAll('td, th')).filter((c) => /^(NaN|nan|None|<NA>|NaT|null|undefined)$/.test(c.textContent.trim()));
+    if (missing.length) found.table.push(`${missing.length} cell(s) read "${missing[0].textContent.trim()}" (a missing value shows as "—" with a note): ${describe(table)}`);
+    const rows = Array.from(table.querySelectorAll('tbody tr'));
+    const firsts = rows.map((r) => r.firstElementChild);
+    if (rows.length >= 2 && firsts.every((c, i) => c && c.tagName === 'TH' && c.textContent.trim() === String(i))) {
+      found.table.push(`a bare 0..${rows.length - 1} index column: ${describe(table)}`);
+    }
+  }
   // Numbering: the memoir's series is a plain number; it must be the memoir's own number.
   const memoirStyle = /^\s*(Fig\.|Figure|Table|Tab\.)\s*(\d+)(?![.\d])/;
   const captions = document.querySelectorAll('span.caption-number, figcaption, caption, .caption');
@@ -163,6 +190,7 @@ PAGE_CHECK_JS = r"""
       const hit = (typeof p.className === 'string') && p.className.match(/\bmemoir-(figure|table)-(\d+)\b/);
       if (hit) { marker = hit; break; }
     }
+    if (marker && marker[1] === kind && marker[2] === m[2]) found.memoir.push(`${kind} ${m[2]}`);
     if (!marker) {
       found.numbering.push(`"${m[0].trim()}" is in the memoir's series but is not a regenerated memoir item: ${describe(holder)}`);
     } else if (marker[1] !== kind || marker[2] !== m[2]) {
@@ -291,6 +319,8 @@ class PageReport:
     page: str
     problems: dict[str, list[str]] = field(default_factory=dict)
     screenshot: str | None = None
+    #: The memoir's items captioned on the page with their own number ("figure 23", "table 3").
+    memoir_items: list[str] = field(default_factory=list)
 
     def lines(self) -> list[str]:
         return [f"{self.page}: {kind}: {message}" for kind, messages in self.problems.items() for message in messages]
@@ -353,6 +383,7 @@ def check_page(browser: Chromium, html_dir: Path, page: Path, screenshots: Path 
     found["console"] = _console_problems(browser.events, browser.session)
     found["network"] = _network_problems(browser.events, browser.session)
     found.setdefault("control", []).extend(source_control_characters(page.read_text(encoding="utf-8", errors="replace")))
+    report.memoir_items = found.pop("memoir", [])
     report.problems.update({kind: messages for kind, messages in found.items() if messages})
     if screenshots is not None:
         shot = browser.call("Page.captureScreenshot", {"format": "png"}, session=browser.session)
@@ -395,9 +426,30 @@ def run(html_dir: Path, *, screenshots: Path | None, width: int = 1280, height: 
         screenshots.mkdir(parents=True, exist_ok=True)
     browser = Chromium(binary, width, height)
     try:
-        return [check_page(browser, html_dir, page, screenshots) for page in (pages or pages_of(html_dir))]
+        reports = [check_page(browser, html_dir, page, screenshots) for page in (pages or pages_of(html_dir))]
     finally:
         browser.close()
+    captioned_twice(reports)
+    return reports
+
+
+def captioned_twice(reports: list[PageReport]) -> None:
+    """Add a ``numbering`` problem wherever a memoir number is captioned a second time in the book.
+
+    Each of the memoir's items (Table 3, Figure 23...) is regenerated once, on its page; another
+    run of the same chapter captions its counterpart in the companion's series.
+    """
+    where: dict[str, list[str]] = {}
+    for report in reports:
+        for item in report.memoir_items:
+            where.setdefault(item, []).append(report.page)
+    for item, pages in where.items():
+        for report in reports:
+            if report.page in pages[1:] or (report.page == pages[0] and pages.count(report.page) > 1):
+                message = (f"the memoir's {item} is captioned {len(pages)} times in the book "
+                           f"({', '.join(dict.fromkeys(pages))}): once, then as a counterpart (Figure C.n)")
+                if message not in report.problems.get("numbering", []):
+                    report.problems.setdefault("numbering", []).append(message)
 
 
 def main(argv=None) -> int:

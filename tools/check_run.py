@@ -6,8 +6,12 @@ Checks: the book's index.html and the run's index page exist; run.json says the
 run is complete; every extra run of notebooks/runs.toml has its own book page,
 with its own title (not its base notebook's); no page loads anything from a CDN
 (MathJax is served locally); every page with math loads the local MathJax;
-and every file in REQUIRED exists, is non-empty and (with --newer-than) was
-written after FILE — i.e. by this run, not left over from an earlier one.
+every file in REQUIRED exists, is non-empty and (with --newer-than) was
+written after FILE — i.e. by this run, not left over from an earlier one; and the
+whole book as one PDF (book.pdf) has every page of the book's table of contents and
+its equations typeset: its text (``pdftotext``, poppler-utils) holds every
+chapter's title and no raw TeX (``$$``, ``\begin{``, ``\frac``); without pdftotext,
+the single-page HTML it was printed from is checked for the titles instead.
 Exits 1 with one line per problem.
 """
 
@@ -16,6 +20,8 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import shutil
+import subprocess
 import sys
 from pathlib import Path
 
@@ -30,7 +36,11 @@ REQUIRED: list[str] = [
       for name in ("table3.csv", "figure23.png", "figure24.png", "summary.csv", "metrics.json")],
     "book/_build/html/notebooks/04_rs10n_experiments.html",
     "book/_build/html/notebooks/04_rs10n_experiments_student_t.html",
+    "book.pdf",
 ]
+
+#: TeX that MathJax typesets: in the PDF's text it means an equation was printed untypeset.
+RAW_TEX = re.compile(r"\$\$|\\begin\{|\\end\{|\\frac\{|\\mathrm\{|\\left[(\[]")
 
 REMOTE = re.compile(r"""(src|href)=["'](https?:)?//[^"']*(mathjax|jsdelivr|cdnjs|unpkg|googleapis)""", re.I)
 
@@ -75,7 +85,45 @@ def problems(run: Path, newer_than: float | None) -> list[str]:
             found.append(f"has math but does not load the local MathJax: {page}")
     if pages and not (html / "_static" / "_mathjax" / "tex-chtml.js").exists():
         found.append(f"local MathJax missing: {html / '_static' / '_mathjax' / 'tex-chtml.js'}")
+    found += pdf_problems(run, html)
     return found
+
+
+def pdf_problems(run: Path, html: Path) -> list[str]:
+    """The PDF has a page for every chapter (its title in the text) and no untypeset equation."""
+    pdf = run / "book.pdf"
+    if not pdf.exists() or pdf.stat().st_size == 0:
+        return []  # reported as a missing required file
+    if not pdf.read_bytes()[:5] == b"%PDF-":
+        return [f"not a PDF: {pdf}"]
+    titles = []
+    for page in sorted((html / "notebooks").glob("*.html")) + [html / "index.html"]:
+        own = re.search(r"<h1>(.*?)<a class=\"headerlink\"", page.read_text(encoding="utf-8", errors="replace"), re.S)
+        if own:
+            titles.append(html_text(own.group(1)))
+    pdftotext = shutil.which("pdftotext")
+    if pdftotext:
+        proc = subprocess.run([pdftotext, "-layout", str(pdf), "-"], capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            return [f"pdftotext cannot read {pdf}: {proc.stderr.strip()}"]
+        text, where = proc.stdout, f"the text of {pdf}"
+        found = [f"raw TeX in {where} (an equation not typeset): {m.group(0)!r}" for m in RAW_TEX.finditer(text)][:5]
+    else:
+        single = run / "book" / "_build" / "singlehtml" / "index.html"
+        if not single.exists():
+            return [f"the single-page book the PDF is printed from is missing: {single}"]
+        text, where = html_text(single.read_text(encoding="utf-8", errors="replace")), f"{single} (no pdftotext)"
+        found = []
+    flat = " ".join(text.split())
+    found += [f"chapter {title!r} missing from {where}" for title in titles if " ".join(title.split()) not in flat]
+    return found
+
+
+def html_text(fragment: str) -> str:
+    """The text of an HTML fragment (tags dropped, entities decoded)."""
+    import html as _html
+
+    return _html.unescape(re.sub(r"<[^>]+>", "", fragment)).strip()
 
 
 def main(argv=None) -> int:

@@ -620,6 +620,91 @@ def build_book(book_dir: Path, *, log=None) -> Path:
     return html_dir
 
 
+#: The whole book as one PDF, in the run folder (linked from its index.html and the book's front page).
+BOOK_PDF = "book.pdf"
+#: How Chromium prints the book: headless, offline (every host unresolvable, no proxy reachable),
+#: and given virtual time for MathJax to typeset every equation before the page is printed.
+PRINT_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-extensions",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync",
+               "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE localhost", "--proxy-server=http://127.0.0.1:9",
+               "--no-pdf-header-footer", "--run-all-compositor-stages-before-draw", "--virtual-time-budget=180000"]
+
+
+def find_chromium() -> str | None:
+    """Debian's ``chromium`` (or another Chromium-based browser on PATH), or None."""
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+_CHAPTER = re.compile(r'<section id="([^"]+)">\s*<h1>(.*?)<a class="headerlink"', re.S)
+
+
+def printable_contents(page_html: str) -> tuple[str, list[str]]:
+    """The single-page book with a table of contents after its first title; and the chapter titles.
+
+    Every page of the book is a ``<section>`` opened by an ``<h1>`` in Jupyter Book's single-page
+    HTML; the contents list links each of them, in book order (the print style sheet,
+    ``book/_static/kincal.css``, starts each one on a new page).
+    """
+    chapters = [(anchor, re.sub(r"<[^>]+>", "", title).strip()) for anchor, title in _CHAPTER.findall(page_html)]
+    if len(chapters) < 2:
+        return page_html, [title for _, title in chapters]
+    items = "".join(f'<li><a href="#{html.escape(anchor)}">{html.escape(title)}</a></li>' for anchor, title in chapters[1:])
+    contents = f'<nav class="kincal-pdf-contents"><h2>Contents</h2><ol>{items}</ol></nav>'
+    second = page_html.index(f'<section id="{chapters[1][0]}">')
+    return page_html[:second] + contents + page_html[second:], [title for _, title in chapters]
+
+
+def build_pdf(book_dir: Path, run_dir: Path, *, log=None) -> Path | None:
+    """Print the whole book as one PDF, ``RUN/book.pdf``: Jupyter Book's single-page HTML in headless Chromium.
+
+    The single-page build uses the same sources and extensions as the HTML book (the memoir's
+    numbers, local MathJax); :func:`printable_contents` adds a table of contents; Chromium prints it
+    offline once MathJax has typeset it, each chapter on a new page.  Without Chromium the PDF is
+    skipped with a message, except in CI (``CI`` set), where it is an error.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The PDF, or None when skipped.
+    """
+    log = log or logger.info
+    chromium = find_chromium()
+    if chromium is None:
+        message = "chromium not found: the book's PDF needs it (apt-get install chromium)"
+        if os.environ.get("CI"):
+            raise PipelineError(message)
+        log(f"[kincal]   {message}; the PDF is skipped")
+        return None
+    log("[kincal] printing the book as one PDF ...")
+    command = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()",
+               "build", str(book_dir), "--builder", "singlehtml", "--keep-going"]
+    proc = subprocess.run(command, capture_output=True, text=True, check=False)
+    with (book_dir / "build.log").open("a", encoding="utf-8") as handle:
+        handle.write("\n# single-page build for the PDF\n" + proc.stdout + proc.stderr)
+    page = book_dir / "_build" / "singlehtml" / "index.html"
+    if proc.returncode != 0 or not page.exists():
+        tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-20:])
+        raise PipelineError(f"the single-page book for the PDF failed (log: {book_dir / 'build.log'}):\n{tail}")
+    text, chapters = printable_contents(page.read_text(encoding="utf-8"))
+    page.write_text(text, encoding="utf-8")
+    target = Path(run_dir) / BOOK_PDF
+    part = target.with_name(f".{target.name}.part")
+    with tempfile.TemporaryDirectory(prefix="kincal-chromium-") as profile:
+        proc = subprocess.run([chromium, *PRINT_FLAGS, f"--user-data-dir={profile}", f"--print-to-pdf={part}",
+                               page.resolve().as_uri()], capture_output=True, text=True, timeout=900, check=False)
+    if not part.exists() or part.stat().st_size == 0:
+        part.unlink(missing_ok=True)
+        raise PipelineError(f"chromium did not print the book ({chromium}, exit {proc.returncode}): "
+                            + "\n".join(proc.stderr.splitlines()[-10:]))
+    os.replace(part, target)
+    log(f"[kincal]   {BOOK_PDF}: {len(chapters)} chapters and pages, {target.stat().st_size // 1024} KiB")
+    return target
+
+
 def file_sha256(path: Path) -> str:
     """SHA-256 of a file's bytes (hex)."""
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
@@ -847,6 +932,7 @@ def reproduce(
             if book:
                 assemble_book(partial, book_src=book_src, runs=planned)
                 build_book(partial / "book", log=log)
+                record["pdf"] = BOOK_PDF if build_pdf(partial / "book", partial, log=log) else None
             record["book"] = book
             record["complete"] = book and len(record["runs"]) == len(planned)
             record["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -926,6 +1012,8 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
                      + ("" if record.get("complete") else " (incomplete)") + "</p>")
     elif not book_index.exists():
         parts.append("<p>No book was built for this run (re-run with <code>--book</code>).</p>")
+    if record.get("pdf"):
+        parts.append(f'<p>The whole book as one PDF: <a href="{esc(record["pdf"])}">{esc(record["pdf"])}</a>.</p>')
     parts.append('<p>Everything recorded: <a href="run.json">run.json</a>.</p>')
     parts.append("<h2>Notebooks</h2><table><tr><th>run</th><th>notebook</th><th>set here</th>"
                  "<th>how</th><th>seconds</th></tr>")
