@@ -303,7 +303,7 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
     pdf = out / "book.pdf"
     assert pdf.read_bytes().startswith(b"%PDF") and json.loads((out / "run.json").read_text())["pdf"] == "book.pdf"
     assert '<a href="book.pdf">' in (out / "index.html").read_text()
-    single = (out / "book" / "_build" / "singlehtml" / "index.html").read_text()
+    single = (out / "book" / "_build" / "singlehtml" / "intro.html").read_text()  # index.html sends to the root page
     assert 'class="kincal-pdf-contents"' in single and "The big one" in single and "Tiny chapter" in single
     if shutil.which("pdftotext"):
         text = subprocess.run(["pdftotext", str(pdf), "-"], capture_output=True, text=True, check=True).stdout

@@ -109,7 +109,7 @@ def pdf_problems(run: Path, html: Path) -> list[str]:
         text, where = proc.stdout, f"the text of {pdf}"
         found = [f"raw TeX in {where} (an equation not typeset): {m.group(0)!r}" for m in RAW_TEX.finditer(text)][:5]
     else:
-        single = run / "book" / "_build" / "singlehtml" / "index.html"
+        single = run / "book" / "_build" / "singlehtml" / "intro.html"  # the root page (index.html redirects)
         if not single.exists():
             return [f"the single-page book the PDF is printed from is missing: {single}"]
         text, where = html_text(single.read_text(encoding="utf-8", errors="replace")), f"{single} (no pdftotext)"

@@ -658,6 +658,14 @@ def printable_contents(page_html: str) -> tuple[str, list[str]]:
     return page_html[:second] + contents + page_html[second:], [title for _, title in chapters]
 
 
+def _followed(page: Path) -> Path:
+    """``page``, or the page its ``<meta http-equiv="Refresh">`` sends to (Jupyter Book's index.html)."""
+    if not page.exists():
+        return page
+    moved = re.search(r'http-equiv="Refresh" content="0; url=([^"]+)"', page.read_text(encoding="utf-8"), re.I)
+    return page.parent / html.unescape(moved.group(1)) if moved else page
+
+
 def build_pdf(book_dir: Path, run_dir: Path, *, log=None) -> Path | None:
     """Print the whole book as one PDF, ``RUN/book.pdf``: Jupyter Book's single-page HTML in headless Chromium.
 
@@ -685,7 +693,7 @@ def build_pdf(book_dir: Path, run_dir: Path, *, log=None) -> Path | None:
     proc = subprocess.run(command, capture_output=True, text=True, check=False)
     with (book_dir / "build.log").open("a", encoding="utf-8") as handle:
         handle.write("\n# single-page build for the PDF\n" + proc.stdout + proc.stderr)
-    page = book_dir / "_build" / "singlehtml" / "index.html"
+    page = _followed(book_dir / "_build" / "singlehtml" / "index.html")
     if proc.returncode != 0 or not page.exists():
         tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-20:])
         raise PipelineError(f"the single-page book for the PDF failed (log: {book_dir / 'build.log'}):\n{tail}")

@@ -143,7 +143,8 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
         shown.columns = [headers.get(c, header(c)) for c in frame.columns]
     shown.index = shown.index.set_names([headers.get(n, header(n)) if n is not None else None for n in shown.index.names])
     styler = shown.style.format(lambda v: number(v, digits, decimals=decimals)).set_table_attributes('class="kincal-table"')
-    styler = styler.format_index(lambda v: number(v, digits) if isinstance(v, (float, np.floating)) else str(v), axis=0)
+    styler = styler.format_index(lambda v: number(v, digits) if isinstance(v, (float, np.floating))
+                                 else header(v) if isinstance(v, str) else str(v), axis=0)  # row names in words too
     text_columns = [c for c, (_, column) in zip(shown.columns, frame.items())
                     if not pd.api.types.is_numeric_dtype(column) or pd.api.types.is_bool_dtype(column)
                     or not all(isinstance(v, (int, float, np.number, type(None))) for v in column)]
