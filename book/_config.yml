@@ -32,6 +32,7 @@ sphinx:
     memoir_numbers: _ext
     kincal_api: _ext
     bib_author_year: _ext
+    single_page: _ext  # the single-page build the PDF is printed from
   config:
     bibtex_reference_style: author_year
     bibtex_default_style: authoryear  # book/_ext/bib_author_year.py: "Kalman 1960", not "Kal60"

@@ -50,10 +50,10 @@ def test_dh_table_in_degrees_and_mm():
     robot = rs10n()
     t = dh_table(robot)
     assert list(t.index) == [1, 2, 3, 4, 5, 6] and t.index.name == "i"
-    assert list(t.columns) == ["alpha_{i-1} (deg)", "a_{i-1} (mm)", "d_i (mm)", "theta offset (deg)"]
-    np.testing.assert_allclose(t["alpha_{i-1} (deg)"], np.degrees(robot.dh[:, 0]))
-    np.testing.assert_array_equal(t["d_i (mm)"], robot.dh[:, 2])
-    assert list(dh_table(to_standard(robot)).columns)[:2] == ["alpha_i (deg)", "a_i (mm)"]
+    assert list(t.columns) == ["αᵢ₋₁ [deg]", "aᵢ₋₁ [mm]", "dᵢ [mm]", "θᵢ offset [deg]"]  # the memoir's Table 2 headers
+    np.testing.assert_allclose(t["αᵢ₋₁ [deg]"], np.degrees(robot.dh[:, 0]))
+    np.testing.assert_array_equal(t["dᵢ [mm]"], robot.dh[:, 2])
+    assert list(dh_table(to_standard(robot)).columns)[:2] == ["αᵢ [deg]", "aᵢ [mm]"]
 
 
 def test_glue_values_glues_text_as_markdown_and_skips_lists(monkeypatch):

@@ -43,3 +43,12 @@ def test_row_names_and_multiindex_columns_are_words_too():
 def test_clean_matrices_have_no_negative_zero():
     printed = np.array2string(clean(np.array([[-1e-17, 1.0], [-0.0, -2.5]])))
     assert "-0." not in printed and "-2.5" in printed
+
+
+def test_a_wide_table_is_split_with_its_index_and_leading_columns_repeated():
+    frame = pd.DataFrame({"series": ["A", "C"], **{f"m{i}_mm": [1.0 * i, 2.0 * i] for i in range(7)}})
+    tables = readable(frame, split=3, repeat=1, caption="Transfer")
+    html = tables._repr_html_()
+    assert len(tables.parts) == 3 and html.count("<table") == 3 and html.count(">series<") == 3
+    assert html.count("Transfer") == 1  # the caption once, under the last part
+    assert readable(frame, split=10).to_html().count("<table") == 1  # narrow enough: one table

@@ -97,8 +97,22 @@ def _missing(frame) -> bool:
         if isinstance(frame, pd.DataFrame) else False
 
 
+class Tables:
+    """Several tables shown one under the other (a wide table split by :func:`readable`)."""
+
+    def __init__(self, parts):
+        self.parts = list(parts)
+
+    def _repr_html_(self) -> str:
+        return '<div class="kincal-tables">' + "".join(part.to_html() for part in self.parts) + "</div>"
+
+    def to_html(self) -> str:
+        return self._repr_html_()
+
+
 def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: str | None = None,
-             headers: dict | None = None, index: bool | None = None, missing: str | None = None):
+             headers: dict | None = None, index: bool | None = None, missing: str | None = None,
+             split: int | None = None, repeat: int = 0):
     """A pandas ``Styler`` of ``frame`` for the book: the only way the book shows a table.
 
     Headers in words with units (:func:`header`), numbers right-aligned to ``digits``
@@ -123,16 +137,27 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
     missing : str, optional
         Why some cells are empty (shown as "— : {missing}" under the table); default
         "not applicable" when a cell is missing.
+    split : int, optional
+        A table of more columns than this is shown as several, one under the other, each with
+        the index (and the first ``repeat`` columns): a wide table split rather than cut.
+    repeat : int
+        Leading columns repeated in every part of a split table (e.g. what a row is about).
 
     Returns
     -------
-    pandas.io.formats.style.Styler
-        With the class ``kincal-table``.
+    pandas.io.formats.style.Styler or Tables
+        With the class ``kincal-table`` (several when split).
     """
     import pandas as pd
 
     if isinstance(frame, pd.Series):
         frame = frame.to_frame()
+    if split is not None and frame.shape[1] - repeat > split:
+        keep, rest = list(frame.columns[:repeat]), list(frame.columns[repeat:])
+        chunks = [keep + rest[i:i + split] for i in range(0, len(rest), split)]
+        return Tables(readable(frame[chunk], digits=digits, decimals=decimals, headers=headers, index=index,
+                               missing=missing, caption=caption if k == len(chunks) - 1 else None)
+                      for k, chunk in enumerate(chunks))
     if index is None:
         index = not (isinstance(frame.index, pd.RangeIndex) and frame.index.name is None)
     headers = headers or {}
@@ -171,7 +196,7 @@ def dh_table(robot):
     Parameters
     ----------
     robot : kincal.robot.Robot
-        Modified DH (headers ``alpha_{i-1}``, ``a_{i-1}``) or standard DH (``alpha_i``, ``a_i``).
+        Modified DH (headers ``αᵢ₋₁``, ``aᵢ₋₁``) or standard DH (``αᵢ``, ``aᵢ``).
 
     Returns
     -------
@@ -184,7 +209,7 @@ def dh_table(robot):
     from kincal.units import angle_factor
 
     deg = angle_factor("deg")
-    cols = ["alpha_{i-1} (deg)", "a_{i-1} (mm)"] if robot.convention == "modified" else ["alpha_i (deg)", "a_i (mm)"]
-    return pd.DataFrame({cols[0]: robot.dh[:, 0] / deg, cols[1]: robot.dh[:, 1], "d_i (mm)": robot.dh[:, 2],
-                         "theta offset (deg)": robot.dh[:, 3] / deg},
+    cols = ["αᵢ₋₁ [deg]", "aᵢ₋₁ [mm]"] if robot.convention == "modified" else ["αᵢ [deg]", "aᵢ [mm]"]
+    return pd.DataFrame({cols[0]: robot.dh[:, 0] / deg, cols[1]: robot.dh[:, 1], "dᵢ [mm]": robot.dh[:, 2],
+                         "θᵢ offset [deg]": robot.dh[:, 3] / deg},
                         index=pd.Index(range(1, robot.n_joints + 1), name="i"))
