@@ -313,13 +313,19 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
 def test_printable_contents_lists_every_page_after_the_first_title():
     from kincal.pipeline import printable_contents
 
-    page = ('<section id="tiny"><h1>Tiny<a class="headerlink" href="#tiny">#</a></h1><p>intro</p></section>'
-            '<section id="one"><h1>Chapter <em>1</em><a class="headerlink" href="#one">#</a></h1></section>'
-            '<section id="two"><h1>Two<a class="headerlink" href="#two">#</a></h1></section>')
+    def section(anchor, level, title, body=""):
+        return (f'<section class="tex2jax_ignore mathjax_ignore" id="{anchor}">\n<h{level}>{title}'
+                f'<a class="headerlink" href="#{anchor}">#</a></h{level}>{body}</section>')
+
+    page = section("tiny", 1, "Tiny", "<p>intro</p>" + section("one", 2, "Chapter <em>1</em>")
+                   + section("two", 2, "Two", section("two-a", 3, "Two, a")))
     text, titles = printable_contents(page)
-    assert titles == ["Tiny", "Chapter 1", "Two"]
-    assert text.index("kincal-pdf-contents") < text.index('<section id="one">')
-    assert '<li><a href="#one">Chapter 1</a></li><li><a href="#two">Two</a></li>' in text
+    assert titles == ["Tiny", "Chapter 1", "Two", "Two, a"]
+    assert text.index("kincal-pdf-contents") < text.index('id="one"')
+    assert ('<li class="kincal-pdf-level-2"><a href="#one">Chapter 1</a></li>'
+            '<li class="kincal-pdf-level-2"><a href="#two">Two</a></li>'
+            '<li class="kincal-pdf-level-3"><a href="#two-a">Two, a</a></li>') in text
+    assert text.count("kincal-page") == 4  # each page starts a new sheet in print
 
 
 def _outputs(run_dir):

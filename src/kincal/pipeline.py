@@ -639,23 +639,29 @@ def find_chromium() -> str | None:
     return None
 
 
-_CHAPTER = re.compile(r'<section id="([^"]+)">\s*<h1>(.*?)<a class="headerlink"', re.S)
+#: A page of the book in Jupyter Book's single-page HTML: MyST's top section of each document, its
+#: title an ``<h1>`` (the root page), ``<h2>`` (a chapter) or ``<h3>`` (a section of a chapter).
+_PAGE = re.compile(r'<section class="tex2jax_ignore mathjax_ignore" id="([^"]+)">(\s*)<h([123])>(.*?)<a class="headerlink"', re.S)
 
 
 def printable_contents(page_html: str) -> tuple[str, list[str]]:
-    """The single-page book with a table of contents after its first title; and the chapter titles.
+    """The single-page book with a table of contents after its first page; and the page titles.
 
-    Every page of the book is a ``<section>`` opened by an ``<h1>`` in Jupyter Book's single-page
-    HTML; the contents list links each of them, in book order (the print style sheet,
-    ``book/_static/kincal.css``, starts each one on a new page).
+    Each page of the book (chapter or section) gets the class ``kincal-page`` (the print style
+    sheet, ``book/_static/kincal.css``, starts each one on a new sheet), and a contents list
+    links them all, in book order, sections indented under their chapter.
     """
-    chapters = [(anchor, re.sub(r"<[^>]+>", "", title).strip()) for anchor, title in _CHAPTER.findall(page_html)]
-    if len(chapters) < 2:
-        return page_html, [title for _, title in chapters]
-    items = "".join(f'<li><a href="#{html.escape(anchor)}">{html.escape(title)}</a></li>' for anchor, title in chapters[1:])
-    contents = f'<nav class="kincal-pdf-contents"><h2>Contents</h2><ol>{items}</ol></nav>'
-    second = page_html.index(f'<section id="{chapters[1][0]}">')
-    return page_html[:second] + contents + page_html[second:], [title for _, title in chapters]
+    pages = [(m.group(1), int(m.group(3)), re.sub(r"<[^>]+>", "", m.group(4)).strip()) for m in _PAGE.finditer(page_html)]
+    marked = _PAGE.sub(lambda m: f'<section class="tex2jax_ignore mathjax_ignore kincal-page" id="{m.group(1)}">'
+                                 f'{m.group(2)}<h{m.group(3)}>{m.group(4)}<a class="headerlink"', page_html)
+    if len(pages) < 2:
+        return marked, [title for _, _, title in pages]
+    items = "".join(f'<li class="kincal-pdf-level-{level}"><a href="#{html.escape(anchor)}">{html.escape(title)}</a></li>'
+                    for anchor, level, title in pages[1:])
+    contents = f'<nav class="kincal-pdf-contents"><h2>Contents</h2><ul>{items}</ul></nav>'
+    second = marked.index(f'id="{pages[1][0]}"')
+    second = marked.rindex("<section", 0, second)
+    return marked[:second] + contents + marked[second:], [title for _, _, title in pages]
 
 
 def _followed(page: Path) -> Path:
