@@ -174,7 +174,8 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
                     if not pd.api.types.is_numeric_dtype(column) or pd.api.types.is_bool_dtype(column)
                     or not all(isinstance(v, (int, float, np.number, type(None))) for v in column)]
     if text_columns:
-        styler = styler.set_properties(subset=text_columns, **{"text-align": "left"})
+        styler = styler.set_properties(subset=text_columns, **{"text-align": "left", "white-space": "normal",
+                                                               "min-width": "6em"})  # text wraps, numbers do not
     note = missing or ("not applicable" if _missing(frame) else None)
     if note and _missing(frame):
         caption = f"{caption + ' ' if caption else ''}({MISSING}: {note})"
