@@ -90,7 +90,7 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
     names = list(names)
     if fig is None:
         fig = plt.figure(figsize=column(2.6 * ((len(names) + 1) // 2) / 10), layout="constrained")
-    axes = fig.subplots((len(names) + 1) // 2, 2, squeeze=False).ravel()
+    axes = fig.subplots((len(names) + 1) // 2, 2, squeeze=False, sharex=True).ravel()
     for ax, name in zip(axes, names):
         for i, (label, res) in enumerate(results.items()):
             j = res.names.index(name)
@@ -105,9 +105,9 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
             ax.axhline(truth[name] * (1e3 if unit == "mrad" else 1.0), color="k", ls="--", lw=1, label="truth")
         ax.set_title(name)
         ax.set_ylabel(f"deviation [{unit}]")
-        ax.set_xlabel("measurement k")
     for ax in axes[len(names):]:
         ax.set_visible(False)
+    fig.supxlabel("measurement k")  # the panels share the axis: one label under them
     axes[0].legend()
     return fig
 
