@@ -28,7 +28,8 @@ def _run(tmp_path: Path, lines: list[str]) -> Path:
     (html / "notebooks").mkdir(parents=True)
     (html / "index.html").write_text('<h1>kincal: the memoir, re-run<a class="headerlink" href="#">#</a></h1>')
     for i, title in enumerate(TITLES):
-        (html / "notebooks" / f"0{i}.html").write_text(f'<h1>{title}<a class="headerlink" href="#">#</a></h1>')
+        (html / "notebooks" / f"0{i}.html").write_text(  # a title without a link first, as the theme has
+            f'<h1>kincal</h1><nav>Contents</nav><h1>{title}<a class="headerlink" href="#">#</a></h1>')
     fig = plt.figure(figsize=(8, 6))
     for k, line in enumerate(lines):
         fig.text(0.05, 0.9 - 0.1 * k, line, usetex=False)

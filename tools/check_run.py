@@ -98,7 +98,7 @@ def pdf_problems(run: Path, html: Path) -> list[str]:
         return [f"not a PDF: {pdf}"]
     titles = []
     for page in sorted((html / "notebooks").glob("*.html")) + [html / "index.html"]:
-        own = re.search(r"<h1>(.*?)<a class=\"headerlink\"", page.read_text(encoding="utf-8", errors="replace"), re.S)
+        own = re.search(r'<h1>((?:(?!</?h1).)*?)<a class="headerlink"', page.read_text(encoding="utf-8", errors="replace"), re.S)
         if own:
             titles.append(html_text(own.group(1)))
     pdftotext = shutil.which("pdftotext")
