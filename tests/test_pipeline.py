@@ -1,6 +1,8 @@
 """The main job's plumbing (kincal.pipeline): planning, checking and executing notebook runs."""
 
 import json
+import shutil
+import subprocess
 import textwrap
 
 import pytest
@@ -76,6 +78,32 @@ def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
         reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
 
 
+def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(notebooks, tmp_path, capfd):
+    from kincal.pipeline import kernel_config
+
+    config = kernel_config(tmp_path / "sockets")
+    assert config.KernelManager.transport == "ipc" and config.KernelManager.ip == str(tmp_path / "sockets" / "kernel")
+    reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False, log=lambda *_: None)
+    err = capfd.readouterr().err
+    assert "without encryption" not in err and "IPKernelApp" not in err  # was printed once per notebook
+
+
+def test_the_run_index_links_a_folder_of_many_files_once(tmp_path):
+    from kincal.pipeline import BULKY_FOLDER_FILES, write_index
+
+    results = tmp_path / "results" / "06_study"
+    (results / "cache").mkdir(parents=True)
+    for i in range(BULKY_FOLDER_FILES + 5):
+        (results / "cache" / f"trial-{i}.json").write_text("{}")
+    (results / "few").mkdir()
+    (results / "few" / "one.csv").write_text("a\n")
+    (results / "table.csv").write_text("a\n")
+    page = write_index(tmp_path, {"runs": [{"name": "06_study", "notebook": "06.ipynb"}]}).read_text()
+    assert "trial-" not in page
+    assert '<a href="results/06_study/cache/">cache/</a> (25 files)' in page
+    assert "few/one.csv" in page and "table.csv" in page  # small folders and files: one link each
+
+
 def test_invalid_parameters_leave_no_folder(notebooks, tmp_path):
     out = tmp_path / "runs" / "bad"
     with pytest.raises(PipelineError, match="count must be >= 0"):
@@ -93,10 +121,11 @@ def test_failing_notebook_keeps_nothing_at_the_target(notebooks, tmp_path):
     assert (tmp_path / "runs" / "broken.failed" / "notebooks" / "02_broken.ipynb").exists()
 
 
-def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_path):
+def test_tag_for_book_puts_one_hidden_setup_cell_with_the_values_used_under_the_title(tmp_path):
     from kincal.pipeline import tag_for_book
 
-    nb = _notebook(["seed = 1", "seed = 2", "import math"])
+    nb = _notebook(['seed = 1  # the seed\nnoise = "gaussian:0.01"\noutput_dir = "scratch"',
+                    'seed = 2\noutput_dir = "/tmp/run/results"', "import math"])
     nb["cells"][1]["metadata"]["tags"] = ["injected-parameters"]
     nb["cells"].append({"cell_type": "markdown", "id": "title", "metadata": {}, "source": "# Title"})
     nb["cells"].append({"cell_type": "code", "id": "body", "metadata": {}, "source": "x = 1",
@@ -104,8 +133,30 @@ def test_tag_for_book_hides_leading_code_and_removes_injected_parameters(tmp_pat
     path = tmp_path / "nb.ipynb"
     path.write_text(json.dumps(nb))
     tag_for_book(path)
-    tags = [c["metadata"].get("tags", []) for c in json.loads(path.read_text())["cells"]]
-    assert tags == [["parameters", "hide-cell"], ["injected-parameters", "remove-cell"], ["hide-cell"], [], []]
+    cells = json.loads(path.read_text())["cells"]
+    assert [c["cell_type"] for c in cells] == ["markdown", "code", "code"]  # the title first, one box under it
+    assert [c["metadata"].get("tags", []) for c in cells] == [[], ["hide-cell"], []]
+    setup = cells[1]["source"]
+    # the value this run used (injected), the comment kept; the run folder stays the default; then the imports
+    assert setup == 'seed = 2  # the seed\nnoise = "gaussian:0.01"\noutput_dir = "scratch"\n\nimport math'
+
+
+def test_an_extra_runs_page_captions_the_memoirs_items_as_counterparts(tmp_path):
+    from kincal.pipeline import tag_for_book
+
+    nb = _notebook(["seed = 1"])
+    caption = "```{glue:figure} fig23\n:figclass: memoir-figure-23\n\nRegenerated: the deviations.\n```\n"
+    table = "```{glue:figure} table3\n:figclass: memoir-table-3\n\nRegenerated, in the memoir's layout.\n```\n"
+    nb["cells"] += [{"cell_type": "markdown", "id": "t", "metadata": {}, "source": "# Base title\n\n" + caption},
+                    {"cell_type": "markdown", "id": "u", "metadata": {}, "source": table}]
+    path = tmp_path / "nb.ipynb"
+    path.write_text(json.dumps(nb))
+    tag_for_book(path, title="Under Student-t noise")
+    text = "".join(c["source"] for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "markdown")
+    assert "memoir-figure-23" not in text and "memoir-table-3" not in text
+    assert ":figclass: companion-figure\n\nThe counterpart of the memoir's Figure 23 on this page's run." in text
+    assert ":figclass: companion-table\n\nThe counterpart of the memoir's Table 3 on this page's run." in text
+    assert text.startswith("# Under Student-t noise")
 
 
 def _fake_build(book_dir, *, log=print):
@@ -192,6 +243,7 @@ def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_r
     import kincal.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "build_book", _fake_build)
+    monkeypatch.setattr(pipeline, "build_pdf", lambda book_dir, run_dir, log=None: None)  # printed in the real build below
     runs = tmp_path / "runs"
     monkeypatch.setattr(pipeline, "RUNS_ROOT", runs)
     quiet = dict(notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
@@ -243,6 +295,37 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
     assert (html / "notebooks" / "01_tiny_big.html").is_file()
     assert "01_tiny_big" in (html / "notebooks" / "01_tiny.html").read_text()  # in the navigation
     assert "<h1>The big one" in (html / "notebooks" / "01_tiny_big.html").read_text()  # its own title
+    # The whole book as one PDF beside it, with a table of contents, linked from the run's index.
+    from kincal.pipeline import find_chromium
+
+    if find_chromium() is None:
+        pytest.skip("no chromium: the PDF is skipped (an error in CI)")
+    pdf = out / "book.pdf"
+    assert pdf.read_bytes().startswith(b"%PDF") and json.loads((out / "run.json").read_text())["pdf"] == "book.pdf"
+    assert '<a href="book.pdf">' in (out / "index.html").read_text()
+    single = (out / "book" / "_build" / "singlehtml" / "intro.html").read_text()  # index.html sends to the root page
+    assert 'class="kincal-pdf-contents"' in single and "The big one" in single and "Tiny chapter" in single
+    if shutil.which("pdftotext"):
+        text = subprocess.run(["pdftotext", str(pdf), "-"], capture_output=True, text=True, check=True).stdout
+        assert "Contents" in text and "The big one" in text and "Tiny chapter" in text
+
+
+def test_printable_contents_lists_every_page_after_the_first_title():
+    from kincal.pipeline import printable_contents
+
+    def section(anchor, level, title, body=""):
+        return (f'<section class="tex2jax_ignore mathjax_ignore" id="{anchor}">\n<h{level}>{title}'
+                f'<a class="headerlink" href="#{anchor}">#</a></h{level}>{body}</section>')
+
+    page = section("tiny", 1, "Tiny", "<p>intro</p>" + section("one", 2, "Chapter <em>1</em>")
+                   + section("two", 2, "Two", section("two-a", 3, "Two, a")))
+    text, titles = printable_contents(page)
+    assert titles == ["Tiny", "Chapter 1", "Two", "Two, a"]
+    assert text.index("kincal-pdf-contents") < text.index('id="one"')
+    assert ('<li class="kincal-pdf-level-2"><a href="#one">Chapter 1</a></li>'
+            '<li class="kincal-pdf-level-2"><a href="#two">Two</a></li>'
+            '<li class="kincal-pdf-level-3"><a href="#two-a">Two, a</a></li>') in text
+    assert text.count("kincal-page") == 4  # each page starts a new sheet in print
 
 
 def _outputs(run_dir):

@@ -61,10 +61,12 @@ import importlib
 import json
 import logging
 import os
+import re
 import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 import tomllib
 from contextlib import contextmanager
@@ -334,6 +336,19 @@ def _silenced_stderr(silence: bool):
         os.close(devnull)
 
 
+def kernel_config(folder) -> "traitlets.config.Config":
+    """The notebook kernels' transport: local sockets (IPC) in ``folder``, not TCP on the loopback.
+
+    A kernel on TCP is reachable by any local user, and ipykernel says so on every start
+    ("Kernel is running over TCP without encryption"); IPC sockets are files of this user's
+    (``folder`` is made by :func:`tempfile.mkdtemp`, mode 0700), so nothing is exposed and nothing
+    is printed.  Passed to papermill's client (nbclient), which gives it to the kernel manager.
+    """
+    from traitlets.config import Config
+
+    return Config({"KernelManager": {"transport": "ipc", "ip": str(Path(folder) / "kernel")}})
+
+
 def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=None,
                      progress: bool = False, quiet: bool = False) -> Path:
     """Execute one notebook with papermill into ``run_dir/notebooks/<name>.ipynb``.
@@ -363,6 +378,7 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
     entries = [str(Path(__file__).resolve().parents[1])]
     entries += [str(Path(p).resolve()) for p in (previous or "").split(os.pathsep) if p]
     os.environ["PYTHONPATH"] = os.pathsep.join(entries)
+    sockets = tempfile.mkdtemp(prefix="kincal-kernel-")
     try:
         with _silenced_stderr(quiet):
             papermill.execute_notebook(
@@ -374,10 +390,12 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
                 # tqdm's disable=None: no bar when stderr is not a terminal (logs, CI)
                 progress_bar={"disable": None, "desc": run.name} if progress else False,
                 log_output=False,
+                config=kernel_config(sockets),
             )
     except Exception as exc:  # papermill wraps the cell error
         raise PipelineError(f"notebook {run.notebook.name} (run {run.name}) failed: {exc}") from exc
     finally:
+        shutil.rmtree(sockets, ignore_errors=True)
         if previous is None:
             os.environ.pop("PYTHONPATH", None)
         else:
@@ -387,31 +405,105 @@ def execute_notebook(run: NotebookRun, parameters: dict, run_dir: Path, *, log=N
 
 
 def tag_for_book(notebook_path: Path, *, title: str | None = None) -> None:
-    """Tidy an executed notebook for reading: the code cells before its title are collapsed.
+    """Tidy an executed notebook for reading: one collapsed box of set-up code, under the title.
 
     The first cell of every chapter is its ``parameters`` cell (papermill needs it first), and
-    imports follow; in the book they would stand above the chapter title.  This hides them
-    behind a toggle (``hide-cell``), and removes papermill's ``injected-parameters`` cell, whose
-    values (e.g. the run folder) are an artefact of the run.  With ``title`` (an extra run of
-    ``runs.toml``), the first heading of the first markdown cell becomes ``# title``, so the page
-    does not carry its base notebook's title.  Only cell tags and that heading change.
+    imports follow; in the book they would stand above the chapter title as so many boxes.  They
+    become one cell, collapsed (``hide-cell``), placed after the first markdown cell (the title and
+    its introduction): the parameters with the values this run used (papermill's
+    ``injected-parameters`` cell overrides the defaults; path parameters keep their defaults, the run
+    folder being an artefact of the run), then the imports.  With ``title`` (an extra run of
+    ``runs.toml``), the first heading of the first markdown cell becomes ``# title``, and the
+    memoir's items regenerated on the page are captioned as the companion's own, each saying which
+    memoir item it is the counterpart of (:func:`_as_counterparts`): each memoir number appears once
+    in the book, on its base page.
     """
     notebook = json.loads(notebook_path.read_text(encoding="utf-8"))
-    for cell in notebook.get("cells", []):
-        if cell.get("cell_type") == "markdown":
-            if title:
+    cells = notebook.get("cells", [])
+    first_markdown = next((i for i, c in enumerate(cells) if c.get("cell_type") == "markdown"), None)
+    if first_markdown:
+        setup, rest = cells[:first_markdown], cells[first_markdown:]
+        injected = {}
+        for cell in setup:
+            if "injected-parameters" in cell.get("metadata", {}).get("tags", []):
+                injected.update(_assignments(_source(cell)))
+        parts, outputs = [], []
+        for cell in setup:
+            tags = cell.get("metadata", {}).get("tags", [])
+            if "injected-parameters" in tags:
+                continue
+            text = _source(cell)
+            if "parameters" in tags:
+                text = _with_values(text, {k: v for k, v in injected.items()
+                                           if not (is_path_parameter(k) or k in RESERVED_PARAMETERS)})
+            parts.append(text.rstrip("\n"))
+            outputs.extend(cell.get("outputs", []))
+        merged = {"cell_type": "code", "execution_count": None, "id": setup[0].get("id", "setup"),
+                  "metadata": {"tags": ["hide-cell"]}, "outputs": outputs,
+                  "source": "\n\n".join(parts)}
+        cells[:] = [rest[0], merged, *rest[1:]]
+    if title:
+        for cell in cells:
+            if cell.get("cell_type") == "markdown":
                 _retitle(cell, title)
-            break
-        tags = cell.setdefault("metadata", {}).setdefault("tags", [])
-        wanted = "remove-cell" if "injected-parameters" in tags else "hide-cell"
-        if wanted not in tags:
-            tags.append(wanted)
+                break
+        for cell in cells:
+            if cell.get("cell_type") == "markdown":
+                cell["source"] = _as_counterparts(_source(cell))
     notebook_path.write_text(json.dumps(notebook, indent=1, ensure_ascii=False) + "\n", encoding="utf-8")
 
 
-def _retitle(cell: dict, title: str) -> None:
+def _source(cell: dict) -> str:
     source = cell.get("source", "")
-    lines = ("".join(source) if isinstance(source, list) else source).split("\n")
+    return "".join(source) if isinstance(source, list) else source
+
+
+def _assignments(code: str) -> dict:
+    """``{name: source of its value}`` of the top-level assignments of ``code``."""
+    import ast
+
+    out = {}
+    for node in ast.parse(code).body:
+        if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+            out[node.targets[0].id] = ast.get_source_segment(code, node.value)
+    return out
+
+
+def _with_values(code: str, values: dict) -> str:
+    """The parameters cell ``code`` with the value of each name in ``values`` replaced (comments kept)."""
+    import ast
+
+    lines = code.split("\n")
+    for node in ast.parse(code).body:
+        if (isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name)
+                and node.targets[0].id in values and node.lineno == node.end_lineno):
+            line = lines[node.lineno - 1]
+            start, end = node.value.col_offset, node.value.end_col_offset
+            lines[node.lineno - 1] = line[:start] + values[node.targets[0].id] + line[end:]
+    return "\n".join(lines)
+
+
+#: A regenerated memoir item in a page's Markdown: its ``:figclass:`` line and the caption after it.
+_MEMOIR_ITEM = re.compile(r":figclass: memoir-(figure|table)-(\d+)\n(\s*\n)")
+
+
+def _as_counterparts(markdown: str) -> str:
+    """Captions of the memoir's regenerated items as the companion's own (an extra run's page).
+
+    ``:figclass: memoir-figure-23`` becomes ``companion-figure`` (numbered "Figure C.n") and
+    ``memoir-table-3`` ``companion-table`` ("Table C.n"); each caption then starts by naming the
+    memoir item it is the counterpart of.
+    """
+    def counterpart(match):
+        kind, number, blank = match.group(1), match.group(2), match.group(3)
+        return (f":figclass: companion-{kind}\n{blank}The counterpart of the memoir's {kind.capitalize()} {number} "
+                "on this page's run. ")
+
+    return _MEMOIR_ITEM.sub(counterpart, markdown)
+
+
+def _retitle(cell: dict, title: str) -> None:
+    lines = _source(cell).split("\n")
     for i, line in enumerate(lines):
         if line.startswith("# "):
             lines[i] = f"# {title}"
@@ -495,6 +587,7 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
     for folder in ("notebooks", "results"):
         if (run_dir / folder).exists():
             shutil.copytree(run_dir / folder, target / folder, dirs_exist_ok=True)
+    _write_substitutions(target / "_config.yml")
     titles = {r.name: r.title for r in runs or [] if r.extra}
     for notebook in sorted((target / "notebooks").glob("*.ipynb")):
         tag_for_book(notebook, title=titles.get(notebook.stem))
@@ -512,6 +605,20 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
         (target / "_toc.yml").write_text(header + yaml.safe_dump(toc, sort_keys=False, allow_unicode=True),
                                          encoding="utf-8")
     return target
+
+
+def _write_substitutions(config: Path) -> None:
+    """Put the numbers the Markdown pages state (:func:`kincal.plotting.glue.book_substitutions`) in the book's config."""
+    import yaml
+
+    from kincal.plotting.glue import book_substitutions
+
+    if not config.exists():
+        return
+    data = yaml.safe_load(config.read_text(encoding="utf-8")) or {}
+    data.setdefault("parse", {}).setdefault("myst_substitutions", {}).update(book_substitutions())
+    config.write_text("# Generated by kincal.pipeline from book/_config.yml, with the computed substitutions.\n"
+                      + yaml.safe_dump(data, sort_keys=False, allow_unicode=True), encoding="utf-8")
 
 
 def build_book(book_dir: Path, *, log=None) -> Path:
@@ -532,6 +639,105 @@ def build_book(book_dir: Path, *, log=None) -> Path:
     html_dir = book_dir / "_build" / "html"
     log("[kincal]   book built")
     return html_dir
+
+
+#: The whole book as one PDF, in the run folder (linked from its index.html and the book's front page).
+BOOK_PDF = "book.pdf"
+#: How Chromium prints the book: headless, offline (every host unresolvable, no proxy reachable),
+#: and given virtual time for MathJax to typeset every equation before the page is printed.
+PRINT_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-extensions",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync",
+               "--host-resolver-rules=MAP * ~NOTFOUND, EXCLUDE localhost", "--proxy-server=http://127.0.0.1:9",
+               "--no-pdf-header-footer", "--run-all-compositor-stages-before-draw", "--virtual-time-budget=180000"]
+
+
+def find_chromium() -> str | None:
+    """Debian's ``chromium`` (or another Chromium-based browser on PATH), or None."""
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+#: A page of the book in Jupyter Book's single-page HTML: MyST's top section of each document, its
+#: title an ``<h1>`` (the root page), ``<h2>`` (a chapter) or ``<h3>`` (a section of a chapter).
+_PAGE = re.compile(r'<section class="tex2jax_ignore mathjax_ignore" id="([^"]+)">(\s*)<h([123])>(.*?)<a class="headerlink"', re.S)
+
+
+def printable_contents(page_html: str) -> tuple[str, list[str]]:
+    """The single-page book with a table of contents after its first page; and the page titles.
+
+    Each page of the book (chapter or section) gets the class ``kincal-page`` (the print style
+    sheet, ``book/_static/kincal.css``, starts each one on a new sheet), and a contents list
+    links them all, in book order, sections indented under their chapter.
+    """
+    pages = [(m.group(1), int(m.group(3)), re.sub(r"<[^>]+>", "", m.group(4)).strip()) for m in _PAGE.finditer(page_html)]
+    marked = _PAGE.sub(lambda m: f'<section class="tex2jax_ignore mathjax_ignore kincal-page" id="{m.group(1)}">'
+                                 f'{m.group(2)}<h{m.group(3)}>{m.group(4)}<a class="headerlink"', page_html)
+    if len(pages) < 2:
+        return marked, [title for _, _, title in pages]
+    items = "".join(f'<li class="kincal-pdf-level-{level}"><a href="#{html.escape(anchor)}">{html.escape(title)}</a></li>'
+                    for anchor, level, title in pages[1:])
+    contents = f'<nav class="kincal-pdf-contents"><h2>Contents</h2><ul>{items}</ul></nav>'
+    second = marked.index(f'id="{pages[1][0]}"')
+    second = marked.rindex("<section", 0, second)
+    return marked[:second] + contents + marked[second:], [title for _, _, title in pages]
+
+
+def _followed(page: Path) -> Path:
+    """``page``, or the page its ``<meta http-equiv="Refresh">`` sends to (Jupyter Book's index.html)."""
+    if not page.exists():
+        return page
+    moved = re.search(r'http-equiv="Refresh" content="0; url=([^"]+)"', page.read_text(encoding="utf-8"), re.I)
+    return page.parent / html.unescape(moved.group(1)) if moved else page
+
+
+def build_pdf(book_dir: Path, run_dir: Path, *, log=None) -> Path | None:
+    """Print the whole book as one PDF, ``RUN/book.pdf``: Jupyter Book's single-page HTML in headless Chromium.
+
+    The single-page build uses the same sources and extensions as the HTML book (the memoir's
+    numbers, local MathJax); :func:`printable_contents` adds a table of contents; Chromium prints it
+    offline once MathJax has typeset it, each chapter on a new page.  Without Chromium the PDF is
+    skipped with a message, except in CI (``CI`` set), where it is an error.
+
+    Returns
+    -------
+    pathlib.Path or None
+        The PDF, or None when skipped.
+    """
+    log = log or logger.info
+    chromium = find_chromium()
+    if chromium is None:
+        message = "chromium not found: the book's PDF needs it (apt-get install chromium)"
+        if os.environ.get("CI"):
+            raise PipelineError(message)
+        log(f"[kincal]   {message}; the PDF is skipped")
+        return None
+    log("[kincal] printing the book as one PDF ...")
+    command = [sys.executable, "-c", "from jupyter_book.cli.main import main; main()",
+               "build", str(book_dir), "--builder", "singlehtml", "--keep-going"]
+    proc = subprocess.run(command, capture_output=True, text=True, check=False)
+    with (book_dir / "build.log").open("a", encoding="utf-8") as handle:
+        handle.write("\n# single-page build for the PDF\n" + proc.stdout + proc.stderr)
+    page = _followed(book_dir / "_build" / "singlehtml" / "index.html")
+    if proc.returncode != 0 or not page.exists():
+        tail = "\n".join((proc.stdout + proc.stderr).splitlines()[-20:])
+        raise PipelineError(f"the single-page book for the PDF failed (log: {book_dir / 'build.log'}):\n{tail}")
+    text, chapters = printable_contents(page.read_text(encoding="utf-8"))
+    page.write_text(text, encoding="utf-8")
+    target = Path(run_dir) / BOOK_PDF
+    part = target.with_name(f".{target.name}.part")
+    with tempfile.TemporaryDirectory(prefix="kincal-chromium-") as profile:
+        proc = subprocess.run([chromium, *PRINT_FLAGS, f"--user-data-dir={profile}", f"--print-to-pdf={part}",
+                               page.resolve().as_uri()], capture_output=True, text=True, timeout=900, check=False)
+    if not part.exists() or part.stat().st_size == 0:
+        part.unlink(missing_ok=True)
+        raise PipelineError(f"chromium did not print the book ({chromium}, exit {proc.returncode}): "
+                            + "\n".join(proc.stderr.splitlines()[-10:]))
+    os.replace(part, target)
+    log(f"[kincal]   {BOOK_PDF}: {len(chapters)} chapters and pages, {target.stat().st_size // 1024} KiB")
+    return target
 
 
 def file_sha256(path: Path) -> str:
@@ -763,6 +969,7 @@ def reproduce(
             if book:
                 assemble_book(partial, book_src=book_src, runs=planned)
                 build_book(partial / "book", log=log)
+                record["pdf"] = BOOK_PDF if build_pdf(partial / "book", partial, log=log) else None
             record["book"] = book
             record["complete"] = book and len(record["runs"]) == len(planned)
             record["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
@@ -797,10 +1004,25 @@ _TABLES = (".csv", ".json", ".md", ".txt", ".toml")
 _FIGURES = (".png", ".svg", ".pdf")
 
 
+#: A folder of a run's results holding more files than this is linked once (e.g. the study's cache).
+BULKY_FOLDER_FILES = 20
+
+
+def _bulky_folders(results: Path, files: list[Path]) -> dict[Path, int]:
+    """``{folder: number of files}`` of the top-level folders of ``results`` with more than :data:`BULKY_FOLDER_FILES`."""
+    counts: dict[Path, int] = {}
+    for path in files:
+        relative = path.relative_to(results)
+        if len(relative.parts) > 1:
+            counts[results / relative.parts[0]] = counts.get(results / relative.parts[0], 0) + 1
+    return {folder: n for folder, n in counts.items() if n > BULKY_FOLDER_FILES}
+
+
 def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path:
     """Write ``RUN/index.html``: the run's command line, parameters and links to its outputs.
 
-    Links are relative, so the page works wherever the run folder is moved.
+    Links are relative, so the page works wherever the run folder is moved.  A results folder of
+    many files (the study's cache) is one link with its file count.
     """
     run_dir = Path(run_dir)
     esc = html.escape
@@ -824,6 +1046,8 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
                      + ("" if record.get("complete") else " (incomplete)") + "</p>")
     elif not book_index.exists():
         parts.append("<p>No book was built for this run (re-run with <code>--book</code>).</p>")
+    if record.get("pdf"):
+        parts.append(f'<p>The whole book as one PDF: <a href="{esc(record["pdf"])}">{esc(record["pdf"])}</a>.</p>')
     parts.append('<p>Everything recorded: <a href="run.json">run.json</a>.</p>')
     parts.append("<h2>Notebooks</h2><table><tr><th>run</th><th>notebook</th><th>set here</th>"
                  "<th>how</th><th>seconds</th></tr>")
@@ -843,6 +1067,8 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
             for k, v in entry.get("values", {}).items()) + "</table>")
         results = run_dir / "results" / run_name
         files = sorted(p for p in results.rglob("*") if p.is_file() and p.name != MARKER) if results.is_dir() else []
+        bulky = _bulky_folders(results, files)
+        files = [p for p in files if not any(folder in p.parents for folder in bulky)]
         tables = [p for p in files if p.suffix.lower() in _TABLES]
         figures = [p for p in files if p.suffix.lower() in _FIGURES]
         others = [p for p in files if p not in tables and p not in figures]
@@ -857,7 +1083,11 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
                 + (f"<img src=\"{esc(p.relative_to(run_dir).as_posix())}\" alt=\"{esc(p.name)}\">"
                    if p.suffix.lower() in (".png", ".svg") else esc(p.name)) + "</a>"
                 for p in figures) + "</p>")
-        if not files:
+        if bulky:
+            parts.append("<p>Folders: " + ", ".join(
+                f"<a href=\"{esc(folder.relative_to(run_dir).as_posix())}/\">{esc(folder.relative_to(results).as_posix())}/</a>"
+                f" ({count} files)" for folder, count in bulky.items()) + "</p>")
+        if not files and not bulky:
             parts.append("<p>No result files.</p>")
     parts.append("</body></html>")
     path = run_dir / "index.html"
