@@ -250,6 +250,17 @@ def test_non_numeric_value(tmp_path):
         read_dataset(write_text(tmp_path, csv_text(rows=rows)))
 
 
+@pytest.mark.parametrize("cell", ["17_97.06", "\u0661\u0662", "\uff11\uff12", "0x10", "1e"])
+def test_numbers_outside_the_strict_syntax_are_refused(tmp_path, cell):
+    """Python's float reads the first three (digit grouping, Arabic-Indic and full-width digits); a file may not."""
+    rows = good_rows()
+    cells = rows[2].split(",")
+    cells[1] = cell
+    rows[2] = ",".join(cells)
+    with pytest.raises(DatasetError, match=r"data row 3 \(file line 4\), column 'q2_deg': .* is not a number"):
+        read_dataset(write_text(tmp_path, csv_text(rows=rows)))
+
+
 def test_empty_cell(tmp_path):
     rows = good_rows()
     cells = rows[0].split(",")

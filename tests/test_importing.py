@@ -279,11 +279,20 @@ def test_dataset_rejects_incomplete_or_mixed_full_pose_groups(tmp_path):
         read_dataset(path, n_parameters=0)
 
 
+def _cell(line: str, k: int, edit) -> str:
+    """``line`` (';'-separated) with field ``k`` (measurement_x in the UR10 files) passed through ``edit``."""
+    cells = line.split(";")
+    cells[k] = edit(cells[k])
+    return ";".join(cells)
+
+
 @pytest.mark.parametrize("mangle, needle", [
     (lambda lines: lines[:7] + [lines[7].replace(";", ";x", 15)[: len(lines[7])]] + lines[8:], "data row 7 (file line 8)"),
     (lambda lines: [lines[0].replace("measurement_y;", "measurement_Y;", 1)] + lines[1:],
      "'measurement_y' (did you mean 'measurement_Y'?) not in the header"),
     (lambda lines: [lines[0]] + [line.replace(",", ".") for line in lines[1:]], "decimal point"),
+    (lambda lines: lines[:3] + [_cell(lines[3], 8, lambda c: c.replace(",", ".") + "e0")] + lines[4:], "decimal point"),
+    (lambda lines: lines[:5] + [_cell(lines[5], 8, lambda c: "\u0661" + c)] + lines[6:], "is not a number"),
     (lambda lines: lines[:100] + [lines[100].rsplit(";", 1)[0]] + lines[101:], "data row 100 (file line 101) has 25 fields"),
 ])
 def test_a_mangled_ur10_file_is_rejected_with_a_named_error(tmp_path, mangle, needle):

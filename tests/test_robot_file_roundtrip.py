@@ -147,8 +147,8 @@ def test_fk_applies_the_compliance(tmp_path, capsys):
     from kincal.cli import main
 
     path = write_robot_file(load_robot("ur10").replace(compliance={2: 1e-3}), tmp_path / "arm.toml")
-    assert main(["fk", str(path), "--joints", "0,-90,0,0,0,0", "--degrees"]) == 0
+    assert main(["fk", str(path), "--joints", "0,-90,0,0,0,0", "--angle-unit", "deg"]) == 0
     compliant = capsys.readouterr().out
-    assert main(["fk", "ur10", "--joints", "0,-90,0,0,0,0", "--degrees"]) == 0
+    assert main(["fk", "ur10", "--joints", "0,-90,0,0,0,0", "--angle-unit", "deg"]) == 0
     rigid = capsys.readouterr().out
     assert "gravity compliance" in compliant and compliant.splitlines()[-1] != rigid.splitlines()[-1]

@@ -176,7 +176,7 @@ def cases() -> list[Case]:
         Case("export-onto-fifo", ["export", "rs10n", "--format", "toml", "--out", "pipe", "--force"],
              "error", ("pipe",), setup=_mkfifo("pipe"), timeout=20),
         # special files, sizes, depth
-        Case("fifo-measurements", [*cal, "--out", "o"], "error", ("fifo.csv",),
+        Case("fifo-measurements", ["calibrate", "rs10n", "fifo.csv", "--out", "o"], "error", ("fifo.csv",),
              setup=_mkfifo("fifo.csv"), output="o", timeout=30),
         Case("dev-zero-measurements", ["calibrate", "rs10n", "/dev/zero", "--out", "o"], "error",
              ("/dev/zero",), output="o", timeout=60),
@@ -246,10 +246,11 @@ def cases() -> list[Case]:
              setup=_scaled("identification.csv", "scaled.csv", 1.01)),
         Case("iekf-good", ["calibrate", "rs10n", CAMP, "--validate", VALID, "--method", "iekf", "--strict",
                            "--no-figures", "--out", "o"], "ok"),
-        # robot files read back
+        # robot files read back: a name the writer could not write back is refused when read, by name
         Case("robot-name-cr", ["calibrate", "cr.toml", "camp/ur5-ident.csv", "--no-figures", "--out", "o"],
-             "ok", setup=lambda t: (_robot_with_cr(t), _ur5_campaign(t)),
-             then=["fk", "o/robot.toml", "--joints", "0,0,0,0,0,0"]),
+             "error", ("cr.toml", "name"), setup=lambda t: (_robot_with_cr(t), _ur5_campaign(t)), output="o"),
+        Case("robot-written-reads-back", ["calibrate", "ur5", "camp/ur5-ident.csv", "--no-figures", "--out", "o"],
+             "ok", setup=_ur5_campaign, then=["fk", "o/robot.toml", "--joints", "0,0,0,0,0,0"]),
         # signals, repeatability
         Case("sigterm-calibrate", [*cal, "--method", "pf-memoir", "-o", "n_particles=20000", "--out", "o"],
              "code 143", signal_after=4.0, output="o"),

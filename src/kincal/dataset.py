@@ -97,11 +97,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.errors import InputError, MissingFileError
+from kincal.errors import InputError
 from kincal.io.csv import format_csv as format_table
 from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError, atomic_write, read_input
 from kincal.io.json import read_json, to_jsonable
+from kincal.io.numbers import first_non_number
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
@@ -475,21 +476,14 @@ def _parse_header(header: list[str], where: str, robot):
 
 
 def _to_float_array(rows: list[list[str]], names: list[str], where: str) -> np.ndarray:
-    """Convert string cells to floats, naming the first bad cell."""
-    try:
-        return np.array(rows, dtype=float)
-    except ValueError:
-        pass
+    """Convert string cells to floats (the strict syntax of :mod:`kincal.io.numbers`), naming the first bad cell."""
     for r, row in enumerate(rows, start=1):
-        for c, cell in enumerate(row):
-            try:
-                float(cell)
-            except ValueError:
-                shown = cell if cell else "<empty>"
-                raise DatasetError(
-                    f"{where}: {_row_ref(r)}, column {names[c]!r}: {shown!r} is not a number"
-                ) from None
-    raise DatasetError(f"{where}: cannot convert values to numbers")  # pragma: no cover
+        c = first_non_number(row)
+        if c is not None:
+            shown = row[c] if row[c] else "<empty>"
+            raise DatasetError(f"{where}: {_row_ref(r)}, column {names[c]!r}: {shown!r} is not a number "
+                               "(digits 0-9, a decimal point, an optional exponent)")
+    return np.array(rows, dtype=float)
 
 
 def _read_file_bytes(path: Path, what: str) -> bytes:

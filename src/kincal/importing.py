@@ -64,10 +64,10 @@ from pathlib import Path
 import numpy as np
 
 from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
-from kincal.errors import MissingFileError
 from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
+from kincal.io.numbers import first_non_number
 from kincal.robot import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
@@ -419,20 +419,16 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     for j, (name, k) in enumerate(zip(columns, cols)):
         cells = [row[k].strip() for row in rows]
         if mapping.decimal == ",":
-            bad = next((r for r, c in enumerate(cells) if "." in c and "e" not in c.lower()), None)
+            bad = next((r for r, c in enumerate(cells) if "." in c), None)  # 1.5e0 too: a point, not a comma
             if bad is not None:
                 raise ImportFileError(f"{_where_row(where, bad + 1)}, column {name!r}: {cells[bad]!r} has a "
                                       "decimal point but the mapping says decimal = ','")
             cells = [c.replace(",", ".") for c in cells]
-        try:
-            values[:, j] = np.array(cells, dtype=float)
-        except ValueError:
-            for r, cell in enumerate(cells):
-                try:
-                    float(cell)
-                except ValueError:
-                    raise ImportFileError(f"{_where_row(where, r + 1)}, column {name!r}: "
-                                          f"{rows[r][k].strip() or '<empty>'!r} is not a number") from None
+        r = first_non_number(cells)  # the strict syntax (kincal.io.numbers): no 17_97, no non-ASCII digits
+        if r is not None:
+            raise ImportFileError(f"{_where_row(where, r + 1)}, column {name!r}: "
+                                  f"{rows[r][k].strip() or '<empty>'!r} is not a number")
+        values[:, j] = np.array(cells, dtype=float)
     bad = ~np.isfinite(values)
     if bad.any():
         r, j = np.argwhere(bad)[0]

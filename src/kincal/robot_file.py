@@ -53,8 +53,6 @@ Every error names the file and the key (and joint) at fault.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import tomllib
 import unicodedata
 from pathlib import Path
@@ -62,6 +60,7 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from kincal.io.files import atomic_write
 from kincal.orientation import rpy_to_matrix
 from kincal.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
@@ -333,21 +332,11 @@ def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
 
 
 def write_robot_file(robot: Robot, path, **units) -> Path:
-    """Write ``robot`` to ``path`` atomically (temporary file, then rename).
+    """Write ``robot`` to ``path`` atomically (:func:`kincal.io.files.atomic_write`).
 
     Returns
     -------
     pathlib.Path
         The path written.
     """
-    path = Path(path)
-    text = robot_to_toml(robot, **units)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, robot_to_toml(robot, **units))

@@ -47,13 +47,13 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from kincal.io.files import atomic_write
 from kincal.kinematics import smr_positions
 from kincal.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
 from kincal.robot import Robot, RobotError, load_robot
@@ -200,19 +200,8 @@ def urdf_omissions(robot) -> list[str]:
 
 
 def write_urdf(robot, path) -> Path:
-    """Write :func:`robot_to_urdf` to ``path`` atomically (temporary file, then rename)."""
-    path = Path(path)
-    text = robot_to_urdf(robot)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write :func:`robot_to_urdf` to ``path`` atomically (:func:`kincal.io.files.atomic_write`)."""
+    return atomic_write(path, robot_to_urdf(robot))
 
 
 # ---------------------------------------------------------------------------

@@ -31,6 +31,7 @@ import math
 import os
 import re
 
+from kincal.io.numbers import INTEGER, NUMBER
 from kincal.errors import InputError, check_integer
 
 # ---------------------------------------------------------------------------
@@ -72,8 +73,7 @@ def exit_codes_help(*codes: int) -> str:
 # Numbers
 # ---------------------------------------------------------------------------
 
-_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
-_INTEGER = re.compile(r"[+-]?[0-9]+")
+_NUMBER, _INTEGER = NUMBER, INTEGER  # the one strict syntax (kincal.io.numbers), also of the files read
 
 
 def parse_number(text: str, name: str) -> float:

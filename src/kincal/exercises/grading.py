@@ -45,7 +45,6 @@ summary; :func:`write_csv` writes a table atomically (temporary file, then
 from __future__ import annotations
 
 import builtins
-import csv
 import errno
 import inspect
 import json
@@ -71,6 +70,7 @@ import numpy as np
 from kincal.exercises import load_exercises
 from kincal.exercises.analysis import explicit_inverses, reference_uses
 from kincal.exercises.checking import KIND_NAMES
+from kincal.io import csv as io_csv
 
 __all__ = ["GRADE_COLUMNS", "SUMMARY_COLUMNS", "GradeRow", "GradingError", "find_submissions", "format_bytes",
            "grade_folder", "grade_submission", "summarise", "write_csv"]
@@ -832,20 +832,7 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
 
 
 def write_csv(path, rows, columns) -> Path:
-    """Write ``rows`` (dicts or :class:`GradeRow`) as CSV, atomically: a temporary file beside ``path``, then ``os.replace``."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".partial", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(columns))
-            writer.writeheader()
-            for row in rows:
-                writer.writerow(asdict(row) if isinstance(row, GradeRow) else row)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    """Write ``rows`` (dicts or :class:`GradeRow`) as CSV with ``columns``, atomically (:mod:`kincal.io.csv`)."""
+    columns = list(columns)
+    table = (asdict(row) if isinstance(row, GradeRow) else row for row in rows)
+    return Path(io_csv.write_csv(path, columns, ([row.get(c, "") for c in columns] for row in table)))
