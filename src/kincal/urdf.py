@@ -423,6 +423,13 @@ def _link_parameters(before: np.ndarray, after: np.ndarray):
 
 
 def _frame(x, z, origin):
+    """The frame with axes ``x`` and ``z`` (unit) at ``origin``; ``x`` is made exactly perpendicular to ``z``.
+
+    A second projection: an ``x`` taken as the small perpendicular part of a vector nearly along
+    ``z`` (a URDF ``rpy`` of 1.5708 rather than π/2) keeps a relative error of ``eps / |perp|``
+    after one, enough to read as a Hayati tilt of the next link.
+    """
+    x = _unit(_perp(x, z))
     m = np.eye(4)
     m[:3, 0], m[:3, 2] = x, z
     m[:3, 1] = np.cross(z, x)
