@@ -552,7 +552,7 @@ def main(argv=None):
         args.markdown.write_text(goals_markdown(out["goals"]), encoding="utf-8")
         print(f"wrote {args.markdown}")
     if args.json is not None:
-        from kincal.jsonable import to_jsonable
+        from kincal.io.json import to_jsonable
 
         tmp = args.json.with_suffix(args.json.suffix + ".tmp")
         tmp.write_text(json.dumps(to_jsonable(out), indent=2))

@@ -42,6 +42,19 @@ def test_calibrate_runs_a_registered_method_and_stamps_the_result():
     assert summary["parameters"][RS10N.parameter_index("a2")]["identified"] is True
 
 
+def test_success_and_message_follow_the_alarms():
+    """Like scipy's OptimizeResult: ``success`` and a one-line ``message``, derived from the alarms."""
+    from kincal.calibration.alarms import Alarm
+
+    result = CalibrationResult(method="lm", names=("a",), units=("mm",), estimate=np.zeros(1))
+    assert result.success and result.message == "no alarm"
+    result.alarms = [Alarm("not-converged", "stopped after 3 passes"), Alarm("noise-mismatch", "σ 10x the assumed")]
+    assert not result.success
+    assert result.message == "2 alarm(s) [not-converged, noise-mismatch]: stopped after 3 passes"
+    summary = result.summary()
+    assert summary["success"] is False and summary["message"] == result.message
+
+
 def test_calibrate_rejects_bad_inputs_before_computing():
     rng = np.random.default_rng(2)
     data = _dataset(rng)

@@ -75,6 +75,7 @@ from kincal.calibration.diagnostics import (
 )
 
 __all__ = [
+    "outcome",
     "ABSURD_ANGLE_DEVIATION_RAD",
     "ABSURD_ANGLE_STD_RAD",
     "ABSURD_LENGTH_DEVIATION_MM",
@@ -193,6 +194,20 @@ class Alarm:
 
 #: Alarms that question the reported uncertainties only, not the identified geometry.
 UNCERTAINTY_ALARMS = ("noise-mismatch",)
+
+
+
+def outcome(alarms) -> tuple[bool, str]:
+    """``(success, message)`` of a result with these alarms, as :class:`scipy.optimize.OptimizeResult` has.
+
+    ``success`` is True when no self-check failed; ``message`` is one line: ``"no alarm"``, or the
+    number of alarms, their codes and the first alarm's message.
+    """
+    alarms = list(alarms)
+    if not alarms:
+        return True, "no alarm"
+    codes = ", ".join(dict.fromkeys(a.code for a in alarms))
+    return False, f"{len(alarms)} alarm(s) [{codes}]: {alarms[0].message}"
 
 
 def verdict(alarms) -> str:

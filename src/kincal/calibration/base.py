@@ -30,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 
+from kincal.calibration.alarms import outcome
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
 from kincal.dataset import Dataset
@@ -173,6 +174,8 @@ class CalibrationResult:
     alarms : list of Alarm
         Failed self-checks (:mod:`kincal.calibration.alarms`): empty for a
         result that passes every check.
+    success, message : bool, str
+        Derived from ``alarms`` (:func:`kincal.calibration.alarms.outcome`).
     """
 
     method: str
@@ -194,6 +197,16 @@ class CalibrationResult:
                             f"got {type(self.diagnostics).__name__}")
 
     @property
+    def success(self) -> bool:
+        """True when every self-check passed (no alarm), as :class:`scipy.optimize.OptimizeResult` has."""
+        return outcome(self.alarms)[0]
+
+    @property
+    def message(self) -> str:
+        """One line: ``"no alarm"``, or the alarms' codes and the first one's message."""
+        return outcome(self.alarms)[1]
+
+    @property
     def std(self) -> np.ndarray | None:
         """Standard deviations, shape (p,), or None without a covariance."""
         if self.covariance is None:
@@ -209,6 +222,8 @@ class CalibrationResult:
         std = self.std
         return {
             "method": self.method,
+            "success": self.success,
+            "message": self.message,
             "groups": list(self.groups),
             "parameters": [
                 {

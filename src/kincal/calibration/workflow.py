@@ -53,7 +53,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal import identifiability
-from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
+from kincal.calibration.alarms import (FRAME_START_RATIO, outcome, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
                                       validation_error_alarm)
 from kincal.calibration import full_pose as fp
 from kincal.calibration._common import measurement_noise
@@ -66,7 +66,7 @@ from kincal.compliance import actual_joints
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
-from kincal.model import BASE_NAMES, GROUPS, SMR_NAMES, CalibrationModel
+from kincal.model import BASE_NAMES, SMR_NAMES, CalibrationModel
 from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
 from kincal.orientation import matrix_to_rpy
 from kincal.robot import Robot, load_robot
@@ -206,8 +206,11 @@ class ArmCalibration:
         from kincal.io.json import to_jsonable
 
         res = self.result.summary()
+        success, message = outcome(self.alarms)
         return to_jsonable({
             "schema": "kincal-calibration/2",
+            "success": success,
+            "message": message,
             "robot": self.robot.name,
             "convention": self.robot.convention,
             "identification": self.identification_source,
@@ -827,10 +830,13 @@ class ArmValidation:
 
     def summary(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
-        from kincal.jsonable import to_jsonable
+        from kincal.io.json import to_jsonable
 
+        success, message = outcome(self.alarms)
         return to_jsonable({
             "schema": "kincal-validation/1",
+            "success": success,
+            "message": message,
             "robot": self.robot.name,
             "validation": self.source,
             "groups": list(self.groups),
