@@ -125,7 +125,10 @@ def test_standard_dh_example_files(tmp_path, capsys):
     truth = read_robot_file(EXAMPLES / "ur5-true-arm.toml")
     calibrated = read_robot_file(out / "robot.toml")
     assert np.linalg.norm(calibrated.base[:3, 3] - truth.base[:3, 3]) < 5.0
-    assert calibrated.convention == "standard"
+    # written as calibrated: modified DH with Hayati at the parallel joints, and the report says so
+    assert (calibrated.convention, calibrated.hayati) == ("modified", (3, 4))
+    assert result["description"]["hayati_joints"] == [3, 4] and result["description"]["given_convention"] == "standard"
+    assert "described in modified DH with Hayati at joints 3, 4" in (out / "report.md").read_text()
 
 
 def test_help_is_complete():

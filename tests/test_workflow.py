@@ -7,6 +7,7 @@ from scipy.stats import chi2
 
 from kincal.calibration.selection import FixedParameter, parse_groups, select_parameters
 from kincal.calibration.workflow import calibrate_arm
+from kincal.conventions import hayati_description
 from kincal.identifiability import analyse
 from kincal.kinematics import smr_positions
 from kincal.model import CalibrationModel
@@ -93,8 +94,10 @@ def test_select_parameters_zero_and_excluded_columns():
 @pytest.mark.parametrize("name, expected", [
     ("rs10n", {"alpha0": "alpha0 - base_rx", "a0": "a0 - base_x", "d1": "d1 - base_z",
                "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "d3": "d2 - d3"}),
-    ("ur5", {"d1": "d1 - base_z", "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "a6": "a6 - smr_x",
-             "d3": "d2 - d3", "d4": "d2 - d4"}),
+    # the standard-DH ur5 is calibrated in modified DH with Hayati at its parallel joints 3 and 4
+    # (kincal.conventions.hayati_description): beta2 and beta3 are identified where d3 and d4 merged into d2
+    ("ur5", {"alpha0": "alpha0 - base_rx", "a0": "a0 - base_x", "d1": "d1 - base_z",
+             "theta1": "theta1 - base_rz", "d6": "d6 - smr_z"}),
 ])
 def test_frame_parameters_claim_the_merged_directions(name, expected):
     nominal, _, ident, _ = tracker_campaign(name, seed=5, n_validation=5)
@@ -109,8 +112,11 @@ def test_frame_parameters_claim_the_merged_directions(name, expected):
     assert sel.selected.sum() == sel.rank == analyse(model.jacobian(), model.names).rank
     # parallel axes: exactly one of each dependent d is fixed, as a difference
     parallel = [f for f in sel.fixed if f.name.startswith("d") and f.name not in ("d1", "d6")]
-    assert len(parallel) == (1 if name == "rs10n" else 2)
+    assert len(parallel) == (1 if name == "rs10n" else 0)
     assert all(" - " in f.combination and f.residual < 1e-9 for f in parallel)
+    if name == "ur5":
+        assert arm.start_robot.hayati == (3, 4)
+        assert all(sel.selected[sel.names.index(n)] for n in ("beta2", "beta3"))
 
 
 def _identifiable_target(arm, true_arm, ident):
@@ -120,10 +126,14 @@ def _identifiable_target(arm, true_arm, ident):
     with the fixed parameters at zero and the selected ones fitted to the
     noise-free positions: what an unbiased estimator of the selected set targets.
     """
-    nominal = arm.robot
+    nominal = arm.start_robot  # in the description calibrated (a standard-DH arm: modified DH with Hayati)
     T0 = arm.registration["tracker_T_base0"]
     W = np.linalg.solve(T0, true_arm.base)  # base0_T_base of the truth
-    truth = nominal.deviations_from_dict(ident.truth["deviations"])
+    if nominal.convention == arm.robot.convention:
+        truth = nominal.deviations_from_dict(ident.truth["deviations"])
+    else:  # the truth re-described likewise: the start of the fit (Hayati's beta 0, d there as in the table)
+        true_dh = arm.robot.with_deviations(arm.robot.deviations_from_dict(ident.truth["deviations"]))
+        truth = hayati_description(true_dh).nominal_parameters - nominal.nominal_parameters
     x_true = np.concatenate([truth, true_arm.smr - nominal.smr, W[:3, 3], matrix_to_rpy(W)])
     model = CalibrationModel(nominal.replace(base=np.eye(4)), ident.joints, identify=("dh", "smr", "base"))
     target_positions = apply_transform(np.linalg.inv(T0), ident.true_positions)
@@ -242,6 +252,8 @@ def test_calibrated_robot_file_round_trip(tmp_path):
                                                 angle_unit=angle_unit))
         compare = np.testing.assert_array_equal if angle_unit == "rad" else (
             lambda a, b: np.testing.assert_allclose(a, b, rtol=1e-14, atol=1e-12))
-        for name in ("dh", "joint_limits", "base", "flange", "smr"):
+        for name in ("dh", "joint_limits", "base", "flange", "smr", "beta"):
             compare(getattr(back, name), getattr(arm.calibrated, name))
-        assert (back.name, back.convention, back.notes) == (arm.calibrated.name, "standard", arm.calibrated.notes)
+        # the standard-DH ur5 is written as calibrated: modified DH with Hayati at its parallel joints
+        assert (back.name, back.convention, back.hayati, back.notes) == (arm.calibrated.name, "modified", (3, 4),
+                                                                          arm.calibrated.notes)

@@ -159,7 +159,8 @@ class Robot:
         hayati = tuple(sorted(int(i) for i in self.hayati))
         for i in hayati:
             if self.convention != "modified":
-                raise RobotError(f"robot {self.name!r}: Hayati parameters need the modified DH convention")
+                raise RobotError(f"robot {self.name!r}: Hayati parameters need the modified DH convention "
+                                 "(kincal.conventions.hayati_description gives the same arm so)")
             if not 2 <= i <= n or types[i - 1] != "R" or hayati.count(i) > 1:
                 raise RobotError(
                     f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}"

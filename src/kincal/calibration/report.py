@@ -58,7 +58,7 @@ def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=Non
     from kincal.kinematics import compiled_kernel
 
     # The kinematics back-end the run used (KINCAL_KINEMATICS): the two agree to rounding, not bit for bit.
-    document["kinematics_kernel"] = "numba" if compiled_kernel(arm.robot) is not None else "numpy"
+    document["kinematics_kernel"] = "numba" if compiled_kernel(arm.calibrated) is not None else "numpy"
     return document
 
 
@@ -79,7 +79,8 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     r = arm.result
     lines = [f"# Calibration report: {arm.robot.name}", ""]
     lines += [
-        f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)",
+        f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)"
+        + (f"; {arm.description['note']}" if arm.description else ""),
         f"- identification: `{arm.identification_source}` ({len(arm.delta_e['identification']['calibrated'])} poses)",
     ]
     if arm.validation_source is not None:

@@ -5,6 +5,15 @@ position on the flange is known to a few millimetres, and the DH table is
 nominal.  :func:`calibrate_arm` is the whole workflow behind
 ``kincal calibrate``:
 
+0. **Description**: a standard-DH arm whose consecutive axes are (nearly)
+   parallel is described in modified DH with Hayati's beta at those joints
+   (:func:`kincal.conventions.hayati_description`: the same SMR positions),
+   since a tilt of a parallel axis has no small standard-DH deviation; it is
+   calibrated and written so, and :attr:`ArmCalibration.description` says so
+   (with the base and tool groups identified, which absorb the parameters
+   the two conventions do not share; else it stays as given, and says why).
+   A modified-DH arm is calibrated as described (its robot file may set
+   ``hayati = true`` at a joint).
 1. **Initial guess of the base frame** (when ``"base"`` is identified): the
    closed-form registration (:func:`kincal.registration.register_points`) of
    the nominal SMR positions (robot base frame) onto the measured ones
@@ -63,6 +72,7 @@ from kincal.calibration.selection import (DEFAULT_PRIORITY, FixedParameter, Para
                                          priority_order, select_parameters)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.compliance import actual_joints
+from kincal.conventions import PARALLEL_AXES_RAD, hayati_description
 from kincal.dataset import Dataset
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
@@ -103,10 +113,12 @@ class ArmCalibration:
     robot : Robot
         The nominal arm as given.
     start_robot : Robot
-        The nominal arm in the registered base frame (the solvers' start), tracker frame.
+        The nominal arm in the registered base frame (the solvers' start), tracker frame, in the
+        description calibrated (see ``description``).
     calibrated : Robot
         The calibrated arm (same name, DH table, SMR offset and base frame
-        updated), tracker frame; write it with :func:`kincal.robot_file.write_robot_file`.
+        updated), tracker frame, in the description calibrated (see
+        ``description``); write it with :func:`kincal.robot_file.write_robot_file`.
     result : CalibrationResult
         Of the identification, in the model's frame (parameters relative to
         ``start_robot``; base parameters in the registered base frame).
@@ -155,6 +167,10 @@ class ArmCalibration:
         (:func:`kincal.registration.rigid_offset`: ``shift_mm``,
         ``rotation_deg``, ``rms_mm``, ``rms_after_fit_mm``, ``ratio``), the
         ``frame-mismatch`` alarm's evidence.
+    description : dict or None
+        For a standard-DH arm with parallel axes (stage 0): ``convention``
+        and ``hayati_joints`` calibrated, ``given_convention``,
+        ``parallel_tolerance_rad`` and a one-line ``note``.
     """
 
     robot: Robot
@@ -178,6 +194,7 @@ class ArmCalibration:
     full_pose: dict | None = None
     orientation_errors: dict | None = None
     frames: dict = field(default_factory=dict)
+    description: dict | None = None
 
     def parameter_rows(self) -> list[dict]:
         """One row per model parameter: name, unit, status, estimate, std, reason."""
@@ -205,7 +222,7 @@ class ArmCalibration:
         return to_jsonable({
             "schema": "kincal-calibration/2",
             "robot": self.robot.name,
-            "convention": self.robot.convention,
+            "convention": self.calibrated.convention,
             "identification": self.identification_source,
             "validation": self.validation_source,
             "method": self.result.method,
@@ -236,6 +253,7 @@ class ArmCalibration:
             "full_pose": self.full_pose,
             "orientation_errors_deg": self.orientation_errors,
             "frame_check": self.frames,
+            "description": self.description,
         })
 
 
@@ -503,6 +521,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     groups = parse_groups(identify)
     compliance = "compliance" in groups
     groups = tuple(g for g in groups if g != "compliance")
+    described, description = _described(robot, groups)
     if compliance and method != "lm":
         raise ValueError(f"the compliance group is identified by method 'lm' only, not {method!r}")
     if compliance and "dh" not in groups:
@@ -544,7 +563,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     # A robot file's compliance: re-identified from zero with the compliance group, else kept as it is
     # (the solvers see the rigid arm at the joints the compliant arm reaches).
     kept_compliance = {} if compliance else dict(robot.compliance)
-    rigid = robot.replace(compliance={})
+    rigid = described.replace(compliance={})
 
     def reached(data):
         return data if data is None or not kept_compliance else data.replace(joints=actual_joints(robot, data.joints))
@@ -580,7 +599,12 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     # 2. Identifiable set.
     stage("selection")
     model = CalibrationModel(work_robot, work_ident.joints, identify=groups)
-    candidates = resolve_mask(model, mask)
+    try:
+        candidates = resolve_mask(model, mask)
+    except KeyError as exc:
+        if description is None:
+            raise
+        raise KeyError(f"{exc.args[0]} ({description['note']})") from None
     say(f"selection: {int(candidates.sum())} candidate parameters, pivoted QR of the scaled Jacobian "
         f"({model.n_poses} poses)")
     J0 = model.jacobian()
@@ -654,12 +678,12 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     note = (f"calibrated by kincal ({method}, groups {', '.join(groups)}) from {identification.source or 'a dataset'}; "
             f"{len(selection.fixed)} parameter(s) fixed at nominal: {', '.join(selection.fixed_names) or 'none'}")
     notes = dict(robot.notes)
-    notes["calibration"] = note
+    notes["calibration"] = note if description is None else f"{note}; {description['note']}"
     identified_compliance = (full_pose_info or {}).get("compliance")
     if identified_compliance:
         kept_compliance = {j: identified_compliance["k_rad_per_m"][f"q{j}"] for j in identified_compliance["joints"]}
     calibrated = work_calibrated.replace(name=robot.name, base=base, notes=notes, compliance=kept_compliance)
-    start_robot = robot if registration is None else robot.replace(base=registration["tracker_T_base0"])
+    start_robot = described if registration is None else described.replace(base=registration["tracker_T_base0"])
     models = {"nominal": robot, "registered": start_robot, "calibrated": calibrated}
     if registration is None:
         models.pop("registered")
@@ -771,7 +795,36 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         identification_source=str(identification.source or ""),
         validation_source=None if validation is None else str(validation.source or ""),
         timings=timings, full_pose=full_pose_info, orientation_errors=orientation_errors, frames=frames,
+        description=description,
     )
+
+
+def _described(robot: Robot, groups) -> tuple[Robot, dict | None]:
+    """Stage 0: the description calibrated, and what changed (None: the robot as given).
+
+    The modified description moves the last standard link's ``alpha_n, a_n`` into the flange frame and
+    adds ``alpha0, a0`` at the base: the same deviations are identifiable only when the tool (SMR) and the
+    base frame are identified too, which absorb both pairs.
+    """
+    if robot.convention != "standard":
+        return robot, None
+    described = hayati_description(robot)
+    if not described.hayati:
+        return robot, None
+    joints = ", ".join(str(i) for i in described.hayati)
+    if not {"smr", "base"} <= set(groups):
+        return robot, {
+            "given_convention": robot.convention, "convention": robot.convention, "hayati_joints": [],
+            "parallel_tolerance_rad": PARALLEL_AXES_RAD,
+            "note": f"kept in standard DH although joints {joints} have parallel axes (a tilt there has no small "
+                    "standard-DH deviation): Hayati's description, modified DH, needs the base and tool groups "
+                    f"identified too (alpha{robot.n_joints}, a{robot.n_joints} move into the flange frame)"}
+    return described, {
+        "given_convention": robot.convention, "convention": described.convention,
+        "hayati_joints": list(described.hayati), "parallel_tolerance_rad": PARALLEL_AXES_RAD,
+        "note": f"described in modified DH with Hayati at joints {joints} (consecutive axes parallel within "
+                f"{PARALLEL_AXES_RAD:g} rad; same SMR positions as the standard-DH table; parameter names are the "
+                "modified ones, beta replacing d at those joints)"}
 
 
 # ---------------------------------------------------------------------------
