@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincal.cli import main
+from kincal.cli import CommandError, main
 from kincal.dataset import read_dataset
 from kincal.orientation import rpy_matrices
 
@@ -23,12 +23,32 @@ SERIES = {"A": "Series_A/measurements_grid.csv", "C": "Series_C/measurements_ran
           "D": "Series_D/measurements_iso_cubes.csv"}
 
 
-def documented_command() -> list[str]:
-    """The conversion command of PROVENANCE.md, as the argument list of ``kincal``."""
+def documented_steps() -> list[list[str]]:
+    """The conversion steps of PROVENANCE.md, one word list per command line."""
     text = (FOLDER / "PROVENANCE.md").read_text()
     block = re.search(r"```bash\n(.*?)```", text, re.S).group(1).replace("\\\n", " ")
-    words = shlex.split(block)
-    return words[words.index("kincal") + 1:]
+    return [shlex.split(line) for line in block.splitlines() if line.strip()]
+
+
+def documented_command() -> list[str]:
+    """The conversion command of PROVENANCE.md, as the argument list of ``kincal``."""
+    words = documented_steps()[0]
+    assert words[0] == "kincal"
+    return words[1:]
+
+
+def test_the_documented_steps_import_into_a_run_folder_the_policy_accepts_then_copy(monkeypatch):
+    from kincal.cli._output import check_output_folder
+
+    args = documented_command()
+    out = args[args.index("--out") + 1]
+    monkeypatch.chdir(ROOT)
+    inputs = [a for a in args[1:] if a.endswith(".csv") or a.endswith(".toml")]
+    assert check_output_folder(out, force=True, inputs=inputs) == ROOT / out  # not refused
+    with pytest.raises(CommandError, match="inside the kincal sources"):  # the policy is unchanged
+        check_output_folder("data/real/ur10-landgraf2021/converted", force=True, inputs=inputs)
+    copy = documented_steps()[1]
+    assert copy == ["cp", f"{out}/*", "data/real/ur10-landgraf2021/converted/"]
 
 
 def parse_source(path: Path) -> tuple[list[str], np.ndarray]:
@@ -66,7 +86,7 @@ def test_sha256sums_match_the_shipped_files():
 def test_conversion_regenerates_byte_identically_from_the_shipped_source(tmp_path, monkeypatch):
     args = documented_command()
     out = args.index("--out")
-    assert args[out + 1] == "data/real/ur10-landgraf2021/converted"
+    assert args[out + 1] == "runs/ur10-converted"  # then copied over converted/ (documented_steps)
     args[out + 1] = str(tmp_path / "regen")
     monkeypatch.chdir(ROOT)  # the command is documented from the repository root
     assert main(args) == 0

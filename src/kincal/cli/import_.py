@@ -24,7 +24,8 @@ never when it holds an input.
 
 example (the UR10 data shipped with kincal):
   kincal import data/real/ur10-landgraf2021/source/Series_*/measurements_*.csv \\
-      --mapping data/real/ur10-landgraf2021/mapping.toml --out data/real/ur10-landgraf2021/converted
+      --mapping data/real/ur10-landgraf2021/mapping.toml --out runs/ur10-converted
+  (data/real/ur10-landgraf2021/PROVENANCE.md: the shipped converted/ is a copy of that folder)
 """
 
 
