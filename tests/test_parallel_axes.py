@@ -157,3 +157,21 @@ def test_a_standard_dh_mask_name_is_refused_with_the_description():
     ident, _ = simulate_campaign(load_robot("ur5"), truth="realistic", n_identification=30, n_validation=5, rng=4)
     with pytest.raises(KeyError, match="described in modified DH with Hayati at joints 3, 4"):
         calibrate_arm("ur5", ident, method="lm", mask=["d3", "a2"])
+
+
+def test_on_the_real_ur10_the_hayati_description_transfers_better_with_full_pose(split_c):
+    """Identified with positions and orientations on 200 poses of series C, validated on series D (other tracker
+    placement, base frame re-fitted): Hayati's description (the workflow's) against the plain DH one kincal used
+    before (to_modified: the standard table's exact modified form, no beta)."""
+    from test_ur10 import series
+
+    from kincal.calibration.workflow import validate_arm
+
+    ident, _ = split_c
+    d = series("D")
+    mean = {}
+    for label, robot in (("hayati", "ur10"), ("plain", to_modified(load_robot("ur10")))):
+        arm = calibrate_arm(robot, ident, method="lm", identify="base,tool,dh", orientation="on")
+        check = validate_arm(arm.calibrated, d, identify=("base",))
+        mean[label] = check.errors["validation"]["base_refitted"]["measured"]["mean"]
+    assert mean["hayati"] < 0.97 * mean["plain"], mean  # measured: 0.704 vs 0.742 mm
