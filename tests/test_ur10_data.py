@@ -43,7 +43,7 @@ def test_the_documented_steps_import_into_a_run_folder_the_policy_accepts_then_c
     args = documented_command()
     out = args[args.index("--out") + 1]
     monkeypatch.chdir(ROOT)
-    inputs = [a for a in args[1:] if a.endswith(".csv") or a.endswith(".toml")]
+    inputs = [a for a in args[1:] if a.endswith((".csv", ".toml"))]
     assert check_output_folder(out, force=True, inputs=inputs) == ROOT / out  # not refused
     with pytest.raises(CommandError, match="inside the kincal sources"):  # the policy is unchanged
         check_output_folder("data/real/ur10-landgraf2021/converted", force=True, inputs=inputs)
