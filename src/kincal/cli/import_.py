@@ -27,7 +27,8 @@ ROBOT wins over the mapping file's robot key (a different one is refused).
 
 example (the UR10 data shipped with kincal):
   kincal import ur10 data/real/ur10-landgraf2021/source/Series_*/measurements_*.csv \\
-      --mapping data/real/ur10-landgraf2021/mapping.toml --out data/real/ur10-landgraf2021/converted
+      --mapping data/real/ur10-landgraf2021/mapping.toml --out runs/ur10-converted
+  (data/real/ur10-landgraf2021/PROVENANCE.md: the shipped converted/ is a copy of that folder)
 """
 
 
