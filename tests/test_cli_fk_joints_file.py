@@ -69,6 +69,5 @@ def test_bad_joints_files_exit_2_naming_the_fault(tmp_path, capsys, header, row,
 def test_out_needs_a_joints_file_and_one_configuration_source_only(tmp_path, capsys):
     assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--out", str(tmp_path / "x.csv")]) == 2
     assert "--out needs --joints-file" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as exit_:
-        main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--joints-file", "j.csv"])
-    assert exit_.value.code == 2
+    assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--joints-file", "j.csv"]) == 2
+    assert "not allowed with argument --joints" in capsys.readouterr().err

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincal.cli import CommandError, main
+from kincal.cli import main
 from kincal.dataset import read_dataset
 from kincal.orientation import rpy_to_matrix
 
@@ -38,14 +38,14 @@ def documented_command() -> list[str]:
 
 
 def test_the_documented_steps_import_into_a_run_folder_the_policy_accepts_then_copy(monkeypatch):
-    from kincal.cli._output import check_output_folder
+    from kincal.io.output import OutputError, check_output_folder
 
     args = documented_command()
     out = args[args.index("--out") + 1]
     monkeypatch.chdir(ROOT)
     inputs = [a for a in args[1:] if a.endswith((".csv", ".toml"))]
     assert check_output_folder(out, force=True, inputs=inputs) == ROOT / out  # not refused
-    with pytest.raises(CommandError, match="inside the kincal sources"):  # the policy is unchanged
+    with pytest.raises(OutputError, match="inside the kincal sources"):  # the policy is unchanged
         check_output_folder("data/real/ur10-landgraf2021/converted", force=True, inputs=inputs)
     copy = documented_steps()[1]
     assert copy == ["cp", f"{out}/*", "data/real/ur10-landgraf2021/converted/"]
