@@ -1,12 +1,20 @@
-"""URDF export checked against an independent URDF library (yourdfpy), and URDF import."""
+"""URDF export checked against an independent URDF library (yourdfpy), and URDF import.
+
+yourdfpy's values are stored in ``tests/data/urdf_yourdfpy.json`` (computed once by
+``tests/data/make_urdf_reference.py``, which names the version and date): the tests check that
+kincal still writes the URDF yourdfpy read and still computes the positions yourdfpy gave.
+"""
 
 from __future__ import annotations
 
+import functools
+import json
 import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
-import yourdfpy
 
 from kincal.kinematics import forward_kinematics, smr_positions
 from kincal.robot import Robot, load_robot
@@ -64,26 +72,48 @@ def _configurations(robot, rng, m=1000):
     return rng.uniform(low, high, size=(m, robot.n_joints))
 
 
-def _yourdfpy_smr(path, q, names, joint_types=None):
-    """SMR positions [mm] by yourdfpy; prismatic joint values go in as metres."""
-    model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
-    assert list(model.actuated_joint_names) == names
-    to_urdf = np.array([1.0 if t == "R" else 1e-3 for t in (joint_types or "R" * len(names))])
-    out = np.empty((q.shape[0], 3))
-    for k in range(q.shape[0]):
-        model.update_cfg(dict(zip(names, q[k] * to_urdf)))
-        out[k] = model.get_transform("smr", "world")[:3, 3] * 1000.0  # m -> mm
-    return out
+@functools.cache
+def yourdfpy_reference() -> dict:
+    """yourdfpy's values for the cases below (see ``tests/data/make_urdf_reference.py``)."""
+    return json.loads((Path(__file__).parent / "data" / "urdf_yourdfpy.json").read_text())
+
+
+def _numbers(value: str):
+    try:
+        return [float(x) for x in value.split()]
+    except ValueError:
+        return None
+
+
+def assert_same_urdf(text: str, reference: str) -> None:
+    """Same elements, attributes and text as the URDF yourdfpy read; numbers [m, rad] within 1e-12.
+
+    (1e-12 m is ``TOLERANCE_MM``: the numbers are computed, so rounding may differ across CPUs.)
+    """
+    def walk(a, b, where):
+        assert a.tag == b.tag, f"{where}: <{a.tag}> instead of <{b.tag}>"
+        assert set(a.attrib) == set(b.attrib), f"{where}/{a.tag}: attributes {sorted(a.attrib)} != {sorted(b.attrib)}"
+        for key, value in a.attrib.items():
+            x, y = _numbers(value), _numbers(b.attrib[key])
+            if x is None or y is None or len(x) != len(y):
+                assert value == b.attrib[key], f"{where}/{a.tag}@{key}: {value!r} != {b.attrib[key]!r}"
+            else:
+                np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-12, err_msg=f"{where}/{a.tag}@{key}")
+        assert (a.text or "").strip() == (b.text or "").strip(), f"{where}/{a.tag}: text differs"
+        assert len(a) == len(b), f"{where}/{a.tag}: {len(a)} children instead of {len(b)}"
+        for k, (ca, cb) in enumerate(zip(a, b)):
+            walk(ca, cb, f"{where}/{a.tag}[{k}]")
+    walk(ET.fromstring(text), ET.fromstring(reference), "")
 
 
 @pytest.mark.parametrize("name", list(robots()))
-def test_yourdfpy_gives_kincal_smr_positions(name, tmp_path):
+def test_yourdfpy_gives_kincal_smr_positions(name):
     robot = robots()[name]
-    path = write_urdf(robot, tmp_path / f"{name}.urdf")
-    q = _configurations(robot, np.random.default_rng(11))
-    expected = smr_positions(robot, q)
-    got = _yourdfpy_smr(path, q, [f"joint{i + 1}" for i in range(robot.n_joints)], robot.joint_types)
-    difference = np.abs(got - expected).max()
+    reference = yourdfpy_reference()["arms"][name]
+    assert_same_urdf(robot_to_urdf(robot), reference["urdf"])
+    q = np.array(reference["q"])
+    assert q.shape == (1000, robot.n_joints)
+    difference = np.abs(np.array(reference["smr_mm"]) - smr_positions(robot, q)).max()
     assert difference < TOLERANCE_MM, f"{name}: yourdfpy differs from kincal by {difference:.3g} mm"
 
 
@@ -91,20 +121,22 @@ def test_yourdfpy_gives_kincal_smr_positions(name, tmp_path):
 def test_flange_and_world_links(name, tmp_path):
     robot = robots()[name]
     path = write_urdf(robot, tmp_path / "arm.urdf")
-    model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
-    assert model.base_link == "world"
-    assert {"world", "flange", "smr"} <= set(model.link_map)
-    q = _configurations(robot, np.random.default_rng(5), m=20)
-    flange = forward_kinematics(robot, q)
-    for k in range(q.shape[0]):
-        model.update_cfg(dict(zip(model.actuated_joint_names, q[k])))
-        got = model.get_transform("flange", "world").copy()
-        got[:3, 3] *= 1000.0
-        np.testing.assert_allclose(got, flange[k], atol=1e-10)
+    tree = ET.parse(path).getroot()
+    children = {joint.find("child").get("link") for joint in tree.iter("joint")}
+    assert [link.get("name") for link in tree.iter("link") if link.get("name") not in children] == ["world"]
+    assert {"world", "flange", "smr"} <= {link.get("name") for link in tree.iter("link")}
+    reference = yourdfpy_reference()["arms"][name]
+    assert_same_urdf(path.read_text(), reference["urdf"])
+    q = np.array(reference["flange_q"])
+    assert q.shape == (20, robot.n_joints)
+    np.testing.assert_allclose(np.array(reference["flange"]), forward_kinematics(robot, q), atol=1e-10)
+    joints = {joint.get("name"): joint for joint in tree.iter("joint")}
     for i in range(robot.n_joints):
-        joint = model.joint_map[f"joint{i + 1}"]
-        assert joint.type == ("revolute" if robot.joint_types[i] == "R" else "prismatic")
-        assert joint.limit.lower == robot.joint_limits[i, 0] and joint.limit.upper == robot.joint_limits[i, 1]
+        joint = joints[f"joint{i + 1}"]
+        assert joint.get("type") == ("revolute" if robot.joint_types[i] == "R" else "prismatic")
+        limit = joint.find("limit")
+        assert float(limit.get("lower")) == robot.joint_limits[i, 0]
+        assert float(limit.get("upper")) == robot.joint_limits[i, 1]
 
 
 def test_full_precision_numbers(tmp_path):
@@ -146,15 +178,22 @@ def test_kincal_accepts_a_urdf_as_robot(tmp_path):
     assert load_robot(str(path)).n_joints == 6
 
 
+def rpr() -> Robot:
+    """A revolute-prismatic-revolute arm (standard DH, mm)."""
+    return Robot(name="RPR", convention="standard", dh=[[math.pi / 2, 100.0, 300.0, 0.0],
+                                                         [-math.pi / 2, 0.0, 50.0, 0.2],
+                                                         [0.0, 80.0, 40.0, 0.0]],
+                 joint_types="RPR", joint_limits=[[-3, 3], [0, 500], [-3, 3]], smr=[10.0, 5.0, 20.0])
+
+
 def test_prismatic_joint(tmp_path):
-    robot = Robot(name="RPR", convention="standard", dh=[[math.pi / 2, 100.0, 300.0, 0.0],
-                                                           [-math.pi / 2, 0.0, 50.0, 0.2],
-                                                           [0.0, 80.0, 40.0, 0.0]],
-                  joint_types="RPR", joint_limits=[[-3, 3], [0, 500], [-3, 3]], smr=[10.0, 5.0, 20.0])
+    robot = rpr()
     path = write_urdf(robot, tmp_path / "rpr.urdf")
-    q = _configurations(robot, np.random.default_rng(8), m=200)
-    got = _yourdfpy_smr(path, q, ["joint1", "joint2", "joint3"], "RPR")
-    assert np.abs(got - smr_positions(robot, q)).max() < TOLERANCE_MM
+    reference = yourdfpy_reference()["arms"]["rpr"]
+    assert_same_urdf(path.read_text(), reference["urdf"])
+    q = np.array(reference["q"])  # the prismatic joint in mm (yourdfpy was given metres)
+    assert q.shape == (200, 3)
+    assert np.abs(np.array(reference["smr_mm"]) - smr_positions(robot, q)).max() < TOLERANCE_MM
     back = read_urdf(path)
     assert np.abs(smr_positions(back, q) - smr_positions(robot, q)).max() < TOLERANCE_MM
 
@@ -183,12 +222,11 @@ def test_vendor_style_urdf_with_arbitrary_frames_and_axes(tmp_path):
     path.write_text(VENDOR_URDF)
     robot = read_urdf(path, tip="tool0")
     assert robot.n_joints == 4 and robot.convention == "modified"
-    q = np.random.default_rng(4).uniform(-2, 2, size=(500, 4))
-    model = yourdfpy.URDF.load(str(path), build_scene_graph=True, load_meshes=False)
-    expected = np.empty((500, 3))
-    for k in range(500):
-        model.update_cfg(dict(zip(["j1", "j2", "j3", "j4"], q[k])))
-        expected[k] = model.get_transform("tool0", "base_link")[:3, 3] * 1000.0
+    reference = yourdfpy_reference()["vendor"]
+    assert reference["urdf"] == VENDOR_URDF
+    q = np.array(reference["q"])
+    assert q.shape == (500, 4)
+    expected = np.array(reference["tool0_mm"])  # yourdfpy's tool0 in base_link [mm]
     assert np.abs(smr_positions(robot, q) - expected).max() < TOLERANCE_MM
     np.testing.assert_allclose(urdf_forward(parse_urdf(path, tip="tool0"), q)[:, :3, 3], expected, atol=TOLERANCE_MM)
 
