@@ -1,8 +1,18 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
+
+
+def pytest_configure(config):
+    # hypothesis creates its example database, <where pytest runs>/.hypothesis, when a property test
+    # first runs.  Under pytest-xdist that happens on one worker while another may be comparing the
+    # repository's top-level listing before and after a command (tests/robustness/test_output_policy.py):
+    # create it before any test runs.
+    (Path.cwd() / ".hypothesis").mkdir(exist_ok=True)
 
 
 @pytest.fixture(scope="session")
