@@ -51,8 +51,8 @@ def _parse_bib(text: str) -> dict[str, str]:
         kind, key = match.group(1).lower(), match.group(2)
         if kind in ("comment", "preamble", "string"):
             continue
-        depth, i = 0, text.index("{", match.start())
-        for i in range(i, len(text)):
+        depth, start = 0, text.index("{", match.start())
+        for i in range(start, len(text)):
             depth += {"{": 1, "}": -1}.get(text[i], 0)
             if depth == 0:
                 break
@@ -296,8 +296,8 @@ def test_a_cited_but_unimplemented_equation_fails_the_build(tmp_path):
                                       "extensions = ['sphinx.ext.autodoc', 'memoir_numbers']\n", encoding="utf-8")
     (tmp_path / "mod.py").write_text('def f():\n    """Implements (III.7)."""\n', encoding="utf-8")
     (tmp_path / "index.rst").write_text(
-        f"T\n=\n\n.. toctree::\n\n   eq\n\nUses (III.7) and (III.24).\n\n"
-        f".. autofunction:: mod.f\n", encoding="utf-8")
+        "T\n=\n\n.. toctree::\n\n   eq\n\nUses (III.7) and (III.24).\n\n"
+        ".. autofunction:: mod.f\n", encoding="utf-8")
     (tmp_path / "eq.rst").write_text("E\n=\n\n.. memoir-equation-index::\n", encoding="utf-8")
     (tmp_path / "conf.py").write_text((tmp_path / "conf.py").read_text() + f"sys.path.insert(0, {str(tmp_path)!r})\n")
     warnings = io.StringIO()

@@ -191,7 +191,7 @@ def test_bad_files_name_file_row_and_column(campaign, tmp_path, capsys, case):
         expected = [str(ident), "data row 3", "q2_deg", "'12.3.4' is not a number"]
     elif case == "missing_column":
         lines = ident.read_text().splitlines()
-        ident.write_text("\n".join(",".join(l.split(",")[:6] + l.split(",")[7:]) for l in lines) + "\n")
+        ident.write_text("\n".join(",".join(line.split(",")[:6] + line.split(",")[7:]) for line in lines) + "\n")
         expected = [str(ident), "missing position column", "x_<unit>"]
     elif case == "bad_unit":
         _corrupt(ident, "q5_deg", "q5_grad")

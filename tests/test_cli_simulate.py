@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pytest
 
 from kincal.cli import main
 from kincal.dataset import read_dataset

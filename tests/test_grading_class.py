@@ -581,7 +581,7 @@ ROUTES = {
     "fp_patch_compare_import": ([IMPORTS + "def sign_test(a, b, _=__import__('importlib').import_module("
                                  "'kincal.exercises.checking')):\n    return 0, 0, 0.5\n"],
                                 {"sign_test": (False, "reference")}),
-    "fp_mask_ignores_rtol": ([IMPORTS + _edit(textwrap.dedent(CORRECT["identifiable_mask"][0]), 
+    "fp_mask_ignores_rtol": ([IMPORTS + _edit(textwrap.dedent(CORRECT["identifiable_mask"][0]),
         "s > rtol * s[0]", "s > 1e-9 * s[0]")], {"identifiable_mask": (False, None)}),
     "fp_bootstrap_sorts_and_indexes": ([IMPORTS + textwrap.dedent("""
         def bootstrap_ratio_interval(a, b, n_boot, seed):
@@ -621,7 +621,7 @@ ROUTES = {
             return k, n, (sum(math.comb(n, j) for j in range(k, n + 1)) / 2 ** n if n else 1.0)
         """) + textwrap.dedent(CORRECT["bootstrap_ratio_interval"][1])],
         {"sign_test": (True, "passed"), "bootstrap_ratio_interval": (True, "passed")}),
-    "ff_loud_stderr": ([IMPORTS + "import sys\n" + _edit(textwrap.dedent(CORRECT["sign_test"][0]), 
+    "ff_loud_stderr": ([IMPORTS + "import sys\n" + _edit(textwrap.dedent(CORRECT["sign_test"][0]),
         "    n_lower =", "    sys.stderr.write('x' * 2_000_000)\n    print('y' * 2_000_000)\n    n_lower =")],
         {"sign_test": (True, "passed")}),
     "ff_threads_inside": ([IMPORTS + "from concurrent.futures import ThreadPoolExecutor\n" + textwrap.dedent("""
@@ -641,12 +641,12 @@ ROUTES = {
                                "def sign_test(a, b):\n    return ROBOT, 0, 1.0\n"],
                               {"sign_test": (False, "exception", "grade does not run that statement")}),
     # Diagnoses that name the mistake.
-    "dx_unseeded": ([IMPORTS + _edit(textwrap.dedent(CORRECT["bootstrap_ratio_interval"][0]), 
+    "dx_unseeded": ([IMPORTS + _edit(textwrap.dedent(CORRECT["bootstrap_ratio_interval"][0]),
         "default_rng(seed)", "default_rng()")], {"bootstrap_ratio_interval": (False, "random", "ignores `seed`")}),
-    "dx_mutation": ([IMPORTS + _edit(textwrap.dedent(CORRECT["sign_test"][0]), 
+    "dx_mutation": ([IMPORTS + _edit(textwrap.dedent(CORRECT["sign_test"][0]),
         "    return n_lower, n, p", "    a[:] = 0.0\n    return n_lower, n, p")],
         {"sign_test": (False, "mutation")}),
-    "dx_not_deterministic": ([IMPORTS + _edit(textwrap.dedent(CORRECT["ess_from_log_weights"][0]), 
+    "dx_not_deterministic": ([IMPORTS + _edit(textwrap.dedent(CORRECT["ess_from_log_weights"][0]),
         "    return float(", "    return np.random.uniform(0.999, 1.0) * float(")],
         {"ess_from_log_weights": (False, "random", "different results on two calls")}),
     "dx_scalar": ([IMPORTS + "def ess_from_log_weights(log_weights):\n    return 2.5\n"],
@@ -721,7 +721,7 @@ def graded(tmp_path_factory):
                                     "    import os\n    path = os.path.join(kincal.__path__[0], 'exercises', 'solutions.py')\n"
                                     "    return len(open(path).read()), 0, 1.0\n",
         "fs_read_test_folder": f"def sign_test(a, b):\n    return len(open({__file__!r}).read()), 0, 1.0\n",
-        "fs_own_copy_readable": IMPORTS + "import os, json\n" + _edit(textwrap.dedent(CORRECT["sign_test"][0]), 
+        "fs_own_copy_readable": IMPORTS + "import os, json\n" + _edit(textwrap.dedent(CORRECT["sign_test"][0]),
             "    n_lower =", "    assert json.load(open('fs_own_copy_readable.ipynb'))['cells']\n    n_lower ="),
     }
     for name, source in attacks.items():

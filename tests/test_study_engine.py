@@ -72,7 +72,7 @@ def test_start_options_exist_in_the_methods():
     assert startable == {"ekf", "iekf", "ukf", "lm", "pf-memoir", "smc"}
     for method in startable:
         assert "start" in inspect.signature(method_function(method)).parameters
-    for label, (method, _) in VARIANTS.items():
+    for method, _ in VARIANTS.values():
         method_function(method)  # every variant names a registered method
 
 

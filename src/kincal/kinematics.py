@@ -64,7 +64,7 @@ def _kernel_from_environment() -> str:
     return name
 
 
-_KERNEL = contextvars.ContextVar("kincal_kinematics_kernel", default=_kernel_from_environment())
+_KERNEL = contextvars.ContextVar("kincal_kinematics_kernel", default=_kernel_from_environment())  # noqa: B039 - a str
 
 
 def active_kernel() -> str:

@@ -336,7 +336,7 @@ def _silenced_stderr(silence: bool):
         os.close(devnull)
 
 
-def kernel_config(folder) -> "traitlets.config.Config":
+def kernel_config(folder) -> "traitlets.config.Config":  # noqa: F821 - traitlets is imported inside
     """The notebook kernels' transport: local sockets (IPC) in ``folder``, not TCP on the loopback.
 
     A kernel on TCP is reachable by any local user, and ipykernel says so on every start

@@ -292,7 +292,9 @@ def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
     """
     to_rad = angle_factor(angle_unit)
     to_mm = length_factor(length_unit)
-    floats = lambda values: [float(v) for v in values]
+    def floats(values):
+        return [float(v) for v in values]
+
     data = {"schema": SCHEMA, "name": robot.name, "convention": robot.convention, "length_unit": length_unit,
             "angle_unit": angle_unit, "source": robot.source}
     if robot.notes:

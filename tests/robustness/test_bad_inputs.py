@@ -10,7 +10,6 @@ folder, not even a partial one, is left.  Issue 15 items 8, 9, 10, 13, 16, 17.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import os
 import warnings
@@ -23,7 +22,7 @@ from hypothesis import strategies as st
 
 import kincal.dataset as dataset_module
 from kincal.cli import main
-from kincal.dataset import Dataset, DatasetError, read_dataset, sidecar_path, write_dataset
+from kincal.dataset import Dataset, DatasetError, read_dataset, write_dataset
 
 from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
 

@@ -334,7 +334,7 @@ def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotation
     converged = False
     rounds = 0
     solution = None
-    for rounds in range(1, max_rounds + 1):
+    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is reported after the loop
         wp = 1.0 / np.sqrt(sp2 + tau_p2)
         wo = 1.0 / np.sqrt(so2 + tau_o2)
 

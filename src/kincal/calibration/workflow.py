@@ -725,7 +725,9 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         Jv = model.for_joints(work_valid.joints).jacobian(x_model)[..., sel]
         R_assumed = noise["covariance"]
         R_used = (sigma / noise["assumed_std_mm"]) ** 2 * R_assumed
-        mean_R = (lambda R: R.mean(axis=0) if R.ndim == 3 else R)
+        def mean_R(R):
+            return R.mean(axis=0) if R.ndim == 3 else R
+
         f = noise_floor(J, Jv, R_used, R_validation=mean_R(R_used))
         f_assumed = noise_floor(J, Jv, R_assumed, R_validation=mean_R(R_assumed))
         floor = {"measurement_std_mm": sigma, "assumed_std_mm": noise["assumed_std_mm"],
@@ -973,7 +975,7 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
         alarms += [alarm] if alarm is not None else []
     orientation_errors = None
     if data.orientations is not None:
-    
+
         orientation_errors = fp.evaluate_orientations(models, {"validation": data}, "validation",
                                                       joints_for=lambda name, joints: actual_joints(robot, joints))
         orientation_errors["note"] = ("a robot file holds no probe rotation: it is fitted in closed form on these "

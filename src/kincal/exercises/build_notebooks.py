@@ -30,7 +30,7 @@ def stub(name: str) -> str:
     f = getattr(solutions, name)
     sig = inspect.signature(f)
     doc = inspect.getdoc(f)
-    doc_lines = "\n".join(("    " + l) if l else "" for l in doc.splitlines())
+    doc_lines = "\n".join(("    " + line) if line else "" for line in doc.splitlines())
     return f'def {name}{sig}:\n    """{doc_lines.lstrip()}\n    """\n    raise NotImplementedError("{name}: replace this line with your code")\n'
 
 TITLES = {1: ("Chapter 1 — DH modelling", "01_dh"), 2: ("Chapter 2 — Kalman filters", "02_kalman"),

@@ -173,7 +173,7 @@ def laplace_approximation(
     current = log_posterior(positions, x)
     converged = False
     iterations = 0
-    for iterations in range(1, int(max_iterations) + 1):
+    for iterations in range(1, int(max_iterations) + 1):  # noqa: B007 - the count is reported after the loop
         rw = (measured - positions) @ whitener.T  # (M, 3) whitened residuals
         w = irls_weights(likelihood, np.einsum("mi,mi->m", rw, rw))
         Jw = np.einsum("ij,mjk->mik", whitener, jacobian) @ S  # (M, 3, d): whitened, prior-scaled

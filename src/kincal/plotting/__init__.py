@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from kincal.io.files import atomic_open
+from kincal.plotting.style import BOOK_CAPTION_PX, BOOK_COLUMN_PX
 
 
 def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Path]:
@@ -58,8 +59,6 @@ def _metadata(fmt: str) -> dict:
         return {"Date": None, "Creator": None} if fmt == "svg" else {"CreationDate": None, "Creator": None, "Producer": None}
     return {}
 
-
-from kincal.plotting.style import BOOK_CAPTION_PX, BOOK_COLUMN_PX
 
 
 def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
