@@ -165,8 +165,11 @@ CAMP = "camp/identification.csv"
 VALID = "camp/validation.csv"
 
 
-def cases() -> list[Case]:
-    """The case classes of the second robustness round (issue 23), one or more commands each."""
+def cases(src: Path = REPO / "src") -> list[Case]:
+    """The case classes of the second robustness round (issue 23), one or more commands each.
+
+    ``src`` is the ``src`` folder of the kincal under test: the cache case points inside it.
+    """
     cal = ["calibrate", "rs10n", CAMP, "--no-figures"]
     return [
         # data loss
@@ -231,7 +234,7 @@ def cases() -> list[Case]:
         Case("grade-memory-tiny", ["exercises", "grade", "subs", "--out", "g.csv", "--memory-limit", "10MiB"],
              "error", ("memory-limit",), setup=_submissions, output="g.csv", long_running=True, timeout=60),
         # policy
-        Case("cache-in-sources", ["study", "--size", "ci", "--cache", str(REPO / "src" / "kincal" / "x"),
+        Case("cache-in-sources", ["study", "--size", "ci", "--cache", str(src / "kincal" / "x"),
                                   "--out", "s"], "error", ("cache",), output="s", long_running=True, timeout=30),
         Case("cache-cwd", ["study", "--size", "ci", "--cache", ".", "--out", "s"], "error", ("cache",),
              output="s", long_running=True, timeout=30),
@@ -356,7 +359,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     env = {k: v for k, v in os.environ.items() if not k.startswith("KINCAL_")}
     env["PYTHONPATH"] = str(args.src.resolve())
-    chosen = [c for c in cases() if not args.only or c.name in args.only]
+    chosen = [c for c in cases(args.src.resolve()) if not args.only or c.name in args.only]
     totals = dict.fromkeys(CLASSES, 0)
     with tempfile.TemporaryDirectory(prefix="rb-base-") as base_name:
         base = Path(base_name)
