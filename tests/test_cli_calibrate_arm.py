@@ -149,7 +149,7 @@ def test_help_is_complete():
     assert "tool (= smr)" in flat
     from kincal.robot import builtin_robot_names
 
-    robots = flat.split("ROBOT built-in robot name")[1].split("or robot file")[0]
+    robots = flat.split("ROBOT built-in robot name")[1].split("robot file")[0]
     for name in builtin_robot_names():  # every built-in robot and every group is listed
         assert name in robots, name
     groups = flat.split("--identify GROUPS parameter groups")[1][:200]

@@ -33,6 +33,7 @@ import re
 
 from kincal.io.numbers import INTEGER, NUMBER
 from kincal.errors import InputError, check_integer
+from kincal.robot import builtin_robot_names
 
 # ---------------------------------------------------------------------------
 # Exit codes: the one list
@@ -250,8 +251,8 @@ noise_spec = _argparse_type(_noise, "noise spec")
 # The shared arguments
 # ---------------------------------------------------------------------------
 
-BUILTIN_ROBOTS = ("rs10n", "ur5", "ur10")
-ROBOT_HELP = "built-in name (rs10n, ur5, ur10), robot file (TOML) or URDF"
+BUILTIN_ROBOTS = tuple(builtin_robot_names())  # the robot files shipped in kincal/robots
+ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
 
 
 def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = ROBOT_HELP):
