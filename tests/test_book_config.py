@@ -328,3 +328,43 @@ def test_bibliography_labels_are_author_year_clean_and_unique():
             "OQLF 2022a"} <= set(labels)
     titles = [e.fields.get("title", "") for e in entries]
     assert not [t for t in titles if "$" in t], "math in a title renders raw: write it in Unicode (H∞)"
+
+
+SUBSTITUTION = re.compile(r"\{\{\s*([A-Za-z_]\w*)\s*\}\}")
+
+
+def test_every_substitution_a_page_uses_is_computed():
+    from kincal.plotting.glue import book_substitutions
+
+    computed = book_substitutions()
+    used = {(p.relative_to(BOOK).as_posix(), name)
+            for p in sorted(BOOK.rglob("*.md")) if "_build" not in p.parts
+            for name in SUBSTITUTION.findall(p.read_text(encoding="utf-8"))}
+    assert used, "no page uses a computed substitution"
+    missing = sorted((page, name) for page, name in used if name not in computed)
+    assert not missing, f"substitutions used but not computed by book_substitutions(): {missing}"
+
+
+def test_per_chapter_exercise_counts_add_up_to_the_registry():
+    from kincal.exercises import EXERCISES, NOTEBOOKS as EXERCISE_NOTEBOOKS
+    from kincal.plotting.glue import book_substitutions
+
+    values = book_substitutions()
+    chapters = sorted(EXERCISE_NOTEBOOKS)
+    assert sum(int(values[f"n_exercises_{c}"]) for c in chapters) == len(EXERCISES) == int(values["n_exercises"])
+    assert int(values["min_exercises_per_chapter"]) == min(int(values[f"n_exercises_{c}"]) for c in chapters)
+    for c in chapters:
+        functions = [e.function for e in EXERCISES.values() if e.chapter == c]
+        assert values[f"exercise_functions_{c}"] == ", ".join(f"`{f}`" for f in functions)
+    teachers = (BOOK / "teachers.md").read_text(encoding="utf-8")
+    assert not re.search(r"chapter \d: \d+ exercises", teachers), "a per-chapter count is typed on the teachers' page"
+
+
+def test_exercise_pages_share_one_title_pattern_that_is_not_a_chapter_title():
+    """The shop-floor page's "Next" link is the first exercise page's title: it must not read "Chapter 1"."""
+    from kincal.exercises.build_notebooks import TITLES
+
+    for chapter, (title, page) in TITLES.items():
+        heading = (BOOK / "exercises" / f"{page}.md").read_text(encoding="utf-8").splitlines()[0]
+        assert heading == f"# {title}", f"book/exercises/{page}.md: title {heading!r}, build_notebooks says {title!r}"
+        assert re.fullmatch(rf"Exercises {chapter} — \S.*", title), title

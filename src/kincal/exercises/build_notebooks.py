@@ -33,12 +33,12 @@ def stub(name: str) -> str:
     doc_lines = "\n".join(("    " + l) if l else "" for l in doc.splitlines())
     return f'def {name}{sig}:\n    """{doc_lines.lstrip()}\n    """\n    raise NotImplementedError("{name}: replace this line with your code")\n'
 
-TITLES = {1: ("Chapter 1 — DH modelling", "01_dh"), 2: ("Chapter 2 — Kalman filters", "02_kalman"),
-          3: ("Chapter 3 — Particle filters", "03_particles"), 4: ("Chapter 4 — The RS10N experiments", "04_experiments"),
-          5: ("Chapter 5 — Identifiability and pose selection", "05_identifiability"),
-          6: ("Chapter 6 — Monte Carlo verdicts", "06_monte_carlo"),
-          7: ("Calibrating a real arm", "07_real_arm"),
-          8: ("Chapter 8 — From calibration to the shop floor", "08_shop_floor")}
+TITLES = {1: ("Exercises 1 — DH modelling", "01_dh"), 2: ("Exercises 2 — Kalman filters", "02_kalman"),
+          3: ("Exercises 3 — Particle filters", "03_particles"), 4: ("Exercises 4 — The RS10N experiments", "04_experiments"),
+          5: ("Exercises 5 — Identifiability and pose selection", "05_identifiability"),
+          6: ("Exercises 6 — Monte Carlo verdicts", "06_monte_carlo"),
+          7: ("Exercises 7 — Calibrating a real arm", "07_real_arm"),
+          8: ("Exercises 8 — From calibration to the shop floor", "08_shop_floor")}
 
 PROSE = {
 "craig_link_transform": """Write the modified (Craig) link transform (III.1) of the memoir's Table 2,
@@ -272,7 +272,7 @@ def build(out: Path) -> list[Path]:
         cells = [code(params, tags=("parameters",)),
                  code(("import math\n" if chapter == 6 else "") + f"import numpy as np\n\nfrom {module} import {checkers}\n"),
                  md(f"""
-    # {title}: exercises
+    # {title}
 
     Fill in each function below — keep its name, it is the contract — run its cell, then run the check cell under it.
     A check calls your function on seeded test inputs, compares with a reference and tells you what it expected,

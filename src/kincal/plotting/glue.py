@@ -34,11 +34,22 @@ def book_substitutions() -> dict:
     Returns
     -------
     dict of str to str
-        ``n_exercises`` (registered in :mod:`kincal.exercises`) and ``n_exercise_chapters``.
+        ``n_exercises`` (registered in :mod:`kincal.exercises`), ``n_exercise_chapters``,
+        ``min_exercises_per_chapter`` and, for every exercise chapter ``N``,
+        ``n_exercises_N`` (its count) and ``exercise_functions_N`` (the functions it asks
+        for, as inline code, comma-separated, in registration order).
     """
     from kincal.exercises import (
         EXERCISES,  # importing the package registers every exercise
     )
 
-    return {"n_exercises": str(len(EXERCISES)),
-            "n_exercise_chapters": str(len({e.chapter for e in EXERCISES.values()}))}
+    by_chapter: dict[int, list[str]] = {}
+    for e in EXERCISES.values():
+        by_chapter.setdefault(e.chapter, []).append(e.function)
+    values = {"n_exercises": str(len(EXERCISES)),
+              "n_exercise_chapters": str(len(by_chapter)),
+              "min_exercises_per_chapter": str(min(len(f) for f in by_chapter.values()))}
+    for chapter, functions in sorted(by_chapter.items()):
+        values[f"n_exercises_{chapter}"] = str(len(functions))
+        values[f"exercise_functions_{chapter}"] = ", ".join(f"`{name}`" for name in functions)
+    return values
