@@ -35,6 +35,11 @@ The package, one concern per module:
 ``pose_count``
     :func:`~kincal.experiments.pose_count.pose_count_curve`: calibrations at growing pose counts
     (chapter 5), on top of the pure indices of :mod:`kincal.observability`.
+``null_space``
+    Chapter 5's analyses over several models, methods and designs: spectra, minimal identifiable
+    sets, each method on the null direction, the design comparison's summary.
+``particle_comparison``
+    Chapter 3's RS10N comparison of the particle methods (``pf-memoir`` against ``smc``).
 
 Random streams.  The campaign is :func:`~kincal.simulation.simulate_campaign`
 with ``rng=seed`` (so the default seed, 20240601, gives exactly the canonical
