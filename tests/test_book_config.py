@@ -346,7 +346,8 @@ def test_every_substitution_a_page_uses_is_computed():
 
 
 def test_per_chapter_exercise_counts_add_up_to_the_registry():
-    from kincal.exercises import EXERCISES, NOTEBOOKS as EXERCISE_NOTEBOOKS
+    from kincal.exercises import EXERCISES
+    from kincal.exercises import NOTEBOOKS as EXERCISE_NOTEBOOKS
     from kincal.plotting.glue import book_substitutions
 
     values = book_substitutions()

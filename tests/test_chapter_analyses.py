@@ -8,8 +8,11 @@ import pandas as pd
 import pytest
 
 from kincal.experiments import null_space as ns
-from kincal.experiments.particle_comparison import (PARTICLE_COMPARISON_KEYS, particle_comparison,
-                                                    particle_comparison_facts)
+from kincal.experiments.particle_comparison import (
+    PARTICLE_COMPARISON_KEYS,
+    particle_comparison,
+    particle_comparison_facts,
+)
 from kincal.robot import rs10n
 from kincal.simulation import simulate_campaign
 from kincal.simulation.configurations import random_configurations
@@ -36,7 +39,7 @@ def test_model_spectra_finds_the_d2_d3_direction_and_hayati_removes_it(spectra, 
     assert table.loc["hayati", "deficiency"] == 0 and table.loc["hayati", "unidentifiable directions"] == "none"
     assert table.loc["on axis", "deficiency"] > 1
     assert "condition (identifiable, lever arm 1 m)" in table.columns
-    arm, J, info = analyses["plain"]
+    _, J, info = analyses["plain"]
     assert J.shape == (40, 3, robot.n_parameters) and info.rank == table.loc["plain", "rank"]
 
 

@@ -15,7 +15,12 @@ import pandas as pd
 
 from kincal.calibration import calibrate
 from kincal.experiments.pose_count import first_at_or_below, random_equivalent
-from kincal.identifiability import analyse, identifiable_subset, lever_arm_scale, null_coordinates
+from kincal.identifiability import (
+    analyse,
+    identifiable_subset,
+    lever_arm_scale,
+    null_coordinates,
+)
 from kincal.model import CalibrationModel
 from kincal.observability import CRITERIA
 from kincal.particles import ParticleCollapseWarning

@@ -55,10 +55,11 @@ def particle_comparison(robot, identification, validation, *, n_particles: int, 
     """
     configs = {
         "ekf-memoir": ("ekf-memoir", {}),
-        "EKF + pf-memoir (memoir)": ("ekf+pf", dict(particle_method="pf-memoir", n_particles=n_particles)),
-        "EKF + pf-memoir, U = 0": ("ekf+pf", dict(particle_method="pf-memoir", n_particles=n_particles,
-                                                  process_covariance=0)),
-        "EKF + smc": ("ekf+pf", dict(ekf_method=smc_ekf_method, particle_method="smc", n_particles=n_particles_smc)),
+        "EKF + pf-memoir (memoir)": ("ekf+pf", {"particle_method": "pf-memoir", "n_particles": n_particles}),
+        "EKF + pf-memoir, U = 0": ("ekf+pf", {"particle_method": "pf-memoir", "n_particles": n_particles,
+                                             "process_covariance": 0}),
+        "EKF + smc": ("ekf+pf", {"ekf_method": smc_ekf_method, "particle_method": "smc",
+                                "n_particles": n_particles_smc}),
         "ekf (relinearised)": ("ekf", {}),
     }
     with warnings.catch_warnings():  # the memoir's PF warns that its cloud collapses: the table says so
