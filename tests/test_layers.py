@@ -201,3 +201,29 @@ def test_the_cell_check_finds_a_helper(tmp_path):
     path = tmp_path / "nb.ipynb"
     path.write_text(json.dumps({"cells": [short, cell]}), encoding="utf-8")
     assert long_cells_defining_functions(path) == ["cell 1 (10 lines): helper"]
+
+
+def _code_metrics():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("code_metrics", ROOT / "tools" / "code_metrics.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+#: The import cycle still to break (issue 24): kinematics and the robot accept a robot *name* and so
+#: read robot files and URDFs (load_robot), which need the kinematics back.  No other cycle may appear.
+KNOWN_CYCLES = [{"kincal.kinematics", "kincal.robot", "kincal.robot_file", "kincal.urdf"}]
+
+
+def test_no_import_cycle_but_the_known_one():
+    """Strongly connected groups of the module import graph, function-local imports included."""
+    metrics = _code_metrics()
+    cycles = metrics.cycles(metrics.import_graph(SRC / "kincal"))
+    assert all(any(set(c) <= known for known in KNOWN_CYCLES) for c in cycles), cycles
+
+
+def test_the_cycle_check_sees_a_cycle():
+    metrics = _code_metrics()
+    assert metrics.cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

@@ -115,6 +115,17 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
     return out
 
 
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """``{module: kincal modules it imports}`` for the package at ``root`` (function-local imports included)."""
+    files = sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+    known = {module_name(p, root) for p in files}
+    graph = {}
+    for path in files:
+        name = module_name(path, root)
+        graph[name] = imports_of(ast.parse(path.read_text(encoding="utf-8")), name, path.name == "__init__.py", known)[0]
+    return graph
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--src", type=Path, default=REPO / "src" / "kincal")

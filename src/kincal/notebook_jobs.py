@@ -31,7 +31,6 @@ from __future__ import annotations
 import multiprocessing
 import os
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass
@@ -90,8 +89,8 @@ def check_jobs(jobs) -> int:
     return check_integer("jobs", jobs, 1)
 
 
-def execute_all(items, run_dir: Path, *, jobs: int = 1, log=None, progress: bool = False,
-                quiet: bool = False) -> dict:
+def execute_all(items, run_dir: Path, *, execute, failure: type[Exception], jobs: int = 1, log=None,
+                progress: bool = False, quiet: bool = False) -> dict:
     """Execute every ``(run, parameters)`` of ``items`` into ``run_dir``, at most ``jobs`` at once.
 
     Parameters
@@ -100,6 +99,13 @@ def execute_all(items, run_dir: Path, *, jobs: int = 1, log=None, progress: bool
         Runs and their checked parameters, in the order to start them.
     run_dir : pathlib.Path
         The run folder (``notebooks/`` and ``results/`` are written below it).
+    execute : callable
+        ``execute(run, parameters, run_dir, *, log, progress, quiet)`` executes one notebook
+        (:func:`kincal.pipeline.execute_notebook`); a module-level function, since workers get it
+        by reference.
+    failure : type
+        The exception ``execute`` raises when the notebook itself fails (the failure is recorded,
+        the other notebooks go on); any other exception is reported with the chapter's name.
     jobs : int
         Notebooks executing at once (1: in this process, one after the other).
     log : callable, optional
@@ -114,8 +120,6 @@ def execute_all(items, run_dir: Path, *, jobs: int = 1, log=None, progress: bool
     dict of str to Outcome
         By run name, one per item.
     """
-    from kincal.pipeline import PipelineError, execute_notebook
-
     jobs = check_jobs(jobs)
     log = log or (lambda *_: None)
     items = list(items)
@@ -124,17 +128,17 @@ def execute_all(items, run_dir: Path, *, jobs: int = 1, log=None, progress: bool
         for run, parameters in items:
             start = time.perf_counter()
             try:
-                execute_notebook(run, parameters, run_dir, log=log, progress=progress, quiet=quiet)
+                execute(run, parameters, run_dir, log=log, progress=progress, quiet=quiet)
                 error = None
-            except PipelineError as exc:
+            except failure as exc:
                 error = str(exc)
                 log(f"[kincal]   {run.name} failed")
             outcomes[run.name] = Outcome(round(time.perf_counter() - start, 1), error)
         return outcomes
-    return _execute_in_workers(items, Path(run_dir), jobs=jobs, log=log, quiet=quiet)
+    return _execute_in_workers(items, Path(run_dir), execute=execute, failure=failure, jobs=jobs, log=log, quiet=quiet)
 
 
-def _execute_in_workers(items, run_dir: Path, *, jobs: int, log, quiet: bool) -> dict:
+def _execute_in_workers(items, run_dir: Path, *, execute, failure, jobs: int, log, quiet: bool) -> dict:
     context = multiprocessing.get_context("spawn")
     todo = list(items)
     running: dict = {}  # connection -> (process, run, start)
@@ -145,7 +149,8 @@ def _execute_in_workers(items, run_dir: Path, *, jobs: int, log, quiet: bool) ->
                 run, parameters = todo.pop(0)
                 receive, send = context.Pipe(duplex=False)
                 process = context.Process(target=_worker, name=f"kincal-notebook-{run.name}",
-                                          args=(run, parameters, str(run_dir), quiet, os.getpid(), send))
+                                          args=(execute, failure, run, parameters, str(run_dir), quiet, os.getpid(),
+                                                send))
                 log(f"[kincal] executing {run.notebook.name} as {run.name} ...")
                 # The worker starts with SIGINT and SIGTERM blocked (the mask is inherited), so a
                 # Ctrl-C while it imports waits until it can end quietly (see _worker); here they
@@ -210,7 +215,7 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
 
 
-def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
+def _worker(execute, failure, run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
     """Worker process: execute one notebook, send None or the failure's message."""
     signal.signal(signal.SIGTERM, _raise_terminated)
     signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -219,15 +224,12 @@ def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -
         _watch_parent(parent_pid)
         for name in _THREAD_VARIABLES:  # the kernel inherits them; a user's own setting is kept
             os.environ.setdefault(name, "1")
-        from kincal.pipeline import execute_notebook
-
-        execute_notebook(run, parameters, Path(run_dir), log=lambda *_: None, progress=False, quiet=quiet)
+        execute(run, parameters, Path(run_dir), log=lambda *_: None, progress=False, quiet=quiet)
         message = None
     except KeyboardInterrupt:  # stopped by the parent (or Ctrl-C): papermill has shut the kernel down
         os._exit(1)
     except Exception as exc:
-        pipeline = sys.modules.get("kincal.pipeline")
-        if pipeline is not None and isinstance(exc, pipeline.PipelineError):
+        if isinstance(exc, failure):
             message = str(exc)  # the notebook failed: names it and the failing cell
         else:  # not the notebook's own failure, but still this chapter's
             message = f"notebook {run.notebook.name} (run {run.name}) failed: {type(exc).__name__}: {exc}"

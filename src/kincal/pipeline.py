@@ -949,8 +949,8 @@ def reproduce(
             expected = {run.name: seconds for run, _ in to_execute
                         if (seconds := expected_seconds(run, recorded)) is not None}
             notebooks_start = time.perf_counter()
-            outcomes = execute_all(longest_first(to_execute, expected), partial, jobs=jobs, log=log,
-                                   progress=progress, quiet=quiet)
+            outcomes = execute_all(longest_first(to_execute, expected), partial, execute=execute_notebook,
+                                   failure=PipelineError, jobs=jobs, log=log, progress=progress, quiet=quiet)
             # Wall time of the notebook phase (with jobs > 1 less than the sum of the notebooks' seconds).
             record["notebooks_wall_s"] = round(time.perf_counter() - notebooks_start, 1)
             for entry in record["runs"]:
