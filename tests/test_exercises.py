@@ -217,8 +217,12 @@ def test_toc_lists_the_exercise_pages_and_the_teachers_page():
     for name in PAGES.values():
         assert f"file: exercises/{name.removesuffix('.md')}" in part
     assert "file: teachers" in part
+    from kincal.plotting.glue import book_substitutions
+
     teachers = (BOOK / "teachers.md").read_text(encoding="utf-8")
     assert "kincal exercises check" in teachers and "python -m kincal.exercises check" in teachers
+    for name, value in book_substitutions().items():  # the page as the built book shows it
+        teachers = teachers.replace("{{ " + name + " }}", value)
     for exercise in EXERCISES.values():
         assert f"`{exercise.function}`" in teachers
 
