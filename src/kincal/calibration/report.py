@@ -251,11 +251,10 @@ def write_figures(arm: ArmCalibration, folder) -> list[Path]:
     folder = Path(folder)
     written = []
     sets = list(arm.delta_e)
-    fig, axes = plt.subplots(len(sets), 1, figsize=(7.0, 3.0 * len(sets)), squeeze=False)
+    fig, axes = plt.subplots(len(sets), 1, figsize=(7.0, 3.0 * len(sets)), squeeze=False, layout="constrained")
     for ax, name in zip(axes[:, 0], sets):
         floor = arm.noise_floor["rms_vs_measured_mm"] if (name == "validation" and arm.noise_floor) else None
         plot_delta_e(arm.delta_e[name], noise_floor_mm=floor, title=f"{name} set", ax=ax)
-    fig.tight_layout()
     written += save_figure(fig, folder / "figures" / "delta_e.png", formats=("png",))
     plt.close(fig)
     fig = plot_parameters(arm.parameter_rows())
