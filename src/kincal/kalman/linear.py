@@ -42,8 +42,8 @@ from kincal.kinematics import active_kernel
 _KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
 
 
-def _compiled():
-    """The compiled m = 3 update kernels when the compiled kernel is in use, else None."""
+def compiled_kernels():
+    """The compiled m = 3 update kernels (:mod:`kincal.kalman._numba`) when the compiled kernel is in use, else None."""
     if active_kernel() != "numba":
         return None
     if not _KERNEL:
@@ -201,7 +201,7 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     KalmanUpdate
     """
     x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
-    kernel = _compiled()
+    kernel = compiled_kernels()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -247,7 +247,7 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     parameters as :func:`kf_update`.
     """
     x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
-    kernel = _compiled()
+    kernel = compiled_kernels()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if _ndims_fit(x, P, z, H, R, hx):
@@ -305,7 +305,7 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
     P = np.asarray(P, dtype=float)
     H = np.asarray(H, dtype=float)
     innovation = gain.innovation
-    kernel = _compiled()
+    kernel = compiled_kernels()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
         if P.ndim == H.ndim == R.ndim == 2:

@@ -53,21 +53,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from kincal.kalman.linear import KalmanUpdate, identity_matrix, symmetrise_and_invert3, symmetrise_in_place
-from kincal.kinematics import active_kernel
-
-_KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)
-
-
-def _compiled():
-    """The compiled UKF kernels when the compiled kernel is in use, else None."""
-    if active_kernel() != "numba":
-        return None
-    if not _KERNEL:
-        from kincal.kalman import _numba as kernel
-
-        _KERNEL.append(kernel if kernel.AVAILABLE else None)
-    return _KERNEL[0]
+from kincal.kalman.linear import (KalmanUpdate, compiled_kernels, identity_matrix, symmetrise_and_invert3,
+                                  symmetrise_in_place)
 
 
 class UnscentedWeights(NamedTuple):
@@ -156,7 +143,7 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
     """
     x = np.asarray(x, dtype=float)
     L = x.size
-    kernel = _compiled()
+    kernel = compiled_kernels()
     if kernel is not None and x.ndim == 1:
         P = np.asarray(P, dtype=float)
         if P.ndim == 2:
@@ -204,7 +191,7 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
         ``K`` is the gain (II.34), ``S`` is ``P_dd`` (II.35).
     """
     wm, wc = weights.mean, weights.covariance
-    kernel = _compiled()
+    kernel = compiled_kernels()
     if kernel is not None:
         arrays = [np.asarray(a, dtype=float) for a in (x, P, z, points, predicted, R, wm, wc)]
         if [a.ndim for a in arrays] == [1, 2, 1, 2, 2, 2, 1, 1]:
