@@ -85,7 +85,10 @@ def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(note
     assert config.KernelManager.transport == "ipc" and config.KernelManager.ip == str(tmp_path / "sockets" / "kernel")
     reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False, log=lambda *_: None)
     err = capfd.readouterr().err
-    assert "without encryption" not in err and "IPKernelApp" not in err  # was printed once per notebook
+    # ipykernel's transport warning, printed once per notebook before.  (Other kernel lines are not this
+    # test's business: under xdist a kernel stopped by an earlier test of this file may still print its
+    # "KeyboardInterrupt caught in kernel" to the shared stderr while this test runs.)
+    assert "without encryption" not in err and "running over TCP" not in err
 
 
 def test_the_run_index_links_a_folder_of_many_files_once(tmp_path):
