@@ -17,7 +17,7 @@ mkdir "$work/elsewhere" && cd "$work/elsewhere"
 export PYTHONNOUSERSITE=1
 location=$("$work/venv/bin/python" -c "import kincal, pathlib; print(pathlib.Path(kincal.__file__).parent)")
 case "$location" in "$repo"*) echo "check_wheel: kincal was imported from the checkout ($location)" >&2; exit 1;; esac
-"$work/venv/bin/kincal" fk rs10n --joints "0,-30,20,0,45,0" --degrees
+"$work/venv/bin/kincal" fk rs10n --joints "0,-30,20,0,45,0" --angle-unit deg
 "$work/venv/bin/kincal" calibrate "$repo/data/examples/ur5.toml" "$repo/data/examples/ur5-tracker/identification.csv" \
     --validate "$repo/data/examples/ur5-tracker/validation.csv" --identify base,tool,dh \
     --out calibrated -q --strict || {
