@@ -74,6 +74,7 @@ from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.compliance import actual_joints
 from kincal.conventions import PARALLEL_AXES_RAD, hayati_description
 from kincal.dataset import Dataset
+from kincal.io.json import to_jsonable
 from kincal.kinematics import smr_positions
 from kincal.metrics import delta_e, error_statistics, noise_floor
 from kincal.model import BASE_NAMES, SMR_NAMES, CalibrationModel
@@ -220,8 +221,6 @@ class ArmCalibration:
 
     def summary(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
-        from kincal.io.json import to_jsonable
-
         res = self.result.summary()
         success, message = outcome(self.alarms)
         return to_jsonable({
@@ -885,8 +884,6 @@ class ArmValidation:
 
     def summary(self) -> dict:
         """JSON-ready summary (no per-pose arrays)."""
-        from kincal.io.json import to_jsonable
-
         success, message = outcome(self.alarms)
         return to_jsonable({
             "schema": "kincal-validation/1",
