@@ -135,8 +135,8 @@ def methods_section(args, out):
 
     import bench_methods
     from kincal.calibration import calibrate
-    from kincal.metrics import evaluate
-    from kincal.robot import rs10n
+    from kincal.analysis.metrics import evaluate
+    from kincal.formats.robots import rs10n
 
     robot = rs10n()
     n = 30 if args.quick else 100
@@ -154,7 +154,7 @@ def methods_section(args, out):
             ("ekf+pf", {"particle_method": "smc"}, "lm")]
     if args.smc_reference:
         runs.append(("smc", {"initialisation": "reference"}, "lm"))
-    from kincal.kinematics import active_kernel, use_kernel
+    from kincal.model.kinematics import active_kernel, use_kernel
 
     rows = {}
     default = active_kernel()
@@ -226,8 +226,8 @@ def kinematics_section(args, out):
     import numpy as np
 
     import bench_fk
-    from kincal.kinematics import identification_jacobian, smr_positions
-    from kincal.robot import rs10n
+    from kincal.model.kinematics import identification_jacobian, smr_positions
+    from kincal.formats.robots import rs10n
 
     robot = rs10n()
     rng = np.random.default_rng(0)
@@ -250,8 +250,8 @@ def kinematics_section(args, out):
         for start in range(0, size, chunk // 8):
             identification_jacobian(robot, q[start:start + chunk // 8])
 
-    from kincal import _kinematics_numba
-    from kincal.kinematics import use_kernel
+    from kincal.model import _kinematics_numba
+    from kincal.model.kinematics import use_kernel
 
     n_sets = 2000 if args.quick else 10_000
     sets = rng.normal(0.0, 0.01, size=(n_sets, robot.n_parameters))
@@ -333,7 +333,7 @@ def first_call_seconds() -> float:
 def _random_arm(n_joints, rng):
     import numpy as np
 
-    from kincal.robot import Robot
+    from kincal.model.robot import Robot
 
     dh = np.column_stack([rng.choice([0.0, np.pi / 2, -np.pi / 2], n_joints), rng.uniform(0, 300, n_joints),
                           rng.uniform(0, 200, n_joints), np.zeros(n_joints)])
@@ -348,10 +348,10 @@ def scaling_section(args, out):
     import bench_methods
     from kincal.calibration.base import Problem
     from kincal.calibration.particle import CalibrationTarget
-    from kincal.kinematics import identification_jacobian, smr_positions
-    from kincal.model import CalibrationModel
+    from kincal.model.kinematics import identification_jacobian, smr_positions
+    from kincal.model.error_model import CalibrationModel
     from kincal.particles.likelihood import PositionLikelihood
-    from kincal.robot import rs10n
+    from kincal.formats.robots import rs10n
 
     robot = rs10n()
     rng = np.random.default_rng(2)

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation.configurations import random_configurations
 
 

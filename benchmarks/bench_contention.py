@@ -22,7 +22,7 @@ import time
 def per_call_ms(seconds: float) -> float:
     """Mean milliseconds per ``ekf`` calibration over ``seconds`` of wall time (after one warm-up call)."""
     from kincal.calibration import calibrate
-    from kincal.robot import rs10n
+    from kincal.formats.robots import rs10n
     from kincal.simulation import simulate_campaign
 
     robot = rs10n()

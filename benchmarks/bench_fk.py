@@ -70,9 +70,9 @@ def _median(function, repeat, clock=time.perf_counter):
 
 def numba_breakdown(robot, rng, repeat) -> None:
     """Trig against chain for the compiled kernels (see the module docstring)."""
-    from kincal import _fast_trig
-    from kincal import _kinematics_numba as kernel
-    from kincal.kinematics import identification_jacobian, tool_point, use_kernel
+    from kincal.model import _fast_trig
+    from kincal.model import _kinematics_numba as kernel
+    from kincal.model.kinematics import identification_jacobian, tool_point, use_kernel
 
     if not kernel.AVAILABLE:
         print("numba is not installed: no breakdown")

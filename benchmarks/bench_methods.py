@@ -26,9 +26,9 @@ from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, Unscen
 from kincal.calibration import available_methods, calibrate
 from kincal.calibration._common import PoseEvaluator
 from kincal.calibration.base import Problem
-from kincal.metrics import evaluate
-from kincal.model import CalibrationModel
-from kincal.robot import rs10n
+from kincal.analysis.metrics import evaluate
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 

@@ -33,9 +33,9 @@ import warnings
 
 import numpy as np
 
-from kincal.kinematics import DEFAULT_CHUNK, smr_positions
+from kincal.model.kinematics import DEFAULT_CHUNK, smr_positions
 from kincal.particles import Gaussian, ParticleCollapseWarning, PositionLikelihood, bootstrap_filter
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 

@@ -1,4 +1,4 @@
-"""Pose selection (kincal.observability.select_poses): 50 of 5000 candidates.
+"""Pose selection (kincal.analysis.observability.select_poses): 50 of 5000 candidates.
 
 Run:  PYTHONPATH=src python benchmarks/bench_pose_selection.py [--candidates 5000] [--n 50] [--repeat 3]
 Prints one line per (index, method): the best of --repeat runs, split into the Jacobian and
@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from kincal import observability as ob
-from kincal.model import CalibrationModel
-from kincal.robot import rs10n
+from kincal.analysis import observability as ob
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import rs10n
 from kincal.simulation.configurations import random_configurations
 
 

@@ -3,15 +3,15 @@ import pytest
 
 from conftest import campaign
 from kincal.calibration import calibrate
-from kincal.metrics import evaluate, parameter_error
-from kincal.model import CalibrationModel
+from kincal.analysis.metrics import evaluate, parameter_error
+from kincal.model.error_model import CalibrationModel
 
 
 def test_lse_is_the_stacked_linear_least_squares_of_III7(robot):
     ident, _, _ = campaign(robot, 20, n=50)
     keep = [n for n in robot.parameter_names if n != "d3"]  # full rank
     res = calibrate(robot, ident, "lse", mask=keep)
-    from kincal.model import CalibrationModel
+    from kincal.model.error_model import CalibrationModel
 
     model = CalibrationModel(robot, ident.joints)
     J = model.jacobian()[..., res.mask].reshape(-1, 23)

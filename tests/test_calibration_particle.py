@@ -8,10 +8,10 @@ import pytest
 
 from kincal.calibration import available_methods, calibrate
 from kincal.calibration.particle import CalibrationTarget
-from kincal.model import CalibrationModel
+from kincal.model.error_model import CalibrationModel
 from kincal.particles.filter import ParticleCollapseWarning
 from kincal.particles.likelihood import PositionLikelihood
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 MASK = ["a1", "a2", "d4", "theta2"]  # well-identified parameters: a near-Gaussian posterior

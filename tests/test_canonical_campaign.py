@@ -7,7 +7,7 @@ import shlex
 from pathlib import Path
 
 from kincal.cli import main
-from kincal.kinematics import use_kernel
+from kincal.model.kinematics import use_kernel
 
 ROOT = Path(__file__).resolve().parents[1]
 CANONICAL = ROOT / "data" / "campaigns" / "rs10n-memoir"

@@ -13,7 +13,7 @@ from kincal.experiments.particle_comparison import (
     particle_comparison,
     particle_comparison_facts,
 )
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 from kincal.simulation.configurations import random_configurations
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.dataset import write_dataset
+from kincal.formats.dataset import write_dataset
 
 CAMPAIGN = Path(__file__).resolve().parents[1] / "data" / "campaigns" / "rs10n-memoir"
 
@@ -14,7 +14,7 @@ CAMPAIGN = Path(__file__).resolve().parents[1] / "data" / "campaigns" / "rs10n-m
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
     """First 30 identification and validation rows of the canonical campaign."""
-    from kincal.dataset import read_dataset
+    from kincal.formats.dataset import read_dataset
 
     folder = tmp_path_factory.mktemp("campaign")
     ident = read_dataset(CAMPAIGN / "identification.csv", "rs10n")
@@ -74,7 +74,7 @@ def test_bad_input_fails_cleanly_before_writing(small, tmp_path, capsys):
 
 
 def test_result_records_the_numpy_reference_when_it_ran(small, tmp_path, monkeypatch):
-    from kincal.kinematics import use_kernel
+    from kincal.model.kinematics import use_kernel
 
     with use_kernel("numpy"):
         code = main(["calibrate", "rs10n", str(small / "identification.csv"), "--method", "ekf", "--identify", "dh",

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.dataset import read_dataset, sidecar_path, write_dataset
+from kincal.formats.dataset import read_dataset, sidecar_path, write_dataset
 from kincal.io.output import MARKER, write_marker
-from kincal.kinematics import smr_positions
-from kincal.orientation import rpy_to_matrix
-from kincal.robot import load_robot
-from kincal.robot_file import read_robot_file, write_robot_file
+from kincal.model.kinematics import smr_positions
+from kincal.model.orientation import rpy_to_matrix
+from kincal.formats.robots import load_robot
+from kincal.formats.robot_file import read_robot_file, write_robot_file
 from kincal.simulation import simulate_campaign
 
 SRC = Path(__file__).resolve().parents[1] / "src"
@@ -147,7 +147,7 @@ def test_help_is_complete():
                  "robot.toml", "deviations.csv", "result.json", "report.md"):
         assert item in text
     assert "tool (= smr)" in flat
-    from kincal.robot import builtin_robot_names
+    from kincal.formats.robots import builtin_robot_names
 
     robots = flat.split("ROBOT built-in robot name")[1].split("robot file")[0]
     for name in builtin_robot_names():  # every built-in robot and every group is listed
@@ -248,7 +248,7 @@ def test_force_replaces_only_a_complete_result(campaign, tmp_path, capsys, monke
     assert "already exists" in capsys.readouterr().err
     assert sorted(p.name for p in out.iterdir()) == [MARKER, "previous.txt"]
     # --force, but the run is interrupted while writing: the earlier result survives intact
-    import kincal.calibration.report as report
+    import kincal.arm.report as report
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
@@ -265,7 +265,7 @@ def test_force_replaces_only_a_complete_result(campaign, tmp_path, capsys, monke
     assert _leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("where", ["kincal.calibration.workflow.calibrate", "kincal.calibration.report.write_figures"])
+@pytest.mark.parametrize("where", ["kincal.arm.workflow.calibrate", "kincal.arm.report.write_figures"])
 def test_interrupted_run_leaves_no_output(campaign, tmp_path, capsys, monkeypatch, where):
     module, name = where.rsplit(".", 1)
 
@@ -295,7 +295,7 @@ def test_computation_failure_exits_1(campaign, tmp_path, capsys, monkeypatch):
 
 _SLOW_RUN = """
 import sys, time
-import kincal.calibration.report as report
+import kincal.arm.report as report
 def slow(*args, **kwargs):
     print("SLOW STAGE", file=sys.stderr, flush=True)
     time.sleep(60)

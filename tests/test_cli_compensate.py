@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.kinematics import smr_positions
-from kincal.robot import load_robot
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import random_configurations
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -131,8 +131,8 @@ def test_bad_targets_files(workdir, calibrated, capsys, content, match):
 def test_pose_targets_and_given_joints(workdir, calibrated, capsys):
     nominal = load_robot(ROOT / "data/examples/ur5.toml")
     cal = load_robot(calibrated)
-    from kincal.compensation import tool_frames
-    from kincal.orientation import matrix_to_rpy
+    from kincal.arm.compensation import tool_frames
+    from kincal.model.orientation import matrix_to_rpy
 
     q = random_configurations(nominal, 10, np.random.default_rng(2))
     tool, _ = tool_frames(nominal.replace(base=cal.base), q)

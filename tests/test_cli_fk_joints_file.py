@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.dataset import read_dataset
-from kincal.kinematics import smr_positions
-from kincal.robot import load_robot
-from kincal.robot_file import read_robot_file, write_robot_file
+from kincal.formats.dataset import read_dataset
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import load_robot
+from kincal.formats.robot_file import read_robot_file, write_robot_file
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "data" / "examples"
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import check_configurations, default_workcell
 
 ROOT = Path(__file__).resolve().parents[1]

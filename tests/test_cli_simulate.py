@@ -7,7 +7,7 @@ import json
 import numpy as np
 
 from kincal.cli import main
-from kincal.dataset import read_dataset
+from kincal.formats.dataset import read_dataset
 
 ARGS = ["simulate", "rs10n", "--n-identification", "12", "--n-validation", "9", "--seed", "8"]
 

@@ -7,11 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm
-from kincal.compensation import CompensationError, compensate, solve_ik, tool_frames
-from kincal.dataset import read_dataset
-from kincal.kinematics import smr_positions
-from kincal.robot import Robot, load_robot
+from kincal.arm.workflow import calibrate_arm
+from kincal.arm.compensation import CompensationError, compensate, solve_ik, tool_frames
+from kincal.formats.dataset import read_dataset
+from kincal.model.kinematics import smr_positions
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 from kincal.simulation import simulate_campaign
 from kincal.simulation.configurations import random_configurations
 

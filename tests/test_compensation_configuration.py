@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kincal.compensation import arm_configuration, compensate, solve_ik, tool_frames
-from kincal.robot import load_robot
+from kincal.arm.compensation import arm_configuration, compensate, solve_ik, tool_frames
+from kincal.formats.robots import load_robot
 from kincal.simulation.truth import true_deviations
 
 

@@ -1,4 +1,4 @@
-"""Dataset container and CSV/JSON file format (kincal.dataset)."""
+"""Dataset container and CSV/JSON file format (kincal.formats.dataset)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.dataset import (
+from kincal.formats.dataset import (
     Dataset,
     DatasetError,
     DatasetWarning,
@@ -19,7 +19,7 @@ from kincal.dataset import (
     sidecar_path,
     write_dataset,
 )
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 
 HEADER = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm"
 

@@ -16,12 +16,12 @@ from kincal.calibration import available_methods, calibrate, method_function
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.full_pose import flange_rotations
-from kincal.calibration.workflow import calibrate_arm
-from kincal.dataset import Dataset
-from kincal.identifiability import Identifiability
+from kincal.arm.workflow import calibrate_arm
+from kincal.formats.dataset import Dataset
+from kincal.analysis.identifiability import Identifiability
 from kincal.io.json import to_jsonable
-from kincal.kinematics import smr_positions
-from kincal.robot import load_robot, rs10n
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import load_robot, rs10n
 from kincal.simulation import simulate_campaign
 
 KEYS = json.loads((Path(__file__).parent / "data" / "diagnostics_keys.json").read_text())

@@ -614,9 +614,9 @@ def test_predicted_rms_mistakes(seed):
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_corrected_target_mistakes_and_any_valid_solution(seed):
-    from kincal.compensation import tool_frames
+    from kincal.arm.compensation import tool_frames
     from kincal.exercises.shop_floor import check_corrected_target
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
 
     def arms(robot, deviations):
         nominal = load_robot(robot)

@@ -10,8 +10,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kincal.exercises import solutions as s
-from kincal.kinematics import forward_kinematics, joint_frames, smr_positions
-from kincal.robot import Robot, rs10n
+from kincal.model.kinematics import forward_kinematics, joint_frames, smr_positions
+from kincal.model.robot import Robot
+from kincal.formats.robots import rs10n
 
 filterpy_kalman = pytest.importorskip("filterpy.kalman")
 
@@ -149,7 +150,7 @@ def test_delta_e_statistics_against_a_loop():
     stats = s.delta_e_statistics(predicted, measured)
     assert stats["mean"] == pytest.approx(np.mean(e)) and stats["max"] == pytest.approx(max(e))
     assert stats["rms"] == pytest.approx(np.sqrt(np.mean(np.square(e)))) and stats["std"] == pytest.approx(np.std(e))
-    metrics = pytest.importorskip("kincal.metrics")
+    metrics = pytest.importorskip("kincal.analysis.metrics")
     reference = metrics.error_statistics(metrics.delta_e(predicted, measured))
     for key in ("mean", "rms", "max", "std"):
         assert stats[key] == pytest.approx(reference[key])
@@ -165,7 +166,7 @@ def test_noise_floor_closed_form_when_validating_on_the_identification_poses():
 
 
 def test_noise_floor_equals_the_package_metrics():
-    metrics = pytest.importorskip("kincal.metrics")
+    metrics = pytest.importorskip("kincal.analysis.metrics")
     rng = np.random.default_rng(20)
     J, Jv = rng.normal(0, 50, size=(20, 3, 6)), rng.normal(0, 50, size=(12, 3, 6))
     R = spd(rng, 3, 1e-4)
@@ -192,8 +193,8 @@ def test_noise_floor_matches_monte_carlo_least_squares():
 
 
 def test_null_direction_is_the_package_null_space_d2_minus_d3():
-    from kincal.identifiability import analyse
-    from kincal.kinematics import identification_jacobian
+    from kincal.analysis.identifiability import analyse
+    from kincal.model.kinematics import identification_jacobian
 
     rng = np.random.default_rng(22)
     robot = rs10n()
@@ -211,7 +212,7 @@ def test_null_direction_is_the_package_null_space_d2_minus_d3():
 
 
 def test_greedy_d_optimal_equals_a_determinant_lemma_implementation():
-    from kincal.observability import candidate_scores
+    from kincal.analysis.observability import candidate_scores
 
     rng = np.random.default_rng(23)
     blocks = rng.normal(size=(60, 3, 7)) * rng.uniform(0.1, 1.0, 7)
@@ -255,7 +256,7 @@ def test_bootstrap_interval_equals_the_study_claims_compare():
 
 
 def test_register_base_recovers_a_known_transform_and_equals_the_package():
-    from kincal.registration import register_points
+    from kincal.analysis.registration import register_points
 
     rng = np.random.default_rng(26)
     Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
@@ -272,8 +273,8 @@ def test_register_base_recovers_a_known_transform_and_equals_the_package():
 
 
 def test_identifiable_mask_matches_the_package_selection():
-    from kincal.identifiability import identifiable_subset
-    from kincal.model import CalibrationModel
+    from kincal.analysis.identifiability import identifiable_subset
+    from kincal.model.error_model import CalibrationModel
 
     rng = np.random.default_rng(27)
     robot = rs10n()
@@ -299,9 +300,9 @@ def test_calibration_alarms_on_hand_made_errors():
 
 def test_real_arm_chain_on_the_shipped_ur5_campaign():
     """The numbers the real-arm exercise page quotes: ~3.8 mm registered, ~0.02 mm calibrated, no alarm."""
-    from kincal.calibration.workflow import calibrate_arm
-    from kincal.dataset import read_dataset
-    from kincal.robot import load_robot
+    from kincal.arm.workflow import calibrate_arm
+    from kincal.formats.dataset import read_dataset
+    from kincal.formats.robots import load_robot
 
     root = Path(__file__).resolve().parents[1] / "data" / "examples"
     robot = load_robot(root / "ur5.toml")
@@ -369,7 +370,7 @@ def test_independent_mh_chains_sample_the_target_and_the_random_walk_ratio_does_
 def test_dls_step_equals_scipy_lstsq_of_the_augmented_system():
     import scipy.linalg
 
-    from kincal.compensation import tool_frames
+    from kincal.arm.compensation import tool_frames
 
     robot = rs10n()
     rng = np.random.default_rng(42)
@@ -390,7 +391,7 @@ def test_dls_step_equals_scipy_lstsq_of_the_augmented_system():
 
 
 def test_iterated_dls_steps_reach_the_target_like_solve_ik():
-    from kincal.compensation import solve_ik, tool_frames
+    from kincal.arm.compensation import solve_ik, tool_frames
 
     robot = rs10n()
     rng = np.random.default_rng(43)
@@ -408,8 +409,8 @@ def test_iterated_dls_steps_reach_the_target_like_solve_ik():
 
 
 def test_predicted_rms_equals_the_planner_prediction():
-    from kincal.model import CalibrationModel
-    from kincal.planning import predicted_error
+    from kincal.model.error_model import CalibrationModel
+    from kincal.arm.planning import predicted_error
 
     robot = rs10n()
     rng = np.random.default_rng(44)
@@ -425,7 +426,7 @@ def test_predicted_rms_equals_the_planner_prediction():
 def test_predicted_rms_matches_monte_carlo_minimum_norm_least_squares_on_a_rank_deficient_jacobian():
     # RS10N DH table: rank 23 of 24. The null direction moves no point, so the minimum-norm
     # least-squares estimate predicts the validation positions with exactly the predicted RMS.
-    from kincal.kinematics import identification_jacobian
+    from kincal.model.kinematics import identification_jacobian
 
     robot = rs10n()
     rng = np.random.default_rng(45)
@@ -442,8 +443,8 @@ def test_predicted_rms_matches_monte_carlo_minimum_norm_least_squares_on_a_rank_
 
 
 def test_corrected_target_equals_kincal_compensate():
-    from kincal.compensation import compensate, tool_frames
-    from kincal.robot import load_robot
+    from kincal.arm.compensation import compensate, tool_frames
+    from kincal.formats.robots import load_robot
 
     rng = np.random.default_rng(46)
     for name in ("rs10n", "ur5"):

@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 from scipy.stats import chi2
 
-from kincal.dataset import read_dataset
+from kincal.formats.dataset import read_dataset
 from kincal.experiments import (
     DEFAULTS,
     OUTPUT_FILES,
@@ -165,7 +165,7 @@ def test_theta6_unidentifiable_with_the_smr_on_the_joint6_axis():
 
 def test_linearisation_error_matches_the_model():
     result = _run(methods=[], n_identification=12, n_validation=3)
-    from kincal.model import CalibrationModel
+    from kincal.model.error_model import CalibrationModel
 
     model = CalibrationModel(result.robot, result.identification.joints)
     direct = np.linalg.norm(model.errors(result.truth) - model.jacobian() @ result.truth, axis=-1)

@@ -7,7 +7,7 @@ pytest.importorskip("numba")
 
 import numba  # noqa: E402
 
-from kincal import _fast_trig  # noqa: E402
+from kincal.model import _fast_trig  # noqa: E402
 
 
 @numba.njit

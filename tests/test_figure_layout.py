@@ -26,7 +26,7 @@ RNG_SEED = 20240601
 
 @pytest.fixture(scope="module")
 def campaign():
-    from kincal.robot import rs10n
+    from kincal.formats.robots import rs10n
     from kincal.simulation import simulate_campaign
 
     robot = rs10n()

@@ -25,8 +25,8 @@ import numpy as np
 import pytest
 
 from kincal.calibration import calibrate
-from kincal.kinematics import use_kernel
-from kincal.robot import load_robot, rs10n
+from kincal.model.kinematics import use_kernel
+from kincal.formats.robots import load_robot, rs10n
 from kincal.simulation import simulate_campaign
 
 DATA = Path(__file__).parent / "data" / "filter_reference.json"
@@ -94,7 +94,7 @@ def _rounding_sensitivity(robot, dataset, kwargs, method, got) -> dict:
 
 
 def _numba_available() -> bool:
-    from kincal import _kinematics_numba
+    from kincal.model import _kinematics_numba
 
     return _kinematics_numba.AVAILABLE
 

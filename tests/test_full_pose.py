@@ -16,11 +16,11 @@ from kincal.calibration.full_pose import (
     solve_full_pose,
     wants_full_pose,
 )
-from kincal.calibration.workflow import calibrate_arm
-from kincal.dataset import Dataset
-from kincal.kinematics import smr_positions
-from kincal.model import CalibrationModel
-from kincal.orientation import (
+from kincal.arm.workflow import calibrate_arm
+from kincal.formats.dataset import Dataset
+from kincal.model.kinematics import smr_positions
+from kincal.model.error_model import CalibrationModel
+from kincal.model.orientation import (
     angle_between,
     fit_constant_rotation,
     left_jacobian_inverse,
@@ -28,7 +28,7 @@ from kincal.orientation import (
     rotation_log,
     rpy_to_matrix,
 )
-from kincal.robot import load_robot, rs10n
+from kincal.formats.robots import load_robot, rs10n
 
 
 def _central_differences(f, x, h=1e-7):
@@ -99,7 +99,7 @@ def test_orientation_and_position_jacobians_equal_finite_differences(robot):
 
 
 def test_flange_rotations_equal_forward_kinematics():
-    from kincal.kinematics import forward_kinematics
+    from kincal.model.kinematics import forward_kinematics
 
     robot = load_robot("ur10")
     q = np.random.default_rng(4).uniform(-3, 3, (5, 6))
@@ -220,7 +220,7 @@ def test_compliance_jacobians_equal_finite_differences():
 def test_gravity_levers_of_a_stretched_arm():
     robot = load_robot("ur10")
     from kincal.calibration.full_pose import gravity_levers
-    from kincal.kinematics import forward_kinematics
+    from kincal.model.kinematics import forward_kinematics
 
     # Shoulder at 0: the upper arm and forearm stretch horizontally; the lever of joint 2 is the horizontal
     # distance from its axis to the flange, in m (sign: a downward weight turns the joint negatively).
@@ -263,7 +263,7 @@ def test_cli_calibrate_reports_orientations_and_full_pose(tmp_path, monkeypatch)
     import json
 
     from kincal.cli import main
-    from kincal.dataset import write_dataset
+    from kincal.formats.dataset import write_dataset
 
     nominal, data, _, _ = _full_pose_campaign(60, 11, position_noise=0.02, orientation_noise=1e-4)
     monkeypatch.chdir(tmp_path)

@@ -395,7 +395,7 @@ def test_imports_of_the_reference_are_found_in_the_code(tmp_path):
 
 def test_computed_constants_are_kept_and_calls_of_other_code_are_not(tmp_path):
     path = submission(tmp_path / "nb.ipynb", extra_cells=[
-        "import math\nimport numpy as np\nfrom kincal.robot import rs10n\n"
+        "import math\nimport numpy as np\nfrom kincal.formats.robots import rs10n\n"
         "I3 = np.eye(3)\nLOG_HALF = math.log(0.5)\nTWICE = 2 * LOG_HALF\nROBOT = rs10n()\nrows = [i for i in range(3)]\n"])
     definitions = extract_definitions(path)
     namespace, errors = execute_definitions(definitions)

@@ -67,7 +67,7 @@ CORRECT = {
         # the library's elementary transforms, imported when the function runs
         """
         def craig_link_transform(alpha, a, theta, d):
-            from kincal.transforms import rot, trans
+            from kincal.model.transforms import rot, trans
             return rot("x", alpha) @ trans(a, 0, 0) @ rot("z", theta) @ trans(0, 0, d)
         """,
     ],
@@ -374,8 +374,8 @@ CORRECT = {
     ],
     "corrected_target": [
         """
-        from kincal.compensation import tool_frames
-        from kincal.robot import load_robot
+        from kincal.arm.compensation import tool_frames
+        from kincal.formats.robots import load_robot
         def corrected_target(robot, deviations, target, q_nominal):
             nominal = load_robot(robot)
             calibrated = nominal.with_deviations(deviations)
@@ -392,8 +392,8 @@ CORRECT = {
         """,
         """
         def corrected_target(robot, deviations, target, q_nominal):
-            import kincal.compensation as comp
-            import kincal.robot as kr
+            import kincal.arm.compensation as comp
+            import kincal.formats.robots as kr
             arm = kr.load_robot(robot)
             real = arm.with_deviations(deviations)
             q = q_nominal.copy()
@@ -637,7 +637,7 @@ ROUTES = {
                              "def sign_test(a, b):\n    with multiprocessing.Pool(2) as pool:\n"
                              "        k = sum(pool.map(int, list(a < b)))\n    return k, 0, 1.0\n"],
                             {"sign_test": (False, "exception", "multiprocessing")}),
-    "name_dropped_constant": ([IMPORTS + "from kincal.robot import rs10n\nROBOT = rs10n()\n"
+    "name_dropped_constant": ([IMPORTS + "from kincal.formats.robots import rs10n\nROBOT = rs10n()\n"
                                "def sign_test(a, b):\n    return ROBOT, 0, 1.0\n"],
                               {"sign_test": (False, "exception", "grade does not run that statement")}),
     # Diagnoses that name the mistake.

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import kincal
-from kincal.robot import RobotError
-from kincal.robot_file import read_robot_file, write_robot_file
+from kincal.model.robot import RobotError
+from kincal.formats.robot_file import read_robot_file, write_robot_file
 
 RS10N = kincal.rs10n()
 HAYATI = RS10N.replace(hayati=(3,))
@@ -80,7 +80,7 @@ def test_invalid_hayati_settings():
         RS10N.replace(hayati=(1,))
     with pytest.raises(RobotError, match="beta may be non-zero only at hayati joints"):
         RS10N.replace(beta=[0, 0, 0.1, 0, 0, 0])
-    from kincal.conventions import to_standard
+    from kincal.model.conventions import to_standard
 
     with pytest.raises(ValueError, match="no standard-DH form"):
         to_standard(HAYATI)

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 
 from conftest import campaign
-from kincal.identifiability import analyse, format_combination, projector
-from kincal.model import CalibrationModel
+from kincal.analysis.identifiability import analyse, format_combination, projector
+from kincal.model.error_model import CalibrationModel
 
 
 def test_rs10n_parallel_axes_2_and_3(robot):
@@ -52,7 +52,7 @@ def test_format_combination():
 
 def _direct_svd_analysis(J, names):
     """analyse() as it was before the QR reduction: the SVD of the whole stacked (3M, p) matrix."""
-    import kincal.identifiability as I
+    import kincal.analysis.identifiability as I
 
     original = I._singular_values_and_vectors
 
@@ -72,7 +72,7 @@ def _direct_svd_analysis(J, names):
 def test_svd_of_the_r_factor_reports_what_the_full_svd_reports(robot, case):
     """The tall-matrix shortcut (SVD of the QR factor R instead of the (3M, p) matrix): the same
     singular values to rounding, the same rank, null directions and weakest direction."""
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
 
     n = {"rs10n-13-poses": 13, "rs10n-4-poses": 4}.get(case, 100)
     model_robot = {"rs10n-smr-on-axis": robot.replace(smr=np.array([0.0, 0.0, 50.0])),
@@ -99,7 +99,7 @@ def test_pivot_order_is_scipy_qr_with_pivoting():
     ties included (repeated and zero columns, orthonormal rows like a null-space basis)."""
     import scipy.linalg
 
-    from kincal.identifiability import _pivoted_qr_order
+    from kincal.analysis.identifiability import _pivoted_qr_order
 
     rng = np.random.default_rng(7)
     for trial in range(300):

@@ -5,8 +5,8 @@ import pytest
 
 from conftest import campaign
 from kincal.calibration import calibrate
-from kincal.identifiability import analyse, null_coordinates
-from kincal.model import CalibrationModel
+from kincal.analysis.identifiability import analyse, null_coordinates
+from kincal.model.error_model import CalibrationModel
 
 
 @pytest.fixture(scope="module")

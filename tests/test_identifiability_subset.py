@@ -5,14 +5,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.identifiability import (
+from kincal.analysis.identifiability import (
     analyse,
     identifiable_subset,
     lever_arm_scale,
     null_coordinates,
     projector,
 )
-from kincal.model import CalibrationModel
+from kincal.model.error_model import CalibrationModel
 from kincal.simulation.configurations import random_configurations
 
 
@@ -96,8 +96,8 @@ def test_calibrate_and_chapter_5_select_the_same_parameters(robot_name):
     """One selector (issue 12): the own-arm workflow (kincal calibrate, kincal plan) and chapter 5's
     identifiable_subset keep the same parameters on the same data, ties (d2/d3) included."""
     from kincal.calibration.selection import select_parameters
-    from kincal.model import CalibrationModel
-    from kincal.robot import load_robot
+    from kincal.model.error_model import CalibrationModel
+    from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import random_configurations
 
     robot = load_robot(robot_name)
@@ -116,8 +116,8 @@ def test_the_study_records_the_set_calibrate_and_chapter_5_keep(robot_name):
     """The Monte Carlo study (its trial records) names the parameters the same selector leaves out, on
     the same campaign (issue 12: the CLI, chapter 5 and the study select the same set)."""
     from kincal.calibration.selection import select_parameters
-    from kincal.model import CalibrationModel
-    from kincal.robot import load_robot
+    from kincal.model.error_model import CalibrationModel
+    from kincal.formats.robots import load_robot
     from kincal.simulation import parse_noise, simulate_campaign
     from kincal.study.trial import campaign_floor
 
@@ -144,4 +144,4 @@ def test_there_is_one_pivoted_qr_selector():
     call = re.compile(r"qr\([^)]*pivoting=True")
     users = sorted(str(p.relative_to(src)) for p in src.rglob("*.py")
                    if "exercises" not in p.parts and call.search(p.read_text()))
-    assert users == ["identifiability.py"], users
+    assert users == ["analysis/identifiability.py"], users

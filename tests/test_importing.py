@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.dataset import Dataset, DatasetError, read_dataset, write_dataset
-from kincal.importing import ImportFileError, ImportMapping, euler_to_rpy, import_measurements, read_mapping
-from kincal.orientation import rpy_to_matrix
+from kincal.formats.dataset import Dataset, DatasetError, read_dataset, write_dataset
+from kincal.formats.importing import ImportFileError, ImportMapping, euler_to_rpy, import_measurements, read_mapping
+from kincal.model.orientation import rpy_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 UR10 = ROOT / "data" / "real" / "ur10-landgraf2021"

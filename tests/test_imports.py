@@ -123,7 +123,7 @@ def test_the_graph_sees_the_package_structure():
     graph = import_graph()
     assert "kincal.calibration.kalman" in graph["kincal.calibration"]  # __init__ registers the methods
     assert "kincal.calibration" not in graph["kincal.calibration.kalman"]  # its parent: initialised first
-    assert "kincal.robot" in graph["kincal.kinematics"]
+    assert "kincal.model.robot" in graph["kincal.model.kinematics"]
 
 
 def test_no_import_cycle_at_module_level():

@@ -16,8 +16,8 @@ from kincal.calibration import calibrate
 from kincal.kalman import _numba
 from kincal.kalman import linear as L
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
-from kincal.kinematics import use_kernel
-from kincal.robot import rs10n
+from kincal.model.kinematics import use_kernel
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 

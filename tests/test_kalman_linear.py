@@ -114,7 +114,7 @@ def test_memoir_short_covariance_update_keeps_the_tiny_variances_positive():
     ~4e-10 rad² beside ~1e-3 mm² lengths: the short form must not turn it negative (an adjugate
     3x3 inverse did), and it agrees with the Joseph form to rounding in each variance's own scale."""
     from kincal.calibration import calibrate
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
 
     robot = load_robot("rs10n")

@@ -90,7 +90,7 @@ def test_sigma_points_and_the_joseph_solve_are_the_plain_formulas_bit_for_bit():
     at the rounding level); the Joseph form's solve refuses a covariance that is not positive definite.
     (The compiled kernel's sigma points agree to rounding: tests/test_kalman_kernels.py.)"""
     from kincal.kalman.ukf import _solve_spd
-    from kincal.kinematics import use_kernel
+    from kincal.model.kinematics import use_kernel
 
     rng = np.random.default_rng(18)
     for L in (1, 3, 24):

@@ -1,4 +1,4 @@
-"""Forward kinematics and the identification Jacobian (kincal.kinematics)."""
+"""Forward kinematics and the identification Jacobian (kincal.model.kinematics)."""
 
 import json
 from pathlib import Path
@@ -10,8 +10,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 import kincal
-from kincal.conventions import to_modified, to_standard
-from kincal.kinematics import forward_kinematics, identification_jacobian, joint_frames, smr_positions
+from kincal.model.conventions import to_modified, to_standard
+from kincal.model.kinematics import forward_kinematics, identification_jacobian, joint_frames, smr_positions
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "rs10n_fk_roboticstoolbox.json").read_text())
 RS10N = kincal.rs10n()

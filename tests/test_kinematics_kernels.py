@@ -14,13 +14,14 @@ import sys
 import numpy as np
 import pytest
 
-from kincal import _kinematics_numba as N
-from kincal import kinematics as K
+from kincal.model import _kinematics_numba as N
+from kincal.model import kinematics as K
 from kincal.calibration import calibrate
 from kincal.calibration._common import PoseEvaluator
 from kincal.calibration.base import Problem
-from kincal.model import CalibrationModel
-from kincal.robot import Robot, load_robot, rs10n
+from kincal.model.error_model import CalibrationModel
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot, rs10n
 from kincal.simulation import simulate_campaign
 
 POSITION_ATOL = 1e-9  # mm
@@ -55,7 +56,7 @@ def _reference_positions(robot, q, deviations):
 def test_the_compiled_kernel_is_the_default_where_numba_imports():
     assert N.AVAILABLE  # a core dependency
     env = {k: v for k, v in os.environ.items() if k != "KINCAL_KINEMATICS"}
-    code = "import kincal.kinematics as K; print(K.active_kernel())"
+    code = "import kincal.model.kinematics as K; print(K.active_kernel())"
     for value, expected in ((None, "numba"), ("numpy", "numpy"), ("NUMBA", "numba")):
         run_env = env if value is None else dict(env, KINCAL_KINEMATICS=value)
         out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=run_env, check=True)
@@ -77,7 +78,7 @@ def test_use_kernel_is_a_context_and_bad_names_are_refused():
     with pytest.raises(ValueError, match="kernel must be one of"):
         with K.use_kernel("cuda"):
             pass
-    result = subprocess.run([sys.executable, "-c", "import kincal.kinematics"], capture_output=True, text=True,
+    result = subprocess.run([sys.executable, "-c", "import kincal.model.kinematics"], capture_output=True, text=True,
                             env=dict(os.environ, KINCAL_KINEMATICS="fortran"))
     assert result.returncode != 0 and "KINCAL_KINEMATICS must be one of numpy, numba" in result.stderr
 
@@ -237,9 +238,9 @@ def test_calibrations_equal_the_reference_and_repeat_exactly():
 
 def test_the_first_call_is_compiled_once_and_cached():
     """numba's on-disk cache: a fresh process loads the kernels (no compilation)."""
-    code = ("import time, numpy as np; t = time.perf_counter(); import kincal.kinematics as K;"
-            "K.smr_positions('rs10n', np.zeros((3, 6)), np.zeros((2, 24))); K.identification_jacobian('rs10n', np.zeros(6));"
-            "import kincal._kinematics_numba as N;"
+    code = ("import time, numpy as np; t = time.perf_counter(); import kincal.model.kinematics as K;"
+            "import kincal; arm = kincal.load_robot('rs10n'); K.smr_positions(arm, np.zeros((3, 6)), np.zeros((2, 24))); K.identification_jacobian(arm, np.zeros(6));"
+            "import kincal.model._kinematics_numba as N;"
             "print(sum(len(f.stats.cache_misses) for f in (N._positions_serial, N._jacobian_serial)))")
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)  # fills the cache if needed
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)

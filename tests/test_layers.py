@@ -28,12 +28,12 @@ ROOT = Path(__file__).resolve().parents[1]
 SRC = ROOT / "src"
 
 #: The estimator layer.
-ESTIMATORS = ("kincal.kinematics", "kincal.model", "kincal.kalman", "kincal.particles", "kincal.calibration",
-              "kincal.identifiability", "kincal.observability")
+ESTIMATORS = ("kincal.model.kinematics", "kincal.model.error_model", "kincal.kalman", "kincal.particles", "kincal.calibration",
+              "kincal.analysis.identifiability", "kincal.analysis.observability")
 
 #: What calls the estimators and must never be called by them.
 CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.notebook_jobs", "kincal.cli",
-           "kincal.exercises", "kincal.real_arm", "kincal.shop_floor")
+           "kincal.exercises", "kincal.experiments.real_arm", "kincal.experiments.shop_floor")
 
 #: A code cell of at most this many lines may define a small function; a longer one may not.  The
 #: same limit as ``tests/test_notebooks_clean.py``'s MAX_OPEN_CODE_LINES: a cell the book shows open.
@@ -123,12 +123,12 @@ def test_estimators_know_nothing_of_experiments(module):
 def test_observability_is_mathematics():
     """Observability indices and pose selection run no calibration and simulate nothing
     (the experiment that does, pose_count_curve, is kincal.experiments.pose_count)."""
-    allowed = {"kincal", "kincal.identifiability", "kincal.metrics", "kincal.model"}
-    assert kincal_imports("kincal.observability") <= allowed, sorted(kincal_imports("kincal.observability") - allowed)
+    allowed = {"kincal", "kincal.analysis", "kincal.analysis.identifiability", "kincal.analysis.metrics", "kincal.model.error_model"}
+    assert kincal_imports("kincal.analysis.observability") <= allowed, sorted(kincal_imports("kincal.analysis.observability") - allowed)
 
 
 def test_the_import_graph_sees_imports():
-    assert "kincal.observability" in kincal_imports("kincal.experiments.pose_count")
+    assert "kincal.analysis.observability" in kincal_imports("kincal.experiments.pose_count")
     assert "kincal.experiments.parameters" in kincal_imports("kincal.experiments.methods")
     chain = import_chain("kincal.experiments.run", ("kincal.kalman",))
     assert chain and chain[0] == "kincal.experiments.run" and chain[-1].startswith("kincal.kalman")
@@ -139,7 +139,7 @@ def test_the_import_graph_sees_imports():
 
 #: Modules that run kincal commands (the command line itself, its entry points, chapter 8's helper that
 #: shows a command and its output): the only ones allowed to import kincal.cli.
-INTERFACES = ("kincal.cli", "kincal.__main__", "kincal.exercises.__main__", "kincal.shop_floor")
+INTERFACES = ("kincal.cli", "kincal.__main__", "kincal.exercises.__main__", "kincal.experiments.shop_floor")
 
 
 @pytest.mark.parametrize("module", _modules_under("kincal.io"))
@@ -156,7 +156,7 @@ def test_nothing_below_the_cli_imports_it(module):
 
 
 def test_the_cli_check_sees_a_cli_import():
-    assert import_chain("kincal.shop_floor", ("kincal.cli",)) == ["kincal.shop_floor", "kincal.cli"]
+    assert import_chain("kincal.experiments.shop_floor", ("kincal.cli",)) == ["kincal.experiments.shop_floor", "kincal.cli"]
 
 
 # ---------------------------------------------------------------- notebooks: short calls into kincal
@@ -212,16 +212,10 @@ def _code_metrics():
     return module
 
 
-#: The import cycle still to break (issue 24): kinematics and the robot accept a robot *name* and so
-#: read robot files and URDFs (load_robot), which need the kinematics back.  No other cycle may appear.
-KNOWN_CYCLES = [{"kincal.kinematics", "kincal.robot", "kincal.robot_file", "kincal.urdf"}]
-
-
-def test_no_import_cycle_but_the_known_one():
+def test_no_import_cycle():
     """Strongly connected groups of the module import graph, function-local imports included."""
     metrics = _code_metrics()
-    cycles = metrics.cycles(metrics.import_graph(SRC / "kincal"))
-    assert all(any(set(c) <= known for known in KNOWN_CYCLES) for c in cycles), cycles
+    assert metrics.cycles(metrics.import_graph(SRC / "kincal")) == []
 
 
 def test_the_cycle_check_sees_a_cycle():

@@ -3,9 +3,9 @@ import pytest
 
 from conftest import campaign
 from kincal.calibration import calibrate
-from kincal.dataset import Dataset
-from kincal.metrics import delta_e, error_statistics, evaluate, fisher_covariance, noise_floor, parameter_error
-from kincal.model import CalibrationModel
+from kincal.formats.dataset import Dataset
+from kincal.analysis.metrics import delta_e, error_statistics, evaluate, fisher_covariance, noise_floor, parameter_error
+from kincal.model.error_model import CalibrationModel
 
 
 def test_delta_e_and_statistics():

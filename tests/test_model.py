@@ -1,10 +1,10 @@
-"""The calibration measurement model (kincal.model)."""
+"""The calibration measurement model (kincal.model.error_model)."""
 
 import numpy as np
 import pytest
 
 import kincal
-from kincal.model import BASE_NAMES, SMR_NAMES, CalibrationModel
+from kincal.model.error_model import BASE_NAMES, SMR_NAMES, CalibrationModel
 
 RS10N = kincal.rs10n()
 
@@ -27,7 +27,7 @@ def test_model_jacobian_equals_central_differences(identify):
 
 
 def test_model_layout_and_names():
-    model = CalibrationModel("rs10n", np.zeros((2, 6)), identify=("base", "dh", "smr"))
+    model = CalibrationModel(kincal.rs10n(), np.zeros((2, 6)), identify=("base", "dh", "smr"))
     assert model.groups == ("dh", "smr", "base")  # canonical order whatever the request order
     assert model.names == RS10N.parameter_names + SMR_NAMES + BASE_NAMES
     assert model.n_params == 33 and model.n_poses == 2

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 
 
 def test_table3_deviations_are_the_published_columns_by_name():
@@ -25,7 +25,7 @@ def test_table3_deviations_are_the_published_columns_by_name():
 
 def test_linearisation_error_single_and_batched():
     from kincal.experiments import linearisation_error
-    from kincal.model import CalibrationModel
+    from kincal.model.error_model import CalibrationModel
     from kincal.simulation.configurations import random_configurations
 
     robot = rs10n()
@@ -44,7 +44,7 @@ def test_linearisation_error_single_and_batched():
 
 
 def test_dh_table_in_degrees_and_mm():
-    from kincal.conventions import to_standard
+    from kincal.model.conventions import to_standard
     from kincal.plotting.tables import dh_table
 
     robot = rs10n()

@@ -5,10 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal import observability as ob
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
-from kincal.robot import rs10n
+from kincal.analysis import observability as ob
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import rs10n
 from kincal.simulation.configurations import random_configurations
 
 

@@ -1,7 +1,7 @@
-"""Roll/pitch/yaw both ways and Rodrigues' formula (:mod:`kincal.orientation`).
+"""Roll/pitch/yaw both ways and Rodrigues' formula (:mod:`kincal.model.orientation`).
 
 References independent of the implementations: products of the elementary
-rotations of :mod:`kincal.transforms` for ``R = Rz(yaw) Ry(pitch) Rx(roll)``, the
+rotations of :mod:`kincal.model.transforms` for ``R = Rz(yaw) Ry(pitch) Rx(roll)``, the
 hand-written Rodrigues formula, and scipy's ``as_euler`` away from gimbal lock.
 """
 
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from kincal.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix, skew
-from kincal.transforms import rot
+from kincal.model.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix, skew
+from kincal.model.transforms import rot
 
 RNG = np.random.default_rng(7)
 ANGLES = RNG.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], (400, 3))

@@ -1,21 +1,22 @@
 """Parallel consecutive axes in any convention (issue 26): a standard-DH arm with parallel axes is
-calibrated in modified DH with Hayati's beta at those joints (kincal.conventions.hayati_description)."""
+calibrated in modified DH with Hayati's beta at those joints (kincal.model.conventions.hayati_description)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm
-from kincal.conventions import (
+from kincal.arm.workflow import calibrate_arm
+from kincal.model.conventions import (
     PARALLEL_AXES_RAD,
     hayati_description,
     parallel_joints,
     to_modified,
 )
-from kincal.kinematics import smr_positions
-from kincal.robot import Robot, load_robot
-from kincal.robot_file import read_robot_file
+from kincal.model.kinematics import smr_positions
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
+from kincal.formats.robot_file import read_robot_file
 from kincal.simulation import simulate_campaign
 
 #: The UR10 (CB3) written by hand in modified DH (Craig), rows (alpha_{i-1}, a_{i-1}, d_i, theta_i) from
@@ -165,7 +166,7 @@ def test_on_the_real_ur10_the_hayati_description_transfers_better_with_full_pose
     before (to_modified: the standard table's exact modified form, no beta)."""
     from test_ur10 import series
 
-    from kincal.calibration.workflow import validate_arm
+    from kincal.arm.workflow import validate_arm
 
     ident, _ = split_c
     d = series("D")

@@ -5,10 +5,10 @@ import warnings
 import numpy as np
 import pytest
 
-from kincal import _kinematics_numba
-from kincal import kinematics as K
+from kincal.model import _kinematics_numba
+from kincal.model import kinematics as K
 from kincal.particles import Gaussian, ParticleCollapseWarning, PositionLikelihood, bootstrap_filter
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 numba_only = pytest.mark.skipif(not _kinematics_numba.AVAILABLE, reason="numba not installed")

@@ -6,11 +6,11 @@ import pytest
 from kincal.calibration import calibrate
 from kincal.calibration.base import Problem
 from kincal.calibration.particle import CalibrationTarget, default_prior
-from kincal.model import CalibrationModel
+from kincal.model.error_model import CalibrationModel
 from kincal.particles.cloud import Gaussian
 from kincal.particles.laplace import irls_weights, laplace_approximation, residual_curvature
 from kincal.particles.likelihood import PositionLikelihood
-from kincal.robot import rs10n
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from kincal.calibration import calibrate
-from kincal.metrics import evaluate
-from kincal.robot import rs10n
+from kincal.analysis.metrics import evaluate
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 ROBOT = rs10n()

@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
-from kincal.planning import (
+from kincal.arm.workflow import calibrate_arm
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
+from kincal.arm.planning import (
     PlanError,
     order_poses,
     plan_campaign,
@@ -19,7 +19,7 @@ from kincal.planning import (
     simulate_measurements,
     whitened_jacobian,
 )
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import check_configurations, default_workcell, random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations

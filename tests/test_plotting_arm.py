@@ -8,9 +8,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from kincal.kinematics import joint_frames, smr_positions  # noqa: E402
+from kincal.model.kinematics import joint_frames, smr_positions  # noqa: E402
 from kincal.plotting.arm import plot_arm, plot_linearisation_error, plot_workspace  # noqa: E402
-from kincal.robot import rs10n  # noqa: E402
+from kincal.formats.robots import rs10n  # noqa: E402
 
 
 @pytest.fixture(autouse=True)

@@ -10,7 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from kincal.plotting.campaign import plot_coverage, plot_noise_models  # noqa: E402
-from kincal.robot import rs10n  # noqa: E402
+from kincal.formats.robots import rs10n  # noqa: E402
 from kincal.simulation import default_workcell, parse_noise, simulate_campaign  # noqa: E402
 
 

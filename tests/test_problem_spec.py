@@ -11,8 +11,8 @@ from kincal.calibration import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, a
 from kincal.calibration.base import extra_options, method_options, uses_field
 from kincal.calibration.spec import SPEC_FIELDS
 from kincal.cli import main
-from kincal.dataset import write_dataset
-from kincal.robot import rs10n
+from kincal.formats.dataset import write_dataset
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 #: The registered methods of kincal itself (other tests register their own).

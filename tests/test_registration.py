@@ -1,4 +1,4 @@
-"""Closed-form point-set registration (kincal.registration)."""
+"""Closed-form point-set registration (kincal.analysis.registration)."""
 
 import numpy as np
 import pytest
@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import kincal
-from kincal.orientation import rpy_to_matrix
-from kincal.registration import RegistrationError, apply_transform, register_points
+from kincal.model.orientation import rpy_to_matrix
+from kincal.analysis.registration import RegistrationError, apply_transform, register_points
 
 
 def _transform(rpy, t):

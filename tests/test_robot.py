@@ -1,11 +1,12 @@
-"""Robot descriptions and robot files (kincal.robot, kincal.robot_file)."""
+"""Robot descriptions and robot files (kincal.model.robot, kincal.formats.robot_file)."""
 
 import numpy as np
 import pytest
 
 import kincal
-from kincal.robot import RobotError, builtin_robot_names, load_robot
-from kincal.robot_file import read_robot_file, robot_to_toml, write_robot_file
+from kincal.model.robot import RobotError
+from kincal.formats.robots import builtin_robot_names, load_robot
+from kincal.formats.robot_file import read_robot_file, robot_to_toml, write_robot_file
 
 RS10N = kincal.rs10n()
 
@@ -141,7 +142,7 @@ def test_robot_validation_errors():
 
 def test_ur5_standard_dh_example():
     """The shipped standard-DH example: UR5 zero pose is the well-known (-817.25, -191.45, -5.491) mm."""
-    from kincal.conventions import to_modified
+    from kincal.model.conventions import to_modified
 
     ur5 = load_robot("ur5")
     assert ur5.convention == "standard" and "Universal Robots" in ur5.source

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from kincal.robot import RobotError, load_robot
-from kincal.robot_file import (
+from kincal.model.robot import RobotError
+from kincal.formats.robots import load_robot
+from kincal.formats.robot_file import (
     read_robot_file,
     robot_from_dict,
     robot_to_toml,
@@ -120,7 +121,7 @@ def test_compliance_table_is_checked(tmp_path):
 
 
 def test_urdf_name_with_a_control_character_is_refused(tmp_path):
-    from kincal.urdf import robot_to_urdf
+    from kincal.formats.urdf import robot_to_urdf
 
     text = robot_to_urdf(load_robot("ur5")).replace('<robot name="Universal Robots UR5"', '<robot name="UR5&#13;"')
     path = tmp_path / "arm.urdf"

@@ -14,8 +14,8 @@ import warnings
 import numpy as np
 import pytest
 
-from kincal.orientation import matrix_to_rpy, rpy_to_matrix
-from kincal.registration import register_points
+from kincal.model.orientation import matrix_to_rpy, rpy_to_matrix
+from kincal.analysis.registration import register_points
 from kincal.study.claims import compare
 
 

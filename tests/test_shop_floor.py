@@ -8,14 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal import shop_floor as sf
+from kincal.experiments import shop_floor as sf
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_notebook_declares_the_validator():
     nb = json.loads((ROOT / "notebooks/08_shop_floor.ipynb").read_text())
-    assert nb["metadata"]["kincal"] == {"validator": "kincal.shop_floor:check_parameters"}
+    assert nb["metadata"]["kincal"] == {"validator": "kincal.experiments.shop_floor:check_parameters"}
 
 
 @pytest.mark.parametrize("name, value, match", [

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.kinematics import smr_positions
-from kincal.robot import rs10n
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign, true_deviations
 from kincal.simulation.configurations import check_configurations, default_workcell
 from kincal.simulation.truth import REALISTIC_SIGMA, memoir_deviations

@@ -9,8 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.kinematics import forward_kinematics
-from kincal.robot import Robot, rs10n
+from kincal.model.kinematics import forward_kinematics
+from kincal.model.robot import Robot
+from kincal.formats.robots import rs10n
 from kincal.simulation.configurations import (
     ConfigurationError,
     Coverage,

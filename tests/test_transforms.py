@@ -5,9 +5,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.kinematics import forward_kinematics
-from kincal.robot import Robot
-from kincal.transforms import link_transform, rot, trans
+from kincal.model.kinematics import forward_kinematics
+from kincal.model.robot import Robot
+from kincal.model.transforms import link_transform, rot, trans
 
 angles = st.floats(-10.0, 10.0, allow_nan=False)
 lengths = st.floats(-2000.0, 2000.0, allow_nan=False)
@@ -80,7 +80,7 @@ def test_standard_link_matrix_is_the_corrected_I4():
 
 
 def _chain_one_at_a_time(robot, q, x):
-    """Multiply the link matrices of kincal.transforms for one pose and one parameter set."""
+    """Multiply the link matrices of kincal.model.transforms for one pose and one parameter set."""
     n = robot.n_joints
     alpha, a, d, theta = (robot.nominal_parameters + x).reshape(4, n)
     frames = [robot.base]
@@ -91,8 +91,8 @@ def _chain_one_at_a_time(robot, q, x):
 
 @pytest.mark.parametrize("convention", ["modified", "standard"])
 def test_chained_link_transforms_equal_every_batched_joint_frame(convention):
-    from kincal.kinematics import joint_frames
-    from kincal.robot import rs10n
+    from kincal.model.kinematics import joint_frames
+    from kincal.formats.robots import rs10n
 
     rng = np.random.default_rng(3)
     dh = rng.uniform(-1, 1, (6, 4)) * [1, 300, 300, 1] if convention == "standard" else rs10n().dh
@@ -111,7 +111,7 @@ def test_chained_link_transforms_equal_every_batched_joint_frame(convention):
 def test_invert_transform_is_the_rigid_inverse_batched():
     from scipy.spatial.transform import Rotation
 
-    from kincal.transforms import invert_transform
+    from kincal.model.transforms import invert_transform
 
     rng = np.random.default_rng(11)
     T = np.broadcast_to(np.eye(4), (5, 7, 4, 4)).copy()

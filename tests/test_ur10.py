@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm
-from kincal.dataset import read_dataset
-from kincal.kinematics import forward_kinematics
-from kincal.orientation import angle_between, rpy_to_matrix
-from kincal.robot import builtin_robot_names, load_robot
+from kincal.arm.workflow import calibrate_arm
+from kincal.formats.dataset import read_dataset
+from kincal.model.kinematics import forward_kinematics
+from kincal.model.orientation import angle_between, rpy_to_matrix
+from kincal.formats.robots import builtin_robot_names, load_robot
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "data" / "real" / "ur10-landgraf2021"
@@ -52,7 +52,7 @@ def test_nominal_model_reproduces_the_commanded_goal_poses():
     lines = (DATA / "source" / "Series_C" / "measurements_random_poses.csv").read_text().strip().splitlines()
     values = np.array([[float(c.replace(",", ".")) for c in line.split(";")] for line in lines[1:]])
     q, goal_xyz, goal_rpy = values[:, 7:13], values[:, 1:4] * 1000.0, values[:, 4:7]
-    T = forward_kinematics("ur10", q)
+    T = forward_kinematics(load_robot("ur10"), q)
     base_link = np.diag([-1.0, -1.0, 1.0])
     tcp = (T[:, :3, 3] + 109.0 * T[:, :3, 2]) @ base_link.T
     distance = np.linalg.norm(tcp - goal_xyz, axis=1)

@@ -1,4 +1,4 @@
-"""The real-arm chapter's computations (kincal.real_arm): the validator and the residual analysis."""
+"""The real-arm chapter's computations (kincal.experiments.real_arm): the validator and the residual analysis."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from kincal import real_arm as ra
-from kincal.dataset import Dataset
-from kincal.kinematics import smr_positions
-from kincal.robot import load_robot
+from kincal.experiments import real_arm as ra
+from kincal.formats.dataset import Dataset
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import load_robot
 
 
 def test_validator_accepts_the_notebook_defaults_and_names_bad_parameters():

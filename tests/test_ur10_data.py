@@ -14,8 +14,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from kincal.cli import main
-from kincal.dataset import read_dataset
-from kincal.orientation import rpy_to_matrix
+from kincal.formats.dataset import read_dataset
+from kincal.model.orientation import rpy_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER = ROOT / "data" / "real" / "ur10-landgraf2021"

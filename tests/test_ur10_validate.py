@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm, validate_arm
-from kincal.robot_file import read_robot_file, robot_to_toml
+from kincal.arm.workflow import calibrate_arm, validate_arm
+from kincal.formats.robot_file import read_robot_file, robot_to_toml
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_ur10 import series

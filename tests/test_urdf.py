@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.kinematics import forward_kinematics, smr_positions
-from kincal.orientation import matrix_to_rpy, rpy_to_matrix
-from kincal.robot import Robot, load_robot
-from kincal.urdf import (
+from kincal.model.kinematics import forward_kinematics, smr_positions
+from kincal.model.orientation import matrix_to_rpy, rpy_to_matrix
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
+from kincal.formats.urdf import (
     URDFError,
     parse_urdf,
     read_urdf,

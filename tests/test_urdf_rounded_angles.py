@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from kincal.kinematics import joint_frames
-from kincal.urdf import parse_urdf, read_urdf, urdf_forward
+from kincal.model.kinematics import joint_frames
+from kincal.formats.urdf import parse_urdf, read_urdf, urdf_forward
 
 LINKS = '<link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="l4"/>'
 

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kincal.calibration.workflow import calibrate_arm, validate_arm
+from kincal.arm.workflow import calibrate_arm, validate_arm
 from kincal.cli import main
-from kincal.compliance import actual_joints
-from kincal.dataset import write_dataset
-from kincal.robot import load_robot
-from kincal.robot_file import read_robot_file, robot_to_toml
+from kincal.model.compliance import actual_joints
+from kincal.formats.dataset import write_dataset
+from kincal.formats.robots import load_robot
+from kincal.formats.robot_file import read_robot_file, robot_to_toml
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_workflow import tracker_campaign

@@ -6,14 +6,14 @@ import scipy.optimize
 from scipy.stats import chi2
 
 from kincal.calibration.selection import FixedParameter, parse_groups, select_parameters
-from kincal.calibration.workflow import calibrate_arm
-from kincal.conventions import hayati_description
-from kincal.identifiability import analyse
-from kincal.kinematics import smr_positions
-from kincal.model import CalibrationModel
-from kincal.registration import RegistrationError, apply_transform
-from kincal.robot import load_robot
-from kincal.orientation import matrix_to_rpy, rpy_to_matrix
+from kincal.arm.workflow import calibrate_arm
+from kincal.model.conventions import hayati_description
+from kincal.analysis.identifiability import analyse
+from kincal.model.kinematics import smr_positions
+from kincal.model.error_model import CalibrationModel
+from kincal.analysis.registration import RegistrationError, apply_transform
+from kincal.formats.robots import load_robot
+from kincal.model.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.simulation import simulate_campaign
 
 #: The unknown tracker_T_base: 2.5 m away, turned 120° about z and a few degrees about x and y.
@@ -95,7 +95,7 @@ def test_select_parameters_zero_and_excluded_columns():
     ("rs10n", {"alpha0": "alpha0 - base_rx", "a0": "a0 - base_x", "d1": "d1 - base_z",
                "theta1": "theta1 - base_rz", "d6": "d6 - smr_z", "d3": "d2 - d3"}),
     # the standard-DH ur5 is calibrated in modified DH with Hayati at its parallel joints 3 and 4
-    # (kincal.conventions.hayati_description): beta2 and beta3 are identified where d3 and d4 merged into d2
+    # (kincal.model.conventions.hayati_description): beta2 and beta3 are identified where d3 and d4 merged into d2
     ("ur5", {"alpha0": "alpha0 - base_rx", "a0": "a0 - base_x", "d1": "d1 - base_z",
              "theta1": "theta1 - base_rz", "d6": "d6 - smr_z"}),
 ])
@@ -243,7 +243,7 @@ def test_bad_inputs_raise_before_identification():
 
 
 def test_calibrated_robot_file_round_trip(tmp_path):
-    from kincal.robot_file import read_robot_file, write_robot_file
+    from kincal.formats.robot_file import read_robot_file, write_robot_file
 
     nominal, _, ident, valid = tracker_campaign("ur5", seed=51, n_validation=10)
     arm = calibrate_arm(nominal, ident, method="lm", validation=valid)

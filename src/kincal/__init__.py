@@ -15,15 +15,16 @@ import logging as _logging
 # Before the submodules, so that any of them can import it at module level.
 __version__ = "0.1.0"
 
-from kincal.kinematics import (
+from kincal.model.kinematics import (
     forward_kinematics,
     identification_jacobian,
     joint_frames,
     position_errors,
     smr_positions,
 )
-from kincal.robot import Robot, RobotError, builtin_robot_names, load_robot, rs10n
-from kincal.robot_file import read_robot_file, write_robot_file
+from kincal.model.robot import Robot, RobotError
+from kincal.formats.robots import builtin_robot_names, load_robot, rs10n
+from kincal.formats.robot_file import read_robot_file, write_robot_file
 
 _logging.getLogger(__name__).addHandler(_logging.NullHandler())
 

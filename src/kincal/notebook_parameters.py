@@ -186,7 +186,7 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
                     index="O1", selection_method="exchange", n_compare=24, n_random_sets=30,
                     estimators=("lm",), methods=("lm",), noise_std=0.01) -> None:
     """Validator of ``notebooks/05_identifiability``."""
-    from kincal.observability import CRITERIA
+    from kincal.analysis.observability import CRITERIA
 
     _seed(seed)
     candidates = check_integer("n_candidates", n_candidates, 24, LIMITS["poses"])
@@ -230,6 +230,6 @@ VALIDATORS = {
     "05_identifiability": "kincal.notebook_parameters:identifiability",
     "06_monte_carlo": "kincal.notebook_parameters:monte_carlo",
     # the "Using kincal" chapters keep their validators beside their code
-    "07_ur10_real_arm": "kincal.real_arm:check_parameters",
-    "08_shop_floor": "kincal.shop_floor:check_parameters",
+    "07_ur10_real_arm": "kincal.experiments.real_arm:check_parameters",
+    "08_shop_floor": "kincal.experiments.shop_floor:check_parameters",
 }

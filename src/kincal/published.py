@@ -46,7 +46,7 @@ def table3_rows(method: str = "ekf_pf") -> tuple[tuple[float, float, float, floa
 def table3_deviations(method: str = "ekf_pf") -> dict[str, float]:
     """One method's column of Table 3 by parameter name: ``alpha0``–``alpha5``, ``a0``–``a5``
     [rad, mm], ``d1``–``d6`` [mm], ``theta1``–``theta6`` [rad] (the names of
-    :attr:`kincal.robot.Robot.parameter_names` for the RS10N).
+    :attr:`kincal.model.robot.Robot.parameter_names` for the RS10N).
 
     Parameters
     ----------
@@ -54,7 +54,7 @@ def table3_deviations(method: str = "ekf_pf") -> dict[str, float]:
 
     Examples
     --------
-    >>> from kincal.robot import rs10n
+    >>> from kincal.formats.robots import rs10n
     >>> rs10n().deviations_from_dict(table3_deviations("ekf")).shape
     (24,)
     """

@@ -30,7 +30,7 @@ import yourdfpy
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import test_urdf as cases  # noqa: E402  (the robots and configurations the tests use)
 
-from kincal.urdf import robot_to_urdf  # noqa: E402
+from kincal.formats.urdf import robot_to_urdf  # noqa: E402
 
 OUT = Path(__file__).with_name("urdf_yourdfpy.json")
 

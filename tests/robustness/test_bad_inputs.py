@@ -20,9 +20,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import kincal.dataset as dataset_module
+import kincal.formats.dataset as dataset_module
 from kincal.cli import main
-from kincal.dataset import Dataset, DatasetError, read_dataset, write_dataset
+from kincal.formats.dataset import Dataset, DatasetError, read_dataset, write_dataset
 
 from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
 

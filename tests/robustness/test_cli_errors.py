@@ -42,9 +42,9 @@ def test_a_library_value_error_is_not_reported_as_bad_input(monkeypatch, capsys)
 
 def test_input_error_types_are_exit_2(monkeypatch, capsys):
     import kincal.cli.fk as fk
-    from kincal.dataset import DatasetError
+    from kincal.formats.dataset import DatasetError
     from kincal.errors import InputError, MissingFileError
-    from kincal.robot import RobotError
+    from kincal.model.robot import RobotError
 
     for error in (InputError("bad parameter x"), DatasetError("file.csv, row 3: bad"), RobotError("arm.toml: bad"),
                   MissingFileError("no such file: a.csv")):
@@ -55,18 +55,18 @@ def test_input_error_types_are_exit_2(monkeypatch, capsys):
 
 def test_every_bad_input_error_type_is_an_input_error():
     """The CLI catches InputError once: each library error type meaning "bad input" must subclass it."""
-    from kincal.compensation import CompensationError
-    from kincal.dataset import DatasetError
+    from kincal.arm.compensation import CompensationError
+    from kincal.formats.dataset import DatasetError
     from kincal.errors import InputError, MissingFileError
-    from kincal.importing import ImportFileError
+    from kincal.formats.importing import ImportFileError
     from kincal.pipeline import PipelineInputError
-    from kincal.planning import PlanError
-    from kincal.registration import RegistrationError
-    from kincal.robot import RobotError
+    from kincal.arm.planning import PlanError
+    from kincal.analysis.registration import RegistrationError
+    from kincal.model.robot import RobotError
     from kincal.simulation.noise import NoiseSpecError
     from kincal.study.engine import StudyCacheError
-    from kincal.targets import TargetsError
-    from kincal.urdf import URDFError
+    from kincal.formats.targets import TargetsError
+    from kincal.formats.urdf import URDFError
 
     for error in (CompensationError, DatasetError, ImportFileError, MissingFileError, NoiseSpecError, PipelineInputError,
                   PlanError, RegistrationError, RobotError, StudyCacheError, TargetsError, URDFError):

@@ -24,9 +24,9 @@ from kincal.errors import InputError, check_integer
 @pytest.fixture
 def work(tmp_path, monkeypatch):
     """A folder with a small UR5 campaign (identification.csv) and the UR5 robot file."""
-    from kincal.dataset import write_dataset
-    from kincal.robot import load_robot
-    from kincal.robot_file import write_robot_file
+    from kincal.formats.dataset import write_dataset
+    from kincal.formats.robots import load_robot
+    from kincal.formats.robot_file import write_robot_file
     from kincal.simulation import simulate_campaign
 
     monkeypatch.chdir(tmp_path)
@@ -141,7 +141,7 @@ def _subparsers():
 
 
 def test_robot_is_positional_with_one_help_text_in_every_command():
-    from kincal.robot import builtin_robot_names
+    from kincal.formats.robots import builtin_robot_names
 
     assert sorted(A.BUILTIN_ROBOTS) == builtin_robot_names()
     with_robot = {"fk", "simulate", "calibrate", "plan", "export", "import"}
@@ -309,7 +309,7 @@ def test_simulate_full_coverage_writes_a_campaign(capsys, work):
     meta = json.loads((work / "full" / "identification.meta.json").read_text())
     text = json.dumps(meta)
     assert '"full"' in text and "Infinity" not in text
-    from kincal.dataset import read_dataset
+    from kincal.formats.dataset import read_dataset
 
     assert read_dataset(work / "full" / "identification.csv", "rs10n").n_poses == 8
 
@@ -339,7 +339,7 @@ def test_memory_limit_type_reads():
 
 def test_a_good_iekf_calibration_is_converged(capsys, work):
     from kincal.calibration import calibrate
-    from kincal.dataset import read_dataset
+    from kincal.formats.dataset import read_dataset
 
     data = read_dataset(work / "identification.csv", "ur5")
     iekf = calibrate("ur5", data, "iekf", rng=0)
@@ -377,8 +377,8 @@ def test_a_deeply_nested_option_is_refused_by_name():
 
 
 def test_a_repeated_row_in_import_names_the_input_not_the_staging_copy(capsys, tmp_path, monkeypatch):
-    from kincal.kinematics import smr_positions
-    from kincal.robot import load_robot
+    from kincal.model.kinematics import smr_positions
+    from kincal.formats.robots import load_robot
 
     monkeypatch.chdir(tmp_path)
     q = np.random.default_rng(1).uniform(-1, 1, (30, 6))

@@ -25,7 +25,7 @@ from kincal.calibration.base import CalibrationResult
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.cli import main
 from kincal.cli.arguments import EXIT_ALARM
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.simulation import simulate_campaign
 
 from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
@@ -99,7 +99,7 @@ def test_gross_outlier_stops_lm_at_its_evaluation_limit(capsys, work):
 def test_memoir_particle_filter_collapses_at_tiny_noise(capsys, work, tmp_path):
     ident, valid = simulate_campaign("ur5", truth="realistic", n_identification=60, n_validation=30,
                                      noise="gaussian:1e-6", rng=3)
-    from kincal.dataset import write_dataset
+    from kincal.formats.dataset import write_dataset
 
     write_dataset(ident, "i6.csv")
     write_dataset(valid, "v6.csv")
@@ -123,7 +123,7 @@ def test_memoir_ekf_worse_than_its_start(capsys, work):
 def test_noise_mismatch_and_the_estimated_noise(capsys, work):
     ident, valid = simulate_campaign("ur5", truth="realistic", n_identification=60, n_validation=30,
                                      noise="gaussian:0.1", rng=4)
-    from kincal.dataset import write_dataset
+    from kincal.formats.dataset import write_dataset
 
     write_dataset(ident, "i.csv")
     write_dataset(valid, "v.csv")
@@ -171,7 +171,7 @@ def _crafted(std=None, estimate=None):
     """A good lm result on a UR5 campaign (DH and SMR, identifiable set), with its covariance or estimate replaced."""
     from kincal.calibration.base import Problem
     from kincal.calibration.selection import select_parameters
-    from kincal.model import CalibrationModel
+    from kincal.model.error_model import CalibrationModel
 
     data, _ = simulate_campaign("ur5", truth="realistic", n_identification=40, n_validation=1, rng=5)
     model = CalibrationModel(load_robot("ur5"), data.joints, identify=("dh", "smr"))
@@ -276,7 +276,7 @@ def test_particle_likelihood_with_per_point_noise_is_the_product_of_gaussians():
     from kincal.calibration._common import measurement_noise
     from kincal.calibration.base import Problem
     from kincal.calibration.particle import _target
-    from kincal.model import CalibrationModel
+    from kincal.model.error_model import CalibrationModel
 
     data, _ = simulate_campaign("ur5", truth="realistic", n_identification=12, n_validation=1, rng=8)
     model = CalibrationModel(load_robot("ur5"), data.joints)

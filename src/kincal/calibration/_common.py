@@ -9,13 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import gammaincinv
 
-from kincal import identifiability
+from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
-from kincal.kinematics import compiled_kernel, use_kernel
-from kincal.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
+from kincal.model.kinematics import compiled_kernel, use_kernel
+from kincal.model.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
 
@@ -253,7 +253,7 @@ class PoseEvaluator:
     """Per-pose predicted positions and Jacobian columns of the identified entries.
 
     Sequential filters evaluate one pose at a time at a moving point; building a
-    :class:`~kincal.model.CalibrationModel` per pose would dominate their cost, so
+    :class:`~kincal.model.error_model.CalibrationModel` per pose would dominate their cost, so
     for the DH-only model this calls the batched kinematics directly on one pose
     (the same code path, a batch of one).  Other groups use cached per-pose models.
     """
@@ -262,7 +262,7 @@ class PoseEvaluator:
         self.problem = problem
         self.model = problem.model
         self.mask = problem.mask
-        from kincal.model import CalibrationModel
+        from kincal.model.error_model import CalibrationModel
 
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
         self._models: dict[int, object] = {}
@@ -270,7 +270,7 @@ class PoseEvaluator:
         self._q_rows = list(self.model.joints)
         self._all = bool(np.all(self.mask))
         # The compiled kernel, when in use and covering the chain, decided here once (one calibration):
-        # one compiled call per linearisation (kincal._kinematics_numba.PoseLinearisation) and per batch.
+        # one compiled call per linearisation (kincal.model._kinematics_numba.PoseLinearisation) and per batch.
         self._kernel = compiled_kernel(self.model.robot) if self._dh_only else None
         self._compiled_linearisation = (None if self._kernel is None
                                         else self._kernel.PoseLinearisation(self.model.robot, np.flatnonzero(self.mask)))

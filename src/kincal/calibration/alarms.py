@@ -46,7 +46,7 @@ Alarm codes
     the null direction in its vector; its estimate along that direction is
     not determined by the data, whatever its reported σ.
 ``frame-mismatch``
-    The best rigid fit (closed form, :func:`kincal.registration.rigid_offset`)
+    The best rigid fit (closed form, :func:`kincal.analysis.registration.rigid_offset`)
     of the model's predictions onto a data set lowers their residual far below
     the unfitted one: the data were measured in another frame (another tracker
     placement) than the model's base frame.  The alarm names the offset and
@@ -428,7 +428,7 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.n
                             f"stacked Jacobian at the start has rank {ident.rank} < {ident.n_params}: "
                             f"{', '.join(directions) or 'a direction'} is not determined by the data; the estimate "
                             "along it and the σ reported for its parameters are not measurements (identify a "
-                            "selected set: kincal calibrate selects one automatically, or kincal.identifiability)",
+                            "selected set: kincal calibrate selects one automatically, or kincal.analysis.identifiability)",
                             float(ident.n_params - ident.rank), 0.0))
     return alarms
 
@@ -476,7 +476,7 @@ FRAME_START_RATIO = 0.3
 
 
 def frame_alarm(offset: dict, *, data: str, command: str, threshold: float = FRAME_RESIDUAL_RATIO) -> Alarm | None:
-    """``frame-mismatch`` from :func:`kincal.registration.rigid_offset` of one data set.
+    """``frame-mismatch`` from :func:`kincal.analysis.registration.rigid_offset` of one data set.
 
     Parameters
     ----------

@@ -33,11 +33,11 @@ import numpy as np
 from kincal.calibration.alarms import outcome
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
-from kincal.dataset import Dataset
+from kincal.formats.dataset import Dataset
 from kincal.errors import InputError, check_integer
 from kincal.io.json import to_jsonable
-from kincal.model import CalibrationModel
-from kincal.robot import load_robot
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import load_robot
 
 _METHODS: dict[str, Callable] = {}
 
@@ -149,7 +149,7 @@ class CalibrationResult:
     method : str
         Registered method name.
     names : tuple of str
-        Parameter names, length p (see :class:`~kincal.model.CalibrationModel`).
+        Parameter names, length p (see :class:`~kincal.model.error_model.CalibrationModel`).
     units : tuple of str
         Unit of each parameter (``"mm"`` or ``"rad"``).
     estimate : ndarray, shape (p,)

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration.base import calibrate
-from kincal.metrics import evaluate, noise_floor, parameter_error
-from kincal.model import CalibrationModel
-from kincal.robot import load_robot
+from kincal.analysis.metrics import evaluate, noise_floor, parameter_error
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import load_robot
 
 
 def true_vector(robot, dataset) -> np.ndarray | None:
@@ -48,7 +48,7 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
         ratio to the floor, parameter RMS error on the identifiable subspace,
         mean NIS, then the requested ``diagnostics``.
     floor : dict
-        :func:`~kincal.metrics.noise_floor` at the true deviations.
+        :func:`~kincal.analysis.metrics.noise_floor` at the true deviations.
 
     Raises
     ------

@@ -8,7 +8,7 @@ every method:
 
 - structural identifiability of the identified set (stacked Jacobian at
   nominal) and identifiability at the estimate, as
-  :class:`~kincal.identifiability.Identifiability`;
+  :class:`~kincal.analysis.identifiability.Identifiability`;
 - the measurement-noise model the method used (:class:`NoiseDescription`) and
   the residual check against it (:class:`NoiseCheck`);
 - innovation and NIS statistics where a filter has them (:class:`InnovationStatistics`);
@@ -49,7 +49,7 @@ from typing import ClassVar, Union
 
 import numpy as np
 
-from kincal.identifiability import Identifiability
+from kincal.analysis.identifiability import Identifiability
 
 __all__ = [
     "CredibleInterval",
@@ -600,9 +600,9 @@ class Diagnostics:
     ----------
     family : MethodDiagnostics or None
         The method-family part (module docstring); None for a hand-made result.
-    identifiability : ~kincal.identifiability.Identifiability or None
+    identifiability : ~kincal.analysis.identifiability.Identifiability or None
         Structural: column-scaled stacked Jacobian of the identified set at nominal.
-    identifiability_at_estimate : ~kincal.identifiability.Identifiability or None
+    identifiability_at_estimate : ~kincal.analysis.identifiability.Identifiability or None
         The same at the estimate (the ``ill-conditioned`` alarm compares the two).
     at_estimate_note : str or None
         Set for a method that linearises at nominal (``ekf-memoir``, ``lse``):

@@ -2,13 +2,13 @@
 
 A 6D probe (a laser tracker's T-Mac, a camera target) gives, at every pose,
 the position of a point and the orientation of a frame on the flange.  The
-measurement model adds to :class:`~kincal.model.CalibrationModel` (DH
+measurement model adds to :class:`~kincal.model.error_model.CalibrationModel` (DH
 deviations, SMR/probe offset, base frame) the constant rotation of the probe
 frame in the flange frame,
 
     R_pred(x) = R_base(x_base) · R_flange(q; X_N + x_dh) · R_tool⁰ · Rz Ry Rx(x_tool)
 
-(``R_tool⁰`` a closed-form start, :func:`kincal.orientation.fit_constant_rotation`;
+(``R_tool⁰`` a closed-form start, :func:`kincal.model.orientation.fit_constant_rotation`;
 ``x_tool = tool_rx, tool_ry, tool_rz`` [rad]).  The orientation residual is the
 rotation vector ``e = log(R_pred R_measᵀ)`` in the tracker (world) frame
 [rad]; its Jacobian is ``J_l(e)^{-1} Ω(x)`` with ``Ω`` the world-frame
@@ -39,12 +39,12 @@ import time
 import numpy as np
 import scipy.optimize
 
-from kincal import identifiability
-from kincal.compliance import gravity_levers
-from kincal.kinematics import check_deviations
-from kincal.kinematics import propagate_frames
-from kincal.model import CalibrationModel
-from kincal.orientation import (
+from kincal.analysis import identifiability
+from kincal.model.compliance import gravity_levers
+from kincal.model.kinematics import check_deviations
+from kincal.model.kinematics import propagate_frames
+from kincal.model.error_model import CalibrationModel
+from kincal.model.orientation import (
     angle_between,
     fit_constant_rotation,
     left_jacobian_inverse,
@@ -101,7 +101,7 @@ class FullPoseModel:
         Start value ``R_tool⁰`` of the probe frame in the flange frame.
     compliance_joints : sequence of int, optional
         Joints (numbered from 1) with a gravity-compliance parameter (see
-        :func:`kincal.compliance.gravity_levers`): the model then evaluates the arm at the
+        :func:`kincal.model.compliance.gravity_levers`): the model then evaluates the arm at the
         deflected joints ``q + k_j g_j(q)``.  Needs the ``dh`` group.
 
     Attributes
@@ -426,7 +426,7 @@ FULL_POSE_OPTIONS = ("measurement_std", "orientation_std", "variance_components"
 
 
 def wants_full_pose(orientation, dataset, method: str) -> bool:
-    """Whether :func:`~kincal.calibration.workflow.calibrate_arm` identifies from full poses.
+    """Whether :func:`~kincal.arm.workflow.calibrate_arm` identifies from full poses.
 
     ``orientation`` ``"auto"`` (default): when the dataset has orientations and
     the method is ``lm``; ``True``: required (error otherwise); ``False``: positions only.
@@ -497,7 +497,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         ``False``: positions only (the compliance group needs this solver
         even without orientations).
     compliance_joints : sequence of int
-        Joints with a gravity-compliance parameter (:func:`kincal.compliance.gravity_levers`).
+        Joints with a gravity-compliance parameter (:func:`kincal.model.compliance.gravity_levers`).
     positions_selection : ParameterSelection, optional
         The positions-only selection of the same candidates, if already made (else computed).
 
@@ -597,7 +597,7 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
             "max_deflection_deg": {f"q{j}": float(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max() / _RAD_PER_DEG)
                                    for i, j in enumerate(fmodel.compliance_joints)},
             "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
-                     "(kincal.compliance); stored in robot.toml ([compliance]) and applied by every command",
+                     "(kincal.model.compliance); stored in robot.toml ([compliance]) and applied by every command",
         },
         "tool_rotation": tool,
         "tool_rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
@@ -645,10 +645,10 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
     Returns
     -------
     dict
-        ``{set: {model: stats}}`` with :func:`kincal.metrics.error_statistics`
+        ``{set: {model: stats}}`` with :func:`kincal.analysis.metrics.error_statistics`
         of the per-pose angle [deg], plus ``"tool_rotation_source"``.
     """
-    from kincal.metrics import error_statistics
+    from kincal.analysis.metrics import error_statistics
 
     tool_rotations = dict(tool_rotations or {})
     joints_for = joints_for or (lambda name, joints: joints)

@@ -27,11 +27,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.optimize
 
-from kincal import identifiability
+from kincal.analysis import identifiability
 from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.metrics import fisher_covariance
+from kincal.analysis.metrics import fisher_covariance
 
 __all__ = ["lse", "lm"]
 

@@ -45,7 +45,7 @@ from kincal.calibration.base import (CalibrationResult, Problem, call_method, ch
                                     method_options, register_method, resolve_options, unknown_option_message)
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 from kincal.errors import InputError
-from kincal.kinematics import DEFAULT_CHUNK
+from kincal.model.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
 from kincal.particles.filter import bootstrap_filter
 from kincal.particles.laplace import laplace_approximation

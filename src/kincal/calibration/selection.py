@@ -1,7 +1,7 @@
 """Which parameters a calibration identifies: the parameter groups and the identifiable set.
 
-The own-arm workflow (:mod:`kincal.calibration.workflow`), full-pose identification
-(:mod:`kincal.calibration.full_pose`) and campaign planning (:mod:`kincal.planning`) choose
+The own-arm workflow (:mod:`kincal.arm.workflow`), full-pose identification
+(:mod:`kincal.calibration.full_pose`) and campaign planning (:mod:`kincal.arm.planning`) choose
 their parameters here: :func:`parse_groups` reads ``--identify base,tool,dh``, and
 :func:`select_parameters` picks an identifiable set by QR with column pivoting of the
 column-scaled stacked Jacobian (III.7), group by group in a priority order, naming for
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal import identifiability
-from kincal.model import GROUPS
+from kincal.analysis import identifiability
+from kincal.model.error_model import GROUPS
 
 __all__ = ["DEFAULT_PRIORITY", "GROUP_ALIASES", "FixedParameter", "ParameterSelection", "parse_groups",
            "priority_order", "select_parameters"]
@@ -126,7 +126,7 @@ class ParameterSelection:
     fixed : tuple of FixedParameter
         Every non-selected parameter, in vector order.
     rank : int
-        SVD rank of the candidates' scaled Jacobian (:func:`kincal.identifiability.analyse`);
+        SVD rank of the candidates' scaled Jacobian (:func:`kincal.analysis.identifiability.analyse`);
         equals ``selected.sum()`` unless a direction sits at the tolerance.
     pivots : dict
         ``{name: |R_kk|}`` of the selected parameters: the part of each scaled
@@ -187,7 +187,7 @@ def select_parameters(jacobian, names, *, candidates=None, tiers=None,
     rtol : float
         A column is selected while its residual ``|R_kk|`` exceeds
         ``rtol · s_max`` (s_max the largest singular value of the scaled
-        candidates), the tolerance of :func:`kincal.identifiability.analyse`.
+        candidates), the tolerance of :func:`kincal.analysis.identifiability.analyse`.
 
     Returns
     -------

@@ -33,7 +33,7 @@ import re
 
 from kincal.io.numbers import INTEGER, NUMBER
 from kincal.errors import InputError, check_integer
-from kincal.robot import builtin_robot_names
+from kincal.formats.robots import builtin_robot_names
 
 # ---------------------------------------------------------------------------
 # Exit codes: the one list
@@ -232,7 +232,7 @@ def _noise(text: str):
 
 
 def _groups(text: str) -> tuple[str, ...]:
-    from kincal.calibration.workflow import parse_groups
+    from kincal.arm.workflow import parse_groups
 
     try:
         return parse_groups(text)

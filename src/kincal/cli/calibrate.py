@@ -1,7 +1,7 @@
 """``kincal calibrate``: calibrate an arm from laser-tracker measurements.
 
-The workflow is :func:`kincal.calibration.workflow.calibrate_arm`; the output
-folder is written by :func:`kincal.calibration.report.write_calibration_folder`
+The workflow is :func:`kincal.arm.workflow.calibrate_arm`; the output
+folder is written by :func:`kincal.arm.report.write_calibration_folder`
 into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 """
 
@@ -141,7 +141,7 @@ def add_parser(subparsers) -> None:
 
 def _input_files(args) -> list[Path]:
     from kincal.cli.arguments import robot_inputs
-    from kincal.dataset import sidecar_path
+    from kincal.formats.dataset import sidecar_path
 
     files = robot_inputs(args.robot)
     for path in (args.identification, args.validate):
@@ -164,13 +164,13 @@ def run(args) -> int:
     from kincal.calibration import available_methods
     from kincal.calibration.base import check_options, not_used_note
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
-    from kincal.calibration.report import write_calibration_folder
-    from kincal.calibration.workflow import CalibrationFailure, calibrate_arm
+    from kincal.arm.report import write_calibration_folder
+    from kincal.arm.workflow import CalibrationFailure, calibrate_arm
     from kincal.cli.arguments import parse_options
     from kincal.io.output import check_output_folder, staged_folder
-    from kincal.dataset import DatasetWarning, read_dataset
-    from kincal.model import BASE_NAMES, SMR_NAMES
-    from kincal.robot import load_robot
+    from kincal.formats.dataset import DatasetWarning, read_dataset
+    from kincal.model.error_model import BASE_NAMES, SMR_NAMES
+    from kincal.formats.robots import load_robot
 
     start = time.perf_counter()
 
@@ -239,7 +239,7 @@ def run(args) -> int:
 def print_summary(arm, out, *, figures: bool = True) -> None:
     """The console summary: errors before (as given and registered) and after, noise, alarms."""
     from kincal.calibration.alarms import verdict
-    from kincal.calibration.workflow import noise_source_label
+    from kincal.arm.workflow import noise_source_label
 
     errors = arm.errors
     for label in ("identification", "validation"):

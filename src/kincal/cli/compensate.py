@@ -93,7 +93,7 @@ def _fmt(value) -> str:
 
 
 def _flags(result, k) -> list[str]:
-    from kincal.compensation import FLAGS
+    from kincal.arm.compensation import FLAGS
 
     return [name for name in FLAGS if getattr(result, name)[k]]
 
@@ -101,7 +101,7 @@ def _flags(result, k) -> list[str]:
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
     from kincal.io.json import to_jsonable
-    from kincal.orientation import matrix_to_rpy
+    from kincal.model.orientation import matrix_to_rpy
 
     n = robot.n_joints
     unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
@@ -152,9 +152,9 @@ def run(args) -> int:
     from kincal.cli.arguments import robot_inputs
     from kincal.cli.fk import joint_values
     from kincal.io.output import check_output_folder, staged_folder
-    from kincal.compensation import CompensationError, compensate
-    from kincal.robot import load_robot
-    from kincal.targets import read_targets
+    from kincal.arm.compensation import CompensationError, compensate
+    from kincal.formats.robots import load_robot
+    from kincal.formats.targets import read_targets
 
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
     check_output_folder(args.out, force=args.force, inputs=inputs)

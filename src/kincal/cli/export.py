@@ -55,9 +55,10 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from kincal.io.output import check_output_file
-    from kincal.robot import RobotError, load_robot
-    from kincal.robot_file import write_robot_file
-    from kincal.urdf import urdf_omissions, write_urdf
+    from kincal.model.robot import RobotError
+    from kincal.formats.robots import load_robot
+    from kincal.formats.robot_file import write_robot_file
+    from kincal.formats.urdf import urdf_omissions, write_urdf
 
     robot_path = Path(args.robot)
     inputs = [robot_path] if robot_path.exists() else []

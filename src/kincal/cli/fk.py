@@ -55,9 +55,9 @@ def joint_values(values, robot, angle_unit: str) -> np.ndarray:
 
 
 def run(args) -> int:
-    from kincal.compliance import actual_joints
-    from kincal.kinematics import forward_kinematics
-    from kincal.robot import load_robot
+    from kincal.model.compliance import actual_joints
+    from kincal.model.kinematics import forward_kinematics
+    from kincal.formats.robots import load_robot
 
     robot = load_robot(args.robot)
     if args.joints_file is not None:
@@ -98,7 +98,7 @@ _JOINT_COLUMN = re.compile(r"^q(\d+)_([a-z]+)$")
 def read_joints_file(path, robot) -> np.ndarray:
     """The joint columns of a CSV, shape (M, n) [rad for revolute, mm for prismatic joints].
 
-    Columns ``q1_<unit>`` … ``qN_<unit>`` as in a measurement file (:mod:`kincal.dataset`): one angle
+    Columns ``q1_<unit>`` … ``qN_<unit>`` as in a measurement file (:mod:`kincal.formats.dataset`): one angle
     unit (deg or rad) for the revolute joints, mm or m for the prismatic ones; other columns are
     ignored, so a measurement file is a joints file too.  Read once through :mod:`kincal.io`
     (a regular file, size-limited; numbers in the strict syntax of :mod:`kincal.io.numbers`).
@@ -108,14 +108,14 @@ def read_joints_file(path, robot) -> np.ndarray:
     InputError
         Naming the file, and the data row (file line = row + 1) and column at fault.
     """
-    from kincal.dataset import MAX_FILE_BYTES
+    from kincal.formats.dataset import MAX_FILE_BYTES
     from kincal.io.csv import rows as csv_rows
     from kincal.io.files import read_input
     from kincal.io.numbers import is_number_text
     from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
     where = f"joints file {str(path)!r}"
-    raw = read_input(path, "joints file", limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+    raw = read_input(path, "joints file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -166,11 +166,11 @@ def read_joints_file(path, robot) -> np.ndarray:
 
 def run_joints_file(args, robot) -> int:
     """``--joints-file``: the SMR position of every configuration, as CSV ``x_mm,y_mm,z_mm`` (world frame)."""
-    from kincal.compliance import actual_joints
+    from kincal.model.compliance import actual_joints
     from kincal.io.csv import format_csv
     from kincal.io.files import atomic_write
     from kincal.io.output import check_output_file
-    from kincal.kinematics import smr_positions
+    from kincal.model.kinematics import smr_positions
 
     out = None if args.out is None else check_output_file(args.out, force=args.force, inputs=[args.joints_file])
     q = read_joints_file(args.joints_file, robot)

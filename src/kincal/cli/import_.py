@@ -12,7 +12,7 @@ from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_
 from kincal.errors import InputError
 
 _EPILOG = """\
-A mapping file (TOML, schema kincal-import/1; see kincal.importing) says how to read the
+A mapping file (TOML, schema kincal-import/1; see kincal.formats.importing) says how to read the
 files; options given on the command line override its entries. Without --mapping, at least
 --joints, --joint-unit and --position are needed.
 
@@ -67,7 +67,7 @@ def add_parser(subparsers) -> None:
 
 def build_mapping(args):
     """The mapping of the command line: the mapping file (if any) with the options applied."""
-    from kincal.importing import ImportMapping, read_mapping
+    from kincal.formats.importing import ImportMapping, read_mapping
 
     overrides = dict(
         joint_columns=args.joints, joint_unit=args.joint_unit, position_columns=args.position,
@@ -87,12 +87,12 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.dataset import DatasetError, read_dataset, write_dataset
+    from kincal.formats.dataset import DatasetError, read_dataset, write_dataset
     from kincal.io.output import check_output_folder, staged_folder
-    from kincal.importing import import_measurements
+    from kincal.formats.importing import import_measurements
 
     from kincal.cli.arguments import robot_inputs
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
 
     mapping = build_mapping(args)
     robot = load_robot(args.robot)

@@ -20,7 +20,7 @@ what it does:
      and validation poses (--n-validation) from an independent stream;
   2. the N poses of the pool that minimise the predicted validation error of a calibration of
      the --identify groups at the assumed tracker --noise (I-optimal selection, greedy then
-     exchanges, kincal.observability);
+     exchanges, kincal.analysis.observability);
   3. the prediction: the noise floor (first-order validation RMS of an efficient estimator,
      against the true positions) of the plan, of random sets of N pool poses, and the curve of
      both against N.
@@ -129,7 +129,7 @@ def report_text(plan, inputs: dict) -> str:
         f"| {rand['median_mm']:.4f} | |",
         "",
         "The prediction is the noise floor: the validation RMS an efficient estimator reaches to first order "
-        "(kincal.metrics.noise_floor), assuming the model covers the arm's real errors and the noise is as stated.",
+        "(kincal.analysis.metrics.noise_floor), assuming the model covers the arm's real errors and the noise is as stated.",
         "",
         "## Predicted error against the number of poses",
         "",
@@ -148,8 +148,8 @@ def report_text(plan, inputs: dict) -> str:
 def run(args) -> int:
     from kincal.cli.arguments import robot_inputs
     from kincal.io.output import check_output_folder, staged_folder
-    from kincal.planning import plan_campaign, read_workcell
-    from kincal.robot import load_robot
+    from kincal.arm.planning import plan_campaign, read_workcell
+    from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
     inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]

@@ -94,7 +94,7 @@ def write_campaign(out: Path, identification, validation, settings: dict, *, for
     exists without ``force`` or is not a folder.
     """
     from kincal.io.output import staged_folder
-    from kincal.dataset import write_dataset
+    from kincal.formats.dataset import write_dataset
 
     with staged_folder(out, force=force, inputs=inputs) as tmp:
         write_dataset(identification, tmp / "identification.csv", angle_unit=angle_unit)
@@ -115,7 +115,7 @@ def run(args) -> int:
     from kincal.cli.arguments import robot_inputs
     from kincal.errors import InputError
     from kincal.io.output import check_output_folder
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 

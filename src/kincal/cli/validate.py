@@ -1,7 +1,7 @@
 """``kincal validate``: evaluate a saved (calibrated) robot on measurements.
 
-The library function is :func:`kincal.calibration.workflow.validate_arm`; the
-folder is written by :func:`kincal.calibration.report.write_validation_folder`
+The library function is :func:`kincal.arm.workflow.validate_arm`; the
+folder is written by :func:`kincal.arm.report.write_validation_folder`
 into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 """
 
@@ -67,12 +67,13 @@ def add_parser(subparsers) -> None:
 
 def run(args) -> int:
     from kincal.cli.arguments import EXIT_ALARM
-    from kincal.calibration.report import write_validation_folder
-    from kincal.calibration.workflow import validate_arm
+    from kincal.arm.report import write_validation_folder
+    from kincal.arm.workflow import validate_arm
     from kincal.cli import EXIT_FAILURE
     from kincal.io.output import check_output_folder, staged_folder
-    from kincal.dataset import DatasetWarning, read_dataset, sidecar_path
-    from kincal.robot import RobotError, load_robot
+    from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
+    from kincal.model.robot import RobotError
+    from kincal.formats.robots import load_robot
 
     inputs = [args.data, sidecar_path(args.data)] + ([Path(args.robot)] if Path(args.robot).exists() else [])
     check_output_folder(args.out, force=args.force, inputs=inputs)

@@ -115,8 +115,8 @@ exercise on the RMS $\\sqrt{\\overline{\\Delta e^2}}$ of the errors (strict ineq
 EXTRA = {
 "jacobian_columns": [code("""
 # Try it on the RS10N (not needed for the check): frames and SMR positions at 3 random poses.
-from kincal.kinematics import identification_jacobian, joint_frames, smr_positions
-from kincal.robot import rs10n
+from kincal.model.kinematics import identification_jacobian, joint_frames, smr_positions
+from kincal.formats.robots import rs10n
 
 robot = rs10n()
 rng = np.random.default_rng(seed)
@@ -127,9 +127,9 @@ frames.shape, p.shape  # (3, 7, 4, 4), (3, 3)
 "ess_from_log_weights": [],
 "null_direction": [code("""
 # Name the direction (not needed for the check): the RS10N's Jacobian at 20 random poses.
-from kincal.identifiability import format_combination
-from kincal.kinematics import identification_jacobian
-from kincal.robot import rs10n
+from kincal.analysis.identifiability import format_combination
+from kincal.model.kinematics import identification_jacobian
+from kincal.formats.robots import rs10n
 
 robot = rs10n()
 rng = np.random.default_rng(seed)
@@ -140,8 +140,8 @@ print(format_combination(x / x[np.argmax(np.abs(x))], robot.parameter_names, thr
 "corrected_target": [code("""
 # Try it (not needed for the check): how far do the corrected targets move, and does the first-order
 # "mirror" 2 target − p_calibrated(q_nominal) do as well?
-from kincal.compensation import tool_frames
-from kincal.robot import load_robot
+from kincal.arm.compensation import tool_frames
+from kincal.formats.robots import load_robot
 
 robot = load_robot("rs10n")
 rng = np.random.default_rng(seed)
@@ -156,10 +156,10 @@ print("mirror off by [µm]:", (1e3 * np.linalg.norm(mirror - corrected, axis=1))
 "calibration_alarms": [code("""
 # Open part (not run by `kincal exercises check`): the shipped UR5 tracker campaign, with your register_base and
 # calibration_alarms. Run from the exercises/ folder of the repository.
-from kincal.calibration.workflow import calibrate_arm
-from kincal.dataset import read_dataset
-from kincal.kinematics import smr_positions
-from kincal.robot import load_robot
+from kincal.arm.workflow import calibrate_arm
+from kincal.formats.dataset import read_dataset
+from kincal.model.kinematics import smr_positions
+from kincal.formats.robots import load_robot
 
 robot = load_robot("../data/examples/ur5.toml")
 ident = read_dataset("../data/examples/ur5-tracker/identification.csv", robot, n_parameters=33)
@@ -199,7 +199,7 @@ filter copes better than the EKF with "non-Gaussian noise". Test the claim.
 code("""
 # Open part (not run by `kincal exercises check`): a small campaign with another noise model.
 from kincal.calibration import calibrate
-from kincal.model import CalibrationModel
+from kincal.model.error_model import CalibrationModel
 from kincal.simulation import simulate_campaign
 
 identification, validation = simulate_campaign("rs10n", noise=noise, n_identification=100, n_validation=100, rng=seed)

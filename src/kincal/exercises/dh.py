@@ -1,7 +1,7 @@
 """Checkers for the chapter 1 exercises: DH link transforms and the identification Jacobian.
 
-References: :func:`kincal.transforms.link_transform` (products of elementary
-transforms (I.1)) and :func:`kincal.kinematics.identification_jacobian`
+References: :func:`kincal.model.transforms.link_transform` (products of elementary
+transforms (I.1)) and :func:`kincal.model.kinematics.identification_jacobian`
 (analytic (III.7), verified against finite differences) — independent of the
 matrices a student writes out.
 """
@@ -12,9 +12,9 @@ import numpy as np
 
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
-from kincal.kinematics import identification_jacobian, joint_frames, smr_positions
-from kincal.robot import rs10n
-from kincal.transforms import link_transform, rot, trans
+from kincal.model.kinematics import identification_jacobian, joint_frames, smr_positions
+from kincal.formats.robots import rs10n
+from kincal.model.transforms import link_transform, rot, trans
 
 __all__ = ["check_craig_link_transform", "check_jacobian_columns", "check_standard_dh_transform"]
 

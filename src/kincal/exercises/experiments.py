@@ -1,7 +1,7 @@
 """Checkers for the chapter 4 exercises: Δe statistics (III.24) and the noise-floor ratio.
 
 References: the solutions of :mod:`kincal.exercises.solutions`, cross-checked
-in the tests against :mod:`kincal.metrics` (``error_statistics``,
+in the tests against :mod:`kincal.analysis.metrics` (``error_statistics``,
 ``noise_floor``) when present and against closed forms.
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
-from kincal.kinematics import identification_jacobian
-from kincal.robot import rs10n
+from kincal.model.kinematics import identification_jacobian
+from kincal.formats.robots import rs10n
 
 __all__ = ["check_delta_e_statistics", "check_noise_floor_ratio"]
 

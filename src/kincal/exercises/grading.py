@@ -214,8 +214,8 @@ def _signal_name(returncode: int | None) -> str:
 #: Modules the fork server imports once, so that no student process pays for them: what student notebooks
 #: import at top level.  Never the checkers nor the reference solutions: the student processes are forked
 #: from this server, and must not find them in their memory.
-PRELOAD = ("kincal.exercises.sandbox", "scipy.linalg", "scipy.stats", "scipy.optimize", "kincal.calibration.workflow",
-           "kincal.dataset", "pandas", "matplotlib.pyplot")
+PRELOAD = ("kincal.exercises.sandbox", "scipy.linalg", "scipy.stats", "scipy.optimize", "kincal.arm.workflow",
+           "kincal.formats.dataset", "pandas", "matplotlib.pyplot")
 
 _FORKSERVER_LOCK = threading.Lock()
 _CONTEXT = None

@@ -1,10 +1,10 @@
 """Checkers for the chapter 5 exercises: the null direction of a Jacobian, greedy D-optimal pose selection.
 
 References: the solutions of :mod:`kincal.exercises.solutions`, cross-checked
-in the tests against :func:`kincal.identifiability.analyse` (the null space)
-and :func:`kincal.observability.candidate_scores` (the determinant lemma).
+in the tests against :func:`kincal.analysis.identifiability.analyse` (the null space)
+and :func:`kincal.analysis.observability.candidate_scores` (the determinant lemma).
 Test inputs: the RS10N's identification Jacobian (III.7) at random poses
-(:func:`kincal.kinematics.identification_jacobian`), and random Jacobians
+(:func:`kincal.model.kinematics.identification_jacobian`), and random Jacobians
 with a planted null direction and columns in mixed units.
 """
 
@@ -15,8 +15,8 @@ import numpy as np
 from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
 from kincal.exercises.registry import exercise
-from kincal.kinematics import identification_jacobian
-from kincal.robot import rs10n
+from kincal.model.kinematics import identification_jacobian
+from kincal.formats.robots import rs10n
 
 __all__ = ["check_greedy_d_optimal", "check_null_direction"]
 

@@ -15,8 +15,8 @@ import numpy as np
 from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
-from kincal.kinematics import identification_jacobian
-from kincal.robot import rs10n
+from kincal.model.kinematics import identification_jacobian
+from kincal.formats.robots import rs10n
 
 __all__ = ["check_ekf_update", "check_joseph_update", "check_kalman_gain", "check_ukf_weights"]
 

@@ -1,11 +1,11 @@
 """Checkers for the exercises on calibrating a real arm: base registration, the identifiable set, the alarms.
 
 They go with the chapters *Calibrate your own arm* and the real-arm (UR10)
-chapter.  References: :func:`kincal.registration.register_points`
+chapter.  References: :func:`kincal.analysis.registration.register_points`
 (Arun–Huang–Blostein / Kabsch with the reflection fix) for the base frame;
 for the identifiable set any answer is accepted that keeps as many
 parameters as the rank of the column-scaled Jacobian with independent
-columns, as :func:`kincal.identifiability.identifiable_subset` does; the alarm
+columns, as :func:`kincal.analysis.identifiability.identifiable_subset` does; the alarm
 rules are the exercise's own (stated in the book page and the solution's
 docstring), independent of the alarms of ``kincal calibrate``.
 """
@@ -17,11 +17,11 @@ import numpy as np
 from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
 from kincal.exercises.registry import exercise
-from kincal.identifiability import format_combination
-from kincal.model import CalibrationModel
-from kincal.registration import register_points
-from kincal.robot import load_robot, rs10n
-from kincal.transforms import invert_transform
+from kincal.analysis.identifiability import format_combination
+from kincal.model.error_model import CalibrationModel
+from kincal.analysis.registration import register_points
+from kincal.formats.robots import load_robot, rs10n
+from kincal.model.transforms import invert_transform
 
 __all__ = ["check_calibration_alarms", "check_identifiable_mask", "check_register_base"]
 

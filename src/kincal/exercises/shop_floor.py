@@ -6,24 +6,24 @@ They go with the chapter *From calibration to the shop floor*
 the damped step from the normal equations of the augmented least-squares
 problem ``[J; λI] Δq ≈ [e; 0]`` (the solution uses the dual form
 ``Jᵀ (J Jᵀ + λ² I)⁻¹ e``; the tests also compare with :func:`scipy.linalg.lstsq`),
-on position Jacobians from :func:`kincal.compensation.tool_frames`; the noise
-floor from :func:`kincal.metrics.noise_floor` with ``R = σ² I``; for the corrected
+on position Jacobians from :func:`kincal.arm.compensation.tool_frames`; the noise
+floor from :func:`kincal.analysis.metrics.noise_floor` with ``R = σ² I``; for the corrected
 target, any calibrated solution that reaches the target on the nominal branch is
 accepted, and its corrected target must be the nominal tool point at it
-(:func:`kincal.compensation.compensate` gives the expected values shown).
+(:func:`kincal.arm.compensation.compensate` gives the expected values shown).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from kincal.compensation import compensate, configuration_change, tool_frames
+from kincal.arm.compensation import compensate, configuration_change, tool_frames
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
-from kincal.kinematics import identification_jacobian
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
-from kincal.robot import load_robot, rs10n
+from kincal.model.kinematics import identification_jacobian
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import load_robot, rs10n
 from kincal.units import angle_factor
 
 _RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
@@ -163,7 +163,7 @@ def _floor_cases(seed: int) -> list[Case]:
 
 @exercise("ex-shop-predicted-rms", 8, "predicted_rms", "How good can the calibration be? The predicted validation error")
 def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
-    """Check ``predicted_rms(J_id, J_val, sigma) -> float`` against :func:`kincal.metrics.noise_floor`."""
+    """Check ``predicted_rms(J_id, J_val, sigma) -> float`` against :func:`kincal.analysis.metrics.noise_floor`."""
 
     def mean_square(J_id, J_val, sigma):
         return _floor_reference(J_id, J_val, sigma) ** 2
@@ -323,7 +323,7 @@ def check_corrected_target(student_function, *, seed: int = 0) -> CheckResult:
 
     Any calibrated solution reaching the targets near ``q_nominal`` is accepted (position targets leave the
     three wrist self-motions of a six-axis arm free); its corrected target must be the nominal tool point at it.
-    The reference :func:`kincal.compensation.compensate` is shown for comparison.
+    The reference :func:`kincal.arm.compensation.compensate` is shown for comparison.
     """
     hints = {"exception": "load_robot(robot) is the nominal arm, nominal.with_deviations(deviations) the calibrated "
                           "one; tool_frames(arm, q) returns (frames (M, 4, 4), jacobian (M, 6, n)): the tool point is "

@@ -4,8 +4,8 @@ Each function has the signature its exercise asks for (the function name is
 the contract) and is the code shown in the book's solution dropdowns (a test
 keeps the two identical).  The checkers compare students' functions with
 independent implementations from the package where one exists
-(:func:`kincal.transforms.link_transform`,
-:func:`kincal.kinematics.identification_jacobian`,
+(:func:`kincal.model.transforms.link_transform`,
+:func:`kincal.model.kinematics.identification_jacobian`,
 :mod:`kincal.particles`); otherwise with these solutions, which the tests
 cross-check against filterpy and the package.
 
@@ -116,7 +116,7 @@ def jacobian_columns(frames, p, i):
     ----------
     frames : ndarray, shape (M, n + 1, 4, 4)
         World-to-frame transforms of every DH frame at M poses
-        (:func:`kincal.kinematics.joint_frames`); ``frames[:, k]`` is frame k.
+        (:func:`kincal.model.kinematics.joint_frames`); ``frames[:, k]`` is frame k.
     p : ndarray, shape (M, 3)
         SMR positions at the same poses [mm].
     i : int
@@ -689,8 +689,8 @@ def corrected_target(robot, deviations, target, q_nominal):
     corrected : ndarray, shape (M, 3)
         Nominal tool point at q_calibrated [mm]: what the controller must be sent.
     """
-    from kincal.compensation import tool_frames
-    from kincal.robot import load_robot
+    from kincal.arm.compensation import tool_frames
+    from kincal.formats.robots import load_robot
 
     nominal = load_robot(robot)
     calibrated = nominal.with_deviations(deviations)

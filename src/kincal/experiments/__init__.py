@@ -34,7 +34,7 @@ The package, one concern per module:
     :func:`~kincal.experiments.outputs.write_outputs`, :func:`~kincal.experiments.outputs.check_output_dir`, ``metrics.json``.
 ``pose_count``
     :func:`~kincal.experiments.pose_count.pose_count_curve`: calibrations at growing pose counts
-    (chapter 5), on top of the pure indices of :mod:`kincal.observability`.
+    (chapter 5), on top of the pure indices of :mod:`kincal.analysis.observability`.
 ``null_space``
     Chapter 5's analyses over several models, methods and designs: spectra, minimal identifiable
     sets, each method on the null direction, the design comparison's summary.

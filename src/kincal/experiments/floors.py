@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.dataset import Dataset
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
+from kincal.formats.dataset import Dataset
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
 
 __all__ = ["campaign_noise_floor", "linearisation_error", "noise_variances"]
 

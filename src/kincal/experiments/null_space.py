@@ -1,7 +1,7 @@
 """What the measurements of the RS10N can determine (chapter 5): spectra, identifiable sets, the null direction.
 
-The mathematics is :mod:`kincal.identifiability` (SVD, pivoted QR, null-space
-coordinates) and :mod:`kincal.observability` (indices, pose selection); these
+The mathematics is :mod:`kincal.analysis.identifiability` (SVD, pivoted QR, null-space
+coordinates) and :mod:`kincal.analysis.observability` (indices, pose selection); these
 functions run it over several models, methods or designs and return the tables
 and the numbers the chapter states, so its code cells are calls.
 """
@@ -15,14 +15,14 @@ import pandas as pd
 
 from kincal.calibration import calibrate
 from kincal.experiments.pose_count import first_at_or_below, random_equivalent
-from kincal.identifiability import (
+from kincal.analysis.identifiability import (
     analyse,
     identifiable_subset,
     lever_arm_scale,
     null_coordinates,
 )
-from kincal.model import CalibrationModel
-from kincal.observability import CRITERIA
+from kincal.model.error_model import CalibrationModel
+from kincal.analysis.observability import CRITERIA
 from kincal.particles import ParticleCollapseWarning
 
 __all__ = ["design_summary", "model_spectra", "null_direction_behaviour", "pose_count_facts", "subset_table"]
@@ -39,7 +39,7 @@ def model_spectra(models: dict, joints, *, lever_arm: float = 1000.0) -> tuple[p
     joints : array_like, shape (M, n_joints)
         Poses [rad].
     lever_arm : float
-        Lever arm [mm] of the second scaling (:func:`~kincal.identifiability.lever_arm_scale`):
+        Lever arm [mm] of the second scaling (:func:`~kincal.analysis.identifiability.lever_arm_scale`):
         1 mrad counts as the displacement it causes this far away.
 
     Returns
@@ -97,7 +97,7 @@ def null_direction_behaviour(robot, identification, methods, *, rng) -> tuple[pd
     """Each method's estimate along the one null direction of ``robot`` at the identification poses.
 
     Every method is run on the same data; its estimate is split by
-    :func:`~kincal.identifiability.null_coordinates` into its coordinate ``c`` along the
+    :func:`~kincal.analysis.identifiability.null_coordinates` into its coordinate ``c`` along the
     first null direction (for the plain RS10N ``(Δd2 − Δd3)/2``) and the identifiable rest.
 
     Parameters
@@ -146,7 +146,7 @@ def design_summary(designs: pd.DataFrame, criteria=CRITERIA) -> tuple[pd.DataFra
     Parameters
     ----------
     designs : pandas.DataFrame
-        Rows of :func:`kincal.observability.design_comparison`: ``design`` (``"random"`` or
+        Rows of :func:`kincal.analysis.observability.design_comparison`: ``design`` (``"random"`` or
         ``"selected by <criterion>"``), one column per criterion, ``floor_mm``.
     criteria : sequence of str
         The criteria of the comparison (each with a ``"selected by <criterion>"`` row).

@@ -1,7 +1,7 @@
 """Validation error against the number of poses, for selected and for random poses (chapter 5).
 
 The pose selection and the floors are the pure mathematics of
-:mod:`kincal.observability` and :func:`kincal.metrics.noise_floor`; this
+:mod:`kincal.analysis.observability` and :func:`kincal.analysis.metrics.noise_floor`; this
 experiment adds what they cannot: simulated measurements and calibrations
 (:func:`kincal.calibration.calibrate`) at each pose count.
 """
@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import calibrate
-from kincal.dataset import Dataset
-from kincal.kinematics import smr_positions
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
-from kincal.observability import reduction, select_from_blocks
-from kincal.robot import load_robot
+from kincal.formats.dataset import Dataset
+from kincal.model.kinematics import smr_positions
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
+from kincal.analysis.observability import reduction, select_from_blocks
+from kincal.formats.robots import load_robot
 
 __all__ = ["first_at_or_below", "median_table", "pose_count_curve", "random_equivalent"]
 
@@ -26,11 +26,11 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
                      estimators=("lm",), identify=("dh",)) -> list[dict]:
     """Validation error against the number of poses, for selected and for random poses.
 
-    For each count ``N``: ``N`` poses selected from the pool (:func:`~kincal.observability.select_poses`,
+    For each count ``N``: ``N`` poses selected from the pool (:func:`~kincal.analysis.observability.select_poses`,
     once per count) and ``n_repeats`` independent random draws of ``N`` pool
     poses.  Each pose set gives
 
-    * the linear-Gaussian floor :func:`kincal.metrics.noise_floor`
+    * the linear-Gaussian floor :func:`kincal.analysis.metrics.noise_floor`
       (``rms_vs_truth`` at the validation poses, σ = ``noise_std``; ``inf``
       when the set cannot identify every identifiable direction of the pool,
       e.g. ``3N < 23`` for the RS10N);
@@ -53,7 +53,7 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
     n_repeats : int
         Random draws per count; noise draws per count for the selected set.
     index, method
-        Of :func:`~kincal.observability.select_poses`.
+        Of :func:`~kincal.analysis.observability.select_poses`.
     truth : str or array_like
         :func:`kincal.simulation.truth.true_deviations` preset or a vector (p,) [mm, rad].
     noise_std : float

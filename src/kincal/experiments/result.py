@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal import identifiability
-from kincal.dataset import Dataset
+from kincal.analysis import identifiability
+from kincal.formats.dataset import Dataset
 from kincal.experiments import outputs, tables, wording
-from kincal.metrics import error_statistics
-from kincal.model import CalibrationModel
-from kincal.robot import Robot
+from kincal.analysis.metrics import error_statistics
+from kincal.model.error_model import CalibrationModel
+from kincal.model.robot import Robot
 
 __all__ = ["ExperimentResult"]
 
@@ -38,12 +38,12 @@ class ExperimentResult:
         "validation"}, ``label`` "before" (nominal) or a method label;
         ``delta_e_truth`` the same against the noise-free positions.
     floor : dict
-        Noise floor (:func:`~kincal.metrics.noise_floor` at the truth, with
+        Noise floor (:func:`~kincal.analysis.metrics.noise_floor` at the truth, with
         the true noise covariance): ``validation_rms_vs_truth``,
         ``validation_rms_vs_measured``, ``identification_rms_vs_truth``,
         ``identification_rms_vs_measured`` [mm].
     identifiability : dict
-        ``"nominal"`` and ``"truth"``: :class:`~kincal.identifiability.Identifiability`
+        ``"nominal"`` and ``"truth"``: :class:`~kincal.analysis.identifiability.Identifiability`
         of the identification Jacobian at nominal and at the true arm.
     linearisation : dict
         ``|K(X_N + X) − K(X_N) − J X|`` over the identification poses at the true

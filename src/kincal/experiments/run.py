@@ -12,15 +12,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal import identifiability
+from kincal.analysis import identifiability
 from kincal.calibration import CalibrationResult, calibrate
 from kincal.experiments.floors import campaign_noise_floor, linearisation_error
 from kincal.experiments.methods import method_options, method_rng
 from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, check_parameters
 from kincal.experiments.result import ExperimentResult
-from kincal.metrics import delta_e
-from kincal.model import CalibrationModel
-from kincal.robot import rs10n
+from kincal.analysis.metrics import delta_e
+from kincal.model.error_model import CalibrationModel
+from kincal.formats.robots import rs10n
 
 __all__ = ["run_experiment"]
 

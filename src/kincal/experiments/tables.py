@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
-from kincal.metrics import error_statistics
+from kincal.analysis.metrics import error_statistics
 
 __all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "published_table3", "rendered_table3", "summary", "table3"]
 

@@ -5,7 +5,7 @@
 and :mod:`kincal.kalman.ukf` (:func:`~kincal.kalman.ukf.sigma_points`,
 :func:`~kincal.kalman.ukf.ukf_update`) are the reference; they call these under
 the compiled kernel (the default where numba imports; ``KINCAL_KINEMATICS`` and
-:func:`kincal.kinematics.use_kernel` choose), the measurement has three
+:func:`kincal.model.kinematics.use_kernel` choose), the measurement has three
 components and the arrays are float64 of matching shapes.  A sequential filter
 makes a hundred of these small updates (n = 24 parameters): on the numpy path
 each costs 20–50 µs, mostly the call overhead of a dozen or two small numpy and

@@ -22,7 +22,7 @@ For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, and
 serves the gain and the NIS; the covariance is symmetrised after every step.
 
 Under the compiled kernel (the default where numba imports; see
-:mod:`kincal.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
+:mod:`kincal.model.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
 :func:`kf_update`, :func:`kf_gain` and :func:`kf_covariance` do the arithmetic
 of an m = 3 update in one compiled call (:mod:`kincal.kalman._numba`: the same
 formulas, agreeing to rounding); this numpy code is the reference.
@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from kincal.kinematics import active_kernel
+from kincal.model.kinematics import active_kernel
 
 
 _KERNEL: list = []  # the compiled kernels' module once imported (numba's import is deferred to the first use)

@@ -40,7 +40,7 @@ exactly when ``h`` is linear, and differs from it by ``K (P_dd − R −
 H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
 
 Under the compiled kernel (the default where numba imports; see
-:mod:`kincal.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
+:mod:`kincal.model.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
 :func:`sigma_points` and :func:`ukf_update` (for a position, m = 3) do their
 arithmetic in one compiled call each (:mod:`kincal.kalman._numba`: the same
 formulas, agreeing to rounding); this numpy code is the reference.

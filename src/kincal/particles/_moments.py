@@ -2,7 +2,7 @@
 
 :func:`kincal.particles.bootstrap_filter` records its summaries (III.22) with
 :func:`weighted_moments` under the compiled kernel (the default,
-:mod:`kincal.kinematics`): the same two-pass formulas as the numpy reference
+:mod:`kincal.model.kinematics`): the same two-pass formulas as the numpy reference
 :func:`weighted_moments_numpy` (``m = Σ w_i x_i``, ``v = Σ w_i (x_i − m)²``)
 without its (N, d) temporary — equal to rounding (sums in another order), not
 bit for bit.  Without numba it is the numpy computation itself.

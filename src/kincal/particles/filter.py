@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from kincal.kinematics import active_kernel
+from kincal.model.kinematics import active_kernel
 from kincal.particles import _draws, _moments
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
@@ -176,7 +176,7 @@ def bootstrap_filter(
           same run whatever the number of threads, but a different run from
           ``"generator"`` (another sample of the same filter).
 
-        Under the compiled kernel (the default; :mod:`kincal.kinematics`) the
+        Under the compiled kernel (the default; :mod:`kincal.model.kinematics`) the
         weighted mean and variance are computed by a compiled loop
         (``kincal.particles._moments``; equal to rounding).
 
@@ -215,7 +215,7 @@ def bootstrap_filter(
     fused = noise is not None and draws == "counter" and noise.ndim == 1  # compiled, in place, no draw buffer
     # Reused buffers: the same draws, no fresh megabytes per step.
     u = np.empty((n, d)) if noise is not None and not fused else None
-    compiled_moments = active_kernel() == "numba"  # the kernel chosen once (kincal.kinematics.use_kernel)
+    compiled_moments = active_kernel() == "numba"  # the kernel chosen once (kincal.model.kinematics.use_kernel)
     scratch = None if compiled_moments else np.empty((n, d))
     spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
     moved = False  # x was resampled and propagated in one pass at the end of the previous step

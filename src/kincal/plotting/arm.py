@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.kinematics import (
+from kincal.model.kinematics import (
     check_deviations,
     check_joints,
     forward_kinematics,
@@ -20,7 +20,7 @@ from kincal.kinematics import (
     smr_positions,
 )
 from kincal.plotting.style import column
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 
 __all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 

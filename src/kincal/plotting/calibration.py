@@ -63,7 +63,7 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
     Parameters
     ----------
     rows : sequence of dict
-        :meth:`kincal.calibration.workflow.ArmCalibration.parameter_rows`
+        :meth:`kincal.arm.workflow.ArmCalibration.parameter_rows`
         (``name``, ``unit`` "mm"/"rad", ``status``, ``estimate``, ``std``);
         only identified rows are drawn.
     n_sigma : float

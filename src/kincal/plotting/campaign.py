@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from kincal.plotting.style import column
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import link_segments
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.identifiability import DEFAULT_RTOL
+from kincal.analysis.identifiability import DEFAULT_RTOL
 from kincal.plotting.style import column
 
 
@@ -100,7 +100,7 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     Parameters
     ----------
     rows : pandas.DataFrame or list of dict
-        From :func:`kincal.observability.design_comparison`.
+        From :func:`kincal.analysis.observability.design_comparison`.
     criteria : sequence of str
     ax : matplotlib.axes.Axes, optional
 

@@ -1,4 +1,4 @@
-"""Figures of campaign planning (:mod:`kincal.planning`)."""
+"""Figures of campaign planning (:mod:`kincal.arm.planning`)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Figures of the real-arm chapter (:mod:`kincal.real_arm`)."""
+"""Figures of the real-arm chapter (:mod:`kincal.experiments.real_arm`)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     Parameters
     ----------
     rows : list of dict
-        :func:`kincal.real_arm.error_vs_poses` rows (``poses``, ``data``, ``mean_mm``).
+        :func:`kincal.experiments.real_arm.error_vs_poses` rows (``poses``, ``data``, ``mean_mm``).
     reference_mm : float, optional
         A horizontal reference line (e.g. the dataset README's plain geometric figure).
     ax : matplotlib.axes.Axes, optional

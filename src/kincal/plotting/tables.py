@@ -196,7 +196,7 @@ def dh_table(robot):
 
     Parameters
     ----------
-    robot : kincal.robot.Robot
+    robot : kincal.model.robot.Robot
         Modified DH (headers ``αᵢ₋₁``, ``aᵢ₋₁``) or standard DH (``αᵢ``, ``aᵢ``).
 
     Returns

@@ -53,8 +53,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from kincal.errors import InputError
-from kincal.kinematics import check_joints, forward_kinematics, joint_frames
-from kincal.robot import Robot, load_robot
+from kincal.model.kinematics import check_joints, forward_kinematics, joint_frames
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 from kincal.units import angle_factor
 
 _RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.dataset import MAX_ABS_LENGTH_MM
+from kincal.formats.dataset import MAX_ABS_LENGTH_MM
 from kincal.errors import InputError
 
 #: The memoir's measurement noise: R = 1e-4·I3 mm², σ = 0.01 mm (III.20).
@@ -54,7 +54,7 @@ MEMOIR_SIGMA_MM = 0.01
 
 
 #: Largest |coordinate| a simulated measurement may have [mm]: the bound the
-#: dataset reader enforces (:data:`kincal.dataset.MAX_ABS_LENGTH_MM`), so a
+#: dataset reader enforces (:data:`kincal.formats.dataset.MAX_ABS_LENGTH_MM`), so a
 #: simulated campaign can always be read back.
 MAX_MEASURED_MM = MAX_ABS_LENGTH_MM
 

@@ -33,7 +33,8 @@ import numpy as np
 
 from kincal.errors import InputError
 from kincal.published import table3_deviations
-from kincal.robot import Robot, load_robot
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 
 TRUTH_PRESETS = ("memoir", "realistic", "none")
 

@@ -296,7 +296,7 @@ CLAIMS = (
      claim_pf_non_gaussian, "main"),
     ("All 24 parameters are identified",
      "III.7, Table 3",
-     "rank of the identification Jacobian (III.7) of every campaign (kincal.identifiability, rtol 1e-9)",
+     "rank of the identification Jacobian (III.7) of every campaign (kincal.analysis.identifiability, rtol 1e-9)",
      "holds if the rank is 24 in every campaign; does not hold if in none; partly otherwise",
      claim_all_identified, "main"),
     ("Eight measurements suffice (24 parameters, 3 equations each)",

@@ -22,7 +22,7 @@ import warnings
 
 import numpy as np
 
-from kincal import identifiability
+from kincal.analysis import identifiability
 from kincal.io.json import to_jsonable
 from kincal.study.spec import (START_STD, TrialSpec, campaign_key, data_seed, method_seed, start_scale,
                                start_seed)
@@ -64,7 +64,7 @@ def _noise_std(noise, dataset) -> np.ndarray:
 
 
 def campaign_floor(robot, identification, validation, truth_vector, noise) -> dict:
-    """Noise floor (:func:`kincal.metrics.noise_floor`) for a campaign with any noise model.
+    """Noise floor (:func:`kincal.analysis.metrics.noise_floor`) for a campaign with any noise model.
 
     The Cramér–Rao floor of the *Gaussian* noise with the model's covariance,
     per pose (the tracker model's σ grows with the distance): rows of the
@@ -81,14 +81,14 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         identification Jacobian at the nominal model — what the design of
         the campaign allows —, ``fixed_parameters``: the parameters that the
         one identifiable-set selector
-        (:func:`kincal.identifiability.identifiable_subset`, the one
+        (:func:`kincal.analysis.identifiability.identifiable_subset`, the one
         ``kincal calibrate`` and chapter 5 use) leaves out on this campaign, and ``rank_at_truth``/``condition_at_truth``
         (column-scaled) at the true arm, whose small deviations can turn a
         structural null direction into a barely identifiable one; the
         Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
     """
-    from kincal.metrics import noise_floor
-    from kincal.model import CalibrationModel
+    from kincal.analysis.metrics import noise_floor
+    from kincal.model.error_model import CalibrationModel
 
     J = CalibrationModel(robot, identification.joints).jacobian(truth_vector)
     Jv = CalibrationModel(robot, validation.joints).jacobian(truth_vector)
@@ -121,10 +121,10 @@ def _simulate(key: tuple):
     Returns
     -------
     tuple
-        Identification and validation :class:`~kincal.dataset.Dataset`, the true parameter vector (24,).
+        Identification and validation :class:`~kincal.formats.dataset.Dataset`, the true parameter vector (24,).
     """
     from kincal.calibration.compare import true_vector
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
     from kincal.simulation import parse_noise, simulate_campaign
 
     robot_name, truth, noise, n_identification, n_validation, coverage, seed = key
@@ -137,7 +137,7 @@ def _simulate(key: tuple):
 
 def _floor(key: tuple) -> dict:
     """:func:`campaign_floor` of the campaign of ``key``."""
-    from kincal.robot import load_robot
+    from kincal.formats.robots import load_robot
     from kincal.simulation import parse_noise
 
     identification, validation, truth = _cached_simulate(key)
@@ -186,8 +186,8 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     """
     from kincal.calibration import calibrate
     from kincal.calibration.base import uses_field
-    from kincal.metrics import evaluate, parameter_error
-    from kincal.robot import load_robot
+    from kincal.analysis.metrics import evaluate, parameter_error
+    from kincal.formats.robots import load_robot
     from kincal.simulation import parse_noise
 
     t0 = time.perf_counter()

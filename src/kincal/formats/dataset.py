@@ -103,7 +103,7 @@ from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError, atomic_write, read_input
 from kincal.io.json import read_json, to_jsonable
 from kincal.io.numbers import first_non_number
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
 SCHEMA = "kincal-dataset/1"
@@ -489,7 +489,7 @@ def _to_float_array(rows: list[list[str]], names: list[str], where: str) -> np.n
 def _read_file_bytes(path: Path, what: str) -> bytes:
     """The bytes of a regular file, read once (:func:`kincal.io.files.read_input`, limit :data:`MAX_FILE_BYTES`)."""
     try:
-        return read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+        return read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
         raise DatasetError(str(exc)) from None
 

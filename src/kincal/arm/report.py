@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 
 from kincal.calibration.alarms import verdict
-from kincal.calibration.workflow import ArmCalibration, noise_source_label
+from kincal.arm.workflow import ArmCalibration, noise_source_label
 from kincal.io.csv import format_csv
 from kincal.io.files import atomic_write
 from kincal.io.json import to_jsonable
-from kincal.robot_file import robot_to_toml
+from kincal.formats.robot_file import robot_to_toml
 from kincal.units import ANGLE_TO_RAD
 
 FIGURES = ("figures/delta_e.png", "figures/parameters.png")
@@ -51,7 +51,7 @@ def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=Non
     from kincal import __version__
 
     document["kincal_version"] = __version__
-    from kincal.kinematics import compiled_kernel
+    from kincal.model.kinematics import compiled_kernel
 
     # The kinematics back-end the run used (KINCAL_KINEMATICS): the two agree to rounding, not bit for bit.
     document["kinematics_kernel"] = "numba" if compiled_kernel(arm.calibrated) is not None else "numpy"
@@ -361,7 +361,7 @@ def _compliance_section(arm: ArmCalibration) -> list[str]:
 
 
 def validation_report(check, *, inputs: dict | None = None) -> str:
-    """``report.md`` of ``kincal validate`` (an :class:`~kincal.calibration.workflow.ArmValidation`)."""
+    """``report.md`` of ``kincal validate`` (an :class:`~kincal.arm.workflow.ArmValidation`)."""
     inputs = inputs or {}
     block = check.errors["validation"]
     labels = {"calibrated": "robot as saved", "base_refitted": "base frame re-fitted to these data"}

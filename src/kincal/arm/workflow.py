@@ -7,7 +7,7 @@ nominal.  :func:`calibrate_arm` is the whole workflow behind
 
 0. **Description**: a standard-DH arm whose consecutive axes are (nearly)
    parallel is described in modified DH with Hayati's beta at those joints
-   (:func:`kincal.conventions.hayati_description`: the same SMR positions),
+   (:func:`kincal.model.conventions.hayati_description`: the same SMR positions),
    since a tilt of a parallel axis has no small standard-DH deviation; it is
    calibrated and written so, and :attr:`ArmCalibration.description` says so
    (with the base and tool groups identified, which absorb the parameters
@@ -15,7 +15,7 @@ nominal.  :func:`calibrate_arm` is the whole workflow behind
    A modified-DH arm is calibrated as described (its robot file may set
    ``hayati = true`` at a joint).
 1. **Initial guess of the base frame** (when ``"base"`` is identified): the
-   closed-form registration (:func:`kincal.registration.register_points`) of
+   closed-form registration (:func:`kincal.analysis.registration.register_points`) of
    the nominal SMR positions (robot base frame) onto the measured ones
    (tracker frame) gives ``tracker_T_base⁰``.  The measurements are expressed
    in that registered base frame, ``y' = (tracker_T_base⁰)⁻¹ y`` (a rigid map:
@@ -41,7 +41,7 @@ nominal.  :func:`calibrate_arm` is the whole workflow behind
 4. **Evaluation**: position errors (III.24) in the tracker frame, on the
    identification and validation sets, for the nominal arm as given, the
    nominal arm in the registered frame, and the calibrated arm; the
-   validation noise floor (:func:`kincal.metrics.noise_floor`) of the
+   validation noise floor (:func:`kincal.analysis.metrics.noise_floor`) of the
    selected set.
 
 **Full pose** (data with orientations, method ``lm``; ``orientation=``):
@@ -61,7 +61,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal import identifiability
+from kincal.analysis import identifiability
 from kincal.calibration.alarms import (FRAME_START_RATIO, outcome, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
                                       validation_error_alarm)
 from kincal.calibration import full_pose as fp
@@ -71,17 +71,18 @@ from kincal.calibration.base import (CalibrationResult, Problem, calibrate, meth
 from kincal.calibration.selection import (DEFAULT_PRIORITY, FixedParameter, ParameterSelection, parse_groups,
                                          priority_order, select_parameters)
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
-from kincal.compliance import actual_joints
-from kincal.conventions import PARALLEL_AXES_RAD, hayati_description
-from kincal.dataset import Dataset
+from kincal.model.compliance import actual_joints
+from kincal.model.conventions import PARALLEL_AXES_RAD, hayati_description
+from kincal.formats.dataset import Dataset
 from kincal.io.json import to_jsonable
-from kincal.kinematics import smr_positions
-from kincal.metrics import delta_e, error_statistics, noise_floor
-from kincal.model import BASE_NAMES, SMR_NAMES, CalibrationModel
-from kincal.registration import RegistrationError, apply_transform, register_points, rigid_offset
-from kincal.orientation import matrix_to_rpy
-from kincal.robot import Robot, load_robot
-from kincal.transforms import invert_transform
+from kincal.model.kinematics import smr_positions
+from kincal.analysis.metrics import delta_e, error_statistics, noise_floor
+from kincal.model.error_model import BASE_NAMES, SMR_NAMES, CalibrationModel
+from kincal.analysis.registration import RegistrationError, apply_transform, register_points, rigid_offset
+from kincal.model.orientation import matrix_to_rpy
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
+from kincal.model.transforms import invert_transform
 from kincal.units import angle_factor
 
 _RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
@@ -123,7 +124,7 @@ class ArmCalibration:
     calibrated : Robot
         The calibrated arm (same name, DH table, SMR offset and base frame
         updated), tracker frame, in the description calibrated (see
-        ``description``); write it with :func:`kincal.robot_file.write_robot_file`.
+        ``description``); write it with :func:`kincal.formats.robot_file.write_robot_file`.
     result : CalibrationResult
         Of the identification, in the model's frame (parameters relative to
         ``start_robot``; base parameters in the registered base frame).
@@ -169,7 +170,7 @@ class ArmCalibration:
         ``{"validation": offset}`` (and ``"identification"`` when the base
         frame is not identified): the best rigid fit of the calibrated arm's
         predictions onto the measurements
-        (:func:`kincal.registration.rigid_offset`: ``shift_mm``,
+        (:func:`kincal.analysis.registration.rigid_offset`: ``shift_mm``,
         ``rotation_deg``, ``rms_mm``, ``rms_after_fit_mm``, ``ratio``), the
         ``frame-mismatch`` alarm's evidence.
     description : dict or None
@@ -264,7 +265,7 @@ class ArmCalibration:
 
 
 def _frame_check(predicted, measured) -> dict:
-    """:func:`kincal.registration.rigid_offset` without its matrix (JSON-ready); ratio 1 when undetermined."""
+    """:func:`kincal.analysis.registration.rigid_offset` without its matrix (JSON-ready); ratio 1 when undetermined."""
     try:
         offset = rigid_offset(predicted, measured)
     except RegistrationError as exc:
@@ -693,7 +694,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
         models.pop("registered")
 
     def joints_for(key, joints):
-        """Every arm is evaluated at the joints it reaches (its compliance, if any: :mod:`kincal.compliance`)."""
+        """Every arm is evaluated at the joints it reaches (its compliance, if any: :mod:`kincal.model.compliance`)."""
         return actual_joints(models[key], joints)
 
     errors: dict = {}
@@ -735,7 +736,7 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
                                 "rms_vs_measured_mm": f_assumed["rms_vs_measured"]},
                  "note": "validation RMS of an efficient estimator of the selected parameters at the noise level "
                          "estimated from the identification residuals (Fisher information at the estimate, "
-                         "kincal.metrics.noise_floor); at_assumed: the same at the assumed noise"}
+                         "kincal.analysis.metrics.noise_floor); at_assumed: the same at the assumed noise"}
     noise.pop("covariance")
     # The method's residual against the noise and the data's own σ are one question for the user:
     # the data's alarm (with the σ to use) replaces the method's when both fire.
@@ -860,7 +861,7 @@ class ArmValidation:
         ``{"validation": {model: (M,) array}}`` [mm].
     frame : dict
         The best rigid fit of the saved robot's predictions onto the data
-        (:func:`kincal.registration.rigid_offset`, without its matrix).
+        (:func:`kincal.analysis.registration.rigid_offset`, without its matrix).
     base : dict or None
         With ``--identify base``: the re-fitted ``tracker_T_base`` (4, 4),
         its translation [mm] and rpy [deg], and the change from the saved one.
@@ -908,13 +909,13 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
     ----------
     robot : Robot or str
         The robot, as written by ``kincal calibrate`` (its compliance is applied:
-        :func:`kincal.compliance.actual_joints`).
+        :func:`kincal.model.compliance.actual_joints`).
     data : Dataset
         Joints and measured SMR positions in the tracker frame [rad, mm].
     identify : str or sequence, ``()`` or ``("base",)``
         ``"base"``: re-fit the base frame (tracker to robot base) to these data, for
         another tracker placement: the closed-form rigid fit
-        (:func:`kincal.registration.register_points`) of the robot's SMR positions
+        (:func:`kincal.analysis.registration.register_points`) of the robot's SMR positions
         in its base frame onto the measurements, which is the least-squares base
         frame exactly (the six base parameters move every point rigidly).
     robot_label : str

@@ -30,7 +30,7 @@ calibrated arm's base frame (the controller's user frame set from the measured b
 so both live in the same world; corrected targets are given in that world frame and in
 the robot base frame.
 
-Everything is batched over targets: one Jacobian (:func:`kincal.kinematics.joint_frames`,
+Everything is batched over targets: one Jacobian (:func:`kincal.model.kinematics.joint_frames`,
 analytic columns) and one forward kinematics per iteration for all targets, with a
 damping factor per target (no Python loop over targets).
 
@@ -43,12 +43,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal.compliance import actual_joints
+from kincal.model.compliance import actual_joints
 from kincal.errors import InputError
-from kincal.kinematics import check_joints, joint_frames
-from kincal.robot import Robot, load_robot
+from kincal.model.kinematics import check_joints, joint_frames
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import reach
-from kincal.transforms import invert_transform
+from kincal.model.transforms import invert_transform
 
 #: Angular errors are weighted as the displacement they cause at this lever arm [mm].
 LEVER_ARM_MM = 1000.0
@@ -100,7 +101,7 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
         (world frame) per unit joint rate [rad/rad, rad/mm].
 
     A robot with a gravity compliance (``robot.compliance``) is evaluated at the
-    joints it reaches, ``q + k g(q)`` (:func:`kincal.compliance.actual_joints`); the
+    joints it reaches, ``q + k g(q)`` (:func:`kincal.model.compliance.actual_joints`); the
     Jacobian is taken at those joints, leaving out ``k ∂g/∂q`` (~1e-4 of the
     identity), which the damped least squares of :func:`solve_ik` absorbs: its
     residual is evaluated exactly.
@@ -577,7 +578,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
             "from reference" if reference is not None else
             f"from the {N_STARTS} nearest of 4096 seeded samples (steps within the joint limits), the most regular "
             "(full-pose Jacobian) of those that compensate without a flag"),
-        "configuration": "shoulder, elbow, wrist signs of the nominal arm (kincal.compensation.arm_configuration)"
+        "configuration": "shoulder, elbow, wrist signs of the nominal arm (kincal.arm.compensation.arm_configuration)"
         if arm_configuration(controller, q_nom[:1]) is not None else "not defined for this arm (not 6R with axes 2 "
         "and 3 parallel): configuration_change is never flagged",
         "reach_tolerance_mm": float(reach_tolerance_mm),

@@ -8,7 +8,7 @@ deflection under the arm's weight lumped at the flange,
 
 ``g_j(q)`` [m] the lever of a unit weight at the flange about joint j's axis
 (:func:`gravity_levers`), ``k_j`` [rad/m] a stiffness and a weight lumped
-together.  A :class:`~kincal.robot.Robot` carries its ``k_j`` in
+together.  A :class:`~kincal.model.robot.Robot` carries its ``k_j`` in
 ``robot.compliance`` (``{joint: k}``, joints numbered from 1) and every
 command that evaluates a robot goes through :func:`actual_joints` first.
 
@@ -42,7 +42,7 @@ def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
     compliance_joints : sequence of int
         Joints numbered from 1.
     """
-    from kincal.kinematics import joint_frames
+    from kincal.model.kinematics import joint_frames
 
     joints = np.asarray(joints, dtype=float)
     if not len(compliance_joints):

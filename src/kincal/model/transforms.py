@@ -3,9 +3,9 @@
 These are the building blocks the memoir writes its models with, batched over
 leading dimensions: an angle array of shape ``(...)`` gives transforms of shape
 ``(..., 4, 4)``.  The robot models themselves are evaluated by
-:mod:`kincal.kinematics` (one batched code path, no 4x4 products); the
+:mod:`kincal.model.kinematics` (one batched code path, no 4x4 products); the
 functions here serve to state and check the conventions, e.g. that a link of
-:func:`link_transform` equals a one-link :func:`~kincal.kinematics.forward_kinematics`.
+:func:`link_transform` equals a one-link :func:`~kincal.model.kinematics.forward_kinematics`.
 
 Units: millimetres and radians.
 """

@@ -8,16 +8,16 @@
    and, from an independent stream, the *validation* poses at which the error is predicted
    (same sampler; the engineer measures them too, to check the calibration).
 2. **Information.**  The identification Jacobian (III.7) of the chosen groups
-   (:class:`kincal.model.CalibrationModel`: DH, SMR offset, base frame) at each candidate,
+   (:class:`kincal.model.error_model.CalibrationModel`: DH, SMR offset, base frame) at each candidate,
    whitened by the tracker noise there (``NoiseModel.std``: distance-dependent tracker
    accuracy works too), reduced to the identifiable subspace
-   (:func:`kincal.observability.reduction`: unidentifiable combinations such as
+   (:func:`kincal.analysis.observability.reduction`: unidentifiable combinations such as
    ``theta1 - base_rz`` move no point and are not planned for).
-3. **Selection.**  The existing selector :func:`kincal.observability.select_from_blocks`
+3. **Selection.**  The existing selector :func:`kincal.analysis.observability.select_from_blocks`
    (greedy, then DETMAX exchange) maximises the I-optimal index ``V`` with the reference
    information of the *validation* poses: ``1 / V`` is exactly the predicted validation
    error, so the selection minimises what the report predicts.
-4. **Prediction.**  The noise floor (:func:`kincal.metrics.noise_floor`) — the validation
+4. **Prediction.**  The noise floor (:func:`kincal.analysis.metrics.noise_floor`) — the validation
    RMS of an efficient estimator, against the true positions — of the planned poses, of
    ``n_random`` random sets of the same count from the same pool, and the curve of both
    against the number of poses.  It is a first-order (linear-Gaussian) prediction:
@@ -39,16 +39,17 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal import observability
+from kincal.analysis import observability
 from kincal.calibration.selection import DEFAULT_PRIORITY, parse_groups, select_parameters
-from kincal.compliance import actual_joints
-from kincal.dataset import Dataset
+from kincal.model.compliance import actual_joints
+from kincal.formats.dataset import Dataset
 from kincal.errors import InputError
 from kincal.io.json import read_toml
-from kincal.kinematics import smr_positions
-from kincal.metrics import noise_floor
-from kincal.model import CalibrationModel
-from kincal.robot import Robot, load_robot
+from kincal.model.kinematics import smr_positions
+from kincal.analysis.metrics import noise_floor
+from kincal.model.error_model import CalibrationModel
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import (
     Workcell,
     coverage_region,
@@ -158,7 +159,7 @@ def whitened_jacobian(robot, joints, *, identify, noise, workcell: Workcell) -> 
     joints : array_like, shape (M, n)
         [rad, mm].
     identify : sequence of str
-        Groups of :class:`~kincal.model.CalibrationModel`.
+        Groups of :class:`~kincal.model.error_model.CalibrationModel`.
     noise : NoiseModel
         Its ``std`` at the nominal SMR positions (tracker at ``workcell.tracker_position``).
     workcell : Workcell
@@ -181,7 +182,7 @@ def predicted_error(robot, joints, validation_joints, *, identify=("dh", "smr", 
                     workcell: Workcell | None = None) -> dict:
     """Predicted validation error after calibration from measurements at ``joints``.
 
-    The noise floor (:func:`kincal.metrics.noise_floor`) with the whitened Jacobian
+    The noise floor (:func:`kincal.analysis.metrics.noise_floor`) with the whitened Jacobian
     (so per-pose tracker noise is accounted for): ``rms_vs_truth`` against the true
     positions at ``validation_joints``, ``rms_vs_measured`` against measured ones.
 
@@ -417,8 +418,8 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
     steps = np.abs(np.diff(joints, axis=0)).max(axis=1) if n > 1 else np.zeros(0)
     settings = {"seed": seed, "n_candidates": int(n_candidates), "n_validation": int(n_validation),
                 "identify": list(groups), "noise": noise_model.spec, "coverage": coverage.describe(),
-                "selection": f"kincal.observability.select_from_blocks, index V (predicted validation error), {method}",
-                "prediction": "kincal.metrics.noise_floor (first order, efficient estimator), whitened by the noise"}
+                "selection": f"kincal.analysis.observability.select_from_blocks, index V (predicted validation error), {method}",
+                "prediction": "kincal.analysis.metrics.noise_floor (first order, efficient estimator), whitened by the noise"}
     return CampaignPlan(robot=robot, joints=joints, validation_joints=validation, predicted=predicted,
                         random=random, curve=curve,
                         parameters={"identified": list(selection.selected_names), "fixed": list(selection.fixed_names),

@@ -1,4 +1,4 @@
-"""Robot files: read and write :class:`~kincal.robot.Robot` as TOML.
+"""Robot files: read and write :class:`~kincal.model.robot.Robot` as TOML.
 
 Schema (``schema = "kincal-robot/2"``)::
 
@@ -32,7 +32,7 @@ Schema (``schema = "kincal-robot/2"``)::
     [smr]                          # SMR / tool point in the flange frame, optional
     position = [0.0, 0.0, 0.0]     # [length_unit]
 
-    [compliance]                   # gravity compliance, optional (kincal.compliance)
+    [compliance]                   # gravity compliance, optional (kincal.model.compliance)
     model = "gravity-lever"        # q_j -> q_j + k_j g_j(q), g_j the lever [m] of a unit weight at the flange
     joints = [2, 3]                # revolute joints, numbered from 1
     k_rad_per_m = [1e-4, 5e-5]     # [rad/m], whatever length_unit and angle_unit say
@@ -61,12 +61,12 @@ import numpy as np
 import tomli_w
 
 from kincal.io.files import atomic_write
-from kincal.orientation import rpy_to_matrix
-from kincal.robot import Robot, RobotError
+from kincal.model.orientation import rpy_to_matrix
+from kincal.model.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
 
 SCHEMA = "kincal-robot/2"
-#: The one compliance model a robot file holds (:mod:`kincal.compliance`).
+#: The one compliance model a robot file holds (:mod:`kincal.model.compliance`).
 COMPLIANCE_MODEL = "gravity-lever"
 _TOP_KEYS = {"schema", "name", "convention", "length_unit", "angle_unit", "source", "notes",
              "joints", "base", "flange", "smr", "compliance"}

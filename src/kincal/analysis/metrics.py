@@ -38,8 +38,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal import identifiability
-from kincal.model import CalibrationModel
+from kincal.analysis import identifiability
+from kincal.model.error_model import CalibrationModel
 
 
 def delta_e(predicted, reference) -> np.ndarray:
@@ -118,7 +118,7 @@ def parameter_error(estimate, truth, *, jacobian=None, names=None, mask=None, rt
         [mm, rad].
     jacobian : array_like, shape (M, 3, p), optional
         Identification Jacobian; if given, the error is also projected onto
-        the identifiable subspace (:func:`kincal.identifiability.projector`):
+        the identifiable subspace (:func:`kincal.analysis.identifiability.projector`):
         the part of the error the data could have removed.
     names : sequence of str, optional
     mask : bool array (p,), optional
@@ -163,7 +163,7 @@ def fisher_covariance(jacobian, R, *, rtol: float = identifiability.DEFAULT_RTOL
         Measurement-noise covariance [mm²] (positive definite), shared or per point.
     rtol : float
         Relative singular-value tolerance of the whitened, column-scaled
-        Jacobian (:mod:`kincal.identifiability`): directions below it are
+        Jacobian (:mod:`kincal.analysis.identifiability`): directions below it are
         treated as unidentifiable (zero variance in C, they affect no position).
 
     Returns

@@ -1,6 +1,6 @@
 """The compiled kinematics kernel (numba): SMR positions and the one-set identification Jacobian.
 
-The default kernel of :mod:`kincal.kinematics` wherever numba imports (a core
+The default kernel of :mod:`kincal.model.kinematics` wherever numba imports (a core
 dependency); ``KINCAL_KINEMATICS=numpy`` or ``use_kernel("numpy")`` selects the
 numpy reference instead.  It covers DH chains with revolute or prismatic
 joints, modified or standard convention, and no Hayati joint; anything else
@@ -13,21 +13,21 @@ pose (many sets at few poses: the particle filters).  Each block is computed
 structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
 
 1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
-2. cos and sin of every angle with :func:`kincal._fast_trig.sincos`, a
+2. cos and sin of every angle with :func:`kincal.model._fast_trig.sincos`, a
    branch-free fdlibm-derived sincos (within 1 ulp; vectorised: 2-3 times the
    kernels' speed with the C library's one-value-at-a-time ``cos``/``sin``,
    measured in ``environment.md``), or, for a block holding an angle that is
-   not finite or exceeds :data:`kincal._fast_trig.BOUND`, the C library's
+   not finite or exceeds :data:`kincal.model._fast_trig.BOUND`, the C library's
    ``cos``/``sin`` for that whole block.  nan and inf propagate: an output is
    non-finite exactly where the numpy path's is (inf may come out as nan, the
    products being taken in another order);
 3. positions: the links applied right to left to the tool point,
    ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
    the Jacobian: the frame (axes and origin) carried left to right as in
-   :func:`kincal.kinematics.propagate_frames` (:func:`_frame_chain`, the one
+   :func:`kincal.model.kinematics.propagate_frames` (:func:`_frame_chain`, the one
    compiled link step), the axes and origins each parameter acts about
    recorded, then the columns of
-   :func:`kincal.kinematics.identification_jacobian`, written pose by pose
+   :func:`kincal.model.kinematics.identification_jacobian`, written pose by pose
    (blocks of :data:`JACOBIAN_BLOCK` poses).
 
 The per-block helpers are inlined (``inline="always"``) into the functions
@@ -60,7 +60,7 @@ import numpy as np
 #: Passive waiting is set unless the user chose a policy; OpenMP reads it at the first parallel call.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from kincal import _fast_trig  # noqa: E402
+from kincal.model import _fast_trig  # noqa: E402
 
 try:  # optional dependency
     import numba
@@ -95,7 +95,7 @@ def _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work):
     """Fill the block's angles, twists and lengths; lane j is (set s0 + j·ds, pose k0 + j·dk).
 
     The parameters of set s are ``nominal + devs[s]`` (added here, as
-    :func:`kincal.kinematics.propagate_frames` adds them: the same values).
+    :func:`kincal.model.kinematics.propagate_frames` adds them: the same values).
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
@@ -238,7 +238,7 @@ def _frame_chain(work, modified, base, count, fr):
 
     Rows 0–2, 3–5, 6–8, 9–11: the x, y, z axes and the origin t, in the world
     frame; the same elementary right-multiplications in the same order as
-    :func:`kincal.kinematics.propagate_frames`.
+    :func:`kincal.model.kinematics.propagate_frames`.
     """
     n = work.shape[0]
     for c in range(12):
@@ -382,7 +382,7 @@ def positions(robot, q, deviations, point) -> np.ndarray:
         DH deviations from ``robot.nominal_parameters``, order (III.8) [rad, mm]
         (added inside the kernel: no (S, 4 n) temporary).
     point : array_like, shape (3,)
-        Tool point in the last DH frame [mm] (:func:`kincal.kinematics.tool_point`).
+        Tool point in the last DH frame [mm] (:func:`kincal.model.kinematics.tool_point`).
 
     Returns
     -------

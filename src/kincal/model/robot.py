@@ -103,7 +103,7 @@ class Robot:
     compliance : dict of int to float, optional
         Gravity compliance ``{joint: k_j}`` [rad/m] of revolute joints
         (numbered from 1): the arm commanded to ``q`` reaches
-        ``q_j + k_j g_j(q)`` (:func:`kincal.compliance.actual_joints`).
+        ``q_j + k_j g_j(q)`` (:func:`kincal.model.compliance.actual_joints`).
         Empty (a rigid arm) by default.
     """
 
@@ -162,7 +162,7 @@ class Robot:
         for i in hayati:
             if self.convention != "modified":
                 raise RobotError(f"robot {self.name!r}: Hayati parameters need the modified DH convention "
-                                 "(kincal.conventions.hayati_description gives the same arm so)")
+                                 "(kincal.model.conventions.hayati_description gives the same arm so)")
             if not 2 <= i <= n or types[i - 1] != "R" or hayati.count(i) > 1:
                 raise RobotError(
                     f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}"
@@ -321,66 +321,13 @@ class Robot:
         )
 
 
-# ---------------------------------------------------------------------------
-# Built-in robots and lookup
-# ---------------------------------------------------------------------------
+def require_robot(robot, name: str = "robot") -> Robot:
+    """Return ``robot`` if it is a :class:`Robot`; refuse anything else, naming ``name``.
 
-_BUILTIN_DIR = Path(__file__).with_name("robots")
-
-
-def builtin_robot_names() -> list[str]:
-    """Names of the robots shipped with kincal (``kincal fk NAME``)."""
-    return sorted(p.stem for p in _BUILTIN_DIR.glob("*.toml"))
-
-
-def load_robot(robot) -> Robot:
-    """Return a :class:`Robot` from a built-in name, a robot file, or a Robot.
-
-    Parameters
-    ----------
-    robot : str, os.PathLike or Robot
-        A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`;
-        it wins over a file or folder of the same name: write ``./rs10n`` for the file),
-        or the path of a robot file (TOML, see :mod:`kincal.robot_file`), or of
-        a URDF of a serial arm (``.urdf``, see :func:`kincal.urdf.read_urdf`).
-
-    Raises
-    ------
-    RobotError
-        If the name is unknown and no such file exists, or the file is malformed.
+    The model layer takes robots, not names: a name or a file is turned into a Robot at the
+    edges, by :func:`kincal.load_robot` (:mod:`kincal.formats.robots`).
     """
     if isinstance(robot, Robot):
         return robot
-    from kincal.robot_file import read_robot_file  # here: robot_file imports Robot from this module
-
-    text = str(robot)
-    path = Path(text)
-    builtin = _BUILTIN_DIR / f"{text.lower()}.toml"
-    bare = not (path.suffix or "/" in text or "\\" in text)
-    if bare and builtin.exists():  # a built-in name wins over a file or folder of that name: ./ur5 is the file
-        return read_robot_file(builtin)
-    if not bare or path.exists():
-        if not path.exists():
-            raise RobotError(f"robot file {text!r} does not exist")
-        if path.suffix.lower() == ".urdf":
-            from kincal.urdf import read_urdf  # here: urdf imports Robot from this module
-
-            return read_urdf(path)
-        return read_robot_file(path)
-    raise RobotError(
-        f"unknown robot {text!r}: not a built-in name ({', '.join(builtin_robot_names())}) "
-        "and not an existing robot file"
-    )
-
-
-def rs10n() -> Robot:
-    """The Kawasaki RS10N exactly as in the memoir's Table 2 (modified DH)."""
-    return load_robot("rs10n")
-
-
-def ur10() -> Robot:
-    """The Universal Robots UR10 (CB3), the manufacturer's standard-DH table (see its ``source``).
-
-    Its probe point is that of the shipped real-arm dataset (``data/real/ur10-landgraf2021``).
-    """
-    return load_robot("ur10")
+    hint = f"; load it first: kincal.load_robot({str(robot)!r})" if isinstance(robot, (str, Path)) else ""
+    raise TypeError(f"{name} must be a kincal Robot, got {type(robot).__name__}{hint}")

@@ -25,7 +25,7 @@ kincal millimetres and radians; every number is written with ``repr`` (the short
 decimal that reads back to the same double), so the only loss is the mm → m division,
 a relative 1e-16.  Rotations are written as URDF ``rpy`` (``R = Rz(y) Ry(p) Rx(r)``),
 computed so that the rotation is reproduced to rounding even at pitch = ±90°
-(:func:`kincal.orientation.matrix_to_rpy`).
+(:func:`kincal.model.orientation.matrix_to_rpy`).
 
 Import (:func:`read_urdf`).  Any URDF whose path from the root link to the tip
 (``smr`` if there is such a link, else ``flange``, else the single leaf) is a chain of
@@ -54,11 +54,12 @@ from pathlib import Path
 import numpy as np
 
 from kincal.io.files import atomic_write
-from kincal.kinematics import smr_positions
-from kincal.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
-from kincal.robot import Robot, RobotError, load_robot
-from kincal.robot_file import check_text
-from kincal.transforms import invert_transform
+from kincal.model.kinematics import smr_positions
+from kincal.model.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
+from kincal.model.robot import Robot, RobotError
+from kincal.model.robot import require_robot
+from kincal.formats.robot_file import check_text
+from kincal.model.transforms import invert_transform
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -137,14 +138,14 @@ def robot_to_urdf(robot) -> str:
     Parameters
     ----------
     robot : Robot or str
-        Any kincal robot (built-in name, robot file or :class:`~kincal.robot.Robot`).
+        Any kincal robot (built-in name, robot file or :class:`~kincal.model.robot.Robot`).
 
     Returns
     -------
     str
         UTF-8 XML, lengths in metres, angles in radians.
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     origins, flange = link_origins(robot)
     root = ET.Element("robot", name=robot.name)
     root.append(ET.Comment(
@@ -189,9 +190,9 @@ def urdf_omissions(robot) -> list[str]:
     """What of ``robot`` a URDF cannot hold, one sentence each (empty: the URDF is the whole model).
 
     URDF describes rigid links: a robot's gravity compliance (``robot.compliance``,
-    :mod:`kincal.compliance`) has no place in it.
+    :mod:`kincal.model.compliance`) has no place in it.
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     if not robot.compliance:
         return []
     terms = ", ".join(f"joint {j}: k = {k:.6g} rad/m" for j, k in robot.compliance.items())
@@ -438,7 +439,7 @@ def _frame(x, z, origin):
 
 
 def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) -> Robot:
-    """Modified-DH :class:`~kincal.robot.Robot` with the same kinematics as a URDF chain.
+    """Modified-DH :class:`~kincal.model.robot.Robot` with the same kinematics as a URDF chain.
 
     See the module notes.  The result is checked against :func:`urdf_forward`
     (:data:`READ_TOLERANCE_MM`) on 200 configurations drawn within the joint limits.
@@ -512,7 +513,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     check_text(chain.name, f"{where}: robot name")
     robot = Robot(name=chain.name, convention="modified", dh=np.array(dh), joint_types=types,
                   joint_limits=limits, base=_orthonormalise(base), flange=_orthonormalise(flange), smr=smr,
-                  source=f"read from {where} by kincal.urdf.read_urdf (modified DH re-derived from the joint axes)",
+                  source=f"read from {where} by kincal.formats.urdf.read_urdf (modified DH re-derived from the joint axes)",
                   hayati=tuple(hayati), beta=beta)
     _check_against_chain(robot, chain, where, rng_seed)
     return robot
@@ -537,7 +538,7 @@ def _check_against_chain(robot: Robot, chain: URDFChain, where: str, seed: int) 
 
 
 def read_urdf(path, *, tip: str | None = None) -> Robot:
-    """Read a URDF of a serial arm as a kincal :class:`~kincal.robot.Robot` (modified DH).
+    """Read a URDF of a serial arm as a kincal :class:`~kincal.model.robot.Robot` (modified DH).
 
     Parameters
     ----------

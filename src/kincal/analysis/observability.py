@@ -33,7 +33,7 @@ offered because they are what the validation error depends on:
     ``1 / sqrt(trace(G (JᵀJ)⁻¹))`` with ``G`` the mean per-pose information
     of a reference pose set (the candidate pool): I-optimality, one over the
     predicted noise floor per unit noise at poses like the pool's — the
-    quantity :func:`kincal.metrics.noise_floor` reports, up to the noise σ.
+    quantity :func:`kincal.analysis.metrics.noise_floor` reports, up to the noise σ.
 
 Scaling.  mm and rad columns are not comparable, so every index is computed
 on ``J D B`` with ``D = diag(scale)`` and ``B (p, L)`` an orthonormal basis
@@ -42,10 +42,10 @@ default both come from a *reference* pose set (the candidate pool, or the
 set itself): ``scale_j = sqrt(M_ref) / ‖J_ref[:, j]‖`` (unit-free: one unit
 of a scaled parameter moves the SMR by 1 mm RMS over the reference poses)
 and ``B`` its identifiable right singular vectors
-(:func:`kincal.identifiability.analyse`, rank tolerance ``rtol = 1e-9``
+(:func:`kincal.analysis.identifiability.analyse`, rank tolerance ``rtol = 1e-9``
 relative).  A fixed reduction makes the indices of different pose sets
 comparable; equilibrating each set separately would not.  Pass
-``scale=kincal.identifiability.lever_arm_scale(...)`` for mm-vs-rad scaling
+``scale=kincal.analysis.identifiability.lever_arm_scale(...)`` for mm-vs-rad scaling
 by a nominal lever arm instead.
 
 Pose selection (:func:`select_poses`).  Per-pose blocks ``A_k = J_k D B``
@@ -76,8 +76,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal import identifiability
-from kincal.model import CalibrationModel
+from kincal.analysis import identifiability
+from kincal.model.error_model import CalibrationModel
 
 #: The literature's indices, then the A- and I-optimal criteria.
 INDICES = ("O1", "O2", "O3", "O4", "O5")
@@ -392,7 +392,7 @@ def select_poses(robot, candidates_q, n: int, *, index: str = "O1", method: str 
     rng : numpy.random.Generator
         Breaks ties (candidates are visited in a random order).
     identify : sequence of str
-        Parameter groups (:class:`~kincal.model.CalibrationModel`).
+        Parameter groups (:class:`~kincal.model.error_model.CalibrationModel`).
     deviations : array_like, shape (p,), optional
         Linearisation point (default nominal).
     scale, rtol
@@ -526,7 +526,7 @@ def design_comparison(pool_jacobian, validation_jacobian, n: int, *, rng: np.ran
         ``design``, the indices of :data:`CRITERIA` (all on the pool's
         reduction, so comparable), ``floor_mm`` (``rms_vs_truth``).
     """
-    from kincal.metrics import noise_floor
+    from kincal.analysis.metrics import noise_floor
 
     J = np.asarray(pool_jacobian, dtype=float)
     red = reduction(J, names)

@@ -16,7 +16,7 @@ Two kernels compute the same mathematics:
   elementary rotations and translations, written out element-wise so that
   numpy evaluates all poses and all parameter sets at once (the only loop is
   over the n links).  Positions, frames and the Jacobian all come from it;
-* the **compiled kernel** (numba, :mod:`kincal._kinematics_numba`), the default
+* the **compiled kernel** (numba, :mod:`kincal.model._kinematics_numba`), the default
   wherever numba imports (a core dependency): SMR positions of any batch and
   the one-set Jacobian, to rounding of the reference (a few units in the last
   place; ``tests/test_kinematics_kernels.py``), not bit for bit.
@@ -40,7 +40,8 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from kincal.robot import Robot, load_robot
+from kincal.model.robot import Robot
+from kincal.model.robot import require_robot
 
 #: Kinematics kernels: the numpy reference and the compiled (numba) kernel.
 KERNELS = ("numpy", "numba")
@@ -101,7 +102,7 @@ def compiled_kernel(robot: Robot):
     """The compiled kernel module when it is in use and covers ``robot``, else None (the numpy reference)."""
     if _KERNEL.get() != "numba":
         return None
-    from kincal import _kinematics_numba as kernel
+    from kincal.model import _kinematics_numba as kernel
 
     return kernel if kernel.supports(robot) else None
 
@@ -334,7 +335,7 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
     Parameters
     ----------
     robot : Robot or str
-        The arm (a :class:`~kincal.robot.Robot`, a built-in name or a robot file).
+        The arm (a :class:`~kincal.model.robot.Robot`, a built-in name or a robot file).
     q : array_like, shape (M, n) or (n,)
         Joint values [rad for revolute, mm for prismatic joints].
     deviations : array_like, shape (..., 4 n), optional
@@ -350,7 +351,7 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
         frame itself when ``robot.base`` is the identity) to the requested
         frame, lengths in mm.
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
     out = _to_matrix(*propagate_frames(robot, q, x_dev))
@@ -379,7 +380,7 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
         ``[..., k, :, :]`` is the transform from the world frame to DH frame k
         (frame 0 is the robot base, i.e. ``robot.base``), lengths in mm.
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
     _, links = propagate_frames(robot, q, x_dev, record=True)
@@ -410,7 +411,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     positions : ndarray, shape (..., M, 3)
         SMR positions [mm].
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
     point = tool_point(robot)
@@ -470,7 +471,7 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
         ``jacobian[..., k, :, j]`` is ∂p_k/∂X_j: mm/rad for angle columns,
         mm/mm for length columns.
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     q = check_joints(robot, q)
     x_dev = check_deviations(robot, deviations)
     return positions_and_jacobian(robot, q, x_dev)[1]
@@ -520,5 +521,5 @@ def position_errors(robot, q, deviations) -> np.ndarray:
     errors : ndarray, shape (..., M, 3)
         [mm].
     """
-    robot = load_robot(robot)
+    robot = require_robot(robot)
     return smr_positions(robot, q, deviations) - smr_positions(robot, q)

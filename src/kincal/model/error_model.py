@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.kinematics import (
+from kincal.model.kinematics import (
     check_deviations,
     check_joints,
     identification_jacobian,
@@ -37,8 +37,9 @@ from kincal.kinematics import (
     smr_positions,
     tool_point,
 )
-from kincal.orientation import rpy_to_matrix
-from kincal.robot import Robot, load_robot
+from kincal.model.orientation import rpy_to_matrix
+from kincal.model.robot import Robot
+from kincal.model.robot import require_robot
 
 GROUPS = ("dh", "smr", "base")
 SMR_NAMES = ("smr_x", "smr_y", "smr_z")
@@ -59,7 +60,7 @@ class CalibrationModel:
     """
 
     def __init__(self, robot, joints, *, identify=("dh",)):
-        self.robot: Robot = load_robot(robot)
+        self.robot: Robot = require_robot(robot)
         self.joints = check_joints(self.robot, joints, name="joints")
         identify = tuple(identify)
         unknown = [g for g in identify if g not in GROUPS]

@@ -7,7 +7,7 @@ the shipped data (``data/real/ur10-landgraf2021/converted``, see its
 - :func:`load_series` — the three series as datasets; :func:`split` a seeded
   identification/validation split;
 - :func:`method_table` — every requested method through the own-arm workflow
-  (:func:`kincal.calibration.workflow.calibrate_arm`) on one split;
+  (:func:`kincal.arm.workflow.calibrate_arm`) on one split;
 - :func:`error_vs_poses` — validation error against the number of
   identification poses, positions only and full pose;
 - :func:`transfer_table` — a calibration carried to another series of the
@@ -32,14 +32,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.calibration.workflow import calibrate_arm
-from kincal.compliance import actual_joints
-from kincal.dataset import Dataset, DatasetWarning, read_dataset
-from kincal.kinematics import smr_positions
-from kincal.metrics import delta_e, error_statistics
+from kincal.arm.workflow import calibrate_arm
+from kincal.model.compliance import actual_joints
+from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.model.kinematics import smr_positions
+from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.particles import ParticleCollapseWarning
 from kincal.pipeline import REPO_ROOT
-from kincal.transforms import invert_transform
+from kincal.model.transforms import invert_transform
 from kincal.units import angle_factor
 
 _RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
@@ -369,7 +369,7 @@ def full_pose_numbers(full_pose: dict) -> dict:
     Parameters
     ----------
     full_pose : dict
-        ``arm.full_pose`` of an :class:`~kincal.calibration.workflow.ArmCalibration`
+        ``arm.full_pose`` of an :class:`~kincal.arm.workflow.ArmCalibration`
         identified with orientations (``orientation="on"``).
 
     Returns

@@ -1,7 +1,7 @@
-"""Cartesian target files for :mod:`kincal.compensation` (read, validated, with named errors).
+"""Cartesian target files for :mod:`kincal.arm.compensation` (read, validated, with named errors).
 
 A targets file is a CSV with one header line and one target per line; every column name
-carries its unit, as in measurement files (:mod:`kincal.dataset`):
+carries its unit, as in measurement files (:mod:`kincal.formats.dataset`):
 
 =============================  =============================================================
 column                         meaning

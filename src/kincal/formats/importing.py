@@ -4,8 +4,8 @@ A laser tracker or a robot controller writes its own kind of table: another
 delimiter, a decimal comma, its own column names, joints in rad or deg,
 positions in m or mm, sometimes per-point standard deviations and a measured
 orientation.  An :class:`ImportMapping` says how to read such a file, and
-:func:`import_measurements` turns it into a :class:`~kincal.dataset.Dataset`
-(written by :func:`kincal.dataset.write_dataset` in the project's format:
+:func:`import_measurements` turns it into a :class:`~kincal.formats.dataset.Dataset`
+(written by :func:`kincal.formats.dataset.write_dataset` in the project's format:
 unit-named CSV and JSON sidecar).
 
 Mapping file (``schema = "kincal-import/1"``, TOML)::
@@ -49,7 +49,7 @@ approximation otherwise; it only sets weights).
 
 Every column not named in the mapping is ignored and listed in the
 sidecar's metadata (``ignored_columns``).  Errors (:class:`ImportFileError`,
-a :class:`~kincal.dataset.DatasetError`) name the file, the data row (numbered
+a :class:`~kincal.formats.dataset.DatasetError`) name the file, the data row (numbered
 from 1; data row r is file line r + 1) and the column, or the mapping key.
 """
 
@@ -63,12 +63,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
+from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
 from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
 from kincal.io.numbers import first_non_number
-from kincal.robot import load_robot
+from kincal.formats.robots import load_robot
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 __all__ = ["ImportFileError", "ImportMapping", "import_measurements", "read_mapping", "euler_to_rpy"]
@@ -323,7 +323,7 @@ def _where_row(where: str, r: int) -> str:
 
 
 def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
-    """Read a measurement file with ``mapping`` into a :class:`~kincal.dataset.Dataset`.
+    """Read a measurement file with ``mapping`` into a :class:`~kincal.formats.dataset.Dataset`.
 
     Parameters
     ----------
@@ -352,7 +352,7 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     path = Path(path)
     where = str(path)
     try:
-        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES, limit_name="kincal.dataset.MAX_FILE_BYTES")
+        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
         raise ImportFileError(str(exc)) from None
     robot_ref = robot if robot is not None else (mapping.robot or None)

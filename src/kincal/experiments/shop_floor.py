@@ -18,14 +18,15 @@ from pathlib import Path
 import numpy as np
 
 from kincal.cli import main
-from kincal.compensation import solve_ik
-from kincal.dataset import Dataset, write_dataset
+from kincal.arm.compensation import solve_ik
+from kincal.formats.dataset import Dataset, write_dataset
 from kincal.errors import MissingFileError, check_integer
 from kincal.io.csv import write_csv
 from kincal.io.json import read_json
-from kincal.kinematics import smr_positions
-from kincal.orientation import rpy_to_matrix
-from kincal.robot import Robot, load_robot
+from kincal.model.kinematics import smr_positions
+from kincal.model.orientation import rpy_to_matrix
+from kincal.model.robot import Robot
+from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations

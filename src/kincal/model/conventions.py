@@ -16,7 +16,7 @@ standard -> modified
 
 Both conversions keep every flange pose (and SMR position) identical; the last
 DH frame itself may move (only in standard -> modified, when ``a_n`` or
-``α_n`` is non-zero), which is why :class:`~kincal.robot.Robot` has a flange
+``α_n`` is non-zero), which is why :class:`~kincal.model.robot.Robot` has a flange
 transform.  Note that the *deviation* parameter sets of the two conventions
 are not the same (the memoir's 24 modified deviations include α0 and a0,
 which are base-frame parameters in the standard convention).
@@ -25,18 +25,18 @@ Parallel consecutive axes
     Where axes i-1 and i are (nearly) parallel the common normal of DH is
     ill-defined: a small tilt of axis i about the y axis of frame i-1 has no
     small DH deviation (the normal runs off to infinity).  Hayati's
-    parameterisation (:class:`~kincal.robot.Robot` ``hayati``) replaces
+    parameterisation (:class:`~kincal.model.robot.Robot` ``hayati``) replaces
     ``d_i`` by that tilt ``beta_{i-1}``; it exists in the modified convention
     only.  :func:`hayati_description` gives the same arm in modified DH with
     Hayati at every such joint, the description the own-arm workflow
-    calibrates (:func:`kincal.calibration.workflow.calibrate_arm`).
+    calibrates (:func:`kincal.arm.workflow.calibrate_arm`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from kincal.robot import Robot
+from kincal.model.robot import Robot
 
 #: Consecutive joint axes closer to parallel (or anti-parallel) than this angle [rad] get Hayati's
 #: beta in :func:`hayati_description` (the same threshold as the URDF reader's).

@@ -1,0 +1,1 @@
+"""What a set of poses can identify: identifiability, observability, error metrics, registration."""

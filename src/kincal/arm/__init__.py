@@ -1,0 +1,1 @@
+"""Calibrating your own arm: the workflow and its report, campaign planning, compensation."""

@@ -1,0 +1,1 @@
+"""Robot, URDF, measurement and target files: reading, writing and naming robots."""

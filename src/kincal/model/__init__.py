@@ -1,0 +1,1 @@
+"""The model layer: robots, forward kinematics, the error model, rotations and transforms."""
