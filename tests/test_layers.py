@@ -135,6 +135,75 @@ def test_the_import_graph_sees_imports():
     assert len(ESTIMATOR_MODULES) > 10
 
 
+# ---------------------------------------------------------------- the layers of the tree, in order
+
+#: The layers, lowest first: a module may import its own layer and the layers below it, never above.
+#: The package ``kincal`` itself (its ``__init__`` gathers the public names) is above them all.
+LAYERS = (
+    ("base", ("kincal.errors", "kincal.units", "kincal.io", "kincal.progress", "kincal.published")),
+    ("model", ("kincal.model",)),
+    ("formats", ("kincal.formats",)),
+    ("estimators", ("kincal.kalman", "kincal.particles", "kincal.calibration", "kincal.analysis")),
+    ("applications", ("kincal.arm", "kincal.simulation", "kincal.experiments", "kincal.study", "kincal.exercises",
+                      "kincal.plotting")),
+    ("interfaces", ("kincal.cli", "kincal.pipeline", "kincal.notebook_jobs", "kincal.notebook_parameters",
+                    "kincal.__main__", "kincal.exercises.__main__", "kincal.experiments.shop_floor")),
+)
+
+
+def layer_of(module: str) -> int | None:
+    """Index in :data:`LAYERS` of the most specific layer that holds ``module`` (None: in none)."""
+    best = None
+    for index, (_, packages) in enumerate(LAYERS):
+        for package in packages:
+            if _within(module, (package,)) and (best is None or len(package) > best[1]):
+                best = (index, len(package))
+    return None if best is None else best[0]
+
+
+LAYERED_MODULES = [m for m in _modules_under("kincal") if m != "kincal"]
+
+
+@pytest.mark.parametrize("module", LAYERED_MODULES)
+def test_a_module_imports_only_its_layer_and_below(module):
+    own = layer_of(module)
+    assert own is not None, f"{module} is in no layer of LAYERS: place its package"
+    above = sorted(m for m in kincal_imports(module) - {"kincal"} if (layer_of(m) or 0) > own)
+    assert not above, (f"{module} ({LAYERS[own][0]}) imports "
+                       + ", ".join(f"{m} ({LAYERS[layer_of(m)][0]})" for m in above))
+
+
+def test_the_layer_check_places_modules():
+    assert LAYERS[layer_of("kincal.model.kinematics")][0] == "model"
+    assert LAYERS[layer_of("kincal.experiments.shop_floor")][0] == "interfaces"
+    assert LAYERS[layer_of("kincal.experiments.run")][0] == "applications"
+    assert layer_of("kincal.somewhere_else") is None
+
+
+def _private_imports(module: str) -> list[str]:
+    """``from kincal.x import _name`` (or ``import kincal.x._y``) in ``module`` reaching outside its own package."""
+    path = _module_path(module)
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").startswith("kincal"):
+            targets = [f"{node.module}.{a.name}" for a in node.names]
+        elif isinstance(node, ast.Import):
+            targets = [a.name for a in node.names if a.name.startswith("kincal")]
+        else:
+            continue
+        for target in targets:
+            private = [i for i, part in enumerate(target.split(".")) if part.startswith("_") and not part.startswith("__")]
+            if private and not _within(package, (".".join(target.split(".")[: private[0]]),)):
+                found.append(target)
+    return found
+
+
+@pytest.mark.parametrize("module", LAYERED_MODULES)
+def test_no_private_name_is_imported_from_another_package(module):
+    assert not _private_imports(module), f"{module} imports private names of another package: {_private_imports(module)}"
+
+
 # ---------------------------------------------------------------- the I/O layer; nothing below the CLI imports it
 
 #: Modules that run kincal commands (the command line itself, its entry points, chapter 8's helper that
