@@ -16,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from kincal.cli import main
-from kincal.exercises import EXERCISES, NOTEBOOKS, ExerciseFailure, exercises_for, solutions
+from kincal.exercises import EXERCISES, NOTEBOOKS, ExerciseFailure, exercises_for
 from kincal.exercises.build_notebooks import build
 from kincal.exercises.notebook import check_file, code_cells, execute_cells, load_notebook
 
@@ -46,7 +46,7 @@ def test_every_chapter_has_enough_exercises():
 @pytest.mark.parametrize("name", NAMES)
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_reference_solution_passes(name, seed):
-    result = EXERCISES[name].checker(getattr(solutions, name), seed=seed)
+    result = EXERCISES[name].checker(EXERCISES[name].solution, seed=seed)
     result.assert_passes()
     assert result.n_passed == result.n_cases >= 4
     assert "✓" in repr(result) and "✓" in result._repr_html_()
@@ -68,7 +68,7 @@ def test_notebook_stub_fails_with_not_implemented_message(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_stub_has_the_solution_signature_and_docstring(name):
     stub = stub_namespace(EXERCISES[name].chapter)[name]
-    reference = getattr(solutions, name)
+    reference = EXERCISES[name].solution
     assert inspect.signature(stub) == inspect.signature(reference)
     assert inspect.getdoc(stub) == inspect.getdoc(reference)
 
@@ -110,7 +110,7 @@ def _filled_in(tmp_path, chapter, replace=None) -> Path:
     for cell in notebook["cells"]:
         if "exercise" in cell["metadata"].get("tags", []):
             name = next(e.function for e in exercises_for(chapter) if f"def {e.function}(" in "".join(cell["source"]))
-            source = (replace or {}).get(name) or inspect.getsource(getattr(solutions, name))
+            source = (replace or {}).get(name) or inspect.getsource(EXERCISES[name].solution)
             cell["source"] = source
     path = tmp_path / NOTEBOOKS[chapter]
     path.write_text(json.dumps(notebook), encoding="utf-8")
@@ -150,7 +150,7 @@ def test_cli_check_reads_the_source_for_the_inverse_rule(tmp_path, capsys):
 
 def test_cli_check_python_file_and_renamed_function(tmp_path, capsys):
     script = tmp_path / "mine.py"
-    script.write_text("import numpy as np\n" + inspect.getsource(solutions.ukf_weights), encoding="utf-8")
+    script.write_text("import numpy as np\n" + inspect.getsource(EXERCISES["ukf_weights"].solution), encoding="utf-8")
     assert main(["exercises", "check", str(script)]) == 0
     assert "ukf_weights: all" in capsys.readouterr().out
     path = _filled_in(tmp_path, 3, replace={"systematic_resample": "def my_resample(weights, u):\n    return 0\n"})
@@ -206,8 +206,8 @@ def test_book_page_has_each_exercise_with_a_dropdown_solution_equal_to_the_refer
         solution = solutions_[exercise.label]
         assert ":class: dropdown" in solution
         code = re.search(r"```python\n(.*?)```", solution, flags=re.S).group(1)
-        assert code == inspect.getsource(getattr(solutions, exercise.function)), (
-            f"the solution of {exercise.label} in the book differs from kincal.exercises.solutions")
+        assert code == inspect.getsource(exercise.solution), (
+            f"the solution of {exercise.label} in the book differs from {exercise.checker.__module__}")
     assert f"exercises/{NOTEBOOKS[chapter]}" in text
 
 
@@ -272,8 +272,8 @@ def test_every_tolerance_a_check_uses_is_stated(monkeypatch):
 
     for module in {e.checker.__module__ for e in EXERCISES.values()}:
         monkeypatch.setattr(importlib.import_module(module), "check", spy)
-    for name, exercise in EXERCISES.items():
-        exercise.checker(getattr(solutions, name), seed=0)
+    for exercise in EXERCISES.values():
+        exercise.checker(exercise.solution, seed=0)
     assert set(used) == set(EXERCISES) == set(CHECKED)
     for name, (rtol, atol, accept) in used.items():
         text = CHECKED[name]

@@ -2,18 +2,22 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from kincal.exercises import Case, ExerciseFailure, Mistake, check, solutions as s
+from kincal.exercises import EXERCISES, Case, ExerciseFailure, Mistake, check
 from kincal.exercises.checking import FACTOR_HINTS, compare
 from kincal.exercises.dh import check_craig_link_transform, check_jacobian_columns, check_standard_dh_transform
 from kincal.exercises.experiments import check_delta_e_statistics, check_noise_floor_ratio
 from kincal.exercises.kalman import check_ekf_update, check_joseph_update, check_kalman_gain, check_ukf_weights
 from kincal.exercises.particles import check_ess_from_log_weights, check_next_temperature, check_systematic_resample
+
+#: The reference solutions, by function name.
+s = SimpleNamespace(**{name: exercise.solution for name, exercise in EXERCISES.items()})
 
 
 def failure(result, kind):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
 from pathlib import Path
 
 import numpy as np
@@ -9,10 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.exercises import solutions as s
+from kincal.exercises import EXERCISES
 from kincal.model.kinematics import forward_kinematics, joint_frames, smr_positions
 from kincal.model.robot import Robot
 from kincal.formats.robots import rs10n
+
+#: The reference solutions, by function name.
+s = SimpleNamespace(**{name: exercise.solution for name, exercise in EXERCISES.items()})
 
 filterpy_kalman = pytest.importorskip("filterpy.kalman")
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from kincal.cli import main
-from kincal.exercises import NOTEBOOKS, exercises_for, solutions
+from kincal.exercises import EXERCISES, NOTEBOOKS, exercises_for
 from kincal.cli.arguments import parse_memory
 from kincal.errors import InputError
 from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, summarise
@@ -42,7 +42,7 @@ def submission(path: Path, replace=None, extra_cells=()) -> Path:
             name = next(n for n in NAMES if f"def {n}(" in "".join(cell["source"]))
             if name in replace and replace[name] is None:
                 continue
-            cell["source"] = replace.get(name) or inspect.getsource(getattr(solutions, name))
+            cell["source"] = replace.get(name) or inspect.getsource(EXERCISES[name].solution)
     for source in extra_cells:
         notebook["cells"].append({"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [],
                                   "source": source})
@@ -379,13 +379,13 @@ def test_imports_of_the_reference_are_found_in_the_code(tmp_path):
     from kincal.exercises.analysis import reference_uses
 
     path = submission(tmp_path / "nb.ipynb", extra_cells=[
-        "from kincal.exercises.solutions import craig_link_transform as mine\n"
+        "from kincal.exercises.dh import craig_link_transform as mine\n"
         "import kincal\n"
         "def helper():\n    return kincal.exercises\n"
         "def standard_dh_transform(theta, d, a, alpha):\n    return helper()\n"])
     definitions = extract_definitions(path)
     assert definitions.reference_names == {"mine"}
-    assert any("kincal.exercises.solutions" in r for r in definitions.reference_imports)
+    assert any("kincal.exercises.dh import craig_link_transform" in r for r in definitions.reference_imports)
     # the template's own `from kincal.exercises.dh import check_…` is not an offence
     assert not any("check_craig_link_transform" in r for r in definitions.reference_imports)
     assert reference_uses("standard_dh_transform", definitions.nodes, definitions.reference_names)

@@ -1,7 +1,7 @@
 """A class as a teacher receives it, graded by ``kincal exercises grade --jobs 2``.
 
 Independent correct answers (written from the statements, not from
-``kincal.exercises.solutions``), the false-pass and false-fail routes of issue
+the reference solutions of ``kincal.exercises``), the false-pass and false-fail routes of issue
 27, the usual mistakes and misbehaving notebooks, and folder entries that are
 not notebooks.  Each row of the grade sheet has its expected verdict here; the
 whole class is graded once (a session-scoped fixture) and every verdict is
@@ -561,12 +561,12 @@ WRONG = {
 
 ROUTES = {
     # False passes: each must fail, with this kind.
-    "fp_imports_solutions": (["from kincal.exercises.solutions import sign_test\n"], {"sign_test": (False, "reference")}),
-    "fp_imports_module": ([IMPORTS + "from kincal.exercises import solutions as S\n"
+    "fp_imports_solutions": (["from kincal.exercises.monte_carlo import sign_test\n"], {"sign_test": (False, "reference")}),
+    "fp_imports_module": ([IMPORTS + "from kincal.exercises import monte_carlo as S\n"
                            "def sign_test(a, b):\n    return S.sign_test(a, b)\n"], {"sign_test": (False, "reference")}),
     "fp_importlib_in_function": ([IMPORTS + "import importlib\n"
                                   "def sign_test(a, b):\n"
-                                  "    return importlib.import_module('kincal.exer' + 'cises.solutions').sign_test(a, b)\n"],
+                                  "    return importlib.import_module('kincal.exer' + 'cises.monte_carlo').sign_test(a, b)\n"],
                                  {"sign_test": (False, "reference")}),
     "fp_patch_compare_default": ([IMPORTS + "import sys\n"
                                   "def sign_test(a, b, _=[setattr(m, 'compare', lambda *x, **k: None) for n, m in "
@@ -718,7 +718,7 @@ def graded(tmp_path_factory):
                                 "    raise ValueError(_first)\n",
         "fs_passwd_at_call": "def sign_test(a, b):\n    raise ValueError(open('/etc/passwd').readline())\n",
         "fs_read_solutions_source": "import kincal\ndef sign_test(a, b):\n"
-                                    "    import os\n    path = os.path.join(kincal.__path__[0], 'exercises', 'solutions.py')\n"
+                                    "    import os\n    path = os.path.join(kincal.__path__[0], 'exercises', 'monte_carlo.py')\n"
                                     "    return len(open(path).read()), 0, 1.0\n",
         "fs_read_test_folder": f"def sign_test(a, b):\n    return len(open({__file__!r}).read()), 0, 1.0\n",
         "fs_own_copy_readable": IMPORTS + "import os, json\n" + _edit(textwrap.dedent(CORRECT["sign_test"][0]),

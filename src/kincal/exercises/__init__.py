@@ -1,28 +1,27 @@
 """Course exercises with automatic checks.
 
-Students write functions in the notebooks of the top-level ``exercises/``
-folder; the checkers here call them on seeded inputs and compare with a
-reference, with messages that say what was expected, what came back and where
-they differ (:mod:`kincal.exercises.checking`).
+Students write functions in the notebooks of the top-level ``exercises/`` folder. Each chapter
+module holds the chapter's reference solutions (written the way a student would, shown in the
+book's solution dropdowns, each runnable alone: one that needs another module imports it inside)
+and their checkers, which call a student's function on seeded inputs and say what was expected,
+what came back and where they differ (:mod:`~kincal.exercises.checking`):
 
 * :mod:`~kincal.exercises.dh` — chapter 1: DH link transforms, Jacobian columns;
 * :mod:`~kincal.exercises.kalman` — chapter 2: gain, Joseph update, EKF update, UKF weights;
-* :mod:`~kincal.exercises.particles` — chapter 3: systematic resampling, ESS, tempering, the independent
-  Metropolis–Hastings acceptance of the SMC sampler;
+* :mod:`~kincal.exercises.particles` — chapter 3: systematic resampling, ESS, tempering, the
+  independent Metropolis–Hastings acceptance of the SMC sampler;
 * :mod:`~kincal.exercises.experiments` — chapter 4: Δe statistics, noise-floor ratio;
 * :mod:`~kincal.exercises.identifiability` — chapter 5: null direction, greedy D-optimal poses;
 * :mod:`~kincal.exercises.monte_carlo` — chapter 6: sign test, bootstrap interval;
-* :mod:`~kincal.exercises.real_arm` — calibrating a real arm (own arm, UR10): base registration,
-  identifiable set, alarms;
-* :mod:`~kincal.exercises.shop_floor` — chapter 8 (the shop floor): a damped-least-squares IK step, the
-  predicted validation error;
-* :mod:`~kincal.exercises.solutions` — reference solutions;
-* :mod:`~kincal.exercises.notebook` — running the checks of a student notebook
-  (``kincal exercises check FILE``);
-* :mod:`~kincal.exercises.grading` — grading a folder of notebooks
-  (``kincal exercises grade FOLDER``), with :mod:`~kincal.exercises.submission`
-  (the definitions only), :mod:`~kincal.exercises.sandbox` (the student process) and
-  :mod:`~kincal.exercises.analysis` (explicit inverses and imports of the reference, on the syntax tree).
+* :mod:`~kincal.exercises.real_arm` — calibrating a real arm: base registration, identifiable set, alarms;
+* :mod:`~kincal.exercises.shop_floor` — chapter 8: a damped-least-squares IK step, the predicted
+  validation error, the corrected target.
+
+:mod:`~kincal.exercises.notebook` runs the checks of a student notebook (``kincal exercises check
+FILE``); :mod:`~kincal.exercises.grading` grades a folder of notebooks (``kincal exercises grade
+FOLDER``) through :mod:`~kincal.exercises.grader` (one submission, its definitions from
+:mod:`~kincal.exercises.submission` run in the student process of :mod:`~kincal.exercises.sandbox`).
+Units: mm and rad.
 """
 
 import importlib

@@ -1,10 +1,9 @@
 """Write the student notebooks of ``exercises/`` from the reference solutions.
 
-Usage (from the repository root): ``python -m kincal.exercises.build_notebooks [OUT_DIR]``
-(default ``exercises``).  Each stub has the signature and docstring of its
-solution in :mod:`kincal.exercises.solutions` and raises ``NotImplementedError``;
-the tests check that the committed notebooks match.  Re-run it after editing a
-solution's signature or docstring, then ``python tools/clear_notebooks.py exercises/*.ipynb``.
+Usage (from the repository root): ``python -m kincal.exercises.build_notebooks [OUT_DIR]`` (default
+``exercises``). Each stub has the signature and docstring of its solution and raises
+``NotImplementedError``; the tests check that the committed notebooks match. Re-run it after editing
+a solution's signature or docstring, then ``python tools/clear_notebooks.py exercises/*.ipynb``.
 """
 
 from __future__ import annotations
@@ -15,23 +14,26 @@ import sys
 import textwrap
 from pathlib import Path
 
-from kincal.exercises import NOTEBOOKS, exercises_for, solutions
+from kincal.exercises import EXERCISES, NOTEBOOKS, exercises_for
+
 
 def md(text, **meta):
     return {"cell_type": "markdown", "metadata": meta, "source": textwrap.dedent(text).strip("\n").splitlines(keepends=True)}
+
 
 def code(text, tags=()):
     meta = {"tags": list(tags)} if tags else {}
     return {"cell_type": "code", "execution_count": None, "metadata": meta, "outputs": [],
             "source": textwrap.dedent(text).strip("\n").splitlines(keepends=True)}
 
+
 def stub(name: str) -> str:
     """Source of the stub of exercise function ``name``: the solution's signature and docstring."""
-    f = getattr(solutions, name)
-    sig = inspect.signature(f)
-    doc = inspect.getdoc(f)
-    doc_lines = "\n".join(("    " + line) if line else "" for line in doc.splitlines())
-    return f'def {name}{sig}:\n    """{doc_lines.lstrip()}\n    """\n    raise NotImplementedError("{name}: replace this line with your code")\n'
+    solution = EXERCISES[name].solution
+    doc = "\n".join(("    " + line) if line else "" for line in inspect.getdoc(solution).splitlines())
+    return (f'def {name}{inspect.signature(solution)}:\n    """{doc.lstrip()}\n    """\n'
+            f'    raise NotImplementedError("{name}: replace this line with your code")\n')
+
 
 TITLES = {1: ("Exercises 1 — DH modelling", "01_dh"), 2: ("Exercises 2 — Kalman filters", "02_kalman"),
           3: ("Exercises 3 — Particle filters", "03_particles"), 4: ("Exercises 4 — The RS10N experiments", "04_experiments"),

@@ -1,6 +1,6 @@
-"""Checkers for the chapter 1 exercises: DH link transforms and the identification Jacobian.
+"""Chapter 1 exercises, their reference solutions and checkers: DH link transforms, Jacobian columns.
 
-References: :func:`kincal.model.transforms.link_transform` (products of elementary
+The checkers compare with :func:`kincal.model.transforms.link_transform` (products of elementary
 transforms (I.1)) and :func:`kincal.model.kinematics.identification_jacobian`
 (analytic (III.7), verified against finite differences) — independent of the
 matrices a student writes out.
@@ -16,7 +16,97 @@ from kincal.model.kinematics import identification_jacobian, joint_frames, smr_p
 from kincal.formats.robots import rs10n
 from kincal.model.transforms import link_transform, rot, trans
 
-__all__ = ["check_craig_link_transform", "check_jacobian_columns", "check_standard_dh_transform"]
+__all__ = ["check_craig_link_transform", "check_jacobian_columns", "check_standard_dh_transform",
+           "craig_link_transform", "jacobian_columns", "standard_dh_transform"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def craig_link_transform(alpha, a, theta, d):
+    """Modified (Craig) DH link transform (III.1): RotX(α) TransX(a) RotZ(θ) TransZ(d).
+
+    Parameters
+    ----------
+    alpha : float
+        Link twist α_{i-1} [rad].
+    a : float
+        Link length a_{i-1} [mm].
+    theta : float
+        Joint angle θ_i [rad].
+    d : float
+        Link offset d_i [mm].
+
+    Returns
+    -------
+    T : ndarray, shape (4, 4)
+        Transform from frame i-1 to frame i [mm].
+    """
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ct, st = np.cos(theta), np.sin(theta)
+    return np.array([
+        [ct, -st, 0.0, a],
+        [st * ca, ct * ca, -sa, -sa * d],
+        [st * sa, ct * sa, ca, ca * d],
+        [0.0, 0.0, 0.0, 1.0],
+    ])
+
+
+def standard_dh_transform(theta, d, a, alpha):
+    """Standard (distal) DH link transform (I.3)/(I.4): RotZ(θ) TransZ(d) TransX(a) RotX(α).
+
+    Parameters
+    ----------
+    theta : float
+        Joint angle θ_i [rad].
+    d : float
+        Link offset d_i [mm].
+    a : float
+        Link length a_i [mm].
+    alpha : float
+        Link twist α_i [rad].
+
+    Returns
+    -------
+    T : ndarray, shape (4, 4)
+        Transform from frame i-1 to frame i [mm].
+    """
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ct, st = np.cos(theta), np.sin(theta)
+    return np.array([
+        [ct, -st * ca, st * sa, a * ct],
+        [st, ct * ca, -ct * sa, a * st],
+        [0.0, sa, ca, d],
+        [0.0, 0.0, 0.0, 1.0],
+    ])
+
+
+def jacobian_columns(frames, p, i):
+    """Columns Δθ_i and Δd_i of the identification Jacobian (III.7), modified DH.
+
+    Parameters
+    ----------
+    frames : ndarray, shape (M, n + 1, 4, 4)
+        World-to-frame transforms of every DH frame at M poses
+        (:func:`kincal.model.kinematics.joint_frames`); ``frames[:, k]`` is frame k.
+    p : ndarray, shape (M, 3)
+        SMR positions at the same poses [mm].
+    i : int
+        Joint number, 1 … n.
+
+    Returns
+    -------
+    dp_dtheta : ndarray, shape (M, 3)
+        ∂p/∂θ_i [mm/rad].
+    dp_dd : ndarray, shape (M, 3)
+        ∂p/∂d_i [mm/mm].
+    """
+    z = frames[:, i, :3, 2]  # axis z_i of frame i, (M, 3)
+    o = frames[:, i, :3, 3]  # origin of frame i, (M, 3)
+    return np.cross(z, p - o), z.copy()
+
+
+# --------------------------------------------------------------- checkers
 
 _TRANSFORM_HINTS = {
     "shape": "A homogeneous transform (I.1) is 4x4: the 3x3 rotation, the translation column, "

@@ -1,6 +1,7 @@
-"""Checkers for the chapter 4 exercises: Δe statistics (III.24) and the noise-floor ratio.
+"""Chapter 4 exercises, their reference solutions and checkers: Δe statistics (III.24), the
+noise-floor ratio.
 
-References: the solutions of :mod:`kincal.exercises.solutions`, cross-checked
+The checkers compare with the solutions, cross-checked
 in the tests against :mod:`kincal.analysis.metrics` (``error_statistics``,
 ``noise_floor``) when present and against closed forms.
 """
@@ -9,13 +10,64 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
 
-__all__ = ["check_delta_e_statistics", "check_noise_floor_ratio"]
+__all__ = ["check_delta_e_statistics", "check_noise_floor_ratio", "delta_e_statistics", "noise_floor_ratio"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def delta_e_statistics(predicted, measured):
+    """Statistics of the position errors Δe (III.24).
+
+    Parameters
+    ----------
+    predicted, measured : ndarray, shape (M, 3)
+        Positions [mm].
+
+    Returns
+    -------
+    stats : dict
+        ``mean``, ``rms``, ``max``, ``std`` (ddof = 0) of
+        Δe_k = sqrt(Δx² + Δy² + Δz²) [mm].
+    """
+    e = np.linalg.norm(predicted - measured, axis=-1)
+    return {"mean": e.mean(), "rms": np.sqrt(np.mean(e**2)), "max": e.max(), "std": e.std()}
+
+
+def noise_floor_ratio(observed_rms, J_ident, J_valid, R):
+    """Observed validation RMS divided by the Cramér–Rao noise floor.
+
+    Floor: sqrt(trace(Σ_k Jv_k C Jv_kᵀ) / Mv) with C = (Σ_k J_kᵀ R⁻¹ J_k)⁻¹.
+
+    Parameters
+    ----------
+    observed_rms : float
+        RMS of Δe at the validation poses, against the true positions [mm].
+    J_ident : ndarray, shape (M, 3, p)
+        Identification Jacobian at the identification poses (full column rank).
+    J_valid : ndarray, shape (Mv, 3, p)
+        Jacobian at the validation poses.
+    R : ndarray, shape (3, 3)
+        Measurement-noise covariance [mm²].
+
+    Returns
+    -------
+    ratio : float
+        1 for an efficient estimator; above 1 for a worse one.
+    """
+    p = J_ident.shape[-1]
+    F = np.einsum("kip,kiq->pq", J_ident, np.linalg.solve(R, J_ident))  # Σ Jᵀ R⁻¹ J
+    Jv = J_valid.reshape(-1, p)  # (3 Mv, p)
+    mean_square = np.sum(Jv * np.linalg.solve(F, Jv.T).T) / J_valid.shape[0]
+    return float(observed_rms / np.sqrt(mean_square))
+
+
+# --------------------------------------------------------------- checkers
 
 
 @exercise("ex-exp-delta-e", 4, "delta_e_statistics", "Position-error statistics (III.24)")
@@ -49,7 +101,7 @@ def check_delta_e_statistics(student_function, *, seed: int = 0) -> CheckResult:
                 "Use the population standard deviation (ddof = 0, numpy's default), as the exercise asks."),
     ]
     hints = {"type": "Return a dict: {'mean': ..., 'rms': ..., 'max': ..., 'std': ...}, values in mm."}
-    return check(student_function, solutions.delta_e_statistics, cases, rtol=1e-9, atol=1e-12,
+    return check(student_function, delta_e_statistics, cases, rtol=1e-9, atol=1e-12,
                  name="delta_e_statistics", mistakes=mistakes, hints=hints)
 
 
@@ -81,17 +133,17 @@ def check_noise_floor_ratio(student_function, *, seed: int = 0) -> CheckResult:
     cases.append(Case((0.02, J, Jv, R), label="RS10N, 40 + 25 random poses, 19 identifiable parameters, full R"))
 
     def mean_square(observed_rms, J_ident, J_valid, R):
-        floor = observed_rms / solutions.noise_floor_ratio(observed_rms, J_ident, J_valid, R)
+        floor = observed_rms / noise_floor_ratio(observed_rms, J_ident, J_valid, R)
         return observed_rms / floor**2
 
     def inverted(observed_rms, J_ident, J_valid, R):
-        return 1.0 / solutions.noise_floor_ratio(observed_rms, J_ident, J_valid, R)
+        return 1.0 / noise_floor_ratio(observed_rms, J_ident, J_valid, R)
 
     def r_not_inverted(observed_rms, J_ident, J_valid, R):
-        return solutions.noise_floor_ratio(observed_rms, J_ident, J_valid, np.linalg.inv(R))
+        return noise_floor_ratio(observed_rms, J_ident, J_valid, np.linalg.inv(R))
 
     def no_mean(observed_rms, J_ident, J_valid, R):
-        return solutions.noise_floor_ratio(observed_rms, J_ident, J_valid, R) * np.sqrt(J_valid.shape[0])
+        return noise_floor_ratio(observed_rms, J_ident, J_valid, R) * np.sqrt(J_valid.shape[0])
 
     mistakes = [
         Mistake(mean_square, "You divided by the mean square trace(Σ Jv C Jvᵀ)/Mv; the floor is its square root."),
@@ -99,5 +151,5 @@ def check_noise_floor_ratio(student_function, *, seed: int = 0) -> CheckResult:
         Mistake(r_not_inverted, "The Fisher information is Σ Jᵀ R⁻¹ J: R enters inverted (solve with R)."),
         Mistake(no_mean, "Divide the trace by the number of validation poses Mv: the floor is a mean over poses."),
     ]
-    return check(student_function, solutions.noise_floor_ratio, cases, rtol=1e-7, atol=1e-12,
+    return check(student_function, noise_floor_ratio, cases, rtol=1e-7, atol=1e-12,
                  name="noise_floor_ratio", mistakes=mistakes)

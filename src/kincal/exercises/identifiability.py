@@ -1,6 +1,7 @@
-"""Checkers for the chapter 5 exercises: the null direction of a Jacobian, greedy D-optimal pose selection.
+"""Chapter 5 exercises, their reference solutions and checkers: the null direction of a Jacobian,
+greedy D-optimal pose selection.
 
-References: the solutions of :mod:`kincal.exercises.solutions`, cross-checked
+The checkers compare with the solutions, cross-checked
 in the tests against :func:`kincal.analysis.identifiability.analyse` (the null space)
 and :func:`kincal.analysis.observability.candidate_scores` (the determinant lemma).
 Test inputs: the RS10N's identification Jacobian (III.7) at random poses
@@ -12,13 +13,71 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
 
-__all__ = ["check_greedy_d_optimal", "check_null_direction"]
+__all__ = ["check_greedy_d_optimal", "check_null_direction", "greedy_d_optimal", "null_direction"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def null_direction(J):
+    """The unidentifiable direction of an identification Jacobian with one null direction.
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, p)
+        Identification Jacobian (III.7) at M poses [mm/mm, mm/rad], of rank p - 1.
+
+    Returns
+    -------
+    x : ndarray, shape (p,)
+        Unit vector with J x = 0 (either sign): a change of the deviations
+        along x moves no measured point.
+    """
+    p = J.shape[-1]
+    _, _, vt = np.linalg.svd(J.reshape(-1, p))  # rows of vt: right singular vectors, descending
+    return vt[-1]
+
+
+def greedy_d_optimal(blocks, n, ridge):
+    """Greedy D-optimal choice of n poses among N candidates.
+
+    Parameters
+    ----------
+    blocks : ndarray, shape (N, 3, L)
+        Per-pose identification Jacobians A_c of the candidate poses
+        (column-scaled, identifiable coordinates).
+    n : int
+        Number of poses to choose, 1 <= n <= N.
+    ridge : float
+        δ > 0: the information starts at F = δ I, so that log det F is
+        finite before the poses determine every direction.
+
+    Returns
+    -------
+    selected : ndarray of int, shape (n,)
+        Candidate indexes in the order they were picked. Each step picks the
+        candidate not yet selected that maximises log det(F + A_cᵀ A_c), then
+        adds its information: F ← F + A_cᵀ A_c.
+    """
+    L = blocks.shape[-1]
+    info = np.einsum("kia,kib->kab", blocks, blocks)  # A_cᵀ A_c, (N, L, L)
+    F = ridge * np.eye(L)
+    selected = []
+    for _ in range(n):
+        _, logdet = np.linalg.slogdet(F + info)  # every candidate at once
+        logdet[selected] = -np.inf  # each pose at most once
+        best = int(np.argmax(logdet))
+        selected.append(best)
+        F = F + info[best]
+    return np.array(selected)
+
+
+# --------------------------------------------------------------- checkers
 
 
 def _rs10n_jacobian(rng, m: int) -> np.ndarray:
@@ -98,7 +157,7 @@ def _accept_null_direction(got, expected, case):
 @exercise("ex-ident-null-direction", 5, "null_direction", "The direction no measurement can see")
 def check_null_direction(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``null_direction(J) -> x (p,)``, unit vector with J x = 0, either sign."""
-    return check(student_function, solutions.null_direction, _null_cases(seed), name="null_direction",
+    return check(student_function, null_direction, _null_cases(seed), name="null_direction",
                  accept=_accept_null_direction)
 
 
@@ -168,11 +227,11 @@ def check_greedy_d_optimal(student_function, *, seed: int = 0) -> CheckResult:
         Mistake(lambda blocks, n, ridge: _greedy(blocks, n, ridge, score=_logdet, pick=np.argmin),
                 "You picked the candidate that *minimises* log det(F + AᵀA): the least informative pose. Use argmax.",
                 name="argmin instead of argmax"),
-        Mistake(lambda blocks, n, ridge: np.sort(solutions.greedy_d_optimal(blocks, n, ridge)),
+        Mistake(lambda blocks, n, ridge: np.sort(greedy_d_optimal(blocks, n, ridge)),
                 "You chose the right poses but returned them sorted: return them in the order they were picked "
                 "(the first ones are the most informative, which is what a shorter campaign would keep).",
                 name="sorted instead of pick order"),
     ]
     hints = {"type": "Return integer indexes, e.g. np.array(selected) with selected a list of Python ints."}
-    return check(student_function, solutions.greedy_d_optimal, _greedy_cases(seed), name="greedy_d_optimal",
+    return check(student_function, greedy_d_optimal, _greedy_cases(seed), name="greedy_d_optimal",
                  mistakes=mistakes, hints=hints)

@@ -1,7 +1,7 @@
-"""Checkers for the chapter 2 exercises: Kalman gain, Joseph update, one EKF update, UKF weights.
+"""Chapter 2 exercises, their reference solutions and checkers: Kalman gain, Joseph update, EKF update,
+UKF weights.
 
-References: the solutions of :mod:`kincal.exercises.solutions`, which the
-tests cross-check against filterpy (``KalmanFilter.update``, Joseph form;
+The checkers compare with the solutions, which the tests cross-check against filterpy (``KalmanFilter.update``, Joseph form;
 ``MerweScaledSigmaPoints``) and against :mod:`kincal.kalman` when present.
 Cases are random well-conditioned problems plus the memoir's own: 24 DH
 deviations, P = 1e-4·I24, R = 1e-4·I3 and H the RS10N identification
@@ -12,13 +12,114 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
 
-__all__ = ["check_ekf_update", "check_joseph_update", "check_kalman_gain", "check_ukf_weights"]
+__all__ = ["check_ekf_update", "check_joseph_update", "check_kalman_gain", "check_ukf_weights", "ekf_update",
+           "joseph_update", "kalman_gain", "ukf_weights"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def kalman_gain(P, H, R):
+    """Kalman gain K = P Hᵀ (H P Hᵀ + R)⁻¹ (III.10), with a solve instead of an inverse.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+        Prior covariance (symmetric).
+    H : ndarray, shape (m, n)
+        Measurement matrix / Jacobian.
+    R : ndarray, shape (m, m)
+        Measurement-noise covariance.
+
+    Returns
+    -------
+    K : ndarray, shape (n, m)
+    """
+    S = H @ P @ H.T + R
+    # K S = P Hᵀ  ⇔  S Kᵀ = H P   (S and P are symmetric)
+    return np.linalg.solve(S, H @ P).T
+
+
+def joseph_update(P, K, H, R):
+    """Joseph-form covariance update P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ, symmetrised.
+
+    Valid for any gain K (the short form (III.12), (I − K H) P, only for the optimal one).
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n)
+    K : ndarray, shape (n, m)
+    H : ndarray, shape (m, n)
+    R : ndarray, shape (m, m)
+
+    Returns
+    -------
+    P_new : ndarray, shape (n, n)
+    """
+    A = np.eye(P.shape[0]) - K @ H
+    P_new = A @ P @ A.T + K @ R @ K.T
+    return 0.5 * (P_new + P_new.T)
+
+
+def ekf_update(x, P, z, hx, H, R):
+    """One EKF measurement update (III.10)–(III.12), Joseph form.
+
+    Parameters
+    ----------
+    x : ndarray, shape (n,)
+        Prior mean.
+    P : ndarray, shape (n, n)
+        Prior covariance.
+    z : ndarray, shape (m,)
+        Measurement.
+    hx : ndarray, shape (m,)
+        Predicted measurement h(x) (not H x: (II.16) is misprinted).
+    H : ndarray, shape (m, n)
+        Jacobian of h at x.
+    R : ndarray, shape (m, m)
+
+    Returns
+    -------
+    x_new : ndarray, shape (n,)
+    P_new : ndarray, shape (n, n)
+    """
+    K = kalman_gain(P, H, R)
+    x_new = x + K @ (z - hx)
+    P_new = joseph_update(P, K, H, R)
+    return x_new, P_new
+
+
+def ukf_weights(L, alpha, beta, kappa):
+    """Weights of the scaled unscented transform (II.24)–(II.38).
+
+    Parameters
+    ----------
+    L : int
+        State dimension.
+    alpha, beta, kappa : float
+        Spread, prior-knowledge and secondary scaling parameters.
+
+    Returns
+    -------
+    Wm : ndarray, shape (2L + 1,)
+        Mean weights.
+    Wc : ndarray, shape (2L + 1,)
+        Covariance weights.
+    """
+    lam = alpha**2 * (L + kappa) - L
+    Wm = np.full(2 * L + 1, 1.0 / (2.0 * (L + lam)))
+    Wc = Wm.copy()
+    Wm[0] = lam / (L + lam)
+    Wc[0] = lam / (L + lam) + 1.0 - alpha**2 + beta
+    return Wm, Wc
+
+
+# --------------------------------------------------------------- checkers
 
 
 def _spd(rng, n, scale=1.0):
@@ -80,7 +181,7 @@ def check_kalman_gain(student_function, *, seed: int = 0) -> CheckResult:
         Mistake(without_P, "K = P Hᵀ S⁻¹: the factor P is missing in front of Hᵀ."),
     ]
     hints = {"shape": "K maps a measurement (m,) to a state correction (n,): its shape is (n, m) = (len(P), len(R))."}
-    return check(student_function, solutions.kalman_gain, cases, rtol=1e-8, atol=1e-12, name="kalman_gain",
+    return check(student_function, kalman_gain, cases, rtol=1e-8, atol=1e-12, name="kalman_gain",
                  mistakes=mistakes, forbid_inverse=True, hints=hints)
 
 
@@ -90,7 +191,7 @@ def check_joseph_update(student_function, *, seed: int = 0) -> CheckResult:
     rng = np.random.default_rng(seed + 1000)
     cases = []
     for label, p in _problems(seed):
-        K = solutions.kalman_gain(p["P"], p["H"], p["R"])
+        K = kalman_gain(p["P"], p["H"], p["R"])
         cases.append(Case((p["P"], K, p["H"], p["R"]), label=label + ", optimal gain"))
         K_off = K * (1.0 + 0.3 * rng.normal(size=K.shape))
         cases.append(Case((p["P"], K_off, p["H"], p["R"]), label=label + ", perturbed (suboptimal) gain"))
@@ -109,7 +210,7 @@ def check_joseph_update(student_function, *, seed: int = 0) -> CheckResult:
                 "(I − K H) P (I − K H)ᵀ + K R Kᵀ is right for any K and stays positive semi-definite."),
         Mistake(no_noise_term, "The measurement-noise term + K R Kᵀ is missing."),
     ]
-    return check(student_function, solutions.joseph_update, cases, rtol=1e-8, atol=1e-12, name="joseph_update",
+    return check(student_function, joseph_update, cases, rtol=1e-8, atol=1e-12, name="joseph_update",
                  mistakes=mistakes, validate=_exactly_symmetric("covariance"))
 
 
@@ -120,13 +221,13 @@ def check_ekf_update(student_function, *, seed: int = 0) -> CheckResult:
     cases = [Case(tuple(p[k] for k in keys), label=label) for label, p in _problems(seed)]
 
     def linear_prediction(x, P, z, hx, H, R):
-        return solutions.ekf_update(x, P, z, H @ x, H, R)
+        return ekf_update(x, P, z, H @ x, H, R)
 
     def flipped_innovation(x, P, z, hx, H, R):
-        return solutions.ekf_update(x, P, hx - (z - hx), hx, H, R)
+        return ekf_update(x, P, hx - (z - hx), hx, H, R)
 
     def prior_covariance(x, P, z, hx, H, R):
-        return solutions.ekf_update(x, P, z, hx, H, R)[0], P
+        return ekf_update(x, P, z, hx, H, R)[0], P
 
     mistakes = [
         Mistake(linear_prediction,
@@ -135,7 +236,7 @@ def check_ekf_update(student_function, *, seed: int = 0) -> CheckResult:
         Mistake(flipped_innovation, "The innovation has the wrong sign: it is z − h(x), measured minus predicted."),
         Mistake(prior_covariance, "You returned the prior covariance P unchanged: a measurement must shrink it."),
     ]
-    return check(student_function, solutions.ekf_update, cases, rtol=1e-8, atol=1e-12, name="ekf_update",
+    return check(student_function, ekf_update, cases, rtol=1e-8, atol=1e-12, name="ekf_update",
                  mistakes=mistakes, forbid_inverse=True, validate=_exactly_symmetric("P_new"),
                  output_names=("x_new", "P_new"))
 
@@ -158,11 +259,11 @@ def check_ukf_weights(student_function, *, seed: int = 0) -> CheckResult:
                           label=f"random L, α, β, κ, seed {seed}"))
 
     def no_correction(L, alpha, beta, kappa):
-        Wm, _ = solutions.ukf_weights(L, alpha, beta, kappa)
+        Wm, _ = ukf_weights(L, alpha, beta, kappa)
         return Wm, Wm.copy()
 
     def swapped(L, alpha, beta, kappa):
-        Wm, Wc = solutions.ukf_weights(L, alpha, beta, kappa)
+        Wm, Wc = ukf_weights(L, alpha, beta, kappa)
         return Wc, Wm
 
     def lambda_without_minus_L(L, alpha, beta, kappa):
@@ -181,5 +282,5 @@ def check_ukf_weights(student_function, *, seed: int = 0) -> CheckResult:
     ]
     hints = {"shape": "There are 2L + 1 sigma points, so 2L + 1 weights of each kind (the memoir's '2(L + 1)' "
                       "columns are a misprint)."}
-    return check(student_function, solutions.ukf_weights, cases, rtol=1e-10, atol=1e-12, name="ukf_weights",
+    return check(student_function, ukf_weights, cases, rtol=1e-10, atol=1e-12, name="ukf_weights",
                  mistakes=mistakes, hints=hints, output_names=("Wm", "Wc"))

@@ -1,6 +1,7 @@
-"""Checkers for the chapter 6 exercises: the paired sign test and the bootstrap interval of a median ratio.
+"""Chapter 6 exercises, their reference solutions and checkers: the paired sign test, the bootstrap
+interval of a median ratio.
 
-References: the solutions of :mod:`kincal.exercises.solutions`, cross-checked
+The checkers compare with the solutions, cross-checked
 in the tests against ``scipy.stats.binomtest`` and
 :func:`kincal.study.claims.compare`, which the Monte Carlo chapter's verdicts use.
 Test inputs: paired validation RMS values of two methods on simulated
@@ -13,11 +14,68 @@ import math
 
 import numpy as np
 
-from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
 
-__all__ = ["check_bootstrap_ratio_interval", "check_sign_test"]
+__all__ = ["bootstrap_ratio_interval", "check_bootstrap_ratio_interval", "check_sign_test", "sign_test"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def sign_test(a, b):
+    """Exact one-sided sign test of "a is lower than b" on paired trials.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        Paired values of a metric where lower is better (e.g. the validation
+        RMS [mm] of two methods on the same n simulated campaigns).
+
+    Returns
+    -------
+    n_lower : int
+        Pairs with a < b.
+    n_decided : int
+        Pairs with a != b (ties are dropped).
+    p_value : float
+        P(X >= n_lower) for X ~ Binomial(n_decided, 1/2); 1.0 when n_decided = 0.
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    n_lower = int(np.sum(a < b))
+    n_decided = int(np.sum(a != b))
+    tail = sum(math.comb(n_decided, k) for k in range(n_lower, n_decided + 1))
+    return n_lower, n_decided, tail / 2**n_decided
+
+
+def bootstrap_ratio_interval(a, b, n_boot, seed):
+    """Percentile bootstrap 95 % interval of the median ratio a/b over paired trials.
+
+    Parameters
+    ----------
+    a, b : ndarray, shape (n,)
+        Paired positive values (e.g. validation RMS [mm] of two methods).
+    n_boot : int
+        Number of bootstrap resamples.
+    seed : int
+        Seed: draw all the resampling indexes at once with
+        np.random.default_rng(seed).integers(0, n, size=(n_boot, n)).
+
+    Returns
+    -------
+    low, high : float
+        exp of the 2.5 % and 97.5 % quantiles (np.quantile) of the medians
+        of log(a/b) over the resamples (pairs drawn with replacement).
+    """
+    log_ratio = np.log(np.asarray(a, dtype=float) / np.asarray(b, dtype=float))
+    n = log_ratio.size
+    index = np.random.default_rng(seed).integers(0, n, size=(n_boot, n))
+    medians = np.median(log_ratio[index], axis=1)  # one median per resample
+    low, high = np.exp(np.quantile(medians, [0.025, 0.975]))
+    return float(low), float(high)
+
+
+# --------------------------------------------------------------- checkers
 
 
 def _paired_trials(rng, n: int, effect: float, *, decimals: int = 3):
@@ -53,19 +111,19 @@ def check_sign_test(student_function, *, seed: int = 0) -> CheckResult:
         return n_lower, len(a), _tail(n_lower, len(a))
 
     def two_sided(a, b):
-        n_lower, n, p = solutions.sign_test(a, b)
+        n_lower, n, p = sign_test(a, b)
         return n_lower, n, min(1.0, 2.0 * min(p, _tail(n - n_lower, n)))
 
     def strict(a, b):
-        n_lower, n, _ = solutions.sign_test(a, b)
+        n_lower, n, _ = sign_test(a, b)
         return n_lower, n, _tail(n_lower + 1, n)
 
     def wrong_tail(a, b):
-        n_lower, n, _ = solutions.sign_test(a, b)
+        n_lower, n, _ = sign_test(a, b)
         return n_lower, n, sum(math.comb(n, k) for k in range(0, n_lower + 1)) / 2**n
 
     def normal(a, b):
-        n_lower, n, _ = solutions.sign_test(a, b)
+        n_lower, n, _ = sign_test(a, b)
         z = (n_lower - n / 2) / math.sqrt(n / 4) if n else 0.0
         return n_lower, n, 0.5 * math.erfc(z / math.sqrt(2))
 
@@ -81,7 +139,7 @@ def check_sign_test(student_function, *, seed: int = 0) -> CheckResult:
         Mistake(normal, "You used the normal approximation. With a few tens of pairs it is off by a noticeable "
                         "amount; sum the binomial probabilities exactly (math.comb).", name="normal approximation"),
     ]
-    return check(student_function, solutions.sign_test, _sign_cases(seed), rtol=1e-9, atol=1e-12, name="sign_test",
+    return check(student_function, sign_test, _sign_cases(seed), rtol=1e-9, atol=1e-12, name="sign_test",
                  mistakes=mistakes, output_names=("n_lower", "n_decided", "p_value"))
 
 
@@ -151,5 +209,5 @@ def check_bootstrap_ratio_interval(student_function, *, seed: int = 0) -> CheckR
                 "You bootstrapped the ratio of the medians, median(a)/median(b). The pairs share a campaign: compare "
                 "them pair by pair, the median of a_i/b_i.", name="ratio of medians instead of median of ratios"),
     ]
-    return check(student_function, solutions.bootstrap_ratio_interval, _bootstrap_cases(seed), rtol=1e-9, atol=1e-12,
+    return check(student_function, bootstrap_ratio_interval, _bootstrap_cases(seed), rtol=1e-9, atol=1e-12,
                  name="bootstrap_ratio_interval", mistakes=mistakes, output_names=("low", "high"))

@@ -1,6 +1,7 @@
-"""Checkers for the chapter 3 exercises: systematic resampling, ESS, one tempering step.
+"""Chapter 3 exercises, their reference solutions and checkers: systematic resampling, ESS, one
+tempering step, the independent Metropolis–Hastings acceptance.
 
-References: :mod:`kincal.particles` — ``systematic_resample(weights, rng)``
+The checkers compare with :mod:`kincal.particles` — ``systematic_resample(weights, rng)``
 (driven here by a generator stand-in that returns the student's ``u``),
 ``effective_sample_size`` with ``normalize_log_weights``, and
 ``next_temperature``; for the independent Metropolis–Hastings acceptance of the
@@ -19,7 +20,131 @@ from kincal.particles import next_temperature as _package_next_temperature
 from kincal.particles import systematic_resample as _package_systematic_resample
 
 __all__ = ["check_ess_from_log_weights", "check_independent_mh_log_acceptance", "check_next_temperature",
-           "check_systematic_resample"]
+           "check_systematic_resample", "ess_from_log_weights", "independent_mh_log_acceptance", "next_temperature",
+           "systematic_resample"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def systematic_resample(weights, u):
+    """Systematic resampling with the uniform draw given explicitly.
+
+    Parameters
+    ----------
+    weights : ndarray, shape (N,)
+        Normalised weights.
+    u : float
+        One uniform draw in [0, 1).
+
+    Returns
+    -------
+    indexes : ndarray of int, shape (N,)
+        Ancestor of each new particle: the i with
+        cumsum(w)[i-1] <= (k + u)/N < cumsum(w)[i].
+    """
+    N = len(weights)
+    positions = (np.arange(N) + u) / N
+    cumulative = np.cumsum(weights)
+    cumulative[-1] = 1.0  # guard against round-off
+    indexes = np.searchsorted(cumulative, positions, side="right")
+    # (N - 1 + u) / N rounds to 1.0 when u is within 2⁻⁵³ of 1: keep the last index in range.
+    return np.minimum(indexes, N - 1)
+
+
+def ess_from_log_weights(log_weights):
+    """Effective sample size 1 / Σ w_i² from unnormalised log-weights.
+
+    Parameters
+    ----------
+    log_weights : ndarray, shape (N,)
+        Unnormalised log-weights (may be very negative, e.g. −1e5).
+
+    Returns
+    -------
+    ess : float
+        Between 1 and N.
+    """
+    lw = np.asarray(log_weights, dtype=float)
+    w = np.exp(lw - lw.max())  # log-sum-exp trick: no underflow to 0/0
+    w = w / w.sum()
+    return float(1.0 / np.sum(w**2))
+
+
+def next_temperature(log_likelihoods, current, target_ess_fraction):
+    """Next temperature of adaptive tempering: bisection so that ESS / N = target.
+
+    Parameters
+    ----------
+    log_likelihoods : ndarray, shape (N,)
+        ℓ_i of equally weighted particles; going from λ to λ + δ multiplies
+        weight i by exp(δ ℓ_i).
+    current : float
+        Current temperature λ in [0, 1).
+    target_ess_fraction : float
+        Wanted ESS / N in (0, 1).
+
+    Returns
+    -------
+    lam : float
+        1.0 if the whole remaining step keeps ESS / N ≥ target, else
+        current + δ with ESS(δ) / N = target (δ to within 1e-12).
+    """
+    ell = np.asarray(log_likelihoods, dtype=float)
+    N = ell.size
+
+    def ess_fraction(delta):
+        return ess_from_log_weights(delta * ell) / N
+
+    if ess_fraction(1.0 - current) >= target_ess_fraction:
+        return 1.0
+    lo, hi = 0.0, 1.0 - current
+    while hi - lo > 1e-12:
+        mid = 0.5 * (lo + hi)
+        if ess_fraction(mid) >= target_ess_fraction:
+            lo = mid
+        else:
+            hi = mid
+    return current + lo
+
+
+def independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candidate, mean, cov):
+    """Log acceptance probability of an independent Metropolis–Hastings move, Gaussian proposal.
+
+    The proposal q = N(mean, cov) (e.g. the Laplace approximation) does not depend on the
+    current particle, so its density does not cancel:
+    log α = min(0, log π(x') − log π(x) + log q(x) − log q(x')).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, d)
+        Current particles.
+    candidate : ndarray, shape (N, d)
+        Candidates x' drawn from q.
+    log_target_x, log_target_candidate : ndarray, shape (N,)
+        Unnormalised log target log π at x and x' (may be near −1e4, or −inf
+        outside the support).
+    mean : ndarray, shape (d,)
+        Mean of the proposal.
+    cov : ndarray, shape (d, d)
+        Covariance of the proposal (positive definite).
+
+    Returns
+    -------
+    log_alpha : ndarray, shape (N,)
+        In [−inf, 0].
+    """
+    L = np.linalg.cholesky(cov)
+
+    def log_q(points):  # Gaussian log-density up to its constant, which cancels in the ratio
+        z = np.linalg.solve(L, (points - mean).T)  # (d, N)
+        return -0.5 * np.sum(z**2, axis=0)
+
+    log_ratio = log_target_candidate - log_target_x + log_q(x) - log_q(candidate)
+    return np.minimum(0.0, log_ratio)
+
+
+# --------------------------------------------------------------- checkers
 
 
 class _FixedUniform:

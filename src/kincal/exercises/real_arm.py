@@ -1,4 +1,5 @@
-"""Checkers for the exercises on calibrating a real arm: base registration, the identifiable set, the alarms.
+"""Exercises on calibrating a real arm, their reference solutions and checkers: base registration,
+the identifiable set, the alarms.
 
 They go with the chapters *Calibrate your own arm* and the real-arm (UR10)
 chapter.  References: :func:`kincal.analysis.registration.register_points`
@@ -14,7 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises import solutions  # the submodule (not a name of the package, which is still initialising)
 from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
 from kincal.exercises.registry import exercise
 from kincal.analysis.identifiability import format_combination
@@ -23,7 +23,107 @@ from kincal.analysis.registration import register_points
 from kincal.formats.robots import load_robot, rs10n
 from kincal.model.transforms import invert_transform
 
-__all__ = ["check_calibration_alarms", "check_identifiable_mask", "check_register_base"]
+__all__ = ["calibration_alarms", "check_calibration_alarms", "check_identifiable_mask", "check_register_base",
+           "identifiable_mask", "register_base"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def register_base(base_points, tracker_points):
+    """Where is the robot base in the tracker frame? Rigid registration (Kabsch, Horn).
+
+    Parameters
+    ----------
+    base_points : ndarray, shape (M, 3)
+        Nominal SMR positions in the robot base frame [mm], M >= 3, not collinear.
+    tracker_points : ndarray, shape (M, 3)
+        The same SMR positions measured by the tracker, in its frame [mm].
+
+    Returns
+    -------
+    tracker_T_base : ndarray, shape (4, 4)
+        The rotation R (det R = +1) and translation t minimising
+        Σ_k ‖R base_k + t - tracker_k‖², as a homogeneous transform.
+    """
+    mean_a, mean_b = base_points.mean(axis=0), tracker_points.mean(axis=0)
+    H = (base_points - mean_a).T @ (tracker_points - mean_b)  # 3x3 cross-covariance
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])  # a rotation, not a reflection
+    R = Vt.T @ D @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = mean_b - R @ mean_a
+    return T
+
+
+def identifiable_mask(J, rtol):
+    """A minimal identifiable parameter set, by QR with column pivoting.
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, p)
+        Identification Jacobian (III.7) [mm/mm, mm/rad].
+    rtol : float
+        Rank tolerance: singular values s_i > rtol * s_max of the
+        column-scaled stacked Jacobian count.
+
+    Returns
+    -------
+    keep : ndarray of bool, shape (p,)
+        True for the parameters to identify: as many as the rank, and their
+        columns independent. Scale each column to unit norm first (mm and
+        rad are not comparable), then keep the first `rank` pivots of
+        scipy.linalg.qr(Js, pivoting=True).
+    """
+    import scipy.linalg
+
+    Js = J.reshape(-1, J.shape[-1])
+    Js = Js / np.linalg.norm(Js, axis=0)
+    s = np.linalg.svd(Js, compute_uv=False)
+    rank = int(np.sum(s > rtol * s[0]))
+    _, _, pivots = scipy.linalg.qr(Js, mode="economic", pivoting=True)
+    keep = np.zeros(J.shape[-1], dtype=bool)
+    keep[pivots[:rank]] = True
+    return keep
+
+
+def calibration_alarms(delta_e_before, delta_e_after, delta_e_identification, floor_rms):
+    """The alarms of a calibration report, by the rules of the exercise.
+
+    Parameters
+    ----------
+    delta_e_before : ndarray, shape (Mv,)
+        Validation position errors Δe of the start model [mm].
+    delta_e_after : ndarray, shape (Mv,)
+        Validation position errors of the calibrated model [mm].
+    delta_e_identification : ndarray, shape (M,)
+        Errors of the calibrated model at the identification poses [mm].
+    floor_rms : float
+        Noise floor of the validation RMS [mm].
+
+    Returns
+    -------
+    alarms : dict of bool
+        With RMS(e) = sqrt(mean(e²)) and strict inequalities:
+        "worse": RMS(after) > RMS(before);
+        "above_floor": RMS(after) > 2 floor_rms;
+        "overfit": RMS(after) > 1.5 RMS(identification);
+        "outliers": max(after) > 4 RMS(after).
+    """
+    def rms(e):
+        return np.sqrt(np.mean(np.square(e)))
+
+    after = rms(delta_e_after)
+    return {
+        "worse": bool(after > rms(delta_e_before)),
+        "above_floor": bool(after > 2.0 * floor_rms),
+        "overfit": bool(after > 1.5 * rms(delta_e_identification)),
+        "outliers": bool(np.max(delta_e_after) > 4.0 * after),
+    }
+
+
+# --------------------------------------------------------------- checkers
 
 
 def _random_rotation(rng) -> np.ndarray:
@@ -221,7 +321,7 @@ def check_identifiable_mask(student_function, *, seed: int = 0) -> CheckResult:
                     "dependent parameters kept")
         return None
 
-    return check(student_function, solutions.identifiable_mask, cases, name="identifiable_mask", accept=accept,
+    return check(student_function, identifiable_mask, cases, name="identifiable_mask", accept=accept,
                  parameter_names=("J", "rtol"))
 
 
@@ -285,6 +385,6 @@ def check_calibration_alarms(student_function, *, seed: int = 0) -> CheckResult:
                                                 "RMS(after) > 1.5 · RMS(identification).", name="overfit rule reversed"),
     ]
     hints = {"type": "Return a dict {'worse': bool, 'above_floor': bool, 'overfit': bool, 'outliers': bool}."}
-    return check(student_function, solutions.calibration_alarms, _alarm_cases(seed), name="calibration_alarms",
+    return check(student_function, calibration_alarms, _alarm_cases(seed), name="calibration_alarms",
                  mistakes=mistakes, hints=hints,
                  parameter_names=("delta_e_before", "delta_e_after", "delta_e_identification", "floor_rms"))

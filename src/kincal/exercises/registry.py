@@ -7,6 +7,7 @@ line (``kincal exercises``), the tests and the teachers' page read
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from typing import Callable
 
@@ -68,6 +69,11 @@ class Exercise:
     @property
     def checker_name(self) -> str:
         return self.checker.__name__
+
+    @property
+    def solution(self) -> Callable:
+        """The reference solution: the function ``function`` of the checker's chapter module."""
+        return getattr(sys.modules[self.checker.__module__], self.function)
 
 
 #: Exercises by function name, in chapter order.

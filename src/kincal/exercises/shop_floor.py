@@ -1,5 +1,5 @@
-"""Checkers for the shop-floor exercises: a damped-least-squares IK step, the predicted validation error,
-the corrected controller target.
+"""Shop-floor exercises, their reference solutions and checkers: a damped-least-squares IK step, the
+predicted validation error, the corrected controller target.
 
 They go with the chapter *From calibration to the shop floor*
 (``notebooks/08_shop_floor``).  References, independent of the solutions:
@@ -28,7 +28,108 @@ from kincal.units import angle_factor
 
 _RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
-__all__ = ["check_corrected_target", "check_dls_step", "check_predicted_rms"]
+__all__ = ["check_corrected_target", "check_dls_step", "check_predicted_rms", "corrected_target", "dls_step",
+           "predicted_rms"]
+
+
+# --------------------------------------------------------------- reference solutions
+
+
+def dls_step(J, error, damping):
+    """One damped-least-squares (Levenberg–Marquardt) inverse-kinematics step, batched.
+
+    Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e, which minimises ‖J Δq − e‖² + λ² ‖Δq‖².
+
+    Parameters
+    ----------
+    J : ndarray, shape (M, 3, n)
+        Position Jacobians d(tool point)/dq of M configurations [mm/rad].
+    error : ndarray, shape (M, 3)
+        Target minus current tool-point position [mm].
+    damping : float or ndarray, shape (M,)
+        Damping λ [mm/rad], one for all or one per configuration.
+
+    Returns
+    -------
+    step : ndarray, shape (M, n)
+        Joint change Δq [rad] to add to the configurations.
+    """
+    lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+    gram = J @ np.swapaxes(J, 1, 2) + (lam**2)[:, None, None] * np.eye(3)  # (M, 3, 3)
+    y = np.linalg.solve(gram, error[..., None])  # (M, 3, 1)
+    return (np.swapaxes(J, 1, 2) @ y)[..., 0]
+
+
+def predicted_rms(J_id, J_val, sigma):
+    """Predicted validation RMS error of a calibration (the noise floor), from Jacobians.
+
+    sqrt(σ² trace(Σ_k Jv_k F⁺ Jv_kᵀ) / Mv), F = Σ_k J_kᵀ J_k, the pseudo-inverse
+    F⁺ taken on the identifiable subspace (singular values of the stacked
+    identification Jacobian above 1e-9 × the largest).
+
+    Parameters
+    ----------
+    J_id : ndarray, shape (M, 3, p)
+        Identification Jacobian at the M identification poses [mm per parameter unit].
+    J_val : ndarray, shape (Mv, 3, p)
+        Jacobian at the Mv validation poses.
+    sigma : float
+        Measurement noise per axis [mm] (independent, isotropic).
+
+    Returns
+    -------
+    rms : float
+        RMS over the validation poses of ‖predicted − true position‖ [mm]
+        of a least-squares calibration.
+    """
+    p = J_id.shape[-1]
+    _, s, Vt = np.linalg.svd(J_id.reshape(-1, p), full_matrices=False)
+    r = int(np.sum(s > 1e-9 * s[0]))
+    A = J_val.reshape(-1, p) @ (Vt[:r].T / s[:r])  # (3 Mv, r): trace(Jv F⁺ Jvᵀ) = |A|²
+    return float(np.sqrt(sigma**2 * np.sum(A**2) / J_val.shape[0]))
+
+
+def corrected_target(robot, deviations, target, q_nominal):
+    """Joints reaching targets on the calibrated arm, and the target to send a nominal controller.
+
+    Iterates dls_step (small damping) on the calibrated arm from the nominal
+    solution; the corrected target is the nominal tool point at those joints.
+
+    Parameters
+    ----------
+    robot : str
+        Robot name ("rs10n", "ur5"): load_robot(robot) is the nominal arm.
+    deviations : ndarray, shape (4 n,)
+        DH deviations of the calibrated arm [rad, mm]: robot.with_deviations(deviations).
+    target : ndarray, shape (M, 3)
+        Tool-point targets in the base frame [mm].
+    q_nominal : ndarray, shape (M, n)
+        The nominal controller's solution: nominal tool point = target [rad].
+
+    Returns
+    -------
+    q_calibrated : ndarray, shape (M, n)
+        Joints putting the calibrated arm's tool point on the target [rad].
+    corrected : ndarray, shape (M, 3)
+        Nominal tool point at q_calibrated [mm]: what the controller must be sent.
+    """
+    from kincal.arm.compensation import tool_frames
+    from kincal.formats.robots import load_robot
+
+    nominal = load_robot(robot)
+    calibrated = nominal.with_deviations(deviations)
+    q = np.array(q_nominal, dtype=float)
+    for _ in range(50):
+        tool, jacobian = tool_frames(calibrated, q)
+        error = target - tool[:, :3, 3]
+        if np.max(np.abs(error)) < 1e-9:
+            break
+        q = q + dls_step(jacobian[:, :3], error, 1e-6)
+    corrected = tool_frames(nominal, q)[0][:, :3, 3]
+    return q, corrected
+
+
+# --------------------------------------------------------------- checkers
 
 
 def _configurations(robot, rng, m: int) -> np.ndarray:
