@@ -196,7 +196,7 @@ def test_a_failing_import_does_not_hide_the_functions_after_it(tmp_path):
 
 
 def test_definitions_that_never_finish_loading_are_stopped(tmp_path):
-    from kincal.exercises.grading import grade_submission
+    from kincal.exercises.grader import grade_submission
 
     path = submission(tmp_path / "slow.ipynb", extra_cells=["def forever(f):\n    while True:\n        pass\n\n"
                                                             "@forever\ndef decorated():\n    pass\n"])

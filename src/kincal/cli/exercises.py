@@ -113,9 +113,10 @@ def _summary_path(out: Path) -> Path:
 
 
 def run_grade(args) -> int:
-    from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, format_bytes, grade_folder,
-                                          summarise, survey_folder, write_csv)
+    from kincal.exercises.grader import GradingError
+    from kincal.exercises.grading import GRADE_COLUMNS, SUMMARY_COLUMNS, grade_folder, summarise, survey_folder, write_csv
     from kincal.exercises.sandbox import file_isolation
+    from kincal.exercises.submission import format_bytes
     from kincal.io.output import check_output_file
 
     folder = args.folder

@@ -35,12 +35,15 @@ from __future__ import annotations
 import ast
 import json
 import linecache
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from kincal.exercises.analysis import is_check_import, is_reference_module
 
-__all__ = ["CONSTANT_MODULES", "Definitions", "SubmissionError", "execute_definitions", "extract_definitions", "read_code_cells"]
+__all__ = ["CONSTANT_MODULES", "MAX_NOTEBOOK_BYTES", "Definitions", "SubmissionError", "execute_definitions",
+           "extract_definitions", "format_bytes", "read_code_cells", "snapshot"]
 
 _KEPT = (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
 
@@ -49,6 +52,10 @@ CONSTANT_MODULES = ("numpy", "math", "cmath", "scipy", "fractions", "statistics"
 #: Builtins a top-level constant may call.
 _CONSTANT_BUILTINS = {"abs", "bool", "complex", "dict", "divmod", "float", "frozenset", "int", "len", "list", "max",
                       "min", "pow", "range", "round", "set", "sorted", "str", "sum", "tuple", "True", "False", "None"}
+
+
+#: Largest notebook the grader reads [bytes].
+MAX_NOTEBOOK_BYTES = 32 << 20
 
 
 class SubmissionError(ValueError):
@@ -101,6 +108,44 @@ class Definitions:
         """Names bound by the kept ``def``/``class`` statements."""
         return {node.name for node in self.nodes
                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+
+
+def format_bytes(n: int) -> str:
+    """``1073741824`` → ``"1 GiB"``."""
+    for unit, size in (("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n} B"
+
+
+def snapshot(path, destination) -> Path:
+    """Copy the notebook ``path`` to ``destination`` without following a link or blocking on a FIFO.
+
+    Raises
+    ------
+    SubmissionError
+        The file cannot be read, is not a regular file, or is larger than :data:`MAX_NOTEBOOK_BYTES`.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise SubmissionError(f"{path.name}: cannot be read ({exc.strerror})", "cannot be read") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise SubmissionError(f"{path.name}: not a regular file", "not a regular file")
+        if info.st_size > MAX_NOTEBOOK_BYTES:
+            raise SubmissionError(f"{path.name}: {format_bytes(info.st_size)}, more than the "
+                                  f"{format_bytes(MAX_NOTEBOOK_BYTES)} a notebook may have", "too large")
+        with os.fdopen(fd, "rb", closefd=False) as handle:
+            data = handle.read(MAX_NOTEBOOK_BYTES + 1)
+    except OSError as exc:
+        raise SubmissionError(f"{path.name}: cannot be read ({exc.strerror})", "cannot be read") from None
+    finally:
+        os.close(fd)
+    Path(destination).write_bytes(data)
+    return Path(destination)
 
 
 def read_code_cells(path) -> list[tuple[str, str]]:
