@@ -18,7 +18,8 @@ import pytest
 from kincal.cli import main
 from kincal.exercises import EXERCISES, NOTEBOOKS, ExerciseFailure, exercises_for
 from kincal.exercises.build_notebooks import build
-from kincal.exercises.notebook import check_file, code_cells, execute_cells, load_notebook
+from kincal.exercises.notebook import check_file, execute_cells
+from kincal.exercises.submission import read_code_cells
 
 ROOT = Path(__file__).resolve().parents[1]
 NOTEBOOK_DIR = ROOT / "exercises"
@@ -27,8 +28,8 @@ NAMES = list(EXERCISES)
 
 def stub_namespace(chapter: int) -> dict:
     """Execute the cells tagged ``exercise`` of a chapter's student notebook."""
-    notebook = load_notebook(NOTEBOOK_DIR / NOTEBOOKS[chapter])
-    cells = [(k, source) for k, source, tags in code_cells(notebook) if "exercise" in tags]
+    cells = [(label, source) for label, source, tags in read_code_cells(NOTEBOOK_DIR / NOTEBOOKS[chapter])
+             if "exercise" in tags]
     namespace, errors = execute_cells(cells)
     assert not errors, errors
     return namespace
@@ -75,10 +76,10 @@ def test_stub_has_the_solution_signature_and_docstring(name):
 
 @pytest.mark.parametrize("chapter", sorted(NOTEBOOKS))
 def test_notebook_layout(chapter):
-    notebook = load_notebook(NOTEBOOK_DIR / NOTEBOOKS[chapter])
-    cells = code_cells(notebook)
-    first_number, first_source, first_tags = cells[0]
-    assert first_number == 1 and "parameters" in first_tags
+    notebook = json.loads((NOTEBOOK_DIR / NOTEBOOKS[chapter]).read_text(encoding="utf-8"))
+    cells = read_code_cells(NOTEBOOK_DIR / NOTEBOOKS[chapter])
+    first_label, first_source, first_tags = cells[0]
+    assert first_label == "cell 1" and "parameters" in first_tags
     tree = ast.parse(first_source)
     assert all(isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) for node in tree.body)
     assert "seed" in {t.id for node in tree.body for t in node.targets}

@@ -22,7 +22,8 @@ from kincal.exercises import EXERCISES, NOTEBOOKS, exercises_for
 from kincal.cli.arguments import parse_memory
 from kincal.errors import InputError
 from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, summarise
-from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
+from kincal.exercises.sandbox import execute_definitions
+from kincal.exercises.submission import SubmissionError, extract_definitions
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "exercises" / NOTEBOOKS[1]
@@ -181,7 +182,7 @@ def test_only_definitions_are_kept(tmp_path):
     assert {"craig_link_transform", "standard_dh_transform", "jacobian_columns", "helper"} <= definitions.defined_names
     assert definitions.dropped >= 4  # the check calls, x = compute(), the for loop, ...
     assert any("syntax error" in w for w in definitions.warnings)
-    namespace, errors = execute_definitions(definitions)
+    namespace, errors = execute_definitions(definitions.kept, path.name)
     assert not errors and "x" not in namespace and namespace["helper"](4.0) == pytest.approx(2.0 + 1e-9)
     assert inspect.getsource(namespace["helper"]).startswith("def helper")
 
@@ -189,7 +190,7 @@ def test_only_definitions_are_kept(tmp_path):
 def test_a_failing_import_does_not_hide_the_functions_after_it(tmp_path):
     path = tmp_path / "nb.ipynb"
     submission(path, extra_cells=["import package_that_does_not_exist\ndef helper():\n    return 1\n"])
-    namespace, errors = execute_definitions(extract_definitions(path))
+    namespace, errors = execute_definitions(extract_definitions(path).kept, path.name)
     assert namespace["helper"]() == 1
     assert errors == [f"cell {len(json.loads(path.read_text())['cells'])}, line 1 raised ModuleNotFoundError: "
                       "No module named 'package_that_does_not_exist'"]
@@ -398,7 +399,7 @@ def test_computed_constants_are_kept_and_calls_of_other_code_are_not(tmp_path):
         "import math\nimport numpy as np\nfrom kincal.formats.robots import rs10n\n"
         "I3 = np.eye(3)\nLOG_HALF = math.log(0.5)\nTWICE = 2 * LOG_HALF\nROBOT = rs10n()\nrows = [i for i in range(3)]\n"])
     definitions = extract_definitions(path)
-    namespace, errors = execute_definitions(definitions)
+    namespace, errors = execute_definitions(definitions.kept, path.name)
     assert not errors
     assert namespace["I3"].shape == (3, 3) and namespace["TWICE"] == pytest.approx(2 * math.log(0.5))
     assert "ROBOT" not in namespace and "rows" not in namespace

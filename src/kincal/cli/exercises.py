@@ -91,16 +91,13 @@ def run_list(args) -> int:
 
 
 def run_check(args) -> int:
-    from kincal.exercises.notebook import NotebookError, check_file
+    from kincal.exercises.notebook import check_file
 
     ok = True
     for path in args.files:
         if not path.is_file():
             raise CommandError(f"{path}: no such file")
-        try:
-            report = check_file(path, seed=args.seed)
-        except NotebookError as exc:
-            raise CommandError(str(exc)) from None
+        report = check_file(path, seed=args.seed)  # a SubmissionError (bad input) is exit 2
         print(report)
         if not report.results:
             print(f"{path}: no exercise functions found (expected one of the names 'kincal exercises list' shows)")

@@ -1,29 +1,12 @@
 """Checking a student's function against a reference, with messages a student can act on.
 
-The function name is the contract (as in Tedrake's manipulation exercises): an
-exercise asks for, say, ``craig_link_transform(alpha, a, theta, d)``; its
-checker calls the student's function on seeded inputs, calls the reference on
-the same inputs, and compares the two with tolerances.  When they differ the
-checker says *what was expected, what came back and where they differ*, and
-tries to recognise the usual mistakes:
-
-* ``NotImplementedError`` from the stub → "not implemented yet";
-* another exception → its type and message, and the inputs that caused it;
-* ``None`` returned (a forgotten ``return``), a wrong type (list of lists is
-  fine, a string is not; float indexes where integers are needed);
-* a wrong shape — and, when the result is the transpose of the expected one,
-  "looks transposed";
-* NaN or infinite entries;
-* a value mismatch: the largest difference and the index where it occurs; the
-  whole result off by a constant factor: ``-1`` (sign error), ``180/π ≈ 57.3``
-  or ``π/180`` (degrees vs radians), ``1000`` or ``1/1000`` (mm vs m), 2 or 1/2;
-* exercise-specific mistakes: alternative functions (the standard instead of
-  the modified DH transform, the memoir's misprint …) whose output the
-  student's result matches — see :class:`Mistake`.
-
-:func:`check` returns a :class:`CheckResult` that prints as a short report in
-a notebook (plain text and HTML) and has :meth:`CheckResult.assert_passes`
-for tests and scripts.
+The function name is the contract (as in Tedrake's manipulation exercises): a checker calls the
+student's function on seeded inputs and the reference on the same inputs, compares with
+tolerances, and says *what was expected, what came back and where they differ*. It recognises the
+stub (``NotImplementedError``), exceptions, ``None`` (a forgotten ``return``), wrong types and
+shapes (a transpose), NaN, values off by a constant factor (sign, degrees, mm/m, 2), inputs
+modified in place, random functions, and each exercise's known mistakes (:class:`Mistake`).
+:func:`check` returns a :class:`CheckResult`, a short report in a notebook.
 """
 
 from __future__ import annotations
@@ -38,17 +21,11 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-__all__ = [
-    "Case",
-    "CheckResult",
-    "ExerciseFailure",
-    "Mistake",
-    "check",
-    "compare",
-    "describe_value",
-]
+from kincal.exercises.analysis import explicit_inverses_of
 
-#: Constant factors recognised as unit or bookkeeping mistakes, with what they suggest.
+__all__ = ["Case", "CheckResult", "Diff", "ExerciseFailure", "Mistake", "check", "compare", "describe_value"]
+
+#: Constant factors recognised as unit or bookkeeping mistakes, with what they suggest (and their short names).
 FACTOR_HINTS = (
     (-1.0, "the sign is flipped everywhere (a sign error: check the order of a subtraction or a cross product)"),
     (180.0 / math.pi, "it is 180/π ≈ 57.3 times the expected one: degrees where radians are expected"),
@@ -60,7 +37,6 @@ FACTOR_HINTS = (
     (0.5, "it is exactly half the expected one: a factor 2 missing"),
 )
 
-#: Short names of the factors above, for a grade sheet's diagnosis column.
 FACTOR_NAMES = {
     -1.0: "sign flipped",
     180.0 / math.pi: "degrees where radians are expected (x 57.3)",
@@ -138,11 +114,9 @@ class Case:
 
 @dataclass(frozen=True)
 class Mistake:
-    """A known wrong answer: if the student's output matches ``function``'s, say ``message``.
+    """A known wrong answer: if the student's output matches ``function``'s (same arguments), say ``message``.
 
-    ``function`` takes the same arguments as the function under test;
-    ``name`` is a short label for grade sheets ("standard DH instead of
-    modified"), by default the first sentence of ``message``.
+    ``name`` is a short label for grade sheets, by default the first sentence of ``message``.
     """
 
     function: Callable
@@ -164,19 +138,13 @@ class CheckResult:
     message : str
         Empty when passed; otherwise what went wrong, student-friendly.
     kind : str
-        ``"passed"``, ``"not-implemented"``, ``"exception"``, ``"none"``,
-        ``"type"``, ``"shape"``, ``"transpose"``, ``"nan"``, ``"value"``,
-        ``"factor"``, ``"mistake"``, ``"mutation"``, ``"style"``, ``"memory"``
-        (a ``MemoryError``); the grader adds ``"missing"``, ``"timeout"``,
-        ``"crash"`` and ``"unreadable"`` (:mod:`kincal.exercises.grading`).
+        A key of :data:`KIND_NAMES`.
     case : Case or None
-        The failing case: ``your_function(*result.case.args, **result.case.kwargs)``
-        reproduces it.
+        The failing case: ``your_function(*result.case.args, **result.case.kwargs)`` reproduces it.
     expected, got : object
         The reference output and the student's output on the failing case.
     detail : str
-        Short specifics of the diagnosis (the mistake's name, the factor, the
-        exception type); see :attr:`diagnosis`.
+        Short specifics of the diagnosis (the mistake's name, the factor, the exception type).
     """
 
     name: str
@@ -192,11 +160,7 @@ class CheckResult:
 
     @property
     def diagnosis(self) -> str:
-        """One short line for a grade sheet: ``"passed"``, ``"not implemented yet"``,
-        ``"mistake: standard DH instead of modified"``, ``"off by a constant factor: sign flipped"`` …
-
-        Equal mistakes of different students give equal lines, so they can be counted.
-        """
+        """One short line for a grade sheet (``"mistake: standard DH instead of modified"``), equal for equal mistakes."""
         text = KIND_NAMES.get(self.kind, self.kind)
         if self.kind == "mistake" and self.detail:
             return f"mistake: {self.detail}"
@@ -231,9 +195,7 @@ class CheckResult:
         return self
 
 
-# ---------------------------------------------------------------------------
-# Formatting
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- formatting
 
 
 def describe_value(value, *, short: bool = False) -> str:
@@ -249,7 +211,7 @@ def describe_value(value, *, short: bool = False) -> str:
             return f"array(shape={value.shape}, dtype={value.dtype})"
         with np.printoptions(precision=6, suppress=False, threshold=30, edgeitems=3, linewidth=100):
             text = np.array2string(value, separator=", ")
-        return text if value.ndim else text
+        return text
     if isinstance(value, tuple) and not short:
         return "(" + ", ".join(describe_value(v) for v in value) + ("," if len(value) == 1 else "") + ")"
     if isinstance(value, dict) and not short:
@@ -262,35 +224,35 @@ def _index(idx) -> str:
     return "[" + ", ".join(str(int(i)) for i in idx) + "]" if len(idx) else "(scalar)"
 
 
-# ---------------------------------------------------------------------------
-# Comparison
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- comparison
 
 
 @dataclass
-class _Diff:
+class Diff:
+    """A difference :func:`compare` found: its kind, the message for the student, a short name."""
+
     kind: str
     message: str
     short: str = ""
 
 
 def _as_array(value, what: str):
-    """``np.asarray(value)`` or a :class:`_Diff` explaining why it is not numeric."""
+    """``np.asarray(value)`` or a :class:`Diff` explaining why it is not numeric."""
     if value is None:
-        return _Diff("none", f"{what} is None. Did you forget a `return` statement?")
+        return Diff("none", f"{what} is None. Did you forget a `return` statement?")
     if type(value).__name__ == "Unsupported" and hasattr(value, "type_name"):  # kincal.exercises.sandbox
-        return _Diff("type", f"{what} is a {value.type_name} object; the grader receives numbers, numpy arrays of "
-                             "numbers, tuples, lists and dicts of them: return one of those.")
+        return Diff("type", f"{what} is a {value.type_name} object; the grader receives numbers, numpy arrays of "
+                            "numbers, tuples, lists and dicts of them: return one of those.")
     if isinstance(value, (str, bytes, dict, set)):
-        return _Diff("type", f"{what} is a {type(value).__name__} ({describe_value(value, short=True)}); "
-                             "expected numbers (a float or a numpy array).")
+        return Diff("type", f"{what} is a {type(value).__name__} ({describe_value(value, short=True)}); "
+                            "expected numbers (a float or a numpy array).")
     try:
         arr = np.asarray(value)
     except Exception:  # ragged lists and the like
-        return _Diff("type", f"{what} could not be turned into a numpy array: {describe_value(value, short=True)}.")
+        return Diff("type", f"{what} could not be turned into a numpy array: {describe_value(value, short=True)}.")
     if arr.dtype.kind not in "biuf":
-        return _Diff("type", f"{what} has dtype {arr.dtype} ({type(value).__name__}); expected numbers. "
-                             "Return a numpy array of floats (or of integers for indexes).")
+        return Diff("type", f"{what} has dtype {arr.dtype} ({type(value).__name__}); expected numbers. "
+                            "Return a numpy array of floats (or of integers for indexes).")
     return arr
 
 
@@ -300,118 +262,135 @@ def _factor_of(got: np.ndarray, expected: np.ndarray, rtol: float, atol: float):
     if e2 == 0.0 or not np.all(np.isfinite(got)):
         return None
     c = float(np.sum(got * expected)) / e2
-    if np.allclose(got, c * expected, rtol=max(rtol, 1e-6), atol=atol * max(1.0, abs(c))):
-        return c
+    return c if np.allclose(got, c * expected, rtol=max(rtol, 1e-6), atol=atol * max(1.0, abs(c))) else None
+
+
+def _compare_dict(got, expected: dict, rtol, atol, what):
+    if not isinstance(got, dict):
+        return Diff("type", f"{what} should be a dict with keys {sorted(expected)}; got "
+                            f"{type(got).__name__}: {describe_value(got, short=True)}.")
+    missing = [k for k in expected if k not in got]
+    if missing:
+        return Diff("type", f"{what} is missing the key(s) {missing} (expected keys: {list(expected)}).")
+    return next((d for key, value in expected.items()
+                 if (d := compare(got[key], value, rtol=rtol, atol=atol, what=f"{what}[{key!r}]"))), None)
+
+
+def _compare_tuple(got, expected: tuple, rtol, atol, what, output_names):
+    if not isinstance(got, (tuple, list)) or len(got) != len(expected):
+        n = f"{len(got)} value(s)" if isinstance(got, (tuple, list)) else "one value"
+        return Diff("type", f"{what} should be a tuple of {len(expected)} values, got {n} ({type(got).__name__}).")
+    names = output_names or getattr(expected, "_fields", None)
+    return next((d for k, (g, e) in enumerate(zip(got, expected))
+                 if (d := compare(g, e, rtol=rtol, atol=atol, what=f"{what}, output {k + 1} of {len(expected)}"
+                                  + (f" ({names[k]})" if names else "")))), None)
+
+
+def _compare_layout(arr, exp, rtol, atol, what):
+    """Integer indexes where integers are expected, and the shape (a transpose recognised)."""
+    if exp.dtype.kind in "iu" and arr.dtype.kind not in "iu":
+        return Diff("type", f"{what} has dtype {arr.dtype}, but integer indexes are expected "
+                            f"(numpy cannot index with floats). Convert with `.astype(int)` if the values are right.")
+    if arr.shape == exp.shape:
+        return None
+    if exp.ndim == 0:
+        return Diff("shape", f"{what} should be a single number, but it has shape {arr.shape}. "
+                             "Use float(...) or .item() to return a scalar.")
+    msg = f"{what} has shape {arr.shape}, but shape {exp.shape} is expected."
+    if arr.ndim == 2 and arr.shape == exp.shape[::-1] and np.allclose(arr.T, exp, rtol=rtol, atol=atol):
+        return Diff("transpose", msg + " It equals the transpose of the expected result: "
+                                       "return its transpose (.T), or check the order of your indexes.")
+    if arr.size == exp.size:
+        msg += f" It has the right number of entries ({exp.size}); check how you build or reshape it."
+    return Diff("shape", msg)
+
+
+def _compare_booleans(arr, exp, what):
+    if exp.ndim == 0:  # np.argwhere of a 0-d array has no entries even where it is True
+        return None if bool(arr) == bool(exp) else Diff("value", f"{what} is {bool(arr)!r}, but {bool(exp)!r} is expected.")
+    bad = np.argwhere(arr != exp)
+    if bad.size:
+        i = tuple(bad[0])
+        return Diff("value", f"{what} differs at index {_index(i)}: expected {exp[i]!r}, got {arr[i]!r}.")
     return None
 
 
-def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str = "Your result",
-            output_names: Sequence[str] | None = None) -> _Diff | None:
-    """Compare one output with the expected one; ``None`` if they agree, else a diagnosis.
-
-    Handles numbers and arrays, and recursively tuples (an output per entry)
-    and dicts (an output per key).
-    """
-    if isinstance(expected, dict):
-        if not isinstance(got, dict):
-            return _Diff("type", f"{what} should be a dict with keys {sorted(expected)}; got "
-                                 f"{type(got).__name__}: {describe_value(got, short=True)}.")
-        missing = [k for k in expected if k not in got]
-        if missing:
-            return _Diff("type", f"{what} is missing the key(s) {missing} (expected keys: {list(expected)}).")
-        for key, value in expected.items():
-            diff = compare(got[key], value, rtol=rtol, atol=atol, what=f"{what}[{key!r}]")
-            if diff:
-                return diff
-        return None
-    if isinstance(expected, tuple):
-        if not isinstance(got, (tuple, list)) or len(got) != len(expected):
-            n = len(got) if isinstance(got, (tuple, list)) else "one value"
-            return _Diff("type", f"{what} should be a tuple of {len(expected)} values, got "
-                                 f"{n if isinstance(n, str) else f'{n} value(s)'} ({type(got).__name__}).")
-        names = output_names or getattr(expected, "_fields", None)
-        for k, (g, e) in enumerate(zip(got, expected)):
-            label = f"{what}, output {k + 1} of {len(expected)}" + (f" ({names[k]})" if names else "")
-            diff = compare(g, e, rtol=rtol, atol=atol, what=label)
-            if diff:
-                return diff
-        return None
-    exp = np.asarray(expected)
-    arr = _as_array(got, what)
-    if isinstance(arr, _Diff):
-        return arr
-    if exp.dtype.kind in "iu" and arr.dtype.kind not in "iu":
-        return _Diff("type", f"{what} has dtype {arr.dtype}, but integer indexes are expected "
-                             f"(numpy cannot index with floats). Convert with `.astype(int)` if the values are right.")
-    if arr.shape != exp.shape:
-        if exp.ndim == 0:
-            return _Diff("shape", f"{what} should be a single number, but it has shape {arr.shape}. "
-                                  "Use float(...) or .item() to return a scalar.")
-        msg = f"{what} has shape {arr.shape}, but shape {exp.shape} is expected."
-        if arr.ndim == 2 and arr.shape == exp.shape[::-1] and np.allclose(arr.T, exp, rtol=rtol, atol=atol):
-            return _Diff("transpose", msg + " It equals the transpose of the expected result: "
-                                            "return its transpose (.T), or check the order of your indexes.")
-        if arr.size == exp.size:
-            msg += f" It has the right number of entries ({exp.size}); check how you build or reshape it."
-        return _Diff("shape", msg)
-    if exp.dtype.kind == "b" or arr.dtype.kind == "b":
-        if exp.ndim == 0:  # np.argwhere of a 0-d array has no entries even where it is True
-            if bool(arr) != bool(exp):
-                return _Diff("value", f"{what} is {bool(arr)!r}, but {bool(exp)!r} is expected.")
-            return None
-        bad = np.argwhere(arr != exp)
-        if bad.size:
-            i = tuple(bad[0])
-            return _Diff("value", f"{what} differs at index {_index(i)}: expected {exp[i]!r}, got {arr[i]!r}.")
-        return None
-    arr = arr.astype(float)
-    expf = exp.astype(float)
-    bad_finite = ~np.isfinite(arr) & np.isfinite(expf)
-    if bad_finite.any():
-        i = tuple(np.argwhere(bad_finite)[0])
-        return _Diff("nan", f"{what} contains {arr[i]} at index {_index(i)} ({int(bad_finite.sum())} non-finite "
-                            f"entr{'y' if bad_finite.sum() == 1 else 'ies'} in all), where {describe_value(expf[i])} "
-                            "is expected. Look for a division by zero, the log of zero, or exp of a large number "
-                            "(overflow): subtract the largest value before exponentiating.")
-    if np.allclose(arr, expf, rtol=rtol, atol=atol, equal_nan=True):
-        return None
-    if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.allclose(arr.T, expf, rtol=rtol, atol=atol):
-        return _Diff("transpose", f"{what} is the transpose of the expected result. "
-                                  "Swap rows and columns (.T), or check the order of your indexes.")
-    excess = np.abs(arr - expf) - (atol + rtol * np.abs(expf))
-    worst = tuple(np.unravel_index(int(np.nanargmax(excess)), arr.shape)) if arr.ndim else ()
-    n_bad = int(np.sum(excess > 0))
-    where = (f"The largest difference is {abs(arr[worst] - expf[worst]):.6g} at index {_index(worst)}: "
-             f"expected {describe_value(expf[worst])}, got {describe_value(arr[worst])}"
-             if arr.ndim else f"Expected {describe_value(float(expf))}, got {describe_value(float(arr))}"
-                              f" (difference {abs(float(arr) - float(expf)):.6g})")
-    count = f" ({n_bad} of {arr.size} entries are off)" if arr.ndim else ""
-    tolerance = f"Tolerance: |got − expected| ≤ {atol:g} + {rtol:g}·|expected|."
+def _factor_hint(arr, expf, excess, rtol, atol, what, where):
+    """A :class:`Diff` when the whole result, or the entries that are off, are off by a known factor; and c."""
     # A constant factor means something only across several non-zero entries: any two numbers have a ratio.
     c = _factor_of(arr, expf, rtol, atol) if arr.ndim else None
+    off = excess > 0
+    n_bad = int(np.sum(off))
     if c is not None:
         for factor, hint in FACTOR_HINTS:
             if math.isclose(c, factor, rel_tol=1e-4):
-                return _Diff("factor", f"{what} is off: {hint}. {where}.", FACTOR_NAMES[factor])
-    elif arr.ndim and n_bad < arr.size:
+                return Diff("factor", f"{what} is off: {hint}. {where}.", FACTOR_NAMES[factor]), c
+    elif arr.ndim and n_bad < arr.size and np.all(expf[off] != 0):
         # Only some entries are off: are they all off by the same factor (e.g. the lengths in m, not mm)?
-        off = excess > 0
-        if np.all(expf[off] != 0):
-            ratios = arr[off] / expf[off]
-            for factor, hint in FACTOR_HINTS:
-                if np.allclose(ratios, factor, rtol=1e-4):
-                    indexes = ", ".join(_index(i) for i in np.argwhere(off)[:6]) + (" …" if n_bad > 6 else "")
-                    return _Diff("factor", f"{what} is off in {n_bad} of {arr.size} entries ({indexes}), and in "
-                                           f"those {hint}. {where}.", FACTOR_NAMES[factor] + " in some entries")
-    message = f"{what} does not match. {where}{count}. {tolerance}"
+        for factor, hint in FACTOR_HINTS:
+            if np.allclose(arr[off] / expf[off], factor, rtol=1e-4):
+                indexes = ", ".join(_index(i) for i in np.argwhere(off)[:6]) + (" …" if n_bad > 6 else "")
+                return Diff("factor", f"{what} is off in {n_bad} of {arr.size} entries ({indexes}), and in those "
+                                      f"{hint}. {where}.", FACTOR_NAMES[factor] + " in some entries"), c
+    return None, c
+
+
+def _compare_numbers(arr, expf, rtol, atol, what):
+    bad_finite = ~np.isfinite(arr) & np.isfinite(expf)
+    if bad_finite.any():
+        i = tuple(np.argwhere(bad_finite)[0])
+        n = int(bad_finite.sum())
+        return Diff("nan", f"{what} contains {arr[i]} at index {_index(i)} ({n} non-finite "
+                           f"entr{'y' if n == 1 else 'ies'} in all), where {describe_value(expf[i])} "
+                           "is expected. Look for a division by zero, the log of zero, or exp of a large number "
+                           "(overflow): subtract the largest value before exponentiating.")
+    if np.allclose(arr, expf, rtol=rtol, atol=atol, equal_nan=True):
+        return None
+    if arr.ndim == 2 and arr.shape[0] == arr.shape[1] and np.allclose(arr.T, expf, rtol=rtol, atol=atol):
+        return Diff("transpose", f"{what} is the transpose of the expected result. "
+                                 "Swap rows and columns (.T), or check the order of your indexes.")
+    excess = np.abs(arr - expf) - (atol + rtol * np.abs(expf))
+    if arr.ndim:
+        worst = tuple(np.unravel_index(int(np.nanargmax(excess)), arr.shape))
+        where = (f"The largest difference is {abs(arr[worst] - expf[worst]):.6g} at index {_index(worst)}: "
+                 f"expected {describe_value(expf[worst])}, got {describe_value(arr[worst])}")
+        count = f" ({int(np.sum(excess > 0))} of {arr.size} entries are off)"
+    else:
+        where = (f"Expected {describe_value(float(expf))}, got {describe_value(float(arr))}"
+                 f" (difference {abs(float(arr) - float(expf)):.6g})")
+        count = ""
+    diff, c = _factor_hint(arr, expf, excess, rtol, atol, what, where)
+    if diff is not None:
+        return diff
+    message = f"{what} does not match. {where}{count}. Tolerance: |got − expected| ≤ {atol:g} + {rtol:g}·|expected|."
     if c is not None and abs(c) > 0:
         message += f" Your result is {c:.6g} times the expected one everywhere: a missing constant factor?"
-    return _Diff("value", message)
+    return Diff("value", message)
 
 
-# ---------------------------------------------------------------------------
-# The checker
-# ---------------------------------------------------------------------------
+def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str = "Your result",
+            output_names: Sequence[str] | None = None) -> Diff | None:
+    """Compare one output with the expected one; ``None`` if they agree, else a :class:`Diff`.
+
+    Handles numbers and arrays, and recursively tuples (an output per entry) and dicts (an output per key).
+    """
+    if isinstance(expected, dict):
+        return _compare_dict(got, expected, rtol, atol, what)
+    if isinstance(expected, tuple):
+        return _compare_tuple(got, expected, rtol, atol, what, output_names)
+    exp = np.asarray(expected)
+    arr = _as_array(got, what)
+    if isinstance(arr, Diff):
+        return arr
+    layout = _compare_layout(arr, exp, rtol, atol, what)
+    if layout is not None:
+        return layout
+    if exp.dtype.kind == "b" or arr.dtype.kind == "b":
+        return _compare_booleans(arr, exp, what)
+    return _compare_numbers(arr.astype(float), exp.astype(float), rtol, atol, what)
+
+
+# --------------------------------------------------------------------------- the checker
 
 
 def _first_sentence(text: str, limit: int = 100) -> str:
@@ -430,7 +409,8 @@ def _parameter_names(function) -> list[str]:
 def _same(a, b) -> bool:
     """Exact equality of inputs before and after a call (arrays, tuples, dicts, numbers)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape and np.array_equal(a, b, equal_nan=True)
+        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.shape == b.shape
+                and np.array_equal(a, b, equal_nan=True))
     if isinstance(a, (list, tuple)):
         return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
     if isinstance(a, dict):
@@ -441,15 +421,46 @@ def _same(a, b) -> bool:
         return True
 
 
-_FAILED = object()
+def _is_random(function, case: Case, got) -> bool:
+    """Two more calls on the same inputs disagree with ``got`` (a random function, or one that keeps state).
+
+    Two, because a random function rarely repeats itself three times (a coarse output — the quantile
+    of a few medians — can repeat once by chance). A call that raises does not count.
+    """
+    if compare(got, got, rtol=1e-12, atol=0.0) is not None:  # NaN-like outputs equal nothing, not even themselves
+        return False
+    for _ in range(2):
+        try:
+            again = case.call(function)
+        except Exception:
+            continue
+        if compare(again, got, rtol=1e-12, atol=0.0) is not None:
+            return True
+    return False
 
 
-def _call_again(function, case: Case):
-    """A second call on the same inputs (to tell a random function from a wrong one); ``_FAILED`` if it raises."""
-    try:
-        return case.call(function)
-    except Exception:
-        return _FAILED
+def _randomness_failure(diff: Diff, parameter_names) -> tuple[str, str]:
+    """``(message, detail)`` for a function that is not deterministic."""
+    seeded = [p for p in parameter_names if p in ("seed", "rng", "u", "random_state")]
+    if seeded:
+        return (f"Your function is random but ignores `{seeded[0]}`: two calls with the same inputs "
+                f"(`{seeded[0]}` included) returned different results. Draw every random number "
+                f"from `{seeded[0]}` (np.random.default_rng(seed)), never from np.random.* or an "
+                "unseeded generator.\n(" + diff.message + ")", f"random but ignores `{seeded[0]}`")
+    return ("Your function returned different results on two calls with the same inputs: it must not draw "
+            "random numbers (or keep state between calls).\n(" + diff.message + ")", "not deterministic")
+
+
+def _inverse_failure(student_function) -> tuple[str, str] | None:
+    """``(message, detail)`` if the student's code forms an explicit inverse."""
+    found = getattr(student_function, "explicit_inverses", None)  # the grader's, from the notebook's code
+    if found is None:
+        found = explicit_inverses_of(student_function) or []
+    if not found:
+        return None
+    return ("Your code forms an explicit matrix inverse (" + "; ".join(found[:3]) + "). Solve the linear system "
+            "instead: np.linalg.solve(S, B) or scipy.linalg.cho_solve(cho_factor(S), B) — faster, and accurate "
+            "when S is ill-conditioned.", _first_sentence(found[0].split(": ", 1)[-1], 40))
 
 
 def check(
@@ -516,7 +527,6 @@ def check(
                                    "calling it, e.g. check_x(x), not check_x(x()).")
     name = name or getattr(reference, "__name__", None) or getattr(student_function, "__name__", "function")
     hints = hints or {}
-    n = len(cases)
     if parameter_names is None:
         parameter_names = _parameter_names(reference if reference is not None else student_function)
 
@@ -524,65 +534,40 @@ def check(
         if kind in hints:
             message += "\nHint: " + hints[kind]
         if case is not None and kind != "not-implemented":
-            message = f"Test case {k + 1} ({case.label or 'seeded input'}): {case.signature(name, parameter_names)}\n" + message
             own = getattr(student_function, "__name__", name)
-            message += (f"\nTo reproduce: {name if own == '<lambda>' else own}(*result.case.args, "
-                        "**result.case.kwargs) where `result` is what this checker returned.")
-        return CheckResult(name, False, k, n, message=message, kind=kind, case=case, expected=expected, got=got,
-                           detail=detail)
+            message = (f"Test case {k + 1} ({case.label or 'seeded input'}): {case.signature(name, parameter_names)}\n"
+                       f"{message}\nTo reproduce: {name if own == '<lambda>' else own}(*result.case.args, "
+                       "**result.case.kwargs) where `result` is what this checker returned.")
+        return CheckResult(name, False, k, len(cases), message=message, kind=kind, case=case, expected=expected,
+                           got=got, detail=detail)
 
-    if forbid_inverse:
-        found = getattr(student_function, "explicit_inverses", None)  # the grader's, from the notebook's code
-        if found is None:
-            from kincal.exercises.analysis import explicit_inverses_of
-
-            found = explicit_inverses_of(student_function) or []
-        if found:
-            return fail(0, "style", "Your code forms an explicit matrix inverse (" + "; ".join(found[:3]) + "). "
-                                    "Solve the linear system instead: np.linalg.solve(S, B) or "
-                                    "scipy.linalg.cho_solve(cho_factor(S), B) — faster, and accurate when S is "
-                                    "ill-conditioned.", detail=_first_sentence(found[0].split(": ", 1)[-1], 40))
-
+    inverse = _inverse_failure(student_function) if forbid_inverse else None
+    if inverse:
+        return fail(0, "style", inverse[0], detail=inverse[1])
     for k, case in enumerate(cases):
         expected = case.expected if case.expected is not None else case.call(reference)
         args, kwargs = copy.deepcopy(case.args), copy.deepcopy(case.kwargs)
         try:
             got = student_function(*args, **kwargs)
         except NotImplementedError:
-            return fail(k, "not-implemented",
-                        f"`{name}` still raises NotImplementedError: it is the stub. Replace the "
-                        "`raise NotImplementedError(...)` line with your implementation, run that cell, "
-                        "then run this check again.", case)
+            return fail(k, "not-implemented", f"`{name}` still raises NotImplementedError: it is the stub. Replace "
+                        "the `raise NotImplementedError(...)` line with your implementation, run that cell, then run "
+                        "this check again.", case)
         except Exception as exc:  # the student's bug, reported with the inputs that caused it
-            kind = "memory" if isinstance(exc, MemoryError) else "exception"
-            return fail(k, kind, f"Your function raised {type(exc).__name__}: {exc}", case,
-                        detail=type(exc).__name__)
+            return fail(k, "memory" if isinstance(exc, MemoryError) else "exception",
+                        f"Your function raised {type(exc).__name__}: {exc}", case, detail=type(exc).__name__)
         if not (_same(args, case.args) and _same(kwargs, case.kwargs)):
             return fail(k, "mutation", "Your function modified one of its input arrays in place. Work on a copy "
                                        "(x = x.copy()) or build new arrays (x = x + ..., not x += ...).",
                         case, expected, got)
         if accept is not None:
             problem = accept(got, expected, case)
-            diff = None if problem is None else _Diff(problem[0], problem[1], problem[2] if len(problem) > 2 else "")
+            diff = None if problem is None else Diff(*problem)
         else:
             diff = compare(got, expected, rtol=rtol, atol=atol, output_names=output_names)
         if diff is not None:
-            # Two more calls on the same inputs: a random function rarely repeats itself three times
-            # (a coarse output — the quantile of a few medians — can repeat once by chance).
-            if compare(got, got, rtol=1e-12, atol=0.0) is None and any(
-                    again is not _FAILED and compare(again, got, rtol=1e-12, atol=0.0) is not None
-                    for again in (_call_again(student_function, case) for _ in range(2))):
-                seeded = [p for p in parameter_names if p in ("seed", "rng", "u", "random_state")]
-                if seeded:
-                    message = (f"Your function is random but ignores `{seeded[0]}`: two calls with the same inputs "
-                               f"(`{seeded[0]}` included) returned different results. Draw every random number "
-                               f"from `{seeded[0]}` (np.random.default_rng(seed)), never from np.random.* or an "
-                               "unseeded generator.\n(" + diff.message + ")")
-                    detail = f"random but ignores `{seeded[0]}`"
-                else:
-                    message = ("Your function returned different results on two calls with the same inputs: it "
-                               "must not draw random numbers (or keep state between calls).\n(" + diff.message + ")")
-                    detail = "not deterministic"
+            if _is_random(student_function, case, got):
+                message, detail = _randomness_failure(diff, parameter_names)
                 return fail(k, "random", message, case, expected, got, detail=detail)
             for mistake in mistakes:
                 try:
@@ -593,8 +578,7 @@ def check(
                     return fail(k, "mistake", mistake.message + "\n(" + diff.message + ")", case, expected, got,
                                 detail=mistake.name or _first_sentence(mistake.message))
             return fail(k, diff.kind, diff.message, case, expected, got, detail=diff.short)
-        if validate is not None:
-            problem = validate(got, case)
-            if problem:
-                return fail(k, "value", problem, case, expected, got)
-    return CheckResult(name, True, n, n)
+        problem = validate(got, case) if validate is not None else None
+        if problem:
+            return fail(k, "value", problem, case, expected, got)
+    return CheckResult(name, True, len(cases), len(cases))

@@ -538,7 +538,7 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
         if unreadable:
             return {**out, **unreadable}
         wanted = list(exercises_by_name) if exercises is None else [n for n in exercises if n in exercises_by_name]
-        request = {"cells": [(label, source, indexes) for label, source, _, indexes in definitions.cells],
+        request = {"cells": definitions.kept,
                    "notebook": path.name, "memory_bytes": memory_bytes, "wanted": wanted,
                    "hidden": [str(path.parent), *map(str, hidden)]}
         out["warnings"] = list(definitions.warnings)

@@ -1,51 +1,26 @@
 """The process that runs one student's definitions, out of reach of the checker.
 
-:mod:`kincal.exercises.grading` checks a submission in two processes:
+The student process (:func:`child_main`) holds only the student's definitions. It receives
+``call`` requests (inputs pickled by the grading process, :mod:`kincal.exercises.grader`), runs the
+student's function and answers with the output and the inputs after the call, encoded by
+:func:`encode` as plain JSON; the grader decodes with :func:`decode`, which accepts numbers,
+strings, tuples, lists, dicts and numeric arrays only: no object of the student's is ever unpickled
+by the teacher. Forked from a fork server that never imported the checkers, before it reads the
+student's code it
 
-* the **grading process** (the teacher's) holds the checkers, the reference
-  solutions and the comparison; it builds each test case, sends the inputs,
-  receives the output and compares;
-* the **student process** (:func:`child_main`, this module) holds only the
-  student's definitions.  It receives ``call`` requests (inputs pickled by the
-  grading process, which the student process trusts), runs the student's
-  function and answers with the output and the inputs after the call,
-  encoded by :func:`encode` as plain JSON — numbers, strings, tuples, lists,
-  dicts and numeric numpy arrays.  The grading process decodes with
-  :func:`decode`, which accepts nothing else: no object of the student's is
-  ever unpickled by the teacher.
+1. starts a new session (a process group, killed as a whole past the time limit) in a throw-away
+   folder holding a private copy of the notebook;
+2. sends stdin, stdout and ``sys.stderr`` to ``/dev/null`` (file descriptor 2 to a file, for
+   :mod:`faulthandler`);
+3. caps its address space (``RLIMIT_AS``) and each file it writes (:data:`MAX_FILE_BYTES`), no core dumps;
+4. refuses imports of ``kincal.exercises`` (a :data:`sys.meta_path` hook that counts the attempts)
+   and ``multiprocessing`` processes;
+5. restricts its file access with Landlock (:func:`restrict_files`): read-only the Python
+   installation and the packages (``kincal/exercises`` excepted), read-write the throw-away folder,
+   nothing else, no TCP, no signal outside; without Landlock, a read-only user and mount namespace
+   (:func:`restrict_files_namespace`).
 
-The student process is forked from a fork server (:mod:`multiprocessing`,
-``forkserver`` start method) that has imported numpy, scipy, pandas and
-matplotlib once — not the checkers: this module and
-:mod:`kincal.exercises.submission` are the only parts of
-:mod:`kincal.exercises` it loads.  Before it reads the student's code it
-
-1. starts a new session (its own process group, killed as a whole when a
-   check runs over its time limit) and moves to a throw-away folder holding
-   a private copy of the notebook;
-2. sends stdin, stdout and ``sys.stderr`` to ``/dev/null``; the file
-   descriptor 2 goes to a file where :mod:`faulthandler` writes the traceback
-   of a crash;
-3. caps its address space (``RLIMIT_AS``), each file it writes
-   (``RLIMIT_FSIZE``, :data:`MAX_FILE_BYTES`) and disables core dumps;
-4. refuses imports of ``kincal.exercises`` (a :data:`sys.meta_path` hook,
-   which records the attempt for the grade sheet) and removes any such
-   module from :data:`sys.modules`; ``multiprocessing`` refuses to start
-   processes (with a sentence that says why);
-5. restricts its own file-system access with Landlock
-   (:func:`restrict_files`) when the kernel offers it: read-only access to
-   the Python installation and the installed packages (``kincal`` without
-   its ``exercises`` folder), read-write access to the throw-away folder,
-   nothing else — neither the teacher's files, nor the other submissions,
-   nor ``/etc``; no TCP connection; no signal to a process outside its own.
-   Without Landlock it tries a user and mount namespace
-   (:func:`restrict_files_namespace`): every mount read-only but the
-   throw-away folder, ``kincal/exercises``, the graded folder and the other
-   submissions' folders covered; files stay readable.
-
-A student function that forks (``os.fork``) leaves the forked copy unable to
-answer: any process but the original one exits as soon as the student's
-function returns in it.
+A copy the student's function forks exits as soon as the function returns in it.
 """
 
 from __future__ import annotations
@@ -53,20 +28,25 @@ from __future__ import annotations
 import ast
 import base64
 import ctypes
-import errno
 import faulthandler
+import inspect
 import json
 import linecache
+import multiprocessing.process
+import multiprocessing.synchronize
 import os
 import pickle
 import resource
 import signal
 import sys
+import threading
 
 import numpy as np
 
+import kincal
+
 __all__ = ["MAX_ANSWER_BYTES", "MAX_FILE_BYTES", "ProtocolError", "Unsupported", "child_main", "decode", "encode",
-           "file_isolation", "restrict_files", "restrict_files_namespace"]
+           "execute_definitions", "file_isolation", "restrict_files", "restrict_files_namespace"]
 
 #: Largest file the student process may write (``RLIMIT_FSIZE``) [bytes].
 MAX_FILE_BYTES = 1 << 20
@@ -250,8 +230,6 @@ def _read_only_paths() -> tuple[list[str], set[str]]:
     ``site-packages`` folders, and kincal's own package folder — not every ``sys.path`` entry: the
     folder of the script that grades (``sys.path[0]``), or a test folder, may hold the submissions.
     """
-    import kincal
-
     hidden = {os.path.realpath(os.path.join(p, "exercises")) for p in kincal.__path__}
     prefixes = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix) if p}
     roots = set(prefixes) | {os.path.realpath(p) for p in kincal.__path__}
@@ -316,8 +294,6 @@ def restrict_files_namespace(workdir: str, hidden=()) -> str:
         with open(f"/proc/self/{name}", "w", encoding="ascii") as handle:
             handle.write(text)
     _mount(libc, None, "/", None, _MS["rec"] | _MS["private"])
-    import kincal
-
     covered = sorted({os.path.realpath(h) for h in hidden} | {os.path.realpath(os.path.join(p, "exercises"))
                                                             for p in kincal.__path__})
     # workdir as a mount of its own, parked outside the folders to cover, moved back afterwards
@@ -413,16 +389,9 @@ class _RefuseReference:
             self.attempts += 1
             raise ImportError(f"{fullname}: {REFERENCE_REFUSED}", name=fullname)
 
-    # importlib calls these on old-style finders only
-    def find_module(self, fullname, path=None):  # pragma: no cover
-        return self.find_spec(fullname, path)
-
 
 def _refuse_processes():
     """``multiprocessing`` processes, pools, queues and locks raise :data:`MULTIPROCESSING_REFUSED`."""
-    import multiprocessing.process
-    import multiprocessing.synchronize
-
     def refuse(*args, **kwargs):
         raise RuntimeError(MULTIPROCESSING_REFUSED)
 
@@ -430,12 +399,27 @@ def _refuse_processes():
     multiprocessing.synchronize.SemLock.__init__ = refuse  # Pool, Queue, Lock … (before any process starts)
 
 
-def _execute(cells, filename_of) -> tuple[dict, list[str]]:
-    """Execute the kept statements of each cell, one at a time (see :mod:`kincal.exercises.submission`)."""
+def execute_definitions(cells, notebook: str) -> tuple[dict, list[str]]:
+    """Execute the kept statements of each cell, one at a time, in one namespace.
+
+    Parameters
+    ----------
+    cells : list of (label, source, kept statement indexes)
+        :attr:`kincal.exercises.submission.Definitions.kept`.
+    notebook : str
+        File name, for the tracebacks (``<nb.ipynb cell 3>``) and :func:`inspect.getsource`.
+
+    Returns
+    -------
+    namespace : dict
+    errors : list of str
+        ``"cell N, line L raised ImportError: …"`` for each statement that raised: the
+        definitions after it still run.
+    """
     namespace = {"__name__": "__submission__", "__builtins__": __builtins__}
     errors = []
     for label, source, kept in cells:
-        filename = filename_of(label)
+        filename = f"<{notebook} {label}>"
         linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
         tree = ast.parse(source, filename=filename)
         for index in kept:
@@ -448,8 +432,6 @@ def _execute(cells, filename_of) -> tuple[dict, list[str]]:
 
 
 def _parameters(function) -> list[str]:
-    import inspect
-
     try:
         return [str(p.name) for p in inspect.signature(function).parameters.values()]
     except (TypeError, ValueError):
@@ -512,8 +494,6 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the cap fails (EFBIG) instead of killing
     resource.setrlimit(resource.RLIMIT_FSIZE, (MAX_FILE_BYTES, MAX_FILE_BYTES))
     resource.setrlimit(resource.RLIMIT_CORE, (0, 0))
-    import threading
-
     threading.stack_size(4 << 20)  # threads a function leaves behind cost 4 MiB of address space each, not 8
     hook = _RefuseReference()
     sys.meta_path.insert(0, hook)
@@ -531,8 +511,7 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     if memory_bytes:
         resource.setrlimit(resource.RLIMIT_AS, (int(memory_bytes), int(memory_bytes)))
     _send(connection, {"answer": "ready", "isolation": isolation})  # before any of the student's code runs
-    notebook = request["notebook"]
-    namespace, errors = _execute(request["cells"], lambda label: f"<{notebook} {label}>")
+    namespace, errors = execute_definitions(request["cells"], request["notebook"])
     found = {name: _parameters(value) for name, value in namespace.items()
              if isinstance(name, str) and callable(value) and name in request["wanted"]}
     _send(connection, {"answer": "loaded", "found": found, "errors": errors, "reference_imports": hook.attempts,
@@ -553,8 +532,3 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
             continue
         _answer(connection, hook, pid, function, call["args"], call["kwargs"])
     connection.close()
-
-
-def errno_name(number) -> str:
-    """``27`` → ``"EFBIG"`` (for messages)."""
-    return errno.errorcode.get(number, str(number)) if isinstance(number, int) else ""

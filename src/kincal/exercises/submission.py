@@ -34,15 +34,15 @@ from __future__ import annotations
 
 import ast
 import json
-import linecache
 import os
 import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kincal.errors import InputError
 from kincal.exercises.analysis import is_check_import, is_reference_module
 
-__all__ = ["CONSTANT_MODULES", "MAX_NOTEBOOK_BYTES", "Definitions", "SubmissionError", "execute_definitions",
+__all__ = ["CONSTANT_MODULES", "MAX_NOTEBOOK_BYTES", "Definitions", "SubmissionError",
            "extract_definitions", "format_bytes", "read_code_cells", "snapshot"]
 
 _KEPT = (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
@@ -58,7 +58,7 @@ _CONSTANT_BUILTINS = {"abs", "bool", "complex", "dict", "divmod", "float", "froz
 MAX_NOTEBOOK_BYTES = 32 << 20
 
 
-class SubmissionError(ValueError):
+class SubmissionError(InputError):
     """The file is not a readable notebook or Python file; ``reason`` says which, in a few words."""
 
     def __init__(self, message: str, reason: str):
@@ -102,6 +102,11 @@ class Definitions:
     def nodes(self) -> list:
         """Every kept top-level statement, in order."""
         return [node for _, _, module, _ in self.cells for node in module.body]
+
+    @property
+    def kept(self) -> list[tuple[str, str, list[int]]]:
+        """``(label, source, kept statement indexes)`` of each cell: what the student process executes."""
+        return [(label, source, indexes) for label, source, _, indexes in self.cells]
 
     @property
     def defined_names(self) -> set[str]:
@@ -148,8 +153,8 @@ def snapshot(path, destination) -> Path:
     return Path(destination)
 
 
-def read_code_cells(path) -> list[tuple[str, str]]:
-    """``(label, source)`` of every code cell of a notebook, or the whole text of a ``.py`` file.
+def read_code_cells(path) -> list[tuple[str, str, list[str]]]:
+    """``(label, source, tags)`` of every code cell (``"cell N"``, N from 1) or of a ``.py`` file (``"file"``).
 
     Raises
     ------
@@ -164,7 +169,7 @@ def read_code_cells(path) -> list[tuple[str, str]]:
         raise SubmissionError(f"{path.name}: not a text file ({exc.reason} at byte {exc.start})",
                               "not UTF-8 text") from None
     if path.suffix == ".py":
-        return [("file", text)]
+        return [("file", text, [])]
     try:
         notebook = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -183,7 +188,8 @@ def read_code_cells(path) -> list[tuple[str, str]]:
         elif not isinstance(source, str):
             raise SubmissionError(f"{path.name}: cell {number} has a source of type {type(source).__name__}",
                                   "malformed cell")
-        cells.append((f"cell {number}", source))
+        tags = cell.get("metadata", {}).get("tags", []) if isinstance(cell.get("metadata"), dict) else []
+        cells.append((f"cell {number}", source, [str(tag) for tag in tags] if isinstance(tags, list) else []))
     return cells
 
 
@@ -255,7 +261,7 @@ def extract_definitions(path) -> Definitions:
     out = Definitions(path)
     constants: set[str] = set()
     modules: set[str] = set()
-    for label, source in read_code_cells(path):
+    for label, source, _ in read_code_cells(path):
         code = "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())
         try:
             tree = ast.parse(code, filename=f"<{path.name} {label}>")
@@ -291,30 +297,3 @@ def extract_definitions(path) -> Definitions:
             out.cells.append((label, code, ast.Module(body=[n for _, n in kept], type_ignores=[]),
                               [i for i, _ in kept]))
     return out
-
-
-def execute_definitions(definitions: Definitions, namespace: dict | None = None) -> tuple[dict, list[str]]:
-    """Execute the kept statements, cell by cell, in one namespace.
-
-    Statements run one at a time: one that raises (an import of a package
-    that is not installed, say) is recorded, and the definitions after it
-    in the same cell still run.
-
-    Returns
-    -------
-    namespace : dict
-    errors : list of str
-        ``"cell N, line L raised ImportError: …"`` for each failing statement.
-    """
-    namespace = {"__name__": "__submission__"} if namespace is None else namespace
-    errors = []
-    for label, source, module, _ in definitions.cells:
-        filename = f"<{definitions.path.name} {label}>"
-        linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
-        for node in module.body:
-            try:
-                code = compile(ast.Module(body=[node], type_ignores=[]), filename, "exec")
-                exec(code, namespace)  # noqa: S102 - definitions only (the grader runs them in a student process)
-            except Exception as exc:
-                errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {exc}")
-    return namespace, errors
