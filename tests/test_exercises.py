@@ -258,11 +258,13 @@ def test_every_chapter_of_the_book_has_at_least_two_checked_exercises():
 
 
 def test_every_tolerance_a_check_uses_is_stated(monkeypatch):
-    """The rtol and atol each checker passes to `check` appear in the statement's "How it is checked"."""
+    """The rtol and atol each checker passes to `check` appear in the book's "How it is checked"."""
     import importlib
 
     from kincal.exercises import checking
-    from kincal.exercises.build_notebooks import CHECKED
+    from kincal.exercises.build_notebooks import checked_statements
+
+    CHECKED = checked_statements()  # the book's statements, which the notebooks repeat
 
     used = {}
     original = checking.check

@@ -9,21 +9,18 @@ from pathlib import Path
 from kincal.cli import EXIT_FAILURE, CommandError
 from kincal.cli.arguments import (EXIT_CHECK_FAILED, add_jobs, add_seed, integer, memory_size, resolve_jobs,
                                   seconds)
+from kincal.exercises.registry import NOTEBOOKS
 
-#: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
-CHAPTERS = [1, 2, 3, 4, 5, 6, 7, 8]
+#: Chapters that have exercises.
+CHAPTERS = sorted(NOTEBOOKS)
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "exercises",
         help="list the course exercises, or check a student notebook",
-        description="Course exercises with automatic checks. 'kincal exercises list' shows every exercise, "
-        "its student notebook and the function to write; 'kincal exercises check FILE' executes a student "
-        "notebook (cells tagged 'check' and 'open' excepted) or a Python file, and runs the checker of every "
-        "exercise it defines. Exit code 0 when all pass, 4 when an exercise fails, 2 for bad input. 'kincal "
-        "exercises grade FOLDER --out grades.csv' grades a folder of student notebooks, each in its own process "
-        "(see 'kincal exercises grade --help' for what that process can and cannot reach).",
+        description="Course exercises with automatic checks: 'list' the exercises, 'check' a student's notebook, "
+        "'grade' a folder of notebooks (see 'kincal exercises ACTION --help').",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION")

@@ -39,9 +39,7 @@ def load_exercises():
     """Import every chapter module (registering its exercises); returns the registry :data:`EXERCISES`."""
     for name in _CHAPTERS:
         importlib.import_module(f"kincal.exercises.{name}")
-    from kincal.exercises.registry import EXERCISES
-
-    return EXERCISES
+    return importlib.import_module("kincal.exercises.registry").EXERCISES
 
 
 def __getattr__(name):

@@ -1,25 +1,12 @@
-"""Reading a student's code for meaning, not for spelling: explicit inverses, imports of the reference.
+"""Reading a student's code for meaning, not spelling: explicit inverses, imports of the reference.
 
-The rules are checked on the syntax tree (:mod:`ast`) of the function *and of
-the notebook's functions it calls*, with every name resolved through the
-imports that bind it, so ``from numpy.linalg import inv as invert`` then
-``invert(S)`` is an inverse, and a helper that calls ``np.linalg.pinv`` is the
-exercise's inverse too.
-
-An explicit inverse is any of
-
-* a call of a function named ``inv``, ``pinv``, ``pinvh`` or ``tensorinv``
-  (numpy, scipy or anything else imported), however imported or aliased;
-* ``matrix_power(S, k)`` with a negative ``k``; ``S ** -1`` (or any negative
-  literal power); the ``.I`` attribute of a ``numpy.matrix``;
-* a solve against the identity (``solve(S, np.eye(n))``, ``cho_solve(c, I)``,
-  ``lstsq``, ``lu_solve``, ``solve_triangular``): the inverse formed by a solve;
-* ``getattr(…, "inv")`` or the strings ``"inv"``/``"pinv"`` passed around.
-
-An import of the reference solutions is any ``import``/``from … import`` of
-``kincal.exercises`` (its ``check_*`` functions excepted: the student notebooks
-import them for their check cells), and any use of ``kincal.exercises``
-through ``import kincal``.
+The rules are checked on the syntax tree of the function *and of the notebook functions it calls*,
+every name resolved through the imports that bind it (``from numpy.linalg import inv as invert``
+then ``invert(S)`` is an inverse). An explicit inverse is a call of ``inv``, ``pinv``, ``pinvh`` or
+``tensorinv`` from any module; ``matrix_power(S, k)`` with ``k < 0``; ``S ** -1``; ``.I`` of a
+``numpy.matrix``; a solve against the identity (``solve(S, np.eye(n))``); ``getattr(…, "inv")`` or
+the string ``"inv"`` passed around. A use of the reference is any import of ``kincal.exercises``
+but its ``check_*`` functions, or ``kincal.exercises`` reached through ``import kincal``.
 """
 
 from __future__ import annotations
@@ -73,9 +60,7 @@ def _dotted(node, bindings: dict[str, str]) -> str | None:
     if isinstance(node, ast.Attribute):
         base = _dotted(node.value, bindings)
         return None if base is None else f"{base}.{node.attr}"
-    if isinstance(node, ast.Call):  # np.linalg.inv(...).T, scipy.linalg.lu_factor(...)
-        return None
-    return None
+    return None  # a call, np.linalg.inv(...).T, has no dotted name
 
 
 def _negative_literal(node) -> bool:
@@ -128,7 +113,16 @@ def _reachable(name: str, functions: dict[str, ast.AST]) -> list[ast.AST]:
     return order
 
 
-def explicit_inverses(name: str, module_nodes, extra_bindings: dict[str, str] | None = None) -> list[str]:
+def _definitions_used(name: str, module_nodes):
+    """The notebook's definitions (``{name: node}``), and ``(node, its name bindings)`` of ``name`` and of
+    every notebook function it uses, transitively."""
+    module_nodes = list(module_nodes)
+    functions = {n.name: n for n in module_nodes if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
+    bindings = import_bindings(n for n in module_nodes if isinstance(n, (ast.Import, ast.ImportFrom)))
+    return functions, [(node, {**bindings, **import_bindings(node.body)}) for node in _reachable(name, functions)]
+
+
+def explicit_inverses(name: str, module_nodes) -> list[str]:
     """Where the function ``name`` (or a notebook function it calls) forms an explicit inverse.
 
     Parameters
@@ -137,22 +131,14 @@ def explicit_inverses(name: str, module_nodes, extra_bindings: dict[str, str] | 
         The exercise function.
     module_nodes : iterable of ast.AST
         The notebook's top-level statements (imports, ``def``, ``class`` …).
-    extra_bindings : dict, optional
-        Names resolved another way (the live namespace of ``kincal exercises check``).
 
     Returns
     -------
     list of str
         ``"line 3: numpy.linalg.inv(…)"``, …; empty when there is none.
     """
-    module_nodes = list(module_nodes)
-    functions = {n.name: n for n in module_nodes if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
-    bindings = {**(extra_bindings or {}), **import_bindings(n for n in module_nodes if isinstance(n, (ast.Import, ast.ImportFrom)))}
-    found = []
-    for node in _reachable(name, functions):
-        local = {**bindings, **import_bindings(node.body if hasattr(node, "body") else [])}
-        found.extend(f"`{node.name}` {text}" for text in _inverses_in(node, local, set(functions)))
-    return found
+    functions, used = _definitions_used(name, module_nodes)
+    return [f"`{node.name}` {text}" for node, local in used for text in _inverses_in(node, local, set(functions))]
 
 
 def reference_uses(name: str, module_nodes, reference_names: set[str]) -> list[str]:
@@ -160,25 +146,18 @@ def reference_uses(name: str, module_nodes, reference_names: set[str]) -> list[s
 
     ``reference_names``: top-level names bound by an import of ``kincal.exercises``.
     """
-    module_nodes = list(module_nodes)
-    functions = {n.name: n for n in module_nodes if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
-    bindings = import_bindings(n for n in module_nodes if isinstance(n, (ast.Import, ast.ImportFrom)))
     found = []
-    for node in _reachable(name, functions):
-        local = {**bindings, **import_bindings(node.body)}
+    for node, local in _definitions_used(name, module_nodes)[1]:
         for sub in ast.walk(node):
-            line = getattr(sub, "lineno", "?")
-            imports_reference = (
-                (isinstance(sub, ast.ImportFrom) and is_reference_module(sub.module) and not is_check_import(sub))
-                or (isinstance(sub, ast.Import) and any(is_reference_module(a.name) for a in sub.names)))
-            if imports_reference:
-                found.append(f"`{node.name}` line {line}: {ast.unparse(sub)}")
+            where = f"`{node.name}` line {getattr(sub, 'lineno', '?')}"
+            if ((isinstance(sub, ast.ImportFrom) and is_reference_module(sub.module) and not is_check_import(sub))
+                    or (isinstance(sub, ast.Import) and any(is_reference_module(a.name) for a in sub.names))
+                    or (isinstance(sub, ast.Attribute) and _dotted(sub, local) == "kincal.exercises")):
+                found.append(f"{where}: {ast.unparse(sub)}")
             elif isinstance(sub, ast.Name) and sub.id in reference_names:
-                found.append(f"`{node.name}` line {line}: uses `{sub.id}`, imported from kincal.exercises")
-            elif isinstance(sub, ast.Attribute) and _dotted(sub, local) == "kincal.exercises":
-                found.append(f"`{node.name}` line {line}: {ast.unparse(sub)}")
+                found.append(f"{where}: uses `{sub.id}`, imported from kincal.exercises")
             elif isinstance(sub, ast.Constant) and isinstance(sub.value, str) and "kincal.exercises" in sub.value:
-                found.append(f"`{node.name}` line {line}: the module name {sub.value!r}")
+                found.append(f"{where}: the module name {sub.value!r}")
     return list(dict.fromkeys(found))
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import inspect
 import json
+import re
 import sys
 import textwrap
 from pathlib import Path
@@ -214,45 +215,20 @@ md("""
 *Your explanation here.*
 """)]
 
-#: How each exercise is checked: the tolerances (numpy.allclose's rtol and atol) and rules its checker applies.
-#: tests/test_exercises.py checks that every rtol and atol a checker passes to `check` appears here.
-_CLOSE = "each output within atol + rtol·|expected| of the reference (numpy.allclose, rtol = {rtol}, atol = {atol})"
-CHECKED = {
-    "craig_link_transform": _CLOSE.format(rtol="1e-9", atol="1e-9") + ".",
-    "standard_dh_transform": _CLOSE.format(rtol="1e-9", atol="1e-9") + ".",
-    "jacobian_columns": _CLOSE.format(rtol="1e-9", atol="1e-9") + ".",
-    "kalman_gain": _CLOSE.format(rtol="1e-8", atol="1e-12") + "; no explicit inverse anywhere in the function or "
-                   "the notebook functions it calls (inv, pinv, matrix_power(·, −1), ** −1, a solve against the "
-                   "identity), however imported.",
-    "joseph_update": _CLOSE.format(rtol="1e-8", atol="1e-12") + "; the result exactly symmetric (P == P.T).",
-    "ekf_update": _CLOSE.format(rtol="1e-8", atol="1e-12") + "; P_new exactly symmetric; no explicit inverse "
-                  "(as in the Kalman gain), in the helpers it calls either.",
-    "ukf_weights": _CLOSE.format(rtol="1e-10", atol="1e-12") + ".",
-    "systematic_resample": "the indexes exactly equal to the reference's (rtol = atol = 0), integers.",
-    "ess_from_log_weights": _CLOSE.format(rtol="1e-9", atol="1e-12") + ".",
-    "next_temperature": _CLOSE.format(rtol="1e-7", atol="1e-9") + ", and within [current, 1].",
-    "independent_mh_log_acceptance": _CLOSE.format(rtol="1e-8", atol="1e-7") + ".",
-    "delta_e_statistics": _CLOSE.format(rtol="1e-9", atol="1e-12") + ", for each of the four keys.",
-    "noise_floor_ratio": _CLOSE.format(rtol="1e-7", atol="1e-12") + ".",
-    "null_direction": "the reference unit vector or its opposite, each entry within atol + rtol·|expected| "
-                      "(rtol = 1e-6, atol = 1e-7).",
-    "greedy_d_optimal": "the indexes exactly equal to the reference's, in the order picked.",
-    "sign_test": "the two counts exactly, and the p-value within atol + rtol·|expected| of the reference "
-                 "(numpy.allclose, rtol = 1e-9, atol = 1e-12).",
-    "bootstrap_ratio_interval": _CLOSE.format(rtol="1e-9", atol="1e-12") + "; the cases vary n and n_boot and the "
-                                "seed, so only np.quantile of the medians passes.",
-    "register_base": _CLOSE.format(rtol="1e-7", atol="1e-6") + "; det R = +1 within 1e-6.",
-    "identifiable_mask": "any boolean mask of shape (p,) that keeps as many parameters as the rank of the "
-                         "column-scaled Jacobian (singular values above rtol·s_max, with the rtol of the case: "
-                         "the cases use several) and whose kept scaled columns are independent (smallest singular "
-                         "value above rtol times the largest).",
-    "calibration_alarms": "the four booleans exactly.",
-    "dls_step": _CLOSE.format(rtol="1e-8", atol="1e-12") + ".",
-    "predicted_rms": _CLOSE.format(rtol="1e-7", atol="1e-12") + ".",
-    "corrected_target": "any q_calibrated that reaches every target on the calibrated arm within 1e-6 mm and "
-                        "moves no joint more than 5° from q_nominal; corrected within 1e-6 mm of the nominal tool "
-                        "point at your q_calibrated.",
-}
+#: The book's exercise pages (of the repository checkout): their "How it is checked" sentences are the notebooks'.
+BOOK_PAGES = Path(__file__).resolve().parents[3] / "book" / "exercises"
+
+
+def checked_statements(pages: Path = BOOK_PAGES) -> dict[str, str]:
+    """``{exercise function: its "How it is checked" sentence}``, read from the ``{exercise}`` blocks of the book."""
+    functions = {e.label: name for name, e in EXERCISES.items()}
+    out = {}
+    for page in sorted(Path(pages).glob("*.md")):
+        for block in re.findall(r"^:::\{exercise\}.*?^:::$", page.read_text(encoding="utf-8"), flags=re.S | re.M):
+            label = re.search(r"^:label: (\S+)$", block, flags=re.M).group(1)
+            out[functions[label]] = re.search(r"^\*\*How it is checked:\*\* (.+)$", block, flags=re.M).group(1)
+    return out
+
 
 #: What `kincal exercises grade` adds to every statement (the teachers' page explains it).
 GRADED = ("`kincal exercises grade` checks each exercise at three seeds, runs only the notebook's imports, "
@@ -262,6 +238,8 @@ GRADED = ("`kincal exercises grade` checks each exercise at three seeds, runs on
 
 
 def build(out: Path) -> list[Path]:
+    """Write the student notebook of every chapter into the folder ``out``; the paths written."""
+    checked = checked_statements()
     written = []
     for chapter, nb_name in NOTEBOOKS.items():
         title, page = TITLES[chapter]
@@ -288,7 +266,7 @@ def build(out: Path) -> list[Path]:
     """)]
         for k, e in enumerate(exs, start=1):
             cells.append(md(f"## Exercise {chapter}.{k} — {e.title}\n\n{PROSE[e.function]}\n\n"
-                            f"**How it is checked:** {CHECKED[e.function]}\n\n(Book: exercise `{e.label}`.)"))
+                            f"**How it is checked:** {checked[e.function]}\n\n(Book: exercise `{e.label}`.)"))
             cells.append(code(stub(e.function), tags=("exercise",)))
             cells.append(code(f"{e.checker_name}({e.function}, seed=seed)", tags=("check",)))
             cells.extend(EXTRA.get(e.function, []))

@@ -266,13 +266,8 @@ def check_ukf_weights(student_function, *, seed: int = 0) -> CheckResult:
         Wm, Wc = ukf_weights(L, alpha, beta, kappa)
         return Wc, Wm
 
-    def lambda_without_minus_L(L, alpha, beta, kappa):
-        lam = alpha**2 * (L + kappa)
-        Wm = np.full(2 * L + 1, 1.0 / (2.0 * (L + lam)))
-        Wc = Wm.copy()
-        Wm[0] = lam / (L + lam)
-        Wc[0] = lam / (L + lam) + 1.0 - alpha**2 + beta
-        return Wm, Wc
+    def lambda_without_minus_L(L, alpha, beta, kappa):  # α² (L + κ) = α² (L + κ') − L with κ' = κ + L / α²
+        return ukf_weights(L, alpha, beta, kappa + L / alpha**2)
 
     mistakes = [
         Mistake(no_correction, "Your W0(c) equals W0(m): the covariance weight of the centre point has the extra "

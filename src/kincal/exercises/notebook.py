@@ -1,20 +1,9 @@
-"""Running the checks of a student notebook (or script) outside Jupyter.
+"""Running the checks of a student notebook (or script) outside Jupyter: ``kincal exercises check FILE``.
 
-``kincal exercises check exercises/01_dh_exercises.ipynb`` executes the
-notebook's code cells — except those tagged ``check`` (the checker calls) and
-``open`` (the open-ended parts, which may run long experiments) — in one
-namespace, then runs the checker of every exercise whose function it finds.
-
-Cell tags used by the student notebooks:
-
-``parameters``
-    First cell: ``seed`` (papermill-style; ``--seed`` overrides it).
-``exercise``
-    A stub the student fills in: one function raising ``NotImplementedError``.
-``check``
-    The cell that calls the checker, e.g. ``check_craig_link_transform(craig_link_transform, seed=seed)``.
-``open``
-    Open-ended work, not executed by the command line.
+The notebook's code cells run in one namespace, except those tagged ``check`` (the checker calls)
+and ``open`` (open-ended parts, which may run long experiments); then the checker of every
+exercise whose function it defines. The other tags: ``parameters`` (the first cell: ``seed``,
+which ``--seed`` overrides) and ``exercise`` (a stub the student fills in).
 """
 
 from __future__ import annotations

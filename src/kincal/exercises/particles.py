@@ -12,6 +12,7 @@ SMC sampler (:mod:`kincal.particles.smc`), the Gaussian log-density of
 from __future__ import annotations
 
 import numpy as np
+from scipy.stats import multivariate_normal
 
 from kincal.exercises.checking import Case, CheckResult, Mistake, check
 from kincal.exercises.registry import exercise
@@ -286,8 +287,6 @@ def check_next_temperature(student_function, *, seed: int = 0) -> CheckResult:
 
 
 def _log_proposal(points, mean, cov):
-    from scipy.stats import multivariate_normal
-
     return np.atleast_1d(multivariate_normal(mean, cov).logpdf(points))
 
 

@@ -1,33 +1,15 @@
-"""A student's submission, reduced to its definitions: what the grader executes.
+"""A student's submission: read safely, and reduced to its definitions, which is all the grader executes.
 
-``kincal exercises grade`` must not run a notebook the way Jupyter would: a
-cell may train for an hour, delete files or plot a thousand figures.  It only
-needs the exercise functions.  :func:`extract_definitions` parses every code
-cell (Python's :mod:`ast`, nothing is executed) and keeps the top-level
-statements that *define* something:
-
-* ``import`` and ``from … import`` statements;
-* ``def``, ``async def`` and ``class`` statements (helpers included: an
-  exercise function may call another function of the notebook);
-* assignments of constants: literals (``TOL = 1e-9``, ``AXES = ("x", "y")``)
-  and values computed from them with numpy, math, cmath or scipy and a few
-  builtins (``I3 = np.eye(3)``, ``LOG_HALF = math.log(0.5)``,
-  ``SCALE = 2 * TOL``) — :data:`CONSTANT_MODULES`.
-
-Everything else at top level — calls of other functions (kincal's, the
-notebook's own), loops, ``with`` blocks, comprehensions, assignments of values
-computed otherwise such as ``result = calibrate_arm(...)`` — is dropped and
-counted; :attr:`Definitions.dropped_names` says where each dropped name was
-assigned, so a function that needs one is told why it is missing.
-
-Imports of ``kincal.exercises`` are never executed: the ``check_*`` functions
-the check cells import are not needed, and any other name (the reference
-solutions, the checkers' internals) is recorded in
-:attr:`Definitions.reference_imports` for the grade sheet.  A cell with a syntax error is skipped and reported; IPython magics
-and shell escapes (lines starting with ``%`` or ``!``) are blanked first.
-Decorators, class bodies and default argument values still run when a ``def``
-or ``class`` is executed, which is why the grader executes the definitions in
-a student process of their own (:mod:`kincal.exercises.sandbox`).
+:func:`snapshot` copies a notebook without following a link or opening a FIFO.
+:func:`extract_definitions` parses every code cell (:mod:`ast`, nothing executed; IPython magics
+and shell escapes blanked, a cell with a syntax error skipped and reported) and keeps the top-level
+statements that *define* something: imports, ``def`` and ``class`` statements (helpers included),
+and constants — literals and values computed from them with :data:`CONSTANT_MODULES` and a few
+builtins (``I3 = np.eye(3)``). Everything else is dropped; :attr:`Definitions.dropped_names` says
+where each dropped name was assigned, so a function that needs one is told why it is missing.
+Imports of ``kincal.exercises`` are never executed (the check cells' ``check_*`` imports are not
+needed; any other is recorded for the grade sheet). Decorators, class bodies and default values
+still run with their ``def``, hence the student process of :mod:`kincal.exercises.sandbox`.
 """
 
 from __future__ import annotations
