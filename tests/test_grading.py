@@ -21,7 +21,7 @@ from kincal.cli import main
 from kincal.exercises import EXERCISES, NOTEBOOKS, exercises_for
 from kincal.cli.arguments import parse_memory
 from kincal.errors import InputError
-from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, summarise
+from kincal.exercises.grading import GRADE_COLUMNS, grade_folder, summarise, survey_folder
 from kincal.exercises.sandbox import execute_definitions
 from kincal.exercises.submission import SubmissionError, extract_definitions
 
@@ -91,7 +91,7 @@ def graded(tmp_path_factory):
 
 def test_every_submission_gets_one_row_per_exercise(graded):
     folder, _, by_key, rows = graded
-    students = [p.stem for p in find_submissions(folder)]
+    students = [p.stem for p, refused in survey_folder(folder) if refused is None]
     assert len(students) == 9 and "readme" not in students
     graded_rows = [r for r in rows if r.kind != "refused"]
     assert [(r.student, r.exercise) for r in graded_rows] == [(s, n) for s in students for n in NAMES]
@@ -441,8 +441,6 @@ def test_plain_values_round_trip():
 
 
 def test_every_entry_of_a_folder_is_surveyed(tmp_path):
-    from kincal.exercises.grading import survey_folder
-
     submission(tmp_path / "Eve.IPYNB")
     (tmp_path / "notes.txt").write_text("x")
     (tmp_path / "sub").mkdir()

@@ -27,8 +27,7 @@ from kincal.exercises.grader import DEFAULT_SEEDS, grade_submission
 from kincal.exercises.submission import SubmissionError, snapshot
 from kincal.io import csv as io_csv
 
-__all__ = ["GRADE_COLUMNS", "SUMMARY_COLUMNS", "GradeRow", "find_submissions", "grade_folder", "summarise",
-           "survey_folder", "write_csv"]
+__all__ = ["GRADE_COLUMNS", "SUMMARY_COLUMNS", "GradeRow", "grade_folder", "summarise", "survey_folder", "write_csv"]
 
 #: Columns of the grade sheet.
 GRADE_COLUMNS = ("student", "exercise", "passed", "diagnosis", "seconds", "kind", "file", "details")
@@ -86,11 +85,6 @@ def survey_folder(folder) -> list[tuple[Path, str | None]]:
         else:
             out.append((path, None))
     return out
-
-
-def find_submissions(folder) -> list[Path]:
-    """The notebooks :func:`survey_folder` accepts, sorted by name."""
-    return [path for path, refused in survey_folder(folder) if refused is None]
 
 
 def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,

@@ -290,11 +290,14 @@ def _log_proposal(points, mean, cov):
     return np.atleast_1d(multivariate_normal(mean, cov).logpdf(points))
 
 
-def _independent_mh_reference(x, candidate, log_target_x, log_target_candidate, mean, cov):
+def _independent_mh_reference(x, candidate, log_target_x, log_target_candidate, mean, cov, *, proposal=1.0,
+                               capped=True):
+    """min(0, log π(x') − log π(x) + proposal · (log q(x) − log q(x'))); ``proposal`` and ``capped`` make the mistakes."""
     with np.errstate(invalid="ignore"):
-        log_ratio = (log_target_candidate - log_target_x + _log_proposal(x, mean, cov)
-                     - _log_proposal(candidate, mean, cov))
-    return np.minimum(0.0, log_ratio)
+        log_ratio = log_target_candidate - log_target_x
+        if proposal:
+            log_ratio = log_ratio + proposal * (_log_proposal(x, mean, cov) - _log_proposal(candidate, mean, cov))
+    return np.minimum(0.0, log_ratio) if capped else log_ratio
 
 
 def _mh_cases(seed: int) -> list[Case]:
@@ -341,20 +344,17 @@ def check_independent_mh_log_acceptance(student_function, *, seed: int = 0) -> C
     Reference: the proposal's log-density from :func:`scipy.stats.multivariate_normal`.
     """
 
-    def random_walk(x, candidate, lt_x, lt_c, mean, cov):
-        with np.errstate(invalid="ignore"):
-            return np.minimum(0.0, lt_c - lt_x)
+    def random_walk(*args):
+        return _independent_mh_reference(*args, proposal=0.0)
 
-    def inverted(x, candidate, lt_x, lt_c, mean, cov):
-        with np.errstate(invalid="ignore"):
-            return np.minimum(0.0, lt_c - lt_x + _log_proposal(candidate, mean, cov) - _log_proposal(x, mean, cov))
+    def inverted(*args):
+        return _independent_mh_reference(*args, proposal=-1.0)
 
-    def not_capped(x, candidate, lt_x, lt_c, mean, cov):
-        with np.errstate(invalid="ignore"):
-            return lt_c - lt_x + _log_proposal(x, mean, cov) - _log_proposal(candidate, mean, cov)
+    def not_capped(*args):
+        return _independent_mh_reference(*args, capped=False)
 
-    def probability(x, candidate, lt_x, lt_c, mean, cov):
-        return np.exp(_independent_mh_reference(x, candidate, lt_x, lt_c, mean, cov))
+    def probability(*args):
+        return np.exp(_independent_mh_reference(*args))
 
     mistakes = [
         Mistake(random_walk, "You used the random-walk ratio π(x')/π(x). That is right for a *symmetric* proposal "

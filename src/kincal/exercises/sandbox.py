@@ -100,9 +100,7 @@ def _encode(value, depth: int):
         return ["t" if isinstance(value, tuple) else "l", [_encode(v, depth + 1) for v in value]]
     if type(value) is dict:
         return ["d", [[_encode(k, depth + 1), _encode(v, depth + 1)] for k, v in value.items()]]
-    if type(value) in (set, frozenset):
-        return ["x", type(value).__name__]
-    return ["x", type(value).__name__[:80]]
+    return ["x", type(value).__name__[:80]]  # a set, a student's object …: its type name only
 
 
 def encode(value) -> bytes:
