@@ -145,7 +145,7 @@ def test_sign_error():
 @given(x=arrays(np.float64, st.integers(1, 12), elements=st.floats(0.5, 1e3) | st.floats(-1e3, -0.5)),
        hint=st.sampled_from(FACTOR_HINTS))
 def test_every_constant_factor_is_recognised(x, hint):
-    factor, text = hint
+    factor, text, _ = hint
     diff = compare(factor * x, x)
     assert diff is not None and diff.kind == "factor" and text in diff.message
     assert compare(x.copy(), x) is None

@@ -25,27 +25,20 @@ from kincal.exercises.analysis import explicit_inverses_of
 
 __all__ = ["Case", "CheckResult", "Diff", "ExerciseFailure", "Mistake", "check", "compare", "describe_value"]
 
-#: Constant factors recognised as unit or bookkeeping mistakes, with what they suggest (and their short names).
+#: Constant factors recognised as unit or bookkeeping mistakes: ``(factor, what it suggests, short name)``.
 FACTOR_HINTS = (
-    (-1.0, "the sign is flipped everywhere (a sign error: check the order of a subtraction or a cross product)"),
-    (180.0 / math.pi, "it is 180/π ≈ 57.3 times the expected one: degrees where radians are expected"),
+    (-1.0, "the sign is flipped everywhere (a sign error: check the order of a subtraction or a cross product)",
+     "sign flipped"),
+    (180.0 / math.pi, "it is 180/π ≈ 57.3 times the expected one: degrees where radians are expected",
+     "degrees where radians are expected (x 57.3)"),
     (math.pi / 180.0, "it is π/180 ≈ 1/57.3 of the expected one: radians converted to degrees twice, "
-                      "or a derivative per degree instead of per radian"),
-    (1000.0, "it is 1000 times the expected one: a unit mix-up (m vs mm, or mm vs µm)"),
-    (1e-3, "it is 1/1000 of the expected one: a unit mix-up (mm vs m)"),
-    (2.0, "it is exactly twice the expected one: a factor 2 too many"),
-    (0.5, "it is exactly half the expected one: a factor 2 missing"),
+                      "or a derivative per degree instead of per radian",
+     "radians converted twice, or per degree (x 1/57.3)"),
+    (1000.0, "it is 1000 times the expected one: a unit mix-up (m vs mm, or mm vs µm)", "unit mix-up (x 1000)"),
+    (1e-3, "it is 1/1000 of the expected one: a unit mix-up (mm vs m)", "unit mix-up (x 1/1000)"),
+    (2.0, "it is exactly twice the expected one: a factor 2 too many", "a factor 2 too many"),
+    (0.5, "it is exactly half the expected one: a factor 2 missing", "a factor 2 missing"),
 )
-
-FACTOR_NAMES = {
-    -1.0: "sign flipped",
-    180.0 / math.pi: "degrees where radians are expected (x 57.3)",
-    math.pi / 180.0: "radians converted twice, or per degree (x 1/57.3)",
-    1000.0: "unit mix-up (x 1000)",
-    1e-3: "unit mix-up (x 1/1000)",
-    2.0: "a factor 2 too many",
-    0.5: "a factor 2 missing",
-}
 
 #: Short diagnosis of each kind of failure (see :attr:`CheckResult.diagnosis`).
 KIND_NAMES = {
@@ -322,16 +315,16 @@ def _factor_hint(arr, expf, excess, rtol, atol, what, where):
     off = excess > 0
     n_bad = int(np.sum(off))
     if c is not None:
-        for factor, hint in FACTOR_HINTS:
+        for factor, hint, short in FACTOR_HINTS:
             if math.isclose(c, factor, rel_tol=1e-4):
-                return Diff("factor", f"{what} is off: {hint}. {where}.", FACTOR_NAMES[factor]), c
+                return Diff("factor", f"{what} is off: {hint}. {where}.", short), c
     elif arr.ndim and n_bad < arr.size and np.all(expf[off] != 0):
         # Only some entries are off: are they all off by the same factor (e.g. the lengths in m, not mm)?
-        for factor, hint in FACTOR_HINTS:
+        for factor, hint, short in FACTOR_HINTS:
             if np.allclose(arr[off] / expf[off], factor, rtol=1e-4):
                 indexes = ", ".join(_index(i) for i in np.argwhere(off)[:6]) + (" …" if n_bad > 6 else "")
                 return Diff("factor", f"{what} is off in {n_bad} of {arr.size} entries ({indexes}), and in those "
-                                      f"{hint}. {where}.", FACTOR_NAMES[factor] + " in some entries"), c
+                                      f"{hint}. {where}.", short + " in some entries"), c
     return None, c
 
 
