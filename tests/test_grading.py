@@ -18,11 +18,12 @@ from pathlib import Path
 import pytest
 
 from kincal.cli import main
-from kincal.exercises import NOTEBOOKS, exercises_for, solutions
+from kincal.exercises import EXERCISES, NOTEBOOKS, exercises_for
 from kincal.cli.arguments import parse_memory
 from kincal.errors import InputError
-from kincal.exercises.grading import GRADE_COLUMNS, find_submissions, grade_folder, summarise
-from kincal.exercises.submission import SubmissionError, execute_definitions, extract_definitions
+from kincal.exercises.grading import GRADE_COLUMNS, grade_folder, summarise, survey_folder
+from kincal.exercises.sandbox import execute_definitions
+from kincal.exercises.submission import SubmissionError, extract_definitions
 
 ROOT = Path(__file__).resolve().parents[1]
 TEMPLATE = ROOT / "exercises" / NOTEBOOKS[1]
@@ -42,7 +43,7 @@ def submission(path: Path, replace=None, extra_cells=()) -> Path:
             name = next(n for n in NAMES if f"def {n}(" in "".join(cell["source"]))
             if name in replace and replace[name] is None:
                 continue
-            cell["source"] = replace.get(name) or inspect.getsource(getattr(solutions, name))
+            cell["source"] = replace.get(name) or inspect.getsource(EXERCISES[name].solution)
     for source in extra_cells:
         notebook["cells"].append({"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [],
                                   "source": source})
@@ -90,7 +91,7 @@ def graded(tmp_path_factory):
 
 def test_every_submission_gets_one_row_per_exercise(graded):
     folder, _, by_key, rows = graded
-    students = [p.stem for p in find_submissions(folder)]
+    students = [p.stem for p, refused in survey_folder(folder) if refused is None]
     assert len(students) == 9 and "readme" not in students
     graded_rows = [r for r in rows if r.kind != "refused"]
     assert [(r.student, r.exercise) for r in graded_rows] == [(s, n) for s in students for n in NAMES]
@@ -181,7 +182,7 @@ def test_only_definitions_are_kept(tmp_path):
     assert {"craig_link_transform", "standard_dh_transform", "jacobian_columns", "helper"} <= definitions.defined_names
     assert definitions.dropped >= 4  # the check calls, x = compute(), the for loop, ...
     assert any("syntax error" in w for w in definitions.warnings)
-    namespace, errors = execute_definitions(definitions)
+    namespace, errors = execute_definitions(definitions.kept, path.name)
     assert not errors and "x" not in namespace and namespace["helper"](4.0) == pytest.approx(2.0 + 1e-9)
     assert inspect.getsource(namespace["helper"]).startswith("def helper")
 
@@ -189,14 +190,14 @@ def test_only_definitions_are_kept(tmp_path):
 def test_a_failing_import_does_not_hide_the_functions_after_it(tmp_path):
     path = tmp_path / "nb.ipynb"
     submission(path, extra_cells=["import package_that_does_not_exist\ndef helper():\n    return 1\n"])
-    namespace, errors = execute_definitions(extract_definitions(path))
+    namespace, errors = execute_definitions(extract_definitions(path).kept, path.name)
     assert namespace["helper"]() == 1
     assert errors == [f"cell {len(json.loads(path.read_text())['cells'])}, line 1 raised ModuleNotFoundError: "
                       "No module named 'package_that_does_not_exist'"]
 
 
 def test_definitions_that_never_finish_loading_are_stopped(tmp_path):
-    from kincal.exercises.grading import grade_submission
+    from kincal.exercises.grader import grade_submission
 
     path = submission(tmp_path / "slow.ipynb", extra_cells=["def forever(f):\n    while True:\n        pass\n\n"
                                                             "@forever\ndef decorated():\n    pass\n"])
@@ -379,13 +380,13 @@ def test_imports_of_the_reference_are_found_in_the_code(tmp_path):
     from kincal.exercises.analysis import reference_uses
 
     path = submission(tmp_path / "nb.ipynb", extra_cells=[
-        "from kincal.exercises.solutions import craig_link_transform as mine\n"
+        "from kincal.exercises.dh import craig_link_transform as mine\n"
         "import kincal\n"
         "def helper():\n    return kincal.exercises\n"
         "def standard_dh_transform(theta, d, a, alpha):\n    return helper()\n"])
     definitions = extract_definitions(path)
     assert definitions.reference_names == {"mine"}
-    assert any("kincal.exercises.solutions" in r for r in definitions.reference_imports)
+    assert any("kincal.exercises.dh import craig_link_transform" in r for r in definitions.reference_imports)
     # the template's own `from kincal.exercises.dh import check_…` is not an offence
     assert not any("check_craig_link_transform" in r for r in definitions.reference_imports)
     assert reference_uses("standard_dh_transform", definitions.nodes, definitions.reference_names)
@@ -398,7 +399,7 @@ def test_computed_constants_are_kept_and_calls_of_other_code_are_not(tmp_path):
         "import math\nimport numpy as np\nfrom kincal.formats.robots import rs10n\n"
         "I3 = np.eye(3)\nLOG_HALF = math.log(0.5)\nTWICE = 2 * LOG_HALF\nROBOT = rs10n()\nrows = [i for i in range(3)]\n"])
     definitions = extract_definitions(path)
-    namespace, errors = execute_definitions(definitions)
+    namespace, errors = execute_definitions(definitions.kept, path.name)
     assert not errors
     assert namespace["I3"].shape == (3, 3) and namespace["TWICE"] == pytest.approx(2 * math.log(0.5))
     assert "ROBOT" not in namespace and "rows" not in namespace
@@ -440,8 +441,6 @@ def test_plain_values_round_trip():
 
 
 def test_every_entry_of_a_folder_is_surveyed(tmp_path):
-    from kincal.exercises.grading import survey_folder
-
     submission(tmp_path / "Eve.IPYNB")
     (tmp_path / "notes.txt").write_text("x")
     (tmp_path / "sub").mkdir()

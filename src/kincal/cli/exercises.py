@@ -9,21 +9,18 @@ from pathlib import Path
 from kincal.cli import EXIT_FAILURE, CommandError
 from kincal.cli.arguments import (EXIT_CHECK_FAILED, add_jobs, add_seed, integer, memory_size, resolve_jobs,
                                   seconds)
+from kincal.exercises.registry import NOTEBOOKS
 
-#: Chapters that have exercises (see kincal.exercises.registry.NOTEBOOKS).
-CHAPTERS = [1, 2, 3, 4, 5, 6, 7, 8]
+#: Chapters that have exercises.
+CHAPTERS = sorted(NOTEBOOKS)
 
 
 def add_parser(subparsers) -> None:
     parser = subparsers.add_parser(
         "exercises",
         help="list the course exercises, or check a student notebook",
-        description="Course exercises with automatic checks. 'kincal exercises list' shows every exercise, "
-        "its student notebook and the function to write; 'kincal exercises check FILE' executes a student "
-        "notebook (cells tagged 'check' and 'open' excepted) or a Python file, and runs the checker of every "
-        "exercise it defines. Exit code 0 when all pass, 4 when an exercise fails, 2 for bad input. 'kincal "
-        "exercises grade FOLDER --out grades.csv' grades a folder of student notebooks, each in its own process "
-        "(see 'kincal exercises grade --help' for what that process can and cannot reach).",
+        description="Course exercises with automatic checks: 'list' the exercises, 'check' a student's notebook, "
+        "'grade' a folder of notebooks (see 'kincal exercises ACTION --help').",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     actions = parser.add_subparsers(dest="action", metavar="ACTION")
@@ -91,16 +88,13 @@ def run_list(args) -> int:
 
 
 def run_check(args) -> int:
-    from kincal.exercises.notebook import NotebookError, check_file
+    from kincal.exercises.notebook import check_file
 
     ok = True
     for path in args.files:
         if not path.is_file():
             raise CommandError(f"{path}: no such file")
-        try:
-            report = check_file(path, seed=args.seed)
-        except NotebookError as exc:
-            raise CommandError(str(exc)) from None
+        report = check_file(path, seed=args.seed)  # a SubmissionError (bad input) is exit 2
         print(report)
         if not report.results:
             print(f"{path}: no exercise functions found (expected one of the names 'kincal exercises list' shows)")
@@ -113,9 +107,10 @@ def _summary_path(out: Path) -> Path:
 
 
 def run_grade(args) -> int:
-    from kincal.exercises.grading import (GRADE_COLUMNS, SUMMARY_COLUMNS, GradingError, format_bytes, grade_folder,
-                                          summarise, survey_folder, write_csv)
+    from kincal.exercises.grader import GradingError
+    from kincal.exercises.grading import GRADE_COLUMNS, SUMMARY_COLUMNS, grade_folder, summarise, survey_folder, write_csv
     from kincal.exercises.sandbox import file_isolation
+    from kincal.exercises.submission import format_bytes
     from kincal.io.output import check_output_file
 
     folder = args.folder

@@ -1,46 +1,31 @@
-"""A student's submission, reduced to its definitions: what the grader executes.
+"""A student's submission: read safely, and reduced to its definitions, which is all the grader executes.
 
-``kincal exercises grade`` must not run a notebook the way Jupyter would: a
-cell may train for an hour, delete files or plot a thousand figures.  It only
-needs the exercise functions.  :func:`extract_definitions` parses every code
-cell (Python's :mod:`ast`, nothing is executed) and keeps the top-level
-statements that *define* something:
-
-* ``import`` and ``from … import`` statements;
-* ``def``, ``async def`` and ``class`` statements (helpers included: an
-  exercise function may call another function of the notebook);
-* assignments of constants: literals (``TOL = 1e-9``, ``AXES = ("x", "y")``)
-  and values computed from them with numpy, math, cmath or scipy and a few
-  builtins (``I3 = np.eye(3)``, ``LOG_HALF = math.log(0.5)``,
-  ``SCALE = 2 * TOL``) — :data:`CONSTANT_MODULES`.
-
-Everything else at top level — calls of other functions (kincal's, the
-notebook's own), loops, ``with`` blocks, comprehensions, assignments of values
-computed otherwise such as ``result = calibrate_arm(...)`` — is dropped and
-counted; :attr:`Definitions.dropped_names` says where each dropped name was
-assigned, so a function that needs one is told why it is missing.
-
-Imports of ``kincal.exercises`` are never executed: the ``check_*`` functions
-the check cells import are not needed, and any other name (the reference
-solutions, the checkers' internals) is recorded in
-:attr:`Definitions.reference_imports` for the grade sheet.  A cell with a syntax error is skipped and reported; IPython magics
-and shell escapes (lines starting with ``%`` or ``!``) are blanked first.
-Decorators, class bodies and default argument values still run when a ``def``
-or ``class`` is executed, which is why the grader executes the definitions in
-a student process of their own (:mod:`kincal.exercises.sandbox`).
+:func:`snapshot` copies a notebook without following a link or opening a FIFO.
+:func:`extract_definitions` parses every code cell (:mod:`ast`, nothing executed; IPython magics
+and shell escapes blanked, a cell with a syntax error skipped and reported) and keeps the top-level
+statements that *define* something: imports, ``def`` and ``class`` statements (helpers included),
+and constants — literals and values computed from them with :data:`CONSTANT_MODULES` and a few
+builtins (``I3 = np.eye(3)``). Everything else is dropped; :attr:`Definitions.dropped_names` says
+where each dropped name was assigned, so a function that needs one is told why it is missing.
+Imports of ``kincal.exercises`` are never executed (the check cells' ``check_*`` imports are not
+needed; any other is recorded for the grade sheet). Decorators, class bodies and default values
+still run with their ``def``, hence the student process of :mod:`kincal.exercises.sandbox`.
 """
 
 from __future__ import annotations
 
 import ast
 import json
-import linecache
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from kincal.errors import InputError
 from kincal.exercises.analysis import is_check_import, is_reference_module
 
-__all__ = ["CONSTANT_MODULES", "Definitions", "SubmissionError", "execute_definitions", "extract_definitions", "read_code_cells"]
+__all__ = ["CONSTANT_MODULES", "MAX_NOTEBOOK_BYTES", "Definitions", "SubmissionError",
+           "extract_definitions", "format_bytes", "read_code_cells", "snapshot"]
 
 _KEPT = (ast.Import, ast.ImportFrom, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)
 
@@ -51,7 +36,11 @@ _CONSTANT_BUILTINS = {"abs", "bool", "complex", "dict", "divmod", "float", "froz
                       "min", "pow", "range", "round", "set", "sorted", "str", "sum", "tuple", "True", "False", "None"}
 
 
-class SubmissionError(ValueError):
+#: Largest notebook the grader reads [bytes].
+MAX_NOTEBOOK_BYTES = 32 << 20
+
+
+class SubmissionError(InputError):
     """The file is not a readable notebook or Python file; ``reason`` says which, in a few words."""
 
     def __init__(self, message: str, reason: str):
@@ -97,14 +86,57 @@ class Definitions:
         return [node for _, _, module, _ in self.cells for node in module.body]
 
     @property
+    def kept(self) -> list[tuple[str, str, list[int]]]:
+        """``(label, source, kept statement indexes)`` of each cell: what the student process executes."""
+        return [(label, source, indexes) for label, source, _, indexes in self.cells]
+
+    @property
     def defined_names(self) -> set[str]:
         """Names bound by the kept ``def``/``class`` statements."""
         return {node.name for node in self.nodes
                 if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
 
 
-def read_code_cells(path) -> list[tuple[str, str]]:
-    """``(label, source)`` of every code cell of a notebook, or the whole text of a ``.py`` file.
+def format_bytes(n: int) -> str:
+    """``1073741824`` → ``"1 GiB"``."""
+    for unit, size in (("GiB", 1024**3), ("MiB", 1024**2), ("KiB", 1024)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n} B"
+
+
+def snapshot(path, destination) -> Path:
+    """Copy the notebook ``path`` to ``destination`` without following a link or blocking on a FIFO.
+
+    Raises
+    ------
+    SubmissionError
+        The file cannot be read, is not a regular file, or is larger than :data:`MAX_NOTEBOOK_BYTES`.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as exc:
+        raise SubmissionError(f"{path.name}: cannot be read ({exc.strerror})", "cannot be read") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise SubmissionError(f"{path.name}: not a regular file", "not a regular file")
+        if info.st_size > MAX_NOTEBOOK_BYTES:
+            raise SubmissionError(f"{path.name}: {format_bytes(info.st_size)}, more than the "
+                                  f"{format_bytes(MAX_NOTEBOOK_BYTES)} a notebook may have", "too large")
+        with os.fdopen(fd, "rb", closefd=False) as handle:
+            data = handle.read(MAX_NOTEBOOK_BYTES + 1)
+    except OSError as exc:
+        raise SubmissionError(f"{path.name}: cannot be read ({exc.strerror})", "cannot be read") from None
+    finally:
+        os.close(fd)
+    Path(destination).write_bytes(data)
+    return Path(destination)
+
+
+def read_code_cells(path) -> list[tuple[str, str, list[str]]]:
+    """``(label, source, tags)`` of every code cell (``"cell N"``, N from 1) or of a ``.py`` file (``"file"``).
 
     Raises
     ------
@@ -119,7 +151,7 @@ def read_code_cells(path) -> list[tuple[str, str]]:
         raise SubmissionError(f"{path.name}: not a text file ({exc.reason} at byte {exc.start})",
                               "not UTF-8 text") from None
     if path.suffix == ".py":
-        return [("file", text)]
+        return [("file", text, [])]
     try:
         notebook = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -138,7 +170,8 @@ def read_code_cells(path) -> list[tuple[str, str]]:
         elif not isinstance(source, str):
             raise SubmissionError(f"{path.name}: cell {number} has a source of type {type(source).__name__}",
                                   "malformed cell")
-        cells.append((f"cell {number}", source))
+        tags = cell.get("metadata", {}).get("tags", []) if isinstance(cell.get("metadata"), dict) else []
+        cells.append((f"cell {number}", source, [str(tag) for tag in tags] if isinstance(tags, list) else []))
     return cells
 
 
@@ -210,7 +243,7 @@ def extract_definitions(path) -> Definitions:
     out = Definitions(path)
     constants: set[str] = set()
     modules: set[str] = set()
-    for label, source in read_code_cells(path):
+    for label, source, _ in read_code_cells(path):
         code = "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())
         try:
             tree = ast.parse(code, filename=f"<{path.name} {label}>")
@@ -246,30 +279,3 @@ def extract_definitions(path) -> Definitions:
             out.cells.append((label, code, ast.Module(body=[n for _, n in kept], type_ignores=[]),
                               [i for i, _ in kept]))
     return out
-
-
-def execute_definitions(definitions: Definitions, namespace: dict | None = None) -> tuple[dict, list[str]]:
-    """Execute the kept statements, cell by cell, in one namespace.
-
-    Statements run one at a time: one that raises (an import of a package
-    that is not installed, say) is recorded, and the definitions after it
-    in the same cell still run.
-
-    Returns
-    -------
-    namespace : dict
-    errors : list of str
-        ``"cell N, line L raised ImportError: …"`` for each failing statement.
-    """
-    namespace = {"__name__": "__submission__"} if namespace is None else namespace
-    errors = []
-    for label, source, module, _ in definitions.cells:
-        filename = f"<{definitions.path.name} {label}>"
-        linecache.cache[filename] = (len(source), None, source.splitlines(keepends=True), filename)
-        for node in module.body:
-            try:
-                code = compile(ast.Module(body=[node], type_ignores=[]), filename, "exec")
-                exec(code, namespace)  # noqa: S102 - definitions only (the grader runs them in a student process)
-            except Exception as exc:
-                errors.append(f"{label}, line {node.lineno} raised {type(exc).__name__}: {exc}")
-    return namespace, errors
