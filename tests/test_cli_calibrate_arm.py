@@ -265,7 +265,7 @@ def test_force_replaces_only_a_complete_result(campaign, tmp_path, capsys, monke
     assert _leftovers(tmp_path) == []
 
 
-@pytest.mark.parametrize("where", ["kincal.arm.workflow.calibrate", "kincal.arm.report.write_figures"])
+@pytest.mark.parametrize("where", ["kincal.arm.stages.calibrate", "kincal.arm.report.write_figures"])
 def test_interrupted_run_leaves_no_output(campaign, tmp_path, capsys, monkeypatch, where):
     module, name = where.rsplit(".", 1)
 

@@ -59,7 +59,8 @@ def _keys(value):
 
 def test_every_registered_method_is_covered():
     built_in = {m for m in available_methods() if method_function(m).__module__.startswith("kincal.")}  # not tests'
-    assert {key.split("/")[0] for key in RUNS} == built_in
+    # full-pose: test_the_full_pose_solver_returns_its_family_part
+    assert {key.split("/")[0] for key in RUNS} == built_in - {"full-pose"}
     assert set(RUNS) == set(KEYS) - {"_comment"}
 
 

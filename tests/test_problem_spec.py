@@ -18,6 +18,10 @@ from kincal.simulation import simulate_campaign
 #: The registered methods of kincal itself (other tests register their own).
 BUILT_IN = [m for m in available_methods() if method_function(m).__module__.startswith("kincal.")]
 
+#: The positions methods: full-pose adds the probe's tool angles to the parameters and has its own
+#: diagnostics (tests/test_full_pose.py, tests/test_diagnostics.py).
+POSITIONS = [m for m in BUILT_IN if m != "full-pose"]
+
 #: Small options so every method runs in about a second.
 SMALL = {"pf-memoir": {"n_particles": 200}, "smc": {"n_particles": 100, "max_moves": 5},
          "ekf+pf": {"n_particles": 200}, "iekf": {"passes": 2}}
@@ -40,7 +44,7 @@ def run(robot, ident, method, **options):
 SPEC = IdentificationSpec(measurement_std=0.01, prior_std={"mm": 2.0, "rad": 0.05}, start=np.zeros(24))
 
 
-@pytest.mark.parametrize("method", BUILT_IN)
+@pytest.mark.parametrize("method", POSITIONS)
 def test_every_method_runs_the_same_spec_and_returns_the_common_fields(problem, method):
     robot, ident, _ = problem
     res = run(robot, ident, method, spec=SPEC)
@@ -65,7 +69,7 @@ def test_every_method_runs_the_same_spec_and_returns_the_common_fields(problem, 
 
 
 def test_which_method_uses_which_field_comes_from_its_declaration():
-    assert len(BUILT_IN) == 9
+    assert len(BUILT_IN) == 10
     starts = {m for m in BUILT_IN if uses_field(m, "start")}
     assert starts == {"ekf", "iekf", "ukf", "lm", "pf-memoir", "smc"}
     priors = {m for m in BUILT_IN if uses_field(m, "prior_std")}

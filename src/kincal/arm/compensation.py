@@ -1,40 +1,22 @@
-"""Compensate Cartesian targets: joints that reach them on the calibrated arm, and the
-corrected targets to send to a controller that only knows the nominal model.
+"""Compensate Cartesian targets: joints that reach them on the calibrated arm, and the corrected
+targets to send to a controller that only knows the nominal model.
 
-A controller moves the arm by inverse kinematics of its *nominal* model; the real arm
-then misses the target by the calibration's millimetres.  With a calibrated model:
+1. **Nominal solution** ``q_nom``, the joints the controller itself would use: given (``q1_deg…``
+   in the targets file), or damped least squares on the nominal arm within the joint limits from
+   the nearest few of a seeded sample of configurations, the best start kept (or from ``reference``).
+2. **Calibrated solution** ``q_cal``, reaching the target on the calibrated arm by damped least
+   squares started at ``q_nom``: the correction is small, so it stays in the nominal solution's
+   shoulder/elbow/wrist configuration (:func:`arm_configuration`); where it does not,
+   ``configuration_change`` is flagged.  The joint motion ``max |q_cal − q_nom|`` is reported.
+3. **Corrected target**, the nominal forward kinematics of ``q_cal``: the pose the nominal
+   controller must be sent so that its inverse kinematics returns ``q_cal``.
 
-1. **Nominal solution** — the joints ``q_nom`` the controller itself would use: given in
-   the targets file (``q1_deg…``), or found by damped least squares on the nominal arm
-   within the joint limits from the nearest few of a seeded sample of configurations, the
-   best start kept (reached, within limits, away from singularities) (or from ``reference``).
-2. **Calibrated solution** — ``q_cal`` reaching the target on the *calibrated* arm, by
-   damped least squares (Levenberg–Marquardt) started at ``q_nom``: the correction is
-   small (millimetres, tenths of a degree), so the iteration stays in the nominal
-   solution's configuration (shoulder, elbow, wrist: :func:`arm_configuration`, computed
-   from the nominal arm's geometry); where it does not, ``configuration_change`` is
-   flagged: a controller that keeps the program's configuration would reach the mirror
-   solution.  The joint motion ``max |q_cal − q_nom|`` is reported, not flagged.
-3. **Corrected target** — the nominal forward kinematics of ``q_cal``: the pose the
-   nominal controller must be sent so that *its* inverse kinematics returns ``q_cal``
-   and the real arm lands on the target.
-
-Targets are positions of the tool point (the SMR / TCP of the robot files) in the world
-frame of the calibrated arm, or full poses (position and tool orientation, the flange
-orientation at the tool point).  For a position target the calibrated solution is the
-smallest joint change from the nominal one that reaches the position (damped least
-squares takes minimum-norm steps), so the tool orientation changes only by what the
-calibration requires (hundredths of a degree); the corrected command is still a full
-pose, which a six-axis controller reaches with exactly ``q_cal``.  The nominal model is taken in the
-calibrated arm's base frame (the controller's user frame set from the measured base),
-so both live in the same world; corrected targets are given in that world frame and in
-the robot base frame.
-
-Everything is batched over targets: one Jacobian (:func:`kincal.model.kinematics.joint_frames`,
-analytic columns) and one forward kinematics per iteration for all targets, with a
-damping factor per target (no Python loop over targets).
-
-Units: mm and rad.
+Targets are tool-point positions (the SMR / TCP) in the calibrated arm's world frame, or full
+poses (position and flange orientation at the tool point).  For a position target the calibrated
+solution is the smallest joint change from the nominal one (minimum-norm steps), so the tool
+orientation changes only by what the calibration requires.  The nominal model is placed in the
+calibrated arm's base frame (the controller's user frame set from the measured base).  Everything
+is batched over targets, with a damping factor per target.  Units: mm and rad.
 """
 
 from __future__ import annotations
@@ -42,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kincal.model.compliance import actual_joints
 from kincal.errors import InputError
@@ -69,7 +52,6 @@ N_STARTS = 8
 #: The configuration indicators (:func:`arm_configuration`).
 CONFIGURATION_NAMES = ("shoulder", "elbow", "wrist")
 
-
 #: The per-target flags, in the order of the CSV's ``flags`` column and of ``summary.json``.
 FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
 
@@ -78,17 +60,15 @@ class CompensationError(InputError):
     """Targets that cannot be compensated as asked (shape, values, robots that do not match)."""
 
 
-# ---------------------------------------------------------------------------
-# Kinematics of the tool frame and its joint Jacobian
-# ---------------------------------------------------------------------------
-
-
 def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     """World tool frames (flange orientation at the tool point) and their joint Jacobian.
 
     Parameters
     ----------
     robot : Robot
+        A compliant robot (``robot.compliance``) is evaluated at the joints it reaches,
+        ``q + k g(q)`` (:func:`kincal.model.compliance.actual_joints`); the Jacobian leaves out
+        ``k ∂g/∂q`` (~1e-4 of the identity), which the damped least squares of :func:`solve_ik` absorbs.
     q : array_like, shape (M, n)
         Joint values [rad, mm].
 
@@ -97,27 +77,14 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     world_T_tool : ndarray, shape (M, 4, 4)
         Lengths in mm.
     jacobian : ndarray, shape (M, 6, n)
-        Rows 0–2: d(position)/dq [mm/rad, mm/mm]; rows 3–5: angular velocity
-        (world frame) per unit joint rate [rad/rad, rad/mm].
-
-    A robot with a gravity compliance (``robot.compliance``) is evaluated at the
-    joints it reaches, ``q + k g(q)`` (:func:`kincal.model.compliance.actual_joints`); the
-    Jacobian is taken at those joints, leaving out ``k ∂g/∂q`` (~1e-4 of the
-    identity), which the damped least squares of :func:`solve_ik` absorbs: its
-    residual is evaluated exactly.
+        Rows 0–2: d(position)/dq [mm/rad, mm/mm]; rows 3–5: angular velocity (world frame) per
+        unit joint rate [rad/rad, rad/mm].
     """
     q = check_joints(robot, q)
-    frames = joint_frames(robot, actual_joints(robot, q))  # (M, n+1, 4, 4): world_T_frame_k
-    last = frames[:, -1]
-    flange = last @ robot.flange
-    tool = flange.copy()
-    tool[:, :3, 3] = flange[:, :3, :3] @ robot.smr + flange[:, :3, 3]
+    frames, axes, origins = _joint_axes(robot, q)
+    tool = frames[:, -1] @ robot.flange
+    tool[:, :3, 3] = tool[:, :3, :3] @ robot.smr + tool[:, :3, 3]
     point = tool[:, :3, 3]
-    n = robot.n_joints
-    # Joint i moves about (or along) the z axis of DH frame i (modified) or i-1 (standard).
-    index = np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)
-    axis_frames = frames[:, index]  # (M, n, 4, 4)
-    axes, origins = axis_frames[..., :3, 2], axis_frames[..., :3, 3]  # (M, n, 3)
     revolute = np.array([t == "R" for t in robot.joint_types])
     linear = np.where(revolute[None, :, None], np.cross(axes, point[:, None, :] - origins), axes)
     angular = np.where(revolute[None, :, None], axes, 0.0)
@@ -125,31 +92,31 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     return tool, jacobian
 
 
+def _joint_axes(robot: Robot, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """DH frames (M, n+1, 4, 4) at the joints reached, and each joint's axis and a point on it (M, n, 3).
+
+    Joint i moves about (or along) the z axis of DH frame i (modified) or i-1 (standard).
+    """
+    frames = joint_frames(robot, actual_joints(robot, q))
+    n = robot.n_joints
+    axis_frames = frames[:, np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)]
+    return frames, axis_frames[..., :3, 2], axis_frames[..., :3, 3]
+
+
 def arm_configuration(robot: Robot, q) -> np.ndarray | None:
     """Shoulder, elbow and wrist configuration of a 6R arm, from its geometry, shape (M, 3), values ±1 (0 on a boundary).
 
-    The arm's inverse kinematics has up to eight solutions for one pose; these
-    three signs tell them apart, each one changing exactly at its singularity:
-
-    shoulder
-        ``sign((c − o1) · (z1 × z2))``: the wrist point ``c`` in front of or behind
-        the plane of axes 1 and 2 (changes where ``c`` crosses it: the shoulder singularity);
-    elbow
-        ``sign(((o3 − o2) × (c − o2)) · z2)``: the elbow above or below the line from
-        axis 2 to the wrist point (changes with the arm stretched or folded);
-    wrist
-        ``sign((z4 × z6) · z5)``: the side of axis 4 that axis 6 lies on (changes where
-        axes 4 and 6 align: the wrist singularity).
-
-    ``z_i``, ``o_i`` are the direction of joint axis i and a point on it (world frame),
-    ``c`` the point of axis 4 nearest to axis 5 (the wrist centre of a spherical wrist;
-    on a UR-type arm the point where axes 4 and 5 meet).
+    The up to eight inverse-kinematics solutions of one pose are told apart by three signs, each
+    changing exactly at its singularity: shoulder ``sign((c − o1) · (z1 × z2))`` (the wrist point
+    ``c`` in front of or behind the plane of axes 1 and 2), elbow ``sign(((o3 − o2) × (c − o2)) · z2)``
+    (the elbow above or below the line from axis 2 to the wrist point), wrist ``sign((z4 × z6) · z5)``
+    (the side of axis 4 that axis 6 lies on).  ``z_i``, ``o_i``: direction of joint axis i and a
+    point on it (world frame); ``c`` the point of axis 4 nearest to axis 5 (the wrist centre).
 
     Parameters
     ----------
     robot : Robot
-        Six revolute joints with axes 2 and 3 parallel (RS10N, UR); else there is no
-        such configuration and None is returned.
+        Six revolute joints with axes 2 and 3 parallel (RS10N, UR); else None is returned.
     q : array_like, shape (M, 6)
         Joint values [rad].
 
@@ -159,13 +126,10 @@ def arm_configuration(robot: Robot, q) -> np.ndarray | None:
     """
     if robot.n_joints != 6 or robot.joint_types != ("R",) * 6:
         return None
-    q = check_joints(robot, q)
-    frames = joint_frames(robot, actual_joints(robot, q))
-    index = np.arange(1, 7) if robot.convention == "modified" else np.arange(6)
-    axis_frames = frames[:, index]  # (M, 6, 4, 4)
-    axes, points = axis_frames[..., :3, 2], axis_frames[..., :3, 3]  # (M, 6, 3)
+    _, axes, points = _joint_axes(robot, check_joints(robot, q))
     z = [axes[:, i] for i in range(6)]
     o = [points[:, i] for i in range(6)]
+
     def dot(a, b):
         return np.einsum("mi,mi->m", a, b)
 
@@ -192,25 +156,13 @@ def configuration_change(robot: Robot, q_from, q_to) -> np.ndarray:
     return np.any(before != after, axis=-1)
 
 
-def _rotation_vectors(rotations) -> np.ndarray:
-    """Rotation vectors (M, 3) [rad] of rotation matrices (M, 3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(rotations).as_rotvec()
-
-
 def _errors(tool, target_position, target_rotation):
     """Task errors (M, 6): position [mm], then rotation vector of R_target R_toolᵀ [rad] (or zeros)."""
     e_p = target_position - tool[:, :3, 3]
     if target_rotation is None:
         return np.concatenate([e_p, np.zeros_like(e_p)], axis=1)
-    e_r = _rotation_vectors(target_rotation @ np.swapaxes(tool[:, :3, :3], 1, 2))
+    e_r = Rotation.from_matrix(target_rotation @ np.swapaxes(tool[:, :3, :3], 1, 2)).as_rotvec()
     return np.concatenate([e_p, e_r], axis=1)
-
-
-# ---------------------------------------------------------------------------
-# Damped least squares, batched over targets
-# ---------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)
@@ -331,11 +283,6 @@ def _wrap_into_limits(robot: Robot, q: np.ndarray) -> np.ndarray:
         fix = revolute & (q < low if shift > 0 else q > high) & (moved >= low) & (moved <= high)
         q = np.where(fix, moved, q)
     return q
-
-
-# ---------------------------------------------------------------------------
-# Compensation
-# ---------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,30 +2,20 @@
 
 :func:`plan_campaign` is the computation behind ``kincal plan``:
 
-1. **Candidates.**  A pool of valid configurations from the simulator's sampler
-   (:func:`kincal.simulation.configurations.random_configurations`: joint limits, floor,
-   self-collision, keep-out zone, SMR facing the tracker, clear beam — procedure (III.3)),
-   and, from an independent stream, the *validation* poses at which the error is predicted
-   (same sampler; the engineer measures them too, to check the calibration).
-2. **Information.**  The identification Jacobian (III.7) of the chosen groups
-   (:class:`kincal.model.error_model.CalibrationModel`: DH, SMR offset, base frame) at each candidate,
-   whitened by the tracker noise there (``NoiseModel.std``: distance-dependent tracker
-   accuracy works too), reduced to the identifiable subspace
-   (:func:`kincal.analysis.observability.reduction`: unidentifiable combinations such as
-   ``theta1 - base_rz`` move no point and are not planned for).
-3. **Selection.**  The existing selector :func:`kincal.analysis.observability.select_from_blocks`
-   (greedy, then DETMAX exchange) maximises the I-optimal index ``V`` with the reference
-   information of the *validation* poses: ``1 / V`` is exactly the predicted validation
-   error, so the selection minimises what the report predicts.
-4. **Prediction.**  The noise floor (:func:`kincal.analysis.metrics.noise_floor`) — the validation
-   RMS of an efficient estimator, against the true positions — of the planned poses, of
-   ``n_random`` random sets of the same count from the same pool, and the curve of both
-   against the number of poses.  It is a first-order (linear-Gaussian) prediction:
-   ``tests/test_planning.py`` checks it against calibrations of simulated campaigns.
-5. **Order.**  The planned poses are put in a nearest-neighbour order (largest joint
-   move between consecutive poses, the time a joint-interpolated move takes), starting
-   from the pose nearest to the zero configuration, so the program does not swing across
-   the workspace between measurements.  The moves themselves are not collision-checked.
+1. **Candidates**: a pool of valid configurations from the simulator's sampler
+   (:func:`kincal.simulation.configurations.random_configurations`, procedure (III.3)) and, from
+   an independent stream, the validation poses at which the error is predicted.
+2. **Information**: the identification Jacobian (III.7) of the chosen groups at each candidate,
+   whitened by the tracker noise there, reduced to the identifiable subspace
+   (:func:`kincal.analysis.observability.reduction`).
+3. **Selection**: :func:`kincal.analysis.observability.select_from_blocks` (greedy, then DETMAX
+   exchange) maximises the I-optimal index ``V`` with the validation poses' information, ``1 / V``
+   being exactly the predicted validation error.
+4. **Prediction**: the noise floor (:func:`kincal.analysis.metrics.noise_floor`, first order) of
+   the planned poses, of ``n_random`` random sets of the same count, and their curves against the
+   number of poses (``tests/test_planning.py`` checks it against simulated calibrations).
+5. **Order**: nearest-neighbour by the largest joint move, from the pose nearest to zero (the
+   moves themselves are not collision-checked).
 
 Units: mm and rad inside; degrees in the files.
 """
@@ -40,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.analysis import observability
-from kincal.calibration.selection import DEFAULT_PRIORITY, parse_groups, select_parameters
+from kincal.calibration.selection import parse_groups, priority_tiers, select_parameters
 from kincal.model.compliance import actual_joints
 from kincal.formats.dataset import Dataset
 from kincal.errors import InputError
@@ -68,10 +58,6 @@ STREAMS = ("candidates", "validation", "selection", "random_sets")
 class PlanError(InputError):
     """A plan cannot be made as asked (bad settings, too few poses for the parameters)."""
 
-
-# ---------------------------------------------------------------------------
-# Workcell files
-# ---------------------------------------------------------------------------
 
 _WORKCELL_KEYS = {
     "tracker_position_mm": ("tracker_position", 1.0),
@@ -145,11 +131,6 @@ def read_workcell(path, robot) -> tuple[Workcell, str]:
     return workcell, coverage
 
 
-# ---------------------------------------------------------------------------
-# Information of pose sets
-# ---------------------------------------------------------------------------
-
-
 def whitened_jacobian(robot, joints, *, identify, noise, workcell: Workcell) -> tuple[np.ndarray, tuple]:
     """Identification Jacobian divided by the tracker's noise σ per pose and axis.
 
@@ -219,11 +200,6 @@ def _floors(blocks, sets, G) -> np.ndarray:
     if ok.any():
         out[ok] = np.sqrt(np.einsum("sii->s", np.linalg.solve(F[ok], np.broadcast_to(G, F[ok].shape))))
     return out
-
-
-# ---------------------------------------------------------------------------
-# The plan
-# ---------------------------------------------------------------------------
 
 
 @dataclass(eq=False)
@@ -413,8 +389,7 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
                       "random_median_mm": float(np.median(floors)), "random_p10_mm": float(np.percentile(floors, 10)),
                       "random_p90_mm": float(np.percentile(floors, 90))})
     planned_model = CalibrationModel(robot, joints, identify=groups)
-    tiers = [list(range(planned_model.n_params))[planned_model.slices[g]] for g in DEFAULT_PRIORITY if g in groups]
-    selection = select_parameters(planned_model.jacobian(), names, tiers=tiers)
+    selection = select_parameters(planned_model.jacobian(), names, tiers=priority_tiers(planned_model))
     steps = np.abs(np.diff(joints, axis=0)).max(axis=1) if n > 1 else np.zeros(0)
     settings = {"seed": seed, "n_candidates": int(n_candidates), "n_validation": int(n_validation),
                 "identify": list(groups), "noise": noise_model.spec, "coverage": coverage.describe(),

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.calibration.alarms import verdict
-from kincal.arm.workflow import ArmCalibration, noise_source_label
+from kincal.arm.result import ArmCalibration, noise_source_label
 from kincal.io.csv import format_csv
 from kincal.io.files import atomic_write
 from kincal.io.json import to_jsonable
@@ -69,110 +69,128 @@ def _display(value, unit):
     return (value * _DEG, "deg") if unit == "rad" else (value, unit)
 
 
+_MODEL_LABELS = {"nominal": "nominal, as given", "registered": "nominal, registered base", "calibrated": "calibrated"}
+
+
 def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=FIGURES) -> str:
     """The Markdown report (see the book chapter "Calibrate your own arm", "Reading the report")."""
-    inputs = inputs or {}
-    r = arm.result
-    lines = [f"# Calibration report: {arm.robot.name}", ""]
-    lines += [
-        f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)"
-        + (f"; {arm.description['note']}" if arm.description else ""),
-        f"- identification: `{arm.identification_source}` ({len(arm.delta_e['identification']['calibrated'])} poses)",
-    ]
+    sections = (_header(arm, inputs or {}), _headline(arm), alarm_lines(arm), _noise_section(arm),
+                _position_section(arm, figures), _orientation_section(arm), _compliance_section(arm),
+                _base_section(arm), _smr_section(arm), _parameter_section(arm, figures), _fixed_section(arm),
+                _diagnostics_section(arm), _FILES)
+    return "\n".join(line for section in sections for line in section)
+
+
+def _header(arm: ArmCalibration, inputs: dict) -> list[str]:
+    """Title, inputs, method, groups and parameter counts."""
+    groups = {"dh": "DH deviations", "smr": "SMR (tool) offset", "base": "base frame"}
+    lines = [f"# Calibration report: {arm.robot.name}", "",
+             f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)"
+             + (f"; {arm.description['note']}" if arm.description else ""),
+             f"- identification: `{arm.identification_source}` ({len(arm.delta_e['identification']['calibrated'])} poses)"]
     if arm.validation_source is not None:
         lines.append(f"- validation: `{arm.validation_source}` ({len(arm.delta_e['validation']['calibrated'])} poses)")
     else:
         lines.append("- validation: none (the errors below are on the identification poses only, which flatters)")
-    groups = {"dh": "DH deviations", "smr": "SMR (tool) offset", "base": "base frame"}
-    lines += [
-        f"- method: `{r.method}`, groups: {', '.join(groups[g] for g in arm.groups)}",
-        f"- parameters: {int(arm.selection.selected.sum())} identified, {len(arm.selection.fixed)} fixed or merged "
-        f"(of {len(r.names)})",
-        "",
-    ]
-    # Headline.
+    return lines + [f"- method: `{arm.result.method}`, groups: {', '.join(groups[g] for g in arm.groups)}",
+                    f"- parameters: {int(arm.selection.selected.sum())} identified, {len(arm.selection.fixed)} fixed "
+                    f"or merged (of {len(arm.result.names)})", ""]
+
+
+def _headline(arm: ArmCalibration) -> list[str]:
+    """The RMS position error before and after, on validation when there is one."""
     main = "validation" if "validation" in arm.errors else "identification"
     before_key = "registered" if "registered" in arm.errors[main] else "nominal"
     before = arm.errors[main][before_key]["measured"]["rms"]
     after = arm.errors[main]["calibrated"]["measured"]["rms"]
-    lines.append(f"**{main.capitalize()} RMS position error: {_fmt(before)} mm before, {_fmt(after)} mm after "
-                 "calibration**" + (f" (noise floor {_fmt(arm.noise_floor['rms_vs_measured_mm'])} mm)."
-                                   if arm.noise_floor else "."))
+    lines = [f"**{main.capitalize()} RMS position error: {_fmt(before)} mm before, {_fmt(after)} mm after "
+             "calibration**" + (f" (noise floor {_fmt(arm.noise_floor['rms_vs_measured_mm'])} mm)."
+                               if arm.noise_floor else ".")]
     if before_key == "registered":
-        lines.append(f"Before, as given (the robot file's base frame): {_fmt(arm.errors[main]['nominal']['measured']['rms'])} mm; "
-                     "after the closed-form registration of the base frame: "
-                     f"{_fmt(before)} mm.")
-    lines.append("")
-    lines += alarm_lines(arm)
-    if arm.noise:
-        n = arm.noise
-        source = noise_source_label(n["source"])
-        lines += ["## Measurement noise", "",
-                  f"Assumed σ {_fmt(n['assumed_std_mm'])} mm per axis ({source}); estimated from the identification "
-                  f"residuals {_fmt(n['estimated_std_mm'])} mm (ratio {_fmt(n['ratio'], 3)}, residual σ of the "
-                  "least-squares fit of the identified parameters, sqrt(RSS / (3M − p))). The noise floor below is "
-                  "computed at the estimated level.", ""]
-        if n.get("consequence"):
-            lines += [n["consequence"], ""]
-    # Position errors.
-    lines += ["## Position errors (III.24)", "",
-              "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
-              "| set | model | reference | mean | RMS | max |", "|---|---|---|---|---|---|"]
-    labels = {"nominal": "nominal, as given", "registered": "nominal, registered base", "calibrated": "calibrated"}
-    for set_name, block in arm.errors.items():
-        for model, refs in block.items():
-            for ref, stats in refs.items():
-                lines.append(f"| {set_name} | {labels[model]} | {ref} | {_fmt(stats['mean'])} | "
-                             f"{_fmt(stats['rms'])} | {_fmt(stats['max'])} |")
+        lines.append(f"Before, as given (the robot file's base frame): "
+                     f"{_fmt(arm.errors[main]['nominal']['measured']['rms'])} mm; after the closed-form registration "
+                     f"of the base frame: {_fmt(before)} mm.")
+    return lines + [""]
+
+
+def _noise_section(arm: ArmCalibration) -> list[str]:
+    """Assumed and estimated measurement σ."""
+    if not arm.noise:
+        return []
+    n = arm.noise
+    lines = ["## Measurement noise", "",
+             f"Assumed σ {_fmt(n['assumed_std_mm'])} mm per axis ({noise_source_label(n['source'])}); estimated from "
+             f"the identification residuals {_fmt(n['estimated_std_mm'])} mm (ratio {_fmt(n['ratio'], 3)}, residual σ "
+             "of the least-squares fit of the identified parameters, sqrt(RSS / (3M − p))). The noise floor below is "
+             "computed at the estimated level.", ""]
+    return lines + ([n["consequence"], ""] if n.get("consequence") else [])
+
+
+def _position_section(arm: ArmCalibration, figures) -> list[str]:
+    """Position errors (III.24) of every model on every set, the noise floor and the Δe figure."""
+    lines = ["## Position errors (III.24)", "", "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
+             "| set | model | reference | mean | RMS | max |", "|---|---|---|---|---|---|"]
+    lines += [f"| {set_name} | {_MODEL_LABELS[model]} | {ref} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
+              f"{_fmt(stats['max'])} |"
+              for set_name, block in arm.errors.items() for model, refs in block.items() for ref, stats in refs.items()]
     lines.append("")
     if arm.noise_floor:
         f = arm.noise_floor
         lines += [f"Noise floor of the identified set (σ = {_fmt(f['measurement_std_mm'])} mm per axis, estimated): "
-                  f"validation RMS {_fmt(f['rms_vs_measured_mm'])} mm against measurements, {_fmt(f['rms_vs_truth_mm'])} mm "
-                  f"against the true positions (at the assumed σ = {_fmt(f['assumed_std_mm'])} mm: "
-                  f"{_fmt(f['at_assumed']['rms_vs_measured_mm'])} mm). A calibrated RMS near it means the data are "
-                  "explained down to the noise; well above it means a model error (wrong robot file, joint offsets, "
-                  "compliance).", ""]
+                  f"validation RMS {_fmt(f['rms_vs_measured_mm'])} mm against measurements, "
+                  f"{_fmt(f['rms_vs_truth_mm'])} mm against the true positions (at the assumed σ = "
+                  f"{_fmt(f['assumed_std_mm'])} mm: {_fmt(f['at_assumed']['rms_vs_measured_mm'])} mm). A calibrated "
+                  "RMS near it means the data are explained down to the noise; well above it means a model error "
+                  "(wrong robot file, joint offsets, compliance).", ""]
     if figures and "figures/delta_e.png" in figures:
         lines += ["![Δe per pose](figures/delta_e.png)", ""]
-    lines += _orientation_section(arm)
-    lines += _compliance_section(arm)
-    # Frames.
-    if arm.base is not None:
-        b = arm.base
-        lines += ["## Base frame (tracker → robot base)", ""]
-        if arm.registration is not None:
-            lines += [f"Initial guess: closed-form registration of the nominal SMR positions onto the measured ones, "
-                      f"residual RMS {_fmt(arm.registration['rms_mm'])} mm (max {_fmt(arm.registration['max_mm'])} mm).", ""]
-        t, rpy = b["translation_mm"], b["rpy_deg"]
-        ts, rs = b.get("translation_std_mm"), b.get("rotation_std_deg")
-        lines += ["| | x | y | z |", "|---|---|---|---|",
-                  "| translation [mm] | " + " | ".join(f"{v:.4f}" for v in t) + " |"]
-        if ts is not None:
-            lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in ts) + " |")
-        lines += ["| roll, pitch, yaw [deg] | " + " | ".join(f"{v:.5f}" for v in rpy) + " |"]
-        if rs is not None:
-            lines.append("| σ about tracker x, y, z [deg] | " + " | ".join(_fmt(v, 2) for v in rs) + " |")
-        lines += ["", f"Rotation convention: {b['rpy_convention']}. The base frame absorbs the deviations of the DH "
-                  "parameters merged into it (see below): it is the frame the calibrated DH table needs, which differs "
-                  "from the mechanical base by those deviations.", "", "```", "tracker_T_base ="]
-        lines += ["  [" + ", ".join(f"{v: .9f}" for v in row) + "]" for row in np.asarray(b["tracker_T_base"])]
-        lines += ["```", ""]
-    if arm.smr is not None:
-        s = arm.smr
-        lines += ["## SMR (tool) offset in the flange frame", "", "| | x | y | z |", "|---|---|---|---|",
-                  "| nominal [mm] | " + " | ".join(f"{v:.4f}" for v in s["nominal_mm"]) + " |",
-                  "| calibrated [mm] | " + " | ".join(f"{v:.4f}" for v in s["calibrated_mm"]) + " |"]
-        if s["std_mm"] is not None:
-            lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in s["std_mm"]) + " |")
-        lines.append("")
-    # Parameters.
-    rows = arm.parameter_rows()
-    lines += ["## Identified parameters", "",
-              "Deviations from the start model (the robot file's nominal values; base_* relative to the registered "
-              "frame); σ from the method's covariance.", "",
-              "| parameter | deviation | σ | unit | |", "|---|---|---|---|---|"]
-    for row in rows:
+    return lines
+
+
+def _base_section(arm: ArmCalibration) -> list[str]:
+    """The identified base frame (tracker → robot base), its σ's and its matrix."""
+    if arm.base is None:
+        return []
+    b = arm.base
+    lines = ["## Base frame (tracker → robot base)", ""]
+    if arm.registration is not None:
+        lines += [f"Initial guess: closed-form registration of the nominal SMR positions onto the measured ones, "
+                  f"residual RMS {_fmt(arm.registration['rms_mm'])} mm (max {_fmt(arm.registration['max_mm'])} mm).", ""]
+    ts, rs = b.get("translation_std_mm"), b.get("rotation_std_deg")
+    lines += ["| | x | y | z |", "|---|---|---|---|",
+              "| translation [mm] | " + " | ".join(f"{v:.4f}" for v in b["translation_mm"]) + " |"]
+    if ts is not None:
+        lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in ts) + " |")
+    lines += ["| roll, pitch, yaw [deg] | " + " | ".join(f"{v:.5f}" for v in b["rpy_deg"]) + " |"]
+    if rs is not None:
+        lines.append("| σ about tracker x, y, z [deg] | " + " | ".join(_fmt(v, 2) for v in rs) + " |")
+    lines += ["", f"Rotation convention: {b['rpy_convention']}. The base frame absorbs the deviations of the DH "
+              "parameters merged into it (see below): it is the frame the calibrated DH table needs, which differs "
+              "from the mechanical base by those deviations.", "", "```", "tracker_T_base ="]
+    lines += ["  [" + ", ".join(f"{v: .9f}" for v in row) + "]" for row in np.asarray(b["tracker_T_base"])]
+    return lines + ["```", ""]
+
+
+def _smr_section(arm: ArmCalibration) -> list[str]:
+    """The SMR (tool) offset, nominal and calibrated."""
+    if arm.smr is None:
+        return []
+    s = arm.smr
+    lines = ["## SMR (tool) offset in the flange frame", "", "| | x | y | z |", "|---|---|---|---|",
+             "| nominal [mm] | " + " | ".join(f"{v:.4f}" for v in s["nominal_mm"]) + " |",
+             "| calibrated [mm] | " + " | ".join(f"{v:.4f}" for v in s["calibrated_mm"]) + " |"]
+    if s["std_mm"] is not None:
+        lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in s["std_mm"]) + " |")
+    return lines + [""]
+
+
+def _parameter_section(arm: ArmCalibration, figures) -> list[str]:
+    """The identified deviations with σ (angles in degrees) and the parameters figure."""
+    lines = ["## Identified parameters", "",
+             "Deviations from the start model (the robot file's nominal values; base_* relative to the registered "
+             "frame); σ from the method's covariance.", "",
+             "| parameter | deviation | σ | unit | |", "|---|---|---|---|---|"]
+    for row in arm.parameter_rows():
         if row["status"] != "identified":
             continue
         value, unit = _display(row["estimate"], row["unit"])
@@ -182,29 +200,37 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
     lines.append("")
     if figures and "figures/parameters.png" in figures:
         lines += ["![Identified parameters](figures/parameters.png)", ""]
-    lines += ["## Fixed and merged parameters", ""]
+    return lines
+
+
+def _fixed_section(arm: ArmCalibration) -> list[str]:
+    """The fixed and merged parameters with the combination that moves no point."""
+    lines = ["## Fixed and merged parameters", ""]
     fixed = arm.selection.fixed
     if not fixed:
-        lines += ["None: every candidate parameter is identifiable from these poses.", ""]
-    else:
-        lines += ["Chosen by QR with column pivoting of the column-scaled identification Jacobian (III.7) at the "
-                  "start, group by group (base frame first, then the SMR offset, then the DH table). A merged "
-                  "parameter keeps its nominal value; the combination shown moves no measured point, so its "
-                  "deviation is absorbed by the parameters it names — their estimates are combinations.", "",
-                  "| parameter | status | dependent combination (moves no point) | absorbed by |", "|---|---|---|---|"]
-        for f in fixed:
-            status = {"merged": "merged", "no effect": "fixed (no effect)", "excluded": "fixed (excluded)"}[f.kind]
-            lines.append(f"| {f.name} | {status} | {f.combination or '–'} | {', '.join(f.partners) or '–'} |")
-        lines.append("")
-        if arm.selection.rank != int(arm.selection.selected.sum()):
-            lines += [f"Warning: the SVD rank ({arm.selection.rank}) differs from the number selected "
-                      f"({int(arm.selection.selected.sum())}); a direction sits at the rank tolerance.", ""]
-    # Diagnostics.
-    diag = r.diagnostics
-    lines += ["## Method diagnostics", ""]
-    conv = diag.convergence
-    if conv is not None:
-        lines.append("- convergence: " + ", ".join(f"{k} = {v}" for k, v in conv.as_dict().items()
+        return lines + ["None: every candidate parameter is identifiable from these poses.", ""]
+    lines += ["Chosen by QR with column pivoting of the column-scaled identification Jacobian (III.7) at the "
+              "start, group by group (base frame first, then the SMR offset, then the DH table). A merged "
+              "parameter keeps its nominal value; the combination shown moves no measured point, so its "
+              "deviation is absorbed by the parameters it names — their estimates are combinations.", "",
+              "| parameter | status | dependent combination (moves no point) | absorbed by |", "|---|---|---|---|"]
+    status = {"merged": "merged", "no effect": "fixed (no effect)", "excluded": "fixed (excluded)"}
+    lines += [f"| {f.name} | {status[f.kind]} | {f.combination or '–'} | {', '.join(f.partners) or '–'} |"
+              for f in fixed]
+    lines.append("")
+    n_selected = int(arm.selection.selected.sum())
+    if arm.selection.rank != n_selected:
+        lines += [f"Warning: the SVD rank ({arm.selection.rank}) differs from the number selected "
+                  f"({n_selected}); a direction sits at the rank tolerance.", ""]
+    return lines
+
+
+def _diagnostics_section(arm: ArmCalibration) -> list[str]:
+    """Convergence, identifiability, warnings and timings of the method."""
+    diag, r = arm.result.diagnostics, arm.result
+    lines = ["## Method diagnostics", ""]
+    if diag.convergence is not None:
+        lines.append("- convergence: " + ", ".join(f"{k} = {v}" for k, v in diag.convergence.as_dict().items()
                                                    if not isinstance(v, (list, dict))))
     ident = diag.identifiability
     if ident is not None:
@@ -213,15 +239,16 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
         weakest = ident.weakest_direction()
         if weakest:
             lines.append(f"- weakest identifiable direction: {weakest}")
-    for warning in diag.warnings:
-        lines.append(f"- warning: {warning}")
+    lines += [f"- warning: {warning}" for warning in diag.warnings]
     lines.append(f"- run time: {r.run_time_s:.3g} s (identification), stages: "
                  + ", ".join(f"{k} {v:.2g} s" for k, v in arm.timings.items()))
-    lines += ["", "## Files", "",
-              "- `robot.toml`: the calibrated robot, same schema as the input; use it as ROBOT.",
-              "- `deviations.csv`: every parameter with status, estimate and σ [mm, rad].",
-              "- `result.json`: everything above, machine-readable.", ""]
-    return "\n".join(lines)
+    return lines
+
+
+_FILES = ("", "## Files", "",
+          "- `robot.toml`: the calibrated robot, same schema as the input; use it as ROBOT.",
+          "- `deviations.csv`: every parameter with status, estimate and σ [mm, rad].",
+          "- `result.json`: everything above, machine-readable.", "")
 
 
 def alarm_lines(arm: ArmCalibration) -> list[str]:
@@ -308,7 +335,7 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
     if not getattr(arm, "orientation_errors", None):
         return []
     oe = arm.orientation_errors
-    labels = {"nominal": "nominal, as given", "registered": "nominal, registered base", "calibrated": "calibrated"}
+    labels = _MODEL_LABELS
     lines = ["## Orientation errors", "",
              "Angle between the predicted and the measured probe frame per pose [deg], tracker frame. A model "
              "whose probe orientation was not identified (positions only) has it fitted in closed form on the "

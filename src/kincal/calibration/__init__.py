@@ -18,6 +18,7 @@ from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpe
 # Built-in methods (each import registers the methods of one module).
 import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
 import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
+import kincal.calibration.full_pose  # noqa: E402,F401  full-pose
 import kincal.calibration.particle  # noqa: E402,F401  pf-memoir, smc, ekf+pf
 
 __all__ = [

@@ -37,6 +37,7 @@ from kincal.formats.dataset import Dataset
 from kincal.errors import InputError, check_integer
 from kincal.io.json import to_jsonable
 from kincal.model.error_model import CalibrationModel
+from kincal.model.orientation import rpy_to_matrix
 from kincal.formats.robots import load_robot
 
 _METHODS: dict[str, Callable] = {}
@@ -119,6 +120,9 @@ class Problem:
         Per-point standard deviations of the measured positions [mm] when
         the dataset has them (methods use them unless given
         ``measurement_std`` or ``measurement_covariance``).
+    orientations, orientation_std : ndarray, shape (M, 3, 3) and (M, 3), optional
+        Measured probe rotations (world frame) and their per-point σ [rad] when the dataset has
+        them (used by ``full-pose``).
     """
 
     model: CalibrationModel
@@ -126,6 +130,8 @@ class Problem:
     mask: np.ndarray
     rng: np.random.Generator
     position_std: np.ndarray | None = None
+    orientations: np.ndarray | None = None
+    orientation_std: np.ndarray | None = None
 
     @property
     def residual_at_nominal(self) -> np.ndarray:
@@ -522,8 +528,10 @@ def calibrate(
         if position_std.shape != dataset.positions.shape or not np.all(np.isfinite(position_std) & (position_std > 0)):
             raise ValueError(f"{where}: per-point position standard deviations must be positive and finite, "
                              f"shape {dataset.positions.shape}")
+    orientations = getattr(dataset, "orientations", None)
     problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng,
-                      position_std=position_std)
+                      position_std=position_std, orientation_std=getattr(dataset, "orientation_std", None),
+                      orientations=None if orientations is None else rpy_to_matrix(orientations))
     start = time.perf_counter()
     result = function(problem, **kwargs)
     result.options = dict(result.options)

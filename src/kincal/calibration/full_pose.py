@@ -1,74 +1,60 @@
 """Full-pose identification: measured positions *and* orientations of the tool frame.
 
-A 6D probe (a laser tracker's T-Mac, a camera target) gives, at every pose,
-the position of a point and the orientation of a frame on the flange.  The
-measurement model adds to :class:`~kincal.model.error_model.CalibrationModel` (DH
-deviations, SMR/probe offset, base frame) the constant rotation of the probe
-frame in the flange frame,
+A 6D probe (a laser tracker's T-Mac, a camera target) gives, at every pose, the position of a
+point and the orientation of a frame on the flange.  The measurement model adds to
+:class:`~kincal.model.error_model.CalibrationModel` the constant rotation of the probe frame in the
+flange frame,
 
     R_pred(x) = R_base(x_base) · R_flange(q; X_N + x_dh) · R_tool⁰ · Rz Ry Rx(x_tool)
 
-(``R_tool⁰`` a closed-form start, :func:`kincal.model.orientation.fit_constant_rotation`;
-``x_tool = tool_rx, tool_ry, tool_rz`` [rad]).  The orientation residual is the
-rotation vector ``e = log(R_pred R_measᵀ)`` in the tracker (world) frame
-[rad]; its Jacobian is ``J_l(e)^{-1} Ω(x)`` with ``Ω`` the world-frame
-angular-velocity Jacobian of the chain (:meth:`FullPoseModel.angular_jacobian`):
-θ_i and α_i rotate about their joint's z and x axes, a and d do not rotate,
-the base angles about the tracker axes, the tool angles about the probe's.
+(``R_tool⁰`` the closed-form start :func:`start_tool_rotation`; ``x_tool = tool_rx, tool_ry,
+tool_rz`` [rad]).  The orientation residual is the rotation vector ``e = log(R_pred R_measᵀ)`` in
+the world frame [rad], with Jacobian ``J_l(e)^{-1} Ω(x)`` (:meth:`FullPoseModel.angular_jacobian`).
 
-**Weights, units made commensurate.**  Position residuals [mm] and orientation
-residuals [rad] are divided by their standard deviations,
-``s² = σ_k² + τ_g²``: ``σ_k`` the per-point uncertainty of the measurement
-(from the file, else the assumed ``measurement_std`` / ``orientation_std``)
-and ``τ_g`` an extra standard deviation per group (position, orientation)
-estimated from the residuals (variance-component estimation: ``τ_g`` is set so
-that the group's weighted residual sum of squares equals its share of the
-degrees of freedom, then the fit is repeated until ``τ`` settles).  The
-tracker's own σ (0.01 mm) is far below what a geometric model leaves on a real
-arm (tenths of a millimetre); without ``τ`` the weights would follow the
-tracker's noise, not the model's error, and one group would swamp the other.
+**Weights.**  Position [mm] and orientation [rad] residuals are divided by ``s = sqrt(σ_k² + τ_g²)``:
+``σ_k`` the per-point σ (the file's, else ``measurement_std`` / ``orientation_std``) and ``τ_g`` an
+extra σ per group estimated from the residuals (variance components: the group's weighted residual
+sum of squares equals its share of the degrees of freedom; refitted until ``τ`` settles).  Without
+``τ`` the weights would follow the tracker's noise (0.01 mm), not the model's error (tenths of a
+millimetre on a real arm), and one group would swamp the other.
 
-Units: mm and rad.
+The method is registered as ``"full-pose"`` (:func:`identify_full_pose`); its orientations come
+in the :class:`~kincal.calibration.base.Problem`.  Units: mm and rad.
 """
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import scipy.optimize
 
 from kincal.analysis import identifiability
+from kincal.calibration import diagnostics as D
+from kincal.calibration._common import DEFAULT_MEASUREMENT_STD
+from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.model.compliance import gravity_levers
-from kincal.model.kinematics import check_deviations
-from kincal.model.kinematics import propagate_frames
 from kincal.model.error_model import CalibrationModel
-from kincal.model.orientation import (
-    angle_between,
-    fit_constant_rotation,
-    left_jacobian_inverse,
-    matrix_to_rpy,
-    rotation_log,
-    rpy_to_matrix,
-)
+from kincal.model.kinematics import check_deviations, propagate_frames
+from kincal.model.orientation import (angle_between, fit_constant_rotation, left_jacobian_inverse, rotation_log,
+                                      rpy_to_matrix)
 from kincal.units import angle_factor
 
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
+_RAD_PER_DEG = angle_factor("deg")
 
-__all__ = [
-    "TOOL_ROTATION_NAMES",
-    "FullPoseModel",
-    "flange_rotations",
-    "orientation_errors",
-    "solve_full_pose",
-    "start_tool_rotation",
-]
+__all__ = ["TOOL_ROTATION_NAMES", "FullPoseModel", "flange_rotations", "identify_full_pose", "solve_full_pose",
+           "start_tool_rotation"]
 
 TOOL_ROTATION_NAMES = ("tool_rx", "tool_ry", "tool_rz")
 
 #: Assumed orientation standard deviation when the file has none [rad] (0.01 deg).
 DEFAULT_ORIENTATION_STD = math.radians(0.01)
+
+#: Options of the full-pose identification that :func:`~kincal.arm.workflow.calibrate_arm` passes on.
+FULL_POSE_OPTIONS = ("measurement_std", "orientation_std", "variance_components")
+
+#: Default compliant joints: the shoulder and elbow, which carry the arm's weight.
+DEFAULT_COMPLIANCE_JOINTS = (2, 3)
 
 
 def _columns(v, m):
@@ -85,9 +71,9 @@ def flange_rotations(robot, joints, dh=None) -> np.ndarray:
     return R @ robot.flange[:3, :3]
 
 
-def orientation_errors(R_predicted, R_measured) -> np.ndarray:
-    """Per-pose orientation errors, the rotation angle between predicted and measured frames (M,) [rad]."""
-    return angle_between(R_predicted, R_measured)
+def start_tool_rotation(model: CalibrationModel, measured_rotations) -> np.ndarray:
+    """Closed-form probe rotation in the flange frame for the model at its start point, (3, 3)."""
+    return fit_constant_rotation(flange_rotations(model.robot, model.joints), measured_rotations)
 
 
 class FullPoseModel:
@@ -269,6 +255,36 @@ def variance_component(r2, s2, target) -> float:
     return 0.5 * (lo + hi)
 
 
+class _WeightedProblem:
+    """Whitened residuals and Jacobian of the identified entries ``idx`` at weights ``1 / s``."""
+
+    def __init__(self, fmodel, y_pos, R_meas, idx, use_orientation):
+        self.fmodel, self.y_pos, self.R_meas, self.idx, self.use_orientation = fmodel, y_pos, R_meas, idx, use_orientation
+
+    def residual(self, x, wp, wo) -> np.ndarray:
+        r = ((self.fmodel.positions(x) - self.y_pos) * wp).ravel()
+        if self.use_orientation:
+            r = np.concatenate([r, (self.fmodel.orientation_residuals(x, self.R_meas) * wo).ravel()])
+        return r
+
+    def jacobian(self, x, wp, wo) -> np.ndarray:
+        J = (self.fmodel.position_jacobian(x)[..., self.idx] * wp[..., None]).reshape(-1, self.idx.size)
+        if self.use_orientation:
+            Jo = self.fmodel.orientation_jacobian(x, self.R_meas)[..., self.idx] * wo[..., None]
+            J = np.vstack([J, Jo.reshape(-1, self.idx.size)])
+        return J
+
+
+def _covariance(J, idx, P) -> tuple[np.ndarray, int]:
+    """First-order covariance (P, P) of the identified entries from the whitened Jacobian, and its rank."""
+    info = identifiability.analyse(J, [str(i) for i in range(idx.size)])
+    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
+    V = vt[: info.rank].T
+    covariance = np.zeros((P, P))
+    covariance[np.ix_(idx, idx)] = info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :]
+    return covariance, int(info.rank)
+
+
 def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotations, mask, *,
                     position_std, orientation_std, use_orientation: bool = True,
                     variance_components: bool = True, max_rounds: int = 12, tol: float = 1e-3,
@@ -279,20 +295,17 @@ def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotation
     ----------
     fmodel : FullPoseModel
     measured_positions : array_like, shape (M, 3)
-        [mm], the model's (working) frame.
+        [mm], the model's frame.
     measured_rotations : array_like, shape (M, 3, 3)
         Measured probe-frame rotations in the same frame.
     mask : array_like of bool, shape (P,)
         Identified parameters (a full-rank set, e.g. from the selection).
-    position_std : array_like, shape (M, 3)
-        Per-point position standard deviations σ_k [mm].
-    orientation_std : array_like, shape (M, 3)
-        Per-point orientation standard deviations [rad].
+    position_std, orientation_std : array_like, shape (M, 3)
+        Per-point standard deviations σ_k [mm], [rad].
     use_orientation : bool
-        ``False``: positions only (the same weighting, for comparisons).
+        ``False``: positions only (the same weighting).
     variance_components : bool
-        Estimate the extra per-group standard deviations τ (see the module
-        docstring); ``False`` trusts σ_k.
+        Estimate the extra per-group σ τ (module docstring); ``False`` trusts σ_k.
     max_rounds, tol
         Refits until τ changes by less than ``tol`` (relative).
     xtol, ftol, gtol
@@ -301,140 +314,175 @@ def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotation
     Returns
     -------
     dict
-        ``estimate`` (P,), ``covariance`` (P, P) (zero rows for fixed
-        parameters; first order, at the solution, with the final weights),
-        ``tau_position_mm``, ``tau_orientation_rad``, ``rounds``,
-        ``converged``, ``nfev``, ``position_rms_mm``, ``orientation_rms_rad``
-        (identification residuals), ``weighted_rss``, ``dof``.
+        ``estimate`` (P,), ``covariance`` (P, P) (zero rows for fixed parameters; first order, final
+        weights), ``tau_position_mm``, ``tau_orientation_rad``, ``rounds``, ``converged``, ``nfev``,
+        ``message``, ``position_rms_mm``, ``orientation_rms_rad``, ``weighted_rss``, ``dof``, ``rank``,
+        ``tau_history`` (rounds, 2) [mm, rad] (τ after each round).
     """
-    mask = np.asarray(mask, bool)
-    P = fmodel.n_params
+    idx = np.flatnonzero(np.asarray(mask, bool))
     y_pos = np.asarray(measured_positions, dtype=float)
     R_meas = np.asarray(measured_rotations, dtype=float)
-    sp2 = np.asarray(position_std, dtype=float) ** 2
-    so2 = np.asarray(orientation_std, dtype=float) ** 2
-    m = fmodel.n_poses
-    x = np.zeros(P)
-    idx = np.flatnonzero(mask)
-    n_obs = 3 * m * (2 if use_orientation else 1)
+    sp2, so2 = np.asarray(position_std, dtype=float) ** 2, np.asarray(orientation_std, dtype=float) ** 2
+    weighted = _WeightedProblem(fmodel, y_pos, R_meas, idx, use_orientation)
+    x = np.zeros(fmodel.n_params)
+    n_obs = 3 * fmodel.n_poses * (2 if use_orientation else 1)
     dof = n_obs - idx.size
     tau_p2 = tau_o2 = 0.0
     if variance_components:  # start from the residuals at the start point
-        r0 = fmodel.positions(x) - y_pos
-        tau_p2 = float(np.mean(r0**2))
-        if use_orientation:
-            tau_o2 = float(np.mean(fmodel.orientation_residuals(x, R_meas) ** 2))
-    J0 = fmodel.position_jacobian(x)[..., idx].reshape(-1, idx.size)
-    if use_orientation:
-        J0 = np.vstack([J0 / math.sqrt(np.mean(sp2) + tau_p2),
-                        fmodel.orientation_jacobian(x, R_meas)[..., idx].reshape(-1, idx.size)
-                        / math.sqrt(np.mean(so2) + tau_o2)])
-    scale = 1.0 / np.where(np.linalg.norm(J0, axis=0) > 0, np.linalg.norm(J0, axis=0), 1.0)
-    nfev = 0
-    converged = False
-    rounds = 0
-    solution = None
-    for rounds in range(1, max_rounds + 1):  # noqa: B007 - the count is reported after the loop
-        wp = 1.0 / np.sqrt(sp2 + tau_p2)
-        wo = 1.0 / np.sqrt(so2 + tau_o2)
+        tau_p2 = float(np.mean((fmodel.positions(x) - y_pos) ** 2))
+        tau_o2 = float(np.mean(fmodel.orientation_residuals(x, R_meas) ** 2)) if use_orientation else 0.0
+    # column scale at the start, each group weighted by its mean σ (positions only: unweighted)
+    w0 = 1 / math.sqrt(np.mean(sp2) + tau_p2) if use_orientation else 1.0
+    J0 = weighted.jacobian(x, np.full_like(sp2, w0), np.full_like(so2, 1 / math.sqrt(np.mean(so2) + tau_o2)))
+    norms = np.linalg.norm(J0, axis=0)
+    scale = 1.0 / np.where(norms > 0, norms, 1.0)
+    nfev, converged, solution, taus = 0, False, None, []
+    for _ in range(max_rounds):
+        wp, wo = 1.0 / np.sqrt(sp2 + tau_p2), 1.0 / np.sqrt(so2 + tau_o2)
+        x_round = x.copy()
 
-        def full(y):
-            out = x.copy()
-            out[idx] = x[idx] + scale * y
+        def full(y, x_round=x_round):
+            out = x_round.copy()
+            out[idx] += scale * y
             return out
 
-        def residual(y):
-            xf = full(y)
-            r = ((fmodel.positions(xf) - y_pos) * wp).ravel()
-            if use_orientation:
-                r = np.concatenate([r, (fmodel.orientation_residuals(xf, R_meas) * wo).ravel()])
-            return r
-
-        def jacobian(y):
-            xf = full(y)
-            J = (fmodel.position_jacobian(xf)[..., idx] * wp[..., None]).reshape(-1, idx.size)
-            if use_orientation:
-                Jo = (fmodel.orientation_jacobian(xf, R_meas)[..., idx] * wo[..., None]).reshape(-1, idx.size)
-                J = np.vstack([J, Jo])
-            return J * scale
-
-        solution = scipy.optimize.least_squares(residual, np.zeros(idx.size), jac=jacobian, method="lm",
-                                                xtol=xtol, ftol=ftol, gtol=gtol)
+        solution = scipy.optimize.least_squares(lambda y: weighted.residual(full(y), wp, wo), np.zeros(idx.size),
+                                                jac=lambda y: weighted.jacobian(full(y), wp, wo) * scale,
+                                                method="lm", xtol=xtol, ftol=ftol, gtol=gtol)
         nfev += int(solution.nfev)
         x = full(solution.x)
         if not variance_components:
             converged = bool(solution.success)
+            taus.append((0.0, 0.0))
             break
-        rp2 = (fmodel.positions(x) - y_pos) ** 2
         share = dof / n_obs
+        rp2 = (fmodel.positions(x) - y_pos) ** 2
         new_p2 = variance_component(rp2.ravel(), sp2.ravel(), share * rp2.size)
         new_o2 = 0.0
         if use_orientation:
             ro2 = fmodel.orientation_residuals(x, R_meas) ** 2
             new_o2 = variance_component(ro2.ravel(), so2.ravel(), share * ro2.size)
         change = max(abs(math.sqrt(new_p2) - math.sqrt(tau_p2)) / max(math.sqrt(new_p2), 1e-300),
-                     abs(math.sqrt(new_o2) - math.sqrt(tau_o2)) / max(math.sqrt(new_o2), 1e-300) if use_orientation else 0.0)
+                     abs(math.sqrt(new_o2) - math.sqrt(tau_o2)) / max(math.sqrt(new_o2), 1e-300) if use_orientation
+                     else 0.0)
         tau_p2, tau_o2 = new_p2, new_o2
+        taus.append((math.sqrt(tau_p2), math.sqrt(tau_o2)))
         if change < tol:
             converged = bool(solution.success)
             break
-    wp = 1.0 / np.sqrt(sp2 + tau_p2)
-    wo = 1.0 / np.sqrt(so2 + tau_o2)
-    J = (fmodel.position_jacobian(x)[..., idx] * wp[..., None]).reshape(-1, idx.size)
+    wp, wo = 1.0 / np.sqrt(sp2 + tau_p2), 1.0 / np.sqrt(so2 + tau_o2)
+    covariance, rank = _covariance(weighted.jacobian(x, wp, wo), idx, fmodel.n_params)
     rp = fmodel.positions(x) - y_pos
-    rss = float(np.sum((rp * wp) ** 2))
-    if use_orientation:
-        Jo = (fmodel.orientation_jacobian(x, R_meas)[..., idx] * wo[..., None]).reshape(-1, idx.size)
-        J = np.vstack([J, Jo])
-        ro = fmodel.orientation_residuals(x, R_meas)
-        rss += float(np.sum((ro * wo) ** 2))
-    info = identifiability.analyse(J, [str(i) for i in range(idx.size)])
-    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
-    V = vt[: info.rank].T
-    cov_i = info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :]
-    covariance = np.zeros((P, P))
-    covariance[np.ix_(idx, idx)] = cov_i
-    rotations = fmodel.rotations(x)
     return {
-        "estimate": x,
-        "covariance": covariance,
-        "tau_position_mm": math.sqrt(tau_p2),
-        "tau_orientation_rad": math.sqrt(tau_o2) if use_orientation else None,
-        "rounds": rounds,
-        "converged": converged,
-        "nfev": nfev,
+        "estimate": x, "covariance": covariance,
+        "tau_position_mm": math.sqrt(tau_p2), "tau_orientation_rad": math.sqrt(tau_o2) if use_orientation else None,
+        "rounds": len(taus), "converged": converged, "nfev": nfev,
         "message": None if solution is None else str(solution.message),
         "position_rms_mm": float(np.sqrt(np.mean(np.sum(rp**2, -1)))),
-        "orientation_rms_rad": float(np.sqrt(np.mean(orientation_errors(rotations, R_meas) ** 2))),
-        "weighted_rss": rss,
-        "dof": int(dof),
-        "rank": int(info.rank),
+        "orientation_rms_rad": float(np.sqrt(np.mean(angle_between(fmodel.rotations(x), R_meas) ** 2))),
+        "weighted_rss": float(np.sum(weighted.residual(x, wp, wo) ** 2)), "dof": int(dof), "rank": rank,
+        "tau_history": np.array(taus),
     }
 
 
-def start_tool_rotation(model: CalibrationModel, measured_rotations) -> np.ndarray:
-    """Closed-form probe rotation in the flange frame for the model at its start point, (3, 3)."""
-    return fit_constant_rotation(flange_rotations(model.robot, model.joints), measured_rotations)
+_NO_PRIOR = "full-pose least squares has no prior, start or process noise"
 
 
-# ---------------------------------------------------------------------------
-# The own-arm workflow's full-pose stage (called by calibrate_arm)
-# ---------------------------------------------------------------------------
+@register_method("full-pose", not_used={
+    "start": _NO_PRIOR, "prior_mean": _NO_PRIOR, "prior_std": _NO_PRIOR, "prior_covariance": _NO_PRIOR,
+    "process_std": _NO_PRIOR, "process_covariance": _NO_PRIOR,
+    "measurement_covariance": "full-pose least squares weighs per point and axis (measurement_std or the file's σ)"})
+def identify_full_pose(problem: Problem, measurement_std=None, orientation_std=None, variance_components: bool = True,
+                       compliance_joints=(), fixed_extra=()) -> CalibrationResult:
+    """Weighted least squares on positions and, when the problem has them, orientations (module docstring).
 
-#: Options of the full-pose identification (calibrate_arm passes them here).
-FULL_POSE_OPTIONS = ("measurement_std", "orientation_std", "variance_components")
+    Parameters
+    ----------
+    problem : Problem
+        ``problem.mask`` selects the geometric parameters; ``problem.orientations`` (M, 3, 3) adds the
+        orientation residuals and the three tool angles (else they stay fixed).
+    measurement_std, orientation_std : float, optional
+        σ [mm], [rad] where the problem has no per-point values (default 0.01 mm, 0.01 deg).
+    variance_components : bool
+        Estimate the extra σ τ per group.
+    compliance_joints : sequence of int
+        Joints with a gravity-compliance parameter ``compliance_qJ`` [rad/m]
+        (:func:`kincal.model.compliance.gravity_levers`); needs the ``dh`` group.
+    fixed_extra : sequence of str
+        Tool angles or compliance parameters kept at their start (e.g. merged by a selection).
+
+    Returns
+    -------
+    CalibrationResult
+        Parameters ``model.names + TOOL_ROTATION_NAMES`` (+ compliance); ``history`` holds the
+        ``tau`` after each round (rounds, 2) [mm, rad] (the last one weighs the result) and the final
+        ``weighted_rss`` (1,).
+    """
+    measurement_std = DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)
+    orientation_std = DEFAULT_ORIENTATION_STD if orientation_std is None else float(orientation_std)
+    sp, so = per_point_std(problem.model.n_poses, problem.position_std, problem.orientation_std,
+                           measurement_std=measurement_std, assumed_orientation_std=orientation_std)
+    rotations = problem.orientations
+    use_orientation = rotations is not None
+    fmodel = full_pose_model(problem.model, rotations, compliance_joints)
+    if not use_orientation:
+        rotations = np.broadcast_to(np.eye(3), (problem.model.n_poses, 3, 3))
+    unknown = sorted(set(fixed_extra) - set(fmodel.names[fmodel.n_geometric:]))
+    if unknown:
+        raise ValueError(f"fixed_extra names no tool or compliance parameter: {', '.join(unknown)}")
+    mask = np.concatenate([problem.mask, np.full(3, use_orientation), np.ones(len(fmodel.compliance_joints), bool)])
+    mask &= ~np.isin(np.array(fmodel.names), list(fixed_extra))
+    solved = solve_full_pose(fmodel, problem.measured, rotations, mask, position_std=sp, orientation_std=so,
+                             variance_components=bool(variance_components), use_orientation=use_orientation)
+    diagnostics = D.Diagnostics(family=D.FullPoseDiagnostics(
+        convergence=D.FullPoseConvergence(converged=solved["converged"], nfev=solved["nfev"],
+                                          rounds=solved["rounds"], message=solved["message"]),
+        residual_rms_mm=solved["position_rms_mm"],
+        orientation_residual_rms_deg=solved["orientation_rms_rad"] / _RAD_PER_DEG if use_orientation else None,
+        full_pose=use_orientation,
+        deficiency_policy="fixed parameters keep their nominal value (pivoted-QR selection on positions "
+                          "and orientations)"))
+    return CalibrationResult(
+        method="full-pose", names=fmodel.names, units=fmodel.units, estimate=solved["estimate"],
+        covariance=solved["covariance"], mask=mask, diagnostics=diagnostics,
+        history={"estimate": solved["estimate"][None], "tau": solved["tau_history"],
+                 "weighted_rss": np.array([solved["weighted_rss"]])},
+        options={"measurement_std": measurement_std, "orientation_std": orientation_std,
+                 "variance_components": bool(variance_components), "full_pose": use_orientation,
+                 "compliance_joints": list(fmodel.compliance_joints)})
+
+
+def full_pose_model(model: CalibrationModel, rotations=None, compliance_joints=()) -> FullPoseModel:
+    """The :class:`FullPoseModel` of ``model``, its tool rotation started in closed form on ``rotations``
+    (M, 3, 3) (the identity without orientations)."""
+    tool0 = np.eye(3) if rotations is None else start_tool_rotation(model, rotations)
+    return FullPoseModel(model, tool0, compliance_joints)
+
+
+def per_point_std(n_poses: int, position_std=None, orientation_std=None, *, measurement_std=None,
+                  assumed_orientation_std=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-point σ (M, 3) [mm] and (M, 3) [rad]: the data's, else the assumed ones (checked), else the defaults."""
+    assumed = {"measurement_std": DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std),
+               "orientation_std": DEFAULT_ORIENTATION_STD if assumed_orientation_std is None
+               else float(assumed_orientation_std)}
+    for name, value in assumed.items():
+        if not (np.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be positive and finite, got {value}")
+    sp = np.full((n_poses, 3), assumed["measurement_std"]) if position_std is None else position_std
+    so = np.full((n_poses, 3), assumed["orientation_std"]) if orientation_std is None else orientation_std
+    return sp, so
 
 
 def wants_full_pose(orientation, dataset, method: str) -> bool:
     """Whether :func:`~kincal.arm.workflow.calibrate_arm` identifies from full poses.
 
-    ``orientation`` ``"auto"`` (default): when the dataset has orientations and
-    the method is ``lm``; ``True``: required (error otherwise); ``False``: positions only.
+    ``orientation`` ``"auto"``: when the dataset has orientations and the method is ``lm``;
+    ``True`` (``"on"``): required; ``False`` (``"off"``): positions only.
 
     Raises
     ------
     ValueError
-        ``orientation=True`` without orientations in the data or with another method.
+        An unknown ``orientation``; ``"on"`` without orientations in the data or with another method.
     """
     if isinstance(orientation, str):
         key = orientation.strip().lower()
@@ -452,227 +500,3 @@ def wants_full_pose(orientation, dataset, method: str) -> bool:
         raise ValueError(f"full-pose identification is implemented for method 'lm' only, not {method!r}; "
                          "use orientation=off for the other methods (positions only)")
     return True
-
-
-def dataset_rotations(dataset, frame_rotation=None) -> np.ndarray:
-    """Measured probe rotations (M, 3, 3) of a full-pose dataset, optionally pre-multiplied by the transpose of ``frame_rotation``."""
-    R = rpy_to_matrix(dataset.orientations)
-    return R if frame_rotation is None else np.einsum("ji,mjk->mik", frame_rotation, R)
-
-
-def per_point_std(dataset, *, measurement_std: float, orientation_std: float) -> tuple[np.ndarray, np.ndarray]:
-    """Per-point standard deviations (M, 3) [mm] and (M, 3) [rad]: the file's, else the assumed ones."""
-    m = dataset.n_poses
-    sp = dataset.position_std if dataset.position_std is not None else np.full((m, 3), float(measurement_std))
-    so = dataset.orientation_std if dataset.orientation_std is not None else np.full((m, 3), float(orientation_std))
-    return sp, so
-
-
-def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, tiers, *, rtol, select=True,
-                       measurement_std=None, orientation_std=None, variance_components=True, say=None,
-                       use_orientation=True, compliance_joints=(), positions_selection=None):
-    """Selection and identification from positions and orientations (the workflow's steps 2–3).
-
-    Parameters
-    ----------
-    model : CalibrationModel
-        In the working (registered) frame.
-    dataset : Dataset
-        Identification data, positions in the working frame.
-    rotations : ndarray, shape (M, 3, 3)
-        Measured probe rotations in the working frame.
-    candidates : ndarray of bool, shape (p,)
-        Candidate geometric parameters (the tool angles are always candidates).
-    tiers : list of lists of int
-        Priority tiers of the geometric columns; the tool angles form the last tier.
-    rtol : float
-        Rank tolerance.
-    select : bool
-        Pivoted-QR selection (as for positions); ``False`` identifies all candidates.
-    measurement_std, orientation_std : float, optional
-        Assumed σ where the file has no per-point values [mm], [rad].
-    variance_components : bool
-        Estimate the extra σ per group (module docstring).
-    use_orientation : bool
-        ``False``: positions only (the compliance group needs this solver
-        even without orientations).
-    compliance_joints : sequence of int
-        Joints with a gravity-compliance parameter (:func:`kincal.model.compliance.gravity_levers`).
-    positions_selection : ParameterSelection, optional
-        The positions-only selection of the same candidates, if already made (else computed).
-
-    Returns
-    -------
-    selection : ParameterSelection
-        Over ``model.names + TOOL_ROTATION_NAMES``.
-    result : CalibrationResult
-        ``names`` include the tool angles (last three).
-    info : dict
-        ``tool_rotation`` (3, 3) and rpy [deg] in the flange frame, the
-        variance components, the parameters identifiable only with
-        orientations, per-point weighting facts.
-    """
-    from kincal.calibration import _common as C
-    from kincal.calibration import diagnostics as D
-    from kincal.calibration.base import CalibrationResult
-    from kincal.calibration.selection import FixedParameter, ParameterSelection, select_parameters
-
-    say = say or (lambda message: None)
-    measurement_std = C.DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)
-    orientation_std = DEFAULT_ORIENTATION_STD if orientation_std is None else float(orientation_std)
-    for name, value in (("measurement_std", measurement_std), ("orientation_std", orientation_std)):
-        if not (np.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive and finite, got {value}")
-    sp, so = per_point_std(dataset, measurement_std=measurement_std, orientation_std=orientation_std)
-    if rotations is None:
-        use_orientation = False
-        rotations = np.broadcast_to(np.eye(3), (dataset.n_poses, 3, 3))
-    tool0 = start_tool_rotation(model, rotations) if use_orientation else np.eye(3)
-    fmodel = FullPoseModel(model, tool0, compliance_joints=compliance_joints)
-    p = model.n_params
-    n_c = len(fmodel.compliance_joints)
-    x0 = np.zeros(fmodel.n_params)
-    Jp = fmodel.position_jacobian(x0)
-    # Rows weighted by the typical per-point σ of each group: the units made commensurate for the rank test.
-    sigma_p, sigma_o = float(np.median(sp)), float(np.median(so))
-    if use_orientation:
-        Jo = fmodel.orientation_jacobian(x0, rotations)
-        stacked = np.concatenate([Jp / sigma_p, Jo / sigma_o], axis=1)  # (M, 6, P)
-    else:
-        stacked = Jp / sigma_p
-    cand = np.concatenate([np.asarray(candidates, bool), np.full(3, bool(use_orientation)), np.ones(n_c, bool)])
-    all_tiers = [list(t) for t in tiers] + [list(range(p, p + 3)), list(range(p + 3, p + 3 + n_c))]
-    if select:
-        selection = select_parameters(stacked, fmodel.names, candidates=cand, tiers=all_tiers, rtol=rtol)
-        positions_only = positions_selection if positions_selection is not None else select_parameters(
-            Jp[..., :p], model.names, candidates=np.asarray(candidates, bool), tiers=tiers, rtol=rtol)
-        gained = [n for n in selection.selected_names if n in model.names and n not in positions_only.selected_names]
-    else:
-        fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(fmodel.names, cand) if not c)
-        selection = ParameterSelection(names=fmodel.names, selected=cand.copy(), fixed=fixed,
-                                       rank=identifiability.analyse(identifiability.stack(stacked)[:, cand],
-                                                                    [n for n, c in zip(fmodel.names, cand) if c],
-                                                                    rtol=rtol).rank,
-                                       pivots={}, rtol=float(rtol))
-        positions_only, gained = None, []
-    if not selection.selected.any():
-        raise ValueError("no identifiable parameter among the candidates")
-    say(f"selection (full pose): {int(selection.selected.sum())} identified"
-        + (f"; identifiable only with orientations: {', '.join(gained)}" if gained else ""))
-    say(f"identification: Levenberg-Marquardt on {dataset.n_poses} poses ("
-        + ("positions and orientations" if use_orientation else "positions")
-        + (f", compliance of joints {', '.join(map(str, fmodel.compliance_joints))}" if n_c else "") + ")")
-    started = time.perf_counter()
-    solved = solve_full_pose(fmodel, dataset.positions, rotations, selection.selected, position_std=sp,
-                             orientation_std=so, variance_components=bool(variance_components),
-                             use_orientation=use_orientation)
-    diagnostics = D.Diagnostics(family=D.FullPoseDiagnostics(
-        convergence=D.FullPoseConvergence(converged=bool(solved["converged"]), nfev=int(solved["nfev"]),
-                                          rounds=int(solved["rounds"]), message=solved["message"]),
-        residual_rms_mm=solved["position_rms_mm"],
-        orientation_residual_rms_deg=solved["orientation_rms_rad"] / _RAD_PER_DEG if use_orientation else None,
-        full_pose=bool(use_orientation),
-        deficiency_policy="fixed parameters keep their nominal value (pivoted-QR selection on positions "
-                          "and orientations)",
-    ))
-    result = CalibrationResult(
-        method="lm", names=fmodel.names, units=fmodel.units, estimate=solved["estimate"],
-        covariance=solved["covariance"], mask=selection.selected.copy(), diagnostics=diagnostics,
-        options={"measurement_std": measurement_std, "orientation_std": orientation_std,
-                 "variance_components": bool(variance_components), "full_pose": bool(use_orientation),
-                 "compliance_joints": list(fmodel.compliance_joints)},
-        groups=model.groups, run_time_s=time.perf_counter() - started,
-    )
-    tool = fmodel.tool_rotation_at(solved["estimate"])
-    T = np.eye(4)
-    T[:3, :3] = tool
-    k = solved["estimate"][p + 3:]
-    kstd = np.sqrt(np.clip(np.diag(solved["covariance"])[p + 3:], 0, None))
-    info = {
-        "used": bool(use_orientation),
-        "compliance": None if not n_c else {
-            "joints": list(fmodel.compliance_joints),
-            "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, k)},
-            "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(fmodel.compliance_joints, kstd)},
-            "max_deflection_deg": {f"q{j}": float(np.abs(fmodel.deflections(solved["estimate"])[:, i]).max() / _RAD_PER_DEG)
-                                   for i, j in enumerate(fmodel.compliance_joints)},
-            "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
-                     "(kincal.model.compliance); stored in robot.toml ([compliance]) and applied by every command",
-        },
-        "tool_rotation": tool,
-        "tool_rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
-        "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
-        "identifiable_only_with_orientations": gained,
-        "positions_only_selection": None if positions_only is None else list(positions_only.selected_names),
-        "per_point_std_from_file": {"position": dataset.position_std is not None,
-                                    "orientation": dataset.orientation_std is not None},
-        "assumed_std": {"position_mm": measurement_std, "orientation_deg": orientation_std / _RAD_PER_DEG},
-        "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG},
-        "variance_components": {
-            "estimated": bool(variance_components),
-            "position_only": not use_orientation,
-            "tau_position_mm": solved["tau_position_mm"],
-            "tau_orientation_deg": None if solved["tau_orientation_rad"] is None
-            else solved["tau_orientation_rad"] / _RAD_PER_DEG,
-            "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
-                    "from the residuals; it weighs positions [mm] against orientations [rad]",
-        },
-        "weighted_rss": solved["weighted_rss"],
-        "dof": solved["dof"],
-    }
-    return selection, result, info
-
-
-def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations: dict | None = None,
-                          joints_for=None) -> dict:
-    """Orientation errors of several arms on several full-pose datasets.
-
-    Parameters
-    ----------
-    models : dict of str to Robot
-        Arms in the tracker frame (e.g. nominal, registered, calibrated).
-    sets : dict of str to Dataset
-        Data sets with orientations (tracker frame).
-    fit_set : str
-        Set on which a model's tool rotation is fitted in closed form when
-        ``tool_rotations`` does not give it (positions-only models do not
-        identify the probe's orientation).
-    tool_rotations : dict of str to ndarray (3, 3), optional
-        Known tool rotations (the full-pose calibrated arm).
-    joints_for : callable(name, joints) -> joints, optional
-        The joints at which model ``name`` is evaluated (compliance deflection).
-
-    Returns
-    -------
-    dict
-        ``{set: {model: stats}}`` with :func:`kincal.analysis.metrics.error_statistics`
-        of the per-pose angle [deg], plus ``"tool_rotation_source"``.
-    """
-    from kincal.analysis.metrics import error_statistics
-
-    tool_rotations = dict(tool_rotations or {})
-    joints_for = joints_for or (lambda name, joints: joints)
-    source = {}
-    fit = sets[fit_set]
-    for name, robot in models.items():
-        if name not in tool_rotations:
-            tool_rotations[name] = fit_constant_rotation(flange_rotations(robot, joints_for(name, fit.joints)),
-                                                         dataset_rotations(fit))
-            source[name] = f"fitted in closed form on the {fit_set} poses"
-        else:
-            source.setdefault(name, "identified")
-    out: dict = {"tool_rotation_source": source}
-    for label, data in sets.items():
-        if data is None:
-            continue
-        R_meas = dataset_rotations(data)
-        out[label] = {}
-        for name, robot in models.items():
-            angles = orientation_errors(flange_rotations(robot, joints_for(name, data.joints)) @ tool_rotations[name],
-                                        R_meas)
-            out[label][name] = error_statistics(angles / _RAD_PER_DEG)
-    return out
-
-
-#: Default compliant joints: the shoulder and elbow, which carry the arm's weight.
-DEFAULT_COMPLIANCE_JOINTS = (2, 3)

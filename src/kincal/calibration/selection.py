@@ -1,11 +1,10 @@
 """Which parameters a calibration identifies: the parameter groups and the identifiable set.
 
-The own-arm workflow (:mod:`kincal.arm.workflow`), full-pose identification
-(:mod:`kincal.calibration.full_pose`) and campaign planning (:mod:`kincal.arm.planning`) choose
-their parameters here: :func:`parse_groups` reads ``--identify base,tool,dh``, and
-:func:`select_parameters` picks an identifiable set by QR with column pivoting of the
-column-scaled stacked Jacobian (III.7), group by group in a priority order, naming for
-each fixed parameter the dependent combination that moves no measured point.
+:func:`parse_groups` reads ``--identify base,tool,dh``; :func:`select_parameters` picks an
+identifiable set by QR with column pivoting of the column-scaled stacked Jacobian (III.7), group by
+group in a priority order (:func:`priority_tiers`), naming for each fixed parameter the dependent
+combination that moves no measured point.  Used by the own-arm workflow (:mod:`kincal.arm.stages`)
+and campaign planning (:mod:`kincal.arm.planning`).
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ from kincal.analysis import identifiability
 from kincal.model.error_model import GROUPS
 
 __all__ = ["DEFAULT_PRIORITY", "GROUP_ALIASES", "FixedParameter", "ParameterSelection", "parse_groups",
-           "priority_order", "select_parameters"]
+           "priority_tiers", "select_parameters"]
 
 #: Order in which groups claim the identifiable directions (first wins).
 DEFAULT_PRIORITY = ("base", "smr", "dh")
@@ -53,8 +52,9 @@ def parse_groups(groups) -> tuple[str, ...]:
     return tuple(g for g in GROUPS if g in mapped) + (("compliance",) if "compliance" in mapped else ())
 
 
-def priority_order(priority, groups) -> list[str]:
-    """The identified groups in priority order (unlisted groups last, in vector order)."""
+def priority_tiers(model, priority=DEFAULT_PRIORITY) -> list[list[int]]:
+    """Column indices of ``model``'s groups (a :class:`~kincal.model.error_model.CalibrationModel`) in
+    priority order, the tiers of :func:`select_parameters` (unlisted groups last, in vector order)."""
     items = [priority] if isinstance(priority, str) else list(priority or ())
     if len(items) == 1 and "," in items[0]:
         items = items[0].split(",")
@@ -64,12 +64,8 @@ def priority_order(priority, groups) -> list[str]:
         if key not in GROUP_ALIASES:
             raise ValueError(f"unknown group {item!r} in priority; choose from dh, smr (alias tool), base")
         named.append(GROUP_ALIASES[key])
-    return [g for g in dict.fromkeys(named + list(GROUPS)) if g in groups]
-
-
-# ---------------------------------------------------------------------------
-# Selection of the identifiable parameters
-# ---------------------------------------------------------------------------
+    order = [g for g in dict.fromkeys(named + list(GROUPS)) if g in model.groups]
+    return [list(range(model.n_params)[model.slices[g]]) for g in order]
 
 
 @dataclass(frozen=True)
@@ -149,12 +145,6 @@ class ParameterSelection:
     @property
     def fixed_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.fixed)
-
-    def reason(self, name: str) -> str:
-        for f in self.fixed:
-            if f.name == name:
-                return f.reason
-        return "identified"
 
     def as_dict(self) -> dict:
         return {
