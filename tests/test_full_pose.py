@@ -17,6 +17,7 @@ from kincal.calibration.full_pose import (
     wants_full_pose,
 )
 from kincal.arm.workflow import calibrate_arm
+from kincal.calibration import calibrate
 from kincal.formats.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.model.error_model import CalibrationModel
@@ -153,6 +154,29 @@ def test_full_pose_calibration_recovers_a_noise_free_arm_exactly():
     assert (positions_only.orientation_errors["validation"]["calibrated"]["max"]
             > 100 * arm.orientation_errors["validation"]["calibrated"]["max"])
     assert "closed form" in positions_only.orientation_errors["tool_rotation_source"]["calibrated"]
+
+
+def test_full_pose_is_a_calibrate_method_with_the_orientations_in_the_problem():
+    nominal, data, true, tool = _full_pose_campaign(50, 12)
+    arm = calibrate_arm(nominal, data, identify="base,tool,dh", orientation="on")
+    assert arm.result.method == "full-pose" and arm.result.names[-3:] == TOOL_ROTATION_NAMES
+    # the workflow's call, made directly: the same estimate (the data in the registered base frame)
+    T0 = arm.registration["tracker_T_base0"]
+    inverse = np.linalg.inv(T0)
+    R_work = T0[:3, :3].T @ rpy_to_matrix(data.orientations)
+    work = data.replace(positions=data.positions @ inverse[:3, :3].T + inverse[:3, 3],
+                        orientations=Rotation.from_matrix(R_work).as_euler("xyz"))
+    start = arm.start_robot.replace(base=np.eye(4))  # the description calibrated (Hayati at the parallel axes)
+    p = CalibrationModel(start, data.joints, identify=("dh", "smr", "base")).n_params
+    fixed = [n for n in arm.selection.fixed_names if n in TOOL_ROTATION_NAMES]
+    direct = calibrate(start, work, "full-pose", identify=("dh", "smr", "base"),
+                       mask=arm.selection.selected[:p], fixed_extra=fixed)
+    np.testing.assert_allclose(direct.estimate, arm.result.estimate, atol=1e-9)
+    assert direct.options["full_pose"] and not direct.mask[p:][[n in fixed for n in TOOL_ROTATION_NAMES]].any()
+    # without orientations in the data the tool angles stay fixed: a positions-only weighted fit
+    positions = calibrate(nominal, Dataset(joints=data.joints, positions=data.positions, robot=data.robot),
+                          "full-pose", identify=("dh",), mask=["a1", "a2", "d4"])
+    assert not positions.options["full_pose"] and positions.mask.sum() == 3 and positions.names[-3:] == TOOL_ROTATION_NAMES
 
 
 def test_variance_components_recover_the_noise_levels():

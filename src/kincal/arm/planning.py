@@ -216,17 +216,16 @@ class CampaignPlan:
     predicted : dict
         ``rms_vs_truth_mm`` (the noise floor at the validation poses) and ``rms_vs_measured_mm``.
     random : dict
-        Floors of ``n_random`` random N-pose sets from the same pool: ``median_mm``,
-        ``mean_mm`` (over the sets that identify everything), ``p10_mm``, ``p90_mm``,
-        ``deficient`` (how many could not identify every direction).
+        Floors of ``n_random`` random N-pose sets from the same pool: ``median_mm``, ``mean_mm``
+        (of the sets that identify everything), ``p10_mm``, ``p90_mm``, ``deficient`` (the others).
     curve : list of dict
-        ``n_poses``, ``planned_mm`` (the first poses of one greedy selection: the plan
-        itself, with exchanges, is a little better), ``random_median_mm``,
+        ``n_poses``, ``planned_mm`` (the first poses of one greedy selection), ``random_median_mm``,
         ``random_p10_mm``, ``random_p90_mm``.
     parameters : dict
         ``identified`` and ``fixed`` parameter names (the selection ``kincal calibrate`` makes).
     joint_travel : float
         Sum over the tour of the largest joint move between consecutive poses [rad].
+    workcell : Workcell
     settings : dict
     """
 

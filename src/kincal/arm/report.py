@@ -19,12 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
+from kincal import __version__
 from kincal.calibration.alarms import verdict
 from kincal.arm.result import ArmCalibration, noise_source_label
 from kincal.io.csv import format_csv
 from kincal.io.files import atomic_write
 from kincal.io.json import to_jsonable
 from kincal.formats.robot_file import robot_to_toml
+from kincal.model.kinematics import compiled_kernel
 from kincal.units import ANGLE_TO_RAD
 
 FIGURES = ("figures/delta_e.png", "figures/parameters.png")
@@ -45,17 +47,15 @@ def deviations_csv(arm: ArmCalibration) -> str:
 
 def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=None) -> dict:
     """``result.json`` contents (JSON-ready)."""
-    document = arm.summary()
-    document["inputs"] = to_jsonable(inputs or {})
-    document["seed"] = seed
-    from kincal import __version__
-
-    document["kincal_version"] = __version__
-    from kincal.model.kinematics import compiled_kernel
-
+    document = _document(arm.summary(), inputs, seed=seed)
     # The kinematics back-end the run used (KINCAL_KINEMATICS): the two agree to rounding, not bit for bit.
     document["kinematics_kernel"] = "numba" if compiled_kernel(arm.calibrated) is not None else "numpy"
     return document
+
+
+def _document(summary: dict, inputs: dict | None, **extra) -> dict:
+    """A summary with the input paths, ``extra`` and the kincal version."""
+    return {**summary, "inputs": to_jsonable(inputs or {}), **extra, "kincal_version": __version__}
 
 
 def _fmt(value, digits=4) -> str:
@@ -332,7 +332,7 @@ def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None
 
 def _orientation_section(arm: ArmCalibration) -> list[str]:
     """Orientation errors and the full-pose identification facts (empty without orientations)."""
-    if not getattr(arm, "orientation_errors", None):
+    if not arm.orientation_errors:
         return []
     oe = arm.orientation_errors
     labels = _MODEL_LABELS
@@ -348,7 +348,7 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
     lines.append("")
     if oe.get("note"):
         lines += [f"Note: {oe['note']}.", ""]
-    fp = getattr(arm, "full_pose", None)
+    fp = arm.full_pose
     if fp and fp.get("used"):
         vc = fp["variance_components"]
         gained = ", ".join(fp["identifiable_only_with_orientations"]) or "none"
@@ -369,7 +369,7 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
 
 def _compliance_section(arm: ArmCalibration) -> list[str]:
     """The identified gravity compliance (``--identify …,compliance``), if any."""
-    info = (getattr(arm, "full_pose", None) or {}).get("compliance")
+    info = (arm.full_pose or {}).get("compliance")
     if not info:
         return []
     rows = [f"| q{j} | {_fmt(info['k_rad_per_m'][f'q{j}'])} | {_fmt(info['k_std_rad_per_m'][f'q{j}'])} | "
@@ -380,11 +380,6 @@ def _compliance_section(arm: ArmCalibration) -> list[str]:
             "compliance too (`[compliance]`), and every command that reads it (`fk`, `simulate`, `plan`, "
             "`compensate`, `validate`) applies it.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
             "|---|---|---|---|", *rows, ""]
-
-
-# ---------------------------------------------------------------------------
-# kincal validate: a saved robot on measurements
-# ---------------------------------------------------------------------------
 
 
 def validation_report(check, *, inputs: dict | None = None) -> str:
@@ -436,14 +431,9 @@ def validation_report(check, *, inputs: dict | None = None) -> str:
 def write_validation_folder(check, folder, *, inputs: dict | None = None) -> list[Path]:
     """Write ``result.json`` and ``report.md`` of ``kincal validate`` into ``folder`` (which exists)."""
     folder = Path(folder)
-    document = check.summary()
-    document["inputs"] = to_jsonable(inputs or {})
-    from kincal import __version__
-
-    document["kincal_version"] = __version__
     written = []
-    for name, text in (("result.json", json.dumps(document, indent=2, allow_nan=False) + "\n"),
-                       ("report.md", validation_report(check, inputs=inputs))):
-        (folder / name).write_text(text, encoding="utf-8")
+    for name, text in (("result.json", json.dumps(_document(check.summary(), inputs), indent=2, allow_nan=False)
+                        + "\n"), ("report.md", validation_report(check, inputs=inputs))):
+        atomic_write(folder / name, text)
         written.append(folder / name)
     return written

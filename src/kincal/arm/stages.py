@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from kincal.analysis import identifiability
 from kincal.analysis.metrics import delta_e
 from kincal.analysis.registration import apply_transform, register_points
 from kincal.arm.result import CalibrationFailure
@@ -20,7 +19,7 @@ from kincal.calibration import full_pose as fp
 from kincal.calibration._common import DEFAULT_MEASUREMENT_STD
 from kincal.calibration.base import (CalibrationResult, calibrate, check_options, method_defaults,
                                     method_function, resolve_mask, uses_field)
-from kincal.calibration.selection import (FixedParameter, ParameterSelection, parse_groups, priority_tiers,
+from kincal.calibration.selection import (ParameterSelection, candidate_selection, parse_groups, priority_tiers,
                                          select_parameters)
 from kincal.calibration.spec import spec_options
 from kincal.errors import InputError
@@ -259,16 +258,6 @@ class Choice:
     facts: dict = field(default_factory=dict)
 
 
-def all_candidates(jacobian, names, candidates, rtol: float) -> ParameterSelection:
-    """Every candidate identified (no selection); the others ``excluded``; rank of the candidates' columns."""
-    names = tuple(names)
-    J = identifiability.stack(jacobian)[:, candidates]
-    rank = identifiability.analyse(J, [n for n, c in zip(names, candidates) if c], rtol=rtol).rank
-    fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(names, candidates) if not c)
-    return ParameterSelection(names=names, selected=candidates.copy(), fixed=fixed, rank=rank, pivots={},
-                              rtol=float(rtol))
-
-
 def choose_parameters(inputs: ArmInputs, frame: WorkFrame, mask, select: bool, priority, rtol: float,
                       say) -> Choice:
     """Stage 3: the identifiable set, by QR with column pivoting of the column-scaled Jacobian (III.7).
@@ -292,7 +281,7 @@ def choose_parameters(inputs: ArmInputs, frame: WorkFrame, mask, select: bool, p
     tiers = priority_tiers(model, priority)
     J0 = model.jacobian()
     positions = (select_parameters(J0, model.names, candidates=candidates, tiers=tiers, rtol=rtol) if select
-                 else all_candidates(J0, model.names, candidates, rtol))
+                 else candidate_selection(J0, model.names, candidates, rtol))
     if inputs.estimator != "full-pose":
         if not positions.selected.any():
             raise ValueError("no identifiable parameter among the candidates")
@@ -322,7 +311,7 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
     p, n_c = model.n_params, len(fmodel.compliance_joints)
     cand = np.concatenate([candidates, np.full(3, rotations is not None), np.ones(n_c, bool)])
     if positions is None:  # no selection
-        selection, gained = all_candidates(stacked, fmodel.names, cand, rtol), []
+        selection, gained = candidate_selection(stacked, fmodel.names, cand, rtol), []
     else:
         all_tiers = [list(t) for t in tiers] + [list(range(p, p + 3)), list(range(p + 3, p + 3 + n_c))]
         selection = select_parameters(stacked, fmodel.names, candidates=cand, tiers=all_tiers, rtol=rtol)
@@ -368,6 +357,7 @@ def identify(inputs: ArmInputs, frame: WorkFrame, choice: Choice, rng, say) -> t
     options, model, selected = dict(inputs.options), choice.model, choice.selection.selected
     noise_options, model_error, data = dict(options), None, frame.identification
     if inputs.estimator == "full-pose":
+        noise_options = {k: options[k] for k in fp.FULL_POSE_OPTIONS if k in options}  # what the method uses
         p = model.n_params
         options["fixed_extra"] = [n for n, s in zip(choice.selection.names[p:], selected[p:]) if not s]
         say(f"identification: Levenberg-Marquardt on {data.n_poses} poses ("

@@ -211,22 +211,13 @@ class FullPoseModel:
                     W[:, :, start + 3 * n + i] = _columns(link["z_before"], m)
             W = np.einsum("ij,mjp->mip", Rb, W)
         if base is not None:
-            s = model.slices["base"]
-            rx, ry, rz = base[3:]
-            Rz = rpy_to_matrix([0.0, 0.0, rz])
-            Ry = rpy_to_matrix([0.0, ry, 0.0])
-            W[:, :, s.start + 3] = Rz @ Ry @ np.array([1.0, 0.0, 0.0])
-            W[:, :, s.start + 4] = Rz @ np.array([0.0, 1.0, 0.0])
-            W[:, :, s.start + 5] = np.array([0.0, 0.0, 1.0])
+            start = model.slices["base"].start + 3
+            W[:, :, start: start + 3] = _rpy_axes(base[3:])
         x, y, z, _ = frame
         R_last = np.stack([_columns(x, m), _columns(y, m), _columns(z, m)], axis=-1)
         P = Rb @ R_last @ robot.flange[:3, :3] @ self.tool_rotation  # (M, 3, 3)
-        tz = rpy_to_matrix([0.0, 0.0, x_tool[2]])
-        ty = rpy_to_matrix([0.0, x_tool[1], 0.0])
         k = self.n_geometric
-        W[:, :, k] = P @ (tz @ ty @ np.array([1.0, 0.0, 0.0]))
-        W[:, :, k + 1] = P @ (tz @ np.array([0.0, 1.0, 0.0]))
-        W[:, :, k + 2] = P @ np.array([0.0, 0.0, 1.0])
+        W[:, :, k: k + 3] = P @ _rpy_axes(x_tool)
         return self._compliance_columns(W[..., : k + 3], x_geo)
 
     def orientation_residuals(self, x, R_measured) -> np.ndarray:
@@ -237,6 +228,12 @@ class FullPoseModel:
         """``∂e/∂x = J_l(e)^{-1} Ω(x)`` (M, 3, P) [rad/rad, rad/mm]."""
         e = self.orientation_residuals(x, R_measured)
         return left_jacobian_inverse(e) @ self.angular_jacobian(x)
+
+
+def _rpy_axes(rpy) -> np.ndarray:
+    """Axes (3, 3), as columns, about which ``rx, ry, rz`` of ``Rz(rz) Ry(ry) Rx(rx)`` rotate: ``Rz Ry x̂, Rz ŷ, ẑ``."""
+    Rz = rpy_to_matrix([0.0, 0.0, rpy[2]])
+    return np.stack([Rz @ rpy_to_matrix([0.0, rpy[1], 0.0])[:, 0], Rz[:, 1], np.array([0.0, 0.0, 1.0])], axis=-1)
 
 
 def variance_component(r2, s2, target) -> float:

@@ -17,7 +17,7 @@ from kincal.analysis import identifiability
 from kincal.model.error_model import GROUPS
 
 __all__ = ["DEFAULT_PRIORITY", "GROUP_ALIASES", "FixedParameter", "ParameterSelection", "parse_groups",
-           "priority_tiers", "select_parameters"]
+           "priority_tiers", "candidate_selection", "select_parameters"]
 
 #: Order in which groups claim the identifiable directions (first wins).
 DEFAULT_PRIORITY = ("base", "smr", "dh")
@@ -221,3 +221,22 @@ def select_parameters(jacobian, names, *, candidates=None, tiers=None,
         fixed.append(FixedParameter(names[j], "merged", combination, tuple(names[i] for i in S[keep]), residual))
     return ParameterSelection(names=names, selected=mask, fixed=tuple(fixed), rank=int(rank),
                               pivots=pivots, rtol=float(rtol))
+
+
+def candidate_selection(jacobian, names, candidates, rtol: float = identifiability.DEFAULT_RTOL) -> ParameterSelection:
+    """Every candidate identified, no selection (the others ``excluded``), with the rank of their columns.
+
+    Parameters
+    ----------
+    jacobian : array_like, shape (M, r, p) or (r M, p)
+    names : sequence of str, length p
+    candidates : ndarray of bool, shape (p,)
+    rtol : float
+        Rank tolerance (:func:`kincal.analysis.identifiability.analyse`).
+    """
+    names = tuple(names)
+    J = identifiability.stack(jacobian)[:, candidates]
+    rank = identifiability.analyse(J, [n for n, c in zip(names, candidates) if c], rtol=rtol).rank
+    fixed = tuple(FixedParameter(n, "excluded") for n, c in zip(names, candidates) if not c)
+    return ParameterSelection(names=names, selected=candidates.copy(), fixed=fixed, rank=rank, pivots={},
+                              rtol=float(rtol))
