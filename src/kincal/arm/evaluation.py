@@ -54,6 +54,75 @@ def used_std(noise: dict) -> float:
     return noise["estimated_std_mm"] if np.isfinite(noise["estimated_std_mm"]) else noise["assumed_std_mm"]
 
 
+def evaluate(inputs: ArmInputs, frame: WorkFrame, choice: Choice, result: CalibrationResult, weighting: dict,
+             identification: Dataset, validation: Dataset | None, say) -> dict:
+    """Stage 5: everything :class:`~kincal.arm.result.ArmCalibration` holds but the timings.
+
+    The calibrated arm in the tracker frame (:func:`calibrated_robots`), the position errors of
+    every arm (III.24), the estimated noise and the validation noise floor, the self-checks, the
+    base frame and SMR offset with their σ's, the full-pose facts and the orientation errors.
+    """
+    say("evaluation: position errors before and after, noise floor")
+    source = str(identification.source or "")
+    full_pose = full_pose_report(result, choice)
+    models = calibrated_robots(inputs, frame, choice, result, source, full_pose)
+    calibrated = models["calibrated"]
+    sets = {"identification": identification} | ({} if validation is None else {"validation": validation})
+    errors, per_pose = position_errors(models, sets)
+    rss = None if full_pose is None else float(np.sum(per_pose["identification"]["calibrated"] ** 2))
+    noise = estimated_noise(inputs, frame, choice, result, weighting, getattr(identification, "position_std", None),
+                            rss)
+    floor = noise_floor_report(choice, result, frame, noise)
+    noise.pop("covariance")
+    alarms, frames = calibration_alarms(inputs, result, noise, errors, floor, models, identification, validation)
+    groups, registration = inputs.groups, frame.registration
+    return dict(
+        robot=inputs.robot, start_robot=models.get("registered", inputs.described), calibrated=calibrated,
+        result=result, selection=choice.selection, groups=groups, registration=registration,
+        base=base_report(result, choice.model, calibrated, registration) if "base" in groups else None,
+        smr=smr_report(result, choice.model, inputs.robot, calibrated) if "smr" in groups else None,
+        errors=errors, delta_e=per_pose, noise_floor=floor, measurement_std=used_std(noise), noise=noise,
+        alarms=alarms, identification_source=source,
+        validation_source=None if validation is None else str(validation.source or ""), full_pose=full_pose,
+        orientation_errors=orientation_report(inputs, models, identification, validation, full_pose, say),
+        frames=frames, description=inputs.description)
+
+
+def full_pose_report(result: CalibrationResult, choice: Choice) -> dict | None:
+    """``ArmCalibration.full_pose``: probe rotation, compliance, variance components, selection facts."""
+    fmodel = choice.full_model
+    if fmodel is None:
+        return None
+    used, x, p = bool(result.options["full_pose"]), result.estimate, fmodel.n_geometric
+    tool = fmodel.tool_rotation_at(x)
+    joints = fmodel.compliance_joints
+    k, k_std = x[p + 3:], np.sqrt(np.clip(np.diag(result.covariance)[p + 3:], 0, None))
+    deflections = fmodel.deflections(x)
+    tau_p, tau_o = result.history["tau"][-1]
+    return {
+        "used": used,
+        "compliance": None if not joints else {
+            "joints": list(joints),
+            "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k)},
+            "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k_std)},
+            "max_deflection_deg": {f"q{j}": float(np.abs(deflections[:, i]).max() / _RAD_PER_DEG)
+                                   for i, j in enumerate(joints)},
+            "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
+                     "(kincal.model.compliance); stored in robot.toml ([compliance]) and applied by every command"},
+        "tool_rotation": tool,
+        "tool_rpy_deg": matrix_to_rpy(tool) / _RAD_PER_DEG,
+        "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
+        **choice.facts,
+        "variance_components": {
+            "estimated": bool(result.options["variance_components"]), "position_only": not used,
+            "tau_position_mm": float(tau_p), "tau_orientation_deg": float(tau_o) / _RAD_PER_DEG if used else None,
+            "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
+                    "from the residuals; it weighs positions [mm] against orientations [rad]"},
+        "weighted_rss": float(result.history["weighted_rss"][-1]),
+        "dof": int(fmodel.n_poses * 3 * (2 if used else 1) - int(result.mask.sum())),
+    }
+
+
 def calibrated_robots(inputs: ArmInputs, frame: WorkFrame, choice: Choice, result: CalibrationResult,
                       identification_source: str, full_pose: dict | None) -> dict:
     """The arms evaluated, in the tracker frame: ``nominal`` (as given), ``registered`` (when the base frame

@@ -427,38 +427,3 @@ def model_error_std(frame: WorkFrame, groups, mask, position_std, *, rounds: int
         if settled:
             break
     return float(np.sqrt(tau2))
-
-
-def full_pose_report(result: CalibrationResult, choice: Choice) -> dict | None:
-    """``ArmCalibration.full_pose``: probe rotation, compliance, variance components, selection facts."""
-    fmodel = choice.full_model
-    if fmodel is None:
-        return None
-    used, x, p = bool(result.options["full_pose"]), result.estimate, fmodel.n_geometric
-    tool = fmodel.tool_rotation_at(x)
-    joints = fmodel.compliance_joints
-    k, k_std = x[p + 3:], np.sqrt(np.clip(np.diag(result.covariance)[p + 3:], 0, None))
-    deflections = fmodel.deflections(x)
-    tau_p, tau_o = result.history["tau"][-1]
-    return {
-        "used": used,
-        "compliance": None if not joints else {
-            "joints": list(joints),
-            "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k)},
-            "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k_std)},
-            "max_deflection_deg": {f"q{j}": float(np.abs(deflections[:, i]).max() / _RAD_PER_DEG)
-                                   for i, j in enumerate(joints)},
-            "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
-                     "(kincal.model.compliance); stored in robot.toml ([compliance]) and applied by every command"},
-        "tool_rotation": tool,
-        "tool_rpy_deg": matrix_to_rpy(tool) / _RAD_PER_DEG,
-        "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
-        **choice.facts,
-        "variance_components": {
-            "estimated": bool(result.options["variance_components"]), "position_only": not used,
-            "tau_position_mm": float(tau_p), "tau_orientation_deg": float(tau_o) / _RAD_PER_DEG if used else None,
-            "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
-                    "from the residuals; it weighs positions [mm] against orientations [rad]"},
-        "weighted_rss": float(result.history["weighted_rss"][-1]),
-        "dof": int(fmodel.n_poses * 3 * (2 if used else 1) - int(result.mask.sum())),
-    }

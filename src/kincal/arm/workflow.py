@@ -19,7 +19,7 @@ behind ``kincal calibrate``, runs the stages of :mod:`kincal.arm.stages`:
 4. **Identification** (:func:`~kincal.arm.stages.identify`): :func:`kincal.calibration.calibrate`
    with the method, or ``full-pose`` (:mod:`kincal.calibration.full_pose`) for data with
    orientations (method ``lm``) and for the ``compliance`` group.
-5. **Evaluation**: position errors (III.24) in the tracker frame of the nominal, registered and
+5. **Evaluation** (:func:`~kincal.arm.evaluation.evaluate`): position errors (III.24) in the tracker frame of the nominal, registered and
    calibrated arms on the identification and validation sets, the noise estimate and floor,
    orientation errors, the self-checks (alarms).
 
@@ -127,33 +127,10 @@ def calibrate_arm(robot, identification: Dataset, *, method: str = "lm", validat
     choice = stages.choose_parameters(inputs, frame, mask, select, priority, rtol, say)
     timings.start("identification")
     result, weighting = stages.identify(inputs, frame, choice, rng, say)
-    full_pose = stages.full_pose_report(result, choice)
     timings.start("evaluation")
-    say("evaluation: position errors before and after, noise floor")
-    source = str(identification.source or "")
-    models = evaluation.calibrated_robots(inputs, frame, choice, result, source, full_pose)
-    sets = {"identification": identification} | ({} if validation is None else {"validation": validation})
-    errors, per_pose = evaluation.position_errors(models, sets)
-    rss = None if full_pose is None else float(np.sum(per_pose["identification"]["calibrated"] ** 2))
-    noise = evaluation.estimated_noise(inputs, frame, choice, result, weighting,
-                                   getattr(identification, "position_std", None), rss)
-    floor = evaluation.noise_floor_report(choice, result, frame, noise)
-    noise.pop("covariance")
-    alarms, frames = evaluation.calibration_alarms(inputs, result, noise, errors, floor, models, identification, validation)
-    calibrated = models["calibrated"]
-    orientation_errors = evaluation.orientation_report(inputs, models, identification, validation, full_pose, say)
+    fields = evaluation.evaluate(inputs, frame, choice, result, weighting, identification, validation, say)
     timings.start(None)
-    return ArmCalibration(
-        robot=inputs.robot, start_robot=models.get("registered", inputs.described), calibrated=calibrated,
-        result=result, selection=choice.selection, groups=inputs.groups, registration=frame.registration,
-        base=evaluation.base_report(result, choice.model, calibrated, frame.registration) if "base" in inputs.groups
-        else None,
-        smr=evaluation.smr_report(result, choice.model, inputs.robot, calibrated) if "smr" in inputs.groups else None,
-        errors=errors, delta_e=per_pose, noise_floor=floor,
-        measurement_std=evaluation.used_std(noise), noise=noise, alarms=alarms,
-        identification_source=source, validation_source=None if validation is None else str(validation.source or ""),
-        timings=dict(timings), full_pose=full_pose, orientation_errors=orientation_errors, frames=frames,
-        description=inputs.description)
+    return ArmCalibration(**fields, timings=dict(timings))
 
 
 def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT") -> ArmValidation:
