@@ -11,7 +11,7 @@ from kincal.analysis.metrics import delta_e, error_statistics, noise_floor
 from kincal.analysis.registration import RegistrationError, apply_transform, rigid_offset
 from kincal.arm.result import noise_source_label
 from kincal.arm.stages import ArmInputs, Choice, WorkFrame
-from kincal.calibration._common import measurement_noise
+from kincal.calibration import measurement_noise
 from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, frame_alarm, validation_alarms,
                                       validation_error_alarm)
 from kincal.calibration.base import CalibrationResult, Problem, calibrate

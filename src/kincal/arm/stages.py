@@ -16,7 +16,6 @@ from kincal.analysis.metrics import delta_e
 from kincal.analysis.registration import apply_transform, register_points
 from kincal.arm.result import CalibrationFailure
 from kincal.calibration import full_pose as fp
-from kincal.calibration._common import DEFAULT_MEASUREMENT_STD
 from kincal.calibration.base import (CalibrationResult, calibrate, check_options, method_defaults,
                                     method_function, resolve_mask, uses_field)
 from kincal.calibration.selection import (ParameterSelection, candidate_selection, parse_groups, priority_tiers,
@@ -291,10 +290,6 @@ def choose_parameters(inputs: ArmInputs, frame: WorkFrame, mask, select: bool, p
     return _choose_full_pose(inputs, frame, model, candidates, tiers, positions if select else None, rtol, say)
 
 
-def _given(options: dict, key: str, default: float) -> float:
-    return default if options.get(key) is None else float(options[key])
-
-
 def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, say) -> Choice:
     """The full-pose selection over ``model.names + TOOL_ROTATION_NAMES`` (+ compliance)."""
     data, options = frame.identification, inputs.options
@@ -304,6 +299,7 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
                               measurement_std=options.get("measurement_std"),
                               assumed_orientation_std=options.get("orientation_std"))
     sigma_p, sigma_o = float(np.median(sp)), float(np.median(so))
+    assumed = fp.assumed_std(options.get("measurement_std"), options.get("orientation_std"))
     x0 = np.zeros(fmodel.n_params)
     stacked = fmodel.position_jacobian(x0) / sigma_p
     if rotations is not None:
@@ -324,9 +320,7 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
              "positions_only_selection": None if positions is None else list(positions.selected_names),
              "per_point_std_from_file": {"position": data.position_std is not None,
                                          "orientation": data.orientation_std is not None},
-             "assumed_std": {"position_mm": _given(options, "measurement_std", DEFAULT_MEASUREMENT_STD),
-                             "orientation_deg": _given(options, "orientation_std", fp.DEFAULT_ORIENTATION_STD)
-                             / _RAD_PER_DEG},
+             "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / _RAD_PER_DEG},
              "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG}}
     return Choice(selection=selection, model=model, full_model=fmodel, facts=facts)
 

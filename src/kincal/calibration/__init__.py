@@ -13,6 +13,7 @@ from kincal.calibration.base import (
     register_method,
     resolve_mask,
 )
+from kincal.calibration._common import measurement_noise
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 
 # Built-in methods (each import registers the methods of one module).
@@ -29,6 +30,7 @@ __all__ = [
     "Problem",
     "available_methods",
     "calibrate",
+    "measurement_noise",
     "method_function",
     "register_method",
     "resolve_mask",

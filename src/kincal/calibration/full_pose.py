@@ -415,8 +415,7 @@ def identify_full_pose(problem: Problem, measurement_std=None, orientation_std=N
         ``tau`` after each round (rounds, 2) [mm, rad] (the last one weighs the result) and the final
         ``weighted_rss`` (1,).
     """
-    measurement_std = DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)
-    orientation_std = DEFAULT_ORIENTATION_STD if orientation_std is None else float(orientation_std)
+    measurement_std, orientation_std = assumed_std(measurement_std, orientation_std)
     sp, so = per_point_std(problem.model.n_poses, problem.position_std, problem.orientation_std,
                            measurement_std=measurement_std, assumed_orientation_std=orientation_std)
     rotations = problem.orientations
@@ -456,17 +455,23 @@ def full_pose_model(model: CalibrationModel, rotations=None, compliance_joints=(
     return FullPoseModel(model, tool0, compliance_joints)
 
 
-def per_point_std(n_poses: int, position_std=None, orientation_std=None, *, measurement_std=None,
-                  assumed_orientation_std=None) -> tuple[np.ndarray, np.ndarray]:
-    """Per-point σ (M, 3) [mm] and (M, 3) [rad]: the data's, else the assumed ones (checked), else the defaults."""
-    assumed = {"measurement_std": DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std),
-               "orientation_std": DEFAULT_ORIENTATION_STD if assumed_orientation_std is None
-               else float(assumed_orientation_std)}
-    for name, value in assumed.items():
+def assumed_std(measurement_std=None, orientation_std=None) -> tuple[float, float]:
+    """The assumed σ where the data have no per-point values [mm], [rad]: the given ones (checked), else the
+    defaults (0.01 mm, :data:`DEFAULT_ORIENTATION_STD`)."""
+    out = (DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std),
+           DEFAULT_ORIENTATION_STD if orientation_std is None else float(orientation_std))
+    for name, value in zip(("measurement_std", "orientation_std"), out):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"{name} must be positive and finite, got {value}")
-    sp = np.full((n_poses, 3), assumed["measurement_std"]) if position_std is None else position_std
-    so = np.full((n_poses, 3), assumed["orientation_std"]) if orientation_std is None else orientation_std
+    return out
+
+
+def per_point_std(n_poses: int, position_std=None, orientation_std=None, *, measurement_std=None,
+                  assumed_orientation_std=None) -> tuple[np.ndarray, np.ndarray]:
+    """Per-point σ (M, 3) [mm] and (M, 3) [rad]: the data's, else the assumed ones (:func:`assumed_std`)."""
+    sp0, so0 = assumed_std(measurement_std, assumed_orientation_std)
+    sp = np.full((n_poses, 3), sp0) if position_std is None else position_std
+    so = np.full((n_poses, 3), so0) if orientation_std is None else orientation_std
     return sp, so
 
 
