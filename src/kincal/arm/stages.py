@@ -49,11 +49,6 @@ def check_dataset(data, robot: Robot, label: str) -> None:
                          f"{data.joints.shape[1]} joint columns; robot {robot.name!r} has {robot.n_joints} joints")
 
 
-# ---------------------------------------------------------------------------
-# 1. Inputs and description
-# ---------------------------------------------------------------------------
-
-
 @dataclass
 class ArmInputs:
     """The checked inputs: the robot, its description, the groups, the estimator and its options."""
@@ -149,11 +144,6 @@ def describe(robot: Robot, groups) -> tuple[Robot, dict | None]:
                 "modified ones, beta replacing d at those joints)"}
 
 
-# ---------------------------------------------------------------------------
-# 2. The working frame
-# ---------------------------------------------------------------------------
-
-
 @dataclass
 class WorkFrame:
     """The robot and data the solvers see: rigid arm, registered base frame (if any), reached joints."""
@@ -241,11 +231,6 @@ def noise_to_work_frame(options: dict, rotation: np.ndarray, position_std, n_pos
         options["measurement_covariance"] = rotation.T @ np.asarray(cov, dtype=float) @ rotation
 
 
-# ---------------------------------------------------------------------------
-# 3. The identifiable set
-# ---------------------------------------------------------------------------
-
-
 @dataclass
 class Choice:
     """The identifiable set: ``selection`` over the estimator's parameters, the model and, for full pose,
@@ -323,11 +308,6 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
              "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / _RAD_PER_DEG},
              "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG}}
     return Choice(selection=selection, model=model, full_model=fmodel, facts=facts)
-
-
-# ---------------------------------------------------------------------------
-# 4. Identification
-# ---------------------------------------------------------------------------
 
 
 def identify(inputs: ArmInputs, frame: WorkFrame, choice: Choice, rng, say) -> tuple[CalibrationResult, dict]:
