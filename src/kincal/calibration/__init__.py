@@ -13,11 +13,13 @@ from kincal.calibration.base import (
     register_method,
     resolve_mask,
 )
+from kincal.calibration._common import measurement_noise
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 
 # Built-in methods (each import registers the methods of one module).
 import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
 import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
+import kincal.calibration.full_pose  # noqa: E402,F401  full-pose
 import kincal.calibration.particle  # noqa: E402,F401  pf-memoir, smc, ekf+pf
 
 __all__ = [
@@ -28,6 +30,7 @@ __all__ = [
     "Problem",
     "available_methods",
     "calibrate",
+    "measurement_noise",
     "method_function",
     "register_method",
     "resolve_mask",
