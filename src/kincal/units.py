@@ -15,6 +15,9 @@ LENGTH_TO_MM = {"mm": 1.0, "m": 1000.0}
 #: Factor that turns an angle in the named unit into radians.
 ANGLE_TO_RAD = {"rad": 1.0, "deg": np.pi / 180.0}
 
+#: One degree in radians: ``x_deg * DEG`` is in rad, ``x_rad / DEG`` in deg.
+DEG = ANGLE_TO_RAD["deg"]
+
 
 def _factor(table: dict, kind: str, unit: str, where: str) -> float:
     try:
@@ -24,56 +27,17 @@ def _factor(table: dict, kind: str, unit: str, where: str) -> float:
 
 
 def length_factor(unit: str, *, where: str = "") -> float:
-    """Return the factor that converts a length in ``unit`` to millimetres.
-
-    Parameters
-    ----------
-    unit : {"mm", "m"}
-        Length unit.
-    where : str, optional
-        Context for the error message (file name, column, key).
-
-    Raises
-    ------
-    ValueError
-        If the unit is not a known length unit.
-    """
+    """Factor converting a length in ``unit`` ({"mm", "m"}) to mm; ``where`` prefixes the ValueError."""
     return _factor(LENGTH_TO_MM, "length", unit, where)
 
 
 def angle_factor(unit: str, *, where: str = "") -> float:
-    """Return the factor that converts an angle in ``unit`` to radians.
-
-    Parameters
-    ----------
-    unit : {"rad", "deg"}
-        Angle unit.
-    where : str, optional
-        Context for the error message (file name, column, key).
-
-    Raises
-    ------
-    ValueError
-        If the unit is not a known angle unit.
-    """
+    """Factor converting an angle in ``unit`` ({"rad", "deg"}) to rad; ``where`` prefixes the ValueError."""
     return _factor(ANGLE_TO_RAD, "angle", unit, where)
 
 
 def joint_factors(joint_types, angle_unit: str, length_unit: str) -> np.ndarray:
-    """Per-joint factors converting joint values to rad (revolute) or mm (prismatic).
-
-    Parameters
-    ----------
-    joint_types : sequence of {"R", "P"}, length n_joints
-        Joint types.
-    angle_unit, length_unit : str
-        Units of revolute and prismatic joint values.
-
-    Returns
-    -------
-    factors : ndarray, shape (n_joints,)
-        Multiply joint values by these to get library units.
-    """
+    """Factors ``(n_joints,)`` converting joint values to rad (``"R"`` joints) or mm (``"P"`` joints)."""
     ang = angle_factor(angle_unit)
     lin = length_factor(length_unit)
     return np.array([ang if t == "R" else lin for t in joint_types], dtype=float)

@@ -1,47 +1,25 @@
 """Random measurement configurations for a laser-tracker campaign, procedure (III.3).
 
-The memoir's procedure: (1) generate random joint configurations with the
-tool Z axis facing the laser tracker and nothing in the way; (2) reject those
-in collision with the environment; (3) split them into an identification and
-a validation group, covering as much of the workspace as possible ("small"
-and "large" configurations, Figures 19–20).  This module implements (1)–(2)
-as batched rejection sampling; :mod:`kincal.simulation.campaign` does (3).
+Steps (1)–(2) of the memoir's procedure as batched rejection sampling: joint
+values uniform in the limits, kept if the SMR faces the tracker and nothing
+collides; :mod:`kincal.simulation.campaign` does step (3), the split.
 
-Geometry (all in the world/tracker frame, z up, mm)
----------------------------------------------------
-*Links* are capsules: segments between the joint-frame origins (and the
-corner points of each DH link, so an L-shaped link with both ``a`` and ``d``
-is two segments), then flange origin to SMR, each inflated by a radius; see
-:func:`link_segments`.  Zero-length segments are dropped.
-A configuration is **rejected** if
+Geometry (world/tracker frame, z up, mm): the links are capsules around
+segments between the joint-frame origins and the corners of each DH link,
+then flange → SMR (:func:`link_segments`).  A configuration is rejected by
 
-``floor``
-    any capsule dips below the floor plane ``z = floor_z``;
-``self_collision``
-    two non-adjacent capsules (not consecutive in the chain, not both on the
-    turret, i.e. moved by joint 1 only) are closer than the sum of their radii;
-``keepout``
-    a capsule beyond the turret enters the keep-out cylinder around the base
-    (pedestal, cables, the operator's access);
-``facing``
-    the SMR axis (the flange z axis: the SMR sits in a nest on the flange,
-    opening along z) is more than ``acceptance_angle`` from the line of sight
-    SMR → tracker (an SMR returns the beam only within its acceptance cone,
-    about ±30° for a standard 1.5" SMR);
-``line_of_sight``
-    the beam SMR → tracker passes through a capsule (other than the last two
-    segments, wrist and tool, which the facing test already keeps behind the
-    SMR) or the keep-out cylinder;
-``coverage``
-    the SMR is outside the requested workspace region (:class:`Coverage`).
+``floor``           a capsule below ``z = floor_z``;
+``self_collision``  two non-adjacent capsules (not both on the turret) closer than their radii;
+``keepout``         a capsule beyond the turret inside the keep-out cylinder around the base;
+``facing``          the SMR axis (flange z) more than ``acceptance_angle`` from the line of
+                    sight SMR → tracker (±30° for a standard 1.5" SMR);
+``line_of_sight``   the beam SMR → tracker through a capsule (not the wrist and tool ones)
+                    or the keep-out cylinder;
+``coverage``        the SMR outside the requested region (:class:`Coverage`).
 
-Joint values are drawn uniformly within the joint limits.  Candidates are
-evaluated in fixed-size batches, cheap tests first (one forward-kinematics
-pass gives facing, coverage and the SMR's floor clearance), link geometry only
-for the survivors, so that 10⁴ valid configurations take seconds
-(``benchmarks/bench_configurations.py``).  Because the batch size is fixed,
-the first k configurations of a request do not depend on how many were
-requested.
+Cheap tests come first (one forward-kinematics pass), link geometry only for
+the survivors; the batch size is fixed, so the first k configurations do not
+depend on how many were requested.
 """
 
 from __future__ import annotations
@@ -56,20 +34,13 @@ from kincal.errors import InputError
 from kincal.model.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.model.robot import Robot
 from kincal.formats.robots import load_robot
-from kincal.units import angle_factor
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
+from kincal.units import DEG
 
 #: Candidates evaluated per numpy pass by :func:`random_configurations`.
 DEFAULT_BATCH = 8192
 
 #: Segments shorter than this are dropped from the link geometry [mm].
 _MIN_SEGMENT_MM = 1.0
-
-
-# ---------------------------------------------------------------------------
-# Settings
-# ---------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -105,7 +76,7 @@ class Workcell:
     keepout_top: float
     link_radius: float
     tool_radius: float = 19.05
-    acceptance_angle: float = math.radians(30.0)
+    acceptance_angle: float = 30.0 * DEG
     clearance: float = 0.0
     line_of_sight: bool = True
 
@@ -134,18 +105,15 @@ class Workcell:
             "keepout_top_mm": float(self.keepout_top),
             "link_radius_mm": float(self.link_radius),
             "tool_radius_mm": float(self.tool_radius),
-            "acceptance_angle_deg": self.acceptance_angle / _RAD_PER_DEG,
+            "acceptance_angle_deg": self.acceptance_angle / DEG,
             "clearance_mm": float(self.clearance),
             "line_of_sight": bool(self.line_of_sight),
         }
 
 
 def reach(robot: Robot) -> float:
-    """Upper bound of the distance from the base origin to the SMR [mm].
-
-    Sum of all DH lengths (prismatic joints at their largest extent), the
-    flange offset and the SMR offset.
-    """
+    """Upper bound of the base-origin-to-SMR distance [mm]: all DH lengths (prismatic at full
+    extent), the flange offset and the SMR offset."""
     dh = robot.dh
     length = np.abs(dh[:, 1]).sum()
     for i, kind in enumerate(robot.joint_types):
@@ -157,16 +125,10 @@ def reach(robot: Robot) -> float:
 def default_workcell(robot, *, tracker_position=None, **changes) -> Workcell:
     """A plausible workcell scaled on the robot's reach R (assumed, not from the memoir).
 
-    * tracker 2 R in front of the base along the base x axis, at the base
-      height (rounded to 100 mm): 3.3 m for the RS10N, inside the 2–5 m a
-      tracker is usually set up at;
-    * floor 0.3 R below the base origin (the RS10N's base frame is at the
-      joint-2 height, about half a metre above its mounting surface);
-    * keep-out cylinder of radius 0.2 R up to 0.1 R above the base origin;
-    * arm capsules of radius 0.05 R (82 mm for the RS10N), SMR capsule
-      19.05 mm, acceptance cone ±30°.
-
-    Keyword arguments override any field of :class:`Workcell`.
+    Tracker 2 R along the base x axis at base height (3.3 m for the RS10N); floor 0.3 R
+    below the base origin; keep-out cylinder of radius 0.2 R up to 0.1 R above it; arm
+    capsules of radius 0.05 R, SMR capsule 19.05 mm, cone ±30°.  Keyword arguments
+    override any field of :class:`Workcell`.
     """
     robot = load_robot(robot)
     r = reach(robot)
@@ -227,7 +189,7 @@ class Coverage:
             "name": self.name,
             "radius_mm": [float(v) if math.isfinite(v) else None for v in self.radius],  # None: unbounded
             "height_mm": [float(v) if math.isfinite(v) else None for v in self.height],
-            "azimuth_halfwidth_deg": self.azimuth_halfwidth / _RAD_PER_DEG,
+            "azimuth_halfwidth_deg": self.azimuth_halfwidth / DEG,
         }
 
 
@@ -245,13 +207,9 @@ COVERAGE_PRESETS = {
 def coverage_region(robot, coverage) -> Coverage:
     """The :class:`Coverage` for a preset name (``"small"``, ``"large"``, ``"full"``) or a Coverage.
 
-    The memoir's Figures 19–20 are not in the extracted text; the presets are
-    our reading of "small" and "large" configuration sets, scaled on the
-    reach R of the robot (:data:`COVERAGE_PRESETS`).  For the RS10N
-    (R ≈ 1640 mm): *large* is the SMR 490–1560 mm from the base axis, 410 mm
-    below to 1230 mm above the base origin, within ±60° of the tracker's
-    azimuth; *small* is 740–1070 mm out, 0–410 mm up, within ±12°.
-    ``"full"`` applies no restriction.
+    The presets are our reading of the memoir's "small" and "large" configuration sets
+    (Figures 19–20), scaled on the reach R (:data:`COVERAGE_PRESETS`); ``"full"`` restricts
+    nothing.
     """
     if isinstance(coverage, Coverage):
         return coverage
@@ -265,20 +223,14 @@ def coverage_region(robot, coverage) -> Coverage:
     r = reach(robot)
     (r0, r1), (z0, z1), azimuth = COVERAGE_PRESETS[coverage]
     return Coverage(coverage, radius=(r0 * r, r1 * r), height=(z0 * r, z1 * r),
-                    azimuth_halfwidth=azimuth * _RAD_PER_DEG)
-
-
-# ---------------------------------------------------------------------------
-# Link geometry
-# ---------------------------------------------------------------------------
+                    azimuth_halfwidth=azimuth * DEG)
 
 
 def segment_distances(p0, p1, q0, q1) -> np.ndarray:
     """Smallest distance between segments ``[p0, p1]`` and ``[q0, q1]``, batched.
 
-    Closest points of two segments (Ericson, *Real-Time Collision Detection*,
-    2005, §5.1.9), vectorised; degenerate (zero-length) and parallel segments
-    are handled.
+    Closest points of two segments (Ericson, *Real-Time Collision Detection*, 2005, §5.1.9),
+    vectorised, degenerate and parallel segments included.
 
     Parameters
     ----------
@@ -411,14 +363,9 @@ def _layout(robot: Robot) -> _Layout:
 
 
 def collision_pairs(layout: _Layout, radii) -> list[tuple[int, int]]:
-    """Segment pairs tested for self-collision.
-
-    Excluded: adjacent segments (they share a joint), pairs both on the turret
-    (rigidly joined), and pairs whose segments in between are shorter in all
-    than the sum of their radii — their capsules overlap at the joint by
-    construction (e.g. the RS10N forearm and SMR capsules across the 88 mm
-    wrist), and only real link shapes could judge them.
-    """
+    """Segment pairs tested for self-collision: not adjacent, not both on the turret, and
+    farther apart along the chain than the sum of their radii (else the capsules overlap at
+    the joint by construction, e.g. the RS10N forearm and SMR across the 88 mm wrist)."""
     pairs = []
     n_seg = len(layout.segments)
     for i in range(n_seg):
@@ -434,11 +381,9 @@ def collision_pairs(layout: _Layout, radii) -> list[tuple[int, int]]:
 def link_segments(robot, q):
     """Capsule axes of the arm's links in the world frame.
 
-    Points along the chain: the base origin, then for each joint i the corner
-    of the DH link (modified: ``o_{i-1} + a_{i-1} x_{i-1}``; standard:
-    ``o_{i-1} + d_i z_{i-1}``) and the origin ``o_i`` of frame i, then the
-    flange origin and the SMR.  Consecutive distinct points form the segments
-    (zero-length steps are merged).
+    Points: the base origin, per joint i the DH link corner (modified ``o_{i-1} + a_{i-1}
+    x_{i-1}``, standard ``o_{i-1} + d_i z_{i-1}``) and ``o_i``, then flange and SMR;
+    consecutive distinct points form the segments.
 
     Parameters
     ----------
@@ -460,10 +405,6 @@ def link_segments(robot, q):
     idx = np.array(layout.segments)
     return points[:, idx[:, 0]], points[:, idx[:, 1]], layout.labels
 
-
-# ---------------------------------------------------------------------------
-# Tests on configurations
-# ---------------------------------------------------------------------------
 
 CRITERIA = ("floor", "self_collision", "keepout", "facing", "line_of_sight", "coverage")
 
@@ -576,10 +517,8 @@ class ConfigurationError(RuntimeError):
 def random_configurations(robot, n: int, rng: np.random.Generator, *, workcell: Workcell | None = None,
                           coverage="large", batch: int = DEFAULT_BATCH, max_candidates: int | None = None,
                           return_stats: bool = False):
-    """Draw ``n`` valid measurement configurations by batched rejection, (III.3).
-
-    Joint values are uniform within the joint limits; a candidate is kept if
-    it passes every test of :func:`check_configurations`.
+    """Draw ``n`` valid measurement configurations by batched rejection, (III.3): uniform in
+    the joint limits, kept if they pass every test of :func:`check_configurations`.
 
     Parameters
     ----------
@@ -592,8 +531,7 @@ def random_configurations(robot, n: int, rng: np.random.Generator, *, workcell: 
     coverage : str or Coverage
         ``"large"`` (default), ``"small"``, ``"full"`` or a :class:`Coverage`.
     batch : int
-        Candidates per numpy pass.  Results depend on it (a fixed batch makes
-        the first k configurations independent of ``n``).
+        Candidates per numpy pass (results depend on it, not on ``n``).
     max_candidates : int, optional
         Give up after this many candidates (default ``max(10**6, 2000 n)``).
     return_stats : bool
@@ -608,8 +546,7 @@ def random_configurations(robot, n: int, rng: np.random.Generator, *, workcell: 
     Raises
     ------
     ConfigurationError
-        If fewer than ``n`` valid configurations turn up within ``max_candidates``
-        (the message gives the acceptance rate of each test).
+        Fewer than ``n`` valid configurations within ``max_candidates``.
     """
     robot = load_robot(robot)
     if not isinstance(rng, np.random.Generator):
