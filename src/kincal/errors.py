@@ -11,6 +11,8 @@ working.
 
 from __future__ import annotations
 
+import numbers
+
 
 class InputError(ValueError):
     """Bad input: the message names the file, row, column, parameter or option at fault."""
@@ -40,8 +42,6 @@ def check_integer(name: str, value, low: int | None = None, high: int | None = N
     low, high : int, optional
         Inclusive bounds (none by default).
     """
-    import numbers
-
     span = (f" between {low:,} and {high:,}" if low is not None and high is not None else
             f" of at least {low:,}" if low is not None else f" of at most {high:,}" if high is not None else "")
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -15,6 +15,8 @@ import csv
 import io
 from importlib import resources
 
+import pandas as pd
+
 __all__ = ["memoir_file", "table3_deviations", "table3_rows", "table3"]
 
 #: Column prefixes of Table 3's two methods.
@@ -66,7 +68,5 @@ def table3_deviations(method: str = "ekf_pf") -> dict[str, float]:
 
 def table3():
     """Table 3 as published, a :class:`pandas.DataFrame` indexed by joint (1–6)."""
-    import pandas as pd
-
     with memoir_file("table3.csv").open("r", encoding="utf-8") as handle:
         return pd.read_csv(handle, index_col="joint")

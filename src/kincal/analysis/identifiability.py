@@ -382,8 +382,6 @@ def pivoted_selection(jacobian, *, candidates=None, tiers=None, scale=None,
     residuals : list of float
         ``|R_kk|`` of each chosen column (scaled units).
     """
-    import scipy.linalg
-
     J = stack(jacobian)
     p = J.shape[1]
     cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)

@@ -77,6 +77,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal.analysis import identifiability
+from kincal.analysis.metrics import noise_floor
 from kincal.model.error_model import CalibrationModel
 
 #: The literature's indices, then the A- and I-optimal criteria.
@@ -526,8 +527,6 @@ def design_comparison(pool_jacobian, validation_jacobian, n: int, *, rng: np.ran
         ``design``, the indices of :data:`CRITERIA` (all on the pool's
         reduction, so comparable), ``floor_mm`` (``rms_vs_truth``).
     """
-    from kincal.analysis.metrics import noise_floor
-
     J = np.asarray(pool_jacobian, dtype=float)
     red = reduction(J, names)
     blocks = red.apply(J)

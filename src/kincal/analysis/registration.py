@@ -17,10 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from kincal.errors import InputError
-from kincal.units import angle_factor
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
-
+from kincal.units import DEG
 
 
 class RegistrationError(InputError):
@@ -117,6 +114,6 @@ def rigid_offset(predicted, measured) -> dict:
     after = float(np.sqrt(np.mean(np.sum((apply_transform(transform, a) - b) ** 2, axis=1))))
     return {"measured_T_predicted": transform,
             "shift_mm": float(np.linalg.norm(apply_transform(transform, centroid) - centroid)),
-            "rotation_deg": float(Rotation.from_matrix(transform[:3, :3]).magnitude() / _RAD_PER_DEG),
+            "rotation_deg": float(Rotation.from_matrix(transform[:3, :3]).magnitude() / DEG),
             "rms_mm": before, "rms_after_fit_mm": after,
             "ratio": after / before if before > 0 else 1.0}

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.formats.dataset import Dataset
 from kincal.analysis.metrics import noise_floor
+from kincal.formats.dataset import Dataset
 from kincal.model.error_model import CalibrationModel
 
 __all__ = ["campaign_noise_floor", "linearisation_error", "noise_variances"]

@@ -13,16 +13,16 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from kincal.calibration import calibrate
-from kincal.experiments.pose_count import first_at_or_below, random_equivalent
 from kincal.analysis.identifiability import (
     analyse,
     identifiable_subset,
     lever_arm_scale,
     null_coordinates,
 )
-from kincal.model.error_model import CalibrationModel
 from kincal.analysis.observability import CRITERIA
+from kincal.calibration import calibrate
+from kincal.experiments.pose_count import first_at_or_below, random_equivalent
+from kincal.model.error_model import CalibrationModel
 from kincal.particles import ParticleCollapseWarning
 
 __all__ = ["design_summary", "model_spectra", "null_direction_behaviour", "pose_count_facts", "subset_table"]

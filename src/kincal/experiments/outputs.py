@@ -15,6 +15,9 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from kincal.io.json import to_jsonable
+from kincal.plotting import save_figure
+
 __all__ = ["OUTPUT_FILES", "check_output_dir", "metrics", "write_outputs"]
 
 #: Files :func:`write_outputs` writes (figures in PNG and SVG).  All but
@@ -24,8 +27,6 @@ OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "t
 
 def metrics(result) -> dict:
     """Machine-readable record of ``result`` (an :class:`~kincal.experiments.result.ExperimentResult`), JSON-ready."""
-    from kincal.io.json import to_jsonable
-
     summary = result.summary()
     methods = {}
     for label, res in result.results.items():
@@ -128,8 +129,6 @@ def write_outputs(result, output_dir, *, figures: dict | None = None) -> list[Pa
     FileExistsError
         See :func:`check_output_dir`.
     """
-    from kincal.plotting import save_figure
-
     figures = dict(figures or {})
     folder = check_output_dir(output_dir, result.config, figures=tuple(figures))
     folder.mkdir(parents=True, exist_ok=True)

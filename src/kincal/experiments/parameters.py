@@ -13,6 +13,8 @@ import math
 import numpy as np
 
 from kincal.calibration import available_methods
+from kincal.simulation import parse_noise
+from kincal.simulation.truth import TRUTH_PRESETS
 
 __all__ = ["DEFAULTS", "MEMOIR_EKF", "MEMOIR_EKF_PF", "PARTICLE_METHODS", "check_parameters"]
 
@@ -93,9 +95,6 @@ def check_parameters(
         3 equations per pose), a non-finite or malformed SMR offset, a
         non-positive EKF variance, an unknown or repeated method.
     """
-    from kincal.simulation import parse_noise
-    from kincal.simulation.truth import TRUTH_PRESETS
-
     out = {"seed": _integer("seed", seed, 0)}
     if truth not in TRUTH_PRESETS:
         raise ValueError(f"truth must be one of {', '.join(TRUTH_PRESETS)}, got {truth!r}")

@@ -13,8 +13,8 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from kincal.calibration.compare import compare_methods
 from kincal.analysis.metrics import evaluate
+from kincal.calibration.compare import compare_methods
 from kincal.particles import ParticleCollapseWarning
 
 __all__ = ["PARTICLE_COMPARISON_KEYS", "particle_comparison", "particle_comparison_facts"]

@@ -9,14 +9,16 @@ experiment adds what they cannot: simulated measurements and calibrations
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
+from kincal.analysis.metrics import noise_floor
+from kincal.analysis.observability import reduction, select_from_blocks
 from kincal.calibration import calibrate
 from kincal.formats.dataset import Dataset
-from kincal.model.kinematics import smr_positions
-from kincal.analysis.metrics import noise_floor
-from kincal.model.error_model import CalibrationModel
-from kincal.analysis.observability import reduction, select_from_blocks
 from kincal.formats.robots import load_robot
+from kincal.model.error_model import CalibrationModel
+from kincal.model.kinematics import smr_positions
+from kincal.simulation.truth import true_deviations
 
 __all__ = ["first_at_or_below", "median_table", "pose_count_curve", "random_equivalent"]
 
@@ -69,8 +71,6 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
         "random"), ``n_poses``, ``repeat``, ``floor_mm``, ``estimator``
         (``"floor"`` for the floor-only row), ``rms_vs_truth_mm``.
     """
-    from kincal.simulation.truth import true_deviations
-
     robot = load_robot(robot)
     q = np.atleast_2d(np.asarray(candidates_q, dtype=float))
     qv = np.atleast_2d(np.asarray(validation_q, dtype=float))
@@ -125,8 +125,6 @@ def median_table(rows):
         ``1000 × median(rms_vs_truth_mm)`` per (``n_poses``, ``design``, ``estimator``),
         the estimator ``"floor"`` holding the noise floor.
     """
-    import pandas as pd
-
     curve = pd.DataFrame(rows)
     return (1000 * curve.replace([np.inf], np.nan).groupby(["n_poses", "design", "estimator"])["rms_vs_truth_mm"]
             .median()).unstack(["design", "estimator"])

@@ -32,17 +32,15 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.arm.workflow import calibrate_arm
-from kincal.model.compliance import actual_joints
-from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
-from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import delta_e, error_statistics
+from kincal.arm.workflow import calibrate_arm
+from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.model.compliance import actual_joints
+from kincal.model.kinematics import smr_positions
+from kincal.model.transforms import invert_transform
 from kincal.particles import ParticleCollapseWarning
 from kincal.pipeline import REPO_ROOT
-from kincal.model.transforms import invert_transform
-from kincal.units import angle_factor
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
+from kincal.units import DEG
 
 __all__ = [
     "FULL_POSE_COLUMNS",
@@ -220,7 +218,7 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
                      "how": "as calibrated (one tracker frame assumed)", "mean_mm": stats["mean"],
                      "rms_mm": stats["rms"], "max_mm": stats["max"],
                      "base gap [mm]": float(np.linalg.norm(gap[:3, 3])),
-                     "base gap [deg]": float(np.arccos(np.clip((np.trace(gap[:3, :3]) - 1) / 2, -1, 1)) / _RAD_PER_DEG)})
+                     "base gap [deg]": float(np.arccos(np.clip((np.trace(gap[:3, :3]) - 1) / 2, -1, 1)) / DEG)})
     # Another frame: only the base frame is re-fitted, on a few poses of the target series.
     for source, target in (("A", "D"), ("D", "A"), ("C", "A"), ("C", "D"), ("A", "C"), ("D", "C")):
         arm = _refit_base(own[source].calibrated, series[target], transfer_poses, seed)

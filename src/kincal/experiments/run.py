@@ -13,14 +13,16 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.analysis import identifiability
+from kincal.analysis.metrics import delta_e
 from kincal.calibration import CalibrationResult, calibrate
 from kincal.experiments.floors import campaign_noise_floor, linearisation_error
 from kincal.experiments.methods import method_options, method_rng
 from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, check_parameters
 from kincal.experiments.result import ExperimentResult
-from kincal.analysis.metrics import delta_e
-from kincal.model.error_model import CalibrationModel
 from kincal.formats.robots import rs10n
+from kincal.model.error_model import CalibrationModel
+from kincal.simulation import parse_noise, simulate_campaign
+from kincal.simulation.configurations import default_workcell
 
 __all__ = ["run_experiment"]
 
@@ -48,9 +50,6 @@ def run_experiment(**parameters) -> ExperimentResult:
     ValueError
         From :func:`~kincal.experiments.parameters.check_parameters`, before any computation.
     """
-    from kincal.simulation import parse_noise, simulate_campaign
-    from kincal.simulation.configurations import default_workcell
-
     unknown = sorted(set(parameters) - set(DEFAULTS))
     if unknown:
         raise TypeError(f"run_experiment: unknown parameter(s) {', '.join(unknown)}; known: {', '.join(DEFAULTS)}")

@@ -10,29 +10,27 @@ compensate, then moves the simulated true arm to check what the commands promise
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
-import math
 import shlex
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import main
 from kincal.arm.compensation import solve_ik
-from kincal.formats.dataset import Dataset, write_dataset
+from kincal.cli import main
 from kincal.errors import MissingFileError, check_integer
+from kincal.formats.dataset import Dataset, write_dataset
+from kincal.formats.robots import load_robot
 from kincal.io.csv import write_csv
 from kincal.io.json import read_json
 from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import rpy_to_matrix
 from kincal.model.robot import Robot
-from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
-from kincal.units import angle_factor, joint_factors
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
+from kincal.units import DEG, joint_factors
 
 #: Defaults of the notebook's parameters cell.
 DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
@@ -106,7 +104,7 @@ def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
     seen from a tracker 3 m away and turned 25° (base frame = tracker_T_base)."""
     robot = load_robot(robot)
     base = np.eye(4)
-    base[:3, :3] = rpy_to_matrix([0.01, -0.02, math.radians(25.0)])
+    base[:3, :3] = rpy_to_matrix([0.01, -0.02, 25.0 * DEG])
     base[:3, 3] = [-2800.0, -1200.0, 300.0]
     arm = robot.with_deviations(true_deviations(robot, "realistic", rng), name=robot.name)
     return arm.replace(base=base, smr=robot.smr + rng.normal(scale=1.0, size=3))
@@ -114,8 +112,6 @@ def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
 
 def read_poses(path, robot) -> np.ndarray:
     """Joint values (M, n) [rad, mm] of a ``poses.csv`` written by ``kincal plan``."""
-    import csv
-
     robot = load_robot(robot)
     with open(path, newline="", encoding="utf-8") as handle:
         rows = list(csv.DictReader(handle))
@@ -160,7 +156,7 @@ def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator
     q = random_configurations(nominal, n, rng)
     points = smr_positions(nominal.replace(base=calibrated.base), q)
     header = ["name", "x_mm", "y_mm", "z_mm"] + [f"q{i + 1}_deg" for i in range(nominal.n_joints)]
-    write_csv(path, header, ([f"T{k + 1:03d}"] + [float(v) for v in (*points[k], *(q[k] / _RAD_PER_DEG))]
+    write_csv(path, header, ([f"T{k + 1:03d}"] + [float(v) for v in (*points[k], *(q[k] / DEG))]
                              for k in range(n)))
     return Path(path)
 
@@ -178,16 +174,14 @@ def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) ->
     dict
         ``before_mm`` and ``after_mm`` (per target, arrays), and their RMS and max.
     """
-    import csv
-
     nominal = load_robot(nominal)
     with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
     n = nominal.n_joints
     targets = np.array([[float(r[a]) for a in ("x_mm", "y_mm", "z_mm")] for r in rows])
-    q_program = np.asarray([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows]) * _RAD_PER_DEG
+    q_program = np.asarray([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows]) * DEG
     command = np.array([[float(r[k]) for k in ("x_cmd_mm", "y_cmd_mm", "z_cmd_mm")] for r in rows])
-    angles = np.asarray([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows]) * _RAD_PER_DEG
+    angles = np.asarray([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows]) * DEG
     rotation = rpy_to_matrix(angles)
     controller = nominal.replace(base=load_robot(calibrated).base)  # the controller's user frame
     q_sent = solve_ik(controller, command, q_program, target_rotation=rotation).q

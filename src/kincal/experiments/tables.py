@@ -9,9 +9,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
 from kincal.analysis.metrics import error_statistics
+from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
+from kincal.published import table3 as published
 
 __all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "published_table3", "rendered_table3", "summary", "table3"]
 
@@ -27,10 +29,6 @@ def published_table3(path=None):
 
     ``path``: another CSV in the same layout instead of the shipped one.
     """
-    import pandas as pd
-
-    from kincal.published import table3 as published
-
     if path is None:
         return published()
     path = Path(path)
@@ -41,8 +39,6 @@ def published_table3(path=None):
 
 def table3(result):
     """Table 3 of ``result`` in the memoir's layout, full precision (see ``ExperimentResult.table3``)."""
-    import pandas as pd
-
     n = result.robot.n_joints
     index = pd.Index(range(1, n + 1), name="joint")
     columns = {}
@@ -66,8 +62,6 @@ def table3(result):
 
 def rendered_table3(table, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
     """``table`` (from :func:`table3`) as displayed: rounded, grouped columns (see ``ExperimentResult.rendered_table3``)."""
-    import pandas as pd
-
     t = table
     keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in
                                         ("dalpha_rad", "da_mm", "dd_mm", "dtheta_rad") for g in groups)]
@@ -88,8 +82,6 @@ def rendered_table3(table, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "
 
 def estimates(result):
     """Every method's estimate and standard deviation per parameter, with the truth (DataFrame)."""
-    import pandas as pd
-
     data = {"unit": list(result.units), "truth": result.truth}
     for label, res in result.results.items():
         data[label] = res.estimate
@@ -99,8 +91,6 @@ def estimates(result):
 
 def summary(result):
     """Δe statistics per method on both sets, and the noise floor (see ``ExperimentResult.summary``)."""
-    import pandas as pd
-
     rows = {}
     for label in ["before", *result.results]:
         row = {}

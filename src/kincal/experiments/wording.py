@@ -13,9 +13,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 
-from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
+from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF
 from kincal.experiments.tables import TABLE3_STEMS
+from kincal.simulation import parse_noise
 
 __all__ = [
     "ABOVE_FLOOR_RATIO",
@@ -35,54 +37,16 @@ __all__ = [
     "thresholds_table",
 ]
 
-#: The particle filter *improves* on the EKF when its validation RMS Δe is below this
-#: fraction of the EKF's.  5 %: a change smaller than that is not worth a claim in a
-#: memoir (one campaign's validation RMS is itself a random quantity), and the memoir
-#: claims a clear improvement.
+# The thresholds that pick the chapter's sentences; what each means and why that value is in
+# THRESHOLDS below (one place, shown in the book by thresholds_table).
 CLAIM_IMPROVES_RATIO = 0.95
-
-#: The particle filter makes the EKF *worse* when its validation RMS Δe is above this
-#: multiple of the EKF's; between :data:`CLAIM_IMPROVES_RATIO` and this value the verdict
-#: is "essentially unchanged" (the same 5 % band, on the other side).
 CLAIM_WORSE_RATIO = 1.05
-
-#: The memoir's EKF *improves on the nominal model* when its validation RMS Δe is below
-#: this fraction of the nominal model's (the same 5 % margin as the claim).
 EKF_IMPROVES_RATIO = 0.95
-
-#: The best method is said to be *at the noise floor* when its validation RMS Δe
-#: (against the true positions) is below this multiple of the expected floor.  The floor
-#: is an expectation over campaigns; one campaign's mean square error is roughly a χ²
-#: with at most as many degrees of freedom as identified directions (23 for the RS10N), so
-#: its RMS scatters by 1/√(2·23) ≈ 15 % (one σ) or more: 1.5 is about three such σ above.
 ABOVE_FLOOR_RATIO = 1.5
-
-#: An estimate is *within its stated uncertainty* of the truth when every one of its
-#: well-identified directions (23 for the RS10N) errs by less than this many of its
-#: stated standard deviations.  With 23 standard normal errors the largest exceeds 4 with
-#: probability about 23 × 6.3e-5 ≈ 0.15 %: a consistent estimator almost never fails it,
-#: an over-confident one (a covariance several times too small) does.
 Z_WITHIN = 4.0
-
-#: The memoir's prior P0 = p0 I is *too narrow* when the largest true length deviation
-#: lies more than this many prior standard deviations √p0 from the prior mean (zero).  A
-#: Gaussian puts 6e-7 of its mass beyond 5 σ: such a prior all but rules out the truth.
 PRIOR_TOO_NARROW_SIGMAS = 5.0
-
-#: The linearisation at nominal *matters* when its median error over the identification
-#: poses exceeds this multiple of the tracker noise σ = √r the filter is told about; at
-#: 3 σ the model error is no longer hidden in the noise (a 3 σ Gaussian error has
-#: probability 0.3 %).
 LINEARISATION_NOISE_RATIO = 3.0
-
-#: The regenerated EKF column *reproduces* the published one when no length differs by
-#: more than this [mm]: 5 times the tracker noise σ (0.01 mm) and 500 units of the 4th
-#: decimal the memoir prints.  The memoir's random draws are not published, so a re-run
-#: cannot match it to its printed digits; a difference beyond this is a different estimate.
 REPRODUCED_MAX_MM = 0.05
-
-#: ... and no angle by more than this [rad]: 0.005 rad ≈ 0.29°, which moves the SMR by
-#: about 5 mm at 1 m reach: a looser test than the length one.
 REPRODUCED_MAX_RAD = 0.005
 
 #: Every threshold: name, value, meaning, why that value (for :func:`thresholds_table` and the book).
@@ -119,8 +83,6 @@ THRESHOLDS = (
 
 def thresholds_table():
     """The thresholds of the conclusions, one row each (``constant``, ``value``, ``meaning``, ``why``): a DataFrame."""
-    import pandas as pd
-
     return pd.DataFrame([{"constant": name, "value": value, "meaning": meaning, "why": why}
                          for name, value, meaning, why in THRESHOLDS])
 
@@ -181,7 +143,6 @@ def conclusions(result) -> dict:
         f"{z['rank']} well-identified directions" if c["best_within_4sigma"] else
         "further from the truth than its stated uncertainty allows on some well-identified direction "
         f"(largest |error|/σ = {z['max_abs_z']:.1f})" if z["max_abs_z"] is not None else "without a covariance to check")
-    from kincal.simulation import parse_noise
 
     model = parse_noise(result.config["noise"]).describe()["model"]
     c["noise_kind"] = "Gaussian" if model in ("gaussian", "tracker") else f"non-Gaussian ({model})"
@@ -313,8 +274,6 @@ def page_values(config: dict) -> dict:
         ``q``, ``r`` and ``canonical_text`` (a sentence when the campaign is the canonical
         ``data/campaigns/rs10n-memoir``, empty otherwise).
     """
-    from kincal.experiments.parameters import DEFAULTS
-
     canonical = all(config[k] == DEFAULTS[k] for k in CAMPAIGN_PARAMETERS)
     default_noise = config["noise"] == DEFAULTS["noise"]
     return {

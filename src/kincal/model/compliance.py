@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from kincal.model.kinematics import joint_frames
+
 __all__ = ["actual_joints", "gravity_levers"]
 
 
@@ -42,8 +44,6 @@ def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
     compliance_joints : sequence of int
         Joints numbered from 1.
     """
-    from kincal.model.kinematics import joint_frames
-
     joints = np.asarray(joints, dtype=float)
     if not len(compliance_joints):
         return np.zeros((joints.shape[0], 0))

@@ -38,8 +38,7 @@ from kincal.model.kinematics import (
     tool_point,
 )
 from kincal.model.orientation import rpy_to_matrix
-from kincal.model.robot import Robot
-from kincal.model.robot import require_robot
+from kincal.model.robot import Robot, require_robot
 
 GROUPS = ("dh", "smr", "base")
 SMR_NAMES = ("smr_x", "smr_y", "smr_z")

@@ -40,8 +40,7 @@ from contextlib import contextmanager
 
 import numpy as np
 
-from kincal.model.robot import Robot
-from kincal.model.robot import require_robot
+from kincal.model.robot import Robot, require_robot
 
 #: Kinematics kernels: the numpy reference and the compiled (numba) kernel.
 KERNELS = ("numpy", "numba")

@@ -9,7 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import matplotlib
+import matplotlib.pyplot as plt
+from matplotlib.figure import Figure
+from matplotlib.text import Text
+
 from kincal.io.files import atomic_open
+from kincal.plotting import style
 from kincal.plotting.style import BOOK_CAPTION_PX, BOOK_COLUMN_PX
 
 
@@ -39,8 +45,6 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
     Raster output is deterministic for fixed inputs; SVG output has its
     random ids fixed (``svg.hashsalt``) and no date, so reruns are identical.
     """
-    import matplotlib
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     written = []
@@ -84,8 +88,6 @@ def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float =
     float
         The total factor applied (1.0 when the text was already large enough).
     """
-    from matplotlib.text import Text
-
     for text in fig.texts:  # figure-level texts (suptitles) wrap to the figure instead of widening it
         text.set_wrap(True)
     total = 1.0
@@ -124,8 +126,6 @@ def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK
     :func:`enlarge_text` (a no-op for a figure made in the style: a guard for any other).  Outside
     IPython it only sets the style.
     """
-    from kincal.plotting import style
-
     style.use()
     try:
         from IPython import get_ipython
@@ -134,9 +134,7 @@ def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK
     shell = get_ipython()
     if shell is None:
         return
-    import matplotlib.pyplot as plt
     from IPython.core.pylabtools import print_figure
-    from matplotlib.figure import Figure
 
     # The inline backend registers its own figure formatter when it is activated (matplotlib resolves
     # the backend lazily) and drops it when code switches backend (``matplotlib.use("Agg")``): activate

@@ -10,8 +10,10 @@ skeleton, ``"frame-i-x|y|z"`` for the axes of frame i, ``"tool"`` and
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
+from kincal.formats.robots import load_robot
 from kincal.model.kinematics import (
     check_deviations,
     check_joints,
@@ -20,7 +22,6 @@ from kincal.model.kinematics import (
     smr_positions,
 )
 from kincal.plotting.style import column
-from kincal.formats.robots import load_robot
 
 __all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 
@@ -33,8 +34,6 @@ AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
 def _new_3d_axes(ax):
-    import matplotlib.pyplot as plt
-
     if ax is None:
         fig = plt.figure(figsize=column(5.6 / 6.4), layout="constrained")
         ax = fig.add_subplot(projection="3d")
@@ -174,8 +173,6 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must have shape (M, 3), got {points.shape}")
@@ -242,8 +239,6 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     scales = np.asarray(scales, dtype=float)
     errors = np.atleast_2d(np.asarray(errors, dtype=float))
     if errors.shape[-1] != scales.shape[0]:

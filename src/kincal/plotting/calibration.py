@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.plotting.style import column
@@ -32,8 +33,6 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     if ax is None:
         fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
     else:
@@ -74,8 +73,6 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     shown = [r for r in rows if r["status"] == "identified"]
     lengths = [r for r in shown if r["unit"] == "mm"]
     angles = [r for r in shown if r["unit"] == "rad"]

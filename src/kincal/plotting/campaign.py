@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import math
 
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.patches import Circle, Rectangle
 
-from kincal.plotting.style import column
 from kincal.formats.robots import load_robot
+from kincal.plotting.style import column
 from kincal.simulation.configurations import link_segments
 
 
@@ -29,8 +31,6 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     if ax is None:
         fig, ax = plt.subplots(figsize=column(4.0 / 7.0), layout="constrained")
     else:
@@ -77,9 +77,6 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Rectangle
-
     robot = load_robot(robot)
     rows = len(campaigns)
     if fig is None:

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.lines import Line2D
 
 from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
+from kincal.plotting.style import figure
 
 #: Panels of Figure 23: DH letter, title, unit.
 PANELS = (("alpha", "Δα", "rad"), ("a", "Δa", "mm"), ("d", "Δd", "mm"), ("theta", "Δθ", "rad"))
@@ -41,10 +43,6 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
     -------
     matplotlib.figure.Figure
     """
-    from matplotlib.lines import Line2D
-
-    from kincal.plotting.style import figure
-
     ekf, pf, truth = np.asarray(ekf, float), np.asarray(pf, float), np.asarray(truth, float)
     names = list(names)
     if ekf.shape[1] != len(names) or pf.shape[1] != len(names) or truth.shape != (len(names),):
@@ -93,8 +91,6 @@ def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: st
     -------
     matplotlib.figure.Figure
     """
-    from kincal.plotting.style import figure
-
     if fig is None:
         fig, ax = figure(0.62)
     else:

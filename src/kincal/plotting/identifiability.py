@@ -2,15 +2,15 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 
 from kincal.analysis.identifiability import DEFAULT_RTOL
 from kincal.plotting.style import column
 
 
 def _axes(ax, figsize):
-    import matplotlib.pyplot as plt
-
     if ax is None:
         fig, ax = plt.subplots(figsize=column(figsize[1] / figsize[0]), layout="constrained")
     else:
@@ -62,8 +62,6 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    import pandas as pd
-
     df = pd.DataFrame(rows)
     fig, ax = _axes(ax, (7.0, 4.2))
     colours = {"selected": "C0", "random": "C3"}
@@ -108,8 +106,6 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     -------
     matplotlib.figure.Figure
     """
-    import pandas as pd
-
     df = pd.DataFrame(rows)
     fig, ax = _axes(ax, (7.5, 4.0))
     random = df[df.design == "random"]

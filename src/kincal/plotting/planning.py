@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 
 from kincal.plotting.style import column
 
@@ -23,9 +25,6 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-    import pandas as pd
-
     frame = pd.DataFrame(curve)
     if ax is None:
         fig, ax = plt.subplots(figsize=column(3.6 / 6.5), layout="constrained")

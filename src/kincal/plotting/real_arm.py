@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.plotting.style import column
@@ -22,8 +23,6 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     if ax is None:
         _, ax = plt.subplots(figsize=column(3.4 / 6.0), layout="constrained")
     for label, marker in (("positions only", "o"), ("full pose", "s")):

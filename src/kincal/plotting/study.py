@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.plotting.style import column
@@ -32,8 +33,6 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
     -------
     matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     data = _ok(frame, value).copy()
     data["noise_model"] = data["noise"].map(noise_name)
     truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
@@ -63,8 +62,6 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
 
 def plot_run_times(frame, *, ax=None):
     """Box plots of the calibration run time per method [s], log scale."""
-    import matplotlib.pyplot as plt
-
     if ax is None:
         fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
     else:
@@ -85,8 +82,6 @@ def plot_run_times(frame, *, ax=None):
 
 def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, ylabel="validation Δe RMS vs truth [mm]"):
     """Median and interquartile band of ``value`` against n_identification, per method; one panel per truth."""
-    import matplotlib.pyplot as plt
-
     data = _ok(frame, value)
     truths = _order(frame["truth"])
     if fig is None:

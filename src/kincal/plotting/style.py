@@ -13,7 +13,11 @@ another (``3×10¹4×10¹``) and keep readable major ones.
 
 from __future__ import annotations
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.text import Text
+from matplotlib.ticker import LogLocator, NullFormatter
 
 #: Width of the book's text column in CSS pixels (a wider figure is scaled down to it) and the size
 #: of the book's captions: figure text is never smaller than a caption on the page.
@@ -52,8 +56,6 @@ RC = {
 
 def use() -> None:
     """Make the book's style matplotlib's default for this process (idempotent)."""
-    import matplotlib
-
     matplotlib.rcParams.update(RC)
 
 
@@ -78,8 +80,6 @@ def figure(height: float = 0.6, *, nrows: int = 1, ncols: int = 1, **subplots):
     -------
     (Figure, Axes or ndarray of Axes or None)
     """
-    import matplotlib.pyplot as plt
-
     use()
     fig = plt.figure(figsize=column(height), dpi=DPI, layout="constrained")
     if nrows == 0 or ncols == 0:
@@ -98,8 +98,6 @@ def tidy_log_axis(axis) -> None:
     decades, the major ticks are 1, 2 and 5 times the powers of ten, written plainly (``20``, ``50``),
     so a short axis still has labels.
     """
-    from matplotlib.ticker import LogLocator, NullFormatter
-
     if axis.get_scale() != "log":
         return
     low, high = sorted(axis.get_view_interval())
@@ -131,8 +129,6 @@ def overlapping_texts(fig, *, pad: float = 0.5) -> list[str]:
     list of str
         One line per problem, empty when the figure is clean.
     """
-    from matplotlib.text import Text
-
     fig.canvas.draw()
     renderer = fig.canvas.get_renderer()
     canvas = fig.bbox

@@ -14,6 +14,9 @@ import math
 import re
 
 import numpy as np
+import pandas as pd
+
+from kincal.units import angle_factor
 
 #: Unit suffixes of column names and how a header shows them.
 UNITS = {"mm": "mm", "um": "µm", "m": "m", "deg": "deg", "rad": "rad", "s": "s", "ms": "ms", "min": "min",
@@ -91,8 +94,6 @@ def number(value, digits: int = 4, *, decimals: int | None = None) -> str:
 
 
 def _missing(frame) -> bool:
-    import pandas as pd
-
     return bool(frame.map(lambda v: v is None or (isinstance(v, float) and math.isnan(v))).to_numpy().any()) \
         if isinstance(frame, pd.DataFrame) else False
 
@@ -148,8 +149,6 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
     pandas.io.formats.style.Styler or Tables
         With the class ``kincal-table`` (several when split).
     """
-    import pandas as pd
-
     if isinstance(frame, pd.Series):
         frame = frame.to_frame()
     if split is not None and frame.shape[1] - repeat > split:
@@ -205,10 +204,6 @@ def dh_table(robot):
         One row per joint (index ``i`` from 1): twist [deg], length [mm], ``d_i`` [mm] and
         the θ offset [deg].
     """
-    import pandas as pd
-
-    from kincal.units import angle_factor
-
     deg = angle_factor("deg")
     cols = ["αᵢ₋₁ [deg]", "aᵢ₋₁ [mm]"] if robot.convention == "modified" else ["αᵢ [deg]", "aᵢ [mm]"]
     return pd.DataFrame({cols[0]: robot.dh[:, 0] / deg, cols[1]: robot.dh[:, 1], "dᵢ [mm]": robot.dh[:, 2],

@@ -31,9 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from kincal.errors import InputError
+from kincal.formats.robots import load_robot
 from kincal.model.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.model.robot import Robot
-from kincal.formats.robots import load_robot
 from kincal.units import DEG
 
 #: Candidates evaluated per numpy pass by :func:`random_configurations`.

@@ -46,8 +46,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.formats.dataset import MAX_ABS_LENGTH_MM
 from kincal.errors import InputError
+from kincal.formats.dataset import MAX_ABS_LENGTH_MM
 
 #: The memoir's measurement noise: R = 1e-4·I3 mm², σ = 0.01 mm (III.20).
 MEMOIR_SIGMA_MM = 0.01

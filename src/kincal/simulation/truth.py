@@ -32,9 +32,9 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.errors import InputError
-from kincal.published import table3_deviations
-from kincal.model.robot import Robot
 from kincal.formats.robots import load_robot
+from kincal.model.robot import Robot
+from kincal.published import table3_deviations
 
 TRUTH_PRESETS = ("memoir", "realistic", "none")
 
