@@ -72,7 +72,7 @@ def numba_breakdown(robot, rng, repeat) -> None:
     """Trig against chain for the compiled kernels (see the module docstring)."""
     from kincal.model import _fast_trig
     from kincal.model import _kinematics_numba as kernel
-    from kincal.model.kinematics import identification_jacobian, tool_point, use_kernel
+    from kincal.model.kinematics import identification_jacobian, use_kernel
 
     if not kernel.AVAILABLE:
         print("numba is not installed: no breakdown")
@@ -85,7 +85,7 @@ def numba_breakdown(robot, rng, repeat) -> None:
     print(f"\nnumba kernel: cos+sin of one value {fast * 1e9:.2f} ns (kernel's sincos, one thread) "
           f"vs {libm * 1e9:.2f} ns (numpy cos + sin)")
     revolute, modified, base = kernel._chain(robot)
-    point = tool_point(robot)
+    point = robot.tool_point
     nominal, params = robot.nominal_parameters, np.zeros((1, robot.n_parameters))  # deviations
     print(f"{'case':>34} {'trig ns/pose':>12} {'serial ns/pose':>14} {'serial CPU':>10} {'call M/s':>9}")
     for name, m, jacobian in (("positions, 131072 poses", 1 << 17, False), ("jacobian, 16384 poses", 1 << 14, True)):

@@ -92,23 +92,3 @@ def test_svd_of_the_r_factor_reports_what_the_full_svd_reports(robot, case):
     np.testing.assert_allclose(fast.null_space, direct.null_space, rtol=0, atol=1e-9)
     # The identifiable subspace (sign-free): the same projector.
     np.testing.assert_allclose(projector(fast), projector(direct), rtol=0, atol=1e-9)
-
-
-def test_pivot_order_is_scipy_qr_with_pivoting():
-    """The direct dgeqp3 call of _sparse_basis picks the columns scipy.linalg.qr(pivoting=True) picks,
-    ties included (repeated and zero columns, orthonormal rows like a null-space basis)."""
-    import scipy.linalg
-
-    from kincal.analysis.identifiability import _pivoted_qr_order
-
-    rng = np.random.default_rng(7)
-    for trial in range(300):
-        k = int(rng.integers(1, 5))
-        p = int(rng.integers(k, 30))
-        a = rng.normal(size=(k, p))
-        if trial % 3 == 0:
-            a[:, rng.integers(0, p, size=p // 2)] = 0.0
-            a[:, 1 % p] = a[:, 0]
-        if trial % 5 == 0:
-            a = np.linalg.qr(a.T)[0].T
-        np.testing.assert_array_equal(_pivoted_qr_order(a), scipy.linalg.qr(a, pivoting=True, mode="economic")[2])

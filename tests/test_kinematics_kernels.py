@@ -50,7 +50,7 @@ ARMS = _arms()
 
 def _reference_positions(robot, q, deviations):
     """The numpy reference for parameter sets (S, 4 n) at poses (M, n), nan allowed (no input check)."""
-    return K.point_in_world(K.propagate_frames(robot, np.asarray(q, dtype=float), deviations), K.tool_point(robot))
+    return K.point_in_world(K.propagate_frames(robot, np.asarray(q, dtype=float), deviations), robot.tool_point)
 
 
 def test_the_compiled_kernel_is_the_default_where_numba_imports():
@@ -117,11 +117,11 @@ def test_block_layouts_equal_the_reference(robot, n_sets, n_poses):
     n = robot.n_joints
     q = rng.uniform(-3.0, 3.0, size=(n_poses, n))
     devs = rng.normal(scale=0.02, size=(n_sets, 4 * n))
-    got = N.positions(robot, q, devs, K.tool_point(robot))
+    got = N.positions(robot, q, devs, robot.tool_point)
     assert got.shape == (n_sets, n_poses, 3)
     np.testing.assert_allclose(got, _reference_positions(robot, q, devs), rtol=0, atol=POSITION_ATOL)
     if n_sets == 1:
-        p, j = N.positions_and_jacobian(robot, q, devs[0], K.tool_point(robot))
+        p, j = N.positions_and_jacobian(robot, q, devs[0], robot.tool_point)
         with K.use_kernel("numpy"):
             p_ref, j_ref = K.positions_and_jacobian(robot, q, devs[0])
         np.testing.assert_allclose(p, p_ref, rtol=0, atol=POSITION_ATOL)
@@ -145,7 +145,7 @@ def test_large_angles_equal_the_reference():
 def test_nan_and_inf_propagate_as_in_the_reference(robot):
     rng = np.random.default_rng(5)
     n = robot.n_joints
-    point = K.tool_point(robot)
+    point = robot.tool_point
     q = rng.uniform(-3.0, 3.0, size=(400, n))
     q[7, 1], q[300, n - 1] = np.nan, np.inf
     params = rng.normal(scale=0.02, size=(500, 4 * n))  # deviations

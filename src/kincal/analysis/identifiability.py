@@ -1,31 +1,16 @@
 """Which parameters the measurements can identify: SVD of the stacked Jacobian.
 
-Stack the per-pose identification Jacobians (III.7), ``J (M, 3, p) → (3M, p)``,
-and scale each column, ``J_s = J D`` with ``D = diag(scale)``.  Positions
-are linear in the deviations to first order, ``Δp ≈ J x``; a direction ``x``
-with ``J x = 0`` moves no measured point and cannot be identified from
-position data, whatever the estimator.
+Stack the per-pose Jacobians (III.7), ``J (M, 3, p) → (3M, p)``, and scale the columns,
+``J_s = J D``.  To first order ``Δp ≈ J x``: a direction with ``J x = 0`` moves no measured
+point and no estimator can identify it.
 
-Scaling.  mm and rad columns differ by three orders of magnitude, so
-condition numbers and tolerances only mean something on a scaled matrix.
-The default scale is ``1 / ‖J[:, j]‖`` (column equilibration; the condition
-number is then unit-independent; a column whose norm is below 1e-10 of the
-largest is numerically zero and keeps the largest column's scale), or give
-per-parameter scales, e.g. the
-prior standard deviations (then ``J_s`` maps one prior σ of each parameter).
-
-Numerical rank.  A singular value counts if ``s_i > rtol · s_max`` with
-``rtol = 1e-9`` by default.  Structural dependencies (parallel axes) give
-``s_i / s_max`` at rounding level, ~1e-16; genuinely weak but identifiable
-directions of real campaigns stay above ~1e-4, so any rtol between ~1e-12
-and ~1e-6 draws the same line; 1e-9 sits in the middle.
-
-Null-space directions are reported in parameter terms: the null basis
-is rewritten with one pivot parameter per direction (QR with column
-pivoting picks the parameters lying most entirely in the null space), so each
-direction is a short combination led by one parameter, e.g.
-``d2 − d3`` (raising ``d2`` and lowering ``d3`` by the same amount leaves every
-SMR position unchanged: axes 2 and 3 of the RS10N are parallel).
+Scaling: mm and rad columns differ by orders of magnitude, so ranks and condition numbers are
+taken on a scaled matrix; by default ``1 / ‖J[:, j]‖`` (a column below 1e-10 of the largest
+norm is numerically zero and keeps the largest column's scale), or given scales such as the
+prior standard deviations.  Rank: ``s_i > rtol · s_max``, ``rtol = 1e-9``; structural
+dependencies sit at ~1e-16, weak but identifiable directions above ~1e-4.  Null directions are
+rewritten with one pivot parameter each (QR with column pivoting), e.g. ``d2 − d3`` (axes 2 and
+3 of the RS10N are parallel).
 """
 
 from __future__ import annotations
@@ -91,12 +76,8 @@ class Identifiability:
         return [format_combination(row, self.names, threshold=threshold, digits=digits) for row in self.null_space]
 
     def weakest_direction(self, *, threshold: float = 0.05, digits: int = 3) -> str:
-        """The least well determined identifiable direction (smallest kept singular value).
-
-        Unscaled to mm and rad and normalised so its largest entry is 1;
-        entries below ``threshold`` of it are dropped.  Near-parallel axes show
-        up here (e.g. ``d2 - d3`` once a deviation of ``alpha2`` tilts axis 3).
-        """
+        """The least well determined identifiable direction, in mm and rad, largest entry 1
+        (e.g. ``d2 - d3`` once a deviation of ``alpha2`` tilts axis 3)."""
         if self.rank == 0:
             return ""
         v = self.identifiable_basis[self.rank - 1] * self.scale
@@ -185,14 +166,8 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
 def _singular_values_and_vectors(Js: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Singular values (min(r, p),) and right singular vectors (p, p) of ``Js (r, p)``.
 
-    A tall matrix (r ≥ 2 p: every campaign of more than a few poses) is first
-    reduced to its triangular QR factor ``R (p, p)``, ``Js = Q R``, and ``R``
-    is decomposed: ``Js`` and ``R`` have the same singular values and right
-    singular vectors (Q has orthonormal columns), and this is the first step
-    LAPACK's ``gesdd`` itself takes on a tall matrix — without forming the
-    (r, p) left factor it would return and this function does not need
-    (tests/test_identifiability.py checks the two agree to rounding and give
-    the same rank and null directions).
+    A tall matrix (r ≥ 2 p) is first reduced to its QR factor ``R (p, p)``: same singular
+    values and right vectors, without the (r, p) left factor.
     """
     r, p = Js.shape
     if r >= 2 * p:
@@ -203,18 +178,12 @@ def _singular_values_and_vectors(Js: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Readable basis of a null space: one pivot parameter per direction.
-
-    Pivot columns are chosen by QR with column pivoting on the orthonormal
-    (scaled) basis — the parameters most entirely inside the null space come
-    first, e.g. a lone invisible ``theta6`` — then the basis is transformed so
-    the pivot block is the identity, unscaled to mm and rad, and each row is
-    divided by its pivot entry.  Rows are ordered by pivot column.
-    """
+    """Readable null-space basis: pivots by QR with column pivoting (the parameters most inside
+    the null space), pivot block made the identity, unscaled to mm and rad, rows by pivot."""
     k = null_scaled.shape[0]
     if k == 0:
         return np.zeros((0, null_scaled.shape[1]))
-    pivots = np.sort(_pivoted_qr_order(null_scaled)[:k])
+    pivots = np.sort(scipy.linalg.qr(null_scaled, mode="r", pivoting=True, check_finite=False)[1][:k])
     B = np.linalg.solve(null_scaled[:, pivots], null_scaled)  # identity on pivot columns
     B[np.abs(B) < 1e-9] = 0.0
     X = B * scale  # parameter units [mm, rad]
@@ -222,11 +191,6 @@ def _sparse_basis(null_scaled: np.ndarray, scale: np.ndarray) -> np.ndarray:
     first = X[np.arange(k), np.argmax(X != 0, axis=1)]
     X *= np.sign(first)[:, None]  # first non-zero entry positive: "d2 - d3"
     return X
-
-
-def _pivoted_qr_order(a: np.ndarray) -> np.ndarray:
-    """Column order (0-based) of the QR factorisation with column pivoting of ``a (r, p)``."""
-    return scipy.linalg.qr(np.asarray(a, dtype=float), mode="r", pivoting=True, check_finite=False)[1]
 
 
 def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) -> str:
@@ -252,24 +216,16 @@ def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) 
 
 
 def projector(info: Identifiability) -> np.ndarray:
-    """Projection (p, p) onto the identifiable subspace, along the null space, in parameter units.
-
-    ``P x`` removes from ``x`` its unidentifiable part, orthogonally in the
-    scaled metric: ``P = D V_r V_rᵀ D⁻¹``.
-    """
+    """Projection ``P = D V_r V_rᵀ D⁻¹`` (p, p) onto the identifiable subspace (parameter units):
+    ``P x`` removes the unidentifiable part of ``x``, orthogonally in the scaled metric."""
     D = info.scale
     Vr = info.identifiable_basis
     return (D[:, None] * (Vr.T @ Vr)) / D[None, :]
 
 
 def lever_arm_scale(units, lever_arm: float = 1000.0) -> np.ndarray:
-    """Column scales that measure angles by the displacement they cause at a lever arm.
-
-    One scaled unit is 1 mm for a length and ``1 / lever_arm`` rad for an
-    angle (the rotation that moves a point ``lever_arm`` mm away by 1 mm), so
-    ``J D`` has every column in mm per scaled unit.  An alternative to the
-    default column equilibration of :func:`analyse` when a physical,
-    pose-set-independent scaling is wanted (e.g. the RS10N's reach, ~1 m).
+    """Column scales measuring angles by the displacement at a lever arm: one scaled unit is
+    1 mm for a length and ``1 / lever_arm`` rad for an angle (a pose-set-independent scaling).
 
     Parameters
     ----------
@@ -306,12 +262,9 @@ class IdentifiableSet:
     mask : ndarray of bool, shape (p,)
         ``True`` for kept parameters (usable as ``calibrate(..., mask=...)``).
     r_diagonal : ndarray, shape (min(3M, p),)
-        ``|R_kk| / |R_11|`` of the pivoted QR, in pivot order: the kept
-        parameters are the first ``rank``; a sharp drop after them confirms
-        the rank.
+        ``|R_kk| / |R_11|`` of the pivoted QR, in pivot order (a drop after ``rank``).
     rank : int
-        Number of kept parameters (equal to the SVD rank of :func:`analyse` unless a
-        singular value sits at the tolerance).
+        Number of kept parameters.
     rtol : float
     """
 
@@ -325,12 +278,8 @@ class IdentifiableSet:
 
 
 def column_scale(J) -> tuple[np.ndarray, np.ndarray]:
-    """Column equilibration of a stacked Jacobian: ``1 / column norm``, and the zero columns.
-
-    A column at rounding level (e.g. dtheta6 with the SMR on the joint-6 axis)
-    is numerically zero (norm ≤ 1e-10 × the largest): equilibrating it would
-    blow rounding noise up to a unit column, so it keeps the largest column's
-    scale and is reported in ``zero``.
+    """Column equilibration ``1 / column norm`` of a stacked Jacobian, and the zero columns (norm
+    ≤ 1e-10 × the largest, e.g. dtheta6 with the SMR on axis 6), which keep the largest's scale.
 
     Parameters
     ----------
@@ -349,20 +298,12 @@ def column_scale(J) -> tuple[np.ndarray, np.ndarray]:
 
 def pivoted_selection(jacobian, *, candidates=None, tiers=None, scale=None,
                       rtol: float = DEFAULT_RTOL) -> tuple[list[int], list[float]]:
-    """The identifiable-set selector: QR with column pivoting, tier by tier.
+    """The identifiable-set selector of every caller: QR with column pivoting, tier by tier.
 
-    The one rule every caller uses (``kincal calibrate``, :func:`identifiable_subset`
-    of chapter 5, the study and ``kincal plan`` through
-    :func:`kincal.calibration.selection.select_parameters`).  The columns of the
-    scaled Jacobian ``J D`` are taken greedily, each the one least explained by
-    those already chosen (Businger & Golub 1965; Golub & Van Loan §5.4.2), while
-    its residual ``|R_kk|`` exceeds ``rtol · s_max`` (``s_max`` the largest
-    singular value of the scaled candidate columns, the tolerance of
-    :func:`analyse`).  With tiers, the columns of tier 1 compete first, then
-    the parts of tier 2's columns orthogonal to those selected, and so on.
-    Exactly equivalent columns (``d2``, ``d3`` on parallel axes) tie; a relative
-    bias of 1e-8 — far above rounding, far below any real difference — makes
-    the earlier column win, deterministically.
+    Columns of ``J D`` are taken greedily, each the one least explained by those chosen
+    (Businger & Golub 1965), while ``|R_kk| > rtol · s_max``; tier 1 competes first, then the
+    parts of tier 2 orthogonal to the selection, and so on.  A relative bias of 1e-8 makes the
+    earlier of two equivalent columns (``d2``, ``d3``) win.
 
     Parameters
     ----------
@@ -414,14 +355,7 @@ def pivoted_selection(jacobian, *, candidates=None, tiers=None, scale=None,
 
 
 def identifiable_subset(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> IdentifiableSet:
-    """Minimal identifiable set: QR with column pivoting of the scaled stacked Jacobian.
-
-    The selector is :func:`pivoted_selection` (the one that ``kincal calibrate``
-    uses): columns are taken greedily while ``|R_kk| > rtol · s_max``.  With the
-    default column equilibration the choice does not depend on units; a tie
-    between exactly dependent columns (``d2``, ``d3`` on parallel axes) goes to
-    the earlier parameter — the other one is dropped, its effect absorbed by
-    the kept one.
+    """Minimal identifiable set by :func:`pivoted_selection` (ties go to the earlier parameter).
 
     Parameters
     ----------
@@ -457,12 +391,8 @@ def identifiable_subset(jacobian, names, *, scale=None, rtol: float = DEFAULT_RT
 
 
 def null_coordinates(info: Identifiability, x, covariance=None) -> dict:
-    """Components of deviation vectors along the unidentifiable directions.
-
-    Splits ``x = P x + Nᵀ c`` with ``P`` the :func:`projector` (identifiable
-    part, scaled metric) and ``N`` the rows of ``info.null_space`` (pivot
-    entry 1).  For the RS10N's ``d2 - d3`` direction (equal column scales)
-    ``c = (Δd2 − Δd3) / 2``, while ``Δd2 + Δd3`` is identifiable.
+    """Components ``c`` of deviations along the unidentifiable directions: ``x = P x + Nᵀ c``,
+    ``P`` the :func:`projector`, ``N`` = ``info.null_space`` (for ``d2 - d3``, c = (Δd2 − Δd3) / 2).
 
     Parameters
     ----------

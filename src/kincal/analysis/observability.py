@@ -1,72 +1,33 @@
 """Observability indices of a pose set and the selection of informative poses.
 
-A pose set with stacked identification Jacobian (III.7) ``J (3m, p)`` is
-judged by the singular values ``σ_1 ≥ … ≥ σ_L`` of ``J`` restricted to the
-*identifiable subspace* and column-scaled (see *Scaling* below).  The indices
-of the calibration literature, all "larger is better":
+A pose set is judged by the singular values ``σ_1 ≥ … ≥ σ_L`` of its stacked identification
+Jacobian (III.7), column-scaled and restricted to the identifiable subspace.  All indices are
+"larger is better" (``m`` poses, ``L`` identifiable directions):
 
 =====  ==========================================  ==============================================
-name   definition                                  source
-=====  ==========================================  ==============================================
-O1     ``(σ_1 σ_2 … σ_L)^(1/L) / √m``              Borm & Menq (1991), IJRR 10(1):51–63
-                                                    (D-optimality: ``det(JᵀJ)^(1/2L) / √m``)
+O1     ``(σ_1 σ_2 … σ_L)^(1/L) / √m``              Borm & Menq (1991), IJRR 10(1):51–63 (D-opt.)
 O2     ``σ_L / σ_1`` (inverse condition number)    Driels & Pathre (1990), J. Robotic Systems 7(2)
-O3     ``σ_L`` (minimum singular value)            Nahvi, Hollerbach & Hayward (1994), ICRA 407–412,
-                                                    as named in Nahvi & Hollerbach (1996)
-                                                    (E-optimality)
+O3     ``σ_L`` (minimum singular value)            Nahvi, Hollerbach & Hayward (1994) (E-opt.)
 O4     ``σ_L² / σ_1`` (noise amplification index)  Nahvi & Hollerbach (1996), ICRA, 647–654
 O5     ``1 / (1/σ_1 + … + 1/σ_L)``                 Sun & Hollerbach (2008), ICRA, 831–836
+A      ``1 / sqrt(Σ 1/σ_i²)``                      A-optimality: one over the RMS parameter std
+V      ``1 / sqrt(trace(G (JᵀJ)⁻¹))``              I-optimality, ``G`` the mean per-pose information
+                                                    of a reference set: one over the noise floor
+                                                    (:func:`kincal.analysis.metrics.noise_floor`)
 =====  ==========================================  ==============================================
 
-``m`` is the number of poses (Borm & Menq's number of measurement
-configurations) and ``L`` the dimension of the identifiable subspace.  O5:
-Sun & Hollerbach relate their index to A-optimality, whose criterion is
-``trace((JᵀJ)⁻¹) = Σ 1/σ_i²``; the variant implemented here is the one
-stated above, with ``1/σ_i`` (we could not check the paper's text offline;
-the A-optimal form is available as index ``"A"``).  Two further criteria are
-offered because they are what the validation error depends on:
+Scaling: every index is computed on ``J D B`` (a :class:`Reduction`), ``D = diag(scale)`` with
+``scale_j = sqrt(M_ref) / ‖J_ref[:, j]‖`` (one scaled unit moves the SMR by 1 mm RMS over the
+reference poses) and ``B (p, L)`` the identifiable right singular vectors of a reference set
+(the candidate pool), so that the indices of different sets are comparable.
 
-``A``
-    ``1 / sqrt(Σ 1/σ_i²)``: A-optimality, one over the RMS parameter standard
-    deviation (scaled units) per unit noise.
-``V``
-    ``1 / sqrt(trace(G (JᵀJ)⁻¹))`` with ``G`` the mean per-pose information
-    of a reference pose set (the candidate pool): I-optimality, one over the
-    predicted noise floor per unit noise at poses like the pool's — the
-    quantity :func:`kincal.analysis.metrics.noise_floor` reports, up to the noise σ.
-
-Scaling.  mm and rad columns are not comparable, so every index is computed
-on ``J D B`` with ``D = diag(scale)`` and ``B (p, L)`` an orthonormal basis
-of the identifiable subspace (scaled coordinates): a :class:`Reduction`.  By
-default both come from a *reference* pose set (the candidate pool, or the
-set itself): ``scale_j = sqrt(M_ref) / ‖J_ref[:, j]‖`` (unit-free: one unit
-of a scaled parameter moves the SMR by 1 mm RMS over the reference poses)
-and ``B`` its identifiable right singular vectors
-(:func:`kincal.analysis.identifiability.analyse`, rank tolerance ``rtol = 1e-9``
-relative).  A fixed reduction makes the indices of different pose sets
-comparable; equilibrating each set separately would not.  Pass
-``scale=kincal.analysis.identifiability.lever_arm_scale(...)`` for mm-vs-rad scaling
-by a nominal lever arm instead.
-
-Pose selection (:func:`select_poses`).  Per-pose blocks ``A_k = J_k D B``
-(M, 3, L) are computed once.  The information of a set is ``F = Σ A_kᵀ A_k``
-(L, L), ``σ_i² = eig(F)``.  Greedy: add, one at a time, the candidate that
-maximises the index of ``F + A_cᵀ A_c``, evaluated for *all* candidates at
-once — for O1 by the matrix determinant lemma, ``log det(F + AᵀA) = log det F
-+ log det(I_3 + A F⁻¹ Aᵀ)`` (one Cholesky of F, batched 3 × 3 determinants);
-for ``A`` and ``V`` by the Woodbury identity; for O2–O5 by batched symmetric
-eigenvalues of the rank-3 updated matrices.  While the set cannot yet
-identify every direction (fewer than ``ceil(L/3)`` poses or ``F`` singular),
-the eigenvalue indices are flat (``σ_L = 0``), so the greedy start maximises
-``log det(F + δ I)`` (D-optimal, δ a tiny ridge) until ``F`` has full rank.
-Exchange (``method="exchange"``): greedy, then DETMAX-style excursions
-(Mitchell 1974): add the best candidate, remove the pose whose removal costs
-least, until the removed pose is the one just added (or the gain is below
-``tol``); each step never lowers the index.
-
-This module is mathematics only: it simulates nothing and runs no calibration.  The
-experiment that calibrates at growing pose counts (chapter 5) is
-:func:`kincal.experiments.pose_count.pose_count_curve`.
+Selection (:func:`select_poses`): per-pose blocks ``A_k = J_k D B`` are computed once and
+``F = Σ A_kᵀ A_k``.  Greedy adds the candidate maximising the index of ``F + A_cᵀ A_c`` for all
+candidates at once: O1 by the matrix determinant lemma, A and V by the Woodbury identity, O2–O5
+by batched eigenvalues; until ``F`` has full rank it maximises ``log det(F + δ I)``.  Exchange
+then makes DETMAX excursions (Mitchell 1974): add the best candidate, remove the pose that costs
+least, until the removed one is the one just added; no step lowers the index.  The pose-count
+experiment of chapter 5 is :func:`kincal.experiments.pose_count.pose_count_curve`.
 """
 
 from __future__ import annotations
@@ -84,8 +45,6 @@ from kincal.model.error_model import CalibrationModel
 INDICES = ("O1", "O2", "O3", "O4", "O5")
 CRITERIA = INDICES + ("A", "V")
 
-
-# --------------------------------------------------------------------------- reduction
 
 @dataclass(frozen=True, eq=False)
 class Reduction:
@@ -125,19 +84,9 @@ class Reduction:
 
 
 def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = identifiability.DEFAULT_RTOL) -> Reduction:
-    """Scaling and identifiable subspace from a reference pose set (see module notes).
-
-    Parameters
-    ----------
-    reference_jacobian : array_like, shape (M, 3, p)
-        Identification Jacobian (III.7) at the reference poses (e.g. the candidate pool).
-    names : sequence of str, optional
-    scale : array_like, shape (p,), optional
-        Column scales; default ``sqrt(M) / column norm`` (unit-free, 1 mm RMS
-        per scaled unit over the reference poses).
-    rtol : float
-        Relative singular-value tolerance of the rank.
-    """
+    """Scaling and identifiable subspace from a reference Jacobian ``(M, 3, p)`` (III.7), e.g. the
+    candidate pool's; ``scale`` defaults to ``sqrt(M) / column norm`` (module notes), ``rtol`` is
+    the rank tolerance."""
     J = np.asarray(reference_jacobian, dtype=float)
     if J.ndim != 3 or J.shape[1] != 3:
         raise ValueError(f"reference_jacobian must have shape (M, 3, p), got {J.shape}")
@@ -151,24 +100,9 @@ def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = ident
     return Reduction(names=names, scale=s, basis=basis, reference_information=G, rtol=float(rtol))
 
 
-# --------------------------------------------------------------------------- indices
-
 def indices_from_singular_values(singular_values, n_poses: int) -> dict:
-    """O1–O5 (and ``A``) from the singular values of a reduced Jacobian.
-
-    Parameters
-    ----------
-    singular_values : array_like, shape (L,)
-        Of the scaled Jacobian on the identifiable subspace (any order); a
-        rank-deficient set has zeros, giving O2–O5 and ``A`` = 0.
-    n_poses : int
-        ``m`` of O1.
-
-    Returns
-    -------
-    dict
-        ``{"O1": …, "O2": …, "O3": …, "O4": …, "O5": …, "A": …}``.
-    """
+    """``{"O1", …, "O5", "A": value}`` from the singular values ``(L,)`` (any order) of a reduced
+    Jacobian of ``n_poses`` poses; a zero singular value gives O2–O5 and A = 0."""
     s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
     if s.size == 0 or n_poses <= 0:
         raise ValueError("need at least one singular value and one pose")
@@ -195,17 +129,14 @@ def observability_indices(jacobian, *, reduction_: Reduction | None = None, name
     jacobian : array_like, shape (m, 3, p)
         Identification Jacobian (III.7) of the pose set [mm/rad, mm/mm].
     reduction_ : Reduction, optional
-        Scaling and identifiable subspace (e.g. of a candidate pool, so that
-        several sets are comparable); default: from ``jacobian`` itself.
+        Scaling and identifiable subspace (e.g. the pool's); default from ``jacobian`` itself.
     names, scale, rtol
         For the default reduction (:func:`reduction`).
 
     Returns
     -------
     dict
-        The indices, plus ``singular_values`` (L,), ``rank`` of the reduced
-        set (``< L`` means the set leaves an identifiable direction unseen)
-        and ``n_poses``.
+        The indices, ``singular_values`` (L,), ``rank`` (``< L``: a direction left unseen), ``n_poses``.
     """
     J = np.asarray(jacobian, dtype=float)
     red = reduction_ if reduction_ is not None else reduction(J, names, scale=scale, rtol=rtol)
@@ -266,8 +197,6 @@ def _check_index(index):
         raise ValueError(f"unknown observability index {index!r}; choose one of {', '.join(CRITERIA)}")
 
 
-# --------------------------------------------------------------------------- batched scores
-
 _CHUNK = 1024
 
 
@@ -283,9 +212,7 @@ def candidate_scores(F, blocks, m_new: int, index: str, *, sign: float = 1.0, G=
     m_new : int
         Number of poses after the update (``m`` of O1).
     index : str
-        One of :data:`CRITERIA`; for O1 the value returned is ``log O1``
-        (same order, by the determinant lemma), for ``A`` and ``V`` the value
-        (by the Woodbury identity), for O2–O5 the value (batched eigenvalues).
+        One of :data:`CRITERIA`; for O1 the value returned is ``log O1`` (same order).
     sign : {+1, -1}
         Add (+1) or remove (−1) the block.
     G : ndarray, shape (L, L), optional
@@ -306,8 +233,7 @@ def candidate_scores(F, blocks, m_new: int, index: str, *, sign: float = 1.0, G=
         except np.linalg.LinAlgError:
             raise ValueError("information matrix is not positive definite (add a ridge)") from None
         logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-        # A L⁻ᵀ for all candidates: one L × L solve for L⁻¹, then a
-        # matmul — much faster than a solve with 3M right-hand sides.
+        # A L⁻ᵀ for all candidates: one L × L solve for L⁻¹, then a matmul (not 3M right-hand sides).
         Linv = np.linalg.solve(chol, np.eye(L))
         W = A @ Linv.T
         S = np.eye(3) + sign * np.einsum("kia,kja->kij", W, W)  # I + s A F⁻¹ Aᵀ
@@ -339,8 +265,6 @@ def candidate_scores(F, blocks, m_new: int, index: str, *, sign: float = 1.0, G=
     return out
 
 
-# --------------------------------------------------------------------------- selection
-
 @dataclass(frozen=True, eq=False)
 class PoseSelection:
     """Result of :func:`select_poses`.
@@ -353,8 +277,7 @@ class PoseSelection:
         The index of the selected set (no ridge), as :func:`observability_indices` computes it.
     index, method : str
     history : dict
-        ``"greedy"`` (objective after each greedy step, nan during the ridge
-        start), ``"exchange"`` (objective after each accepted exchange).
+        ``"greedy"`` (objective after each step, nan during the ridge start), ``"exchange"``.
     reduction : Reduction
         Scaling and identifiable subspace used (from the candidate pool).
     """
@@ -382,8 +305,7 @@ def select_poses(robot, candidates_q, n: int, *, index: str = "O1", method: str 
     robot : Robot or str
         Nominal arm.
     candidates_q : array_like, shape (M, n_joints)
-        Candidate configurations [rad, mm] — already valid (collision-free,
-        facing the tracker: :func:`kincal.simulation.random_configurations`).
+        Valid candidate configurations [rad, mm] (:func:`kincal.simulation.random_configurations`).
     n : int
         Number of poses to select (``n ≤ M``; distinct poses).
     index : {"O1", "O2", "O3", "O4", "O5", "A", "V"}
@@ -418,11 +340,8 @@ def select_poses(robot, candidates_q, n: int, *, index: str = "O1", method: str 
 def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "greedy", rng: np.random.Generator,
                        reduction_: Reduction | None = None, G=None, max_exchanges: int | None = None,
                        tol: float = 1e-12) -> PoseSelection:
-    """:func:`select_poses` on precomputed reduced blocks ``(M, 3, L)``.
-
-    ``G`` (reference information for ``V``) defaults to the reduction's, or
-    to the mean block information of the pool.
-    """
+    """:func:`select_poses` on reduced blocks ``(M, 3, L)``; ``G`` (for ``V``) defaults to the
+    reduction's reference information, else the pool's mean block information."""
     _check_index(index)
     if method not in ("greedy", "exchange"):
         raise ValueError(f"method must be 'greedy' or 'exchange', got {method!r}")
@@ -463,11 +382,11 @@ def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "gree
         chosen.append(best)
         selected[best] = True
         F = F + info_blocks[best]
-        greedy_history.append(np.nan if start_phase else _objective(F, m_new, index, G))
+        greedy_history.append(np.nan if start_phase else index_value(F, m_new, index, G))
 
     exchange_history = []
     if method == "exchange" and n < M:
-        current = _objective(F, n, index, G)
+        current = index_value(F, n, index, G)
         limit = 10 * n if max_exchanges is None else int(max_exchanges)
         while len(exchange_history) < limit:
             if not full_rank(F):
@@ -482,7 +401,7 @@ def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "gree
             if j == n:  # removing the pose just added: no exchange improves the set
                 break
             F_new = F_plus - info_blocks[members[j]]
-            new = _objective(F_new, n, index, G)
+            new = index_value(F_new, n, index, G)
             if not new > current * (1 + tol) + 0.0:
                 break
             selected[members[j]] = False
@@ -490,15 +409,11 @@ def select_from_blocks(blocks, n: int, *, index: str = "O1", method: str = "gree
             chosen[j] = c
             F, current = F_new, new
             exchange_history.append(current)
-    objective = _objective(F, n, index, G)
+    objective = index_value(F, n, index, G)
     indices = order[np.array(chosen)]
     return PoseSelection(indices=indices, objective=objective, index=index, method=method,
                          history={"greedy": np.array(greedy_history), "exchange": np.array(exchange_history)},
                          reduction=reduction_)
-
-
-def _objective(F, m, index, G):
-    return index_value(F, m, index, G)
 
 
 def design_comparison(pool_jacobian, validation_jacobian, n: int, *, rng: np.random.Generator, n_random: int = 20,

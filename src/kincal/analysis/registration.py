@@ -1,13 +1,8 @@
 """Closed-form point-set registration: where is the robot base in the tracker frame?
 
-A laser tracker measures in its own frame.  Before any DH parameter can be
-identified, the base frame must be known well enough for the (linearised)
-solvers to start close.  Given the nominal SMR positions in the robot base
-frame ``A`` and the measured positions in the tracker frame ``B`` for the same
-configurations, the rigid transform minimising ``Σ w_k |R a_k + t − b_k|²`` has a
-closed form (Arun, Huang & Blostein 1987; Kabsch 1976; Horn 1987): the SVD of the
-weighted cross-covariance, with a sign correction so that ``det R = +1``.
-
+Given the nominal SMR positions in the robot base frame ``A`` and the measured ones in the
+tracker frame ``B``, the rigid transform minimising ``Σ w_k |R a_k + t − b_k|²`` has a closed
+form (Arun, Huang & Blostein 1987; Kabsch 1976; Horn 1987), so the solvers start close.
 Units: mm.
 """
 
@@ -44,8 +39,7 @@ def register_points(source, target, weights=None) -> np.ndarray:
     Raises
     ------
     RegistrationError
-        Fewer than 3 points, non-finite values, or points (nearly) collinear,
-        which leave a rotation about their line undetermined.
+        Fewer than 3 points, non-finite values, or (nearly) collinear points.
     """
     a = np.asarray(source, dtype=float)
     b = np.asarray(target, dtype=float)
@@ -79,32 +73,11 @@ def apply_transform(transform, points) -> np.ndarray:
 
 
 def rigid_offset(predicted, measured) -> dict:
-    """How far the best rigid fit of ``predicted`` onto ``measured`` is from the identity.
+    """How far the best rigid fit of ``predicted`` onto ``measured`` (M, 3) [mm] is from the identity
+    (a model in the right frame barely moves; another tracker placement does).
 
-    A model in the right frame needs no rigid correction: its best rigid fit
-    (:func:`register_points`, closed form) barely moves it and barely lowers the
-    residual.  Data from another tracker placement (or a base frame that is
-    off) need one: the fit moves the points and the residual drops.
-
-    Parameters
-    ----------
-    predicted : array_like, shape (M, 3)
-        The model's SMR positions in the world (tracker) frame [mm].
-    measured : array_like, shape (M, 3)
-        The measured ones [mm].
-
-    Returns
-    -------
-    dict
-        ``measured_T_predicted`` (4, 4); ``shift_mm``: displacement of the
-        centroid of the predicted points by that transform; ``rotation_deg``:
-        its rotation angle; ``rms_mm`` and ``rms_after_fit_mm``: RMS of the
-        Δe before and after the fit; ``ratio``: after / before.
-
-    Raises
-    ------
-    RegistrationError
-        As :func:`register_points`.
+    Returns ``measured_T_predicted`` (4, 4), ``shift_mm`` (of the centroid), ``rotation_deg``,
+    ``rms_mm`` and ``rms_after_fit_mm`` (Δe before and after the fit) and ``ratio``.
     """
     a = np.asarray(predicted, dtype=float)
     b = np.asarray(measured, dtype=float)

@@ -15,7 +15,7 @@ from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult, Problem
 from kincal.kalman.linear import check_covariance
 from kincal.model.kinematics import compiled_kernel, use_kernel
-from kincal.model.kinematics import point_in_world, positions_and_jacobian, propagate_frames, tool_point
+from kincal.model.kinematics import point_in_world, positions_and_jacobian, propagate_frames
 
 DEFAULT_MEASUREMENT_STD = 0.01  # mm, the memoir's R = 1e-4 I3
 
@@ -266,7 +266,7 @@ class PoseEvaluator:
 
         self._dh_only = isinstance(self.model, CalibrationModel) and self.model.groups == ("dh",)
         self._models: dict[int, object] = {}
-        self._tool = tool_point(self.model.robot) if self._dh_only else None
+        self._tool = self.model.robot.tool_point if self._dh_only else None
         self._q_rows = list(self.model.joints)
         self._all = bool(np.all(self.mask))
         # The compiled kernel, when in use and covering the chain, decided here once (one calibration):

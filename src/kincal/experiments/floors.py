@@ -16,38 +16,17 @@ __all__ = ["campaign_noise_floor", "linearisation_error", "noise_variances"]
 
 
 def noise_variances(noise_model, dataset: Dataset, tracker) -> np.ndarray:
-    """Per-pose, per-axis noise variances, shape (M, 3) [mm²], of the simulated tracker.
-
-    Parameters
-    ----------
-    noise_model : kincal.simulation.noise.NoiseModel
-        From :func:`kincal.simulation.parse_noise`; its ``std(positions, tracker)``.
-    dataset : Dataset
-        Its ``true_positions`` (M, 3) [mm].
-    tracker : array_like, shape (3,)
-        Tracker position [mm].
-    """
+    """Per-pose, per-axis variances (M, 3) [mm²] of a :class:`~kincal.simulation.noise.NoiseModel`
+    at the dataset's ``true_positions``, the tracker at ``tracker`` (3,) [mm]."""
     return np.broadcast_to(noise_model.std(dataset.true_positions, tracker) ** 2, dataset.true_positions.shape)
 
 
 def campaign_noise_floor(robot, identification, validation, truth, noise_model, tracker) -> dict:
     """Noise floor of a campaign with the true noise variances (heteroscedastic: whitened Jacobians).
 
-    Parameters
-    ----------
-    robot : Robot
-    identification, validation : Dataset
-    truth : ndarray, shape (p,)
-        True deviations [rad, mm].
-    noise_model, tracker
-        As in :func:`noise_variances`.
-
-    Returns
-    -------
-    dict
-        ``validation_rms_vs_truth``, ``validation_rms_vs_measured``,
-        ``identification_rms_vs_truth``, ``identification_rms_vs_measured``
-        [mm] (NaN when the noise has no finite variance) and ``note``.
+    Returns ``{validation,identification}_rms_vs_{truth,measured}`` [mm] (NaN when the noise
+    has no finite variance) and ``note``; ``truth`` (p,) [rad, mm], the rest as in
+    :func:`noise_variances`.
     """
     J = CalibrationModel(robot, identification.joints).jacobian(truth)
     Jv = CalibrationModel(robot, validation.joints).jacobian(truth)
@@ -75,19 +54,8 @@ def campaign_noise_floor(robot, identification, validation, truth, noise_model, 
 def linearisation_error(robot, joints, x) -> dict:
     """How far the first-order model (III.7) at nominal is from the exact one, at deviations ``x``.
 
-    Parameters
-    ----------
-    robot : Robot
-    joints : array_like, shape (M, n_joints)
-        Configurations [rad, mm].
-    x : array_like, shape (p,) or (B, p)
-        Deviations [rad, mm], order (III.8); a batch gives one row of errors per vector.
-
-    Returns
-    -------
-    dict
-        ``per_pose`` ‖K(X_N + x) − K(X_N) − J x‖ [mm], shape (M,) (or (B, M)),
-        and its ``median`` and ``max`` over every entry.
+    ``joints (M, n)`` [rad, mm], ``x (p,)`` or ``(B, p)`` [rad, mm]; returns ``per_pose``
+    ‖K(X_N + x) − K(X_N) − J x‖ (M,) or (B, M) [mm] and its ``median`` and ``max``.
     """
     model = CalibrationModel(robot, joints)
     x = np.asarray(x, dtype=float)

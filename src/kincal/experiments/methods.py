@@ -32,15 +32,10 @@ def method_rng(seed: int, label: str) -> np.random.Generator:
 def method_options(label: str, config: dict) -> dict:
     """Options passed to :func:`~kincal.calibration.calibrate` for one method of the experiment.
 
-    One :class:`~kincal.calibration.spec.IdentificationSpec` vocabulary for
-    every method.  Every method assumes the same Gaussian tracker noise
-    R = ``ekf_r`` I3 (σ = 0.01 mm by default) — none is told the true noise
-    model.  The memoir's pipeline runs with the memoir's settings
-    (:data:`~kincal.calibration.spec.MEMOIR` with the configured P0 = ``ekf_p0`` I
-    and Q = ``ekf_q`` I: σ = 0.01 by default), and ``pf-memoir``'s random walk
-    U_k is that Q; every other method keeps the one default prior and a
-    static state.  Particle counts (and smc's Metropolis bound) go to the
-    methods that declare them.
+    Every method assumes the Gaussian noise R = ``ekf_r`` I3 (none is told the true model); the
+    memoir's pipeline has P0 = ``ekf_p0`` I and Q = ``ekf_q`` I (``pf-memoir``'s random walk is
+    that Q), the others the default prior and a static state.  Particle counts and smc's
+    Metropolis bound go to the methods that declare them.
     """
     common = IdentificationSpec(measurement_std=math.sqrt(config["ekf_r"]))
     memoir = common.replace(prior_std=math.sqrt(config["ekf_p0"]), process_std=math.sqrt(config["ekf_q"]))

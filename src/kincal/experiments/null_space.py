@@ -33,23 +33,19 @@ def model_spectra(models: dict, joints, *, lever_arm: float = 1000.0) -> tuple[p
 
     Parameters
     ----------
-    models : dict of str to (Robot, array_like or None)
-        Label → (robot, deviations at which the Jacobian is taken, shape (p,), robot units,
-        or ``None`` for nominal).
+    models : dict of str to (Robot, array_like (p,) or None)
+        Label → (robot, deviations [rad, mm] the Jacobian is taken at, None for nominal).
     joints : array_like, shape (M, n_joints)
         Poses [rad].
     lever_arm : float
-        Lever arm [mm] of the second scaling (:func:`~kincal.analysis.identifiability.lever_arm_scale`):
-        1 mrad counts as the displacement it causes this far away.
+        Lever arm [mm] of the second scaling (:func:`~kincal.analysis.identifiability.lever_arm_scale`).
 
     Returns
     -------
     table : pandas.DataFrame
-        One row per model (index ``model``): rank, deficiency, σ_min/σ_max, the condition number
-        of the identifiable part with column equilibration and with the lever-arm scaling, the
-        unidentifiable directions and the weakest identifiable direction.
-    analyses : dict of str to (Robot, numpy.ndarray of shape (M, 3, p), Identifiability)
-        Per label: the robot, its stacked Jacobian (III.7) and its column-equilibrated analysis.
+        Per model: rank, deficiency, σ_min/σ_max, both condition numbers, the directions.
+    analyses : dict of str to (Robot, ndarray (M, 3, p), Identifiability)
+        Per label: the robot, its Jacobian (III.7) and its column-equilibrated analysis.
     """
     analyses, rows = {}, []
     for label, (arm, x) in models.items():
@@ -67,21 +63,8 @@ def model_spectra(models: dict, joints, *, lever_arm: float = 1000.0) -> tuple[p
 
 
 def subset_table(analyses: dict, labels) -> pd.DataFrame:
-    """The minimal identifiable set of each model by QR with column pivoting, and how sharp its cut is.
-
-    Parameters
-    ----------
-    analyses : dict
-        As returned by :func:`model_spectra`.
-    labels : sequence of str
-        Models to show, in order.
-
-    Returns
-    -------
-    pandas.DataFrame
-        Index ``model``; columns: parameters kept, those dropped, and ``|R_kk|/|R_11|`` of the
-        last kept and the first dropped pivot (NaN when nothing is dropped).
-    """
+    """The minimal identifiable set of each model ``labels`` of :func:`model_spectra`'s ``analyses``:
+    kept count, dropped names, ``|R_kk|/|R_11|`` of the last kept and first dropped pivot."""
     rows = []
     for label in labels:
         arm, J, _ = analyses[label]
@@ -94,31 +77,23 @@ def subset_table(analyses: dict, labels) -> pd.DataFrame:
 
 
 def null_direction_behaviour(robot, identification, methods, *, rng) -> tuple[pd.DataFrame, list[str]]:
-    """Each method's estimate along the one null direction of ``robot`` at the identification poses.
-
-    Every method is run on the same data; its estimate is split by
-    :func:`~kincal.analysis.identifiability.null_coordinates` into its coordinate ``c`` along the
-    first null direction (for the plain RS10N ``(Δd2 − Δd3)/2``) and the identifiable rest.
+    """Each method's estimate along the first null direction (for the RS10N ``c = (Δd2 − Δd3)/2``).
 
     Parameters
     ----------
     robot : Robot
-        The model; its parameter names must include ``d2`` and ``d3``.
+        With parameters ``d2`` and ``d3``.
     identification : Dataset
-        Simulated measurements with ``truth["deviations"]`` (a dict by parameter name).
+        Simulated measurements with ``truth["deviations"]``.
     methods : sequence of str
-        Registered calibration methods (:func:`kincal.calibration.calibrate`).
-    rng : int or numpy.random.Generator
-        Seed passed to every method.
+        Methods of :func:`kincal.calibration.calibrate`, each run with ``rng``.
 
     Returns
     -------
     table : pandas.DataFrame
-        Index ``method``; columns: the estimate of ``c`` [mm], its true value [mm], the standard
-        deviation of ``c`` the method's covariance reports [mm] (NaN without a covariance) and
-        the error of ``Δd2 + Δd3`` [mm].
+        Per method: ``c`` estimated, true and its reported std, the error of ``Δd2 + Δd3`` [mm].
     collapsed : list of str
-        The methods (as inline code) that raised a :class:`~kincal.particles.ParticleCollapseWarning`.
+        The methods (inline code) whose particle cloud collapsed.
     """
     names = robot.parameter_names
     truth = np.array([identification.truth["deviations"][name] for name in names])
@@ -141,25 +116,12 @@ def null_direction_behaviour(robot, identification, methods, *, rng) -> tuple[pd
 
 
 def design_summary(designs: pd.DataFrame, criteria=CRITERIA) -> tuple[pd.DataFrame, dict]:
-    """The median random set against the set selected by each criterion, and what the comparison says.
+    """The median random set against the set selected by each criterion.
 
-    Parameters
-    ----------
-    designs : pandas.DataFrame
-        Rows of :func:`kincal.analysis.observability.design_comparison`: ``design`` (``"random"`` or
-        ``"selected by <criterion>"``), one column per criterion, ``floor_mm``.
-    criteria : sequence of str
-        The criteria of the comparison (each with a ``"selected by <criterion>"`` row).
-
-    Returns
-    -------
-    summary : pandas.DataFrame
-        Row ``"random (median)"`` then one row per selected set; the indices and ``floor [µm]``.
-    facts : dict
-        ``floor_random_compare_um``, ``floor_O1_compare_um``, ``floor_O2_compare_um`` (µm, when
-        O1/O2 are criteria), ``not_own_best`` (the criteria whose own set is beaten on their own
-        index, comma-separated, or ``"none"``) and ``all_above_median`` (``"every"`` when every
-        selected set beats the random median on every index, else ``"not every"``).
+    ``designs``: rows of :func:`kincal.analysis.observability.design_comparison`.  Returns the
+    summary (row ``"random (median)"``, then the selected sets; indices and ``floor [µm]``) and the
+    facts the chapter states: the floors [µm], ``not_own_best`` (criteria beaten on their own
+    index) and ``all_above_median`` (``"every"``/``"not every"``).
     """
     random = designs[designs.design == "random"].drop(columns="design")
     selected = designs[designs.design != "random"].set_index("design")
@@ -177,25 +139,10 @@ def design_summary(designs: pd.DataFrame, criteria=CRITERIA) -> tuple[pd.DataFra
 
 
 def pose_count_facts(table: pd.DataFrame, noise_std: float) -> dict:
-    """The numbers the chapter states about the pose-count curve.
-
-    Parameters
-    ----------
-    table : pandas.DataFrame
-        :func:`kincal.experiments.pose_count.median_table` of the curve: index the pose count,
-        columns ``(design, estimator)`` with the ``floor`` estimator, values in µm.
-    noise_std : float
-        Tracker noise σ per axis [mm]; the per-point noise is σ√3.
-
-    Returns
-    -------
-    dict
-        ``floor8_selected_um``, ``floor8_random_um`` (at 8 poses, or at the smallest count
-        without 8), ``floor_max_random_um``, ``floor_max_selected_um`` (at the largest count),
-        ``equiv8``, ``equiv16`` (random poses worth 8 and 16 selected ones, ``"n/a"`` when
-        that count was not run) and ``n_noise_selected``, ``n_noise_random`` (the first count
-        whose floor is at most σ√3).
-    """
+    """The numbers the chapter states about the pose-count curve (``table``: its
+    :func:`~kincal.experiments.pose_count.median_table` [µm]; ``noise_std`` σ per axis [mm]): the
+    floors at 8 poses and at the largest count, the random poses worth 8 and 16 selected ones,
+    the first counts whose floor is at most the per-point noise σ√3."""
     floors = table.xs("floor", axis=1, level="estimator")
     at8 = floors.loc[8] if 8 in floors.index else floors.iloc[0]
     largest = floors.index.max()

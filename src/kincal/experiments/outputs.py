@@ -1,9 +1,7 @@
-"""Writing an experiment's results: the output-folder policy, ``metrics.json`` and the files.
+"""Writing an experiment's results: ``metrics.json``, the tables and figures, all or nothing.
 
-A run never overwrites another run's results: :func:`write_outputs` refuses a
-folder that already holds a result unless it was produced with exactly the same
-parameters, and writes into a hidden temporary folder first, moved into place at
-the end, so an error leaves no half-written result.
+A run never overwrites another run's results (:func:`check_output_dir`); files are written into
+a hidden temporary folder and moved into place at the end.
 """
 
 from __future__ import annotations
@@ -71,13 +69,10 @@ def _previous_config(folder: Path):
 
 
 def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure23", "figure24")) -> Path:
-    """Refuse an output folder that holds another run's results; return it as a Path.
+    """Refuse (FileExistsError) an output folder that holds another run's results; return it as a Path.
 
-    Accepted: a folder that does not exist or holds none of this
-    experiment's output files (the pipeline's fresh ``RUN/results/<name>``),
-    or one whose ``metrics.json`` records exactly ``config`` (a rerun with
-    the same parameters regenerates the same files).  Anything else raises
-    ``FileExistsError`` naming the folder and the files, before any computation.
+    Accepted: a folder without this experiment's files, or one whose ``metrics.json`` records
+    exactly ``config`` (a rerun regenerates the same files).
 
     Parameters
     ----------
@@ -108,27 +103,9 @@ def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure
 
 
 def write_outputs(result, output_dir, *, figures: dict | None = None) -> list[Path]:
-    """Write the run's tables, metrics and figures into ``output_dir``, all or nothing.
-
-    ``result`` is an :class:`~kincal.experiments.result.ExperimentResult`.
-
-    Files: ``table3.csv`` (full precision), ``summary.csv``,
-    ``estimates.csv``, ``metrics.json``, ``timings.json`` (run times, the
-    only file that differs between identical runs) and, for each ``{stem: figure}`` of
-    ``figures``, ``stem.png`` and ``stem.svg`` (through
-    :func:`kincal.plotting.save_figure`).  Everything is written to a hidden
-    temporary folder inside ``output_dir`` and moved into place at the end.
-
-    Returns
-    -------
-    list of pathlib.Path
-        Files written.
-
-    Raises
-    ------
-    FileExistsError
-        See :func:`check_output_dir`.
-    """
+    """Write an :class:`~kincal.experiments.result.ExperimentResult`'s :data:`OUTPUT_FILES` and, per
+    ``{stem: figure}``, ``stem.png`` and ``stem.svg`` into ``output_dir``, all or nothing; returns
+    the paths (FileExistsError: :func:`check_output_dir`)."""
     figures = dict(figures or {})
     folder = check_output_dir(output_dir, result.config, figures=tuple(figures))
     folder.mkdir(parents=True, exist_ok=True)

@@ -76,25 +76,8 @@ def check_parameters(
     smc_particles=DEFAULTS["smc_particles"],
     methods=DEFAULTS["methods"],
 ) -> dict:
-    """Validate the parameters of ``notebooks/04_rs10n_experiments`` before anything runs.
-
-    The pipeline calls it (notebook metadata ``kincal.validator``) with the
-    final parameters; :func:`~kincal.experiments.run.run_experiment` calls it too.  Cheap: no
-    simulation, no calibration.
-
-    Returns
-    -------
-    dict
-        The normalised parameters (ints, floats, lists).
-
-    Raises
-    ------
-    ValueError
-        Naming the parameter at fault: unknown truth preset or noise model,
-        counts below their minimum (``n_identification`` ≥ 8: 24 parameters,
-        3 equations per pose), a non-finite or malformed SMR offset, a
-        non-positive EKF variance, an unknown or repeated method.
-    """
+    """The normalised parameters of ``notebooks/04_rs10n_experiments`` (ints, floats, lists), or a
+    ValueError naming the one at fault (``n_identification`` ≥ 8: 3 equations per pose)."""
     out = {"seed": _integer("seed", seed, 0)}
     if truth not in TRUTH_PRESETS:
         raise ValueError(f"truth must be one of {', '.join(TRUTH_PRESETS)}, got {truth!r}")

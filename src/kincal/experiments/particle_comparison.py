@@ -31,27 +31,10 @@ def particle_comparison(robot, identification, validation, *, n_particles: int, 
                         smc_ekf_method: str = "ekf", rng=0) -> tuple[dict, pd.DataFrame]:
     """Run the five identifications of the comparison and tabulate them.
 
-    Parameters
-    ----------
-    robot : Robot
-    identification, validation : Dataset
-        A simulated campaign (with ``truth`` and ``true_positions``).
-    n_particles : int
-        Particles of the memoir's filter ``pf-memoir``.
-    n_particles_smc : int
-        Particles of the tempered SMC sampler.
-    smc_ekf_method : {"ekf", "ekf-memoir"}
-        The EKF whose estimate starts the sampler.
-    rng : int or numpy.random.Generator
-        Passed to every calibration.
-
-    Returns
-    -------
-    results : dict of str to CalibrationResult
-        By label (the keys of :data:`PARTICLE_COMPARISON_KEYS`).
-    table : pandas.DataFrame
-        Index ``method``; the validation RMS against truth [mm], whether the particle cloud
-        collapsed, the median ESS, the fewest distinct particles, the SMC steps and the run time [s].
+    ``n_particles`` and ``n_particles_smc`` are the particles of ``pf-memoir`` and of the SMC
+    sampler, started from ``smc_ekf_method``'s estimate.  Returns the results by label (the keys
+    of :data:`PARTICLE_COMPARISON_KEYS`) and the table: validation RMS against truth [mm],
+    collapse, median ESS, fewest distinct particles, SMC steps, run time [s].
     """
     configs = {
         "ekf-memoir": ("ekf-memoir", {}),
@@ -74,23 +57,9 @@ def particle_comparison(robot, identification, validation, *, n_particles: int, 
 
 
 def particle_comparison_facts(robot, validation, results: dict, table: pd.DataFrame) -> dict:
-    """The numbers the chapter states about the comparison, formatted as it prints them.
-
-    Parameters
-    ----------
-    robot : Robot
-    validation : Dataset
-        The comparison's validation set.
-    results, table
-        As returned by :func:`particle_comparison`.
-
-    Returns
-    -------
-    dict
-        ``rms_before`` (the nominal model's validation RMS against truth, mm, 3 decimals), one
-        key of :data:`PARTICLE_COMPARISON_KEYS` per run (mm, 4 decimals), ``smc_steps`` (int)
-        and ``pf_median_ess`` (the memoir pipeline's median ESS, 1 decimal).
-    """
+    """The numbers the chapter states about the comparison, formatted as it prints them:
+    ``rms_before`` (nominal model, mm), one :data:`PARTICLE_COMPARISON_KEYS` key per run (mm),
+    ``smc_steps`` and ``pf_median_ess``."""
     before = evaluate(robot, validation, np.zeros(robot.n_parameters))["truth"]["before"]["rms"]
     facts = {"rms_before": f"{before:.3f}"}
     facts.update({key: f"{table.loc[label, _RMS]:.4f}" for label, key in PARTICLE_COMPARISON_KEYS.items()})

@@ -28,32 +28,22 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
                      estimators=("lm",), identify=("dh",)) -> list[dict]:
     """Validation error against the number of poses, for selected and for random poses.
 
-    For each count ``N``: ``N`` poses selected from the pool (:func:`~kincal.analysis.observability.select_poses`,
-    once per count) and ``n_repeats`` independent random draws of ``N`` pool
-    poses.  Each pose set gives
-
-    * the linear-Gaussian floor :func:`kincal.analysis.metrics.noise_floor`
-      (``rms_vs_truth`` at the validation poses, σ = ``noise_std``; ``inf``
-      when the set cannot identify every identifiable direction of the pool,
-      e.g. ``3N < 23`` for the RS10N);
-    * for each estimator, a calibration from simulated measurements
-      (true arm = nominal + ``truth``, Gaussian noise σ per axis, redrawn for
-      every repeat) and its validation RMS Δe (III.24) against the noise-free
-      validation positions.
+    For each count ``N``: ``N`` poses selected from the pool (once per count) and ``n_repeats``
+    random draws.  Each set gives the floor :func:`kincal.analysis.metrics.noise_floor` at the
+    validation poses (``inf`` when the set cannot identify every direction of the pool), and for
+    each estimator the validation RMS Δe (III.24) against the noise-free positions of a
+    calibration from simulated measurements (noise redrawn every repeat).
 
     Parameters
     ----------
     robot : Robot or str
-    candidates_q : array_like, shape (M, n_joints)
-        Pool of valid configurations [rad, mm].
-    validation_q : array_like, shape (Mv, n_joints)
-        Validation configurations.
+    candidates_q, validation_q : array_like, shape (M, n_joints), (Mv, n_joints)
+        Pool of valid configurations and validation configurations [rad, mm].
     counts : sequence of int
         Pose counts ``N``.
     rng : numpy.random.Generator
-        Truth (if a preset), random draws, noise, selection ties.
     n_repeats : int
-        Random draws per count; noise draws per count for the selected set.
+        Random draws (and noise draws of the selected set) per count.
     index, method
         Of :func:`~kincal.analysis.observability.select_poses`.
     truth : str or array_like
@@ -67,9 +57,8 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
     Returns
     -------
     list of dict
-        One row per (design, N, repeat, estimator): ``design`` ("selected" /
-        "random"), ``n_poses``, ``repeat``, ``floor_mm``, ``estimator``
-        (``"floor"`` for the floor-only row), ``rms_vs_truth_mm``.
+        Per (design, N, repeat, estimator): ``design`` ("selected"/"random"), ``n_poses``,
+        ``repeat``, ``floor_mm``, ``estimator`` (``"floor"`` for the floor row), ``rms_vs_truth_mm``.
     """
     robot = load_robot(robot)
     q = np.atleast_2d(np.asarray(candidates_q, dtype=float))
@@ -111,40 +100,18 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
 
 
 def median_table(rows):
-    """Median validation RMS [µm] over repeats: rows ``n_poses``, columns (``design``, ``estimator``).
-
-    Parameters
-    ----------
-    rows : list of dict or pandas.DataFrame
-        From :func:`pose_count_curve`; ``inf`` floors (sets that cannot identify
-        every direction) are left out of the medians.
-
-    Returns
-    -------
-    pandas.DataFrame
-        ``1000 × median(rms_vs_truth_mm)`` per (``n_poses``, ``design``, ``estimator``),
-        the estimator ``"floor"`` holding the noise floor.
-    """
+    """Median validation RMS [µm] over repeats of :func:`pose_count_curve` rows (``inf`` floors left
+    out): index ``n_poses``, columns (``design``, ``estimator``), estimator ``"floor"`` the floor."""
     curve = pd.DataFrame(rows)
     return (1000 * curve.replace([np.inf], np.nan).groupby(["n_poses", "design", "estimator"])["rms_vs_truth_mm"]
             .median()).unstack(["design", "estimator"])
 
 
 def random_equivalent(floors, n: int):
-    """The fewest random poses whose floor is at most the floor of ``n`` selected poses.
+    """The fewest random poses whose floor is at most that of ``n`` selected poses, or ``"> N"``.
 
-    Parameters
-    ----------
-    floors : pandas.DataFrame
-        Floors per pose count (index) with columns ``"selected"`` and ``"random"``
-        (``median_table(rows).xs("floor", axis=1, level="estimator")``), any one unit.
-    n : int
-        A pose count of ``floors``' index.
-
-    Returns
-    -------
-    int or str
-        The pose count, or ``"> N"`` (N the largest count) when no random count reaches it.
+    ``floors``: floors per pose count (index), columns ``"selected"`` and ``"random"``
+    (``median_table(rows).xs("floor", axis=1, level="estimator")``).
     """
     target = floors.loc[n, "selected"]
     better = floors.index[floors["random"] <= target]
@@ -152,20 +119,7 @@ def random_equivalent(floors, n: int):
 
 
 def first_at_or_below(floors, design: str, level: float):
-    """The fewest poses of ``design`` (a column of ``floors``) whose floor is at most ``level``.
-
-    Parameters
-    ----------
-    floors : pandas.DataFrame
-        As in :func:`random_equivalent`.
-    design : {"selected", "random"}
-    level : float
-        In the unit of ``floors``.
-
-    Returns
-    -------
-    int or str
-        The pose count, or ``"more than N"`` (N the largest count) when none reaches it.
-    """
+    """The fewest poses of ``design`` whose floor (:func:`random_equivalent`'s ``floors``) is at most
+    ``level``, or ``"more than N"``."""
     ok = floors.index[floors[design] <= level]
     return int(ok.min()) if len(ok) else f"more than {floors.index.max()}"

@@ -1,26 +1,9 @@
 """The real-arm chapter: a UR10 measured by a laser tracker (Landgraf et al., 2021).
 
-Everything ``notebooks/07_ur10_real_arm.ipynb`` computes, as short functions on
-the shipped data (``data/real/ur10-landgraf2021/converted``, see its
-``PROVENANCE.md``):
-
-- :func:`load_series` — the three series as datasets; :func:`split` a seeded
-  identification/validation split;
-- :func:`method_table` — every requested method through the own-arm workflow
-  (:func:`kincal.arm.workflow.calibrate_arm`) on one split;
-- :func:`error_vs_poses` — validation error against the number of
-  identification poses, positions only and full pose;
-- :func:`transfer_table` — a calibration carried to another series of the
-  same tracker set-up, and to another set-up after re-fitting only the base frame;
-- :func:`residual_structure` — what the validation residual is made of:
-  tracker noise, temperature, time order, joint-space structure;
-- :func:`full_pose_numbers`, :func:`full_pose_rows` — what orientations add to
-  ``lm`` (the quoted numbers and the two-row table);
-- :func:`compliance_comparison` — ``lm`` full pose with and without joint
-  compliance, read by :func:`compliance_numbers` and :func:`compliance_table`.
-
-Units: mm, rad (deg in tables where said).  Every function takes the seed it
-uses; nothing here reads the clock.
+What ``notebooks/07_ur10_real_arm.ipynb`` computes, as short functions on the shipped data
+(``data/real/ur10-landgraf2021/converted``, see its ``PROVENANCE.md``), every calibration through
+the own-arm workflow (:func:`kincal.arm.workflow.calibrate_arm`).  Units: mm, rad (deg in
+tables where said).  Every function takes the seed it uses.
 """
 
 from __future__ import annotations
@@ -34,6 +17,7 @@ import numpy as np
 
 from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.arm.workflow import calibrate_arm
+from kincal.errors import check_integer
 from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions
@@ -72,23 +56,10 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
                      methods=("lse", "lm", "ekf", "ukf", "ekf-memoir", "pf-memoir", "ekf+pf"),
                      pose_counts=(30, 50, 100, 200, 400, 800), repeats=3, transfer_poses=30,
                      knn_neighbours=10) -> dict:
-    """Validate the parameters of ``notebooks/07_ur10_real_arm`` (notebook metadata ``kincal.validator``).
-
-    Raises
-    ------
-    ValueError
-        Naming the parameter at fault.
-    """
-    def integer(name, value, low, high=None):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low or (
-                high is not None and value > high):
-            raise ValueError(f"{name} must be an integer in [{low}, {high if high is not None else '∞'}], got {value!r}")
-        return int(value)
-
-    out = {"seed": integer("seed", seed, 0)}
-    out["n_identification"] = integer("n_identification", n_identification, 20, 2000)
+    """Validate the parameters of ``notebooks/07_ur10_real_arm`` (a ValueError names the one at fault)."""
+    out = {"seed": check_integer("seed", seed, 0)}
+    out["n_identification"] = check_integer("n_identification", n_identification, 20, 2000)
     # Relative to where the notebook runs (notebooks/) or to the current folder.
-
     folders = [] if not isinstance(data_dir, str) else [Path(data_dir), REPO_ROOT / "notebooks" / data_dir]
     if not any(all((folder / f).exists() for f in SERIES_FILES.values()) for folder in folders):
         raise ValueError(f"data_dir {data_dir!r} must hold the converted UR10 series "
@@ -105,9 +76,9 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
     if not counts or any(isinstance(c, bool) or not isinstance(c, int) or not 20 <= c <= 2000 for c in counts):
         raise ValueError(f"pose_counts must be integers in [20, 2000], got {pose_counts!r}")
     out["pose_counts"] = sorted(set(counts))
-    out["repeats"] = integer("repeats", repeats, 1, 50)
-    out["transfer_poses"] = integer("transfer_poses", transfer_poses, 10, 500)
-    out["knn_neighbours"] = integer("knn_neighbours", knn_neighbours, 1, 200)
+    out["repeats"] = check_integer("repeats", repeats, 1, 50)
+    out["transfer_poses"] = check_integer("transfer_poses", transfer_poses, 10, 500)
+    out["knn_neighbours"] = check_integer("knn_neighbours", knn_neighbours, 1, 200)
     return out
 
 
@@ -193,12 +164,9 @@ def _refit_base(calibrated, target: Dataset, n_fit: int, seed: int):
 
 
 def transfer_table(series: dict, n_identification: int, transfer_poses: int, seed: int) -> list[dict]:
-    """Calibrations carried between series and tracker set-ups (positions only, ``lm``).
-
-    Rows: calibrated on (series, poses) → evaluated on (series), how (same frame / base
-    re-fitted on ``transfer_poses`` poses of the target), validation mean/RMS/max [mm]; and the
-    same target calibrated on its own split of ``n_identification`` poses for comparison.
-    """
+    """Calibrations (``lm``, positions only) carried between series: own calibration, as calibrated
+    (one tracker frame assumed), and with the base re-fitted on ``transfer_poses`` target poses;
+    validation mean/RMS/max [mm]."""
     rows = []
     own = {}
     for name in ("A", "C", "D"):
@@ -245,21 +213,16 @@ def residual_structure(arm, valid: Dataset, *, neighbours: int = 10, window: int
         With ``valid`` as its validation set.
     valid : Dataset
         The validation poses, in measurement order (row order is time order).
-    neighbours : int
-        k of the leave-one-out k-nearest-neighbour regression in joint space.
-    window : int
-        Width of the leave-one-out moving average in measurement order.
+    neighbours, window : int
+        k of the leave-one-out k-NN in joint space; width of the leave-one-out moving average.
 
     Returns
     -------
     dict
-        ``residual_rms_mm`` (per-axis pooled RMS of the residual vector), ``noise_share``
-        (the tracker's own per-point variance over the residual variance), and the
-        fraction of the residual variance explained out of sample by: ``temperature``
-        (linear fit, leave-one-out), ``time_order`` (moving average of the neighbours in
-        measurement order, itself excluded), ``joint_space`` (k-NN in joint space on the
-        sines and cosines of the joint angles, itself excluded); ``lag1_autocorrelation``
-        of the residual in measurement order; ``temperature_range_degC``.
+        ``residual_rms_mm``, ``noise_share`` (tracker variance over residual variance), the
+        fraction of the residual variance explained out of sample by ``temperature`` (linear),
+        ``time_order`` (moving average) and ``joint_space`` (k-NN on cos q, sin q);
+        ``lag1_autocorrelation``, ``temperature_range_degC``.
     """
     joints = actual_joints(arm.calibrated, valid.joints)
     residual = valid.positions - smr_positions(arm.calibrated, joints)  # (M, 3) [mm]
@@ -362,22 +325,9 @@ def compliance_comparison(ident: Dataset, valid: Dataset) -> dict:
 
 
 def full_pose_numbers(full_pose: dict) -> dict:
-    """The full-pose fit's numbers the chapter quotes, from ``arm.full_pose``.
-
-    Parameters
-    ----------
-    full_pose : dict
-        ``arm.full_pose`` of an :class:`~kincal.arm.workflow.ArmCalibration`
-        identified with orientations (``orientation="on"``).
-
-    Returns
-    -------
-    dict
-        ``"gained"``: Markdown list of the parameters identifiable only with
-        orientations (``"none"`` if there are none); ``"tau_p"`` [mm] and
-        ``"tau_o"`` [deg]: the fitted variance components; ``"median_sp"``: the
-        median per-point position σ [mm].
-    """
+    """From ``arm.full_pose`` (``orientation="on"``): ``"gained"`` (Markdown list of the parameters
+    identifiable only with orientations, or ``"none"``), the variance components ``"tau_p"`` [mm],
+    ``"tau_o"`` [deg] and the median per-point position σ ``"median_sp"`` [mm]."""
     return {"gained": ", ".join(f"`{n}`" for n in full_pose["identifiable_only_with_orientations"]) or "none",
             "tau_p": full_pose["variance_components"]["tau_position_mm"],
             "tau_o": full_pose["variance_components"]["tau_orientation_deg"],
@@ -390,23 +340,8 @@ FULL_POSE_COLUMNS = ("model", "validation mean [mm]", "validation RMS [mm]", "va
 
 
 def full_pose_rows(method_rows) -> list[dict]:
-    """The ``lm`` rows of :func:`method_table`, positions only then full pose, in ``FULL_POSE_COLUMNS``.
-
-    Parameters
-    ----------
-    method_rows : list of dict
-        Rows of :func:`method_table` (they hold ``"lm"`` and ``"lm, full pose"``).
-
-    Returns
-    -------
-    list of dict
-        Two rows; errors in mm and deg.
-
-    Raises
-    ------
-    KeyError
-        If ``method_rows`` lacks one of the two ``lm`` rows.
-    """
+    """The ``"lm"`` and ``"lm, full pose"`` rows of :func:`method_table` in ``FULL_POSE_COLUMNS``
+    (mm, deg); KeyError if one is missing."""
     by = {r["model"]: r for r in method_rows}
     missing = [m for m in ("lm", "lm, full pose") if m not in by]
     if missing:
@@ -415,21 +350,8 @@ def full_pose_rows(method_rows) -> list[dict]:
 
 
 def compliance_numbers(compliance: dict) -> dict:
-    """The numbers of :func:`compliance_comparison` the chapter quotes inline.
-
-    Parameters
-    ----------
-    compliance : dict
-        The output of :func:`compliance_comparison`.
-
-    Returns
-    -------
-    dict
-        ``"rigid_mean"``, ``"compliant_mean"`` [mm]; ``"rigid_orient"``,
-        ``"compliant_orient"`` [deg]; ``"k2"`` [rad/m]: joint 2's compliance
-        and ``"k2_z"``, ``"k3_z"`` its and joint 3's z-scores (k / σ_k);
-        ``"deflection2"`` [deg]: joint 2's largest deflection.
-    """
+    """From :func:`compliance_comparison`: the mean errors [mm, deg], joint 2's ``"k2"`` [rad/m] and
+    largest ``"deflection2"`` [deg], and the z-scores ``"k2_z"``, ``"k3_z"`` (k / σ_k)."""
     out = {k: compliance[k] for k in ("rigid_mean", "compliant_mean", "rigid_orient", "compliant_orient")}
     out.update({"k2": compliance["k"]["q2"], "k2_z": compliance["z_scores"]["q2"],
                 "k3_z": compliance["z_scores"]["q3"], "deflection2": compliance["max_deflection_deg"]["q2"]})
@@ -437,20 +359,8 @@ def compliance_numbers(compliance: dict) -> dict:
 
 
 def compliance_table(compliance: dict) -> dict:
-    """Rigid against compliant validation errors, as columns of a table.
-
-    Parameters
-    ----------
-    compliance : dict
-        The output of :func:`compliance_comparison`.
-
-    Returns
-    -------
-    dict of str to dict
-        ``{"rigid": {...}, "with compliance": {...}}``, each with
-        ``"validation mean [mm]"``, ``"validation RMS [mm]"`` and
-        ``"orientation mean [deg]"`` (``pandas.DataFrame`` of it is the table).
-    """
+    """``{"rigid": {...}, "with compliance": {...}}`` validation mean and RMS [mm] and orientation
+    mean [deg] of :func:`compliance_comparison`: the columns of a table."""
     rows = ("validation mean [mm]", "validation RMS [mm]", "orientation mean [deg]")
     return {"rigid": dict(zip(rows, (compliance["rigid_mean"], compliance["rigid_rms"], compliance["rigid_orient"]))),
             "with compliance": dict(zip(rows, (compliance["compliant_mean"], compliance["compliant_rms"],

@@ -32,22 +32,15 @@ class ExperimentResult:
         True deviations [rad, mm], order (III.8).
     results : dict of str to CalibrationResult
         ``"ekf-memoir"``, ``"ekf+pf"``, then ``config["methods"]`` in order.
-    delta_e : dict
-        ``delta_e[set][label]`` Δe (III.24) per pose against the measured
-        positions [mm], shape (M,), ``set`` in {"identification",
-        "validation"}, ``label`` "before" (nominal) or a method label;
-        ``delta_e_truth`` the same against the noise-free positions.
+    delta_e, delta_e_truth : dict
+        ``[set][label]`` Δe (III.24) per pose (M,) [mm] against the measured (the noise-free)
+        positions; ``set`` "identification" or "validation", ``label`` "before" or a method.
     floor : dict
-        Noise floor (:func:`~kincal.analysis.metrics.noise_floor` at the truth, with
-        the true noise covariance): ``validation_rms_vs_truth``,
-        ``validation_rms_vs_measured``, ``identification_rms_vs_truth``,
-        ``identification_rms_vs_measured`` [mm].
+        Noise floor (:func:`~kincal.analysis.metrics.noise_floor`) ``{set}_rms_vs_{truth,measured}`` [mm].
     identifiability : dict
-        ``"nominal"`` and ``"truth"``: :class:`~kincal.analysis.identifiability.Identifiability`
-        of the identification Jacobian at nominal and at the true arm.
+        ``"nominal"``, ``"truth"``: :class:`~kincal.analysis.identifiability.Identifiability` there.
     linearisation : dict
-        ``|K(X_N + X) − K(X_N) − J X|`` over the identification poses at the true
-        deviations X [mm]: ``median``, ``max``, ``per_pose`` (M,).
+        ``|K(X_N + X) − K(X_N) − J X|`` at the true X [mm]: ``median``, ``max``, ``per_pose`` (M,).
     """
 
     config: dict
@@ -63,7 +56,6 @@ class ExperimentResult:
     linearisation: dict
     _table3: object = field(default=None, repr=False)
 
-    # ----------------------------------------------------------------- tables
     @property
     def names(self) -> tuple:
         return self.robot.parameter_names
@@ -108,27 +100,16 @@ class ExperimentResult:
         return tables.estimates(self)
 
     def summary(self):
-        """Δe statistics per method (rows) on both sets, against measured and true positions [mm].
-
-        Columns ``{set}_{mean,rms,max}_mm`` against the measured positions
-        (what a tracker shows), ``{set}_truth_{mean,rms,max}_mm`` against the
-        noise-free ones.  The last row, ``noise floor``, holds the RMS an
-        efficient (least-squares) estimator would reach.
-        """
+        """Δe statistics [mm] per method: ``{set}_{mean,rms,max}_mm`` against the measured positions,
+        ``{set}_truth_…`` against the noise-free ones; last row the ``noise floor``."""
         return tables.summary(self)
 
-    # ----------------------------------------------------------- conclusions
     def identifiable_error(self, label: str, *, rtol: float = 1e-2) -> dict:
         """Estimate minus truth on the well-identified directions, in units of its stated σ.
 
-        The identification Jacobian at the *true* arm is analysed with a
-        relative singular-value cut ``rtol`` (scaled columns): at nominal
-        ``Δd2 − Δd3`` is exactly unidentifiable; at the memoir's deviations
-        ``Δα2`` tilts axis 3 and that direction becomes *weakly* identifiable
-        (s/s_max ≈ 1e-3), a direction no method's first-order covariance
-        describes well.  ``rtol = 1e-2`` keeps the 23 directions the data
-        determine and drops that one.  In the kept orthonormal (scaled)
-        basis ``V``, ``z_i = (Vᵀ D⁻¹ (x̂ − x))_i / sqrt((Vᵀ D⁻¹ C D⁻¹ V)_ii)``.
+        The Jacobian at the true arm is cut at ``rtol`` (1e-2 drops the weakly identifiable
+        ``Δd2 − Δd3`` that ``Δα2`` makes, s/s_max ≈ 1e-3); in the kept scaled basis ``V``,
+        ``z_i = (Vᵀ D⁻¹ (x̂ − x))_i / sqrt((Vᵀ D⁻¹ C D⁻¹ V)_ii)``.
 
         Returns
         -------
@@ -162,11 +143,7 @@ class ExperimentResult:
         return error_statistics(errors["validation"][label])["rms"]
 
     def conclusions(self) -> dict:
-        """Numbers and sentence fragments, chosen from the numbers, for the chapter's prose.
-
-        Every entry is computed, so the text stays true when the parameters change
-        (:func:`kincal.experiments.wording.conclusions`; its thresholds are named there).
-        """
+        """Numbers and sentence fragments for the chapter's prose (:func:`kincal.experiments.wording.conclusions`)."""
         return wording.conclusions(self)
 
     def metrics(self) -> dict:

@@ -1,11 +1,6 @@
 """Running the memoir's experiments: simulate the campaign, call every method, measure Δe.
 
-Random streams.  The campaign is :func:`~kincal.simulation.simulate_campaign`
-with ``rng=seed`` (so the default seed, 20240601, gives exactly the canonical
-campaign ``data/campaigns/rs10n-memoir``); each method gets its own stream
-(:func:`~kincal.experiments.methods.method_rng`), so adding a method to
-``methods`` changes no other method's result.  Every method is called through
-:func:`kincal.calibration.calibrate` only.
+Random streams and the one entry point of the methods: see :mod:`kincal.experiments`.
 """
 
 from __future__ import annotations
@@ -33,13 +28,8 @@ def run_experiment(**parameters) -> ExperimentResult:
     Parameters
     ----------
     **parameters
-        Those of :data:`~kincal.experiments.parameters.DEFAULTS` (missing ones take their default):
-        ``seed``; ``truth`` preset; ``n_identification``, ``n_validation``;
-        ``noise`` spec (:func:`~kincal.simulation.parse_noise`);
-        ``smr_offset_mm`` (3,) [mm]; ``ekf_p0``, ``ekf_q``, ``ekf_r`` (the
-        memoir's P0 = p0 I, Q = q I, R = r I3); ``particle_method`` and
-        ``n_particles`` of ``"ekf+pf"``; ``smc_particles`` of the ``smc``
-        comparison; ``methods``, the comparison methods.
+        Those of :data:`~kincal.experiments.parameters.DEFAULTS` (missing ones take their default);
+        ``ekf_p0``, ``ekf_q``, ``ekf_r`` are the memoir's P0 = p0 I, Q = q I, R = r I3.
 
     Returns
     -------

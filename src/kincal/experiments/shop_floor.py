@@ -38,13 +38,7 @@ DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01"
 
 def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEFAULTS["n_poses"],
                      noise=DEFAULTS["noise"], n_targets=DEFAULTS["n_targets"]) -> dict:
-    """Validate the chapter's parameters before it runs (notebook metadata ``kincal.validator``).
-
-    Raises
-    ------
-    ValueError
-        Naming the parameter at fault.
-    """
+    """Validate the chapter's parameters before it runs (a ValueError names the one at fault)."""
     check_integer("seed", seed, 0)
     try:
         arm = load_robot(robot)
@@ -60,13 +54,8 @@ def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEF
 
 
 def run_command(command: str) -> str:
-    """Run one ``kincal …`` command line in this process; return what it printed.
-
-    Raises
-    ------
-    RuntimeError
-        If the command exits with a non-zero code (its error message included).
-    """
+    """Run one ``kincal …`` command line in this process and return what it printed (ValueError if
+    not a kincal command, RuntimeError with its message if it exits non-zero)."""
     words = shlex.split(command)
     if not words or words[0] != "kincal":
         raise ValueError(f"not a kincal command: {command!r}")
@@ -79,23 +68,7 @@ def run_command(command: str) -> str:
 
 
 def show_command(command: str) -> None:
-    """Run ``command``, then print it as typed at a prompt (``$ kincal …``) followed by what it printed.
-
-    The chapter's cells call this so the page shows each command next to its output.
-    A failing command prints nothing: the error says what went wrong.
-
-    Parameters
-    ----------
-    command : str
-        One ``kincal …`` command line, run by :func:`run_command` (the same code as the script).
-
-    Raises
-    ------
-    ValueError
-        If ``command`` does not start with ``kincal``.
-    RuntimeError
-        If the command exits with a non-zero code (its error message included).
-    """
+    """Run ``command`` (:func:`run_command`), then print it as at a prompt (``$ kincal …``) with its output."""
     print("$ " + command + "\n" + run_command(command))
 
 
@@ -122,15 +95,8 @@ def read_poses(path, robot) -> np.ndarray:
 
 def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, rng: np.random.Generator,
                              nominal_name: str) -> dict:
-    """What the tracker would measure at the planned and validation poses, written as kincal datasets.
-
-    The true arm's base frame makes the measurements tracker-frame positions, as on the shop floor.
-
-    Returns
-    -------
-    dict
-        Paths of ``identification.csv`` and ``validation.csv``.
-    """
+    """What the tracker would measure (tracker frame: the true arm's base) at the planned and
+    validation poses, written as datasets; returns the paths ``{"identification", "validation"}``."""
     noise_model = parse_noise(noise)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -147,10 +113,8 @@ def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, 
 
 
 def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator) -> Path:
-    """A targets file: ``n`` tool-point positions a nominal program reaches, in the tracker frame.
-
-    The program's own joints (``q1_deg…``) are included, as a robot program stores them.
-    """
+    """A targets file: ``n`` tool-point positions a nominal program reaches (tracker frame), with
+    the program's joints ``q1_deg…``."""
     nominal = load_robot(nominal)
     calibrated = load_robot(calibrated)
     q = random_configurations(nominal, n, rng)
@@ -162,18 +126,9 @@ def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator
 
 
 def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) -> dict:
-    """Move the simulated true arm as a nominal controller would, with and without compensation.
-
-    Without: the controller's own joints for the targets (``q1_deg…`` of the targets file).
-    With: the controller's inverse kinematics of the corrected targets
-    (``compensated.csv``), started from its own joints.  The controller's user frame is
-    the calibrated base frame, as ``kincal compensate`` assumes.
-
-    Returns
-    -------
-    dict
-        ``before_mm`` and ``after_mm`` (per target, arrays), and their RMS and max.
-    """
+    """Move the simulated true arm as a nominal controller would (user frame: the calibrated base):
+    without compensation at the program's joints, with it at the IK of ``compensated.csv``.
+    Returns ``before_mm``, ``after_mm`` (per target) and their RMS and max [mm]."""
     nominal = load_robot(nominal)
     with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
@@ -200,23 +155,9 @@ def _read_json(path, what: str) -> dict:
 
 
 def predicted_and_realised(plan_file, result_file) -> dict:
-    """Validation RMS that ``kincal plan`` predicted against what ``kincal calibrate`` realised.
-
-    Parameters
-    ----------
-    plan_file : path-like
-        ``plan.json`` written by ``kincal plan``.
-    result_file : path-like
-        ``result.json`` written by ``kincal calibrate`` with ``--validate``.
-
-    Returns
-    -------
-    dict of str to float
-        RMS position errors [mm] on the validation poses, labelled for the
-        chapter's table: predicted and realised, against the true positions
-        (simulation only) and against the measured ones, and the nominal arm in
-        the registered frame.
-    """
+    """Validation RMS [mm] that ``kincal plan`` predicted (``plan.json``) against what ``kincal
+    calibrate --validate`` realised (``result.json``), against truth and measurements, labelled
+    for the chapter's table."""
     plan = _read_json(plan_file, "kincal plan command")["predicted_validation_error_mm"]
     validation = _read_json(result_file, "kincal calibrate command")["position_errors_mm"]["validation"]
     return {
@@ -229,22 +170,8 @@ def predicted_and_realised(plan_file, result_file) -> dict:
 
 
 def compensation_table(check: dict, result_file) -> dict:
-    """RMS and max errors without and with compensation, next to the calibration's noise floor.
-
-    Parameters
-    ----------
-    check : dict
-        The output of :func:`compensation_check`.
-    result_file : path-like
-        ``result.json`` of ``kincal calibrate`` (its ``noise_floor`` against the truth).
-
-    Returns
-    -------
-    dict of str to dict
-        ``{"RMS [mm]": {...}, "max [mm]": {...}}``, rows "without compensation",
-        "with compensation" and "calibration noise floor (vs truth)" (its max is
-        None: the floor is an RMS); ``pandas.DataFrame`` of it is the table.
-    """
+    """``{"RMS [mm]": {...}, "max [mm]": {...}}`` without and with compensation (:func:`compensation_check`)
+    and the noise floor of ``result.json`` (an RMS: no max), the columns of a table."""
     floor = _read_json(result_file, "kincal calibrate command")["noise_floor"]["rms_vs_truth_mm"]
     return {
         "RMS [mm]": {"without compensation": check["rms_before_mm"], "with compensation": check["rms_after_mm"],

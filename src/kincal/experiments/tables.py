@@ -53,18 +53,16 @@ def table3(result):
     block("ekfpf", result.results[MEMOIR_EKF_PF].estimate)
     block("truth", result.truth)
     published = published_table3()
-    for stem, _, unit in QUANTITIES:
-        columns[f"published_ekf_{stem}_{unit}"] = published[f"ekf_{stem}_{unit}"].to_numpy()
-    for stem, _, unit in QUANTITIES:
-        columns[f"published_ekfpf_{stem}_{unit}"] = published[f"ekf_pf_{stem}_{unit}"].to_numpy()
+    for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
+        for stem in TABLE3_STEMS:
+            columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
     return pd.DataFrame(columns, index=index)
 
 
 def rendered_table3(table, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
     """``table`` (from :func:`table3`) as displayed: rounded, grouped columns (see ``ExperimentResult.rendered_table3``)."""
     t = table
-    keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in
-                                        ("dalpha_rad", "da_mm", "dd_mm", "dtheta_rad") for g in groups)]
+    keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in TABLE3_STEMS for g in groups)]
     t = t[keep]
     groups = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
               "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}

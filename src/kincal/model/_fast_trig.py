@@ -1,36 +1,21 @@
 """Branch-free double-precision sine and cosine for the numba kernels (numba only).
 
-numpy's float64 ``sin``/``cos`` call the C library one value at a time (no
-SIMD variant on the machines this project runs on: about 12–16 ns a call),
-which made the trigonometry the larger half of the compiled kinematics.
-:func:`sincos` is written so that LLVM vectorises a loop calling it (no
-branch, no call, no table): the argument is reduced by π/2 with a Cody–Waite
-three-part split of π/2 and exact error terms, and the reduced value is fed to
-fdlibm's polynomials on [−π/4, π/4]; the quadrant picks the result by
-arithmetic selects.
+numpy's ``sin``/``cos`` call the C library one value at a time (no SIMD here), the larger half
+of the compiled kinematics' time.  :func:`sincos` has no branch, call or table, so LLVM
+vectorises a loop calling it: a Cody–Waite three-part reduction by π/2 with exact error terms,
+fdlibm's polynomials on [−π/4, π/4], the quadrant picked by arithmetic selects.
 
-Accuracy (``tests/test_fast_trig.py``): for ‖x‖ ≤ :data:`BOUND` the results
-are within 1 ulp of the exact value (at most 0.78 ulp measured against the 80-bit
-``long double`` ``sinl``/``cosl`` over random values in several ranges and
-over the doubles nearest the multiples of π/2 up to the bound), and agree with
-numpy's ``np.sin``/``np.cos`` to 1 ulp.  The bound is a conservative,
-tested one: the products ``n × (π/2 part)`` stay exact up to n < 2^21
-(‖x‖ ≈ 3.3e6), beyond which the reduction loses accuracy.  Callers check
-‖x‖ ≤ :data:`BOUND` (false for nan) over a batch and use the C library for a
-batch that fails (:func:`sincos_into`; the kinematics kernels check per block).  nan and ±inf give nan
-on either path, as the C library does.
+Accuracy (``tests/test_fast_trig.py``): within 1 ulp of the exact value for ‖x‖ ≤ :data:`BOUND`
+(0.78 ulp measured against ``long double``), 1 ulp of numpy's.  The products ``n × (π/2 part)``
+stay exact for n < 2^21; callers check ‖x‖ ≤ :data:`BOUND` (false for nan) per batch and use the
+C library otherwise (:func:`sincos_into`).  No ``fastmath``: the two-sums rely on IEEE rounding
+and on no contraction into fused multiply-adds.
 
-Constants: ``invpio2``, ``pio2_1``, ``pio2_2``, ``pio2_3``, ``pio2_3t`` from
-fdlibm's ``e_rem_pio2.c`` (π/2 to 160 bits, the first three parts with at most
-32 significant bits so ``n × part`` is exact for n < 2^21), ``S1``–``S6`` and
-``C1``–``C6`` from FreeBSD msun's ``k_sin.c`` / ``k_cos.c`` (the branch-free
-versions by Bruce D. Evans).  Copyright (C) 1993 by Sun Microsystems, Inc.
-All rights reserved.  Developed at SunPro, a Sun Microsystems, Inc. business.
-Permission to use, copy, modify, and distribute this software is freely
-granted, provided that this notice is preserved.
-
-No ``fastmath``: the error-free transformations (two-sums) rely on IEEE
-rounding of every operation and on no contraction into fused multiply-adds.
+Constants ``invpio2``, ``pio2_1``–``pio2_3t`` from fdlibm's ``e_rem_pio2.c``, ``S1``–``S6`` and
+``C1``–``C6`` from FreeBSD msun's ``k_sin.c`` / ``k_cos.c`` (Bruce D. Evans' branch-free forms).
+Copyright (C) 1993 by Sun Microsystems, Inc.  All rights reserved.  Developed at SunPro, a Sun
+Microsystems, Inc. business.  Permission to use, copy, modify, and distribute this software is
+freely granted, provided that this notice is preserved.
 """
 
 from __future__ import annotations

@@ -1,49 +1,25 @@
 """The compiled kinematics kernel (numba): SMR positions and the one-set identification Jacobian.
 
-The default kernel of :mod:`kincal.model.kinematics` wherever numba imports (a core
-dependency); ``KINCAL_KINEMATICS=numpy`` or ``use_kernel("numpy")`` selects the
-numpy reference instead.  It covers DH chains with revolute or prismatic
-joints, modified or standard convention, and no Hayati joint; anything else
-takes the numpy reference.
+Covers DH chains of revolute and prismatic joints, modified or standard, without a Hayati joint
+(anything else takes the numpy reference of :mod:`kincal.model.kinematics`).  The work is cut
+into blocks of :data:`BLOCK` lanes, a lane one (parameter set, pose) evaluation, along the poses
+of one set or along the sets at one pose; each block is computed structure-of-arrays, every step
+a lane loop that LLVM vectorises:
 
-The work is cut into blocks of :data:`BLOCK` *lanes*; a lane is one
-(parameter set, pose) evaluation, and the lanes of a block run along the poses
-of one set (many poses: the benchmarks, least squares) or along the sets at one
-pose (many sets at few poses: the particle filters).  Each block is computed
-structure-of-arrays, every step a loop over the lanes that LLVM vectorises:
+1. gather the angles θ_i + q_i, lengths and twists of the lanes;
+2. cos and sin by :func:`kincal.model._fast_trig.sincos` (within 1 ulp, vectorised; 2–3 times the
+   C library's speed, ``environment.md``), or the C library for a block holding an angle beyond
+   :data:`kincal.model._fast_trig.BOUND` or not finite (nan and inf propagate as in numpy);
+3. positions: the links applied right to left to the tool point; the Jacobian: the frame
+   carried left to right as in :func:`kincal.model.kinematics.propagate_frames`
+   (:func:`_frame_chain`), then the columns of
+   :func:`kincal.model.kinematics.identification_jacobian`, pose by pose.
 
-1. gather the joint angles θ_i + q_i, lengths, twists of the lanes;
-2. cos and sin of every angle with :func:`kincal.model._fast_trig.sincos`, a
-   branch-free fdlibm-derived sincos (within 1 ulp; vectorised: 2-3 times the
-   kernels' speed with the C library's one-value-at-a-time ``cos``/``sin``,
-   measured in ``environment.md``), or, for a block holding an angle that is
-   not finite or exceeds :data:`kincal.model._fast_trig.BOUND`, the C library's
-   ``cos``/``sin`` for that whole block.  nan and inf propagate: an output is
-   non-finite exactly where the numpy path's is (inf may come out as nan, the
-   products being taken in another order);
-3. positions: the links applied right to left to the tool point,
-   ``p = base · T_1 ⋯ T_n · point`` (one 3-vector per lane, ~15 flops a link);
-   the Jacobian: the frame (axes and origin) carried left to right as in
-   :func:`kincal.model.kinematics.propagate_frames` (:func:`_frame_chain`, the one
-   compiled link step), the axes and origins each parameter acts about
-   recorded, then the columns of
-   :func:`kincal.model.kinematics.identification_jacobian`, written pose by pose
-   (blocks of :data:`JACOBIAN_BLOCK` poses).
-
-The per-block helpers are inlined (``inline="always"``) into the functions
-that allocate the scratch arrays, so LLVM sees their constant trailing
-shape, can tell the rows apart and vectorises the lane loops.
-
-The results agree with the numpy reference to rounding (a few units in the
-last place; ``tests/test_kinematics_kernels.py``), not bit for bit (another
-cos/sin, another order of the products); run to run they are identical (no
-``fastmath``, no reduction whose order depends on the threads).
-
-For the sequential filters (``ekf``, ``iekf``), which linearise one pose for
-one parameter set per update, :class:`PoseLinearisation` makes the chain's
-arrays once and calls the Jacobian block on one pose.
-
-Units: mm and rad.
+The per-block helpers are inlined into the functions that allocate the scratch arrays, so LLVM
+sees their constant trailing shape.  Results equal the reference to rounding
+(``tests/test_kinematics_kernels.py``) and are identical run to run (no ``fastmath``, no
+thread-order-dependent reduction).  :class:`PoseLinearisation` serves the sequential filters'
+one-pose linearisation.  Units: mm and rad.
 """
 
 from __future__ import annotations
@@ -365,8 +341,10 @@ def supports(robot) -> bool:
 
 
 def _chain(robot):
+    """``(revolute (n,), modified, base (4, 4), nominal (4 n,))`` of a chain, as the kernels take them."""
     revolute = np.array([t == "R" for t in robot.joint_types])
-    return revolute, robot.convention == "modified", np.ascontiguousarray(robot.base, dtype=float)
+    return (revolute, robot.convention == "modified", np.ascontiguousarray(robot.base, dtype=float),
+            np.ascontiguousarray(robot.nominal_parameters, dtype=float))
 
 
 def positions(robot, q, deviations, point) -> np.ndarray:
@@ -382,14 +360,14 @@ def positions(robot, q, deviations, point) -> np.ndarray:
         DH deviations from ``robot.nominal_parameters``, order (III.8) [rad, mm]
         (added inside the kernel: no (S, 4 n) temporary).
     point : array_like, shape (3,)
-        Tool point in the last DH frame [mm] (:func:`kincal.model.kinematics.tool_point`).
+        Tool point in the last DH frame [mm] (``robot.tool_point``).
 
     Returns
     -------
     positions : ndarray, shape (S, M, 3)
         World positions [mm].
     """
-    revolute, modified, base = _chain(robot)
+    revolute, modified, base, nominal = _chain(robot)
     q = np.ascontiguousarray(q, dtype=float)
     devs = np.ascontiguousarray(np.asarray(deviations, dtype=float).reshape(-1, 4 * revolute.size))
     n_sets, m = devs.shape[0], q.shape[0]
@@ -399,7 +377,7 @@ def positions(robot, q, deviations, point) -> np.ndarray:
     lanes_are_sets = m < n_sets and m < BLOCK
     n_blocks = m * -(-n_sets // BLOCK) if lanes_are_sets else n_sets * -(-m // BLOCK)
     kernel = _positions_parallel if n_sets * m >= PARALLEL_THRESHOLD and n_blocks > 1 else _positions_serial
-    kernel(_nominal(robot), devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float),
+    kernel(nominal, devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float),
            out.reshape(n_sets * m, 3), lanes_are_sets, n_blocks)
     return out
 
@@ -425,24 +403,15 @@ def positions_and_jacobian(robot, q, deviations, point):
     jacobian : ndarray, shape (M, 3, 4 n)
         ∂p/∂X, columns in the order (III.8) [mm/rad, mm/mm].
     """
-    revolute, modified, base = _chain(robot)
+    revolute, modified, base, nominal = _chain(robot)
     q = np.ascontiguousarray(q, dtype=float)
     devs = np.ascontiguousarray(np.asarray(deviations, dtype=float).reshape(1, 4 * revolute.size))
     m = q.shape[0]
     pos = np.empty((m, 3))
     jac = np.empty((m, 3, 4 * revolute.size))
     kernel = _jacobian_parallel if m >= PARALLEL_THRESHOLD // 2 else _jacobian_serial
-    kernel(_nominal(robot), devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
+    kernel(nominal, devs, q, revolute, modified, base, np.ascontiguousarray(point, dtype=float), pos, jac)
     return pos, jac
-
-
-def _nominal(robot) -> np.ndarray:
-    return np.ascontiguousarray(robot.nominal_parameters, dtype=float)
-
-
-# ---------------------------------------------------------------------------
-# One pose, one parameter set: the sequential filters' linearisation
-# ---------------------------------------------------------------------------
 
 
 def _pose_position_jacobian(x, q, nominal, columns, revolute, modified, base, point, pos, out):
@@ -473,11 +442,8 @@ if AVAILABLE:
 class PoseLinearisation:
     """Position and Jacobian of the identified columns at one pose for one parameter set, compiled.
 
-    The sequential filters (``ekf``, ``iekf``) make one such call per update.
-    The chain's arrays are made once here and the outputs are allocated in
-    Python, so a call costs the compiled function's dispatch and the work of
-    :func:`positions_and_jacobian` on one pose (the same function,
-    :func:`_jacobian_block`), without its per-call argument handling.
+    The sequential filters' one call per update: the chain's arrays are made once here, so a
+    call costs the dispatch and :func:`_jacobian_block` on one pose.
 
     Parameters
     ----------
@@ -488,8 +454,7 @@ class PoseLinearisation:
     """
 
     def __init__(self, robot, columns):
-        self.revolute, self.modified, self.base = _chain(robot)
-        self.nominal = np.ascontiguousarray(robot.nominal_parameters, dtype=float)
+        self.revolute, self.modified, self.base, self.nominal = _chain(robot)
         self.point = np.ascontiguousarray(robot.tool_point, dtype=float)
         self.columns = np.ascontiguousarray(columns, dtype=np.int64)
         self.n_joints = int(robot.n_joints)

@@ -1,22 +1,13 @@
-"""Gravity compliance of a robot: the joints it actually reaches under its own weight.
+"""Gravity compliance: the joints a robot actually reaches under its own weight.
 
-The model (identified by ``kincal calibrate --identify …,compliance``,
-:mod:`kincal.calibration.full_pose`) is a first-order joint (gearbox)
-deflection under the arm's weight lumped at the flange,
+A first-order gearbox deflection under the arm's weight lumped at the flange (identified by
+``kincal calibrate --identify …,compliance``)::
 
     q_actual_j = q_j + k_j g_j(q)          (j a compliant revolute joint)
 
-``g_j(q)`` [m] the lever of a unit weight at the flange about joint j's axis
-(:func:`gravity_levers`), ``k_j`` [rad/m] a stiffness and a weight lumped
-together.  A :class:`~kincal.model.robot.Robot` carries its ``k_j`` in
-``robot.compliance`` (``{joint: k}``, joints numbered from 1) and every
-command that evaluates a robot goes through :func:`actual_joints` first.
-
-The levers depend only on the arm's own geometry (DH table, flange): "down"
-is minus the base frame's z axis, so re-fitting the base frame (another
-tracker placement) changes no lever.
-
-Units: joints rad/mm, levers m, ``k`` rad/m.
+``g_j(q)`` [m] the lever of a unit weight at the flange about joint j's axis, ``k_j`` [rad/m]
+in ``robot.compliance`` (``{joint: k}``, 1-based).  "Down" is minus the base z axis, so
+re-fitting the base frame changes no lever.  Units: joints rad/mm, levers m, ``k`` rad/m.
 """
 
 from __future__ import annotations
@@ -24,17 +15,14 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.model.kinematics import joint_frames
+from kincal.units import LENGTH_TO_MM
 
 __all__ = ["actual_joints", "gravity_levers"]
 
 
 def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
-    """Lever ``g_j(q)`` of a unit weight at the flange about each compliant joint's axis, (M, c) [m].
-
-    ``g_j = ((p_flange − o_j) × (−ẑ)) · z_j`` with ``o_j, z_j`` a point on and
-    the direction of joint j's axis and ``ẑ`` the base frame's z axis (up for
-    a floor-mounted arm), lengths in m: the gravity torque about joint j of a
-    load lumped at the flange, per unit weight.
+    """Lever ``g_j = ((p_flange − o_j) × (−ẑ)) · z_j`` (M, c) [m] of a unit weight at the flange
+    about each compliant joint's axis (``o_j``, ``z_j``), ``ẑ`` the base z axis.
 
     Parameters
     ----------
@@ -54,7 +42,7 @@ def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
     out = []
     for k in axis_frame:
         origin, axis = frames[:, k, :3, 3], frames[:, k, :3, 2]
-        out.append(np.einsum("mi,mi->m", np.cross(flange - origin, -up), axis) / 1000.0)
+        out.append(np.einsum("mi,mi->m", np.cross(flange - origin, -up), axis) / LENGTH_TO_MM["m"])
     return np.stack(out, axis=-1)
 
 

@@ -1,35 +1,15 @@
 """Converting a robot between the standard and the modified DH conventions.
 
-The memoir writes its link transform in the standard (distal) order in
-(I.3)/(I.4) but uses the modified (Craig) order in Table 2 and (III.1).  The
-two describe the same arm once the constant pieces at the ends of the chain
-are moved into the base and flange frames:
+The memoir writes its link transform in the standard order in (I.3)/(I.4) but uses the
+modified (Craig) order in Table 2 and (III.1).  Both describe the same arm once the constant
+pieces at the ends of the chain move into the base and flange frames: modified → standard puts
+``RotX(α0) TransX(a0)`` into the base (standard row i takes α_i, a_i of modified row i+1);
+standard → modified puts ``TransX(a_n) RotX(α_n)`` into the flange.  Every flange pose is kept;
+the deviation sets differ (the memoir's 24 modified deviations include α0 and a0).
 
-modified -> standard
-    ``RotX(α0) TransX(a0) · Π_i [RotZ(θ_i) TransZ(d_i) RotX(α_i) TransX(a_i)]``
-    with ``α_n = a_n = 0``: standard row i is ``(α_i, a_i, d_i, θ_i)`` with
-    the modified ``α_i, a_i`` of row i+1, and the first modified pair goes into
-    the base frame.
-standard -> modified
-    ``Π_i [RotX(α_{i-1}) TransX(a_{i-1}) RotZ(θ_i) TransZ(d_i)] · TransX(a_n) RotX(α_n)``
-    with ``α_0 = a_0 = 0``: the last standard pair goes into the flange frame.
-
-Both conversions keep every flange pose (and SMR position) identical; the last
-DH frame itself may move (only in standard -> modified, when ``a_n`` or
-``α_n`` is non-zero), which is why :class:`~kincal.model.robot.Robot` has a flange
-transform.  Note that the *deviation* parameter sets of the two conventions
-are not the same (the memoir's 24 modified deviations include α0 and a0,
-which are base-frame parameters in the standard convention).
-
-Parallel consecutive axes
-    Where axes i-1 and i are (nearly) parallel the common normal of DH is
-    ill-defined: a small tilt of axis i about the y axis of frame i-1 has no
-    small DH deviation (the normal runs off to infinity).  Hayati's
-    parameterisation (:class:`~kincal.model.robot.Robot` ``hayati``) replaces
-    ``d_i`` by that tilt ``beta_{i-1}``; it exists in the modified convention
-    only.  :func:`hayati_description` gives the same arm in modified DH with
-    Hayati at every such joint, the description the own-arm workflow
-    calibrates (:func:`kincal.arm.workflow.calibrate_arm`).
+Where consecutive axes are (nearly) parallel the DH common normal is ill-defined; Hayati's
+``beta_{i-1}`` (modified convention only) replaces ``d_i`` (:func:`hayati_description`, the
+description the own-arm workflow calibrates).
 """
 
 from __future__ import annotations
@@ -49,18 +29,7 @@ def _rot_x_trans_x(alpha: float, a: float) -> np.ndarray:
 
 
 def to_standard(robot: Robot) -> Robot:
-    """The same arm described in the standard (distal) DH convention.
-
-    Parameters
-    ----------
-    robot : Robot
-        A robot in either convention (a standard robot is returned unchanged).
-
-    Returns
-    -------
-    Robot
-        Standard-DH robot with identical flange poses for every configuration.
-    """
+    """The same arm (identical flange poses) in the standard DH convention; a standard robot as is."""
     if robot.convention == "standard":
         return robot
     if robot.hayati:
@@ -72,18 +41,7 @@ def to_standard(robot: Robot) -> Robot:
 
 
 def to_modified(robot: Robot) -> Robot:
-    """The same arm described in the modified (Craig) DH convention.
-
-    Parameters
-    ----------
-    robot : Robot
-        A robot in either convention (a modified robot is returned unchanged).
-
-    Returns
-    -------
-    Robot
-        Modified-DH robot with identical flange poses for every configuration.
-    """
+    """The same arm (identical flange poses) in the modified DH convention; a modified robot as is."""
     if robot.convention == "modified":
         return robot
     alpha, a, d, theta = robot.dh.T
@@ -93,24 +51,8 @@ def to_modified(robot: Robot) -> Robot:
 
 
 def parallel_joints(robot: Robot, tol: float = PARALLEL_AXES_RAD) -> tuple[int, ...]:
-    """Joints ``i`` (1-based) whose axis is (anti-)parallel to the axis of joint ``i-1``.
-
-    Parameters
-    ----------
-    robot : Robot
-        In either convention.
-    tol : float
-        Largest angle [rad] between two axes (or between one and the other
-        reversed) called parallel.
-
-    Returns
-    -------
-    tuple of int
-        Joints in ``2..n`` that are revolute and whose link to the previous
-        joint has a twist ``alpha_{i-1}`` (modified numbering) within ``tol``
-        of 0 or π; at a joint that already uses Hayati's beta, its tilt
-        counts too.
-    """
+    """Revolute joints ``i`` in ``2..n`` (1-based) whose axis is within ``tol`` [rad] of
+    (anti-)parallel to joint ``i-1``'s (twist ``alpha_{i-1}`` and any Hayati tilt counted)."""
     modified = to_modified(robot)
     alpha, beta = modified.dh[:, 0], modified.beta
     # angle between z_{i-1} and z_i: RotX(alpha) RotY(beta) turns z by acos(cos(alpha) cos(beta))
@@ -121,23 +63,8 @@ def parallel_joints(robot: Robot, tol: float = PARALLEL_AXES_RAD) -> tuple[int, 
 
 
 def hayati_description(robot: Robot, tol: float = PARALLEL_AXES_RAD) -> Robot:
-    """The same arm in modified DH with Hayati's beta at every (near-)parallel joint.
-
-    Parameters
-    ----------
-    robot : Robot
-        In either convention; Hayati joints it already has are kept.
-    tol : float
-        Parallel-axis threshold [rad] of :func:`parallel_joints`.
-
-    Returns
-    -------
-    Robot
-        Modified-DH robot with ``hayati`` = its own Hayati joints plus
-        :func:`parallel_joints` (beta 0 at the new ones, so every flange pose
-        and SMR position is unchanged); ``robot`` converted by
-        :func:`to_modified` when it has no parallel joint to add.
-    """
+    """The same arm in modified DH with Hayati's beta (0, so no pose changes) added at every
+    :func:`parallel_joints` joint (threshold ``tol`` [rad]); existing Hayati joints are kept."""
     modified = to_modified(robot)
     joints = tuple(sorted(set(modified.hayati) | set(parallel_joints(modified, tol))))
     return modified if joints == modified.hayati else modified.replace(hayati=joints)

@@ -1,26 +1,16 @@
 """The calibration measurement model: parameters to predicted SMR positions.
 
-:class:`CalibrationModel` binds a robot to a set of joint configurations and
-exposes the map every identification method works with,
+:class:`CalibrationModel` binds a robot to joint configurations and gives the map every
+identification method works with (``x`` the deviations from nominal, mm and rad)::
 
-    x  ->  p(x) = K(X_N + x)         (predicted SMR positions, (III.23))
+    p(x) = K(X_N + x)                (predicted SMR positions, (III.23))
     h(x) = K(X_N + x) − K(X_N)       (position error model, (III.15))
     J(x) = ∂p/∂x                     (identification Jacobian, (III.7))
 
-where ``x`` is a flat vector of deviations from the robot's nominal values.
-The identified groups are chosen with ``identify``:
-
-``"dh"``
-    the 4 n DH deviations, order (III.8), names ``robot.parameter_names``;
-``"smr"``
-    the SMR offset in the flange frame, ``smr_x, smr_y, smr_z`` [mm];
-``"base"``
-    a world-frame perturbation of the base transform,
-    ``base_x, base_y, base_z`` [mm] and ``base_rx, base_ry, base_rz`` [rad],
-    applied as ``world_T_base' = Trans(t) Rz(rz) Ry(ry) Rx(rx) world_T_base``.
-
-The vector is always ordered dh, smr, base (whichever are present).
-Units: mm and rad.
+Groups (``identify``), always in this order in ``x``: ``"dh"`` the 4 n DH deviations (III.8);
+``"smr"`` the SMR offset ``smr_x, smr_y, smr_z`` [mm]; ``"base"`` a world-frame perturbation
+``base_x, base_y, base_z`` [mm], ``base_rx, base_ry, base_rz`` [rad] applied as
+``world_T_base' = Trans(t) Rz(rz) Ry(ry) Rx(rx) world_T_base``.
 """
 
 from __future__ import annotations
@@ -35,7 +25,6 @@ from kincal.model.kinematics import (
     positions_and_jacobian,
     propagate_frames,
     smr_positions,
-    tool_point,
 )
 from kincal.model.orientation import rpy_to_matrix
 from kincal.model.robot import Robot, require_robot
@@ -50,8 +39,8 @@ class CalibrationModel:
 
     Parameters
     ----------
-    robot : Robot or str
-        The nominal arm (built-in name or robot file accepted).
+    robot : Robot
+        The nominal arm.
     joints : array_like, shape (M, n)
         Joint configurations [rad, mm].
     identify : sequence of {"dh", "smr", "base"}
@@ -87,7 +76,6 @@ class CalibrationModel:
         self.nominal_positions = self.positions(np.zeros(self.n_params))
         self._nominal_jacobian: np.ndarray | None = None
 
-    # ----------------------------------------------------------------- sizes
     @property
     def n_params(self) -> int:
         """Length p of the parameter vector."""
@@ -118,12 +106,9 @@ class CalibrationModel:
             raise ValueError("parameter vector has non-finite values")
         return x
 
-    # ------------------------------------------------------------ the model
     def split(self, x):
-        """The DH, SMR and base parts of ``x (..., p)``: ``(dh (..., n_dh), smr (..., 3) or None, base (..., 6) or None)``.
-
-        A model that does not identify the DH group gets zero DH deviations.
-        """
+        """``(dh (..., n_dh), smr (..., 3) or None, base (..., 6) or None)`` parts of ``x (..., p)``
+        (zero DH deviations when the DH group is not identified)."""
         n_dh = self.robot.n_parameters
         dh = self.group(x, "dh")
         if dh is None:
@@ -133,18 +118,7 @@ class CalibrationModel:
         return dh, smr, base
 
     def positions(self, x) -> np.ndarray:
-        """Predicted SMR positions ``K(X_N + x)`` in the world frame.
-
-        Parameters
-        ----------
-        x : array_like, shape (..., p)
-            Deviations from nominal [mm, rad]; leading dimensions are batches.
-
-        Returns
-        -------
-        positions : ndarray, shape (..., M, 3)
-            [mm].
-        """
+        """Predicted SMR positions ``K(X_N + x)`` (..., M, 3) [mm] for deviations ``x (..., p)`` [mm, rad]."""
         x = self._check(x)
         dh, smr, base = self.split(x)
         if smr is None:
@@ -152,7 +126,7 @@ class CalibrationModel:
         else:
             frame = propagate_frames(self.robot, self.joints, check_deviations(self.robot, dh))
             flange_r = self.robot.flange[:3, :3]
-            point = tool_point(self.robot) + smr @ flange_r.T  # (..., 3)
+            point = self.robot.tool_point + smr @ flange_r.T  # (..., 3)
             p = point_in_world(frame, np.moveaxis(point, -1, 0)[..., None])  # per-batch point
         if base is not None:
             rot = rpy_to_matrix(base[..., 3:])  # (..., 3, 3)
@@ -164,14 +138,8 @@ class CalibrationModel:
         return self.positions(x) - self.nominal_positions
 
     def jacobian(self, x=None) -> np.ndarray:
-        """Analytic Jacobian ``∂p/∂x`` at ``x``, shape (M, 3, p).
-
-        Parameters
-        ----------
-        x : array_like, shape (p,), optional
-            Linearisation point (deviations); zero (nominal) by default, computed once per
-            model and returned as a fresh copy.
-        """
+        """Analytic Jacobian ``∂p/∂x`` (M, 3, p) at ``x (p,)``; at nominal by default (computed once
+        per model, a fresh copy returned)."""
         if x is None:  # at nominal: computed once per model (its poses do not change), a copy each time
             if self._nominal_jacobian is None:
                 self._nominal_jacobian = self._jacobian(np.zeros(self.n_params))
@@ -215,24 +183,8 @@ class CalibrationModel:
         return np.concatenate(blocks, axis=-1)
 
     def linearise(self, x=None) -> tuple[np.ndarray, np.ndarray]:
-        """Positions and Jacobian at ``x`` together: ``(positions(x), jacobian(x))``.
-
-        One kinematic pass when only the DH group is identified (what
-        sequential filters call once per measurement); otherwise the two
-        separate evaluations.
-
-        Parameters
-        ----------
-        x : array_like, shape (p,), optional
-            Linearisation point (deviations) [mm, rad]; zero by default.
-
-        Returns
-        -------
-        positions : ndarray, shape (M, 3)
-            ``K(X_N + x)`` [mm].
-        jacobian : ndarray, shape (M, 3, p)
-            ``∂p/∂x`` at ``x`` (III.7).
-        """
+        """``(positions(x) (M, 3) [mm], jacobian(x) (M, 3, p))`` at ``x (p,)`` (zero by default), in one
+        kinematic pass when only the DH group is identified."""
         x = np.zeros(self.n_params) if x is None else self._check(x)
         if x.ndim != 1:
             raise ValueError("linearise takes one parameter vector of shape (p,)")
@@ -240,7 +192,6 @@ class CalibrationModel:
             return positions_and_jacobian(self.robot, self.joints, x)
         return self.positions(x), self.jacobian(x)
 
-    # --------------------------------------------------------------- robots
     def robot_at(self, x) -> Robot:
         """The robot with the deviations ``x (p,)`` applied (III.13): a calibrated model."""
         x = self._check(x)

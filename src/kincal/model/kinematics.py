@@ -1,33 +1,18 @@
 """Batched forward kinematics (I.5)/(III.2) and the identification Jacobian (III.7).
 
-Shapes follow one rule: batch dimensions first, object dimensions last.
+Batch dimensions first, object dimensions last: joints ``q (M, n)`` (a single ``(n,)`` is a
+batch of one), deviations ``(..., 4 n)`` in the order (III.8) with any leading batch (parameter
+sets, particles, sigma points); results ``(..., M, 4, 4)`` frames, ``(..., M, 3)`` positions,
+``(..., M, 3, 4 n)`` Jacobians.  Units: mm and rad.
 
-* joint values ``q``: ``(M, n)`` — M configurations of an n-joint arm; a single
-  configuration ``(n,)`` is promoted to a batch of one, ``(1, n)``;
-* DH deviations ``deviations``: ``(..., 4 n)`` in the order (III.8), any number of
-  leading batch dimensions (parameter sets, particles, sigma points);
-* results: ``(..., M, 4, 4)`` frames, ``(..., M, 3)`` positions,
-  ``(..., M, 3, 4 n)`` Jacobians.
-
-Two kernels compute the same mathematics:
-
-* the **numpy reference**, :func:`propagate_frames`: a frame is carried as its
-  three axis columns and its origin, and each link right-multiplies it by
-  elementary rotations and translations, written out element-wise so that
-  numpy evaluates all poses and all parameter sets at once (the only loop is
-  over the n links).  Positions, frames and the Jacobian all come from it;
-* the **compiled kernel** (numba, :mod:`kincal.model._kinematics_numba`), the default
-  wherever numba imports (a core dependency): SMR positions of any batch and
-  the one-set Jacobian, to rounding of the reference (a few units in the last
-  place; ``tests/test_kinematics_kernels.py``), not bit for bit.
-
-The kernel is chosen once: the environment variable ``KINCAL_KINEMATICS``
-(``numba`` or ``numpy``), read at import, or a ``with use_kernel("numpy"):``
-block (a context variable: per thread and per task, never a module global
-flipped by callers).  Chains the compiled kernel does not cover (a Hayati
-joint), frames and batched Jacobians always take the reference.
-
-Units: millimetres and radians.
+Two kernels compute the same mathematics: the numpy reference, :func:`propagate_frames` (a frame
+carried as its axis columns and origin, each link right-multiplying it element-wise over all
+poses and parameter sets; the only loop is over the links), and the compiled numba kernel
+(:mod:`kincal.model._kinematics_numba`, the default where numba imports) for SMR positions and
+the one-set Jacobian, equal to rounding (``tests/test_kinematics_kernels.py``).  The kernel is
+chosen once: ``KINCAL_KINEMATICS`` (``numba`` or ``numpy``) read at import, or a
+``with use_kernel("numpy"):`` block (a context variable, per thread and task).  Chains the
+kernel does not cover (a Hayati joint), frames and batched Jacobians take the reference.
 """
 
 from __future__ import annotations
@@ -74,18 +59,8 @@ def active_kernel() -> str:
 
 @contextmanager
 def use_kernel(name: str):
-    """Use the ``"numpy"`` reference or the ``"numba"`` kernel inside a ``with`` block.
-
-    The choice is a context variable: it holds for this thread (or asyncio
-    task) until the block ends, whatever the block raises.
-
-    Raises
-    ------
-    ValueError
-        ``name`` is not one of :data:`KERNELS`.
-    RuntimeError
-        ``"numba"`` asked for where numba does not import.
-    """
+    """Use the ``"numpy"`` reference or the ``"numba"`` kernel inside a ``with`` block (this thread
+    or task only); ValueError for another name, RuntimeError for numba where it does not import."""
     if name not in KERNELS:
         raise ValueError(f"kernel must be one of {', '.join(KERNELS)}, got {name!r}")
     if name == "numba" and not _numba_importable():
@@ -101,38 +76,21 @@ def compiled_kernel(robot: Robot):
     """The compiled kernel module when it is in use and covers ``robot``, else None (the numpy reference)."""
     if _KERNEL.get() != "numba":
         return None
+    # Imported on first use: it imports numba (seconds) and sets OMP_WAIT_POLICY, which a process
+    # on the numpy reference (``import kincal``, the CLI's quick commands) should not pay for.
     from kincal.model import _kinematics_numba as kernel
 
     return kernel if kernel.supports(robot) else None
 
 
-#: Largest number of (parameter set x pose) evaluations done in one numpy pass
-#: by :func:`smr_positions`; larger batches are split into chunks of this size
-#: so that memory stays bounded (about 100 bytes per evaluation and array).
+#: Largest number of (parameter set x pose) evaluations in one numpy pass of :func:`smr_positions`
+#: (memory stays bounded: about 100 bytes per evaluation and array).
 DEFAULT_CHUNK = 1 << 17
 
 
-# ---------------------------------------------------------------------------
-# Input checking
-# ---------------------------------------------------------------------------
-
-
 def check_joints(robot: Robot, q, *, name: str = "q") -> np.ndarray:
-    """Validate joint values and return them as a float array ``(M, n)``.
-
-    Parameters
-    ----------
-    robot : Robot
-        The arm the joint values belong to.
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad for revolute, mm for prismatic joints].
-
-    Raises
-    ------
-    ValueError
-        On a wrong shape, a wrong number of joints, or NaN/infinite entries
-        (the message names the first bad pose and joint).
-    """
+    """Joint values ``q (M, n)`` or ``(n,)`` [rad, mm] as a float array ``(M, n)``; ValueError on a
+    wrong shape or joint count or a non-finite entry (naming the first bad pose and joint)."""
     try:
         q = np.asarray(q, dtype=float)
     except (TypeError, ValueError):
@@ -154,10 +112,7 @@ def check_joints(robot: Robot, q, *, name: str = "q") -> np.ndarray:
 
 
 def check_deviations(robot: Robot, deviations, *, name: str = "deviations") -> np.ndarray:
-    """Validate DH deviations and return them as a float array ``(..., 4 n)``.
-
-    ``None`` means no deviation (the nominal robot) and returns zeros ``(4 n,)``.
-    """
+    """DH deviations as a float array ``(..., 4 n)``; ``None`` (the nominal robot) gives zeros ``(4 n,)``."""
     if deviations is None:
         return np.zeros(robot.n_parameters)
     x = np.asarray(deviations, dtype=float)
@@ -174,9 +129,10 @@ def check_deviations(robot: Robot, deviations, *, name: str = "deviations") -> n
     return x
 
 
-# ---------------------------------------------------------------------------
-# The one code path
-# ---------------------------------------------------------------------------
+def _checked(robot, q, deviations):
+    """``(robot, q (M, n), deviations (..., 4 n))`` checked: the inputs of every public function."""
+    robot = require_robot(robot)
+    return robot, check_joints(robot, q), check_deviations(robot, deviations)
 
 
 def _rot_x(y, z, angle):
@@ -205,10 +161,8 @@ def _last(v):
 def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, record: bool = False):
     """Carry the base frame through the chain, link by link.
 
-    Vectors are stored components first, ``(3, ..., M)``, so that every
-    element-wise operation runs over the long pose axis (numpy is slow on a
-    trailing axis of length 3); the public functions convert to ``(..., M, 3)``
-    once, at the end (:func:`_last`).
+    Vectors are stored components first, ``(3, ..., M)``, so that every element-wise operation
+    runs over the long pose axis; the public functions convert to ``(..., M, 3)`` at the end.
 
     Parameters
     ----------
@@ -226,11 +180,10 @@ def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, rec
         Axis columns ``x, y, z`` and origin ``t`` of the last DH frame,
         expressed in the world frame (robot.base applied).
     links : list of dict, only if ``record``
-        Per joint: ``x_before``/``t_before`` (frame before the link)
-        and ``z_after``/``t_after`` (standard: ``z_before``, ``x_after``) —
-        the axes about which the four DH parameters of that link act (see
-        :func:`identification_jacobian`) — and ``frame_after``, the
-        ``(x, y, z, t)`` columns of frame i.  All shaped (3, ..., M).
+        Per joint, (3, ..., M) each: the axes and origins the link's four parameters act about
+        (modified ``x_before``, ``t_before``, ``x_a``, ``z_after``, ``t_after``; standard
+        ``z_before``, ``t_before``, ``x_after``, ``t_after``; Hayati also ``y_beta``) and
+        ``frame_after``, the ``(x, y, z, t)`` columns of frame i.
     """
     n = robot.n_joints
     params = robot.nominal_parameters + deviations  # (..., 4n)
@@ -302,11 +255,6 @@ def _to_matrix(x, y, z, t) -> np.ndarray:
     return out
 
 
-def tool_point(robot: Robot) -> np.ndarray:
-    """SMR position in the last DH frame, shape (3,) [mm] (cached on the robot)."""
-    return robot.tool_point
-
-
 def _cross_into(out, u, v) -> None:
     """Write ``u × v`` of components-first vectors (3, ...) into ``out`` (3, ...)."""
     out[0] = u[1] * v[2] - u[2] * v[1]
@@ -323,18 +271,12 @@ def point_in_world(frame, point) -> np.ndarray:
     return _last(t + point[0] * x + point[1] * y + point[2] * z)
 
 
-# ---------------------------------------------------------------------------
-# Public API
-# ---------------------------------------------------------------------------
-
-
 def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> np.ndarray:
     """Homogeneous transforms of the end effector, (I.5)/(III.2): the forward geometric model (I.5)–(I.10).
 
     Parameters
     ----------
-    robot : Robot or str
-        The arm (a :class:`~kincal.model.robot.Robot`, a built-in name or a robot file).
+    robot : Robot
     q : array_like, shape (M, n) or (n,)
         Joint values [rad for revolute, mm for prismatic joints].
     deviations : array_like, shape (..., 4 n), optional
@@ -346,13 +288,9 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
     Returns
     -------
     world_T_frame : ndarray, shape (..., M, 4, 4)
-        Transforms from the world frame (``robot.base`` applied; the base
-        frame itself when ``robot.base`` is the identity) to the requested
-        frame, lengths in mm.
+        Transforms from the world frame (``robot.base`` applied) to the requested frame [mm].
     """
-    robot = require_robot(robot)
-    q = check_joints(robot, q)
-    x_dev = check_deviations(robot, deviations)
+    robot, q, x_dev = _checked(robot, q, deviations)
     out = _to_matrix(*propagate_frames(robot, q, x_dev))
     if frame == "flange":
         if not np.array_equal(robot.flange, np.eye(4)):
@@ -367,7 +305,7 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
 
     Parameters
     ----------
-    robot : Robot or str
+    robot : Robot
     q : array_like, shape (M, n) or (n,)
         Joint values [rad, mm].
     deviations : array_like, shape (..., 4 n), optional
@@ -376,12 +314,9 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
     Returns
     -------
     world_T_frames : ndarray, shape (..., M, n + 1, 4, 4)
-        ``[..., k, :, :]`` is the transform from the world frame to DH frame k
-        (frame 0 is the robot base, i.e. ``robot.base``), lengths in mm.
+        ``[..., k, :, :]`` from the world frame to DH frame k (0: ``robot.base``) [mm].
     """
-    robot = require_robot(robot)
-    q = check_joints(robot, q)
-    x_dev = check_deviations(robot, deviations)
+    robot, q, x_dev = _checked(robot, q, deviations)
     _, links = propagate_frames(robot, q, x_dev, record=True)
     frames = [_to_matrix(*link["frame_after"]) for link in links]
     base = np.broadcast_to(robot.base, frames[0].shape)
@@ -393,7 +328,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
 
     Parameters
     ----------
-    robot : Robot or str
+    robot : Robot
         The arm; its ``smr`` offset (``Ae``) and ``flange`` and ``base`` frames apply.
     q : array_like, shape (M, n) or (n,)
         Joint values [rad for revolute, mm for prismatic joints].
@@ -401,19 +336,15 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
         DH deviations, order (III.8) [rad, mm]; leading dimensions are batches
         of parameter sets (e.g. particles).
     chunk : int
-        Largest number of (parameter set x pose) evaluations per pass of the
-        numpy reference; bigger batches are computed chunk by chunk to bound
-        memory (the compiled kernel works in fixed-size blocks).
+        Largest number of (parameter set x pose) evaluations per pass of the numpy reference.
 
     Returns
     -------
     positions : ndarray, shape (..., M, 3)
         SMR positions [mm].
     """
-    robot = require_robot(robot)
-    q = check_joints(robot, q)
-    x_dev = check_deviations(robot, deviations)
-    point = tool_point(robot)
+    robot, q, x_dev = _checked(robot, q, deviations)
+    point = robot.tool_point
     batch = x_dev.shape[:-1]
     n_sets = int(np.prod(batch, dtype=np.int64))
     compiled = compiled_kernel(robot)
@@ -434,11 +365,9 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
 def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     """Analytic identification Jacobian of the SMR position, (III.4)–(III.7).
 
-    Derivative of the SMR position (world frame) with respect to the 4 n DH
-    parameters, evaluated at ``nominal + deviations`` — not only at nominal.
-    Each column is the motion of the SMR caused by a small change of one
-    parameter: a DH angle turns the SMR about a frame axis, a DH length
-    translates it along one.  For the modified convention, link i contributes
+    Derivative of the SMR position (world frame) with respect to the 4 n DH parameters at
+    ``nominal + deviations``: a DH angle turns the SMR about a frame axis, a length translates
+    it along one.  For the modified convention, link i contributes
 
     * ``dp/dalpha_{i-1} = x_{i-1} × (p − o_{i-1})``,  ``dp/da_{i-1} = x_{i-1}``,
     * ``dp/dtheta_i = z_i × (p − o_i)``,  ``dp/dd_i = z_i``,
@@ -452,13 +381,12 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     ``dp/dbeta_{i-1} = y' × (p − o_{i-1})``, y' the y axis after RotX(alpha_{i-1}),
     and the a column is the x axis after RotY(beta_{i-1}).
 
-    These are the first-order terms E_1 of the expansion (III.5) of the flange pose in the deviations.
-    Stacking the top three rows of the last column of M_P (III.6) for the four
-    parameter families gives exactly these columns, J = [J11 J12 J13 J14] of (III.7).
+    These are the first-order terms E_1 of the expansion (III.5); the top three rows of the last
+    column of M_P (III.6) for the four families give them, J = [J11 J12 J13 J14] of (III.7).
 
     Parameters
     ----------
-    robot : Robot or str
+    robot : Robot
     q : array_like, shape (M, n) or (n,)
         Joint values [rad, mm].
     deviations : array_like, shape (..., 4 n), optional
@@ -467,12 +395,9 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     Returns
     -------
     jacobian : ndarray, shape (..., M, 3, 4 n)
-        ``jacobian[..., k, :, j]`` is ∂p_k/∂X_j: mm/rad for angle columns,
-        mm/mm for length columns.
+        ``jacobian[..., k, :, j]`` is ∂p_k/∂X_j [mm/rad, mm/mm].
     """
-    robot = require_robot(robot)
-    q = check_joints(robot, q)
-    x_dev = check_deviations(robot, deviations)
+    robot, q, x_dev = _checked(robot, q, deviations)
     return positions_and_jacobian(robot, q, x_dev)[1]
 
 
@@ -483,10 +408,10 @@ def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
     """
     compiled = compiled_kernel(robot) if x_dev.ndim == 1 else None
     if compiled is not None:
-        return compiled.positions_and_jacobian(robot, q, x_dev, tool_point(robot))
+        return compiled.positions_and_jacobian(robot, q, x_dev, robot.tool_point)
     frame, links = propagate_frames(robot, q, x_dev, record=True)
     x, y, z, t = frame
-    point = tool_point(robot)
+    point = robot.tool_point
     p = t + point[0] * x + point[1] * y + point[2] * z  # (3, ..., M)
     n = robot.n_joints
     # Built components first, (3, ..., M, 4n), so every write runs over the pose axis.
@@ -510,15 +435,6 @@ def positions_and_jacobian(robot: Robot, q: np.ndarray, x_dev: np.ndarray):
 
 
 def position_errors(robot, q, deviations) -> np.ndarray:
-    """Position error of the SMR caused by ``deviations``, (III.15).
-
-    ``K(X_N + X) − K(X_N)``: the SMR positions of the deviated arm minus those
-    of the nominal arm.
-
-    Returns
-    -------
-    errors : ndarray, shape (..., M, 3)
-        [mm].
-    """
+    """Position error ``K(X_N + X) − K(X_N)`` (..., M, 3) [mm] of the SMR caused by ``deviations`` (III.15)."""
     robot = require_robot(robot)
     return smr_positions(robot, q, deviations) - smr_positions(robot, q)

@@ -1,18 +1,10 @@
-"""Rotations for full-pose (position and orientation) measurements.
+"""Rotations for full-pose (position and orientation) measurements, batched ``(..., 3, 3)``.
 
-Batched SO(3) helpers: roll/pitch/yaw both ways (the only implementation in
-kincal), Rodrigues' formula, the logarithm map and its
-left-Jacobian inverse (the derivative of an orientation residual), the
-nearest rotation to a matrix, orientation errors between two batches of
-rotations, and the closed-form fit of a constant tool rotation.
-
-Conventions: rotations ``(..., 3, 3)``; rotation vectors ``(..., 3)`` [rad]
-(axis times angle); roll/pitch/yaw ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (the
-robot files' ``rpy``).  An orientation residual is
-``e = log(R_pred R_meas^T)``, a rotation vector in the world (tracker) frame:
-rotating the measured frame by ``exp(e)`` gives the predicted one.  For a
-world-frame perturbation ``R_pred -> exp([ω]) R_pred`` it changes by
-``J_l(e)^{-1} ω`` to first order (:func:`left_jacobian_inverse`).
+Roll/pitch/yaw ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (the robot files' ``rpy``), the exponential
+and logarithm maps (rotation vectors ``(..., 3)`` [rad]), the left-Jacobian inverse, the nearest
+rotation, orientation errors and the fit of a constant tool rotation.  An orientation residual
+is ``e = log(R_pred R_measᵀ)`` in the world frame; a perturbation ``R_pred → exp([ω]) R_pred``
+changes it by ``J_l(e)⁻¹ ω`` to first order (:func:`left_jacobian_inverse`).
 """
 
 from __future__ import annotations
@@ -34,19 +26,7 @@ __all__ = [
 
 
 def rpy_to_matrix(rpy) -> np.ndarray:
-    """Rotation matrices ``Rz(yaw) Ry(pitch) Rx(roll)`` from roll/pitch/yaw angles.
-
-    Extrinsic x-y-z Euler angles (:meth:`scipy.spatial.transform.Rotation.from_euler` ``"xyz"``).
-
-    Parameters
-    ----------
-    rpy : array_like, shape (..., 3)
-        ``(roll, pitch, yaw)`` [rad].
-
-    Returns
-    -------
-    ndarray, shape (..., 3, 3)
-    """
+    """Rotations ``Rz(yaw) Ry(pitch) Rx(roll)`` ``(..., 3, 3)`` from ``(roll, pitch, yaw)`` ``(..., 3)`` [rad]."""
     r = np.asarray(rpy, dtype=float)
     if r.shape[-1:] != (3,):
         raise ValueError(f"rpy must have shape (..., 3), got {r.shape}")
@@ -56,15 +36,9 @@ def rpy_to_matrix(rpy) -> np.ndarray:
 def matrix_to_rpy(rotation) -> np.ndarray:
     """``(roll, pitch, yaw)`` [rad] of rotations ``Rz(yaw) Ry(pitch) Rx(roll)``, round-trip safe.
 
-    Yaw is taken first from the first column, then removed, and pitch and roll
-    are read from the remaining ``Ry(pitch) Rx(roll)`` (the method of Eigen's
-    ``eulerAngles``): every angle comes from entries of order one, so
-    :func:`rpy_to_matrix` reproduces the rotation to rounding, including at and
-    near pitch = ±π/2 where roll and yaw are not separately determined.
-    Written out rather than through ``Rotation.as_euler("xyz")``, whose angles
-    reproduce a rotation only to ~2e-7 within 1e-8 rad of gimbal lock (and warn
-    there).  Pitch is in ``[-π/2, π/2]``, roll and yaw in ``[-π, π]``: for
-    ‖pitch‖ < π/2 these are the unique angles, the ones ``as_euler`` gives.
+    Yaw first from the first column, then pitch and roll from ``Rz(-yaw) R`` (Eigen's
+    ``eulerAngles``), so the rotation is reproduced to rounding even at gimbal lock, where
+    ``Rotation.as_euler`` is off by ~2e-7.  Pitch in ``[-π/2, π/2]``, roll and yaw in ``[-π, π]``.
 
     Parameters
     ----------
@@ -99,11 +73,7 @@ def skew(v) -> np.ndarray:
 
 
 def rotation_exp(w) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of rotation vectors ``w (..., 3)`` [rad] (Rodrigues' formula).
-
-    Through :meth:`scipy.spatial.transform.Rotation.from_rotvec`; a rotation by
-    angles ``θ (M,)`` about a unit axis ``n (3,)`` is ``rotation_exp(θ[:, None] * n)``.
-    """
+    """Rotation matrices (..., 3, 3) of rotation vectors ``w (..., 3)`` [rad] (Rodrigues' formula)."""
     w = np.asarray(w, dtype=float)
     if w.shape[-1:] != (3,):
         raise ValueError(f"rotation vectors must have shape (..., 3), got {w.shape}")
@@ -169,19 +139,8 @@ def angle_between(Ra, Rb) -> np.ndarray:
 
 
 def fit_constant_rotation(R_chain, R_measured) -> np.ndarray:
-    """Closed-form tool rotation ``B`` minimising ``Σ_k ‖R_chain_k B − R_measured_k‖_F²``.
-
-    Parameters
-    ----------
-    R_chain : array_like, shape (M, 3, 3)
-        World-to-flange rotations predicted by a model.
-    R_measured : array_like, shape (M, 3, 3)
-        Measured world-to-tool rotations.
-
-    Returns
-    -------
-    ndarray, shape (3, 3)
-        ``B = proj_SO3(Σ_k R_chain_kᵀ R_measured_k)`` (chordal mean).
-    """
+    """Tool rotation ``B (3, 3) = proj_SO3(Σ_k R_chain_kᵀ R_measured_k)`` minimising
+    ``Σ_k ‖R_chain_k B − R_measured_k‖_F²``, from predicted world-to-flange and measured
+    world-to-tool rotations ``(M, 3, 3)``."""
     R_chain = np.asarray(R_chain, dtype=float)
     return nearest_rotation(np.einsum("mji,mjk->ik", R_chain, np.asarray(R_measured, dtype=float)))

@@ -1,27 +1,14 @@
-"""Robot descriptions as data: Denavit–Hartenberg tables, joints, frames.
+"""Robot descriptions as data: Denavit–Hartenberg tables, joints, frames (mm, rad).
 
-A :class:`Robot` holds everything the kinematic model needs and nothing
-else: the DH convention, the nominal joint table, the joint types and
-limits, the base frame (world/tracker to robot base), the flange frame
-(last DH frame to flange) and the position of the spherically mounted
-retroreflector (SMR) in the flange frame, the offset ``Ae`` of (III.23).
+A :class:`Robot` holds what the kinematic model needs: the DH convention and nominal table, the
+joint types and limits, the base frame (world/tracker to robot base), the flange frame (last DH
+frame to flange) and the SMR position in the flange frame, the offset ``Ae`` of (III.23).
 
-Units inside a :class:`Robot` are millimetres and radians.
-
-Two DH conventions are supported:
-
-``"modified"`` (Craig), the convention of the memoir's Table 2 and (III.1)::
-
-    T_{i-1,i} = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
-
-``"standard"`` (distal), the convention of the memoir's (I.3)/(I.4)::
-
-    T_{i-1,i} = RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
-
-Row ``i`` of the joint table holds ``(alpha, a, d, theta_offset)`` for joint
-``i``; in the modified convention ``alpha`` and ``a`` are ``alpha_{i-1}`` and
-``a_{i-1}``.  The deviations identified by calibration form one flat vector in
-the memoir's order (III.8), ``X = [dalpha(n) da(n) dd(n) dtheta(n)]``.
+``"modified"`` (Craig, Table 2 and (III.1)): ``RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)``;
+``"standard"`` (I.3)/(I.4): ``RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)``.
+Row ``i`` of the table is ``(alpha, a, d, theta_offset)`` of joint ``i`` (modified: ``alpha_{i-1}``,
+``a_{i-1}``).  The deviations form one flat vector in the order (III.8),
+``X = [dalpha(n) da(n) dd(n) dtheta(n)]``.
 """
 
 from __future__ import annotations
@@ -78,33 +65,25 @@ class Robot:
     joint_limits : array_like, shape (n_joints, 2)
         ``[lower, upper]`` per joint, rad for revolute, mm for prismatic.
     base : array_like, shape (4, 4), optional
-        World (tracker) to robot-base transform, ``world_T_base``.  Identity
-        by default.
+        ``world_T_base``, world (tracker) to robot base; identity by default.
     flange : array_like, shape (4, 4), optional
-        Last DH frame to flange, ``frame_n_T_flange``.  Identity by default.
+        ``frame_n_T_flange``, last DH frame to flange; identity by default.
     smr : array_like, shape (3,), optional
-        SMR (tool point) position in the flange frame [mm], the offset ``Ae``
-        of (III.23).  Zero by default.
+        SMR position in the flange frame [mm], ``Ae`` of (III.23); zero by default.
     source : str, optional
         Where the numbers come from (provenance).
     notes : dict, optional
         Free-form provenance notes per field (e.g. ``{"joint_limits": "assumed"}``).
     hayati : tuple of int, optional
-        Joints ``i`` (1-based, modified convention, revolute) whose link uses
-        Hayati's parallel-axis parameterisation: the link transform becomes
-        ``RotX(alpha_{i-1}) RotY(beta_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)``
-        and the parameter ``beta_{i-1}`` [rad] replaces ``d_i`` in the
-        parameter vector (``d_i`` stays at its table value).  Use it where
-        axes i-1 and i are (nearly) parallel, e.g. joint 3 of the RS10N, where
-        plain DH makes d2 and d3 indistinguishable (Hayati & Mirmirani 1985).
+        Revolute joints ``i`` (1-based, modified convention) with Hayati's parallel-axis link
+        ``RotX(alpha_{i-1}) RotY(beta_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)``; ``beta_{i-1}``
+        [rad] replaces ``d_i`` in the parameter vector (Hayati & Mirmirani 1985), e.g. joint 3
+        of the RS10N, where plain DH makes d2 and d3 indistinguishable.
     beta : array_like, shape (n_joints,), optional
-        Hayati angles ``beta_{i-1}`` per joint [rad]; non-zero only at
-        ``hayati`` joints.  Zero by default.
+        Hayati angles ``beta_{i-1}`` [rad], non-zero only at ``hayati`` joints.
     compliance : dict of int to float, optional
-        Gravity compliance ``{joint: k_j}`` [rad/m] of revolute joints
-        (numbered from 1): the arm commanded to ``q`` reaches
-        ``q_j + k_j g_j(q)`` (:func:`kincal.model.compliance.actual_joints`).
-        Empty (a rigid arm) by default.
+        Gravity compliance ``{joint: k_j}`` [rad/m] of revolute joints (1-based)
+        (:func:`kincal.model.compliance.actual_joints`); empty for a rigid arm.
     """
 
     name: str
@@ -124,37 +103,25 @@ class Robot:
     def __post_init__(self) -> None:
         set_ = lambda key, value: object.__setattr__(self, key, value)  # noqa: E731
         if self.convention not in CONVENTIONS:
-            raise RobotError(
-                f"robot {self.name!r}: unknown DH convention {self.convention!r} "
-                f"(expected one of {', '.join(CONVENTIONS)})"
-            )
+            raise RobotError(f"robot {self.name!r}: unknown DH convention {self.convention!r} "
+                             f"(expected one of {', '.join(CONVENTIONS)})")
         dh = np.array(self.dh, dtype=float)
         if dh.ndim != 2 or dh.shape[1] != 4 or dh.shape[0] < 1:
-            raise RobotError(
-                f"robot {self.name!r}: DH table must have shape (n_joints, 4), got {dh.shape}"
-            )
+            raise RobotError(f"robot {self.name!r}: DH table must have shape (n_joints, 4), got {dh.shape}")
         if not np.all(np.isfinite(dh)):
             row, col = np.argwhere(~np.isfinite(dh))[0]
-            raise RobotError(
-                f"robot {self.name!r}: DH table joint {row + 1} {DH_QUANTITIES[col]} is not finite"
-            )
+            raise RobotError(f"robot {self.name!r}: DH table joint {row + 1} {DH_QUANTITIES[col]} is not finite")
         n = dh.shape[0]
         types = tuple(self.joint_types)
         if len(types) != n or any(t not in JOINT_TYPES for t in types):
-            raise RobotError(
-                f"robot {self.name!r}: joint_types must be {n} entries of 'R' or 'P', got {types!r}"
-            )
+            raise RobotError(f"robot {self.name!r}: joint_types must be {n} entries of 'R' or 'P', got {types!r}")
         limits = np.array(self.joint_limits, dtype=float)
         if limits.shape != (n, 2):
-            raise RobotError(
-                f"robot {self.name!r}: joint_limits must have shape ({n}, 2), got {limits.shape}"
-            )
+            raise RobotError(f"robot {self.name!r}: joint_limits must have shape ({n}, 2), got {limits.shape}")
         if np.any(np.isnan(limits)) or np.any(limits[:, 0] > limits[:, 1]):
             bad = int(np.argmax(np.isnan(limits).any(axis=1) | (limits[:, 0] > limits[:, 1])))
-            raise RobotError(
-                f"robot {self.name!r}: joint {bad + 1} limits {limits[bad].tolist()} "
-                "are not an interval [lower, upper]"
-            )
+            raise RobotError(f"robot {self.name!r}: joint {bad + 1} limits {limits[bad].tolist()} "
+                             "are not an interval [lower, upper]")
         smr = np.array(self.smr, dtype=float)
         if smr.shape != (3,) or not np.all(np.isfinite(smr)):
             raise RobotError(f"robot {self.name!r}: smr must be 3 finite numbers [mm], got {self.smr!r}")
@@ -164,9 +131,7 @@ class Robot:
                 raise RobotError(f"robot {self.name!r}: Hayati parameters need the modified DH convention "
                                  "(kincal.model.conventions.hayati_description gives the same arm so)")
             if not 2 <= i <= n or types[i - 1] != "R" or hayati.count(i) > 1:
-                raise RobotError(
-                    f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}"
-                )
+                raise RobotError(f"robot {self.name!r}: hayati joint {i} must be a distinct revolute joint in 2..{n}")
         beta = np.zeros(n) if self.beta is None else np.array(self.beta, dtype=float)
         if not hayati and beta.ndim == 1 and not np.any(beta):
             beta = np.zeros(n)  # no Hayati joints: any all-zero beta (e.g. from a longer arm) is fine
@@ -204,7 +169,6 @@ class Robot:
         point.setflags(write=False)
         return point
 
-    # ------------------------------------------------------------------ sizes
     @property
     def n_joints(self) -> int:
         """Number of joints ``n``."""
@@ -215,7 +179,6 @@ class Robot:
         """Number of DH parameters, ``4 n``."""
         return 4 * self.n_joints
 
-    # ------------------------------------------------------------- parameters
     @property
     def parameter_names(self) -> tuple[str, ...]:
         """Canonical names of the flat DH parameter vector, order (III.8).
@@ -241,10 +204,7 @@ class Robot:
 
     @property
     def nominal_parameters(self) -> np.ndarray:
-        """Nominal DH values as a flat vector, shape (4 n,), order (III.8).
-
-        At a Hayati joint the ``d`` slot holds ``beta`` (see :attr:`parameter_names`).
-        """
+        """Nominal DH values (4 n,), order (III.8); at a Hayati joint the ``d`` slot holds ``beta``."""
         values = self.dh.T.copy()
         for i in self.hayati:
             values[2, i - 1] = self.beta[i - 1]
@@ -256,20 +216,12 @@ class Robot:
         return np.array([i + 1 in self.hayati for i in range(self.n_joints)])
 
     def parameter_index(self, name: str) -> int:
-        """Index of a canonical parameter name in the flat vector.
-
-        Raises
-        ------
-        KeyError
-            If the name is not one of :attr:`parameter_names`.
-        """
+        """Index of a canonical parameter name in the flat vector (KeyError naming the known ones)."""
         names = self.parameter_names
         try:
             return names.index(name)
         except ValueError:
-            raise KeyError(
-                f"robot {self.name!r} has no parameter {name!r}; known: {', '.join(names)}"
-            ) from None
+            raise KeyError(f"robot {self.name!r} has no parameter {name!r}; known: {', '.join(names)}") from None
 
     def deviations_from_dict(self, values: dict) -> np.ndarray:
         """Build a deviation vector (4 n,) from ``{name: value}``; missing names are 0."""
@@ -285,21 +237,13 @@ class Robot:
             raise ValueError(f"deviations must have shape ({self.n_parameters},), got {x.shape}")
         return {name: float(v) for name, v in zip(self.parameter_names, x)}
 
-    # ---------------------------------------------------------------- changes
     def replace(self, **changes) -> "Robot":
         """Return a copy with some fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
 
     def with_deviations(self, deviations, *, name: str | None = None) -> "Robot":
-        """Return the robot whose DH table is nominal plus ``deviations`` (III.13).
-
-        Parameters
-        ----------
-        deviations : array_like, shape (4 n,)
-            DH deviations in the order of :attr:`parameter_names` [rad, mm].
-        name : str, optional
-            Name of the new robot; defaults to ``"<name> (calibrated)"``.
-        """
+        """The robot whose DH table is nominal plus ``deviations`` (4 n,) [rad, mm] (III.13),
+        named ``name`` or ``"<name> (calibrated)"``."""
         x = np.asarray(deviations, dtype=float)
         if x.shape != (self.n_parameters,):
             raise ValueError(f"deviations must have shape ({self.n_parameters},), got {x.shape}")
@@ -315,18 +259,13 @@ class Robot:
         return np.all((q >= self.joint_limits[:, 0]) & (q <= self.joint_limits[:, 1]), axis=-1)
 
     def __repr__(self) -> str:
-        return (
-            f"Robot(name={self.name!r}, convention={self.convention!r}, "
-            f"n_joints={self.n_joints}, joint_types={''.join(self.joint_types)!r})"
-        )
+        return (f"Robot(name={self.name!r}, convention={self.convention!r}, "
+                f"n_joints={self.n_joints}, joint_types={''.join(self.joint_types)!r})")
 
 
 def require_robot(robot, name: str = "robot") -> Robot:
-    """Return ``robot`` if it is a :class:`Robot`; refuse anything else, naming ``name``.
-
-    The model layer takes robots, not names: a name or a file is turned into a Robot at the
-    edges, by :func:`kincal.load_robot` (:mod:`kincal.formats.robots`).
-    """
+    """``robot`` if it is a :class:`Robot`, else a TypeError naming ``name`` (the model layer takes
+    robots; names and files are loaded at the edges by :func:`kincal.load_robot`)."""
     if isinstance(robot, Robot):
         return robot
     hint = f"; load it first: kincal.load_robot({str(robot)!r})" if isinstance(robot, (str, Path)) else ""

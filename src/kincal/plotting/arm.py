@@ -21,16 +21,11 @@ from kincal.model.kinematics import (
     joint_frames,
     smr_positions,
 )
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 
 __all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
-
-
-# ---------------------------------------------------------------------------
-# The arm in 3D (Figure 21)
-# ---------------------------------------------------------------------------
 
 
 def _new_3d_axes(ax):
@@ -147,11 +142,6 @@ def plot_arm(
     return fig
 
 
-# ---------------------------------------------------------------------------
-# Workspace samples
-# ---------------------------------------------------------------------------
-
-
 def plot_workspace(points, *, ax=None, values=None, value_label: str | None = None, s: float = 2.0,
                    title: str | None = None):
     """Scatter a workspace sample: top view (x, y) and radial section (r, z).
@@ -205,11 +195,6 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
     return fig
 
 
-# ---------------------------------------------------------------------------
-# Linearisation error of the error model
-# ---------------------------------------------------------------------------
-
-
 def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference: float | None = 1.0,
                              reference_label: str = "Table 3", slope: float | None = 2.0,
                              noise: float | None = None):
@@ -245,10 +230,7 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
         raise ValueError(f"errors must have shape (C, {scales.shape[0]}), got {errors.shape}")
     if np.any(scales <= 0):
         raise ValueError("scales must be positive (log axis)")
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(4.4 / 6.4), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 4.4 / 6.4)
     labels = list(labels) if labels is not None else [None] * errors.shape[0]
     if len(labels) != errors.shape[0]:
         raise ValueError(f"labels must have {errors.shape[0]} entries, got {len(labels)}")

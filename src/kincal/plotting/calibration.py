@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 from kincal.units import ANGLE_TO_RAD
 
 #: Labels of the models compared in the Δe figure.
@@ -33,10 +33,7 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 3.2 / 7.0)
     before = "registered" if "registered" in delta_e else "nominal"
     for key, marker in ((before, "o"), ("calibrated", "s")):
         if key not in delta_e:

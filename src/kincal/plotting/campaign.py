@@ -9,7 +9,7 @@ import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from kincal.formats.robots import load_robot
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 from kincal.simulation.configurations import link_segments
 
 
@@ -31,10 +31,7 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(4.0 / 7.0), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 4.0 / 7.0)
     tracker = np.array([3000.0, 0.0, 0.0])
     points = np.zeros((n, 3))
     bins = np.linspace(-span, span, 121)

@@ -2,20 +2,11 @@
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
 from kincal.analysis.identifiability import DEFAULT_RTOL
-from kincal.plotting.style import column
-
-
-def _axes(ax, figsize):
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(figsize[1] / figsize[0]), layout="constrained")
-    else:
-        fig = ax.figure
-    return fig, ax
+from kincal.plotting.style import axes
 
 
 def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
@@ -33,7 +24,7 @@ def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    fig, ax = _axes(ax, (7.0, 3.8))
+    fig, ax = axes(ax, 3.8 / 7.0)
     floor = np.finfo(float).eps * 1e-3
     for (label, s), marker in zip(spectra.items(), "osd^v<>"):
         s = np.asarray(s, dtype=float)
@@ -63,7 +54,7 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
     matplotlib.figure.Figure
     """
     df = pd.DataFrame(rows)
-    fig, ax = _axes(ax, (7.0, 4.2))
+    fig, ax = axes(ax, 4.2 / 7.0)
     colours = {"selected": "C0", "random": "C3"}
     styles = {"floor": ("-", "o"), "lm": ("--", "s"), "ekf": (":", "^")}
     for (design, estimator), group in df.groupby(["design", "estimator"], sort=False):
@@ -107,7 +98,7 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     matplotlib.figure.Figure
     """
     df = pd.DataFrame(rows)
-    fig, ax = _axes(ax, (7.5, 4.0))
+    fig, ax = axes(ax, 4.0 / 7.5)
     random = df[df.design == "random"]
     med = random[list(criteria)].median()
     positions = np.arange(len(criteria))

@@ -10,14 +10,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
-from kincal.plotting.style import column
-
-
-def _axes(ax, **subplot):
-    if ax is None:
-        fig, ax = plt.subplots(layout="constrained", **subplot)
-        return fig, ax
-    return ax.figure, ax
+from kincal.plotting.style import axes, column
 
 
 def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
@@ -32,7 +25,7 @@ def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
 
 def plot_constant_velocity(demo: dict, ax=None):
     """KF on the constant-velocity example: truth, measurements, estimate ± 2σ."""
-    fig, ax = _axes(ax, figsize=column(3.5 / 7))
+    fig, ax = axes(ax, 3.5 / 7)
     t = demo["time"]
     ax.plot(t, demo["z"], ".", color="0.6", label="measurements $z_k$")
     ax.plot(t, demo["truth"][:, 0], "k-", lw=1, label="true position")
@@ -122,7 +115,7 @@ def plot_position_errors(errors: dict, *, floor=None, ax=None):
     floor : float, optional
         Noise-floor RMS [mm], drawn as a horizontal line.
     """
-    fig, ax = _axes(ax, figsize=column(3.5 / 9))
+    fig, ax = axes(ax, 3.5 / 9)
     for i, (label, e) in enumerate(errors.items()):
         ax.plot(np.arange(1, len(e) + 1), e, ".-", lw=0.7, ms=3, color=f"C{i}",
                 label=f"{label} (RMS {np.sqrt(np.mean(np.square(e))):.4f} mm)")
@@ -137,7 +130,7 @@ def plot_position_errors(errors: dict, *, floor=None, ax=None):
 
 def plot_std_history(results: dict, name: str, ax=None):
     """Posterior standard deviation of one parameter after each measurement (log scale)."""
-    fig, ax = _axes(ax, figsize=column(3.5 / 6))
+    fig, ax = axes(ax, 3.5 / 6)
     for i, (label, res) in enumerate(results.items()):
         j = res.names.index(name)
         factor = 1e3 if res.units[j] == "rad" else 1.0

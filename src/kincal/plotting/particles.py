@@ -9,7 +9,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.particles.resampling import RESAMPLERS
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 
 __all__ = [
     "plot_credible_intervals",
@@ -20,13 +20,6 @@ __all__ = [
 ]
 
 _SCHEME_COLOURS = {"multinomial": "C0", "stratified": "C1", "systematic": "C2", "residual": "C3"}
-
-
-def _axes(ax, **kw):
-    if ax is None:
-        fig, ax = plt.subplots(layout="constrained", **kw)
-        return fig, ax
-    return ax.figure, ax
 
 
 def plot_importance_sampling(particles, log_weights, density_grid, densities: dict, *, ax=None):
@@ -40,7 +33,7 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
     densities : dict label -> ndarray (G,)
         Curves to draw (e.g. proposal, exact posterior), in the x units.
     """
-    fig, ax = _axes(ax, figsize=column(3.2 / 7))
+    fig, ax = axes(ax, 3.2 / 7)
     w = np.exp(log_weights - np.max(log_weights))
     w /= w.sum()
     scale = max(d.max() for d in densities.values()) / w.max()
@@ -138,7 +131,7 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
 
 def plot_tempering(temperatures, ess, n_particles: int, *, ax=None):
     """The adaptive tempering schedule λ_t and the ESS kept at each step."""
-    fig, ax = _axes(ax, figsize=column(3.2 / 5))
+    fig, ax = axes(ax, 3.2 / 5)
     t = np.arange(len(temperatures))
     ax.step(t, temperatures, where="post", color="C0", label="temperature λ")
     ax.set_xlabel("tempering step")
@@ -164,7 +157,7 @@ def plot_credible_intervals(results: dict, names, truth=None, *, scale=None, uni
         Divides the errors (e.g. the posterior standard deviation) for a common axis.
     """
     p = len(names)
-    fig, ax = _axes(ax, figsize=column(3.6 / max(6, 0.45 * p + 2)))
+    fig, ax = axes(ax, 3.6 / max(6, 0.45 * p + 2))
     ref = np.zeros(p) if truth is None else np.asarray(truth, dtype=float)
     s = np.ones(p) if scale is None else np.asarray(scale, dtype=float)
     k = len(results)

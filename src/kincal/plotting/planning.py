@@ -6,7 +6,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes
 
 
 def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
@@ -26,10 +26,7 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
     matplotlib.figure.Figure
     """
     frame = pd.DataFrame(curve)
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(3.6 / 6.5), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 3.6 / 6.5)
     n = frame["n_poses"].to_numpy()
     ax.fill_between(n, frame["random_p10_mm"] * 1e3, frame["random_p90_mm"] * 1e3, color="C1", alpha=0.25,
                     label="random poses, 10–90 %")

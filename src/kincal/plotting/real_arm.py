@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes
 
 
 def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
@@ -23,8 +22,7 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
     -------
     matplotlib.figure.Figure
     """
-    if ax is None:
-        _, ax = plt.subplots(figsize=column(3.4 / 6.0), layout="constrained")
+    _, ax = axes(ax, 3.4 / 6.0)
     for label, marker in (("positions only", "o"), ("full pose", "s")):
         sub = [r for r in rows if r["data"] == label]
         counts = sorted({r["poses"] for r in sub})

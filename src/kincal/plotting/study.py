@@ -5,7 +5,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 from kincal.study.summary import noise_name
 
 
@@ -62,10 +62,7 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
 
 def plot_run_times(frame, *, ax=None):
     """Box plots of the calibration run time per method [s], log scale."""
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 3.2 / 7.0)
     data = _ok(frame, "run_time_s")
     labels = _order(frame["label"])
     values = [data.loc[data["label"] == label, "run_time_s"].to_numpy(float) for label in labels]

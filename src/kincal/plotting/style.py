@@ -87,6 +87,16 @@ def figure(height: float = 0.6, *, nrows: int = 1, ncols: int = 1, **subplots):
     return fig, fig.subplots(nrows, ncols, **subplots)
 
 
+def axes(ax=None, height: float | None = None, **subplots):
+    """``(figure, ax)``: ``ax`` and its figure, or a new constrained-layout figure with one axes,
+    the column's width and ``height`` × that width high (matplotlib's default size if None)."""
+    if ax is not None:
+        return ax.figure, ax
+    if height is not None:
+        subplots.setdefault("figsize", column(height))
+    return plt.subplots(layout="constrained", **subplots)
+
+
 def _plain(value, _pos=None) -> str:
     return f"{value:g}" if 1e-3 <= abs(value) < 1e5 else f"{value:.0e}".replace("e-0", "e-").replace("e+0", "e")
 

@@ -1,18 +1,10 @@
 """A simulated laser-tracker campaign, end to end (III.3, III.7).
 
-:func:`simulate_campaign` follows the memoir's procedure: random valid
-configurations (:mod:`~kincal.simulation.configurations`), split into an
-identification group and a validation group; a true arm, nominal plus true
-deviations (:mod:`~kincal.simulation.truth`, (III.13)); the SMR positions of
-the true arm (III.23); and the tracker's noisy measurements of them
-(:mod:`~kincal.simulation.noise`).
-
-Random streams: one ``numpy.random.SeedSequence`` is split into independent
-child streams for the truth, the identification configurations, the
-validation configurations and the noise of each group.  So with the same
-seed, changing the noise model leaves the configurations and the truth
-unchanged, and changing ``n_validation`` leaves the identification group
-unchanged.
+:func:`simulate_campaign`: random valid configurations split into identification and validation
+groups, a true arm (nominal plus true deviations, (III.13)), its SMR positions (III.23) and the
+tracker's noisy measurements of them.  One ``SeedSequence`` is split into :data:`STREAMS`, so
+with the same seed a new noise model leaves the configurations and the truth unchanged, and a
+new ``n_validation`` the identification group.
 """
 
 from __future__ import annotations
@@ -68,19 +60,16 @@ def simulate_campaign(robot, *, truth="memoir", n_identification: int = 100, n_v
     validation_coverage : same, optional
         Region of the validation group; defaults to ``coverage``.
     tracker_position : array_like, shape (3,), optional
-        Tracker position in the world frame [mm]; defaults to the
-        :func:`~kincal.simulation.configurations.default_workcell` one.
+        Tracker position in the world frame [mm] (default: the workcell's).
     workcell : Workcell, optional
-        Full environment (overrides ``tracker_position``'s default).
+        The environment (default :func:`~kincal.simulation.configurations.default_workcell`).
     rng : numpy.random.Generator or int
         Randomness; an int is a seed and is recorded in the metadata.
 
     Returns
     -------
     identification, validation : Dataset
-        Joint values [rad], measured and true SMR positions [mm], ``truth``
-        (preset, deviations by name, units) and ``metadata`` (robot, group,
-        seed, noise, tracker, workcell, coverage).
+        Joints [rad], measured and true SMR positions [mm], ``truth`` and ``metadata``.
     """
     robot = load_robot(robot)
     streams, seed = _streams(rng)

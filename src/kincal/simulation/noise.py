@@ -1,42 +1,28 @@
 """Laser-tracker measurement-noise models.
 
-The tracker measures the SMR position ``p`` with an error ``e``:
-``measured = p + e`` (mm, world frame).  The memoir assumes
-``e ~ N(0, R)`` with ``R = 1e-4 I3`` mm², i.e. σ = 0.01 mm per axis (III.20).
-Every model here is a small frozen class with
+The tracker measures the SMR position ``p`` with an error ``e``, ``measured = p + e`` (mm, world
+frame); the memoir assumes ``e ~ N(0, R)``, ``R = 1e-4 I3`` mm², σ = 0.01 mm per axis (III.20).
+Every model is a small frozen class with ``sample(rng, true_positions (..., 3), tracker_position=None)
+-> measured (..., 3)``, ``std(true_positions, tracker_position=None) -> (..., 3)`` (per-axis std
+[mm], ``inf`` where it does not exist), ``describe() -> dict`` and ``spec``, the string
+:func:`parse_noise` reads back.  All errors are zero-mean and independent between axes and
+measurements.
 
-* ``sample(rng, true_positions, tracker_position=None) -> measured`` —
-  ``true_positions (..., 3)`` [mm] in, same shape out;
-* ``std(true_positions, tracker_position=None) -> (..., 3)`` — the per-axis
-  standard deviation of ``e`` [mm] (``inf`` where it does not exist);
-* ``describe() -> dict`` — JSON-ready, with the spec string;
-* ``spec`` — the string :func:`parse_noise` reads back.
-
-All errors are zero-mean and independent between axes and measurements.
-
-Specs (:func:`parse_noise`)
----------------------------
+Specs (lengths in mm)
+---------------------
 ``gaussian:SIGMA`` or ``gaussian:SX,SY,SZ``
-    Gaussian, per-axis standard deviation σ [mm].  Default ``gaussian:0.01``.
+    Gaussian, per-axis std σ (default ``gaussian:0.01``).
 ``student-t:SCALE:NU``
-    Student-t with ν degrees of freedom, independent per axis.  SCALE is the
-    **scale** parameter (not the standard deviation): the density core
-    matches a Gaussian of σ = SCALE; the std is ``SCALE·sqrt(ν/(ν−2))`` for
-    ν > 2 and infinite otherwise.
+    Student-t per axis; SCALE is the scale, not the std (``SCALE·sqrt(ν/(ν−2))`` for ν > 2).
 ``outliers:SIGMA:FRACTION:OUTLIER_SIGMA``
-    Contaminated Gaussian: each measurement is, with probability FRACTION, an
-    outlier whose error is N(0, OUTLIER_SIGMA² I3) instead of N(0, SIGMA² I3)
-    (a beam break, a wrong target, a nest not seated).
+    Contaminated Gaussian: with probability FRACTION a measurement's error is N(0, OUTLIER_SIGMA² I3)
+    instead of N(0, SIGMA² I3) (a beam break, a wrong target, a nest not seated).
 ``laplace:SIGMA``
-    Laplace, independent per axis, SIGMA the **standard deviation** (scale
-    b = SIGMA/√2): same variance as ``gaussian:SIGMA``, heavier tails.
+    Laplace per axis with std SIGMA (scale SIGMA/√2): the Gaussian's variance, heavier tails.
 ``tracker:A:B`` or ``tracker:A:B:mpe|sigma``
-    Distance-dependent tracker accuracy ``U(d) = A + B·d`` with A in mm and B
-    in mm per metre of distance d between tracker and SMR, as data sheets
-    state it (e.g. 15 µm + 6 µm/m is ``tracker:0.015:0.006``).  By default
-    U is read as a **maximum permissible error** (MPE, ISO 10360-10 style);
-    vendors give typical errors as half the MPE, so the per-axis Gaussian σ
-    is U/2.  With ``:sigma`` U is the per-axis σ itself.
+    Distance-dependent accuracy ``U(d) = A + B·d`` (A mm, B mm per metre of tracker–SMR
+    distance, e.g. 15 µm + 6 µm/m is ``tracker:0.015:0.006``); by default U is a maximum
+    permissible error (ISO 10360-10) and σ = U/2 per axis, with ``:sigma`` σ = U.
 """
 
 from __future__ import annotations
@@ -48,13 +34,13 @@ import numpy as np
 
 from kincal.errors import InputError
 from kincal.formats.dataset import MAX_ABS_LENGTH_MM
+from kincal.units import LENGTH_TO_MM
 
 #: The memoir's measurement noise: R = 1e-4·I3 mm², σ = 0.01 mm (III.20).
 MEMOIR_SIGMA_MM = 0.01
 
 
-#: Largest |coordinate| a simulated measurement may have [mm]: the bound the
-#: dataset reader enforces (:data:`kincal.formats.dataset.MAX_ABS_LENGTH_MM`), so a
+#: Largest |coordinate| of a simulated measurement [mm]: the dataset reader's bound, so a
 #: simulated campaign can always be read back.
 MAX_MEASURED_MM = MAX_ABS_LENGTH_MM
 
@@ -72,6 +58,11 @@ def _positions(true_positions) -> np.ndarray:
 
 def _fmt(value: float) -> str:
     return repr(float(value))
+
+
+def _check_non_negative(what: str, value, unit: str = " [mm]") -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{what} must be finite and non-negative{unit}, got {value!r}")
 
 
 class NoiseModel:
@@ -151,8 +142,7 @@ class StudentT(NoiseModel):
     name = "student-t"
 
     def __post_init__(self):
-        if not (math.isfinite(self.scale) and self.scale >= 0):
-            raise ValueError(f"student-t scale must be finite and non-negative [mm], got {self.scale!r}")
+        _check_non_negative("student-t scale", self.scale)
         if not (math.isfinite(self.nu) and self.nu > 0):
             raise ValueError(f"student-t degrees of freedom nu must be a positive number, got {self.nu!r}")
 
@@ -175,12 +165,8 @@ class StudentT(NoiseModel):
 
 @dataclass(frozen=True)
 class GaussianOutliers(NoiseModel):
-    """Contaminated Gaussian: a fraction of measurements has a wider error.
-
-    Each measurement is an outlier with probability ``fraction``; its error
-    is ``N(0, outlier_sigma² I3)``, otherwise ``N(0, sigma² I3)`` [mm].
-    Per-axis std ``sqrt((1 − f) σ² + f σ_out²)``.
-    """
+    """Contaminated Gaussian: with probability ``fraction`` a measurement's error is
+    ``N(0, outlier_sigma² I3)``, else ``N(0, sigma² I3)`` [mm]; std ``sqrt((1 − f) σ² + f σ_out²)``."""
 
     sigma: float = MEMOIR_SIGMA_MM
     fraction: float = 0.05
@@ -189,9 +175,7 @@ class GaussianOutliers(NoiseModel):
 
     def __post_init__(self):
         for key in ("sigma", "outlier_sigma"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"outliers {key} must be finite and non-negative [mm], got {value!r}")
+            _check_non_negative(f"outliers {key}", getattr(self, key))
         if not 0.0 <= self.fraction <= 1.0:
             raise ValueError(f"outliers fraction must be in [0, 1], got {self.fraction!r}")
 
@@ -225,8 +209,7 @@ class Laplace(NoiseModel):
     name = "laplace"
 
     def __post_init__(self):
-        if not (math.isfinite(self.sigma) and self.sigma >= 0):
-            raise ValueError(f"laplace sigma must be finite and non-negative [mm], got {self.sigma!r}")
+        _check_non_negative("laplace sigma", self.sigma)
 
     @property
     def scale(self) -> float:
@@ -258,8 +241,7 @@ class TrackerAccuracy(NoiseModel):
     b : float
         Distance term [mm per m of tracker–SMR distance].
     interpretation : {"mpe", "sigma"}
-        ``"mpe"``: U is a maximum permissible error and σ = U/2 per axis (the
-        vendors' "typical = MPE/2"); ``"sigma"``: σ = U per axis.
+        ``"mpe"``: U is a maximum permissible error, σ = U/2 per axis; ``"sigma"``: σ = U.
     """
 
     a: float = 0.015
@@ -269,9 +251,7 @@ class TrackerAccuracy(NoiseModel):
 
     def __post_init__(self):
         for key in ("a", "b"):
-            value = getattr(self, key)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"tracker {key} must be finite and non-negative, got {value!r}")
+            _check_non_negative(f"tracker {key}", getattr(self, key), "")
         if self.interpretation not in ("mpe", "sigma"):
             raise ValueError(f"tracker interpretation must be 'mpe' or 'sigma', got {self.interpretation!r}")
 
@@ -279,7 +259,7 @@ class TrackerAccuracy(NoiseModel):
         p = _positions(true_positions)
         if tracker_position is None:
             raise ValueError("the tracker noise model needs the tracker position (mm, world frame)")
-        distance_m = np.linalg.norm(p - np.asarray(tracker_position, dtype=float), axis=-1) / 1000.0
+        distance_m = np.linalg.norm(p - np.asarray(tracker_position, dtype=float), axis=-1) / LENGTH_TO_MM["m"]
         u = self.a + self.b * distance_m
         sigma = u / 2.0 if self.interpretation == "mpe" else u
         return np.repeat(sigma[..., None], 3, axis=-1)
@@ -318,17 +298,8 @@ def _number(text: str, what: str, spec: str) -> float:
 
 
 def parse_noise(spec) -> NoiseModel:
-    """Build a noise model from a spec string such as ``"gaussian:0.01"``.
-
-    Accepts a :class:`NoiseModel` unchanged.  See the module docstring for
-    the grammar; lengths are in mm.
-
-    Raises
-    ------
-    NoiseSpecError
-        Unknown model, wrong number of fields, non-numbers, or values out of
-        range — the message names the spec and the field.
-    """
+    """A noise model from a spec string such as ``"gaussian:0.01"`` (module docstring), or a
+    :class:`NoiseModel` unchanged; NoiseSpecError naming the spec and the field otherwise."""
     if isinstance(spec, NoiseModel):
         return spec
     if not isinstance(spec, str) or not spec.strip():

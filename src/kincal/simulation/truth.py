@@ -1,30 +1,16 @@
-"""True DH deviations of a simulated arm.
-
-The simulated ("true") arm is the nominal arm plus true deviations
-``X_R = X_N + X`` (III.13).  Presets:
+"""True DH deviations of a simulated arm, ``X_R = X_N + X`` (III.13).
 
 ``memoir``
-    The published EKF+PF column of the memoir's Table 3
-    (``kincal/data/memoir/table3.csv``, read by :mod:`kincal.published`), so that a regenerated Table 3 can be
-    compared with the published one column by column.  Table 3 row i holds
-    Δα_{i-1}, Δa_{i-1}, Δd_i, Δθ_i (modified DH), i.e. the canonical names
-    ``alpha{i-1}, a{i-1}, d{i}, theta{i}``.  Only defined for a 6-joint
-    modified-DH arm (the RS10N).  These deviations are large — up to
-    0.075 rad (4.3°) and 2.4 mm — a median 12 times the ``realistic``
-    standard deviations below (10× for lengths, 15–150× for angles).
+    The EKF+PF column of the memoir's Table 3 (:mod:`kincal.published`; row i is Δα_{i-1},
+    Δa_{i-1}, Δd_i, Δθ_i), so a regenerated Table 3 compares column by column; a 6-joint
+    modified-DH arm only.  Large: up to 0.075 rad and 2.4 mm, a median 12 times ``realistic``.
 ``realistic``
-    Seeded zero-mean Gaussian deviations of typical manufacturing size
-    (:data:`REALISTIC_SIGMA`): σ = 0.2 mm on the lengths a and d, 0.5 mrad
-    (0.03°) on the twists α, 1 mrad (0.06°) on the joint zero offsets θ.
-    Why these sizes: identified DH deviations of six-axis industrial arms are
-    typically tenths of a millimetre and tenths of a milliradian, with joint
-    zero offsets the largest angular errors (e.g. Nubiola & Bonev, *Robotics
-    and Computer-Integrated Manufacturing* 29(1), 2013, for an ABB IRB 1600;
-    Mooring, Roth & Driels, *Fundamentals of Manipulator Calibration*, 1991);
-    with these values a 1.6 m-reach arm has uncalibrated position errors of
-    about 1–2 mm, the usual absolute accuracy before calibration.
+    Seeded zero-mean Gaussian deviations of manufacturing size (:data:`REALISTIC_SIGMA`):
+    0.2 mm on a and d, 0.5 mrad on α, 1 mrad on θ (identified deviations of six-axis arms are
+    tenths of a millimetre and of a milliradian, joint offsets the largest: Nubiola & Bonev,
+    RCIM 29(1), 2013; Mooring, Roth & Driels, 1991), 1–2 mm of error on a 1.6 m arm.
 ``none``
-    All zero: the true arm is the nominal arm (tests, noise-only studies).
+    All zero: the true arm is the nominal arm.
 """
 
 from __future__ import annotations
@@ -66,17 +52,8 @@ def realistic_deviations(robot, rng: np.random.Generator) -> np.ndarray:
 
 
 def true_deviations(robot, truth="memoir", rng: np.random.Generator | None = None) -> np.ndarray:
-    """True deviations ``X`` of the simulated arm, shape (4 n,), order (III.8) [rad, mm].
-
-    Parameters
-    ----------
-    robot : Robot or str
-    truth : {"memoir", "realistic", "none"} or dict or array_like
-        A preset name, ``{name: value}`` (missing names are 0) or a full
-        vector of shape (4 n,).
-    rng : numpy.random.Generator, optional
-        Needed by ``"realistic"``.
-    """
+    """True deviations ``X`` (4 n,) [rad, mm], order (III.8), from a preset name, ``{name: value}``
+    (missing names 0) or a full vector; ``rng`` is needed by ``"realistic"``."""
     robot = load_robot(robot)
     if isinstance(truth, str):
         if truth == "memoir":
