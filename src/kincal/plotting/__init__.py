@@ -20,30 +20,11 @@ from kincal.plotting.style import BOOK_CAPTION_PX, BOOK_COLUMN_PX
 
 
 def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Path]:
-    """Save ``fig`` as ``path`` with each suffix in ``formats``, atomically.
+    """Save ``fig`` as ``path`` with each suffix of ``formats`` (``"png"``, ``"svg"``, ``"pdf"``).
 
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-    path : str or os.PathLike
-        Target path; its suffix, if any, is replaced by each format.
-    formats : sequence of str
-        File formats to write (``"png"``, ``"svg"``, ``"pdf"``).
-    dpi : int
-        Resolution of raster formats.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The files written.
-
-    Notes
-    -----
-    Each file is written atomically (:func:`kincal.io.files.atomic_open`) and gets
-    the permissions of any file the process creates (``0o666`` less the umask),
-    like the CSV and JSON files beside them.
-    Raster output is deterministic for fixed inputs; SVG output has its
-    random ids fixed (``svg.hashsalt``) and no date, so reruns are identical.
+    Each file is written atomically (:func:`kincal.io.files.atomic_open`), raster at ``dpi``;
+    SVG ids are fixed (``svg.hashsalt``) and no date is written, so reruns give identical files.
+    Returns the paths written.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -66,27 +47,12 @@ def _metadata(fmt: str) -> dict:
 
 
 def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:
-    """Scale every text of ``fig`` so that none is smaller than ``min_text_px`` once shown in the book.
+    """Scale every text of ``fig`` so that none is under ``min_text_px`` CSS pixels once shown in a
+    column of ``column_px``; returns the factor applied (1.0 if none was needed).
 
-    A figure whose tight bounding box is ``W`` inches wide at ``fig.dpi`` is shown
-    ``min(1, column_px / (W dpi))`` times its size,
-    so a text of ``s`` points appears ``s / 72 · min(dpi, column_px / W)`` pixels tall.  If the
-    smallest visible text (titles, labels, tick labels, legends, annotations) would be smaller than
-    ``min_text_px``, every text is scaled by the same factor, so their proportions are kept; figure
-    titles wrap, and the width is measured again after each scaling (at most three passes).
-
-    Parameters
-    ----------
-    fig : matplotlib.figure.Figure
-    column_px : float
-        Width available to the figure, CSS pixels.
-    min_text_px : float
-        Smallest text height wanted at the displayed size, CSS pixels.
-
-    Returns
-    -------
-    float
-        The total factor applied (1.0 when the text was already large enough).
+    A figure ``W`` inches wide is shown ``min(1, column_px / (W dpi))`` times its size, so text of
+    ``s`` points appears ``s / 72 · min(dpi, column_px / W)`` pixels tall; every text is scaled by
+    one factor (proportions kept), re-measured after each pass (at most three).
     """
     for text in fig.texts:  # figure-level texts (suptitles) wrap to the figure instead of widening it
         text.set_wrap(True)
@@ -118,14 +84,9 @@ def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float =
 
 
 def book_figures(*, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> None:
-    """Draw every matplotlib figure of a notebook in the book's style (:mod:`kincal.plotting.style`).
-
-    Makes the style matplotlib's default, and registers a PNG formatter for figures in the running
-    IPython kernel (it serves both the figures a cell displays and those ``myst_nb.glue`` stores)
-    that applies :func:`kincal.plotting.style.finish` (readable log axes) and then
-    :func:`enlarge_text` (a no-op for a figure made in the style: a guard for any other).  Outside
-    IPython it only sets the style.
-    """
+    """Draw every figure of a notebook in the book's style: the style as matplotlib's default and,
+    in an IPython kernel, a PNG formatter applying :func:`~kincal.plotting.style.finish` and
+    :func:`enlarge_text` (to displayed and glued figures alike)."""
     style.use()
     try:
         from IPython import get_ipython

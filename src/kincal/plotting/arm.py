@@ -1,11 +1,6 @@
-"""Figures of an arm: its DH frames (the memoir's Figure 21), workspace samples,
-and the growth of the linearisation error of the error model (III.5)–(III.7).
-
-Every function takes ``ax=None`` and returns the figure; none calls
-``plt.show()``.  Lengths are drawn in mm.  Artists carry a ``gid`` so that
-tests (and readers) can find them: ``"link-i"`` for the i-th link of the DH
-skeleton, ``"frame-i-x|y|z"`` for the axes of frame i, ``"tool"`` and
-``"smr"`` for the SMR offset.
+"""Figures of an arm: its DH frames (the memoir's Figure 21), workspace samples, and the growth of
+the linearisation error of the error model (III.5)–(III.7).  Lengths in mm.  Artists carry a
+``gid`` for tests and readers: ``"link-i"``, ``"frame-i-x|y|z"``, ``"tool"``, ``"smr"``.
 """
 
 from __future__ import annotations
@@ -62,11 +57,9 @@ def plot_arm(
 ):
     """Draw the DH skeleton of an arm at one configuration, with its frames.
 
-    Each link is drawn along its DH segments: for the modified convention
-    ``o_{i-1} → o_{i-1} + a_{i-1} x_{i-1} → o_i`` (TransX then TransZ), for the
-    standard one ``o_{i-1} → o_{i-1} + d_i z_{i-1} → o_i``.  Frame k gets an
-    x (red), y (green), z (blue) triad; the SMR is drawn at its offset ``Ae``
-    (III.23) from the flange.
+    Each link runs along its DH segments (modified ``o_{i-1} → o_{i-1} + a_{i-1} x_{i-1} → o_i``,
+    standard ``o_{i-1} → o_{i-1} + d_i z_{i-1} → o_i``); frames get x, y, z triads (red, green,
+    blue); the SMR is drawn at its offset ``Ae`` (III.23) from the flange.
 
     Parameters
     ----------
@@ -76,7 +69,6 @@ def plot_arm(
     deviations : array_like, shape (4 n,), optional
         DH deviations [rad, mm].
     ax : mpl_toolkits.mplot3d.Axes3D, optional
-        Axes to draw in; a new figure otherwise.
     frames : bool
         Draw the n + 1 DH frames (base frame 0 to frame n).
     frame_scale : float
@@ -87,10 +79,6 @@ def plot_arm(
         Draw the flange-to-SMR offset and the SMR.
     color, label, title : str, optional
         Skeleton colour, legend label, axes title.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     robot = load_robot(robot)
     q = check_joints(robot, q)
@@ -158,10 +146,6 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
         Colour-bar label (with its unit).
     s : float
         Marker size.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -207,7 +191,6 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
     errors : array_like, shape (C, S) or (S,)
         Linearisation error per curve and scale [mm], e.g. the largest
         ``|K(X_N + sX) − K(X_N) − J sX|`` over the poses.
-    ax : matplotlib Axes, optional
     labels : sequence of str, length C, optional
         Legend labels of the curves.
     reference : float, optional
@@ -219,10 +202,6 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
         a second-order remainder).
     noise : float, optional
         Measurement noise standard deviation to mark with a horizontal line [mm].
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     scales = np.asarray(scales, dtype=float)
     errors = np.atleast_2d(np.asarray(errors, dtype=float))

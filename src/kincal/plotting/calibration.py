@@ -27,11 +27,6 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     noise_floor_mm : float, optional
         Drawn as a horizontal line (validation RMS an efficient estimator reaches).
     title : str
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     fig, ax = axes(ax, 3.2 / 7.0)
     before = "registered" if "registered" in delta_e else "nominal"
@@ -64,11 +59,6 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
         only identified rows are drawn.
     n_sigma : float
         Half-width of the error bars in standard deviations.
-    fig : matplotlib.figure.Figure, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     shown = [r for r in rows if r["status"] == "identified"]
     lengths = [r for r in shown if r["unit"] == "mm"]

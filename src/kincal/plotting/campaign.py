@@ -25,11 +25,6 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
         Samples per model.
     span : float
         Half-width of the plotted error range [mm].
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     fig, ax = axes(ax, 4.0 / 7.0)
     tracker = np.array([3000.0, 0.0, 0.0])
@@ -68,11 +63,6 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     arm_q : array_like, shape (n,), optional
         Configuration of the arm drawn for scale [rad]; default a reach
         toward the tracker.
-    fig : matplotlib.figure.Figure, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     robot = load_robot(robot)
     rows = len(campaigns)

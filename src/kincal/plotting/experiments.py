@@ -17,14 +17,11 @@ def _letter(name: str) -> str:
 
 
 def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measurements", fig=None):
-    """Figure 23: the 24 identified deviations over the measurements, EKF then EKF+PF.
+    """Figure 23: the identified deviations over the measurements, EKF then EKF+PF.
 
-    The memoir's panels in the order of Table 3's columns (Δα, Δa, Δd, Δθ), one colour per joint.
-    The EKF's estimate after each of the M measurements (solid) is followed, on the same axis, by
-    the particle filter's estimate after each step of its own run started from the EKF result
-    (dashed) — for ``"pf-memoir"`` the same M measurements a second time, for ``"smc"`` its
-    tempering steps; a vertical line marks the hand-over.  The true deviations are the dotted
-    lines.  The panels share the step axis (one label under all four) and one legend above them.
+    Panels Δα, Δa, Δd, Δθ (Table 3's columns), one colour per joint: the EKF's estimate after
+    each measurement (solid), then the particle filter's steps (dashed; ``pf-memoir``: the
+    measurements again, ``smc``: its tempering steps), the truth dotted.
 
     Parameters
     ----------
@@ -36,12 +33,6 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         Parameter names (``alpha0``, ``a0``, ``d1``, ``theta1``...).
     pf_axis : str
         What the particle filter's steps are ("measurements again" or "tempering steps").
-    fig : matplotlib.figure.Figure, optional
-        A figure to draw on (default: a column-wide figure of the book's style).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     ekf, pf, truth = np.asarray(ekf, float), np.asarray(pf, float), np.asarray(truth, float)
     names = list(names)
@@ -84,12 +75,6 @@ def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: st
         The noise floor's RMS [mm], drawn as a dashed horizontal line.
     xlabel : str
         What the positions are.
-    fig : matplotlib.figure.Figure, optional
-        A figure to draw on (default: a column-wide figure of the book's style).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     if fig is None:
         fig, ax = figure(0.62)
@@ -121,11 +106,8 @@ def figure23(result, *, fig=None):
 
 
 def figure24(result, *, labels=None, reference: str = "measured", fig=None):
-    """Figure 24 of an :class:`~kincal.experiments.result.ExperimentResult`: Δe per measured position.
-
-    As in the memoir: the positions measured for the calibration (the identification poses),
-    before calibration, after the EKF and after EKF+PF.  The validation poses and the other
-    methods are in the page's summary table.
+    """Figure 24 of an :class:`~kincal.experiments.result.ExperimentResult`: Δe at the identification
+    poses before calibration, after the EKF and after EKF+PF, as in the memoir.
 
     Parameters
     ----------

@@ -18,11 +18,6 @@ def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
         Label and singular values (descending), e.g. ``Identifiability.singular_values``.
     rtol : float
         Rank tolerance drawn as a horizontal line.
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     fig, ax = axes(ax, 3.8 / 7.0)
     floor = np.finfo(float).eps * 1e-3
@@ -47,11 +42,6 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
         From :func:`kincal.experiments.pose_count.pose_count_curve`.
     noise_std : float, optional
         Measurement σ per axis [mm]; draws the per-point noise RMS ``σ√3``.
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     df = pd.DataFrame(rows)
     fig, ax = axes(ax, 4.2 / 7.0)
@@ -91,11 +81,6 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     rows : pandas.DataFrame or list of dict
         From :func:`kincal.analysis.observability.design_comparison`.
     criteria : sequence of str
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     df = pd.DataFrame(rows)
     fig, ax = axes(ax, 4.0 / 7.5)

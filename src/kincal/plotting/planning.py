@@ -19,11 +19,6 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
         ``planned_mm``, ``random_median_mm``, ``random_p10_mm``, ``random_p90_mm``.
     n_planned : int, optional
         Marks the planned count.
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     frame = pd.DataFrame(curve)
     fig, ax = axes(ax, 3.6 / 6.5)

@@ -16,11 +16,6 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
         :func:`kincal.experiments.real_arm.error_vs_poses` rows (``poses``, ``data``, ``mean_mm``).
     reference_mm : float, optional
         A horizontal reference line (e.g. the dataset README's plain geometric figure).
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     _, ax = axes(ax, 3.4 / 6.0)
     for label, marker in (("positions only", "o"), ("full pose", "s")):

@@ -27,11 +27,6 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
         Study table (``main`` sub-study).
     value : str
         Metric (default: validation RMS of Δe against the truth over its floor).
-    fig : matplotlib.figure.Figure, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
     data = _ok(frame, value).copy()
     data["noise_model"] = data["noise"].map(noise_name)

@@ -1,11 +1,8 @@
 """Tables as the book shows them: human headers with units, sensible precision, a box that scrolls.
 
-The library's tables keep machine names (``val_rms_vs_truth_mm``) and full precision, which is what
-CSV files and code want.  :func:`readable` turns one into what a reader wants, without changing
-the numbers: headers in words with the unit in brackets (``validation RMS vs truth [mm]``), floats
-to four significant digits (``29.999999999999996`` reads ``30``), integers as integers, missing
-values as a dash with a note of why, negative numbers with a true minus sign.  Every table the book
-shows goes through it.
+The library's tables keep machine names (``val_rms_vs_truth_mm``) and full precision, for CSV
+files and code; :func:`readable`, the one way the book shows a table, turns one into what a
+reader wants without changing the numbers.
 """
 
 from __future__ import annotations
@@ -16,7 +13,7 @@ import re
 import numpy as np
 import pandas as pd
 
-from kincal.units import angle_factor
+from kincal.units import DEG
 
 #: Unit suffixes of column names and how a header shows them.
 UNITS = {"mm": "mm", "um": "µm", "m": "m", "deg": "deg", "rad": "rad", "s": "s", "ms": "ms", "min": "min",
@@ -114,40 +111,24 @@ class Tables:
 def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: str | None = None,
              headers: dict | None = None, index: bool | None = None, missing: str | None = None,
              split: int | None = None, repeat: int = 0):
-    """A pandas ``Styler`` of ``frame`` for the book: the only way the book shows a table.
+    """A pandas ``Styler`` (class ``kincal-table``) of ``frame`` for the book.
 
-    Headers in words with units (:func:`header`), numbers right-aligned to ``digits``
-    significant digits (or ``decimals`` decimals), missing values as "—" with a note of why
-    under the table, text left-aligned; a table wider than the column scrolls in its box with its
-    first column frozen (``book/_static/kincal.css``).
+    Headers in words with units (:func:`header`), numbers to ``digits`` significant digits (or
+    ``decimals`` decimals) by :func:`number`, text left-aligned, missing values as "—" with the
+    note ``missing`` (default "not applicable") under the table; a wide table scrolls in its box.
 
     Parameters
     ----------
     frame : pandas.DataFrame or pandas.Series
-        The table; a Series is shown as one column.  Its values are not changed.
-    digits : int
-        Significant digits of floats.
-    decimals : int, optional
-        Fixed decimals instead (e.g. the memoir's four decimals of Table 3).
+        The table (a Series is one column); its values are not changed.
     caption : str, optional
-        Table caption.
     headers : dict, optional
-        ``{column name: header}`` overriding the automatic headers of :func:`header`.
+        ``{column name: header}`` overriding :func:`header`.
     index : bool, optional
-        Show the index; by default shown unless it is a bare ``0..n-1`` range, which means nothing.
-    missing : str, optional
-        Why some cells are empty (shown as "— : {missing}" under the table); default
-        "not applicable" when a cell is missing.
-    split : int, optional
-        A table of more columns than this is shown as several, one under the other, each with
-        the index (and the first ``repeat`` columns): a wide table split rather than cut.
-    repeat : int
-        Leading columns repeated in every part of a split table (e.g. what a row is about).
-
-    Returns
-    -------
-    pandas.io.formats.style.Styler or Tables
-        With the class ``kincal-table`` (several when split).
+        Show the index (default: unless it is a bare ``0..n-1`` range).
+    split, repeat : int, optional
+        Show a table of more than ``split`` columns as several :class:`Tables`, one under the
+        other, each with the index and the first ``repeat`` columns.
     """
     if isinstance(frame, pd.Series):
         frame = frame.to_frame()
@@ -191,21 +172,10 @@ def clean(array, decimals: int = 4):
 
 
 def dh_table(robot):
-    """The DH table of ``robot`` as the memoir prints Table 2: angles in degrees, lengths in mm.
+    """The DH table of ``robot`` as the memoir prints Table 2, one row per joint (index ``i`` from 1):
+    twist [deg], length [mm] (headers ``αᵢ₋₁``, ``aᵢ₋₁`` in modified DH), ``d_i`` [mm], θ offset [deg]."""
 
-    Parameters
-    ----------
-    robot : kincal.model.robot.Robot
-        Modified DH (headers ``αᵢ₋₁``, ``aᵢ₋₁``) or standard DH (``αᵢ``, ``aᵢ``).
-
-    Returns
-    -------
-    pandas.DataFrame
-        One row per joint (index ``i`` from 1): twist [deg], length [mm], ``d_i`` [mm] and
-        the θ offset [deg].
-    """
-    deg = angle_factor("deg")
     cols = ["αᵢ₋₁ [deg]", "aᵢ₋₁ [mm]"] if robot.convention == "modified" else ["αᵢ [deg]", "aᵢ [mm]"]
-    return pd.DataFrame({cols[0]: robot.dh[:, 0] / deg, cols[1]: robot.dh[:, 1], "dᵢ [mm]": robot.dh[:, 2],
-                         "θᵢ offset [deg]": robot.dh[:, 3] / deg},
+    return pd.DataFrame({cols[0]: robot.dh[:, 0] / DEG, cols[1]: robot.dh[:, 1], "dᵢ [mm]": robot.dh[:, 2],
+                         "θᵢ offset [deg]": robot.dh[:, 3] / DEG},
                         index=pd.Index(range(1, robot.n_joints + 1), name="i"))
