@@ -17,11 +17,67 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from matplotlib.text import Text
 
 from kincal.plotting import enlarge_text, style
-from kincal.plotting.style import overlapping_texts
 
 RNG_SEED = 20240601
+
+
+def overlapping_texts(fig, *, pad: float = 0.5) -> list[str]:
+    """Every pair of visible texts of ``fig`` that overlap, and every text that leaves the canvas.
+
+    Draws the figure and compares the window extents of its texts (titles, axis labels, tick
+    labels, legend entries, annotations).  Two texts touching by less than ``pad`` pixels do not count.
+    Tick labels and texts of 3-D axes are left out (mplot3d places them only while drawing).
+
+    Returns
+    -------
+    list of str
+        One line per problem, empty when the figure is clean.
+    """
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    canvas = fig.bbox
+    tick_texts, drawn = set(), set()
+    for ax in fig.axes:
+        for name in ("xaxis", "yaxis", "zaxis"):
+            axis = getattr(ax, name, None)
+            if axis is None:
+                continue
+            for tick in list(axis.majorTicks) + list(axis.minorTicks):
+                tick_texts.update((id(tick.label1), id(tick.label2)))
+            if not axis.get_visible() or ax.name == "3d":
+                continue  # a twin's hidden axis; 3-D tick labels are placed by mplot3d while it draws
+            for tick in axis._update_ticks():  # the ticks matplotlib draws: those inside the view
+                drawn.update((id(tick.label1), id(tick.label2)))
+    fig.canvas.draw()  # again: finding the drawn ticks moved their labels back to data positions (3-D axes)
+    texts = []
+    for text in fig.findobj(Text):
+        if not text.get_visible() or not text.get_text().strip() or text.get_alpha() == 0:
+            continue
+        if type(text).__name__ == "Text3D":
+            continue  # placed by mplot3d only while it draws: no extent to compare afterwards
+        if id(text) in tick_texts and id(text) not in drawn:
+            continue  # a spare tick of the axis, not drawn
+        if text.axes is not None and not text.axes.get_visible():
+            continue
+        box = text.get_window_extent(renderer)
+        if box.width <= 0 or box.height <= 0:
+            continue
+        texts.append((text, box))
+    problems = []
+    for text, box in texts:
+        if box.x0 < canvas.x0 - pad or box.y0 < canvas.y0 - pad or box.x1 > canvas.x1 + pad or box.y1 > canvas.y1 + pad:
+            problems.append(f"text {text.get_text()!r} leaves the canvas ({box.x0:.0f}, {box.y0:.0f}, "
+                            f"{box.x1:.0f}, {box.y1:.0f} in 0, 0, {canvas.x1:.0f}, {canvas.y1:.0f})")
+    for i, (a, box_a) in enumerate(texts):
+        for b, box_b in texts[i + 1:]:
+            width = min(box_a.x1, box_b.x1) - max(box_a.x0, box_b.x0)
+            height = min(box_a.y1, box_b.y1) - max(box_a.y0, box_b.y0)
+            if width > pad and height > pad:
+                problems.append(f"texts {a.get_text()!r} and {b.get_text()!r} overlap")
+    return problems
 
 
 @pytest.fixture(scope="module")

@@ -19,6 +19,7 @@ import numpy as np
 
 from kincal.arm.compensation import solve_ik
 from kincal.cli import main
+from kincal.cli.fk import read_joints_file
 from kincal.errors import MissingFileError, check_integer
 from kincal.formats.dataset import Dataset, write_dataset
 from kincal.formats.robots import load_robot
@@ -30,7 +31,7 @@ from kincal.model.robot import Robot
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
-from kincal.units import DEG, joint_factors
+from kincal.units import DEG
 
 #: Defaults of the notebook's parameters cell.
 DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
@@ -83,16 +84,6 @@ def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
     return arm.replace(base=base, smr=robot.smr + rng.normal(scale=1.0, size=3))
 
 
-def read_poses(path, robot) -> np.ndarray:
-    """Joint values (M, n) [rad, mm] of a ``poses.csv`` written by ``kincal plan``."""
-    robot = load_robot(robot)
-    with open(path, newline="", encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    names = [f"q{i + 1}_{'deg' if t == 'R' else 'mm'}" for i, t in enumerate(robot.joint_types)]
-    values = np.array([[float(row[name]) for name in names] for row in rows])
-    return values * joint_factors(robot.joint_types, "deg", "mm")
-
-
 def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, rng: np.random.Generator,
                              nominal_name: str) -> dict:
     """What the tracker would measure (tracker frame: the true arm's base) at the planned and
@@ -102,7 +93,7 @@ def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, 
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for group, name in (("identification", "poses.csv"), ("validation", "validation_poses.csv")):
-        joints = read_poses(Path(plan_dir) / name, true_arm)
+        joints = read_joints_file(Path(plan_dir) / name, true_arm)
         true_positions = smr_positions(true_arm, joints)
         measured = noise_model.sample(rng, true_positions, true_arm.base[:3, 3])
         data = Dataset(joints=joints, positions=measured, robot=nominal_name, true_positions=true_positions,

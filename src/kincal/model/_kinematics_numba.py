@@ -383,26 +383,8 @@ def positions(robot, q, deviations, point) -> np.ndarray:
 
 
 def positions_and_jacobian(robot, q, deviations, point):
-    """Positions and identification Jacobian of one parameter set at many poses.
-
-    Parameters
-    ----------
-    robot : Robot
-        A chain :func:`supports` covers.
-    q : array_like, shape (M, n)
-        Joint values [rad, mm].
-    deviations : array_like, shape (4 n,)
-        DH deviations from ``robot.nominal_parameters`` [rad, mm].
-    point : array_like, shape (3,)
-        Tool point in the last DH frame [mm].
-
-    Returns
-    -------
-    positions : ndarray, shape (M, 3)
-        World positions [mm].
-    jacobian : ndarray, shape (M, 3, 4 n)
-        ∂p/∂X, columns in the order (III.8) [mm/rad, mm/mm].
-    """
+    """Positions (M, 3) [mm] and identification Jacobian (M, 3, 4 n) [mm/rad, mm/mm], order (III.8),
+    of one parameter set ``deviations (4 n,)`` at poses ``q (M, n)``; arguments as :func:`positions`."""
     revolute, modified, base, nominal = _chain(robot)
     q = np.ascontiguousarray(q, dtype=float)
     devs = np.ascontiguousarray(np.asarray(deviations, dtype=float).reshape(1, 4 * revolute.size))

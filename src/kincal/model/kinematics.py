@@ -301,21 +301,8 @@ def forward_kinematics(robot, q, deviations=None, *, frame: str = "flange") -> n
 
 
 def joint_frames(robot, q, deviations=None) -> np.ndarray:
-    """Every frame of the chain, base frame 0 to last DH frame n.
-
-    Parameters
-    ----------
-    robot : Robot
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad, mm].
-    deviations : array_like, shape (..., 4 n), optional
-        DH deviations, order (III.8) [rad, mm].
-
-    Returns
-    -------
-    world_T_frames : ndarray, shape (..., M, n + 1, 4, 4)
-        ``[..., k, :, :]`` from the world frame to DH frame k (0: ``robot.base``) [mm].
-    """
+    """Every frame of the chain ``world_T_frames (..., M, n + 1, 4, 4)`` [mm]: ``[..., k, :, :]`` from
+    the world frame to DH frame k (0: ``robot.base``); arguments as :func:`forward_kinematics`."""
     robot, q, x_dev = _checked(robot, q, deviations)
     _, links = propagate_frames(robot, q, x_dev, record=True)
     frames = [_to_matrix(*link["frame_after"]) for link in links]
