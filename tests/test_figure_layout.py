@@ -183,9 +183,9 @@ def _figures(campaign, filters):
         "unscented_transform": lambda: kalman.plot_unscented_transform(polar_to_cartesian(np.random.default_rng(1))),
         "convergence": lambda: kalman.plot_convergence(filters, ["a1", "d4", "alpha3", "theta5"],
                                                        truth=ident.truth["deviations"]),
-        "position_errors": lambda: kalman.plot_position_errors(
+        "position_errors": lambda: experiments.plot_position_errors(
             {"nominal": 20 + rng.random(10), "ekf-memoir": 3 + rng.random(10), "ekf": 0.01 + rng.random(10) / 100,
-             "ukf": 0.01 + rng.random(10) / 100}, floor=0.008),
+             "ukf": 0.01 + rng.random(10) / 100}, floor=0.008, xlabel="validation pose"),
         "std_history": lambda: kalman.plot_std_history({"Q = 0": filters["ekf"], "Q = P0": filters["ekf-memoir"]}, "theta2"),
         "importance_sampling": lambda: particles.plot_importance_sampling(
             rng.normal(0, 1, 50), rng.normal(0, 1, 50), grid,

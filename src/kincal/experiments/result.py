@@ -64,10 +64,6 @@ class ExperimentResult:
     def units(self) -> tuple:
         return self.robot.parameter_units
 
-    @property
-    def labels(self) -> list[str]:
-        return list(self.results)
-
     def table3(self):
         """Table 3 in the memoir's layout, full precision (pandas DataFrame).
 

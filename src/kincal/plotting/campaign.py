@@ -11,6 +11,7 @@ from matplotlib.patches import Circle, Rectangle
 from kincal.formats.robots import load_robot
 from kincal.plotting.style import axes, column
 from kincal.simulation.configurations import link_segments
+from kincal.units import DEG
 
 
 def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_000, span: float = 0.06, ax=None):
@@ -44,11 +45,6 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
     return fig
 
 
-def _arm_polyline(robot, q):
-    starts, ends, _ = link_segments(robot, np.atleast_2d(q))
-    return np.vstack([starts[0], ends[0, -1:]]), starts[0], ends[0]
-
-
 def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     """Identification and validation SMR positions around the arm, top and side views.
 
@@ -72,8 +68,9 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     if arm_q is None:
         arm_q = np.zeros(robot.n_joints)
         if robot.n_joints >= 3:
-            arm_q[1], arm_q[2] = -math.radians(20), math.radians(20)
-    line, _, _ = _arm_polyline(robot, arm_q)
+            arm_q[1], arm_q[2] = -20 * DEG, 20 * DEG
+    starts, ends, _ = link_segments(robot, np.atleast_2d(arm_q))
+    line = np.vstack([starts[0], ends[0, -1:]])
     tracker = workcell.tracker_position
     direction = tracker[:2] / max(np.linalg.norm(tracker[:2]), 1e-9)
     for row, (label, (ident, valid)) in enumerate(campaigns.items()):

@@ -65,12 +65,12 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
 
 
 def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: str = "measured position", fig=None):
-    """Figure 24: Δe (III.24) at every measured position, before and after each calibration.
+    """Δe (III.24) at every pose, before and after each calibration (Figure 24; chapter 2's validation errors).
 
     Parameters
     ----------
     errors : dict
-        ``{label: Δe (M,) [mm]}`` in plotting order ("before" first, drawn grey).
+        ``{label: Δe (M,) [mm]}`` in plotting order ("before" or "nominal" first, drawn grey).
     floor : float, optional
         The noise floor's RMS [mm], drawn as a dashed horizontal line.
     xlabel : str
@@ -84,7 +84,7 @@ def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: st
     for i, (label, values) in enumerate(errors.items()):
         e = np.asarray(values, float)
         rms = float(np.sqrt(np.mean(e**2)))
-        colour = "0.45" if label == "before" else f"C{i - 1}"
+        colour = "0.45" if label in ("before", "nominal") else f"C{i - 1}"
         ax.plot(np.arange(1, e.size + 1), e, linestyle="-", linewidth=0.6, marker=markers[i % len(markers)],
                 markersize=3.0, color=colour, alpha=0.85, label=f"{label} (RMS {rms:.3g} mm)")
     if floor is not None and np.isfinite(floor):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from kincal.exercises import EXERCISES  # importing the package registers every exercise
+
 __all__ = ["book_substitutions", "glue_values"]
 
 
@@ -39,10 +41,6 @@ def book_substitutions() -> dict:
         ``n_exercises_N`` (its count) and ``exercise_functions_N`` (the functions it asks
         for, as inline code, comma-separated, in registration order).
     """
-    from kincal.exercises import (
-        EXERCISES,  # importing the package registers every exercise
-    )
-
     by_chapter: dict[int, list[str]] = {}
     for e in EXERCISES.values():
         by_chapter.setdefault(e.chapter, []).append(e.function)

@@ -105,29 +105,6 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
     return fig
 
 
-def plot_position_errors(errors: dict, *, floor=None, ax=None):
-    """Δe (III.24) at each validation pose for several methods (cf. the memoir's Figure 24).
-
-    Parameters
-    ----------
-    errors : dict of str to ndarray (M,)
-        Δe per pose [mm], one entry per method (and "nominal").
-    floor : float, optional
-        Noise-floor RMS [mm], drawn as a horizontal line.
-    """
-    fig, ax = axes(ax, 3.5 / 9)
-    for i, (label, e) in enumerate(errors.items()):
-        ax.plot(np.arange(1, len(e) + 1), e, ".-", lw=0.7, ms=3, color=f"C{i}",
-                label=f"{label} (RMS {np.sqrt(np.mean(np.square(e))):.4f} mm)")
-    if floor is not None:
-        ax.axhline(floor, color="k", ls="--", lw=1, label=f"noise floor RMS {floor:.4f} mm")
-    ax.set_yscale("log")
-    ax.set_xlabel("validation pose")
-    ax.set_ylabel(r"$\Delta e$ [mm]")
-    ax.legend(ncol=2)
-    return fig
-
-
 def plot_std_history(results: dict, name: str, ax=None):
     """Posterior standard deviation of one parameter after each measurement (log scale)."""
     fig, ax = axes(ax, 3.5 / 6)

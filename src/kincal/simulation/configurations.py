@@ -317,20 +317,17 @@ def _chain_points(robot: Robot, q: np.ndarray):
     for i in range(1, n + 1):
         before, after = frames[i - 1], frames[i]
         prismatic = robot.joint_types[i - 1] == "P"
+        d = dh[i - 1, 2] + (q[:, i - 1 : i] if prismatic else 0.0)
         if robot.convention == "modified":
             # o_i = corner + d_i z_i (exact also for Hayati links, where TransX follows RotY)
-            d = dh[i - 1, 2] + (q[:, i - 1 : i] if prismatic else 0.0)
             corner = after[:, :3, 3] - d * after[:, :3, 2]
-            points += [corner, after[:, :3, 3]]
             depends += [i - 1, i if prismatic else i - 1]
         else:
-            d = dh[i - 1, 2] + (q[:, i - 1 : i] if prismatic else 0.0)
             corner = before[:, :3, 3] + d * before[:, :3, 2]
-            points += [corner, after[:, :3, 3]]
             depends += [i if prismatic else i - 1, i]
+        points += [corner, after[:, :3, 3]]
         labels += [f"corner{i}", f"o{i}"]
-    last = frames[n]
-    flange = last @ robot.flange
+    flange = frames[n] @ robot.flange
     points += [flange[:, :3, 3], flange[:, :3, :3] @ robot.smr + flange[:, :3, 3]]
     depends += [n, n]
     labels += ["flange", "smr"]
