@@ -103,21 +103,12 @@ def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = ident
 def indices_from_singular_values(singular_values, n_poses: int) -> dict:
     """``{"O1", …, "O5", "A": value}`` from the singular values ``(L,)`` (any order) of a reduced
     Jacobian of ``n_poses`` poses; a zero singular value gives O2–O5 and A = 0."""
-    s = np.sort(np.asarray(singular_values, dtype=float))[::-1]
+    s = np.asarray(singular_values, dtype=float)
     if s.size == 0 or n_poses <= 0:
         raise ValueError("need at least one singular value and one pose")
-    s_max, s_min = s[0], s[-1]
-    positive = s_min > 0
-    with np.errstate(divide="ignore"):
-        o1 = float(np.exp(np.mean(np.log(s)))) / math.sqrt(n_poses) if positive else 0.0
-    return {
-        "O1": o1,
-        "O2": float(s_min / s_max) if s_max > 0 else 0.0,
-        "O3": float(s_min),
-        "O4": float(s_min**2 / s_max) if s_max > 0 else 0.0,
-        "O5": float(1.0 / np.sum(1.0 / s)) if positive else 0.0,
-        "A": float(1.0 / math.sqrt(np.sum(1.0 / s**2))) if positive else 0.0,
-    }
+    if not s.max() > 0:
+        return dict.fromkeys(INDICES + ("A",), 0.0)
+    return {k: float(_index_from_eigenvalues(s**2, n_poses, k)) for k in INDICES + ("A",)}
 
 
 def observability_indices(jacobian, *, reduction_: Reduction | None = None, names=None, scale=None,
