@@ -18,19 +18,19 @@ import pandas as pd
 import pytest
 from scipy.stats import chi2
 
-from kincal.formats.dataset import read_dataset
 from kincal.experiments import (
     DEFAULTS,
-    OUTPUT_FILES,
     MEMOIR_EKF,
     MEMOIR_EKF_PF,
+    OUTPUT_FILES,
     check_output_dir,
     check_parameters,
-    published_table3,
     run_experiment,
     write_outputs,
 )
+from kincal.formats.dataset import read_dataset
 from kincal.particles import ParticleCollapseWarning
+from kincal.published import table3 as published_table3
 from kincal.simulation.truth import memoir_deviations
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -23,7 +23,6 @@ from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, P
 from kincal.experiments.pose_count import pose_count_curve
 from kincal.experiments.result import ExperimentResult
 from kincal.experiments.run import run_experiment
-from kincal.experiments.tables import published_table3
 
 __all__ = [
     "DEFAULTS",
@@ -39,7 +38,6 @@ __all__ = [
     "linearisation_error",
     "method_options",
     "pose_count_curve",
-    "published_table3",
     "run_experiment",
     "write_outputs",
 ]

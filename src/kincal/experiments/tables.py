@@ -6,35 +6,20 @@ Functions of an :class:`~kincal.experiments.result.ExperimentResult`; its method
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
 from kincal.analysis.metrics import error_statistics
 from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
-from kincal.published import table3 as published
+from kincal.published import table3 as published_table3
 
-__all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "published_table3", "rendered_table3", "summary", "table3"]
+__all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "rendered_table3", "summary", "table3"]
 
 #: Table 3 quantities: column stem, DH letter, unit.
 QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), ("dtheta", "theta", "rad"))
 
 #: Column stems of Table 3 (``dalpha_rad``, ``da_mm``, ``dd_mm``, ``dtheta_rad``).
 TABLE3_STEMS = tuple(f"{stem}_{unit}" for stem, _, unit in QUANTITIES)
-
-
-def published_table3(path=None):
-    """The memoir's Table 3 as published (:func:`kincal.published.table3`), indexed by joint.
-
-    ``path``: another CSV in the same layout instead of the shipped one.
-    """
-    if path is None:
-        return published()
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"published Table 3 not found: {path}")
-    return pd.read_csv(path, index_col="joint")
 
 
 def table3(result):

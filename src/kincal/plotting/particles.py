@@ -74,22 +74,15 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
         colour = _SCHEME_COLOURS.get(scheme, "C4")
         for i in range(n):
             ax.barh(0, w[i], left=edges[i], height=0.5, color=f"C{i % 10}", alpha=0.35, edgecolor="k", lw=0.5)
-        draw = np.random.default_rng(rng.integers(2**63))
-        if scheme == "multinomial":
-            u = np.sort(draw.random(n))
-        elif scheme == "stratified":
-            u = (np.arange(n) + draw.random(n)) / n
-        elif scheme == "systematic":
-            u = (np.arange(n) + draw.random()) / n
-        else:
-            u = None
+        seed = rng.integers(2**63)  # the points drawn below are the ones the scheme draws from this seed
+        counts = np.bincount(RESAMPLERS[scheme](w, np.random.default_rng(seed)), minlength=n)
+        draw = np.random.default_rng(seed)
+        u = {"multinomial": lambda: np.sort(draw.random(n)), "stratified": lambda: (np.arange(n) + draw.random(n)) / n,
+             "systematic": lambda: (np.arange(n) + draw.random()) / n}.get(scheme, lambda: None)()
         if u is not None:
             ax.plot(u, np.zeros(n), "v", color=colour, ms=6)
             if scheme != "multinomial":
                 ax.vlines(np.arange(n + 1) / n, -0.3, 0.3, color="k", lw=0.4, linestyles=":")
-            counts = np.bincount(np.searchsorted(np.cumsum(w)[:-1], u, side="right"), minlength=n)
-        else:
-            counts = np.bincount(RESAMPLERS["residual"](w, draw), minlength=n)
         for i in range(n):
             ax.text(0.5 * (edges[i] + edges[i + 1]), 0.42, str(counts[i]), ha="center", va="bottom")
         ax.set_xlim(0, 1)
