@@ -15,7 +15,6 @@ import csv
 import io
 from importlib import resources
 
-import pandas as pd
 
 __all__ = ["memoir_file", "table3_deviations", "table3_rows", "table3"]
 
@@ -68,5 +67,7 @@ def table3_deviations(method: str = "ekf_pf") -> dict[str, float]:
 
 def table3():
     """Table 3 as published, a :class:`pandas.DataFrame` indexed by joint (1–6)."""
+    import pandas as pd  # here, not at the top: the simulation (``kincal simulate``) reads Table 3 without pandas
+
     with memoir_file("table3.csv").open("r", encoding="utf-8") as handle:
         return pd.read_csv(handle, index_col="joint")
