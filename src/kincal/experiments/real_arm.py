@@ -21,6 +21,7 @@ from kincal.errors import check_integer
 from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions
+from kincal.model.orientation import angle_between
 from kincal.model.transforms import invert_transform
 from kincal.particles import ParticleCollapseWarning
 from kincal.pipeline import REPO_ROOT
@@ -186,7 +187,7 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
                      "how": "as calibrated (one tracker frame assumed)", "mean_mm": stats["mean"],
                      "rms_mm": stats["rms"], "max_mm": stats["max"],
                      "base gap [mm]": float(np.linalg.norm(gap[:3, 3])),
-                     "base gap [deg]": float(np.arccos(np.clip((np.trace(gap[:3, :3]) - 1) / 2, -1, 1)) / DEG)})
+                     "base gap [deg]": float(angle_between(gap[:3, :3], np.eye(3)) / DEG)})
     # Another frame: only the base frame is re-fitted, on a few poses of the target series.
     for source, target in (("A", "D"), ("D", "A"), ("C", "A"), ("C", "D"), ("A", "C"), ("D", "C")):
         arm = _refit_base(own[source].calibrated, series[target], transfer_poses, seed)

@@ -11,12 +11,13 @@ import numpy as np
 from matplotlib.patches import Ellipse
 
 from kincal.plotting.style import axes, column
+from kincal.units import DEG
 
 
 def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
     """Draw the ``n_std``-sigma ellipse of a 2-D Gaussian on ``ax``."""
     values, vectors = np.linalg.eigh(cov)
-    angle = np.degrees(np.arctan2(vectors[1, -1], vectors[0, -1]))
+    angle = np.arctan2(vectors[1, -1], vectors[0, -1]) / DEG  # matplotlib takes degrees
     width, height = 2 * n_std * np.sqrt(values[::-1])
     ellipse = Ellipse(mean, width, height, angle=angle, fill=False, **kwargs)
     ax.add_patch(ellipse)
