@@ -16,10 +16,14 @@ V      ``1 / sqrt(trace(G (JᵀJ)⁻¹))``              I-optimality, ``G`` the 
                                                     (:func:`kincal.analysis.metrics.noise_floor`)
 =====  ==========================================  ==============================================
 
+O5 is implemented as stated, with ``1/σ_i`` (the paper's text could not be checked offline; its
+A-optimal relative is index ``A``).
+
 Scaling: every index is computed on ``J D B`` (a :class:`Reduction`), ``D = diag(scale)`` with
 ``scale_j = sqrt(M_ref) / ‖J_ref[:, j]‖`` (one scaled unit moves the SMR by 1 mm RMS over the
 reference poses) and ``B (p, L)`` the identifiable right singular vectors of a reference set
-(the candidate pool), so that the indices of different sets are comparable.
+(the candidate pool), so that the indices of different sets are comparable
+(``scale=kincal.analysis.identifiability.lever_arm_scale(...)`` scales by a lever arm instead).
 
 Selection (:func:`select_poses`): per-pose blocks ``A_k = J_k D B`` are computed once and
 ``F = Σ A_kᵀ A_k``.  Greedy adds the candidate maximising the index of ``F + A_cᵀ A_c`` for all
