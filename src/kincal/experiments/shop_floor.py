@@ -10,29 +10,28 @@ compensate, then moves the simulated true arm to check what the commands promise
 from __future__ import annotations
 
 import contextlib
+import csv
 import io
-import math
 import shlex
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import main
 from kincal.arm.compensation import solve_ik
-from kincal.formats.dataset import Dataset, write_dataset
+from kincal.cli import main
+from kincal.cli.fk import read_joints_file
 from kincal.errors import MissingFileError, check_integer
+from kincal.formats.dataset import Dataset, write_dataset
+from kincal.formats.robots import load_robot
 from kincal.io.csv import write_csv
 from kincal.io.json import read_json
 from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import rpy_to_matrix
 from kincal.model.robot import Robot
-from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
-from kincal.units import angle_factor, joint_factors
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
+from kincal.units import DEG
 
 #: Defaults of the notebook's parameters cell.
 DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01", "n_targets": 200}
@@ -40,13 +39,7 @@ DEFAULTS = {"seed": 1, "robot": "rs10n", "n_poses": 30, "noise": "gaussian:0.01"
 
 def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEFAULTS["n_poses"],
                      noise=DEFAULTS["noise"], n_targets=DEFAULTS["n_targets"]) -> dict:
-    """Validate the chapter's parameters before it runs (notebook metadata ``kincal.validator``).
-
-    Raises
-    ------
-    ValueError
-        Naming the parameter at fault.
-    """
+    """Validate the chapter's parameters before it runs (a ValueError names the one at fault)."""
     check_integer("seed", seed, 0)
     try:
         arm = load_robot(robot)
@@ -62,13 +55,8 @@ def check_parameters(seed=DEFAULTS["seed"], robot=DEFAULTS["robot"], n_poses=DEF
 
 
 def run_command(command: str) -> str:
-    """Run one ``kincal …`` command line in this process; return what it printed.
-
-    Raises
-    ------
-    RuntimeError
-        If the command exits with a non-zero code (its error message included).
-    """
+    """Run one ``kincal …`` command line in this process and return what it printed (ValueError if
+    not a kincal command, RuntimeError with its message if it exits non-zero)."""
     words = shlex.split(command)
     if not words or words[0] != "kincal":
         raise ValueError(f"not a kincal command: {command!r}")
@@ -81,23 +69,7 @@ def run_command(command: str) -> str:
 
 
 def show_command(command: str) -> None:
-    """Run ``command``, then print it as typed at a prompt (``$ kincal …``) followed by what it printed.
-
-    The chapter's cells call this so the page shows each command next to its output.
-    A failing command prints nothing: the error says what went wrong.
-
-    Parameters
-    ----------
-    command : str
-        One ``kincal …`` command line, run by :func:`run_command` (the same code as the script).
-
-    Raises
-    ------
-    ValueError
-        If ``command`` does not start with ``kincal``.
-    RuntimeError
-        If the command exits with a non-zero code (its error message included).
-    """
+    """Run ``command`` (:func:`run_command`), then print it as at a prompt (``$ kincal …``) with its output."""
     print("$ " + command + "\n" + run_command(command))
 
 
@@ -106,41 +78,22 @@ def simulated_true_arm(robot, rng: np.random.Generator) -> Robot:
     seen from a tracker 3 m away and turned 25° (base frame = tracker_T_base)."""
     robot = load_robot(robot)
     base = np.eye(4)
-    base[:3, :3] = rpy_to_matrix([0.01, -0.02, math.radians(25.0)])
+    base[:3, :3] = rpy_to_matrix([0.01, -0.02, 25.0 * DEG])
     base[:3, 3] = [-2800.0, -1200.0, 300.0]
     arm = robot.with_deviations(true_deviations(robot, "realistic", rng), name=robot.name)
     return arm.replace(base=base, smr=robot.smr + rng.normal(scale=1.0, size=3))
 
 
-def read_poses(path, robot) -> np.ndarray:
-    """Joint values (M, n) [rad, mm] of a ``poses.csv`` written by ``kincal plan``."""
-    import csv
-
-    robot = load_robot(robot)
-    with open(path, newline="", encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    names = [f"q{i + 1}_{'deg' if t == 'R' else 'mm'}" for i, t in enumerate(robot.joint_types)]
-    values = np.array([[float(row[name]) for name in names] for row in rows])
-    return values * joint_factors(robot.joint_types, "deg", "mm")
-
-
 def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, rng: np.random.Generator,
                              nominal_name: str) -> dict:
-    """What the tracker would measure at the planned and validation poses, written as kincal datasets.
-
-    The true arm's base frame makes the measurements tracker-frame positions, as on the shop floor.
-
-    Returns
-    -------
-    dict
-        Paths of ``identification.csv`` and ``validation.csv``.
-    """
+    """What the tracker would measure (tracker frame: the true arm's base) at the planned and
+    validation poses, written as datasets; returns the paths ``{"identification", "validation"}``."""
     noise_model = parse_noise(noise)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for group, name in (("identification", "poses.csv"), ("validation", "validation_poses.csv")):
-        joints = read_poses(Path(plan_dir) / name, true_arm)
+        joints = read_joints_file(Path(plan_dir) / name, true_arm)
         true_positions = smr_positions(true_arm, joints)
         measured = noise_model.sample(rng, true_positions, true_arm.base[:3, 3])
         data = Dataset(joints=joints, positions=measured, robot=nominal_name, true_positions=true_positions,
@@ -151,43 +104,30 @@ def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, 
 
 
 def write_targets(nominal, calibrated, path, *, n: int, rng: np.random.Generator) -> Path:
-    """A targets file: ``n`` tool-point positions a nominal program reaches, in the tracker frame.
-
-    The program's own joints (``q1_deg…``) are included, as a robot program stores them.
-    """
+    """A targets file: ``n`` tool-point positions a nominal program reaches (tracker frame), with
+    the program's joints ``q1_deg…``."""
     nominal = load_robot(nominal)
     calibrated = load_robot(calibrated)
     q = random_configurations(nominal, n, rng)
     points = smr_positions(nominal.replace(base=calibrated.base), q)
     header = ["name", "x_mm", "y_mm", "z_mm"] + [f"q{i + 1}_deg" for i in range(nominal.n_joints)]
-    write_csv(path, header, ([f"T{k + 1:03d}"] + [float(v) for v in (*points[k], *(q[k] / _RAD_PER_DEG))]
+    write_csv(path, header, ([f"T{k + 1:03d}"] + [float(v) for v in (*points[k], *(q[k] / DEG))]
                              for k in range(n)))
     return Path(path)
 
 
 def compensation_check(true_arm: Robot, nominal, calibrated, compensated_dir) -> dict:
-    """Move the simulated true arm as a nominal controller would, with and without compensation.
-
-    Without: the controller's own joints for the targets (``q1_deg…`` of the targets file).
-    With: the controller's inverse kinematics of the corrected targets
-    (``compensated.csv``), started from its own joints.  The controller's user frame is
-    the calibrated base frame, as ``kincal compensate`` assumes.
-
-    Returns
-    -------
-    dict
-        ``before_mm`` and ``after_mm`` (per target, arrays), and their RMS and max.
-    """
-    import csv
-
+    """Move the simulated true arm as a nominal controller would (user frame: the calibrated base):
+    without compensation at the program's joints, with it at the IK of ``compensated.csv``.
+    Returns ``before_mm``, ``after_mm`` (per target) and their RMS and max [mm]."""
     nominal = load_robot(nominal)
     with open(Path(compensated_dir) / "compensated.csv", newline="", encoding="utf-8") as handle:
         rows = [r for r in csv.DictReader(handle) if r["status"] == "ok"]
     n = nominal.n_joints
     targets = np.array([[float(r[a]) for a in ("x_mm", "y_mm", "z_mm")] for r in rows])
-    q_program = np.asarray([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows]) * _RAD_PER_DEG
+    q_program = np.asarray([[float(r[f"q{i + 1}_nominal_deg"]) for i in range(n)] for r in rows]) * DEG
     command = np.array([[float(r[k]) for k in ("x_cmd_mm", "y_cmd_mm", "z_cmd_mm")] for r in rows])
-    angles = np.asarray([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows]) * _RAD_PER_DEG
+    angles = np.asarray([[float(r[k]) for k in ("rx_cmd_deg", "ry_cmd_deg", "rz_cmd_deg")] for r in rows]) * DEG
     rotation = rpy_to_matrix(angles)
     controller = nominal.replace(base=load_robot(calibrated).base)  # the controller's user frame
     q_sent = solve_ik(controller, command, q_program, target_rotation=rotation).q
@@ -206,23 +146,9 @@ def _read_json(path, what: str) -> dict:
 
 
 def predicted_and_realised(plan_file, result_file) -> dict:
-    """Validation RMS that ``kincal plan`` predicted against what ``kincal calibrate`` realised.
-
-    Parameters
-    ----------
-    plan_file : path-like
-        ``plan.json`` written by ``kincal plan``.
-    result_file : path-like
-        ``result.json`` written by ``kincal calibrate`` with ``--validate``.
-
-    Returns
-    -------
-    dict of str to float
-        RMS position errors [mm] on the validation poses, labelled for the
-        chapter's table: predicted and realised, against the true positions
-        (simulation only) and against the measured ones, and the nominal arm in
-        the registered frame.
-    """
+    """Validation RMS [mm] that ``kincal plan`` predicted (``plan.json``) against what ``kincal
+    calibrate --validate`` realised (``result.json``), against truth and measurements, labelled
+    for the chapter's table."""
     plan = _read_json(plan_file, "kincal plan command")["predicted_validation_error_mm"]
     validation = _read_json(result_file, "kincal calibrate command")["position_errors_mm"]["validation"]
     return {
@@ -235,22 +161,8 @@ def predicted_and_realised(plan_file, result_file) -> dict:
 
 
 def compensation_table(check: dict, result_file) -> dict:
-    """RMS and max errors without and with compensation, next to the calibration's noise floor.
-
-    Parameters
-    ----------
-    check : dict
-        The output of :func:`compensation_check`.
-    result_file : path-like
-        ``result.json`` of ``kincal calibrate`` (its ``noise_floor`` against the truth).
-
-    Returns
-    -------
-    dict of str to dict
-        ``{"RMS [mm]": {...}, "max [mm]": {...}}``, rows "without compensation",
-        "with compensation" and "calibration noise floor (vs truth)" (its max is
-        None: the floor is an RMS); ``pandas.DataFrame`` of it is the table.
-    """
+    """``{"RMS [mm]": {...}, "max [mm]": {...}}`` without and with compensation (:func:`compensation_check`)
+    and the noise floor of ``result.json`` (an RMS: no max), the columns of a table."""
     floor = _read_json(result_file, "kincal calibrate command")["noise_floor"]["rms_vs_truth_mm"]
     return {
         "RMS [mm]": {"without compensation": check["rms_before_mm"], "with compensation": check["rms_after_mm"],

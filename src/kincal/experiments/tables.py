@@ -6,14 +6,14 @@ Functions of an :class:`~kincal.experiments.result.ExperimentResult`; its method
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
+import pandas as pd
 
-from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
 from kincal.analysis.metrics import error_statistics
+from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF
+from kincal.published import table3 as published_table3
 
-__all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "published_table3", "rendered_table3", "summary", "table3"]
+__all__ = ["QUANTITIES", "TABLE3_STEMS", "estimates", "rendered_table3", "summary", "table3"]
 
 #: Table 3 quantities: column stem, DH letter, unit.
 QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), ("dtheta", "theta", "rad"))
@@ -22,27 +22,8 @@ QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), 
 TABLE3_STEMS = tuple(f"{stem}_{unit}" for stem, _, unit in QUANTITIES)
 
 
-def published_table3(path=None):
-    """The memoir's Table 3 as published (:func:`kincal.published.table3`), indexed by joint.
-
-    ``path``: another CSV in the same layout instead of the shipped one.
-    """
-    import pandas as pd
-
-    from kincal.published import table3 as published
-
-    if path is None:
-        return published()
-    path = Path(path)
-    if not path.exists():
-        raise FileNotFoundError(f"published Table 3 not found: {path}")
-    return pd.read_csv(path, index_col="joint")
-
-
 def table3(result):
     """Table 3 of ``result`` in the memoir's layout, full precision (see ``ExperimentResult.table3``)."""
-    import pandas as pd
-
     n = result.robot.n_joints
     index = pd.Index(range(1, n + 1), name="joint")
     columns = {}
@@ -57,20 +38,16 @@ def table3(result):
     block("ekfpf", result.results[MEMOIR_EKF_PF].estimate)
     block("truth", result.truth)
     published = published_table3()
-    for stem, _, unit in QUANTITIES:
-        columns[f"published_ekf_{stem}_{unit}"] = published[f"ekf_{stem}_{unit}"].to_numpy()
-    for stem, _, unit in QUANTITIES:
-        columns[f"published_ekfpf_{stem}_{unit}"] = published[f"ekf_pf_{stem}_{unit}"].to_numpy()
+    for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
+        for stem in TABLE3_STEMS:
+            columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
     return pd.DataFrame(columns, index=index)
 
 
 def rendered_table3(table, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
     """``table`` (from :func:`table3`) as displayed: rounded, grouped columns (see ``ExperimentResult.rendered_table3``)."""
-    import pandas as pd
-
     t = table
-    keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in
-                                        ("dalpha_rad", "da_mm", "dd_mm", "dtheta_rad") for g in groups)]
+    keep = [c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in TABLE3_STEMS for g in groups)]
     t = t[keep]
     groups = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
               "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}
@@ -88,8 +65,6 @@ def rendered_table3(table, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "
 
 def estimates(result):
     """Every method's estimate and standard deviation per parameter, with the truth (DataFrame)."""
-    import pandas as pd
-
     data = {"unit": list(result.units), "truth": result.truth}
     for label, res in result.results.items():
         data[label] = res.estimate
@@ -99,8 +74,6 @@ def estimates(result):
 
 def summary(result):
     """Δe statistics per method on both sets, and the noise floor (see ``ExperimentResult.summary``)."""
-    import pandas as pd
-
     rows = {}
     for label in ["before", *result.results]:
         row = {}

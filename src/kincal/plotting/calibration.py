@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 from kincal.units import ANGLE_TO_RAD
 
 #: Labels of the models compared in the Δe figure.
@@ -26,18 +27,8 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
     noise_floor_mm : float, optional
         Drawn as a horizontal line (validation RMS an efficient estimator reaches).
     title : str
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 3.2 / 7.0)
     before = "registered" if "registered" in delta_e else "nominal"
     for key, marker in ((before, "o"), ("calibrated", "s")):
         if key not in delta_e:
@@ -68,14 +59,7 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
         only identified rows are drawn.
     n_sigma : float
         Half-width of the error bars in standard deviations.
-    fig : matplotlib.figure.Figure, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     shown = [r for r in rows if r["status"] == "identified"]
     lengths = [r for r in shown if r["unit"] == "mm"]
     angles = [r for r in shown if r["unit"] == "rad"]

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+from matplotlib.lines import Line2D
 
 from kincal.experiments import MEMOIR_EKF, MEMOIR_EKF_PF
+from kincal.plotting.style import figure
 
 #: Panels of Figure 23: DH letter, title, unit.
 PANELS = (("alpha", "Δα", "rad"), ("a", "Δa", "mm"), ("d", "Δd", "mm"), ("theta", "Δθ", "rad"))
@@ -15,14 +17,11 @@ def _letter(name: str) -> str:
 
 
 def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measurements", fig=None):
-    """Figure 23: the 24 identified deviations over the measurements, EKF then EKF+PF.
+    """Figure 23: the identified deviations over the measurements, EKF then EKF+PF.
 
-    The memoir's panels in the order of Table 3's columns (Δα, Δa, Δd, Δθ), one colour per joint.
-    The EKF's estimate after each of the M measurements (solid) is followed, on the same axis, by
-    the particle filter's estimate after each step of its own run started from the EKF result
-    (dashed) — for ``"pf-memoir"`` the same M measurements a second time, for ``"smc"`` its
-    tempering steps; a vertical line marks the hand-over.  The true deviations are the dotted
-    lines.  The panels share the step axis (one label under all four) and one legend above them.
+    Panels Δα, Δa, Δd, Δθ (Table 3's columns), one colour per joint: the EKF's estimate after
+    each measurement (solid), then the particle filter's steps (dashed; ``pf-memoir``: the
+    measurements again, ``smc``: its tempering steps), the truth dotted.
 
     Parameters
     ----------
@@ -34,17 +33,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
         Parameter names (``alpha0``, ``a0``, ``d1``, ``theta1``...).
     pf_axis : str
         What the particle filter's steps are ("measurements again" or "tempering steps").
-    fig : matplotlib.figure.Figure, optional
-        A figure to draw on (default: a column-wide figure of the book's style).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    from matplotlib.lines import Line2D
-
-    from kincal.plotting.style import figure
-
     ekf, pf, truth = np.asarray(ekf, float), np.asarray(pf, float), np.asarray(truth, float)
     names = list(names)
     if ekf.shape[1] != len(names) or pf.shape[1] != len(names) or truth.shape != (len(names),):
@@ -76,25 +65,17 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
 
 
 def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: str = "measured position", fig=None):
-    """Figure 24: Δe (III.24) at every measured position, before and after each calibration.
+    """Δe (III.24) at every pose, before and after each calibration (Figure 24; chapter 2's validation errors).
 
     Parameters
     ----------
     errors : dict
-        ``{label: Δe (M,) [mm]}`` in plotting order ("before" first, drawn grey).
+        ``{label: Δe (M,) [mm]}`` in plotting order ("before" or "nominal" first, drawn grey).
     floor : float, optional
         The noise floor's RMS [mm], drawn as a dashed horizontal line.
     xlabel : str
         What the positions are.
-    fig : matplotlib.figure.Figure, optional
-        A figure to draw on (default: a column-wide figure of the book's style).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    from kincal.plotting.style import figure
-
     if fig is None:
         fig, ax = figure(0.62)
     else:
@@ -103,7 +84,7 @@ def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: st
     for i, (label, values) in enumerate(errors.items()):
         e = np.asarray(values, float)
         rms = float(np.sqrt(np.mean(e**2)))
-        colour = "0.45" if label == "before" else f"C{i - 1}"
+        colour = "0.45" if label in ("before", "nominal") else f"C{i - 1}"
         ax.plot(np.arange(1, e.size + 1), e, linestyle="-", linewidth=0.6, marker=markers[i % len(markers)],
                 markersize=3.0, color=colour, alpha=0.85, label=f"{label} (RMS {rms:.3g} mm)")
     if floor is not None and np.isfinite(floor):
@@ -125,11 +106,8 @@ def figure23(result, *, fig=None):
 
 
 def figure24(result, *, labels=None, reference: str = "measured", fig=None):
-    """Figure 24 of an :class:`~kincal.experiments.result.ExperimentResult`: Δe per measured position.
-
-    As in the memoir: the positions measured for the calibration (the identification poses),
-    before calibration, after the EKF and after EKF+PF.  The validation poses and the other
-    methods are in the page's summary table.
+    """Figure 24 of an :class:`~kincal.experiments.result.ExperimentResult`: Δe at the identification
+    poses before calibration, after the EKF and after EKF+PF, as in the memoir.
 
     Parameters
     ----------

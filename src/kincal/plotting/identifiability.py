@@ -3,19 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
 from kincal.analysis.identifiability import DEFAULT_RTOL
-from kincal.plotting.style import column
-
-
-def _axes(ax, figsize):
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(figsize[1] / figsize[0]), layout="constrained")
-    else:
-        fig = ax.figure
-    return fig, ax
+from kincal.plotting.style import axes
 
 
 def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
@@ -27,13 +18,8 @@ def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
         Label and singular values (descending), e.g. ``Identifiability.singular_values``.
     rtol : float
         Rank tolerance drawn as a horizontal line.
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    fig, ax = _axes(ax, (7.0, 3.8))
+    fig, ax = axes(ax, 3.8 / 7.0)
     floor = np.finfo(float).eps * 1e-3
     for (label, s), marker in zip(spectra.items(), "osd^v<>"):
         s = np.asarray(s, dtype=float)
@@ -56,16 +42,9 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
         From :func:`kincal.experiments.pose_count.pose_count_curve`.
     noise_std : float, optional
         Measurement σ per axis [mm]; draws the per-point noise RMS ``σ√3``.
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import pandas as pd
-
     df = pd.DataFrame(rows)
-    fig, ax = _axes(ax, (7.0, 4.2))
+    fig, ax = axes(ax, 4.2 / 7.0)
     colours = {"selected": "C0", "random": "C3"}
     styles = {"floor": ("-", "o"), "lm": ("--", "s"), "ekf": (":", "^")}
     for (design, estimator), group in df.groupby(["design", "estimator"], sort=False):
@@ -102,16 +81,9 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
     rows : pandas.DataFrame or list of dict
         From :func:`kincal.analysis.observability.design_comparison`.
     criteria : sequence of str
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import pandas as pd
-
     df = pd.DataFrame(rows)
-    fig, ax = _axes(ax, (7.5, 4.0))
+    fig, ax = axes(ax, 4.0 / 7.5)
     random = df[df.design == "random"]
     med = random[list(criteria)].median()
     positions = np.arange(len(criteria))

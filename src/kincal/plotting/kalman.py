@@ -10,20 +10,14 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
-from kincal.plotting.style import column
-
-
-def _axes(ax, **subplot):
-    if ax is None:
-        fig, ax = plt.subplots(layout="constrained", **subplot)
-        return fig, ax
-    return ax.figure, ax
+from kincal.plotting.style import axes, column
+from kincal.units import DEG
 
 
 def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
     """Draw the ``n_std``-sigma ellipse of a 2-D Gaussian on ``ax``."""
     values, vectors = np.linalg.eigh(cov)
-    angle = np.degrees(np.arctan2(vectors[1, -1], vectors[0, -1]))
+    angle = np.arctan2(vectors[1, -1], vectors[0, -1]) / DEG  # matplotlib takes degrees
     width, height = 2 * n_std * np.sqrt(values[::-1])
     ellipse = Ellipse(mean, width, height, angle=angle, fill=False, **kwargs)
     ax.add_patch(ellipse)
@@ -32,7 +26,7 @@ def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
 
 def plot_constant_velocity(demo: dict, ax=None):
     """KF on the constant-velocity example: truth, measurements, estimate ± 2σ."""
-    fig, ax = _axes(ax, figsize=column(3.5 / 7))
+    fig, ax = axes(ax, 3.5 / 7)
     t = demo["time"]
     ax.plot(t, demo["z"], ".", color="0.6", label="measurements $z_k$")
     ax.plot(t, demo["truth"][:, 0], "k-", lw=1, label="true position")
@@ -112,32 +106,9 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
     return fig
 
 
-def plot_position_errors(errors: dict, *, floor=None, ax=None):
-    """Δe (III.24) at each validation pose for several methods (cf. the memoir's Figure 24).
-
-    Parameters
-    ----------
-    errors : dict of str to ndarray (M,)
-        Δe per pose [mm], one entry per method (and "nominal").
-    floor : float, optional
-        Noise-floor RMS [mm], drawn as a horizontal line.
-    """
-    fig, ax = _axes(ax, figsize=column(3.5 / 9))
-    for i, (label, e) in enumerate(errors.items()):
-        ax.plot(np.arange(1, len(e) + 1), e, ".-", lw=0.7, ms=3, color=f"C{i}",
-                label=f"{label} (RMS {np.sqrt(np.mean(np.square(e))):.4f} mm)")
-    if floor is not None:
-        ax.axhline(floor, color="k", ls="--", lw=1, label=f"noise floor RMS {floor:.4f} mm")
-    ax.set_yscale("log")
-    ax.set_xlabel("validation pose")
-    ax.set_ylabel(r"$\Delta e$ [mm]")
-    ax.legend(ncol=2)
-    return fig
-
-
 def plot_std_history(results: dict, name: str, ax=None):
     """Posterior standard deviation of one parameter after each measurement (log scale)."""
-    fig, ax = _axes(ax, figsize=column(3.5 / 6))
+    fig, ax = axes(ax, 3.5 / 6)
     for i, (label, res) in enumerate(results.items()):
         j = res.names.index(name)
         factor = 1e3 if res.units[j] == "rad" else 1.0

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes
 
 
 def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
@@ -16,16 +16,8 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
         :func:`kincal.experiments.real_arm.error_vs_poses` rows (``poses``, ``data``, ``mean_mm``).
     reference_mm : float, optional
         A horizontal reference line (e.g. the dataset README's plain geometric figure).
-    ax : matplotlib.axes.Axes, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        _, ax = plt.subplots(figsize=column(3.4 / 6.0), layout="constrained")
+    _, ax = axes(ax, 3.4 / 6.0)
     for label, marker in (("positions only", "o"), ("full pose", "s")):
         sub = [r for r in rows if r["data"] == label]
         counts = sorted({r["poses"] for r in sub})

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import column
+from kincal.plotting.style import axes, column
 from kincal.study.summary import noise_name
 
 
@@ -26,14 +27,7 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
         Study table (``main`` sub-study).
     value : str
         Metric (default: validation RMS of Δe against the truth over its floor).
-    fig : matplotlib.figure.Figure, optional
-
-    Returns
-    -------
-    matplotlib.figure.Figure
     """
-    import matplotlib.pyplot as plt
-
     data = _ok(frame, value).copy()
     data["noise_model"] = data["noise"].map(noise_name)
     truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
@@ -63,12 +57,7 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
 
 def plot_run_times(frame, *, ax=None):
     """Box plots of the calibration run time per method [s], log scale."""
-    import matplotlib.pyplot as plt
-
-    if ax is None:
-        fig, ax = plt.subplots(figsize=column(3.2 / 7.0), layout="constrained")
-    else:
-        fig = ax.figure
+    fig, ax = axes(ax, 3.2 / 7.0)
     data = _ok(frame, "run_time_s")
     labels = _order(frame["label"])
     values = [data.loc[data["label"] == label, "run_time_s"].to_numpy(float) for label in labels]
@@ -85,8 +74,6 @@ def plot_run_times(frame, *, ax=None):
 
 def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, ylabel="validation Δe RMS vs truth [mm]"):
     """Median and interquartile band of ``value`` against n_identification, per method; one panel per truth."""
-    import matplotlib.pyplot as plt
-
     data = _ok(frame, value)
     truths = _order(frame["truth"])
     if fig is None:

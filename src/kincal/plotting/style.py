@@ -13,7 +13,10 @@ another (``3×10¹4×10¹``) and keep readable major ones.
 
 from __future__ import annotations
 
+import matplotlib
+import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import LogLocator, NullFormatter
 
 #: Width of the book's text column in CSS pixels (a wider figure is scaled down to it) and the size
 #: of the book's captions: figure text is never smaller than a caption on the page.
@@ -52,8 +55,6 @@ RC = {
 
 def use() -> None:
     """Make the book's style matplotlib's default for this process (idempotent)."""
-    import matplotlib
-
     matplotlib.rcParams.update(RC)
 
 
@@ -78,13 +79,21 @@ def figure(height: float = 0.6, *, nrows: int = 1, ncols: int = 1, **subplots):
     -------
     (Figure, Axes or ndarray of Axes or None)
     """
-    import matplotlib.pyplot as plt
-
     use()
     fig = plt.figure(figsize=column(height), dpi=DPI, layout="constrained")
     if nrows == 0 or ncols == 0:
         return fig, None
     return fig, fig.subplots(nrows, ncols, **subplots)
+
+
+def axes(ax=None, height: float | None = None, **subplots):
+    """``(figure, ax)``: ``ax`` and its figure, or a new constrained-layout figure with one axes,
+    the column's width and ``height`` × that width high (matplotlib's default size if None)."""
+    if ax is not None:
+        return ax.figure, ax
+    if height is not None:
+        subplots.setdefault("figsize", column(height))
+    return plt.subplots(layout="constrained", **subplots)
 
 
 def _plain(value, _pos=None) -> str:
@@ -98,8 +107,6 @@ def tidy_log_axis(axis) -> None:
     decades, the major ticks are 1, 2 and 5 times the powers of ten, written plainly (``20``, ``50``),
     so a short axis still has labels.
     """
-    from matplotlib.ticker import LogLocator, NullFormatter
-
     if axis.get_scale() != "log":
         return
     low, high = sorted(axis.get_view_interval())
@@ -117,61 +124,3 @@ def finish(fig):
         for name in ("xaxis", "yaxis"):
             tidy_log_axis(getattr(ax, name))
     return fig
-
-
-def overlapping_texts(fig, *, pad: float = 0.5) -> list[str]:
-    """Every pair of visible texts of ``fig`` that overlap, and every text that leaves the canvas.
-
-    Draws the figure and compares the window extents of its texts (titles, axis labels, tick
-    labels, legend entries, annotations).  Two texts touching by less than ``pad`` pixels do not count.
-    Tick labels and texts of 3-D axes are left out (mplot3d places them only while drawing).
-
-    Returns
-    -------
-    list of str
-        One line per problem, empty when the figure is clean.
-    """
-    from matplotlib.text import Text
-
-    fig.canvas.draw()
-    renderer = fig.canvas.get_renderer()
-    canvas = fig.bbox
-    tick_texts, drawn = set(), set()
-    for ax in fig.axes:
-        for name in ("xaxis", "yaxis", "zaxis"):
-            axis = getattr(ax, name, None)
-            if axis is None:
-                continue
-            for tick in list(axis.majorTicks) + list(axis.minorTicks):
-                tick_texts.update((id(tick.label1), id(tick.label2)))
-            if not axis.get_visible() or ax.name == "3d":
-                continue  # a twin's hidden axis; 3-D tick labels are placed by mplot3d while it draws
-            for tick in axis._update_ticks():  # the ticks matplotlib draws: those inside the view
-                drawn.update((id(tick.label1), id(tick.label2)))
-    fig.canvas.draw()  # again: finding the drawn ticks moved their labels back to data positions (3-D axes)
-    texts = []
-    for text in fig.findobj(Text):
-        if not text.get_visible() or not text.get_text().strip() or text.get_alpha() == 0:
-            continue
-        if type(text).__name__ == "Text3D":
-            continue  # placed by mplot3d only while it draws: no extent to compare afterwards
-        if id(text) in tick_texts and id(text) not in drawn:
-            continue  # a spare tick of the axis, not drawn
-        if text.axes is not None and not text.axes.get_visible():
-            continue
-        box = text.get_window_extent(renderer)
-        if box.width <= 0 or box.height <= 0:
-            continue
-        texts.append((text, box))
-    problems = []
-    for text, box in texts:
-        if box.x0 < canvas.x0 - pad or box.y0 < canvas.y0 - pad or box.x1 > canvas.x1 + pad or box.y1 > canvas.y1 + pad:
-            problems.append(f"text {text.get_text()!r} leaves the canvas ({box.x0:.0f}, {box.y0:.0f}, "
-                            f"{box.x1:.0f}, {box.y1:.0f} in 0, 0, {canvas.x1:.0f}, {canvas.y1:.0f})")
-    for i, (a, box_a) in enumerate(texts):
-        for b, box_b in texts[i + 1:]:
-            width = min(box_a.x1, box_b.x1) - max(box_a.x0, box_b.x0)
-            height = min(box_a.y1, box_b.y1) - max(box_a.y0, box_b.y0)
-            if width > pad and height > pad:
-                problems.append(f"texts {a.get_text()!r} and {b.get_text()!r} overlap")
-    return problems
