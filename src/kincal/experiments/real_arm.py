@@ -19,12 +19,12 @@ from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.arm.workflow import calibrate_arm
 from kincal.errors import check_integer
 from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.io.output import repository_root
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import angle_between
 from kincal.model.transforms import invert_transform
 from kincal.particles import ParticleCollapseWarning
-from kincal.pipeline import REPO_ROOT
 from kincal.units import DEG
 
 __all__ = [
@@ -61,7 +61,9 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
     out = {"seed": check_integer("seed", seed, 0)}
     out["n_identification"] = check_integer("n_identification", n_identification, 20, 2000)
     # Relative to where the notebook runs (notebooks/) or to the current folder.
-    folders = [] if not isinstance(data_dir, str) else [Path(data_dir), REPO_ROOT / "notebooks" / data_dir]
+    checkout = repository_root()
+    folders = [] if not isinstance(data_dir, str) else [Path(data_dir)] + (
+        [checkout / "notebooks" / data_dir] if checkout else [])
     if not any(all((folder / f).exists() for f in SERIES_FILES.values()) for folder in folders):
         raise ValueError(f"data_dir {data_dir!r} must hold the converted UR10 series "
                          f"({', '.join(SERIES_FILES.values())}); run the command of PROVENANCE.md")
