@@ -5,7 +5,7 @@ import pytest
 
 import kincal
 from kincal.calibration.base import CalibrationResult, calibrate, register_method, resolve_mask
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.error_model import CalibrationModel
 
 RS10N = kincal.rs10n()

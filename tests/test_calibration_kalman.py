@@ -7,7 +7,7 @@ from filterpy.kalman import KalmanFilter
 from kincal.calibration import calibrate, method_function
 from kincal.calibration.base import Problem
 from kincal.calibration.spec import DEFAULT_PRIOR_STD
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.analysis.metrics import evaluate, noise_floor
 from kincal.model.error_model import CalibrationModel
 

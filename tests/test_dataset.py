@@ -11,14 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.formats.dataset import (
-    Dataset,
-    DatasetError,
-    DatasetWarning,
-    read_dataset,
-    sidecar_path,
-    write_dataset,
-)
+from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path, write_dataset
+from kincal.model.dataset import Dataset, DatasetError
 from kincal.formats.robots import rs10n
 
 HEADER = "q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg,x_mm,y_mm,z_mm"

@@ -17,7 +17,7 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.full_pose import flange_rotations
 from kincal.arm.workflow import calibrate_arm
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.analysis.identifiability import Identifiability
 from kincal.io.json import to_jsonable
 from kincal.model.kinematics import smr_positions

@@ -17,7 +17,7 @@ from kincal.calibration.full_pose import (
     wants_full_pose,
 )
 from kincal.arm.workflow import calibrate_arm
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.model.error_model import CalibrationModel
 from kincal.model.orientation import (

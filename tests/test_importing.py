@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.formats.dataset import Dataset, DatasetError, read_dataset, write_dataset
+from kincal.formats.dataset import read_dataset, write_dataset
+from kincal.model.dataset import Dataset, DatasetError
 from kincal.formats.importing import ImportFileError, ImportMapping, euler_to_rpy, import_measurements, read_mapping
 from kincal.model.orientation import rpy_to_matrix
 

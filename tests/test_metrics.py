@@ -3,7 +3,7 @@ import pytest
 
 from conftest import campaign
 from kincal.calibration import calibrate
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.analysis.metrics import delta_e, error_statistics, evaluate, fisher_covariance, noise_floor, parameter_error
 from kincal.model.error_model import CalibrationModel
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from kincal.experiments import real_arm as ra
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.formats.robots import load_robot
 

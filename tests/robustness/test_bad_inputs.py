@@ -22,7 +22,8 @@ from hypothesis import strategies as st
 
 import kincal.formats.dataset as dataset_module
 from kincal.cli import main
-from kincal.formats.dataset import Dataset, DatasetError, read_dataset, write_dataset
+from kincal.formats.dataset import read_dataset, write_dataset
+from kincal.model.dataset import Dataset, DatasetError
 
 from _scratch import EXAMPLES, work  # noqa: F401  (work: the fixture)
 

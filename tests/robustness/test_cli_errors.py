@@ -42,7 +42,7 @@ def test_a_library_value_error_is_not_reported_as_bad_input(monkeypatch, capsys)
 
 def test_input_error_types_are_exit_2(monkeypatch, capsys):
     import kincal.cli.fk as fk
-    from kincal.formats.dataset import DatasetError
+    from kincal.model.dataset import DatasetError
     from kincal.errors import InputError, MissingFileError
     from kincal.model.robot import RobotError
 
@@ -56,7 +56,7 @@ def test_input_error_types_are_exit_2(monkeypatch, capsys):
 def test_every_bad_input_error_type_is_an_input_error():
     """The CLI catches InputError once: each library error type meaning "bad input" must subclass it."""
     from kincal.arm.compensation import CompensationError
-    from kincal.formats.dataset import DatasetError
+    from kincal.model.dataset import DatasetError
     from kincal.errors import InputError, MissingFileError
     from kincal.formats.importing import ImportFileError
     from kincal.pipeline import PipelineInputError

@@ -21,7 +21,8 @@ from _helpers_rerun import REPO, assert_clean_error, kincal, listing, tree_hash
 from _scratch import work  # noqa: F401  (work: the fixture)
 
 import kincal.io.files as files
-from kincal.formats.dataset import DatasetError, read_dataset, sidecar_path
+from kincal.formats.dataset import read_dataset, sidecar_path
+from kincal.model.dataset import DatasetError
 from kincal.formats.importing import ImportFileError, import_measurements, read_mapping
 from kincal.io.output import MARKER
 from kincal.formats.targets import TargetsError, read_targets

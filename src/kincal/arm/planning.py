@@ -42,7 +42,7 @@ import numpy as np
 from kincal.analysis import observability
 from kincal.calibration.selection import DEFAULT_PRIORITY, parse_groups, select_parameters
 from kincal.model.compliance import actual_joints
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.errors import InputError
 from kincal.io.json import read_toml
 from kincal.model.kinematics import smr_positions

@@ -73,7 +73,7 @@ from kincal.calibration.selection import (DEFAULT_PRIORITY, FixedParameter, Para
 from kincal.calibration.spec import SPEC_FIELDS, is_trivial, spec_options
 from kincal.model.compliance import actual_joints
 from kincal.model.conventions import PARALLEL_AXES_RAD, hayati_description
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.io.json import to_jsonable
 from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import delta_e, error_statistics, noise_floor

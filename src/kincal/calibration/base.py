@@ -33,7 +33,7 @@ import numpy as np
 from kincal.calibration.alarms import outcome
 from kincal.calibration.diagnostics import Diagnostics
 from kincal.calibration.spec import SPEC_FIELDS, IdentificationSpec, is_trivial, spec_options
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.errors import InputError, check_integer
 from kincal.io.json import to_jsonable
 from kincal.model.error_model import CalibrationModel

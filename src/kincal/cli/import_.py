@@ -87,7 +87,8 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.formats.dataset import DatasetError, read_dataset, write_dataset
+    from kincal.formats.dataset import read_dataset, write_dataset
+    from kincal.model.dataset import DatasetError
     from kincal.io.output import check_output_folder, staged_folder
     from kincal.formats.importing import import_measurements
 

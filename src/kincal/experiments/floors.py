@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.analysis.metrics import noise_floor
 from kincal.model.error_model import CalibrationModel
 

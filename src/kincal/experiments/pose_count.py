@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.calibration import calibrate
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import noise_floor
 from kincal.model.error_model import CalibrationModel

@@ -34,7 +34,8 @@ import numpy as np
 
 from kincal.arm.workflow import calibrate_arm
 from kincal.model.compliance import actual_joints
-from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.formats.dataset import DatasetWarning, read_dataset
+from kincal.model.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.particles import ParticleCollapseWarning

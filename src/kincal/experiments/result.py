@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from kincal.analysis import identifiability
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.experiments import outputs, tables, wording
 from kincal.analysis.metrics import error_statistics
 from kincal.model.error_model import CalibrationModel

@@ -19,7 +19,8 @@ import numpy as np
 
 from kincal.cli import main
 from kincal.arm.compensation import solve_ik
-from kincal.formats.dataset import Dataset, write_dataset
+from kincal.formats.dataset import write_dataset
+from kincal.model.dataset import Dataset
 from kincal.errors import MissingFileError, check_integer
 from kincal.io.csv import write_csv
 from kincal.io.json import read_json

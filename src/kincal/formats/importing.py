@@ -63,12 +63,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES, Dataset, DatasetError
-from kincal.io.csv import rows as csv_rows
+from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES
+from kincal.formats.robots import load_robot
+from kincal.formats.table import cell_ref, data_rows, parse_numbers, read_rows, suggest
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
-from kincal.io.numbers import first_non_number
-from kincal.formats.robots import load_robot
+from kincal.model.dataset import Dataset, DatasetError
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 __all__ = ["ImportFileError", "ImportMapping", "import_measurements", "read_mapping", "euler_to_rpy"]
@@ -226,14 +226,6 @@ def _unit(unit, table, where: str) -> None:
         raise ImportFileError(f"{where} must be one of {', '.join(sorted(table))}, got {unit!r}")
 
 
-def _named_errors(rows):
-    """``rows`` with the io layer's CSV errors (a cell too long, ...) as :class:`ImportFileError`."""
-    try:
-        yield from rows
-    except InputFileError as exc:
-        raise ImportFileError(str(exc)) from None
-
-
 def read_mapping(path) -> ImportMapping:
     """Read an import mapping (TOML, schema ``kincal-import/1``).
 
@@ -318,12 +310,8 @@ def euler_to_rpy(angles, convention: str) -> np.ndarray:
     return rpy.reshape(angles.shape)
 
 
-def _where_row(where: str, r: int) -> str:
-    return f"{where}: data row {r} (file line {r + 1})"
-
-
 def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
-    """Read a measurement file with ``mapping`` into a :class:`~kincal.formats.dataset.Dataset`.
+    """Read a measurement file with ``mapping`` into a :class:`~kincal.model.dataset.Dataset`.
 
     Parameters
     ----------
@@ -331,39 +319,62 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
         The file as exported (one header line, then one line per measurement).
     mapping : ImportMapping
     robot : Robot or str, optional
-        Overrides ``mapping.robot``; the joint count must match it.
+        Overrides ``mapping.robot``; the joint count and type must match it.
 
     Returns
     -------
     Dataset
-        Joints [rad], positions [mm], and when mapped ``position_std`` [mm],
-        ``orientations`` (roll/pitch/yaw [rad]), ``orientation_std`` [rad],
-        ``temperature`` [°C]; ``metadata`` records the source file, the mapping
-        and the ignored columns.
+        Joints [rad or mm], positions [mm], and when mapped ``position_std`` [mm], ``orientations``
+        (roll/pitch/yaw [rad]), ``orientation_std`` [rad], ``temperature`` [°C]; ``metadata``
+        records the source file, the mapping and the ignored columns.
 
     Raises
     ------
     ImportFileError
-        Missing or repeated columns, wrong field counts, cells that are not
-        numbers (naming the row and column), values impossible for the
-        declared unit, a joint count that does not match the robot.
+        Missing or repeated columns, wrong field counts, cells that are not numbers (naming the
+        row and column), values impossible for the declared unit, a joint count or type that
+        does not match the robot.
     FileNotFoundError
     """
     path = Path(path)
     where = str(path)
+    text, source_sha256 = _read_export(path)
+    robot_ref = robot if robot is not None else (mapping.robot or None)
+    robot = load_robot(robot_ref) if robot_ref is not None else None
+    reader = read_rows(text, where, ImportFileError, delimiter=mapping.delimiter)
+    header = _read_header(reader, text, mapping, where)
+    mapping = _drop_absent_std(mapping, header, where)
+    rows = data_rows(reader, len(header), where, ImportFileError, trailing_delimiter=True)
+    columns = [header.index(c) for c in mapping.columns]
+    values = parse_numbers(rows, columns, header, where, ImportFileError, decimal=mapping.decimal)
+    arrays = _to_library_units(values, rows, columns, header, mapping, robot, where)
+    metadata = dict(mapping.metadata)
+    metadata["import"] = {"source_file": path.name, "rows": len(rows), "mapping": mapping.as_dict(),
+                          "ignored_columns": [h for h in header if h not in set(mapping.columns)],
+                          "orientation_frame": None if mapping.orientation_columns is None else
+                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx",
+                          "source_sha256": source_sha256}
+    return Dataset(robot=robot.name if robot is not None else "", metadata=metadata, source=where,
+                   joint_types=("R" if mapping.joint_unit in ANGLE_TO_RAD else "P",) * len(mapping.joint_columns),
+                   **arrays)
+
+
+def _read_export(path: Path) -> tuple[str, str]:
+    """The text of an exported file (UTF-8, else Latin-1 as instruments often write) and its bytes' SHA-256."""
     try:
-        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
+        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES,
+                         limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
         raise ImportFileError(str(exc)) from None
-    robot_ref = robot if robot is not None else (mapping.robot or None)
-    robot_obj = load_robot(robot_ref) if robot_ref is not None else None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError:
-        text = raw.decode("latin-1")  # instrument exports are often Windows-1252/Latin-1
-    source_sha256 = hashlib.sha256(raw).hexdigest()  # of the bytes read, not of a second read
-    del raw
-    reader = _named_errors(csv_rows(text, where, delimiter=mapping.delimiter))
+        text = raw.decode("latin-1")  # Windows-1252/Latin-1 exports
+    return text, hashlib.sha256(raw).hexdigest()  # of the bytes read, not of a second read
+
+
+def _read_header(reader, text: str, mapping: ImportMapping, where: str) -> list[str]:
+    """The header (first non-blank row), refusing a missing delimiter and mapped columns given twice."""
     header = next((h for h in reader if h and any(c.strip() for c in h)), None)
     if header is None:
         raise ImportFileError(f"{where}: empty file (expected a header line)")
@@ -371,126 +382,67 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     if len(header) == 1 and mapping.delimiter not in text.splitlines()[0]:
         raise ImportFileError(f"{where}: the header has no {mapping.delimiter!r} delimiter "
                               f"(line 1: {text.splitlines()[0][:80]!r}); set the mapping's delimiter")
-    index = {}
-    for k, name in enumerate(header):
-        if name in index and name in mapping.columns:
-            raise ImportFileError(f"{where}: column {name!r} appears twice (columns {index[name] + 1} and {k + 1})")
-        index.setdefault(name, k)
-    if mapping.std_optional:
-        absent = {}
-        for attr in ("position_std_columns", "orientation_std_columns"):
-            group = getattr(mapping, attr)
-            if group is not None and not any(c in index for c in group):
-                absent[attr] = None
-        if absent:
-            mapping = replace(mapping, **absent)
-    missing = [c for c in mapping.columns if c not in index]
-    if missing:
-        import difflib
+    for name in mapping.columns:
+        if header.count(name) > 1:
+            first = header.index(name)
+            raise ImportFileError(f"{where}: column {name!r} appears twice (columns {first + 1} and "
+                                  f"{header.index(name, first + 1) + 1})")
+    return header
 
-        hints = []
-        for c in missing:
-            lower = {h.lower(): h for h in header}
-            close = difflib.get_close_matches(c.lower(), list(lower), n=1, cutoff=0.6)
-            hints.append(f"{c!r}" + (f" (did you mean {lower[close[0]]!r}?)" if close else ""))
-        raise ImportFileError(f"{where}: mapped column(s) {', '.join(hints)} not in the header "
+
+def _drop_absent_std(mapping: ImportMapping, header: list[str], where: str) -> ImportMapping:
+    """With ``std_optional``, forget standard-deviation groups none of whose columns is in the file; refuse
+    any other mapped column missing from the header."""
+    if mapping.std_optional:
+        absent = {attr: None for attr in ("position_std_columns", "orientation_std_columns")
+                  if getattr(mapping, attr) is not None and not set(getattr(mapping, attr)) & set(header)}
+        mapping = replace(mapping, **absent)
+    missing = [c for c in mapping.columns if c not in header]
+    if missing:
+        raise ImportFileError(f"{where}: mapped column(s) "
+                              f"{', '.join(repr(c) + suggest(c, header) for c in missing)} not in the header "
                               f"({mapping.source})")
-    rows: list[list[str]] = []
-    for fields in reader:
-        if not fields or all(not f.strip() for f in fields):
-            rows.append(None)  # type: ignore[arg-type]
-            continue
-        if fields and not fields[-1].strip() and len(fields) == len(header) + 1:
-            fields = fields[:-1]  # a trailing delimiter
-        rows.append(fields)
-    while rows and rows[-1] is None:
-        rows.pop()
-    if not rows:
-        raise ImportFileError(f"{where}: no data rows after the header")
-    for r, row in enumerate(rows, start=1):
-        if row is None:
-            raise ImportFileError(f"{_where_row(where, r)} is blank (blank lines are allowed only at the end)")
-        if len(row) != len(header):
-            raise ImportFileError(f"{_where_row(where, r)} has {len(row)} fields but the header has "
-                                  f"{len(header)} columns")
-    columns = mapping.columns
-    cols = [index[c] for c in columns]
-    values = np.empty((len(rows), len(cols)))
-    for j, (name, k) in enumerate(zip(columns, cols)):
-        cells = [row[k].strip() for row in rows]
-        if mapping.decimal == ",":
-            bad = next((r for r, c in enumerate(cells) if "." in c), None)  # 1.5e0 too: a point, not a comma
-            if bad is not None:
-                raise ImportFileError(f"{_where_row(where, bad + 1)}, column {name!r}: {cells[bad]!r} has a "
-                                      "decimal point but the mapping says decimal = ','")
-            cells = [c.replace(",", ".") for c in cells]
-        r = first_non_number(cells)  # the strict syntax (kincal.io.numbers): no 17_97, no non-ASCII digits
-        if r is not None:
-            raise ImportFileError(f"{_where_row(where, r + 1)}, column {name!r}: "
-                                  f"{rows[r][k].strip() or '<empty>'!r} is not a number")
-        values[:, j] = np.array(cells, dtype=float)
-    bad = ~np.isfinite(values)
-    if bad.any():
-        r, j = np.argwhere(bad)[0]
-        raise ImportFileError(f"{_where_row(where, r + 1)}, column {columns[j]!r}: "
-                              f"{rows[r][cols[j]].strip()!r} is not a finite number")
+    return mapping
+
+
+def _to_library_units(values, rows, columns, header, mapping: ImportMapping, robot, where: str) -> dict:
+    """The mapped blocks as :class:`Dataset` keywords in mm, rad and °C, refusing impossible values."""
     n = len(mapping.joint_columns)
-    if robot_obj is not None and n != robot_obj.n_joints:
-        raise ImportFileError(f"{mapping.source}: [joints] maps {n} columns but robot {robot_obj.name!r} has "
-                              f"{robot_obj.n_joints} joints")
     revolute = mapping.joint_unit in ANGLE_TO_RAD
-    joint_factor = ANGLE_TO_RAD[mapping.joint_unit] if revolute else LENGTH_TO_MM[mapping.joint_unit]
-    if robot_obj is not None and any(t != ("R" if revolute else "P") for t in robot_obj.joint_types):
+    if robot is not None and n != robot.n_joints:
+        raise ImportFileError(f"{mapping.source}: [joints] maps {n} columns but robot {robot.name!r} has "
+                              f"{robot.n_joints} joints")
+    if robot is not None and any(t != ("R" if revolute else "P") for t in robot.joint_types):
         raise ImportFileError(f"{mapping.source}: [joints] unit {mapping.joint_unit!r} does not fit robot "
-                              f"{robot_obj.name!r} (joint types {''.join(robot_obj.joint_types)})")
-    length = LENGTH_TO_MM[mapping.position_unit]
-    angle = ANGLE_TO_RAD[mapping.orientation_unit]
-    blocks = {"joints": (slice(0, n), joint_factor, MAX_ABS_ANGLE_TURNS * 2 * math.pi if revolute else MAX_ABS_LENGTH_MM)}
-    start = n
-    blocks["positions"] = (slice(start, start + 3), length, MAX_ABS_LENGTH_MM)
-    start += 3
-    for key, group, factor, bound in (
-            ("position_std", mapping.position_std_columns, length, MAX_ABS_LENGTH_MM),
-            ("orientations", mapping.orientation_columns, angle, MAX_ABS_ANGLE_TURNS * 2 * math.pi),
-            ("orientation_std", mapping.orientation_std_columns, angle, MAX_ABS_ANGLE_TURNS * 2 * math.pi)):
-        if group is not None:
-            blocks[key] = (slice(start, start + 3), factor, bound)
-            start += 3
-    if robot_obj is not None and revolute:
-        blocks["joints"] = (blocks["joints"][0], joint_factor,
-                            max(blocks["joints"][2], float(np.abs(robot_obj.joint_limits).max())))
-    arrays = {}
-    for key, (part, factor, bound) in blocks.items():
+                              f"{robot.name!r} (joint types {''.join(robot.joint_types)})")
+    max_angle = MAX_ABS_ANGLE_TURNS * 2 * math.pi
+    joint_bound = max_angle if revolute else MAX_ABS_LENGTH_MM
+    if robot is not None and revolute:
+        joint_bound = max(joint_bound, float(np.abs(robot.joint_limits).max()))
+    length, angle = mapping.position_unit, mapping.orientation_unit
+    blocks = [("joints", mapping.joint_columns, mapping.joint_unit, joint_bound),
+              ("positions", mapping.position_columns, length, MAX_ABS_LENGTH_MM),
+              ("position_std", mapping.position_std_columns, length, MAX_ABS_LENGTH_MM),
+              ("orientations", mapping.orientation_columns, angle, max_angle),
+              ("orientation_std", mapping.orientation_std_columns, angle, max_angle)]
+    arrays, start = {}, 0
+    for key, group, unit, bound in blocks:
+        if group is None:
+            continue
+        part = slice(start, start + len(group))
+        start = part.stop
+        factor = {**ANGLE_TO_RAD, **LENGTH_TO_MM}[unit]
         block = values[:, part] * factor if factor != 1.0 else values[:, part].copy()
-        too_big = np.abs(block) > bound
-        nonpositive = (block <= 0) if key.endswith("_std") else np.zeros_like(too_big)
-        if too_big.any() or nonpositive.any():
-            r, c = np.argwhere(too_big | nonpositive)[0]
-            name = columns[part.start + c]
-            unit = {"joints": mapping.joint_unit, "positions": mapping.position_unit,
-                    "position_std": mapping.position_unit}.get(key, mapping.orientation_unit)
+        nonpositive = (block <= 0) if key.endswith("_std") else np.zeros(block.shape, bool)
+        bad = (np.abs(block) > bound) | nonpositive
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
             why = ("a standard deviation must be positive" if nonpositive[r, c]
                    else f"impossible in the declared unit {unit!r} (wrong unit in the mapping?)")
-            raise ImportFileError(f"{_where_row(where, r + 1)}, column {name!r}: {rows[r][cols[part.start + c]].strip()!r} "
-                                  f"is {why}")
+            raise ImportFileError(f"{cell_ref(where, r + 1, group[c])}: {rows[r][columns[part.start + c]]!r} is {why}")
         arrays[key] = block
     if "orientations" in arrays:
         arrays["orientations"] = euler_to_rpy(arrays["orientations"], mapping.orientation_convention)
-    temperature = None
     if mapping.temperature_column is not None:
-        temperature = values[:, start]
-    ignored = [h for h in header if h not in set(columns)]
-    metadata = dict(mapping.metadata)
-    metadata["import"] = {"source_file": path.name, "rows": len(rows), "mapping": mapping.as_dict(),
-                          "ignored_columns": ignored,
-                          "orientation_frame": None if mapping.orientation_columns is None else
-                          "tool (probe) frame in the tracker frame, roll/pitch/yaw R = Rz Ry Rx",
-                          "source_sha256": source_sha256}
-    return Dataset(
-        joints=arrays["joints"], positions=arrays["positions"],
-        robot=robot_obj.name if robot_obj is not None else "",
-        metadata=metadata, source=where,
-        joint_types=("R" if revolute else "P",) * n,
-        position_std=arrays.get("position_std"), orientations=arrays.get("orientations"),
-        orientation_std=arrays.get("orientation_std"), temperature=temperature,
-    )
+        arrays["temperature"] = values[:, start]
+    return arrays

@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.model.compliance import actual_joints
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.kinematics import smr_positions
 from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import (

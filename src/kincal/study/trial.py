@@ -121,7 +121,7 @@ def _simulate(key: tuple):
     Returns
     -------
     tuple
-        Identification and validation :class:`~kincal.formats.dataset.Dataset`, the true parameter vector (24,).
+        Identification and validation :class:`~kincal.model.dataset.Dataset`, the true parameter vector (24,).
     """
     from kincal.calibration.compare import true_vector
     from kincal.formats.robots import load_robot

@@ -1,0 +1,127 @@
+"""Tables of measurements (datasets, instrument exports, targets): rows and numbers with named errors.
+
+The readers of :mod:`kincal.formats` share these steps: :func:`read_rows` (:func:`kincal.io.csv.rows`
+with the reader's own error type), :func:`data_rows` (blank lines only at the end, one field per header column),
+:func:`parse_numbers` (the strict syntax of :mod:`kincal.io.numbers`, finite values) and
+:func:`cell_ref` for messages.  Data rows are numbered from 1; data row ``r`` is file line ``r + 1``.
+"""
+
+from __future__ import annotations
+
+import difflib
+
+import numpy as np
+
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import InputFileError
+from kincal.io.numbers import first_non_number
+
+__all__ = ["cell_ref", "data_rows", "parse_numbers", "read_rows", "row_ref", "suggest"]
+
+
+def row_ref(row: int) -> str:
+    """``"data row R (file line R + 1)"``."""
+    return f"data row {row} (file line {row + 1})"
+
+
+def cell_ref(where: str, row: int, column: str) -> str:
+    """``"FILE: data row R (file line R + 1), column 'NAME'"``."""
+    return f"{where}: {row_ref(row)}, column {column!r}"
+
+
+def suggest(name: str, known) -> str:
+    """`` (did you mean 'X'?)`` for the closest of ``known`` (case-insensitive), or ``""``."""
+    lower = {k.lower(): k for k in known}
+    match = difflib.get_close_matches(name.lower(), list(lower), n=1, cutoff=0.6)
+    return f" (did you mean {lower[match[0]]!r}?)" if match else ""
+
+
+def read_rows(text_or_lines, where: str, error: type, **fmt):
+    """The rows of :func:`kincal.io.csv.rows` (same arguments), its errors raised as ``error``."""
+    try:
+        yield from csv_rows(text_or_lines, where, **fmt)
+    except InputFileError as exc:
+        raise error(str(exc)) from None
+
+
+def data_rows(reader, width: int, where: str, error: type, *, trailing_delimiter: bool = False) -> list[list[str]]:
+    """The data rows of a CSV reader, cells stripped, checked for blank lines and field counts.
+
+    Parameters
+    ----------
+    reader : iterable of list of str
+        The rows after the header (:func:`kincal.io.csv.rows`).
+    width : int
+        Number of header columns.
+    where : str
+        The file, for messages.
+    error : type
+        The exception raised (the reader's own :class:`~kincal.errors.InputError` subclass).
+    trailing_delimiter : bool
+        Accept one empty field after the last column (instrument exports end lines with the delimiter).
+
+    Raises
+    ------
+    error
+        A blank line before the last data row, a row whose field count is not ``width``, no data rows.
+    """
+    rows: list = []
+    for fields in reader:
+        if not fields or (len(fields) == 1 and not fields[0].strip()):
+            rows.append(None)  # blank line: allowed only at the end
+            continue
+        if trailing_delimiter and len(fields) == width + 1 and not fields[-1].strip():
+            fields = fields[:-1]
+        rows.append([f.strip() for f in fields])
+    while rows and rows[-1] is None:
+        rows.pop()
+    if not rows:
+        raise error(f"{where}: no data rows after the header")
+    for r, row in enumerate(rows, start=1):
+        if row is None:
+            raise error(f"{where}: {row_ref(r)} is blank (blank lines are allowed only at the end)")
+        if len(row) != width:
+            raise error(f"{where}: {row_ref(r)} has {len(row)} fields but the header has {width} columns")
+    return rows
+
+
+def parse_numbers(rows, columns, names, where: str, error: type, *, decimal: str = ".") -> np.ndarray:
+    """The cells of ``columns`` as finite floats, naming the first cell that is not one.
+
+    Parameters
+    ----------
+    rows : list of list of str
+        Data rows (:func:`data_rows`).
+    columns : sequence of int
+        The columns to read, in the order of the result.
+    names : sequence of str
+        Header names (indexed like the cells), for messages.
+    where : str
+        The file, for messages.
+    error : type
+        The exception raised.
+    decimal : {".", ","}
+        Decimal separator of the cells; with ``","`` a decimal point is refused.
+
+    Returns
+    -------
+    ndarray, shape (len(rows), len(columns))
+    """
+    table = [[row[k] for k in columns] for row in rows]
+    for r, cells in enumerate(table, start=1):
+        if decimal == ",":
+            c = next((c for c, cell in enumerate(cells) if "." in cell), None)  # 1.5e0 too: a point, not a comma
+            if c is not None:
+                raise error(f"{cell_ref(where, r, names[columns[c]])}: {cells[c]!r} has a decimal point but the "
+                            "mapping says decimal = ','")
+            cells = table[r - 1] = [cell.replace(",", ".") for cell in cells]
+        c = first_non_number(cells)
+        if c is not None:
+            raise error(f"{cell_ref(where, r, names[columns[c]])}: {rows[r - 1][columns[c]] or '<empty>'!r} is not "
+                        "a number (digits 0-9, a decimal point, an optional exponent)")
+    values = np.array(table, dtype=float).reshape(len(rows), len(columns))
+    bad = ~np.isfinite(values)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise error(f"{cell_ref(where, r + 1, names[columns[c]])}: {rows[r][columns[c]]!r} is not a finite number")
+    return values
