@@ -60,7 +60,9 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from kincal.errors import InputError
 from kincal.io.files import atomic_write
+from kincal.io.json import read_toml
 from kincal.model.orientation import rpy_to_matrix
 from kincal.model.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
@@ -111,9 +113,7 @@ def check_text(value, where: str, *, multiline: bool = False) -> str:
 def _compliance(table, where: str, n_joints: int) -> dict:
     if not isinstance(table, dict):
         raise RobotError(f"{where} must be a table")
-    unknown = set(table) - _COMPLIANCE_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_COMPLIANCE_KEYS)})")
+    _check_keys(table, _COMPLIANCE_KEYS, where)
     missing = sorted(_COMPLIANCE_KEYS - set(table))
     if missing:
         raise RobotError(f"{where}: missing key(s) {missing}")
@@ -130,9 +130,7 @@ def _compliance(table, where: str, n_joints: int) -> dict:
 def _frame(table, where: str, to_mm: float, to_rad: float) -> np.ndarray:
     if not isinstance(table, dict):
         raise RobotError(f"{where} must be a table")
-    unknown = set(table) - _FRAME_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_FRAME_KEYS)})")
+    _check_keys(table, _FRAME_KEYS, where)
     if "matrix" in table:
         if {"translation", "rpy"} & set(table):
             raise RobotError(f"{where}: give either 'matrix' or 'translation'/'rpy', not both")
@@ -162,9 +160,7 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     """
     if not isinstance(data, dict):
         raise RobotError(f"{where}: a robot file must be a TOML table")
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
+    _check_keys(data, _TOP_KEYS, where)
     schema = data.get("schema", SCHEMA)
     if schema != SCHEMA:
         raise RobotError(f"{where}: schema {schema!r} is not supported (expected {SCHEMA!r})")
@@ -179,109 +175,86 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     joints = data["joints"]
     if not isinstance(joints, list) or not joints:
         raise RobotError(f"{where}: 'joints' must be a non-empty array of tables ([[joints]])")
-    dh, types, limits, hayati, beta = [], [], [], [], []
-    for i, joint in enumerate(joints, start=1):
-        jw = f"{where}: joint {i}"
-        if not isinstance(joint, dict):
-            raise RobotError(f"{jw} must be a table")
-        unknown = set(joint) - _JOINT_KEYS
-        if unknown:
-            raise RobotError(f"{jw}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_JOINT_KEYS)})")
-        kind = joint.get("type", "R")
-        if kind not in _TYPE_ALIASES:
-            raise RobotError(f"{jw}: type {kind!r} is not one of {sorted(_TYPE_ALIASES)}")
-        kind = _TYPE_ALIASES[kind]
-        for key in ("alpha", "a", "d", "limits"):
-            if key not in joint:
-                raise RobotError(f"{jw}: missing required key {key!r}")
-        dh.append(
-            [
-                _number(joint["alpha"], f"{jw} alpha") * to_rad,
-                _number(joint["a"], f"{jw} a") * to_mm,
-                _number(joint["d"], f"{jw} d") * to_mm,
-                _number(joint.get("theta", 0.0), f"{jw} theta") * to_rad,
-            ]
-        )
-        lim = _vector(joint["limits"], 2, f"{jw} limits")
-        if lim[0] > lim[1]:
-            raise RobotError(f"{jw} limits {lim.tolist()} must be [lower, upper]")
-        limits.append(lim * (to_rad if kind == "R" else to_mm))
-        types.append(kind)
-        flag = joint.get("hayati", False)
-        if not isinstance(flag, bool):
-            raise RobotError(f"{jw}: hayati must be true or false, got {flag!r}")
-        if "beta" in joint and not flag:
-            raise RobotError(f"{jw}: beta is only allowed with hayati = true")
-        if flag:
-            hayati.append(i)
-        beta.append(_number(joint.get("beta", 0.0), f"{jw} beta") * to_rad)
-    base = _frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad)
-    flange = _frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad)
+    dh, types, limits, beta = zip(*(_joint(joint, f"{where}: joint {i}", to_mm, to_rad)
+                                    for i, joint in enumerate(joints, start=1)))
     smr_table = data.get("smr", {})
     if not isinstance(smr_table, dict):
         raise RobotError(f"{where}: [smr] must be a table with the single key 'position'")
-    if set(smr_table) - {"position"}:
-        raise RobotError(f"{where}: [smr]: unknown key(s) {sorted(set(smr_table) - {'position'})} (allowed: ['position'])")
-    smr = _vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm
+    _check_keys(smr_table, {"position"}, f"{where}: [smr]")
     notes = data.get("notes", {})
     if not isinstance(notes, dict):
         raise RobotError(f"{where}: [notes] must map field names to strings")
     for key, text in notes.items():
         check_text(key, f"{where}: [notes] key {key!r}")
         check_text(text, f"{where}: [notes] {key}", multiline=True)
-    name = check_text(data["name"], f"{where}: name")
-    source = check_text(data.get("source", ""), f"{where}: source", multiline=True)
-    convention = check_text(data["convention"], f"{where}: convention")
-    compliance = _compliance(data["compliance"], f"{where}: [compliance]", len(joints)) if "compliance" in data else {}
+    fields = dict(
+        name=check_text(data["name"], f"{where}: name"),
+        convention=check_text(data["convention"], f"{where}: convention"),
+        base=_frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad),
+        flange=_frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad),
+        smr=_vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm,
+        source=check_text(data.get("source", ""), f"{where}: source", multiline=True),
+        compliance=_compliance(data["compliance"], f"{where}: [compliance]", len(joints)) if "compliance" in data else {})
     try:
-        return Robot(
-            name=name,
-            convention=convention,
-            dh=np.array(dh),
-            joint_types=tuple(types),
-            joint_limits=np.array(limits),
-            base=base,
-            flange=flange,
-            smr=smr,
-            source=source,
-            notes=notes,
-            hayati=tuple(hayati),
-            beta=np.array(beta),
-            compliance=compliance,
-        )
+        return Robot(dh=np.array(dh), joint_types=types, joint_limits=np.array(limits), notes=notes,
+                     hayati=tuple(i for i, joint in enumerate(joints, start=1) if joint.get("hayati")),
+                     beta=np.array(beta), **fields)
     except RobotError as exc:
         raise RobotError(f"{where}: {exc}") from None
 
 
-def read_robot_file(path) -> Robot:
-    """Read a robot file (TOML).
+def _check_keys(table: dict, allowed: set, where: str) -> None:
+    unknown = set(table) - allowed
+    if unknown:
+        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(allowed)})")
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file to read.
+
+def _joint(joint, where: str, to_mm: float, to_rad: float):
+    """One ``[[joints]]`` table: its DH row ``(alpha, a, d, theta)`` [rad, mm], type, limits and beta [rad]."""
+    if not isinstance(joint, dict):
+        raise RobotError(f"{where} must be a table")
+    _check_keys(joint, _JOINT_KEYS, where)
+    kind = joint.get("type", "R")
+    if kind not in _TYPE_ALIASES:
+        raise RobotError(f"{where}: type {kind!r} is not one of {sorted(_TYPE_ALIASES)}")
+    kind = _TYPE_ALIASES[kind]
+    for key in ("alpha", "a", "d", "limits"):
+        if key not in joint:
+            raise RobotError(f"{where}: missing required key {key!r}")
+    row = [_number(joint["alpha"], f"{where} alpha") * to_rad, _number(joint["a"], f"{where} a") * to_mm,
+           _number(joint["d"], f"{where} d") * to_mm, _number(joint.get("theta", 0.0), f"{where} theta") * to_rad]
+    limits = _vector(joint["limits"], 2, f"{where} limits")
+    if limits[0] > limits[1]:
+        raise RobotError(f"{where} limits {limits.tolist()} must be [lower, upper]")
+    flag = joint.get("hayati", False)
+    if not isinstance(flag, bool):
+        raise RobotError(f"{where}: hayati must be true or false, got {flag!r}")
+    if "beta" in joint and not flag:
+        raise RobotError(f"{where}: beta is only allowed with hayati = true")
+    beta = _number(joint.get("beta", 0.0), f"{where} beta") * to_rad
+    return row, kind, limits * (to_rad if kind == "R" else to_mm), beta
+
+
+def read_robot_file(path) -> Robot:
+    """Read a robot file (TOML) through :func:`kincal.io.json.read_toml` (once, regular files only).
 
     Raises
     ------
     RobotError
-        If the file cannot be read, is not valid TOML, or does not follow the
-        schema; the message names the file and the key at fault.
+        If the file cannot be read, is not valid TOML, or does not follow the schema; the
+        message names the file and the key at fault.
     """
     path = Path(path)
+    where = f"robot file {str(path)!r}"
+    if path.is_dir():
+        raise RobotError(f"{where} is a directory")
     try:
-        if path.is_dir():
-            raise RobotError(f"robot file {str(path)!r} is a directory")
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotError(f"cannot read robot file {str(path)!r}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise RobotError(f"robot file {str(path)!r} is not a UTF-8 text (TOML) file: byte {exc.start} "
-                         f"({exc.object[exc.start:exc.start + 1]!r}) cannot be decoded") from None
-    try:
-        data = tomllib.loads(text)
+        data = read_toml(path, "robot file")
+    except InputError as exc:  # missing, a special file, too big, not UTF-8, nested too deep
+        raise RobotError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
-        raise RobotError(f"robot file {str(path)!r} is not valid TOML: {exc}") from None
-    return robot_from_dict(data, where=f"robot file {str(path)!r}")
+        raise RobotError(f"{where} is not valid TOML: {exc}") from None
+    return robot_from_dict(data, where=where)
 
 
 def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> dict:

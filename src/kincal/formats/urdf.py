@@ -46,19 +46,19 @@ the modified convention).
 from __future__ import annotations
 
 import math
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from kincal.io.files import atomic_write
+from kincal.errors import InputError
+from kincal.formats.robot_file import check_text
+from kincal.io.files import atomic_write, read_text
+from kincal.io.numbers import first_non_number
 from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
-from kincal.model.robot import Robot, RobotError
-from kincal.model.robot import require_robot
-from kincal.formats.robot_file import check_text
+from kincal.model.robot import Robot, RobotError, require_robot
 from kincal.model.transforms import invert_transform
 from kincal.units import LENGTH_TO_MM
 
@@ -239,13 +239,14 @@ class URDFChain:
 
 
 def _floats(text, count, where):
-    try:
-        values = [float(v) for v in (text or "").split()]
-    except ValueError:
-        raise URDFError(f"{where} must be {count} numbers, got {text!r}") from None
-    if len(values) != count or not all(math.isfinite(v) for v in values):
+    """``count`` finite numbers of an attribute (the strict syntax of :mod:`kincal.io.numbers`)."""
+    cells = (text or "").split()
+    if len(cells) != count or first_non_number(cells) is not None:
+        raise URDFError(f"{where} must be {count} numbers, got {text!r}")
+    values = np.array(cells, dtype=float)
+    if not np.all(np.isfinite(values)):
         raise URDFError(f"{where} must be {count} finite numbers, got {text!r}")
-    return np.array(values)
+    return values
 
 
 def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> URDFChain:
@@ -269,66 +270,30 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
     text = str(source)
     if text.lstrip().startswith("<"):
         where = where or "URDF text"
-        xml = text
     else:
         where = where or f"URDF file {text!r}"
         try:
-            xml = Path(text).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise URDFError(f"cannot read {where}: {exc.strerror}") from None
+            text = read_text(text, "URDF file")
+        except InputError as exc:
+            raise URDFError(str(exc)) from None
     try:
-        root = ET.fromstring(xml)
+        root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise URDFError(f"{where} is not valid XML: {exc}") from None
     if root.tag != "robot":
         raise URDFError(f"{where}: the root element must be <robot>, got <{root.tag}>")
     links = [link.get("name") for link in root.findall("link")]
-    joints = {}
-    parent_of = {}
+    joints = {}  # by child link
     for element in root.findall("joint"):
-        name = element.get("name") or "?"
-        jw = f"{where}: joint {name!r}"
-        kind = element.get("type")
-        if kind not in ("fixed", "revolute", "continuous", "prismatic", "floating", "planar"):
-            raise URDFError(f"{jw}: unknown type {kind!r}")
-        parent, child = element.find("parent"), element.find("child")
-        if parent is None or child is None:
-            raise URDFError(f"{jw}: needs <parent link=...> and <child link=...>")
-        parent, child = parent.get("link"), child.get("link")
-        origin = np.eye(4)
-        node = element.find("origin")
-        if node is not None:
-            origin[:3, 3] = _floats(node.get("xyz", "0 0 0"), 3, f"{jw} origin xyz") * _MM_PER_M
-            origin[:3, :3] = rpy_to_matrix(_floats(node.get("rpy", "0 0 0"), 3, f"{jw} origin rpy"))
-        node = element.find("axis")
-        axis = np.array([1.0, 0.0, 0.0]) if node is None else _floats(node.get("xyz"), 3, f"{jw} axis xyz")
-        norm = float(np.linalg.norm(axis))
-        if kind != "fixed" and norm < 1e-12:
-            raise URDFError(f"{jw}: axis is the zero vector")
-        limits = None
-        node = element.find("limit")
-        if kind in ("revolute", "prismatic"):
-            if node is None or node.get("lower") is None or node.get("upper") is None:
-                raise URDFError(f"{jw}: a {kind} joint needs <limit lower=... upper=...>")
-            factor = 1.0 if kind == "revolute" else _MM_PER_M
-            lower = _floats(node.get("lower"), 1, f"{jw} limit lower")[0] * factor
-            upper = _floats(node.get("upper"), 1, f"{jw} limit upper")[0] * factor
-            if lower > upper:
-                raise URDFError(f"{jw}: limit lower {lower} > upper {upper}")
-            limits = (lower, upper)
-        elif kind == "continuous":
-            limits = (-2 * math.pi, 2 * math.pi)
-        if element.find("mimic") is not None:
-            raise URDFError(f"{jw}: mimic joints are not part of a serial arm kincal can calibrate")
-        if child in parent_of:
-            raise URDFError(f"{where}: link {child!r} is the child of two joints")
-        joints[child] = URDFJoint(name, kind, parent, child, origin, axis / (norm or 1.0), limits)
-        parent_of[child] = parent
-    roots = [link for link in links if link not in parent_of]
+        joint = _read_joint(element, where)
+        if joint.child in joints:
+            raise URDFError(f"{where}: link {joint.child!r} is the child of two joints")
+        joints[joint.child] = joint
+    roots = [link for link in links if link not in joints]
     if len(roots) != 1:
         raise URDFError(f"{where}: expected one root link, found {roots or 'none'}")
     if tip is None:
-        parents = set(parent_of.values())
+        parents = {joint.parent for joint in joints.values()}
         leaves = [link for link in links if link not in parents]
         tip = "smr" if "smr" in links else "flange" if "flange" in links else (leaves[0] if len(leaves) == 1 else None)
         if tip is None:
@@ -336,8 +301,7 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
                             "name the tip link 'smr' or 'flange'")
     if tip not in links:
         raise URDFError(f"{where}: no link named {tip!r}")
-    path = []
-    link = tip
+    path, link = [], tip
     while link != roots[0]:
         if link not in joints:
             raise URDFError(f"{where}: link {link!r} is not connected to the root {roots[0]!r}")
@@ -347,11 +311,45 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
     for joint in path:
         if joint.kind in ("floating", "planar"):
             raise URDFError(f"{where}: joint {joint.name!r} is {joint.kind}: not a serial arm joint")
-    names = [j.child for j in path]
-    flange = "flange" if "flange" in names else tip
     if not any(j.kind != "fixed" for j in path):
         raise URDFError(f"{where}: no movable joint between {roots[0]!r} and {tip!r}")
+    flange = "flange" if "flange" in [j.child for j in path] else tip
     return URDFChain(name=root.get("name") or "URDF robot", root=roots[0], tip=tip, flange=flange, joints=tuple(path))
+
+
+def _read_joint(element: ET.Element, where: str) -> URDFJoint:
+    """One ``<joint>`` element: type, links, origin [mm], unit axis and limits [rad or mm]."""
+    name = element.get("name") or "?"
+    where = f"{where}: joint {name!r}"
+    kind = element.get("type")
+    if kind not in ("fixed", "revolute", "continuous", "prismatic", "floating", "planar"):
+        raise URDFError(f"{where}: unknown type {kind!r}")
+    parent, child = element.find("parent"), element.find("child")
+    if parent is None or child is None:
+        raise URDFError(f"{where}: needs <parent link=...> and <child link=...>")
+    origin = np.eye(4)
+    node = element.find("origin")
+    if node is not None:
+        origin[:3, 3] = _floats(node.get("xyz", "0 0 0"), 3, f"{where} origin xyz") * _MM_PER_M
+        origin[:3, :3] = rpy_to_matrix(_floats(node.get("rpy", "0 0 0"), 3, f"{where} origin rpy"))
+    node = element.find("axis")
+    axis = np.array([1.0, 0.0, 0.0]) if node is None else _floats(node.get("xyz"), 3, f"{where} axis xyz")
+    norm = float(np.linalg.norm(axis))
+    if kind != "fixed" and norm < 1e-12:
+        raise URDFError(f"{where}: axis is the zero vector")
+    limits = (-2 * math.pi, 2 * math.pi) if kind == "continuous" else None
+    node = element.find("limit")
+    if kind in ("revolute", "prismatic"):
+        if node is None or node.get("lower") is None or node.get("upper") is None:
+            raise URDFError(f"{where}: a {kind} joint needs <limit lower=... upper=...>")
+        factor = 1.0 if kind == "revolute" else _MM_PER_M
+        lower, upper = (_floats(node.get(key), 1, f"{where} limit {key}")[0] * factor for key in ("lower", "upper"))
+        if lower > upper:
+            raise URDFError(f"{where}: limit lower {lower} > upper {upper}")
+        limits = (lower, upper)
+    if element.find("mimic") is not None:
+        raise URDFError(f"{where}: mimic joints are not part of a serial arm kincal can calibrate")
+    return URDFJoint(name, kind, parent.get("link"), child.get("link"), origin, axis / (norm or 1.0), limits)
 
 
 def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
@@ -559,5 +557,5 @@ def read_urdf(path, *, tip: str | None = None) -> Robot:
         See :func:`parse_urdf`; also if the chain cannot be written in DH form.
     """
     where = f"URDF file {str(path)!r}"
-    chain = parse_urdf(os.fspath(path), tip=tip, where=where)
+    chain = parse_urdf(str(path), tip=tip, where=where)
     return chain_to_robot(chain, where=where)
