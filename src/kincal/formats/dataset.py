@@ -76,7 +76,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.formats.robots import load_robot
-from kincal.formats.table import cell_ref, data_rows, parse_numbers, read_rows, suggest
+from kincal.formats.table import cell_ref, data_rows, library_units, parse_numbers, read_rows, suggest
 from kincal.io.csv import format_csv as format_table
 from kincal.io.files import InputFileError, atomic_write, read_input
 from kincal.io.json import read_json, to_jsonable
@@ -240,15 +240,14 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     Raises
     ------
     DatasetError
-        On any malformed content; the message names the file, the data row and the column.
+        Malformed content (see the module notes); the message names the file, the data row and the column.
     FileNotFoundError
         If the file does not exist.
 
     Warns
     -----
     DatasetWarning
-        Joint values outside the robot's limits (rows listed), degree columns whose values are
-        all within ±2π, a sidecar that does not match the CSV.
+        Joint values outside the robot's limits, degree columns that look like radians, a stale sidecar.
     """
     path = Path(path)
     where = str(path)
@@ -259,16 +258,16 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
         raise DatasetError(f"{where}: {_EMPTY}")
     header = _parse_header(header_cells, where, robot)
     values, rows = _read_values(text, header.names, where)
-    extras = _read_pose_extras(header.names, values, rows, where)
-    values = values[:, header.order]
-    library = _to_library_units(values, rows, header, robot, where)
-    n = len(header.types)
-    needed = _check_rows(values, n, robot, n_parameters, where)
-    _warn_suspicious(values, library[:, :n], header, robot, needed, where)
+    extras, temperature = _pose_extras(header.names, where)
+    arrays = library_units(values, rows, range(len(header.names)), header.names, _blocks(header, robot) + extras,
+                           where, DatasetError)
+    if temperature is not None:
+        arrays["temperature"] = values[:, temperature]
+    needed = _check_rows(values[:, header.order], len(header.types), robot, n_parameters, where)
+    _warn_suspicious(values[:, header.order], arrays["joints"], header, robot, needed, where)
     robot_name, truth, metadata = _read_sidecar(path, csv_sha256, header.types, robot)
-    return Dataset(joints=library[:, :n], positions=library[:, n:n + 3], robot=robot_name,
-                   true_positions=library[:, n + 3:n + 6] if header.has_true else None, truth=truth,
-                   metadata=metadata, source=where, joint_types=header.types, **extras)
+    return Dataset(robot=robot_name, truth=truth, metadata=metadata, source=where, joint_types=header.types,
+                   **arrays)
 
 
 def _read_text(path: Path, where: str) -> tuple[str, str]:
@@ -392,32 +391,30 @@ def _read_values(text: str, names: list[str], where: str):
     return parse_numbers(rows, range(len(names)), names, where, DatasetError), rows
 
 
-def _to_library_units(values, rows, header: _Header, robot, where: str) -> np.ndarray:
-    """Joints, positions (and true positions) in rad/mm, refusing values impossible for the declared unit."""
-    n, types, ordered = len(header.types), header.types, [header.names[k] for k in header.order]
+def _blocks(header: _Header, robot) -> list:
+    """The :func:`~kincal.formats.table.library_units` blocks of joints, positions and true positions."""
+    n, order = len(header.types), header.order
     to_rad, to_mm = ANGLE_TO_RAD[header.angle_unit], LENGTH_TO_MM[header.length_unit]
-    factors = np.concatenate([joint_factors(types, header.angle_unit, header.length_unit),
-                              np.full(values.shape[1] - n, to_mm)])
-    max_angle, max_length = MAX_ABS_ANGLE_TURNS * 2 * math.pi, MAX_ABS_LENGTH_MM
-    if robot is not None:
-        reach = np.abs(robot.joint_limits).max(axis=1)
-        max_angle, max_length = np.maximum(max_angle, reach), np.maximum(max_length, reach)
-    bounds = np.concatenate([np.where(np.array(types) == "R", max_angle, max_length),
-                             np.full(values.shape[1] - n, MAX_ABS_LENGTH_MM)])
-    library = values if np.all(factors == 1.0) else values * factors
-    too_big = np.abs(library) > bounds
-    if too_big.any():
-        r, c = np.argwhere(too_big)[0]
-        unit = ordered[c].rsplit("_", 1)[1]
-        if c < n and types[c] == "R":
-            limit = f"{bounds[c] / to_rad:g} {unit} ({bounds[c] / (2 * math.pi):g} turns)"
-            hint = "degrees written in a _rad column?" if unit == "rad" else "check the values"
-        else:
-            limit = f"{bounds[c] / to_mm:g} {unit}"
-            hint = "millimetres written in an _m column?" if unit == "m" else "check the values"
-        raise DatasetError(f"{cell_ref(where, r + 1, ordered[c])}: {rows[r][header.order[c]]} is impossible "
-                           f"for the declared unit (|value| > {limit}; {hint})")
-    return library
+    reach = np.abs(robot.joint_limits).max(axis=1) if robot is not None else np.zeros(n)
+    bounds = np.where(np.array(header.types) == "R", np.maximum(MAX_ABS_ANGLE_TURNS * 2 * math.pi, reach),
+                      np.maximum(MAX_ABS_LENGTH_MM, reach))
+    why = [_why(f"{bound / to_rad:g} {header.angle_unit} ({bound / (2 * math.pi):g} turns)",
+                "degrees written in a _rad column?" if header.angle_unit == "rad" else "check the values")
+           if kind == "R" else _why_length(bound, header.length_unit) for kind, bound in zip(header.types, bounds)]
+    blocks = [("joints", order[:n], joint_factors(header.types, header.angle_unit, header.length_unit), bounds, why),
+              ("positions", order[n:n + 3], to_mm, MAX_ABS_LENGTH_MM, _why_length(MAX_ABS_LENGTH_MM, header.length_unit))]
+    if header.has_true:
+        blocks.append(("true_positions", order[n + 3:], to_mm, MAX_ABS_LENGTH_MM, blocks[-1][-1]))
+    return blocks
+
+
+def _why_length(bound: float, unit: str) -> str:
+    return _why(f"{bound / LENGTH_TO_MM[unit]:g} {unit}",
+                "millimetres written in an _m column?" if unit == "m" else "check the values")
+
+
+def _why(limit: str, hint: str = "") -> str:
+    return f"for the declared unit (|value| > {limit}{'; ' + hint if hint else ''})"
 
 
 def _check_rows(values: np.ndarray, n: int, robot, n_parameters: int | None, where: str) -> int:
@@ -488,15 +485,12 @@ def _read_sidecar(path: Path, csv_sha256: str, types: tuple, robot):
     return str(meta.get("robot") or robot_name), meta.get("truth"), meta.get("metadata") or {}
 
 
-def _read_pose_extras(names: list[str], values: np.ndarray, rows, where: str) -> dict:
-    """The optional full-pose columns as :class:`Dataset` keywords in library units (mm, rad, °C).
-
-    ``values`` (M, n_columns) holds every cell as a float in file column order, ``rows`` the
-    cells as text (for messages).
-    """
+def _pose_extras(names: list[str], where: str):
+    """The :func:`~kincal.formats.table.library_units` blocks of the optional full-pose columns, and the
+    temperature column (or None); incomplete groups and unknown or mixed units are refused."""
     found = {("temperature" if name == "temperature_degc" else name.rsplit("_", 1)[0]): (k, name)
              for k, name in enumerate(names) if _EXTRA_RE.match(name)}
-    out: dict = {}
+    blocks = []
     for attr, prefixes, kind in _EXTRA_GROUPS:
         present = [p for p in prefixes if p in found]
         if not present:
@@ -506,28 +500,18 @@ def _read_pose_extras(names: list[str], values: np.ndarray, rows, where: str) ->
             raise DatasetError(f"{where}: column(s) {', '.join(found[p][1] for p in present)} need "
                                f"{', '.join(missing)} too (the group {'/'.join(prefixes)} comes complete)")
         table = _UNITS[kind]
-        for p in prefixes:
-            unit = found[p][1].rsplit("_", 1)[1]
+        units = [(found[p][1], found[p][1].rsplit("_", 1)[1]) for p in prefixes]
+        for name, unit in units:
             if unit not in table:
-                raise DatasetError(f"{where}: column {found[p][1]!r} has unknown {kind} unit {unit!r} "
+                raise DatasetError(f"{where}: column {name!r} has unknown {kind} unit {unit!r} "
                                    f"(use {' or '.join('_' + u for u in sorted(table))})")
-        unit = _one_unit([(found[p][1], found[p][1].rsplit("_", 1)[1]) for p in prefixes], "units",
-                         "use one unit per column group", where)
-        cols = [found[p][0] for p in prefixes]
-        block = values[:, cols] * table[unit] if table[unit] != 1.0 else values[:, cols].copy()
+        unit = _one_unit(units, "units", "use one unit per column group", where)
         bound = MAX_ABS_LENGTH_MM if kind == "length" else MAX_ABS_ANGLE_TURNS * 2 * math.pi
-        bad = (np.abs(block) > bound) | ((block <= 0) if attr.endswith("_std") else False)
-        if np.any(bad):
-            r, c = np.argwhere(bad)[0]
-            why = ("a standard deviation must be positive" if attr.endswith("_std") and block[r, c] <= 0
-                   else "impossible for the declared unit")
-            raise DatasetError(f"{cell_ref(where, r + 1, names[cols[c]])}: {rows[r][cols[c]]} is {why}")
-        out[attr] = block
-    if "orientation_std" in out and "orientations" not in out:
+        blocks.append((attr, [found[p][0] for p in prefixes], table[unit], bound, _why(f"{bound / table[unit]:g} {unit}")))
+    keys = {block[0] for block in blocks}
+    if "orientation_std" in keys and "orientations" not in keys:
         raise DatasetError(f"{where}: orientation standard deviations (srx_…) without orientation columns (rx_…)")
-    if "temperature" in found:
-        out["temperature"] = values[:, found["temperature"][0]].copy()
-    return out
+    return blocks, found["temperature"][0] if "temperature" in found else None
 
 
 def _rows_list(rows) -> str:
@@ -546,18 +530,15 @@ def _row_keys(values: np.ndarray) -> np.ndarray:
 # The fast path: numpy's C reader for a clean file
 # ---------------------------------------------------------------------------
 
-_BLANK_LINE = re.compile(r"\n[ \t\r]*\n")
-
-
 def _fast_values(text: str, width: int) -> np.ndarray | None:
     """All data rows as floats (M, width) by :func:`numpy.loadtxt`, or None to take the checking path.
 
-    Only a file without quotes or blank lines inside, whose rows all have ``width`` numeric
-    fields, is read here (every value to the same double as ``float``, the text streamed in
-    chunks); anything else goes to the row-by-row reader, which names the culprit.
+    Only a file without quotes whose lines (blank ones inside included) all hold ``width`` numbers
+    is read here, every value to the same double as ``float``; anything else goes to the row-by-row
+    reader, which names the culprit.
     """
     end = len(text.rstrip())
-    if '"' in text or _BLANK_LINE.search(text, _header_end(text), end) is not None:
+    if '"' in text:
         return None
     skip = _header_line(text)
     n_rows = text.count("\n", 0, end) + 1 - skip

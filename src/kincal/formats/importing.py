@@ -1,12 +1,10 @@
 """Import measurement files as instruments and controllers export them.
 
-A laser tracker or a robot controller writes its own kind of table: another
-delimiter, a decimal comma, its own column names, joints in rad or deg,
-positions in m or mm, sometimes per-point standard deviations and a measured
-orientation.  An :class:`ImportMapping` says how to read such a file, and
-:func:`import_measurements` turns it into a :class:`~kincal.formats.dataset.Dataset`
-(written by :func:`kincal.formats.dataset.write_dataset` in the project's format:
-unit-named CSV and JSON sidecar).
+A laser tracker or a robot controller writes its own kind of table: another delimiter, a decimal
+comma, its own column names, joints in rad or deg, positions in m or mm, sometimes per-point
+standard deviations and a measured orientation.  An :class:`ImportMapping` says how to read such a
+file, and :func:`import_measurements` turns it into a :class:`~kincal.model.dataset.Dataset` (written
+by :func:`kincal.formats.dataset.write_dataset` in the project's format).
 
 Mapping file (``schema = "kincal-import/1"``, TOML)::
 
@@ -37,20 +35,17 @@ Mapping file (``schema = "kincal-import/1"``, TOML)::
     [metadata]                      # optional, copied into the sidecar
     instrument = "Leica AT960 with T-Mac"
 
-**Euler conventions.**  ``convention`` names the axis sequence of the three
-orientation angles the way :meth:`scipy.spatial.transform.Rotation.from_euler`
-does: upper case for intrinsic rotations (``"XYZ"``: ``R = Rx(a) Ry(b) Rz(c)``),
-lower case for extrinsic ones (``"xyz"``: ``R = Rz(c) Ry(b) Rx(a)``, the
-robot files' roll/pitch/yaw).  The dataset always stores roll/pitch/yaw
-(``R = Rz(rz) Ry(ry) Rx(rx)``); other conventions are converted on import.
-The standard deviations of the angles are kept as per-axis standard
-deviations of a small rotation (exact for ``"xyz"`` at small angles, an
-approximation otherwise; it only sets weights).
+**Euler conventions.**  ``convention`` names the axis sequence of the three orientation angles the
+way :meth:`scipy.spatial.transform.Rotation.from_euler` does: upper case for intrinsic rotations
+(``"XYZ"``: ``R = Rx(a) Ry(b) Rz(c)``), lower case for extrinsic ones (``"xyz"``: ``R = Rz(c) Ry(b)
+Rx(a)``, the robot files' roll/pitch/yaw, which the dataset stores; other conventions are converted).
+The standard deviations of the angles are kept as per-axis standard deviations of a small rotation
+(exact for ``"xyz"`` at small angles, an approximation otherwise; it only sets weights).
 
-Every column not named in the mapping is ignored and listed in the
-sidecar's metadata (``ignored_columns``).  Errors (:class:`ImportFileError`,
-a :class:`~kincal.formats.dataset.DatasetError`) name the file, the data row (numbered
-from 1; data row r is file line r + 1) and the column, or the mapping key.
+Every column not named in the mapping is ignored and listed in the sidecar's metadata
+(``ignored_columns``).  Errors (:class:`ImportFileError`, a
+:class:`~kincal.model.dataset.DatasetError`) name the file, the data row and the column, or the
+mapping key.
 """
 
 from __future__ import annotations
@@ -62,10 +57,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES
 from kincal.formats.robots import load_robot
-from kincal.formats.table import cell_ref, data_rows, parse_numbers, read_rows, suggest
+from kincal.formats.table import data_rows, library_units, parse_numbers, read_rows, suggest
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
 from kincal.model.dataset import Dataset, DatasetError
@@ -83,8 +79,7 @@ _SECTION_KEYS = {
     "orientation": {"columns", "unit", "convention", "std_columns", "std_optional"},
     "temperature": {"column"},
 }
-_CONVENTIONS = {"".join(p) for p in ("xyz", "xzy", "yxz", "yzx", "zxy", "zyx", "xyx", "xzx", "yxy",
-                                     "yzy", "zxz", "zyz")}
+_CONVENTIONS = {"xyz", "xzy", "yxz", "yzx", "zxy", "zyx", "xyx", "xzx", "yxy", "yzy", "zxz", "zyz"}
 
 
 class ImportFileError(DatasetError):
@@ -175,10 +170,7 @@ class ImportMapping:
             raise ImportFileError(f"{where}: decimal must be '.' or ',', got {self.decimal!r}")
         if self.decimal == self.delimiter:
             raise ImportFileError(f"{where}: decimal {self.decimal!r} is also the delimiter")
-        used = list(self.joint_columns) + list(self.position_columns)
-        for group in (self.position_std_columns, self.orientation_columns, self.orientation_std_columns):
-            used += list(group or ())
-        used += [self.temperature_column] if self.temperature_column else []
+        used = self.columns
         repeated = sorted({c for c in used if used.count(c) > 1})
         if repeated:
             raise ImportFileError(f"{where}: column(s) {', '.join(map(repr, repeated))} mapped twice")
@@ -286,28 +278,12 @@ def read_mapping(path) -> ImportMapping:
 
 
 def euler_to_rpy(angles, convention: str) -> np.ndarray:
-    """Convert Euler angles of any axis sequence to roll/pitch/yaw (``R = Rz Ry Rx``).
-
-    Parameters
-    ----------
-    angles : array_like, shape (..., 3)
-        Angles [rad] in the order of ``convention``.
-    convention : str
-        Axis sequence, upper case intrinsic, lower case extrinsic (scipy's rule).
-
-    Returns
-    -------
-    ndarray, shape (..., 3)
-        Roll, pitch, yaw [rad]; unchanged (bit-exact) for ``"xyz"``.
-    """
-    angles = np.asarray(angles, dtype=float)
+    """Euler angles ``(..., 3)`` [rad] of the axis sequence ``convention`` (scipy's rule: upper case
+    intrinsic, lower case extrinsic) as roll/pitch/yaw ``(..., 3)`` [rad] (``R = Rz Ry Rx``; a copy for ``"xyz"``)."""
+    angles = np.array(angles, dtype=float)
     if convention == "xyz":
-        return angles.copy()
-    from scipy.spatial.transform import Rotation
-
-    flat = angles.reshape(-1, 3)
-    rpy = Rotation.from_euler(convention, flat).as_euler("xyz")
-    return rpy.reshape(angles.shape)
+        return angles
+    return Rotation.from_euler(convention, angles.reshape(-1, 3)).as_euler("xyz").reshape(angles.shape)
 
 
 def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
@@ -420,27 +396,18 @@ def _to_library_units(values, rows, columns, header, mapping: ImportMapping, rob
     if robot is not None and revolute:
         joint_bound = max(joint_bound, float(np.abs(robot.joint_limits).max()))
     length, angle = mapping.position_unit, mapping.orientation_unit
-    blocks = [("joints", mapping.joint_columns, mapping.joint_unit, joint_bound),
+    groups = [("joints", mapping.joint_columns, mapping.joint_unit, joint_bound),
               ("positions", mapping.position_columns, length, MAX_ABS_LENGTH_MM),
               ("position_std", mapping.position_std_columns, length, MAX_ABS_LENGTH_MM),
               ("orientations", mapping.orientation_columns, angle, max_angle),
               ("orientation_std", mapping.orientation_std_columns, angle, max_angle)]
-    arrays, start = {}, 0
-    for key, group, unit, bound in blocks:
-        if group is None:
-            continue
-        part = slice(start, start + len(group))
-        start = part.stop
-        factor = {**ANGLE_TO_RAD, **LENGTH_TO_MM}[unit]
-        block = values[:, part] * factor if factor != 1.0 else values[:, part].copy()
-        nonpositive = (block <= 0) if key.endswith("_std") else np.zeros(block.shape, bool)
-        bad = (np.abs(block) > bound) | nonpositive
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
-            why = ("a standard deviation must be positive" if nonpositive[r, c]
-                   else f"impossible in the declared unit {unit!r} (wrong unit in the mapping?)")
-            raise ImportFileError(f"{cell_ref(where, r + 1, group[c])}: {rows[r][columns[part.start + c]]!r} is {why}")
-        arrays[key] = block
+    blocks, start = [], 0
+    for key, group, unit, bound in groups:
+        if group is not None:
+            blocks.append((key, range(start, start + len(group)), {**ANGLE_TO_RAD, **LENGTH_TO_MM}[unit], bound,
+                           f"in the declared unit {unit!r} (wrong unit in the mapping?)"))
+            start += len(group)
+    arrays = library_units(values, rows, columns, header, blocks, where, ImportFileError)
     if "orientations" in arrays:
         arrays["orientations"] = euler_to_rpy(arrays["orientations"], mapping.orientation_convention)
     if mapping.temperature_column is not None:

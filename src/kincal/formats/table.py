@@ -16,7 +16,7 @@ from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError
 from kincal.io.numbers import first_non_number
 
-__all__ = ["cell_ref", "data_rows", "parse_numbers", "read_rows", "row_ref", "suggest"]
+__all__ = ["cell_ref", "data_rows", "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
 
 
 def row_ref(row: int) -> str:
@@ -125,3 +125,43 @@ def parse_numbers(rows, columns, names, where: str, error: type, *, decimal: str
         r, c = np.argwhere(bad)[0]
         raise error(f"{cell_ref(where, r + 1, names[columns[c]])}: {rows[r][columns[c]]!r} is not a finite number")
     return values
+
+
+def library_units(values, rows, columns, names, blocks, where: str, error: type) -> dict:
+    """Blocks of columns converted to library units (mm, rad), refusing impossible values.
+
+    Parameters
+    ----------
+    values : ndarray, shape (M, k)
+        The numbers in file units (:func:`parse_numbers`).
+    rows, names : list
+        The data rows' cells and the header, for messages.
+    columns : sequence of int, length k
+        The file column of each column of ``values``.
+    blocks : iterable of (key, part, factor, bound, why)
+        ``part`` the columns of ``values`` in the block; ``factor`` to library units; ``bound`` the
+        largest magnitude possible in library units; ``why`` (a string, or one per column) completes
+        "VALUE is impossible …".  A key ending in ``_std`` must also be positive.
+    where : str
+        The file, for messages.
+    error : type
+        The exception raised.
+
+    Returns
+    -------
+    dict
+        ``{key: ndarray (M, len(part))}`` in library units.
+    """
+    out = {}
+    for key, part, factor, bound, why in blocks:
+        block = values[:, part] * factor if np.any(np.asarray(factor) != 1.0) else values[:, part].copy()
+        nonpositive = (block <= 0) if key.endswith("_std") else np.zeros(block.shape, bool)
+        bad = (np.abs(block) > bound) | nonpositive
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            k = columns[part[c]]
+            reason = ("a standard deviation must be positive" if nonpositive[r, c]
+                      else "impossible " + (why if isinstance(why, str) else why[c]))
+            raise error(f"{cell_ref(where, r + 1, names[k])}: {rows[r][k]} is {reason}")
+        out[key] = block
+    return out

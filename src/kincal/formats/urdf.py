@@ -57,9 +57,9 @@ from kincal.formats.robot_file import check_text
 from kincal.io.files import atomic_write, read_text
 from kincal.io.numbers import first_non_number
 from kincal.model.kinematics import smr_positions
-from kincal.model.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
+from kincal.model.orientation import matrix_to_rpy, nearest_rotation, rotation_exp, rpy_to_matrix
 from kincal.model.robot import Robot, RobotError, require_robot
-from kincal.model.transforms import invert_transform
+from kincal.model.transforms import invert_transform, link_transform, rot, trans
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -75,25 +75,6 @@ READ_TOLERANCE_MM = 1e-6
 
 class URDFError(RobotError):
     """A URDF file cannot be read as a serial arm."""
-
-
-# ---------------------------------------------------------------------------
-# Small transforms
-# ---------------------------------------------------------------------------
-
-
-def _rot(axis: str, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    m = np.eye(4)
-    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
-    return m
-
-
-def _trans(axis: str, length: float) -> np.ndarray:
-    m = np.eye(4)
-    m["xyz".index(axis), 3] = length
-    return m
 
 
 def _origin_element(parent: ET.Element, transform: np.ndarray) -> None:
@@ -118,18 +99,13 @@ def link_origins(robot: Robot) -> tuple[list[np.ndarray], np.ndarray]:
     flange_origin : ndarray, shape (4, 4)
         ``<origin>`` of ``flange_joint`` (link n → flange).
     """
-    n = robot.n_joints
     alpha, a, d, theta = robot.dh.T
     if robot.convention == "modified":
-        origins = []
-        for i in range(n):
-            t = _rot("x", alpha[i])
-            if i + 1 in robot.hayati:
-                t = t @ _rot("y", robot.beta[i])
-            origins.append(t @ _trans("x", a[i]) @ _rot("z", theta[i]) @ _trans("z", d[i]))
-        return origins, robot.flange.copy()
-    constant = [_rot("z", theta[i]) @ _trans("z", d[i]) @ _trans("x", a[i]) @ _rot("x", alpha[i]) for i in range(n)]
-    return [np.eye(4)] + constant[:-1], constant[-1] @ robot.flange
+        beta = np.where(np.isin(np.arange(1, robot.n_joints + 1), robot.hayati), robot.beta, 0.0)
+        origins = rot("x", alpha) @ rot("y", beta) @ trans(a) @ rot("z", theta) @ trans(0.0, 0.0, d)
+        return list(origins), robot.flange.copy()
+    constant = link_transform("standard", alpha, a, d, theta)
+    return [np.eye(4), *constant[:-1]], constant[-1] @ robot.flange
 
 
 def robot_to_urdf(robot) -> str:
@@ -412,7 +388,7 @@ def _link_parameters(before: np.ndarray, after: np.ndarray):
     z = r.T @ after[:3, 2]
     beta = math.asin(max(-1.0, min(1.0, z[0])))
     alpha = math.atan2(-z[1], z[2])
-    x_prime = r @ (_rot("x", alpha) @ _rot("y", beta))[:3, 0]
+    x_prime = r @ (rot("x", alpha) @ rot("y", beta))[:3, 0]
     step = after[:3, 3] - o
     a = float(step @ x_prime)
     d = float(step @ after[:3, 2])
@@ -518,10 +494,9 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
 
 
 def _orthonormalise(transform):
-    """Remove rounding from the rotation part (polar decomposition via SVD)."""
-    u, _, vt = np.linalg.svd(transform[:3, :3])
+    """``transform`` with its rotation part the nearest rotation (rounding removed)."""
     out = transform.copy()
-    out[:3, :3] = u @ vt
+    out[:3, :3] = nearest_rotation(transform[:3, :3])
     return out
 
 
