@@ -6,25 +6,21 @@ File format (``kincal-dataset/1``)
 numbered from 1, the header is file line 1, so data row ``r`` is file line ``r + 1``).  Every
 column name carries its unit, so units are never guessed:
 
-==========================  ==================================================
+==========================  ====================================================================
 column                      meaning
-==========================  ==================================================
-``q1_deg`` … ``qN_deg``     revolute joint values in degrees, or
-``q1_rad`` … ``qN_rad``     … in radians
+==========================  ====================================================================
+``q1_deg`` … ``qN_deg``     revolute joint values in degrees, or ``q1_rad`` … in radians
 ``qK_mm`` / ``qK_m``        prismatic joint K in millimetres / metres
 ``x_mm, y_mm, z_mm``        measured SMR position in mm, or ``x_m, y_m, z_m``
 ``x_true_mm`` … (optional)  noise-free SMR position (simulations), same unit
-``sx_mm, sy_mm, sz_mm``     (optional) per-point standard deviation of the
-                            measured position, mm or ``_m``
-``rx_deg, ry_deg, rz_deg``  (optional) measured orientation of the tool
-                            (probe) frame in the tracker frame, roll/pitch/yaw
-                            ``R = Rz(rz) Ry(ry) Rx(rx)`` (the robot files'
-                            ``rpy``), deg or ``_rad``
-``srx_deg … srz_deg``       (optional) per-point standard deviations of the
-                            orientation (small rotations about the tracker
-                            axes), deg or ``_rad``
+``sx_mm, sy_mm, sz_mm``     (optional) per-point standard deviation of the position, or ``_m``
+``rx_deg, ry_deg, rz_deg``  (optional) measured tool (probe) orientation in the tracker frame,
+                            roll/pitch/yaw ``R = Rz(rz) Ry(ry) Rx(rx)`` (the robot files' ``rpy``),
+                            or ``_rad``
+``srx_deg … srz_deg``       (optional) per-point standard deviations of the orientation (small
+                            rotations about the tracker axes), or ``_rad``
 ``temperature_degc``        (optional) temperature at the measurement [°C]
-==========================  ==================================================
+==========================  ====================================================================
 
 The optional full-pose columns come in complete groups of three, each group in one unit.  A
 file uses *one* angle unit (all revolute joints) and *one* length unit (prismatic joints,

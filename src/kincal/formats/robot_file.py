@@ -263,36 +263,27 @@ def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
     Frames are written as full matrices, so a round trip is exact up to the
     unit conversion (exact for ``angle_unit="rad"``, ``length_unit="mm"``).
     """
-    to_rad = angle_factor(angle_unit)
-    to_mm = length_factor(length_unit)
-    def floats(values):
-        return [float(v) for v in values]
-
+    to_rad, to_mm = angle_factor(angle_unit), length_factor(length_unit)
     data = {"schema": SCHEMA, "name": robot.name, "convention": robot.convention, "length_unit": length_unit,
             "angle_unit": angle_unit, "source": robot.source}
     if robot.notes:
         data["notes"] = dict(robot.notes)
-    joints = []
-    for i in range(robot.n_joints):
-        alpha, a, d, theta = robot.dh[i]
-        kind = robot.joint_types[i]
-        joint = {"type": kind, "alpha": float(alpha / to_rad), "a": float(a / to_mm), "d": float(d / to_mm),
-                 "theta": float(theta / to_rad),
-                 "limits": floats(robot.joint_limits[i] / (to_rad if kind == "R" else to_mm))}
+    data["joints"] = []
+    for i, (kind, (alpha, a, d, theta)) in enumerate(zip(robot.joint_types, robot.dh.tolist())):
+        joint = {"type": kind, "alpha": alpha / to_rad, "a": a / to_mm, "d": d / to_mm, "theta": theta / to_rad,
+                 "limits": (robot.joint_limits[i] / (to_rad if kind == "R" else to_mm)).tolist()}
         if i + 1 in robot.hayati:
             joint.update(hayati=True, beta=float(robot.beta[i] / to_rad))
-        joints.append(joint)
-    data["joints"] = joints
+        data["joints"].append(joint)
     for key in ("base", "flange"):
         matrix = np.array(getattr(robot, key), dtype=float)
-        if np.array_equal(matrix, np.eye(4)):
-            continue
-        matrix[:3, 3] /= to_mm
-        data[key] = {"matrix": [floats(row) for row in matrix]}
-    data["smr"] = {"position": floats(robot.smr / to_mm)}
+        if not np.array_equal(matrix, np.eye(4)):
+            matrix[:3, 3] /= to_mm
+            data[key] = {"matrix": matrix.tolist()}
+    data["smr"] = {"position": (robot.smr / to_mm).tolist()}
     if robot.compliance:
         data["compliance"] = {"model": COMPLIANCE_MODEL, "joints": list(robot.compliance),
-                              "k_rad_per_m": floats(robot.compliance.values())}
+                              "k_rad_per_m": [float(k) for k in robot.compliance.values()]}
     return data
 
 
@@ -307,11 +298,5 @@ def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
 
 
 def write_robot_file(robot: Robot, path, **units) -> Path:
-    """Write ``robot`` to ``path`` atomically (:func:`kincal.io.files.atomic_write`).
-
-    Returns
-    -------
-    pathlib.Path
-        The path written.
-    """
+    """Write :func:`robot_to_toml` ``(robot, **units)`` to ``path`` atomically; return ``path``."""
     return atomic_write(path, robot_to_toml(robot, **units))

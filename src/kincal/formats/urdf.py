@@ -130,34 +130,24 @@ def robot_to_urdf(robot) -> str:
         + ". Lengths in metres, angles in radians, every number to full double precision. "
         "Effort and velocity limits are not known to kincal: they are written as 0; "
         "set them before using this file for motion planning. "))
-    for name in ["world", "base_link"] + [f"link{i + 1}" for i in range(robot.n_joints)] + ["flange", "smr"]:
+    n = robot.n_joints
+    links = ["world", "base_link", *(f"link{i + 1}" for i in range(n)), "flange", "smr"]
+    for name in links:
         ET.SubElement(root, "link", name=name)
-    joint = ET.SubElement(root, "joint", name="base_joint", type="fixed")
-    _origin_element(joint, robot.base)
-    ET.SubElement(joint, "parent", link="world")
-    ET.SubElement(joint, "child", link="base_link")
-    parent = "base_link"
-    for i in range(robot.n_joints):
-        child = f"link{i + 1}"
-        kind = "revolute" if robot.joint_types[i] == "R" else "prismatic"
-        joint = ET.SubElement(root, "joint", name=f"joint{i + 1}", type=kind)
-        _origin_element(joint, origins[i])
-        ET.SubElement(joint, "parent", link=parent)
-        ET.SubElement(joint, "child", link=child)
-        ET.SubElement(joint, "axis", xyz="0 0 1")
-        lower, upper = robot.joint_limits[i] / (1.0 if kind == "revolute" else _MM_PER_M)
-        ET.SubElement(joint, "limit", lower=repr(float(lower)), upper=repr(float(upper)), effort="0", velocity="0")
-        parent = child
-    joint = ET.SubElement(root, "joint", name="flange_joint", type="fixed")
-    _origin_element(joint, flange)
-    ET.SubElement(joint, "parent", link=parent)
-    ET.SubElement(joint, "child", link="flange")
     tool = np.eye(4)
     tool[:3, 3] = robot.smr
-    joint = ET.SubElement(root, "joint", name="smr_joint", type="fixed")
-    _origin_element(joint, tool)
-    ET.SubElement(joint, "parent", link="flange")
-    ET.SubElement(joint, "child", link="smr")
+    names = ["base_joint", *(f"joint{i + 1}" for i in range(n)), "flange_joint", "smr_joint"]
+    for k, (name, transform) in enumerate(zip(names, [robot.base, *origins, flange, tool])):
+        kind = "fixed" if not 1 <= k <= n else "revolute" if robot.joint_types[k - 1] == "R" else "prismatic"
+        joint = ET.SubElement(root, "joint", name=name, type=kind)
+        _origin_element(joint, transform)
+        ET.SubElement(joint, "parent", link=links[k])
+        ET.SubElement(joint, "child", link=links[k + 1])
+        if kind != "fixed":
+            ET.SubElement(joint, "axis", xyz="0 0 1")
+            lower, upper = robot.joint_limits[k - 1] / (1.0 if kind == "revolute" else _MM_PER_M)
+            ET.SubElement(joint, "limit", lower=repr(float(lower)), upper=repr(float(upper)), effort="0",
+                          velocity="0")
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -422,9 +412,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     n = len(movable)
     zero = np.zeros((1, n))
     # Joint frames at q = 0 (world = root link): points and unit directions of the axes.
-    frames = []
-    for joint in movable:
-        frames.append(urdf_forward(chain, zero, link=joint.child)[0])  # motion at 0: joint frame = child frame
+    frames = [urdf_forward(chain, zero, link=joint.child)[0] for joint in movable]  # at q = 0: joint = child frame
     parent_frame = urdf_forward(chain, zero, link=movable[0].parent)[0] if movable[0].parent != chain.root else np.eye(4)
     u = [f[:3, :3] @ j.axis for f, j in zip(frames, movable)]
     p = [f[:3, 3] for f in frames]
@@ -479,14 +467,12 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
         dh.append([alpha, a, d, theta])
     flange_world = urdf_forward(chain, zero, link=chain.flange)[0]
     tip_world = urdf_forward(chain, zero, link=chain.tip)[0]
-    last = dh_frames[-1]
-    flange = invert_transform(last) @ flange_world
+    flange = invert_transform(dh_frames[-1]) @ flange_world
     smr = (invert_transform(flange_world) @ tip_world)[:3, 3]
-    base = dh_frames[0]
-    limits = np.array([j.limits for j in movable])
     check_text(chain.name, f"{where}: robot name")
     robot = Robot(name=chain.name, convention="modified", dh=np.array(dh), joint_types=types,
-                  joint_limits=limits, base=_orthonormalise(base), flange=_orthonormalise(flange), smr=smr,
+                  joint_limits=np.array([j.limits for j in movable]), base=_orthonormalise(dh_frames[0]),
+                  flange=_orthonormalise(flange), smr=smr,
                   source=f"read from {where} by kincal.formats.urdf.read_urdf (modified DH re-derived from the joint axes)",
                   hayati=tuple(hayati), beta=beta)
     _check_against_chain(robot, chain, where, rng_seed)
