@@ -372,19 +372,15 @@ def _one_unit(columns, what: str, advice: str, where: str) -> str | None:
 
 
 def _read_values(text: str, names: list[str], where: str):
-    """Every data cell as a float (M, n_columns) in file column order, and the cells as text (for messages)."""
-    values = _fast_values(text, len(names))
-    if values is not None:  # numbers in the strict syntax, but NaN and inf are read too
-        rows = _LazyRows(text, where)
-        bad = ~np.isfinite(values)
-        if bad.any():
-            r, c = np.argwhere(bad)[0]
-            raise DatasetError(f"{cell_ref(where, r + 1, names[c])}: {rows[r][c]!r} is not a finite number")
-        return values, rows
-    reader = read_rows(text[_header_end(text):], where, DatasetError, first_line=_header_line(text), skipinitialspace=True)
-    next(reader, None)  # the rest of the header line (its line end)
-    rows = data_rows(reader, len(names), where, DatasetError)
-    return parse_numbers(rows, range(len(names)), names, where, DatasetError), rows
+    """Every data cell as a float (M, n_columns) in file column order, and the cells as text (:class:`_Cells`)."""
+    values, rows = _fast_values(text, len(names)), _Cells(text, len(names), where)
+    if values is None:
+        return parse_numbers(rows.all(), range(len(names)), names, where, DatasetError), rows
+    bad = ~np.isfinite(values)  # numpy's reader takes NaN and inf too
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DatasetError(f"{cell_ref(where, r + 1, names[c])}: {rows[r][c]!r} is not a finite number")
+    return values, rows
 
 
 def _blocks(header: _Header, robot) -> list:
@@ -574,15 +570,21 @@ def _header_line(text: str) -> int:
     return text.count("\n", 0, _header_end(text)) + 1
 
 
-class _LazyRows:
-    """String cells of data rows, split from the text only when an error message needs one."""
+class _Cells:
+    """The data rows' cells (checked by :func:`~kincal.formats.table.data_rows`), split from the text
+    only when first needed: by the checking path, or by a message after the fast path."""
 
-    def __init__(self, text: str, where: str):
-        self._text, self._where, self._lines = text, where, None
+    def __init__(self, text: str, width: int, where: str):
+        self._args, self._rows = (text, width, where), None
+
+    def all(self) -> list[list[str]]:
+        if self._rows is None:
+            text, width, where = self._args
+            reader = read_rows(text[_header_end(text):], where, DatasetError, first_line=_header_line(text),
+                               skipinitialspace=True)
+            next(reader, None)  # the rest of the header line (its line end)
+            self._rows = data_rows(reader, width, where, DatasetError)
+        return self._rows
 
     def __getitem__(self, r: int) -> list[str]:
-        if self._lines is None:
-            self._lines = [line for line in self._text.splitlines() if line.strip()][1:]
-        first_line = _header_line(self._text) + r + 1
-        return [f.strip() for f in next(read_rows([self._lines[r]], self._where, DatasetError, first_line=first_line,
-                                                   skipinitialspace=True))]
+        return self.all()[r]

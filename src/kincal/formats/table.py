@@ -1,9 +1,11 @@
 """Tables of measurements (datasets, instrument exports, targets): rows and numbers with named errors.
 
-The readers of :mod:`kincal.formats` share these steps: :func:`read_rows` (:func:`kincal.io.csv.rows`
-with the reader's own error type), :func:`data_rows` (blank lines only at the end, one field per header column),
-:func:`parse_numbers` (the strict syntax of :mod:`kincal.io.numbers`, finite values) and
-:func:`cell_ref` for messages.  Data rows are numbered from 1; data row ``r`` is file line ``r + 1``.
+Every reader of :mod:`kincal.formats` takes the same steps: :func:`read_rows` (:func:`kincal.io.csv.rows`
+with the reader's own error type), :func:`data_rows` (blank lines only at the end, one field per
+header column), :func:`parse_numbers` (the strict syntax of :mod:`kincal.io.numbers`, finite values)
+and :func:`library_units` (mm and rad, impossible magnitudes refused).  Each takes ``where`` (the file,
+for messages) and ``error`` (the exception type raised).  Data rows are numbered from 1; data row ``r``
+is file line ``r + 1``.
 """
 
 from __future__ import annotations
@@ -45,25 +47,10 @@ def read_rows(text_or_lines, where: str, error: type, **fmt):
 
 
 def data_rows(reader, width: int, where: str, error: type, *, trailing_delimiter: bool = False) -> list[list[str]]:
-    """The data rows of a CSV reader, cells stripped, checked for blank lines and field counts.
+    """The rows after the header (``reader``), cells stripped; each must have ``width`` fields.
 
-    Parameters
-    ----------
-    reader : iterable of list of str
-        The rows after the header (:func:`kincal.io.csv.rows`).
-    width : int
-        Number of header columns.
-    where : str
-        The file, for messages.
-    error : type
-        The exception raised (the reader's own :class:`~kincal.errors.InputError` subclass).
-    trailing_delimiter : bool
-        Accept one empty field after the last column (instrument exports end lines with the delimiter).
-
-    Raises
-    ------
-    error
-        A blank line before the last data row, a row whose field count is not ``width``, no data rows.
+    A blank line is refused before the last data row; with ``trailing_delimiter`` one empty field
+    after the last column is dropped (instrument exports end their lines with the delimiter).
     """
     rows: list = []
     for fields in reader:
@@ -86,26 +73,10 @@ def data_rows(reader, width: int, where: str, error: type, *, trailing_delimiter
 
 
 def parse_numbers(rows, columns, names, where: str, error: type, *, decimal: str = ".") -> np.ndarray:
-    """The cells of ``columns`` as finite floats, naming the first cell that is not one.
+    """The cells of the file ``columns`` of ``rows`` as finite floats, shape (len(rows), len(columns)).
 
-    Parameters
-    ----------
-    rows : list of list of str
-        Data rows (:func:`data_rows`).
-    columns : sequence of int
-        The columns to read, in the order of the result.
-    names : sequence of str
-        Header names (indexed like the cells), for messages.
-    where : str
-        The file, for messages.
-    error : type
-        The exception raised.
-    decimal : {".", ","}
-        Decimal separator of the cells; with ``","`` a decimal point is refused.
-
-    Returns
-    -------
-    ndarray, shape (len(rows), len(columns))
+    ``names`` is the header (for messages); with ``decimal=","`` the cells use a decimal comma and
+    a decimal point is refused.
     """
     table = [[row[k] for k in columns] for row in rows]
     for r, cells in enumerate(table, start=1):
@@ -128,29 +99,13 @@ def parse_numbers(rows, columns, names, where: str, error: type, *, decimal: str
 
 
 def library_units(values, rows, columns, names, blocks, where: str, error: type) -> dict:
-    """Blocks of columns converted to library units (mm, rad), refusing impossible values.
+    """Blocks of ``values`` (M, k) in library units (mm, rad), refusing impossible values.
 
-    Parameters
-    ----------
-    values : ndarray, shape (M, k)
-        The numbers in file units (:func:`parse_numbers`).
-    rows, names : list
-        The data rows' cells and the header, for messages.
-    columns : sequence of int, length k
-        The file column of each column of ``values``.
-    blocks : iterable of (key, part, factor, bound, why)
-        ``part`` the columns of ``values`` in the block; ``factor`` to library units; ``bound`` the
-        largest magnitude possible in library units; ``why`` (a string, or one per column) completes
-        "VALUE is impossible …".  A key ending in ``_std`` must also be positive.
-    where : str
-        The file, for messages.
-    error : type
-        The exception raised.
-
-    Returns
-    -------
-    dict
-        ``{key: ndarray (M, len(part))}`` in library units.
+    ``columns`` gives the file column of each column of ``values`` (for messages, with ``rows`` and
+    ``names``).  Each block is ``(key, part, factor, bound, why)``: ``part`` the columns of ``values``,
+    ``factor`` (scalar or per column) to library units, ``bound`` the largest magnitude possible in
+    library units, ``why`` (a string, or one per column) completes "VALUE is impossible …".  A key
+    ending in ``_std`` must also be positive.  Returns ``{key: ndarray (M, len(part))}``.
     """
     out = {}
     for key, part, factor, bound, why in blocks:
