@@ -88,40 +88,14 @@ class ImportFileError(DatasetError):
 
 @dataclass(frozen=True)
 class ImportMapping:
-    """How to read one kind of measurement file.
+    """How to read one kind of measurement file: the mapping file's keys (module notes) as fields.
 
-    Attributes
-    ----------
-    joint_columns : tuple of str, length n
-        Source columns of q1..qn, in joint order.
-    joint_unit : {"rad", "deg", "mm", "m"}
-        Unit of every joint column (angle units: revolute joints; length units: prismatic).
-    position_columns : tuple of 3 str
-        Measured x, y, z.
-    position_unit : {"mm", "m"}
-    position_std_columns : tuple of 3 str, optional
-        Per-point standard deviations of x, y, z (same unit as the positions).
-    orientation_columns : tuple of 3 str, optional
-        Three Euler angles of the measured tool (probe) frame in the tracker frame.
-    orientation_unit : {"deg", "rad"}
-    orientation_convention : str
-        Axis sequence (see the module docstring), default ``"xyz"`` (roll/pitch/yaw).
-    orientation_std_columns : tuple of 3 str, optional
-        Standard deviations of the three angles (same unit).
-    temperature_column : str, optional
-        Temperature [°C].
-    std_optional : bool
-        Read a file that has none of the standard-deviation columns without
-        them (a file with only some of them is still an error).
-    delimiter : str
-        One character.
-    decimal : {".", ","}
-    robot : str
-        Optional robot name or file the joints are checked against.
-    metadata : dict
-        Copied into the dataset's metadata.
-    source : str
-        Where the mapping came from (messages).
+    ``joint_columns`` (q1..qn in order), ``position_columns`` and the optional ``*_std_columns``
+    and ``orientation_columns`` are source column names (three each but the joints);
+    ``joint_unit`` is an angle unit (revolute joints) or a length unit (prismatic);
+    ``std_optional`` reads a file that has *none* of a group's standard-deviation columns without
+    them; ``robot`` (name or file) is checked against; ``metadata`` is copied into the dataset's;
+    ``source`` names the mapping in messages.
     """
 
     joint_columns: tuple

@@ -37,17 +37,12 @@ Schema (``schema = "kincal-robot/2"``)::
     joints = [2, 3]                # revolute joints, numbered from 1
     k_rad_per_m = [1e-4, 5e-5]     # [rad/m], whatever length_unit and angle_unit say
 
-Version 2 added ``[compliance]``: a calibration that identifies the
-``compliance`` group writes it, and every command that evaluates a robot
-(``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.
-
-Strings (``name``, ``source``, ``[notes]`` keys and values) may not hold
-control characters (``source`` and the note texts may hold tabs and
-newlines): the reader refuses them with the field named.  The writer
-(:func:`robot_to_toml`) goes through :mod:`tomli_w`, so every robot the reader
-accepts is written and read back equal (exactly with ``angle_unit="rad"``).
-
-Every error names the file and the key (and joint) at fault.
+A calibration that identifies the ``compliance`` group writes ``[compliance]``; every command that
+evaluates a robot (``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.  Strings
+(``name``, ``source``, ``[notes]`` keys and values) may not hold control characters (``source`` and
+the notes may hold tabs and newlines).  The writer goes through :mod:`tomli_w`, so every robot the
+reader accepts is written and read back equal (exactly with ``angle_unit="rad"``).  Every error
+names the file and the key (and joint) at fault.
 """
 
 from __future__ import annotations

@@ -12,10 +12,6 @@ from kincal.formats.robot_file import read_robot_file
 from kincal.formats.urdf import read_urdf
 from kincal.model.robot import Robot, RobotError
 
-# ---------------------------------------------------------------------------
-# Built-in robots and lookup
-# ---------------------------------------------------------------------------
-
 _BUILTIN_DIR = Path(__file__).resolve().parents[1] / "robots"
 
 
@@ -30,10 +26,9 @@ def load_robot(robot) -> Robot:
     Parameters
     ----------
     robot : str, os.PathLike or Robot
-        A built-in name such as ``"rs10n"`` (see :func:`builtin_robot_names`;
-        it wins over a file or folder of the same name: write ``./rs10n`` for the file),
-        or the path of a robot file (TOML, see :mod:`kincal.formats.robot_file`), or of
-        a URDF of a serial arm (``.urdf``, see :func:`kincal.formats.urdf.read_urdf`).
+        A built-in name such as ``"rs10n"`` (:func:`builtin_robot_names`; it wins over a file or
+        folder of the same name: write ``./rs10n`` for the file), or the path of a robot file (TOML,
+        :mod:`kincal.formats.robot_file`) or of a URDF of a serial arm (``.urdf``, :func:`read_urdf`).
 
     Raises
     ------
