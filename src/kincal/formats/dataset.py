@@ -247,8 +247,8 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     """
     path = Path(path)
     where = str(path)
-    robot = load_robot(robot) if robot is not None else None
     text, csv_sha256 = _read_text(path, where)
+    robot = load_robot(robot) if robot is not None else None
     header_cells = next(read_rows([text[:_header_end(text)].strip("\r\n")], where, DatasetError, skipinitialspace=True), [])
     if not any(h.strip() for h in header_cells):
         raise DatasetError(f"{where}: {_EMPTY}")
