@@ -334,7 +334,7 @@ def _classify_columns(names: list[str], where: str, robot):
         if not name:
             raise DatasetError(f"{where}: column {k + 1} has an empty name")
         if _EXTRA_RE.match(name):
-            continue  # optional full-pose columns: read by _read_pose_extras
+            continue  # optional full-pose columns: read by _pose_extras
         if m := _Q_RE.match(name):
             number, unit = int(m.group(1)), m.group(2)
             if unit not in ANGLE_TO_RAD and unit not in LENGTH_TO_MM:

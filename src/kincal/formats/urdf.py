@@ -341,15 +341,13 @@ def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
     k = 0
     for joint in chain.joints:
         out = out @ joint.origin
-        if joint.kind in ("revolute", "continuous"):
-            turn = np.broadcast_to(np.eye(4), out.shape).copy()
-            turn[:, :3, :3] = rotation_exp(q[:, k, None] * joint.axis)  # joint.axis is a unit vector
-            out = out @ turn
-            k += 1
-        elif joint.kind == "prismatic":
-            step = np.broadcast_to(np.eye(4), out.shape).copy()
-            step[:, :3, 3] = q[:, k, None] * joint.axis
-            out = out @ step
+        if joint.kind != "fixed":
+            motion = np.broadcast_to(np.eye(4), out.shape).copy()
+            if joint.kind == "prismatic":
+                motion[:, :3, 3] = q[:, k, None] * joint.axis
+            else:
+                motion[:, :3, :3] = rotation_exp(q[:, k, None] * joint.axis)  # joint.axis is a unit vector
+            out = out @ motion
             k += 1
         if joint.child == link:
             return out
