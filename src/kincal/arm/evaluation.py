@@ -16,7 +16,7 @@ from kincal.calibration.alarms import (FRAME_START_RATIO, data_noise_alarm, fram
                                       validation_error_alarm)
 from kincal.calibration.base import CalibrationResult, Problem, calibrate
 from kincal.calibration.full_pose import flange_rotations
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.model.compliance import actual_joints
 from kincal.model.error_model import BASE_NAMES, CalibrationModel
 from kincal.model.kinematics import smr_positions

@@ -22,7 +22,7 @@ from kincal.calibration.selection import (ParameterSelection, candidate_selectio
                                          select_parameters)
 from kincal.calibration.spec import spec_options
 from kincal.errors import InputError
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.model.compliance import actual_joints
 from kincal.model.conventions import PARALLEL_AXES_RAD, hayati_description
@@ -41,7 +41,7 @@ FRAME_PRIOR_STD_MM = 10.0
 
 
 def check_dataset(data, robot: Robot, label: str) -> None:
-    """A :class:`~kincal.formats.dataset.Dataset` (named ``label``) with one joint column per joint of ``robot``."""
+    """A :class:`~kincal.model.dataset.Dataset` (named ``label``) with one joint column per joint of ``robot``."""
     if not isinstance(data, Dataset):
         raise TypeError(f"{label} must be a kincal Dataset, got {type(data).__name__}")
     if data.joints.shape[1] != robot.n_joints:

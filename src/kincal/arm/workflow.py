@@ -39,7 +39,7 @@ from kincal.arm import evaluation, stages
 from kincal.arm.result import ArmCalibration, ArmValidation, CalibrationFailure, noise_source_label
 from kincal.calibration.alarms import frame_alarm, measurement_alarms
 from kincal.calibration.selection import DEFAULT_PRIORITY, parse_groups
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions

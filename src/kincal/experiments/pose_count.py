@@ -14,7 +14,7 @@ import pandas as pd
 from kincal.analysis.metrics import noise_floor
 from kincal.analysis.observability import reduction, select_from_blocks
 from kincal.calibration import calibrate
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.model.error_model import CalibrationModel
 from kincal.model.kinematics import smr_positions

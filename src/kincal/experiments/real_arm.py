@@ -18,7 +18,8 @@ import numpy as np
 from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.arm.workflow import calibrate_arm
 from kincal.errors import check_integer
-from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
+from kincal.formats.dataset import DatasetWarning, read_dataset
+from kincal.model.dataset import Dataset
 from kincal.io.output import repository_root
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions

@@ -21,7 +21,8 @@ from kincal.arm.compensation import solve_ik
 from kincal.cli import main
 from kincal.cli.fk import read_joints_file
 from kincal.errors import MissingFileError, check_integer
-from kincal.formats.dataset import Dataset, write_dataset
+from kincal.formats.dataset import write_dataset
+from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.io.csv import write_csv
 from kincal.io.json import read_json

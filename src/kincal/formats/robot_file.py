@@ -37,17 +37,12 @@ Schema (``schema = "kincal-robot/2"``)::
     joints = [2, 3]                # revolute joints, numbered from 1
     k_rad_per_m = [1e-4, 5e-5]     # [rad/m], whatever length_unit and angle_unit say
 
-Version 2 added ``[compliance]``: a calibration that identifies the
-``compliance`` group writes it, and every command that evaluates a robot
-(``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.
-
-Strings (``name``, ``source``, ``[notes]`` keys and values) may not hold
-control characters (``source`` and the note texts may hold tabs and
-newlines): the reader refuses them with the field named.  The writer
-(:func:`robot_to_toml`) goes through :mod:`tomli_w`, so every robot the reader
-accepts is written and read back equal (exactly with ``angle_unit="rad"``).
-
-Every error names the file and the key (and joint) at fault.
+A calibration that identifies the ``compliance`` group writes ``[compliance]``; every command that
+evaluates a robot (``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.  Strings
+(``name``, ``source``, ``[notes]`` keys and values) may not hold control characters (``source`` and
+the notes may hold tabs and newlines).  The writer goes through :mod:`tomli_w`, so every robot the
+reader accepts is written and read back equal (exactly with ``angle_unit="rad"``).  Every error
+names the file and the key (and joint) at fault.
 """
 
 from __future__ import annotations
@@ -60,7 +55,9 @@ from pathlib import Path
 import numpy as np
 import tomli_w
 
+from kincal.errors import InputError
 from kincal.io.files import atomic_write
+from kincal.io.json import read_toml
 from kincal.model.orientation import rpy_to_matrix
 from kincal.model.robot import Robot, RobotError
 from kincal.units import angle_factor, length_factor
@@ -111,9 +108,7 @@ def check_text(value, where: str, *, multiline: bool = False) -> str:
 def _compliance(table, where: str, n_joints: int) -> dict:
     if not isinstance(table, dict):
         raise RobotError(f"{where} must be a table")
-    unknown = set(table) - _COMPLIANCE_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_COMPLIANCE_KEYS)})")
+    _check_keys(table, _COMPLIANCE_KEYS, where)
     missing = sorted(_COMPLIANCE_KEYS - set(table))
     if missing:
         raise RobotError(f"{where}: missing key(s) {missing}")
@@ -130,9 +125,7 @@ def _compliance(table, where: str, n_joints: int) -> dict:
 def _frame(table, where: str, to_mm: float, to_rad: float) -> np.ndarray:
     if not isinstance(table, dict):
         raise RobotError(f"{where} must be a table")
-    unknown = set(table) - _FRAME_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_FRAME_KEYS)})")
+    _check_keys(table, _FRAME_KEYS, where)
     if "matrix" in table:
         if {"translation", "rpy"} & set(table):
             raise RobotError(f"{where}: give either 'matrix' or 'translation'/'rpy', not both")
@@ -162,9 +155,7 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     """
     if not isinstance(data, dict):
         raise RobotError(f"{where}: a robot file must be a TOML table")
-    unknown = set(data) - _TOP_KEYS
-    if unknown:
-        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_TOP_KEYS)})")
+    _check_keys(data, _TOP_KEYS, where)
     schema = data.get("schema", SCHEMA)
     if schema != SCHEMA:
         raise RobotError(f"{where}: schema {schema!r} is not supported (expected {SCHEMA!r})")
@@ -179,109 +170,86 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
     joints = data["joints"]
     if not isinstance(joints, list) or not joints:
         raise RobotError(f"{where}: 'joints' must be a non-empty array of tables ([[joints]])")
-    dh, types, limits, hayati, beta = [], [], [], [], []
-    for i, joint in enumerate(joints, start=1):
-        jw = f"{where}: joint {i}"
-        if not isinstance(joint, dict):
-            raise RobotError(f"{jw} must be a table")
-        unknown = set(joint) - _JOINT_KEYS
-        if unknown:
-            raise RobotError(f"{jw}: unknown key(s) {sorted(unknown)} (allowed: {sorted(_JOINT_KEYS)})")
-        kind = joint.get("type", "R")
-        if kind not in _TYPE_ALIASES:
-            raise RobotError(f"{jw}: type {kind!r} is not one of {sorted(_TYPE_ALIASES)}")
-        kind = _TYPE_ALIASES[kind]
-        for key in ("alpha", "a", "d", "limits"):
-            if key not in joint:
-                raise RobotError(f"{jw}: missing required key {key!r}")
-        dh.append(
-            [
-                _number(joint["alpha"], f"{jw} alpha") * to_rad,
-                _number(joint["a"], f"{jw} a") * to_mm,
-                _number(joint["d"], f"{jw} d") * to_mm,
-                _number(joint.get("theta", 0.0), f"{jw} theta") * to_rad,
-            ]
-        )
-        lim = _vector(joint["limits"], 2, f"{jw} limits")
-        if lim[0] > lim[1]:
-            raise RobotError(f"{jw} limits {lim.tolist()} must be [lower, upper]")
-        limits.append(lim * (to_rad if kind == "R" else to_mm))
-        types.append(kind)
-        flag = joint.get("hayati", False)
-        if not isinstance(flag, bool):
-            raise RobotError(f"{jw}: hayati must be true or false, got {flag!r}")
-        if "beta" in joint and not flag:
-            raise RobotError(f"{jw}: beta is only allowed with hayati = true")
-        if flag:
-            hayati.append(i)
-        beta.append(_number(joint.get("beta", 0.0), f"{jw} beta") * to_rad)
-    base = _frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad)
-    flange = _frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad)
+    dh, types, limits, beta = zip(*(_joint(joint, f"{where}: joint {i}", to_mm, to_rad)
+                                    for i, joint in enumerate(joints, start=1)))
     smr_table = data.get("smr", {})
     if not isinstance(smr_table, dict):
         raise RobotError(f"{where}: [smr] must be a table with the single key 'position'")
-    if set(smr_table) - {"position"}:
-        raise RobotError(f"{where}: [smr]: unknown key(s) {sorted(set(smr_table) - {'position'})} (allowed: ['position'])")
-    smr = _vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm
+    _check_keys(smr_table, {"position"}, f"{where}: [smr]")
     notes = data.get("notes", {})
     if not isinstance(notes, dict):
         raise RobotError(f"{where}: [notes] must map field names to strings")
     for key, text in notes.items():
         check_text(key, f"{where}: [notes] key {key!r}")
         check_text(text, f"{where}: [notes] {key}", multiline=True)
-    name = check_text(data["name"], f"{where}: name")
-    source = check_text(data.get("source", ""), f"{where}: source", multiline=True)
-    convention = check_text(data["convention"], f"{where}: convention")
-    compliance = _compliance(data["compliance"], f"{where}: [compliance]", len(joints)) if "compliance" in data else {}
+    fields = dict(
+        name=check_text(data["name"], f"{where}: name"),
+        convention=check_text(data["convention"], f"{where}: convention"),
+        base=_frame(data.get("base", {}), f"{where}: [base]", to_mm, to_rad),
+        flange=_frame(data.get("flange", {}), f"{where}: [flange]", to_mm, to_rad),
+        smr=_vector(smr_table.get("position", [0.0, 0.0, 0.0]), 3, f"{where}: [smr] position") * to_mm,
+        source=check_text(data.get("source", ""), f"{where}: source", multiline=True),
+        compliance=_compliance(data["compliance"], f"{where}: [compliance]", len(joints)) if "compliance" in data else {})
     try:
-        return Robot(
-            name=name,
-            convention=convention,
-            dh=np.array(dh),
-            joint_types=tuple(types),
-            joint_limits=np.array(limits),
-            base=base,
-            flange=flange,
-            smr=smr,
-            source=source,
-            notes=notes,
-            hayati=tuple(hayati),
-            beta=np.array(beta),
-            compliance=compliance,
-        )
+        return Robot(dh=np.array(dh), joint_types=types, joint_limits=np.array(limits), notes=notes,
+                     hayati=tuple(i for i, joint in enumerate(joints, start=1) if joint.get("hayati")),
+                     beta=np.array(beta), **fields)
     except RobotError as exc:
         raise RobotError(f"{where}: {exc}") from None
 
 
-def read_robot_file(path) -> Robot:
-    """Read a robot file (TOML).
+def _check_keys(table: dict, allowed: set, where: str) -> None:
+    unknown = set(table) - allowed
+    if unknown:
+        raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(allowed)})")
 
-    Parameters
-    ----------
-    path : str or os.PathLike
-        The file to read.
+
+def _joint(joint, where: str, to_mm: float, to_rad: float):
+    """One ``[[joints]]`` table: its DH row ``(alpha, a, d, theta)`` [rad, mm], type, limits and beta [rad]."""
+    if not isinstance(joint, dict):
+        raise RobotError(f"{where} must be a table")
+    _check_keys(joint, _JOINT_KEYS, where)
+    kind = joint.get("type", "R")
+    if kind not in _TYPE_ALIASES:
+        raise RobotError(f"{where}: type {kind!r} is not one of {sorted(_TYPE_ALIASES)}")
+    kind = _TYPE_ALIASES[kind]
+    for key in ("alpha", "a", "d", "limits"):
+        if key not in joint:
+            raise RobotError(f"{where}: missing required key {key!r}")
+    row = [_number(joint["alpha"], f"{where} alpha") * to_rad, _number(joint["a"], f"{where} a") * to_mm,
+           _number(joint["d"], f"{where} d") * to_mm, _number(joint.get("theta", 0.0), f"{where} theta") * to_rad]
+    limits = _vector(joint["limits"], 2, f"{where} limits")
+    if limits[0] > limits[1]:
+        raise RobotError(f"{where} limits {limits.tolist()} must be [lower, upper]")
+    flag = joint.get("hayati", False)
+    if not isinstance(flag, bool):
+        raise RobotError(f"{where}: hayati must be true or false, got {flag!r}")
+    if "beta" in joint and not flag:
+        raise RobotError(f"{where}: beta is only allowed with hayati = true")
+    beta = _number(joint.get("beta", 0.0), f"{where} beta") * to_rad
+    return row, kind, limits * (to_rad if kind == "R" else to_mm), beta
+
+
+def read_robot_file(path) -> Robot:
+    """Read a robot file (TOML) through :func:`kincal.io.json.read_toml` (once, regular files only).
 
     Raises
     ------
     RobotError
-        If the file cannot be read, is not valid TOML, or does not follow the
-        schema; the message names the file and the key at fault.
+        If the file cannot be read, is not valid TOML, or does not follow the schema; the
+        message names the file and the key at fault.
     """
     path = Path(path)
+    where = f"robot file {str(path)!r}"
+    if path.is_dir():
+        raise RobotError(f"{where} is a directory")
     try:
-        if path.is_dir():
-            raise RobotError(f"robot file {str(path)!r} is a directory")
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise RobotError(f"cannot read robot file {str(path)!r}: {exc.strerror or exc}") from None
-    except UnicodeDecodeError as exc:
-        raise RobotError(f"robot file {str(path)!r} is not a UTF-8 text (TOML) file: byte {exc.start} "
-                         f"({exc.object[exc.start:exc.start + 1]!r}) cannot be decoded") from None
-    try:
-        data = tomllib.loads(text)
+        data = read_toml(path, "robot file")
+    except InputError as exc:  # missing, a special file, too big, not UTF-8, nested too deep
+        raise RobotError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
-        raise RobotError(f"robot file {str(path)!r} is not valid TOML: {exc}") from None
-    return robot_from_dict(data, where=f"robot file {str(path)!r}")
+        raise RobotError(f"{where} is not valid TOML: {exc}") from None
+    return robot_from_dict(data, where=where)
 
 
 def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> dict:
@@ -290,36 +258,27 @@ def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
     Frames are written as full matrices, so a round trip is exact up to the
     unit conversion (exact for ``angle_unit="rad"``, ``length_unit="mm"``).
     """
-    to_rad = angle_factor(angle_unit)
-    to_mm = length_factor(length_unit)
-    def floats(values):
-        return [float(v) for v in values]
-
+    to_rad, to_mm = angle_factor(angle_unit), length_factor(length_unit)
     data = {"schema": SCHEMA, "name": robot.name, "convention": robot.convention, "length_unit": length_unit,
             "angle_unit": angle_unit, "source": robot.source}
     if robot.notes:
         data["notes"] = dict(robot.notes)
-    joints = []
-    for i in range(robot.n_joints):
-        alpha, a, d, theta = robot.dh[i]
-        kind = robot.joint_types[i]
-        joint = {"type": kind, "alpha": float(alpha / to_rad), "a": float(a / to_mm), "d": float(d / to_mm),
-                 "theta": float(theta / to_rad),
-                 "limits": floats(robot.joint_limits[i] / (to_rad if kind == "R" else to_mm))}
+    data["joints"] = []
+    for i, (kind, (alpha, a, d, theta)) in enumerate(zip(robot.joint_types, robot.dh.tolist())):
+        joint = {"type": kind, "alpha": alpha / to_rad, "a": a / to_mm, "d": d / to_mm, "theta": theta / to_rad,
+                 "limits": (robot.joint_limits[i] / (to_rad if kind == "R" else to_mm)).tolist()}
         if i + 1 in robot.hayati:
             joint.update(hayati=True, beta=float(robot.beta[i] / to_rad))
-        joints.append(joint)
-    data["joints"] = joints
+        data["joints"].append(joint)
     for key in ("base", "flange"):
         matrix = np.array(getattr(robot, key), dtype=float)
-        if np.array_equal(matrix, np.eye(4)):
-            continue
-        matrix[:3, 3] /= to_mm
-        data[key] = {"matrix": [floats(row) for row in matrix]}
-    data["smr"] = {"position": floats(robot.smr / to_mm)}
+        if not np.array_equal(matrix, np.eye(4)):
+            matrix[:3, 3] /= to_mm
+            data[key] = {"matrix": matrix.tolist()}
+    data["smr"] = {"position": (robot.smr / to_mm).tolist()}
     if robot.compliance:
         data["compliance"] = {"model": COMPLIANCE_MODEL, "joints": list(robot.compliance),
-                              "k_rad_per_m": floats(robot.compliance.values())}
+                              "k_rad_per_m": [float(k) for k in robot.compliance.values()]}
     return data
 
 
@@ -334,11 +293,5 @@ def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
 
 
 def write_robot_file(robot: Robot, path, **units) -> Path:
-    """Write ``robot`` to ``path`` atomically (:func:`kincal.io.files.atomic_write`).
-
-    Returns
-    -------
-    pathlib.Path
-        The path written.
-    """
+    """Write :func:`robot_to_toml` ``(robot, **units)`` to ``path`` atomically; return ``path``."""
     return atomic_write(path, robot_to_toml(robot, **units))

@@ -46,20 +46,20 @@ the modified convention).
 from __future__ import annotations
 
 import math
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from kincal.io.files import atomic_write
-from kincal.model.kinematics import smr_positions
-from kincal.model.orientation import matrix_to_rpy, rotation_exp, rpy_to_matrix
-from kincal.model.robot import Robot, RobotError
-from kincal.model.robot import require_robot
+from kincal.errors import InputError
 from kincal.formats.robot_file import check_text
-from kincal.model.transforms import invert_transform
+from kincal.io.files import atomic_write, read_text
+from kincal.io.numbers import first_non_number
+from kincal.model.kinematics import smr_positions
+from kincal.model.orientation import matrix_to_rpy, nearest_rotation, rotation_exp, rpy_to_matrix
+from kincal.model.robot import Robot, RobotError, require_robot
+from kincal.model.transforms import invert_transform, link_transform, rot, trans
 from kincal.units import LENGTH_TO_MM
 
 _MM_PER_M = LENGTH_TO_MM["m"]
@@ -75,25 +75,6 @@ READ_TOLERANCE_MM = 1e-6
 
 class URDFError(RobotError):
     """A URDF file cannot be read as a serial arm."""
-
-
-# ---------------------------------------------------------------------------
-# Small transforms
-# ---------------------------------------------------------------------------
-
-
-def _rot(axis: str, angle: float) -> np.ndarray:
-    c, s = math.cos(angle), math.sin(angle)
-    m = np.eye(4)
-    i, j = {"x": (1, 2), "y": (2, 0), "z": (0, 1)}[axis]
-    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
-    return m
-
-
-def _trans(axis: str, length: float) -> np.ndarray:
-    m = np.eye(4)
-    m["xyz".index(axis), 3] = length
-    return m
 
 
 def _origin_element(parent: ET.Element, transform: np.ndarray) -> None:
@@ -118,18 +99,13 @@ def link_origins(robot: Robot) -> tuple[list[np.ndarray], np.ndarray]:
     flange_origin : ndarray, shape (4, 4)
         ``<origin>`` of ``flange_joint`` (link n → flange).
     """
-    n = robot.n_joints
     alpha, a, d, theta = robot.dh.T
     if robot.convention == "modified":
-        origins = []
-        for i in range(n):
-            t = _rot("x", alpha[i])
-            if i + 1 in robot.hayati:
-                t = t @ _rot("y", robot.beta[i])
-            origins.append(t @ _trans("x", a[i]) @ _rot("z", theta[i]) @ _trans("z", d[i]))
-        return origins, robot.flange.copy()
-    constant = [_rot("z", theta[i]) @ _trans("z", d[i]) @ _trans("x", a[i]) @ _rot("x", alpha[i]) for i in range(n)]
-    return [np.eye(4)] + constant[:-1], constant[-1] @ robot.flange
+        beta = np.where(np.isin(np.arange(1, robot.n_joints + 1), robot.hayati), robot.beta, 0.0)
+        origins = rot("x", alpha) @ rot("y", beta) @ trans(a) @ rot("z", theta) @ trans(0.0, 0.0, d)
+        return list(origins), robot.flange.copy()
+    constant = link_transform("standard", alpha, a, d, theta)
+    return [np.eye(4), *constant[:-1]], constant[-1] @ robot.flange
 
 
 def robot_to_urdf(robot) -> str:
@@ -154,34 +130,24 @@ def robot_to_urdf(robot) -> str:
         + ". Lengths in metres, angles in radians, every number to full double precision. "
         "Effort and velocity limits are not known to kincal: they are written as 0; "
         "set them before using this file for motion planning. "))
-    for name in ["world", "base_link"] + [f"link{i + 1}" for i in range(robot.n_joints)] + ["flange", "smr"]:
+    n = robot.n_joints
+    links = ["world", "base_link", *(f"link{i + 1}" for i in range(n)), "flange", "smr"]
+    for name in links:
         ET.SubElement(root, "link", name=name)
-    joint = ET.SubElement(root, "joint", name="base_joint", type="fixed")
-    _origin_element(joint, robot.base)
-    ET.SubElement(joint, "parent", link="world")
-    ET.SubElement(joint, "child", link="base_link")
-    parent = "base_link"
-    for i in range(robot.n_joints):
-        child = f"link{i + 1}"
-        kind = "revolute" if robot.joint_types[i] == "R" else "prismatic"
-        joint = ET.SubElement(root, "joint", name=f"joint{i + 1}", type=kind)
-        _origin_element(joint, origins[i])
-        ET.SubElement(joint, "parent", link=parent)
-        ET.SubElement(joint, "child", link=child)
-        ET.SubElement(joint, "axis", xyz="0 0 1")
-        lower, upper = robot.joint_limits[i] / (1.0 if kind == "revolute" else _MM_PER_M)
-        ET.SubElement(joint, "limit", lower=repr(float(lower)), upper=repr(float(upper)), effort="0", velocity="0")
-        parent = child
-    joint = ET.SubElement(root, "joint", name="flange_joint", type="fixed")
-    _origin_element(joint, flange)
-    ET.SubElement(joint, "parent", link=parent)
-    ET.SubElement(joint, "child", link="flange")
     tool = np.eye(4)
     tool[:3, 3] = robot.smr
-    joint = ET.SubElement(root, "joint", name="smr_joint", type="fixed")
-    _origin_element(joint, tool)
-    ET.SubElement(joint, "parent", link="flange")
-    ET.SubElement(joint, "child", link="smr")
+    names = ["base_joint", *(f"joint{i + 1}" for i in range(n)), "flange_joint", "smr_joint"]
+    for k, (name, transform) in enumerate(zip(names, [robot.base, *origins, flange, tool])):
+        kind = "fixed" if not 1 <= k <= n else "revolute" if robot.joint_types[k - 1] == "R" else "prismatic"
+        joint = ET.SubElement(root, "joint", name=name, type=kind)
+        _origin_element(joint, transform)
+        ET.SubElement(joint, "parent", link=links[k])
+        ET.SubElement(joint, "child", link=links[k + 1])
+        if kind != "fixed":
+            ET.SubElement(joint, "axis", xyz="0 0 1")
+            lower, upper = robot.joint_limits[k - 1] / (1.0 if kind == "revolute" else _MM_PER_M)
+            ET.SubElement(joint, "limit", lower=repr(float(lower)), upper=repr(float(upper)), effort="0",
+                          velocity="0")
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="utf-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -239,13 +205,14 @@ class URDFChain:
 
 
 def _floats(text, count, where):
-    try:
-        values = [float(v) for v in (text or "").split()]
-    except ValueError:
-        raise URDFError(f"{where} must be {count} numbers, got {text!r}") from None
-    if len(values) != count or not all(math.isfinite(v) for v in values):
+    """``count`` finite numbers of an attribute (the strict syntax of :mod:`kincal.io.numbers`)."""
+    cells = (text or "").split()
+    if len(cells) != count or first_non_number(cells) is not None:
+        raise URDFError(f"{where} must be {count} numbers, got {text!r}")
+    values = np.array(cells, dtype=float)
+    if not np.all(np.isfinite(values)):
         raise URDFError(f"{where} must be {count} finite numbers, got {text!r}")
-    return np.array(values)
+    return values
 
 
 def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> URDFChain:
@@ -269,66 +236,30 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
     text = str(source)
     if text.lstrip().startswith("<"):
         where = where or "URDF text"
-        xml = text
     else:
         where = where or f"URDF file {text!r}"
         try:
-            xml = Path(text).read_text(encoding="utf-8")
-        except OSError as exc:
-            raise URDFError(f"cannot read {where}: {exc.strerror}") from None
+            text = read_text(text, "URDF file")
+        except InputError as exc:
+            raise URDFError(str(exc)) from None
     try:
-        root = ET.fromstring(xml)
+        root = ET.fromstring(text)
     except ET.ParseError as exc:
         raise URDFError(f"{where} is not valid XML: {exc}") from None
     if root.tag != "robot":
         raise URDFError(f"{where}: the root element must be <robot>, got <{root.tag}>")
     links = [link.get("name") for link in root.findall("link")]
-    joints = {}
-    parent_of = {}
+    joints = {}  # by child link
     for element in root.findall("joint"):
-        name = element.get("name") or "?"
-        jw = f"{where}: joint {name!r}"
-        kind = element.get("type")
-        if kind not in ("fixed", "revolute", "continuous", "prismatic", "floating", "planar"):
-            raise URDFError(f"{jw}: unknown type {kind!r}")
-        parent, child = element.find("parent"), element.find("child")
-        if parent is None or child is None:
-            raise URDFError(f"{jw}: needs <parent link=...> and <child link=...>")
-        parent, child = parent.get("link"), child.get("link")
-        origin = np.eye(4)
-        node = element.find("origin")
-        if node is not None:
-            origin[:3, 3] = _floats(node.get("xyz", "0 0 0"), 3, f"{jw} origin xyz") * _MM_PER_M
-            origin[:3, :3] = rpy_to_matrix(_floats(node.get("rpy", "0 0 0"), 3, f"{jw} origin rpy"))
-        node = element.find("axis")
-        axis = np.array([1.0, 0.0, 0.0]) if node is None else _floats(node.get("xyz"), 3, f"{jw} axis xyz")
-        norm = float(np.linalg.norm(axis))
-        if kind != "fixed" and norm < 1e-12:
-            raise URDFError(f"{jw}: axis is the zero vector")
-        limits = None
-        node = element.find("limit")
-        if kind in ("revolute", "prismatic"):
-            if node is None or node.get("lower") is None or node.get("upper") is None:
-                raise URDFError(f"{jw}: a {kind} joint needs <limit lower=... upper=...>")
-            factor = 1.0 if kind == "revolute" else _MM_PER_M
-            lower = _floats(node.get("lower"), 1, f"{jw} limit lower")[0] * factor
-            upper = _floats(node.get("upper"), 1, f"{jw} limit upper")[0] * factor
-            if lower > upper:
-                raise URDFError(f"{jw}: limit lower {lower} > upper {upper}")
-            limits = (lower, upper)
-        elif kind == "continuous":
-            limits = (-2 * math.pi, 2 * math.pi)
-        if element.find("mimic") is not None:
-            raise URDFError(f"{jw}: mimic joints are not part of a serial arm kincal can calibrate")
-        if child in parent_of:
-            raise URDFError(f"{where}: link {child!r} is the child of two joints")
-        joints[child] = URDFJoint(name, kind, parent, child, origin, axis / (norm or 1.0), limits)
-        parent_of[child] = parent
-    roots = [link for link in links if link not in parent_of]
+        joint = _read_joint(element, where)
+        if joint.child in joints:
+            raise URDFError(f"{where}: link {joint.child!r} is the child of two joints")
+        joints[joint.child] = joint
+    roots = [link for link in links if link not in joints]
     if len(roots) != 1:
         raise URDFError(f"{where}: expected one root link, found {roots or 'none'}")
     if tip is None:
-        parents = set(parent_of.values())
+        parents = {joint.parent for joint in joints.values()}
         leaves = [link for link in links if link not in parents]
         tip = "smr" if "smr" in links else "flange" if "flange" in links else (leaves[0] if len(leaves) == 1 else None)
         if tip is None:
@@ -336,8 +267,7 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
                             "name the tip link 'smr' or 'flange'")
     if tip not in links:
         raise URDFError(f"{where}: no link named {tip!r}")
-    path = []
-    link = tip
+    path, link = [], tip
     while link != roots[0]:
         if link not in joints:
             raise URDFError(f"{where}: link {link!r} is not connected to the root {roots[0]!r}")
@@ -347,11 +277,45 @@ def parse_urdf(source, *, tip: str | None = None, where: str | None = None) -> U
     for joint in path:
         if joint.kind in ("floating", "planar"):
             raise URDFError(f"{where}: joint {joint.name!r} is {joint.kind}: not a serial arm joint")
-    names = [j.child for j in path]
-    flange = "flange" if "flange" in names else tip
     if not any(j.kind != "fixed" for j in path):
         raise URDFError(f"{where}: no movable joint between {roots[0]!r} and {tip!r}")
+    flange = "flange" if "flange" in [j.child for j in path] else tip
     return URDFChain(name=root.get("name") or "URDF robot", root=roots[0], tip=tip, flange=flange, joints=tuple(path))
+
+
+def _read_joint(element: ET.Element, where: str) -> URDFJoint:
+    """One ``<joint>`` element: type, links, origin [mm], unit axis and limits [rad or mm]."""
+    name = element.get("name") or "?"
+    where = f"{where}: joint {name!r}"
+    kind = element.get("type")
+    if kind not in ("fixed", "revolute", "continuous", "prismatic", "floating", "planar"):
+        raise URDFError(f"{where}: unknown type {kind!r}")
+    parent, child = element.find("parent"), element.find("child")
+    if parent is None or child is None:
+        raise URDFError(f"{where}: needs <parent link=...> and <child link=...>")
+    origin = np.eye(4)
+    node = element.find("origin")
+    if node is not None:
+        origin[:3, 3] = _floats(node.get("xyz", "0 0 0"), 3, f"{where} origin xyz") * _MM_PER_M
+        origin[:3, :3] = rpy_to_matrix(_floats(node.get("rpy", "0 0 0"), 3, f"{where} origin rpy"))
+    node = element.find("axis")
+    axis = np.array([1.0, 0.0, 0.0]) if node is None else _floats(node.get("xyz"), 3, f"{where} axis xyz")
+    norm = float(np.linalg.norm(axis))
+    if kind != "fixed" and norm < 1e-12:
+        raise URDFError(f"{where}: axis is the zero vector")
+    limits = (-2 * math.pi, 2 * math.pi) if kind == "continuous" else None
+    node = element.find("limit")
+    if kind in ("revolute", "prismatic"):
+        if node is None or node.get("lower") is None or node.get("upper") is None:
+            raise URDFError(f"{where}: a {kind} joint needs <limit lower=... upper=...>")
+        factor = 1.0 if kind == "revolute" else _MM_PER_M
+        lower, upper = (_floats(node.get(key), 1, f"{where} limit {key}")[0] * factor for key in ("lower", "upper"))
+        if lower > upper:
+            raise URDFError(f"{where}: limit lower {lower} > upper {upper}")
+        limits = (lower, upper)
+    if element.find("mimic") is not None:
+        raise URDFError(f"{where}: mimic joints are not part of a serial arm kincal can calibrate")
+    return URDFJoint(name, kind, parent.get("link"), child.get("link"), origin, axis / (norm or 1.0), limits)
 
 
 def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
@@ -377,15 +341,13 @@ def urdf_forward(chain: URDFChain, q, *, link: str | None = None) -> np.ndarray:
     k = 0
     for joint in chain.joints:
         out = out @ joint.origin
-        if joint.kind in ("revolute", "continuous"):
-            turn = np.broadcast_to(np.eye(4), out.shape).copy()
-            turn[:, :3, :3] = rotation_exp(q[:, k, None] * joint.axis)  # joint.axis is a unit vector
-            out = out @ turn
-            k += 1
-        elif joint.kind == "prismatic":
-            step = np.broadcast_to(np.eye(4), out.shape).copy()
-            step[:, :3, 3] = q[:, k, None] * joint.axis
-            out = out @ step
+        if joint.kind != "fixed":
+            motion = np.broadcast_to(np.eye(4), out.shape).copy()
+            if joint.kind == "prismatic":
+                motion[:, :3, 3] = q[:, k, None] * joint.axis
+            else:
+                motion[:, :3, :3] = rotation_exp(q[:, k, None] * joint.axis)  # joint.axis is a unit vector
+            out = out @ motion
             k += 1
         if joint.child == link:
             return out
@@ -414,7 +376,7 @@ def _link_parameters(before: np.ndarray, after: np.ndarray):
     z = r.T @ after[:3, 2]
     beta = math.asin(max(-1.0, min(1.0, z[0])))
     alpha = math.atan2(-z[1], z[2])
-    x_prime = r @ (_rot("x", alpha) @ _rot("y", beta))[:3, 0]
+    x_prime = r @ (rot("x", alpha) @ rot("y", beta))[:3, 0]
     step = after[:3, 3] - o
     a = float(step @ x_prime)
     d = float(step @ after[:3, 2])
@@ -448,9 +410,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     n = len(movable)
     zero = np.zeros((1, n))
     # Joint frames at q = 0 (world = root link): points and unit directions of the axes.
-    frames = []
-    for joint in movable:
-        frames.append(urdf_forward(chain, zero, link=joint.child)[0])  # motion at 0: joint frame = child frame
+    frames = [urdf_forward(chain, zero, link=joint.child)[0] for joint in movable]  # at q = 0: joint = child frame
     parent_frame = urdf_forward(chain, zero, link=movable[0].parent)[0] if movable[0].parent != chain.root else np.eye(4)
     u = [f[:3, :3] @ j.axis for f, j in zip(frames, movable)]
     p = [f[:3, 3] for f in frames]
@@ -505,14 +465,12 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
         dh.append([alpha, a, d, theta])
     flange_world = urdf_forward(chain, zero, link=chain.flange)[0]
     tip_world = urdf_forward(chain, zero, link=chain.tip)[0]
-    last = dh_frames[-1]
-    flange = invert_transform(last) @ flange_world
+    flange = invert_transform(dh_frames[-1]) @ flange_world
     smr = (invert_transform(flange_world) @ tip_world)[:3, 3]
-    base = dh_frames[0]
-    limits = np.array([j.limits for j in movable])
     check_text(chain.name, f"{where}: robot name")
     robot = Robot(name=chain.name, convention="modified", dh=np.array(dh), joint_types=types,
-                  joint_limits=limits, base=_orthonormalise(base), flange=_orthonormalise(flange), smr=smr,
+                  joint_limits=np.array([j.limits for j in movable]), base=_orthonormalise(dh_frames[0]),
+                  flange=_orthonormalise(flange), smr=smr,
                   source=f"read from {where} by kincal.formats.urdf.read_urdf (modified DH re-derived from the joint axes)",
                   hayati=tuple(hayati), beta=beta)
     _check_against_chain(robot, chain, where, rng_seed)
@@ -520,10 +478,9 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
 
 
 def _orthonormalise(transform):
-    """Remove rounding from the rotation part (polar decomposition via SVD)."""
-    u, _, vt = np.linalg.svd(transform[:3, :3])
+    """``transform`` with its rotation part the nearest rotation (rounding removed)."""
     out = transform.copy()
-    out[:3, :3] = u @ vt
+    out[:3, :3] = nearest_rotation(transform[:3, :3])
     return out
 
 
@@ -559,5 +516,5 @@ def read_urdf(path, *, tip: str | None = None) -> Robot:
         See :func:`parse_urdf`; also if the chain cannot be written in DH form.
     """
     where = f"URDF file {str(path)!r}"
-    chain = parse_urdf(os.fspath(path), tip=tip, where=where)
+    chain = parse_urdf(str(path), tip=tip, where=where)
     return chain_to_robot(chain, where=where)

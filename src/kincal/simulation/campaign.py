@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.formats.dataset import Dataset
+from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.model.compliance import actual_joints
 from kincal.model.kinematics import smr_positions
