@@ -1,7 +1,7 @@
 # Table of contents (Jupyter Book 1). Notebooks are listed as notebooks/<name>: the pipeline
 # (kincal reproduce) puts the papermill-executed notebooks in notebooks/ beside these pages.
 # Extra runs of notebooks/runs.toml are not listed here: the pipeline adds a page for each,
-# after its base notebook, when it assembles the book (kincal.pipeline.generated_toc).
+# after its base notebook, when it assembles the book (kincal.pipeline.book.generated_toc).
 format: jb-book
 root: intro
 parts:

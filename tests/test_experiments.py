@@ -249,8 +249,8 @@ def test_run_experiment_rejects_unknown_parameters_before_computing():
 
 def test_notebook_declares_the_parameters_and_the_validator():
     nb = json.loads(NOTEBOOK.read_text(encoding="utf-8"))
-    # the bounds of kincal.notebook_parameters, then check_parameters
-    assert nb["metadata"]["kincal"] == {"validator": "kincal.notebook_parameters:rs10n_experiments"}
+    # the bounds of kincal.pipeline.parameters, then check_parameters
+    assert nb["metadata"]["kincal"] == {"validator": "kincal.pipeline.parameters:rs10n_experiments"}
     first = nb["cells"][0]
     assert "parameters" in first["metadata"].get("tags", [])
     tree = ast.parse("".join(first["source"]))
@@ -329,17 +329,19 @@ def test_figures_have_the_memoir_layout(default):
     ],
 )
 def test_pipeline_refuses_invalid_parameters_before_running(tmp_path, parameters, match):
-    from kincal.pipeline import PipelineError, reproduce
+    from kincal.pipeline.plan import PipelineError
+    from kincal.pipeline.run import reproduce
 
     out = tmp_path / "run"
     with pytest.raises(PipelineError, match=match):
         reproduce(out, only=["04_rs10n_experiments"], extra_parameters={"04_rs10n_experiments": parameters},
-                  book=False, log=lambda *_: None)
+                  book=False)
     assert list(tmp_path.iterdir()) == []  # no run, .partial or .failed folder
 
 
 def test_student_t_run_is_planned_and_valid():
-    from kincal.pipeline import check_run, planned_runs
+    from kincal.pipeline.parameters import check_run
+    from kincal.pipeline.plan import planned_runs
 
     runs = {r.name: r for r in planned_runs()}
     run = runs["04_rs10n_experiments_student_t"]

@@ -32,7 +32,7 @@ ESTIMATORS = ("kincal.model.kinematics", "kincal.model.error_model", "kincal.kal
               "kincal.analysis.identifiability", "kincal.analysis.observability")
 
 #: What calls the estimators and must never be called by them.
-CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.notebook_jobs", "kincal.cli",
+CALLERS = ("kincal.experiments", "kincal.study", "kincal.pipeline", "kincal.cli",
            "kincal.exercises", "kincal.experiments.real_arm", "kincal.experiments.shop_floor")
 
 #: A code cell of at most this many lines may define a small function; a longer one may not.  The

@@ -7,7 +7,9 @@ import textwrap
 
 import pytest
 
-from kincal.pipeline import NotebookRun, PipelineError, check_run, planned_runs, reproduce
+from kincal.pipeline.parameters import check_run
+from kincal.pipeline.plan import NotebookRun, PipelineError, planned_runs
+from kincal.pipeline.run import reproduce
 
 
 def _notebook(cells, validator=None):
@@ -64,7 +66,7 @@ def test_check_run_rejects_bad_parameters_before_running(notebooks):
 
 def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
     out = tmp_path / "runs" / "first"
-    reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
+    reproduce(out, notebooks_dir=notebooks, book=False)
     assert json.loads((out / "results" / "01_tiny" / "out.json").read_text()) == [1, 3, "a"]
     assert json.loads((out / "results" / "01_tiny_big" / "out.json").read_text()) == [1, 30, "a"]
     executed = json.loads((out / "notebooks" / "01_tiny.ipynb").read_text())
@@ -75,15 +77,15 @@ def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
     assert not (tmp_path / "runs" / "latest").exists()  # latest only points at complete runs
     assert (out / "index.html").is_file()
     with pytest.raises(PipelineError, match="already exists; choose another --out or pass --force"):
-        reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
+        reproduce(out, notebooks_dir=notebooks, book=False)
 
 
 def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(notebooks, tmp_path, capfd):
-    from kincal.pipeline import kernel_config
+    from kincal.pipeline.execution import kernel_config
 
     config = kernel_config(tmp_path / "sockets")
     assert config.KernelManager.transport == "ipc" and config.KernelManager.ip == str(tmp_path / "sockets" / "kernel")
-    reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False, log=lambda *_: None)
+    reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False)
     err = capfd.readouterr().err
     # ipykernel's transport warning, printed once per notebook before.  (Other kernel lines are not this
     # test's business: under xdist a kernel stopped by an earlier test of this file may still print its
@@ -92,7 +94,7 @@ def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(note
 
 
 def test_the_run_index_links_a_folder_of_many_files_once(tmp_path):
-    from kincal.pipeline import BULKY_FOLDER_FILES, write_index
+    from kincal.pipeline.record import BULKY_FOLDER_FILES, write_index
 
     results = tmp_path / "results" / "06_study"
     (results / "cache").mkdir(parents=True)
@@ -111,7 +113,7 @@ def test_invalid_parameters_leave_no_folder(notebooks, tmp_path):
     out = tmp_path / "runs" / "bad"
     with pytest.raises(PipelineError, match="count must be >= 0"):
         reproduce(out, notebooks_dir=notebooks, only=["01_tiny"], extra_parameters={"01_tiny": {"count": -2}},
-                  book=False, log=lambda *_: None)
+                  book=False)
     assert not (tmp_path / "runs").exists()
 
 
@@ -119,13 +121,13 @@ def test_failing_notebook_keeps_nothing_at_the_target(notebooks, tmp_path):
     (notebooks / "02_broken.ipynb").write_text(json.dumps(_notebook(["x = 1", "raise RuntimeError('boom')"])))
     out = tmp_path / "runs" / "broken"
     with pytest.raises(PipelineError, match="02_broken.*failed"):
-        reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
+        reproduce(out, notebooks_dir=notebooks, book=False)
     assert not out.exists()
     assert (tmp_path / "runs" / "broken.failed" / "notebooks" / "02_broken.ipynb").exists()
 
 
 def test_tag_for_book_puts_one_hidden_setup_cell_with_the_values_used_under_the_title(tmp_path):
-    from kincal.pipeline import tag_for_book
+    from kincal.pipeline.book import tag_for_book
 
     nb = _notebook(['seed = 1  # the seed\nnoise = "gaussian:0.01"\noutput_dir = "scratch"',
                     'seed = 2\noutput_dir = "/tmp/run/results"', "import math"])
@@ -145,7 +147,7 @@ def test_tag_for_book_puts_one_hidden_setup_cell_with_the_values_used_under_the_
 
 
 def test_an_extra_runs_page_captions_the_memoirs_items_as_counterparts(tmp_path):
-    from kincal.pipeline import tag_for_book
+    from kincal.pipeline.book import tag_for_book
 
     nb = _notebook(["seed = 1"])
     caption = "```{glue:figure} fig23\n:figclass: memoir-figure-23\n\nRegenerated: the deviations.\n```\n"
@@ -162,7 +164,7 @@ def test_an_extra_runs_page_captions_the_memoirs_items_as_counterparts(tmp_path)
     assert text.startswith("# Under Student-t noise")
 
 
-def _fake_build(book_dir, *, log=print):
+def _fake_build(book_dir):
     """Stand-in for the Jupyter Book build: records the toc it was given."""
     html = book_dir / "_build" / "html"
     html.mkdir(parents=True)
@@ -181,12 +183,12 @@ def book_src(tmp_path):
 
 
 def test_relative_out_and_path_parameters_resolve_from_the_current_folder(notebooks, tmp_path, monkeypatch):
-    from kincal.pipeline import resolve_path_parameters
+    from kincal.pipeline.parameters import resolve_path_parameters
 
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)
-    out = reproduce("runs/rel", notebooks_dir=notebooks, only=["01_tiny"], book=False, log=lambda *_: None)
+    out = reproduce("runs/rel", notebooks_dir=notebooks, only=["01_tiny"], book=False)
     assert out == elsewhere / "runs" / "rel"
     assert json.loads((elsewhere / "runs" / "rel" / "results" / "01_tiny" / "out.json").read_text()) == [1, 3, "a"]
     assert not (notebooks / "runs").exists() and not list(notebooks.glob("*.partial*"))
@@ -208,7 +210,7 @@ def test_float_for_an_int_parameter_is_refused(notebooks):
 
 
 def test_extra_runs_become_pages_under_their_base_notebook(tmp_path):
-    from kincal.pipeline import generated_toc
+    from kincal.pipeline.book import generated_toc
 
     toc = {"format": "jb-book", "root": "intro", "parts": [
         {"caption": "A", "chapters": [
@@ -243,13 +245,13 @@ def test_runs_toml_titles_and_errors(notebooks):
 
 def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_run(
         notebooks, book_src, tmp_path, monkeypatch):
-    import kincal.pipeline as pipeline
+    import kincal.pipeline.run as pipeline
 
     monkeypatch.setattr(pipeline, "build_book", _fake_build)
-    monkeypatch.setattr(pipeline, "build_pdf", lambda book_dir, run_dir, log=None: None)  # printed in the real build below
+    monkeypatch.setattr(pipeline, "build_pdf", lambda book_dir, run_dir: None)  # printed in the real build below
     runs = tmp_path / "runs"
     monkeypatch.setattr(pipeline, "RUNS_ROOT", runs)
-    quiet = dict(notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
+    quiet = dict(notebooks_dir=notebooks, book_src=book_src)
     full = reproduce(runs / "full", **quiet)
     assert (runs / "latest").resolve() == full
     toc = (full / "book" / "_build" / "html" / "index.html").read_text()
@@ -279,11 +281,11 @@ def test_single_run_with_book_copies_the_other_chapters_from_the_last_complete_r
 
 def test_output_inside_the_inputs_or_sources_is_refused(notebooks, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    from kincal.pipeline import REPO_ROOT
+    from kincal.pipeline.plan import REPO_ROOT
 
     for out in (notebooks, notebooks / "runs", REPO_ROOT / "notebooks", REPO_ROOT / "src" / "x", REPO_ROOT):
         with pytest.raises(PipelineError, match="contains|inside"):
-            reproduce(out, notebooks_dir=notebooks, force=True, book=False, log=lambda *_: None)
+            reproduce(out, notebooks_dir=notebooks, force=True, book=False)
     assert sorted(p.name for p in notebooks.iterdir()) == ["01_tiny.ipynb", "runs.toml"]
 
 
@@ -293,13 +295,13 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
     (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
     (notebooks / "runs.toml").write_text('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "01_tiny_big"\n'
                                          'title = "The big one"\nparameters = { count = 30 }\n')
-    out = reproduce(tmp_path / "runs" / "book", notebooks_dir=notebooks, book_src=book_src, log=lambda *_: None)
+    out = reproduce(tmp_path / "runs" / "book", notebooks_dir=notebooks, book_src=book_src)
     html = out / "book" / "_build" / "html"
     assert (html / "notebooks" / "01_tiny_big.html").is_file()
     assert "01_tiny_big" in (html / "notebooks" / "01_tiny.html").read_text()  # in the navigation
     assert "<h1>The big one" in (html / "notebooks" / "01_tiny_big.html").read_text()  # its own title
     # The whole book as one PDF beside it, with a table of contents, linked from the run's index.
-    from kincal.pipeline import find_chromium
+    from kincal.pipeline.book import find_chromium
 
     if find_chromium() is None:
         pytest.skip("no chromium: the PDF is skipped (an error in CI)")
@@ -314,7 +316,7 @@ def test_a_real_book_build_has_the_extra_run_page(notebooks, book_src, tmp_path)
 
 
 def test_printable_contents_lists_every_page_after_the_first_title():
-    from kincal.pipeline import printable_contents
+    from kincal.pipeline.book import printable_contents
 
     def section(anchor, level, title, body=""):
         return (f'<section class="tex2jax_ignore mathjax_ignore" id="{anchor}">\n<h{level}>{title}'
@@ -351,8 +353,8 @@ def test_jobs_change_nothing_but_the_timings(notebooks, tmp_path):
     (notebooks / "01_tiny.ipynb").write_text(json.dumps(nb))
     (notebooks / "02_other.ipynb").write_text(json.dumps(_notebook(
         ['output_dir = "scratch"', "import pathlib\npathlib.Path(output_dir, 'x.txt').write_text('x')\nprint('two')"])))
-    one = reproduce(tmp_path / "runs" / "one", notebooks_dir=notebooks, book=False, jobs=1, log=lambda *_: None)
-    two = reproduce(tmp_path / "runs" / "two", notebooks_dir=notebooks, book=False, jobs=2, log=lambda *_: None)
+    one = reproduce(tmp_path / "runs" / "one", notebooks_dir=notebooks, book=False, jobs=1)
+    two = reproduce(tmp_path / "runs" / "two", notebooks_dir=notebooks, book=False, jobs=2)
     assert _outputs(one) == _outputs(two)
     assert len(_outputs(two)[0]) == 3 and len(_outputs(two)[1]) == 3
     records = [json.loads((run / "run.json").read_text()) for run in (one, two)]
@@ -368,7 +370,7 @@ def test_a_failing_notebook_is_reported_by_name_and_the_others_are_kept(notebook
     (notebooks / "03_broken_too.ipynb").write_text(json.dumps(_notebook(["y = 1", "1 / 0"])))
     out = tmp_path / "runs" / "broken"
     with pytest.raises(PipelineError) as caught:
-        reproduce(out, notebooks_dir=notebooks, book=False, jobs=jobs, log=lambda *_: None)
+        reproduce(out, notebooks_dir=notebooks, book=False, jobs=jobs)
     message = str(caught.value)
     assert "2 of 4 notebooks failed (02_broken, 03_broken_too)" in message
     assert "RuntimeError" in message and "boom" in message and "ZeroDivisionError" in message
@@ -383,7 +385,7 @@ def test_a_failing_notebook_is_reported_by_name_and_the_others_are_kept(notebook
 
 
 def test_longest_first_uses_the_recorded_times_then_the_hints(notebooks):
-    from kincal.pipeline import expected_seconds, longest_first
+    from kincal.pipeline.record import expected_seconds, longest_first
 
     runs = [(NotebookRun(notebooks / "01_tiny.ipynb", name), {}) for name in ("a", "b", "c", "d", "e")]
     order = longest_first(runs, {"a": 1.0, "b": 30.0, "d": 5.0})
@@ -399,8 +401,8 @@ def test_longest_first_uses_the_recorded_times_then_the_hints(notebooks):
 
 @pytest.mark.parametrize("jobs", [0, -1, 1.5, True])
 def test_bad_jobs_is_refused_before_anything_runs(notebooks, tmp_path, jobs):
-    from kincal.pipeline import PipelineInputError
+    from kincal.pipeline.plan import PipelineInputError
 
     with pytest.raises(PipelineInputError, match="jobs must be a whole number of at least 1"):
-        reproduce(tmp_path / "runs" / "x", notebooks_dir=notebooks, book=False, jobs=jobs, log=lambda *_: None)
+        reproduce(tmp_path / "runs" / "x", notebooks_dir=notebooks, book=False, jobs=jobs)
     assert not (tmp_path / "runs").exists()

@@ -59,7 +59,7 @@ def test_every_bad_input_error_type_is_an_input_error():
     from kincal.formats.dataset import DatasetError
     from kincal.errors import InputError, MissingFileError
     from kincal.formats.importing import ImportFileError
-    from kincal.pipeline import PipelineInputError
+    from kincal.pipeline.plan import PipelineInputError
     from kincal.arm.planning import PlanError
     from kincal.analysis.registration import RegistrationError
     from kincal.model.robot import RobotError

@@ -171,9 +171,9 @@ def terminate(*_):
     raise Terminated
 
 signal.signal(signal.SIGTERM, terminate)
-from kincal.pipeline import reproduce
+from kincal.pipeline.run import reproduce
 try:
-    reproduce(sys.argv[1], notebooks_dir=sys.argv[2], book=False, jobs=int(sys.argv[3]), quiet=True, log=lambda *_: None)
+    reproduce(sys.argv[1], notebooks_dir=sys.argv[2], book=False, jobs=int(sys.argv[3]), quiet=True)
 except KeyboardInterrupt as exc:
     print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
     sys.exit(143 if isinstance(exc, Terminated) else 130)

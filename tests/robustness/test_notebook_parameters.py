@@ -11,8 +11,8 @@ import pytest
 
 from _helpers_rerun import REPO, assert_clean_error, kincal, listing
 
-from kincal.notebook_parameters import VALIDATORS
-from kincal.pipeline import NotebookRun, PipelineInputError, check_run, planned_runs
+from kincal.pipeline.parameters import VALIDATORS, check_run
+from kincal.pipeline.plan import NotebookRun, PipelineInputError, planned_runs
 
 RUNS = {run.name: run for run in planned_runs()}
 

@@ -1,29 +1,20 @@
 """The ``kincal`` command line.
 
-Each subcommand lives in its own module of this package, which defines
-``add_parser(subparsers)`` (registering its arguments and ``func``) and the
-function that runs it; the arguments they share (ROBOT, numbers and comma lists,
-``--seed``, ``--jobs``, ``--angle-unit``) and the exit codes are defined once, in
-:mod:`kincal.cli.arguments`.  Exit codes: 0 success, 1 a computation or output
-problem or an internal error, 2 bad usage or bad input (argparse's convention),
-3 alarms under ``calibrate --strict``, 4 a failing ``exercises check``,
-130 interrupted (Ctrl-C), 143 terminated (SIGTERM).
+Each subcommand lives in its own module, which defines ``add_parser(subparsers)`` (registering its
+arguments and ``func``) and the function that runs it; the vocabulary they share and the exit
+codes are defined once, in :mod:`kincal.cli.arguments`.  Bad input is
+:class:`kincal.errors.InputError` (every bad-input error of the library subclasses it): one line,
+exit 2.  :class:`~kincal.cli.arguments.CommandError` is a failure reported with its own exit
+code.  Any other exception is an internal error: one line naming its type, exit 1 (``--debug``
+shows the traceback).  A closed pipe on stdout (``kincal ... | head``) ends the command quietly.
 
-Bad input is :class:`kincal.errors.InputError`, which every bad-input error of the
-library subclasses: one line, exit 2.  :class:`CommandError` is a failure the
-command reports with its own exit code.  Any other exception is an internal error:
-one line naming its type, exit 1; the global ``--debug`` flag shows the traceback
-instead.  A closed pipe on stdout (``kincal ... | head``) ends the command quietly.
+Subcommand modules import the library inside their functions, not at module level: this is the
+command line's lazy loading (:func:`build_parser` imports every subcommand module, and ``kincal
+--help`` or a usage error should not wait for scipy, pandas, matplotlib and the methods to load).
 
-Subcommand modules import the library inside their ``run`` functions, not at module
-level: :func:`build_parser` imports every one of them, and ``kincal --help`` or a usage
-error should not wait for scipy, pandas, matplotlib and the calibration methods to load.
-
-Messages: the library logs through :mod:`logging` (``kincal.*`` loggers) and installs
-no handler; :func:`main` installs one on stderr for the run, showing INFO and above,
-``-v/--verbose`` adds DEBUG, ``-q/--quiet`` keeps only warnings and errors and turns
-the progress bars off.  Both are global options (``kincal -q calibrate ...``).
-Progress bars are also off when stderr is not a terminal.
+Messages: the library logs through :mod:`logging` and installs no handler; :func:`main` installs
+one on stderr for the run (INFO and above; ``-v`` adds DEBUG; ``-q`` keeps warnings and errors
+and turns the progress bars off, as does a stderr that is not a terminal).
 """
 
 from __future__ import annotations
@@ -35,41 +26,23 @@ import os
 import signal
 import sys
 
+from kincal import __version__
 from kincal.cli.arguments import (EXIT_ALARM, EXIT_CHECK_FAILED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
-                                  EXIT_TERMINATED, EXIT_USAGE, exit_codes_help, join_negative_values)
+                                  EXIT_TERMINATED, EXIT_USAGE, CommandError, exit_codes_help, join_negative_values)
+from kincal.errors import InputError, Terminated
+from kincal.progress import report_progress, tqdm_progress
 
 #: Subcommand modules, in the order ``kincal --help`` lists them.
-COMMANDS = [
-    "fk",
-    "reproduce",
-    "simulate",
-    "calibrate",
-    "validate",
-    "exercises",
-    "study",
-    "import_",
-    "plan",
-    "export",
-    "compensate",
-]
+COMMANDS = ["fk", "reproduce", "simulate", "calibrate", "validate", "exercises", "study", "import_", "plan", "export",
+            "compensate"]
 
 
 __all__ = ["EXIT_ALARM", "EXIT_CHECK_FAILED", "EXIT_FAILURE", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_TERMINATED",
            "EXIT_USAGE", "CommandError", "build_parser", "configure_logging", "main"]
 
 
-class CommandError(Exception):
-    """A failure a subcommand reports as one clear line, with its exit code (bad input is InputError)."""
-
-    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
-        super().__init__(message)
-        self.exit_code = exit_code
-
-
 def build_parser() -> argparse.ArgumentParser:
     """The top-level parser with every subcommand registered."""
-    from kincal import __version__
-
     parser = argparse.ArgumentParser(
         prog="kincal",
         description="Kinematic calibration of serial arms with Kalman and particle filters "
@@ -142,16 +115,11 @@ class _StderrHandler(logging.StreamHandler):
 
 
 def _terminate(signum, frame):
-    from kincal.errors import Terminated
-
     raise Terminated
 
 
 def main(argv=None) -> int:
     """Entry point of the ``kincal`` script; returns the exit code."""
-    from kincal.errors import InputError, Terminated
-    from kincal.progress import report_progress, tqdm_progress
-
     parser = build_parser()
     try:
         args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
@@ -165,7 +133,6 @@ def main(argv=None) -> int:
     logger = logging.getLogger("kincal")
     level = logger.level
     handler = configure_logging(command, quiet=quiet, verbose=args.verbose)
-    previous = None
     try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread (tests): leave SIGTERM alone
@@ -173,12 +140,9 @@ def main(argv=None) -> int:
     try:
         with report_progress(None if quiet else tqdm_progress()):  # bars only on a terminal
             return int(args.func(args) or EXIT_OK)
-    except CommandError as exc:
+    except (CommandError, InputError) as exc:
         print(f"{command}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except InputError as exc:
-        print(f"{command}: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return getattr(exc, "exit_code", EXIT_USAGE)
     except BrokenPipeError:
         # The reader went away (``| head``): stop quietly; point stdout at /dev/null so the
         # interpreter's final flush does not complain again.

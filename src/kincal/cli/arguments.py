@@ -1,43 +1,47 @@
-"""The command line's one argument vocabulary: exit codes, ROBOT, numbers, lists, seeds, jobs, units.
+"""The command line's one vocabulary: exit codes, ROBOT, numbers, lists, seeds, jobs, units, outputs.
 
-Every subcommand builds its arguments from this module, so the same thing is spelt, parsed and
-checked the same way in every command:
+Every subcommand builds its parser and its arguments from this module, so the same thing is
+spelt, parsed and checked the same way in every command:
 
-- ``ROBOT`` is a positional argument everywhere: a built-in name (``rs10n``, ``ur5``, ``ur10``),
-  a robot file (TOML) or a URDF.  A built-in name wins over a file or folder of the same name in
-  the current folder (write ``./ur5`` for the file); :func:`robot_inputs` says which files a
-  command reads.
-- Numbers are parsed by one strict parser (:func:`parse_number`): ASCII digits only (no ``_``
-  separator, no Arabic-Indic or full-width digits), finite.  Comma lists (``--joints``,
-  ``--tracker``, ``--smr``) accept negative numbers (``--joints -20,-50,0,0,0,0``:
-  :func:`join_negative_values` keeps argparse from taking ``-20,...`` for an option).
-- Integers go through :func:`kincal.errors.check_integer`, the library's one integer check.
-- ``--seed S``: the seed of the command's random generator, a whole number from 0, default 0.
-- ``--jobs N``: processes at once, a whole number from 1, or 0 (the default) for one per CPU core.
-- ``--angle-unit deg|rad``: the unit of joint angles given on the command line (``fk --joints``,
-  ``compensate --reference``) and of the joint columns ``simulate`` writes; default deg.
-- ``-q/--quiet`` and ``-v/--verbose`` are options of ``kincal`` itself, defined once; they may be
-  written before or after the command (``kincal -q calibrate ...`` or ``kincal calibrate ... -q``).
+- ``ROBOT`` is a positional argument everywhere: a built-in name, a robot file (TOML) or a URDF.
+  A built-in name wins over a file or folder of the same name (write ``./ur5`` for the file).
+- Numbers go through one strict parser (:func:`parse_number`: ASCII digits, finite); comma lists
+  (``--joints``, ``--tracker``, ``--smr``) may start with a minus sign (:func:`join_negative_values`);
+  integers through :func:`kincal.errors.check_integer`.
+- ``--seed S`` (from 0, default 0), ``--jobs N`` (from 1, or 0, the default: one per CPU core),
+  ``--angle-unit deg|rad`` (default deg), ``--out``/``--force`` (:func:`add_output`,
+  :func:`output_folder`); ``-q``/``-v`` are options of ``kincal`` itself, written before or after
+  the command.
 
-A type function raises :class:`argparse.ArgumentTypeError`, which argparse reports with the option's
-name and exit code 2; checks that need more than one argument raise :class:`kincal.errors.InputError`
-(also exit 2).  This module imports no numerical library: ``kincal --help`` stays fast.
+A type function raises :class:`argparse.ArgumentTypeError`, which argparse reports with the
+option's name (exit 2); checks that need more than one argument raise
+:class:`kincal.errors.InputError` (also exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
+import json
+import logging
 import math
 import os
 import re
+import textwrap
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
 
-from kincal.io.numbers import INTEGER, NUMBER
+import numpy as np
+
 from kincal.errors import InputError, check_integer
 from kincal.formats.robots import builtin_robot_names
+from kincal.io.numbers import INTEGER, NUMBER
+from kincal.io.output import check_output_folder, staged_folder
 
-# ---------------------------------------------------------------------------
-# Exit codes: the one list
-# ---------------------------------------------------------------------------
+logger = logging.getLogger("kincal.cli")
+
+# ---------------------------------------------------------------- exit codes: the one list
 
 EXIT_OK = 0
 EXIT_FAILURE = 1
@@ -60,22 +64,27 @@ EXIT_CODES = {
 }
 
 
+#: The exit codes of a command that can neither raise an alarm nor fail a check.
+COMMAND_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
+
+
+class CommandError(Exception):
+    """A failure a subcommand reports as one clear line, with its exit code (bad input is InputError)."""
+
+    def __init__(self, message: str, exit_code: int = EXIT_USAGE):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
 def exit_codes_help(*codes: int) -> str:
     """The ``exit codes:`` section of a command's help, for ``codes`` (default: every code)."""
-    import textwrap
-
     lines = ["exit codes:"]
     for code in codes or EXIT_CODES:
         lines += textwrap.wrap(EXIT_CODES[code], width=92, initial_indent=f"  {code:<4d} ", subsequent_indent=" " * 7)
     return "\n".join(lines) + "\n"
 
 
-# ---------------------------------------------------------------------------
-# Numbers
-# ---------------------------------------------------------------------------
-
-_NUMBER, _INTEGER = NUMBER, INTEGER  # the one strict syntax (kincal.io.numbers), also of the files read
-
+# ---------------------------------------------------------------- numbers
 
 def parse_number(text: str, name: str) -> float:
     """``text`` as a finite float, or an :class:`InputError` naming ``name``.
@@ -85,7 +94,7 @@ def parse_number(text: str, name: str) -> float:
     overflow (``1e999``) are refused; Python's :func:`float` accepts all but the last two.
     """
     s = str(text).strip()
-    if not _NUMBER.fullmatch(s):
+    if not NUMBER.fullmatch(s):
         if s.lower().lstrip("+-") in ("nan", "inf", "infinity"):
             raise InputError(f"{name} must be a finite number, got {text!r}")
         raise InputError(f"{name} must be a number (digits 0-9, a decimal point, an optional exponent), "
@@ -99,7 +108,7 @@ def parse_number(text: str, name: str) -> float:
 def parse_integer(text: str, name: str, low: int | None = None, high: int | None = None) -> int:
     """``text`` as an int in ``[low, high]`` (ASCII digits, optional sign), or a named :class:`InputError`."""
     s = str(text).strip()
-    if not _INTEGER.fullmatch(s):
+    if not INTEGER.fullmatch(s):
         check_integer(name, text, low, high)  # the message of the one integer check
     return check_integer(name, int(s), low, high)
 
@@ -243,16 +252,28 @@ def _groups(text: str) -> tuple[str, ...]:
 #: argparse type of ``--identify GROUPS`` (calibrate, plan): the group names, in model order.
 groups = _argparse_type(_groups, "groups")
 
+
+def add_identify(parser, help: str):
+    """``--identify GROUPS`` (calibrate, plan): the parameter groups, default ``dh,smr,base``."""
+    return parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
+                               help=f"{help} (default dh,smr,base)")
+
 #: argparse type of ``--noise SPEC`` (simulate, plan): a :class:`kincal.simulation.noise.NoiseModel`.
 noise_spec = _argparse_type(_noise, "noise spec")
 
 
-# ---------------------------------------------------------------------------
-# The shared arguments
-# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------- the shared arguments
 
 BUILTIN_ROBOTS = tuple(builtin_robot_names())  # the robot files shipped in kincal/robots
 ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
+
+
+def add_command(subparsers, name: str, *, help: str, description: str, epilog: str = "",
+                codes=COMMAND_CODES) -> argparse.ArgumentParser:
+    """A subcommand's parser: its description wrapped, its epilog (kept as written) and its exit codes."""
+    return subparsers.add_parser(name, help=help, description=textwrap.fill(description, width=92),
+                                 epilog=(epilog + "\n" if epilog else "") + exit_codes_help(*codes),
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
 
 
 def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = ROBOT_HELP):
@@ -262,8 +283,6 @@ def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = R
 
 def robot_inputs(*robots) -> list:
     """The files among ROBOT arguments (a built-in name reads no file), as :class:`~pathlib.Path`."""
-    from pathlib import Path
-
     return [Path(r) for r in robots if r is not None and str(r).lower() not in BUILTIN_ROBOTS and Path(r).exists()]
 
 
@@ -290,14 +309,67 @@ def add_angle_unit(parser, help: str = "unit of the joint angles"):
                                help=f"{help} (default deg; mm for prismatic joints in both)")
 
 
+def add_output(parser, metavar: str = "DIR", help: str = "output folder", *, required: bool = True):
+    """``--out DIR`` and ``--force``: a new output, replaced only with ``--force`` and only once complete."""
+    parser.add_argument("--out", type=Path, required=required, metavar=metavar, help=help)
+    parser.add_argument("--force", action="store_true", help=f"replace {metavar} if it exists (once the new one is complete)")
+
+
+@contextmanager
+def output_folder(args, inputs=()):
+    """The folder ``--out`` becomes (:func:`kincal.io.output.staged_folder`), from the block's writes.
+
+    An output folder that cannot be written there (no permission, a file in its path, a read-only
+    file system) is bad input, exit 2; any other write failure (a full disk) is exit 1; both name it.
+    """
+    try:
+        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
+            yield tmp
+    except OSError as exc:
+        bad_place = isinstance(exc, (PermissionError, NotADirectoryError, FileExistsError)) or exc.errno == errno.EROFS
+        raise CommandError(f"cannot write the output folder {args.out}: {exc.strerror or exc} ({exc.filename})",
+                           EXIT_USAGE if bad_place else EXIT_FAILURE) from None
+
+
+def check_output(args, inputs=()) -> None:
+    """The output-folder policy for ``--out``, before any computation (:func:`kincal.io.output.check_output_folder`)."""
+    check_output_folder(args.out, force=args.force, inputs=inputs)
+
+
+@contextmanager
+def warnings_logged(category=Warning):
+    """Warnings of ``category`` raised in the block, logged as one line each (``kincal CMD: warning: ...``)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", category)
+        yield
+    for warning in caught:
+        logger.warning("%s", warning.message)
+
+
+def check_same_robot(robot, *datasets) -> None:
+    """Refuse a dataset whose sidecar names another robot (an :class:`InputError`)."""
+    for data in datasets:
+        if data is not None and data.robot and data.robot != robot.name:
+            raise InputError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
+                             "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
+
+
+def joint_unit_names(joint_types) -> list[str]:
+    """The unit of each joint as the command line writes it: ``deg`` (revolute) or ``mm`` (prismatic)."""
+    return ["deg" if t == "R" else "mm" for t in joint_types]
+
+
+def joints_in_degrees(values, joint_types):
+    """Joint values (..., n) [rad, mm] in the command line's units: degrees for revolute joints, mm otherwise."""
+    return np.where(np.array([t == "R" for t in joint_types]), np.degrees(values), values)
+
+
 def parse_options(items) -> dict:
     """``-o KEY=VALUE`` items → dict; a value is JSON when it parses, else a string.
 
     A repeated KEY, a KEY that is not a name, or a value nested deeper than 32 levels is an
     :class:`InputError` naming the item.
     """
-    import json
-
     options: dict = {}
     for item in items:
         key, sep, value = item.partition("=")

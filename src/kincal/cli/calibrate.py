@@ -7,20 +7,21 @@ into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
-import textwrap
 import time
-import warnings
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import CommandError
 from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                                  add_number_list, add_robot, add_seed, exit_codes_help, groups)
+                                  CommandError, add_command, add_identify, add_number_list, add_output, add_robot,
+                                  add_seed, check_output, check_same_robot, logger, output_folder, parse_options,
+                                  robot_inputs, warnings_logged)
 from kincal.errors import InputError
+from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
+from kincal.formats.robots import load_robot
+from kincal.model.error_model import BASE_NAMES, SMR_NAMES
 
 _EPILOG = """\
 what it does:
@@ -97,28 +98,20 @@ examples:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "calibrate",
-        help="calibrate an arm (base frame, SMR offset, DH deviations) from tracker measurements",
-        description=textwrap.fill(
-            "Identify the base frame (tracker to robot base), the SMR/tool offset and the DH "
-            "deviations of ROBOT from laser-tracker measurements (IDENTIFICATION.csv), check them on "
-            "a validation set, and write the calibrated robot file, the deviations with their "
-            "uncertainties, result.json and a report into DIR.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED,
-                                                 EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(
+        subparsers, "calibrate", help="calibrate an arm (base frame, SMR offset, DH deviations) from tracker measurements",
+        description="Identify the base frame (tracker to robot base), the SMR/tool offset and the DH deviations of "
+        "ROBOT from laser-tracker measurements (IDENTIFICATION.csv), check them on a validation set, and write the "
+        "calibrated robot file, the deviations with their uncertainties, result.json and a report into DIR.",
+        epilog=_EPILOG, codes=(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED))
     add_robot(parser)
     parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path,
                         help="identification measurements (kincal-dataset/1 CSV)")
     parser.add_argument("--method", default="lm", help="identification method (default lm; see below)")
     parser.add_argument("--validate", metavar="VALIDATION.csv", type=Path,
                         help="validation measurements, not used for identification (recommended)")
-    parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
-                        help="parameter groups, comma-separated from base, tool (= smr), dh, compliance "
-                             "(gravity deflection of joints 2 and 3, lm only, with dh) (default dh,smr,base); "
-                             "without base the robot file's base frame is trusted")
+    add_identify(parser, "parameter groups, comma-separated from base, tool (= smr), dh, compliance (gravity "
+                 "deflection of joints 2 and 3, lm only, with dh); without base the robot file's base frame is trusted")
     parser.add_argument("--mask", metavar="NAMES",
                         help="comma-separated candidate parameters (default: every parameter of the groups)")
     parser.add_argument("--no-select", dest="select", action="store_false",
@@ -133,16 +126,12 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--strict", action="store_true",
                         help="exit with code 3 when the result raises any alarm (the output is still written)")
     add_seed(parser, "seed of the method's random generator")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new result is complete)")
+    add_output(parser)
     parser.add_argument("--no-figures", dest="figures", action="store_false", help="do not draw the PNG figures")
     parser.set_defaults(func=run)
 
 
 def _input_files(args) -> list[Path]:
-    from kincal.cli.arguments import robot_inputs
-    from kincal.formats.dataset import sidecar_path
-
     files = robot_inputs(args.robot)
     for path in (args.identification, args.validate):
         if path is not None:
@@ -161,27 +150,21 @@ def _check_input_path(path: Path) -> None:
 
 
 def run(args) -> int:
+    from kincal.arm.report import write_calibration_folder
+    from kincal.arm.workflow import CalibrationFailure, calibrate_arm
     from kincal.calibration import available_methods
     from kincal.calibration.base import check_options, not_used_note
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
-    from kincal.arm.report import write_calibration_folder
-    from kincal.arm.workflow import CalibrationFailure, calibrate_arm
-    from kincal.cli.arguments import parse_options
-    from kincal.io.output import check_output_folder, staged_folder
-    from kincal.formats.dataset import DatasetWarning, read_dataset
-    from kincal.model.error_model import BASE_NAMES, SMR_NAMES
-    from kincal.formats.robots import load_robot
 
     start = time.perf_counter()
 
     def progress(message: str) -> None:
-        if not args.quiet:
-            print(f"kincal calibrate: [{time.perf_counter() - start:6.2f} s] {message}", file=sys.stderr, flush=True)
+        logger.info("[%6.2f s] %s", time.perf_counter() - start, message)
 
     # Everything that can be checked is checked before any computation.
     for path in _input_files(args):
         _check_input_path(path)
-    check_output_folder(args.out, force=args.force, inputs=_input_files(args))
+    check_output(args, _input_files(args))
     if args.method not in available_methods():
         raise InputError(f"--method: unknown method {args.method!r}; available: {', '.join(available_methods())}")
     groups = args.identify
@@ -195,19 +178,12 @@ def run(args) -> int:
     n_parameters = (robot.n_parameters if "dh" in groups else 0) + len(SMR_NAMES) * ("smr" in groups) \
         + len(BASE_NAMES) * ("base" in groups)
     progress(f"reading: {args.identification}" + (f" and {args.validate}" if args.validate else ""))
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DatasetWarning)
+    with warnings_logged(DatasetWarning):
         identification = read_dataset(args.identification, robot, n_parameters=n_parameters)
         validation = read_dataset(args.validate, robot, n_parameters=0) if args.validate else None
-    for warning in caught:
-        print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
-    for data in (identification, validation):
-        if data is not None and data.robot and data.robot != robot.name:
-            raise InputError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
-                             "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
+    check_same_robot(robot, identification, validation)
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with warnings_logged():  # one line each, no source line
             arm = calibrate_arm(robot, identification, method=args.method, validation=validation, identify=groups,
                                 mask=args.mask, select=args.select, register=args.register,
                                 rng=np.random.default_rng(args.seed), progress=progress, **options)
@@ -215,20 +191,14 @@ def run(args) -> int:
         raise CommandError(f"calibration failed: {exc}", EXIT_FAILURE) from None
     except (ValueError, KeyError) as exc:  # kincal.calibration rejects bad options, masks and data so: bad input
         raise InputError(exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)) from None
-    for warning in caught:  # one line each, no source line
-        print(f"kincal calibrate: warning: {warning.message}", file=sys.stderr)
     note = not_used_note(args.method, arm.result.options.get("not_used", {}))
     if note:
         print(f"kincal calibrate: note: {note}", file=sys.stderr)
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate),
               "smr": None if args.smr is None else robot.smr.tolist()}
-    try:
-        with staged_folder(args.out, force=args.force, inputs=_input_files(args)) as tmp:
-            write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures,
-                                     progress=progress)
-    except OSError as exc:
-        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    with output_folder(args, _input_files(args)) as tmp:
+        write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures, progress=progress)
     print_summary(arm, args.out, figures=args.figures)
     if args.strict and arm.alarms:
         print(f"kincal calibrate: --strict: {len(arm.alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)

@@ -2,17 +2,16 @@
 
 from __future__ import annotations
 
-import argparse
-import json
-import textwrap
 from pathlib import Path
 
 import numpy as np
 
-from kincal.cli import CommandError
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
-                                  add_angle_unit, add_number_list, add_robot, exit_codes_help)
+from kincal.cli.arguments import (ROBOT_HELP, add_angle_unit, add_command, add_number_list, add_output, add_robot,
+                                  check_output, joint_unit_names, joints_in_degrees, output_folder, robot_inputs)
+from kincal.cli.fk import joint_values
 from kincal.errors import InputError
+from kincal.io.csv import write_csv
+from kincal.io.json import dumps
 
 _EPILOG = """\
 what it does, per target (batched over all targets):
@@ -58,16 +57,12 @@ example:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "compensate",
+    parser = add_command(
+        subparsers, "compensate",
         help="joints and corrected controller targets that make the calibrated arm reach Cartesian targets",
-        description=textwrap.fill(
-            "For Cartesian targets (tool-point positions or full poses, world frame), compute the joints "
-            "that reach them on the calibrated arm and the corrected targets to send to a controller that "
-            "only knows the nominal model.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        description="For Cartesian targets (tool-point positions or full poses, world frame), compute the joints that "
+        "reach them on the calibrated arm and the corrected targets to send to a controller that only knows the "
+        "nominal model.", epilog=_EPILOG)
     add_robot(parser, "calibrated", "CALIBRATED_ROBOT", "the calibrated arm: " + ROBOT_HELP
               + " (e.g. DIR/robot.toml of kincal calibrate)")
     parser.add_argument("targets", metavar="TARGETS.csv", type=Path, help="Cartesian targets (see below)")
@@ -79,13 +74,8 @@ def add_parser(subparsers) -> None:
     add_angle_unit(parser, "unit of the revolute joints of --reference")
     parser.add_argument("--keep-unreachable", action="store_true",
                         help="write unreachable targets with their flags instead of failing")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    add_output(parser)
     parser.set_defaults(func=run)
-
-
-def _deg(values, joint_types):
-    return np.where(np.array([t == "R" for t in joint_types]), np.degrees(values), values)
 
 
 def _fmt(value) -> str:
@@ -100,11 +90,10 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
-    from kincal.io.json import to_jsonable
     from kincal.model.orientation import matrix_to_rpy
 
     n = robot.n_joints
-    unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
+    unit = joint_unit_names(robot.joint_types)
     header = ["name", "x_mm", "y_mm", "z_mm"]
     if result.target_rotation is not None:
         header += ["rx_deg", "ry_deg", "rz_deg"]
@@ -113,10 +102,10 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     header += ["x_cmd_base_mm", "y_cmd_base_mm", "z_cmd_base_mm", "rx_cmd_base_deg", "ry_cmd_base_deg",
                "rz_cmd_base_deg"]
     header += ["correction_mm", "residual_mm", "rotation_residual_deg", "joint_change_deg_or_mm", "status", "flags"]
-    q_nom = _deg(result.q_nominal, robot.joint_types)
-    q_cal = _deg(result.q_calibrated, robot.joint_types)
+    q_nom = joints_in_degrees(result.q_nominal, robot.joint_types)
+    q_cal = joints_in_degrees(result.q_calibrated, robot.joint_types)
     change = np.max(np.abs(q_cal - q_nom), axis=1)
-    lines, commands, joints = [",".join(header)], [], []
+    rows, commands, joints = [], [], []
     commands.append("# corrected targets for the nominal controller, robot base frame: name x y z [mm] rx ry rz [deg], "
                     "R = Rz(rz) Ry(ry) Rx(rx); flagged targets are commented out")
     joints.append("# calibrated joints per target: name q1 ... qN [deg, mm for prismatic joints]; "
@@ -124,49 +113,38 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     for k in range(result.n_targets):
         usable = bool(result.ok[k])
         world, base = result.corrected_world[k], result.corrected_base[k]
-        cmd = list(world[:3, 3]) + list(np.degrees(matrix_to_rpy(world)))
         cmd_base = list(base[:3, 3]) + list(np.degrees(matrix_to_rpy(base)))
-        if not usable:
-            cmd = cmd_base = [np.nan] * 6
+        cmd = list(world[:3, 3]) + list(np.degrees(matrix_to_rpy(world))) + cmd_base if usable else [np.nan] * 12
         row = [targets.names[k].replace(",", ";")] + [repr(float(v)) for v in result.target_position[k]]
         if result.target_rotation is not None:
             row += [repr(float(v)) for v in np.degrees(matrix_to_rpy(result.target_rotation[k]))]
         row += [repr(float(v)) for v in q_nom[k]] + [repr(float(v)) for v in q_cal[k]]
-        row += [_fmt(v) for v in cmd + cmd_base]
+        row += [_fmt(v) for v in cmd]
         row += [_fmt(result.correction_mm[k]) if usable else "", repr(float(result.residual_mm[k])),
                 repr(float(np.degrees(result.rotation_residual_rad[k]))), repr(float(change[k])),
                 "ok" if usable else "flagged", ";".join(_flags(result, k))]
-        lines.append(",".join(row))
+        rows.append(row)
         prefix = "" if usable else "# " + ";".join(_flags(result, k)) + ": "
-        commands.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in
-                                                                   (list(base[:3, 3]) + list(np.degrees(matrix_to_rpy(base))))))
+        commands.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in cmd_base))
         joints.append(prefix + targets.names[k] + " " + " ".join(f"{v:.6f}" for v in q_cal[k]))
-    (folder / "compensated.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_csv(folder / "compensated.csv", header, rows)
     (folder / "commands.txt").write_text("\n".join(commands) + "\n", encoding="utf-8")
     (folder / "joints.txt").write_text("\n".join(joints) + "\n", encoding="utf-8")
     summary = {"schema": "kincal-compensation/1", "inputs": inputs, **result.summary()}
-    (folder / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    (folder / "summary.json").write_text(dumps(summary, indent=2) + "\n", encoding="utf-8")
 
 
 def run(args) -> int:
-    from kincal.cli.arguments import robot_inputs
-    from kincal.cli.fk import joint_values
-    from kincal.io.output import check_output_folder, staged_folder
     from kincal.arm.compensation import CompensationError, compensate
     from kincal.formats.robots import load_robot
     from kincal.formats.targets import read_targets
 
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
-    check_output_folder(args.out, force=args.force, inputs=inputs)
+    check_output(args, inputs)
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
     targets = read_targets(args.targets, calibrated)
-    reference = None
-    if args.reference is not None:
-        try:
-            reference = joint_values(args.reference, nominal, args.angle_unit)
-        except InputError as exc:
-            raise InputError(str(exc).replace("--joints", "--reference")) from None
+    reference = None if args.reference is None else joint_values(args.reference, nominal, args.angle_unit, "--reference")
     try:
         result = compensate(calibrated, nominal, targets.positions, target_rotation=targets.rotations,
                             q_nominal=targets.joints, reference=reference)
@@ -182,14 +160,10 @@ def run(args) -> int:
         raise InputError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
                            f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
     info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
-            "reference_deg": None if reference is None else _deg(reference, nominal.joint_types).tolist()}
-    try:
-        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
-            write_outputs(tmp, result, targets, calibrated, info)
-    except OSError as exc:
-        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
-    s = result.summary()
-    ok = result.ok
+            "reference_deg": None if reference is None else joints_in_degrees(reference, nominal.joint_types).tolist()}
+    with output_folder(args, inputs) as tmp:
+        write_outputs(tmp, result, targets, calibrated, info)
+    s, ok = result.summary(), result.ok
     print(f"{int(ok.sum())} of {len(targets)} targets compensated: correction mean "
           f"{s['correction_mm']['mean']:.4f} mm, max {s['correction_mm']['max']:.4f} mm; "
           f"residual on the calibrated arm max {s['residual_mm']['max']:.2e} mm" if ok.any() else

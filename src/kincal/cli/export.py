@@ -2,14 +2,7 @@
 
 from __future__ import annotations
 
-import argparse
-import sys
-import textwrap
-from pathlib import Path
-
-from kincal.cli import CommandError
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_robot,
-                                  exit_codes_help)
+from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_output, add_robot, robot_inputs, logger
 
 _EPILOG = """\
 formats:
@@ -37,37 +30,25 @@ examples:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "export",
-        help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
-        description=textwrap.fill("Export ROBOT (a built-in name, a robot file or a URDF) to another format: "
-                                  "URDF for robot programming and simulation tools, or a kincal robot file.",
-                                  width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(subparsers, "export", help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
+                         description="Export ROBOT (a built-in name, a robot file or a URDF) to another format: URDF "
+                         "for robot programming and simulation tools, or a kincal robot file.", epilog=_EPILOG)
     add_robot(parser)
     parser.add_argument("--format", choices=("urdf", "toml"), default="urdf", help="output format (default urdf)")
-    parser.add_argument("--out", required=True, type=Path, metavar="FILE", help="output file")
-    parser.add_argument("--force", action="store_true", help="replace FILE if it exists")
+    add_output(parser, "FILE", "output file")
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from kincal.io.output import check_output_file
-    from kincal.model.robot import RobotError
-    from kincal.formats.robots import load_robot
     from kincal.formats.robot_file import write_robot_file
+    from kincal.formats.robots import load_robot
     from kincal.formats.urdf import urdf_omissions, write_urdf
+    from kincal.io.output import check_output_file
 
-    robot_path = Path(args.robot)
-    inputs = [robot_path] if robot_path.exists() else []
+    inputs = robot_inputs(args.robot)
     check_output_file(args.out, force=args.force, inputs=inputs)
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    out = Path(args.out)
+    robot = load_robot(args.robot)
+    out = args.out
     omissions = urdf_omissions(robot) if args.format == "urdf" else []
     sidecar = out.with_name(out.name + ".kincal.toml")
     if omissions:
@@ -82,8 +63,7 @@ def run(args) -> int:
     except OSError as exc:
         raise CommandError(f"cannot write {out}: {exc}", EXIT_FAILURE) from None
     for omission in omissions:
-        print(f"kincal export: warning: {out} does not hold {omission}; the complete model is in {sidecar}",
-              file=sys.stderr)
+        logger.warning("%s does not hold %s; the complete model is in %s", out, omission, sidecar)
     extra = f", Hayati joints {list(robot.hayati)}" if robot.hayati else ""
     print(f"wrote {out}: {robot.name}, {robot.n_joints} joints ({robot.convention} DH{extra}) as {args.format}")
     return 0

@@ -2,34 +2,39 @@
 
 from __future__ import annotations
 
-import argparse
 import re
 import sys
 
 import numpy as np
 
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, add_angle_unit, add_number_list, add_robot,
-                                  exit_codes_help, integer)
+from kincal.cli.arguments import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, add_angle_unit, add_command, add_number_list,
+                                  add_robot, integer, logger)
 from kincal.errors import InputError
+from kincal.formats.dataset import MAX_FILE_BYTES
+from kincal.formats.robots import load_robot
+from kincal.io.csv import format_csv
+from kincal.io.csv import rows as csv_rows
+from kincal.io.files import atomic_write, read_input
+from kincal.io.numbers import is_number_text
+from kincal.io.output import check_output_file
+from kincal.model.compliance import actual_joints
+from kincal.model.kinematics import forward_kinematics, smr_positions
+from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "fk",
-        help="print the base-to-flange transform and the SMR position of one configuration",
-        description="Forward kinematics (I.5) of one joint configuration: prints the 4x4 "
-        "transform from the robot base to the flange and the SMR position, in mm. "
-        "If the robot has a base frame other than the identity, the world (tracker) "
-        "frame values are printed too. A robot file with a gravity compliance ([compliance]) is "
-        "evaluated at the joints it reaches (commanded + deflection). With --joints-file FILE.csv "
-        "(joint columns q1_deg…qN_deg or q1_rad…, _mm/_m for prismatic joints, as in a measurement file; "
-        "other columns are ignored) it writes one CSV row x_mm,y_mm,z_mm per configuration: the SMR "
-        "position in the world (tracker) frame, to stdout or to --out FILE.",
+    parser = add_command(
+        subparsers, "fk", help="print the base-to-flange transform and the SMR position of one configuration",
+        description="Forward kinematics (I.5) of one joint configuration: prints the 4x4 transform from the robot "
+        "base to the flange and the SMR position, in mm. If the robot has a base frame other than the identity, the "
+        "world (tracker) frame values are printed too. A robot file with a gravity compliance ([compliance]) is "
+        "evaluated at the joints it reaches (commanded + deflection). With --joints-file FILE.csv (joint columns "
+        "q1_deg…qN_deg or q1_rad…, _mm/_m for prismatic joints, as in a measurement file; other columns are ignored) "
+        "it writes one CSV row x_mm,y_mm,z_mm per configuration: the SMR position in the world (tracker) frame, to "
+        "stdout or to --out FILE.",
         epilog="examples:\n  kincal fk rs10n --joints -20,-50,10,0,30,0\n"
-        "  kincal fk rs10n --joints-file campaign/identification.csv --out positions.csv\n\n"
-        + exit_codes_help(EXIT_OK, EXIT_USAGE, EXIT_FAILURE),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        "  kincal fk rs10n --joints-file campaign/identification.csv --out positions.csv\n",
+        codes=(EXIT_OK, EXIT_USAGE, EXIT_FAILURE))
     add_robot(parser)
     which = parser.add_mutually_exclusive_group(required=True)
     add_number_list(which, "--joints", metavar="Q1,...,QN",
@@ -44,21 +49,15 @@ def add_parser(subparsers) -> None:
     parser.set_defaults(func=run)
 
 
-def joint_values(values, robot, angle_unit: str) -> np.ndarray:
-    """``--joints`` values (n,) in rad/mm, checked against the robot's joint count."""
-    from kincal.units import joint_factors
-
+def joint_values(values, robot, angle_unit: str, option: str = "--joints") -> np.ndarray:
+    """The values (n,) of a joints option in rad/mm, checked against the robot's joint count."""
     values = np.asarray(values, dtype=float)
     if values.size != robot.n_joints:
-        raise InputError(f"--joints has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints")
+        raise InputError(f"{option} has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints")
     return values * joint_factors(robot.joint_types, angle_unit, "mm")
 
 
 def run(args) -> int:
-    from kincal.model.compliance import actual_joints
-    from kincal.model.kinematics import forward_kinematics
-    from kincal.formats.robots import load_robot
-
     robot = load_robot(args.robot)
     if args.joints_file is not None:
         return run_joints_file(args, robot)
@@ -68,8 +67,7 @@ def run(args) -> int:
     if not robot.within_limits(q[None, :])[0]:
         low, high = robot.joint_limits[:, 0], robot.joint_limits[:, 1]
         outside = [k + 1 for k in np.flatnonzero((q < low) | (q > high))]
-        print(f"kincal fk: warning: joint(s) {', '.join(map(str, outside))} outside the limits of robot "
-              f"{robot.name!r}", file=sys.stderr)
+        logger.warning("joint(s) %s outside the limits of robot %r", ", ".join(map(str, outside)), robot.name)
     nominal_base = robot.replace(base=np.eye(4))
     reached = actual_joints(robot, q)  # the gravity compliance of the robot file, if any
     base_T_flange = forward_kinematics(nominal_base, reached)[0]
@@ -108,12 +106,6 @@ def read_joints_file(path, robot) -> np.ndarray:
     InputError
         Naming the file, and the data row (file line = row + 1) and column at fault.
     """
-    from kincal.formats.dataset import MAX_FILE_BYTES
-    from kincal.io.csv import rows as csv_rows
-    from kincal.io.files import read_input
-    from kincal.io.numbers import is_number_text
-    from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
-
     where = f"joints file {str(path)!r}"
     raw = read_input(path, "joints file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     try:
@@ -166,19 +158,13 @@ def read_joints_file(path, robot) -> np.ndarray:
 
 def run_joints_file(args, robot) -> int:
     """``--joints-file``: the SMR position of every configuration, as CSV ``x_mm,y_mm,z_mm`` (world frame)."""
-    from kincal.model.compliance import actual_joints
-    from kincal.io.csv import format_csv
-    from kincal.io.files import atomic_write
-    from kincal.io.output import check_output_file
-    from kincal.model.kinematics import smr_positions
-
     out = None if args.out is None else check_output_file(args.out, force=args.force, inputs=[args.joints_file])
     q = read_joints_file(args.joints_file, robot)
     outside = ~robot.within_limits(q)
     if outside.any():
         rows = np.flatnonzero(outside) + 1
-        print(f"kincal fk: warning: {rows.size} configuration(s) outside the limits of robot {robot.name!r} "
-              f"(data row(s) {', '.join(map(str, rows[:10]))}{' …' if rows.size > 10 else ''})", file=sys.stderr)
+        logger.warning("%d configuration(s) outside the limits of robot %r (data row(s) %s%s)", rows.size, robot.name,
+                       ", ".join(map(str, rows[:10])), " …" if rows.size > 10 else "")
     positions = smr_positions(robot, actual_joints(robot, q))  # world frame; the robot file's compliance, if any
     text = format_csv(["x_mm", "y_mm", "z_mm"], ([f"{v:.{args.precision}f}" for v in p] for p in positions))
     if out is None:

@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-import argparse
-import textwrap
 import warnings
 from pathlib import Path
 
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
-                                  add_robot, exit_codes_help)
+from kincal.cli.arguments import ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder, robot_inputs
 from kincal.errors import InputError
 
 _EPILOG = """\
@@ -33,17 +30,12 @@ example (the UR10 data shipped with kincal):
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "import",
-        help="convert measurement files as instruments export them (delimiter, decimal comma, "
+    parser = add_command(
+        subparsers, "import", help="convert measurement files as instruments export them (delimiter, decimal comma, "
         "column names, units) into kincal datasets",
-        description=textwrap.fill("Read measurement files exported by a laser tracker or a robot controller "
-                                  "(any delimiter, decimal comma, own column names, rad/deg, m/mm, optional "
-                                  "per-point standard deviations and orientations) and write them as kincal "
-                                  "datasets.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        description="Read measurement files exported by a laser tracker or a robot controller (any delimiter, "
+        "decimal comma, own column names, rad/deg, m/mm, optional per-point standard deviations and orientations) "
+        "and write them as kincal datasets.", epilog=_EPILOG)
     add_robot(parser, help=ROBOT_HELP + "; the joints are checked against it")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="measurement file(s) to convert")
     parser.add_argument("--mapping", type=Path, metavar="MAP.toml", help="mapping file (kincal-import/1)")
@@ -60,8 +52,7 @@ def add_parser(subparsers) -> None:
                         help="Euler sequence: 'xyz' extrinsic = roll/pitch/yaw (default), 'XYZ' intrinsic, ...")
     parser.add_argument("--orientation-std", metavar="CA,CB,CC", help="per-point orientation std columns")
     parser.add_argument("--temperature", metavar="C", help="temperature column [degC]")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    add_output(parser)
     parser.set_defaults(func=run)
 
 
@@ -88,10 +79,7 @@ def build_mapping(args):
 
 def run(args) -> int:
     from kincal.formats.dataset import DatasetError, read_dataset, write_dataset
-    from kincal.io.output import check_output_folder, staged_folder
     from kincal.formats.importing import import_measurements
-
-    from kincal.cli.arguments import robot_inputs
     from kincal.formats.robots import load_robot
 
     mapping = build_mapping(args)
@@ -104,11 +92,9 @@ def run(args) -> int:
     if repeated:
         raise InputError(f"input files share the name(s) {', '.join(repeated)}; convert them into separate --out folders")
     inputs = list(args.files) + ([args.mapping] if args.mapping else []) + robot_inputs(args.robot)
-    check_output_folder(args.out, force=args.force, inputs=inputs)
-    datasets = []
-    for path in args.files:  # read and check everything before writing anything
-        datasets.append(import_measurements(path, mapping, robot=args.robot))
-    with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
+    check_output(args, inputs)
+    datasets = [import_measurements(path, mapping, robot=args.robot) for path in args.files]  # all read, then written
+    with output_folder(args, inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():

@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
-import json
-import textwrap
 from pathlib import Path
 
-import numpy as np
-
-from kincal.cli import CommandError
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                                  add_number_list, add_robot, add_seed, exit_codes_help, groups, integer, noise_spec)
+from kincal.io.csv import write_csv
+from kincal.io.json import dumps
+from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_command, add_identify, add_number_list, add_output,
+                                  add_robot, add_seed, check_output, integer, joint_unit_names, joints_in_degrees,
+                                  noise_spec, output_folder, robot_inputs)
 
 _EPILOG = """\
 what it does:
@@ -48,22 +45,16 @@ example:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "plan",
-        help="propose N measurement poses for a workcell and predict the calibration error",
-        description=textwrap.fill(
-            "Propose N measurement poses, valid in the workcell and most informative for the parameters "
-            "the chosen groups can identify; predict the validation error after calibration at the assumed "
-            "tracker noise, against random poses, and its curve against N.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(
+        subparsers, "plan", help="propose N measurement poses for a workcell and predict the calibration error",
+        description="Propose N measurement poses, valid in the workcell and most informative for the parameters the "
+        "chosen groups can identify; predict the validation error after calibration at the assumed tracker noise, "
+        "against random poses, and its curve against N.", epilog=_EPILOG)
     add_robot(parser)
     parser.add_argument("--n", type=integer(1, 100_000), required=True, metavar="N", help="number of poses to measure")
     parser.add_argument("--workcell", type=Path, metavar="FILE", help="workcell file (TOML, see below)")
     add_number_list(parser, "--tracker", n=3, metavar="X,Y,Z", help="tracker position in the world frame [mm]")
-    parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
-                        help="groups that will be calibrated, as kincal calibrate (default dh,smr,base)")
+    add_identify(parser, "groups that will be calibrated, as kincal calibrate")
     parser.add_argument("--noise", type=noise_spec, default="gaussian:0.01", metavar="SPEC",
                         help="assumed tracker noise, as kincal simulate (default gaussian:0.01)")
     parser.add_argument("--coverage", choices=("small", "large", "full"), default=None,
@@ -73,38 +64,27 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--n-validation", type=integer(1, 100_000), default=100, metavar="MV",
                         help="validation poses (default 100)")
     add_seed(parser, "seed of the candidate and validation poses")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    add_output(parser)
     parser.set_defaults(func=run)
-
-
-def _joint_table(joints, robot) -> tuple[list[str], np.ndarray]:
-    unit = ["deg" if t == "R" else "mm" for t in robot.joint_types]
-    values = np.where(np.array([t == "R" for t in robot.joint_types]), np.degrees(joints), joints)
-    return [f"q{i + 1}_{unit[i]}" for i in range(robot.n_joints)], values
 
 
 def write_plan(folder: Path, plan, inputs: dict) -> None:
     """Write the plan's files (see the command's help) into ``folder``."""
-    from kincal.io.json import to_jsonable
-
     robot = plan.robot
+    names = [f"q{i + 1}_{unit}" for i, unit in enumerate(joint_unit_names(robot.joint_types))]
     for stem, joints, label in (("poses", plan.joints, "P"), ("validation_poses", plan.validation_joints, "V")):
-        names, values = _joint_table(joints, robot)
-        lines = [",".join(["pose"] + names)]
-        lines += [",".join([f"{label}{k + 1:03d}"] + [repr(float(v)) for v in row]) for k, row in enumerate(values)]
-        (folder / f"{stem}.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        values = joints_in_degrees(joints, robot.joint_types)
+        write_csv(folder / f"{stem}.csv", ["pose"] + names,
+                  ([f"{label}{k + 1:03d}"] + [repr(float(v)) for v in row] for k, row in enumerate(values)))
         text = [f"# {robot.name}: {len(values)} {'measurement' if label == 'P' else 'validation'} poses, "
                 f"joint values in degrees (mm for prismatic joints), in measuring order"]
         text += [f"{label}{k + 1:03d} " + " ".join(f"{v:.6f}" for v in row) for k, row in enumerate(values)]
         (folder / f"{stem}.txt").write_text("\n".join(text) + "\n", encoding="utf-8")
-    curve = ["n_poses,planned_mm,random_median_mm,random_p10_mm,random_p90_mm"]
-    curve += [",".join(repr(float(c[k])) if k != "n_poses" else str(c[k]) for k in
-                       ("n_poses", "planned_mm", "random_median_mm", "random_p10_mm", "random_p90_mm"))
-              for c in plan.curve]
-    (folder / "curve.csv").write_text("\n".join(curve) + "\n", encoding="utf-8")
+    columns = ("n_poses", "planned_mm", "random_median_mm", "random_p10_mm", "random_p90_mm")
+    write_csv(folder / "curve.csv", columns, ([str(c["n_poses"])] + [repr(float(c[k])) for k in columns[1:]]
+                                              for c in plan.curve))
     summary = {"schema": "kincal-plan/1", "inputs": inputs, **plan.summary()}
-    (folder / "plan.json").write_text(json.dumps(to_jsonable(summary), indent=2) + "\n", encoding="utf-8")
+    (folder / "plan.json").write_text(dumps(summary, indent=2) + "\n", encoding="utf-8")
     (folder / "report.md").write_text(report_text(plan, inputs), encoding="utf-8")
 
 
@@ -146,37 +126,26 @@ def report_text(plan, inputs: dict) -> str:
 
 
 def run(args) -> int:
-    from kincal.cli.arguments import robot_inputs
-    from kincal.io.output import check_output_folder, staged_folder
     from kincal.arm.planning import plan_campaign, read_workcell
     from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
     inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]
-    check_output_folder(args.out, force=args.force, inputs=inputs)
+    check_output(args, inputs)
     robot = load_robot(args.robot)
     noise = args.noise
-    coverage = "large"
-    if args.workcell is not None:
-        workcell, coverage = read_workcell(args.workcell, robot)
-    else:
-        workcell = default_workcell(robot)
-    tracker = args.tracker
-    if tracker is not None:
-        workcell = workcell.replace(tracker_position=tracker)
-    coverage = args.coverage or coverage
+    workcell, coverage = read_workcell(args.workcell, robot) if args.workcell else (default_workcell(robot), "large")
+    if args.tracker is not None:
+        workcell = workcell.replace(tracker_position=args.tracker)
     try:
-        plan = plan_campaign(robot, args.n, rng=args.seed, workcell=workcell, coverage=coverage, identify=args.identify,
-                             noise=noise, n_candidates=args.candidates, n_validation=args.n_validation)
+        plan = plan_campaign(robot, args.n, rng=args.seed, workcell=workcell, coverage=args.coverage or coverage,
+                             identify=args.identify, noise=noise, n_candidates=args.candidates,
+                             n_validation=args.n_validation)
     except ConfigurationError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
-    info = {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),
-            "tracker_mm": tracker, "seed": args.seed}
-    try:
-        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
-            write_plan(tmp, plan, info)
-    except OSError as exc:
-        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    with output_folder(args, inputs) as tmp:
+        write_plan(tmp, plan, {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),
+                               "tracker_mm": args.tracker, "seed": args.seed})
     s = plan.summary()
     print(f"{s['n_poses']} poses planned for {robot.name}: predicted validation error "
           f"{plan.predicted['rms_vs_truth_mm']:.4f} mm RMS vs truth ({plan.predicted['rms_vs_measured_mm']:.4f} mm vs "

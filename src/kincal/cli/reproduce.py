@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import ast
 import re
 import sys
-from pathlib import Path
 
-from kincal.cli import CommandError
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_jobs,
-                                  exit_codes_help, parse_number, resolve_jobs)
+from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_jobs, add_output, parse_number, resolve_jobs
 from kincal.errors import InputError
 
-_EXIT_CODES = exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
-
-_RUN_EPILOG = """\
+_EPILOG = """\
 paths: --out and every path parameter (a name ending in _dir, _path or _file) are taken from the
 folder you run the command in. --out may not be, contain or lie inside the repository's sources
 (notebooks/, src/, book/, data/, tests/...) or an input.
@@ -31,9 +25,9 @@ DIR is built in a hidden folder beside it and renamed into place when complete; 
 kept as DIR.failed, with the outputs of the notebooks that succeeded (a failing notebook does not
 stop the others; every failure is reported by chapter).
 
-parallel: --jobs N executes N notebooks at once, each in its own process with its own kernel,
-the longest first (by the last complete run's times, else the notebooks' hints); without a terminal progress bar when N > 1.
-The outputs do not depend on N.
+parallel: --jobs N executes N notebooks at once, each in its own process with its own kernel, the
+longest first (by the last complete run's times, else the notebooks' hints); without a terminal
+progress bar when N > 1. The outputs do not depend on N.
 
 bad input (exit 2): an unknown or repeated parameter, a wrong type, a value the notebook's
 validator rejects, a refused --out; a notebook or the book that fails is exit 1.
@@ -41,53 +35,34 @@ validator rejects, a refused --out; a notebook or the book that fails is exit 1.
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "reproduce",
-        help="execute every chapter notebook with papermill and build the book",
-        description="The main job. Executes every notebook in notebooks/ (plus the extra runs of "
-        "notebooks/runs.toml) with papermill into a new run folder, regenerating the memoir's "
-        "tables and figures, then builds the book (Jupyter Book 1, warnings as errors) from the "
-        "executed notebooks.",
-        epilog=_RUN_EPILOG + "\n" + _EXIT_CODES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
+    parser = add_command(
+        subparsers, "reproduce", help="execute every chapter notebook with papermill and build the book",
+        description="The main job. Executes every notebook in notebooks/ (plus the extra runs of notebooks/runs.toml) "
+        "with papermill into a new run folder, regenerating the memoir's tables and figures, then builds the book "
+        "(Jupyter Book 1, warnings as errors) from the executed notebooks.", epilog=_EPILOG)
     parser.add_argument("--only", metavar="NAME", action="append", help="execute only this run (repeatable)")
     parser.add_argument("--no-book", action="store_true", help="execute the notebooks but do not build the book")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
-    _add_jobs(parser)
-    parser.set_defaults(func=run_reproduce)
-
-    single = subparsers.add_parser(
-        "run-notebook",
-        help="re-run one notebook with new parameters into a new output folder",
-        description="Execute one chapter notebook with papermill, overriding parameters of its "
-        "first cell (tagged 'parameters'), e.g. "
-        "kincal run-notebook 04_rs10n_experiments -p seed 7 -p noise student-t:0.01:3. "
-        "Values are Python literals (numbers, strings, lists); anything else is a string. "
-        "Parameters are checked before anything executes. Outputs go to DIR/results/NAME, "
-        "the executed notebook to DIR/notebooks/NAME.ipynb.",
-        epilog=_RUN_EPILOG + "\n" + _EXIT_CODES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    single = add_command(
+        subparsers, "run-notebook", help="re-run one notebook with new parameters into a new output folder",
+        description="Execute one chapter notebook with papermill, overriding parameters of its first cell (tagged "
+        "'parameters'), e.g. kincal run-notebook 04_rs10n_experiments -p seed 7 -p noise student-t:0.01:3. Values "
+        "are Python literals (numbers, strings, lists); anything else is a string. Parameters are checked before "
+        "anything executes. Outputs go to DIR/results/NAME, the executed notebook to DIR/notebooks/NAME.ipynb.",
+        epilog=_EPILOG)
     single.add_argument("name", metavar="NAME", help="notebook or runs.toml run name, with or without .ipynb")
     single.add_argument("-p", "--parameter", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"),
                         help="set a parameter (repeatable, each KEY once)")
-    single.add_argument("--out", type=Path, metavar="DIR", help="run folder (default: runs/run-<UTC timestamp>)")
     single.add_argument("--book", action="store_true", help="also build the complete book of this run")
-    single.add_argument("--force", action="store_true", help="replace DIR if it exists")
-    _add_jobs(single)
-    single.set_defaults(func=run_single)
-
-
-def _add_jobs(parser) -> None:
-    add_jobs(parser, "notebooks executed at once, each in its own process; the outputs are the same for any N")
+    for command, func in ((parser, run_reproduce), (single, run_single)):
+        add_output(command, help="run folder (default: runs/run-<UTC timestamp>)", required=False)
+        add_jobs(command, "notebooks executed at once, each in its own process; the outputs are the same for any N")
+        command.set_defaults(func=func)
 
 
 def parse_value(text: str, key: str = "VALUE"):
     """A ``-p`` value: a Python literal if it parses as one, else the string itself.
 
-    A number is read as the command line's other numbers are (:func:`kincal.cli.arguments.parse_number`):
+    A number is read as the command line's other numbers are (:func:`~kincal.cli.arguments.parse_number`):
     Python's ``1_0`` (ten) or a non-finite float is refused, naming the parameter.
     """
     try:
@@ -106,26 +81,20 @@ def parse_parameters(pairs) -> dict:
     parameters: dict = {}
     for key, value in pairs:
         if key in parameters:
-            raise InputError(f"-p {key} given twice ({parameters[key]!r} and {value!r}); "
-                               "give each parameter once")
+            raise InputError(f"-p {key} given twice ({parameters[key]!r} and {value!r}); give each parameter once")
         parameters[key] = parse_value(value, key)
     return parameters
 
 
-def _log(args):
-    if args.quiet:
-        return lambda *_: None
-    return lambda message: print(message, file=sys.stderr, flush=True)
-
-
 def _run(args, **kwargs) -> int:
-    from kincal.pipeline import PipelineError, PipelineInputError, reproduce
+    from kincal.pipeline.plan import PipelineError, PipelineInputError
+    from kincal.pipeline.run import reproduce
 
     try:
-        out = reproduce(args.out, force=args.force, log=_log(args), progress=not args.quiet, quiet=args.quiet,
+        out = reproduce(args.out, force=args.force, progress=not args.quiet, quiet=args.quiet,
                         command=["kincal", *sys.argv[1:]], jobs=resolve_jobs(args.jobs), **kwargs)
     except PipelineInputError:
-        raise
+        raise  # bad input: exit 2
     except PipelineError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
     print(out)
@@ -137,17 +106,12 @@ def run_reproduce(args) -> int:
 
 
 def run_single(args) -> int:
-    from kincal.pipeline import planned_runs
+    from kincal.pipeline.parameters import resolve_path_parameters
+    from kincal.pipeline.plan import planned_runs
 
     name = args.name.removesuffix(".ipynb")
     names = [r.name for r in planned_runs()]
     if name not in names:
         raise InputError(f"unknown notebook {args.name!r}; available: {', '.join(names)}")
-    parameters = parse_parameters(args.parameter)
-    return _run(args, only=[name], extra_parameters={name: _resolve(parameters)}, book=args.book)
-
-
-def _resolve(parameters: dict) -> dict:
-    from kincal.pipeline import resolve_path_parameters
-
-    return resolve_path_parameters(parameters)
+    parameters = resolve_path_parameters(parse_parameters(args.parameter))
+    return _run(args, only=[name], extra_parameters={name: parameters}, book=args.book)

@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import argparse
-import errno
 import json
-import textwrap
-from pathlib import Path
 
-from kincal.cli import CommandError
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                                  add_angle_unit, add_number_list, add_robot, add_seed, exit_codes_help, integer,
-                                  noise_spec)
+from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_angle_unit, add_command, add_number_list, add_output,
+                                  add_robot, add_seed, check_output, integer, noise_spec, output_folder, robot_inputs)
+from kincal.errors import InputError
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -53,17 +48,12 @@ example:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "simulate",
-        help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
-        description=textwrap.fill("Simulate the memoir's laser-tracker campaign (III.3): random joint configurations "
-        "within the joint limits, free of collisions (floor, self, keep-out zone around the base, "
-        "tracker beam) and with the SMR facing the tracker; a true arm (nominal plus true deviations); "
-        "the tracker's noisy measurements of the SMR.", width=92),
-        epilog=_NOISE_HELP.replace("MAX_CONFIGURATIONS", f"{MAX_CONFIGURATIONS:,}") + "\n"
-        + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(
+        subparsers, "simulate", help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
+        description="Simulate the memoir's laser-tracker campaign (III.3): random joint configurations within the "
+        "joint limits, free of collisions (floor, self, keep-out zone around the base, tracker beam) and with the "
+        "SMR facing the tracker; a true arm (nominal plus true deviations); the tracker's noisy measurements of the "
+        "SMR.", epilog=_NOISE_HELP.replace("MAX_CONFIGURATIONS", f"{MAX_CONFIGURATIONS:,}"))
     add_robot(parser)
     parser.add_argument("--truth", choices=("memoir", "realistic", "none"), default="memoir",
                         help="true deviations: the memoir's Table 3 EKF+PF column, seeded random "
@@ -80,80 +70,41 @@ def add_parser(subparsers) -> None:
                     help="tracker position in the world frame, mm (default: 2 reaches in front of the base)")
     add_seed(parser, "seed of the configurations, truth and noise")
     add_angle_unit(parser, "unit of the joint columns written (rad round-trips bit-exactly)")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    add_output(parser)
     parser.set_defaults(func=run)
 
 
-def write_campaign(out: Path, identification, validation, settings: dict, *, force: bool = False,
-                   angle_unit: str = "deg", inputs=()) -> Path:
-    """Write a campaign folder atomically: build it beside ``out``, then rename.
-
-    With ``force`` an existing ``out`` is replaced (moved aside, then deleted
-    once the new folder is in place).  Raises :class:`CommandError` if ``out``
-    exists without ``force`` or is not a folder.
-    """
-    from kincal.io.output import staged_folder
-    from kincal.formats.dataset import write_dataset
-
-    with staged_folder(out, force=force, inputs=inputs) as tmp:
-        write_dataset(identification, tmp / "identification.csv", angle_unit=angle_unit)
-        write_dataset(validation, tmp / "validation.csv", angle_unit=angle_unit)
-        campaign = {
-            "schema": CAMPAIGN_SCHEMA,
-            "robot": identification.robot,
-            "files": {"identification": "identification.csv", "validation": "validation.csv"},
-            "settings": settings,
-            "truth": identification.truth,
-            "metadata": {k: v for k, v in identification.metadata.items() if k != "group"},
-        }
-        (tmp / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n", encoding="utf-8")
-    return out
-
-
 def run(args) -> int:
-    from kincal.cli.arguments import robot_inputs
-    from kincal.errors import InputError
-    from kincal.io.output import check_output_folder
+    from kincal.formats.dataset import write_dataset
     from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 
     inputs = robot_inputs(args.robot)
-    check_output_folder(args.out, force=args.force, inputs=inputs)
+    check_output(args, inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     if args.n_identification + args.n_validation > MAX_CONFIGURATIONS:
         raise InputError(f"--n-identification + --n-validation = {args.n_identification + args.n_validation:,} "
                          f"configurations is above the limit of {MAX_CONFIGURATIONS:,}; simulate several "
                          "campaigns with different --seed instead")
-    tracker = args.tracker
     try:
         identification, validation = simulate_campaign(
             robot, truth=args.truth, n_identification=args.n_identification, n_validation=args.n_validation,
-            noise=noise, coverage=args.coverage, tracker_position=tracker, rng=args.seed,
-        )
+            noise=noise, coverage=args.coverage, tracker_position=args.tracker, rng=args.seed)
     except ConfigurationError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
-    settings = {
-        "command": "kincal simulate",
-        "robot": args.robot,
-        "truth": args.truth,
-        "n_identification": args.n_identification,
-        "n_validation": args.n_validation,
-        "noise": noise.spec,
-        "coverage": args.coverage,
-        "tracker": tracker,
-        "seed": args.seed,
-        "angle_unit": args.angle_unit,
-    }
-    try:
-        write_campaign(args.out, identification, validation, settings, force=args.force,
-                       angle_unit=args.angle_unit, inputs=inputs)
-    except OSError as exc:  # where the user asked to write is not writable: bad input; anything else: exit 1
-        bad_place = isinstance(exc, (PermissionError, NotADirectoryError, FileExistsError)) or exc.errno == errno.EROFS
-        raise CommandError(f"cannot write the output folder {args.out}: {exc.strerror or exc} ({exc.filename})",
-                           EXIT_USAGE if bad_place else EXIT_FAILURE) from None
+    settings = {"command": "kincal simulate", "robot": args.robot, "truth": args.truth,
+                "n_identification": args.n_identification, "n_validation": args.n_validation, "noise": noise.spec,
+                "coverage": args.coverage, "tracker": args.tracker, "seed": args.seed, "angle_unit": args.angle_unit}
+    campaign = {"schema": CAMPAIGN_SCHEMA, "robot": identification.robot,
+                "files": {"identification": "identification.csv", "validation": "validation.csv"},
+                "settings": settings, "truth": identification.truth,
+                "metadata": {k: v for k, v in identification.metadata.items() if k != "group"}}
+    with output_folder(args, inputs) as tmp:
+        write_dataset(identification, tmp / "identification.csv", angle_unit=args.angle_unit)
+        write_dataset(validation, tmp / "validation.csv", angle_unit=args.angle_unit)
+        (tmp / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n", encoding="utf-8")
     print(f"wrote {args.out}: {len(identification)} identification + {len(validation)} validation "
           f"configurations, truth {args.truth}, noise {noise.spec}, seed {args.seed}")
     return 0

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import argparse
-import textwrap
 from pathlib import Path
 
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, add_jobs,
-                                  exit_codes_help, integer, resolve_jobs)
+from kincal.cli.arguments import add_command, add_jobs, add_output, check_output, integer, output_folder, resolve_jobs
 from kincal.errors import InputError
 
 _EPILOG = """\
@@ -36,6 +33,7 @@ output: OUT/trials.csv (one row per trial), floor_ratio.csv, failures.csv, run_t
 claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg). OUT is
 built in a hidden folder beside it and renamed into place when complete; an existing OUT is
 replaced only with --force. OUT may not contain or be inside the cache or the repository's sources.
+On 130 and 143 the finished trials stay in the cache, the workers are stopped, OUT is untouched.
 
 example:
   kincal study --size ci --jobs 2 --cache runs/study-cache --out runs/study-ci
@@ -43,17 +41,11 @@ example:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "study",
-        help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
-        description=textwrap.fill(
-            "Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth "
-            "preset and seed, calibrated by every method, each measured against the noise floor; "
-            "then the summary tables, the claims table and the memoir's Table 1 revisited.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
-        + "(on 130 and 143 the finished trials stay in the cache, the workers are stopped, OUT is untouched)\n",
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+    parser = add_command(
+        subparsers, "study", help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
+        description="Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth preset "
+        "and seed, calibrated by every method, each measured against the noise floor; then the summary tables, the "
+        "claims table and the memoir's Table 1 revisited.", epilog=_EPILOG)
     parser.add_argument("--size", choices=("ci", "book", "full"), default="ci",
                         help="study size (default: ci)")
     add_jobs(parser, "local joblib workers")
@@ -64,8 +56,7 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--base-seed", type=integer(0, 2**63 - 1), default=0, metavar="S",
                         help="first replicate (default: 0)")
     parser.add_argument("--cache", type=Path, required=True, metavar="DIR", help="per-trial cache folder")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for tables and figures")
-    parser.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    add_output(parser, "OUT", "output folder for tables and figures")
     parser.add_argument("--progress-every", type=integer(1), default=20, metavar="N",
                         help="a progress line on stderr every N finished trials when stderr is not a "
                              "terminal (a terminal gets a progress bar; default: 20)")
@@ -73,30 +64,26 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.io.output import check_output_folder, check_work_folder, staged_folder
+    from kincal.io.output import check_work_folder
+    from kincal.study.claims import claims_table
     from kincal.study.report import run_sized_study, write_outputs
 
     if args.cache.exists() and not args.cache.is_dir():
         raise InputError(f"--cache {args.cache} is a file, not a folder")
-    check_output_folder(args.out, force=args.force, inputs=[args.cache])
+    check_output(args, [args.cache])
     check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,
-                              progress_stream=False if getattr(args, "quiet", False) else None)
-    with staged_folder(args.out, force=args.force, inputs=[args.cache]) as tmp:
+                              progress_stream=False if args.quiet else None)
+    with output_folder(args, [args.cache]) as tmp:
         written = write_outputs(results, tmp)
     timing = results["timing"]
-    frame = results["all"]
-    failed = int((frame["status"] != "ok").sum())
+    failed = int((results["all"]["status"] != "ok").sum())
     print(f"study {args.size}: {timing['trials']} trials ({failed} failed) in {timing['wall_s']:.0f} s wall, "
           f"{timing['trial_time_s']:.0f} s of trial time, {timing['backend']} with {timing['workers']} workers; "
           f"wrote {len(written)} files to {args.out}")
     claims = results.get("claims")
-    if claims is None:
-        from kincal.study.claims import claims_table
-
-        claims = claims_table(results)
-    for _, row in claims.iterrows():
+    for _, row in (claims_table(results) if claims is None else claims).iterrows():
         print(f"  {row['verdict']:>14}  {row['claim']}")
     return 0

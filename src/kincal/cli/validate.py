@@ -7,13 +7,13 @@ into a temporary folder renamed at the end (:mod:`kincal.io.output`).
 
 from __future__ import annotations
 
-import argparse
 import sys
-import textwrap
-import warnings
 from pathlib import Path
 
-from kincal.cli import CommandError
+from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
+                                  add_command, add_output, add_robot, check_output, check_same_robot, output_folder,
+                                  robot_inputs, warnings_logged)
+from kincal.errors import InputError
 
 _EPILOG = """\
 what it does:
@@ -36,8 +36,6 @@ output folder DIR:
   result.json   kincal-validation/1: position_errors_mm, frame_check, base (re-fitted), alarms
   report.md     the same, for reading
 
-exit codes: 0 success, 1 output could not be written, 2 bad input, 3 with --strict and an alarm
-
 examples:
   kincal validate runs/ur10-C/robot.toml data/real/ur10-landgraf2021/converted/measurements_iso_cubes.csv \\
       --identify base --out runs/ur10-C-on-D
@@ -45,60 +43,41 @@ examples:
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "validate",
+    parser = add_command(
+        subparsers, "validate",
         help="evaluate a saved (calibrated) robot on measurements, optionally re-fitting its base frame",
-        description=textwrap.fill(
-            "Evaluate ROBOT (a robot file written by kincal calibrate, or any robot) on the measurements "
-            "DATA.csv without calibrating again; with --identify base, re-fit only the base frame (another "
-            "tracker placement). Writes result.json and report.md into DIR.", width=92),
-        epilog=_EPILOG,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
-    parser.add_argument("robot", metavar="ROBOT", help="robot file (TOML) or built-in name")
+        description="Evaluate ROBOT (a robot file written by kincal calibrate, or any robot) on the measurements "
+        "DATA.csv without calibrating again; with --identify base, re-fit only the base frame (another tracker "
+        "placement). Writes result.json and report.md into DIR.", epilog=_EPILOG,
+        codes=(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED))
+    add_robot(parser)
     parser.add_argument("data", metavar="DATA.csv", type=Path, help="measurements (kincal-dataset/1 CSV)")
     parser.add_argument("--identify", default="", metavar="base",
                         help="re-fit the base frame to DATA.csv first (only 'base' is accepted)")
     parser.add_argument("--strict", action="store_true", help="exit with code 3 when an alarm fires (DIR is written)")
-    parser.add_argument("--out", required=True, type=Path, metavar="DIR", help="output folder (must not exist)")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists (once the new one is complete)")
+    add_output(parser)
     parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from kincal.cli.arguments import EXIT_ALARM
     from kincal.arm.report import write_validation_folder
     from kincal.arm.workflow import validate_arm
-    from kincal.cli import EXIT_FAILURE
-    from kincal.io.output import check_output_folder, staged_folder
     from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
-    from kincal.model.robot import RobotError
     from kincal.formats.robots import load_robot
 
-    inputs = [args.data, sidecar_path(args.data)] + ([Path(args.robot)] if Path(args.robot).exists() else [])
-    check_output_folder(args.out, force=args.force, inputs=inputs)
-    try:
-        robot = load_robot(args.robot)
-    except RobotError as exc:
-        raise CommandError(str(exc)) from None
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", DatasetWarning)
+    inputs = [args.data, sidecar_path(args.data)] + robot_inputs(args.robot)
+    check_output(args, inputs)
+    robot = load_robot(args.robot)
+    with warnings_logged(DatasetWarning):
         data = read_dataset(args.data, robot, n_parameters=0)
-    for warning in caught:
-        print(f"kincal validate: warning: {warning.message}", file=sys.stderr)
-    if data.robot and data.robot != robot.name:
-        raise CommandError(f"dataset {data.source} was measured on {data.robot!r}, not on {robot.name!r} "
-                           "(robot names must match; edit the sidecar's \"robot\" if it is the same arm)")
+    check_same_robot(robot, data)
     try:
         check = validate_arm(robot, data, identify=args.identify, robot_label=str(args.robot))
-    except ValueError as exc:
-        raise CommandError(f"{exc}") from None
-    record = {"robot": str(args.robot), "data": str(args.data), "identify": args.identify or None}
-    try:
-        with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
-            write_validation_folder(check, tmp, inputs=record)
-    except OSError as exc:
-        raise CommandError(f"cannot write {args.out}: {exc}", EXIT_FAILURE) from None
+    except ValueError as exc:  # kincal.arm.workflow refuses bad groups and data so: bad input
+        raise InputError(str(exc)) from None
+    with output_folder(args, inputs) as tmp:
+        write_validation_folder(check, tmp, inputs={"robot": str(args.robot), "data": str(args.data),
+                                                    "identify": args.identify or None})
     for key, stats in check.errors["validation"].items():
         m = stats["measured"]
         label = "as saved" if key == "calibrated" else "base re-fitted"

@@ -38,7 +38,6 @@ from kincal.formats.dataset import Dataset, DatasetWarning, read_dataset
 from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import delta_e, error_statistics
 from kincal.particles import ParticleCollapseWarning
-from kincal.pipeline import REPO_ROOT
 from kincal.model.transforms import invert_transform
 from kincal.units import angle_factor
 
@@ -91,7 +90,7 @@ def check_parameters(seed=0, n_identification=200, data_dir="../data/real/ur10-l
     out["n_identification"] = integer("n_identification", n_identification, 20, 2000)
     # Relative to where the notebook runs (notebooks/) or to the current folder.
 
-    folders = [] if not isinstance(data_dir, str) else [Path(data_dir), REPO_ROOT / "notebooks" / data_dir]
+    folders = [] if not isinstance(data_dir, str) else [Path(data_dir), Path(__file__).resolve().parents[3] / "notebooks" / data_dir]
     if not any(all((folder / f).exists() for f in SERIES_FILES.values()) for folder in folders):
         raise ValueError(f"data_dir {data_dir!r} must hold the converted UR10 series "
                          f"({', '.join(SERIES_FILES.values())}); run the command of PROVENANCE.md")

@@ -1,39 +1,156 @@
-"""Parameter validators of the chapter notebooks (called by the pipeline before a notebook runs).
+"""What a notebook accepts, checked before anything runs: declared names, types, paths and bounds.
 
-Each notebook names its validator in its top-level metadata, ``"kincal": {"validator":
-"kincal.notebook_parameters:<function>"}``; :func:`kincal.pipeline.check_run` calls it with the
-final parameters (all of them, defaults included, except ``output_dir``), so a bad value is
-refused at once, naming the parameter, instead of failing in the kernel after minutes.
+:func:`check_run` merges a run's parameters with the defaults of the notebook's ``parameters``
+cell, refuses an undeclared name, a type unlike the default's and ``output_dir`` (the pipeline
+sets it), then calls the validator the notebook names in its metadata (``"kincal": {"validator":
+"module:function"}``), with every parameter but ``output_dir``: a bad value is refused at once,
+naming it, instead of failing in the kernel after minutes.  Parameters whose name ends in
+``_dir``, ``_path`` or ``_file`` are paths, taken from the current folder like ``--out``.
 
-Every parameter is checked, with bounds that keep memory and time finite: counts are whole
-numbers (``1.5``, ``1e400`` and ``True`` are refused) between a minimum that keeps the problem
-defined and the maximum in :data:`LIMITS`; real numbers are finite and in range; names are one of
-the accepted values; noise specs are parsed.  Validators of notebooks 02, 04 (experiments) and 06
-apply these bounds and the notebook's own checks (:mod:`kincal.calibration.compare`,
-:mod:`kincal.experiments`, :mod:`kincal.study.report`).
-
-The validators import the chapter modules they need when they are called: the pipeline
-imports this module to check every notebook, and checking one notebook should not load
-what every other chapter needs (calibration methods, the experiments, the study).
+The chapter validators below bound every count (whole numbers between a minimum that keeps the
+problem defined and :data:`LIMITS`), every real (finite, in range), every name and noise spec.
+They import their chapter's own checks when called: checking one notebook does not load what
+every other chapter needs (calibration methods, the experiments, the study).
 """
 
 from __future__ import annotations
 
+import ast
+import importlib
 import math
+from pathlib import Path
+
+import papermill
 
 from kincal.errors import InputError, check_integer
+from kincal.io.output import check_work_folder
+from kincal.pipeline.plan import NotebookRun, PipelineError, PipelineInputError, notebook_metadata
 
-#: Upper bounds of the notebooks' counts (memory and time stay bounded: e.g. 10^5 poses of
-#: 24 parameters is a 7.2 M-entry Jacobian, about 58 MB).
-LIMITS = {
-    "poses": 100_000,        # identification / validation / candidate poses
-    "particles": 100_000,    # particles of a filter or sampler
-    "samples": 1_000_000,    # workspace samples (positions only)
-    "steps": 100_000,        # measurements of a toy problem
-    "repeats": 1_000,        # replicates, random sets, seeds
-    "scales": 200,           # points of a sweep
-    "workers": 256,          # parallel workers
-}
+#: Parameter names ending so are paths, resolved against the current folder.
+PATH_SUFFIXES = ("_dir", "_path", "_file")
+
+#: Parameters the pipeline sets itself; a user may not.
+RESERVED_PARAMETERS = ("output_dir",)
+
+
+def notebook_parameters(path: Path) -> dict:
+    """Declared parameters of a notebook, ``{name: default}`` (from its ``parameters`` cell)."""
+    return {name: spec.get("default") for name, spec in papermill.inspect_notebook(str(path)).items()}
+
+
+def is_path_parameter(name: str) -> bool:
+    """A parameter holding a path (its name ends in ``_dir``, ``_path`` or ``_file``)."""
+    return name.endswith(PATH_SUFFIXES) and name not in RESERVED_PARAMETERS
+
+
+def is_written_parameter(name: str) -> bool:
+    """A path parameter the notebook writes into (``cache_dir``, ``*_cache_dir``, ``out_*``/``output_*``)."""
+    return is_path_parameter(name) and (name == "cache_dir" or name.endswith("_cache_dir")
+                                        or name.startswith(("out_", "output_")))
+
+
+def path_values(checked) -> list[str]:
+    """The non-empty string values of the path parameters of ``[(run, values), ...]``."""
+    return [value for _, values in checked for name, value in values.items()
+            if is_path_parameter(name) and isinstance(value, str) and value]
+
+
+def check_written_parameters(checked, inputs=()) -> None:
+    """The output policy (:func:`kincal.io.output.check_work_folder`) for every written path parameter."""
+    for run, values in checked:
+        for name, value in values.items():
+            if is_written_parameter(name) and isinstance(value, str) and value:
+                others = [path for path in inputs if path != value]
+                check_work_folder(value, inputs=others, label=f"{run.notebook.name}: parameter {name}")
+
+
+def resolve_path_parameters(parameters: dict, base: Path | None = None) -> dict:
+    """Make the relative string values of path parameters absolute, from ``base`` (default: cwd)."""
+    base = Path(base or Path.cwd())
+    return {name: str((base / value).absolute()) if is_path_parameter(name) and isinstance(value, str) and value
+            and not Path(value).is_absolute() else value for name, value in parameters.items()}
+
+
+def check_run(run: NotebookRun) -> dict:
+    """Validate a run's parameters before anything executes; return the merged values.
+
+    Raises
+    ------
+    PipelineInputError
+        The notebook does not exist, a parameter is not declared or is ``output_dir``, a value's
+        type differs from the default's (an ``int`` takes only integers), or the validator refuses.
+    """
+    where = run.notebook.name
+    if not run.notebook.exists():
+        raise PipelineInputError(f"notebook {str(run.notebook)!r} does not exist")
+    reserved = sorted(set(run.parameters) & set(RESERVED_PARAMETERS))
+    if reserved:
+        raise PipelineInputError(f"{where}: parameter {', '.join(reserved)} is set by kincal (RUN/results/{run.name}); "
+                                 "choose the run folder with --out instead")
+    declared = notebook_parameters(run.notebook)
+    unknown = sorted(set(run.parameters) - set(declared))
+    if unknown:
+        raise PipelineInputError(f"{where}: unknown parameter(s) {', '.join(unknown)}; "
+                                 f"declared: {', '.join(sorted(declared)) or 'none'}")
+    merged = {name: _literal(value) if isinstance(value, str) else value for name, value in declared.items()}
+    for name, value in run.parameters.items():
+        default = merged.get(name)
+        if default is not None and not _compatible(default, value):
+            raise PipelineInputError(f"{where}: parameter {name!r} expects {_type_name(default)} "
+                                     f"(default {default!r}), got {value!r}")
+        merged[name] = value
+    validator = _validator(run.notebook)
+    if validator is not None:
+        try:
+            validator(**{k: v for k, v in merged.items() if k not in RESERVED_PARAMETERS})
+        except (ValueError, TypeError, KeyError, OverflowError) as exc:
+            message = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+            raise PipelineInputError(f"{where}: invalid parameters: {message}") from None
+    return merged
+
+
+def _validator(path: Path):
+    target = notebook_metadata(path).get("validator")
+    if not target:
+        return None
+    module, _, function = target.partition(":")
+    try:
+        return getattr(importlib.import_module(module), function)
+    except (ImportError, AttributeError) as exc:
+        raise PipelineError(f"{path.name}: validator {target!r} in its metadata cannot be loaded: {exc}") from None
+
+
+def _literal(text: str):
+    """A default from a parameters cell (a Python literal), or the text unchanged."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError, TypeError):
+        return text
+
+
+def _type_name(default) -> str:
+    if isinstance(default, bool):
+        return "bool"
+    return "int (a whole number)" if isinstance(default, int) else type(default).__name__
+
+
+def _compatible(default, value) -> bool:
+    if isinstance(default, bool) or isinstance(value, bool):
+        return isinstance(default, bool) and isinstance(value, bool)
+    if isinstance(default, int):
+        return isinstance(value, int)
+    if isinstance(default, float):
+        return isinstance(value, (int, float))
+    if isinstance(default, (list, tuple)):
+        return isinstance(value, (list, tuple))
+    return isinstance(value, type(default))
+
+
+# ---------------------------------------------------------------- the chapters' validators
+
+#: Upper bounds of the notebooks' counts (e.g. 10^5 poses of 24 parameters: a 58 MB Jacobian).
+LIMITS = {"poses": 100_000, "particles": 100_000, "samples": 1_000_000, "steps": 100_000, "repeats": 1_000,
+          "scales": 200, "workers": 256}
 
 
 def real(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
@@ -41,10 +158,9 @@ def real(name: str, value, low: float, high: float, *, low_open: bool = False) -
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(f"{name} must be a number, got {value!r}")
     value = float(value)
-    below = value <= low if low_open else value < low
-    if not math.isfinite(value) or below or value > high:
-        bracket = "(" if low_open else "["
-        raise InputError(f"{name} must be a finite number in {bracket}{low:g}, {high:g}], got {value!r}")
+    if not math.isfinite(value) or (value <= low if low_open else value < low) or value > high:
+        raise InputError(f"{name} must be a finite number in {'(' if low_open else '['}{low:g}, {high:g}], "
+                         f"got {value!r}")
     return value
 
 
@@ -155,10 +271,10 @@ def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise=
 
 
 def rs10n_experiments(**parameters) -> None:
-    """Validator of ``notebooks/04_rs10n_experiments`` (:func:`kincal.experiments.parameters.check_parameters`, then bounds)."""
+    """Validator of ``notebooks/04_rs10n_experiments``: the notebook's own checks and messages, then the bounds."""
     from kincal.experiments import check_parameters
 
-    check_parameters(**parameters)  # the notebook's own checks (and messages) first, then the bounds
+    check_parameters(**parameters)
     if "seed" in parameters:
         _seed(parameters["seed"])
     for name, low in (("n_identification", 8), ("n_validation", 1)):
@@ -207,7 +323,7 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
 
 
 def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None:
-    """Validator of ``notebooks/06_monte_carlo`` (bounds, then :func:`kincal.study.report.validate_notebook_parameters`)."""
+    """Validator of ``notebooks/06_monte_carlo``: bounds, then :func:`kincal.study.report.validate_notebook_parameters`."""
     from kincal.study.report import validate_notebook_parameters
 
     if seeds is not None:
@@ -220,16 +336,14 @@ def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None
     validate_notebook_parameters(size=size, seeds=seeds, seed=seed, n_jobs=n_jobs, cache_dir=cache_dir)
 
 
-#: Notebook stem -> validator (``module:function``), as written in each notebook's metadata.
+#: Notebook stem -> validator (``module:function``), as written in each notebook's metadata; the
+#: "Using kincal" chapters keep theirs beside their code.
 VALIDATORS = {
-    "01_dh_modelling": "kincal.notebook_parameters:dh_modelling",
-    "02_kalman_filters": "kincal.notebook_parameters:kalman_filters",
-    "03_particle_filters": "kincal.notebook_parameters:particle_filters",
-    "04_rs10n_campaign": "kincal.notebook_parameters:rs10n_campaign",
-    "04_rs10n_experiments": "kincal.notebook_parameters:rs10n_experiments",
-    "05_identifiability": "kincal.notebook_parameters:identifiability",
-    "06_monte_carlo": "kincal.notebook_parameters:monte_carlo",
-    # the "Using kincal" chapters keep their validators beside their code
+    **{stem: f"kincal.pipeline.parameters:{function}" for stem, function in (
+        ("01_dh_modelling", "dh_modelling"), ("02_kalman_filters", "kalman_filters"),
+        ("03_particle_filters", "particle_filters"), ("04_rs10n_campaign", "rs10n_campaign"),
+        ("04_rs10n_experiments", "rs10n_experiments"), ("05_identifiability", "identifiability"),
+        ("06_monte_carlo", "monte_carlo"))},
     "07_ur10_real_arm": "kincal.experiments.real_arm:check_parameters",
     "08_shop_floor": "kincal.experiments.shop_floor:check_parameters",
 }
