@@ -2,22 +2,17 @@
 
 Usage: python tools/check_run.py [--newer-than FILE] RUN_DIR
 
-Checks: the book's index.html and the run's index page exist; run.json says the
-run is complete; every extra run of notebooks/runs.toml has its own book page,
-with its own title (not its base notebook's); no page loads anything from a CDN
-(MathJax is served locally); every page with math loads the local MathJax;
-every file in REQUIRED exists, is non-empty and (with --newer-than) was
-written after FILE — i.e. by this run, not left over from an earlier one; and the
-whole book as one PDF (book.pdf) has every page of the book's table of contents and
-its equations typeset: its text (``pdftotext``, poppler-utils) holds every
-chapter's title and no raw TeX (``$$``, ``\begin{``, ``\frac``); without pdftotext,
-the single-page HTML it was printed from is checked for the titles instead.
-Exits 1 with one line per problem.
+Every file of REQUIRED exists, is non-empty and (with --newer-than) newer than FILE; run.json says
+the run is complete; every extra run of notebooks/runs.toml has a book page with its own title; no
+page loads anything from a CDN and every page with math loads the local MathJax; book.pdf holds
+every chapter's title and no raw TeX (its text by ``pdftotext``, else the single-page HTML it was
+printed from).  Exits 1 with one line per problem.
 """
 
 from __future__ import annotations
 
 import argparse
+import html as html_module
 import json
 import re
 import shutil
@@ -121,9 +116,7 @@ def pdf_problems(run: Path, html: Path) -> list[str]:
 
 def html_text(fragment: str) -> str:
     """The text of an HTML fragment (tags dropped, entities decoded)."""
-    import html as _html
-
-    return _html.unescape(re.sub(r"<[^>]+>", "", fragment)).strip()
+    return html_module.unescape(re.sub(r"<[^>]+>", "", fragment)).strip()
 
 
 def main(argv=None) -> int:

@@ -1,13 +1,10 @@
 """Progress bars for long library calls: off unless the application asks for them.
 
-A long computation deep in the library (the tempering of
-:func:`kincal.particles.smc.smc_sampler`, run by ``calibrate(method="smc")`` or
-``"ekf+pf"``) asks :func:`current_progress` for a progress callback; by default
-there is none and it stays silent.  An application that wants bars wraps the
-call in :func:`report_progress` with a factory (:func:`tqdm_progress` draws
-tqdm bars on stderr); the ``kincal`` command does so unless ``-q``.  The
-setting is a :class:`contextvars.ContextVar`: it holds for the calling thread
-only, and worker processes (a study's trials) never see it.
+A long computation (the tempering of :func:`kincal.particles.smc.smc_sampler`) asks
+:func:`current_progress` for a callback; by default there is none.  An application wraps the
+call in :func:`report_progress` with a factory (:func:`tqdm_progress` draws tqdm bars on stderr,
+as the ``kincal`` command does unless ``-q``).  The setting is a :class:`contextvars.ContextVar`:
+it holds for the calling thread only, and worker processes never see it.
 """
 
 from __future__ import annotations
@@ -25,14 +22,7 @@ __all__ = ["current_progress", "report_progress", "tqdm_progress"]
 
 @contextmanager
 def report_progress(factory: Callable[[str], Callable | None] | None):
-    """Within the block, library calls report progress through ``factory`` (None: silence them).
-
-    Parameters
-    ----------
-    factory : callable ``task -> callback``, or None
-        Called with the task name (``"smc"``) when a long call starts; returns
-        the callback the call will drive (see :func:`current_progress`), or None.
-    """
+    """Within the block, long calls report through ``factory(task) -> callback or None`` (None: silence)."""
     token = _FACTORY.set(factory)
     try:
         yield
@@ -43,31 +33,22 @@ def report_progress(factory: Callable[[str], Callable | None] | None):
 def current_progress(task: str) -> Callable | None:
     """The progress callback for a long call starting now, or None (the default).
 
-    Parameters
-    ----------
-    task : str
-        What is starting: ``"smc"``, a callback ``(step, temperature) -> None``
-        called after each tempering step (temperature λ in [0, 1]; 1 is the end).
+    ``task`` is what starts: ``"smc"``, whose callback ``(step, temperature)`` is called after each
+    tempering step (temperature λ in [0, 1]; 1 is the end).
     """
     factory = _FACTORY.get()
     return None if factory is None else factory(task)
 
 
 def tqdm_progress(*, file=None, disable: bool | None = None) -> Callable[[str], Callable]:
-    """A :func:`report_progress` factory drawing tqdm bars.
+    """A :func:`report_progress` factory drawing tqdm bars on ``file`` (default stderr).
 
-    Parameters
-    ----------
-    file : file, optional
-        Where the bars go (default :data:`sys.stderr`).
-    disable : bool or None
-        True: no bar; None (default): no bar unless ``file`` is a terminal (tqdm's rule).
+    ``disable``: True, no bar; None (default), no bar unless ``file`` is a terminal (tqdm's rule).
     """
-
     def factory(task: str):
         if task != "smc":
             return None
-        from tqdm import tqdm
+        from tqdm import tqdm  # only when a bar is drawn
 
         bar = tqdm(total=1.0, desc="smc tempering", file=sys.stderr if file is None else file, disable=disable,
                    bar_format="{desc}: {percentage:3.0f}%|{bar}| λ = {n:.3g} [{elapsed}{postfix}]",

@@ -28,7 +28,8 @@ import sys
 
 from kincal import __version__
 from kincal.cli.arguments import (EXIT_ALARM, EXIT_CHECK_FAILED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
-                                  EXIT_TERMINATED, EXIT_USAGE, CommandError, exit_codes_help, join_negative_values)
+                                  EXIT_TERMINATED, EXIT_USAGE, OUTPUTS_HELP, CommandError, exit_codes_help,
+                                  join_negative_values)
 from kincal.errors import InputError, Terminated
 from kincal.progress import report_progress, tqdm_progress
 
@@ -38,7 +39,7 @@ COMMANDS = ["fk", "reproduce", "simulate", "calibrate", "validate", "exercises",
 
 
 __all__ = ["EXIT_ALARM", "EXIT_CHECK_FAILED", "EXIT_FAILURE", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_TERMINATED",
-           "EXIT_USAGE", "CommandError", "build_parser", "configure_logging", "main"]
+           "EXIT_USAGE", "CommandError", "build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="kincal",
         description="Kinematic calibration of serial arms with Kalman and particle filters "
         "(companion to a memoir on the Kawasaki RS10N).",
-        epilog=exit_codes_help(),
+        epilog=OUTPUTS_HELP + "\n" + exit_codes_help(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"kincal {__version__}")
@@ -63,55 +64,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _CommandFormatter(logging.Formatter):
-    """``kincal CMD: message``, with ``warning:``/``error:`` before the message when it is one."""
+class _CommandHandler(logging.StreamHandler):
+    """``kincal CMD: [warning: |error: ]message`` on whatever :data:`sys.stderr` is when a message comes."""
 
     def __init__(self, command: str):
         super().__init__()
         self.command = command
 
+    stream = property(lambda self: sys.stderr, lambda self, value: None)
+
     def format(self, record: logging.LogRecord) -> str:
-        message = super().format(record)
-        if record.levelno >= logging.WARNING:
-            return f"{self.command}: {record.levelname.lower()}: {message}"
-        return f"{self.command}: {message}"
-
-
-def configure_logging(command: str, *, quiet: bool = False, verbose: int = 0, stream=None) -> logging.Handler:
-    """Show the ``kincal`` loggers' messages on ``stream`` (default stderr); return the handler.
-
-    Parameters
-    ----------
-    command : str
-        Prefix of every line (``"kincal calibrate"``).
-    quiet : bool
-        WARNING and above only.
-    verbose : int
-        1 or more: DEBUG and above (``quiet`` wins).
-    stream : file, optional
-        Default :data:`sys.stderr` at the time of each message (so pytest's capture sees it).
-    """
-    handler = logging.StreamHandler(stream) if stream is not None else _StderrHandler()
-    handler.setFormatter(_CommandFormatter(command))
-    logger = logging.getLogger("kincal")
-    logger.addHandler(handler)
-    logger.setLevel(logging.WARNING if quiet else logging.DEBUG if verbose else logging.INFO)
-    return handler
-
-
-class _StderrHandler(logging.StreamHandler):
-    """A stream handler writing to whatever :data:`sys.stderr` is when a message comes."""
-
-    def __init__(self):
-        super().__init__(sys.stderr)
-
-    @property
-    def stream(self):
-        return sys.stderr
-
-    @stream.setter
-    def stream(self, value):
-        pass
+        level = f"{record.levelname.lower()}: " if record.levelno >= logging.WARNING else ""
+        return f"{self.command}: {level}{super().format(record)}"
 
 
 def _terminate(signum, frame):
@@ -130,9 +94,10 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     command = f"kincal {args.command}"
     quiet = args.quiet
-    logger = logging.getLogger("kincal")
-    level = logger.level
-    handler = configure_logging(command, quiet=quiet, verbose=args.verbose)
+    logger = logging.getLogger("kincal")  # the library's messages, shown for the run
+    level, handler = logger.level, _CommandHandler(command)
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if quiet else logging.DEBUG if args.verbose else logging.INFO)
     try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
         previous = signal.signal(signal.SIGTERM, _terminate)
     except ValueError:  # not the main thread (tests): leave SIGTERM alone

@@ -56,13 +56,23 @@ EXIT_CODES = {
     EXIT_OK: "success",
     EXIT_FAILURE: "a computation failed (no valid configuration, a method or notebook failed), the output "
                   "could not be written, or an internal error (a bug: one line, --debug for the traceback)",
-    EXIT_USAGE: "bad input: an option, argument, robot, file or parameter (the message names it)",
+    EXIT_USAGE: "bad input: an option, argument, robot, file or parameter, or an output folder that cannot be written "
+                "where it was asked for (the message names it)",
     EXIT_ALARM: "calibrate --strict: the result raised at least one alarm (the output is written all the same)",
     EXIT_CHECK_FAILED: "exercises check: at least one exercise check failed",
     EXIT_INTERRUPTED: "interrupted (Ctrl-C): nothing half-written is left",
     EXIT_TERMINATED: "terminated (SIGTERM): as for an interruption",
 }
 
+
+#: What every ``--out`` means (``kincal --help``).
+OUTPUTS_HELP = """\
+outputs: every --out is built in a hidden folder (or file) beside it and renamed into place when
+complete, so an interrupted command leaves nothing half-written; an existing output is replaced
+only with --force, once the new one is complete, and only if kincal made it. An output may not be
+the current folder, nor be, contain or lie inside an input or the repository's sources
+(notebooks/, src/, book/, data/, tests/...). Inputs are only read.
+"""
 
 #: The exit codes of a command that can neither raise an alarm nor fail a check.
 COMMAND_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
@@ -105,29 +115,17 @@ def parse_number(text: str, name: str) -> float:
     return value
 
 
-def parse_integer(text: str, name: str, low: int | None = None, high: int | None = None) -> int:
-    """``text`` as an int in ``[low, high]`` (ASCII digits, optional sign), or a named :class:`InputError`."""
-    s = str(text).strip()
-    if not INTEGER.fullmatch(s):
-        check_integer(name, text, low, high)  # the message of the one integer check
-    return check_integer(name, int(s), low, high)
-
-
-def parse_number_list(text: str, name: str = "", n: int | None = None) -> list[float]:
-    """``"X,Y,Z"`` as a list of finite floats (of length ``n`` if given), or a named :class:`InputError`.
-
-    ``name`` (``"--tracker"``) starts the message; argparse types leave it empty, argparse names the option.
-    """
-    prefix = f"{name}: " if name else ""
+def parse_number_list(text: str, n: int | None = None) -> list[float]:
+    """``"X,Y,Z"`` as a list of finite floats (``n`` of them if given; one trailing comma allowed)."""
     parts = [p.strip() for p in str(text).split(",")]
     if n is not None and len(parts) == n + 1 and not parts[-1]:
-        parts = parts[:-1]  # one trailing comma
+        parts = parts[:-1]
     for k, part in enumerate(parts):
         if not part:
-            raise InputError(f"{prefix}value {k + 1} of {text!r} is empty (give every value a number)")
-    values = [parse_number(p, f"{prefix}value {k + 1} of {text!r}") for k, p in enumerate(parts)]
+            raise InputError(f"value {k + 1} of {text!r} is empty (give every value a number)")
+    values = [parse_number(p, f"value {k + 1} of {text!r}") for k, p in enumerate(parts)]
     if n is not None and len(values) != n:
-        raise InputError(f"{prefix}must be {n} comma-separated numbers, got {len(values)} in {text!r}")
+        raise InputError(f"must be {n} comma-separated numbers, got {len(values)} in {text!r}")
     return values
 
 
@@ -144,19 +142,20 @@ def _argparse_type(function, name: str):
 
 
 def integer(low: int | None = None, high: int | None = None):
-    """An argparse type: a whole number in ``[low, high]``."""
-    return _argparse_type(lambda text: parse_integer(text, "the value", low, high), "integer")
+    """An argparse type: a whole number in ``[low, high]`` (ASCII digits, optional sign)."""
+    def convert(text):
+        s = str(text).strip()
+        return check_integer("the value", int(s) if INTEGER.fullmatch(s) else text, low, high)
+
+    return _argparse_type(convert, "integer")
 
 
-def number(low: float | None = None, high: float | None = None, *, low_open: bool = False):
-    """An argparse type: a finite number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+def number(low: float, high: float):
+    """An argparse type: a finite number in ``(low, high]``."""
     def convert(text):
         value = parse_number(text, "the value")
-        below = low is not None and (value <= low if low_open else value < low)
-        if below or (high is not None and value > high):
-            bracket = "(" if low_open else "["
-            raise InputError(f"must be a finite number in {bracket}{'-inf' if low is None else f'{low:g}'}, "
-                             f"{'inf' if high is None else f'{high:g}'}], got {text!r}")
+        if not low < value <= high:
+            raise InputError(f"must be a finite number in ({low:g}, {high:g}], got {text!r}")
         return value
 
     return _argparse_type(convert, "number")
@@ -168,7 +167,7 @@ _LIST_OPTIONS: set[str] = set()
 
 def number_list(n: int | None = None):
     """An argparse type: comma-separated finite numbers (``n`` of them if given)."""
-    return _argparse_type(lambda text: parse_number_list(text, "", n), "number list")
+    return _argparse_type(lambda text: parse_number_list(text, n), "number list")
 
 
 def add_number_list(parser, *flags: str, n: int | None = None, **kwargs):
@@ -230,7 +229,7 @@ def parse_memory(text: str, name: str = "--memory-limit", low: int = 64 * 1024**
 
 #: argparse types for ``kincal exercises grade``: ``--time-limit`` seconds (finite, positive, at most a day)
 #: and ``--memory-limit`` bytes.
-seconds = number(0.0, 86_400.0, low_open=True)
+seconds = number(0.0, 86_400.0)
 memory_size = _argparse_type(parse_memory, "size")
 
 

@@ -1,9 +1,4 @@
-"""``kincal calibrate``: calibrate an arm from laser-tracker measurements.
-
-The workflow is :func:`kincal.arm.workflow.calibrate_arm`; the output
-folder is written by :func:`kincal.arm.report.write_calibration_folder`
-into a temporary folder renamed at the end (:mod:`kincal.io.output`).
-"""
+"""``kincal calibrate``: calibrate an arm (:func:`kincal.arm.workflow.calibrate_arm`) from tracker measurements."""
 
 from __future__ import annotations
 
@@ -75,7 +70,6 @@ alarms (every run checks its own result; printed in the summary, report.md and r
   Thresholds: kincal.calibration.alarms (book chapter "Calibrate your own arm", "Alarms").
 
 files:
-  ROBOT             built-in name (rs10n, ur5, ur10), robot file (TOML, schema kincal-robot/2) or URDF
   *.csv             kincal-dataset/1: one row per pose, unit-named columns q1_deg..qN_deg
                     (or _rad), x_mm, y_mm, z_mm (or _m), measured in the tracker frame;
                     optional sidecar NAME.meta.json
@@ -86,9 +80,6 @@ output folder DIR:
   result.json       everything, machine-readable (kincal-calibration/2)
   report.md         before/after error statistics, base frame, SMR offset, parameters,
                     fixed/merged parameters and why; figures/delta_e.png, figures/parameters.png
-  DIR is built in a hidden temporary folder next to it and renamed at the end: an
-  interrupted run leaves no DIR; an existing DIR is refused unless --force, and replaced
-  only once the new result is complete. Input files are only read.
 
 examples:
   kincal calibrate data/examples/ur5.toml data/examples/ur5-tracker/identification.csv \\

@@ -10,6 +10,9 @@ from kincal.cli.arguments import (ROBOT_HELP, add_angle_unit, add_command, add_n
                                   check_output, joint_unit_names, joints_in_degrees, output_folder, robot_inputs)
 from kincal.cli.fk import joint_values
 from kincal.errors import InputError
+from kincal.formats.robots import load_robot
+from kincal.formats.targets import read_targets
+from kincal.model.orientation import matrix_to_rpy
 from kincal.io.csv import write_csv
 from kincal.io.json import dumps
 
@@ -90,7 +93,6 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
-    from kincal.model.orientation import matrix_to_rpy
 
     n = robot.n_joints
     unit = joint_unit_names(robot.joint_types)
@@ -136,8 +138,6 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
 
 def run(args) -> int:
     from kincal.arm.compensation import CompensationError, compensate
-    from kincal.formats.robots import load_robot
-    from kincal.formats.targets import read_targets
 
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
     check_output(args, inputs)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_output, add_robot, robot_inputs, logger
+from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_output, add_robot, logger, robot_inputs
+from kincal.formats.robot_file import write_robot_file
+from kincal.formats.robots import load_robot
+from kincal.formats.urdf import urdf_omissions, write_urdf
+from kincal.io.output import check_output_file
 
 _EPILOG = """\
 formats:
@@ -19,9 +23,6 @@ formats:
 URDF holds rigid links only: a robot with a gravity compliance (robot file [compliance], from
 calibrate --identify ...,compliance) is exported with a warning on stderr, and the complete
 model is written beside the URDF as FILE.kincal.toml (a kincal robot file: use it as ROBOT).
-
-The output file is written to a temporary file and renamed; an existing file is replaced
-only with --force, and never if it is ROBOT itself.
 
 examples:
   kincal export runs/my-ur5/robot.toml --format urdf --out ur5-calibrated.urdf
@@ -40,10 +41,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.formats.robot_file import write_robot_file
-    from kincal.formats.robots import load_robot
-    from kincal.formats.urdf import urdf_omissions, write_urdf
-    from kincal.io.output import check_output_file
 
     inputs = robot_inputs(args.robot)
     check_output_file(args.out, force=args.force, inputs=inputs)

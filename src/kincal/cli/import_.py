@@ -5,8 +5,12 @@ from __future__ import annotations
 import warnings
 from pathlib import Path
 
-from kincal.cli.arguments import ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder, robot_inputs
+from kincal.cli.arguments import (ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder,
+                                  robot_inputs)
 from kincal.errors import InputError
+from kincal.formats.dataset import DatasetError, read_dataset, write_dataset
+from kincal.formats.importing import ImportMapping, import_measurements, read_mapping
+from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 A mapping file (TOML, schema kincal-import/1; see kincal.formats.importing) says how to read the
@@ -16,9 +20,7 @@ files; options given on the command line override its entries. Without --mapping
 output: DIR/STEM.csv and DIR/STEM.meta.json for every FILE (STEM its file name without the
 extension), in the kincal dataset format: q1_rad..qn_rad, x_mm, y_mm, z_mm, and when mapped
 sx_mm.. (position std), rx_rad.. (orientation, roll/pitch/yaw R = Rz Ry Rx), srx_rad..,
-temperature_degc. Joints in rad and lengths in mm round-trip bit-exactly. DIR is built in a
-temporary folder and renamed into place; an existing DIR is replaced only with --force, and
-never when it holds an input.
+temperature_degc. Joints in rad and lengths in mm round-trip bit-exactly.
 
 ROBOT wins over the mapping file's robot key (a different one is refused).
 
@@ -58,8 +60,6 @@ def add_parser(subparsers) -> None:
 
 def build_mapping(args):
     """The mapping of the command line: the mapping file (if any) with the options applied."""
-    from kincal.formats.importing import ImportMapping, read_mapping
-
     overrides = dict(
         joint_columns=args.joints, joint_unit=args.joint_unit, position_columns=args.position,
         position_unit=args.position_unit, position_std_columns=args.position_std,
@@ -78,9 +78,6 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.formats.dataset import DatasetError, read_dataset, write_dataset
-    from kincal.formats.importing import import_measurements
-    from kincal.formats.robots import load_robot
 
     mapping = build_mapping(args)
     robot = load_robot(args.robot)

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from kincal.io.csv import write_csv
-from kincal.io.json import dumps
 from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_command, add_identify, add_number_list, add_output,
                                   add_robot, add_seed, check_output, integer, joint_unit_names, joints_in_degrees,
                                   noise_spec, output_folder, robot_inputs)
+from kincal.formats.robots import load_robot
+from kincal.io.csv import write_csv
+from kincal.io.json import dumps
 
 _EPILOG = """\
 what it does:
@@ -127,7 +128,6 @@ def report_text(plan, inputs: dict) -> str:
 
 def run(args) -> int:
     from kincal.arm.planning import plan_campaign, read_workcell
-    from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
     inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]

@@ -11,8 +11,7 @@ from kincal.errors import InputError
 
 _EPILOG = """\
 paths: --out and every path parameter (a name ending in _dir, _path or _file) are taken from the
-folder you run the command in. --out may not be, contain or lie inside the repository's sources
-(notebooks/, src/, book/, data/, tests/...) or an input.
+folder you run the command in.
 
 the book: --book (run-notebook) and reproduce --only build a complete book: the chapters not
 executed are copied from the last complete run (runs/latest, or 'latest' beside --out) when it
@@ -21,8 +20,7 @@ runs/latest is moved only to a complete run (every notebook and a built book).
 
 output: DIR/index.html (open it: command line, parameters, links to tables and figures),
 DIR/run.json, DIR/notebooks/NAME.ipynb, DIR/results/NAME/, DIR/book/_build/html/index.html.
-DIR is built in a hidden folder beside it and renamed into place when complete; a failed run is
-kept as DIR.failed, with the outputs of the notebooks that succeeded (a failing notebook does not
+A failed run is kept as DIR.failed, with the outputs of the notebooks that succeeded (a failing notebook does not
 stop the others; every failure is reported by chapter).
 
 parallel: --jobs N executes N notebooks at once, each in its own process with its own kernel, the

@@ -7,6 +7,8 @@ import json
 from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_angle_unit, add_command, add_number_list, add_output,
                                   add_robot, add_seed, check_output, integer, noise_spec, output_folder, robot_inputs)
 from kincal.errors import InputError
+from kincal.formats.dataset import write_dataset
+from kincal.formats.robots import load_robot
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -35,8 +37,7 @@ coverage (workspace region of the SMR, scaled on the robot's reach R):
 
 output: DIR/identification.csv, DIR/validation.csv (columns q1_deg..qN_deg, x_mm, y_mm, z_mm,
 x_true_mm, y_true_mm, z_true_mm), their sidecars *.meta.json, and DIR/campaign.json (truth and
-settings). DIR is built in a temporary folder and renamed into place; an existing DIR is
-refused unless --force; DIR may not contain its robot file or be inside the repository's sources.
+settings).
 
 limits: at most MAX_CONFIGURATIONS configurations in all (--n-identification + --n-validation),
 so that memory and time stay bounded.
@@ -75,8 +76,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.formats.dataset import write_dataset
-    from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from kincal.cli.arguments import add_command, add_jobs, add_output, check_output, integer, output_folder, resolve_jobs
 from kincal.errors import InputError
+from kincal.io.output import check_work_folder
 
 _EPILOG = """\
 sizes:
@@ -30,10 +31,8 @@ run again. A record edited by hand, or a file there that is not a trial record, 
 the file (exit 2).
 
 output: OUT/trials.csv (one row per trial), floor_ratio.csv, failures.csv, run_time.csv, poses.csv,
-claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg). OUT is
-built in a hidden folder beside it and renamed into place when complete; an existing OUT is
-replaced only with --force. OUT may not contain or be inside the cache or the repository's sources.
-On 130 and 143 the finished trials stay in the cache, the workers are stopped, OUT is untouched.
+claims.csv, table1.csv, timing.json, figures floor_ratio/run_time/pose_counts (.png, .svg). OUT
+may not contain or be inside the cache. On 130 and 143 the finished trials stay in the cache, the workers are stopped, OUT is untouched.
 
 example:
   kincal study --size ci --jobs 2 --cache runs/study-cache --out runs/study-ci
@@ -64,7 +63,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.io.output import check_work_folder
     from kincal.study.claims import claims_table
     from kincal.study.report import run_sized_study, write_outputs
 

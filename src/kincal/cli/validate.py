@@ -1,9 +1,4 @@
-"""``kincal validate``: evaluate a saved (calibrated) robot on measurements.
-
-The library function is :func:`kincal.arm.workflow.validate_arm`; the
-folder is written by :func:`kincal.arm.report.write_validation_folder`
-into a temporary folder renamed at the end (:mod:`kincal.io.output`).
-"""
+"""``kincal validate``: evaluate a saved (calibrated) robot on measurements (:func:`kincal.arm.workflow.validate_arm`)."""
 
 from __future__ import annotations
 
@@ -14,6 +9,8 @@ from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EX
                                   add_command, add_output, add_robot, check_output, check_same_robot, output_folder,
                                   robot_inputs, warnings_logged)
 from kincal.errors import InputError
+from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
+from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 what it does:
@@ -62,8 +59,6 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from kincal.arm.report import write_validation_folder
     from kincal.arm.workflow import validate_arm
-    from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
-    from kincal.formats.robots import load_robot
 
     inputs = [args.data, sidecar_path(args.data)] + robot_inputs(args.robot)
     check_output(args, inputs)
