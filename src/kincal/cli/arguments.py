@@ -115,20 +115,6 @@ def parse_number(text: str, name: str) -> float:
     return value
 
 
-def parse_number_list(text: str, n: int | None = None) -> list[float]:
-    """``"X,Y,Z"`` as a list of finite floats (``n`` of them if given; one trailing comma allowed)."""
-    parts = [p.strip() for p in str(text).split(",")]
-    if n is not None and len(parts) == n + 1 and not parts[-1]:
-        parts = parts[:-1]
-    for k, part in enumerate(parts):
-        if not part:
-            raise InputError(f"value {k + 1} of {text!r} is empty (give every value a number)")
-    values = [parse_number(p, f"value {k + 1} of {text!r}") for k, p in enumerate(parts)]
-    if n is not None and len(values) != n:
-        raise InputError(f"must be {n} comma-separated numbers, got {len(values)} in {text!r}")
-    return values
-
-
 def _argparse_type(function, name: str):
     """A type function for argparse: ``function(text)``, its :class:`InputError` as an ArgumentTypeError."""
     def convert(text):
@@ -165,15 +151,25 @@ def number(low: float, high: float):
 _LIST_OPTIONS: set[str] = set()
 
 
-def number_list(n: int | None = None):
-    """An argparse type: comma-separated finite numbers (``n`` of them if given)."""
-    return _argparse_type(lambda text: parse_number_list(text, n), "number list")
+def parse_number_list(text: str, n: int | None = None) -> list[float]:
+    """``"X,Y,Z"`` as a list of finite floats (``n`` of them if given; one trailing comma allowed)."""
+    parts = [p.strip() for p in str(text).split(",")]
+    if n is not None and len(parts) == n + 1 and not parts[-1]:
+        parts = parts[:-1]
+    for k, part in enumerate(parts):
+        if not part:
+            raise InputError(f"value {k + 1} of {text!r} is empty (give every value a number)")
+    values = [parse_number(p, f"value {k + 1} of {text!r}") for k, p in enumerate(parts)]
+    if n is not None and len(values) != n:
+        raise InputError(f"must be {n} comma-separated numbers, got {len(values)} in {text!r}")
+    return values
 
 
 def add_number_list(parser, *flags: str, n: int | None = None, **kwargs):
-    """Add an option whose value is a comma list of numbers; a leading minus sign is accepted."""
+    """Add an option whose value is a comma list of finite numbers (``n`` of them); a leading minus sign is fine."""
     _LIST_OPTIONS.update(flags)
-    return parser.add_argument(*flags, type=number_list(n), **kwargs)
+    return parser.add_argument(*flags, type=_argparse_type(lambda text: parse_number_list(text, n), "number list"),
+                               **kwargs)
 
 
 #: The global options that may also be written after the command (``kincal calibrate ... -q``).
@@ -233,12 +229,6 @@ seconds = number(0.0, 86_400.0)
 memory_size = _argparse_type(parse_memory, "size")
 
 
-def _noise(text: str):
-    from kincal.simulation.noise import parse_noise
-
-    return parse_noise(text)
-
-
 def _groups(text: str) -> tuple[str, ...]:
     from kincal.arm.workflow import parse_groups
 
@@ -252,13 +242,20 @@ def _groups(text: str) -> tuple[str, ...]:
 groups = _argparse_type(_groups, "groups")
 
 
+def _noise(text: str):
+    from kincal.simulation.noise import parse_noise
+
+    return parse_noise(text)
+
+
+#: argparse type of ``--noise SPEC`` (simulate, plan): a :class:`kincal.simulation.noise.NoiseModel`.
+noise_spec = _argparse_type(_noise, "noise spec")
+
+
 def add_identify(parser, help: str):
     """``--identify GROUPS`` (calibrate, plan): the parameter groups, default ``dh,smr,base``."""
     return parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
                                help=f"{help} (default dh,smr,base)")
-
-#: argparse type of ``--noise SPEC`` (simulate, plan): a :class:`kincal.simulation.noise.NoiseModel`.
-noise_spec = _argparse_type(_noise, "noise spec")
 
 
 # ---------------------------------------------------------------- the shared arguments

@@ -93,7 +93,6 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
-
     n = robot.n_joints
     unit = joint_unit_names(robot.joint_types)
     header = ["name", "x_mm", "y_mm", "z_mm"]

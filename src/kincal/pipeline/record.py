@@ -134,28 +134,47 @@ def failure_message(errors: list, executed: int) -> str:
     return f"{len(errors)} of {executed} notebooks failed ({names}):\n\n" + "\n\n".join(text for _, text in errors)
 
 
-def _bulky_folders(results: Path, files: list[Path]) -> dict[Path, int]:
-    """``{folder: number of files}`` of the top-level folders of ``results`` with more than :data:`BULKY_FOLDER_FILES`."""
+def _results_html(run_dir: Path, results: Path) -> list[str]:
+    """The links to one run's result files: tables, other files, figures (thumbnails), bulky folders once."""
+    esc = html.escape
+    files = sorted(p for p in results.rglob("*") if p.is_file() and p.name != MARKER) if results.is_dir() else []
     counts: dict[Path, int] = {}
     for path in files:
-        relative = path.relative_to(results)
-        if len(relative.parts) > 1:
-            counts[results / relative.parts[0]] = counts.get(results / relative.parts[0], 0) + 1
-    return {folder: n for folder, n in counts.items() if n > BULKY_FOLDER_FILES}
+        if len(path.relative_to(results).parts) > 1:
+            folder = results / path.relative_to(results).parts[0]
+            counts[folder] = counts.get(folder, 0) + 1
+    bulky = {folder: n for folder, n in counts.items() if n > BULKY_FOLDER_FILES}
+    files = [p for p in files if not any(folder in p.parents for folder in bulky)]
+    if not files and not bulky:
+        return ["<p>No result files.</p>"]
+
+    def href(path: Path) -> str:
+        return esc(path.relative_to(run_dir).as_posix())
+
+    tables = [p for p in files if p.suffix.lower() in _TABLES]
+    figures = [p for p in files if p.suffix.lower() in _FIGURES]
+    others = [p for p in files if p not in tables and p not in figures]
+    parts = [f"<p>{label}: " + ", ".join(f'<a href="{href(p)}">{esc(p.relative_to(results).as_posix())}</a>'
+                                         for p in group) + "</p>"
+             for label, group in (("Tables and data", tables), ("Other files", others)) if group]
+    if figures:
+        parts.append("<p>Figures:</p><p>" + "".join(
+            f'<a href="{href(p)}">' + (f'<img src="{href(p)}" alt="{esc(p.name)}">' if p.suffix.lower() in (".png", ".svg")
+                                       else esc(p.name)) + "</a>" for p in figures) + "</p>")
+    if bulky:
+        parts.append("<p>Folders: " + ", ".join(f'<a href="{href(folder)}/">{esc(folder.relative_to(results).as_posix())}/'
+                                                f"</a> ({n} files)" for folder, n in bulky.items()) + "</p>")
+    return parts
 
 
 def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path:
     """Write ``RUN/index.html``: the run's command line, parameters and links to its outputs.
 
     Links are relative, so the page works wherever the run folder is moved; a results folder of
-    many files (the study's cache) is one link with its file count.
+    more than :data:`BULKY_FOLDER_FILES` files (the study's cache) is one link with its file count.
     """
     run_dir, esc = Path(run_dir), html.escape
     name = name or run_dir.name
-
-    def link(path: Path, text: str) -> str:
-        return f'<a href="{esc(path.relative_to(run_dir).as_posix())}">{text}</a>'
-
     parts = [
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">', f"<title>kincal run {esc(name)}</title>",
         _STYLE + "</head><body>", f"<h1>kincal run {esc(name)}</h1>",
@@ -181,32 +200,11 @@ def write_index(run_dir: Path, record: dict, *, name: str | None = None) -> Path
                      f"<td>{esc(str(entry.get('seconds')))}</td></tr>")
     parts.append("</table>")
     for entry in record.get("runs", []):
-        run_name = entry["name"]
-        parts.append(f"<h2 id=\"{esc(run_name)}\">{esc(entry.get('title') or run_name)}</h2>")
+        parts.append(f"<h2 id=\"{esc(entry['name'])}\">{esc(entry.get('title') or entry['name'])}</h2>")
         parts.append("<table><tr><th>parameter</th><th>value</th></tr>" + "".join(
             f"<tr><td>{esc(k)}</td><td><code>{esc(json.dumps(v))}</code></td></tr>"
             for k, v in entry.get("values", {}).items()) + "</table>")
-        results = run_dir / "results" / run_name
-        files = sorted(p for p in results.rglob("*") if p.is_file() and p.name != MARKER) if results.is_dir() else []
-        bulky = _bulky_folders(results, files)
-        files = [p for p in files if not any(folder in p.parents for folder in bulky)]
-        tables = [p for p in files if p.suffix.lower() in _TABLES]
-        figures = [p for p in files if p.suffix.lower() in _FIGURES]
-        others = [p for p in files if p not in tables and p not in figures]
-        for label, group in (("Tables and data", tables), ("Other files", others)):
-            if group:
-                parts.append(f"<p>{label}: " + ", ".join(link(p, esc(p.relative_to(results).as_posix()))
-                                                         for p in group) + "</p>")
-        if figures:
-            parts.append("<p>Figures:</p><p>" + "".join(link(p, (
-                f"<img src=\"{esc(p.relative_to(run_dir).as_posix())}\" alt=\"{esc(p.name)}\">"
-                if p.suffix.lower() in (".png", ".svg") else esc(p.name))) for p in figures) + "</p>")
-        if bulky:
-            parts.append("<p>Folders: " + ", ".join(
-                f"<a href=\"{esc(folder.relative_to(run_dir).as_posix())}/\">{esc(folder.relative_to(results).as_posix())}/</a>"
-                f" ({count} files)" for folder, count in bulky.items()) + "</p>")
-        if not files and not bulky:
-            parts.append("<p>No result files.</p>")
+        parts += _results_html(run_dir, run_dir / "results" / entry["name"])
     parts.append("</body></html>")
     path = run_dir / "index.html"
     path.write_text("\n".join(parts) + "\n", encoding="utf-8")
