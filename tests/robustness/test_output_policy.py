@@ -124,20 +124,25 @@ def test_every_command_with_an_output_folder_uses_the_policy():
     """A command added later with ``--out`` must write through kincal.io.output too."""
     import kincal.cli
 
+    with_out = []
     for name in kincal.cli.COMMANDS:
         path = REPO / "src" / "kincal" / "cli" / f"{name}.py"
         text = path.read_text()
-        if '"--out"' not in text:
+        if '"--out"' not in text and "add_output(" not in text:  # add_output: --out and --force
             continue
-        if name == "reproduce":
-            text = (REPO / "src" / "kincal" / "pipeline.py").read_text()
-            assert "check_written_parameters(" in text  # cache_dir and the other written path parameters
+        with_out.append(name)
         if '"--cache"' in text:  # a folder the command keeps and adds to: the same policy
             assert "check_work_folder(" in text, name
+        if name == "reproduce":
+            text = (REPO / "src" / "kincal" / "pipeline" / "run.py").read_text()
+            assert "check_written_parameters(" in text  # cache_dir and the other written path parameters
         if "check_output_file(" in text:  # a one-file output (export, exercises grade): the file policy
             assert "inputs=" in text.split("check_output_file(", 1)[1].split(")")[0], name
             continue
-        assert "staged_folder(" in text and "inputs=" in text.split("staged_folder(", 1)[1].split(")")[0], name
+        # a folder: kincal.io.output.staged_folder, directly or through kincal.cli.arguments.output_folder
+        writer = "output_folder(" if "output_folder(" in text else "staged_folder("
+        assert writer in text and "inputs=" in text.split(writer, 1)[1].split(")")[0], name
+    assert len(with_out) >= 9, with_out
 
 
 def test_one_file_outputs_follow_the_file_policy(arm, tmp_path):

@@ -155,7 +155,7 @@ def run(args) -> int:
     # Everything that can be checked is checked before any computation.
     for path in _input_files(args):
         _check_input_path(path)
-    check_output(args, _input_files(args))
+    check_output(args, inputs=_input_files(args))
     if args.method not in available_methods():
         raise InputError(f"--method: unknown method {args.method!r}; available: {', '.join(available_methods())}")
     groups = args.identify
@@ -188,7 +188,7 @@ def run(args) -> int:
     inputs = {"robot": str(args.robot), "identification": str(args.identification),
               "validation": None if args.validate is None else str(args.validate),
               "smr": None if args.smr is None else robot.smr.tolist()}
-    with output_folder(args, _input_files(args)) as tmp:
+    with output_folder(args, inputs=_input_files(args)) as tmp:
         write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures, progress=progress)
     print_summary(arm, args.out, figures=args.figures)
     if args.strict and arm.alarms:

@@ -139,7 +139,7 @@ def run(args) -> int:
     from kincal.arm.compensation import CompensationError, compensate
 
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
-    check_output(args, inputs)
+    check_output(args, inputs=inputs)
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
     targets = read_targets(args.targets, calibrated)
@@ -160,7 +160,7 @@ def run(args) -> int:
                            f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
     info = {"calibrated": str(args.calibrated), "nominal": str(args.nominal), "targets": str(args.targets),
             "reference_deg": None if reference is None else joints_in_degrees(reference, nominal.joint_types).tolist()}
-    with output_folder(args, inputs) as tmp:
+    with output_folder(args, inputs=inputs) as tmp:
         write_outputs(tmp, result, targets, calibrated, info)
     s, ok = result.summary(), result.ok
     print(f"{int(ok.sum())} of {len(targets)} targets compensated: correction mean "

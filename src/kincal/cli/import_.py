@@ -89,9 +89,9 @@ def run(args) -> int:
     if repeated:
         raise InputError(f"input files share the name(s) {', '.join(repeated)}; convert them into separate --out folders")
     inputs = list(args.files) + ([args.mapping] if args.mapping else []) + robot_inputs(args.robot)
-    check_output(args, inputs)
+    check_output(args, inputs=inputs)
     datasets = [import_measurements(path, mapping, robot=args.robot) for path in args.files]  # all read, then written
-    with output_folder(args, inputs) as tmp:
+    with output_folder(args, inputs=inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():

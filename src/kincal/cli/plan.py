@@ -131,7 +131,7 @@ def run(args) -> int:
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
     inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]
-    check_output(args, inputs)
+    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     workcell, coverage = read_workcell(args.workcell, robot) if args.workcell else (default_workcell(robot), "large")
@@ -143,7 +143,7 @@ def run(args) -> int:
                              n_validation=args.n_validation)
     except ConfigurationError as exc:
         raise CommandError(str(exc), EXIT_FAILURE) from None
-    with output_folder(args, inputs) as tmp:
+    with output_folder(args, inputs=inputs) as tmp:
         write_plan(tmp, plan, {"robot": str(args.robot), "workcell": None if args.workcell is None else str(args.workcell),
                                "tracker_mm": args.tracker, "seed": args.seed})
     s = plan.summary()

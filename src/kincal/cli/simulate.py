@@ -80,7 +80,7 @@ def run(args) -> int:
     from kincal.simulation.configurations import ConfigurationError
 
     inputs = robot_inputs(args.robot)
-    check_output(args, inputs)
+    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     if args.n_identification + args.n_validation > MAX_CONFIGURATIONS:
@@ -100,7 +100,7 @@ def run(args) -> int:
                 "files": {"identification": "identification.csv", "validation": "validation.csv"},
                 "settings": settings, "truth": identification.truth,
                 "metadata": {k: v for k, v in identification.metadata.items() if k != "group"}}
-    with output_folder(args, inputs) as tmp:
+    with output_folder(args, inputs=inputs) as tmp:
         write_dataset(identification, tmp / "identification.csv", angle_unit=args.angle_unit)
         write_dataset(validation, tmp / "validation.csv", angle_unit=args.angle_unit)
         (tmp / "campaign.json").write_text(json.dumps(campaign, indent=2) + "\n", encoding="utf-8")

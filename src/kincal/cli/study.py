@@ -68,13 +68,13 @@ def run(args) -> int:
 
     if args.cache.exists() and not args.cache.is_dir():
         raise InputError(f"--cache {args.cache} is a file, not a folder")
-    check_output(args, [args.cache])
+    check_output(args, inputs=[args.cache])
     check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,
                               progress_stream=False if args.quiet else None)
-    with output_folder(args, [args.cache]) as tmp:
+    with output_folder(args, inputs=[args.cache]) as tmp:
         written = write_outputs(results, tmp)
     timing = results["timing"]
     failed = int((results["all"]["status"] != "ok").sum())

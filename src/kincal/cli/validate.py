@@ -61,7 +61,7 @@ def run(args) -> int:
     from kincal.arm.workflow import validate_arm
 
     inputs = [args.data, sidecar_path(args.data)] + robot_inputs(args.robot)
-    check_output(args, inputs)
+    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     with warnings_logged(DatasetWarning):
         data = read_dataset(args.data, robot, n_parameters=0)
@@ -70,7 +70,7 @@ def run(args) -> int:
         check = validate_arm(robot, data, identify=args.identify, robot_label=str(args.robot))
     except ValueError as exc:  # kincal.arm.workflow refuses bad groups and data so: bad input
         raise InputError(str(exc)) from None
-    with output_folder(args, inputs) as tmp:
+    with output_folder(args, inputs=inputs) as tmp:
         write_validation_folder(check, tmp, inputs={"robot": str(args.robot), "data": str(args.data),
                                                     "identify": args.identify or None})
     for key, stats in check.errors["validation"].items():
