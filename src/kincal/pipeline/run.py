@@ -7,10 +7,9 @@ source with the same values, and executed again otherwise.  ``latest`` is moved 
 complete run (every planned notebook and a built book); runs written outside ``runs/`` move a
 ``latest`` link only where one already exists.
 
-A run never overwrites another, and no run writes into the repository's sources or its own
-inputs (:mod:`kincal.io.output`): it is built in a hidden ``.RUN.partial.*`` folder and renamed
-to ``RUN`` only when everything succeeded (an existing ``RUN`` is replaced only with ``force``);
-a failed run is left as ``RUN.failed`` for inspection.
+The run folder follows the output policy of every command (:mod:`kincal.io.output`: staged,
+renamed into place when complete, replaced only with ``force``); a failed run is kept as
+``RUN.failed`` for inspection.
 """
 
 from __future__ import annotations
