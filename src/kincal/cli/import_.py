@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
-import argparse
-import textwrap
 import warnings
 from pathlib import Path
 
-from kincal.cli.arguments import (EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE, ROBOT_HELP,
-                                  add_robot, exit_codes_help)
+from kincal.cli.arguments import (ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder,
+                                  robot_inputs)
 from kincal.errors import InputError
+from kincal.formats.dataset import read_dataset, write_dataset
+from kincal.model.dataset import DatasetError
+from kincal.formats.importing import ImportMapping, import_measurements, read_mapping
+from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 A mapping file (TOML, schema kincal-import/1; see kincal.formats.importing) says how to read the
@@ -19,9 +21,7 @@ files; options given on the command line override its entries. Without --mapping
 output: DIR/STEM.csv and DIR/STEM.meta.json for every FILE (STEM its file name without the
 extension), in the kincal dataset format: q1_rad..qn_rad, x_mm, y_mm, z_mm, and when mapped
 sx_mm.. (position std), rx_rad.. (orientation, roll/pitch/yaw R = Rz Ry Rx), srx_rad..,
-temperature_degc. Joints in rad and lengths in mm round-trip bit-exactly. DIR is built in a
-temporary folder and renamed into place; an existing DIR is replaced only with --force, and
-never when it holds an input.
+temperature_degc. Joints in rad and lengths in mm round-trip bit-exactly.
 
 ROBOT wins over the mapping file's robot key (a different one is refused).
 
@@ -33,17 +33,12 @@ example (the UR10 data shipped with kincal):
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser(
-        "import",
-        help="convert measurement files as instruments export them (delimiter, decimal comma, "
+    parser = add_command(
+        subparsers, "import", help="convert measurement files as instruments export them (delimiter, decimal comma, "
         "column names, units) into kincal datasets",
-        description=textwrap.fill("Read measurement files exported by a laser tracker or a robot controller "
-                                  "(any delimiter, decimal comma, own column names, rad/deg, m/mm, optional "
-                                  "per-point standard deviations and orientations) and write them as kincal "
-                                  "datasets.", width=92),
-        epilog=_EPILOG + "\n" + exit_codes_help(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED),
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+        description="Read measurement files exported by a laser tracker or a robot controller (any delimiter, "
+        "decimal comma, own column names, rad/deg, m/mm, optional per-point standard deviations and orientations) "
+        "and write them as kincal datasets.", epilog=_EPILOG)
     add_robot(parser, help=ROBOT_HELP + "; the joints are checked against it")
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="measurement file(s) to convert")
     parser.add_argument("--mapping", type=Path, metavar="MAP.toml", help="mapping file (kincal-import/1)")
@@ -60,15 +55,12 @@ def add_parser(subparsers) -> None:
                         help="Euler sequence: 'xyz' extrinsic = roll/pitch/yaw (default), 'XYZ' intrinsic, ...")
     parser.add_argument("--orientation-std", metavar="CA,CB,CC", help="per-point orientation std columns")
     parser.add_argument("--temperature", metavar="C", help="temperature column [degC]")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--force", action="store_true", help="replace DIR if it exists")
+    add_output(parser)
     parser.set_defaults(func=run)
 
 
 def build_mapping(args):
     """The mapping of the command line: the mapping file (if any) with the options applied."""
-    from kincal.formats.importing import ImportMapping, read_mapping
-
     overrides = dict(
         joint_columns=args.joints, joint_unit=args.joint_unit, position_columns=args.position,
         position_unit=args.position_unit, position_std_columns=args.position_std,
@@ -87,13 +79,6 @@ def build_mapping(args):
 
 
 def run(args) -> int:
-    from kincal.formats.dataset import read_dataset, write_dataset
-    from kincal.model.dataset import DatasetError
-    from kincal.io.output import check_output_folder, staged_folder
-    from kincal.formats.importing import import_measurements
-
-    from kincal.cli.arguments import robot_inputs
-    from kincal.formats.robots import load_robot
 
     mapping = build_mapping(args)
     robot = load_robot(args.robot)
@@ -105,11 +90,9 @@ def run(args) -> int:
     if repeated:
         raise InputError(f"input files share the name(s) {', '.join(repeated)}; convert them into separate --out folders")
     inputs = list(args.files) + ([args.mapping] if args.mapping else []) + robot_inputs(args.robot)
-    check_output_folder(args.out, force=args.force, inputs=inputs)
-    datasets = []
-    for path in args.files:  # read and check everything before writing anything
-        datasets.append(import_measurements(path, mapping, robot=args.robot))
-    with staged_folder(args.out, force=args.force, inputs=inputs) as tmp:
+    check_output(args, inputs=inputs)
+    datasets = [import_measurements(path, mapping, robot=args.robot) for path in args.files]  # all read, then written
+    with output_folder(args, inputs=inputs) as tmp:
         for path, dataset in zip(args.files, datasets):
             target = write_dataset(dataset, tmp / f"{path.stem}.csv", angle_unit="rad", length_unit="mm")
             with warnings.catch_warnings():
