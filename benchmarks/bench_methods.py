@@ -24,7 +24,7 @@ import scipy.optimize
 from filterpy.kalman import ExtendedKalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
 
 from kincal.calibration import available_methods, calibrate
-from kincal.calibration._common import PoseEvaluator
+from kincal.calibration.kalman import PoseEvaluator
 from kincal.calibration.base import Problem
 from kincal.analysis.metrics import evaluate
 from kincal.model.error_model import CalibrationModel
@@ -97,15 +97,15 @@ def stage_breakdown(robot, ident, repeat: int = 5) -> dict:
     """Where the time of ``ekf`` and ``ukf`` goes: per-update pieces and the finishing path [µs].
 
     Each piece is timed alone (best of ``repeat`` loops) on the benchmark's
-    problem: one pose's linearisation (:class:`~kincal.calibration._common.PoseEvaluator`),
+    problem: one pose's linearisation (:class:`~kincal.calibration.kalman.PoseEvaluator`),
     one EKF update, the sigma points, their 49 positions at one pose, one UKF
-    update, and the finishing path (:func:`kincal.calibration._common.finish`:
+    update, and the finishing path (:func:`kincal.calibration.finish.finish_result`:
     Jacobians at nominal — on a fresh model, as every ``calibrate`` call builds one —
     and at the estimate, two identifiability analyses, the alarms).
     """
     import timeit
 
-    from kincal.calibration import _common as common
+    from kincal.calibration import kalman as kalman_methods
     from kincal.kalman.linear import kf_update
     from kincal.kalman.ukf import sigma_points, ukf_update, unscented_weights
 
@@ -125,12 +125,12 @@ def stage_breakdown(robot, ident, repeat: int = 5) -> dict:
         captured["call"] = (args, kwargs)
         return finish(*args, **kwargs)
 
-    finish = common.finish
-    common.finish = spy
+    finish = kalman_methods.finish_result
+    kalman_methods.finish_result = spy
     try:
         calibrate(robot, ident, "ekf", rng=0)
     finally:
-        common.finish = finish
+        kalman_methods.finish_result = finish
     args, kwargs = captured["call"]
 
     def fresh_finish():

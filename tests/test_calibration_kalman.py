@@ -198,7 +198,7 @@ def test_bad_options_fail_before_computation(robot):
 def test_ukf_equals_filterpy_unscented_kalman_filter_on_the_calibration_problem(robot):
     from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-    from kincal.calibration._common import PoseEvaluator
+    from kincal.calibration.kalman import PoseEvaluator
 
     ident, _, _ = campaign(robot, 9, n=15)
     ours = calibrate(robot, ident, "ukf", joseph=False)  # (II.38), as filterpy

@@ -17,7 +17,7 @@ import pytest
 from kincal.model import _kinematics_numba as N
 from kincal.model import kinematics as K
 from kincal.calibration import calibrate
-from kincal.calibration._common import PoseEvaluator
+from kincal.calibration.kalman import PoseEvaluator
 from kincal.calibration.base import Problem
 from kincal.model.error_model import CalibrationModel
 from kincal.model.robot import Robot

@@ -205,7 +205,7 @@ def test_absurd_geometry_and_ill_conditioning():
     estimate[good.names.index("alpha4")] = np.radians(-152.0 - 90.0)
     estimate[good.names.index("a4")] = -114.0
     _, _, bad = _crafted(estimate=estimate)
-    from kincal.calibration._common import identifiability_diagnostics
+    from kincal.calibration.finish import identifiability_diagnostics
 
     bad.diagnostics = dataclasses.replace(
         bad.diagnostics, identifiability_at_estimate=identifiability_diagnostics(problem, problem.model.jacobian(estimate)))
@@ -273,9 +273,9 @@ def test_particle_likelihood_with_per_point_noise_is_the_product_of_gaussians():
     """The particle methods' target with per-point σ against scipy's multivariate normal, point by point."""
     from scipy.stats import multivariate_normal
 
-    from kincal.calibration._common import measurement_noise
     from kincal.calibration.base import Problem
-    from kincal.calibration.particle import _target
+    from kincal.calibration.particle import CalibrationTarget
+    from kincal.calibration.spec import measurement_noise
     from kincal.model.error_model import CalibrationModel
 
     data, _ = simulate_campaign("ur5", truth="realistic", n_identification=12, n_validation=1, rng=8)
@@ -284,7 +284,7 @@ def test_particle_likelihood_with_per_point_noise_is_the_product_of_gaussians():
                       rng=np.random.default_rng(0))
     rng = np.random.default_rng(1)
     std = rng.uniform(0.005, 0.05, (12, 3))
-    target = _target(problem, measurement_noise(problem, std), "gaussian", 4.0, 0.05, 100.0)
+    target = CalibrationTarget.from_noise(problem, measurement_noise(problem, std), "gaussian", 4.0, 0.05, 100.0)
     cloud = rng.normal(0.0, 1e-3, (5, model.n_params))
     predicted = model.positions(cloud)  # (5, 12, 3)
     expected = np.array([[multivariate_normal(predicted[i, k], np.diag(std[k] ** 2)).logpdf(data.positions[k])

@@ -65,7 +65,7 @@ from kincal.analysis import identifiability
 from kincal.calibration.alarms import (FRAME_START_RATIO, outcome, data_noise_alarm, frame_alarm, measurement_alarms, validation_alarms,
                                       validation_error_alarm)
 from kincal.calibration import full_pose as fp
-from kincal.calibration._common import measurement_noise
+from kincal.calibration.spec import measurement_noise
 from kincal.calibration.base import (CalibrationResult, Problem, calibrate, method_defaults, method_function, resolve_mask,
                                     uses_field)
 from kincal.calibration.selection import (DEFAULT_PRIORITY, FixedParameter, ParameterSelection, parse_groups,

@@ -512,13 +512,13 @@ def identify_full_pose(model: CalibrationModel, dataset, rotations, candidates, 
         variance components, the parameters identifiable only with
         orientations, per-point weighting facts.
     """
-    from kincal.calibration import _common as C
+    from kincal.calibration.spec import DEFAULT_MEASUREMENT_STD
     from kincal.calibration import diagnostics as D
     from kincal.calibration.base import CalibrationResult
     from kincal.calibration.selection import FixedParameter, ParameterSelection, select_parameters
 
     say = say or (lambda message: None)
-    measurement_std = C.DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)
+    measurement_std = DEFAULT_MEASUREMENT_STD if measurement_std is None else float(measurement_std)
     orientation_std = DEFAULT_ORIENTATION_STD if orientation_std is None else float(orientation_std)
     for name, value in (("measurement_std", measurement_std), ("orientation_std", orientation_std)):
         if not (np.isfinite(value) and value > 0):

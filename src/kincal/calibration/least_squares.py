@@ -28,9 +28,10 @@ import numpy as np
 import scipy.optimize
 
 from kincal.analysis import identifiability
-from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
+from kincal.calibration.finish import expand_covariance, finish_result
+from kincal.calibration.spec import initial_state, measurement_noise
 from kincal.analysis.metrics import fisher_covariance
 
 __all__ = ["lse", "lm"]
@@ -69,7 +70,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     rtol : float
         Relative singular-value cut-off (scaled Jacobian) for the minimum-norm solve.
     """
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
+    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
     R = noise.covariance
     if sigma not in ("estimate", "known"):
         raise ValueError(f"lse: sigma must be 'estimate' or 'known', got {sigma!r}")
@@ -91,7 +92,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
         variance_factor=factor,
     )
     policy = "the minimum-norm solution sets them to zero (scaled metric)"
-    return C.finish(problem, "lse", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics,
+    return finish_result(problem, "lse", problem.expand(x), expand_covariance(problem, cov), history, diagnostics,
                     options, at_estimate=False, noise=noise, deficiency_policy=policy)
 
 
@@ -139,8 +140,8 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
         raise ValueError(f"lm: f_scale must be positive, got {f_scale}")
     if sigma not in ("estimate", "known"):
         raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
-    x_start = C.initial_state(problem, start)
+    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
+    x_start = initial_state(problem, start)
     chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
     options = dict(start=start, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
                    loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
@@ -209,5 +210,5 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     )
     policy = ("they are kept at the starting point (search restricted to the identifiable subspace)"
               if min_norm else "left where the solver put them")
-    return C.finish(problem, "lm", problem.expand(x), C.expand_covariance(problem, cov), history, diagnostics, options,
+    return finish_result(problem, "lm", problem.expand(x), expand_covariance(problem, cov), history, diagnostics, options,
                     noise=noise, deficiency_policy=policy)

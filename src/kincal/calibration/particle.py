@@ -1,36 +1,22 @@
-"""Particle-filter identification: the memoir's PF, a tempered SMC sampler, and EKF+PF.
-
-Three registered methods:
+"""Particle identification: the memoir's particle filter, a tempered SMC sampler, and EKF+PF.
 
 ``"pf-memoir"``
-    The memoir's particle filter (III.14)–(III.22), faithfully: particles drawn
-    around an initial estimate (spread from its covariance), random-walk
-    propagation ``U_k``, Gaussian weight (III.20) with ``R = 1e-4 I3``,
-    normalisation (III.21), weighted-mean estimate (III.22), resampling,
-    sequential over the measurements.  It records the ESS and the number of
-    distinct particles at every step and warns when the cloud collapses —
-    which, on a static parameter vector and a σ = 0.01 mm likelihood, it does.
+    The memoir's particle filter (III.14)–(III.22), faithfully: a cloud drawn
+    around an initial estimate, random walk ``U_k``, Gaussian weight (III.20),
+    normalisation (III.21), weighted mean (III.22), resampling, one pass over
+    the measurements; it records ESS and distinct particles per step and warns
+    when the cloud collapses (which, on a static vector and σ = 0.01 mm, it does).
 ``"smc"``
-    An SMC sampler of the static posterior (adaptive likelihood tempering with
-    random-walk Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet &
-    Jasra 2006), with a Gaussian, Student-t or Gaussian-with-outliers noise
-    model.  It does not collapse and its cloud is a sample of the posterior.
-    By default it starts from, and proposes with, the Laplace approximation
-    at the posterior mode (:mod:`kincal.particles.laplace`): same target,
-    about two likelihood passes.
+    An SMC sampler of the static posterior (adaptive likelihood tempering and
+    Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet & Jasra 2006) with
+    a Gaussian, Student-t or outlier noise model, started by default from the
+    Laplace approximation (:mod:`kincal.particles.laplace`).  It does not collapse.
 ``"ekf+pf"``
-    The memoir's pipeline: an EKF method (``"ekf-memoir"`` by default), then a
-    particle method initialised from its estimate and covariance.
+    The memoir's pipeline: an EKF method, then a particle method started from its result.
 
-Every result carries the posterior mean (``estimate``), covariance and
-per-parameter equal-tailed credible intervals in
-``diagnostics.family.credible_interval``
-(:class:`~kincal.calibration.diagnostics.CredibleInterval`: ``level``,
-``lower``, ``median``, ``upper``, arrays of length p in parameter order;
-unidentified entries 0).
-
-Parameter vectors follow the model (mm and rad).  Particles live in the
-identified subspace only (``problem.mask``); the others stay at 0.
+Every result carries the posterior mean, covariance and equal-tailed credible
+intervals (``diagnostics.family.credible_interval``, arrays (p,) in parameter
+order).  Particles live in the identified subspace (``problem.mask``) [mm, rad].
 """
 
 from __future__ import annotations
@@ -39,11 +25,12 @@ import dataclasses
 
 import numpy as np
 
-from kincal.calibration import _common as C
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import (CalibrationResult, Problem, call_method, check_particle_memory, method_function,
                                     method_options, register_method, resolve_options, unknown_option_message)
-from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
+from kincal.calibration.finish import finish_result
+from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, MeasurementNoise,
+                                     covariance_option, initial_state, measurement_noise)
 from kincal.errors import InputError
 from kincal.model.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
@@ -52,10 +39,11 @@ from kincal.particles.laplace import laplace_approximation
 from kincal.particles.likelihood import PositionLikelihood
 from kincal.particles.smc import smc_sampler
 
-__all__ = ["CalibrationTarget", "DEFAULT_PRIOR_STD", "default_prior", "ekf_pf", "pf_memoir", "smc"]
+__all__ = ["CalibrationTarget", "default_prior", "ekf_pf", "pf_memoir", "smc"]
+
 
 class CalibrationTarget:
-    """Log-likelihood of the measurements for clouds of identified parameters.
+    """Log-likelihood of the measurements for clouds of identified parameters (N, n) [mm, rad].
 
     Parameters
     ----------
@@ -65,16 +53,13 @@ class CalibrationTarget:
     chunk : int
         Largest number of (particle x pose) evaluations per numpy pass.
     noise : MeasurementNoise, optional
-        Per-point measurement noise: residuals are whitened point by point and
-        ``likelihood`` is then evaluated with a unit covariance
-        (``log p(r | R_k) = log p(L_k⁻¹ r | I) − ½ log |R_k|``).
+        Per-point noise: residuals are whitened point by point and ``likelihood``
+        evaluated with a unit covariance (``log p(r | R_k) = log p(L_k⁻¹ r | I) − ½ log |R_k|``).
     """
 
     def __init__(self, problem: Problem, likelihood: PositionLikelihood, *, chunk: int = DEFAULT_CHUNK,
-                 noise: C.MeasurementNoise | None = None):
-        self.problem = problem
-        self.likelihood = likelihood
-        self.chunk = int(chunk)
+                 noise: MeasurementNoise | None = None):
+        self.problem, self.likelihood, self.chunk = problem, likelihood, int(chunk)
         self._pose_models: dict[int, object] = {}
         self._whiteners = None
         if noise is not None and noise.per_point:
@@ -82,21 +67,24 @@ class CalibrationTarget:
             self._whiteners = np.linalg.inv(chol)
             self._half_log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # (M,)
 
+    @classmethod
+    def from_noise(cls, problem: Problem, noise: MeasurementNoise, likelihood="gaussian", dof=4.0,
+                   outlier_fraction=0.05, outlier_scale=100.0) -> "CalibrationTarget":
+        """The target of a method's noise fields and ``likelihood`` option (:class:`PositionLikelihood` kinds)."""
+        model = PositionLikelihood(kind=likelihood, cov=np.eye(3) if noise.per_point else noise.covariance, dof=dof,
+                                   outlier_fraction=outlier_fraction, outlier_scale=outlier_scale)
+        return cls(problem, model, noise=noise)
+
     @property
     def n_poses(self) -> int:
         return self.problem.model.n_poses
 
-    def _pose_model(self, k: int):
-        model = self._pose_models.get(k)
-        if model is None:
-            model = self.problem.model.for_joints(self.problem.model.joints[k : k + 1])
-            self._pose_models[k] = model
-        return model
-
     def positions_at(self, k: int, x_identified) -> np.ndarray:
         """Predicted SMR positions at pose k for a cloud, shape (N, 3) [mm]."""
-        full = self.problem.expand(x_identified)
-        return self._pose_model(int(k)).positions(full)[..., 0, :]
+        k = int(k)
+        if k not in self._pose_models:
+            self._pose_models[k] = self.problem.model.for_joints(self.problem.model.joints[k : k + 1])
+        return self._pose_models[k].positions(self.problem.expand(x_identified))[..., 0, :]
 
     def log_likelihood_at(self, k: int, x_identified) -> np.ndarray:
         """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
@@ -106,7 +94,7 @@ class CalibrationTarget:
         return self.likelihood(residual @ self._whiteners[int(k)].T) - self._half_log_det[int(k)]
 
     def linearise(self, x_identified) -> tuple[np.ndarray, np.ndarray]:
-        """Predicted positions (M, 3) [mm] and Jacobian (M, 3, p_identified) at one identified vector."""
+        """Predicted positions (M, 3) [mm] and Jacobian (M, 3, n) at one identified vector."""
         positions, jacobian = self.problem.model.linearise(self.problem.expand(x_identified))
         return positions, jacobian[..., self.problem.mask]
 
@@ -116,11 +104,9 @@ class CalibrationTarget:
         n = x.shape[0]
         per_chunk = max(1, self.chunk // self.n_poses)
         out = np.empty(n)
-        model = self.problem.model
         for start in range(0, n, per_chunk):
             stop = min(start + per_chunk, n)
-            predicted = model.positions(self.problem.expand(x[start:stop]))  # (n_chunk, M, 3)
-            residual = self.problem.measured - predicted
+            residual = self.problem.measured - self.problem.model.positions(self.problem.expand(x[start:stop]))
             if self._whiteners is None:
                 out[start:stop] = self.likelihood(residual).sum(axis=-1)
             else:
@@ -129,127 +115,81 @@ class CalibrationTarget:
         return out
 
 
-# ---------------------------------------------------------------------------
-# Option handling
-# ---------------------------------------------------------------------------
-
-
 def default_prior(problem: Problem) -> Gaussian:
-    """N(0, diag(DEFAULT_PRIOR_STD by unit)²) on the identified parameters."""
-    units = np.asarray(problem.model.units)[problem.mask]
-    std = np.array([DEFAULT_PRIOR_STD[u] for u in units])
+    """N(0, diag(DEFAULT_PRIOR_STD by unit)²) on the identified parameters [mm, rad]."""
+    std = np.array([DEFAULT_PRIOR_STD[u] for u in np.asarray(problem.model.units)[problem.mask]])
     return Gaussian(np.zeros(std.size), np.diag(std**2))
 
 
 def _prior_covariance(problem: Problem, prior_std, prior_covariance) -> np.ndarray:
     """The prior covariance of the identified entries (n, n), default diag(DEFAULT_PRIOR_STD)²."""
-    return C.covariance_option(problem, prior_std, prior_covariance, "prior", default=DEFAULT_PRIOR_STD,
-                               semidefinite=True)
-
-
-def _target(problem: Problem, noise: C.MeasurementNoise, likelihood, dof, outlier_fraction, outlier_scale):
-    """The log-likelihood of the measurements under the chosen noise model."""
-    cov = np.eye(3) if noise.per_point else noise.covariance
-    model = PositionLikelihood(kind=likelihood, cov=cov, dof=dof, outlier_fraction=outlier_fraction,
-                               outlier_scale=outlier_scale)
-    return CalibrationTarget(problem, model, noise=noise)
+    return covariance_option(problem, prior_std, prior_covariance, "prior", default=DEFAULT_PRIOR_STD,
+                             semidefinite=True)
 
 
 def _result(problem: Problem, method: str, particles, weights, *, credible_level, history, diagnostics, options,
             noise, warnings=()) -> CalibrationResult:
-    """Common result: posterior mean, covariance and credible intervals of a weighted cloud.
-
-    ``diagnostics`` is the method's family part
-    (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics` or
-    :class:`~kincal.calibration.diagnostics.SMCDiagnostics`); the cloud
-    summary (credible intervals, final ESS, N) is added here.  Goes through the
-    one finishing path (:func:`kincal.calibration._common.finish`):
-    identifiability at nominal and at the estimate, warnings, alarms.
-    """
-    model, mask = problem.model, problem.mask
+    """The result of a weighted cloud: its mean, covariance and credible intervals added to the family part."""
     summary = summarize_cloud(particles, weights, credible_level=credible_level)
-    p = model.n_params
+    p = problem.model.n_params
     cov = np.zeros((p, p))
-    cov[np.ix_(mask, mask)] = summary["cov"]
-    diagnostics = dataclasses.replace(
-        diagnostics,
-        credible_interval=D.CredibleInterval(
-            level=float(summary["level"]),
-            lower=problem.expand(summary["lower"]),
-            median=problem.expand(summary["median"]),
-            upper=problem.expand(summary["upper"]),
-        ),
-        final_ess=float(summary["ess"]),
-        n_particles=int(particles.shape[0]),
-    )
-    return C.finish(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
-                    noise=noise, warnings=warnings,
-                    deficiency_policy="the particles keep their prior spread along them")
+    cov[np.ix_(problem.mask, problem.mask)] = summary["cov"]
+    interval = D.CredibleInterval(level=float(summary["level"]), lower=problem.expand(summary["lower"]),
+                                  median=problem.expand(summary["median"]), upper=problem.expand(summary["upper"]))
+    diagnostics = dataclasses.replace(diagnostics, credible_interval=interval, final_ess=float(summary["ess"]),
+                                      n_particles=int(particles.shape[0]))
+    return finish_result(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
+                         noise=noise, warnings=warnings,
+                         deficiency_policy="the particles keep their prior spread along them")
 
 
 def _options(frame_locals: dict, exclude=("problem",)) -> dict:
     return {k: v for k, v in frame_locals.items() if k not in exclude and not k.startswith("_")}
 
 
-# ---------------------------------------------------------------------------
-# Methods
-# ---------------------------------------------------------------------------
+_NOISE_DOC = """measurement_std : float, array (3,), (M,) or (M, 3), optional
+        Tracker noise σ [mm] (the Gaussian σ, the Student-t scale or the inlier σ), per axis or per point;
+        default: the dataset's per-point uncertainties, else 0.01 mm (the memoir's ``R = 1e-4 I3``).
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²].
+    likelihood : {"gaussian", "student-t", "outliers"}
+        Noise model (the memoir: Gaussian).
+    dof, outlier_fraction, outlier_scale : float
+        Student-t degrees of freedom; outlier mixing fraction and σ multiplier."""
 
 
 @register_method("pf-memoir", defaults=IdentificationSpec(process_std=MEMOIR.process_std),
                  not_used={"prior_mean": "its initial cloud is centred at start"})
-def pf_memoir(
-    problem: Problem,
-    *,
-    n_particles: int = 1000,
-    start=None,
-    prior_std=None,
-    prior_covariance=None,
-    initial_scale: float = 1.0,
-    process_std=None,
-    process_covariance=None,
-    measurement_std=None,
-    measurement_covariance=None,
-    resampling: str = "systematic",
-    resample_threshold: float = 1.0,
-    collapse_fraction: float = 0.01,
-    credible_level: float = 0.95,
-    likelihood: str = "gaussian",
-    dof: float = 4.0,
-    outlier_fraction: float = 0.05,
-    outlier_scale: float = 100.0,
-    draws: str = "generator",
-) -> CalibrationResult:
+def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_std=None, prior_covariance=None,
+              initial_scale: float = 1.0, process_std=None, process_covariance=None, measurement_std=None,
+              measurement_covariance=None, resampling: str = "systematic", resample_threshold: float = 1.0,
+              collapse_fraction: float = 0.01, credible_level: float = 0.95, likelihood: str = "gaussian",
+              dof: float = 4.0, outlier_fraction: float = 0.05, outlier_scale: float = 100.0,
+              draws: str = "generator") -> CalibrationResult:
     """The memoir's particle filter over the measurements, (III.14)–(III.22).
 
-    Particles ``X_0^i ~ N(start, initial_scale² · P0)`` (P0 the prior
-    covariance); for each measurement k in order: ``X_k^i = X_{k−1}^i + U_k^i``,
-    ``U ~ N(0, Q)`` (Q from the process noise)
-    (III.18); weight (III.20) by the likelihood of the residual
-    ``M_k − Y_k^i = y_k − K(X_N + X_k^i)`` (III.19); normalise (III.21) in log
-    space; estimate ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
+    Particles ``X_0^i ~ N(start, initial_scale² · P0)``; for each measurement
+    k in order: ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, Q)`` (III.18); weight
+    (III.20) by the likelihood of the residual ``M_k − Y_k^i = y_k − K(X_N +
+    X_k^i)`` (III.19); normalise (III.21) in log space; estimate
+    ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
 
     Parameters
     ----------
     problem : Problem
     n_particles : int
         N (the memoir does not give it).
-    start : array_like (p,) or (p_identified,), or dict, optional
+    start : array (p,) or (n,), or dict, optional
         Centre of the initial cloud (an EKF estimate in the memoir); default 0.
     prior_std, prior_covariance : optional
-        Spread of the initial cloud (see
-        :class:`~kincal.calibration.spec.IdentificationSpec`); default
+        Spread P0 of the initial cloud; default
         :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` (2 mm, 0.05 rad).
     initial_scale : float
         Multiplies the initial standard deviations.
     process_std, process_covariance : optional
-        The random walk ``U_k`` per step [mm, rad]; the memoir gives none —
-        default σ = 0.01 (its EKF's Q = 1e-4 I).  0: a static filter.
-    measurement_std : float, array (3,), (M,) or (M, 3), optional
-        Tracker noise σ [mm] (per axis or per point); default: the dataset's
-        per-point uncertainties, else 0.01 mm — the memoir's ``R = 1e-4 I3``.
-    measurement_covariance : array (3, 3) or (M, 3, 3), optional
-        Full R [mm²].
+        The random walk ``U_k`` per step [mm, rad]; default σ = 0.01 (the
+        memoir's EKF Q = 1e-4 I).  0: a static filter.
+    {noise}
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     resample_threshold : float in [0, 1]
         Resample when ESS ≤ threshold · N (1: every step, as the memoir).
@@ -257,241 +197,156 @@ def pf_memoir(
         Collapse warning when at most this fraction of N distinct particles survive.
     credible_level : float
         Level of the equal-tailed credible intervals.
-    likelihood : {"gaussian", "student-t", "outliers"}
-        Noise model (the memoir: Gaussian).
-    dof, outlier_fraction, outlier_scale : float
-        Parameters of the Student-t and outlier models.
     draws : {"generator", "counter"}
         Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`):
-        ``"generator"`` (default) the problem's generator, as earlier versions;
-        ``"counter"`` the counter-based stream, several times cheaper for large N
-        (another sample of the same filter).
+        the problem's generator, or the counter-based stream (several times
+        cheaper for large N; another sample of the same filter).
 
     Returns
     -------
     CalibrationResult
-        ``history``: ``estimate`` and ``variance`` (M, p), ``ess`` (M,),
-        ``n_distinct`` (M,), ``resampled`` (M,).  ``diagnostics.family``
-        (:class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics`):
-        ``collapsed``, ``n_collapsed_steps``, ``first_collapse_step``,
-        ``min_distinct``, ``log_evidence``, ``credible_interval``...
+        ``history``: ``estimate`` and ``variance`` (M, p), ``ess``,
+        ``n_distinct``, ``resampled`` (M,); ``diagnostics.family`` a
+        :class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics`.
     """
     check_particle_memory("pf-memoir", n_particles, int(problem.mask.sum()))
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
+    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
     options = _options(locals(), exclude=("problem", "noise"))
     options["measurement_covariance"] = measurement_covariance is not None
-    target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
-    mean = C.initial_state(problem, start)
+    target = CalibrationTarget.from_noise(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
+    mean = initial_state(problem, start)
     cov = _prior_covariance(problem, prior_std, prior_covariance) * float(initial_scale) ** 2
-    rng = problem.rng
-    cloud = Gaussian(mean, cov).sample(int(n_particles), rng)
-    process = C.covariance_option(problem, process_std, process_covariance, "process", default=MEMOIR.process_std,
-                                  semidefinite=True)
-    run = bootstrap_filter(
-        target.log_likelihood_at,
-        target.n_poses,
-        cloud,
-        rng,
-        process_cov=process,
-        resampling=resampling,
-        resample_threshold=resample_threshold,
-        collapse_fraction=collapse_fraction,
-        warn=True,
-        draws=draws,
-    )
+    cloud = Gaussian(mean, cov).sample(int(n_particles), problem.rng)
+    process = covariance_option(problem, process_std, process_covariance, "process", default=MEMOIR.process_std,
+                                semidefinite=True)
+    run = bootstrap_filter(target.log_likelihood_at, target.n_poses, cloud, problem.rng, process_cov=process,
+                           resampling=resampling, resample_threshold=resample_threshold,
+                           collapse_fraction=collapse_fraction, warn=True, draws=draws)
     steps = run.collapsed_steps
-    history = {
-        "estimate": problem.expand(run.mean),
-        "variance": problem.expand(run.variance),
-        "ess": run.ess,
-        "n_distinct": run.n_distinct,
-        "resampled": run.resampled,
-    }
+    history = {"estimate": problem.expand(run.mean), "variance": problem.expand(run.variance), "ess": run.ess,
+               "n_distinct": run.n_distinct, "resampled": run.resampled}
     diagnostics = D.ParticleFilterDiagnostics(
-        collapsed=bool(run.collapsed),
-        n_collapsed_steps=int(steps.size),
-        first_collapse_step=int(steps[0]) if steps.size else None,
-        collapse_threshold=int(run.collapse_threshold),
-        min_distinct=int(run.n_distinct.min()),
-        final_distinct=int(run.n_distinct[-1]),
-        median_ess=float(np.median(run.ess)),
-        log_evidence=float(run.log_evidence),
-        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
-    )
+        collapsed=bool(run.collapsed), n_collapsed_steps=int(steps.size),
+        first_collapse_step=int(steps[0]) if steps.size else None, collapse_threshold=int(run.collapse_threshold),
+        min_distinct=int(run.n_distinct.min()), final_distinct=int(run.n_distinct[-1]),
+        median_ess=float(np.median(run.ess)), log_evidence=float(run.log_evidence),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()))
     method_warnings = [f"particle cloud collapsed at {steps.size} of {target.n_poses} steps"] if run.collapsed else []
     return _result(problem, "pf-memoir", run.particles, run.weights, credible_level=credible_level, history=history,
                    diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
 
 
-@register_method("smc", not_used={
-    "process_std": "it samples the static posterior", "process_covariance": "it samples the static posterior"})
-def smc(
-    problem: Problem,
-    *,
-    n_particles: int = 1000,
-    prior_mean=None,
-    prior_std=None,
-    prior_covariance=None,
-    start=None,
-    reference_covariance=None,
-    initial_scale: float = 1.0,
-    measurement_std=None,
-    measurement_covariance=None,
-    likelihood: str = "gaussian",
-    dof: float = 4.0,
-    outlier_fraction: float = 0.05,
-    outlier_scale: float = 100.0,
-    target_ess: float = 0.5,
-    n_moves: int = 1,
-    max_moves: int = 50,
-    move_correlation: float = 0.1,
-    kernel: str = "mixed",
-    resampling: str = "systematic",
-    max_steps: int = 500,
-    credible_level: float = 0.95,
-    initialisation: str = "laplace",
-) -> CalibrationResult:
-    """Posterior of the static deviations by tempered SMC (see :mod:`kincal.particles.smc`).
-
-    Target: ``p(x) Π_k p(y_k | x)``, prior ``N(prior_mean, P0)``.  The
-    particles start from the reference ``q0 = N(start, initial_scale² ·
-    reference_covariance)`` (the prior by default; an EKF estimate in ``"ekf+pf"``) and
-    follow the bridge ``q0^{1−λ} (p L)^λ`` to λ = 1 with adaptive steps and
-    random-walk Metropolis moves.  Unlike ``"pf-memoir"`` the data are used once,
-    the parameter stays static and the cloud stays diverse.
-
-    Parameters
-    ----------
-    problem : Problem
-    n_particles : int
-    prior_mean, prior_std, prior_covariance : optional
-        Prior on the identified deviations (see
-        :class:`~kincal.calibration.spec.IdentificationSpec`); default
-        ``N(0, diag(DEFAULT_PRIOR_STD)²)`` (2 mm, 0.05 rad).
-    start : array (p,) or (n,), or dict, optional
-        Where the Gauss–Newton search of the Laplace start begins, or the
-        centre of the reference q0 (``initialisation="reference"``); default
-        ``prior_mean``.
-    reference_covariance : scalar, variances or matrix, optional
-        Covariance of the reference q0 with ``initialisation="reference"``
-        (default: the prior's).
-    initial_scale : float
-        Multiplies the reference standard deviations.
-    measurement_std : float, array (3,), (M,) or (M, 3), optional
-        Tracker noise σ [mm] (the Gaussian σ, the Student-t scale or the
-        inlier σ), per axis or per point; default: the dataset's per-point
-        uncertainties, else 0.01 mm.
-    measurement_covariance : array (3, 3) or (M, 3, 3), optional
-        Full R [mm²].
-    likelihood : {"gaussian", "student-t", "outliers"}
-    dof, outlier_fraction, outlier_scale : float
-    target_ess : float
-        ESS fraction kept at each tempering step.
-    n_moves, max_moves : int
-        Least and most Metropolis sweeps per step (one sweep is enough when
-        the independent moves from the Laplace proposal are accepted ~all the
-        time; more are done until the cloud has decorrelated).
-    move_correlation : float
-        Sweeps stop (between the two bounds) once the moved cloud's correlation
-        with the resampled one, averaged over coordinates, is at most this.
-    kernel : {"mixed", "independent", "random-walk"}
-        Move kernels (see :func:`kincal.particles.smc.smc_sampler`).
-    resampling : {"systematic", "stratified", "multinomial", "residual"}
-    max_steps : int
-        Bound on tempering steps (a warning and ``diagnostics.family.reached_one``
-        False if hit).
-    credible_level : float
-    initialisation : {"laplace", "reference"}
-        ``"laplace"`` (default): Gauss–Newton from ``start`` (the prior
-        mean by default) to the posterior mode, then the reference q0 and the
-        independent-move proposal are the Laplace approximation ``N(x̂, H⁻¹)``
-        (covariance times ``initial_scale²``; ``reference_covariance`` is not
-        used) — see :mod:`kincal.particles.laplace`.  ``"reference"``: q0 is
-        ``N(start, initial_scale² reference_covariance)`` (the prior by default)
-        and the independent moves use the cloud's Gaussian fit.  Both sample
-        the same posterior; the Laplace start needs far fewer tempering steps.
-
-    Returns
-    -------
-    CalibrationResult
-        ``history``: ``temperature`` (T+1,), ``ess``, ``acceptance``, ``scale``
-        (T,), ``estimate`` and ``variance`` (T, p).  ``diagnostics.family``
-        (:class:`~kincal.calibration.diagnostics.SMCDiagnostics`):
-        ``n_steps``, ``reached_one``, ``final_temperature``, ``log_evidence``,
-        ``mean_acceptance``, ``n_likelihood_evaluations``, ``credible_interval``...
-    """
-    check_particle_memory("smc", n_particles, int(problem.mask.sum()))
-    noise = C.measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
-    options = _options(locals(), exclude=("problem", "noise"))
-    options["measurement_covariance"] = measurement_covariance is not None
-    target = _target(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
-    prior = Gaussian(C.initial_state(problem, prior_mean, "prior_mean"),
-                     _prior_covariance(problem, prior_std, prior_covariance))
+def _smc_start(problem, target, prior, start, reference_covariance, initial_scale, initialisation):
+    """The reference q0, the prior's log-density (None: q0 is the prior), the independent-move proposal and the
+    Laplace fit (or None) of an SMC run."""
     if initialisation not in ("laplace", "reference"):
-        raise ValueError(f"smc: initialisation (formerly start) must be 'laplace' or 'reference', "
-                         f"got {initialisation!r}")
-    x_start = C.initial_state(problem, start, default=prior.mean)
-    proposal, laplace = None, None
+        raise ValueError(f"smc: initialisation must be 'laplace' or 'reference', got {initialisation!r}")
+    x_start = initial_state(problem, start, default=prior.mean)
     if initialisation == "laplace":
         laplace = laplace_approximation(target.linearise, problem.measured, target.likelihood, prior, x_start)
-        proposal = laplace.gaussian
         reference = Gaussian(laplace.mode, laplace.gaussian.cov * float(initial_scale) ** 2)
-        log_prior = prior.logpdf
-    elif start is None and reference_covariance is None and float(initial_scale) == 1.0:
-        reference, log_prior = prior, None
-    else:
-        cov = C.covariance_option(problem, None, reference_covariance, "reference", semidefinite=True,
-                                  default_matrix=prior.cov)
-        reference = Gaussian(x_start, cov * float(initial_scale) ** 2)
-        log_prior = prior.logpdf
-    run = smc_sampler(
-        target.log_likelihood,
-        reference,
-        problem.rng,
-        n_particles=n_particles,
-        log_prior=log_prior,
-        target_ess=target_ess,
-        n_moves=n_moves,
-        max_moves=max_moves,
-        move_correlation=move_correlation,
-        kernel=kernel,
-        resampling=resampling,
-        max_steps=max_steps,
-        proposal=proposal,
-    )
-    history = {
-        "temperature": run.temperatures,
-        "ess": run.ess,
-        "acceptance": run.acceptance,
-        "acceptance_independent": run.acceptance_independent,
-        "scale": run.scale,
-        "n_sweeps": run.n_sweeps,
-        "estimate": problem.expand(run.mean),
-        "variance": problem.expand(run.variance),
-    }
-    diagnostics = D.SMCDiagnostics(
-        n_steps=int(run.ess.size),
-        reached_one=bool(run.reached_one),
-        final_temperature=float(run.temperatures[-1]),
-        log_evidence=float(run.log_evidence),
-        mean_acceptance=_nanmean(run.acceptance),
-        mean_acceptance_independent=_nanmean(run.acceptance_independent),
-        n_likelihood_evaluations=int(run.n_likelihood_evaluations),
-        likelihood=D.LikelihoodDescription(**target.likelihood.describe()),
-        start=initialisation,
-        laplace=None if laplace is None else D.LaplaceStart(
-            iterations=int(laplace.iterations), converged=bool(laplace.converged),
-            log_posterior=float(laplace.log_posterior)),
-    )
-    method_warnings = [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"]
-    return _result(problem, "smc", run.particles, run.weights, credible_level=credible_level, history=history,
-                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
+        return reference, prior.logpdf, laplace.gaussian, laplace
+    if start is None and reference_covariance is None and float(initial_scale) == 1.0:
+        return prior, None, None, None
+    cov = covariance_option(problem, None, reference_covariance, "reference", semidefinite=True,
+                            default_matrix=prior.cov)
+    return Gaussian(x_start, cov * float(initial_scale) ** 2), prior.logpdf, None, None
 
 
 def _nanmean(values):
     values = np.asarray(values, dtype=float)
     return float(np.nanmean(values)) if np.any(np.isfinite(values)) else None
 
+
+@register_method("smc", not_used={
+    "process_std": "it samples the static posterior", "process_covariance": "it samples the static posterior"})
+def smc(problem: Problem, *, n_particles: int = 1000, prior_mean=None, prior_std=None, prior_covariance=None,
+        start=None, reference_covariance=None, initial_scale: float = 1.0, measurement_std=None,
+        measurement_covariance=None, likelihood: str = "gaussian", dof: float = 4.0, outlier_fraction: float = 0.05,
+        outlier_scale: float = 100.0, target_ess: float = 0.5, n_moves: int = 1, max_moves: int = 50,
+        move_correlation: float = 0.1, kernel: str = "mixed", resampling: str = "systematic", max_steps: int = 500,
+        credible_level: float = 0.95, initialisation: str = "laplace") -> CalibrationResult:
+    """Posterior of the static deviations by tempered SMC (:mod:`kincal.particles.smc`).
+
+    Target ``p(x) Π_k p(y_k | x)``, prior ``N(prior_mean, P0)``.  The
+    particles start from the reference q0 and follow the bridge
+    ``q0^{1−λ} (p L)^λ`` to λ = 1 with adaptive steps and Metropolis moves:
+    the data are used once, the parameter stays static, the cloud diverse.
+
+    Parameters
+    ----------
+    problem : Problem
+    n_particles : int
+    prior_mean, prior_std, prior_covariance : optional
+        Prior on the identified deviations; default ``N(0, diag(DEFAULT_PRIOR_STD)²)`` (2 mm, 0.05 rad).
+    start : array (p,) or (n,), or dict, optional
+        Where the Laplace start's Gauss–Newton search begins, or the centre of
+        q0 (``initialisation="reference"``); default ``prior_mean``.
+    reference_covariance : scalar, variances or matrix, optional
+        Covariance of q0 with ``initialisation="reference"`` (default the prior's).
+    initial_scale : float
+        Multiplies the reference standard deviations.
+    {noise}
+    target_ess : float
+        ESS fraction kept at each tempering step.
+    n_moves, max_moves : int
+        Least and most Metropolis sweeps per step.
+    move_correlation : float
+        Sweeps stop (between the two bounds) once the moved cloud's correlation
+        with the resampled one, averaged over coordinates, is at most this.
+    kernel : {"mixed", "independent", "random-walk"}
+        Move kernels (:func:`kincal.particles.smc.smc_sampler`).
+    resampling : {"systematic", "stratified", "multinomial", "residual"}
+    max_steps : int
+        Bound on tempering steps (a warning and ``reached_one`` False if hit).
+    credible_level : float
+    initialisation : {"laplace", "reference"}
+        ``"laplace"``: Gauss–Newton from ``start`` to the posterior mode; q0 and
+        the independent-move proposal are the Laplace approximation ``N(x̂, H⁻¹)``
+        (covariance times ``initial_scale²``).  ``"reference"``: q0 is
+        ``N(start, initial_scale² reference_covariance)`` and the independent
+        moves use the cloud's Gaussian fit.  Both sample the same posterior;
+        the Laplace start needs far fewer tempering steps.
+
+    Returns
+    -------
+    CalibrationResult
+        ``history``: ``temperature`` (T+1,), ``ess``, ``acceptance``,
+        ``acceptance_independent``, ``scale``, ``n_sweeps`` (T,), ``estimate``
+        and ``variance`` (T, p); ``diagnostics.family`` an
+        :class:`~kincal.calibration.diagnostics.SMCDiagnostics`.
+    """
+    check_particle_memory("smc", n_particles, int(problem.mask.sum()))
+    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
+    options = _options(locals(), exclude=("problem", "noise"))
+    options["measurement_covariance"] = measurement_covariance is not None
+    target = CalibrationTarget.from_noise(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
+    prior = Gaussian(initial_state(problem, prior_mean, "prior_mean"),
+                     _prior_covariance(problem, prior_std, prior_covariance))
+    reference, log_prior, proposal, laplace = _smc_start(problem, target, prior, start, reference_covariance,
+                                                         initial_scale, initialisation)
+    run = smc_sampler(target.log_likelihood, reference, problem.rng, n_particles=n_particles, log_prior=log_prior,
+                      target_ess=target_ess, n_moves=n_moves, max_moves=max_moves, move_correlation=move_correlation,
+                      kernel=kernel, resampling=resampling, max_steps=max_steps, proposal=proposal)
+    history = {"temperature": run.temperatures, "ess": run.ess, "acceptance": run.acceptance,
+               "acceptance_independent": run.acceptance_independent, "scale": run.scale, "n_sweeps": run.n_sweeps,
+               "estimate": problem.expand(run.mean), "variance": problem.expand(run.variance)}
+    diagnostics = D.SMCDiagnostics(
+        n_steps=int(run.ess.size), reached_one=bool(run.reached_one), final_temperature=float(run.temperatures[-1]),
+        log_evidence=float(run.log_evidence), mean_acceptance=_nanmean(run.acceptance),
+        mean_acceptance_independent=_nanmean(run.acceptance_independent),
+        n_likelihood_evaluations=int(run.n_likelihood_evaluations),
+        likelihood=D.LikelihoodDescription(**target.likelihood.describe()), start=initialisation,
+        laplace=None if laplace is None else D.LaplaceStart(
+            iterations=int(laplace.iterations), converged=bool(laplace.converged),
+            log_posterior=float(laplace.log_posterior)))
+    method_warnings = [] if run.reached_one else [f"tempering stopped at λ = {run.temperatures[-1]:.3g}"]
+    return _result(problem, "smc", run.particles, run.weights, credible_level=credible_level, history=history,
+                   diagnostics=diagnostics, options=options, noise=noise, warnings=method_warnings)
+
+
+for _method in (pf_memoir, smc):
+    _method.__doc__ = _method.__doc__.replace("{noise}", _NOISE_DOC)
 
 PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
 
@@ -506,22 +361,10 @@ _GROUPS = {
 
 @register_method("ekf+pf", defaults=MEMOIR, not_used={
     "start": "its particle stage starts from the EKF result (a start for the EKF stage goes in ekf_options)"})
-def ekf_pf(
-    problem: Problem,
-    *,
-    ekf_method: str = "ekf-memoir",
-    ekf_options: dict | None = None,
-    particle_method: str = "pf-memoir",
-    initial_scale: float = 1.0,
-    prior_mean=None,
-    prior_std=None,
-    prior_covariance=None,
-    process_std=None,
-    process_covariance=None,
-    measurement_std=None,
-    measurement_covariance=None,
-    **particle_options,
-) -> CalibrationResult:
+def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dict | None = None,
+           particle_method: str = "pf-memoir", initial_scale: float = 1.0, prior_mean=None, prior_std=None,
+           prior_covariance=None, process_std=None, process_covariance=None, measurement_std=None,
+           measurement_covariance=None, **particle_options) -> CalibrationResult:
     """The memoir's pipeline: an EKF, then a particle method started from its result.
 
     Parameters
@@ -530,25 +373,20 @@ def ekf_pf(
     ekf_method : str
         Registered Kalman method run first (``"ekf-memoir"``: the memoir's settings).
     ekf_options : dict, optional
-        Its options; a group of spec fields set here (measurement noise,
-        prior or process noise) replaces that group of the pipeline's own.
+        Its options; a group of spec fields set here (measurement noise, prior
+        or process noise) replaces that group of the pipeline's own.
     particle_method : {"pf-memoir", "smc"}
-        ``"pf-memoir"`` draws its particles around the EKF estimate
-        (``N(estimate, initial_scale² · EKF covariance)``) and re-runs
-        the same measurements (the memoir's choice: the data are used twice);
-        ``"smc"`` uses the EKF estimate as the start of its Gauss–Newton
-        search for the Laplace reference q0 (with
-        ``initialisation="reference"``: the EKF Gaussian itself as q0) only,
-        so the posterior it samples is ``prior × likelihood``, data used once.
+        ``"pf-memoir"`` draws its particles from ``N(estimate, initial_scale² ·
+        EKF covariance)`` and re-runs the same measurements (the memoir's
+        choice: the data are used twice); ``"smc"`` starts its Laplace search
+        (``initialisation="reference"``: its q0) at the EKF result only, and
+        samples ``prior × likelihood`` with the default prior, data used once.
     initial_scale : float
         Multiplies the EKF standard deviations for the initial cloud.
     prior_mean, prior_std, prior_covariance, process_std, process_covariance, measurement_std, measurement_covariance
-        The spec fields (:class:`~kincal.calibration.spec.IdentificationSpec`):
-        each goes to the EKF stage where that method uses it (the prior is
-        the EKF's P0); the measurement noise also to the particle stage and
-        the process noise to a ``pf-memoir`` stage (its random walk ``U_k``).
-        An ``smc`` stage samples ``prior × likelihood`` with the default prior
-        (:data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD`).
+        The spec fields: each to the EKF stage where it is used (the prior is
+        its P0); the measurement noise also to the particle stage, the process
+        noise to a ``pf-memoir`` stage.
     **particle_options
         The particle method's own options (not ``start``, ``prior_covariance``
         or ``reference_covariance``: they come from the EKF stage).
@@ -556,11 +394,8 @@ def ekf_pf(
     Returns
     -------
     CalibrationResult
-        The particle method's result; ``diagnostics.ekf``
-        (:class:`~kincal.calibration.diagnostics.EKFStage`) holds the EKF
-        estimate, its standard deviations and diagnostics,
-        ``history["ekf_estimate"]`` its estimate (p,); ``options["not_used"]``
-        the fields neither stage used.
+        The particle method's result; ``diagnostics.ekf`` (:class:`~kincal.calibration.diagnostics.EKFStage`)
+        and ``history["ekf_estimate"]`` (p,) the EKF stage; ``options["not_used"]`` the fields neither stage used.
     """
     if particle_method not in PARTICLE_METHODS:
         raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")

@@ -1,38 +1,26 @@
-"""The one description of an identification problem, for every method.
+"""The one description of an identification problem, for every method, and its resolution into arrays.
 
 Every registered method takes the fields of :class:`IdentificationSpec` under
-the same names — as keyword options of :func:`~kincal.calibration.calibrate`
-or all at once as ``calibrate(..., spec=IdentificationSpec(...))`` — and
-declares, in its signature, only the fields it can use plus its own extra
-options (``iterations``, ``n_particles``, ``kappa``, ``loss``...).
+the same names (keyword options of :func:`~kincal.calibration.calibrate`, or
+``spec=IdentificationSpec(...)``) and declares in its signature only the
+fields it uses plus its own options.  A field set for a method that cannot
+use it is recorded in ``result.options["not_used"]`` (``{field: reason}``),
+never silently dropped.  Per family:
 
-A field that is set (not None) for a method that cannot use it (a prior for
-``lm``, process noise for ``smc``) is not an error — the study and the
-notebooks pass one spec to every method — but it is not silently dropped
-either: :func:`~kincal.calibration.calibrate` records it in
-``result.options["not_used"]`` (``{field: reason}``) and ``kincal calibrate``
-prints one note line per field.
+* Kalman filters (``ekf``, ``iekf``, ``ukf``): initial state ``start``, prior
+  ``N(start, P0)``, random walk ``Q`` from ``process_std`` (default 0:
+  static).  ``ekf-memoir`` linearises at nominal and starts there; its
+  defaults are :data:`MEMOIR`.
+* ``pf-memoir``: initial cloud ``N(start, P0)``; random walk ``U_k`` from
+  ``process_std`` (default :data:`MEMOIR`'s 0.01).
+* ``smc``: prior ``N(prior_mean, P0)``; ``start`` is where the Laplace
+  start's Gauss–Newton search begins (default ``prior_mean``).  Static.
+* ``lm``: ``start`` only; ``lse``: only the measurement noise.
+* ``ekf+pf``: every field to the EKF stage where it is used; the measurement
+  noise to both stages and the process noise to a ``pf-memoir`` stage.
 
-Semantics, per family:
-
-* Kalman filters (``ekf``, ``iekf``, ``ukf``): the initial state is ``start``
-  and the prior ``N(start, P0)`` is centred there; ``P0`` from ``prior_std``
-  (or ``prior_covariance``); the random walk ``Q`` from ``process_std``
-  (default 0: a static state).  ``ekf-memoir`` linearises at nominal and
-  starts there (no ``start``); its defaults are :data:`MEMOIR`.
-* ``pf-memoir``: the initial cloud is ``N(start, prior covariance)``; the
-  random walk ``U_k`` has covariance from ``process_std`` (default
-  :data:`MEMOIR`'s 0.01).
-* ``smc``: the posterior's prior is ``N(prior_mean, prior covariance)``;
-  ``start`` is where the Gauss–Newton search of the Laplace start begins
-  (or, with ``initialisation="reference"``, the centre of the reference
-  distribution); by default ``start = prior_mean``.  Static: no process noise.
-* ``lm``: ``start`` is the starting point; no prior, no process noise.
-* ``lse``: linearised at nominal; only the measurement noise.
-* ``ekf+pf``: every field goes to the EKF stage where that method uses it
-  (the prior is the EKF's P0); the measurement noise to both stages and the
-  process noise to a ``pf-memoir`` stage; the particle stage starts from the
-  EKF result (an ``smc`` stage keeps the default prior).
+:func:`measurement_noise`, :func:`initial_state` and :func:`covariance_option`
+turn the fields into the arrays of one :class:`~kincal.calibration.base.Problem`.
 """
 
 from __future__ import annotations
@@ -43,23 +31,20 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from kincal.errors import InputError
+from kincal.kalman.linear import check_covariance
 
-__all__ = ["DEFAULT_PRIOR_STD", "IdentificationSpec", "MEMOIR", "SPEC_FIELDS", "spec_options"]
-
-#: The default prior standard deviation of a deviation, by unit, for every
-#: method that has a prior (except ``ekf-memoir``, which keeps :data:`MEMOIR`):
-#: the size of the deviations the memoir reports (Table 3: up to 2.6 mm and
-#: 0.09 rad), so even the memoir's truth is within 1.5 σ, yet finite so the
-#: unidentifiable directions keep their prior.  Chosen over 1 mm / 0.01 rad
-#: (the former Kalman default) on ``benchmarks/prior_default.py``: the same
-#: validation RMS on the ``realistic`` truth (within 0.5 µm but for ukf:
-#: 5.7 → 6.2 µm) and far better for ukf on the ``memoir`` truth
-#: (0.163 → 0.022 mm, mean of 4 seeds).
+#: The default prior σ of a deviation, by unit, for every method with a prior but ``ekf-memoir``: the size
+#: of the memoir's deviations (Table 3: up to 2.6 mm, 0.09 rad), finite so unidentifiable directions keep
+#: their prior.  Chosen over 1 mm / 0.01 rad on ``benchmarks/prior_default.py`` (ukf on the ``memoir``
+#: truth: 0.163 → 0.022 mm; the same validation RMS elsewhere).
 DEFAULT_PRIOR_STD = {"mm": 2.0, "rad": 0.05}
 
 #: Range of a tracker noise σ [mm] (1 nm to 10 m): outside it, R = σ² I3 under- or overflows the
 #: filters' arithmetic (σ = 1e-300 mm gives R = 0, σ = 1e300 mm gives R = inf) and no instrument is meant.
 MEASUREMENT_STD_RANGE = (1e-6, 1e4)
+
+#: The measurement σ without an option or per-point uncertainties [mm]: the memoir's R = 1e-4 I3.
+DEFAULT_MEASUREMENT_STD = 0.01
 
 
 def _is_number(value) -> bool:
@@ -246,3 +231,216 @@ def spec_options(spec: IdentificationSpec | None, options: dict) -> dict:
     if both:
         raise InputError(f"{', '.join(both)} given both in spec and as an option")
     return {**given, **options}
+
+
+# --------------------------------------------------------------------------- the fields on one problem
+
+
+def _identified(problem) -> int:
+    return int(problem.mask.sum())
+
+
+def per_parameter(problem, value, name: str, *, length=None, angle=None, allow_zero=False) -> np.ndarray:
+    """Per-parameter values of the identified entries, shape (n,) [mm or rad].
+
+    ``value`` is None (``length`` for mm, ``angle`` for rad parameters), a
+    scalar, an array of length p or n, or a dict ``{"mm": .., "rad": .., name: ..}``
+    (unit keys replace ``length``/``angle``, name keys set one parameter).
+    """
+    model = problem.model
+    if isinstance(value, dict):
+        length = float(value["mm"]) if "mm" in value else length
+        angle = float(value["rad"]) if "rad" in value else angle
+    full = np.where(np.array(model.units) == "mm", np.nan if length is None else length,
+                    np.nan if angle is None else angle).astype(float)
+    if isinstance(value, dict):
+        for key, v in value.items():
+            if key not in ("mm", "rad"):
+                full[model.index(str(key))] = float(v)
+    elif value is not None:
+        array = np.asarray(value, dtype=float)
+        if array.ndim == 0:
+            full[:] = float(array)
+        elif array.shape == (model.n_params,):
+            full = array.copy()
+        elif array.shape == (_identified(problem),):
+            full[:] = np.nan
+            full[problem.mask] = array
+        else:
+            raise ValueError(f"{name} must be a scalar, a dict by parameter name or an array of length "
+                             f"{model.n_params} (or {_identified(problem)} identified), got shape {array.shape}")
+    out = full[problem.mask]
+    bad = ~np.isfinite(out) | (out < 0) | ((out == 0) & (not allow_zero))
+    if bad.any():
+        which = [n for n, m in zip(model.names, problem.mask) if m][int(np.argmax(bad))]
+        raise ValueError(f"{name} for {which} must be {'non-negative' if allow_zero else 'positive'} and finite, "
+                         f"got {out[bad][0]}")
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class MeasurementNoise:
+    """The measurement noise of every method: one covariance R for all poses, or one per pose.
+
+    Attributes
+    ----------
+    covariance : ndarray, shape (3, 3) or (M, 3, 3)
+        R [mm²].
+    per_point : bool
+        True when ``covariance`` has one matrix per pose.
+    source : str
+        ``"measurement_std"``, ``"measurement_covariance"``, ``"dataset"`` (the
+        file's per-point uncertainties) or ``"default"``.
+    """
+
+    covariance: np.ndarray
+    per_point: bool
+    source: str
+
+    def at(self, k: int) -> np.ndarray:
+        """R of measurement k, shape (3, 3) [mm²]."""
+        return self.covariance[k] if self.per_point else self.covariance
+
+    @property
+    def cholesky(self) -> np.ndarray:
+        """Lower Cholesky factor(s), shape (3, 3) or (M, 3, 3) [mm]."""
+        return np.linalg.cholesky(self.covariance)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Per-axis standard deviations, shape (3,) or (M, 3) [mm]."""
+        return np.sqrt(np.diagonal(self.covariance, axis1=-2, axis2=-1))
+
+    def describe(self) -> dict:
+        """JSON-ready summary (per-point noise summarised by its mean σ)."""
+        std = self.std
+        return {"source": self.source, "per_point": self.per_point,
+                "std_mm": (std.mean(axis=0) if self.per_point else std).tolist()}
+
+
+def measurement_noise(problem, measurement_std=None, measurement_covariance=None, *,
+                      method: str = "") -> MeasurementNoise:
+    """The measurement-noise fields of every method, checked.
+
+    Parameters
+    ----------
+    problem : Problem
+    measurement_std : float, array (3,), (M,) or (M, 3), optional
+        σ of the measured positions [mm]: one, one per axis, one per point (and axis).
+    measurement_covariance : array (3, 3) or (M, 3, 3), optional
+        Full R [mm²] (overrides ``measurement_std``).
+
+    With neither: the dataset's per-point uncertainties (``problem.position_std``)
+    when it has them, else :data:`DEFAULT_MEASUREMENT_STD`.
+
+    Raises
+    ------
+    ValueError
+        Naming the option: non-numbers, wrong shape, non-positive or non-finite values.
+    """
+    label = f"{method}: " if method else ""
+    M = problem.model.n_poses
+    if measurement_covariance is not None:
+        try:
+            cov = np.asarray(measurement_covariance, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{label}measurement_covariance must be a 3x3 matrix [mm²], "
+                             f"got {measurement_covariance!r}") from None
+        if cov.shape == (3, 3):
+            return MeasurementNoise(check_covariance(cov, 3, "measurement_covariance (R)"), False,
+                                    "measurement_covariance")
+        if cov.shape != (M, 3, 3):
+            raise ValueError(f"{label}measurement_covariance must have shape (3, 3) or ({M}, 3, 3), got {cov.shape}")
+        cov = 0.5 * (cov + np.swapaxes(cov, -1, -2))
+        try:
+            np.linalg.cholesky(cov)
+        except np.linalg.LinAlgError:
+            raise ValueError(f"{label}measurement_covariance must be positive definite at every point") from None
+        return MeasurementNoise(cov, True, "measurement_covariance")
+    source = "measurement_std"
+    if measurement_std is None:
+        measurement_std, source = ((problem.position_std, "dataset") if problem.position_std is not None
+                                   else (DEFAULT_MEASUREMENT_STD, "default"))
+    try:
+        std = np.asarray(measurement_std, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label}measurement_std must be a number [mm] (or 3 per axis, or one per point), "
+                         f"got {measurement_std!r}") from None
+    shared = std.ndim == 0 or std.shape == (3,)
+    if not shared and std.shape not in ((M,), (M, 3)):
+        raise ValueError(f"{label}measurement_std must be a scalar, 3 values (x, y, z), {M} values (one per point) "
+                         f"or ({M}, 3), got shape {std.shape}")
+    ok = np.isfinite(std) & (std > 0)
+    if not np.all(ok):
+        raise ValueError(f"{label}measurement_std must be positive and finite [mm], got {std[~ok].ravel()[0]}")
+    variance = np.broadcast_to((std[:, None] if std.ndim == 1 and not shared else std) ** 2, (3,) if shared else (M, 3))
+    cov = np.zeros(variance.shape + (3,))
+    cov[..., np.arange(3), np.arange(3)] = variance
+    return MeasurementNoise(cov, not shared, source)
+
+
+def initial_state(problem, x0, name: str = "start", default=None) -> np.ndarray:
+    """Identified entries of a parameter vector (``start``, ``prior_mean``), shape (n,) [mm, rad].
+
+    ``x0`` is None (``default``, else zeros = nominal), a scalar, an array of
+    length p or n, or a dict ``{name: value}`` (the others 0).
+    """
+    p, n = problem.model.n_params, _identified(problem)
+    if x0 is None:
+        return np.zeros(n) if default is None else np.asarray(default, dtype=float)
+    if isinstance(x0, dict):
+        full = np.zeros(p)
+        for key, v in x0.items():
+            full[problem.model.index(str(key))] = float(v)
+        x0 = full
+    x0 = np.asarray(x0, dtype=float)
+    if x0.ndim == 0:
+        x0 = np.full(n, float(x0))
+    if x0.shape == (p,):
+        x0 = x0[problem.mask]
+    if x0.shape != (n,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"{name} must be finite with {p} (or {n} identified) entries")
+    return x0
+
+
+def covariance_option(problem, std, covariance, name: str, *, default=None, semidefinite=False,
+                      default_matrix=None) -> np.ndarray:
+    """The covariance of the identified entries from a σ field or a covariance field, shape (n, n).
+
+    Parameters
+    ----------
+    problem : Problem
+    std : float, dict or array, optional
+        σ per parameter (``prior_std``, ``process_std``; see :func:`per_parameter`).
+    covariance : float, array (p,) / (n,) or matrix (p, p) / (n, n), optional
+        Variance times I, variances, or a full matrix (``{name}_covariance``).
+    name : str
+        ``"prior"``, ``"process"``...: the option names in messages.
+    default : dict {"mm", "rad"} or float, optional
+        σ when neither is given.
+    semidefinite : bool
+        Accept zero variances (process noise).
+    default_matrix : ndarray (n, n), optional
+        Returned as is when neither is given.
+    """
+    p, n, label = problem.model.n_params, _identified(problem), f"{name}_covariance"
+    if covariance is not None:
+        c = np.asarray(covariance, dtype=float)
+        if c.ndim == 0:
+            c = float(c) * np.eye(n)
+        elif c.ndim == 1:
+            if c.shape not in ((p,), (n,)):
+                raise ValueError(f"{label} must have {p} entries (all parameters) or {n} (identified), got {c.shape}")
+            c = np.diag(c[problem.mask] if c.shape == (p,) and p != n else c)
+        elif c.shape == (p, p) and n != p:
+            c = c[np.ix_(problem.mask, problem.mask)]
+        P = check_covariance(c, n, label, semidefinite=semidefinite)
+        return 0.5 * (P + P.T)
+    if std is None and default_matrix is not None:
+        return default_matrix
+    if default is not None:
+        length, angle = (default["mm"], default["rad"]) if isinstance(default, dict) else (default, default)
+    else:
+        length, angle = (0.0, 0.0) if semidefinite else (None, None)
+    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle, allow_zero=semidefinite)
+    return np.diag(sigma**2)
