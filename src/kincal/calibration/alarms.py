@@ -1,61 +1,40 @@
 """Alarms: every calibration checks its own result.
 
-A calibration that ends worse than it started, a particle cloud that
-collapsed, a solver that stopped at its evaluation limit, a geometry that is
-absurd or a residual far from the noise model is *not* a success, even when
-the method returned numbers.  :func:`result_alarms` checks a
-:class:`~kincal.calibration.base.CalibrationResult` against its
-:class:`~kincal.calibration.base.Problem` (called by the one finishing path
-of every method, so every result carries ``result.alarms``);
-:func:`validation_alarms` adds the checks that need a validation set (the own-arm
-workflow).  ``kincal calibrate`` prints them in its summary, writes them into
-``report.md`` and ``result.json``, and with ``--strict`` exits with code 3.
-
-Every threshold is a named constant of this module; the book's chapter
-"Calibrate your own arm" (section "Alarms") documents them.
+A calibration that ends worse than it started, a cloud that collapsed, a solver
+stopped at its evaluation limit, an absurd geometry or a residual far from the
+noise model is not a success, even when the method returned numbers.
+:func:`result_alarms` checks a result against its problem (called by the
+finishing path of every method: ``result.alarms``); :func:`validation_alarms`,
+:func:`validation_error_alarm` and :func:`frame_alarm` add the checks that need
+a validation set.  ``kincal calibrate`` prints them, writes them into
+``report.md`` and ``result.json`` and with ``--strict`` exits with code 3.
+Every threshold is a named constant here; the book's "Calibrate your own arm"
+(section "Alarms") documents them.
 
 Alarm codes
 -----------
 ``worse-than-start``
-    The calibrated model fits the identification measurements worse than the
-    starting model (or the validation measurements much worse).
+    The calibrated model fits the identification (or validation) measurements worse than the start.
 ``particle-collapse``
-    A particle method ended with too few distinct particles or too small an
-    effective sample size: its covariance and credible intervals describe a
-    handful of points, not the posterior.
+    Too few distinct particles or too small an ESS: the covariance describes a handful of points.
 ``not-converged``
-    The solver stopped before converging (evaluation limit, IEKF passes,
-    SMC tempering that did not reach λ = 1).
+    The solver stopped before converging (evaluation limit, IEKF passes, SMC tempering short of λ = 1).
 ``ill-conditioned``
-    The column-scaled condition number at the estimate is far above the one
-    at the start: the fit moved into a region where parameters trade off.
-``absurd-uncertainty``
-    An identified parameter's standard deviation exceeds a physical bound
-    (no DH length is uncertain by a metre).
-``absurd-geometry``
-    An identified DH deviation exceeds a physical bound.
+    The column-scaled condition number at the estimate is far above the one at the start.
+``absurd-uncertainty``, ``absurd-geometry``
+    An identified σ, or DH deviation, exceeds a physical bound.
 ``noise-mismatch``
-    The residual standard deviation estimated at the solution is far above
-    (or far below) the measurement noise assumed: the reported uncertainties
-    and the noise floor are wrong by that factor.
+    The residual σ at the solution is far above (or below) the assumed measurement σ.
 ``degenerate-measurements``
-    The measured positions barely move (all identical or zero) or spread at a
-    scale unlike the model's (units): nothing can be identified from them.
+    The measured positions barely move or spread at a scale unlike the model's (units).
 ``unidentified-direction``
-    The stacked Jacobian at the start is rank deficient and the method kept
-    the null direction in its vector; its estimate along that direction is
-    not determined by the data, whatever its reported σ.
+    The stacked Jacobian at the start is rank deficient and the method kept the null direction.
 ``frame-mismatch``
-    The best rigid fit (closed form, :func:`kincal.analysis.registration.rigid_offset`)
-    of the model's predictions onto a data set lowers their residual far below
-    the unfitted one: the data were measured in another frame (another tracker
-    placement) than the model's base frame.  The alarm names the offset and
-    the command that re-fits only the base frame (``kincal validate ROBOT
-    DATA.csv --identify base``).
+    A rigid fit (:func:`kincal.analysis.registration.rigid_offset`) of the predictions onto a data set
+    lowers their residual far below the unfitted one: another tracker placement than the model's base
+    frame; the alarm names the offset and the command that re-fits only the base.
 ``validation-error``
-    The validation error is far above the identification residual and the
-    noise floor: the calibrated model does not predict new poses as well as
-    the data allow (another arm, another frame, shuffled or mis-scaled files).
+    The validation error is far above the identification residual and the noise floor.
 """
 
 from __future__ import annotations
@@ -73,37 +52,6 @@ from kincal.calibration.diagnostics import (
     SMCDiagnostics,
     SolverConvergence,
 )
-
-__all__ = [
-    "outcome",
-    "ABSURD_ANGLE_DEVIATION_RAD",
-    "ABSURD_ANGLE_STD_RAD",
-    "ABSURD_LENGTH_DEVIATION_MM",
-    "ABSURD_LENGTH_STD_MM",
-    "Alarm",
-    "CONDITION_GROWTH",
-    "DEGENERATE_SPREAD_MM",
-    "FRAME_RESIDUAL_RATIO",
-    "FRAME_START_RATIO",
-    "MIN_DISTINCT_FRACTION",
-    "MIN_ESS_FRACTION",
-    "NOISE_RATIO_HIGH",
-    "NOISE_RATIO_LOW",
-    "SPREAD_RATIO_BOUNDS",
-    "VALIDATION_ERROR_RATIO",
-    "VALIDATION_WORSE_RATIO",
-    "WORSE_THAN_START_RATIO",
-    "UNCONVERGED_STEP_SIGMA",
-    "alarm_codes",
-    "verdict",
-    "noise_check",
-    "result_alarms",
-    "validation_alarms",
-    "validation_error_alarm",
-    "data_noise_alarm",
-    "frame_alarm",
-]
-
 
 #: Identification RMS after / before above which the calibration made the fit
 #: worse.  Least squares, and the MAP estimate of a filter with a prior, can
@@ -196,18 +144,20 @@ class Alarm:
 UNCERTAINTY_ALARMS = ("noise-mismatch",)
 
 
+def alarm_codes(alarms) -> list[str]:
+    """The codes of a list of alarms, in order, without repeats."""
+    return list(dict.fromkeys(alarm.code for alarm in alarms))
+
 
 def outcome(alarms) -> tuple[bool, str]:
     """``(success, message)`` of a result with these alarms, as :class:`scipy.optimize.OptimizeResult` has.
 
-    ``success`` is True when no self-check failed; ``message`` is one line: ``"no alarm"``, or the
-    number of alarms, their codes and the first alarm's message.
+    ``message`` is ``"no alarm"``, or the number of alarms, their codes and the first one's message.
     """
     alarms = list(alarms)
     if not alarms:
         return True, "no alarm"
-    codes = ", ".join(dict.fromkeys(a.code for a in alarms))
-    return False, f"{len(alarms)} alarm(s) [{codes}]: {alarms[0].message}"
+    return False, f"{len(alarms)} alarm(s) [{', '.join(alarm_codes(alarms))}]: {alarms[0].message}"
 
 
 def verdict(alarms) -> str:
@@ -218,15 +168,6 @@ def verdict(alarms) -> str:
         return f"{len(alarms)} alarm(s): this calibration is not to be trusted as it stands"
     return (f"{len(alarms)} alarm(s) on the reported uncertainties only: the identified geometry stands, "
             "its σ's are off by the factor named")
-
-
-def alarm_codes(alarms) -> list[str]:
-    """The codes of a list of alarms, in order, without repeats."""
-    seen: list[str] = []
-    for alarm in alarms:
-        if alarm.code not in seen:
-            seen.append(alarm.code)
-    return seen
 
 
 def _rms(residual: np.ndarray) -> float:
@@ -253,20 +194,17 @@ def measurement_alarms(measured: np.ndarray, predicted: np.ndarray) -> list[Alar
         return [Alarm("degenerate-measurements",
                       f"the measured positions spread {spread:.4g} mm around their centroid but the start model "
                       f"predicts {model_spread:.4g} mm (ratio {ratio:.3g}, expected in [{low:g}, {high:g}]): wrong "
-                      "length unit (m in an _mm column?), wrong robot, wrong file or a gross outlier", ratio, high if ratio > high else low)]
+                      "length unit (m in an _mm column?), wrong robot, wrong file or a gross outlier", ratio,
+                      high if ratio > high else low)]
     return []
 
 
 def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None, *,
                 fitted: np.ndarray | None = None) -> NoiseCheck | None:
-    """The identification residuals at ``estimate`` (p,) against the assumed noise σ, (3,) or (M, 3) [mm].
+    """The identification residuals at ``estimate`` (p,) against the assumed σ, (3,) or (M, 3) [mm].
 
-    ``fitted`` (M, 3) [mm], if given, is ``problem.model.positions(estimate)`` already computed.
-
-    Returns
-    -------
-    NoiseCheck or None
-        None without a noise model or without residual degrees of freedom.
+    ``fitted`` (M, 3) [mm], if given, is ``problem.model.positions(estimate)``.  None without a noise
+    model or without residual degrees of freedom.
     """
     if noise_std is None:
         return None
@@ -277,80 +215,45 @@ def noise_check(problem, estimate: np.ndarray, noise_std: np.ndarray | None, *,
     sigma = np.broadcast_to(np.asarray(noise_std, dtype=float), residual.shape)
     estimated = float(np.sqrt(np.sum(residual**2) / dof))
     assumed = float(np.sqrt(np.mean(sigma**2)))
-    return NoiseCheck(
-        assumed_std_mm=assumed,
-        estimated_std_mm=estimated,
-        ratio=estimated / assumed,
-        normalised_residual_per_pose=float(np.sum((residual / sigma) ** 2) / residual.shape[0]),
-        normalised_residual_expected=3.0 * dof / residual.size,
-    )
+    return NoiseCheck(assumed_std_mm=assumed, estimated_std_mm=estimated, ratio=estimated / assumed,
+                      normalised_residual_per_pose=float(np.sum((residual / sigma) ** 2) / residual.shape[0]),
+                      normalised_residual_expected=3.0 * dof / residual.size)
 
 
-def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.ndarray | None = None) -> list[Alarm]:
-    """Self-checks of one identification result (every method, via the finishing path).
-
-    Parameters
-    ----------
-    problem : Problem
-    result : CalibrationResult
-        With ``estimate``, ``covariance`` (or None), ``mask`` and typed
-        ``diagnostics`` (:class:`~kincal.calibration.diagnostics.Diagnostics`:
-        identifiability at nominal and at the estimate, the family part with
-        its convergence or particle statistics) already filled in.
-    noise_std : ndarray, shape (3,) or (M, 3), or None
-        The measurement standard deviation the method assumed [mm].
-    fitted : ndarray, shape (M, 3), optional
-        ``problem.model.positions(result.estimate)`` [mm] when the caller has it.
-
-    Returns
-    -------
-    list of Alarm
-        Empty for a calibration that passes every check.  (The residual check
-        against the noise is :func:`noise_check`, recorded by the finishing
-        path as ``result.diagnostics.noise``, and reused here when it is there.)
-    """
-    alarms: list[Alarm] = []
-    model, mask = problem.model, problem.mask
-    diag = result.diagnostics
-    family = diag.family
-    start = model.nominal_positions
-    measured = problem.measured
-    alarms += measurement_alarms(measured, start)
-
-    # Worse than the start, on the identification measurements.
-    if fitted is None:
-        fitted = model.positions(result.estimate)
+def _worse_than_start(measured, start, fitted) -> list[Alarm]:
     before, after = _rms(measured - start), _rms(measured - fitted)
     ratio = after / before if before > 0 else (np.inf if after > 0 else 1.0)
-    if ratio > WORSE_THAN_START_RATIO:
-        alarms.append(Alarm("worse-than-start",
-                            f"identification RMS {before:.4g} mm at the start, {after:.4g} mm after: the calibrated "
-                            f"model fits its own measurements worse (ratio {ratio:.4g} > {WORSE_THAN_START_RATIO:g})",
-                            ratio, WORSE_THAN_START_RATIO))
+    if not ratio > WORSE_THAN_START_RATIO:
+        return []
+    return [Alarm("worse-than-start",
+                  f"identification RMS {before:.4g} mm at the start, {after:.4g} mm after: the calibrated model "
+                  f"fits its own measurements worse (ratio {ratio:.4g} > {WORSE_THAN_START_RATIO:g})",
+                  ratio, WORSE_THAN_START_RATIO)]
 
-    # Residual against the noise model.
-    check = diag.noise  # the finishing path's noise_check(problem, result.estimate, noise_std)
+
+def _noise_mismatch(check: NoiseCheck | None) -> list[Alarm]:
     if check is None:
-        check = noise_check(problem, result.estimate, noise_std)
-    if check is not None:
-        estimated, assumed, noise_ratio = check.estimated_std_mm, check.assumed_std_mm, check.ratio
-        if noise_ratio > NOISE_RATIO_HIGH:
-            alarms.append(Alarm("noise-mismatch",
-                                f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
-                                f"measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}; normalised residual "
-                                f"{check.normalised_residual_per_pose:.3g} per pose, expected ≈ 3): the estimate does "
-                                "not explain the data to the noise level (a method that did not fit, a model error, or "
-                                "more noise than assumed); its reported uncertainties are too small by that factor",
-                                noise_ratio, NOISE_RATIO_HIGH))
-        elif noise_ratio < NOISE_RATIO_LOW:
-            alarms.append(Alarm("noise-mismatch",
-                                f"residual σ {estimated:.3g} mm at the estimate is {noise_ratio:.3g} times the assumed "
-                                f"measurement σ {assumed:.3g} mm (< {NOISE_RATIO_LOW:.3g}): the data are fitted better "
-                                "than the noise allows (degenerate measurements, or a pessimistic noise level)",
-                                noise_ratio, NOISE_RATIO_LOW))
+        return []
+    estimated, assumed, ratio = check.estimated_std_mm, check.assumed_std_mm, check.ratio
+    if ratio > NOISE_RATIO_HIGH:
+        return [Alarm("noise-mismatch",
+                      f"residual σ {estimated:.3g} mm at the estimate is {ratio:.3g} times the assumed "
+                      f"measurement σ {assumed:.3g} mm (> {NOISE_RATIO_HIGH:g}; normalised residual "
+                      f"{check.normalised_residual_per_pose:.3g} per pose, expected ≈ 3): the estimate does "
+                      "not explain the data to the noise level (a method that did not fit, a model error, or "
+                      "more noise than assumed); its reported uncertainties are too small by that factor",
+                      ratio, NOISE_RATIO_HIGH)]
+    if ratio < NOISE_RATIO_LOW:
+        return [Alarm("noise-mismatch",
+                      f"residual σ {estimated:.3g} mm at the estimate is {ratio:.3g} times the assumed "
+                      f"measurement σ {assumed:.3g} mm (< {NOISE_RATIO_LOW:.3g}): the data are fitted better "
+                      "than the noise allows (degenerate measurements, or a pessimistic noise level)",
+                      ratio, NOISE_RATIO_LOW)]
+    return []
 
-    # Convergence.
-    conv = diag.convergence
+
+def _not_converged(method: str, diag) -> list[Alarm]:
+    conv, family, alarms = diag.convergence, diag.family, []
     failed, detail = False, ""
     if isinstance(conv, IteratedConvergence):
         last_step = conv.last_step_posterior_sigma
@@ -360,77 +263,117 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.n
         failed = not conv.converged
         detail = "" if isinstance(conv, LinearSolveConvergence) else (conv.message or "")
     if failed:
-        alarms.append(Alarm("not-converged", f"{result.method or 'the method'} did not converge"
+        alarms.append(Alarm("not-converged", f"{method or 'the method'} did not converge"
                             + (f" ({detail})" if detail else "") + "; the estimate is where the solver stopped"))
     if isinstance(family, SMCDiagnostics) and not family.reached_one:
         alarms.append(Alarm("not-converged", f"SMC tempering stopped at λ = {family.final_temperature:.3g} < 1: "
                             "the cloud does not sample the posterior (raise max_steps)",
                             family.final_temperature, 1.0))
+    return alarms
 
-    # Particle collapse.
-    if isinstance(family, (ParticleFilterDiagnostics, SMCDiagnostics)) and family.n_particles:
-        n_particles = family.n_particles
-        final_distinct = family.final_distinct if isinstance(family, ParticleFilterDiagnostics) else None
-        ess = family.final_ess
-        if final_distinct is not None and final_distinct < MIN_DISTINCT_FRACTION * n_particles:
-            alarms.append(Alarm("particle-collapse",
-                                f"{final_distinct} distinct particles of {n_particles} at the end "
-                                f"(< {MIN_DISTINCT_FRACTION:g} N; collapsed at {family.n_collapsed_steps} "
-                                "steps): the covariance and credible intervals describe a few points, not the posterior",
-                                final_distinct, MIN_DISTINCT_FRACTION * n_particles))
-        elif ess is not None and ess < MIN_ESS_FRACTION * n_particles:
-            alarms.append(Alarm("particle-collapse",
-                                f"final effective sample size {ess:.3g} of {n_particles} particles "
-                                f"(< {MIN_ESS_FRACTION:g} N)", ess, MIN_ESS_FRACTION * n_particles))
 
-    # Conditioning at the estimate against the start.
-    ident, ident_estimate = diag.identifiability, diag.identifiability_at_estimate
+def _particle_collapse(family) -> list[Alarm]:
+    if not isinstance(family, (ParticleFilterDiagnostics, SMCDiagnostics)) or not family.n_particles:
+        return []
+    n_particles, ess = family.n_particles, family.final_ess
+    final_distinct = family.final_distinct if isinstance(family, ParticleFilterDiagnostics) else None
+    if final_distinct is not None and final_distinct < MIN_DISTINCT_FRACTION * n_particles:
+        return [Alarm("particle-collapse",
+                      f"{final_distinct} distinct particles of {n_particles} at the end "
+                      f"(< {MIN_DISTINCT_FRACTION:g} N; collapsed at {family.n_collapsed_steps} "
+                      "steps): the covariance and credible intervals describe a few points, not the posterior",
+                      final_distinct, MIN_DISTINCT_FRACTION * n_particles)]
+    if ess is not None and ess < MIN_ESS_FRACTION * n_particles:
+        return [Alarm("particle-collapse", f"final effective sample size {ess:.3g} of {n_particles} particles "
+                      f"(< {MIN_ESS_FRACTION:g} N)", ess, MIN_ESS_FRACTION * n_particles)]
+    return []
+
+
+def _ill_conditioned(ident, ident_estimate) -> list[Alarm]:
     at_start = None if ident is None else ident.condition_number
     at_estimate = None if ident_estimate is None else ident_estimate.condition_number
-    if at_start and at_estimate and np.isfinite(at_start) and at_start > 0:
-        growth = at_estimate / at_start
-        if not growth <= CONDITION_GROWTH:
-            alarms.append(Alarm("ill-conditioned",
-                                f"condition number {at_estimate:.3g} at the estimate against {at_start:.3g} at the start "
-                                f"(× {growth:.3g} > {CONDITION_GROWTH:g}): the estimate moved where parameters trade "
-                                "off; its geometry is not to be trusted", growth, CONDITION_GROWTH))
+    if not (at_start and at_estimate and np.isfinite(at_start) and at_start > 0):
+        return []
+    growth = at_estimate / at_start
+    if growth <= CONDITION_GROWTH:
+        return []
+    return [Alarm("ill-conditioned",
+                  f"condition number {at_estimate:.3g} at the estimate against {at_start:.3g} at the start "
+                  f"(× {growth:.3g} > {CONDITION_GROWTH:g}): the estimate moved where parameters trade "
+                  "off; its geometry is not to be trusted", growth, CONDITION_GROWTH)]
 
-    # Physical bounds on σ and on DH deviations.
-    names, units = np.asarray(model.names), np.asarray(model.units)
-    std = result.std
+
+def _absurd(model, mask, estimate, std) -> list[Alarm]:
+    """``absurd-uncertainty`` (σ of any identified parameter) and ``absurd-geometry`` (DH deviations)."""
+    alarms, names, units = [], np.asarray(model.names), np.asarray(model.units)
     if std is not None:
         bound = np.where(units == "mm", ABSURD_LENGTH_STD_MM, ABSURD_ANGLE_STD_RAD)
         bad = mask & ~(std <= bound)
         if bad.any():
             listed = ", ".join(f"{n} σ {s:.3g} {u}" for n, s, u in zip(names[bad], std[bad], units[bad]))
             alarms.append(Alarm("absurd-uncertainty",
-                                f"{listed} (bounds {ABSURD_LENGTH_STD_MM:g} mm, {ABSURD_ANGLE_STD_RAD:g} rad): the data do "
-                                "not determine these parameters; the geometry is absurd (fix them, add poses, or check "
-                                "the SMR offset and robot file)", float(np.max(std[bad] / bound[bad])), 1.0))
+                                f"{listed} (bounds {ABSURD_LENGTH_STD_MM:g} mm, {ABSURD_ANGLE_STD_RAD:g} rad): the data "
+                                "do not determine these parameters; the geometry is absurd (fix them, add poses, or "
+                                "check the SMR offset and robot file)", float(np.max(std[bad] / bound[bad])), 1.0))
     dh = np.zeros(model.n_params, dtype=bool)
     slices = getattr(model, "slices", None)
     if slices is not None and "dh" in slices:
         dh[slices["dh"]] = True
     bound = np.where(units == "mm", ABSURD_LENGTH_DEVIATION_MM, ABSURD_ANGLE_DEVIATION_RAD)
-    bad = mask & dh & ~(np.abs(result.estimate) <= bound)
+    bad = mask & dh & ~(np.abs(estimate) <= bound)
     if bad.any():
-        listed = ", ".join(f"{n} {v:.4g} {u}" for n, v, u in zip(names[bad], result.estimate[bad], units[bad]))
+        listed = ", ".join(f"{n} {v:.4g} {u}" for n, v, u in zip(names[bad], estimate[bad], units[bad]))
         alarms.append(Alarm("absurd-geometry",
                             f"DH deviation(s) {listed} exceed a manufacturing error (bounds "
                             f"{ABSURD_LENGTH_DEVIATION_MM:g} mm, {ABSURD_ANGLE_DEVIATION_RAD:g} rad): the fit absorbed "
                             "something else (wrong SMR offset, wrong robot file, a trade-off between parameters)",
-                            float(np.max(np.abs(result.estimate[bad]) / bound[bad])), 1.0))
-
-    # Structural null directions kept in the identified vector.
-    if ident is not None and ident.n_params and ident.rank < ident.n_params and result.covariance is not None:
-        directions = diag.unidentified_directions
-        alarms.append(Alarm("unidentified-direction",
-                            f"stacked Jacobian at the start has rank {ident.rank} < {ident.n_params}: "
-                            f"{', '.join(directions) or 'a direction'} is not determined by the data; the estimate "
-                            "along it and the σ reported for its parameters are not measurements (identify a "
-                            "selected set: kincal calibrate selects one automatically, or kincal.analysis.identifiability)",
-                            float(ident.n_params - ident.rank), 0.0))
+                            float(np.max(np.abs(estimate[bad]) / bound[bad])), 1.0))
     return alarms
+
+
+def _unidentified_direction(ident, directions, has_covariance: bool) -> list[Alarm]:
+    if ident is None or not ident.n_params or ident.rank >= ident.n_params or not has_covariance:
+        return []
+    return [Alarm("unidentified-direction",
+                  f"stacked Jacobian at the start has rank {ident.rank} < {ident.n_params}: "
+                  f"{', '.join(directions) or 'a direction'} is not determined by the data; the estimate "
+                  "along it and the σ reported for its parameters are not measurements (identify a "
+                  "selected set: kincal calibrate selects one automatically, or kincal.analysis.identifiability)",
+                  float(ident.n_params - ident.rank), 0.0)]
+
+
+def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.ndarray | None = None) -> list[Alarm]:
+    """Self-checks of one identification result (every method, through the finishing path).
+
+    Parameters
+    ----------
+    problem : Problem
+    result : CalibrationResult
+        With ``estimate``, ``covariance`` (or None), ``mask`` and typed ``diagnostics`` filled in.
+    noise_std : ndarray, shape (3,) or (M, 3), or None
+        The measurement σ the method assumed [mm] (for :func:`noise_check` when the
+        diagnostics do not hold it).
+    fitted : ndarray, shape (M, 3), optional
+        ``problem.model.positions(result.estimate)`` [mm] when the caller has it.
+
+    Returns
+    -------
+    list of Alarm
+        Empty for a calibration that passes every check.
+    """
+    model, diag = problem.model, result.diagnostics
+    start = model.nominal_positions
+    fitted = model.positions(result.estimate) if fitted is None else fitted
+    check = diag.noise if diag.noise is not None else noise_check(problem, result.estimate, noise_std)
+    return (measurement_alarms(problem.measured, start)
+            + _worse_than_start(problem.measured, start, fitted)
+            + _noise_mismatch(check)
+            + _not_converged(result.method, diag)
+            + _particle_collapse(diag.family)
+            + _ill_conditioned(diag.identifiability, diag.identifiability_at_estimate)
+            + _absurd(model, problem.mask, result.estimate, result.std)
+            + _unidentified_direction(diag.identifiability, diag.unidentified_directions,
+                                      result.covariance is not None))
 
 
 def data_noise_alarm(noise: dict) -> Alarm | None:

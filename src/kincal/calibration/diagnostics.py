@@ -1,45 +1,21 @@
 """Typed diagnostics of a calibration result: one common part, one part per method family.
 
-Every identification method returns a
-:class:`~kincal.calibration.base.CalibrationResult` whose ``diagnostics`` is a
-:class:`Diagnostics`, built by the one finishing path
-(``kincal.calibration._common.finish``).  The common part is the same for
-every method:
+Every :class:`~kincal.calibration.base.CalibrationResult` has a :class:`Diagnostics`,
+built by the one finishing path (:func:`kincal.calibration.finish.finish_result`).
+The common part: structural identifiability (stacked Jacobian at nominal) and
+identifiability at the estimate; the noise model (:class:`NoiseDescription`) and
+the residual check against it (:class:`NoiseCheck`); innovation and NIS
+statistics of a filter (:class:`InnovationStatistics`); the unidentifiable
+directions and the warnings; the EKF stage of ``ekf+pf`` (:class:`EKFStage`).
+The family part (``Diagnostics.family``) is a :class:`KalmanDiagnostics`
+(``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``), :class:`LeastSquaresDiagnostics`
+(``lse``, ``lm``), :class:`ParticleFilterDiagnostics` (``pf-memoir``),
+:class:`SMCDiagnostics` (``smc``) or :class:`FullPoseDiagnostics` (full pose).
 
-- structural identifiability of the identified set (stacked Jacobian at
-  nominal) and identifiability at the estimate, as
-  :class:`~kincal.analysis.identifiability.Identifiability`;
-- the measurement-noise model the method used (:class:`NoiseDescription`) and
-  the residual check against it (:class:`NoiseCheck`);
-- innovation and NIS statistics where a filter has them (:class:`InnovationStatistics`);
-- the unidentifiable directions and the warnings;
-- for ``ekf+pf``, the EKF stage (:class:`EKFStage`).
-
-The method-family part (``Diagnostics.family``) is one of
-:class:`KalmanDiagnostics` (``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``),
-:class:`LeastSquaresDiagnostics` (``lse``, ``lm``),
-:class:`ParticleFilterDiagnostics` (``pf-memoir``; ``ekf+pf`` by default),
-:class:`SMCDiagnostics` (``smc``; ``ekf+pf`` with ``particle_method="smc"``) or
-:class:`FullPoseDiagnostics` (the own-arm workflow's full-pose solver).
-
-JSON.  :meth:`Diagnostics.as_dict` gives the nested dict
-written under ``"diagnostics"`` in ``result.json``: the family part's keys sit
-at the top level next to the common ones (``"identifiability"``,
-``"nis_mean"``, ``"collapsed"``, ``"n_steps"``...), as before the
-diagnostics were typed.  Arrays become lists.  Every part has the same
-``as_dict()``: its fields, under the names of ``result.json``
-(:class:`UnscentedWeights` keeps ``W0_mean``, ``Wj``, ``lambda``).  Code reads
-attributes (``result.diagnostics.family.median_ess``) or the dict
-(``result.diagnostics.as_dict()["n_steps"]``); :func:`known_keys` lists every key
-a method can report.
-
-Changes from the untyped dicts.  ``result.json`` keeps every key and value of
-the registered methods.  In the dict ``"innovation_mean_mm"`` is a
-list (it was an array).  The full-pose result gains ``"warnings"`` (empty).
-``CalibrationResult`` refuses a plain dict as ``diagnostics``, and the
-``noise-mismatch`` check no longer writes ``"noise"`` into the result as a
-side effect of :func:`~kincal.calibration.alarms.result_alarms` (the finishing
-path records :func:`~kincal.calibration.alarms.noise_check`).
+:meth:`Diagnostics.as_dict` is the dict under ``"diagnostics"`` in
+``result.json``: the family part's keys at the top level beside the common ones,
+arrays as lists; every part's ``as_dict()`` gives its fields under the names of
+``result.json``.  :func:`known_keys` lists every key a method can report.
 """
 
 from __future__ import annotations
@@ -50,45 +26,7 @@ from typing import ClassVar, Union
 import numpy as np
 
 from kincal.analysis.identifiability import Identifiability
-
-__all__ = [
-    "CredibleInterval",
-    "Diagnostics",
-    "EKFStage",
-    "FilterConvergence",
-    "FullPoseConvergence",
-    "FullPoseDiagnostics",
-    "InnovationStatistics",
-    "IteratedConvergence",
-    "KalmanDiagnostics",
-    "LaplaceStart",
-    "LeastSquaresDiagnostics",
-    "LikelihoodDescription",
-    "LinearSolveConvergence",
-    "MethodDiagnostics",
-    "NoiseCheck",
-    "NoiseDescription",
-    "ParticleFilterDiagnostics",
-    "SMCDiagnostics",
-    "SolverConvergence",
-    "UnscentedWeights",
-    "known_keys",
-]
-
-
-def _plain(value):
-    """JSON-ready copy: typed parts as dicts, arrays and tuples as lists, numpy scalars as Python."""
-    if hasattr(value, "as_dict"):
-        return value.as_dict()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+from kincal.io.json import to_jsonable
 
 
 class _Record:
@@ -104,7 +42,8 @@ class _Record:
             value = getattr(self, f.name)
             if value is None and f.name in self._OMIT_NONE:
                 continue
-            out[self._KEYS.get(f.name, f.name)] = _plain(value)
+            out[self._KEYS.get(f.name, f.name)] = (value.as_dict() if hasattr(value, "as_dict")
+                                                   else to_jsonable(value, nonfinite="keep"))
         return out
 
     @classmethod
@@ -112,24 +51,21 @@ class _Record:
         return {cls._KEYS.get(f.name, f.name) for f in fields(cls)}
 
 
-# ---------------------------------------------------------------------------
-# Common parts
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- common parts
 
 
 @dataclass(frozen=True, eq=False)
 class NoiseDescription(_Record):
-    """The measurement noise a method assumed (written as ``"measurement_noise"``).
+    """The measurement noise a method assumed (``"measurement_noise"``).
 
     Attributes
     ----------
     source : str
-        ``"measurement_std"``, ``"measurement_covariance"``, ``"dataset"``
-        (per-point uncertainties of the file) or ``"default"`` (0.01 mm).
+        ``"measurement_std"``, ``"measurement_covariance"``, ``"dataset"`` or ``"default"`` (0.01 mm).
     per_point : bool
         One covariance per measured point.
     std_mm : ndarray, shape (3,)
-        Per-axis standard deviation [mm] (mean over the points when per point).
+        Per-axis σ [mm] (mean over the points when per point).
     """
 
     source: str
@@ -139,22 +75,19 @@ class NoiseDescription(_Record):
 
 @dataclass(frozen=True, eq=False)
 class NoiseCheck(_Record):
-    """Identification residuals at the estimate against the assumed noise (written as ``"noise"``).
+    """Identification residuals at the estimate against the assumed noise (``"noise"``).
 
     Attributes
     ----------
     assumed_std_mm : float
         RMS of the assumed per-axis σ [mm].
     estimated_std_mm : float
-        ``sqrt(RSS / (3M − p))`` of the identification residuals at the estimate [mm].
+        ``sqrt(RSS / (3M − p))`` of the residuals at the estimate [mm].
     ratio : float
         ``estimated_std_mm / assumed_std_mm`` (the ``noise-mismatch`` alarm compares it).
-    normalised_residual_per_pose : float
-        ``Σ ‖r_k / σ_k‖² / M`` (dimensionless).
-    normalised_residual_expected : float
-        Its expected value ``3 (3M − p) / 3M`` under the noise model.
+    normalised_residual_per_pose, normalised_residual_expected : float
+        ``Σ ‖r_k / σ_k‖² / M`` and its expected value ``3 (3M − p) / 3M``.
     note : str
-        How ``estimated_std_mm`` is computed.
     """
 
     assumed_std_mm: float
@@ -167,9 +100,7 @@ class NoiseCheck(_Record):
 
 @dataclass(frozen=True, eq=False)
 class InnovationStatistics(_Record):
-    """Innovation and NIS statistics of a sequential filter (keys at the top level of the dict).
-
-    A consistent filter has NIS ~ χ²(m), mean m = 3 for a position measurement.
+    """Innovations of a sequential filter (keys at the top level); a consistent one has NIS ~ χ²(3).
 
     Attributes
     ----------
@@ -177,14 +108,11 @@ class InnovationStatistics(_Record):
         RMS norm of the innovations ``z_k − h(x̂⁻_k)`` [mm].
     innovation_mean_mm : ndarray, shape (3,)
         Mean innovation per axis [mm] (a bias shows here).
-    nis_mean : float
-        Mean normalised innovation squared.
-    nis_expected : float
-        Its expected value m.
+    nis_mean, nis_expected : float
+        Mean normalised innovation squared, and m.
     nis_fraction_in_95 : float
-        Fraction of the NIS values inside the central 95 % interval of χ²(m).
+        Fraction of the NIS inside the central 95 % interval of χ²(m), ``nis_95_bounds``.
     nis_95_bounds : tuple of float
-        That interval (lower, upper).
     """
 
     innovation_rms_mm: float
@@ -195,23 +123,12 @@ class InnovationStatistics(_Record):
     nis_95_bounds: tuple
 
 
-# ---------------------------------------------------------------------------
-# Kalman filters
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- Kalman filters
 
 
 @dataclass(frozen=True, eq=False)
 class FilterConvergence(_Record):
-    """A filter run over the data a fixed number of times (no convergence test).
-
-    Attributes
-    ----------
-    passes : int
-        Passes over the measurements.
-    linearisation : str or None
-        Where the measurement model is linearised (``"nominal"``, ``"current
-        estimate"``); None for the unscented filter (left out of the dict).
-    """
+    """A filter run a fixed number of ``passes`` over the data; ``linearisation`` None for the UKF (left out)."""
 
     _OMIT_NONE: ClassVar[tuple] = ("linearisation",)
 
@@ -221,7 +138,7 @@ class FilterConvergence(_Record):
 
 @dataclass(frozen=True, eq=False)
 class IteratedConvergence(_Record):
-    """Convergence of the iterated EKF (Gauss–Newton updates, then relinearised passes).
+    """Convergence of the iterated EKF.
 
     Attributes
     ----------
@@ -232,7 +149,6 @@ class IteratedConvergence(_Record):
     last_step_posterior_sigma : float or None
         The last such change in posterior σ (None after one pass).
     converged : bool
-        The last step fell below ``tol`` (or one pass was asked for).
     update_iterations_mean, update_iterations_max : float, int
         Gauss–Newton iterations per update in pass 1.
     linearisation : str
@@ -249,17 +165,7 @@ class IteratedConvergence(_Record):
 
 @dataclass(frozen=True, eq=False)
 class UnscentedWeights(_Record):
-    """Sigma-point weights of the unscented filter (written as ``"weights"``).
-
-    Attributes
-    ----------
-    w0_mean, w0_covariance : float
-        Weights of the central point for the mean and the covariance (``W0_mean``, ``W0_covariance``).
-    wj : float
-        Weight of every other point (``Wj``).
-    lam : float
-        λ = α² (L + κ) − L (``lambda``).
-    """
+    """Sigma-point weights of the UKF (``"weights"``: ``W0_mean``, ``W0_covariance``, ``Wj``, ``lambda``)."""
 
     _KEYS: ClassVar[dict] = {"w0_mean": "W0_mean", "w0_covariance": "W0_covariance", "wj": "Wj", "lam": "lambda"}
 
@@ -271,14 +177,7 @@ class UnscentedWeights(_Record):
 
 @dataclass(frozen=True, eq=False)
 class KalmanDiagnostics(_Record):
-    """Family part of the Kalman filters (``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``).
-
-    Attributes
-    ----------
-    convergence : FilterConvergence or IteratedConvergence
-    weights : UnscentedWeights or None
-        ``ukf`` only.
-    """
+    """Family part of the Kalman filters: ``convergence`` and, for ``ukf``, ``weights``."""
 
     _OMIT_NONE: ClassVar[tuple] = ("weights",)
 
@@ -286,21 +185,12 @@ class KalmanDiagnostics(_Record):
     weights: UnscentedWeights | None = None
 
 
-# ---------------------------------------------------------------------------
-# Least squares
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- least squares
 
 
 @dataclass(frozen=True, eq=False)
 class LinearSolveConvergence(_Record):
-    """The one-shot linear solve of ``lse``.
-
-    Attributes
-    ----------
-    iterations : int
-    linearisation : str
-    converged : bool
-    """
+    """The one-shot linear solve of ``lse``."""
 
     iterations: int = 1
     linearisation: str = "nominal"
@@ -318,16 +208,14 @@ class SolverConvergence(_Record):
     status : int
         Termination status (0: evaluation limit; 1–4: a tolerance met).
     message : str
-    nfev : int
-        Residual evaluations.
-    njev : int or None
-        Jacobian evaluations.
+    nfev, njev : int, int or None
+        Residual and Jacobian evaluations.
     iterations : int
         Jacobian evaluations recorded in ``history["estimate"]``.
     cost : float
-        Half the sum of squared whitened residuals at the solution (dimensionless).
+        Half the sum of squared whitened residuals at the solution.
     optimality : float
-        First-order optimality (infinity norm of the gradient).
+        Infinity norm of the gradient.
     """
 
     converged: bool
@@ -342,18 +230,17 @@ class SolverConvergence(_Record):
 
 @dataclass(frozen=True, eq=False)
 class LeastSquaresDiagnostics(_Record):
-    """Family part of the least-squares methods (``lse``, ``lm``).
+    """Family part of ``lse`` and ``lm``.
 
     Attributes
     ----------
     convergence : LinearSolveConvergence or SolverConvergence
     residual_rms_mm : float
-        RMS norm of the identification residuals at the estimate [mm]
-        (``lse``: of the linearised model).
+        RMS norm of the residuals at the estimate [mm] (``lse``: of the linearised model).
     variance_factor : float
         σ² factor of the covariance (``RSS / (3M − rank)`` with ``sigma="estimate"``, else 1).
     search_dimension : int or None
-        ``lm``: dimension of the searched subspace (left out for ``lse``).
+        ``lm``: dimension of the searched subspace.
     """
 
     _OMIT_NONE: ClassVar[tuple] = ("search_dimension",)
@@ -364,22 +251,12 @@ class LeastSquaresDiagnostics(_Record):
     search_dimension: int | None = None
 
 
-# ---------------------------------------------------------------------------
-# Particle methods
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- particle methods
 
 
 @dataclass(frozen=True, eq=False)
 class CredibleInterval(_Record):
-    """Per-parameter equal-tailed credible intervals of a weighted cloud.
-
-    Attributes
-    ----------
-    level : float
-        Probability content, e.g. 0.95.
-    lower, median, upper : ndarray, shape (p,)
-        Quantiles in parameter order [mm, rad]; unidentified entries 0.
-    """
+    """Equal-tailed credible intervals at ``level``: ``lower``, ``median``, ``upper`` (p,) [mm, rad], unidentified 0."""
 
     level: float
     lower: np.ndarray
@@ -389,18 +266,15 @@ class CredibleInterval(_Record):
 
 @dataclass(frozen=True, eq=False)
 class LikelihoodDescription(_Record):
-    """The noise model of the particle likelihood.
+    """The particle likelihood's noise model.
 
     Attributes
     ----------
     kind : {"gaussian", "student-t", "outliers"}
     cov_mm2 : ndarray, shape (3, 3)
-        Covariance (Student-t: scale matrix) [mm²]; the identity for per-point
-        noise (residuals whitened point by point).
-    dof : float or None
-        Student-t degrees of freedom.
-    outlier_fraction, outlier_scale : float or None
-        Outlier model: mixing fraction and σ multiplier.
+        Covariance (Student t: scale matrix) [mm²]; the identity for per-point noise (residuals whitened).
+    dof, outlier_fraction, outlier_scale : float or None
+        Student-t degrees of freedom; outlier mixing fraction and σ multiplier.
     """
 
     _OMIT_NONE: ClassVar[tuple] = ("dof", "outlier_fraction", "outlier_scale")
@@ -414,7 +288,7 @@ class LikelihoodDescription(_Record):
 
 @dataclass(frozen=True, eq=False)
 class ParticleFilterDiagnostics(_Record):
-    """Family part of the memoir's particle filter (``pf-memoir``).
+    """Family part of ``pf-memoir``.
 
     Attributes
     ----------
@@ -427,13 +301,12 @@ class ParticleFilterDiagnostics(_Record):
     min_distinct, final_distinct : int
         Distinct particles: fewest over the steps, and at the end.
     median_ess : float
-        Median effective sample size over the steps (particles).
+        Median effective sample size over the steps.
     log_evidence : float
         Estimate of ``log p(y_1:M)``.
     likelihood : LikelihoodDescription
     credible_interval : CredibleInterval
     final_ess : float
-        ESS of the final weighted cloud (particles).
     n_particles : int
     """
 
@@ -453,15 +326,7 @@ class ParticleFilterDiagnostics(_Record):
 
 @dataclass(frozen=True, eq=False)
 class LaplaceStart(_Record):
-    """The Gauss–Newton search for the posterior mode behind SMC's Laplace start.
-
-    Attributes
-    ----------
-    iterations : int
-    converged : bool
-    log_posterior : float
-        Unnormalised log posterior at the mode.
-    """
+    """The Gauss–Newton search for SMC's Laplace start: iterations, convergence, log posterior at the mode."""
 
     iterations: int
     converged: bool
@@ -470,7 +335,7 @@ class LaplaceStart(_Record):
 
 @dataclass(frozen=True, eq=False)
 class SMCDiagnostics(_Record):
-    """Family part of the tempered SMC sampler (``smc``).
+    """Family part of ``smc``.
 
     Attributes
     ----------
@@ -478,16 +343,14 @@ class SMCDiagnostics(_Record):
         Tempering steps.
     reached_one : bool
         The temperature reached λ = 1 (else the cloud does not sample the posterior).
-    final_temperature : float
-    log_evidence : float
+    final_temperature, log_evidence : float
     mean_acceptance, mean_acceptance_independent : float or None
-        Mean Metropolis acceptance rates (all moves; independent moves); None without moves.
+        Mean Metropolis acceptance (all moves; independent moves); None without moves.
     n_likelihood_evaluations : int
         Full-likelihood evaluations (particles × passes).
     likelihood : LikelihoodDescription
     start : {"laplace", "reference"}
     laplace : LaplaceStart or None
-        The mode search when ``start="laplace"``.
     credible_interval : CredibleInterval
     final_ess : float
     n_particles : int
@@ -508,24 +371,12 @@ class SMCDiagnostics(_Record):
     n_particles: int | None = None
 
 
-# ---------------------------------------------------------------------------
-# Full pose (own-arm workflow)
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- full pose
 
 
 @dataclass(frozen=True, eq=False)
 class FullPoseConvergence(_Record):
-    """Levenberg–Marquardt rounds of the full-pose solver (variance components refitted each round).
-
-    Attributes
-    ----------
-    converged : bool
-    nfev : int
-        Residual evaluations over all rounds.
-    rounds : int
-    message : str or None
-        The last solver message.
-    """
+    """Levenberg–Marquardt rounds of the full-pose solver: ``nfev`` over all ``rounds``, the last ``message``."""
 
     converged: bool
     nfev: int
@@ -535,7 +386,7 @@ class FullPoseConvergence(_Record):
 
 @dataclass(frozen=True, eq=False)
 class FullPoseDiagnostics(_Record):
-    """Family part of the full-pose solver (:func:`kincal.calibration.full_pose.identify_full_pose`).
+    """Family part of the full-pose solver (:mod:`kincal.calibration.full_pose`).
 
     Attributes
     ----------
@@ -561,30 +412,13 @@ class FullPoseDiagnostics(_Record):
 MethodDiagnostics = Union[KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
                           FullPoseDiagnostics]
 
-_FAMILIES = (KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
-             FullPoseDiagnostics)
 
-
-# ---------------------------------------------------------------------------
-# The whole
-# ---------------------------------------------------------------------------
+# --------------------------------------------------------------------------- the whole
 
 
 @dataclass(frozen=True, eq=False)
 class EKFStage(_Record):
-    """The EKF run first by ``ekf+pf`` (written as ``"ekf"``).
-
-    Attributes
-    ----------
-    method : str
-        Registered Kalman method.
-    estimate : ndarray, shape (p,)
-        Its estimate [mm, rad].
-    std : ndarray, shape (p,) or None
-        Its standard deviations [mm, rad].
-    diagnostics : Diagnostics
-        Its diagnostics.
-    """
+    """The EKF run first by ``ekf+pf`` (``"ekf"``): ``method``, ``estimate`` and ``std`` (p,) [mm, rad], ``diagnostics``."""
 
     method: str
     estimate: np.ndarray
@@ -599,26 +433,20 @@ class Diagnostics:
     Attributes
     ----------
     family : MethodDiagnostics or None
-        The method-family part (module docstring); None for a hand-made result.
+        None for a hand-made result.
     identifiability : ~kincal.analysis.identifiability.Identifiability or None
         Structural: column-scaled stacked Jacobian of the identified set at nominal.
     identifiability_at_estimate : ~kincal.analysis.identifiability.Identifiability or None
         The same at the estimate (the ``ill-conditioned`` alarm compares the two).
     at_estimate_note : str or None
-        Set for a method that linearises at nominal (``ekf-memoir``, ``lse``):
-        the identifiability at the estimate is then only the conditioning the
-        estimate sits in (written as ``"note"`` inside ``"identifiability_at_estimate"``).
+        For a method that linearises at nominal (``ekf-memoir``, ``lse``): the
+        identifiability at the estimate is then only the conditioning it sits in.
     innovation : InnovationStatistics or None
-        Sequential Kalman filters only.
     measurement_noise : NoiseDescription or None
     noise : NoiseCheck or None
-        Residual σ at the estimate against the assumed σ.
     unidentified_directions : tuple of str
-        Null directions of the structural Jacobian, e.g. ``("d2 - d3",)``;
-        empty for a full-rank identified set (then left out of the dict).
+        Null directions of the structural Jacobian, e.g. ``("d2 - d3",)`` (left out of the dict when empty).
     warnings : tuple of str
-        Method warnings (cloud collapse, tempering stopped) and the
-        unidentifiable directions with what the method does with them.
     ekf : EKFStage or None
         ``ekf+pf`` only.
     """
@@ -645,16 +473,14 @@ class Diagnostics:
         if self.identifiability is not None:
             out["identifiability"] = self.identifiability.as_dict()
         if self.identifiability_at_estimate is not None:
-            at = self.identifiability_at_estimate.as_dict()
+            out["identifiability_at_estimate"] = self.identifiability_at_estimate.as_dict()
             if self.at_estimate_note is not None:
-                at["note"] = self.at_estimate_note
-            out["identifiability_at_estimate"] = at
+                out["identifiability_at_estimate"]["note"] = self.at_estimate_note
         if self.innovation is not None:
             out.update(self.innovation.as_dict())
-        if self.measurement_noise is not None:
-            out["measurement_noise"] = self.measurement_noise.as_dict()
-        if self.noise is not None:
-            out["noise"] = self.noise.as_dict()
+        for name in ("measurement_noise", "noise"):
+            if getattr(self, name) is not None:
+                out[name] = getattr(self, name).as_dict()
         if self.unidentified_directions:
             out["unidentified_directions"] = list(self.unidentified_directions)
         out["warnings"] = list(self.warnings)
@@ -663,13 +489,11 @@ class Diagnostics:
         return out
 
 
-_COMMON_KEYS = frozenset({"identifiability", "identifiability_at_estimate", "measurement_noise", "noise",
-                          "unidentified_directions", "warnings", "ekf"} | InnovationStatistics._keys())
-
-
 def known_keys() -> frozenset:
     """Every top-level key a :meth:`Diagnostics.as_dict` can have (any method)."""
-    keys = set(_COMMON_KEYS)
-    for family in _FAMILIES:
+    keys = {"identifiability", "identifiability_at_estimate", "measurement_noise", "noise",
+            "unidentified_directions", "warnings", "ekf"} | InnovationStatistics._keys()
+    for family in (KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
+                   FullPoseDiagnostics):
         keys |= family._keys()
     return frozenset(keys)
