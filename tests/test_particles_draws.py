@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kincal.particles import _draws as D
+from kincal.particles import draws as D
 
 MASK = 2**64 - 1
 
@@ -138,6 +138,6 @@ def test_importing_the_particle_package_does_not_import_numba():
     import subprocess
     import sys
 
-    code = "import sys, kincal.particles, kincal.particles._draws; assert 'numba' not in sys.modules, 'numba imported'"
+    code = "import sys, kincal.particles, kincal.particles.draws; assert 'numba' not in sys.modules, 'numba imported'"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -158,31 +158,29 @@ def test_counter_draws_full_covariance_and_static_filter():
     static = [_run(problem, 4, n=300, draws=draws, warn=False) for draws in ("generator", "counter")]
     np.testing.assert_array_equal(static[0].particles, static[1].particles)
     np.testing.assert_array_equal(static[0].weights, static[1].weights)
-    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)  # compiled summaries
+    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)
     with pytest.raises(ValueError, match="unknown draws"):
         _run(problem, 0, n=10, draws="philox")
 
 
 def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
     """The numpy reference stream (used when numba is missing) gives the compiled kernel's run bit for bit."""
-    from kincal.particles import _draws, _moments
+    from kincal.particles import draws
 
     problem = LinearGaussian.make(np.random.default_rng(15), d=4, n_steps=12, sigma=0.3)
     compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
-    monkeypatch.setattr(_draws, "AVAILABLE", False)
-    monkeypatch.setattr(_moments, "AVAILABLE", False)
+    monkeypatch.setattr(draws, "AVAILABLE", False)
     fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
     for name in ("particles", "weights", "ess", "n_distinct"):
         np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
-    # The summaries come from a compiled loop or from numpy: the same numbers to rounding.
-    np.testing.assert_allclose(compiled.mean, fallback.mean, rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(compiled.variance, fallback.variance, rtol=1e-10, atol=1e-18)
+    for name in ("mean", "variance"):  # the same cloud and weights give the same summaries
+        np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
 
 
 @pytest.mark.parametrize("threshold", [1.0, 0.5])
 def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, threshold):
     """Resampling and the next random-walk step in one pass give the numbers of a gather then a step."""
-    from kincal.particles import _draws
+    from kincal.particles import draws
 
     problem = LinearGaussian.make(np.random.default_rng(16), d=3, n_steps=15, sigma=0.3)
     kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold,
@@ -191,9 +189,9 @@ def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, t
 
     def separate(x, rows, out, scale, key, start):
         np.take(x, rows, axis=0, out=out)
-        _draws.add_scaled_normals(out, scale, key, start)
+        draws.add_scaled_normals(out, scale, key, start)
 
-    monkeypatch.setattr(_draws, "gather_add_scaled_normals", separate)
+    monkeypatch.setattr(draws, "gather_add_scaled_normals", separate)
     reference = _run(problem, 8, **kw)
     assert 0 < reference.resampled.sum() <= 15
     for name in ("particles", "weights", "mean", "variance", "ess", "n_distinct", "resampled"):

@@ -1,21 +1,14 @@
 """The sequential (bootstrap) particle filter for parameters, as in the memoir (III.14)–(III.22).
 
-The unknown parameter vector is treated as a state with random-walk dynamics
-``X_k = X_{k−1} + U_k`` (III.14)/(III.18), one step per measurement.  At step
-k every particle is propagated, weighted by the likelihood of measurement k
-(III.20), the weights are normalised (III.21), the weighted mean is the
-estimate (III.22), and the cloud is resampled (Gordon, Salmond & Smith 1993).
-
-With ``U_k = 0`` the filter targets the static posterior ``p(X | y_1..y_K)``
-exactly in the limit N → ∞, but with finite N each resampling step discards
-particles and nothing creates new ones, so the cloud *collapses* onto a few
-distinct values as measurements accumulate (sample impoverishment).  With
-``U_k ≠ 0`` the cloud stays diverse but the filter then estimates a
-parameter that drifts, and its spread reflects the artificial noise ``U``
-rather than the posterior of a fixed parameter (Liu & West 2001 discuss
-both effects).  This module implements the filter faithfully and records
-the diagnostics that show it: effective sample size and the number of
-distinct particles surviving each resampling.
+The parameter vector is a state with random-walk dynamics ``X_k = X_{k−1} + U_k``
+(III.14)/(III.18), one step per measurement: propagate, weight by the
+likelihood of measurement k (III.20), normalise (III.21), take the weighted
+mean (III.22), resample (Gordon, Salmond & Smith 1993).  With ``U = 0`` each
+resampling discards particles and nothing creates new ones, so the cloud
+*collapses* onto a few distinct values (sample impoverishment); with ``U ≠ 0``
+it stays diverse but estimates a drifting parameter whose spread reflects U
+(Liu & West 2001).  The filter records what shows both: the effective sample
+size and the distinct particles surviving each step.
 """
 
 from __future__ import annotations
@@ -26,8 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from kincal.model.kinematics import active_kernel
-from kincal.particles import _draws, _moments
+from kincal.particles import draws as counter_draws
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
@@ -88,7 +80,7 @@ class FilterRun:
 
 
 def _noise_factor(process_cov, d: int):
-    """Random-walk noise generator factor: None, a std vector (d,) or a Cholesky factor (d, d)."""
+    """Random-walk factor: None (no noise), a σ vector (d,) or a Cholesky factor (d, d)."""
     if process_cov is None:
         return None
     q = np.asarray(process_cov, dtype=float)
@@ -109,38 +101,87 @@ def _noise_factor(process_cov, d: int):
     return robust_cholesky(q, name="process_cov")
 
 
-def bootstrap_filter(
-    log_likelihood: Callable[[int, np.ndarray], np.ndarray],
-    n_steps: int,
-    initial_particles,
-    rng: np.random.Generator,
-    *,
-    process_cov=None,
-    resampling: str = "systematic",
-    resample_threshold: float = 1.0,
-    collapse_fraction: float = 0.01,
-    warn: bool = True,
-    draws: str = "generator",
-) -> FilterRun:
+class _RandomWalk:
+    """The random walk ``U_k`` of every step, drawn from ``rng`` or from the counter-based stream.
+
+    With counter draws and a diagonal covariance the draws are added in place
+    by one compiled pass, and a resampling is fused with the next step.
+    """
+
+    def __init__(self, process_cov, n: int, d: int, n_steps: int, draws: str, rng: np.random.Generator):
+        if draws not in DRAWS:
+            raise ValueError(f"unknown draws {draws!r}; choose from {', '.join(DRAWS)}")
+        self.factor, self.draws, self.rng, self.size = _noise_factor(process_cov, d), draws, rng, n * d
+        self.counter = self.factor is not None and draws == "counter"
+        if self.counter:
+            counter_draws.check_range(0, n_steps * n * d)
+            self.key = int(rng.integers(0, 2**64, dtype=np.uint64))  # the stream's key: rng stays the only randomness
+        self.fused = self.counter and self.factor.ndim == 1
+        self.u = np.empty((n, d)) if self.factor is not None and not self.fused else None  # reused buffer
+
+    def step(self, x: np.ndarray, k: int) -> None:
+        """``x += U_k`` in place (x is the filter's own array)."""
+        if self.fused:
+            counter_draws.add_scaled_normals(x, self.factor, self.key, k * self.size)
+            return
+        u = self.u
+        if self.counter:
+            u[...] = counter_draws.normals(self.key, k * self.size, self.size).reshape(u.shape)
+        else:
+            self.rng.standard_normal(out=u)
+        if self.factor.ndim == 1:
+            np.multiply(u, self.factor, out=u)
+            np.add(x, u, out=x)
+        else:
+            np.add(x, u @ self.factor.T, out=x)
+
+    def resample_and_step(self, x, idx, out, k: int) -> bool:
+        """``out = x[idx]``, then step k+1 in the same pass where fused; True when the step is done."""
+        if self.fused:
+            counter_draws.gather_add_scaled_normals(x, idx, out, self.factor, self.key, (k + 1) * self.size)
+            return True
+        np.take(x, idx, axis=0, out=out, mode="clip")  # idx is in range; "raise" would buffer out
+        return False
+
+
+def _check_cloud(initial_particles, n_steps, resample_threshold) -> tuple[np.ndarray, int]:
+    x = np.array(initial_particles, dtype=float)
+    if x.ndim != 2 or x.shape[0] < 2:
+        raise ValueError(f"initial_particles must have shape (N >= 2, d), got {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("initial_particles has non-finite values")
+    if int(n_steps) < 1:
+        raise ValueError(f"n_steps must be at least 1, got {int(n_steps)}")
+    if not 0.0 <= resample_threshold <= 1.0:
+        raise ValueError(f"resample_threshold must be in [0, 1], got {resample_threshold}")
+    return x, int(n_steps)
+
+
+def _weighted_moments(x, w, mean, var, scratch) -> None:
+    """Weighted mean (III.22) and per-dimension variance of a cloud (N, d) into ``mean``, ``var`` (d,)."""
+    mean[...] = w @ x
+    np.subtract(x, mean, out=scratch)
+    var[...] = w @ np.square(scratch, out=scratch)
+
+
+def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_steps: int, initial_particles,
+                     rng: np.random.Generator, *, process_cov=None, resampling: str = "systematic",
+                     resample_threshold: float = 1.0, collapse_fraction: float = 0.01, warn: bool = True,
+                     draws: str = "generator") -> FilterRun:
     """Run the memoir's sequential particle filter over ``n_steps`` measurements.
 
-    For ``k = 0 … n_steps−1``:
-
-    1. propagate ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, process_cov)`` (III.18);
-    2. log-weight ``log W_k^i = log Ŵ_{k−1}^i + log p(y_k | X_k^i)`` (III.20);
-    3. normalise with log-sum-exp (III.21);
-    4. record the weighted mean (III.22), variance, ESS;
-    5. resample if ``ESS ≤ resample_threshold · N`` (1.0: every step, as the
-       memoir).  The last resampling is only used to count the survivors: the
-       returned cloud is the weighted one before it, which summarises the
-       posterior with less Monte Carlo noise.
+    For ``k = 0 … n_steps−1``: propagate ``X_k^i = X_{k−1}^i + U_k^i``,
+    ``U ~ N(0, process_cov)`` (III.18); log-weight ``log W_k^i = log Ŵ_{k−1}^i +
+    log p(y_k | X_k^i)`` (III.20); normalise with log-sum-exp (III.21); record
+    the weighted mean (III.22), variance and ESS; resample if ``ESS ≤
+    resample_threshold · N``.  The last resampling only counts the survivors:
+    the returned cloud is the weighted one before it.
 
     Parameters
     ----------
     log_likelihood : callable ``(k, particles (N, d)) -> (N,)``
-        Log-likelihood of measurement k for every particle.  The particles
-        array belongs to the filter, which updates it in place at the next
-        steps: copy it to keep it.
+        Log-likelihood of measurement k for every particle.  The particles array
+        belongs to the filter, which updates it in place: copy it to keep it.
     n_steps : int
         Number of measurements K.
     initial_particles : ndarray, shape (N, d)
@@ -148,103 +189,53 @@ def bootstrap_filter(
     rng : numpy.random.Generator
         The only randomness (propagation noise and resampling).
     process_cov : None, float, ndarray (d,) or (d, d)
-        Covariance of ``U_k`` per step [units², mm² and rad²]; ``None`` or 0:
-        no propagation noise (the static-parameter filter).
+        Covariance of ``U_k`` per step [mm², rad²]; None or 0: the static-parameter filter.
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     resample_threshold : float in [0, 1]
-        Resample when ``ESS ≤ threshold · N``; 1 resamples every step, 0 never
-        (sequential importance sampling).
+        Resample when ``ESS ≤ threshold · N``; 1 every step, 0 never (sequential importance sampling).
     collapse_fraction : float
         A step collapses when at most ``max(1, collapse_fraction · N)`` distinct
-        particles survive its resampling, or its ESS is that low.
+        particles survive it, or its ESS is that low.
     warn : bool
         Emit a :class:`ParticleCollapseWarning` if any step collapsed.
     draws : {"generator", "counter"}
-        Source of the random-walk noise ``U`` (resampling always uses ``rng``):
-
-        * ``"generator"`` (default) — ``rng.standard_normal``, one (N, d)
-          block per step: the stream of earlier kincal versions, so fixed
-          seeds give the same numbers as before;
-        * ``"counter"`` — a counter-based stream (SplitMix64 words, ziggurat
-          normals; ``kincal.particles._draws``) keyed by one 64-bit word
-          drawn from ``rng`` at the start: coordinate j of particle i at step
-          k is element ``(k N + i) d + j``.  With numba installed it is
-          computed by a compiled kernel and added to the particles in place
-          (0.6 ms a step for N = 10⁴, d = 24, against 2.5–3.3 ms for
-          ``"generator"``); without numba, by the numpy reference
-          implementation (the same numbers, slower).  The same seed gives the
-          same run whatever the number of threads, but a different run from
-          ``"generator"`` (another sample of the same filter).
-
-        Under the compiled kernel (the default; :mod:`kincal.model.kinematics`) the
-        weighted mean and variance are computed by a compiled loop
-        (``kincal.particles._moments``; equal to rounding).
+        Source of ``U`` (resampling always uses ``rng``): ``"generator"``,
+        ``rng.standard_normal`` one (N, d) block per step; ``"counter"``, the
+        counter-based stream of :mod:`kincal.particles.draws` keyed by one word
+        of ``rng`` (element ``(k N + i) d + j`` for coordinate j of particle i at
+        step k), compiled and added in place (0.75 ms a step for N = 10⁴, d = 24,
+        against 2.5–3.6 ms for numpy's generators): another sample of the same
+        filter, the same run whatever the number of threads.
 
     Returns
     -------
     FilterRun
     """
-    x = np.array(initial_particles, dtype=float)
-    if x.ndim != 2 or x.shape[0] < 2:
-        raise ValueError(f"initial_particles must have shape (N >= 2, d), got {x.shape}")
-    if not np.all(np.isfinite(x)):
-        raise ValueError("initial_particles has non-finite values")
+    x, n_steps = _check_cloud(initial_particles, n_steps, resample_threshold)
     n, d = x.shape
-    n_steps = int(n_steps)
-    if n_steps < 1:
-        raise ValueError(f"n_steps must be at least 1, got {n_steps}")
-    if not 0.0 <= resample_threshold <= 1.0:
-        raise ValueError(f"resample_threshold must be in [0, 1], got {resample_threshold}")
     resample = get_resampler(resampling)
-    if draws not in DRAWS:
-        raise ValueError(f"unknown draws {draws!r}; choose from {', '.join(DRAWS)}")
-    noise = _noise_factor(process_cov, d)
-    if noise is not None and draws == "counter":
-        _draws.check_range(0, n_steps * n * d)
-        key = int(rng.integers(0, 2**64, dtype=np.uint64))  # the stream's key: rng stays the only randomness
+    walk = _RandomWalk(process_cov, n, d, n_steps, draws, rng)
     threshold = max(1, int(np.floor(collapse_fraction * n)))
-
     log_w = np.full(n, -np.log(n))
     ids = np.arange(n)  # identity of each particle's value, to count distinct ones
-    means = np.empty((n_steps, d))
-    variances = np.empty((n_steps, d))
-    ess = np.empty(n_steps)
-    n_distinct = np.empty(n_steps, dtype=np.int64)
+    means, variances = np.empty((n_steps, d)), np.empty((n_steps, d))
+    ess, n_distinct = np.empty(n_steps), np.empty(n_steps, dtype=np.int64)
     resampled = np.zeros(n_steps, dtype=bool)
     log_evidence = 0.0
-    fused = noise is not None and draws == "counter" and noise.ndim == 1  # compiled, in place, no draw buffer
-    # Reused buffers: the same draws, no fresh megabytes per step.
-    u = np.empty((n, d)) if noise is not None and not fused else None
-    compiled_moments = active_kernel() == "numba"  # the kernel chosen once (kincal.model.kinematics.use_kernel)
-    scratch = None if compiled_moments else np.empty((n, d))
-    spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
+    scratch, spare = np.empty((n, d)), np.empty((n, d))  # the resampled cloud is gathered into spare, then swapped
     moved = False  # x was resampled and propagated in one pass at the end of the previous step
     for k in range(n_steps):
-        if noise is not None:
-            if moved:
-                moved = False
-            elif fused:
-                _draws.add_scaled_normals(x, noise, key, k * n * d)
-            else:
-                if draws == "counter":
-                    u[...] = _draws.normals(key, k * n * d, n * d).reshape(n, d)
-                else:
-                    rng.standard_normal(out=u)
-                if noise.ndim == 1:
-                    np.multiply(u, noise, out=u)
-                    np.add(x, u, out=x)  # x is the filter's own array (a copy or a gathered cloud)
-                else:
-                    np.add(x, u @ noise.T, out=x)
+        if walk.factor is not None:
+            if not moved:
+                walk.step(x, k)
+            moved = False
             ids = np.arange(n)
         ll = np.asarray(log_likelihood(k, x), dtype=float)
         if ll.shape != (n,):
             raise ValueError(f"log_likelihood returned shape {ll.shape} at step {k}, expected ({n},)")
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
-        if compiled_moments:  # one compiled pass, equal to rounding
-            _moments.weighted_moments(x, w, means[k], variances[k])  # (III.22)
-        else:
-            _moments.weighted_moments_numpy(x, w, means[k], variances[k], scratch)  # (III.22)
+        _weighted_moments(x, w, means[k], variances[k], scratch)  # (III.22)
         ess[k] = 1.0 / (w @ w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
@@ -252,11 +243,7 @@ def bootstrap_filter(
             n_distinct[k] = np.count_nonzero(np.bincount(ids[idx], minlength=n))
             if k == n_steps - 1:
                 break  # keep the weighted cloud: it summarises the posterior with less noise
-            if fused:  # resampling and the next step's random walk in one pass (the same numbers)
-                _draws.gather_add_scaled_normals(x, idx, spare, noise, key, (k + 1) * n * d)
-                moved = True
-            else:
-                np.take(x, idx, axis=0, out=spare, mode="clip")  # idx is in range; "raise" would buffer out
+            moved = walk.resample_and_step(x, idx, spare, k)
             x, spare = spare, x
             ids = ids[idx]
             log_w = np.full(n, -np.log(n))
@@ -264,24 +251,11 @@ def bootstrap_filter(
             with np.errstate(divide="ignore"):
                 log_w = np.log(w)
             n_distinct[k] = np.count_nonzero(np.bincount(ids, minlength=n))
-    run = FilterRun(
-        particles=x,
-        weights=w,
-        mean=means,
-        variance=variances,
-        ess=ess,
-        n_distinct=n_distinct,
-        resampled=resampled,
-        log_evidence=float(log_evidence),
-        collapse_threshold=threshold,
-    )
+    run = FilterRun(particles=x, weights=w, mean=means, variance=variances, ess=ess, n_distinct=n_distinct,
+                    resampled=resampled, log_evidence=float(log_evidence), collapse_threshold=threshold)
     if warn and run.collapsed:
-        first = int(run.collapsed_steps[0])
-        warnings.warn(
-            f"particle cloud collapsed: at most {threshold} distinct particles of {n} at "
-            f"{run.collapsed_steps.size} of {n_steps} steps (first at step {first}, minimum "
-            f"{int(n_distinct.min())}); the weighted mean and covariance rest on a handful of particles",
-            ParticleCollapseWarning,
-            stacklevel=2,
-        )
+        warnings.warn(f"particle cloud collapsed: at most {threshold} distinct particles of {n} at "
+                      f"{run.collapsed_steps.size} of {n_steps} steps (first at step {int(run.collapsed_steps[0])}, "
+                      f"minimum {int(n_distinct.min())}); the weighted mean and covariance rest on a handful of "
+                      "particles", ParticleCollapseWarning, stacklevel=2)
     return run

@@ -86,14 +86,19 @@ def irls_weights(likelihood: PositionLikelihood, mahalanobis2: np.ndarray) -> np
     if likelihood.kind == "student-t":
         dof = float(likelihood.dof)
         return (dof + 3.0) / (dof + d2)
-    eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
-    if eps == 0.0:
+    if likelihood.outlier_fraction == 0.0:
         return np.ones_like(d2)
-    # log of (1−ε) N(r; 0, R) and ε N(r; 0, s²R), common constants dropped.
-    log_in = np.log1p(-eps) - 0.5 * d2
-    log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
-    inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+    s = float(likelihood.outlier_scale)
+    inlier = _inlier_probability(likelihood, d2)
     return inlier + (1.0 - inlier) / (s * s)
+
+
+def _inlier_probability(likelihood: PositionLikelihood, d2: np.ndarray) -> np.ndarray:
+    """Posterior probability ρ that each measurement is an inlier of ``(1−ε) N(0, R) + ε N(0, s²R)``."""
+    eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
+    log_in = np.log1p(-eps) - 0.5 * d2  # common constants dropped
+    log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+    return np.exp(log_in - np.logaddexp(log_in, log_out))
 
 
 def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> np.ndarray:
@@ -116,10 +121,8 @@ def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> 
         dof = float(likelihood.dof)
         along = w * np.maximum(dof - d2, 0.0) / (dof + d2)  # clipped curvature along r
     else:
-        eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
-        log_in = np.log1p(-eps) - 0.5 * d2
-        log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
-        inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+        s = float(likelihood.outlier_scale)
+        inlier = _inlier_probability(likelihood, d2)
         along = np.maximum(w - inlier * (1.0 - inlier) * (1.0 - 1.0 / (s * s)) ** 2 * d2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         u = np.where(d2[:, None] > 0, r / np.sqrt(d2)[:, None], 0.0)

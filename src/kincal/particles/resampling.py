@@ -25,8 +25,6 @@ A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
 
 from __future__ import annotations
 
-import sys
-
 import numpy as np
 
 __all__ = [
@@ -73,131 +71,58 @@ def _cumulative(w: np.ndarray) -> np.ndarray:
 def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Indexes i with cumulative[i-1] <= u < cumulative[i] (zero-weight particles never chosen).
 
-    ``u`` is clamped below 1: a draw such as ``(N - 1 + u) / N`` can round up to exactly 1.0,
-    which would otherwise return the out-of-range index N.
+    ``u`` is clamped below 1: a draw such as ``(N - 1 + u) / N`` can round up to exactly 1.0.
     """
-    u = np.minimum(u, np.nextafter(1.0, 0.0))
-    merge = _merge()
-    if merge is not None and u.size:
-        out = np.empty(u.size, dtype=np.intp)
-        if merge(cumulative, u, out):  # sorted u: one linear merge, the same indexes as searchsorted
-            return out
-    return np.searchsorted(cumulative, u, side="right").astype(np.intp)
+    return np.searchsorted(cumulative, np.minimum(u, np.nextafter(1.0, 0.0)), side="right").astype(np.intp)
 
 
-def _merge_kernel(cumulative, u, out):
-    """``out[i] = searchsorted(cumulative, u[i], side="right")`` by one merge; False if u is not sorted."""
-    j, n = 0, cumulative.size
-    previous = u[0]
-    for i in range(u.size):
-        v = u[i]
-        if v < previous:
-            return False
-        previous = v
-        while j < n and cumulative[j] <= v:
-            j += 1
-        out[i] = j
-    return True
-
-
-_MERGE = []
-
-
-def _merge():
-    """The compiled merge when numba is already imported (the compiled kinematics or draws are in use), else None.
-
-    Opportunistic: the indexes are those of searchsorted either way, so only the
-    speed depends on it, and a process that never uses numba never pays its import.
-    """
-    if not _MERGE:
-        if "numba" not in sys.modules:
-            return None
-        _MERGE.append(sys.modules["numba"].njit(cache=True)(_merge_kernel))
-    return _MERGE[0]
+def _points(scheme: str, m: int, rng: np.random.Generator) -> np.ndarray:
+    """m sorted points in [0, 1): independent (multinomial), one per stratum, or one shared offset (systematic)."""
+    if scheme == "multinomial":
+        return np.sort(rng.random(m))
+    if scheme == "stratified":
+        return (np.arange(m) + rng.random(m)) / m
+    if scheme == "systematic":
+        return (np.arange(m) + rng.random()) / m
+    raise ValueError(f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {scheme!r}")
 
 
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
-    """Multinomial resampling: N independent draws from the weights.
+    """Multinomial resampling: N independent draws from the normalised weights (N,).
 
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.  ``counts ~ Multinomial(N, w)``.
+    Returns sorted ancestor indexes (N,), ``counts ~ Multinomial(N, w)``.
     """
     w = check_weights(weights)
-    n = w.size
-    return _search(_cumulative(w), np.sort(rng.random(n)))
+    return _search(_cumulative(w), _points("multinomial", w.size, rng))
 
 
 def stratified_resample(weights, rng: np.random.Generator) -> np.ndarray:
     """Stratified resampling (Kitagawa 1996): one uniform draw in each stratum ``[i/N, (i+1)/N)``.
 
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
     w = check_weights(weights)
-    n = w.size
-    u = (np.arange(n) + rng.random(n)) / n
-    return _search(_cumulative(w), u)
+    return _search(_cumulative(w), _points("stratified", w.size, rng))
 
 
 def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
     """Systematic resampling (Kitagawa 1996): one uniform offset shared by all N strata.
 
     The points ``(i + u) / N``, ``u ~ U[0, 1)``, are compared with the
-    cumulative weights; particle i always receives ``floor(N w_i)`` or
-    ``ceil(N w_i)`` copies (the lowest-variance scheme in most cases).
-
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    cumulative weights: particle i receives ``floor(N w_i)`` or ``ceil(N w_i)``
+    copies.  Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
     w = check_weights(weights)
-    n = w.size
-    u = (np.arange(n) + rng.random()) / n
-    return _search(_cumulative(w), u)
+    return _search(_cumulative(w), _points("systematic", w.size, rng))
 
 
 def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str = "multinomial") -> np.ndarray:
     """Residual resampling (Liu & Chen 1998), unbiased.
 
-    Particle i first receives ``floor(N w_i)`` copies deterministically; the
-    ``R = N - sum floor(N w_i)`` remaining copies are drawn from the residual
-    weights ``r_i = (N w_i - floor(N w_i)) / R``, so ``E[N_i] = N w_i``.
-
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-    residual_scheme : {"multinomial", "stratified", "systematic"}
-        Scheme used for the R residual draws.
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    Particle i first receives ``floor(N w_i)`` copies; the ``R = N − Σ floor(N w_i)``
+    others are drawn from the residual weights ``(N w_i − floor(N w_i)) / R`` with
+    ``residual_scheme`` ({"multinomial", "stratified", "systematic"}), so
+    ``E[N_i] = N w_i``.  Returns sorted ancestor indexes (N,).
     """
     w = check_weights(weights)
     n = w.size
@@ -206,18 +131,8 @@ def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str
     remaining = n - int(copies.sum())
     if remaining > 0:
         residual = scaled - copies
-        residual = residual / residual.sum()
-        if residual_scheme == "multinomial":
-            u = np.sort(rng.random(remaining))
-        elif residual_scheme == "stratified":
-            u = (np.arange(remaining) + rng.random(remaining)) / remaining
-        elif residual_scheme == "systematic":
-            u = (np.arange(remaining) + rng.random()) / remaining
-        else:
-            raise ValueError(
-                f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {residual_scheme!r}"
-            )
-        copies = copies + np.bincount(_search(_cumulative(residual), u), minlength=n)
+        u = _points(residual_scheme, remaining, rng)
+        copies = copies + np.bincount(_search(_cumulative(residual / residual.sum()), u), minlength=n)
     return np.repeat(np.arange(n), copies)
 
 

@@ -1,49 +1,34 @@
 """SMC sampler for a static parameter posterior: adaptive tempering with MCMC rejuvenation.
 
-A particle filter for a *fixed* parameter collapses (see
-:mod:`kincal.particles.filter`).  The remedy is to move particles with a
-Markov kernel that leaves the current target invariant after each
-resampling — resample-move (Gilks & Berzuini 2001; Chopin 2002) — and to
-introduce the data gradually, so that no single reweighting kills the cloud.
-This module implements the sampler of Del Moral, Doucet & Jasra (2006) on the
-bridge of distributions
+A particle filter for a fixed parameter collapses (:mod:`kincal.particles.filter`).
+The remedy is resample-move (Gilks & Berzuini 2001; Chopin 2002) with the data
+introduced gradually: the sampler of Del Moral, Doucet & Jasra (2006) on the bridge
 
     π_λ(x) ∝ q0(x)^{1−λ} · [p(x) L(x)]^λ,      0 = λ_0 < λ_1 < … < λ_T = 1,
 
-from a Gaussian reference q0 (where the particles start, e.g. the EKF
-estimate) to the posterior ``p(x) L(x)`` (prior p, likelihood L of all the
-measurements).  When q0 is the prior this is plain likelihood tempering,
-π_λ ∝ p L^λ.  Each step:
+from a Gaussian reference q0 to the posterior ``p(x) L(x)`` (plain likelihood
+tempering π_λ ∝ p L^λ when q0 is the prior).  Each step:
 
-1. **adaptive temperature** (Jasra, Stephens, Doucet & Tsagaris 2011): the next
-   λ is found by bisection so that the ESS of the incremental weights
-   ``exp((λ_{t+1} − λ_t) ℓ(x))``, ``ℓ = log p + log L − log q0``, equals
-   ``target_ess · N`` (or λ = 1 exactly if that is reached first);
-2. **resample** (systematic by default);
+1. **adaptive temperature** (Jasra, Stephens, Doucet & Tsagaris 2011): the next λ
+   by bisection, so that the ESS of the incremental weights ``exp((λ_{t+1} − λ_t) ℓ)``,
+   ``ℓ = log p + log L − log q0``, is ``target_ess · N`` (or λ = 1 if reached first);
+2. **resample**;
 3. **move**: Metropolis–Hastings sweeps targeting π_λ until the particles
    decorrelate from their resampled positions, alternating an independent
-   proposal ``N(μ̂, Σ̂)`` fitted to the weighted cloud (Chopin 2002) and a
-   random walk ``N(x, s² Σ̂)`` with ``s`` starting at ``2.38/√d`` (Roberts,
-   Gelman & Gilks 1997) and adapted towards an acceptance rate of 0.234.
+   proposal ``N(μ̂, Σ̂)`` fitted to the cloud (Chopin 2002) and a random walk
+   ``N(x, s² Σ̂)``, ``s`` from ``2.38/√d`` (Roberts, Gelman & Gilks 1997) adapted
+   towards an acceptance rate of 0.234.
 
-The product of the mean incremental weights estimates the evidence
-``log ∫ p L``.  Because λ grows until the bridge ends at exactly 1.0, the
-final cloud targets the posterior itself, not an approximation of it.
+The product of the mean incremental weights estimates the evidence; the bridge
+ends at exactly λ = 1, so the final cloud targets the posterior itself.
 
-**Fast start (why it is still exact).**  q0 can be any Gaussian; the closer
-it is to the posterior, the fewer tempering steps the ESS rule needs.  The
-calibration method ``"smc"`` passes the Laplace approximation ``N(x̂, H⁻¹)``
-(:mod:`kincal.particles.laplace`) both as q0 and as the fixed ``proposal`` of
-the independent moves.  Nothing else changes: the weights
-``exp(δ (log p + log L − log q0))`` correct for q0 exactly and q0 drops out at
-λ = 1; an independent Metropolis–Hastings kernel with any fixed proposal is
-π_λ-invariant; the likelihood is never linearised (Gauss–Newton only chooses
-the proposal).  On a near-Gaussian posterior the first reweighting keeps
-ESS ≈ N, λ reaches 1 in one step and the independent moves are almost all
-accepted, so a calibration costs about two likelihood passes instead of
-hundreds.  A poor approximation only costs more steps and sweeps (see
-``n_steps``, ``ess``, ``acceptance_independent``).  Book: "A fast SMC sampler
-that is still exact".
+**Fast start, still exact.**  The calibration method ``"smc"`` passes the Laplace
+approximation ``N(x̂, H⁻¹)`` (:mod:`kincal.particles.laplace`) as q0 and as the
+fixed ``proposal`` of the independent moves: the weights correct for q0 exactly,
+an independent Metropolis–Hastings kernel with a fixed proposal is π_λ-invariant,
+and the likelihood is never linearised.  On a near-Gaussian posterior λ reaches 1
+in one step and a calibration costs about two likelihood passes; a poor
+approximation costs more steps.  Book: "A fast SMC sampler that is still exact".
 """
 
 from __future__ import annotations
@@ -203,25 +188,80 @@ def next_temperature(increment_log_weights, current: float, target_ess_fraction:
     return lam, ess_fraction(lo)
 
 
-def smc_sampler(
-    log_likelihood: Callable[[np.ndarray], np.ndarray],
-    reference: Gaussian,
-    rng: np.random.Generator,
-    *,
-    n_particles: int = 1000,
-    log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
-    target_ess: float = 0.5,
-    n_moves: int = 2,
-    max_moves: int = 50,
-    move_correlation: float = 0.1,
-    kernel: str = "mixed",
-    resampling: str = "systematic",
-    max_steps: int = 500,
-    final_move: bool = True,
-    initial_scale: float | None = None,
-    proposal: Gaussian | None = None,
-    progress: Callable[[int, float], None] | None = None,
-) -> SMCRun:
+class _Tempering:
+    """The cloud's log-densities: ``log q0`` and ``ℓ = log p + log L − log q0``, counting the likelihood calls."""
+
+    def __init__(self, log_likelihood, reference: Gaussian, log_prior):
+        self.log_likelihood, self.reference, self.log_prior = log_likelihood, reference, log_prior
+        self.n_evaluations = 0
+
+    def __call__(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        ll = np.asarray(self.log_likelihood(x), dtype=float)
+        if ll.shape != (x.shape[0],):
+            raise ValueError(f"log_likelihood returned shape {ll.shape}, expected ({x.shape[0]},)")
+        if np.any(np.isnan(ll)) or np.any(ll == np.inf):
+            raise ValueError("log_likelihood returned NaN or +inf")
+        self.n_evaluations += x.shape[0]
+        lq = self.reference.logpdf(x)
+        return lq, ll if self.log_prior is None else ll + np.asarray(self.log_prior(x), dtype=float) - lq
+
+
+def _move(x, lq, ell, lam, tempering, fit, proposal, kernel, n_moves, max_moves, move_correlation, scale,
+          base_scale, rng):
+    """Metropolis–Hastings sweeps targeting π_λ on the resampled cloud, in place.
+
+    Returns the random-walk scale after adaptation and the acceptance rates of
+    the random-walk and of the independent sweeps.
+    """
+    n, d = x.shape
+    log_target = lq + lam * ell
+    rates, rates_independent = [], []
+    start = x.copy()
+    for sweep in range(int(max_moves)):
+        if sweep >= int(n_moves) and _mean_correlation(start, x) <= move_correlation:
+            break
+        independent = kernel == "independent" or (kernel == "mixed" and sweep % 2 == 0)
+        if independent:
+            candidate = proposal.sample(n, rng)
+            log_q_ratio = proposal.logpdf(x) - proposal.logpdf(candidate)
+        else:
+            candidate = x + scale * (rng.standard_normal((n, d)) @ fit.chol.T)
+            log_q_ratio = 0.0
+        lq_p, ell_p = tempering(candidate)
+        with np.errstate(invalid="ignore"):
+            log_target_p = np.where(np.isfinite(ell_p), lq_p + lam * ell_p, -np.inf)
+        accept = np.log(rng.random(n)) < log_target_p - log_target + log_q_ratio
+        x[accept], lq[accept], ell[accept], log_target[accept] = (candidate[accept], lq_p[accept], ell_p[accept],
+                                                                  log_target_p[accept])
+        rate = float(accept.mean())
+        if independent:
+            rates_independent.append(rate)
+        else:
+            rates.append(rate)
+            scale = float(np.clip(scale * np.exp(rate - TARGET_ACCEPTANCE), 1e-3 * base_scale, 10 * base_scale))
+    return scale, rates, rates_independent
+
+
+def _check_sampler(reference, n_particles, target_ess, n_moves, max_moves, max_steps, kernel, proposal) -> int:
+    if not 0.0 < target_ess < 1.0:
+        raise ValueError(f"target_ess must be in (0, 1), got {target_ess}")
+    if int(n_particles) < 2:
+        raise ValueError(f"n_particles must be at least 2, got {n_particles}")
+    if int(n_moves) < 0 or int(max_moves) < int(n_moves) or int(max_steps) < 1:
+        raise ValueError("need 0 <= n_moves <= max_moves and max_steps >= 1")
+    if proposal is not None and proposal.dim != reference.dim:
+        raise ValueError(f"proposal has dimension {proposal.dim}, the reference {reference.dim}")
+    if kernel not in ("mixed", "independent", "random-walk"):
+        raise ValueError(f"kernel must be 'mixed', 'independent' or 'random-walk', got {kernel!r}")
+    return int(n_particles)
+
+
+def smc_sampler(log_likelihood: Callable[[np.ndarray], np.ndarray], reference: Gaussian, rng: np.random.Generator, *,
+                n_particles: int = 1000, log_prior: Callable[[np.ndarray], np.ndarray] | None = None,
+                target_ess: float = 0.5, n_moves: int = 2, max_moves: int = 50, move_correlation: float = 0.1,
+                kernel: str = "mixed", resampling: str = "systematic", max_steps: int = 500, final_move: bool = True,
+                initial_scale: float | None = None, proposal: Gaussian | None = None,
+                progress: Callable[[int, float], None] | None = None) -> SMCRun:
     """Sample ``p(x) L(x)`` by tempered SMC from the Gaussian ``reference`` q0.
 
     Parameters
@@ -236,90 +276,53 @@ def smc_sampler(
     log_prior : callable ``(N, d) -> (N,)``, optional
         ``log p(x)``; None means the prior *is* q0 (pure likelihood tempering).
     target_ess : float in (0, 1)
-        ESS fraction kept at each tempering step (0.5 is customary).
+        ESS fraction kept at each tempering step.
     n_moves, max_moves : int
-        Least and most random-walk Metropolis sweeps after each resampling.
-        Between the two, sweeps continue until the correlation across
-        particles between the resampled cloud and the moved one, averaged over
-        the coordinates, is at most ``move_correlation`` — the particles have forgotten where they
-        were copied from (a common adaptive rule; cf. Chopin & Papaspiliopoulos
-        2020, ch. 17).
+        Least and most Metropolis sweeps after each resampling; between the two,
+        sweeps go on until the correlation across particles between the
+        resampled and the moved cloud, averaged over coordinates, is at most
+        ``move_correlation`` (cf. Chopin & Papaspiliopoulos 2020, ch. 17).
     move_correlation : float
         Target correlation (0 to 1) for stopping the sweeps.
     kernel : {"mixed", "independent", "random-walk"}
-        ``"independent"``: independent Metropolis–Hastings with the Gaussian
-        fitted to the weighted cloud as proposal (Chopin 2002) — excellent when
-        the posterior is near-Gaussian; ``"random-walk"``: random-walk
-        Metropolis ``N(x, s² Σ̂)`` — robust to skewed or heavy-tailed targets;
-        ``"mixed"`` (default): alternate the two, independent first.
+        Independent Metropolis–Hastings with a Gaussian proposal (Chopin 2002;
+        excellent on near-Gaussian posteriors), random-walk Metropolis
+        ``N(x, s² Σ̂)`` (robust to skewed or heavy tails), or both alternately,
+        independent first (default).
     resampling : {"systematic", "stratified", "multinomial", "residual"}
     max_steps : int
-        Bound on tempering steps; a :class:`TemperingWarning` is emitted and
-        ``reached_one`` is False if λ = 1 is not reached.
+        Bound on tempering steps; a :class:`TemperingWarning` and ``reached_one``
+        False if λ = 1 is not reached.
     final_move : bool
-        Resample and move once more at λ = 1 (default), so the returned cloud
-        is equally weighted and rejuvenated.
+        Resample and move once more at λ = 1 (default): an equally weighted, rejuvenated cloud.
     initial_scale : float, optional
         Starting random-walk scale s (default ``2.38/√d``).
     proposal : ~kincal.particles.cloud.Gaussian, optional
-        Fixed proposal of the independent Metropolis–Hastings moves (e.g. a
-        Laplace approximation of the posterior, :mod:`kincal.particles.laplace`);
-        default: the Gaussian fitted to the weighted cloud at each step.  Any
-        Gaussian keeps the moves π_λ-invariant; one close to π_λ makes them
-        accept often.
+        Fixed proposal of the independent moves (e.g. a Laplace approximation);
+        default the Gaussian fitted to the weighted cloud at each step.
     progress : callable ``(step, temperature) -> None``, optional
-        Called after each tempering step with the step number and λ.  Default:
-        :func:`kincal.progress.current_progress` (nothing, unless the caller
-        runs inside :func:`kincal.progress.report_progress`, as the ``kincal``
-        command does).
+        Called after each tempering step; default :func:`kincal.progress.current_progress`.
 
     Returns
     -------
     SMCRun
     """
-    if not 0.0 < target_ess < 1.0:
-        raise ValueError(f"target_ess must be in (0, 1), got {target_ess}")
-    n = int(n_particles)
-    if n < 2:
-        raise ValueError(f"n_particles must be at least 2, got {n_particles}")
-    if int(n_moves) < 0 or int(max_moves) < int(n_moves) or int(max_steps) < 1:
-        raise ValueError("need 0 <= n_moves <= max_moves and max_steps >= 1")
-    if proposal is not None and proposal.dim != reference.dim:
-        raise ValueError(f"proposal has dimension {proposal.dim}, the reference {reference.dim}")
-    if kernel not in ("mixed", "independent", "random-walk"):
-        raise ValueError(f"kernel must be 'mixed', 'independent' or 'random-walk', got {kernel!r}")
+    n = _check_sampler(reference, n_particles, target_ess, n_moves, max_moves, max_steps, kernel, proposal)
     resample = get_resampler(resampling)
     d = reference.dim
     base_scale = 2.38 / np.sqrt(d)
     scale = base_scale if initial_scale is None else float(initial_scale)
-    n_evals = 0
-
-    def components(x):
-        nonlocal n_evals
-        ll = np.asarray(log_likelihood(x), dtype=float)
-        if ll.shape != (x.shape[0],):
-            raise ValueError(f"log_likelihood returned shape {ll.shape}, expected ({x.shape[0]},)")
-        if np.any(np.isnan(ll)) or np.any(ll == np.inf):
-            raise ValueError("log_likelihood returned NaN or +inf")
-        n_evals += x.shape[0]
-        lq = reference.logpdf(x)
-        # ℓ = log p + log L − log q0: the exponent the temperature multiplies.
-        ell = ll if log_prior is None else ll + np.asarray(log_prior(x), dtype=float) - lq
-        return lq, ell
-
+    tempering = _Tempering(log_likelihood, reference, log_prior)
     x = reference.sample(n, rng)
-    lq, ell = components(x)
-    lam = 0.0
+    lq, ell = tempering(x)
+    lam, log_evidence, w = 0.0, 0.0, np.full(n, 1.0 / n)
     temperatures = [0.0]
     ess_hist, acc_hist, acc_ind_hist, scale_hist, sweeps_hist, means, variances = [], [], [], [], [], [], []
-    log_evidence = 0.0
-    w = np.full(n, 1.0 / n)
     progress = current_progress("smc") if progress is None else progress
     for _step in range(int(max_steps)):
         new_lam, _ = next_temperature(ell, lam, target_ess)
-        delta = new_lam - lam
         with np.errstate(invalid="ignore"):
-            incr = np.where(np.isfinite(ell), delta * ell, -np.inf)
+            incr = np.where(np.isfinite(ell), (new_lam - lam) * ell, -np.inf)
         w, log_incr = normalize_log_weights(incr - np.log(n))
         log_evidence += log_incr
         lam = new_lam
@@ -330,73 +333,26 @@ def smc_sampler(
         mean, cov = weighted_mean_cov(x, w)
         means.append(mean)
         variances.append(np.diag(cov))
-        if lam == 1.0 and not final_move:
-            acc_hist.append(np.nan)
-            acc_ind_hist.append(np.nan)
-            scale_hist.append(scale)
-            sweeps_hist.append(0)
-            break
-        # Resample, then move with π_λ-invariant Metropolis–Hastings kernels.
-        idx = resample(w, rng)
-        x, lq, ell = x[idx], lq[idx], ell[idx]
-        w = np.full(n, 1.0 / n)
-        fit = Gaussian(mean, cov)  # Gaussian fit of the weighted cloud at λ
-        independent_proposal = fit if proposal is None else proposal
-        log_target = lq + lam * ell
         rates, rates_ind = [], []
-        start = x.copy()
-        for sweep in range(int(max_moves)):
-            if sweep >= int(n_moves) and _mean_correlation(start, x) <= move_correlation:
-                break
-            independent = kernel == "independent" or (kernel == "mixed" and sweep % 2 == 0)
-            if independent:
-                candidate = independent_proposal.sample(n, rng)
-                log_q_ratio = independent_proposal.logpdf(x) - independent_proposal.logpdf(candidate)
-            else:
-                candidate = x + scale * (rng.standard_normal((n, d)) @ fit.chol.T)
-                log_q_ratio = 0.0
-            lq_p, ell_p = components(candidate)
-            with np.errstate(invalid="ignore"):
-                log_target_p = np.where(np.isfinite(ell_p), lq_p + lam * ell_p, -np.inf)
-            accept = np.log(rng.random(n)) < log_target_p - log_target + log_q_ratio
-            x[accept], lq[accept], ell[accept], log_target[accept] = (
-                candidate[accept],
-                lq_p[accept],
-                ell_p[accept],
-                log_target_p[accept],
-            )
-            rate = float(accept.mean())
-            if independent:
-                rates_ind.append(rate)
-            else:
-                rates.append(rate)
-                scale = float(np.clip(scale * np.exp(rate - TARGET_ACCEPTANCE), 1e-3 * base_scale, 10 * base_scale))
+        if lam < 1.0 or final_move:  # resample, then move with π_λ-invariant kernels
+            idx = resample(w, rng)
+            x, lq, ell = x[idx], lq[idx], ell[idx]
+            w = np.full(n, 1.0 / n)
+            fit = Gaussian(mean, cov)  # Gaussian fit of the weighted cloud at λ
+            scale, rates, rates_ind = _move(x, lq, ell, lam, tempering, fit, fit if proposal is None else proposal,
+                                            kernel, n_moves, max_moves, move_correlation, scale, base_scale, rng)
         acc_ind_hist.append(float(np.mean(rates_ind)) if rates_ind else np.nan)
         sweeps_hist.append(len(rates) + len(rates_ind))
         acc_hist.append(float(np.mean(rates)) if rates else np.nan)
         scale_hist.append(scale)
         if lam == 1.0:
             break
-    reached_one = lam == 1.0
-    if not reached_one:
-        warnings.warn(
-            f"tempering stopped at λ = {lam:.3g} after {max_steps} steps; the cloud does not target "
-            "the posterior (raise max_steps or n_particles, or start closer to the posterior)",
-            TemperingWarning,
-            stacklevel=2,
-        )
-    return SMCRun(
-        particles=x,
-        weights=w,
-        temperatures=np.asarray(temperatures),
-        ess=np.asarray(ess_hist),
-        acceptance=np.asarray(acc_hist),
-        acceptance_independent=np.asarray(acc_ind_hist),
-        scale=np.asarray(scale_hist),
-        n_sweeps=np.asarray(sweeps_hist, dtype=np.int64),
-        mean=np.asarray(means),
-        variance=np.asarray(variances),
-        log_evidence=float(log_evidence),
-        n_likelihood_evaluations=int(n_evals),
-        reached_one=bool(reached_one),
-    )
+    if lam != 1.0:
+        warnings.warn(f"tempering stopped at λ = {lam:.3g} after {max_steps} steps; the cloud does not target "
+                      "the posterior (raise max_steps or n_particles, or start closer to the posterior)",
+                      TemperingWarning, stacklevel=2)
+    return SMCRun(particles=x, weights=w, temperatures=np.asarray(temperatures), ess=np.asarray(ess_hist),
+                  acceptance=np.asarray(acc_hist), acceptance_independent=np.asarray(acc_ind_hist),
+                  scale=np.asarray(scale_hist), n_sweeps=np.asarray(sweeps_hist, dtype=np.int64),
+                  mean=np.asarray(means), variance=np.asarray(variances), log_evidence=float(log_evidence),
+                  n_likelihood_evaluations=int(tempering.n_evaluations), reached_one=bool(lam == 1.0))

@@ -1,33 +1,23 @@
 """Counter-based standard normal draws: the bootstrap filter's ``draws="counter"`` stream.
 
-Element ``e`` (0, 1, 2, …) of the stream with key ``s`` (a 64-bit integer) is
-a standard normal computed from ``e`` and ``s`` alone, so any block of the
-stream can be computed by any thread in any order, with identical results
-whatever the number of threads:
+Element ``e`` of the stream with key ``s`` (64 bits) is a standard normal computed
+from ``e`` and ``s`` alone, so any block can be computed by any thread in any order:
 
-* **bits** — the 64-bit word ``e`` is output ``e`` of SplitMix64 seeded with
-  ``s`` (Steele, Lea & Flood 2014; Vigna's reference ``splitmix64.c``):
-  ``mix(s + (e + 1) γ)``, γ = 0x9E3779B97F4A7C15, arithmetic modulo 2⁶⁴;
-* **normal** — the 256-layer ziggurat of Marsaglia & Tsang (2000) in the
-  layout numpy's ``Generator.standard_normal`` uses: 8 low bits choose the
-  layer, the next bit the sign, the next 52 bits the abscissa (independent
-  bits, Doornik 2005).  About 1.5 % of words fall outside their layer's
-  rectangle; the wedge or tail test then needs more words, taken from a
-  second SplitMix64 stream keyed ``mix(s ^ 0xD1B54A32D192ED03)`` at counter
-  ``e · 2¹⁶ + a`` (attempt a = 1, 2, …), again a function of (s, e) only.
+* **bits** — word ``e`` of SplitMix64 seeded with ``s`` (Steele, Lea & Flood
+  2014): ``mix(s + (e + 1) γ)``, γ = 0x9E3779B97F4A7C15, modulo 2⁶⁴;
+* **normal** — the 256-layer ziggurat of Marsaglia & Tsang (2000) in the layout
+  of numpy's ``Generator.standard_normal``: 8 low bits choose the layer, the next
+  the sign, the next 52 the abscissa.  The ~1.5 % of words outside their
+  layer's rectangle take more words from a second SplitMix64 stream keyed
+  ``mix(s ^ 0xD1B54A32D192ED03)`` at counter ``e · 2¹⁶ + a`` (attempt a = 1, 2, …).
 
-Two implementations: :func:`normals_reference` (numpy, vectorised: the
-reference and the fallback when numba is missing) and numba kernels
-(:func:`normals`; :func:`add_scaled_normals`, which adds the scaled draws to
-the particles in place; :func:`gather_add_scaled_normals`, which also gathers
-a resampled cloud).  The kernels run on one thread: about 0.6 ms for 2.4·10⁵
-normals, against 2.5–3.3 ms for ``Generator.standard_normal``; on two threads
-a quiet machine saved another 0.3 ms, but on a machine shared with other jobs
-the parallel loop's barrier waited for a descheduled thread and one call took
-5–8 ms (measured on the project's two-core machine).  The two implementations
-agree bit for bit on the words and, in the tests, on the normals (both
-evaluate the same IEEE operations; only ``exp``/``log1p`` in the rare wedge
-and tail tests come from different libraries).
+:func:`normals_reference` is the numpy implementation (the reference, and the
+fallback without numba); :func:`normals`, :func:`add_scaled_normals` (adds the
+scaled draws to the particles in place) and :func:`gather_add_scaled_normals`
+(also gathers a resampled cloud) run compiled kernels on one thread: 0.75 ms for
+2.4·10⁵ normals added in place, against 2.5–3.6 ms for numpy's generators
+(``environment.md``).  Both agree bit for bit on the words and, in the tests, on
+the normals.
 """
 
 from __future__ import annotations
