@@ -1,4 +1,4 @@
-"""The compiled Kalman updates (kincal.kalman._numba, under the default kernel) equal the numpy reference.
+"""The compiled Kalman updates (kincal.kalman.compiled, under the default kernel) equal the numpy reference.
 
 Whole filter runs under both kernels are checked against recorded references in
 ``tests/test_filter_reference.py``; here the pieces, at a stated tolerance (the
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from kincal.calibration import calibrate
-from kincal.kalman import _numba
+from kincal.kalman import compiled
 from kincal.kalman import linear as L
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 from kincal.model.kinematics import use_kernel
@@ -131,9 +131,9 @@ def test_ukf_not_positive_definite_gives_the_reference_errors():
 
 def test_the_compiled_updates_run_under_the_default_kernel_only(monkeypatch):
     calls = {"sigma": 0, "update": 0}
-    sigma, update = _numba.ukf_sigma_points, _numba.ukf_update
-    monkeypatch.setattr(_numba, "ukf_sigma_points", lambda *a: calls.__setitem__("sigma", calls["sigma"] + 1) or sigma(*a))
-    monkeypatch.setattr(_numba, "ukf_update", lambda *a: calls.__setitem__("update", calls["update"] + 1) or update(*a))
+    sigma, update = compiled.ukf_sigma_points, compiled.ukf_update
+    monkeypatch.setattr(compiled, "ukf_sigma_points", lambda *a: calls.__setitem__("sigma", calls["sigma"] + 1) or sigma(*a))
+    monkeypatch.setattr(compiled, "ukf_update", lambda *a: calls.__setitem__("update", calls["update"] + 1) or update(*a))
     data, _ = simulate_campaign(rs10n(), truth="realistic", n_identification=10, n_validation=1, rng=4)
     with use_kernel("numpy"):
         calibrate(rs10n(), data, "ukf", rng=0)

@@ -4,13 +4,19 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from kincal.particles.likelihood import (
-    PositionLikelihood,
-    as_covariance3,
-    gaussian_log_likelihood,
-    outlier_log_likelihood,
-    student_t_log_likelihood,
-)
+from kincal.particles.likelihood import PositionLikelihood, as_covariance3
+
+
+def gaussian_log_likelihood(r, cov):
+    return PositionLikelihood("gaussian", cov)(r)
+
+
+def student_t_log_likelihood(r, scale, dof):
+    return PositionLikelihood("student-t", scale, dof=dof)(r)
+
+
+def outlier_log_likelihood(r, cov, eps, s):
+    return PositionLikelihood("outliers", cov, outlier_fraction=eps, outlier_scale=s)(r)
 
 
 def _spd(rng):

@@ -5,33 +5,27 @@ The model is::
     x_{k+1} = F x_k + w_k,     w_k ~ N(0, Q)           (II.1), (II.3)
     z_k     = h(x_k) + v_k,    v_k ~ N(0, R)           (II.2), (II.4)
 
-with ``h(x) = H x`` for the linear filter and ``H = ∂h/∂x`` at the prior mean
-for the extended one (II.11).  :func:`kf_update` takes the predicted
-measurement ``h(x⁻)`` explicitly, so the same function is the KF update
-(II.7)–(II.8) and the EKF update (II.10), (II.14)–(II.16) *in their correct forms*
-(the prediction of the state (II.5) and of its covariance (II.6) is :func:`kf_predict`)::
+with ``h(x) = H x`` for the linear filter and ``H = ∂h/∂x`` at the prior mean for
+the extended one (II.11).  :func:`kf_update` takes the predicted measurement
+``h(x⁻)``, so it is the KF update (II.7)–(II.8) and the EKF update (II.10),
+(II.14)–(II.16) in their correct forms (the prediction (II.5)–(II.6) is :func:`kf_predict`)::
 
     ν = z − h(x⁻)                       innovation ((II.16) prints H x⁻)
     S = H P⁻ Hᵀ + R                      innovation covariance
     K = P⁻ Hᵀ S⁻¹                        gain ((II.14) prints a transpose for S⁻¹)
     x⁺ = x⁻ + K ν
-    P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ   Joseph form of (I − K H) P⁻
-                                          ((II.15) prints (I − H K))
+    P⁺ = (I − K H) P⁻ (I − K H)ᵀ + K R Kᵀ   Joseph form of (I − K H) P⁻ ((II.15) prints (I − H K))
 
-For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, and
-serves the gain and the NIS; the covariance is symmetrised after every step.
-
-Under the compiled kernel (the default where numba imports; see
-:mod:`kincal.model.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
-:func:`kf_update`, :func:`kf_gain` and :func:`kf_covariance` do the arithmetic
-of an m = 3 update in one compiled call (:mod:`kincal.kalman._numba`: the same
-formulas, agreeing to rounding); this numpy code is the reference.
+For m = 3 (a position) the 3x3 ``S⁻¹`` is formed once, in closed form, for the
+gain and the NIS; the covariance is symmetrised after every step.  Under the
+compiled kernel (:func:`kincal.model.kinematics.use_kernel`) an m = 3 update is
+one compiled call (:mod:`kincal.kalman.compiled`, agreeing to rounding); this
+numpy code is the reference.
 """
 
 from __future__ import annotations
 
 import math
-
 from typing import NamedTuple
 
 import numpy as np
@@ -43,39 +37,25 @@ _KERNEL: list = []  # the compiled kernels' module once imported (numba's import
 
 
 def compiled_kernels():
-    """The compiled m = 3 update kernels (:mod:`kincal.kalman._numba`) when the compiled kernel is in use, else None."""
+    """The compiled m = 3 update kernels (:mod:`kincal.kalman.compiled`) when the compiled kernel is in use, else None."""
     if active_kernel() != "numba":
         return None
     if not _KERNEL:
-        from kincal.kalman import _numba as kernel
+        from kincal.kalman import compiled as kernel
 
         _KERNEL.append(kernel if kernel.AVAILABLE else None)
     return _KERNEL[0]
 
 
 def _ndims_fit(x, P, z, H, R, hx) -> bool:
-    """Whether the arrays are vectors and matrices as an update's (the compiled kernels check the sizes)."""
+    """Whether the arrays are an update's vectors and matrices (the compiled kernels check the sizes)."""
     return x.ndim == z.ndim == hx.ndim == 1 and P.ndim == H.ndim == R.ndim == 2
 
 
 class KalmanUpdate(NamedTuple):
-    """Result of one measurement update.
-
-    Attributes
-    ----------
-    x : ndarray, shape (n,)
-        Posterior mean.
-    P : ndarray, shape (n, n)
-        Posterior covariance (symmetric).
-    innovation : ndarray, shape (m,)
-        ``z − h(x⁻)``.
-    S : ndarray, shape (m, m)
-        Innovation covariance.
-    nis : float
-        Normalised innovation squared ``νᵀ S⁻¹ ν``; χ²(m) for a consistent filter.
-    K : ndarray, shape (n, m)
-        Kalman gain.
-    """
+    """One measurement update: posterior mean ``x`` (n,) and covariance ``P`` (n, n), ``innovation``
+    ``z − h(x⁻)`` (m,), its covariance ``S`` (m, m), ``nis`` ``νᵀ S⁻¹ ν`` (χ²(m) for a consistent
+    filter) and the gain ``K`` (n, m)."""
 
     x: np.ndarray
     P: np.ndarray
@@ -216,20 +196,8 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
 
 
 class KalmanGain(NamedTuple):
-    """The first half of a measurement update (:func:`kf_gain`): everything but the covariance.
-
-    Attributes
-    ----------
-    x : ndarray, shape (n,)
-        Posterior mean ``x⁻ + K ν``.
-    innovation : ndarray, shape (m,)
-    S : ndarray, shape (m, m)
-        Innovation covariance (symmetrised).
-    S_inv : ndarray, shape (m, m)
-    K : ndarray, shape (n, m)
-    PHt : ndarray, shape (n, m)
-        ``P⁻ Hᵀ``.
-    """
+    """The first half of an update (:func:`kf_gain`): ``x = x⁻ + K ν`` (n,), ``innovation`` (m,), ``S`` and
+    ``S_inv`` (m, m), ``K`` and ``PHt = P⁻ Hᵀ`` (n, m)."""
 
     x: np.ndarray
     innovation: np.ndarray
@@ -260,17 +228,10 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
 
 
 def _gain(x, P, z, H, R, hx):
-    """The arithmetic of :func:`kf_gain` on float arrays: ``(x⁺, ν, S, S⁻¹, K, P Hᵀ)``.
-
-    :func:`kf_update` and :func:`kf_gain` share it (a sequential filter makes a
-    hundred of these small updates, so the records and conversions are made once).
-    """
+    """The arithmetic of :func:`kf_gain` on float arrays: ``(x⁺, ν, S, S⁻¹, K, P Hᵀ)``."""
     innovation = z - hx
     PHt = P @ H.T
-    S = H @ PHt + R
-    # S is symmetric positive definite whenever R is (checked by the callers).  For the m = 3
-    # systems of calibration every numpy call costs microseconds of overhead for a few flops:
-    # S⁻¹ is formed once (closed form for 3x3) and serves the gain and the NIS.
+    S = H @ PHt + R  # symmetric positive definite whenever R is; S⁻¹ serves the gain and the NIS
     if S.shape == (3, 3):
         S, S_inv = symmetrise_and_invert3(S)
     else:
@@ -331,29 +292,14 @@ def identity_matrix(n: int) -> np.ndarray:
 
 
 def symmetrise_in_place(P: np.ndarray) -> np.ndarray:
-    """``P ← (P + Pᵀ) / 2`` in place (a fresh result of an update), returned.
-
-    The same values as :func:`symmetrise`, with one temporary (a contiguous
-    copy of ``Pᵀ``: adding the overlapping transposed view in place makes numpy
-    buffer it element by element, slower than the copy).
-    """
+    """``P ← (P + Pᵀ) / 2`` in place, returned: the values of :func:`symmetrise`, one temporary."""
     P += P.T.copy()
     P *= 0.5
     return P
 
 
 def symmetrise_and_invert3(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(S + Sᵀ) / 2`` and its inverse for a 3x3 ``S``, in Python floats.
-
-    The same values as ``symmetrise(S)`` then :func:`inverse_spd3` (the same
-    operations on the same numbers), with one conversion each way instead of
-    five numpy calls.
-
-    Returns
-    -------
-    S_sym : ndarray, shape (3, 3)
-    S_inv : ndarray, shape (3, 3)
-    """
+    """``(S + Sᵀ) / 2`` (3, 3) and its inverse (3, 3): the values of ``symmetrise`` then :func:`inverse_spd3`."""
     (a, b, c), (d, e, f), (g, h, i) = S.tolist()
     b = 0.5 * (b + d)
     c = 0.5 * (c + g)
@@ -399,13 +345,10 @@ def _inverse_spd3_floats(a, b, c, e, f, i):
 def inverse_spd3(S: np.ndarray) -> np.ndarray:
     """Inverse of a symmetric positive-definite 3x3 matrix through its Cholesky factor (Python floats).
 
-    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: the operations of LAPACK's ``potrf`` then
-    ``potri``, written out for 3x3, so backward stable like them.  (The
-    adjugate formula is not: on the ill-conditioned innovation covariances of
-    a converged filter — σ = 0.01 mm against prior spreads of millimetres —
-    its cancellations made the memoir's short covariance update (III.12)
-    return a negative variance.)  A matrix that is not positive definite (or
-    NaN) goes to :func:`numpy.linalg.inv`, which says so or returns what it can.
+    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: LAPACK's ``potrf`` then ``potri`` written out,
+    backward stable like them (the adjugate formula is not: on a converged
+    filter's ill-conditioned S it made (III.12) return a negative variance).  A
+    matrix that is not positive definite (or NaN) goes to :func:`numpy.linalg.inv`.
     """
     (a, b, c), (_, e, f), (_, _, i) = S.tolist()
     inverse = _inverse_spd3_floats(a, b, c, e, f, i)

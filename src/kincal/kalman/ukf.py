@@ -2,48 +2,26 @@
 
 Sigma points ((II.24)–(II.26), redrawn after the prediction in (II.30)–(II.31))::
 
-    χ_0     = x̂
-    χ_j     = x̂ + (√((L + λ) P))_j        j = 1 … L
-    χ_{L+j} = x̂ − (√((L + λ) P))_j        j = 1 … L
+    χ_0 = x̂,   χ_j = x̂ + (√((L + λ) P))_j,   χ_{L+j} = x̂ − (√((L + λ) P))_j,   j = 1 … L
 
-2L + 1 points in all — the memoir's "2 (L + 1)" columns and the ``+`` of
-(II.26) are misprints — where ``(√A)_j`` is the j-th column of the lower
-Cholesky factor of ``A``.  Weights::
+2L + 1 points (the memoir's "2 (L + 1)" and the ``+`` of (II.26) are misprints),
+``(√A)_j`` the j-th column of the lower Cholesky factor.  Weights::
 
-    λ      = α² (L + κ) − L
-    W0(m)  = λ / (L + λ)
-    W0(c)  = λ / (L + λ) + 1 − α² + β
-    Wj(m)  = Wj(c) = 1 / (2 (L + λ))          j = 1 … 2L
+    λ = α² (L + κ) − L,   W0(m) = λ / (L + λ),   W0(c) = W0(m) + 1 − α² + β,   Wj = 1 / (2 (L + λ))
 
-Defaults here: ``α = 1, β = 2, κ = 0`` (λ = 0): W0(m) = 0, W0(c) = 2,
-Wj = 1/(2L), every covariance weight positive so the predicted measurement
-covariance ``P_dd`` is always positive definite, and the points sit at
-``±√L σ`` — for calibration deviations the model is nearly linear over that
-range.  The memoir's choice for parameter estimation, ``κ = 3 − L``
-(:func:`memoir_kappa`, Julier & Uhlmann's fourth-moment match), gives
-``L + λ = 3 α²`` and, for L > 3, a *negative* W0(m); it is available but the
-covariance can then lose definiteness on strongly nonlinear problems.  Small
-α (e.g. 1e-3, Wan & van der Merwe) gives huge weights of both signs and is
-not recommended in double precision for L = 24.
+Defaults ``α = 1, β = 2, κ = 0`` (λ = 0): every covariance weight positive, so
+``P_dd`` stays positive definite, and the points at ``±√L σ``, over which the
+calibration model is nearly linear.  The memoir's ``κ = 3 − L`` (:func:`memoir_kappa`)
+gives a negative W0(m) for L > 3; small α (1e-3) gives huge weights of both
+signs and is not recommended in double precision for L = 24.
 
-Measurement update ((II.32)–(II.38)) with the gain ``K = P_xd P_dd⁻¹`` (II.34)
-(closed-form 3x3 inverse for a position, Cholesky otherwise).  The covariance update (II.38),
+The update (II.32)–(II.38) has the gain ``K = P_xd P_dd⁻¹`` (II.34).  (II.38),
 ``P⁺ = P⁻ − K P_dd Kᵀ``, is a difference of PSD matrices and can lose
-definiteness through rounding on long runs.  ``joseph=True`` (default)
-instead uses the Joseph form with the statistical linearisation
-``H̃ = P_xdᵀ P⁻⁻¹``:
-
-    P⁺ = (I − K H̃) P⁻ (I − K H̃)ᵀ + K R Kᵀ
-
-a sum of PSD terms (PSD by construction, no jitter).  It equals (II.38)
-exactly when ``h`` is linear, and differs from it by ``K (P_dd − R −
-H̃ P⁻ H̃ᵀ) Kᵀ`` — the nonlinearity part of ``P_dd`` — otherwise.
-
-Under the compiled kernel (the default where numba imports; see
-:mod:`kincal.model.kinematics`: ``KINCAL_KINEMATICS``, ``use_kernel``),
-:func:`sigma_points` and :func:`ukf_update` (for a position, m = 3) do their
-arithmetic in one compiled call each (:mod:`kincal.kalman._numba`: the same
-formulas, agreeing to rounding); this numpy code is the reference.
+definiteness through rounding; ``joseph=True`` (default) uses the Joseph form with
+the statistical linearisation ``H̃ = P_xdᵀ P⁻⁻¹``,
+``P⁺ = (I − K H̃) P⁻ (I − K H̃)ᵀ + K R Kᵀ``, PSD by construction, equal to (II.38)
+for a linear ``h``.  Under the compiled kernel the m = 3 arithmetic is one
+compiled call (:mod:`kincal.kalman.compiled`); this numpy code is the reference.
 """
 
 from __future__ import annotations
@@ -58,19 +36,7 @@ from kincal.kalman.linear import (KalmanUpdate, compiled_kernels, identity_matri
 
 
 class UnscentedWeights(NamedTuple):
-    """Sigma-point weights for a state of dimension L.
-
-    Attributes
-    ----------
-    mean : ndarray, shape (2L+1,)
-        W(m).
-    covariance : ndarray, shape (2L+1,)
-        W(c).
-    lam : float
-        λ = α² (L + κ) − L.
-    alpha, beta, kappa : float
-        The parameters used.
-    """
+    """Sigma-point weights W(m) ``mean`` and W(c) ``covariance`` (2L+1,), λ ``lam`` and the α, β, κ used."""
 
     mean: np.ndarray
     covariance: np.ndarray
@@ -92,13 +58,8 @@ def unscented_weights(L: int, alpha: float = 1.0, beta: float = 2.0, kappa: floa
     ----------
     L : int
         State dimension.
-    alpha : float
-        Spread of the points, 0 < α ≤ 1.
-    beta : float
-        Prior knowledge of the distribution; 2 is optimal for a Gaussian.
-    kappa : float
-        Secondary scaling; 0 for state estimation, ``3 − L`` (the memoir) for
-        parameters.
+    alpha, beta, kappa : float
+        Spread (0 < α ≤ 1), prior knowledge of the distribution (2: Gaussian), secondary scaling.
 
     Raises
     ------
@@ -155,8 +116,7 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
         root = np.linalg.cholesky((L + lam) * P)
     except np.linalg.LinAlgError:
         raise ValueError("sigma points: covariance is not positive definite") from None
-    # Column-major, the layout np.concatenate gave the points from the transposed factor (the
-    # products that take them depend on it at the rounding level): the same numbers as before.
+    # Column-major: the products that take the points depend on the layout at the rounding level.
     points = np.empty((2 * L + 1, L), order="F")
     points[0] = x
     np.add(x, root.T, out=points[1 : L + 1])
@@ -228,11 +188,5 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
 
 
 def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)`` (Cholesky).
-
-    Raises
-    ------
-    numpy.linalg.LinAlgError
-        If ``P`` is not positive definite.
-    """
+    """``P⁻¹ B`` for a symmetric positive-definite ``P (n, n)`` and ``B (n, m)`` (Cholesky; LinAlgError otherwise)."""
     return cho_solve(cho_factor(P, lower=True, check_finite=False), B, check_finite=False)

@@ -1,26 +1,20 @@
 """Log-likelihoods of SMR position residuals, batched over particles and poses.
 
-A residual is ``r = M_k − Y_k^i = measured_k − K(X_N + X^i)_k`` [mm], the
-difference between the measured position error and the one a particle
-predicts, (III.19)–(III.20).  Every function takes residuals of shape
-``(..., 3)`` — e.g. ``(N, 3)`` for N particles at one pose or ``(N, M, 3)`` for
-N particles at M poses — and returns the log-density of each 3-vector,
-shape ``(...)``, in ``log(mm⁻³)``.
+A residual is ``r = M_k − Y_k^i = measured_k − K(X_N + X^i)_k`` [mm], (III.19)–(III.20).
+:class:`PositionLikelihood` takes residuals ``(..., 3)`` — ``(N, 3)`` for N
+particles at one pose, ``(N, M, 3)`` at M poses — and returns the log-density of
+each 3-vector, shape ``(...)`` [log mm⁻³], under one of three noise models:
 
-Three noise models:
+* ``"gaussian"`` — ``N(0, R)``: ``−½ rᵀR⁻¹r − ½ log|2πR|``, the memoir's weight
+  (III.20) with the normalising constant of a 3-vector (the memoir prints
+  ``(2π|R|)^{-1/2}``, which only matters for the evidence, not for (III.21));
+* ``"student-t"`` — multivariate Student t, ``dof`` ν and scale matrix R (heavy tails;
+  covariance ``ν/(ν−2) R``): ``log Γ((ν+3)/2) − log Γ(ν/2) − 3/2 log(νπ) − ½ log|R|
+  − (ν+3)/2 log(1 + rᵀR⁻¹r/ν)``;
+* ``"outliers"`` — the mixture ``(1 − ε) N(0, R) + ε N(0, s² R)``.
 
-* ``"gaussian"`` — ``N(0, R)``, the memoir's weight (III.20) with its
-  normalising constant (the memoir prints ``(2π|R|)^{-1/2}``; the density of a
-  3-vector has ``(2π)^{-3/2} |R|^{-1/2}``, which only matters for the evidence,
-  not for the normalised weights (III.21));
-* ``"student-t"`` — multivariate Student t with ``dof`` degrees of freedom and
-  scale matrix ``R`` (heavy tails; covariance ``dof/(dof−2) R`` for dof > 2);
-* ``"outliers"`` — the mixture ``(1 − ε) N(0, R) + ε N(0, s² R)``: a fraction
-  ε of gross errors s times wider than the nominal noise.
-
-All are computed with a Cholesky factor of ``R`` (no inverse) and, for the
-mixture, ``logaddexp``, so they stay finite for residuals many thousands of
-standard deviations away (σ = 1e-6 mm with mm-sized residuals).
+All go through a Cholesky factor of R (no inverse) and, for the mixture,
+``logaddexp``, so they stay finite for residuals thousands of σ away (σ = 1e-6 mm).
 """
 
 from __future__ import annotations
@@ -31,14 +25,7 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.special import gammaln
 
-__all__ = [
-    "LIKELIHOODS",
-    "PositionLikelihood",
-    "as_covariance3",
-    "gaussian_log_likelihood",
-    "outlier_log_likelihood",
-    "student_t_log_likelihood",
-]
+__all__ = ["LIKELIHOODS", "PositionLikelihood", "as_covariance3"]
 
 #: Names accepted by :class:`PositionLikelihood` (the ``likelihood`` option).
 LIKELIHOODS = ("gaussian", "student-t", "outliers")
@@ -63,119 +50,6 @@ def as_covariance3(cov, *, name: str = "R") -> np.ndarray:
     return c
 
 
-def _whitener(chol: np.ndarray) -> np.ndarray:
-    """``L⁻¹`` for ``R = L Lᵀ`` (3x3, one triangular solve), so that ``rᵀR⁻¹r = |L⁻¹ r|²``."""
-    return solve_triangular(chol, np.eye(3), lower=True)
-
-
-def _mahalanobis2(residuals: np.ndarray, whitener: np.ndarray) -> np.ndarray:
-    """Squared Mahalanobis norms ``rᵀ R⁻¹ r = |L⁻¹ r|²`` of residuals (..., 3)."""
-    r = np.asarray(residuals, dtype=float)
-    if r.shape[-1:] != (3,):
-        raise ValueError(f"residuals must have shape (..., 3) [mm], got {r.shape}")
-    z = r.reshape(-1, 3) @ whitener.T  # (K, 3): whitened residuals
-    return np.einsum("ki,ki->k", z, z).reshape(r.shape[:-1])
-
-
-class _Factor:
-    """Cholesky factor, its inverse and log-determinant of a 3x3 covariance, computed once."""
-
-    def __init__(self, cov, name="R"):
-        self.cov = as_covariance3(cov, name=name)
-        chol = cholesky(self.cov, lower=True)
-        self.whitener = _whitener(chol)
-        self.log_det = _log_det(chol)
-
-    def gaussian(self, residuals):
-        d2 = _mahalanobis2(residuals, self.whitener)
-        return -0.5 * d2 - 0.5 * (3.0 * np.log(2.0 * np.pi) + self.log_det)
-
-    def student_t(self, residuals, dof):
-        d2 = _mahalanobis2(residuals, self.whitener)
-        const = gammaln(0.5 * (dof + 3.0)) - gammaln(0.5 * dof) - 1.5 * np.log(dof * np.pi) - 0.5 * self.log_det
-        return const - 0.5 * (dof + 3.0) * np.log1p(d2 / dof)
-
-    def outliers(self, residuals, eps, s):
-        d2 = _mahalanobis2(residuals, self.whitener)
-        base = -0.5 * (3.0 * np.log(2.0 * np.pi) + self.log_det)
-        inlier = base - 0.5 * d2
-        if eps == 0.0:
-            return inlier
-        outlier = base - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
-        return np.logaddexp(np.log1p(-eps) + inlier, np.log(eps) + outlier)
-
-
-def _log_det(chol: np.ndarray) -> float:
-    return float(2.0 * np.sum(np.log(np.diag(chol))))
-
-
-def gaussian_log_likelihood(residuals, cov) -> np.ndarray:
-    """Gaussian log-density of position residuals, the log of (III.20).
-
-    Parameters
-    ----------
-    residuals : array_like, shape (..., 3)
-        ``M_k − Y_k^i`` [mm].
-    cov : float, array_like (3,) or (3, 3)
-        Noise covariance R [mm²] (the memoir: ``1e-4 I3``).
-
-    Returns
-    -------
-    log_density : ndarray, shape (...)
-        ``−½ rᵀR⁻¹r − ½ log|2πR|``.
-    """
-    return _Factor(cov).gaussian(residuals)
-
-
-def student_t_log_likelihood(residuals, scale, dof: float) -> np.ndarray:
-    """Multivariate Student-t log-density (dimension 3) of position residuals.
-
-    Parameters
-    ----------
-    residuals : array_like, shape (..., 3)
-        [mm].
-    scale : float, array_like (3,) or (3, 3)
-        Scale matrix Σ [mm²] (covariance ``dof/(dof−2) Σ`` when dof > 2).
-    dof : float
-        Degrees of freedom ν > 0; ν → ∞ gives the Gaussian.
-
-    Returns
-    -------
-    log_density : ndarray, shape (...)
-        ``log Γ((ν+3)/2) − log Γ(ν/2) − 3/2 log(νπ) − ½ log|Σ| − (ν+3)/2 log(1 + rᵀΣ⁻¹r/ν)``.
-    """
-    dof = float(dof)
-    if not dof > 0 or not np.isfinite(dof):
-        raise ValueError(f"dof must be a positive finite number, got {dof}")
-    return _Factor(scale, name="scale").student_t(residuals, dof)
-
-
-def outlier_log_likelihood(residuals, cov, outlier_fraction: float, outlier_scale: float) -> np.ndarray:
-    """Log-density of the Gaussian-with-outliers mixture ``(1−ε) N(0, R) + ε N(0, s² R)``.
-
-    Parameters
-    ----------
-    residuals : array_like, shape (..., 3)
-        [mm].
-    cov : float, array_like (3,) or (3, 3)
-        Nominal noise covariance R [mm²].
-    outlier_fraction : float
-        ε in [0, 1).
-    outlier_scale : float
-        s > 1: outliers have standard deviations s times the nominal ones.
-
-    Returns
-    -------
-    log_density : ndarray, shape (...)
-    """
-    eps, s = float(outlier_fraction), float(outlier_scale)
-    if not 0.0 <= eps < 1.0:
-        raise ValueError(f"outlier_fraction must be in [0, 1), got {eps}")
-    if not s > 0 or not np.isfinite(s):
-        raise ValueError(f"outlier_scale must be positive and finite, got {s}")
-    return _Factor(cov).outliers(residuals, eps, s)
-
-
 @dataclass(frozen=True, eq=False)
 class PositionLikelihood:
     """A position-noise model: ``like(residuals (..., 3)) -> log-density (...)``.
@@ -184,13 +58,12 @@ class PositionLikelihood:
     ----------
     kind : {"gaussian", "student-t", "outliers"}
     cov : float, array_like (3,) or (3, 3)
-        R [mm²]: the covariance (Gaussian), the scale matrix (Student t) or
-        the inlier covariance (outliers).  Default ``1e-4`` (the memoir's
-        ``R = 1e-4 I3``, σ = 0.01 mm).
+        R [mm²]: the covariance (Gaussian), the scale matrix (Student t) or the
+        inlier covariance (outliers).  Default ``1e-4``, the memoir's ``R = 1e-4 I3``.
     dof : float
-        Student-t degrees of freedom.
+        Student-t degrees of freedom ν > 0 (ν → ∞ gives the Gaussian).
     outlier_fraction, outlier_scale : float
-        ε and s of the outlier mixture.
+        ε in [0, 1) and s > 0 of the outlier mixture.
     """
 
     kind: str = "gaussian"
@@ -202,9 +75,11 @@ class PositionLikelihood:
     def __post_init__(self):
         if self.kind not in LIKELIHOODS:
             raise ValueError(f"unknown likelihood {self.kind!r}; choose from {', '.join(LIKELIHOODS)}")
-        factor = _Factor(self.cov)
-        object.__setattr__(self, "cov", factor.cov)
-        object.__setattr__(self, "_factor", factor)
+        cov = as_covariance3(self.cov)
+        chol = cholesky(cov, lower=True)
+        object.__setattr__(self, "cov", cov)
+        object.__setattr__(self, "_whitener", solve_triangular(chol, np.eye(3), lower=True))  # rᵀR⁻¹r = |L⁻¹ r|²
+        object.__setattr__(self, "_log_det", float(2.0 * np.sum(np.log(np.diag(chol)))))
         dof, eps, s = float(self.dof), float(self.outlier_fraction), float(self.outlier_scale)
         if self.kind == "student-t" and not (dof > 0 and np.isfinite(dof)):
             raise ValueError(f"dof must be a positive finite number, got {self.dof}")
@@ -214,13 +89,29 @@ class PositionLikelihood:
             if not (s > 0 and np.isfinite(s)):
                 raise ValueError(f"outlier_scale must be positive and finite, got {s}")
 
+    def _mahalanobis2(self, residuals) -> np.ndarray:
+        r = np.asarray(residuals, dtype=float)
+        if r.shape[-1:] != (3,):
+            raise ValueError(f"residuals must have shape (..., 3) [mm], got {r.shape}")
+        z = r.reshape(-1, 3) @ self._whitener.T  # (K, 3): whitened residuals
+        return np.einsum("ki,ki->k", z, z).reshape(r.shape[:-1])
+
     def __call__(self, residuals) -> np.ndarray:
         """Log-density of each residual 3-vector, shape ``residuals.shape[:-1]``."""
-        if self.kind == "gaussian":
-            return self._factor.gaussian(residuals)
+        d2 = self._mahalanobis2(residuals)
         if self.kind == "student-t":
-            return self._factor.student_t(residuals, float(self.dof))
-        return self._factor.outliers(residuals, float(self.outlier_fraction), float(self.outlier_scale))
+            dof = float(self.dof)
+            const = gammaln(0.5 * (dof + 3.0)) - gammaln(0.5 * dof) - 1.5 * np.log(dof * np.pi) - 0.5 * self._log_det
+            return const - 0.5 * (dof + 3.0) * np.log1p(d2 / dof)
+        base = -0.5 * (3.0 * np.log(2.0 * np.pi) + self._log_det)
+        if self.kind == "gaussian":
+            return -0.5 * d2 + base
+        eps, s = float(self.outlier_fraction), float(self.outlier_scale)
+        inlier = base - 0.5 * d2
+        if eps == 0.0:
+            return inlier
+        outlier = base - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+        return np.logaddexp(np.log1p(-eps) + inlier, np.log(eps) + outlier)
 
     def describe(self) -> dict:
         """JSON-ready description of the noise model."""

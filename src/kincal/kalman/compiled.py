@@ -1,43 +1,24 @@
 """Compiled (numba) Kalman measurement updates for m = 3: the EKF's and the UKF's.
 
-:mod:`kincal.kalman.linear` (:func:`~kincal.kalman.linear.kf_update`,
-:func:`~kincal.kalman.linear.kf_gain`, :func:`~kincal.kalman.linear.kf_covariance`)
-and :mod:`kincal.kalman.ukf` (:func:`~kincal.kalman.ukf.sigma_points`,
-:func:`~kincal.kalman.ukf.ukf_update`) are the reference; they call these under
-the compiled kernel (the default where numba imports; ``KINCAL_KINEMATICS`` and
-:func:`kincal.model.kinematics.use_kernel` choose), the measurement has three
-components and the arrays are float64 of matching shapes.  A sequential filter
-makes a hundred of these small updates (n = 24 parameters): on the numpy path
-each costs 20–50 µs, mostly the call overhead of a dozen or two small numpy and
-LAPACK calls; here one compiled call does the arithmetic.
+The numpy functions of :mod:`kincal.kalman.linear` (``kf_update``, ``kf_gain``,
+``kf_covariance``) and :mod:`kincal.kalman.ukf` (``sigma_points``, ``ukf_update``)
+are the reference; they call these under the compiled kernel
+(:func:`kincal.model.kinematics.use_kernel`) for a three-component measurement
+and float64 arrays of matching shapes.  A numpy update of n = 24 parameters
+costs 20–50 µs, mostly call overhead; one compiled call does the arithmetic
+(``ekf`` 4.6 against 11.9 ms, ``ukf`` 6.9 against 21.5 ms, ``iekf`` 12.9
+against 43.8 ms per 100-pose calibration, CPU time).
 
-The formulas are those of the numpy modules:
-
-* EKF: ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x⁺ = x + K ν``, the covariance
-  in Joseph form ``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` or in the short form
-  ``P − K (P Hᵀ)ᵀ`` of (III.12);
-* UKF: sigma points from the lower Cholesky factor of ``(L + λ) P`` (unblocked,
-  column by column), ``d̂ = W(m) · predicted``, ``P_dd = ((dd)ᵀ W(c)) dd + R``,
-  ``P_xd = ((dx)ᵀ W(c)) dd``, ``K = P_xd P_dd⁻¹``, the covariance in Joseph
-  form with ``H̃ = (P⁻¹ P_xd)ᵀ`` (a Cholesky solve of ``P``) or (II.38)
-  ``P − (K P_dd) Kᵀ``;
-* both: the 3×3 innovation covariance symmetrised and inverted through its
-  closed-form Cholesky factor (the expressions of
-  :func:`kincal.kalman.linear.symmetrise_and_invert3`), ``nis = (νᵀ S⁻¹) ν``,
-  and the new covariance symmetrised ``(P + Pᵀ) / 2``.  The Joseph form is
-  evaluated with ``A = I − K H`` applied as a rank-3 correction,
-  ``A P = P − K (H P)`` and ``(A P) Aᵀ = A P − ((A P) Hᵀ) Kᵀ`` (about 5·3n²
-  multiply–adds instead of the 2 n³ of two dense products): the same matrix,
-  other rounding.
-
-Results agree with the numpy path to rounding, not bit for bit
-(``tests/test_filter_numba.py``, ``tests/test_ukf_numba.py``).  When a factor
-meets a pivot that is not positive (or NaN), or the shapes do not fit, the
-kernels report it and the caller takes the numpy path, which raises (or inverts
-with :func:`numpy.linalg.inv`) as it always did.  The EKF and UKF kernels share
-their helpers and live in one file so that numba's on-disk cache, keyed on the
-file, never keeps a kernel compiled against an older helper.  No ``fastmath``:
-the reductions keep their order.
+The formulas are the numpy modules': the 3×3 innovation covariance
+symmetrised and inverted through its closed-form Cholesky factor (the
+expressions of :func:`kincal.kalman.linear.symmetrise_and_invert3`), the Joseph
+form evaluated with ``A = I − K H`` as a rank-3 correction (``A P = P − K (H P)``,
+``(A P) Aᵀ = A P − ((A P) Hᵀ) Kᵀ``: the same matrix, other rounding), the new
+covariance symmetrised.  Results agree with numpy to rounding
+(``tests/test_kalman_kernels.py``).  A pivot that is not positive (or NaN), or
+shapes that do not fit, are reported and the caller takes the numpy path, which
+raises.  The helpers live in this one file so that numba's on-disk cache, keyed
+on the file, never keeps a kernel compiled against an older helper; no ``fastmath``.
 """
 
 from __future__ import annotations
