@@ -1,34 +1,16 @@
 """Identification methods behind one interface, :func:`calibrate`.
 
-Importing this package registers the built-in methods; each lives in its own
-module and registers itself with :func:`~kincal.calibration.base.register_method`.
+Importing this package registers the built-in methods; each module registers
+its own with :func:`~kincal.calibration.base.register_method`.
 """
 
-from kincal.calibration.base import (
-    CalibrationResult,
-    Problem,
-    available_methods,
-    calibrate,
-    method_function,
-    register_method,
-    resolve_mask,
-)
+from kincal.calibration.base import (CalibrationResult, Problem, available_methods, calibrate, method_function,
+                                     register_method, resolve_mask)
 from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec
 
-# Built-in methods (each import registers the methods of one module).
 import kincal.calibration.kalman  # noqa: E402,F401  ekf-memoir, ekf, iekf, ukf
 import kincal.calibration.least_squares  # noqa: E402,F401  lse, lm
 import kincal.calibration.particle  # noqa: E402,F401  pf-memoir, smc, ekf+pf
 
-__all__ = [
-    "DEFAULT_PRIOR_STD",
-    "IdentificationSpec",
-    "MEMOIR",
-    "CalibrationResult",
-    "Problem",
-    "available_methods",
-    "calibrate",
-    "method_function",
-    "register_method",
-    "resolve_mask",
-]
+__all__ = ["DEFAULT_PRIOR_STD", "IdentificationSpec", "MEMOIR", "CalibrationResult", "Problem", "available_methods",
+           "calibrate", "method_function", "register_method", "resolve_mask"]

@@ -109,19 +109,8 @@ SPREAD_RATIO_BOUNDS = (0.5, 2.0)
 
 @dataclass(frozen=True)
 class Alarm:
-    """One failed self-check of a calibration result.
-
-    Attributes
-    ----------
-    code : str
-        Stable identifier (see the module docstring), e.g. ``"particle-collapse"``.
-    message : str
-        One line for a person: what was measured, the threshold, what to do.
-    value : float or None
-        The measured quantity the check compares.
-    threshold : float or None
-        The named constant it was compared with.
-    """
+    """One failed self-check: a stable ``code`` (module docstring), a one-line ``message`` for a person (what
+    was measured, the threshold, what to do), the measured ``value`` and the ``threshold`` it was compared with."""
 
     code: str
     message: str
@@ -132,7 +121,6 @@ class Alarm:
         """JSON-ready ``{"code", "message", "value", "threshold"}``."""
         def number(v):
             return None if v is None or not np.isfinite(v) else float(v)
-
         return {"code": self.code, "message": self.message, "value": number(self.value),
                 "threshold": number(self.threshold)}
 
@@ -377,13 +365,8 @@ def result_alarms(problem, result, *, noise_std: np.ndarray | None, fitted: np.n
 
 
 def data_noise_alarm(noise: dict) -> Alarm | None:
-    """``noise-mismatch`` of the data themselves: the least-squares residual σ against the assumed σ.
-
-    Parameters
-    ----------
-    noise : dict
-        ``assumed_std_mm`` and ``estimated_std_mm`` (``ArmCalibration.noise``).
-    """
+    """``noise-mismatch`` of the data themselves from ``noise`` (``assumed_std_mm``, ``estimated_std_mm`` of the
+    least-squares residuals [mm]: ``ArmCalibration.noise``)."""
     assumed, estimated = noise.get("assumed_std_mm"), noise.get("estimated_std_mm")
     if not assumed or estimated is None or not np.isfinite(estimated):
         return None
@@ -406,12 +389,8 @@ def data_noise_alarm(noise: dict) -> Alarm | None:
 
 #: frame-mismatch: a rigid fit that leaves less than this fraction of the residual RMS.
 FRAME_RESIDUAL_RATIO = 0.7
-
-#: validation-error: a validation RMS above this multiple of the larger of the identification
-#: RMS and the noise floor.
+#: validation-error: a validation RMS above this multiple of the larger of the identification RMS and the noise floor.
 VALIDATION_ERROR_RATIO = 3.0
-
-
 #: frame-mismatch of the identification data against the robot file's base frame when it is not identified:
 #: the start model carries its own DH errors, part of which a rigid fit removes (ratios 0.61-0.86 on simulated
 #: UR5 campaigns in the right frame, 0.09-0.21 with the base 5 mm off), so the bound is lower.
@@ -419,16 +398,10 @@ FRAME_START_RATIO = 0.3
 
 
 def frame_alarm(offset: dict, *, data: str, command: str, threshold: float = FRAME_RESIDUAL_RATIO) -> Alarm | None:
-    """``frame-mismatch`` from :func:`kincal.analysis.registration.rigid_offset` of one data set.
+    """``frame-mismatch`` from the :func:`kincal.analysis.registration.rigid_offset` of one data set.
 
-    Parameters
-    ----------
-    offset : dict
-        ``rms_mm``, ``rms_after_fit_mm``, ``ratio``, ``shift_mm``, ``rotation_deg``.
-    data : str
-        What the data set is (for the message), e.g. ``"validation set D.csv"``.
-    command : str
-        The command that re-fits the base frame, named in the message.
+    ``offset`` has ``rms_mm``, ``rms_after_fit_mm``, ``ratio``, ``shift_mm``, ``rotation_deg``; ``data`` names
+    the data set in the message (``"validation set D.csv"``), ``command`` the command that re-fits the base frame.
     """
     ratio = offset["ratio"]
     if not ratio < threshold:
@@ -442,15 +415,8 @@ def frame_alarm(offset: dict, *, data: str, command: str, threshold: float = FRA
 
 
 def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None:
-    """``validation-error``: validation RMS against the identification RMS and the noise floor.
-
-    Parameters
-    ----------
-    errors : dict
-        ``ArmCalibration.errors`` (``identification`` and ``validation``).
-    floor_mm : float or None
-        Noise floor of the validation RMS [mm] (``rms_vs_measured_mm``).
-    """
+    """``validation-error``: the validation RMS of ``errors`` (``ArmCalibration.errors``) against the
+    identification RMS and the noise floor ``floor_mm`` [mm] of the validation RMS."""
     if "validation" not in errors or "identification" not in errors:
         return None
     valid = errors["validation"]["calibrated"]["measured"]["rms"]
@@ -471,13 +437,8 @@ def _floor_text(floor_mm) -> str:
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:
-    """``worse-than-start`` on the validation set of the own-arm workflow.
-
-    Parameters
-    ----------
-    errors : dict
-        ``ArmCalibration.errors``: ``{set: {model: {"measured": stats}}}``.
-    """
+    """``worse-than-start`` on the validation set of ``errors`` (``ArmCalibration.errors``:
+    ``{set: {model: {"measured": stats}}}``)."""
     block = errors.get("validation")
     if not block:
         return []

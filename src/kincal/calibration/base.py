@@ -5,17 +5,13 @@ Every method is a function registered under a name::
     @register_method("ekf")
     def ekf(problem: Problem, **options) -> CalibrationResult: ...
 
-and is called through :func:`calibrate`, which validates its inputs before any
-computation, builds the :class:`Problem` (model, measurements, mask, rng),
-times the run and stamps the result.
-
+called through :func:`calibrate`, which checks its inputs before any
+computation, builds the :class:`Problem`, times the run and stamps the result.
 The options of every method are the fields of
-:class:`~kincal.calibration.spec.IdentificationSpec` (measurement noise,
-prior, process noise, start) under the same names, plus the method's own
-extras.  A method's signature declares the fields it uses; a field set for a
-method that does not use it is recorded in ``result.options["not_used"]``
-(see :mod:`kincal.calibration.spec`).  Options are checked for name, type
-and range before any computation (:func:`check_options`): a bad one is an
+:class:`~kincal.calibration.spec.IdentificationSpec` plus the method's own; its
+signature declares the fields it uses, and a field set for a method that does
+not use it is recorded in ``result.options["not_used"]``.  Options are checked
+for name, type and range first (:func:`check_options`): a bad one is an
 :class:`~kincal.errors.InputError` naming the method and the option.
 """
 
@@ -24,6 +20,7 @@ from __future__ import annotations
 import difflib
 import inspect
 import numbers
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -87,17 +84,13 @@ def register_method(name: str, *, not_used: dict | None = None, defaults: Identi
 
 def available_methods() -> list[str]:
     """Names accepted by :func:`calibrate` and ``kincal calibrate --method``."""
-    # The built-in methods are registered: kincal.calibration (whose __init__ imports them) is
-    # always initialised before this submodule can be used.
-
     return sorted(_METHODS)
 
 
 def method_function(name: str) -> Callable:
     """The function registered as ``name``; a clear error for an unknown name."""
-    methods = available_methods()
     if name not in _METHODS:
-        raise ValueError(f"unknown calibration method {name!r}; available: {', '.join(methods)}")
+        raise ValueError(f"unknown calibration method {name!r}; available: {', '.join(available_methods())}")
     return _METHODS[name]
 
 
@@ -116,9 +109,7 @@ class Problem:
     rng : numpy.random.Generator
         The only source of randomness a method may use.
     position_std : ndarray, shape (M, 3), optional
-        Per-point standard deviations of the measured positions [mm] when
-        the dataset has them (methods use them unless given
-        ``measurement_std`` or ``measurement_covariance``).
+        The dataset's per-point σ of the measured positions [mm], if any.
     """
 
     model: CalibrationModel
@@ -148,32 +139,24 @@ class CalibrationResult:
     ----------
     method : str
         Registered method name.
-    names : tuple of str
-        Parameter names, length p (see :class:`~kincal.model.error_model.CalibrationModel`).
-    units : tuple of str
-        Unit of each parameter (``"mm"`` or ``"rad"``).
+    names, units : tuple of str
+        Parameter names and units (``"mm"`` or ``"rad"``), length p.
     estimate : ndarray, shape (p,)
         Estimated deviations from nominal [mm, rad]; unidentified entries are 0.
     covariance : ndarray, shape (p, p) or None
-        Estimate covariance where the method has one (zero rows/columns for
-        unidentified entries).
+        Estimate covariance (zero rows/columns for unidentified entries).
     mask : ndarray of bool, shape (p,)
         Identified parameters.
     history : dict of str to ndarray
-        Per measurement or per iteration, e.g. ``"estimate"`` (K, p) and
-        ``"variance"`` (K, p).
+        Per measurement or iteration, e.g. ``"estimate"`` and ``"variance"`` (K, p).
     diagnostics : ~kincal.calibration.diagnostics.Diagnostics
-        Typed: identifiability at nominal and at the estimate, noise model,
-        innovation/NIS statistics, unidentifiable directions, warnings, and
-        the method-family part (convergence, particle statistics...); its
-        ``as_dict()`` is what ``summary()`` and ``result.json`` hold.
+        Common and method-family parts; ``as_dict()`` is what ``result.json`` holds.
     options : dict
         The options the method ran with (after defaults).
     run_time_s : float
         Wall-clock time of the run [s].
     alarms : list of Alarm
-        Failed self-checks (:mod:`kincal.calibration.alarms`): empty for a
-        result that passes every check.
+        Failed self-checks (:mod:`kincal.calibration.alarms`).
     success, message : bool, str
         Derived from ``alarms`` (:func:`kincal.calibration.alarms.outcome`).
     """
@@ -265,8 +248,6 @@ _BYTES_PER_PARTICLE_PARAMETER = 8 * 8
 
 
 def _memory_bytes() -> int | None:
-    import os
-
     try:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
@@ -313,10 +294,7 @@ def method_options(method: str) -> list[str]:
 
 
 def uses_field(method: str, field_name: str) -> bool:
-    """Whether ``method`` uses the :class:`~kincal.calibration.spec.IdentificationSpec` field ``field_name``.
-
-    The method's declaration decides: the fields it uses are in its signature.
-    """
+    """Whether ``method`` uses (has in its signature) the spec field ``field_name``."""
     if field_name not in SPEC_FIELDS:
         raise ValueError(f"{field_name!r} is not a spec field; fields: {', '.join(SPEC_FIELDS)}")
     return field_name in method_options(method)
@@ -335,12 +313,10 @@ def extra_options(method: str) -> list[str]:
 def check_options(method: str, options: dict) -> None:
     """Every option named, typed and in range, before any computation.
 
-    Unknown options are refused with a "did you mean" suggestion; an option with a numeric or
-    boolean default is checked for type and range (:data:`OPTION_RANGES`); a spec field for its
-    form (:class:`~kincal.calibration.spec.IdentificationSpec`: a σ is a number, positive, finite,
-    not a bool; ``measurement_std`` and ``measurement_covariance`` are not both given).  Every spec
-    field is accepted by every method (see :func:`resolve_options` for what happens to one the
-    method does not use).
+    Unknown options are refused with a "did you mean"; an option with a numeric
+    or boolean default is checked for type and range (:data:`OPTION_RANGES`); the
+    spec fields for their form (:class:`~kincal.calibration.spec.IdentificationSpec`).
+    Every spec field is accepted by every method (:func:`resolve_options`).
 
     Raises
     ------
@@ -379,12 +355,9 @@ def unknown_option_message(method: str, key: str, allowed) -> str:
 def resolve_options(method: str, options: dict, spec: IdentificationSpec | None = None) -> tuple[dict, dict]:
     """The keyword arguments of a method, and the spec fields it does not use.
 
-    The spec's fields are merged in, the fields validated
-    (:class:`~kincal.calibration.spec.IdentificationSpec`) and the options
-    checked (:func:`check_options`).  A field that is set but not in the
-    method's signature is left out and returned with the reason; a process
-    noise of 0 (static) asks nothing of a static method and is left out
-    silently.
+    The spec's fields are merged in and the options checked (:func:`check_options`).
+    A field set but not in the method's signature is left out and returned with
+    the reason; a process noise of 0 asks nothing of a static method and is left out silently.
 
     Returns
     -------
@@ -406,13 +379,12 @@ def resolve_options(method: str, options: dict, spec: IdentificationSpec | None 
 
 
 def call_method(method: str, problem: Problem, options: dict, spec: IdentificationSpec | None = None):
-    """Run a registered method on a built problem with the common option handling.
+    """Run a registered method on a built problem; ``result.options["not_used"]`` records the fields it did not use."""
+    return _run(method_function(method), problem, *resolve_options(method, options, spec))
 
-    ``result.options["not_used"]`` records the fields the method was given
-    but does not use (``{field: reason}``).
-    """
-    kwargs, not_used = resolve_options(method, options, spec)
-    result = method_function(method)(problem, **kwargs)
+
+def _run(function, problem: Problem, kwargs: dict, not_used: dict):
+    result = function(problem, **kwargs)
     result.options = dict(result.options)
     result.options["not_used"] = {**result.options.get("not_used", {}), **not_used}
     return result
@@ -479,16 +451,11 @@ def calibrate(
     mask : None, bool array (p,), or parameter names
         Which parameters to identify (default all).
     rng : numpy.random.Generator or int, optional
-        Randomness for stochastic methods; an int seeds a new generator.
-        Defaults to ``np.random.default_rng(0)`` so runs are reproducible.
+        Randomness for stochastic methods; an int seeds a new generator (default 0: reproducible).
     spec : IdentificationSpec, optional
-        Measurement noise, prior, process noise and start in the one
-        vocabulary of every method (the same fields may be given as options
-        instead, not both).
+        The spec fields at once (or as options, not both).
     **options
-        Spec fields and the method's own options (see each method's
-        docstring).  Fields the method does not use are recorded in
-        ``result.options["not_used"]``.
+        Spec fields and the method's own options; fields it does not use go to ``result.options["not_used"]``.
 
     Returns
     -------
@@ -525,9 +492,7 @@ def calibrate(
     problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng,
                       position_std=position_std)
     start = time.perf_counter()
-    result = function(problem, **kwargs)
-    result.options = dict(result.options)
-    result.options["not_used"] = {**result.options.get("not_used", {}), **not_used}
+    result = _run(function, problem, kwargs, not_used)
     result.run_time_s = time.perf_counter() - start
     result.method = method
     result.groups = model.groups

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.calibration.base import calibrate
+from kincal.calibration.base import available_methods, calibrate
+from kincal.calibration.diagnostics import known_keys
 from kincal.analysis.metrics import evaluate, noise_floor, parameter_error
 from kincal.model.error_model import CalibrationModel
 from kincal.formats.robots import load_robot
@@ -55,9 +56,7 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
     ValueError
         If a key of ``diagnostics`` is none of any method's (checked before anything runs).
     """
-    import pandas as pd
-
-    from kincal.calibration.diagnostics import known_keys
+    import pandas as pd  # deferred: pandas is slow to import and only this table needs it
 
     unknown = [key for key in diagnostics if key not in known_keys()]
     if unknown:
@@ -93,8 +92,6 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
 
 def validate_notebook_parameters(**parameters) -> None:
     """Parameter validator of ``notebooks/02_kalman_filters`` (called before it runs)."""
-    from kincal.calibration.base import available_methods
-
     if int(parameters.get("n_identification", 100)) < 8:
         raise ValueError("n_identification must be at least 8 (24 parameters, 3 equations per pose)")
     if int(parameters.get("n_validation", 100)) < 1:

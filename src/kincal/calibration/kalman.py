@@ -1,30 +1,12 @@
 """Kalman-filter identification: the memoir's EKF and better-posed variants.
 
-The unknown is the (identified part of the) deviation vector ``x`` — static,
-so the state equation is a random walk ``x_k = x_{k-1} + u_k`` (III.14) with
-``u_k ~ N(0, Q)``, ``Q = 0`` for a truly static state — and each laser-tracker
-measurement is one pose::
-
-    z_k = K(X_N + x)_k + v_k,    v_k ~ N(0, R)     (III.15), (III.23)
-
-Methods (all take ``mask`` through :func:`~kincal.calibration.calibrate`):
-
-``ekf-memoir``
-    Exactly Chapter III: linear model (III.9) ``Y_k = J_k X + E_k`` with the
-    Jacobian at *nominal* and ``Y_k`` the measured minus nominal position;
-    ``P0 = Q = 1e-4 I``, ``R = 1e-4 I3`` (both mixing mm and rad); predict
-    ``P ← P + Q`` then (III.10)–(III.12), one pass.
-``ekf``
-    Relinearised at the current estimate, ``h(x) = K(X_N + x) − K(X_N)``,
-    per-parameter prior scales (mm vs rad), ``Q = 0`` by default, Joseph form.
-``iekf``
-    Iterated EKF: Gauss–Newton iterations inside each update, then further
-    passes over the data linearised at the previous pass's estimate
-    (restarting from the prior, so no measurement counts twice): with
-    ``Q = 0`` the passes are Gauss–Newton on the MAP cost.
-``ukf``
-    Unscented KF (II.24)–(II.38): the 2L+1 sigma points of every update go
-    through one batched forward-kinematics call.
+The unknown is the identified part of the deviation vector ``x``, a random walk
+``x_k = x_{k-1} + u_k`` (III.14), ``u_k ~ N(0, Q)`` (``Q = 0``: static), measured
+one pose at a time: ``z_k = K(X_N + x)_k + v_k``, ``v_k ~ N(0, R)`` (III.15), (III.23).
+``ekf-memoir`` is Chapter III exactly (linearised at nominal, (III.9)–(III.12));
+``ekf`` relinearises at the current estimate; ``iekf`` iterates Gauss–Newton
+inside each update, then relinearised passes; ``ukf`` pushes the 2L+1 sigma
+points of every update through one batched kinematic call (II.24)–(II.38).
 """
 
 from __future__ import annotations

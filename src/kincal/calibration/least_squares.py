@@ -1,24 +1,17 @@
 """Least-squares baselines: linear LSE at nominal (III.7) and Levenberg–Marquardt.
 
 ``lse``
-    The linearised problem of (III.7)/(III.9) stacked over all poses,
-    ``J(0) x ≈ y − K(X_N)`` (3M equations), solved in one shot.  Columns are
-    scaled to unit norm (mm and rad are not comparable) and the system solved
-    by SVD with the identifiability tolerance: for a rank-deficient Jacobian
-    this is the *minimum-norm* solution in the scaled metric — the
-    unidentifiable components are set to zero (e.g. ``d2`` and ``d3`` share
-    their identifiable sum equally).
+    The linearised problem (III.7)/(III.9) stacked over all poses,
+    ``J(0) x ≈ y − K(X_N)``, solved in one shot by SVD on unit-norm columns (mm
+    and rad are not comparable): for a rank-deficient Jacobian the minimum-norm
+    solution in the scaled metric (``d2`` and ``d3`` share their sum equally).
 ``lm``
-    Nonlinear least squares ``min Σ_k ‖R^{-1/2} (K(X_N + x)_k − y_k)‖²`` with
-    :func:`scipy.optimize.least_squares` and the analytic Jacobian:
-    Levenberg–Marquardt (MINPACK, ``solver="lm"``) or, for a robust loss
-    (``soft_l1``, ``huber``, ``cauchy``, ``arctan`` with ``f_scale`` in
-    noise σ), the trust-region reflective solver.  Rank deficiency: the
-    search is restricted to the identifiable subspace of the Jacobian at the
-    start point (column-scaled SVD), so structural null directions (``d2 −
-    d3``) stay at their starting value — otherwise the solver drifts along
-    them once the deviations make them weakly identifiable.  Covariance
-    ``σ² (JᵀJ)⁺`` at the solution, ``σ²`` estimated from the residuals
+    ``min Σ_k ‖R^{-1/2} (K(X_N + x)_k − y_k)‖²`` with :func:`scipy.optimize.least_squares`
+    and the analytic Jacobian: MINPACK LM, or TRF for a robust loss (``f_scale`` in
+    noise σ).  The search is restricted to the identifiable subspace at the start
+    (column-scaled SVD), so structural null directions (``d2 − d3``) stay at their
+    start instead of drifting once the deviations make them weakly identifiable.
+    Covariance ``σ² (JᵀJ)⁺`` at the solution, ``σ²`` from the residuals
     (``RSS / (3M − rank)``) unless ``sigma="known"``.
 """
 
@@ -150,12 +143,8 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     model, mask = problem.model, problem.mask
     iterates = []
 
-    # Structural null directions (at the start point) are removed from the
-    # search: x = x_start + B y, B spanning the identifiable subspace in the
-    # column-scaled metric.  Without this, LM wanders along directions that are
-    # null at nominal but only *weakly* identifiable once deviations tilt axes
-    # (d2 - d3 with a small alpha2 deviation: condition ~1e7), ending at
-    # d2 = -d3 = tens of metres with unchanged residuals.
+    # x = x_start + B y, B spanning the identifiable subspace at the start (column-scaled): else LM wanders
+    # along d2 - d3 (condition ~1e7 with a small alpha2 deviation) to d2 = -d3 = tens of metres.
     J_start = model.jacobian(problem.expand(x_start))[..., mask]
     info0 = identifiability.analyse(J_start, [str(i) for i in range(J_start.shape[-1])], rtol=rtol)
     if min_norm:

@@ -25,7 +25,6 @@ turn the fields into the arrays of one :class:`~kincal.calibration.base.Problem`
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -45,10 +44,6 @@ MEASUREMENT_STD_RANGE = (1e-6, 1e4)
 
 #: The measurement σ without an option or per-point uncertainties [mm]: the memoir's R = 1e-4 I3.
 DEFAULT_MEASUREMENT_STD = 0.01
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool)
 
 
 def _check_std(name: str, value, *, allow_zero: bool, max_ndim: int = 1) -> None:
@@ -96,10 +91,9 @@ def _check_covariance(name: str, value, *, semidefinite: bool, square_only: bool
 class IdentificationSpec:
     """An identification problem, in the one vocabulary of every method.
 
-    Every field defaults to None: "the method's default".  Parameter vectors
-    follow the model's parameter order and units (mm for lengths, rad for
-    angles); p is the number of parameters of the model, n the number of
-    identified ones (``mask``): a per-parameter array may have either length.
+    Every field defaults to None, "the method's default".  Parameter vectors
+    follow the model's order and units [mm, rad]; a per-parameter array may have
+    p (all parameters) or n (identified) entries.
 
     Attributes
     ----------
@@ -133,10 +127,9 @@ class IdentificationSpec:
 
     Raises
     ------
-    ValueError
+    InputError
         Naming the field: a string where a number belongs, non-finite or
-        non-positive σ, a non-square covariance, or both the σ and the
-        covariance form of the prior or of the process noise.
+        non-positive σ, a non-square covariance, both forms of one noise.
     """
 
     measurement_std: object = None
@@ -196,10 +189,8 @@ class IdentificationSpec:
 #: The field names, in order.
 SPEC_FIELDS = tuple(f.name for f in fields(IdentificationSpec))
 
-#: The memoir's settings, P0 = Q = 1e-4 I and R = 1e-4 I3 (Chapter III), in
-#: this vocabulary: σ = 0.01 for every parameter (mm or rad alike — the
-#: memoir does not distinguish), per step, and per tracker axis [mm].  The
-#: defaults of ``ekf-memoir`` (and the process noise of ``pf-memoir``).
+#: The memoir's P0 = Q = 1e-4 I and R = 1e-4 I3 (Chapter III): σ = 0.01 for every parameter (mm or rad alike,
+#: as the memoir), per step and per tracker axis [mm].  The defaults of ``ekf-memoir`` (process noise: ``pf-memoir``).
 MEMOIR = IdentificationSpec(measurement_std=0.01, prior_std=0.01, process_std=0.01)
 
 
@@ -214,14 +205,7 @@ def is_trivial(name: str, value) -> bool:
 
 
 def spec_options(spec: IdentificationSpec | None, options: dict) -> dict:
-    """Keyword options merged with a spec's fields; a field given both ways is an error.
-
-    Raises
-    ------
-    ValueError
-        A field set in ``spec`` and as a keyword option; ``spec`` not an
-        :class:`IdentificationSpec`.
-    """
+    """Keyword options merged with a spec's fields (InputError for a field given both ways)."""
     if spec is None:
         return dict(options)
     if not isinstance(spec, IdentificationSpec):

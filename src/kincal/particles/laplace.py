@@ -1,39 +1,21 @@
 """Laplace approximation of a position-measurement posterior: the mode and the curvature there.
 
-The tempered SMC sampler (:mod:`kincal.particles.smc`) may start from any
-Gaussian reference q0 and still targets the exact posterior; how *fast* it
-gets there depends on how close q0 is to it.  The closest cheap Gaussian is
-the Laplace approximation ``N(x̂, H⁻¹)``: x̂ the posterior mode, H the
-(Gauss–Newton) Hessian of the negative log-posterior at x̂,
+The tempered SMC sampler (:mod:`kincal.particles.smc`) targets the exact
+posterior from any Gaussian reference q0; the closer q0, the faster.  The
+closest cheap one is ``N(x̂, H⁻¹)``: x̂ the posterior mode and H the
+Gauss–Newton Hessian of the negative log-posterior there,
 
-    −log π(x) = −Σ_k log p(y_k | x) − log p(x) + const,
     H = Σ_k w_k J_kᵀ R⁻¹ J_k + P0⁻¹,
 
-with ``p(y_k | x)`` a :class:`~kincal.particles.likelihood.PositionLikelihood`
-of the residual ``y_k − p_k(x)``, prior ``N(m0, P0)`` and ``J_k = ∂p_k/∂x``
-(``w_k`` becomes a 3×3 curvature for the Student t, see
-:func:`residual_curvature`).
-
-The mode is found by Gauss–Newton with iteratively reweighted least squares
-(IRLS) for the heavy-tailed noise models: each iteration solves the weighted
-normal equations with weights ``w_k`` that depend on the squared Mahalanobis
-norm ``d_k² = r_kᵀ R⁻¹ r_k`` of the current residuals,
-
-* Gaussian: ``w = 1``;
-* Student t (ν): ``w = (ν + 3)/(ν + d²)``;
-* outlier mixture ``(1−ε) N(0, R) + ε N(0, s² R)``: ``w = ρ + (1 − ρ)/s²``,
-  ρ the posterior probability that the measurement is an inlier (EM);
-
-and a step is kept only if it lowers the exact negative log-posterior (step
-halving otherwise), so the iteration descends monotonically to a local mode.
-The unknowns are scaled by the prior standard deviations (``x = m0 + S z``,
-``P0 = S Sᵀ``) so that the normal matrix ``Sᵀ(Σ w JᵀR⁻¹J)S + I`` is well
-conditioned even though σ = 0.01 mm measurements and a 2 mm prior differ by
-twelve orders of magnitude in precision.  Directions the data do not see keep
-the prior (the ``+ I``), so H is always positive definite.
-
-This is an approximation *used as a proposal*: nothing downstream relies on
-it being accurate — the sampler corrects for the difference exactly.
+for a :class:`~kincal.particles.likelihood.PositionLikelihood` of the residual
+``y_k − p_k(x)``, prior ``N(m0, P0)``, ``J_k = ∂p_k/∂x``.  The mode is found by
+Gauss–Newton with iteratively reweighted least squares, weights of the squared
+Mahalanobis norm ``d_k²`` (Gaussian: 1; Student t: ``(ν + 3)/(ν + d²)``; outlier
+mixture: ``ρ + (1 − ρ)/s²``, ρ the inlier probability, EM), keeping a step only
+if it raises the exact log-posterior (step halving).  The unknowns are scaled by
+the prior σ (``x = m0 + S z``, ``P0 = S Sᵀ``) so that ``Sᵀ(Σ w JᵀR⁻¹J)S + I`` is
+well conditioned (σ = 0.01 mm against a 2 mm prior); unseen directions keep
+the prior.  Only a proposal: the sampler corrects for its error exactly.
 """
 
 from __future__ import annotations
@@ -51,21 +33,8 @@ __all__ = ["LaplaceFit", "irls_weights", "laplace_approximation", "residual_curv
 
 @dataclass(frozen=True, eq=False)
 class LaplaceFit:
-    """Result of :func:`laplace_approximation`.
-
-    Attributes
-    ----------
-    gaussian : ~kincal.particles.cloud.Gaussian
-        ``N(x̂, H⁻¹)`` in the coordinates of ``x`` (d,).
-    mode : ndarray, shape (d,)
-        x̂ [units of x].
-    log_posterior : float
-        Unnormalised log-posterior at the mode (log-likelihood + log-prior).
-    iterations : int
-        Gauss–Newton iterations done.
-    converged : bool
-        The last step was below ``tol`` prior standard deviations.
-    """
+    """Result of :func:`laplace_approximation`: ``gaussian`` ``N(x̂, H⁻¹)``, the ``mode`` x̂ (d,), the unnormalised
+    ``log_posterior`` there, the Gauss–Newton ``iterations`` and whether the last step was below ``tol`` prior σ."""
 
     gaussian: Gaussian
     mode: np.ndarray

@@ -1,26 +1,15 @@
 """Resampling schemes and weight bookkeeping for particle methods.
 
-Every resampler is a pure function ``scheme(weights, rng) -> indexes``: given
-normalised weights ``w`` of N particles it returns N ancestor indexes, so that
-``particles[indexes]`` is the resampled cloud (all weights then ``1/N``).  All
-four schemes are *unbiased*: the number of copies ``N_i`` of particle i has
-expectation ``E[N_i] = N w_i``; they differ in the variance of ``N_i``
-(multinomial > residual > stratified; systematic is usually lowest but has no
-general ordering guarantee).  References: Kitagawa (1996) for stratified and
-systematic resampling, Liu & Chen (1998) for residual resampling, Douc, Cappé &
-Moulines (2005) for the comparison.  This is the step the memoir draws in its
-Figure 18.
-
-Randomness comes only from the ``rng`` argument (never the global
-``np.random`` state, unlike ``filterpy.monte_carlo``).  Note that filterpy 2.0's
-``residual_resample`` computes its residuals as ``w - floor(N w)`` instead of
-``N w - floor(N w)``, which biases it; :func:`residual_resample` here is the
-textbook unbiased scheme.
-
-Weights are handled in the log domain: :func:`normalize_log_weights` uses the
-log-sum-exp trick so that likelihoods as sharp as ``sigma = 1e-6 mm`` give
-finite, normalised weights (the best particle then simply takes all the mass).
-A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
+Every resampler is a pure function ``scheme(weights, rng) -> indexes``: N
+ancestor indexes for the normalised weights of N particles, ``particles[indexes]``
+being the resampled cloud.  All four are unbiased, ``E[N_i] = N w_i``, and differ
+in the variance of the copy counts (multinomial > residual > stratified;
+systematic usually lowest): Kitagawa (1996), Liu & Chen (1998), Douc, Cappé &
+Moulines (2005); the memoir's Figure 18.  Randomness comes only from ``rng``
+(filterpy uses the global state, and its ``residual_resample`` computes
+``w − floor(N w)`` instead of ``N w − floor(N w)``, which biases it).
+:func:`normalize_log_weights` uses log-sum-exp, so likelihoods as sharp as
+σ = 1e-6 mm give finite, normalised weights.
 """
 
 from __future__ import annotations
