@@ -210,23 +210,6 @@ def _shapes_fit(x, P, z, H, R, hx):
             and hx.shape[0] == 3 and R.shape[0] == 3 and R.shape[1] == 3)
 
 
-def update(x, P, z, H, R, hx, joseph, x_new, P_new, innovation, S, K):
-    """The whole of :func:`kincal.kalman.linear.kf_update` into the given outputs (n from ``x``).
-
-    Returns (ok, nis); ok is False, with nothing written, when the shapes do
-    not fit, and False when S is not positive definite.
-    """
-    n = x.shape[0]
-    if not _shapes_fit(x, P, z, H, R, hx):
-        return False, 0.0
-    S_inv = np.empty((3, 3))
-    PHt = np.empty((n, 3))
-    if not _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
-        return False, 0.0
-    _covariance(P, H, R, K, PHt, joseph, P_new)
-    return True, _nis(innovation, S_inv)
-
-
 def gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
     """:func:`kincal.kalman.linear.kf_gain` into the given outputs; False if the shapes do not fit
     (nothing written) or S is not positive definite."""
@@ -395,7 +378,6 @@ if AVAILABLE:
     _cholesky = _inline(_cholesky)
     _solve_spd = _inline(_solve_spd)
     _jit = numba.njit(cache=True, fastmath=False)
-    update = _jit(update)
     gain = _jit(gain)
     covariance = _jit(covariance)
     ukf_sigma_points = _jit(ukf_sigma_points)

@@ -180,19 +180,7 @@ def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     -------
     KalmanUpdate
     """
-    x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
-    kernel = compiled_kernels()
-    if kernel is not None:
-        R = np.asarray(R, dtype=float)
-        if _ndims_fit(x, P, z, H, R, hx):
-            n = x.shape[0]
-            x_new, P_new, innovation, S, K = np.empty(n), np.empty((n, n)), np.empty(3), np.empty((3, 3)), np.empty((n, 3))
-            ok, nis = kernel.update(x, P, z, H, R, hx, bool(joseph), x_new, P_new, innovation, S, K)
-            if ok:  # else the shapes do not fit or S is not positive definite: the numpy path below says
-                return KalmanUpdate(x_new, P_new, innovation, S, nis, K)
-    x_new, innovation, S, S_inv, K, PHt = _gain(x, P, z, H, R, hx)
-    nis = float(innovation @ S_inv @ innovation)
-    return KalmanUpdate(x_new, _covariance(P, H, R, K, PHt, joseph), innovation, S, nis, K)
+    return kf_covariance(kf_gain(x, P, z, H, R, hx), P, H, R, joseph=joseph)
 
 
 class KalmanGain(NamedTuple):
@@ -208,11 +196,10 @@ class KalmanGain(NamedTuple):
 
 
 def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
-    """Gain and posterior mean of :func:`kf_update`, without the covariance update.
+    """Gain and posterior mean of :func:`kf_update` (same parameters), without the covariance update.
 
-    An iterated filter needs only the mean of its intermediate iterations;
-    :func:`kf_covariance` completes the update of the last one.  Same
-    parameters as :func:`kf_update`.
+    An iterated filter needs only the means of its intermediate iterations;
+    :func:`kf_covariance` completes the last one.
     """
     x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
     kernel = compiled_kernels()
