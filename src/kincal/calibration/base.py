@@ -44,14 +44,10 @@ _METHODS: dict[str, Callable] = {}
 _NOT_USED: dict[str, dict[str, str]] = {}
 
 _GENERIC_REASON = {
-    "start": "it takes no initial guess",
-    "prior_mean": "it has no prior mean",
-    "prior_std": "it has no prior",
-    "prior_covariance": "it has no prior",
-    "process_std": "its state is static (no process noise)",
+    "start": "it takes no initial guess", "prior_mean": "it has no prior mean", "prior_std": "it has no prior",
+    "prior_covariance": "it has no prior", "process_std": "its state is static (no process noise)",
     "process_covariance": "its state is static (no process noise)",
-    "measurement_std": "it has no measurement-noise model",
-    "measurement_covariance": "it has no measurement-noise model",
+    "measurement_std": "it has no measurement-noise model", "measurement_covariance": "it has no measurement-noise model",
 }
 
 

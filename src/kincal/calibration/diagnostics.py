@@ -108,11 +108,8 @@ class InnovationStatistics(_Record):
         RMS norm of the innovations ``z_k − h(x̂⁻_k)`` [mm].
     innovation_mean_mm : ndarray, shape (3,)
         Mean innovation per axis [mm] (a bias shows here).
-    nis_mean, nis_expected : float
-        Mean normalised innovation squared, and m.
-    nis_fraction_in_95 : float
-        Fraction of the NIS inside the central 95 % interval of χ²(m), ``nis_95_bounds``.
-    nis_95_bounds : tuple of float
+    nis_mean, nis_expected, nis_fraction_in_95, nis_95_bounds
+        Mean NIS, m, and the fraction inside the central 95 % interval (lower, upper) of χ²(m).
     """
 
     innovation_rms_mm: float
@@ -142,16 +139,13 @@ class IteratedConvergence(_Record):
 
     Attributes
     ----------
-    passes : int
-        Passes made (pass 1 included).
+    passes, converged : int, bool
     pass_steps_prior_sigma : tuple of float
         Largest change of the estimate between consecutive passes, in prior σ.
     last_step_posterior_sigma : float or None
         The last such change in posterior σ (None after one pass).
-    converged : bool
     update_iterations_mean, update_iterations_max : float, int
         Gauss–Newton iterations per update in pass 1.
-    linearisation : str
     """
 
     passes: int
@@ -201,21 +195,9 @@ class LinearSolveConvergence(_Record):
 class SolverConvergence(_Record):
     """What :func:`scipy.optimize.least_squares` reported (``lm``).
 
-    Attributes
-    ----------
-    converged : bool
-        ``success``.
-    status : int
-        Termination status (0: evaluation limit; 1–4: a tolerance met).
-    message : str
-    nfev, njev : int, int or None
-        Residual and Jacobian evaluations.
-    iterations : int
-        Jacobian evaluations recorded in ``history["estimate"]``.
-    cost : float
-        Half the sum of squared whitened residuals at the solution.
-    optimality : float
-        Infinity norm of the gradient.
+    ``converged`` (``success``), ``status`` (0: evaluation limit; 1–4: a tolerance met), ``message``,
+    ``nfev`` and ``njev`` evaluations, ``iterations`` (Jacobians recorded in ``history["estimate"]``), ``cost``
+    (half the sum of squared whitened residuals) and ``optimality`` (infinity norm of the gradient).
     """
 
     converged: bool
@@ -292,22 +274,15 @@ class ParticleFilterDiagnostics(_Record):
 
     Attributes
     ----------
-    collapsed : bool
-        The cloud collapsed at some step.
-    n_collapsed_steps : int
-    first_collapse_step : int or None
-    collapse_threshold : int
-        Distinct-particle count at or below which a step counts as collapsed.
+    collapsed, n_collapsed_steps, first_collapse_step : bool, int, int or None
+        Whether, at how many steps and first where the cloud collapsed: at most
+        ``collapse_threshold`` distinct particles survived.
     min_distinct, final_distinct : int
         Distinct particles: fewest over the steps, and at the end.
-    median_ess : float
-        Median effective sample size over the steps.
-    log_evidence : float
-        Estimate of ``log p(y_1:M)``.
-    likelihood : LikelihoodDescription
-    credible_interval : CredibleInterval
-    final_ess : float
-    n_particles : int
+    median_ess, log_evidence : float
+        Median effective sample size over the steps; estimate of ``log p(y_1:M)``.
+    likelihood, credible_interval, final_ess, n_particles
+        The noise model, and the summary of the final weighted cloud of N particles.
     """
 
     collapsed: bool
@@ -339,21 +314,17 @@ class SMCDiagnostics(_Record):
 
     Attributes
     ----------
-    n_steps : int
-        Tempering steps.
-    reached_one : bool
-        The temperature reached λ = 1 (else the cloud does not sample the posterior).
-    final_temperature, log_evidence : float
+    n_steps, reached_one, final_temperature : int, bool, float
+        Tempering steps, and whether λ reached 1 (else the cloud does not sample the posterior).
+    log_evidence : float
     mean_acceptance, mean_acceptance_independent : float or None
         Mean Metropolis acceptance (all moves; independent moves); None without moves.
     n_likelihood_evaluations : int
         Full-likelihood evaluations (particles × passes).
-    likelihood : LikelihoodDescription
-    start : {"laplace", "reference"}
-    laplace : LaplaceStart or None
-    credible_interval : CredibleInterval
-    final_ess : float
-    n_particles : int
+    likelihood, start, laplace
+        The noise model, ``"laplace"`` or ``"reference"``, and the Laplace search (or None).
+    credible_interval, final_ess, n_particles
+        The summary of the final cloud of N particles.
     """
 
     n_steps: int

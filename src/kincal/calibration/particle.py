@@ -352,11 +352,8 @@ PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
 
 
 #: The spec fields in groups: a group set in ``ekf_options`` is not overridden.
-_GROUPS = {
-    "measurement": ("measurement_std", "measurement_covariance"),
-    "prior": ("prior_mean", "prior_std", "prior_covariance"),
-    "process": ("process_std", "process_covariance"),
-}
+_GROUPS = {"measurement": ("measurement_std", "measurement_covariance"),
+           "prior": ("prior_mean", "prior_std", "prior_covariance"), "process": ("process_std", "process_covariance")}
 
 
 @register_method("ekf+pf", defaults=MEMOIR, not_used={
@@ -403,8 +400,7 @@ def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dic
         prior_mean=prior_mean, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
         process_covariance=process_covariance, measurement_std=measurement_std,
         measurement_covariance=measurement_covariance).items() if v is not None}
-    taken = [k for k in particle_options if k in ("initial_mean", "initial_cov", "initial_scale", "start",
-                                                  "reference_covariance")]
+    taken = [k for k in particle_options if k in ("initial_scale", "start", "reference_covariance")]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
@@ -433,20 +429,12 @@ def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dic
     stage.pop(spread)
     result.history["ekf_estimate"] = np.asarray(ekf_result.estimate)
     result.diagnostics = dataclasses.replace(result.diagnostics, ekf=D.EKFStage(
-        method=ekf_method,
-        estimate=np.asarray(ekf_result.estimate, dtype=float),
-        std=ekf_result.std,
-        diagnostics=ekf_result.diagnostics,
-    ))
+        method=ekf_method, estimate=np.asarray(ekf_result.estimate, dtype=float), std=ekf_result.std,
+        diagnostics=ekf_result.diagnostics))
     used = {k for k in given if k in ekf_options and k not in ekf_result.options["not_used"]}
     used |= {k for k in given if k in stage and k not in result.options["not_used"]}
     not_used = {k: f"neither {ekf_method} nor {particle_method} uses it" for k in given if k not in used}
-    result.options = {
-        "ekf_method": ekf_method,
-        "ekf_options": {**ekf_options, "not_used": ekf_result.options["not_used"]},
-        "particle_method": particle_method,
-        "initial_scale": initial_scale,
-        "particle_options": result.options,
-        "not_used": not_used,
-    }
+    result.options = {"ekf_method": ekf_method, "ekf_options": {**ekf_options, "not_used": ekf_result.options["not_used"]},
+                      "particle_method": particle_method, "initial_scale": initial_scale,
+                      "particle_options": result.options, "not_used": not_used}
     return result

@@ -10,22 +10,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cholesky
 
-__all__ = [
-    "Gaussian",
-    "robust_cholesky",
-    "summarize_cloud",
-    "weighted_mean_cov",
-    "weighted_quantiles",
-]
+__all__ = ["Gaussian", "robust_cholesky", "summarize_cloud", "weighted_mean_cov", "weighted_quantiles"]
 
 
 def robust_cholesky(cov, *, name: str = "covariance", rel_jitter: float = 1e-12) -> np.ndarray:
-    """Lower Cholesky factor of a symmetric positive semi-definite matrix.
+    """Lower Cholesky factor (d, d) of a symmetric positive semi-definite matrix, symmetrised first.
 
-    Symmetrises first.  A singular or slightly indefinite matrix (round-off, a
-    cloud with fewer distinct particles than dimensions) falls back to its
-    eigen-decomposition with eigenvalues clipped to ``rel_jitter × max eigenvalue``
-    (then a QR step makes the factor triangular), so the factor always exists.
+    A singular or slightly indefinite matrix (a cloud with fewer distinct
+    particles than dimensions) falls back to its eigen-decomposition, eigenvalues
+    clipped to ``rel_jitter × max eigenvalue``, made triangular by a QR step.
     """
     c = np.asarray(cov, dtype=float)
     if c.ndim != 2 or c.shape[0] != c.shape[1]:
@@ -79,9 +72,7 @@ class Gaussian:
         object.__setattr__(self, "mean", mean)
         object.__setattr__(self, "cov", 0.5 * (cov + cov.T))
         object.__setattr__(self, "_chol", chol)
-        # L⁻¹, formed once: whitening a cloud is then one matrix product.  (A
-        # scipy triangular solve per call costs more than the product here and,
-        # with a threaded BLAS on a busy machine, up to milliseconds per call.)
+        # L⁻¹, formed once: whitening a cloud is then one matrix product (cheaper than a solve per call).
         object.__setattr__(self, "_whitener", np.linalg.solve(chol, np.eye(mean.size)))
         log_det = 2.0 * np.sum(np.log(np.diag(chol)))
         object.__setattr__(self, "_log_norm", -0.5 * (mean.size * np.log(2.0 * np.pi) + log_det))
@@ -108,22 +99,8 @@ class Gaussian:
 
 
 def weighted_mean_cov(particles, weights) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted mean (III.22) and covariance of a cloud.
-
-    Parameters
-    ----------
-    particles : ndarray, shape (N, d)
-    weights : ndarray, shape (N,)
-        Normalised.
-
-    Returns
-    -------
-    mean : ndarray, shape (d,)
-        ``Σ_i w_i x_i``.
-    cov : ndarray, shape (d, d)
-        ``Σ_i w_i (x_i − mean)(x_i − mean)ᵀ`` (the plug-in estimator, no
-        small-sample correction), symmetrised.
-    """
+    """Weighted mean ``Σ_i w_i x_i`` (d,) (III.22) and covariance ``Σ_i w_i (x_i − m)(x_i − m)ᵀ`` (d, d)
+    (plug-in, symmetrised) of particles (N, d) with normalised weights (N,)."""
     x = np.asarray(particles, dtype=float)
     w = np.asarray(weights, dtype=float)
     mean = w @ x
@@ -133,23 +110,10 @@ def weighted_mean_cov(particles, weights) -> tuple[np.ndarray, np.ndarray]:
 
 
 def weighted_quantiles(particles, weights, probabilities) -> np.ndarray:
-    """Per-dimension weighted quantiles of a cloud.
+    """Per-dimension weighted quantiles (k, d) of particles (N, d), weights (N,), at probabilities (k,).
 
-    The weighted empirical distribution function is interpolated at the
-    midpoints of each particle's weight (the "Hazen" rule, which reduces to
-    ``numpy.quantile(..., method="hazen")`` for equal weights).
-
-    Parameters
-    ----------
-    particles : ndarray, shape (N, d)
-    weights : ndarray, shape (N,)
-        Normalised.
-    probabilities : array_like, shape (k,)
-        In [0, 1].
-
-    Returns
-    -------
-    quantiles : ndarray, shape (k, d)
+    The weighted distribution function is interpolated at the midpoint of each
+    particle's weight (the "Hazen" rule: ``numpy.quantile(..., method="hazen")`` for equal weights).
     """
     x = np.asarray(particles, dtype=float)
     w = np.asarray(weights, dtype=float)
@@ -165,13 +129,8 @@ def weighted_quantiles(particles, weights, probabilities) -> np.ndarray:
 
 
 def summarize_cloud(particles, weights, *, credible_level: float = 0.95) -> dict:
-    """Mean, covariance and equal-tailed credible intervals of a weighted cloud.
-
-    Returns
-    -------
-    dict with ``mean (d,)``, ``cov (d, d)``, ``lower (d,)``, ``upper (d,)``,
-    ``median (d,)``, ``level`` and ``ess`` (of the weights).
-    """
+    """``mean`` (d,), ``cov`` (d, d), equal-tailed ``lower``, ``median``, ``upper`` (d,), ``level`` and ``ess``
+    of a weighted cloud."""
     if not 0.0 < credible_level < 1.0:
         raise ValueError(f"credible_level must be in (0, 1), got {credible_level}")
     mean, cov = weighted_mean_cov(particles, weights)

@@ -39,19 +39,13 @@ class FilterRun:
 
     Attributes
     ----------
-    particles : ndarray, shape (N, d)
-        The cloud after the last measurement, before its final resampling.
-    weights : ndarray, shape (N,)
-        Their normalised weights (III.21).
+    particles, weights : ndarray, shape (N, d) and (N,)
+        The cloud after the last measurement, before its final resampling, and its weights (III.21).
     mean, variance : ndarray, shape (K, d)
         Weighted mean (III.22) and per-dimension variance after each step.
-    ess : ndarray, shape (K,)
-        Effective sample size of the weights after each update.
-    n_distinct : ndarray of int, shape (K,)
-        Distinct particles in the cloud after each step (after resampling when
-        it happens): particles that share an ancestor through resampling, with
-        no propagation noise since, count once.
-    resampled : ndarray of bool, shape (K,)
+    ess, n_distinct, resampled : ndarray, shape (K,)
+        ESS after each update; distinct particles after each step (copies of one
+        ancestor with no propagation noise since count once); whether it resampled.
     log_evidence : float
         Estimate of ``log p(y_1..y_K)`` (sum of log mean incremental weights).
     collapse_threshold : int

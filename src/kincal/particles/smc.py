@@ -59,27 +59,19 @@ class SMCRun:
 
     Attributes
     ----------
-    particles : ndarray, shape (N, d)
-        Final cloud (equally weighted after the last resample-move, or
-        weighted if ``final_move=False``).
-    weights : ndarray, shape (N,)
+    particles, weights : ndarray, shape (N, d) and (N,)
+        Final cloud (equally weighted after the last resample-move, weighted if ``final_move=False``).
     temperatures : ndarray, shape (T + 1,)
         λ_0 = 0, …, λ_T (= 1.0 exactly when ``reached_one``).
-    ess : ndarray, shape (T,)
-        ESS after each reweighting (before resampling).
-    acceptance, acceptance_independent : ndarray, shape (T,)
-        Mean acceptance rate of the random-walk and of the independent
-        moves at each step (NaN where the kernel was not used).
-    scale : ndarray, shape (T,)
-        Random-walk scale s used at the end of each step.
-    n_sweeps : ndarray of int, shape (T,)
-        Metropolis sweeps done at each step.
+    ess, acceptance, acceptance_independent, scale, n_sweeps : ndarray, shape (T,)
+        Per step: ESS after the reweighting; mean acceptance of the random-walk and of the independent
+        moves (NaN where unused); random-walk scale s at its end; Metropolis sweeps done.
     mean, variance : ndarray, shape (T, d)
         Weighted mean and per-dimension variance after each reweighting.
     log_evidence : float
         Estimate of log ∫ p(x) L(x) dx (relative to q0 when no prior is given).
     n_likelihood_evaluations : int
-        Number of particle likelihood evaluations (each covers all measurements).
+        Particle likelihood evaluations (each covers all measurements).
     reached_one : bool
     """
 
@@ -99,12 +91,8 @@ class SMCRun:
 
 
 def _mean_correlation(before: np.ndarray, after: np.ndarray) -> float:
-    """Correlation across particles between two clouds, averaged over the d coordinates.
-
-    The average (not the maximum) so that the criterion sits well above the
-    sampling noise of a correlation estimated from N particles (about 1/√N per
-    coordinate, 1/√(N d) for the mean).
-    """
+    """Correlation across particles between two clouds (N, d), averaged over the d coordinates
+    (the mean sits well above the sampling noise of one coordinate's, about 1/√N)."""
     a = before - before.mean(axis=0)
     b = after - after.mean(axis=0)
     denom = np.sqrt(np.einsum("nd,nd->d", a, a) * np.einsum("nd,nd->d", b, b))
