@@ -81,10 +81,14 @@ _KI, _WI, _FI = _ziggurat_tables()
 # ---------------------------------------------------------------------------
 
 
-def _mix_np(z: np.ndarray) -> np.ndarray:
+def _mix(z):
+    """SplitMix64's finaliser, on a uint64 array or (compiled) scalar."""
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     return z ^ (z >> _S31)
+
+
+_mix_np = _mix  # the numpy reference keeps this one when _kernel() compiles _mix
 
 
 def splitmix64(key: int, counters) -> np.ndarray:
@@ -157,12 +161,6 @@ def check_range(start: int, size: int) -> None:
 # ---------------------------------------------------------------------------
 # numba kernel
 # ---------------------------------------------------------------------------
-
-
-def _mix(z):
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
 
 
 def _word(key, counter):
@@ -251,12 +249,8 @@ _COMPILED = {}
 
 
 def _kernel(name: str):
-    """The compiled kernel ``name``; the first call imports numba and compiles (or loads) all of them.
-
-    Deferred so that importing kincal.particles does not import numba (about 0.15 s).
-    The helpers are replaced by their compiled versions in this module's namespace
-    first: the kernels call them through these globals.
-    """
+    """The compiled kernel ``name``; the first call imports numba (deferred: 0.15 s) and compiles all of them,
+    the helpers first, replaced by their compiled versions in this module's namespace."""
     if not _COMPILED:
         import numba
 
@@ -281,18 +275,10 @@ def normals(key: int, start: int, size: int) -> np.ndarray:
 
 
 def add_scaled_normals(x: np.ndarray, scale: np.ndarray, key: int, start: int) -> None:
-    """``x[i, j] += scale[j] · z[start + i·d + j]`` in place, z the normal stream with ``key``.
+    """``x[i, j] += scale[j] · z[start + i·d + j]`` in place, z the normal stream with ``key`` in [0, 2⁶⁴).
 
-    Parameters
-    ----------
-    x : ndarray, shape (N, d), float64, C-contiguous
-        Particles, updated in place.
-    scale : ndarray, shape (d,)
-        Standard deviation of each coordinate's step.
-    key : int
-        Stream key, in [0, 2⁶⁴).
-    start : int
-        First element used (the filter advances it by N·d per step).
+    ``x`` (N, d) float64 particles, ``scale`` (d,) the σ of each coordinate's step [units of x], ``start`` the
+    first element used (the filter advances it by N·d per step).
     """
     n, d = x.shape
     check_range(int(start), n * d)
@@ -307,20 +293,8 @@ def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, 
                               start: int) -> None:
     """``out[i, j] = x[rows[i], j] + scale[j] · z[start + i·d + j]``: a resampled cloud, already propagated.
 
-    One pass for the bootstrap filter's resampling (gather) and next random-walk
-    step; the same numbers as ``out = x[rows]`` followed by
-    :func:`add_scaled_normals` on ``out``.
-
-    Parameters
-    ----------
-    x : ndarray, shape (N, d), float64
-        Particles before resampling.
-    rows : ndarray of int, shape (N,)
-        Ancestor indexes, in ``[0, N)``.
-    out : ndarray, shape (N, d), float64, C-contiguous, not ``x``
-        Receives the resampled, propagated cloud.
-    scale, key, start
-        As in :func:`add_scaled_normals`.
+    The numbers of ``out = x[rows]`` then :func:`add_scaled_normals` on ``out`` (N, d), in one pass;
+    ``rows`` (N,) are ancestor indexes in [0, N), ``out`` is not ``x``.
     """
     n, d = out.shape
     check_range(int(start), n * d)
