@@ -143,8 +143,17 @@ def _result(problem: Problem, method: str, particles, weights, *, credible_level
                          deficiency_policy="the particles keep their prior spread along them")
 
 
-def _options(frame_locals: dict, exclude=("problem",)) -> dict:
-    return {k: v for k, v in frame_locals.items() if k not in exclude and not k.startswith("_")}
+def _setup(method: str, problem: Problem, arguments: dict):
+    """The memory check, the measurement noise, the options record and the target of a particle method
+    from its ``arguments`` (``locals()`` on entry)."""
+    check_particle_memory(method, arguments["n_particles"], int(problem.mask.sum()))
+    noise = measurement_noise(problem, arguments["measurement_std"], arguments["measurement_covariance"],
+                              method=method)
+    options = {k: v for k, v in arguments.items() if k != "problem" and not k.startswith("_")}
+    options["measurement_covariance"] = arguments["measurement_covariance"] is not None
+    target = CalibrationTarget.from_noise(problem, noise, arguments["likelihood"], arguments["dof"],
+                                          arguments["outlier_fraction"], arguments["outlier_scale"])
+    return noise, options, target
 
 
 _NOISE_DOC = """measurement_std : float, array (3,), (M,) or (M, 3), optional
@@ -209,11 +218,7 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
         ``n_distinct``, ``resampled`` (M,); ``diagnostics.family`` a
         :class:`~kincal.calibration.diagnostics.ParticleFilterDiagnostics`.
     """
-    check_particle_memory("pf-memoir", n_particles, int(problem.mask.sum()))
-    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="pf-memoir")
-    options = _options(locals(), exclude=("problem", "noise"))
-    options["measurement_covariance"] = measurement_covariance is not None
-    target = CalibrationTarget.from_noise(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
+    noise, options, target = _setup("pf-memoir", problem, locals())
     mean = initial_state(problem, start)
     cov = _prior_covariance(problem, prior_std, prior_covariance) * float(initial_scale) ** 2
     cloud = Gaussian(mean, cov).sample(int(n_particles), problem.rng)
@@ -316,11 +321,7 @@ def smc(problem: Problem, *, n_particles: int = 1000, prior_mean=None, prior_std
         and ``variance`` (T, p); ``diagnostics.family`` an
         :class:`~kincal.calibration.diagnostics.SMCDiagnostics`.
     """
-    check_particle_memory("smc", n_particles, int(problem.mask.sum()))
-    noise = measurement_noise(problem, measurement_std, measurement_covariance, method="smc")
-    options = _options(locals(), exclude=("problem", "noise"))
-    options["measurement_covariance"] = measurement_covariance is not None
-    target = CalibrationTarget.from_noise(problem, noise, likelihood, dof, outlier_fraction, outlier_scale)
+    noise, options, target = _setup("smc", problem, locals())
     prior = Gaussian(initial_state(problem, prior_mean, "prior_mean"),
                      _prior_covariance(problem, prior_std, prior_covariance))
     reference, log_prior, proposal, laplace = _smc_start(problem, target, prior, start, reference_covariance,

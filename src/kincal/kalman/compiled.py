@@ -89,6 +89,21 @@ def _gain_and_mean(M, s11, s21, s31, s22, s32, s33, innovation, x, K, x_new):
         x_new[i] = x[i] + (k0 * nu0 + k1 * nu1 + k2 * nu2)
 
 
+def _times_Ht(A, H, out):
+    """``out (n, 3) = A (n, n) Hᵀ``, H indexable as (3, n), each entry summed along A's row."""
+    n = A.shape[0]
+    for i in range(n):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(n):
+            t = A[i, j]
+            a0 += t * H[0, j]
+            a1 += t * H[1, j]
+            a2 += t * H[2, j]
+        out[i, 0], out[i, 1], out[i, 2] = a0, a1, a2
+
+
 def _joseph(P, H, R, K, P_new):
     """``P_new = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` as rank-3 corrections; H indexable as (3, n)."""
     n = P.shape[0]
@@ -111,17 +126,9 @@ def _joseph(P, H, R, K, P_new):
             P_new[i, k] = P[i, k] - (k0 * G[0, k] + k1 * G[1, k] + k2 * G[2, k])
     # C = T Hᵀ (n, 3); KR = K R (n, 3)
     C = np.empty((n, 3))
+    _times_Ht(P_new, H, C)
     KR = np.empty((n, 3))
     for i in range(n):
-        c0 = 0.0
-        c1 = 0.0
-        c2 = 0.0
-        for j in range(n):
-            t = P_new[i, j]
-            c0 += t * H[0, j]
-            c1 += t * H[1, j]
-            c2 += t * H[2, j]
-        C[i, 0], C[i, 1], C[i, 2] = c0, c1, c2
         for s in range(3):
             KR[i, s] = K[i, 0] * R[0, s] + K[i, 1] * R[1, s] + K[i, 2] * R[2, s]
     # T Aᵀ + K R Kᵀ = T − C Kᵀ + KR Kᵀ
@@ -152,16 +159,7 @@ def _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
     n = x.shape[0]
     for r in range(3):
         innovation[r] = z[r] - hx[r]
-    for i in range(n):
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        for j in range(n):
-            p = P[i, j]
-            a0 += p * H[0, j]
-            a1 += p * H[1, j]
-            a2 += p * H[2, j]
-        PHt[i, 0], PHt[i, 1], PHt[i, 2] = a0, a1, a2
+    _times_Ht(P, H, PHt)
     for r in range(3):
         for s in range(3):
             acc = 0.0
@@ -369,6 +367,7 @@ if AVAILABLE:
     _inline = numba.njit(cache=True, fastmath=False, inline="always")
     _symmetrise_invert3 = _inline(_symmetrise_invert3)
     _gain_and_mean = _inline(_gain_and_mean)
+    _times_Ht = _inline(_times_Ht)
     _joseph = _inline(_joseph)
     _symmetrise = _inline(_symmetrise)
     _gain = _inline(_gain)
