@@ -132,18 +132,15 @@ def test_memoir_short_covariance_update_keeps_the_tiny_variances_positive():
 
 def test_the_fast_update_helpers_give_the_formulas_bit_for_bit():
     """Issue 18's helpers are the same operations as the plain formulas: symmetrise_and_invert3 is
-    symmetrise then inverse_spd3, symmetrise_in_place is symmetrise, kf_update is kf_gain then
+    symmetrise then inverse_spd3, kf_update is kf_gain then
     kf_covariance — equal bit for bit (np.array_equal), including a non-symmetric input."""
-    from kincal.kalman.linear import (inverse_spd3, kf_covariance, kf_gain, symmetrise, symmetrise_and_invert3,
-                                      symmetrise_in_place)
+    from kincal.kalman.linear import inverse_spd3, kf_covariance, kf_gain, symmetrise, symmetrise_and_invert3
 
     rng = np.random.default_rng(18)
     for _ in range(200):
         S = random_spd(rng, 3, 10.0 ** rng.uniform(-6, 3)) + 1e-12 * rng.normal(size=(3, 3))  # slightly asymmetric
         S_sym, S_inv = symmetrise_and_invert3(S)
         assert np.array_equal(S_sym, symmetrise(S)) and np.array_equal(S_inv, inverse_spd3(symmetrise(S)))
-        P = rng.normal(size=(24, 24))
-        assert np.array_equal(symmetrise_in_place(P.copy()), symmetrise(P))
     for seed in range(20):
         x, P, z, H, R, rng = random_problem(seed, n=24)
         hx = H @ x + rng.normal(size=3) * 0.1

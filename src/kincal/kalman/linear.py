@@ -231,12 +231,12 @@ def _gain(x, P, z, H, R, hx):
 def _covariance(P, H, R, K, PHt, joseph: bool) -> np.ndarray:
     """The covariance update of :func:`kf_covariance` (Joseph or short form), symmetrised."""
     if joseph:
-        A = identity_matrix(P.shape[0]) - K @ H
+        A = np.eye(P.shape[0]) - K @ H
         P_new = A @ P @ A.T
         P_new += K @ R @ K.T
     else:
         P_new = P - K @ PHt.T
-    return symmetrise_in_place(P_new)
+    return symmetrise(P_new)
 
 
 def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
@@ -263,26 +263,6 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
                 return KalmanUpdate(gain.x, P_new, innovation, gain.S, nis, gain.K)
     nis = float(innovation @ gain.S_inv @ innovation)
     return KalmanUpdate(gain.x, _covariance(P, H, R, gain.K, gain.PHt, joseph), innovation, gain.S, nis, gain.K)
-
-
-_IDENTITY_CACHE: dict[int, np.ndarray] = {}
-
-
-def identity_matrix(n: int) -> np.ndarray:
-    """A read-only identity matrix (n, n), made once per size."""
-    eye = _IDENTITY_CACHE.get(n)
-    if eye is None:
-        eye = np.eye(n)
-        eye.setflags(write=False)
-        _IDENTITY_CACHE[n] = eye
-    return eye
-
-
-def symmetrise_in_place(P: np.ndarray) -> np.ndarray:
-    """``P ← (P + Pᵀ) / 2`` in place, returned: the values of :func:`symmetrise`, one temporary."""
-    P += P.T.copy()
-    P *= 0.5
-    return P
 
 
 def symmetrise_and_invert3(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

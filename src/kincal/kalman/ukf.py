@@ -31,8 +31,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
 
-from kincal.kalman.linear import (KalmanUpdate, compiled_kernels, identity_matrix, symmetrise_and_invert3,
-                                  symmetrise_in_place)
+from kincal.kalman.linear import KalmanUpdate, compiled_kernels, symmetrise, symmetrise_and_invert3
 
 
 class UnscentedWeights(NamedTuple):
@@ -178,13 +177,13 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
     x_new = x + K @ innovation  # (II.37)
     if joseph:
         H = _solve_spd(P, P_xd).T
-        A = identity_matrix(x.size) - K @ H
+        A = np.eye(x.size) - K @ H
         P_new = A @ P @ A.T
         P_new += K @ R @ K.T
     else:
         P_new = P - K @ P_dd @ K.T  # (II.38)
     nis = float(innovation @ P_dd_inv @ innovation)
-    return KalmanUpdate(x_new, symmetrise_in_place(P_new), innovation, P_dd, nis, K)
+    return KalmanUpdate(x_new, symmetrise(P_new), innovation, P_dd, nis, K)
 
 
 def _solve_spd(P: np.ndarray, B: np.ndarray) -> np.ndarray:
