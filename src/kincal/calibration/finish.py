@@ -66,7 +66,6 @@ def finish_result(problem, method: str, x_full, covariance, history, diagnostics
     noise_std = None if noise is None else noise.std
     estimate = np.asarray(x_full, dtype=float)
     fitted, jacobian_at_estimate = problem.model.linearise(estimate)  # one kinematic pass for every check
-    described = None if noise is None else noise.describe()
     typed = D.Diagnostics(
         family=diagnostics,
         identifiability=info,
@@ -74,8 +73,8 @@ def finish_result(problem, method: str, x_full, covariance, history, diagnostics
         at_estimate_note=None if at_estimate else "the method linearises at nominal; shown for the alarms",
         innovation=innovation_diagnostics(history["innovation"], history["nis"])
         if "innovation" in history and "nis" in history else None,
-        measurement_noise=None if described is None else D.NoiseDescription(
-            source=described["source"], per_point=described["per_point"], std_mm=np.asarray(described["std_mm"])),
+        measurement_noise=None if noise is None else D.NoiseDescription(
+            source=noise.source, per_point=noise.per_point, std_mm=np.asarray(noise.describe()["std_mm"])),
         noise=noise_check(problem, estimate, noise_std, fitted=fitted),
         unidentified_directions=null_directions,
         warnings=tuple(warnings),

@@ -117,8 +117,7 @@ class CalibrationTarget:
 
 def default_prior(problem: Problem) -> Gaussian:
     """N(0, diag(DEFAULT_PRIOR_STD by unit)²) on the identified parameters [mm, rad]."""
-    std = np.array([DEFAULT_PRIOR_STD[u] for u in np.asarray(problem.model.units)[problem.mask]])
-    return Gaussian(np.zeros(std.size), np.diag(std**2))
+    return Gaussian(np.zeros(int(problem.mask.sum())), _prior_covariance(problem, None, None))
 
 
 def _prior_covariance(problem: Problem, prior_std, prior_covariance) -> np.ndarray:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.kalman.linear import kf_predict, kf_update
-from kincal.kalman.ukf import sigma_points, unscented_weights
+from kincal.kalman.ukf import sigma_points, unscented_moments, unscented_weights
 
 
 def constant_velocity(rng: np.random.Generator, n_steps: int = 50, dt: float = 1.0, q: float = 0.01,
@@ -72,9 +72,7 @@ def polar_to_cartesian(rng: np.random.Generator, mean=(1.0, np.pi / 2), std=(0.0
     w = unscented_weights(2, alpha=alpha, beta=beta, kappa=kappa)
     points = sigma_points(mean, P, w.lam)
     images = _polar(points)
-    ukf_mean = w.mean @ images
-    d = images - ukf_mean
-    ukf_cov = (d.T * w.covariance) @ d
+    ukf_mean, ukf_cov, _ = unscented_moments(images, w)
     r, a = mean
     J = np.array([[np.cos(a), -r * np.sin(a)], [np.sin(a), r * np.cos(a)]])
     samples = _polar(rng.multivariate_normal(mean, P, size=n_monte_carlo))

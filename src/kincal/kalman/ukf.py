@@ -123,6 +123,14 @@ def sigma_points(x, P, lam: float) -> np.ndarray:
     return points
 
 
+def unscented_moments(images, weights: UnscentedWeights) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean (m,), covariance (m, m) and deviations (2L+1, m) of the sigma points' images (2L+1, m):
+    the unscented transform, (II.33) and (II.35) without R."""
+    mean = weights.mean @ images
+    deviations = images - mean
+    return mean, (deviations.T * weights.covariance) @ deviations, deviations
+
+
 def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, joseph: bool = True) -> KalmanUpdate:
     """UKF measurement update (II.32)–(II.38).
 
@@ -159,12 +167,9 @@ def ukf_update(x, P, z, points, predicted, R, weights: UnscentedWeights, *, jose
             ok, nis = kernel.ukf_update(*arrays, bool(joseph), x_new, P_new, innovation, S, K)
             if ok:  # else the shapes do not fit or a factor failed: the numpy path below says
                 return KalmanUpdate(x_new, P_new, innovation, S, nis, K)
-    d_hat = wm @ predicted  # (II.33)
-    dd = predicted - d_hat
-    dx = points - x
-    ddw = dd.T * wc
-    P_dd = ddw @ dd + R  # (II.35)
-    P_xd = (dx.T * wc) @ dd  # (II.36)
+    d_hat, P_dd, dd = unscented_moments(predicted, weights)  # (II.33), (II.35) without R
+    P_dd = P_dd + R
+    P_xd = ((points - x).T * wc) @ dd  # (II.36)
     if P_dd.shape == (3, 3):  # a position: closed-form 3x3 inverse in floats instead of a factor-and-solve
         P_dd, P_dd_inv = symmetrise_and_invert3(P_dd)
         K = P_xd @ P_dd_inv  # (II.34)

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import cholesky
 
+from kincal.particles.resampling import effective_sample_size
+
 __all__ = ["Gaussian", "robust_cholesky", "summarize_cloud", "weighted_mean_cov", "weighted_quantiles"]
 
 
@@ -136,7 +138,5 @@ def summarize_cloud(particles, weights, *, credible_level: float = 0.95) -> dict
     mean, cov = weighted_mean_cov(particles, weights)
     tail = 0.5 * (1.0 - credible_level)
     lower, median, upper = weighted_quantiles(particles, weights, [tail, 0.5, 1.0 - tail])
-    w = np.asarray(weights, dtype=float)
-    return dict(
-        mean=mean, cov=cov, lower=lower, median=median, upper=upper, level=float(credible_level), ess=float(1.0 / (w @ w))
-    )
+    return dict(mean=mean, cov=cov, lower=lower, median=median, upper=upper, level=float(credible_level),
+                ess=effective_sample_size(weights))
