@@ -53,57 +53,34 @@ from kincal.calibration.diagnostics import (
     SolverConvergence,
 )
 
-#: Identification RMS after / before above which the calibration made the fit
-#: worse.  Least squares, and the MAP estimate of a filter with a prior, can
+#: Identification RMS after / before above which the fit got worse: least squares and a filter's MAP estimate
 #: never end worse than their start; 1e-3 leaves room for round-off only.
 WORSE_THAN_START_RATIO = 1.001
-
-#: Validation RMS after / before above which the calibrated model predicts new
-#: poses worse than the start.  Calibrating an arm that already matches its
-#: model costs about ``sqrt(1 + p / 3M)`` on validation (5 % for 30 parameters
-#: on 100 poses): 10 % is beyond that.
+#: Validation RMS after / before above which the model predicts new poses worse: calibrating an arm that
+#: already matches its model costs about ``sqrt(1 + p / 3M)`` (5 % for 30 parameters on 100 poses).
 VALIDATION_WORSE_RATIO = 1.10
-
-#: A solver that stopped before its own tolerance is still flagged ``not-converged``
-#: unless its last step (IEKF: between passes) was below this fraction of the
-#: estimate's standard deviation — a change no one could measure.
+#: A solver stopped before its tolerance is still ``not-converged`` unless its last step (IEKF: between
+#: passes) was below this fraction of the estimate's σ, a change no one could measure.
 UNCONVERGED_STEP_SIGMA = 0.01
-
-#: A particle cloud with fewer distinct particles than this fraction of N ...
+#: A cloud with fewer distinct particles than this fraction of N, or a final ESS below the next, has collapsed.
 MIN_DISTINCT_FRACTION = 0.01
-#: ... or a final effective sample size below this fraction of N has collapsed.
 MIN_ESS_FRACTION = 0.01
-
-#: Condition number at the estimate / at the start (column-scaled stacked
-#: Jacobian) above which the estimate sits in an ill-conditioned region.  A
-#: good calibration moves the parameters by a small fraction of their lever
-#: arm and changes the condition number by a few percent.
+#: Condition number at the estimate / at the start (column-scaled stacked Jacobian) above which the estimate
+#: sits where parameters trade off (a good calibration changes it by a few percent).
 CONDITION_GROWTH = 10.0
-
-#: Largest credible standard deviation of an identified length parameter [mm].
+#: Largest credible σ of an identified length [mm] and angle [rad] (about 11°).
 ABSURD_LENGTH_STD_MM = 50.0
-#: Largest credible standard deviation of an identified angle parameter [rad] (about 11°).
 ABSURD_ANGLE_STD_RAD = 0.2
-
-#: Largest credible deviation of a DH length from its nominal value [mm]: a
-#: manufacturing error, not a different arm.
+#: Largest credible DH deviation from nominal, length [mm] and angle [rad] (about 29°): a manufacturing error.
 ABSURD_LENGTH_DEVIATION_MM = 50.0
-#: Largest credible deviation of a DH angle from its nominal value [rad] (about 29°).
 ABSURD_ANGLE_DEVIATION_RAD = 0.5
-
-#: Residual σ estimated at the solution / assumed measurement σ above which
-#: the noise model is wrong (the normalised residual, an NIS per pose, is then
-#: 9 times its expected value of 3).
+#: Residual σ at the solution / assumed σ above which the noise model is wrong (the normalised residual is then
+#: 9 times its expected 3), and below which the data are fitted better than the noise allows.
 NOISE_RATIO_HIGH = 3.0
-#: ... and below which the data are fitted far better than the noise allows
-#: (too few independent measurements, or degenerate ones).
 NOISE_RATIO_LOW = 1.0 / 3.0
-
-#: Measured positions whose RMS distance to their centroid is below this [mm]
-#: do not move: the file holds one point (or zeros).
+#: Measured positions whose RMS distance to their centroid is below this [mm] do not move (one point, zeros).
 DEGENERATE_SPREAD_MM = 1.0
-#: Measured spread / spread of the start model's predictions outside these
-#: bounds: the measurements are not of this arm at this scale (units, file).
+#: Measured spread / the start model's predicted spread outside these bounds: not this arm at this scale.
 SPREAD_RATIO_BOUNDS = (0.5, 2.0)
 
 
