@@ -158,23 +158,25 @@ def test_counter_draws_full_covariance_and_static_filter():
     static = [_run(problem, 4, n=300, draws=draws, warn=False) for draws in ("generator", "counter")]
     np.testing.assert_array_equal(static[0].particles, static[1].particles)
     np.testing.assert_array_equal(static[0].weights, static[1].weights)
-    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)  # compiled summaries
     with pytest.raises(ValueError, match="unknown draws"):
         _run(problem, 0, n=10, draws="philox")
 
 
 def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
     """The numpy reference stream (used when numba is missing) gives the compiled kernel's run bit for bit."""
-    from kincal.particles import draws
+    from kincal.particles import draws, moments
 
     problem = LinearGaussian.make(np.random.default_rng(15), d=4, n_steps=12, sigma=0.3)
     compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
     monkeypatch.setattr(draws, "AVAILABLE", False)
+    monkeypatch.setattr(moments, "AVAILABLE", False)
     fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
     for name in ("particles", "weights", "ess", "n_distinct"):
         np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
-    for name in ("mean", "variance"):  # the same cloud and weights give the same summaries
-        np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
+    # The summaries come from a compiled loop or from numpy: the same numbers to rounding.
+    np.testing.assert_allclose(compiled.mean, fallback.mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(compiled.variance, fallback.variance, rtol=1e-10, atol=1e-18)
 
 
 @pytest.mark.parametrize("threshold", [1.0, 0.5])

@@ -189,3 +189,28 @@ def test_normalize_log_weights_total_is_scipy_logsumexp():
     w, total = normalize_log_weights(lw)
     assert total == pytest.approx(logsumexp(lw), rel=1e-12)
     np.testing.assert_allclose(w, np.exp(lw - logsumexp(lw)), rtol=1e-12, atol=1e-300)
+
+
+def test_compiled_search_gives_the_searchsorted_indexes(monkeypatch):
+    """The merge used when numba is installed returns numpy's searchsorted indexes exactly."""
+    from kincal.particles import resampling as R
+
+    numba = pytest.importorskip("numba")  # imported: the compiled merge is then used
+    assert numba is not None and R._merge() is not None
+    rng = np.random.default_rng(21)
+    for n in (1, 2, 17, 5000):
+        w = rng.dirichlet(np.full(n, 0.3))
+        w[rng.random(n) < 0.3] = 0.0  # zero-weight particles are never chosen
+        if w.sum() == 0:
+            w[0] = 1.0
+        w /= w.sum()
+        c = R._cumulative(w)
+        for u in (np.sort(rng.random(n)), (np.arange(n) + rng.random()) / n, np.full(n, c[0]), rng.random(n)):
+            expected = np.searchsorted(c, np.minimum(u, np.nextafter(1.0, 0.0)), side="right")
+            np.testing.assert_array_equal(R._search(c, u), expected)  # unsorted u: the searchsorted fallback
+        for scheme in R.RESAMPLERS.values():
+            compiled = scheme(w, np.random.default_rng(n))
+            monkeypatch.setattr(R, "_merge", lambda: None)
+            reference = scheme(w, np.random.default_rng(n))
+            monkeypatch.undo()
+            np.testing.assert_array_equal(compiled, reference)

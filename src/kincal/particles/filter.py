@@ -19,7 +19,9 @@ from typing import Callable
 
 import numpy as np
 
+from kincal.model.kinematics import active_kernel
 from kincal.particles import draws as counter_draws
+from kincal.particles.moments import weighted_moments, weighted_moments_numpy
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
@@ -151,13 +153,6 @@ def _check_cloud(initial_particles, n_steps, resample_threshold) -> tuple[np.nda
     return x, int(n_steps)
 
 
-def _weighted_moments(x, w, mean, var, scratch) -> None:
-    """Weighted mean (III.22) and per-dimension variance of a cloud (N, d) into ``mean``, ``var`` (d,)."""
-    mean[...] = w @ x
-    np.subtract(x, mean, out=scratch)
-    var[...] = w @ np.square(scratch, out=scratch)
-
-
 def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_steps: int, initial_particles,
                      rng: np.random.Generator, *, process_cov=None, resampling: str = "systematic",
                      resample_threshold: float = 1.0, collapse_fraction: float = 0.01, warn: bool = True,
@@ -199,7 +194,8 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
         of ``rng`` (element ``(k N + i) d + j`` for coordinate j of particle i at
         step k), compiled and added in place (0.75 ms a step for N = 10⁴, d = 24,
         against 2.5–3.6 ms for numpy's generators): another sample of the same
-        filter, the same run whatever the number of threads.
+        filter, the same run whatever the number of threads.  Under the compiled
+        kernel the summaries are one compiled pass (:mod:`kincal.particles.moments`).
 
     Returns
     -------
@@ -216,7 +212,9 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
     ess, n_distinct = np.empty(n_steps), np.empty(n_steps, dtype=np.int64)
     resampled = np.zeros(n_steps, dtype=bool)
     log_evidence = 0.0
-    scratch, spare = np.empty((n, d)), np.empty((n, d))  # the resampled cloud is gathered into spare, then swapped
+    compiled_moments = active_kernel() == "numba"  # the kernel chosen once (kincal.model.kinematics.use_kernel)
+    scratch = None if compiled_moments else np.empty((n, d))
+    spare = np.empty((n, d))  # the resampled cloud is gathered into it, then the two arrays swap
     moved = False  # x was resampled and propagated in one pass at the end of the previous step
     for k in range(n_steps):
         if walk.factor is not None:
@@ -229,7 +227,10 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
             raise ValueError(f"log_likelihood returned shape {ll.shape} at step {k}, expected ({n},)")
         w, log_increment = normalize_log_weights(log_w + ll)
         log_evidence += log_increment
-        _weighted_moments(x, w, means[k], variances[k], scratch)  # (III.22)
+        if compiled_moments:  # (III.22), equal to rounding
+            weighted_moments(x, w, means[k], variances[k])
+        else:
+            weighted_moments_numpy(x, w, means[k], variances[k], scratch)
         ess[k] = 1.0 / (w @ w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
