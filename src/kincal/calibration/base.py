@@ -395,14 +395,8 @@ def not_used_note(method: str, not_used: dict) -> str | None:
 
 
 def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:
-    """Turn a mask specification into a boolean array of shape (p,).
-
-    Parameters
-    ----------
-    model : CalibrationModel
-    mask : None, array_like of bool (p,), or iterable of parameter names
-        ``None`` identifies every parameter; names select the identified ones.
-    """
+    """The identified parameters as a boolean array (p,) from None (all), a boolean array (p,), parameter
+    names or a comma-separated string of them."""
     if mask is None:
         return np.ones(model.n_params, dtype=bool)
     if isinstance(mask, str):
@@ -469,24 +463,16 @@ def calibrate(
         raise TypeError(f"dataset must be a kincal Dataset, got {type(dataset).__name__}")
     where = f"dataset {dataset.source!r}" if dataset.source else "dataset"
     if dataset.joints.shape[1] != robot.n_joints:
-        raise ValueError(
-            f"{where} has {dataset.joints.shape[1]} joint columns but robot {robot.name!r} "
-            f"has {robot.n_joints} joints"
-        )
+        raise ValueError(f"{where} has {dataset.joints.shape[1]} joint columns but robot {robot.name!r} "
+                         f"has {robot.n_joints} joints")
     if not np.all(np.isfinite(dataset.positions)):
         raise ValueError(f"{where} has non-finite measured positions")
     kwargs, not_used = resolve_options(method, options, spec)
     model = CalibrationModel(robot, dataset.joints, identify=identify)
     if rng is None or isinstance(rng, (int, np.integer)):
         rng = np.random.default_rng(0 if rng is None else int(rng))
-    position_std = getattr(dataset, "position_std", None)
-    if position_std is not None:
-        position_std = np.asarray(position_std, dtype=float)
-        if position_std.shape != dataset.positions.shape or not np.all(np.isfinite(position_std) & (position_std > 0)):
-            raise ValueError(f"{where}: per-point position standard deviations must be positive and finite, "
-                             f"shape {dataset.positions.shape}")
     problem = Problem(model=model, measured=dataset.positions, mask=resolve_mask(model, mask), rng=rng,
-                      position_std=position_std)
+                      position_std=dataset.position_std)  # checked by Dataset: shape (M, 3), positive, finite
     start = time.perf_counter()
     result = _run(function, problem, kwargs, not_used)
     result.run_time_s = time.perf_counter() - start
