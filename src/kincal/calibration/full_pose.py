@@ -31,7 +31,7 @@ import scipy.optimize
 
 from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
-from kincal.calibration._common import DEFAULT_MEASUREMENT_STD
+from kincal.calibration.spec import DEFAULT_MEASUREMENT_STD
 from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.model.compliance import gravity_levers
 from kincal.model.error_model import CalibrationModel

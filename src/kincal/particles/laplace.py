@@ -1,39 +1,21 @@
 """Laplace approximation of a position-measurement posterior: the mode and the curvature there.
 
-The tempered SMC sampler (:mod:`kincal.particles.smc`) may start from any
-Gaussian reference q0 and still targets the exact posterior; how *fast* it
-gets there depends on how close q0 is to it.  The closest cheap Gaussian is
-the Laplace approximation ``N(x̂, H⁻¹)``: x̂ the posterior mode, H the
-(Gauss–Newton) Hessian of the negative log-posterior at x̂,
+The tempered SMC sampler (:mod:`kincal.particles.smc`) targets the exact
+posterior from any Gaussian reference q0; the closer q0, the faster.  The
+closest cheap one is ``N(x̂, H⁻¹)``: x̂ the posterior mode and H the
+Gauss–Newton Hessian of the negative log-posterior there,
 
-    −log π(x) = −Σ_k log p(y_k | x) − log p(x) + const,
     H = Σ_k w_k J_kᵀ R⁻¹ J_k + P0⁻¹,
 
-with ``p(y_k | x)`` a :class:`~kincal.particles.likelihood.PositionLikelihood`
-of the residual ``y_k − p_k(x)``, prior ``N(m0, P0)`` and ``J_k = ∂p_k/∂x``
-(``w_k`` becomes a 3×3 curvature for the Student t, see
-:func:`residual_curvature`).
-
-The mode is found by Gauss–Newton with iteratively reweighted least squares
-(IRLS) for the heavy-tailed noise models: each iteration solves the weighted
-normal equations with weights ``w_k`` that depend on the squared Mahalanobis
-norm ``d_k² = r_kᵀ R⁻¹ r_k`` of the current residuals,
-
-* Gaussian: ``w = 1``;
-* Student t (ν): ``w = (ν + 3)/(ν + d²)``;
-* outlier mixture ``(1−ε) N(0, R) + ε N(0, s² R)``: ``w = ρ + (1 − ρ)/s²``,
-  ρ the posterior probability that the measurement is an inlier (EM);
-
-and a step is kept only if it lowers the exact negative log-posterior (step
-halving otherwise), so the iteration descends monotonically to a local mode.
-The unknowns are scaled by the prior standard deviations (``x = m0 + S z``,
-``P0 = S Sᵀ``) so that the normal matrix ``Sᵀ(Σ w JᵀR⁻¹J)S + I`` is well
-conditioned even though σ = 0.01 mm measurements and a 2 mm prior differ by
-twelve orders of magnitude in precision.  Directions the data do not see keep
-the prior (the ``+ I``), so H is always positive definite.
-
-This is an approximation *used as a proposal*: nothing downstream relies on
-it being accurate — the sampler corrects for the difference exactly.
+for a :class:`~kincal.particles.likelihood.PositionLikelihood` of the residual
+``y_k − p_k(x)``, prior ``N(m0, P0)``, ``J_k = ∂p_k/∂x``.  The mode is found by
+Gauss–Newton with iteratively reweighted least squares, weights of the squared
+Mahalanobis norm ``d_k²`` (Gaussian: 1; Student t: ``(ν + 3)/(ν + d²)``; outlier
+mixture: ``ρ + (1 − ρ)/s²``, ρ the inlier probability, EM), keeping a step only
+if it raises the exact log-posterior (step halving).  The unknowns are scaled by
+the prior σ (``x = m0 + S z``, ``P0 = S Sᵀ``) so that ``Sᵀ(Σ w JᵀR⁻¹J)S + I`` is
+well conditioned (σ = 0.01 mm against a 2 mm prior); unseen directions keep
+the prior.  Only a proposal: the sampler corrects for its error exactly.
 """
 
 from __future__ import annotations
@@ -51,21 +33,8 @@ __all__ = ["LaplaceFit", "irls_weights", "laplace_approximation", "residual_curv
 
 @dataclass(frozen=True, eq=False)
 class LaplaceFit:
-    """Result of :func:`laplace_approximation`.
-
-    Attributes
-    ----------
-    gaussian : ~kincal.particles.cloud.Gaussian
-        ``N(x̂, H⁻¹)`` in the coordinates of ``x`` (d,).
-    mode : ndarray, shape (d,)
-        x̂ [units of x].
-    log_posterior : float
-        Unnormalised log-posterior at the mode (log-likelihood + log-prior).
-    iterations : int
-        Gauss–Newton iterations done.
-    converged : bool
-        The last step was below ``tol`` prior standard deviations.
-    """
+    """Result of :func:`laplace_approximation`: ``gaussian`` ``N(x̂, H⁻¹)``, the ``mode`` x̂ (d,), the unnormalised
+    ``log_posterior`` there, the Gauss–Newton ``iterations`` and whether the last step was below ``tol`` prior σ."""
 
     gaussian: Gaussian
     mode: np.ndarray
@@ -86,14 +55,19 @@ def irls_weights(likelihood: PositionLikelihood, mahalanobis2: np.ndarray) -> np
     if likelihood.kind == "student-t":
         dof = float(likelihood.dof)
         return (dof + 3.0) / (dof + d2)
-    eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
-    if eps == 0.0:
+    if likelihood.outlier_fraction == 0.0:
         return np.ones_like(d2)
-    # log of (1−ε) N(r; 0, R) and ε N(r; 0, s²R), common constants dropped.
-    log_in = np.log1p(-eps) - 0.5 * d2
-    log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
-    inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+    s = float(likelihood.outlier_scale)
+    inlier = _inlier_probability(likelihood, d2)
     return inlier + (1.0 - inlier) / (s * s)
+
+
+def _inlier_probability(likelihood: PositionLikelihood, d2: np.ndarray) -> np.ndarray:
+    """Posterior probability ρ that each measurement is an inlier of ``(1−ε) N(0, R) + ε N(0, s²R)``."""
+    eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
+    log_in = np.log1p(-eps) - 0.5 * d2  # common constants dropped
+    log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
+    return np.exp(log_in - np.logaddexp(log_in, log_out))
 
 
 def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> np.ndarray:
@@ -116,10 +90,8 @@ def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> 
         dof = float(likelihood.dof)
         along = w * np.maximum(dof - d2, 0.0) / (dof + d2)  # clipped curvature along r
     else:
-        eps, s = float(likelihood.outlier_fraction), float(likelihood.outlier_scale)
-        log_in = np.log1p(-eps) - 0.5 * d2
-        log_out = np.log(eps) - 3.0 * np.log(s) - 0.5 * d2 / (s * s)
-        inlier = np.exp(log_in - np.logaddexp(log_in, log_out))
+        s = float(likelihood.outlier_scale)
+        inlier = _inlier_probability(likelihood, d2)
         along = np.maximum(w - inlier * (1.0 - inlier) * (1.0 - 1.0 / (s * s)) ** 2 * d2, 0.0)
     with np.errstate(invalid="ignore", divide="ignore"):
         u = np.where(d2[:, None] > 0, r / np.sqrt(d2)[:, None], 0.0)

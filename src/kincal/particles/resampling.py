@@ -1,26 +1,15 @@
 """Resampling schemes and weight bookkeeping for particle methods.
 
-Every resampler is a pure function ``scheme(weights, rng) -> indexes``: given
-normalised weights ``w`` of N particles it returns N ancestor indexes, so that
-``particles[indexes]`` is the resampled cloud (all weights then ``1/N``).  All
-four schemes are *unbiased*: the number of copies ``N_i`` of particle i has
-expectation ``E[N_i] = N w_i``; they differ in the variance of ``N_i``
-(multinomial > residual > stratified; systematic is usually lowest but has no
-general ordering guarantee).  References: Kitagawa (1996) for stratified and
-systematic resampling, Liu & Chen (1998) for residual resampling, Douc, Cappé &
-Moulines (2005) for the comparison.  This is the step the memoir draws in its
-Figure 18.
-
-Randomness comes only from the ``rng`` argument (never the global
-``np.random`` state, unlike ``filterpy.monte_carlo``).  Note that filterpy 2.0's
-``residual_resample`` computes its residuals as ``w - floor(N w)`` instead of
-``N w - floor(N w)``, which biases it; :func:`residual_resample` here is the
-textbook unbiased scheme.
-
-Weights are handled in the log domain: :func:`normalize_log_weights` uses the
-log-sum-exp trick so that likelihoods as sharp as ``sigma = 1e-6 mm`` give
-finite, normalised weights (the best particle then simply takes all the mass).
-A log-sum-exp along an axis is :func:`scipy.special.logsumexp`.
+Every resampler is a pure function ``scheme(weights, rng) -> indexes``: N
+ancestor indexes for the normalised weights of N particles, ``particles[indexes]``
+being the resampled cloud.  All four are unbiased, ``E[N_i] = N w_i``, and differ
+in the variance of the copy counts (multinomial > residual > stratified;
+systematic usually lowest): Kitagawa (1996), Liu & Chen (1998), Douc, Cappé &
+Moulines (2005); the memoir's Figure 18.  Randomness comes only from ``rng``
+(filterpy uses the global state, and its ``residual_resample`` computes
+``w − floor(N w)`` instead of ``N w − floor(N w)``, which biases it).
+:func:`normalize_log_weights` uses log-sum-exp, so likelihoods as sharp as
+σ = 1e-6 mm give finite, normalised weights.
 """
 
 from __future__ import annotations
@@ -29,17 +18,8 @@ import sys
 
 import numpy as np
 
-__all__ = [
-    "RESAMPLERS",
-    "check_weights",
-    "effective_sample_size",
-    "get_resampler",
-    "multinomial_resample",
-    "normalize_log_weights",
-    "residual_resample",
-    "stratified_resample",
-    "systematic_resample",
-]
+__all__ = ["RESAMPLERS", "check_weights", "effective_sample_size", "get_resampler", "multinomial_resample",
+           "normalize_log_weights", "residual_resample", "stratified_resample", "systematic_resample"]
 
 
 def check_weights(weights) -> np.ndarray:
@@ -73,8 +53,7 @@ def _cumulative(w: np.ndarray) -> np.ndarray:
 def _search(cumulative: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Indexes i with cumulative[i-1] <= u < cumulative[i] (zero-weight particles never chosen).
 
-    ``u`` is clamped below 1: a draw such as ``(N - 1 + u) / N`` can round up to exactly 1.0,
-    which would otherwise return the out-of-range index N.
+    ``u`` is clamped below 1: a draw such as ``(N - 1 + u) / N`` can round up to exactly 1.0.
     """
     u = np.minimum(u, np.nextafter(1.0, 0.0))
     merge = _merge()
@@ -104,11 +83,8 @@ _MERGE = []
 
 
 def _merge():
-    """The compiled merge when numba is already imported (the compiled kinematics or draws are in use), else None.
-
-    Opportunistic: the indexes are those of searchsorted either way, so only the
-    speed depends on it, and a process that never uses numba never pays its import.
-    """
+    """The compiled merge when numba is already imported, else None: the indexes of searchsorted either way
+    (16 against 190 µs for N = 10⁴), and a process that never uses numba never pays its import."""
     if not _MERGE:
         if "numba" not in sys.modules:
             return None
@@ -116,88 +92,53 @@ def _merge():
     return _MERGE[0]
 
 
+def _points(scheme: str, m: int, rng: np.random.Generator) -> np.ndarray:
+    """m sorted points in [0, 1): independent (multinomial), one per stratum, or one shared offset (systematic)."""
+    if scheme == "multinomial":
+        return np.sort(rng.random(m))
+    if scheme == "stratified":
+        return (np.arange(m) + rng.random(m)) / m
+    if scheme == "systematic":
+        return (np.arange(m) + rng.random()) / m
+    raise ValueError(f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {scheme!r}")
+
+
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
-    """Multinomial resampling: N independent draws from the weights.
+    """Multinomial resampling: N independent draws from the normalised weights (N,).
 
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.  ``counts ~ Multinomial(N, w)``.
+    Returns sorted ancestor indexes (N,), ``counts ~ Multinomial(N, w)``.
     """
     w = check_weights(weights)
-    n = w.size
-    return _search(_cumulative(w), np.sort(rng.random(n)))
+    return _search(_cumulative(w), _points("multinomial", w.size, rng))
 
 
 def stratified_resample(weights, rng: np.random.Generator) -> np.ndarray:
     """Stratified resampling (Kitagawa 1996): one uniform draw in each stratum ``[i/N, (i+1)/N)``.
 
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
     w = check_weights(weights)
-    n = w.size
-    u = (np.arange(n) + rng.random(n)) / n
-    return _search(_cumulative(w), u)
+    return _search(_cumulative(w), _points("stratified", w.size, rng))
 
 
 def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
     """Systematic resampling (Kitagawa 1996): one uniform offset shared by all N strata.
 
     The points ``(i + u) / N``, ``u ~ U[0, 1)``, are compared with the
-    cumulative weights; particle i always receives ``floor(N w_i)`` or
-    ``ceil(N w_i)`` copies (the lowest-variance scheme in most cases).
-
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    cumulative weights: particle i receives ``floor(N w_i)`` or ``ceil(N w_i)``
+    copies.  Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
     w = check_weights(weights)
-    n = w.size
-    u = (np.arange(n) + rng.random()) / n
-    return _search(_cumulative(w), u)
+    return _search(_cumulative(w), _points("systematic", w.size, rng))
 
 
 def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str = "multinomial") -> np.ndarray:
     """Residual resampling (Liu & Chen 1998), unbiased.
 
-    Particle i first receives ``floor(N w_i)`` copies deterministically; the
-    ``R = N - sum floor(N w_i)`` remaining copies are drawn from the residual
-    weights ``r_i = (N w_i - floor(N w_i)) / R``, so ``E[N_i] = N w_i``.
-
-    Parameters
-    ----------
-    weights : array_like, shape (N,)
-        Normalised weights.
-    rng : numpy.random.Generator
-    residual_scheme : {"multinomial", "stratified", "systematic"}
-        Scheme used for the R residual draws.
-
-    Returns
-    -------
-    indexes : ndarray of int, shape (N,)
-        Ancestor indexes, sorted.
+    Particle i first receives ``floor(N w_i)`` copies; the ``R = N − Σ floor(N w_i)``
+    others are drawn from the residual weights ``(N w_i − floor(N w_i)) / R`` with
+    ``residual_scheme`` ({"multinomial", "stratified", "systematic"}), so
+    ``E[N_i] = N w_i``.  Returns sorted ancestor indexes (N,).
     """
     w = check_weights(weights)
     n = w.size
@@ -206,18 +147,8 @@ def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str
     remaining = n - int(copies.sum())
     if remaining > 0:
         residual = scaled - copies
-        residual = residual / residual.sum()
-        if residual_scheme == "multinomial":
-            u = np.sort(rng.random(remaining))
-        elif residual_scheme == "stratified":
-            u = (np.arange(remaining) + rng.random(remaining)) / remaining
-        elif residual_scheme == "systematic":
-            u = (np.arange(remaining) + rng.random()) / remaining
-        else:
-            raise ValueError(
-                f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {residual_scheme!r}"
-            )
-        copies = copies + np.bincount(_search(_cumulative(residual), u), minlength=n)
+        u = _points(residual_scheme, remaining, rng)
+        copies = copies + np.bincount(_search(_cumulative(residual / residual.sum()), u), minlength=n)
     return np.repeat(np.arange(n), copies)
 
 

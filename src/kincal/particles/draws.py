@@ -1,33 +1,23 @@
 """Counter-based standard normal draws: the bootstrap filter's ``draws="counter"`` stream.
 
-Element ``e`` (0, 1, 2, …) of the stream with key ``s`` (a 64-bit integer) is
-a standard normal computed from ``e`` and ``s`` alone, so any block of the
-stream can be computed by any thread in any order, with identical results
-whatever the number of threads:
+Element ``e`` of the stream with key ``s`` (64 bits) is a standard normal computed
+from ``e`` and ``s`` alone, so any block can be computed by any thread in any order:
 
-* **bits** — the 64-bit word ``e`` is output ``e`` of SplitMix64 seeded with
-  ``s`` (Steele, Lea & Flood 2014; Vigna's reference ``splitmix64.c``):
-  ``mix(s + (e + 1) γ)``, γ = 0x9E3779B97F4A7C15, arithmetic modulo 2⁶⁴;
-* **normal** — the 256-layer ziggurat of Marsaglia & Tsang (2000) in the
-  layout numpy's ``Generator.standard_normal`` uses: 8 low bits choose the
-  layer, the next bit the sign, the next 52 bits the abscissa (independent
-  bits, Doornik 2005).  About 1.5 % of words fall outside their layer's
-  rectangle; the wedge or tail test then needs more words, taken from a
-  second SplitMix64 stream keyed ``mix(s ^ 0xD1B54A32D192ED03)`` at counter
-  ``e · 2¹⁶ + a`` (attempt a = 1, 2, …), again a function of (s, e) only.
+* **bits** — word ``e`` of SplitMix64 seeded with ``s`` (Steele, Lea & Flood
+  2014): ``mix(s + (e + 1) γ)``, γ = 0x9E3779B97F4A7C15, modulo 2⁶⁴;
+* **normal** — the 256-layer ziggurat of Marsaglia & Tsang (2000) in the layout
+  of numpy's ``Generator.standard_normal``: 8 low bits choose the layer, the next
+  the sign, the next 52 the abscissa.  The ~1.5 % of words outside their
+  layer's rectangle take more words from a second SplitMix64 stream keyed
+  ``mix(s ^ 0xD1B54A32D192ED03)`` at counter ``e · 2¹⁶ + a`` (attempt a = 1, 2, …).
 
-Two implementations: :func:`normals_reference` (numpy, vectorised: the
-reference and the fallback when numba is missing) and numba kernels
-(:func:`normals`; :func:`add_scaled_normals`, which adds the scaled draws to
-the particles in place; :func:`gather_add_scaled_normals`, which also gathers
-a resampled cloud).  The kernels run on one thread: about 0.6 ms for 2.4·10⁵
-normals, against 2.5–3.3 ms for ``Generator.standard_normal``; on two threads
-a quiet machine saved another 0.3 ms, but on a machine shared with other jobs
-the parallel loop's barrier waited for a descheduled thread and one call took
-5–8 ms (measured on the project's two-core machine).  The two implementations
-agree bit for bit on the words and, in the tests, on the normals (both
-evaluate the same IEEE operations; only ``exp``/``log1p`` in the rare wedge
-and tail tests come from different libraries).
+:func:`normals_reference` is the numpy implementation (the reference, and the
+fallback without numba); :func:`normals`, :func:`add_scaled_normals` (adds the
+scaled draws to the particles in place) and :func:`gather_add_scaled_normals`
+(also gathers a resampled cloud) run compiled kernels on one thread: 0.75 ms for
+2.4·10⁵ normals added in place, against 2.5–3.6 ms for numpy's generators
+(``environment.md``).  Both agree bit for bit on the words and, in the tests, on
+the normals.
 """
 
 from __future__ import annotations
@@ -91,10 +81,14 @@ _KI, _WI, _FI = _ziggurat_tables()
 # ---------------------------------------------------------------------------
 
 
-def _mix_np(z: np.ndarray) -> np.ndarray:
+def _mix(z):
+    """SplitMix64's finaliser, on a uint64 array or (compiled) scalar."""
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     return z ^ (z >> _S31)
+
+
+_mix_np = _mix  # the numpy reference keeps this one when _kernel() compiles _mix
 
 
 def splitmix64(key: int, counters) -> np.ndarray:
@@ -167,12 +161,6 @@ def check_range(start: int, size: int) -> None:
 # ---------------------------------------------------------------------------
 # numba kernel
 # ---------------------------------------------------------------------------
-
-
-def _mix(z):
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
 
 
 def _word(key, counter):
@@ -261,12 +249,8 @@ _COMPILED = {}
 
 
 def _kernel(name: str):
-    """The compiled kernel ``name``; the first call imports numba and compiles (or loads) all of them.
-
-    Deferred so that importing kincal.particles does not import numba (about 0.15 s).
-    The helpers are replaced by their compiled versions in this module's namespace
-    first: the kernels call them through these globals.
-    """
+    """The compiled kernel ``name``; the first call imports numba (deferred: 0.15 s) and compiles all of them,
+    the helpers first, replaced by their compiled versions in this module's namespace."""
     if not _COMPILED:
         import numba
 
@@ -291,18 +275,10 @@ def normals(key: int, start: int, size: int) -> np.ndarray:
 
 
 def add_scaled_normals(x: np.ndarray, scale: np.ndarray, key: int, start: int) -> None:
-    """``x[i, j] += scale[j] · z[start + i·d + j]`` in place, z the normal stream with ``key``.
+    """``x[i, j] += scale[j] · z[start + i·d + j]`` in place, z the normal stream with ``key`` in [0, 2⁶⁴).
 
-    Parameters
-    ----------
-    x : ndarray, shape (N, d), float64, C-contiguous
-        Particles, updated in place.
-    scale : ndarray, shape (d,)
-        Standard deviation of each coordinate's step.
-    key : int
-        Stream key, in [0, 2⁶⁴).
-    start : int
-        First element used (the filter advances it by N·d per step).
+    ``x`` (N, d) float64 particles, ``scale`` (d,) the σ of each coordinate's step [units of x], ``start`` the
+    first element used (the filter advances it by N·d per step).
     """
     n, d = x.shape
     check_range(int(start), n * d)
@@ -317,20 +293,8 @@ def gather_add_scaled_normals(x: np.ndarray, rows: np.ndarray, out: np.ndarray, 
                               start: int) -> None:
     """``out[i, j] = x[rows[i], j] + scale[j] · z[start + i·d + j]``: a resampled cloud, already propagated.
 
-    One pass for the bootstrap filter's resampling (gather) and next random-walk
-    step; the same numbers as ``out = x[rows]`` followed by
-    :func:`add_scaled_normals` on ``out``.
-
-    Parameters
-    ----------
-    x : ndarray, shape (N, d), float64
-        Particles before resampling.
-    rows : ndarray of int, shape (N,)
-        Ancestor indexes, in ``[0, N)``.
-    out : ndarray, shape (N, d), float64, C-contiguous, not ``x``
-        Receives the resampled, propagated cloud.
-    scale, key, start
-        As in :func:`add_scaled_normals`.
+    The numbers of ``out = x[rows]`` then :func:`add_scaled_normals` on ``out`` (N, d), in one pass;
+    ``rows`` (N,) are ancestor indexes in [0, N), ``out`` is not ``x``.
     """
     n, d = out.shape
     check_range(int(start), n * d)

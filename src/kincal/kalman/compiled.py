@@ -1,43 +1,24 @@
 """Compiled (numba) Kalman measurement updates for m = 3: the EKF's and the UKF's.
 
-:mod:`kincal.kalman.linear` (:func:`~kincal.kalman.linear.kf_update`,
-:func:`~kincal.kalman.linear.kf_gain`, :func:`~kincal.kalman.linear.kf_covariance`)
-and :mod:`kincal.kalman.ukf` (:func:`~kincal.kalman.ukf.sigma_points`,
-:func:`~kincal.kalman.ukf.ukf_update`) are the reference; they call these under
-the compiled kernel (the default where numba imports; ``KINCAL_KINEMATICS`` and
-:func:`kincal.model.kinematics.use_kernel` choose), the measurement has three
-components and the arrays are float64 of matching shapes.  A sequential filter
-makes a hundred of these small updates (n = 24 parameters): on the numpy path
-each costs 20–50 µs, mostly the call overhead of a dozen or two small numpy and
-LAPACK calls; here one compiled call does the arithmetic.
+The numpy functions of :mod:`kincal.kalman.linear` (``kf_update``, ``kf_gain``,
+``kf_covariance``) and :mod:`kincal.kalman.ukf` (``sigma_points``, ``ukf_update``)
+are the reference; they call these under the compiled kernel
+(:func:`kincal.model.kinematics.use_kernel`) for a three-component measurement
+and float64 arrays of matching shapes.  A numpy update of n = 24 parameters
+costs 20–50 µs, mostly call overhead; one compiled call does the arithmetic
+(``ekf`` 4.6 against 11.9 ms, ``ukf`` 6.9 against 21.5 ms, ``iekf`` 12.9
+against 43.8 ms per 100-pose calibration, CPU time).
 
-The formulas are those of the numpy modules:
-
-* EKF: ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x⁺ = x + K ν``, the covariance
-  in Joseph form ``(I − K H) P (I − K H)ᵀ + K R Kᵀ`` or in the short form
-  ``P − K (P Hᵀ)ᵀ`` of (III.12);
-* UKF: sigma points from the lower Cholesky factor of ``(L + λ) P`` (unblocked,
-  column by column), ``d̂ = W(m) · predicted``, ``P_dd = ((dd)ᵀ W(c)) dd + R``,
-  ``P_xd = ((dx)ᵀ W(c)) dd``, ``K = P_xd P_dd⁻¹``, the covariance in Joseph
-  form with ``H̃ = (P⁻¹ P_xd)ᵀ`` (a Cholesky solve of ``P``) or (II.38)
-  ``P − (K P_dd) Kᵀ``;
-* both: the 3×3 innovation covariance symmetrised and inverted through its
-  closed-form Cholesky factor (the expressions of
-  :func:`kincal.kalman.linear.symmetrise_and_invert3`), ``nis = (νᵀ S⁻¹) ν``,
-  and the new covariance symmetrised ``(P + Pᵀ) / 2``.  The Joseph form is
-  evaluated with ``A = I − K H`` applied as a rank-3 correction,
-  ``A P = P − K (H P)`` and ``(A P) Aᵀ = A P − ((A P) Hᵀ) Kᵀ`` (about 5·3n²
-  multiply–adds instead of the 2 n³ of two dense products): the same matrix,
-  other rounding.
-
-Results agree with the numpy path to rounding, not bit for bit
-(``tests/test_filter_numba.py``, ``tests/test_ukf_numba.py``).  When a factor
-meets a pivot that is not positive (or NaN), or the shapes do not fit, the
-kernels report it and the caller takes the numpy path, which raises (or inverts
-with :func:`numpy.linalg.inv`) as it always did.  The EKF and UKF kernels share
-their helpers and live in one file so that numba's on-disk cache, keyed on the
-file, never keeps a kernel compiled against an older helper.  No ``fastmath``:
-the reductions keep their order.
+The formulas are the numpy modules': the 3×3 innovation covariance
+symmetrised and inverted through its closed-form Cholesky factor (the
+expressions of :func:`kincal.kalman.linear.symmetrise_and_invert3`), the Joseph
+form evaluated with ``A = I − K H`` as a rank-3 correction (``A P = P − K (H P)``,
+``(A P) Aᵀ = A P − ((A P) Hᵀ) Kᵀ``: the same matrix, other rounding), the new
+covariance symmetrised.  Results agree with numpy to rounding
+(``tests/test_kalman_kernels.py``).  A pivot that is not positive (or NaN), or
+shapes that do not fit, are reported and the caller takes the numpy path, which
+raises.  The helpers live in this one file so that numba's on-disk cache, keyed
+on the file, never keeps a kernel compiled against an older helper; no ``fastmath``.
 """
 
 from __future__ import annotations
@@ -108,6 +89,21 @@ def _gain_and_mean(M, s11, s21, s31, s22, s32, s33, innovation, x, K, x_new):
         x_new[i] = x[i] + (k0 * nu0 + k1 * nu1 + k2 * nu2)
 
 
+def _times_Ht(A, H, out):
+    """``out (n, 3) = A (n, n) Hᵀ``, H indexable as (3, n), each entry summed along A's row."""
+    n = A.shape[0]
+    for i in range(n):
+        a0 = 0.0
+        a1 = 0.0
+        a2 = 0.0
+        for j in range(n):
+            t = A[i, j]
+            a0 += t * H[0, j]
+            a1 += t * H[1, j]
+            a2 += t * H[2, j]
+        out[i, 0], out[i, 1], out[i, 2] = a0, a1, a2
+
+
 def _joseph(P, H, R, K, P_new):
     """``P_new = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` as rank-3 corrections; H indexable as (3, n)."""
     n = P.shape[0]
@@ -130,17 +126,9 @@ def _joseph(P, H, R, K, P_new):
             P_new[i, k] = P[i, k] - (k0 * G[0, k] + k1 * G[1, k] + k2 * G[2, k])
     # C = T Hᵀ (n, 3); KR = K R (n, 3)
     C = np.empty((n, 3))
+    _times_Ht(P_new, H, C)
     KR = np.empty((n, 3))
     for i in range(n):
-        c0 = 0.0
-        c1 = 0.0
-        c2 = 0.0
-        for j in range(n):
-            t = P_new[i, j]
-            c0 += t * H[0, j]
-            c1 += t * H[1, j]
-            c2 += t * H[2, j]
-        C[i, 0], C[i, 1], C[i, 2] = c0, c1, c2
         for s in range(3):
             KR[i, s] = K[i, 0] * R[0, s] + K[i, 1] * R[1, s] + K[i, 2] * R[2, s]
     # T Aᵀ + K R Kᵀ = T − C Kᵀ + KR Kᵀ
@@ -171,16 +159,7 @@ def _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
     n = x.shape[0]
     for r in range(3):
         innovation[r] = z[r] - hx[r]
-    for i in range(n):
-        a0 = 0.0
-        a1 = 0.0
-        a2 = 0.0
-        for j in range(n):
-            p = P[i, j]
-            a0 += p * H[0, j]
-            a1 += p * H[1, j]
-            a2 += p * H[2, j]
-        PHt[i, 0], PHt[i, 1], PHt[i, 2] = a0, a1, a2
+    _times_Ht(P, H, PHt)
     for r in range(3):
         for s in range(3):
             acc = 0.0
@@ -227,23 +206,6 @@ def _shapes_fit(x, P, z, H, R, hx):
     n = x.shape[0]
     return (P.shape[0] == n and P.shape[1] == n and H.shape[0] == 3 and H.shape[1] == n and z.shape[0] == 3
             and hx.shape[0] == 3 and R.shape[0] == 3 and R.shape[1] == 3)
-
-
-def update(x, P, z, H, R, hx, joseph, x_new, P_new, innovation, S, K):
-    """The whole of :func:`kincal.kalman.linear.kf_update` into the given outputs (n from ``x``).
-
-    Returns (ok, nis); ok is False, with nothing written, when the shapes do
-    not fit, and False when S is not positive definite.
-    """
-    n = x.shape[0]
-    if not _shapes_fit(x, P, z, H, R, hx):
-        return False, 0.0
-    S_inv = np.empty((3, 3))
-    PHt = np.empty((n, 3))
-    if not _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
-        return False, 0.0
-    _covariance(P, H, R, K, PHt, joseph, P_new)
-    return True, _nis(innovation, S_inv)
 
 
 def gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
@@ -405,6 +367,7 @@ if AVAILABLE:
     _inline = numba.njit(cache=True, fastmath=False, inline="always")
     _symmetrise_invert3 = _inline(_symmetrise_invert3)
     _gain_and_mean = _inline(_gain_and_mean)
+    _times_Ht = _inline(_times_Ht)
     _joseph = _inline(_joseph)
     _symmetrise = _inline(_symmetrise)
     _gain = _inline(_gain)
@@ -414,7 +377,6 @@ if AVAILABLE:
     _cholesky = _inline(_cholesky)
     _solve_spd = _inline(_solve_spd)
     _jit = numba.njit(cache=True, fastmath=False)
-    update = _jit(update)
     gain = _jit(gain)
     covariance = _jit(covariance)
     ukf_sigma_points = _jit(ukf_sigma_points)
