@@ -1,6 +1,8 @@
 """The main job's plumbing (kincal.pipeline): planning, checking and executing notebook runs."""
 
+import contextlib
 import json
+import os
 import shutil
 import subprocess
 import textwrap
@@ -24,16 +26,15 @@ def _notebook(cells, validator=None):
     }
 
 
-@pytest.fixture
-def notebooks(tmp_path, monkeypatch):
-    folder = tmp_path / "notebooks"
+def _write_notebooks(root):
+    """``root/notebooks``: a tiny notebook with a validator (``root/checks.py``) and one extra run."""
+    folder = root / "notebooks"
     folder.mkdir()
-    (tmp_path / "checks.py").write_text(textwrap.dedent("""
+    (root / "checks.py").write_text(textwrap.dedent("""
         def check(seed, count, label):
             if count < 0:
                 raise ValueError(f"count must be >= 0, got {count}")
     """))
-    monkeypatch.syspath_prepend(str(tmp_path))
     cells = [
         'seed = 1\ncount = 3\nlabel = "a"\noutput_dir = "scratch"',
         "import json, pathlib\npathlib.Path(output_dir, 'out.json').write_text(json.dumps([seed, count, label]))",
@@ -41,6 +42,36 @@ def notebooks(tmp_path, monkeypatch):
     (folder / "01_tiny.ipynb").write_text(json.dumps(_notebook(cells, validator="checks:check")))
     (folder / "runs.toml").write_text('[[run]]\nnotebook = "01_tiny.ipynb"\nname = "01_tiny_big"\nparameters = { count = 30 }\n')
     return folder
+
+
+@pytest.fixture
+def notebooks(tmp_path, monkeypatch):
+    monkeypatch.syspath_prepend(str(tmp_path))
+    return _write_notebooks(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def default_run(tmp_path_factory):
+    """The tiny notebooks run once at their defaults, without a book (two kernels, shared by the tests
+    that only read the run): ``(notebooks, run folder, what the run printed to stderr)``.
+
+    The stderr of this process and of the kernels it starts (they inherit file descriptor 2) goes to a
+    file while the run lasts, as ``capfd`` would capture it in a test.
+    """
+    root = tmp_path_factory.mktemp("default_run")
+    notebooks = _write_notebooks(root)
+    with pytest.MonkeyPatch.context() as patch, open(root / "stderr.txt", "w+") as sink:
+        patch.syspath_prepend(str(root))
+        saved = os.dup(2)
+        os.dup2(sink.fileno(), 2)
+        try:
+            with contextlib.redirect_stderr(sink):
+                out = reproduce(root / "runs" / "first", notebooks_dir=notebooks, book=False, log=lambda *_: None)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        sink.seek(0)
+        return notebooks, out, sink.read()
 
 
 def test_planned_runs_include_extra_runs(notebooks):
@@ -62,9 +93,8 @@ def test_check_run_rejects_bad_parameters_before_running(notebooks):
         check_run(NotebookRun(notebooks / "nope.ipynb", "x"))
 
 
-def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
-    out = tmp_path / "runs" / "first"
-    reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
+def test_reproduce_executes_into_a_new_run_folder(default_run):
+    notebooks, out, _ = default_run
     assert json.loads((out / "results" / "01_tiny" / "out.json").read_text()) == [1, 3, "a"]
     assert json.loads((out / "results" / "01_tiny_big" / "out.json").read_text()) == [1, 30, "a"]
     executed = json.loads((out / "notebooks" / "01_tiny.ipynb").read_text())
@@ -72,19 +102,18 @@ def test_reproduce_executes_into_a_new_run_folder(notebooks, tmp_path):
     record = json.loads((out / "run.json").read_text())
     assert [r["name"] for r in record["runs"]] == ["01_tiny", "01_tiny_big"]
     assert record["complete"] is False  # no book
-    assert not (tmp_path / "runs" / "latest").exists()  # latest only points at complete runs
+    assert not (out.parent / "latest").exists()  # latest only points at complete runs
     assert (out / "index.html").is_file()
     with pytest.raises(PipelineError, match="already exists; choose another --out or pass --force"):
         reproduce(out, notebooks_dir=notebooks, book=False, log=lambda *_: None)
 
 
-def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(notebooks, tmp_path, capfd):
+def test_kernels_run_on_local_sockets_and_say_nothing_about_their_transport(default_run, tmp_path):
     from kincal.pipeline import kernel_config
 
     config = kernel_config(tmp_path / "sockets")
     assert config.KernelManager.transport == "ipc" and config.KernelManager.ip == str(tmp_path / "sockets" / "kernel")
-    reproduce(tmp_path / "run", notebooks_dir=notebooks, book=False, log=lambda *_: None)
-    err = capfd.readouterr().err
+    err = default_run[2]  # what the run of the two notebooks printed to stderr
     # ipykernel's transport warning, printed once per notebook before.  (Other kernel lines are not this
     # test's business: under xdist a kernel stopped by an earlier test of this file may still print its
     # "KeyboardInterrupt caught in kernel" to the shared stderr while this test runs.)
