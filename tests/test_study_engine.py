@@ -1,4 +1,4 @@
-"""Monte Carlo engine: reproducible trials, recorded failures, cache and resume, joblib and Dask."""
+"""Monte Carlo engine: reproducible trials, recorded failures, cache and resume, tasks (Dask: test_study_dask)."""
 
 import inspect
 import json
@@ -202,38 +202,6 @@ def test_progress_bar_goes_to_the_given_stream_and_the_library_is_silent_by_defa
     assert captured.err == "" and captured.out == ""
 
 
-def test_loky_and_two_worker_dask_cluster_give_the_local_results():
-    distributed = pytest.importorskip("distributed")
-    from joblib import parallel_backend
-
-    specs = tiny_specs(seeds=(0,), labels=("lse", "ekf"), noises=("gaussian", "student-t", "tracker"))
-    local = without_timings(run_study(specs, n_jobs=1, progress_stream=False))
-    loky = without_timings(run_study(specs, n_jobs=2, progress_stream=False))
-    pd.testing.assert_frame_equal(loky, local, check_exact=True)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
-        with parallel_backend("dask"):
-            dask = without_timings(run_study(specs, n_jobs=-1, progress_stream=False))
-        workers = client.run(lambda: __import__("os").getpid())
-    assert len(workers) == 2
-    pd.testing.assert_frame_equal(dask, local, check_exact=True)
-
-
-def test_cluster_tasks_hold_every_trial_once_in_bounded_mixed_batches():
-    from kincal.study.engine import MAX_TRIALS_PER_TASK, TASKS_PER_WORKER, trial_batches
-
-    for count in (0, 1, 7, 100, 278, 7700):
-        specs = list(range(count))
-        for workers in (1, 2, 8):
-            batches = trial_batches(specs, workers)
-            assert sorted(s for batch in batches for s in batch) == specs
-            assert all(1 <= len(batch) <= MAX_TRIALS_PER_TASK for batch in batches)
-            if count >= TASKS_PER_WORKER * workers:
-                assert len(batches) >= min(TASKS_PER_WORKER * workers, count)
-    batches = trial_batches(list(range(40)), 2)  # size 5, strided: each batch spans the design
-    assert batches[0] == [0, 8, 16, 24, 32]
-
-
 def _every_kind_of_trial():
     """Every method variant on shared campaigns, a perturbed start and a smaller pose count (tiny sizes)."""
     cheap = {"smc": {"n_particles": 60, "max_moves": 3}, "pf-memoir": {"n_particles": 200},
@@ -263,30 +231,34 @@ def test_the_campaign_cache_changes_no_record():
 
 
 def test_a_method_cannot_change_the_campaign_the_next_one_sees(monkeypatch):
-    import kincal.calibration as calibration
+    import importlib
+
     from kincal.study.trial import clear_campaign_cache
 
+    trial_module = importlib.import_module("kincal.study.trial")  # (kincal.study.trial is the spec factory)
     spec = trial("gaussian", "realistic", "lse", seed=5, **TINY)
     clear_campaign_cache()
     reference = run_trial(spec, reuse_campaign=False)
-    real = calibration.calibrate
+    real, vandalised = trial_module.calibrate, []
 
     def vandal(robot, dataset, method, **options):
         dataset.positions[...] += 1.0  # a method writing into its input
+        vandalised.append(method)
         return real(robot, dataset, method, **options)
 
-    monkeypatch.setattr(calibration, "calibrate", vandal)
+    monkeypatch.setattr(trial_module, "calibrate", vandal)
     run_trial(spec.replace(label="lse-again"))
-    monkeypatch.setattr(calibration, "calibrate", real)
+    assert vandalised == ["lse"]
+    monkeypatch.setattr(trial_module, "calibrate", real)
     again = run_trial(spec)
     for record in (reference, again):
         record.pop("run_time_s"), record.pop("trial_time_s")
     assert again == reference
 
 
-def test_trials_of_a_campaign_run_together_and_share_a_cluster_task():
+def test_trials_of_a_campaign_run_together_and_share_a_task():
     from kincal.study.design import all_trials, design
-    from kincal.study.engine import MAX_TRIALS_PER_TASK, by_campaign, trial_batches
+    from kincal.study.engine import MAX_TRIALS_PER_TASK, TASKS_PER_WORKER, by_campaign, trial_batches
     from kincal.study.spec import campaign_key
 
     specs = all_trials(design("ci"))
@@ -295,16 +267,21 @@ def test_trials_of_a_campaign_run_together_and_share_a_cluster_task():
     keys = [campaign_key(s) for s in ordered]
     assert 1 + sum(a != b for a, b in zip(keys, keys[1:])) == len(set(keys))  # each campaign in one run
     assert len(set(keys)) < len(specs) / 4  # the methods of a cell (and its perturbed starts) share one campaign
+    assert trial_batches([], 2) == []
     for workers in (1, 2, 8):
-        batches = trial_batches(ordered, workers, group=campaign_key)
-        assert sorted(s.key() for b in batches for s in b) == sorted(s.key() for s in specs)
-        assert all(1 <= len(b) <= MAX_TRIALS_PER_TASK for b in batches)
+        batches = trial_batches(ordered, workers)
+        assert [s.key() for b in batches for s in b] == [s.key() for s in ordered]  # every trial once, in order
         homes = {}
         for j, batch in enumerate(batches):
             for spec in batch:
                 homes.setdefault(campaign_key(spec), set()).add(j)
-        # a campaign is split only where it holds more trials than a task may
-        assert all(len(h) == 1 or keys.count(k) > MAX_TRIALS_PER_TASK for k, h in homes.items())
+        assert all(len(h) == 1 for h in homes.values())  # a campaign is never split
+        # campaigns are merged up to the batch size; a task larger than it is one campaign
+        size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * workers)))
+        assert all(len(b) <= size or len({campaign_key(s) for s in b}) == 1 for b in batches)
+        merged = [a + b for a, b in zip(batches, batches[1:])]
+        assert all(len(m) > size for m in merged)  # no two neighbours that would fit in one task
+    assert len(trial_batches(ordered, 8)) >= TASKS_PER_WORKER * 8
 
 
 def test_chapter_6_states_the_perturbed_start_the_study_uses():

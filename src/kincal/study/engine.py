@@ -3,22 +3,20 @@
 :func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and
 returns one DataFrame row per trial.
 
-Parallelism is joblib's: ``Parallel(n_jobs=...)`` with the loky backend (one
-process per core) on this machine, or any joblib backend active around the
-call — in particular Dask's, which runs the same trials on a cluster::
+Parallelism: with ``n_jobs`` > 1 the trials go to worker processes in tasks of
+whole campaigns (:func:`trial_batches`: each campaign is simulated once, in one
+worker, and one task of several trials amortises the per-task cost of a
+cluster); loky's processes on this machine, each with its share of the cores
+for numba's and the BLAS' threads (:func:`worker_environment`), or the workers
+of the joblib backend active around the call — in particular Dask's::
 
     from dask.distributed import Client
     from joblib import parallel_backend
     with Client("tcp://scheduler:8786"), parallel_backend("dask"):
-        table = run_study(specs, cache_dir="cache")
+        table = run_study(specs, cache_dir="cache", n_jobs=-1)
 
 (``kincal study --dask-scheduler ADDRESS`` does this; ``--dask-local N`` starts
-a local cluster of N worker processes.)  On a cluster each task runs several
-trials (:func:`trial_batches`: up to :data:`MAX_TRIALS_PER_TASK`, at least
-:data:`TASKS_PER_WORKER` tasks per worker where the count allows), since one
-trial is too short for a cluster's per-task cost, and the trials of one campaign
-go to the same task (:func:`by_campaign`: each worker simulates a campaign once); the records still reach the
-cache one by one as their task finishes.  The workers need ``kincal`` and its
+a local cluster of N worker processes.)  The workers need ``kincal`` and its
 dependencies importable — the same environment as the client.  Each trial
 depends on its specification only (seeds derived from it), so the backend and
 the number of workers change nothing but the timings.
@@ -48,8 +46,8 @@ naive remaining-time estimate.  The library installs no log handler: the
 
 from __future__ import annotations
 
+import functools
 import json
-import math
 import logging
 import os
 import sys
@@ -178,37 +176,45 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
 
 
-def _local_parallel(function, specs, n_jobs: int):
-    """Yield ``function(spec)`` for every spec, as they finish, from loky worker processes.
+def worker_environment(workers: int) -> dict[str, str]:
+    """Thread counts for a study worker process: the cores shared out, numba's and the BLAS' alike.
 
-    At most two trials per worker are in flight.  The workers watch this process
-    (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
-    queued trials are cancelled and the workers killed before the exception goes on.
+    Without it each of ``workers`` processes would start as many kernel threads as the machine has
+    cores (numba's parallel kernels, OpenBLAS), and on two cores four threads take turns.
+    """
+    threads = str(max(1, (os.cpu_count() or 1) // max(1, int(workers))))
+    return {name: threads for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                       "MKL_NUM_THREADS")}
+
+
+def _local_parallel(function, tasks, workers: int):
+    """Yield ``function(task)`` for every task, as they finish, from ``workers`` loky worker processes.
+
+    At most two tasks per worker are in flight; the workers get :func:`worker_environment` and watch this
+    process (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
+    queued tasks are cancelled and the workers killed before the exception goes on.
     """
     import threading
     from concurrent.futures import FIRST_COMPLETED, wait
 
     from joblib.externals.loky import get_reusable_executor
 
-    workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
-    executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent,
-                                     initargs=(os.getpid(),), reuse=False)
-    todo = iter(specs)
+    executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
+                                     reuse=False, env=worker_environment(workers))
+    todo = iter(tasks)
     pending: set = set()
     finished = False
 
     def refill():
-        for spec in todo:
-            pending.add(executor.submit(function, spec))
+        for task in todo:
+            pending.add(executor.submit(function, task))
             if len(pending) >= 2 * workers:
                 break
 
     try:
         refill()
         while pending:
-            done, rest = wait(pending, return_when=FIRST_COMPLETED)
-            pending.clear()
-            pending.update(rest)
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 yield future.result()
             refill()
@@ -335,13 +341,16 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
-        elif _dask_backend_active():
-            # Several trials per task: one trial (~0.1 s) is too short for a cluster's per-task cost.
-            batches = trial_batches(todo, _dask_workers(n_jobs), group=campaign_key)
-            results = _flatten(Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
-                delayed(run_trial_batch)(trial_function, batch) for batch in batches))
-        else:
-            results = _local_parallel(trial_function, todo, n_jobs)
+        else:  # tasks of whole campaigns: each is simulated once, in one worker
+            task = functools.partial(run_trial_batch, trial_function)
+            if _dask_backend_active():
+                batches = trial_batches(todo, _dask_workers(n_jobs))
+                tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
+                    delayed(task)(batch) for batch in batches)
+            else:
+                workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
+                tasks = _local_parallel(task, trial_batches(todo, workers), workers)
+            results = _flatten(tasks)
         try:
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
@@ -381,38 +390,26 @@ def by_campaign(specs: list) -> list:
     return [spec for group in groups.values() for spec in group]
 
 
-def trial_batches(specs: list, workers: int, group: Callable | None = None) -> list[list]:
-    """Split ``specs`` into tasks of several trials for a cluster of ``workers`` workers.
+def trial_batches(specs: list, workers: int) -> list[list]:
+    """Split ``specs`` into the tasks of ``workers`` worker processes: whole campaigns, merged.
 
-    The batch size is ``len(specs) / (TASKS_PER_WORKER * workers)``, between 1
-    and :data:`MAX_TRIALS_PER_TASK`.  Without ``group``, batches are strided
-    (batch j holds trials j, j + n_batches, …) so that each mixes the kinds of
-    trial of the design (methods of very different costs come in runs) and the
-    tasks cost about the same.  With ``group`` (``spec -> key``, e.g.
-    :func:`~kincal.study.spec.campaign_key`), the specs of one key stay together
-    in one batch (in pieces of at most :data:`MAX_TRIALS_PER_TASK`), so a worker
-    simulates each campaign once; consecutive groups fill a batch up to the batch
-    size (a campaign holds every method, so its cost is already a mix).  Every
-    spec is in exactly one batch.
+    The trials of one campaign (:func:`~kincal.study.spec.campaign_key`) stay in one task, so
+    a worker simulates each campaign once (never split, even when it holds more than the
+    batch size); consecutive campaigns are merged while the task holds at most
+    ``len(specs) / (TASKS_PER_WORKER * workers)`` trials, between 1 and
+    :data:`MAX_TRIALS_PER_TASK`.  Every spec is in exactly one task, in the given order.
     """
     specs = list(specs)
-    if not specs:
-        return []
     size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * max(1, int(workers)))))
-    if group is None:
-        n_batches = math.ceil(len(specs) / size)
-        return [specs[j::n_batches] for j in range(n_batches)]
     groups: dict = {}
     for spec in specs:
-        groups.setdefault(group(spec), []).append(spec)
+        groups.setdefault(campaign_key(spec), []).append(spec)
     batches: list[list] = []
     for members in groups.values():
-        for start in range(0, len(members), MAX_TRIALS_PER_TASK):
-            piece = members[start:start + MAX_TRIALS_PER_TASK]
-            if batches and len(batches[-1]) + len(piece) <= size:
-                batches[-1].extend(piece)
-            else:
-                batches.append(list(piece))
+        if batches and len(batches[-1]) + len(members) <= size:
+            batches[-1].extend(members)
+        else:
+            batches.append(list(members))
     return batches
 
 

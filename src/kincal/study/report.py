@@ -11,6 +11,7 @@ from pathlib import Path
 from kincal.io.files import atomic_open, atomic_write
 from kincal.study import claims, summary
 from kincal.study.design import SIZES, design, run_design
+from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
@@ -32,7 +33,8 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         run on its workers through ``joblib.parallel_backend("dask")``.
     dask_local : int, optional
         Start a local Dask cluster with this many single-threaded worker
-        processes instead.
+        processes instead (each with its share of the cores for numba's and the
+        BLAS' threads; a remote cluster's workers are set up by whoever starts them).
     progress_every : int
     progress_stream : file or False, optional
     **overrides
@@ -57,18 +59,17 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         if dask_local is not None:
             logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
             cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
+                                   dashboard_address=None, env=worker_environment(int(dask_local)))
         else:
             logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
-            cluster, client = None, Client(dask_scheduler)
+            cluster = None
         try:
-            workers = len(client.scheduler_info()["workers"])
-            logger.info("%d Dask workers", workers)
-            with parallel_backend("dask"):
-                out = run_design(sub_studies, n_jobs=-1, **options)
+            with Client(cluster or dask_scheduler) as client:
+                workers = len(client.scheduler_info()["workers"])
+                logger.info("%d Dask workers", workers)
+                with parallel_backend("dask"):
+                    out = run_design(sub_studies, n_jobs=-1, **options)
         finally:
-            client.close()
             if cluster is not None:
                 cluster.close()
         backend = f"dask ({dask_scheduler or 'local cluster'})"

@@ -23,7 +23,14 @@ import warnings
 import numpy as np
 
 from kincal.analysis import identifiability
+from kincal.analysis.metrics import evaluate, noise_floor, parameter_error
+from kincal.calibration import calibrate
+from kincal.calibration.base import uses_field
+from kincal.calibration.compare import true_vector
+from kincal.formats.robots import load_robot
 from kincal.io.json import to_jsonable
+from kincal.model.error_model import CalibrationModel
+from kincal.simulation import parse_noise, simulate_campaign
 from kincal.study.spec import (START_STD, TrialSpec, campaign_key, data_seed, method_seed, start_scale,
                                start_seed)
 
@@ -87,9 +94,6 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
         structural null direction into a barely identifiable one; the
         Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
     """
-    from kincal.analysis.metrics import noise_floor
-    from kincal.model.error_model import CalibrationModel
-
     J = CalibrationModel(robot, identification.joints).jacobian(truth_vector)
     Jv = CalibrationModel(robot, validation.joints).jacobian(truth_vector)
     sigma = _noise_std(noise, identification)  # (M, 3)
@@ -123,12 +127,8 @@ def _simulate(key: tuple):
     tuple
         Identification and validation :class:`~kincal.formats.dataset.Dataset`, the true parameter vector (24,).
     """
-    from kincal.calibration.compare import true_vector
-    from kincal.formats.robots import load_robot
-    from kincal.simulation import parse_noise, simulate_campaign
-
     robot_name, truth, noise, n_identification, n_validation, coverage, seed = key
-    robot = load_robot(robot_name)
+    robot = _robot(robot_name)
     identification, validation = simulate_campaign(
         robot, truth=truth, n_identification=n_identification, n_validation=n_validation,
         noise=parse_noise(noise), coverage=coverage, rng=seed)
@@ -137,13 +137,12 @@ def _simulate(key: tuple):
 
 def _floor(key: tuple) -> dict:
     """:func:`campaign_floor` of the campaign of ``key``."""
-    from kincal.formats.robots import load_robot
-    from kincal.simulation import parse_noise
-
     identification, validation, truth = _cached_simulate(key)
-    return campaign_floor(load_robot(key[0]), identification, validation, truth, parse_noise(key[2]))
+    return campaign_floor(_robot(key[0]), identification, validation, truth, parse_noise(key[2]))
 
 
+#: The built-in robots by name, read once per process (a Robot is immutable: its arrays are read-only).
+_robot = functools.lru_cache(maxsize=None)(load_robot)
 _cached_simulate = functools.lru_cache(maxsize=CAMPAIGN_CACHE_SIZE)(_simulate)
 _cached_floor = functools.lru_cache(maxsize=CAMPAIGN_CACHE_SIZE)(_floor)
 
@@ -184,12 +183,6 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
         (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
         ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
     """
-    from kincal.calibration import calibrate
-    from kincal.calibration.base import uses_field
-    from kincal.analysis.metrics import evaluate, parameter_error
-    from kincal.formats.robots import load_robot
-    from kincal.simulation import parse_noise
-
     t0 = time.perf_counter()
     record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
               "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [], "fixed_parameters": [],
@@ -197,7 +190,7 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
               "n_warnings": 0, "warnings": []}
     stage = "simulate"
     try:
-        robot = load_robot(spec.robot)
+        robot = _robot(spec.robot)
         key = campaign_key(spec)
         if reuse_campaign:  # a private copy: a method may not change what the next trial sees
             identification, validation, truth = copy.deepcopy(_cached_simulate(key))

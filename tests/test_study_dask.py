@@ -1,0 +1,104 @@
+"""The study on Dask: a local cluster and a real ``dask scheduler`` / ``dask worker`` pair give the local results.
+
+The records are compared exactly: a trial depends on its specification only (its seeds derive
+from it), so the backend and the number of workers may change the timings and nothing else.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pandas as pd
+import pytest
+
+from kincal.study import run_study, trial, without_timings
+from kincal.study.report import run_sized_study
+
+distributed = pytest.importorskip("distributed")
+
+#: A tiny study with every sub-study: 6 main trials, 2 pose-sweep trials (the one with 12 poses is a main
+#: trial), 2 perturbed starts (ekf, lm): 9 distinct trials of cheap methods on few poses.
+TINY = dict(seeds=1, pose_seeds=1, start_seeds=1, noises=("gaussian", "student-t"), truths=("realistic",),
+            methods=("lse", "ekf", "lm"), pose_methods=("lse",), pose_counts=(8, 12), n_identification=12,
+            n_validation=6)
+
+
+def test_loky_and_a_two_worker_local_cluster_give_the_local_results():
+    from joblib import parallel_backend
+
+    specs = [trial(noise, "realistic", label, seed=0, n_identification=12, n_validation=6)
+             for noise in ("gaussian", "student-t", "tracker") for label in ("lse", "ekf")]
+    local = without_timings(run_study(specs, n_jobs=1, progress_stream=False))
+    loky = without_timings(run_study(specs, n_jobs=2, progress_stream=False))
+    pd.testing.assert_frame_equal(loky, local, check_exact=True)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+        with parallel_backend("dask"):
+            dask = without_timings(run_study(specs, n_jobs=-1, progress_stream=False))
+        workers = client.run(os.getpid)
+    assert len(workers) == 2
+    pd.testing.assert_frame_equal(dask, local, check_exact=True)
+
+
+def _scheduler_address(path, processes, timeout=60.0) -> str:
+    """The address the scheduler wrote to its scheduler file (it writes it once it listens)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if any(p.poll() is not None for p in processes):
+            raise RuntimeError("the dask scheduler exited before it listened")
+        try:
+            return json.loads(path.read_text())["address"]
+        except (OSError, ValueError, KeyError):  # not written yet, or half written
+            time.sleep(0.2)
+    raise TimeoutError("the dask scheduler wrote no scheduler file")
+
+
+@pytest.fixture
+def dask_scheduler(tmp_path):
+    """A real ``dask scheduler`` and one single-threaded ``dask worker``, as subprocesses; stopped afterwards.
+
+    Each runs in its own session, so the whole group (the worker's nanny and its worker process)
+    is terminated, then killed if it lingers, whether the test passed or failed.
+    """
+    processes = []
+    log = open(tmp_path / "dask.log", "w")
+
+    def start(*args):
+        processes.append(subprocess.Popen([sys.executable, "-m", *args], stdout=log, stderr=subprocess.STDOUT,
+                                          cwd=tmp_path, start_new_session=True))
+
+    try:
+        start("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+              "--scheduler-file", "scheduler.json")
+        address = _scheduler_address(tmp_path / "scheduler.json", processes)
+        start("distributed.cli.dask_worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard")
+        with distributed.Client(address, timeout=60) as client:
+            client.wait_for_workers(1, timeout=60)
+        yield address
+    finally:
+        for process in reversed(processes):  # the worker first: it leaves the scheduler cleanly
+            for sig, wait in ((signal.SIGTERM, 20), (signal.SIGKILL, 10)):
+                try:
+                    os.killpg(process.pid, sig)
+                    process.wait(timeout=wait)
+                    break
+                except ProcessLookupError:
+                    break
+                except subprocess.TimeoutExpired:
+                    continue
+        log.close()
+
+
+def test_a_dask_scheduler_run_gives_the_local_results(tmp_path, dask_scheduler):
+    local = run_sized_study("ci", cache_dir=tmp_path / "local", progress_stream=False, **TINY)
+    remote = run_sized_study("ci", cache_dir=tmp_path / "remote", dask_scheduler=dask_scheduler,
+                             progress_stream=False, **TINY)
+    assert remote["timing"]["workers"] == 1
+    assert remote["timing"]["backend"] == f"dask ({dask_scheduler})"
+    assert remote["timing"]["trials"] == local["timing"]["trials"] == 9
+    assert (remote["all"]["status"] == "ok").all(), remote["all"]["error"].tolist()
+    for name in ("main", "poses", "start"):
+        pd.testing.assert_frame_equal(without_timings(remote[name]), without_timings(local[name]), check_exact=True)
