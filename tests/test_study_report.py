@@ -2,11 +2,12 @@
 
 import json
 
+import pandas as pd
 import pytest
 
 from kincal.cli import main as cli_main
 from kincal.study.design import SIZES, all_trials, design, settings
-from kincal.study.report import run_sized_study, validate_notebook_parameters, write_outputs
+from kincal.study.report import full_size_comparison, run_sized_study, validate_notebook_parameters, write_outputs
 from kincal.study.spec import NOISE_MODELS, VARIANTS
 
 TINY = dict(seeds=1, noises=("gaussian", "laplace"), methods=("lse", "ekf", "ekf-memoir", "ekf+pf"),
@@ -68,7 +69,18 @@ def test_sized_run_writes_tables_and_figures(tmp_path):
         assert written[name].exists() and written[name].stat().st_size > 0, name
     timing = json.loads(written["timing"].read_text())
     assert timing["trials"] == len(results["all"])
+    assert set(timing["code"]) == {"lse", "ekf", "ekf-memoir", "ekf+pf"}
     assert not list((tmp_path / "out").glob(".*"))
+    # chapter 6 compares its verdicts with a full-size run's claims.csv and timing.json
+    same = full_size_comparison(results["claims"], tmp_path / "out")
+    assert same["table"]["same"].all() and same["differ"] == [] and same["changed"] == []
+    claims = pd.read_csv(written["claims"])
+    claims.loc[0, "verdict"] = "inconclusive" if claims.loc[0, "verdict"] != "inconclusive" else "holds"
+    claims.to_csv(written["claims"], index=False)
+    timing["code"]["ekf"] = "0" * 16  # the full run used another ekf
+    written["timing"].write_text(json.dumps(timing))
+    other = full_size_comparison(results["claims"], tmp_path / "out")
+    assert other["differ"] == [claims.loc[0, "claim"]] and other["changed"] == ["ekf"]
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -89,7 +101,10 @@ def test_cli_dask_options_are_exclusive(capsys):
 
 
 def test_notebook_validator():
-    validate_notebook_parameters(size="ci", seeds=None, seed=0, n_jobs=2)
+    from kincal.notebook_parameters import monte_carlo  # bounds, then the study's own check of the size
+
+    monte_carlo(size="ci", seeds=None, seed=0, n_jobs=2)
+    validate_notebook_parameters(size="book")
     for bad in ({"size": "xl"}, {"seeds": 0}, {"n_jobs": 0}, {"seed": -1}):
         with pytest.raises(ValueError):
-            validate_notebook_parameters(**bad)
+            monte_carlo(**bad)

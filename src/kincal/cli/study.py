@@ -92,11 +92,6 @@ def run(args) -> int:
     print(f"study {args.size}: {timing['trials']} trials ({failed} failed) in {timing['wall_s']:.0f} s wall, "
           f"{timing['trial_time_s']:.0f} s of trial time, {timing['backend']} with {timing['workers']} workers; "
           f"wrote {len(written)} files to {args.out}")
-    claims = results.get("claims")
-    if claims is None:
-        from kincal.study.claims import claims_table
-
-        claims = claims_table(results)
-    for _, row in claims.iterrows():
+    for _, row in results["claims"].iterrows():
         print(f"  {row['verdict']:>14}  {row['claim']}")
     return 0

@@ -250,22 +250,20 @@ class _StudyProgress:
     a terminal the bar); the first and last always.
     """
 
-    def __init__(self, total: int, cached: int, *, every: int = 10, stream=None, label: str = "study"):
+    def __init__(self, total: int, cached: int, *, every: int = 10, stream=None):
         from tqdm import tqdm
 
         self.total, self.cached, self.every = int(total), int(cached), max(1, int(every))
-        self.label = label
-        self.done = 0
-        self.failed = 0
+        self.done = self.failed = 0
         self.start = time.perf_counter()
-        logger.info("%s: %d trials, %d from the cache, %d to run", label, self.total, self.cached, self.todo)
+        logger.info("study: %d trials, %d from the cache, %d to run", self.total, self.cached, self.todo)
         if stream is False:
             file, disable = sys.stderr, True
         elif stream is None:
             file, disable = sys.stderr, None  # tqdm: off when the stream is not a terminal
         else:
             file, disable = stream, False
-        self.bar = tqdm(total=self.total, initial=self.cached, desc=label, unit="trial", file=file,
+        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=file,
                         disable=disable, dynamic_ncols=True)
 
     @property
@@ -284,16 +282,15 @@ class _StudyProgress:
         if last or (self.bar.disable and self.done % self.every == 0):
             elapsed = time.perf_counter() - self.start
             left = elapsed / self.done * (self.todo - self.done)
-            logger.info("%s: %d/%d done (%d failed), %.0f s elapsed, ~%.0f s left", self.label,
-                        self.cached + self.done, self.total, self.failed, elapsed, left)
+            logger.info("study: %d/%d done (%d failed), %.0f s elapsed, ~%.0f s left", self.cached + self.done,
+                        self.total, self.failed, elapsed, left)
 
     def close(self) -> None:
         self.bar.close()
 
 
 def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, progress_every: int = 10,
-              progress_stream=None, trial_function: Callable[[TrialSpec], dict] = run_trial,
-              label: str = "study"):
+              progress_stream=None, trial_function: Callable[[TrialSpec], dict] = run_trial):
     """Run (or load from the cache) every trial of ``specs``.
 
     Parameters
@@ -314,8 +311,6 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     trial_function : callable
         ``spec -> record``; :func:`~kincal.study.trial.run_trial` (tests count
         executions through it).
-    label : str
-        Prefix of the progress bar and lines.
 
     Returns
     -------
@@ -335,7 +330,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             todo.append(spec)
         else:
             records[spec.key()] = record
-    progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
+    progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream)
     todo = by_campaign(todo)  # the trials of a campaign one after the other: its simulation is reused
     if todo:
         codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}

@@ -44,8 +44,15 @@ def _module_name(path: Path) -> str:
     return ".".join(parts)
 
 
-def _imports(path: Path) -> set[Path]:
-    tree = ast.parse(path.read_text(encoding="utf-8"))
+@lru_cache(maxsize=None)
+def _source(path: Path) -> str:
+    return path.read_text(encoding="utf-8")
+
+
+@lru_cache(maxsize=None)
+def _imports(path: Path) -> frozenset[Path]:
+    """The kincal modules ``path`` imports (parsed once per process)."""
+    tree = ast.parse(_source(path))
     package = _module_name(path) if path.name == "__init__.py" else _module_name(path).rpartition(".")[0]
     found = set()
     for node in ast.walk(tree):
@@ -63,18 +70,19 @@ def _imports(path: Path) -> set[Path]:
             target = _module_file(name)
             if target is not None:
                 found.add(target)
-    return found
+    return frozenset(found)
 
 
 def _registers_method(path: Path) -> bool:
-    return "@register_method" in path.read_text(encoding="utf-8")
+    return "@register_method" in _source(path)
 
 
 def _method_modules() -> list[Path]:
     return sorted(p for p in (_PACKAGE_ROOT / "calibration").glob("*.py") if _registers_method(p))
 
 
-def _closure(start: Path) -> set[Path]:
+@lru_cache(maxsize=None)
+def _closure(start: Path) -> frozenset[Path]:
     seen, todo = set(), [start]
     while todo:
         path = todo.pop()
@@ -85,10 +93,10 @@ def _closure(start: Path) -> set[Path]:
             if path.name == "__init__.py" and _registers_method(target) and target != start:
                 continue  # imported only to register the method
             todo.append(target)
-        if "method_function(" in path.read_text(encoding="utf-8") and path.parent.name == "calibration" \
+        if "method_function(" in _source(path) and path.parent.name == "calibration" \
                 and path.name not in ("base.py", "__init__.py"):
             todo.extend(_method_modules())  # looks methods up by name at run time: depends on them all
-    return seen
+    return frozenset(seen)
 
 
 @lru_cache(maxsize=None)

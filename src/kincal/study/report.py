@@ -6,11 +6,14 @@ import json
 import logging
 import os
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
+from kincal import __version__
 from kincal.io.files import atomic_open, atomic_write
 from kincal.study import claims, summary
-from kincal.study.design import SIZES, design, run_design
+from kincal.study.design import SIZES, all_trials, design, run_design
+from kincal.study.fingerprint import code_fingerprint
 from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
@@ -45,9 +48,12 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     dict
         The sub-study frames (:func:`~kincal.study.design.run_design`) and
         ``"timing"``: wall time [s], summed trial time [s], trials, workers,
-        backend.
+        backend, kincal version, end time (UTC, ISO 8601) and ``code``: the code
+        fingerprint of each method's trials when the run started
+        (:func:`~kincal.study.fingerprint.code_fingerprint`).
     """
     sub_studies = design(size, base_seed=base_seed, **overrides)
+    code = {method: code_fingerprint(method) for method in sorted({s.method for s in all_trials(sub_studies)})}
     start = time.perf_counter()
     options = dict(cache_dir=cache_dir, progress_every=progress_every, progress_stream=progress_stream)
     if dask_scheduler is not None and dask_local is not None:
@@ -80,7 +86,8 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     wall = time.perf_counter() - start
     frame = out["all"]
     out["timing"] = {"size": size, "wall_s": wall, "trial_time_s": float(frame["trial_time_s"].sum()),
-                     "trials": int(len(frame)), "workers": workers, "backend": backend}
+                     "trials": int(len(frame)), "workers": workers, "backend": backend, "kincal": __version__,
+                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"), "code": code}
     return out
 
 
@@ -98,7 +105,8 @@ def write_outputs(results: dict, out) -> dict:
     Writes ``trials.csv`` (every trial), ``floor_ratio.csv``, ``failures.csv``,
     ``run_time.csv``, ``poses.csv``, ``claims.csv``, ``table1.csv``,
     ``timing.json`` and the figures ``floor_ratio``, ``run_time``,
-    ``pose_counts`` (png, svg).  Returns ``{name: path}``.
+    ``pose_counts`` (png, svg); keeps the claims table in ``results["claims"]``.
+    Returns ``{name: path}``.
     """
     import matplotlib.pyplot as plt
 
@@ -118,6 +126,7 @@ def write_outputs(results: dict, out) -> dict:
     }
     if poses is not None and len(poses):
         tables["poses"] = summary.pose_table(poses)
+    results["claims"] = tables["claims"]
     written = {}
     for name, table in tables.items():
         path = out / f"{name}.csv"
@@ -137,17 +146,40 @@ def write_outputs(results: dict, out) -> dict:
     return written
 
 
+def full_size_comparison(claims_table, folder) -> dict:
+    """This run's verdicts beside those of the full size, as ``kincal study --size full`` wrote them.
+
+    Parameters
+    ----------
+    claims_table : pandas.DataFrame
+        :func:`kincal.study.claims.claims_table` of this run.
+    folder : path
+        Holds the ``claims.csv`` and ``timing.json`` of a full-size run (chapter 6 keeps them in
+        ``notebooks/06_full_size``).
+
+    Returns
+    -------
+    dict
+        ``table`` (claim, verdict here, verdict at full size, whether they agree), ``differ`` (the
+        claims whose verdicts differ), ``timing`` (the full run's ``timing.json``) and ``changed``:
+        the methods whose code fingerprint is no longer the one the full run recorded (its
+        verdicts may then be stale).
+    """
+    import pandas as pd
+
+    folder = Path(folder)
+    full = pd.read_csv(folder / "claims.csv")
+    timing = json.loads((folder / "timing.json").read_text(encoding="utf-8"))
+    table = pd.DataFrame({"claim": claims_table["claim"], "this run": claims_table["verdict"]})
+    table = table.merge(full[["claim", "verdict"]].rename(columns={"verdict": "full size"}), on="claim", how="outer")
+    table["same"] = table["this run"] == table["full size"]
+    changed = [method for method, code in timing.get("code", {}).items() if code_fingerprint(method) != code]
+    return {"table": table, "differ": table.loc[~table["same"], "claim"].tolist(), "timing": timing,
+            "changed": changed}
+
+
 def validate_notebook_parameters(**parameters) -> None:
-    """Parameter validator of ``notebooks/06_monte_carlo`` (called before it runs)."""
+    """The study size of ``notebooks/06_monte_carlo`` (its other bounds: :func:`kincal.notebook_parameters.monte_carlo`)."""
     size = parameters.get("size", "ci")
     if size not in SIZES:
         raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
-    seeds = parameters.get("seeds")
-    if seeds is not None and (int(seeds) != seeds or seeds < 1):
-        raise ValueError(f"seeds must be None (the size's default) or a positive integer, got {seeds!r}")
-    n_jobs = parameters.get("n_jobs", 1)
-    if int(n_jobs) != n_jobs or n_jobs == 0 or n_jobs < -1:
-        raise ValueError(f"n_jobs must be a positive integer or -1 (all cores), got {n_jobs!r}")
-    seed = parameters.get("seed", 0)
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
