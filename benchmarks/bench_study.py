@@ -49,18 +49,20 @@ def compare_backends(size: str = "book", repeat: int = 2) -> dict:
     -------
     dict
         ``size``, ``trials``, ``walls_s`` {backend: [s, …]}, ``wall_s`` {backend: best s},
+        ``trial_time_s`` {backend: the trials' summed time in its best run — where it grows with the
+        workers, the cores slow each other},
         ``speedup`` {backend: wall("1 worker") / wall}, ``dask_over_loky`` (wall ratio, goal ≤ 1.05),
         ``ceiling`` (:func:`contention_ceiling`).
     """
-    walls: dict[str, list[float]] = {name: [] for name in BACKENDS}
-    trials = 0
+    runs: dict[str, list[dict]] = {name: [] for name in BACKENDS}
     for _ in range(max(1, int(repeat))):
         for name, execution in BACKENDS.items():
-            run = measure(size, **execution)
-            walls[name].append(run["wall_s"])
-            trials = run["trials"]
-    best = {name: min(times) for name, times in walls.items()}
-    return {"size": size, "trials": trials, "walls_s": walls, "wall_s": best,
+            runs[name].append(measure(size, **execution))
+    fastest = {name: min(r, key=lambda run: run["wall_s"]) for name, r in runs.items()}
+    best = {name: run["wall_s"] for name, run in fastest.items()}
+    return {"size": size, "trials": fastest["1 worker"]["trials"], "wall_s": best,
+            "walls_s": {name: [run["wall_s"] for run in r] for name, r in runs.items()},
+            "trial_time_s": {name: run["trial_time_s"] for name, run in fastest.items()},
             "speedup": {name: best["1 worker"] / t for name, t in best.items()},
             "dask_over_loky": best["dask-local 2"] / best["loky 2"], "ceiling": contention_ceiling()}
 
@@ -76,7 +78,8 @@ def main(argv=None):
     if args.dask:
         r = compare_backends(args.size, args.repeat)
         print(f"size {args.size}, {r['trials']} trials, best of {args.repeat}: "
-              + ", ".join(f"{name} {t:.1f} s ({r['speedup'][name]:.2f}x)" for name, t in r["wall_s"].items())
+              + ", ".join(f"{name} {t:.1f} s ({r['speedup'][name]:.2f}x, trials' summed time "
+                          f"{r['trial_time_s'][name]:.1f} s)" for name, t in r["wall_s"].items())
               + f"; dask-local 2 / loky 2 = {r['dask_over_loky']:.3f}; this machine's two-core ceiling "
                 f"{r['ceiling']:.2f}x")
         return

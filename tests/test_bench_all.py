@@ -34,7 +34,7 @@ def test_quick_run_writes_json_and_plot(tmp_path):
     assert 0 < goals["first call (cache load)"]["value"] < 60
     assert goals["kincal reproduce notebooks (wall)"]["value"] == 5.0  # the notebook phase's wall time
     assert data["reproduce"]["notebooks_summed_s"] == 7.5  # executed notebooks only
-    assert "Dask 2 workers / 1 worker" not in goals and "Goals of issue 28" in result.stdout
+    assert "dask-local 2 / loky --jobs 2 (wall)" not in goals and "Goals of issue 28" in result.stdout
     table = (tmp_path / "goals.md").read_text().splitlines()
     assert table[0] == "| figure | this run | goal | met |" and len(table) == 2 + len(goals)
     assert any(line.startswith("| ekf, 100 measurements | ") and "≤ 4.0 ms" in line for line in table)

@@ -31,6 +31,8 @@ in :func:`claims_table`'s "rule" column.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
+from scipy.stats import binomtest, bootstrap, spearmanr
 
 from kincal.study.summary import noise_name
 
@@ -57,8 +59,6 @@ def compare(a, b, *, alpha: float = ALPHA, n_boot: int = 2000, seed: int = 0) ->
         ``n``, ``n_lower`` (pairs with a < b), ``median_ratio``, ``ci`` (2,),
         ``p_lower``, ``p_higher``, ``outcome``.
     """
-    from scipy.stats import binomtest, bootstrap
-
     a, b = np.asarray(a, float), np.asarray(b, float)
     keep = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
     a, b = a[keep], b[keep]
@@ -123,8 +123,6 @@ def paired_values(frame, label_a: str, label_b: str, value: str, *, value_b: str
     pandas.DataFrame
         Columns ``a``, ``b``, indexed by the pair keys.
     """
-    import pandas as pd
-
     if where is not None:
         frame = frame[where(frame)]
     ok = frame[(frame["status"] == "ok") & (frame["start"] == "nominal")]
@@ -256,8 +254,6 @@ def claim_eight_suffice(poses, *, reference: str = "lm", factor: float = 2.0) ->
 
 def claim_more_stabilise(poses, *, alpha=ALPHA) -> dict:
     """More measurements stabilise the estimates: parameter error (identifiable part) falls with n."""
-    from scipy.stats import spearmanr
-
     outcomes, texts = {}, []
     for label in dict.fromkeys(poses["label"]):
         for truth in dict.fromkeys(poses["truth"]):
@@ -326,8 +322,6 @@ def claims_table(sub_studies: dict, *, alpha: float = ALPHA):
     -------
     pandas.DataFrame
     """
-    import pandas as pd
-
     rows = []
     for claim, where, experiment, rule, function, data in CLAIMS:
         frame = sub_studies.get(data)
@@ -393,8 +387,6 @@ def table1(main, start=None, *, methods=("ekf-memoir", "ekf", "iekf", "ukf", "pf
     sensitivity to the initial value (:func:`start_sensitivity`: 1 = none);
     failures (of trials).
     """
-    import pandas as pd
-
     gaussian = lambda f: f["noise"].map(noise_name) == "gaussian"  # noqa: E731
     non_gaussian = lambda f: f["noise"].map(noise_name).isin(NON_GAUSSIAN)  # noqa: E731
     rows = []

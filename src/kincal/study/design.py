@@ -49,44 +49,30 @@ METHODS = tuple(VARIANTS)
 #: Identification pose counts of the ``poses`` sub-study.
 POSE_COUNTS = (8, 12, 25, 50, 100)
 
-SIZES = {
-    "ci": {
-        "seeds": 2,
-        "noises": ("gaussian", "student-t", "outliers"),
-        "truths": TRUTHS,
-        "methods": METHODS,
-        "options": {"smc": {"n_particles": 100, "max_moves": 10}},
-        "n_identification": 100,
-        "n_validation": 100,
-        "pose_counts": POSE_COUNTS,
-        "pose_seeds": 3,
-        "pose_methods": ("lse", "ekf-memoir", "ekf", "lm", "ekf+pf"),
-        "start_seeds": 2,
-        "start": "perturbed:2",
-    },
-    "full": {
-        "seeds": 50,
-        "noises": tuple(NOISE_MODELS),
-        "truths": TRUTHS,
-        "methods": METHODS,
-        "options": {},
-        "n_identification": 100,
-        "n_validation": 100,
-        "pose_counts": POSE_COUNTS,
-        "pose_seeds": 50,
-        "pose_methods": ("lse", "ekf-memoir", "ekf", "lm", "ekf+pf"),
-        "start_seeds": 50,
-        "start": "perturbed:2",
-    },
-}
-
-
 #: Seeds of every sub-study of the ``book`` size (chapter 6's default).
 BOOK_SEEDS = 5
 
-SIZES = {"ci": SIZES["ci"],
-         "book": {**SIZES["full"], "seeds": BOOK_SEEDS, "pose_seeds": BOOK_SEEDS, "start_seeds": BOOK_SEEDS},
-         "full": SIZES["full"]}
+_FULL = {
+    "seeds": 50,
+    "noises": tuple(NOISE_MODELS),
+    "truths": TRUTHS,
+    "methods": METHODS,
+    "options": {},
+    "n_identification": 100,
+    "n_validation": 100,
+    "pose_counts": POSE_COUNTS,
+    "pose_seeds": 50,
+    "pose_methods": ("lse", "ekf-memoir", "ekf", "lm", "ekf+pf"),
+    "start_seeds": 50,
+    "start": "perturbed:2",
+}
+
+SIZES = {
+    "ci": {**_FULL, "seeds": 2, "noises": ("gaussian", "student-t", "outliers"), "pose_seeds": 3, "start_seeds": 2,
+           "options": {"smc": {"n_particles": 100, "max_moves": 10}}},
+    "book": {**_FULL, "seeds": BOOK_SEEDS, "pose_seeds": BOOK_SEEDS, "start_seeds": BOOK_SEEDS},
+    "full": _FULL,
+}
 
 
 def settings(size: str = "ci", **overrides) -> dict:

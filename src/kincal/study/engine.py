@@ -47,13 +47,22 @@ naive remaining-time estimate.  The library installs no log handler: the
 from __future__ import annotations
 
 import functools
+import hashlib
 import json
 import logging
 import os
 import sys
+import threading
 import time
+from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Callable, Iterable
+
+import pandas as pd
+from joblib import Parallel, delayed
+from joblib.externals.loky import get_reusable_executor
+from joblib.parallel import get_active_backend
+from tqdm import tqdm
 
 from kincal.errors import InputError
 from kincal.io.files import InputFileError, atomic_write, read_text
@@ -72,8 +81,6 @@ class StudyCacheError(InputError):
 
 def record_digest(record: dict) -> str:
     """SHA-256 (hex) of a record's canonical JSON, without its ``content_sha256`` field."""
-    import hashlib
-
     body = {k: v for k, v in record.items() if k != "content_sha256"}
     text = json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
@@ -165,8 +172,6 @@ class TrialCache:
 
 def _watch_parent(parent_pid: int) -> None:
     """Worker initializer: exit at once when the study process is gone (even after SIGKILL)."""
-    import threading
-
     def watch():
         while True:
             time.sleep(0.5)
@@ -194,11 +199,6 @@ def _local_parallel(function, tasks, workers: int):
     process (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
     queued tasks are cancelled and the workers killed before the exception goes on.
     """
-    import threading
-    from concurrent.futures import FIRST_COMPLETED, wait
-
-    from joblib.externals.loky import get_reusable_executor
-
     executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
                                      reuse=False, env=worker_environment(workers))
     todo = iter(tasks)
@@ -251,8 +251,6 @@ class _StudyProgress:
     """
 
     def __init__(self, total: int, cached: int, *, every: int = 10, stream=None):
-        from tqdm import tqdm
-
         self.total, self.cached, self.every = int(total), int(cached), max(1, int(every))
         self.done = self.failed = 0
         self.start = time.perf_counter()
@@ -318,8 +316,6 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         One row per unique spec, in the order of ``specs`` (see
         :func:`records_to_frame`).
     """
-    from joblib import Parallel, delayed
-
     unique = list(dict.fromkeys(specs))
     cache = None if cache_dir is None else TrialCache(cache_dir)
     records: dict[str, dict] = {}
@@ -426,8 +422,6 @@ def _flatten(batches):
 
 def _dask_workers(n_jobs: int) -> int:
     """Worker slots of the active joblib backend (the cluster's threads for Dask)."""
-    from joblib.parallel import get_active_backend
-
     backend, _ = get_active_backend()
     try:
         return max(1, int(backend.effective_n_jobs(n_jobs)))
@@ -437,16 +431,12 @@ def _dask_workers(n_jobs: int) -> int:
 
 def _dask_backend_active() -> bool:
     """A joblib backend other than the default is active (e.g. ``parallel_backend("dask")``)."""
-    from joblib.parallel import get_active_backend
-
     backend, _ = get_active_backend()
     return type(backend).__name__ not in ("LokyBackend", "SequentialBackend", "MultiprocessingBackend")
 
 
 def records_to_frame(records: list[dict]):
     """Trial records as a DataFrame (one row per trial; list fields kept as tuples)."""
-    import pandas as pd
-
     rows = []
     for record in records:
         row = {k: v for k, v in record.items() if k not in ("code", "content_sha256")}  # cache bookkeeping

@@ -9,6 +9,8 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
+import pandas as pd
+
 from kincal import __version__
 from kincal.io.files import atomic_open, atomic_write
 from kincal.study import claims, summary
@@ -165,8 +167,6 @@ def full_size_comparison(claims_table, folder) -> dict:
         the methods whose code fingerprint is no longer the one the full run recorded (its
         verdicts may then be stale).
     """
-    import pandas as pd
-
     folder = Path(folder)
     full = pd.read_csv(folder / "claims.csv")
     timing = json.loads((folder / "timing.json").read_text(encoding="utf-8"))

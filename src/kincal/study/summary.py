@@ -9,10 +9,11 @@ counted separately so a method cannot look good by failing.
 from __future__ import annotations
 
 import numpy as np
+import pandas as pd
 
-#: Short names of the study's noise specs, for table headers.
+
 def noise_name(spec: str) -> str:
-    """``"student-t:0.01:3"`` → ``"student-t"``."""
+    """The short name of a noise spec, for table headers: ``"student-t:0.01:3"`` → ``"student-t"``."""
     return str(spec).split(":", 1)[0]
 
 
@@ -44,8 +45,6 @@ def metric_summary(frame, value: str = "ratio_vs_truth", by=("label", "truth", "
     pandas.DataFrame
         Index ``by``; columns ``median, q25, q75, iqr, n_ok, n_failed``.
     """
-    import pandas as pd
-
     frame = _with_noise_name(frame)
     rows = []
     for keys, group in frame.groupby(list(by), sort=False):
@@ -85,8 +84,6 @@ def failure_table(frame):
 
 def failure_messages(frame, limit: int = 3):
     """Distinct failure messages per method (first ``limit``), with their counts."""
-    import pandas as pd
-
     bad = frame[frame["status"] != "ok"]
     rows = []
     for (label, error), group in bad.groupby(["label", "error"], sort=False):
