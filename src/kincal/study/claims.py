@@ -208,14 +208,7 @@ def claim_all_identified(main, n_params: int = 24) -> dict:
     campaigns = campaigns[campaigns["rank"].notna()]
     ranks = campaigns["rank"].astype(int)
     full = int((ranks == n_params).sum())
-    if len(ranks) == 0:
-        result = "inconclusive"
-    elif full == len(ranks):
-        result = "holds"
-    elif full == 0:
-        result = "does not hold"
-    else:
-        result = "partly"
+    result = verdict({i: "better" if rank == n_params else "worse" for i, rank in enumerate(ranks)})
     nulls = sorted({d for dirs in campaigns["null_directions"] for d in dirs})
     cond = campaigns["condition_at_truth"].astype(float)
     at_truth = campaigns["rank_at_truth"].astype(int)

@@ -50,9 +50,10 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     dict
         The sub-study frames (:func:`~kincal.study.design.run_design`) and
         ``"timing"``: wall time [s], summed trial time [s], trials, workers,
-        backend, kincal version, end time (UTC, ISO 8601) and ``code``: the code
+        backend, kincal version, end time (UTC, ISO 8601), ``code``: the code
         fingerprint of each method's trials when the run started
-        (:func:`~kincal.study.fingerprint.code_fingerprint`).
+        (:func:`~kincal.study.fingerprint.code_fingerprint`), and the machine's
+        load average (1, 5, 15 min) at the end.
     """
     sub_studies = design(size, base_seed=base_seed, **overrides)
     code = {method: code_fingerprint(method) for method in sorted({s.method for s in all_trials(sub_studies)})}
@@ -89,7 +90,8 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     frame = out["all"]
     out["timing"] = {"size": size, "wall_s": wall, "trial_time_s": float(frame["trial_time_s"].sum()),
                      "trials": int(len(frame)), "workers": workers, "backend": backend, "kincal": __version__,
-                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"), "code": code}
+                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"), "code": code,
+                     "load_average": list(os.getloadavg())}
     return out
 
 
@@ -171,7 +173,7 @@ def full_size_comparison(claims_table, folder) -> dict:
     full = pd.read_csv(folder / "claims.csv")
     timing = json.loads((folder / "timing.json").read_text(encoding="utf-8"))
     table = pd.DataFrame({"claim": claims_table["claim"], "this run": claims_table["verdict"]})
-    table = table.merge(full[["claim", "verdict"]].rename(columns={"verdict": "full size"}), on="claim", how="outer")
+    table = table.merge(full[["claim", "verdict"]].rename(columns={"verdict": "full size"}), on="claim", how="left")
     table["same"] = table["this run"] == table["full size"]
     changed = [method for method, code in timing.get("code", {}).items() if code_fingerprint(method) != code]
     return {"table": table, "differ": table.loc[~table["same"], "claim"].tolist(), "timing": timing,
