@@ -358,8 +358,8 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     return records_to_frame([records[spec.key()] for spec in unique])
 
 
-#: Most trials sent to a cluster worker in one task (about 1–2 s of work: the task costs of a
-#: Dask cluster, milliseconds each, are then amortised, and an interrupted study loses little).
+#: Most trials in a task of merged campaigns (about 1–2 s of work: the per-task cost of a Dask
+#: cluster, milliseconds, is amortised, and an interrupted study loses little).
 MAX_TRIALS_PER_TASK = 16
 
 #: Tasks per worker at least, where the trial count allows: the last tasks of a study leave
@@ -375,10 +375,15 @@ def by_campaign(specs: list) -> list:
     of its input): each worker then simulates a campaign once for all its methods
     (:data:`kincal.study.trial.CAMPAIGN_CACHE_SIZE`).
     """
+    return [spec for group in _campaigns(specs) for spec in group]
+
+
+def _campaigns(specs) -> list[list]:
+    """The trials of each campaign, campaigns in the order of their first trial."""
     groups: dict = {}
     for spec in specs:
         groups.setdefault(campaign_key(spec), []).append(spec)
-    return [spec for group in groups.values() for spec in group]
+    return list(groups.values())
 
 
 def trial_batches(specs: list, workers: int) -> list[list]:
@@ -392,11 +397,8 @@ def trial_batches(specs: list, workers: int) -> list[list]:
     """
     specs = list(specs)
     size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * max(1, int(workers)))))
-    groups: dict = {}
-    for spec in specs:
-        groups.setdefault(campaign_key(spec), []).append(spec)
     batches: list[list] = []
-    for members in groups.values():
+    for members in _campaigns(specs):
         if batches and len(batches[-1]) + len(members) <= size:
             batches[-1].extend(members)
         else:
