@@ -3,8 +3,9 @@
 Every run goes through :func:`kincal.study.report.run_sized_study` without a cache, as
 ``kincal study`` does (worker or cluster start-up included): ``--jobs 1`` (one worker, this
 process), ``--jobs 2`` (loky) and ``--dask-local 2``.  With ``--dask`` the three alternate
-``--repeat`` times (a slow spell of the shared machine weighs on each) and the best run of each
-is kept; the VM's own two-core ceiling (:func:`bench_contention.per_call_ms`: one loop alone,
+``--repeat`` times (a slow spell of the shared machine weighs on each), each run in a fresh
+process (as the commands run: no threads or workers left by the run before), and the best run
+of each is kept; the VM's own two-core ceiling (:func:`bench_contention.per_call_ms`: one loop alone,
 then two side by side) is printed beside the speed-ups — no scheduler beats it.
 
     PYTHONPATH=src python benchmarks/bench_study.py --size full                  # the full study, --jobs 2
@@ -14,7 +15,10 @@ then two side by side) is printed beside the speed-ups — no scheduler beats it
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
+import subprocess
+import sys
 import time
 
 from kincal.study.report import run_sized_study
@@ -56,8 +60,9 @@ def compare_backends(size: str = "book", repeat: int = 2) -> dict:
     """
     runs: dict[str, list[dict]] = {name: [] for name in BACKENDS}
     for _ in range(max(1, int(repeat))):
-        for name, execution in BACKENDS.items():
-            runs[name].append(measure(size, **execution))
+        for name in BACKENDS:
+            command = [sys.executable, __file__, "--size", size, "--backend", name]
+            runs[name].append(json.loads(subprocess.run(command, check=True, capture_output=True, text=True).stdout))
     fastest = {name: min(r, key=lambda run: run["wall_s"]) for name, r in runs.items()}
     best = {name: run["wall_s"] for name, run in fastest.items()}
     return {"size": size, "trials": fastest["1 worker"]["trials"], "wall_s": best,
@@ -74,7 +79,11 @@ def main(argv=None):
     parser.add_argument("--dask", action="store_true",
                         help="instead: 1 worker, loky --jobs 2 and --dask-local 2 on --size, alternating")
     parser.add_argument("--repeat", type=int, default=2, help="with --dask: rounds (the best run is kept)")
+    parser.add_argument("--backend", choices=BACKENDS, help="one run of --size with this backend, as JSON")
     args = parser.parse_args(argv)
+    if args.backend:
+        print(json.dumps(measure(args.size, **BACKENDS[args.backend])))
+        return
     if args.dask:
         r = compare_backends(args.size, args.repeat)
         print(f"size {args.size}, {r['trials']} trials, best of {args.repeat}: "
