@@ -7,8 +7,9 @@ Parallelism: with ``n_jobs`` > 1 the trials go to worker processes in tasks of
 whole campaigns (:func:`trial_batches`: each campaign is simulated once, in one
 worker, and one task of several trials amortises the per-task cost of a
 cluster); loky's processes on this machine, each with its share of the cores
-for numba's and the BLAS' threads (:func:`worker_environment`), or the workers
-of the joblib backend active around the call — in particular Dask's::
+for numba's and the BLAS' threads (:func:`worker_environment`), or, with
+joblib's Dask backend active around the call, the workers of its client (the
+same tasks, through the client's executor)::
 
     from dask.distributed import Client
     from joblib import parallel_backend
@@ -59,7 +60,6 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 import pandas as pd
-from joblib import Parallel, delayed
 from joblib.externals.loky import get_reusable_executor
 from joblib.parallel import get_active_backend
 from tqdm import tqdm
@@ -192,15 +192,19 @@ def worker_environment(workers: int) -> dict[str, str]:
                                        "MKL_NUM_THREADS")}
 
 
-def _local_parallel(function, tasks, workers: int):
-    """Yield ``function(task)`` for every task, as they finish, from ``workers`` loky worker processes.
+def _parallel(function, tasks, workers: int, executor=None):
+    """Yield ``function(task)`` for every task, as they finish, from ``workers`` worker processes.
 
-    At most two tasks per worker are in flight; the workers get :func:`worker_environment` and watch this
-    process (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
-    queued tasks are cancelled and the workers killed before the exception goes on.
+    At most two tasks per worker are in flight.  Without ``executor``, loky's processes, which get
+    :func:`worker_environment` and watch this process (:func:`_watch_parent`); when the consumer
+    stops early (an exception, Ctrl-C, SIGTERM) the queued tasks are cancelled and the workers
+    killed before the exception goes on.  A given executor (a Dask client's) has its queued tasks
+    cancelled instead.
     """
-    executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
-                                     reuse=False, env=worker_environment(workers))
+    own = executor is None
+    if own:
+        executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
+                                         reuse=False, env=worker_environment(workers))
     todo = iter(tasks)
     pending: set = set()
     finished = False
@@ -220,7 +224,10 @@ def _local_parallel(function, tasks, workers: int):
             refill()
         finished = True
     finally:
-        if finished:
+        if not own:
+            for future in pending:
+                future.cancel()
+        elif finished:
             executor.shutdown(wait=True)
         else:
             for future in pending:
@@ -298,8 +305,8 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     cache_dir : str or os.PathLike, optional
         Folder of the per-trial cache; without it nothing is cached.
     n_jobs : int
-        joblib workers (``-1``: all cores; with the Dask backend active, the
-        cluster's workers are used whatever this is, unless 1).
+        Worker processes (``-1``: all cores; with joblib's Dask backend active,
+        the cluster's workers are used whatever this is, unless 1).
     progress_every : int
         A progress log line (INFO, logger ``kincal.study.engine``) every this
         many finished trials, when no progress bar is shown.
@@ -334,14 +341,11 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             results = (trial_function(spec) for spec in todo)
         else:  # tasks of whole campaigns: each is simulated once, in one worker
             task = functools.partial(run_trial_batch, trial_function)
-            if _dask_backend_active():
-                batches = trial_batches(todo, _dask_workers(n_jobs))
-                tasks = Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
-                    delayed(task)(batch) for batch in batches)
-            else:
-                workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
-                tasks = _local_parallel(task, trial_batches(todo, workers), workers)
-            results = _flatten(tasks)
+            client = _dask_client()
+            workers = (os.cpu_count() if n_jobs == -1 else int(n_jobs)) if client is None else \
+                max(1, sum(w["nthreads"] for w in client.scheduler_info()["workers"].values()))
+            executor = None if client is None else client.get_executor(pure=False)
+            results = _flatten(_parallel(task, trial_batches(todo, workers), workers, executor))
         try:
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
@@ -422,19 +426,10 @@ def _flatten(batches):
             close()
 
 
-def _dask_workers(n_jobs: int) -> int:
-    """Worker slots of the active joblib backend (the cluster's threads for Dask)."""
+def _dask_client():
+    """The Dask client of joblib's active ``parallel_backend("dask")``, or None."""
     backend, _ = get_active_backend()
-    try:
-        return max(1, int(backend.effective_n_jobs(n_jobs)))
-    except Exception:  # a backend that cannot tell: assume two
-        return 2
-
-
-def _dask_backend_active() -> bool:
-    """A joblib backend other than the default is active (e.g. ``parallel_backend("dask")``)."""
-    backend, _ = get_active_backend()
-    return type(backend).__name__ not in ("LokyBackend", "SequentialBackend", "MultiprocessingBackend")
+    return getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
 
 
 def records_to_frame(records: list[dict]):
