@@ -63,7 +63,6 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.study.claims import claims_table
     from kincal.study.report import run_sized_study, write_outputs
 
     if args.cache.exists() and not args.cache.is_dir():
@@ -81,7 +80,6 @@ def run(args) -> int:
     print(f"study {args.size}: {timing['trials']} trials ({failed} failed) in {timing['wall_s']:.0f} s wall, "
           f"{timing['trial_time_s']:.0f} s of trial time, {timing['backend']} with {timing['workers']} workers; "
           f"wrote {len(written)} files to {args.out}")
-    claims = results.get("claims")
-    for _, row in (claims_table(results) if claims is None else claims).iterrows():
+    for _, row in results["claims"].iterrows():
         print(f"  {row['verdict']:>14}  {row['claim']}")
     return 0

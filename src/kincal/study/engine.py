@@ -3,22 +3,21 @@
 :func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and
 returns one DataFrame row per trial.
 
-Parallelism is joblib's: ``Parallel(n_jobs=...)`` with the loky backend (one
-process per core) on this machine, or any joblib backend active around the
-call — in particular Dask's, which runs the same trials on a cluster::
+Parallelism: with ``n_jobs`` > 1 the trials go to worker processes in tasks of
+whole campaigns (:func:`trial_batches`: each campaign is simulated once, in one
+worker, and one task of several trials amortises the per-task cost of a
+cluster); loky's processes on this machine, each with its share of the cores
+for numba's and the BLAS' threads (:func:`worker_environment`), or, with
+joblib's Dask backend active around the call, the workers of its client (the
+same tasks, through the client's executor)::
 
     from dask.distributed import Client
     from joblib import parallel_backend
     with Client("tcp://scheduler:8786"), parallel_backend("dask"):
-        table = run_study(specs, cache_dir="cache")
+        table = run_study(specs, cache_dir="cache", n_jobs=-1)
 
 (``kincal study --dask-scheduler ADDRESS`` does this; ``--dask-local N`` starts
-a local cluster of N worker processes.)  On a cluster each task runs several
-trials (:func:`trial_batches`: up to :data:`MAX_TRIALS_PER_TASK`, at least
-:data:`TASKS_PER_WORKER` tasks per worker where the count allows), since one
-trial is too short for a cluster's per-task cost, and the trials of one campaign
-go to the same task (:func:`by_campaign`: each worker simulates a campaign once); the records still reach the
-cache one by one as their task finishes.  The workers need ``kincal`` and its
+a local cluster of N worker processes.)  The workers need ``kincal`` and its
 dependencies importable — the same environment as the client.  Each trial
 depends on its specification only (seeds derived from it), so the backend and
 the number of workers change nothing but the timings.
@@ -48,14 +47,22 @@ naive remaining-time estimate.  The library installs no log handler: the
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import json
-import math
 import logging
 import os
 import sys
+import threading
 import time
+from concurrent.futures import FIRST_COMPLETED, wait
 from pathlib import Path
 from typing import Callable, Iterable
+
+import pandas as pd
+from joblib.externals.loky import get_reusable_executor
+from joblib.parallel import get_active_backend
+from tqdm import tqdm
 
 from kincal.errors import InputError
 from kincal.io.files import InputFileError, atomic_write, read_text
@@ -74,8 +81,6 @@ class StudyCacheError(InputError):
 
 def record_digest(record: dict) -> str:
     """SHA-256 (hex) of a record's canonical JSON, without its ``content_sha256`` field."""
-    import hashlib
-
     body = {k: v for k, v in record.items() if k != "content_sha256"}
     text = json.dumps(body, sort_keys=True, allow_nan=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
@@ -167,8 +172,6 @@ class TrialCache:
 
 def _watch_parent(parent_pid: int) -> None:
     """Worker initializer: exit at once when the study process is gone (even after SIGKILL)."""
-    import threading
-
     def watch():
         while True:
             time.sleep(0.5)
@@ -178,43 +181,53 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
 
 
-def _local_parallel(function, specs, n_jobs: int):
-    """Yield ``function(spec)`` for every spec, as they finish, from loky worker processes.
+def worker_environment(workers: int) -> dict[str, str]:
+    """Thread counts for a study worker process: the cores shared out, numba's and the BLAS' alike.
 
-    At most two trials per worker are in flight.  The workers watch this process
-    (:func:`_watch_parent`); when the consumer stops early (an exception, Ctrl-C, SIGTERM) the
-    queued trials are cancelled and the workers killed before the exception goes on.
+    Without it each of ``workers`` processes would start as many kernel threads as the machine has
+    cores (numba's parallel kernels, OpenBLAS), and on two cores four threads take turns.
     """
-    import threading
-    from concurrent.futures import FIRST_COMPLETED, wait
+    threads = str(max(1, (os.cpu_count() or 1) // max(1, int(workers))))
+    return {name: threads for name in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS",
+                                       "MKL_NUM_THREADS")}
 
-    from joblib.externals.loky import get_reusable_executor
 
-    workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
-    executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent,
-                                     initargs=(os.getpid(),), reuse=False)
-    todo = iter(specs)
+def _parallel(function, tasks, workers: int, executor=None):
+    """Yield ``function(task)`` for every task, as they finish, from ``workers`` worker processes.
+
+    At most two tasks per worker are in flight.  Without ``executor``, loky's processes, which get
+    :func:`worker_environment` and watch this process (:func:`_watch_parent`); when the consumer
+    stops early (an exception, Ctrl-C, SIGTERM) the queued tasks are cancelled and the workers
+    killed before the exception goes on.  A given executor (a Dask client's) has its queued tasks
+    cancelled instead.
+    """
+    own = executor is None
+    if own:
+        executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
+                                         reuse=False, env=worker_environment(workers))
+    todo = iter(tasks)
     pending: set = set()
     finished = False
 
     def refill():
-        for spec in todo:
-            pending.add(executor.submit(function, spec))
+        for task in todo:
+            pending.add(executor.submit(function, task))
             if len(pending) >= 2 * workers:
                 break
 
     try:
         refill()
         while pending:
-            done, rest = wait(pending, return_when=FIRST_COMPLETED)
-            pending.clear()
-            pending.update(rest)
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 yield future.result()
             refill()
         finished = True
     finally:
-        if finished:
+        if not own:
+            for future in pending:
+                future.cancel()
+        elif finished:
             executor.shutdown(wait=True)
         else:
             for future in pending:
@@ -244,22 +257,18 @@ class _StudyProgress:
     a terminal the bar); the first and last always.
     """
 
-    def __init__(self, total: int, cached: int, *, every: int = 10, stream=None, label: str = "study"):
-        from tqdm import tqdm
-
+    def __init__(self, total: int, cached: int, *, every: int = 10, stream=None):
         self.total, self.cached, self.every = int(total), int(cached), max(1, int(every))
-        self.label = label
-        self.done = 0
-        self.failed = 0
+        self.done = self.failed = 0
         self.start = time.perf_counter()
-        logger.info("%s: %d trials, %d from the cache, %d to run", label, self.total, self.cached, self.todo)
+        logger.info("study: %d trials, %d from the cache, %d to run", self.total, self.cached, self.todo)
         if stream is False:
             file, disable = sys.stderr, True
         elif stream is None:
             file, disable = sys.stderr, None  # tqdm: off when the stream is not a terminal
         else:
             file, disable = stream, False
-        self.bar = tqdm(total=self.total, initial=self.cached, desc=label, unit="trial", file=file,
+        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=file,
                         disable=disable, dynamic_ncols=True)
 
     @property
@@ -278,16 +287,15 @@ class _StudyProgress:
         if last or (self.bar.disable and self.done % self.every == 0):
             elapsed = time.perf_counter() - self.start
             left = elapsed / self.done * (self.todo - self.done)
-            logger.info("%s: %d/%d done (%d failed), %.0f s elapsed, ~%.0f s left", self.label,
-                        self.cached + self.done, self.total, self.failed, elapsed, left)
+            logger.info("study: %d/%d done (%d failed), %.0f s elapsed, ~%.0f s left", self.cached + self.done,
+                        self.total, self.failed, elapsed, left)
 
     def close(self) -> None:
         self.bar.close()
 
 
 def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, progress_every: int = 10,
-              progress_stream=None, trial_function: Callable[[TrialSpec], dict] = run_trial,
-              label: str = "study"):
+              progress_stream=None, trial_function: Callable[[TrialSpec], dict] = run_trial):
     """Run (or load from the cache) every trial of ``specs``.
 
     Parameters
@@ -297,8 +305,8 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     cache_dir : str or os.PathLike, optional
         Folder of the per-trial cache; without it nothing is cached.
     n_jobs : int
-        joblib workers (``-1``: all cores; with the Dask backend active, the
-        cluster's workers are used whatever this is, unless 1).
+        Worker processes (``-1``: all cores; with joblib's Dask backend active,
+        the cluster's workers are used whatever this is, unless 1).
     progress_every : int
         A progress log line (INFO, logger ``kincal.study.engine``) every this
         many finished trials, when no progress bar is shown.
@@ -308,8 +316,6 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     trial_function : callable
         ``spec -> record``; :func:`~kincal.study.trial.run_trial` (tests count
         executions through it).
-    label : str
-        Prefix of the progress bar and lines.
 
     Returns
     -------
@@ -317,8 +323,6 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
         One row per unique spec, in the order of ``specs`` (see
         :func:`records_to_frame`).
     """
-    from joblib import Parallel, delayed
-
     unique = list(dict.fromkeys(specs))
     cache = None if cache_dir is None else TrialCache(cache_dir)
     records: dict[str, dict] = {}
@@ -329,19 +333,19 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             todo.append(spec)
         else:
             records[spec.key()] = record
-    progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream, label=label)
+    progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream)
     todo = by_campaign(todo)  # the trials of a campaign one after the other: its simulation is reused
     if todo:
         codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
-        elif _dask_backend_active():
-            # Several trials per task: one trial (~0.1 s) is too short for a cluster's per-task cost.
-            batches = trial_batches(todo, _dask_workers(n_jobs), group=campaign_key)
-            results = _flatten(Parallel(n_jobs=n_jobs, return_as="generator_unordered", batch_size=1)(
-                delayed(run_trial_batch)(trial_function, batch) for batch in batches))
-        else:
-            results = _local_parallel(trial_function, todo, n_jobs)
+        else:  # tasks of whole campaigns: each is simulated once, in one worker
+            task = functools.partial(run_trial_batch, trial_function)
+            client = _dask_client()
+            workers = (os.cpu_count() if n_jobs == -1 else int(n_jobs)) if client is None else \
+                max(1, sum(w["nthreads"] for w in client.scheduler_info()["workers"].values()))
+            executor = None if client is None else client.get_executor(pure=False)
+            results = _flatten(_parallel(task, trial_batches(todo, workers), workers, executor))
         try:
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
@@ -358,8 +362,8 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     return records_to_frame([records[spec.key()] for spec in unique])
 
 
-#: Most trials sent to a cluster worker in one task (about 1–2 s of work: the task costs of a
-#: Dask cluster, milliseconds each, are then amortised, and an interrupted study loses little).
+#: Most trials in a task of merged campaigns (about 1–2 s of work: the per-task cost of a Dask
+#: cluster, milliseconds, is amortised, and an interrupted study loses little).
 MAX_TRIALS_PER_TASK = 16
 
 #: Tasks per worker at least, where the trial count allows: the last tasks of a study leave
@@ -375,44 +379,34 @@ def by_campaign(specs: list) -> list:
     of its input): each worker then simulates a campaign once for all its methods
     (:data:`kincal.study.trial.CAMPAIGN_CACHE_SIZE`).
     """
+    return [spec for group in _campaigns(specs) for spec in group]
+
+
+def _campaigns(specs) -> list[list]:
+    """The trials of each campaign, campaigns in the order of their first trial."""
     groups: dict = {}
     for spec in specs:
         groups.setdefault(campaign_key(spec), []).append(spec)
-    return [spec for group in groups.values() for spec in group]
+    return list(groups.values())
 
 
-def trial_batches(specs: list, workers: int, group: Callable | None = None) -> list[list]:
-    """Split ``specs`` into tasks of several trials for a cluster of ``workers`` workers.
+def trial_batches(specs: list, workers: int) -> list[list]:
+    """Split ``specs`` into the tasks of ``workers`` worker processes: whole campaigns, merged.
 
-    The batch size is ``len(specs) / (TASKS_PER_WORKER * workers)``, between 1
-    and :data:`MAX_TRIALS_PER_TASK`.  Without ``group``, batches are strided
-    (batch j holds trials j, j + n_batches, …) so that each mixes the kinds of
-    trial of the design (methods of very different costs come in runs) and the
-    tasks cost about the same.  With ``group`` (``spec -> key``, e.g.
-    :func:`~kincal.study.spec.campaign_key`), the specs of one key stay together
-    in one batch (in pieces of at most :data:`MAX_TRIALS_PER_TASK`), so a worker
-    simulates each campaign once; consecutive groups fill a batch up to the batch
-    size (a campaign holds every method, so its cost is already a mix).  Every
-    spec is in exactly one batch.
+    The trials of one campaign (:func:`~kincal.study.spec.campaign_key`) stay in one task, so
+    a worker simulates each campaign once (never split, even when it holds more than the
+    batch size); consecutive campaigns are merged while the task holds at most
+    ``len(specs) / (TASKS_PER_WORKER * workers)`` trials, between 1 and
+    :data:`MAX_TRIALS_PER_TASK`.  Every spec is in exactly one task, in the given order.
     """
     specs = list(specs)
-    if not specs:
-        return []
     size = max(1, min(MAX_TRIALS_PER_TASK, len(specs) // (TASKS_PER_WORKER * max(1, int(workers)))))
-    if group is None:
-        n_batches = math.ceil(len(specs) / size)
-        return [specs[j::n_batches] for j in range(n_batches)]
-    groups: dict = {}
-    for spec in specs:
-        groups.setdefault(group(spec), []).append(spec)
     batches: list[list] = []
-    for members in groups.values():
-        for start in range(0, len(members), MAX_TRIALS_PER_TASK):
-            piece = members[start:start + MAX_TRIALS_PER_TASK]
-            if batches and len(batches[-1]) + len(piece) <= size:
-                batches[-1].extend(piece)
-            else:
-                batches.append(list(piece))
+    for members in _campaigns(specs):
+        if batches and len(batches[-1]) + len(members) <= size:
+            batches[-1].extend(members)
+        else:
+            batches.append(list(members))
     return batches
 
 
@@ -432,29 +426,14 @@ def _flatten(batches):
             close()
 
 
-def _dask_workers(n_jobs: int) -> int:
-    """Worker slots of the active joblib backend (the cluster's threads for Dask)."""
-    from joblib.parallel import get_active_backend
-
+def _dask_client():
+    """The Dask client of joblib's active ``parallel_backend("dask")``, or None."""
     backend, _ = get_active_backend()
-    try:
-        return max(1, int(backend.effective_n_jobs(n_jobs)))
-    except Exception:  # a backend that cannot tell: assume two
-        return 2
-
-
-def _dask_backend_active() -> bool:
-    """A joblib backend other than the default is active (e.g. ``parallel_backend("dask")``)."""
-    from joblib.parallel import get_active_backend
-
-    backend, _ = get_active_backend()
-    return type(backend).__name__ not in ("LokyBackend", "SequentialBackend", "MultiprocessingBackend")
+    return getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
 
 
 def records_to_frame(records: list[dict]):
     """Trial records as a DataFrame (one row per trial; list fields kept as tuples)."""
-    import pandas as pd
-
     rows = []
     for record in records:
         row = {k: v for k, v in record.items() if k not in ("code", "content_sha256")}  # cache bookkeeping

@@ -6,11 +6,17 @@ import json
 import logging
 import os
 import time
+from datetime import datetime, timezone
 from pathlib import Path
 
+import pandas as pd
+
+from kincal import __version__
 from kincal.io.files import atomic_open, atomic_write
 from kincal.study import claims, summary
-from kincal.study.design import SIZES, design, run_design
+from kincal.study.design import SIZES, all_trials, design, run_design
+from kincal.study.fingerprint import code_fingerprint
+from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
@@ -32,7 +38,8 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         run on its workers through ``joblib.parallel_backend("dask")``.
     dask_local : int, optional
         Start a local Dask cluster with this many single-threaded worker
-        processes instead.
+        processes instead (each with its share of the cores for numba's and the
+        BLAS' threads; a remote cluster's workers are set up by whoever starts them).
     progress_every : int
     progress_stream : file or False, optional
     **overrides
@@ -43,9 +50,13 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     dict
         The sub-study frames (:func:`~kincal.study.design.run_design`) and
         ``"timing"``: wall time [s], summed trial time [s], trials, workers,
-        backend.
+        backend, kincal version, end time (UTC, ISO 8601), ``code``: the code
+        fingerprint of each method's trials when the run started
+        (:func:`~kincal.study.fingerprint.code_fingerprint`), and the machine's
+        load average (1, 5, 15 min) at the end.
     """
     sub_studies = design(size, base_seed=base_seed, **overrides)
+    code = {method: code_fingerprint(method) for method in sorted({s.method for s in all_trials(sub_studies)})}
     start = time.perf_counter()
     options = dict(cache_dir=cache_dir, progress_every=progress_every, progress_stream=progress_stream)
     if dask_scheduler is not None and dask_local is not None:
@@ -57,18 +68,17 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         if dask_local is not None:
             logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
             cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
-                                   dashboard_address=None)
-            client = Client(cluster)
+                                   dashboard_address=None, env=worker_environment(int(dask_local)))
         else:
             logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
-            cluster, client = None, Client(dask_scheduler)
+            cluster = None
         try:
-            workers = len(client.scheduler_info()["workers"])
-            logger.info("%d Dask workers", workers)
-            with parallel_backend("dask"):
-                out = run_design(sub_studies, n_jobs=-1, **options)
+            with Client(cluster or dask_scheduler) as client:
+                workers = len(client.scheduler_info()["workers"])
+                logger.info("%d Dask workers", workers)
+                with parallel_backend("dask"):
+                    out = run_design(sub_studies, n_jobs=-1, **options)
         finally:
-            client.close()
             if cluster is not None:
                 cluster.close()
         backend = f"dask ({dask_scheduler or 'local cluster'})"
@@ -79,7 +89,9 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     wall = time.perf_counter() - start
     frame = out["all"]
     out["timing"] = {"size": size, "wall_s": wall, "trial_time_s": float(frame["trial_time_s"].sum()),
-                     "trials": int(len(frame)), "workers": workers, "backend": backend}
+                     "trials": int(len(frame)), "workers": workers, "backend": backend, "kincal": __version__,
+                     "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"), "code": code,
+                     "load_average": list(os.getloadavg())}
     return out
 
 
@@ -97,7 +109,8 @@ def write_outputs(results: dict, out) -> dict:
     Writes ``trials.csv`` (every trial), ``floor_ratio.csv``, ``failures.csv``,
     ``run_time.csv``, ``poses.csv``, ``claims.csv``, ``table1.csv``,
     ``timing.json`` and the figures ``floor_ratio``, ``run_time``,
-    ``pose_counts`` (png, svg).  Returns ``{name: path}``.
+    ``pose_counts`` (png, svg); keeps the claims table in ``results["claims"]``.
+    Returns ``{name: path}``.
     """
     import matplotlib.pyplot as plt
 
@@ -117,6 +130,7 @@ def write_outputs(results: dict, out) -> dict:
     }
     if poses is not None and len(poses):
         tables["poses"] = summary.pose_table(poses)
+    results["claims"] = tables["claims"]
     written = {}
     for name, table in tables.items():
         path = out / f"{name}.csv"
@@ -136,17 +150,38 @@ def write_outputs(results: dict, out) -> dict:
     return written
 
 
+def full_size_comparison(claims_table, folder) -> dict:
+    """This run's verdicts beside those of the full size, as ``kincal study --size full`` wrote them.
+
+    Parameters
+    ----------
+    claims_table : pandas.DataFrame
+        :func:`kincal.study.claims.claims_table` of this run.
+    folder : path
+        Holds the ``claims.csv`` and ``timing.json`` of a full-size run (chapter 6 keeps them in
+        ``notebooks/06_full_size``).
+
+    Returns
+    -------
+    dict
+        ``table`` (claim, verdict here, verdict at full size, whether they agree), ``differ`` (the
+        claims whose verdicts differ), ``timing`` (the full run's ``timing.json``) and ``changed``:
+        the methods whose code fingerprint is no longer the one the full run recorded (its
+        verdicts may then be stale).
+    """
+    folder = Path(folder)
+    full = pd.read_csv(folder / "claims.csv")
+    timing = json.loads((folder / "timing.json").read_text(encoding="utf-8"))
+    table = pd.DataFrame({"claim": claims_table["claim"], "this run": claims_table["verdict"]})
+    table = table.merge(full[["claim", "verdict"]].rename(columns={"verdict": "full size"}), on="claim", how="left")
+    table["same"] = table["this run"] == table["full size"]
+    changed = [method for method, code in timing.get("code", {}).items() if code_fingerprint(method) != code]
+    return {"table": table, "differ": table.loc[~table["same"], "claim"].tolist(), "timing": timing,
+            "changed": changed}
+
+
 def validate_notebook_parameters(**parameters) -> None:
-    """Parameter validator of ``notebooks/06_monte_carlo`` (called before it runs)."""
+    """The study size of ``notebooks/06_monte_carlo`` (its other bounds: :func:`kincal.notebook_parameters.monte_carlo`)."""
     size = parameters.get("size", "ci")
     if size not in SIZES:
         raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
-    seeds = parameters.get("seeds")
-    if seeds is not None and (int(seeds) != seeds or seeds < 1):
-        raise ValueError(f"seeds must be None (the size's default) or a positive integer, got {seeds!r}")
-    n_jobs = parameters.get("n_jobs", 1)
-    if int(n_jobs) != n_jobs or n_jobs == 0 or n_jobs < -1:
-        raise ValueError(f"n_jobs must be a positive integer or -1 (all cores), got {n_jobs!r}")
-    seed = parameters.get("seed", 0)
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
