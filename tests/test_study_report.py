@@ -100,11 +100,14 @@ def test_cli_dask_options_are_exclusive(capsys):
     assert "not allowed with" in capsys.readouterr().err
 
 
-def test_notebook_validator():
-    from kincal.notebook_parameters import monte_carlo  # bounds, then the study's own check of the size
+def test_notebook_validator(tmp_path):
+    from kincal.pipeline.parameters import monte_carlo  # bounds, then the study's own check of the size
 
     monte_carlo(size="ci", seeds=None, seed=0, n_jobs=2)
     validate_notebook_parameters(size="book")
-    for bad in ({"size": "xl"}, {"seeds": 0}, {"n_jobs": 0}, {"seed": -1}):
+    for bad in ({"size": "xl"}, {"seeds": 0}, {"n_jobs": 0}, {"seed": -1}, {"full_size_dir": str(tmp_path)}):
         with pytest.raises(ValueError):
             monte_carlo(**bad)
+    for name in ("claims.csv", "timing.json"):
+        (tmp_path / name).write_text("")
+    monte_carlo(size="book", full_size_dir=str(tmp_path))  # a full run's --out folder

@@ -306,16 +306,17 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
                       method: str = "") -> MeasurementNoise:
     """The measurement-noise fields of every method, checked.
 
+    With neither ``measurement_std`` nor ``measurement_covariance``: the dataset's per-point
+    uncertainties (``problem.position_std``) when it has them, else :data:`DEFAULT_MEASUREMENT_STD`.
+
     Parameters
     ----------
     problem : Problem
+        The calibration problem.
     measurement_std : float, array (3,), (M,) or (M, 3), optional
         σ of the measured positions [mm]: one, one per axis, one per point (and axis).
     measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²] (overrides ``measurement_std``).
-
-    With neither: the dataset's per-point uncertainties (``problem.position_std``)
-    when it has them, else :data:`DEFAULT_MEASUREMENT_STD`.
 
     Raises
     ------

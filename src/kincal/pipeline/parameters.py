@@ -322,7 +322,7 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
     real("noise_std", noise_std, 0.0, 1e3, low_open=True)
 
 
-def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None:
+def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None, full_size_dir=None) -> None:
     """Validator of ``notebooks/06_monte_carlo``: bounds, then :func:`kincal.study.report.validate_notebook_parameters`."""
     from kincal.study.report import validate_notebook_parameters
 
@@ -333,6 +333,12 @@ def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None) -> None
         check_integer("n_jobs", n_jobs, 1, LIMITS["workers"])
     if cache_dir is not None and (not isinstance(cache_dir, str) or not cache_dir):
         raise InputError(f"cache_dir must be None or a folder path, got {cache_dir!r}")
+    if full_size_dir is not None:
+        missing = [name for name in ("claims.csv", "timing.json")
+                   if not isinstance(full_size_dir, str) or not (Path(full_size_dir) / name).is_file()]
+        if missing:
+            raise InputError(f"full_size_dir must be the --out folder of a full-size `kincal study` run "
+                             f"(with claims.csv and timing.json), got {full_size_dir!r}")
     validate_notebook_parameters(size=size, seeds=seeds, seed=seed, n_jobs=n_jobs, cache_dir=cache_dir)
 
 

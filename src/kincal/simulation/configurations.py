@@ -8,14 +8,14 @@ Geometry (world/tracker frame, z up, mm): the links are capsules around
 segments between the joint-frame origins and the corners of each DH link,
 then flange → SMR (:func:`link_segments`).  A configuration is rejected by
 
-``floor``           a capsule below ``z = floor_z``;
-``self_collision``  two non-adjacent capsules (not both on the turret) closer than their radii;
-``keepout``         a capsule beyond the turret inside the keep-out cylinder around the base;
-``facing``          the SMR axis (flange z) more than ``acceptance_angle`` from the line of
-                    sight SMR → tracker (±30° for a standard 1.5" SMR);
-``line_of_sight``   the beam SMR → tracker through a capsule (not the wrist and tool ones)
-                    or the keep-out cylinder;
-``coverage``        the SMR outside the requested region (:class:`Coverage`).
+- ``floor``: a capsule below ``z = floor_z``;
+- ``self_collision``: two non-adjacent capsules (not both on the turret) closer than their radii;
+- ``keepout``: a capsule beyond the turret inside the keep-out cylinder around the base;
+- ``facing``: the SMR axis (flange z) more than ``acceptance_angle`` from the line of sight
+  SMR → tracker (±30° for a standard 1.5" SMR);
+- ``line_of_sight``: the beam SMR → tracker through a capsule (not the wrist and tool ones) or the
+  keep-out cylinder;
+- ``coverage``: the SMR outside the requested region (:class:`Coverage`).
 
 Cheap tests come first (one forward-kinematics pass), link geometry only for
 the survivors; the batch size is fixed, so the first k configurations do not

@@ -158,8 +158,8 @@ def full_size_comparison(claims_table, folder) -> dict:
     claims_table : pandas.DataFrame
         :func:`kincal.study.claims.claims_table` of this run.
     folder : path
-        Holds the ``claims.csv`` and ``timing.json`` of a full-size run (chapter 6 keeps them in
-        ``notebooks/06_full_size``).
+        Holds the ``claims.csv`` and ``timing.json`` of a full-size run (its ``--out`` folder;
+        chapter 6 takes it as ``full_size_dir``).
 
     Returns
     -------
@@ -181,7 +181,7 @@ def full_size_comparison(claims_table, folder) -> dict:
 
 
 def validate_notebook_parameters(**parameters) -> None:
-    """The study size of ``notebooks/06_monte_carlo`` (its other bounds: :func:`kincal.notebook_parameters.monte_carlo`)."""
+    """The study size of ``notebooks/06_monte_carlo`` (its other bounds: :func:`kincal.pipeline.parameters.monte_carlo`)."""
     size = parameters.get("size", "ci")
     if size not in SIZES:
         raise ValueError(f"size must be one of {', '.join(SIZES)}, got {size!r}")
