@@ -19,6 +19,7 @@ import pytest
 docutils_core = pytest.importorskip("docutils.core")
 roles = pytest.importorskip("docutils.parsers.rst.roles")
 napoleon = pytest.importorskip("sphinx.ext.napoleon")
+from sphinx.util.docutils import docutils_namespace  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "book" / "_ext"))
 from kincal_api import own_members, public_modules  # noqa: E402
@@ -42,10 +43,17 @@ class _Content(rst.Directive):
         return [container]
 
 
-for _role in SPHINX_ROLES:
-    roles.register_generic_role(_role, nodes.literal)
-for _directive in SPHINX_DIRECTIVES:
-    rst.directives.register_directive(_directive, _Content)
+@pytest.fixture(autouse=True, scope="module")
+def sphinx_names():
+    """Sphinx's roles and directives, registered for this module's tests only: docutils keeps them in
+    process-wide tables, and a Sphinx build later in the same test process warns about (and the book
+    tests fail on) a directive registered twice, so the tables are restored afterwards."""
+    with docutils_namespace():
+        for role in SPHINX_ROLES:
+            roles.register_generic_role(role, nodes.literal)
+        for directive in SPHINX_DIRECTIVES:
+            rst.directives.register_directive(directive, _Content)
+        yield
 
 
 def rendered_problems(docstring: str, what: str, name: str) -> list[str]:
