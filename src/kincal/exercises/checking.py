@@ -23,7 +23,8 @@ import numpy as np
 
 from kincal.exercises.analysis import explicit_inverses_of
 
-__all__ = ["Case", "CheckResult", "Diff", "ExerciseFailure", "Mistake", "check", "compare", "describe_value"]
+__all__ = ["Case", "CheckResult", "Diff", "ExerciseFailure", "Mistake", "check", "compare", "describe_value",
+           "random_configurations", "random_spd"]
 
 #: Constant factors recognised as unit or bookkeeping mistakes: ``(factor, what it suggests, short name)``.
 FACTOR_HINTS = (
@@ -186,6 +187,27 @@ class CheckResult:
         if not self.passed:
             raise ExerciseFailure(str(self))
         return self
+
+
+# --------------------------------------------------------------------------- test inputs
+
+
+def random_configurations(robot, rng, m: int, scale: float = 1.0) -> np.ndarray:
+    """``m`` joint configurations uniform within ``scale`` times the joint limits of ``robot``.
+
+    Returns
+    -------
+    q : ndarray, shape (m, n_joints)
+        Joint values [rad, mm].
+    """
+    low, high = robot.joint_limits.T
+    return rng.uniform(scale * low, scale * high, size=(m, robot.n_joints))
+
+
+def random_spd(rng, n: int, scale: float = 1.0) -> np.ndarray:
+    """A random symmetric positive-definite matrix, shape (n, n), condition number of order 10, times ``scale``."""
+    A = rng.normal(size=(n, n))
+    return scale * (A @ A.T / n + 0.5 * np.eye(n))
 
 
 # --------------------------------------------------------------------------- formatting

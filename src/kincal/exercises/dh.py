@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, random_configurations
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian, joint_frames, smr_positions
 from kincal.formats.robots import rs10n
@@ -118,11 +118,10 @@ def _link_cases(seed: int, order) -> list[Case]:
     """Hand-picked and random link parameters; ``order`` maps (alpha, a, theta, d) to the argument tuple."""
     rng = np.random.default_rng(seed)
     robot = rs10n()
-    cases = [Case(order(0.0, 0.0, 0.0, 0.0), label="all zero: the identity")]
-    cases.append(Case(order(0.0, 0.0, 0.0, 100.0), label="pure offset d = 100 mm"))
-    cases.append(Case(order(0.0, 0.0, 0.5, 0.0), label="pure joint rotation θ = 0.5 rad"))
-    cases.append(Case(order(-np.pi / 2, 0.0, 0.0, 0.0), label="pure twist α = −π/2"))
-    cases.append(Case(order(0.0, 100.0, 0.0, 0.0), label="pure length a = 100 mm"))
+    cases = [Case(order(*link), label=label) for link, label in (
+        ((0.0, 0.0, 0.0, 0.0), "all zero: the identity"), ((0.0, 0.0, 0.0, 100.0), "pure offset d = 100 mm"),
+        ((0.0, 0.0, 0.5, 0.0), "pure joint rotation θ = 0.5 rad"), ((-np.pi / 2, 0.0, 0.0, 0.0), "pure twist α = −π/2"),
+        ((0.0, 100.0, 0.0, 0.0), "pure length a = 100 mm"))]
     for k, (alpha, a, d, _offset) in enumerate(robot.dh):
         theta = float(rng.uniform(-np.pi, np.pi))
         cases.append(Case(order(float(alpha), float(a), theta, float(d)), label=f"RS10N link {k + 1}, random θ"))
@@ -211,8 +210,7 @@ def _jacobian_cases(seed: int, n_poses: int = 5) -> list[Case]:
     n = robot.n_joints
     cases = []
     for i in range(1, n + 1):
-        low, high = robot.joint_limits.T
-        q = rng.uniform(low, high, size=(n_poses, n))
+        q = random_configurations(robot, rng, n_poses)
         deviations = np.concatenate([rng.normal(0.0, 0.01, n), rng.normal(0.0, 1.0, 2 * n), rng.normal(0.0, 0.01, n)])
         frames = joint_frames(robot, q, deviations)
         p = smr_positions(robot, q, deviations)
@@ -226,33 +224,21 @@ def _jacobian_cases(seed: int, n_poses: int = 5) -> list[Case]:
 def check_jacobian_columns(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``jacobian_columns(frames, p, i) -> (dp_dtheta (M, 3), dp_dd (M, 3))`` against (III.7)."""
 
-    def previous_frame(frames, p, i):
-        z, o = frames[:, i - 1, :3, 2], frames[:, i - 1, :3, 3]
-        return np.cross(z, p - o), z
-
-    def no_lever_arm(frames, p, i):
-        z = frames[:, i, :3, 2]
-        return np.cross(z, p), z
-
-    def alpha_axis(frames, p, i):
-        x, o = frames[:, i - 1, :3, 0], frames[:, i - 1, :3, 3]
-        return np.cross(x, p - o), x
-
-    def swapped(frames, p, i):
-        z, o = frames[:, i, :3, 2], frames[:, i, :3, 3]
-        return z, np.cross(z, p - o)
+    def columns(frames, p, k, axis=2, lever=True):  # (u × (p − o), u) for the axis u and origin o of frame k
+        u, o = frames[:, k, :3, axis], frames[:, k, :3, 3]
+        return np.cross(u, p - o if lever else p), u
 
     mistakes = [
-        Mistake(previous_frame,
+        Mistake(lambda frames, p, i: columns(frames, p, i - 1),
                 "You used the axis z_{i-1} and origin of frame i-1: that is the standard-DH column. In the modified "
                 "convention (III.1), θ_i and d_i act about and along z_i, the z axis of frame i = frames[:, i]."),
-        Mistake(no_lever_arm,
+        Mistake(lambda frames, p, i: columns(frames, p, i, lever=False),
                 "∂p/∂θ_i is z_i × (p − o_i): the lever arm runs from the origin o_i of frame i to the SMR, "
                 "not from the world origin."),
-        Mistake(alpha_axis,
+        Mistake(lambda frames, p, i: columns(frames, p, i - 1, axis=0),
                 "You used the x axis of frame i-1: those are the Δα_{i-1} and Δa_{i-1} columns. Δθ_i and Δd_i "
                 "act about and along z_i."),
-        Mistake(swapped, "Your two outputs are swapped: return (dp_dtheta, dp_dd) in that order."),
+        Mistake(lambda frames, p, i: columns(frames, p, i)[::-1], "Your two outputs are swapped: return (dp_dtheta, dp_dd) in that order."),
     ]
     hints = {"shape": "Both outputs are (M, 3): one row per pose, the x, y, z components of ∂p in the world frame. "
                       "frames[:, i, :3, 2] is the (M, 3) array of the z_i axes."}

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, random_configurations, random_spd
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
@@ -108,12 +108,8 @@ def check_delta_e_statistics(student_function, *, seed: int = 0) -> CheckResult:
 def _rs10n_identifiable_jacobians(rng, m, mv):
     """RS10N Jacobians restricted to a full-rank set of columns (the d2/d3 and base dependencies removed)."""
     robot = rs10n()
-    low, high = robot.joint_limits.T
-    names = robot.parameter_names
-    keep = [k for k, name in enumerate(names) if name not in ("alpha0", "a0", "d1", "theta1", "d2")]
-    J = identification_jacobian(robot, rng.uniform(low, high, size=(m, 6)))[..., keep]
-    Jv = identification_jacobian(robot, rng.uniform(low, high, size=(mv, 6)))[..., keep]
-    return J, Jv
+    keep = [k for k, name in enumerate(robot.parameter_names) if name not in ("alpha0", "a0", "d1", "theta1", "d2")]
+    return tuple(identification_jacobian(robot, random_configurations(robot, rng, n))[..., keep] for n in (m, mv))
 
 
 @exercise("ex-exp-noise-floor", 4, "noise_floor_ratio", "How close to the noise floor? (Cramér–Rao)")
@@ -128,28 +124,12 @@ def check_noise_floor_ratio(student_function, *, seed: int = 0) -> CheckResult:
         cases.append(Case((float(rng.uniform(0.001, 0.1)), J, Jv, R),
                           label=f"random Jacobians, M = {m}, Mv = {mv}, p = {p}, diagonal R, seed {seed}"))
     J, Jv = _rs10n_identifiable_jacobians(rng, 40, 25)
-    A = rng.normal(size=(3, 3))
-    R = 1e-4 * (A @ A.T / 3 + 0.5 * np.eye(3))
-    cases.append(Case((0.02, J, Jv, R), label="RS10N, 40 + 25 random poses, 19 identifiable parameters, full R"))
-
-    def mean_square(observed_rms, J_ident, J_valid, R):
-        floor = observed_rms / noise_floor_ratio(observed_rms, J_ident, J_valid, R)
-        return observed_rms / floor**2
-
-    def inverted(observed_rms, J_ident, J_valid, R):
-        return 1.0 / noise_floor_ratio(observed_rms, J_ident, J_valid, R)
-
-    def r_not_inverted(observed_rms, J_ident, J_valid, R):
-        return noise_floor_ratio(observed_rms, J_ident, J_valid, np.linalg.inv(R))
-
-    def no_mean(observed_rms, J_ident, J_valid, R):
-        return noise_floor_ratio(observed_rms, J_ident, J_valid, R) * np.sqrt(J_valid.shape[0])
-
-    mistakes = [
-        Mistake(mean_square, "You divided by the mean square trace(Σ Jv C Jvᵀ)/Mv; the floor is its square root."),
-        Mistake(inverted, "You returned floor / observed; the ratio is observed / floor (≥ 1 for most estimators)."),
-        Mistake(r_not_inverted, "The Fisher information is Σ Jᵀ R⁻¹ J: R enters inverted (solve with R)."),
-        Mistake(no_mean, "Divide the trace by the number of validation poses Mv: the floor is a mean over poses."),
+    cases.append(Case((0.02, J, Jv, random_spd(rng, 3, 1e-4)), label="RS10N, 40 + 25 random poses, 19 identifiable parameters, full R"))
+    mistakes = [  # observed / floor² = ratio² / observed
+        Mistake(lambda rms, J, Jv, R: noise_floor_ratio(rms, J, Jv, R) ** 2 / rms, "You divided by the mean square trace(Σ Jv C Jvᵀ)/Mv; the floor is its square root."),
+        Mistake(lambda *args: 1.0 / noise_floor_ratio(*args), "You returned floor / observed; the ratio is observed / floor (≥ 1 for most estimators)."),
+        Mistake(lambda rms, J, Jv, R: noise_floor_ratio(rms, J, Jv, np.linalg.inv(R)), "The Fisher information is Σ Jᵀ R⁻¹ J: R enters inverted (solve with R)."),
+        Mistake(lambda rms, J, Jv, R: noise_floor_ratio(rms, J, Jv, R) * np.sqrt(Jv.shape[0]), "Divide the trace by the number of validation poses Mv: the floor is a mean over poses."),
     ]
     return check(student_function, noise_floor_ratio, cases, rtol=1e-7, atol=1e-12,
                  name="noise_floor_ratio", mistakes=mistakes)

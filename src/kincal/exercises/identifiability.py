@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare, random_configurations
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
@@ -82,8 +82,7 @@ def greedy_d_optimal(blocks, n, ridge):
 
 def _rs10n_jacobian(rng, m: int) -> np.ndarray:
     robot = rs10n()
-    low, high = robot.joint_limits.T
-    return identification_jacobian(robot, rng.uniform(low, high, size=(m, robot.n_joints)))
+    return identification_jacobian(robot, random_configurations(robot, rng, m))
 
 
 def _planted(rng, m: int, p: int, n_nonzero: int) -> np.ndarray:
@@ -206,13 +205,9 @@ def _logdet(F, info):
 @exercise("ex-ident-greedy-d-optimal", 5, "greedy_d_optimal", "Choosing informative poses: a greedy D-optimal design")
 def check_greedy_d_optimal(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``greedy_d_optimal(blocks, n, ridge) -> indexes (n,)`` against the greedy log-det rule."""
-
-    def scored_once(blocks, n, ridge):
-        info = np.einsum("kia,kib->kab", blocks, blocks)
-        return np.argsort(-_logdet(ridge * np.eye(blocks.shape[-1]), info), kind="stable")[:n]
-
     mistakes = [
-        Mistake(scored_once,
+        Mistake(lambda blocks, n, ridge: np.argsort(-_logdet(ridge * np.eye(blocks.shape[-1]), np.einsum(
+                    "kia,kib->kab", blocks, blocks)), kind="stable")[:n],
                 "You scored every candidate once, against the start information δI, and took the n best. A greedy "
                 "design re-scores the candidates after each pick, against the information F already collected — "
                 "otherwise it picks near-copies of the same strong pose, which add little once one of them is in.",

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, random_configurations, random_spd
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.formats.robots import rs10n
@@ -122,28 +122,20 @@ def ukf_weights(L, alpha, beta, kappa):
 # --------------------------------------------------------------- checkers
 
 
-def _spd(rng, n, scale=1.0):
-    """A random symmetric positive-definite matrix (n, n), condition number of order 10."""
-    A = rng.normal(size=(n, n))
-    return scale * (A @ A.T / n + 0.5 * np.eye(n))
-
-
 def _problems(seed: int):
     """Dicts x, P, z, hx, H, R: random (n, m) problems and the memoir's 24-parameter one."""
     rng = np.random.default_rng(seed)
     out = []
     for n, m in ((1, 1), (2, 1), (4, 3), (6, 3), (5, 5)):
         x = rng.normal(size=n)
-        P = _spd(rng, n)
+        P = random_spd(rng, n)
         H = rng.normal(size=(m, n))
-        R = _spd(rng, m, 0.1)
+        R = random_spd(rng, m, 0.1)
         hx = H @ x + 0.1 * rng.normal(size=m)  # a nonlinear h: h(x) differs from H x
         z = hx + rng.normal(size=m)
         out.append((f"random n={n}, m={m}, seed {seed}", dict(x=x, P=P, z=z, hx=hx, H=H, R=R)))
     robot = rs10n()
-    low, high = robot.joint_limits.T
-    q = rng.uniform(low, high)
-    H = identification_jacobian(robot, q)[0]  # (3, 24)
+    H = identification_jacobian(robot, random_configurations(robot, rng, 1))[0]  # (3, 24)
     x = np.zeros(24)
     hx = rng.normal(0.0, 1.0, 3)  # position error predicted by the current estimate [mm]
     z = hx + rng.normal(0.0, 0.5, 3)
@@ -169,16 +161,9 @@ def _exactly_symmetric(name):
 def check_kalman_gain(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``kalman_gain(P, H, R) -> K (n, m)``; the code must not form an inverse."""
     cases = [Case((p["P"], p["H"], p["R"]), label=label) for label, p in _problems(seed)]
-
-    def without_prior_term(P, H, R):
-        return np.linalg.solve(R, H @ P).T
-
-    def without_P(P, H, R):
-        return np.linalg.solve(H @ P @ H.T + R, H).T
-
     mistakes = [
-        Mistake(without_prior_term, "You used R alone where the innovation covariance S = H P Hᵀ + R belongs."),
-        Mistake(without_P, "K = P Hᵀ S⁻¹: the factor P is missing in front of Hᵀ."),
+        Mistake(lambda P, H, R: np.linalg.solve(R, H @ P).T, "You used R alone where the innovation covariance S = H P Hᵀ + R belongs."),
+        Mistake(lambda P, H, R: np.linalg.solve(H @ P @ H.T + R, H).T, "K = P Hᵀ S⁻¹: the factor P is missing in front of Hᵀ."),
     ]
     hints = {"shape": "K maps a measurement (m,) to a state correction (n,): its shape is (n, m) = (len(P), len(R))."}
     return check(student_function, kalman_gain, cases, rtol=1e-8, atol=1e-12, name="kalman_gain",
@@ -195,20 +180,12 @@ def check_joseph_update(student_function, *, seed: int = 0) -> CheckResult:
         cases.append(Case((p["P"], K, p["H"], p["R"]), label=label + ", optimal gain"))
         K_off = K * (1.0 + 0.3 * rng.normal(size=K.shape))
         cases.append(Case((p["P"], K_off, p["H"], p["R"]), label=label + ", perturbed (suboptimal) gain"))
-
-    def short_form(P, K, H, R):
-        return (np.eye(len(P)) - K @ H) @ P
-
-    def no_noise_term(P, K, H, R):
-        A = np.eye(len(P)) - K @ H
-        return A @ P @ A.T
-
     mistakes = [
-        Mistake(short_form,
+        Mistake(lambda P, K, H, R: (np.eye(len(P)) - K @ H) @ P,
                 "You wrote the short form (III.12), (I − K H) P. It equals the Joseph form only for the optimal "
                 "gain; here the gain is perturbed (as rounding, or a tuned gain, perturbs it). The Joseph form "
                 "(I − K H) P (I − K H)ᵀ + K R Kᵀ is right for any K and stays positive semi-definite."),
-        Mistake(no_noise_term, "The measurement-noise term + K R Kᵀ is missing."),
+        Mistake(lambda P, K, H, R: joseph_update(P, K, H, 0 * R), "The measurement-noise term + K R Kᵀ is missing."),
     ]
     return check(student_function, joseph_update, cases, rtol=1e-8, atol=1e-12, name="joseph_update",
                  mistakes=mistakes, validate=_exactly_symmetric("covariance"))
@@ -219,22 +196,12 @@ def check_ekf_update(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``ekf_update(x, P, z, hx, H, R) -> (x_new, P_new)`` (Joseph form, no inverse)."""
     keys = ("x", "P", "z", "hx", "H", "R")
     cases = [Case(tuple(p[k] for k in keys), label=label) for label, p in _problems(seed)]
-
-    def linear_prediction(x, P, z, hx, H, R):
-        return ekf_update(x, P, z, H @ x, H, R)
-
-    def flipped_innovation(x, P, z, hx, H, R):
-        return ekf_update(x, P, hx - (z - hx), hx, H, R)
-
-    def prior_covariance(x, P, z, hx, H, R):
-        return ekf_update(x, P, z, hx, H, R)[0], P
-
     mistakes = [
-        Mistake(linear_prediction,
+        Mistake(lambda x, P, z, hx, H, R: ekf_update(x, P, z, H @ x, H, R),
                 "Your innovation uses H x, as (II.16) prints it. An EKF compares the measurement with the "
                 "nonlinear prediction h(x) — the argument hx — and uses H only for the gain and the covariance."),
-        Mistake(flipped_innovation, "The innovation has the wrong sign: it is z − h(x), measured minus predicted."),
-        Mistake(prior_covariance, "You returned the prior covariance P unchanged: a measurement must shrink it."),
+        Mistake(lambda x, P, z, hx, H, R: ekf_update(x, P, hx - (z - hx), hx, H, R), "The innovation has the wrong sign: it is z − h(x), measured minus predicted."),
+        Mistake(lambda x, P, z, hx, H, R: (ekf_update(x, P, z, hx, H, R)[0], P), "You returned the prior covariance P unchanged: a measurement must shrink it."),
     ]
     return check(student_function, ekf_update, cases, rtol=1e-8, atol=1e-12, name="ekf_update",
                  mistakes=mistakes, forbid_inverse=True, validate=_exactly_symmetric("P_new"),
@@ -257,23 +224,12 @@ def check_ukf_weights(student_function, *, seed: int = 0) -> CheckResult:
         L = int(rng.integers(1, 30))
         cases.append(Case((L, float(rng.uniform(0.2, 1.0)), float(rng.uniform(0.0, 3.0)), float(rng.uniform(0.0, 3.0))),
                           label=f"random L, α, β, κ, seed {seed}"))
-
-    def no_correction(L, alpha, beta, kappa):
-        Wm, _ = ukf_weights(L, alpha, beta, kappa)
-        return Wm, Wm.copy()
-
-    def swapped(L, alpha, beta, kappa):
-        Wm, Wc = ukf_weights(L, alpha, beta, kappa)
-        return Wc, Wm
-
-    def lambda_without_minus_L(L, alpha, beta, kappa):  # α² (L + κ) = α² (L + κ') − L with κ' = κ + L / α²
-        return ukf_weights(L, alpha, beta, kappa + L / alpha**2)
-
     mistakes = [
-        Mistake(no_correction, "Your W0(c) equals W0(m): the covariance weight of the centre point has the extra "
+        Mistake(lambda *args: (ukf_weights(*args)[0],) * 2, "Your W0(c) equals W0(m): the covariance weight of the centre point has the extra "
                                "term 1 − α² + β, W0(c) = λ/(L + λ) + 1 − α² + β."),
-        Mistake(swapped, "Your two outputs are swapped: return (Wm, Wc)."),
-        Mistake(lambda_without_minus_L, "λ = α² (L + κ) − L: the − L is missing."),
+        Mistake(lambda *args: ukf_weights(*args)[::-1], "Your two outputs are swapped: return (Wm, Wc)."),
+        # α² (L + κ) = α² (L + κ') − L with κ' = κ + L / α²
+        Mistake(lambda L, alpha, beta, kappa: ukf_weights(L, alpha, beta, kappa + L / alpha**2), "λ = α² (L + κ) − L: the − L is missing."),
     ]
     hints = {"shape": "There are 2L + 1 sigma points, so 2L + 1 weights of each kind (the memoir's '2(L + 1)' "
                       "columns are a misprint)."}

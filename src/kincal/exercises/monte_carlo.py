@@ -106,37 +106,19 @@ def _tail(n_lower, n):
 def check_sign_test(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``sign_test(a, b) -> (n_lower, n_decided, p_value)``."""
 
-    def ties_kept(a, b):
-        n_lower = int(np.sum(a < b))
-        return n_lower, len(a), _tail(n_lower, len(a))
-
-    def two_sided(a, b):
-        n_lower, n, p = sign_test(a, b)
-        return n_lower, n, min(1.0, 2.0 * min(p, _tail(n - n_lower, n)))
-
-    def strict(a, b):
-        n_lower, n, _ = sign_test(a, b)
-        return n_lower, n, _tail(n_lower + 1, n)
-
-    def wrong_tail(a, b):
-        n_lower, n, _ = sign_test(a, b)
-        return n_lower, n, sum(math.comb(n, k) for k in range(0, n_lower + 1)) / 2**n
-
-    def normal(a, b):
-        n_lower, n, _ = sign_test(a, b)
-        z = (n_lower - n / 2) / math.sqrt(n / 4) if n else 0.0
-        return n_lower, n, 0.5 * math.erfc(z / math.sqrt(2))
+    def p_value(p):  # sign_test with another p-value p(n_lower, n_decided)
+        return lambda a, b: (lambda k, n, _: (k, n, p(k, n)))(*sign_test(a, b))
 
     mistakes = [
-        Mistake(ties_kept, "You kept the tied pairs: a tie says nothing about which method is lower, so the sign test "
+        Mistake(lambda a, b: (k := int(np.sum(a < b)), len(a), _tail(k, len(a))), "You kept the tied pairs: a tie says nothing about which method is lower, so the sign test "
                            "drops it — n_decided counts the pairs with a != b only.", name="ties not dropped"),
-        Mistake(two_sided, "You computed a two-sided p-value. The question is one-sided — is a *lower* than b? — so "
+        Mistake(p_value(lambda k, n: min(1.0, 2.0 * min(_tail(k, n), _tail(n - k, n)))), "You computed a two-sided p-value. The question is one-sided — is a *lower* than b? — so "
                            "p = P(X >= n_lower) only.", name="two-sided instead of one-sided"),
-        Mistake(strict, "Your p-value is P(X > n_lower): the observed count itself belongs in the tail, "
+        Mistake(p_value(lambda k, n: _tail(k + 1, n)), "Your p-value is P(X > n_lower): the observed count itself belongs in the tail, "
                         "p = P(X >= n_lower).", name="P(X > k) instead of P(X >= k)"),
-        Mistake(wrong_tail, "You computed P(X <= n_lower), the evidence that a is *higher*. For \"a lower than b\" "
+        Mistake(p_value(lambda k, n: sum(math.comb(n, j) for j in range(k + 1)) / 2**n), "You computed P(X <= n_lower), the evidence that a is *higher*. For \"a lower than b\" "
                             "the tail is P(X >= n_lower).", name="wrong tail"),
-        Mistake(normal, "You used the normal approximation. With a few tens of pairs it is off by a noticeable "
+        Mistake(p_value(lambda k, n: 0.5 * math.erfc((k - n / 2) / math.sqrt(n / 2) if n else 0.0)), "You used the normal approximation. With a few tens of pairs it is off by a noticeable "
                         "amount; sum the binomial probabilities exactly (math.comb).", name="normal approximation"),
     ]
     return check(student_function, sign_test, _sign_cases(seed), rtol=1e-9, atol=1e-12, name="sign_test",

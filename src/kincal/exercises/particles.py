@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.stats import multivariate_normal
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, random_spd
 from kincal.exercises.registry import exercise
 from kincal.particles import effective_sample_size, normalize_log_weights
 from kincal.particles import next_temperature as _package_next_temperature
@@ -175,24 +175,14 @@ def check_systematic_resample(student_function, *, seed: int = 0) -> CheckResult
     for n in (1, 7, 50, 500):
         w = rng.dirichlet(np.full(n, 0.5))
         cases.append(Case((w, float(rng.random())), label=f"N = {n}, random weights, seed {seed}"))
-
-    def counts(weights, u):
-        return np.bincount(_systematic_reference(weights, u), minlength=len(weights))
-
-    def left(weights, u):
-        positions = (np.arange(len(weights)) + u) / len(weights)
-        return np.searchsorted(np.cumsum(weights), positions, side="left")
-
-    def unscaled_offset(weights, u):
-        positions = np.arange(len(weights)) / len(weights) + u
-        return np.searchsorted(np.cumsum(weights), positions, side="right")
-
     mistakes = [
-        Mistake(counts, "You returned how many copies each particle gets. Return instead the ancestor index of each "
+        Mistake(lambda w, u: np.bincount(_systematic_reference(w, u), minlength=len(w)), "You returned how many copies each particle gets. Return instead the ancestor index of each "
                         "new particle — e.g. np.repeat(np.arange(N), counts) — so that particles[indexes] resamples."),
-        Mistake(left, "A particle with zero weight was selected: with side='left', searchsorted picks particle i when "
+        Mistake(lambda w, u: np.searchsorted(np.cumsum(w), (np.arange(len(w)) + u) / len(w), side="left"),
+                "A particle with zero weight was selected: with side='left', searchsorted picks particle i when "
                       "the position equals cumsum(w)[i]; use side='right' (cumsum(w)[i-1] ≤ position < cumsum(w)[i])."),
-        Mistake(unscaled_offset, "The positions are (k + u) / N: the offset u is divided by N too, so they stay "
+        Mistake(lambda w, u: np.searchsorted(np.cumsum(w), np.arange(len(w)) / len(w) + u, side="right"),
+                "The positions are (k + u) / N: the offset u is divided by N too, so they stay "
                                  "inside [0, 1)."),
     ]
     hints = {"shape": "One index per new particle: as many indexes as weights, N.",
@@ -219,23 +209,10 @@ def check_ess_from_log_weights(student_function, *, seed: int = 0) -> CheckResul
         Case((-1e4 + rng.normal(0.0, 1.0, 50),), label="log-likelihoods near −1e4: exp underflows to 0"),
         Case((1e3 + rng.normal(0.0, 1.0, 50),), label="log-weights near +1000: exp overflows to inf"),
     ]
-
-    def sum_of_squares(log_weights):
-        w = np.exp(log_weights - np.max(log_weights))
-        w = w / w.sum()
-        return float(np.sum(w**2))
-
-    def unnormalised(log_weights):
-        w = np.exp(log_weights - np.max(log_weights))
-        return float(1.0 / np.sum(w**2))
-
-    def fraction(log_weights):
-        return _ess_reference(log_weights) / len(log_weights)
-
     mistakes = [
-        Mistake(sum_of_squares, "You returned Σ w_i², which is 1/ESS: the ESS is 1 / Σ w_i²."),
-        Mistake(unnormalised, "The weights must be normalised (divided by their sum) before 1 / Σ w_i²."),
-        Mistake(fraction, "You returned ESS / N; return the ESS itself (between 1 and N)."),
+        Mistake(lambda lw: float(np.sum((np.exp(lw - np.max(lw)) / np.sum(np.exp(lw - np.max(lw))))**2)), "You returned Σ w_i², which is 1/ESS: the ESS is 1 / Σ w_i²."),
+        Mistake(lambda lw: float(1.0 / np.sum(np.exp(lw - np.max(lw))**2)), "The weights must be normalised (divided by their sum) before 1 / Σ w_i²."),
+        Mistake(lambda lw: _ess_reference(lw) / len(lw), "You returned ESS / N; return the ESS itself (between 1 and N)."),
     ]
     hints = {"nan": "Work in the log domain: w = exp(lw − max(lw)) is at most 1 and at least one entry is exactly 1, "
                     "so nothing overflows and the sum is never 0; then normalise (the log-sum-exp trick, (III.21))."}
@@ -265,13 +242,8 @@ def check_next_temperature(student_function, *, seed: int = 0) -> CheckResult:
         Case((loglik(500, 300.0), 0.25, 0.8), label="N = 500, very sharp likelihood (small step), target 0.8 N"),
         Case((loglik(100, 10.0) - 1e5, 0.9, 0.5), label="log-likelihoods near −1e5 (underflow trap)"),
     ]
-
-    def step_only(log_likelihoods, current, target_ess_fraction):
-        return _tempering_reference(log_likelihoods, current, target_ess_fraction) - current
-
-    mistakes = [
-        Mistake(step_only, "You returned the step δ; return the new temperature current + δ."),
-    ]
+    mistakes = [Mistake(lambda ell, current, target: _tempering_reference(ell, current, target) - current,
+                        "You returned the step δ; return the new temperature current + δ.")]
 
     def validate(output, case):
         current = case.args[1]
@@ -306,8 +278,7 @@ def _mh_cases(seed: int) -> list[Case]:
 
     def add(d, n, label, shift=0.0, outside=0, same=False, scales=None):
         scales = np.ones(d) if scales is None else scales
-        A = rng.normal(size=(d, d))
-        target_cov = (A @ A.T / d + 0.5 * np.eye(d)) * np.outer(scales, scales)
+        target_cov = random_spd(rng, d) * np.outer(scales, scales)
         target_mean = rng.normal(size=d) * scales
         chol = np.linalg.cholesky(target_cov)
         # A Laplace-like proposal: close to the target, not equal (mean off, 30 % wider).
@@ -343,29 +314,16 @@ def check_independent_mh_log_acceptance(student_function, *, seed: int = 0) -> C
 
     Reference: the proposal's log-density from :func:`scipy.stats.multivariate_normal`.
     """
-
-    def random_walk(*args):
-        return _independent_mh_reference(*args, proposal=0.0)
-
-    def inverted(*args):
-        return _independent_mh_reference(*args, proposal=-1.0)
-
-    def not_capped(*args):
-        return _independent_mh_reference(*args, capped=False)
-
-    def probability(*args):
-        return np.exp(_independent_mh_reference(*args))
-
     mistakes = [
-        Mistake(random_walk, "You used the random-walk ratio π(x')/π(x). That is right for a *symmetric* proposal "
+        Mistake(lambda *args: _independent_mh_reference(*args, proposal=0.0), "You used the random-walk ratio π(x')/π(x). That is right for a *symmetric* proposal "
                              "x' = x + noise; an independent proposal x' ~ q does not cancel: multiply by "
                              "q(x)/q(x'), i.e. add log q(x) − log q(x').", name="random-walk ratio"),
-        Mistake(inverted, "The proposal ratio is upside down: α = min(1, π(x') q(x) / (π(x) q(x'))) — the density "
+        Mistake(lambda *args: _independent_mh_reference(*args, proposal=-1.0), "The proposal ratio is upside down: α = min(1, π(x') q(x) / (π(x) q(x'))) — the density "
                           "of the *current* particle under q goes in the numerator (it is the probability of "
                           "proposing the reverse move).", name="proposal ratio inverted"),
-        Mistake(not_capped, "Some of your values are positive: a probability is at most 1, so log α = min(0, log "
+        Mistake(lambda *args: _independent_mh_reference(*args, capped=False), "Some of your values are positive: a probability is at most 1, so log α = min(0, log "
                             "ratio).", name="not capped at 0"),
-        Mistake(probability, "You returned the acceptance probability α; return its log (in [−inf, 0]), which is "
+        Mistake(lambda *args: np.exp(_independent_mh_reference(*args)), "You returned the acceptance probability α; return its log (in [−inf, 0]), which is "
                              "what np.log(u) < log α compares with.", name="α instead of log α"),
     ]
     hints = {"nan": "Stay in logs: exp(−1e4) is 0 and exp(1e3) is inf, so π(x')/π(x) computed from exponentials "

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, compare, random_configurations
 from kincal.exercises.registry import exercise
 from kincal.analysis.identifiability import format_combination
 from kincal.model.error_model import CalibrationModel
@@ -132,11 +132,6 @@ def _random_rotation(rng) -> np.ndarray:
     return Q if np.linalg.det(Q) > 0 else -Q
 
 
-def _random_configurations(robot, rng, m: int) -> np.ndarray:
-    low, high = robot.joint_limits.T
-    return rng.uniform(low, high, size=(m, robot.n_joints))
-
-
 def _registration_cases(seed: int) -> list[Case]:
     rng = np.random.default_rng(seed)
     cases = []
@@ -156,54 +151,40 @@ def _registration_cases(seed: int) -> list[Case]:
     add(rng.uniform(-1000, 1000, (6, 3)), "6 points, a rotation of 180° about z",
         rotation=np.diag([-1.0, -1.0, 1.0]))
     ur5 = load_robot("ur5")
-    base = CalibrationModel(ur5, _random_configurations(ur5, rng, 30)).positions(np.zeros(4 * ur5.n_joints))
+    base = CalibrationModel(ur5, random_configurations(ur5, rng, 30)).positions(np.zeros(4 * ur5.n_joints))
     add(base, "UR5, nominal SMR positions at 30 random poses, tracker noise 0.01 mm", noise=0.01)
     return cases
 
 
+def _kabsch_variant(a, b, *, centre=True, fix=True, transpose=False):
+    """Kabsch's transform with one of its steps wrong, t = mean(b) − R mean(a): the mistakes of check_register_base."""
+    ma, mb = (a.mean(axis=0), b.mean(axis=0))
+    U, _, Vt = np.linalg.svd(((a - ma).T @ (b - mb)) if centre else a.T @ b)
+    R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T)) if fix else 1]) @ U.T
+    T = np.eye(4)
+    T[:3, :3] = R.T if transpose else R
+    T[:3, 3] = mb - T[:3, :3] @ ma
+    return T
+
+
 def _kabsch_variants():
-    def parts(a, b, centre=True):
-        ma, mb = (a.mean(axis=0), b.mean(axis=0)) if centre else (np.zeros(3), np.zeros(3))
-        U, _, Vt = np.linalg.svd((a - ma).T @ (b - mb))
-        return ma, mb, U, Vt
-
-    def homogeneous(R, t):
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R, t
-        return T
-
-    def no_reflection_fix(a, b):
-        ma, mb, U, Vt = parts(a, b)
-        R = Vt.T @ U.T
-        return homogeneous(R, mb - R @ ma)
-
-    def transposed(a, b):
-        ma, mb, U, Vt = parts(a, b)
-        R = (Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T).T
-        return homogeneous(R, mb - R @ ma)
-
-    def not_centred(a, b):
-        _, _, U, Vt = parts(a, b, centre=False)
-        R = Vt.T @ np.diag([1, 1, np.sign(np.linalg.det(Vt.T @ U.T))]) @ U.T
-        return homogeneous(R, b.mean(axis=0) - R @ a.mean(axis=0))
-
     def translation_of_means(a, b):
         T = register_points(a, b)
         T[:3, 3] = b.mean(axis=0) - a.mean(axis=0)
         return T
 
     return [
-        Mistake(no_reflection_fix,
+        Mistake(lambda a, b: _kabsch_variant(a, b, fix=False),
                 "Your matrix V Uᵀ is a reflection (det = −1) on this case, not a rotation. When the points are "
                 "(nearly) coplanar the SVD can return one; multiply by diag(1, 1, sign(det(V Uᵀ))) between V and Uᵀ "
                 "(Kabsch's correction).", name="no reflection fix (det = -1)"),
         Mistake(lambda a, b: invert_transform(register_points(a, b)),
                 "You returned base_T_tracker, the inverse: the exercise asks for tracker_T_base, which maps base "
                 "coordinates to tracker coordinates (tracker ≈ R base + t).", name="inverse transform"),
-        Mistake(transposed,
+        Mistake(lambda a, b: _kabsch_variant(a, b, transpose=True),
                 "Your rotation is the transpose of the right one: with H = Σ (a_k − ā)(b_k − b̄)ᵀ = U S Vᵀ the rotation "
                 "taking a to b is R = V Uᵀ, not U Vᵀ.", name="rotation transposed (U Vᵀ)"),
-        Mistake(not_centred,
+        Mistake(lambda a, b: _kabsch_variant(a, b, centre=False),
                 "You formed the cross-covariance of the raw points. Subtract the centroids first: the rotation is "
                 "estimated from the points' spread about their centres.", name="centroids not subtracted"),
         Mistake(translation_of_means,
@@ -239,35 +220,26 @@ def _scaled_rank(A, rtol):
 
 def _mask_cases(seed: int):
     rng = np.random.default_rng(seed)
-    cases, names = [], {}
-    robot = rs10n()
-    for m, groups, what in ((15, ("dh",), "24 DH deviations"),
-                            (20, ("base", "smr", "dh"), "base frame, SMR offset and DH table, 33 parameters")):
-        model = CalibrationModel(robot, _random_configurations(robot, rng, m), identify=groups)
-        case = Case((model.jacobian(), 1e-9), label=f"RS10N, {m} random poses, {what}")
-        cases.append(case)
-        names[case.label] = model.names
-    ur5 = load_robot("ur5")
-    model = CalibrationModel(ur5, _random_configurations(ur5, rng, 25), identify=("base", "smr", "dh"))
-    case = Case((model.jacobian(), 1e-9), label="UR5 (standard DH), 25 random poses, base + SMR + DH")
-    cases.append(case)
-    names[case.label] = model.names
+    out = []  # (case, parameter names)
+    rs, ur5, groups = rs10n(), load_robot("ur5"), ("base", "smr", "dh")
+    for arm, m, identify, label in ((rs, 15, ("dh",), "RS10N, 15 random poses, 24 DH deviations"),
+                                    (rs, 20, groups, "RS10N, 20 random poses, base frame, SMR offset and DH table, "
+                                                     "33 parameters"),
+                                    (ur5, 25, groups, "UR5 (standard DH), 25 random poses, base + SMR + DH")):
+        model = CalibrationModel(arm, random_configurations(arm, rng, m), identify=identify)
+        out.append((Case((model.jacobian(), 1e-9), label=label), model.names))
     # Independent columns in wildly different units: only a scaled rank sees them all.
     G = rng.normal(size=(24, 7)) * np.array([1e-7, 1.0, 1e6, 1.0, 1e-3, 1e4, 1.0])
     G[:, 3] = 2.0 * G[:, 1] - 1e-6 * G[:, 2]  # one dependency
-    case = Case((G.reshape(8, 3, 7), 1e-9), label=f"random, 7 parameters in units from 1e-7 to 1e6, one dependency, seed {seed}")
-    cases.append(case)
-    names[case.label] = tuple(f"x{k}" for k in range(7))
+    out.append((Case((G.reshape(8, 3, 7), 1e-9), label=f"random, 7 parameters in units from 1e-7 to 1e6, one "
+                                                       f"dependency, seed {seed}"), tuple(f"x{k}" for k in range(7))))
     # rtol is the caller's: one near-dependency (scaled singular value about 1e-5 of the largest) kept at
     # rtol = 1e-8, dropped at rtol = 1e-3, so an answer that ignores rtol fails one of the two.
     H = rng.normal(size=(30, 6))
     H[:, 5] = H[:, 0] + 1e-5 * np.linalg.norm(H[:, 0]) * rng.normal(size=30) / np.sqrt(30)
-    for rtol in (1e-8, 1e-3):
-        case = Case((H.reshape(10, 3, 6), rtol), label=f"random, 6 parameters, one near-dependency, rtol = {rtol:g}, "
-                                                      f"seed {seed}")
-        cases.append(case)
-        names[case.label] = tuple(f"y{k}" for k in range(6))
-    return cases, names
+    out += [(Case((H.reshape(10, 3, 6), rtol), label=f"random, 6 parameters, one near-dependency, rtol = {rtol:g}, "
+                                                    f"seed {seed}"), tuple(f"y{k}" for k in range(6))) for rtol in (1e-8, 1e-3)]
+    return [case for case, _ in out], {case.label: names for case, names in out}
 
 
 @exercise("ex-arm-identifiable-set", 7, "identifiable_mask", "Which parameters can be identified? Pivoted QR")

@@ -18,15 +18,12 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.arm.compensation import compensate, configuration_change, tool_frames
-from kincal.exercises.checking import Case, CheckResult, Mistake, check
+from kincal.exercises.checking import Case, CheckResult, Mistake, check, random_configurations
 from kincal.exercises.registry import exercise
 from kincal.model.kinematics import identification_jacobian
 from kincal.analysis.metrics import noise_floor
 from kincal.model.error_model import CalibrationModel
 from kincal.formats.robots import load_robot, rs10n
-from kincal.units import angle_factor
-
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 __all__ = ["check_corrected_target", "check_dls_step", "check_predicted_rms", "corrected_target", "dls_step",
            "predicted_rms"]
@@ -132,14 +129,9 @@ def corrected_target(robot, deviations, target, q_nominal):
 # --------------------------------------------------------------- checkers
 
 
-def _configurations(robot, rng, m: int) -> np.ndarray:
-    low, high = robot.joint_limits.T
-    return rng.uniform(low, high, size=(m, robot.n_joints))
-
-
 def _position_jacobians(robot, rng, m: int) -> np.ndarray:
     """d(tool point)/dq at m random configurations, shape (m, 3, n) [mm/rad]."""
-    return tool_frames(robot, _configurations(robot, rng, m))[1][:, :3]
+    return tool_frames(robot, random_configurations(robot, rng, m))[1][:, :3]
 
 
 # --------------------------------------------------------------------------- damped least squares
@@ -152,6 +144,13 @@ def _dls_reference(J, error, damping):
     JT = np.swapaxes(J, 1, 2)
     normal = JT @ J + (lam**2)[:, None, None] * np.eye(n)
     return np.linalg.solve(normal, (JT @ error[..., None]))[..., 0]
+
+
+def _dls_variant(J, error, damping, *, factor=1.0, power=2, transpose=True):
+    """Jᵀ (J Jᵀ + factor · λ^power I)⁻¹ e, with J for Jᵀ unless ``transpose``: the mistakes of check_dls_step."""
+    lam = np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
+    y = np.linalg.solve(J @ np.swapaxes(J, 1, 2) + factor * (lam**power)[:, None, None] * np.eye(3), error[..., None])
+    return ((np.swapaxes(J, 1, 2) if transpose else J) @ y)[..., 0]
 
 
 def _dls_cases(seed: int) -> list[Case]:
@@ -182,42 +181,19 @@ def _dls_cases(seed: int) -> list[Case]:
 @exercise("ex-shop-dls-step", 8, "dls_step", "One damped-least-squares step of inverse kinematics")
 def check_dls_step(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``dls_step(J, error, damping) -> step (M, n)`` against the augmented normal equations."""
-
-    def lam_of(J, damping):
-        return np.broadcast_to(np.asarray(damping, dtype=float), (J.shape[0],))
-
-    def dual(J, error, squared_damping):
-        gram = J @ np.swapaxes(J, 1, 2) + squared_damping[:, None, None] * np.eye(3)
-        return gram, np.linalg.solve(gram, error[..., None])
-
-    def undamped(J, error, damping):
-        _, y = dual(J, error, np.zeros(J.shape[0]))
-        return (np.swapaxes(J, 1, 2) @ y)[..., 0]
-
-    def damping_not_squared(J, error, damping):
-        _, y = dual(J, error, lam_of(J, damping))
-        return (np.swapaxes(J, 1, 2) @ y)[..., 0]
-
-    def J_instead_of_JT(J, error, damping):
-        _, y = dual(J, error, lam_of(J, damping) ** 2)
-        return (J @ y)[..., 0]
-
-    def gradient_only(J, error, damping):
-        return (np.swapaxes(J, 1, 2) @ error[..., None])[..., 0]
-
     mistakes = [
-        Mistake(undamped, "Your step is the undamped Gauss–Newton (pseudo-inverse) step Jᵀ (J Jᵀ)⁻¹ e, or "
+        Mistake(lambda J, e, lam: _dls_variant(J, e, lam, factor=0.0), "Your step is the undamped Gauss–Newton (pseudo-inverse) step Jᵀ (J Jᵀ)⁻¹ e, or "
                           "(Jᵀ J)⁻¹ Jᵀ e: the damping λ² I is missing. It is what keeps the step short near a "
                           "singular configuration: Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e.", name="no damping"),
-        Mistake(damping_not_squared, "You added λ I; the damping term is λ² I (λ is in mm/rad like J, so λ² has the "
+        Mistake(lambda J, e, lam: _dls_variant(J, e, lam, power=1), "You added λ I; the damping term is λ² I (λ is in mm/rad like J, so λ² has the "
                                      "units of J Jᵀ): Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e.", name="damping not squared"),
-        Mistake(J_instead_of_JT, "You multiplied by J where Jᵀ belongs: Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e (J maps joint "
+        Mistake(lambda J, e, lam: _dls_variant(J, e, lam, transpose=False), "You multiplied by J where Jᵀ belongs: Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e (J maps joint "
                                  "changes to positions; Jᵀ brings the solved 3-vector back to joint space). With the "
                                  "wrist locked J is square, so the shapes did not warn you.", name="J instead of Jᵀ"),
         Mistake(lambda J, e, lam: -_dls_reference(J, e, lam),
                 "Your step has the wrong sign: error = target − current position, and the step Δq is to be "
                 "*added* to q, so it goes along +Jᵀ(…)⁻¹ e.", name="wrong sign"),
-        Mistake(gradient_only, "You returned Jᵀ e, the gradient (Jacobian-transpose) direction, not the damped "
+        Mistake(lambda J, e, lam: (np.swapaxes(J, 1, 2) @ e[..., None])[..., 0], "You returned Jᵀ e, the gradient (Jacobian-transpose) direction, not the damped "
                                "least-squares step: solve (J Jᵀ + λ² I) y = e first, then Δq = Jᵀ y.",
                 name="Jᵀ e only"),
     ]
@@ -228,7 +204,7 @@ def check_dls_step(student_function, *, seed: int = 0) -> CheckResult:
              "value": "Δq = Jᵀ (J Jᵀ + λ² I)⁻¹ e minimises ‖J Δq − e‖² + λ² ‖Δq‖²; λ may be one float or one per "
                       "configuration (broadcast it to shape (M,))."}
     return check(student_function, _dls_reference, _dls_cases(seed), rtol=1e-8, atol=1e-12, name="dls_step",
-                 mistakes=mistakes, hints=hints, parameter_names=("J", "error", "damping"))
+                 mistakes=mistakes, hints=hints)
 
 
 # --------------------------------------------------------------------------- predicted validation error
@@ -246,18 +222,18 @@ def _floor_cases(seed: int) -> list[Case]:
     cases.append(Case((J, Jv, 0.02), label=f"random full-rank Jacobians, M = 12, Mv = 8, p = 5, σ = 0.02 mm, "
                                            f"seed {seed}"))
     robot = rs10n()
-    cases.append(Case((identification_jacobian(robot, _configurations(robot, rng, 30)),
-                       identification_jacobian(robot, _configurations(robot, rng, 20)), 0.01),
+    cases.append(Case((identification_jacobian(robot, random_configurations(robot, rng, 30)),
+                       identification_jacobian(robot, random_configurations(robot, rng, 20)), 0.01),
                       label="RS10N, 24 DH deviations (rank 23: d2 and d3 cannot be told apart), 30 + 20 random poses, "
                             "σ = 0.01 mm"))
     groups = ("base", "smr", "dh")
-    cases.append(Case((CalibrationModel(robot, _configurations(robot, rng, 40), identify=groups).jacobian(),
-                       CalibrationModel(robot, _configurations(robot, rng, 25), identify=groups).jacobian(), 0.015),
+    cases.append(Case((CalibrationModel(robot, random_configurations(robot, rng, 40), identify=groups).jacobian(),
+                       CalibrationModel(robot, random_configurations(robot, rng, 25), identify=groups).jacobian(), 0.015),
                       label="RS10N, base frame + SMR offset + DH table (33 parameters, rank-deficient), 40 + 25 "
                             "poses, σ = 0.015 mm"))
     ur5 = load_robot("ur5")
-    cases.append(Case((CalibrationModel(ur5, _configurations(ur5, rng, 25), identify=("dh",)).jacobian(),
-                       CalibrationModel(ur5, _configurations(ur5, rng, 60), identify=("dh",)).jacobian(), 0.05),
+    cases.append(Case((CalibrationModel(ur5, random_configurations(ur5, rng, 25), identify=("dh",)).jacobian(),
+                       CalibrationModel(ur5, random_configurations(ur5, rng, 60), identify=("dh",)).jacobian(), 0.05),
                       label="UR5 (standard DH), 25 identification and 60 validation poses, σ = 0.05 mm"))
     return cases
 
@@ -265,39 +241,21 @@ def _floor_cases(seed: int) -> list[Case]:
 @exercise("ex-shop-predicted-rms", 8, "predicted_rms", "How good can the calibration be? The predicted validation error")
 def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
     """Check ``predicted_rms(J_id, J_val, sigma) -> float`` against :func:`kincal.analysis.metrics.noise_floor`."""
-
-    def mean_square(J_id, J_val, sigma):
-        return _floor_reference(J_id, J_val, sigma) ** 2
-
-    def no_sigma(J_id, J_val, sigma):
-        return _floor_reference(J_id, J_val, sigma) / sigma
-
-    def sigma_not_squared(J_id, J_val, sigma):
-        return _floor_reference(J_id, J_val, sigma) / np.sqrt(sigma)
-
-    def identification_count(J_id, J_val, sigma):
-        return _floor_reference(J_id, J_val, sigma) * np.sqrt(J_val.shape[0] / J_id.shape[0])
-
-    def identification_poses(J_id, J_val, sigma):
-        return _floor_reference(J_id, J_id, sigma)
-
-    def against_measured(J_id, J_val, sigma):
-        return float(np.sqrt(_floor_reference(J_id, J_val, sigma) ** 2 + 3.0 * sigma**2))
-
+    floor = _floor_reference
     mistakes = [
-        Mistake(no_sigma, "You forgot the noise: the covariance of the estimate is σ² (Σ Jᵀ J)⁺, so the floor is "
+        Mistake(lambda J, Jv, s: floor(J, Jv, s) / s, "You forgot the noise: the covariance of the estimate is σ² (Σ Jᵀ J)⁺, so the floor is "
                           "sqrt(σ² trace(Jv F⁺ Jvᵀ) / Mv).", name="forgot σ²"),
-        Mistake(sigma_not_squared, "σ is a standard deviation [mm]; the covariance of the noise is σ² I [mm²]: "
+        Mistake(lambda J, Jv, s: floor(J, Jv, s) / np.sqrt(s), "σ is a standard deviation [mm]; the covariance of the noise is σ² I [mm²]: "
                                    "multiply the trace by σ², not σ.", name="σ not squared"),
-        Mistake(identification_count, "You divided the trace by the number of identification poses M; the floor "
+        Mistake(lambda J, Jv, s: floor(J, Jv, s) * np.sqrt(Jv.shape[0] / J.shape[0]), "You divided the trace by the number of identification poses M; the floor "
                                       "is a mean over the Mv *validation* poses.", name="divided by M"),
-        Mistake(identification_poses, "You predicted the error at the identification poses (the trace of the "
+        Mistake(lambda J, Jv, s: floor(J, J, s), "You predicted the error at the identification poses (the trace of the "
                                       "hat matrix, σ² rank / M). The question is the error at *new* poses: use J_val "
                                       "for Jv.", name="identification poses as validation"),
-        Mistake(against_measured, "You added the measurement noise 3σ² of a validation point: that is the RMS "
+        Mistake(lambda J, Jv, s: float(np.sqrt(floor(J, Jv, s) ** 2 + 3.0 * s**2)), "You added the measurement noise 3σ² of a validation point: that is the RMS "
                                   "against *measured* positions. Predict the error against the true positions.",
                 name="against measured positions"),
-        Mistake(mean_square, "You returned the mean square error; the RMS is its square root.", name="no square root"),
+        Mistake(lambda J, Jv, s: floor(J, Jv, s) ** 2, "You returned the mean square error; the RMS is its square root.", name="no square root"),
     ]
     hints = {"exception": "F = Σ J_kᵀ J_k is singular when some parameters cannot be identified (on the RS10N d2 "
                           "and d3 move the SMR identically): np.linalg.inv or solve fails. Use the SVD of the "
@@ -309,7 +267,7 @@ def check_predicted_rms(student_function, *, seed: int = 0) -> CheckResult:
              "value": "If your value is huge, you inverted a singular F (see the docstring: the pseudo-inverse on "
                       "the identifiable subspace). Otherwise: trace(Σ_k Jv_k F⁺ Jv_kᵀ) = |Jv_stacked V_r / s_r|²."}
     return check(student_function, _floor_reference, _floor_cases(seed), rtol=1e-7, atol=1e-12,
-                 name="predicted_rms", mistakes=mistakes, hints=hints, parameter_names=("J_id", "J_val", "sigma"))
+                 name="predicted_rms", mistakes=mistakes, hints=hints)
 
 
 # --------------------------------------------------------------------------- corrected controller targets
@@ -335,11 +293,10 @@ def _target_cases(seed: int) -> list[Case]:
                                          ("rs10n", 15, 1.5, 3e-3, "larger deviations, ~1.5 mm and 3 mrad"),
                                          ("ur5", 12, 1.0, 2e-3, "larger deviations, ~1 mm and 2 mrad")):
         robot = load_robot(name)
-        low, high = robot.joint_limits.T
         deviations = _random_deviations(robot, rng, length, angle)
         # Targets the package compensates without a flag (reached, within limits, on the nominal branch):
         # near a singularity the correction is not small, and no unique right answer exists.
-        q = rng.uniform(0.7 * low, 0.7 * high, size=(3 * m, robot.n_joints))
+        q = random_configurations(robot, rng, 3 * m, 0.7)
         ok = compensate(robot.with_deviations(deviations), robot, tool_frames(robot, q)[0][:, :3, 3], q_nominal=q).ok
         q_nominal = q[ok][:m]
         target = tool_frames(robot, q_nominal)[0][:, :3, 3]
@@ -391,7 +348,7 @@ def _accept_target(got, expected, case):
                          "damping until the largest error is below 1e-9 mm.", "target not reached")
     jump = np.max(np.abs(q - q_nominal))
     if configuration_change(nominal, q_nominal, q).any():
-        return ("value", f"Your calibrated solution moves a joint by {jump / _RAD_PER_DEG:.3g}° from the nominal one, "
+        return ("value", f"Your calibrated solution moves a joint by {np.degrees(jump):.3g}° from the nominal one, "
                          "into another configuration (shoulder, elbow, wrist). A calibration changes joints by tenths of a degree; start the "
                          "iteration at q_nominal.", "branch change")
     exact = tool_frames(nominal, q)[0][:, :3, 3]
@@ -430,5 +387,4 @@ def check_corrected_target(student_function, *, seed: int = 0) -> CheckResult:
                           "one; tool_frames(arm, q) returns (frames (M, 4, 4), jacobian (M, 6, n)): the tool point is "
                           "frames[:, :3, 3], its position Jacobian jacobian[:, :3]."}
     return check(student_function, _target_reference, _target_cases(seed), name="corrected_target", accept=_accept_target,
-                 hints=hints, parameter_names=("robot", "deviations", "target", "q_nominal"),
-                 output_names=("q_calibrated", "corrected"))
+                 hints=hints, output_names=("q_calibrated", "corrected"))
