@@ -100,15 +100,15 @@ def _inverses_in(tree, bindings: dict[str, str], local_functions: set[str]) -> l
     return found
 
 
-def _reachable(name: str, functions: dict[str, ast.AST]) -> list[ast.AST]:
-    """The definition of ``name`` and of every notebook function (or class) it uses, transitively."""
+def _reachable(name: str, functions: dict[str, ast.AST]) -> list[str]:
+    """``name`` and every notebook function (or class) it uses, transitively, among ``functions``."""
     seen, order, todo = set(), [], [name]
     while todo:
         current = todo.pop()
         if current in seen or current not in functions:
             continue
         seen.add(current)
-        order.append(functions[current])
+        order.append(current)
         todo.extend(n.id for n in ast.walk(functions[current]) if isinstance(n, ast.Name) and n.id in functions)
     return order
 
@@ -119,7 +119,8 @@ def _definitions_used(name: str, module_nodes):
     module_nodes = list(module_nodes)
     functions = {n.name: n for n in module_nodes if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))}
     bindings = import_bindings(n for n in module_nodes if isinstance(n, (ast.Import, ast.ImportFrom)))
-    return functions, [(node, {**bindings, **import_bindings(node.body)}) for node in _reachable(name, functions)]
+    return functions, [(functions[used], {**bindings, **import_bindings(functions[used].body)})
+                       for used in _reachable(name, functions)]
 
 
 def explicit_inverses(name: str, module_nodes) -> list[str]:
@@ -188,24 +189,12 @@ def explicit_inverses_of(function) -> list[str] | None:
     Names are resolved through the function's globals; the functions of the same namespace it uses are read too.
     """
     namespace = getattr(function, "__globals__", None) or {}
-    first = _parsed(function)
-    if first is None:
+    name = getattr(function, "__name__", "function")
+    functions = {key: _parsed(value) for key, value in namespace.items()
+                 if isinstance(value, types.FunctionType) and value.__globals__ is namespace and key != name}
+    functions = {key: node for key, node in {**functions, name: _parsed(function)}.items() if node is not None}
+    if name not in functions:
         return None
     bindings = _live_bindings(function)
-    found, seen, todo = [], set(), [(getattr(function, "__name__", "function"), first)]
-    while todo:
-        name, node = todo.pop()
-        if name in seen:
-            continue
-        seen.add(name)
-        local = {**bindings, **import_bindings([node])}
-        label = getattr(node, "name", name)
-        found.extend(f"`{label}` {text}" for text in _inverses_in(node, local, set()))
-        for sub in ast.walk(node):
-            if isinstance(sub, ast.Name) and sub.id not in seen:
-                value = namespace.get(sub.id)
-                if isinstance(value, types.FunctionType) and value.__globals__ is namespace:
-                    parsed = _parsed(value)
-                    if parsed is not None:
-                        todo.append((sub.id, parsed))
-    return found
+    return [f"`{getattr(functions[used], 'name', used)}` {text}" for used in _reachable(name, functions)
+            for text in _inverses_in(functions[used], {**bindings, **import_bindings([functions[used]])}, set())]
