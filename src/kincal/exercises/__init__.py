@@ -4,18 +4,11 @@ Students write functions in the notebooks of the top-level ``exercises/`` folder
 module holds the chapter's reference solutions (written the way a student would, shown in the
 book's solution dropdowns, each runnable alone: one that needs another module imports it inside)
 and their checkers, which call a student's function on seeded inputs and say what was expected,
-what came back and where they differ (:mod:`~kincal.exercises.checking`):
-
-* :mod:`~kincal.exercises.dh` — chapter 1: DH link transforms, Jacobian columns;
-* :mod:`~kincal.exercises.kalman` — chapter 2: gain, Joseph update, EKF update, UKF weights;
-* :mod:`~kincal.exercises.particles` — chapter 3: systematic resampling, ESS, tempering, the
-  independent Metropolis–Hastings acceptance of the SMC sampler;
-* :mod:`~kincal.exercises.experiments` — chapter 4: Δe statistics, noise-floor ratio;
-* :mod:`~kincal.exercises.identifiability` — chapter 5: null direction, greedy D-optimal poses;
-* :mod:`~kincal.exercises.monte_carlo` — chapter 6: sign test, bootstrap interval;
-* :mod:`~kincal.exercises.real_arm` — calibrating a real arm: base registration, identifiable set, alarms;
-* :mod:`~kincal.exercises.shop_floor` — chapter 8: a damped-least-squares IK step, the predicted
-  validation error, the corrected target.
+what came back and where they differ (:mod:`~kincal.exercises.checking`). Chapters 1 to 8:
+:mod:`~kincal.exercises.dh`, :mod:`~kincal.exercises.kalman`, :mod:`~kincal.exercises.particles`,
+:mod:`~kincal.exercises.experiments`, :mod:`~kincal.exercises.identifiability`,
+:mod:`~kincal.exercises.monte_carlo`, :mod:`~kincal.exercises.real_arm`, :mod:`~kincal.exercises.shop_floor`
+(each module's first line names its exercises).
 
 :mod:`~kincal.exercises.notebook` runs the checks of a student notebook (``kincal exercises check
 FILE``); :mod:`~kincal.exercises.grading` grades a folder of notebooks (``kincal exercises grade

@@ -90,11 +90,7 @@ def survey_folder(folder) -> list[tuple[Path, str | None]]:
 def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_SEEDS, time_limit: float = 60.0,
                  memory_bytes: int | None = 2 * 1024**3, jobs: int = 1, progress=None,
                  require_isolation: bool = False) -> list[GradeRow]:
-    """Grade every entry of ``folder``; one :class:`GradeRow` per student and exercise.
-
-    Every notebook is first copied (:func:`snapshot`), so that no submission
-    can change another before it is graded; every other entry gets one row
-    saying why it is not graded (:func:`survey_folder`).
+    """Grade every entry of ``folder``; one :class:`GradeRow` per student and exercise (see the module notes).
 
     Parameters
     ----------

@@ -177,10 +177,11 @@ def decode(data: bytes):
 
 _SYS_CREATE_RULESET, _SYS_ADD_RULE, _SYS_RESTRICT_SELF = 444, 445, 446  # the same on x86-64 and arm64
 _PR_SET_NO_NEW_PRIVS = 38
-_FS = {"execute": 1 << 0, "write_file": 1 << 1, "read_file": 1 << 2, "read_dir": 1 << 3, "remove_dir": 1 << 4,
-       "remove_file": 1 << 5, "make_char": 1 << 6, "make_dir": 1 << 7, "make_reg": 1 << 8, "make_sock": 1 << 9,
-       "make_fifo": 1 << 10, "make_block": 1 << 11, "make_sym": 1 << 12, "refer": 1 << 13, "truncate": 1 << 14,
-       "ioctl_dev": 1 << 15}
+_FS = {name: 1 << bit for bit, name in enumerate((
+    "execute", "write_file", "read_file", "read_dir", "remove_dir", "remove_file", "make_char", "make_dir", "make_reg",
+    "make_sock", "make_fifo", "make_block", "make_sym", "refer", "truncate", "ioctl_dev"))}
+#: Landlock ABI that introduced each right not in ABI 1.
+_FS_ABI = {"refer": 2, "truncate": 3, "ioctl_dev": 5}
 _READ = _FS["execute"] | _FS["read_file"] | _FS["read_dir"]
 _FILE_RIGHTS = _FS["execute"] | _FS["read_file"] | _FS["write_file"] | _FS["truncate"] | _FS["ioctl_dev"]
 
@@ -334,11 +335,7 @@ def restrict_files(workdir: str) -> str:
         return "none"
     libc = _libc()
     libc.syscall.restype = ctypes.c_long
-    handled = 0
-    for name, bit in _FS.items():
-        if name == "refer" and abi < 2 or name == "truncate" and abi < 3 or name == "ioctl_dev" and abi < 5:
-            continue
-        handled |= bit
+    handled = sum(bit for name, bit in _FS.items() if abi >= _FS_ABI.get(name, 1))
     attr = _RulesetAttr(handled, 0b11 if abi >= 4 else 0, 0b11 if abi >= 6 else 0)
     size = 8 if abi < 4 else (16 if abi < 6 else 24)
     ruleset = libc.syscall(ctypes.c_long(_SYS_CREATE_RULESET), ctypes.byref(attr), ctypes.c_size_t(size),
@@ -476,9 +473,8 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
     pid = os.getpid()
     os.setsid()
     os.chdir(workdir)
-    for name in [m for m in sys.modules if m.startswith("kincal.exercises.")]:
-        if name not in ("kincal.exercises.sandbox",):
-            del sys.modules[name]
+    for name in [m for m in sys.modules if m.startswith("kincal.exercises.") and m != "kincal.exercises.sandbox"]:
+        del sys.modules[name]
     os.environ.update({"MPLBACKEND": "Agg", "TMPDIR": workdir, "HOME": workdir, "MPLCONFIGDIR": workdir})
     devnull = os.open(os.devnull, os.O_RDWR)
     os.dup2(devnull, 0)
