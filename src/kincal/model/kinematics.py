@@ -135,22 +135,11 @@ def _checked(robot, q, deviations):
     return robot, check_joints(robot, q), check_deviations(robot, deviations)
 
 
-def _rot_x(y, z, angle):
-    """Right-multiply a frame by RotX(angle): returns the new (y, z) columns."""
+def _turn(u, v, angle):
+    """Right-multiply a frame by a rotation of ``angle`` about its third axis, taking (u, v) in the
+    right-handed order (RotX: (y, z); RotY: (z, x); RotZ: (x, y)): returns the new (u, v) columns."""
     c, s = np.cos(angle), np.sin(angle)
-    return c * y + s * z, c * z - s * y
-
-
-def _rot_y(x, z, angle):
-    """Right-multiply a frame by RotY(angle): returns the new (x, z) columns."""
-    c, s = np.cos(angle), np.sin(angle)
-    return c * x - s * z, s * x + c * z
-
-
-def _rot_z(x, y, angle):
-    """Right-multiply a frame by RotZ(angle): returns the new (x, y) columns."""
-    c, s = np.cos(angle), np.sin(angle)
-    return c * x + s * y, c * y - s * x
+    return c * u + s * v, c * v - s * u
 
 
 def _last(v):
@@ -212,12 +201,12 @@ def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, rec
         if modified and hayati[i]:
             # RotX(alpha_{i-1}) RotY(beta_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
             x_before, t_before = x, t
-            y, z = _rot_x(y, z, alpha_i)
+            y, z = _turn(y, z, alpha_i)
             y_mid = y
-            x, z = _rot_y(x, z, beta_i)
+            z, x = _turn(z, x, beta_i)
             x_a = x
             t = t + a_i * x
-            x, y = _rot_z(x, y, theta_i)
+            x, y = _turn(x, y, theta_i)
             t = t + d_i * z
             if record:
                 links.append(dict(x_before=x_before, t_before=t_before, x_a=x_a, y_beta=y_mid,
@@ -226,8 +215,8 @@ def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, rec
             # RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(theta_i) TransZ(d_i)
             x_before, t_before = x, t
             t = t + a_i * x
-            y, z = _rot_x(y, z, alpha_i)
-            x, y = _rot_z(x, y, theta_i)
+            y, z = _turn(y, z, alpha_i)
+            x, y = _turn(x, y, theta_i)
             t = t + d_i * z
             if record:
                 links.append(dict(x_before=x_before, t_before=t_before, x_a=x_before, z_after=z, t_after=t,
@@ -236,9 +225,9 @@ def propagate_frames(robot: Robot, q: np.ndarray, deviations: np.ndarray, *, rec
             # RotZ(theta_i) TransZ(d_i) TransX(a_i) RotX(alpha_i)
             z_before, t_before = z, t
             t = t + d_i * z
-            x, y = _rot_z(x, y, theta_i)
+            x, y = _turn(x, y, theta_i)
             t = t + a_i * x
-            y, z = _rot_x(y, z, alpha_i)
+            y, z = _turn(y, z, alpha_i)
             if record:
                 links.append(dict(z_before=z_before, t_before=t_before, x_after=x, t_after=t,
                                   frame_after=(x, y, z, t)))
@@ -344,8 +333,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     flat = x_dev.reshape(n_sets, robot.n_parameters)
     out = np.empty((n_sets, q.shape[0], 3))
     for start in range(0, n_sets, per_chunk):
-        stop = min(start + per_chunk, n_sets)
-        out[start:stop] = point_in_world(propagate_frames(robot, q, flat[start:stop]), point)
+        out[start:start + per_chunk] = point_in_world(propagate_frames(robot, q, flat[start:start + per_chunk]), point)
     return out.reshape(batch + (q.shape[0], 3))
 
 
