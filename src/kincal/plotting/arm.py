@@ -5,7 +5,6 @@ the linearisation error of the error model (III.5)–(III.7).  Lengths in mm.  A
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.formats.robots import load_robot
@@ -16,7 +15,7 @@ from kincal.model.kinematics import (
     joint_frames,
     smr_positions,
 )
-from kincal.plotting.style import axes, column
+from kincal.plotting.style import axes
 
 __all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 
@@ -24,12 +23,9 @@ AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
 def _new_3d_axes(ax):
-    if ax is None:
-        fig = plt.figure(figsize=column(5.6 / 6.4), layout="constrained")
-        ax = fig.add_subplot(projection="3d")
-    elif getattr(ax, "name", "") != "3d":
+    if ax is not None and getattr(ax, "name", "") != "3d":
         raise ValueError("ax must be a 3D axes (projection='3d')")
-    return ax.figure, ax
+    return axes(ax, 5.6 / 6.4, subplot_kw={"projection": "3d"})
 
 
 def _equal_3d(ax, points: np.ndarray, margin: float = 0.08) -> None:
@@ -150,13 +146,9 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
     points = np.asarray(points, dtype=float)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must have shape (M, 3), got {points.shape}")
-    if ax is None:
-        fig, axes = plt.subplots(1, 2, figsize=column(4.4 / 10), layout="constrained", width_ratios=(1.0, 0.62))
-    else:
-        axes = list(ax)
-        if len(axes) != 2:
-            raise ValueError("ax must be a pair of axes (top view, radial section)")
-        fig = axes[0].figure
+    if ax is not None and len(list(ax)) != 2:
+        raise ValueError("ax must be a pair of axes (top view, radial section)")
+    fig, panels = axes(None if ax is None else list(ax), 4.4 / 10, ncols=2, width_ratios=(1.0, 0.62))
     radius = np.hypot(points[:, 0], points[:, 1])
     kw = dict(s=s, linewidths=0, rasterized=True)
     if values is not None:
@@ -166,14 +158,14 @@ def plot_workspace(points, *, ax=None, values=None, value_label: str | None = No
         kw.update(c=values, cmap="viridis")
     else:
         kw.update(color="tab:blue", alpha=0.4)
-    top = axes[0].scatter(points[:, 0], points[:, 1], gid="workspace-top", **kw)
-    axes[1].scatter(radius, points[:, 2], gid="workspace-section", **kw)
-    axes[0].plot([0], [0], "k+", ms=10)
-    axes[1].axvline(0.0, color="k", lw=0.8)
-    axes[0].set(xlabel="x [mm]", ylabel="y [mm]", title="top view", aspect="equal")
-    axes[1].set(xlabel=r"$r = \sqrt{x^2 + y^2}$ [mm]", ylabel="z [mm]", title="radial section", aspect="equal")
+    top = panels[0].scatter(points[:, 0], points[:, 1], gid="workspace-top", **kw)
+    panels[1].scatter(radius, points[:, 2], gid="workspace-section", **kw)
+    panels[0].plot([0], [0], "k+", ms=10)
+    panels[1].axvline(0.0, color="k", lw=0.8)
+    panels[0].set(xlabel="x [mm]", ylabel="y [mm]", title="top view", aspect="equal")
+    panels[1].set(xlabel=r"$r = \sqrt{x^2 + y^2}$ [mm]", ylabel="z [mm]", title="radial section", aspect="equal")
     if values is not None:
-        fig.colorbar(top, ax=axes, label=value_label or "")
+        fig.colorbar(top, ax=panels, label=value_label or "")
     if title:
         fig.suptitle(title)
     return fig

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import axes, column
+from kincal.plotting.style import axes
 from kincal.units import ANGLE_TO_RAD
 
 #: Labels of the models compared in the Δe figure.
@@ -64,11 +63,9 @@ def plot_parameters(rows, *, n_sigma: float = 2.0, fig=None):
     lengths = [r for r in shown if r["unit"] == "mm"]
     angles = [r for r in shown if r["unit"] == "rad"]
     height = 0.9 + 0.22 * max(len(lengths), len(angles), 1)
-    if fig is None:
-        fig = plt.figure(figsize=column(height / 8.0), layout="constrained")
-    axes = fig.subplots(1, 2)
+    fig, panels = axes(None, height / 8.0, fig=fig, ncols=2)
     to_deg = 1.0 / ANGLE_TO_RAD["deg"]
-    for ax, group, factor, unit in ((axes[0], lengths, 1.0, "mm"), (axes[1], angles, to_deg, "deg")):
+    for ax, group, factor, unit in ((panels[0], lengths, 1.0, "mm"), (panels[1], angles, to_deg, "deg")):
         if not group:
             ax.set_axis_off()
             continue

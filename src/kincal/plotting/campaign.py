@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from kincal.formats.robots import load_robot
-from kincal.plotting.style import axes, column
+from kincal.plotting.style import axes
 from kincal.simulation.configurations import link_segments
 from kincal.units import DEG
 
@@ -62,9 +61,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     """
     robot = load_robot(robot)
     rows = len(campaigns)
-    if fig is None:
-        fig = plt.figure(figsize=column(4.2 * rows / 10.0), layout="constrained")
-    axes = fig.subplots(rows, 2, squeeze=False)
+    fig, panels = axes(None, 4.2 * rows / 10.0, fig=fig, nrows=rows, ncols=2, squeeze=False)
     if arm_q is None:
         arm_q = np.zeros(robot.n_joints)
         if robot.n_joints >= 3:
@@ -74,7 +71,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     tracker = workcell.tracker_position
     direction = tracker[:2] / max(np.linalg.norm(tracker[:2]), 1e-9)
     for row, (label, (ident, valid)) in enumerate(campaigns.items()):
-        top, side = axes[row]
+        top, side = panels[row]
         for data, name, marker in ((ident, "identification", "o"), (valid, "validation", "^")):
             p = data.true_positions if data.true_positions is not None else data.positions
             top.scatter(p[:, 0], p[:, 1], s=10, marker=marker, alpha=0.7, label=f"{name} ({len(data)})")

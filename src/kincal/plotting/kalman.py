@@ -6,11 +6,10 @@ never calls ``plt.show()``.  Lengths in mm, angles in mrad on axes where noted.
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Ellipse
 
-from kincal.plotting.style import axes, column
+from kincal.plotting import style
 from kincal.units import DEG
 
 
@@ -26,7 +25,7 @@ def covariance_ellipse(mean, cov, ax, *, n_std: float = 2.0, **kwargs):
 
 def plot_constant_velocity(demo: dict, ax=None):
     """KF on the constant-velocity example: truth, measurements, estimate ± 2σ."""
-    fig, ax = axes(ax, 3.5 / 7)
+    fig, ax = style.axes(ax, 3.5 / 7)
     t = demo["time"]
     ax.plot(t, demo["z"], ".", color="0.6", label="measurements $z_k$")
     ax.plot(t, demo["truth"][:, 0], "k-", lw=1, label="true position")
@@ -41,10 +40,7 @@ def plot_constant_velocity(demo: dict, ax=None):
 
 def plot_unscented_transform(demo: dict, axes=None):
     """Sigma points before and after the nonlinear map, with EKF, UT and Monte Carlo ellipses."""
-    if axes is None:
-        fig, axes = plt.subplots(1, 2, figsize=column(4 / 10), layout="constrained")
-    fig = axes[0].figure
-    left, right = axes
+    fig, (left, right) = style.axes(axes, 4 / 10, ncols=2)
     pts = demo["points"]
     w = demo["weights"].mean
     left.scatter(pts[:, 1], pts[:, 0], c="C3", zorder=3, label="sigma points")
@@ -82,10 +78,10 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
         True deviations (drawn as a dashed line).
     """
     names = list(names)
-    if fig is None:
-        fig = plt.figure(figsize=column(2.6 * ((len(names) + 1) // 2) / 10), layout="constrained")
-    axes = fig.subplots((len(names) + 1) // 2, 2, squeeze=False, sharex=True).ravel()
-    for ax, name in zip(axes, names):
+    rows = (len(names) + 1) // 2
+    fig, panels = style.axes(None, 2.6 * rows / 10, fig=fig, nrows=rows, ncols=2, squeeze=False, sharex=True)
+    panels = panels.ravel()
+    for ax, name in zip(panels, names):
         for i, (label, res) in enumerate(results.items()):
             j = res.names.index(name)
             factor = 1e3 if res.units[j] == "rad" else 1.0
@@ -99,16 +95,16 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
             ax.axhline(truth[name] * (1e3 if unit == "mrad" else 1.0), color="k", ls="--", lw=1, label="truth")
         ax.set_title(name)
         ax.set_ylabel(f"deviation [{unit}]")
-    for ax in axes[len(names):]:
+    for ax in panels[len(names):]:
         ax.set_visible(False)
     fig.supxlabel("measurement k")  # the panels share the axis: one label under them
-    axes[0].legend()
+    panels[0].legend()
     return fig
 
 
 def plot_std_history(results: dict, name: str, ax=None):
     """Posterior standard deviation of one parameter after each measurement (log scale)."""
-    fig, ax = axes(ax, 3.5 / 6)
+    fig, ax = style.axes(ax, 3.5 / 6)
     for i, (label, res) in enumerate(results.items()):
         j = res.names.index(name)
         factor = 1e3 if res.units[j] == "rad" else 1.0

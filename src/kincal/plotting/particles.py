@@ -5,11 +5,10 @@ Every function takes ``ax=None`` (or ``axes=None``) and returns the figure.
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.particles.resampling import RESAMPLERS
-from kincal.plotting.style import axes, column
+from kincal.plotting import style
 
 __all__ = [
     "plot_credible_intervals",
@@ -33,7 +32,7 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
     densities : dict label -> ndarray (G,)
         Curves to draw (e.g. proposal, exact posterior), in the x units.
     """
-    fig, ax = axes(ax, 3.2 / 7)
+    fig, ax = style.axes(ax, 3.2 / 7)
     w = np.exp(log_weights - np.max(log_weights))
     w /= w.sum()
     scale = max(d.max() for d in densities.values()) / w.max()
@@ -58,10 +57,7 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
     """
     w = np.asarray(weights, dtype=float)
     n = w.size
-    if axes is None:
-        fig, axes = plt.subplots(len(schemes) + 1, 1, figsize=column((1.25 * (len(schemes) + 1) + 0.6) / 7.5), sharex=False, layout="constrained")
-    else:
-        fig = axes[0].figure
+    fig, axes = style.axes(axes, (1.25 * (len(schemes) + 1) + 0.6) / 7.5, nrows=len(schemes) + 1, sharex=False)
     top = axes[0]
     top.bar(np.arange(n), w, color="0.6", width=0.6)
     top.plot(np.arange(n), np.full(n, 1 / n), "k:", lw=1, label="1/N")
@@ -103,11 +99,8 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
     histories : dict label -> mapping with ``"ess"`` (K,) and ``"n_distinct"`` (K,)
     n_particles : int
     """
-    if axes is None:
-        fig, axes = plt.subplots(1, len(what), figsize=column(3.2 / (4.2 * len(what))), squeeze=False, layout="constrained")
-        axes = axes[0]
-    else:
-        fig = axes[0].figure
+    fig, axes = style.axes(axes, 3.2 / (4.2 * len(what)), ncols=len(what), squeeze=False)
+    axes = np.ravel(axes)
     titles = {"ess": "effective sample size", "n_distinct": "distinct particles after resampling"}
     for ax, key in zip(axes, what):
         for i, (label, h) in enumerate(histories.items()):
@@ -124,7 +117,7 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
 
 def plot_tempering(temperatures, ess, n_particles: int, *, ax=None):
     """The adaptive tempering schedule λ_t and the ESS kept at each step."""
-    fig, ax = axes(ax, 3.2 / 5)
+    fig, ax = style.axes(ax, 3.2 / 5)
     t = np.arange(len(temperatures))
     ax.step(t, temperatures, where="post", color="C0", label="temperature λ")
     ax.set_xlabel("tempering step")
@@ -150,7 +143,7 @@ def plot_credible_intervals(results: dict, names, truth=None, *, scale=None, uni
         Divides the errors (e.g. the posterior standard deviation) for a common axis.
     """
     p = len(names)
-    fig, ax = axes(ax, 3.6 / max(6, 0.45 * p + 2))
+    fig, ax = style.axes(ax, 3.6 / max(6, 0.45 * p + 2))
     ref = np.zeros(p) if truth is None else np.asarray(truth, dtype=float)
     s = np.ones(p) if scale is None else np.asarray(scale, dtype=float)
     k = len(results)

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-from kincal.plotting.style import axes, column
+from kincal.plotting.style import axes
 from kincal.study.summary import noise_name
 
 
@@ -32,12 +31,11 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
     data["noise_model"] = data["noise"].map(noise_name)
     truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
     labels = _order(frame["label"])
-    if fig is None:
-        fig = plt.figure(figsize=column((2.9 * len(truths) + 0.8) / (2.6 * len(noises) + 1.0)), layout="constrained")
-    axes = fig.subplots(len(truths), len(noises), sharex=True, sharey=True, squeeze=False)
+    fig, panels = axes(None, (2.9 * len(truths) + 0.8) / (2.6 * len(noises) + 1.0), fig=fig, nrows=len(truths),
+                       ncols=len(noises), sharex=True, sharey=True, squeeze=False)
     for i, truth in enumerate(truths):
         for j, noise in enumerate(noises):
-            ax = axes[i, j]
+            ax = panels[i, j]
             cell = data[(data["truth"] == truth) & (data["noise_model"] == noise)]
             values = [cell.loc[cell["label"] == label, value].to_numpy(float) for label in labels]
             positions = [k for k, v in enumerate(values) if v.size]
@@ -76,10 +74,8 @@ def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, yla
     """Median and interquartile band of ``value`` against n_identification, per method; one panel per truth."""
     data = _ok(frame, value)
     truths = _order(frame["truth"])
-    if fig is None:
-        fig = plt.figure(figsize=column(0.62), layout="constrained")
-    axes = fig.subplots(1, len(truths), sharey=True, squeeze=False)[0]
-    for ax, truth in zip(axes, truths):
+    fig, panels = axes(None, 0.62, fig=fig, ncols=len(truths), sharey=True, squeeze=False)
+    for ax, truth in zip(panels[0], truths):
         cell = data[data["truth"] == truth]
         for label in _order(frame["label"]):
             sel = cell[cell["label"] == label].groupby("n_identification")[value]
@@ -93,6 +89,6 @@ def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, yla
         ax.set_yscale("log")
         ax.set_xlabel("identification poses n")
         ax.set_title(f"{truth} truth (dotted: n = 8)")
-    axes[0].set_ylabel(ylabel)
-    axes[-1].legend(loc="upper right")
+    panels[0, 0].set_ylabel(ylabel)
+    panels[0, -1].legend(loc="upper right")
     return fig

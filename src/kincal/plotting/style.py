@@ -79,21 +79,22 @@ def figure(height: float = 0.6, *, nrows: int = 1, ncols: int = 1, **subplots):
     -------
     (Figure, Axes or ndarray of Axes or None)
     """
-    use()
-    fig = plt.figure(figsize=column(height), dpi=DPI, layout="constrained")
+    use()  # figure.dpi is DPI from here on
     if nrows == 0 or ncols == 0:
-        return fig, None
-    return fig, fig.subplots(nrows, ncols, **subplots)
+        return plt.figure(figsize=column(height), layout="constrained"), None
+    return axes(None, height, nrows=nrows, ncols=ncols, **subplots)
 
 
-def axes(ax=None, height: float | None = None, **subplots):
-    """``(figure, ax)``: ``ax`` and its figure, or a new constrained-layout figure with one axes,
-    the column's width and ``height`` × that width high (matplotlib's default size if None)."""
+def axes(ax=None, height: float | None = None, *, fig=None, **subplots):
+    """``(figure, axes)``: ``ax`` (an Axes or a sequence of them) and its figure, else the panels of
+    :meth:`matplotlib.figure.Figure.subplots` (``nrows``, ``ncols``, ``sharex``...; one axes by
+    default) on ``fig`` or on a new constrained-layout figure of the column's width and ``height`` ×
+    that width high (matplotlib's default size if None): how every plotting function gets its axes."""
     if ax is not None:
-        return ax.figure, ax
-    if height is not None:
-        subplots.setdefault("figsize", column(height))
-    return plt.subplots(layout="constrained", **subplots)
+        return (ax.figure if hasattr(ax, "figure") else ax[0].figure), ax
+    if fig is None:
+        fig = plt.figure(figsize=None if height is None else column(height), layout="constrained")
+    return fig, fig.subplots(**subplots)
 
 
 def _plain(value, _pos=None) -> str:
