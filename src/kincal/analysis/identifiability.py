@@ -197,22 +197,13 @@ def format_combination(row, names, *, threshold: float = 1e-6, digits: int = 3) 
     """A direction vector as ``"d2 - d3"`` / ``"theta2 + 0.5 alpha1"`` (units implied mm, rad)."""
     row = np.asarray(row, dtype=float)
     big = np.abs(row).max()
-    terms = []
-    for value, name in zip(row, names):
-        if big == 0 or abs(value) < threshold * big:
-            continue
-        magnitude = abs(value)
-        # np.isclose(magnitude, 1.0, rtol=10**-digits) on one number, without its array machinery
-        # (|a − b| ≤ atol + rtol |b| with numpy's default atol = 1e-8; False for NaN and inf alike).
-        coefficient = "" if abs(magnitude - 1.0) <= 1e-08 + 10.0 ** -digits * 1.0 else f"{magnitude:.{digits}g} "
-        sign = "-" if value < 0 else "+"
-        terms.append((sign, f"{coefficient}{name}"))
+    # |magnitude − 1| ≤ 1e-8 + 10^-digits: np.isclose(magnitude, 1.0, rtol=10**-digits) on one number.
+    terms = [("-" if value < 0 else "+",
+              ("" if abs(abs(value) - 1.0) <= 1e-08 + 10.0 ** -digits * 1.0 else f"{abs(value):.{digits}g} ") + name)
+             for value, name in zip(row, names) if big != 0 and not abs(value) < threshold * big]
     if not terms:
         return "0"
-    text = ("-" if terms[0][0] == "-" else "") + terms[0][1]
-    for sign, term in terms[1:]:
-        text += f" {sign} {term}"
-    return text
+    return ("-" if terms[0][0] == "-" else "") + terms[0][1] + "".join(f" {sign} {term}" for sign, term in terms[1:])
 
 
 def projector(info: Identifiability) -> np.ndarray:
