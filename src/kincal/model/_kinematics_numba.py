@@ -29,11 +29,8 @@ import os
 
 import numpy as np
 
-#: OpenMP's threads (numba's threading layer here: no TBB) spin after each parallel call by default,
-#: taking the second core from the serial numpy work between calls.  Measured (environment.md):
-#: the bootstrap filter 10^4 x 100 took 9.0 and 11.1 s without it against 6.6 and 7.8 s with it
-#: (interleaved runs, a 2-core machine at load 10-18), and 0.81 against 0.29 s on a quiet one.
-#: Passive waiting is set unless the user chose a policy; OpenMP reads it at the first parallel call.
+#: OpenMP's threads spin after each parallel call by default, taking the second core from the serial
+#: numpy work between calls (environment.md): passive waiting unless the user chose a policy.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from kincal.model import _fast_trig  # noqa: E402
@@ -75,7 +72,7 @@ def _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work):
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
-    stored in plane ``_ALPHA`` for :func:`_trig`.  Returns whether every angle
+    stored in plane ``_ALPHA`` for :func:`_trig_plane`.  Returns whether every angle
     to take the cosine of is finite and within the fast sincos' bound.
     """
     n = revolute.shape[0]
@@ -134,13 +131,6 @@ def _trig_plane(work, src, dst_c, dst_s, count, fast):
                 work[i, dst_s, j] = math.sin(x)
 
 
-def _trig(work, count, fast, lanes_are_sets):
-    """Joint-angle cosines and sines; also the twists' when every lane has its own set."""
-    _trig_plane(work, _ANG, _CT, _ST, count, fast)
-    if lanes_are_sets:
-        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
-
-
 def _point_chain(work, modified, point, count, p):
     """``p (3, BLOCK) = T_1 ⋯ T_n · point`` in the last link's base frame, links applied right to left."""
     n = work.shape[0]
@@ -175,7 +165,9 @@ def _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0,
     work = np.empty((n, 8, BLOCK))
     p = np.empty((3, BLOCK))
     fast = _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work)
-    _trig(work, count, fast, ds != 0)
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
+    if ds != 0:  # every lane has its own set: its twists too
+        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
     _point_chain(work, modified, point, count, p)
     m = q.shape[0]
     row0, stride = s0 * m + k0, ds * m + dk
@@ -268,7 +260,7 @@ def _jacobian_block(nominal, devs, q, revolute, modified, base, point, pos, jac,
     fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
     p = np.empty((3, JACOBIAN_BLOCK))
     fast = _gather(nominal, devs, q, revolute, 0, k0, 0, 1, count, work)
-    _trig(work, count, fast, False)
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
     _frame_chain(work, modified, base, count, fr)
     for c in range(3):
         for j in range(count):
@@ -322,7 +314,6 @@ if AVAILABLE:
     # trailing shape: LLVM then sees the lane loops' strides and vectorises them.
     _gather = _inline(_gather)
     _trig_plane = _inline(_trig_plane)
-    _trig = _inline(_trig)
     _point_chain = _inline(_point_chain)
     _frame_chain = _inline(_frame_chain)
     _jit = numba.njit(cache=True, fastmath=False)
