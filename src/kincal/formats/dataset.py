@@ -72,7 +72,7 @@ from pathlib import Path
 import numpy as np
 
 from kincal.formats.robots import load_robot
-from kincal.formats.table import cell_ref, data_rows, library_units, parse_numbers, read_rows, suggest
+from kincal.formats.table import check_finite, data_rows, library_units, parse_numbers, read_rows, suggest
 from kincal.io.csv import format_csv as format_table
 from kincal.io.files import InputFileError, atomic_write, read_input
 from kincal.io.json import read_json, to_jsonable
@@ -99,6 +99,7 @@ _MAX_LISTED = 10
 _Q_RE = re.compile(r"^q(\d+)_([a-z]+)$")
 _P_RE = re.compile(r"^([xyz])(_true)?_([a-z]+)$")
 _EXTRA_RE = re.compile(r"^(s[xyz]|s?r[xyz])_([a-z]+)$|^temperature_degc$")
+_HEADER = re.compile(r"(?:[^\S\n]*\n)*[^\n]*")  # blank lines, then the header line (up to its \n)
 
 #: Optional column groups: Dataset attribute, column prefixes, kind of unit.
 _EXTRA_GROUPS = (
@@ -376,11 +377,7 @@ def _read_values(text: str, names: list[str], where: str):
     values, rows = _fast_values(text, len(names)), _Cells(text, len(names), where)
     if values is None:
         return parse_numbers(rows.all(), range(len(names)), names, where, DatasetError), rows
-    bad = ~np.isfinite(values)  # numpy's reader takes NaN and inf too
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise DatasetError(f"{cell_ref(where, r + 1, names[c])}: {rows[r][c]!r} is not a finite number")
-    return values, rows
+    return check_finite(values, rows, range(len(names)), names, where, DatasetError), rows  # loadtxt reads nan/inf
 
 
 def _blocks(header: _Header, robot) -> list:
@@ -555,14 +552,7 @@ def _lines(text: str, chunk: int = 1 << 20):
 
 def _header_end(text: str) -> int:
     """Index just after the header line (blank lines before it allowed)."""
-    position = 0
-    while True:
-        newline = text.find("\n", position)
-        if newline < 0:
-            return len(text)
-        if text[position:newline].strip():
-            return newline
-        position = newline + 1
+    return _HEADER.match(text).end()
 
 
 def _header_line(text: str) -> int:

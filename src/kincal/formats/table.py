@@ -18,7 +18,7 @@ from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError
 from kincal.io.numbers import first_non_number
 
-__all__ = ["cell_ref", "data_rows", "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
+__all__ = ["cell_ref", "check_finite", "data_rows", "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
 
 
 def row_ref(row: int) -> str:
@@ -90,7 +90,12 @@ def parse_numbers(rows, columns, names, where: str, error: type, *, decimal: str
         if c is not None:
             raise error(f"{cell_ref(where, r, names[columns[c]])}: {rows[r - 1][columns[c]] or '<empty>'!r} is not "
                         "a number (digits 0-9, a decimal point, an optional exponent)")
-    values = np.array(table, dtype=float).reshape(len(rows), len(columns))
+    return check_finite(np.array(table, dtype=float).reshape(len(rows), len(columns)), rows, columns, names, where,
+                        error)
+
+
+def check_finite(values, rows, columns, names, where: str, error: type) -> np.ndarray:
+    """``values`` (M, k) read from the file ``columns`` of ``rows``; ``error`` naming the first NaN or inf cell."""
     bad = ~np.isfinite(values)
     if bad.any():
         r, c = np.argwhere(bad)[0]
