@@ -32,18 +32,14 @@ def save_figure(fig, path, *, formats=("png", "svg"), dpi: int = 150) -> list[Pa
     for fmt in formats:
         target = path.with_suffix(f".{fmt}")
         with atomic_open(target, "wb") as handle, matplotlib.rc_context({"svg.hashsalt": "kincal"}):
-            fig.savefig(handle, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_metadata(fmt))
+            fig.savefig(handle, format=fmt, dpi=dpi, bbox_inches="tight", metadata=_METADATA.get(fmt, {}))
         written.append(target)
     return written
 
 
-def _metadata(fmt: str) -> dict:
-    if fmt == "png":
-        return {"Software": None}
-    if fmt in ("svg", "pdf"):
-        return {"Date": None, "Creator": None} if fmt == "svg" else {"CreationDate": None, "Creator": None, "Producer": None}
-    return {}
-
+#: Metadata left out of each format, so that reruns write identical files.
+_METADATA = {"png": {"Software": None}, "svg": {"Date": None, "Creator": None},
+             "pdf": {"CreationDate": None, "Creator": None, "Producer": None}}
 
 
 def enlarge_text(fig, *, column_px: float = BOOK_COLUMN_PX, min_text_px: float = BOOK_CAPTION_PX) -> float:

@@ -1,8 +1,4 @@
-"""Figures of the Kalman-filter chapter (notebook 02).
-
-Every function takes ``ax=None`` (or ``fig=None``), returns the figure and
-never calls ``plt.show()``.  Lengths in mm, angles in mrad on axes where noted.
-"""
+"""Figures of the Kalman-filter chapter (notebook 02); lengths in mm, angles in mrad where noted."""
 
 from __future__ import annotations
 

@@ -1,7 +1,4 @@
-"""Figures of the particle-filter chapter: importance weights, resampling (Figure 18), ESS, collapse, posteriors.
-
-Every function takes ``ax=None`` (or ``axes=None``) and returns the figure.
-"""
+"""Figures of the particle-filter chapter: importance weights, resampling (Figure 18), ESS, collapse, posteriors."""
 
 from __future__ import annotations
 

@@ -101,11 +101,10 @@ class Tables:
     def __init__(self, parts):
         self.parts = list(parts)
 
-    def _repr_html_(self) -> str:
+    def to_html(self) -> str:
         return '<div class="kincal-tables">' + "".join(part.to_html() for part in self.parts) + "</div>"
 
-    def to_html(self) -> str:
-        return self._repr_html_()
+    _repr_html_ = to_html
 
 
 def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: str | None = None,

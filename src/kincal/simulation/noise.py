@@ -327,15 +327,11 @@ def parse_noise(spec) -> NoiseModel:
                 raise NoiseSpecError(f"noise spec {spec!r}: gaussian takes one sigma or three (SX,SY,SZ)")
             sigma = [_number(p, "sigma", spec) for p in parts]
             return Gaussian(tuple(sigma * 3) if len(sigma) == 1 else tuple(sigma))
-        if name == "student-t":
-            return StudentT(_number(fields[0], "scale", spec), _number(fields[1], "nu", spec))
-        if name == "outliers":
-            return GaussianOutliers(_number(fields[0], "sigma", spec), _number(fields[1], "fraction", spec),
-                                    _number(fields[2], "outlier sigma", spec))
-        if name == "laplace":
-            return Laplace(_number(fields[0], "sigma", spec))
-        interpretation = fields[2].lower() if len(fields) == 3 else "mpe"
-        return TrackerAccuracy(_number(fields[0], "A", spec), _number(fields[1], "B", spec), interpretation)
+        model, what = {"student-t": (StudentT, ("scale", "nu")), "laplace": (Laplace, ("sigma",)),
+                       "outliers": (GaussianOutliers, ("sigma", "fraction", "outlier sigma")),
+                       "tracker": (TrackerAccuracy, ("A", "B"))}[name]
+        values = [_number(field, key, spec) for field, key in zip(fields, what)]
+        return model(*values, *([fields[2].lower() if len(fields) == 3 else "mpe"] if name == "tracker" else []))
     except NoiseSpecError:
         raise
     except ValueError as exc:
