@@ -370,6 +370,15 @@ def _perp(v, axis):
     return v - (v @ axis) * axis
 
 
+def _first_perp(axis, *candidates):
+    """The first of the ``candidates``' components perpendicular to ``axis`` that is not (nearly) zero, else the last."""
+    for v in candidates:
+        x = _perp(v, axis)
+        if not np.linalg.norm(x) < 1e-9:
+            break
+    return x
+
+
 def _link_parameters(before: np.ndarray, after: np.ndarray):
     """Modified-DH (Hayati) parameters of the link from frame ``before`` to ``after`` (world 4x4)."""
     r, o = before[:3, :3], before[:3, 3]
@@ -417,19 +426,13 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
     types = tuple("R" if j.kind in ("revolute", "continuous") else "P" for j in movable)
     # Frame 0: z along axis 1, origin the projection of joint 1's parent-link origin on axis 1.
     o0 = p[0] + ((parent_frame[:3, 3] - p[0]) @ u[0]) * u[0]
-    x0 = _perp(parent_frame[:3, 0], u[0])
-    if np.linalg.norm(x0) < 1e-9:
-        x0 = _perp(parent_frame[:3, 1], u[0])
-    dh_frames = [_frame(_unit(x0), u[0], o0)]
+    dh_frames = [_frame(_unit(_first_perp(u[0], parent_frame[:3, 0], parent_frame[:3, 1])), u[0], o0)]
     for i in range(n):
         z = u[i]
         urdf_x = frames[i][:3, 0]
         if i == n - 1:
             origin = p[i] + ((frames[i][:3, 3] - p[i]) @ z) * z
-            x = _perp(urdf_x, z)
-            if np.linalg.norm(x) < 1e-9:
-                x = _perp(dh_frames[-1][:3, 0], z)
-            dh_frames.append(_frame(_unit(x), z, origin))
+            dh_frames.append(_frame(_unit(_first_perp(z, urdf_x, dh_frames[-1][:3, 0])), z, origin))
             break
         nxt, pn = u[i + 1], p[i + 1]
         cross = np.cross(z, nxt)
@@ -441,10 +444,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
             origin, x = p[i] + t[0] * z, normal
         else:  # parallel or nearly: x towards the next axis; origin on this axis
             origin = p[i] + ((frames[i][:3, 3] - p[i]) @ z) * z
-            x = _perp(pn - origin, z)
-            if np.linalg.norm(x) < 1e-9:  # coincident axes
-                x = _perp(urdf_x, z) if np.linalg.norm(_perp(urdf_x, z)) > 1e-9 else _perp(dh_frames[-1][:3, 0], z)
-            x = _unit(x)
+            x = _unit(_first_perp(z, pn - origin, urdf_x, dh_frames[-1][:3, 0]))  # the URDF's x if coincident
             y = np.cross(z, x)
             tilt = math.atan2(-(nxt @ y), nxt @ z)  # alpha of the next link
             height = (pn - origin) @ z
