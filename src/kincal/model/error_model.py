@@ -59,17 +59,12 @@ class CalibrationModel:
         units: list[str] = []
         #: Where each group sits in the parameter vector: ``x[..., slices["base"]]``.
         self.slices: dict[str, slice] = {}
+        group_names = {"dh": (self.robot.parameter_names, self.robot.parameter_units),
+                       "smr": (SMR_NAMES, ("mm",) * 3), "base": (BASE_NAMES, ("mm",) * 3 + ("rad",) * 3)}
         for group in self.groups:
             start = len(names)
-            if group == "dh":
-                names += self.robot.parameter_names
-                units += self.robot.parameter_units
-            elif group == "smr":
-                names += SMR_NAMES
-                units += ("mm",) * 3
-            else:
-                names += BASE_NAMES
-                units += ("mm",) * 3 + ("rad",) * 3
+            names += group_names[group][0]
+            units += group_names[group][1]
             self.slices[group] = slice(start, len(names))
         self.names: tuple[str, ...] = tuple(names)
         self.units: tuple[str, ...] = tuple(units)
@@ -109,13 +104,9 @@ class CalibrationModel:
     def split(self, x):
         """``(dh (..., n_dh), smr (..., 3) or None, base (..., 6) or None)`` parts of ``x (..., p)``
         (zero DH deviations when the DH group is not identified)."""
-        n_dh = self.robot.n_parameters
         dh = self.group(x, "dh")
-        if dh is None:
-            dh = np.zeros(x.shape[:-1] + (n_dh,))
-        smr = self.group(x, "smr")
-        base = self.group(x, "base")
-        return dh, smr, base
+        return (np.zeros(x.shape[:-1] + (self.robot.n_parameters,)) if dh is None else dh,
+                self.group(x, "smr"), self.group(x, "base"))
 
     def positions(self, x) -> np.ndarray:
         """Predicted SMR positions ``K(X_N + x)`` (..., M, 3) [mm] for deviations ``x (..., p)`` [mm, rad]."""

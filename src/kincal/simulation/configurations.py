@@ -135,15 +135,9 @@ def default_workcell(robot, *, tracker_position=None, **changes) -> Workcell:
     base_origin = robot.base[:3, 3]
     if tracker_position is None:
         tracker_position = base_origin + robot.base[:3, 0] * round(2.0 * r, -2)
-    settings = dict(
-        tracker_position=tracker_position,
-        floor_z=float(base_origin[2] - round(0.3 * r, -1)),
-        keepout_radius=round(0.2 * r, -1),
-        keepout_top=round(0.1 * r, -1),
-        link_radius=round(0.05 * r),
-    )
-    settings.update(changes)
-    return Workcell(**settings)
+    return Workcell(**{"tracker_position": tracker_position, "floor_z": float(base_origin[2] - round(0.3 * r, -1)),
+                       "keepout_radius": round(0.2 * r, -1), "keepout_top": round(0.1 * r, -1),
+                       "link_radius": round(0.05 * r), **changes})
 
 
 @dataclass(frozen=True)
@@ -363,16 +357,9 @@ def collision_pairs(layout: _Layout, radii) -> list[tuple[int, int]]:
     """Segment pairs tested for self-collision: not adjacent, not both on the turret, and
     farther apart along the chain than the sum of their radii (else the capsules overlap at
     the joint by construction, e.g. the RS10N forearm and SMR across the 88 mm wrist)."""
-    pairs = []
     n_seg = len(layout.segments)
-    for i in range(n_seg):
-        for j in range(i + 2, n_seg):
-            if layout.turret[i] and layout.turret[j]:
-                continue
-            if sum(layout.lengths[i + 1 : j]) <= radii[i] + radii[j]:
-                continue
-            pairs.append((i, j))
-    return pairs
+    return [(i, j) for i in range(n_seg) for j in range(i + 2, n_seg)
+            if not (layout.turret[i] and layout.turret[j]) and not sum(layout.lengths[i + 1 : j]) <= radii[i] + radii[j]]
 
 
 def link_segments(robot, q):
