@@ -158,7 +158,7 @@ def _v_index(F, G) -> float:
     return 1.0 / math.sqrt(float(np.trace(X)))
 
 
-def _index_from_eigenvalues(lam, m, index, G=None, F=None):
+def _index_from_eigenvalues(lam, m, index):
     """Index value from eigenvalues ``lam (..., L)`` of information matrices, batched."""
     lam = np.clip(lam, 0.0, None)
     s = np.sqrt(lam)

@@ -64,9 +64,8 @@ def actual_joints(robot, joints) -> np.ndarray:
     q = np.array(joints, dtype=float)
     if not robot.compliance:
         return q
-    single = q.ndim == 1
-    q2 = q[None, :] if single else q
+    q2 = np.atleast_2d(q)  # a view of q
     compliant = sorted(robot.compliance)
     k = np.array([robot.compliance[j] for j in compliant])
     q2[:, [j - 1 for j in compliant]] += gravity_levers(robot, q2, compliant) * k
-    return q2[0] if single else q2
+    return q

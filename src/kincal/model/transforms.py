@@ -20,14 +20,11 @@ def rot(axis: str, angle) -> np.ndarray:
     angle = np.asarray(angle, dtype=float)
     c, s = np.cos(angle), np.sin(angle)
     out = np.zeros(angle.shape + (4, 4))
-    out[..., 3, 3] = 1.0
     i = AXES.index(key)
     j, k = (i + 1) % 3, (i + 2) % 3
-    out[..., i, i] = 1.0
-    out[..., j, j] = c
-    out[..., k, k] = c
-    out[..., j, k] = -s
-    out[..., k, j] = s
+    out[..., [i, 3], [i, 3]] = 1.0
+    out[..., [j, k], [j, k]] = c[..., None]
+    out[..., j, k], out[..., k, j] = -s, s
     return out
 
 
