@@ -201,6 +201,12 @@ def _positions_parallel(nominal, devs, q, revolute, modified, base, point, out, 
         _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
 
 
+def _turn(c, s, u0, u1, u2, v0, v1, v2):
+    """Axes (u, v) of a frame right-multiplied by a rotation (cos c, sin s) about its third axis, as
+    :func:`kincal.model.kinematics._turn`: ``c u + s v, c v − s u``, components written out."""
+    return c * u0 + s * v0, c * u1 + s * v1, c * u2 + s * v2, c * v0 - s * u0, c * v1 - s * u1, c * v2 - s * u2
+
+
 def _frame_chain(work, modified, base, count, fr):
     """Frames ``fr (n + 1, 12, BLOCK)``: fr[0] the base, fr[i + 1] the frame after link i, left to right.
 
@@ -226,23 +232,15 @@ def _frame_chain(work, modified, base, count, fr):
             if modified:
                 # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
                 t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
-                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                y0, y1, y2, z0, z1, z2 = _turn(ca, sa, y0, y1, y2, z0, z1, z2)
+                x0, x1, x2, y0, y1, y2 = _turn(ct, st, x0, x1, x2, y0, y1, y2)
                 t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
             else:
                 # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
                 t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
-                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                x0, x1, x2, y0, y1, y2 = _turn(ct, st, x0, x1, x2, y0, y1, y2)
                 t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+                y0, y1, y2, z0, z1, z2 = _turn(ca, sa, y0, y1, y2, z0, z1, z2)
             fr[i + 1, 0, j], fr[i + 1, 1, j], fr[i + 1, 2, j] = x0, x1, x2
             fr[i + 1, 3, j], fr[i + 1, 4, j], fr[i + 1, 5, j] = y0, y1, y2
             fr[i + 1, 6, j], fr[i + 1, 7, j], fr[i + 1, 8, j] = z0, z1, z2
@@ -315,6 +313,7 @@ if AVAILABLE:
     _gather = _inline(_gather)
     _trig_plane = _inline(_trig_plane)
     _point_chain = _inline(_point_chain)
+    _turn = _inline(_turn)
     _frame_chain = _inline(_frame_chain)
     _jit = numba.njit(cache=True, fastmath=False)
     _positions_block = _jit(_positions_block)
