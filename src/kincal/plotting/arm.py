@@ -118,9 +118,7 @@ def plot_arm(
         ax.scatter(*tip, color="tab:orange", s=40, marker="o", depthshade=False, gid="smr")
         points.append(path)
     _equal_3d(ax, np.concatenate(points))
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
+    ax.set(xlabel="x [mm]", ylabel="y [mm]", zlabel="z [mm]")
     if title:
         ax.set_title(title)
     return fig
@@ -217,8 +215,7 @@ def plot_linearisation_error(scales, errors, *, ax=None, labels=None, reference:
         ax.text(reference, 0.02, f" {reference_label}", transform=ax.get_xaxis_transform())
     if noise is not None:
         ax.axhline(noise, color="tab:red", lw=0.8, ls="--", label=f"noise σ = {noise:g} mm", gid="noise")
-    ax.set_xlabel("deviation scale s")
-    ax.set_ylabel(r"$\max_k \|\Delta p_k - J_k\, s X\|$ [mm]")
+    ax.set(xlabel="deviation scale s", ylabel=r"$\max_k \|\Delta p_k - J_k\, s X\|$ [mm]")
     ax.grid(True, which="both", alpha=0.3)
     if any(lab is not None for lab in labels) or slope is not None or noise is not None:
         ax.legend()

@@ -38,8 +38,7 @@ def plot_delta_e(delta_e: dict, *, noise_floor_mm: float | None = None, title: s
                     label=f"{MODEL_LABELS[key]} (RMS {rms:.3g} mm)")
     if noise_floor_mm is not None:
         ax.axhline(noise_floor_mm, color="0.4", ls="--", lw=1.0, label=f"noise floor (RMS {noise_floor_mm:.3g} mm)")
-    ax.set_xlabel("pose")
-    ax.set_ylabel("Δe [mm]")
+    ax.set(xlabel="pose", ylabel="Δe [mm]")
     if title:
         ax.set_title(title)
     ax.legend(loc="best")

@@ -35,9 +35,7 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
         std = model.std(points[:1], tracker)[0, 0]
         std_text = f"std {1000 * std:.1f} µm" if math.isfinite(std) else "std ∞"
         ax.hist(error, bins=bins, density=True, histtype="step", linewidth=1.4, label=f"{label} ({std_text})")
-    ax.set_yscale("log")
-    ax.set_xlabel("measurement error along x [mm]")
-    ax.set_ylabel("density [1/mm]")
+    ax.set(yscale="log", xlabel="measurement error along x [mm]", ylabel="density [1/mm]")
     ax.set_xlim(-span, span)
     ax.legend(loc="lower center")
     ax.grid(alpha=0.3)
@@ -89,9 +87,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
         side.text(0.02, 0.02, "floor", transform=side.transAxes)
         top.set_title(f"{label} coverage — top view")
         side.set_title(f"{label} coverage — side view")
-        top.set_xlabel("x [mm]")
-        top.set_ylabel("y [mm]")
-        side.set_xlabel("x [mm]")
-        side.set_ylabel("z [mm]")
+        top.set(xlabel="x [mm]", ylabel="y [mm]")
+        side.set(xlabel="x [mm]", ylabel="z [mm]")
         top.legend(loc="upper left")
     return fig

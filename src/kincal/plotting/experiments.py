@@ -89,9 +89,7 @@ def plot_position_errors(errors: dict, *, floor: float | None = None, xlabel: st
                 markersize=3.0, color=colour, alpha=0.85, label=f"{label} (RMS {rms:.3g} mm)")
     if floor is not None and np.isfinite(floor):
         ax.axhline(floor, color="k", linestyle="--", linewidth=1, label=f"noise floor (RMS {floor:.3g} mm)")
-    ax.set_yscale("log")
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("Δe [mm] (log scale)")
+    ax.set(yscale="log", xlabel=xlabel, ylabel="Δe [mm] (log scale)")
     ax.grid(alpha=0.3, which="both")
     fig.legend(loc="outside lower center", ncol=2, frameon=False)
     return fig

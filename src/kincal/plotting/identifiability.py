@@ -26,8 +26,7 @@ def plot_singular_values(spectra: dict, *, rtol: float = DEFAULT_RTOL, ax=None):
         ax.semilogy(np.arange(1, s.size + 1), np.maximum(s / s[0], floor), marker=marker, markersize=4,
                     linewidth=1.0, label=label)
     ax.axhline(rtol, color="k", linestyle=":", linewidth=1.0, label=f"rank tolerance {rtol:g}")
-    ax.set_xlabel("singular value index i")
-    ax.set_ylabel(r"$\sigma_i / \sigma_1$ (column-scaled)")
+    ax.set(xlabel="singular value index i", ylabel=r"$\sigma_i / \sigma_1$ (column-scaled)")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     return fig
@@ -62,10 +61,8 @@ def plot_pose_count_curve(rows, *, noise_std: float | None = None, ax=None):
                    label=r"tracker noise per point, $\sigma\sqrt{3}$")
     ax.axvline(8, color="grey", linewidth=0.8, linestyle="--")
     ax.text(8, 0.02, " 8 (memoir's bound)", color="grey", transform=ax.get_xaxis_transform(), va="bottom")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("number of identification poses N")
-    ax.set_ylabel("validation RMS Δe vs truth [µm]")
+    ax.set(xscale="log", yscale="log", xlabel="number of identification poses N",
+           ylabel="validation RMS Δe vs truth [µm]")
     ax.grid(alpha=0.3, which="both")
     ax.legend(ncol=2, loc="upper right")
     return fig
@@ -93,8 +90,7 @@ def plot_index_spread(rows, *, criteria=("O1", "O2", "O3", "O4", "O5", "A", "V")
         ax.scatter(positions + (k - len(selected) / 2) * 0.06, [r[c] / med[c] for c in criteria], s=14,
                    marker="o", label=r["design"], zorder=3)
     ax.set_xticks(positions, criteria)
-    ax.set_yscale("log")
-    ax.set_ylabel("index / median over random sets")
+    ax.set(yscale="log", ylabel="index / median over random sets")
     ax.grid(alpha=0.3, which="both", axis="y")
     ax.legend(ncol=2)
     return fig

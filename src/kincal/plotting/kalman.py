@@ -28,8 +28,7 @@ def plot_constant_velocity(demo: dict, ax=None):
     est, std = demo["estimate"][:, 0], demo["std"][:, 0]
     ax.plot(t, est, "C0-", label=r"estimate $\hat x_k$")
     ax.fill_between(t, est - 2 * std, est + 2 * std, color="C0", alpha=0.2, label=r"$\pm 2\sigma$")
-    ax.set_xlabel("time step k")
-    ax.set_ylabel("position [m]")
+    ax.set(xlabel="time step k", ylabel="position [m]")
     ax.legend(loc="upper left")
     return fig
 
@@ -43,9 +42,7 @@ def plot_unscented_transform(demo: dict, axes=None):
     covariance_ellipse(demo["prior_mean"][::-1], demo["prior_cov"][::-1, ::-1], left, color="k", label="prior 2σ")
     for p, weight in zip(pts, w):
         left.annotate(f"{weight:.2f}", (p[1], p[0]), textcoords="offset points", xytext=(4, 4))
-    left.set_xlabel("bearing [rad]")
-    left.set_ylabel("range [m]")
-    left.set_title("(range, bearing) with weights $W^{(m)}$")
+    left.set(xlabel="bearing [rad]", ylabel="range [m]", title="(range, bearing) with weights $W^{(m)}$")
     left.autoscale_view()
     s = demo["samples"]
     right.plot(s[:, 0], s[:, 1], ",", color="0.7")
@@ -53,8 +50,7 @@ def plot_unscented_transform(demo: dict, axes=None):
     for key, color, label in (("mc", "k", "Monte Carlo"), ("ukf", "C3", "unscented"), ("ekf", "C0", "linearised (EKF)")):
         covariance_ellipse(demo[f"{key}_mean"], demo[f"{key}_cov"], right, color=color, label=f"{label} 2σ")
         right.plot(*demo[f"{key}_mean"], "+", color=color, ms=12)
-    right.set_xlabel("x [m]")
-    right.set_ylabel("y [m]")
+    right.set(xlabel="x [m]", ylabel="y [m]")
     right.set_aspect("equal", adjustable="datalim")
     right.legend(loc="lower center")
     right.set_title("after the map")
@@ -89,8 +85,7 @@ def plot_convergence(results: dict, names, *, truth=None, fig=None):
         unit = "mrad" if results[next(iter(results))].units[j] == "rad" else "mm"
         if truth is not None and name in truth:
             ax.axhline(truth[name] * (1e3 if unit == "mrad" else 1.0), color="k", ls="--", lw=1, label="truth")
-        ax.set_title(name)
-        ax.set_ylabel(f"deviation [{unit}]")
+        ax.set(title=name, ylabel=f"deviation [{unit}]")
     for ax in panels[len(names):]:
         ax.set_visible(False)
     fig.supxlabel("measurement k")  # the panels share the axis: one label under them
@@ -107,8 +102,6 @@ def plot_std_history(results: dict, name: str, ax=None):
         std = np.sqrt(res.history["variance"][:, j]) * factor
         ax.plot(np.arange(1, std.size + 1), std, color=f"C{i}", label=label)
     unit = "mrad" if res.units[j] == "rad" else "mm"
-    ax.set_yscale("log")
-    ax.set_xlabel("measurement k")
-    ax.set_ylabel(f"posterior σ of {name} [{unit}]")
+    ax.set(yscale="log", xlabel="measurement k", ylabel=f"posterior σ of {name} [{unit}]")
     ax.legend()
     return fig

@@ -36,8 +36,7 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
     ax.vlines(particles, 0, w * scale, color="0.4", lw=0.8, label="importance weight (scaled)")
     for i, (label, d) in enumerate(densities.items()):
         ax.plot(density_grid, d, color=f"C{i}", lw=2, label=label)
-    ax.set_xlabel("x")
-    ax.set_ylabel("density")
+    ax.set(xlabel="x", ylabel="density")
     ax.legend(frameon=False)
     return fig
 
@@ -106,8 +105,7 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
         ax.axhline(n_particles, color="k", lw=0.8, ls=":")
         ax.set_yscale("log")
         ax.set_ylim(0.8, 1.5 * n_particles)
-        ax.set_xlabel("measurement k")
-        ax.set_title(titles.get(key, key))
+        ax.set(xlabel="measurement k", title=titles.get(key, key))
     axes[0].legend(frameon=False)
     return fig
 

@@ -29,10 +29,8 @@ def plot_plan_curve(curve, *, n_planned: int | None = None, ax=None):
     ax.plot(n, frame["planned_mm"] * 1e3, "s-", color="C0", markersize=3, label="planned poses")
     if n_planned is not None:
         ax.axvline(n_planned, color="k", linestyle=":", linewidth=1.0, label=f"N = {n_planned}")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("number of measured poses N")
-    ax.set_ylabel("predicted validation RMS vs truth [µm]")
+    ax.set(xscale="log", yscale="log", xlabel="number of measured poses N",
+           ylabel="predicted validation RMS vs truth [µm]")
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     ax.set_xticks(np.unique(n)[:: max(1, len(np.unique(n)) // 6)])

@@ -28,9 +28,7 @@ def plot_error_vs_poses(rows, *, reference_mm=None, ax=None):
         ax.errorbar(counts, mean, yerr=[low, high], marker=marker, capsize=3, label=label)
     if reference_mm is not None:
         ax.axhline(reference_mm, color="0.5", ls="--", lw=1, label=f"dataset README, 200 poses ({reference_mm} mm)")
-    ax.set_xscale("log")
-    ax.set_xlabel("identification poses (series C, random)")
-    ax.set_ylabel("validation mean position error [mm]")
+    ax.set(xscale="log", xlabel="identification poses (series C, random)", ylabel="validation mean position error [mm]")
     ax.legend()
     ax.grid(True, which="both", alpha=0.3)
     return ax.figure

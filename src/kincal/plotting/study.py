@@ -43,8 +43,7 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
                 ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6,
                            showfliers=True, flierprops={"markersize": 2})
             ax.axhline(1.0, color="tab:green", lw=1.0, ls="--")
-            ax.set_yscale("log")
-            ax.set_title(f"{truth} truth, {noise}")
+            ax.set(yscale="log", title=f"{truth} truth, {noise}")
             ax.set_xticks(range(len(labels)))
             ax.set_xticklabels(labels, rotation=70)
             if j == 0:
@@ -65,8 +64,7 @@ def plot_run_times(frame, *, ax=None):
     ax.set_yscale("log")
     ax.set_xticks(range(len(labels)))
     ax.set_xticklabels(labels, rotation=45)
-    ax.set_ylabel("run time [s]")
-    ax.set_title("Calibration run time per trial (100 poses)")
+    ax.set(ylabel="run time [s]", title="Calibration run time per trial (100 poses)")
     return fig
 
 
@@ -85,10 +83,7 @@ def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, yla
             line, = ax.plot(q.index, q[0.5], marker="o", ms=3, label=label)
             ax.fill_between(q.index, q[0.25], q[0.75], color=line.get_color(), alpha=0.15)
         ax.axvline(8, color="0.4", lw=0.8, ls=":")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_xlabel("identification poses n")
-        ax.set_title(f"{truth} truth (dotted: n = 8)")
+        ax.set(xscale="log", yscale="log", xlabel="identification poses n", title=f"{truth} truth (dotted: n = 8)")
     panels[0, 0].set_ylabel(ylabel)
     panels[0, -1].legend(loc="upper right")
     return fig
