@@ -57,9 +57,7 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
     top = axes[0]
     top.bar(np.arange(n), w, color="0.6", width=0.6)
     top.plot(np.arange(n), np.full(n, 1 / n), "k:", lw=1, label="1/N")
-    top.set_ylabel("weight")
-    top.set_xticks(np.arange(n))
-    top.set_title("weighted particles before resampling")
+    top.set(ylabel="weight", xticks=np.arange(n), title="weighted particles before resampling")
     top.legend(frameon=False)
     edges = np.r_[0.0, np.cumsum(w)]
     for ax, scheme in zip(axes[1:], schemes):
@@ -77,9 +75,7 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
                 ax.vlines(np.arange(n + 1) / n, -0.3, 0.3, color="k", lw=0.4, linestyles=":")
         for i in range(n):
             ax.text(0.5 * (edges[i] + edges[i + 1]), 0.42, str(counts[i]), ha="center", va="bottom")
-        ax.set_xlim(0, 1)
-        ax.set_ylim(-0.4, 0.75)
-        ax.set_yticks([])
+        ax.set(xlim=(0, 1), ylim=(-0.4, 0.75), yticks=[])
         label = scheme if u is not None else "residual: floor(N w) copies + draws on the rest"
         ax.set_ylabel(scheme[:5] + ".", rotation=0, ha="right", va="center")
         ax.set_title(label, loc="left")
@@ -103,8 +99,7 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
             values = np.asarray(h[key], dtype=float)
             ax.plot(np.arange(1, values.size + 1), values, color=f"C{i}", lw=1.5, label=label)
         ax.axhline(n_particles, color="k", lw=0.8, ls=":")
-        ax.set_yscale("log")
-        ax.set_ylim(0.8, 1.5 * n_particles)
+        ax.set(yscale="log", ylim=(0.8, 1.5 * n_particles))
         ax.set(xlabel="measurement k", title=titles.get(key, key))
     axes[0].legend(frameon=False)
     return fig

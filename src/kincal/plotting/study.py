@@ -61,8 +61,7 @@ def plot_run_times(frame, *, ax=None):
     positions = [k for k, v in enumerate(values) if v.size]
     if positions:
         ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6, flierprops={"markersize": 2})
-    ax.set_yscale("log")
-    ax.set_xticks(range(len(labels)))
+    ax.set(yscale="log", xticks=range(len(labels)))
     ax.set_xticklabels(labels, rotation=45)
     ax.set(ylabel="run time [s]", title="Calibration run time per trial (100 poses)")
     return fig
