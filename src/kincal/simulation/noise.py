@@ -27,6 +27,7 @@ Specs (lengths in mm)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -94,7 +95,9 @@ class NoiseModel:
 
     @property
     def spec(self) -> str:
-        raise NotImplementedError
+        """``NAME:FIELD:...``, the fields in their order (numbers as :func:`repr` of the float)."""
+        values = (getattr(self, f.name) for f in dataclasses.fields(self))
+        return ":".join([self.name, *(v if isinstance(v, str) else _fmt(v) for v in values)])
 
     def describe(self) -> dict:
         """JSON-ready description: model name, spec and parameters."""
@@ -153,10 +156,6 @@ class StudentT(NoiseModel):
         value = self.scale * math.sqrt(self.nu / (self.nu - 2.0)) if self.nu > 2 else math.inf
         return np.full(_positions(true_positions).shape, value)
 
-    @property
-    def spec(self):
-        return f"student-t:{_fmt(self.scale)}:{_fmt(self.nu)}"
-
     def describe(self):
         std = self.std(np.zeros(3))[0]
         return {"model": self.name, "spec": self.spec, "scale_mm": self.scale, "nu": self.nu,
@@ -192,10 +191,6 @@ class GaussianOutliers(NoiseModel):
         value = math.sqrt((1 - self.fraction) * self.sigma**2 + self.fraction * self.outlier_sigma**2)
         return np.full(_positions(true_positions).shape, value)
 
-    @property
-    def spec(self):
-        return f"outliers:{_fmt(self.sigma)}:{_fmt(self.fraction)}:{_fmt(self.outlier_sigma)}"
-
     def describe(self):
         return {"model": self.name, "spec": self.spec, "sigma_mm": self.sigma, "fraction": self.fraction,
                 "outlier_sigma_mm": self.outlier_sigma, "std_mm": float(self.std(np.zeros(3))[0])}
@@ -221,10 +216,6 @@ class Laplace(NoiseModel):
 
     def std(self, true_positions, tracker_position=None):
         return np.full(_positions(true_positions).shape, float(self.sigma))
-
-    @property
-    def spec(self):
-        return f"laplace:{_fmt(self.sigma)}"
 
     def describe(self):
         return {"model": self.name, "spec": self.spec, "sigma_mm": self.sigma, "scale_mm": self.scale}
@@ -266,10 +257,6 @@ class TrackerAccuracy(NoiseModel):
 
     def error(self, rng, true_positions, tracker_position):
         return rng.normal(size=true_positions.shape) * self.std(true_positions, tracker_position)
-
-    @property
-    def spec(self):
-        return f"tracker:{_fmt(self.a)}:{_fmt(self.b)}:{self.interpretation}"
 
     def describe(self):
         return {"model": self.name, "spec": self.spec, "a_mm": self.a, "b_mm_per_m": self.b,
