@@ -140,15 +140,11 @@ class Robot:
         plain = [i for i in range(n) if (i + 1) not in hayati]
         if np.any(beta[plain] != 0.0):
             raise RobotError(f"robot {self.name!r}: beta may be non-zero only at hayati joints {list(hayati)}")
-        set_("hayati", hayati)
-        set_("beta", beta)
-        set_("dh", dh)
-        set_("joint_types", types)
-        set_("joint_limits", limits)
-        set_("base", _as_transform(self.base, f"robot {self.name!r}: base"))
-        set_("flange", _as_transform(self.flange, f"robot {self.name!r}: flange"))
-        set_("smr", smr)
-        set_("notes", dict(self.notes))
+        for key, value in dict(hayati=hayati, beta=beta, dh=dh, joint_types=types, joint_limits=limits,
+                               base=_as_transform(self.base, f"robot {self.name!r}: base"),
+                               flange=_as_transform(self.flange, f"robot {self.name!r}: flange"),
+                               smr=smr, notes=dict(self.notes)).items():
+            set_(key, value)
         compliance = {}
         for joint, k in dict(self.compliance).items():
             if isinstance(joint, bool) or not isinstance(joint, (int, np.integer)) or not 1 <= joint <= n \

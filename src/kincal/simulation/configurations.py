@@ -98,17 +98,11 @@ class Workcell:
 
     def describe(self) -> dict:
         """JSON-ready description (mm, deg for the cone)."""
-        return {
-            "tracker_position_mm": self.tracker_position.tolist(),
-            "floor_z_mm": float(self.floor_z),
-            "keepout_radius_mm": float(self.keepout_radius),
-            "keepout_top_mm": float(self.keepout_top),
-            "link_radius_mm": float(self.link_radius),
-            "tool_radius_mm": float(self.tool_radius),
-            "acceptance_angle_deg": self.acceptance_angle / DEG,
-            "clearance_mm": float(self.clearance),
-            "line_of_sight": bool(self.line_of_sight),
-        }
+        lengths = ("floor_z", "keepout_radius", "keepout_top", "link_radius", "tool_radius")
+        return {"tracker_position_mm": self.tracker_position.tolist(),
+                **{f"{name}_mm": float(getattr(self, name)) for name in lengths},
+                "acceptance_angle_deg": self.acceptance_angle / DEG, "clearance_mm": float(self.clearance),
+                "line_of_sight": bool(self.line_of_sight)}
 
 
 def reach(robot: Robot) -> float:
