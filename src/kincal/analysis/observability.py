@@ -104,17 +104,6 @@ def reduction(reference_jacobian, names=None, *, scale=None, rtol: float = ident
     return Reduction(names=names, scale=s, basis=basis, reference_information=G, rtol=float(rtol))
 
 
-def indices_from_singular_values(singular_values, n_poses: int) -> dict:
-    """``{"O1", …, "O5", "A": value}`` from the singular values ``(L,)`` (any order) of a reduced
-    Jacobian of ``n_poses`` poses; a zero singular value gives O2–O5 and A = 0."""
-    s = np.asarray(singular_values, dtype=float)
-    if s.size == 0 or n_poses <= 0:
-        raise ValueError("need at least one singular value and one pose")
-    if not s.max() > 0:
-        return dict.fromkeys(INDICES + ("A",), 0.0)
-    return {k: float(_index_from_eigenvalues(s**2, n_poses, k)) for k in INDICES + ("A",)}
-
-
 def observability_indices(jacobian, *, reduction_: Reduction | None = None, names=None, scale=None,
                           rtol: float = identifiability.DEFAULT_RTOL) -> dict:
     """Observability indices O1–O5, ``A`` and ``V`` of one pose set.
@@ -140,7 +129,9 @@ def observability_indices(jacobian, *, reduction_: Reduction | None = None, name
     Js = A.reshape(-1, red.rank)
     s = np.linalg.svd(Js, compute_uv=False)
     s = np.concatenate([s, np.zeros(red.rank - s.size)])
-    out = indices_from_singular_values(s, m)
+    if s.size == 0 or m <= 0:
+        raise ValueError("need at least one singular value and one pose")
+    out = {k: float(_index_from_eigenvalues(s**2, m, k)) if s.max() > 0 else 0.0 for k in INDICES + ("A",)}
     F = Js.T @ Js
     out["V"] = float(_v_index(F, red.reference_information))
     out["singular_values"] = s
