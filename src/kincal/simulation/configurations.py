@@ -404,8 +404,7 @@ def _geometry_tests(robot, q, workcell, layout):
     """Floor, self-collision, keep-out and beam tests from the link capsules."""
     m = q.shape[0]
     if m == 0:
-        empty = np.zeros(0, dtype=bool)
-        return empty, empty, empty, empty
+        return (np.zeros(0, dtype=bool),) * 4
     points, _, _ = _chain_points(robot, q)
     idx = np.array(layout.segments)
     starts, ends = points[:, idx[:, 0]], points[:, idx[:, 1]]
@@ -475,15 +474,7 @@ def check_configurations(robot, q, workcell: Workcell | None = None, coverage="f
     coverage = coverage_region(robot, coverage)
     facing, inside, _ = _flange_tests(robot, q, workcell, coverage)
     floor_ok, self_ok, keep_ok, beam_ok = _geometry_tests(robot, q, workcell, _layout(robot))
-    result = {
-        "limits": robot.within_limits(q),
-        "floor": floor_ok,
-        "self_collision": self_ok,
-        "keepout": keep_ok,
-        "facing": facing,
-        "line_of_sight": beam_ok,
-        "coverage": inside,
-    }
+    result = {"limits": robot.within_limits(q), **dict(zip(CRITERIA, (floor_ok, self_ok, keep_ok, facing, beam_ok, inside)))}
     result["valid"] = np.logical_and.reduce(list(result.values()))
     return result
 
