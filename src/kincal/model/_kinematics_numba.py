@@ -29,11 +29,8 @@ import os
 
 import numpy as np
 
-#: OpenMP's threads (numba's threading layer here: no TBB) spin after each parallel call by default,
-#: taking the second core from the serial numpy work between calls.  Measured (environment.md):
-#: the bootstrap filter 10^4 x 100 took 9.0 and 11.1 s without it against 6.6 and 7.8 s with it
-#: (interleaved runs, a 2-core machine at load 10-18), and 0.81 against 0.29 s on a quiet one.
-#: Passive waiting is set unless the user chose a policy; OpenMP reads it at the first parallel call.
+#: OpenMP's threads spin after each parallel call by default, taking the second core from the serial
+#: numpy work between calls (environment.md): passive waiting unless the user chose a policy.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from kincal.model import _fast_trig  # noqa: E402
@@ -75,7 +72,7 @@ def _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work):
 
     With ``ds == 0`` (lanes along the poses of one set) the twist cosines and
     sines are computed here once and broadcast; otherwise the twists are
-    stored in plane ``_ALPHA`` for :func:`_trig`.  Returns whether every angle
+    stored in plane ``_ALPHA`` for :func:`_trig_plane`.  Returns whether every angle
     to take the cosine of is finite and within the fast sincos' bound.
     """
     n = revolute.shape[0]
@@ -134,13 +131,6 @@ def _trig_plane(work, src, dst_c, dst_s, count, fast):
                 work[i, dst_s, j] = math.sin(x)
 
 
-def _trig(work, count, fast, lanes_are_sets):
-    """Joint-angle cosines and sines; also the twists' when every lane has its own set."""
-    _trig_plane(work, _ANG, _CT, _ST, count, fast)
-    if lanes_are_sets:
-        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
-
-
 def _point_chain(work, modified, point, count, p):
     """``p (3, BLOCK) = T_1 ⋯ T_n · point`` in the last link's base frame, links applied right to left."""
     n = work.shape[0]
@@ -175,7 +165,9 @@ def _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0,
     work = np.empty((n, 8, BLOCK))
     p = np.empty((3, BLOCK))
     fast = _gather(nominal, devs, q, revolute, s0, k0, ds, dk, count, work)
-    _trig(work, count, fast, ds != 0)
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
+    if ds != 0:  # every lane has its own set: its twists too
+        _trig_plane(work, _ALPHA, _CA, _SA, count, fast)
     _point_chain(work, modified, point, count, p)
     m = q.shape[0]
     row0, stride = s0 * m + k0, ds * m + dk
@@ -209,6 +201,12 @@ def _positions_parallel(nominal, devs, q, revolute, modified, base, point, out, 
         _positions_block(nominal, devs, q, revolute, modified, base, point, out, s0, k0, ds, dk, count)
 
 
+def _turn(c, s, u0, u1, u2, v0, v1, v2):
+    """Axes (u, v) of a frame right-multiplied by a rotation (cos c, sin s) about its third axis, as
+    :func:`kincal.model.kinematics._turn`: ``c u + s v, c v − s u``, components written out."""
+    return c * u0 + s * v0, c * u1 + s * v1, c * u2 + s * v2, c * v0 - s * u0, c * v1 - s * u1, c * v2 - s * u2
+
+
 def _frame_chain(work, modified, base, count, fr):
     """Frames ``fr (n + 1, 12, BLOCK)``: fr[0] the base, fr[i + 1] the frame after link i, left to right.
 
@@ -234,23 +232,15 @@ def _frame_chain(work, modified, base, count, fr):
             if modified:
                 # RotX(alpha) TransX(a) RotZ(theta) TransZ(d)
                 t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
-                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                y0, y1, y2, z0, z1, z2 = _turn(ca, sa, y0, y1, y2, z0, z1, z2)
+                x0, x1, x2, y0, y1, y2 = _turn(ct, st, x0, x1, x2, y0, y1, y2)
                 t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
             else:
                 # RotZ(theta) TransZ(d) TransX(a) RotX(alpha)
                 t0, t1, t2 = t0 + d * z0, t1 + d * z1, t2 + d * z2
-                x0, y0 = ct * x0 + st * y0, ct * y0 - st * x0
-                x1, y1 = ct * x1 + st * y1, ct * y1 - st * x1
-                x2, y2 = ct * x2 + st * y2, ct * y2 - st * x2
+                x0, x1, x2, y0, y1, y2 = _turn(ct, st, x0, x1, x2, y0, y1, y2)
                 t0, t1, t2 = t0 + a * x0, t1 + a * x1, t2 + a * x2
-                y0, z0 = ca * y0 + sa * z0, ca * z0 - sa * y0
-                y1, z1 = ca * y1 + sa * z1, ca * z1 - sa * y1
-                y2, z2 = ca * y2 + sa * z2, ca * z2 - sa * y2
+                y0, y1, y2, z0, z1, z2 = _turn(ca, sa, y0, y1, y2, z0, z1, z2)
             fr[i + 1, 0, j], fr[i + 1, 1, j], fr[i + 1, 2, j] = x0, x1, x2
             fr[i + 1, 3, j], fr[i + 1, 4, j], fr[i + 1, 5, j] = y0, y1, y2
             fr[i + 1, 6, j], fr[i + 1, 7, j], fr[i + 1, 8, j] = z0, z1, z2
@@ -268,7 +258,7 @@ def _jacobian_block(nominal, devs, q, revolute, modified, base, point, pos, jac,
     fr = np.empty((n + 1, 12, JACOBIAN_BLOCK))
     p = np.empty((3, JACOBIAN_BLOCK))
     fast = _gather(nominal, devs, q, revolute, 0, k0, 0, 1, count, work)
-    _trig(work, count, fast, False)
+    _trig_plane(work, _ANG, _CT, _ST, count, fast)
     _frame_chain(work, modified, base, count, fr)
     for c in range(3):
         for j in range(count):
@@ -322,8 +312,8 @@ if AVAILABLE:
     # trailing shape: LLVM then sees the lane loops' strides and vectorises them.
     _gather = _inline(_gather)
     _trig_plane = _inline(_trig_plane)
-    _trig = _inline(_trig)
     _point_chain = _inline(_point_chain)
+    _turn = _inline(_turn)
     _frame_chain = _inline(_frame_chain)
     _jit = numba.njit(cache=True, fastmath=False)
     _positions_block = _jit(_positions_block)

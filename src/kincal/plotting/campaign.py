@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 
-import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Rectangle
 
 from kincal.formats.robots import load_robot
-from kincal.plotting.style import axes, column
+from kincal.plotting.style import axes
 from kincal.simulation.configurations import link_segments
 from kincal.units import DEG
 
@@ -36,9 +35,7 @@ def plot_noise_models(models: dict, rng: np.random.Generator, *, n: int = 200_00
         std = model.std(points[:1], tracker)[0, 0]
         std_text = f"std {1000 * std:.1f} µm" if math.isfinite(std) else "std ∞"
         ax.hist(error, bins=bins, density=True, histtype="step", linewidth=1.4, label=f"{label} ({std_text})")
-    ax.set_yscale("log")
-    ax.set_xlabel("measurement error along x [mm]")
-    ax.set_ylabel("density [1/mm]")
+    ax.set(yscale="log", xlabel="measurement error along x [mm]", ylabel="density [1/mm]")
     ax.set_xlim(-span, span)
     ax.legend(loc="lower center")
     ax.grid(alpha=0.3)
@@ -62,9 +59,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     """
     robot = load_robot(robot)
     rows = len(campaigns)
-    if fig is None:
-        fig = plt.figure(figsize=column(4.2 * rows / 10.0), layout="constrained")
-    axes = fig.subplots(rows, 2, squeeze=False)
+    fig, panels = axes(None, 4.2 * rows / 10.0, fig=fig, nrows=rows, ncols=2, squeeze=False)
     if arm_q is None:
         arm_q = np.zeros(robot.n_joints)
         if robot.n_joints >= 3:
@@ -74,7 +69,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     tracker = workcell.tracker_position
     direction = tracker[:2] / max(np.linalg.norm(tracker[:2]), 1e-9)
     for row, (label, (ident, valid)) in enumerate(campaigns.items()):
-        top, side = axes[row]
+        top, side = panels[row]
         for data, name, marker in ((ident, "identification", "o"), (valid, "validation", "^")):
             p = data.true_positions if data.true_positions is not None else data.positions
             top.scatter(p[:, 0], p[:, 1], s=10, marker=marker, alpha=0.7, label=f"{name} ({len(data)})")
@@ -92,9 +87,7 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
         side.text(0.02, 0.02, "floor", transform=side.transAxes)
         top.set_title(f"{label} coverage — top view")
         side.set_title(f"{label} coverage — side view")
-        top.set_xlabel("x [mm]")
-        top.set_ylabel("y [mm]")
-        side.set_xlabel("x [mm]")
-        side.set_ylabel("z [mm]")
+        top.set(xlabel="x [mm]", ylabel="y [mm]")
+        side.set(xlabel="x [mm]", ylabel="z [mm]")
         top.legend(loc="upper left")
     return fig

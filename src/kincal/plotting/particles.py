@@ -1,15 +1,11 @@
-"""Figures of the particle-filter chapter: importance weights, resampling (Figure 18), ESS, collapse, posteriors.
-
-Every function takes ``ax=None`` (or ``axes=None``) and returns the figure.
-"""
+"""Figures of the particle-filter chapter: importance weights, resampling (Figure 18), ESS, collapse, posteriors."""
 
 from __future__ import annotations
 
-import matplotlib.pyplot as plt
 import numpy as np
 
 from kincal.particles.resampling import RESAMPLERS
-from kincal.plotting.style import axes, column
+from kincal.plotting import style
 
 __all__ = [
     "plot_credible_intervals",
@@ -33,15 +29,14 @@ def plot_importance_sampling(particles, log_weights, density_grid, densities: di
     densities : dict label -> ndarray (G,)
         Curves to draw (e.g. proposal, exact posterior), in the x units.
     """
-    fig, ax = axes(ax, 3.2 / 7)
+    fig, ax = style.axes(ax, 3.2 / 7)
     w = np.exp(log_weights - np.max(log_weights))
     w /= w.sum()
     scale = max(d.max() for d in densities.values()) / w.max()
     ax.vlines(particles, 0, w * scale, color="0.4", lw=0.8, label="importance weight (scaled)")
     for i, (label, d) in enumerate(densities.items()):
         ax.plot(density_grid, d, color=f"C{i}", lw=2, label=label)
-    ax.set_xlabel("x")
-    ax.set_ylabel("density")
+    ax.set(xlabel="x", ylabel="density")
     ax.legend(frameon=False)
     return fig
 
@@ -58,16 +53,11 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
     """
     w = np.asarray(weights, dtype=float)
     n = w.size
-    if axes is None:
-        fig, axes = plt.subplots(len(schemes) + 1, 1, figsize=column((1.25 * (len(schemes) + 1) + 0.6) / 7.5), sharex=False, layout="constrained")
-    else:
-        fig = axes[0].figure
+    fig, axes = style.axes(axes, (1.25 * (len(schemes) + 1) + 0.6) / 7.5, nrows=len(schemes) + 1, sharex=False)
     top = axes[0]
     top.bar(np.arange(n), w, color="0.6", width=0.6)
     top.plot(np.arange(n), np.full(n, 1 / n), "k:", lw=1, label="1/N")
-    top.set_ylabel("weight")
-    top.set_xticks(np.arange(n))
-    top.set_title("weighted particles before resampling")
+    top.set(ylabel="weight", xticks=np.arange(n), title="weighted particles before resampling")
     top.legend(frameon=False)
     edges = np.r_[0.0, np.cumsum(w)]
     for ax, scheme in zip(axes[1:], schemes):
@@ -85,9 +75,7 @@ def plot_resampling(weights, rng: np.random.Generator, *, schemes=("multinomial"
                 ax.vlines(np.arange(n + 1) / n, -0.3, 0.3, color="k", lw=0.4, linestyles=":")
         for i in range(n):
             ax.text(0.5 * (edges[i] + edges[i + 1]), 0.42, str(counts[i]), ha="center", va="bottom")
-        ax.set_xlim(0, 1)
-        ax.set_ylim(-0.4, 0.75)
-        ax.set_yticks([])
+        ax.set(xlim=(0, 1), ylim=(-0.4, 0.75), yticks=[])
         label = scheme if u is not None else "residual: floor(N w) copies + draws on the rest"
         ax.set_ylabel(scheme[:5] + ".", rotation=0, ha="right", va="center")
         ax.set_title(label, loc="left")
@@ -103,28 +91,23 @@ def plot_degeneracy(histories: dict, n_particles: int, *, what=("ess", "n_distin
     histories : dict label -> mapping with ``"ess"`` (K,) and ``"n_distinct"`` (K,)
     n_particles : int
     """
-    if axes is None:
-        fig, axes = plt.subplots(1, len(what), figsize=column(3.2 / (4.2 * len(what))), squeeze=False, layout="constrained")
-        axes = axes[0]
-    else:
-        fig = axes[0].figure
+    fig, axes = style.axes(axes, 3.2 / (4.2 * len(what)), ncols=len(what), squeeze=False)
+    axes = np.ravel(axes)
     titles = {"ess": "effective sample size", "n_distinct": "distinct particles after resampling"}
     for ax, key in zip(axes, what):
         for i, (label, h) in enumerate(histories.items()):
             values = np.asarray(h[key], dtype=float)
             ax.plot(np.arange(1, values.size + 1), values, color=f"C{i}", lw=1.5, label=label)
         ax.axhline(n_particles, color="k", lw=0.8, ls=":")
-        ax.set_yscale("log")
-        ax.set_ylim(0.8, 1.5 * n_particles)
-        ax.set_xlabel("measurement k")
-        ax.set_title(titles.get(key, key))
+        ax.set(yscale="log", ylim=(0.8, 1.5 * n_particles))
+        ax.set(xlabel="measurement k", title=titles.get(key, key))
     axes[0].legend(frameon=False)
     return fig
 
 
 def plot_tempering(temperatures, ess, n_particles: int, *, ax=None):
     """The adaptive tempering schedule λ_t and the ESS kept at each step."""
-    fig, ax = axes(ax, 3.2 / 5)
+    fig, ax = style.axes(ax, 3.2 / 5)
     t = np.arange(len(temperatures))
     ax.step(t, temperatures, where="post", color="C0", label="temperature λ")
     ax.set_xlabel("tempering step")
@@ -150,7 +133,7 @@ def plot_credible_intervals(results: dict, names, truth=None, *, scale=None, uni
         Divides the errors (e.g. the posterior standard deviation) for a common axis.
     """
     p = len(names)
-    fig, ax = axes(ax, 3.6 / max(6, 0.45 * p + 2))
+    fig, ax = style.axes(ax, 3.6 / max(6, 0.45 * p + 2))
     ref = np.zeros(p) if truth is None else np.asarray(truth, dtype=float)
     s = np.ones(p) if scale is None else np.asarray(scale, dtype=float)
     k = len(results)

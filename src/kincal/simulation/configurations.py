@@ -98,17 +98,11 @@ class Workcell:
 
     def describe(self) -> dict:
         """JSON-ready description (mm, deg for the cone)."""
-        return {
-            "tracker_position_mm": self.tracker_position.tolist(),
-            "floor_z_mm": float(self.floor_z),
-            "keepout_radius_mm": float(self.keepout_radius),
-            "keepout_top_mm": float(self.keepout_top),
-            "link_radius_mm": float(self.link_radius),
-            "tool_radius_mm": float(self.tool_radius),
-            "acceptance_angle_deg": self.acceptance_angle / DEG,
-            "clearance_mm": float(self.clearance),
-            "line_of_sight": bool(self.line_of_sight),
-        }
+        lengths = ("floor_z", "keepout_radius", "keepout_top", "link_radius", "tool_radius")
+        return {"tracker_position_mm": self.tracker_position.tolist(),
+                **{f"{name}_mm": float(getattr(self, name)) for name in lengths},
+                "acceptance_angle_deg": self.acceptance_angle / DEG, "clearance_mm": float(self.clearance),
+                "line_of_sight": bool(self.line_of_sight)}
 
 
 def reach(robot: Robot) -> float:
@@ -135,15 +129,9 @@ def default_workcell(robot, *, tracker_position=None, **changes) -> Workcell:
     base_origin = robot.base[:3, 3]
     if tracker_position is None:
         tracker_position = base_origin + robot.base[:3, 0] * round(2.0 * r, -2)
-    settings = dict(
-        tracker_position=tracker_position,
-        floor_z=float(base_origin[2] - round(0.3 * r, -1)),
-        keepout_radius=round(0.2 * r, -1),
-        keepout_top=round(0.1 * r, -1),
-        link_radius=round(0.05 * r),
-    )
-    settings.update(changes)
-    return Workcell(**settings)
+    return Workcell(**{"tracker_position": tracker_position, "floor_z": float(base_origin[2] - round(0.3 * r, -1)),
+                       "keepout_radius": round(0.2 * r, -1), "keepout_top": round(0.1 * r, -1),
+                       "link_radius": round(0.05 * r), **changes})
 
 
 @dataclass(frozen=True)
@@ -363,16 +351,9 @@ def collision_pairs(layout: _Layout, radii) -> list[tuple[int, int]]:
     """Segment pairs tested for self-collision: not adjacent, not both on the turret, and
     farther apart along the chain than the sum of their radii (else the capsules overlap at
     the joint by construction, e.g. the RS10N forearm and SMR across the 88 mm wrist)."""
-    pairs = []
     n_seg = len(layout.segments)
-    for i in range(n_seg):
-        for j in range(i + 2, n_seg):
-            if layout.turret[i] and layout.turret[j]:
-                continue
-            if sum(layout.lengths[i + 1 : j]) <= radii[i] + radii[j]:
-                continue
-            pairs.append((i, j))
-    return pairs
+    return [(i, j) for i in range(n_seg) for j in range(i + 2, n_seg)
+            if not (layout.turret[i] and layout.turret[j]) and not sum(layout.lengths[i + 1 : j]) <= radii[i] + radii[j]]
 
 
 def link_segments(robot, q):
@@ -423,8 +404,7 @@ def _geometry_tests(robot, q, workcell, layout):
     """Floor, self-collision, keep-out and beam tests from the link capsules."""
     m = q.shape[0]
     if m == 0:
-        empty = np.zeros(0, dtype=bool)
-        return empty, empty, empty, empty
+        return (np.zeros(0, dtype=bool),) * 4
     points, _, _ = _chain_points(robot, q)
     idx = np.array(layout.segments)
     starts, ends = points[:, idx[:, 0]], points[:, idx[:, 1]]
@@ -494,15 +474,7 @@ def check_configurations(robot, q, workcell: Workcell | None = None, coverage="f
     coverage = coverage_region(robot, coverage)
     facing, inside, _ = _flange_tests(robot, q, workcell, coverage)
     floor_ok, self_ok, keep_ok, beam_ok = _geometry_tests(robot, q, workcell, _layout(robot))
-    result = {
-        "limits": robot.within_limits(q),
-        "floor": floor_ok,
-        "self_collision": self_ok,
-        "keepout": keep_ok,
-        "facing": facing,
-        "line_of_sight": beam_ok,
-        "coverage": inside,
-    }
+    result = {"limits": robot.within_limits(q), **dict(zip(CRITERIA, (floor_ok, self_ok, keep_ok, facing, beam_ok, inside)))}
     result["valid"] = np.logical_and.reduce(list(result.values()))
     return result
 
