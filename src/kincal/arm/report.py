@@ -64,6 +64,23 @@ def _fmt(value, digits=4) -> str:
     return f"{value:.{digits}g}"
 
 
+def _row(*cells) -> str:
+    return "| " + " | ".join(map(str, cells)) + " |"
+
+
+def _table(header, rows) -> list[str]:
+    """A Markdown table: ``header`` cells, the separator, one line per row of cells."""
+    return [_row(*header), "|" + "---|" * len(header), *(_row(*cells) for cells in rows)]
+
+
+def _stats(stats) -> list[str]:
+    """Mean, RMS and max of an :func:`~kincal.analysis.metrics.error_statistics` dict, formatted."""
+    return [_fmt(stats[k]) for k in ("mean", "rms", "max")]
+
+
+_XYZ = ["| | x | y | z |", "|---|---|---|---|"]
+
+
 def _display(value, unit):
     """(value, unit) for display: angles in degrees."""
     return (value * _DEG, "deg") if unit == "rad" else (value, unit)
@@ -129,11 +146,9 @@ def _noise_section(arm: ArmCalibration) -> list[str]:
 def _position_section(arm: ArmCalibration, figures) -> list[str]:
     """Position errors (III.24) of every model on every set, the noise floor and the Δe figure."""
     lines = ["## Position errors (III.24)", "", "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
-             "| set | model | reference | mean | RMS | max |", "|---|---|---|---|---|---|"]
-    lines += [f"| {set_name} | {_MODEL_LABELS[model]} | {ref} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
-              f"{_fmt(stats['max'])} |"
-              for set_name, block in arm.errors.items() for model, refs in block.items() for ref, stats in refs.items()]
-    lines.append("")
+             *_table(("set", "model", "reference", "mean", "RMS", "max"),
+                     ([set_name, _MODEL_LABELS[model], ref, *_stats(stats)] for set_name, block in arm.errors.items()
+                      for model, refs in block.items() for ref, stats in refs.items())), ""]
     if arm.noise_floor:
         f = arm.noise_floor
         lines += [f"Noise floor of the identified set (σ = {_fmt(f['measurement_std_mm'])} mm per axis, estimated): "
@@ -157,13 +172,12 @@ def _base_section(arm: ArmCalibration) -> list[str]:
         lines += [f"Initial guess: closed-form registration of the nominal SMR positions onto the measured ones, "
                   f"residual RMS {_fmt(arm.registration['rms_mm'])} mm (max {_fmt(arm.registration['max_mm'])} mm).", ""]
     ts, rs = b.get("translation_std_mm"), b.get("rotation_std_deg")
-    lines += ["| | x | y | z |", "|---|---|---|---|",
-              "| translation [mm] | " + " | ".join(f"{v:.4f}" for v in b["translation_mm"]) + " |"]
+    lines += [*_XYZ, _row("translation [mm]", *(f"{v:.4f}" for v in b["translation_mm"]))]
     if ts is not None:
-        lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in ts) + " |")
-    lines += ["| roll, pitch, yaw [deg] | " + " | ".join(f"{v:.5f}" for v in b["rpy_deg"]) + " |"]
+        lines.append(_row("σ [mm]", *(_fmt(v, 2) for v in ts)))
+    lines.append(_row("roll, pitch, yaw [deg]", *(f"{v:.5f}" for v in b["rpy_deg"])))
     if rs is not None:
-        lines.append("| σ about tracker x, y, z [deg] | " + " | ".join(_fmt(v, 2) for v in rs) + " |")
+        lines.append(_row("σ about tracker x, y, z [deg]", *(_fmt(v, 2) for v in rs)))
     lines += ["", f"Rotation convention: {b['rpy_convention']}. The base frame absorbs the deviations of the DH "
               "parameters merged into it (see below): it is the frame the calibrated DH table needs, which differs "
               "from the mechanical base by those deviations.", "", "```", "tracker_T_base ="]
@@ -176,11 +190,11 @@ def _smr_section(arm: ArmCalibration) -> list[str]:
     if arm.smr is None:
         return []
     s = arm.smr
-    lines = ["## SMR (tool) offset in the flange frame", "", "| | x | y | z |", "|---|---|---|---|",
-             "| nominal [mm] | " + " | ".join(f"{v:.4f}" for v in s["nominal_mm"]) + " |",
-             "| calibrated [mm] | " + " | ".join(f"{v:.4f}" for v in s["calibrated_mm"]) + " |"]
+    lines = ["## SMR (tool) offset in the flange frame", "", *_XYZ,
+             _row("nominal [mm]", *(f"{v:.4f}" for v in s["nominal_mm"])),
+             _row("calibrated [mm]", *(f"{v:.4f}" for v in s["calibrated_mm"]))]
     if s["std_mm"] is not None:
-        lines.append("| σ [mm] | " + " | ".join(_fmt(v, 2) for v in s["std_mm"]) + " |")
+        lines.append(_row("σ [mm]", *(_fmt(v, 2) for v in s["std_mm"])))
     return lines + [""]
 
 
@@ -189,18 +203,20 @@ def _parameter_section(arm: ArmCalibration, figures) -> list[str]:
     lines = ["## Identified parameters", "",
              "Deviations from the start model (the robot file's nominal values; base_* relative to the registered "
              "frame); σ from the method's covariance.", "",
-             "| parameter | deviation | σ | unit | |", "|---|---|---|---|---|"]
-    for row in arm.parameter_rows():
-        if row["status"] != "identified":
-            continue
-        value, unit = _display(row["estimate"], row["unit"])
-        std = None if row["std"] is None else _display(row["std"], row["unit"])[0]
-        ratio = "" if not std else f"{abs(value) / std:.0f} σ"
-        lines.append(f"| {row['name']} | {value:.5g} | {_fmt(std, 2)} | {unit} | {ratio} |")
-    lines.append("")
+             "| parameter | deviation | σ | unit | |", "|---|---|---|---|---|",
+             *(_row(*_parameter_cells(row)) for row in arm.parameter_rows() if row["status"] == "identified"), ""]
     if figures and "figures/parameters.png" in figures:
         lines += ["![Identified parameters](figures/parameters.png)", ""]
     return lines
+
+
+_FIXED_STATUS = {"merged": "merged", "no effect": "fixed (no effect)", "excluded": "fixed (excluded)"}
+
+
+def _parameter_cells(row) -> list:
+    value, unit = _display(row["estimate"], row["unit"])
+    std = None if row["std"] is None else _display(row["std"], row["unit"])[0]
+    return [row["name"], f"{value:.5g}", _fmt(std, 2), unit, "" if not std else f"{abs(value) / std:.0f} σ"]
 
 
 def _fixed_section(arm: ArmCalibration) -> list[str]:
@@ -213,11 +229,9 @@ def _fixed_section(arm: ArmCalibration) -> list[str]:
               "start, group by group (base frame first, then the SMR offset, then the DH table). A merged "
               "parameter keeps its nominal value; the combination shown moves no measured point, so its "
               "deviation is absorbed by the parameters it names — their estimates are combinations.", "",
-              "| parameter | status | dependent combination (moves no point) | absorbed by |", "|---|---|---|---|"]
-    status = {"merged": "merged", "no effect": "fixed (no effect)", "excluded": "fixed (excluded)"}
-    lines += [f"| {f.name} | {status[f.kind]} | {f.combination or '–'} | {', '.join(f.partners) or '–'} |"
-              for f in fixed]
-    lines.append("")
+              *_table(("parameter", "status", "dependent combination (moves no point)", "absorbed by"),
+                      ([f.name, _FIXED_STATUS[f.kind], f.combination or "–", ", ".join(f.partners) or "–"]
+                       for f in fixed)), ""]
     n_selected = int(arm.selection.selected.sum())
     if arm.selection.rank != n_selected:
         lines += [f"Warning: the SVD rank ({arm.selection.rank}) differs from the number selected "
@@ -253,16 +267,12 @@ _FILES = ("", "## Files", "",
 
 def alarm_lines(arm: ArmCalibration) -> list[str]:
     """The report's "Alarms" section (see :mod:`kincal.calibration.alarms`)."""
-    lines = ["## Alarms", ""]
     if not arm.alarms:
-        lines += ["None: the result passed every self-check (fit not worse than the start, convergence, particle "
-                  "cloud, conditioning, physical bounds on σ and deviations, residual against the noise model, "
-                  "measurement spread).", ""]
-        return lines
-    lines += [f"**{verdict(arm.alarms)}** (`kincal calibrate --strict` exits with code 3).", ""]
-    lines += [f"- **{a.code}**: {a.message}" for a in arm.alarms]
-    lines.append("")
-    return lines
+        return ["## Alarms", "", "None: the result passed every self-check (fit not worse than the start, convergence, "
+                "particle cloud, conditioning, physical bounds on σ and deviations, residual against the noise model, "
+                "measurement spread).", ""]
+    return ["## Alarms", "", f"**{verdict(arm.alarms)}** (`kincal calibrate --strict` exits with code 3).", "",
+            *(f"- **{a.code}**: {a.message}" for a in arm.alarms), ""]
 
 
 def write_figures(arm: ArmCalibration, folder) -> list[Path]:
@@ -313,21 +323,26 @@ def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None
         Files written.
     """
     say = progress or (lambda message: None)
-    folder = Path(folder)
-    written = []
     say("writing: robot.toml, deviations.csv, result.json")
-    for name, text in (("robot.toml", robot_to_toml(arm.calibrated)), ("deviations.csv", deviations_csv(arm)),
-                       ("result.json", json.dumps(result_document(arm, inputs=inputs, seed=seed), indent=2,
-                                                  allow_nan=False) + "\n")):
-        atomic_write(folder / name, text)
-        written.append(folder / name)
+    written = _write(folder, {"robot.toml": robot_to_toml(arm.calibrated), "deviations.csv": deviations_csv(arm),
+                              "result.json": _json(result_document(arm, inputs=inputs, seed=seed))})
     if figures:
         say("writing: figures")
         written += write_figures(arm, folder)
     say("writing: report.md")
-    atomic_write(folder / "report.md", markdown_report(arm, inputs=inputs, figures=FIGURES if figures else ()))
-    written.append(folder / "report.md")
-    return written
+    return written + _write(folder, {"report.md": markdown_report(arm, inputs=inputs,
+                                                                  figures=FIGURES if figures else ())})
+
+
+def _json(document: dict) -> str:
+    return json.dumps(document, indent=2, allow_nan=False) + "\n"
+
+
+def _write(folder, texts: dict) -> list[Path]:
+    """Write ``{name: text}`` into ``folder`` (atomically, file by file); the paths."""
+    for name, text in texts.items():
+        atomic_write(Path(folder) / name, text)
+    return [Path(folder) / name for name in texts]
 
 
 def _orientation_section(arm: ArmCalibration) -> list[str]:
@@ -340,12 +355,9 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
              "Angle between the predicted and the measured probe frame per pose [deg], tracker frame. A model "
              "whose probe orientation was not identified (positions only) has it fitted in closed form on the "
              "identification poses: " + "; ".join(f"{labels[k]}: {v}" for k, v in oe["tool_rotation_source"].items())
-             + ".", "", "| set | model | mean | RMS | max |", "|---|---|---|---|---|"]
-    for set_name in ("identification", "validation"):
-        for model, stats in oe.get(set_name, {}).items():
-            lines.append(f"| {set_name} | {labels[model]} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
-                         f"{_fmt(stats['max'])} |")
-    lines.append("")
+             + ".", "", *_table(("set", "model", "mean", "RMS", "max"),
+                                ([set_name, labels[model], *_stats(stats)] for set_name in ("identification", "validation")
+                                 for model, stats in oe.get(set_name, {}).items())), ""]
     if oe.get("note"):
         lines += [f"Note: {oe['note']}.", ""]
     fp = arm.full_pose
@@ -372,14 +384,14 @@ def _compliance_section(arm: ArmCalibration) -> list[str]:
     info = (arm.full_pose or {}).get("compliance")
     if not info:
         return []
-    rows = [f"| q{j} | {_fmt(info['k_rad_per_m'][f'q{j}'])} | {_fmt(info['k_std_rad_per_m'][f'q{j}'])} | "
-            f"{_fmt(info['max_deflection_deg'][f'q{j}'])} |" for j in info["joints"]]
+    rows = ([f"q{j}", *(_fmt(info[k][f"q{j}"]) for k in ("k_rad_per_m", "k_std_rad_per_m", "max_deflection_deg"))]
+            for j in info["joints"])
     return ["## Gravity compliance", "",
             "Joint deflection δq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j. "
             "The errors above evaluate the calibrated arm at the deflected joints; `robot.toml` holds the "
             "compliance too (`[compliance]`), and every command that reads it (`fk`, `simulate`, `plan`, "
-            "`compensate`, `validate`) applies it.", "", "| joint | k [rad/m] | σ [rad/m] | largest deflection [deg] |",
-            "|---|---|---|---|", *rows, ""]
+            "`compensate`, `validate`) applies it.", "",
+            *_table(("joint", "k [rad/m]", "σ [rad/m]", "largest deflection [deg]"), rows), ""]
 
 
 def validation_report(check, *, inputs: dict | None = None) -> str:
@@ -394,10 +406,8 @@ def validation_report(check, *, inputs: dict | None = None) -> str:
              f"- measurements: `{check.source}` ({block['calibrated']['measured']['n']} poses)",
              f"- re-fitted: {', '.join(check.groups) or 'nothing (the robot as saved)'}", "",
              "## Position errors", "", "Δe = |predicted − measured| per pose [mm], tracker frame.", "",
-             "| model | mean | RMS | max |", "|---|---|---|---|"]
-    for key, stats in block.items():
-        m = stats["measured"]
-        lines.append(f"| {labels.get(key, key)} | {_fmt(m['mean'])} | {_fmt(m['rms'])} | {_fmt(m['max'])} |")
+             *_table(("model", "mean", "RMS", "max"),
+                     ([labels.get(key, key), *_stats(stats["measured"])] for key, stats in block.items()))]
     f = check.frame
     lines += ["", "## Frame check", "",
               f"The best rigid fit of the saved robot's predictions onto these data shifts them by "
@@ -414,11 +424,9 @@ def validation_report(check, *, inputs: dict | None = None) -> str:
                   f"{_fmt(b['rotation_change_deg'])} deg", ""]
     if check.orientation_errors:
         lines += ["## Orientation errors", "", check.orientation_errors["note"] + ".", "",
-                  "| model | mean [deg] | RMS [deg] | max [deg] |", "|---|---|---|---|"]
-        for key, stats in check.orientation_errors["validation"].items():
-            lines.append(f"| {labels.get(key, key)} | {_fmt(stats['mean'])} | {_fmt(stats['rms'])} | "
-                         f"{_fmt(stats['max'])} |")
-        lines.append("")
+                  *_table(("model", "mean [deg]", "RMS [deg]", "max [deg]"),
+                          ([labels.get(key, key), *_stats(stats)]
+                           for key, stats in check.orientation_errors["validation"].items())), ""]
     lines += ["## Alarms", ""]
     if check.alarms:
         lines += [f"- **{a.code}**: {a.message}" for a in check.alarms]
@@ -430,10 +438,5 @@ def validation_report(check, *, inputs: dict | None = None) -> str:
 
 def write_validation_folder(check, folder, *, inputs: dict | None = None) -> list[Path]:
     """Write ``result.json`` and ``report.md`` of ``kincal validate`` into ``folder`` (which exists)."""
-    folder = Path(folder)
-    written = []
-    for name, text in (("result.json", json.dumps(_document(check.summary(), inputs), indent=2, allow_nan=False)
-                        + "\n"), ("report.md", validation_report(check, inputs=inputs))):
-        atomic_write(folder / name, text)
-        written.append(folder / name)
-    return written
+    return _write(folder, {"result.json": _json(_document(check.summary(), inputs)),
+                           "report.md": validation_report(check, inputs=inputs)})
