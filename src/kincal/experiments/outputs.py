@@ -7,55 +7,18 @@ a hidden temporary folder and moved into place at the end.
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import tempfile
 from pathlib import Path
 
-from kincal.io.json import to_jsonable
 from kincal.plotting import save_figure
 
-__all__ = ["OUTPUT_FILES", "check_output_dir", "metrics", "write_outputs"]
+__all__ = ["OUTPUT_FILES", "check_output_dir", "write_outputs"]
 
 #: Files :func:`write_outputs` writes (figures in PNG and SVG).  All but
 #: ``timings.json`` (wall-clock times) are byte-identical for the same parameters.
 OUTPUT_FILES = ("table3.csv", "summary.csv", "estimates.csv", "metrics.json", "timings.json")
-
-
-def metrics(result) -> dict:
-    """Machine-readable record of ``result`` (an :class:`~kincal.experiments.result.ExperimentResult`), JSON-ready."""
-    summary = result.summary()
-    methods = {}
-    for label, res in result.results.items():
-        entry = {"method": res.method, "options": to_jsonable(res.options),
-                 "estimate": dict(zip(result.names, map(float, res.estimate))),
-                 "std": None if res.std is None else dict(zip(result.names, map(float, res.std))),
-                 "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
-        ie = result.identifiable_error(label)
-        entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
-        warnings = res.diagnostics.warnings
-        if warnings:
-            entry["warnings"] = to_jsonable(warnings)
-        methods[label] = entry
-    conclusions = result.conclusions()
-    return to_jsonable({
-        "schema": "kincal-experiment/1",
-        "config": result.config,
-        "robot": result.robot.name,
-        "truth": dict(zip(result.names, map(float, result.truth))),
-        "noise_floor_mm": result.floor,
-        "delta_e_before_mm": {k: _finite(v) for k, v in summary.loc["before"].items()},
-        "methods": methods,
-        "identifiability": {k: v.as_dict() for k, v in result.identifiability.items()},
-        "linearisation_error_mm": {"median": float(result.linearisation["median"]), "max": float(result.linearisation["max"])},
-        "conclusions": {k: (v if not isinstance(v, float) else _finite(v)) for k, v in conclusions.items()},
-    })
-
-
-def _finite(value):
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 def _previous_config(folder: Path):

@@ -38,6 +38,12 @@ DEFAULTS = {
 #: Labels of the memoir's two experiments.
 MEMOIR_EKF, MEMOIR_EKF_PF = "ekf-memoir", "ekf+pf"
 
+#: Table 3 quantities: column stem, DH letter, unit.
+QUANTITIES = (("dalpha", "alpha", "rad"), ("da", "a", "mm"), ("dd", "d", "mm"), ("dtheta", "theta", "rad"))
+
+#: Column stems of Table 3 (``dalpha_rad``, ``da_mm``, ``dd_mm``, ``dtheta_rad``).
+TABLE3_STEMS = tuple(f"{stem}_{unit}" for stem, _, unit in QUANTITIES)
+
 #: Particle methods the memoir's pipeline can end with (``"ekf+pf"``'s ``particle_method``).
 PARTICLE_METHODS = ("pf-memoir", "smc")
 
@@ -61,29 +67,20 @@ def _positive(name: str, value, *, zero_ok: bool = False) -> float:
     return v
 
 
-def check_parameters(
-    seed=DEFAULTS["seed"],
-    truth=DEFAULTS["truth"],
-    n_identification=DEFAULTS["n_identification"],
-    n_validation=DEFAULTS["n_validation"],
-    noise=DEFAULTS["noise"],
-    smr_offset_mm=DEFAULTS["smr_offset_mm"],
-    ekf_p0=DEFAULTS["ekf_p0"],
-    ekf_q=DEFAULTS["ekf_q"],
-    ekf_r=DEFAULTS["ekf_r"],
-    particle_method=DEFAULTS["particle_method"],
-    n_particles=DEFAULTS["n_particles"],
-    smc_particles=DEFAULTS["smc_particles"],
-    methods=DEFAULTS["methods"],
-) -> dict:
-    """The normalised parameters of ``notebooks/04_rs10n_experiments`` (ints, floats, lists), or a
-    ValueError naming the one at fault (``n_identification`` ≥ 8: 3 equations per pose)."""
-    out = {"seed": _integer("seed", seed, 0)}
+def check_parameters(**parameters) -> dict:
+    """The normalised parameters of ``notebooks/04_rs10n_experiments`` (ints, floats, lists), missing ones
+    taking their :data:`DEFAULTS`, or a ValueError naming the one at fault (``n_identification`` ≥ 8: 3
+    equations per pose)."""
+    unknown = sorted(set(parameters) - set(DEFAULTS))
+    if unknown:
+        raise TypeError(f"check_parameters() got an unexpected keyword argument {unknown[0]!r}")
+    p = {**DEFAULTS, **parameters}
+    truth, noise, smr_offset_mm, methods = p["truth"], p["noise"], p["smr_offset_mm"], p["methods"]
+    out = {"seed": _integer("seed", p["seed"], 0)}
     if truth not in TRUTH_PRESETS:
         raise ValueError(f"truth must be one of {', '.join(TRUTH_PRESETS)}, got {truth!r}")
     out["truth"] = truth
-    out["n_identification"] = _integer("n_identification", n_identification, 8)
-    out["n_validation"] = _integer("n_validation", n_validation, 1)
+    out.update({name: _integer(name, p[name], low) for name, low in (("n_identification", 8), ("n_validation", 1))})
     if not isinstance(noise, str):
         raise ValueError(f"noise must be a spec string such as 'gaussian:0.01', got {noise!r}")
     try:
@@ -100,14 +97,11 @@ def check_parameters(
         raise ValueError(f"smr_offset_mm is {np.linalg.norm(smr):.0f} mm from the flange: the offset is in mm "
                          f"(an SMR nest sits within centimetres of the flange), got {smr_offset_mm!r}")
     out["smr_offset_mm"] = smr.tolist()
-    out["ekf_p0"] = _positive("ekf_p0", ekf_p0)
-    out["ekf_q"] = _positive("ekf_q", ekf_q, zero_ok=True)
-    out["ekf_r"] = _positive("ekf_r", ekf_r)
-    if particle_method not in PARTICLE_METHODS:
-        raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
-    out["particle_method"] = particle_method
-    out["n_particles"] = _integer("n_particles", n_particles, 10)
-    out["smc_particles"] = _integer("smc_particles", smc_particles, 10)
+    out.update({name: _positive(name, p[name], zero_ok=name == "ekf_q") for name in ("ekf_p0", "ekf_q", "ekf_r")})
+    if p["particle_method"] not in PARTICLE_METHODS:
+        raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {p['particle_method']!r}")
+    out["particle_method"] = p["particle_method"]
+    out.update({name: _integer(name, p[name], 10) for name in ("n_particles", "smc_particles")})
     if isinstance(methods, str) or not isinstance(methods, (list, tuple)):
         raise ValueError(f"methods must be a list of method names, got {methods!r}")
     known = available_methods()

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pandas as pd
 
 from kincal.analysis import identifiability
 from kincal.analysis.metrics import error_statistics
-from kincal.experiments import outputs, tables, wording
+from kincal.experiments import wording
+from kincal.experiments.parameters import MEMOIR_EKF, MEMOIR_EKF_PF, QUANTITIES, TABLE3_STEMS
+from kincal.io.json import to_jsonable
 from kincal.model.dataset import Dataset
 from kincal.model.error_model import CalibrationModel
 from kincal.model.robot import Robot
+from kincal.published import table3 as published_table3
 
 __all__ = ["ExperimentResult"]
 
@@ -74,7 +79,19 @@ class ExperimentResult:
         stems ``dalpha_rad, da_mm, dd_mm, dtheta_rad``.
         """
         if self._table3 is None:
-            self._table3 = tables.table3(self)
+            index = pd.Index(range(1, self.robot.n_joints + 1), name="joint")
+            columns = {}
+            for prefix, vector in (("ekf", self.results[MEMOIR_EKF].estimate),
+                                   ("ekfpf", self.results[MEMOIR_EKF_PF].estimate), ("truth", self.truth)):
+                by_name = dict(zip(self.names, vector))
+                for stem, letter, unit in QUANTITIES:
+                    offset = 1 if letter in ("alpha", "a") else 0
+                    columns[f"{prefix}_{stem}_{unit}"] = [by_name[f"{letter}{i - offset}"] for i in index]
+            published = published_table3()
+            for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
+                for stem in TABLE3_STEMS:
+                    columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
+            self._table3 = pd.DataFrame(columns, index=index)
         return self._table3.copy()
 
     def rendered_table3(self, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
@@ -89,16 +106,45 @@ class ExperimentResult:
             ``published_ekf``, ``published_ekfpf``; the book shows the regenerated pair in
             the memoir's layout and the truth and published columns in a second table.
         """
-        return tables.rendered_table3(self.table3(), decimals, groups)
+        t = self.table3()
+        t = t[[c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in TABLE3_STEMS for g in groups)]]
+        names = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
+                 "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}
+        quantity = {"dalpha_rad": "Δα [rad]", "da_mm": "Δa [mm]", "dd_mm": "Δd [mm]", "dtheta_rad": "Δθ [rad]"}
+        tuples = []
+        for column in t.columns:
+            for prefix in sorted(names, key=len, reverse=True):
+                if column.startswith(prefix + "_") and column[len(prefix) + 1:] in quantity:
+                    tuples.append((names[prefix], quantity[column[len(prefix) + 1:]]))
+                    break
+        out = t.round(decimals)
+        out.columns = pd.MultiIndex.from_tuples(tuples)
+        return out
 
     def estimates(self):
         """Every method's estimate and standard deviation per parameter, with the truth (DataFrame)."""
-        return tables.estimates(self)
+        data = {"unit": list(self.units), "truth": self.truth}
+        for label, res in self.results.items():
+            data[label] = res.estimate
+            data[f"{label}_std"] = res.std if res.std is not None else np.full(len(self.names), np.nan)
+        return pd.DataFrame(data, index=pd.Index(self.names, name="parameter"))
 
     def summary(self):
         """Δe statistics [mm] per method: ``{set}_{mean,rms,max}_mm`` against the measured positions,
         ``{set}_truth_…`` against the noise-free ones; last row the ``noise floor``."""
-        return tables.summary(self)
+        rows = {}
+        for label in ["before", *self.results]:
+            rows[label] = {f"{group}_{ref}{key}_mm": value for group in ("identification", "validation")
+                           for ref, errors in (("", self.delta_e), ("truth_", self.delta_e_truth))
+                           for key, value in _mean_rms_max(errors[group][label])}
+        floor = {k: np.nan for k in rows["before"]}
+        for group in ("identification", "validation"):
+            floor[f"{group}_rms_mm"] = self.floor[f"{group}_rms_vs_measured"]
+            floor[f"{group}_truth_rms_mm"] = self.floor[f"{group}_rms_vs_truth"]
+        rows["noise floor"] = floor
+        frame = pd.DataFrame.from_dict(rows, orient="index")
+        frame.index.name = "method"
+        return frame
 
     def identifiable_error(self, label: str, *, rtol: float = 1e-2) -> dict:
         """Estimate minus truth on the well-identified directions, in units of its stated σ.
@@ -143,5 +189,40 @@ class ExperimentResult:
         return wording.conclusions(self)
 
     def metrics(self) -> dict:
-        """Machine-readable record of the run (JSON-ready; :func:`kincal.experiments.outputs.metrics`)."""
-        return outputs.metrics(self)
+        """Machine-readable record of the run (``metrics.json``), JSON-ready."""
+        summary = self.summary()
+        methods = {}
+        for label, res in self.results.items():
+            entry = {"method": res.method, "options": to_jsonable(res.options),
+                     "estimate": dict(zip(self.names, map(float, res.estimate))),
+                     "std": None if res.std is None else dict(zip(self.names, map(float, res.std))),
+                     "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
+            ie = self.identifiable_error(label)
+            entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
+            warnings = res.diagnostics.warnings
+            if warnings:
+                entry["warnings"] = to_jsonable(warnings)
+            methods[label] = entry
+        conclusions = self.conclusions()
+        return to_jsonable({
+            "schema": "kincal-experiment/1",
+            "config": self.config,
+            "robot": self.robot.name,
+            "truth": dict(zip(self.names, map(float, self.truth))),
+            "noise_floor_mm": self.floor,
+            "delta_e_before_mm": {k: _finite(v) for k, v in summary.loc["before"].items()},
+            "methods": methods,
+            "identifiability": {k: v.as_dict() for k, v in self.identifiability.items()},
+            "linearisation_error_mm": {"median": float(self.linearisation["median"]), "max": float(self.linearisation["max"])},
+            "conclusions": {k: (v if not isinstance(v, float) else _finite(v)) for k, v in conclusions.items()},
+        })
+
+
+def _finite(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _mean_rms_max(delta_e):
+    stats = error_statistics(delta_e)
+    return [(key, stats[key]) for key in ("mean", "rms", "max")]

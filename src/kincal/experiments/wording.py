@@ -15,8 +15,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF
-from kincal.experiments.tables import TABLE3_STEMS
+from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, TABLE3_STEMS
 from kincal.simulation import parse_noise
 
 __all__ = [
