@@ -133,27 +133,26 @@ class TrialCache:
             content does not match its ``content_sha256`` (edited by hand).
         """
         path = self.path(spec)
+
+        def bad(why):
+            return StudyCacheError(f"study cache record {path} {why}; delete it to run that trial again")
+
         try:
             text = read_text(path, "study cache record")  # once, a regular file only
         except FileNotFoundError:
             return None
         except InputFileError as exc:
-            raise StudyCacheError(f"study cache record {path} cannot be read ({exc}); delete it to run "
-                                  "that trial again") from None
+            raise bad(f"cannot be read ({exc})") from None
         try:
             record = json.loads(text)
         except ValueError as exc:
-            raise StudyCacheError(f"study cache record {path} is not valid JSON ({exc}); delete it to run "
-                                  "that trial again") from None
+            raise bad(f"is not valid JSON ({exc})") from None
         if not isinstance(record, dict):
-            raise StudyCacheError(f"study cache record {path} is not a trial record (a JSON "
-                                  f"{type(record).__name__}, not an object); delete it to run that trial again")
+            raise bad(f"is not a trial record (a JSON {type(record).__name__}, not an object)")
         if record.get("key") != spec.key() or record.get("schema") != SCHEMA:
-            raise StudyCacheError(f"study cache record {path} holds another trial (key {record.get('key')!r}, "
-                                  f"schema {record.get('schema')!r}); delete it to run that trial again")
+            raise bad(f"holds another trial (key {record.get('key')!r}, schema {record.get('schema')!r})")
         if record.get("content_sha256") != record_digest(record):
-            raise StudyCacheError(f"study cache record {path} was modified after it was written (its content "
-                                  "no longer matches its content_sha256); delete it to run that trial again")
+            raise bad("was modified after it was written (its content no longer matches its content_sha256)")
         return record
 
     def store(self, record: dict, code: str | None = None) -> Path:
@@ -193,7 +192,7 @@ def worker_environment(workers: int) -> dict[str, str]:
 
 
 def _parallel(function, tasks, workers: int, executor=None):
-    """Yield ``function(task)`` for every task, as they finish, from ``workers`` worker processes.
+    """Yield the items of ``function(task)`` (a list) for every task, as they finish, from ``workers`` processes.
 
     At most two tasks per worker are in flight.  Without ``executor``, loky's processes, which get
     :func:`worker_environment` and watch this process (:func:`_watch_parent`); when the consumer
@@ -220,18 +219,15 @@ def _parallel(function, tasks, workers: int, executor=None):
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
-                yield future.result()
+                yield from future.result()
             refill()
         finished = True
     finally:
-        if not own:
-            for future in pending:
-                future.cancel()
-        elif finished:
+        for future in pending:
+            future.cancel()
+        if own and finished:
             executor.shutdown(wait=True)
-        else:
-            for future in pending:
-                future.cancel()
+        elif own:
             # loky's manager thread can trip over the work items a killing shutdown removes
             # (a KeyError in that thread, harmless): keep it off the user's terminal.
             previous_hook = threading.excepthook
@@ -345,7 +341,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             workers = (os.cpu_count() if n_jobs == -1 else int(n_jobs)) if client is None else \
                 max(1, sum(w["nthreads"] for w in client.scheduler_info()["workers"].values()))
             executor = None if client is None else client.get_executor(pure=False)
-            results = _flatten(_parallel(task, trial_batches(todo, workers), workers, executor))
+            results = _parallel(task, trial_batches(todo, workers), workers, executor)
         try:
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
@@ -355,9 +351,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
                     progress.update(record)
         finally:
             progress.close()
-            close = getattr(results, "close", None)
-            if close is not None:
-                close()  # stops the workers if we leave early
+            results.close()  # stops the workers if we leave early
     progress.close()
     return records_to_frame([records[spec.key()] for spec in unique])
 
@@ -413,17 +407,6 @@ def trial_batches(specs: list, workers: int) -> list[list]:
 def run_trial_batch(function: Callable[[TrialSpec], dict], specs: list) -> list[dict]:
     """Run ``function`` on every spec of one task, in order: their records."""
     return [function(spec) for spec in specs]
-
-
-def _flatten(batches):
-    """Records one by one from a generator of record lists; closing it closes ``batches`` (stops the workers)."""
-    try:
-        for records in batches:
-            yield from records
-    finally:
-        close = getattr(batches, "close", None)
-        if close is not None:
-            close()
 
 
 def _dask_client():
