@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import binomtest, bootstrap, spearmanr
 
-from kincal.study.summary import noise_name
+from kincal.study.summary import noise_name, quartile_text
 
 ALPHA = 0.05
 PAIR_KEYS = ("truth", "noise", "seed", "n_identification", "n_validation", "coverage", "robot")
@@ -389,11 +389,8 @@ def table1(main, start=None, *, methods=("ekf-memoir", "ekf", "iekf", "ukf", "pf
 
         def quartiles(where):
             v = mine[where(mine) & (mine["status"] == "ok")]["ratio_vs_truth"].astype(float)
-            v = v[np.isfinite(v)]
-            if not len(v):
-                return "—"
-            q = np.quantile(v, [0.25, 0.5, 0.75])
-            return f"{q[1]:.3g} [{q[0]:.3g}, {q[2]:.3g}]"
+            q25, median, q75 = np.quantile(v[np.isfinite(v)], [0.25, 0.5, 0.75]) if np.isfinite(v).any() else [np.nan] * 3
+            return quartile_text(median, q25, q75)
 
         if label in NO_START or start is None:
             sensitivity = NO_START.get(label, "not run")

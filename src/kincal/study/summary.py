@@ -57,7 +57,8 @@ def metric_summary(frame, value: str = "ratio_vs_truth", by=("label", "truth", "
     return pd.DataFrame(rows).set_index(list(by))
 
 
-def _format(median, q25, q75, digits=3):
+def quartile_text(median, q25, q75, digits=3) -> str:
+    """``"median [q25, q75]"`` to ``digits`` significant digits, ``"—"`` for a NaN median."""
     if not np.isfinite(median):
         return "—"
     return f"{median:.{digits}g} [{q25:.{digits}g}, {q75:.{digits}g}]"
@@ -67,7 +68,7 @@ def ratio_table(frame, value: str = "ratio_vs_truth", digits: int = 3):
     """Methods × (truth, noise model): ``"median [q25, q75]"`` of ``value``, for display."""
     stats = metric_summary(frame, value)
     frame = _with_noise_name(frame)
-    table = stats.apply(lambda r: _format(r["median"], r["q25"], r["q75"], digits), axis=1).unstack(["truth", "noise_model"])
+    table = stats.apply(lambda r: quartile_text(r["median"], r["q25"], r["q75"], digits), axis=1).unstack(["truth", "noise_model"])
     columns = [(t, n) for t in _order(frame, "truth") for n in _order(frame, "noise_model") if (t, n) in table.columns]
     return table.reindex(index=_order(frame, "label"), columns=columns)
 

@@ -153,10 +153,6 @@ def clear_campaign_cache() -> None:
     _cached_floor.cache_clear()
 
 
-def _nan_record() -> dict:
-    return {name: float("nan") for name in METRICS}
-
-
 def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     """Simulate the campaign of ``spec``, calibrate it and measure the result.
 
@@ -184,7 +180,7 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
         ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
     """
     t0 = time.perf_counter()
-    record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
+    record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **dict.fromkeys(METRICS, float("nan")),
               "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [], "fixed_parameters": [],
               "rank_at_truth": None, "condition_at_truth": float("nan"),
               "n_warnings": 0, "warnings": []}
@@ -192,19 +188,14 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     try:
         robot = _robot(spec.robot)
         key = campaign_key(spec)
-        if reuse_campaign:  # a private copy: a method may not change what the next trial sees
-            identification, validation, truth = copy.deepcopy(_cached_simulate(key))
-        else:
-            identification, validation, truth = _simulate(key)
+        # the cached campaign as a private copy: a method may not change what the next trial sees
+        identification, validation, truth = copy.deepcopy(_cached_simulate(key)) if reuse_campaign else _simulate(key)
         stage = "floor"
-        if reuse_campaign:
-            floor = copy.deepcopy(_cached_floor(key))
-        else:
-            floor = campaign_floor(robot, identification, validation, truth, parse_noise(spec.noise))
+        floor = copy.deepcopy(_cached_floor(key)) if reuse_campaign else \
+            campaign_floor(robot, identification, validation, truth, parse_noise(spec.noise))
         record.update(floor_vs_truth_mm=floor["rms_vs_truth"], floor_vs_measured_mm=floor["rms_vs_measured"],
-                      rank=floor["rank"], null_directions=floor["null_directions"],
-                      fixed_parameters=floor["fixed_parameters"],
-                      rank_at_truth=floor["rank_at_truth"], condition_at_truth=floor["condition_at_truth"])
+                      **{k: floor[k] for k in ("rank", "null_directions", "fixed_parameters", "rank_at_truth",
+                                               "condition_at_truth")})
         stage = "options"
         options = spec.option_dict
         scale = start_scale(spec.start)
