@@ -59,17 +59,10 @@ class PlanError(InputError):
     """A plan cannot be made as asked (bad settings, too few poses for the parameters)."""
 
 
-_WORKCELL_KEYS = {
-    "tracker_position_mm": ("tracker_position", 1.0),
-    "floor_z_mm": ("floor_z", 1.0),
-    "keepout_radius_mm": ("keepout_radius", 1.0),
-    "keepout_top_mm": ("keepout_top", 1.0),
-    "link_radius_mm": ("link_radius", 1.0),
-    "tool_radius_mm": ("tool_radius", 1.0),
-    "acceptance_angle_deg": ("acceptance_angle", _RAD_PER_DEG),
-    "clearance_mm": ("clearance", 1.0),
-    "line_of_sight": ("line_of_sight", None),
-}
+#: The keys of a workcell file (those of ``Workcell.describe()``): Workcell field, unit suffix stripped.
+_WORKCELL_KEYS = {key: key.removesuffix("_mm").removesuffix("_deg") for key in (
+    "tracker_position_mm", "floor_z_mm", "keepout_radius_mm", "keepout_top_mm", "link_radius_mm", "tool_radius_mm",
+    "acceptance_angle_deg", "clearance_mm", "line_of_sight")}
 
 
 def read_workcell(path, robot) -> tuple[Workcell, str]:
@@ -105,23 +98,20 @@ def read_workcell(path, robot) -> tuple[Workcell, str]:
     if unknown:
         raise PlanError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted([*_WORKCELL_KEYS, 'coverage'])})")
     changes = {}
-    for key, (name, factor) in _WORKCELL_KEYS.items():
-        if key not in data:
-            continue
-        value = data[key]
-        if factor is None:
+    for key, value in ((key, data[key]) for key in _WORKCELL_KEYS if key in data):
+        if key == "line_of_sight":
             if not isinstance(value, bool):
                 raise PlanError(f"{where}: {key} must be true or false, got {value!r}")
-            changes[name] = value
+            changes[key] = value
         elif key == "tracker_position_mm":
             if not (isinstance(value, list) and len(value) == 3 and all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
                 raise PlanError(f"{where}: {key} must be a list of 3 numbers [mm], got {value!r}")
-            changes[name] = [float(v) for v in value]
+            changes["tracker_position"] = [float(v) for v in value]
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise PlanError(f"{where}: {key} must be a finite number, got {value!r}")
-            changes[name] = float(value) * factor
+            changes[_WORKCELL_KEYS[key]] = float(value) * (_RAD_PER_DEG if key.endswith("_deg") else 1.0)
     coverage = data.get("coverage", "large")
     try:
         coverage_region(robot, coverage)
@@ -362,17 +352,17 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
     order = order_poses(pool[chosen])
     joints = pool[chosen][order]
     predicted = predicted_error(robot, joints, validation, identify=groups, noise=noise_model, workcell=workcell)
-    random_sets = np.stack([streams["random_sets"].choice(n_candidates, n, replace=False) for _ in range(n_random)])
-    random_floors = _floors(blocks, random_sets, G)
-    finite = random_floors[np.isfinite(random_floors)]
-    random = {
-        "n_sets": int(n_random),
-        "median_mm": float(np.median(random_floors)),
-        "mean_mm": float(finite.mean()) if finite.size else math.inf,
-        "p10_mm": float(np.percentile(random_floors, 10)),
-        "p90_mm": float(np.percentile(random_floors, 90)),
-        "deficient": int(np.sum(~np.isfinite(random_floors))),
-    }
+    def random_floors(count):  # floors of n_random random sets of ``count`` poses: median, p10, p90 [mm]
+        sets = np.stack([streams["random_sets"].choice(n_candidates, count, replace=False) for _ in range(n_random)])
+        floors = _floors(blocks, sets, G)
+        return floors, {"median_mm": float(np.median(floors)), "p10_mm": float(np.percentile(floors, 10)),
+                        "p90_mm": float(np.percentile(floors, 90))}
+
+    floors, spread = random_floors(n)
+    finite = floors[np.isfinite(floors)]
+    random = {"n_sets": int(n_random), "median_mm": spread["median_mm"],
+              "mean_mm": float(finite.mean()) if finite.size else math.inf, "p10_mm": spread["p10_mm"],
+              "p90_mm": spread["p90_mm"], "deficient": int(np.sum(~np.isfinite(floors)))}
     # The curve: one greedy run to the largest count gives every smaller count as a prefix.
     counts = counts if counts is not None else _default_counts(n, n_min, n_candidates)
     counts = sorted({int(c) for c in counts})
@@ -380,13 +370,8 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
         raise PlanError(f"curve counts must lie in {n_min}..{n_candidates}, got {counts[0]}..{counts[-1]}")
     greedy = observability.select_from_blocks(blocks, counts[-1], index="V", method="greedy",
                                               rng=streams["selection"], reduction_=red, G=G).indices
-    curve = []
-    for count in counts:
-        sets = np.stack([streams["random_sets"].choice(n_candidates, count, replace=False) for _ in range(n_random)])
-        floors = _floors(blocks, sets, G)
-        curve.append({"n_poses": count, "planned_mm": float(_floors(blocks, greedy[None, :count], G)[0]),
-                      "random_median_mm": float(np.median(floors)), "random_p10_mm": float(np.percentile(floors, 10)),
-                      "random_p90_mm": float(np.percentile(floors, 90))})
+    curve = [{"n_poses": count, "planned_mm": float(_floors(blocks, greedy[None, :count], G)[0]),
+              **{f"random_{k}": v for k, v in random_floors(count)[1].items()}} for count in counts]
     planned_model = CalibrationModel(robot, joints, identify=groups)
     selection = select_parameters(planned_model.jacobian(), names, tiers=priority_tiers(planned_model))
     steps = np.abs(np.diff(joints, axis=0)).max(axis=1) if n > 1 else np.zeros(0)
