@@ -24,20 +24,6 @@ from kincal.experiments.pose_count import pose_count_curve
 from kincal.experiments.result import ExperimentResult
 from kincal.experiments.run import run_experiment
 
-__all__ = [
-    "DEFAULTS",
-    "ExperimentResult",
-    "MEMOIR_EKF",
-    "MEMOIR_EKF_PF",
-    "OUTPUT_FILES",
-    "PARTICLE_METHODS",
-    "SMC_MAX_MOVES",
-    "campaign_noise_floor",
-    "check_output_dir",
-    "check_parameters",
-    "linearisation_error",
-    "method_options",
-    "pose_count_curve",
-    "run_experiment",
-    "write_outputs",
-]
+__all__ = ["DEFAULTS", "ExperimentResult", "MEMOIR_EKF", "MEMOIR_EKF_PF", "OUTPUT_FILES", "PARTICLE_METHODS",
+           "SMC_MAX_MOVES", "campaign_noise_floor", "check_output_dir", "check_parameters", "linearisation_error",
+           "method_options", "pose_count_curve", "run_experiment", "write_outputs"]

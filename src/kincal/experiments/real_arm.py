@@ -28,21 +28,9 @@ from kincal.model.transforms import invert_transform
 from kincal.particles import ParticleCollapseWarning
 from kincal.units import DEG
 
-__all__ = [
-    "FULL_POSE_COLUMNS",
-    "SERIES_FILES",
-    "check_parameters",
-    "compliance_numbers",
-    "compliance_table",
-    "error_vs_poses",
-    "full_pose_numbers",
-    "full_pose_rows",
-    "load_series",
-    "method_table",
-    "residual_structure",
-    "split",
-    "transfer_table",
-]
+__all__ = ["FULL_POSE_COLUMNS", "SERIES_FILES", "check_parameters", "compliance_numbers", "compliance_table",
+           "error_vs_poses", "full_pose_numbers", "full_pose_rows", "load_series", "method_table",
+           "residual_structure", "split", "transfer_table"]
 
 #: Converted file of each series.
 SERIES_FILES = {"A": "measurements_grid.csv", "C": "measurements_random_poses.csv", "D": "measurements_iso_cubes.csv"}

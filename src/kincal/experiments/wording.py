@@ -18,23 +18,10 @@ import pandas as pd
 from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, TABLE3_STEMS
 from kincal.simulation import parse_noise
 
-__all__ = [
-    "ABOVE_FLOOR_RATIO",
-    "CLAIM_IMPROVES_RATIO",
-    "CLAIM_WORSE_RATIO",
-    "EKF_IMPROVES_RATIO",
-    "LINEARISATION_NOISE_RATIO",
-    "PRIOR_TOO_NARROW_SIGMAS",
-    "REPRODUCED_MAX_MM",
-    "REPRODUCED_MAX_RAD",
-    "CAMPAIGN_PARAMETERS",
-    "PAGE_TITLE",
-    "THRESHOLDS",
-    "Z_WITHIN",
-    "conclusions",
-    "page_values",
-    "thresholds_table",
-]
+__all__ = ["ABOVE_FLOOR_RATIO", "CLAIM_IMPROVES_RATIO", "CLAIM_WORSE_RATIO", "EKF_IMPROVES_RATIO",
+           "LINEARISATION_NOISE_RATIO", "PRIOR_TOO_NARROW_SIGMAS", "REPRODUCED_MAX_MM", "REPRODUCED_MAX_RAD",
+           "CAMPAIGN_PARAMETERS", "PAGE_TITLE", "THRESHOLDS", "Z_WITHIN", "conclusions", "page_values",
+           "thresholds_table"]
 
 # The thresholds that pick the chapter's sentences; why each value: THRESHOLDS below (shown in the book).
 #: EKF+PF validation RMS below this × the EKF's: the particle filter improves on the EKF.

@@ -12,16 +12,5 @@ from kincal.study.engine import TrialCache, records_to_frame, run_study, without
 from kincal.study.spec import NOISE_MODELS, TRUTHS, VARIANTS, TrialSpec, data_seed, trial
 from kincal.study.trial import run_trial
 
-__all__ = [
-    "NOISE_MODELS",
-    "TRUTHS",
-    "TrialCache",
-    "TrialSpec",
-    "VARIANTS",
-    "data_seed",
-    "records_to_frame",
-    "run_study",
-    "run_trial",
-    "trial",
-    "without_timings",
-]
+__all__ = ["NOISE_MODELS", "TRUTHS", "TrialCache", "TrialSpec", "VARIANTS", "data_seed", "records_to_frame",
+           "run_study", "run_trial", "trial", "without_timings"]
