@@ -2,26 +2,18 @@
 
 A laser tracker measures in its own frame, the SMR sits in a nest whose position on the flange
 is known to a few millimetres, and the DH table is nominal.  :func:`calibrate_arm`, the workflow
-behind ``kincal calibrate``, runs the stages of :mod:`kincal.arm.stages`:
+behind ``kincal calibrate``, runs the stages of :mod:`kincal.arm.stages` (each one's docstring says
+what it does):
 
-1. **Inputs and description** (:func:`~kincal.arm.stages.check_inputs`): a standard-DH arm with
-   parallel consecutive axes is calibrated in modified DH with Hayati's beta there
-   (:attr:`ArmCalibration.description` says so).
-2. **Working frame** (:func:`~kincal.arm.stages.register_base`): with the base frame identified,
-   the closed-form registration of the nominal SMR positions onto the measured ones gives
-   ``tracker_T_base⁰``; the data are expressed in it, so the base parameters are a small
-   perturbation ``base⁰_T_base = Trans(t) Rz(rz) Ry(ry) Rx(rx)`` and
-   ``tracker_T_base = tracker_T_base⁰ · base⁰_T_base``.
-3. **Identifiable set** (:func:`~kincal.arm.stages.choose_parameters`): QR with column pivoting of
-   the column-scaled Jacobian (III.7), base frame first, then the SMR offset, then the DH table;
-   each fixed parameter keeps its nominal value and is reported with the combination that moves
-   no measured point (e.g. ``theta1 - base_rz``), whose parameters then estimate combinations.
-4. **Identification** (:func:`~kincal.arm.stages.identify`): :func:`kincal.calibration.calibrate`
-   with the method, or ``full-pose`` (:mod:`kincal.calibration.full_pose`) for data with
-   orientations (method ``lm``) and for the ``compliance`` group.
-5. **Evaluation** (:func:`~kincal.arm.evaluation.evaluate`): position errors (III.24) in the tracker frame of the nominal, registered and
-   calibrated arms on the identification and validation sets, the noise estimate and floor,
-   orientation errors, the self-checks (alarms).
+1. inputs and description (:func:`~kincal.arm.stages.check_inputs`, :func:`~kincal.arm.stages.describe`:
+   a standard-DH arm with parallel consecutive axes is calibrated in modified DH with Hayati's beta);
+2. working frame (:func:`~kincal.arm.stages.register_base`): the closed-form registration of the
+   base frame, so that ``tracker_T_base = tracker_T_base⁰ · base⁰_T_base`` with a small
+   ``base⁰_T_base = Trans(t) Rz(rz) Ry(ry) Rx(rx)``;
+3. identifiable set (:func:`~kincal.arm.stages.choose_parameters`, QR with column pivoting, III.7);
+4. identification (:func:`~kincal.arm.stages.identify`: :func:`kincal.calibration.calibrate`, or
+   ``full-pose`` for orientations and compliance);
+5. evaluation (:func:`~kincal.arm.evaluation.evaluate`): position errors (III.24), noise, alarms.
 
 :func:`validate_arm` (``kincal validate``) evaluates a saved robot on new measurements.  Units: mm and rad.
 """

@@ -38,10 +38,11 @@ Workers.  Locally, trials run in loky worker processes that watch their parent:
 if the study process dies (even SIGKILL) they exit within a second; an
 interrupted or failed study shuts them down before returning.
 
-Progress: a tqdm bar of finished trials on stderr when it is a terminal, and
-log lines (INFO, :mod:`logging`) at the start, every ``progress_every`` finished
-trials while no bar is shown, and at the end, with counts, elapsed time and a
-naive remaining-time estimate.  The library installs no log handler: the
+Progress: a tqdm bar of finished trials on stderr when it is a terminal (a given
+``progress_stream`` always gets it, ``False`` none), and log lines (INFO,
+:mod:`logging`) at the start, every ``progress_every`` finished trials while no
+bar is shown (a log file or CI gets lines, a terminal the bar), and at the end,
+with counts, elapsed time and a naive remaining-time estimate.  The library installs no log handler: the
 ``kincal study`` command shows the lines, a bare library call does not.
 """
 
@@ -245,13 +246,7 @@ def _parallel(function, tasks, workers: int, executor=None):
 
 
 class _StudyProgress:
-    """A tqdm bar of finished trials plus log lines (INFO) at the start, every ``every`` trials and at the end.
-
-    The bar goes to ``stream``: stderr by default, only when it is a terminal;
-    an explicit stream always gets it; ``False``: no bar.  The periodic log
-    lines are written only while no bar is shown (a log file or CI gets lines,
-    a terminal the bar); the first and last always.
-    """
+    """The progress bar and log lines of :func:`run_study` (module notes, "Progress"; ``stream``: its ``progress_stream``)."""
 
     def __init__(self, total: int, cached: int, *, every: int = 10, stream=None):
         self.total, self.cached, self.every = int(total), int(cached), max(1, int(every))

@@ -167,17 +167,13 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     Returns
     -------
     dict
-        JSON-ready record: the spec fields, ``key``, ``data_seed``,
-        ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and
-        ``error`` text of a failure, the :data:`METRICS` (validation RMS of Δe
-        (III.24) against the true and the measured positions, the noise floor,
-        their ratios, the parameter error on the subspace identifiable at the
-        nominal model expressed as position effect [mm] (each projected
-        parameter error times the RMS of its Jacobian column; RMS over the
-        parameters), the raw RMS errors by unit, the method's run
-        time), ``rank``, ``null_directions`` and ``fixed_parameters`` of the identification Jacobian
-        (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
-        ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
+        JSON-ready record, the fields of :data:`RECORD_FIELDS`: the spec's, ``key``, ``data_seed``,
+        ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and ``error`` text of a
+        failure, the :data:`METRICS` (validation RMS of Δe (III.24) against the true and the
+        measured positions, the noise floor, their ratios, the parameter error on the subspace
+        identifiable at the nominal model as position effect [mm], the raw RMS errors by unit,
+        the method's run time), the identifiability fields of :func:`campaign_floor`, the
+        method's warnings, ``trial_time_s``.
     """
     t0 = time.perf_counter()
     record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **dict.fromkeys(METRICS, float("nan")),
