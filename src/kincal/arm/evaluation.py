@@ -23,9 +23,8 @@ from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import angle_between, fit_constant_rotation, matrix_to_rpy, rpy_to_matrix
 from kincal.model.robot import Robot
 from kincal.model.transforms import invert_transform
-from kincal.units import angle_factor
+from kincal.units import DEG
 
-_RAD_PER_DEG = angle_factor("deg")
 
 RPY_CONVENTION = "R = Rz(yaw) Ry(pitch) Rx(roll), angles (roll, pitch, yaw)"
 
@@ -105,17 +104,17 @@ def full_pose_report(result: CalibrationResult, choice: Choice) -> dict | None:
             "joints": list(joints),
             "k_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k)},
             "k_std_rad_per_m": {f"q{j}": float(v) for j, v in zip(joints, k_std)},
-            "max_deflection_deg": {f"q{j}": float(np.abs(deflections[:, i]).max() / _RAD_PER_DEG)
+            "max_deflection_deg": {f"q{j}": float(np.abs(deflections[:, i]).max() / DEG)
                                    for i, j in enumerate(joints)},
             "model": "dq_j = k_j g_j(q), g_j the lever [m] of a unit weight at the flange about joint j "
                      "(kincal.model.compliance); stored in robot.toml ([compliance]) and applied by every command"},
         "tool_rotation": tool,
-        "tool_rpy_deg": matrix_to_rpy(tool) / _RAD_PER_DEG,
+        "tool_rpy_deg": matrix_to_rpy(tool) / DEG,
         "tool_rotation_frame": "probe frame in the flange frame, R = Rz(yaw) Ry(pitch) Rx(roll)",
         **choice.facts,
         "variance_components": {
             "estimated": bool(result.options["variance_components"]), "position_only": not used,
-            "tau_position_mm": float(tau_p), "tau_orientation_deg": float(tau_o) / _RAD_PER_DEG if used else None,
+            "tau_position_mm": float(tau_p), "tau_orientation_deg": float(tau_o) / DEG if used else None,
             "note": "extra standard deviation per group added to the per-point σ (s² = σ² + τ²), estimated "
                     "from the residuals; it weighs positions [mm] against orientations [rad]"},
         "weighted_rss": float(result.history["weighted_rss"][-1]),
@@ -283,7 +282,7 @@ def base_report(result: CalibrationResult, model: CalibrationModel, calibrated: 
     est = result.estimate[part]
     cov = None if result.covariance is None else result.covariance[part, part]
     T = calibrated.base
-    out = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
+    out = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / DEG,
            "rpy_convention": RPY_CONVENTION,
            "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
            "perturbation_frame": "registered base frame" if registration is not None else "world frame of the robot file"}
@@ -296,7 +295,7 @@ def base_report(result: CalibrationResult, model: CalibrationModel, calibrated: 
 
         out["perturbation_std"] = {n: float(s) for n, s in zip(BASE_NAMES, diagonal_std(cov))}
         out["translation_std_mm"] = diagonal_std(R0 @ cov[:3, :3] @ R0.T)
-        out["rotation_std_deg"] = diagonal_std(R0 @ cov[3:, 3:] @ R0.T) / _RAD_PER_DEG
+        out["rotation_std_deg"] = diagonal_std(R0 @ cov[3:, 3:] @ R0.T) / DEG
         out["std_note"] = ("first-order standard deviations of the translation and of small rotations about the "
                            "tracker axes; base parameters merged with DH parameters estimate their combination")
     return out
@@ -307,7 +306,7 @@ def refitted_base_report(robot: Robot, tracker_T_base: np.ndarray, predicted, fr
     T = tracker_T_base
     change = T @ invert_transform(robot.base)
     centroid = predicted.mean(axis=0)
-    return {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / _RAD_PER_DEG,
+    return {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / DEG,
             "rpy_convention": RPY_CONVENTION, "saved_tracker_T_base": robot.base,
             "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),
             "rotation_change_deg": frame["rotation_deg"],
@@ -349,7 +348,7 @@ def evaluate_orientations(models: dict, sets: dict, fit_set: str, tool_rotations
         for name, robot in models.items():
             predicted = flange_rotations(robot, actual_joints(robot, data.joints)) @ tool_rotations[name]
             out[label][name] = error_statistics(angle_between(predicted, rpy_to_matrix(data.orientations))
-                                                / _RAD_PER_DEG)
+                                                / DEG)
     return out
 
 

@@ -47,9 +47,8 @@ from kincal.simulation.configurations import (
     random_configurations,
 )
 from kincal.simulation.noise import parse_noise
-from kincal.units import angle_factor
+from kincal.units import DEG
 
-_RAD_PER_DEG = angle_factor("deg")  # deg -> rad; rad / _RAD_PER_DEG -> deg (tables and reports)
 
 #: Child random streams of a plan, in spawn order.
 STREAMS = ("candidates", "validation", "selection", "random_sets")
@@ -111,7 +110,7 @@ def read_workcell(path, robot) -> tuple[Workcell, str]:
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise PlanError(f"{where}: {key} must be a finite number, got {value!r}")
-            changes[_WORKCELL_KEYS[key]] = float(value) * (_RAD_PER_DEG if key.endswith("_deg") else 1.0)
+            changes[_WORKCELL_KEYS[key]] = float(value) * (DEG if key.endswith("_deg") else 1.0)
     coverage = data.get("coverage", "large")
     try:
         coverage_region(robot, coverage)
@@ -242,7 +241,7 @@ class CampaignPlan:
                                                if math.isfinite(self.random["median_mm"]) else math.inf),
             "curve": self.curve,
             "parameters": self.parameters,
-            "joint_travel_deg": self.joint_travel / _RAD_PER_DEG,
+            "joint_travel_deg": self.joint_travel / DEG,
             "workcell": self.workcell.describe(),
             "settings": self.settings,
         }

@@ -31,9 +31,8 @@ from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.model.robot import Robot
 from kincal.model.transforms import invert_transform
-from kincal.units import angle_factor
+from kincal.units import DEG
 
-_RAD_PER_DEG = angle_factor("deg")
 
 #: Default prior σ of the SMR and base translation parameters [mm] for the methods with the one
 #: default prior (``prior_std`` in their signature): a nest and a registered frame are known to millimetres.
@@ -305,8 +304,8 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
              "positions_only_selection": None if positions is None else list(positions.selected_names),
              "per_point_std_from_file": {"position": data.position_std is not None,
                                          "orientation": data.orientation_std is not None},
-             "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / _RAD_PER_DEG},
-             "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG}}
+             "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / DEG},
+             "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / DEG}}
     return Choice(selection=selection, model=model, full_model=fmodel, facts=facts)
 
 

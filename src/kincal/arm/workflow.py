@@ -25,7 +25,6 @@ import time
 import numpy as np
 
 from kincal.analysis import identifiability
-from kincal.analysis.metrics import delta_e
 from kincal.analysis.registration import RegistrationError, register_points
 from kincal.arm import evaluation, stages
 from kincal.arm.result import ArmCalibration, ArmValidation, CalibrationFailure, noise_source_label
@@ -168,11 +167,7 @@ def validate_arm(robot, data: Dataset, *, identify=(), robot_label: str = "ROBOT
             raise ValueError(f"dataset {data.source!r}: cannot re-fit the base frame: {exc}") from None
         models["base_refitted"] = robot.replace(base=T)
         base = evaluation.refitted_base_report(robot, T, predicted, frame)
-    errors, per_pose = {"validation": {}}, {"validation": {}}
-    for key, arm in models.items():
-        p = predicted if key == "calibrated" else smr_positions(arm, reached)
-        errors["validation"][key] = evaluation.error_stats(p, data)
-        per_pose["validation"][key] = delta_e(p, data.positions)
+    errors, per_pose = evaluation.position_errors(models, {"validation": data})
     alarms = measurement_alarms(data.positions, predicted)
     if not groups:
         alarm = frame_alarm(frame, data=f"data set {data.source or ''}".strip(),
