@@ -49,8 +49,6 @@ SINGULAR_RATIO = 1e-3
 #: Nominal solutions tried per position target (nearest seeds), the best kept.
 N_STARTS = 8
 
-#: The configuration indicators (:func:`arm_configuration`).
-CONFIGURATION_NAMES = ("shoulder", "elbow", "wrist")
 
 #: The per-target flags, in the order of the CSV's ``flags`` column and of ``summary.json``.
 FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
@@ -514,8 +512,6 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     q_nom, q_cal = solved["q_nominal"], solved["q_calibrated"]
     # 3. What the nominal controller must be sent.
     corrected, _ = tool_frames(controller, q_cal)
-    inverse_base = invert_transform(calibrated.base)
-    joint_change = np.abs(q_cal - q_nom).max(axis=1)
     settings = {
         "calibrated": calibrated.name, "nominal": nominal.name,
         "targets": "poses" if rotation is not None else "positions",
@@ -532,12 +528,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
         "singular_ratio": float(singular_ratio), "lever_arm_mm": LEVER_ARM_MM,
     }
     return Compensation(
-        target_position=p, target_rotation=rotation, q_nominal=q_nom, q_calibrated=q_cal,
-        corrected_world=corrected, corrected_base=inverse_base @ corrected,
-        residual_mm=solved["residual_mm"], rotation_residual_rad=solved["rotation_residual_rad"],
-        correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=joint_change,
-        out_of_reach=solved["out_of_reach"], outside_limits=solved["outside_limits"],
-        near_singular=solved["singular_ratio"] < singular_ratio,
-        configuration_change=solved["configuration_change"], nominal_failed=solved["nominal_failed"],
-        singular_ratio=solved["singular_ratio"], iterations=solved["iterations"], settings=settings,
-    )
+        target_position=p, target_rotation=rotation, **solved, corrected_world=corrected,
+        corrected_base=invert_transform(calibrated.base) @ corrected,
+        correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=np.abs(q_cal - q_nom).max(axis=1),
+        near_singular=solved["singular_ratio"] < singular_ratio, settings=settings)
