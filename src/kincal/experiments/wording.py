@@ -95,21 +95,14 @@ def conclusions(result) -> dict:
         ``*_verdict`` / ``*_text`` fragments (Markdown), every one computed, so the
         text stays true when the parameters change.
     """
-    c = {}
     ekf, pf = result.validation_rms(MEMOIR_EKF), result.validation_rms(MEMOIR_EKF_PF)
     before = result.validation_rms("before")
     best = result.best_method()
     floor = result.floor["validation_rms_vs_truth"]
-    c["noise"] = result.config["noise"]
-    c["before_rms_mm"] = before
-    c["ekf_rms_mm"] = ekf
-    c["ekfpf_rms_mm"] = pf
-    c["ekfpf_over_ekf"] = pf / ekf
-    c["best_method"] = best
-    c["best_rms_mm"] = result.validation_rms(best)
-    c["floor_rms_mm"] = floor
-    c["best_over_floor"] = result.validation_rms(best) / floor if floor > 0 else float("nan")
-    c["ekf_over_floor"] = ekf / floor if floor > 0 else float("nan")
+    c = {"noise": result.config["noise"], "before_rms_mm": before, "ekf_rms_mm": ekf, "ekfpf_rms_mm": pf,
+         "ekfpf_over_ekf": pf / ekf, "best_method": best, "best_rms_mm": result.validation_rms(best),
+         "floor_rms_mm": floor, "best_over_floor": result.validation_rms(best) / floor if floor > 0 else float("nan"),
+         "ekf_over_floor": ekf / floor if floor > 0 else float("nan")}
     if pf < CLAIM_IMPROVES_RATIO * ekf:
         c["claim_verdict"] = "holds: the particle filter reduces the EKF's validation error"
     elif pf <= CLAIM_WORSE_RATIO * ekf:
@@ -129,9 +122,8 @@ def conclusions(result) -> dict:
     else:
         c["best_verdict"] = f"`{best}` has the smallest validation error but stays {ratio:.1f} × above the noise floor"
     z = result.identifiable_error(best)
-    c["best_max_abs_z"] = z["max_abs_z"]
-    c["best_rank_z"] = z["rank"]
-    c["best_within_4sigma"] = bool(z["max_abs_z"] is not None and z["max_abs_z"] < Z_WITHIN)
+    c.update(best_max_abs_z=z["max_abs_z"], best_rank_z=z["rank"],
+             best_within_4sigma=bool(z["max_abs_z"] is not None and z["max_abs_z"] < Z_WITHIN))
     c["best_z_verdict"] = (
         f"within {z['max_abs_z']:.1f} of its stated standard deviations of the truth on each of the "
         f"{z['rank']} well-identified directions" if c["best_within_4sigma"] else
@@ -154,25 +146,18 @@ def conclusions(result) -> dict:
 
 def _particle_filter(result) -> dict:
     """Whether the EKF+PF pipeline's particle cloud collapsed (``pf_*``)."""
-    c = {}
     d = result.results[MEMOIR_EKF_PF].diagnostics.family
     n_particles = result.config["n_particles"]
-    if result.config["particle_method"] == "pf-memoir":
-        c["pf_collapsed"] = bool(d.collapsed)
-        c["pf_min_distinct"] = d.min_distinct
-        few = d.min_distinct
-        # n // 100: the filter's collapse threshold (kincal.particles.bootstrap_filter, collapse_fraction 0.01)
-        c["pf_verdict"] = (
-            f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
-            f"{n_particles} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
-            "estimate plus a random walk, not a posterior mean"
-            if d.collapsed else "stays diverse (no step leaves fewer than "
-            f"{n_particles // 100} distinct particles)")
-    else:
-        c["pf_collapsed"] = False
-        c["pf_min_distinct"] = None
-        c["pf_verdict"] = "stays diverse: the tempered SMC sampler moves its particles at every step"
-    return c
+    if result.config["particle_method"] != "pf-memoir":
+        return {"pf_collapsed": False, "pf_min_distinct": None,
+                "pf_verdict": "stays diverse: the tempered SMC sampler moves its particles at every step"}
+    few = d.min_distinct
+    # n // 100: the filter's collapse threshold (kincal.particles.bootstrap_filter, collapse_fraction 0.01)
+    return {"pf_collapsed": bool(d.collapsed), "pf_min_distinct": few, "pf_verdict": (
+        f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
+        f"{n_particles} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
+        "estimate plus a random walk, not a posterior mean"
+        if d.collapsed else f"stays diverse (no step leaves fewer than {n_particles // 100} distinct particles)")}
 
 
 def _table3_comparison(t) -> dict:
