@@ -89,8 +89,17 @@ def split(data: Dataset, n_identification: int, seed: int) -> tuple[Dataset, Dat
     return data.subset(np.sort(order[:n_identification])), data.subset(np.sort(order[n_identification:]))
 
 
+def _validation(arm) -> dict:
+    """Δe statistics [mm] of the calibrated arm on its validation set."""
+    return arm.errors["validation"]["calibrated"]["measured"]
+
+
+def _mm(stats) -> dict:
+    return {"mean_mm": stats["mean"], "rms_mm": stats["rms"], "max_mm": stats["max"]}
+
+
 def _row(label, arm, elapsed, **extra) -> dict:
-    val = arm.errors["validation"]["calibrated"]["measured"]
+    val = _validation(arm)
     ident = arm.errors["identification"]["calibrated"]["measured"]
     row = {"model": label, "validation mean [mm]": val["mean"], "validation RMS [mm]": val["rms"],
            "validation max [mm]": val["max"], "identification RMS [mm]": ident["rms"]}
@@ -141,10 +150,9 @@ def error_vs_poses(data: Dataset, pose_counts, repeats: int, seed: int) -> list[
             ident, valid = split(data, n, seed + r)
             for mode in ("off", "on"):
                 arm, _ = _run("ur10", ident, valid, method="lm", identify="base,tool,dh", orientation=mode)
-                val = arm.errors["validation"]["calibrated"]["measured"]
-                o = arm.orientation_errors["validation"]["calibrated"]
                 rows.append({"poses": n, "repeat": r, "data": "positions only" if mode == "off" else "full pose",
-                             "mean_mm": val["mean"], "rms_mm": val["rms"], "orientation_mean_deg": o["mean"]})
+                             "mean_mm": _validation(arm)["mean"], "rms_mm": _validation(arm)["rms"],
+                             "orientation_mean_deg": arm.orientation_errors["validation"]["calibrated"]["mean"]})
     return rows
 
 
@@ -165,28 +173,22 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
         ident, valid = split(series[name], n_identification, seed)
         arm, _ = _run("ur10", ident, valid, method="lm", identify="base,tool,dh", orientation="off")
         own[name] = arm
-        val = arm.errors["validation"]["calibrated"]["measured"]
         rows.append({"calibrated on": f"{name} ({n_identification} poses)", "evaluated on": f"{name} (other poses)",
-                     "how": "own calibration", "mean_mm": val["mean"], "rms_mm": val["rms"], "max_mm": val["max"],
-                     "probe z [mm]": float(arm.smr["calibrated_mm"][2])})
+                     "how": "own calibration", **_mm(_validation(arm)), "probe z [mm]": float(arm.smr["calibrated_mm"][2])})
     # A and D are said to share a tracker placement: try the calibrated arm as it is.
     for source, target in (("A", "D"), ("D", "A")):
         robot = own[source].calibrated
         stats = error_statistics(delta_e(smr_positions(robot, series[target].joints), series[target].positions))
         gap = invert_transform(own[source].calibrated.base) @ own[target].calibrated.base
         rows.append({"calibrated on": f"{source} ({n_identification} poses)", "evaluated on": f"{target} (all poses)",
-                     "how": "as calibrated (one tracker frame assumed)", "mean_mm": stats["mean"],
-                     "rms_mm": stats["rms"], "max_mm": stats["max"],
+                     "how": "as calibrated (one tracker frame assumed)", **_mm(stats),
                      "base gap [mm]": float(np.linalg.norm(gap[:3, 3])),
                      "base gap [deg]": float(angle_between(gap[:3, :3], np.eye(3)) / DEG)})
     # Another frame: only the base frame is re-fitted, on a few poses of the target series.
     for source, target in (("A", "D"), ("D", "A"), ("C", "A"), ("C", "D"), ("A", "C"), ("D", "C")):
         arm = _refit_base(own[source].calibrated, series[target], transfer_poses, seed)
-        val = arm.errors["validation"]["calibrated"]["measured"]
-        rows.append({"calibrated on": f"{source} ({n_identification} poses)",
-                     "evaluated on": f"{target} (other poses)",
-                     "how": f"base re-fitted on {transfer_poses} poses", "mean_mm": val["mean"],
-                     "rms_mm": val["rms"], "max_mm": val["max"]})
+        rows.append({"calibrated on": f"{source} ({n_identification} poses)", "evaluated on": f"{target} (other poses)",
+                     "how": f"base re-fitted on {transfer_poses} poses", **_mm(_validation(arm))})
     return rows
 
 
@@ -303,8 +305,7 @@ def compliance_comparison(ident: Dataset, valid: Dataset) -> dict:
     """``lm`` full pose with and without the compliance group (joints 2 and 3) on one split."""
     rigid, _ = _run("ur10", ident, valid, method="lm", identify="base,tool,dh", orientation="on")
     compliant, _ = _run("ur10", ident, valid, method="lm", identify="base,tool,dh,compliance", orientation="on")
-    r = rigid.errors["validation"]["calibrated"]["measured"]
-    c = compliant.errors["validation"]["calibrated"]["measured"]
+    r, c = _validation(rigid), _validation(compliant)
     info = compliant.full_pose["compliance"]
     return {
         "rigid_mean": r["mean"], "rigid_rms": r["rms"], "compliant_mean": c["mean"], "compliant_rms": c["rms"],
