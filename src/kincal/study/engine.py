@@ -412,15 +412,8 @@ def _dask_client():
 
 def records_to_frame(records: list[dict]):
     """Trial records as a DataFrame (one row per trial; list fields kept as tuples)."""
-    rows = []
-    for record in records:
-        row = {k: v for k, v in record.items() if k not in ("code", "content_sha256")}  # cache bookkeeping
-        for key, value in row.items():
-            if isinstance(value, list):
-                row[key] = tuple(value)
-        rows.append(row)
-
-    frame = pd.DataFrame(rows)
+    frame = pd.DataFrame([{k: tuple(v) if isinstance(v, list) else v for k, v in record.items()
+                           if k not in ("code", "content_sha256")} for record in records])  # cache bookkeeping out
     known = [c for c in RECORD_FIELDS if c in frame.columns]
     frame = frame[known + sorted(c for c in frame.columns if c not in RECORD_FIELDS)]
     for name in frame.columns:
