@@ -128,17 +128,15 @@ def describe(robot: Robot, groups) -> tuple[Robot, dict | None]:
     if not described.hayati:
         return robot, None
     joints = ", ".join(str(i) for i in described.hayati)
-    if not {"smr", "base"} <= set(groups):
-        return robot, {
-            "given_convention": robot.convention, "convention": robot.convention, "hayati_joints": [],
-            "parallel_tolerance_rad": PARALLEL_AXES_RAD,
-            "note": f"kept in standard DH although joints {joints} have parallel axes (a tilt there has no small "
-                    "standard-DH deviation): Hayati's description, modified DH, needs the base and tool groups "
-                    f"identified too (alpha{robot.n_joints}, a{robot.n_joints} move into the flange frame)"}
-    return described, {
-        "given_convention": robot.convention, "convention": described.convention,
-        "hayati_joints": list(described.hayati), "parallel_tolerance_rad": PARALLEL_AXES_RAD,
-        "note": f"described in modified DH with Hayati at joints {joints} (consecutive axes parallel within "
+    kept = not {"smr", "base"} <= set(groups)
+    arm = robot if kept else described
+    return arm, {
+        "given_convention": robot.convention, "convention": arm.convention,
+        "hayati_joints": [] if kept else list(described.hayati), "parallel_tolerance_rad": PARALLEL_AXES_RAD,
+        "note": f"kept in standard DH although joints {joints} have parallel axes (a tilt there has no small "
+                "standard-DH deviation): Hayati's description, modified DH, needs the base and tool groups "
+                f"identified too (alpha{robot.n_joints}, a{robot.n_joints} move into the flange frame)" if kept else
+                f"described in modified DH with Hayati at joints {joints} (consecutive axes parallel within "
                 f"{PARALLEL_AXES_RAD:g} rad; same SMR positions as the standard-DH table; parameter names are the "
                 "modified ones, beta replacing d at those joints)"}
 
