@@ -183,45 +183,39 @@ def _table3_comparison(t) -> dict:
 
 def _identifiability(result) -> dict:
     """Rank, null directions, Δθ6 and Δd2 + Δd3 (``rank_*``, ``null_*``, ``theta6_*``, ``d2_plus_d3_*``)."""
-    c = {}
     names = result.names
     nominal = result.identifiability["nominal"]
-    c["rank_nominal"] = int(nominal.rank)
-    c["null_directions"] = nominal.null_directions()
-    c["null_text"] = ", ".join(f"Δ({d})" for d in c["null_directions"]) or "none"
-    c["theta6_visible"] = not any(dir_.strip() == "theta6" for dir_ in c["null_directions"])
+    nulls = nominal.null_directions()
+    c = {"rank_nominal": int(nominal.rank), "null_directions": nulls,
+         "null_text": ", ".join(f"Δ({d})" for d in nulls) or "none",
+         "theta6_visible": not any(dir_.strip() == "theta6" for dir_ in nulls)}
     c["theta6_verdict"] = (
         "the SMR sits off the joint-6 axis, so Δθ6 moves the measured point and is identified"
         if c["theta6_visible"] else
         "the SMR sits on the joint-6 axis, so Δθ6 moves no measured point and cannot be identified")
-    c["rank_truth"] = int(result.identifiability["truth"].rank)
     at_truth = result.identifiability["truth"]
-    c["weakest_truth"] = at_truth.weakest_direction()
     sv = at_truth.singular_values[: at_truth.rank]
-    c["weakest_truth_ratio"] = float(sv[-1] / sv[-2]) if sv.size >= 2 else float("nan")
-    c["d2_plus_d3_truth"] = float(result.truth[names.index("d2")] + result.truth[names.index("d3")])
     ekf_est = result.results[MEMOIR_EKF].estimate
-    c["d2_plus_d3_ekf"] = float(ekf_est[names.index("d2")] + ekf_est[names.index("d3")])
-    return c
+    return {**c, "rank_truth": int(at_truth.rank), "weakest_truth": at_truth.weakest_direction(),
+            "weakest_truth_ratio": float(sv[-1] / sv[-2]) if sv.size >= 2 else float("nan"),
+            "d2_plus_d3_truth": float(result.truth[names.index("d2")] + result.truth[names.index("d3")]),
+            "d2_plus_d3_ekf": float(ekf_est[names.index("d2")] + ekf_est[names.index("d3")])}
 
 
 def _tuning_and_linearisation(result) -> dict:
     """The memoir's prior against the truth's size, and the linearisation error against the noise."""
-    c = {}
     units = np.asarray(result.units)
     sigma0 = math.sqrt(result.config["ekf_p0"])
-    c["p0_sigma"] = sigma0
-    c["truth_max_mm"] = float(np.abs(result.truth[units == "mm"]).max()) if np.any(units == "mm") else 0.0
-    c["truth_max_rad"] = float(np.abs(result.truth[units == "rad"]).max()) if np.any(units == "rad") else 0.0
-    c["truth_mm_in_prior_sigma"] = c["truth_max_mm"] / sigma0
-    c["truth_rad_in_prior_sigma"] = c["truth_max_rad"] / sigma0
+    c = {"p0_sigma": sigma0}
+    for unit in ("mm", "rad"):
+        c[f"truth_max_{unit}"] = float(np.abs(result.truth[units == unit]).max()) if np.any(units == unit) else 0.0
+    c.update(truth_mm_in_prior_sigma=c["truth_max_mm"] / sigma0, truth_rad_in_prior_sigma=c["truth_max_rad"] / sigma0)
     c["tuning_verdict"] = (
         f"the prior puts the largest true length deviation {c['truth_mm_in_prior_sigma']:.0f} σ away"
         if c["truth_mm_in_prior_sigma"] > PRIOR_TOO_NARROW_SIGMAS else "the prior is wide enough for the true deviations")
-    c["linearisation_median_mm"] = float(result.linearisation["median"])
-    c["linearisation_max_mm"] = float(result.linearisation["max"])
-    noise_sigma = math.sqrt(result.config["ekf_r"])
-    c["linearisation_over_noise"] = c["linearisation_median_mm"] / noise_sigma
+    c.update(linearisation_median_mm=float(result.linearisation["median"]),
+             linearisation_max_mm=float(result.linearisation["max"]),
+             linearisation_over_noise=float(result.linearisation["median"]) / math.sqrt(result.config["ekf_r"]))
     c["linearisation_verdict"] = (
         f"the linearisation at nominal errs by {c['linearisation_median_mm']:.2g} mm (median) — "
         f"{c['linearisation_over_noise']:.0f} times the tracker noise the filter is told about"
