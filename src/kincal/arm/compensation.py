@@ -413,21 +413,17 @@ def _nominal_candidates(controller: Robot, p, seeds, *, max_iterations) -> tuple
 
 def _solve(controller: Robot, calibrated: Robot, p, rotation, q_start, *, max_iterations, reach_tolerance_mm):
     """Steps 1 (refined nominal solution) and 2 (calibrated solution) for a batch; a dict of (M, ...) arrays."""
+    def missed(ik):  # the rotation residual is 0 for position targets
+        return (ik.position_residual > reach_tolerance_mm) | (ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm)
+
     nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
     q_nom = _wrap_into_limits(controller, nominal_ik.q)
-    nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
     # the calibrated arm, from the nominal solution (minimum-norm steps for position targets)
     ik = solve_ik(calibrated, p, q_nom, target_rotation=rotation, max_iterations=max_iterations)
-    residual_rot = ik.rotation_residual if rotation is not None else np.zeros(p.shape[0])
-    out_of_reach = ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        out_of_reach |= residual_rot * LEVER_ARM_MM > reach_tolerance_mm
-    return {"q_nominal": q_nom, "q_calibrated": ik.q, "nominal_failed": nominal_failed,
-            "out_of_reach": out_of_reach | nominal_failed, "outside_limits": ~calibrated.within_limits(ik.q),
+    return {"q_nominal": q_nom, "q_calibrated": ik.q, "nominal_failed": missed(nominal_ik),
+            "out_of_reach": missed(ik) | missed(nominal_ik), "outside_limits": ~calibrated.within_limits(ik.q),
             "configuration_change": configuration_change(controller, q_nom, ik.q),
-            "residual_mm": ik.position_residual, "rotation_residual_rad": residual_rot,
+            "residual_mm": ik.position_residual, "rotation_residual_rad": ik.rotation_residual,
             "singular_ratio": ik.singular_ratio, "iterations": ik.iterations}
 
 
