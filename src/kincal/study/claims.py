@@ -190,15 +190,13 @@ def claim_pf_non_gaussian(main, *, alpha=ALPHA) -> dict:
     non_gaussian = lambda f: f["noise"].map(noise_name).isin(NON_GAUSSIAN)  # noqa: E731
     outcomes, texts = {}, []
     for a, b in (("ekf+pf", "ekf-memoir"), ("smc", "ekf")):
-        pairs = paired_values(main, a, b, "ratio_vs_truth", where=non_gaussian)
-        result = compare(pairs["a"], pairs["b"], alpha=alpha)
-        name = f"{a} vs {b}"
-        outcomes[name] = result["outcome"]
+        _, text, outcome = _grouped(main, a, b, "ratio_vs_truth", {f"{a} vs {b}": non_gaussian}, alpha=alpha)
+        outcomes.update(outcome)
         per_noise = ", ".join(
             f"{n}: {_median(main, a, where=lambda f, n=n: f['noise'].map(noise_name) == n):.3g} vs "
             f"{_median(main, b, where=lambda f, n=n: f['noise'].map(noise_name) == n):.3g}"
             for n in dict.fromkeys(main["noise"].map(noise_name)) if n in NON_GAUSSIAN)
-        texts.append(_describe(result, name) + f" (median Δe/floor {per_noise})")
+        texts.append(f"{text} (median Δe/floor {per_noise})")
     return {"verdict": verdict(outcomes), "measured": "; ".join(texts) + ".", "outcomes": outcomes}
 
 
