@@ -73,26 +73,20 @@ def _noise_std(noise, dataset) -> np.ndarray:
 def campaign_floor(robot, identification, validation, truth_vector, noise) -> dict:
     """Noise floor (:func:`kincal.analysis.metrics.noise_floor`) for a campaign with any noise model.
 
-    The Cramér–Rao floor of the *Gaussian* noise with the model's covariance,
-    per pose (the tracker model's σ grows with the distance): rows of the
-    identification Jacobian are whitened by their σ, and the validation noise
-    enters ``rms_vs_measured`` through its mean variance.  For heavy-tailed
-    noise a robust estimator can go below this floor (it is the floor of the
-    best *linear* estimator for that covariance, not a bound for all).
+    The Cramér–Rao floor of the *Gaussian* noise with the model's covariance per pose (rows of the
+    identification Jacobian whitened by their σ; the validation noise enters ``rms_vs_measured``
+    through its mean variance).  For heavy-tailed noise a robust estimator can go below it (it
+    bounds the best *linear* estimator for that covariance, not every one).
 
     Returns
     -------
     dict
-        ``rms_vs_truth``, ``rms_vs_measured`` [mm]; ``rank`` and
-        ``null_directions`` (the unidentifiable combinations) of the
-        identification Jacobian at the nominal model — what the design of
-        the campaign allows —, ``fixed_parameters``: the parameters that the
-        one identifiable-set selector
-        (:func:`kincal.analysis.identifiability.identifiable_subset`, the one
-        ``kincal calibrate`` and chapter 5 use) leaves out on this campaign, and ``rank_at_truth``/``condition_at_truth``
-        (column-scaled) at the true arm, whose small deviations can turn a
-        structural null direction into a barely identifiable one; the
-        Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
+        ``rms_vs_truth``, ``rms_vs_measured`` [mm]; at the nominal model (what the campaign's
+        design allows) ``rank``, ``null_directions`` and ``fixed_parameters`` (those
+        :func:`kincal.analysis.identifiability.identifiable_subset`, the selector of ``kincal
+        calibrate`` and chapter 5, leaves out); at the true arm, whose small deviations can turn a
+        null direction into a barely identifiable one, ``rank_at_truth`` and ``condition_at_truth``
+        (column-scaled); the Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
     """
     J = CalibrationModel(robot, identification.joints).jacobian(truth_vector)
     Jv = CalibrationModel(robot, validation.joints).jacobian(truth_vector)
