@@ -42,8 +42,9 @@ Progress: a tqdm bar of finished trials on stderr when it is a terminal (a given
 ``progress_stream`` always gets it, ``False`` none), and log lines (INFO,
 :mod:`logging`) at the start, every ``progress_every`` finished trials while no
 bar is shown (a log file or CI gets lines, a terminal the bar), and at the end,
-with counts, elapsed time and a naive remaining-time estimate.  The library installs no log handler: the
-``kincal study`` command shows the lines, a bare library call does not.
+with counts, elapsed time and a naive remaining-time estimate.  The library
+installs no log handler: the ``kincal study`` command shows the lines, a bare
+library call does not.
 """
 
 from __future__ import annotations
