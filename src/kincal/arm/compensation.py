@@ -49,8 +49,6 @@ SINGULAR_RATIO = 1e-3
 #: Nominal solutions tried per position target (nearest seeds), the best kept.
 N_STARTS = 8
 
-#: The configuration indicators (:func:`arm_configuration`).
-CONFIGURATION_NAMES = ("shoulder", "elbow", "wrist")
 
 #: The per-target flags, in the order of the CSV's ``flags`` column and of ``summary.json``.
 FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
@@ -415,21 +413,17 @@ def _nominal_candidates(controller: Robot, p, seeds, *, max_iterations) -> tuple
 
 def _solve(controller: Robot, calibrated: Robot, p, rotation, q_start, *, max_iterations, reach_tolerance_mm):
     """Steps 1 (refined nominal solution) and 2 (calibrated solution) for a batch; a dict of (M, ...) arrays."""
+    def missed(ik):  # the rotation residual is 0 for position targets
+        return (ik.position_residual > reach_tolerance_mm) | (ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm)
+
     nominal_ik = solve_ik(controller, p, q_start, target_rotation=rotation, max_iterations=max_iterations)
     q_nom = _wrap_into_limits(controller, nominal_ik.q)
-    nominal_failed = nominal_ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        nominal_failed |= nominal_ik.rotation_residual * LEVER_ARM_MM > reach_tolerance_mm
     # the calibrated arm, from the nominal solution (minimum-norm steps for position targets)
     ik = solve_ik(calibrated, p, q_nom, target_rotation=rotation, max_iterations=max_iterations)
-    residual_rot = ik.rotation_residual if rotation is not None else np.zeros(p.shape[0])
-    out_of_reach = ik.position_residual > reach_tolerance_mm
-    if rotation is not None:
-        out_of_reach |= residual_rot * LEVER_ARM_MM > reach_tolerance_mm
-    return {"q_nominal": q_nom, "q_calibrated": ik.q, "nominal_failed": nominal_failed,
-            "out_of_reach": out_of_reach | nominal_failed, "outside_limits": ~calibrated.within_limits(ik.q),
+    return {"q_nominal": q_nom, "q_calibrated": ik.q, "nominal_failed": missed(nominal_ik),
+            "out_of_reach": missed(ik) | missed(nominal_ik), "outside_limits": ~calibrated.within_limits(ik.q),
             "configuration_change": configuration_change(controller, q_nom, ik.q),
-            "residual_mm": ik.position_residual, "rotation_residual_rad": residual_rot,
+            "residual_mm": ik.position_residual, "rotation_residual_rad": ik.rotation_residual,
             "singular_ratio": ik.singular_ratio, "iterations": ik.iterations}
 
 
@@ -514,8 +508,6 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
     q_nom, q_cal = solved["q_nominal"], solved["q_calibrated"]
     # 3. What the nominal controller must be sent.
     corrected, _ = tool_frames(controller, q_cal)
-    inverse_base = invert_transform(calibrated.base)
-    joint_change = np.abs(q_cal - q_nom).max(axis=1)
     settings = {
         "calibrated": calibrated.name, "nominal": nominal.name,
         "targets": "poses" if rotation is not None else "positions",
@@ -532,12 +524,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
         "singular_ratio": float(singular_ratio), "lever_arm_mm": LEVER_ARM_MM,
     }
     return Compensation(
-        target_position=p, target_rotation=rotation, q_nominal=q_nom, q_calibrated=q_cal,
-        corrected_world=corrected, corrected_base=inverse_base @ corrected,
-        residual_mm=solved["residual_mm"], rotation_residual_rad=solved["rotation_residual_rad"],
-        correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=joint_change,
-        out_of_reach=solved["out_of_reach"], outside_limits=solved["outside_limits"],
-        near_singular=solved["singular_ratio"] < singular_ratio,
-        configuration_change=solved["configuration_change"], nominal_failed=solved["nominal_failed"],
-        singular_ratio=solved["singular_ratio"], iterations=solved["iterations"], settings=settings,
-    )
+        target_position=p, target_rotation=rotation, **solved, corrected_world=corrected,
+        corrected_base=invert_transform(calibrated.base) @ corrected,
+        correction_mm=np.linalg.norm(corrected[:, :3, 3] - p, axis=1), joint_change=np.abs(q_cal - q_nom).max(axis=1),
+        near_singular=solved["singular_ratio"] < singular_ratio, settings=settings)

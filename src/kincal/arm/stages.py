@@ -31,9 +31,8 @@ from kincal.model.kinematics import smr_positions
 from kincal.model.orientation import matrix_to_rpy, rpy_to_matrix
 from kincal.model.robot import Robot
 from kincal.model.transforms import invert_transform
-from kincal.units import angle_factor
+from kincal.units import DEG
 
-_RAD_PER_DEG = angle_factor("deg")
 
 #: Default prior σ of the SMR and base translation parameters [mm] for the methods with the one
 #: default prior (``prior_std`` in their signature): a nest and a registered frame are known to millimetres.
@@ -129,17 +128,15 @@ def describe(robot: Robot, groups) -> tuple[Robot, dict | None]:
     if not described.hayati:
         return robot, None
     joints = ", ".join(str(i) for i in described.hayati)
-    if not {"smr", "base"} <= set(groups):
-        return robot, {
-            "given_convention": robot.convention, "convention": robot.convention, "hayati_joints": [],
-            "parallel_tolerance_rad": PARALLEL_AXES_RAD,
-            "note": f"kept in standard DH although joints {joints} have parallel axes (a tilt there has no small "
-                    "standard-DH deviation): Hayati's description, modified DH, needs the base and tool groups "
-                    f"identified too (alpha{robot.n_joints}, a{robot.n_joints} move into the flange frame)"}
-    return described, {
-        "given_convention": robot.convention, "convention": described.convention,
-        "hayati_joints": list(described.hayati), "parallel_tolerance_rad": PARALLEL_AXES_RAD,
-        "note": f"described in modified DH with Hayati at joints {joints} (consecutive axes parallel within "
+    kept = not {"smr", "base"} <= set(groups)
+    arm = robot if kept else described
+    return arm, {
+        "given_convention": robot.convention, "convention": arm.convention,
+        "hayati_joints": [] if kept else list(described.hayati), "parallel_tolerance_rad": PARALLEL_AXES_RAD,
+        "note": f"kept in standard DH although joints {joints} have parallel axes (a tilt there has no small "
+                "standard-DH deviation): Hayati's description, modified DH, needs the base and tool groups "
+                f"identified too (alpha{robot.n_joints}, a{robot.n_joints} move into the flange frame)" if kept else
+                f"described in modified DH with Hayati at joints {joints} (consecutive axes parallel within "
                 f"{PARALLEL_AXES_RAD:g} rad; same SMR positions as the standard-DH table; parameter names are the "
                 "modified ones, beta replacing d at those joints)"}
 
@@ -305,8 +302,8 @@ def _choose_full_pose(inputs, frame, model, candidates, tiers, positions, rtol, 
              "positions_only_selection": None if positions is None else list(positions.selected_names),
              "per_point_std_from_file": {"position": data.position_std is not None,
                                          "orientation": data.orientation_std is not None},
-             "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / _RAD_PER_DEG},
-             "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / _RAD_PER_DEG}}
+             "assumed_std": {"position_mm": assumed[0], "orientation_deg": assumed[1] / DEG},
+             "median_point_std": {"position_mm": sigma_p, "orientation_deg": sigma_o / DEG}}
     return Choice(selection=selection, model=model, full_model=fmodel, facts=facts)
 
 

@@ -15,27 +15,13 @@ import math
 import numpy as np
 import pandas as pd
 
-from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF
-from kincal.experiments.tables import TABLE3_STEMS
+from kincal.experiments.parameters import DEFAULTS, MEMOIR_EKF, MEMOIR_EKF_PF, TABLE3_STEMS
 from kincal.simulation import parse_noise
 
-__all__ = [
-    "ABOVE_FLOOR_RATIO",
-    "CLAIM_IMPROVES_RATIO",
-    "CLAIM_WORSE_RATIO",
-    "EKF_IMPROVES_RATIO",
-    "LINEARISATION_NOISE_RATIO",
-    "PRIOR_TOO_NARROW_SIGMAS",
-    "REPRODUCED_MAX_MM",
-    "REPRODUCED_MAX_RAD",
-    "CAMPAIGN_PARAMETERS",
-    "PAGE_TITLE",
-    "THRESHOLDS",
-    "Z_WITHIN",
-    "conclusions",
-    "page_values",
-    "thresholds_table",
-]
+__all__ = ["ABOVE_FLOOR_RATIO", "CLAIM_IMPROVES_RATIO", "CLAIM_WORSE_RATIO", "EKF_IMPROVES_RATIO",
+           "LINEARISATION_NOISE_RATIO", "PRIOR_TOO_NARROW_SIGMAS", "REPRODUCED_MAX_MM", "REPRODUCED_MAX_RAD",
+           "CAMPAIGN_PARAMETERS", "PAGE_TITLE", "THRESHOLDS", "Z_WITHIN", "conclusions", "page_values",
+           "thresholds_table"]
 
 # The thresholds that pick the chapter's sentences; why each value: THRESHOLDS below (shown in the book).
 #: EKF+PF validation RMS below this × the EKF's: the particle filter improves on the EKF.
@@ -109,21 +95,14 @@ def conclusions(result) -> dict:
         ``*_verdict`` / ``*_text`` fragments (Markdown), every one computed, so the
         text stays true when the parameters change.
     """
-    c = {}
     ekf, pf = result.validation_rms(MEMOIR_EKF), result.validation_rms(MEMOIR_EKF_PF)
     before = result.validation_rms("before")
     best = result.best_method()
     floor = result.floor["validation_rms_vs_truth"]
-    c["noise"] = result.config["noise"]
-    c["before_rms_mm"] = before
-    c["ekf_rms_mm"] = ekf
-    c["ekfpf_rms_mm"] = pf
-    c["ekfpf_over_ekf"] = pf / ekf
-    c["best_method"] = best
-    c["best_rms_mm"] = result.validation_rms(best)
-    c["floor_rms_mm"] = floor
-    c["best_over_floor"] = result.validation_rms(best) / floor if floor > 0 else float("nan")
-    c["ekf_over_floor"] = ekf / floor if floor > 0 else float("nan")
+    c = {"noise": result.config["noise"], "before_rms_mm": before, "ekf_rms_mm": ekf, "ekfpf_rms_mm": pf,
+         "ekfpf_over_ekf": pf / ekf, "best_method": best, "best_rms_mm": result.validation_rms(best),
+         "floor_rms_mm": floor, "best_over_floor": result.validation_rms(best) / floor if floor > 0 else float("nan"),
+         "ekf_over_floor": ekf / floor if floor > 0 else float("nan")}
     if pf < CLAIM_IMPROVES_RATIO * ekf:
         c["claim_verdict"] = "holds: the particle filter reduces the EKF's validation error"
     elif pf <= CLAIM_WORSE_RATIO * ekf:
@@ -143,9 +122,8 @@ def conclusions(result) -> dict:
     else:
         c["best_verdict"] = f"`{best}` has the smallest validation error but stays {ratio:.1f} × above the noise floor"
     z = result.identifiable_error(best)
-    c["best_max_abs_z"] = z["max_abs_z"]
-    c["best_rank_z"] = z["rank"]
-    c["best_within_4sigma"] = bool(z["max_abs_z"] is not None and z["max_abs_z"] < Z_WITHIN)
+    c.update(best_max_abs_z=z["max_abs_z"], best_rank_z=z["rank"],
+             best_within_4sigma=bool(z["max_abs_z"] is not None and z["max_abs_z"] < Z_WITHIN))
     c["best_z_verdict"] = (
         f"within {z['max_abs_z']:.1f} of its stated standard deviations of the truth on each of the "
         f"{z['rank']} well-identified directions" if c["best_within_4sigma"] else
@@ -168,25 +146,18 @@ def conclusions(result) -> dict:
 
 def _particle_filter(result) -> dict:
     """Whether the EKF+PF pipeline's particle cloud collapsed (``pf_*``)."""
-    c = {}
     d = result.results[MEMOIR_EKF_PF].diagnostics.family
     n_particles = result.config["n_particles"]
-    if result.config["particle_method"] == "pf-memoir":
-        c["pf_collapsed"] = bool(d.collapsed)
-        c["pf_min_distinct"] = d.min_distinct
-        few = d.min_distinct
-        # n // 100: the filter's collapse threshold (kincal.particles.bootstrap_filter, collapse_fraction 0.01)
-        c["pf_verdict"] = (
-            f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
-            f"{n_particles} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
-            "estimate plus a random walk, not a posterior mean"
-            if d.collapsed else "stays diverse (no step leaves fewer than "
-            f"{n_particles // 100} distinct particles)")
-    else:
-        c["pf_collapsed"] = False
-        c["pf_min_distinct"] = None
-        c["pf_verdict"] = "stays diverse: the tempered SMC sampler moves its particles at every step"
-    return c
+    if result.config["particle_method"] != "pf-memoir":
+        return {"pf_collapsed": False, "pf_min_distinct": None,
+                "pf_verdict": "stays diverse: the tempered SMC sampler moves its particles at every step"}
+    few = d.min_distinct
+    # n // 100: the filter's collapse threshold (kincal.particles.bootstrap_filter, collapse_fraction 0.01)
+    return {"pf_collapsed": bool(d.collapsed), "pf_min_distinct": few, "pf_verdict": (
+        f"collapses: at some step only {few} distinct particle{'s' if few != 1 else ''} of "
+        f"{n_particles} survive{'s' if few == 1 else ''}, so the estimate is the EKF "
+        "estimate plus a random walk, not a posterior mean"
+        if d.collapsed else f"stays diverse (no step leaves fewer than {n_particles // 100} distinct particles)")}
 
 
 def _table3_comparison(t) -> dict:
@@ -212,45 +183,39 @@ def _table3_comparison(t) -> dict:
 
 def _identifiability(result) -> dict:
     """Rank, null directions, Δθ6 and Δd2 + Δd3 (``rank_*``, ``null_*``, ``theta6_*``, ``d2_plus_d3_*``)."""
-    c = {}
     names = result.names
     nominal = result.identifiability["nominal"]
-    c["rank_nominal"] = int(nominal.rank)
-    c["null_directions"] = nominal.null_directions()
-    c["null_text"] = ", ".join(f"Δ({d})" for d in c["null_directions"]) or "none"
-    c["theta6_visible"] = not any(dir_.strip() == "theta6" for dir_ in c["null_directions"])
+    nulls = nominal.null_directions()
+    c = {"rank_nominal": int(nominal.rank), "null_directions": nulls,
+         "null_text": ", ".join(f"Δ({d})" for d in nulls) or "none",
+         "theta6_visible": not any(dir_.strip() == "theta6" for dir_ in nulls)}
     c["theta6_verdict"] = (
         "the SMR sits off the joint-6 axis, so Δθ6 moves the measured point and is identified"
         if c["theta6_visible"] else
         "the SMR sits on the joint-6 axis, so Δθ6 moves no measured point and cannot be identified")
-    c["rank_truth"] = int(result.identifiability["truth"].rank)
     at_truth = result.identifiability["truth"]
-    c["weakest_truth"] = at_truth.weakest_direction()
     sv = at_truth.singular_values[: at_truth.rank]
-    c["weakest_truth_ratio"] = float(sv[-1] / sv[-2]) if sv.size >= 2 else float("nan")
-    c["d2_plus_d3_truth"] = float(result.truth[names.index("d2")] + result.truth[names.index("d3")])
     ekf_est = result.results[MEMOIR_EKF].estimate
-    c["d2_plus_d3_ekf"] = float(ekf_est[names.index("d2")] + ekf_est[names.index("d3")])
-    return c
+    return {**c, "rank_truth": int(at_truth.rank), "weakest_truth": at_truth.weakest_direction(),
+            "weakest_truth_ratio": float(sv[-1] / sv[-2]) if sv.size >= 2 else float("nan"),
+            "d2_plus_d3_truth": float(result.truth[names.index("d2")] + result.truth[names.index("d3")]),
+            "d2_plus_d3_ekf": float(ekf_est[names.index("d2")] + ekf_est[names.index("d3")])}
 
 
 def _tuning_and_linearisation(result) -> dict:
     """The memoir's prior against the truth's size, and the linearisation error against the noise."""
-    c = {}
     units = np.asarray(result.units)
     sigma0 = math.sqrt(result.config["ekf_p0"])
-    c["p0_sigma"] = sigma0
-    c["truth_max_mm"] = float(np.abs(result.truth[units == "mm"]).max()) if np.any(units == "mm") else 0.0
-    c["truth_max_rad"] = float(np.abs(result.truth[units == "rad"]).max()) if np.any(units == "rad") else 0.0
-    c["truth_mm_in_prior_sigma"] = c["truth_max_mm"] / sigma0
-    c["truth_rad_in_prior_sigma"] = c["truth_max_rad"] / sigma0
+    c = {"p0_sigma": sigma0}
+    for unit in ("mm", "rad"):
+        c[f"truth_max_{unit}"] = float(np.abs(result.truth[units == unit]).max()) if np.any(units == unit) else 0.0
+    c.update(truth_mm_in_prior_sigma=c["truth_max_mm"] / sigma0, truth_rad_in_prior_sigma=c["truth_max_rad"] / sigma0)
     c["tuning_verdict"] = (
         f"the prior puts the largest true length deviation {c['truth_mm_in_prior_sigma']:.0f} σ away"
         if c["truth_mm_in_prior_sigma"] > PRIOR_TOO_NARROW_SIGMAS else "the prior is wide enough for the true deviations")
-    c["linearisation_median_mm"] = float(result.linearisation["median"])
-    c["linearisation_max_mm"] = float(result.linearisation["max"])
-    noise_sigma = math.sqrt(result.config["ekf_r"])
-    c["linearisation_over_noise"] = c["linearisation_median_mm"] / noise_sigma
+    c.update(linearisation_median_mm=float(result.linearisation["median"]),
+             linearisation_max_mm=float(result.linearisation["max"]),
+             linearisation_over_noise=float(result.linearisation["median"]) / math.sqrt(result.config["ekf_r"]))
     c["linearisation_verdict"] = (
         f"the linearisation at nominal errs by {c['linearisation_median_mm']:.2g} mm (median) — "
         f"{c['linearisation_over_noise']:.0f} times the tracker noise the filter is told about"

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 from scipy.stats import binomtest, bootstrap, spearmanr
 
-from kincal.study.summary import noise_name
+from kincal.study.summary import noise_name, quartile_text
 
 ALPHA = 0.05
 PAIR_KEYS = ("truth", "noise", "seed", "n_identification", "n_validation", "coverage", "robot")
@@ -190,15 +190,13 @@ def claim_pf_non_gaussian(main, *, alpha=ALPHA) -> dict:
     non_gaussian = lambda f: f["noise"].map(noise_name).isin(NON_GAUSSIAN)  # noqa: E731
     outcomes, texts = {}, []
     for a, b in (("ekf+pf", "ekf-memoir"), ("smc", "ekf")):
-        pairs = paired_values(main, a, b, "ratio_vs_truth", where=non_gaussian)
-        result = compare(pairs["a"], pairs["b"], alpha=alpha)
-        name = f"{a} vs {b}"
-        outcomes[name] = result["outcome"]
+        _, text, outcome = _grouped(main, a, b, "ratio_vs_truth", {f"{a} vs {b}": non_gaussian}, alpha=alpha)
+        outcomes.update(outcome)
         per_noise = ", ".join(
             f"{n}: {_median(main, a, where=lambda f, n=n: f['noise'].map(noise_name) == n):.3g} vs "
             f"{_median(main, b, where=lambda f, n=n: f['noise'].map(noise_name) == n):.3g}"
             for n in dict.fromkeys(main["noise"].map(noise_name)) if n in NON_GAUSSIAN)
-        texts.append(_describe(result, name) + f" (median Δe/floor {per_noise})")
+        texts.append(f"{text} (median Δe/floor {per_noise})")
     return {"verdict": verdict(outcomes), "measured": "; ".join(texts) + ".", "outcomes": outcomes}
 
 
@@ -389,11 +387,8 @@ def table1(main, start=None, *, methods=("ekf-memoir", "ekf", "iekf", "ukf", "pf
 
         def quartiles(where):
             v = mine[where(mine) & (mine["status"] == "ok")]["ratio_vs_truth"].astype(float)
-            v = v[np.isfinite(v)]
-            if not len(v):
-                return "—"
-            q = np.quantile(v, [0.25, 0.5, 0.75])
-            return f"{q[1]:.3g} [{q[0]:.3g}, {q[2]:.3g}]"
+            q25, median, q75 = np.quantile(v[np.isfinite(v)], [0.25, 0.5, 0.75]) if np.isfinite(v).any() else [np.nan] * 3
+            return quartile_text(median, q25, q75)
 
         if label in NO_START or start is None:
             sensitivity = NO_START.get(label, "not run")

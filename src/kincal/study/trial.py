@@ -73,26 +73,20 @@ def _noise_std(noise, dataset) -> np.ndarray:
 def campaign_floor(robot, identification, validation, truth_vector, noise) -> dict:
     """Noise floor (:func:`kincal.analysis.metrics.noise_floor`) for a campaign with any noise model.
 
-    The Cramér–Rao floor of the *Gaussian* noise with the model's covariance,
-    per pose (the tracker model's σ grows with the distance): rows of the
-    identification Jacobian are whitened by their σ, and the validation noise
-    enters ``rms_vs_measured`` through its mean variance.  For heavy-tailed
-    noise a robust estimator can go below this floor (it is the floor of the
-    best *linear* estimator for that covariance, not a bound for all).
+    The Cramér–Rao floor of the *Gaussian* noise with the model's covariance per pose (rows of the
+    identification Jacobian whitened by their σ; the validation noise enters ``rms_vs_measured``
+    through its mean variance).  For heavy-tailed noise a robust estimator can go below it (it
+    bounds the best *linear* estimator for that covariance, not every one).
 
     Returns
     -------
     dict
-        ``rms_vs_truth``, ``rms_vs_measured`` [mm]; ``rank`` and
-        ``null_directions`` (the unidentifiable combinations) of the
-        identification Jacobian at the nominal model — what the design of
-        the campaign allows —, ``fixed_parameters``: the parameters that the
-        one identifiable-set selector
-        (:func:`kincal.analysis.identifiability.identifiable_subset`, the one
-        ``kincal calibrate`` and chapter 5 use) leaves out on this campaign, and ``rank_at_truth``/``condition_at_truth``
-        (column-scaled) at the true arm, whose small deviations can turn a
-        structural null direction into a barely identifiable one; the
-        Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
+        ``rms_vs_truth``, ``rms_vs_measured`` [mm]; at the nominal model (what the campaign's
+        design allows) ``rank``, ``null_directions`` and ``fixed_parameters`` (those
+        :func:`kincal.analysis.identifiability.identifiable_subset`, the selector of ``kincal
+        calibrate`` and chapter 5, leaves out); at the true arm, whose small deviations can turn a
+        null direction into a barely identifiable one, ``rank_at_truth`` and ``condition_at_truth``
+        (column-scaled); the Jacobians ``J`` at the truth (the floor's) and ``J_nominal``.
     """
     J = CalibrationModel(robot, identification.joints).jacobian(truth_vector)
     Jv = CalibrationModel(robot, validation.joints).jacobian(truth_vector)
@@ -153,10 +147,6 @@ def clear_campaign_cache() -> None:
     _cached_floor.cache_clear()
 
 
-def _nan_record() -> dict:
-    return {name: float("nan") for name in METRICS}
-
-
 def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     """Simulate the campaign of ``spec``, calibrate it and measure the result.
 
@@ -171,20 +161,16 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     Returns
     -------
     dict
-        JSON-ready record: the spec fields, ``key``, ``data_seed``,
-        ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and
-        ``error`` text of a failure, the :data:`METRICS` (validation RMS of Δe
-        (III.24) against the true and the measured positions, the noise floor,
-        their ratios, the parameter error on the subspace identifiable at the
-        nominal model expressed as position effect [mm] (each projected
-        parameter error times the RMS of its Jacobian column; RMS over the
-        parameters), the raw RMS errors by unit, the method's run
-        time), ``rank``, ``null_directions`` and ``fixed_parameters`` of the identification Jacobian
-        (see :func:`campaign_floor`), ``rank_at_truth``, ``condition_at_truth``,
-        ``n_warnings``/``warnings`` raised by the method, ``trial_time_s``.
+        JSON-ready record, the fields of :data:`RECORD_FIELDS`: the spec's, ``key``, ``data_seed``,
+        ``status`` (``"ok"``, ``"error"`` or ``"non-finite"``), ``stage`` and ``error`` text of a
+        failure, the :data:`METRICS` (validation RMS of Δe (III.24) against the true and the
+        measured positions, the noise floor, their ratios, the parameter error on the subspace
+        identifiable at the nominal model as position effect [mm], the raw RMS errors by unit,
+        the method's run time), the identifiability fields of :func:`campaign_floor`, the
+        method's warnings, ``trial_time_s``.
     """
     t0 = time.perf_counter()
-    record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **_nan_record(),
+    record = {**spec.as_dict(), "key": spec.key(), "data_seed": data_seed(spec), **dict.fromkeys(METRICS, float("nan")),
               "status": "ok", "stage": "", "error": "", "rank": None, "null_directions": [], "fixed_parameters": [],
               "rank_at_truth": None, "condition_at_truth": float("nan"),
               "n_warnings": 0, "warnings": []}
@@ -192,19 +178,14 @@ def run_trial(spec: TrialSpec, *, reuse_campaign: bool = True) -> dict:
     try:
         robot = _robot(spec.robot)
         key = campaign_key(spec)
-        if reuse_campaign:  # a private copy: a method may not change what the next trial sees
-            identification, validation, truth = copy.deepcopy(_cached_simulate(key))
-        else:
-            identification, validation, truth = _simulate(key)
+        # the cached campaign as a private copy: a method may not change what the next trial sees
+        identification, validation, truth = copy.deepcopy(_cached_simulate(key)) if reuse_campaign else _simulate(key)
         stage = "floor"
-        if reuse_campaign:
-            floor = copy.deepcopy(_cached_floor(key))
-        else:
-            floor = campaign_floor(robot, identification, validation, truth, parse_noise(spec.noise))
+        floor = copy.deepcopy(_cached_floor(key)) if reuse_campaign else \
+            campaign_floor(robot, identification, validation, truth, parse_noise(spec.noise))
         record.update(floor_vs_truth_mm=floor["rms_vs_truth"], floor_vs_measured_mm=floor["rms_vs_measured"],
-                      rank=floor["rank"], null_directions=floor["null_directions"],
-                      fixed_parameters=floor["fixed_parameters"],
-                      rank_at_truth=floor["rank_at_truth"], condition_at_truth=floor["condition_at_truth"])
+                      **{k: floor[k] for k in ("rank", "null_directions", "fixed_parameters", "rank_at_truth",
+                                               "condition_at_truth")})
         stage = "options"
         options = spec.option_dict
         scale = start_scale(spec.start)
