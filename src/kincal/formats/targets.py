@@ -26,11 +26,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from kincal.errors import InputError
 from kincal.formats.table import data_rows, parse_numbers, read_rows, suggest
 from kincal.io.files import InputFileError, read_text
+from kincal.model.orientation import rpy_to_matrix
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 _POSITION = re.compile(r"^([xyz])_([a-z]+)$")
@@ -99,7 +99,7 @@ def read_targets(path, robot=None) -> Targets:
     values *= [LENGTH_TO_MM.get(unit) or ANGLE_TO_RAD[unit] for _, unit in numeric]
     rotations = None
     if "rx" in columns:
-        rotations = Rotation.from_euler("xyz", values[:, 3:6]).as_matrix()  # extrinsic: Rz(rz) Ry(ry) Rx(rx)
+        rotations = rpy_to_matrix(values[:, 3:6])  # Rz(rz) Ry(ry) Rx(rx)
     name_column = header.index("name") if "name" in header else None
     names = tuple(row[name_column] if name_column is not None else str(r) for r, row in enumerate(rows, start=1))
     return Targets(positions=values[:, :3], rotations=rotations, joints=values[:, 6 if rotations is not None else 3:]
