@@ -32,10 +32,7 @@ import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from kincal.errors import InputError, check_integer
-from kincal.formats.robots import builtin_robot_names
 from kincal.io.numbers import INTEGER, NUMBER
 from kincal.io.output import check_output_folder, staged_folder
 
@@ -260,7 +257,9 @@ def add_identify(parser, help: str):
 
 # ---------------------------------------------------------------- the shared arguments
 
-BUILTIN_ROBOTS = tuple(builtin_robot_names())  # the robot files shipped in kincal/robots
+#: The robot files shipped in kincal/robots, as :func:`kincal.formats.robots.builtin_robot_names` lists them
+#: (read here: that module loads numpy and scipy, which ``kincal --help`` should not wait for).
+BUILTIN_ROBOTS = tuple(sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "robots").glob("*.toml")))
 ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
 
 
@@ -357,6 +356,8 @@ def joint_unit_names(joint_types) -> list[str]:
 
 def joints_in_degrees(values, joint_types):
     """Joint values (..., n) [rad, mm] in the command line's units: degrees for revolute joints, mm otherwise."""
+    import numpy as np
+
     return np.where(np.array([t == "R" for t in joint_types]), np.degrees(values), values)
 
 

@@ -7,16 +7,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
                                   CommandError, add_command, add_identify, add_number_list, add_output, add_robot,
                                   add_seed, check_output, check_same_robot, logger, output_folder, parse_options,
                                   robot_inputs, warnings_logged)
 from kincal.errors import InputError
-from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
-from kincal.formats.robots import load_robot
-from kincal.model.error_model import BASE_NAMES, SMR_NAMES
 
 _EPILOG = """\
 what it does:
@@ -123,6 +118,8 @@ def add_parser(subparsers) -> None:
 
 
 def _input_files(args) -> list[Path]:
+    from kincal.formats.dataset import sidecar_path
+
     files = robot_inputs(args.robot)
     for path in (args.identification, args.validate):
         if path is not None:
@@ -141,11 +138,16 @@ def _check_input_path(path: Path) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from kincal.arm.report import write_calibration_folder
     from kincal.arm.workflow import CalibrationFailure, calibrate_arm
     from kincal.calibration import available_methods
     from kincal.calibration.base import check_options, not_used_note
     from kincal.calibration.full_pose import FULL_POSE_OPTIONS
+    from kincal.formats.dataset import DatasetWarning, read_dataset
+    from kincal.formats.robots import load_robot
+    from kincal.model.error_model import BASE_NAMES, SMR_NAMES
 
     start = time.perf_counter()
 

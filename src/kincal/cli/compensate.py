@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-
-import numpy as np
 
 from kincal.cli.arguments import (ROBOT_HELP, add_angle_unit, add_command, add_number_list, add_output, add_robot,
                                   check_output, joint_unit_names, joints_in_degrees, output_folder, robot_inputs)
 from kincal.cli.fk import joint_values
 from kincal.errors import InputError
-from kincal.formats.robots import load_robot
-from kincal.formats.targets import read_targets
-from kincal.model.orientation import matrix_to_rpy
 from kincal.io.csv import write_csv
-from kincal.io.json import dumps
 
 _EPILOG = """\
 what it does, per target (batched over all targets):
@@ -82,7 +77,7 @@ def add_parser(subparsers) -> None:
 
 
 def _fmt(value) -> str:
-    return "" if not np.isfinite(value) else repr(float(value))
+    return "" if not math.isfinite(value) else repr(float(value))
 
 
 def _flags(result, k) -> list[str]:
@@ -93,6 +88,11 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
+    import numpy as np
+
+    from kincal.io.json import dumps
+    from kincal.model.orientation import matrix_to_rpy
+
     n = robot.n_joints
     unit = joint_unit_names(robot.joint_types)
     header = ["name", "x_mm", "y_mm", "z_mm"]
@@ -136,7 +136,11 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from kincal.arm.compensation import CompensationError, compensate
+    from kincal.formats.robots import load_robot
+    from kincal.formats.targets import read_targets
 
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
     check_output(args, inputs=inputs)

@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_output, add_robot, logger, robot_inputs
-from kincal.formats.robot_file import write_robot_file
-from kincal.formats.robots import load_robot
-from kincal.formats.urdf import urdf_omissions, write_urdf
 from kincal.io.output import check_output_file
 
 _EPILOG = """\
@@ -41,6 +38,9 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from kincal.formats.robot_file import write_robot_file
+    from kincal.formats.robots import load_robot
+    from kincal.formats.urdf import urdf_omissions, write_urdf
 
     inputs = robot_inputs(args.robot)
     check_output_file(args.out, force=args.force, inputs=inputs)

@@ -4,22 +4,19 @@ from __future__ import annotations
 
 import re
 import sys
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from kincal.cli.arguments import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, add_angle_unit, add_command, add_number_list,
                                   add_robot, integer, logger)
 from kincal.errors import InputError
-from kincal.formats.dataset import MAX_FILE_BYTES
-from kincal.formats.robots import load_robot
 from kincal.io.csv import format_csv
 from kincal.io.csv import rows as csv_rows
 from kincal.io.files import atomic_write, read_input
 from kincal.io.numbers import is_number_text
 from kincal.io.output import check_output_file
-from kincal.model.compliance import actual_joints
-from kincal.model.kinematics import forward_kinematics, smr_positions
-from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM, joint_factors
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def add_parser(subparsers) -> None:
@@ -51,6 +48,10 @@ def add_parser(subparsers) -> None:
 
 def joint_values(values, robot, angle_unit: str, option: str = "--joints") -> np.ndarray:
     """The values (n,) of a joints option in rad/mm, checked against the robot's joint count."""
+    import numpy as np
+
+    from kincal.units import joint_factors
+
     values = np.asarray(values, dtype=float)
     if values.size != robot.n_joints:
         raise InputError(f"{option} has {values.size} values but robot {robot.name!r} has {robot.n_joints} joints")
@@ -58,6 +59,12 @@ def joint_values(values, robot, angle_unit: str, option: str = "--joints") -> np
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from kincal.formats.robots import load_robot
+    from kincal.model.compliance import actual_joints
+    from kincal.model.kinematics import forward_kinematics
+
     robot = load_robot(args.robot)
     if args.joints_file is not None:
         return run_joints_file(args, robot)
@@ -106,6 +113,11 @@ def read_joints_file(path, robot) -> np.ndarray:
     InputError
         Naming the file, and the data row (file line = row + 1) and column at fault.
     """
+    import numpy as np
+
+    from kincal.formats.dataset import MAX_FILE_BYTES
+    from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
+
     where = f"joints file {str(path)!r}"
     raw = read_input(path, "joints file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     try:
@@ -158,6 +170,11 @@ def read_joints_file(path, robot) -> np.ndarray:
 
 def run_joints_file(args, robot) -> int:
     """``--joints-file``: the SMR position of every configuration, as CSV ``x_mm,y_mm,z_mm`` (world frame)."""
+    import numpy as np
+
+    from kincal.model.compliance import actual_joints
+    from kincal.model.kinematics import smr_positions
+
     out = None if args.out is None else check_output_file(args.out, force=args.force, inputs=[args.joints_file])
     q = read_joints_file(args.joints_file, robot)
     outside = ~robot.within_limits(q)

@@ -8,10 +8,6 @@ from pathlib import Path
 from kincal.cli.arguments import (ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder,
                                   robot_inputs)
 from kincal.errors import InputError
-from kincal.formats.dataset import read_dataset, write_dataset
-from kincal.model.dataset import DatasetError
-from kincal.formats.importing import ImportMapping, import_measurements, read_mapping
-from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 A mapping file (TOML, schema kincal-import/1; see kincal.formats.importing) says how to read the
@@ -61,6 +57,8 @@ def add_parser(subparsers) -> None:
 
 def build_mapping(args):
     """The mapping of the command line: the mapping file (if any) with the options applied."""
+    from kincal.formats.importing import ImportMapping, read_mapping
+
     overrides = dict(
         joint_columns=args.joints, joint_unit=args.joint_unit, position_columns=args.position,
         position_unit=args.position_unit, position_std_columns=args.position_std,
@@ -79,6 +77,10 @@ def build_mapping(args):
 
 
 def run(args) -> int:
+    from kincal.formats.dataset import read_dataset, write_dataset
+    from kincal.formats.importing import import_measurements
+    from kincal.formats.robots import load_robot
+    from kincal.model.dataset import DatasetError
 
     mapping = build_mapping(args)
     robot = load_robot(args.robot)

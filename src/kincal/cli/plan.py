@@ -7,9 +7,7 @@ from pathlib import Path
 from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_command, add_identify, add_number_list, add_output,
                                   add_robot, add_seed, check_output, integer, joint_unit_names, joints_in_degrees,
                                   noise_spec, output_folder, robot_inputs)
-from kincal.formats.robots import load_robot
 from kincal.io.csv import write_csv
-from kincal.io.json import dumps
 
 _EPILOG = """\
 what it does:
@@ -71,6 +69,8 @@ def add_parser(subparsers) -> None:
 
 def write_plan(folder: Path, plan, inputs: dict) -> None:
     """Write the plan's files (see the command's help) into ``folder``."""
+    from kincal.io.json import dumps
+
     robot = plan.robot
     names = [f"q{i + 1}_{unit}" for i, unit in enumerate(joint_unit_names(robot.joint_types))]
     for stem, joints, label in (("poses", plan.joints, "P"), ("validation_poses", plan.validation_joints, "V")):
@@ -128,6 +128,7 @@ def report_text(plan, inputs: dict) -> str:
 
 def run(args) -> int:
     from kincal.arm.planning import plan_campaign, read_workcell
+    from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
     inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]

@@ -7,8 +7,6 @@ import json
 from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_angle_unit, add_command, add_number_list, add_output,
                                   add_robot, add_seed, check_output, integer, noise_spec, output_folder, robot_inputs)
 from kincal.errors import InputError
-from kincal.formats.dataset import write_dataset
-from kincal.formats.robots import load_robot
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -76,6 +74,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    from kincal.formats.dataset import write_dataset
+    from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 

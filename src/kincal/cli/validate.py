@@ -9,8 +9,6 @@ from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EX
                                   add_command, add_output, add_robot, check_output, check_same_robot, output_folder,
                                   robot_inputs, warnings_logged)
 from kincal.errors import InputError
-from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
-from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 what it does:
@@ -59,6 +57,8 @@ def add_parser(subparsers) -> None:
 def run(args) -> int:
     from kincal.arm.report import write_validation_folder
     from kincal.arm.workflow import validate_arm
+    from kincal.formats.dataset import DatasetWarning, read_dataset, sidecar_path
+    from kincal.formats.robots import load_robot
 
     inputs = [args.data, sidecar_path(args.data)] + robot_inputs(args.robot)
     check_output(args, inputs=inputs)
