@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import io
 
-from kincal.io.files import InputFileError, atomic_open
+from kincal.io.files import InputFileError, atomic_write
 
 __all__ = ["MAX_FIELD_CHARS", "format_csv", "rows", "write_csv"]
 
@@ -32,11 +32,7 @@ def format_csv(header, rows) -> str:
 
 def write_csv(path, header, rows):
     """Write :func:`format_csv` ``(header, rows)`` to ``path`` atomically; return ``path``."""
-    with atomic_open(path, "w", newline="") as handle:
-        writer = csv.writer(handle, lineterminator="\n")
-        if header is not None:
-            writer.writerow(header)
-        writer.writerows(rows)
+    atomic_write(path, format_csv(header, rows))
     return path
 
 

@@ -1,22 +1,9 @@
-"""Reading an input file once and writing an output file atomically.
+"""Reading an input file once (:func:`read_input`) and writing an output file atomically (:func:`atomic_open`).
 
-Inputs
-------
-:func:`read_input` opens a file once, checks with ``fstat`` on the open descriptor that it
-is a regular file (a FIFO, a device, a socket or a folder is refused by name before a byte is
-read; the open does not block on a FIFO), reads it while counting the bytes against a limit
-(so ``/dev/zero`` or a file growing while it is read cannot fill the memory; ``st_size`` is
-never trusted) and returns the bytes.  Everything kincal parses from those bytes (the hash, the
-rows, the sidecar) therefore describes the same content, even if the file is rewritten
-meanwhile.  :func:`read_text` decodes them, naming the file on a bad encoding.
-
-Outputs
--------
-:func:`atomic_open` / :func:`atomic_write` write a file under a hidden temporary name in the
-same folder, ``fsync`` it and rename it over the target (:func:`os.replace`): a reader sees the
-old file or the complete new one, never a part.  The temporary file is created with mode
-``0o666`` and the kernel applies the process umask, so every file kincal writes has the mode
-any other program's new file gets (no umask is read or changed).
+Everything kincal parses from an input (the hash, the rows, the sidecar) comes from the one read of
+its bytes, so it describes the same content even if the file is rewritten meanwhile.  A file is
+written under a hidden name beside its target, ``fsync``-ed and renamed over it: a reader sees the
+old file or the complete new one.  New files get mode ``0o666`` less the umask, as any program's.
 """
 
 from __future__ import annotations
@@ -24,7 +11,7 @@ from __future__ import annotations
 import os
 import secrets
 import stat
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from kincal.errors import InputError, MissingFileError
@@ -58,6 +45,10 @@ def file_kind(mode: int) -> str:
 def read_input(path, what: str = "input file", *, limit: int = MAX_INPUT_BYTES,
                limit_name: str = "kincal.io.files.MAX_INPUT_BYTES") -> bytes:
     """The bytes of a regular file, read through one open descriptor.
+
+    ``fstat`` on the open descriptor checks that it is a regular file (the open does not block on
+    a FIFO); the bytes are counted while reading (``st_size`` is never trusted), so ``/dev/zero``
+    or a growing file cannot fill the memory.
 
     Parameters
     ----------
@@ -158,19 +149,9 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC
-    while True:
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
-        try:
-            fd = os.open(tmp, flags, 0o666)  # the kernel applies the umask
-            break
-        except FileExistsError:  # pragma: no cover - 32 random bits taken
-            continue
+    tmp, fd = _beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
     try:
-        if mode == "wb":
-            handle = os.fdopen(fd, "wb")
-        else:
-            handle = os.fdopen(fd, "w", encoding=encoding, newline=newline)
-        with handle:
+        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": encoding, "newline": newline})) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
@@ -192,13 +173,7 @@ def atomic_write(path, data: bytes | str, *, encoding: str = "utf-8") -> Path:
 def atomic_symlink(target: str, link) -> Path:
     """Point the symbolic link ``link`` at ``target`` (replacing an older link) in one rename."""
     link = Path(link)
-    while True:
-        tmp = link.with_name(f".{link.name}.{secrets.token_hex(4)}.tmp")
-        try:
-            os.symlink(target, tmp)
-            break
-        except FileExistsError:  # pragma: no cover
-            continue
+    tmp, _ = _beside(link, lambda tmp: os.symlink(target, tmp))
     try:
         os.replace(tmp, link)
     except BaseException:
@@ -207,15 +182,21 @@ def atomic_symlink(target: str, link) -> Path:
     return link
 
 
+def _beside(path: Path, create):
+    """A new hidden name ``.NAME.<random>.tmp`` beside ``path``, and what ``create(name)`` returned."""
+    while True:
+        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        try:
+            return tmp, create(tmp)
+        except FileExistsError:  # pragma: no cover - 32 random bits taken
+            continue
+
+
 def _sync_folder(folder: Path) -> None:
     """``fsync`` a folder so a rename in it survives a crash (best effort: not every file system allows it)."""
-    try:
+    with suppress(OSError):
         fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    except OSError:  # pragma: no cover
-        return
-    try:
-        os.fsync(fd)
-    except OSError:  # pragma: no cover
-        pass
-    finally:
-        os.close(fd)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)

@@ -81,8 +81,14 @@ def nesting_depth(value) -> int:
     return depth
 
 
-def _check_nesting(value, where: str, what: str):
-    if nesting_depth(value) > MAX_NESTING:
+def _parsed(parse, text: str, where: str, what: str):
+    """``parse(text)``, refused (naming ``where``) when it nests deeper than :data:`MAX_NESTING` levels."""
+    try:
+        value = parse(text)
+        deep = nesting_depth(value) > MAX_NESTING
+    except RecursionError:
+        deep = True
+    if deep:
         raise InputFileError(f"{where}: {what} nests deeper than {MAX_NESTING} levels (kincal.io.json.MAX_NESTING)")
     return value
 
@@ -90,13 +96,9 @@ def _check_nesting(value, where: str, what: str):
 def loads(text: str, where: str, what: str = "JSON document"):
     """``json.loads`` with a named error: invalid JSON or nesting beyond :data:`MAX_NESTING`."""
     try:
-        value = json.loads(text)
-    except RecursionError:
-        raise InputFileError(f"{where}: {what} nests deeper than {MAX_NESTING} levels "
-                             "(kincal.io.json.MAX_NESTING)") from None
+        return _parsed(json.loads, text, where, what)
     except json.JSONDecodeError as exc:
         raise InputFileError(f"{where}: not valid JSON ({exc})") from None
-    return _check_nesting(value, where, what)
 
 
 def read_json(path, what: str = "JSON file", *, limit: int = MAX_CONFIG_BYTES):
@@ -106,12 +108,7 @@ def read_json(path, what: str = "JSON file", *, limit: int = MAX_CONFIG_BYTES):
 
 def loads_toml(text: str, where: str, what: str = "TOML document") -> dict:
     """``tomllib.loads`` with a named error: nesting beyond :data:`MAX_NESTING` (``TOMLDecodeError`` is kept)."""
-    try:
-        value = tomllib.loads(text)
-    except RecursionError:
-        raise InputFileError(f"{where}: {what} nests deeper than {MAX_NESTING} levels "
-                             "(kincal.io.json.MAX_NESTING)") from None
-    return _check_nesting(value, where, what)
+    return _parsed(tomllib.loads, text, where, what)
 
 
 def read_toml(path, what: str = "TOML file", *, limit: int = MAX_CONFIG_BYTES) -> dict:

@@ -1,40 +1,15 @@
-"""The one output policy of every command that writes a folder or a file.
+"""The one output policy of every command that writes a folder or a file (and of ``study --cache``, ``cache_dir``).
 
-Every command that writes a folder (``calibrate``, ``simulate``, ``study``, ``plan``,
-``compensate``, ``import``, ``reproduce``, ``run-notebook``) goes through this module, and so
-does every other path a command writes (``study --cache``, a notebook's ``cache_dir``):
-
-- Every folder kincal writes carries a marker file, :data:`MARKER` (``.kincal-output.json``:
-  what made it and when).  ``--force`` replaces an existing folder only if it is empty or
-  carries the marker: a folder kincal did not make is refused by name, never deleted.
-- :func:`check_output_folder` refuses, before any computation (an :class:`OutputError`,
-  exit 2), an output that is a file or a dangling symbolic link, exists without ``--force``,
-  exists and was not made by kincal, is the current folder or one of its parents,
-  contains or is inside one of the command's inputs, or contains or is inside the
-  repository's sources (``notebooks/``, ``src/``, ``book/``, ``data/``, ``tests/``... of
-  the checkout, when kincal runs from one).  Relative paths are taken from the current
-  folder, symbolic links are followed.
-- :func:`check_work_folder` is the same policy for a folder a command keeps and adds to
-  (a cache): it may exist if it is empty or carries the marker, and gets the marker.
-- :func:`staged_folder` yields a temporary folder next to the target; when the
-  block ends normally the temporary folder is renamed to the target (an existing
-  target is replaced only then, and only with ``force``); when it raises — including
-  ``KeyboardInterrupt`` and SIGTERM — the temporary folder is removed and the target
-  is untouched (or, with ``keep_failed``, renamed to ``OUT.failed``: that folder is replaced
-  only if kincal made it, and refused before the run otherwise).
-- :func:`replace_folder` is the replacement itself: the old target is moved aside to a
-  hidden ``.NAME.old.*`` folder, the new one renamed in, the old one deleted.  SIGINT and
-  SIGTERM are held back between the two renames, and if the second rename fails the old
-  target is moved back, so the previous result is never lost.  A process killed outright
-  (SIGKILL) between the renames leaves the previous result in ``.NAME.old.*``: the next
-  command writing to the same target puts it back (:func:`recover_folder`).
-
-A process killed outright cannot clean up its staging folder either: its hidden
-``.NAME.partial.*`` folder records the process id and is removed by the next run writing
-to the same target once that process is gone.
-
-- :func:`check_output_file` is the policy of a command whose output is one file
-  (``export --out``, ``exercises grade --out``): only a regular file is ever replaced.
+- Every folder kincal writes carries :data:`MARKER` (``.kincal-output.json``); ``--force`` replaces
+  only an empty folder or one with the marker: a folder kincal did not make is refused, never deleted.
+- :func:`check_output_folder` applies the policy before any computation (:class:`OutputError`, exit 2);
+  :func:`check_work_folder` is the same for a folder a command keeps and adds to (a cache), and
+  :func:`check_output_file` for a command whose output is one file.
+- :func:`staged_folder` builds the output in a hidden ``.NAME.partial.*`` folder beside it and
+  renames it into place when complete (:func:`replace_folder`); an interruption removes it, leaving
+  the target untouched.  What a process killed outright (SIGKILL) leaves behind is cleaned up, or
+  put back, by the next command writing the same target (:func:`remove_stale_partials`,
+  :func:`recover_folder`).
 """
 
 from __future__ import annotations
@@ -109,6 +84,12 @@ def _alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _claimed(folder: Path) -> Path:
+    """``folder``, marked as this process's (a dead process's folders are cleaned up by the next run)."""
+    (folder / _PID_FILE).write_text(f"{os.getpid()}\n")
+    return folder
 
 
 def _owner_pid(folder: Path) -> int | None:
@@ -286,8 +267,7 @@ def replace_folder(new: Path, out: Path) -> None:
     if not out.exists():
         _rename(new, out)
         return
-    old = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old."))
-    (old / _PID_FILE).write_text(f"{os.getpid()}\n")
+    old = _claimed(Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old.")))
     pending: list[int] = []
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -352,8 +332,7 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
         raise OutputError(f"output folder {out} already exists (use --force to replace it)")
     tmp = _new_folder(parent, f".{out.name}.partial.")
     try:
-        (tmp / _PID_FILE).write_text(f"{os.getpid()}\n")
-        write_marker(tmp)
+        write_marker(_claimed(tmp))
         yield tmp
         (tmp / _PID_FILE).unlink()
         if out.exists() and not force:
