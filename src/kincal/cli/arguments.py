@@ -27,6 +27,7 @@ import logging
 import math
 import os
 import re
+import sys
 import textwrap
 import warnings
 from contextlib import contextmanager
@@ -71,8 +72,9 @@ the current folder, nor be, contain or lie inside an input or the repository's s
 (notebooks/, src/, book/, data/, tests/...). Inputs are only read.
 """
 
-#: The exit codes of a command that can neither raise an alarm nor fail a check.
+#: The exit codes of a command that can neither raise an alarm nor fail a check, and of one that can alarm.
 COMMAND_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
+ALARM_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED)
 
 
 class CommandError(Exception):
@@ -263,12 +265,22 @@ BUILTIN_ROBOTS = tuple(sorted(p.stem for p in (Path(__file__).resolve().parents[
 ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
 
 
-def add_command(subparsers, name: str, *, help: str, description: str, epilog: str = "",
+def add_command(subparsers, name: str, func, *, help: str, description: str, epilog: str = "",
                 codes=COMMAND_CODES) -> argparse.ArgumentParser:
-    """A subcommand's parser: its description wrapped, its epilog (kept as written) and its exit codes."""
-    return subparsers.add_parser(name, help=help, description=textwrap.fill(description, width=92),
-                                 epilog=(epilog + "\n" if epilog else "") + exit_codes_help(*codes),
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    """A subcommand's parser, running ``func(args)``: its description wrapped, its epilog (kept as written), its exit codes."""
+    parser = subparsers.add_parser(name, help=help, description=textwrap.fill(description, width=92),
+                                   epilog=(epilog + "\n" if epilog else "") + exit_codes_help(*codes),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.set_defaults(func=func)
+    return parser
+
+
+def strict_exit(args, alarms) -> int:
+    """``--strict``: :data:`EXIT_ALARM` (said on stderr) when the result raised ``alarms``; else :data:`EXIT_OK`."""
+    if not (args.strict and alarms):
+        return EXIT_OK
+    print(f"kincal {args.command}: --strict: {len(alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
+    return EXIT_ALARM
 
 
 def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = ROBOT_HELP):

@@ -7,10 +7,9 @@ import sys
 import time
 from pathlib import Path
 
-from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                                  CommandError, add_command, add_identify, add_number_list, add_output, add_robot,
-                                  add_seed, check_output, check_same_robot, logger, output_folder, parse_options,
-                                  robot_inputs, warnings_logged)
+from kincal.cli.arguments import (ALARM_CODES, EXIT_FAILURE, CommandError, add_command, add_identify, add_number_list,
+                                  add_output, add_robot, add_seed, check_output, check_same_robot, logger, output_folder,
+                                  parse_options, robot_inputs, strict_exit, warnings_logged)
 from kincal.errors import InputError
 
 _EPILOG = """\
@@ -85,11 +84,11 @@ examples:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "calibrate", help="calibrate an arm (base frame, SMR offset, DH deviations) from tracker measurements",
+        subparsers, "calibrate", run, help="calibrate an arm (base frame, SMR offset, DH deviations) from tracker measurements",
         description="Identify the base frame (tracker to robot base), the SMR/tool offset and the DH deviations of "
         "ROBOT from laser-tracker measurements (IDENTIFICATION.csv), check them on a validation set, and write the "
         "calibrated robot file, the deviations with their uncertainties, result.json and a report into DIR.",
-        epilog=_EPILOG, codes=(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED))
+        epilog=_EPILOG, codes=ALARM_CODES)
     add_robot(parser)
     parser.add_argument("identification", metavar="IDENTIFICATION.csv", type=Path,
                         help="identification measurements (kincal-dataset/1 CSV)")
@@ -114,7 +113,6 @@ def add_parser(subparsers) -> None:
     add_seed(parser, "seed of the method's random generator")
     add_output(parser)
     parser.add_argument("--no-figures", dest="figures", action="store_false", help="do not draw the PNG figures")
-    parser.set_defaults(func=run)
 
 
 def _input_files(args) -> list[Path]:
@@ -193,10 +191,7 @@ def run(args) -> int:
     with output_folder(args, inputs=_input_files(args)) as tmp:
         write_calibration_folder(arm, tmp, inputs=inputs, seed=args.seed, figures=args.figures, progress=progress)
     print_summary(arm, args.out, figures=args.figures)
-    if args.strict and arm.alarms:
-        print(f"kincal calibrate: --strict: {len(arm.alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
-        return EXIT_ALARM
-    return 0
+    return strict_exit(args, arm.alarms)
 
 
 def print_summary(arm, out, *, figures: bool = True) -> None:

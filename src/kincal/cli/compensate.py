@@ -56,7 +56,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "compensate",
+        subparsers, "compensate", run,
         help="joints and corrected controller targets that make the calibrated arm reach Cartesian targets",
         description="For Cartesian targets (tool-point positions or full poses, world frame), compute the joints that "
         "reach them on the calibrated arm and the corrected targets to send to a controller that only knows the "
@@ -73,7 +73,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--keep-unreachable", action="store_true",
                         help="write unreachable targets with their flags instead of failing")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def _fmt(value) -> str:

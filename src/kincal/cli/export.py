@@ -28,13 +28,12 @@ examples:
 
 
 def add_parser(subparsers) -> None:
-    parser = add_command(subparsers, "export", help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
+    parser = add_command(subparsers, "export", run, help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
                          description="Export ROBOT (a built-in name, a robot file or a URDF) to another format: URDF "
                          "for robot programming and simulation tools, or a kincal robot file.", epilog=_EPILOG)
     add_robot(parser)
     parser.add_argument("--format", choices=("urdf", "toml"), default="urdf", help="output format (default urdf)")
     add_output(parser, "FILE", "output file")
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:

@@ -21,7 +21,7 @@ if TYPE_CHECKING:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "fk", help="print the base-to-flange transform and the SMR position of one configuration",
+        subparsers, "fk", run, help="print the base-to-flange transform and the SMR position of one configuration",
         description="Forward kinematics (I.5) of one joint configuration: prints the 4x4 transform from the robot "
         "base to the flange and the SMR position, in mm. If the robot has a base frame other than the identity, the "
         "world (tracker) frame values are printed too. A robot file with a gravity compliance ([compliance]) is "
@@ -43,7 +43,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--out", metavar="FILE", help="with --joints-file: write the positions CSV there, not stdout")
     parser.add_argument("--force", action="store_true", help="with --out: replace an existing file")
     parser.add_argument("--precision", type=integer(0, 17), default=6, help="decimals printed, 0 to 17 (default 6)")
-    parser.set_defaults(func=run)
 
 
 def joint_values(values, robot, angle_unit: str, option: str = "--joints") -> np.ndarray:

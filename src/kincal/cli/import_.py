@@ -30,7 +30,7 @@ example (the UR10 data shipped with kincal):
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "import", help="convert measurement files as instruments export them (delimiter, decimal comma, "
+        subparsers, "import", run, help="convert measurement files as instruments export them (delimiter, decimal comma, "
         "column names, units) into kincal datasets",
         description="Read measurement files exported by a laser tracker or a robot controller (any delimiter, "
         "decimal comma, own column names, rad/deg, m/mm, optional per-point standard deviations and orientations) "
@@ -52,7 +52,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--orientation-std", metavar="CA,CB,CC", help="per-point orientation std columns")
     parser.add_argument("--temperature", metavar="C", help="temperature column [degC]")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def build_mapping(args):

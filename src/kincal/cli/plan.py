@@ -45,7 +45,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "plan", help="propose N measurement poses for a workcell and predict the calibration error",
+        subparsers, "plan", run, help="propose N measurement poses for a workcell and predict the calibration error",
         description="Propose N measurement poses, valid in the workcell and most informative for the parameters the "
         "chosen groups can identify; predict the validation error after calibration at the assumed tracker noise, "
         "against random poses, and its curve against N.", epilog=_EPILOG)
@@ -64,7 +64,6 @@ def add_parser(subparsers) -> None:
                         help="validation poses (default 100)")
     add_seed(parser, "seed of the candidate and validation poses")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def write_plan(folder: Path, plan, inputs: dict) -> None:

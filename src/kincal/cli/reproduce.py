@@ -34,14 +34,14 @@ validator rejects, a refused --out; a notebook or the book that fails is exit 1.
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "reproduce", help="execute every chapter notebook with papermill and build the book",
+        subparsers, "reproduce", run_reproduce, help="execute every chapter notebook with papermill and build the book",
         description="The main job. Executes every notebook in notebooks/ (plus the extra runs of notebooks/runs.toml) "
         "with papermill into a new run folder, regenerating the memoir's tables and figures, then builds the book "
         "(Jupyter Book 1, warnings as errors) from the executed notebooks.", epilog=_EPILOG)
     parser.add_argument("--only", metavar="NAME", action="append", help="execute only this run (repeatable)")
     parser.add_argument("--no-book", action="store_true", help="execute the notebooks but do not build the book")
     single = add_command(
-        subparsers, "run-notebook", help="re-run one notebook with new parameters into a new output folder",
+        subparsers, "run-notebook", run_single, help="re-run one notebook with new parameters into a new output folder",
         description="Execute one chapter notebook with papermill, overriding parameters of its first cell (tagged "
         "'parameters'), e.g. kincal run-notebook 04_rs10n_experiments -p seed 7 -p noise student-t:0.01:3. Values "
         "are Python literals (numbers, strings, lists); anything else is a string. Parameters are checked before "
@@ -51,10 +51,9 @@ def add_parser(subparsers) -> None:
     single.add_argument("-p", "--parameter", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"),
                         help="set a parameter (repeatable, each KEY once)")
     single.add_argument("--book", action="store_true", help="also build the complete book of this run")
-    for command, func in ((parser, run_reproduce), (single, run_single)):
+    for command in (parser, single):
         add_output(command, help="run folder (default: runs/run-<UTC timestamp>)", required=False)
         add_jobs(command, "notebooks executed at once, each in its own process; the outputs are the same for any N")
-        command.set_defaults(func=func)
 
 
 def parse_value(text: str, key: str = "VALUE"):

@@ -48,7 +48,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "simulate", help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
+        subparsers, "simulate", run, help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
         description="Simulate the memoir's laser-tracker campaign (III.3): random joint configurations within the "
         "joint limits, free of collisions (floor, self, keep-out zone around the base, tracker beam) and with the "
         "SMR facing the tracker; a true arm (nominal plus true deviations); the tracker's noisy measurements of the "
@@ -70,7 +70,6 @@ def add_parser(subparsers) -> None:
     add_seed(parser, "seed of the configurations, truth and noise")
     add_angle_unit(parser, "unit of the joint columns written (rad round-trips bit-exactly)")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:

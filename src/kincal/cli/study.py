@@ -41,7 +41,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "study", help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
+        subparsers, "study", run, help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
         description="Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth preset "
         "and seed, calibrated by every method, each measured against the noise floor; then the summary tables, the "
         "claims table and the memoir's Table 1 revisited.", epilog=_EPILOG)
@@ -59,7 +59,6 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--progress-every", type=integer(1), default=20, metavar="N",
                         help="a progress line on stderr every N finished trials when stderr is not a "
                              "terminal (a terminal gets a progress bar; default: 20)")
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:

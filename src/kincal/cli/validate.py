@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-from kincal.cli.arguments import (EXIT_ALARM, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, EXIT_TERMINATED, EXIT_USAGE,
-                                  add_command, add_output, add_robot, check_output, check_same_robot, output_folder,
-                                  robot_inputs, warnings_logged)
+from kincal.cli.arguments import (ALARM_CODES, add_command, add_output, add_robot, check_output, check_same_robot,
+                                  output_folder, robot_inputs, strict_exit, warnings_logged)
 from kincal.errors import InputError
 
 _EPILOG = """\
@@ -39,19 +37,18 @@ examples:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "validate",
+        subparsers, "validate", run,
         help="evaluate a saved (calibrated) robot on measurements, optionally re-fitting its base frame",
         description="Evaluate ROBOT (a robot file written by kincal calibrate, or any robot) on the measurements "
         "DATA.csv without calibrating again; with --identify base, re-fit only the base frame (another tracker "
         "placement). Writes result.json and report.md into DIR.", epilog=_EPILOG,
-        codes=(EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED))
+        codes=ALARM_CODES)
     add_robot(parser)
     parser.add_argument("data", metavar="DATA.csv", type=Path, help="measurements (kincal-dataset/1 CSV)")
     parser.add_argument("--identify", default="", metavar="base",
                         help="re-fit the base frame to DATA.csv first (only 'base' is accepted)")
     parser.add_argument("--strict", action="store_true", help="exit with code 3 when an alarm fires (DIR is written)")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:
@@ -85,7 +82,4 @@ def run(args) -> int:
         print(f"ALARM {alarm}")
     print("checks: no alarm" if not check.alarms else f"{len(check.alarms)} alarm(s) (see report.md)")
     print(f"wrote {args.out}/ (result.json, report.md)")
-    if args.strict and check.alarms:
-        print(f"kincal validate: --strict: {len(check.alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
-        return EXIT_ALARM
-    return 0
+    return strict_exit(args, check.alarms)

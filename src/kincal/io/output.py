@@ -186,41 +186,30 @@ def check_output_folder(out, *, force: bool, inputs=()) -> Path:
     OutputError
         Exit code 2, before any computation, naming the output and the path it collides with.
     """
-    given = str(out)
-    out = Path(out).absolute()
-    target = _check_place(out, given, "output folder")
-    if out.exists() and not force:
-        raise OutputError(f"output folder {out} already exists (use --force to replace it)")
-    _check_inputs(out, target, inputs, "output folder")
-    if out.exists() and not is_kincal_folder(out):
-        _refuse_foreign(out, "output folder", "remove it yourself or choose another --out")
-    return out
+    return _check_folder(out, "output folder", inputs, "remove it yourself or choose another --out", force=force)
 
 
 def check_work_folder(folder, *, inputs=(), label: str = "folder") -> Path:
     """The output policy for a folder a command keeps and adds to (``study --cache``, ``cache_dir``).
 
-    Refused (:class:`OutputError`): the current folder or one of its parents, a file, a dangling
-    symbolic link, a folder inside or containing the sources or one of ``inputs``, and an
-    existing non-empty folder kincal did not make (no :data:`MARKER`).  The folder is not
-    created here; :func:`write_marker` marks it when it is.
+    Refused (:class:`OutputError`): what :func:`check_output_folder` refuses, but an existing folder
+    that is empty or carries :data:`MARKER` is kept and added to.  The folder is not created here;
+    :func:`write_marker` marks it when it is.
 
     Returns
     -------
     pathlib.Path
         ``folder`` as an absolute path.
     """
-    given = str(folder)
-    folder = Path(folder).absolute()
-    target = _check_place(folder, given, label)
-    _check_inputs(folder, target, inputs, label)
-    if folder.exists() and not is_kincal_folder(folder):
-        _refuse_foreign(folder, label, "give an empty or new folder, or one kincal made")
-    return folder
+    return _check_folder(folder, label, inputs, "give an empty or new folder, or one kincal made")
 
 
-def _check_place(out: Path, given: str, label: str) -> Path:
-    """Refuse the current folder, its parents, a non-folder and a dangling link; return ``out`` resolved."""
+def _check_folder(out, label: str, inputs, advice: str, *, force: bool = True) -> Path:
+    """The folder policy: refuse, in this order, a dangling link, the current folder or a parent of it, a
+    non-folder, an existing folder without ``force``, an input or the sources inside or around it, and
+    an existing folder kincal did not make."""
+    given = str(out)
+    out = Path(out).absolute()
     if out.is_symlink() and not out.exists():
         raise OutputError(f"{label} {given!r} is a symbolic link to a missing folder ({os.readlink(out)}); "
                           "remove the link or give another name")
@@ -232,11 +221,8 @@ def _check_place(out: Path, given: str, label: str) -> Path:
     if out.exists() and not out.is_dir():
         kind = file_kind(out.stat().st_mode)
         raise OutputError(f"{label} {given} is a {'file' if kind == 'regular file' else kind}, not a folder")
-    return target
-
-
-def _check_inputs(out: Path, target: Path, inputs, label: str) -> None:
-    """Refuse an output containing or inside an input, or containing or inside the sources."""
+    if out.exists() and not force:
+        raise OutputError(f"output folder {out} already exists (use --force to replace it)")
     choose = "choose another --out" if label == "output folder" else "choose another"
     for path in inputs:
         if path is None:
@@ -253,6 +239,9 @@ def _check_inputs(out: Path, target: Path, inputs, label: str) -> None:
         if source != protected[0] and _within(target, source):
             raise OutputError(f"{label} {out} is inside the kincal sources ({source}); "
                               "choose a folder outside them, e.g. under runs/")
+    if out.exists() and not is_kincal_folder(out):
+        _refuse_foreign(out, label, advice)
+    return out
 
 
 def replace_folder(new: Path, out: Path) -> None:

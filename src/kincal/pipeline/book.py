@@ -129,24 +129,15 @@ def _retitle(cell: dict, title: str) -> None:
 
 
 def _toc_entries(node):
-    """Yield ``(list, index, entry)`` for every entry with a ``file`` in a Jupyter Book toc."""
+    """Yield ``(key, list, index, entry)`` for every entry with a ``file`` in a Jupyter Book toc (``key``: chapters...)."""
     if isinstance(node, dict):
         for key in ("parts", "chapters", "sections"):
             children = node.get(key)
             if isinstance(children, list):
                 for i, child in enumerate(children):
                     if isinstance(child, dict) and "file" in child:
-                        yield children, i, child
+                        yield key, children, i, child
                     yield from _toc_entries(child)
-
-
-def _chapter_lists(node):
-    if isinstance(node, dict):
-        if isinstance(node.get("chapters"), list):
-            yield node["chapters"]
-        for key in ("parts", "chapters", "sections"):
-            for child in node.get(key) or []:
-                yield from _chapter_lists(child)
 
 
 def generated_toc(toc: dict, runs: list[NotebookRun]) -> dict:
@@ -164,18 +155,18 @@ def generated_toc(toc: dict, runs: list[NotebookRun]) -> dict:
     toc = copy.deepcopy(toc)
     extras = [r for r in runs if r.extra]
     names = {f"notebooks/{r.name}" for r in extras}
-    for children, _, entry in reversed(list(_toc_entries(toc))):
+    for _, children, _, entry in reversed(list(_toc_entries(toc))):
         if entry["file"] in names:
             children.remove(entry)
     for run in extras:
         base = f"notebooks/{run.notebook.stem}"
-        found = [(children, i) for children, i, entry in _toc_entries(toc) if entry["file"] == base]
+        found = [(key, children, i) for key, children, i, entry in _toc_entries(toc) if entry["file"] == base]
         if not found:
             raise PipelineInputError(f"runs.toml: run {run.name!r} is based on {run.notebook.name}, "
                                      f"which book/_toc.yml does not list (add 'file: {base}')")
-        children, i = found[0]
+        key, children, i = found[0]
         page = {"file": f"notebooks/{run.name}", "title": run.title or run.name}
-        if any(children is chapters for chapters in _chapter_lists(toc)):
+        if key == "chapters":
             children[i].setdefault("sections", []).append(page)
         else:
             position = i + 1
@@ -207,7 +198,7 @@ def assemble_book(run_dir: Path, *, book_src: Path | None = None, runs: list[Not
         tag_for_book(notebook, title=titles.get(notebook.stem))
     if runs is not None and (target / "_toc.yml").exists():
         toc = generated_toc(yaml.safe_load((target / "_toc.yml").read_text(encoding="utf-8")), runs)
-        listed = {entry["file"] for _, _, entry in _toc_entries(toc)}
+        listed = {entry["file"] for *_, entry in _toc_entries(toc)}
         missing = sorted(f"notebooks/{p.stem}" for p in notebooks if f"notebooks/{p.stem}" not in listed)
         if missing:
             raise PipelineInputError(f"book/_toc.yml does not list {', '.join(missing)}: add each new notebook as a "

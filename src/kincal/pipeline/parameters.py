@@ -209,40 +209,64 @@ def _methods() -> list[str]:
     return available_methods()
 
 
-def _seed(value) -> int:
-    return check_integer("seed", value, 0, 2**63 - 1)
+# One check per kind of parameter: ``check(name, value)`` raises an InputError naming it.
+
+def _count(low: int, high: int | None = None):
+    return lambda name, value: check_integer(name, value, low, high)
+
+
+def _real(low: float, high: float, *, low_open: bool = False):
+    return lambda name, value: real(name, value, low, high, low_open=low_open)
+
+
+def _choice(allowed):
+    return lambda name, value: choice(name, value, allowed)
+
+
+def _vector(n: int, low: float, high: float, what: str, *, first: int = 0):
+    def check(name, value):
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise InputError(f"{name} must be a list of {n} {what}, got {value!r}")
+        for i, item in enumerate(value, start=first):
+            real(f"{name}[{i}]", item, low, high)
+    return check
+
+
+_SEED, _IDENTIFICATION, _VALIDATION = _count(0, 2**63 - 1), _count(8, LIMITS["poses"]), _count(1, LIMITS["poses"])
+_PARTICLES, _REPEATS, _SIGMA = _count(10, LIMITS["particles"]), _count(1, LIMITS["repeats"]), _real(0.0, 1e3, low_open=True)
+
+
+def _methods_of(minimum: int = 1):
+    return lambda name, value: names(name, value, _methods(), minimum=minimum)
+
+
+def _check(values: dict, **checks) -> None:
+    """Each ``check`` of ``checks``, in order, on the value of that name in ``values`` (when it has one)."""
+    for name, check in checks.items():
+        if name in values:
+            check(name, values[name])
 
 
 def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_min=0.001, scale_max=3.0,
                  n_scales=15, angle_sigma_rad=0.001, length_sigma_mm=0.1, noise_sigma_mm=0.01) -> None:
     """Validator of ``notebooks/01_dh_modelling``."""
-    _seed(seed)
-    check_integer("n_workspace_samples", n_workspace_samples, 1, LIMITS["samples"])
-    if not isinstance(pose_deg, (list, tuple)) or len(pose_deg) != 6:
-        raise InputError(f"pose_deg must be a list of 6 joint angles in degrees, got {pose_deg!r}")
-    for i, angle in enumerate(pose_deg, start=1):
-        real(f"pose_deg[{i}]", angle, -720.0, 720.0)
-    low = real("scale_min", scale_min, 0.0, 1e3, low_open=True)
-    high = real("scale_max", scale_max, 0.0, 1e3, low_open=True)
-    if not low < high:
-        raise InputError(f"scale_min must be below scale_max, got {low!r} and {high!r}")
-    check_integer("n_scales", n_scales, 2, LIMITS["scales"])
-    real("angle_sigma_rad", angle_sigma_rad, 0.0, 1.0)
-    real("length_sigma_mm", length_sigma_mm, 0.0, 1e3)
-    real("noise_sigma_mm", noise_sigma_mm, 0.0, 1e3)
+    _check(locals(), seed=_SEED, n_workspace_samples=_count(1, LIMITS["samples"]),
+           pose_deg=_vector(6, -720.0, 720.0, "joint angles in degrees", first=1),
+           scale_min=_real(0.0, 1e3, low_open=True), scale_max=_real(0.0, 1e3, low_open=True))
+    if not scale_min < scale_max:
+        raise InputError(f"scale_min must be below scale_max, got {float(scale_min)!r} and {float(scale_max)!r}")
+    _check(locals(), n_scales=_count(2, LIMITS["scales"]), angle_sigma_rad=_real(0.0, 1.0),
+           length_sigma_mm=_real(0.0, 1e3), noise_sigma_mm=_real(0.0, 1e3))
 
 
 def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
     from kincal.calibration.compare import validate_notebook_parameters
 
-    _seed(seed)
-    check_integer("n_identification", n_identification, 8, LIMITS["poses"])
-    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
-    real("noise_sigma", noise_sigma, 0.0, 1e3, low_open=True)
+    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA)
     validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
                                  noise_sigma=noise_sigma, methods=methods)
-    names("methods", methods, _methods())
+    _methods_of()("methods", methods)
 
 
 def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
@@ -250,24 +274,16 @@ def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identif
     """Validator of ``notebooks/03_particle_filters``."""
     from kincal.simulation.truth import TRUTH_PRESETS
 
-    _seed(seed)
-    check_integer("n_particles", n_particles, 10, LIMITS["particles"])
-    check_integer("n_particles_smc", n_particles_smc, 10, LIMITS["particles"])
-    check_integer("n_identification", n_identification, 8, 10_000)
-    choice("truth", truth, TRUTH_PRESETS)
-    noise_spec("noise", noise)
-    choice("smc_ekf_method", smc_ekf_method, ("ekf", "ekf-memoir"))
-    check_integer("toy_steps", toy_steps, 1, LIMITS["steps"])
+    _check(locals(), seed=_SEED, n_particles=_PARTICLES, n_particles_smc=_PARTICLES,
+           n_identification=_count(8, 10_000), truth=_choice(TRUTH_PRESETS), noise=noise_spec,
+           smc_ekf_method=_choice(("ekf", "ekf-memoir")), toy_steps=_count(1, LIMITS["steps"]))
 
 
 def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise="gaussian:0.01",
                    coverage="large") -> None:
     """Validator of ``notebooks/04_rs10n_campaign``."""
-    _seed(seed)
-    check_integer("n_identification", n_identification, 8, LIMITS["poses"])
-    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
-    noise_spec("noise", noise)
-    choice("coverage", coverage, ("small", "large", "full"))
+    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise=noise_spec,
+           coverage=_choice(("small", "large", "full")))
 
 
 def rs10n_experiments(**parameters) -> None:
@@ -275,27 +291,10 @@ def rs10n_experiments(**parameters) -> None:
     from kincal.experiments import check_parameters
 
     check_parameters(**parameters)
-    if "seed" in parameters:
-        _seed(parameters["seed"])
-    for name, low in (("n_identification", 8), ("n_validation", 1)):
-        if name in parameters:
-            check_integer(name, parameters[name], low, LIMITS["poses"])
-    for name in ("n_particles", "smc_particles"):
-        if name in parameters:
-            check_integer(name, parameters[name], 10, LIMITS["particles"])
-    for name in ("ekf_p0", "ekf_q", "ekf_r"):
-        if name in parameters:
-            real(name, parameters[name], 0.0, 1e6, low_open=name != "ekf_q")
-    if "noise" in parameters:
-        noise_spec("noise", parameters["noise"])
-    if "smr_offset_mm" in parameters:
-        offset = parameters["smr_offset_mm"]
-        if not isinstance(offset, (list, tuple)) or len(offset) != 3:
-            raise InputError(f"smr_offset_mm must be a list of 3 numbers [mm], got {offset!r}")
-        for i, value in enumerate(offset):
-            real(f"smr_offset_mm[{i}]", value, -1e4, 1e4)
-    if "methods" in parameters:
-        names("methods", parameters["methods"], _methods(), minimum=0)
+    _check(parameters, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION,
+           n_particles=_PARTICLES, smc_particles=_PARTICLES, ekf_p0=_real(0.0, 1e6, low_open=True),
+           ekf_q=_real(0.0, 1e6), ekf_r=_real(0.0, 1e6, low_open=True), noise=noise_spec,
+           smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"), methods=_methods_of(minimum=0))
 
 
 def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
@@ -304,22 +303,15 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
     """Validator of ``notebooks/05_identifiability``."""
     from kincal.analysis.observability import CRITERIA
 
-    _seed(seed)
-    candidates = check_integer("n_candidates", n_candidates, 24, LIMITS["poses"])
-    check_integer("n_validation", n_validation, 1, LIMITS["poses"])
+    _check(locals(), seed=_SEED, n_candidates=_count(24, LIMITS["poses"]), n_validation=_VALIDATION)
     if not isinstance(pose_counts, (list, tuple)) or not pose_counts or len(pose_counts) > LIMITS["scales"]:
         raise InputError(f"pose_counts must be a non-empty list of at most {LIMITS['scales']} pose counts, "
                          f"got {pose_counts!r}")
     for i, count in enumerate(pose_counts):
-        check_integer(f"pose_counts[{i}]", count, 1, candidates)
-    check_integer("n_repeats", n_repeats, 1, LIMITS["repeats"])
-    choice("index", index, tuple(CRITERIA))
-    choice("selection_method", selection_method, ("greedy", "exchange"))
-    check_integer("n_compare", n_compare, 1, candidates)
-    check_integer("n_random_sets", n_random_sets, 1, LIMITS["repeats"])
-    names("estimators", estimators, _methods())
-    names("methods", methods, _methods())
-    real("noise_std", noise_std, 0.0, 1e3, low_open=True)
+        check_integer(f"pose_counts[{i}]", count, 1, n_candidates)
+    _check(locals(), n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
+           selection_method=_choice(("greedy", "exchange")), n_compare=_count(1, n_candidates),
+           n_random_sets=_REPEATS, estimators=_methods_of(), methods=_methods_of(), noise_std=_SIGMA)
 
 
 def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None, full_size_dir=None) -> None:
@@ -327,18 +319,16 @@ def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None, full_si
     from kincal.study.report import validate_notebook_parameters
 
     if seeds is not None:
-        check_integer("seeds", seeds, 1, LIMITS["repeats"])
-    _seed(seed)
+        _REPEATS("seeds", seeds)
+    _SEED("seed", seed)
     if n_jobs != -1:
         check_integer("n_jobs", n_jobs, 1, LIMITS["workers"])
     if cache_dir is not None and (not isinstance(cache_dir, str) or not cache_dir):
         raise InputError(f"cache_dir must be None or a folder path, got {cache_dir!r}")
-    if full_size_dir is not None:
-        missing = [name for name in ("claims.csv", "timing.json")
-                   if not isinstance(full_size_dir, str) or not (Path(full_size_dir) / name).is_file()]
-        if missing:
-            raise InputError(f"full_size_dir must be the --out folder of a full-size `kincal study` run "
-                             f"(with claims.csv and timing.json), got {full_size_dir!r}")
+    if full_size_dir is not None and not all(isinstance(full_size_dir, str) and (Path(full_size_dir) / name).is_file()
+                                             for name in ("claims.csv", "timing.json")):
+        raise InputError(f"full_size_dir must be the --out folder of a full-size `kincal study` run "
+                         f"(with claims.csv and timing.json), got {full_size_dir!r}")
     validate_notebook_parameters(size=size, seeds=seeds, seed=seed, n_jobs=n_jobs, cache_dir=cache_dir)
 
 
