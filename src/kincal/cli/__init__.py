@@ -1,20 +1,13 @@
 """The ``kincal`` command line.
 
-Each subcommand lives in its own module, which defines ``add_parser(subparsers)`` (registering its
-arguments and ``func``) and the function that runs it; the vocabulary they share and the exit
-codes are defined once, in :mod:`kincal.cli.arguments`.  Bad input is
-:class:`kincal.errors.InputError` (every bad-input error of the library subclasses it): one line,
-exit 2.  :class:`~kincal.cli.arguments.CommandError` is a failure reported with its own exit
-code.  Any other exception is an internal error: one line naming its type, exit 1 (``--debug``
-shows the traceback).  A closed pipe on stdout (``kincal ... | head``) ends the command quietly.
-
-Subcommand modules import the library inside their functions, not at module level: this is the
-command line's lazy loading (:func:`build_parser` imports every subcommand module, and ``kincal
---help`` or a usage error should not wait for scipy, pandas, matplotlib and the methods to load).
-
-Messages: the library logs through :mod:`logging` and installs no handler; :func:`main` installs
-one on stderr for the run (INFO and above; ``-v`` adds DEBUG; ``-q`` keeps warnings and errors
-and turns the progress bars off, as does a stderr that is not a terminal).
+Each subcommand module defines ``add_parser(subparsers)`` and the function that runs it, from the
+one vocabulary and exit codes of :mod:`kincal.cli.arguments`; it imports the library inside its
+functions (the command line's lazy loading: ``kincal --help`` or a usage error does not wait for
+numpy, scipy, pandas or matplotlib).  Bad input (:class:`kincal.errors.InputError`) is one line,
+exit 2; a :class:`~kincal.cli.arguments.CommandError` has its own exit code; any other exception
+is an internal error, one line naming its type, exit 1 (``--debug``: the traceback).  A closed
+pipe on stdout (``kincal ... | head``) ends the command quietly.  :func:`main` shows the library's
+log on stderr for the run (INFO; ``-v`` DEBUG; ``-q`` warnings and errors, no progress bars).
 """
 
 from __future__ import annotations

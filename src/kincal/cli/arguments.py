@@ -253,7 +253,7 @@ noise_spec = _argparse_type(_noise, "noise spec")
 
 def add_identify(parser, help: str):
     """``--identify GROUPS`` (calibrate, plan): the parameter groups, default ``dh,smr,base``."""
-    return parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
+    return parser.add_argument("--identify", type=groups, default=("dh", "smr", "base"), metavar="GROUPS",
                                help=f"{help} (default dh,smr,base)")
 
 

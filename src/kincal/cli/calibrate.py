@@ -136,6 +136,15 @@ def _check_input_path(path: Path) -> None:
 
 
 def run(args) -> int:
+    start = time.perf_counter()
+
+    def progress(message: str) -> None:
+        logger.info("[%6.2f s] %s", time.perf_counter() - start, message)
+
+    # Everything that can be checked is checked before any computation.
+    for path in _input_files(args):
+        _check_input_path(path)
+    check_output(args, inputs=_input_files(args))
     import numpy as np
 
     from kincal.arm.report import write_calibration_folder
@@ -147,15 +156,6 @@ def run(args) -> int:
     from kincal.formats.robots import load_robot
     from kincal.model.error_model import BASE_NAMES, SMR_NAMES
 
-    start = time.perf_counter()
-
-    def progress(message: str) -> None:
-        logger.info("[%6.2f s] %s", time.perf_counter() - start, message)
-
-    # Everything that can be checked is checked before any computation.
-    for path in _input_files(args):
-        _check_input_path(path)
-    check_output(args, inputs=_input_files(args))
     if args.method not in available_methods():
         raise InputError(f"--method: unknown method {args.method!r}; available: {', '.join(available_methods())}")
     groups = args.identify

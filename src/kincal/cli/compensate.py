@@ -135,14 +135,14 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
 
 
 def run(args) -> int:
+    inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
+    check_output(args, inputs=inputs)
     import numpy as np
 
     from kincal.arm.compensation import CompensationError, compensate
     from kincal.formats.robots import load_robot
     from kincal.formats.targets import read_targets
 
-    inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
-    check_output(args, inputs=inputs)
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
     targets = read_targets(args.targets, calibrated)

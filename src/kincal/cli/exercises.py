@@ -102,10 +102,6 @@ def run_check(args) -> int:
     return 0 if ok else EXIT_CHECK_FAILED
 
 
-def _summary_path(out: Path) -> Path:
-    return out.with_name(f"{out.stem}-summary{out.suffix or '.csv'}")
-
-
 def run_grade(args) -> int:
     from kincal.exercises.grader import GradingError
     from kincal.exercises.grading import GRADE_COLUMNS, SUMMARY_COLUMNS, grade_folder, summarise, survey_folder, write_csv
@@ -128,7 +124,7 @@ def run_grade(args) -> int:
     jobs = resolve_jobs(args.jobs)
     memory_bytes = args.memory_limit
     out = args.out
-    summary = args.summary or _summary_path(out)
+    summary = args.summary or out.with_name(f"{out.stem}-summary{out.suffix or '.csv'}")
     inputs = {p.resolve() for p in submissions}
     for label, path in (("--out", out), ("--summary", summary)):
         if path.resolve() in inputs or (path.suffix == ".ipynb" and path.resolve().parent == folder.resolve()):

@@ -37,12 +37,12 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    inputs = robot_inputs(args.robot)
+    check_output_file(args.out, force=args.force, inputs=inputs)
     from kincal.formats.robot_file import write_robot_file
     from kincal.formats.robots import load_robot
     from kincal.formats.urdf import urdf_omissions, write_urdf
 
-    inputs = robot_inputs(args.robot)
-    check_output_file(args.out, force=args.force, inputs=inputs)
     robot = load_robot(args.robot)
     out = args.out
     omissions = urdf_omissions(robot) if args.format == "urdf" else []

@@ -126,12 +126,12 @@ def report_text(plan, inputs: dict) -> str:
 
 
 def run(args) -> int:
+    inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]
+    check_output(args, inputs=inputs)
     from kincal.arm.planning import plan_campaign, read_workcell
     from kincal.formats.robots import load_robot
     from kincal.simulation.configurations import ConfigurationError, default_workcell
 
-    inputs = robot_inputs(args.robot) + [p for p in (args.workcell,) if p is not None and p.exists()]
-    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     workcell, coverage = read_workcell(args.workcell, robot) if args.workcell else (default_workcell(robot), "large")

@@ -73,13 +73,13 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
+    inputs = robot_inputs(args.robot)
+    check_output(args, inputs=inputs)
     from kincal.formats.dataset import write_dataset
     from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 
-    inputs = robot_inputs(args.robot)
-    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     if args.n_identification + args.n_validation > MAX_CONFIGURATIONS:

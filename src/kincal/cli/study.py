@@ -62,12 +62,12 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    from kincal.study.report import run_sized_study, write_outputs
-
     if args.cache.exists() and not args.cache.is_dir():
         raise InputError(f"--cache {args.cache} is a file, not a folder")
     check_output(args, inputs=[args.cache])
     check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
+    from kincal.study.report import run_sized_study, write_outputs
+
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,
