@@ -1,15 +1,9 @@
 """``reproduce``: the main job as named stages, from the plan to a complete run folder.
 
-A run that executes only some notebooks (``kincal run-notebook NAME --book``, ``kincal reproduce
---only NAME``) still builds a complete book: the other chapters are copied from the last complete
-run (the ``latest`` beside the new run, else ``runs/latest``) when it executed the same notebook
-source with the same values, and executed again otherwise.  ``latest`` is moved only to a
-complete run (every planned notebook and a built book); runs written outside ``runs/`` move a
-``latest`` link only where one already exists.
-
-The run folder follows the output policy of every command (:mod:`kincal.io.output`: staged,
-renamed into place when complete, replaced only with ``force``); a failed run is kept as
-``RUN.failed`` for inspection.
+The run folder follows the output policy of every command (:mod:`kincal.io.output`); a failed run
+is kept as ``RUN.failed``.  A run of some notebooks copies the others from the last complete run
+(:mod:`kincal.pipeline.record`).  ``latest`` is moved only to a complete run (every planned notebook
+and a built book), and outside ``runs/`` only where a ``latest`` link already exists.
 """
 
 from __future__ import annotations
