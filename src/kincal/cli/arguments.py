@@ -27,15 +27,13 @@ import logging
 import math
 import os
 import re
+import sys
 import textwrap
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
 
-import numpy as np
-
 from kincal.errors import InputError, check_integer
-from kincal.formats.robots import builtin_robot_names
 from kincal.io.numbers import INTEGER, NUMBER
 from kincal.io.output import check_output_folder, staged_folder
 
@@ -74,8 +72,9 @@ the current folder, nor be, contain or lie inside an input or the repository's s
 (notebooks/, src/, book/, data/, tests/...). Inputs are only read.
 """
 
-#: The exit codes of a command that can neither raise an alarm nor fail a check.
+#: The exit codes of a command that can neither raise an alarm nor fail a check, and of one that can alarm.
 COMMAND_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED, EXIT_TERMINATED)
+ALARM_CODES = (EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_ALARM, EXIT_INTERRUPTED, EXIT_TERMINATED)
 
 
 class CommandError(Exception):
@@ -254,22 +253,34 @@ noise_spec = _argparse_type(_noise, "noise spec")
 
 def add_identify(parser, help: str):
     """``--identify GROUPS`` (calibrate, plan): the parameter groups, default ``dh,smr,base``."""
-    return parser.add_argument("--identify", type=groups, default="dh,smr,base", metavar="GROUPS",
+    return parser.add_argument("--identify", type=groups, default=("dh", "smr", "base"), metavar="GROUPS",
                                help=f"{help} (default dh,smr,base)")
 
 
 # ---------------------------------------------------------------- the shared arguments
 
-BUILTIN_ROBOTS = tuple(builtin_robot_names())  # the robot files shipped in kincal/robots
+#: The robot files shipped in kincal/robots, as :func:`kincal.formats.robots.builtin_robot_names` lists them
+#: (read here: that module loads numpy and scipy, which ``kincal --help`` should not wait for).
+BUILTIN_ROBOTS = tuple(sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "robots").glob("*.toml")))
 ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
 
 
-def add_command(subparsers, name: str, *, help: str, description: str, epilog: str = "",
+def add_command(subparsers, name: str, func, *, help: str, description: str, epilog: str = "",
                 codes=COMMAND_CODES) -> argparse.ArgumentParser:
-    """A subcommand's parser: its description wrapped, its epilog (kept as written) and its exit codes."""
-    return subparsers.add_parser(name, help=help, description=textwrap.fill(description, width=92),
-                                 epilog=(epilog + "\n" if epilog else "") + exit_codes_help(*codes),
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    """A subcommand's parser, running ``func(args)``: its description wrapped, its epilog (kept as written), its exit codes."""
+    parser = subparsers.add_parser(name, help=help, description=textwrap.fill(description, width=92),
+                                   epilog=(epilog + "\n" if epilog else "") + exit_codes_help(*codes),
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.set_defaults(func=func)
+    return parser
+
+
+def strict_exit(args, alarms) -> int:
+    """``--strict``: :data:`EXIT_ALARM` (said on stderr) when the result raised ``alarms``; else :data:`EXIT_OK`."""
+    if not (args.strict and alarms):
+        return EXIT_OK
+    print(f"kincal {args.command}: --strict: {len(alarms)} alarm(s), exit code {EXIT_ALARM}", file=sys.stderr)
+    return EXIT_ALARM
 
 
 def add_robot(parser, dest: str = "robot", metavar: str = "ROBOT", help: str = ROBOT_HELP):
@@ -357,6 +368,8 @@ def joint_unit_names(joint_types) -> list[str]:
 
 def joints_in_degrees(values, joint_types):
     """Joint values (..., n) [rad, mm] in the command line's units: degrees for revolute joints, mm otherwise."""
+    import numpy as np
+
     return np.where(np.array([t == "R" for t in joint_types]), np.degrees(values), values)
 
 

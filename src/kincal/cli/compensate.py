@@ -2,19 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
-
-import numpy as np
 
 from kincal.cli.arguments import (ROBOT_HELP, add_angle_unit, add_command, add_number_list, add_output, add_robot,
                                   check_output, joint_unit_names, joints_in_degrees, output_folder, robot_inputs)
 from kincal.cli.fk import joint_values
 from kincal.errors import InputError
-from kincal.formats.robots import load_robot
-from kincal.formats.targets import read_targets
-from kincal.model.orientation import matrix_to_rpy
 from kincal.io.csv import write_csv
-from kincal.io.json import dumps
 
 _EPILOG = """\
 what it does, per target (batched over all targets):
@@ -61,7 +56,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "compensate",
+        subparsers, "compensate", run,
         help="joints and corrected controller targets that make the calibrated arm reach Cartesian targets",
         description="For Cartesian targets (tool-point positions or full poses, world frame), compute the joints that "
         "reach them on the calibrated arm and the corrected targets to send to a controller that only knows the "
@@ -78,11 +73,10 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--keep-unreachable", action="store_true",
                         help="write unreachable targets with their flags instead of failing")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def _fmt(value) -> str:
-    return "" if not np.isfinite(value) else repr(float(value))
+    return "" if not math.isfinite(value) else repr(float(value))
 
 
 def _flags(result, k) -> list[str]:
@@ -93,6 +87,11 @@ def _flags(result, k) -> list[str]:
 
 def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     """Write compensated.csv, commands.txt, joints.txt and summary.json into ``folder``."""
+    import numpy as np
+
+    from kincal.io.json import dumps
+    from kincal.model.orientation import matrix_to_rpy
+
     n = robot.n_joints
     unit = joint_unit_names(robot.joint_types)
     header = ["name", "x_mm", "y_mm", "z_mm"]
@@ -136,10 +135,14 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
 
 
 def run(args) -> int:
-    from kincal.arm.compensation import CompensationError, compensate
-
     inputs = robot_inputs(args.calibrated, args.nominal) + [p for p in (args.targets,) if p.exists()]
     check_output(args, inputs=inputs)
+    import numpy as np
+
+    from kincal.arm.compensation import CompensationError, compensate
+    from kincal.formats.robots import load_robot
+    from kincal.formats.targets import read_targets
+
     calibrated = load_robot(args.calibrated)
     nominal = load_robot(args.nominal)
     targets = read_targets(args.targets, calibrated)

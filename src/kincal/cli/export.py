@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 from kincal.cli.arguments import EXIT_FAILURE, CommandError, add_command, add_output, add_robot, logger, robot_inputs
-from kincal.formats.robot_file import write_robot_file
-from kincal.formats.robots import load_robot
-from kincal.formats.urdf import urdf_omissions, write_urdf
 from kincal.io.output import check_output_file
 
 _EPILOG = """\
@@ -31,19 +28,21 @@ examples:
 
 
 def add_parser(subparsers) -> None:
-    parser = add_command(subparsers, "export", help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
+    parser = add_command(subparsers, "export", run, help="write a (calibrated) robot as URDF, or a URDF as a kincal robot file",
                          description="Export ROBOT (a built-in name, a robot file or a URDF) to another format: URDF "
                          "for robot programming and simulation tools, or a kincal robot file.", epilog=_EPILOG)
     add_robot(parser)
     parser.add_argument("--format", choices=("urdf", "toml"), default="urdf", help="output format (default urdf)")
     add_output(parser, "FILE", "output file")
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-
     inputs = robot_inputs(args.robot)
     check_output_file(args.out, force=args.force, inputs=inputs)
+    from kincal.formats.robot_file import write_robot_file
+    from kincal.formats.robots import load_robot
+    from kincal.formats.urdf import urdf_omissions, write_urdf
+
     robot = load_robot(args.robot)
     out = args.out
     omissions = urdf_omissions(robot) if args.format == "urdf" else []

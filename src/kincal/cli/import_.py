@@ -8,10 +8,6 @@ from pathlib import Path
 from kincal.cli.arguments import (ROBOT_HELP, add_command, add_output, add_robot, check_output, output_folder,
                                   robot_inputs)
 from kincal.errors import InputError
-from kincal.formats.dataset import read_dataset, write_dataset
-from kincal.model.dataset import DatasetError
-from kincal.formats.importing import ImportMapping, import_measurements, read_mapping
-from kincal.formats.robots import load_robot
 
 _EPILOG = """\
 A mapping file (TOML, schema kincal-import/1; see kincal.formats.importing) says how to read the
@@ -34,7 +30,7 @@ example (the UR10 data shipped with kincal):
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "import", help="convert measurement files as instruments export them (delimiter, decimal comma, "
+        subparsers, "import", run, help="convert measurement files as instruments export them (delimiter, decimal comma, "
         "column names, units) into kincal datasets",
         description="Read measurement files exported by a laser tracker or a robot controller (any delimiter, "
         "decimal comma, own column names, rad/deg, m/mm, optional per-point standard deviations and orientations) "
@@ -56,11 +52,12 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--orientation-std", metavar="CA,CB,CC", help="per-point orientation std columns")
     parser.add_argument("--temperature", metavar="C", help="temperature column [degC]")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def build_mapping(args):
     """The mapping of the command line: the mapping file (if any) with the options applied."""
+    from kincal.formats.importing import ImportMapping, read_mapping
+
     overrides = dict(
         joint_columns=args.joints, joint_unit=args.joint_unit, position_columns=args.position,
         position_unit=args.position_unit, position_std_columns=args.position_std,
@@ -79,6 +76,10 @@ def build_mapping(args):
 
 
 def run(args) -> int:
+    from kincal.formats.dataset import read_dataset, write_dataset
+    from kincal.formats.importing import import_measurements
+    from kincal.formats.robots import load_robot
+    from kincal.model.dataset import DatasetError
 
     mapping = build_mapping(args)
     robot = load_robot(args.robot)

@@ -7,8 +7,6 @@ import json
 from kincal.cli.arguments import (EXIT_FAILURE, CommandError, add_angle_unit, add_command, add_number_list, add_output,
                                   add_robot, add_seed, check_output, integer, noise_spec, output_folder, robot_inputs)
 from kincal.errors import InputError
-from kincal.formats.dataset import write_dataset
-from kincal.formats.robots import load_robot
 
 CAMPAIGN_SCHEMA = "kincal-campaign/1"
 
@@ -50,7 +48,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "simulate", help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
+        subparsers, "simulate", run, help="simulate a laser-tracker campaign: identification and validation CSVs plus truth",
         description="Simulate the memoir's laser-tracker campaign (III.3): random joint configurations within the "
         "joint limits, free of collisions (floor, self, keep-out zone around the base, tracker beam) and with the "
         "SMR facing the tracker; a true arm (nominal plus true deviations); the tracker's noisy measurements of the "
@@ -72,15 +70,16 @@ def add_parser(subparsers) -> None:
     add_seed(parser, "seed of the configurations, truth and noise")
     add_angle_unit(parser, "unit of the joint columns written (rad round-trips bit-exactly)")
     add_output(parser)
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:
+    inputs = robot_inputs(args.robot)
+    check_output(args, inputs=inputs)
+    from kincal.formats.dataset import write_dataset
+    from kincal.formats.robots import load_robot
     from kincal.simulation import simulate_campaign
     from kincal.simulation.configurations import ConfigurationError
 
-    inputs = robot_inputs(args.robot)
-    check_output(args, inputs=inputs)
     robot = load_robot(args.robot)
     noise = args.noise
     if args.n_identification + args.n_validation > MAX_CONFIGURATIONS:

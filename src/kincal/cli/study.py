@@ -41,7 +41,7 @@ example:
 
 def add_parser(subparsers) -> None:
     parser = add_command(
-        subparsers, "study", help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
+        subparsers, "study", run, help="Monte Carlo study: every method x noise model x truth preset x seeds, cached and resumable",
         description="Run the Monte Carlo study of issue 9: simulated campaigns for every noise model, truth preset "
         "and seed, calibrated by every method, each measured against the noise floor; then the summary tables, the "
         "claims table and the memoir's Table 1 revisited.", epilog=_EPILOG)
@@ -59,16 +59,15 @@ def add_parser(subparsers) -> None:
     parser.add_argument("--progress-every", type=integer(1), default=20, metavar="N",
                         help="a progress line on stderr every N finished trials when stderr is not a "
                              "terminal (a terminal gets a progress bar; default: 20)")
-    parser.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from kincal.study.report import run_sized_study, write_outputs
-
     if args.cache.exists() and not args.cache.is_dir():
         raise InputError(f"--cache {args.cache} is a file, not a folder")
     check_output(args, inputs=[args.cache])
     check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
+    from kincal.study.report import run_sized_study, write_outputs
+
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
                               dask_scheduler=args.dask_scheduler, dask_local=args.dask_local,
                               progress_every=args.progress_every, seeds=args.seeds,
