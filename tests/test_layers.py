@@ -140,7 +140,8 @@ def test_the_import_graph_sees_imports():
 #: The layers, lowest first: a module may import its own layer and the layers below it, never above.
 #: The package ``kincal`` itself (its ``__init__`` gathers the public names) is above them all.
 LAYERS = (
-    ("base", ("kincal.errors", "kincal.units", "kincal.io", "kincal.progress", "kincal.published")),
+    ("base", ("kincal.errors", "kincal.units", "kincal.io", "kincal.progress", "kincal.published",
+              "kincal.workers")),
     ("model", ("kincal.model",)),
     ("formats", ("kincal.formats",)),
     ("estimators", ("kincal.kalman", "kincal.particles", "kincal.calibration", "kincal.analysis")),

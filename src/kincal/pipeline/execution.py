@@ -20,7 +20,6 @@ import shutil
 import signal
 import sys
 import tempfile
-import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -33,6 +32,7 @@ from traitlets.config import Config
 from kincal.errors import Terminated, check_integer
 from kincal.pipeline.parameters import notebook_parameters
 from kincal.pipeline.plan import NotebookRun, PipelineError
+from kincal.workers import watch_parent
 
 logger = logging.getLogger(__name__)
 
@@ -226,14 +226,8 @@ def _raise_terminated(signum, frame):
     raise Terminated
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """Send this worker SIGTERM (so its kernel is shut down) once its parent is gone."""
-    def watch():
-        while os.getppid() == parent_pid:
-            time.sleep(0.5)
-        os.kill(os.getpid(), signal.SIGTERM)
-
-    threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
+def _terminate_self() -> None:
+    os.kill(os.getpid(), signal.SIGTERM)  # papermill shuts the kernel down, then the worker leaves
 
 
 def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
@@ -242,7 +236,7 @@ def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # a signal held back arrives here
-        _watch_parent(parent_pid)
+        watch_parent(parent_pid, _terminate_self)
         for name in THREAD_VARIABLES:  # the kernel inherits them; a user's own setting is kept
             os.environ.setdefault(name, "1")
         execute_notebook(run, parameters, Path(run_dir), quiet=quiet)

@@ -73,6 +73,7 @@ from kincal.progress import report_progress
 from kincal.study.fingerprint import code_fingerprint
 from kincal.study.spec import SCHEMA, TrialSpec, campaign_key
 from kincal.study.trial import RECORD_FIELDS, TIMING_FIELDS, run_trial
+from kincal.workers import watch_parent
 
 logger = logging.getLogger(__name__)
 
@@ -171,17 +172,6 @@ class TrialCache:
         return sum(1 for path in self.folder.glob("*.json") if not path.name.startswith("."))
 
 
-def _watch_parent(parent_pid: int) -> None:
-    """Worker initializer: exit at once when the study process is gone (even after SIGKILL)."""
-    def watch():
-        while True:
-            time.sleep(0.5)
-            if os.getppid() != parent_pid:
-                os._exit(1)
-
-    threading.Thread(target=watch, daemon=True, name="kincal-parent-watch").start()
-
-
 def worker_environment(workers: int) -> dict[str, str]:
     """Thread counts for a study worker process: the cores shared out, numba's and the BLAS' alike.
 
@@ -197,14 +187,14 @@ def _parallel(function, tasks, workers: int, executor=None):
     """Yield the items of ``function(task)`` (a list) for every task, as they finish, from ``workers`` processes.
 
     At most two tasks per worker are in flight.  Without ``executor``, loky's processes, which get
-    :func:`worker_environment` and watch this process (:func:`_watch_parent`); when the consumer
+    :func:`worker_environment` and watch this process (:func:`kincal.workers.watch_parent`); when the consumer
     stops early (an exception, Ctrl-C, SIGTERM) the queued tasks are cancelled and the workers
     killed before the exception goes on.  A given executor (a Dask client's) has its queued tasks
     cancelled instead.
     """
     own = executor is None
     if own:
-        executor = get_reusable_executor(max_workers=workers, initializer=_watch_parent, initargs=(os.getpid(),),
+        executor = get_reusable_executor(max_workers=workers, initializer=watch_parent, initargs=(os.getpid(),),
                                          reuse=False, env=worker_environment(workers))
     todo = iter(tasks)
     pending: set = set()
