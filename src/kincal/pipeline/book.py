@@ -23,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from kincal.io.files import atomic_write
 from kincal.pipeline.parameters import RESERVED_PARAMETERS, is_path_parameter
 from kincal.pipeline.plan import REPO_ROOT, NotebookRun, PipelineError, PipelineInputError
 from kincal.plotting.glue import book_substitutions
@@ -288,14 +289,13 @@ def build_pdf(book_dir: Path, run_dir: Path) -> Path | None:
     text, pages = printable_contents(page.read_text(encoding="utf-8"))
     page.write_text(text, encoding="utf-8")
     target = Path(run_dir) / BOOK_PDF
-    part = target.with_name(f".{target.name}.part")
     with tempfile.TemporaryDirectory(prefix="kincal-chromium-") as profile:
-        proc = subprocess.run([chromium, *PRINT_FLAGS, f"--user-data-dir={profile}", f"--print-to-pdf={part}",
+        printed = Path(profile) / BOOK_PDF
+        proc = subprocess.run([chromium, *PRINT_FLAGS, f"--user-data-dir={profile}", f"--print-to-pdf={printed}",
                                page.resolve().as_uri()], capture_output=True, text=True, timeout=900, check=False)
-    if not part.exists() or part.stat().st_size == 0:
-        part.unlink(missing_ok=True)
-        raise PipelineError(f"chromium did not print the book ({chromium}, exit {proc.returncode}): "
-                            + "\n".join(proc.stderr.splitlines()[-10:]))
-    os.replace(part, target)
+        if not printed.exists() or printed.stat().st_size == 0:
+            raise PipelineError(f"chromium did not print the book ({chromium}, exit {proc.returncode}): "
+                                + "\n".join(proc.stderr.splitlines()[-10:]))
+        atomic_write(target, printed.read_bytes())
     logger.info("  %s: %d chapters and pages, %d KiB", BOOK_PDF, len(pages), target.stat().st_size // 1024)
     return target
