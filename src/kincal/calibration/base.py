@@ -244,6 +244,10 @@ OPTION_RANGES = {
     "alpha": (0.0, None, True),
 }
 
+#: Options that take one of a few words, by name (``lm``, ``lse``, ``smc``).
+OPTION_CHOICES = {"loss": ("linear", "soft_l1", "huber", "cauchy", "arctan"), "solver": ("auto", "lm", "trf"),
+                  "sigma": ("estimate", "known"), "initialisation": ("laplace", "reference")}
+
 #: Bytes a particle method holds per particle and identified parameter (the cloud, its resampled
 #: copy, the moves' proposals and the chunked predictions, float64): the memory check of n_particles.
 _BYTES_PER_PARTICLE_PARAMETER = 8 * 8
@@ -316,7 +320,8 @@ def check_options(method: str, options: dict) -> None:
     """Every option named, typed and in range, before any computation.
 
     Unknown options are refused with a "did you mean"; an option with a numeric
-    or boolean default is checked for type and range (:data:`OPTION_RANGES`); the
+    or boolean default is checked for type and range (:data:`OPTION_RANGES`), a word against
+    :data:`OPTION_CHOICES`; the
     spec fields for their form (:class:`~kincal.calibration.spec.IdentificationSpec`).
     Every spec field is accepted by every method (:func:`resolve_options`).
 
@@ -336,6 +341,9 @@ def check_options(method: str, options: dict) -> None:
             raise InputError(unknown_option_message(method, key, allowed))
         if key in SPEC_FIELDS:
             continue
+        if key in OPTION_CHOICES and value not in OPTION_CHOICES[key]:
+            raise InputError(f"method {method!r}: option {key} must be one of {', '.join(OPTION_CHOICES[key])}, "
+                             f"got {value!r}")
         default = parameters[key].default
         if value is None or (key in _TEXT_ALLOWED and isinstance(value, str)):
             continue

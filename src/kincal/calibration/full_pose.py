@@ -29,10 +29,10 @@ import math
 import numpy as np
 import scipy.optimize
 
-from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.spec import DEFAULT_MEASUREMENT_STD
 from kincal.calibration.base import CalibrationResult, Problem, register_method
+from kincal.calibration.finish import pinv_covariance
 from kincal.model.compliance import gravity_levers
 from kincal.model.error_model import CalibrationModel
 from kincal.model.kinematics import check_deviations, propagate_frames
@@ -272,16 +272,6 @@ class _WeightedProblem:
         return J
 
 
-def _covariance(J, idx, P) -> tuple[np.ndarray, int]:
-    """First-order covariance (P, P) of the identified entries from the whitened Jacobian, and its rank."""
-    info = identifiability.analyse(J, [str(i) for i in range(idx.size)])
-    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
-    V = vt[: info.rank].T
-    covariance = np.zeros((P, P))
-    covariance[np.ix_(idx, idx)] = info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :]
-    return covariance, int(info.rank)
-
-
 def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotations, mask, *,
                     position_std, orientation_std, use_orientation: bool = True,
                     variance_components: bool = True, max_rounds: int = 12, tol: float = 1e-3,
@@ -368,7 +358,9 @@ def solve_full_pose(fmodel: FullPoseModel, measured_positions, measured_rotation
             converged = bool(solution.success)
             break
     wp, wo = 1.0 / np.sqrt(sp2 + tau_p2), 1.0 / np.sqrt(so2 + tau_o2)
-    covariance, rank = _covariance(weighted.jacobian(x, wp, wo), idx, fmodel.n_params)
+    block, rank = pinv_covariance(weighted.jacobian(x, wp, wo))
+    covariance = np.zeros((fmodel.n_params, fmodel.n_params))
+    covariance[np.ix_(idx, idx)] = block
     rp = fmodel.positions(x) - y_pos
     return {
         "estimate": x, "covariance": covariance,

@@ -18,7 +18,8 @@ import numpy as np
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
 from kincal.calibration.finish import expand_covariance, finish_result
-from kincal.calibration.spec import DEFAULT_PRIOR_STD, MEMOIR, covariance_option, initial_state, measurement_noise
+from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, covariance_option, initial_state, measurement_noise,
+                                     options_record)
 from kincal.kalman.linear import kf_covariance, kf_gain, kf_update
 from kincal.kalman.ukf import memoir_kappa, sigma_points, ukf_update, unscented_weights
 from kincal.model.error_model import CalibrationModel
@@ -93,24 +94,22 @@ class PoseEvaluator:
         return p[..., 0, :]
 
 
-def _filter_options(problem, method, start, prior_std, prior_covariance, process_std, process_covariance,
-                    measurement_std, measurement_covariance, *, defaults=None):
-    """Initial state, P0, Q, the measurement noise and the options record of a Kalman method.
+def _filter_options(problem, method, arguments, *, defaults=None):
+    """Initial state, P0, Q, the measurement noise and the options record of a Kalman method from its
+    ``arguments`` (``locals()`` on entry).
 
     ``defaults`` (ekf-memoir: :data:`~kincal.calibration.spec.MEMOIR`) gives the
     prior and process σ when neither form is set; otherwise
     :data:`~kincal.calibration.spec.DEFAULT_PRIOR_STD` and a static state.
     """
-    x = initial_state(problem, start)
-    P0 = covariance_option(problem, prior_std, prior_covariance, "prior",
+    a = arguments
+    x = initial_state(problem, a.get("start"))
+    P0 = covariance_option(problem, a["prior_std"], a["prior_covariance"], "prior",
                            default=DEFAULT_PRIOR_STD if defaults is None else defaults.prior_std)
-    Q = covariance_option(problem, process_std, process_covariance, "process",
+    Q = covariance_option(problem, a["process_std"], a["process_covariance"], "process",
                           default=None if defaults is None else defaults.process_std, semidefinite=True)
-    noise = measurement_noise(problem, measurement_std, measurement_covariance, method=method)
-    options = dict(start=start, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
-                   process_covariance=process_covariance, measurement_std=measurement_std,
-                   measurement_covariance=measurement_covariance is not None)
-    return x, P0, Q, noise, options
+    noise = measurement_noise(problem, a["measurement_std"], a["measurement_covariance"], method=method)
+    return x, P0, Q, noise, options_record(a)
 
 
 def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobian_at=None):
@@ -173,11 +172,7 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     joseph : bool
         Use the Joseph form instead of (III.12) (same in exact arithmetic).
     """
-    x, P, Q, noise, options = _filter_options(problem, "ekf-memoir", None, prior_std, prior_covariance, process_std,
-                                              process_covariance, measurement_std, measurement_covariance,
-                                              defaults=MEMOIR)
-    del options["start"]
-    options["joseph"] = bool(joseph)
+    x, P, Q, noise, options = _filter_options(problem, "ekf-memoir", locals(), defaults=MEMOIR)
     H_all = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
     Y = problem.residual_at_nominal  # (M, 3)
     steps = _Steps(problem)
@@ -252,8 +247,7 @@ def ekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     problem : Problem
     {spec}
     """
-    x, P0, Q, noise, options = _filter_options(problem, "ekf", start, prior_std, prior_covariance, process_std,
-                                               process_covariance, measurement_std, measurement_covariance)
+    x, P0, Q, noise, options = _filter_options(problem, "ekf", locals())
     evaluator = PoseEvaluator(problem)
     with evaluator.kernel():
         x, P, history, _ = _sequential_pass(problem, evaluator, x, P0, Q, noise)
@@ -288,15 +282,9 @@ def iekf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pr
     tol : float
         Convergence threshold on steps, in prior standard deviations.
     """
+    x_prior, P0, Q, noise, options = _filter_options(problem, "iekf", locals())  # the ranges: check_options
     iterations, passes = int(iterations), int(passes)
-    if iterations < 1 or passes < 1:
-        raise ValueError(f"iekf: iterations and passes must be >= 1, got {iterations}, {passes}")
-    if not tol > 0:
-        raise ValueError(f"iekf: tol must be positive, got {tol}")
-    x_prior, P0, Q, noise, options = _filter_options(problem, "iekf", start, prior_std, prior_covariance,
-                                                     process_std, process_covariance, measurement_std,
-                                                     measurement_covariance)
-    options.update(iterations=iterations, passes=passes, tol=tol)
+    options.update(iterations=iterations, passes=passes)
     scale = np.sqrt(np.diag(P0))
     evaluator = PoseEvaluator(problem)
     with evaluator.kernel():
@@ -349,13 +337,12 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     joseph : bool
         Joseph-form covariance update (default) or (II.38).
     """
-    x, P, Q, noise, options = _filter_options(problem, "ukf", start, prior_std, prior_covariance, process_std,
-                                              process_covariance, measurement_std, measurement_covariance)
+    x, P, Q, noise, options = _filter_options(problem, "ukf", locals())
     L = x.size
     kappa_value = memoir_kappa(L) if kappa == "memoir" else float(kappa)
     weights = unscented_weights(L, alpha=float(alpha), beta=float(beta), kappa=kappa_value)
-    options.update(alpha=float(alpha), beta=float(beta), kappa=kappa, kappa_value=kappa_value, lambda_=weights.lam,
-                   joseph=bool(joseph))
+    options.update(alpha=float(alpha), beta=float(beta), kappa_value=kappa_value, lambda_=weights.lam,
+                   joseph=options.pop("joseph"))
     evaluator = PoseEvaluator(problem)
     static = not np.any(Q)  # P + 0 is P: skip the addition
     steps = _Steps(problem)

@@ -23,22 +23,14 @@ import scipy.optimize
 from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.calibration.finish import expand_covariance, finish_result
-from kincal.calibration.spec import initial_state, measurement_noise
-from kincal.analysis.metrics import fisher_covariance
+from kincal.calibration.finish import expand_covariance, finish_result, pinv_covariance
+from kincal.calibration.spec import initial_state, measurement_noise, options_record
 
 __all__ = ["lse", "lm"]
 
-_LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
-
-
-def _covariance(problem, J_identified, residual_whitened, R, sigma, rtol):
-    """σ² (JᵀR⁻¹J)⁺ on the identified entries, and the σ² factor used."""
-    M = problem.model.n_poses
-    info = identifiability.analyse(J_identified, [str(i) for i in range(J_identified.shape[-1])], rtol=rtol)
-    dof = 3 * M - info.rank
-    factor = float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
-    return factor * fisher_covariance(J_identified, R, rtol=rtol), factor, info
+def _variance_factor(residual_whitened, dof: int, sigma: str) -> float:
+    """``RSS / dof`` of the whitened residuals with ``sigma="estimate"`` (and dof > 0), else 1."""
+    return float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
 
 
 @register_method("lse", not_used={
@@ -63,12 +55,8 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     rtol : float
         Relative singular-value cut-off (scaled Jacobian) for the minimum-norm solve.
     """
+    options = options_record(locals())  # sigma's words: check_options
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
-    R = noise.covariance
-    if sigma not in ("estimate", "known"):
-        raise ValueError(f"lse: sigma must be 'estimate' or 'known', got {sigma!r}")
-    options = dict(measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
-                   sigma=sigma, rtol=rtol)
     chol = noise.cholesky
     J = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
     Jw = identifiability.stack(np.linalg.solve(chol, J))
@@ -77,7 +65,9 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     y_scaled, *_ = np.linalg.lstsq(Jw * info.scale, yw, rcond=rtol)
     x = info.scale * y_scaled
     residual = yw - Jw @ x
-    cov, factor, _ = _covariance(problem, J, residual, R, sigma, rtol)
+    rank = identifiability.analyse(J, [str(i) for i in range(J.shape[-1])], rtol=rtol).rank
+    factor = _variance_factor(residual, 3 * problem.model.n_poses - rank, sigma)
+    cov = factor * pinv_covariance(Jw, rtol)[0]  # σ² (JᵀR⁻¹J)⁺
     history = {"estimate": problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
@@ -123,22 +113,12 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     rtol : float
         Rank tolerance (scaled Jacobian).
     """
-    if loss not in _LOSSES:
-        raise ValueError(f"lm: loss must be one of {', '.join(_LOSSES)}, got {loss!r}")
-    if solver not in ("auto", "lm", "trf"):
-        raise ValueError(f"lm: solver must be 'auto', 'lm' or 'trf', got {solver!r}")
+    options = options_record(locals())  # the words of loss, solver and sigma, f_scale > 0: check_options
     if solver == "lm" and loss != "linear":
         raise ValueError(f"lm: MINPACK Levenberg-Marquardt has no robust loss; use solver='trf' with loss={loss!r}")
-    if not (np.isfinite(f_scale) and f_scale > 0):
-        raise ValueError(f"lm: f_scale must be positive, got {f_scale}")
-    if sigma not in ("estimate", "known"):
-        raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
     x_start = initial_state(problem, start)
-    chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
-    options = dict(start=start, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
-                   loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
-                   ftol=ftol, gtol=gtol, min_norm=min_norm, rtol=rtol)
+    chosen = options["solver"] = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
     chol = noise.cholesky
     model, mask = problem.model, problem.mask
     iterates = []
@@ -174,12 +154,8 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     J_sol = model.jacobian(problem.expand(x))[..., mask]
     r = residual(solution.x)
     Jy = identifiability.stack(np.linalg.solve(chol, J_sol)) @ B
-    info_y = identifiability.analyse(Jy, [str(i) for i in range(Jy.shape[1])], rtol=rtol)
-    dof = 3 * problem.model.n_poses - info_y.rank
-    factor = float(np.sum(r**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
-    _, sv, vt = np.linalg.svd(Jy * info_y.scale, full_matrices=False)
-    V = vt[: info_y.rank].T
-    cov_y = info_y.scale[:, None] * ((V / sv[: info_y.rank] ** 2) @ V.T) * info_y.scale[None, :]
+    cov_y, rank = pinv_covariance(Jy, rtol)
+    factor = _variance_factor(r, 3 * problem.model.n_poses - rank, sigma)
     cov = factor * (B @ cov_y @ B.T)
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(

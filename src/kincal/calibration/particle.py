@@ -30,7 +30,7 @@ from kincal.calibration.base import (CalibrationResult, Problem, call_method, ch
                                     method_options, register_method, resolve_options, unknown_option_message)
 from kincal.calibration.finish import finish_result
 from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, MeasurementNoise,
-                                     covariance_option, initial_state, measurement_noise)
+                                     covariance_option, initial_state, measurement_noise, options_record)
 from kincal.errors import InputError
 from kincal.model.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
@@ -148,8 +148,7 @@ def _setup(method: str, problem: Problem, arguments: dict):
     check_particle_memory(method, arguments["n_particles"], int(problem.mask.sum()))
     noise = measurement_noise(problem, arguments["measurement_std"], arguments["measurement_covariance"],
                               method=method)
-    options = {k: v for k, v in arguments.items() if k != "problem" and not k.startswith("_")}
-    options["measurement_covariance"] = arguments["measurement_covariance"] is not None
+    options = options_record(arguments)
     target = CalibrationTarget.from_noise(problem, noise, arguments["likelihood"], arguments["dof"],
                                           arguments["outlier_fraction"], arguments["outlier_scale"])
     return noise, options, target
@@ -243,8 +242,6 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
 def _smc_start(problem, target, prior, start, reference_covariance, initial_scale, initialisation):
     """The reference q0, the prior's log-density (None: q0 is the prior), the independent-move proposal and the
     Laplace fit (or None) of an SMC run."""
-    if initialisation not in ("laplace", "reference"):
-        raise ValueError(f"smc: initialisation must be 'laplace' or 'reference', got {initialisation!r}")
     x_start = initial_state(problem, start, default=prior.mean)
     if initialisation == "laplace":
         laplace = laplace_approximation(target.linearise, problem.measured, target.likelihood, prior, x_start)

@@ -364,6 +364,15 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
     return MeasurementNoise(cov, not shared, source)
 
 
+def options_record(arguments: dict) -> dict:
+    """The options record of a method from its ``locals()`` on entry: without ``problem``, with
+    ``measurement_covariance`` as whether it was given (the matrix is not recorded)."""
+    out = {k: v for k, v in arguments.items() if k != "problem" and not k.startswith("_")}
+    if "measurement_covariance" in out:
+        out["measurement_covariance"] = out["measurement_covariance"] is not None
+    return out
+
+
 def initial_state(problem, x0, name: str = "start", default=None) -> np.ndarray:
     """Identified entries of a parameter vector (``start``, ``prior_mean``), shape (n,) [mm, rad].
 
