@@ -1,18 +1,8 @@
-"""One interface for every identification method.
-
-Every method is a function registered under a name::
-
-    @register_method("ekf")
-    def ekf(problem: Problem, **options) -> CalibrationResult: ...
-
-called through :func:`calibrate`, which checks its inputs before any
-computation, builds the :class:`Problem`, times the run and stamps the result.
-The options of every method are the fields of
-:class:`~kincal.calibration.spec.IdentificationSpec` plus the method's own; its
-signature declares the fields it uses, and a field set for a method that does
-not use it is recorded in ``result.options["not_used"]``.  Options are checked
-for name, type and range first (:func:`check_options`): a bad one is an
-:class:`~kincal.errors.InputError` naming the method and the option.
+"""One interface for every identification method: ``@register_method("ekf") def ekf(problem, **options)``,
+called through :func:`calibrate`, which checks the options (:func:`check_options`: an
+:class:`~kincal.errors.InputError` naming the method and the option) and the data before any computation,
+builds the :class:`Problem`, times the run and stamps the result.  The options are the fields of
+:class:`~kincal.calibration.spec.IdentificationSpec` (see there) plus the method's own.
 """
 
 from __future__ import annotations
@@ -244,9 +234,10 @@ OPTION_RANGES = {
     "alpha": (0.0, None, True),
 }
 
-#: Options that take one of a few words, by name (``lm``, ``lse``, ``smc``).
+#: Options that take one of a few words, by name (``lm``, ``lse``, ``smc``, ``ekf+pf``).
 OPTION_CHOICES = {"loss": ("linear", "soft_l1", "huber", "cauchy", "arctan"), "solver": ("auto", "lm", "trf"),
-                  "sigma": ("estimate", "known"), "initialisation": ("laplace", "reference")}
+                  "sigma": ("estimate", "known"), "initialisation": ("laplace", "reference"),
+                  "particle_method": ("pf-memoir", "smc")}
 
 #: Bytes a particle method holds per particle and identified parameter (the cloud, its resampled
 #: copy, the moves' proposals and the chunked predictions, float64): the memory check of n_particles.

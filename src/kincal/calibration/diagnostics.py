@@ -1,21 +1,12 @@
 """Typed diagnostics of a calibration result: one common part, one part per method family.
 
-Every :class:`~kincal.calibration.base.CalibrationResult` has a :class:`Diagnostics`,
-built by the one finishing path (:func:`kincal.calibration.finish.finish_result`).
-The common part: structural identifiability (stacked Jacobian at nominal) and
-identifiability at the estimate; the noise model (:class:`NoiseDescription`) and
-the residual check against it (:class:`NoiseCheck`); innovation and NIS
-statistics of a filter (:class:`InnovationStatistics`); the unidentifiable
-directions and the warnings; the EKF stage of ``ekf+pf`` (:class:`EKFStage`).
-The family part (``Diagnostics.family``) is a :class:`KalmanDiagnostics`
-(``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``), :class:`LeastSquaresDiagnostics`
-(``lse``, ``lm``), :class:`ParticleFilterDiagnostics` (``pf-memoir``),
-:class:`SMCDiagnostics` (``smc``) or :class:`FullPoseDiagnostics` (full pose).
-
-:meth:`Diagnostics.as_dict` is the dict under ``"diagnostics"`` in
-``result.json``: the family part's keys at the top level beside the common ones,
-arrays as lists; every part's ``as_dict()`` gives its fields under the names of
-``result.json``.  :func:`known_keys` lists every key a method can report.
+Every :class:`~kincal.calibration.base.CalibrationResult` has a :class:`Diagnostics`, built by the one
+finishing path (:func:`kincal.calibration.finish.finish_result`): the common parts (identifiability, noise
+model and residual check, a filter's innovations, warnings, ``ekf+pf``'s EKF stage) and the family part
+``Diagnostics.family`` (:data:`MethodDiagnostics`).  :meth:`Diagnostics.as_dict` is the dict under
+``"diagnostics"`` in ``result.json``: the family part's keys at the top level beside the common ones, arrays
+as lists; every part's ``as_dict()`` gives its fields under the names of ``result.json``.
+:func:`known_keys` lists every key a method can report.
 """
 
 from __future__ import annotations
@@ -379,7 +370,8 @@ class FullPoseDiagnostics(_Record):
     deficiency_policy: str
 
 
-#: The method-family parts.
+#: The method-family parts: Kalman filters (``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``), ``lse`` and ``lm``,
+#: ``pf-memoir``, ``smc``, full pose.
 MethodDiagnostics = Union[KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
                           FullPoseDiagnostics]
 

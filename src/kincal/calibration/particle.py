@@ -1,18 +1,7 @@
-"""Particle identification: the memoir's particle filter, a tempered SMC sampler, and EKF+PF.
-
-``"pf-memoir"``
-    The memoir's particle filter (III.14)–(III.22), faithfully: a cloud drawn
-    around an initial estimate, random walk ``U_k``, Gaussian weight (III.20),
-    normalisation (III.21), weighted mean (III.22), resampling, one pass over
-    the measurements; it records ESS and distinct particles per step and warns
-    when the cloud collapses (which, on a static vector and σ = 0.01 mm, it does).
-``"smc"``
-    An SMC sampler of the static posterior (adaptive likelihood tempering and
-    Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet & Jasra 2006) with
-    a Gaussian, Student-t or outlier noise model, started by default from the
-    Laplace approximation (:mod:`kincal.particles.laplace`).  It does not collapse.
-``"ekf+pf"``
-    The memoir's pipeline: an EKF method, then a particle method started from its result.
+"""Particle identification: ``"pf-memoir"`` (the memoir's particle filter, (III.14)–(III.22), which collapses
+on a static vector), ``"smc"`` (a tempered SMC sampler of the static posterior from the Laplace approximation,
+:mod:`kincal.particles.smc`) and ``"ekf+pf"`` (the memoir's pipeline: an EKF method, then a particle method
+started from its result).
 
 Every result carries the posterior mean, covariance and equal-tailed credible
 intervals (``diagnostics.family.credible_interval``, arrays (p,) in parameter
@@ -29,7 +18,7 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.base import (CalibrationResult, Problem, call_method, check_particle_memory, method_function,
                                     method_options, register_method, resolve_options, unknown_option_message)
 from kincal.calibration.finish import finish_result
-from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, MeasurementNoise,
+from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, SPEC_FIELDS, IdentificationSpec, MeasurementNoise,
                                      covariance_option, initial_state, measurement_noise, options_record)
 from kincal.errors import InputError
 from kincal.model.kinematics import DEFAULT_CHUNK
@@ -345,9 +334,6 @@ def smc(problem: Problem, *, n_particles: int = 1000, prior_mean=None, prior_std
 for _method in (pf_memoir, smc):
     _method.__doc__ = _method.__doc__.replace("{noise}", _NOISE_DOC)
 
-PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
-
-
 #: The spec fields in groups: a group set in ``ekf_options`` is not overridden.
 _GROUPS = {"measurement": ("measurement_std", "measurement_covariance"),
            "prior": ("prior_mean", "prior_std", "prior_covariance"), "process": ("process_std", "process_covariance")}
@@ -391,13 +377,8 @@ def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dic
         The particle method's result; ``diagnostics.ekf`` (:class:`~kincal.calibration.diagnostics.EKFStage`)
         and ``history["ekf_estimate"]`` (p,) the EKF stage; ``options["not_used"]`` the fields neither stage used.
     """
-    if particle_method not in PARTICLE_METHODS:
-        raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
-    given = {k: v for k, v in dict(
-        prior_mean=prior_mean, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
-        process_covariance=process_covariance, measurement_std=measurement_std,
-        measurement_covariance=measurement_covariance).items() if v is not None}
-    taken = [k for k in particle_options if k in ("initial_scale", "start", "reference_covariance")]
+    given = {k: v for k, v in locals().items() if k in SPEC_FIELDS and v is not None}  # particle_method: check_options
+    taken = [k for k in particle_options if k in ("start", "reference_covariance")]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
