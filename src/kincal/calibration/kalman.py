@@ -117,32 +117,26 @@ def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobia
                          diagnostics, options, at_estimate=jacobian_at is None, noise=noise)
 
 
-class _Steps:
-    """Per-measurement records of a filtering pass, written into the (M, p) history at the end."""
-
-    def __init__(self, problem):
-        self.problem = problem
-        self.estimates, self.variances, self.innovations, self.nis = [], [], [], []
-
-    def record(self, update) -> None:
-        """The next step's posterior mean and variances, innovation and NIS."""
-        self.estimates.append(update.x)
-        self.variances.append(update.P.diagonal())
-        self.innovations.append(update.innovation)
-        self.nis.append(update.nis)
-
-    def finished(self) -> dict:
-        """The history of the pass: ``estimate``, ``variance`` (M, p), ``innovation`` (M, 3), ``nis`` (M,)."""
-        M, p, mask = self.problem.model.n_poses, self.problem.model.n_params, self.problem.mask
-        history = {"estimate": np.zeros((M, p)), "variance": np.zeros((M, p)), "innovation": np.zeros((M, 3)),
-                   "nis": np.zeros(M)}
-        if self.estimates:
-            columns = slice(None) if mask.all() else mask
-            history["estimate"][:, columns] = self.estimates
-            history["variance"][:, columns] = self.variances
-            history["innovation"][:] = self.innovations
-            history["nis"][:] = self.nis
-        return history
+def _pass(problem, x, P, Q, update):
+    """One filtering pass: at each pose k, ``P ← P + Q`` (skipped for a static state: P + 0 is P), then
+    ``update(k, x, P) -> KalmanUpdate``.  Returns ``x``, ``P`` and the history: ``estimate``, ``variance``
+    (M, p), ``innovation`` (M, 3), ``nis`` (M,)."""
+    M, p, mask = problem.model.n_poses, problem.model.n_params, problem.mask
+    history = {"estimate": np.zeros((M, p)), "variance": np.zeros((M, p)), "innovation": np.zeros((M, 3)),
+               "nis": np.zeros(M)}
+    static, records = not np.any(Q), []
+    for k in range(M):
+        if not static:
+            P = P + Q
+        step = update(k, x, P)
+        x, P = step.x, step.P
+        records.append((x, P.diagonal(), step.innovation, step.nis))
+    if records:
+        columns = slice(None) if mask.all() else mask
+        for key, values in zip(("estimate", "variance"), zip(*records)):
+            history[key][:, columns] = values
+        history["innovation"][:], history["nis"][:] = [r[2] for r in records], [r[3] for r in records]
+    return x, P, history
 
 
 _SPEC_DOC = """start, prior_std, prior_covariance, process_std, process_covariance, measurement_std, measurement_covariance
@@ -175,15 +169,11 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
     x, P, Q, noise, options = _filter_options(problem, "ekf-memoir", locals(), defaults=MEMOIR)
     H_all = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
     Y = problem.residual_at_nominal  # (M, 3)
-    steps = _Steps(problem)
     with PoseEvaluator(problem).kernel():
-        for k in range(problem.model.n_poses):
-            P = P + Q
-            update = kf_update(x, P, Y[k], H_all[k], noise.at(k), joseph=joseph)
-            x, P = update.x, update.P
-            steps.record(update)
+        x, P, history = _pass(problem, x, P, Q, lambda k, x, P: kf_update(x, P, Y[k], H_all[k], noise.at(k),
+                                                                          joseph=joseph))
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
-    return _finish(problem, "ekf-memoir", x, P, steps.finished(), diagnostics, options, noise, jacobian_at="nominal")
+    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
 
 
 def _iterated_update(evaluator, k, x, P, z, R_k, iterations, tol, scale, joseph):
@@ -214,24 +204,19 @@ def _sequential_pass(problem, evaluator, x, P, Q, noise, *, iterations=1, tol=1e
     """
     z_all = problem.measured
     used = np.ones(problem.model.n_poses, dtype=int)
-    static = not np.any(Q)  # P + 0 is P: skip the addition
-    steps = _Steps(problem)
-    for k in range(problem.model.n_poses):
-        if not static:
-            P = P + Q
+
+    def update(k, x, P):
         if fixed is not None:
             p_lin, H_lin, x_lin = fixed
-            update = kf_update(x, P, z_all[k], H_lin[k], noise.at(k), hx=p_lin[k] + H_lin[k] @ (x - x_lin),
-                               joseph=joseph)
-        elif iterations <= 1:  # the plain EKF: one linearisation at the prior mean
+            return kf_update(x, P, z_all[k], H_lin[k], noise.at(k), hx=p_lin[k] + H_lin[k] @ (x - x_lin),
+                             joseph=joseph)
+        if iterations <= 1:  # the plain EKF: one linearisation at the prior mean
             p_k, H_k = evaluator.linearise(k, x)
-            update = kf_update(x, P, z_all[k], H_k, noise.at(k), hx=p_k, joseph=joseph)
-        else:
-            update, used[k] = _iterated_update(evaluator, k, x, P, z_all[k], noise.at(k), iterations, tol, scale,
-                                               joseph)
-        x, P = update.x, update.P
-        steps.record(update)
-    return x, P, steps.finished(), used
+            return kf_update(x, P, z_all[k], H_k, noise.at(k), hx=p_k, joseph=joseph)
+        step, used[k] = _iterated_update(evaluator, k, x, P, z_all[k], noise.at(k), iterations, tol, scale, joseph)
+        return step
+
+    return (*_pass(problem, x, P, Q, update), used)
 
 
 @register_method("ekf", not_used=_NOT_USED_FILTER)
@@ -344,21 +329,18 @@ def ukf(problem: Problem, start=None, prior_std=None, prior_covariance=None, pro
     options.update(alpha=float(alpha), beta=float(beta), kappa_value=kappa_value, lambda_=weights.lam,
                    joseph=options.pop("joseph"))
     evaluator = PoseEvaluator(problem)
-    static = not np.any(Q)  # P + 0 is P: skip the addition
-    steps = _Steps(problem)
+
+    def update(k, x, P):
+        points = sigma_points(x, P, weights.lam)
+        predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
+        return ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
+
     with evaluator.kernel():
-        for k in range(problem.model.n_poses):
-            if not static:
-                P = P + Q
-            points = sigma_points(x, P, weights.lam)
-            predicted = evaluator.positions(k, points)  # (2L+1, 3), one kinematic call
-            update = ukf_update(x, P, problem.measured[k], points, predicted, noise.at(k), weights, joseph=joseph)
-            x, P = update.x, update.P
-            steps.record(update)
+        x, P, history = _pass(problem, x, P, Q, update)
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1), weights=D.UnscentedWeights(
         w0_mean=float(weights.mean[0]), w0_covariance=float(weights.covariance[0]),
         wj=float(weights.mean[1]), lam=float(weights.lam)))
-    return _finish(problem, "ukf", x, P, steps.finished(), diagnostics, options, noise)
+    return _finish(problem, "ukf", x, P, history, diagnostics, options, noise)
 
 
 for _method in (ekf, iekf, ukf):
