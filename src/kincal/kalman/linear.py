@@ -141,15 +141,6 @@ def kf_predict(x, P, F=None, Q=None, u=None, B=None):
     return x, symmetrise(P)
 
 
-def _as_arrays(x, P, z, H, hx):
-    """The update's inputs as float arrays; ``hx`` defaults to ``H x`` (the linear measurement)."""
-    x = np.asarray(x, dtype=float)
-    P = np.asarray(P, dtype=float)
-    H = np.asarray(H, dtype=float)
-    hx = H @ x if hx is None else np.asarray(hx, dtype=float)
-    return x, P, np.asarray(z, dtype=float), H, hx
-
-
 def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
     """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
 
@@ -201,7 +192,8 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     An iterated filter needs only the means of its intermediate iterations;
     :func:`kf_covariance` completes the last one.
     """
-    x, P, z, H, hx = _as_arrays(x, P, z, H, hx)
+    x, P, z, H = (np.asarray(a, dtype=float) for a in (x, P, z, H))
+    hx = H @ x if hx is None else np.asarray(hx, dtype=float)  # default: the linear measurement H x
     kernel = compiled_kernels()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
@@ -211,11 +203,6 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
                              np.empty((n, 3)))
             if kernel.gain(x, P, z, H, R, hx, *out):
                 return out
-    return KalmanGain(*_gain(x, P, z, H, R, hx))
-
-
-def _gain(x, P, z, H, R, hx):
-    """The arithmetic of :func:`kf_gain` on float arrays: ``(x⁺, ν, S, S⁻¹, K, P Hᵀ)``."""
     innovation = z - hx
     PHt = P @ H.T
     S = H @ PHt + R  # symmetric positive definite whenever R is; S⁻¹ serves the gain and the NIS
@@ -225,18 +212,7 @@ def _gain(x, P, z, H, R, hx):
         S = 0.5 * (S + S.T)
         S_inv = np.linalg.inv(S)
     K = PHt @ S_inv
-    return x + K @ innovation, innovation, S, S_inv, K, PHt
-
-
-def _covariance(P, H, R, K, PHt, joseph: bool) -> np.ndarray:
-    """The covariance update of :func:`kf_covariance` (Joseph or short form), symmetrised."""
-    if joseph:
-        A = np.eye(P.shape[0]) - K @ H
-        P_new = A @ P @ A.T
-        P_new += K @ R @ K.T
-    else:
-        P_new = P - K @ PHt.T
-    return symmetrise(P_new)
+    return KalmanGain(x + K @ innovation, innovation, S, S_inv, K, PHt)
 
 
 def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUpdate:
@@ -261,8 +237,14 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
             ok, nis = kernel.covariance(P, H, R, gain.K, gain.PHt, innovation, gain.S_inv, bool(joseph), P_new)
             if ok:
                 return KalmanUpdate(gain.x, P_new, innovation, gain.S, nis, gain.K)
-    nis = float(innovation @ gain.S_inv @ innovation)
-    return KalmanUpdate(gain.x, _covariance(P, H, R, gain.K, gain.PHt, joseph), innovation, gain.S, nis, gain.K)
+    K = gain.K
+    if joseph:
+        A = np.eye(P.shape[0]) - K @ H
+        P_new = A @ P @ A.T
+        P_new += K @ R @ K.T
+    else:
+        P_new = P - K @ gain.PHt.T
+    return KalmanUpdate(gain.x, symmetrise(P_new), innovation, gain.S, float(innovation @ gain.S_inv @ innovation), K)
 
 
 def symmetrise_and_invert3(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

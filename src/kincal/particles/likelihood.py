@@ -25,6 +25,8 @@ import numpy as np
 from scipy.linalg import cholesky, solve_triangular
 from scipy.special import gammaln
 
+from kincal.kalman.linear import check_covariance, symmetrise
+
 __all__ = ["LIKELIHOODS", "PositionLikelihood", "as_covariance3"]
 
 #: Names accepted by :class:`PositionLikelihood` (the ``likelihood`` option).
@@ -40,14 +42,7 @@ def as_covariance3(cov, *, name: str = "R") -> np.ndarray:
         c = np.diag(c)
     if c.shape != (3, 3):
         raise ValueError(f"{name} must be a variance, 3 variances or a 3x3 matrix [mm²], got shape {c.shape}")
-    if not np.all(np.isfinite(c)):
-        raise ValueError(f"{name} has non-finite entries")
-    c = 0.5 * (c + c.T)
-    try:
-        cholesky(c, lower=True)
-    except np.linalg.LinAlgError:
-        raise ValueError(f"{name} must be positive definite, got eigenvalues {np.linalg.eigvalsh(c)}") from None
-    return c
+    return check_covariance(symmetrise(c), 3, name)
 
 
 @dataclass(frozen=True, eq=False)
