@@ -162,13 +162,8 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
               collapse_fraction: float = 0.01, credible_level: float = 0.95, likelihood: str = "gaussian",
               dof: float = 4.0, outlier_fraction: float = 0.05, outlier_scale: float = 100.0,
               draws: str = "generator") -> CalibrationResult:
-    """The memoir's particle filter over the measurements, (III.14)–(III.22).
-
-    Particles ``X_0^i ~ N(start, initial_scale² · P0)``; for each measurement
-    k in order: ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, Q)`` (III.18); weight
-    (III.20) by the likelihood of the residual ``M_k − Y_k^i = y_k − K(X_N +
-    X_k^i)`` (III.19); normalise (III.21) in log space; estimate
-    ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
+    """The memoir's particle filter over the measurements, (III.14)–(III.22) (:func:`kincal.particles.bootstrap_filter`),
+    from ``X_0^i ~ N(start, initial_scale² · P0)``, weighting by the residual ``y_k − K(X_N + X_k^i)`` (III.19).
 
     Parameters
     ----------
@@ -194,9 +189,7 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
     credible_level : float
         Level of the equal-tailed credible intervals.
     draws : {"generator", "counter"}
-        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`):
-        the problem's generator, or the counter-based stream (several times
-        cheaper for large N; another sample of the same filter).
+        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`).
 
     Returns
     -------

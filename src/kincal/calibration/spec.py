@@ -89,7 +89,8 @@ def _check_covariance(name: str, value, *, semidefinite: bool, square_only: bool
 
 @dataclass(frozen=True)
 class IdentificationSpec:
-    """An identification problem, in the one vocabulary of every method.
+    """An identification problem, in the one vocabulary of every method (how each family uses a field: the
+    module docstring).
 
     Every field defaults to None, "the method's default".  Parameter vectors
     follow the model's order and units [mm, rad]; a per-parameter array may have
@@ -104,8 +105,7 @@ class IdentificationSpec:
     measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²] instead (positive definite).
     prior_mean : array (p,) or (n,), or dict {name: value}, optional
-        Centre of the prior [mm, rad] (default 0: nominal).  Used by ``smc``;
-        the Kalman filters centre their prior at ``start``.
+        Centre of the prior [mm, rad] (default 0: nominal).
     prior_std : float, dict or array (p,) or (n,), optional
         Prior σ per parameter in the parameters' units: one number for all,
         ``{"mm": σ_length, "rad": σ_angle}``, ``{name: σ}`` (the others keep
@@ -115,15 +115,11 @@ class IdentificationSpec:
         The prior covariance instead [mm², rad², mixed]: a variance times I,
         variances, or a full positive-definite matrix.
     process_std : float, dict or array, optional
-        Random-walk σ per step, same forms as ``prior_std``; 0 = a static
-        state (the default of every method but the memoir's ``ekf-memoir``
-        and ``pf-memoir``, which use 0.01).
+        Random-walk σ per step, same forms as ``prior_std``; 0 = a static state.
     process_covariance : float, array or matrix, optional
         The random-walk covariance per step instead (positive semi-definite).
     start : array (p,) or (n,), or dict {name: value}, optional
-        Initial guess [mm, rad] (default: ``prior_mean`` for ``smc``, nominal
-        otherwise): a filter's initial state, ``lm``'s starting point, the
-        centre of ``pf-memoir``'s initial cloud.
+        Initial guess [mm, rad].
 
     Raises
     ------
@@ -148,13 +144,11 @@ class IdentificationSpec:
         if self.measurement_std is not None:
             low, high = MEASUREMENT_STD_RANGE
             array = np.asarray(self.measurement_std, dtype=float)
-            if np.any((array < low) | (array > high)):
-                bad = array[(array < low) | (array > high)].ravel()[0]
+            out = (array < low) | (array > high)
+            if np.any(out):
                 raise InputError(f"measurement_std must be between {low:g} and {high:g} mm (a tracker's noise "
-                                 f"sigma), got {bad:g}")
-        if self.measurement_covariance is not None:
-            _check_covariance("measurement_covariance", self.measurement_covariance, semidefinite=False,
-                              square_only=True)
+                                 f"sigma), got {array[out].ravel()[0]:g}")
+        _check_covariance("measurement_covariance", self.measurement_covariance, semidefinite=False, square_only=True)
         _check_std("prior_std", self.prior_std, allow_zero=False)
         _check_std("process_std", self.process_std, allow_zero=True)
         _check_covariance("prior_covariance", self.prior_covariance, semidefinite=False)

@@ -188,14 +188,9 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
     warn : bool
         Emit a :class:`ParticleCollapseWarning` if any step collapsed.
     draws : {"generator", "counter"}
-        Source of ``U`` (resampling always uses ``rng``): ``"generator"``,
-        ``rng.standard_normal`` one (N, d) block per step; ``"counter"``, the
-        counter-based stream of :mod:`kincal.particles.draws` keyed by one word
-        of ``rng`` (element ``(k N + i) d + j`` for coordinate j of particle i at
-        step k), compiled and added in place (0.75 ms a step for N = 10⁴, d = 24,
-        against 2.5–3.6 ms for numpy's generators): another sample of the same
-        filter, the same run whatever the number of threads.  Under the compiled
-        kernel the summaries are one compiled pass (:mod:`kincal.particles.moments`).
+        Source of ``U`` (resampling always uses ``rng``): ``rng.standard_normal``, or the counter-based
+        stream of :mod:`kincal.particles.draws` keyed by one word of ``rng`` (element ``(k N + i) d + j``
+        for coordinate j of particle i at step k; several times cheaper, another sample of the same filter).
 
     Returns
     -------
