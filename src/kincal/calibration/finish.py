@@ -84,7 +84,7 @@ def finish_result(problem, method: str, x_full, covariance, history, diagnostics
         innovation=innovation_diagnostics(history["innovation"], history["nis"])
         if "innovation" in history and "nis" in history else None,
         measurement_noise=None if noise is None else D.NoiseDescription(
-            source=noise.source, per_point=noise.per_point, std_mm=np.asarray(noise.describe()["std_mm"])),
+            source=noise.source, per_point=noise.per_point, std_mm=noise_std.mean(axis=0) if noise.per_point else noise_std),
         noise=noise_check(problem, estimate, noise_std, fitted=fitted),
         unidentified_directions=null_directions,
         warnings=tuple(warnings),

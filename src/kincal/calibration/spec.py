@@ -218,7 +218,7 @@ def _identified(problem) -> int:
     return int(problem.mask.sum())
 
 
-def per_parameter(problem, value, name: str, *, length=None, angle=None, allow_zero=False) -> np.ndarray:
+def per_parameter(problem, value, name: str, *, length=None, angle=None) -> np.ndarray:
     """Per-parameter values of the identified entries, shape (n,) [mm or rad].
 
     ``value`` is None (``length`` for mm, ``angle`` for rad parameters), a
@@ -247,13 +247,7 @@ def per_parameter(problem, value, name: str, *, length=None, angle=None, allow_z
         else:
             raise ValueError(f"{name} must be a scalar, a dict by parameter name or an array of length "
                              f"{model.n_params} (or {_identified(problem)} identified), got shape {array.shape}")
-    out = full[problem.mask]
-    bad = ~np.isfinite(out) | (out < 0) | ((out == 0) & (not allow_zero))
-    if bad.any():
-        which = [n for n, m in zip(model.names, problem.mask) if m][int(np.argmax(bad))]
-        raise ValueError(f"{name} for {which} must be {'non-negative' if allow_zero else 'positive'} and finite, "
-                         f"got {out[bad][0]}")
-    return out
+    return full[problem.mask]  # the values' signs: IdentificationSpec, checked before any computation
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,12 +282,6 @@ class MeasurementNoise:
     def std(self) -> np.ndarray:
         """Per-axis standard deviations, shape (3,) or (M, 3) [mm]."""
         return np.sqrt(np.diagonal(self.covariance, axis1=-2, axis2=-1))
-
-    def describe(self) -> dict:
-        """JSON-ready summary (per-point noise summarised by its mean σ)."""
-        std = self.std
-        return {"source": self.source, "per_point": self.per_point,
-                "std_mm": (std.mean(axis=0) if self.per_point else std).tolist()}
 
 
 def measurement_noise(problem, measurement_std=None, measurement_covariance=None, *,
@@ -430,5 +418,5 @@ def covariance_option(problem, std, covariance, name: str, *, default=None, semi
         length, angle = (default["mm"], default["rad"]) if isinstance(default, dict) else (default, default)
     else:
         length, angle = (0.0, 0.0) if semidefinite else (None, None)
-    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle, allow_zero=semidefinite)
+    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle)
     return np.diag(sigma**2)
