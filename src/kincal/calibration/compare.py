@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.calibration.base import available_methods, calibrate
+from kincal.calibration.base import calibrate
 from kincal.calibration.diagnostics import known_keys
 from kincal.analysis.metrics import evaluate, noise_floor, parameter_error
 from kincal.model.error_model import CalibrationModel
@@ -88,16 +88,3 @@ def compare_methods(robot, identification, validation, runs: dict, *, measuremen
         row.update({key: reported.get(key, np.nan) for key in diagnostics})
         rows.append(row)
     return results, pd.DataFrame(rows).set_index("run"), floor
-
-
-def validate_notebook_parameters(**parameters) -> None:
-    """Parameter validator of ``notebooks/02_kalman_filters`` (called before it runs)."""
-    if int(parameters.get("n_identification", 100)) < 8:
-        raise ValueError("n_identification must be at least 8 (24 parameters, 3 equations per pose)")
-    if int(parameters.get("n_validation", 100)) < 1:
-        raise ValueError("n_validation must be at least 1")
-    if not float(parameters.get("noise_sigma", 0.01)) > 0:
-        raise ValueError("noise_sigma must be positive [mm]")
-    unknown = [m for m in parameters.get("methods", []) if m not in available_methods()]
-    if unknown:
-        raise ValueError(f"unknown method(s) {unknown}; available: {', '.join(available_methods())}")

@@ -234,14 +234,10 @@ def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_
 
 def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
-    from kincal.calibration.compare import validate_notebook_parameters
-
     _seed(seed)
     check_integer("n_identification", n_identification, 8, LIMITS["poses"])
     check_integer("n_validation", n_validation, 1, LIMITS["poses"])
     real("noise_sigma", noise_sigma, 0.0, 1e3, low_open=True)
-    validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
-                                 noise_sigma=noise_sigma, methods=methods)
     names("methods", methods, _methods())
 
 
