@@ -404,13 +404,9 @@ def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None
         return None
     return Alarm("validation-error",
                  f"validation RMS {valid:.4g} mm against an identification RMS of {ident:.4g} mm and a noise floor "
-                 f"of {_floor_text(floor_mm)} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
+                 f"of {'—' if floor_mm is None else f'{floor_mm:.4g} mm'} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
                  "does not predict the validation poses as the data allow (another arm or frame, rows out of order, "
                  "a unit or scale error in one file)", ratio, VALIDATION_ERROR_RATIO)
-
-
-def _floor_text(floor_mm) -> str:
-    return "—" if floor_mm is None else f"{floor_mm:.4g} mm"
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:

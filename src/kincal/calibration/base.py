@@ -35,11 +35,10 @@ _METHODS: dict[str, Callable] = {}
 _NOT_USED: dict[str, dict[str, str]] = {}
 
 _GENERIC_REASON = {
-    "start": "it takes no initial guess", "prior_mean": "it has no prior mean", "prior_std": "it has no prior",
-    "prior_covariance": "it has no prior", "process_std": "its state is static (no process noise)",
-    "process_covariance": "its state is static (no process noise)",
-    "measurement_std": "it has no measurement-noise model", "measurement_covariance": "it has no measurement-noise model",
-}
+    "start": "it takes no initial guess", "prior_mean": "it has no prior mean",
+    **dict.fromkeys(("prior_std", "prior_covariance"), "it has no prior"),
+    **dict.fromkeys(("process_std", "process_covariance"), "its state is static (no process noise)"),
+    **dict.fromkeys(("measurement_std", "measurement_covariance"), "it has no measurement-noise model")}
 
 
 def register_method(name: str, *, not_used: dict | None = None, defaults: IdentificationSpec | None = None):

@@ -12,7 +12,7 @@ as lists; every part's ``as_dict()`` gives its fields under the names of ``resul
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import ClassVar, Union
+from typing import ClassVar, Union, get_args
 
 import numpy as np
 
@@ -456,7 +456,6 @@ def known_keys() -> frozenset:
     """Every top-level key a :meth:`Diagnostics.as_dict` can have (any method)."""
     keys = {"identifiability", "identifiability_at_estimate", "measurement_noise", "noise",
             "unidentified_directions", "warnings", "ekf"} | InnovationStatistics._keys()
-    for family in (KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
-                   FullPoseDiagnostics):
+    for family in get_args(MethodDiagnostics):
         keys |= family._keys()
     return frozenset(keys)

@@ -378,8 +378,8 @@ _NO_PRIOR = "full-pose least squares has no prior, start or process noise"
 
 
 @register_method("full-pose", not_used={
-    "start": _NO_PRIOR, "prior_mean": _NO_PRIOR, "prior_std": _NO_PRIOR, "prior_covariance": _NO_PRIOR,
-    "process_std": _NO_PRIOR, "process_covariance": _NO_PRIOR,
+    **dict.fromkeys(("start", "prior_mean", "prior_std", "prior_covariance", "process_std", "process_covariance"),
+                    _NO_PRIOR),
     "measurement_covariance": "full-pose least squares weighs per point and axis (measurement_std or the file's σ)"})
 def identify_full_pose(problem: Problem, measurement_std=None, orientation_std=None, variance_components: bool = True,
                        compliance_joints=(), fixed_extra=()) -> CalibrationResult:

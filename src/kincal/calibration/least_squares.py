@@ -33,10 +33,12 @@ def _variance_factor(residual_whitened, dof: int, sigma: str) -> float:
     return float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
 
 
-@register_method("lse", not_used={
-    "start": "it linearises at nominal (III.7)", "prior_mean": "least squares has no prior",
-    "prior_std": "least squares has no prior", "prior_covariance": "least squares has no prior",
-    "process_std": "least squares has no process noise", "process_covariance": "least squares has no process noise"})
+#: Why least squares does not use the prior and process-noise fields.
+_NO_PRIOR = {**dict.fromkeys(("prior_mean", "prior_std", "prior_covariance"), "least squares has no prior"),
+             **dict.fromkeys(("process_std", "process_covariance"), "least squares has no process noise")}
+
+
+@register_method("lse", not_used={"start": "it linearises at nominal (III.7)", **_NO_PRIOR})
 def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
         sigma: str = "estimate", rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
     """Linear least squares on the stacked Jacobian at nominal (III.7).
@@ -79,10 +81,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
                     options, at_estimate=False, noise=noise, deficiency_policy=policy)
 
 
-@register_method("lm", not_used={
-    "prior_mean": "least squares has no prior", "prior_std": "least squares has no prior",
-    "prior_covariance": "least squares has no prior", "process_std": "least squares has no process noise",
-    "process_covariance": "least squares has no process noise"})
+@register_method("lm", not_used=_NO_PRIOR)
 def lm(problem: Problem, start=None, measurement_std=None, measurement_covariance=None,
        loss: str = "linear", f_scale: float = 1.0, solver: str = "auto", sigma: str = "estimate",
        max_nfev: int | None = None, xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12,

@@ -103,13 +103,17 @@ def _points(scheme: str, m: int, rng: np.random.Generator) -> np.ndarray:
     raise ValueError(f"residual_scheme must be 'multinomial', 'stratified' or 'systematic', got {scheme!r}")
 
 
+def _resample(scheme: str, weights, rng) -> np.ndarray:
+    w = check_weights(weights)
+    return _search(_cumulative(w), _points(scheme, w.size, rng))
+
+
 def multinomial_resample(weights, rng: np.random.Generator) -> np.ndarray:
     """Multinomial resampling: N independent draws from the normalised weights (N,).
 
     Returns sorted ancestor indexes (N,), ``counts ~ Multinomial(N, w)``.
     """
-    w = check_weights(weights)
-    return _search(_cumulative(w), _points("multinomial", w.size, rng))
+    return _resample("multinomial", weights, rng)
 
 
 def stratified_resample(weights, rng: np.random.Generator) -> np.ndarray:
@@ -117,8 +121,7 @@ def stratified_resample(weights, rng: np.random.Generator) -> np.ndarray:
 
     Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
-    w = check_weights(weights)
-    return _search(_cumulative(w), _points("stratified", w.size, rng))
+    return _resample("stratified", weights, rng)
 
 
 def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
@@ -128,8 +131,7 @@ def systematic_resample(weights, rng: np.random.Generator) -> np.ndarray:
     cumulative weights: particle i receives ``floor(N w_i)`` or ``ceil(N w_i)``
     copies.  Returns sorted ancestor indexes (N,) for normalised weights (N,).
     """
-    w = check_weights(weights)
-    return _search(_cumulative(w), _points("systematic", w.size, rng))
+    return _resample("systematic", weights, rng)
 
 
 def residual_resample(weights, rng: np.random.Generator, *, residual_scheme: str = "multinomial") -> np.ndarray:
