@@ -303,16 +303,13 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
     Raises
     ------
     ValueError
-        Naming the option: non-numbers, wrong shape, non-positive or non-finite values.
+        Naming the option: a shape that does not fit the M poses, R not positive definite (the values
+        themselves are checked by :class:`IdentificationSpec`).
     """
     label = f"{method}: " if method else ""
     M = problem.model.n_poses
-    if measurement_covariance is not None:
-        try:
-            cov = np.asarray(measurement_covariance, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{label}measurement_covariance must be a 3x3 matrix [mm²], "
-                             f"got {measurement_covariance!r}") from None
+    if measurement_covariance is not None:  # numbers, finite: IdentificationSpec, before any computation
+        cov = np.asarray(measurement_covariance, dtype=float)
         if cov.shape == (3, 3):
             return MeasurementNoise(check_covariance(cov, 3, "measurement_covariance (R)"), False,
                                     "measurement_covariance")
@@ -328,18 +325,11 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
     if measurement_std is None:
         measurement_std, source = ((problem.position_std, "dataset") if problem.position_std is not None
                                    else (DEFAULT_MEASUREMENT_STD, "default"))
-    try:
-        std = np.asarray(measurement_std, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{label}measurement_std must be a number [mm] (or 3 per axis, or one per point), "
-                         f"got {measurement_std!r}") from None
+    std = np.asarray(measurement_std, dtype=float)  # positive numbers: IdentificationSpec (the dataset's: Dataset)
     shared = std.ndim == 0 or std.shape == (3,)
     if not shared and std.shape not in ((M,), (M, 3)):
         raise ValueError(f"{label}measurement_std must be a scalar, 3 values (x, y, z), {M} values (one per point) "
                          f"or ({M}, 3), got shape {std.shape}")
-    ok = np.isfinite(std) & (std > 0)
-    if not np.all(ok):
-        raise ValueError(f"{label}measurement_std must be positive and finite [mm], got {std[~ok].ravel()[0]}")
     variance = np.broadcast_to((std[:, None] if std.ndim == 1 and not shared else std) ** 2, (3,) if shared else (M, 3))
     cov = np.zeros(variance.shape + (3,))
     cov[..., np.arange(3), np.arange(3)] = variance
