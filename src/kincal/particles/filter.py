@@ -14,7 +14,7 @@ size and the distinct particles surviving each step.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -63,7 +63,6 @@ class FilterRun:
     resampled: np.ndarray
     log_evidence: float
     collapse_threshold: int
-    extra: dict = field(default_factory=dict)
 
     @property
     def collapsed_steps(self) -> np.ndarray:
