@@ -43,15 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.calibration.diagnostics import (
-    FullPoseConvergence,
-    IteratedConvergence,
-    LinearSolveConvergence,
-    NoiseCheck,
-    ParticleFilterDiagnostics,
-    SMCDiagnostics,
-    SolverConvergence,
-)
+from kincal.calibration.diagnostics import (FullPoseConvergence, IteratedConvergence, LinearSolveConvergence,
+                                            NoiseCheck, ParticleFilterDiagnostics, SMCDiagnostics, SolverConvergence)
 
 #: Identification RMS after / before above which the fit got worse: least squares and a filter's MAP estimate
 #: never end worse than their start; 1e-3 leaves room for round-off only.

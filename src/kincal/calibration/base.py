@@ -199,16 +199,9 @@ class CalibrationResult:
             "success": self.success,
             "message": self.message,
             "groups": list(self.groups),
-            "parameters": [
-                {
-                    "name": n,
-                    "unit": u,
-                    "estimate": float(v),
-                    "std": None if std is None else float(std[i]),
-                    "identified": bool(self.mask[i]) if self.mask is not None else True,
-                }
-                for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))
-            ],
+            "parameters": [{"name": n, "unit": u, "estimate": float(v), "std": None if std is None else float(std[i]),
+                            "identified": bool(self.mask[i]) if self.mask is not None else True}
+                           for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))],
             "diagnostics": to_jsonable(self.diagnostics.as_dict()),
             "alarms": [alarm.as_dict() for alarm in self.alarms],
             "options": to_jsonable(self.options),
@@ -419,17 +412,9 @@ def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:
     return out
 
 
-def calibrate(
-    robot,
-    dataset: Dataset,
-    method: str = "ekf",
-    *,
-    identify=("dh",),
-    mask=None,
-    rng: np.random.Generator | int | None = None,
-    spec: IdentificationSpec | None = None,
-    **options,
-) -> CalibrationResult:
+def calibrate(robot, dataset: Dataset, method: str = "ekf", *, identify=("dh",), mask=None,
+              rng: np.random.Generator | int | None = None, spec: IdentificationSpec | None = None,
+              **options) -> CalibrationResult:
     """Identify the deviations of ``robot`` from a measurement dataset.
 
     Parameters

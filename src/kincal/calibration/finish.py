@@ -21,12 +21,8 @@ def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) 
     low, high = 2.0 * gammaincinv(0.5 * m, np.array([0.025, 0.975]))
     return D.InnovationStatistics(
         innovation_rms_mm=float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
-        innovation_mean_mm=innovation.mean(axis=0),
-        nis_mean=float(nis.mean()),
-        nis_expected=float(m),
-        nis_fraction_in_95=float(np.mean((nis >= low) & (nis <= high))),
-        nis_95_bounds=(float(low), float(high)),
-    )
+        innovation_mean_mm=innovation.mean(axis=0), nis_mean=float(nis.mean()), nis_expected=float(m),
+        nis_fraction_in_95=float(np.mean((nis >= low) & (nis <= high))), nis_95_bounds=(float(low), float(high)))
 
 
 def identifiability_diagnostics(problem, jacobian: np.ndarray) -> identifiability.Identifiability:

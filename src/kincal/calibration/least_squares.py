@@ -46,12 +46,9 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     Parameters
     ----------
     problem : Problem
-    measurement_std : float, array (3,), (M,) or (M, 3), optional
-        Tracker noise σ [mm] (R = σ² I3, per axis or per point): weights and,
-        with ``sigma="known"``, the covariance scale.  Default: the dataset's
-        per-point uncertainties, else 0.01 mm.
-    measurement_covariance : array (3, 3) or (M, 3, 3), optional
-        Full R [mm²].
+    measurement_std, measurement_covariance : optional
+        The noise fields (:class:`~kincal.calibration.spec.IdentificationSpec`): the weights and, with
+        ``sigma="known"``, the covariance scale.
     sigma : {"estimate", "known"}
         Scale the covariance by the residual variance factor, or trust R.
     rtol : float
@@ -74,8 +71,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
         residual_rms_mm=float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
-        variance_factor=factor,
-    )
+        variance_factor=factor)
     policy = "the minimum-norm solution sets them to zero (scaled metric)"
     return finish_result(problem, "lse", problem.expand(x), expand_covariance(problem, cov), history, diagnostics,
                     options, at_estimate=False, noise=noise, deficiency_policy=policy)
@@ -159,19 +155,11 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.SolverConvergence(
-            converged=bool(solution.success),
-            status=int(solution.status),
-            message=str(solution.message),
-            nfev=int(solution.nfev),
-            njev=int(solution.njev) if solution.njev is not None else None,
-            iterations=len(iterates),
-            cost=float(solution.cost),
-            optimality=float(solution.optimality),
-        ),
+            converged=bool(solution.success), status=int(solution.status), message=str(solution.message),
+            nfev=int(solution.nfev), njev=int(solution.njev) if solution.njev is not None else None,
+            iterations=len(iterates), cost=float(solution.cost), optimality=float(solution.optimality)),
         residual_rms_mm=float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
-        variance_factor=factor,
-        search_dimension=int(B.shape[1]),
-    )
+        variance_factor=factor, search_dimension=int(B.shape[1]))
     policy = ("they are kept at the starting point (search restricted to the identifiable subspace)"
               if min_norm else "left where the solver put them")
     return finish_result(problem, "lm", problem.expand(x), expand_covariance(problem, cov), history, diagnostics, options,

@@ -147,15 +147,10 @@ class ParameterSelection:
         return tuple(f.name for f in self.fixed)
 
     def as_dict(self) -> dict:
-        return {
-            "selected": list(self.selected_names),
-            "fixed": [f.as_dict() for f in self.fixed],
-            "rank": int(self.rank),
-            "n_selected": int(self.selected.sum()),
-            "pivots": {k: float(v) for k, v in self.pivots.items()},
-            "rtol": float(self.rtol),
-            "method": "QR with column pivoting of the column-scaled stacked Jacobian, group by group",
-        }
+        return {"selected": list(self.selected_names), "fixed": [f.as_dict() for f in self.fixed],
+                "rank": int(self.rank), "n_selected": int(self.selected.sum()),
+                "pivots": {k: float(v) for k, v in self.pivots.items()}, "rtol": float(self.rtol),
+                "method": "QR with column pivoting of the column-scaled stacked Jacobian, group by group"}
 
 
 def select_parameters(jacobian, names, *, candidates=None, tiers=None,

@@ -47,11 +47,6 @@ def compiled_kernels():
     return _KERNEL[0]
 
 
-def _ndims_fit(x, P, z, H, R, hx) -> bool:
-    """Whether the arrays are an update's vectors and matrices (the compiled kernels check the sizes)."""
-    return x.ndim == z.ndim == hx.ndim == 1 and P.ndim == H.ndim == R.ndim == 2
-
-
 class KalmanUpdate(NamedTuple):
     """One measurement update: posterior mean ``x`` (n,) and covariance ``P`` (n, n), ``innovation``
     ``z − h(x⁻)`` (m,), its covariance ``S`` (m, m), ``nis`` ``νᵀ S⁻¹ ν`` (χ²(m) for a consistent
@@ -197,7 +192,7 @@ def kf_gain(x, P, z, H, R, hx=None) -> KalmanGain:
     kernel = compiled_kernels()
     if kernel is not None:
         R = np.asarray(R, dtype=float)
-        if _ndims_fit(x, P, z, H, R, hx):
+        if x.ndim == z.ndim == hx.ndim == 1 and P.ndim == H.ndim == R.ndim == 2:  # the kernel checks the sizes
             n = x.shape[0]
             out = KalmanGain(np.empty(n), np.empty(3), np.empty((3, 3)), np.empty((3, 3)), np.empty((n, 3)),
                              np.empty((n, 3)))

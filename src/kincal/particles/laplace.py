@@ -98,16 +98,9 @@ def residual_curvature(likelihood: PositionLikelihood, whitened: np.ndarray) -> 
     return w[:, None, None] * eye + (along - w)[:, None, None] * np.einsum("mi,mj->mij", u, u)
 
 
-def laplace_approximation(
-    linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-    measured: np.ndarray,
-    likelihood: PositionLikelihood,
-    prior: Gaussian,
-    x0=None,
-    *,
-    max_iterations: int = 50,
-    tol: float = 1e-9,
-) -> LaplaceFit:
+def laplace_approximation(linearise: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]], measured: np.ndarray,
+                          likelihood: PositionLikelihood, prior: Gaussian, x0=None, *, max_iterations: int = 50,
+                          tol: float = 1e-9) -> LaplaceFit:
     """Mode and Gauss–Newton curvature of ``p(x) Π_k p(y_k | x)``.
 
     Parameters
@@ -178,10 +171,5 @@ def laplace_approximation(
     curvature = residual_curvature(likelihood, rw)  # (M, 3, 3)
     normal = np.einsum("mia,mij,mjb->ab", A, curvature, A) + np.eye(d)
     cov = S @ np.linalg.solve(normal, S.T)
-    return LaplaceFit(
-        gaussian=Gaussian(x, 0.5 * (cov + cov.T)),
-        mode=x,
-        log_posterior=current,
-        iterations=iterations,
-        converged=converged,
-    )
+    return LaplaceFit(gaussian=Gaussian(x, 0.5 * (cov + cov.T)), mode=x, log_posterior=current,
+                      iterations=iterations, converged=converged)
