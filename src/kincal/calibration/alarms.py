@@ -43,15 +43,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.calibration.diagnostics import (
-    FullPoseConvergence,
-    IteratedConvergence,
-    LinearSolveConvergence,
-    NoiseCheck,
-    ParticleFilterDiagnostics,
-    SMCDiagnostics,
-    SolverConvergence,
-)
+from kincal.calibration.diagnostics import (FullPoseConvergence, IteratedConvergence, LinearSolveConvergence,
+                                            NoiseCheck, ParticleFilterDiagnostics, SMCDiagnostics, SolverConvergence)
 
 #: Identification RMS after / before above which the fit got worse: least squares and a filter's MAP estimate
 #: never end worse than their start; 1e-3 leaves room for round-off only.
@@ -404,13 +397,9 @@ def validation_error_alarm(errors: dict, floor_mm: float | None) -> Alarm | None
         return None
     return Alarm("validation-error",
                  f"validation RMS {valid:.4g} mm against an identification RMS of {ident:.4g} mm and a noise floor "
-                 f"of {_floor_text(floor_mm)} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
+                 f"of {'—' if floor_mm is None else f'{floor_mm:.4g} mm'} (ratio {ratio:.3g} > {VALIDATION_ERROR_RATIO:g}): the calibrated model "
                  "does not predict the validation poses as the data allow (another arm or frame, rows out of order, "
                  "a unit or scale error in one file)", ratio, VALIDATION_ERROR_RATIO)
-
-
-def _floor_text(floor_mm) -> str:
-    return "—" if floor_mm is None else f"{floor_mm:.4g} mm"
 
 
 def validation_alarms(errors: dict) -> list[Alarm]:

@@ -1,18 +1,8 @@
-"""One interface for every identification method.
-
-Every method is a function registered under a name::
-
-    @register_method("ekf")
-    def ekf(problem: Problem, **options) -> CalibrationResult: ...
-
-called through :func:`calibrate`, which checks its inputs before any
-computation, builds the :class:`Problem`, times the run and stamps the result.
-The options of every method are the fields of
-:class:`~kincal.calibration.spec.IdentificationSpec` plus the method's own; its
-signature declares the fields it uses, and a field set for a method that does
-not use it is recorded in ``result.options["not_used"]``.  Options are checked
-for name, type and range first (:func:`check_options`): a bad one is an
-:class:`~kincal.errors.InputError` naming the method and the option.
+"""One interface for every identification method: ``@register_method("ekf") def ekf(problem, **options)``,
+called through :func:`calibrate`, which checks the options (:func:`check_options`: an
+:class:`~kincal.errors.InputError` naming the method and the option) and the data before any computation,
+builds the :class:`Problem`, times the run and stamps the result.  The options are the fields of
+:class:`~kincal.calibration.spec.IdentificationSpec` (see there) plus the method's own.
 """
 
 from __future__ import annotations
@@ -45,11 +35,10 @@ _METHODS: dict[str, Callable] = {}
 _NOT_USED: dict[str, dict[str, str]] = {}
 
 _GENERIC_REASON = {
-    "start": "it takes no initial guess", "prior_mean": "it has no prior mean", "prior_std": "it has no prior",
-    "prior_covariance": "it has no prior", "process_std": "its state is static (no process noise)",
-    "process_covariance": "its state is static (no process noise)",
-    "measurement_std": "it has no measurement-noise model", "measurement_covariance": "it has no measurement-noise model",
-}
+    "start": "it takes no initial guess", "prior_mean": "it has no prior mean",
+    **dict.fromkeys(("prior_std", "prior_covariance"), "it has no prior"),
+    **dict.fromkeys(("process_std", "process_covariance"), "its state is static (no process noise)"),
+    **dict.fromkeys(("measurement_std", "measurement_covariance"), "it has no measurement-noise model")}
 
 
 def register_method(name: str, *, not_used: dict | None = None, defaults: IdentificationSpec | None = None):
@@ -210,16 +199,9 @@ class CalibrationResult:
             "success": self.success,
             "message": self.message,
             "groups": list(self.groups),
-            "parameters": [
-                {
-                    "name": n,
-                    "unit": u,
-                    "estimate": float(v),
-                    "std": None if std is None else float(std[i]),
-                    "identified": bool(self.mask[i]) if self.mask is not None else True,
-                }
-                for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))
-            ],
+            "parameters": [{"name": n, "unit": u, "estimate": float(v), "std": None if std is None else float(std[i]),
+                            "identified": bool(self.mask[i]) if self.mask is not None else True}
+                           for i, (n, u, v) in enumerate(zip(self.names, self.units, self.estimate))],
             "diagnostics": to_jsonable(self.diagnostics.as_dict()),
             "alarms": [alarm.as_dict() for alarm in self.alarms],
             "options": to_jsonable(self.options),
@@ -243,6 +225,11 @@ OPTION_RANGES = {
     "dof": (0.0, None, True), "outlier_fraction": (0.0, 1.0, False), "outlier_scale": (0.0, None, True),
     "alpha": (0.0, None, True),
 }
+
+#: Options that take one of a few words, by name (``lm``, ``lse``, ``smc``, ``ekf+pf``).
+OPTION_CHOICES = {"loss": ("linear", "soft_l1", "huber", "cauchy", "arctan"), "solver": ("auto", "lm", "trf"),
+                  "sigma": ("estimate", "known"), "initialisation": ("laplace", "reference"),
+                  "particle_method": ("pf-memoir", "smc")}
 
 #: Bytes a particle method holds per particle and identified parameter (the cloud, its resampled
 #: copy, the moves' proposals and the chunked predictions, float64): the memory check of n_particles.
@@ -316,7 +303,8 @@ def check_options(method: str, options: dict) -> None:
     """Every option named, typed and in range, before any computation.
 
     Unknown options are refused with a "did you mean"; an option with a numeric
-    or boolean default is checked for type and range (:data:`OPTION_RANGES`); the
+    or boolean default is checked for type and range (:data:`OPTION_RANGES`), a word against
+    :data:`OPTION_CHOICES`; the
     spec fields for their form (:class:`~kincal.calibration.spec.IdentificationSpec`).
     Every spec field is accepted by every method (:func:`resolve_options`).
 
@@ -336,6 +324,9 @@ def check_options(method: str, options: dict) -> None:
             raise InputError(unknown_option_message(method, key, allowed))
         if key in SPEC_FIELDS:
             continue
+        if key in OPTION_CHOICES and value not in OPTION_CHOICES[key]:
+            raise InputError(f"method {method!r}: option {key} must be one of {', '.join(OPTION_CHOICES[key])}, "
+                             f"got {value!r}")
         default = parameters[key].default
         if value is None or (key in _TEXT_ALLOWED and isinstance(value, str)):
             continue
@@ -421,17 +412,9 @@ def resolve_mask(model: CalibrationModel, mask) -> np.ndarray:
     return out
 
 
-def calibrate(
-    robot,
-    dataset: Dataset,
-    method: str = "ekf",
-    *,
-    identify=("dh",),
-    mask=None,
-    rng: np.random.Generator | int | None = None,
-    spec: IdentificationSpec | None = None,
-    **options,
-) -> CalibrationResult:
+def calibrate(robot, dataset: Dataset, method: str = "ekf", *, identify=("dh",), mask=None,
+              rng: np.random.Generator | int | None = None, spec: IdentificationSpec | None = None,
+              **options) -> CalibrationResult:
     """Identify the deviations of ``robot`` from a measurement dataset.
 
     Parameters

@@ -1,27 +1,18 @@
 """Typed diagnostics of a calibration result: one common part, one part per method family.
 
-Every :class:`~kincal.calibration.base.CalibrationResult` has a :class:`Diagnostics`,
-built by the one finishing path (:func:`kincal.calibration.finish.finish_result`).
-The common part: structural identifiability (stacked Jacobian at nominal) and
-identifiability at the estimate; the noise model (:class:`NoiseDescription`) and
-the residual check against it (:class:`NoiseCheck`); innovation and NIS
-statistics of a filter (:class:`InnovationStatistics`); the unidentifiable
-directions and the warnings; the EKF stage of ``ekf+pf`` (:class:`EKFStage`).
-The family part (``Diagnostics.family``) is a :class:`KalmanDiagnostics`
-(``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``), :class:`LeastSquaresDiagnostics`
-(``lse``, ``lm``), :class:`ParticleFilterDiagnostics` (``pf-memoir``),
-:class:`SMCDiagnostics` (``smc``) or :class:`FullPoseDiagnostics` (full pose).
-
-:meth:`Diagnostics.as_dict` is the dict under ``"diagnostics"`` in
-``result.json``: the family part's keys at the top level beside the common ones,
-arrays as lists; every part's ``as_dict()`` gives its fields under the names of
-``result.json``.  :func:`known_keys` lists every key a method can report.
+Every :class:`~kincal.calibration.base.CalibrationResult` has a :class:`Diagnostics`, built by the one
+finishing path (:func:`kincal.calibration.finish.finish_result`): the common parts (identifiability, noise
+model and residual check, a filter's innovations, warnings, ``ekf+pf``'s EKF stage) and the family part
+``Diagnostics.family`` (:data:`MethodDiagnostics`).  :meth:`Diagnostics.as_dict` is the dict under
+``"diagnostics"`` in ``result.json``: the family part's keys at the top level beside the common ones, arrays
+as lists; every part's ``as_dict()`` gives its fields under the names of ``result.json``.
+:func:`known_keys` lists every key a method can report.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import ClassVar, Union
+from typing import ClassVar, Union, get_args
 
 import numpy as np
 
@@ -379,7 +370,8 @@ class FullPoseDiagnostics(_Record):
     deficiency_policy: str
 
 
-#: The method-family parts.
+#: The method-family parts: Kalman filters (``ekf-memoir``, ``ekf``, ``iekf``, ``ukf``), ``lse`` and ``lm``,
+#: ``pf-memoir``, ``smc``, full pose.
 MethodDiagnostics = Union[KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
                           FullPoseDiagnostics]
 
@@ -464,7 +456,6 @@ def known_keys() -> frozenset:
     """Every top-level key a :meth:`Diagnostics.as_dict` can have (any method)."""
     keys = {"identifiability", "identifiability_at_estimate", "measurement_noise", "noise",
             "unidentified_directions", "warnings", "ekf"} | InnovationStatistics._keys()
-    for family in (KalmanDiagnostics, LeastSquaresDiagnostics, ParticleFilterDiagnostics, SMCDiagnostics,
-                   FullPoseDiagnostics):
+    for family in get_args(MethodDiagnostics):
         keys |= family._keys()
     return frozenset(keys)

@@ -11,7 +11,8 @@ from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.spec import MeasurementNoise
 
-__all__ = ["expand_covariance", "finish_result", "identifiability_diagnostics", "innovation_diagnostics"]
+__all__ = ["expand_covariance", "finish_result", "identifiability_diagnostics", "innovation_diagnostics",
+           "pinv_covariance"]
 
 
 def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> D.InnovationStatistics:
@@ -20,12 +21,8 @@ def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) 
     low, high = 2.0 * gammaincinv(0.5 * m, np.array([0.025, 0.975]))
     return D.InnovationStatistics(
         innovation_rms_mm=float(np.sqrt(np.mean(np.sum(innovation**2, axis=-1)))),
-        innovation_mean_mm=innovation.mean(axis=0),
-        nis_mean=float(nis.mean()),
-        nis_expected=float(m),
-        nis_fraction_in_95=float(np.mean((nis >= low) & (nis <= high))),
-        nis_95_bounds=(float(low), float(high)),
-    )
+        innovation_mean_mm=innovation.mean(axis=0), nis_mean=float(nis.mean()), nis_expected=float(m),
+        nis_fraction_in_95=float(np.mean((nis >= low) & (nis <= high))), nis_95_bounds=(float(low), float(high)))
 
 
 def identifiability_diagnostics(problem, jacobian: np.ndarray) -> identifiability.Identifiability:
@@ -42,6 +39,15 @@ def expand_covariance(problem, P: np.ndarray) -> np.ndarray:
     out = np.zeros((p, p))
     out[np.ix_(problem.mask, problem.mask)] = P
     return out
+
+
+def pinv_covariance(J: np.ndarray, rtol: float = identifiability.DEFAULT_RTOL) -> tuple[np.ndarray, int]:
+    """``(JᵀJ)⁺`` (n, n) of a whitened, stacked Jacobian J (K, n) on its identifiable subspace (column-scaled SVD,
+    rank tolerance ``rtol``), and that rank: the first-order covariance of the least-squares methods."""
+    info = identifiability.analyse(J, [str(i) for i in range(J.shape[1])], rtol=rtol)
+    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
+    V = vt[: info.rank].T
+    return info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :], int(info.rank)
 
 
 def finish_result(problem, method: str, x_full, covariance, history, diagnostics: D.MethodDiagnostics, options, *,
@@ -74,7 +80,7 @@ def finish_result(problem, method: str, x_full, covariance, history, diagnostics
         innovation=innovation_diagnostics(history["innovation"], history["nis"])
         if "innovation" in history and "nis" in history else None,
         measurement_noise=None if noise is None else D.NoiseDescription(
-            source=noise.source, per_point=noise.per_point, std_mm=np.asarray(noise.describe()["std_mm"])),
+            source=noise.source, per_point=noise.per_point, std_mm=noise_std.mean(axis=0) if noise.per_point else noise_std),
         noise=noise_check(problem, estimate, noise_std, fitted=fitted),
         unidentified_directions=null_directions,
         warnings=tuple(warnings),

@@ -23,28 +23,22 @@ import scipy.optimize
 from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.calibration.finish import expand_covariance, finish_result
-from kincal.calibration.spec import initial_state, measurement_noise
-from kincal.analysis.metrics import fisher_covariance
+from kincal.calibration.finish import expand_covariance, finish_result, pinv_covariance
+from kincal.calibration.spec import initial_state, measurement_noise, options_record
 
 __all__ = ["lse", "lm"]
 
-_LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
+def _variance_factor(residual_whitened, dof: int, sigma: str) -> float:
+    """``RSS / dof`` of the whitened residuals with ``sigma="estimate"`` (and dof > 0), else 1."""
+    return float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
 
 
-def _covariance(problem, J_identified, residual_whitened, R, sigma, rtol):
-    """σ² (JᵀR⁻¹J)⁺ on the identified entries, and the σ² factor used."""
-    M = problem.model.n_poses
-    info = identifiability.analyse(J_identified, [str(i) for i in range(J_identified.shape[-1])], rtol=rtol)
-    dof = 3 * M - info.rank
-    factor = float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
-    return factor * fisher_covariance(J_identified, R, rtol=rtol), factor, info
+#: Why least squares does not use the prior and process-noise fields.
+_NO_PRIOR = {**dict.fromkeys(("prior_mean", "prior_std", "prior_covariance"), "least squares has no prior"),
+             **dict.fromkeys(("process_std", "process_covariance"), "least squares has no process noise")}
 
 
-@register_method("lse", not_used={
-    "start": "it linearises at nominal (III.7)", "prior_mean": "least squares has no prior",
-    "prior_std": "least squares has no prior", "prior_covariance": "least squares has no prior",
-    "process_std": "least squares has no process noise", "process_covariance": "least squares has no process noise"})
+@register_method("lse", not_used={"start": "it linearises at nominal (III.7)", **_NO_PRIOR})
 def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
         sigma: str = "estimate", rtol: float = identifiability.DEFAULT_RTOL) -> CalibrationResult:
     """Linear least squares on the stacked Jacobian at nominal (III.7).
@@ -52,23 +46,16 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     Parameters
     ----------
     problem : Problem
-    measurement_std : float, array (3,), (M,) or (M, 3), optional
-        Tracker noise σ [mm] (R = σ² I3, per axis or per point): weights and,
-        with ``sigma="known"``, the covariance scale.  Default: the dataset's
-        per-point uncertainties, else 0.01 mm.
-    measurement_covariance : array (3, 3) or (M, 3, 3), optional
-        Full R [mm²].
+    measurement_std, measurement_covariance : optional
+        The noise fields (:class:`~kincal.calibration.spec.IdentificationSpec`): the weights and, with
+        ``sigma="known"``, the covariance scale.
     sigma : {"estimate", "known"}
         Scale the covariance by the residual variance factor, or trust R.
     rtol : float
         Relative singular-value cut-off (scaled Jacobian) for the minimum-norm solve.
     """
+    options = options_record(locals())  # sigma's words: check_options
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
-    R = noise.covariance
-    if sigma not in ("estimate", "known"):
-        raise ValueError(f"lse: sigma must be 'estimate' or 'known', got {sigma!r}")
-    options = dict(measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
-                   sigma=sigma, rtol=rtol)
     chol = noise.cholesky
     J = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
     Jw = identifiability.stack(np.linalg.solve(chol, J))
@@ -77,22 +64,20 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     y_scaled, *_ = np.linalg.lstsq(Jw * info.scale, yw, rcond=rtol)
     x = info.scale * y_scaled
     residual = yw - Jw @ x
-    cov, factor, _ = _covariance(problem, J, residual, R, sigma, rtol)
+    rank = identifiability.analyse(J, [str(i) for i in range(J.shape[-1])], rtol=rtol).rank
+    factor = _variance_factor(residual, 3 * problem.model.n_poses - rank, sigma)
+    cov = factor * pinv_covariance(Jw, rtol)[0]  # σ² (JᵀR⁻¹J)⁺
     history = {"estimate": problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
         residual_rms_mm=float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
-        variance_factor=factor,
-    )
+        variance_factor=factor)
     policy = "the minimum-norm solution sets them to zero (scaled metric)"
     return finish_result(problem, "lse", problem.expand(x), expand_covariance(problem, cov), history, diagnostics,
                     options, at_estimate=False, noise=noise, deficiency_policy=policy)
 
 
-@register_method("lm", not_used={
-    "prior_mean": "least squares has no prior", "prior_std": "least squares has no prior",
-    "prior_covariance": "least squares has no prior", "process_std": "least squares has no process noise",
-    "process_covariance": "least squares has no process noise"})
+@register_method("lm", not_used=_NO_PRIOR)
 def lm(problem: Problem, start=None, measurement_std=None, measurement_covariance=None,
        loss: str = "linear", f_scale: float = 1.0, solver: str = "auto", sigma: str = "estimate",
        max_nfev: int | None = None, xtol: float = 1e-12, ftol: float = 1e-12, gtol: float = 1e-12,
@@ -123,22 +108,12 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     rtol : float
         Rank tolerance (scaled Jacobian).
     """
-    if loss not in _LOSSES:
-        raise ValueError(f"lm: loss must be one of {', '.join(_LOSSES)}, got {loss!r}")
-    if solver not in ("auto", "lm", "trf"):
-        raise ValueError(f"lm: solver must be 'auto', 'lm' or 'trf', got {solver!r}")
+    options = options_record(locals())  # the words of loss, solver and sigma, f_scale > 0: check_options
     if solver == "lm" and loss != "linear":
         raise ValueError(f"lm: MINPACK Levenberg-Marquardt has no robust loss; use solver='trf' with loss={loss!r}")
-    if not (np.isfinite(f_scale) and f_scale > 0):
-        raise ValueError(f"lm: f_scale must be positive, got {f_scale}")
-    if sigma not in ("estimate", "known"):
-        raise ValueError(f"lm: sigma must be 'estimate' or 'known', got {sigma!r}")
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
     x_start = initial_state(problem, start)
-    chosen = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
-    options = dict(start=start, measurement_std=measurement_std, measurement_covariance=measurement_covariance is not None,
-                   loss=loss, f_scale=f_scale, solver=chosen, sigma=sigma, max_nfev=max_nfev, xtol=xtol,
-                   ftol=ftol, gtol=gtol, min_norm=min_norm, rtol=rtol)
+    chosen = options["solver"] = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
     chol = noise.cholesky
     model, mask = problem.model, problem.mask
     iterates = []
@@ -174,29 +149,17 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     J_sol = model.jacobian(problem.expand(x))[..., mask]
     r = residual(solution.x)
     Jy = identifiability.stack(np.linalg.solve(chol, J_sol)) @ B
-    info_y = identifiability.analyse(Jy, [str(i) for i in range(Jy.shape[1])], rtol=rtol)
-    dof = 3 * problem.model.n_poses - info_y.rank
-    factor = float(np.sum(r**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0
-    _, sv, vt = np.linalg.svd(Jy * info_y.scale, full_matrices=False)
-    V = vt[: info_y.rank].T
-    cov_y = info_y.scale[:, None] * ((V / sv[: info_y.rank] ** 2) @ V.T) * info_y.scale[None, :]
+    cov_y, rank = pinv_covariance(Jy, rtol)
+    factor = _variance_factor(r, 3 * problem.model.n_poses - rank, sigma)
     cov = factor * (B @ cov_y @ B.T)
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.SolverConvergence(
-            converged=bool(solution.success),
-            status=int(solution.status),
-            message=str(solution.message),
-            nfev=int(solution.nfev),
-            njev=int(solution.njev) if solution.njev is not None else None,
-            iterations=len(iterates),
-            cost=float(solution.cost),
-            optimality=float(solution.optimality),
-        ),
+            converged=bool(solution.success), status=int(solution.status), message=str(solution.message),
+            nfev=int(solution.nfev), njev=int(solution.njev) if solution.njev is not None else None,
+            iterations=len(iterates), cost=float(solution.cost), optimality=float(solution.optimality)),
         residual_rms_mm=float(np.sqrt(np.mean(np.sum((model.positions(problem.expand(x)) - problem.measured) ** 2, -1)))),
-        variance_factor=factor,
-        search_dimension=int(B.shape[1]),
-    )
+        variance_factor=factor, search_dimension=int(B.shape[1]))
     policy = ("they are kept at the starting point (search restricted to the identifiable subspace)"
               if min_norm else "left where the solver put them")
     return finish_result(problem, "lm", problem.expand(x), expand_covariance(problem, cov), history, diagnostics, options,

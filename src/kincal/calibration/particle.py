@@ -1,18 +1,7 @@
-"""Particle identification: the memoir's particle filter, a tempered SMC sampler, and EKF+PF.
-
-``"pf-memoir"``
-    The memoir's particle filter (III.14)–(III.22), faithfully: a cloud drawn
-    around an initial estimate, random walk ``U_k``, Gaussian weight (III.20),
-    normalisation (III.21), weighted mean (III.22), resampling, one pass over
-    the measurements; it records ESS and distinct particles per step and warns
-    when the cloud collapses (which, on a static vector and σ = 0.01 mm, it does).
-``"smc"``
-    An SMC sampler of the static posterior (adaptive likelihood tempering and
-    Metropolis rejuvenation; Chopin 2002, Del Moral, Doucet & Jasra 2006) with
-    a Gaussian, Student-t or outlier noise model, started by default from the
-    Laplace approximation (:mod:`kincal.particles.laplace`).  It does not collapse.
-``"ekf+pf"``
-    The memoir's pipeline: an EKF method, then a particle method started from its result.
+"""Particle identification: ``"pf-memoir"`` (the memoir's particle filter, (III.14)–(III.22), which collapses
+on a static vector), ``"smc"`` (a tempered SMC sampler of the static posterior from the Laplace approximation,
+:mod:`kincal.particles.smc`) and ``"ekf+pf"`` (the memoir's pipeline: an EKF method, then a particle method
+started from its result).
 
 Every result carries the posterior mean, covariance and equal-tailed credible
 intervals (``diagnostics.family.credible_interval``, arrays (p,) in parameter
@@ -29,8 +18,8 @@ from kincal.calibration import diagnostics as D
 from kincal.calibration.base import (CalibrationResult, Problem, call_method, check_particle_memory, method_function,
                                     method_options, register_method, resolve_options, unknown_option_message)
 from kincal.calibration.finish import finish_result
-from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, IdentificationSpec, MeasurementNoise,
-                                     covariance_option, initial_state, measurement_noise)
+from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, SPEC_FIELDS, IdentificationSpec, MeasurementNoise,
+                                     covariance_option, initial_state, measurement_noise, options_record)
 from kincal.errors import InputError
 from kincal.model.kinematics import DEFAULT_CHUNK
 from kincal.particles.cloud import Gaussian, summarize_cloud
@@ -148,8 +137,7 @@ def _setup(method: str, problem: Problem, arguments: dict):
     check_particle_memory(method, arguments["n_particles"], int(problem.mask.sum()))
     noise = measurement_noise(problem, arguments["measurement_std"], arguments["measurement_covariance"],
                               method=method)
-    options = {k: v for k, v in arguments.items() if k != "problem" and not k.startswith("_")}
-    options["measurement_covariance"] = arguments["measurement_covariance"] is not None
+    options = options_record(arguments)
     target = CalibrationTarget.from_noise(problem, noise, arguments["likelihood"], arguments["dof"],
                                           arguments["outlier_fraction"], arguments["outlier_scale"])
     return noise, options, target
@@ -174,13 +162,8 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
               collapse_fraction: float = 0.01, credible_level: float = 0.95, likelihood: str = "gaussian",
               dof: float = 4.0, outlier_fraction: float = 0.05, outlier_scale: float = 100.0,
               draws: str = "generator") -> CalibrationResult:
-    """The memoir's particle filter over the measurements, (III.14)–(III.22).
-
-    Particles ``X_0^i ~ N(start, initial_scale² · P0)``; for each measurement
-    k in order: ``X_k^i = X_{k−1}^i + U_k^i``, ``U ~ N(0, Q)`` (III.18); weight
-    (III.20) by the likelihood of the residual ``M_k − Y_k^i = y_k − K(X_N +
-    X_k^i)`` (III.19); normalise (III.21) in log space; estimate
-    ``X_k = Σ Ŵ_k^i X_k^i`` (III.22); resample.
+    """The memoir's particle filter over the measurements, (III.14)–(III.22) (:func:`kincal.particles.bootstrap_filter`),
+    from ``X_0^i ~ N(start, initial_scale² · P0)``, weighting by the residual ``y_k − K(X_N + X_k^i)`` (III.19).
 
     Parameters
     ----------
@@ -206,9 +189,7 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
     credible_level : float
         Level of the equal-tailed credible intervals.
     draws : {"generator", "counter"}
-        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`):
-        the problem's generator, or the counter-based stream (several times
-        cheaper for large N; another sample of the same filter).
+        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`).
 
     Returns
     -------
@@ -243,8 +224,6 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
 def _smc_start(problem, target, prior, start, reference_covariance, initial_scale, initialisation):
     """The reference q0, the prior's log-density (None: q0 is the prior), the independent-move proposal and the
     Laplace fit (or None) of an SMC run."""
-    if initialisation not in ("laplace", "reference"):
-        raise ValueError(f"smc: initialisation must be 'laplace' or 'reference', got {initialisation!r}")
     x_start = initial_state(problem, start, default=prior.mean)
     if initialisation == "laplace":
         laplace = laplace_approximation(target.linearise, problem.measured, target.likelihood, prior, x_start)
@@ -348,9 +327,6 @@ def smc(problem: Problem, *, n_particles: int = 1000, prior_mean=None, prior_std
 for _method in (pf_memoir, smc):
     _method.__doc__ = _method.__doc__.replace("{noise}", _NOISE_DOC)
 
-PARTICLE_METHODS = {"pf-memoir": pf_memoir, "smc": smc}
-
-
 #: The spec fields in groups: a group set in ``ekf_options`` is not overridden.
 _GROUPS = {"measurement": ("measurement_std", "measurement_covariance"),
            "prior": ("prior_mean", "prior_std", "prior_covariance"), "process": ("process_std", "process_covariance")}
@@ -394,13 +370,8 @@ def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dic
         The particle method's result; ``diagnostics.ekf`` (:class:`~kincal.calibration.diagnostics.EKFStage`)
         and ``history["ekf_estimate"]`` (p,) the EKF stage; ``options["not_used"]`` the fields neither stage used.
     """
-    if particle_method not in PARTICLE_METHODS:
-        raise ValueError(f"particle_method must be one of {', '.join(PARTICLE_METHODS)}, got {particle_method!r}")
-    given = {k: v for k, v in dict(
-        prior_mean=prior_mean, prior_std=prior_std, prior_covariance=prior_covariance, process_std=process_std,
-        process_covariance=process_covariance, measurement_std=measurement_std,
-        measurement_covariance=measurement_covariance).items() if v is not None}
-    taken = [k for k in particle_options if k in ("initial_scale", "start", "reference_covariance")]
+    given = {k: v for k, v in locals().items() if k in SPEC_FIELDS and v is not None}  # particle_method: check_options
+    taken = [k for k in particle_options if k in ("start", "reference_covariance")]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs

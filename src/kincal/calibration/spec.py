@@ -89,7 +89,8 @@ def _check_covariance(name: str, value, *, semidefinite: bool, square_only: bool
 
 @dataclass(frozen=True)
 class IdentificationSpec:
-    """An identification problem, in the one vocabulary of every method.
+    """An identification problem, in the one vocabulary of every method (how each family uses a field: the
+    module docstring).
 
     Every field defaults to None, "the method's default".  Parameter vectors
     follow the model's order and units [mm, rad]; a per-parameter array may have
@@ -104,8 +105,7 @@ class IdentificationSpec:
     measurement_covariance : array (3, 3) or (M, 3, 3), optional
         Full R [mm²] instead (positive definite).
     prior_mean : array (p,) or (n,), or dict {name: value}, optional
-        Centre of the prior [mm, rad] (default 0: nominal).  Used by ``smc``;
-        the Kalman filters centre their prior at ``start``.
+        Centre of the prior [mm, rad] (default 0: nominal).
     prior_std : float, dict or array (p,) or (n,), optional
         Prior σ per parameter in the parameters' units: one number for all,
         ``{"mm": σ_length, "rad": σ_angle}``, ``{name: σ}`` (the others keep
@@ -115,15 +115,11 @@ class IdentificationSpec:
         The prior covariance instead [mm², rad², mixed]: a variance times I,
         variances, or a full positive-definite matrix.
     process_std : float, dict or array, optional
-        Random-walk σ per step, same forms as ``prior_std``; 0 = a static
-        state (the default of every method but the memoir's ``ekf-memoir``
-        and ``pf-memoir``, which use 0.01).
+        Random-walk σ per step, same forms as ``prior_std``; 0 = a static state.
     process_covariance : float, array or matrix, optional
         The random-walk covariance per step instead (positive semi-definite).
     start : array (p,) or (n,), or dict {name: value}, optional
-        Initial guess [mm, rad] (default: ``prior_mean`` for ``smc``, nominal
-        otherwise): a filter's initial state, ``lm``'s starting point, the
-        centre of ``pf-memoir``'s initial cloud.
+        Initial guess [mm, rad].
 
     Raises
     ------
@@ -148,13 +144,11 @@ class IdentificationSpec:
         if self.measurement_std is not None:
             low, high = MEASUREMENT_STD_RANGE
             array = np.asarray(self.measurement_std, dtype=float)
-            if np.any((array < low) | (array > high)):
-                bad = array[(array < low) | (array > high)].ravel()[0]
+            out = (array < low) | (array > high)
+            if np.any(out):
                 raise InputError(f"measurement_std must be between {low:g} and {high:g} mm (a tracker's noise "
-                                 f"sigma), got {bad:g}")
-        if self.measurement_covariance is not None:
-            _check_covariance("measurement_covariance", self.measurement_covariance, semidefinite=False,
-                              square_only=True)
+                                 f"sigma), got {array[out].ravel()[0]:g}")
+        _check_covariance("measurement_covariance", self.measurement_covariance, semidefinite=False, square_only=True)
         _check_std("prior_std", self.prior_std, allow_zero=False)
         _check_std("process_std", self.process_std, allow_zero=True)
         _check_covariance("prior_covariance", self.prior_covariance, semidefinite=False)
@@ -224,7 +218,7 @@ def _identified(problem) -> int:
     return int(problem.mask.sum())
 
 
-def per_parameter(problem, value, name: str, *, length=None, angle=None, allow_zero=False) -> np.ndarray:
+def per_parameter(problem, value, name: str, *, length=None, angle=None) -> np.ndarray:
     """Per-parameter values of the identified entries, shape (n,) [mm or rad].
 
     ``value`` is None (``length`` for mm, ``angle`` for rad parameters), a
@@ -253,13 +247,7 @@ def per_parameter(problem, value, name: str, *, length=None, angle=None, allow_z
         else:
             raise ValueError(f"{name} must be a scalar, a dict by parameter name or an array of length "
                              f"{model.n_params} (or {_identified(problem)} identified), got shape {array.shape}")
-    out = full[problem.mask]
-    bad = ~np.isfinite(out) | (out < 0) | ((out == 0) & (not allow_zero))
-    if bad.any():
-        which = [n for n, m in zip(model.names, problem.mask) if m][int(np.argmax(bad))]
-        raise ValueError(f"{name} for {which} must be {'non-negative' if allow_zero else 'positive'} and finite, "
-                         f"got {out[bad][0]}")
-    return out
+    return full[problem.mask]  # the values' signs: IdentificationSpec, checked before any computation
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,12 +283,6 @@ class MeasurementNoise:
         """Per-axis standard deviations, shape (3,) or (M, 3) [mm]."""
         return np.sqrt(np.diagonal(self.covariance, axis1=-2, axis2=-1))
 
-    def describe(self) -> dict:
-        """JSON-ready summary (per-point noise summarised by its mean σ)."""
-        std = self.std
-        return {"source": self.source, "per_point": self.per_point,
-                "std_mm": (std.mean(axis=0) if self.per_point else std).tolist()}
-
 
 def measurement_noise(problem, measurement_std=None, measurement_covariance=None, *,
                       method: str = "") -> MeasurementNoise:
@@ -321,16 +303,13 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
     Raises
     ------
     ValueError
-        Naming the option: non-numbers, wrong shape, non-positive or non-finite values.
+        Naming the option: a shape that does not fit the M poses, R not positive definite (the values
+        themselves are checked by :class:`IdentificationSpec`).
     """
     label = f"{method}: " if method else ""
     M = problem.model.n_poses
-    if measurement_covariance is not None:
-        try:
-            cov = np.asarray(measurement_covariance, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{label}measurement_covariance must be a 3x3 matrix [mm²], "
-                             f"got {measurement_covariance!r}") from None
+    if measurement_covariance is not None:  # numbers, finite: IdentificationSpec, before any computation
+        cov = np.asarray(measurement_covariance, dtype=float)
         if cov.shape == (3, 3):
             return MeasurementNoise(check_covariance(cov, 3, "measurement_covariance (R)"), False,
                                     "measurement_covariance")
@@ -346,22 +325,24 @@ def measurement_noise(problem, measurement_std=None, measurement_covariance=None
     if measurement_std is None:
         measurement_std, source = ((problem.position_std, "dataset") if problem.position_std is not None
                                    else (DEFAULT_MEASUREMENT_STD, "default"))
-    try:
-        std = np.asarray(measurement_std, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{label}measurement_std must be a number [mm] (or 3 per axis, or one per point), "
-                         f"got {measurement_std!r}") from None
+    std = np.asarray(measurement_std, dtype=float)  # positive numbers: IdentificationSpec (the dataset's: Dataset)
     shared = std.ndim == 0 or std.shape == (3,)
     if not shared and std.shape not in ((M,), (M, 3)):
         raise ValueError(f"{label}measurement_std must be a scalar, 3 values (x, y, z), {M} values (one per point) "
                          f"or ({M}, 3), got shape {std.shape}")
-    ok = np.isfinite(std) & (std > 0)
-    if not np.all(ok):
-        raise ValueError(f"{label}measurement_std must be positive and finite [mm], got {std[~ok].ravel()[0]}")
     variance = np.broadcast_to((std[:, None] if std.ndim == 1 and not shared else std) ** 2, (3,) if shared else (M, 3))
     cov = np.zeros(variance.shape + (3,))
     cov[..., np.arange(3), np.arange(3)] = variance
     return MeasurementNoise(cov, not shared, source)
+
+
+def options_record(arguments: dict) -> dict:
+    """The options record of a method from its ``locals()`` on entry: without ``problem``, with
+    ``measurement_covariance`` as whether it was given (the matrix is not recorded)."""
+    out = {k: v for k, v in arguments.items() if k != "problem" and not k.startswith("_")}
+    if "measurement_covariance" in out:
+        out["measurement_covariance"] = out["measurement_covariance"] is not None
+    return out
 
 
 def initial_state(problem, x0, name: str = "start", default=None) -> np.ndarray:
@@ -427,5 +408,5 @@ def covariance_option(problem, std, covariance, name: str, *, default=None, semi
         length, angle = (default["mm"], default["rad"]) if isinstance(default, dict) else (default, default)
     else:
         length, angle = (0.0, 0.0) if semidefinite else (None, None)
-    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle, allow_zero=semidefinite)
+    sigma = per_parameter(problem, std, f"{name}_std", length=length, angle=angle)
     return np.diag(sigma**2)

@@ -261,11 +261,7 @@ def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_
 
 def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
-    from kincal.calibration.compare import validate_notebook_parameters
-
     _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA)
-    validate_notebook_parameters(seed=seed, n_identification=n_identification, n_validation=n_validation,
-                                 noise_sigma=noise_sigma, methods=methods)
     _methods_of()("methods", methods)
 
 
