@@ -65,7 +65,6 @@ from kincal.formats.table import data_rows, library_units, parse_numbers, read_r
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
 from kincal.model.dataset import Dataset, DatasetError
-from kincal.model.orientation import matrix_to_rpy
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
 
 __all__ = ["ImportFileError", "ImportMapping", "import_measurements", "read_mapping", "euler_to_rpy"]
@@ -258,7 +257,7 @@ def euler_to_rpy(angles, convention: str) -> np.ndarray:
     angles = np.array(angles, dtype=float)
     if convention == "xyz":
         return angles
-    return matrix_to_rpy(Rotation.from_euler(convention, angles.reshape(-1, 3)).as_matrix()).reshape(angles.shape)
+    return Rotation.from_euler(convention, angles.reshape(-1, 3)).as_euler("xyz").reshape(angles.shape)
 
 
 def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
