@@ -1,17 +1,16 @@
 """Writing an experiment's results: ``metrics.json``, the tables and figures, all or nothing.
 
-A run never overwrites another run's results (:func:`check_output_dir`); files are written into
-a hidden temporary folder and moved into place at the end.
+A run never overwrites another run's results (:func:`check_output_dir`); every file is made
+before the first is written, and each is put in place atomically.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
 import tempfile
 from pathlib import Path
 
+from kincal.io.files import atomic_write
 from kincal.plotting import save_figure
 
 __all__ = ["OUTPUT_FILES", "check_output_dir", "write_outputs"]
@@ -68,26 +67,23 @@ def check_output_dir(output_dir, config: dict | None = None, *, figures=("figure
 def write_outputs(result, output_dir, *, figures: dict | None = None) -> list[Path]:
     """Write an :class:`~kincal.experiments.result.ExperimentResult`'s :data:`OUTPUT_FILES` and, per
     ``{stem: figure}``, ``stem.png`` and ``stem.svg`` into ``output_dir``, all or nothing; returns
-    the paths (FileExistsError: :func:`check_output_dir`)."""
+    the paths (FileExistsError: :func:`check_output_dir`).
+
+    Every file is made first (the figures drawn into a temporary folder), so a failure writes
+    nothing; then each is put in place by :func:`~kincal.io.files.atomic_write`.
+    """
     figures = dict(figures or {})
     folder = check_output_dir(output_dir, result.config, figures=tuple(figures))
     folder.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(dir=folder, prefix=".writing-"))
-    try:
-        result.table3().to_csv(staging / "table3.csv")
-        result.summary().to_csv(staging / "summary.csv")
-        result.estimates().to_csv(staging / "estimates.csv")
-        timings = {label: float(res.run_time_s) for label, res in result.results.items()}
-        (staging / "timings.json").write_text(json.dumps({"run_time_s": timings}, indent=2) + "\n", encoding="utf-8")
-        (staging / "metrics.json").write_text(json.dumps(result.metrics(), indent=2, sort_keys=True) + "\n",
-                                              encoding="utf-8")
+    timings = {label: float(res.run_time_s) for label, res in result.results.items()}
+    contents = {
+        "table3.csv": result.table3().to_csv(), "summary.csv": result.summary().to_csv(),
+        "estimates.csv": result.estimates().to_csv(),
+        "timings.json": json.dumps({"run_time_s": timings}, indent=2) + "\n",
+        "metrics.json": json.dumps(result.metrics(), indent=2, sort_keys=True) + "\n",
+    }
+    with tempfile.TemporaryDirectory(prefix="kincal-figures-") as drawn:
         for stem, fig in figures.items():
-            save_figure(fig, staging / stem)
-        written = []
-        for path in sorted(staging.iterdir()):
-            target = folder / path.name
-            os.replace(path, target)
-            written.append(target)
-        return written
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
+            save_figure(fig, Path(drawn) / stem)
+        contents.update((path.name, path.read_bytes()) for path in Path(drawn).iterdir())
+    return [atomic_write(folder / name, data) for name, data in sorted(contents.items())]
