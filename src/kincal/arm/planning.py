@@ -46,6 +46,7 @@ from kincal.simulation.configurations import (
     default_workcell,
     random_configurations,
 )
+from kincal.simulation.campaign import spawn_streams
 from kincal.simulation.noise import parse_noise
 from kincal.units import DEG
 
@@ -320,14 +321,7 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
     robot = load_robot(robot)
     groups = parse_groups(identify)
     noise_model = parse_noise(noise)
-    seed = None
-    if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
-        seed = int(rng)
-        streams = dict(zip(STREAMS, (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(len(STREAMS)))))
-    elif isinstance(rng, np.random.Generator):
-        streams = dict(zip(STREAMS, rng.spawn(len(STREAMS))))
-    else:
-        raise TypeError(f"rng must be a numpy.random.Generator or an int seed, got {type(rng).__name__}")
+    streams, seed = spawn_streams(rng, STREAMS)
     n = int(n)
     workcell = workcell or default_workcell(robot)
     coverage = coverage_region(robot, coverage)

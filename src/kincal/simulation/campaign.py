@@ -29,13 +29,18 @@ STREAMS = ("truth", "identification_configurations", "validation_configurations"
            "identification_noise", "validation_noise")
 
 
-def _streams(rng) -> tuple[dict, int | None]:
+def spawn_streams(rng, names=STREAMS) -> tuple[dict, int | None]:
+    """One independent child generator per name, and the seed (None when given a Generator).
+
+    ``rng`` is an int seed (children of ``SeedSequence(seed)``) or a numpy Generator
+    (``rng.spawn``); the children come in the order of ``names``.
+    """
     if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
         seed = int(rng)
-        children = np.random.SeedSequence(seed).spawn(len(STREAMS))
-        return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children)}, seed
+        children = np.random.SeedSequence(seed).spawn(len(names))
+        return {name: np.random.default_rng(child) for name, child in zip(names, children)}, seed
     if isinstance(rng, np.random.Generator):
-        return dict(zip(STREAMS, rng.spawn(len(STREAMS)))), None
+        return dict(zip(names, rng.spawn(len(names)))), None
     raise TypeError(f"rng must be a numpy.random.Generator or an int seed, got {type(rng).__name__}")
 
 
@@ -72,7 +77,7 @@ def simulate_campaign(robot, *, truth="memoir", n_identification: int = 100, n_v
         Joints [rad], measured and true SMR positions [mm], ``truth`` and ``metadata``.
     """
     robot = load_robot(robot)
-    streams, seed = _streams(rng)
+    streams, seed = spawn_streams(rng)
     for name, value in (("n_identification", n_identification), ("n_validation", n_validation)):
         if int(value) != value or value < 0:
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
