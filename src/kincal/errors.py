@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import numbers
 
-import numpy as np
-
 
 class InputError(ValueError):
     """Bad input: the message names the file, row, column, parameter or option at fault."""
@@ -52,10 +50,3 @@ def check_integer(name: str, value, low: int | None = None, high: int | None = N
     if (low is not None and value < low) or (high is not None and value > high):
         raise InputError(f"{name} must be a whole number{span}, got {value:,}")
     return value
-
-
-def check_generator(rng, name: str = "rng") -> np.random.Generator:
-    """``rng`` itself if it is a :class:`numpy.random.Generator`; a :class:`TypeError` naming ``name`` otherwise."""
-    if not isinstance(rng, np.random.Generator):
-        raise TypeError(f"{name} must be a numpy.random.Generator, got {type(rng).__name__}")
-    return rng

@@ -34,6 +34,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from kincal.errors import InputError, check_integer
+from kincal.formats.builtin import builtin_robot_names
 from kincal.io.numbers import INTEGER, NUMBER
 from kincal.io.output import check_output_folder, staged_folder
 
@@ -259,9 +260,8 @@ def add_identify(parser, help: str):
 
 # ---------------------------------------------------------------- the shared arguments
 
-#: The robot files shipped in kincal/robots, as :func:`kincal.formats.robots.builtin_robot_names` lists them
-#: (read here: that module loads numpy and scipy, which ``kincal --help`` should not wait for).
-BUILTIN_ROBOTS = tuple(sorted(p.stem for p in (Path(__file__).resolve().parents[1] / "robots").glob("*.toml")))
+#: The robots shipped with kincal (:mod:`kincal.formats.builtin` loads neither numpy nor scipy).
+BUILTIN_ROBOTS = tuple(builtin_robot_names())
 ROBOT_HELP = f"built-in robot name ({', '.join(BUILTIN_ROBOTS)}), robot file (TOML) or URDF"
 
 

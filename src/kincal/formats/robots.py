@@ -8,16 +8,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from kincal.formats.builtin import BUILTIN_DIR, builtin_robot_names
 from kincal.formats.robot_file import read_robot_file
 from kincal.formats.urdf import read_urdf
 from kincal.model.robot import Robot, RobotError
-
-_BUILTIN_DIR = Path(__file__).resolve().parents[1] / "robots"
-
-
-def builtin_robot_names() -> list[str]:
-    """Names of the robots shipped with kincal (``kincal fk NAME``)."""
-    return sorted(p.stem for p in _BUILTIN_DIR.glob("*.toml"))
 
 
 def load_robot(robot) -> Robot:
@@ -39,7 +33,7 @@ def load_robot(robot) -> Robot:
         return robot
     text = str(robot)
     path = Path(text)
-    builtin = _BUILTIN_DIR / f"{text.lower()}.toml"
+    builtin = BUILTIN_DIR / f"{text.lower()}.toml"
     bare = not (path.suffix or "/" in text or "\\" in text)
     if bare and builtin.exists():  # a built-in name wins over a file or folder of that name: ./ur5 is the file
         return read_robot_file(builtin)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.errors import InputError, check_generator
+from kincal.errors import InputError
 from kincal.formats.robots import load_robot
 from kincal.model.kinematics import check_joints, forward_kinematics, joint_frames
 from kincal.model.robot import Robot
@@ -518,7 +518,8 @@ def random_configurations(robot, n: int, rng: np.random.Generator, *, workcell: 
         Fewer than ``n`` valid configurations within ``max_candidates``.
     """
     robot = load_robot(robot)
-    check_generator(rng)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     n = int(n)
     if n < 0:
         raise ValueError(f"n must be non-negative, got {n}")

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.errors import InputError, check_generator
+from kincal.errors import InputError
 from kincal.formats.dataset import MAX_ABS_LENGTH_MM
 from kincal.units import LENGTH_TO_MM
 
@@ -76,7 +76,8 @@ class NoiseModel:
 
     def sample(self, rng: np.random.Generator, true_positions, tracker_position=None) -> np.ndarray:
         """Measured positions ``(..., 3)`` [mm] for true SMR positions ``(..., 3)`` [mm]."""
-        check_generator(rng)
+        if not isinstance(rng, np.random.Generator):
+            raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         p = _positions(true_positions)
         measured = p + self.error(rng, p, tracker_position)
         bad = ~(np.abs(measured) <= MAX_MEASURED_MM)

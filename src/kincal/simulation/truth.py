@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.errors import InputError, check_generator
+from kincal.errors import InputError
 from kincal.formats.robots import load_robot
 from kincal.model.robot import Robot
 from kincal.published import table3_deviations
@@ -44,7 +44,8 @@ def memoir_deviations(robot) -> dict[str, float]:
 def realistic_deviations(robot, rng: np.random.Generator) -> np.ndarray:
     """Seeded Gaussian deviations of manufacturing size, shape (4 n,), order (III.8)."""
     robot = load_robot(robot)
-    check_generator(rng)
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
     n = robot.n_joints
     sigma = np.repeat([REALISTIC_SIGMA[k] for k in ("alpha", "a", "d", "theta")], n)
     return rng.normal(size=4 * n) * sigma
