@@ -56,3 +56,15 @@ def test_a_file_that_is_not_a_pdf_is_reported(tmp_path):
     run = _run(tmp_path, TITLES)
     (run / "book.pdf").write_text("<html>not a pdf</html>")
     assert check_run.pdf_problems(run, run / "book" / "_build" / "html") == [f"not a PDF: {run / 'book.pdf'}"]
+
+
+def test_a_page_that_shows_the_checkout_path_is_reported(tmp_path):
+    checkout = tmp_path / "some" / "checkout"
+    run = _run(tmp_path, TITLES)
+    api = run / "book" / "_build" / "html" / "api.html"
+    api.write_text(f"<dt><em class=\"sig-param\">pages=PosixPath('{checkout}/book/exercises')</em></dt>")
+    found = [p for p in check_run.problems(run, None, checkout=checkout) if "checkout path" in p]
+    assert found == [f"shows the build machine's checkout path {str(checkout)!r}: {api}: "
+                     f"\"pages=PosixPath('{checkout}/book/exercises')\""]
+    api.write_text("<dt><em class=\"sig-param\">pages=None</em></dt>")
+    assert not [p for p in check_run.problems(run, None, checkout=checkout) if "checkout path" in p]

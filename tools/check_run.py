@@ -4,7 +4,9 @@ Usage: python tools/check_run.py [--newer-than FILE] RUN_DIR
 
 Every file of REQUIRED exists, is non-empty and (with --newer-than) newer than FILE; run.json says
 the run is complete; every extra run of notebooks/runs.toml has a book page with its own title; no
-page loads anything from a CDN and every page with math loads the local MathJax; book.pdf holds
+page loads anything from a CDN, shows the path of the checkout it was built in (a reader has no use
+for the build machine's folders: an absolute default in an API signature, a printed path) and every
+page with math loads the local MathJax; book.pdf holds
 every chapter's title and no raw TeX (its text by ``pdftotext``, else the single-page HTML it was
 printed from).  Exits 1 with one line per problem.
 """
@@ -37,10 +39,13 @@ REQUIRED: list[str] = [
 #: TeX that MathJax typesets: in the PDF's text it means an equation was printed untypeset.
 RAW_TEX = re.compile(r"\$\$|\\begin\{|\\end\{|\\frac\{|\\mathrm\{|\\left[(\[]")
 
+#: The checkout this tool belongs to (the main job builds the book in it).
+CHECKOUT = Path(__file__).resolve().parents[1]
+
 REMOTE = re.compile(r"""(src|href)=["'](https?:)?//[^"']*(mathjax|jsdelivr|cdnjs|unpkg|googleapis)""", re.I)
 
 
-def problems(run: Path, newer_than: float | None) -> list[str]:
+def problems(run: Path, newer_than: float | None, checkout: Path = CHECKOUT) -> list[str]:
     found = []
     for name in REQUIRED:
         path = run / name
@@ -76,6 +81,11 @@ def problems(run: Path, newer_than: float | None) -> list[str]:
         text = page.read_text(encoding="utf-8", errors="replace")
         if REMOTE.search(text):
             found.append(f"loads a remote script or style: {page}")
+        if str(checkout) in text:
+            at = text.index(str(checkout))
+            end = text.find("<", at)
+            shown = html_text(text[text.rfind(">", 0, at) + 1:end if end > 0 else at + 200])
+            found.append(f"shows the build machine's checkout path {str(checkout)!r}: {page}: {shown!r}")
         if ("\\(" in text or "\\[" in text or 'class="math' in text) and "_mathjax/tex-chtml.js" not in text:
             found.append(f"has math but does not load the local MathJax: {page}")
     if pages and not (html / "_static" / "_mathjax" / "tex-chtml.js").exists():

@@ -56,11 +56,12 @@ NOTEBOOK_DIR = Path(__file__).resolve().parents[3] / "exercises"
 NO_STATEMENT = "*(Statement: write it in this cell, above the line “How it is checked”.)*"
 
 
-def checked_statements(pages: Path = BOOK_PAGES) -> dict[str, str]:
-    """``{exercise function: its "How it is checked" sentence}``, read from the ``{exercise}`` blocks of the book."""
+def checked_statements() -> dict[str, str]:
+    """``{exercise function: its "How it is checked" sentence}``, read from the ``{exercise}`` blocks of
+    the book's pages (:data:`BOOK_PAGES`)."""
     functions = {e.label: name for name, e in EXERCISES.items()}
     out = {}
-    for page in sorted(Path(pages).glob("*.md")):
+    for page in sorted(BOOK_PAGES.glob("*.md")):
         for block in re.findall(r"^:::\{exercise\}.*?^:::$", page.read_text(encoding="utf-8"), flags=re.S | re.M):
             label = re.search(r"^:label: (\S+)$", block, flags=re.M).group(1)
             out[functions[label]] = re.search(r"^\*\*How it is checked:\*\* (.+)$", block, flags=re.M).group(1)
