@@ -56,10 +56,9 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     """
     options = options_record(locals())  # sigma's words: check_options
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lse")
-    chol = noise.cholesky
     J = problem.model.jacobian()[..., problem.mask]  # (M, 3, n) at nominal
-    Jw = identifiability.stack(np.linalg.solve(chol, J))
-    yw = np.linalg.solve(chol, problem.residual_at_nominal[..., None])[..., 0].ravel()
+    Jw = identifiability.stack(noise.whiten(J))
+    yw = noise.whiten(problem.residual_at_nominal).ravel()
     info = identifiability.analyse(Jw, [str(i) for i in range(Jw.shape[1])], rtol=rtol)
     y_scaled, *_ = np.linalg.lstsq(Jw * info.scale, yw, rcond=rtol)
     x = info.scale * y_scaled
@@ -114,7 +113,6 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     noise = measurement_noise(problem, measurement_std, measurement_covariance, method="lm")
     x_start = initial_state(problem, start)
     chosen = options["solver"] = ("lm" if loss == "linear" else "trf") if solver == "auto" else solver
-    chol = noise.cholesky
     model, mask = problem.model, problem.mask
     iterates = []
 
@@ -131,13 +129,11 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
         return problem.expand(x_start + B @ y)
 
     def residual(y):
-        r = model.positions(full(y)) - problem.measured
-        return np.linalg.solve(chol, r[..., None])[..., 0].ravel()
+        return noise.whiten(model.positions(full(y)) - problem.measured).ravel()
 
     def jacobian(y):
         iterates.append(full(y))
-        J = np.linalg.solve(chol, model.jacobian(full(y))[..., mask])
-        return identifiability.stack(J) @ B
+        return identifiability.stack(noise.whiten(model.jacobian(full(y))[..., mask])) @ B
 
     kwargs = dict(jac=jacobian, method=chosen, xtol=xtol, ftol=ftol, gtol=gtol)
     if chosen != "lm":
@@ -148,7 +144,7 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     x = x_start + B @ solution.x
     J_sol = model.jacobian(problem.expand(x))[..., mask]
     r = residual(solution.x)
-    Jy = identifiability.stack(np.linalg.solve(chol, J_sol)) @ B
+    Jy = identifiability.stack(noise.whiten(J_sol)) @ B
     cov_y, rank = pinv_covariance(Jy, rtol)
     factor = _variance_factor(r, 3 * problem.model.n_poses - rank, sigma)
     cov = factor * (B @ cov_y @ B.T)

@@ -52,9 +52,8 @@ class CalibrationTarget:
         self._pose_models: dict[int, object] = {}
         self._whiteners = None
         if noise is not None and noise.per_point:
-            chol = noise.cholesky  # (M, 3, 3)
-            self._whiteners = np.linalg.inv(chol)
-            self._half_log_det = np.sum(np.log(np.diagonal(chol, axis1=-2, axis2=-1)), axis=-1)  # (M,)
+            self._whiteners = noise.whitener  # (M, 3, 3)
+            self._half_log_det = np.sum(np.log(np.diagonal(noise.cholesky, axis1=-2, axis2=-1)), axis=-1)  # (M,)
 
     @classmethod
     def from_noise(cls, problem: Problem, noise: MeasurementNoise, likelihood="gaussian", dof=4.0,

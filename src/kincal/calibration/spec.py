@@ -25,6 +25,7 @@ turn the fields into the arrays of one :class:`~kincal.calibration.base.Problem`
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -273,10 +274,22 @@ class MeasurementNoise:
         """R of measurement k, shape (3, 3) [mm²]."""
         return self.covariance[k] if self.per_point else self.covariance
 
-    @property
+    @functools.cached_property
     def cholesky(self) -> np.ndarray:
-        """Lower Cholesky factor(s), shape (3, 3) or (M, 3, 3) [mm]."""
+        """Lower Cholesky factor(s) L, R = L Lᵀ, shape (3, 3) or (M, 3, 3) [mm]."""
         return np.linalg.cholesky(self.covariance)
+
+    @functools.cached_property
+    def whitener(self) -> np.ndarray:
+        """L⁻¹, shape (3, 3) or (M, 3, 3) [1/mm]: ``whitener @ r`` has identity covariance."""
+        return np.linalg.inv(self.cholesky)
+
+    def whiten(self, values: np.ndarray) -> np.ndarray:
+        """L⁻¹ applied to residuals (M, 3) or Jacobians (M, 3, n) pose by pose; same shape, unitless."""
+        values = np.asarray(values, dtype=float)
+        if values.ndim == 2:
+            return (self.whitener @ values[..., None])[..., 0]
+        return self.whitener @ values
 
     @property
     def std(self) -> np.ndarray:
