@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kincal.model.kinematics import forward_kinematics
+from kincal.model.kinematics import forward_kinematics, use_kernel
 from kincal.model.robot import Robot
 from kincal.formats.robots import rs10n
 from kincal.simulation.configurations import (
@@ -246,6 +246,23 @@ def test_random_configurations_prefix_is_stable():
     a = random_configurations(robot, 40, np.random.default_rng(13))
     b = random_configurations(robot, 90, np.random.default_rng(13))
     assert np.array_equal(a, b[:40])
+
+
+@pytest.mark.parametrize("coverage", ["full", "large", "small"])
+def test_the_compiled_kernel_gives_the_numpy_verdicts_and_campaigns(coverage):
+    """The flange tests on the compiled kernel (SMR and flange axis from two position passes) and on
+    the numpy frames agree on every candidate, so the same seed draws the same configurations."""
+    robot = rs10n()
+    q = np.random.default_rng(21).uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(20000, 6))
+    verdicts, drawn = {}, {}
+    for kernel in ("numpy", "numba"):
+        with use_kernel(kernel):
+            verdicts[kernel] = check_configurations(robot, q, coverage=coverage)
+            drawn[kernel] = random_configurations(robot, 50, np.random.default_rng(22), coverage=coverage)
+    assert verdicts["numpy"]["facing"].any() and not verdicts["numpy"]["facing"].all()
+    for test, passed in verdicts["numpy"].items():
+        assert np.array_equal(verdicts["numba"][test], passed), test
+    assert np.array_equal(drawn["numba"], drawn["numpy"])
 
 
 def test_small_coverage_is_inside_large():

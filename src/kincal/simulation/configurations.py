@@ -32,7 +32,7 @@ import numpy as np
 
 from kincal.errors import InputError
 from kincal.formats.robots import load_robot
-from kincal.model.kinematics import check_joints, forward_kinematics, joint_frames
+from kincal.model.kinematics import check_joints, compiled_kernel, forward_kinematics, joint_frames
 from kincal.model.robot import Robot
 from kincal.units import DEG
 
@@ -389,11 +389,17 @@ CRITERIA = ("floor", "self_collision", "keepout", "facing", "line_of_sight", "co
 
 def _flange_tests(robot, q, workcell, coverage):
     """Cheap tests from one forward-kinematics pass: facing, coverage, SMR above floor."""
-    flange = forward_kinematics(robot, q)  # (M, 4, 4)
-    smr = flange[:, :3, :3] @ robot.smr + flange[:, :3, 3]
+    kernel = compiled_kernel(robot)
+    if kernel is None:
+        flange = forward_kinematics(robot, q)  # (M, 4, 4)
+        smr, axis = flange[:, :3, :3] @ robot.smr + flange[:, :3, 3], flange[:, :3, 2]
+    else:  # the SMR and a point one unit along the flange's z axis from it: two compiled position passes
+        nominal = np.zeros(robot.n_parameters)
+        smr = kernel.positions(robot, q, nominal, robot.tool_point)[0]
+        axis = kernel.positions(robot, q, nominal, robot.tool_point + robot.flange[:3, 2])[0] - smr
     sight = workcell.tracker_position - smr
     distance = np.linalg.norm(sight, axis=1)
-    cos_angle = np.einsum("mi,mi->m", flange[:, :3, 2], sight) / np.where(distance > 0, distance, 1.0)
+    cos_angle = np.einsum("mi,mi->m", axis, sight) / np.where(distance > 0, distance, 1.0)
     facing = (cos_angle >= math.cos(workcell.acceptance_angle)) & (distance > 0)
     inside = coverage.contains(robot, smr, workcell.tracker_position)
     above = smr[:, 2] - workcell.tool_radius - workcell.clearance >= workcell.floor_z
