@@ -10,7 +10,6 @@ changes it by ``J_l(e)⁻¹ ω`` to first order (:func:`left_jacobian_inverse`).
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 __all__ = [
     "angle_between",
@@ -25,12 +24,20 @@ __all__ = [
 ]
 
 
+def _rotation():
+    """scipy's ``Rotation``, imported on first use: ``scipy.spatial`` costs 0.25 s to import, and
+    reading a robot file without a rotation, as every command line does, needs none."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
 def rpy_to_matrix(rpy) -> np.ndarray:
     """Rotations ``Rz(yaw) Ry(pitch) Rx(roll)`` ``(..., 3, 3)`` from ``(roll, pitch, yaw)`` ``(..., 3)`` [rad]."""
     r = np.asarray(rpy, dtype=float)
     if r.shape[-1:] != (3,):
         raise ValueError(f"rpy must have shape (..., 3), got {r.shape}")
-    return Rotation.from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
+    return _rotation().from_euler("xyz", r.reshape(-1, 3)).as_matrix().reshape(r.shape[:-1] + (3, 3))
 
 
 def matrix_to_rpy(rotation) -> np.ndarray:
@@ -77,7 +84,7 @@ def rotation_exp(w) -> np.ndarray:
     w = np.asarray(w, dtype=float)
     if w.shape[-1:] != (3,):
         raise ValueError(f"rotation vectors must have shape (..., 3), got {w.shape}")
-    return Rotation.from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
+    return _rotation().from_rotvec(w.reshape(-1, 3)).as_matrix().reshape(w.shape[:-1] + (3, 3))
 
 
 def rotation_log(R) -> np.ndarray:
