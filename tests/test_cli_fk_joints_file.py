@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from kincal.cli import main
-from kincal.formats.dataset import read_dataset
+from kincal.formats.dataset import read_dataset, read_joints
+from kincal.model.dataset import DatasetError
 from kincal.model.kinematics import smr_positions
 from kincal.formats.robots import load_robot
 from kincal.formats.robot_file import read_robot_file, write_robot_file
@@ -52,11 +53,15 @@ def test_radians_file_to_out_equals_the_library_and_out_is_never_half_written(tm
 
 
 @pytest.mark.parametrize("header, row, message", [
-    ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg", "0,0,0,0,0", "missing column(s) q6"),
+    ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg", "0,0,0,0,0", "has 5 joint columns (q1..q5) but robot 'Kawasaki RS10N' has 6"),
+    ("q1_deg,q2_deg,q4_deg,q5_deg,q6_deg", "0,0,0,0,0", "missing joint column(s) q3"),
+    ("x_mm,y_mm,z_mm", "0,0,0", "no joint columns"),
+    ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "", "no data rows"),
+    ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,0,0,0,9000", "column 'q6_deg': 9000 is impossible"),
     ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,x,0,0,0", "data row 1 (file line 2), column 'q3_deg'"),
     ("q1_deg,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,nan,0,0,0", "is not a finite number"),
     ("q1_deg,q2_rad,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,0,0,0,0", "mixed angle units"),
-    ("q1_mm,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,0,0,0,0", "joint 1 is revolute"),
+    ("q1_mm,q2_deg,q3_deg,q4_deg,q5_deg,q6_deg", "0,0,0,0,0,0", "joint 1 of robot 'Kawasaki RS10N' is revolute"),
 ])
 def test_bad_joints_files_exit_2_naming_the_fault(tmp_path, capsys, header, row, message):
     path = tmp_path / "bad.csv"
@@ -64,6 +69,19 @@ def test_bad_joints_files_exit_2_naming_the_fault(tmp_path, capsys, header, row,
     assert main(["fk", "rs10n", "--joints-file", str(path)]) == 2
     err = capsys.readouterr().err
     assert message in err and "bad.csv" in err
+
+
+def test_the_joints_reader_is_the_datasets_and_ignores_other_columns(tmp_path):
+    """read_joints reads the joint columns of a measurement file exactly as read_dataset does."""
+    data = EXAMPLES / "ur5-tracker" / "identification.csv"
+    np.testing.assert_array_equal(read_joints(data, "ur5"), read_dataset(data, "ur5").joints)
+    path = tmp_path / "named.csv"
+    path.write_text("name,q2_rad,q1_rad,comment\nA,0.5,0.25,first\n")
+    ur5 = load_robot("ur5")
+    with pytest.raises(DatasetError, match=r"file has 2 joint columns \(q1..q2\) but robot 'Universal Robots UR5' has 6"):
+        read_joints(path, ur5)
+    path.write_text("name,q2_rad,q1_rad,q3_rad,q4_rad,q5_rad,q6_rad,comment\nA,2,1,3,4,5,6,first\nB,-1,-2,0,0,0,0,\n")
+    np.testing.assert_array_equal(read_joints(path, ur5), [[1, 2, 3, 4, 5, 6], [-2, -1, 0, 0, 0, 0]])
 
 
 def test_out_needs_a_joints_file_and_one_configuration_source_only(tmp_path, capsys):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import re
 import sys
 from typing import TYPE_CHECKING
 
@@ -10,9 +9,7 @@ from kincal.cli.arguments import (EXIT_FAILURE, EXIT_OK, EXIT_USAGE, add_angle_u
                                   add_robot, integer, logger)
 from kincal.errors import InputError
 from kincal.io.csv import format_csv
-from kincal.io.csv import rows as csv_rows
-from kincal.io.files import atomic_write, read_input
-from kincal.io.numbers import is_number_text
+from kincal.io.files import atomic_write
 from kincal.io.output import check_output_file
 
 if TYPE_CHECKING:
@@ -96,86 +93,16 @@ def run(args) -> int:
     return 0
 
 
-_JOINT_COLUMN = re.compile(r"^q(\d+)_([a-z]+)$")
-
-
-def read_joints_file(path, robot) -> np.ndarray:
-    """The joint columns of a CSV, shape (M, n) [rad for revolute, mm for prismatic joints].
-
-    Columns ``q1_<unit>`` … ``qN_<unit>`` as in a measurement file (:mod:`kincal.formats.dataset`): one angle
-    unit (deg or rad) for the revolute joints, mm or m for the prismatic ones; other columns are
-    ignored, so a measurement file is a joints file too.  Read once through :mod:`kincal.io`
-    (a regular file, size-limited; numbers in the strict syntax of :mod:`kincal.io.numbers`).
-
-    Raises
-    ------
-    InputError
-        Naming the file, and the data row (file line = row + 1) and column at fault.
-    """
-    import numpy as np
-
-    from kincal.formats.dataset import MAX_FILE_BYTES
-    from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
-
-    where = f"joints file {str(path)!r}"
-    raw = read_input(path, "joints file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError:
-        raise InputError(f"{where} is not a UTF-8 text file") from None
-    rows = [r for r in csv_rows(text, where) if any(cell.strip() for cell in r)]
-    if len(rows) < 2:
-        raise InputError(f"{where} has no configurations (expected a header q1_deg,...,q{robot.n_joints}_deg "
-                         "and one row per configuration)")
-    header = [h.strip() for h in rows[0]]
-    columns = {}
-    for k, name in enumerate(header):
-        m = _JOINT_COLUMN.match(name)
-        if m:
-            if int(m.group(1)) in columns:
-                raise InputError(f"{where}: joint {m.group(1)} appears twice (column {k + 1}, {name!r})")
-            columns[int(m.group(1))] = (k, m.group(2))
-    expected = list(range(1, robot.n_joints + 1))
-    if sorted(columns) != expected:
-        missing = [f"q{j}" for j in expected if j not in columns]
-        extra = [f"q{j}" for j in sorted(columns) if j not in expected]
-        raise InputError(f"{where}: robot {robot.name!r} has {robot.n_joints} joints; "
-                         + (f"missing column(s) {', '.join(missing)}" if missing else
-                            f"extra column(s) {', '.join(extra)}") + " (q1_deg… or q1_rad…)")
-    scale = np.empty(robot.n_joints)
-    angle_units = set()
-    for j, kind in zip(expected, robot.joint_types):
-        k, unit = columns[j]
-        table = ANGLE_TO_RAD if kind == "R" else LENGTH_TO_MM
-        if unit not in table:
-            raise InputError(f"{where}: column {header[k]!r}: joint {j} is {'revolute' if kind == 'R' else 'prismatic'}, "
-                             f"its unit must be one of {', '.join(table)}")
-        angle_units |= {unit} if kind == "R" else set()
-        scale[j - 1] = table[unit]
-    if len(angle_units) > 1:
-        raise InputError(f"{where}: mixed angle units ({', '.join(sorted(angle_units))}); use one for every joint")
-    q = np.empty((len(rows) - 1, robot.n_joints))
-    for r, row in enumerate(rows[1:], start=1):
-        for j in expected:
-            k = columns[j][0]
-            cell = row[k].strip() if k < len(row) else ""
-            value = float(cell) if is_number_text(cell) else np.nan
-            if not np.isfinite(value):
-                raise InputError(f"{where}: data row {r} (file line {r + 1}), column {header[k]!r}: "
-                                 f"{cell!r} is not a finite number")
-            q[r - 1, j - 1] = value
-    return q * scale
-
-
 def run_joints_file(args, robot) -> int:
     """``--joints-file``: the SMR position of every configuration, as CSV ``x_mm,y_mm,z_mm`` (world frame)."""
     import numpy as np
 
+    from kincal.formats.dataset import read_joints
     from kincal.model.compliance import actual_joints
     from kincal.model.kinematics import smr_positions
 
     out = None if args.out is None else check_output_file(args.out, force=args.force, inputs=[args.joints_file])
-    q = read_joints_file(args.joints_file, robot)
+    q = read_joints(args.joints_file, robot)
     outside = ~robot.within_limits(q)
     if outside.any():
         rows = np.flatnonzero(outside) + 1

@@ -19,9 +19,8 @@ import numpy as np
 
 from kincal.arm.compensation import solve_ik
 from kincal.cli import main
-from kincal.cli.fk import read_joints_file
 from kincal.errors import MissingFileError, check_integer
-from kincal.formats.dataset import write_dataset
+from kincal.formats.dataset import read_joints, write_dataset
 from kincal.model.dataset import Dataset
 from kincal.formats.robots import load_robot
 from kincal.io.csv import write_csv
@@ -94,7 +93,7 @@ def measure_planned_campaign(true_arm: Robot, plan_dir, out_dir, *, noise: str, 
     out.mkdir(parents=True, exist_ok=True)
     paths = {}
     for group, name in (("identification", "poses.csv"), ("validation", "validation_poses.csv")):
-        joints = read_joints_file(Path(plan_dir) / name, true_arm)
+        joints = read_joints(Path(plan_dir) / name, true_arm)
         true_positions = smr_positions(true_arm, joints)
         measured = noise_model.sample(rng, true_positions, true_arm.base[:3, 3])
         data = Dataset(joints=joints, positions=measured, robot=nominal_name, true_positions=true_positions,

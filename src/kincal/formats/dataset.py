@@ -267,6 +267,45 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
                    **arrays)
 
 
+def read_joints(path, robot) -> np.ndarray:
+    """The joint values of a CSV with a dataset's joint columns, shape (M, n) [rad, mm].
+
+    The columns ``q1_<unit>`` … ``qN_<unit>`` follow the rules of :func:`read_dataset` (one angle unit,
+    the robot's joint count and types, finite values within two turns or 100 m); every other column is
+    ignored, so a measurement file is a joints file too.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    robot : Robot or str
+
+    Raises
+    ------
+    DatasetError
+        Naming the file, and the data row (file line) and column at fault.
+    """
+    path = Path(path)
+    where = str(path)
+    text, _ = _read_text(path, where)
+    robot = load_robot(robot)
+    names = [h.strip() for h in next(read_rows([text[:_header_end(text)].strip("\r\n")], where, DatasetError,
+                                               skipinitialspace=True), [])]
+    joints: dict[int, tuple[int, str]] = {}
+    for k, name in enumerate(names):
+        if m := _Q_RE.match(name):
+            _add_joint_column(joints, names, k, m, where)
+    joint_columns, types, angle_unit = _joint_layout(joints, names, where, robot)
+    length_unit = _one_unit([(names[k], u) for k, u in joint_columns if u in LENGTH_TO_MM], "length units",
+                            "use one length unit for the prismatic joints", where)
+    rows = _Cells(text, len(names), where).all()
+    if not rows:
+        raise DatasetError(f"{where}: no data rows (expected one row of joint values per configuration)")
+    columns = [k for k, _ in joint_columns]
+    values = parse_numbers(rows, columns, names, where, DatasetError)
+    block = _joint_block(list(range(len(columns))), types, angle_unit or "deg", length_unit or "mm", robot)
+    return library_units(values, rows, columns, names, [block], where, DatasetError)["joints"]
+
+
 def _read_text(path: Path, where: str) -> tuple[str, str]:
     """The decoded text of a dataset file (read once) and the SHA-256 of its bytes."""
     try:
@@ -289,33 +328,16 @@ def _parse_header(header: list[str], where: str, robot) -> _Header:
     """Map column names to joints and positions; validate names, duplicates, completeness and units."""
     names = [h.strip() for h in header]
     joints, positions, true_positions = _classify_columns(names, where, robot)
-    if not joints:
-        raise DatasetError(f"{where}: no joint columns (expected q1_deg… or q1_rad…)")
-    n = max(joints)
-    missing = [f"q{j}" for j in range(1, n + 1) if j not in joints]
-    if missing:
-        raise DatasetError(f"{where}: missing joint column(s) {', '.join(missing)} (joints numbered 1..{n})")
-    if robot is not None and n != robot.n_joints:
-        raise DatasetError(f"{where}: file has {n} joint columns (q1..q{n}) but robot {robot.name!r} has "
-                           f"{robot.n_joints} joints")
+    joint_columns, types, angle_unit = _joint_layout(joints, names, where, robot)
     for label, suffix, group, required in (("position", "", positions, True),
                                            ("true position", "_true", true_positions, False)):
         absent = [a for a in "xyz" if a not in group]
         if absent and (group or required):
             raise DatasetError(f"{where}: missing {label} column(s) "
                                + ", ".join(f"{a}{suffix}_<unit>" for a in absent))
-    joint_columns = [joints[j] for j in range(1, n + 1)]
-    angle_unit = _one_unit([(names[k], u) for k, u in joint_columns if u in ANGLE_TO_RAD], "angle units",
-                           "use one angle unit for all revolute joints", where)
     length_unit = _one_unit([(names[k], u) for k, u in joint_columns if u in LENGTH_TO_MM]
                             + [(names[k], u) for k, u in [*positions.values(), *true_positions.values()]],
                             "length units", "use one length unit for the whole file", where)
-    types = tuple("R" if u in ANGLE_TO_RAD else "P" for _, u in joint_columns)
-    kind = {"R": "revolute (deg/rad)", "P": "prismatic (mm/m)"}
-    for j, (t, want) in enumerate(zip(types, robot.joint_types if robot is not None else types), start=1):
-        if t != want:
-            raise DatasetError(f"{where}: column {names[joints[j][0]]!r} is a {kind[t]} joint but joint {j} of "
-                               f"robot {robot.name!r} is {kind[want]}")
     order = [k for k, _ in joint_columns] + [positions[a][0] for a in "xyz"]
     order += [true_positions[a][0] for a in "xyz"] if true_positions else []
     return _Header(names, order, types, angle_unit or "deg", length_unit or "mm", bool(true_positions))
@@ -337,16 +359,7 @@ def _classify_columns(names: list[str], where: str, robot):
         if _EXTRA_RE.match(name):
             continue  # optional full-pose columns: read by _pose_extras
         if m := _Q_RE.match(name):
-            number, unit = int(m.group(1)), m.group(2)
-            if unit not in ANGLE_TO_RAD and unit not in LENGTH_TO_MM:
-                raise DatasetError(f"{where}: column {name!r} has unknown unit {unit!r} (joint columns end in _deg "
-                                   "or _rad for revolute, _mm or _m for prismatic joints)")
-            if number < 1:
-                raise DatasetError(f"{where}: column {name!r}: joints are numbered from 1")
-            if number in joints:
-                raise DatasetError(f"{where}: joint {number} appears twice, as {names[joints[number][0]]!r} and "
-                                   f"{name!r}")
-            joints[number] = (k, unit)
+            _add_joint_column(joints, names, k, m, where)
         elif m := _P_RE.match(name):
             axis, true, unit = m.groups()
             if unit not in LENGTH_TO_MM:
@@ -360,6 +373,44 @@ def _classify_columns(names: list[str], where: str, robot):
                                "q1_<unit>…qN_<unit> (deg/rad/mm/m), x_<unit>, y_<unit>, z_<unit> (mm/m) and "
                                "optionally x_true_<unit>…")
     return joints, positions, true_positions
+
+
+def _add_joint_column(joints: dict, names: list[str], k: int, match: re.Match, where: str) -> None:
+    """Record column k (``q<number>_<unit>``, matched by ``_Q_RE``) in ``joints``; refuse an unknown unit,
+    joint 0 and a joint named twice."""
+    name, number, unit = names[k], int(match.group(1)), match.group(2)
+    if unit not in ANGLE_TO_RAD and unit not in LENGTH_TO_MM:
+        raise DatasetError(f"{where}: column {name!r} has unknown unit {unit!r} (joint columns end in _deg "
+                           "or _rad for revolute, _mm or _m for prismatic joints)")
+    if number < 1:
+        raise DatasetError(f"{where}: column {name!r}: joints are numbered from 1")
+    if number in joints:
+        raise DatasetError(f"{where}: joint {number} appears twice, as {names[joints[number][0]]!r} and {name!r}")
+    joints[number] = (k, unit)
+
+
+def _joint_layout(joints: dict, names: list[str], where: str, robot) -> tuple[list, tuple, str | None]:
+    """The joint columns ``[(column, unit)]`` in joint order, the joint types and the angle unit, checked:
+    joints 1..n all present, n and the types those of ``robot`` (if given), one angle unit."""
+    if not joints:
+        raise DatasetError(f"{where}: no joint columns (expected q1_deg… or q1_rad…)")
+    n = max(joints)
+    missing = [f"q{j}" for j in range(1, n + 1) if j not in joints]
+    if missing:
+        raise DatasetError(f"{where}: missing joint column(s) {', '.join(missing)} (joints numbered 1..{n})")
+    if robot is not None and n != robot.n_joints:
+        raise DatasetError(f"{where}: file has {n} joint columns (q1..q{n}) but robot {robot.name!r} has "
+                           f"{robot.n_joints} joints")
+    joint_columns = [joints[j] for j in range(1, n + 1)]
+    angle_unit = _one_unit([(names[k], u) for k, u in joint_columns if u in ANGLE_TO_RAD], "angle units",
+                           "use one angle unit for all revolute joints", where)
+    types = tuple("R" if u in ANGLE_TO_RAD else "P" for _, u in joint_columns)
+    kind = {"R": "revolute (deg/rad)", "P": "prismatic (mm/m)"}
+    for j, (t, want) in enumerate(zip(types, robot.joint_types if robot is not None else types), start=1):
+        if t != want:
+            raise DatasetError(f"{where}: column {names[joints[j][0]]!r} is a {kind[t]} joint but joint {j} of "
+                               f"robot {robot.name!r} is {kind[want]}")
+    return joint_columns, types, angle_unit
 
 
 def _one_unit(columns, what: str, advice: str, where: str) -> str | None:
@@ -382,19 +433,25 @@ def _read_values(text: str, names: list[str], where: str):
 
 def _blocks(header: _Header, robot) -> list:
     """The :func:`~kincal.formats.table.library_units` blocks of joints, positions and true positions."""
-    n, order = len(header.types), header.order
-    to_rad, to_mm = ANGLE_TO_RAD[header.angle_unit], LENGTH_TO_MM[header.length_unit]
-    reach = np.abs(robot.joint_limits).max(axis=1) if robot is not None else np.zeros(n)
-    bounds = np.where(np.array(header.types) == "R", np.maximum(MAX_ABS_ANGLE_TURNS * 2 * math.pi, reach),
-                      np.maximum(MAX_ABS_LENGTH_MM, reach))
-    why = [_why(f"{bound / to_rad:g} {header.angle_unit} ({bound / (2 * math.pi):g} turns)",
-                "degrees written in a _rad column?" if header.angle_unit == "rad" else "check the values")
-           if kind == "R" else _why_length(bound, header.length_unit) for kind, bound in zip(header.types, bounds)]
-    blocks = [("joints", order[:n], joint_factors(header.types, header.angle_unit, header.length_unit), bounds, why),
+    n, order, to_mm = len(header.types), header.order, LENGTH_TO_MM[header.length_unit]
+    blocks = [_joint_block(order[:n], header.types, header.angle_unit, header.length_unit, robot),
               ("positions", order[n:n + 3], to_mm, MAX_ABS_LENGTH_MM, _why_length(MAX_ABS_LENGTH_MM, header.length_unit))]
     if header.has_true:
         blocks.append(("true_positions", order[n + 3:], to_mm, MAX_ABS_LENGTH_MM, blocks[-1][-1]))
     return blocks
+
+
+def _joint_block(part: list, types: tuple, angle_unit: str, length_unit: str, robot) -> tuple:
+    """The :func:`~kincal.formats.table.library_units` block of the joint values in the columns ``part``
+    of the values read: to rad and mm, and no larger than two turns or 100 m (or the robot's limits)."""
+    to_rad = ANGLE_TO_RAD[angle_unit]
+    reach = np.abs(robot.joint_limits).max(axis=1) if robot is not None else np.zeros(len(types))
+    bounds = np.where(np.array(types) == "R", np.maximum(MAX_ABS_ANGLE_TURNS * 2 * math.pi, reach),
+                      np.maximum(MAX_ABS_LENGTH_MM, reach))
+    why = [_why(f"{bound / to_rad:g} {angle_unit} ({bound / (2 * math.pi):g} turns)",
+                "degrees written in a _rad column?" if angle_unit == "rad" else "check the values")
+           if kind == "R" else _why_length(bound, length_unit) for kind, bound in zip(types, bounds)]
+    return "joints", part, joint_factors(types, angle_unit, length_unit), bounds, why
 
 
 def _why_length(bound: float, unit: str) -> str:
