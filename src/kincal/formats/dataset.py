@@ -72,7 +72,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.formats.robots import load_robot
-from kincal.formats.table import check_finite, data_rows, library_units, parse_numbers, read_rows, suggest
+from kincal.formats.table import (LazyRows, check_finite, fast_values, header_cells_of, library_units, parse_numbers,
+                                  suggest)
 from kincal.io.csv import format_csv as format_table
 from kincal.io.files import InputFileError, atomic_write, read_input
 from kincal.io.json import read_json, to_jsonable
@@ -99,7 +100,6 @@ _MAX_LISTED = 10
 _Q_RE = re.compile(r"^q(\d+)_([a-z]+)$")
 _P_RE = re.compile(r"^([xyz])(_true)?_([a-z]+)$")
 _EXTRA_RE = re.compile(r"^(s[xyz]|s?r[xyz])_([a-z]+)$|^temperature_degc$")
-_HEADER = re.compile(r"(?:[^\S\n]*\n)*[^\n]*")  # blank lines, then the header line (up to its \n)
 
 #: Optional column groups: Dataset attribute, column prefixes, kind of unit.
 _EXTRA_GROUPS = (
@@ -250,7 +250,7 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     where = str(path)
     text, csv_sha256 = _read_text(path, where)
     robot = load_robot(robot) if robot is not None else None
-    header_cells = next(read_rows([text[:_header_end(text)].strip("\r\n")], where, DatasetError, skipinitialspace=True), [])
+    header_cells = header_cells_of(text, where, DatasetError)
     if not any(h.strip() for h in header_cells):
         raise DatasetError(f"{where}: {_EMPTY}")
     header = _parse_header(header_cells, where, robot)
@@ -288,8 +288,7 @@ def read_joints(path, robot) -> np.ndarray:
     where = str(path)
     text, _ = _read_text(path, where)
     robot = load_robot(robot)
-    names = [h.strip() for h in next(read_rows([text[:_header_end(text)].strip("\r\n")], where, DatasetError,
-                                               skipinitialspace=True), [])]
+    names = [h.strip() for h in header_cells_of(text, where, DatasetError)]
     joints: dict[int, tuple[int, str]] = {}
     for k, name in enumerate(names):
         if m := _Q_RE.match(name):
@@ -297,9 +296,7 @@ def read_joints(path, robot) -> np.ndarray:
     joint_columns, types, angle_unit = _joint_layout(joints, names, where, robot)
     length_unit = _one_unit([(names[k], u) for k, u in joint_columns if u in LENGTH_TO_MM], "length units",
                             "use one length unit for the prismatic joints", where)
-    rows = _Cells(text, len(names), where).all()
-    if not rows:
-        raise DatasetError(f"{where}: no data rows (expected one row of joint values per configuration)")
+    rows = LazyRows(text, len(names), where, DatasetError).all()
     columns = [k for k, _ in joint_columns]
     values = parse_numbers(rows, columns, names, where, DatasetError)
     block = _joint_block(list(range(len(columns))), types, angle_unit or "deg", length_unit or "mm", robot)
@@ -424,8 +421,8 @@ def _one_unit(columns, what: str, advice: str, where: str) -> str | None:
 
 
 def _read_values(text: str, names: list[str], where: str):
-    """Every data cell as a float (M, n_columns) in file column order, and the cells as text (:class:`_Cells`)."""
-    values, rows = _fast_values(text, len(names)), _Cells(text, len(names), where)
+    """Every data cell as a float (M, n_columns) in file column order, and the cells as text (:class:`~kincal.formats.table.LazyRows`)."""
+    values, rows = fast_values(text, len(names)), LazyRows(text, len(names), where, DatasetError)
     if values is None:
         return parse_numbers(rows.all(), range(len(names)), names, where, DatasetError), rows
     return check_finite(values, rows, range(len(names)), names, where, DatasetError), rows  # loadtxt reads nan/inf
@@ -570,68 +567,3 @@ def _row_keys(values: np.ndarray) -> np.ndarray:
     """One opaque key per row (M,), equal for equal rows: one sort of M items (``np.unique(axis=0)`` is slower)."""
     rows = np.ascontiguousarray(values + 0.0)  # + 0.0 turns -0.0 into 0.0
     return rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
-
-
-# ---------------------------------------------------------------------------
-# The fast path: numpy's C reader for a clean file
-# ---------------------------------------------------------------------------
-
-def _fast_values(text: str, width: int) -> np.ndarray | None:
-    """All data rows as floats (M, width) by :func:`numpy.loadtxt`, or None to take the checking path.
-
-    Only a file without quotes whose lines (blank ones inside included) all hold ``width`` numbers
-    is read here, every value to the same double as ``float``; anything else goes to the row-by-row
-    reader, which names the culprit.
-    """
-    end = len(text.rstrip())
-    if '"' in text:
-        return None
-    skip = _header_line(text)
-    n_rows = text.count("\n", 0, end) + 1 - skip
-    if n_rows <= 0:
-        return None
-    try:  # the text already read, never the file again (it may have changed since)
-        values = np.loadtxt(_lines(text), delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    return values if values.shape == (n_rows, width) else None
-
-
-def _lines(text: str, chunk: int = 1 << 20):
-    """The lines of ``text`` (``\\n`` or ``\\r\\n`` ends), split a chunk at a time so memory stays bounded."""
-    start, n = 0, len(text)
-    while start < n:
-        end = text.find("\n", min(start + chunk, n))
-        end = n if end < 0 else end + 1
-        yield from text[start:end].replace("\r\n", "\n").split("\n")[: -1 if text[end - 1] == "\n" else None]
-        start = end
-
-
-def _header_end(text: str) -> int:
-    """Index just after the header line (blank lines before it allowed)."""
-    return _HEADER.match(text).end()
-
-
-def _header_line(text: str) -> int:
-    """Number of lines up to and including the header (blank lines before it allowed)."""
-    return text.count("\n", 0, _header_end(text)) + 1
-
-
-class _Cells:
-    """The data rows' cells (checked by :func:`~kincal.formats.table.data_rows`), split from the text
-    only when first needed: by the checking path, or by a message after the fast path."""
-
-    def __init__(self, text: str, width: int, where: str):
-        self._args, self._rows = (text, width, where), None
-
-    def all(self) -> list[list[str]]:
-        if self._rows is None:
-            text, width, where = self._args
-            reader = read_rows(text[_header_end(text):], where, DatasetError, first_line=_header_line(text),
-                               skipinitialspace=True)
-            next(reader, None)  # the rest of the header line (its line end)
-            self._rows = data_rows(reader, width, where, DatasetError)
-        return self._rows
-
-    def __getitem__(self, r: int) -> list[str]:
-        return self.all()[r]

@@ -5,12 +5,15 @@ with the reader's own error type), :func:`data_rows` (blank lines only at the en
 header column), :func:`parse_numbers` (the strict syntax of :mod:`kincal.io.numbers`, finite values)
 and :func:`library_units` (mm and rad, impossible magnitudes refused).  Each takes ``where`` (the file,
 for messages) and ``error`` (the exception type raised).  Data rows are numbered from 1; data row ``r``
-is file line ``r + 1``.
+is file line ``r + 1``.  A reader that has the whole text takes its header with :func:`header_cells_of`,
+tries :func:`fast_values` (numpy's C reader, for a clean file) and splits the cells only when it must
+(:class:`LazyRows`).
 """
 
 from __future__ import annotations
 
 import difflib
+import re
 
 import numpy as np
 
@@ -18,7 +21,10 @@ from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError
 from kincal.io.numbers import first_non_number
 
-__all__ = ["cell_ref", "check_finite", "data_rows", "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
+__all__ = ["LazyRows", "cell_ref", "check_finite", "data_rows", "fast_values", "header_cells_of", "header_end", "header_line",
+           "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
+
+_HEADER = re.compile(r"(?:[^\S\n]*\n)*[^\n]*")  # blank lines, then the header line (up to its \n)
 
 
 def row_ref(row: int) -> str:
@@ -125,3 +131,73 @@ def library_units(values, rows, columns, names, blocks, where: str, error: type)
             raise error(f"{cell_ref(where, r + 1, names[k])}: {rows[r][k]} is {reason}")
         out[key] = block
     return out
+
+
+# ---------------------------------------------------------------------------
+# A CSV text: its header, and the fast path (numpy's C reader for a clean file)
+# ---------------------------------------------------------------------------
+
+def header_cells_of(text: str, where: str, error: type) -> list[str]:
+    """The cells of the header line of a CSV text (blank lines before it allowed), ``[]`` for none."""
+    return next(read_rows([text[:header_end(text)].strip("\r\n")], where, error, skipinitialspace=True), [])
+
+
+def fast_values(text: str, width: int) -> np.ndarray | None:
+    """All data rows as floats (M, width) by :func:`numpy.loadtxt`, or None to take the checking path.
+
+    Only a file without quotes whose lines (blank ones inside included) all hold ``width`` numbers
+    is read here, every value to the same double as ``float``; anything else goes to the row-by-row
+    reader, which names the culprit.
+    """
+    end = len(text.rstrip())
+    if '"' in text:
+        return None
+    skip = header_line(text)
+    n_rows = text.count("\n", 0, end) + 1 - skip
+    if n_rows <= 0:
+        return None
+    try:  # the text already read, never the file again (it may have changed since)
+        values = np.loadtxt(_lines(text), delimiter=",", skiprows=skip, ndmin=2, dtype=float, comments=None)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    return values if values.shape == (n_rows, width) else None
+
+
+def _lines(text: str, chunk: int = 1 << 20):
+    """The lines of ``text`` (``\\n`` or ``\\r\\n`` ends), split a chunk at a time so memory stays bounded."""
+    start, n = 0, len(text)
+    while start < n:
+        end = text.find("\n", min(start + chunk, n))
+        end = n if end < 0 else end + 1
+        yield from text[start:end].replace("\r\n", "\n").split("\n")[: -1 if text[end - 1] == "\n" else None]
+        start = end
+
+
+def header_end(text: str) -> int:
+    """Index just after the header line (blank lines before it allowed)."""
+    return _HEADER.match(text).end()
+
+
+def header_line(text: str) -> int:
+    """Number of lines up to and including the header (blank lines before it allowed)."""
+    return text.count("\n", 0, header_end(text)) + 1
+
+
+class LazyRows:
+    """The data rows' cells of a CSV text (checked by :func:`data_rows`, errors raised as ``error``),
+    split from the text only when first needed: by the checking path, or by a message after the fast path."""
+
+    def __init__(self, text: str, width: int, where: str, error: type):
+        self._args, self._rows = (text, width, where, error), None
+
+    def all(self) -> list[list[str]]:
+        if self._rows is None:
+            text, width, where, error = self._args
+            reader = read_rows(text[header_end(text):], where, error, first_line=header_line(text),
+                               skipinitialspace=True)
+            next(reader, None)  # the rest of the header line (its line end)
+            self._rows = data_rows(reader, width, where, error)
+        return self._rows
+
+    def __getitem__(self, r: int) -> list[str]:
+        return self.all()[r]
