@@ -285,7 +285,7 @@ class MeasurementNoise:
         return np.linalg.inv(self.cholesky)
 
     def whiten(self, values: np.ndarray) -> np.ndarray:
-        """L⁻¹ applied to residuals (M, 3) or Jacobians (M, 3, n) pose by pose; same shape, unitless."""
+        """L⁻¹ applied pose by pose to residuals (M, 3) [mm] or Jacobians (M, 3, n); same shape, in units of σ."""
         values = np.asarray(values, dtype=float)
         if values.ndim == 2:
             return (self.whitener @ values[..., None])[..., 0]

@@ -25,8 +25,8 @@ __all__ = [
 
 
 def _rotation():
-    """scipy's ``Rotation``, imported on first use: ``scipy.spatial`` costs 0.25 s to import, and
-    reading a robot file without a rotation, as every command line does, needs none."""
+    """scipy's ``Rotation``, imported on first use: ``scipy.spatial`` costs 0.25 s to import, and a
+    command that reads a robot file without a base or tool rotation (``kincal fk``) needs none."""
     from scipy.spatial.transform import Rotation
 
     return Rotation

@@ -388,7 +388,12 @@ CRITERIA = ("floor", "self_collision", "keepout", "facing", "line_of_sight", "co
 
 
 def _flange_tests(robot, q, workcell, coverage):
-    """Cheap tests from one forward-kinematics pass: facing, coverage, SMR above floor."""
+    """Cheap tests from the flange frame: facing, coverage, SMR above floor.
+
+    The SMR and the flange's z axis come from one numpy pass of 4×4 frames, or on the compiled kernel
+    from two position passes (the SMR, and a point one unit along the flange's z axis from it): the
+    same verdicts (``tests/test_simulation_configurations.py``) at twice the candidates per second.
+    """
     kernel = compiled_kernel(robot)
     if kernel is None:
         flange = forward_kinematics(robot, q)  # (M, 4, 4)
