@@ -42,6 +42,35 @@ def test_calibrate_runs_a_registered_method_and_stamps_the_result():
     assert summary["parameters"][RS10N.parameter_index("a2")]["identified"] is True
 
 
+_BLAS_THREADS_SEEN = []
+
+
+@register_method("test-blas-threads")
+def _record_blas_threads(problem):
+    """Records the BLAS thread counts the method runs with."""
+    from threadpoolctl import threadpool_info
+
+    _BLAS_THREADS_SEEN.append({lib["filepath"]: lib["num_threads"] for lib in threadpool_info()
+                               if lib["user_api"] == "blas"})
+    return _one_gauss_newton_step(problem)
+
+
+def test_calibrate_runs_on_one_blas_thread_and_gives_the_threads_back():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    def blas_threads():
+        return {lib["filepath"]: lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    _BLAS_THREADS_SEEN.clear()
+    with threadpool_limits(limits=2, user_api="blas"):  # a process started with two BLAS threads
+        before = blas_threads()
+        calibrate(RS10N, _dataset(np.random.default_rng(3)), "test-blas-threads", mask=["a2"])
+        after = blas_threads()
+    assert before and set(before.values()) == {2}
+    assert _BLAS_THREADS_SEEN == [{path: 1 for path in before}]
+    assert after == before
+
+
 def test_success_and_message_follow_the_alarms():
     """Like scipy's OptimizeResult: ``success`` and a one-line ``message``, derived from the alarms."""
     from kincal.calibration.alarms import Alarm

@@ -26,6 +26,7 @@ from kincal.io.json import to_jsonable
 from kincal.model.error_model import CalibrationModel
 from kincal.model.orientation import rpy_to_matrix
 from kincal.formats.robots import load_robot
+from kincal.workers import one_blas_thread
 
 _METHODS: dict[str, Callable] = {}
 
@@ -466,7 +467,8 @@ def calibrate(robot, dataset: Dataset, method: str = "ekf", *, identify=("dh",),
                       orientation_std=dataset.orientation_std,
                       orientations=None if orientations is None else rpy_to_matrix(orientations))
     start = time.perf_counter()
-    result = _run(function, problem, kwargs, not_used)
+    with one_blas_thread():  # small matrices: a threaded BLAS only adds synchronisation (kincal.workers)
+        result = _run(function, problem, kwargs, not_used)
     result.run_time_s = time.perf_counter() - start
     result.method = method
     result.groups = model.groups
