@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -189,38 +188,32 @@ class ExperimentResult:
         return wording.conclusions(self)
 
     def metrics(self) -> dict:
-        """Machine-readable record of the run (``metrics.json``), JSON-ready."""
+        """Machine-readable record of the run (``metrics.json``), JSON-ready (:func:`~kincal.io.json.to_jsonable`:
+        NaN becomes ``null``, ±inf ``"inf"``/``"-inf"``)."""
         summary = self.summary()
         methods = {}
         for label, res in self.results.items():
-            entry = {"method": res.method, "options": to_jsonable(res.options),
-                     "estimate": dict(zip(self.names, map(float, res.estimate))),
-                     "std": None if res.std is None else dict(zip(self.names, map(float, res.std))),
-                     "delta_e_mm": {k: _finite(v) for k, v in summary.loc[label].items()}}
+            entry = {"method": res.method, "options": res.options, "estimate": dict(zip(self.names, res.estimate)),
+                     "std": None if res.std is None else dict(zip(self.names, res.std)),
+                     "delta_e_mm": dict(summary.loc[label])}
             ie = self.identifiable_error(label)
             entry["identifiable_error"] = {"max_abs_z": ie["max_abs_z"], "chi2": ie["chi2"], "rank": ie["rank"]}
             warnings = res.diagnostics.warnings
             if warnings:
-                entry["warnings"] = to_jsonable(warnings)
+                entry["warnings"] = warnings
             methods[label] = entry
-        conclusions = self.conclusions()
         return to_jsonable({
             "schema": "kincal-experiment/1",
             "config": self.config,
             "robot": self.robot.name,
-            "truth": dict(zip(self.names, map(float, self.truth))),
+            "truth": dict(zip(self.names, self.truth)),
             "noise_floor_mm": self.floor,
-            "delta_e_before_mm": {k: _finite(v) for k, v in summary.loc["before"].items()},
+            "delta_e_before_mm": dict(summary.loc["before"]),
             "methods": methods,
             "identifiability": {k: v.as_dict() for k, v in self.identifiability.items()},
-            "linearisation_error_mm": {"median": float(self.linearisation["median"]), "max": float(self.linearisation["max"])},
-            "conclusions": {k: (v if not isinstance(v, float) else _finite(v)) for k, v in conclusions.items()},
+            "linearisation_error_mm": {key: self.linearisation[key] for key in ("median", "max")},
+            "conclusions": self.conclusions(),
         })
-
-
-def _finite(value):
-    value = float(value)
-    return value if math.isfinite(value) else None
 
 
 def _mean_rms_max(delta_e):

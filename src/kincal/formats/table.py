@@ -21,8 +21,8 @@ from kincal.io.csv import rows as csv_rows
 from kincal.io.files import InputFileError
 from kincal.io.numbers import first_non_number
 
-__all__ = ["LazyRows", "cell_ref", "check_finite", "data_rows", "fast_values", "header_cells_of", "header_end", "header_line",
-           "library_units", "parse_numbers", "read_rows", "row_ref", "suggest"]
+__all__ = ["LazyRows", "cell_ref", "check_finite", "data_rows", "fast_values", "header_cells_of", "library_units",
+           "parse_numbers", "read_rows", "row_ref", "suggest"]
 
 _HEADER = re.compile(r"(?:[^\S\n]*\n)*[^\n]*")  # blank lines, then the header line (up to its \n)
 
@@ -139,7 +139,7 @@ def library_units(values, rows, columns, names, blocks, where: str, error: type)
 
 def header_cells_of(text: str, where: str, error: type) -> list[str]:
     """The cells of the header line of a CSV text (blank lines before it allowed), ``[]`` for none."""
-    return next(read_rows([text[:header_end(text)].strip("\r\n")], where, error, skipinitialspace=True), [])
+    return next(read_rows([text[:_header_end(text)].strip("\r\n")], where, error, skipinitialspace=True), [])
 
 
 def fast_values(text: str, width: int) -> np.ndarray | None:
@@ -152,7 +152,7 @@ def fast_values(text: str, width: int) -> np.ndarray | None:
     end = len(text.rstrip())
     if '"' in text:
         return None
-    skip = header_line(text)
+    skip = _header_line(text)
     n_rows = text.count("\n", 0, end) + 1 - skip
     if n_rows <= 0:
         return None
@@ -173,14 +173,14 @@ def _lines(text: str, chunk: int = 1 << 20):
         start = end
 
 
-def header_end(text: str) -> int:
+def _header_end(text: str) -> int:
     """Index just after the header line (blank lines before it allowed)."""
     return _HEADER.match(text).end()
 
 
-def header_line(text: str) -> int:
+def _header_line(text: str) -> int:
     """Number of lines up to and including the header (blank lines before it allowed)."""
-    return text.count("\n", 0, header_end(text)) + 1
+    return text.count("\n", 0, _header_end(text)) + 1
 
 
 class LazyRows:
@@ -193,7 +193,7 @@ class LazyRows:
     def all(self) -> list[list[str]]:
         if self._rows is None:
             text, width, where, error = self._args
-            reader = read_rows(text[header_end(text):], where, error, first_line=header_line(text),
+            reader = read_rows(text[_header_end(text):], where, error, first_line=_header_line(text),
                                skipinitialspace=True)
             next(reader, None)  # the rest of the header line (its line end)
             self._rows = data_rows(reader, width, where, error)
