@@ -84,6 +84,11 @@ def test_the_joints_reader_is_the_datasets_and_ignores_other_columns(tmp_path):
     np.testing.assert_array_equal(read_joints(path, ur5), [[1, 2, 3, 4, 5, 6], [-2, -1, 0, 0, 0, 0]])
 
 
+def test_a_missing_joints_file_is_named_as_one(tmp_path, capsys):
+    assert main(["fk", "rs10n", "--joints-file", str(tmp_path / "nope.csv")]) == 2
+    assert "joints file" in capsys.readouterr().err
+
+
 def test_out_needs_a_joints_file_and_one_configuration_source_only(tmp_path, capsys):
     assert main(["fk", "rs10n", "--joints", "0,0,0,0,0,0", "--out", str(tmp_path / "x.csv")]) == 2
     assert "--out needs --joints-file" in capsys.readouterr().err

@@ -286,7 +286,7 @@ def read_joints(path, robot) -> np.ndarray:
     """
     path = Path(path)
     where = str(path)
-    text, _ = _read_text(path, where)
+    text, _ = _read_text(path, where, "joints file")
     robot = load_robot(robot)
     names = [h.strip() for h in header_cells_of(text, where, DatasetError)]
     joints: dict[int, tuple[int, str]] = {}
@@ -303,10 +303,10 @@ def read_joints(path, robot) -> np.ndarray:
     return library_units(values, rows, columns, names, [block], where, DatasetError)["joints"]
 
 
-def _read_text(path: Path, where: str) -> tuple[str, str]:
-    """The decoded text of a dataset file (read once) and the SHA-256 of its bytes."""
+def _read_text(path: Path, where: str, what: str = "dataset file") -> tuple[str, str]:
+    """The decoded text of a dataset file (``what`` in messages; read once) and the SHA-256 of its bytes."""
     try:
-        raw = read_input(path, "dataset file", limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
+        raw = read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
         raise DatasetError(str(exc)) from None
     try:
