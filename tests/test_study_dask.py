@@ -15,9 +15,12 @@ import pandas as pd
 import pytest
 
 from kincal.study import run_study, trial, without_timings
-from kincal.study.report import run_sized_study
+from kincal.study.report import local_cluster, run_sized_study
 
 distributed = pytest.importorskip("distributed")
+
+#: The Dask configuration of a cluster's workers that chapter 6 ("Running the full study") gives.
+WORKER_CONFIG = "distributed:\n  nanny:\n    pre-spawn-environ:\n      MALLOC_TRIM_THRESHOLD_: null\n"
 
 #: A tiny study with every sub-study: 6 main trials, 2 pose-sweep trials (the one with 12 poses is a main
 #: trial), 2 perturbed starts (ekf, lm): 9 distinct trials of cheap methods on few poses.
@@ -34,13 +37,28 @@ def test_loky_and_a_two_worker_local_cluster_give_the_local_results():
     local = without_timings(run_study(specs, n_jobs=1, progress_stream=False))
     loky = without_timings(run_study(specs, n_jobs=2, progress_stream=False))
     pd.testing.assert_frame_equal(loky, local, check_exact=True)
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+    with local_cluster(2) as cluster, distributed.Client(cluster) as client:
         with parallel_backend("dask"):
             dask = without_timings(run_study(specs, n_jobs=-1, progress_stream=False))
         workers = client.run(os.getpid)
     assert len(workers) == 2
     pd.testing.assert_frame_equal(dask, local, check_exact=True)
+
+
+def test_the_study_workers_keep_glibcs_own_malloc(monkeypatch):
+    """A Dask nanny gives its worker MALLOC_TRIM_THRESHOLD_=65536 (16 % slower trials); the study's cluster does not.
+
+    The nanny sets the variable in its own process too, so a cluster started with Dask's defaults
+    is also checked to show that the test can tell the two apart.
+    """
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
+    with local_cluster(1) as cluster, distributed.Client(cluster) as client:
+        assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+    with (distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                   dashboard_address=None) as dask_default,
+          distributed.Client(dask_default) as client):
+        assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {"65536"}
+    monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # the default nanny set it here too
 
 
 def _scheduler_address(path, processes, timeout=60.0) -> str:
@@ -60,15 +78,21 @@ def _scheduler_address(path, processes, timeout=60.0) -> str:
 def dask_scheduler(tmp_path):
     """A real ``dask scheduler`` and one single-threaded ``dask worker``, as subprocesses; stopped afterwards.
 
+    The worker reads the Dask configuration chapter 6 gives for the study's workers (``DASK_CONFIG``).
+
     Each runs in its own session, so the whole group (the worker's nanny and its worker process)
     is terminated, then killed if it lingers, whether the test passed or failed.
     """
     processes = []
     log = open(tmp_path / "dask.log", "w")
+    (tmp_path / "dask-config").mkdir()
+    (tmp_path / "dask-config" / "kincal-workers.yaml").write_text(WORKER_CONFIG)
+    env = {key: value for key, value in os.environ.items() if key != "MALLOC_TRIM_THRESHOLD_"}
+    env["DASK_CONFIG"] = str(tmp_path / "dask-config")
 
     def start(*args):
         processes.append(subprocess.Popen([sys.executable, "-m", *args], stdout=log, stderr=subprocess.STDOUT,
-                                          cwd=tmp_path, start_new_session=True))
+                                          cwd=tmp_path, start_new_session=True, env=env))
 
     try:
         start("distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
@@ -77,6 +101,7 @@ def dask_scheduler(tmp_path):
         start("distributed.cli.dask_worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard")
         with distributed.Client(address, timeout=60) as client:
             client.wait_for_workers(1, timeout=60)
+            assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
         yield address
     finally:
         for process in reversed(processes):  # the worker first: it leaves the scheduler cleanly

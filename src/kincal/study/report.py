@@ -20,6 +20,31 @@ from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
+#: Dask configuration for the study's workers: glibc's own malloc, as in loky's workers.  A Dask nanny
+#: starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` by default, which also turns off glibc's sliding
+#: mmap threshold: every temporary array above 128 KiB (a 10⁴-particle cloud is 1.9 MB) is then a fresh
+#: ``mmap`` and its page faults, and the study's trials took 16 % longer (``environment.md``).
+DASK_WORKER_MALLOC = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
+def local_cluster(workers: int):
+    """A local Dask cluster of ``workers`` single-threaded processes set up for the study's trials.
+
+    Each worker gets its share of the cores for numba's and the BLAS' threads
+    (:func:`~kincal.study.engine.worker_environment`) and glibc's default malloc (:data:`DASK_WORKER_MALLOC`).
+
+    Returns
+    -------
+    distributed.LocalCluster
+        Started; the caller closes it.
+    """
+    import dask.config
+    from distributed import LocalCluster
+
+    with dask.config.set(DASK_WORKER_MALLOC):
+        return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
+                            env=worker_environment(int(workers)))
+
 
 def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: int = 0, dask_scheduler=None,
                     dask_local: int | None = None, progress_every: int = 20, progress_stream=None, **overrides) -> dict:
@@ -38,8 +63,8 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
         run on its workers through ``joblib.parallel_backend("dask")``.
     dask_local : int, optional
         Start a local Dask cluster with this many single-threaded worker
-        processes instead (each with its share of the cores for numba's and the
-        BLAS' threads; a remote cluster's workers are set up by whoever starts them).
+        processes instead (:func:`local_cluster`; a remote cluster's workers are set up by whoever
+        starts them: chapter 6 says how).
     progress_every : int
     progress_stream : file or False, optional
     **overrides
@@ -62,13 +87,12 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
     if dask_scheduler is not None and dask_local is not None:
         raise ValueError("give either a Dask scheduler address or a local Dask cluster size, not both")
     if dask_scheduler is not None or dask_local is not None:
-        from distributed import Client, LocalCluster
+        from distributed import Client
         from joblib import parallel_backend
 
         if dask_local is not None:
             logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
-            cluster = LocalCluster(n_workers=int(dask_local), threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env=worker_environment(int(dask_local)))
+            cluster = local_cluster(dask_local)
         else:
             logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
             cluster = None
