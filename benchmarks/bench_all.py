@@ -211,15 +211,7 @@ def particle_filter_section(args, out):
     print(f"\nBootstrap PF, {particles} particles x {poses} measurements: median {stats['median_s']:.3f} s "
           f"(best {stats['best_s']:.3f}, spread {stats['spread']:.2f}); kinematics alone {r['fk_s']:.3f} s; "
           f"one-particle loop {r['loop_s']:.1f} s (extrapolated from {r['loop_particles']}) = {speedup:.0f}x slower")
-    fast = None
-    if r.get("fast_times_s"):
-        f = np.asarray(r["fast_times_s"])
-        fast = {"median_s": float(np.median(f)), "best_s": float(f.min()), "worst_s": float(f.max()),
-                "spread": float((f.max() - f.min()) / np.median(f)), "times_s": f.tolist(),
-                "fk_s": r["fast_fk_s"], "configuration": r["fast_configuration"]}
-        print(f"  fast, {fast['configuration']}: median {fast['median_s']:.3f} s (best {fast['best_s']:.3f}, "
-              f"spread {fast['spread']:.2f}); kinematics alone {fast['fk_s']:.3f} s")
-    out["bootstrap_pf"] = dict(r, **stats, loop_over_batched=speedup, fast=fast)
+    out["bootstrap_pf"] = dict(r, **stats, loop_over_batched=speedup)
 
 
 def kinematics_section(args, out):
@@ -467,7 +459,6 @@ GOALS = [
     ("smc, 100 measurements", ("methods", "rows", "smc", "median_s"), 0.050, "max", "s"),
     ("smc validation RMS / lm's", ("methods", "rows", "smc", "rms_ratio_to_lm"), 1.1, "max", ""),
     ("bootstrap PF 10^4 x 100", ("bootstrap_pf", "median_s"), 0.25, "max", "s"),
-    ("bootstrap PF 10^4 x 100, counter draws", ("bootstrap_pf", "fast", "median_s"), 0.25, "max", "s"),
     ("positions FK", ("kinematics", "positions (numba)", "poses_per_s"), 1.5e7, "min", "poses/s"),
     ("Jacobian", ("kinematics", "jacobian (numba)", "poses_per_s"), 1.2e7, "min", "poses/s"),
     ("first call (cache load)", ("kinematics", "first_call_s"), 1.0, "max", "s"),

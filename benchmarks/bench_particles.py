@@ -7,11 +7,8 @@ RS10N campaign in the same process:
 * **batched** — at measurement k the positions of all N particles at pose k
   come from one call ``smr_positions(robot, q[k:k+1], particles (N, 24))``
   (chunked by ``kinematics.DEFAULT_CHUNK`` evaluations to bound memory); the
-  default configuration: the default kernel (compiled; ``KINCAL_KINEMATICS=numpy``
-  for the reference) and ``draws="generator"``;
-* **fast** — the same filter with the counter-based random walk
-  (``draws="counter"``); timed interleaved with *batched* (one run of each per
-  repeat) so that both see the same machine load;
+  default kernel (compiled; ``KINCAL_KINEMATICS=numpy`` for the reference) and the
+  filter's counter-based random walk;
 * **loop** — the same filter with the positions computed one particle at a
   time (``smr_positions(robot, q[k:k+1], particles[i])``).  The loop is timed
   on a subset of the particles and extrapolated linearly to N (its cost is
@@ -21,7 +18,7 @@ Prints wall time, peak traced memory (tracemalloc, numpy buffers included) and
 the speed-up.  Usage::
 
     PYTHONPATH=src python benchmarks/bench_particles.py [--particles 10000] [--poses 100] [--loop-particles 100]
-        [--repeats 3] [--no-fast]
+        [--repeats 3]
 """
 
 from __future__ import annotations
@@ -39,17 +36,14 @@ from kincal.formats.robots import rs10n
 from kincal.simulation import simulate_campaign
 
 
-def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats=3, seed=0, memory=True,
-                        fast=True) -> dict:
+def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats=3, seed=0, memory=True) -> dict:
     """Time the batched bootstrap filter, its kinematics alone and the one-particle loop (extrapolated).
 
     Returns
     -------
     dict
         ``batched_s`` (best of ``repeats``), ``batched_times_s``, ``fk_s``, ``loop_s`` (extrapolated to
-        ``particles``), ``loop_measured_s``, ``loop_particles``, ``peak_batched_mib``, ``peak_loop_mib``;
-        with ``fast`` and numba installed also ``fast_s`` (best), ``fast_times_s`` and ``fast_fk_s``
-        (compiled kinematics, ``draws="counter"``; ``None`` without numba) and ``fast_configuration``.
+        ``particles``), ``loop_measured_s``, ``loop_particles``, ``peak_batched_mib``, ``peak_loop_mib``.
     """
     robot = rs10n()
     ident, _ = simulate_campaign(robot, truth="realistic", n_identification=poses, n_validation=1, rng=seed)
@@ -67,29 +61,19 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
             out[i] = like(measured[k] - smr_positions(robot, q[k : k + 1], x[i])[0])
         return out
 
-    def run(evaluate, n_particles, draws="generator"):
+    def run(evaluate, n_particles):
         rng = np.random.default_rng(seed)
         cloud = start.sample(n_particles, rng)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ParticleCollapseWarning)
-            return bootstrap_filter(evaluate, m, cloud, rng, process_cov=1e-8, draws=draws)
+            return bootstrap_filter(evaluate, m, cloud, rng, process_cov=1e-8)
 
-    def run_fast(n_particles):
-        return run(batched, n_particles, draws="counter")
-
-    fast = bool(fast)
-    run(batched, 100)  # warm-up (imports, caches)
-    if fast:
-        run_fast(1000)  # warm-up (compilation or the on-disk cache; above the kernels' parallel threshold, so the parallel ones too)
-    times, fast_times = [], []
-    for _ in range(repeats):  # interleaved: both configurations see the same machine load
+    run(batched, 1000)  # warm-up (imports, compilation or the on-disk cache; above the kernels' parallel threshold)
+    times = []
+    for _ in range(repeats):
         t0 = time.perf_counter()
         run(batched, n)
         times.append(time.perf_counter() - t0)
-        if fast:
-            t0 = time.perf_counter()
-            run_fast(n)
-            fast_times.append(time.perf_counter() - t0)
     t_batched = min(times)
     peak_batched = np.nan
     if memory:
@@ -104,7 +88,6 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
     for k in range(m):
         smr_positions(robot, q[k : k + 1], x)
     t_fk = time.perf_counter() - t0
-    t_fast_fk = t_fk if fast else None  # the same kinematics (the default kernel)
 
     n_loop = min(loop_particles, n)
     t0 = time.perf_counter()
@@ -119,9 +102,7 @@ def bootstrap_benchmark(particles=10_000, poses=100, loop_particles=100, repeats
         tracemalloc.stop()
     return dict(particles=n, poses=m, batched_s=t_batched, batched_times_s=times, fk_s=t_fk, loop_s=t_loop,
                 loop_measured_s=t_loop_subset, loop_particles=n_loop, peak_batched_mib=peak_batched / 2**20,
-                peak_loop_mib=peak_loop / 2**20, fast_s=min(fast_times) if fast else None,
-                fast_times_s=fast_times if fast else None, fast_fk_s=t_fast_fk,
-                fast_configuration='bootstrap_filter(..., draws="counter")' if fast else None)
+                peak_loop_mib=peak_loop / 2**20)
 
 
 def main(argv=None):
@@ -131,10 +112,8 @@ def main(argv=None):
     parser.add_argument("--loop-particles", type=int, default=100, help="particles timed in the one-at-a-time loop")
     parser.add_argument("--repeats", type=int, default=3, help="batched runs (best time reported)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--no-fast", action="store_true", help="skip the compiled-kernel, counter-draws configuration")
     args = parser.parse_args(argv)
-    r = bootstrap_benchmark(args.particles, args.poses, args.loop_particles, args.repeats, args.seed,
-                            fast=not args.no_fast)
+    r = bootstrap_benchmark(args.particles, args.poses, args.loop_particles, args.repeats, args.seed)
     n, m, n_loop = r["particles"], r["poses"], r["loop_particles"]
     t_batched, t_fk, t_loop, t_loop_subset = r["batched_s"], r["fk_s"], r["loop_s"], r["loop_measured_s"]
     peak_batched, peak_loop = r["peak_batched_mib"] * 2**20, r["peak_loop_mib"] * 2**20
@@ -145,12 +124,6 @@ def main(argv=None):
           f"   peak traced memory {peak_batched / 2**20:7.1f} MiB")
     print(f"            of which forward kinematics alone: {t_fk:.3f} s")
     print(f"            all runs: {', '.join(f'{t:.3f}' for t in r['batched_times_s'])} s")
-    if r["fast_s"] is not None:
-        print(f"  fast    : {r['fast_s']:8.3f} s  (best of {args.repeats}; {r['fast_configuration']})")
-        print(f"            of which forward kinematics alone: {r['fast_fk_s']:.3f} s")
-        print(f"            all runs: {', '.join(f'{t:.3f}' for t in r['fast_times_s'])} s")
-    else:
-        print("  fast    : skipped (numba not installed, or --no-fast)")
     print(f"  loop    : {t_loop:8.1f} s  EXTRAPOLATED from {n_loop} particles ({t_loop_subset:.2f} s measured) x {n / n_loop:g}"
           f"   peak traced memory {peak_loop / 2**20:7.1f} MiB (for {n_loop} particles)")
     print(f"  speed-up: {t_loop / t_batched:8.0f} x   (targets: batched < 2 s, speed-up >= 50 x)")

@@ -169,20 +169,16 @@ def test_non_gaussian_likelihoods_run(campaign, likelihood):
     assert np.all(np.abs(res.estimate[idx] - mean) < 3 * np.sqrt(np.diag(cov)))
 
 
-def test_pf_memoir_counter_draws_sample_the_same_filter(campaign):
-    """draws="counter" (the fast stream) through calibrate: the same filter as the generator's, repeatable."""
+def test_pf_memoir_is_repeatable_and_healthy_near_the_laplace_mean(campaign):
+    """pf-memoir through calibrate: a healthy cloud near the Laplace mean, the same estimate from the same seed."""
     robot = rs10n()
     mean, cov, idx = _laplace(robot, campaign, MASK, [2.0, 2.0, 2.0, 0.05])
     sd = np.sqrt(np.diag(cov))
     common = dict(mask=MASK, n_particles=4000, start=mean, prior_covariance=4 * cov, process_std=(0.02 * sd).tolist())
-    runs = {draws: calibrate(robot, campaign, "pf-memoir", rng=0, draws=draws, **common)
-            for draws in ("generator", "counter")}
-    for draws, res in runs.items():
-        assert res.options["draws"] == draws
-        assert not res.diagnostics.family.collapsed
-        assert np.all(np.abs(res.estimate[idx] - mean) <= 0.25 * sd), (draws, (res.estimate[idx] - mean) / sd)
-    assert not np.array_equal(runs["generator"].estimate, runs["counter"].estimate)  # another sample
-    again = calibrate(robot, campaign, "pf-memoir", rng=0, draws="counter", **common)
-    np.testing.assert_array_equal(again.estimate, runs["counter"].estimate)
+    first = calibrate(robot, campaign, "pf-memoir", rng=0, **common)
+    assert not first.diagnostics.family.collapsed
+    assert np.all(np.abs(first.estimate[idx] - mean) <= 0.25 * sd), (first.estimate[idx] - mean) / sd
+    np.testing.assert_array_equal(calibrate(robot, campaign, "pf-memoir", rng=0, **common).estimate, first.estimate)
+    assert not np.array_equal(calibrate(robot, campaign, "pf-memoir", rng=1, **common).estimate, first.estimate)
     with pytest.raises(ValueError, match="draws"):
-        calibrate(robot, campaign, "pf-memoir", rng=0, draws="fast", **common)
+        calibrate(robot, campaign, "pf-memoir", rng=0, draws="counter", **common)

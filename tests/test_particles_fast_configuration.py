@@ -14,7 +14,7 @@ from kincal.simulation import simulate_campaign
 numba_only = pytest.mark.skipif(not _kinematics_numba.AVAILABLE, reason="numba not installed")
 
 
-def _rs10n_filter(n_particles, n_poses, seed, draws):
+def _rs10n_filter(n_particles, n_poses, seed):
     robot = rs10n()
     ident, _ = simulate_campaign(robot, truth="realistic", n_identification=n_poses, n_validation=1, rng=seed)
     like = PositionLikelihood(cov=1e-4)
@@ -27,7 +27,7 @@ def _rs10n_filter(n_particles, n_poses, seed, draws):
     rng = np.random.default_rng(seed)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ParticleCollapseWarning)
-        return bootstrap_filter(evaluate, n_poses, start.sample(n_particles, rng), rng, process_cov=1e-8, draws=draws)
+        return bootstrap_filter(evaluate, n_poses, start.sample(n_particles, rng), rng, process_cov=1e-8)
 
 
 @numba_only
@@ -39,7 +39,7 @@ def test_fast_configuration_is_deterministic_whatever_the_thread_count():
         for threads in (1, numba.config.NUMBA_NUM_THREADS, 1):
             numba.set_num_threads(threads)
             with K.use_kernel("numba"):
-                runs.append(_rs10n_filter(5000, 6, 4, "counter"))
+                runs.append(_rs10n_filter(5000, 6, 4))
     finally:
         numba.set_num_threads(previous)
     for run in runs[1:]:

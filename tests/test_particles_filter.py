@@ -14,9 +14,8 @@ def _run(problem, seed, n=2000, **kw):
     return bootstrap_filter(problem.log_likelihood_at, problem.y.shape[0], cloud, rng, **kw)
 
 
-@pytest.mark.parametrize("draws", ["generator", "counter"])
 @pytest.mark.parametrize("resampling", ["systematic", "stratified", "multinomial", "residual"])
-def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling, draws):
+def test_static_filter_matches_exact_posterior_when_information_is_modest(resampling):
     """Few weak measurements: the filter (U = 0) is unbiased for the exact posterior.
 
     Tolerance from 12 independent seeded replications: the replication mean
@@ -27,7 +26,7 @@ def test_static_filter_matches_exact_posterior_when_information_is_modest(resamp
     exact_mean, exact_cov = problem.posterior
     means, variances = [], []
     for seed in range(12):
-        run = _run(problem, seed, resampling=resampling, draws=draws)
+        run = _run(problem, seed, resampling=resampling)
         mean, cov = weighted_mean_cov(run.particles, run.weights)
         means.append(mean)
         variances.append(np.diag(cov))
@@ -125,19 +124,18 @@ def _kalman_random_walk(problem, q):
     return np.array(means), np.array(covs)
 
 
-@pytest.mark.parametrize("draws", ["generator", "counter"])
-def test_random_walk_filter_matches_the_kalman_filter(draws):
+def test_random_walk_filter_matches_the_kalman_filter():
     """With U ≠ 0 the filter targets the Kalman filter's exact posterior of the drifting state.
 
     Mean and variance after the last measurement, over 12 seeded replications: the
     replication mean within 5 standard errors of the exact value, the per-run Monte
-    Carlo error small against the posterior spread — for both noise streams.
+    Carlo error small against the posterior spread: the counter-based stream draws N(0, U).
     """
     problem = LinearGaussian.make(np.random.default_rng(13), d=2, n_steps=10, sigma=0.5)
     exact_mean, exact_cov = _kalman_random_walk(problem, 0.05)
     means, variances = [], []
     for seed in range(12):
-        run = _run(problem, seed, process_cov=0.05, draws=draws, warn=False)
+        run = _run(problem, seed, process_cov=0.05, warn=False)
         means.append(run.mean[-1])
         variances.append(run.variance[-1])
     means, variances = np.array(means), np.array(variances)
@@ -147,20 +145,15 @@ def test_random_walk_filter_matches_the_kalman_filter(draws):
     assert np.all(means.std(axis=0) < 0.15 * np.sqrt(np.diag(exact_cov[-1])))
 
 
-def test_counter_draws_full_covariance_and_static_filter():
-    """A full process covariance takes the draws through its Cholesky factor; with U = 0 the cloud is the same."""
+def test_counter_draws_full_covariance():
+    """A full process covariance takes the draws through its Cholesky factor: repeatable, not the diagonal's walk."""
     problem = LinearGaussian.make(np.random.default_rng(14), d=3, n_steps=8, sigma=0.4)
     cov = np.array([[0.04, 0.01, 0.0], [0.01, 0.03, 0.005], [0.0, 0.005, 0.02]])
-    a = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
-    b = _run(problem, 3, n=400, process_cov=cov, draws="counter", warn=False)
+    a = _run(problem, 3, n=400, process_cov=cov, warn=False)
+    b = _run(problem, 3, n=400, process_cov=cov, warn=False)
     np.testing.assert_array_equal(a.mean, b.mean)
-    assert np.all(np.isfinite(a.variance)) and not np.array_equal(a.mean, _run(problem, 3, n=400, process_cov=cov).mean)
-    static = [_run(problem, 4, n=300, draws=draws, warn=False) for draws in ("generator", "counter")]
-    np.testing.assert_array_equal(static[0].particles, static[1].particles)
-    np.testing.assert_array_equal(static[0].weights, static[1].weights)
-    np.testing.assert_allclose(static[0].mean, static[1].mean, rtol=1e-12, atol=1e-15)  # compiled summaries
-    with pytest.raises(ValueError, match="unknown draws"):
-        _run(problem, 0, n=10, draws="philox")
+    assert np.all(np.isfinite(a.variance))
+    assert not np.array_equal(a.mean, _run(problem, 3, n=400, process_cov=np.diag(cov), warn=False).mean)
 
 
 def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
@@ -168,10 +161,10 @@ def test_counter_draws_without_numba_give_the_same_run(monkeypatch):
     from kincal.particles import draws, moments
 
     problem = LinearGaussian.make(np.random.default_rng(15), d=4, n_steps=12, sigma=0.3)
-    compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    compiled = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), warn=False)
     monkeypatch.setattr(draws, "AVAILABLE", False)
     monkeypatch.setattr(moments, "AVAILABLE", False)
-    fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), draws="counter", warn=False)
+    fallback = _run(problem, 6, n=700, process_cov=np.array([1e-2, 2e-2, 1e-3, 5e-3]), warn=False)
     for name in ("particles", "weights", "ess", "n_distinct"):
         np.testing.assert_array_equal(getattr(compiled, name), getattr(fallback, name), err_msg=name)
     # The summaries come from a compiled loop or from numpy: the same numbers to rounding.
@@ -185,8 +178,7 @@ def test_counter_draws_fused_resampling_equals_the_separate_steps(monkeypatch, t
     from kincal.particles import draws
 
     problem = LinearGaussian.make(np.random.default_rng(16), d=3, n_steps=15, sigma=0.3)
-    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), draws="counter", resample_threshold=threshold,
-              warn=False)
+    kw = dict(n=600, process_cov=np.array([1e-2, 3e-3, 2e-2]), resample_threshold=threshold, warn=False)
     fused = _run(problem, 8, **kw)
 
     def separate(x, rows, out, scale, key, start):

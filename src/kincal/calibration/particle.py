@@ -159,8 +159,7 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
               initial_scale: float = 1.0, process_std=None, process_covariance=None, measurement_std=None,
               measurement_covariance=None, resampling: str = "systematic", resample_threshold: float = 1.0,
               collapse_fraction: float = 0.01, credible_level: float = 0.95, likelihood: str = "gaussian",
-              dof: float = 4.0, outlier_fraction: float = 0.05, outlier_scale: float = 100.0,
-              draws: str = "generator") -> CalibrationResult:
+              dof: float = 4.0, outlier_fraction: float = 0.05, outlier_scale: float = 100.0) -> CalibrationResult:
     """The memoir's particle filter over the measurements, (III.14)–(III.22) (:func:`kincal.particles.bootstrap_filter`),
     from ``X_0^i ~ N(start, initial_scale² · P0)``, weighting by the residual ``y_k − K(X_N + X_k^i)`` (III.19).
 
@@ -187,8 +186,6 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
         Collapse warning when at most this fraction of N distinct particles survive.
     credible_level : float
         Level of the equal-tailed credible intervals.
-    draws : {"generator", "counter"}
-        Source of the random walk's normals (:func:`kincal.particles.bootstrap_filter`).
 
     Returns
     -------
@@ -205,7 +202,7 @@ def pf_memoir(problem: Problem, *, n_particles: int = 1000, start=None, prior_st
                                 semidefinite=True)
     run = bootstrap_filter(target.log_likelihood_at, target.n_poses, cloud, problem.rng, process_cov=process,
                            resampling=resampling, resample_threshold=resample_threshold,
-                           collapse_fraction=collapse_fraction, warn=True, draws=draws)
+                           collapse_fraction=collapse_fraction, warn=True)
     steps = run.collapsed_steps
     history = {"estimate": problem.expand(run.mean), "variance": problem.expand(run.variance), "ess": run.ess,
                "n_distinct": run.n_distinct, "resampled": run.resampled}

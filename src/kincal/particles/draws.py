@@ -1,4 +1,4 @@
-"""Counter-based standard normal draws: the bootstrap filter's ``draws="counter"`` stream.
+"""Counter-based standard normal draws: the random walk of the bootstrap filter (:func:`kincal.particles.bootstrap_filter`).
 
 Element ``e`` of the stream with key ``s`` (64 bits) is a standard normal computed
 from ``e`` and ``s`` alone, so any block can be computed by any thread in any order:

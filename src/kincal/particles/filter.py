@@ -25,11 +25,7 @@ from kincal.particles.moments import weighted_moments, weighted_moments_numpy
 from kincal.particles.cloud import robust_cholesky
 from kincal.particles.resampling import get_resampler, normalize_log_weights
 
-__all__ = ["DRAWS", "FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
-
-#: Sources of the random-walk noise (the ``draws`` option of :func:`bootstrap_filter`).
-DRAWS = ("generator", "counter")
-
+__all__ = ["FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
 
 class ParticleCollapseWarning(UserWarning):
     """The particle cloud has collapsed onto a handful of distinct particles."""
@@ -97,21 +93,19 @@ def _noise_factor(process_cov, d: int):
 
 
 class _RandomWalk:
-    """The random walk ``U_k`` of every step, drawn from ``rng`` or from the counter-based stream.
+    """The random walk ``U_k`` of every step, from the counter-based stream of :mod:`kincal.particles.draws`.
 
-    With counter draws and a diagonal covariance the draws are added in place
-    by one compiled pass, and a resampling is fused with the next step.
+    Its key is one word drawn from the filter's ``rng``, so ``rng`` stays the only randomness.  With a
+    diagonal covariance the draws are added in place by one compiled pass, and a resampling is fused
+    with the next step.
     """
 
-    def __init__(self, process_cov, n: int, d: int, n_steps: int, draws: str, rng: np.random.Generator):
-        if draws not in DRAWS:
-            raise ValueError(f"unknown draws {draws!r}; choose from {', '.join(DRAWS)}")
-        self.factor, self.draws, self.rng, self.size = _noise_factor(process_cov, d), draws, rng, n * d
-        self.counter = self.factor is not None and draws == "counter"
-        if self.counter:
+    def __init__(self, process_cov, n: int, d: int, n_steps: int, rng: np.random.Generator):
+        self.factor, self.size = _noise_factor(process_cov, d), n * d
+        if self.factor is not None:
             counter_draws.check_range(0, n_steps * n * d)
-            self.key = int(rng.integers(0, 2**64, dtype=np.uint64))  # the stream's key: rng stays the only randomness
-        self.fused = self.counter and self.factor.ndim == 1
+            self.key = int(rng.integers(0, 2**64, dtype=np.uint64))
+        self.fused = self.factor is not None and self.factor.ndim == 1
         self.u = np.empty((n, d)) if self.factor is not None and not self.fused else None  # reused buffer
 
     def step(self, x: np.ndarray, k: int) -> None:
@@ -120,15 +114,8 @@ class _RandomWalk:
             counter_draws.add_scaled_normals(x, self.factor, self.key, k * self.size)
             return
         u = self.u
-        if self.counter:
-            u[...] = counter_draws.normals(self.key, k * self.size, self.size).reshape(u.shape)
-        else:
-            self.rng.standard_normal(out=u)
-        if self.factor.ndim == 1:
-            np.multiply(u, self.factor, out=u)
-            np.add(x, u, out=x)
-        else:
-            np.add(x, u @ self.factor.T, out=x)
+        u[...] = counter_draws.normals(self.key, k * self.size, self.size).reshape(u.shape)
+        np.add(x, u @ self.factor.T, out=x)
 
     def resample_and_step(self, x, idx, out, k: int) -> bool:
         """``out = x[idx]``, then step k+1 in the same pass where fused; True when the step is done."""
@@ -154,12 +141,14 @@ def _check_cloud(initial_particles, n_steps, resample_threshold) -> tuple[np.nda
 
 def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_steps: int, initial_particles,
                      rng: np.random.Generator, *, process_cov=None, resampling: str = "systematic",
-                     resample_threshold: float = 1.0, collapse_fraction: float = 0.01, warn: bool = True,
-                     draws: str = "generator") -> FilterRun:
+                     resample_threshold: float = 1.0, collapse_fraction: float = 0.01,
+                     warn: bool = True) -> FilterRun:
     """Run the memoir's sequential particle filter over ``n_steps`` measurements.
 
     For ``k = 0 … n_steps−1``: propagate ``X_k^i = X_{k−1}^i + U_k^i``,
-    ``U ~ N(0, process_cov)`` (III.18); log-weight ``log W_k^i = log Ŵ_{k−1}^i +
+    ``U ~ N(0, process_cov)`` (III.18), drawn from the counter-based stream of :mod:`kincal.particles.draws`
+    (element ``(k N + i) d + j`` for coordinate j of particle i at step k, keyed by one word of ``rng``:
+    several times cheaper than ``rng.standard_normal``, ``environment.md``); log-weight ``log W_k^i = log Ŵ_{k−1}^i +
     log p(y_k | X_k^i)`` (III.20); normalise with log-sum-exp (III.21); record
     the weighted mean (III.22), variance and ESS; resample if ``ESS ≤
     resample_threshold · N``.  The last resampling only counts the survivors:
@@ -175,7 +164,7 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
     initial_particles : ndarray, shape (N, d)
         Draws from the initial distribution ``p(X_0)``.
     rng : numpy.random.Generator
-        The only randomness (propagation noise and resampling).
+        The only randomness (the key of the propagation noise, and resampling).
     process_cov : None, float, ndarray (d,) or (d, d)
         Covariance of ``U_k`` per step [mm², rad²]; None or 0: the static-parameter filter.
     resampling : {"systematic", "stratified", "multinomial", "residual"}
@@ -186,10 +175,6 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
         particles survive it, or its ESS is that low.
     warn : bool
         Emit a :class:`ParticleCollapseWarning` if any step collapsed.
-    draws : {"generator", "counter"}
-        Source of ``U`` (resampling always uses ``rng``): ``rng.standard_normal``, or the counter-based
-        stream of :mod:`kincal.particles.draws` keyed by one word of ``rng`` (element ``(k N + i) d + j``
-        for coordinate j of particle i at step k; several times cheaper, another sample of the same filter).
 
     Returns
     -------
@@ -198,7 +183,7 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
     x, n_steps = _check_cloud(initial_particles, n_steps, resample_threshold)
     n, d = x.shape
     resample = get_resampler(resampling)
-    walk = _RandomWalk(process_cov, n, d, n_steps, draws, rng)
+    walk = _RandomWalk(process_cov, n, d, n_steps, rng)
     threshold = max(1, int(np.floor(collapse_fraction * n)))
     log_w = np.full(n, -np.log(n))
     ids = np.arange(n)  # identity of each particle's value, to count distinct ones
