@@ -555,7 +555,7 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
         out["isolation"] = str(loaded.get("isolation", ""))[:200]
         out["warnings"] += [str(e)[:400] for e in loaded.get("errors", []) if isinstance(e, str)][:20]
         try:
-            for name in out["found"] if exercises is None else [n for n in wanted if n in found]:
+            for name in [n for n in wanted if n in found]:  # out["found"] when exercises is None
                 passed, kind, diagnosis, seconds, details = submission.verdict(
                     exercises_by_name[name], found[name], at_load=at_load, seed=seed, seeds=seeds)
                 out["results"][name] = {"exercise": name, "passed": passed, "kind": kind, "diagnosis": diagnosis,

@@ -112,11 +112,8 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
     """
     exercises_by_name = load_exercises()
     entries = survey_folder(folder)
-    if chapters:
-        chapters = set(chapters)
-        wanted = [name for name, e in exercises_by_name.items() if e.chapter in chapters]
-    else:
-        wanted = None
+    chosen = set(chapters) if chapters else None
+    wanted = None if chosen is None else [name for name, e in exercises_by_name.items() if e.chapter in chosen]
     outcomes = {}
     with tempfile.TemporaryDirectory(prefix="kincal-class-") as copies:
         copied = {}
@@ -160,7 +157,7 @@ def _rows_for(path: Path, outcome: dict, wanted: list[str]) -> list[GradeRow]:
     student = path.stem
     warnings = "; ".join(outcome["warnings"])
     if outcome["unreadable"]:
-        kind, diagnosis = outcome.get("load_failure", ("unreadable", "unreadable notebook"))
+        kind, diagnosis = outcome["load_failure"]
         return [GradeRow(student, name, False, diagnosis, 0.0, kind, path.name, outcome["unreadable"])
                 for name in (wanted or [""])]
     if not wanted:

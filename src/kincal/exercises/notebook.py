@@ -58,12 +58,12 @@ class NotebookReport:
         return "\n".join(lines)
 
 
-def execute_cells(cells, namespace: dict | None = None, *, label: str = "notebook") -> tuple[dict, list[CellError]]:
-    """Execute ``(cell label, source)`` pairs in one namespace; a failing cell is recorded, not fatal.
+def execute_cells(cells, *, label: str = "notebook") -> tuple[dict, list[CellError]]:
+    """Execute ``(cell label, source)`` pairs in one new namespace; a failing cell is recorded, not fatal.
 
     IPython magics and shell escapes (lines starting with ``%`` or ``!``) are skipped.
     """
-    namespace = {"__name__": "__exercises__"} if namespace is None else namespace
+    namespace = {"__name__": "__exercises__"}
     errors = []
     for cell, source in cells:
         code = "\n".join("" if line.lstrip().startswith(("%", "!")) else line for line in source.splitlines())

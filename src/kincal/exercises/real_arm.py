@@ -167,13 +167,16 @@ def _kabsch_variant(a, b, *, centre=True, fix=True, transpose=False):
     return T
 
 
-def _kabsch_variants():
+@exercise("ex-arm-register-base", 7, "register_base", "Where is the robot? Registering the base frame")
+def check_register_base(student_function, *, seed: int = 0) -> CheckResult:
+    """Check ``register_base(base_points, tracker_points) -> tracker_T_base (4, 4)`` against Kabsch/Horn."""
+
     def translation_of_means(a, b):
         T = register_points(a, b)
         T[:3, 3] = b.mean(axis=0) - a.mean(axis=0)
         return T
 
-    return [
+    mistakes = [
         Mistake(lambda a, b: _kabsch_variant(a, b, fix=False),
                 "Your matrix V Uᵀ is a reflection (det = −1) on this case, not a rotation. When the points are "
                 "(nearly) coplanar the SVD can return one; multiply by diag(1, 1, sign(det(V Uᵀ))) between V and Uᵀ "
@@ -192,11 +195,6 @@ def _kabsch_variants():
                 "rotated before subtracting.", name="t = mean(b) - mean(a)"),
     ]
 
-
-@exercise("ex-arm-register-base", 7, "register_base", "Where is the robot? Registering the base frame")
-def check_register_base(student_function, *, seed: int = 0) -> CheckResult:
-    """Check ``register_base(base_points, tracker_points) -> tracker_T_base (4, 4)`` against Kabsch/Horn."""
-
     def proper(T, case):
         R = np.asarray(T, dtype=float)[:3, :3]
         if not np.isclose(np.linalg.det(R), 1.0, atol=1e-6):
@@ -204,8 +202,8 @@ def check_register_base(student_function, *, seed: int = 0) -> CheckResult:
         return None
 
     hints = {"shape": "Return the 4x4 homogeneous transform: R in [:3, :3], t in [:3, 3], bottom row [0, 0, 0, 1]."}
-    return check(student_function, lambda a, b: register_points(a, b), _registration_cases(seed), rtol=1e-7,
-                 atol=1e-6, name="register_base", mistakes=_kabsch_variants(), validate=proper, hints=hints,
+    return check(student_function, register_points, _registration_cases(seed), rtol=1e-7,
+                 atol=1e-6, name="register_base", mistakes=mistakes, validate=proper, hints=hints,
                  parameter_names=("base_points", "tracker_points"))
 
 
