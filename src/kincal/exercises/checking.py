@@ -97,11 +97,8 @@ class Case:
 
     def signature(self, name: str, parameter_names: Sequence[str] | None = None) -> str:
         """``name(arg=…, …)`` with the inputs in short form, for messages."""
-        names = list(parameter_names or [])
-        parts = []
-        for k, value in enumerate(self.args):
-            key = names[k] if k < len(names) else None
-            parts.append((f"{key}=" if key else "") + describe_value(value, short=True))
+        names = [*(parameter_names or ()), *[""] * len(self.args)]  # an argument past the names has none
+        parts = [(f"{key}=" if key else "") + describe_value(value, short=True) for key, value in zip(names, self.args)]
         parts += [f"{key}={describe_value(value, short=True)}" for key, value in self.kwargs.items()]
         return f"{name}({', '.join(parts)})"
 
@@ -225,8 +222,7 @@ def describe_value(value, *, short: bool = False) -> str:
         if short and value.size > 6:
             return f"array(shape={value.shape}, dtype={value.dtype})"
         with np.printoptions(precision=6, suppress=False, threshold=30, edgeitems=3, linewidth=100):
-            text = np.array2string(value, separator=", ")
-        return text
+            return np.array2string(value, separator=", ")
     if isinstance(value, tuple) and not short:
         return "(" + ", ".join(describe_value(v) for v in value) + ("," if len(value) == 1 else "") + ")"
     if isinstance(value, dict) and not short:
