@@ -163,6 +163,15 @@ def analyse(jacobian, names, *, scale=None, rtol: float = DEFAULT_RTOL) -> Ident
     )
 
 
+def pinv_covariance(J: np.ndarray, rtol: float = DEFAULT_RTOL) -> tuple[np.ndarray, int]:
+    """``(JᵀJ)⁺`` (n, n) of a whitened, stacked Jacobian J (K, n) on its identifiable subspace (column-scaled SVD,
+    rank tolerance ``rtol``), and that rank: the first-order covariance of the least-squares methods."""
+    info = analyse(J, [str(i) for i in range(J.shape[1])], rtol=rtol)
+    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
+    V = vt[: info.rank].T
+    return info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :], int(info.rank)
+
+
 def _singular_values_and_vectors(Js: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Singular values (min(r, p),) and right singular vectors (p, p) of ``Js (r, p)``.
 

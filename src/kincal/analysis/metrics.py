@@ -171,16 +171,9 @@ def fisher_covariance(jacobian, R, *, rtol: float = identifiability.DEFAULT_RTOL
     C : ndarray, shape (p, p)
         [mm², mm·rad, rad²].
     """
-    J = np.asarray(jacobian, dtype=float)
     chol = np.linalg.cholesky(np.asarray(R, dtype=float))
-    Jw = np.linalg.solve(chol, J)  # whitened, (M, 3, p)
-    Js = identifiability.stack(Jw)
-    info = identifiability.analyse(Js, names=[str(i) for i in range(Js.shape[1])], rtol=rtol)
-    _, s, vt = np.linalg.svd(Js * info.scale, full_matrices=False)
-    r = info.rank
-    V = vt[:r].T
-    C_scaled = (V / s[:r] ** 2) @ V.T
-    return info.scale[:, None] * C_scaled * info.scale[None, :]
+    Jw = np.linalg.solve(chol, np.asarray(jacobian, dtype=float))  # whitened, (M, 3, p)
+    return identifiability.pinv_covariance(identifiability.stack(Jw), rtol)[0]
 
 
 def noise_floor(identification_jacobian, validation_jacobian, R, *, R_validation=None,

@@ -11,8 +11,7 @@ from kincal.calibration.alarms import noise_check, result_alarms
 from kincal.calibration.base import CalibrationResult
 from kincal.calibration.spec import MeasurementNoise
 
-__all__ = ["expand_covariance", "finish_result", "identifiability_diagnostics", "innovation_diagnostics",
-           "pinv_covariance"]
+__all__ = ["expand_covariance", "finish_result", "identifiability_diagnostics", "innovation_diagnostics"]
 
 
 def innovation_diagnostics(innovation: np.ndarray, nis: np.ndarray, m: int = 3) -> D.InnovationStatistics:
@@ -39,15 +38,6 @@ def expand_covariance(problem, P: np.ndarray) -> np.ndarray:
     out = np.zeros((p, p))
     out[np.ix_(problem.mask, problem.mask)] = P
     return out
-
-
-def pinv_covariance(J: np.ndarray, rtol: float = identifiability.DEFAULT_RTOL) -> tuple[np.ndarray, int]:
-    """``(JᵀJ)⁺`` (n, n) of a whitened, stacked Jacobian J (K, n) on its identifiable subspace (column-scaled SVD,
-    rank tolerance ``rtol``), and that rank: the first-order covariance of the least-squares methods."""
-    info = identifiability.analyse(J, [str(i) for i in range(J.shape[1])], rtol=rtol)
-    _, sv, vt = np.linalg.svd(J * info.scale, full_matrices=False)
-    V = vt[: info.rank].T
-    return info.scale[:, None] * ((V / sv[: info.rank] ** 2) @ V.T) * info.scale[None, :], int(info.rank)
 
 
 def finish_result(problem, method: str, x_full, covariance, history, diagnostics: D.MethodDiagnostics, options, *,

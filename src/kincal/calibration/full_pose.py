@@ -29,10 +29,10 @@ import math
 import numpy as np
 import scipy.optimize
 
+from kincal.analysis.identifiability import pinv_covariance
 from kincal.calibration import diagnostics as D
 from kincal.calibration.spec import DEFAULT_MEASUREMENT_STD
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.calibration.finish import pinv_covariance
 from kincal.model.compliance import gravity_levers
 from kincal.model.error_model import CalibrationModel
 from kincal.model.kinematics import check_deviations, propagate_frames

@@ -23,7 +23,7 @@ import scipy.optimize
 from kincal.analysis import identifiability
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import CalibrationResult, Problem, register_method
-from kincal.calibration.finish import expand_covariance, finish_result, pinv_covariance
+from kincal.calibration.finish import expand_covariance, finish_result
 from kincal.calibration.spec import initial_state, measurement_noise, options_record
 
 __all__ = ["lse", "lm"]
@@ -65,7 +65,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     residual = yw - Jw @ x
     rank = identifiability.analyse(J, [str(i) for i in range(J.shape[-1])], rtol=rtol).rank
     factor = _variance_factor(residual, 3 * problem.model.n_poses - rank, sigma)
-    cov = factor * pinv_covariance(Jw, rtol)[0]  # σ² (JᵀR⁻¹J)⁺
+    cov = factor * identifiability.pinv_covariance(Jw, rtol)[0]  # σ² (JᵀR⁻¹J)⁺
     history = {"estimate": problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
         convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
@@ -145,7 +145,7 @@ def lm(problem: Problem, start=None, measurement_std=None, measurement_covarianc
     J_sol = model.jacobian(problem.expand(x))[..., mask]
     r = residual(solution.x)
     Jy = identifiability.stack(noise.whiten(J_sol)) @ B
-    cov_y, rank = pinv_covariance(Jy, rtol)
+    cov_y, rank = identifiability.pinv_covariance(Jy, rtol)
     factor = _variance_factor(r, 3 * problem.model.n_poses - rank, sigma)
     cov = factor * (B @ cov_y @ B.T)
     history = {"estimate": np.array(iterates) if iterates else problem.expand(x)[None, :]}
