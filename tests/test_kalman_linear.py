@@ -93,9 +93,9 @@ def test_check_covariance_rejects_bad_matrices():
 
 @pytest.mark.parametrize("log_condition", [0, 3, 6, 9, 12])
 def test_closed_form_3x3_inverse_is_as_accurate_as_lapack(log_condition):
-    """inverse_spd3 (the filters' S⁻¹) against numpy's LU inverse on SPD matrices up to cond 1e12:
+    """symmetrise_and_invert3 (the filters' S⁻¹) against numpy's LU inverse on SPD matrices up to cond 1e12:
     the same backward error (‖S X − I‖), so no accuracy is traded for speed."""
-    from kincal.kalman.linear import inverse_spd3
+    from kincal.kalman.linear import symmetrise_and_invert3
 
     rng = np.random.default_rng(log_condition)
     for _ in range(50):
@@ -103,7 +103,7 @@ def test_closed_form_3x3_inverse_is_as_accurate_as_lapack(log_condition):
         values = np.logspace(0, -log_condition, 3) * 10.0 ** rng.uniform(-4, 4)
         S = (Q * values) @ Q.T
         S = 0.5 * (S + S.T)
-        ours, lapack = inverse_spd3(S), np.linalg.inv(S)
+        ours, lapack = symmetrise_and_invert3(S)[1], np.linalg.inv(S)
         residual = np.linalg.norm(S @ ours - np.eye(3))
         assert residual <= max(10 * np.linalg.norm(S @ lapack - np.eye(3)), 1e-12 * 10.0**log_condition)
         np.testing.assert_allclose(ours, ours.T, rtol=0, atol=0)
@@ -132,15 +132,15 @@ def test_memoir_short_covariance_update_keeps_the_tiny_variances_positive():
 
 def test_the_fast_update_helpers_give_the_formulas_bit_for_bit():
     """Issue 18's helpers are the same operations as the plain formulas: symmetrise_and_invert3 is
-    symmetrise then inverse_spd3, kf_update is kf_gain then
+    symmetrise then the inverse of the symmetrised matrix, kf_update is kf_gain then
     kf_covariance — equal bit for bit (np.array_equal), including a non-symmetric input."""
-    from kincal.kalman.linear import inverse_spd3, kf_covariance, kf_gain, symmetrise, symmetrise_and_invert3
+    from kincal.kalman.linear import kf_covariance, kf_gain, symmetrise, symmetrise_and_invert3
 
     rng = np.random.default_rng(18)
     for _ in range(200):
         S = random_spd(rng, 3, 10.0 ** rng.uniform(-6, 3)) + 1e-12 * rng.normal(size=(3, 3))  # slightly asymmetric
         S_sym, S_inv = symmetrise_and_invert3(S)
-        assert np.array_equal(S_sym, symmetrise(S)) and np.array_equal(S_inv, inverse_spd3(symmetrise(S)))
+        assert np.array_equal(S_sym, symmetrise(S)) and np.array_equal(S_inv, symmetrise_and_invert3(symmetrise(S))[1])
     for seed in range(20):
         x, P, z, H, R, rng = random_problem(seed, n=24)
         hx = H @ x + rng.normal(size=3) * 0.1
@@ -149,5 +149,5 @@ def test_the_fast_update_helpers_give_the_formulas_bit_for_bit():
             split = kf_covariance(kf_gain(x, P, z, H, R, hx=hx), P, H, R, joseph=joseph)
             for a, b in zip(fused, split):
                 assert np.array_equal(a, b)
-    bad = np.diag([1.0, -1.0, 1.0])  # not positive definite: numpy's inverse, as inverse_spd3
-    assert np.array_equal(symmetrise_and_invert3(bad)[1], inverse_spd3(bad))
+    bad = np.diag([1.0, -1.0, 1.0])  # not positive definite: numpy's inverse
+    assert np.array_equal(symmetrise_and_invert3(bad)[1], np.linalg.inv(bad))

@@ -243,33 +243,31 @@ def kf_covariance(gain: KalmanGain, P, H, R, *, joseph: bool = True) -> KalmanUp
 
 
 def symmetrise_and_invert3(S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(S + Sᵀ) / 2`` (3, 3) and its inverse (3, 3): the values of ``symmetrise`` then :func:`inverse_spd3`."""
+    """``(S + Sᵀ) / 2`` (3, 3) and its inverse (3, 3) through its Cholesky factor (Python floats).
+
+    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: LAPACK's ``potrf`` then ``potri`` written out,
+    backward stable like them (the adjugate formula is not: on a converged
+    filter's ill-conditioned S it made (III.12) return a negative variance).  A
+    matrix that is not positive definite (or NaN) goes to :func:`numpy.linalg.inv`.
+    """
     (a, b, c), (d, e, f), (g, h, i) = S.tolist()
     b = 0.5 * (b + d)
     c = 0.5 * (c + g)
     f = 0.5 * (f + h)
     a, e, i = 0.5 * (a + a), 0.5 * (e + e), 0.5 * (i + i)
-    rows = ((a, b, c), (b, e, f), (c, f, i))
-    S_sym = np.array(rows)
-    inverse = _inverse_spd3_floats(a, b, c, e, f, i)
-    return S_sym, (np.linalg.inv(S_sym) if inverse is None else np.array(inverse))
-
-
-def _inverse_spd3_floats(a, b, c, e, f, i):
-    """The Cholesky-based inverse of :func:`inverse_spd3` on the six entries of a symmetric 3x3
-    (upper triangle, row by row); None when a pivot is not positive (or NaN)."""
+    S_sym = np.array(((a, b, c), (b, e, f), (c, f, i)))
     if not a > 0.0:
-        return None
+        return S_sym, np.linalg.inv(S_sym)
     l11 = math.sqrt(a)
     l21, l31 = b / l11, c / l11
     d2 = e - l21 * l21
     if not d2 > 0.0:
-        return None
+        return S_sym, np.linalg.inv(S_sym)
     l22 = math.sqrt(d2)
     l32 = (f - l21 * l31) / l22
     d3 = i - l31 * l31 - l32 * l32
     if not d3 > 0.0:
-        return None
+        return S_sym, np.linalg.inv(S_sym)
     l33 = math.sqrt(d3)
     # M = L⁻¹ (lower triangular)
     m11, m22, m33 = 1.0 / l11, 1.0 / l22, 1.0 / l33
@@ -283,17 +281,4 @@ def _inverse_spd3_floats(a, b, c, e, f, i):
     s22 = m22 * m22 + m32 * m32
     s32 = m33 * m32
     s33 = m33 * m33
-    return ((s11, s21, s31), (s21, s22, s32), (s31, s32, s33))
-
-
-def inverse_spd3(S: np.ndarray) -> np.ndarray:
-    """Inverse of a symmetric positive-definite 3x3 matrix through its Cholesky factor (Python floats).
-
-    ``S = L Lᵀ``, ``S⁻¹ = L⁻ᵀ L⁻¹``: LAPACK's ``potrf`` then ``potri`` written out,
-    backward stable like them (the adjugate formula is not: on a converged
-    filter's ill-conditioned S it made (III.12) return a negative variance).  A
-    matrix that is not positive definite (or NaN) goes to :func:`numpy.linalg.inv`.
-    """
-    (a, b, c), (_, e, f), (_, _, i) = S.tolist()
-    inverse = _inverse_spd3_floats(a, b, c, e, f, i)
-    return np.linalg.inv(S) if inverse is None else np.array(inverse)
+    return S_sym, np.array(((s11, s21, s31), (s21, s22, s32), (s31, s32, s33)))
