@@ -184,10 +184,9 @@ def select_parameters(jacobian, names, *, candidates=None, tiers=None,
     if len(names) != p:
         raise ValueError(f"{len(names)} names for a Jacobian with {p} columns")
     cand = np.ones(p, bool) if candidates is None else np.asarray(candidates, bool)
-    if cand.shape != (p,):
-        raise ValueError(f"candidates must have shape ({p},), got {cand.shape}")
     scale, zero = identifiability.column_scale(J)
     Js = J * scale
+    # the shape of the candidates: checked by pivoted_selection, before they are used here
     selected, residuals = identifiability.pivoted_selection(J, candidates=cand, tiers=tiers, scale=scale, rtol=rtol)
     pivots = {names[j]: r for j, r in zip(selected, residuals)}
     mask = np.zeros(p, bool)
