@@ -154,9 +154,13 @@ def _symmetrise(P_new):
 # ---------------------------------------------------------------------------------------- EKF
 
 
-def _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
-    """Fill ``x_new (n,), innovation (3,), S, S_inv (3, 3), K, PHt (n, 3)``; False if S is not positive definite."""
+def gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
+    """:func:`kincal.kalman.linear.kf_gain` into the given outputs ``x_new (n,), innovation (3,), S, S_inv (3, 3),
+    K, PHt (n, 3)``; False if the shapes do not fit (nothing written) or S is not positive definite."""
     n = x.shape[0]
+    if not (P.shape[0] == n and P.shape[1] == n and H.shape[0] == 3 and H.shape[1] == n and z.shape[0] == 3
+            and hx.shape[0] == 3 and R.shape[0] == 3 and R.shape[1] == 3):
+        return False
     for r in range(3):
         innovation[r] = z[r] - hx[r]
     _times_Ht(P, H, PHt)
@@ -176,18 +180,17 @@ def _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
     return True
 
 
-def _nis(innovation, S_inv):
-    """``(νᵀ S⁻¹) ν`` for m = 3, the order of ``innovation @ S_inv @ innovation``."""
-    total = 0.0
-    for s in range(3):
-        w = innovation[0] * S_inv[0, s] + innovation[1] * S_inv[1, s] + innovation[2] * S_inv[2, s]
-        total += w * innovation[s]
-    return total
+def covariance(P, H, R, K, PHt, innovation, S_inv, joseph, P_new):
+    """The covariance update of :func:`kincal.kalman.linear.kf_covariance` into ``P_new (n, n)``: the Joseph
+    or the short form, symmetrised.
 
-
-def _covariance(P, H, R, K, PHt, joseph, P_new):
-    """Fill ``P_new (n, n)``: the Joseph or the short form, symmetrised."""
-    n = P.shape[0]
+    Returns (ok, nis); ok is False, with nothing written, when the shapes do not fit.
+    """
+    n = P_new.shape[0]
+    if not (P.shape[0] == n and P.shape[1] == n and H.shape[0] == 3 and H.shape[1] == n and R.shape[0] == 3
+            and R.shape[1] == 3 and K.shape[0] == n and K.shape[1] == 3 and PHt.shape[0] == n
+            and PHt.shape[1] == 3 and innovation.shape[0] == 3 and S_inv.shape[0] == 3 and S_inv.shape[1] == 3):
+        return False, 0.0
     if joseph:
         _joseph(P, H, R, K, P_new)
     else:
@@ -199,35 +202,12 @@ def _covariance(P, H, R, K, PHt, joseph, P_new):
             for k in range(n):
                 P_new[i, k] = P[i, k] - (k0 * PHtT[0, k] + k1 * PHtT[1, k] + k2 * PHtT[2, k])
     _symmetrise(P_new)
-
-
-def _shapes_fit(x, P, z, H, R, hx):
-    """Whether the (float, right-ndim) inputs have the shapes of an m = 3 update of n = x.size."""
-    n = x.shape[0]
-    return (P.shape[0] == n and P.shape[1] == n and H.shape[0] == 3 and H.shape[1] == n and z.shape[0] == 3
-            and hx.shape[0] == 3 and R.shape[0] == 3 and R.shape[1] == 3)
-
-
-def gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt):
-    """:func:`kincal.kalman.linear.kf_gain` into the given outputs; False if the shapes do not fit
-    (nothing written) or S is not positive definite."""
-    if not _shapes_fit(x, P, z, H, R, hx):
-        return False
-    return _gain(x, P, z, H, R, hx, x_new, innovation, S, S_inv, K, PHt)
-
-
-def covariance(P, H, R, K, PHt, innovation, S_inv, joseph, P_new):
-    """The covariance update of :func:`kincal.kalman.linear.kf_covariance` into ``P_new (n, n)``.
-
-    Returns (ok, nis); ok is False, with nothing written, when the shapes do not fit.
-    """
-    n = P_new.shape[0]
-    if not (P.shape[0] == n and P.shape[1] == n and H.shape[0] == 3 and H.shape[1] == n and R.shape[0] == 3
-            and R.shape[1] == 3 and K.shape[0] == n and K.shape[1] == 3 and PHt.shape[0] == n
-            and PHt.shape[1] == 3 and innovation.shape[0] == 3 and S_inv.shape[0] == 3 and S_inv.shape[1] == 3):
-        return False, 0.0
-    _covariance(P, H, R, K, PHt, joseph, P_new)
-    return True, _nis(innovation, S_inv)
+    # nis = (νᵀ S⁻¹) ν, the order of ``innovation @ S_inv @ innovation``
+    total = 0.0
+    for s in range(3):
+        w = innovation[0] * S_inv[0, s] + innovation[1] * S_inv[1, s] + innovation[2] * S_inv[2, s]
+        total += w * innovation[s]
+    return True, total
 
 
 # ---------------------------------------------------------------------------------------- UKF
@@ -370,10 +350,6 @@ if AVAILABLE:
     _times_Ht = _inline(_times_Ht)
     _joseph = _inline(_joseph)
     _symmetrise = _inline(_symmetrise)
-    _gain = _inline(_gain)
-    _nis = _inline(_nis)
-    _shapes_fit = _inline(_shapes_fit)
-    _covariance = _inline(_covariance)
     _cholesky = _inline(_cholesky)
     _solve_spd = _inline(_solve_spd)
     _jit = numba.njit(cache=True, fastmath=False)
