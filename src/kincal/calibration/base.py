@@ -303,11 +303,10 @@ def extra_options(method: str) -> list[str]:
 def check_options(method: str, options: dict) -> None:
     """Every option named, typed and in range, before any computation.
 
-    Unknown options are refused with a "did you mean"; an option with a numeric
-    or boolean default is checked for type and range (:data:`OPTION_RANGES`), a word against
-    :data:`OPTION_CHOICES`; the
-    spec fields for their form (:class:`~kincal.calibration.spec.IdentificationSpec`).
-    Every spec field is accepted by every method (:func:`resolve_options`).
+    Unknown options are refused with a "did you mean"; an option with a numeric or boolean default is
+    checked for type and range (:data:`OPTION_RANGES`), a word against :data:`OPTION_CHOICES`, the spec
+    fields for their form (:class:`~kincal.calibration.spec.IdentificationSpec`).  Every spec field is
+    accepted by every method (:func:`resolve_options`).
 
     Raises
     ------
