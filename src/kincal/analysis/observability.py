@@ -154,20 +154,14 @@ def _index_from_eigenvalues(lam, m, index):
     lam = np.clip(lam, 0.0, None)
     s = np.sqrt(lam)
     s_min, s_max = s.min(axis=-1), s.max(axis=-1)
+    formulas = {"O1": lambda: np.exp(0.5 * np.mean(np.log(lam), axis=-1)) / np.sqrt(m), "O2": lambda: s_min / s_max,
+                "O3": lambda: s_min, "O4": lambda: s_min**2 / s_max,
+                "O5": lambda: np.where(s_min > 0, 1.0 / np.sum(1.0 / s, axis=-1), 0.0),
+                "A": lambda: np.where(s_min > 0, 1.0 / np.sqrt(np.sum(1.0 / lam, axis=-1)), 0.0)}
+    if index not in formulas:
+        raise ValueError(f"unknown index {index!r}")
     with np.errstate(divide="ignore", invalid="ignore"):
-        if index == "O1":
-            return np.exp(0.5 * np.mean(np.log(lam), axis=-1)) / np.sqrt(m)
-        if index == "O2":
-            return s_min / s_max
-        if index == "O3":
-            return s_min
-        if index == "O4":
-            return s_min**2 / s_max
-        if index == "O5":
-            return np.where(s_min > 0, 1.0 / np.sum(1.0 / s, axis=-1), 0.0)
-        if index == "A":
-            return np.where(s_min > 0, 1.0 / np.sqrt(np.sum(1.0 / lam, axis=-1)), 0.0)
-    raise ValueError(f"unknown index {index!r}")
+        return formulas[index]()
 
 
 def index_value(F, m: int, index: str, G=None) -> float:
