@@ -89,7 +89,7 @@ def evaluate(robot, dataset, estimate, *, identify=("dh",)) -> dict:
     Returns
     -------
     dict
-        ``{"measured": {"before": stats, "after": stats, "improvement": ratio},
+        ``{"measured": {"before": stats, "after": stats, "rms_ratio_after_before": ratio},
         "truth": {...} (if the dataset has true_positions), "delta_e_before",
         "delta_e_after"`` (per-pose arrays vs measured) ``}``.
     """
@@ -127,10 +127,8 @@ def parameter_error(estimate, truth, *, jacobian=None, names=None, mask=None, rt
     Returns
     -------
     dict
-        ``error`` (p,), ``rms_length_mm``, ``rms_angle_rad`` (when names/units
-        are unknown: ``rms``), and ``identifiable_error`` (p,) plus its
-        ``identifiable_rms_scaled`` (RMS in the Jacobian's column-scaled units)
-        when a Jacobian is given.
+        ``error`` (p,) and its ``rms``; with a Jacobian also ``identifiable_error`` (p,), its
+        ``identifiable_rms_scaled`` (RMS in the Jacobian's column-scaled units) and the ``rank``.
     """
     estimate = np.asarray(estimate, dtype=float)
     truth = np.asarray(truth, dtype=float)
