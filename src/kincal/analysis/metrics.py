@@ -89,7 +89,7 @@ def evaluate(robot, dataset, estimate, *, identify=("dh",)) -> dict:
     Returns
     -------
     dict
-        ``{"measured": {"before": stats, "after": stats, "improvement": ratio},
+        ``{"measured": {"before": stats, "after": stats, "rms_ratio_after_before": ratio},
         "truth": {...} (if the dataset has true_positions), "delta_e_before",
         "delta_e_after"`` (per-pose arrays vs measured) ``}``.
     """
@@ -127,10 +127,8 @@ def parameter_error(estimate, truth, *, jacobian=None, names=None, mask=None, rt
     Returns
     -------
     dict
-        ``error`` (p,), ``rms_length_mm``, ``rms_angle_rad`` (when names/units
-        are unknown: ``rms``), and ``identifiable_error`` (p,) plus its
-        ``identifiable_rms_scaled`` (RMS in the Jacobian's column-scaled units)
-        when a Jacobian is given.
+        ``error`` (p,) and its ``rms``; with a Jacobian also ``identifiable_error`` (p,), its
+        ``identifiable_rms_scaled`` (RMS in the Jacobian's column-scaled units) and the ``rank``.
     """
     estimate = np.asarray(estimate, dtype=float)
     truth = np.asarray(truth, dtype=float)
@@ -171,16 +169,9 @@ def fisher_covariance(jacobian, R, *, rtol: float = identifiability.DEFAULT_RTOL
     C : ndarray, shape (p, p)
         [mm², mm·rad, rad²].
     """
-    J = np.asarray(jacobian, dtype=float)
     chol = np.linalg.cholesky(np.asarray(R, dtype=float))
-    Jw = np.linalg.solve(chol, J)  # whitened, (M, 3, p)
-    Js = identifiability.stack(Jw)
-    info = identifiability.analyse(Js, names=[str(i) for i in range(Js.shape[1])], rtol=rtol)
-    _, s, vt = np.linalg.svd(Js * info.scale, full_matrices=False)
-    r = info.rank
-    V = vt[:r].T
-    C_scaled = (V / s[:r] ** 2) @ V.T
-    return info.scale[:, None] * C_scaled * info.scale[None, :]
+    Jw = np.linalg.solve(chol, np.asarray(jacobian, dtype=float))  # whitened, (M, 3, p)
+    return identifiability.pinv_covariance(identifiability.stack(Jw), rtol)[0]
 
 
 def noise_floor(identification_jacobian, validation_jacobian, R, *, R_validation=None,
