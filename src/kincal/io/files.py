@@ -112,14 +112,13 @@ def read_input(path, what: str = "input file", *, limit: int = MAX_INPUT_BYTES,
         os.close(fd)
 
 
-def read_text(path, what: str = "input file", *, encoding: str = "utf-8", limit: int = MAX_CONFIG_BYTES,
-              limit_name: str = "kincal.io.files.MAX_CONFIG_BYTES") -> str:
-    """:func:`read_input` decoded (``encoding``); a bad byte is an :class:`InputFileError` naming the file."""
-    raw = read_input(path, what, limit=limit, limit_name=limit_name)
+def read_text(path, what: str = "input file") -> str:
+    """:func:`read_input` (at most :data:`MAX_CONFIG_BYTES`) as UTF-8; a bad byte is an :class:`InputFileError`."""
+    raw = read_input(path, what, limit=MAX_CONFIG_BYTES, limit_name="kincal.io.files.MAX_CONFIG_BYTES")
     try:
-        return raw.decode(encoding)
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise InputFileError(f"{os.fspath(path)}: {what} is not {encoding.upper()} text ({exc})") from None
+        raise InputFileError(f"{os.fspath(path)}: {what} is not UTF-8 text ({exc})") from None
 
 
 def _size(n: int) -> str:
@@ -127,7 +126,7 @@ def _size(n: int) -> str:
 
 
 @contextmanager
-def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str | None = None):
+def atomic_open(path, mode: str = "w", *, newline: str | None = None):
     """Open a hidden temporary file beside ``path`` that replaces ``path`` when the block ends.
 
     Parameters
@@ -136,8 +135,8 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
         The target; its folder must exist.
     mode : {"w", "wb"}
         Text or binary.
-    encoding, newline
-        As for :func:`open` (text mode only).
+    newline
+        As for :func:`open` (text mode only; the encoding is UTF-8).
 
     Yields
     ------
@@ -151,7 +150,7 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC
     tmp, fd = _beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
     try:
-        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": encoding, "newline": newline})) as handle:
+        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": newline})) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
@@ -162,11 +161,11 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
     _sync_folder(path.parent)
 
 
-def atomic_write(path, data: bytes | str, *, encoding: str = "utf-8") -> Path:
-    """Write ``data`` (text as ``encoding``, ``\\n`` line ends kept) to ``path`` atomically; return ``path``."""
+def atomic_write(path, data: bytes | str) -> Path:
+    """Write ``data`` (text as UTF-8, ``\\n`` line ends kept) to ``path`` atomically; return ``path``."""
     path = Path(path)
     with atomic_open(path, "wb") as handle:
-        handle.write(data.encode(encoding) if isinstance(data, str) else data)
+        handle.write(data.encode("utf-8") if isinstance(data, str) else data)
     return path
 
 

@@ -16,7 +16,7 @@ from pathlib import PurePath
 
 import numpy as np
 
-from kincal.io.files import MAX_CONFIG_BYTES, InputFileError, read_text
+from kincal.io.files import InputFileError, read_text
 
 __all__ = ["MAX_NESTING", "dumps", "loads", "loads_toml", "nesting_depth", "read_json", "read_toml", "to_jsonable"]
 
@@ -101,9 +101,9 @@ def loads(text: str, where: str, what: str = "JSON document"):
         raise InputFileError(f"{where}: not valid JSON ({exc})") from None
 
 
-def read_json(path, what: str = "JSON file", *, limit: int = MAX_CONFIG_BYTES):
+def read_json(path, what: str = "JSON file"):
     """A JSON file read once (:func:`kincal.io.files.read_text`) and parsed with :func:`loads`."""
-    return loads(read_text(path, what, limit=limit), str(path), what)
+    return loads(read_text(path, what), str(path), what)
 
 
 def loads_toml(text: str, where: str, what: str = "TOML document") -> dict:
@@ -111,6 +111,6 @@ def loads_toml(text: str, where: str, what: str = "TOML document") -> dict:
     return _parsed(tomllib.loads, text, where, what)
 
 
-def read_toml(path, what: str = "TOML file", *, limit: int = MAX_CONFIG_BYTES) -> dict:
+def read_toml(path, what: str = "TOML file") -> dict:
     """A TOML file read once (:func:`kincal.io.files.read_text`) and parsed with :func:`loads_toml`."""
-    return loads_toml(read_text(path, what, limit=limit), str(path), what)
+    return loads_toml(read_text(path, what), str(path), what)
