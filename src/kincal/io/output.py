@@ -76,27 +76,23 @@ def _within(path: Path, folder: Path) -> bool:
     return path == folder or folder in path.parents
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _claimed(folder: Path) -> Path:
     """``folder``, marked as this process's (a dead process's folders are cleaned up by the next run)."""
     (folder / _PID_FILE).write_text(f"{os.getpid()}\n")
     return folder
 
 
-def _owner_pid(folder: Path) -> int | None:
+def _dead_owner(folder: Path) -> int | None:
+    """The process that claimed ``folder`` if it has ended, else None (unclaimed, this process, or running)."""
     try:
-        return int((folder / _PID_FILE).read_text().strip())
-    except (OSError, ValueError):
-        return None
+        pid = int((folder / _PID_FILE).read_text().strip())
+        if pid != os.getpid():
+            os.kill(pid, 0)  # signal 0 only asks whether the process exists
+    except ProcessLookupError:
+        return pid
+    except (OSError, ValueError):  # no pid file (not ours, or still being created), or another user's process
+        pass
+    return None
 
 
 def write_marker(folder) -> Path:
@@ -134,10 +130,8 @@ def remove_stale_partials(out: Path) -> list[Path]:
     """Remove ``.NAME.partial.*`` folders left by dead processes; return those removed."""
     removed = []
     for candidate in Path(out).parent.glob(f".{Path(out).name}.partial.*"):
-        pid = _owner_pid(candidate)
-        if pid is None:
-            continue  # not ours, or still being created: leave it
-        if pid != os.getpid() and not _alive(pid):
+        pid = _dead_owner(candidate)
+        if pid is not None:
             shutil.rmtree(candidate, ignore_errors=True)
             removed.append(candidate)
             logger.info("removed %s, the unfinished output of process %d (no longer running)", candidate, pid)
@@ -154,8 +148,8 @@ def recover_folder(out) -> Path | None:
     out = Path(out).absolute()
     restored = None
     for old in sorted(out.parent.glob(f".{out.name}.old.*")):
-        pid = _owner_pid(old)
-        if pid is None or pid == os.getpid() or _alive(pid):
+        pid = _dead_owner(old)
+        if pid is None:
             continue
         kept = old / out.name
         if kept.is_dir() and not out.exists():
