@@ -409,7 +409,7 @@ def _frame(x, z, origin):
     return m
 
 
-def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) -> Robot:
+def chain_to_robot(chain: URDFChain, *, where: str = "URDF") -> Robot:
     """Modified-DH :class:`~kincal.model.robot.Robot` with the same kinematics as a URDF chain.
 
     See the module notes.  The result is checked against :func:`urdf_forward`
@@ -473,7 +473,7 @@ def chain_to_robot(chain: URDFChain, *, where: str = "URDF", rng_seed: int = 0) 
                   flange=_orthonormalise(flange), smr=smr,
                   source=f"read from {where} by kincal.formats.urdf.read_urdf (modified DH re-derived from the joint axes)",
                   hayati=tuple(hayati), beta=beta)
-    _check_against_chain(robot, chain, where, rng_seed)
+    _check_against_chain(robot, chain, where)
     return robot
 
 
@@ -484,8 +484,8 @@ def _orthonormalise(transform):
     return out
 
 
-def _check_against_chain(robot: Robot, chain: URDFChain, where: str, seed: int) -> None:
-    rng = np.random.default_rng(seed)
+def _check_against_chain(robot: Robot, chain: URDFChain, where: str) -> None:
+    rng = np.random.default_rng(0)
     q = rng.uniform(robot.joint_limits[:, 0], robot.joint_limits[:, 1], size=(200, robot.n_joints))
     expected = urdf_forward(chain, q)[:, :3, 3]
     difference = float(np.abs(smr_positions(robot, q) - expected).max())
