@@ -58,11 +58,9 @@ def _convert(value, text: bool):
     return value
 
 
-def dumps(value, *, nonfinite: str = "text", **kwargs) -> str:
-    """``json.dumps(to_jsonable(value, nonfinite=nonfinite), **kwargs)``; strict JSON with the default ``"text"``."""
-    if nonfinite == "text":
-        kwargs.setdefault("allow_nan", False)
-    return json.dumps(to_jsonable(value, nonfinite=nonfinite), **kwargs)
+def dumps(value, **kwargs) -> str:
+    """``json.dumps(to_jsonable(value), allow_nan=False, **kwargs)``: strict JSON (NaN as null, ±inf as text)."""
+    return json.dumps(to_jsonable(value), allow_nan=False, **kwargs)
 
 
 def nesting_depth(value) -> int:
