@@ -24,8 +24,7 @@ def format_csv(header, rows) -> str:
     """The CSV text of ``header`` (names) and ``rows`` (sequences of cells), ``\\n`` line ends."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    if header is not None:
-        writer.writerow(header)
+    writer.writerow(header)
     writer.writerows(rows)
     return buffer.getvalue()
 
