@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from kincal.cli.arguments import add_command, add_jobs, add_output, check_output, integer, output_folder, resolve_jobs
-from kincal.errors import InputError
 from kincal.io.output import check_work_folder
 
 _EPILOG = """\
@@ -62,10 +61,8 @@ def add_parser(subparsers) -> None:
 
 
 def run(args) -> int:
-    if args.cache.exists() and not args.cache.is_dir():
-        raise InputError(f"--cache {args.cache} is a file, not a folder")
     check_output(args, inputs=[args.cache])
-    check_work_folder(args.cache, label="--cache")  # the output policy: not the sources, cwd or a foreign folder
+    check_work_folder(args.cache, label="--cache")  # the output policy: a folder, not the sources, cwd or a foreign one
     from kincal.study.report import run_sized_study, write_outputs
 
     results = run_sized_study(args.size, cache_dir=args.cache, n_jobs=resolve_jobs(args.jobs), base_seed=args.base_seed,
