@@ -37,12 +37,10 @@ def load_robot(robot) -> Robot:
     bare = not (path.suffix or "/" in text or "\\" in text)
     if bare and builtin.exists():  # a built-in name wins over a file or folder of that name: ./ur5 is the file
         return read_robot_file(builtin)
-    if not bare or path.exists():
-        if not path.exists():
-            raise RobotError(f"robot file {text!r} does not exist")
-        if path.suffix.lower() == ".urdf":
-            return read_urdf(path)
-        return read_robot_file(path)
+    if path.exists():
+        return read_urdf(path) if path.suffix.lower() == ".urdf" else read_robot_file(path)
+    if not bare:
+        raise RobotError(f"robot file {text!r} does not exist")
     raise RobotError(
         f"unknown robot {text!r}: not a built-in name ({', '.join(builtin_robot_names())}) "
         "and not an existing robot file"
