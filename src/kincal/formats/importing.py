@@ -61,7 +61,8 @@ from scipy.spatial.transform import Rotation
 
 from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES
 from kincal.formats.robots import load_robot
-from kincal.formats.table import data_rows, library_units, parse_numbers, read_rows, suggest
+from kincal.formats.table import data_rows, library_units, parse_numbers, suggest
+from kincal.io.csv import rows as read_rows
 from kincal.io.files import InputFileError, read_input
 from kincal.io.json import read_toml
 from kincal.model.dataset import Dataset, DatasetError
@@ -291,7 +292,7 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     text, source_sha256 = _read_export(path)
     robot_ref = robot if robot is not None else (mapping.robot or None)
     robot = load_robot(robot_ref) if robot_ref is not None else None
-    reader = read_rows(text, where, ImportFileError, delimiter=mapping.delimiter)
+    reader = read_rows(text, where, error=ImportFileError, delimiter=mapping.delimiter)
     header = _read_header(reader, text, mapping, where)
     mapping = _drop_absent_std(mapping, header, where)
     rows = data_rows(reader, len(header), where, ImportFileError, trailing_delimiter=True)

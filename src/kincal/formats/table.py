@@ -1,7 +1,7 @@
 """Tables of measurements (datasets, instrument exports, targets): rows and numbers with named errors.
 
-Every reader of :mod:`kincal.formats` takes the same steps: :func:`read_rows` (:func:`kincal.io.csv.rows`
-with the reader's own error type), :func:`data_rows` (blank lines only at the end, one field per
+Every reader of :mod:`kincal.formats` takes the same steps: :func:`kincal.io.csv.rows` (with the reader's
+own error type), :func:`data_rows` (blank lines only at the end, one field per
 header column), :func:`parse_numbers` (the strict syntax of :mod:`kincal.io.numbers`, finite values)
 and :func:`library_units` (mm and rad, impossible magnitudes refused).  Each takes ``where`` (the file,
 for messages) and ``error`` (the exception type raised).  Data rows are numbered from 1; data row ``r``
@@ -17,12 +17,11 @@ import re
 
 import numpy as np
 
-from kincal.io.csv import rows as csv_rows
-from kincal.io.files import InputFileError
+from kincal.io.csv import rows as read_rows
 from kincal.io.numbers import first_non_number
 
 __all__ = ["LazyRows", "cell_ref", "check_finite", "data_rows", "fast_values", "header_cells_of", "library_units",
-           "parse_numbers", "read_rows", "row_ref", "suggest"]
+           "parse_numbers", "row_ref", "suggest"]
 
 _HEADER = re.compile(r"(?:[^\S\n]*\n)*[^\n]*")  # blank lines, then the header line (up to its \n)
 
@@ -42,14 +41,6 @@ def suggest(name: str, known) -> str:
     lower = {k.lower(): k for k in known}
     match = difflib.get_close_matches(name.lower(), list(lower), n=1, cutoff=0.6)
     return f" (did you mean {lower[match[0]]!r}?)" if match else ""
-
-
-def read_rows(text_or_lines, where: str, error: type, **fmt):
-    """The rows of :func:`kincal.io.csv.rows` (same arguments), its errors raised as ``error``."""
-    try:
-        yield from csv_rows(text_or_lines, where, **fmt)
-    except InputFileError as exc:
-        raise error(str(exc)) from None
 
 
 def data_rows(reader, width: int, where: str, error: type, *, trailing_delimiter: bool = False) -> list[list[str]]:
@@ -139,7 +130,7 @@ def library_units(values, rows, columns, names, blocks, where: str, error: type)
 
 def header_cells_of(text: str, where: str, error: type) -> list[str]:
     """The cells of the header line of a CSV text (blank lines before it allowed), ``[]`` for none."""
-    return next(read_rows([text[:_header_end(text)].strip("\r\n")], where, error, skipinitialspace=True), [])
+    return next(read_rows([text[:_header_end(text)].strip("\r\n")], where, error=error, skipinitialspace=True), [])
 
 
 def fast_values(text: str, width: int) -> np.ndarray | None:
@@ -193,7 +184,7 @@ class LazyRows:
     def all(self) -> list[list[str]]:
         if self._rows is None:
             text, width, where, error = self._args
-            reader = read_rows(text[_header_end(text):], where, error, first_line=_header_line(text),
+            reader = read_rows(text[_header_end(text):], where, error=error, first_line=_header_line(text),
                                skipinitialspace=True)
             next(reader, None)  # the rest of the header line (its line end)
             self._rows = data_rows(reader, width, where, error)

@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from kincal.errors import InputError
-from kincal.formats.table import data_rows, parse_numbers, read_rows, suggest
+from kincal.formats.table import data_rows, parse_numbers, suggest
+from kincal.io.csv import rows as read_rows
 from kincal.io.files import InputFileError, read_text
 from kincal.model.orientation import rpy_to_matrix
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
@@ -87,7 +88,7 @@ def read_targets(path, robot=None) -> Targets:
         text = read_text(path, "targets file").removeprefix("\ufeff")
     except (InputFileError, FileNotFoundError) as exc:
         raise TargetsError(str(exc)) from None
-    reader = read_rows(text, where, TargetsError)
+    reader = read_rows(text, where, error=TargetsError)
     header = next((h for h in reader if any(cell.strip() for cell in h)), None)
     if header is None:
         raise TargetsError(f"{where} is empty (expected a header x_mm,y_mm,z_mm[,rx_deg,ry_deg,rz_deg][,q1_deg...])")

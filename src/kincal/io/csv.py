@@ -35,7 +35,7 @@ def write_csv(path, header, rows):
     return path
 
 
-def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
+def rows(text_or_lines, where: str, *, first_line: int = 1, error: type = InputFileError, **fmt):
     """Iterate over the rows of CSV text (or an iterable of lines), naming the line of a malformed one.
 
     Parameters
@@ -46,6 +46,8 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
         The file, for messages.
     first_line : int
         File line number of the first line given (for messages).
+    error : type
+        The exception raised for a malformed row (a reader's own, e.g. ``DatasetError``).
     **fmt
         Passed to :func:`csv.reader` (``delimiter``, ``skipinitialspace``, ...).
 
@@ -56,7 +58,7 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
 
     Raises
     ------
-    InputFileError
+    error
         A cell longer than :data:`MAX_FIELD_CHARS` characters or another :mod:`csv` error.
     """
     source = io.StringIO(text_or_lines, newline="") if isinstance(text_or_lines, str) else text_or_lines
@@ -69,7 +71,7 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
         except csv.Error as exc:
             line = first_line + reader.line_num - 1
             if "field limit" in str(exc):
-                raise InputFileError(f"{where}: line {line}: a cell is longer than {MAX_FIELD_CHARS:,} characters "
+                raise error(f"{where}: line {line}: a cell is longer than {MAX_FIELD_CHARS:,} characters "
                                      "(kincal.io.csv.MAX_FIELD_CHARS)") from None
-            raise InputFileError(f"{where}: line {line}: not readable as CSV ({exc})") from None
+            raise error(f"{where}: line {line}: not readable as CSV ({exc})") from None
         yield row
