@@ -106,8 +106,6 @@ def check_text(value, where: str, *, multiline: bool = False) -> str:
 
 
 def _compliance(table, where: str, n_joints: int) -> dict:
-    if not isinstance(table, dict):
-        raise RobotError(f"{where} must be a table")
     _check_keys(table, _COMPLIANCE_KEYS, where)
     missing = sorted(_COMPLIANCE_KEYS - set(table))
     if missing:
@@ -123,8 +121,6 @@ def _compliance(table, where: str, n_joints: int) -> dict:
 
 
 def _frame(table, where: str, to_mm: float, to_rad: float) -> np.ndarray:
-    if not isinstance(table, dict):
-        raise RobotError(f"{where} must be a table")
     _check_keys(table, _FRAME_KEYS, where)
     if "matrix" in table:
         if {"translation", "rpy"} & set(table):
@@ -198,7 +194,9 @@ def robot_from_dict(data: dict, *, where: str = "robot") -> Robot:
         raise RobotError(f"{where}: {exc}") from None
 
 
-def _check_keys(table: dict, allowed: set, where: str) -> None:
+def _check_keys(table, allowed: set, where: str) -> None:
+    if not isinstance(table, dict):
+        raise RobotError(f"{where} must be a table")
     unknown = set(table) - allowed
     if unknown:
         raise RobotError(f"{where}: unknown key(s) {sorted(unknown)} (allowed: {sorted(allowed)})")
@@ -206,8 +204,6 @@ def _check_keys(table: dict, allowed: set, where: str) -> None:
 
 def _joint(joint, where: str, to_mm: float, to_rad: float):
     """One ``[[joints]]`` table: its DH row ``(alpha, a, d, theta)`` [rad, mm], type, limits and beta [rad]."""
-    if not isinstance(joint, dict):
-        raise RobotError(f"{where} must be a table")
     _check_keys(joint, _JOINT_KEYS, where)
     kind = joint.get("type", "R")
     if kind not in _TYPE_ALIASES:
