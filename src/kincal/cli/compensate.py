@@ -105,11 +105,11 @@ def write_outputs(folder: Path, result, targets, robot, inputs: dict) -> None:
     q_nom = joints_in_degrees(result.q_nominal, robot.joint_types)
     q_cal = joints_in_degrees(result.q_calibrated, robot.joint_types)
     change = np.max(np.abs(q_cal - q_nom), axis=1)
-    rows, commands, joints = [], [], []
-    commands.append("# corrected targets for the nominal controller, robot base frame: name x y z [mm] rx ry rz [deg], "
-                    "R = Rz(rz) Ry(ry) Rx(rx); flagged targets are commented out")
-    joints.append("# calibrated joints per target: name q1 ... qN [deg, mm for prismatic joints]; "
-                  "flagged targets are commented out")
+    rows = []
+    commands = ["# corrected targets for the nominal controller, robot base frame: name x y z [mm] rx ry rz [deg], "
+                "R = Rz(rz) Ry(ry) Rx(rx); flagged targets are commented out"]
+    joints = ["# calibrated joints per target: name q1 ... qN [deg, mm for prismatic joints]; "
+              "flagged targets are commented out"]
     for k in range(result.n_targets):
         usable = bool(result.ok[k])
         world, base = result.corrected_world[k], result.corrected_base[k]
@@ -154,10 +154,8 @@ def run(args) -> int:
         raise InputError(f"{args.targets}: {exc}") from None
     bad = np.flatnonzero(~result.ok)
     if bad.size and not args.keep_unreachable:
-        listed = []
-        for k in bad[:10]:
-            why = ", ".join(_flags(result, k))
-            listed.append(f"data row {k + 1} ({targets.names[k]}): {why}, residual {result.residual_mm[k]:.3g} mm")
+        listed = [f"data row {k + 1} ({targets.names[k]}): {', '.join(_flags(result, k))}, residual "
+                  f"{result.residual_mm[k]:.3g} mm" for k in bad[:10]]
         more = f"; ... {bad.size} targets in all" if bad.size > 10 else ""
         raise InputError(f"targets file {str(args.targets)!r}: {bad.size} of {len(targets)} targets cannot be "
                            f"compensated: " + "; ".join(listed) + more + " (use --keep-unreachable to write them flagged)")
