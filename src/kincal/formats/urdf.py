@@ -516,5 +516,4 @@ def read_urdf(path, *, tip: str | None = None) -> Robot:
         See :func:`parse_urdf`; also if the chain cannot be written in DH form.
     """
     where = f"URDF file {str(path)!r}"
-    chain = parse_urdf(str(path), tip=tip, where=where)
-    return chain_to_robot(chain, where=where)
+    return chain_to_robot(parse_urdf(str(path), tip=tip, where=where), where=where)
