@@ -136,17 +136,6 @@ def integer(low: int | None = None, high: int | None = None):
     return _argparse_type(convert, "integer")
 
 
-def number(low: float, high: float):
-    """An argparse type: a finite number in ``(low, high]``."""
-    def convert(text):
-        value = parse_number(text, "the value")
-        if not low < value <= high:
-            raise InputError(f"must be a finite number in ({low:g}, {high:g}], got {text!r}")
-        return value
-
-    return _argparse_type(convert, "number")
-
-
 #: Option strings whose value is a comma list of numbers (see :func:`join_negative_values`).
 _LIST_OPTIONS: set[str] = set()
 
@@ -223,9 +212,16 @@ def parse_memory(text: str, name: str = "--memory-limit", low: int = 64 * 1024**
     return int(size)
 
 
+def _seconds(text: str) -> float:
+    value = parse_number(text, "the value")
+    if not 0.0 < value <= 86_400.0:
+        raise InputError(f"must be a finite number in (0, 86400], got {text!r}")
+    return value
+
+
 #: argparse types for ``kincal exercises grade``: ``--time-limit`` seconds (finite, positive, at most a day)
 #: and ``--memory-limit`` bytes.
-seconds = number(0.0, 86_400.0)
+seconds = _argparse_type(_seconds, "number")
 memory_size = _argparse_type(parse_memory, "size")
 
 
