@@ -279,11 +279,7 @@ def robot_to_dict(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "
 
 
 def robot_to_toml(robot: Robot, *, angle_unit: str = "deg", length_unit: str = "mm") -> str:
-    """Serialise a robot to the robot-file schema (the inverse of :func:`read_robot_file`), with :mod:`tomli_w`.
-
-    Every robot is written so that it reads back equal (strings escaped by the
-    TOML writer, floats in shortest round-trip form); see :func:`robot_to_dict`.
-    """
+    """The robot-file text of ``robot`` (:func:`robot_to_dict` through :mod:`tomli_w`; it reads back equal)."""
     return (f"# kincal robot file (schema {SCHEMA}); see the book chapter 'Calibrate your own arm'\n"
             + tomli_w.dumps(robot_to_dict(robot, angle_unit=angle_unit, length_unit=length_unit)))
 

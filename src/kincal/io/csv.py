@@ -1,10 +1,8 @@
 """CSV through the standard :mod:`csv` module: one writer, and a reader whose errors name the line.
 
-:func:`format_csv` writes a header and rows with :func:`csv.writer` (``\\n`` line ends;
-floats as ``repr``, so they read back bit for bit); :func:`write_csv` is that, written
-atomically.  :func:`rows` reads CSV text and turns the :mod:`csv` module's errors (a cell
-longer than :data:`MAX_FIELD_CHARS` characters, a NUL byte, an unterminated quote) into an
-:class:`~kincal.io.files.InputFileError` naming the file, the line and the limit.
+:func:`format_csv` and :func:`write_csv` (atomic) write floats as ``repr``, so they read back bit for bit;
+:func:`rows` turns the :mod:`csv` module's errors (a cell longer than :data:`MAX_FIELD_CHARS` characters,
+a NUL byte, an unterminated quote) into the caller's error type, naming the file, the line and the limit.
 """
 
 from __future__ import annotations
