@@ -17,7 +17,7 @@ from pathlib import Path
 from kincal.errors import InputError, MissingFileError
 
 __all__ = ["MAX_INPUT_BYTES", "MAX_CONFIG_BYTES", "InputFileError", "atomic_open", "atomic_symlink",
-           "atomic_write", "file_kind", "read_input", "read_text"]
+           "atomic_write", "beside", "file_kind", "read_input", "read_text"]
 
 #: Default limit of an input file [bytes] (a measurement campaign of about 6 million rows).
 MAX_INPUT_BYTES = 1_000_000_000
@@ -148,7 +148,7 @@ def atomic_open(path, mode: str = "w", *, newline: str | None = None):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC
-    tmp, fd = _beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
+    tmp, fd = beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
     try:
         with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": newline})) as handle:
             yield handle
@@ -172,7 +172,7 @@ def atomic_write(path, data: bytes | str) -> Path:
 def atomic_symlink(target: str, link) -> Path:
     """Point the symbolic link ``link`` at ``target`` (replacing an older link) in one rename."""
     link = Path(link)
-    tmp, _ = _beside(link, lambda tmp: os.symlink(target, tmp))
+    tmp, _ = beside(link, lambda tmp: os.symlink(target, tmp))
     try:
         os.replace(tmp, link)
     except BaseException:
@@ -181,10 +181,11 @@ def atomic_symlink(target: str, link) -> Path:
     return link
 
 
-def _beside(path: Path, create):
-    """A new hidden name ``.NAME.<random>.tmp`` beside ``path``, and what ``create(name)`` returned."""
+def beside(path: Path, create, pattern: str = "{}.tmp"):
+    """A new hidden name ``.NAME.<pattern>`` beside ``path`` (``{}`` a random token), and what ``create(name)``
+    returned; a name ``create`` finds taken (:class:`FileExistsError`) is drawn again."""
     while True:
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        tmp = path.with_name(f".{path.name}." + pattern.format(secrets.token_hex(4)))
         try:
             return tmp, create(tmp)
         except FileExistsError:  # pragma: no cover - 32 random bits taken

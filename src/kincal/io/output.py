@@ -18,17 +18,15 @@ import datetime as _dt
 import json
 import logging
 import os
-import secrets
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
 
 from kincal.errors import InputError
-from kincal.io.files import file_kind
+from kincal.io.files import beside, file_kind
 
 __all__ = ["MARKER", "OutputError", "check_failed_folder", "check_output_file", "check_output_folder",
            "check_work_folder", "is_kincal_folder",
@@ -250,7 +248,7 @@ def replace_folder(new: Path, out: Path) -> None:
     if not out.exists():
         _rename(new, out)
         return
-    old = _claimed(Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old.")))
+    old = _claimed(beside(out, lambda path: path.mkdir(0o700), "old.{}")[0])
     pending: list[int] = []
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -307,13 +305,12 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
     out = check_output_folder(out, force=force, inputs=inputs)
     if keep_failed is not None:
         check_failed_folder(keep_failed)
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_partials(out)
     recover_folder(out)
     if out.exists() and not force:  # a previous result was just recovered
         raise OutputError(f"output folder {out} already exists (use --force to replace it)")
-    tmp = _new_folder(parent, f".{out.name}.partial.")
+    tmp, _ = beside(out, lambda path: path.mkdir(0o777), "partial.{}")  # 0o777 less the umask, as any new folder
     try:
         write_marker(_claimed(tmp))
         yield tmp
@@ -337,17 +334,6 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
                                "are not kept", failed)
             shutil.rmtree(tmp, ignore_errors=True)
         raise
-
-
-def _new_folder(parent: Path, prefix: str) -> Path:
-    """A new folder ``parent/prefix<random>``, mode ``0o777`` less the umask (as any new folder)."""
-    while True:
-        path = parent / f"{prefix}{secrets.token_hex(4)}"
-        try:
-            path.mkdir(0o777)  # the kernel applies the umask
-            return path
-        except FileExistsError:  # pragma: no cover - 32 random bits taken
-            continue
 
 
 def check_failed_folder(failed) -> Path:
