@@ -1,10 +1,8 @@
 """CSV through the standard :mod:`csv` module: one writer, and a reader whose errors name the line.
 
-:func:`format_csv` writes a header and rows with :func:`csv.writer` (``\\n`` line ends;
-floats as ``repr``, so they read back bit for bit); :func:`write_csv` is that, written
-atomically.  :func:`rows` reads CSV text and turns the :mod:`csv` module's errors (a cell
-longer than :data:`MAX_FIELD_CHARS` characters, a NUL byte, an unterminated quote) into an
-:class:`~kincal.io.files.InputFileError` naming the file, the line and the limit.
+:func:`format_csv` and :func:`write_csv` (atomic) write floats as ``repr``, so they read back bit for bit;
+:func:`rows` turns the :mod:`csv` module's errors (a cell longer than :data:`MAX_FIELD_CHARS` characters,
+a NUL byte, an unterminated quote) into the caller's error type, naming the file, the line and the limit.
 """
 
 from __future__ import annotations
@@ -24,8 +22,7 @@ def format_csv(header, rows) -> str:
     """The CSV text of ``header`` (names) and ``rows`` (sequences of cells), ``\\n`` line ends."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    if header is not None:
-        writer.writerow(header)
+    writer.writerow(header)
     writer.writerows(rows)
     return buffer.getvalue()
 
@@ -36,7 +33,7 @@ def write_csv(path, header, rows):
     return path
 
 
-def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
+def rows(text_or_lines, where: str, *, first_line: int = 1, error: type = InputFileError, **fmt):
     """Iterate over the rows of CSV text (or an iterable of lines), naming the line of a malformed one.
 
     Parameters
@@ -47,6 +44,8 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
         The file, for messages.
     first_line : int
         File line number of the first line given (for messages).
+    error : type
+        The exception raised for a malformed row (a reader's own, e.g. ``DatasetError``).
     **fmt
         Passed to :func:`csv.reader` (``delimiter``, ``skipinitialspace``, ...).
 
@@ -57,7 +56,7 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
 
     Raises
     ------
-    InputFileError
+    error
         A cell longer than :data:`MAX_FIELD_CHARS` characters or another :mod:`csv` error.
     """
     source = io.StringIO(text_or_lines, newline="") if isinstance(text_or_lines, str) else text_or_lines
@@ -70,7 +69,7 @@ def rows(text_or_lines, where: str, *, first_line: int = 1, **fmt):
         except csv.Error as exc:
             line = first_line + reader.line_num - 1
             if "field limit" in str(exc):
-                raise InputFileError(f"{where}: line {line}: a cell is longer than {MAX_FIELD_CHARS:,} characters "
+                raise error(f"{where}: line {line}: a cell is longer than {MAX_FIELD_CHARS:,} characters "
                                      "(kincal.io.csv.MAX_FIELD_CHARS)") from None
-            raise InputFileError(f"{where}: line {line}: not readable as CSV ({exc})") from None
+            raise error(f"{where}: line {line}: not readable as CSV ({exc})") from None
         yield row

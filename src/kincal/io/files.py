@@ -17,7 +17,7 @@ from pathlib import Path
 from kincal.errors import InputError, MissingFileError
 
 __all__ = ["MAX_INPUT_BYTES", "MAX_CONFIG_BYTES", "InputFileError", "atomic_open", "atomic_symlink",
-           "atomic_write", "file_kind", "read_input", "read_text"]
+           "atomic_write", "beside", "file_kind", "read_input", "read_text"]
 
 #: Default limit of an input file [bytes] (a measurement campaign of about 6 million rows).
 MAX_INPUT_BYTES = 1_000_000_000
@@ -112,14 +112,13 @@ def read_input(path, what: str = "input file", *, limit: int = MAX_INPUT_BYTES,
         os.close(fd)
 
 
-def read_text(path, what: str = "input file", *, encoding: str = "utf-8", limit: int = MAX_CONFIG_BYTES,
-              limit_name: str = "kincal.io.files.MAX_CONFIG_BYTES") -> str:
-    """:func:`read_input` decoded (``encoding``); a bad byte is an :class:`InputFileError` naming the file."""
-    raw = read_input(path, what, limit=limit, limit_name=limit_name)
+def read_text(path, what: str = "input file") -> str:
+    """:func:`read_input` (at most :data:`MAX_CONFIG_BYTES`) as UTF-8; a bad byte is an :class:`InputFileError`."""
+    raw = read_input(path, what, limit=MAX_CONFIG_BYTES, limit_name="kincal.io.files.MAX_CONFIG_BYTES")
     try:
-        return raw.decode(encoding)
+        return raw.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise InputFileError(f"{os.fspath(path)}: {what} is not {encoding.upper()} text ({exc})") from None
+        raise InputFileError(f"{os.fspath(path)}: {what} is not UTF-8 text ({exc})") from None
 
 
 def _size(n: int) -> str:
@@ -127,7 +126,7 @@ def _size(n: int) -> str:
 
 
 @contextmanager
-def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str | None = None):
+def atomic_open(path, mode: str = "w", *, newline: str | None = None):
     """Open a hidden temporary file beside ``path`` that replaces ``path`` when the block ends.
 
     Parameters
@@ -136,8 +135,8 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
         The target; its folder must exist.
     mode : {"w", "wb"}
         Text or binary.
-    encoding, newline
-        As for :func:`open` (text mode only).
+    newline
+        As for :func:`open` (text mode only; the encoding is UTF-8).
 
     Yields
     ------
@@ -149,9 +148,9 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     path = Path(path)
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC
-    tmp, fd = _beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
+    tmp, fd = beside(path, lambda tmp: os.open(tmp, flags, 0o666))  # the kernel applies the umask
     try:
-        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": encoding, "newline": newline})) as handle:
+        with os.fdopen(fd, mode, **({} if mode == "wb" else {"encoding": "utf-8", "newline": newline})) as handle:
             yield handle
             handle.flush()
             os.fsync(handle.fileno())
@@ -162,18 +161,18 @@ def atomic_open(path, mode: str = "w", *, encoding: str = "utf-8", newline: str 
     _sync_folder(path.parent)
 
 
-def atomic_write(path, data: bytes | str, *, encoding: str = "utf-8") -> Path:
-    """Write ``data`` (text as ``encoding``, ``\\n`` line ends kept) to ``path`` atomically; return ``path``."""
+def atomic_write(path, data: bytes | str) -> Path:
+    """Write ``data`` (text as UTF-8, ``\\n`` line ends kept) to ``path`` atomically; return ``path``."""
     path = Path(path)
     with atomic_open(path, "wb") as handle:
-        handle.write(data.encode(encoding) if isinstance(data, str) else data)
+        handle.write(data.encode("utf-8") if isinstance(data, str) else data)
     return path
 
 
 def atomic_symlink(target: str, link) -> Path:
     """Point the symbolic link ``link`` at ``target`` (replacing an older link) in one rename."""
     link = Path(link)
-    tmp, _ = _beside(link, lambda tmp: os.symlink(target, tmp))
+    tmp, _ = beside(link, lambda tmp: os.symlink(target, tmp))
     try:
         os.replace(tmp, link)
     except BaseException:
@@ -182,10 +181,11 @@ def atomic_symlink(target: str, link) -> Path:
     return link
 
 
-def _beside(path: Path, create):
-    """A new hidden name ``.NAME.<random>.tmp`` beside ``path``, and what ``create(name)`` returned."""
+def beside(path: Path, create, pattern: str = "{}.tmp"):
+    """A new hidden name ``.NAME.<pattern>`` beside ``path`` (``{}`` a random token), and what ``create(name)``
+    returned; a name ``create`` finds taken (:class:`FileExistsError`) is drawn again."""
     while True:
-        tmp = path.with_name(f".{path.name}.{secrets.token_hex(4)}.tmp")
+        tmp = path.with_name(f".{path.name}." + pattern.format(secrets.token_hex(4)))
         try:
             return tmp, create(tmp)
         except FileExistsError:  # pragma: no cover - 32 random bits taken

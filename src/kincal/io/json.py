@@ -16,7 +16,7 @@ from pathlib import PurePath
 
 import numpy as np
 
-from kincal.io.files import MAX_CONFIG_BYTES, InputFileError, read_text
+from kincal.io.files import InputFileError, read_text
 
 __all__ = ["MAX_NESTING", "dumps", "loads", "loads_toml", "nesting_depth", "read_json", "read_toml", "to_jsonable"]
 
@@ -58,11 +58,9 @@ def _convert(value, text: bool):
     return value
 
 
-def dumps(value, *, nonfinite: str = "text", **kwargs) -> str:
-    """``json.dumps(to_jsonable(value, nonfinite=nonfinite), **kwargs)``; strict JSON with the default ``"text"``."""
-    if nonfinite == "text":
-        kwargs.setdefault("allow_nan", False)
-    return json.dumps(to_jsonable(value, nonfinite=nonfinite), **kwargs)
+def dumps(value, **kwargs) -> str:
+    """``json.dumps(to_jsonable(value), allow_nan=False, **kwargs)``: strict JSON (NaN as null, ±inf as text)."""
+    return json.dumps(to_jsonable(value), allow_nan=False, **kwargs)
 
 
 def nesting_depth(value) -> int:
@@ -101,9 +99,9 @@ def loads(text: str, where: str, what: str = "JSON document"):
         raise InputFileError(f"{where}: not valid JSON ({exc})") from None
 
 
-def read_json(path, what: str = "JSON file", *, limit: int = MAX_CONFIG_BYTES):
+def read_json(path, what: str = "JSON file"):
     """A JSON file read once (:func:`kincal.io.files.read_text`) and parsed with :func:`loads`."""
-    return loads(read_text(path, what, limit=limit), str(path), what)
+    return loads(read_text(path, what), str(path), what)
 
 
 def loads_toml(text: str, where: str, what: str = "TOML document") -> dict:
@@ -111,6 +109,6 @@ def loads_toml(text: str, where: str, what: str = "TOML document") -> dict:
     return _parsed(tomllib.loads, text, where, what)
 
 
-def read_toml(path, what: str = "TOML file", *, limit: int = MAX_CONFIG_BYTES) -> dict:
+def read_toml(path, what: str = "TOML file") -> dict:
     """A TOML file read once (:func:`kincal.io.files.read_text`) and parsed with :func:`loads_toml`."""
-    return loads_toml(read_text(path, what, limit=limit), str(path), what)
+    return loads_toml(read_text(path, what), str(path), what)

@@ -18,17 +18,15 @@ import datetime as _dt
 import json
 import logging
 import os
-import secrets
 import shutil
 import signal
 import sys
-import tempfile
 import threading
 from contextlib import contextmanager
 from pathlib import Path
 
 from kincal.errors import InputError
-from kincal.io.files import file_kind
+from kincal.io.files import beside, file_kind
 
 __all__ = ["MARKER", "OutputError", "check_failed_folder", "check_output_file", "check_output_folder",
            "check_work_folder", "is_kincal_folder",
@@ -76,27 +74,23 @@ def _within(path: Path, folder: Path) -> bool:
     return path == folder or folder in path.parents
 
 
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _claimed(folder: Path) -> Path:
     """``folder``, marked as this process's (a dead process's folders are cleaned up by the next run)."""
     (folder / _PID_FILE).write_text(f"{os.getpid()}\n")
     return folder
 
 
-def _owner_pid(folder: Path) -> int | None:
+def _dead_owner(folder: Path) -> int | None:
+    """The process that claimed ``folder`` if it has ended, else None (unclaimed, this process, or running)."""
     try:
-        return int((folder / _PID_FILE).read_text().strip())
-    except (OSError, ValueError):
-        return None
+        pid = int((folder / _PID_FILE).read_text().strip())
+        if pid != os.getpid():
+            os.kill(pid, 0)  # signal 0 only asks whether the process exists
+    except ProcessLookupError:
+        return pid
+    except (OSError, ValueError):  # no pid file (not ours, or still being created), or another user's process
+        pass
+    return None
 
 
 def write_marker(folder) -> Path:
@@ -134,10 +128,8 @@ def remove_stale_partials(out: Path) -> list[Path]:
     """Remove ``.NAME.partial.*`` folders left by dead processes; return those removed."""
     removed = []
     for candidate in Path(out).parent.glob(f".{Path(out).name}.partial.*"):
-        pid = _owner_pid(candidate)
-        if pid is None:
-            continue  # not ours, or still being created: leave it
-        if pid != os.getpid() and not _alive(pid):
+        pid = _dead_owner(candidate)
+        if pid is not None:
             shutil.rmtree(candidate, ignore_errors=True)
             removed.append(candidate)
             logger.info("removed %s, the unfinished output of process %d (no longer running)", candidate, pid)
@@ -154,8 +146,8 @@ def recover_folder(out) -> Path | None:
     out = Path(out).absolute()
     restored = None
     for old in sorted(out.parent.glob(f".{out.name}.old.*")):
-        pid = _owner_pid(old)
-        if pid is None or pid == os.getpid() or _alive(pid):
+        pid = _dead_owner(old)
+        if pid is None:
             continue
         kept = old / out.name
         if kept.is_dir() and not out.exists():
@@ -256,7 +248,7 @@ def replace_folder(new: Path, out: Path) -> None:
     if not out.exists():
         _rename(new, out)
         return
-    old = _claimed(Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.old.")))
+    old = _claimed(beside(out, lambda path: path.mkdir(0o700), "old.{}")[0])
     pending: list[int] = []
     previous = {}
     if threading.current_thread() is threading.main_thread():
@@ -313,13 +305,12 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
     out = check_output_folder(out, force=force, inputs=inputs)
     if keep_failed is not None:
         check_failed_folder(keep_failed)
-    parent = out.parent
-    parent.mkdir(parents=True, exist_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_partials(out)
     recover_folder(out)
     if out.exists() and not force:  # a previous result was just recovered
         raise OutputError(f"output folder {out} already exists (use --force to replace it)")
-    tmp = _new_folder(parent, f".{out.name}.partial.")
+    tmp, _ = beside(out, lambda path: path.mkdir(0o777), "partial.{}")  # 0o777 less the umask, as any new folder
     try:
         write_marker(_claimed(tmp))
         yield tmp
@@ -343,17 +334,6 @@ def staged_folder(out, *, force: bool, inputs=(), keep_failed=None):
                                "are not kept", failed)
             shutil.rmtree(tmp, ignore_errors=True)
         raise
-
-
-def _new_folder(parent: Path, prefix: str) -> Path:
-    """A new folder ``parent/prefix<random>``, mode ``0o777`` less the umask (as any new folder)."""
-    while True:
-        path = parent / f"{prefix}{secrets.token_hex(4)}"
-        try:
-            path.mkdir(0o777)  # the kernel applies the umask
-            return path
-        except FileExistsError:  # pragma: no cover - 32 random bits taken
-            continue
 
 
 def check_failed_folder(failed) -> Path:
