@@ -288,7 +288,7 @@ def summary_numbers(method_rows, pose_rows, transfer_rows, structure, compliance
         "represent (joint-angle errors of the gearboxes and encoders, link and joint deflection), the rest "
         "behaves like noise" if structure["joint_space"] > 0.05 else
         "the residual shows no structure in joint space either: it behaves like noise")
-    rel = (compliance["rigid_mean"] - compliance["compliant_mean"]) / compliance["rigid_mean"]
+    rel = out["compliance_rel"]
     out["compliance_verdict"] = (
         "it helps, but by less than 2 % of the error: gravity compliance of this simple form is not what the "
         "residual is made of" if 0 <= rel < 0.02 else
@@ -358,9 +358,3 @@ def compliance_table(compliance: dict) -> dict:
     return {"rigid": dict(zip(rows, (compliance["rigid_mean"], compliance["rigid_rms"], compliance["rigid_orient"]))),
             "with compliance": dict(zip(rows, (compliance["compliant_mean"], compliance["compliant_rms"],
                                                compliance["compliant_orient"])))}
-
-
-def rounded(rows, digits: int = 4):
-    """Rows with floats rounded for display (a table helper)."""
-    return [{k: (round(v, digits) if isinstance(v, float) and math.isfinite(v) else v) for k, v in r.items()}
-            for r in rows]
