@@ -263,12 +263,15 @@ def solve_ik(robot, target_position, q_start, *, target_rotation=None, max_itera
         stuck = damping > 1e6 * scale
         active = (np.sqrt(cost) > tolerance_mm) & ~stuck
     full = _errors(tool, p_target, r_target)
-    J = jac * np.array([1.0, 1.0, 1.0, lever_arm, lever_arm, lever_arm])[None, :, None]
-    s = np.linalg.svd(J[:, rows], compute_uv=False)
     return IKResult(q=q, position_residual=np.linalg.norm(full[:, :3], axis=1),
                     rotation_residual=np.linalg.norm(full[:, 3:], axis=1), iterations=iterations,
-                    converged=np.sqrt(cost) <= tolerance_mm,
-                    singular_ratio=s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0))
+                    converged=np.sqrt(cost) <= tolerance_mm, singular_ratio=_singular_ratio(jac[:, rows], weights))
+
+
+def _singular_ratio(jacobian: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """σ_min/σ_max (M,) of the task Jacobians (M, r, n) with their rows weighted by ``weights`` (r,)."""
+    s = np.linalg.svd(jacobian * weights[None, :, None], compute_uv=False)
+    return s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0)
 
 
 def _wrap_into_limits(robot: Robot, q: np.ndarray) -> np.ndarray:
@@ -405,9 +408,7 @@ def _nominal_candidates(controller: Robot, p, seeds, *, max_iterations) -> tuple
                   within_limits=True)
     q = _wrap_into_limits(controller, ik.q)
     _, jac = tool_frames(controller, q)
-    sv = np.linalg.svd(jac * np.array([1.0, 1.0, 1.0, LEVER_ARM_MM, LEVER_ARM_MM, LEVER_ARM_MM])[None, :, None],
-                       compute_uv=False)
-    regularity = sv[:, -1] / np.where(sv[:, 0] > 0, sv[:, 0], 1.0)
+    regularity = _singular_ratio(jac, np.array([1.0, 1.0, 1.0, LEVER_ARM_MM, LEVER_ARM_MM, LEVER_ARM_MM]))
     return q.reshape(m, k, n), regularity.reshape(m, k)
 
 
