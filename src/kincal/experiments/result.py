@@ -105,19 +105,12 @@ class ExperimentResult:
             ``published_ekf``, ``published_ekfpf``; the book shows the regenerated pair in
             the memoir's layout and the truth and published columns in a second table.
         """
-        t = self.table3()
-        t = t[[c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in TABLE3_STEMS for g in groups)]]
         names = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
                  "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}
         quantity = {"dalpha_rad": "Δα [rad]", "da_mm": "Δa [mm]", "dd_mm": "Δd [mm]", "dtheta_rad": "Δθ [rad]"}
-        tuples = []
-        for column in t.columns:
-            for prefix in sorted(names, key=len, reverse=True):
-                if column.startswith(prefix + "_") and column[len(prefix) + 1:] in quantity:
-                    tuples.append((names[prefix], quantity[column[len(prefix) + 1:]]))
-                    break
-        out = t.round(decimals)
-        out.columns = pd.MultiIndex.from_tuples(tuples)
+        shown = [(g, s) for g in names if g in groups for s in TABLE3_STEMS]  # in table3()'s column order
+        out = self.table3()[[f"{g}_{s}" for g, s in shown]].round(decimals)
+        out.columns = pd.MultiIndex.from_tuples([(names[g], quantity[s]) for g, s in shown])
         return out
 
     def estimates(self):

@@ -163,17 +163,14 @@ def _particle_filter(result) -> dict:
 def _table3_comparison(t) -> dict:
     """Largest differences of Table 3's columns (``*_vs_published``, ``*_vs_truth``, ``published_gap``)."""
     c = {}
-    stems = list(TABLE3_STEMS)
-    mm = [s for s in stems if s.endswith("_mm")]
-    rad = [s for s in stems if s.endswith("_rad")]
+    mm = [s for s in TABLE3_STEMS if s.endswith("_mm")]
+    rad = [s for s in TABLE3_STEMS if s.endswith("_rad")]
     for key, prefix, ref in (("ekf_vs_published", "ekf", "published_ekf"), ("ekfpf_vs_published", "ekfpf", "published_ekfpf"),
-                             ("ekf_vs_truth", "ekf", "truth"), ("ekfpf_vs_truth", "ekfpf", "truth")):
-        diff = {s: (t[f"{prefix}_{s}"] - t[f"{ref}_{s}"]).abs().max() for s in stems}
+                             ("ekf_vs_truth", "ekf", "truth"), ("ekfpf_vs_truth", "ekfpf", "truth"),
+                             ("published_gap", "published_ekf", "published_ekfpf")):
+        diff = {s: (t[f"{prefix}_{s}"] - t[f"{ref}_{s}"]).abs().max() for s in TABLE3_STEMS}
         c[f"{key}_max_mm"] = float(max(diff[s] for s in mm))
         c[f"{key}_max_rad"] = float(max(diff[s] for s in rad))
-    gap = {s: (t[f"published_ekf_{s}"] - t[f"published_ekfpf_{s}"]).abs().max() for s in stems}
-    c["published_gap_max_mm"] = float(max(gap[s] for s in mm))
-    c["published_gap_max_rad"] = float(max(gap[s] for s in rad))
     reproduced = c["ekf_vs_published_max_mm"] < REPRODUCED_MAX_MM and c["ekf_vs_published_max_rad"] < REPRODUCED_MAX_RAD
     c["ekf_reproduced"] = bool(reproduced)
     c["ekf_reproduced_verdict"] = ("reproduces the published EKF column" if reproduced else
