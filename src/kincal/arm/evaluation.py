@@ -275,16 +275,19 @@ def calibration_alarms(inputs: ArmInputs, result: CalibrationResult, noise: dict
     return alarms, frames
 
 
+def _base_frame(T: np.ndarray) -> dict:
+    """``tracker_T_base`` (4, 4), its translation [mm] and roll, pitch, yaw [deg] with their convention."""
+    return {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / DEG,
+            "rpy_convention": RPY_CONVENTION}
+
+
 def base_report(result: CalibrationResult, model: CalibrationModel, calibrated: Robot,
                 registration: dict | None) -> dict:
     """Final ``tracker_T_base`` with first-order standard deviations in the tracker frame."""
     part = model.slices["base"]
     est = result.estimate[part]
     cov = None if result.covariance is None else result.covariance[part, part]
-    T = calibrated.base
-    out = {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / DEG,
-           "rpy_convention": RPY_CONVENTION,
-           "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
+    out = {**_base_frame(calibrated.base), "perturbation": {n: float(v) for n, v in zip(BASE_NAMES, est)},
            "perturbation_frame": "registered base frame" if registration is not None else "world frame of the robot file"}
     if cov is not None:
         # Small perturbations of the working frame: dp_tracker = R0 dt, dθ_tracker = R0 dθ (first order).
@@ -303,11 +306,9 @@ def base_report(result: CalibrationResult, model: CalibrationModel, calibrated: 
 
 def refitted_base_report(robot: Robot, tracker_T_base: np.ndarray, predicted, frame: dict) -> dict:
     """``ArmValidation.base``: the re-fitted base frame and its change from the saved one."""
-    T = tracker_T_base
-    change = T @ invert_transform(robot.base)
+    change = tracker_T_base @ invert_transform(robot.base)
     centroid = predicted.mean(axis=0)
-    return {"tracker_T_base": T, "translation_mm": T[:3, 3], "rpy_deg": matrix_to_rpy(T) / DEG,
-            "rpy_convention": RPY_CONVENTION, "saved_tracker_T_base": robot.base,
+    return {**_base_frame(tracker_T_base), "saved_tracker_T_base": robot.base,
             "shift_at_centroid_mm": float(np.linalg.norm(apply_transform(change, centroid) - centroid)),
             "rotation_change_deg": frame["rotation_deg"],
             "method": "closed-form rigid fit (Kabsch) of the robot's SMR positions in its base frame onto the "

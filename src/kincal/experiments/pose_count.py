@@ -71,8 +71,7 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
     blocks = red.apply(J)
     R = noise_std**2 * np.eye(3)
     true_pool = smr_positions(robot, q, x_true)
-    validation = Dataset(joints=qv, positions=smr_positions(robot, qv, x_true),
-                         true_positions=smr_positions(robot, qv, x_true), robot=robot.name)
+    true_validation = smr_positions(robot, qv, x_true)
     rows = []
     for n in counts:
         n = int(n)
@@ -94,7 +93,7 @@ def pose_count_curve(robot, candidates_q, validation_q, counts, *, rng: np.rando
                 result = calibrate(robot, data, estimator, identify=identify, rng=rng,
                                    measurement_std=noise_std)  # the study's noise level, the one option every method takes
                 predicted = CalibrationModel(robot, qv, identify=identify).positions(result.estimate)
-                rms = float(np.sqrt(np.mean(np.sum((predicted - validation.true_positions) ** 2, axis=-1))))
+                rms = float(np.sqrt(np.mean(np.sum((predicted - true_validation) ** 2, axis=-1))))
                 rows.append({**base, "estimator": estimator, "rms_vs_truth_mm": rms})
     return rows
 
