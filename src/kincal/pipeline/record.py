@@ -14,6 +14,7 @@ import html
 import json
 import shlex
 import sys
+from collections import Counter
 from pathlib import Path
 
 from kincal import __version__
@@ -138,11 +139,8 @@ def _results_html(run_dir: Path, results: Path) -> list[str]:
     """The links to one run's result files: tables, other files, figures (thumbnails), bulky folders once."""
     esc = html.escape
     files = sorted(p for p in results.rglob("*") if p.is_file() and p.name != MARKER) if results.is_dir() else []
-    counts: dict[Path, int] = {}
-    for path in files:
-        if len(path.relative_to(results).parts) > 1:
-            folder = results / path.relative_to(results).parts[0]
-            counts[folder] = counts.get(folder, 0) + 1
+    counts = Counter(results / path.relative_to(results).parts[0] for path in files
+                     if len(path.relative_to(results).parts) > 1)
     bulky = {folder: n for folder, n in counts.items() if n > BULKY_FOLDER_FILES}
     files = [p for p in files if not any(folder in p.parents for folder in bulky)]
     if not files and not bulky:

@@ -12,6 +12,7 @@ import datetime as _dt
 import logging
 import shutil
 import time
+from dataclasses import replace
 from pathlib import Path
 
 from kincal.io.files import atomic_symlink
@@ -112,14 +113,13 @@ def reproduce(out: Path | None = None, *, only: list[str] | None = None, extra_p
     return out
 
 
-def default_run_dir(root: Path | None = None) -> Path:
+def default_run_dir() -> Path:
     """A fresh folder name under ``runs/``: ``runs/run-YYYYmmdd-HHMMSS``."""
-    root = Path(root or RUNS_ROOT)
     stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%d-%H%M%S")
-    candidate, k = root / f"run-{stamp}", 1
+    candidate, k = RUNS_ROOT / f"run-{stamp}", 1
     while candidate.exists() or candidate.with_name(candidate.name + ".partial").exists():
         k += 1
-        candidate = root / f"run-{stamp}-{k}"
+        candidate = RUNS_ROOT / f"run-{stamp}-{k}"
     return candidate
 
 
@@ -129,8 +129,7 @@ def _plan(notebooks_dir: Path, only, extra_parameters: dict) -> tuple[list[Noteb
     unknown = sorted(set(only or ()) - {r.name for r in planned})
     if unknown:
         raise PipelineInputError(f"unknown run(s) {', '.join(unknown)}; planned: {', '.join(r.name for r in planned)}")
-    planned = [NotebookRun(r.notebook, r.name, {**r.parameters, **extra_parameters.get(r.name, {})},
-                           title=r.title, extra=r.extra) for r in planned]
+    planned = [replace(r, parameters={**r.parameters, **extra_parameters.get(r.name, {})}) for r in planned]
     return planned, [r for r in planned if not only or r.name in only]
 
 
