@@ -33,10 +33,8 @@ def campaign_noise_floor(robot, identification, validation, truth, noise_model, 
     var_i = noise_variances(noise_model, identification, tracker)
     var_v = noise_variances(noise_model, validation, tracker)
     if not (np.all(np.isfinite(var_i)) and np.all(np.isfinite(var_v))):
-        nan = float("nan")
-        return {"validation_rms_vs_truth": nan, "validation_rms_vs_measured": nan,
-                "identification_rms_vs_truth": nan, "identification_rms_vs_measured": nan,
-                "note": "the noise has no finite variance: no least-squares floor"}
+        keys = (f"{group}_rms_vs_{ref}" for group in ("validation", "identification") for ref in ("truth", "measured"))
+        return {**dict.fromkeys(keys, float("nan")), "note": "the noise has no finite variance: no least-squares floor"}
     Jw = J / np.sqrt(var_i)[..., None]  # whitened: R = I
     val = noise_floor(Jw, Jv, np.eye(3), R_validation=np.diag(var_v.mean(axis=0)))
     ident = noise_floor(Jw, J, np.eye(3), R_validation=np.diag(var_i.mean(axis=0)))
