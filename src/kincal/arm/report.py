@@ -350,13 +350,12 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
     if not arm.orientation_errors:
         return []
     oe = arm.orientation_errors
-    labels = _MODEL_LABELS
     lines = ["## Orientation errors", "",
              "Angle between the predicted and the measured probe frame per pose [deg], tracker frame. A model "
              "whose probe orientation was not identified (positions only) has it fitted in closed form on the "
-             "identification poses: " + "; ".join(f"{labels[k]}: {v}" for k, v in oe["tool_rotation_source"].items())
+             "identification poses: " + "; ".join(f"{_MODEL_LABELS[k]}: {v}" for k, v in oe["tool_rotation_source"].items())
              + ".", "", *_table(("set", "model", "mean", "RMS", "max"),
-                                ([set_name, labels[model], *_stats(stats)] for set_name in ("identification", "validation")
+                                ([set_name, _MODEL_LABELS[model], *_stats(stats)] for set_name in ("identification", "validation")
                                  for model, stats in oe.get(set_name, {}).items())), ""]
     if oe.get("note"):
         lines += [f"Note: {oe['note']}.", ""]
