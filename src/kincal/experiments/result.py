@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -58,7 +58,6 @@ class ExperimentResult:
     floor: dict
     identifiability: dict
     linearisation: dict
-    _table3: object = field(default=None, repr=False)
 
     @property
     def names(self) -> tuple:
@@ -77,21 +76,19 @@ class ExperimentResult:
         ``published_ekfpf_*`` (the memoir's printed values), each with the
         stems ``dalpha_rad, da_mm, dd_mm, dtheta_rad``.
         """
-        if self._table3 is None:
-            index = pd.Index(range(1, self.robot.n_joints + 1), name="joint")
-            columns = {}
-            for prefix, vector in (("ekf", self.results[MEMOIR_EKF].estimate),
-                                   ("ekfpf", self.results[MEMOIR_EKF_PF].estimate), ("truth", self.truth)):
-                by_name = dict(zip(self.names, vector))
-                for stem, letter, unit in QUANTITIES:
-                    offset = 1 if letter in ("alpha", "a") else 0
-                    columns[f"{prefix}_{stem}_{unit}"] = [by_name[f"{letter}{i - offset}"] for i in index]
-            published = published_table3()
-            for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
-                for stem in TABLE3_STEMS:
-                    columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
-            self._table3 = pd.DataFrame(columns, index=index)
-        return self._table3.copy()
+        index = pd.Index(range(1, self.robot.n_joints + 1), name="joint")
+        columns = {}
+        for prefix, vector in (("ekf", self.results[MEMOIR_EKF].estimate),
+                               ("ekfpf", self.results[MEMOIR_EKF_PF].estimate), ("truth", self.truth)):
+            by_name = dict(zip(self.names, vector))
+            for stem, letter, unit in QUANTITIES:
+                offset = 1 if letter in ("alpha", "a") else 0
+                columns[f"{prefix}_{stem}_{unit}"] = [by_name[f"{letter}{i - offset}"] for i in index]
+        published = published_table3()
+        for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
+            for stem in TABLE3_STEMS:
+                columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
+        return pd.DataFrame(columns, index=index)
 
     def rendered_table3(self, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
         """Table 3 as displayed: rounded to the memoir's 4 decimals, grouped columns.
