@@ -155,9 +155,8 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
     if text_columns:
         styler = styler.set_properties(subset=text_columns, **{"text-align": "left", "white-space": "normal",
                                                                "min-width": "6em"})  # text wraps, numbers do not
-    note = missing or ("not applicable" if _missing(frame) else None)
-    if note and _missing(frame):
-        caption = f"{caption + ' ' if caption else ''}({MISSING}: {note})"
+    if _missing(frame):
+        caption = f"{caption + ' ' if caption else ''}({MISSING}: {missing or 'not applicable'})"
     if caption:
         styler = styler.set_caption(caption)
     if not index:
