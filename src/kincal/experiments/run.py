@@ -65,13 +65,12 @@ def run_experiment(**parameters) -> ExperimentResult:
         errors[group] = {k: delta_e(p, data.positions) for k, p in predicted.items()}
         errors_truth[group] = {k: delta_e(p, data.true_positions) for k, p in predicted.items()}
 
-    J0 = CalibrationModel(robot, identification.joints).jacobian()
-    Jt = CalibrationModel(robot, identification.joints).jacobian(truth)
+    at_poses = CalibrationModel(robot, identification.joints)
     return ExperimentResult(
         config=config, robot=robot, identification=identification, validation=validation, truth=truth,
         results=results, delta_e=errors, delta_e_truth=errors_truth,
         floor=campaign_noise_floor(robot, identification, validation, truth, noise_model, tracker),
-        identifiability={"nominal": identifiability.analyse(J0, robot.parameter_names),
-                         "truth": identifiability.analyse(Jt, robot.parameter_names)},
+        identifiability={"nominal": identifiability.analyse(at_poses.jacobian(), robot.parameter_names),
+                         "truth": identifiability.analyse(at_poses.jacobian(truth), robot.parameter_names)},
         linearisation=linearisation_error(robot, identification.joints, truth),
     )
