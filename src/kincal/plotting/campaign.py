@@ -70,11 +70,10 @@ def plot_coverage(robot, campaigns: dict, workcell, *, arm_q=None, fig=None):
     direction = tracker[:2] / max(np.linalg.norm(tracker[:2]), 1e-9)
     for row, (label, (ident, valid)) in enumerate(campaigns.items()):
         top, side = panels[row]
-        for data, name, marker in ((ident, "identification", "o"), (valid, "validation", "^")):
-            p = data.true_positions if data.true_positions is not None else data.positions
-            top.scatter(p[:, 0], p[:, 1], s=10, marker=marker, alpha=0.7, label=f"{name} ({len(data)})")
-            side.scatter(p[:, 0], p[:, 2], s=10, marker=marker, alpha=0.7, label=f"{name} ({len(data)})")
         for ax, (i, j) in ((top, (0, 1)), (side, (0, 2))):
+            for data, name, marker in ((ident, "identification", "o"), (valid, "validation", "^")):
+                p = data.true_positions if data.true_positions is not None else data.positions
+                ax.scatter(p[:, i], p[:, j], s=10, marker=marker, alpha=0.7, label=f"{name} ({len(data)})")
             ax.plot(line[:, i], line[:, j], "-o", color="0.25", linewidth=3, markersize=4, label="arm (for scale)")
             ax.set_aspect("equal")
             ax.grid(alpha=0.3)
