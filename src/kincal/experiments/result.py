@@ -131,9 +131,7 @@ class ExperimentResult:
             floor[f"{group}_rms_mm"] = self.floor[f"{group}_rms_vs_measured"]
             floor[f"{group}_truth_rms_mm"] = self.floor[f"{group}_rms_vs_truth"]
         rows["noise floor"] = floor
-        frame = pd.DataFrame.from_dict(rows, orient="index")
-        frame.index.name = "method"
-        return frame
+        return pd.DataFrame.from_dict(rows, orient="index").rename_axis("method")
 
     def identifiable_error(self, label: str, *, rtol: float = 1e-2) -> dict:
         """Estimate minus truth on the well-identified directions, in units of its stated σ.
