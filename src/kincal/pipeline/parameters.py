@@ -129,9 +129,7 @@ def _literal(text: str):
 
 
 def _type_name(default) -> str:
-    if isinstance(default, bool):
-        return "bool"
-    return "int (a whole number)" if isinstance(default, int) else type(default).__name__
+    return "int (a whole number)" if type(default) is int else type(default).__name__
 
 
 def _compatible(default, value) -> bool:
