@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -58,7 +58,6 @@ class ExperimentResult:
     floor: dict
     identifiability: dict
     linearisation: dict
-    _table3: object = field(default=None, repr=False)
 
     @property
     def names(self) -> tuple:
@@ -77,21 +76,19 @@ class ExperimentResult:
         ``published_ekfpf_*`` (the memoir's printed values), each with the
         stems ``dalpha_rad, da_mm, dd_mm, dtheta_rad``.
         """
-        if self._table3 is None:
-            index = pd.Index(range(1, self.robot.n_joints + 1), name="joint")
-            columns = {}
-            for prefix, vector in (("ekf", self.results[MEMOIR_EKF].estimate),
-                                   ("ekfpf", self.results[MEMOIR_EKF_PF].estimate), ("truth", self.truth)):
-                by_name = dict(zip(self.names, vector))
-                for stem, letter, unit in QUANTITIES:
-                    offset = 1 if letter in ("alpha", "a") else 0
-                    columns[f"{prefix}_{stem}_{unit}"] = [by_name[f"{letter}{i - offset}"] for i in index]
-            published = published_table3()
-            for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
-                for stem in TABLE3_STEMS:
-                    columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
-            self._table3 = pd.DataFrame(columns, index=index)
-        return self._table3.copy()
+        index = pd.Index(range(1, self.robot.n_joints + 1), name="joint")
+        columns = {}
+        for prefix, vector in (("ekf", self.results[MEMOIR_EKF].estimate),
+                               ("ekfpf", self.results[MEMOIR_EKF_PF].estimate), ("truth", self.truth)):
+            by_name = dict(zip(self.names, vector))
+            for stem, letter, unit in QUANTITIES:
+                offset = 1 if letter in ("alpha", "a") else 0
+                columns[f"{prefix}_{stem}_{unit}"] = [by_name[f"{letter}{i - offset}"] for i in index]
+        published = published_table3()
+        for prefix, source in (("published_ekf", "ekf"), ("published_ekfpf", "ekf_pf")):
+            for stem in TABLE3_STEMS:
+                columns[f"{prefix}_{stem}"] = published[f"{source}_{stem}"].to_numpy()
+        return pd.DataFrame(columns, index=index)
 
     def rendered_table3(self, decimals: int = 4, groups=("ekf", "ekfpf", "truth", "published_ekf", "published_ekfpf")):
         """Table 3 as displayed: rounded to the memoir's 4 decimals, grouped columns.
@@ -105,19 +102,12 @@ class ExperimentResult:
             ``published_ekf``, ``published_ekfpf``; the book shows the regenerated pair in
             the memoir's layout and the truth and published columns in a second table.
         """
-        t = self.table3()
-        t = t[[c for c in t.columns if any(c.startswith(g + "_") and c[len(g) + 1:] in TABLE3_STEMS for g in groups)]]
         names = {"ekf": "EKF (regenerated)", "ekfpf": "EKF+PF (regenerated)", "truth": "truth (simulated arm)",
                  "published_ekf": "EKF (published)", "published_ekfpf": "EKF+PF (published)"}
         quantity = {"dalpha_rad": "Δα [rad]", "da_mm": "Δa [mm]", "dd_mm": "Δd [mm]", "dtheta_rad": "Δθ [rad]"}
-        tuples = []
-        for column in t.columns:
-            for prefix in sorted(names, key=len, reverse=True):
-                if column.startswith(prefix + "_") and column[len(prefix) + 1:] in quantity:
-                    tuples.append((names[prefix], quantity[column[len(prefix) + 1:]]))
-                    break
-        out = t.round(decimals)
-        out.columns = pd.MultiIndex.from_tuples(tuples)
+        shown = [(g, s) for g in names if g in groups for s in TABLE3_STEMS]  # in table3()'s column order
+        out = self.table3()[[f"{g}_{s}" for g, s in shown]].round(decimals)
+        out.columns = pd.MultiIndex.from_tuples([(names[g], quantity[s]) for g, s in shown])
         return out
 
     def estimates(self):
@@ -141,9 +131,7 @@ class ExperimentResult:
             floor[f"{group}_rms_mm"] = self.floor[f"{group}_rms_vs_measured"]
             floor[f"{group}_truth_rms_mm"] = self.floor[f"{group}_rms_vs_truth"]
         rows["noise floor"] = floor
-        frame = pd.DataFrame.from_dict(rows, orient="index")
-        frame.index.name = "method"
-        return frame
+        return pd.DataFrame.from_dict(rows, orient="index").rename_axis("method")
 
     def identifiable_error(self, label: str, *, rtol: float = 1e-2) -> dict:
         """Estimate minus truth on the well-identified directions, in units of its stated σ.
