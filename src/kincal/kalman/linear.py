@@ -105,8 +105,8 @@ def check_covariance(P, n: int, name: str, *, semidefinite: bool = False) -> np.
     return P
 
 
-def kf_predict(x, P, F=None, Q=None):
-    """Time update (II.1), (II.5)–(II.6): ``x⁻ = F x``, ``P⁻ = F P Fᵀ + Q``.
+def kf_predict(x, P, F=None, Q=None, u=None, B=None):
+    """Time update (II.1), (II.5)–(II.6): ``x⁻ = F x + B u``, ``P⁻ = F P Fᵀ + Q``.
 
     Parameters
     ----------
@@ -116,6 +116,8 @@ def kf_predict(x, P, F=None, Q=None):
         State transition (identity — a random walk / static state — if omitted).
     Q : ndarray, shape (n, n), optional
         Process-noise covariance (zero if omitted).
+    u : ndarray, shape (k,), optional
+        Control input, with ``B (n, k)``.
 
     Returns
     -------
@@ -127,14 +129,19 @@ def kf_predict(x, P, F=None, Q=None):
     if F is not None:
         x = F @ x
         P = F @ P @ F.T
+    if u is not None:
+        x = x + B @ u
     if Q is not None:
         P = P + Q
     return x, symmetrise(P)
 
 
 def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
-    """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16), in the corrected
-    forms of the module notes (``z = h(x) + v``, ``v ~ N(0, R)``, (II.2), (II.4)).
+    """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
+
+    The measurement model is ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4); the updates are the
+    corrected forms of the memoir's (II.14)–(II.16): gain with ``S⁻¹`` (not a transpose),
+    covariance with ``(I − K H)`` ((II.15) prints ``(I − H K)``), innovation ``z − h(x⁻)``.
 
     Parameters
     ----------
