@@ -56,6 +56,23 @@ def test_kf_sequence_equals_filterpy_kalman_filter(seed):
         np.testing.assert_allclose(P, kf.P, atol=1e-9)
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_kf_with_a_control_input_equals_filterpy(seed):
+    """The memoir's (II.1) with its control term ``B u_k``: the predicted state and covariance of filterpy's KF."""
+    rng = np.random.default_rng(seed)
+    n, k = 4, 2
+    F, B = np.eye(n) + 0.1 * rng.normal(size=(n, n)), rng.normal(size=(n, k))
+    Q, x, P = random_spd(rng, n, 0.01), rng.normal(size=n), random_spd(rng, n)
+    kf = KalmanFilter(dim_x=n, dim_z=1, dim_u=k)
+    kf.x, kf.P, kf.F, kf.Q, kf.B = x.copy(), P.copy(), F, Q, B
+    for u in rng.normal(size=(5, k)):
+        x, P = kf_predict(x, P, F, Q, u=u, B=B)
+        kf.predict(u=u)
+        np.testing.assert_allclose(x, kf.x, atol=1e-9)
+        np.testing.assert_allclose(P, kf.P, atol=1e-9)
+
+
 def test_joseph_and_short_forms_agree_and_nis_is_the_mahalanobis_distance():
     x, P, z, H, R, _ = random_problem(1)
     a = kf_update(x, P, z, H, R, joseph=True)
