@@ -11,16 +11,43 @@ import subprocess
 import sys
 import time
 
+import dask.config
 import pandas as pd
 import pytest
 
 from kincal.study import run_study, trial, without_timings
-from kincal.study.report import local_cluster, run_sized_study
+from kincal.study.report import DASK_WORKER_CONFIG, local_cluster, run_sized_study
 
 distributed = pytest.importorskip("distributed")
 
 #: The Dask configuration of a cluster's workers that chapter 6 ("Running the full study") gives.
-WORKER_CONFIG = "distributed:\n  nanny:\n    pre-spawn-environ:\n      MALLOC_TRIM_THRESHOLD_: null\n"
+WORKER_CONFIG = """\
+distributed:
+  nanny:
+    pre-spawn-environ:
+      MALLOC_TRIM_THRESHOLD_: null
+  worker:
+    profile:
+      enabled: false
+    memory:
+      monitor-interval: 1s
+  admin:
+    tick:
+      interval: 1s
+    system-monitor:
+      interval: 5s
+"""
+
+
+def _worker_setup(client) -> set:
+    """What each worker of ``client`` runs with: its MALLOC_TRIM_THRESHOLD_ and the DASK_WORKER_CONFIG values."""
+    env = client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_")
+    settings = {key: client.run(dask.config.get, key) for key in DASK_WORKER_CONFIG if "pre-spawn" not in key}
+    return {(env[w], *(str(settings[key][w]) for key in sorted(settings))) for w in env}
+
+
+def _expected_setup() -> set:
+    return {(None, *(str(value) for key, value in sorted(DASK_WORKER_CONFIG.items()) if "pre-spawn" not in key))}
 
 #: A tiny study with every sub-study: 6 main trials, 2 pose-sweep trials (the one with 12 poses is a main
 #: trial), 2 perturbed starts (ekf, lm): 9 distinct trials of cheap methods on few poses.
@@ -45,19 +72,21 @@ def test_loky_and_a_two_worker_local_cluster_give_the_local_results():
     pd.testing.assert_frame_equal(dask, local, check_exact=True)
 
 
-def test_the_study_workers_keep_glibcs_own_malloc(monkeypatch):
-    """A Dask nanny gives its worker MALLOC_TRIM_THRESHOLD_=65536 (16 % slower trials); the study's cluster does not.
+def test_the_study_workers_run_with_glibcs_malloc_and_no_profiler(monkeypatch):
+    """The study's cluster: no MALLOC_TRIM_THRESHOLD_ (16 % slower trials), no profiler (20 %), fewer wake-ups.
 
-    The nanny sets the variable in its own process too, so a cluster started with Dask's defaults
-    is also checked to show that the test can tell the two apart.
+    A cluster started with Dask's defaults is checked too, to show that the test tells them apart
+    (its nanny sets the variable in this process as well).
     """
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)
     with local_cluster(1) as cluster, distributed.Client(cluster) as client:
-        assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+        assert _worker_setup(client) == _expected_setup()
     with (distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                    dashboard_address=None) as dask_default,
           distributed.Client(dask_default) as client):
-        assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {"65536"}
+        default = _worker_setup(client)
+    assert len(default) == 1 and default != _expected_setup()
+    assert next(iter(default))[0] == "65536"
     monkeypatch.delenv("MALLOC_TRIM_THRESHOLD_", raising=False)  # the default nanny set it here too
 
 
@@ -101,7 +130,7 @@ def dask_scheduler(tmp_path):
         start("distributed.cli.dask_worker", address, "--nworkers", "1", "--nthreads", "1", "--no-dashboard")
         with distributed.Client(address, timeout=60) as client:
             client.wait_for_workers(1, timeout=60)
-            assert set(client.run(os.getenv, "MALLOC_TRIM_THRESHOLD_").values()) == {None}
+            assert _worker_setup(client) == _expected_setup()
         yield address
     finally:
         for process in reversed(processes):  # the worker first: it leaves the scheduler cleanly

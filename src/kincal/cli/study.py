@@ -21,8 +21,8 @@ execution:
   --dask-scheduler ADDRESS  run on an existing Dask cluster, e.g. tcp://10.0.0.5:8786; the workers
                             need kincal importable (same environment as this client); results come
                             back to this process, which writes the cache. Start the workers with
-                            MALLOC_TRIM_THRESHOLD_ unset in Dask's pre-spawn-environ (the book's
-                            chapter 6 says how): Dask's default makes the trials 16 % slower
+                            kincal.study.report.DASK_WORKER_CONFIG (the book's chapter 6 gives it
+                            as a Dask configuration file): with Dask's defaults trials cost more
 
 cache and resume: every finished trial is written at once to CACHE/<key>.json (atomically); a rerun
 with the same --cache loads the finished trials and runs only the missing ones. A record's file name

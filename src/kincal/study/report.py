@@ -20,18 +20,28 @@ from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
-#: Dask configuration for the study's workers: glibc's own malloc, as in loky's workers.  A Dask nanny
-#: starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` by default, which also turns off glibc's sliding
-#: mmap threshold: every temporary array above 128 KiB (a 10⁴-particle cloud is 1.9 MB) is then a fresh
-#: ``mmap`` and its page faults, and the study's trials took 16 % longer (``environment.md``).
-DASK_WORKER_MALLOC = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+#: Dask configuration for the study's workers, which make their trials cost what they cost in loky's
+#: workers (``environment.md``, measured with ``benchmarks/bench_study.py``):
+#:
+#: * glibc's own malloc.  A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` by default,
+#:   which also turns off glibc's sliding mmap threshold: every temporary array above 128 KiB (a
+#:   10⁴-particle cloud is 1.9 MB) is then a fresh ``mmap`` and its page faults (trials 16 % longer);
+#: * no statistical profiler.  A worker samples the stack of its running task every 10 ms for the
+#:   dashboard's profile page, which the study's cluster does not serve (trials about 20 % longer);
+#: * fewer wake-ups of the worker's event loop, whose callbacks take the interpreter from the running
+#:   trial: its tick every second (20 ms by default), its memory check every second (100 ms) and its
+#:   system monitor every 5 s (0.5 s); 0.6–1.8 s less wall time in each of three alternating rounds.
+DASK_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                      "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
+                      "distributed.worker.memory.monitor-interval": "1s",
+                      "distributed.admin.system-monitor.interval": "5s"}
 
 
 def local_cluster(workers: int):
     """A local Dask cluster of ``workers`` single-threaded processes set up for the study's trials.
 
     Each worker gets its share of the cores for numba's and the BLAS' threads
-    (:func:`~kincal.study.engine.worker_environment`) and glibc's default malloc (:data:`DASK_WORKER_MALLOC`).
+    (:func:`~kincal.study.engine.worker_environment`) and :data:`DASK_WORKER_CONFIG`.
 
     Returns
     -------
@@ -41,7 +51,7 @@ def local_cluster(workers: int):
     import dask.config
     from distributed import LocalCluster
 
-    with dask.config.set(DASK_WORKER_MALLOC):
+    with dask.config.set(DASK_WORKER_CONFIG):
         return LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None,
                             env=worker_environment(int(workers)))
 
