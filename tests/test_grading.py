@@ -229,7 +229,7 @@ def test_parse_memory(text, expected):
     assert parse_memory(text) == expected
 
 
-@pytest.mark.parametrize("text", ["lots", "-1GiB", "1XB", "", "4096", "10MiB", "nanGiB"])
+@pytest.mark.parametrize("text", ["lots", "-1GiB", "1XB", "", "4096", "10MiB", "nanGiB", "1e300TB", "10000000TB"])
 def test_parse_memory_refuses_nonsense(text):
     with pytest.raises(InputError, match="memory-limit"):
         parse_memory(text)

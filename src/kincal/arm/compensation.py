@@ -49,6 +49,9 @@ SINGULAR_RATIO = 1e-3
 #: Nominal solutions tried per position target (nearest seeds), the best kept.
 N_STARTS = 8
 
+#: Seeded joint configurations a position target's nominal solutions start from (:func:`seed_configurations`).
+N_SEED_SAMPLES = 4096
+
 
 #: The per-target flags, in the order of the CSV's ``flags`` column and of ``summary.json``.
 FLAGS = ("out_of_reach", "outside_limits", "configuration_change", "near_singular", "nominal_failed")
@@ -370,7 +373,7 @@ class Compensation:
         }
 
 
-def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generator, n_samples: int = 4096,
+def seed_configurations(robot: Robot, target_position, *, rng: np.random.Generator, n_samples: int = N_SEED_SAMPLES,
                         reference=None, n_starts: int = 1) -> np.ndarray:
     """Start configurations for the nominal solution, ``n_starts`` per target, shape (M, n_starts, n).
 
@@ -516,7 +519,7 @@ def compensate(calibrated, nominal, target_position, *, target_rotation=None, q_
                             "the corrected command is the full nominal pose at the calibrated joints",
         "nominal_solution": "given" if q_nominal is not None else (
             "from reference" if reference is not None else
-            f"from the {N_STARTS} nearest of 4096 seeded samples (steps within the joint limits), the most regular "
+            f"from the {N_STARTS} nearest of {N_SEED_SAMPLES} seeded samples (steps within the joint limits), the most regular "
             "(full-pose Jacobian) of those that compensate without a flag"),
         "configuration": "shoulder, elbow, wrist signs of the nominal arm (kincal.arm.compensation.arm_configuration)"
         if arm_configuration(controller, q_nom[:1]) is not None else "not defined for this arm (not 6R with axes 2 "

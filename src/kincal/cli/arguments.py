@@ -206,6 +206,8 @@ def parse_memory(text: str, name: str = "--memory-limit", low: int = 64 * 1024**
     if not m or m.group(2).lower() not in _MEMORY_UNITS:
         raise InputError(f"{name} must be a size such as 2GiB, 512MiB or 1500MB, got {text!r}")
     size = parse_number(m.group(1), name) * _MEMORY_UNITS[m.group(2).lower()]
+    if not size < 2**63:  # an address-space limit is a signed 64-bit count of bytes
+        raise InputError(f"{name} must be below 2^63 bytes (8 EiB), got {text!r}")
     if size < low:
         raise InputError(f"{name} must be at least {low // 1024**2} MiB (the interpreter and numpy alone need "
                          f"more), got {text!r}")
@@ -226,7 +228,7 @@ memory_size = _argparse_type(parse_memory, "size")
 
 
 def _groups(text: str) -> tuple[str, ...]:
-    from kincal.arm.workflow import parse_groups
+    from kincal.calibration.selection import parse_groups
 
     try:
         return parse_groups(text)
