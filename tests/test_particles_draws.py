@@ -1,4 +1,4 @@
-"""The counter-based normal stream of ``bootstrap_filter(..., draws="counter")``: bits, kernels, statistics."""
+"""The counter-based normal stream of the bootstrap filter's random walk (``kincal.particles.draws``): bits, kernels, statistics."""
 
 import numpy as np
 import pytest
