@@ -27,6 +27,7 @@ from kincal.particles.resampling import get_resampler, normalize_log_weights
 
 __all__ = ["FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
 
+
 class ParticleCollapseWarning(UserWarning):
     """The particle cloud has collapsed onto a handful of distinct particles."""
 
@@ -106,16 +107,14 @@ class _RandomWalk:
             counter_draws.check_range(0, n_steps * n * d)
             self.key = int(rng.integers(0, 2**64, dtype=np.uint64))
         self.fused = self.factor is not None and self.factor.ndim == 1
-        self.u = np.empty((n, d)) if self.factor is not None and not self.fused else None  # reused buffer
 
     def step(self, x: np.ndarray, k: int) -> None:
         """``x += U_k`` in place (x is the filter's own array)."""
         if self.fused:
             counter_draws.add_scaled_normals(x, self.factor, self.key, k * self.size)
             return
-        u = self.u
-        u[...] = counter_draws.normals(self.key, k * self.size, self.size).reshape(u.shape)
-        np.add(x, u @ self.factor.T, out=x)
+        u = counter_draws.normals(self.key, k * self.size, self.size).reshape(x.shape)
+        np.add(x, u @ self.factor.T, out=x)  # a full covariance: its Cholesky factor
 
     def resample_and_step(self, x, idx, out, k: int) -> bool:
         """``out = x[idx]``, then step k+1 in the same pass where fused; True when the step is done."""
