@@ -49,6 +49,7 @@ def _worker_setup(client) -> set:
 def _expected_setup() -> set:
     return {(None, *(str(value) for key, value in sorted(DASK_WORKER_CONFIG.items()) if "pre-spawn" not in key))}
 
+
 #: A tiny study with every sub-study: 6 main trials, 2 pose-sweep trials (the one with 12 poses is a main
 #: trial), 2 perturbed starts (ekf, lm): 9 distinct trials of cheap methods on few poses.
 TINY = dict(seeds=1, pose_seeds=1, start_seeds=1, noises=("gaussian", "student-t"), truths=("realistic",),

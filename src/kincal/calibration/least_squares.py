@@ -28,6 +28,7 @@ from kincal.calibration.spec import initial_state, measurement_noise, options_re
 
 __all__ = ["lse", "lm"]
 
+
 def _variance_factor(residual_whitened, dof: int, sigma: str) -> float:
     """``RSS / dof`` of the whitened residuals with ``sigma="estimate"`` (and dof > 0), else 1."""
     return float(np.sum(residual_whitened**2) / dof) if (sigma == "estimate" and dof > 0) else 1.0

@@ -46,6 +46,7 @@ _MARKER_SCHEMA = "kincal-output/1"
 class OutputError(InputError):
     """An output path refused by the output policy (exit 2, before any computation); the message names it."""
 
+
 #: Folders of a kincal checkout that no command may write into, replace or contain.
 SOURCE_FOLDERS = ("notebooks", "src", "book", "data", "tests", "tools", "benchmarks", "exercises", ".git", ".ci")
 
