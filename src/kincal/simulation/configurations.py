@@ -17,14 +17,15 @@ then flange → SMR (:func:`link_segments`).  A configuration is rejected by
   keep-out cylinder;
 - ``coverage``: the SMR outside the requested region (:class:`Coverage`).
 
-Cheap tests come first (one forward-kinematics pass), link geometry only for
-the survivors; the batch size is fixed, so the first k configurations do not
+Cheap tests come first (the SMR's position: coverage and floor; then its axis for
+the survivors: facing), link geometry last; the batch size is fixed, so the first k configurations do not
 depend on how many were requested.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 
@@ -32,7 +33,7 @@ import numpy as np
 
 from kincal.errors import InputError
 from kincal.formats.robots import load_robot
-from kincal.model.kinematics import check_joints, compiled_kernel, forward_kinematics, joint_frames
+from kincal.model.kinematics import check_joints, compiled_kernel, forward_kinematics, joint_frames, smr_positions
 from kincal.model.robot import Robot
 from kincal.units import DEG
 
@@ -161,15 +162,15 @@ class Coverage:
         points = np.asarray(points, dtype=float)
         rot, origin = robot.base[:3, :3], robot.base[:3, 3]
         local = (points - origin) @ rot  # world -> base frame
-        tracker = (np.asarray(tracker_position, dtype=float) - origin) @ rot
         rho = np.hypot(local[..., 0], local[..., 1])
-        azimuth = np.arctan2(local[..., 1], local[..., 0]) - math.atan2(tracker[1], tracker[0])
-        azimuth = (azimuth + math.pi) % (2 * math.pi) - math.pi
-        return (
-            (rho >= self.radius[0]) & (rho <= self.radius[1])
-            & (local[..., 2] >= self.height[0]) & (local[..., 2] <= self.height[1])
-            & (np.abs(azimuth) <= self.azimuth_halfwidth)
-        )
+        inside = np.asarray((rho >= self.radius[0]) & (rho <= self.radius[1])
+                            & (local[..., 2] >= self.height[0]) & (local[..., 2] <= self.height[1]))
+        if self.azimuth_halfwidth < math.pi:  # the azimuth of the points inside the radius and height ranges
+            tracker = (np.asarray(tracker_position, dtype=float) - origin) @ rot
+            near = local[inside]
+            azimuth = np.arctan2(near[:, 1], near[:, 0]) - math.atan2(tracker[1], tracker[0])
+            inside[inside] = np.abs((azimuth + math.pi) % (2 * math.pi) - math.pi) <= self.azimuth_halfwidth
+        return inside
 
     def describe(self) -> dict:
         """JSON-ready description (mm, deg)."""
@@ -322,6 +323,7 @@ def _chain_points(robot: Robot, q: np.ndarray):
     return np.stack(points, axis=1), depends, labels
 
 
+@functools.lru_cache(maxsize=32)  # by identity: a Robot is frozen and its arrays are read-only
 def _layout(robot: Robot) -> _Layout:
     q_mid = robot.joint_limits.mean(axis=1)[None, :]
     q_wide = robot.joint_limits[:, 1][None, :]
@@ -387,28 +389,30 @@ def link_segments(robot, q):
 CRITERIA = ("floor", "self_collision", "keepout", "facing", "line_of_sight", "coverage")
 
 
-def _flange_tests(robot, q, workcell, coverage):
-    """Cheap tests from the flange frame: facing, coverage, SMR above floor.
+def _smr_tests(robot, q, workcell, coverage):
+    """The SMR ``(M, 3)`` [mm] and two cheap tests ``(M,)``: inside the coverage region, above the floor."""
+    smr = smr_positions(robot, q)
+    inside = coverage.contains(robot, smr, workcell.tracker_position)
+    above = smr[:, 2] - workcell.tool_radius - workcell.clearance >= workcell.floor_z
+    return smr, inside, above
 
-    The SMR and the flange's z axis come from one numpy pass of 4×4 frames, or on the compiled kernel
-    from two position passes (the SMR, and a point one unit along the flange's z axis from it): the
-    same verdicts (``tests/test_simulation_configurations.py``) at twice the candidates per second.
+
+def _facing(robot, q, smr, workcell):
+    """Whether the SMR's axis (the flange's z) lies within the acceptance cone of its line of sight, ``(M,)``.
+
+    On the compiled kernel the axis is a second position pass, of the point one unit along the
+    flange's z axis from the SMR: :func:`random_configurations` makes it only for the tenth of the
+    candidates that pass :func:`_smr_tests`.
     """
     kernel = compiled_kernel(robot)
     if kernel is None:
-        flange = forward_kinematics(robot, q)  # (M, 4, 4)
-        smr, axis = flange[:, :3, :3] @ robot.smr + flange[:, :3, 3], flange[:, :3, 2]
-    else:  # the SMR and a point one unit along the flange's z axis from it: two compiled position passes
-        nominal = np.zeros(robot.n_parameters)
-        smr = kernel.positions(robot, q, nominal, robot.tool_point)[0]
-        axis = kernel.positions(robot, q, nominal, robot.tool_point + robot.flange[:3, 2])[0] - smr
+        axis = forward_kinematics(robot, q)[:, :3, 2]
+    else:
+        axis = kernel.positions(robot, q, np.zeros(robot.n_parameters), robot.tool_point + robot.flange[:3, 2])[0] - smr
     sight = workcell.tracker_position - smr
     distance = np.linalg.norm(sight, axis=1)
     cos_angle = np.einsum("mi,mi->m", axis, sight) / np.where(distance > 0, distance, 1.0)
-    facing = (cos_angle >= math.cos(workcell.acceptance_angle)) & (distance > 0)
-    inside = coverage.contains(robot, smr, workcell.tracker_position)
-    above = smr[:, 2] - workcell.tool_radius - workcell.clearance >= workcell.floor_z
-    return facing, inside, above
+    return (cos_angle >= math.cos(workcell.acceptance_angle)) & (distance > 0)
 
 
 def _geometry_tests(robot, q, workcell, layout):
@@ -483,7 +487,8 @@ def check_configurations(robot, q, workcell: Workcell | None = None, coverage="f
     q = check_joints(robot, q)
     workcell = workcell or default_workcell(robot)
     coverage = coverage_region(robot, coverage)
-    facing, inside, _ = _flange_tests(robot, q, workcell, coverage)
+    smr, inside, _ = _smr_tests(robot, q, workcell, coverage)
+    facing = _facing(robot, q, smr, workcell)
     floor_ok, self_ok, keep_ok, beam_ok = _geometry_tests(robot, q, workcell, _layout(robot))
     result = {"limits": robot.within_limits(q), **dict(zip(CRITERIA, (floor_ok, self_ok, keep_ok, facing, beam_ok, inside)))}
     result["valid"] = np.logical_and.reduce(list(result.values()))
@@ -544,8 +549,9 @@ def random_configurations(robot, n: int, rng: np.random.Generator, *, workcell: 
     while count < n and candidates < max_candidates:
         q = rng.uniform(low, high, size=(batch, robot.n_joints))
         candidates += batch
-        facing, inside, above = _flange_tests(robot, q, workcell, coverage)
-        q = q[facing & inside & above]
+        smr, inside, above = _smr_tests(robot, q, workcell, coverage)
+        q, smr = q[inside & above], smr[inside & above]
+        q = q[_facing(robot, q, smr, workcell)]
         passed["facing+coverage+smr_above_floor"] += q.shape[0]
         floor_ok, self_ok, keep_ok, beam_ok = _geometry_tests(robot, q, workcell, layout)
         q = q[floor_ok & self_ok & keep_ok & beam_ok]
