@@ -45,7 +45,7 @@ from kincal.exercises.checking import KIND_NAMES
 from kincal.exercises.sandbox import MAX_ANSWER_BYTES, MAX_FILE_BYTES, ProtocolError, child_main, decode
 from kincal.exercises.submission import SubmissionError, extract_definitions, format_bytes, snapshot
 
-__all__ = ["DEFAULT_SEEDS", "PRELOAD", "GradingError", "grade_submission"]
+__all__ = ["DEFAULT_SEEDS", "PRELOAD", "GradingError", "grade_submission", "unreadable_outcome"]
 
 #: Seeds of the test inputs checked by default: ``seed, seed + 1, …`` (a seed-lucky answer fails).
 DEFAULT_SEEDS = 3
@@ -359,17 +359,13 @@ class _Submission:
                                    f"({isolation or 'no answer'}), and isolation is required: nothing of the "
                                    "submission was run")
             head, _ = worker.receive(time.monotonic() + self.time_limit)
+            if head["answer"] != "loaded" or not isinstance(head.get("found"), dict):
+                raise EOFError
         except GradingError:
             raise
-        except TimeoutError:
+        except Exception as exc:  # TimeoutError; EOFError, ProtocolError: died while loading
             worker.close(kill=True)
-            return "timeout", None
-        except Exception:  # EOFError, ProtocolError: died while loading
-            worker.close(kill=True)
-            return "crash", None
-        if head["answer"] != "loaded" or not isinstance(head.get("found"), dict):
-            worker.close(kill=True)
-            return "crash", None
+            return "timeout" if isinstance(exc, TimeoutError) else "crash", None
         return "loaded", head
 
     def load_failure(self, state: str) -> dict:
@@ -456,6 +452,11 @@ class _Submission:
             self.box[0] = None
 
 
+def unreadable_outcome(exc: SubmissionError) -> dict:
+    """The ``unreadable`` and ``load_failure`` entries of the outcome of a notebook that cannot be read."""
+    return {"unreadable": str(exc), "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
+
+
 def _read_definitions(path: Path, copy, private: Path):
     """The private copy's definitions, or the outcome entries saying why the notebook is unreadable."""
     try:
@@ -465,7 +466,7 @@ def _read_definitions(path: Path, copy, private: Path):
             shutil.copyfile(copy, private)
         return extract_definitions(private), None
     except SubmissionError as exc:
-        return None, {"unreadable": str(exc), "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
+        return None, unreadable_outcome(exc)
     except (MemoryError, RecursionError):
         return None, {"unreadable": f"{path.name}: too large or too deeply nested to read",
                       "load_failure": ("unreadable", "unreadable notebook: too large")}

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from kincal.exercises import load_exercises
-from kincal.exercises.grader import DEFAULT_SEEDS, grade_submission
+from kincal.exercises.grader import DEFAULT_SEEDS, grade_submission, unreadable_outcome
 from kincal.exercises.submission import SubmissionError, snapshot
 from kincal.io import csv as io_csv
 
@@ -124,8 +124,7 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
             try:
                 copied[path] = snapshot(path, target)
             except SubmissionError as exc:
-                outcomes[path] = {"found": None, "unreadable": str(exc), "warnings": [], "results": {},
-                                  "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
+                outcomes[path] = {"found": None, "warnings": [], "results": {}, **unreadable_outcome(exc)}
 
         def one(path):
             return path, grade_submission(path, wanted, seed=seed, seeds=seeds, time_limit=time_limit,

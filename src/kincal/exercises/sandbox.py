@@ -438,18 +438,21 @@ def _send(connection, message: dict, payload: bytes = b"") -> None:
     connection.send_bytes(len(head).to_bytes(4, "big") + head + payload)
 
 
+def _send_raised(connection, hook, exc: BaseException) -> None:
+    kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
+            "memory" if isinstance(exc, MemoryError) else "exception")
+    number = getattr(exc, "errno", None)
+    _send(connection, {"answer": "raised", "kind": kind, "type": type(exc).__name__[:80], "message": str(exc)[:2000],
+                       "errno": number if isinstance(number, int) else None, "reference_imports": hook.attempts})
+
+
 def _answer(connection, hook, pid, function, args, kwargs) -> None:
     try:
         value = function(*args, **kwargs)
     except BaseException as exc:  # SystemExit and KeyboardInterrupt raised by the student's code too
         if os.getpid() != pid:
             os._exit(0)
-        kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
-                "memory" if isinstance(exc, MemoryError) else "exception")
-        _send(connection, {"answer": "raised", "kind": kind, "type": type(exc).__name__[:80],
-                           "message": str(exc)[:2000], "errno": getattr(exc, "errno", None)
-                           if isinstance(getattr(exc, "errno", None), int) else None,
-                           "reference_imports": hook.attempts})
+        _send_raised(connection, hook, exc)
         return
     if os.getpid() != pid:  # a copy forked by the student's function: only the original answers
         os._exit(0)
@@ -520,9 +523,7 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
             break
         function = namespace.get(call["name"])
         if not callable(function):
-            _send(connection, {"answer": "raised", "kind": "exception", "type": "NameError",
-                               "message": f"name {call['name']!r} is not defined", "errno": None,
-                               "reference_imports": hook.attempts})
+            _send_raised(connection, hook, NameError(f"name {call['name']!r} is not defined"))
             continue
         _answer(connection, hook, pid, function, call["args"], call["kwargs"])
     connection.close()
