@@ -1,20 +1,11 @@
 """Course exercises with automatic checks.
 
 Students write functions in the notebooks of the top-level ``exercises/`` folder. Each chapter
-module holds the chapter's reference solutions (written the way a student would, shown in the
-book's solution dropdowns, each runnable alone: one that needs another module imports it inside)
-and their checkers, which call a student's function on seeded inputs and say what was expected,
-what came back and where they differ (:mod:`~kincal.exercises.checking`). Chapters 1 to 8:
-:mod:`~kincal.exercises.dh`, :mod:`~kincal.exercises.kalman`, :mod:`~kincal.exercises.particles`,
-:mod:`~kincal.exercises.experiments`, :mod:`~kincal.exercises.identifiability`,
-:mod:`~kincal.exercises.monte_carlo`, :mod:`~kincal.exercises.real_arm`, :mod:`~kincal.exercises.shop_floor`
-(each module's first line names its exercises).
-
-:mod:`~kincal.exercises.notebook` runs the checks of a student notebook (``kincal exercises check
-FILE``); :mod:`~kincal.exercises.grading` grades a folder of notebooks (``kincal exercises grade
-FOLDER``) through :mod:`~kincal.exercises.grader` (one submission, its definitions from
-:mod:`~kincal.exercises.submission` run in the student process of :mod:`~kincal.exercises.sandbox`).
-Units: mm and rad.
+module (``dh``, ``kalman``, …, ``shop_floor``; its first line names its exercises) holds the
+chapter's reference solutions (shown in the book's solution dropdowns, each runnable alone) and
+their checkers (:mod:`~kincal.exercises.checking`). :mod:`~kincal.exercises.notebook` runs the checks of a
+notebook (``kincal exercises check FILE``); :mod:`~kincal.exercises.grading` grades a folder
+(``kincal exercises grade FOLDER``) through :mod:`~kincal.exercises.grader`. Units: mm and rad.
 """
 
 import importlib

@@ -16,7 +16,7 @@ import inspect
 import textwrap
 import types
 
-__all__ = ["INVERSE_NAMES", "explicit_inverses", "import_bindings", "is_check_import", "is_reference_module",
+__all__ = ["INVERSE_NAMES", "explicit_inverses", "import_bindings", "is_check_import", "is_reference_import",
            "reference_uses"]
 
 #: Function names that form an inverse, whatever module they come from.
@@ -25,14 +25,16 @@ _SOLVES = ("solve", "cho_solve", "lstsq", "lu_solve", "solve_triangular")
 _IDENTITIES = ("eye", "identity")
 
 
-def is_reference_module(module: str | None) -> bool:
-    """``kincal.exercises`` or one of its submodules."""
-    return bool(module) and (module == "kincal.exercises" or module.startswith("kincal.exercises."))
+def is_reference_import(node) -> bool:
+    """An ``import`` statement of ``kincal.exercises`` or of one of its submodules (check imports included)."""
+    modules = [node.module] if isinstance(node, ast.ImportFrom) else [a.name for a in getattr(node, "names", ())]
+    return isinstance(node, (ast.Import, ast.ImportFrom)) and any(
+        module and (module == "kincal.exercises" or module.startswith("kincal.exercises.")) for module in modules)
 
 
 def is_check_import(node) -> bool:
     """``from kincal.exercises[.chapter] import check_x, …``: the import the check cells need."""
-    return (isinstance(node, ast.ImportFrom) and is_reference_module(node.module)
+    return (isinstance(node, ast.ImportFrom) and is_reference_import(node)
             and all(alias.name == "check" or alias.name.startswith("check_") for alias in node.names))
 
 
@@ -151,8 +153,7 @@ def reference_uses(name: str, module_nodes, reference_names: set[str]) -> list[s
     for node, local in _definitions_used(name, module_nodes)[1]:
         for sub in ast.walk(node):
             where = f"`{node.name}` line {getattr(sub, 'lineno', '?')}"
-            if ((isinstance(sub, ast.ImportFrom) and is_reference_module(sub.module) and not is_check_import(sub))
-                    or (isinstance(sub, ast.Import) and any(is_reference_module(a.name) for a in sub.names))
+            if ((is_reference_import(sub) and not is_check_import(sub))
                     or (isinstance(sub, ast.Attribute) and _dotted(sub, local) == "kincal.exercises")):
                 found.append(f"{where}: {ast.unparse(sub)}")
             elif isinstance(sub, ast.Name) and sub.id in reference_names:

@@ -1,13 +1,10 @@
 """Write the student notebooks of ``exercises/`` from the reference solutions.
 
 Usage (from the repository root): ``python -m kincal.exercises.build_notebooks [OUT_DIR]`` (default
-``exercises``). Each stub has the signature and docstring of its solution and raises
-``NotImplementedError``; each exercise's heading its registered title and the book's "How it is
-checked" sentence; the checker imports and calls come from the registry. What a teacher writes by
-hand is read from the committed notebooks of the repository (:data:`NOTEBOOK_DIR`) and kept: the
-``parameters`` cell, each exercise's statement (between its heading and "How it is checked") and
-the cells after its check cell (the open parts). The tests check that the committed notebooks
-match. Re-run it after editing a solution's signature or docstring, a title or a book statement.
+``exercises``). Stubs, headings, "How it is checked" sentences (from the book) and check cells are
+generated; what a teacher writes by hand is kept from the committed notebooks (:data:`NOTEBOOK_DIR`):
+the ``parameters`` cell, each exercise's statement and the cells after its check cell. Re-run it
+after editing a solution's signature or docstring, a title or a book statement.
 """
 
 from __future__ import annotations

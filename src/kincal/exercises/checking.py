@@ -170,8 +170,7 @@ class CheckResult:
     def __str__(self) -> str:
         return self.headline() + ("" if self.passed else "\n" + self.message)
 
-    def __repr__(self) -> str:
-        return str(self)
+    __repr__ = __str__
 
     def _repr_html_(self) -> str:
         colour = "#1a7f37" if self.passed else "#b42318"

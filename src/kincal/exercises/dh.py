@@ -1,9 +1,7 @@
 """Chapter 1 exercises, their reference solutions and checkers: DH link transforms, Jacobian columns.
 
-The checkers compare with :func:`kincal.model.transforms.link_transform` (products of elementary
-transforms (I.1)) and :func:`kincal.model.kinematics.identification_jacobian`
-(analytic (III.7), verified against finite differences) — independent of the
-matrices a student writes out.
+The checkers compare with :func:`kincal.model.transforms.link_transform` and
+:func:`kincal.model.kinematics.identification_jacobian`, independent of the matrices a student writes out.
 """
 
 from __future__ import annotations

@@ -1,9 +1,5 @@
 """Chapter 4 exercises, their reference solutions and checkers: Δe statistics (III.24), the
 noise-floor ratio.
-
-The checkers compare with the solutions, cross-checked
-in the tests against :mod:`kincal.analysis.metrics` (``error_statistics``,
-``noise_floor``) when present and against closed forms.
 """
 
 from __future__ import annotations

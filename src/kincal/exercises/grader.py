@@ -1,18 +1,10 @@
 """Grading one submission: its definitions in a student process, the checkers in this one.
 
-* The **grading process** (this one) runs the checkers, the reference solutions and the
-  comparison. The student's function is a proxy (:func:`_proxy`): each call sends the inputs
-  to the student process and receives the output as plain JSON
-  (:func:`kincal.exercises.sandbox.decode`).
-* A **student process** per exercise (:mod:`kincal.exercises.sandbox`), forked from a fork
-  server that has imported :data:`PRELOAD` (never the checkers), executes only the notebook's
-  definitions (:mod:`kincal.exercises.submission`) in a throw-away folder, with the limits and
-  the file isolation that module describes.
-
-Imports of ``kincal.exercises`` are found on the syntax tree and by the student process's import
-hook: the exercise is then ``reference``. Each exercise is checked at ``seeds`` seeds within
-``time_limit`` seconds (``timeout`` past it, the process group killed); a process that dies is
-``crash`` or ``memory``.
+The student's function is a proxy (:func:`_proxy`): each call sends the inputs to a student
+process (:mod:`kincal.exercises.sandbox`, forked from a fork server that has imported
+:data:`PRELOAD`, never the checkers) and receives the output as plain JSON. A fresh process per
+exercise, checked at ``seeds`` seeds within ``time_limit`` seconds; the guarantees and their limits
+are those of the teachers' page (``book/teachers.md``, *Grading a class*).
 """
 
 from __future__ import annotations

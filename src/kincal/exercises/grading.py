@@ -1,15 +1,9 @@
 """Grading a folder of student notebooks: ``kincal exercises grade FOLDER --out grades.csv``.
 
-One file per student (any name ending in ``.ipynb``, in any case; the student is the file stem);
-every other entry of the folder gets a row saying why it is not graded (:func:`survey_folder`).
-Each notebook is copied first (:func:`~kincal.exercises.submission.snapshot`: no link followed, no
-FIFO opened), then graded by :func:`~kincal.exercises.grader.grade_submission`, up to ``jobs`` at once.
-
-Which exercises: those of every chapter that at least one submission attempts (defines one of its
-functions), or the chapters given. Every student gets one row per exercise; an exercise whose
-function a notebook does not define is ``missing``; a file that is not a notebook is ``unreadable``
-on every row. :func:`grade_folder` returns the rows, :func:`summarise` the per-exercise summary,
-:func:`write_csv` writes either atomically.
+One notebook per student (the student is the file stem; every other entry of the folder gets a row
+saying why it is not graded, :func:`survey_folder`), copied first, then graded by
+:func:`~kincal.exercises.grader.grade_submission`, up to ``jobs`` at once: one row per student and
+exercise of every chapter a submission attempts (or of the chapters given).
 """
 
 from __future__ import annotations

@@ -1,11 +1,7 @@
 """Chapter 5 exercises, their reference solutions and checkers: the null direction of a Jacobian,
 greedy D-optimal pose selection.
 
-The checkers compare with the solutions, cross-checked
-in the tests against :func:`kincal.analysis.identifiability.analyse` (the null space)
-and :func:`kincal.analysis.observability.candidate_scores` (the determinant lemma).
-Test inputs: the RS10N's identification Jacobian (III.7) at random poses
-(:func:`kincal.model.kinematics.identification_jacobian`), and random Jacobians
+Test inputs: the RS10N's identification Jacobian (III.7) at random poses, and random Jacobians
 with a planted null direction and columns in mixed units.
 """
 

@@ -1,11 +1,8 @@
 """Chapter 2 exercises, their reference solutions and checkers: Kalman gain, Joseph update, EKF update,
 UKF weights.
 
-The checkers compare with the solutions, which the tests cross-check against filterpy (``KalmanFilter.update``, Joseph form;
-``MerweScaledSigmaPoints``) and against :mod:`kincal.kalman` when present.
-Cases are random well-conditioned problems plus the memoir's own: 24 DH
-deviations, P = 1e-4·I24, R = 1e-4·I3 and H the RS10N identification
-Jacobian (III.7) at a random pose.
+Cases: random well-conditioned problems plus the memoir's own (24 DH deviations, P = 1e-4·I24,
+R = 1e-4·I3, H the RS10N identification Jacobian (III.7) at a random pose).
 """
 
 from __future__ import annotations

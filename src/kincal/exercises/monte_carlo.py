@@ -1,11 +1,8 @@
 """Chapter 6 exercises, their reference solutions and checkers: the paired sign test, the bootstrap
 interval of a median ratio.
 
-The checkers compare with the solutions, cross-checked
-in the tests against ``scipy.stats.binomtest`` and
-:func:`kincal.study.claims.compare`, which the Monte Carlo chapter's verdicts use.
-Test inputs: paired validation RMS values of two methods on simulated
-campaigns (log-normal, rounded to 1 µm so that ties occur, as in real tables).
+Test inputs: paired validation RMS values of two methods on simulated campaigns (log-normal,
+rounded to 1 µm so that ties occur, as in real tables).
 """
 
 from __future__ import annotations

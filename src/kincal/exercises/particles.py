@@ -1,12 +1,8 @@
 """Chapter 3 exercises, their reference solutions and checkers: systematic resampling, ESS, one
 tempering step, the independent Metropolis–Hastings acceptance.
 
-The checkers compare with :mod:`kincal.particles` — ``systematic_resample(weights, rng)``
-(driven here by a generator stand-in that returns the student's ``u``),
-``effective_sample_size`` with ``normalize_log_weights``, and
-``next_temperature``; for the independent Metropolis–Hastings acceptance of the
-SMC sampler (:mod:`kincal.particles.smc`), the Gaussian log-density of
-:func:`scipy.stats.multivariate_normal`.
+The checkers compare with :mod:`kincal.particles` and, for the acceptance, with the Gaussian
+log-density of :func:`scipy.stats.multivariate_normal`.
 """
 
 from __future__ import annotations

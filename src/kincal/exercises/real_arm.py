@@ -1,14 +1,9 @@
 """Exercises on calibrating a real arm, their reference solutions and checkers: base registration,
 the identifiable set, the alarms.
 
-They go with the chapters *Calibrate your own arm* and the real-arm (UR10)
-chapter.  References: :func:`kincal.analysis.registration.register_points`
-(Arun–Huang–Blostein / Kabsch with the reflection fix) for the base frame;
-for the identifiable set any answer is accepted that keeps as many
-parameters as the rank of the column-scaled Jacobian with independent
-columns, as :func:`kincal.analysis.identifiability.identifiable_subset` does; the alarm
-rules are the exercise's own (stated in the book page and the solution's
-docstring), independent of the alarms of ``kincal calibrate``.
+References: :func:`kincal.analysis.registration.register_points` for the base frame; for the
+identifiable set any answer that keeps rank-many parameters with independent columns (of the
+column-scaled Jacobian); the alarm rules are the exercise's own, independent of ``kincal calibrate``'s.
 """
 
 from __future__ import annotations
@@ -291,8 +286,7 @@ def check_identifiable_mask(student_function, *, seed: int = 0) -> CheckResult:
                     "dependent parameters kept")
         return None
 
-    return check(student_function, identifiable_mask, cases, name="identifiable_mask", accept=accept,
-                 parameter_names=("J", "rtol"))
+    return check(student_function, identifiable_mask, cases, name="identifiable_mask", accept=accept)
 
 
 # --------------------------------------------------------------------------- alarms
@@ -356,5 +350,4 @@ def check_calibration_alarms(student_function, *, seed: int = 0) -> CheckResult:
     ]
     hints = {"type": "Return a dict {'worse': bool, 'above_floor': bool, 'overfit': bool, 'outliers': bool}."}
     return check(student_function, calibration_alarms, _alarm_cases(seed), name="calibration_alarms",
-                 mistakes=mistakes, hints=hints,
-                 parameter_names=("delta_e_before", "delta_e_after", "delta_e_identification", "floor_rms"))
+                 mistakes=mistakes, hints=hints)

@@ -1,26 +1,14 @@
 """The process that runs one student's definitions, out of reach of the checker.
 
-The student process (:func:`child_main`) holds only the student's definitions. It receives
-``call`` requests (inputs pickled by the grading process, :mod:`kincal.exercises.grader`), runs the
-student's function and answers with the output and the inputs after the call, encoded by
-:func:`encode` as plain JSON; the grader decodes with :func:`decode`, which accepts numbers,
-strings, tuples, lists, dicts and numeric arrays only: no object of the student's is ever unpickled
-by the teacher. Forked from a fork server that never imported the checkers, before it reads the
-student's code it
-
-1. starts a new session (a process group, killed as a whole past the time limit) in a throw-away
-   folder holding a private copy of the notebook;
-2. sends stdin, stdout and ``sys.stderr`` to ``/dev/null`` (file descriptor 2 to a file, for
-   :mod:`faulthandler`);
-3. caps its address space (``RLIMIT_AS``) and each file it writes (:data:`MAX_FILE_BYTES`), no core dumps;
-4. refuses imports of ``kincal.exercises`` (a :data:`sys.meta_path` hook that counts the attempts)
-   and ``multiprocessing`` processes;
-5. restricts its file access with Landlock (:func:`restrict_files`): read-only the Python
-   installation and the packages (``kincal/exercises`` excepted), read-write the throw-away folder,
-   nothing else, no TCP, no signal outside; without Landlock, a read-only user and mount namespace
-   (:func:`restrict_files_namespace`).
-
-A copy the student's function forks exits as soon as the function returns in it.
+:func:`child_main` holds only the student's definitions and answers the grading process's
+``call`` requests (:mod:`kincal.exercises.grader`) with the output and the inputs after the call,
+encoded by :func:`encode` as plain JSON; :func:`decode` accepts numbers, strings, tuples, lists,
+dicts and numeric arrays only, so no object of the student's is ever unpickled by the teacher.
+Before it reads the student's code it starts a session of its own in a throw-away folder, discards
+stdin, stdout and ``sys.stderr``, caps its address space and each file it writes, refuses imports
+of ``kincal.exercises`` and ``multiprocessing`` processes, and restricts its file access with
+Landlock (:func:`restrict_files`), else with a read-only namespace (:func:`restrict_files_namespace`).
+The guarantees are those of the teachers' page (``book/teachers.md``, *Grading a class*).
 """
 
 from __future__ import annotations

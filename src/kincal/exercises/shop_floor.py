@@ -1,16 +1,10 @@
 """Shop-floor exercises, their reference solutions and checkers: a damped-least-squares IK step, the
 predicted validation error, the corrected controller target.
 
-They go with the chapter *From calibration to the shop floor*
-(``notebooks/08_shop_floor``).  References, independent of the solutions:
-the damped step from the normal equations of the augmented least-squares
-problem ``[J; λI] Δq ≈ [e; 0]`` (the solution uses the dual form
-``Jᵀ (J Jᵀ + λ² I)⁻¹ e``; the tests also compare with :func:`scipy.linalg.lstsq`),
-on position Jacobians from :func:`kincal.arm.compensation.tool_frames`; the noise
-floor from :func:`kincal.analysis.metrics.noise_floor` with ``R = σ² I``; for the corrected
-target, any calibrated solution that reaches the target on the nominal branch is
-accepted, and its corrected target must be the nominal tool point at it
-(:func:`kincal.arm.compensation.compensate` gives the expected values shown).
+References, independent of the solutions: the normal equations of ``[J; λI] Δq ≈ [e; 0]``, and
+:func:`kincal.analysis.metrics.noise_floor` with ``R = σ² I``; for the corrected target, any
+calibrated solution that reaches the target on the nominal branch is accepted, and its corrected
+target must be the nominal tool point at it.
 """
 
 from __future__ import annotations

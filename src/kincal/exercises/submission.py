@@ -1,15 +1,10 @@
 """A student's submission: read safely, and reduced to its definitions, which is all the grader executes.
 
 :func:`snapshot` copies a notebook without following a link or opening a FIFO.
-:func:`extract_definitions` parses every code cell (:mod:`ast`, nothing executed; IPython magics
-and shell escapes blanked, a cell with a syntax error skipped and reported) and keeps the top-level
-statements that *define* something: imports, ``def`` and ``class`` statements (helpers included),
-and constants — literals and values computed from them with :data:`CONSTANT_MODULES` and a few
-builtins (``I3 = np.eye(3)``). Everything else is dropped; :attr:`Definitions.dropped_names` says
-where each dropped name was assigned, so a function that needs one is told why it is missing.
-Imports of ``kincal.exercises`` are never executed (the check cells' ``check_*`` imports are not
-needed; any other is recorded for the grade sheet). Decorators, class bodies and default values
-still run with their ``def``, hence the student process of :mod:`kincal.exercises.sandbox`.
+:func:`extract_definitions` parses the code cells (nothing executed) and keeps the top-level
+imports, ``def`` and ``class`` statements and constants (values computed from literals with
+:data:`CONSTANT_MODULES` and a few builtins); :attr:`Definitions.dropped_names` says where each
+dropped name was assigned. Imports of ``kincal.exercises`` are never executed.
 """
 
 from __future__ import annotations
@@ -22,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from kincal.errors import InputError
-from kincal.exercises.analysis import is_check_import, is_reference_module
+from kincal.exercises.analysis import is_check_import, is_reference_import
 
 __all__ = ["CONSTANT_MODULES", "MAX_NOTEBOOK_BYTES", "Definitions", "SubmissionError",
            "extract_definitions", "format_bytes", "read_code_cells", "snapshot"]
@@ -254,9 +249,7 @@ def extract_definitions(path) -> Definitions:
         kept = []
         for index, node in enumerate(tree.body):
             where = f"{label}, line {node.lineno}"
-            if isinstance(node, (ast.Import, ast.ImportFrom)) and (
-                    is_reference_module(getattr(node, "module", None))
-                    or any(is_reference_module(a.name) for a in getattr(node, "names", ()) if isinstance(node, ast.Import))):
+            if is_reference_import(node):
                 out.dropped += 1
                 if not is_check_import(node):
                     out.reference_imports.append(f"{where}: {ast.unparse(node)}")
