@@ -74,7 +74,7 @@ def _encode(value, depth: int):
         return ["x", "a structure nested too deeply"]
     if value is None:
         return ["n"]
-    if isinstance(value, (bool, int, float, str)) and type(value) in (bool, int, float, str):
+    if type(value) in (bool, int, float, str):
         return ["v", value]
     if isinstance(value, Unsupported):
         return ["x", value.type_name]
@@ -135,7 +135,7 @@ def _decode(node, depth: int):
             if not (isinstance(pair, list) and len(pair) == 2):
                 raise ProtocolError("malformed dict")
             key = _decode(pair[0], depth + 1)
-            if not isinstance(key, (str, int, float, bool, tuple)) or isinstance(key, np.ndarray):
+            if not isinstance(key, (str, int, float, bool, tuple)):
                 raise ProtocolError("dict key refused")
             out[key] = _decode(pair[1], depth + 1)
         return out
