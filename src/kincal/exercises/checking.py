@@ -275,27 +275,6 @@ def _factor_of(got: np.ndarray, expected: np.ndarray, rtol: float, atol: float):
     return c if np.allclose(got, c * expected, rtol=max(rtol, 1e-6), atol=atol * max(1.0, abs(c))) else None
 
 
-def _compare_dict(got, expected: dict, rtol, atol, what):
-    if not isinstance(got, dict):
-        return Diff("type", f"{what} should be a dict with keys {sorted(expected)}; got "
-                            f"{type(got).__name__}: {describe_value(got, short=True)}.")
-    missing = [k for k in expected if k not in got]
-    if missing:
-        return Diff("type", f"{what} is missing the key(s) {missing} (expected keys: {list(expected)}).")
-    return next((d for key, value in expected.items()
-                 if (d := compare(got[key], value, rtol=rtol, atol=atol, what=f"{what}[{key!r}]"))), None)
-
-
-def _compare_tuple(got, expected: tuple, rtol, atol, what, output_names):
-    if not isinstance(got, (tuple, list)) or len(got) != len(expected):
-        n = f"{len(got)} value(s)" if isinstance(got, (tuple, list)) else "one value"
-        return Diff("type", f"{what} should be a tuple of {len(expected)} values, got {n} ({type(got).__name__}).")
-    names = output_names or getattr(expected, "_fields", None)
-    return next((d for k, (g, e) in enumerate(zip(got, expected))
-                 if (d := compare(g, e, rtol=rtol, atol=atol, what=f"{what}, output {k + 1} of {len(expected)}"
-                                  + (f" ({names[k]})" if names else "")))), None)
-
-
 def _compare_layout(arr, exp, rtol, atol, what):
     """Integer indexes where integers are expected, and the shape (a transpose recognised)."""
     if exp.dtype.kind in "iu" and arr.dtype.kind not in "iu":
@@ -385,9 +364,22 @@ def compare(got, expected, *, rtol: float = 1e-9, atol: float = 1e-12, what: str
     Handles numbers and arrays, and recursively tuples (an output per entry) and dicts (an output per key).
     """
     if isinstance(expected, dict):
-        return _compare_dict(got, expected, rtol, atol, what)
+        if not isinstance(got, dict):
+            return Diff("type", f"{what} should be a dict with keys {sorted(expected)}; got "
+                                f"{type(got).__name__}: {describe_value(got, short=True)}.")
+        missing = [k for k in expected if k not in got]
+        if missing:
+            return Diff("type", f"{what} is missing the key(s) {missing} (expected keys: {list(expected)}).")
+        return next((d for key, value in expected.items()
+                     if (d := compare(got[key], value, rtol=rtol, atol=atol, what=f"{what}[{key!r}]"))), None)
     if isinstance(expected, tuple):
-        return _compare_tuple(got, expected, rtol, atol, what, output_names)
+        if not isinstance(got, (tuple, list)) or len(got) != len(expected):
+            n = f"{len(got)} value(s)" if isinstance(got, (tuple, list)) else "one value"
+            return Diff("type", f"{what} should be a tuple of {len(expected)} values, got {n} ({type(got).__name__}).")
+        names = output_names or getattr(expected, "_fields", None)
+        return next((d for k, (g, e) in enumerate(zip(got, expected))
+                     if (d := compare(g, e, rtol=rtol, atol=atol, what=f"{what}, output {k + 1} of {len(expected)}"
+                                      + (f" ({names[k]})" if names else "")))), None)
     exp = np.asarray(expected)
     arr = _as_array(got, what)
     if isinstance(arr, Diff):

@@ -449,21 +449,6 @@ def unreadable_outcome(exc: SubmissionError) -> dict:
     return {"unreadable": str(exc), "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
 
 
-def _read_definitions(path: Path, copy, private: Path):
-    """The private copy's definitions, or the outcome entries saying why the notebook is unreadable."""
-    try:
-        if copy is None:
-            snapshot(path, private)
-        else:
-            shutil.copyfile(copy, private)
-        return extract_definitions(private), None
-    except SubmissionError as exc:
-        return None, unreadable_outcome(exc)
-    except (MemoryError, RecursionError):
-        return None, {"unreadable": f"{path.name}: too large or too deeply nested to read",
-                      "load_failure": ("unreadable", "unreadable notebook: too large")}
-
-
 def _found_functions(loaded: dict, definitions, at_load: bool, exercises_by_name: dict) -> dict[str, list[str]]:
     """``{exercise function: parameter names}`` the notebook defines, or imports from ``kincal.exercises``."""
     found = {name: [str(p) for p in params if isinstance(p, str)] for name, params in loaded["found"].items()
@@ -527,9 +512,18 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
     out = {"found": None, "unreadable": None, "warnings": [], "results": {}, "isolation": ""}
     with tempfile.TemporaryDirectory(prefix="kincal-grade-", dir=parent) as workdir:
         os.mkdir(os.path.join(workdir, "work"))
-        definitions, unreadable = _read_definitions(path, copy, Path(workdir, "work", path.name))
-        if unreadable:
-            return {**out, **unreadable}
+        private = Path(workdir, "work", path.name)
+        try:
+            if copy is None:
+                snapshot(path, private)
+            else:
+                shutil.copyfile(copy, private)
+            definitions = extract_definitions(private)
+        except SubmissionError as exc:
+            return {**out, **unreadable_outcome(exc)}
+        except (MemoryError, RecursionError):
+            return {**out, "unreadable": f"{path.name}: too large or too deeply nested to read",
+                    "load_failure": ("unreadable", "unreadable notebook: too large")}
         wanted = list(exercises_by_name) if exercises is None else [n for n in exercises if n in exercises_by_name]
         request = {"cells": definitions.kept,
                    "notebook": path.name, "memory_bytes": memory_bytes, "wanted": wanted,

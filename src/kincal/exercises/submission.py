@@ -4,7 +4,8 @@
 :func:`extract_definitions` parses the code cells (nothing executed) and keeps the top-level
 imports, ``def`` and ``class`` statements and constants (values computed from literals with
 :data:`CONSTANT_MODULES` and a few builtins); :attr:`Definitions.dropped_names` says where each
-dropped name was assigned. Imports of ``kincal.exercises`` are never executed.
+dropped name was assigned. Imports of ``kincal.exercises`` are never executed. Decorators, class
+bodies and default values still run with their ``def``: hence the student process of :mod:`~kincal.exercises.sandbox`.
 """
 
 from __future__ import annotations
@@ -170,14 +171,6 @@ def read_code_cells(path) -> list[tuple[str, str, list[str]]]:
     return cells
 
 
-def _is_literal(node) -> bool:
-    try:
-        ast.literal_eval(node)
-    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-        return False
-    return True
-
-
 def _targets(node) -> list[str] | None:
     """Names an assignment binds, or None if it binds anything else (attributes, subscripts)."""
     targets = node.targets if isinstance(node, ast.Assign) else [node.target]
@@ -192,8 +185,11 @@ def _targets(node) -> list[str] | None:
 
 def _is_constant(node, known: set[str], modules: set[str]) -> bool:
     """A literal, or an expression of known constants, constant modules and a few builtins."""
-    if _is_literal(node):
+    try:
+        ast.literal_eval(node)
         return True
+    except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+        pass  # not a literal: an expression of constants?
     for sub in ast.walk(node):
         if isinstance(sub, (ast.Lambda, ast.ListComp, ast.SetComp, ast.DictComp, ast.GeneratorExp, ast.NamedExpr,
                             ast.Await, ast.Yield, ast.YieldFrom, ast.Starred)):
