@@ -174,6 +174,7 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
 
     Ties between diagnoses are broken alphabetically, so the summary does not depend on the order of the rows.
     """
+    exercises_by_name = load_exercises()
     by_exercise: dict[str, list[GradeRow]] = {}
     for row in rows:
         if row.exercise:  # entries refused as a whole (not a notebook, a link …) are no exercise's
@@ -184,7 +185,7 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
         failures = Counter(r.diagnosis for r in group if not r.passed)
         # most frequent first; among equally frequent diagnoses, the alphabetically first (deterministic)
         common, count = min(failures.items(), key=lambda kv: (-kv[1], kv[0])) if failures else ("", 0)
-        exercise = load_exercises().get(name)
+        exercise = exercises_by_name.get(name)
         out.append({"exercise": name, "chapter": exercise.chapter if exercise else "", "students": len(group),
                     "passed": n_passed, "failed": len(group) - n_passed,
                     "pass_rate": round(n_passed / len(group), 3), "most_common_diagnosis": common,

@@ -7,6 +7,8 @@ log-density of :func:`scipy.stats.multivariate_normal`.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 from scipy.stats import multivariate_normal
 
@@ -144,18 +146,9 @@ def independent_mh_log_acceptance(x, candidate, log_target_x, log_target_candida
 # --------------------------------------------------------------- checkers
 
 
-class _FixedUniform:
-    """Stands in for a Generator whose single ``random()`` draw is ``u``."""
-
-    def __init__(self, u: float):
-        self.u = float(u)
-
-    def random(self, size=None):
-        return self.u if size is None else np.full(size, self.u)
-
-
 def _systematic_reference(weights, u):
-    return _package_systematic_resample(weights, _FixedUniform(u))
+    """The package's systematic resampling, driven by a generator whose ``random()`` draw is ``u``."""
+    return _package_systematic_resample(weights, SimpleNamespace(random=lambda: float(u)))
 
 
 @exercise("ex-pf-systematic", 3, "systematic_resample", "Systematic resampling with an explicit uniform draw")
@@ -330,5 +323,4 @@ def check_independent_mh_log_acceptance(student_function, *, seed: int = 0) -> C
                           "normalising constant cancels in the ratio).",
              "shape": "One log acceptance probability per particle: shape (N,)."}
     return check(student_function, _independent_mh_reference, _mh_cases(seed), rtol=1e-8, atol=1e-7,
-                 name="independent_mh_log_acceptance", mistakes=mistakes, hints=hints,
-                 parameter_names=("x", "candidate", "log_target_x", "log_target_candidate", "mean", "cov"))
+                 name="independent_mh_log_acceptance", mistakes=mistakes, hints=hints)
