@@ -15,8 +15,7 @@ _CHAPTERS = ("dh", "kalman", "particles", "experiments", "identifiability", "mon
 _FROM_CHECKING = ("Case", "CheckResult", "ExerciseFailure", "Mistake", "check")
 _FROM_REGISTRY = ("BOOK_CHAPTERS", "EXERCISES", "NOTEBOOKS", "Exercise", "exercises_for")
 
-__all__ = ["BOOK_CHAPTERS", "Case", "CheckResult", "EXERCISES", "Exercise", "ExerciseFailure", "Mistake", "NOTEBOOKS", "check",
-           "exercises_for"]
+__all__ = sorted(_FROM_CHECKING + _FROM_REGISTRY)
 
 
 def load_exercises():
