@@ -1,18 +1,10 @@
 """Grading one submission: its definitions in a student process, the checkers in this one.
 
-* The **grading process** (this one) runs the checkers, the reference solutions and the
-  comparison. The student's function is a proxy (:func:`_proxy`): each call sends the inputs
-  to the student process and receives the output as plain JSON
-  (:func:`kincal.exercises.sandbox.decode`).
-* A **student process** per exercise (:mod:`kincal.exercises.sandbox`), forked from a fork
-  server that has imported :data:`PRELOAD` (never the checkers), executes only the notebook's
-  definitions (:mod:`kincal.exercises.submission`) in a throw-away folder, with the limits and
-  the file isolation that module describes.
-
-Imports of ``kincal.exercises`` are found on the syntax tree and by the student process's import
-hook: the exercise is then ``reference``. Each exercise is checked at ``seeds`` seeds within
-``time_limit`` seconds (``timeout`` past it, the process group killed); a process that dies is
-``crash`` or ``memory``.
+The student's function is a proxy (:func:`_proxy`): each call sends the inputs to a student
+process (:mod:`kincal.exercises.sandbox`, forked from a fork server that has imported
+:data:`PRELOAD`, never the checkers) and receives the output as plain JSON. A fresh process per
+exercise, checked at ``seeds`` seeds within ``time_limit`` seconds; the guarantees and their limits
+are those of the teachers' page (``book/teachers.md``, *Grading a class*).
 """
 
 from __future__ import annotations
@@ -45,7 +37,7 @@ from kincal.exercises.checking import KIND_NAMES
 from kincal.exercises.sandbox import MAX_ANSWER_BYTES, MAX_FILE_BYTES, ProtocolError, child_main, decode
 from kincal.exercises.submission import SubmissionError, extract_definitions, format_bytes, snapshot
 
-__all__ = ["DEFAULT_SEEDS", "PRELOAD", "GradingError", "grade_submission"]
+__all__ = ["DEFAULT_SEEDS", "PRELOAD", "GradingError", "grade_submission", "unreadable_outcome"]
 
 #: Seeds of the test inputs checked by default: ``seed, seed + 1, …`` (a seed-lucky answer fails).
 DEFAULT_SEEDS = 3
@@ -359,17 +351,13 @@ class _Submission:
                                    f"({isolation or 'no answer'}), and isolation is required: nothing of the "
                                    "submission was run")
             head, _ = worker.receive(time.monotonic() + self.time_limit)
+            if head["answer"] != "loaded" or not isinstance(head.get("found"), dict):
+                raise EOFError
         except GradingError:
             raise
-        except TimeoutError:
+        except Exception as exc:  # TimeoutError; EOFError, ProtocolError: died while loading
             worker.close(kill=True)
-            return "timeout", None
-        except Exception:  # EOFError, ProtocolError: died while loading
-            worker.close(kill=True)
-            return "crash", None
-        if head["answer"] != "loaded" or not isinstance(head.get("found"), dict):
-            worker.close(kill=True)
-            return "crash", None
+            return "timeout" if isinstance(exc, TimeoutError) else "crash", None
         return "loaded", head
 
     def load_failure(self, state: str) -> dict:
@@ -456,19 +444,9 @@ class _Submission:
             self.box[0] = None
 
 
-def _read_definitions(path: Path, copy, private: Path):
-    """The private copy's definitions, or the outcome entries saying why the notebook is unreadable."""
-    try:
-        if copy is None:
-            snapshot(path, private)
-        else:
-            shutil.copyfile(copy, private)
-        return extract_definitions(private), None
-    except SubmissionError as exc:
-        return None, {"unreadable": str(exc), "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
-    except (MemoryError, RecursionError):
-        return None, {"unreadable": f"{path.name}: too large or too deeply nested to read",
-                      "load_failure": ("unreadable", "unreadable notebook: too large")}
+def unreadable_outcome(exc: SubmissionError) -> dict:
+    """The ``unreadable`` and ``load_failure`` entries of the outcome of a notebook that cannot be read."""
+    return {"unreadable": str(exc), "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
 
 
 def _found_functions(loaded: dict, definitions, at_load: bool, exercises_by_name: dict) -> dict[str, list[str]]:
@@ -534,9 +512,18 @@ def grade_submission(path, exercises=None, *, seed: int = 0, seeds: int = DEFAUL
     out = {"found": None, "unreadable": None, "warnings": [], "results": {}, "isolation": ""}
     with tempfile.TemporaryDirectory(prefix="kincal-grade-", dir=parent) as workdir:
         os.mkdir(os.path.join(workdir, "work"))
-        definitions, unreadable = _read_definitions(path, copy, Path(workdir, "work", path.name))
-        if unreadable:
-            return {**out, **unreadable}
+        private = Path(workdir, "work", path.name)
+        try:
+            if copy is None:
+                snapshot(path, private)
+            else:
+                shutil.copyfile(copy, private)
+            definitions = extract_definitions(private)
+        except SubmissionError as exc:
+            return {**out, **unreadable_outcome(exc)}
+        except (MemoryError, RecursionError):
+            return {**out, "unreadable": f"{path.name}: too large or too deeply nested to read",
+                    "load_failure": ("unreadable", "unreadable notebook: too large")}
         wanted = list(exercises_by_name) if exercises is None else [n for n in exercises if n in exercises_by_name]
         request = {"cells": definitions.kept,
                    "notebook": path.name, "memory_bytes": memory_bytes, "wanted": wanted,

@@ -1,15 +1,9 @@
 """Grading a folder of student notebooks: ``kincal exercises grade FOLDER --out grades.csv``.
 
-One file per student (any name ending in ``.ipynb``, in any case; the student is the file stem);
-every other entry of the folder gets a row saying why it is not graded (:func:`survey_folder`).
-Each notebook is copied first (:func:`~kincal.exercises.submission.snapshot`: no link followed, no
-FIFO opened), then graded by :func:`~kincal.exercises.grader.grade_submission`, up to ``jobs`` at once.
-
-Which exercises: those of every chapter that at least one submission attempts (defines one of its
-functions), or the chapters given. Every student gets one row per exercise; an exercise whose
-function a notebook does not define is ``missing``; a file that is not a notebook is ``unreadable``
-on every row. :func:`grade_folder` returns the rows, :func:`summarise` the per-exercise summary,
-:func:`write_csv` writes either atomically.
+One notebook per student (the student is the file stem; every other entry of the folder gets a row
+saying why it is not graded, :func:`survey_folder`), copied first, then graded by
+:func:`~kincal.exercises.grader.grade_submission`, up to ``jobs`` at once: one row per student and
+exercise of every chapter a submission attempts (or of the chapters given).
 """
 
 from __future__ import annotations
@@ -23,7 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from kincal.exercises import load_exercises
-from kincal.exercises.grader import DEFAULT_SEEDS, grade_submission
+from kincal.exercises.grader import DEFAULT_SEEDS, grade_submission, unreadable_outcome
 from kincal.exercises.submission import SubmissionError, snapshot
 from kincal.io import csv as io_csv
 
@@ -124,8 +118,7 @@ def grade_folder(folder, *, chapters=None, seed: int = 0, seeds: int = DEFAULT_S
             try:
                 copied[path] = snapshot(path, target)
             except SubmissionError as exc:
-                outcomes[path] = {"found": None, "unreadable": str(exc), "warnings": [], "results": {},
-                                  "load_failure": ("unreadable", f"unreadable notebook: {exc.reason}")}
+                outcomes[path] = {"found": None, "warnings": [], "results": {}, **unreadable_outcome(exc)}
 
         def one(path):
             return path, grade_submission(path, wanted, seed=seed, seeds=seeds, time_limit=time_limit,
@@ -181,6 +174,7 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
 
     Ties between diagnoses are broken alphabetically, so the summary does not depend on the order of the rows.
     """
+    exercises_by_name = load_exercises()
     by_exercise: dict[str, list[GradeRow]] = {}
     for row in rows:
         if row.exercise:  # entries refused as a whole (not a notebook, a link …) are no exercise's
@@ -191,7 +185,7 @@ def summarise(rows: list[GradeRow]) -> list[dict]:
         failures = Counter(r.diagnosis for r in group if not r.passed)
         # most frequent first; among equally frequent diagnoses, the alphabetically first (deterministic)
         common, count = min(failures.items(), key=lambda kv: (-kv[1], kv[0])) if failures else ("", 0)
-        exercise = load_exercises().get(name)
+        exercise = exercises_by_name.get(name)
         out.append({"exercise": name, "chapter": exercise.chapter if exercise else "", "students": len(group),
                     "passed": n_passed, "failed": len(group) - n_passed,
                     "pass_rate": round(n_passed / len(group), 3), "most_common_diagnosis": common,

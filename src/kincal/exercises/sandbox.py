@@ -1,26 +1,14 @@
 """The process that runs one student's definitions, out of reach of the checker.
 
-The student process (:func:`child_main`) holds only the student's definitions. It receives
-``call`` requests (inputs pickled by the grading process, :mod:`kincal.exercises.grader`), runs the
-student's function and answers with the output and the inputs after the call, encoded by
-:func:`encode` as plain JSON; the grader decodes with :func:`decode`, which accepts numbers,
-strings, tuples, lists, dicts and numeric arrays only: no object of the student's is ever unpickled
-by the teacher. Forked from a fork server that never imported the checkers, before it reads the
-student's code it
-
-1. starts a new session (a process group, killed as a whole past the time limit) in a throw-away
-   folder holding a private copy of the notebook;
-2. sends stdin, stdout and ``sys.stderr`` to ``/dev/null`` (file descriptor 2 to a file, for
-   :mod:`faulthandler`);
-3. caps its address space (``RLIMIT_AS``) and each file it writes (:data:`MAX_FILE_BYTES`), no core dumps;
-4. refuses imports of ``kincal.exercises`` (a :data:`sys.meta_path` hook that counts the attempts)
-   and ``multiprocessing`` processes;
-5. restricts its file access with Landlock (:func:`restrict_files`): read-only the Python
-   installation and the packages (``kincal/exercises`` excepted), read-write the throw-away folder,
-   nothing else, no TCP, no signal outside; without Landlock, a read-only user and mount namespace
-   (:func:`restrict_files_namespace`).
-
-A copy the student's function forks exits as soon as the function returns in it.
+:func:`child_main` holds only the student's definitions and answers the grading process's
+``call`` requests (:mod:`kincal.exercises.grader`) with the output and the inputs after the call,
+encoded by :func:`encode` as plain JSON; :func:`decode` accepts numbers, strings, tuples, lists,
+dicts and numeric arrays only, so no object of the student's is ever unpickled by the teacher.
+Before it reads the student's code it starts a session of its own in a throw-away folder, discards
+stdin, stdout and ``sys.stderr``, caps its address space and each file it writes, refuses imports
+of ``kincal.exercises`` and ``multiprocessing`` processes, and restricts its file access with
+Landlock (:func:`restrict_files`), else with a read-only namespace (:func:`restrict_files_namespace`).
+The guarantees are those of the teachers' page (``book/teachers.md``, *Grading a class*).
 """
 
 from __future__ import annotations
@@ -86,7 +74,7 @@ def _encode(value, depth: int):
         return ["x", "a structure nested too deeply"]
     if value is None:
         return ["n"]
-    if isinstance(value, (bool, int, float, str)) and type(value) in (bool, int, float, str):
+    if type(value) in (bool, int, float, str):
         return ["v", value]
     if isinstance(value, Unsupported):
         return ["x", value.type_name]
@@ -147,7 +135,7 @@ def _decode(node, depth: int):
             if not (isinstance(pair, list) and len(pair) == 2):
                 raise ProtocolError("malformed dict")
             key = _decode(pair[0], depth + 1)
-            if not isinstance(key, (str, int, float, bool, tuple)) or isinstance(key, np.ndarray):
+            if not isinstance(key, (str, int, float, bool, tuple)):
                 raise ProtocolError("dict key refused")
             out[key] = _decode(pair[1], depth + 1)
         return out
@@ -438,18 +426,21 @@ def _send(connection, message: dict, payload: bytes = b"") -> None:
     connection.send_bytes(len(head).to_bytes(4, "big") + head + payload)
 
 
+def _send_raised(connection, hook, exc: BaseException) -> None:
+    kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
+            "memory" if isinstance(exc, MemoryError) else "exception")
+    number = getattr(exc, "errno", None)
+    _send(connection, {"answer": "raised", "kind": kind, "type": type(exc).__name__[:80], "message": str(exc)[:2000],
+                       "errno": number if isinstance(number, int) else None, "reference_imports": hook.attempts})
+
+
 def _answer(connection, hook, pid, function, args, kwargs) -> None:
     try:
         value = function(*args, **kwargs)
     except BaseException as exc:  # SystemExit and KeyboardInterrupt raised by the student's code too
         if os.getpid() != pid:
             os._exit(0)
-        kind = ("not-implemented" if isinstance(exc, NotImplementedError) else
-                "memory" if isinstance(exc, MemoryError) else "exception")
-        _send(connection, {"answer": "raised", "kind": kind, "type": type(exc).__name__[:80],
-                           "message": str(exc)[:2000], "errno": getattr(exc, "errno", None)
-                           if isinstance(getattr(exc, "errno", None), int) else None,
-                           "reference_imports": hook.attempts})
+        _send_raised(connection, hook, exc)
         return
     if os.getpid() != pid:  # a copy forked by the student's function: only the original answers
         os._exit(0)
@@ -520,9 +511,7 @@ def child_main(request: dict, connection, workdir: str, stderr_path: str) -> Non
             break
         function = namespace.get(call["name"])
         if not callable(function):
-            _send(connection, {"answer": "raised", "kind": "exception", "type": "NameError",
-                               "message": f"name {call['name']!r} is not defined", "errno": None,
-                               "reference_imports": hook.attempts})
+            _send_raised(connection, hook, NameError(f"name {call['name']!r} is not defined"))
             continue
         _answer(connection, hook, pid, function, call["args"], call["kwargs"])
     connection.close()
