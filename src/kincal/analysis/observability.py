@@ -150,7 +150,7 @@ def _v_index(F, G) -> float:
 
 
 def _index_from_eigenvalues(lam, m, index):
-    """Index value from eigenvalues ``lam (..., L)`` of information matrices, batched."""
+    """Index value from eigenvalues ``lam (..., L)`` of information matrices, batched (index checked by the callers)."""
     lam = np.clip(lam, 0.0, None)
     s = np.sqrt(lam)
     s_min, s_max = s.min(axis=-1), s.max(axis=-1)
@@ -158,8 +158,6 @@ def _index_from_eigenvalues(lam, m, index):
                 "O3": lambda: s_min, "O4": lambda: s_min**2 / s_max,
                 "O5": lambda: np.where(s_min > 0, 1.0 / np.sum(1.0 / s, axis=-1), 0.0),
                 "A": lambda: np.where(s_min > 0, 1.0 / np.sqrt(np.sum(1.0 / lam, axis=-1)), 0.0)}
-    if index not in formulas:
-        raise ValueError(f"unknown index {index!r}")
     with np.errstate(divide="ignore", invalid="ignore"):
         return formulas[index]()
 

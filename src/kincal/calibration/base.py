@@ -30,11 +30,7 @@ from kincal.workers import one_blas_thread
 
 _METHODS: dict[str, Callable] = {}
 
-
-#: Why a method does not use a field it was given, by method: ``{field: reason}``
-#: (filled by :func:`register_method`; a generic reason otherwise).
-_NOT_USED: dict[str, dict[str, str]] = {}
-
+#: Why a method does not use a field it was given, where its ``not_used`` (:func:`register_method`) does not say.
 _GENERIC_REASON = {
     "start": "it takes no initial guess", "prior_mean": "it has no prior mean",
     **dict.fromkeys(("prior_std", "prior_covariance"), "it has no prior"),
@@ -61,8 +57,7 @@ def register_method(name: str, *, not_used: dict | None = None, defaults: Identi
         if name in _METHODS and _METHODS[name] is not function:
             raise ValueError(f"calibration method {name!r} is registered twice")
         _METHODS[name] = function
-        _NOT_USED[name] = dict(not_used or {})
-        function.method_name = name
+        function.not_used = dict(not_used or {})
         function.spec_defaults = defaults if defaults is not None else IdentificationSpec()
         return function
 
@@ -237,18 +232,14 @@ OPTION_CHOICES = {"loss": ("linear", "soft_l1", "huber", "cauchy", "arctan"), "s
 _BYTES_PER_PARTICLE_PARAMETER = 8 * 8
 
 
-def _memory_bytes() -> int | None:
-    try:
-        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
-    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
-        return None
-
-
 def check_particle_memory(method: str, n_particles: int, n_parameters: int) -> None:
     """Refuse a cloud that cannot fit in this machine's memory, naming n_particles and both sizes."""
     need = n_particles * max(n_parameters, 1) * _BYTES_PER_PARTICLE_PARAMETER
-    have = _memory_bytes()
-    if have is not None and need > have / 2:
+    try:
+        have = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not a POSIX system
+        return
+    if need > have / 2:
         raise InputError(f"method {method!r}: n_particles={n_particles:,} needs about {need / 1e9:.3g} GB for "
                          f"{n_parameters} parameters, more than half of this machine's {have / 1e9:.3g} GB of memory; "
                          "use fewer particles")
@@ -365,7 +356,7 @@ def resolve_options(method: str, options: dict, spec: IdentificationSpec | None 
     for key, value in options.items():
         if key in SPEC_FIELDS and key not in accepted:
             if value is not None and not is_trivial(key, value):
-                not_used[key] = _NOT_USED.get(method, {}).get(key, _GENERIC_REASON[key])
+                not_used[key] = method_function(method).not_used.get(key, _GENERIC_REASON[key])
             continue
         kwargs[key] = value
     return kwargs, not_used

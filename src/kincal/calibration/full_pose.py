@@ -147,7 +147,7 @@ class FullPoseModel:
         """Joint deflections ``k_j g_j(q)`` (M, c) [rad] at ``x``."""
         return self.levers * np.asarray(x, dtype=float)[self.n_geometric + 3:]
 
-    def _compliance_columns(self, J, x_geo):
+    def _compliance_columns(self, J):
         """∂/∂k_j = (∂/∂θ_j) g_j(q): a joint deflection acts like a theta offset, scaled by the lever."""
         if not self.compliance_joints:
             return J
@@ -181,7 +181,7 @@ class FullPoseModel:
         x_geo = self._parts(x)[0]
         J = self.model.jacobian(x_geo)
         J = np.concatenate([J, np.zeros(J.shape[:2] + (3,))], axis=-1)
-        return self._compliance_columns(J, x_geo)
+        return self._compliance_columns(J)
 
     def angular_jacobian(self, x) -> np.ndarray:
         """World-frame angular-velocity Jacobian ``Ω`` (M, 3, P): ``δR = [Ω δx]× R_pred``.
@@ -218,7 +218,7 @@ class FullPoseModel:
         P = Rb @ R_last @ robot.flange[:3, :3] @ self.tool_rotation  # (M, 3, 3)
         k = self.n_geometric
         W[:, :, k: k + 3] = P @ _rpy_axes(x_tool)
-        return self._compliance_columns(W[..., : k + 3], x_geo)
+        return self._compliance_columns(W[..., : k + 3])
 
     def orientation_residuals(self, x, R_measured) -> np.ndarray:
         """``e = log(R_pred R_measᵀ)`` (M, 3) [rad], world frame."""

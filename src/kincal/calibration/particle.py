@@ -17,7 +17,7 @@ import numpy as np
 from kincal.calibration import diagnostics as D
 from kincal.calibration.base import (CalibrationResult, Problem, call_method, check_particle_memory, method_function,
                                     method_options, register_method, resolve_options, unknown_option_message)
-from kincal.calibration.finish import finish_result
+from kincal.calibration.finish import expand_covariance, finish_result
 from kincal.calibration.spec import (DEFAULT_PRIOR_STD, MEMOIR, SPEC_FIELDS, IdentificationSpec, MeasurementNoise,
                                      covariance_option, initial_state, measurement_noise, options_record)
 from kincal.errors import InputError
@@ -67,19 +67,15 @@ class CalibrationTarget:
     def n_poses(self) -> int:
         return self.problem.model.n_poses
 
-    def positions_at(self, k: int, x_identified) -> np.ndarray:
-        """Predicted SMR positions at pose k for a cloud, shape (N, 3) [mm]."""
+    def log_likelihood_at(self, k: int, x_identified) -> np.ndarray:
+        """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
         k = int(k)
         if k not in self._pose_models:
             self._pose_models[k] = self.problem.model.for_joints(self.problem.model.joints[k : k + 1])
-        return self._pose_models[k].positions(self.problem.expand(x_identified))[..., 0, :]
-
-    def log_likelihood_at(self, k: int, x_identified) -> np.ndarray:
-        """``log p(y_k | X^i)`` of measurement k for every particle, shape (N,) (log of (III.20))."""
-        residual = self.problem.measured[int(k)] - self.positions_at(k, x_identified)
+        residual = self.problem.measured[k] - self._pose_models[k].positions(self.problem.expand(x_identified))[..., 0, :]
         if self._whiteners is None:
             return self.likelihood(residual)
-        return self.likelihood(residual @ self._whiteners[int(k)].T) - self._half_log_det[int(k)]
+        return self.likelihood(residual @ self._whiteners[k].T) - self._half_log_det[k]
 
     def linearise(self, x_identified) -> tuple[np.ndarray, np.ndarray]:
         """Predicted positions (M, 3) [mm] and Jacobian (M, 3, n) at one identified vector."""
@@ -118,15 +114,12 @@ def _result(problem: Problem, method: str, particles, weights, *, credible_level
             noise, warnings=()) -> CalibrationResult:
     """The result of a weighted cloud: its mean, covariance and credible intervals added to the family part."""
     summary = summarize_cloud(particles, weights, credible_level=credible_level)
-    p = problem.model.n_params
-    cov = np.zeros((p, p))
-    cov[np.ix_(problem.mask, problem.mask)] = summary["cov"]
     interval = D.CredibleInterval(level=float(summary["level"]), lower=problem.expand(summary["lower"]),
                                   median=problem.expand(summary["median"]), upper=problem.expand(summary["upper"]))
     diagnostics = dataclasses.replace(diagnostics, credible_interval=interval, final_ess=float(summary["ess"]),
                                       n_particles=int(particles.shape[0]))
-    return finish_result(problem, method, problem.expand(summary["mean"]), cov, history, diagnostics, options,
-                         noise=noise, warnings=warnings,
+    return finish_result(problem, method, problem.expand(summary["mean"]), expand_covariance(problem, summary["cov"]),
+                         history, diagnostics, options, noise=noise, warnings=warnings,
                          deficiency_policy="the particles keep their prior spread along them")
 
 
@@ -367,12 +360,12 @@ def ekf_pf(problem: Problem, *, ekf_method: str = "ekf-memoir", ekf_options: dic
         and ``history["ekf_estimate"]`` (p,) the EKF stage; ``options["not_used"]`` the fields neither stage used.
     """
     given = {k: v for k, v in locals().items() if k in SPEC_FIELDS and v is not None}  # particle_method: check_options
-    taken = [k for k in particle_options if k in ("start", "reference_covariance")]
+    from_ekf = ("start", "reference_covariance")
+    taken = [k for k in particle_options if k in from_ekf]
     if taken:
         raise ValueError(f"ekf+pf: {', '.join(taken)} come from the EKF stage and cannot be set")
     method_function(ekf_method)  # looked up by name: an unknown method is a clear error before anything runs
     own = [name for name in method_options("ekf+pf") if name != "particle_method"]
-    from_ekf = ("start", "reference_covariance")
     allowed = list(dict.fromkeys(own + [k for k in method_options(particle_method) if k not in from_ekf]))
     for key in particle_options:  # named for ekf+pf, the method the user called, not for its particle stage
         if key not in allowed:

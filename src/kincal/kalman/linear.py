@@ -137,11 +137,8 @@ def kf_predict(x, P, F=None, Q=None, u=None, B=None):
 
 
 def kf_update(x, P, z, H, R, hx=None, *, joseph: bool = True) -> KalmanUpdate:
-    """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16).
-
-    The measurement model is ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4); the updates are the
-    corrected forms of the memoir's (II.14)–(II.16): gain with ``S⁻¹`` (not a transpose),
-    covariance with ``(I − K H)`` ((II.15) prints ``(I − H K)``), innovation ``z − h(x⁻)``.
+    """Measurement update of the KF (II.7)–(II.8) and EKF (II.10), (II.14)–(II.16), in the corrected forms of
+    the module docstring, for ``z = h(x) + v``, ``v ~ N(0, R)`` (II.2), (II.4).
 
     Parameters
     ----------

@@ -23,7 +23,7 @@ from kincal.model.kinematics import active_kernel
 from kincal.particles import draws as counter_draws
 from kincal.particles.moments import weighted_moments, weighted_moments_numpy
 from kincal.particles.cloud import robust_cholesky
-from kincal.particles.resampling import get_resampler, normalize_log_weights
+from kincal.particles.resampling import effective_sample_size, get_resampler, normalize_log_weights
 
 __all__ = ["FilterRun", "ParticleCollapseWarning", "bootstrap_filter"]
 
@@ -209,7 +209,7 @@ def bootstrap_filter(log_likelihood: Callable[[int, np.ndarray], np.ndarray], n_
             weighted_moments(x, w, means[k], variances[k])
         else:
             weighted_moments_numpy(x, w, means[k], variances[k], scratch)
-        ess[k] = 1.0 / (w @ w)
+        ess[k] = effective_sample_size(w)
         if ess[k] <= resample_threshold * n:
             idx = resample(w, rng)
             resampled[k] = True
