@@ -8,33 +8,12 @@ finishing path of every method: ``result.alarms``); :func:`validation_alarms`,
 :func:`validation_error_alarm` and :func:`frame_alarm` add the checks that need
 a validation set.  ``kincal calibrate`` prints them, writes them into
 ``report.md`` and ``result.json`` and with ``--strict`` exits with code 3.
-Every threshold is a named constant here; the book's "Calibrate your own arm"
-(section "Alarms") documents them.
 
-Alarm codes
------------
-``worse-than-start``
-    The calibrated model fits the identification (or validation) measurements worse than the start.
-``particle-collapse``
-    Too few distinct particles or too small an ESS: the covariance describes a handful of points.
-``not-converged``
-    The solver stopped before converging (evaluation limit, IEKF passes, SMC tempering short of λ = 1).
-``ill-conditioned``
-    The column-scaled condition number at the estimate is far above the one at the start.
-``absurd-uncertainty``, ``absurd-geometry``
-    An identified σ, or DH deviation, exceeds a physical bound.
-``noise-mismatch``
-    The residual σ at the solution is far above (or below) the assumed measurement σ.
-``degenerate-measurements``
-    The measured positions barely move or spread at a scale unlike the model's (units).
-``unidentified-direction``
-    The stacked Jacobian at the start is rank deficient and the method kept the null direction.
-``frame-mismatch``
-    A rigid fit (:func:`kincal.analysis.registration.rigid_offset`) of the predictions onto a data set
-    lowers their residual far below the unfitted one: another tracker placement than the model's base
-    frame; the alarm names the offset and the command that re-fits only the base.
-``validation-error``
-    The validation error is far above the identification residual and the noise floor.
+The codes are ``worse-than-start``, ``particle-collapse``, ``not-converged``, ``ill-conditioned``,
+``absurd-uncertainty``, ``absurd-geometry``, ``noise-mismatch``, ``degenerate-measurements``,
+``unidentified-direction``, ``frame-mismatch`` and ``validation-error``; every threshold is a named
+constant here.  The book's "Calibrate your own arm" (section "Alarms") tabulates what fires each one,
+its threshold and what to do.
 """
 
 from __future__ import annotations

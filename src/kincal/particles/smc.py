@@ -22,13 +22,9 @@ tempering π_λ ∝ p L^λ when q0 is the prior).  Each step:
 The product of the mean incremental weights estimates the evidence; the bridge
 ends at exactly λ = 1, so the final cloud targets the posterior itself.
 
-**Fast start, still exact.**  The calibration method ``"smc"`` passes the Laplace
-approximation ``N(x̂, H⁻¹)`` (:mod:`kincal.particles.laplace`) as q0 and as the
-fixed ``proposal`` of the independent moves: the weights correct for q0 exactly,
-an independent Metropolis–Hastings kernel with a fixed proposal is π_λ-invariant,
-and the likelihood is never linearised.  On a near-Gaussian posterior λ reaches 1
-in one step and a calibration costs about two likelihood passes; a poor
-approximation costs more steps.  Book: "A fast SMC sampler that is still exact".
+The calibration method ``"smc"`` passes the Laplace approximation (:mod:`kincal.particles.laplace`) as q0
+and as the fixed ``proposal`` of the independent moves; why that is fast and still exact: the book's
+"A fast SMC sampler that is still exact".
 """
 
 from __future__ import annotations
