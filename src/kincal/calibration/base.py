@@ -306,7 +306,7 @@ def check_options(method: str, options: dict) -> None:
     """
     parameters = _parameters(method)
     accepts_any = any(p.kind is p.VAR_KEYWORD for p in parameters.values())
-    allowed = list(dict.fromkeys(list(SPEC_FIELDS) + extra_options(method)))
+    allowed = [*SPEC_FIELDS, *extra_options(method)]
     known = set(parameters) | set(SPEC_FIELDS)
     for key, value in options.items():
         if key not in known:

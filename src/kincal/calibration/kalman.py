@@ -112,9 +112,9 @@ def _filter_options(problem, method, arguments, *, defaults=None):
     return x, P0, Q, noise, options_record(a)
 
 
-def _finish(problem, method, x, P, history, diagnostics, options, noise, jacobian_at=None):
+def _finish(problem, method, x, P, history, diagnostics, options, noise, at_estimate=True):
     return finish_result(problem, method, problem.expand(x), expand_covariance(problem, P), history,
-                         diagnostics, options, at_estimate=jacobian_at is None, noise=noise)
+                         diagnostics, options, at_estimate=at_estimate, noise=noise)
 
 
 def _pass(problem, x, P, Q, update):
@@ -173,7 +173,7 @@ def ekf_memoir(problem: Problem, prior_std=None, prior_covariance=None, process_
         x, P, history = _pass(problem, x, P, Q, lambda k, x, P: kf_update(x, P, Y[k], H_all[k], noise.at(k),
                                                                           joseph=joseph))
     diagnostics = D.KalmanDiagnostics(D.FilterConvergence(passes=1, linearisation="nominal"))
-    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, jacobian_at="nominal")
+    return _finish(problem, "ekf-memoir", x, P, history, diagnostics, options, noise, at_estimate=False)
 
 
 def _iterated_update(evaluator, k, x, P, z, R_k, iterations, tol, scale, joseph):

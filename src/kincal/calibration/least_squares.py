@@ -69,7 +69,7 @@ def lse(problem: Problem, measurement_std=None, measurement_covariance=None,
     cov = factor * identifiability.pinv_covariance(Jw, rtol)[0]  # σ² (JᵀR⁻¹J)⁺
     history = {"estimate": problem.expand(x)[None, :]}
     diagnostics = D.LeastSquaresDiagnostics(
-        convergence=D.LinearSolveConvergence(iterations=1, linearisation="nominal", converged=True),
+        convergence=D.LinearSolveConvergence(),
         residual_rms_mm=float(np.sqrt(np.mean(np.sum((problem.residual_at_nominal - (J @ x)) ** 2, axis=-1)))),
         variance_factor=factor)
     policy = "the minimum-norm solution sets them to zero (scaled metric)"

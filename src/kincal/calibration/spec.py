@@ -25,6 +25,7 @@ turn the fields into the arrays of one :class:`~kincal.calibration.base.Problem`
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from dataclasses import dataclass, fields
 
@@ -178,7 +179,7 @@ class IdentificationSpec:
 
     def replace(self, **changes) -> "IdentificationSpec":
         """A copy with some fields changed (None resets a field to the method's default)."""
-        return IdentificationSpec(**{**{f.name: getattr(self, f.name) for f in fields(self)}, **changes})
+        return dataclasses.replace(self, **changes)
 
 
 #: The field names, in order.
