@@ -22,8 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kincal.calibration.diagnostics import (FullPoseConvergence, IteratedConvergence, LinearSolveConvergence,
-                                            NoiseCheck, ParticleFilterDiagnostics, SMCDiagnostics, SolverConvergence)
+from kincal.calibration.diagnostics import (FullPoseConvergence, IteratedConvergence, NoiseCheck,
+                                            ParticleFilterDiagnostics, SMCDiagnostics, SolverConvergence)
 
 #: Identification RMS after / before above which the fit got worse: least squares and a filter's MAP estimate
 #: never end worse than their start; 1e-3 leaves room for round-off only.
@@ -196,9 +196,8 @@ def _not_converged(method: str, diag) -> list[Alarm]:
         last_step = conv.last_step_posterior_sigma
         failed = not conv.converged and not (last_step is not None and last_step < UNCONVERGED_STEP_SIGMA)
         detail = f"{conv.passes} passes"
-    elif isinstance(conv, (SolverConvergence, FullPoseConvergence, LinearSolveConvergence)):
-        failed = not conv.converged
-        detail = "" if isinstance(conv, LinearSolveConvergence) else (conv.message or "")
+    elif isinstance(conv, (SolverConvergence, FullPoseConvergence)):  # lse's one linear solve always converges
+        failed, detail = not conv.converged, conv.message or ""
     if failed:
         alarms.append(Alarm("not-converged", f"{method or 'the method'} did not converge"
                             + (f" ({detail})" if detail else "") + "; the estimate is where the solver stopped"))
