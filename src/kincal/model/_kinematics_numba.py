@@ -24,6 +24,7 @@ one-pose linearisation.  Units: mm and rad.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 
@@ -325,11 +326,13 @@ if AVAILABLE:
     _jacobian_parallel = _parallel(_jacobian_parallel)
 
 
+@functools.lru_cache(maxsize=64)  # by identity: a Robot is frozen and its arrays are read-only
 def supports(robot) -> bool:
     """Whether the kernels cover this chain (numba importable, no Hayati joint)."""
     return AVAILABLE and not np.any(robot.hayati_mask)
 
 
+@functools.lru_cache(maxsize=64)  # as supports: made once per robot, not once per call
 def _chain(robot):
     """``(revolute (n,), modified, base (4, 4), nominal (4 n,))`` of a chain, as the kernels take them."""
     revolute = np.array([t == "R" for t in robot.joint_types])

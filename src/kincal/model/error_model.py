@@ -15,6 +15,8 @@ Groups (``identify``), always in this order in ``x``: ``"dh"`` the 4 n DH deviat
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from kincal.model.kinematics import (
@@ -68,8 +70,13 @@ class CalibrationModel:
             self.slices[group] = slice(start, len(names))
         self.names: tuple[str, ...] = tuple(names)
         self.units: tuple[str, ...] = tuple(units)
-        self.nominal_positions = self.positions(np.zeros(self.n_params))
         self._nominal_jacobian: np.ndarray | None = None
+
+    @functools.cached_property
+    def nominal_positions(self) -> np.ndarray:
+        """Predicted SMR positions of the nominal arm ``K(X_N)``, shape (M, 3) [mm] (made on first use:
+        the particle filters' one-pose models never need it)."""
+        return self.positions(np.zeros(self.n_params))
 
     @property
     def n_params(self) -> int:

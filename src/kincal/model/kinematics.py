@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextvars
 import importlib.util
+import math
 import os
 import warnings
 from contextlib import contextmanager
@@ -322,7 +323,7 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     robot, q, x_dev = _checked(robot, q, deviations)
     point = robot.tool_point
     batch = x_dev.shape[:-1]
-    n_sets = int(np.prod(batch, dtype=np.int64))
+    n_sets = math.prod(batch)
     compiled = compiled_kernel(robot)
     if compiled is not None:
         return compiled.positions(robot, q, x_dev.reshape(n_sets, robot.n_parameters), point).reshape(
