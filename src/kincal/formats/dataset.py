@@ -248,7 +248,7 @@ def read_dataset(path, robot=None, *, n_parameters: int | None = None) -> Datase
     """
     path = Path(path)
     where = str(path)
-    text, csv_sha256 = _read_text(path, where)
+    text, csv_sha256 = read_table_text(path, "dataset file")
     robot = load_robot(robot) if robot is not None else None
     header_cells = header_cells_of(text, where, DatasetError)
     if not any(h.strip() for h in header_cells):
@@ -286,7 +286,7 @@ def read_joints(path, robot) -> np.ndarray:
     """
     path = Path(path)
     where = str(path)
-    text, _ = _read_text(path, where, "joints file")
+    text, _ = read_table_text(path, "joints file")
     robot = load_robot(robot)
     names = [h.strip() for h in header_cells_of(text, where, DatasetError)]
     joints: dict[int, tuple[int, str]] = {}
@@ -303,21 +303,28 @@ def read_joints(path, robot) -> np.ndarray:
     return library_units(values, rows, columns, names, [block], where, DatasetError)["joints"]
 
 
-def _read_text(path: Path, where: str, what: str = "dataset file") -> tuple[str, str]:
-    """The decoded text of a dataset file (``what`` in messages; read once) and the SHA-256 of its bytes."""
+def read_table_text(path, what: str, error: type = DatasetError, *, export: bool = False) -> tuple[str, str]:
+    """The text of a measurement table read once (at most :data:`MAX_FILE_BYTES`) and the SHA-256 of its bytes.
+
+    A dataset (``export`` false) must be UTF-8, not empty, without bare carriage returns; an
+    instrument's ``export`` that is not UTF-8 is read as Latin-1 (Windows-1252 exports).  Refusals
+    are raised as ``error``, naming the file and ``what`` it is.
+    """
     try:
         raw = read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
-        raise DatasetError(str(exc)) from None
+        raise error(str(exc)) from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
-        raise DatasetError(f"{where}: not a UTF-8 text file ({exc})") from None
-    if not text.strip():
-        raise DatasetError(f"{where}: {_EMPTY}")
-    if text.count("\r") != text.count("\r\n"):
-        raise DatasetError(f"{where}: lines end with a bare carriage return (\\r, old Mac line ends); save the file "
-                           "with \\n or \\r\\n line ends")
+        if not export:
+            raise error(f"{path}: not a UTF-8 text file ({exc})") from None
+        text = raw.decode("latin-1")
+    if not export and not text.strip():
+        raise error(f"{path}: {_EMPTY}")
+    if not export and text.count("\r") != text.count("\r\n"):
+        raise error(f"{path}: lines end with a bare carriage return (\\r, old Mac line ends); save the file "
+                    "with \\n or \\r\\n line ends")
     return text, hashlib.sha256(raw).hexdigest()
 
 

@@ -50,7 +50,6 @@ mapping key.
 
 from __future__ import annotations
 
-import hashlib
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -59,11 +58,11 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, MAX_FILE_BYTES
+from kincal.formats.dataset import MAX_ABS_ANGLE_TURNS, MAX_ABS_LENGTH_MM, read_table_text
 from kincal.formats.robots import load_robot
 from kincal.formats.table import data_rows, library_units, parse_numbers, suggest
 from kincal.io.csv import rows as read_rows
-from kincal.io.files import InputFileError, read_input
+from kincal.io.files import InputFileError
 from kincal.io.json import read_toml
 from kincal.model.dataset import Dataset, DatasetError
 from kincal.units import ANGLE_TO_RAD, LENGTH_TO_MM
@@ -289,7 +288,7 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
     """
     path = Path(path)
     where = str(path)
-    text, source_sha256 = _read_export(path)
+    text, source_sha256 = read_table_text(path, "measurement file", ImportFileError, export=True)
     robot_ref = robot if robot is not None else (mapping.robot or None)
     robot = load_robot(robot_ref) if robot_ref is not None else None
     reader = read_rows(text, where, error=ImportFileError, delimiter=mapping.delimiter)
@@ -310,29 +309,16 @@ def import_measurements(path, mapping: ImportMapping, *, robot=None) -> Dataset:
                    **arrays)
 
 
-def _read_export(path: Path) -> tuple[str, str]:
-    """The text of an exported file (UTF-8, else Latin-1 as instruments often write) and its bytes' SHA-256."""
-    try:
-        raw = read_input(path, "measurement file", limit=MAX_FILE_BYTES,
-                         limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
-    except InputFileError as exc:
-        raise ImportFileError(str(exc)) from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        text = raw.decode("latin-1")  # Windows-1252/Latin-1 exports
-    return text, hashlib.sha256(raw).hexdigest()  # of the bytes read, not of a second read
-
-
 def _read_header(reader, text: str, mapping: ImportMapping, where: str) -> list[str]:
     """The header (first non-blank row), refusing a missing delimiter and mapped columns given twice."""
     header = next((h for h in reader if h and any(c.strip() for c in h)), None)
     if header is None:
         raise ImportFileError(f"{where}: empty file (expected a header line)")
     header = [h.strip() for h in header]
-    if len(header) == 1 and mapping.delimiter not in text.splitlines()[0]:
+    line = text.splitlines()[0]
+    if len(header) == 1 and mapping.delimiter not in line:
         raise ImportFileError(f"{where}: the header has no {mapping.delimiter!r} delimiter "
-                              f"(line 1: {text.splitlines()[0][:80]!r}); set the mapping's delimiter")
+                              f"(line 1: {line[:80]!r}); set the mapping's delimiter")
     for name in mapping.columns:
         if header.count(name) > 1:
             first = header.index(name)
