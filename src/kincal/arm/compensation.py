@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from kincal.model.compliance import actual_joints
 from kincal.errors import InputError
-from kincal.model.kinematics import check_joints, joint_frames
+from kincal.model.kinematics import check_joints, joint_axes
 from kincal.model.robot import Robot
 from kincal.formats.robots import load_robot
 from kincal.simulation.configurations import reach
@@ -82,7 +82,7 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
         unit joint rate [rad/rad, rad/mm].
     """
     q = check_joints(robot, q)
-    frames, axes, origins = _joint_axes(robot, q)
+    frames, axes, origins = joint_axes(robot, actual_joints(robot, q))
     tool = frames[:, -1] @ robot.flange
     tool[:, :3, 3] = tool[:, :3, :3] @ robot.smr + tool[:, :3, 3]
     point = tool[:, :3, 3]
@@ -91,17 +91,6 @@ def tool_frames(robot: Robot, q) -> tuple[np.ndarray, np.ndarray]:
     angular = np.where(revolute[None, :, None], axes, 0.0)
     jacobian = np.concatenate([np.swapaxes(linear, 1, 2), np.swapaxes(angular, 1, 2)], axis=1)
     return tool, jacobian
-
-
-def _joint_axes(robot: Robot, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """DH frames (M, n+1, 4, 4) at the joints reached, and each joint's axis and a point on it (M, n, 3).
-
-    Joint i moves about (or along) the z axis of DH frame i (modified) or i-1 (standard).
-    """
-    frames = joint_frames(robot, actual_joints(robot, q))
-    n = robot.n_joints
-    axis_frames = frames[:, np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)]
-    return frames, axis_frames[..., :3, 2], axis_frames[..., :3, 3]
 
 
 def arm_configuration(robot: Robot, q) -> np.ndarray | None:
@@ -127,7 +116,7 @@ def arm_configuration(robot: Robot, q) -> np.ndarray | None:
     """
     if robot.n_joints != 6 or robot.joint_types != ("R",) * 6:
         return None
-    _, axes, points = _joint_axes(robot, check_joints(robot, q))
+    _, axes, points = joint_axes(robot, actual_joints(robot, check_joints(robot, q)))
     z = [axes[:, i] for i in range(6)]
     o = [points[:, i] for i in range(6)]
 

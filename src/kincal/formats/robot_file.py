@@ -1,45 +1,13 @@
-"""Robot files: read and write :class:`~kincal.model.robot.Robot` as TOML.
+"""Robot files: read and write :class:`~kincal.model.robot.Robot` as TOML (``schema = "kincal-robot/2"``).
 
-Schema (``schema = "kincal-robot/2"``)::
+The keys are those of the book chapter "Calibrate your own arm" (section "The robot file"):
+``schema``, ``name``, ``convention``, ``length_unit`` (mm/m), ``angle_unit`` (deg/rad), ``source``,
+``[notes]``, one ``[[joints]]`` table per joint (``type``, ``alpha``, ``a``, ``d``, ``theta``,
+``limits``, optionally ``hayati`` and ``beta``), ``[base]`` and ``[flange]`` (``translation`` and
+``rpy``, ``R = Rz(yaw) Ry(pitch) Rx(roll)``, or ``matrix``), ``[smr] position`` and ``[compliance]``
+(``model = "gravity-lever"``, ``joints``, ``k_rad_per_m`` in rad/m whatever the units).
 
-    schema = "kincal-robot/2"
-    name = "Kawasaki RS10N"
-    convention = "modified"        # or "standard"
-    length_unit = "mm"             # or "m"
-    angle_unit = "deg"             # or "rad"
-    source = "where the numbers come from"
-
-    [notes]                        # optional provenance per field
-    joint_limits = "assumed: ..."
-
-    [[joints]]                     # one table per joint, base to tip
-    type = "R"                     # "R"/"revolute" or "P"/"prismatic"
-    alpha = 0.0                    # modified: alpha_{i-1}; standard: alpha_i  [angle_unit]
-    a = 0.0                        # modified: a_{i-1};     standard: a_i      [length_unit]
-    d = 0.0                        # [length_unit]
-    theta = 0.0                    # joint-angle offset [angle_unit]
-    limits = [-180.0, 180.0]       # [angle_unit] for R, [length_unit] for P
-    hayati = false                 # optional: Hayati's beta_{i-1} (about y) replaces d_i
-    beta = 0.0                     # optional, with hayati = true [angle_unit]
-
-    [base]                         # world (tracker) -> robot base, optional
-    translation = [0.0, 0.0, 0.0]  # [length_unit]
-    rpy = [0.0, 0.0, 0.0]          # [angle_unit], R = Rz(yaw) Ry(pitch) Rx(roll)
-    # or: matrix = [[...4 rows of 4...]]  (translation column in length_unit)
-
-    [flange]                       # last DH frame -> flange, optional, same keys as [base]
-
-    [smr]                          # SMR / tool point in the flange frame, optional
-    position = [0.0, 0.0, 0.0]     # [length_unit]
-
-    [compliance]                   # gravity compliance, optional (kincal.model.compliance)
-    model = "gravity-lever"        # q_j -> q_j + k_j g_j(q), g_j the lever [m] of a unit weight at the flange
-    joints = [2, 3]                # revolute joints, numbered from 1
-    k_rad_per_m = [1e-4, 5e-5]     # [rad/m], whatever length_unit and angle_unit say
-
-A calibration that identifies the ``compliance`` group writes ``[compliance]``; every command that
-evaluates a robot (``fk``, ``simulate``, ``plan``, ``compensate``, ``validate``) applies it.  Strings
-(``name``, ``source``, ``[notes]`` keys and values) may not hold control characters (``source`` and
+Strings (``name``, ``source``, ``[notes]`` keys and values) may not hold control characters (``source`` and
 the notes may hold tabs and newlines).  The writer goes through :mod:`tomli_w`, so every robot the
 reader accepts is written and read back equal (exactly with ``angle_unit="rad"``).  Every error
 names the file and the key (and joint) at fault.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kincal.model.kinematics import joint_frames
+from kincal.model.kinematics import joint_axes
 from kincal.units import LENGTH_TO_MM
 
 __all__ = ["actual_joints", "gravity_levers"]
@@ -35,14 +35,11 @@ def gravity_levers(robot, joints, compliance_joints) -> np.ndarray:
     joints = np.asarray(joints, dtype=float)
     if not len(compliance_joints):
         return np.zeros((joints.shape[0], 0))
-    frames = joint_frames(robot, joints)  # (M, n+1, 4, 4), world frame
+    frames, axes, points = joint_axes(robot, joints)  # world frame
     up = robot.base[:3, 2]
     flange = frames[:, -1, :3, 3]
-    axis_frame = [j - 1 if robot.convention == "standard" else j for j in compliance_joints]
-    out = []
-    for k in axis_frame:
-        origin, axis = frames[:, k, :3, 3], frames[:, k, :3, 2]
-        out.append(np.einsum("mi,mi->m", np.cross(flange - origin, -up), axis) / LENGTH_TO_MM["m"])
+    out = [np.einsum("mi,mi->m", np.cross(flange - points[:, j - 1], -up), axes[:, j - 1]) / LENGTH_TO_MM["m"]
+           for j in compliance_joints]
     return np.stack(out, axis=-1)
 
 

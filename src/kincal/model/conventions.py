@@ -17,15 +17,11 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.model.robot import Robot
+from kincal.model.transforms import rot, trans
 
 #: Consecutive joint axes closer to parallel (or anti-parallel) than this angle [rad] get Hayati's
 #: beta in :func:`hayati_description` (the same threshold as the URDF reader's).
 PARALLEL_AXES_RAD = 1e-2
-
-
-def _rot_x_trans_x(alpha: float, a: float) -> np.ndarray:
-    c, s = np.cos(alpha), np.sin(alpha)
-    return np.array([[1.0, 0.0, 0.0, a], [0.0, c, -s, 0.0], [0.0, s, c, 0.0], [0.0, 0.0, 0.0, 1.0]])
 
 
 def to_standard(robot: Robot) -> Robot:
@@ -36,7 +32,7 @@ def to_standard(robot: Robot) -> Robot:
         raise ValueError(f"robot {robot.name!r} uses Hayati parameters, which have no standard-DH form")
     alpha, a, d, theta = robot.dh.T
     dh = np.column_stack([np.append(alpha[1:], 0.0), np.append(a[1:], 0.0), d, theta])
-    base = robot.base @ _rot_x_trans_x(alpha[0], a[0])
+    base = robot.base @ (rot("x", alpha[0]) @ trans(a[0]))
     return robot.replace(convention="standard", dh=dh, base=base)
 
 
@@ -46,7 +42,7 @@ def to_modified(robot: Robot) -> Robot:
         return robot
     alpha, a, d, theta = robot.dh.T
     dh = np.column_stack([np.insert(alpha[:-1], 0, 0.0), np.insert(a[:-1], 0, 0.0), d, theta])
-    flange = _rot_x_trans_x(alpha[-1], a[-1]) @ robot.flange
+    flange = (rot("x", alpha[-1]) @ trans(a[-1])) @ robot.flange
     return robot.replace(convention="modified", dh=dh, flange=flange)
 
 

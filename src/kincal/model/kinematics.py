@@ -299,6 +299,15 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
     return np.stack([base] + frames, axis=-3)
 
 
+def joint_axes(robot, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`joint_frames` ``(M, n + 1, 4, 4)`` and each joint's axis direction and a point on it ``(M, n, 3)``
+    [mm]: joint i moves about (or along) the z axis of DH frame i (modified) or i - 1 (standard)."""
+    frames = joint_frames(robot, q)
+    n = robot.n_joints
+    axis_frames = frames[:, np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)]
+    return frames, axis_frames[..., :3, 2], axis_frames[..., :3, 3]
+
+
 def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> np.ndarray:
     """Positions of the SMR (tool point) in the world frame, (III.23).
 
