@@ -16,10 +16,11 @@ from kincal.arm.planning import (
     plan_campaign,
     predicted_error,
     read_workcell,
-    simulate_measurements,
     whitened_jacobian,
 )
 from kincal.formats.robots import load_robot
+from kincal.model.dataset import Dataset
+from kincal.model.kinematics import smr_positions
 from kincal.simulation.configurations import check_configurations, default_workcell, random_configurations
 from kincal.simulation.noise import parse_noise
 from kincal.simulation.truth import true_deviations
@@ -64,14 +65,20 @@ def _prediction_spread(robot, joints, validation, groups, n_seeds):
     return math.sqrt(2 * np.sum(lam**2)) / np.sum(lam) / math.sqrt(n_seeds)
 
 
+def _measure(robot, joints, deviations, smr_offset, rng) -> Dataset:
+    """A simulated tracker's measurements at ``joints`` of the true arm (DH deviations, SMR nest offset) [mm]."""
+    true_positions = smr_positions(robot.replace(smr=robot.smr + smr_offset), joints, deviations)
+    measured = parse_noise("gaussian:0.01").sample(rng, true_positions, default_workcell(robot).tracker_position)
+    return Dataset(joints=joints, positions=measured, true_positions=true_positions)
+
+
 def _realised(robot, joints, validation, seed):
     """Validation RMS vs truth of kincal calibrate's workflow on one simulated campaign at ``joints``."""
     rng = np.random.default_rng(1000 + seed)
     deviations = true_deviations(robot, "realistic", rng)
     smr_offset = rng.normal(scale=1.0, size=3)  # the SMR nest is off by about a millimetre
-    ident = simulate_measurements(robot, joints, deviations=deviations, smr_offset=smr_offset, rng=rng)
-    valid = simulate_measurements(robot, validation, deviations=deviations, smr_offset=smr_offset, rng=rng,
-                                  group="validation")
+    ident = _measure(robot, joints, deviations, smr_offset, rng)
+    valid = _measure(robot, validation, deviations, smr_offset, rng)
     arm = calibrate_arm(robot, ident, validation=valid, method="lm", identify=("dh", "smr", "base"))
     return arm.errors["validation"]["calibrated"]["truth"]["rms"]
 

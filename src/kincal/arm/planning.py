@@ -32,10 +32,8 @@ import numpy as np
 from kincal.analysis import observability
 from kincal.calibration.selection import parse_groups, priority_tiers, select_parameters
 from kincal.model.compliance import actual_joints
-from kincal.model.dataset import Dataset
 from kincal.errors import InputError
 from kincal.io.json import read_toml
-from kincal.model.kinematics import smr_positions
 from kincal.analysis.metrics import noise_floor
 from kincal.model.error_model import CalibrationModel
 from kincal.model.robot import Robot
@@ -377,42 +375,3 @@ def plan_campaign(robot, n: int, *, rng, workcell: Workcell | None = None, cover
                         parameters={"identified": list(selection.selected_names), "fixed": list(selection.fixed_names),
                                     "identifiable_directions": int(red.rank)},
                         joint_travel=float(steps.sum()), workcell=workcell, settings=settings)
-
-
-def simulate_measurements(robot, joints, *, deviations=None, smr_offset=None, noise="gaussian:0.01",
-                          workcell: Workcell | None = None, rng: np.random.Generator, group: str = "identification") -> Dataset:
-    """Measurements a simulated tracker would take at given poses (a planned campaign).
-
-    Parameters
-    ----------
-    robot : Robot or str
-        Nominal arm.
-    joints : array_like, shape (M, n)
-        Poses [rad, mm].
-    deviations : array_like, shape (4 n,), optional
-        True DH deviations [rad, mm] (default none).
-    smr_offset : array_like, shape (3,), optional
-        True SMR position minus the nominal one, flange frame [mm].
-    noise : str or NoiseModel
-    workcell : Workcell, optional
-        For the tracker position of distance-dependent noise.
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    Dataset
-        Measured and true positions [mm]; truth recorded.
-    """
-    robot = load_robot(robot)
-    noise_model = parse_noise(noise)
-    workcell = workcell or default_workcell(robot)
-    x = np.zeros(robot.n_parameters) if deviations is None else np.asarray(deviations, dtype=float)
-    true_arm = robot if smr_offset is None else robot.replace(smr=robot.smr + np.asarray(smr_offset, dtype=float))
-    true_positions = smr_positions(true_arm, actual_joints(true_arm, joints), x)  # the compliance, if any
-    measured = noise_model.sample(rng, true_positions, workcell.tracker_position)
-    truth = {"deviations": robot.deviations_to_dict(x),
-             "smr_mm": true_arm.smr.tolist()}
-    return Dataset(joints=np.asarray(joints, dtype=float), positions=measured, robot=robot.name,
-                   true_positions=true_positions, truth=truth, joint_types=robot.joint_types,
-                   metadata={"kind": "simulated", "group": group, "noise": noise_model.describe(),
-                             "tracker_position_mm": workcell.tracker_position.tolist()})
