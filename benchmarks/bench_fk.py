@@ -70,6 +70,8 @@ def _median(function, repeat, clock=time.perf_counter):
 
 def numba_breakdown(robot, rng, repeat) -> None:
     """Trig against chain for the compiled kernels (see the module docstring)."""
+    import numba
+
     from kincal.model import _fast_trig
     from kincal.model import _kinematics_numba as kernel
     from kincal.model.kinematics import identification_jacobian, use_kernel
@@ -79,14 +81,20 @@ def numba_breakdown(robot, rng, repeat) -> None:
         return
     x = rng.uniform(-np.pi, np.pi, 6 * (1 << 14))
     c, s = np.empty_like(x), np.empty_like(x)
-    _fast_trig.sincos_into(x, c, s)
-    fast = _median(lambda: _fast_trig.sincos_into(x, c, s), repeat * 4, time.thread_time) / x.size
+
+    @numba.njit
+    def sincos_loop(x, c, s):  # the kernel's sincos over an array
+        for i in range(x.shape[0]):
+            c[i], s[i] = _fast_trig.sincos(x[i])
+
+    sincos_loop(x, c, s)
+    fast = _median(lambda: sincos_loop(x, c, s), repeat * 4, time.thread_time) / x.size
     libm = _median(lambda: (np.cos(x, out=c), np.sin(x, out=s)), repeat * 4, time.thread_time) / x.size
     print(f"\nnumba kernel: cos+sin of one value {fast * 1e9:.2f} ns (kernel's sincos, one thread) "
           f"vs {libm * 1e9:.2f} ns (numpy cos + sin)")
-    revolute, modified, base = kernel._chain(robot)
+    revolute, modified, base, nominal = kernel._chain(robot)
     point = robot.tool_point
-    nominal, params = robot.nominal_parameters, np.zeros((1, robot.n_parameters))  # deviations
+    params = np.zeros((1, robot.n_parameters))  # deviations
     print(f"{'case':>34} {'trig ns/pose':>12} {'serial ns/pose':>14} {'serial CPU':>10} {'call M/s':>9}")
     for name, m, jacobian in (("positions, 131072 poses", 1 << 17, False), ("jacobian, 16384 poses", 1 << 14, True)):
         q = rng.uniform(-np.pi, np.pi, size=(m, robot.n_joints))

@@ -66,18 +66,3 @@ def test_sincos_special_values():
     np.testing.assert_array_equal(np.signbit(s), [False, True])
     c, s = _sincos(np.array([np.nan, np.inf, -np.inf]))
     assert np.isnan(c).all() and np.isnan(s).all()
-
-
-def test_in_range_and_the_c_library_fallback():
-    bound = _fast_trig.BOUND
-    assert _fast_trig.in_range(np.array([0.0, bound, -bound]))
-    for bad in (np.nextafter(bound, np.inf), -1e6, np.nan, np.inf, -np.inf):
-        assert not _fast_trig.in_range(np.array([0.1, bad, 0.2]))
-    x = np.array([0.1, 2.5e5, -1e300, 3.0])  # beyond the bound: the whole batch takes cos/sin of the C library
-    c, s = np.empty_like(x), np.empty_like(x)
-    _fast_trig.sincos_into(x, c, s)
-    assert _max_ulps(c, np.cos(x)) <= 1.0 and _max_ulps(s, np.sin(x)) <= 1.0
-    x = np.array([0.3, np.nan, np.inf])
-    _fast_trig.sincos_into(x, c[:3], s[:3])
-    assert _max_ulps(c[:1], np.cos(x[:1])) <= 1.0
-    assert np.isnan(c[1:3]).all() and np.isnan(s[1:3]).all()

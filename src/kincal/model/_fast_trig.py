@@ -7,9 +7,9 @@ fdlibm's polynomials on [−π/4, π/4], the quadrant picked by arithmetic selec
 
 Accuracy (``tests/test_fast_trig.py``): within 1 ulp of the exact value for ‖x‖ ≤ :data:`BOUND`
 (0.78 ulp measured against ``long double``), 1 ulp of numpy's.  The products ``n × (π/2 part)``
-stay exact for n < 2^21; callers check ‖x‖ ≤ :data:`BOUND` (false for nan) per batch and use the
-C library otherwise (:func:`sincos_into`).  No ``fastmath``: the two-sums rely on IEEE rounding
-and on no contraction into fused multiply-adds.
+stay exact for n < 2^21; the kernels check ‖x‖ ≤ :data:`BOUND` (false for nan) per block and use
+the C library otherwise.  No ``fastmath``: the two-sums rely on IEEE rounding and on no
+contraction into fused multiply-adds.
 
 Constants ``invpio2``, ``pio2_1``–``pio2_3t`` from fdlibm's ``e_rem_pio2.c``, ``S1``–``S6`` and
 ``C1``–``C6`` from FreeBSD msun's ``k_sin.c`` / ``k_cos.c`` (Bruce D. Evans' branch-free forms).
@@ -19,8 +19,6 @@ freely granted, provided that this notice is preserved.
 """
 
 from __future__ import annotations
-
-import math
 
 import numpy as np
 
@@ -97,26 +95,6 @@ def sincos(x):
     return cos_sign * cos_v, sin_sign * sin_v
 
 
-def in_range(x) -> bool:
-    """Whether every value of the 1-d array ``x`` is finite with ‖x‖ ≤ :data:`BOUND` (one pass, no early exit)."""
-    ok = True
-    for i in range(x.shape[0]):
-        ok &= abs(x[i]) <= BOUND
-    return ok
-
-
-def sincos_into(x, c, s):
-    """``c[i], s[i] = cos x[i], sin x[i]`` for 1-d arrays: :func:`sincos` when :func:`in_range`, else the C library."""
-    if in_range(x):
-        for i in range(x.shape[0]):
-            c[i], s[i] = sincos(x[i])
-    else:
-        for i in range(x.shape[0]):
-            c[i], s[i] = math.cos(x[i]), math.sin(x[i])
-
-
 if AVAILABLE:
     _jit = numba.njit(cache=True, fastmath=False, inline="always")
     sincos = _jit(sincos)
-    in_range = _jit(in_range)
-    sincos_into = numba.njit(cache=True, fastmath=False)(sincos_into)

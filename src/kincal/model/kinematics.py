@@ -315,11 +315,9 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     ----------
     robot : Robot
         The arm; its ``smr`` offset (``Ae``) and ``flange`` and ``base`` frames apply.
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad for revolute, mm for prismatic joints].
-    deviations : array_like, shape (..., 4 n), optional
-        DH deviations, order (III.8) [rad, mm]; leading dimensions are batches
-        of parameter sets (e.g. particles).
+    q, deviations : array_like
+        As for :func:`forward_kinematics`; the leading dimensions of ``deviations`` are batches of
+        parameter sets (e.g. particles).
     chunk : int
         Largest number of (parameter set x pose) evaluations per pass of the numpy reference.
 
@@ -371,10 +369,8 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     Parameters
     ----------
     robot : Robot
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad, mm].
-    deviations : array_like, shape (..., 4 n), optional
-        Point at which to linearise, as deviations from nominal [rad, mm].
+    q, deviations : array_like
+        As for :func:`forward_kinematics`: the joints, and the point at which to linearise.
 
     Returns
     -------
