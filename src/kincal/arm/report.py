@@ -54,7 +54,6 @@ def result_document(arm: ArmCalibration, *, inputs: dict | None = None, seed=Non
 
 
 def _document(summary: dict, inputs: dict | None, **extra) -> dict:
-    """A summary with the input paths, ``extra`` and the kincal version."""
     return {**summary, "inputs": to_jsonable(inputs or {}), **extra, "kincal_version": __version__}
 
 
@@ -69,7 +68,6 @@ def _row(*cells) -> str:
 
 
 def _table(header, rows) -> list[str]:
-    """A Markdown table: ``header`` cells, the separator, one line per row of cells."""
     return [_row(*header), "|" + "---|" * len(header), *(_row(*cells) for cells in rows)]
 
 
@@ -99,7 +97,6 @@ def markdown_report(arm: ArmCalibration, *, inputs: dict | None = None, figures=
 
 
 def _header(arm: ArmCalibration, inputs: dict) -> list[str]:
-    """Title, inputs, method, groups and parameter counts."""
     groups = {"dh": "DH deviations", "smr": "SMR (tool) offset", "base": "base frame"}
     lines = [f"# Calibration report: {arm.robot.name}", "",
              f"- robot: `{inputs.get('robot', arm.robot.name)}` ({arm.robot.convention} DH, {arm.robot.n_joints} joints)"
@@ -115,7 +112,6 @@ def _header(arm: ArmCalibration, inputs: dict) -> list[str]:
 
 
 def _headline(arm: ArmCalibration) -> list[str]:
-    """The RMS position error before and after, on validation when there is one."""
     main = "validation" if "validation" in arm.errors else "identification"
     before_key = "registered" if "registered" in arm.errors[main] else "nominal"
     before = arm.errors[main][before_key]["measured"]["rms"]
@@ -131,7 +127,6 @@ def _headline(arm: ArmCalibration) -> list[str]:
 
 
 def _noise_section(arm: ArmCalibration) -> list[str]:
-    """Assumed and estimated measurement σ."""
     if not arm.noise:
         return []
     n = arm.noise
@@ -144,7 +139,6 @@ def _noise_section(arm: ArmCalibration) -> list[str]:
 
 
 def _position_section(arm: ArmCalibration, figures) -> list[str]:
-    """Position errors (III.24) of every model on every set, the noise floor and the Δe figure."""
     lines = ["## Position errors (III.24)", "", "Δe = ‖predicted − measured‖ per pose [mm], in the tracker frame.", "",
              *_table(("set", "model", "reference", "mean", "RMS", "max"),
                      ([set_name, _MODEL_LABELS[model], ref, *_stats(stats)] for set_name, block in arm.errors.items()
@@ -163,7 +157,6 @@ def _position_section(arm: ArmCalibration, figures) -> list[str]:
 
 
 def _base_section(arm: ArmCalibration) -> list[str]:
-    """The identified base frame (tracker → robot base), its σ's and its matrix."""
     if arm.base is None:
         return []
     b = arm.base
@@ -186,7 +179,6 @@ def _base_section(arm: ArmCalibration) -> list[str]:
 
 
 def _smr_section(arm: ArmCalibration) -> list[str]:
-    """The SMR (tool) offset, nominal and calibrated."""
     if arm.smr is None:
         return []
     s = arm.smr
@@ -199,7 +191,6 @@ def _smr_section(arm: ArmCalibration) -> list[str]:
 
 
 def _parameter_section(arm: ArmCalibration, figures) -> list[str]:
-    """The identified deviations with σ (angles in degrees) and the parameters figure."""
     lines = ["## Identified parameters", "",
              "Deviations from the start model (the robot file's nominal values; base_* relative to the registered "
              "frame); σ from the method's covariance.", "",
@@ -220,7 +211,6 @@ def _parameter_cells(row) -> list:
 
 
 def _fixed_section(arm: ArmCalibration) -> list[str]:
-    """The fixed and merged parameters with the combination that moves no point."""
     lines = ["## Fixed and merged parameters", ""]
     fixed = arm.selection.fixed
     if not fixed:
@@ -240,7 +230,6 @@ def _fixed_section(arm: ArmCalibration) -> list[str]:
 
 
 def _diagnostics_section(arm: ArmCalibration) -> list[str]:
-    """Convergence, identifiability, warnings and timings of the method."""
     diag, r = arm.result.diagnostics, arm.result
     lines = ["## Method diagnostics", ""]
     if diag.convergence is not None:
@@ -346,7 +335,6 @@ def _write(folder, texts: dict) -> list[Path]:
 
 
 def _orientation_section(arm: ArmCalibration) -> list[str]:
-    """Orientation errors and the full-pose identification facts (empty without orientations)."""
     if not arm.orientation_errors:
         return []
     oe = arm.orientation_errors
@@ -379,7 +367,6 @@ def _orientation_section(arm: ArmCalibration) -> list[str]:
 
 
 def _compliance_section(arm: ArmCalibration) -> list[str]:
-    """The identified gravity compliance (``--identify …,compliance``), if any."""
     info = (arm.full_pose or {}).get("compliance")
     if not info:
         return []
