@@ -14,7 +14,6 @@ Deterministic for fixed inputs (no dates, figures without metadata).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ from kincal.calibration.alarms import verdict
 from kincal.arm.result import ArmCalibration, noise_source_label
 from kincal.io.csv import format_csv
 from kincal.io.files import atomic_write
-from kincal.io.json import to_jsonable
+from kincal.io.json import dumps, to_jsonable
 from kincal.formats.robot_file import robot_to_toml
 from kincal.model.kinematics import compiled_kernel
 from kincal.units import ANGLE_TO_RAD
@@ -314,17 +313,13 @@ def write_calibration_folder(arm: ArmCalibration, folder, *, inputs: dict | None
     say = progress or (lambda message: None)
     say("writing: robot.toml, deviations.csv, result.json")
     written = _write(folder, {"robot.toml": robot_to_toml(arm.calibrated), "deviations.csv": deviations_csv(arm),
-                              "result.json": _json(result_document(arm, inputs=inputs, seed=seed))})
+                              "result.json": dumps(result_document(arm, inputs=inputs, seed=seed), indent=2) + "\n"})
     if figures:
         say("writing: figures")
         written += write_figures(arm, folder)
     say("writing: report.md")
     return written + _write(folder, {"report.md": markdown_report(arm, inputs=inputs,
                                                                   figures=FIGURES if figures else ())})
-
-
-def _json(document: dict) -> str:
-    return json.dumps(document, indent=2, allow_nan=False) + "\n"
 
 
 def _write(folder, texts: dict) -> list[Path]:
@@ -424,5 +419,5 @@ def validation_report(check, *, inputs: dict | None = None) -> str:
 
 def write_validation_folder(check, folder, *, inputs: dict | None = None) -> list[Path]:
     """Write ``result.json`` and ``report.md`` of ``kincal validate`` into ``folder`` (which exists)."""
-    return _write(folder, {"result.json": _json(_document(check.summary(), inputs)),
+    return _write(folder, {"result.json": dumps(_document(check.summary(), inputs), indent=2) + "\n",
                            "report.md": validation_report(check, inputs=inputs)})
