@@ -2,18 +2,11 @@
 
 A laser tracker measures in its own frame, the SMR sits in a nest whose position on the flange
 is known to a few millimetres, and the DH table is nominal.  :func:`calibrate_arm`, the workflow
-behind ``kincal calibrate``, runs the stages of :mod:`kincal.arm.stages` (each one's docstring says
-what it does):
-
-1. inputs and description (:func:`~kincal.arm.stages.check_inputs`, :func:`~kincal.arm.stages.describe`:
-   a standard-DH arm with parallel consecutive axes is calibrated in modified DH with Hayati's beta);
-2. working frame (:func:`~kincal.arm.stages.register_base`): the closed-form registration of the
-   base frame, so that ``tracker_T_base = tracker_T_base⁰ · base⁰_T_base`` with a small
-   ``base⁰_T_base = Trans(t) Rz(rz) Ry(ry) Rx(rx)``;
-3. identifiable set (:func:`~kincal.arm.stages.choose_parameters`, QR with column pivoting, III.7);
-4. identification (:func:`~kincal.arm.stages.identify`: :func:`kincal.calibration.calibrate`, or
-   ``full-pose`` for orientations and compliance);
-5. evaluation (:func:`~kincal.arm.evaluation.evaluate`): position errors (III.24), noise, alarms.
+behind ``kincal calibrate``, runs the stages of :mod:`kincal.arm.stages` in order (each one's
+docstring says what it does): :func:`~kincal.arm.stages.check_inputs` and
+:func:`~kincal.arm.stages.describe`, :func:`~kincal.arm.stages.register_base` (the working frame),
+:func:`~kincal.arm.stages.choose_parameters` (the identifiable set), :func:`~kincal.arm.stages.identify`
+and :func:`~kincal.arm.evaluation.evaluate` (position errors (III.24), noise, alarms).
 
 :func:`validate_arm` (``kincal validate``) evaluates a saved robot on new measurements.  Units: mm and rad.
 """
