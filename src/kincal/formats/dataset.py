@@ -304,12 +304,9 @@ def read_joints(path, robot) -> np.ndarray:
 
 
 def read_table_text(path, what: str, error: type = DatasetError, *, export: bool = False) -> tuple[str, str]:
-    """The text of a measurement table read once (at most :data:`MAX_FILE_BYTES`) and the SHA-256 of its bytes.
-
-    A dataset (``export`` false) must be UTF-8, not empty, without bare carriage returns; an
-    instrument's ``export`` that is not UTF-8 is read as Latin-1 (Windows-1252 exports).  Refusals
-    are raised as ``error``, naming the file and ``what`` it is.
-    """
+    """The text of a measurement table read once (at most :data:`MAX_FILE_BYTES`) and the SHA-256 of its bytes;
+    refusals raised as ``error``.  A dataset must be UTF-8, not empty, without bare carriage returns; an
+    instrument's ``export`` that is not UTF-8 is read as Latin-1 (Windows-1252)."""
     try:
         raw = read_input(path, what, limit=MAX_FILE_BYTES, limit_name="kincal.formats.dataset.MAX_FILE_BYTES")
     except InputFileError as exc:
