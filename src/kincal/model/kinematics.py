@@ -300,6 +300,15 @@ def joint_frames(robot, q, deviations=None) -> np.ndarray:
     return np.stack([base] + frames, axis=-3)
 
 
+def joint_axes(robot, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`joint_frames` ``(M, n + 1, 4, 4)`` and each joint's axis direction and a point on it ``(M, n, 3)``
+    [mm]: joint i moves about (or along) the z axis of DH frame i (modified) or i - 1 (standard)."""
+    frames = joint_frames(robot, q)
+    n = robot.n_joints
+    axis_frames = frames[:, np.arange(1, n + 1) if robot.convention == "modified" else np.arange(n)]
+    return frames, axis_frames[..., :3, 2], axis_frames[..., :3, 3]
+
+
 def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> np.ndarray:
     """Positions of the SMR (tool point) in the world frame, (III.23).
 
@@ -307,11 +316,9 @@ def smr_positions(robot, q, deviations=None, *, chunk: int = DEFAULT_CHUNK) -> n
     ----------
     robot : Robot
         The arm; its ``smr`` offset (``Ae``) and ``flange`` and ``base`` frames apply.
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad for revolute, mm for prismatic joints].
-    deviations : array_like, shape (..., 4 n), optional
-        DH deviations, order (III.8) [rad, mm]; leading dimensions are batches
-        of parameter sets (e.g. particles).
+    q, deviations : array_like
+        As for :func:`forward_kinematics`; the leading dimensions of ``deviations`` are batches of
+        parameter sets (e.g. particles).
     chunk : int
         Largest number of (parameter set x pose) evaluations per pass of the numpy reference.
 
@@ -363,10 +370,8 @@ def identification_jacobian(robot, q, deviations=None) -> np.ndarray:
     Parameters
     ----------
     robot : Robot
-    q : array_like, shape (M, n) or (n,)
-        Joint values [rad, mm].
-    deviations : array_like, shape (..., 4 n), optional
-        Point at which to linearise, as deviations from nominal [rad, mm].
+    q, deviations : array_like
+        As for :func:`forward_kinematics`: the joints, and the point at which to linearise.
 
     Returns
     -------
