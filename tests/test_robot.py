@@ -96,7 +96,8 @@ GOOD = robot_to_toml(RS10N)
         (lambda t: t.replace('convention = "modified"', 'convention = "craig"'), "unknown DH convention 'craig'"),
         (lambda t: t.replace("a = 650.7", 'a = "650.7"'), "joint 3 a must be a number"),
         (lambda t: t.replace("d = 700.2\n", ""), "joint 4: missing required key 'd'"),
-        (lambda t: t.replace("limits = [\n    -163.0,\n    150.0,\n]", "limits = [150.0, -163.0]"), "joint 3 limits"),
+        (lambda t: t.replace("limits = [\n    -163.0,\n    150.0,\n]", "limits = [150.0, -163.0]"),
+         r"joint 3 limits \[150\.0, -163\.0\] must be \[lower, upper\]"),  # in the file's units (deg)
         (lambda t: t.replace('type = "R"', 'type = "X"', 1), "joint 1: type 'X'"),
         (lambda t: t.replace('angle_unit = "deg"', 'angle_unit = "grad"'), "unknown angle unit 'grad'"),
         (lambda t: t + "\ncolour = 'orange'\n", r"\[smr\]: unknown key\(s\) \['colour'\]"),

@@ -182,7 +182,9 @@ def _joint(joint, where: str, to_mm: float, to_rad: float):
             raise RobotError(f"{where}: missing required key {key!r}")
     row = [_number(joint["alpha"], f"{where} alpha") * to_rad, _number(joint["a"], f"{where} a") * to_mm,
            _number(joint["d"], f"{where} d") * to_mm, _number(joint.get("theta", 0.0), f"{where} theta") * to_rad]
-    limits = _vector(joint["limits"], 2, f"{where} limits")  # an interval: checked by Robot
+    limits = _vector(joint["limits"], 2, f"{where} limits")
+    if limits[0] > limits[1]:  # here, in the file's units (Robot would say it in mm and rad)
+        raise RobotError(f"{where} limits {limits.tolist()} must be [lower, upper]")
     flag = joint.get("hayati", False)
     if not isinstance(flag, bool):
         raise RobotError(f"{where}: hayati must be true or false, got {flag!r}")
