@@ -68,6 +68,23 @@ def test_export_urdf_from_another_folder(workdir, calibrated, capsys):
     assert np.abs(smr_positions(load_robot("arm.toml"), q) - smr_positions(back, q)).max() < 1e-9
 
 
+def test_export_takes_the_format_from_the_suffix_and_refuses_a_contradiction(workdir, capsys):
+    assert main(["export", "ur5", "--out", "ur5.toml"]) == 0  # no --format: a robot file, as the name says
+    assert "as toml" in capsys.readouterr().out
+    assert main(["export", "ur5.toml", "--out", "ur5.urdf"]) == 0
+    q = np.random.default_rng(3).uniform(-3, 3, size=(50, 6))
+    for name in ("ur5.toml", "ur5.urdf"):  # both read back as the built-in arm
+        assert np.abs(smr_positions(load_robot(name), q) - smr_positions(load_robot("ur5"), q)).max() < 1e-9
+    for args, words in ((["--format", "urdf", "--out", "arm.toml"], "ends in .toml"),
+                        (["--format", "toml", "--out", "arm.urdf"], "ends in .urdf"),
+                        (["--out", "arm.xml"], "cannot tell the format")):
+        assert main(["export", "ur5", *args]) == 2
+        assert words in capsys.readouterr().err
+        assert not Path(args[-1]).exists()
+    assert main(["export", "ur5", "--format", "urdf", "--out", "arm.xml"]) == 0  # an explicit format, another suffix
+    assert Path("arm.xml").read_text().lstrip().startswith("<?xml")
+
+
 def test_export_bad_robot(workdir, capsys):
     Path("broken.urdf").write_text("<robot name='x'><link name='a'/>")
     assert main(["export", "broken.urdf", "--out", "x.urdf"]) == 2
