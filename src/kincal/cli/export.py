@@ -62,8 +62,8 @@ def output_format(out, requested: str | None) -> str:
 
 def run(args) -> int:
     inputs = robot_inputs(args.robot)
-    fmt = output_format(args.out, args.format)
     check_output_file(args.out, force=args.force, inputs=inputs)
+    fmt = output_format(args.out, args.format)
     from kincal.formats.robot_file import write_robot_file
     from kincal.formats.robots import load_robot
     from kincal.formats.urdf import urdf_omissions, write_urdf
