@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from kincal.plotting.style import axes
-from kincal.study.summary import noise_name
+from kincal.study.summary import in_order, noise_name
 
 
 def _ok(frame, value):
@@ -13,8 +13,13 @@ def _ok(frame, value):
     return ok[np.isfinite(ok[value].astype(float))]
 
 
-def _order(values):
-    return list(dict.fromkeys(values))
+def _boxes(ax, data, labels, value, **options) -> None:
+    """One box of ``value`` per method of ``labels`` that has values, at its index in ``labels``."""
+    values = [data.loc[data["label"] == label, value].to_numpy(float) for label in labels]
+    positions = [k for k, v in enumerate(values) if v.size]
+    if positions:
+        ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6, flierprops={"markersize": 2},
+                   **options)
 
 
 def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
@@ -29,19 +34,15 @@ def plot_floor_ratios(frame, *, value: str = "ratio_vs_truth", fig=None):
     """
     data = _ok(frame, value).copy()
     data["noise_model"] = data["noise"].map(noise_name)
-    truths, noises = _order(frame["truth"]), _order(frame["noise"].map(noise_name))
-    labels = _order(frame["label"])
+    truths, noises = in_order(frame["truth"]), in_order(frame["noise"].map(noise_name))
+    labels = in_order(frame["label"])
     fig, panels = axes(None, (2.9 * len(truths) + 0.8) / (2.6 * len(noises) + 1.0), fig=fig, nrows=len(truths),
                        ncols=len(noises), sharex=True, sharey=True, squeeze=False)
     for i, truth in enumerate(truths):
         for j, noise in enumerate(noises):
             ax = panels[i, j]
             cell = data[(data["truth"] == truth) & (data["noise_model"] == noise)]
-            values = [cell.loc[cell["label"] == label, value].to_numpy(float) for label in labels]
-            positions = [k for k, v in enumerate(values) if v.size]
-            if positions:
-                ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6,
-                           showfliers=True, flierprops={"markersize": 2})
+            _boxes(ax, cell, labels, value, showfliers=True)
             ax.axhline(1.0, color="tab:green", lw=1.0, ls="--")
             ax.set(yscale="log", title=f"{truth} truth, {noise}")
             ax.set_xticks(range(len(labels)))
@@ -56,11 +57,8 @@ def plot_run_times(frame, *, ax=None):
     """Box plots of the calibration run time per method [s], log scale."""
     fig, ax = axes(ax, 3.2 / 7.0)
     data = _ok(frame, "run_time_s")
-    labels = _order(frame["label"])
-    values = [data.loc[data["label"] == label, "run_time_s"].to_numpy(float) for label in labels]
-    positions = [k for k, v in enumerate(values) if v.size]
-    if positions:
-        ax.boxplot([values[k] for k in positions], positions=positions, widths=0.6, flierprops={"markersize": 2})
+    labels = in_order(frame["label"])
+    _boxes(ax, data, labels, "run_time_s")
     ax.set(yscale="log", xticks=range(len(labels)))
     ax.set_xticklabels(labels, rotation=45)
     ax.set(ylabel="run time [s]", title="Calibration run time per trial (100 poses)")
@@ -70,11 +68,11 @@ def plot_run_times(frame, *, ax=None):
 def plot_pose_counts(frame, *, value: str = "val_rms_vs_truth_mm", fig=None, ylabel="validation Δe RMS vs truth [mm]"):
     """Median and interquartile band of ``value`` against n_identification, per method; one panel per truth."""
     data = _ok(frame, value)
-    truths = _order(frame["truth"])
+    truths = in_order(frame["truth"])
     fig, panels = axes(None, 0.62, fig=fig, ncols=len(truths), sharey=True, squeeze=False)
     for ax, truth in zip(panels[0], truths):
         cell = data[data["truth"] == truth]
-        for label in _order(frame["label"]):
+        for label in in_order(frame["label"]):
             sel = cell[cell["label"] == label].groupby("n_identification")[value]
             if not len(sel):
                 continue

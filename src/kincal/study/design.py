@@ -1,41 +1,18 @@
-"""The study's grids, at two sizes.
+"""The study's grids, at three sizes (:data:`SIZES`).
 
-Three sub-studies, all run by the same engine (trials shared between them
-are run once: same spec, same key):
+Three sub-studies, run by the same engine (a trial they share is run once: same spec, same key):
+``main`` (noise models × truth presets × method variants × seeds, 100 identification and 100
+validation poses, started at the nominal model), ``poses`` (n_identification in
+:data:`POSE_COUNTS` × truth presets × a few cheap methods × seeds, Gaussian noise: do eight
+measurements suffice, do more stabilise the estimates?) and ``start`` (the methods that take an
+initial value, started from ``"perturbed:2"``, twice :data:`~kincal.study.spec.START_STD`, on
+Gaussian noise, paired with the ``main`` trials).
 
-``main``
-    noise models × truth presets × every method variant × seeds, 100
-    identification and 100 validation poses (the memoir's counts), start at
-    the nominal model.
-``poses``
-    n_identification ∈ {8, 12, 25, 50, 100} × truth presets × a few cheap
-    methods × seeds, Gaussian noise: do eight measurements suffice, do more
-    stabilise the estimates?
-``start``
-    the methods that take an initial value, started from a perturbed value
-    (``"perturbed:2"``: 2 × (2 mm, 0.05 rad) standard deviations per
-    parameter, twice the one default prior: :data:`~kincal.study.spec.START_STD`) on Gaussian noise; paired with the ``main`` trials started
-    at the nominal model.
-
-Sizes
------
-``ci``
-    2 seeds; three noise models (Gaussian, Student-t, outliers — the Gaussian
-    reference and the two heavy-tailed cases the PF claim is about; Laplace
-    lies between Gaussian and Student-t and the tracker model is Gaussian
-    with a distance-dependent σ, both left to ``full``); every method; the
-    SMC sampler with 100 particles and at most 10 Metropolis sweeps per step
-    (the cost of a trial is dominated by it: ~10 s against < 1 s for every
-    other method); the pose sweep with 3 seeds.  Finishes in a few minutes
-    on two cores (measured: see the notebook and ``kincal study --size ci``).
-``book``
-    The book's chapter 6: the ``full`` grid (every noise model, every method
-    with its default particle counts) with :data:`BOOK_SEEDS` seeds in each
-    sub-study, sized so that the whole main job (``kincal reproduce``) stays
-    within a few minutes on two cores.
-``full``
-    50 seeds, every noise model, every method with its default particle
-    counts (1000), pose sweep and start study with 50 seeds.
+``full`` is 50 seeds of everything with the methods' default particle counts; ``book`` (chapter 6)
+is that grid with :data:`BOOK_SEEDS` seeds, so that ``kincal reproduce`` stays within minutes on
+two cores; ``ci`` has 2 seeds, the Gaussian, Student-t and outlier noise (the reference and the two
+heavy-tailed cases of the PF claim) and the SMC sampler cut to 100 particles and 10 Metropolis
+sweeps a step (its ~10 s a trial otherwise dominates), and finishes in minutes on two cores.
 """
 
 from __future__ import annotations

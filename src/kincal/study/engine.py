@@ -1,50 +1,25 @@
 """Run many trials: in parallel, on a cluster, cached, resumable.
 
-:func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and
-returns one DataFrame row per trial.
+:func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and returns one DataFrame
+row per trial.  Each trial depends on its specification only (its seeds are derived from it), so
+the backend and the number of workers change nothing but the timings.
 
-Parallelism: with ``n_jobs`` > 1 the trials go to worker processes in tasks of
-whole campaigns (:func:`trial_batches`: each campaign is simulated once, in one
-worker, and one task of several trials amortises the per-task cost of a
-cluster); loky's processes on this machine, each with its share of the cores
-for numba's and the BLAS' threads (:func:`worker_environment`), or, with
-joblib's Dask backend active around the call, the workers of its client (the
-same tasks, through the client's executor)::
+- Parallelism: tasks of whole campaigns (:func:`trial_batches`) go to loky's worker processes
+  (:func:`worker_environment`; they exit when the study process dies) or, with joblib's Dask
+  backend active around the call, to the workers of its client, which need the same environment::
 
-    from dask.distributed import Client
-    from joblib import parallel_backend
-    with Client("tcp://scheduler:8786"), parallel_backend("dask"):
-        table = run_study(specs, cache_dir="cache", n_jobs=-1)
+      from dask.distributed import Client
+      from joblib import parallel_backend
+      with Client("tcp://scheduler:8786"), parallel_backend("dask"):
+          table = run_study(specs, cache_dir="cache", n_jobs=-1)
 
-(``kincal study --dask-scheduler ADDRESS`` does this; ``--dask-local N`` starts
-a local cluster of N worker processes.)  The workers need ``kincal`` and its
-dependencies importable — the same environment as the client.  Each trial
-depends on its specification only (seeds derived from it), so the backend and
-the number of workers change nothing but the timings.
-
-Cache.  Results come back to the calling process as trials finish, in any
-order; each is written at once to ``cache_dir/<key>.json`` (written to a
-temporary file in the same folder, then renamed: a file is either complete or
-absent).  On a rerun the finished trials are loaded and only the missing ones
-run, so an interrupted study resumes without losing or repeating trials.  The
-file name is the specification's key and the code fingerprint of the method
-(:func:`kincal.study.fingerprint.code_fingerprint`: the kincal version and the
-source the trial runs), so a new version or an edited method runs its trials
-again instead of reusing stale ones.  Every record carries the SHA-256 of its
-own content: a record edited by hand, or a file in the cache that is not a trial
-record, is reported (:class:`StudyCacheError`, naming the file) rather than used.
-
-Workers.  Locally, trials run in loky worker processes that watch their parent:
-if the study process dies (even SIGKILL) they exit within a second; an
-interrupted or failed study shuts them down before returning.
-
-Progress: a tqdm bar of finished trials on stderr when it is a terminal (a given
-``progress_stream`` always gets it, ``False`` none), and log lines (INFO,
-:mod:`logging`) at the start, every ``progress_every`` finished trials while no
-bar is shown (a log file or CI gets lines, a terminal the bar), and at the end,
-with counts, elapsed time and a naive remaining-time estimate.  The library
-installs no log handler: the ``kincal study`` command shows the lines, a bare
-library call does not.
+  (``kincal study --dask-scheduler ADDRESS``; ``--dask-local N`` starts a local cluster.)
+- Cache (:class:`TrialCache`): each finished trial is written at once, atomically, so an
+  interrupted study resumes without losing or repeating trials; the file name includes the code
+  fingerprint of the method (:func:`kincal.study.fingerprint.code_fingerprint`), so edited code runs
+  its trials again, and a record that does not match its SHA-256 is refused (:class:`StudyCacheError`).
+- Progress: a tqdm bar on a terminal, else INFO log lines (:func:`run_study`'s ``progress_*``);
+  the library installs no log handler (``kincal study`` shows the lines).
 """
 
 from __future__ import annotations

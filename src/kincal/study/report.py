@@ -20,17 +20,9 @@ from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
-#: Dask configuration for the study's workers, which make their trials cost what they cost in loky's
-#: workers (``environment.md``, measured with ``benchmarks/bench_study.py``):
-#:
-#: * glibc's own malloc.  A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` by default,
-#:   which also turns off glibc's sliding mmap threshold: every temporary array above 128 KiB (a
-#:   10⁴-particle cloud is 1.9 MB) is then a fresh ``mmap`` and its page faults (trials 16 % longer);
-#: * no statistical profiler.  A worker samples the stack of its running task every 10 ms for the
-#:   dashboard's profile page, which the study's cluster does not serve (trials about 20 % longer);
-#: * fewer wake-ups of the worker's event loop, whose callbacks take the interpreter from the running
-#:   trial: its tick every second (20 ms by default), its memory check every second (100 ms) and its
-#:   system monitor every 5 s (0.5 s); 0.6–1.8 s less wall time in each of three alternating rounds.
+#: Dask configuration for the study's workers, so that a trial costs what it costs in loky's workers
+#: (``environment.md`` gives the measurements): glibc's own malloc (no ``MALLOC_TRIM_THRESHOLD_``), no
+#: statistical profiler, fewer wake-ups of the worker's event loop.
 DASK_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                       "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
                       "distributed.worker.memory.monitor-interval": "1s",

@@ -23,9 +23,9 @@ def _with_noise_name(frame):
     return frame
 
 
-def _order(frame, column):
-    """Categories in first-appearance order (the design's order)."""
-    return list(dict.fromkeys(frame[column]))
+def in_order(values) -> list:
+    """The distinct ``values`` in first-appearance order (the design's order)."""
+    return list(dict.fromkeys(values))
 
 
 def metric_summary(frame, value: str = "ratio_vs_truth", by=("label", "truth", "noise_model")):
@@ -69,8 +69,8 @@ def ratio_table(frame, value: str = "ratio_vs_truth", digits: int = 3):
     stats = metric_summary(frame, value)
     frame = _with_noise_name(frame)
     table = stats.apply(lambda r: quartile_text(r["median"], r["q25"], r["q75"], digits), axis=1).unstack(["truth", "noise_model"])
-    columns = [(t, n) for t in _order(frame, "truth") for n in _order(frame, "noise_model") if (t, n) in table.columns]
-    return table.reindex(index=_order(frame, "label"), columns=columns)
+    columns = [(t, n) for t in in_order(frame["truth"]) for n in in_order(frame["noise_model"]) if (t, n) in table.columns]
+    return table.reindex(index=in_order(frame["label"]), columns=columns)
 
 
 def failure_table(frame):
@@ -80,17 +80,13 @@ def failure_table(frame):
     table = failed.unstack(["truth", "noise_model"]).fillna(0).astype(int)
     table[("all", "failed")] = table.sum(axis=1)
     table[("all", "trials")] = frame.groupby("label", sort=False).size()
-    return table.reindex(index=_order(frame, "label"))
+    return table.reindex(index=in_order(frame["label"]))
 
 
 def failure_messages(frame, limit: int = 3):
     """Distinct failure messages per method (first ``limit``), with their counts."""
-    bad = frame[frame["status"] != "ok"]
-    rows = []
-    for (label, error), group in bad.groupby(["label", "error"], sort=False):
-        rows.append({"label": label, "error": error, "count": int(len(group))})
-    table = pd.DataFrame(rows, columns=["label", "error", "count"])
-    return table.groupby("label", sort=False).head(limit).reset_index(drop=True)
+    counts = frame[frame["status"] != "ok"].groupby(["label", "error"], sort=False).size()
+    return counts.rename("count").reset_index().groupby("label", sort=False).head(limit).reset_index(drop=True)
 
 
 def runtime_table(frame):
