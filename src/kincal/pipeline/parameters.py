@@ -151,33 +151,41 @@ LIMITS = {"poses": 100_000, "particles": 100_000, "samples": 1_000_000, "steps":
           "scales": 200, "workers": 256}
 
 
-def real(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
-    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or (value <= low if low_open else value < low) or value > high:
-        raise InputError(f"{name} must be a finite number in {'(' if low_open else '['}{low:g}, {high:g}], "
-                         f"got {value!r}")
-    return value
+# One check per kind of parameter: ``check(name, value)`` raises an InputError naming it.
+
+def _count(low: int, high: int | None = None):
+    return lambda name, value: check_integer(name, value, low, high)
 
 
-def choice(name: str, value, allowed) -> str:
-    """``value`` if it is one of ``allowed``."""
-    if not isinstance(value, str) or value not in allowed:
-        raise InputError(f"{name} must be one of {', '.join(map(str, allowed))}, got {value!r}")
-    return value
+def _real(low: float, high: float, *, low_open: bool = False):
+    """A finite number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    def check(name, value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{name} must be a number, got {value!r}")
+        if not math.isfinite(value) or (value <= low if low_open else value < low) or value > high:
+            raise InputError(f"{name} must be a finite number in {'(' if low_open else '['}{low:g}, {high:g}], "
+                             f"got {float(value)!r}")
+    return check
 
 
-def names(name: str, value, allowed, *, minimum: int = 1) -> list:
-    """A list of distinct strings, each one of ``allowed``."""
-    if not isinstance(value, (list, tuple)) or len(value) < minimum:
-        raise InputError(f"{name} must be a list of at least {minimum} of: {', '.join(allowed)}; got {value!r}")
+def _choice(allowed):
+    def check(name, value):
+        if not isinstance(value, str) or value not in allowed:
+            raise InputError(f"{name} must be one of {', '.join(map(str, allowed))}, got {value!r}")
+    return check
+
+
+def _methods(name, value):
+    """A non-empty list of distinct registered calibration methods."""
+    from kincal.calibration import available_methods
+
+    allowed = available_methods()
+    if not isinstance(value, (list, tuple)) or not value:
+        raise InputError(f"{name} must be a list of at least 1 of: {', '.join(allowed)}; got {value!r}")
     for item in value:
-        choice(f"{name} entry", item, allowed)
+        _choice(allowed)(f"{name} entry", item)
     if len(set(value)) != len(value):
         raise InputError(f"{name} has a repeated entry: {value!r}")
-    return list(value)
 
 
 def noise_spec(name: str, value) -> str:
@@ -201,41 +209,17 @@ def noise_spec(name: str, value) -> str:
     return spec
 
 
-def _methods() -> list[str]:
-    from kincal.calibration import available_methods
-
-    return available_methods()
-
-
-# One check per kind of parameter: ``check(name, value)`` raises an InputError naming it.
-
-def _count(low: int, high: int | None = None):
-    return lambda name, value: check_integer(name, value, low, high)
-
-
-def _real(low: float, high: float, *, low_open: bool = False):
-    return lambda name, value: real(name, value, low, high, low_open=low_open)
-
-
-def _choice(allowed):
-    return lambda name, value: choice(name, value, allowed)
-
-
 def _vector(n: int, low: float, high: float, what: str, *, first: int = 0):
     def check(name, value):
         if not isinstance(value, (list, tuple)) or len(value) != n:
             raise InputError(f"{name} must be a list of {n} {what}, got {value!r}")
         for i, item in enumerate(value, start=first):
-            real(f"{name}[{i}]", item, low, high)
+            _real(low, high)(f"{name}[{i}]", item)
     return check
 
 
 _SEED, _IDENTIFICATION, _VALIDATION = _count(0, 2**63 - 1), _count(8, LIMITS["poses"]), _count(1, LIMITS["poses"])
 _PARTICLES, _REPEATS, _SIGMA = _count(10, LIMITS["particles"]), _count(1, LIMITS["repeats"]), _real(0.0, 1e3, low_open=True)
-
-
-def _methods_of(minimum: int = 1):
-    return lambda name, value: names(name, value, _methods(), minimum=minimum)
 
 
 def _check(values: dict, **checks) -> None:
@@ -260,7 +244,7 @@ def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_
 def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
     _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA)
-    _methods_of()("methods", methods)
+    _methods("methods", methods)
 
 
 def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
@@ -288,7 +272,7 @@ def rs10n_experiments(**parameters) -> None:
     _check(parameters, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION,
            n_particles=_PARTICLES, smc_particles=_PARTICLES, ekf_p0=_real(0.0, 1e6, low_open=True),
            ekf_q=_real(0.0, 1e6), ekf_r=_real(0.0, 1e6, low_open=True), noise=noise_spec,
-           smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"), methods=_methods_of(minimum=0))
+           smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"))  # check_parameters checks the methods
 
 
 def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
@@ -305,7 +289,7 @@ def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_cou
         check_integer(f"pose_counts[{i}]", count, 1, n_candidates)
     _check(locals(), n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
            selection_method=_choice(("greedy", "exchange")), n_compare=_count(1, n_candidates),
-           n_random_sets=_REPEATS, estimators=_methods_of(), methods=_methods_of(), noise_std=_SIGMA)
+           n_random_sets=_REPEATS, estimators=_methods, methods=_methods, noise_std=_SIGMA)
 
 
 def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None, full_size_dir=None) -> None:

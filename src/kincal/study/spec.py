@@ -1,26 +1,12 @@
-"""What a Monte Carlo trial is: its specification, its stable key, its seeds.
+"""What a Monte Carlo trial is: its specification (:class:`TrialSpec`), its stable key, its seeds.
 
-A trial is one calibration of one simulated campaign:
-
-    (noise model, truth preset, method variant (+ options), seed,
-     n_identification, n_validation, coverage, start)
-
-and everything it computes follows from that specification, so
-
-- its cache key is a hash of the specification (:meth:`TrialSpec.key`);
-- the campaign is simulated with a *data seed* derived from (seed, noise,
-  truth) only (:func:`data_seed`), so every method of a cell sees the same
-  measurements (paired comparisons), and a campaign with fewer poses is drawn
-  from the same streams;
-- a stochastic method gets its own generator, derived from the data seed and
-  the method label (:func:`method_seed`);
-- a perturbed start (``start="perturbed:S"``) draws its initial value from a
-  generator derived from the data seed only, so every method starts from the
-  same wrong value.
-
-Method variants are named (``"lm-robust"`` is ``lm`` with ``loss="soft_l1"``);
-:data:`VARIANTS` lists the study's, and a spec stores the registered method and
-its options explicitly, so a worker needs nothing but :mod:`kincal`.
+A trial is one calibration of one simulated campaign, and everything it computes follows from its
+specification: its cache key is a hash of it (:meth:`TrialSpec.key`), the campaign's seed depends
+on (seed, noise, truth, coverage, robot) only (:func:`data_seed`: every method of a cell sees the
+same measurements, for paired comparisons), and a method's generator (:func:`method_seed`) and a
+perturbed start (:func:`start_seed`, the same wrong value for every method) derive from it.
+Method variants are named (:data:`VARIANTS`: ``"lm-robust"`` is ``lm`` with ``loss="soft_l1"``);
+a spec stores the registered method and its options explicitly, so a worker needs only kincal.
 """
 
 from __future__ import annotations
