@@ -1,16 +1,11 @@
 """What a notebook accepts, checked before anything runs: declared names, types, paths and bounds.
 
-:func:`check_run` merges a run's parameters with the defaults of the notebook's ``parameters``
-cell, refuses an undeclared name, a type unlike the default's and ``output_dir`` (the pipeline
-sets it), then calls the validator the notebook names in its metadata (``"kincal": {"validator":
-"module:function"}``), with every parameter but ``output_dir``: a bad value is refused at once,
-naming it, instead of failing in the kernel after minutes.  Parameters whose name ends in
-``_dir``, ``_path`` or ``_file`` are paths, taken from the current folder like ``--out``.
-
-The chapter validators below bound every count (whole numbers between a minimum that keeps the
-problem defined and :data:`LIMITS`), every real (finite, in range), every name and noise spec.
-They import their chapter's own checks when called: checking one notebook does not load what
-every other chapter needs (calibration methods, the experiments, the study).
+:func:`check_run` checks a run's parameters against the notebook's ``parameters`` cell, then calls
+the validator its metadata names (``"kincal": {"validator": "module:function"}``, :data:`VALIDATORS`),
+so a bad value is refused at once, naming it, not in the kernel after minutes.  Parameters whose
+name ends in ``_dir``, ``_path`` or ``_file`` are paths, taken from the current folder like ``--out``.
+The chapter validators below bound every count (:data:`LIMITS`), real, name and noise spec; they
+import their chapter's own checks when called, so checking one notebook loads only what it needs.
 """
 
 from __future__ import annotations

@@ -345,15 +345,13 @@ NO_START = {
 
 def robustness(main, label: str) -> float:
     """Median over campaigns of (Δe/floor on non-Gaussian noise) / (Δe/floor on Gaussian noise), paired by truth and seed."""
-    ok = main[(main["label"] == label) & (main["status"] == "ok") & (main["start"] == "nominal")].copy()
-    ok["noise_model"] = ok["noise"].map(noise_name)
-    gauss = ok[ok["noise_model"] == "gaussian"].set_index(["truth", "seed"])["ratio_vs_truth"]
-    ratios = []
-    for _, row in ok[ok["noise_model"].isin(NON_GAUSSIAN)].iterrows():
-        ref = gauss.get((row["truth"], row["seed"]))
-        if ref is not None and np.isfinite(ref) and ref > 0:
-            ratios.append(row["ratio_vs_truth"] / ref)
-    return float(np.median(ratios)) if ratios else float("nan")
+    ok = main[(main["label"] == label) & (main["status"] == "ok") & (main["start"] == "nominal")]
+    model = ok["noise"].map(noise_name)
+    gauss = ok[model == "gaussian"].set_index(["truth", "seed"])["ratio_vs_truth"]
+    other = ok[model.isin(NON_GAUSSIAN)]
+    ref = gauss.reindex(pd.MultiIndex.from_frame(other[["truth", "seed"]])).to_numpy(float)
+    keep = np.isfinite(ref) & (ref > 0)
+    return float(np.median(other["ratio_vs_truth"].to_numpy(float)[keep] / ref[keep])) if keep.any() else float("nan")
 
 
 def start_sensitivity(main, start, label: str) -> float:

@@ -93,13 +93,9 @@ class TrialCache:
         if not (self.folder / MARKER).exists() and not any(self.folder.iterdir()):
             write_marker(self.folder)  # a folder kincal made: a later --cache or --force recognises it
 
-    def path(self, spec_or_key, code: str | None = None) -> Path:
-        """The file of a spec (or of a key with its code fingerprint)."""
-        if isinstance(spec_or_key, TrialSpec):
-            key, code = spec_or_key.key(), _code(spec_or_key)
-        else:
-            key = spec_or_key
-        return self.folder / (f"{key}-{code}.json" if code else f"{key}.json")
+    def path(self, spec: TrialSpec) -> Path:
+        """The file of ``spec``'s record for the current code."""
+        return self.folder / f"{spec.key()}-{_code(spec)}.json"
 
     def load(self, spec: TrialSpec) -> dict | None:
         """The cached record of ``spec`` for the current code, or None if there is none.
@@ -133,13 +129,11 @@ class TrialCache:
             raise bad("was modified after it was written (its content no longer matches its content_sha256)")
         return record
 
-    def store(self, record: dict, code: str | None = None) -> Path:
-        """Write ``record`` atomically, with its ``content_sha256``, under its key and ``code``."""
-        record = dict(record)
-        if code is not None:
-            record["code"] = code
+    def store(self, record: dict, spec: TrialSpec) -> Path:
+        """Write ``spec``'s ``record`` atomically, with its code fingerprint and its ``content_sha256``."""
+        record = {**record, "code": _code(spec)}
         record["content_sha256"] = record_digest(record)
-        target = self.path(record["key"], record.get("code"))
+        target = self.path(spec)
         atomic_write(target, json.dumps(record, sort_keys=True, allow_nan=True))
         return target
 
@@ -293,7 +287,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream)
     todo = by_campaign(todo)  # the trials of a campaign one after the other: its simulation is reused
     if todo:
-        codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
+        by_key = {spec.key(): spec for spec in todo}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
         else:  # tasks of whole campaigns: each is simulated once, in one worker
@@ -307,7 +301,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
                     if cache is not None:
-                        cache.store(record, codes.get(record["key"]))
+                        cache.store(record, by_key[record["key"]])
                     records[record["key"]] = record
                     progress.update(record)
         finally:

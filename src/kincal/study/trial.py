@@ -1,15 +1,8 @@
 """Run one Monte Carlo trial: simulate, calibrate, measure against the floor.
 
-:func:`run_trial` never raises for a failing method: the failure is recorded
-(``status = "error"`` and the error text), so one bad trial cannot stop a study.
-Errors in the *specification* or the simulation are not the method's fault and
-are recorded too, with ``stage`` telling which step failed.
-
-The methods of a cell calibrate the same campaign: each process keeps the last
-:data:`CAMPAIGN_CACHE_SIZE` simulated campaigns and their noise floors
-(:func:`~kincal.study.spec.campaign_key` names one), and every trial gets its own
-copy, so a method cannot change what the next one sees.  The records are the same
-with and without it (``run_trial(spec, reuse_campaign=False)``), the timings aside.
+:func:`run_trial` never raises: a failure (of the method, the specification or the simulation) is
+recorded with the ``stage`` that failed, so one bad trial cannot stop a study.  The methods of a
+cell calibrate the same campaign, which each process simulates once (:data:`CAMPAIGN_CACHE_SIZE`).
 """
 
 from __future__ import annotations
@@ -114,13 +107,7 @@ def campaign_floor(robot, identification, validation, truth_vector, noise) -> di
 
 
 def _simulate(key: tuple):
-    """Simulate the campaign of ``key`` (:func:`~kincal.study.spec.campaign_key`).
-
-    Returns
-    -------
-    tuple
-        Identification and validation :class:`~kincal.model.dataset.Dataset`, the true parameter vector (24,).
-    """
+    """The identification and validation datasets and the true vector (p,) of the campaign ``key`` (:func:`campaign_key`)."""
     robot_name, truth, noise, n_identification, n_validation, coverage, seed = key
     robot = _robot(robot_name)
     identification, validation = simulate_campaign(
