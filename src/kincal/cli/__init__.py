@@ -127,6 +127,3 @@ def main(argv=None) -> int:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -162,9 +162,7 @@ def _median(frame, label, value="ratio_vs_truth", where=None):
     return float(np.median(values)) if len(values) else float("nan")
 
 
-# ---------------------------------------------------------------------------
-# The claims
-# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------- the claims
 
 
 def claim_ekf_improves(main, *, alpha=ALPHA) -> dict:
@@ -326,9 +324,7 @@ def claims_table(sub_studies: dict, *, alpha: float = ALPHA):
     return pd.DataFrame(rows)
 
 
-# ---------------------------------------------------------------------------
-# Table 1 revisited
-# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------- Table 1 revisited
 
 FAMILIES = {
     "ekf-memoir": "Kalman (memoir)", "ekf": "Kalman", "iekf": "Kalman", "ukf": "Kalman",
