@@ -1,21 +1,10 @@
 """The command line's one vocabulary: exit codes, ROBOT, numbers, lists, seeds, jobs, units, outputs.
 
 Every subcommand builds its parser and its arguments from this module, so the same thing is
-spelt, parsed and checked the same way in every command:
-
-- ``ROBOT`` is a positional argument everywhere: a built-in name, a robot file (TOML) or a URDF.
-  A built-in name wins over a file or folder of the same name (write ``./ur5`` for the file).
-- Numbers go through one strict parser (:func:`parse_number`: ASCII digits, finite); comma lists
-  (``--joints``, ``--tracker``, ``--smr``) may start with a minus sign (:func:`join_negative_values`);
-  integers through :func:`kincal.errors.check_integer`.
-- ``--seed S`` (from 0, default 0), ``--jobs N`` (from 1, or 0, the default: one per CPU core),
-  ``--angle-unit deg|rad`` (default deg), ``--out``/``--force`` (:func:`add_output`,
-  :func:`output_folder`); ``-q``/``-v`` are options of ``kincal`` itself, written before or after
-  the command.
-
-A type function raises :class:`argparse.ArgumentTypeError`, which argparse reports with the
-option's name (exit 2); checks that need more than one argument raise
-:class:`kincal.errors.InputError` (also exit 2).
+spelt, parsed and checked the same way in every command (``ROBOT``: a built-in name wins over a
+file or folder of the same name; write ``./ur5`` for the file).  A type function raises
+:class:`argparse.ArgumentTypeError`, which argparse reports with the option's name (exit 2);
+checks that need more than one argument raise :class:`kincal.errors.InputError` (also exit 2).
 """
 
 from __future__ import annotations

@@ -156,13 +156,6 @@ def error_vs_poses(data: Dataset, pose_counts, repeats: int, seed: int) -> list[
     return rows
 
 
-def _refit_base(calibrated, target: Dataset, n_fit: int, seed: int):
-    """Carry a calibrated arm to another tracker set-up: re-fit only its base frame on ``n_fit`` poses."""
-    fit, rest = split(target, n_fit, seed)
-    arm, _ = _run(calibrated.replace(base=np.eye(4)), fit, rest, method="lm", identify="base", orientation="off")
-    return arm
-
-
 def transfer_table(series: dict, n_identification: int, transfer_poses: int, seed: int) -> list[dict]:
     """Calibrations (``lm``, positions only) carried between series: own calibration, as calibrated
     (one tracker frame assumed), and with the base re-fitted on ``transfer_poses`` target poses;
@@ -186,7 +179,9 @@ def transfer_table(series: dict, n_identification: int, transfer_poses: int, see
                      "base gap [deg]": float(angle_between(gap[:3, :3], np.eye(3)) / DEG)})
     # Another frame: only the base frame is re-fitted, on a few poses of the target series.
     for source, target in (("A", "D"), ("D", "A"), ("C", "A"), ("C", "D"), ("A", "C"), ("D", "C")):
-        arm = _refit_base(own[source].calibrated, series[target], transfer_poses, seed)
+        fit, rest = split(series[target], transfer_poses, seed)
+        arm, _ = _run(own[source].calibrated.replace(base=np.eye(4)), fit, rest, method="lm", identify="base",
+                      orientation="off")
         rows.append({"calibrated on": f"{source} ({n_identification} poses)", "evaluated on": f"{target} (other poses)",
                      "how": f"base re-fitted on {transfer_poses} poses", **_mm(_validation(arm))})
     return rows

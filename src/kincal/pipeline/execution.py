@@ -226,17 +226,14 @@ def _raise_terminated(signum, frame):
     raise Terminated
 
 
-def _terminate_self() -> None:
-    os.kill(os.getpid(), signal.SIGTERM)  # papermill shuts the kernel down, then the worker leaves
-
-
 def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
     """Worker process: execute one notebook, send None or the failure's message."""
     signal.signal(signal.SIGTERM, _raise_terminated)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # a signal held back arrives here
-        watch_parent(parent_pid, _terminate_self)
+        # orphaned: SIGTERM to itself, so that papermill shuts the kernel down before the worker leaves
+        watch_parent(parent_pid, lambda: os.kill(os.getpid(), signal.SIGTERM))
         for name in THREAD_VARIABLES:  # the kernel inherits them; a user's own setting is kept
             os.environ.setdefault(name, "1")
         execute_notebook(run, parameters, Path(run_dir), quiet=quiet)

@@ -22,12 +22,6 @@ __all__ = ["plot_arm", "plot_linearisation_error", "plot_workspace"]
 AXIS_COLOURS = ("tab:red", "tab:green", "tab:blue")
 
 
-def _new_3d_axes(ax):
-    if ax is not None and getattr(ax, "name", "") != "3d":
-        raise ValueError("ax must be a 3D axes (projection='3d')")
-    return axes(ax, 5.6 / 6.4, subplot_kw={"projection": "3d"})
-
-
 def _equal_3d(ax, points: np.ndarray, margin: float = 0.08) -> None:
     lo, hi = points.min(axis=0), points.max(axis=0)
     centre, half = (lo + hi) / 2, max(float((hi - lo).max()) / 2, 1.0) * (1 + margin)
@@ -83,7 +77,9 @@ def plot_arm(
     x = check_deviations(robot, deviations)
     if x.ndim != 1:
         raise ValueError(f"plot_arm draws one parameter set; deviations has shape {x.shape}")
-    fig, ax = _new_3d_axes(ax)
+    if ax is not None and getattr(ax, "name", "") != "3d":
+        raise ValueError("ax must be a 3D axes (projection='3d')")
+    fig, ax = axes(ax, 5.6 / 6.4, subplot_kw={"projection": "3d"})
     n = robot.n_joints
     world = joint_frames(robot, q, x)[0]  # (n+1, 4, 4), frames 0..n
     params = (robot.nominal_parameters + x).reshape(4, n)  # rows alpha, a, d, theta

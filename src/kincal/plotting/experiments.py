@@ -12,10 +12,6 @@ from kincal.plotting.style import figure
 PANELS = (("alpha", "Δα", "rad"), ("a", "Δa", "mm"), ("d", "Δd", "mm"), ("theta", "Δθ", "rad"))
 
 
-def _letter(name: str) -> str:
-    return name.rstrip("0123456789")
-
-
 def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measurements", fig=None):
     """Figure 23: the identified deviations over the measurements, EKF then EKF+PF.
 
@@ -47,7 +43,7 @@ def plot_deviation_histories(ekf, pf, truth, names, *, pf_axis: str = "measureme
     x_pf = k1 + np.arange(1, k2 + 1)
     n_joints = 0
     for ax, (letter, title, unit) in zip(axes, PANELS):
-        columns = [j for j, n in enumerate(names) if _letter(n) == letter]
+        columns = [j for j, n in enumerate(names) if n.rstrip("0123456789") == letter]
         n_joints = max(n_joints, len(columns))
         for c, j in enumerate(columns):
             colour = f"C{c}"

@@ -90,11 +90,6 @@ def number(value, digits: int = 4, *, decimals: int | None = None) -> str:
     return str(value)
 
 
-def _missing(frame) -> bool:
-    return bool(frame.map(lambda v: v is None or (isinstance(v, float) and math.isnan(v))).to_numpy().any()) \
-        if isinstance(frame, pd.DataFrame) else False
-
-
 class Tables:
     """Several tables shown one under the other (a wide table split by :func:`readable`)."""
 
@@ -155,7 +150,7 @@ def readable(frame, *, digits: int = 4, decimals: int | None = None, caption: st
     if text_columns:
         styler = styler.set_properties(subset=text_columns, **{"text-align": "left", "white-space": "normal",
                                                                "min-width": "6em"})  # text wraps, numbers do not
-    if _missing(frame):
+    if frame.map(lambda v: v is None or (isinstance(v, float) and math.isnan(v))).to_numpy().any():
         caption = f"{caption + ' ' if caption else ''}({MISSING}: {missing or 'not applicable'})"
     if caption:
         styler = styler.set_caption(caption)

@@ -216,16 +216,12 @@ def claim_all_identified(main, n_params: int = 24) -> dict:
     return {"verdict": result, "measured": text + ".", "outcomes": {}}
 
 
-def _pose_medians(poses, label, value, truth):
-    sel = poses[(poses["label"] == label) & (poses["truth"] == truth) & (poses["status"] == "ok")]
-    return sel.groupby("n_identification")[value].median().sort_index()
-
-
 def claim_eight_suffice(poses, *, reference: str = "lm", factor: float = 2.0) -> dict:
     """Eight measurements suffice: at n = 8, full attainable rank and Δe within ``factor`` of the largest n."""
     outcomes, texts = {}, []
     for truth in dict.fromkeys(poses["truth"]):
-        med = _pose_medians(poses, reference, "val_rms_vs_truth_mm", truth)
+        sel = poses[(poses["label"] == reference) & (poses["truth"] == truth) & (poses["status"] == "ok")]
+        med = sel.groupby("n_identification")["val_rms_vs_truth_mm"].median().sort_index()
         ranks = poses[poses["truth"] == truth].groupby("n_identification")["rank"].min()
         if 8 not in med.index or len(med) < 2:
             outcomes[truth] = "too few"

@@ -292,7 +292,8 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             results = (trial_function(spec) for spec in todo)
         else:  # tasks of whole campaigns: each is simulated once, in one worker
             task = functools.partial(run_trial_batch, trial_function)
-            client = _dask_client()
+            backend, _ = get_active_backend()  # joblib's parallel_backend("dask"): run on its client's workers
+            client = getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
             workers = (os.cpu_count() if n_jobs == -1 else int(n_jobs)) if client is None else \
                 max(1, sum(w["nthreads"] for w in client.scheduler_info()["workers"].values()))
             executor = None if client is None else client.get_executor(pure=False)
@@ -362,12 +363,6 @@ def trial_batches(specs: list, workers: int) -> list[list]:
 def run_trial_batch(function: Callable[[TrialSpec], dict], specs: list) -> list[dict]:
     """Run ``function`` on every spec of one task, in order: their records."""
     return [function(spec) for spec in specs]
-
-
-def _dask_client():
-    """The Dask client of joblib's active ``parallel_backend("dask")``, or None."""
-    backend, _ = get_active_backend()
-    return getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
 
 
 def records_to_frame(records: list[dict]):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -94,19 +95,13 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
 
         if dask_local is not None:
             logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
-            cluster = local_cluster(dask_local)
         else:
             logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
-            cluster = None
-        try:
-            with Client(cluster or dask_scheduler) as client:
-                workers = len(client.scheduler_info()["workers"])
-                logger.info("%d Dask workers", workers)
-                with parallel_backend("dask"):
-                    out = run_design(sub_studies, n_jobs=-1, **options)
-        finally:
-            if cluster is not None:
-                cluster.close()
+        with (local_cluster(dask_local) if dask_local is not None else contextlib.nullcontext()) as cluster, \
+                Client(cluster or dask_scheduler) as client, parallel_backend("dask"):
+            workers = len(client.scheduler_info()["workers"])
+            logger.info("%d Dask workers", workers)
+            out = run_design(sub_studies, n_jobs=-1, **options)
         backend = f"dask ({dask_scheduler or 'local cluster'})"
     else:
         workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
