@@ -23,15 +23,24 @@ __all__ = ["ABOVE_FLOOR_RATIO", "CLAIM_IMPROVES_RATIO", "CLAIM_WORSE_RATIO", "EK
            "CAMPAIGN_PARAMETERS", "PAGE_TITLE", "THRESHOLDS", "Z_WITHIN", "conclusions", "page_values",
            "thresholds_table"]
 
-# The thresholds that pick the chapter's sentences: what each means and why its value, THRESHOLDS below.
+# The thresholds that pick the chapter's sentences; why each value: THRESHOLDS below (shown in the book).
+#: EKF+PF validation RMS below this × the EKF's: the particle filter improves on the EKF.
 CLAIM_IMPROVES_RATIO = 0.95
+#: EKF+PF validation RMS above this × the EKF's: it makes the EKF worse (between the two: unchanged).
 CLAIM_WORSE_RATIO = 1.05
+#: EKF validation RMS below this × the nominal model's: the EKF improves on the nominal model.
 EKF_IMPROVES_RATIO = 0.95
+#: Best validation RMS below this × the noise floor: the best method is at the floor.
 ABOVE_FLOOR_RATIO = 1.5
+#: Largest |estimate − truth| / σ over the well-identified directions below this: within its uncertainty.
 Z_WITHIN = 4.0
+#: Largest true length deviation beyond this many prior σ: the memoir's prior is too narrow.
 PRIOR_TOO_NARROW_SIGMAS = 5.0
+#: Median linearisation error above this × the tracker σ: the linearisation at nominal matters.
 LINEARISATION_NOISE_RATIO = 3.0
+#: Largest length difference [mm] from the published EKF column for it to count as reproduced.
 REPRODUCED_MAX_MM = 0.05
+#: Largest angle difference [rad] from the published EKF column for it to count as reproduced.
 REPRODUCED_MAX_RAD = 0.005
 
 #: Every threshold: name, value, meaning, why that value (for :func:`thresholds_table` and the book).

@@ -224,38 +224,36 @@ def _check(values: dict, **checks) -> None:
             check(name, values[name])
 
 
-def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_min=0.001, scale_max=3.0,
-                 n_scales=15, angle_sigma_rad=0.001, length_sigma_mm=0.1, noise_sigma_mm=0.01) -> None:
+def dh_modelling(**values) -> None:
     """Validator of ``notebooks/01_dh_modelling``."""
-    _check(locals(), seed=_SEED, n_workspace_samples=_count(1, LIMITS["samples"]),
+    _check(values, seed=_SEED, n_workspace_samples=_count(1, LIMITS["samples"]),
            pose_deg=_vector(6, -720.0, 720.0, "joint angles in degrees", first=1),
            scale_min=_real(0.0, 1e3, low_open=True), scale_max=_real(0.0, 1e3, low_open=True))
-    if not scale_min < scale_max:
-        raise InputError(f"scale_min must be below scale_max, got {float(scale_min)!r} and {float(scale_max)!r}")
-    _check(locals(), n_scales=_count(2, LIMITS["scales"]), angle_sigma_rad=_real(0.0, 1.0),
+    low, high = values["scale_min"], values["scale_max"]
+    if not low < high:
+        raise InputError(f"scale_min must be below scale_max, got {float(low)!r} and {float(high)!r}")
+    _check(values, n_scales=_count(2, LIMITS["scales"]), angle_sigma_rad=_real(0.0, 1.0),
            length_sigma_mm=_real(0.0, 1e3), noise_sigma_mm=_real(0.0, 1e3))
 
 
-def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
+def kalman_filters(**values) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
-    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA)
-    _methods("methods", methods)
+    _check(values, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA,
+           methods=_methods)
 
 
-def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
-                     noise="gaussian:0.01", smc_ekf_method="ekf", toy_steps=200) -> None:
+def particle_filters(**values) -> None:
     """Validator of ``notebooks/03_particle_filters``."""
     from kincal.simulation.truth import TRUTH_PRESETS
 
-    _check(locals(), seed=_SEED, n_particles=_PARTICLES, n_particles_smc=_PARTICLES,
+    _check(values, seed=_SEED, n_particles=_PARTICLES, n_particles_smc=_PARTICLES,
            n_identification=_count(8, 10_000), truth=_choice(TRUTH_PRESETS), noise=noise_spec,
            smc_ekf_method=_choice(("ekf", "ekf-memoir")), toy_steps=_count(1, LIMITS["steps"]))
 
 
-def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise="gaussian:0.01",
-                   coverage="large") -> None:
+def rs10n_campaign(**values) -> None:
     """Validator of ``notebooks/04_rs10n_campaign``."""
-    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise=noise_spec,
+    _check(values, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise=noise_spec,
            coverage=_choice(("small", "large", "full")))
 
 
@@ -270,19 +268,18 @@ def rs10n_experiments(**parameters) -> None:
            smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"))  # check_parameters checks the methods
 
 
-def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
-                    index="O1", selection_method="exchange", n_compare=24, n_random_sets=30,
-                    estimators=("lm",), methods=("lm",), noise_std=0.01) -> None:
+def identifiability(**values) -> None:
     """Validator of ``notebooks/05_identifiability``."""
     from kincal.analysis.observability import CRITERIA
 
-    _check(locals(), seed=_SEED, n_candidates=_count(24, LIMITS["poses"]), n_validation=_VALIDATION)
+    _check(values, seed=_SEED, n_candidates=_count(24, LIMITS["poses"]), n_validation=_VALIDATION)
+    pose_counts, n_candidates = values["pose_counts"], values["n_candidates"]
     if not isinstance(pose_counts, (list, tuple)) or not pose_counts or len(pose_counts) > LIMITS["scales"]:
         raise InputError(f"pose_counts must be a non-empty list of at most {LIMITS['scales']} pose counts, "
                          f"got {pose_counts!r}")
     for i, count in enumerate(pose_counts):
         check_integer(f"pose_counts[{i}]", count, 1, n_candidates)
-    _check(locals(), n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
+    _check(values, n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
            selection_method=_choice(("greedy", "exchange")), n_compare=_count(1, n_candidates),
            n_random_sets=_REPEATS, estimators=_methods, methods=_methods, noise_std=_SIGMA)
 
