@@ -13,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from kincal import __version__
-from kincal.io.files import atomic_open, atomic_write
+from kincal.io.files import atomic_write
 from kincal.study import claims, summary
 from kincal.study.design import SIZES, all_trials, design, run_design
 from kincal.study.fingerprint import code_fingerprint
@@ -152,16 +152,11 @@ def write_outputs(results: dict, out) -> dict:
     if poses is not None and len(poses):
         tables["poses"] = summary.pose_table(poses)
     results["claims"] = tables["claims"]
-    written = {}
-    for name, table in tables.items():
-        path = out / f"{name}.csv"
-        with atomic_open(path, newline="") as handle:
-            table.to_csv(handle, index=name not in ("trials", "claims"), lineterminator="\n")
-        written[name] = path
+    written = {name: atomic_write(out / f"{name}.csv", table.to_csv(index=name not in ("trials", "claims"),
+                                                                   lineterminator="\n"))
+               for name, table in tables.items()}
     if "timing" in results:
-        path = out / "timing.json"
-        atomic_write(path, json.dumps(results["timing"], indent=2) + "\n")
-        written["timing"] = path
+        written["timing"] = atomic_write(out / "timing.json", json.dumps(results["timing"], indent=2) + "\n")
     figures = {"floor_ratio": splot.plot_floor_ratios(main), "run_time": splot.plot_run_times(results["all"])}
     if poses is not None and len(poses):
         figures["pose_counts"] = splot.plot_pose_counts(poses)
