@@ -153,8 +153,7 @@ def options_json(options: dict) -> str:
     return json.dumps(_canonical(dict(options or {})), sort_keys=True, separators=(",", ":"))
 
 
-def trial(noise: str, truth: str, label: str, *, seed: int = 0, options: dict | None = None,
-          variants: dict | None = None, **fields) -> TrialSpec:
+def trial(noise: str, truth: str, label: str, *, seed: int = 0, options: dict | None = None, **fields) -> TrialSpec:
     """A :class:`TrialSpec` for a named variant, with extra options merged in.
 
     Parameters
@@ -163,19 +162,16 @@ def trial(noise: str, truth: str, label: str, *, seed: int = 0, options: dict | 
         Noise spec or a key of :data:`NOISE_MODELS`.
     truth : str
     label : str
-        A key of ``variants`` (default :data:`VARIANTS`).
+        A key of :data:`VARIANTS`.
     seed : int
     options : dict, optional
         Options added to (overriding) the variant's.
-    variants : dict, optional
-        label -> (method, options).
     **fields
         Other :class:`TrialSpec` fields (n_identification, start...).
     """
-    variants = VARIANTS if variants is None else variants
-    if label not in variants:
-        raise ValueError(f"unknown method variant {label!r}; known: {', '.join(variants)}")
-    method, base = variants[label]
+    if label not in VARIANTS:
+        raise ValueError(f"unknown method variant {label!r}; known: {', '.join(VARIANTS)}")
+    method, base = VARIANTS[label]
     merged = {**base, **(options or {})}
     return TrialSpec(noise=NOISE_MODELS.get(noise, noise), truth=truth, label=label, method=method,
                      options=options_json(merged), seed=int(seed), **fields)
