@@ -1,17 +1,13 @@
 """The memoir's RS10N experiments (Chapter III.7), re-run: Table 3 and Figures 23–24.
 
-:func:`~kincal.experiments.run.run_experiment` does what the memoir's Schémas 2 and 3 describe —
-simulate a 100-pose campaign, identify the DH deviations with the memoir's EKF (``"ekf-memoir"``),
-run the particle filter from the EKF result (``"ekf+pf"``) — and, on the same data, the
-comparison methods, all through :func:`kincal.calibration.calibrate`.  It returns an
+:func:`~kincal.experiments.run.run_experiment` simulates the memoir's campaign (Schémas 2 and 3;
+the default seed gives the canonical ``data/campaigns/rs10n-memoir``), identifies it with the
+memoir's EKF (``"ekf-memoir"``), the particle filter after it (``"ekf+pf"``) and the comparison
+methods, all through :func:`kincal.calibration.calibrate`, each on its own random stream
+(:func:`~kincal.experiments.methods.method_rng`: adding a method changes no other), and returns an
 :class:`~kincal.experiments.result.ExperimentResult`; :func:`~kincal.experiments.outputs.write_outputs`
-writes its tables, ``metrics.json`` and figures, never over another run's results.
-
-The campaign is :func:`~kincal.simulation.simulate_campaign` with ``rng=seed`` (the default seed
-gives the canonical ``data/campaigns/rs10n-memoir``); each method has its own stream
-``SeedSequence(seed, spawn_key=(1000, crc32(label)))``, so adding a method changes no other.
-Chapter 5's analyses are in ``pose_count`` and ``null_space``, chapter 3's particle comparison
-in ``particle_comparison``.
+writes its tables, ``metrics.json`` and figures, never over another run's results.  Chapter 5's
+analyses are in ``pose_count`` and ``null_space``, chapter 3's in ``particle_comparison``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,4 @@
-"""Running the memoir's experiments: simulate the campaign, call every method, measure Δe.
-
-Random streams and the one entry point of the methods: see :mod:`kincal.experiments`.
-"""
+"""Running the memoir's experiments: simulate the campaign, call every method, measure Δe (:mod:`kincal.experiments`)."""
 
 from __future__ import annotations
 

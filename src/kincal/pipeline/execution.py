@@ -1,14 +1,10 @@
 """Execute notebooks with papermill, one after the other or several at once (``--jobs N``).
 
-Each notebook runs with its own kernel, on local sockets (:func:`kernel_config`), importing
-this kincal.  With ``jobs > 1`` each one runs in a fresh worker process (``spawn``) that calls
-:func:`execute_notebook` exactly as a one-at-a-time run does, so the executed notebooks and
-their results are the same; their kernels run the numerical libraries on one thread each
-(:data:`THREAD_VARIABLES`, unless the user set them).  A notebook that fails does not stop the
-others.  An interruption (Ctrl-C, SIGTERM: :class:`kincal.errors.Terminated`) stops every worker
-before it propagates: a worker turns SIGTERM into an exception, so papermill shuts its kernel
-down, and is killed after :data:`STOP_SECONDS`.  A worker whose parent disappears (even killed
-with SIGKILL) stops itself the same way within a second.
+Each notebook runs with its own kernel, on local sockets (:func:`kernel_config`), importing this
+kincal.  With ``jobs > 1`` each runs in a fresh worker process that calls :func:`execute_notebook`
+exactly as a one-at-a-time run does, so the results are the same.  A notebook that fails does not
+stop the others; an interruption (Ctrl-C, SIGTERM) stops every worker, each shutting its kernel
+down (:data:`STOP_SECONDS`), before it propagates, and a worker whose parent dies stops itself.
 """
 
 from __future__ import annotations

@@ -1,9 +1,9 @@
-"""Monte Carlo study of the identification methods (issue 9, items 3–4).
+"""Monte Carlo study of the identification methods.
 
 - :mod:`kincal.study.spec` — what a trial is (:class:`TrialSpec`), its key and seeds;
 - :mod:`kincal.study.trial` — :func:`run_trial`: simulate, calibrate, measure;
 - :mod:`kincal.study.engine` — :func:`run_study`: parallel (joblib, Dask), cached, resumable;
-- :mod:`kincal.study.design` — the study grids at sizes ``ci`` and ``full``;
+- :mod:`kincal.study.design` — the study grids at sizes ``ci``, ``book`` and ``full``;
 - :mod:`kincal.study.summary` — tables;
 - :mod:`kincal.study.claims` — the memoir's claims tested with explicit decision rules.
 """
