@@ -213,14 +213,9 @@ class _StudyProgress:
         self.done = self.failed = 0
         self.start = time.perf_counter()
         logger.info("study: %d trials, %d from the cache, %d to run", self.total, self.cached, self.todo)
-        if stream is False:
-            file, disable = sys.stderr, True
-        elif stream is None:
-            file, disable = sys.stderr, None  # tqdm: off when the stream is not a terminal
-        else:
-            file, disable = stream, False
-        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=file,
-                        disable=disable, dynamic_ncols=True)
+        # stream None: a bar only when stderr is a terminal (tqdm's disable=None); False: none; a file: always
+        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=stream or sys.stderr,
+                        disable=None if stream is None else stream is False, dynamic_ncols=True)
 
     @property
     def todo(self) -> int:
