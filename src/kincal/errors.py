@@ -26,6 +26,11 @@ class Terminated(KeyboardInterrupt):
     """Raised in the main thread when the process receives SIGTERM (exit code 143)."""
 
 
+def raise_terminated(signum, frame):
+    """The SIGTERM handler that raises :class:`Terminated`, so SIGTERM unwinds like Ctrl-C."""
+    raise Terminated
+
+
 def check_integer(name: str, value, low: int | None = None, high: int | None = None) -> int:
     """``value`` as an int in ``[low, high]``; a named :class:`InputError` otherwise.
 

@@ -23,7 +23,7 @@ from kincal import __version__
 from kincal.cli.arguments import (EXIT_ALARM, EXIT_CHECK_FAILED, EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK,
                                   EXIT_TERMINATED, EXIT_USAGE, OUTPUTS_HELP, CommandError, exit_codes_help,
                                   join_negative_values)
-from kincal.errors import InputError, Terminated
+from kincal.errors import InputError, Terminated, raise_terminated
 from kincal.progress import report_progress, tqdm_progress
 
 #: Subcommand modules, in the order ``kincal --help`` lists them.
@@ -71,10 +71,6 @@ class _CommandHandler(logging.StreamHandler):
         return f"{self.command}: {level}{super().format(record)}"
 
 
-def _terminate(signum, frame):
-    raise Terminated
-
-
 def main(argv=None) -> int:
     """Entry point of the ``kincal`` script; returns the exit code."""
     parser = build_parser()
@@ -92,7 +88,7 @@ def main(argv=None) -> int:
     logger.addHandler(handler)
     logger.setLevel(logging.WARNING if quiet else logging.DEBUG if args.verbose else logging.INFO)
     try:  # SIGTERM unwinds like Ctrl-C: staged folders are cleaned up, workers stopped
-        previous = signal.signal(signal.SIGTERM, _terminate)
+        previous = signal.signal(signal.SIGTERM, raise_terminated)
     except ValueError:  # not the main thread (tests): leave SIGTERM alone
         previous = None
     try:

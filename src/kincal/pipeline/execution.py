@@ -25,7 +25,7 @@ from pathlib import Path
 import papermill
 from traitlets.config import Config
 
-from kincal.errors import Terminated, check_integer
+from kincal.errors import check_integer, raise_terminated
 from kincal.pipeline.parameters import notebook_parameters
 from kincal.pipeline.plan import NotebookRun, PipelineError
 from kincal.workers import watch_parent
@@ -218,13 +218,9 @@ def _stop(processes) -> None:
             process.join()
 
 
-def _raise_terminated(signum, frame):
-    raise Terminated
-
-
 def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
     """Worker process: execute one notebook, send None or the failure's message."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGTERM, raise_terminated)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # a signal held back arrives here

@@ -40,7 +40,7 @@ ALPHA = 0.05
 PAIR_KEYS = ("truth", "noise", "seed", "n_identification", "n_validation", "coverage", "robot")
 
 
-def compare(a, b, *, alpha: float = ALPHA) -> dict:
+def compare(a, b, *, alpha: float = ALPHA, n_boot: int = 2000, seed: int = 0) -> dict:
     """Paired comparison of a positive metric, lower is better (see module notes).
 
     Parameters
@@ -48,6 +48,10 @@ def compare(a, b, *, alpha: float = ALPHA) -> dict:
     a, b : array_like, shape (n,)
         Paired values (e.g. validation RMS [mm] of two methods on the same campaigns).
     alpha : float
+    n_boot : int
+        Bootstrap resamples of the median ratio (percentile method, :func:`scipy.stats.bootstrap`).
+    seed : int
+        Seed of the bootstrap's :func:`numpy.random.default_rng`.
 
     Returns
     -------
@@ -68,8 +72,8 @@ def compare(a, b, *, alpha: float = ALPHA) -> dict:
     if n == 1:  # every resample is the one pair
         out["ci"] = (out["median_ratio"],) * 2
     else:
-        interval = bootstrap((log_ratio,), np.median, n_resamples=2000, method="percentile",  # seeded: reproducible
-                             confidence_level=0.95, vectorized=True, rng=np.random.default_rng(0))
+        interval = bootstrap((log_ratio,), np.median, n_resamples=n_boot, method="percentile",
+                             confidence_level=0.95, vectorized=True, rng=np.random.default_rng(seed))
         low, high = interval.confidence_interval
         out["ci"] = (float(np.exp(low)), float(np.exp(high)))
     lower, higher = int(np.sum(a < b)), int(np.sum(a > b))
