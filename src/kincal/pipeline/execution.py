@@ -1,14 +1,10 @@
 """Execute notebooks with papermill, one after the other or several at once (``--jobs N``).
 
-Each notebook runs with its own kernel, on local sockets (:func:`kernel_config`), importing
-this kincal.  With ``jobs > 1`` each one runs in a fresh worker process (``spawn``) that calls
-:func:`execute_notebook` exactly as a one-at-a-time run does, so the executed notebooks and
-their results are the same; their kernels run the numerical libraries on one thread each
-(:data:`THREAD_VARIABLES`, unless the user set them).  A notebook that fails does not stop the
-others.  An interruption (Ctrl-C, SIGTERM: :class:`kincal.errors.Terminated`) stops every worker
-before it propagates: a worker turns SIGTERM into an exception, so papermill shuts its kernel
-down, and is killed after :data:`STOP_SECONDS`.  A worker whose parent disappears (even killed
-with SIGKILL) stops itself the same way within a second.
+Each notebook runs with its own kernel, on local sockets (:func:`kernel_config`), importing this
+kincal.  With ``jobs > 1`` each runs in a fresh worker process that calls :func:`execute_notebook`
+exactly as a one-at-a-time run does, so the results are the same.  A notebook that fails does not
+stop the others; an interruption (Ctrl-C, SIGTERM) stops every worker, each shutting its kernel
+down (:data:`STOP_SECONDS`), before it propagates, and a worker whose parent dies stops itself.
 """
 
 from __future__ import annotations
@@ -29,7 +25,7 @@ from pathlib import Path
 import papermill
 from traitlets.config import Config
 
-from kincal.errors import Terminated, check_integer
+from kincal.errors import check_integer, raise_terminated
 from kincal.pipeline.parameters import notebook_parameters
 from kincal.pipeline.plan import NotebookRun, PipelineError
 from kincal.workers import watch_parent
@@ -222,21 +218,14 @@ def _stop(processes) -> None:
             process.join()
 
 
-def _raise_terminated(signum, frame):
-    raise Terminated
-
-
-def _terminate_self() -> None:
-    os.kill(os.getpid(), signal.SIGTERM)  # papermill shuts the kernel down, then the worker leaves
-
-
 def _worker(run, parameters, run_dir: str, quiet: bool, parent_pid: int, send) -> None:
     """Worker process: execute one notebook, send None or the failure's message."""
-    signal.signal(signal.SIGTERM, _raise_terminated)
+    signal.signal(signal.SIGTERM, raise_terminated)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)  # a signal held back arrives here
-        watch_parent(parent_pid, _terminate_self)
+        # orphaned: SIGTERM to itself, so that papermill shuts the kernel down before the worker leaves
+        watch_parent(parent_pid, lambda: os.kill(os.getpid(), signal.SIGTERM))
         for name in THREAD_VARIABLES:  # the kernel inherits them; a user's own setting is kept
             os.environ.setdefault(name, "1")
         execute_notebook(run, parameters, Path(run_dir), quiet=quiet)

@@ -1,16 +1,11 @@
 """What a notebook accepts, checked before anything runs: declared names, types, paths and bounds.
 
-:func:`check_run` merges a run's parameters with the defaults of the notebook's ``parameters``
-cell, refuses an undeclared name, a type unlike the default's and ``output_dir`` (the pipeline
-sets it), then calls the validator the notebook names in its metadata (``"kincal": {"validator":
-"module:function"}``), with every parameter but ``output_dir``: a bad value is refused at once,
-naming it, instead of failing in the kernel after minutes.  Parameters whose name ends in
-``_dir``, ``_path`` or ``_file`` are paths, taken from the current folder like ``--out``.
-
-The chapter validators below bound every count (whole numbers between a minimum that keeps the
-problem defined and :data:`LIMITS`), every real (finite, in range), every name and noise spec.
-They import their chapter's own checks when called: checking one notebook does not load what
-every other chapter needs (calibration methods, the experiments, the study).
+:func:`check_run` checks a run's parameters against the notebook's ``parameters`` cell, then calls
+the validator its metadata names (``"kincal": {"validator": "module:function"}``, :data:`VALIDATORS`),
+so a bad value is refused at once, naming it, not in the kernel after minutes.  Parameters whose
+name ends in ``_dir``, ``_path`` or ``_file`` are paths, taken from the current folder like ``--out``.
+The chapter validators below bound every count (:data:`LIMITS`), real, name and noise spec; they
+import their chapter's own checks when called, so checking one notebook loads only what it needs.
 """
 
 from __future__ import annotations
@@ -151,33 +146,41 @@ LIMITS = {"poses": 100_000, "particles": 100_000, "samples": 1_000_000, "steps":
           "scales": 200, "workers": 256}
 
 
-def real(name: str, value, low: float, high: float, *, low_open: bool = False) -> float:
-    """``value`` as a finite float in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{name} must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or (value <= low if low_open else value < low) or value > high:
-        raise InputError(f"{name} must be a finite number in {'(' if low_open else '['}{low:g}, {high:g}], "
-                         f"got {value!r}")
-    return value
+# One check per kind of parameter: ``check(name, value)`` raises an InputError naming it.
+
+def _count(low: int, high: int | None = None):
+    return lambda name, value: check_integer(name, value, low, high)
 
 
-def choice(name: str, value, allowed) -> str:
-    """``value`` if it is one of ``allowed``."""
-    if not isinstance(value, str) or value not in allowed:
-        raise InputError(f"{name} must be one of {', '.join(map(str, allowed))}, got {value!r}")
-    return value
+def _real(low: float, high: float, *, low_open: bool = False):
+    """A finite number in ``[low, high]`` (``(low, high]`` with ``low_open``)."""
+    def check(name, value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise InputError(f"{name} must be a number, got {value!r}")
+        if not math.isfinite(value) or (value <= low if low_open else value < low) or value > high:
+            raise InputError(f"{name} must be a finite number in {'(' if low_open else '['}{low:g}, {high:g}], "
+                             f"got {float(value)!r}")
+    return check
 
 
-def names(name: str, value, allowed, *, minimum: int = 1) -> list:
-    """A list of distinct strings, each one of ``allowed``."""
-    if not isinstance(value, (list, tuple)) or len(value) < minimum:
-        raise InputError(f"{name} must be a list of at least {minimum} of: {', '.join(allowed)}; got {value!r}")
+def _choice(allowed):
+    def check(name, value):
+        if not isinstance(value, str) or value not in allowed:
+            raise InputError(f"{name} must be one of {', '.join(map(str, allowed))}, got {value!r}")
+    return check
+
+
+def _methods(name, value):
+    """A non-empty list of distinct registered calibration methods."""
+    from kincal.calibration import available_methods
+
+    allowed = available_methods()
+    if not isinstance(value, (list, tuple)) or not value:
+        raise InputError(f"{name} must be a list of at least 1 of: {', '.join(allowed)}; got {value!r}")
     for item in value:
-        choice(f"{name} entry", item, allowed)
+        _choice(allowed)(f"{name} entry", item)
     if len(set(value)) != len(value):
         raise InputError(f"{name} has a repeated entry: {value!r}")
-    return list(value)
 
 
 def noise_spec(name: str, value) -> str:
@@ -201,41 +204,17 @@ def noise_spec(name: str, value) -> str:
     return spec
 
 
-def _methods() -> list[str]:
-    from kincal.calibration import available_methods
-
-    return available_methods()
-
-
-# One check per kind of parameter: ``check(name, value)`` raises an InputError naming it.
-
-def _count(low: int, high: int | None = None):
-    return lambda name, value: check_integer(name, value, low, high)
-
-
-def _real(low: float, high: float, *, low_open: bool = False):
-    return lambda name, value: real(name, value, low, high, low_open=low_open)
-
-
-def _choice(allowed):
-    return lambda name, value: choice(name, value, allowed)
-
-
 def _vector(n: int, low: float, high: float, what: str, *, first: int = 0):
     def check(name, value):
         if not isinstance(value, (list, tuple)) or len(value) != n:
             raise InputError(f"{name} must be a list of {n} {what}, got {value!r}")
         for i, item in enumerate(value, start=first):
-            real(f"{name}[{i}]", item, low, high)
+            _real(low, high)(f"{name}[{i}]", item)
     return check
 
 
 _SEED, _IDENTIFICATION, _VALIDATION = _count(0, 2**63 - 1), _count(8, LIMITS["poses"]), _count(1, LIMITS["poses"])
 _PARTICLES, _REPEATS, _SIGMA = _count(10, LIMITS["particles"]), _count(1, LIMITS["repeats"]), _real(0.0, 1e3, low_open=True)
-
-
-def _methods_of(minimum: int = 1):
-    return lambda name, value: names(name, value, _methods(), minimum=minimum)
 
 
 def _check(values: dict, **checks) -> None:
@@ -245,38 +224,36 @@ def _check(values: dict, **checks) -> None:
             check(name, values[name])
 
 
-def dh_modelling(seed=2018, n_workspace_samples=20000, pose_deg=(0,) * 6, scale_min=0.001, scale_max=3.0,
-                 n_scales=15, angle_sigma_rad=0.001, length_sigma_mm=0.1, noise_sigma_mm=0.01) -> None:
+def dh_modelling(**values) -> None:
     """Validator of ``notebooks/01_dh_modelling``."""
-    _check(locals(), seed=_SEED, n_workspace_samples=_count(1, LIMITS["samples"]),
+    _check(values, seed=_SEED, n_workspace_samples=_count(1, LIMITS["samples"]),
            pose_deg=_vector(6, -720.0, 720.0, "joint angles in degrees", first=1),
            scale_min=_real(0.0, 1e3, low_open=True), scale_max=_real(0.0, 1e3, low_open=True))
-    if not scale_min < scale_max:
-        raise InputError(f"scale_min must be below scale_max, got {float(scale_min)!r} and {float(scale_max)!r}")
-    _check(locals(), n_scales=_count(2, LIMITS["scales"]), angle_sigma_rad=_real(0.0, 1.0),
+    low, high = values["scale_min"], values["scale_max"]
+    if not low < high:
+        raise InputError(f"scale_min must be below scale_max, got {float(low)!r} and {float(high)!r}")
+    _check(values, n_scales=_count(2, LIMITS["scales"]), angle_sigma_rad=_real(0.0, 1.0),
            length_sigma_mm=_real(0.0, 1e3), noise_sigma_mm=_real(0.0, 1e3))
 
 
-def kalman_filters(seed=0, n_identification=100, n_validation=100, noise_sigma=0.01, methods=("lm",)) -> None:
+def kalman_filters(**values) -> None:
     """Validator of ``notebooks/02_kalman_filters``."""
-    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA)
-    _methods_of()("methods", methods)
+    _check(values, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise_sigma=_SIGMA,
+           methods=_methods)
 
 
-def particle_filters(seed=2018, n_particles=1000, n_particles_smc=500, n_identification=100, truth="realistic",
-                     noise="gaussian:0.01", smc_ekf_method="ekf", toy_steps=200) -> None:
+def particle_filters(**values) -> None:
     """Validator of ``notebooks/03_particle_filters``."""
     from kincal.simulation.truth import TRUTH_PRESETS
 
-    _check(locals(), seed=_SEED, n_particles=_PARTICLES, n_particles_smc=_PARTICLES,
+    _check(values, seed=_SEED, n_particles=_PARTICLES, n_particles_smc=_PARTICLES,
            n_identification=_count(8, 10_000), truth=_choice(TRUTH_PRESETS), noise=noise_spec,
            smc_ekf_method=_choice(("ekf", "ekf-memoir")), toy_steps=_count(1, LIMITS["steps"]))
 
 
-def rs10n_campaign(seed=20240601, n_identification=100, n_validation=100, noise="gaussian:0.01",
-                   coverage="large") -> None:
+def rs10n_campaign(**values) -> None:
     """Validator of ``notebooks/04_rs10n_campaign``."""
-    _check(locals(), seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise=noise_spec,
+    _check(values, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION, noise=noise_spec,
            coverage=_choice(("small", "large", "full")))
 
 
@@ -288,24 +265,23 @@ def rs10n_experiments(**parameters) -> None:
     _check(parameters, seed=_SEED, n_identification=_IDENTIFICATION, n_validation=_VALIDATION,
            n_particles=_PARTICLES, smc_particles=_PARTICLES, ekf_p0=_real(0.0, 1e6, low_open=True),
            ekf_q=_real(0.0, 1e6), ekf_r=_real(0.0, 1e6, low_open=True), noise=noise_spec,
-           smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"), methods=_methods_of(minimum=0))
+           smr_offset_mm=_vector(3, -1e4, 1e4, "numbers [mm]"))  # check_parameters checks the methods
 
 
-def identifiability(seed=20240609, n_candidates=2000, n_validation=300, pose_counts=(6,), n_repeats=8,
-                    index="O1", selection_method="exchange", n_compare=24, n_random_sets=30,
-                    estimators=("lm",), methods=("lm",), noise_std=0.01) -> None:
+def identifiability(**values) -> None:
     """Validator of ``notebooks/05_identifiability``."""
     from kincal.analysis.observability import CRITERIA
 
-    _check(locals(), seed=_SEED, n_candidates=_count(24, LIMITS["poses"]), n_validation=_VALIDATION)
+    _check(values, seed=_SEED, n_candidates=_count(24, LIMITS["poses"]), n_validation=_VALIDATION)
+    pose_counts, n_candidates = values["pose_counts"], values["n_candidates"]
     if not isinstance(pose_counts, (list, tuple)) or not pose_counts or len(pose_counts) > LIMITS["scales"]:
         raise InputError(f"pose_counts must be a non-empty list of at most {LIMITS['scales']} pose counts, "
                          f"got {pose_counts!r}")
     for i, count in enumerate(pose_counts):
         check_integer(f"pose_counts[{i}]", count, 1, n_candidates)
-    _check(locals(), n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
+    _check(values, n_repeats=_REPEATS, index=_choice(tuple(CRITERIA)),
            selection_method=_choice(("greedy", "exchange")), n_compare=_count(1, n_candidates),
-           n_random_sets=_REPEATS, estimators=_methods_of(), methods=_methods_of(), noise_std=_SIGMA)
+           n_random_sets=_REPEATS, estimators=_methods, methods=_methods, noise_std=_SIGMA)
 
 
 def monte_carlo(size="ci", seeds=None, seed=0, n_jobs=1, cache_dir=None, full_size_dir=None) -> None:

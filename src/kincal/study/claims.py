@@ -162,9 +162,7 @@ def _median(frame, label, value="ratio_vs_truth", where=None):
     return float(np.median(values)) if len(values) else float("nan")
 
 
-# ---------------------------------------------------------------------------
-# The claims
-# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------- the claims
 
 
 def claim_ekf_improves(main, *, alpha=ALPHA) -> dict:
@@ -218,16 +216,12 @@ def claim_all_identified(main, n_params: int = 24) -> dict:
     return {"verdict": result, "measured": text + ".", "outcomes": {}}
 
 
-def _pose_medians(poses, label, value, truth):
-    sel = poses[(poses["label"] == label) & (poses["truth"] == truth) & (poses["status"] == "ok")]
-    return sel.groupby("n_identification")[value].median().sort_index()
-
-
 def claim_eight_suffice(poses, *, reference: str = "lm", factor: float = 2.0) -> dict:
     """Eight measurements suffice: at n = 8, full attainable rank and Δe within ``factor`` of the largest n."""
     outcomes, texts = {}, []
     for truth in dict.fromkeys(poses["truth"]):
-        med = _pose_medians(poses, reference, "val_rms_vs_truth_mm", truth)
+        sel = poses[(poses["label"] == reference) & (poses["truth"] == truth) & (poses["status"] == "ok")]
+        med = sel.groupby("n_identification")["val_rms_vs_truth_mm"].median().sort_index()
         ranks = poses[poses["truth"] == truth].groupby("n_identification")["rank"].min()
         if 8 not in med.index or len(med) < 2:
             outcomes[truth] = "too few"
@@ -326,9 +320,7 @@ def claims_table(sub_studies: dict, *, alpha: float = ALPHA):
     return pd.DataFrame(rows)
 
 
-# ---------------------------------------------------------------------------
-# Table 1 revisited
-# ---------------------------------------------------------------------------
+# ---------------------------------------------------------------- Table 1 revisited
 
 FAMILIES = {
     "ekf-memoir": "Kalman (memoir)", "ekf": "Kalman", "iekf": "Kalman", "ukf": "Kalman",
@@ -345,15 +337,13 @@ NO_START = {
 
 def robustness(main, label: str) -> float:
     """Median over campaigns of (Δe/floor on non-Gaussian noise) / (Δe/floor on Gaussian noise), paired by truth and seed."""
-    ok = main[(main["label"] == label) & (main["status"] == "ok") & (main["start"] == "nominal")].copy()
-    ok["noise_model"] = ok["noise"].map(noise_name)
-    gauss = ok[ok["noise_model"] == "gaussian"].set_index(["truth", "seed"])["ratio_vs_truth"]
-    ratios = []
-    for _, row in ok[ok["noise_model"].isin(NON_GAUSSIAN)].iterrows():
-        ref = gauss.get((row["truth"], row["seed"]))
-        if ref is not None and np.isfinite(ref) and ref > 0:
-            ratios.append(row["ratio_vs_truth"] / ref)
-    return float(np.median(ratios)) if ratios else float("nan")
+    ok = main[(main["label"] == label) & (main["status"] == "ok") & (main["start"] == "nominal")]
+    model = ok["noise"].map(noise_name)
+    gauss = ok[model == "gaussian"].set_index(["truth", "seed"])["ratio_vs_truth"]
+    other = ok[model.isin(NON_GAUSSIAN)]
+    ref = gauss.reindex(pd.MultiIndex.from_frame(other[["truth", "seed"]])).to_numpy(float)
+    keep = np.isfinite(ref) & (ref > 0)
+    return float(np.median(other["ratio_vs_truth"].to_numpy(float)[keep] / ref[keep])) if keep.any() else float("nan")
 
 
 def start_sensitivity(main, start, label: str) -> float:

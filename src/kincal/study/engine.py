@@ -1,50 +1,25 @@
 """Run many trials: in parallel, on a cluster, cached, resumable.
 
-:func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and
-returns one DataFrame row per trial.
+:func:`run_study` takes a list of :class:`~kincal.study.spec.TrialSpec` and returns one DataFrame
+row per trial.  Each trial depends on its specification only (its seeds are derived from it), so
+the backend and the number of workers change nothing but the timings.
 
-Parallelism: with ``n_jobs`` > 1 the trials go to worker processes in tasks of
-whole campaigns (:func:`trial_batches`: each campaign is simulated once, in one
-worker, and one task of several trials amortises the per-task cost of a
-cluster); loky's processes on this machine, each with its share of the cores
-for numba's and the BLAS' threads (:func:`worker_environment`), or, with
-joblib's Dask backend active around the call, the workers of its client (the
-same tasks, through the client's executor)::
+- Parallelism: tasks of whole campaigns (:func:`trial_batches`) go to loky's worker processes
+  (:func:`worker_environment`; they exit when the study process dies) or, with joblib's Dask
+  backend active around the call, to the workers of its client, which need the same environment::
 
-    from dask.distributed import Client
-    from joblib import parallel_backend
-    with Client("tcp://scheduler:8786"), parallel_backend("dask"):
-        table = run_study(specs, cache_dir="cache", n_jobs=-1)
+      from dask.distributed import Client
+      from joblib import parallel_backend
+      with Client("tcp://scheduler:8786"), parallel_backend("dask"):
+          table = run_study(specs, cache_dir="cache", n_jobs=-1)
 
-(``kincal study --dask-scheduler ADDRESS`` does this; ``--dask-local N`` starts
-a local cluster of N worker processes.)  The workers need ``kincal`` and its
-dependencies importable — the same environment as the client.  Each trial
-depends on its specification only (seeds derived from it), so the backend and
-the number of workers change nothing but the timings.
-
-Cache.  Results come back to the calling process as trials finish, in any
-order; each is written at once to ``cache_dir/<key>.json`` (written to a
-temporary file in the same folder, then renamed: a file is either complete or
-absent).  On a rerun the finished trials are loaded and only the missing ones
-run, so an interrupted study resumes without losing or repeating trials.  The
-file name is the specification's key and the code fingerprint of the method
-(:func:`kincal.study.fingerprint.code_fingerprint`: the kincal version and the
-source the trial runs), so a new version or an edited method runs its trials
-again instead of reusing stale ones.  Every record carries the SHA-256 of its
-own content: a record edited by hand, or a file in the cache that is not a trial
-record, is reported (:class:`StudyCacheError`, naming the file) rather than used.
-
-Workers.  Locally, trials run in loky worker processes that watch their parent:
-if the study process dies (even SIGKILL) they exit within a second; an
-interrupted or failed study shuts them down before returning.
-
-Progress: a tqdm bar of finished trials on stderr when it is a terminal (a given
-``progress_stream`` always gets it, ``False`` none), and log lines (INFO,
-:mod:`logging`) at the start, every ``progress_every`` finished trials while no
-bar is shown (a log file or CI gets lines, a terminal the bar), and at the end,
-with counts, elapsed time and a naive remaining-time estimate.  The library
-installs no log handler: the ``kincal study`` command shows the lines, a bare
-library call does not.
+  (``kincal study --dask-scheduler ADDRESS``; ``--dask-local N`` starts a local cluster.)
+- Cache (:class:`TrialCache`): each finished trial is written at once, atomically, so an
+  interrupted study resumes without losing or repeating trials; the file name includes the code
+  fingerprint of the method (:func:`kincal.study.fingerprint.code_fingerprint`), so edited code runs
+  its trials again, and a record that does not match its SHA-256 is refused (:class:`StudyCacheError`).
+- Progress: a tqdm bar on a terminal, else INFO log lines (:func:`run_study`'s ``progress_*``);
+  the library installs no log handler (``kincal study`` shows the lines).
 """
 
 from __future__ import annotations
@@ -118,13 +93,9 @@ class TrialCache:
         if not (self.folder / MARKER).exists() and not any(self.folder.iterdir()):
             write_marker(self.folder)  # a folder kincal made: a later --cache or --force recognises it
 
-    def path(self, spec_or_key, code: str | None = None) -> Path:
-        """The file of a spec (or of a key with its code fingerprint)."""
-        if isinstance(spec_or_key, TrialSpec):
-            key, code = spec_or_key.key(), _code(spec_or_key)
-        else:
-            key = spec_or_key
-        return self.folder / (f"{key}-{code}.json" if code else f"{key}.json")
+    def path(self, spec: TrialSpec) -> Path:
+        """The file of ``spec``'s record for the current code."""
+        return self.folder / f"{spec.key()}-{_code(spec)}.json"
 
     def load(self, spec: TrialSpec) -> dict | None:
         """The cached record of ``spec`` for the current code, or None if there is none.
@@ -158,13 +129,11 @@ class TrialCache:
             raise bad("was modified after it was written (its content no longer matches its content_sha256)")
         return record
 
-    def store(self, record: dict, code: str | None = None) -> Path:
-        """Write ``record`` atomically, with its ``content_sha256``, under its key and ``code``."""
-        record = dict(record)
-        if code is not None:
-            record["code"] = code
+    def store(self, record: dict, spec: TrialSpec) -> Path:
+        """Write ``spec``'s ``record`` atomically, with its code fingerprint and its ``content_sha256``."""
+        record = {**record, "code": _code(spec)}
         record["content_sha256"] = record_digest(record)
-        target = self.path(record["key"], record.get("code"))
+        target = self.path(spec)
         atomic_write(target, json.dumps(record, sort_keys=True, allow_nan=True))
         return target
 
@@ -244,14 +213,9 @@ class _StudyProgress:
         self.done = self.failed = 0
         self.start = time.perf_counter()
         logger.info("study: %d trials, %d from the cache, %d to run", self.total, self.cached, self.todo)
-        if stream is False:
-            file, disable = sys.stderr, True
-        elif stream is None:
-            file, disable = sys.stderr, None  # tqdm: off when the stream is not a terminal
-        else:
-            file, disable = stream, False
-        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=file,
-                        disable=disable, dynamic_ncols=True)
+        # stream None: a bar only when stderr is a terminal (tqdm's disable=None); False: none; a file: always
+        self.bar = tqdm(total=self.total, initial=self.cached, desc="study", unit="trial", file=stream or sys.stderr,
+                        disable=None if stream is None else stream is False, dynamic_ncols=True)
 
     @property
     def todo(self) -> int:
@@ -318,12 +282,13 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
     progress = _StudyProgress(len(unique), len(records), every=progress_every, stream=progress_stream)
     todo = by_campaign(todo)  # the trials of a campaign one after the other: its simulation is reused
     if todo:
-        codes = {spec.key(): _code(spec) for spec in todo} if cache is not None else {}
+        by_key = {spec.key(): spec for spec in todo}
         if n_jobs == 1:
             results = (trial_function(spec) for spec in todo)
         else:  # tasks of whole campaigns: each is simulated once, in one worker
             task = functools.partial(run_trial_batch, trial_function)
-            client = _dask_client()
+            backend, _ = get_active_backend()  # joblib's parallel_backend("dask"): run on its client's workers
+            client = getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
             workers = (os.cpu_count() if n_jobs == -1 else int(n_jobs)) if client is None else \
                 max(1, sum(w["nthreads"] for w in client.scheduler_info()["workers"].values()))
             executor = None if client is None else client.get_executor(pure=False)
@@ -332,7 +297,7 @@ def run_study(specs: Iterable[TrialSpec], *, cache_dir=None, n_jobs: int = 1, pr
             with report_progress(None):  # one bar for the study, none per trial (trials run here when n_jobs=1)
                 for record in results:
                     if cache is not None:
-                        cache.store(record, codes.get(record["key"]))
+                        cache.store(record, by_key[record["key"]])
                     records[record["key"]] = record
                     progress.update(record)
         finally:
@@ -393,12 +358,6 @@ def trial_batches(specs: list, workers: int) -> list[list]:
 def run_trial_batch(function: Callable[[TrialSpec], dict], specs: list) -> list[dict]:
     """Run ``function`` on every spec of one task, in order: their records."""
     return [function(spec) for spec in specs]
-
-
-def _dask_client():
-    """The Dask client of joblib's active ``parallel_backend("dask")``, or None."""
-    backend, _ = get_active_backend()
-    return getattr(backend, "client", None) if type(backend).__name__ == "DaskDistributedBackend" else None
 
 
 def records_to_frame(records: list[dict]):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
@@ -12,7 +13,7 @@ from pathlib import Path
 import pandas as pd
 
 from kincal import __version__
-from kincal.io.files import atomic_open, atomic_write
+from kincal.io.files import atomic_write
 from kincal.study import claims, summary
 from kincal.study.design import SIZES, all_trials, design, run_design
 from kincal.study.fingerprint import code_fingerprint
@@ -20,17 +21,9 @@ from kincal.study.engine import worker_environment
 
 logger = logging.getLogger(__name__)
 
-#: Dask configuration for the study's workers, which make their trials cost what they cost in loky's
-#: workers (``environment.md``, measured with ``benchmarks/bench_study.py``):
-#:
-#: * glibc's own malloc.  A Dask nanny starts its worker with ``MALLOC_TRIM_THRESHOLD_=65536`` by default,
-#:   which also turns off glibc's sliding mmap threshold: every temporary array above 128 KiB (a
-#:   10⁴-particle cloud is 1.9 MB) is then a fresh ``mmap`` and its page faults (trials 16 % longer);
-#: * no statistical profiler.  A worker samples the stack of its running task every 10 ms for the
-#:   dashboard's profile page, which the study's cluster does not serve (trials about 20 % longer);
-#: * fewer wake-ups of the worker's event loop, whose callbacks take the interpreter from the running
-#:   trial: its tick every second (20 ms by default), its memory check every second (100 ms) and its
-#:   system monitor every 5 s (0.5 s); 0.6–1.8 s less wall time in each of three alternating rounds.
+#: Dask configuration for the study's workers, so that a trial costs what it costs in loky's workers
+#: (``environment.md`` gives the measurements): glibc's own malloc (no ``MALLOC_TRIM_THRESHOLD_``), no
+#: statistical profiler, fewer wake-ups of the worker's event loop.
 DASK_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
                       "distributed.worker.profile.enabled": False, "distributed.admin.tick.interval": "1s",
                       "distributed.worker.memory.monitor-interval": "1s",
@@ -102,19 +95,13 @@ def run_sized_study(size: str = "ci", *, cache_dir, n_jobs: int = 1, base_seed: 
 
         if dask_local is not None:
             logger.info("starting a local Dask cluster of %d worker processes", int(dask_local))
-            cluster = local_cluster(dask_local)
         else:
             logger.info("connecting to the Dask scheduler at %s", dask_scheduler)
-            cluster = None
-        try:
-            with Client(cluster or dask_scheduler) as client:
-                workers = len(client.scheduler_info()["workers"])
-                logger.info("%d Dask workers", workers)
-                with parallel_backend("dask"):
-                    out = run_design(sub_studies, n_jobs=-1, **options)
-        finally:
-            if cluster is not None:
-                cluster.close()
+        with (local_cluster(dask_local) if dask_local is not None else contextlib.nullcontext()) as cluster, \
+                Client(cluster or dask_scheduler) as client, parallel_backend("dask"):
+            workers = len(client.scheduler_info()["workers"])
+            logger.info("%d Dask workers", workers)
+            out = run_design(sub_studies, n_jobs=-1, **options)
         backend = f"dask ({dask_scheduler or 'local cluster'})"
     else:
         workers = os.cpu_count() if n_jobs == -1 else int(n_jobs)
@@ -165,16 +152,11 @@ def write_outputs(results: dict, out) -> dict:
     if poses is not None and len(poses):
         tables["poses"] = summary.pose_table(poses)
     results["claims"] = tables["claims"]
-    written = {}
-    for name, table in tables.items():
-        path = out / f"{name}.csv"
-        with atomic_open(path, newline="") as handle:
-            table.to_csv(handle, index=name not in ("trials", "claims"), lineterminator="\n")
-        written[name] = path
+    written = {name: atomic_write(out / f"{name}.csv", table.to_csv(index=name not in ("trials", "claims"),
+                                                                   lineterminator="\n"))
+               for name, table in tables.items()}
     if "timing" in results:
-        path = out / "timing.json"
-        atomic_write(path, json.dumps(results["timing"], indent=2) + "\n")
-        written["timing"] = path
+        written["timing"] = atomic_write(out / "timing.json", json.dumps(results["timing"], indent=2) + "\n")
     figures = {"floor_ratio": splot.plot_floor_ratios(main), "run_time": splot.plot_run_times(results["all"])}
     if poses is not None and len(poses):
         figures["pose_counts"] = splot.plot_pose_counts(poses)
