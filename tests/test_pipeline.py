@@ -1,17 +1,23 @@
 """The main job's plumbing (kincal.pipeline): planning, checking and executing notebook runs."""
 
 import contextlib
+import importlib
+import inspect
 import json
 import os
+import re
 import shutil
 import subprocess
 import textwrap
+from pathlib import Path
 
 import pytest
 
-from kincal.pipeline.parameters import check_run
+from kincal.pipeline.parameters import RESERVED_PARAMETERS, VALIDATORS, check_run, notebook_parameters
 from kincal.pipeline.plan import NotebookRun, PipelineError, planned_runs
 from kincal.pipeline.run import reproduce
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _notebook(cells, validator=None):
@@ -435,3 +441,24 @@ def test_bad_jobs_is_refused_before_anything_runs(notebooks, tmp_path, jobs):
     with pytest.raises(PipelineInputError, match="jobs must be a whole number of at least 1"):
         reproduce(tmp_path / "runs" / "x", notebooks_dir=notebooks, book=False, jobs=jobs)
     assert not (tmp_path / "runs").exists()
+
+
+#: Validators that hand some parameters to another function's checks (the notebook's own messages).
+VALIDATOR_DELEGATES = {"04_rs10n_experiments": ("kincal.experiments:check_parameters",)}
+
+
+def _source(target: str) -> str:
+    module, function = target.split(":")
+    return inspect.getsource(getattr(importlib.import_module(module), function))
+
+
+@pytest.mark.parametrize("stem", sorted(VALIDATORS))
+def test_every_parameter_of_a_chapter_notebook_is_checked_by_its_validator(stem):
+    """A validator taking ``**values`` cannot refuse a parameter it does not know: each parameter a
+    notebook declares must be named in its validator (or in the checks that validator hands it to),
+    so one added to a notebook without a check fails here instead of going unchecked."""
+    source = "\n".join(_source(t) for t in (VALIDATORS[stem], *VALIDATOR_DELEGATES.get(stem, ())))
+    declared = notebook_parameters(ROOT / "notebooks" / f"{stem}.ipynb")
+    unchecked = [name for name in declared if name not in RESERVED_PARAMETERS
+                 and not re.search(rf"\b{re.escape(name)}\b", source)]
+    assert not unchecked, f"{stem}: parameters no check names: {unchecked}"
