@@ -401,8 +401,8 @@ def _facing(robot, q, smr, workcell):
     """Whether the SMR's axis (the flange's z) lies within the acceptance cone of its line of sight, ``(M,)``.
 
     On the compiled kernel the axis is a second position pass, of the point one unit along the
-    flange's z axis from the SMR: :func:`random_configurations` makes it only for the tenth of the
-    candidates that pass :func:`_smr_tests`.
+    flange's z axis from the SMR: :func:`random_configurations` makes it only for the candidates that
+    pass :func:`_smr_tests` (10 % of the RS10N's in the large region, 0.16 % in the small one).
     """
     kernel = compiled_kernel(robot)
     if kernel is None:
