@@ -18,8 +18,8 @@ then flange → SMR (:func:`link_segments`).  A configuration is rejected by
 - ``coverage``: the SMR outside the requested region (:class:`Coverage`).
 
 Cheap tests come first (the SMR's position: coverage and floor; then its axis for
-the survivors: facing), link geometry last; the batch size is fixed, so the first k configurations do not
-depend on how many were requested.
+the survivors: facing), link geometry last; the batch size is fixed, so the first k
+configurations do not depend on how many were requested.
 """
 
 from __future__ import annotations
